@@ -1,0 +1,65 @@
+"""The ``piezoviz`` command: thin — parse arguments, build objects, call the library.
+
+Each sub-command lives in :mod:`piezoviz.commands` as a module with
+``add_arguments(parser)`` and ``run(args) -> int``; its heavy imports (rerun,
+zenoh) happen inside ``run`` so that a command that does not log never pays
+for rerun.  Usage and input errors print one line on stderr and exit 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+from typing import Final
+
+from piezoviz import __version__
+from piezoviz.errors import UsageError, report
+
+#: command -> (module, one-line help)
+COMMANDS: Final[dict[str, tuple[str, str]]] = {
+    "plan": ("piezoviz.commands.plan", "plan a path and print its step events"),
+}
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of exiting, so that errors stay one line."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(f"{self.prog}: {message}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(
+        prog="piezoviz",
+        description="Plan, run, record and review benches of rotating mobile piezorobots.",
+    )
+    parser.add_argument("--version", action="version", version=f"piezoviz {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
+    for name, (module_name, help_text) in COMMANDS.items():
+        module = importlib.import_module(module_name)
+        cmd = sub.add_parser(name, help=help_text, description=module.__doc__)
+        module.add_arguments(cmd)
+        cmd.set_defaults(_module=module)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+        if args.command is None:
+            parser.print_help()
+            return 2
+        code: int = args._module.run(args)
+        return code
+    except KeyboardInterrupt:
+        print("piezoviz: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the one place errors become exit codes
+        return report(exc)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

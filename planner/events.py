@@ -1,0 +1,234 @@
+"""Step events: the contract every later part of piezoviz carries.
+
+A plan is columnar: one numpy array per field, one row per event.  A
+:class:`StepEvent` is a read-only view of one row, built on demand; iterating a
+:class:`Plan` yields them in order.  Building a plan therefore costs a few array
+operations, not one Python object per event.
+
+Frames and units: the bench plane is the paper's (x, y) plane, units are those
+of the curve (the paper's are arbitrary; the bench's are millimetres); angles
+are degrees, counterclockwise positive from the x axis.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
+from typing import Any, Final, Literal, NamedTuple, overload
+
+import numpy as np
+import numpy.typing as npt
+
+Kind = Literal["start", "rotate", "move"]
+Direction = Literal["cw", "ccw"]
+
+# Integer codes used in the columns (and on the wire).
+KIND_START: Final = 0
+KIND_ROTATE: Final = 1
+KIND_MOVE: Final = 2
+KINDS: Final[tuple[Kind, Kind, Kind]] = ("start", "rotate", "move")
+
+DIR_NONE: Final = 0
+DIR_CW: Final = 1  # m = 1 in the paper's rotation matrix (eq. 9)
+DIR_CCW: Final = 2  # m = 2 (eq. 10)
+DIRECTIONS: Final[tuple[Direction | None, Direction, Direction]] = (None, "cw", "ccw")
+
+#: Field names of a step event, in order (also the jsonl/csv column names).
+FIELDS: Final = (
+    "seq",
+    "kind",
+    "actuator",
+    "direction",
+    "theta_deg",
+    "ds",
+    "x",
+    "y",
+    "alpha_deg",
+    "error",
+)
+
+
+class StepEvent(NamedTuple):
+    """One event of a plan.
+
+    ``x``, ``y`` and ``alpha_deg`` are the robot's centre and actuator 1's axis
+    *after* the event.  On a rotate, ``actuator`` is the actuator the following
+    move uses and ``theta_deg`` the turn θ_min (degrees, > 0) in ``direction``;
+    on a move, ``ds`` is the straight step and ``error`` the largest distance
+    between that chord and the curve (the paper's deflection ε).
+    """
+
+    seq: int
+    kind: Kind
+    actuator: int
+    direction: Direction | None
+    theta_deg: float
+    ds: float
+    x: float
+    y: float
+    alpha_deg: float
+    error: float
+
+    def as_dict(self) -> dict[str, Any]:
+        """The event as a plain dict with the contract's field names."""
+        return self._asdict()
+
+
+FloatArray = npt.NDArray[np.float64]
+IntArray = npt.NDArray[np.int64]
+CodeArray = npt.NDArray[np.int8]
+
+
+@dataclass(frozen=True, slots=True, eq=False)
+class Plan:
+    """A plan as columns; events are a view on it.
+
+    Every array has one row per event.  ``kind`` and ``direction`` hold the
+    integer codes :data:`KIND_START`.. and :data:`DIR_NONE`..; use
+    :meth:`event` or iteration for the named values.  The arrays are made
+    read-only so that a plan, once built, cannot change under its users.
+    """
+
+    kind: CodeArray
+    actuator: IntArray
+    direction: CodeArray
+    theta_deg: FloatArray
+    ds: FloatArray
+    x: FloatArray
+    y: FloatArray
+    alpha_deg: FloatArray
+    error: FloatArray
+    actuators: int = 3
+    meta: Mapping[str, Any] | None = None
+
+    def __post_init__(self) -> None:
+        n = len(self.kind)
+        for name in FIELDS[1:]:
+            column = getattr(self, name)
+            if len(column) != n:
+                raise ValueError(f"column {name!r} has {len(column)} rows, expected {n}")
+            column.flags.writeable = False
+
+    # -- sizes -----------------------------------------------------------------
+    def __len__(self) -> int:
+        return len(self.kind)
+
+    @property
+    def seq(self) -> IntArray:
+        """Sequence numbers: 0 .. len - 1."""
+        return np.arange(len(self.kind), dtype=np.int64)
+
+    @property
+    def moves(self) -> int:
+        return int(np.count_nonzero(self.kind == KIND_MOVE))
+
+    @property
+    def rotations(self) -> int:
+        return int(np.count_nonzero(self.kind == KIND_ROTATE))
+
+    @property
+    def total_rotation_deg(self) -> float:
+        return float(self.theta_deg.sum())
+
+    @property
+    def max_error(self) -> float:
+        return float(self.error.max()) if len(self.error) else 0.0
+
+    # -- events ----------------------------------------------------------------
+    def event(self, i: int) -> StepEvent:
+        """Event ``i`` (negative indices count from the end)."""
+        n = len(self.kind)
+        if i < 0:
+            i += n
+        if not 0 <= i < n:
+            raise IndexError(f"event {i} out of range for a plan of {n} events")
+        return StepEvent(
+            i,
+            KINDS[self.kind[i]],
+            int(self.actuator[i]),
+            DIRECTIONS[self.direction[i]],
+            float(self.theta_deg[i]),
+            float(self.ds[i]),
+            float(self.x[i]),
+            float(self.y[i]),
+            float(self.alpha_deg[i]),
+            float(self.error[i]),
+        )
+
+    @overload
+    def __getitem__(self, i: int) -> StepEvent: ...
+    @overload
+    def __getitem__(self, i: slice) -> list[StepEvent]: ...
+    def __getitem__(self, i: int | slice) -> StepEvent | list[StepEvent]:
+        if isinstance(i, slice):
+            return [self.event(k) for k in range(*i.indices(len(self)))]
+        return self.event(i)
+
+    def __iter__(self) -> Iterator[StepEvent]:
+        kinds = [KINDS[k] for k in self.kind.tolist()]
+        directions = [DIRECTIONS[d] for d in self.direction.tolist()]
+        columns = zip(
+            range(len(self.kind)),
+            kinds,
+            self.actuator.tolist(),
+            directions,
+            self.theta_deg.tolist(),
+            self.ds.tolist(),
+            self.x.tolist(),
+            self.y.tolist(),
+            self.alpha_deg.tolist(),
+            self.error.tolist(),
+            strict=True,
+        )
+        return (StepEvent._make(row) for row in columns)
+
+    def points(self) -> tuple[FloatArray, FloatArray]:
+        """The robot's centres: the start and the end of every move."""
+        keep = self.kind != KIND_ROTATE
+        return self.x[keep], self.y[keep]
+
+    def final_pose(self) -> tuple[float, float, float]:
+        """(x, y, α°) after the last event."""
+        return float(self.x[-1]), float(self.y[-1]), float(self.alpha_deg[-1])
+
+    def slice(self, start: int, stop: int | None = None) -> Plan:
+        """Events ``start`` .. ``stop`` - 1 as a plan (copies nothing but views)."""
+        sl = slice(start, stop)
+        return Plan(
+            self.kind[sl],
+            self.actuator[sl],
+            self.direction[sl],
+            self.theta_deg[sl],
+            self.ds[sl],
+            self.x[sl],
+            self.y[sl],
+            self.alpha_deg[sl],
+            self.error[sl],
+            actuators=self.actuators,
+            meta=self.meta,
+        )
+
+    @classmethod
+    def from_events(
+        cls,
+        events: list[StepEvent],
+        *,
+        actuators: int = 3,
+        meta: Mapping[str, Any] | None = None,
+    ) -> Plan:
+        """Build a plan from events (the inverse of iteration; ``seq`` is implied)."""
+        kind_code = {k: c for c, k in enumerate(KINDS)}
+        dir_code = {d: c for c, d in enumerate(DIRECTIONS)}
+        return cls(
+            np.array([kind_code[e.kind] for e in events], dtype=np.int8),
+            np.array([e.actuator for e in events], dtype=np.int64),
+            np.array([dir_code[e.direction] for e in events], dtype=np.int8),
+            np.array([e.theta_deg for e in events], dtype=np.float64),
+            np.array([e.ds for e in events], dtype=np.float64),
+            np.array([e.x for e in events], dtype=np.float64),
+            np.array([e.y for e in events], dtype=np.float64),
+            np.array([e.alpha_deg for e in events], dtype=np.float64),
+            np.array([e.error for e in events], dtype=np.float64),
+            actuators=actuators,
+            meta=meta,
+        )

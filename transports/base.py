@@ -1,0 +1,160 @@
+"""One transport abstraction, in the manner of python-can's ``BusABC``.
+
+A :class:`Transport` is one endpoint on one bench's wire.  Backends implement a
+small surface (:meth:`Transport.send`, :meth:`Transport._recv_internal`,
+:meth:`Transport._close`); the base class does the common work once: timeouts,
+counting, idempotent close, context manager and iteration.  Backends are named
+in a lazy registry (:data:`BACKENDS`) so that ``--transport NAME`` imports only
+the backend it needs, and a backend that cannot be imported is one clear
+:class:`TransportError`.
+"""
+
+from __future__ import annotations
+
+import importlib
+import time
+from abc import ABC, abstractmethod
+from collections.abc import Iterator
+from types import TracebackType
+from typing import Any, Final, Literal
+
+from transports.messages import Message
+
+Role = Literal["planner", "board", "monitor"]
+ROLES: Final = ("planner", "board", "monitor")
+
+
+class TransportError(Exception):
+    """Anything the wire cannot do: say what, and what to do about it."""
+
+
+class Transport(ABC):
+    """One endpoint of a bench's wire.
+
+    A ``planner`` sends :class:`~transports.messages.Steps`/``Sync`` and
+    receives what boards say; a ``board`` receives steps and sends the rest; a
+    ``monitor`` only listens, to everything.  ``bench`` names the bench; ``'*'``
+    (monitors only) listens to every bench, and :meth:`recv_from` tells which.
+    """
+
+    name: str = "abstract"
+
+    def __init__(self, bench: str, role: Role) -> None:
+        if role not in ROLES:
+            raise TransportError(f"unknown role {role!r}: use one of {', '.join(ROLES)}")
+        if not bench or any(ch in bench for ch in "/?#$ ") or ("*" in bench and bench != "*"):
+            raise TransportError(
+                f"bad bench name {bench!r}: use letters, digits, '-' and '_' ('*' for all)"
+            )
+        if bench == "*" and role != "monitor":
+            raise TransportError("only a monitor can listen to every bench ('*')")
+        self.bench = bench
+        self.role: Role = role
+        self.sent = 0
+        self.received = 0
+        #: Payloads or frames that arrived but did not decode (counted, never raised).
+        self.rejected = 0
+        self._closed = False
+
+    # -- the backend's surface -------------------------------------------------
+    @abstractmethod
+    def send(self, msg: Message) -> None:
+        """Send one message; raises :class:`TransportError` if the wire refuses it."""
+
+    @abstractmethod
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        """Wait up to ``timeout`` s (None: forever) for one decoded message.
+
+        Returns ``(bench, message)``, or None on timeout.  Undecodable input is
+        counted in :attr:`rejected` and skipped, never raised.
+        """
+
+    def _close(self) -> None:  # noqa: B027 - optional hook
+        """Release the backend's resources (called once)."""
+
+    def peer_alive(self) -> bool | None:
+        """Whether a board is up on this bench (None: this transport cannot tell)."""
+        return None
+
+    # -- common work -------------------------------------------------------------
+    def recv(self, timeout: float | None = None) -> Message | None:
+        """The next message, or None after ``timeout`` seconds."""
+        got = self.recv_from(timeout)
+        return None if got is None else got[1]
+
+    def recv_from(self, timeout: float | None = None) -> tuple[str, Message] | None:
+        """Like :meth:`recv`, with the bench the message came from."""
+        if self._closed:
+            raise TransportError(f"{self.name} transport for bench {self.bench!r} is closed")
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            remaining = None if deadline is None else max(0.0, deadline - time.monotonic())
+            got = self._recv_internal(remaining)
+            if got is not None:
+                self.received += 1
+                return got
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+
+    def close(self) -> None:
+        """Close the endpoint: prompt and idempotent."""
+        if not self._closed:
+            self._closed = True
+            self._close()
+
+    @property
+    def closed(self) -> bool:
+        return self._closed
+
+    def __enter__(self) -> Transport:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()
+
+    def __iter__(self) -> Iterator[Message]:
+        while not self._closed:
+            msg = self.recv(timeout=0.1)
+            if msg is not None:
+                yield msg
+
+    def __repr__(self) -> str:
+        state = "closed" if self._closed else "open"
+        return f"<{type(self).__name__} bench={self.bench!r} role={self.role} {state}>"
+
+
+#: name -> (module, class); imported only when used.
+BACKENDS: Final[dict[str, tuple[str, str]]] = {
+    "loopback": ("transports.loopback", "LoopbackTransport"),
+    "zenoh": ("transports.zenoh", "ZenohTransport"),
+    "can": ("transports.can", "CanTransport"),
+}
+
+
+def backend_class(name: str) -> type[Transport]:
+    """The transport class registered as ``name``."""
+    try:
+        module_name, class_name = BACKENDS[name]
+    except KeyError:
+        raise TransportError(
+            f"unknown transport {name!r}: use one of {', '.join(sorted(BACKENDS))}"
+        ) from None
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise TransportError(
+            f"the {name} transport needs a package that is not installed ({exc.name}): "
+            f"pip install piezoviz"
+        ) from exc
+    cls: type[Transport] = getattr(module, class_name)
+    return cls
+
+
+def open_transport(name: str, bench: str, role: Role, **options: Any) -> Transport:
+    """Open a transport by registry name; ``options`` go to the backend."""
+    return backend_class(name)(bench, role, **options)

@@ -1,0 +1,64 @@
+"""An in-process transport: every endpoint of a process on one bench shares queues.
+
+For tests and for the internal board of ``piezoviz run``; messages are passed
+as objects (no encoding), so it measures the bench's own logic, not a wire.
+"""
+
+from __future__ import annotations
+
+import queue
+import threading
+from typing import ClassVar
+
+from transports.base import Role, Transport
+from transports.messages import Message, Steps, Sync
+
+
+class LoopbackTransport(Transport):
+    """All ``LoopbackTransport`` endpoints of a ``channel`` see each other's messages."""
+
+    name = "loopback"
+    _lock: ClassVar[threading.Lock] = threading.Lock()
+    _endpoints: ClassVar[dict[str, list[LoopbackTransport]]] = {}
+
+    def __init__(self, bench: str, role: Role, *, channel: str = "default") -> None:
+        super().__init__(bench, role)
+        self.channel = channel
+        self._queue: queue.SimpleQueue[tuple[str, Message]] = queue.SimpleQueue()
+        with self._lock:
+            self._endpoints.setdefault(channel, []).append(self)
+
+    def _wants(self, bench: str, msg: Message) -> bool:
+        if self.bench not in ("*", bench):
+            return False
+        to_board = isinstance(msg, Steps | Sync)
+        if self.role == "board":
+            return to_board
+        if self.role == "planner":
+            return not to_board
+        return True
+
+    def send(self, msg: Message) -> None:
+        with self._lock:
+            peers = [p for p in self._endpoints.get(self.channel, ()) if p is not self]
+        for peer in peers:
+            if peer._wants(self.bench, msg):
+                peer._queue.put((self.bench, msg))
+        self.sent += 1
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def peer_alive(self) -> bool | None:
+        with self._lock:
+            peers = self._endpoints.get(self.channel, ())
+            return any(p.role == "board" and p.bench == self.bench for p in peers if p is not self)
+
+    def _close(self) -> None:
+        with self._lock:
+            peers = self._endpoints.get(self.channel, [])
+            if self in peers:
+                peers.remove(self)

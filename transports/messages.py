@@ -1,0 +1,155 @@
+"""The bench's messages: what a planner, a board and a monitor say to each other.
+
+One schema for every transport.  zenoh carries them as msgpack (msgspec), CAN
+as the frames of ``piezo.dbc`` (see :mod:`transports.can`).  Sequence numbers
+are the plan's event ``seq``; a run is one plan sent to one board, named by a
+random 32-bit ``run`` id so that a board can tell a resend from a new run.
+
+Directions: planner → board: :class:`Steps`, :class:`Sync`;
+board → everyone: :class:`Ack`, :class:`Telemetry`, :class:`Reject`,
+:class:`Heartbeat`.
+"""
+
+from __future__ import annotations
+
+from typing import Final
+
+import msgspec
+
+from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, StepEvent
+
+__all__ = [
+    "DIR_CCW",
+    "DIR_CW",
+    "DIR_NONE",
+    "KIND_MOVE",
+    "KIND_ROTATE",
+    "KIND_START",
+    "Ack",
+    "Heartbeat",
+    "Message",
+    "Reject",
+    "Step",
+    "Steps",
+    "Sync",
+    "Telemetry",
+    "step_from_event",
+]
+
+# Board status values (Telemetry.status, Heartbeat.status).
+STATUS_IDLE: Final = "idle"
+STATUS_ROTATING: Final = "rotating"
+STATUS_MOVING: Final = "moving"
+STATUS_FAULT: Final = "fault"
+
+# Telemetry.sector: 0 = no sector driven, j = sector j alone, ALL_SECTORS = all (a turn).
+ALL_SECTORS: Final = -1
+
+
+class Step(msgspec.Struct, frozen=True, array_like=True):
+    """One step command: a plan event without its ε.
+
+    ``kind`` and ``direction`` are the codes of :mod:`planner.events`.
+    ``x``, ``y``, ``alpha_deg`` are the planned pose after the step (mm, °);
+    the board executes ``theta_deg``/``ds`` and integrates its own pose, and
+    uses the planned pose only on a ``start`` step, which places the robot.
+    """
+
+    seq: int
+    kind: int
+    actuator: int
+    direction: int
+    theta_deg: float
+    ds: float
+    x: float
+    y: float
+    alpha_deg: float
+
+
+class Steps(msgspec.Struct, frozen=True, tag="steps", array_like=True):
+    """A batch of consecutive steps of one run (planner → board)."""
+
+    run: int
+    steps: list[Step]
+
+
+class Sync(msgspec.Struct, frozen=True, tag="sync", array_like=True):
+    """Place the robot: the state a (fresh) board continues from (planner → board).
+
+    ``seq`` is the last step whose effect this pose includes; the board's next
+    expected step is ``seq + 1``.
+    """
+
+    run: int
+    seq: int
+    x: float
+    y: float
+    alpha_deg: float
+
+
+class Ack(msgspec.Struct, frozen=True, tag="ack", array_like=True):
+    """Cumulative acknowledgement: every step of ``run`` up to ``seq`` is executed.
+
+    The pose is the board's own (integrated) pose after ``seq``.
+    """
+
+    run: int
+    seq: int
+    x: float
+    y: float
+    alpha_deg: float
+
+
+class Telemetry(msgspec.Struct, frozen=True, tag="tel", array_like=True):
+    """What the board drives and where it believes it is (board → everyone).
+
+    ``time_s``: bench time (simulated when the board runs as fast as possible).
+    ``sector``: 0 none, j the one sector of a move, :data:`ALL_SECTORS` on a turn.
+    ``voltages``: the amplitude (V) driven on each sector, one per actuator.
+    """
+
+    run: int
+    seq: int
+    time_s: float
+    x: float
+    y: float
+    alpha_deg: float
+    sector: int
+    voltages: list[float]
+    status: str
+
+
+class Reject(msgspec.Struct, frozen=True, tag="reject", array_like=True):
+    """A step or message the board refused, and why (board → everyone)."""
+
+    run: int
+    seq: int
+    code: str
+    detail: str
+
+
+class Heartbeat(msgspec.Struct, frozen=True, tag="hb", array_like=True):
+    """I am alive (CAN has no liveliness; zenoh uses a token besides)."""
+
+    role: str
+    status: str
+    run: int
+    seq: int
+
+
+Message = Steps | Sync | Ack | Telemetry | Reject | Heartbeat
+
+
+def step_from_event(event: StepEvent) -> Step:
+    """The wire form of a plan event."""
+    return Step(
+        event.seq,
+        ("start", "rotate", "move").index(event.kind),
+        event.actuator,
+        (None, "cw", "ccw").index(event.direction),
+        event.theta_deg,
+        event.ds,
+        event.x,
+        event.y,
+        event.alpha_deg,
+    )
