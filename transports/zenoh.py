@@ -1,0 +1,289 @@
+"""The bench over zenoh (eclipse-zenoh 1.x).
+
+Key expressions, one namespace per bench::
+
+    piezo/<bench>/step        planner → board: Steps, Sync
+    piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
+    piezo/<bench>/telemetry   board → everyone: Telemetry
+    piezo/<bench>/board       liveliness token, held while a board is up
+
+Payloads are the msgpack form of :mod:`transports.messages` (see
+:mod:`transports.codec`), with the zenoh encoding
+``application/msgpack;piezoviz.messages/1``.  A payload that does not decode,
+or a message on the wrong key, is counted in ``rejected`` and dropped.
+
+Defaults keep everything on this machine: peer mode, multicast scouting off,
+listening on ``tcp/127.0.0.1:0`` (an ephemeral loopback port) and connecting
+only to the endpoints given.  A zenoh JSON5 config file replaces zenoh's
+defaults, but multicast scouting stays off unless the file itself turns it on,
+and zenoh's all-interface default listener is still replaced by the loopback
+one unless the file or ``listen`` names endpoints.
+
+Commands (steps, syncs) are put with ``CongestionControl.BLOCK``, so a slow
+board slows the planner instead of losing steps.  Received samples go from
+zenoh's callback thread into a queue, decoded by the receiving thread.
+"""
+
+from __future__ import annotations
+
+import atexit
+import contextlib
+import json
+import queue
+import threading
+import weakref
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any, Final, Literal
+
+import zenoh
+
+from transports.base import Role, Transport, TransportError
+from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+
+Mode = Literal["peer", "client"]
+MODES: Final = ("peer", "client")
+
+PREFIX: Final = "piezo"
+STEP: Final = "step"
+ACK: Final = "ack"
+TELEMETRY: Final = "telemetry"
+BOARD_TOKEN: Final = "board"
+
+#: The listener of a peer when neither the config file nor ``listen`` names one.
+LOOPBACK_LISTEN: Final = "tcp/127.0.0.1:0"
+#: Where a client looks for its router when nothing else is said.
+DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
+
+#: message type -> the key suffix it travels on
+_SUFFIX: Final[dict[type, str]] = {
+    Steps: STEP,
+    Sync: STEP,
+    Ack: ACK,
+    Reject: ACK,
+    Heartbeat: ACK,
+    Telemetry: TELEMETRY,
+}
+#: what each role listens to
+_LISTENS: Final[dict[str, tuple[str, ...]]] = {
+    "board": (STEP,),
+    "planner": (ACK, TELEMETRY),
+    "monitor": (STEP, ACK, TELEMETRY),
+}
+
+
+def encoding() -> zenoh.Encoding:
+    """The zenoh encoding of the bench's payloads."""
+    return zenoh.Encoding(MEDIA_TYPE).with_schema(SCHEMA)
+
+
+def _insert(config: zenoh.Config, key: str, value: Any) -> None:
+    try:
+        config.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise TransportError(f"bad zenoh setting {key}={value!r}: {exc}") from None
+
+
+def build_config(
+    config_file: str | Path | None = None,
+    *,
+    listen: Sequence[str] = (),
+    connect: Sequence[str] = (),
+    mode: Mode | Literal["router"] = "peer",
+) -> zenoh.Config:
+    """A zenoh config that stays on loopback unless told otherwise (see the module doc).
+
+    ``mode`` overrides the file's mode only when the file does not set one.
+    """
+    if mode not in (*MODES, "router"):
+        raise TransportError(f"unknown zenoh mode {mode!r}: use peer or client")
+    defaults = zenoh.Config()
+    if config_file is None:
+        config = zenoh.Config()
+    else:
+        try:
+            config = zenoh.Config.from_file(str(config_file))
+        except zenoh.ZError as exc:
+            first = str(exc).splitlines()[0].split(" at /")[0]
+            raise TransportError(f"cannot read zenoh config {config_file}: {first}") from None
+    if config.get_json("mode") == "null" or config_file is None:
+        _insert(config, "mode", mode)
+    chosen = json.loads(config.get_json("mode"))
+    if config.get_json("scouting/multicast/enabled") != "true":
+        _insert(config, "scouting/multicast/enabled", False)
+    if listen:
+        _insert(config, "listen/endpoints", list(listen))
+    elif chosen != "client" and config.get_json("listen/endpoints") == defaults.get_json(
+        "listen/endpoints"
+    ):
+        _insert(config, "listen/endpoints", [LOOPBACK_LISTEN])
+    if connect:
+        _insert(config, "connect/endpoints", list(connect))
+    elif chosen == "client" and config.get_json("connect/endpoints") == defaults.get_json(
+        "connect/endpoints"
+    ):
+        _insert(config, "connect/endpoints", [DEFAULT_ROUTER])
+    return config
+
+
+def open_session(config: zenoh.Config) -> zenoh.Session:
+    """``zenoh.open`` with a clear error (a client whose router is not up fails here)."""
+    try:
+        return zenoh.open(config)
+    except zenoh.ZError as exc:
+        text = str(exc).split(" at /")[0].strip()
+        if json.loads(config.get_json("mode")) == "client":
+            endpoints = json.loads(config.get_json("connect/endpoints")) or [DEFAULT_ROUTER]
+            raise TransportError(
+                f"no zenoh router at {', '.join(endpoints)}; start "
+                f"`piezoviz router --listen {endpoints[0]}` (zenoh: {text})"
+            ) from None
+        raise TransportError(f"cannot open a zenoh session: {text}") from None
+
+
+# Every open transport, closed at interpreter exit: zenoh-python runs callbacks
+# on a non-daemon Python thread, which ``threading._shutdown`` would wait for
+# forever, before any ``atexit`` hook runs.  ``threading._register_atexit`` (what
+# concurrent.futures uses) runs before that wait; plain ``atexit`` is the fallback.
+_OPEN: weakref.WeakSet[ZenohTransport] = weakref.WeakSet()
+
+
+def _close_all() -> None:
+    for transport in list(_OPEN):
+        transport.close()
+
+
+_register: Any = getattr(threading, "_register_atexit", atexit.register)
+_register(_close_all)
+
+
+class ZenohTransport(Transport):
+    """One endpoint of a bench over zenoh (see the module doc for keys and defaults).
+
+    ``config_file``: a zenoh JSON5 config; ``listen``/``connect``: endpoints
+    such as ``tcp/127.0.0.1:7447``; ``mode``: ``peer`` or ``client`` (a client
+    needs a router: ``piezoviz router``).  ``session``: share an open session
+    instead (then ``close`` leaves it open).
+    """
+
+    name = "zenoh"
+
+    def __init__(
+        self,
+        bench: str,
+        role: Role,
+        *,
+        config_file: str | Path | None = None,
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        mode: Mode = "peer",
+        session: zenoh.Session | None = None,
+    ) -> None:
+        super().__init__(bench, role)
+        self._codec = MessageCodec()
+        self._encoding = encoding()
+        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._subscribers: list[zenoh.Subscriber[Any]] = []
+        self._token: zenoh.LivelinessToken | None = None
+        self._boards: set[str] = set()
+        self._lock = threading.Lock()
+        self._owns_session = session is None
+        self._session = session or open_session(
+            build_config(config_file, listen=listen, connect=connect, mode=mode)
+        )
+        _OPEN.add(self)
+        try:
+            self._declare()
+        except BaseException:
+            self.close()
+            raise
+
+    def key(self, suffix: str, bench: str | None = None) -> str:
+        """``piezo/<bench>/<suffix>``."""
+        return f"{PREFIX}/{bench or self.bench}/{suffix}"
+
+    def _declare(self) -> None:
+        for suffix in _LISTENS[self.role]:
+            self._subscribers.append(
+                self._session.declare_subscriber(self.key(suffix), self._on_sample)
+            )
+        if self.role == "board":
+            self._token = self._session.liveliness().declare_token(self.key(BOARD_TOKEN))
+        else:
+            self._subscribers.append(
+                self._session.liveliness().declare_subscriber(
+                    self.key(BOARD_TOKEN), self._on_liveliness, history=True
+                )
+            )
+
+    # -- zenoh's threads ---------------------------------------------------------
+    def _on_sample(self, sample: zenoh.Sample) -> None:
+        self._queue.put((str(sample.key_expr), sample.payload.to_bytes()))
+
+    def _on_liveliness(self, sample: zenoh.Sample) -> None:
+        key = str(sample.key_expr)
+        with self._lock:
+            if sample.kind == zenoh.SampleKind.PUT:
+                self._boards.add(key)
+            else:
+                self._boards.discard(key)
+
+    # -- the Transport surface -----------------------------------------------------
+    def send(self, msg: Message) -> None:
+        if self._closed:
+            raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
+        if self.bench == "*":
+            raise TransportError("a monitor of every bench ('*') cannot send")
+        suffix = _SUFFIX.get(type(msg))
+        if suffix is None:
+            raise TransportError(f"not a bench message: {type(msg).__name__}")
+        publisher = self._publishers.get(suffix)
+        if publisher is None:
+            publisher = self._session.declare_publisher(
+                self.key(suffix),
+                encoding=self._encoding,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            self._publishers[suffix] = publisher
+        try:
+            publisher.put(self._codec.encode(msg))
+        except zenoh.ZError as exc:
+            raise TransportError(f"zenoh refused to send on {self.key(suffix)}: {exc}") from None
+        self.sent += 1
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        try:
+            key, payload = self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+        parts = key.split("/")
+        try:
+            msg = self._codec.decode(payload)
+        except CodecError:
+            self.rejected += 1
+            return None
+        if len(parts) != 3 or _SUFFIX.get(type(msg)) != parts[2]:
+            self.rejected += 1  # a message on a key it does not belong to
+            return None
+        return parts[1], msg
+
+    def peer_alive(self) -> bool | None:
+        """Whether a board's liveliness token is up on this bench (None for a board)."""
+        if self.role == "board":
+            return None
+        with self._lock:
+            return bool(self._boards)
+
+    def _close(self) -> None:
+        _OPEN.discard(self)
+        for entity in [*self._subscribers, *self._publishers.values(), self._token]:
+            if entity is not None:
+                with contextlib.suppress(zenoh.ZError):  # the session went first
+                    entity.undeclare()  # type: ignore[no-untyped-call]
+        self._subscribers.clear()
+        self._publishers.clear()
+        self._token = None
+        if self._owns_session:
+            self._session.close()  # type: ignore[no-untyped-call]
