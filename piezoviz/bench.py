@@ -1,0 +1,461 @@
+"""The planner's side of the bench: stream a plan to a board with flow control.
+
+:func:`stream_plan` sends a plan's events as :class:`~transports.messages.Steps`
+batches of ``batch`` steps, keeps at most ``window`` steps unacknowledged, and
+waits for the board's cumulative :class:`~transports.messages.Ack` of the last
+one.  It is go-back-N over an idempotent board (see :mod:`piezoviz.board`):
+
+* **Lost steps or acks.**  When no ack advances for ``ack_timeout`` s, every
+  unacknowledged step is sent again (the board re-acknowledges what it already
+  executed and executes the rest: nothing runs twice).  After ``resend_limit``
+  resends in a row without progress the run fails with :class:`BenchError`.
+* **Gaps.**  A board that refuses a step as a ``gap`` (an earlier batch was
+  lost) gets the unacknowledged steps again at once, unless the refused step
+  was sent before the last resend (a stale refusal).
+* **A board that lost the run** (``unknown-run``: a fresh board after a crash)
+  gets a :class:`~transports.messages.Sync` with the last acknowledged state
+  (run, seq and the board's measured pose from that ack), then the
+  unacknowledged steps.  With nothing acknowledged yet, the resend starts from
+  the plan's first event, whose ``start`` places the robot.
+* **No board.**  Where the transport can tell (zenoh liveliness, CAN
+  heartbeats), the planner waits for a board before it starts and pauses while
+  the board is gone (resends do not count then), then re-synchronises as
+  above.  ``board_timeout`` bounds every wait: no message from a board for that
+  long is an error, never a hang.
+* **Resume** (``resume``, e.g. after a planner crash): the first message is
+  the given ``Sync``; a board still in that run and further along simply
+  re-acknowledges its own, newer state, so no step is repeated.
+
+Any other refusal (an unknown kind, a bad actuator, …) is a :class:`BenchError`:
+the plan is wrong for this board, and guessing would move the robot wrongly.
+
+Latency: every step's time from its (last) send to the first ack that covers
+it, one sample per step (:attr:`RunResult.latencies_s`).
+"""
+
+from __future__ import annotations
+
+import math
+import secrets
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+from piezoviz.errors import PiezovizError
+from planner.events import Plan
+from transports.base import Transport
+from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
+
+__all__ = [
+    "DEFAULT_ACK_TIMEOUT_S",
+    "DEFAULT_BATCH",
+    "DEFAULT_BOARD_TIMEOUT_S",
+    "DEFAULT_RESEND_LIMIT",
+    "DEFAULT_WINDOW",
+    "BenchError",
+    "RunResult",
+    "angle_diff_deg",
+    "new_run_id",
+    "plan_steps",
+    "stream_plan",
+]
+
+DEFAULT_WINDOW: Final = 4096  # steps in flight
+DEFAULT_BATCH: Final = 64  # steps per message
+DEFAULT_ACK_TIMEOUT_S: Final = 0.5
+DEFAULT_RESEND_LIMIT: Final = 10
+DEFAULT_BOARD_TIMEOUT_S: Final = 5.0
+
+#: Refusals that the planner repairs by itself.
+_REPAIRABLE: Final = ("gap", "unknown-run")
+
+FloatArray = npt.NDArray[np.float64]
+
+
+class BenchError(PiezovizError):
+    """A run that could not finish: no board, no acks, or a step the board refuses.
+
+    ``result`` is what was achieved up to the failure.
+    """
+
+    def __init__(self, message: str, result: RunResult | None = None) -> None:
+        super().__init__(message)
+        self.result = result
+
+
+@dataclass(slots=True)
+class RunResult:
+    """What streaming one plan achieved.
+
+    Poses are (x mm, y mm, α °).  ``max_position_error`` (mm) and
+    ``max_heading_error_deg`` are the largest differences between the planned
+    pose after step ``seq`` and the pose the board reported in its ack of
+    ``seq``, over all acks.
+    """
+
+    run_id: int
+    steps: int  # steps in the plan (or left to send, when resuming)
+    sent: int = 0  # step transmissions, resends included
+    acknowledged: int = 0  # distinct steps acknowledged
+    resent: int = 0  # step retransmissions
+    resends: int = 0  # go-back events (timeouts, gaps, re-syncs)
+    syncs: int = 0
+    messages: int = 0  # Steps/Sync messages sent
+    acks: int = 0
+    telemetry: int = 0
+    heartbeats: int = 0
+    rejects: Counter[str] = field(default_factory=Counter)
+    pauses: int = 0
+    planned_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    measured_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
+    max_position_error: float = 0.0
+    max_heading_error_deg: float = 0.0
+    elapsed_s: float = 0.0
+    latencies_s: FloatArray = field(default_factory=lambda: np.zeros(0))
+    last_acked_seq: int = -1
+
+    @property
+    def complete(self) -> bool:
+        return self.acknowledged == self.steps
+
+    @property
+    def steps_per_s(self) -> float:
+        return self.acknowledged / self.elapsed_s if self.elapsed_s > 0 else math.nan
+
+    def latency_percentile_s(self, q: float) -> float:
+        """The ``q``-th percentile (0..100) of the step → ack latency (s)."""
+        done = self.latencies_s[~np.isnan(self.latencies_s)]
+        return float(np.percentile(done, q)) if len(done) else math.nan
+
+    @property
+    def last_ack(self) -> Sync:
+        """The last acknowledged state, as the ``Sync`` that resumes from it."""
+        x, y, a = self.measured_pose
+        return Sync(self.run_id, self.last_acked_seq, x, y, a)
+
+    def summary(self) -> str:
+        """A few human lines (for the command line)."""
+        px, py, pa = self.planned_pose
+        mx, my, ma = self.measured_pose
+        rejects = ", ".join(f"{code} {n}" for code, n in sorted(self.rejects.items())) or "none"
+        return "\n".join(
+            [
+                f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} steps acknowledged, "
+                f"{self.sent} sent ({self.resent} resent in {self.resends} resends), "
+                f"rejects: {rejects}",
+                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°",
+                f"measured pose x={mx:.6f} y={my:.6f} α={ma:.6f}°",
+                f"largest difference: {self.max_position_error:.3g} mm, "
+                f"{self.max_heading_error_deg:.3g}°",
+                f"{self.elapsed_s:.3f} s, {self.steps_per_s:,.0f} steps/s, step→ack latency "
+                f"p50 {self.latency_percentile_s(50) * 1e6:,.0f} µs "
+                f"p99 {self.latency_percentile_s(99) * 1e6:,.0f} µs",
+            ]
+        )
+
+
+def new_run_id() -> int:
+    """A random, non-zero 32-bit run id (0 means "no run")."""
+    return secrets.randbelow(0xFFFF_FFFF) + 1
+
+
+def angle_diff_deg(a: float, b: float) -> float:
+    """|a − b| on the circle (°, in [0, 180])."""
+    d = (a - b) % 360.0
+    return min(d, 360.0 - d)
+
+
+def plan_steps(plan: Plan) -> list[Step]:
+    """The wire steps of ``plan``, built from its columns at once (~0.3 µs a step)."""
+    return list(
+        map(
+            Step,
+            range(len(plan)),
+            plan.kind.tolist(),
+            plan.actuator.tolist(),
+            plan.direction.tolist(),
+            plan.theta_deg.tolist(),
+            plan.ds.tolist(),
+            plan.x.tolist(),
+            plan.y.tolist(),
+            plan.alpha_deg.tolist(),
+        )
+    )
+
+
+def stream_plan(
+    plan: Plan,
+    transport: Transport,
+    *,
+    window: int = DEFAULT_WINDOW,
+    batch: int = DEFAULT_BATCH,
+    ack_timeout: float = DEFAULT_ACK_TIMEOUT_S,
+    resend_limit: int = DEFAULT_RESEND_LIMIT,
+    board_timeout: float = DEFAULT_BOARD_TIMEOUT_S,
+    run_id: int | None = None,
+    resume: Sync | None = None,
+    observer: Callable[[Message], None] | None = None,
+    on_note: Callable[[str], None] | None = None,
+) -> RunResult:
+    """Stream ``plan`` to the board on ``transport`` (role planner) and wait for every ack.
+
+    ``window``: most steps unacknowledged at once; ``batch``: steps per message;
+    ``ack_timeout`` (s): resend when no ack advances for this long;
+    ``resend_limit``: resends in a row without progress before giving up;
+    ``board_timeout`` (s): longest wait for a board (to appear, to come back,
+    to say anything); ``run_id``: the run's id (random by default);
+    ``resume``: continue a run from this last acknowledged state instead of
+    starting it (its ``run`` is the run id); ``observer``: called with every
+    message from the board (acks, telemetry, rejects, heartbeats), e.g. to log
+    them; ``on_note``: called with a line when the run pauses, resumes or
+    resends.  Raises :class:`BenchError` (with the partial result) when the
+    run cannot finish.
+    """
+    if window < 1 or batch < 1:
+        raise ValueError(f"window and batch must be >= 1 (got {window}, {batch})")
+    if ack_timeout <= 0 or board_timeout <= 0 or resend_limit < 0:
+        raise ValueError("ack_timeout and board_timeout must be > 0, resend_limit >= 0")
+    if len(plan) == 0:
+        raise ValueError("the plan has no events")
+    return _Streamer(
+        plan,
+        transport,
+        window=min(window, len(plan)),
+        batch=min(batch, window),
+        ack_timeout=ack_timeout,
+        resend_limit=resend_limit,
+        board_timeout=board_timeout,
+        run_id=resume.run if resume is not None else (run_id or new_run_id()),
+        resume=resume,
+        observer=observer,
+        on_note=on_note,
+    ).run()
+
+
+class _Streamer:
+    """The state of one :func:`stream_plan` call."""
+
+    def __init__(
+        self,
+        plan: Plan,
+        transport: Transport,
+        *,
+        window: int,
+        batch: int,
+        ack_timeout: float,
+        resend_limit: int,
+        board_timeout: float,
+        run_id: int,
+        resume: Sync | None,
+        observer: Callable[[Message], None] | None,
+        on_note: Callable[[str], None] | None,
+    ) -> None:
+        self.plan, self.transport = plan, transport
+        self.window, self.batch = window, batch
+        self.ack_timeout, self.resend_limit, self.board_timeout = (
+            ack_timeout,
+            resend_limit,
+            board_timeout,
+        )
+        self.run_id = run_id
+        self.observer, self.on_note = observer, on_note
+        n = len(plan)
+        self.n = n
+        self.steps = plan_steps(plan)
+        self.px, self.py, self.pa = plan.x.tolist(), plan.y.tolist(), plan.alpha_deg.tolist()
+        self.sent_at = np.full(n, math.nan)
+        self.latency = np.full(n, math.nan)
+        first = -1 if resume is None else resume.seq
+        if not -1 <= first < n:
+            raise ValueError(f"resume seq {first} is outside the plan (0..{n - 1})")
+        self.first = first  # acknowledged before this call
+        self.acked = first  # highest acknowledged seq
+        self.next = first + 1  # next seq to send
+        self.last_pose: tuple[float, float, float] | None = (
+            None if resume is None else (resume.x, resume.y, resume.alpha_deg)
+        )
+        self.pending_sync = resume  # sent before the next steps
+        self.result = RunResult(run_id, n - 1 - first)
+        self.result.planned_pose = plan.final_pose()
+        if resume is not None:
+            self.result.measured_pose = (resume.x, resume.y, resume.alpha_deg)
+            self.result.last_acked_seq = resume.seq
+        self.last_rewind = -math.inf
+        self.failures = 0  # resends in a row without progress
+        self.srtt = 0.0  # smoothed step → ack latency (s)
+        self.progress_at = self.heard_at = time.monotonic()
+
+    # -- helpers -------------------------------------------------------------------
+    def note(self, text: str) -> None:
+        if self.on_note is not None:
+            self.on_note(text)
+
+    def fail(self, message: str) -> BenchError:
+        self.finish()
+        return BenchError(message, self.result)
+
+    def finish(self) -> None:
+        r = self.result
+        r.latencies_s = self.latency[self.first + 1 :]
+        r.acknowledged = self.acked - self.first
+        r.last_acked_seq = self.acked
+
+    def wait_for_board(self, why: str) -> None:
+        """Block until the transport sees a board (if it can tell), at most board_timeout."""
+        if self.transport.peer_alive() is not False:
+            return
+        self.result.pauses += 1
+        self.note(
+            f"{why}: waiting up to {self.board_timeout:g} s for a board on {self.transport.bench!r}"
+        )
+        deadline = time.monotonic() + self.board_timeout
+        while self.transport.peer_alive() is False:
+            if time.monotonic() >= deadline:
+                raise self.fail(
+                    f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s "
+                    f"({self.acked + 1}/{self.n} steps acknowledged); is `piezoviz board` running?"
+                )
+            msg = self.transport.recv(0.01)
+            if msg is not None:
+                self.dispatch(msg, time.monotonic())
+        self.note(f"board on {self.transport.bench!r} is up")
+
+    def rewind(self, now: float, *, sync: bool) -> None:
+        """Go back to the first unacknowledged step (and re-sync the board first if asked)."""
+        if sync and self.acked >= 0 and self.last_pose is not None:
+            self.pending_sync = Sync(self.run_id, self.acked, *self.last_pose)
+        elif sync:
+            self.pending_sync = None  # nothing acknowledged: the start event places the robot
+        resent = self.next - self.acked - 1
+        if resent or self.pending_sync is not None:
+            self.result.resent += resent
+            self.result.resends += 1
+        self.next = self.acked + 1
+        self.last_rewind = now
+
+    # -- receiving -------------------------------------------------------------------
+    def dispatch(self, msg: Message, now: float) -> None:
+        """Take one message from the board."""
+        r = self.result
+        if self.observer is not None:
+            self.observer(msg)
+        if isinstance(msg, Ack):
+            if msg.run == self.run_id:
+                self.on_ack(msg, now)
+        elif isinstance(msg, Reject):
+            if msg.run == self.run_id:
+                self.on_reject(msg, now)
+        elif isinstance(msg, Telemetry):
+            r.telemetry += 1
+        elif isinstance(msg, Heartbeat):
+            r.heartbeats += 1
+        self.heard_at = now
+
+    def on_ack(self, msg: Ack, now: float) -> None:
+        r = self.result
+        r.acks += 1
+        seq = min(msg.seq, self.n - 1)
+        if seq > self.acked:
+            lo = self.acked + 1
+            self.latency[lo : seq + 1] = now - self.sent_at[lo : seq + 1]
+            self.srtt += 0.125 * (float(self.latency[seq]) - self.srtt)
+            self.acked = seq
+            self.next = max(self.next, seq + 1)
+            self.failures = 0
+            self.progress_at = now
+        if seq < 0:
+            return
+        if seq == self.acked:  # the newest state (a stale ack says nothing new)
+            self.last_pose = (msg.x, msg.y, msg.alpha_deg)
+            r.measured_pose = self.last_pose
+        r.max_position_error = max(
+            r.max_position_error, math.hypot(msg.x - self.px[seq], msg.y - self.py[seq])
+        )
+        r.max_heading_error_deg = max(
+            r.max_heading_error_deg, angle_diff_deg(msg.alpha_deg, self.pa[seq])
+        )
+
+    def on_reject(self, msg: Reject, now: float) -> None:
+        self.result.rejects[msg.code] += 1
+        if msg.code == "gap":
+            # Stale: sent before the last rewind, or within a round trip of it.
+            stale = (
+                not 0 <= msg.seq < self.n
+                or not self.sent_at[msg.seq] >= self.last_rewind
+                or now - self.last_rewind < 2.0 * self.srtt
+            )
+            if not stale and msg.seq > self.acked:
+                self.note(f"board missed steps before {msg.seq}: resending from {self.acked + 1}")
+                self.rewind(now, sync=False)
+        elif msg.code == "unknown-run":
+            if now - self.last_rewind > self.ack_timeout / 4:  # once per burst of refusals
+                self.note(f"board does not know run {self.run_id:#x}: re-syncing at {self.acked}")
+                self.rewind(now, sync=True)
+        else:
+            raise self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
+
+    # -- the loop -------------------------------------------------------------------------
+    def run(self) -> RunResult:
+        transport, r = self.transport, self.result
+        send, recv, steps = transport.send, transport.recv, self.steps
+        t0 = time.monotonic()
+        self.progress_at = self.heard_at = t0
+        self.wait_for_board("starting")
+        last = self.n - 1
+        while self.acked < last:
+            now = time.monotonic()
+            if self.pending_sync is not None:
+                send(self.pending_sync)
+                r.syncs += 1
+                r.messages += 1
+                self.pending_sync = None
+            # Fill the window.
+            limit = min(self.acked + 1 + self.window, self.n)
+            while self.next < limit:
+                hi = min(self.next + self.batch, limit)
+                send(Steps(self.run_id, steps[self.next : hi]))
+                self.sent_at[self.next : hi] = now
+                r.sent += hi - self.next
+                r.messages += 1
+                self.next = hi
+            # Wait for what the board says; drain what is queued.
+            timeout = max(0.0, self.progress_at + self.ack_timeout - now)
+            msg = recv(timeout)
+            while msg is not None:
+                self.dispatch(msg, time.monotonic())
+                if self.acked >= last or self.pending_sync is not None:
+                    break
+                msg = recv(0.0)
+            if self.acked >= last:
+                break
+            now = time.monotonic()
+            if now - self.progress_at < self.ack_timeout:
+                continue
+            # No progress for ack_timeout.
+            if transport.peer_alive() is False:
+                self.wait_for_board("board lost")
+                self.progress_at = now = time.monotonic()
+                self.rewind(now, sync=True)
+                continue
+            if now - self.heard_at >= self.board_timeout:
+                raise self.fail(
+                    f"the board on bench {transport.bench!r} said nothing for "
+                    f"{self.board_timeout:g} s ({self.acked + 1}/{self.n} steps acknowledged)"
+                )
+            if self.failures >= self.resend_limit:
+                raise self.fail(
+                    f"step {self.acked + 1} not acknowledged after {self.failures} resends "
+                    f"({self.ack_timeout:g} s apart) on bench {transport.bench!r}"
+                )
+            self.failures += 1
+            self.note(f"no ack for {self.ack_timeout:g} s: resending from step {self.acked + 1}")
+            self.progress_at = now
+            self.rewind(now, sync=False)
+        r.elapsed_s = time.monotonic() - t0
+        self.finish()
+        return r
