@@ -1,0 +1,47 @@
+"""Review a recording: its properties, steps, turns, ε, tracking error, acks and final pose.
+
+Reads the ``.rrd`` with rerun's own reader.  ``--compare OTHER.rrd`` puts a
+second recording beside it, with the differences (other − first).  A
+recording cut short (a killed process) is reviewed as far as it goes, with a
+warning on stderr.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("recording", type=Path, metavar="FILE.rrd", help="the recording to review")
+    parser.add_argument(
+        "--compare", type=Path, metavar="OTHER.rrd", help="a second recording to compare with"
+    )
+    parser.add_argument(
+        "--format", choices=("table", "json"), default="table", help="output format"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from piezoviz.viz.review import difference, format_compare, format_table, read_recording
+
+    first = read_recording(args.recording)
+    second = read_recording(args.compare) if args.compare is not None else None
+    for summary in (first, second):
+        if summary is not None and summary.warning:
+            print(f"piezoviz: warning: {summary.path}: {summary.warning}", file=sys.stderr)
+    if args.format == "json":
+        if second is None:
+            out = first.as_dict()
+        else:
+            out = {
+                "first": first.as_dict(),
+                "second": second.as_dict(),
+                "difference": difference(first.total(), second.total()),
+            }
+        print(json.dumps(out, indent=2, allow_nan=False, default=str))
+    else:
+        print(format_table(first) if second is None else format_compare(first, second))
+    return 0

@@ -1,0 +1,359 @@
+"""The rerun sink options, defined once for every command that logs.
+
+``--save FILE.rrd`` (a recording file), ``--spawn`` (start a native viewer),
+``--connect [URL]`` (a running viewer, ``rerun+http://127.0.0.1:9876/proxy``
+by default), ``--serve-web`` (rerun's web viewer, served by the ``rerun`` CLI
+bound to 127.0.0.1, never to every interface).  Several may be combined: the
+recording goes to all of them.
+
+Nothing here imports rerun until a sink is opened (:func:`open_sink`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import socket
+import subprocess
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+from typing import TYPE_CHECKING, Any, Final
+
+from piezoviz.errors import PiezovizError, UsageError
+
+if TYPE_CHECKING:
+    import rerun as rr
+    import rerun.blueprint as rrb
+
+DEFAULT_CONNECT: Final = "rerun+http://127.0.0.1:9876/proxy"
+LOOPBACK: Final = "127.0.0.1"
+#: How long the ``rerun`` CLI may take to open its gRPC port (s).
+SERVE_START_TIMEOUT: Final = 20.0
+
+
+@dataclass(frozen=True, slots=True)
+class SinkSpec:
+    """Where a recording goes; empty (``not spec``) when no sink was asked for."""
+
+    save: Path | None = None
+    spawn: bool = False
+    connect: str | None = None
+    serve_web: bool = False
+    web_port: int = 0  # 0: a free port
+    grpc_port: int = 0
+
+    def __bool__(self) -> bool:
+        return bool(self.save or self.spawn or self.connect or self.serve_web)
+
+    def describe(self) -> str:
+        parts = []
+        if self.save:
+            parts.append(f"file {self.save}")
+        if self.spawn:
+            parts.append("a native viewer")
+        if self.connect:
+            parts.append(f"the viewer at {self.connect}")
+        if self.serve_web:
+            parts.append("the web viewer")
+        return ", ".join(parts) or "nowhere"
+
+
+def _rrd_path(text: str) -> Path:
+    path = Path(text)
+    if path.suffix != ".rrd":
+        raise argparse.ArgumentTypeError(f"a recording file must end in .rrd: {text}")
+    if not (path.parent if str(path.parent) else Path(".")).is_dir():
+        raise argparse.ArgumentTypeError(f"no such directory for the recording: {path.parent}")
+    return path
+
+
+def _grpc_url(text: str) -> str:
+    if text.isdigit():
+        return f"rerun+http://{LOOPBACK}:{text}/proxy"
+    if not text.startswith(("rerun://", "rerun+http://", "rerun+https://")) or not text.endswith(
+        "/proxy"
+    ):
+        raise argparse.ArgumentTypeError(
+            f"bad viewer URL {text!r}: use a port or rerun+http://HOST:PORT/proxy"
+        )
+    return text
+
+
+def _port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65535:
+        raise argparse.ArgumentTypeError(f"a port is 0..65535 (0: any free port), not {text!r}")
+    return port
+
+
+def add_sink_arguments(parser: argparse.ArgumentParser, *, default_save: str | None = None) -> None:
+    """Add the rerun sink options; ``default_save`` is the file used when none is given."""
+    group = parser.add_argument_group("rerun sinks (where the recording goes)")
+    hint = f" (default: {default_save} when no other sink is given)" if default_save else ""
+    group.add_argument(
+        "--save", type=_rrd_path, metavar="FILE.rrd", help=f"write a recording file{hint}"
+    )
+    group.add_argument("--spawn", action="store_true", help="start a native rerun viewer")
+    group.add_argument(
+        "--connect",
+        nargs="?",
+        const=DEFAULT_CONNECT,
+        type=_grpc_url,
+        metavar="URL",
+        dest="rerun_connect",
+        help=f"stream to a running viewer (default URL {DEFAULT_CONNECT}; a port also works)",
+    )
+    group.add_argument(
+        "--serve-web",
+        action="store_true",
+        help="serve rerun's web viewer on 127.0.0.1 and print its address",
+    )
+    group.add_argument(
+        "--web-port", type=_port, default=0, metavar="PORT", help="web viewer port (0: free)"
+    )
+    group.add_argument(
+        "--grpc-port",
+        type=_port,
+        default=0,
+        metavar="PORT",
+        help="gRPC port of the web viewer's server (0: free)",
+    )
+    parser.set_defaults(_default_save=default_save)
+
+
+def sink_from_args(args: argparse.Namespace, *, default_save: str | None = None) -> SinkSpec:
+    """The sinks asked for on the command line (``default_save`` when none is)."""
+    spec = SinkSpec(
+        save=args.save,
+        spawn=args.spawn,
+        connect=args.rerun_connect,
+        serve_web=args.serve_web,
+        web_port=args.web_port,
+        grpc_port=args.grpc_port,
+    )
+    fallback = default_save or getattr(args, "_default_save", None)
+    if not spec and fallback:
+        spec = SinkSpec(save=Path(fallback), web_port=args.web_port, grpc_port=args.grpc_port)
+    if spec.spawn:
+        check_display()
+    return spec
+
+
+def has_display() -> bool:
+    """Whether a native window can open here (an X11 or Wayland display on Linux)."""
+    if sys.platform.startswith("linux"):
+        return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+    return True
+
+
+def check_display() -> None:
+    """Refuse ``--spawn`` on a machine without a display, saying what to do instead."""
+    if not has_display():
+        raise UsageError(
+            "piezoviz: --spawn needs a display and this machine has none ($DISPLAY and "
+            "$WAYLAND_DISPLAY are unset): use --save FILE.rrd (then `rerun FILE.rrd` "
+            "where there is a screen) or --serve-web (then open the printed URL in a browser)"
+        )
+
+
+def free_port() -> int:
+    """A TCP port on 127.0.0.1 that is free right now."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind((LOOPBACK, 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+def wait_for_port(port: int, timeout: float, proc: subprocess.Popen[bytes] | None = None) -> None:
+    """Wait until something accepts TCP connections on 127.0.0.1:``port``."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if proc is not None and proc.poll() is not None:
+            raise PiezovizError(f"the rerun server exited at once (code {proc.returncode})")
+        try:
+            with socket.create_connection((LOOPBACK, port), timeout=0.2):
+                return
+        except OSError:
+            time.sleep(0.05)
+    raise PiezovizError(f"the rerun server did not open 127.0.0.1:{port} within {timeout:g} s")
+
+
+def rerun_cli() -> str:
+    """The ``rerun`` executable beside this Python, else on PATH."""
+    beside = Path(sys.executable).with_name("rerun")
+    if beside.exists():
+        return str(beside)
+    found = shutil.which("rerun")
+    if found is None:
+        raise PiezovizError("the rerun command is not installed: pip install rerun-sdk")
+    return found
+
+
+class WebServer:
+    """``rerun --serve-web`` on 127.0.0.1 as a subprocess: a gRPC proxy and the web viewer.
+
+    ``files``: recordings the server serves from disk (none: it relays what
+    SDKs send to :attr:`grpc_url`).  Stop it with :meth:`stop` (or ``with``).
+    """
+
+    def __init__(self, *files: Path, web_port: int = 0, grpc_port: int = 0) -> None:
+        self.web_port = web_port or free_port()
+        self.grpc_port = grpc_port or free_port()
+        env = dict(os.environ, CI=os.environ.get("CI", "1"))
+        self._proc = subprocess.Popen(
+            [
+                rerun_cli(),
+                "--serve-web",
+                "--bind",
+                LOOPBACK,
+                "--port",
+                str(self.grpc_port),
+                "--web-viewer-port",
+                str(self.web_port),
+                *map(str, files),
+            ],
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            env=env,
+        )
+        try:
+            wait_for_port(self.grpc_port, SERVE_START_TIMEOUT, self._proc)
+            wait_for_port(self.web_port, SERVE_START_TIMEOUT, self._proc)
+        except BaseException:
+            self.stop()
+            raise
+
+    @property
+    def pid(self) -> int:
+        return self._proc.pid
+
+    @property
+    def grpc_url(self) -> str:
+        return f"rerun+http://{LOOPBACK}:{self.grpc_port}/proxy"
+
+    @property
+    def url(self) -> str:
+        """The address to open in a browser."""
+        from urllib.parse import quote
+
+        return f"http://{LOOPBACK}:{self.web_port}/?url={quote(self.grpc_url, safe='')}"
+
+    def stop(self) -> None:
+        if self._proc.poll() is None:
+            self._proc.terminate()
+            try:
+                self._proc.wait(timeout=5.0)
+            except subprocess.TimeoutExpired:
+                self._proc.kill()
+                self._proc.wait(timeout=5.0)
+
+    def __enter__(self) -> WebServer:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+
+
+class OpenSink:
+    """A recording stream attached to the sinks of a :class:`SinkSpec`.
+
+    :attr:`stream` is the ``rerun.RecordingStream`` to log to; :meth:`close`
+    flushes it, writes the file's footer and (with ``--serve-web``) keeps
+    serving until Ctrl-C when ``linger`` is true.
+    """
+
+    def __init__(
+        self,
+        spec: SinkSpec,
+        *,
+        application_id: str = "piezoviz",
+        recording_name: str | None = None,
+        blueprint: rrb.Blueprint | None = None,
+        recording_id: str | None = None,
+    ) -> None:
+        import rerun as rr
+
+        self.spec = spec
+        self.server: WebServer | None = None
+        self.stream: rr.RecordingStream = rr.RecordingStream(
+            application_id,
+            recording_id=recording_id,
+            batcher_config=rr.ChunkBatcherConfig(flush_tick=0.02),
+        )
+        sinks: list[Any] = []
+        if spec.save is not None:
+            sinks.append(rr.FileSink(str(spec.save)))
+        if spec.connect:
+            sinks.append(rr.GrpcSink(spec.connect))
+        if spec.spawn:
+            check_display()
+            port = free_port()
+            self.stream.spawn(port=port, connect=False, default_blueprint=blueprint)
+            sinks.append(rr.GrpcSink(f"rerun+http://{LOOPBACK}:{port}/proxy"))
+        if spec.serve_web:
+            self.server = WebServer(web_port=spec.web_port, grpc_port=spec.grpc_port)
+            sinks.append(rr.GrpcSink(self.server.grpc_url))
+        if not sinks:
+            raise UsageError(
+                "piezoviz: no rerun sink: give --save, --spawn, --connect or --serve-web"
+            )
+        self.stream.set_sinks(*sinks, default_blueprint=blueprint)
+        if blueprint is not None:
+            self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
+        if recording_name:
+            self.stream.send_recording_name(recording_name)
+
+    def send_blueprint(self, blueprint: rrb.Blueprint) -> None:
+        """Replace the layout (a monitor that found a new bench)."""
+        self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
+
+    def close(self, *, linger: bool = False) -> None:
+        """Flush and close; with a web server and ``linger``, serve until Ctrl-C first."""
+        self.stream.flush(timeout_sec=30.0)
+        if self.server is not None and linger:
+            print(f"serving the web viewer at {self.server.url} (Ctrl-C to stop)", flush=True)
+            try:
+                while self.server._proc.poll() is None:
+                    time.sleep(0.2)
+            except KeyboardInterrupt:
+                pass
+        self.stream.disconnect()
+        if self.server is not None:
+            self.server.stop()
+
+    def __enter__(self) -> OpenSink:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close(linger=exc_type is None)
+
+
+def open_sink(
+    spec: SinkSpec,
+    *,
+    application_id: str = "piezoviz",
+    recording_name: str | None = None,
+    blueprint: rrb.Blueprint | None = None,
+) -> OpenSink:
+    """Open a recording stream on the sinks of ``spec``."""
+    return OpenSink(
+        spec, application_id=application_id, recording_name=recording_name, blueprint=blueprint
+    )

@@ -1,0 +1,12 @@
+"""rerun visualisation of a bench: recording (:class:`Recorder`), layout, review.
+
+Importing this package imports rerun (~0.6 s): commands import it inside ``run``.
+"""
+
+from __future__ import annotations
+
+from piezoviz.viz.blueprint import default_blueprint
+from piezoviz.viz.recorder import Recorder
+from piezoviz.viz.review import RecordingSummary, RunSummary, read_recording
+
+__all__ = ["Recorder", "RecordingSummary", "RunSummary", "default_blueprint", "read_recording"]

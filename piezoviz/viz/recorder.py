@@ -1,0 +1,583 @@
+"""Log a bench to rerun: plans columnar, live runs in micro-batches.
+
+A :class:`Recorder` writes one bench (one run, or one bench of a monitor)
+under an entity prefix of a rerun recording stream::
+
+    world/curve              the target curve (static line strip)
+    world/plan/points        the planned centres, one per start/move
+    world/board/path         the path the board reports, one segment per report
+    world/robot              the robot's pose (2D transform: (x, y), rotation α)
+    world/robot/{ring,cylinders}   its body, static in its own frame
+    world/robot/axes         each actuator's axis; the driven one lit, the others dimmed
+    world/robot/active       the driven axis on a move; on a turn, the turn direction
+    metrics/theta_deg        θ of each turn (°, + ccw / − cw)
+    metrics/alpha_deg        α, actuator 1's heading (°)
+    metrics/error            planned deflection ε of each move (curve units)
+    metrics/tracking_error   distance of the board's pose from the curve (curve units)
+    metrics/voltage/{j}      amplitude driven on sector j (V)
+    metrics/acks, metrics/resends   steps acknowledged, steps resent (counts)
+    log/events               text: steps, warnings, board online/offline
+    data/steps, data/board   the same numbers as plain columns, for review
+
+on the timelines ``step`` (the plan's sequence number) and ``bench_time`` (the
+board's time, or nominal speeds for a plan without a board).
+
+A plan is already columnar, so :meth:`Recorder.log_plan` sends it with
+``send_columns`` in blocks.  Live messages (:meth:`Recorder.observe`, the
+bench's observer) are buffered and sent as columns by a background thread
+every ``interval`` seconds (30 ms by default), so an ack reaches the viewer
+within a few tens of milliseconds whatever the rate.  Nothing is kept per step
+once a batch is sent: memory stays flat on long runs.
+"""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Mapping
+from typing import Any, Final
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+
+from piezoviz import __version__
+from piezoviz.viz import scene
+from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
+from planner.events import DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
+
+#: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
+BLOCK_ROWS: Final = 65_536
+#: Seconds between two live batches.
+LIVE_INTERVAL: Final = 0.03
+
+_KIND_NAMES: Final = ("start", "rotate", "move")
+
+
+def _seq_time(steps: npt.ArrayLike, times: npt.ArrayLike) -> list[rr.TimeColumn]:
+    return [
+        rr.TimeColumn(scene.STEP_TIMELINE, sequence=np.asarray(steps, dtype=np.int64)),
+        rr.TimeColumn(scene.TIME_TIMELINE, duration=np.asarray(times, dtype=np.float64)),
+    ]
+
+
+class Recorder:
+    """Logs plans and live bench messages of one bench to a rerun stream.
+
+    ``prefix`` puts every entity under ``<prefix>/`` (``""``: at the root),
+    so that several runs or benches share one recording.  ``curve_xy`` is a
+    dense polyline of the target curve (``Curve.sample()``): it is drawn, and
+    it gives the tracking error.  Use as a context manager, or call
+    :meth:`close`, which sends what is still buffered and stops the thread.
+    """
+
+    def __init__(
+        self,
+        stream: rr.RecordingStream,
+        *,
+        prefix: str = "",
+        actuators: int = 3,
+        curve_xy: tuple[FloatArray, FloatArray] | None = None,
+        ds: float = 1.0,
+        interval: float = LIVE_INTERVAL,
+    ) -> None:
+        self.stream = stream
+        self.prefix = prefix.strip("/")
+        self.actuators = actuators
+        self.interval = interval
+        self._distance: PolylineDistance | None = None
+        self._shape = RobotShape(actuators=actuators, radius=0.4 * ds)
+        if curve_xy is not None:
+            xs, ys = (np.asarray(a, dtype=np.float64) for a in curve_xy)
+            self._distance = PolylineDistance(xs, ys)
+            self._shape = RobotShape.for_path(xs, ys, ds, actuators)
+        self._plan: Plan | None = None
+        self._lock = threading.Lock()
+        self._telemetry: list[Telemetry] = []
+        self._acks: list[Ack] = []
+        self._steps: list[Steps] = []
+        self._texts: list[tuple[int, float, str, str]] = []
+        self._acked = -1  # highest seq acknowledged (cumulative)
+        self._seen = -1  # highest seq of a step seen on the wire
+        self._resent = 0
+        self._resends_dirty = False
+        self._last_time = 0.0
+        self._last_pose: tuple[float, float, float] | None = None
+        self._thread: threading.Thread | None = None
+        self._stop = threading.Event()
+        self._closed = False
+        self._log_static(curve_xy)
+
+    # -- paths ---------------------------------------------------------------
+    def path(self, relative: str) -> str:
+        """The entity path of ``relative`` under this recorder's prefix."""
+        return f"{self.prefix}/{relative}" if self.prefix else relative
+
+    # -- static content --------------------------------------------------------
+    def _log_static(self, curve_xy: tuple[FloatArray, FloatArray] | None) -> None:
+        log, p, shape = self.stream.log, self.path, self._shape
+        if curve_xy is not None:
+            strip = np.column_stack([np.asarray(curve_xy[0]), np.asarray(curve_xy[1])])
+            strip = strip[np.all(np.isfinite(strip), axis=1)]
+            log(
+                p(scene.CURVE),
+                rr.LineStrips2D([strip], colors=[scene.CURVE_COLOR], labels=["target curve"]),
+                static=True,
+            )
+        r = shape.radius
+        log(
+            p(scene.RING),
+            rr.Ellipses2D(
+                centers=[[0.0, 0.0], [0.0, 0.0]],
+                half_sizes=[[r, r], [0.55 * r, 0.55 * r]],
+                colors=[scene.RING_COLOR, scene.RING_COLOR],
+            ),
+            static=True,
+        )
+        log(
+            p(scene.CYLINDERS),
+            rr.Points2D(
+                shape.cylinder_centres(), radii=0.12 * r, colors=[scene.CYLINDER_COLOR] * 3
+            ),
+            static=True,
+        )
+        log(
+            p(scene.AXES),
+            rr.Arrows2D(
+                vectors=shape.axis_vectors(),
+                labels=[f"A{j + 1}" for j in range(self.actuators)],
+                radii=0.03 * r,
+            ),
+            static=True,
+        )
+        # Styling only: a static component would shadow the same component's time series.
+        log(p(scene.ACTIVE), rr.Arrows2D.from_fields(radii=0.06 * r), static=True)
+        log(
+            p(scene.PLAN_POINTS),
+            rr.Points2D.from_fields(radii=0.05 * r, colors=[scene.PLAN_COLOR]),
+            static=True,
+        )
+        log(
+            p(scene.BOARD_PATH),
+            rr.LineStrips2D.from_fields(colors=[scene.BOARD_COLOR], radii=0.02 * r),
+            static=True,
+        )
+        series = {
+            scene.ALPHA: ("α (°)", (90, 160, 255, 255)),
+            scene.ERROR: ("ε planned (units)", (255, 200, 0, 255)),
+            scene.TRACKING: ("tracking error (units)", scene.BOARD_COLOR),
+            scene.ACKS: ("steps acknowledged", (160, 220, 160, 255)),
+            scene.RESENDS: ("steps resent", (255, 120, 80, 255)),
+        }
+        for rel, (name, color) in series.items():
+            log(p(rel), rr.SeriesLines(names=name, colors=color), static=True)
+        log(
+            p(scene.THETA),
+            rr.SeriesPoints(names="θ (°, + ccw / − cw)", markers="circle", marker_sizes=3.0),
+            static=True,
+        )
+        for j in range(1, self.actuators + 1):
+            log(
+                p(f"{scene.VOLTAGE}/{j}"),
+                rr.SeriesLines(names=f"sector {j} (V)", colors=scene.actuator_color(j)),
+                static=True,
+            )
+
+    def log_properties(
+        self,
+        *,
+        curve: str,
+        actuators: int,
+        alpha_deg: float,
+        ds: float,
+        direction: int,
+        transport: str,
+        extra: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Recording properties: what this run is (curve, c, α°, Δs, D, transport, version).
+
+        Stored as the property ``run`` (``run.<prefix>`` with a prefix).
+        """
+        values: dict[str, Any] = {
+            "curve": curve,
+            "c": actuators,
+            "alpha_deg": float(alpha_deg),
+            "ds": float(ds),
+            "D": int(direction),
+            "transport": transport,
+            "piezoviz_version": __version__,
+        }
+        if self.prefix:
+            values["prefix"] = self.prefix
+        for key, value in (extra or {}).items():
+            values[key] = value if isinstance(value, (int, float, str, bool)) else str(value)
+        name = "run" if not self.prefix else "run." + self.prefix.replace("/", ".")
+        self.stream.send_property(name, rr.AnyValues(**values))
+        # Out now, before the steps: a recording cut short still says what it is.
+        self.stream.flush(timeout_sec=10.0)
+
+    # -- recorded plans --------------------------------------------------------
+    def log_plan(self, plan: Plan, *, times: FloatArray | None = None) -> None:
+        """Log a whole plan columnar: every step's scene, metrics and text.
+
+        ``times`` (s, one per event) is the bench time of each event; by
+        default nominal speeds (:data:`scene.NOMINAL_SPEED`, ``NOMINAL_TURN_RATE``).
+        """
+        if times is None:
+            times = scene.nominal_times(plan.kind, plan.theta_deg, plan.ds)
+        for start in range(0, len(plan), BLOCK_ROWS):
+            stop = min(start + BLOCK_ROWS, len(plan))
+            self._log_plan_rows(plan, start, stop, np.asarray(times[start:stop]), scene_too=True)
+
+    def _log_plan_rows(
+        self, plan: Plan, start: int, stop: int, times: FloatArray, *, scene_too: bool
+    ) -> None:
+        """Events ``start`` .. ``stop`` - 1 of ``plan`` at bench ``times``."""
+        self._log_steps(
+            np.arange(start, stop, dtype=np.int64), plan.slice(start, stop), times, scene_too
+        )
+
+    def _log_steps(
+        self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray, scene_too: bool
+    ) -> None:
+        """Log the events ``rows`` (a plan's columns) as steps ``seq`` at bench ``times``.
+
+        Always: the step record, θ, ε, planned points and text; with
+        ``scene_too`` (a plan without a board) also α and the robot.
+        """
+        send, p = self.stream.send_columns, self.path
+        kind, direction, actuator = rows.kind, rows.direction, rows.actuator
+        theta, ds, x, y = rows.theta_deg, rows.ds, rows.x, rows.y
+        alpha, error = rows.alpha_deg, rows.error
+        send(
+            p(scene.STEPS_RECORD),
+            _seq_time(seq, times),
+            rr.AnyValues.columns(
+                kind=kind.astype(np.int64),
+                actuator=actuator,
+                direction=direction.astype(np.int64),
+                theta_deg=theta,
+                ds=ds,
+                x=x,
+                y=y,
+                alpha_deg=alpha,
+                error=error,
+            ),
+        )
+        rot = kind == KIND_ROTATE
+        if rot.any():
+            colors = np.where(
+                (direction[rot] == DIR_CW)[:, None],
+                np.array(scene.CW_COLOR, dtype=np.uint8),
+                np.array(scene.CCW_COLOR, dtype=np.uint8),
+            )
+            send(
+                p(scene.THETA),
+                _seq_time(seq[rot], times[rot]),
+                [
+                    *rr.Scalars.columns(scalars=scene.signed_theta(theta[rot], direction[rot])),
+                    *rr.SeriesPoints.columns(colors=colors),
+                ],
+            )
+        mv = kind == KIND_MOVE
+        if mv.any():
+            send(
+                p(scene.ERROR), _seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
+            )
+        pts = kind != KIND_ROTATE
+        if pts.any():
+            send(
+                p(scene.PLAN_POINTS),
+                _seq_time(seq[pts], times[pts]),
+                rr.Points2D.columns(positions=np.column_stack([x[pts], y[pts]])),
+            )
+        send(
+            p(scene.EVENTS),
+            _seq_time(seq, times),
+            rr.TextLog.columns(
+                text=_step_texts(seq, rows),
+                level=np.where(kind == KIND_START, "INFO", "DEBUG"),
+            ),
+        )
+        if scene_too:
+            send(p(scene.ALPHA), _seq_time(seq, times), rr.Scalars.columns(scalars=alpha))
+            sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
+            self._log_robot(
+                seq, times, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction
+            )
+
+    def _log_robot(
+        self,
+        seq: npt.NDArray[np.int64],
+        times: FloatArray,
+        *,
+        x: FloatArray,
+        y: FloatArray,
+        alpha: FloatArray,
+        kind: npt.NDArray[np.int8],
+        sector: npt.NDArray[np.int64],
+        direction: npt.NDArray[np.int8],
+    ) -> None:
+        send, p, n, c = self.stream.send_columns, self.path, len(seq), self.actuators
+        index = _seq_time(seq, times)
+        send(
+            p(scene.ROBOT),
+            index,
+            rr.Transform3D.columns(
+                translation=np.column_stack([x, y, np.zeros(n)]).astype(np.float32),
+                quaternion=scene.z_quaternions(alpha),
+            ),
+        )
+        send(
+            p(scene.AXES),
+            index,
+            rr.Arrows2D.columns(colors=scene.axis_colors(kind, sector, c)).partition(np.full(n, c)),
+        )
+        origins, vectors, colors = scene.active_arrows(kind, sector, direction, self._shape)
+        send(
+            p(scene.ACTIVE),
+            index,
+            rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors),
+        )
+
+    # -- live ------------------------------------------------------------------
+    def start_live(self, plan: Plan | None = None) -> None:
+        """Start the live batches; ``plan``, when known, gives θ and ε per acked step."""
+        self._plan = plan
+        if self._thread is None:
+            self._thread = threading.Thread(
+                target=self._run, name=f"piezoviz-recorder-{self.prefix or 'root'}", daemon=True
+            )
+            self._thread.start()
+
+    def observe(self, msg: Message) -> None:
+        """Take one bench message (the bench's observer callback); cheap, thread-safe."""
+        with self._lock:
+            if isinstance(msg, Telemetry):
+                self._telemetry.append(msg)
+            elif isinstance(msg, Ack):
+                self._acks.append(msg)
+            elif isinstance(msg, Steps):
+                self._steps.append(msg)
+            elif isinstance(msg, Reject):
+                self._texts.append(
+                    (
+                        msg.seq,
+                        self._last_time,
+                        "WARN",
+                        f"board rejected #{msg.seq}: {msg.code} {msg.detail}",
+                    )
+                )
+            elif isinstance(msg, Heartbeat) and msg.status == "fault":
+                self._texts.append(
+                    (msg.seq, self._last_time, "ERROR", f"{msg.role} reports a fault")
+                )
+
+    __call__ = observe
+
+    def note(self, text: str, level: str = "INFO", *, seq: int | None = None) -> None:
+        """A line of the event log (warnings, board online/offline, ...)."""
+        with self._lock:
+            step = self._acked + 1 if seq is None else seq
+            self._texts.append((max(step, 0), self._last_time, level, text))
+
+    def count_resends(self, steps: int) -> None:
+        """``steps`` more steps were sent again (the planner's resend counter)."""
+        with self._lock:
+            self._resent += steps
+            self._texts.append(
+                (max(self._acked + 1, 0), self._last_time, "WARN", f"resent {steps} step(s)")
+            )
+            self._resends_dirty = True
+
+    def _run(self) -> None:
+        while not self._stop.wait(self.interval):
+            self.flush_live()
+
+    def flush_live(self) -> None:
+        """Send everything buffered now (the background thread calls this every ``interval``)."""
+        with self._lock:
+            telemetry, self._telemetry = self._telemetry, []
+            acks, self._acks = self._acks, []
+            steps, self._steps = self._steps, []
+            texts, self._texts = self._texts, []
+            resends_dirty = self._resends_dirty
+            self._resends_dirty = False
+        if steps:
+            self._log_wire_steps(steps)
+        if telemetry:
+            self._log_telemetry(telemetry)
+        if acks:
+            self._log_acks(acks)
+        if resends_dirty:
+            seq = max(self._acked + 1, 0)
+            self.stream.send_columns(
+                self.path(scene.RESENDS),
+                _seq_time([seq], [self._last_time]),
+                rr.Scalars.columns(scalars=[float(self._resent)]),
+            )
+        if texts:
+            seq_t, t_t, levels, lines = zip(*texts, strict=True)
+            self.stream.send_columns(
+                self.path(scene.EVENTS),
+                _seq_time(seq_t, t_t),
+                rr.TextLog.columns(text=list(lines), level=list(levels)),
+            )
+
+    def _log_wire_steps(self, batches: list[Steps]) -> None:
+        """Steps seen on the wire: resends counted; without the plan, θ, α and points logged."""
+        rows = [s for b in batches for s in b.steps]
+        if not rows:
+            return
+        seq = np.array([s.seq for s in rows], dtype=np.int64)
+        # A step is new if its seq is beyond every seq seen before it; the rest are resends.
+        before = np.maximum.accumulate(np.concatenate([[self._seen], seq[:-1]]))
+        fresh = seq > before
+        resent = int(np.count_nonzero(~fresh))
+        self._seen = max(self._seen, int(seq.max()))
+        if resent:
+            self._resent += resent
+            self.stream.send_columns(
+                self.path(scene.RESENDS),
+                _seq_time([self._seen], [self._last_time]),
+                rr.Scalars.columns(scalars=[float(self._resent)]),
+            )
+        if self._plan is not None or not fresh.any():
+            return
+        keep = [r for r, f in zip(rows, fresh.tolist(), strict=True) if f]
+        plan = Plan(
+            np.array([s.kind for s in keep], dtype=np.int8),
+            np.array([s.actuator for s in keep], dtype=np.int64),
+            np.array([s.direction for s in keep], dtype=np.int8),
+            np.array([s.theta_deg for s in keep], dtype=np.float64),
+            np.array([s.ds for s in keep], dtype=np.float64),
+            np.array([s.x for s in keep], dtype=np.float64),
+            np.array([s.y for s in keep], dtype=np.float64),
+            np.array([s.alpha_deg for s in keep], dtype=np.float64),
+            np.full(len(keep), np.nan),
+            actuators=self.actuators,
+        )
+        self._log_steps(seq[fresh], plan, np.full(len(keep), self._last_time), False)
+
+    def _log_telemetry(self, rows: list[Telemetry]) -> None:
+        send, p, n, c = self.stream.send_columns, self.path, len(rows), self.actuators
+        seq = np.array([r.seq for r in rows], dtype=np.int64)
+        t = np.array([r.time_s for r in rows], dtype=np.float64)
+        x = np.array([r.x for r in rows], dtype=np.float64)
+        y = np.array([r.y for r in rows], dtype=np.float64)
+        alpha = np.array([r.alpha_deg for r in rows], dtype=np.float64)
+        sector = np.array([r.sector for r in rows], dtype=np.int64)
+        volts = np.zeros((n, c))
+        for i, r in enumerate(rows):
+            k = min(len(r.voltages), c)
+            volts[i, :k] = r.voltages[:k]
+        self._last_time = float(t[-1])
+        index = _seq_time(seq, t)
+        send(
+            p(scene.BOARD_RECORD),
+            index,
+            rr.AnyValues.columns(
+                seq=seq,
+                time_s=t,
+                x=x,
+                y=y,
+                alpha_deg=alpha,
+                sector=sector,
+                status=[r.status for r in rows],
+            ),
+        )
+        # Direction of a turn: the sign of the change of α since the previous report.
+        prev = np.concatenate(
+            [[alpha[0] if self._last_pose is None else self._last_pose[2]], alpha[:-1]]
+        )
+        dalpha = (alpha - prev + 180.0) % 360.0 - 180.0
+        direction = np.where(sector < 0, np.where(dalpha < 0, DIR_CW, 2), DIR_NONE).astype(np.int8)
+        kind = np.where(sector < 0, KIND_ROTATE, np.where(sector > 0, KIND_MOVE, KIND_START))
+        self._log_robot(
+            seq,
+            t,
+            x=x,
+            y=y,
+            alpha=alpha,
+            kind=kind.astype(np.int8),
+            sector=sector,
+            direction=direction,
+        )
+        send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
+        for j in range(c):
+            send(p(f"{scene.VOLTAGE}/{j + 1}"), index, rr.Scalars.columns(scalars=volts[:, j]))
+        if self._distance is not None:
+            send(p(scene.TRACKING), index, rr.Scalars.columns(scalars=self._distance(x, y)))
+        # The measured path: one segment per report, from the previous pose.
+        px = np.concatenate([[x[0] if self._last_pose is None else self._last_pose[0]], x[:-1]])
+        py = np.concatenate([[y[0] if self._last_pose is None else self._last_pose[1]], y[:-1]])
+        segments = np.stack([np.column_stack([px, py]), np.column_stack([x, y])], axis=1)
+        send(
+            p(scene.BOARD_PATH),
+            index,
+            rr.LineStrips2D.columns(strips=segments.reshape(n * 2, 2)).partition(np.full(n, 1)),
+        )
+        self._last_pose = (float(x[-1]), float(y[-1]), float(alpha[-1]))
+
+    def _log_acks(self, acks: list[Ack]) -> None:
+        seq = np.array([a.seq for a in acks], dtype=np.int64)
+        top = int(seq.max())
+        t = np.full(len(seq), self._last_time)
+        self.stream.send_columns(
+            self.path(scene.ACKS), _seq_time(seq, t), rr.Scalars.columns(scalars=seq + 1.0)
+        )
+        if self._plan is not None and top > self._acked:
+            lo, hi = self._acked + 1, min(top + 1, len(self._plan))
+            for start in range(lo, hi, BLOCK_ROWS):
+                stop = min(start + BLOCK_ROWS, hi)
+                self._log_plan_rows(
+                    self._plan, start, stop, np.full(stop - start, self._last_time), scene_too=False
+                )
+        if self._last_pose is None:  # a board that sends no telemetry: draw the acked pose
+            a = acks[-1]
+            self._last_pose = (a.x, a.y, a.alpha_deg)
+        self._acked = max(self._acked, top)
+
+    # -- life cycle --------------------------------------------------------------
+    def close(self) -> None:
+        """Send what is buffered, stop the live thread and flush the stream."""
+        if self._closed:
+            return
+        self._closed = True
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=5.0)
+            self._thread = None
+        self.flush_live()
+        self.stream.flush(timeout_sec=10.0)
+
+    def __enter__(self) -> Recorder:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def _step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> list[str]:
+    """One line per event for the text log."""
+    dirs = ("", "cw", "ccw")
+    out: list[str] = []
+    for s, k, a, d, th, step, xx, yy, e in zip(
+        seq.tolist(),
+        rows.kind.tolist(),
+        rows.actuator.tolist(),
+        rows.direction.tolist(),
+        rows.theta_deg.tolist(),
+        rows.ds.tolist(),
+        rows.x.tolist(),
+        rows.y.tolist(),
+        rows.error.tolist(),
+        strict=True,
+    ):
+        if k == KIND_ROTATE:
+            out.append(f"#{s} rotate {dirs[d]} {th:.5f}° → actuator {a}")
+        elif k == KIND_MOVE:
+            out.append(f"#{s} move A{a} Δs={step:g} → ({xx:.6g}, {yy:.6g}) ε={e:.3g}")
+        else:
+            out.append(f"#{s} start at ({xx:.6g}, {yy:.6g})")
+    return out

@@ -1,0 +1,210 @@
+"""The robot and the bench as arrays: geometry, colours and entity paths, free of rerun.
+
+Everything here is plain numpy so that it can be computed for a million steps
+at once and tested without a viewer.  Frames: the bench plane is the paper's
+(x, y) plane in the curve's units; the robot's own frame has its origin at
+the ring's centre and actuator 1's axis along +x, so the robot is drawn once
+in that frame and placed by a 2D transform (translation (x, y), rotation α).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+from planner.events import DIR_CCW, DIR_CW, KIND_MOVE, KIND_ROTATE
+
+FloatArray = npt.NDArray[np.float64]
+ColorArray = npt.NDArray[np.uint8]
+
+# -- entity paths (relative to a recorder's prefix) ---------------------------
+CURVE: Final = "world/curve"
+PLAN_POINTS: Final = "world/plan/points"
+BOARD_PATH: Final = "world/board/path"
+ROBOT: Final = "world/robot"
+RING: Final = "world/robot/ring"
+CYLINDERS: Final = "world/robot/cylinders"
+AXES: Final = "world/robot/axes"
+ACTIVE: Final = "world/robot/active"
+THETA: Final = "metrics/theta_deg"
+ALPHA: Final = "metrics/alpha_deg"
+ERROR: Final = "metrics/error"
+TRACKING: Final = "metrics/tracking_error"
+VOLTAGE: Final = "metrics/voltage"  # + "/{j}", j = 1 .. c
+ACKS: Final = "metrics/acks"
+RESENDS: Final = "metrics/resends"
+EVENTS: Final = "log/events"
+#: Machine-readable records (not drawn): what review reads back exactly.
+STEPS_RECORD: Final = "data/steps"
+BOARD_RECORD: Final = "data/board"
+
+# -- timelines -----------------------------------------------------------------
+STEP_TIMELINE: Final = "step"
+TIME_TIMELINE: Final = "bench_time"
+
+# -- colours (RGBA) ------------------------------------------------------------
+CURVE_COLOR: Final = (120, 120, 120, 255)
+PLAN_COLOR: Final = (255, 200, 0, 255)
+BOARD_COLOR: Final = (0, 200, 255, 255)
+RING_COLOR: Final = (200, 200, 210, 255)
+CYLINDER_COLOR: Final = (150, 150, 160, 255)
+CW_COLOR: Final = (255, 80, 200, 255)
+CCW_COLOR: Final = (80, 255, 120, 255)
+DIM_ALPHA: Final = 60
+#: One colour per actuator (cycled past three).
+ACTUATOR_COLORS: Final = ((230, 60, 60), (60, 160, 255), (250, 190, 40), (170, 90, 230))
+
+#: Nominal speeds of a plan without a board: a move at 1 unit/s, a turn at 90 °/s.
+NOMINAL_SPEED: Final = 1.0
+NOMINAL_TURN_RATE: Final = 90.0
+
+
+def actuator_color(j: int, alpha: int = 255) -> tuple[int, int, int, int]:
+    """Colour of actuator ``j`` (1-based)."""
+    r, g, b = ACTUATOR_COLORS[(j - 1) % len(ACTUATOR_COLORS)]
+    return (r, g, b, alpha)
+
+
+@dataclass(frozen=True, slots=True)
+class RobotShape:
+    """The robot drawn in its own frame: ring radii, cylinders and axes.
+
+    ``radius`` is the ring's outer radius in curve units; the paper's robot is
+    a ring plate on three cylinders placed between the actuators' axes.
+    """
+
+    actuators: int = 3
+    radius: float = 0.25
+
+    @property
+    def beta_deg(self) -> float:
+        """β = 360°/c, between neighbouring actuator axes."""
+        return 360.0 / self.actuators
+
+    def axis_vectors(self) -> FloatArray:
+        """(c, 2): actuator j's axis in the robot frame, length 1.3 R."""
+        ang = np.radians(self.beta_deg * np.arange(self.actuators))
+        return 1.3 * self.radius * np.column_stack([np.cos(ang), np.sin(ang)])
+
+    def cylinder_centres(self) -> FloatArray:
+        """(3, 2): the three contact cylinders, between the axes, at 0.7 R."""
+        ang = np.radians(60.0 + 120.0 * np.arange(3))
+        return 0.7 * self.radius * np.column_stack([np.cos(ang), np.sin(ang)])
+
+    @staticmethod
+    def for_path(xs: FloatArray, ys: FloatArray, ds: float, actuators: int = 3) -> RobotShape:
+        """A robot sized to be visible on this path: ~0.4 Δs, at least 3 % of its extent."""
+        extent = float(max(np.ptp(xs), np.ptp(ys), ds)) if len(xs) else max(ds, 1.0)
+        return RobotShape(actuators=actuators, radius=max(0.4 * ds, 0.03 * extent))
+
+
+def axis_colors(kind: npt.NDArray[np.int8], sector: npt.NDArray[np.int64], c: int) -> ColorArray:
+    """(n·c, 4): per step, the colour of each actuator axis.
+
+    ``sector`` is the actuator driven (1..c), 0 for none, -1 for all (a turn).
+    The driven sector has its own colour, the others are dimmed; on a turn,
+    or whenever ``sector`` is -1, all are lit.
+    """
+    n = len(sector)
+    base = np.array([actuator_color(j + 1) for j in range(c)], dtype=np.uint8)
+    colors = np.broadcast_to(base, (n, c, 4)).copy()
+    j = np.arange(1, c + 1)
+    lit = (sector[:, None] == j[None, :]) | (sector[:, None] < 0) | (kind[:, None] == KIND_ROTATE)
+    colors[..., 3] = np.where(lit, 255, DIM_ALPHA)
+    return colors.reshape(n * c, 4)
+
+
+def active_arrows(
+    kind: npt.NDArray[np.int8],
+    sector: npt.NDArray[np.int64],
+    direction: npt.NDArray[np.int8],
+    shape: RobotShape,
+) -> tuple[FloatArray, FloatArray, ColorArray]:
+    """Per step, one arrow in the robot frame: (origins, vectors, colours), each (n, ·).
+
+    A move: along the driven actuator's axis, in its colour.  A turn: tangent
+    to the ring at actuator 1's axis, pointing the way the robot turns (+y for
+    counterclockwise), green for ccw, magenta for cw.  No sector: a zero arrow.
+    """
+    n = len(kind)
+    r = shape.radius
+    origins = np.zeros((n, 2))
+    vectors = np.zeros((n, 2))
+    colors = np.zeros((n, 4), dtype=np.uint8)
+    turning = (kind == KIND_ROTATE) | (sector < 0)
+    moving = ~turning & (sector > 0)
+    ang = np.radians(shape.beta_deg * (np.maximum(sector, 1) - 1))
+    vectors[moving, 0] = 1.8 * r * np.cos(ang[moving])
+    vectors[moving, 1] = 1.8 * r * np.sin(ang[moving])
+    palette = np.array([actuator_color(j + 1) for j in range(shape.actuators)], dtype=np.uint8)
+    colors[moving] = palette[(sector[moving] - 1) % shape.actuators]
+    sign = np.where(direction == DIR_CW, -1.0, 1.0)
+    origins[turning, 0] = r
+    vectors[turning, 1] = 1.2 * r * sign[turning]
+    colors[turning] = np.where(
+        (direction[turning] == DIR_CW)[:, None], np.array(CW_COLOR), np.array(CCW_COLOR)
+    )
+    return origins, vectors, colors
+
+
+def signed_theta(theta_deg: FloatArray, direction: npt.NDArray[np.int8]) -> FloatArray:
+    """θ with its direction as sign: + counterclockwise, − clockwise (°)."""
+    return np.where(direction == DIR_CW, -theta_deg, theta_deg)
+
+
+def z_quaternions(alpha_deg: FloatArray) -> npt.NDArray[np.float32]:
+    """(n, 4) xyzw quaternions of a rotation by α about +z (the robot's heading)."""
+    half = np.radians(alpha_deg) / 2.0
+    q = np.zeros((len(alpha_deg), 4), dtype=np.float32)
+    q[:, 2] = np.sin(half)
+    q[:, 3] = np.cos(half)
+    return q
+
+
+def nominal_times(kind: npt.NDArray[np.int8], theta_deg: FloatArray, ds: FloatArray) -> FloatArray:
+    """Bench time (s) at the end of each event, for a plan run at nominal speeds."""
+    dt = np.where(kind == KIND_MOVE, ds / NOMINAL_SPEED, 0.0) + np.where(
+        kind == KIND_ROTATE, theta_deg / NOMINAL_TURN_RATE, 0.0
+    )
+    return np.cumsum(dt)
+
+
+class PolylineDistance:
+    """Distance (curve units) from points to a dense polyline of the target curve.
+
+    The tracking error of a measured pose is its distance from the curve; the
+    curve is taken as a dense polyline (``Curve.sample``), so the result is
+    exact for the polyline and within its sag (≈ h²κ/8 for a spacing h) of
+    the true curve.  Points are processed in blocks so memory stays bounded.
+    """
+
+    def __init__(self, xs: FloatArray, ys: FloatArray, *, block: int = 256) -> None:
+        pts = np.column_stack([np.asarray(xs, float), np.asarray(ys, float)])
+        pts = pts[np.all(np.isfinite(pts), axis=1)]
+        if len(pts) == 0:
+            raise ValueError("a polyline needs at least one finite point")
+        if len(pts) == 1:
+            pts = np.vstack([pts, pts])
+        self._a = pts[:-1]
+        self._d = pts[1:] - pts[:-1]
+        self._dd = np.maximum(np.einsum("ij,ij->i", self._d, self._d), 1e-300)
+        self._block = block
+
+    def __call__(self, x: FloatArray, y: FloatArray) -> FloatArray:
+        q = np.column_stack([np.asarray(x, float), np.asarray(y, float)])
+        out = np.empty(len(q))
+        for s in range(0, len(q), self._block):
+            p = q[s : s + self._block, None, :]  # (b, 1, 2)
+            rel = p - self._a[None, :, :]  # (b, m, 2)
+            t = np.clip(np.einsum("bmi,mi->bm", rel, self._d) / self._dd, 0.0, 1.0)
+            diff = rel - t[..., None] * self._d[None, :, :]
+            out[s : s + self._block] = np.sqrt(np.min(np.einsum("bmi,bmi->bm", diff, diff), 1))
+        return out
+
+
+def ccw_name(direction: int) -> str:
+    """'ccw', 'cw' or '' for a direction code."""
+    return {DIR_CW: "cw", DIR_CCW: "ccw"}.get(direction, "")
