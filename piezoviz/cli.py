@@ -20,6 +20,7 @@ from piezoviz.errors import UsageError, report
 #: command -> (module, one-line help)
 COMMANDS: Final[dict[str, tuple[str, str]]] = {
     "plan": ("piezoviz.commands.plan", "plan a path and print its step events"),
+    "router": ("piezoviz.commands.router", "run a zenoh router on loopback (tcp/127.0.0.1:7447)"),
 }
 
 
@@ -57,7 +58,13 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("piezoviz: interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:  # noqa: BLE001 - the one place errors become exit codes
+    except BrokenPipeError:
+        # The reader went away (`piezoviz plan | head`): not an error of ours.
+        import os
+
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    except Exception as exc:
         return report(exc)
 
 

@@ -2,7 +2,8 @@
 
 - :mod:`piezoviz.options.curve`: the path (``--curve``/``--implicit``/``--parametric``, α, Δs, ...)
 - :mod:`piezoviz.options.transport`: ``--transport``, zenoh and CAN options
-- :mod:`piezoviz.options.sinks`: rerun sinks (``--save``, ``--spawn``, ``--connect``, ``--serve-web``)
+- :mod:`piezoviz.options.sinks`: rerun sinks (``--save``, ``--spawn``, ``--connect``,
+  ``--serve-web``)
 
 Each module has ``add_*_arguments(parser)`` and a ``*_from_args(args)`` that
 builds the library object, in the manner of zenoh-python's examples.

@@ -1,0 +1,250 @@
+"""The paths a robot can follow: explicit, implicit and parametric curves.
+
+The paper gives the path "as a continuous function with continuous first
+derivative", y = f(x) or F(x, y) = 0.  Each curve here is built from a Python
+callable or from an expression string (:mod:`planner.expr`); callables may be
+scalar-only (``math.sin``): they are vectorised automatically.  A curve carries
+where the path starts and ends.
+
+- :class:`ExplicitCurve`: y = f(x), x from ``x0`` to ``x_end`` (the paper's D is
+  the sign of ``x_end - x0``).
+- :class:`ParametricCurve`: (x(t), y(t)), t from ``t0`` to ``t1``.
+- :class:`ImplicitCurve`: F(x, y) = 0 from a ``start`` point, travelled with an
+  orientation, to an ``end`` point or for one lap of a closed curve.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+import numpy as np
+import numpy.typing as npt
+
+from planner.errors import PlanError
+from planner.expr import Expression
+
+FloatArray = npt.NDArray[np.float64]
+Fn1 = Callable[[FloatArray], FloatArray]
+Fn2 = Callable[[FloatArray, FloatArray], FloatArray]
+Orientation = Literal["ccw", "cw"]
+
+
+def _finite(value: float, name: str) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise PlanError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(v):
+        raise PlanError(f"{name} must be finite, got {v}")
+    return v
+
+
+def _vectorised(fn: Callable[..., Any], nargs: int, label: str) -> Callable[..., FloatArray]:
+    """Wrap a user callable so that it maps arrays to float arrays.
+
+    A callable that already works on arrays is used as it is; a scalar one
+    (``math.sin``) goes through :func:`numpy.vectorize`.  Errors the callable
+    raises become :class:`PlanError` naming the curve.
+    """
+    probe = tuple(np.array([0.25, 0.5]) for _ in range(nargs))
+    vector_ok = False
+    try:
+        with np.errstate(all="ignore"):
+            out = np.asarray(fn(*probe), dtype=np.float64)
+        vector_ok = out.shape == (2,)
+    except Exception:
+        vector_ok = False
+    impl: Callable[..., Any] = fn if vector_ok else np.vectorize(fn, otypes=[np.float64])
+
+    def call(*args: FloatArray) -> FloatArray:
+        try:
+            with np.errstate(all="ignore"):
+                result = np.asarray(impl(*args), dtype=np.float64)
+        except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError) as exc:
+            # math.sqrt(-1) and friends: outside the domain is "not a number here".
+            if vector_ok:
+                return np.asarray(np.vectorize(_nan_on_error(fn), otypes=[np.float64])(*args))
+            raise PlanError(f"the curve {label} failed: {exc}") from None
+        except Exception as exc:
+            raise PlanError(f"the curve {label} raised {type(exc).__name__}: {exc}") from None
+        if result.shape != np.shape(args[0]):
+            result = np.broadcast_to(result, np.shape(args[0])).astype(np.float64)
+        return result
+
+    if not vector_ok:
+
+        def call_scalar(*args: FloatArray) -> FloatArray:
+            safe = np.vectorize(_nan_on_error(fn), otypes=[np.float64])
+            with np.errstate(all="ignore"):
+                return np.asarray(safe(*args), dtype=np.float64)
+
+        return call_scalar
+    return call
+
+
+def _nan_on_error(fn: Callable[..., Any]) -> Callable[..., float]:
+    def safe(*args: float) -> float:
+        try:
+            return float(fn(*args))
+        except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError, TypeError):
+            return math.nan
+
+    return safe
+
+
+def _function(source: str | Callable[..., Any], variables: tuple[str, ...]) -> tuple[Any, str]:
+    if isinstance(source, str):
+        expr = Expression(source, variables)
+        return expr, expr.text
+    if callable(source):
+        label = getattr(source, "__name__", type(source).__name__)
+        return _vectorised(source, len(variables), label), label
+    raise PlanError(f"a curve needs an expression or a callable, got {type(source).__name__}")
+
+
+class Curve:
+    """Base of the curves: a label for people and a dense sample for drawing."""
+
+    label: str
+
+    def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
+        """About ``n`` points along the path, in travel order (for drawing and distances)."""
+        raise NotImplementedError
+
+    def describe(self) -> dict[str, Any]:
+        """What the curve is, as plain values (for recordings and logs)."""
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class ParametricCurve(Curve):
+    """The path (x(t), y(t)) for t from ``t0`` to ``t1`` (either order)."""
+
+    fx: str | Callable[..., Any]
+    fy: str | Callable[..., Any]
+    t0: float
+    t1: float
+    label: str = ""
+    _x: Fn1 = field(init=False, repr=False, compare=False)
+    _y: Fn1 = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        fx, lx = _function(self.fx, ("t",))
+        fy, ly = _function(self.fy, ("t",))
+        object.__setattr__(self, "_x", fx)
+        object.__setattr__(self, "_y", fy)
+        object.__setattr__(self, "t0", _finite(self.t0, "t0"))
+        object.__setattr__(self, "t1", _finite(self.t1, "t1"))
+        if self.t0 == self.t1:
+            raise PlanError(f"the parameter range is empty: t0 = t1 = {self.t0}")
+        if not self.label:
+            object.__setattr__(self, "label", f"x(t) = {lx}; y(t) = {ly}")
+
+    def point(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return self._x(t), self._y(t)
+
+    def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
+        return self.point(np.linspace(self.t0, self.t1, n))
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": "parametric", "curve": self.label, "t0": self.t0, "t1": self.t1}
+
+
+@dataclass(frozen=True)
+class ExplicitCurve(Curve):
+    """The path y = f(x), x from ``x0`` to ``x_end``.
+
+    ``f`` is an expression in ``x`` (``"x**2"``) or a callable.
+    """
+
+    f: str | Callable[..., Any]
+    x0: float
+    x_end: float
+    label: str = ""
+    _f: Fn1 = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        fn, label = _function(self.f, ("x",))
+        object.__setattr__(self, "_f", fn)
+        object.__setattr__(self, "x0", _finite(self.x0, "the start x0"))
+        object.__setattr__(self, "x_end", _finite(self.x_end, "the end x_end"))
+        if not self.label:
+            object.__setattr__(self, "label", f"y = {label}")
+
+    def y(self, x: FloatArray | float) -> FloatArray:
+        return self._f(np.asarray(x, dtype=np.float64))
+
+    def point(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return t, self._f(t)
+
+    def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
+        xs = np.linspace(self.x0, self.x_end, n)
+        return xs, self._f(xs)
+
+    def describe(self) -> dict[str, Any]:
+        return {"type": "explicit", "curve": self.label, "x0": self.x0, "x_end": self.x_end}
+
+
+@dataclass(frozen=True)
+class ImplicitCurve(Curve):
+    """The path F(x, y) = 0, from ``start`` (projected onto the curve).
+
+    ``orientation``: ``"ccw"`` travels along (-∂F/∂y, ∂F/∂x) — counterclockwise
+    around a region where F < 0, such as the inside of ``x**2 + y**2 - 1`` —
+    and ``"cw"`` the other way; None lets the planner's D choose (x increasing
+    for D = 1).  The path ends at ``end`` (projected onto the curve) if given,
+    else after ``laps`` laps of a closed curve; an open curve without ``end``
+    is an error.
+    """
+
+    F: str | Callable[..., Any]
+    start: tuple[float, float]
+    end: tuple[float, float] | None = None
+    orientation: Orientation | None = None
+    laps: float = 1.0
+    label: str = ""
+    _F: Fn2 = field(init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        fn, label = _function(self.F, ("x", "y"))
+        object.__setattr__(self, "_F", fn)
+        try:
+            sx, sy = self.start
+        except (TypeError, ValueError):
+            raise PlanError(f"the start must be a point (x, y), got {self.start!r}") from None
+        object.__setattr__(self, "start", (_finite(sx, "start x"), _finite(sy, "start y")))
+        if self.end is not None:
+            try:
+                ex, ey = self.end
+            except (TypeError, ValueError):
+                raise PlanError(f"the end must be a point (x, y), got {self.end!r}") from None
+            object.__setattr__(self, "end", (_finite(ex, "end x"), _finite(ey, "end y")))
+        if self.orientation not in (None, "ccw", "cw"):
+            raise PlanError(f"orientation must be 'ccw' or 'cw', got {self.orientation!r}")
+        laps = _finite(self.laps, "laps")
+        if laps <= 0:
+            raise PlanError(f"laps must be > 0, got {laps}")
+        if not self.label:
+            object.__setattr__(self, "label", f"{label} = 0")
+
+    def value(self, x: FloatArray, y: FloatArray) -> FloatArray:
+        return self._F(x, y)
+
+    def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
+        from planner.implicit import trace
+
+        path = trace(self, spacing=None, n_hint=n)
+        return path.x, path.y
+
+    def describe(self) -> dict[str, Any]:
+        return {
+            "type": "implicit",
+            "curve": self.label,
+            "start": list(self.start),
+            "end": None if self.end is None else list(self.end),
+            "orientation": self.orientation,
+            "laps": self.laps,
+        }

@@ -1,0 +1,325 @@
+"""The trajectory planner of Bansevicius, Drukteiniene and Kulvietis (2009).
+
+:func:`plan` turns a curve and the robot's parameters into a :class:`~planner.events.Plan`:
+
+1. the step points, circle–curve intersections Δs apart (eq. 1, :mod:`planner.stepping`,
+   :mod:`planner.implicit`);
+2. the heading φ of each move (eqs. 6–7: atan2, in [0°, 360°));
+3. the rotation schedule: θ_min, its direction and the active actuator (eqs. 8–12,
+   :mod:`planner.rotation`);
+4. the deflection ε of each move: the largest distance between its chord and the curve
+   (the paper's requirement 4), optionally bounded by shortening the step (``max_error``).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+import numpy.typing as npt
+
+from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
+from planner.errors import PlanError
+from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
+from planner.implicit import steps as implicit_steps
+from planner.regular import check_regular
+from planner.rotation import schedule
+from planner.stepping import Path, arc_table, chain, march
+
+FloatArray = npt.NDArray[np.float64]
+
+ANGLE_TOL_DEG = 1e-9  # a turn at or below this is not made (no rotate event)
+MAX_STEPS = 20_000_000
+EPS_SAMPLES = 17  # samples per move for ε, refined by a parabola through the largest
+
+
+def _check_inputs(
+    alpha_deg: float,
+    ds: float,
+    actuators: int,
+    direction: int,
+    angle_tol_deg: float,
+    max_error: float | None,
+    max_steps: int,
+) -> None:
+    if isinstance(actuators, bool) or not isinstance(actuators, int | np.integer):
+        raise PlanError(f"the number of actuators c must be a whole number, got {actuators!r}")
+    if actuators < 1:
+        raise PlanError(f"the robot needs at least one actuator (c ≥ 1), got c = {actuators}")
+    for name, value in (("α", alpha_deg), ("Δs", ds), ("the angular tolerance", angle_tol_deg)):
+        if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
+            raise PlanError(f"{name} must be a number, got {value!r}")
+        if not math.isfinite(value):
+            raise PlanError(f"{name} must be finite, got {value}")
+    if ds <= 0:
+        raise PlanError(f"the step Δs must be > 0, got {ds}")
+    if direction not in (1, -1):
+        raise PlanError(
+            f"the direction D must be 1 (x increases) or -1 (x decreases), got {direction!r}"
+        )
+    if angle_tol_deg < 0:
+        raise PlanError(f"the angular tolerance must be ≥ 0, got {angle_tol_deg}")
+    if max_error is not None and not (math.isfinite(max_error) and max_error > 0):
+        raise PlanError(f"max_error must be a number > 0, got {max_error}")
+    if not isinstance(max_steps, int) or max_steps < 1:
+        raise PlanError(f"max_steps must be a whole number ≥ 1, got {max_steps!r}")
+
+
+def _path_of(curve: Curve, direction: int) -> Path:
+    if isinstance(curve, ExplicitCurve):
+        if curve.x_end == curve.x0:
+            raise PlanError(f"the path is empty: it starts and ends at x = {curve.x0}")
+        if (curve.x_end - curve.x0) * direction < 0:
+            way = "increases" if direction == 1 else "decreases"
+            raise PlanError(
+                f"the end x = {curve.x_end} is behind the start x = {curve.x0} "
+                f"for D = {direction} (x {way}); swap them or use D = {-direction}"
+            )
+        return Path(curve.point, curve.x0, curve.x_end, explicit=True)
+    if isinstance(curve, ParametricCurve):
+        return Path(curve.point, curve.t0, curve.t1)
+    raise PlanError(f"cannot plan on a {type(curve).__name__}")
+
+
+def _deviation_param(path: Path, t: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
+    """ε of each move between consecutive step points of a p(t) curve."""
+    n = len(t) - 1
+    if n <= 0:
+        return np.zeros(0)
+    u = np.linspace(0.0, 1.0, EPS_SAMPLES)
+    ts = t[:-1, None] + (t[1:] - t[:-1])[:, None] * u[None, :]
+    sx, sy = path.point(ts.ravel())
+    sx, sy = sx.reshape(n, -1), sy.reshape(n, -1)
+    d = _seg_distance(sx, sy, x[:-1, None], y[:-1, None], x[1:, None], y[1:, None])
+    k = np.clip(np.argmax(d, axis=1), 1, EPS_SAMPLES - 2)
+    rows = np.arange(n)
+    d0, d1, d2 = d[rows, k - 1], d[rows, k], d[rows, k + 1]
+    denom = d0 - 2 * d1 + d2
+    with np.errstate(all="ignore"):
+        shift = np.where(denom < 0, 0.5 * (d0 - d2) / denom, 0.0)
+    shift = np.clip(np.nan_to_num(shift), -1.0, 1.0)
+    u_star = u[k] + shift * (u[1] - u[0])
+    t_star = t[:-1] + (t[1:] - t[:-1]) * u_star
+    px, py = path.point(t_star)
+    d_star = _seg_distance(px, py, x[:-1], y[:-1], x[1:], y[1:])
+    best: FloatArray = np.maximum(d.max(axis=1), np.nan_to_num(d_star))
+    return best
+
+
+def _seg_distance(
+    px: FloatArray, py: FloatArray, ax: FloatArray, ay: FloatArray, bx: FloatArray, by: FloatArray
+) -> FloatArray:
+    """Distance from points p to the segments a–b (broadcasting)."""
+    vx, vy = bx - ax, by - ay
+    ll = vx * vx + vy * vy
+    with np.errstate(all="ignore"):
+        u = np.clip(((px - ax) * vx + (py - ay) * vy) / np.where(ll > 0, ll, 1.0), 0.0, 1.0)
+    out: FloatArray = np.hypot(ax + u * vx - px, ay + u * vy - py)
+    return out
+
+
+def _deviation_polyline(nx: FloatArray, ny: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
+    """ε of each move on an implicit curve, from its dense trace (nodes in travel order)."""
+    n = len(x) - 1
+    if n <= 0:
+        return np.zeros(0)
+    # Which move owns each trace node: nodes run in travel order, as do the step points.
+    node_s = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(nx), np.diff(ny)))))
+    near = np.empty(len(x), dtype=np.int64)
+    j = 0
+    for i in range(len(x)):  # step points are sparse beside the trace: cheap
+        d2 = (nx[j:] - x[i]) ** 2 + (ny[j:] - y[i]) ** 2
+        window = min(len(d2), 64)
+        j += int(np.argmin(d2[:window])) if window else 0
+        near[i] = j
+    owner = np.searchsorted(node_s[near], node_s, side="right") - 1
+    keep = (owner >= 0) & (owner < n)
+    o = owner[keep]
+    d = _seg_distance(nx[keep], ny[keep], x[o], y[o], x[o + 1], y[o + 1])
+    eps = np.zeros(n)
+    np.maximum.at(eps, o, d)
+    return eps
+
+
+def _shortened_steps(
+    path: Path, ds: float, max_error: float, max_steps: int
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Step points where each step is Δs or shorter, so that ε ≤ max_error (requirement 4)."""
+    t_c = path.t0
+    x_c, y_c = path.at(t_c)
+    ts, xs, ys = [t_c], [x_c], [y_c]
+    while True:
+        if len(ts) > max_steps:
+            raise PlanError(
+                f"the plan needs more than {max_steps} steps; raise max_steps or use a larger Δs"
+            )
+        r = ds
+        best: tuple[float, float, float] | None = None
+        for _ in range(60):
+            nxt = march(path, t_c, r)
+            if nxt is None:
+                break
+            t_n, x_n, y_n = nxt
+            eps = float(
+                _deviation_param(
+                    path, np.array([t_c, t_n]), np.array([x_c, x_n]), np.array([y_c, y_n])
+                )[0]
+            )
+            if eps <= max_error:
+                best = nxt
+                break
+            r *= max(0.1, min(0.99, 0.995 * math.sqrt(max_error / eps)))
+            if r < 1e-9 * ds:
+                raise PlanError(
+                    f"no step from ({x_c:.6g}, {y_c:.6g}) keeps ε ≤ max_error = {max_error}: "
+                    f"the curve bends too sharply there"
+                )
+        if best is None:
+            break
+        t_c, x_c, y_c = best
+        ts.append(t_c)
+        xs.append(x_c)
+        ys.append(y_c)
+    return np.array(ts), np.array(xs), np.array(ys)
+
+
+def plan(
+    curve: Curve,
+    *,
+    alpha_deg: float = 120.0,
+    ds: float = 1.0,
+    actuators: int = 3,
+    direction: int = 1,
+    land_on_end: bool = False,
+    max_error: float | None = None,
+    angle_tol_deg: float = ANGLE_TOL_DEG,
+    max_steps: int = MAX_STEPS,
+) -> Plan:
+    """Plan the robot's steps along ``curve``.
+
+    ``alpha_deg`` (α): actuator 1's axis to the x axis at the start, degrees;
+    ``ds`` (Δs): the step, in the curve's units; ``actuators`` (c): β = 360°/c;
+    ``direction`` (D): 1 — x increases, −1 — x decreases (for parametric curves
+    the parameter's range sets the way; for implicit ones D picks the way at the
+    start unless the curve has an orientation).  The run stops as the paper's
+    does — before a step whose intersection would pass the end — unless
+    ``land_on_end``, which adds a shorter last step onto the end point.
+    ``max_error`` shortens any step whose chord would deviate from the curve by
+    more than that.  Raises :class:`PlanError` for anything that cannot be planned.
+    """
+    _check_inputs(alpha_deg, ds, actuators, direction, angle_tol_deg, max_error, max_steps)
+    if not isinstance(curve, Curve):
+        raise PlanError(f"plan() needs a curve (ExplicitCurve, ...), got {type(curve).__name__}")
+
+    end_point: tuple[float, float]
+    if isinstance(curve, ImplicitCurve):
+        if max_error is not None:
+            raise PlanError("max_error is supported on explicit and parametric curves only")
+        px, py, tr = implicit_steps(curve, ds, direction=direction, max_steps=max_steps)
+        end_point = (float(tr.x[-1]), float(tr.y[-1]))
+
+        def eps_of(x: FloatArray, y: FloatArray) -> FloatArray:
+            return _deviation_polyline(tr.x, tr.y, x, y)
+    else:
+        path = _path_of(curve, direction)
+        check_regular(path, ds)
+        _, _, _, s = arc_table(path, 4097)
+        if s[-1] / ds > max_steps:
+            raise PlanError(
+                f"the path is {s[-1]:.6g} long: about {s[-1] / ds:.3g} steps of Δs = {ds}, "
+                f"more than the bound of {max_steps}; use a larger Δs or raise max_steps"
+            )
+        if max_error is None:
+            pt, px, py = chain(path, ds, max_steps=max_steps)
+        else:
+            pt, px, py = _shortened_steps(path, ds, max_error, max_steps)
+        end_point = path.at(path.t1)
+
+        def eps_of(x: FloatArray, y: FloatArray) -> FloatArray:
+            t = pt if len(pt) == len(x) else np.concatenate((pt, [path.t1]))
+            return _deviation_param(path, t, x, y)
+
+    if land_on_end:
+        gap = math.dist((float(px[-1]), float(py[-1])), end_point)
+        if gap > 1e-9 * max(ds, 1.0):
+            px = np.concatenate((px, [end_point[0]]))
+            py = np.concatenate((py, [end_point[1]]))
+    if len(px) < 2:
+        raise PlanError(
+            f"no intersection ahead of the start ({px[0]:.6g}, {py[0]:.6g}): the whole path to "
+            f"its end lies within Δs = {ds} of it; use a smaller Δs, or land on the end"
+        )
+    eps = eps_of(px, py)
+    meta: dict[str, Any] = {
+        "curve": curve.describe(),
+        "alpha_deg": float(alpha_deg),
+        "ds": float(ds),
+        "actuators": int(actuators),
+        "direction": int(direction),
+        "land_on_end": bool(land_on_end),
+        "max_error": max_error,
+    }
+    return assemble(
+        px,
+        py,
+        eps,
+        alpha_deg=alpha_deg,
+        actuators=actuators,
+        angle_tol_deg=angle_tol_deg,
+        meta=meta,
+    )
+
+
+def assemble(
+    px: FloatArray,
+    py: FloatArray,
+    eps: FloatArray,
+    *,
+    alpha_deg: float,
+    actuators: int,
+    angle_tol_deg: float = ANGLE_TOL_DEG,
+    meta: dict[str, Any] | None = None,
+) -> Plan:
+    """Events from the step points: start, then (rotate?, move) per step, as columns."""
+    dx, dy = np.diff(px), np.diff(py)
+    phi = np.degrees(np.arctan2(dy, dx)) % 360.0  # eqs. 6–7, in [0°, 360°)
+    sched = schedule(phi, alpha_deg, actuators, angle_tol_deg)
+    n = len(phi)
+    turned = sched.turned
+    # Row of each step's move: after the start row and every earlier rotate/move.
+    per_step = 1 + turned.astype(np.int64)
+    move_row = np.cumsum(per_step)
+    rot_row = move_row[turned] - 1
+    total = 1 + n + int(turned.sum())
+
+    kind = np.full(total, KIND_MOVE, dtype=np.int8)
+    actuator = np.zeros(total, dtype=np.int64)
+    direction = np.full(total, DIR_NONE, dtype=np.int8)
+    theta = np.zeros(total)
+    ds_col = np.zeros(total)
+    x = np.empty(total)
+    y = np.empty(total)
+    alpha = np.empty(total)
+    error = np.zeros(total)
+
+    kind[0] = KIND_START
+    x[0], y[0], alpha[0] = px[0], py[0], alpha_deg % 360.0
+
+    kind[rot_row] = KIND_ROTATE
+    actuator[rot_row] = sched.actuator[turned]
+    direction[rot_row] = sched.direction[turned]
+    theta[rot_row] = sched.theta_deg[turned]
+    x[rot_row] = px[:-1][turned]
+    y[rot_row] = py[:-1][turned]
+    alpha[rot_row] = sched.alpha_deg[turned]
+
+    actuator[move_row] = sched.actuator
+    ds_col[move_row] = np.hypot(dx, dy)
+    x[move_row] = px[1:]
+    y[move_row] = py[1:]
+    alpha[move_row] = sched.alpha_deg
+    error[move_row] = eps
+    return Plan(
+        kind, actuator, direction, theta, ds_col, x, y, alpha, error, actuators=actuators, meta=meta
+    )
