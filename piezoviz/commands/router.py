@@ -1,0 +1,51 @@
+"""Run a zenoh router (zenoh-python in router mode) for benches of several processes or machines.
+
+It listens on ``tcp/127.0.0.1:7447`` unless told otherwise, with multicast
+scouting off, prints one line (``router listening on ENDPOINT ...``) when it is
+ready and runs until SIGINT or SIGTERM.  Any ``zenohd`` can take its place:
+point the bench's ``--mode client --connect ENDPOINT`` (or a peer's
+``--connect``) at it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+from types import FrameType
+
+from piezoviz.options.transport import DEFAULT_ROUTER_LISTEN, add_zenoh_arguments, zenoh_config_file
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_zenoh_arguments(parser, router=True)
+
+
+def run(args: argparse.Namespace) -> int:
+    from transports.zenoh import build_config, open_session
+
+    listen = args.zenoh_listen or [DEFAULT_ROUTER_LISTEN]
+    config = build_config(
+        zenoh_config_file(args), listen=listen, connect=args.zenoh_connect or (), mode="router"
+    )
+    stop = threading.Event()
+
+    def _stop(signum: int, frame: FrameType | None) -> None:
+        stop.set()
+
+    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        session = open_session(config)
+        try:
+            where = ", ".join(listen)
+            print(f"router listening on {where} (zid {session.info.zid()})", flush=True)
+            while not stop.wait(0.2):
+                pass
+        finally:
+            session.close()  # type: ignore[no-untyped-call]
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    print("router stopped", file=sys.stderr)
+    return 0

@@ -1,0 +1,216 @@
+"""The transport options, defined once for every command that talks to a bench.
+
+``--transport zenoh|can|loopback`` and ``--bench NAME``, then one group per
+backend:
+
+- zenoh: ``--zenoh-config FILE`` (zenoh's JSON5), ``--listen ENDPOINT``,
+  ``--connect ENDPOINT`` (both repeatable; also spelt ``--zenoh-listen`` /
+  ``--zenoh-connect``, the only spelling when another group of the same command
+  already owns ``--connect``), ``--mode peer|client``;
+- CAN: ``--can-interface``, ``--can-channel``, ``--can-bitrate``,
+  ``--can-node``, ``--can-log FILE``.
+
+Files are checked while parsing, so a missing or malformed file is one usage
+error (exit 2), not a traceback.  Nothing here imports zenoh or python-can
+until a file is checked or a transport is built.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any, Final
+
+from piezoviz.errors import UsageError
+from transports.base import BACKENDS, Role, Transport
+
+DEFAULT_TRANSPORT: Final = "zenoh"
+DEFAULT_BENCH: Final = "bench1"
+DEFAULT_ROUTER_LISTEN: Final = "tcp/127.0.0.1:7447"
+#: Capture formats of python-can's ``can.Logger``, by file extension.
+CAN_LOG_SUFFIXES: Final = (".log", ".asc", ".blf", ".csv", ".trc", ".txt")
+
+
+def _zenoh_config(text: str) -> Path:
+    """argparse type: a readable zenoh JSON5 config file."""
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(f"no such zenoh config file: {text}")
+    import zenoh
+
+    try:
+        zenoh.Config.from_file(str(path))
+    except zenoh.ZError as exc:
+        first = " ".join(str(exc).split(" at /")[0].split())
+        raise argparse.ArgumentTypeError(
+            f"{text} is not a valid zenoh JSON5 config: {first}"
+        ) from None
+    return path
+
+
+def _can_log(text: str) -> Path:
+    """argparse type: a capture file python-can can write (format by extension)."""
+    path = Path(text)
+    if path.suffix.lower() not in CAN_LOG_SUFFIXES:
+        raise argparse.ArgumentTypeError(
+            f"cannot tell the capture format of {text}: use {', '.join(CAN_LOG_SUFFIXES)}"
+        )
+    if not path.parent.is_dir():
+        raise argparse.ArgumentTypeError(f"no such directory for the capture: {path.parent}")
+    return path
+
+
+def _endpoint(text: str) -> str:
+    """argparse type: a zenoh endpoint ``proto/address``."""
+    if "/" not in text or text.startswith("/"):
+        raise argparse.ArgumentTypeError(
+            f"bad zenoh endpoint {text!r}: use e.g. tcp/127.0.0.1:7447"
+        )
+    return text
+
+
+def _node(text: str) -> int:
+    from transports.canframes import MAX_NODE
+
+    try:
+        node = int(text, 0)
+    except ValueError:
+        node = -1
+    if not 0 <= node <= MAX_NODE:
+        raise argparse.ArgumentTypeError(f"CAN node must be 0..{MAX_NODE}, not {text!r}")
+    return node
+
+
+def _endpoint_flags(parser: argparse.ArgumentParser, name: str) -> list[str]:
+    """``--zenoh-NAME`` and, unless another option group owns it, ``--NAME``."""
+    taken = name in [s.lstrip("-") for s in parser._option_string_actions]
+    return [f"--zenoh-{name}"] if taken else [f"--{name}", f"--zenoh-{name}"]
+
+
+def add_zenoh_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
+    """The zenoh group (for ``piezoviz router`` without ``--mode``)."""
+    group = parser.add_argument_group("zenoh")
+    group.add_argument(
+        "--zenoh-config",
+        metavar="FILE",
+        type=_zenoh_config,
+        help="zenoh JSON5 config; multicast scouting stays off unless it enables it",
+    )
+    listen_default = DEFAULT_ROUTER_LISTEN if router else "tcp/127.0.0.1:0 for a peer"
+    group.add_argument(
+        *_endpoint_flags(parser, "listen"),
+        dest="zenoh_listen",
+        metavar="ENDPOINT",
+        action="append",
+        type=_endpoint,
+        help=f"listen on ENDPOINT, repeatable (default: {listen_default})",
+    )
+    group.add_argument(
+        *_endpoint_flags(parser, "connect"),
+        dest="zenoh_connect",
+        metavar="ENDPOINT",
+        action="append",
+        type=_endpoint,
+        help="connect to ENDPOINT, repeatable (a client's default: tcp/127.0.0.1:7447)",
+    )
+    if not router:
+        group.add_argument(
+            "--mode",
+            dest="zenoh_mode",
+            choices=("peer", "client"),
+            default="peer",
+            help="peer (default) or client of a router (`piezoviz router`)",
+        )
+
+
+def add_can_arguments(parser: argparse.ArgumentParser) -> None:
+    """The CAN group."""
+    group = parser.add_argument_group("CAN")
+    group.add_argument(
+        "--can-interface",
+        metavar="NAME",
+        help="python-can interface (virtual, socketcan, remote, ...); default: python-can's "
+        "config (CAN_INTERFACE, ~/.canrc) or else virtual",
+    )
+    group.add_argument(
+        "--can-channel",
+        metavar="CHANNEL",
+        help="channel (vcan0, ws://127.0.0.1:PORT/ for remote, ...; virtual default: piezo)",
+    )
+    group.add_argument("--can-bitrate", metavar="BIT/S", type=int, help="bus bit rate")
+    group.add_argument(
+        "--can-node",
+        metavar="N",
+        type=_node,
+        help="node id of the bench in the frame ids (default: derived from --bench)",
+    )
+    group.add_argument(
+        "--can-log",
+        metavar="FILE",
+        type=_can_log,
+        help="record the traffic (format by extension: .log candump, .asc, .blf, ...)",
+    )
+
+
+def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
+    """``--transport``, ``--bench`` and the zenoh and CAN groups."""
+    parser.add_argument(
+        "--transport",
+        choices=sorted(BACKENDS),
+        default=DEFAULT_TRANSPORT,
+        help=f"the bench's wire (default: {DEFAULT_TRANSPORT})",
+    )
+    parser.add_argument(
+        "--bench",
+        default=DEFAULT_BENCH,
+        metavar="NAME",
+        help=f"bench name: the zenoh key namespace and the CAN node (default: {DEFAULT_BENCH})",
+    )
+    add_zenoh_arguments(parser)
+    add_can_arguments(parser)
+
+
+def zenoh_config_file(args: argparse.Namespace) -> Path | None:
+    path: Path | None = getattr(args, "zenoh_config", None)
+    return path
+
+
+def transport_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The backend keyword arguments that ``args`` selects."""
+    name: str = args.transport
+    if name == "zenoh":
+        return {
+            "config_file": zenoh_config_file(args),
+            "listen": tuple(args.zenoh_listen or ()),
+            "connect": tuple(args.zenoh_connect or ()),
+            "mode": args.zenoh_mode,
+        }
+    if name == "can":
+        options: dict[str, Any] = {
+            "interface": args.can_interface,
+            "channel": args.can_channel,
+            "bitrate": args.can_bitrate,
+            "log": args.can_log,
+        }
+        if args.can_node is not None:
+            options["node"] = args.can_node
+        return options
+    return {}
+
+
+def transport_from_args(
+    args: argparse.Namespace, role: Role, bench: str | None = None
+) -> Transport:
+    """Open the transport that ``args`` describe, as ``role`` on ``bench`` (default ``--bench``).
+
+    A bad bench name is a usage error; a wire that cannot open is a TransportError.
+    """
+    from transports.base import TransportError, backend_class
+
+    cls = backend_class(args.transport)
+    try:
+        return cls(bench or args.bench, role, **transport_options(args))
+    except TransportError as exc:
+        if str(exc).startswith("bad bench name"):
+            raise UsageError(f"piezoviz: {exc}") from None
+        raise
