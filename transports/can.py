@@ -1,0 +1,248 @@
+"""The bench over a CAN bus (python-can), frames of ``piezo.dbc`` (:mod:`transports.canframes`).
+
+Any python-can interface works: ``virtual`` (the default: in-process only),
+``socketcan`` (``vcan0`` where the kernel has AF_CAN), ``remote``
+(python-can-remote, a bus over a websocket: ``channel="ws://127.0.0.1:PORT/"``
+after ``python -m can_remote -H 127.0.0.1 -p PORT -i virtual -c piezo``), ...
+With ``interface=None`` python-can's own configuration decides (``CAN_INTERFACE``,
+``CAN_CHANNEL``, ``CAN_BITRATE``, ``~/.canrc``), and ``virtual`` when it says
+nothing.
+
+The bench is a node id (0..63) in the low bits of every frame id, by default
+the bench's trailing number (:func:`~transports.canframes.node_of`); a ``'*'``
+monitor hears every node and reports node ``n`` as bench ``f"bench{n}"``.
+``log`` records every frame sent and received with python-can's
+``can.Logger`` (format by extension: ``.log`` candump, ``.asc``, ``.blf``, ...).
+A board is alive while any of its frames (heartbeats at least) arrived within
+``heartbeat_timeout`` seconds.
+"""
+
+from __future__ import annotations
+
+import collections
+import socket
+import threading
+import time
+from pathlib import Path
+from typing import Any, Final
+
+import can
+
+from transports.base import Role, Transport, TransportError
+from transports.canframes import (
+    BOARD_FRAMES,
+    MAX_NODE,
+    NODE_MASK,
+    PLANNER_FRAMES,
+    FrameDecoder,
+    FrameEncoder,
+    node_of,
+)
+from transports.messages import Message
+
+DEFAULT_INTERFACE: Final = "virtual"
+DEFAULT_CHANNEL: Final = "piezo"
+#: how long a partial batch waits for its missing frames before it is handed over (s)
+PARTIAL_TIMEOUT: Final = 0.2
+
+
+def af_can_available() -> bool:
+    """Whether this kernel has SocketCAN (``socket.AF_CAN`` raw sockets)."""
+    try:
+        socket.socket(socket.AF_CAN, socket.SOCK_RAW, socket.CAN_RAW).close()
+    except (AttributeError, OSError):
+        return False
+    return True
+
+
+def bus_config(interface: str | None, channel: str | None, bitrate: int | None) -> dict[str, Any]:
+    """The ``can.Bus`` arguments: the given ones over python-can's config, over virtual."""
+    config: dict[str, Any] = {}
+    if interface is None:
+        try:
+            config = dict(can.util.load_config(config={"channel": channel} if channel else None))
+        except can.CanInterfaceNotImplementedError as exc:
+            raise TransportError(f"python-can's configuration is not usable: {exc}") from None
+        config = {k: v for k, v in config.items() if v is not None}
+        if "interface" not in config:
+            config = {"interface": DEFAULT_INTERFACE}
+    else:
+        config["interface"] = interface
+    if channel is not None:
+        config["channel"] = channel
+    config.setdefault(
+        "channel", DEFAULT_CHANNEL if config["interface"] == DEFAULT_INTERFACE else None
+    )
+    if bitrate is not None:
+        config["bitrate"] = bitrate
+    if config["channel"] is None:
+        raise TransportError(f"the {config['interface']} CAN interface needs a channel")
+    return config
+
+
+class CanTransport(Transport):
+    """One endpoint of a bench on a CAN bus (see the module doc).
+
+    ``interface``, ``channel``, ``bitrate``: as for ``can.Bus`` (``interface=None``:
+    python-can's config); ``node``: the bench's node id (default from the bench
+    name); ``log``: a capture file; ``bus``: use an open bus instead (then
+    ``close`` leaves it open); ``bus_options``: more ``can.Bus`` arguments.
+    """
+
+    name = "can"
+
+    def __init__(
+        self,
+        bench: str,
+        role: Role,
+        *,
+        interface: str | None = DEFAULT_INTERFACE,
+        channel: str | None = None,
+        bitrate: int | None = None,
+        log: str | Path | None = None,
+        node: int | None = None,
+        heartbeat_timeout: float = 1.0,
+        bus: can.BusABC | None = None,
+        bus_options: dict[str, Any] | None = None,
+    ) -> None:
+        super().__init__(bench, role)
+        if node is None:
+            node = None if bench == "*" else node_of(bench)
+        elif not 0 <= node <= MAX_NODE:
+            raise TransportError(f"CAN node must be 0..{MAX_NODE}, not {node}")
+        self.node = node
+        self.heartbeat_timeout = heartbeat_timeout
+        accept = {"board": PLANNER_FRAMES, "planner": BOARD_FRAMES}.get(role)
+        self._encoder = FrameEncoder(node or 0)
+        self._decoder = FrameDecoder(node, accept)
+        self._board_ids = frozenset(
+            f.base_id for f in self._encoder.frames.values() if f.name in BOARD_FRAMES
+        )
+        self._ready: collections.deque[tuple[int, Message]] = collections.deque()
+        self._last_board = -1e9  # monotonic time of the last board frame
+        self._partial_since: float | None = None
+        self._send_lock = threading.Lock()
+        self._logger: can.Listener | None = None
+        self._owns_bus = bus is None
+        if bus is None:
+            config = bus_config(interface, channel, bitrate)
+            if config["interface"] == "socketcan" and not af_can_available():
+                raise TransportError(
+                    "no AF_CAN in this kernel: SocketCAN needs Linux with the can and vcan "
+                    "modules (use --can-interface virtual or remote here)"
+                )
+            try:
+                bus = can.Bus(**config, **(bus_options or {}))
+            except (can.CanError, OSError, ValueError, ImportError) as exc:
+                where = f"{config['interface']} channel {config['channel']!r}"
+                raise TransportError(f"cannot open the CAN bus ({where}): {exc}") from None
+        self.bus: can.BusABC = bus
+        if log is not None:
+            try:
+                self._logger = can.Logger(str(log))
+            except (OSError, ValueError) as exc:
+                self.close()
+                raise TransportError(f"cannot record CAN traffic to {log}: {exc}") from None
+
+    @property
+    def frames_rejected(self) -> int:
+        return self._decoder.rejected
+
+    def send(self, msg: Message) -> None:
+        if self._closed:
+            raise TransportError(f"CAN transport for bench {self.bench!r} is closed")
+        if self.node is None:
+            raise TransportError("a monitor of every bench ('*') cannot send")
+        frames = self._encoder.encode(msg)  # refuses out-of-range values before sending any
+        bus, logger = self.bus, self._logger
+        with self._send_lock:  # a message's frames go back to back
+            for arbitration_id, data in frames:
+                frame = can.Message(
+                    arbitration_id=arbitration_id,
+                    data=data,
+                    is_extended_id=False,
+                    timestamp=time.time() if logger is not None else 0.0,
+                )
+                try:
+                    bus.send(frame)
+                except can.CanError as exc:
+                    raise TransportError(f"the CAN bus refused a frame: {exc}") from None
+                if logger is not None:
+                    logger.on_message_received(frame)
+        self.sent += 1
+
+    def _feed(self, frame: can.Message) -> None:
+        if self._logger is not None:
+            self._logger.on_message_received(frame)
+        if frame.is_error_frame or frame.is_remote_frame:
+            self._decoder.rejected += 1
+            self.rejected += 1
+            return
+        before = self._decoder.rejected
+        got = self._decoder.feed(frame.arbitration_id, frame.data, extended=frame.is_extended_id)
+        self.rejected += self._decoder.rejected - before
+        node = frame.arbitration_id & NODE_MASK
+        if self.node in (None, node) and frame.arbitration_id & ~NODE_MASK in self._board_ids:
+            self._last_board = time.monotonic()
+        self._partial_since = (
+            (self._partial_since or time.monotonic()) if self._decoder.pending else None
+        )
+        for node, msg in got:
+            self._ready.append((node, msg))
+
+    def _bench_of(self, node: int) -> str:
+        return self.bench if self.bench != "*" else f"bench{node}"
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        if self._ready:
+            node, msg = self._ready.popleft()
+            return self._bench_of(node), msg
+        deadline = None if timeout is None else time.monotonic() + timeout
+        while True:
+            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
+            if self._partial_since is not None:
+                wait = PARTIAL_TIMEOUT if wait is None else min(wait, PARTIAL_TIMEOUT)
+            try:
+                frame = self.bus.recv(wait)
+            except can.CanError as exc:
+                raise TransportError(f"the CAN bus failed: {exc}") from None
+            if frame is not None:
+                self._feed(frame)
+            elif (
+                self._partial_since is not None
+                and time.monotonic() - self._partial_since >= PARTIAL_TIMEOUT
+            ):
+                self._give_up_partials()
+            if self._ready:
+                node, msg = self._ready.popleft()
+                return self._bench_of(node), msg
+            if deadline is not None and time.monotonic() >= deadline:
+                return None
+
+    def _give_up_partials(self) -> None:
+        before = self._decoder.rejected
+        self._ready.extend(self._decoder.flush())
+        self.rejected += self._decoder.rejected - before
+        self._partial_since = None
+
+    def peer_alive(self) -> bool | None:
+        """Whether a board frame arrived within ``heartbeat_timeout`` s (None for a board).
+
+        Reads what the bus already holds (without waiting), so that it can be
+        polled before anything is received.
+        """
+        if self.role == "board" or self._closed:
+            return None
+        while True:
+            frame = self.bus.recv(0.0)
+            if frame is None:
+                break
+            self._feed(frame)
+        return time.monotonic() - self._last_board <= self.heartbeat_timeout
+
+    def _close(self) -> None:
+        if self._logger is not None:
+            self._logger.stop()
+            self._logger = None
+        if self._owns_bus and hasattr(self, "bus"):
+            self.bus.shutdown()

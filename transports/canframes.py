@@ -1,0 +1,509 @@
+"""The bench's messages as classic CAN frames, defined in ``piezo.dbc`` and coded by cantools.
+
+Frame ids are 11-bit: ``function << 6 | node``, where ``node`` (0..63) names
+the bench, so that two benches share a bus without mixing.  The DBC defines
+each frame at node 0; ``python -m cantools decode --frame-id-mask 0x7C0
+transports/piezo.dbc < run.log`` decodes every node.  All signals are
+little-endian (Intel); a value outside its range is refused with a
+:class:`~transports.base.TransportError` before encoding, never wrapped or
+clipped.
+
+========== ====== ================ ======================= =====================================
+frame      id     signal           resolution              range
+========== ====== ================ ======================= =====================================
+REJECT     0x040  run              1                       0 .. 2³²-1
+                  seq              1                       -1 .. 2²³-1
+                  code             enumerated              gap, unknown-kind, bad-actuator, ...
+                                                           (other codes travel as ``other``)
+SYNC       0x080  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2³¹-1
+BATCH      0x0C0  run              1                       0 .. 2³²-1
+                  count            1 (STEP frames follow)  0 .. 65535
+STEP       0x100  seq              1, low 16 bits          0 .. 65535 (unwrapped on receipt,
+                                                           relative to the last seq seen)
+                  kind (mux)       start/rotate/move       0 .. 2
+                  direction        none/cw/ccw             0 .. 2
+                  actuator         1                       0 .. 15
+                  theta (rotate)   1e-9 °                  0 .. 360 °
+                  ds (move)        1e-8 mm                 -5000 .. 5000 mm
+PLAN_POSE  0x140  x, y             1e-6 mm                 ±2147.483647 mm (±2.1 m)
+PLAN_HEAD. 0x180  alpha            1e-9 °                  -540 .. 540 °
+ACK        0x200  run, seq         1                       as SYNC
+BOARD_POSE 0x240  x, y             1e-6 mm                 ±2147.483647 mm
+BOARD_HEAD 0x280  alpha            1e-9 °                  -540 .. 540 °
+                  sector           1                       -1 (all) .. 15
+                  status           idle/rotating/moving/   0 .. 3
+                                   fault
+                  n_volts          1                       0 .. 15
+TELEMETRY  0x2C0  run, seq         1                       as SYNC
+TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
+VOLTS      0x340  index            1 (first of three)      0 .. 15
+                  v0, v1, v2       0.01 V                  ±327.67 V
+HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2²³-1
+                  role, status     enumerated              planner/board/monitor, as above
+========== ====== ================ ======================= =====================================
+
+Why these resolutions: the bench is a table (units mm), so 1 nm over ±2.1 m
+keeps the planned and the measured poses equal to the double-precision ones to
+well under the 1e-6 the bench is checked at; θ at 1e-9 ° and Δs at 1e-8 mm
+make the board's integrated pose, after thousands of steps, agree with the plan
+to ~1e-7.  Curves in larger units must be scaled (an out-of-range x is refused).
+
+Messages and their frames (a message's frames are sent back to back):
+
+- ``Steps(run, steps)``: BATCH, then one STEP per step; a ``start`` step is
+  followed by PLAN_POSE and PLAN_HEADING (the only planned pose the board
+  uses).  The planned pose of other steps is not on the wire: it decodes as
+  NaN; the θ of a move and the Δs of a rotate decode as 0.
+- ``Sync``: SYNC, PLAN_POSE, PLAN_HEADING.
+- ``Ack``: ACK, BOARD_POSE, BOARD_HEADING (sector 0, status idle, no volts).
+- ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS.
+- ``Reject``: REJECT (``detail`` is not carried: it decodes as "").
+- ``Heartbeat``: HEARTBEAT.
+"""
+
+from __future__ import annotations
+
+import math
+import zlib
+from collections import deque
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from importlib import resources
+from typing import Any, Final
+
+import cantools
+
+from transports.base import TransportError
+from transports.messages import (
+    KIND_MOVE,
+    KIND_ROTATE,
+    KIND_START,
+    Ack,
+    Heartbeat,
+    Message,
+    Reject,
+    Step,
+    Steps,
+    Sync,
+    Telemetry,
+)
+
+MAX_NODE: Final = 63
+NODE_BITS: Final = 6
+NODE_MASK: Final = (1 << NODE_BITS) - 1
+#: ``cantools decode --frame-id-mask`` that ignores the node.
+FRAME_ID_MASK: Final = 0x7FF & ~NODE_MASK
+
+STEP_SEQ_MODULO: Final = 1 << 16
+MAX_BATCH: Final = 65535
+VOLTS_PER_FRAME: Final = 3
+
+REJECT_CODES: Final = (
+    "other",
+    "gap",
+    "unknown-kind",
+    "bad-actuator",
+    "bad-direction",
+    "bad-value",
+    "unknown-run",
+    "stale-run",
+    "undecodable",
+)
+STATUSES: Final = ("idle", "rotating", "moving", "fault")
+ROLES: Final = ("planner", "board", "monitor")
+
+#: frames sent by the planner / by the board
+PLANNER_FRAMES: Final = frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING"})
+BOARD_FRAMES: Final = frozenset(
+    {"REJECT", "ACK", "BOARD_POSE", "BOARD_HEADING", "TELEMETRY", "TEL_TIME", "VOLTS", "HEARTBEAT"}
+)
+
+Frame = tuple[int, bytes]
+NAN: Final = math.nan
+
+
+def load_database() -> cantools.database.can.Database:
+    """The frames of ``transports/piezo.dbc``."""
+    text = resources.files("transports").joinpath("piezo.dbc").read_text(encoding="utf-8")
+    db = cantools.database.load_string(text, database_format="dbc")
+    assert isinstance(db, cantools.database.can.Database)
+    return db
+
+
+def node_of(bench: str) -> int:
+    """The CAN node of a bench: its trailing number (``bench7`` → 7) if ≤ 63, else a CRC."""
+    digits = len(bench) - len(bench.rstrip("0123456789"))
+    if digits and int(bench[-digits:]) <= MAX_NODE:
+        return int(bench[-digits:])
+    return zlib.crc32(bench.encode()) % (MAX_NODE + 1)
+
+
+class _Frame:
+    """One DBC message, pre-built: its id at node 0 and its signals' ranges."""
+
+    def __init__(self, message: Any) -> None:
+        self.message = message
+        self.name: str = message.name
+        self.base_id: int = message.frame_id
+        self.length: int = message.length
+        self.ranges: tuple[tuple[str, float, float], ...] = tuple(
+            (s.name, s.minimum, s.maximum) for s in message.signals
+        )
+        # Decoding scales raw integers by dividing by 10**k (the DBC's factor is
+        # 10**-k): the nearest double to the decimal value, so 44962630000 raw
+        # decodes as 44.96263, not 44.962630000000004.
+        self.raw: tuple[tuple[str, float | None, int, int], ...] = tuple(
+            (
+                s.name,
+                None if s.scale == 1 else round(1 / s.scale),
+                round(s.minimum / s.scale),
+                round(s.maximum / s.scale),
+            )
+            for s in message.signals
+        )
+
+    def check(self, data: Mapping[str, float]) -> None:
+        """Refuse a value outside its signal's range (NaN included)."""
+        for name, lo, hi in self.ranges:
+            value = data.get(name)
+            if value is not None and not lo <= value <= hi:
+                raise TransportError(
+                    f"CAN {self.name}.{name} = {value!r} is outside {lo} .. {hi}: "
+                    f"the frame cannot carry it (see transports/canframes.py)"
+                )
+
+    def encode(self, node: int, data: Mapping[str, float]) -> Frame:
+        self.check(data)
+        return self.base_id | node, self.message.encode(data, strict=False)
+
+    def decode(self, payload: bytes) -> dict[str, float] | None:
+        """The signals of ``payload``, or None when it is not a valid frame."""
+        if len(payload) != self.length:
+            return None
+        try:
+            values: dict[str, float] = self.message.decode(
+                payload, decode_choices=False, scaling=False
+            )
+        except (cantools.database.errors.DecodeError, KeyError, ValueError):
+            return None
+        for name, divisor, lo, hi in self.raw:
+            raw = values.get(name)
+            if raw is None:
+                continue
+            if not lo <= raw <= hi:
+                return None
+            if divisor is not None:
+                values[name] = raw / divisor
+        return values
+
+
+def _choice(table: tuple[str, ...], value: str, what: str, default: int | None = None) -> int:
+    try:
+        return table.index(value)
+    except ValueError:
+        if default is not None:
+            return default
+        raise TransportError(
+            f"CAN cannot carry {what} {value!r}: use one of {', '.join(table)}"
+        ) from None
+
+
+def unwrap_seq(low: int, last: int) -> int:
+    """The full sequence number whose low 16 bits are ``low``, nearest to ``last``."""
+    delta = (low - last + STEP_SEQ_MODULO // 2) % STEP_SEQ_MODULO - STEP_SEQ_MODULO // 2
+    return last + delta
+
+
+class FrameEncoder:
+    """Messages → frames of one node."""
+
+    def __init__(self, node: int) -> None:
+        if not 0 <= node <= MAX_NODE:
+            raise TransportError(f"CAN node must be 0..{MAX_NODE}, not {node}")
+        self.node = node
+        db = load_database()
+        self.frames = {m.name: _Frame(m) for m in db.messages}
+
+    def encode(self, msg: Message) -> list[Frame]:
+        """The frames of ``msg``, in sending order; TransportError if one cannot carry it."""
+        f, n = self.frames, self.node
+        if isinstance(msg, Steps):
+            return self._steps(msg)
+        if isinstance(msg, Sync):
+            return [
+                f["SYNC"].encode(n, {"run": msg.run, "seq": msg.seq}),
+                *self._pose("PLAN", msg.x, msg.y, msg.alpha_deg),
+            ]
+        if isinstance(msg, Ack):
+            return [
+                f["ACK"].encode(n, {"run": msg.run, "seq": msg.seq}),
+                *self._pose("BOARD", msg.x, msg.y, msg.alpha_deg, status=0),
+            ]
+        if isinstance(msg, Telemetry):
+            return self._telemetry(msg)
+        if isinstance(msg, Reject):
+            code = _choice(REJECT_CODES, msg.code, "reject code", default=0)
+            return [f["REJECT"].encode(n, {"run": msg.run, "seq": msg.seq, "code": code})]
+        if isinstance(msg, Heartbeat):
+            data = {
+                "run": msg.run,
+                "seq": msg.seq,
+                "role": _choice(ROLES, msg.role, "role"),
+                "status": _choice(STATUSES, msg.status, "status"),
+            }
+            return [f["HEARTBEAT"].encode(n, data)]
+        raise TransportError(f"not a bench message: {type(msg).__name__}")
+
+    def _pose(
+        self,
+        who: str,
+        x: float,
+        y: float,
+        alpha: float,
+        *,
+        status: int | None = None,
+        sector: int = 0,
+        n_volts: int = 0,
+    ) -> list[Frame]:
+        heading: dict[str, float] = {"alpha": alpha}
+        if status is not None:
+            heading.update(sector=sector, status=status, n_volts=n_volts)
+        return [
+            self.frames[f"{who}_POSE"].encode(self.node, {"x": x, "y": y}),
+            self.frames[f"{who}_HEADING"].encode(self.node, heading),
+        ]
+
+    def _steps(self, msg: Steps) -> list[Frame]:
+        batch, step_frame, n = self.frames["BATCH"], self.frames["STEP"], self.node
+        frames: list[Frame] = []
+        for first in range(0, max(len(msg.steps), 1), MAX_BATCH):
+            chunk = msg.steps[first : first + MAX_BATCH]
+            frames.append(batch.encode(n, {"run": msg.run, "count": len(chunk)}))
+            for step in chunk:
+                if step.seq < 0:
+                    raise TransportError(f"CAN STEP.seq = {step.seq} must be >= 0")
+                data: dict[str, float] = {
+                    "seq": step.seq % STEP_SEQ_MODULO,
+                    "kind": step.kind,
+                    "direction": step.direction,
+                    "actuator": step.actuator,
+                }
+                if step.kind == KIND_ROTATE:
+                    data["theta"] = step.theta_deg
+                elif step.kind == KIND_MOVE:
+                    data["ds"] = step.ds
+                elif step.kind != KIND_START:
+                    raise TransportError(f"CAN STEP.kind = {step.kind} is not start/rotate/move")
+                frames.append(step_frame.encode(n, data))
+                if step.kind == KIND_START:
+                    frames += self._pose("PLAN", step.x, step.y, step.alpha_deg)
+        return frames
+
+    def _telemetry(self, msg: Telemetry) -> list[Frame]:
+        f, n = self.frames, self.node
+        volts = list(msg.voltages)
+        if len(volts) > 15:
+            raise TransportError(f"CAN carries at most 15 sector voltages, not {len(volts)}")
+        status = _choice(STATUSES, msg.status, "status")
+        frames = [
+            f["TELEMETRY"].encode(n, {"run": msg.run, "seq": msg.seq}),
+            f["TEL_TIME"].encode(n, {"time": msg.time_s}),
+            *self._pose(
+                "BOARD",
+                msg.x,
+                msg.y,
+                msg.alpha_deg,
+                status=status,
+                sector=msg.sector,
+                n_volts=len(volts),
+            ),
+        ]
+        for index in range(0, len(volts), VOLTS_PER_FRAME):
+            three = [*volts[index : index + VOLTS_PER_FRAME], 0.0, 0.0][:VOLTS_PER_FRAME]
+            data = {"index": index, "v0": three[0], "v1": three[1], "v2": three[2]}
+            frames.append(f["VOLTS"].encode(n, data))
+        return frames
+
+
+@dataclass
+class _Partial:
+    """A multi-frame message being assembled: which frames it still expects."""
+
+    kind: str
+    values: dict[str, Any]
+    expect: deque[str]
+    steps: list[Step] = field(default_factory=list)
+    left: int = 0  # STEP frames still to come (a batch)
+    volts: list[float] = field(default_factory=list)
+
+
+@dataclass
+class _Stream:
+    """What one node's sender (planner or board) is in the middle of."""
+
+    partial: _Partial | None = None
+    last_seq: int = -1
+
+
+class FrameDecoder:
+    """Frames → messages, assembled per node and sender.
+
+    :meth:`feed` returns the messages a frame completes, as ``(node,
+    message)``; a frame that is not one of ours, does not decode, is out of
+    range or arrives out of place is counted in :attr:`rejected`.  ``accept``
+    limits which frames are decoded (a board decodes only planner frames);
+    frames of other nodes than ``node`` (None: any) are ignored, not counted.
+    """
+
+    def __init__(self, node: int | None, accept: frozenset[str] | None = None) -> None:
+        self.node = node
+        self.rejected = 0
+        db = load_database()
+        self.by_id = {m.frame_id: _Frame(m) for m in db.messages}
+        self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES
+        self._streams: dict[tuple[int, bool], _Stream] = {}
+
+    def feed(
+        self, arbitration_id: int, data: bytes | bytearray, *, extended: bool = False
+    ) -> list[tuple[int, Message]]:
+        node = arbitration_id & NODE_MASK
+        if self.node is not None and node != self.node:
+            return []
+        frame = None if extended else self.by_id.get(arbitration_id & ~NODE_MASK)
+        if frame is None:
+            self.rejected += 1
+            return []
+        if frame.name not in self.accept:
+            return []
+        values = frame.decode(bytes(data))
+        if values is None:
+            self.rejected += 1
+            return []
+        from_board = frame.name in BOARD_FRAMES
+        stream = self._streams.setdefault((node, from_board), _Stream())
+        out: list[Message] = []
+        try:
+            self._consume(stream, frame.name, values, out)
+        except (ValueError, IndexError):
+            self.rejected += 1
+            stream.partial = None
+        return [(node, m) for m in out]
+
+    def flush(self) -> list[tuple[int, Message]]:
+        """Give up waiting: partial batches become the Steps received so far."""
+        out: list[tuple[int, Message]] = []
+        for (node, _), stream in self._streams.items():
+            msg = self._abandon(stream)
+            if msg is not None:
+                out.append((node, msg))
+        return out
+
+    @property
+    def pending(self) -> bool:
+        return any(s.partial is not None for s in self._streams.values())
+
+    def _abandon(self, stream: _Stream) -> Message | None:
+        partial, stream.partial = stream.partial, None
+        if partial is None:
+            return None
+        if partial.kind == "BATCH" and partial.steps:
+            return Steps(int(partial.values["run"]), partial.steps)
+        self.rejected += 1
+        return None
+
+    def _consume(self, stream: _Stream, name: str, v: dict[str, Any], out: list[Message]) -> None:
+        if name == "REJECT":
+            code = REJECT_CODES[int(v["code"])] if v["code"] < len(REJECT_CODES) else "other"
+            out.append(Reject(int(v["run"]), int(v["seq"]), code, ""))
+            return
+        if name == "HEARTBEAT":
+            out.append(
+                Heartbeat(
+                    ROLES[int(v["role"])], STATUSES[int(v["status"])], int(v["run"]), int(v["seq"])
+                )
+            )
+            return
+        starts = {
+            "SYNC": ("PLAN_POSE", "PLAN_HEADING"),
+            "BATCH": (),
+            "ACK": ("BOARD_POSE", "BOARD_HEADING"),
+            "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING"),
+        }
+        if name in starts:
+            dropped = self._abandon(stream)
+            if dropped is not None:
+                out.append(dropped)
+            new = _Partial(name, dict(v), deque(starts[name]))
+            if name == "SYNC":
+                stream.last_seq = int(v["seq"])
+            if name == "BATCH":
+                new.left = int(v["count"])
+                if new.left == 0:
+                    out.append(Steps(int(v["run"]), []))
+                    return
+                new.expect.append("STEP")
+            stream.partial = new
+            return
+        p = stream.partial
+        if p is None or not p.expect or p.expect[0] != name:
+            self.rejected += 1  # a continuation frame out of place
+            return
+        p.expect.popleft()
+        if name == "STEP":
+            self._step(stream, p, v)
+        elif name in ("PLAN_POSE", "BOARD_POSE"):
+            p.values["x"], p.values["y"] = v["x"], v["y"]
+        elif name == "PLAN_HEADING":
+            p.values["alpha"] = v["alpha"]
+            if p.kind == "BATCH":
+                s = p.steps[-1]
+                p.steps[-1] = Step(
+                    s.seq, s.kind, s.actuator, s.direction, 0.0, 0.0,
+                    p.values["x"], p.values["y"], v["alpha"],
+                )  # fmt: skip
+        elif name == "BOARD_HEADING":
+            p.values.update(v)
+            for _ in range(0, int(v["n_volts"]), VOLTS_PER_FRAME):
+                if p.kind == "TELEMETRY":
+                    p.expect.append("VOLTS")
+        elif name == "TEL_TIME":
+            p.values["time"] = v["time"]
+        elif name == "VOLTS":
+            if int(v["index"]) != len(p.volts):
+                raise ValueError("VOLTS out of order")
+            p.volts += [v["v0"], v["v1"], v["v2"]]
+        if not p.expect:
+            stream.partial = None
+            out.append(self._complete(p))
+
+    def _step(self, stream: _Stream, p: _Partial, v: dict[str, Any]) -> None:
+        seq = unwrap_seq(int(v["seq"]), stream.last_seq)
+        stream.last_seq = seq
+        kind = int(v["kind"])
+        p.steps.append(
+            Step(
+                seq, kind, int(v["actuator"]), int(v["direction"]),
+                float(v.get("theta", 0.0)), float(v.get("ds", 0.0)), NAN, NAN, NAN,
+            )
+        )  # fmt: skip
+        p.left -= 1
+        if kind == KIND_START:
+            p.expect.extend(("PLAN_POSE", "PLAN_HEADING"))
+        if p.left > 0:
+            p.expect.append("STEP")
+
+    @staticmethod
+    def _complete(p: _Partial) -> Message:
+        v = p.values
+        run = int(v["run"])
+        if p.kind == "BATCH":
+            return Steps(run, p.steps)
+        if p.kind == "SYNC":
+            return Sync(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
+        if p.kind == "ACK":
+            return Ack(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
+        n = int(v["n_volts"])
+        return Telemetry(
+            run, int(v["seq"]), v["time"], v["x"], v["y"], v["alpha"],
+            int(v["sector"]), p.volts[:n], STATUSES[int(v["status"])],
+        )  # fmt: skip
