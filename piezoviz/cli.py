@@ -21,6 +21,13 @@ from piezoviz.errors import UsageError, report
 COMMANDS: Final[dict[str, tuple[str, str]]] = {
     "plan": ("piezoviz.commands.plan", "plan a path and print its step events"),
     "router": ("piezoviz.commands.router", "run a zenoh router on loopback (tcp/127.0.0.1:7447)"),
+    "board": ("piezoviz.commands.board", "run a virtual driver board for a bench"),
+    "run": ("piezoviz.commands.run", "plan a path, stream it to a board, wait for every ack"),
+    "demo": (
+        "piezoviz.commands.demo",
+        "run the paper's scenarios on a bench, record to piezo-demo.rrd",
+    ),
+    "review": ("piezoviz.commands.review", "summarise a recording (.rrd); compare two"),
 }
 
 

@@ -43,7 +43,8 @@ import rerun as rr
 from piezoviz import __version__
 from piezoviz.viz import scene
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
-from planner.events import DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
+from planner.curves import Curve
+from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
 
 #: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
@@ -51,7 +52,8 @@ BLOCK_ROWS: Final = 65_536
 #: Seconds between two live batches.
 LIVE_INTERVAL: Final = 0.03
 
-_KIND_NAMES: Final = ("start", "rotate", "move")
+#: Plan metadata that :meth:`Recorder.log_properties` names itself.
+_RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
 
 
 def _seq_time(steps: npt.ArrayLike, times: npt.ArrayLike) -> list[rr.TimeColumn]:
@@ -80,11 +82,15 @@ class Recorder:
         curve_xy: tuple[FloatArray, FloatArray] | None = None,
         ds: float = 1.0,
         interval: float = LIVE_INTERVAL,
+        speed: float = scene.NOMINAL_SPEED,
+        turn_rate: float = scene.NOMINAL_TURN_RATE,
     ) -> None:
         self.stream = stream
         self.prefix = prefix.strip("/")
         self.actuators = actuators
         self.interval = interval
+        self.speed = speed
+        self.turn_rate = turn_rate
         self._distance: PolylineDistance | None = None
         self._shape = RobotShape(actuators=actuators, radius=0.4 * ds)
         if curve_xy is not None:
@@ -103,10 +109,60 @@ class Recorder:
         self._resends_dirty = False
         self._last_time = 0.0
         self._last_pose: tuple[float, float, float] | None = None
+        self._clock = 0.0  # bench time at the end of the last event logged (s)
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._closed = False
         self._log_static(curve_xy)
+
+    @classmethod
+    def for_plan(
+        cls,
+        stream: rr.RecordingStream,
+        plan: Plan,
+        *,
+        curve: Curve | None = None,
+        prefix: str = "",
+        transport: str = "none",
+        speed: float = scene.NOMINAL_SPEED,
+        turn_rate: float = scene.NOMINAL_TURN_RATE,
+        interval: float = LIVE_INTERVAL,
+    ) -> Recorder:
+        """A recorder for ``plan``: the curve drawn (dense polyline), the properties sent.
+
+        Without ``curve`` the plan's own points stand for the curve (the
+        tracking error is then the distance from the chords).
+        """
+        meta = dict(plan.meta or {})
+        curve_xy = curve.sample() if curve is not None else plan.points()
+        recorder = cls(
+            stream,
+            prefix=prefix,
+            actuators=plan.actuators,
+            curve_xy=curve_xy,
+            ds=float(meta.get("ds", 1.0)),
+            interval=interval,
+            speed=speed,
+            turn_rate=turn_rate,
+        )
+        described = meta.get("curve")
+        if isinstance(described, Mapping):
+            text = str(described.get("curve", described))
+            extra = {f"curve_{k}": v for k, v in described.items() if k != "curve"}
+        else:
+            text = str(described) if described is not None else "unknown"
+            extra = {}
+        extra.update({k: v for k, v in meta.items() if k not in _RUN_KEYS and v is not None})
+        recorder.log_properties(
+            curve=text,
+            actuators=plan.actuators,
+            alpha_deg=float(meta.get("alpha_deg", plan.alpha_deg[0] if len(plan) else 0.0)),
+            ds=float(meta.get("ds", 0.0)),
+            direction=int(meta.get("direction", 1)),
+            transport=transport,
+            extra=extra,
+        )
+        return recorder
 
     # -- paths ---------------------------------------------------------------
     def path(self, relative: str) -> str:
@@ -155,6 +211,11 @@ class Recorder:
         log(
             p(scene.PLAN_POINTS),
             rr.Points2D.from_fields(radii=0.05 * r, colors=[scene.PLAN_COLOR]),
+            static=True,
+        )
+        log(
+            p(scene.BOARD_POSE),
+            rr.Points2D.from_fields(radii=0.1 * r, colors=[scene.BOARD_COLOR]),
             static=True,
         )
         log(
@@ -220,30 +281,31 @@ class Recorder:
     def log_plan(self, plan: Plan, *, times: FloatArray | None = None) -> None:
         """Log a whole plan columnar: every step's scene, metrics and text.
 
-        ``times`` (s, one per event) is the bench time of each event; by
-        default nominal speeds (:data:`scene.NOMINAL_SPEED`, ``NOMINAL_TURN_RATE``).
+        ``times`` (s, one per event) is the bench time at the end of each
+        event; by default the board's nominal speeds (:meth:`_times`).
         """
-        if times is None:
-            times = scene.nominal_times(plan.kind, plan.theta_deg, plan.ds)
         for start in range(0, len(plan), BLOCK_ROWS):
             stop = min(start + BLOCK_ROWS, len(plan))
-            self._log_plan_rows(plan, start, stop, np.asarray(times[start:stop]), scene_too=True)
+            rows = plan.slice(start, stop)
+            t = self._times(rows) if times is None else np.asarray(times[start:stop], float)
+            self._log_steps(np.arange(start, stop, dtype=np.int64), rows, t)
 
-    def _log_plan_rows(
-        self, plan: Plan, start: int, stop: int, times: FloatArray, *, scene_too: bool
-    ) -> None:
-        """Events ``start`` .. ``stop`` - 1 of ``plan`` at bench ``times``."""
-        self._log_steps(
-            np.arange(start, stop, dtype=np.int64), plan.slice(start, stop), times, scene_too
+    def _times(self, rows: Plan) -> FloatArray:
+        """Bench times at the end of ``rows``, continuing from the last event logged."""
+        dt = np.where(rows.kind == KIND_MOVE, rows.ds / self.speed, 0.0) + np.where(
+            rows.kind == KIND_ROTATE, rows.theta_deg / self.turn_rate, 0.0
         )
+        t = self._clock + np.cumsum(dt)
+        if len(t):
+            self._clock = float(t[-1])
+            self._last_time = max(self._last_time, self._clock)
+        return t
 
-    def _log_steps(
-        self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray, scene_too: bool
-    ) -> None:
+    def _log_steps(self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray) -> None:
         """Log the events ``rows`` (a plan's columns) as steps ``seq`` at bench ``times``.
 
-        Always: the step record, θ, ε, planned points and text; with
-        ``scene_too`` (a plan without a board) also α and the robot.
+        The step record, θ, α, ε, planned points, text, and the robot at each
+        event: its planned pose, its sector(s) lit.
         """
         send, p = self.stream.send_columns, self.path
         kind, direction, actuator = rows.kind, rows.direction, rows.actuator
@@ -299,12 +361,11 @@ class Recorder:
                 level=np.where(kind == KIND_START, "INFO", "DEBUG"),
             ),
         )
-        if scene_too:
-            send(p(scene.ALPHA), _seq_time(seq, times), rr.Scalars.columns(scalars=alpha))
-            sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
-            self._log_robot(
-                seq, times, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction
-            )
+        send(p(scene.ALPHA), _seq_time(seq, times), rr.Scalars.columns(scalars=alpha))
+        sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
+        self._log_robot(
+            seq, times, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction
+        )
 
     def _log_robot(
         self,
@@ -406,9 +467,12 @@ class Recorder:
         if steps:
             self._log_wire_steps(steps)
         if telemetry:
-            self._log_telemetry(telemetry)
+            self._last_time = max(self._last_time, *(r.time_s for r in telemetry))
+            self._log_voltages(telemetry)
         if acks:
             self._log_acks(acks)
+        if acks or telemetry:
+            self._log_reports(acks, telemetry)
         if resends_dirty:
             seq = max(self._acked + 1, 0)
             self.stream.send_columns(
@@ -457,55 +521,45 @@ class Recorder:
             np.full(len(keep), np.nan),
             actuators=self.actuators,
         )
-        self._log_steps(seq[fresh], plan, np.full(len(keep), self._last_time), False)
+        self._log_steps(seq[fresh], plan, self._times(plan))
 
-    def _log_telemetry(self, rows: list[Telemetry]) -> None:
-        send, p, n, c = self.stream.send_columns, self.path, len(rows), self.actuators
-        seq = np.array([r.seq for r in rows], dtype=np.int64)
-        t = np.array([r.time_s for r in rows], dtype=np.float64)
-        x = np.array([r.x for r in rows], dtype=np.float64)
-        y = np.array([r.y for r in rows], dtype=np.float64)
-        alpha = np.array([r.alpha_deg for r in rows], dtype=np.float64)
-        sector = np.array([r.sector for r in rows], dtype=np.int64)
+    def _log_voltages(self, rows: list[Telemetry]) -> None:
+        """The amplitudes the board drives on each sector (V)."""
+        n, c = len(rows), self.actuators
         volts = np.zeros((n, c))
         for i, r in enumerate(rows):
             k = min(len(r.voltages), c)
             volts[i, :k] = r.voltages[:k]
-        self._last_time = float(t[-1])
+        index = _seq_time([r.seq for r in rows], [r.time_s for r in rows])
+        for j in range(c):
+            self.stream.send_columns(
+                self.path(f"{scene.VOLTAGE}/{j + 1}"),
+                index,
+                rr.Scalars.columns(scalars=volts[:, j]),
+            )
+
+    def _log_reports(self, acks: list[Ack], telemetry: list[Telemetry]) -> None:
+        """The board's own poses (acks and telemetry): measured path, pose, tracking error."""
+        send, p = self.stream.send_columns, self.path
+        ack_time = self._last_time
+        rows = sorted(
+            [(a.seq, ack_time, a.x, a.y, a.alpha_deg, 0) for a in acks]
+            + [(r.seq, r.time_s, r.x, r.y, r.alpha_deg, 1) for r in telemetry],
+            key=lambda row: row[0],
+        )
+        cols = np.array(rows, dtype=np.float64)
+        seq = cols[:, 0].astype(np.int64)
+        t, x, y, alpha = cols[:, 1], cols[:, 2], cols[:, 3], cols[:, 4]
+        n = len(seq)
         index = _seq_time(seq, t)
         send(
             p(scene.BOARD_RECORD),
             index,
             rr.AnyValues.columns(
-                seq=seq,
-                time_s=t,
-                x=x,
-                y=y,
-                alpha_deg=alpha,
-                sector=sector,
-                status=[r.status for r in rows],
+                seq=seq, time_s=t, x=x, y=y, alpha_deg=alpha, telemetry=cols[:, 5].astype(np.int64)
             ),
         )
-        # Direction of a turn: the sign of the change of α since the previous report.
-        prev = np.concatenate(
-            [[alpha[0] if self._last_pose is None else self._last_pose[2]], alpha[:-1]]
-        )
-        dalpha = (alpha - prev + 180.0) % 360.0 - 180.0
-        direction = np.where(sector < 0, np.where(dalpha < 0, DIR_CW, 2), DIR_NONE).astype(np.int8)
-        kind = np.where(sector < 0, KIND_ROTATE, np.where(sector > 0, KIND_MOVE, KIND_START))
-        self._log_robot(
-            seq,
-            t,
-            x=x,
-            y=y,
-            alpha=alpha,
-            kind=kind.astype(np.int8),
-            sector=sector,
-            direction=direction,
-        )
-        send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
-        for j in range(c):
-            send(p(f"{scene.VOLTAGE}/{j + 1}"), index, rr.Scalars.columns(scalars=volts[:, j]))
+        send(p(scene.BOARD_POSE), index, rr.Points2D.columns(positions=np.column_stack([x, y])))
         if self._distance is not None:
             send(p(scene.TRACKING), index, rr.Scalars.columns(scalars=self._distance(x, y)))
         # The measured path: one segment per report, from the previous pose.
@@ -515,7 +569,7 @@ class Recorder:
         send(
             p(scene.BOARD_PATH),
             index,
-            rr.LineStrips2D.columns(strips=segments.reshape(n * 2, 2)).partition(np.full(n, 1)),
+            rr.LineStrips2D.columns(strips=list(segments)).partition(np.ones(n, dtype=np.int64)),
         )
         self._last_pose = (float(x[-1]), float(y[-1]), float(alpha[-1]))
 
@@ -530,12 +584,8 @@ class Recorder:
             lo, hi = self._acked + 1, min(top + 1, len(self._plan))
             for start in range(lo, hi, BLOCK_ROWS):
                 stop = min(start + BLOCK_ROWS, hi)
-                self._log_plan_rows(
-                    self._plan, start, stop, np.full(stop - start, self._last_time), scene_too=False
-                )
-        if self._last_pose is None:  # a board that sends no telemetry: draw the acked pose
-            a = acks[-1]
-            self._last_pose = (a.x, a.y, a.alpha_deg)
+                rows = self._plan.slice(start, stop)
+                self._log_steps(np.arange(start, stop, dtype=np.int64), rows, self._times(rows))
         self._acked = max(self._acked, top)
 
     # -- life cycle --------------------------------------------------------------

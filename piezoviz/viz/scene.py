@@ -15,7 +15,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from planner.events import DIR_CCW, DIR_CW, KIND_MOVE, KIND_ROTATE
+from planner.events import DIR_CCW, DIR_CW, KIND_ROTATE
 
 FloatArray = npt.NDArray[np.float64]
 ColorArray = npt.NDArray[np.uint8]
@@ -24,6 +24,7 @@ ColorArray = npt.NDArray[np.uint8]
 CURVE: Final = "world/curve"
 PLAN_POINTS: Final = "world/plan/points"
 BOARD_PATH: Final = "world/board/path"
+BOARD_POSE: Final = "world/board/pose"
 ROBOT: Final = "world/robot"
 RING: Final = "world/robot/ring"
 CYLINDERS: Final = "world/robot/cylinders"
@@ -57,8 +58,8 @@ DIM_ALPHA: Final = 60
 #: One colour per actuator (cycled past three).
 ACTUATOR_COLORS: Final = ((230, 60, 60), (60, 160, 255), (250, 190, 40), (170, 90, 230))
 
-#: Nominal speeds of a plan without a board: a move at 1 unit/s, a turn at 90 °/s.
-NOMINAL_SPEED: Final = 1.0
+#: Nominal speeds (the virtual board's defaults): a move at 10 units/s, a turn at 90 °/s.
+NOMINAL_SPEED: Final = 10.0
 NOMINAL_TURN_RATE: Final = 90.0
 
 
@@ -162,14 +163,6 @@ def z_quaternions(alpha_deg: FloatArray) -> npt.NDArray[np.float32]:
     q[:, 2] = np.sin(half)
     q[:, 3] = np.cos(half)
     return q
-
-
-def nominal_times(kind: npt.NDArray[np.int8], theta_deg: FloatArray, ds: FloatArray) -> FloatArray:
-    """Bench time (s) at the end of each event, for a plan run at nominal speeds."""
-    dt = np.where(kind == KIND_MOVE, ds / NOMINAL_SPEED, 0.0) + np.where(
-        kind == KIND_ROTATE, theta_deg / NOMINAL_TURN_RATE, 0.0
-    )
-    return np.cumsum(dt)
 
 
 class PolylineDistance:

@@ -1,0 +1,145 @@
+"""Run the paper's scenarios on an embedded bench and record them for rerun.
+
+One after another: Table 1's parabola (y = x², α = 120°, Δs = 1, x from −2 to
+2), the same parabola with Δs = 0.1 (Fig. 4) and Fig. 5's quartic
+(y = (x+4)(x+1)(x−1)(x−3)/14 + 0.5, α = 30°, Δs = 1, x from −4 to 3).  Each
+is planned, streamed to a virtual board over the bench's wire (zenoh peers on
+127.0.0.1 by default, the board in this process) and logged live, each under
+its own entity prefix ``demo/<scenario>`` and its own tab of the layout.
+
+The recording goes to ``piezo-demo.rrd`` unless another sink is given; open
+it with ``rerun piezo-demo.rrd`` or summarise it with ``piezoviz review``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from dataclasses import dataclass
+from typing import Final
+
+DEFAULT_FILE: Final = "piezo-demo.rrd"
+
+
+@dataclass(frozen=True, slots=True)
+class Scenario:
+    """One of the paper's runs."""
+
+    name: str
+    title: str
+    expression: str
+    x0: float
+    x_end: float
+    alpha_deg: float
+    ds: float
+
+
+SCENARIOS: Final = (
+    Scenario("table1", "Table 1: y = x², Δs = 1", "x**2", -2.0, 2.0, 120.0, 1.0),
+    Scenario("fig4", "Fig. 4: y = x², Δs = 0.1", "x**2", -2.0, 2.0, 120.0, 0.1),
+    Scenario(
+        "fig5",
+        "Fig. 5: quartic, α = 30°, Δs = 1",
+        "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5",
+        -4.0,
+        3.0,
+        30.0,
+        1.0,
+    ),
+)
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from piezoviz.options.sinks import add_sink_arguments
+    from piezoviz.options.transport import add_transport_arguments
+
+    parser.add_argument(
+        "--scenario",
+        action="append",
+        choices=[s.name for s in SCENARIOS],
+        help="run only this scenario (repeatable; default: all, in order)",
+    )
+    parser.add_argument(
+        "--no-progress", action="store_true", help="no progress bar (it goes to stderr)"
+    )
+    add_sink_arguments(parser, default_save=DEFAULT_FILE)
+    add_transport_arguments(parser)
+
+
+def run(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from piezoviz.bench import stream_plan
+    from piezoviz.board import BoardConfig, VirtualBoard
+    from piezoviz.commands.run import internal_pair
+    from piezoviz.options.sinks import open_sink, sink_from_args
+    from piezoviz.viz import Recorder, default_blueprint
+    from planner import ExplicitCurve, plan
+    from transports.messages import Ack, Message
+
+    spec = sink_from_args(args, default_save=DEFAULT_FILE)
+    chosen = [s for s in SCENARIOS if not args.scenario or s.name in args.scenario]
+    curves = [ExplicitCurve(s.expression, x0=s.x0, x_end=s.x_end) for s in chosen]
+    plans = [
+        plan(c, alpha_deg=s.alpha_deg, ds=s.ds, actuators=3, direction=1)
+        for s, c in zip(chosen, curves, strict=True)
+    ]
+    prefixes = [f"demo/{s.name}" for s in chosen]
+    blueprint = default_blueprint(prefixes, names=[s.title for s in chosen])
+    results = []
+    with (
+        open_sink(spec, recording_name="piezoviz demo", blueprint=blueprint) as sink,
+        tqdm(
+            total=sum(len(p) for p in plans),
+            unit="step",
+            file=sys.stderr,
+            disable=args.no_progress,
+            dynamic_ncols=True,
+        ) as bar,
+    ):
+        if sink.server is not None:
+            print(f"web viewer: {sink.server.url}", flush=True)
+        for scenario, curve, steps, prefix in zip(chosen, curves, plans, prefixes, strict=True):
+            bar.set_description(scenario.name)
+            # An ack per step: the measured path has a point at every step.
+            config = BoardConfig(actuators=steps.actuators, ack_every=1)
+            recorder = Recorder.for_plan(
+                sink.stream,
+                steps,
+                curve=curve,
+                prefix=prefix,
+                transport=args.transport,
+                speed=config.linear_speed_mm_s,
+                turn_rate=config.angular_speed_dps,
+            )
+            acked = [-1]
+
+            def observe(
+                msg: Message, recorder: Recorder = recorder, acked: list[int] = acked
+            ) -> None:
+                recorder.observe(msg)
+                if isinstance(msg, Ack) and msg.seq > acked[0]:
+                    bar.update(msg.seq - acked[0])
+                    acked[0] = msg.seq
+
+            with recorder:
+                recorder.note(f"scenario {scenario.title}: {len(steps)} events")
+                recorder.start_live(steps)
+                with internal_pair(args) as (planner, board_wire), VirtualBoard(board_wire, config):
+                    recorder.note("board online")
+                    result = stream_plan(steps, planner, observer=observe, on_note=recorder.note)
+                    if result.resent:
+                        recorder.count_resends(result.resent)
+                recorder.note("board offline")
+            results.append((scenario, steps, result))
+    for scenario, steps, result in results:
+        print(
+            f"{scenario.name:<7} {scenario.title:<34} {len(steps):>4} events, "
+            f"{result.acknowledged:>4} acknowledged, {steps.rotations:>3} turns "
+            f"({steps.total_rotation_deg:.1f}°), largest ε {steps.max_error:.4g}"
+        )
+    if spec.save is not None:
+        print(f"recorded to {spec.save}: open it with `rerun {spec.save}`")
+        print(f"summarise it with `piezoviz review {spec.save}`")
+    complete = all(r.complete for _, _, r in results)
+    return 0 if complete else 1
