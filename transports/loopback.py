@@ -10,7 +10,7 @@ import queue
 import threading
 from typing import ClassVar
 
-from transports.base import Role, Transport
+from transports.base import Role, Transport, TransportError
 from transports.messages import Message, Steps, Sync
 
 
@@ -39,6 +39,8 @@ class LoopbackTransport(Transport):
         return True
 
     def send(self, msg: Message) -> None:
+        if self._closed:
+            raise TransportError(f"loopback transport for bench {self.bench!r} is closed")
         with self._lock:
             peers = [p for p in self._endpoints.get(self.channel, ()) if p is not self]
         for peer in peers:
