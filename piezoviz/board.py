@@ -392,10 +392,13 @@ class VirtualBoard:
         else:
             self.ignored += 1
 
-    def heartbeat(self) -> None:
-        """Announce the board (role, status, run, last seq)."""
+    def heartbeat(self, status: str = STATUS_IDLE) -> None:
+        """Announce the board (role, status, run, last seq).
+
+        Between batches the board is idle; a paced board inside a batch says
+        what it drives.
+        """
         s = self._s
-        status = STATUS_IDLE if self._tel_due or s.kind == KIND_START else _STATUS_OF_KIND[s.kind]
         self._last_hb = time.monotonic()
         self.transport.send(Heartbeat("board", status, s.run, s.last))
         self.heartbeats_sent += 1
@@ -529,15 +532,17 @@ class VirtualBoard:
             if now - self._last_tel >= cfg.telemetry_interval_s:
                 self._send_telemetry(idle=False)
             if now - self._last_hb >= cfg.heartbeat_interval_s:
-                self.heartbeat()
+                self.heartbeat(_STATUS_OF_KIND[self._s.kind])
             ack = ack or now - self._last_ack >= cfg.ack_interval_s
         if ack:
             self._ack()
         return ack
 
-    def _execute(self, run: int, steps: list[Step]) -> None:  # noqa: PLR0912, PLR0915
-        # One inlined loop on purpose: this is the per-step hot path (< 1 µs a step).
-        """Execute ``steps`` of the current run in order (the hot loop: keep it lean)."""
+    def _execute(self, run: int, steps: list[Step]) -> None:
+        """Execute ``steps`` of the current run in order.
+
+        One inlined loop on purpose: this is the per-step hot path (< 0.5 µs a step).
+        """
         s, cfg = self._s, self.config
         counts = s.counts[run]
         beta = 360.0 / cfg.actuators

@@ -1,0 +1,166 @@
+"""Run a virtual driver board for one bench in the foreground, until SIGINT or SIGTERM.
+
+The board executes the step commands a planner (``piezoviz run --board
+external``) sends on the bench, acknowledges them, publishes telemetry and
+heartbeats, and refuses what it cannot do.  It prints one line when it is ready
+(``board bench1 ready on zenoh``) and a summary when it stops.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import signal
+from collections.abc import Callable
+from types import FrameType
+
+from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.errors import UsageError
+from piezoviz.options.transport import add_transport_arguments, transport_from_args
+
+
+def number(
+    cast: Callable[[str], float],
+    low: float,
+    high: float = math.inf,
+    *,
+    open_low: bool = False,
+    open_high: bool = True,
+) -> Callable[[str], float]:
+    """An argparse type: a finite number ``cast`` from the text, in [low, high) (or as told)."""
+    left, right = "(" if open_low else "[", ")" if open_high else "]"
+
+    def parse(text: str) -> float:
+        try:
+            value = cast(text)
+        except ValueError:
+            value = math.nan
+        above = value > low if open_low else value >= low
+        below = value < high if open_high else value <= high
+        if not (above and below and math.isfinite(value)):
+            raise argparse.ArgumentTypeError(
+                f"expected a number in {left}{low:g}, {high:g}{right}, not {text!r}"
+            )
+        return value
+
+    return parse
+
+
+_positive = number(float, 0.0, open_low=True)
+_fraction = number(float, 0.0, 1.0)
+_non_negative = number(float, 0.0)
+_actuators = number(int, 1, 64, open_high=False)
+
+
+def add_board_arguments(
+    parser: argparse.ArgumentParser, *, title: str = "board", actuators: bool = True
+) -> None:
+    """The simulated board's options (shared with ``piezoviz run --board internal``,
+    which takes the number of actuators from the plan: ``actuators=False``)."""
+    group = parser.add_argument_group(title)
+    if actuators:
+        group.add_argument(
+            "--actuators", type=_actuators, default=3, metavar="C", help="sectors (default 3)"
+        )
+    speed = group.add_mutually_exclusive_group()
+    speed.add_argument(
+        "--speed",
+        nargs=2,
+        type=_positive,
+        metavar=("DEG_PER_S", "MM_PER_S"),
+        help="execute in real time at this angular and linear speed",
+    )
+    speed.add_argument(
+        "--as-fast-as-possible",
+        action="store_true",
+        help="execute at once, bench time simulated at 90 °/s and 10 mm/s (the default)",
+    )
+    group.add_argument(
+        "--slip",
+        type=_fraction,
+        default=0.0,
+        metavar="F",
+        help="share of every θ and Δs the robot loses (default 0)",
+    )
+    group.add_argument(
+        "--noise",
+        type=_non_negative,
+        default=0.0,
+        metavar="F",
+        help="relative Gaussian error per step (default 0)",
+    )
+    group.add_argument("--seed", type=int, default=None, metavar="N", help="seed of slip/noise")
+    group.add_argument(
+        "--amplitude", type=_positive, default=100.0, metavar="V", help="drive amplitude (V)"
+    )
+    group.add_argument(
+        "--frequency",
+        type=_positive,
+        default=40_000.0,
+        metavar="HZ",
+        help="drive frequency (Hz, default 40000)",
+    )
+
+
+def board_config_from_args(
+    args: argparse.Namespace, *, actuators: int | None = None
+) -> BoardConfig:
+    """The :class:`~piezoviz.board.BoardConfig` that ``args`` describe."""
+    speed = args.speed
+    try:
+        return BoardConfig(
+            actuators=actuators if actuators is not None else args.actuators,
+            amplitude_v=args.amplitude,
+            frequency_hz=args.frequency,
+            as_fast_as_possible=speed is None,
+            **(
+                {}
+                if speed is None
+                else {"angular_speed_dps": speed[0], "linear_speed_mm_s": speed[1]}
+            ),
+            slip=args.slip,
+            noise=args.noise,
+            seed=args.seed,
+        )
+    except ValueError as exc:
+        raise UsageError(f"piezoviz: {exc}") from None
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_transport_arguments(parser)
+    add_board_arguments(parser)
+
+
+def counts_summary(board: VirtualBoard) -> str:
+    """One line per run: executed, duplicates, rejected."""
+    lines = [
+        f"run {run:#010x}: {c.executed} executed, {c.duplicates} duplicates, "
+        f"{c.rejected} rejected, {c.syncs} syncs"
+        for run, c in board.counts.items()
+    ]
+    x, y, a = board.pose
+    lines.append(
+        f"pose x={x:.6f} y={y:.6f} α={a:.6f}°, bench time {board.bench_time_s:.3f} s, "
+        f"{board.acks_sent} acks, {board.rejects_sent} rejects, "
+        f"{board.transport.rejected} undecodable messages"
+    )
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    config = board_config_from_args(args)
+    with transport_from_args(args, "board") as transport:
+        board = VirtualBoard(transport, config)
+
+        def _stop(signum: int, frame: FrameType | None) -> None:
+            board.stop()
+
+        previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            print(f"board {transport.bench} ready on {transport.name}", flush=True)
+            board.serve_forever()
+        finally:
+            for sig, handler in previous.items():
+                signal.signal(sig, handler)
+        print(counts_summary(board), flush=True)
+    return 0

@@ -1,0 +1,173 @@
+"""Plan a path, stream its step events to a board, wait for every ack and print a summary.
+
+With ``--board internal`` (the default) the board runs in this process, on
+the same kind of wire (two zenoh sessions over tcp/127.0.0.1, or the same CAN
+bus), so one command needs nothing else; with ``--board external`` it talks
+to a ``piezoviz board`` running elsewhere.  Flow control: at most ``--window``
+steps unacknowledged, ``--batch`` steps a message, a resend after
+``--ack-timeout`` s without progress.  The exit code is 0 only when every step
+was acknowledged; a board that never answers is an error after
+``--board-timeout`` s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import socket
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
+
+from piezoviz.bench import (
+    DEFAULT_ACK_TIMEOUT_S,
+    DEFAULT_BATCH,
+    DEFAULT_BOARD_TIMEOUT_S,
+    DEFAULT_RESEND_LIMIT,
+    DEFAULT_WINDOW,
+    BenchError,
+    RunResult,
+    stream_plan,
+)
+from piezoviz.board import VirtualBoard
+from piezoviz.commands.board import add_board_arguments, board_config_from_args, number
+from piezoviz.options.curve import add_curve_arguments, plan_from_args
+from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from planner.events import Plan
+from transports.base import Transport
+from transports.messages import Message
+
+#: Called with the parsed arguments and the plan; returns an observer of the
+#: board's messages (or None).  The place where logging (rerun) attaches.
+ObserverFactory = Callable[[argparse.Namespace, Plan], Callable[[Message], None] | None]
+OBSERVER_FACTORIES: list[ObserverFactory] = []
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_curve_arguments(parser)
+    add_transport_arguments(parser)
+    parser.add_argument(
+        "--board",
+        choices=("internal", "external"),
+        default="internal",
+        help="run the board in this process (default) or use a `piezoviz board` elsewhere",
+    )
+    flow = parser.add_argument_group("flow control")
+    flow.add_argument(
+        "--window",
+        type=number(int, 1),
+        default=DEFAULT_WINDOW,
+        metavar="N",
+        help=f"most steps unacknowledged (default {DEFAULT_WINDOW})",
+    )
+    flow.add_argument(
+        "--batch",
+        type=number(int, 1),
+        default=DEFAULT_BATCH,
+        metavar="N",
+        help=f"steps per message (default {DEFAULT_BATCH})",
+    )
+    flow.add_argument(
+        "--ack-timeout",
+        type=number(float, 0.0, open_low=True),
+        default=DEFAULT_ACK_TIMEOUT_S,
+        metavar="S",
+        help=f"resend after S s without an ack (default {DEFAULT_ACK_TIMEOUT_S:g})",
+    )
+    flow.add_argument(
+        "--resend-limit",
+        type=number(int, 0),
+        default=DEFAULT_RESEND_LIMIT,
+        metavar="N",
+        help=f"give up after N resends in a row (default {DEFAULT_RESEND_LIMIT})",
+    )
+    flow.add_argument(
+        "--board-timeout",
+        type=number(float, 0.0, open_low=True),
+        default=DEFAULT_BOARD_TIMEOUT_S,
+        metavar="S",
+        help=f"give up when no board is heard for S s (default {DEFAULT_BOARD_TIMEOUT_S:g})",
+    )
+    add_board_arguments(parser, title="internal board", actuators=False)
+
+
+def free_port() -> int:
+    """A free TCP port on 127.0.0.1 (for a zenoh listener)."""
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+@contextmanager
+def internal_pair(args: argparse.Namespace) -> Iterator[tuple[Transport, Transport]]:
+    """A (planner, board) pair of transports of ``args``' kind, both in this process.
+
+    zenoh peers: the board listens on a free tcp/127.0.0.1 port and the planner
+    connects to it (zenoh clients both use the router given).  CAN: both on the
+    same bus (the board does not write the ``--can-log``).
+    """
+    board_args = argparse.Namespace(**vars(args))
+    planner_args = argparse.Namespace(**vars(args))
+    if args.transport == "zenoh" and args.zenoh_mode == "peer":
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        board_args.zenoh_listen = [endpoint]
+        board_args.zenoh_connect = []
+        planner_args.zenoh_connect = [*(args.zenoh_connect or ()), endpoint]
+    if args.transport == "can":
+        board_args.can_log = None
+    with ExitStack() as stack:
+        board = stack.enter_context(transport_from_args(board_args, "board"))
+        planner = stack.enter_context(transport_from_args(planner_args, "planner"))
+        yield planner, board
+
+
+def _observer(args: argparse.Namespace, plan: Plan) -> Callable[[Message], None] | None:
+    observers = [o for o in (factory(args, plan) for factory in OBSERVER_FACTORIES) if o]
+    if not observers:
+        return None
+    if len(observers) == 1:
+        return observers[0]
+
+    def fan_out(msg: Message) -> None:
+        for observer in observers:
+            observer(msg)
+
+    return fan_out
+
+
+def _note(text: str) -> None:
+    print(f"piezoviz run: {text}", file=sys.stderr, flush=True)
+
+
+def run_plan(plan: Plan, transport: Transport, args: argparse.Namespace) -> RunResult:
+    """Stream ``plan`` on ``transport`` with ``args``' flow control and observers."""
+    options = {
+        "window": args.window,
+        "batch": args.batch,
+        "ack_timeout": args.ack_timeout,
+        "resend_limit": args.resend_limit,
+        "board_timeout": args.board_timeout,
+        "observer": _observer(args, plan),
+        "on_note": _note,
+    }
+    return stream_plan(plan, transport, **options)
+
+
+def run(args: argparse.Namespace) -> int:
+    plan = plan_from_args(args)
+    try:
+        if args.board == "internal":
+            config = board_config_from_args(args, actuators=plan.actuators)
+            with internal_pair(args) as (planner, board_transport):
+                board = VirtualBoard(board_transport, config)
+                with board:
+                    result = run_plan(plan, planner, args)
+        else:
+            with transport_from_args(args, "planner") as planner:
+                result = run_plan(plan, planner, args)
+    except BenchError as exc:
+        if exc.result is not None:
+            print(exc.result.summary(), flush=True)
+        raise
+    print(result.summary(), flush=True)
+    return 0 if result.complete else 1

@@ -1,0 +1,392 @@
+"""The virtual driver board: execution, pose integration, refusals, idempotence, threads."""
+
+from __future__ import annotations
+
+import math
+import threading
+import time
+from typing import TypeVar
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from piezoviz.bench import plan_steps
+from piezoviz.board import (
+    BoardConfig,
+    Drive,
+    VirtualBoard,
+    sector_drive,
+    sector_voltages,
+)
+from planner import ExplicitCurve, Plan, plan
+from transports.base import Transport
+from transports.messages import (
+    ALL_SECTORS,
+    DIR_CCW,
+    DIR_CW,
+    DIR_NONE,
+    KIND_MOVE,
+    KIND_ROTATE,
+    KIND_START,
+    Ack,
+    Heartbeat,
+    Message,
+    Reject,
+    Step,
+    Steps,
+    Sync,
+    Telemetry,
+)
+
+RUN = 0x1234
+M = TypeVar("M", Ack, Reject, Telemetry, Heartbeat)
+
+
+def table1_plan() -> Plan:
+    """The paper's Table 1 path (19 events)."""
+    return plan(
+        ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=1, actuators=3, direction=1
+    )
+
+
+def fig5_plan() -> Plan:
+    """The paper's Fig. 5 quartic."""
+    return plan(
+        ExplicitCurve("1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", x0=-4, x_end=3),
+        alpha_deg=30,
+        ds=1,
+        actuators=3,
+        direction=1,
+    )
+
+
+class Recorder(Transport):
+    """A board endpoint that keeps what the board sends (nothing arrives by itself)."""
+
+    name = "recorder"
+
+    def __init__(self) -> None:
+        super().__init__("test", "board")
+        self.out: list[Message] = []
+
+    def send(self, msg: Message) -> None:
+        self.out.append(msg)
+        self.sent += 1
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        time.sleep(min(timeout or 0.0, 0.005))
+        return None
+
+    def of(self, cls: type[M]) -> list[M]:
+        return [m for m in self.out if isinstance(m, cls)]
+
+
+def pose_close(a: tuple[float, float, float], b: tuple[float, float, float], tol: float) -> bool:
+    da = (a[2] - b[2]) % 360.0
+    return math.hypot(a[0] - b[0], a[1] - b[1]) <= tol and min(da, 360.0 - da) <= tol
+
+
+@pytest.fixture
+def board() -> VirtualBoard:
+    return VirtualBoard(Recorder())
+
+
+def rec(board: VirtualBoard) -> Recorder:
+    assert isinstance(board.transport, Recorder)
+    return board.transport
+
+
+def start(seq: int = 0, x: float = 0.0, y: float = 0.0, alpha: float = 0.0) -> Step:
+    return Step(seq, KIND_START, 0, DIR_NONE, 0.0, 0.0, x, y, alpha)
+
+
+def rotate(seq: int, theta: float, direction: int = DIR_CCW, actuator: int = 1) -> Step:
+    return Step(seq, KIND_ROTATE, actuator, direction, theta, 0.0, 0.0, 0.0, 0.0)
+
+
+def move(seq: int, actuator: int, ds: float = 1.0) -> Step:
+    return Step(seq, KIND_MOVE, actuator, DIR_NONE, 0.0, ds, 0.0, 0.0, 0.0)
+
+
+# -- the drive -------------------------------------------------------------------------------
+@pytest.mark.parametrize("c", [3, 4, 6])
+def test_a_rotate_drives_every_sector_with_phases_360_over_c_apart(c: int) -> None:
+    ccw = sector_drive(KIND_ROTATE, 1, DIR_CCW, actuators=c, amplitude_v=50, frequency_hz=1e3)
+    cw = sector_drive(KIND_ROTATE, 1, DIR_CW, actuators=c, amplitude_v=50, frequency_hz=1e3)
+    beta = 360.0 / c
+    assert ccw.amplitudes == (50.0,) * c
+    assert ccw.phases_deg == pytest.approx([(k * beta) % 360 for k in range(c)])
+    assert cw.phases_deg == pytest.approx([(-k * beta) % 360 for k in range(c)])
+    assert ccw.phases_deg != cw.phases_deg  # the direction sets the phase order
+
+
+def test_a_move_drives_its_actuators_sector_alone() -> None:
+    drive = sector_drive(KIND_MOVE, 2, DIR_NONE, actuators=3, amplitude_v=80, frequency_hz=1e3)
+    assert drive.amplitudes == (0.0, 80.0, 0.0)
+    assert sector_drive(
+        KIND_START, 0, 0, actuators=3, amplitude_v=80, frequency_hz=1
+    ).amplitudes == (
+        0.0,
+        0.0,
+        0.0,
+    )
+
+
+def test_sector_voltages_are_harmonic_and_sum_to_zero_on_a_three_phase_turn() -> None:
+    drive = sector_drive(KIND_ROTATE, 1, DIR_CCW, actuators=3, amplitude_v=10, frequency_hz=50)
+    for t in (0.0, 0.0013, 0.007):
+        v = sector_voltages(drive, t)
+        assert sum(v) == pytest.approx(0.0, abs=1e-9)
+        assert v[0] == pytest.approx(10 * math.sin(2 * math.pi * 50 * t))
+    assert sector_voltages(Drive((5.0,), (90.0,), 1.0), 0.0) == pytest.approx([5.0])
+
+
+# -- pose integration --------------------------------------------------------------------------
+def test_start_places_rotate_turns_and_move_slides_along_the_actuator_axis(
+    board: VirtualBoard,
+) -> None:
+    board.handle(Steps(RUN, [start(0, 1.0, 2.0, 10.0), rotate(1, 20.0, DIR_CCW)]))
+    assert board.pose == pytest.approx((1.0, 2.0, 30.0))
+    board.handle(Steps(RUN, [rotate(2, 50.0, DIR_CW)]))
+    assert board.pose.alpha_deg == pytest.approx(340.0)  # cw subtracts, kept in [0, 360)
+    board.handle(Steps(RUN, [move(3, 2, 2.0)]))  # actuator 2's axis: 340 + 120 = 100°
+    x, y, _ = board.pose
+    assert (x, y) == pytest.approx(
+        (1.0 + 2 * math.cos(math.radians(100)), 2 + 2 * math.sin(math.radians(100)))
+    )
+    acks = rec(board).of(Ack)
+    assert [a.seq for a in acks] == [1, 2, 3]
+    assert acks[-1] == Ack(RUN, 3, x, y, board.pose.alpha_deg)
+
+
+@pytest.mark.parametrize("make", [table1_plan, fig5_plan], ids=["table1", "fig5"])
+@pytest.mark.parametrize("batch", [1, 7, 64])
+def test_the_integrated_pose_follows_the_plan_within_1e_6(make: object, batch: int) -> None:
+    p = make()  # type: ignore[operator]
+    board = VirtualBoard(Recorder(), record=True)
+    steps = plan_steps(p)
+    for i in range(0, len(steps), batch):
+        board.handle(Steps(RUN, steps[i : i + batch]))
+        acked = steps[min(i + batch, len(steps)) - 1].seq
+        ack = rec(board).of(Ack)[-1]
+        assert isinstance(ack, Ack)
+        assert ack.seq == acked
+        assert pose_close(
+            (ack.x, ack.y, ack.alpha_deg), (p.x[acked], p.y[acked], p.alpha_deg[acked]), 1e-6
+        )
+    assert pose_close(board.pose, p.final_pose(), 1e-6)
+    assert board.counts[RUN].executed == len(p)
+    assert board.executed_log == [
+        (RUN, i, min(i + batch, len(p)) - 1) for i in range(0, len(p), batch)
+    ]
+
+
+# -- idempotence and refusals ------------------------------------------------------------------
+def test_a_repeated_step_is_acknowledged_again_not_executed(board: VirtualBoard) -> None:
+    board.handle(Steps(RUN, [start(), rotate(1, 30.0), move(2, 1)]))
+    before = board.pose
+    board.handle(Steps(RUN, [rotate(1, 30.0), move(2, 1)]))
+    assert board.pose == before
+    board.handle(Steps(RUN, [move(2, 1), rotate(3, 10.0)]))  # overlapping resend
+    assert board.pose.alpha_deg == pytest.approx(40.0)
+    counts = board.counts[RUN]
+    assert (counts.executed, counts.duplicates, counts.rejected) == (4, 3, 0)
+    assert [m.seq for m in rec(board).of(Ack)] == [2, 2, 3]
+
+
+def _refused(board: VirtualBoard, msg: Steps | Sync, code: str) -> Reject:
+    state = (board.pose, board.run, board.last_seq)
+    board.handle(msg)
+    rejects = rec(board).of(Reject)
+    assert rejects, f"nothing refused, expected {code}"
+    reject = rejects[-1]
+    assert isinstance(reject, Reject)
+    assert reject.code == code
+    assert (board.pose, board.run, board.last_seq) == state
+    return reject
+
+
+def test_a_sequence_gap_is_refused_and_changes_nothing(board: VirtualBoard) -> None:
+    board.handle(Steps(RUN, [start(), rotate(1, 30.0)]))
+    reject = _refused(board, Steps(RUN, [move(3, 1), move(4, 1)]), "gap")
+    assert reject.seq == 3
+    assert "expected 2" in reject.detail
+    assert board.counts[RUN].rejected == 1
+
+
+@pytest.mark.parametrize(
+    ("step", "code"),
+    [
+        (move(1, 4), "bad-actuator"),
+        (move(1, 0), "bad-actuator"),
+        (rotate(1, 10.0, actuator=9), "bad-actuator"),
+        (Step(1, 7, 1, DIR_NONE, 0.0, 1.0, 0.0, 0.0, 0.0), "unknown-kind"),
+        (rotate(1, 10.0, direction=DIR_NONE), "bad-direction"),
+        (rotate(1, math.nan), "bad-value"),
+        (move(1, 1, -1.0), "bad-value"),
+        (move(1, 1, math.inf), "bad-value"),
+        (start(1, math.nan), "bad-value"),
+    ],
+)
+def test_what_the_board_cannot_do_is_refused(board: VirtualBoard, step: Step, code: str) -> None:
+    board.handle(Steps(RUN, [start()]))
+    reject = _refused(board, Steps(RUN, [step, move(2, 1)]), code)
+    assert reject.seq == 1
+    assert board.counts[RUN].executed == 1  # the step after the refused one is not looked at
+
+
+def test_steps_executed_before_a_refusal_in_the_same_batch_stand(board: VirtualBoard) -> None:
+    board.handle(Steps(RUN, [start(), move(1, 1), move(2, 5), move(3, 2)]))
+    assert board.last_seq == 1
+    assert rec(board).of(Ack)[-1].seq == 1
+    assert rec(board).of(Reject)[-1].seq == 2
+
+
+def test_steps_of_a_run_the_board_is_not_in_are_refused(board: VirtualBoard) -> None:
+    _refused(board, Steps(RUN, [move(1, 1)]), "unknown-run")  # fresh board, no start
+    board.handle(Steps(RUN, [start(0, 5.0, 5.0)]))
+    _refused(board, Steps(RUN + 1, [move(7, 1)]), "unknown-run")
+    _refused(board, Sync(0, 3, 0.0, 0.0, 0.0), "unknown-run")  # 0 means no run
+
+
+def test_a_new_run_with_a_start_begins_and_the_old_run_is_stale(board: VirtualBoard) -> None:
+    board.handle(Steps(RUN, [start(), move(1, 1)]))
+    board.handle(Steps(RUN + 1, [start(0, 9.0, 9.0, 45.0)]))
+    assert (board.run, board.last_seq, board.pose) == (RUN + 1, 0, (9.0, 9.0, 45.0))
+    _refused(board, Steps(RUN, [start(), move(1, 1)]), "stale-run")  # a late duplicate
+    _refused(board, Sync(RUN, 1, 0.0, 0.0, 0.0), "stale-run")
+    assert board.counts[RUN].executed == 2
+    assert board.counts[RUN + 1].executed == 1
+
+
+def test_a_sync_places_a_fresh_board_and_never_moves_a_board_back(board: VirtualBoard) -> None:
+    board.handle(Sync(RUN, 10, 1.0, 2.0, 370.0))
+    assert (board.run, board.last_seq, board.pose) == (RUN, 10, (1.0, 2.0, 10.0))
+    board.handle(Steps(RUN, [move(11, 1), move(12, 1)]))
+    pose = board.pose
+    board.handle(Sync(RUN, 11, 0.0, 0.0, 0.0))  # older than the board's state
+    assert (board.last_seq, board.pose) == (12, pose)
+    assert rec(board).of(Ack)[-1] == Ack(RUN, 12, *pose)
+    board.handle(Sync(RUN, 20, 3.0, 4.0, 5.0))  # newer: the planner knows better
+    assert (board.last_seq, board.pose) == (20, (3.0, 4.0, 5.0))
+    assert board.counts[RUN].syncs == 3
+
+
+@settings(max_examples=60, deadline=None)
+@given(data=st.data())
+def test_any_resend_schedule_executes_every_step_exactly_once(data: st.DataObject) -> None:
+    """Law: whatever prefix-overlapping batches arrive, the result is one in-order execution."""
+    steps = plan_steps(table1_plan())
+    n = len(steps)
+    board = VirtualBoard(Recorder(), record=True)
+    done = 0
+    while done < n:
+        lo = data.draw(st.integers(0, done), label="lo")  # resend from anywhere acknowledged
+        hi = data.draw(st.integers(done + 1, n), label="hi")
+        board.handle(Steps(RUN, steps[lo:hi]))
+        done = hi
+    counts = board.counts[RUN]
+    assert counts.executed == n
+    assert counts.rejected == 0
+    segments = board.executed_log
+    assert [s for _, a, b in segments for s in range(a, b + 1)] == list(range(n))
+    reference = VirtualBoard(Recorder())
+    reference.handle(Steps(RUN, steps))
+    assert board.pose == reference.pose
+
+
+# -- imperfection ---------------------------------------------------------------------------------
+def _final_pose(config: BoardConfig) -> tuple[float, float, float]:
+    board = VirtualBoard(Recorder(), config)
+    board.handle(Steps(RUN, plan_steps(fig5_plan())))
+    return board.pose
+
+
+def test_seeded_imperfection_is_reproducible_and_off_by_default() -> None:
+    ideal = _final_pose(BoardConfig())
+    assert pose_close(ideal, fig5_plan().final_pose(), 1e-6)
+    a = _final_pose(BoardConfig(slip=0.02, noise=0.01, seed=7))
+    b = _final_pose(BoardConfig(slip=0.02, noise=0.01, seed=7))
+    c = _final_pose(BoardConfig(slip=0.02, noise=0.01, seed=8))
+    assert a == b
+    assert a != c
+    assert not pose_close(a, ideal, 1e-3)
+
+
+def test_slip_alone_shortens_every_move() -> None:
+    board = VirtualBoard(Recorder(), BoardConfig(slip=0.1, seed=1))
+    board.handle(Steps(RUN, [start(), move(1, 1, 2.0)]))
+    assert board.pose == pytest.approx((1.8, 0.0, 0.0))
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [{"slip": 1.0}, {"slip": -0.1}, {"noise": -1.0}, {"actuators": 0}, {"angular_speed_dps": 0.0}],
+)
+def test_a_bad_config_is_refused(kwargs: dict[str, float]) -> None:
+    with pytest.raises(ValueError, match=r"must|fraction|deviation"):
+        BoardConfig(**kwargs)  # type: ignore[arg-type]
+
+
+# -- telemetry, heartbeats, bench time, threads -------------------------------------------------
+def test_telemetry_reports_the_drive_and_the_idle_state_follows() -> None:
+    transport = Recorder()
+    config = BoardConfig(telemetry_interval_s=0.01, heartbeat_interval_s=0.05, amplitude_v=42.0)
+    with VirtualBoard(transport, config) as board:
+        board.handle(Steps(RUN, [start(), rotate(1, 30.0, DIR_CW, actuator=2)]))
+        deadline = time.monotonic() + 5
+        while not any(isinstance(m, Telemetry) and m.status == "idle" for m in transport.out):
+            assert time.monotonic() < deadline, "no idle telemetry"
+            time.sleep(0.005)
+    tel = [m for m in transport.out if isinstance(m, Telemetry)]
+    busy = tel[0]
+    assert (busy.run, busy.seq, busy.sector, busy.status) == (RUN, 1, ALL_SECTORS, "rotating")
+    assert busy.voltages == [42.0, 42.0, 42.0]
+    assert busy.alpha_deg == pytest.approx(330.0)
+    idle = tel[-1]
+    assert (idle.sector, idle.voltages, idle.status) == (0, [0.0, 0.0, 0.0], "idle")
+    beats = [m for m in transport.out if isinstance(m, Heartbeat)]
+    assert beats
+    assert beats[-1] == Heartbeat("board", "idle", RUN, 1)
+
+
+def test_bench_time_is_theta_over_omega_plus_ds_over_v() -> None:
+    board = VirtualBoard(Recorder(), BoardConfig(angular_speed_dps=10.0, linear_speed_mm_s=4.0))
+    board.handle(Steps(RUN, [start(), rotate(1, 30.0), move(2, 1, 2.0)]))
+    assert board.bench_time_s == pytest.approx(3.0 + 0.5)
+
+
+def test_a_paced_board_acknowledges_inside_a_batch() -> None:
+    config = BoardConfig(
+        as_fast_as_possible=False,
+        angular_speed_dps=1e4,
+        linear_speed_mm_s=1e3,
+        ack_interval_s=0.001,
+    )
+    board = VirtualBoard(Recorder(), config)
+    board.handle(Steps(RUN, [start(), *(move(i, 1, 1.0) for i in range(1, 21))]))  # ~20 ms
+    acks = [m.seq for m in rec(board).of(Ack)]
+    assert acks[-1] == 20
+    assert len(acks) > 2
+    assert acks == sorted(acks)
+    assert board.bench_time_s == pytest.approx(20 * 1e-3)
+
+
+def test_ack_every_n_steps() -> None:
+    board = VirtualBoard(Recorder(), BoardConfig(ack_every=4))
+    board.handle(Steps(RUN, [start(), *(move(i, 1) for i in range(1, 10))]))
+    assert [m.seq for m in rec(board).of(Ack)] == [3, 7, 9]
+
+
+def test_a_board_thread_starts_and_stops_promptly_and_ignores_other_messages() -> None:
+    transport = Recorder()
+    board = VirtualBoard(transport).start()
+    with pytest.raises(RuntimeError):
+        board.start()
+    board.handle(Ack(RUN, 1, 0.0, 0.0, 0.0))
+    t0 = time.monotonic()
+    board.stop()
+    assert time.monotonic() - t0 < 1.0
+    assert board.ignored == 1
+    assert not [t for t in threading.enumerate() if t.name.startswith("board-")]

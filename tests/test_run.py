@@ -1,0 +1,308 @@
+"""Streaming plans to a board: end to end over every transport, flow control, faults, resume."""
+
+from __future__ import annotations
+
+import importlib.util
+import itertools
+import math
+import threading
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack, contextmanager
+
+import pytest
+from test_board import fig5_plan, pose_close, table1_plan
+
+from piezoviz.bench import BenchError, RunResult, stream_plan
+from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.commands.run import free_port
+from planner import Plan
+from transports.base import Transport, open_transport
+from transports.loopback import LoopbackTransport
+from transports.messages import Ack, Message, Steps, Sync
+
+TRANSPORTS = [
+    "loopback",
+    "zenoh",
+    pytest.param(
+        "can",
+        marks=pytest.mark.skipif(
+            importlib.util.find_spec("transports.can") is None, reason="no CAN transport yet"
+        ),
+    ),
+]
+_names = itertools.count()
+
+
+@contextmanager
+def transport_pair(kind: str) -> Iterator[tuple[Transport, Transport]]:
+    """(planner, board) endpoints of one fresh bench over ``kind``."""
+    bench = f"t{next(_names)}"
+    with ExitStack() as stack:
+        if kind == "zenoh":
+            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            board = open_transport(kind, bench, "board", listen=[endpoint])
+            stack.callback(board.close)
+            planner = open_transport(kind, bench, "planner", connect=[endpoint])
+        elif kind == "can":
+            channel = f"pz-{bench}"
+            board = open_transport(kind, bench, "board", interface="virtual", channel=channel)
+            stack.callback(board.close)
+            planner = open_transport(kind, bench, "planner", interface="virtual", channel=channel)
+        else:
+            board = LoopbackTransport(bench, "board", channel=bench)
+            stack.callback(board.close)
+            planner = LoopbackTransport(bench, "planner", channel=bench)
+        stack.callback(planner.close)
+        yield planner, board
+
+
+@pytest.fixture(autouse=True)
+def nothing_left_open() -> Iterator[None]:
+    """After each test: no board thread, loopback endpoint or zenoh session left open."""
+    yield
+    deadline = time.monotonic() + 5
+    while [t for t in threading.enumerate() if t.name.startswith("board-")]:
+        assert time.monotonic() < deadline, "a board thread was left running"
+        time.sleep(0.01)
+    assert not any(LoopbackTransport._endpoints.values()), "a loopback endpoint was left open"
+    zenoh_module = importlib.import_module("transports.zenoh")
+    assert not list(zenoh_module._OPEN), "a zenoh transport was left open"
+
+
+def assert_exactly_once(plan: Plan, board: VirtualBoard, result: RunResult) -> None:
+    """Every step acknowledged, executed once and in order; the pose is the plan's."""
+    n = len(plan)
+    assert result.complete
+    assert result.acknowledged == n
+    assert result.last_acked_seq == n - 1
+    counts = board.counts[result.run_id]
+    assert counts.executed == n
+    executed = [
+        s for run, a, b in board.executed_log if run == result.run_id for s in range(a, b + 1)
+    ]
+    assert executed == list(range(n))
+    assert pose_close(board.pose, plan.final_pose(), 1e-6)
+    assert pose_close(result.measured_pose, plan.final_pose(), 1e-6)
+    assert result.max_position_error <= 1e-6
+    assert result.max_heading_error_deg <= 1e-6
+    assert len(result.latencies_s) == n
+    assert all(lat >= 0.0 for lat in result.latencies_s)
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+@pytest.mark.parametrize("make", [table1_plan, fig5_plan], ids=["table1", "fig5"])
+def test_the_papers_paths_run_end_to_end(kind: str, make: Callable[[], Plan]) -> None:
+    plan = make()
+    acks: list[int] = []
+
+    def observe(msg: Message) -> None:
+        if isinstance(msg, Ack):
+            acks.append(msg.seq)
+
+    with (
+        transport_pair(kind) as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+    ):
+        result = stream_plan(plan, planner, window=8, batch=3, board_timeout=10, observer=observe)
+    assert_exactly_once(plan, board, result)
+    assert result.sent == len(plan)
+    assert result.resent == 0
+    assert board.counts[result.run_id].duplicates == 0
+    assert board.counts[result.run_id].rejected == 0
+    assert acks == sorted(acks)
+    assert acks[-1] == len(plan) - 1
+    assert result.planned_pose == plan.final_pose()
+
+
+@pytest.mark.parametrize(("window", "batch"), [(1, 1), (2, 1), (5, 2), (64, 64), (4096, 7)])
+def test_any_window_and_batch_deliver_every_step_once(window: int, batch: int) -> None:
+    plan = fig5_plan()
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+    ):
+        result = stream_plan(plan, planner, window=window, batch=batch)
+    assert_exactly_once(plan, board, result)
+    assert result.messages >= math.ceil(len(plan) / batch)
+
+
+class Dropping(Transport):
+    """Wraps a transport and drops the outgoing messages that ``drop(i, msg)`` picks."""
+
+    def __init__(self, inner: Transport, drop: Callable[[int, Message], bool]) -> None:
+        super().__init__(inner.bench, inner.role)
+        self.inner, self.drop, self.count, self.dropped = inner, drop, 0, 0
+
+    def send(self, msg: Message) -> None:
+        i, self.count = self.count, self.count + 1
+        if self.drop(i, msg):
+            self.dropped += 1
+            return
+        self.inner.send(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        return self.inner.recv_from(timeout)
+
+    def peer_alive(self) -> bool | None:
+        return self.inner.peer_alive()
+
+
+@pytest.mark.parametrize(
+    ("drop_steps", "drop_acks", "resends"),
+    [
+        ({0}, set(), True),  # the start batch
+        ({3}, set(), True),  # a middle batch: the next one is a gap
+        ({6}, set(), True),  # the last batch
+        (set(), {2}, False),  # a middle ack: the next, cumulative one covers it
+        (set(), {6}, True),  # the last ack (one ack per batch: 7)
+        (set(), set(range(10)), True),  # every ack for a while
+        ({1, 2, 5}, {4}, True),
+    ],
+)
+def test_lost_batches_and_acks_are_resent_and_nothing_runs_twice(
+    drop_steps: set[int], drop_acks: set[int], resends: bool
+) -> None:
+    plan = table1_plan()  # 19 steps, batches of 3: 7 batches
+    with transport_pair("loopback") as (planner, board_end):
+        acks_seen = itertools.count()
+        lossy_board = Dropping(
+            board_end, lambda i, m: isinstance(m, Ack) and next(acks_seen) in drop_acks
+        )
+        batches_seen = itertools.count()
+        lossy_planner = Dropping(
+            planner, lambda i, m: isinstance(m, Steps) and next(batches_seen) in drop_steps
+        )
+        with VirtualBoard(lossy_board, BoardConfig(heartbeat_interval_s=10), record=True) as board:
+            result = stream_plan(plan, lossy_planner, window=6, batch=3, ack_timeout=0.05)
+    assert_exactly_once(plan, board, result)
+    assert (result.resent > 0) == resends
+    assert lossy_planner.dropped == len(drop_steps)
+
+
+def test_no_board_is_an_error_after_the_board_timeout() -> None:
+    with LoopbackTransport("lonely", "planner", channel="lonely") as planner:
+        t0 = time.monotonic()
+        with pytest.raises(BenchError, match=r"no board on bench 'lonely' within 0\.2 s") as info:
+            stream_plan(table1_plan(), planner, board_timeout=0.2)
+        assert time.monotonic() - t0 < 5
+    assert info.value.result is not None
+    assert info.value.result.acknowledged == 0
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_a_board_that_never_answers_is_an_error_after_a_timeout(kind: str) -> None:
+    # zenoh and loopback see the board endpoint (then no ack comes); CAN sees no heartbeat.
+    with (
+        transport_pair(kind) as (planner, _silent_board),
+        pytest.raises(BenchError, match=r"said nothing|not acknowledged|no board") as info,
+    ):
+        stream_plan(table1_plan(), planner, ack_timeout=0.05, resend_limit=3, board_timeout=0.5)
+    result = info.value.result
+    assert result is not None
+    assert result.acknowledged == 0
+    assert result.resent > 0 or "no board" in str(info.value)
+
+
+def test_a_step_the_board_cannot_do_fails_the_run_with_the_boards_reason() -> None:
+    plan = table1_plan()  # uses actuators 2 and 3
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, BoardConfig(actuators=2)),
+        pytest.raises(BenchError, match=r"bad-actuator: step 11: actuator 3 not in 1\.\.2") as info,
+    ):
+        stream_plan(plan, planner, window=1, batch=1)
+    assert info.value.result is not None
+    assert info.value.result.acknowledged == 11  # step 11 turns towards actuator 3
+
+
+def test_a_replaced_board_is_re_synchronised_and_the_run_finishes() -> None:
+    """A fresh board in the middle of a run learns the last acknowledged state by a Sync."""
+    plan = fig5_plan()
+    with transport_pair("loopback") as (planner, first_end):
+        first = VirtualBoard(first_end, record=True).start()
+        boards = [first]
+
+        def observe(msg: Message) -> None:
+            if isinstance(msg, Ack) and msg.seq >= 10 and len(boards) == 1:
+                first.stop()
+                first_end.close()  # the board is gone ...
+                second_end = LoopbackTransport(planner.bench, "board", channel=planner.bench)
+                boards.append(VirtualBoard(second_end, record=True).start())  # ... a fresh one
+
+        try:
+            # One batch in flight: the board that goes has acknowledged all it executed.
+            result = stream_plan(
+                plan, planner, window=2, batch=2, ack_timeout=0.05, observer=observe
+            )
+        finally:
+            for board in boards:
+                board.stop()
+                board.transport.close()
+        first, second = boards
+    run = result.run_id
+    assert result.complete
+    assert result.syncs >= 1
+    done = [
+        s
+        for b in (first, second)
+        for r, lo, hi in b.executed_log
+        if r == run
+        for s in range(lo, hi + 1)
+    ]
+    assert sorted(done) == list(range(len(plan)))  # each step executed once, over both boards
+    assert pose_close(second.pose, plan.final_pose(), 1e-6)
+
+
+@pytest.mark.parametrize("board_survives", [True, False])
+def test_a_run_resumed_from_its_last_ack_repeats_no_step(board_survives: bool) -> None:
+    plan = fig5_plan()
+
+    class PlannerCrashError(Exception):
+        pass
+
+    last: list[Ack] = []
+
+    def crash(msg: Message) -> None:
+        if isinstance(msg, Ack) and msg.seq >= 0:
+            last.append(msg)
+            if msg.seq >= 12:
+                raise PlannerCrashError
+
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+    ):
+        # A surviving board may be ahead of the last ack the planner saw (window 4);
+        # a fresh board can only continue exactly once from a last ack that is its last step.
+        window = 4 if board_survives else 1
+        with pytest.raises(PlannerCrashError):
+            stream_plan(
+                plan, planner, window=window, batch=2 if board_survives else 1, observer=crash
+            )
+        ack = last[-1]
+        resume = Sync(ack.run, ack.seq, ack.x, ack.y, ack.alpha_deg)
+        if board_survives:
+            result = stream_plan(plan, planner, window=4, batch=3, resume=resume)
+            executed = board.counts[ack.run].executed
+            final = board.pose
+        else:
+            board.stop()
+            fresh = VirtualBoard(board_end, record=True).start()
+            result = stream_plan(plan, planner, window=4, batch=3, resume=resume)
+            fresh.stop()
+            executed = board.counts[ack.run].executed + fresh.counts[ack.run].executed
+            final = fresh.pose
+    assert result.complete
+    assert result.acknowledged == len(plan) - 1 - ack.seq
+    assert executed == len(plan)
+    assert pose_close(final, plan.final_pose(), 1e-6)
+
+
+def test_bad_arguments_are_refused() -> None:
+    with LoopbackTransport("args", "planner", channel="args") as planner:
+        for kwargs in ({"window": 0}, {"batch": 0}, {"ack_timeout": 0.0}, {"resend_limit": -1}):
+            with pytest.raises(ValueError, match="must be"):
+                stream_plan(table1_plan(), planner, **kwargs)
+        with pytest.raises(ValueError, match="outside the plan"):
+            stream_plan(table1_plan(), planner, resume=Sync(1, 99, 0.0, 0.0, 0.0))
