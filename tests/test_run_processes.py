@@ -1,0 +1,207 @@
+"""The bench across processes: router, board and planner as separate ``piezoviz`` processes.
+
+zenoh: ``piezoviz router``, ``piezoviz board`` and ``piezoviz run --board external`` as three
+processes over tcp/127.0.0.1 (both ends clients of the router).  CAN: a python-can-remote
+server carries a virtual bus between a board process and a planner process.
+Every process runs with a timeout and is killed when the test ends.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import select
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack
+
+import pytest
+
+from piezoviz.commands.run import free_port
+from test_board import fig5_plan, table1_plan
+
+pytestmark = pytest.mark.slow
+
+PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
+QUARTIC = [
+    "--curve",
+    "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5",
+    "--x0",
+    "-4",
+    "--x-end",
+    "3",
+    "--alpha",
+    "30",
+]
+
+
+class Proc:
+    """A child process whose stdout is read line by line with deadlines."""
+
+    def __init__(self, argv: list[str]) -> None:
+        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+        self.argv = argv
+        self.popen = subprocess.Popen(
+            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
+        )
+        self.lines: list[str] = []
+
+    def wait_for_line(self, pattern: str, timeout: float = 20.0) -> str:
+        assert self.popen.stdout is not None
+        deadline = time.monotonic() + timeout
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0 or self.popen.poll() is not None:
+                raise AssertionError(
+                    f"{self.argv[3:5]} did not print {pattern!r}: {self.lines} {self.stderr()}"
+                )
+            ready, _, _ = select.select([self.popen.stdout], [], [], remaining)
+            if ready:
+                line = self.popen.stdout.readline()
+                self.lines.append(line)
+                if re.search(pattern, line):
+                    return line
+
+    def stderr(self) -> str:
+        if self.popen.poll() is None or self.popen.stderr is None:
+            return ""
+        return self.popen.stderr.read()
+
+    def stop(self, timeout: float = 10.0) -> tuple[int, str, str]:
+        """SIGTERM, wait, SIGKILL if needed; returns (exit code, rest of stdout, stderr)."""
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+        try:
+            out, err = self.popen.communicate(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            out, err = self.popen.communicate(timeout=5)
+        return self.popen.returncode, out, err
+
+
+@pytest.fixture
+def spawn() -> Iterator[Callable[[list[str]], Proc]]:
+    """Start processes; every one is killed at the end of the test, whatever happens."""
+    with ExitStack() as stack:
+
+        def start(argv: list[str]) -> Proc:
+            proc = Proc(argv)
+            stack.callback(proc.stop)
+            return proc
+
+        yield start
+
+
+def wait_for_port(port: int, timeout: float = 20.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        with socket.socket() as sock:
+            if sock.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
+
+
+def run_external(args: list[str], timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "10", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        check=False,
+    )
+
+
+def check_exactly_once(run: subprocess.CompletedProcess[str], board_out: str, n: int) -> None:
+    assert run.returncode == 0, run.stderr
+    assert f"{n}/{n} steps acknowledged, {n} sent (0 resent" in run.stdout
+    diff = re.search(r"largest difference: (\S+) mm, (\S+)°", run.stdout)
+    assert diff is not None, run.stdout
+    assert float(diff.group(1)) <= 1e-6
+    assert float(diff.group(2)) <= 1e-6
+    counts = re.findall(r"run \S+: (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out)
+    assert counts == [(str(n), "0", "0")], board_out
+
+
+@pytest.mark.parametrize(
+    ("curve", "n"), [([], len(table1_plan())), (QUARTIC, len(fig5_plan()))], ids=["table1", "fig5"]
+)
+def test_router_board_and_planner_as_three_processes(
+    spawn: Callable[[list[str]], Proc], curve: list[str], n: int
+) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    router = spawn([*PIEZOVIZ, "router", "--listen", endpoint])
+    router.wait_for_line("router listening")
+    client = ["--transport", "zenoh", "--bench", "three", "--mode", "client", "--connect", endpoint]
+    board = spawn([*PIEZOVIZ, "board", *client])
+    assert board.wait_for_line("ready") == "board three ready on zenoh\n"
+    run = run_external([*curve, *client])
+    code, out, _ = board.stop()
+    assert code == 0
+    check_exactly_once(run, out, n)
+
+
+def test_board_and_planner_as_two_processes_on_one_can_bus(
+    spawn: Callable[[list[str]], Proc],
+) -> None:
+    pytest.importorskip("can_remote")
+    port = free_port()
+    spawn(
+        [
+            sys.executable,
+            "-m",
+            "can_remote",
+            "-H",
+            "127.0.0.1",
+            "-p",
+            str(port),
+            "-i",
+            "virtual",
+            "-c",
+            "pz",
+        ]
+    )
+    wait_for_port(port)
+    can = [
+        "--transport",
+        "can",
+        "--can-interface",
+        "remote",
+        "--can-channel",
+        f"ws://127.0.0.1:{port}/",
+    ]
+    board = spawn([*PIEZOVIZ, "board", *can])
+    board.wait_for_line("ready on can")
+    run = run_external([*QUARTIC, *can])
+    code, out, _ = board.stop()
+    assert code == 0
+    check_exactly_once(run, out, len(fig5_plan()))
+
+
+def test_run_without_a_board_fails_after_the_board_timeout() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    t0 = time.monotonic()
+    run = subprocess.run(
+        [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "0.5", "--listen", endpoint],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert run.returncode == 1
+    assert run.stderr.strip().splitlines()[-1].startswith("piezoviz: no board on bench 'bench1'")
+    assert "Traceback" not in run.stderr
+    assert time.monotonic() - t0 < 30
+
+
+def test_bad_run_options_are_one_line_and_exit_2() -> None:
+    for bad in (["--window", "0"], ["--ack-timeout", "x"], ["--board", "maybe"], ["--slip", "2"]):
+        run = subprocess.run(
+            [*PIEZOVIZ, "run", *bad], capture_output=True, text=True, timeout=60, check=False
+        )
+        assert run.returncode == 2, bad
+        assert len(run.stderr.strip().splitlines()) == 1, run.stderr
