@@ -20,9 +20,9 @@ from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 
 import pytest
+from test_board import fig5_plan, table1_plan
 
 from piezoviz.commands.run import free_port
-from test_board import fig5_plan, table1_plan
 
 pytestmark = pytest.mark.slow
 
