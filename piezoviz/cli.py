@@ -28,6 +28,7 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
         "run the paper's scenarios on a bench, record to piezo-demo.rrd",
     ),
     "review": ("piezoviz.commands.review", "summarise a recording (.rrd); compare two"),
+    "monitor": ("piezoviz.commands.monitor", "record every run on one bench or all benches"),
 }
 
 

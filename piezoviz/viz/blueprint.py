@@ -69,5 +69,7 @@ def default_blueprint(prefixes: Sequence[str] = ("",), names: Sequence[str] = ()
         bench_layout(prefix, name=names[i] if i < len(names) else None)
         for i, prefix in enumerate(prefixes)
     ]
+    if not layouts:  # nothing known yet (a monitor that has heard no bench)
+        return rrb.Blueprint(auto_layout=True, auto_views=True)
     root = layouts[0] if len(layouts) == 1 else rrb.Tabs(*layouts)
     return rrb.Blueprint(root, collapse_panels=False)

@@ -51,6 +51,8 @@ from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetr
 BLOCK_ROWS: Final = 65_536
 #: Seconds between two live batches.
 LIVE_INTERVAL: Final = 0.03
+#: Points of the polyline that stands for the curve (tracking error within its sag).
+CURVE_SAMPLES: Final = 10_000
 
 #: Plan metadata that :meth:`Recorder.log_properties` names itself.
 _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
@@ -98,7 +100,10 @@ class Recorder:
             self._distance = PolylineDistance(xs, ys)
             self._shape = RobotShape.for_path(xs, ys, ds, actuators)
         self._plan: Plan | None = None
-        self._lock = threading.Lock()
+        #: The run being logged (the first run id heard; 0 in the record when unknown).
+        self.run_id: int | None = None
+        self._lock = threading.Lock()  # guards the buffers
+        self._flush_lock = threading.Lock()  # one batch at a time
         self._telemetry: list[Telemetry] = []
         self._acks: list[Ack] = []
         self._steps: list[Steps] = []
@@ -134,7 +139,7 @@ class Recorder:
         tracking error is then the distance from the chords).
         """
         meta = dict(plan.meta or {})
-        curve_xy = curve.sample() if curve is not None else plan.points()
+        curve_xy = curve.sample(CURVE_SAMPLES) if curve is not None else plan.points()
         recorder = cls(
             stream,
             prefix=prefix,
@@ -315,6 +320,7 @@ class Recorder:
             p(scene.STEPS_RECORD),
             _seq_time(seq, times),
             rr.AnyValues.columns(
+                run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
                 kind=kind.astype(np.int64),
                 actuator=actuator,
                 direction=direction.astype(np.int64),
@@ -414,6 +420,8 @@ class Recorder:
     def observe(self, msg: Message) -> None:
         """Take one bench message (the bench's observer callback); cheap, thread-safe."""
         with self._lock:
+            if self.run_id is None and isinstance(msg, (Steps, Ack, Telemetry)) and msg.run:
+                self.run_id = msg.run
             if isinstance(msg, Telemetry):
                 self._telemetry.append(msg)
             elif isinstance(msg, Ack):
@@ -457,6 +465,10 @@ class Recorder:
 
     def flush_live(self) -> None:
         """Send everything buffered now (the background thread calls this every ``interval``)."""
+        with self._flush_lock:
+            self._flush_live()
+
+    def _flush_live(self) -> None:
         with self._lock:
             telemetry, self._telemetry = self._telemetry, []
             acks, self._acks = self._acks, []
@@ -556,7 +568,13 @@ class Recorder:
             p(scene.BOARD_RECORD),
             index,
             rr.AnyValues.columns(
-                seq=seq, time_s=t, x=x, y=y, alpha_deg=alpha, telemetry=cols[:, 5].astype(np.int64)
+                run=np.full(n, self.run_id or 0, dtype=np.int64),
+                seq=seq,
+                time_s=t,
+                x=x,
+                y=y,
+                alpha_deg=alpha,
+                telemetry=cols[:, 5].astype(np.int64),
             ),
         )
         send(p(scene.BOARD_POSE), index, rr.Points2D.columns(positions=np.column_stack([x, y])))

@@ -263,17 +263,21 @@ class _Collector:
 
 
 def _columns(parts: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
-    """Concatenate record parts, sorted by seq, one row per seq (the last logged wins)."""
+    """Concatenate record parts, one row per (run, seq) — the last logged wins — in log order."""
     if not parts:
         return {}
     keys = set.intersection(*(set(p) for p in parts))
     cols = {k: np.concatenate([p[k] for p in parts]) for k in keys}
-    order = np.argsort(cols["seq"], kind="stable")
-    cols = {k: v[order] for k, v in cols.items()}
-    seq = cols["seq"]
-    last = np.ones(len(seq), dtype=bool)
-    last[:-1] = seq[1:] != seq[:-1]
-    return {k: v[last] for k, v in cols.items()}
+    n = len(cols["seq"])
+    run = cols.get("run", np.zeros(n))
+    position = np.arange(n)
+    order = np.lexsort((position, cols["seq"], run))
+    same_next = np.zeros(n, dtype=bool)
+    same_next[:-1] = (cols["seq"][order][1:] == cols["seq"][order][:-1]) & (
+        run[order][1:] == run[order][:-1]
+    )
+    keep = np.sort(order[~same_next])
+    return {k: v[keep] for k, v in cols.items()}
 
 
 def _summarise(prefix: str, c: _Collector) -> RunSummary:

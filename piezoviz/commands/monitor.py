@@ -1,0 +1,78 @@
+"""Record whatever runs on one bench or on all benches, passively.
+
+Subscribes as a ``monitor`` (zenoh by default: peer or client of a router)
+and logs each bench under ``benches/<bench>/``: the planner's steps, the
+board's acks and telemetry, rejects, and the board coming and going.  Start
+it before or after the planner and the board; it keeps listening while they
+come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  The recording is
+flushed every half second, so a killed monitor leaves a reviewable file.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+from types import FrameType
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from piezoviz.options.sinks import add_sink_arguments
+    from piezoviz.options.transport import add_transport_arguments
+
+    add_sink_arguments(parser)
+    add_transport_arguments(parser)  # --bench NAME, or '*' for every bench
+    parser.add_argument(
+        "--duration", type=float, metavar="S", help="stop after S seconds (default: never)"
+    )
+    parser.add_argument(
+        "--actuators", type=int, default=3, metavar="C", help="robots' c until telemetry says"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    from piezoviz.errors import UsageError
+    from piezoviz.options.sinks import open_sink, sink_from_args
+    from piezoviz.options.transport import transport_from_args
+    from piezoviz.viz.blueprint import default_blueprint
+    from piezoviz.viz.monitor import Monitor
+
+    spec = sink_from_args(args)
+    if not spec:
+        raise UsageError("piezoviz monitor: say where to record: --save FILE.rrd (or another sink)")
+    stopping = [False]
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        stopping[0] = True
+
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        name = f"piezoviz monitor {args.bench}"
+        with (
+            open_sink(spec, recording_name=name, blueprint=default_blueprint([])) as sink,
+            transport_from_args(args, "monitor") as transport,
+        ):
+            if sink.server is not None:
+                print(f"web viewer: {sink.server.url}", flush=True)
+            monitor = Monitor(
+                sink.stream, transport, actuators=args.actuators, on_blueprint=sink.send_blueprint
+            )
+            print(
+                f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop", flush=True
+            )
+            try:
+                monitor.run(duration=args.duration, should_stop=lambda: stopping[0])
+            except KeyboardInterrupt:
+                pass
+            finally:
+                monitor.close()
+            print(
+                f"heard {monitor.messages} messages from {len(monitor.benches)} bench(es): "
+                f"{', '.join(sorted(monitor.benches)) or 'none'}",
+                flush=True,
+            )
+        if spec.save is not None:
+            print(f"recorded to {spec.save}: `piezoviz review {spec.save}`", file=sys.stdout)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return 0

@@ -1,0 +1,134 @@
+"""A passive recorder of benches: whatever runs on the wire, logged per bench.
+
+A :class:`Monitor` listens on a transport opened with role ``monitor`` (one
+bench, or ``'*'`` for all) and logs every bench under ``benches/<bench>/`` with
+a :class:`~piezoviz.viz.recorder.Recorder` of its own: the steps the planner
+sends (θ, α, planned points, resends), the board's acks and telemetry (the
+measured path, voltages), rejects, and the board coming and going (no message
+for ``offline_after`` seconds).  It needs nobody: planners and boards can
+start, stop and restart around it; a new run on a bench starts a new recorder
+under the same path.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Final
+
+import rerun as rr
+
+from piezoviz.viz.blueprint import default_blueprint
+from piezoviz.viz.recorder import Recorder
+from transports.base import Transport
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+
+#: A board silent for this long is reported offline (s); boards beat every 0.2 s.
+OFFLINE_AFTER: Final = 2.0
+#: How often the recording is flushed to its sinks (s), so that a kill loses little.
+FLUSH_EVERY: Final = 0.5
+
+
+@dataclass
+class _Bench:
+    recorder: Recorder
+    run: int | None = None
+    online: bool = False
+    heard_at: float = 0.0
+
+
+class Monitor:
+    """Logs every bench heard on ``transport`` to ``stream``.
+
+    ``on_blueprint`` is called with a new layout whenever a bench appears
+    (the sink sends it); ``actuators`` is the robots' c until telemetry says.
+    """
+
+    def __init__(
+        self,
+        stream: rr.RecordingStream,
+        transport: Transport,
+        *,
+        actuators: int = 3,
+        offline_after: float = OFFLINE_AFTER,
+        on_blueprint: Callable[[rr.blueprint.Blueprint], None] | None = None,
+    ) -> None:
+        self.stream = stream
+        self.transport = transport
+        self.actuators = actuators
+        self.offline_after = offline_after
+        self.on_blueprint = on_blueprint
+        self.benches: dict[str, _Bench] = {}
+        self.messages = 0
+        self._flushed_at = time.monotonic()
+
+    @staticmethod
+    def prefix(bench: str) -> str:
+        return f"benches/{bench}"
+
+    def _recorder(self, bench: str, actuators: int) -> Recorder:
+        recorder = Recorder(self.stream, prefix=self.prefix(bench), actuators=actuators)
+        recorder.start_live(None)
+        return recorder
+
+    def _bench(self, bench: str, msg: Message) -> _Bench:
+        state = self.benches.get(bench)
+        c = len(msg.voltages) if isinstance(msg, Telemetry) and msg.voltages else self.actuators
+        if state is None:
+            state = _Bench(self._recorder(bench, c))
+            self.benches[bench] = state
+            state.recorder.note(f"monitoring bench {bench!r}")
+            if self.on_blueprint is not None:
+                prefixes = [self.prefix(b) for b in self.benches]
+                self.on_blueprint(default_blueprint(prefixes, names=list(self.benches)))
+        run = getattr(msg, "run", None)
+        if isinstance(msg, (Steps, Sync)) and run is not None and run != state.run:
+            if state.run is not None:  # a new run: fresh counters under the same path
+                state.recorder.close()
+                state.recorder = self._recorder(bench, c)
+            state.run = run
+            state.recorder.note(f"run 0x{run:08x} on bench {bench!r}")
+        return state
+
+    def handle(self, bench: str, msg: Message, now: float | None = None) -> None:
+        """Log one message heard from ``bench``."""
+        now = time.monotonic() if now is None else now
+        self.messages += 1
+        state = self._bench(bench, msg)
+        from_board = isinstance(msg, (Ack, Telemetry, Reject)) or (
+            isinstance(msg, Heartbeat) and msg.role == "board"
+        )
+        if from_board:
+            state.heard_at = now
+            if not state.online:
+                state.online = True
+                state.recorder.note(f"board on {bench!r} online")
+        state.recorder.observe(msg)
+
+    def tick(self, now: float | None = None) -> None:
+        """Housekeeping: boards gone silent are offline; flush now and then."""
+        now = time.monotonic() if now is None else now
+        for bench, state in self.benches.items():
+            if state.online and now - state.heard_at > self.offline_after:
+                state.online = False
+                state.recorder.note(f"board on {bench!r} offline", "WARN")
+        if now - self._flushed_at >= FLUSH_EVERY:
+            self._flushed_at = now
+            self.stream.flush(timeout_sec=0.0)  # start writing; the recorders batch themselves
+
+    def run(
+        self, *, duration: float | None = None, should_stop: Callable[[], bool] | None = None
+    ) -> None:
+        """Listen until ``duration`` s have passed or ``should_stop()`` (default: forever)."""
+        end = None if duration is None else time.monotonic() + duration
+        while (end is None or time.monotonic() < end) and not (should_stop and should_stop()):
+            got = self.transport.recv_from(timeout=0.05)
+            if got is not None:
+                self.handle(*got)
+            self.tick()
+
+    def close(self) -> None:
+        """Close every bench's recorder (sends what is buffered)."""
+        for state in self.benches.values():
+            state.recorder.close()
