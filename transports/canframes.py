@@ -18,8 +18,11 @@ REJECT     0x040  run              1                       0 .. 2³²-1
 SYNC       0x080  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2³¹-1
 BATCH      0x0C0  run              1                       0 .. 2³²-1
                   count            1 (STEP frames follow)  0 .. 65535
-STEP       0x100  seq              1, low 16 bits          0 .. 65535 (unwrapped on receipt,
-                                                           relative to the last seq seen)
+                  seq_hi           high 16 bits of the     0 .. 65535
+                                   first STEP's seq
+STEP       0x100  seq              1, low 16 bits          0 .. 65535 (the first of a batch
+                                                           completed by seq_hi, the others
+                                                           unwrapped relative to the previous)
                   kind (mux)       start/rotate/move       0 .. 2
                   direction        none/cw/ccw             0 .. 2
                   actuator         1                       0 .. 15
@@ -95,6 +98,7 @@ NODE_MASK: Final = (1 << NODE_BITS) - 1
 FRAME_ID_MASK: Final = 0x7FF & ~NODE_MASK
 
 STEP_SEQ_MODULO: Final = 1 << 16
+MAX_STEP_SEQ: Final = (1 << 32) - 1
 MAX_BATCH: Final = 65535
 VOLTS_PER_FRAME: Final = 3
 
@@ -278,10 +282,13 @@ class FrameEncoder:
         frames: list[Frame] = []
         for first in range(0, max(len(msg.steps), 1), MAX_BATCH):
             chunk = msg.steps[first : first + MAX_BATCH]
-            frames.append(batch.encode(n, {"run": msg.run, "count": len(chunk)}))
+            seq_hi = chunk[0].seq >> 16 if chunk else 0
+            frames.append(batch.encode(n, {"run": msg.run, "count": len(chunk), "seq_hi": seq_hi}))
             for step in chunk:
-                if step.seq < 0:
-                    raise TransportError(f"CAN STEP.seq = {step.seq} must be >= 0")
+                if not 0 <= step.seq <= MAX_STEP_SEQ:
+                    raise TransportError(
+                        f"CAN STEP.seq = {step.seq} is outside 0 .. {MAX_STEP_SEQ}"
+                    )
                 data: dict[str, float] = {
                     "seq": step.seq % STEP_SEQ_MODULO,
                     "kind": step.kind,
@@ -477,7 +484,10 @@ class FrameDecoder:
             out.append(self._complete(p))
 
     def _step(self, stream: _Stream, p: _Partial, v: dict[str, Any]) -> None:
-        seq = unwrap_seq(int(v["seq"]), stream.last_seq)
+        if p.steps:
+            seq = unwrap_seq(int(v["seq"]), stream.last_seq)
+        else:  # the batch's first step: BATCH has the high bits
+            seq = int(p.values["seq_hi"]) << 16 | int(v["seq"])
         stream.last_seq = seq
         kind = int(v["kind"])
         p.steps.append(

@@ -1,0 +1,266 @@
+"""Property tests of the wire codecs: msgpack (zenoh) and the DBC frames (CAN).
+
+Laws: every message encodes and decodes back (exactly for msgpack; within each
+signal's stated resolution for CAN); values a frame cannot carry are refused
+with a TransportError, never wrapped; garbage of any shape is counted, never
+raised.
+"""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from transport_helpers import close_enough, on_can
+
+from transports import TransportError
+from transports.canframes import (
+    MAX_NODE,
+    REJECT_CODES,
+    STATUSES,
+    FrameDecoder,
+    FrameEncoder,
+    load_database,
+    node_of,
+    unwrap_seq,
+)
+from transports.codec import CodecError, MessageCodec
+from transports.messages import (
+    Ack,
+    Heartbeat,
+    Message,
+    Reject,
+    Step,
+    Steps,
+    Sync,
+    Telemetry,
+)
+
+# -- strategies within the CAN ranges (msgpack carries anything) ----------------
+runs = st.integers(0, 2**32 - 1)
+seqs = st.integers(-1, 2**23 - 1)
+coords = st.floats(-2147.0, 2147.0)
+headings = st.floats(-540.0, 540.0)
+volts = st.floats(-327.0, 327.0)
+
+
+@st.composite
+def step_lists(draw: st.DrawFn) -> list[Step]:
+    first = draw(st.integers(0, 2**20))
+    kinds = draw(st.lists(st.integers(0, 2), max_size=20))
+    steps = []
+    for i, kind in enumerate(kinds):
+        steps.append(
+            Step(
+                first + i,
+                kind,
+                draw(st.integers(0, 15)),
+                draw(st.integers(0, 2)),
+                draw(st.floats(0.0, 360.0)),
+                draw(st.floats(-5000.0, 5000.0)),
+                draw(coords),
+                draw(coords),
+                draw(headings),
+            )
+        )
+    return steps
+
+
+messages: st.SearchStrategy[Message] = st.one_of(
+    st.builds(Steps, runs, step_lists()),
+    st.builds(Sync, runs, seqs, coords, coords, headings),
+    st.builds(Ack, runs, seqs, coords, coords, headings),
+    st.builds(
+        Telemetry,
+        runs,
+        seqs,
+        st.floats(0.0, 1e6),
+        coords,
+        coords,
+        headings,
+        st.integers(-1, 15),
+        st.lists(volts, max_size=15),
+        st.sampled_from(STATUSES),
+    ),
+    st.builds(Reject, runs, seqs, st.sampled_from(REJECT_CODES), st.text(max_size=20)),
+    st.builds(
+        Heartbeat,
+        st.sampled_from(("planner", "board", "monitor")),
+        st.sampled_from(STATUSES),
+        runs,
+        seqs,
+    ),
+)
+
+CODEC = MessageCodec()
+ENCODER = FrameEncoder(5)
+
+
+def _can_trip(msg: Message, node: int = 5) -> list[Message]:
+    decoder = FrameDecoder(node)
+    out = []
+    for arbitration_id, data in ENCODER.encode(msg):
+        out += [m for _, m in decoder.feed(arbitration_id, data)]
+    assert decoder.rejected == 0
+    return out
+
+
+# -- msgpack ---------------------------------------------------------------------
+@given(messages)
+def test_msgpack_round_trip_is_exact(msg: Message) -> None:
+    assert CODEC.decode(CODEC.encode(msg)) == msg
+
+
+@given(st.binary(max_size=200))
+def test_msgpack_garbage_is_a_codec_error(payload: bytes) -> None:
+    try:
+        msg = CODEC.decode(payload)
+    except CodecError:
+        return
+    assert CODEC.decode(CODEC.encode(msg)) == msg  # by chance a valid message
+
+
+@given(messages, st.integers(0, 100))
+def test_truncated_msgpack_is_a_codec_error(msg: Message, cut: int) -> None:
+    payload = CODEC.encode(msg)
+    with pytest.raises(CodecError):
+        CODEC.decode(payload[: min(cut, len(payload) - 1)])
+
+
+# -- CAN frames ------------------------------------------------------------------
+#: the resolution each float field is carried at (half of it is the rounding error)
+RESOLUTION = {
+    "theta_deg": 1e-9,
+    "ds": 1e-8,
+    "x": 1e-6,
+    "y": 1e-6,
+    "alpha_deg": 1e-9,
+    "time_s": 1e-6,
+    "voltages": 0.01,
+}
+
+
+@settings(max_examples=300)
+@given(messages)
+def test_can_round_trip_within_resolution(msg: Message) -> None:
+    got = _can_trip(msg)
+    assert len(got) == 1
+    expected = on_can(msg)
+    assert type(got[0]) is type(expected)
+    for name in expected.__struct_fields__:
+        want, have = getattr(expected, name), getattr(got[0], name)
+        if name == "steps":
+            for w, h in zip(want, have, strict=True):
+                for field in Step.__struct_fields__:
+                    tol = RESOLUTION.get(field, 0.0) * (0.5 + 1e-6) + 1e-12
+                    assert close_enough(getattr(h, field), getattr(w, field), tol), (field, w, h)
+        else:
+            tol = RESOLUTION.get(name, 0.0) * (0.5 + 1e-6) + 1e-12
+            assert close_enough(have, want, tol), (name, want, have)
+
+
+@given(
+    st.sampled_from(
+        [
+            Sync(1, -1, 2148.0, 0.0, 0.0),
+            Sync(1, -1, math.nan, 0.0, 0.0),
+            Sync(1, -2, 0.0, 0.0, 0.0),
+            Ack(2**32, 0, 0.0, 0.0, 0.0),
+            Ack(1, 0, 0.0, 0.0, 541.0),
+            Steps(1, [Step(1, 1, 1, 1, 361.0, 0.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(1, 2, 1, 0, 0.0, -5001.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(1, 2, 16, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(1, 3, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(-1, 2, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
+            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [400.0], "idle"),
+            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [0.0], "dancing"),
+            Heartbeat("tester", "idle", 1, 1),
+        ]
+    )
+)
+def test_can_refuses_what_it_cannot_carry(msg: Message) -> None:
+    with pytest.raises(TransportError, match="CAN"):
+        ENCODER.encode(msg)
+
+
+def test_step_seq_wraps_at_16_bits_and_unwraps() -> None:
+    steps = Steps(3, [Step(s, 2, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0) for s in range(65530, 65545)])
+    (got,) = _can_trip(steps)
+    assert isinstance(got, Steps)
+    assert [s.seq for s in got.steps] == list(range(65530, 65545))
+
+
+@given(st.integers(0, 2**31), st.integers(-32767, 32768))
+def test_unwrap_finds_the_nearest_seq(last: int, delta: int) -> None:
+    seq = max(0, last + delta)
+    assert unwrap_seq(seq % 65536, last) == seq
+
+
+def test_node_of_bench() -> None:
+    assert node_of("bench1") == 1
+    assert node_of("bench63") == 63
+    assert 0 <= node_of("lab-west") <= MAX_NODE
+    assert node_of("bench3") != node_of("bench4")
+
+
+def test_frames_of_other_nodes_are_ignored_not_counted() -> None:
+    decoder = FrameDecoder(6)
+    for arbitration_id, data in ENCODER.encode(Ack(1, 1, 0.0, 0.0, 0.0)):
+        assert decoder.feed(arbitration_id, data) == []
+    assert decoder.rejected == 0
+
+
+KNOWN_IDS = sorted(m.frame_id | 5 for m in load_database().messages)
+
+
+@given(
+    st.lists(
+        st.tuples(
+            st.one_of(st.sampled_from(KNOWN_IDS), st.integers(0, 0x7FF)),
+            st.binary(max_size=8),
+            st.booleans(),
+        ),
+        max_size=50,
+    ),
+    messages,
+)
+def test_can_garbage_is_counted_and_decoding_recovers(
+    garbage: list[tuple[int, bytes, bool]], msg: Message
+) -> None:
+    decoder = FrameDecoder(None)
+    for arbitration_id, data, extended in garbage:
+        decoder.feed(arbitration_id, data, extended=extended)  # never raises
+    decoder.flush()
+    got = []
+    for arbitration_id, data in ENCODER.encode(msg):
+        got += [m for _, m in decoder.feed(arbitration_id, data)]
+    assert got
+    assert close_enough(got[-1], on_can(msg), 0.01)
+
+
+@given(st.sampled_from(KNOWN_IDS), st.integers(0, 7))
+def test_short_frames_are_counted(arbitration_id: int, length: int) -> None:
+    decoder = FrameDecoder(None)
+    assert decoder.feed(arbitration_id, bytes(length)) == []
+    assert decoder.rejected == 1
+
+
+@given(st.integers(0, 0x7FF).filter(lambda i: i & ~0x3F not in {k & ~0x3F for k in KNOWN_IDS}))
+def test_unknown_ids_are_counted(arbitration_id: int) -> None:
+    decoder = FrameDecoder(None)
+    assert decoder.feed(arbitration_id, bytes(8)) == []
+    assert decoder.rejected == 1
+
+
+def test_out_of_range_raw_values_are_counted() -> None:
+    decoder = FrameDecoder(5)
+    step_id = 0x100 | 5
+    batch = ENCODER.encode(Steps(1, [Step(1, 1, 1, 1, 10.0, 0.0, 0.0, 0.0, 0.0)]))
+    decoder.feed(*batch[0])
+    # θ raw all ones: 1099.5 ° > 360 °
+    data = bytearray(batch[1][1])
+    data[3:8] = b"\xff" * 5
+    assert decoder.feed(step_id, bytes(data)) == []
+    assert decoder.rejected == 1
