@@ -1,0 +1,74 @@
+"""Test helpers for the rerun view: the paper's plans, reading recordings back, processes."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from collections import defaultdict
+from pathlib import Path
+from typing import Any, Final
+
+import numpy as np
+
+from planner import ExplicitCurve, Plan, plan
+
+PIEZOVIZ: Final = [sys.executable, "-m", "piezoviz"]
+ENV: Final = dict(os.environ, CI="1", PYTHONUNBUFFERED="1")
+
+PARABOLA = ExplicitCurve("x**2", x0=-2, x_end=2)
+QUARTIC = ExplicitCurve("1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", x0=-4, x_end=3)
+
+
+def table1_plan() -> Plan:
+    return plan(PARABOLA, alpha_deg=120, ds=1, actuators=3, direction=1)
+
+
+def fig4_plan() -> Plan:
+    return plan(PARABOLA, alpha_deg=120, ds=0.1, actuators=3, direction=1)
+
+
+def fig5_plan() -> Plan:
+    return plan(QUARTIC, alpha_deg=30, ds=1, actuators=3, direction=1)
+
+
+def piezoviz(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m piezoviz ARGS`` and capture its output."""
+    return subprocess.run(
+        [*PIEZOVIZ, *args], capture_output=True, text=True, timeout=timeout, env=ENV, check=False
+    )
+
+
+def read_columns(path: Path) -> dict[str, dict[str, list[np.ndarray[Any, Any]]]]:
+    """entity path -> component/timeline name -> per-chunk flat arrays (temporal chunks only)."""
+    from rerun.chunk import RrdReader
+
+    out: dict[str, dict[str, list[np.ndarray[Any, Any]]]] = defaultdict(lambda: defaultdict(list))
+    for chunk in RrdReader(path).stream():
+        if chunk.is_static:
+            continue
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            column = batch.column(name)
+            if name == "rerun.controls.RowId":
+                continue
+            if name in ("step", "bench_time"):
+                out[chunk.entity_path][name].append(np.asarray(column.to_numpy()))
+            elif name.startswith("Scalars") or chunk.entity_path.endswith("data/steps"):
+                out[chunk.entity_path][name].append(
+                    np.asarray(column.flatten().to_numpy(zero_copy_only=False))
+                )
+    return out
+
+
+def column(cols: dict[str, dict[str, list[Any]]], entity: str, name: str) -> np.ndarray[Any, Any]:
+    """One column of one entity, chunks concatenated and sorted by step."""
+    values = np.concatenate(cols[entity][name])
+    steps = np.concatenate(cols[entity]["step"])
+    return np.asarray(values[np.argsort(steps, kind="stable")])
+
+
+def static_entities(path: Path) -> set[str]:
+    from rerun.chunk import RrdReader
+
+    return {c.entity_path for c in RrdReader(path).stream() if c.is_static}
