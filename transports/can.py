@@ -62,7 +62,9 @@ def bus_config(interface: str | None, channel: str | None, bitrate: int | None) 
         try:
             config = dict(can.util.load_config(config={"channel": channel} if channel else None))
         except can.CanInterfaceNotImplementedError as exc:
-            raise TransportError(f"python-can's configuration is not usable: {exc}") from None
+            # python-can says 'Unknown interface type "None"' when nothing names one
+            if '"None"' not in str(exc):
+                raise TransportError(f"python-can's configuration is not usable: {exc}") from None
         config = {k: v for k, v in config.items() if v is not None}
         if "interface" not in config:
             config = {"interface": DEFAULT_INTERFACE}
@@ -137,6 +139,7 @@ class CanTransport(Transport):
                 where = f"{config['interface']} channel {config['channel']!r}"
                 raise TransportError(f"cannot open the CAN bus ({where}): {exc}") from None
         self.bus: can.BusABC = bus
+        self._channel = getattr(bus, "channel_id", None) or channel or DEFAULT_CHANNEL
         if log is not None:
             try:
                 self._logger = can.Logger(str(log))
@@ -162,6 +165,8 @@ class CanTransport(Transport):
                     data=data,
                     is_extended_id=False,
                     timestamp=time.time() if logger is not None else 0.0,
+                    channel=self._channel,
+                    is_rx=False,
                 )
                 try:
                     bus.send(frame)

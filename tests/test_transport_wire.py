@@ -1,0 +1,436 @@
+"""The transports on real wires: garbage on the wire, CAN captures, python-can-remote,
+SocketCAN, the zenoh router, process exit, and the shared command-line options."""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Iterator
+from pathlib import Path
+
+import can
+import pytest
+import zenoh
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from transport_helpers import close_enough, free_port, on_can, sample_steps
+
+from piezoviz.cli import main
+from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from transports import TransportError
+from transports.can import CanTransport, af_can_available
+from transports.canframes import FRAME_ID_MASK, FrameDecoder
+from transports.codec import MessageCodec
+from transports.messages import Ack, Heartbeat, Message, Reject, Sync, Telemetry
+from transports.zenoh import ZenohTransport
+
+ROOT = Path(__file__).resolve().parents[1]
+ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
+
+
+def _wait_line(proc: subprocess.Popen[str], needle: str, timeout: float = 15.0) -> str:
+    """The first line of ``proc``'s stdout containing ``needle`` (a reader thread, a timeout)."""
+    found: list[str] = []
+    done = threading.Event()
+
+    def read() -> None:
+        assert proc.stdout is not None
+        for line in proc.stdout:
+            if needle in line:
+                found.append(line)
+                break
+        done.set()
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    if not done.wait(timeout):
+        proc.kill()
+    reader.join(timeout=5)
+    assert found, f"{proc.args!r} never printed {needle!r}"
+    return found[0]
+
+
+@pytest.fixture
+def router() -> Iterator[str]:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "piezoviz", "router", "--listen", endpoint],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )
+    try:
+        line = _wait_line(proc, "router listening on")
+        assert endpoint in line
+        yield endpoint
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        try:
+            assert proc.wait(timeout=10) == 0
+        finally:
+            proc.kill()
+            proc.communicate(timeout=5)
+
+
+# -- zenoh -----------------------------------------------------------------------
+def test_zenoh_garbage_is_counted_and_the_board_keeps_working() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with ZenohTransport("bench3", "board", listen=[endpoint]) as board:
+        config = zenoh.Config()
+        config.insert_json5("scouting/multicast/enabled", "false")
+        config.insert_json5("connect/endpoints", f'["{endpoint}"]')
+        config.insert_json5("listen/endpoints", '["tcp/127.0.0.1:0"]')
+        with zenoh.open(config) as session:
+            codec = MessageCodec()
+            key = "piezo/bench3/step"
+            deadline = time.monotonic() + 10
+            while board.recv(timeout=0.05) is None:  # wait for the route
+                assert time.monotonic() < deadline
+                session.put(key, codec.encode(Sync(0, -1, 0.0, 0.0, 0.0)))
+            while board.recv(timeout=0.1) is not None:
+                pass
+            rejected = board.rejected
+            garbage = [b"", b"\x00", b"\x93\xa5steps", b"not msgpack at all", b"\xc1" * 64]
+            for payload in garbage:
+                session.put(key, payload)
+            session.put(key, codec.encode(Ack(1, 1, 0.0, 0.0, 0.0)))  # right payload, wrong key
+            steps = sample_steps(4, 0, 8)
+            session.put(key, codec.encode(steps))
+            assert board.recv(timeout=5) == steps
+            assert board.rejected - rejected == len(garbage) + 1
+
+
+def test_zenoh_client_without_router_is_a_clear_error() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with pytest.raises(TransportError, match=f"no zenoh router at {endpoint}.*piezoviz router"):
+        ZenohTransport("bench1", "planner", mode="client", connect=[endpoint])
+
+
+@pytest.mark.slow
+def test_router_carries_a_bench_between_clients(router: str) -> None:
+    with (
+        ZenohTransport("bench1", "board", mode="client", connect=[router]) as board,
+        ZenohTransport("bench1", "planner", mode="client", connect=[router]) as planner,
+    ):
+        deadline = time.monotonic() + 10
+        while not planner.peer_alive():
+            assert time.monotonic() < deadline, "the board's token never reached the planner"
+            time.sleep(0.02)
+        steps = sample_steps(2, 0, 32)
+        deadline = time.monotonic() + 10
+        got = None
+        while got is None:  # the subscription may still be on its way to the router
+            assert time.monotonic() < deadline
+            planner.send(steps)
+            got = board.recv(timeout=0.2)
+        assert got == steps
+        board.send(Ack(2, 31, 1.0, 2.0, 3.0))
+        assert planner.recv(timeout=5) == Ack(2, 31, 1.0, 2.0, 3.0)
+
+
+OPEN_AND_EXIT = """
+import sys
+from transports.zenoh import ZenohTransport
+board = ZenohTransport("bench1", "board", listen=[sys.argv[1]])
+planner = ZenohTransport("bench1", "planner", connect=[sys.argv[1]])
+print("open")
+"""
+
+
+@pytest.mark.slow
+def test_a_process_that_leaves_zenoh_open_still_exits() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    done = subprocess.run(
+        [sys.executable, "-c", OPEN_AND_EXIT, endpoint],
+        capture_output=True,
+        text=True,
+        timeout=5,
+        env=ENV,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "open"
+
+
+def test_multicast_scouting_stays_off_even_with_a_config_file(tmp_path: Path) -> None:
+    from transports.zenoh import build_config
+
+    plain = tmp_path / "plain.json5"
+    plain.write_text("{ // a comment\n  mode: 'peer' }\n")
+    assert build_config(plain).get_json("scouting/multicast/enabled") == "false"
+    assert build_config(plain).get_json("listen/endpoints") == '["tcp/127.0.0.1:0"]'
+    opt_in = tmp_path / "multicast.json5"
+    opt_in.write_text("{ scouting: { multicast: { enabled: true } } }")
+    assert build_config(opt_in).get_json("scouting/multicast/enabled") == "true"
+    assert build_config().get_json("scouting/multicast/enabled") == "false"
+    client = build_config(mode="client")
+    assert client.get_json("connect/endpoints") == '["tcp/127.0.0.1:7447"]'
+
+
+# -- CAN -------------------------------------------------------------------------
+@pytest.fixture
+def channel() -> str:
+    return f"piezo-test-{uuid.uuid4().hex[:8]}"
+
+
+@settings(
+    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    st.lists(
+        st.tuples(st.integers(0, 0x7FF), st.binary(max_size=8), st.booleans()),
+        min_size=1,
+        max_size=20,
+    )
+)
+def test_can_garbage_frames_reach_the_board_counted(
+    channel: str, frames: list[tuple[int, bytes, bool]]
+) -> None:
+    with (
+        CanTransport("bench5", "board", channel=channel) as board,
+        CanTransport("bench5", "planner", channel=channel) as planner,
+        can.Bus(interface="virtual", channel=channel) as raw,
+    ):
+        for arbitration_id, data, extended in frames:
+            raw.send(can.Message(arbitration_id=arbitration_id, data=data, is_extended_id=extended))
+        steps = sample_steps(4, 0, 8)
+        planner.send(steps)
+        expected = on_can(steps)
+        deadline = time.monotonic() + 5
+        while not close_enough(board.recv(timeout=0.5), expected):  # the board keeps working
+            assert time.monotonic() < deadline, "the steps never arrived after the garbage"
+
+
+def test_can_unknown_ids_are_counted_by_the_transport(channel: str) -> None:
+    with (
+        CanTransport("bench5", "board", channel=channel) as board,
+        can.Bus(interface="virtual", channel=channel) as raw,
+    ):
+        for arbitration_id in (0x005, 0x7C5, 0x3C5):  # node 5, functions the DBC lacks
+            raw.send(
+                can.Message(arbitration_id=arbitration_id, data=bytes(8), is_extended_id=False)
+            )
+        raw.send(can.Message(arbitration_id=0x105, data=bytes(3), is_extended_id=False))  # short
+        assert board.recv(timeout=0.3) is None
+        assert board.rejected == 4
+
+
+def test_can_refuses_out_of_range_before_sending(channel: str) -> None:
+    with (
+        CanTransport("bench5", "planner", channel=channel) as planner,
+        CanTransport("bench5", "board", channel=channel) as board,
+    ):
+        with pytest.raises(TransportError, match=r"PLAN_POSE\.x"):
+            planner.send(Sync(1, -1, 1e4, 0.0, 0.0))
+        assert board.recv(timeout=0.2) is None  # not even the SYNC frame went out
+        assert planner.sent == 0
+
+
+SUFFIXES = [".log", ".asc", ".blf"]
+
+
+@pytest.mark.parametrize("suffix", SUFFIXES)
+def test_can_capture_reads_back_into_the_messages_sent(
+    tmp_path: Path, channel: str, suffix: str
+) -> None:
+    capture = tmp_path / f"run{suffix}"
+    planner_msgs: list[Message] = [Sync(7, -1, -2.0, 4.0, 120.0)]
+    planner_msgs += [sample_steps(7, first, 16) for first in range(0, 64, 16)]
+    board_msgs: list[Message] = [
+        Ack(7, 63, 1.5, -2.25, 120.0),
+        Telemetry(7, 63, 0.5, 1.5, -2.25, 120.0, 2, [0.0, 100.0, 0.0], "moving"),
+        Reject(7, 64, "gap", "ignored on CAN"),
+        Heartbeat("board", "idle", 7, 63),
+    ]
+    with (
+        CanTransport("bench2", "planner", channel=channel, log=capture) as planner,
+        CanTransport("bench2", "board", channel=channel) as board,
+    ):
+        for msg in planner_msgs:
+            planner.send(msg)
+        for _ in planner_msgs:
+            assert board.recv(timeout=2) is not None
+        for msg in board_msgs:
+            board.send(msg)
+        for _ in board_msgs:
+            assert planner.recv(timeout=2) is not None
+    decoder = FrameDecoder(2)
+    decoded: list[Message] = []
+    with can.LogReader(str(capture)) as reader:
+        for frame in reader:
+            decoded += [m for _, m in decoder.feed(frame.arbitration_id, frame.data)]
+    assert decoder.rejected == 0
+    expected = [on_can(m) for m in planner_msgs + board_msgs]
+    assert len(decoded) == len(expected)
+    for got, want in zip(decoded, expected, strict=True):
+        assert close_enough(got, want), (got, want)
+
+
+def test_cantools_decodes_a_candump_capture(tmp_path: Path, channel: str) -> None:
+    capture = tmp_path / "run.log"
+    with (
+        CanTransport("bench2", "planner", channel=channel, log=capture) as planner,
+        CanTransport("bench2", "board", channel=channel) as board,
+    ):
+        planner.send(sample_steps(1, 0, 3))
+        assert board.recv(timeout=2) is not None
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "cantools",
+            "decode",
+            "--frame-id-mask",
+            hex(FRAME_ID_MASK),
+            str(ROOT / "transports" / "piezo.dbc"),
+        ],
+        input=capture.read_text(),
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=True,
+    )
+    for name in ("BATCH(", "STEP(", "PLAN_POSE(", "theta: 44.9626", "ds: 1.0 mm"):
+        assert name in done.stdout
+
+
+@pytest.mark.slow
+def test_can_across_a_python_can_remote_server() -> None:
+    port = free_port()
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "can_remote",
+            "-H",
+            "127.0.0.1",
+            "-p",
+            str(port),
+            "-i",
+            "virtual",
+            "-c",
+            "piezo",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    try:
+        url = f"ws://127.0.0.1:{port}/"
+        deadline = time.monotonic() + 15
+        while True:
+            try:
+                board = CanTransport("bench1", "board", interface="remote", channel=url)
+                break
+            except TransportError:
+                assert time.monotonic() < deadline, "python-can-remote never came up"
+                time.sleep(0.2)
+        with board, CanTransport("bench1", "planner", interface="remote", channel=url) as planner:
+            board.send(Heartbeat("board", "idle", 0, -1))
+            assert planner.recv(timeout=5) == Heartbeat("board", "idle", 0, -1)
+            assert planner.peer_alive()
+            steps = sample_steps(3, 0, 64)
+            planner.send(steps)
+            got = board.recv(timeout=5)
+            assert got is not None
+            assert close_enough(got, on_can(steps))
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
+@pytest.mark.skipif(not af_can_available(), reason="no AF_CAN in this kernel")
+def test_can_over_socketcan_vcan0() -> None:  # pragma: no cover - needs a vcan0
+    with (
+        CanTransport("bench1", "board", interface="socketcan", channel="vcan0") as board,
+        CanTransport("bench1", "planner", interface="socketcan", channel="vcan0") as planner,
+    ):
+        steps = sample_steps(3, 0, 16)
+        planner.send(steps)
+        got = board.recv(timeout=5)
+        assert got is not None
+        assert close_enough(got, on_can(steps))
+
+
+def test_socketcan_without_af_can_is_a_clear_error() -> None:
+    if af_can_available():
+        pytest.skip("this kernel has AF_CAN")
+    with pytest.raises(TransportError, match="no AF_CAN in this kernel"):
+        CanTransport("bench1", "board", interface="socketcan", channel="vcan0")
+
+
+def test_can_interface_from_python_can_config(
+    monkeypatch: pytest.MonkeyPatch, channel: str
+) -> None:
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", channel)
+    with (
+        CanTransport("bench1", "board", interface=None) as board,
+        CanTransport("bench1", "planner", channel=channel) as planner,
+    ):
+        planner.send(Sync(1, -1, 0.0, 0.0, 0.0))
+        assert board.recv(timeout=2) == Sync(1, -1, 0.0, 0.0, 0.0)
+
+
+# -- options ---------------------------------------------------------------------
+def _parse(argv: list[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser()
+    add_transport_arguments(parser)
+    return parser.parse_args(argv)
+
+
+def test_options_build_each_transport(channel: str) -> None:
+    args = _parse(["--transport", "can", "--bench", "bench9", "--can-channel", channel])
+    with transport_from_args(args, "board") as board:
+        assert isinstance(board, CanTransport)
+        assert (board.bench, board.node) == ("bench9", 9)
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    args = _parse(["--listen", endpoint])
+    with transport_from_args(args, "planner") as planner:
+        assert isinstance(planner, ZenohTransport)
+        assert planner.bench == "bench1"
+
+
+def test_the_sinks_may_own_connect() -> None:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--connect", dest="rerun_connect")
+    add_transport_arguments(parser)
+    args = parser.parse_args(["--connect", "rerun+http://x", "--zenoh-connect", "tcp/127.0.0.1:1"])
+    assert args.rerun_connect == "rerun+http://x"
+    assert args.zenoh_connect == ["tcp/127.0.0.1:1"]
+
+
+@pytest.mark.parametrize(
+    ("content", "message"),
+    [(None, "no such zenoh config file"), ("{ mode: ", "not a valid zenoh JSON5 config")],
+)
+def test_bad_zenoh_config_is_a_usage_error(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], content: str | None, message: str
+) -> None:
+    path = tmp_path / "zenoh.json5"
+    if content is not None:
+        path.write_text(content)
+    assert main(["router", "--zenoh-config", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert message in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_bad_can_log_suffix_is_a_usage_error() -> None:
+    with pytest.raises(SystemExit):
+        _parse(["--can-log", "capture.pcap"])
+
+
+def test_nan_pose_is_refused_on_can(channel: str) -> None:
+    with (
+        CanTransport("bench1", "planner", channel=channel) as planner,
+        pytest.raises(TransportError, match="outside"),
+    ):
+        planner.send(Ack(1, 1, math.nan, 0.0, 0.0))
