@@ -46,53 +46,45 @@ def _vectorised(fn: Callable[..., Any], nargs: int, label: str) -> Callable[...,
     """Wrap a user callable so that it maps arrays to float arrays.
 
     A callable that already works on arrays is used as it is; a scalar one
-    (``math.sin``) goes through :func:`numpy.vectorize`.  Errors the callable
-    raises become :class:`PlanError` naming the curve.
+    (``math.sin``) goes through :func:`numpy.vectorize`.  A domain error at a
+    point (``math.log(-1)``) makes that point NaN, which the planner reports
+    with its place; any other exception becomes one :class:`PlanError`.
     """
-    probe = tuple(np.array([0.25, 0.5]) for _ in range(nargs))
-    vector_ok = False
-    try:
-        with np.errstate(all="ignore"):
-            out = np.asarray(fn(*probe), dtype=np.float64)
-        vector_ok = out.shape == (2,)
-    except Exception:
-        vector_ok = False
-    impl: Callable[..., Any] = fn if vector_ok else np.vectorize(fn, otypes=[np.float64])
 
-    def call(*args: FloatArray) -> FloatArray:
+    def scalar(*args: float) -> float:
         try:
-            with np.errstate(all="ignore"):
-                result = np.asarray(impl(*args), dtype=np.float64)
-        except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError) as exc:
-            # math.sqrt(-1) and friends: outside the domain is "not a number here".
-            if vector_ok:
-                return np.asarray(np.vectorize(_nan_on_error(fn), otypes=[np.float64])(*args))
-            raise PlanError(f"the curve {label} failed: {exc}") from None
+            return float(fn(*args))
+        except (ValueError, ArithmeticError):
+            return math.nan
         except Exception as exc:
             raise PlanError(f"the curve {label} raised {type(exc).__name__}: {exc}") from None
+
+    per_point = np.vectorize(scalar, otypes=[np.float64])
+    probe = tuple(np.array([0.25, 0.5]) for _ in range(nargs))
+    try:
+        with np.errstate(all="ignore"):
+            vector_ok = np.asarray(fn(*probe), dtype=np.float64).shape == (2,)
+    except Exception:
+        vector_ok = False
+
+    def call(*args: FloatArray) -> FloatArray:
+        with np.errstate(all="ignore"):
+            if vector_ok:
+                try:
+                    result = np.asarray(fn(*args), dtype=np.float64)
+                except (ValueError, ArithmeticError):
+                    result = per_point(*args)
+                except Exception as exc:
+                    raise PlanError(
+                        f"the curve {label} raised {type(exc).__name__}: {exc}"
+                    ) from None
+            else:
+                result = per_point(*args)
         if result.shape != np.shape(args[0]):
             result = np.broadcast_to(result, np.shape(args[0])).astype(np.float64)
         return result
 
-    if not vector_ok:
-
-        def call_scalar(*args: FloatArray) -> FloatArray:
-            safe = np.vectorize(_nan_on_error(fn), otypes=[np.float64])
-            with np.errstate(all="ignore"):
-                return np.asarray(safe(*args), dtype=np.float64)
-
-        return call_scalar
     return call
-
-
-def _nan_on_error(fn: Callable[..., Any]) -> Callable[..., float]:
-    def safe(*args: float) -> float:
-        try:
-            return float(fn(*args))
-        except (ValueError, OverflowError, ZeroDivisionError, ArithmeticError, TypeError):
-            return math.nan
-
-    return safe
 
 
 def _function(source: str | Callable[..., Any], variables: tuple[str, ...]) -> tuple[Any, str]:

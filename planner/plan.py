@@ -31,7 +31,7 @@ FloatArray = npt.NDArray[np.float64]
 
 ANGLE_TOL_DEG = 1e-9  # a turn at or below this is not made (no rotate event)
 MAX_STEPS = 20_000_000
-EPS_SAMPLES = 17  # samples per move for ε, refined by a parabola through the largest
+EPS_SAMPLES = 9  # samples per move for ε, refined by a parabola through the largest
 
 
 def _check_inputs(

@@ -51,24 +51,24 @@ def check_regular(path: Path, ds: float) -> None:
 
 def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: float) -> None:
     chord = np.hypot(np.diff(x), np.diff(y))
-    neighbours = np.maximum(np.concatenate(([0.0], chord[:-1])), np.concatenate((chord[1:], [0.0])))
-    candidates = np.nonzero((chord > ds) | (chord > 3 * neighbours))[0]
+    # On a continuous curve neighbouring chords of an even sample are alike; a
+    # chord well above a neighbour may hide a jump.
+    # (Against the smaller neighbour: a jump met by a sample point splits in two.)
+    before = np.concatenate((chord[:1], chord[:-1]))
+    after = np.concatenate((chord[1:], chord[-1:]))
+    candidates = np.nonzero(chord > 1.5 * np.minimum(before, after))[0]
     if len(candidates) == 0:
         return
     a, b = t[candidates].copy(), t[candidates + 1].copy()
+    xa, ya = x[candidates].copy(), y[candidates].copy()
+    xb, yb = x[candidates + 1].copy(), y[candidates + 1].copy()
     start_chord = chord[candidates]
     for _ in range(HALVINGS):
         m = 0.5 * (a + b)
-        xa, ya = path.point(a)
         xm, ym = path.point(m)
-        xb, yb = path.point(b)
-        left = np.hypot(xm - xa, ym - ya)
-        right = np.hypot(xb - xm, yb - ym)
-        go_left = left >= right
-        b = np.where(go_left, m, b)
-        a = np.where(go_left, a, m)
-    xa, ya = path.point(a)
-    xb, yb = path.point(b)
+        go_left = np.hypot(xm - xa, ym - ya) >= np.hypot(xb - xm, yb - ym)
+        b, xb, yb = np.where(go_left, m, b), np.where(go_left, xm, xb), np.where(go_left, ym, yb)
+        a, xa, ya = np.where(go_left, a, m), np.where(go_left, xa, xm), np.where(go_left, ya, ym)
     final = np.hypot(xb - xa, yb - ya)
     if not np.all(np.isfinite(final)):
         k = int(np.argmax(~np.isfinite(final)))

@@ -147,8 +147,10 @@ def march(
         if paper_rule:
             y_f = path.at(x_f)[1]
             d_y = sign(y_f - yi) if math.isfinite(y_f) else 0
-        # |x_{i+1} − x_i| ≤ Δs: no intersection lies further than x_f.
-        t_stop = x_f if (x_f - path.t1) * sgn < 0 else path.t1
+        # |x_{i+1} − x_i| ≤ Δs: no intersection lies further than x_f (a hair
+        # beyond, for a flat curve whose root is x_f itself, up to rounding).
+        x_far = x_f + sgn * 1e-9 * ds
+        t_stop = x_far if (x_far - path.t1) * sgn < 0 else path.t1
 
     # Step size in t: about Δs/SUBSTEPS of arc, from the local speed.
     h = _substep(path, t_i, ds)
@@ -191,6 +193,11 @@ def march(
         t_a, g_a = float(ts[-1]), float(gs[-1])
         if seg.max() < ds / (4 * SUBSTEPS):
             h *= 2.0
+    if not roots and abs(g_a) <= 1e-10 * ds * ds and path.ahead(t_a, t_i):
+        # The circle meets the path at the very end of the range (a flat piece
+        # ending at x_f, or a step landing on the end): a root, up to rounding.
+        x, y = path.at(t_a)
+        return t_a, x, y
     return roots[0] if roots else None
 
 
