@@ -1,0 +1,165 @@
+"""`piezoviz demo` and `monitor` to .rrd files, read back with review and rerun's reader."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+from viz_helpers import (
+    ENV,
+    PIEZOVIZ,
+    column,
+    fig4_plan,
+    fig5_plan,
+    piezoviz,
+    read_columns,
+    table1_plan,
+)
+
+from piezoviz.options.sinks import free_port, wait_for_port
+from piezoviz.viz.scene import signed_theta
+from planner.events import KIND_MOVE, KIND_ROTATE
+
+
+@pytest.fixture(scope="module")
+def demo_rrd(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    path = tmp_path_factory.mktemp("demo") / "demo.rrd"
+    done = piezoviz("demo", "--save", str(path), "--no-progress")
+    assert done.returncode == 0, done.stderr
+    assert f"rerun {path}" in done.stdout
+    return path
+
+
+def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -> None:
+    done = piezoviz("review", str(demo_rrd), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    assert out["blueprint"] is True
+    plans = {"demo/table1": table1_plan(), "demo/fig4": fig4_plan(), "demo/fig5": fig5_plan()}
+    assert list(out["runs"]) == list(plans)
+    for prefix, plan in plans.items():
+        run = out["runs"][prefix]
+        assert (run["steps"], run["rotations"], run["moves"]) == (
+            len(plan),
+            plan.rotations,
+            plan.moves,
+        )
+        assert run["acked"] == len(plan)
+        assert run["max_error"] == pytest.approx(plan.max_error, abs=0)
+        assert run["total_rotation_deg"] == pytest.approx(plan.total_rotation_deg)
+        assert run["max_tracking_error"] < 1e-5  # the ideal board stays on the curve
+        assert run["properties"]["transport"] == "zenoh"
+        assert plan.meta is not None
+        assert run["properties"]["ds"] == plan.meta["ds"]
+        # Every step drawn once, every turn and move plotted once.
+        assert run["rows"]["world/robot"] == len(plan)
+        assert run["rows"]["metrics/theta_deg"] == plan.rotations
+        assert run["rows"]["metrics/error"] == plan.moves
+        assert run["rows"]["data/board"] >= len(plan)  # an ack per step (and telemetry)
+    assert out["steps"] == sum(len(p) for p in plans.values())
+
+
+def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd: Path) -> None:
+    cols = read_columns(demo_rrd)
+    for name, plan in (("table1", table1_plan()), ("fig5", fig5_plan())):
+        rot, mv = plan.kind == KIND_ROTATE, plan.kind == KIND_MOVE
+        theta = column(cols, f"/demo/{name}/metrics/theta_deg", "Scalars:scalars")
+        assert np.array_equal(theta, signed_theta(plan.theta_deg, plan.direction)[rot])
+        eps = column(cols, f"/demo/{name}/metrics/error", "Scalars:scalars")
+        assert np.array_equal(eps, plan.error[mv])
+    assert RrdReader(demo_rrd).blueprints()
+
+
+def test_demo_writes_piezo_demo_rrd_by_default(tmp_path: Path) -> None:
+    done = subprocess.run(
+        [*PIEZOVIZ, "demo", "--scenario", "table1", "--no-progress"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "piezo-demo.rrd").stat().st_size > 0
+    assert "rerun piezo-demo.rrd" in done.stdout
+
+
+def test_spawn_without_a_display_says_what_to_do_instead(tmp_path: Path) -> None:
+    env = {k: v for k, v in ENV.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+    done = subprocess.run(
+        [*PIEZOVIZ, "demo", "--spawn", "--no-progress"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+        env=env,
+        check=False,
+    )
+    assert done.returncode == 2
+    assert "display" in done.stderr
+    assert "--save" in done.stderr
+    assert "--serve-web" in done.stderr
+    assert len(done.stderr.strip().splitlines()) == 1
+
+
+def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = ["--mode", "client", "--zenoh-connect", endpoint]
+    path = tmp_path / "monitor.rrd"
+    procs: list[subprocess.Popen[str]] = []
+    try:
+        procs.append(
+            subprocess.Popen(
+                [*PIEZOVIZ, "router", "--listen", endpoint],
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.DEVNULL,
+                text=True,
+                env=ENV,
+            )
+        )
+        wait_for_port(port, 20.0)
+        monitor = subprocess.Popen(
+            [*PIEZOVIZ, "monitor", "--bench", "*", "--save", str(path), *client],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+        )
+        procs.append(monitor)
+        assert monitor.stdout is not None
+        assert "monitoring" in monitor.stdout.readline()
+        for bench, scenario in (("benchA", "table1"), ("benchB", "fig5"), ("benchA", "table1")):
+            done = piezoviz(
+                "demo", "--scenario", scenario, "--bench", bench, "--no-progress",
+                "--save", str(tmp_path / f"{bench}.rrd"), *client,
+            )  # fmt: skip
+            assert done.returncode == 0, done.stderr
+        monitor.terminate()  # SIGTERM: a clean stop, footer written
+        out, err = monitor.communicate(timeout=30)
+        assert monitor.returncode == 0, err
+        assert "benchA, benchB" in out
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.communicate(timeout=10)
+    done = piezoviz("review", str(path), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    runs = json.loads(done.stdout)["runs"]
+    assert set(runs) == {"benches/benchA", "benches/benchB"}
+    # benchA ran Table 1 twice (two runs, one bench path); benchB Fig. 5 once.
+    assert runs["benches/benchA"]["steps"] == 2 * len(table1_plan())
+    assert runs["benches/benchB"]["steps"] == len(fig5_plan())
+    assert runs["benches/benchB"]["rotations"] == fig5_plan().rotations
+    assert runs["benches/benchB"]["total_rotation_deg"] == pytest.approx(
+        fig5_plan().total_rotation_deg
+    )
+    assert runs["benches/benchA"]["acked"] == len(table1_plan())
+    events = runs["benches/benchA"]["rows"]["log/events"]
+    assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
