@@ -60,8 +60,10 @@ __all__ = [
     "BenchError",
     "RunResult",
     "angle_diff_deg",
+    "board_state",
     "new_run_id",
     "plan_steps",
+    "resume_point",
     "stream_plan",
 ]
 
@@ -186,6 +188,37 @@ def plan_steps(plan: Plan) -> list[Step]:
             plan.alpha_deg.tolist(),
         )
     )
+
+
+def board_state(transport: Transport, timeout: float) -> Heartbeat:
+    """The board's next heartbeat (its run and last executed step), waiting ``timeout`` s."""
+    deadline = time.monotonic() + timeout
+    while (remaining := deadline - time.monotonic()) > 0:
+        msg = transport.recv(remaining)
+        if isinstance(msg, Heartbeat) and msg.role == "board":
+            return msg
+    raise BenchError(
+        f"no board heartbeat on bench {transport.bench!r} within {timeout:g} s; "
+        "is `piezoviz board` running?"
+    )
+
+
+def resume_point(plan: Plan, heartbeat: Heartbeat) -> Sync:
+    """Where to resume ``plan`` on the board that sent ``heartbeat``.
+
+    The board keeps its run (a planner that crashed leaves it as it was), so the
+    resume point is its own last step; the pose sent is the plan's there, and a
+    board at that step keeps its own (a ``Sync`` never moves a board back).
+    """
+    if heartbeat.run == 0 or heartbeat.seq < 0:
+        raise BenchError("the board has no run to resume (it is fresh): run the plan anew")
+    if heartbeat.seq >= len(plan):
+        raise BenchError(
+            f"the board is at step {heartbeat.seq} of run {heartbeat.run:#x}, beyond this "
+            f"plan's {len(plan)} events: not the same plan?"
+        )
+    k = heartbeat.seq
+    return Sync(heartbeat.run, k, float(plan.x[k]), float(plan.y[k]), float(plan.alpha_deg[k]))
 
 
 def stream_plan(

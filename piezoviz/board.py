@@ -44,6 +44,16 @@ Protocol, per run (a run is named by a 32-bit id, 0 meaning "no run"):
   re-acknowledged (the board's state is newer); otherwise it sets the run,
   ``last = seq`` and the pose.
 
+Crashes: with a ``state_file``, the board writes its run, last step, pose and
+bench time there (one ``pwrite`` of 56 bytes, which survives the process being
+killed) *before* every ack, and a board started on the same file continues
+from it.  So a board killed mid-run and restarted executes no acknowledged step
+again, and none it executed but had not yet acknowledged either: the planner's
+``Sync`` with its last ack is then older than the board's state and is only
+re-acknowledged.  Without a state file a fresh board knows nothing; the
+planner's ``Sync`` places it, and the steps the dead board executed after its
+last ack (at most one window) are executed again.
+
 Speed: ``as_fast_as_possible`` (default) executes at once and advances a
 *simulated* bench time by θ/ω or Δs/v per step; otherwise the board paces the
 steps in wall time at those speeds (°/s, mm/s).
@@ -52,11 +62,15 @@ steps in wall time at those speeds (°/s, mm/s).
 from __future__ import annotations
 
 import math
+import os
 import random
+import struct
 import threading
 import time
+import zlib
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 from types import TracebackType
 from typing import Final, NamedTuple
 
@@ -112,6 +126,10 @@ REJECT_CODES: Final = (
 
 #: Run id meaning "no run" (in Heartbeat/Telemetry of an idle, fresh board).
 NO_RUN: Final = 0
+
+#: The board state file: magic, crc32 of the rest, run, last seq, x, y, α, bench time.
+_STATE: Final = struct.Struct("<4sIQqdddd")
+_STATE_MAGIC: Final = b"PZB1"
 
 _STATUS_OF_KIND: Final = {
     KIND_START: STATUS_IDLE,
@@ -257,11 +275,20 @@ class VirtualBoard:
     """
 
     def __init__(
-        self, transport: Transport, config: BoardConfig | None = None, *, record: bool = False
+        self,
+        transport: Transport,
+        config: BoardConfig | None = None,
+        *,
+        record: bool = False,
+        state_file: str | Path | None = None,
     ) -> None:
         self.transport = transport
         self.config = config or BoardConfig()
         self._s = _State()
+        self.state_file = None if state_file is None else Path(state_file)
+        self._state_fd: int | None = None
+        if self.state_file is not None:
+            self._open_state(self.state_file)
         self._rng = random.Random(self.config.seed) if self.config.imperfect else None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -335,7 +362,10 @@ class VirtualBoard:
         return self
 
     def stop(self, timeout: float = 5.0) -> None:
-        """Stop serving (from any thread or a signal handler); joins the thread if any."""
+        """Stop serving (from any thread or a signal handler); joins the thread if any.
+
+        The state file, if any, stays open (see :meth:`close_state`).
+        """
         self._stop.set()
         thread, self._thread = self._thread, None
         if thread is not None and thread is not threading.current_thread():
@@ -357,6 +387,7 @@ class VirtualBoard:
         tb: TracebackType | None,
     ) -> None:
         self.stop()
+        self.close_state()
 
     def serve_forever(self) -> None:
         """Receive and handle messages until :meth:`stop`; heartbeats keep going while idle."""
@@ -418,8 +449,44 @@ class VirtualBoard:
         if self.on_reject is not None:
             self.on_reject(reject)
 
+    # -- the state file -------------------------------------------------------------
+    def _open_state(self, path: Path) -> None:
+        """Continue from ``path`` if it holds a state; keep it up to date from now on."""
+        try:
+            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise ValueError(f"cannot open the board state file {path}: {exc.strerror}") from None
+        self._state_fd = fd
+        record = os.pread(fd, _STATE.size, 0)
+        if not record:
+            return
+        if len(record) != _STATE.size or record[:4] != _STATE_MAGIC:
+            os.close(fd)
+            self._state_fd = None
+            raise ValueError(f"{path} is not a piezoviz board state file")
+        _, crc, run, last, x, y, alpha, time_s = _STATE.unpack(record)
+        if zlib.crc32(record[8:]) != crc:
+            return  # torn by a crash in mid-write: start fresh (the planner re-syncs)
+        s = self._s
+        s.run, s.last, s.x, s.y, s.alpha, s.time_s = run, last, x, y, alpha, time_s
+        s.counts[run] = RunCounts()
+
+    def _save_state(self) -> None:
+        s = self._s
+        body = _STATE.pack(_STATE_MAGIC, 0, s.run, s.last, s.x, s.y, s.alpha, s.time_s)[8:]
+        assert self._state_fd is not None
+        os.pwrite(self._state_fd, _STATE_MAGIC + struct.pack("<I", zlib.crc32(body)) + body, 0)
+
+    def close_state(self) -> None:
+        """Close the state file (the board keeps working without it)."""
+        fd, self._state_fd = self._state_fd, None
+        if fd is not None:
+            os.close(fd)
+
     def _ack(self) -> None:
         s = self._s
+        if self._state_fd is not None:
+            self._save_state()  # before the ack: what is acknowledged survives a crash
         self.transport.send(Ack(s.run, s.last, s.x, s.y, s.alpha))
         self.acks_sent += 1
         self._last_ack = time.monotonic()

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import threading
 import time
+from pathlib import Path
 from typing import TypeVar
 
 import pytest
@@ -390,3 +391,41 @@ def test_a_board_thread_starts_and_stops_promptly_and_ignores_other_messages() -
     assert time.monotonic() - t0 < 1.0
     assert board.ignored == 1
     assert not [t for t in threading.enumerate() if t.name.startswith("board-")]
+
+
+# -- the state file (exactly once across a board crash) -----------------------------------------
+def test_a_board_restarted_on_its_state_file_continues_where_it_was(tmp_path: Path) -> None:
+    state = tmp_path / "board.state"
+    steps = plan_steps(fig5_plan())
+    first = VirtualBoard(Recorder(), state_file=state)
+    first.handle(Steps(RUN, steps[:10]))
+    pose = first.pose
+    # "killed": never closed; a new board opens the same file
+    second = VirtualBoard(Recorder(), state_file=state)
+    assert (second.run, second.last_seq, second.pose) == (RUN, 9, pose)
+    second.handle(Sync(RUN, 5, 0.0, 0.0, 0.0))  # the planner's last ack was older
+    assert rec(second).of(Ack)[-1] == Ack(RUN, 9, *pose)
+    second.handle(Steps(RUN, steps[6:]))
+    assert second.counts[RUN].executed == len(steps) - 10
+    assert pose_close(second.pose, fig5_plan().final_pose(), 1e-6)
+    first.close_state()
+    second.close_state()
+
+
+def test_a_torn_or_foreign_state_file(tmp_path: Path) -> None:
+    state = tmp_path / "board.state"
+    board = VirtualBoard(Recorder(), state_file=state)
+    board.handle(Steps(RUN, [start(0, 1.0, 1.0)]))
+    board.close_state()
+    data = bytearray(state.read_bytes())
+    data[-1] ^= 0xFF  # a torn write: the checksum fails, the board starts fresh
+    state.write_bytes(bytes(data))
+    fresh = VirtualBoard(Recorder(), state_file=state)
+    assert (fresh.run, fresh.last_seq) == (0, -1)
+    fresh.close_state()
+    foreign = tmp_path / "notes.txt"
+    foreign.write_text("not a board state, just some text that is long enough to read")
+    with pytest.raises(ValueError, match="not a piezoviz board state file"):
+        VirtualBoard(Recorder(), state_file=foreign)
+    with pytest.raises(ValueError, match="cannot open the board state file"):
+        VirtualBoard(Recorder(), state_file=tmp_path / "no" / "such" / "dir")

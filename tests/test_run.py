@@ -13,13 +13,13 @@ from contextlib import ExitStack, contextmanager
 import pytest
 from test_board import fig5_plan, pose_close, table1_plan
 
-from piezoviz.bench import BenchError, RunResult, stream_plan
+from piezoviz.bench import BenchError, RunResult, board_state, resume_point, stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.commands.run import free_port
 from planner import Plan
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Message, Steps, Sync
+from transports.messages import Ack, Heartbeat, Message, Steps, Sync
 
 TRANSPORTS = [
     "loopback",
@@ -306,3 +306,35 @@ def test_bad_arguments_are_refused() -> None:
                 stream_plan(table1_plan(), planner, **kwargs)
         with pytest.raises(ValueError, match="outside the plan"):
             stream_plan(table1_plan(), planner, resume=Sync(1, 99, 0.0, 0.0, 0.0))
+
+
+def test_resume_point_is_the_boards_own_last_step() -> None:
+    plan = fig5_plan()
+    sync = resume_point(plan, Heartbeat("board", "idle", 7, 12))
+    assert sync == Sync(7, 12, float(plan.x[12]), float(plan.y[12]), float(plan.alpha_deg[12]))
+    with pytest.raises(BenchError, match="no run to resume"):
+        resume_point(plan, Heartbeat("board", "idle", 0, -1))
+    with pytest.raises(BenchError, match="not the same plan"):
+        resume_point(plan, Heartbeat("board", "idle", 7, 99))
+
+
+def test_a_planner_learns_the_boards_state_from_its_heartbeat() -> None:
+    plan = table1_plan()
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, BoardConfig(heartbeat_interval_s=0.02)),
+    ):
+        first = stream_plan(plan.slice(0, 9), planner)  # the planner "crashes" after step 8
+        heartbeat = board_state(planner, timeout=5)
+        while heartbeat.seq != 8:
+            heartbeat = board_state(planner, timeout=5)
+        result = stream_plan(plan, planner, resume=resume_point(plan, heartbeat))
+    assert heartbeat.run == first.run_id
+    assert result.complete
+    assert result.acknowledged == len(plan) - 9
+    assert pose_close(result.measured_pose, plan.final_pose(), 1e-6)
+    with (
+        LoopbackTransport("none", "planner", channel="none") as alone,
+        pytest.raises(BenchError, match="no board heartbeat"),
+    ):
+        board_state(alone, timeout=0.1)

@@ -129,6 +129,12 @@ def board_config_from_args(
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
     add_board_arguments(parser)
+    parser.add_argument(
+        "--state",
+        metavar="FILE",
+        help="keep the board's state (run, last step, pose) in FILE and continue from it "
+        "when restarted: exactly-once execution across a board crash",
+    )
 
 
 def counts_summary(board: VirtualBoard) -> str:
@@ -150,7 +156,10 @@ def counts_summary(board: VirtualBoard) -> str:
 def run(args: argparse.Namespace) -> int:
     config = board_config_from_args(args)
     with transport_from_args(args, "board") as transport:
-        board = VirtualBoard(transport, config)
+        try:
+            board = VirtualBoard(transport, config, state_file=args.state)
+        except ValueError as exc:
+            raise UsageError(f"piezoviz board: {exc}") from None
 
         def _stop(signum: int, frame: FrameType | None) -> None:
             board.stop()
@@ -162,5 +171,6 @@ def run(args: argparse.Namespace) -> int:
         finally:
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
+            board.close_state()
         print(counts_summary(board), flush=True)
     return 0

@@ -26,15 +26,18 @@ from piezoviz.bench import (
     DEFAULT_WINDOW,
     BenchError,
     RunResult,
+    board_state,
+    resume_point,
     stream_plan,
 )
 from piezoviz.board import VirtualBoard
 from piezoviz.commands.board import add_board_arguments, board_config_from_args, number
+from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_from_args
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from planner.events import Plan
 from transports.base import Transport
-from transports.messages import Message
+from transports.messages import Message, Sync
 
 #: Called with the parsed arguments and the plan; returns an observer of the
 #: board's messages (or None).  The place where logging (rerun) attaches.
@@ -50,6 +53,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("internal", "external"),
         default="internal",
         help="run the board in this process (default) or use a `piezoviz board` elsewhere",
+    )
+    parser.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run the (external) board is in, from its last step, "
+        "instead of starting anew (after a planner crash)",
     )
     flow = parser.add_argument_group("flow control")
     flow.add_argument(
@@ -139,9 +148,12 @@ def _note(text: str) -> None:
     print(f"piezoviz run: {text}", file=sys.stderr, flush=True)
 
 
-def run_plan(plan: Plan, transport: Transport, args: argparse.Namespace) -> RunResult:
+def run_plan(
+    plan: Plan, transport: Transport, args: argparse.Namespace, resume: Sync | None = None
+) -> RunResult:
     """Stream ``plan`` on ``transport`` with ``args``' flow control and observers."""
     options = {
+        "resume": resume,
         "window": args.window,
         "batch": args.batch,
         "ack_timeout": args.ack_timeout,
@@ -154,6 +166,8 @@ def run_plan(plan: Plan, transport: Transport, args: argparse.Namespace) -> RunR
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.resume and args.board == "internal":
+        raise UsageError("piezoviz run: --resume continues on an external board (--board external)")
     plan = plan_from_args(args)
     try:
         if args.board == "internal":
@@ -164,7 +178,11 @@ def run(args: argparse.Namespace) -> int:
                     result = run_plan(plan, planner, args)
         else:
             with transport_from_args(args, "planner") as planner:
-                result = run_plan(plan, planner, args)
+                resume = None
+                if args.resume:
+                    resume = resume_point(plan, board_state(planner, args.board_timeout))
+                    _note(f"resuming run {resume.run:#010x} after step {resume.seq}")
+                result = run_plan(plan, planner, args, resume)
     except BenchError as exc:
         if exc.result is not None:
             print(exc.result.summary(), flush=True)
