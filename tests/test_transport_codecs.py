@@ -59,7 +59,7 @@ def step_lists(draw: st.DrawFn) -> list[Step]:
                 draw(st.integers(0, 15)),
                 draw(st.integers(0, 2)),
                 draw(st.floats(0.0, 360.0)),
-                draw(st.floats(-5000.0, 5000.0)),
+                draw(st.floats(-549.0, 549.0)),
                 draw(coords),
                 draw(coords),
                 draw(headings),
@@ -133,7 +133,7 @@ def test_truncated_msgpack_is_a_codec_error(msg: Message, cut: int) -> None:
 #: the resolution each float field is carried at (half of it is the rounding error)
 RESOLUTION = {
     "theta_deg": 1e-9,
-    "ds": 1e-8,
+    "ds": 1e-9,
     "x": 1e-6,
     "y": 1e-6,
     "alpha_deg": 1e-9,

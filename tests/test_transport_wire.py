@@ -298,7 +298,7 @@ def test_cantools_decodes_a_candump_capture(tmp_path: Path, channel: str) -> Non
         timeout=60,
         check=True,
     )
-    for name in ("BATCH(", "STEP(", "PLAN_POSE(", "theta: 44.9626", "ds: 1.0 mm"):
+    for name in ("BATCH(", "STEP(", "PLAN_POSE(", "value: 44.9626", "value: 1.0"):
         assert name in done.stdout
 
 

@@ -23,11 +23,11 @@ BATCH      0x0C0  run              1                       0 .. 2³²-1
 STEP       0x100  seq              1, low 16 bits          0 .. 65535 (the first of a batch
                                                            completed by seq_hi, the others
                                                            unwrapped relative to the previous)
-                  kind (mux)       start/rotate/move       0 .. 2
+                  kind             start/rotate/move       0 .. 2
                   direction        none/cw/ccw             0 .. 2
                   actuator         1                       0 .. 15
-                  theta (rotate)   1e-9 °                  0 .. 360 °
-                  ds (move)        1e-8 mm                 -5000 .. 5000 mm
+                  value            1e-9 (° or mm)          rotate: θ 0 .. 360 °;
+                                                           move: Δs ±549.755813887 mm
 PLAN_POSE  0x140  x, y             1e-6 mm                 ±2147.483647 mm (±2.1 m)
 PLAN_HEAD. 0x180  alpha            1e-9 °                  -540 .. 540 °
 ACK        0x200  run, seq         1                       as SYNC
@@ -47,9 +47,12 @@ HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq
 
 Why these resolutions: the bench is a table (units mm), so 1 nm over ±2.1 m
 keeps the planned and the measured poses equal to the double-precision ones to
-well under the 1e-6 the bench is checked at; θ at 1e-9 ° and Δs at 1e-8 mm
+well under the 1e-6 the bench is checked at; θ at 1e-9 ° and Δs at 1e-9 mm
 make the board's integrated pose, after thousands of steps, agree with the plan
-to ~1e-7.  Curves in larger units must be scaled (an out-of-range x is refused).
+to ~1e-7.  θ and Δs share one signal (``value``, its meaning set by ``kind``)
+rather than a multiplexed pair: cantools codes a plain frame in about half the
+time, and the STEP frame is the one the bus carries per step.  Curves in
+larger units must be scaled (an out-of-range x is refused).
 
 Messages and their frames (a message's frames are sent back to back):
 
@@ -100,6 +103,7 @@ FRAME_ID_MASK: Final = 0x7FF & ~NODE_MASK
 STEP_SEQ_MODULO: Final = 1 << 16
 MAX_STEP_SEQ: Final = (1 << 32) - 1
 MAX_BATCH: Final = 65535
+MAX_THETA: Final = 360.0
 VOLTS_PER_FRAME: Final = 3
 
 REJECT_CODES: Final = (
@@ -123,6 +127,13 @@ BOARD_FRAMES: Final = frozenset(
 )
 
 Frame = tuple[int, bytes]
+#: the first frame of a multi-frame message -> the frames that follow it
+_STARTS: Final = {
+    "SYNC": ("PLAN_POSE", "PLAN_HEADING"),
+    "BATCH": (),
+    "ACK": ("BOARD_POSE", "BOARD_HEADING"),
+    "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING"),
+}
 NAN: Final = math.nan
 
 
@@ -296,10 +307,16 @@ class FrameEncoder:
                     "actuator": step.actuator,
                 }
                 if step.kind == KIND_ROTATE:
-                    data["theta"] = step.theta_deg
+                    if not 0.0 <= step.theta_deg <= MAX_THETA:
+                        raise TransportError(
+                            f"CAN STEP θ = {step.theta_deg!r} ° is outside 0 .. {MAX_THETA} °"
+                        )
+                    data["value"] = step.theta_deg
                 elif step.kind == KIND_MOVE:
-                    data["ds"] = step.ds
-                elif step.kind != KIND_START:
+                    data["value"] = step.ds
+                elif step.kind == KIND_START:
+                    data["value"] = 0
+                else:
                     raise TransportError(f"CAN STEP.kind = {step.kind} is not start/rotate/move")
                 frames.append(step_frame.encode(n, data))
                 if step.kind == KIND_START:
@@ -430,12 +447,7 @@ class FrameDecoder:
                 )
             )
             return
-        starts = {
-            "SYNC": ("PLAN_POSE", "PLAN_HEADING"),
-            "BATCH": (),
-            "ACK": ("BOARD_POSE", "BOARD_HEADING"),
-            "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING"),
-        }
+        starts = _STARTS
         if name in starts:
             dropped = self._abandon(stream)
             if dropped is not None:
@@ -489,13 +501,16 @@ class FrameDecoder:
         else:  # the batch's first step: BATCH has the high bits
             seq = int(p.values["seq_hi"]) << 16 | int(v["seq"])
         stream.last_seq = seq
-        kind = int(v["kind"])
-        p.steps.append(
-            Step(
-                seq, kind, int(v["actuator"]), int(v["direction"]),
-                float(v.get("theta", 0.0)), float(v.get("ds", 0.0)), NAN, NAN, NAN,
-            )
-        )  # fmt: skip
+        kind = v["kind"]
+        value = v["value"]
+        if kind == KIND_ROTATE:
+            if not 0.0 <= value <= MAX_THETA:
+                raise ValueError("θ out of range")
+            step = Step(seq, kind, v["actuator"], v["direction"], value, 0.0, NAN, NAN, NAN)
+        else:
+            ds = value if kind == KIND_MOVE else 0.0
+            step = Step(seq, kind, v["actuator"], v["direction"], 0.0, ds, NAN, NAN, NAN)
+        p.steps.append(step)
         p.left -= 1
         if kind == KIND_START:
             p.expect.extend(("PLAN_POSE", "PLAN_HEADING"))

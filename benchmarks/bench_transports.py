@@ -1,0 +1,398 @@
+"""How fast the bench's wires are, beside the raw transports measured in the same run.
+
+Run: ``python benchmarks/bench_transports.py`` (about a minute on 2 cores).
+
+- zenoh-python raw: one-way put/subscribe rate and ping-pong round trip (p50,
+  p99) with 64-byte payloads, in one process (two peer sessions) and across two
+  processes;
+- python-can ``virtual`` raw: frames/s sent and received in one process;
+  cantools encode/decode µs per STEP frame;
+- through the bench's transports: step → ack round trip of a single step
+  (p50, p99), and steps/s one way in batches of 64 steps with a cumulative ack
+  per batch, for zenoh (one process and two) and CAN (virtual, one process);
+- the CAN bus budget: frames per step, and the most steps/s a 500 kbit/s and a
+  1 Mbit/s bus could carry with worst-case bit stuffing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import statistics
+import subprocess
+import sys
+import threading
+import time
+import uuid
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import can
+import zenoh
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+
+from transports.base import Transport  # noqa: E402
+from transports.can import CanTransport  # noqa: E402
+from transports.canframes import load_database  # noqa: E402
+from transports.messages import Ack, Step, Steps  # noqa: E402
+from transports.zenoh import ZenohTransport  # noqa: E402
+
+PAYLOAD = bytes(64)
+BATCH = 64
+NAN = math.nan
+
+
+def free_endpoint() -> str:
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def zconfig(*, listen: str | None = None, connect: str | None = None) -> zenoh.Config:
+    config = zenoh.Config()
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", f'["{listen or "tcp/127.0.0.1:0"}"]')
+    if connect:
+        config.insert_json5("connect/endpoints", f'["{connect}"]')
+    return config
+
+
+def percentiles(samples: list[float]) -> tuple[float, float]:
+    """p50 and p99 in µs."""
+    q = statistics.quantiles(samples, n=100)
+    return statistics.median(samples) * 1e6, q[98] * 1e6
+
+
+def report(
+    name: str, value: float, unit: str, baseline: float | None = None, of: str = "the raw"
+) -> None:
+    ratio = f"   ({value / baseline:.2f}× {of})" if baseline else ""
+    print(f"  {name:<58} {value:>12,.1f} {unit}{ratio}")
+
+
+# -- raw zenoh -------------------------------------------------------------------
+def zenoh_echo(endpoint: str, announce: bool = False) -> None:
+    """Child process: echo ``ping`` to ``pong``; answer the one-way end marker on ``pong``."""
+    with zenoh.open(zconfig(connect=endpoint)) as session:
+        pong = session.declare_publisher(
+            "bench/pong", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        stop = threading.Event()
+
+        def on_ping(sample: zenoh.Sample) -> None:
+            pong.put(sample.payload)
+
+        def on_oneway(sample: zenoh.Sample) -> None:
+            data = sample.payload.to_bytes()
+            if data[:1] == b"\xff":
+                pong.put(data)
+
+        def on_stop(sample: zenoh.Sample) -> None:
+            stop.set()
+
+        subs = [
+            session.declare_subscriber("bench/ping", on_ping),
+            session.declare_subscriber("bench/oneway", on_oneway),
+            session.declare_subscriber("bench/stop", on_stop),
+        ]
+        if announce:
+            print("ready", flush=True)
+        stop.wait(120)
+        for sub in subs:
+            sub.undeclare()  # type: ignore[no-untyped-call]
+
+
+@contextmanager
+def zenoh_peer_pair(cross_process: bool) -> Iterator[tuple[zenoh.Session, Any]]:
+    """A session, and the echo on the other side (a child process or a second session)."""
+    endpoint = free_endpoint()
+    with zenoh.open(zconfig(listen=endpoint)) as session:
+        if cross_process:
+            child = subprocess.Popen(
+                [sys.executable, __file__, "--child", "zenoh-echo", endpoint],
+                stdout=subprocess.PIPE,
+                text=True,
+            )
+            assert child.stdout is not None
+            child.stdout.readline()
+            try:
+                yield session, child
+            finally:
+                session.put("bench/stop", b"")
+                child.wait(timeout=10)
+        else:
+            th = threading.Thread(target=zenoh_echo, args=(endpoint,), daemon=True)
+            th.start()
+            time.sleep(0.3)
+            try:
+                yield session, th
+            finally:
+                session.put("bench/stop", b"")
+                th.join(timeout=10)
+
+
+def raw_zenoh(cross_process: bool, n_oneway: int, n_ping: int) -> tuple[float, float, float]:
+    """One-way messages/s, ping-pong p50 and p99 (µs)."""
+    got: list[float] = []
+    arrived = threading.Semaphore(0)
+    with zenoh_peer_pair(cross_process) as (session, _):
+
+        def on_pong(sample: zenoh.Sample) -> None:
+            got.append(time.perf_counter())
+            arrived.release()
+
+        sub = session.declare_subscriber("bench/pong", on_pong)
+        ping = session.declare_publisher(
+            "bench/ping", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        oneway = session.declare_publisher(
+            "bench/oneway", congestion_control=zenoh.CongestionControl.BLOCK
+        )
+        # wait for the route both ways
+        while not arrived.acquire(timeout=0.05):
+            ping.put(PAYLOAD)
+        time.sleep(0.2)
+        while arrived.acquire(timeout=0.05):
+            pass
+        rtts = []
+        for _ in range(n_ping):
+            t0 = time.perf_counter()
+            ping.put(PAYLOAD)
+            arrived.acquire(timeout=5)
+            rtts.append(got[-1] - t0)
+        t0 = time.perf_counter()
+        for _ in range(n_oneway):
+            oneway.put(PAYLOAD)
+        oneway.put(b"\xff" + PAYLOAD[1:])
+        arrived.acquire(timeout=30)
+        rate = n_oneway / (got[-1] - t0)
+        sub.undeclare()  # type: ignore[no-untyped-call]
+        ping.undeclare()  # type: ignore[no-untyped-call]
+        oneway.undeclare()  # type: ignore[no-untyped-call]
+    p50, p99 = percentiles(rtts)
+    return rate, p50, p99
+
+
+# -- raw CAN ---------------------------------------------------------------------
+def raw_can(n: int) -> float:
+    """python-can virtual frames/s (send, then receive, in one process)."""
+    channel = f"bench-{uuid.uuid4().hex[:6]}"
+    with (
+        can.Bus(interface="virtual", channel=channel) as tx,
+        can.Bus(interface="virtual", channel=channel) as rx,
+    ):
+        frame = can.Message(arbitration_id=0x101, data=bytes(8), is_extended_id=False)
+        t0 = time.perf_counter()
+        for _ in range(n // BATCH):
+            for _ in range(BATCH):
+                tx.send(frame)
+            for _ in range(BATCH):
+                rx.recv(1)
+        return (n // BATCH * BATCH) / (time.perf_counter() - t0)
+
+
+def cantools_cost(n: int) -> tuple[float, float]:
+    """µs to encode and to decode one STEP frame (cantools, strict=False)."""
+    step = load_database().get_message_by_name("STEP")
+    data = {"seq": 5, "kind": 2, "direction": 0, "actuator": 3, "value": 1.0}
+    t0 = time.perf_counter()
+    for _ in range(n):
+        payload = step.encode(data, strict=False)
+    t1 = time.perf_counter()
+    for _ in range(n):
+        step.decode(payload, decode_choices=False, scaling=False)
+    t2 = time.perf_counter()
+    return (t1 - t0) / n * 1e6, (t2 - t1) / n * 1e6
+
+
+# -- through the transports ------------------------------------------------------
+def echo_board(board: Transport, stop: threading.Event) -> None:
+    """Acknowledge every Steps message cumulatively (what a board's wire sees)."""
+    while not stop.is_set():
+        msg = board.recv(timeout=0.1)
+        if isinstance(msg, Steps) and msg.steps:
+            board.send(Ack(msg.run, msg.steps[-1].seq, 0.0, 0.0, 0.0))
+
+
+def board_child(kind: str, arg: str) -> None:
+    """Child process: an echo board."""
+    stop = threading.Event()
+    transport: Transport
+    if kind == "zenoh":
+        transport = ZenohTransport("bench1", "board", connect=[arg])
+    else:
+        transport = CanTransport("bench1", "board", interface="remote", channel=arg)
+    with transport:
+        print("ready", flush=True)
+        echo_board(transport, stop)
+
+
+def steps(first: int, count: int) -> Steps:
+    return Steps(
+        1, [Step(s, 2, 1, 0, 0.0, 1.0, NAN, NAN, NAN) for s in range(first, first + count)]
+    )
+
+
+def wait_ack(planner: Transport, seq: int, timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        msg = planner.recv(timeout=0.5)
+        if isinstance(msg, Ack) and msg.seq >= seq:
+            return
+    raise RuntimeError(f"no ack of {seq}")
+
+
+def through(
+    planner: Transport, n_ping: int, n_batches: int, window: int = 4
+) -> tuple[float, float, float]:
+    """Step → ack p50/p99 (µs), and steps/s in batches of 64 with a window of batches."""
+    # warm up the route
+    deadline = time.monotonic() + 10
+    while True:
+        planner.send(steps(0, 1))
+        msg = planner.recv(timeout=0.1)
+        if isinstance(msg, Ack):
+            break
+        if time.monotonic() > deadline:
+            raise RuntimeError("the board never answered")
+    while planner.recv(timeout=0.2) is not None:
+        pass
+    rtts = []
+    for i in range(n_ping):
+        t0 = time.perf_counter()
+        planner.send(steps(i, 1))
+        wait_ack(planner, i)
+        rtts.append(time.perf_counter() - t0)
+    t0 = time.perf_counter()
+    acked = -1
+    sent = 0
+    first = n_ping
+    while sent < n_batches:
+        while sent < n_batches and sent - (acked + 1) < window:
+            planner.send(steps(first + sent * BATCH, BATCH))
+            sent += 1
+        msg = planner.recv(timeout=5)
+        if isinstance(msg, Ack):
+            acked = (msg.seq - first + 1) // BATCH - 1
+    wait_ack(planner, first + n_batches * BATCH - 1)
+    rate = n_batches * BATCH / (time.perf_counter() - t0)
+    p50, p99 = percentiles(rtts)
+    return p50, p99, rate
+
+
+def through_in_process(
+    make: Callable[[str], Transport], n_ping: int, n_batches: int
+) -> tuple[float, float, float]:
+    board = make("board")
+    planner = make("planner")
+    stop = threading.Event()
+    th = threading.Thread(target=echo_board, args=(board, stop))
+    th.start()
+    try:
+        return through(planner, n_ping, n_batches)
+    finally:
+        stop.set()
+        th.join()
+        planner.close()
+        board.close()
+
+
+def through_zenoh_processes(n_ping: int, n_batches: int) -> tuple[float, float, float]:
+    endpoint = free_endpoint()
+    with ZenohTransport("bench1", "planner", listen=[endpoint]) as planner:
+        child = subprocess.Popen(
+            [sys.executable, __file__, "--child", "zenoh-board", endpoint],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert child.stdout is not None
+            child.stdout.readline()
+            return through(planner, n_ping, n_batches)
+        finally:
+            child.terminate()
+            child.wait(timeout=10)
+
+
+def can_budget(frames_per_step: float) -> tuple[float, float]:
+    """Most steps/s on a 500 kbit/s and a 1 Mbit/s classic bus (11-bit ids, 8 data bytes).
+
+    Worst-case bit stuffing: 8n + 44 + ⌊(34 + 8n − 1)/4⌋ bits per frame, plus 3
+    bits of interframe space: 135 bits for n = 8.
+    """
+    bits = 8 * 8 + 44 + (34 + 8 * 8 - 1) // 4 + 3
+    return 500_000 / bits / frames_per_step, 1_000_000 / bits / frames_per_step
+
+
+def main() -> None:
+    print("zenoh-python raw, 64-byte payloads")
+    raw1 = raw_zenoh(False, 100_000, 2000)
+    report("one process: one-way", raw1[0], "msg/s")
+    report("one process: ping-pong p50", raw1[1], "µs")
+    report("one process: ping-pong p99", raw1[2], "µs")
+    raw2 = raw_zenoh(True, 100_000, 2000)
+    report("two processes: one-way", raw2[0], "msg/s")
+    report("two processes: ping-pong p50", raw2[1], "µs")
+    report("two processes: ping-pong p99", raw2[2], "µs")
+
+    print("python-can virtual and cantools")
+    raw_frames = raw_can(100_000)
+    report("virtual bus: frames sent and received", raw_frames, "frames/s")
+    enc, dec = cantools_cost(20_000)
+    report("cantools STEP encode", enc, "µs")
+    report("cantools STEP decode", dec, "µs")
+
+    print(f"zenoh transport (steps in batches of {BATCH}, a cumulative ack per batch)")
+    endpoint = free_endpoint()
+    opened: list[str] = []
+
+    def make_zenoh(role: str) -> Transport:
+        options: dict[str, Any] = {"connect": [endpoint]} if opened else {"listen": [endpoint]}
+        opened.append(role)
+        return ZenohTransport("bench1", role, **options)  # type: ignore[arg-type]
+
+    z1 = through_in_process(make_zenoh, 1000, 1500)
+    report("one process: step → ack p50", z1[0], "µs", raw1[1])
+    report("one process: step → ack p99", z1[1], "µs", raw1[2])
+    report("one process: steps/s", z1[2], "steps/s", raw1[0])
+    z2 = through_zenoh_processes(1000, 1500)
+    report("two processes: step → ack p50", z2[0], "µs", raw2[1])
+    report("two processes: step → ack p99", z2[1], "µs", raw2[2])
+    report("two processes: steps/s", z2[2], "steps/s", raw2[0])
+
+    print(f"CAN transport over python-can virtual (one process, batches of {BATCH})")
+    channel = f"bench-{uuid.uuid4().hex[:6]}"
+
+    def make_can(role: str) -> Transport:
+        return CanTransport("bench1", role, channel=channel)  # type: ignore[arg-type]
+
+    c1 = through_in_process(make_can, 500, 500)
+    report("step → ack p50", c1[0], "µs")
+    report("step → ack p99", c1[1], "µs")
+    report("steps/s", c1[2], "steps/s", raw_frames)
+
+    frames_per_step = (1 + BATCH + 3) / BATCH  # BATCH + STEPs, ACK + pose + heading
+    b500, b1000 = can_budget(frames_per_step)
+    print("CAN bus budget (worst-case bit stuffing, 135 bits per 8-byte frame)")
+    report("frames per step (batch header and ack shared by 64)", frames_per_step, "frames")
+    report("500 kbit/s bus: most steps/s", b500, "steps/s")
+    report("1 Mbit/s bus: most steps/s", b1000, "steps/s")
+    report("what the virtual board reached", c1[2], "steps/s", b1000, "a 1 Mbit/s bus")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--child", nargs=2, metavar=("KIND", "ARG"), help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.child is None:
+        main()
+    elif args.child[0] == "zenoh-echo":
+        zenoh_echo(args.child[1], announce=True)
+    elif args.child[0] == "zenoh-board":
+        board_child("zenoh", args.child[1])
