@@ -49,6 +49,7 @@ class Proc:
             argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
         )
         self.lines: list[str] = []
+        self.result: tuple[int, str, str] | None = None
 
     def wait_for_line(self, pattern: str, timeout: float = 20.0) -> str:
         assert self.popen.stdout is not None
@@ -73,14 +74,23 @@ class Proc:
 
     def stop(self, timeout: float = 10.0) -> tuple[int, str, str]:
         """SIGTERM, wait, SIGKILL if needed; returns (exit code, rest of stdout, stderr)."""
+        if self.result is not None:
+            return self.result
         if self.popen.poll() is None:
             self.popen.send_signal(signal.SIGTERM)
+        return self.finish(timeout)
+
+    def finish(self, timeout: float = 60.0) -> tuple[int, str, str]:
+        """Wait for the process to end by itself (killed after ``timeout`` s)."""
+        if self.result is not None:
+            return self.result
         try:
             out, err = self.popen.communicate(timeout=timeout)
         except subprocess.TimeoutExpired:
             self.popen.kill()
             out, err = self.popen.communicate(timeout=5)
-        return self.popen.returncode, out, err
+        self.result = (self.popen.returncode, out, err)
+        return self.result
 
 
 @pytest.fixture
