@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import os
 import shutil
+import signal
 import socket
 import subprocess
 import sys
@@ -186,7 +187,18 @@ def wait_for_port(port: int, timeout: float, proc: subprocess.Popen[bytes] | Non
 
 
 def rerun_cli() -> str:
-    """The ``rerun`` executable beside this Python, else on PATH."""
+    """The ``rerun`` viewer binary (not its Python launcher, which would outlive a kill).
+
+    The binary that ``rerun-sdk`` ships in ``rerun_cli``; else ``rerun`` beside
+    this Python or on PATH.
+    """
+    import importlib.util
+
+    spec = importlib.util.find_spec("rerun_cli")
+    if spec is not None and spec.origin is not None:
+        binary = Path(spec.origin).with_name("rerun.exe" if os.name == "nt" else "rerun")
+        if binary.is_file():
+            return str(binary)
     beside = Path(sys.executable).with_name("rerun")
     if beside.exists():
         return str(beside)
@@ -223,6 +235,7 @@ class WebServer:
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
             env=env,
+            start_new_session=True,  # its own process group: stop() ends all of it
         )
         try:
             wait_for_port(self.grpc_port, SERVE_START_TIMEOUT, self._proc)
@@ -247,13 +260,20 @@ class WebServer:
         return f"http://{LOOPBACK}:{self.web_port}/?url={quote(self.grpc_url, safe='')}"
 
     def stop(self) -> None:
+        """End the server and anything it started (its process group)."""
         if self._proc.poll() is None:
-            self._proc.terminate()
+            self._signal(signal.SIGTERM)
             try:
                 self._proc.wait(timeout=5.0)
             except subprocess.TimeoutExpired:
-                self._proc.kill()
+                self._signal(signal.SIGKILL)
                 self._proc.wait(timeout=5.0)
+
+    def _signal(self, signum: int) -> None:
+        try:
+            os.killpg(self._proc.pid, signum)
+        except (ProcessLookupError, PermissionError):
+            self._proc.send_signal(signum)
 
     def __enter__(self) -> WebServer:
         return self
