@@ -124,6 +124,7 @@ class CanTransport(Transport):
         self._last_board = -1e9  # monotonic time of the last board frame
         self._partial_since: float | None = None
         self._send_lock = threading.Lock()
+        self._recv_lock = threading.Lock()  # the frame decoder has state
         self._logger: can.Listener | None = None
         self._owns_bus = bus is None
         if bus is None:
@@ -199,6 +200,10 @@ class CanTransport(Transport):
         return self.bench if self.bench != "*" else f"bench{node}"
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        with self._recv_lock:
+            return self._recv_locked(timeout)
+
+    def _recv_locked(self, timeout: float | None) -> tuple[str, Message] | None:
         if self._ready:
             node, msg = self._ready.popleft()
             return self._bench_of(node), msg
@@ -238,11 +243,12 @@ class CanTransport(Transport):
         """
         if self.role == "board" or self._closed:
             return None
-        while True:
-            frame = self.bus.recv(0.0)
-            if frame is None:
-                break
-            self._feed(frame)
+        if self._recv_lock.acquire(blocking=False):  # else another thread is receiving
+            try:
+                while (frame := self.bus.recv(0.0)) is not None:
+                    self._feed(frame)
+            finally:
+                self._recv_lock.release()
         return time.monotonic() - self._last_board <= self.heartbeat_timeout
 
     def _close(self) -> None:

@@ -22,6 +22,12 @@ one unless the file or ``listen`` names endpoints.
 Commands (steps, syncs) are put with ``CongestionControl.BLOCK``, so a slow
 board slows the planner instead of losing steps.  Received samples go from
 zenoh's callback thread into a queue, decoded by the receiving thread.
+Publishers are declared once per key and reused.
+
+Order is kept per key: acks, rejects and heartbeats among themselves, telemetry
+among itself.  A put before the peers have found each other is lost: a board
+declares its subscriber before its liveliness token, so a planner that waits
+for :meth:`ZenohTransport.peer_alive` before its first step has a route.
 """
 
 from __future__ import annotations
