@@ -34,6 +34,7 @@ import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from functools import partial
 from typing import Any
 
 import numpy as np
@@ -130,6 +131,41 @@ def child_pong(ep: str, threaded: bool) -> None:
             pub.put(payload)
         sub.undeclare()
         pub.undeclare()
+
+
+def child_echo(ep: str) -> None:
+    """Child role: a board-role ZenohTransport that answers each Steps with an Ack, no board."""
+    from transports.messages import Ack, Steps
+
+    stop = threading.Event()
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with open_transport("zenoh", "echo", "board", listen=[ep]) as transport:
+        print("ready", flush=True)
+        while not stop.is_set():
+            msg = transport.recv(0.05)
+            if isinstance(msg, Steps):
+                transport.send(Ack(msg.run, msg.steps[-1].seq, 0.0, 0.0, 0.0))
+
+
+def transport_echo_p50(n: int) -> float:
+    """p50 of one-step Steps → Ack through the zenoh transport (an echo in another process)."""
+    from transports.messages import Ack, Step, Steps
+
+    ep = endpoint()
+    step = Step(0, 2, 1, 0, 0.0, 0.1, 0.0, 0.0, 0.0)
+    with child("echo", ep), open_transport("zenoh", "echo", "planner", connect=[ep]) as transport:
+        deadline = time.monotonic() + 10
+        while not transport.peer_alive() and time.monotonic() < deadline:
+            time.sleep(0.01)
+        samples = []
+        for i in range(n + 50):
+            t0 = time.perf_counter()
+            transport.send(Steps(1, [step]))
+            while not isinstance(msg := transport.recv(2.0), Ack | None):
+                pass
+            if msg is not None and i >= 50:
+                samples.append(time.perf_counter() - t0)
+    return pct(samples, 50)
 
 
 @contextmanager
@@ -409,19 +445,30 @@ def can_across() -> Iterator[Transport]:
             yield planner
 
 
+#: Each figure is the best of this many runs (the machine is shared: noise only slows).
+REPEAT = 3
+
+
+def best(measure: Callable[[], float], *, lowest: bool = False) -> float:
+    """The best of :data:`REPEAT` measurements (highest rate, or lowest latency)."""
+    values = [measure() for _ in range(REPEAT)]
+    return min(values) if lowest else max(values)
+
+
 def measure_bench(
     make: Callable[[], Any], steps: int, latency_steps: int, window: int, batch: int
 ) -> tuple[float, float, float]:
-    """(steps/s, latency p50 s, latency p99 s) of one transport setup."""
+    """(steps/s, latency p50 s, latency p99 s) of one transport setup, best of REPEAT."""
     with make() as planner:
         stream(planner, bench_plan(min(steps, 2000)), window, batch)  # warm-up
-        throughput = stream(planner, bench_plan(steps), window, batch)
-        single = stream(planner, bench_plan(latency_steps), 1, 1)
-    return (
-        throughput.steps_per_s,
-        single.latency_percentile_s(50),
-        single.latency_percentile_s(99),
-    )
+        rate = max(
+            stream(planner, bench_plan(steps), window, batch).steps_per_s for _ in range(REPEAT)
+        )
+        single = min(
+            (stream(planner, bench_plan(latency_steps), 1, 1) for _ in range(REPEAT)),
+            key=lambda r: r.latency_percentile_s(50),
+        )
+    return rate, single.latency_percentile_s(50), single.latency_percentile_s(99)
 
 
 def main() -> None:
@@ -431,11 +478,16 @@ def main() -> None:
     parser.add_argument("--window", type=int, default=4096)
     parser.add_argument("--batch", type=int, default=64)
     parser.add_argument("--child", nargs="+", help=argparse.SUPPRESS)
+    parser.add_argument("--repeat", type=int, default=3, help="best of N runs (default 3)")
     args = parser.parse_args()
+    global REPEAT  # noqa: PLW0603 - a script's setting
+    REPEAT = max(1, args.repeat)
     if args.child:
         role, *rest = args.child
         if role == "sub":
             child_sub(rest[0], int(rest[1]))
+        elif role == "echo":
+            child_echo(rest[0])
         else:
             child_pong(rest[0], threaded=rest[1] == "1")
         return
@@ -449,18 +501,21 @@ def main() -> None:
 
     rows: list[tuple[str, str, float, float, float, float, float]] = []
     for where, across in (("1 process", False), ("2 processes", True)):
-        oneway = raw_zenoh_oneway(raw_n, across=across)
-        ping = raw_zenoh_pingpong(ping_n, across=across)
+        oneway = best(partial(raw_zenoh_oneway, raw_n, across=across))
+        ping = best(partial(raw_zenoh_pingpong, ping_n, across=across), lowest=True)
         make = zenoh_across if across else zenoh_in_process
         sps, p50, p99 = measure_bench(make, steps, lat_steps, w, b)
         rows.append(("zenoh", where, oneway, ping, sps, p50, p99))
         if across:
-            threaded_ping = raw_zenoh_pingpong(ping_n, across=True, threaded=True)
-    raw_virtual = raw_can_frames(raw_n // 5, interface="virtual", channel="rawbench")
+            threaded_ping = best(
+                lambda: raw_zenoh_pingpong(ping_n, across=True, threaded=True), lowest=True
+            )
+            echo = best(lambda: transport_echo_p50(ping_n), lowest=True)
+    raw_virtual = best(lambda: raw_can_frames(raw_n // 5, interface="virtual", channel="raw"))
     sps, p50, p99 = measure_bench(can_in_process, can_steps, lat_steps, w, b)
     rows.append(("can", "1 process", raw_virtual, float("nan"), sps, p50, p99))
     with can_remote_server() as url:
-        raw_remote = raw_can_frames(raw_n // 20, interface="remote", channel=url)
+        raw_remote = best(lambda: raw_can_frames(raw_n // 20, interface="remote", channel=url))
     sps, p50, p99 = measure_bench(can_across, can_steps // 2, lat_steps // 2, w, b)
     rows.append(("can", "2 processes", raw_remote, float("nan"), sps, p50, p99))
 
@@ -473,7 +528,10 @@ def main() -> None:
         if not math.isnan(ping):  # zenoh: a ping-pong was measured
             goals += f", p50 {p50 / ping:.2f}x ping-pong (goal <= 1.5)"
         if name == "zenoh" and where == "2 processes":
-            goals += f"; {p50 / threaded_ping:.2f}x a threaded pong ({threaded_ping * 1e6:,.0f}µs)"
+            goals += (
+                f"; {p50 / threaded_ping:.2f}x a threaded pong ({threaded_ping * 1e6:,.0f}µs), "
+                f"{p50 / echo:.2f}x the transport's own echo ({echo * 1e6:,.0f}µs)"
+            )
         rtt = f"{ping * 1e6:10,.0f}µs" if not math.isnan(ping) else f"{'-':>12}"
         print(
             f"{name:10} {where:12} {raw:12,.0f} {rtt} {sps:12,.0f} "
