@@ -35,6 +35,19 @@ ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
 
 
+@pytest.fixture(autouse=True)
+def _nothing_left_open() -> Iterator[None]:
+    """After each test: no zenoh transport open, no test CAN channel with a bus on it."""
+    from can.interfaces import virtual
+
+    from transports.zenoh import _OPEN
+
+    yield
+    assert not list(_OPEN), "a zenoh transport was left open"
+    left = [c for c in virtual.channels if str(c).startswith("piezo-test-")]
+    assert not left, f"CAN buses left open on {left}"
+
+
 def _wait_line(proc: subprocess.Popen[str], needle: str, timeout: float = 15.0) -> str:
     """The first line of ``proc``'s stdout containing ``needle`` (a reader thread, a timeout)."""
     found: list[str] = []
@@ -242,6 +255,7 @@ def test_can_capture_reads_back_into_the_messages_sent(
     tmp_path: Path, channel: str, suffix: str
 ) -> None:
     capture = tmp_path / f"run{suffix}"
+    channel += "-12345678"  # digits that make no channel number of a .blf/.asc capture
     planner_msgs: list[Message] = [Sync(7, -1, -2.0, 4.0, 120.0)]
     planner_msgs += [sample_steps(7, first, 16) for first in range(0, 64, 16)]
     board_msgs: list[Message] = [

@@ -140,7 +140,12 @@ class CanTransport(Transport):
                 where = f"{config['interface']} channel {config['channel']!r}"
                 raise TransportError(f"cannot open the CAN bus ({where}): {exc}") from None
         self.bus: can.BusABC = bus
-        self._channel = getattr(bus, "channel_id", None) or channel or DEFAULT_CHANNEL
+        name = str(getattr(bus, "channel_id", None) or channel or DEFAULT_CHANNEL)
+        # The channel the capture names: binary formats (.blf, .asc) keep a small
+        # number, which python-can reads out of the name ("vcan0" -> 0); a name
+        # whose digits make no such number is logged as the writer's default.
+        number = can.util.channel2int(name)
+        self._channel: str | None = name if number is None or 0 <= number < 255 else None
         if log is not None:
             try:
                 self._logger = can.Logger(str(log))
@@ -179,6 +184,7 @@ class CanTransport(Transport):
 
     def _feed(self, frame: can.Message) -> None:
         if self._logger is not None:
+            frame.channel = self._channel
             self._logger.on_message_received(frame)
         if frame.is_error_frame or frame.is_remote_frame:
             self._decoder.rejected += 1
