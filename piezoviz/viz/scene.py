@@ -171,10 +171,15 @@ class PolylineDistance:
     The tracking error of a measured pose is its distance from the curve; the
     curve is taken as a dense polyline (``Curve.sample``), so the result is
     exact for the polyline and within its sag (≈ h²κ/8 for a spacing h) of
-    the true curve.  Points are processed in blocks so memory stays bounded.
+    the true curve.  Segments are grouped ``group`` at a time under bounding
+    circles: a block of points is measured exactly against the groups whose
+    circle could hold a nearer segment than the best group's, so the cost is a
+    few groups per point instead of every segment, and memory stays bounded.
     """
 
-    def __init__(self, xs: FloatArray, ys: FloatArray, *, block: int = 256) -> None:
+    def __init__(
+        self, xs: FloatArray, ys: FloatArray, *, block: int = 256, group: int = 64
+    ) -> None:
         pts = np.column_stack([np.asarray(xs, float), np.asarray(ys, float)])
         pts = pts[np.all(np.isfinite(pts), axis=1)]
         if len(pts) == 0:
@@ -185,16 +190,56 @@ class PolylineDistance:
         self._d = pts[1:] - pts[:-1]
         self._dd = np.maximum(np.einsum("ij,ij->i", self._d, self._d), 1e-300)
         self._block = block
+        m = len(self._a)
+        self._group = group
+        self._members = [
+            np.arange(s, min(s + group, m), dtype=np.int64) for s in range(0, m, group)
+        ]
+        centres, radii = [], []
+        for seg in self._members:
+            ends = np.vstack([self._a[seg], self._a[seg] + self._d[seg]])
+            centre = (ends.min(0) + ends.max(0)) / 2
+            centres.append(centre)
+            radii.append(np.sqrt(np.max(np.sum((ends - centre) ** 2, 1))))
+        self._centres = np.array(centres)
+        self._radii = np.array(radii)
+
+    def _to_segments(self, p: FloatArray, seg: npt.NDArray[np.int64]) -> FloatArray:
+        """(b,) smallest distance from each point of ``p`` (b, 2) to segments ``seg`` (b, k)."""
+        rel = p[:, None, :] - self._a[seg]  # (b, k, 2)
+        d = self._d[seg]
+        t = np.clip(np.einsum("bki,bki->bk", rel, d) / self._dd[seg], 0.0, 1.0)
+        diff = rel - t[..., None] * d
+        return np.asarray(np.sqrt(np.min(np.einsum("bki,bki->bk", diff, diff), 1)))
 
     def __call__(self, x: FloatArray, y: FloatArray) -> FloatArray:
         q = np.column_stack([np.asarray(x, float), np.asarray(y, float)])
         out = np.empty(len(q))
         for s in range(0, len(q), self._block):
-            p = q[s : s + self._block, None, :]  # (b, 1, 2)
-            rel = p - self._a[None, :, :]  # (b, m, 2)
-            t = np.clip(np.einsum("bmi,mi->bm", rel, self._d) / self._dd, 0.0, 1.0)
-            diff = rel - t[..., None] * self._d[None, :, :]
-            out[s : s + self._block] = np.sqrt(np.min(np.einsum("bmi,bmi->bm", diff, diff), 1))
+            out[s : s + self._block] = self._block_distance(q[s : s + self._block])
+        return out
+
+    def _block_distance(self, p: FloatArray) -> FloatArray:
+        m, k = len(self._a), self._group
+        # A lower bound per group: the distance to its bounding circle.
+        gap = np.hypot(
+            p[:, None, 0] - self._centres[None, :, 0], p[:, None, 1] - self._centres[None, :, 1]
+        )
+        lower = np.maximum(gap - self._radii[None], 0.0)
+        best = np.argmin(lower, axis=1)
+        first = np.minimum(best[:, None] * k + np.arange(k, dtype=np.int64)[None], m - 1)
+        upper = self._to_segments(p, first)  # exact within the most promising group
+        out = np.empty(len(p))
+        # Points that share their best group (neighbours along a path) share candidates.
+        for g in np.unique(best):
+            rows = np.flatnonzero(best == g)
+            # (with a margin for rounding; the best group itself always qualifies)
+            slack = upper[rows, None] * (1 + 1e-9) + 1e-12
+            groups = np.flatnonzero(
+                np.any(lower[rows] <= slack, axis=0) | (np.arange(len(lower[0])) == g)
+            )
+            seg = np.concatenate([self._members[j] for j in groups])
+            out[rows] = self._to_segments(p[rows], np.broadcast_to(seg, (len(rows), len(seg))))
         return out
 
 
