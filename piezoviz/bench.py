@@ -234,6 +234,7 @@ def stream_plan(
     resume: Sync | None = None,
     observer: Callable[[Message], None] | None = None,
     on_note: Callable[[str], None] | None = None,
+    linger: float = 0.0,
 ) -> RunResult:
     """Stream ``plan`` to the board on ``transport`` (role planner) and wait for every ack.
 
@@ -246,8 +247,10 @@ def stream_plan(
     starting it (its ``run`` is the run id); ``observer``: called with every
     message from the board (acks, telemetry, rejects, heartbeats), e.g. to log
     them; ``on_note``: called with a line when the run pauses, resumes or
-    resends.  Raises :class:`BenchError` (with the partial result) when the
-    run cannot finish.
+    resends; ``linger`` (s): after the last ack, keep listening this long at
+    most for the board's final (idle) telemetry, so that an observer sees it.
+    Raises :class:`BenchError` (with the partial result) when the run cannot
+    finish.
     """
     if window < 1 or batch < 1:
         raise ValueError(f"window and batch must be >= 1 (got {window}, {batch})")
@@ -267,7 +270,7 @@ def stream_plan(
         resume=resume,
         observer=observer,
         on_note=on_note,
-    ).run()
+    ).run(linger)
 
 
 class _Streamer:
@@ -433,7 +436,7 @@ class _Streamer:
             raise self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
 
     # -- the loop -------------------------------------------------------------------------
-    def run(self) -> RunResult:
+    def run(self, linger: float = 0.0) -> RunResult:
         transport, r = self.transport, self.result
         send, recv, steps = transport.send, transport.recv, self.steps
         t0 = time.monotonic()
@@ -491,4 +494,21 @@ class _Streamer:
             self.rewind(now, sync=False)
         r.elapsed_s = time.monotonic() - t0
         self.finish()
+        self.linger(linger)
         return r
+
+    def linger(self, seconds: float) -> None:
+        """Dispatch what the board still says, until its idle telemetry of the last step."""
+        end = time.monotonic() + seconds
+        while (remaining := end - time.monotonic()) > 0:
+            msg = self.transport.recv(remaining)
+            if msg is None:
+                return
+            self.dispatch(msg, time.monotonic())
+            if (
+                isinstance(msg, Telemetry)
+                and msg.run == self.run_id
+                and msg.seq == self.n - 1
+                and msg.status == "idle"
+            ):
+                return

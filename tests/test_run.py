@@ -19,7 +19,7 @@ from piezoviz.commands.run import free_port
 from planner import Plan
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Heartbeat, Message, Steps, Sync
+from transports.messages import Ack, Heartbeat, Message, Steps, Sync, Telemetry
 
 TRANSPORTS = [
     "loopback",
@@ -338,3 +338,15 @@ def test_a_planner_learns_the_boards_state_from_its_heartbeat() -> None:
         pytest.raises(BenchError, match="no board heartbeat"),
     ):
         board_state(alone, timeout=0.1)
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_with_linger_an_observer_sees_the_boards_final_idle_telemetry(kind: str) -> None:
+    plan = table1_plan()
+    seen: list[Message] = []
+    with transport_pair(kind) as (planner, board_end), VirtualBoard(board_end):
+        stream_plan(plan, planner, observer=seen.append, linger=2.0, board_timeout=10)
+    final = seen[-1]
+    assert isinstance(final, Telemetry)
+    assert (final.seq, final.status, final.sector) == (len(plan) - 1, "idle", 0)
+    assert pose_close((final.x, final.y, final.alpha_deg), plan.final_pose(), 1e-6)

@@ -152,6 +152,7 @@ def run_plan(
     plan: Plan, transport: Transport, args: argparse.Namespace, resume: Sync | None = None
 ) -> RunResult:
     """Stream ``plan`` on ``transport`` with ``args``' flow control and observers."""
+    observer = _observer(args, plan)
     options = {
         "resume": resume,
         "window": args.window,
@@ -159,8 +160,9 @@ def run_plan(
         "ack_timeout": args.ack_timeout,
         "resend_limit": args.resend_limit,
         "board_timeout": args.board_timeout,
-        "observer": _observer(args, plan),
+        "observer": observer,
         "on_note": _note,
+        "linger": 0.0 if observer is None else 0.2,  # let an observer see the final telemetry
     }
     return stream_plan(plan, transport, **options)
 
