@@ -5,8 +5,10 @@ from __future__ import annotations
 import importlib.util
 import itertools
 import math
+import random
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 
@@ -350,3 +352,62 @@ def test_with_linger_an_observer_sees_the_boards_final_idle_telemetry(kind: str)
     assert isinstance(final, Telemetry)
     assert (final.seq, final.status, final.sector) == (len(plan) - 1, "idle", 0)
     assert pose_close((final.x, final.y, final.alpha_deg), plan.final_pose(), 1e-6)
+
+
+class Faulty(Transport):
+    """Wraps a transport: drops, duplicates and reorders (holds back) a fraction of what it
+    sends, seeded.  Held messages go out after the next one, or at the next receive."""
+
+    def __init__(self, inner: Transport, rate: float, seed: int) -> None:
+        super().__init__(inner.bench, inner.role)
+        self.inner, self.rate = inner, rate
+        self.rng = random.Random(seed)
+        self.held: list[Message] = []
+        self.faults = Counter[str]()
+        self.lock = threading.Lock()
+
+    def send(self, msg: Message) -> None:
+        with self.lock:
+            r = self.rng.random()
+            out: list[Message] = []
+            if r < self.rate:
+                self.faults["drop"] += 1
+            elif r < 2 * self.rate:
+                self.faults["dup"] += 1
+                out = [msg, msg]
+            elif r < 3 * self.rate:
+                self.faults["reorder"] += 1
+                self.held.append(msg)
+            else:
+                out = [msg]
+            if out:
+                out, self.held = out + self.held, []
+        for m in out:
+            self.inner.send(m)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        with self.lock:
+            held, self.held = self.held, []
+        for m in held:
+            self.inner.send(m)
+        return self.inner.recv_from(min(timeout or 0.01, 0.01))
+
+    def peer_alive(self) -> bool | None:
+        return self.inner.peer_alive()
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("make", [table1_plan, fig5_plan], ids=["table1", "fig5"])
+def test_ten_percent_lost_duplicated_and_reordered_both_ways_still_runs_exactly_once(
+    make: Callable[[], Plan], seed: int
+) -> None:
+    plan = make()
+    with transport_pair("loopback") as (planner, board_end):
+        lossy_planner = Faulty(planner, 0.1, seed)
+        lossy_board = Faulty(board_end, 0.1, seed + 100)
+        with VirtualBoard(
+            lossy_board, BoardConfig(heartbeat_interval_s=0.05), record=True
+        ) as board:
+            result = stream_plan(plan, lossy_planner, window=6, batch=2, ack_timeout=0.03)
+    assert_exactly_once(plan, board, result)
+    assert sum(lossy_planner.faults.values()) + sum(lossy_board.faults.values()) > 0
