@@ -33,9 +33,9 @@ Protocol, per run (a run is named by a 32-bit id, 0 meaning "no run"):
   with ``seq <= last`` is a duplicate: it is acknowledged again and not
   executed (idempotence, hence exactly-once execution under resends).  A step
   beyond ``last + 1`` is a ``gap``; a step with an unknown kind, an actuator
-  outside 1..c, a missing turn direction or a non-finite/negative θ or Δs is
-  refused.  A refusal leaves the state unchanged and ends the batch: the steps
-  after it are not looked at (they would be gaps).
+  outside 1..c, a missing turn direction, a θ outside 0..360° or a Δs outside
+  0..:data:`MAX_DS_MM` is refused.  A refusal leaves the state unchanged and
+  ends the batch: the steps after it are not looked at (they would be gaps).
 * After every batch the board sends ``Ack(run, last, pose)``, also when
   nothing new was executed (a re-acknowledgement tells a planner where the
   board is).  With ``ack_every`` or, when paced, ``ack_interval_s``, it also
@@ -74,7 +74,7 @@ from pathlib import Path
 from types import TracebackType
 from typing import Final, NamedTuple
 
-from transports.base import Transport
+from transports.base import Transport, TransportError
 from transports.messages import (
     ALL_SECTORS,
     DIR_CCW,
@@ -124,6 +124,9 @@ REJECT_CODES: Final = (
     REJECT_STALE_RUN,
 )
 
+#: The longest move a board takes (mm): a step, not a journey (and never an infinite pose).
+MAX_DS_MM: Final = 1e6
+
 #: Run id meaning "no run" (in Heartbeat/Telemetry of an idle, fresh board).
 NO_RUN: Final = 0
 
@@ -152,6 +155,12 @@ class Drive(NamedTuple):
     amplitudes: tuple[float, ...]
     phases_deg: tuple[float, ...]
     frequency_hz: float
+
+
+def wrap_deg(angle: float) -> float:
+    """``angle`` in [0, 360) (plain ``%`` gives 360.0 for tiny negative angles)."""
+    wrapped = angle % 360.0
+    return 0.0 if wrapped >= 360.0 else wrapped
 
 
 def sector_drive(
@@ -301,6 +310,9 @@ class VirtualBoard:
         self.telemetry_sent = 0
         self.heartbeats_sent = 0
         self.rejects_sent = 0
+        #: Failures of the wire while serving (retried with back-off), and the last one.
+        self.wire_errors = 0
+        self.last_wire_error = ""
         self.on_reject: Callable[[Reject], None] | None = None
         self._tel_due = False  # an idle telemetry is owed
         self._last_tel = -math.inf
@@ -390,7 +402,26 @@ class VirtualBoard:
         self.close_state()
 
     def serve_forever(self) -> None:
-        """Receive and handle messages until :meth:`stop`; heartbeats keep going while idle."""
+        """Receive and handle messages until :meth:`stop`; heartbeats keep going while idle.
+
+        A wire that fails (a :class:`~transports.base.TransportError` on send or
+        receive) is counted in :attr:`wire_errors` and retried with back-off
+        (10 ms doubling to 1 s); the board stops serving when its transport is
+        closed.
+        """
+        failures = 0
+        while not self._stop.is_set() and not self.transport.closed:
+            try:
+                self._serve()
+            except TransportError as exc:
+                self.wire_errors += 1
+                self.last_wire_error = str(exc)
+                failures += 1
+                self._stop.wait(min(1.0, 0.01 * 2 ** min(failures, 7)))
+            else:
+                return
+
+    def _serve(self) -> None:
         recv = self.transport.recv
         poll = min(0.05, self.config.heartbeat_interval_s)
         self.heartbeat()
@@ -508,7 +539,7 @@ class VirtualBoard:
             self._counts(msg.run).syncs += 1
             if msg.run != s.run or msg.seq > s.last:
                 s.run, s.last = msg.run, msg.seq
-                s.x, s.y, s.alpha = msg.x, msg.y, msg.alpha_deg % 360.0
+                s.x, s.y, s.alpha = msg.x, msg.y, wrap_deg(msg.alpha_deg)
                 s.kind, s.actuator, s.direction = KIND_START, 0, 0
         self._ack()
         self._after_batch()
@@ -577,11 +608,13 @@ class VirtualBoard:
                 REJECT_BAD_DIRECTION,
                 f"step {step.seq}: a rotate needs cw or ccw, got {step.direction}",
             )
-        values = (
-            (step.x, step.y, step.alpha_deg) if kind == KIND_START else (step.theta_deg, step.ds)
-        )
-        if not all(math.isfinite(v) and (kind == KIND_START or v >= 0.0) for v in values):
-            return REJECT_BAD_VALUE, f"step {step.seq}: θ and Δs must be finite and >= 0"
+        if kind == KIND_START:
+            if not all(map(math.isfinite, (step.x, step.y, step.alpha_deg))):
+                return REJECT_BAD_VALUE, f"step {step.seq}: a start's pose must be finite"
+        elif kind == KIND_ROTATE and not 0.0 <= step.theta_deg <= 360.0:
+            return REJECT_BAD_VALUE, f"step {step.seq}: θ {step.theta_deg} not in 0..360°"
+        elif kind == KIND_MOVE and not 0.0 <= step.ds <= MAX_DS_MM:
+            return REJECT_BAD_VALUE, f"step {step.seq}: Δs {step.ds} not in 0..{MAX_DS_MM:g} mm"
         return None
 
     def _between_steps(self, due: float, since_ack: int) -> bool:
@@ -619,7 +652,7 @@ class VirtualBoard:
         rng = self._rng
         paced = not cfg.as_fast_as_possible
         ack_every = cfg.ack_every
-        cos, sin, rad, isfinite = math.cos, math.sin, math.radians, math.isfinite
+        cos, sin, rad = math.cos, math.sin, math.radians
         last, x, y, a, t = s.last, s.x, s.y, s.alpha, s.time_s
         first_executed = last + 1
         executed = duplicates = 0
@@ -641,7 +674,7 @@ class VirtualBoard:
             if kind == KIND_MOVE:
                 actuator = step.actuator
                 ds = step.ds
-                if not (0 < actuator <= c and isfinite(ds) and ds >= 0.0):
+                if not (0 < actuator <= c and 0.0 <= ds <= MAX_DS_MM):
                     why = self._check(step)
                     assert why is not None
                     reject = (seq, *why)
@@ -659,9 +692,7 @@ class VirtualBoard:
                 theta = step.theta_deg
                 direction = step.direction
                 actuator = step.actuator
-                if not (
-                    0 < actuator <= c and isfinite(theta) and theta >= 0.0
-                ) or direction not in (
+                if not (0 < actuator <= c and 0.0 <= theta <= 360.0) or direction not in (
                     DIR_CW,
                     DIR_CCW,
                 ):
@@ -673,12 +704,14 @@ class VirtualBoard:
                 if rng is not None:
                     theta = theta * (1.0 - cfg.slip) * (1.0 + cfg.noise * rng.gauss())
                 a = (a + theta if direction == DIR_CCW else a - theta) % 360.0
+                if a >= 360.0:  # -1e-20 % 360 is 360.0 in floating point
+                    a = 0.0
             elif kind == KIND_START:
                 why = self._check(step)
                 if why is not None:
                     reject = (seq, *why)
                     break
-                x, y, a = step.x, step.y, step.alpha_deg % 360.0
+                x, y, a = step.x, step.y, wrap_deg(step.alpha_deg)
                 actuator = direction = 0
             else:
                 reject = (seq, REJECT_UNKNOWN_KIND, f"step {seq}: unknown kind {kind}")

@@ -21,7 +21,7 @@ from piezoviz.board import (
     sector_voltages,
 )
 from planner import ExplicitCurve, Plan, plan
-from transports.base import Transport
+from transports.base import Transport, TransportError
 from transports.messages import (
     ALL_SECTORS,
     DIR_CCW,
@@ -429,3 +429,49 @@ def test_a_torn_or_foreign_state_file(tmp_path: Path) -> None:
         VirtualBoard(Recorder(), state_file=foreign)
     with pytest.raises(ValueError, match="cannot open the board state file"):
         VirtualBoard(Recorder(), state_file=tmp_path / "no" / "such" / "dir")
+
+
+# -- garbage that decodes: the board refuses it, never raises, never leaves a finite pose --------
+_floats = st.floats(allow_nan=True, allow_infinity=True) | st.sampled_from([0.0, 1.0, 360.0, 1e300])
+_ints = st.integers(-(2**63), 2**64 - 1) | st.integers(-2, 20)
+_steps = st.builds(Step, _ints, _ints, _ints, _ints, _floats, _floats, _floats, _floats, _floats)
+_messages = st.builds(Steps, _ints, st.lists(_steps, max_size=5)) | st.builds(
+    Sync, _ints, _ints, _floats, _floats, _floats
+)
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(_messages, max_size=8))
+def test_any_decodable_message_is_executed_or_refused_and_the_pose_stays_finite(
+    messages: list[Steps | Sync],
+) -> None:
+    board = VirtualBoard(Recorder())
+    board.handle(Steps(RUN, [start(0, 1.0, 2.0, 3.0)]))
+    for msg in messages:
+        board.handle(msg)
+        assert all(map(math.isfinite, board.pose))
+        assert 0.0 <= board.pose.alpha_deg < 360.0
+
+
+class Flaky(Recorder):
+    """A wire that refuses every other send."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls = 0
+
+    def send(self, msg: Message) -> None:
+        self.calls += 1
+        if self.calls % 2:
+            raise TransportError("the bus refused a frame")
+        super().send(msg)
+
+
+def test_a_failing_wire_is_counted_and_retried_the_board_keeps_serving() -> None:
+    transport = Flaky()
+    with VirtualBoard(transport, BoardConfig(heartbeat_interval_s=0.01)) as board:
+        deadline = time.monotonic() + 5
+        while board.wire_errors < 3 or not transport.of(Heartbeat):
+            assert time.monotonic() < deadline, "the board stopped serving"
+            time.sleep(0.01)
+    assert "refused" in board.last_wire_error
