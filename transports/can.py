@@ -122,7 +122,7 @@ class CanTransport(Transport):
         )
         self._ready: collections.deque[tuple[int, Message]] = collections.deque()
         self._last_board = -1e9  # monotonic time of the last board frame
-        self._partial_since: float | None = None
+        self._last_frame = time.monotonic()  # of the last frame received
         self._send_lock = threading.Lock()
         self._recv_lock = threading.Lock()  # the frame decoder has state
         self._logger: can.Listener | None = None
@@ -164,16 +164,16 @@ class CanTransport(Transport):
             raise TransportError("a monitor of every bench ('*') cannot send")
         frames = self._encoder.encode(msg)  # refuses out-of-range values before sending any
         bus, logger = self.bus, self._logger
+        # One can.Message, refilled per frame: every interface (and every capture
+        # writer) takes what it needs from it during the call.
+        frame = can.Message(is_extended_id=False, channel=self._channel, is_rx=False, dlc=8)
         with self._send_lock:  # a message's frames go back to back
             for arbitration_id, data in frames:
-                frame = can.Message(
-                    arbitration_id=arbitration_id,
-                    data=data,
-                    is_extended_id=False,
-                    timestamp=time.time() if logger is not None else 0.0,
-                    channel=self._channel,
-                    is_rx=False,
-                )
+                frame.arbitration_id = arbitration_id
+                frame.data = bytearray(data)
+                frame.dlc = len(data)
+                if logger is not None:
+                    frame.timestamp = time.time()
                 try:
                     bus.send(frame)
                 except can.CanError as exc:
@@ -186,21 +186,23 @@ class CanTransport(Transport):
         if self._logger is not None:
             frame.channel = self._channel
             self._logger.on_message_received(frame)
+        arbitration_id = frame.arbitration_id
+        self._last_frame = now = time.monotonic()
         if frame.is_error_frame or frame.is_remote_frame:
             self._decoder.rejected += 1
             self.rejected += 1
             return
-        before = self._decoder.rejected
-        got = self._decoder.feed(frame.arbitration_id, frame.data, extended=frame.is_extended_id)
-        self.rejected += self._decoder.rejected - before
-        node = frame.arbitration_id & NODE_MASK
-        if self.node in (None, node) and frame.arbitration_id & ~NODE_MASK in self._board_ids:
-            self._last_board = time.monotonic()
-        self._partial_since = (
-            (self._partial_since or time.monotonic()) if self._decoder.pending else None
-        )
-        for node, msg in got:
-            self._ready.append((node, msg))
+        decoder = self._decoder
+        before = decoder.rejected
+        got = decoder.feed(arbitration_id, frame.data, extended=frame.is_extended_id)
+        self.rejected += decoder.rejected - before
+        if arbitration_id & ~NODE_MASK in self._board_ids and self.node in (
+            None,
+            arbitration_id & NODE_MASK,
+        ):
+            self._last_board = now
+        if got:
+            self._ready.extend(got)
 
     def _bench_of(self, node: int) -> str:
         return self.bench if self.bench != "*" else f"bench{node}"
@@ -210,36 +212,36 @@ class CanTransport(Transport):
             return self._recv_locked(timeout)
 
     def _recv_locked(self, timeout: float | None) -> tuple[str, Message] | None:
-        if self._ready:
-            node, msg = self._ready.popleft()
-            return self._bench_of(node), msg
+        ready, recv, feed = self._ready, self.bus.recv, self._feed
         deadline = None if timeout is None else time.monotonic() + timeout
-        while True:
-            wait = None if deadline is None else max(0.0, deadline - time.monotonic())
-            if self._partial_since is not None:
-                wait = PARTIAL_TIMEOUT if wait is None else min(wait, PARTIAL_TIMEOUT)
-            try:
-                frame = self.bus.recv(wait)
-            except can.CanError as exc:
-                raise TransportError(f"the CAN bus failed: {exc}") from None
-            if frame is not None:
-                self._feed(frame)
-            elif (
-                self._partial_since is not None
-                and time.monotonic() - self._partial_since >= PARTIAL_TIMEOUT
-            ):
-                self._give_up_partials()
-            if self._ready:
-                node, msg = self._ready.popleft()
-                return self._bench_of(node), msg
-            if deadline is not None and time.monotonic() >= deadline:
-                return None
+        try:
+            while not ready:
+                frame = recv(0.0)  # what the bus already holds, without the clock
+                if frame is not None:
+                    feed(frame)
+                    continue
+                now = time.monotonic()
+                wait = None if deadline is None else deadline - now
+                if self._decoder.pending:  # a batch missing frames: wait for them, not forever
+                    if now - self._last_frame >= PARTIAL_TIMEOUT:
+                        self._give_up_partials()
+                        continue
+                    left = PARTIAL_TIMEOUT - (now - self._last_frame)
+                    wait = left if wait is None else min(wait, left)
+                if wait is not None and wait <= 0.0:
+                    return None
+                frame = recv(wait)
+                if frame is not None:
+                    feed(frame)
+        except can.CanError as exc:
+            raise TransportError(f"the CAN bus failed: {exc}") from None
+        node, msg = ready.popleft()
+        return self._bench_of(node), msg
 
     def _give_up_partials(self) -> None:
         before = self._decoder.rejected
         self._ready.extend(self._decoder.flush())
         self.rejected += self._decoder.rejected - before
-        self._partial_since = None
 
     def peer_alive(self) -> bool | None:
         """Whether a board frame arrived within ``heartbeat_timeout`` s (None for a board).

@@ -161,21 +161,23 @@ class _Frame:
         self.name: str = message.name
         self.base_id: int = message.frame_id
         self.length: int = message.length
+        self.from_board = self.name in BOARD_FRAMES
         self.ranges: tuple[tuple[str, float, float], ...] = tuple(
             (s.name, s.minimum, s.maximum) for s in message.signals
         )
         # Decoding scales raw integers by dividing by 10**k (the DBC's factor is
         # 10**-k): the nearest double to the decimal value, so 44962630000 raw
         # decodes as 44.96263, not 44.962630000000004.
-        self.raw: tuple[tuple[str, float | None, int, int], ...] = tuple(
-            (
-                s.name,
-                None if s.scale == 1 else round(1 / s.scale),
-                round(s.minimum / s.scale),
-                round(s.maximum / s.scale),
-            )
-            for s in message.signals
-        )
+        # Only signals that need scaling or whose range is narrower than their
+        # bits are looked at after decoding (a frame is decoded per step).
+        raw = []
+        for s in message.signals:
+            lo, hi = round(s.minimum / s.scale), round(s.maximum / s.scale)
+            bits_lo = -(1 << (s.length - 1)) if s.is_signed else 0
+            bits_hi = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+            if s.scale != 1 or (lo, hi) != (bits_lo, bits_hi):
+                raw.append((s.name, None if s.scale == 1 else round(1 / s.scale), lo, hi))
+        self.raw: tuple[tuple[str, float | None, int, int], ...] = tuple(raw)
 
     def check(self, data: Mapping[str, float]) -> None:
         """Refuse a value outside its signal's range (NaN included)."""
@@ -202,9 +204,7 @@ class _Frame:
         except (cantools.database.errors.DecodeError, KeyError, ValueError):
             return None
         for name, divisor, lo, hi in self.raw:
-            raw = values.get(name)
-            if raw is None:
-                continue
+            raw = values[name]
             if not lo <= raw <= hi:
                 return None
             if divisor is not None:
@@ -384,6 +384,7 @@ class FrameDecoder:
         self.rejected = 0
         db = load_database()
         self.by_id = {m.frame_id: _Frame(m) for m in db.messages}
+        self._step_frame = next(f for f in self.by_id.values() if f.name == "STEP")
         self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES
         self._streams: dict[tuple[int, bool], _Stream] = {}
 
@@ -403,8 +404,23 @@ class FrameDecoder:
         if values is None:
             self.rejected += 1
             return []
-        from_board = frame.name in BOARD_FRAMES
-        stream = self._streams.setdefault((node, from_board), _Stream())
+        stream = self._streams.get((node, frame.from_board))
+        if stream is None:
+            stream = self._streams[node, frame.from_board] = _Stream()
+        p = stream.partial
+        if frame is self._step_frame and p is not None and p.expect and p.expect[0] == "STEP":
+            # the common case, one frame per step: straight to the batch
+            p.expect.popleft()
+            try:
+                self._step(stream, p, values)
+            except ValueError:
+                self.rejected += 1
+                stream.partial = None
+                return []
+            if p.expect:
+                return []
+            stream.partial = None
+            return [(node, Steps(p.values["run"], p.steps))]
         out: list[Message] = []
         try:
             self._consume(stream, frame.name, values, out)
