@@ -471,6 +471,27 @@ def measure_bench(
     return rate, single.latency_percentile_s(50), single.latency_percentile_s(99)
 
 
+def board_batch_us(batch: int = 64, batches: int = 2000) -> float:
+    """Wall time (µs) of one ``batch``-step Steps message through VirtualBoard.handle
+    (execution, the ack and the telemetry check; the transport's send is a no-op)."""
+    from piezoviz.bench import plan_steps
+    from transports.loopback import LoopbackTransport
+    from transports.messages import Message, Steps
+
+    class Sink(LoopbackTransport):
+        def send(self, msg: Message) -> None:
+            pass
+
+    steps = plan_steps(bench_plan(batch * batches + 1))
+    messages = [Steps(1, steps[i : i + batch]) for i in range(0, len(steps), batch)]
+    with Sink("batch", "board", channel="batch-bench") as sink:
+        board = VirtualBoard(sink)
+        t0 = time.perf_counter()
+        for msg in messages:
+            board.handle(msg)
+        return (time.perf_counter() - t0) / len(messages) * 1e6
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000, help="steps of the throughput runs")
@@ -497,7 +518,9 @@ def main() -> None:
     lat_steps = 300 if args.quick else 2000
     can_steps = max(20_000, steps // 4)
     w, b = args.window, args.batch
-    print(f"plan: sin(x), Δs 0.1, {len(bench_plan(steps))} steps; window {w}, batch {b}\n")
+    print(f"plan: sin(x), Δs 0.1, {len(bench_plan(steps))} steps; window {w}, batch {b}")
+    batch_us = best(board_batch_us, lowest=True)
+    print(f"board: a 64-step batch in {batch_us:.1f} µs (goal: well under 100 µs)\n")
 
     rows: list[tuple[str, str, float, float, float, float, float]] = []
     for where, across in (("1 process", False), ("2 processes", True)):

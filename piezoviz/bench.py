@@ -117,7 +117,7 @@ class RunResult:
     measured_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     max_position_error: float = 0.0
     max_heading_error_deg: float = 0.0
-    elapsed_s: float = 0.0
+    elapsed_s: float = 0.0  # from the call to the last ack (plan conversion, board wait included)
     latencies_s: FloatArray = field(default_factory=lambda: np.zeros(0))
     last_acked_seq: int = -1
 
@@ -291,6 +291,7 @@ class _Streamer:
         observer: Callable[[Message], None] | None,
         on_note: Callable[[str], None] | None,
     ) -> None:
+        self.t0 = time.monotonic()  # elapsed counts the conversion of the plan too
         self.plan, self.transport = plan, transport
         self.window, self.batch = window, batch
         self.ack_timeout, self.resend_limit, self.board_timeout = (
@@ -439,8 +440,8 @@ class _Streamer:
     def run(self, linger: float = 0.0) -> RunResult:
         transport, r = self.transport, self.result
         send, recv, steps = transport.send, transport.recv, self.steps
-        t0 = time.monotonic()
-        self.progress_at = self.heard_at = t0
+        t0 = self.t0
+        self.progress_at = self.heard_at = time.monotonic()
         self.wait_for_board("starting")
         last = self.n - 1
         while self.acked < last:
