@@ -1,6 +1,6 @@
 """How fast the bench's wires are, beside the raw transports measured in the same run.
 
-Run: ``python benchmarks/bench_transports.py`` (about a minute on 2 cores).
+Run: ``python benchmarks/bench_transports.py`` (about 20 s on 2 cores).
 
 - zenoh-python raw: one-way put/subscribe rate and ping-pong round trip (p50,
   p99) with 64-byte payloads, in one process (two peer sessions) and across two
@@ -9,7 +9,8 @@ Run: ``python benchmarks/bench_transports.py`` (about a minute on 2 cores).
   cantools encode/decode µs per STEP frame;
 - through the bench's transports: step → ack round trip of a single step
   (p50, p99), and steps/s one way in batches of 64 steps with a cumulative ack
-  per batch, for zenoh (one process and two) and CAN (virtual, one process);
+  per batch, for zenoh (one process and two) and CAN (virtual in one process;
+  two processes over python-can-remote, beside its raw frame rate);
 - the CAN bus budget: frames per step, and the most steps/s a 500 kbit/s and a
   1 Mbit/s bus could carry with worst-case bit stuffing.
 """
@@ -197,6 +198,76 @@ def raw_can(n: int) -> float:
         return (n // BATCH * BATCH) / (time.perf_counter() - t0)
 
 
+@contextmanager
+def can_remote_server() -> Iterator[str]:
+    """A python-can-remote server on loopback carrying a virtual bus; yields its URL."""
+    port = free_endpoint().rsplit(":", 1)[1]
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "can_remote",
+            "-H",
+            "127.0.0.1",
+            "-p",
+            port,
+            "-i",
+            "virtual",
+            "-c",
+            "piezo",
+        ],
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    url = f"ws://127.0.0.1:{port}/"
+    try:
+        deadline = time.monotonic() + 15
+        while True:
+            try:
+                can.Bus(interface="remote", channel=url).shutdown()
+                break
+            except (OSError, can.CanError):
+                if time.monotonic() > deadline:
+                    raise
+                time.sleep(0.2)
+        yield url
+    finally:
+        server.terminate()
+        server.wait(timeout=10)
+
+
+def raw_can_remote(url: str, n: int) -> float:
+    """Frames/s between two python-can-remote clients (through the server process)."""
+    with (
+        can.Bus(interface="remote", channel=url) as tx,
+        can.Bus(interface="remote", channel=url) as rx,
+    ):
+        frame = can.Message(arbitration_id=0x101, data=bytes(8), is_extended_id=False)
+        t0 = time.perf_counter()
+        for _ in range(n // BATCH):
+            for _ in range(BATCH):
+                tx.send(frame)
+            for _ in range(BATCH):
+                if rx.recv(5) is None:
+                    raise RuntimeError("python-can-remote lost a frame")
+        return (n // BATCH * BATCH) / (time.perf_counter() - t0)
+
+
+def can_transport_one_thread(n_batches: int) -> float:
+    """Steps/s through CanTransport sent and received in one thread, as :func:`raw_can` does."""
+    channel = f"bench-{uuid.uuid4().hex[:6]}"
+    with (
+        CanTransport("bench1", "planner", channel=channel) as planner,
+        CanTransport("bench1", "board", channel=channel) as board,
+    ):
+        t0 = time.perf_counter()
+        for i in range(n_batches):
+            planner.send(steps(i * BATCH, BATCH))
+            if board.recv(timeout=5) is None:
+                raise RuntimeError("a batch was lost")
+        return n_batches * BATCH / (time.perf_counter() - t0)
+
+
 def cantools_cost(n: int) -> tuple[float, float]:
     """µs to encode and to decode one STEP frame (cantools, strict=False)."""
     step = load_database().get_message_by_name("STEP")
@@ -320,6 +391,22 @@ def through_zenoh_processes(n_ping: int, n_batches: int) -> tuple[float, float, 
             child.wait(timeout=10)
 
 
+def through_can_processes(url: str, n_ping: int, n_batches: int) -> tuple[float, float, float]:
+    with CanTransport("bench1", "planner", interface="remote", channel=url) as planner:
+        child = subprocess.Popen(
+            [sys.executable, __file__, "--child", "can-board", url],
+            stdout=subprocess.PIPE,
+            text=True,
+        )
+        try:
+            assert child.stdout is not None
+            child.stdout.readline()
+            return through(planner, n_ping, n_batches)
+        finally:
+            child.terminate()
+            child.wait(timeout=10)
+
+
 def can_budget(frames_per_step: float) -> tuple[float, float]:
     """Most steps/s on a 500 kbit/s and a 1 Mbit/s classic bus (11-bit ids, 8 data bytes).
 
@@ -330,41 +417,58 @@ def can_budget(frames_per_step: float) -> tuple[float, float]:
     return 500_000 / bits / frames_per_step, 1_000_000 / bits / frames_per_step
 
 
-def main() -> None:
-    print("zenoh-python raw, 64-byte payloads")
-    raw1 = raw_zenoh(False, 100_000, 2000)
-    report("one process: one-way", raw1[0], "msg/s")
-    report("one process: ping-pong p50", raw1[1], "µs")
-    report("one process: ping-pong p99", raw1[2], "µs")
-    raw2 = raw_zenoh(True, 100_000, 2000)
-    report("two processes: one-way", raw2[0], "msg/s")
-    report("two processes: ping-pong p50", raw2[1], "µs")
-    report("two processes: ping-pong p99", raw2[2], "µs")
+def best(runs: list[tuple[float, float, float]], rate_at: int) -> tuple[float, float, float]:
+    """Per figure, the best of several runs: the highest rate, the lowest latencies."""
+    return tuple(  # type: ignore[return-value]
+        max(r[i] for r in runs) if i == rate_at else min(r[i] for r in runs) for i in range(3)
+    )
 
-    print("python-can virtual and cantools")
-    raw_frames = raw_can(100_000)
+
+def main() -> None:
+    reps = 3
+    print(f"zenoh: raw and through the transport interleaved, best of {reps}; 64-byte payloads")
+    print(f"(transport: steps in batches of {BATCH}, a cumulative ack per batch)")
+    raw1s, raw2s, z1s, z2s = [], [], [], []
+    for _ in range(reps):
+        raw1s.append(raw_zenoh(False, 50_000, 1000))
+        endpoint = free_endpoint()
+        opened: list[str] = []
+
+        def make_zenoh(
+            role: str, endpoint: str = endpoint, opened: list[str] = opened
+        ) -> Transport:
+            options: dict[str, Any] = {"connect": [endpoint]} if opened else {"listen": [endpoint]}
+            opened.append(role)
+            return ZenohTransport("bench1", role, **options)  # type: ignore[arg-type]
+
+        z1s.append(through_in_process(make_zenoh, 500, 600))
+        raw2s.append(raw_zenoh(True, 50_000, 1000))
+        z2s.append(through_zenoh_processes(500, 600))
+    raw1, raw2 = best(raw1s, 0), best(raw2s, 0)
+    z1, z2 = best(z1s, 2), best(z2s, 2)
+    report("raw, one process: one-way", raw1[0], "msg/s")
+    report("raw, one process: ping-pong p50", raw1[1], "µs")
+    report("raw, one process: ping-pong p99", raw1[2], "µs")
+    report("raw, two processes: one-way", raw2[0], "msg/s")
+    report("raw, two processes: ping-pong p50", raw2[1], "µs")
+    report("raw, two processes: ping-pong p99", raw2[2], "µs")
+    report("transport, one process: step → ack p50", z1[0], "µs", raw1[1])
+    report("transport, one process: step → ack p99", z1[1], "µs", raw1[2])
+    report("transport, one process: steps/s", z1[2], "steps/s", raw1[0])
+    report("transport, two processes: step → ack p50", z2[0], "µs", raw2[1])
+    report("transport, two processes: step → ack p99", z2[1], "µs", raw2[2])
+    report("transport, two processes: steps/s", z2[2], "steps/s", raw2[0])
+
+    print(f"python-can virtual and cantools (best of {reps}, raw and transport interleaved)")
+    raws, one_thread = [], []
+    for _ in range(reps):
+        raws.append(raw_can(50_000))
+        one_thread.append(can_transport_one_thread(800))
+    raw_frames = max(raws)
     report("virtual bus: frames sent and received", raw_frames, "frames/s")
     enc, dec = cantools_cost(20_000)
     report("cantools STEP encode", enc, "µs")
     report("cantools STEP decode", dec, "µs")
-
-    print(f"zenoh transport (steps in batches of {BATCH}, a cumulative ack per batch)")
-    endpoint = free_endpoint()
-    opened: list[str] = []
-
-    def make_zenoh(role: str) -> Transport:
-        options: dict[str, Any] = {"connect": [endpoint]} if opened else {"listen": [endpoint]}
-        opened.append(role)
-        return ZenohTransport("bench1", role, **options)  # type: ignore[arg-type]
-
-    z1 = through_in_process(make_zenoh, 1000, 1500)
-    report("one process: step → ack p50", z1[0], "µs", raw1[1])
-    report("one process: step → ack p99", z1[1], "µs", raw1[2])
-    report("one process: steps/s", z1[2], "steps/s", raw1[0])
-    z2 = through_zenoh_processes(1000, 1500)
-    report("two processes: step → ack p50", z2[0], "µs", raw2[1])
-    report("two processes: step → ack p99", z2[1], "µs", raw2[2])
-    report("two processes: steps/s", z2[2], "steps/s", raw2[0])
 
     print(f"CAN transport over python-can virtual (one process, batches of {BATCH})")
     channel = f"bench-{uuid.uuid4().hex[:6]}"
@@ -372,10 +476,20 @@ def main() -> None:
     def make_can(role: str) -> Transport:
         return CanTransport("bench1", role, channel=channel)  # type: ignore[arg-type]
 
+    report("one thread: Steps sent and received", max(one_thread), "steps/s", raw_frames)
     c1 = through_in_process(make_can, 500, 500)
-    report("step → ack p50", c1[0], "µs")
-    report("step → ack p99", c1[1], "µs")
-    report("steps/s", c1[2], "steps/s", raw_frames)
+    report("board thread: step → ack p50", c1[0], "µs")
+    report("board thread: step → ack p99", c1[1], "µs")
+    report("board thread: steps/s, acked per batch", c1[2], "steps/s", raw_frames)
+
+    print("CAN across two processes (python-can-remote on loopback, a virtual bus)")
+    with can_remote_server() as url:
+        raw_remote = raw_can_remote(url, 10_000)
+        report("raw: frames sent and received", raw_remote, "frames/s")
+        c2 = through_can_processes(url, 300, 100)
+    report("step → ack p50", c2[0], "µs")
+    report("step → ack p99", c2[1], "µs")
+    report("steps/s", c2[2], "steps/s", raw_remote)
 
     frames_per_step = (1 + BATCH + 3) / BATCH  # BATCH + STEPs, ACK + pose + heading
     b500, b1000 = can_budget(frames_per_step)
@@ -396,3 +510,5 @@ if __name__ == "__main__":
         zenoh_echo(args.child[1], announce=True)
     elif args.child[0] == "zenoh-board":
         board_child("zenoh", args.child[1])
+    elif args.child[0] == "can-board":
+        board_child("can", args.child[1])
