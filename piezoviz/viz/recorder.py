@@ -25,7 +25,7 @@ board's time, or nominal speeds for a plan without a board).
 A plan is already columnar, so :meth:`Recorder.log_plan` sends it with
 ``send_columns`` in blocks.  Live messages (:meth:`Recorder.observe`, the
 bench's observer) are buffered and sent as columns by a background thread
-every ``interval`` seconds (30 ms by default), so an ack reaches the viewer
+every ``interval`` seconds (20 ms by default), so an ack reaches the viewer
 within a few tens of milliseconds whatever the rate.  Nothing is kept per step
 once a batch is sent: memory stays flat on long runs.
 """
@@ -38,6 +38,8 @@ from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
+import pyarrow as pa
+import pyarrow.compute as pc
 import rerun as rr
 
 from piezoviz import __version__
@@ -50,7 +52,9 @@ from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetr
 #: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
 BLOCK_ROWS: Final = 65_536
 #: Seconds between two live batches.
-LIVE_INTERVAL: Final = 0.03
+LIVE_INTERVAL: Final = 0.02
+#: Acks of one live batch drawn at most (the measured path, tracking error).
+MAX_REPORTS: Final = 256
 #: Points of the polyline that stands for the curve (tracking error within its sag).
 CURVE_SAMPLES: Final = 10_000
 
@@ -225,7 +229,7 @@ class Recorder:
         )
         log(
             p(scene.BOARD_PATH),
-            rr.LineStrips2D.from_fields(colors=[scene.BOARD_COLOR], radii=0.02 * r),
+            rr.Points2D.from_fields(colors=[scene.BOARD_COLOR], radii=0.03 * r),
             static=True,
         )
         series = {
@@ -283,17 +287,19 @@ class Recorder:
         self.stream.flush(timeout_sec=10.0)
 
     # -- recorded plans --------------------------------------------------------
-    def log_plan(self, plan: Plan, *, times: FloatArray | None = None) -> None:
+    def log_plan(self, plan: Plan, *, times: FloatArray | None = None, first_seq: int = 0) -> None:
         """Log a whole plan columnar: every step's scene, metrics and text.
 
         ``times`` (s, one per event) is the bench time at the end of each
         event; by default the board's nominal speeds (:meth:`_times`).
+        ``first_seq`` numbers the events from there (a long plan logged in parts).
         """
         for start in range(0, len(plan), BLOCK_ROWS):
             stop = min(start + BLOCK_ROWS, len(plan))
             rows = plan.slice(start, stop)
             t = self._times(rows) if times is None else np.asarray(times[start:stop], float)
-            self._log_steps(np.arange(start, stop, dtype=np.int64), rows, t)
+            seq = np.arange(first_seq + start, first_seq + stop, dtype=np.int64)
+            self._log_steps(seq, rows, t)
 
     def _times(self, rows: Plan) -> FloatArray:
         """Bench times at the end of ``rows``, continuing from the last event logged."""
@@ -319,7 +325,7 @@ class Recorder:
         send(
             p(scene.STEPS_RECORD),
             _seq_time(seq, times),
-            rr.AnyValues.columns(
+            _columns(
                 run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
                 kind=kind.astype(np.int64),
                 actuator=actuator,
@@ -364,7 +370,7 @@ class Recorder:
             _seq_time(seq, times),
             rr.TextLog.columns(
                 text=_step_texts(seq, rows),
-                level=np.where(kind == KIND_START, "INFO", "DEBUG"),
+                level=_levels(kind),
             ),
         )
         send(p(scene.ALPHA), _seq_time(seq, times), rr.Scalars.columns(scalars=alpha))
@@ -551,15 +557,21 @@ class Recorder:
             )
 
     def _log_reports(self, acks: list[Ack], telemetry: list[Telemetry]) -> None:
-        """The board's own poses (acks and telemetry): measured path, pose, tracking error."""
+        """The board's own poses (acks and telemetry): measured path, pose, tracking error.
+
+        At most :data:`MAX_REPORTS` acks of a batch are drawn (evenly spaced,
+        the last always): a board acknowledging every step at 20,000 steps/s
+        would otherwise cost more than the steps themselves; telemetry is
+        always drawn.
+        """
         send, p = self.stream.send_columns, self.path
-        ack_time = self._last_time
-        rows = sorted(
-            [(a.seq, ack_time, a.x, a.y, a.alpha_deg, 0) for a in acks]
-            + [(r.seq, r.time_s, r.x, r.y, r.alpha_deg, 1) for r in telemetry],
-            key=lambda row: row[0],
-        )
-        cols = np.array(rows, dtype=np.float64)
+        if len(acks) > MAX_REPORTS:
+            stride = -(-len(acks) // MAX_REPORTS)
+            acks = [*acks[-1 - stride * (MAX_REPORTS - 1) :: stride]]
+        reports = [(a.seq, self._last_time, a.x, a.y, a.alpha_deg, 0.0) for a in acks]
+        reports += [(r.seq, r.time_s, r.x, r.y, r.alpha_deg, 1.0) for r in telemetry]
+        cols = np.array(reports, dtype=np.float64)
+        cols = cols[np.argsort(cols[:, 0], kind="stable")]
         seq = cols[:, 0].astype(np.int64)
         t, x, y, alpha = cols[:, 1], cols[:, 2], cols[:, 3], cols[:, 4]
         n = len(seq)
@@ -567,7 +579,7 @@ class Recorder:
         send(
             p(scene.BOARD_RECORD),
             index,
-            rr.AnyValues.columns(
+            _columns(
                 run=np.full(n, self.run_id or 0, dtype=np.int64),
                 seq=seq,
                 time_s=t,
@@ -577,18 +589,12 @@ class Recorder:
                 telemetry=cols[:, 5].astype(np.int64),
             ),
         )
-        send(p(scene.BOARD_POSE), index, rr.Points2D.columns(positions=np.column_stack([x, y])))
+        xy = np.column_stack([x, y])
+        send(p(scene.BOARD_POSE), index, rr.Points2D.columns(positions=xy))
+        # The measured path: one point per report; the layout shows them up to the cursor.
+        send(p(scene.BOARD_PATH), index, rr.Points2D.columns(positions=xy))
         if self._distance is not None:
             send(p(scene.TRACKING), index, rr.Scalars.columns(scalars=self._distance(x, y)))
-        # The measured path: one segment per report, from the previous pose.
-        px = np.concatenate([[x[0] if self._last_pose is None else self._last_pose[0]], x[:-1]])
-        py = np.concatenate([[y[0] if self._last_pose is None else self._last_pose[1]], y[:-1]])
-        segments = np.stack([np.column_stack([px, py]), np.column_stack([x, y])], axis=1)
-        send(
-            p(scene.BOARD_PATH),
-            index,
-            rr.LineStrips2D.columns(strips=list(segments)).partition(np.ones(n, dtype=np.int64)),
-        )
         self._last_pose = (float(x[-1]), float(y[-1]), float(alpha[-1]))
 
     def _log_acks(self, acks: list[Ack]) -> None:
@@ -626,26 +632,37 @@ class Recorder:
         self.close()
 
 
-def _step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> list[str]:
-    """One line per event for the text log."""
-    dirs = ("", "cw", "ccw")
-    out: list[str] = []
-    for s, k, a, d, th, step, xx, yy, e in zip(
-        seq.tolist(),
-        rows.kind.tolist(),
-        rows.actuator.tolist(),
-        rows.direction.tolist(),
-        rows.theta_deg.tolist(),
-        rows.ds.tolist(),
-        rows.x.tolist(),
-        rows.y.tolist(),
-        rows.error.tolist(),
-        strict=True,
-    ):
-        if k == KIND_ROTATE:
-            out.append(f"#{s} rotate {dirs[d]} {th:.5f}° → actuator {a}")
-        elif k == KIND_MOVE:
-            out.append(f"#{s} move A{a} Δs={step:g} → ({xx:.6g}, {yy:.6g}) ε={e:.3g}")
-        else:
-            out.append(f"#{s} start at ({xx:.6g}, {yy:.6g})")
-    return out
+def _columns(**arrays: npt.ArrayLike) -> rr.ComponentColumnList:
+    """``rr.AnyValues.columns`` of numpy arrays, handed over as Arrow (10x faster than lists)."""
+    return rr.AnyValues.columns(**{k: pa.array(np.asarray(v)) for k, v in arrays.items()})
+
+
+def _text(values: npt.ArrayLike, decimals: int | None = None) -> pa.Array:
+    array = pa.array(np.asarray(values))
+    if decimals is not None:
+        array = pc.round(array, decimals)
+    return pc.cast(array, pa.string())
+
+
+def _step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> pa.Array:
+    """One line per event for the text log, formatted by Arrow (no Python loop per event)."""
+    join = pc.binary_join_element_wise
+    s, a = _text(seq), _text(rows.actuator)
+    x, y = _text(rows.x, 6), _text(rows.y, 6)
+    direction = pc.take(pa.array(["", "cw", "ccw"]), pa.array(rows.direction.astype(np.int64)))
+    rotate = join(
+        "#", s, " rotate ", direction, " ", _text(rows.theta_deg, 5), "° → actuator ", a, ""
+    )
+    move = join(
+        "#", s, " move A", a, " Δs=", _text(rows.ds, 6), " → (", x, ", ", y, ") ε=",
+        _text(rows.error, 6), "",
+    )  # fmt: skip
+    start = join("#", s, " start at (", x, ", ", y, ")", "")
+    kind = pa.array(rows.kind.astype(np.int64))
+    return pc.if_else(
+        pc.equal(kind, KIND_ROTATE), rotate, pc.if_else(pc.equal(kind, KIND_MOVE), move, start)
+    )
+
+
+def _levels(kind: npt.NDArray[np.int8]) -> pa.Array:
+    return pc.if_else(pc.equal(pa.array(kind.astype(np.int64)), KIND_START), "INFO", "DEBUG")

@@ -1,0 +1,273 @@
+"""How fast the rerun view logs, recorded and live, and whether its memory stays flat.
+
+Figures, each beside a baseline measured in the same run:
+
+* **recorded**: a 1,000,000-event plan (Fig. 4's parabola at Δs = 0.001,
+  repeated) logged with :meth:`Recorder.log_plan` — the full scene: step
+  record, θ, α, ε, planned points, text, robot pose, axes and active sector —
+  to an .rrd file, in steps/s; beside rerun's own ``send_columns`` of the same
+  columns, computed beforehand (so only rerun's cost is timed), and beside
+  per-row ``rr.log`` of the same scene for a few thousand steps;
+* **memory**: the process's RSS after every 100,000 steps of the recorded run;
+* **live**: acks (one per step, the worst case) and 50 Hz telemetry fed to
+  :meth:`Recorder.observe` at a paced 20,000 steps/s, then as fast as possible:
+  steps/s and the latency from an ack to its batch having been handed to
+  rerun (``send_columns`` returned; the oldest ack of each batch, so the worst).
+
+Goals: recorded ≥ 200,000 full-scene steps/s; live ≥ 20,000 steps/s with
+≤ 100 ms ack → viewer; memory flat.
+
+    python benchmarks/bench_viz.py [--steps 1000000] [--live-steps 100000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import os
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import psutil
+import rerun as rr
+
+from piezoviz.viz import Recorder, scene
+from piezoviz.viz.recorder import LIVE_INTERVAL, _columns, _levels, _step_texts
+from planner import ExplicitCurve, Plan, plan
+from planner.events import KIND_MOVE, KIND_ROTATE
+from transports.messages import Ack, Message, Telemetry
+
+os.environ.setdefault("CI", "1")
+CURVE = ExplicitCurve("x**2", x0=-2, x_end=2)
+MB = 1024 * 1024
+
+
+def long_plan(n: int) -> Plan:
+    """``n`` events: Fig. 4's parabola at Δs = 0.001, repeated (each repeat starts over)."""
+    base = plan(CURVE, alpha_deg=120, ds=0.001)
+    reps = -(-n // len(base))
+
+    def tile(a: np.ndarray) -> np.ndarray:
+        return np.tile(a, reps)[:n]
+
+    return Plan(
+        tile(base.kind), tile(base.actuator), tile(base.direction), tile(base.theta_deg),
+        tile(base.ds), tile(base.x), tile(base.y), tile(base.alpha_deg), tile(base.error),
+        actuators=3, meta=base.meta,
+    )  # fmt: skip
+
+
+def rss() -> float:
+    return float(psutil.Process().memory_info().rss) / MB
+
+
+def stream_to(path: Path) -> rr.RecordingStream:
+    stream = rr.RecordingStream("piezoviz-bench")
+    stream.save(str(path))
+    return stream
+
+
+def bench_recorded(p: Plan, path: Path, part: int = 100_000) -> tuple[float, list[float]]:
+    stream = stream_to(path)
+    recorder = Recorder.for_plan(stream, p, curve=CURVE)
+    memory = [rss()]
+    start = time.perf_counter()
+    for first in range(0, len(p), part):
+        recorder.log_plan(p.slice(first, first + part), first_seq=first)
+        memory.append(rss())
+    recorder.close()
+    stream.flush()
+    elapsed = time.perf_counter() - start
+    stream.disconnect()
+    return len(p) / elapsed, memory
+
+
+def bench_baseline(p: Plan, path: Path) -> float:
+    """rerun's send_columns of the same columns, computed before the clock starts."""
+    n, c = len(p), p.actuators
+    seq = np.arange(n, dtype=np.int64)
+    times = np.cumsum(
+        np.where(p.kind == KIND_MOVE, p.ds / scene.NOMINAL_SPEED, 0.0)
+        + np.where(p.kind == KIND_ROTATE, p.theta_deg / scene.NOMINAL_TURN_RATE, 0.0)
+    )
+    rot, mv, pts = p.kind == KIND_ROTATE, p.kind == KIND_MOVE, p.kind != KIND_ROTATE
+    sector = np.where(rot, -1, np.where(mv, p.actuator, 0))
+    shape = scene.RobotShape(actuators=c, radius=0.4)
+    origins, vectors, colors = scene.active_arrows(p.kind, sector, p.direction, shape)
+    axes = scene.axis_colors(p.kind, sector, c)
+    texts = _step_texts(seq, p)  # Arrow strings: the fastest input rerun takes
+    levels = _levels(p.kind)
+    translation = np.column_stack([p.x, p.y, np.zeros(n)]).astype(np.float32)
+    quats = scene.z_quaternions(p.alpha_deg)
+    theta = scene.signed_theta(p.theta_deg, p.direction)[rot]
+
+    def idx(mask: np.ndarray | None = None) -> list[rr.TimeColumn]:
+        s, t = (seq, times) if mask is None else (seq[mask], times[mask])
+        return [rr.TimeColumn("step", sequence=s), rr.TimeColumn("bench_time", duration=t)]
+
+    stream = stream_to(path)
+    start = time.perf_counter()
+    send = stream.send_columns
+    send(
+        "data/steps",
+        idx(),
+        _columns(  # AnyValues from Arrow arrays, the fast path
+            kind=p.kind.astype(np.int64), actuator=p.actuator,
+            direction=p.direction.astype(np.int64), theta_deg=p.theta_deg, ds=p.ds, x=p.x, y=p.y,
+            alpha_deg=p.alpha_deg, error=p.error,
+        ),
+    )  # fmt: skip
+    send("metrics/theta_deg", idx(rot), rr.Scalars.columns(scalars=theta))
+    send("metrics/error", idx(mv), rr.Scalars.columns(scalars=p.error[mv]))
+    send("metrics/alpha_deg", idx(), rr.Scalars.columns(scalars=p.alpha_deg))
+    send(
+        "world/plan/points",
+        idx(pts),
+        rr.Points2D.columns(positions=np.column_stack([p.x[pts], p.y[pts]])),
+    )
+    send("log/events", idx(), rr.TextLog.columns(text=texts, level=levels))
+    send("world/robot", idx(), rr.Transform3D.columns(translation=translation, quaternion=quats))
+    send("world/robot/axes", idx(), rr.Arrows2D.columns(colors=axes).partition(np.full(n, c)))
+    send(
+        "world/robot/active",
+        idx(),
+        rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors),
+    )
+    stream.flush()
+    elapsed = time.perf_counter() - start
+    stream.disconnect()
+    return n / elapsed
+
+
+def bench_per_row(p: Plan, path: Path) -> float:
+    """The same scene with one rr.log per entity per step (the naive way)."""
+    stream = stream_to(path)
+    start = time.perf_counter()
+    for e in p:
+        stream.set_time("step", sequence=e.seq)
+        stream.log("data/steps", rr.AnyValues(theta_deg=e.theta_deg, x=e.x, y=e.y))
+        stream.log("metrics/alpha_deg", rr.Scalars(e.alpha_deg))
+        if e.kind == "rotate":
+            stream.log("metrics/theta_deg", rr.Scalars(e.theta_deg))
+        else:
+            stream.log("metrics/error", rr.Scalars(e.error))
+            stream.log("world/plan/points", rr.Points2D([[e.x, e.y]]))
+        stream.log("log/events", rr.TextLog(f"#{e.seq} {e.kind}"))
+        stream.log(
+            "world/robot",
+            rr.Transform3D(
+                translation=[e.x, e.y, 0.0],
+                rotation_axis_angle=rr.RotationAxisAngle(axis=[0, 0, 1], degrees=e.alpha_deg),
+            ),
+        )
+        stream.log("world/robot/axes", rr.Arrows2D(vectors=np.ones((3, 2)), colors=np.ones((3, 4))))
+        stream.log("world/robot/active", rr.Arrows2D(vectors=[[1.0, 0.0]]))
+    stream.flush()
+    elapsed = time.perf_counter() - start
+    stream.disconnect()
+    return len(p) / elapsed
+
+
+class TimedRecorder(Recorder):
+    """A recorder that notes how long the oldest ack of each batch waited."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.pending_since: float | None = None
+        self.latencies: list[float] = []
+        self._times_lock = threading.Lock()
+
+    def observe(self, msg: Message) -> None:
+        if isinstance(msg, Ack):
+            with self._times_lock:
+                if self.pending_since is None:
+                    self.pending_since = time.perf_counter()
+        super().observe(msg)
+
+    def flush_live(self) -> None:
+        with self._times_lock:
+            since, self.pending_since = self.pending_since, None
+        super().flush_live()
+        if since is not None:
+            self.latencies.append(time.perf_counter() - since)
+
+
+def bench_live(
+    p: Plan, path: Path, rate: float | None, interval: float = LIVE_INTERVAL
+) -> tuple[float, np.ndarray]:
+    """Feed acks (one per step) and 50 Hz telemetry at ``rate`` steps/s (None: flat out)."""
+    stream = stream_to(path)
+    base = Recorder.for_plan(stream, p, curve=CURVE)
+    recorder = TimedRecorder(
+        stream, actuators=3, curve_xy=CURVE.sample(10_000), ds=0.001, interval=interval
+    )
+    del base
+    recorder.start_live(p)
+    xs, ys, alphas = p.x.tolist(), p.y.tolist(), p.alpha_deg.tolist()
+    start = time.perf_counter()
+    next_tel = start
+    for i in range(len(p)):
+        if rate is not None and i % 64 == 0:  # pace in small bursts, like a board's batches
+            wait = start + i / rate - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+        recorder.observe(Ack(1, i, xs[i], ys[i], alphas[i]))
+        now = time.perf_counter()
+        if now >= next_tel:
+            next_tel = now + 0.02
+            recorder.observe(
+                Telemetry(1, i, now - start, xs[i], ys[i], alphas[i], 1, [100.0, 0, 0], "moving")
+            )
+    recorder.close()
+    elapsed = time.perf_counter() - start
+    stream.flush()
+    stream.disconnect()
+    return len(p) / elapsed, np.array(recorder.latencies) * 1e3
+
+
+def main(steps: int, live_steps: int) -> None:
+    p = long_plan(steps)
+    live = long_plan(live_steps)
+    with tempfile.TemporaryDirectory() as tmp:
+        d = Path(tmp)
+        print(f"plan: {len(p):,} events ({p.rotations:,} turns, {p.moves:,} moves)")
+        baseline = bench_baseline(p, d / "baseline.rrd")
+        rate, memory = bench_recorded(p, d / "recorded.rrd")
+        naive = bench_per_row(long_plan(3000), d / "rows.rrd")
+        size = (d / "recorded.rrd").stat().st_size / MB
+        print(f"recorded  Recorder.log_plan      {rate:>12,.0f} steps/s   (file {size:,.0f} MB)")
+        print(
+            f"baseline  rerun send_columns     {baseline:>12,.0f} steps/s   "
+            "(same columns, precomputed)"
+        )
+        print(f"baseline  rerun rr.log per row   {naive:>12,.0f} steps/s   (3,000 steps)")
+        growth = [b - a for a, b in itertools.pairwise(memory)]
+        print(
+            "memory    RSS per 100k steps (MB): "
+            + " ".join(f"{m:.0f}" for m in memory)
+            + f"   (largest step {max(growth):+.0f} MB, last five {sum(growth[-5:]):+.0f} MB)"
+        )
+        runs = (
+            (f"paced 20,000/s, {LIVE_INTERVAL * 1e3:.0f} ms", 20_000.0, LIVE_INTERVAL),
+            ("paced 20,000/s, 15 ms", 20_000.0, 0.015),
+            (f"flat out, {LIVE_INTERVAL * 1e3:.0f} ms", None, LIVE_INTERVAL),
+        )
+        for label, target, interval in runs:
+            got, lat = bench_live(live, d / "live.rrd", target, interval)
+            print(
+                f"live      {label:<24} {got:>10,.0f} steps/s   ack→rerun latency ms: "
+                f"p50 {np.percentile(lat, 50):.1f} p99 {np.percentile(lat, 99):.1f} "
+                f"max {lat.max():.1f} ({len(lat)} batches)"
+            )
+    print("goals: recorded >= 200,000 steps/s; live >= 20,000 steps/s at <= 100 ms; memory flat")
+
+
+if __name__ == "__main__":
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--steps", type=int, default=1_000_000)
+    parser.add_argument("--live-steps", type=int, default=100_000)
+    args = parser.parse_args()
+    main(args.steps, args.live_steps)
