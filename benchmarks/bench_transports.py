@@ -37,7 +37,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from transports.base import Transport  # noqa: E402
-from transports.can import CanTransport  # noqa: E402
+from transports.can import CanTransport, remote_server  # noqa: E402
 from transports.canframes import load_database  # noqa: E402
 from transports.messages import Ack, Step, Steps  # noqa: E402
 from transports.zenoh import ZenohTransport  # noqa: E402
@@ -198,44 +198,6 @@ def raw_can(n: int) -> float:
         return (n // BATCH * BATCH) / (time.perf_counter() - t0)
 
 
-@contextmanager
-def can_remote_server() -> Iterator[str]:
-    """A python-can-remote server on loopback carrying a virtual bus; yields its URL."""
-    port = free_endpoint().rsplit(":", 1)[1]
-    server = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "can_remote",
-            "-H",
-            "127.0.0.1",
-            "-p",
-            port,
-            "-i",
-            "virtual",
-            "-c",
-            "piezo",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    url = f"ws://127.0.0.1:{port}/"
-    try:
-        deadline = time.monotonic() + 15
-        while True:
-            try:
-                can.Bus(interface="remote", channel=url).shutdown()
-                break
-            except (OSError, can.CanError):
-                if time.monotonic() > deadline:
-                    raise
-                time.sleep(0.2)
-        yield url
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
-
-
 def raw_can_remote(url: str, n: int) -> float:
     """Frames/s between two python-can-remote clients (through the server process)."""
     with (
@@ -374,13 +336,13 @@ def through_in_process(
         board.close()
 
 
-def through_zenoh_processes(n_ping: int, n_batches: int) -> tuple[float, float, float]:
-    endpoint = free_endpoint()
-    with ZenohTransport("bench1", "planner", listen=[endpoint]) as planner:
+def through_child_board(
+    planner: Transport, kind: str, arg: str, n_ping: int, n_batches: int
+) -> tuple[float, float, float]:
+    """:func:`through`, with the echo board in a child process (``--child KIND ARG``)."""
+    with planner:
         child = subprocess.Popen(
-            [sys.executable, __file__, "--child", "zenoh-board", endpoint],
-            stdout=subprocess.PIPE,
-            text=True,
+            [sys.executable, __file__, "--child", kind, arg], stdout=subprocess.PIPE, text=True
         )
         try:
             assert child.stdout is not None
@@ -389,22 +351,17 @@ def through_zenoh_processes(n_ping: int, n_batches: int) -> tuple[float, float, 
         finally:
             child.terminate()
             child.wait(timeout=10)
+
+
+def through_zenoh_processes(n_ping: int, n_batches: int) -> tuple[float, float, float]:
+    endpoint = free_endpoint()
+    planner = ZenohTransport("bench1", "planner", listen=[endpoint])
+    return through_child_board(planner, "zenoh-board", endpoint, n_ping, n_batches)
 
 
 def through_can_processes(url: str, n_ping: int, n_batches: int) -> tuple[float, float, float]:
-    with CanTransport("bench1", "planner", interface="remote", channel=url) as planner:
-        child = subprocess.Popen(
-            [sys.executable, __file__, "--child", "can-board", url],
-            stdout=subprocess.PIPE,
-            text=True,
-        )
-        try:
-            assert child.stdout is not None
-            child.stdout.readline()
-            return through(planner, n_ping, n_batches)
-        finally:
-            child.terminate()
-            child.wait(timeout=10)
+    planner = CanTransport("bench1", "planner", interface="remote", channel=url)
+    return through_child_board(planner, "can-board", url, n_ping, n_batches)
 
 
 def can_budget(frames_per_step: float) -> tuple[float, float]:
@@ -483,7 +440,7 @@ def main() -> None:
     report("board thread: steps/s, acked per batch", c1[2], "steps/s", raw_frames)
 
     print("CAN across two processes (python-can-remote on loopback, a virtual bus)")
-    with can_remote_server() as url:
+    with remote_server(int(free_endpoint().rsplit(":", 1)[1])) as url:
         raw_remote = raw_can_remote(url, 10_000)
         report("raw: frames sent and received", raw_remote, "frames/s")
         c2 = through_can_processes(url, 300, 100)

@@ -25,7 +25,7 @@ from transport_helpers import close_enough, free_port, on_can, sample_steps
 from piezoviz.cli import main
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from transports import TransportError
-from transports.can import CanTransport, af_can_available
+from transports.can import CanTransport, af_can_available, remote_server
 from transports.canframes import FRAME_ID_MASK, FrameDecoder
 from transports.codec import MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Sync, Telemetry
@@ -318,34 +318,8 @@ def test_cantools_decodes_a_candump_capture(tmp_path: Path, channel: str) -> Non
 
 @pytest.mark.slow
 def test_can_across_a_python_can_remote_server() -> None:
-    port = free_port()
-    server = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "can_remote",
-            "-H",
-            "127.0.0.1",
-            "-p",
-            str(port),
-            "-i",
-            "virtual",
-            "-c",
-            "piezo",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        url = f"ws://127.0.0.1:{port}/"
-        deadline = time.monotonic() + 15
-        while True:
-            try:
-                board = CanTransport("bench1", "board", interface="remote", channel=url)
-                break
-            except TransportError:
-                assert time.monotonic() < deadline, "python-can-remote never came up"
-                time.sleep(0.2)
+    with remote_server(free_port()) as url:
+        board = CanTransport("bench1", "board", interface="remote", channel=url)
         with board, CanTransport("bench1", "planner", interface="remote", channel=url) as planner:
             board.send(Heartbeat("board", "idle", 0, -1))
             assert planner.recv(timeout=5) == Heartbeat("board", "idle", 0, -1)
@@ -355,9 +329,6 @@ def test_can_across_a_python_can_remote_server() -> None:
             got = board.recv(timeout=5)
             assert got is not None
             assert close_enough(got, on_can(steps))
-    finally:
-        server.terminate()
-        server.wait(timeout=10)
 
 
 @pytest.mark.skipif(not af_can_available(), reason="no AF_CAN in this kernel")

@@ -20,9 +20,13 @@ A board is alive while any of its frames (heartbeats at least) arrived within
 from __future__ import annotations
 
 import collections
+import contextlib
 import socket
+import subprocess
+import sys
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Final
 
@@ -53,6 +57,48 @@ def af_can_available() -> bool:
     except (AttributeError, OSError):
         return False
     return True
+
+
+def remote_server_command(port: int, *, channel: str = DEFAULT_CHANNEL) -> list[str]:
+    """The python-can-remote server carrying a virtual bus on 127.0.0.1:``port``."""
+    return [sys.executable, "-m", "can_remote", "-H", "127.0.0.1", "-p", str(port),
+            "-i", "virtual", "-c", channel]  # fmt: skip
+
+
+@contextlib.contextmanager
+def remote_server(
+    port: int, *, channel: str = DEFAULT_CHANNEL, timeout: float = 15.0
+) -> Iterator[str]:
+    """Run :func:`remote_server_command` until the block ends; yields its ``ws://`` URL.
+
+    Returns once a client can connect (TransportError after ``timeout`` s).
+    """
+    server = subprocess.Popen(
+        remote_server_command(port, channel=channel),
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
+    url = f"ws://127.0.0.1:{port}/"
+    try:
+        deadline = time.monotonic() + timeout
+        while True:
+            try:
+                can.Bus(interface="remote", channel=url).shutdown()
+                break
+            except (OSError, can.CanError) as exc:
+                if server.poll() is not None or time.monotonic() > deadline:
+                    raise TransportError(
+                        f"python-can-remote did not start on {url}: {exc}"
+                    ) from None
+                time.sleep(0.1)
+        yield url
+    finally:
+        server.terminate()
+        try:
+            server.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            server.kill()
+            server.wait(timeout=10)
 
 
 def bus_config(interface: str | None, channel: str | None, bitrate: int | None) -> dict[str, Any]:
