@@ -455,22 +455,6 @@ def best(measure: Callable[[], float], *, lowest: bool = False) -> float:
     return min(values) if lowest else max(values)
 
 
-def measure_bench(
-    make: Callable[[], Any], steps: int, latency_steps: int, window: int, batch: int
-) -> tuple[float, float, float]:
-    """(steps/s, latency p50 s, latency p99 s) of one transport setup, best of REPEAT."""
-    with make() as planner:
-        stream(planner, bench_plan(min(steps, 2000)), window, batch)  # warm-up
-        rate = max(
-            stream(planner, bench_plan(steps), window, batch).steps_per_s for _ in range(REPEAT)
-        )
-        single = min(
-            (stream(planner, bench_plan(latency_steps), 1, 1) for _ in range(REPEAT)),
-            key=lambda r: r.latency_percentile_s(50),
-        )
-    return rate, single.latency_percentile_s(50), single.latency_percentile_s(99)
-
-
 def board_batch_us(batch: int = 64, batches: int = 2000) -> float:
     """Wall time (µs) of one ``batch``-step Steps message through VirtualBoard.handle
     (execution, the ack and the telemetry check; the transport's send is a no-op)."""
@@ -490,6 +474,38 @@ def board_batch_us(batch: int = 64, batches: int = 2000) -> float:
         for msg in messages:
             board.handle(msg)
         return (time.perf_counter() - t0) / len(messages) * 1e6
+
+
+Measure = tuple[Callable[[], float], bool]  # (measurement, lower is better)
+
+
+def interleaved(measures: dict[str, Measure]) -> dict[str, float]:
+    """Each measurement REPEAT times, round by round; the best of each."""
+    values: dict[str, list[float]] = {name: [] for name in measures}
+    for _ in range(REPEAT):
+        for name, (measure, _lowest) in measures.items():
+            values[name].append(measure())
+    return {name: (min if measures[name][1] else max)(values[name]) for name in measures}
+
+
+def bench_rate(planner: Transport, steps: int, window: int, batch: int) -> float:
+    return stream(planner, bench_plan(steps), window, batch).steps_per_s
+
+
+def bench_latency(planner: Transport, steps: int, runs: list[RunResult]) -> float:
+    """One step at a time (window 1, batch 1): the p50 of command → ack."""
+    runs.append(stream(planner, bench_plan(steps), 1, 1))
+    return runs[-1].latency_percentile_s(50)
+
+
+def raw_remote_frames(n: int) -> Callable[[], float]:
+    """Frames/s through a python-can-remote server started for each measurement."""
+
+    def measure() -> float:
+        with can_remote_server() as url:
+            return raw_can_frames(n, interface="remote", channel=url)
+
+    return measure
 
 
 def main() -> None:
@@ -523,24 +539,71 @@ def main() -> None:
     print(f"board: a 64-step batch in {batch_us:.1f} µs (goal: well under 100 µs)\n")
 
     rows: list[tuple[str, str, float, float, float, float, float]] = []
-    for where, across in (("1 process", False), ("2 processes", True)):
-        oneway = best(partial(raw_zenoh_oneway, raw_n, across=across))
-        ping = best(partial(raw_zenoh_pingpong, ping_n, across=across), lowest=True)
-        make = zenoh_across if across else zenoh_in_process
-        sps, p50, p99 = measure_bench(make, steps, lat_steps, w, b)
-        rows.append(("zenoh", where, oneway, ping, sps, p50, p99))
-        if across:
-            threaded_ping = best(
-                lambda: raw_zenoh_pingpong(ping_n, across=True, threaded=True), lowest=True
+    extra: dict[str, float] = {}
+    setups: list[tuple[str, str, Callable[[], Any], int, int, dict[str, Measure]]] = [
+        (
+            "zenoh",
+            "1 process",
+            zenoh_in_process,
+            steps,
+            lat_steps,
+            {
+                "raw": (partial(raw_zenoh_oneway, raw_n, across=False), False),
+                "ping": (partial(raw_zenoh_pingpong, ping_n, across=False), True),
+            },
+        ),
+        (
+            "zenoh",
+            "2 processes",
+            zenoh_across,
+            steps,
+            lat_steps,
+            {
+                "raw": (partial(raw_zenoh_oneway, raw_n, across=True), False),
+                "ping": (partial(raw_zenoh_pingpong, ping_n, across=True), True),
+                "threaded": (partial(raw_zenoh_pingpong, ping_n, across=True, threaded=True), True),
+                "echo": (partial(transport_echo_p50, ping_n), True),
+            },
+        ),
+        (
+            "can",
+            "1 process",
+            can_in_process,
+            can_steps,
+            lat_steps,
+            {
+                "raw": (
+                    partial(raw_can_frames, raw_n // 5, interface="virtual", channel="raw"),
+                    False,
+                )
+            },
+        ),
+        (
+            "can",
+            "2 processes",
+            can_across,
+            can_steps // 2,
+            lat_steps // 2,
+            {"raw": (raw_remote_frames(raw_n // 20), False)},
+        ),
+    ]
+    for name, where, make, n_steps, n_lat, raw_measures in setups:
+        # Raw and bench figures alternate round by round, so that both see the same noise.
+        with make() as planner:
+            stream(planner, bench_plan(min(n_steps, 2000)), w, b)  # warm-up
+            latency_runs: list[RunResult] = []
+            got = interleaved(
+                {
+                    **raw_measures,
+                    "steps/s": (partial(bench_rate, planner, n_steps, w, b), False),
+                    "p50": (partial(bench_latency, planner, n_lat, latency_runs), True),
+                }
             )
-            echo = best(lambda: transport_echo_p50(ping_n), lowest=True)
-    raw_virtual = best(lambda: raw_can_frames(raw_n // 5, interface="virtual", channel="raw"))
-    sps, p50, p99 = measure_bench(can_in_process, can_steps, lat_steps, w, b)
-    rows.append(("can", "1 process", raw_virtual, float("nan"), sps, p50, p99))
-    with can_remote_server() as url:
-        raw_remote = best(lambda: raw_can_frames(raw_n // 20, interface="remote", channel=url))
-    sps, p50, p99 = measure_bench(can_across, can_steps // 2, lat_steps // 2, w, b)
-    rows.append(("can", "2 processes", raw_remote, float("nan"), sps, p50, p99))
+        p99 = min(r.latency_percentile_s(99) for r in latency_runs)
+        ping = got.get("ping", math.nan)
+        rows.append((name, where, got["raw"], ping, got["steps/s"], got["p50"], p99))
+        extra.update({k: v for k, v in got.items() if k in ("threaded", "echo")})
+    threaded_ping, echo = extra["threaded"], extra["echo"]
 
     print(
         f"{'transport':10} {'where':12} {'raw msg/s':>12} {'raw rtt p50':>12} "

@@ -112,7 +112,7 @@ class RunResult:
     telemetry: int = 0
     heartbeats: int = 0
     rejects: Counter[str] = field(default_factory=Counter)
-    pauses: int = 0
+    pauses: int = 0  # waits for a board to appear (at the start) or to come back
     planned_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     measured_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     max_position_error: float = 0.0
@@ -342,17 +342,27 @@ class _Streamer:
         r.acknowledged = self.acked - self.first
         r.last_acked_seq = self.acked
 
-    def wait_for_board(self, why: str) -> None:
-        """Block until the transport sees a board (if it can tell), at most board_timeout."""
+    def wait_for_board(self, why: str, *, quiet_s: float = 0.0) -> None:
+        """Block until the transport sees a board (if it can tell), at most board_timeout.
+
+        Says so (``on_note``) once the wait has lasted ``quiet_s`` s: discovery
+        at the start takes a few ms and is not news; a lost board is.
+        """
         if self.transport.peer_alive() is not False:
             return
         self.result.pauses += 1
-        self.note(
-            f"{why}: waiting up to {self.board_timeout:g} s for a board on {self.transport.bench!r}"
-        )
-        deadline = time.monotonic() + self.board_timeout
+        start = time.monotonic()
+        deadline = start + self.board_timeout
+        said = False
         while self.transport.peer_alive() is False:
-            if time.monotonic() >= deadline:
+            now = time.monotonic()
+            if not said and now - start >= quiet_s:
+                said = True
+                self.note(
+                    f"{why}: waiting up to {self.board_timeout:g} s for a board on "
+                    f"{self.transport.bench!r}"
+                )
+            if now >= deadline:
                 raise self.fail(
                     f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s "
                     f"({self.acked + 1}/{self.n} steps acknowledged); is `piezoviz board` running?"
@@ -360,7 +370,8 @@ class _Streamer:
             msg = self.transport.recv(0.01)
             if msg is not None:
                 self.dispatch(msg, time.monotonic())
-        self.note(f"board on {self.transport.bench!r} is up")
+        if said:
+            self.note(f"board on {self.transport.bench!r} is up")
 
     def rewind(self, now: float, *, sync: bool) -> None:
         """Go back to the first unacknowledged step (and re-sync the board first if asked)."""
@@ -442,7 +453,7 @@ class _Streamer:
         send, recv, steps = transport.send, transport.recv, self.steps
         t0 = self.t0
         self.progress_at = self.heard_at = time.monotonic()
-        self.wait_for_board("starting")
+        self.wait_for_board("starting", quiet_s=0.5)
         last = self.n - 1
         while self.acked < last:
             now = time.monotonic()
