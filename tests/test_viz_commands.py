@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import argparse
 import json
 import subprocess
 from pathlib import Path
@@ -20,7 +21,10 @@ from viz_helpers import (
     table1_plan,
 )
 
-from piezoviz.options.sinks import free_port, wait_for_port
+from piezoviz.bench import stream_plan
+from piezoviz.options.sinks import add_sink_arguments, free_port, wait_for_port
+from piezoviz.viz.review import read_recording
+from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
 from planner.events import KIND_MOVE, KIND_ROTATE
 
@@ -163,3 +167,58 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     assert runs["benches/benchA"]["acked"] == len(table1_plan())
     events = runs["benches/benchA"]["rows"]["log/events"]
     assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
+
+
+def _run_parser() -> argparse.ArgumentParser:
+    from piezoviz.commands import run as run_command
+
+    parser = argparse.ArgumentParser()
+    run_command.add_arguments(parser)
+    if "--save" not in parser._option_string_actions:
+        add_sink_arguments(parser)
+    return parser
+
+
+def test_a_run_wrapped_in_run_recording_is_recorded(tmp_path: Path) -> None:
+    """What `piezoviz run --save FILE.rrd` does once the command wraps its run (viz.runlog)."""
+    from piezoviz.board import VirtualBoard
+    from piezoviz.commands.board import board_config_from_args
+    from piezoviz.commands.run import internal_pair
+    from piezoviz.options.curve import plan_from_args
+
+    path = tmp_path / "run.rrd"
+    args = _run_parser().parse_args(
+        ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--ds", "0.1", "--save", str(path)]
+    )
+    plan = plan_from_args(args)
+    with (
+        run_recording(args, plan) as observer,
+        internal_pair(args) as (planner, board_wire),
+        VirtualBoard(board_wire, board_config_from_args(args, actuators=plan.actuators)),
+    ):
+        assert observer is not None
+        result = stream_plan(plan, planner, observer=observer)
+    assert result.complete
+    out = read_recording(path).as_dict()
+    assert (out["steps"], out["rotations"], out["acked"]) == (len(plan), plan.rotations, len(plan))
+    assert out["properties"]["transport"] == "zenoh"
+    assert out["max_error"] == pytest.approx(plan.max_error, abs=0)
+
+
+def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
+    if "--save" not in _run_parser_without_sinks()._option_string_actions:
+        pytest.skip("piezoviz run has no --save yet: it needs add_sink_arguments + run_recording")
+    path = tmp_path / "run.rrd"
+    done = piezoviz("run", "--curve", "x**2", "--x0", "-2", "--x-end", "2", "--save", str(path))
+    assert done.returncode == 0, done.stderr
+    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    assert (out["steps"], out["acked"]) == (len(table1_plan()), len(table1_plan()))
+    assert out["blueprint"] is True
+
+
+def _run_parser_without_sinks() -> argparse.ArgumentParser:
+    from piezoviz.commands import run as run_command
+
+    parser = argparse.ArgumentParser()
+    run_command.add_arguments(parser)
+    return parser

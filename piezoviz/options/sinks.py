@@ -102,8 +102,11 @@ def add_sink_arguments(parser: argparse.ArgumentParser, *, default_save: str | N
         "--save", type=_rrd_path, metavar="FILE.rrd", help=f"write a recording file{hint}"
     )
     group.add_argument("--spawn", action="store_true", help="start a native rerun viewer")
+    # --connect is the zenoh option's too: whichever group comes first gets the short
+    # spelling, and --rerun-connect always works.
+    taken = "--connect" in parser._option_string_actions
     group.add_argument(
-        "--connect",
+        *(["--rerun-connect"] if taken else ["--connect", "--rerun-connect"]),
         nargs="?",
         const=DEFAULT_CONNECT,
         type=_grpc_url,

@@ -1,0 +1,56 @@
+"""Logging for ``piezoviz run``: the sink options and one context around the run.
+
+The run command adds the sink options and wraps its run::
+
+    add_sink_arguments(parser)          # before add_transport_arguments (--connect)
+    ...
+    with run_recording(args, plan) as observer:
+        result = stream_plan(plan, transport, observer=observer, ...)
+
+``observer`` is None when no sink was asked for (nothing is imported or
+logged then); otherwise a live :class:`~piezoviz.viz.recorder.Recorder` that
+logs every ack and telemetry of the run, and is closed (its last batch sent,
+the file's footer written) when the block ends, also on an error.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+from piezoviz.options.sinks import open_sink, sink_from_args
+from planner.events import Plan
+from transports.messages import Message
+
+
+@contextmanager
+def run_recording(
+    args: argparse.Namespace, plan: Plan, *, name: str = "piezoviz run"
+) -> Iterator[Callable[[Message], None] | None]:
+    """A live recording of one run to the sinks of ``args`` (None: no sink asked for)."""
+    spec = sink_from_args(args)
+    if not spec:
+        yield None
+        return
+    from piezoviz.options.curve import curve_from_args
+    from piezoviz.viz.blueprint import default_blueprint
+    from piezoviz.viz.recorder import Recorder
+
+    # The board's pace (--speed DEG_PER_S MM_PER_S) gives the plan's bench times.
+    pace = getattr(args, "speed", None)
+    rates = {} if not pace else {"turn_rate": float(pace[0]), "speed": float(pace[1])}
+    with open_sink(spec, recording_name=name, blueprint=default_blueprint()) as sink:
+        if sink.server is not None:
+            print(f"web viewer: {sink.server.url}", flush=True)
+        recorder = Recorder.for_plan(
+            sink.stream,
+            plan,
+            curve=curve_from_args(args),
+            transport=str(getattr(args, "transport", "unknown")),
+            **rates,
+        )
+        with recorder:
+            recorder.start_live(plan)
+            recorder.note(f"{name}: {len(plan)} events")
+            yield recorder.observe
