@@ -234,8 +234,8 @@ def main(steps: int, live_steps: int) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         print(f"plan: {len(p):,} events ({p.rotations:,} turns, {p.moves:,} moves)")
-        baseline = bench_baseline(p, d / "baseline.rrd")
         rate, memory = bench_recorded(p, d / "recorded.rrd")
+        baseline = bench_baseline(p, d / "baseline.rrd")
         naive = bench_per_row(long_plan(3000), d / "rows.rrd")
         size = (d / "recorded.rrd").stat().st_size / MB
         print(f"recorded  Recorder.log_plan      {rate:>12,.0f} steps/s   (file {size:,.0f} MB)")
@@ -252,7 +252,7 @@ def main(steps: int, live_steps: int) -> None:
         )
         runs = (
             (f"paced 20,000/s, {LIVE_INTERVAL * 1e3:.0f} ms", 20_000.0, LIVE_INTERVAL),
-            ("paced 20,000/s, 15 ms", 20_000.0, 0.015),
+            ("paced 20,000/s, 30 ms", 20_000.0, 0.03),
             (f"flat out, {LIVE_INTERVAL * 1e3:.0f} ms", None, LIVE_INTERVAL),
         )
         for label, target, interval in runs:

@@ -36,10 +36,13 @@ def run_recording(
     from piezoviz.options.curve import curve_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.recorder import Recorder
+    from piezoviz.viz.scene import NOMINAL_SPEED, NOMINAL_TURN_RATE
 
     # The board's pace (--speed DEG_PER_S MM_PER_S) gives the plan's bench times.
     pace = getattr(args, "speed", None)
-    rates = {} if not pace else {"turn_rate": float(pace[0]), "speed": float(pace[1])}
+    turn_rate, speed = (
+        (float(pace[0]), float(pace[1])) if pace else (NOMINAL_TURN_RATE, NOMINAL_SPEED)
+    )
     with open_sink(spec, recording_name=name, blueprint=default_blueprint()) as sink:
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
@@ -48,7 +51,8 @@ def run_recording(
             plan,
             curve=curve_from_args(args),
             transport=str(getattr(args, "transport", "unknown")),
-            **rates,
+            speed=speed,
+            turn_rate=turn_rate,
         )
         with recorder:
             recorder.start_live(plan)
