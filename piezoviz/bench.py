@@ -18,10 +18,10 @@ one.  It is go-back-N over an idempotent board (see :mod:`piezoviz.board`):
   unacknowledged steps.  With nothing acknowledged yet, the resend starts from
   the plan's first event, whose ``start`` places the robot.
 * **No board.**  Where the transport can tell (zenoh liveliness, CAN
-  heartbeats), the planner waits for a board before it starts and pauses while
-  the board is gone (resends do not count then), then re-synchronises as
-  above.  ``board_timeout`` bounds every wait: no message from a board for that
-  long is an error, never a hang.
+  heartbeats; asked every 0.1 s), the planner waits for a board before it
+  starts and pauses while the board is gone (resends do not count then), then
+  re-synchronises as above.  ``board_timeout`` bounds every wait: no message
+  from a board for that long is an error, never a hang.
 * **Resume** (``resume``, e.g. after a planner crash): the first message is
   the given ``Sync``; a board still in that run and further along simply
   re-acknowledges its own, newer state, so no step is repeated.
@@ -72,6 +72,8 @@ DEFAULT_BATCH: Final = 64  # steps per message
 DEFAULT_ACK_TIMEOUT_S: Final = 0.5
 DEFAULT_RESEND_LIMIT: Final = 10
 DEFAULT_BOARD_TIMEOUT_S: Final = 5.0
+#: How often a planner waiting for acks asks the transport whether the board is up (s).
+LIVENESS_CHECK_S: Final = 0.1
 
 #: Refusals that the planner repairs by itself.
 _REPAIRABLE: Final = ("gap", "unknown-run")
@@ -325,7 +327,7 @@ class _Streamer:
         self.last_rewind = -math.inf
         self.failures = 0  # resends in a row without progress
         self.srtt = 0.0  # smoothed step → ack latency (s)
-        self.progress_at = self.heard_at = time.monotonic()
+        self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
 
     # -- helpers -------------------------------------------------------------------
     def note(self, text: str) -> None:
@@ -452,7 +454,7 @@ class _Streamer:
         transport, r = self.transport, self.result
         send, recv, steps = transport.send, transport.recv, self.steps
         t0 = self.t0
-        self.progress_at = self.heard_at = time.monotonic()
+        self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
         last = self.n - 1
         while self.acked < last:
@@ -471,8 +473,9 @@ class _Streamer:
                 r.sent += hi - self.next
                 r.messages += 1
                 self.next = hi
-            # Wait for what the board says; drain what is queued.
-            timeout = max(0.0, self.progress_at + self.ack_timeout - now)
+            # Wait for what the board says (checking on the board every LIVENESS_CHECK_S);
+            # drain what is queued.
+            timeout = max(0.0, min(LIVENESS_CHECK_S, self.progress_at + self.ack_timeout - now))
             msg = recv(timeout)
             while msg is not None:
                 self.dispatch(msg, time.monotonic())
@@ -482,14 +485,16 @@ class _Streamer:
             if self.acked >= last:
                 break
             now = time.monotonic()
+            if now - self.alive_checked >= LIVENESS_CHECK_S:
+                self.alive_checked = now
+                if transport.peer_alive() is False:  # a board crash: pause, then re-sync
+                    self.wait_for_board("board lost")
+                    self.progress_at = now = time.monotonic()
+                    self.rewind(now, sync=True)
+                    continue
             if now - self.progress_at < self.ack_timeout:
                 continue
             # No progress for ack_timeout.
-            if transport.peer_alive() is False:
-                self.wait_for_board("board lost")
-                self.progress_at = now = time.monotonic()
-                self.rewind(now, sync=True)
-                continue
             if now - self.heard_at >= self.board_timeout:
                 raise self.fail(
                     f"the board on bench {transport.bench!r} said nothing for "
