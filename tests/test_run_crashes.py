@@ -1,4 +1,6 @@
-"""Crashes across processes: ``kill -9`` of a board or of a planner mid-run, over a zenoh router.
+"""Crashes across processes: ``kill -9`` of a board or of a planner mid-run.
+
+Over a zenoh router (both ends its clients) and over a python-can-remote bus.
 
 A board restarted on its ``--state`` file continues where it was and the planner, which
 paused while the board was gone, re-synchronises and finishes: every step executed
@@ -11,12 +13,13 @@ from __future__ import annotations
 import re
 import struct
 import subprocess
+import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from test_run_processes import PIEZOVIZ, Proc, spawn  # noqa: F401 - spawn is a fixture
+from test_run_processes import PIEZOVIZ, Proc, spawn, wait_for_port  # noqa: F401 - spawn is a fixture
 
 from piezoviz.commands.run import free_port
 from planner import ExplicitCurve, plan
@@ -52,9 +55,37 @@ def executed_counts(board_out: str) -> list[tuple[int, int, int]]:
     return [(int(a), int(b), int(c)) for a, b, c in found]
 
 
-@pytest.fixture
-def router(spawn: Callable[[list[str]], Proc]) -> list[str]:  # noqa: F811
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
+@pytest.fixture(params=["zenoh", "can"])
+def router(request: pytest.FixtureRequest, spawn: Callable[[list[str]], Proc]) -> list[str]:  # noqa: F811
+    """The wire's options: clients of a zenoh router, or a python-can-remote bus."""
+    port = free_port()
+    if request.param == "can":
+        pytest.importorskip("can_remote")
+        spawn(
+            [
+                sys.executable,
+                "-m",
+                "can_remote",
+                "-H",
+                "127.0.0.1",
+                "-p",
+                str(port),
+                "-i",
+                "virtual",
+                "-c",
+                "crash",
+            ]
+        )
+        wait_for_port(port)
+        return [
+            "--transport",
+            "can",
+            "--can-interface",
+            "remote",
+            "--can-channel",
+            f"ws://127.0.0.1:{port}/",
+        ]
+    endpoint = f"tcp/127.0.0.1:{port}"
     spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
     return ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect", endpoint]
 
@@ -75,6 +106,7 @@ def test_a_board_killed_mid_run_and_restarted_on_its_state_executes_each_step_on
     first.popen.wait(10)
     k = state_last_seq(state)
     assert 0 <= k < n - 1, "the run ended before the crash: pace the board slower"
+    time.sleep(1.5)  # longer than CAN's heartbeat timeout (1 s): the planner sees the board gone
     second = spawn(board)
     second.wait_for_line("ready")
     code, out, err = run.finish(timeout=60)
