@@ -131,3 +131,39 @@ def test_headless_chromium_shows_the_recording(
     if os.environ.get("PIEZOVIZ_UPDATE_SCREENSHOT"):
         DOCS.parent.mkdir(exist_ok=True)
         shutil.copyfile(shot, DOCS)
+
+
+def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
+    import signal
+    import sys
+    import urllib.request
+
+    from viz_helpers import ENV
+
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "piezoviz", "demo", "--serve-web", "--scenario", "table1",
+         "--no-progress"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+    )  # fmt: skip
+    try:
+        assert proc.stdout is not None
+        line = proc.stdout.readline()
+        assert line.startswith("web viewer: http://127.0.0.1:"), line
+        url = line.split()[-1]
+        with urllib.request.urlopen(url, timeout=10) as page:
+            assert page.status == 200
+        servers = list(psutil.Process(proc.pid).children(recursive=True))
+        assert servers, "no rerun server process"
+        assert "serving the web viewer" in proc.stdout.readline()
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=30)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "19 acknowledged" in out
+    assert not [p for p in servers if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]

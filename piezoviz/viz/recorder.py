@@ -154,6 +154,7 @@ class Recorder:
             speed=speed,
             turn_rate=turn_rate,
         )
+        recorder.log_planned_path(plan)
         described = meta.get("curve")
         if isinstance(described, Mapping):
             text = str(described.get("curve", described))
@@ -172,6 +173,19 @@ class Recorder:
             extra=extra,
         )
         return recorder
+
+    def log_planned_path(self, plan: Plan) -> None:
+        """The plan's straight moves, the chords of the curve, as one static line strip."""
+        x, y = plan.points()
+        self.stream.log(
+            self.path(scene.PLAN_PATH),
+            rr.LineStrips2D(
+                [np.column_stack([x, y])],
+                colors=[scene.PLAN_COLOR],
+                radii=0.015 * self._shape.radius,
+            ),
+            static=True,
+        )
 
     # -- paths ---------------------------------------------------------------
     def path(self, relative: str) -> str:
@@ -219,7 +233,7 @@ class Recorder:
         log(p(scene.ACTIVE), rr.Arrows2D.from_fields(radii=0.06 * r), static=True)
         log(
             p(scene.PLAN_POINTS),
-            rr.Points2D.from_fields(radii=0.05 * r, colors=[scene.PLAN_COLOR]),
+            rr.Points2D.from_fields(radii=0.1 * r, colors=[scene.PLAN_COLOR]),
             static=True,
         )
         log(
@@ -229,7 +243,7 @@ class Recorder:
         )
         log(
             p(scene.BOARD_PATH),
-            rr.Points2D.from_fields(colors=[scene.BOARD_COLOR], radii=0.03 * r),
+            rr.Points2D.from_fields(colors=[scene.BOARD_COLOR], radii=0.05 * r),
             static=True,
         )
         series = {

@@ -23,6 +23,7 @@ ColorArray = npt.NDArray[np.uint8]
 # -- entity paths (relative to a recorder's prefix) ---------------------------
 CURVE: Final = "world/curve"
 PLAN_POINTS: Final = "world/plan/points"
+PLAN_PATH: Final = "world/plan/path"
 BOARD_PATH: Final = "world/board/path"
 BOARD_POSE: Final = "world/board/pose"
 ROBOT: Final = "world/robot"
