@@ -13,13 +13,12 @@ from __future__ import annotations
 import re
 import struct
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from test_run_processes import PIEZOVIZ, Proc, spawn, wait_for_port  # noqa: F401 - spawn is a fixture
+from test_run_processes import PIEZOVIZ, Proc, can_remote_bus, spawn  # noqa: F401 - a fixture
 
 from piezoviz.commands.run import free_port
 from planner import ExplicitCurve, plan
@@ -58,34 +57,10 @@ def executed_counts(board_out: str) -> list[tuple[int, int, int]]:
 @pytest.fixture(params=["zenoh", "can"])
 def router(request: pytest.FixtureRequest, spawn: Callable[[list[str]], Proc]) -> list[str]:  # noqa: F811
     """The wire's options: clients of a zenoh router, or a python-can-remote bus."""
-    port = free_port()
     if request.param == "can":
-        pytest.importorskip("can_remote")
-        spawn(
-            [
-                sys.executable,
-                "-m",
-                "can_remote",
-                "-H",
-                "127.0.0.1",
-                "-p",
-                str(port),
-                "-i",
-                "virtual",
-                "-c",
-                "crash",
-            ]
-        )
-        wait_for_port(port)
-        return [
-            "--transport",
-            "can",
-            "--can-interface",
-            "remote",
-            "--can-channel",
-            f"ws://127.0.0.1:{port}/",
-        ]
-    endpoint = f"tcp/127.0.0.1:{port}"
+        url = can_remote_bus(spawn, "crash")
+        return ["--transport", "can", "--can-interface", "remote", "--can-channel", url]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
     spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
     return ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect", endpoint]
 

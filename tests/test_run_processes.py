@@ -116,6 +116,16 @@ def wait_for_port(port: int, timeout: float = 20.0) -> None:
     raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
 
 
+def can_remote_bus(spawn: Callable[[list[str]], Proc], channel: str) -> str:
+    """Start a python-can-remote server of a virtual bus on loopback; its client channel."""
+    pytest.importorskip("can_remote")
+    port = free_port()
+    argv = ["-H", "127.0.0.1", "-p", str(port), "-i", "virtual", "-c", channel]
+    spawn([sys.executable, "-m", "can_remote", *argv])
+    wait_for_port(port)
+    return f"ws://127.0.0.1:{port}/"
+
+
 def run_external(args: list[str], timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
         [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "10", *args],
@@ -158,31 +168,14 @@ def test_router_board_and_planner_as_three_processes(
 def test_board_and_planner_as_two_processes_on_one_can_bus(
     spawn: Callable[[list[str]], Proc],
 ) -> None:
-    pytest.importorskip("can_remote")
-    port = free_port()
-    spawn(
-        [
-            sys.executable,
-            "-m",
-            "can_remote",
-            "-H",
-            "127.0.0.1",
-            "-p",
-            str(port),
-            "-i",
-            "virtual",
-            "-c",
-            "pz",
-        ]
-    )
-    wait_for_port(port)
+    url = can_remote_bus(spawn, "pz")
     can = [
         "--transport",
         "can",
         "--can-interface",
         "remote",
         "--can-channel",
-        f"ws://127.0.0.1:{port}/",
+        url,
     ]
     board = spawn([*PIEZOVIZ, "board", *can])
     board.wait_for_line("ready on can")
