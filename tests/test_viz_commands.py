@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import subprocess
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
@@ -111,20 +115,21 @@ def test_spawn_without_a_display_says_what_to_do_instead(tmp_path: Path) -> None
     assert len(done.stderr.strip().splitlines()) == 1
 
 
-def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
+@contextmanager
+def monitored_router(path: Path) -> Iterator[tuple[list[str], subprocess.Popen[str]]]:
+    """A zenoh router on a free port and `piezoviz monitor --bench '*'` on it, both ended after.
+
+    Yields the client options for the benches and the monitor's process.
+    """
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     client = ["--mode", "client", "--zenoh-connect", endpoint]
-    path = tmp_path / "monitor.rrd"
     procs: list[subprocess.Popen[str]] = []
     try:
+        router = [*PIEZOVIZ, "router", "--listen", endpoint]
         procs.append(
             subprocess.Popen(
-                [*PIEZOVIZ, "router", "--listen", endpoint],
-                stdout=subprocess.DEVNULL,
-                stderr=subprocess.DEVNULL,
-                text=True,
-                env=ENV,
+                router, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True, env=ENV
             )
         )
         wait_for_port(port, 20.0)
@@ -138,21 +143,31 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
         procs.append(monitor)
         assert monitor.stdout is not None
         assert "monitoring" in monitor.stdout.readline()
-        for bench, scenario in (("benchA", "table1"), ("benchB", "fig5"), ("benchA", "table1")):
-            done = piezoviz(
-                "demo", "--scenario", scenario, "--bench", bench, "--no-progress",
-                "--save", str(tmp_path / f"{bench}.rrd"), *client,
-            )  # fmt: skip
-            assert done.returncode == 0, done.stderr
-        monitor.terminate()  # SIGTERM: a clean stop, footer written
-        out, err = monitor.communicate(timeout=30)
-        assert monitor.returncode == 0, err
-        assert "benchA, benchB" in out
+        yield client, monitor
     finally:
         for proc in procs:
             if proc.poll() is None:
                 proc.kill()
             proc.communicate(timeout=10)
+
+
+def _demo(client: list[str], bench: str, scenario: str, tmp_path: Path) -> None:
+    done = piezoviz(
+        "demo", "--scenario", scenario, "--bench", bench, "--no-progress",
+        "--save", str(tmp_path / f"{bench}.rrd"), *client,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+
+
+def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
+    path = tmp_path / "monitor.rrd"
+    with monitored_router(path) as (client, monitor):
+        for bench, scenario in (("benchA", "table1"), ("benchB", "fig5"), ("benchA", "table1")):
+            _demo(client, bench, scenario, tmp_path)
+        monitor.terminate()  # SIGTERM: a clean stop, footer written
+        out, err = monitor.communicate(timeout=30)
+        assert monitor.returncode == 0, err
+        assert "benchA, benchB" in out
     done = piezoviz("review", str(path), "--format", "json")
     assert done.returncode == 0, done.stderr
     runs = json.loads(done.stdout)["runs"]
@@ -167,6 +182,22 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     assert runs["benches/benchA"]["acked"] == len(table1_plan())
     events = runs["benches/benchA"]["rows"]["log/events"]
     assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
+
+
+def test_a_killed_monitor_leaves_a_reviewable_recording(tmp_path: Path) -> None:
+    path = tmp_path / "killed.rrd"
+    with monitored_router(path) as (client, monitor):
+        _demo(client, "benchK", "fig4", tmp_path)
+        time.sleep(1.5)  # the monitor flushes every 0.5 s
+        monitor.send_signal(signal.SIGKILL)
+        monitor.wait(timeout=10)
+    done = piezoviz("review", str(path), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    assert "warning" in done.stderr
+    out = json.loads(done.stdout)
+    assert out["truncated"] is True
+    assert out["runs"]["benches/benchK"]["steps"] == len(fig4_plan())
+    assert out["runs"]["benches/benchK"]["acked"] == len(fig4_plan())
 
 
 def _run_parser() -> argparse.ArgumentParser:
