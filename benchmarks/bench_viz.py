@@ -29,13 +29,14 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import psutil
 import rerun as rr
 
 from piezoviz.viz import Recorder, scene
-from piezoviz.viz.recorder import LIVE_INTERVAL, _columns, _levels, _step_texts
+from piezoviz.viz.recorder import BLOCK_ROWS, LIVE_INTERVAL, _columns, _levels, _step_texts
 from planner import ExplicitCurve, Plan, plan
 from planner.events import KIND_MOVE, KIND_ROTATE
 from transports.messages import Ack, Message, Telemetry
@@ -85,31 +86,47 @@ def bench_recorded(p: Plan, path: Path, part: int = 100_000) -> tuple[float, lis
     return len(p) / elapsed, memory
 
 
-def bench_baseline(p: Plan, path: Path) -> float:
-    """rerun's send_columns of the same columns, computed before the clock starts."""
+def _prepare(p: Plan, first: int) -> dict[str, Any]:
+    """The numpy (and Arrow text) columns of the full scene for events of ``p``."""
     n, c = len(p), p.actuators
-    seq = np.arange(n, dtype=np.int64)
-    times = np.cumsum(
-        np.where(p.kind == KIND_MOVE, p.ds / scene.NOMINAL_SPEED, 0.0)
-        + np.where(p.kind == KIND_ROTATE, p.theta_deg / scene.NOMINAL_TURN_RATE, 0.0)
-    )
     rot, mv, pts = p.kind == KIND_ROTATE, p.kind == KIND_MOVE, p.kind != KIND_ROTATE
     sector = np.where(rot, -1, np.where(mv, p.actuator, 0))
     shape = scene.RobotShape(actuators=c, radius=0.4)
     origins, vectors, colors = scene.active_arrows(p.kind, sector, p.direction, shape)
-    axes = scene.axis_colors(p.kind, sector, c)
-    texts = _step_texts(seq, p)  # Arrow strings: the fastest input rerun takes
-    levels = _levels(p.kind)
-    translation = np.column_stack([p.x, p.y, np.zeros(n)]).astype(np.float32)
-    quats = scene.z_quaternions(p.alpha_deg)
-    theta = scene.signed_theta(p.theta_deg, p.direction)[rot]
+    seq = np.arange(first, first + n, dtype=np.int64)
+    return {
+        "n": n,
+        "c": c,
+        "seq": seq,
+        "times": np.cumsum(
+            np.where(mv, p.ds / scene.NOMINAL_SPEED, 0.0)
+            + np.where(rot, p.theta_deg / scene.NOMINAL_TURN_RATE, 0.0)
+        ),
+        "rot": rot,
+        "mv": mv,
+        "pts": pts,
+        "plan": p,
+        "origins": origins,
+        "vectors": vectors,
+        "colors": colors,
+        "axes": scene.axis_colors(p.kind, sector, c),
+        "texts": _step_texts(seq, p),  # Arrow strings: the fastest input rerun takes
+        "levels": _levels(p.kind),
+        "translation": np.column_stack([p.x, p.y, np.zeros(n)]).astype(np.float32),
+        "quats": scene.z_quaternions(p.alpha_deg),
+        "theta": scene.signed_theta(p.theta_deg, p.direction)[rot],
+        "xy": np.column_stack([p.x[pts], p.y[pts]]),
+    }
+
+
+def _send(stream: rr.RecordingStream, b: dict[str, Any]) -> None:
+    """rerun's own send_columns of prepared columns (its conversions included)."""
+    p: Plan = b["plan"]
 
     def idx(mask: np.ndarray | None = None) -> list[rr.TimeColumn]:
-        s, t = (seq, times) if mask is None else (seq[mask], times[mask])
+        s, t = (b["seq"], b["times"]) if mask is None else (b["seq"][mask], b["times"][mask])
         return [rr.TimeColumn("step", sequence=s), rr.TimeColumn("bench_time", duration=t)]
 
-    stream = stream_to(path)
-    start = time.perf_counter()
     send = stream.send_columns
     send(
         "data/steps",
@@ -120,26 +137,43 @@ def bench_baseline(p: Plan, path: Path) -> float:
             alpha_deg=p.alpha_deg, error=p.error,
         ),
     )  # fmt: skip
-    send("metrics/theta_deg", idx(rot), rr.Scalars.columns(scalars=theta))
-    send("metrics/error", idx(mv), rr.Scalars.columns(scalars=p.error[mv]))
+    send("metrics/theta_deg", idx(b["rot"]), rr.Scalars.columns(scalars=b["theta"]))
+    send("metrics/error", idx(b["mv"]), rr.Scalars.columns(scalars=p.error[b["mv"]]))
     send("metrics/alpha_deg", idx(), rr.Scalars.columns(scalars=p.alpha_deg))
+    send("world/plan/points", idx(b["pts"]), rr.Points2D.columns(positions=b["xy"]))
+    send("log/events", idx(), rr.TextLog.columns(text=b["texts"], level=b["levels"]))
     send(
-        "world/plan/points",
-        idx(pts),
-        rr.Points2D.columns(positions=np.column_stack([p.x[pts], p.y[pts]])),
+        "world/robot",
+        idx(),
+        rr.Transform3D.columns(translation=b["translation"], quaternion=b["quats"]),
     )
-    send("log/events", idx(), rr.TextLog.columns(text=texts, level=levels))
-    send("world/robot", idx(), rr.Transform3D.columns(translation=translation, quaternion=quats))
-    send("world/robot/axes", idx(), rr.Arrows2D.columns(colors=axes).partition(np.full(n, c)))
+    send(
+        "world/robot/axes",
+        idx(),
+        rr.Arrows2D.columns(colors=b["axes"]).partition(np.full(b["n"], b["c"])),
+    )
     send(
         "world/robot/active",
         idx(),
-        rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors),
+        rr.Arrows2D.columns(origins=b["origins"], vectors=b["vectors"], colors=b["colors"]),
     )
+
+
+def bench_baseline(p: Plan, path: Path, block: int | None) -> float:
+    """rerun's send_columns of the same columns, computed before the clock starts.
+
+    ``block``: rows per call (None: one call per entity for the whole plan).
+    """
+    size = block or len(p)
+    blocks = [_prepare(p.slice(a, a + size), a) for a in range(0, len(p), size)]
+    stream = stream_to(path)
+    start = time.perf_counter()
+    for b in blocks:
+        _send(stream, b)
     stream.flush()
     elapsed = time.perf_counter() - start
     stream.disconnect()
-    return n / elapsed
+    return len(p) / elapsed
 
 
 def bench_per_row(p: Plan, path: Path) -> float:
@@ -235,13 +269,18 @@ def main(steps: int, live_steps: int) -> None:
         d = Path(tmp)
         print(f"plan: {len(p):,} events ({p.rotations:,} turns, {p.moves:,} moves)")
         rate, memory = bench_recorded(p, d / "recorded.rrd")
-        baseline = bench_baseline(p, d / "baseline.rrd")
+        baseline = bench_baseline(p, d / "baseline.rrd", None)
+        blocked = bench_baseline(p, d / "blocked.rrd", BLOCK_ROWS)
         naive = bench_per_row(long_plan(3000), d / "rows.rrd")
         size = (d / "recorded.rrd").stat().st_size / MB
         print(f"recorded  Recorder.log_plan      {rate:>12,.0f} steps/s   (file {size:,.0f} MB)")
         print(
             f"baseline  rerun send_columns     {baseline:>12,.0f} steps/s   "
             "(same columns, precomputed)"
+        )
+        print(
+            f"baseline  rerun send_columns     {blocked:>12,.0f} steps/s   "
+            f"(same, in {BLOCK_ROWS:,}-row blocks like the recorder)"
         )
         print(f"baseline  rerun rr.log per row   {naive:>12,.0f} steps/s   (3,000 steps)")
         growth = [b - a for a, b in itertools.pairwise(memory)]

@@ -4,9 +4,11 @@ A :class:`Recorder` writes one bench (one run, or one bench of a monitor)
 under an entity prefix of a rerun recording stream::
 
     world/curve              the target curve (static line strip)
+    world/plan/path          the plan's straight moves, chords of the curve (static)
     world/plan/points        the planned centres, one per start/move
-    world/board/path         the path the board reports, one segment per report
-    world/robot              the robot's pose (2D transform: (x, y), rotation α)
+    world/board/path         the poses the board reports (acks, telemetry), one point each
+    world/board/pose         the board's latest reported pose
+    world/robot              the robot at each event (2D transform: (x, y), rotation α)
     world/robot/{ring,cylinders}   its body, static in its own frame
     world/robot/axes         each actuator's axis; the driven one lit, the others dimmed
     world/robot/active       the driven axis on a move; on a turn, the turn direction
@@ -20,7 +22,10 @@ under an entity prefix of a rerun recording stream::
     data/steps, data/board   the same numbers as plain columns, for review
 
 on the timelines ``step`` (the plan's sequence number) and ``bench_time`` (the
-board's time, or nominal speeds for a plan without a board).
+board's time, or nominal speeds for a plan without a board).  The robot is
+drawn at each event as planned (in a live run, once the board acknowledges
+it; in a monitor, as the steps pass on the wire); what the board measures is
+the ``world/board`` path and pose beside it.
 
 A plan is already columnar, so :meth:`Recorder.log_plan` sends it with
 ``send_columns`` in blocks.  Live messages (:meth:`Recorder.observe`, the

@@ -8,6 +8,9 @@ and the final pose.  The numbers come from the recording's plain records
 A recording cut short (the process was killed) has no footer and may end in
 the middle of a frame: it is read as far as its last complete frame, and the
 summary says it is truncated.
+
+Several runs under one prefix (a monitored bench that ran twice) count their
+steps per (run, seq); ``acked`` and ``resent`` are then the largest run's.
 """
 
 from __future__ import annotations
