@@ -19,6 +19,20 @@ defaults, but multicast scouting stays off unless the file itself turns it on,
 and zenoh's all-interface default listener is still replaced by the loopback
 one unless the file or ``listen`` names endpoints.
 
+Router restarts: a client (or a peer that connects to a router) whose router
+goes away keeps its session and re-connects by itself when the router comes
+back; its subscribers and liveliness tokens are declared again, so a board's
+token reappears and a planner sees "board up" again.  What is lost is what was
+put while the router was away (a planner re-syncs the board then, see
+:mod:`piezoviz.bench`).  zenoh 1.10 retries the connection with back-off from
+1 s up to 4 s by default, so a router down for 10 s was reached again only
+~2 s after it was back; :data:`RECONNECT_RETRY` (0.1 s up to 0.5 s) makes that
+~0.1 s, and is set unless the config file sets ``connect/retry`` itself.  The
+first connection is not retried: a client whose router is not up fails at
+once (zenoh's client default ``connect/exit_on_failure: true``), with a clear
+error.  A router killed is noticed at once (its TCP connection closes); a frozen
+one only after zenoh's lease (``transport/link/tx/lease``, 10 s).
+
 Commands (steps, syncs) are put with ``CongestionControl.BLOCK``, so a slow
 board slows the planner instead of losing steps.  Received samples go from
 zenoh's callback thread into a queue, decoded by the receiving thread.
@@ -61,6 +75,8 @@ BOARD_TOKEN: Final = "board"
 LOOPBACK_LISTEN: Final = "tcp/127.0.0.1:0"
 #: Where a client looks for its router when nothing else is said.
 DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
+#: ``connect/retry``: how a session re-connects to a router that went away (ms).
+RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 
 #: message type -> the key suffix it travels on
 _SUFFIX: Final[dict[type, str]] = {
@@ -130,6 +146,8 @@ def build_config(
         "connect/endpoints"
     ):
         _insert(config, "connect/endpoints", [DEFAULT_ROUTER])
+    if config.get_json("connect/retry") == "null":
+        _insert(config, "connect/retry", RECONNECT_RETRY)
     return config
 
 
