@@ -1,0 +1,77 @@
+"""The rerun sink options: parsing, defaults, and refusals that say what to do."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+import pytest
+
+from piezoviz.errors import UsageError
+from piezoviz.options import sinks
+from piezoviz.options.sinks import SinkSpec, add_sink_arguments, sink_from_args
+from piezoviz.options.transport import add_transport_arguments
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message: str) -> None:  # type: ignore[override]
+        raise UsageError(message)
+
+
+def _parse(*argv: str, default_save: str | None = None, zenoh_first: bool = False) -> SinkSpec:
+    parser = _Parser()
+    if zenoh_first:
+        add_transport_arguments(parser)
+    add_sink_arguments(parser, default_save=default_save)
+    if not zenoh_first:
+        add_transport_arguments(parser)
+    return sink_from_args(parser.parse_args(list(argv)), default_save=default_save)
+
+
+def test_no_sink_is_an_empty_spec_unless_a_default_file_is_given() -> None:
+    assert not _parse()
+    assert _parse(default_save="piezo-demo.rrd").save == Path("piezo-demo.rrd")
+    # Any sink asked for replaces the default file.
+    spec = _parse("--connect", default_save="piezo-demo.rrd")
+    assert spec.save is None
+    assert spec.connect == sinks.DEFAULT_CONNECT
+
+
+def test_connect_takes_a_port_or_a_proxy_url() -> None:
+    assert _parse("--connect", "9999").connect == "rerun+http://127.0.0.1:9999/proxy"
+    url = "rerun+http://127.0.0.1:1234/proxy"
+    assert _parse("--connect", url).connect == url
+    with pytest.raises(UsageError, match="bad viewer URL"):
+        _parse("--connect", "http://example.com/")
+
+
+def test_rerun_connect_is_the_spelling_when_zenoh_took_connect() -> None:
+    url = "rerun+http://127.0.0.1:1234/proxy"
+    assert _parse("--rerun-connect", url, zenoh_first=True).connect == url
+    assert _parse("--rerun-connect", url).connect == url
+
+
+def test_save_must_be_an_rrd_in_an_existing_directory(tmp_path: Path) -> None:
+    assert _parse("--save", str(tmp_path / "a.rrd")).save == tmp_path / "a.rrd"
+    with pytest.raises(UsageError, match=r"must end in \.rrd"):
+        _parse("--save", str(tmp_path / "a.csv"))
+    with pytest.raises(UsageError, match="no such directory"):
+        _parse("--save", str(tmp_path / "missing" / "a.rrd"))
+
+
+def test_spawn_without_a_display_is_refused(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr("sys.platform", "linux")
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    assert not sinks.has_display()
+    with pytest.raises(UsageError, match="--serve-web"):
+        _parse("--spawn")
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert _parse("--spawn").spawn
+
+
+def test_the_spec_says_where_the_recording_goes(tmp_path: Path) -> None:
+    spec = SinkSpec(save=tmp_path / "x.rrd", serve_web=True)
+    assert "x.rrd" in spec.describe()
+    assert "web viewer" in spec.describe()
+    assert SinkSpec().describe() == "nowhere"
