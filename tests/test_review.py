@@ -11,9 +11,13 @@ from pathlib import Path
 
 import pytest
 import rerun as rr
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from viz_helpers import ENV, PARABOLA, fig4_plan, piezoviz, table1_plan
 
-from piezoviz.viz import Recorder, default_blueprint
+from piezoviz.viz import Recorder, default_blueprint, read_recording
+from planner import ExplicitCurve
+from planner import plan as planner_plan
 
 REQUIRED = (
     "steps",
@@ -168,3 +172,34 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     assert out["truncated"] is True
     assert 300 <= out["acked"] < 1859
     assert 300 <= out["steps"] < 1859
+
+
+@settings(
+    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(
+    alpha=st.floats(0, 359.9),
+    ds=st.floats(0.05, 1.5),
+    direction=st.sampled_from([1, -1]),
+)
+def test_review_reads_back_what_was_planned(
+    tmp_path: Path, alpha: float, ds: float, direction: int
+) -> None:
+    curve = PARABOLA if direction == 1 else ExplicitCurve("x**2", x0=2, x_end=-2)
+    plan = planner_plan(curve, alpha_deg=alpha, ds=ds, actuators=3, direction=direction)
+    path = tmp_path / f"p{abs(hash((alpha, ds, direction)))}.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with Recorder.for_plan(stream, plan, curve=curve) as rec:
+        rec.log_plan(plan)
+    stream.disconnect()
+    total = read_recording(path).total()
+    assert (total["steps"], total["rotations"], total["moves"]) == (
+        len(plan),
+        plan.rotations,
+        plan.moves,
+    )
+    assert total["total_rotation_deg"] == pytest.approx(plan.total_rotation_deg, rel=1e-12)
+    assert total["max_error"] == plan.max_error
+    x, y, a = plan.final_pose()
+    assert total["final_pose"] == {"x": x, "y": y, "alpha_deg": a}
