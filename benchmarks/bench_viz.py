@@ -292,6 +292,7 @@ def main(steps: int, live_steps: int) -> None:
         runs = (
             (f"paced 20,000/s, {LIVE_INTERVAL * 1e3:.0f} ms", 20_000.0, LIVE_INTERVAL),
             ("paced 20,000/s, 30 ms", 20_000.0, 0.03),
+            ("paced 50,000/s", 50_000.0, LIVE_INTERVAL),
             (f"flat out, {LIVE_INTERVAL * 1e3:.0f} ms", None, LIVE_INTERVAL),
         )
         for label, target, interval in runs:

@@ -30,7 +30,7 @@ the ``world/board`` path and pose beside it.
 A plan is already columnar, so :meth:`Recorder.log_plan` sends it with
 ``send_columns`` in blocks.  Live messages (:meth:`Recorder.observe`, the
 bench's observer) are buffered and sent as columns by a background thread
-every ``interval`` seconds (15 ms by default), so an ack reaches the viewer
+every ``interval`` seconds (10 ms by default), so an ack reaches the viewer
 within a few tens of milliseconds whatever the rate.  Nothing is kept per step
 once a batch is sent: memory stays flat on long runs.
 """
@@ -57,7 +57,7 @@ from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetr
 #: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
 BLOCK_ROWS: Final = 65_536
 #: Seconds between two live batches.
-LIVE_INTERVAL: Final = 0.015
+LIVE_INTERVAL: Final = 0.01
 #: Acks of one live batch drawn at most (the measured path, tracking error).
 MAX_REPORTS: Final = 256
 #: Points of the polyline that stands for the curve (tracking error within its sag).
