@@ -34,6 +34,7 @@ from piezoviz.board import VirtualBoard
 from piezoviz.commands.board import add_board_arguments, board_config_from_args, number
 from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_from_args
+from piezoviz.options.sinks import add_sink_arguments, sink_from_args
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from planner.events import Plan
 from transports.base import Transport
@@ -97,6 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"give up when no board is heard for S s (default {DEFAULT_BOARD_TIMEOUT_S:g})",
     )
     add_board_arguments(parser, title="internal board", actuators=False)
+    add_sink_arguments(parser)  # after the transport: zenoh keeps --connect
 
 
 def free_port() -> int:
@@ -130,8 +132,11 @@ def internal_pair(args: argparse.Namespace) -> Iterator[tuple[Transport, Transpo
         yield planner, board
 
 
-def _observer(args: argparse.Namespace, plan: Plan) -> Callable[[Message], None] | None:
-    observers = [o for o in (factory(args, plan) for factory in OBSERVER_FACTORIES) if o]
+def _observer(
+    args: argparse.Namespace, plan: Plan, *extra: Callable[[Message], None] | None
+) -> Callable[[Message], None] | None:
+    factories = (factory(args, plan) for factory in OBSERVER_FACTORIES)
+    observers = [o for o in (*extra, *factories) if o is not None]
     if not observers:
         return None
     if len(observers) == 1:
@@ -149,10 +154,15 @@ def _note(text: str) -> None:
 
 
 def run_plan(
-    plan: Plan, transport: Transport, args: argparse.Namespace, resume: Sync | None = None
+    plan: Plan,
+    transport: Transport,
+    args: argparse.Namespace,
+    resume: Sync | None = None,
+    recording: Callable[[Message], None] | None = None,
 ) -> RunResult:
-    """Stream ``plan`` on ``transport`` with ``args``' flow control and observers."""
-    observer = _observer(args, plan)
+    """Stream ``plan`` on ``transport`` with ``args``' flow control and observers
+    (``recording``, and those of :data:`OBSERVER_FACTORIES`)."""
+    observer = _observer(args, plan, recording)
     options = {
         "resume": resume,
         "window": args.window,
@@ -167,24 +177,36 @@ def run_plan(
     return stream_plan(plan, transport, **options)
 
 
+def _run(
+    plan: Plan, args: argparse.Namespace, recording: Callable[[Message], None] | None
+) -> RunResult:
+    if args.board == "internal":
+        config = board_config_from_args(args, actuators=plan.actuators)
+        with (
+            internal_pair(args) as (planner, board_transport),
+            VirtualBoard(board_transport, config),
+        ):
+            return run_plan(plan, planner, args, recording=recording)
+    with transport_from_args(args, "planner") as planner:
+        resume = None
+        if args.resume:
+            resume = resume_point(plan, board_state(planner, args.board_timeout))
+            _note(f"resuming run {resume.run:#010x} after step {resume.seq}")
+        return run_plan(plan, planner, args, resume, recording)
+
+
 def run(args: argparse.Namespace) -> int:
     if args.resume and args.board == "internal":
         raise UsageError("piezoviz run: --resume continues on an external board (--board external)")
     plan = plan_from_args(args)
     try:
-        if args.board == "internal":
-            config = board_config_from_args(args, actuators=plan.actuators)
-            with internal_pair(args) as (planner, board_transport):
-                board = VirtualBoard(board_transport, config)
-                with board:
-                    result = run_plan(plan, planner, args)
-        else:
-            with transport_from_args(args, "planner") as planner:
-                resume = None
-                if args.resume:
-                    resume = resume_point(plan, board_state(planner, args.board_timeout))
-                    _note(f"resuming run {resume.run:#010x} after step {resume.seq}")
-                result = run_plan(plan, planner, args, resume)
+        with ExitStack() as stack:
+            recording = None
+            if sink_from_args(args):  # rerun is imported only when a sink is asked for
+                from piezoviz.viz.runlog import run_recording
+
+                recording = stack.enter_context(run_recording(args, plan))
+            result = _run(plan, args, recording)
     except BenchError as exc:
         if exc.result is not None:
             print(exc.result.summary(), flush=True)
