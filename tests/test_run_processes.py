@@ -208,3 +208,16 @@ def test_bad_run_options_are_one_line_and_exit_2() -> None:
         )
         assert run.returncode == 2, bad
         assert len(run.stderr.strip().splitlines()) == 1, run.stderr
+
+
+def test_run_and_board_do_not_import_rerun_or_the_wires_until_used() -> None:
+    code = (
+        "import sys, piezoviz.commands.run, piezoviz.commands.board, piezoviz.cli;"
+        "piezoviz.cli.main(['run', '--transport', 'loopback']);"
+        "print(sorted(m for m in ('rerun', 'zenoh', 'can') if m in sys.modules))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "[]"
