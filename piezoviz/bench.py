@@ -47,7 +47,7 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import PiezovizError
-from planner.events import Plan
+from planner.events import KIND_START, Plan
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
 
@@ -260,6 +260,11 @@ def stream_plan(
         raise ValueError("ack_timeout and board_timeout must be > 0, resend_limit >= 0")
     if len(plan) == 0:
         raise ValueError("the plan has no events")
+    if resume is None and plan.kind[0] != KIND_START:
+        raise ValueError(
+            "a plan begins with its start event (which places the robot); "
+            "to continue one from a later step, pass resume=Sync(...)"
+        )
     return _Streamer(
         plan,
         transport,

@@ -306,6 +306,8 @@ def test_bad_arguments_are_refused() -> None:
         for kwargs in ({"window": 0}, {"batch": 0}, {"ack_timeout": 0.0}, {"resend_limit": -1}):
             with pytest.raises(ValueError, match="must be"):
                 stream_plan(table1_plan(), planner, **kwargs)
+        with pytest.raises(ValueError, match="begins with its start event"):
+            stream_plan(table1_plan().slice(1), planner)
         with pytest.raises(ValueError, match="outside the plan"):
             stream_plan(table1_plan(), planner, resume=Sync(1, 99, 0.0, 0.0, 0.0))
 
