@@ -3,9 +3,13 @@
 from __future__ import annotations
 
 import math
+import os
 import socket
-from typing import Any
+from pathlib import Path
+from typing import Any, Final
 
+import can
+import can.interfaces.virtual
 import msgspec
 
 from transports.messages import (
@@ -88,3 +92,72 @@ def sample_steps(run: int, first: int, count: int) -> Steps:
             else:
                 steps.append(Step(seq, KIND_MOVE, 1 + seq % 3, 0, 0.0, 1.0, *pose))
     return Steps(run, steps)
+
+
+class FaultyBus(can.interfaces.virtual.VirtualBus):
+    """python-can's virtual bus with injected faults.
+
+    ``refuse_after``: the bus accepts this many frames, then every ``send`` raises
+    ``can.CanOperationError`` (for ``refusals`` tries, None: for ever); ``error_every``:
+    every n-th received frame is preceded by an error frame.  In a subprocess the faults
+    come from the environment (``PIEZOVIZ_FAULTY_REFUSE_AFTER``, ``..._REFUSALS``,
+    ``..._ERROR_EVERY``), and :data:`FAULTY_PRELUDE` registers the bus as interface
+    ``faulty``.
+    """
+
+    def __init__(
+        self,
+        channel: Any = None,
+        *,
+        refuse_after: int | None = None,
+        refusals: int | None = None,
+        error_every: int | None = None,
+        **kwargs: Any,
+    ) -> None:
+        super().__init__(channel, **kwargs)
+        env = os.environ.get
+
+        def setting(value: int | None, name: str) -> int | None:
+            text = env(f"PIEZOVIZ_FAULTY_{name}")
+            return value if value is not None or text is None else int(text)
+
+        self.refuse_after = setting(refuse_after, "REFUSE_AFTER")
+        self.refusals_left = setting(refusals, "REFUSALS")
+        self.error_every = setting(error_every, "ERROR_EVERY")
+        self.accepted = 0
+        self.refused = 0
+        self.received_frames = 0
+        self.errors_injected = 0
+        self._owed_error = False
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        refusing = self.refuse_after is not None and self.accepted >= self.refuse_after
+        if refusing and (self.refusals_left is None or self.refusals_left > 0):
+            if self.refusals_left is not None:
+                self.refusals_left -= 1
+            self.refused += 1
+            raise can.CanOperationError("injected: transmit buffer full")
+        super().send(msg, timeout)
+        self.accepted += 1
+
+    def _recv_internal(self, timeout: float | None) -> tuple[can.Message | None, bool]:
+        if self._owed_error:
+            self._owed_error = False
+            self.errors_injected += 1
+            return can.Message(is_error_frame=True, arbitration_id=0, dlc=0), False
+        msg, filtered = super()._recv_internal(timeout)
+        if msg is not None and self.error_every:
+            self.received_frames += 1
+            if self.received_frames % self.error_every == 0:
+                self._owed_error = True
+        return msg, filtered
+
+
+#: ``python -c FAULTY_PRELUDE ARGS...`` runs ``piezoviz ARGS...`` with ``--can-interface faulty``.
+_TESTS: Final = str(Path(__file__).parent)
+FAULTY_PRELUDE: Final = (
+    f"import sys; sys.path.insert(0, {_TESTS!r}); import can, can.util, can.interfaces; "
+    "can.interfaces.BACKENDS['faulty'] = ('transport_helpers', 'FaultyBus'); "
+    "can.util.VALID_INTERFACES = can.util.VALID_INTERFACES | {'faulty'}; "
+    "from piezoviz.cli import main; sys.exit(main(sys.argv[1:]))"
+)

@@ -16,7 +16,7 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from types import TracebackType
-from typing import Any, Final, Literal
+from typing import Any, Final, Literal, Self
 
 from transports.messages import Message
 
@@ -76,6 +76,11 @@ class Transport(ABC):
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None
 
+    def counts(self) -> dict[str, int]:
+        """What went through the wire, by name (backends add their faults, e.g. CAN's
+        ``error_frames``): for summaries and tests."""
+        return {"sent": self.sent, "received": self.received, "rejected": self.rejected}
+
     # -- common work -------------------------------------------------------------
     def recv(self, timeout: float | None = None) -> Message | None:
         """The next message, or None after ``timeout`` seconds."""
@@ -106,7 +111,7 @@ class Transport(ABC):
     def closed(self) -> bool:
         return self._closed
 
-    def __enter__(self) -> Transport:
+    def __enter__(self) -> Self:
         return self
 
     def __exit__(

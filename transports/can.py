@@ -15,12 +15,31 @@ monitor hears every node and reports node ``n`` as bench ``f"bench{n}"``.
 ``can.Logger`` (format by extension: ``.log`` candump, ``.asc``, ``.blf``, ...).
 A board is alive while any of its frames (heartbeats at least) arrived within
 ``heartbeat_timeout`` seconds.
+
+Bus faults:
+
+* **Error frames** (a controller's error signalling: python-can's
+  ``Message.is_error_frame``) are not data: they are counted in
+  :attr:`CanTransport.error_frames`, never decoded nor counted as rejects,
+  and never fatal.  The first one, and then every tenfold, is logged as a
+  warning on the ``transports.can`` logger (stderr in the command line).
+* **A bus that refuses frames** (``send`` raises ``can.CanError`` or
+  ``OSError``, e.g. a full transmit queue, a bus-off controller, a receiver
+  whose queue is full on the virtual bus): the frame is tried again with
+  back-off (:data:`SEND_BACKOFF_S` doubling to :data:`SEND_BACKOFF_MAX_S`),
+  each try waiting at most :data:`SEND_TRY_TIMEOUT_S` for the bus, for
+  ``send_timeout`` seconds (:data:`DEFAULT_SEND_TIMEOUT_S`) in all; then one
+  :class:`~transports.base.TransportError` says ``CAN bus refuses frames: …
+  after N tries over S s``.  Retries that succeeded are counted in
+  :attr:`CanTransport.send_retries`.  A message's frames still go back to
+  back and in order (the same frame is retried before the next).
 """
 
 from __future__ import annotations
 
 import collections
 import contextlib
+import logging
 import socket
 import subprocess
 import sys
@@ -48,6 +67,15 @@ DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
 #: how long a partial batch waits for its missing frames before it is handed over (s)
 PARTIAL_TIMEOUT: Final = 0.2
+#: how long a frame the bus refuses is tried again before the send fails (s)
+DEFAULT_SEND_TIMEOUT_S: Final = 3.0
+#: how long one try may wait for room on the bus (``BusABC.send``'s timeout, s)
+SEND_TRY_TIMEOUT_S: Final = 0.05
+#: the first pause after a refused frame, doubled after each refusal up to the maximum (s)
+SEND_BACKOFF_S: Final = 0.001
+SEND_BACKOFF_MAX_S: Final = 0.25
+
+log = logging.getLogger(__name__)
 
 
 def af_can_available() -> bool:
@@ -134,7 +162,9 @@ class CanTransport(Transport):
     ``interface``, ``channel``, ``bitrate``: as for ``can.Bus`` (``interface=None``:
     python-can's config); ``node``: the bench's node id (default from the bench
     name); ``log``: a capture file; ``bus``: use an open bus instead (then
-    ``close`` leaves it open); ``bus_options``: more ``can.Bus`` arguments.
+    ``close`` leaves it open); ``bus_options``: more ``can.Bus`` arguments;
+    ``send_timeout`` (s): how long a frame the bus refuses is retried before
+    :meth:`send` fails (see the module doc).
     """
 
     name = "can"
@@ -152,8 +182,18 @@ class CanTransport(Transport):
         heartbeat_timeout: float = 1.0,
         bus: can.BusABC | None = None,
         bus_options: dict[str, Any] | None = None,
+        send_timeout: float = DEFAULT_SEND_TIMEOUT_S,
     ) -> None:
         super().__init__(bench, role)
+        if not send_timeout >= 0:
+            raise TransportError(f"CAN send timeout must be >= 0 s, not {send_timeout!r}")
+        self.send_timeout = send_timeout
+        #: Error frames seen on the bus (counted, never decoded, never fatal).
+        self.error_frames = 0
+        #: Frames the bus refused at first (each one retried with back-off) ...
+        self.refusals = 0
+        #: ... and those of them it took on a later try.
+        self.send_retries = 0
         if node is None:
             node = None if bench == "*" else node_of(bench)
         elif not 0 <= node <= MAX_NODE:
@@ -203,6 +243,15 @@ class CanTransport(Transport):
     def frames_rejected(self) -> int:
         return self._decoder.rejected
 
+    def counts(self) -> dict[str, int]:
+        """The base counts, and the bus's faults: error frames, refused and retried frames."""
+        return {
+            **super().counts(),
+            "error_frames": self.error_frames,
+            "refused_frames": self.refusals,
+            "send_retries": self.send_retries,
+        }
+
     def send(self, msg: Message) -> None:
         if self._closed:
             raise TransportError(f"CAN transport for bench {self.bench!r} is closed")
@@ -221,12 +270,53 @@ class CanTransport(Transport):
                 if logger is not None:
                     frame.timestamp = time.time()
                 try:
-                    bus.send(frame)
-                except can.CanError as exc:
-                    raise TransportError(f"the CAN bus refused a frame: {exc}") from None
+                    bus.send(frame, SEND_TRY_TIMEOUT_S)
+                except (can.CanError, OSError) as exc:
+                    self._send_again(frame, exc)
                 if logger is not None:
                     logger.on_message_received(frame)
         self.sent += 1
+
+    def _send_again(self, frame: can.Message, first: BaseException) -> None:
+        """Try a refused frame again with back-off; TransportError after ``send_timeout``."""
+        start = time.monotonic()
+        deadline = start + self.send_timeout
+        tries, pause, error = 1, SEND_BACKOFF_S, first
+        self.refusals += 1
+        if str(self.refusals).rstrip("0") == "1":  # the 1st, 10th, 100th, ...
+            log.warning(
+                "the CAN bus refused a frame (%s; %d time(s) so far): retrying for up to %g s",
+                first,
+                self.refusals,
+                self.send_timeout,
+            )
+        while (now := time.monotonic()) < deadline:
+            time.sleep(min(pause, deadline - now))
+            pause = min(2.0 * pause, SEND_BACKOFF_MAX_S)
+            tries += 1
+            try:
+                self.bus.send(frame, min(SEND_TRY_TIMEOUT_S, max(0.0, deadline - time.monotonic())))
+            except (can.CanError, OSError) as exc:
+                error = exc
+                continue
+            self.send_retries += 1
+            return
+        raise TransportError(
+            f"CAN bus refuses frames: {str(error) or type(error).__name__} (frame "
+            f"{frame.arbitration_id:#05x}) after {tries} tries over "
+            f"{time.monotonic() - start:.1f} s; is the bus connected and another node "
+            f"acknowledging (bus-off, full queue)?"
+        )
+
+    def _error_frame(self) -> None:
+        self.error_frames += 1
+        n = self.error_frames
+        if str(n).rstrip("0") == "1":  # the 1st, 10th, 100th, ...
+            log.warning(
+                "%d error frame(s) on the CAN bus (%s): counted, not decoded",
+                n,
+                self._channel or DEFAULT_CHANNEL,
+            )
 
     def _feed(self, frame: can.Message) -> None:
         if self._logger is not None:
@@ -234,7 +324,10 @@ class CanTransport(Transport):
             self._logger.on_message_received(frame)
         arbitration_id = frame.arbitration_id
         self._last_frame = now = time.monotonic()
-        if frame.is_error_frame or frame.is_remote_frame:
+        if frame.is_error_frame:
+            self._error_frame()
+            return
+        if frame.is_remote_frame:  # nothing of ours asks for frames
             self._decoder.rejected += 1
             self.rejected += 1
             return

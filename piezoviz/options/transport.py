@@ -8,7 +8,8 @@ backend:
   ``--zenoh-connect``, the only spelling when another group of the same command
   already owns ``--connect``), ``--mode peer|client``;
 - CAN: ``--can-interface``, ``--can-channel``, ``--can-bitrate``,
-  ``--can-node``, ``--can-log FILE``.
+  ``--can-node``, ``--can-log FILE``, ``--can-send-timeout S`` (how long a
+  frame the bus refuses is retried before the command fails).
 
 Files are checked while parsing, so a missing or malformed file is one usage
 error (exit 2), not a traceback.  Nothing here imports zenoh or python-can
@@ -18,6 +19,7 @@ until a file is checked or a transport is built.
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 from typing import Any, Final
 
@@ -67,6 +69,17 @@ def _endpoint(text: str) -> str:
             f"bad zenoh endpoint {text!r}: use e.g. tcp/127.0.0.1:7447"
         )
     return text
+
+
+def _seconds(text: str) -> float:
+    """argparse type: a finite, non-negative number of seconds."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, not {text!r}")
+    return value
 
 
 def _node(text: str) -> int:
@@ -150,6 +163,12 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
         type=_can_log,
         help="record the traffic (format by extension: .log candump, .asc, .blf, ...)",
     )
+    group.add_argument(
+        "--can-send-timeout",
+        metavar="S",
+        type=_seconds,
+        help="retry a frame the bus refuses for S s, then fail (default: 3)",
+    )
 
 
 def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
@@ -194,6 +213,8 @@ def transport_options(args: argparse.Namespace) -> dict[str, Any]:
         }
         if args.can_node is not None:
             options["node"] = args.can_node
+        if getattr(args, "can_send_timeout", None) is not None:
+            options["send_timeout"] = args.can_send_timeout
         return options
     return {}
 
