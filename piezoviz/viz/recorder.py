@@ -38,6 +38,7 @@ once a batch is sent: memory stays flat on long runs.
 from __future__ import annotations
 
 import threading
+import time
 from collections.abc import Mapping
 from typing import Any, Final
 
@@ -485,8 +486,11 @@ class Recorder:
             self._resends_dirty = True
 
     def _run(self) -> None:
-        while not self._stop.wait(self.interval):
+        # A fixed rate: the time a batch takes to send counts against the next wait.
+        due = time.monotonic() + self.interval
+        while not self._stop.wait(max(0.0, due - time.monotonic())):
             self.flush_live()
+            due = max(due + self.interval, time.monotonic())
 
     def flush_live(self) -> None:
         """Send everything buffered now (the background thread calls this every ``interval``)."""
