@@ -57,6 +57,8 @@ from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetr
 
 #: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
 BLOCK_ROWS: Final = 65_536
+#: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
+FLUSH_ROWS: Final = 4 * BLOCK_ROWS
 #: Seconds between two live batches.
 LIVE_INTERVAL: Final = 0.01
 #: Acks of one live batch drawn at most (the measured path, tracking error).
@@ -125,6 +127,7 @@ class Recorder:
         self._last_time = 0.0
         self._last_pose: tuple[float, float, float] | None = None
         self._clock = 0.0  # bench time at the end of the last event logged (s)
+        self._unflushed = 0  # rows logged since the last wait for the sink
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._closed = False
@@ -320,6 +323,12 @@ class Recorder:
             t = self._times(rows) if times is None else np.asarray(times[start:stop], float)
             seq = np.arange(first_seq + start, first_seq + stop, dtype=np.int64)
             self._log_steps(seq, rows, t)
+            self._unflushed += stop - start
+            if self._unflushed >= FLUSH_ROWS:
+                # rerun's sink queues what it has not written yet: without a flush now and
+                # then, a long plan logged faster than the file is written grows in memory.
+                self.stream.flush(timeout_sec=60.0)
+                self._unflushed = 0
 
     def _times(self, rows: Plan) -> FloatArray:
         """Bench times at the end of ``rows``, continuing from the last event logged."""
