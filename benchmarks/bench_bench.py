@@ -301,41 +301,11 @@ def raw_can_frames(n: int, *, interface: str, channel: str) -> float:
 
 @contextmanager
 def can_remote_server() -> Iterator[str]:
-    port = free_port()
-    proc = subprocess.Popen(
-        [
-            sys.executable,
-            "-m",
-            "can_remote",
-            "-H",
-            "127.0.0.1",
-            "-p",
-            str(port),
-            "-i",
-            "virtual",
-            "-c",
-            "bench",
-        ],
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    try:
-        deadline = time.monotonic() + 20
-        while True:
-            with socket.socket() as sock:
-                if sock.connect_ex(("127.0.0.1", port)) == 0:
-                    break
-            if time.monotonic() > deadline:
-                raise RuntimeError("can_remote did not start")
-            time.sleep(0.05)
-        yield f"ws://127.0.0.1:{port}/"
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait(5)
+    """A python-can-remote server of a virtual bus on a free loopback port; its URL."""
+    from transports.can import remote_server
+
+    with remote_server(free_port(), channel="bench") as url:
+        yield url
 
 
 def can_frame_bits_worst(data_bytes: int = 8) -> int:

@@ -119,9 +119,10 @@ def wait_for_port(port: int, timeout: float = 20.0) -> None:
 def can_remote_bus(spawn: Callable[[list[str]], Proc], channel: str) -> str:
     """Start a python-can-remote server of a virtual bus on loopback; its client channel."""
     pytest.importorskip("can_remote")
+    from transports.can import remote_server_command
+
     port = free_port()
-    argv = ["-H", "127.0.0.1", "-p", str(port), "-i", "virtual", "-c", channel]
-    spawn([sys.executable, "-m", "can_remote", *argv])
+    spawn(remote_server_command(port, channel=channel))
     wait_for_port(port)
     return f"ws://127.0.0.1:{port}/"
 
