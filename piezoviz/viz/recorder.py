@@ -204,6 +204,10 @@ class Recorder:
     # -- static content --------------------------------------------------------
     def _log_static(self, curve_xy: tuple[FloatArray, FloatArray] | None) -> None:
         log, p, shape = self.stream.log, self.path, self._shape
+        # rerun's 2D views draw y downwards (image convention, rerun issue #1387);
+        # the bench plane has y up.  Mirroring the scene's root keeps the logged
+        # values the bench's own (hover shows true x, y) and draws y up.
+        log(p(scene.WORLD), rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
         if curve_xy is not None:
             strip = np.column_stack([np.asarray(curve_xy[0]), np.asarray(curve_xy[1])])
             strip = strip[np.all(np.isfinite(strip), axis=1)]

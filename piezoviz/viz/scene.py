@@ -21,6 +21,7 @@ FloatArray = npt.NDArray[np.float64]
 ColorArray = npt.NDArray[np.uint8]
 
 # -- entity paths (relative to a recorder's prefix) ---------------------------
+WORLD: Final = "world"  # the bench plane (x, y up), mirrored for rerun's y-down 2D view
 CURVE: Final = "world/curve"
 PLAN_POINTS: Final = "world/plan/points"
 PLAN_PATH: Final = "world/plan/path"
