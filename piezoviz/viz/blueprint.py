@@ -38,7 +38,7 @@ def bench_layout(prefix: str = "", *, name: str | None = None) -> rrb.Horizontal
         # The space's origin is the bench, not its world: a view ignores its
         # origin's own transform, and world's (a y mirror) must apply.
         origin=prefix or "/",
-        contents=[f"+ /{_join(prefix, scene.WORLD)}/**"],
+        contents=[f"+ {_join(prefix, scene.WORLD)}/**"],
         name=f"{name or prefix or 'bench'}: plane (x, y in curve units)",
         # The planned points and the measured path accumulate up to the cursor.
         overrides={
