@@ -62,8 +62,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--no-progress", action="store_true", help="no progress bar (it goes to stderr)"
     )
-    add_sink_arguments(parser, default_save=DEFAULT_FILE)
     add_transport_arguments(parser)
+    # After the transport, as in `piezoviz run`: zenoh keeps --connect, rerun's is --rerun-connect.
+    add_sink_arguments(parser, default_save=DEFAULT_FILE)
 
 
 def run(args: argparse.Namespace) -> int:

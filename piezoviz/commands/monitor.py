@@ -20,8 +20,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from piezoviz.options.sinks import add_sink_arguments
     from piezoviz.options.transport import add_transport_arguments
 
-    add_sink_arguments(parser)
     add_transport_arguments(parser)  # --bench NAME, or '*' for every bench
+    # After the transport, as in `piezoviz run`: zenoh keeps --connect, rerun's is --rerun-connect.
+    add_sink_arguments(parser)
     parser.add_argument(
         "--duration", type=float, metavar="S", help="stop after S seconds (default: never)"
     )

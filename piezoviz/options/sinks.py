@@ -1,9 +1,11 @@
 """The rerun sink options, defined once for every command that logs.
 
 ``--save FILE.rrd`` (a recording file), ``--spawn`` (start a native viewer),
-``--connect [URL]`` (a running viewer, ``rerun+http://127.0.0.1:9876/proxy``
-by default), ``--serve-web`` (rerun's web viewer, served by the ``rerun`` CLI
-bound to 127.0.0.1, never to every interface).  Several may be combined: the
+``--rerun-connect [URL]`` (a running viewer, ``rerun+http://127.0.0.1:9876/proxy``
+by default; also ``--connect`` where no zenoh group owns it — the bench
+commands add the transport first, so there zenoh's ``--connect`` wins),
+``--serve-web`` (rerun's web viewer, served by the ``rerun`` CLI bound to
+127.0.0.1, never to every interface).  Several may be combined: the
 recording goes to all of them.
 
 Nothing here imports rerun until a sink is opened (:func:`open_sink`).
