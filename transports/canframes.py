@@ -69,6 +69,7 @@ Messages and their frames (a message's frames are sent back to back):
 
 from __future__ import annotations
 
+import functools
 import math
 import zlib
 from collections import deque
@@ -116,6 +117,7 @@ REJECT_CODES: Final = (
     "unknown-run",
     "stale-run",
     "undecodable",
+    "busy",
 )
 STATUSES: Final = ("idle", "rotating", "moving", "fault")
 ROLES: Final = ("planner", "board", "monitor")
@@ -137,8 +139,9 @@ _STARTS: Final = {
 NAN: Final = math.nan
 
 
+@functools.cache
 def load_database() -> cantools.database.can.Database:
-    """The frames of ``transports/piezo.dbc``."""
+    """The frames of ``transports/piezo.dbc`` (parsed once: read it, never change it)."""
     text = resources.files("transports").joinpath("piezo.dbc").read_text(encoding="utf-8")
     db = cantools.database.load_string(text, database_format="dbc")
     assert isinstance(db, cantools.database.can.Database)
