@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import re
 from pathlib import Path
 from typing import Any, Final
 
@@ -62,13 +63,56 @@ def _can_log(text: str) -> Path:
     return path
 
 
+#: zenoh's link protocols; those of the first set take a ``host:port`` address.
+_IP_PROTOCOLS: Final = ("tcp", "udp", "tls", "quic", "ws")
+_OTHER_PROTOCOLS: Final = ("unixsock-stream", "unixpipe", "serial", "vsock")
+_HOST_PORT: Final = re.compile(r"(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
+
+
 def _endpoint(text: str) -> str:
-    """argparse type: a zenoh endpoint ``proto/address``."""
-    if "/" not in text or text.startswith("/"):
+    """argparse type: a zenoh endpoint ``proto/address``, e.g. ``tcp/127.0.0.1:7447``.
+
+    ``tcp``/``udp``/``tls``/``quic``/``ws`` need ``host:port`` (port 0..65535; an IPv6
+    host in brackets); zenoh's ``?metadata`` and ``#config`` suffixes are kept.
+    """
+    proto, _, address = text.partition("/")
+    address = address.split("?")[0].split("#")[0]
+    example = "use e.g. tcp/127.0.0.1:7447"
+    if not address or proto not in (*_IP_PROTOCOLS, *_OTHER_PROTOCOLS):
+        known = ", ".join((*_IP_PROTOCOLS, *_OTHER_PROTOCOLS))
         raise argparse.ArgumentTypeError(
-            f"bad zenoh endpoint {text!r}: use e.g. tcp/127.0.0.1:7447"
+            f"bad zenoh endpoint {text!r}: PROTOCOL/ADDRESS with a protocol of {known}; {example}"
+        )
+    if proto in _IP_PROTOCOLS:
+        found = _HOST_PORT.fullmatch(address)
+        if found is None or int(found.group(2)) > 65535:
+            raise argparse.ArgumentTypeError(
+                f"bad zenoh endpoint {text!r}: {proto} needs HOST:PORT (port 0..65535); {example}"
+            )
+    return text
+
+
+def _bench(text: str) -> str:
+    """argparse type: a bench name (letters, digits, '-', '_'; '*' alone for every bench)."""
+    if text != "*" and not re.fullmatch(r"[A-Za-z0-9_-]+", text):
+        raise argparse.ArgumentTypeError(
+            f"bad bench name {text!r}: use letters, digits, '-' and '_' ('*' alone: every "
+            "bench, for a monitor)"
         )
     return text
+
+
+def _bitrate(text: str) -> int:
+    """argparse type: a CAN bit rate (bit/s, a positive integer)."""
+    try:
+        value = int(text)
+    except ValueError:
+        value = 0
+    if value <= 0:
+        raise argparse.ArgumentTypeError(
+            f"expected a bit rate in bit/s (a positive integer, e.g. 500000), not {text!r}"
+        )
+    return value
 
 
 def _seconds(text: str) -> float:
@@ -150,7 +194,7 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="CHANNEL",
         help="channel (vcan0, ws://127.0.0.1:PORT/ for remote, ...; virtual default: piezo)",
     )
-    group.add_argument("--can-bitrate", metavar="BIT/S", type=int, help="bus bit rate")
+    group.add_argument("--can-bitrate", metavar="BIT/S", type=_bitrate, help="bus bit rate")
     group.add_argument(
         "--can-node",
         metavar="N",
@@ -182,6 +226,7 @@ def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bench",
         default=DEFAULT_BENCH,
+        type=_bench,
         metavar="NAME",
         help=f"bench name: the zenoh key namespace and the CAN node (default: {DEFAULT_BENCH})",
     )
@@ -232,6 +277,6 @@ def transport_from_args(
     try:
         return cls(bench or args.bench, role, **transport_options(args))
     except TransportError as exc:
-        if str(exc).startswith("bad bench name"):
+        if str(exc).startswith(("bad bench name", "only a monitor")):
             raise UsageError(f"piezoviz: {exc}") from None
         raise
