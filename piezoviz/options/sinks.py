@@ -349,8 +349,8 @@ class OpenSink:
         """Flush and close; with a web server and ``linger``, serve until Ctrl-C first."""
         self.stream.flush(timeout_sec=30.0)
         if self.server is not None and linger:
-            print(f"serving the web viewer at {self.server.url} (Ctrl-C to stop)", flush=True)
-            try:
+            try:  # Ctrl-C may come as soon as the line is out
+                print(f"serving the web viewer at {self.server.url} (Ctrl-C to stop)", flush=True)
                 while self.server._proc.poll() is None:
                     time.sleep(0.2)
             except KeyboardInterrupt:
