@@ -1,0 +1,155 @@
+"""Several benches on one zenoh router: N boards, N planners and one monitor recording all.
+
+``python benchmarks/many_benches.py [--benches 8] [--ds 0.002]``
+
+One ``piezoviz router``; per bench ``bK`` (K = 1..N) a ``piezoviz board`` and a
+``piezoviz run --board external``, all clients of the router, started together; one
+``piezoviz monitor --bench '*'`` records every bench to one ``.rrd``.  Bench K runs
+the y = x² path with Δs = ds·(1 + K/10), so that every bench has a different number
+of steps and a step that reached another bench's board would show there.
+
+Checked and printed: every planner acknowledged all its steps; every board executed
+exactly its own bench's steps in one run, the run id its own planner printed, with no
+duplicates, rejects or undecodable messages (a step of another bench would be an
+``unknown-run`` reject or a second run); the monitor heard all N benches.  Figures:
+wall time until the last planner finished, per-bench steps/s and p99 latency, and
+the aggregate steps/s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from soak import PIEZOVIZ, Proc, free_port, processes
+
+from planner import ExplicitCurve, plan
+
+CURVE = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"]
+
+
+def bench_ds(ds: float, k: int) -> float:
+    return ds * (1 + k / 10)
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--benches", type=int, default=8)
+    parser.add_argument(
+        "--ds", type=float, default=0.0002, help="Δs of bench 0 (mm); 0.002 for a short run"
+    )
+    parser.add_argument("--timeout", type=float, default=150.0, help="for the planners (s)")
+    args = parser.parse_args()
+    names = [f"b{k}" for k in range(1, args.benches + 1)]
+    steps = {
+        name: len(plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120,
+                       ds=bench_ds(args.ds, k)))
+        for k, name in enumerate(names, start=1)
+    }  # fmt: skip
+    tmp = Path(tempfile.mkdtemp(prefix="piezoviz-benches-"))
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    client = ["--transport", "zenoh", "--mode", "client"]
+    failures: list[str] = []
+    with processes() as started:
+        router = Proc("router", [*PIEZOVIZ, "router", "--listen", endpoint])
+        started.append(router)
+        router.wait_for("router listening")
+        boards = {}
+        for name in names:
+            boards[name] = Proc(
+                f"board {name}",
+                [*PIEZOVIZ, "board", *client, "--connect", endpoint, "--bench", name],
+            )
+            started.append(boards[name])
+        monitor = Proc(
+            "monitor",
+            [
+                *PIEZOVIZ,
+                "monitor",
+                *client,
+                "--zenoh-connect",
+                endpoint,
+                "--bench",
+                "*",
+                "--save",
+                str(tmp / "benches.rrd"),
+            ],
+        )
+        started.append(monitor)
+        for proc in [*boards.values(), monitor]:
+            proc.wait_for("ready|monitoring", timeout=60)
+        t0 = time.monotonic()
+        planners = {}
+        for k, name in enumerate(names, start=1):
+            planners[name] = Proc(
+                f"planner {name}",
+                [
+                    *PIEZOVIZ,
+                    "run",
+                    "--board",
+                    "external",
+                    *client,
+                    "--connect",
+                    endpoint,
+                    "--bench",
+                    name,
+                    *CURVE,
+                    "--ds",
+                    repr(bench_ds(args.ds, k)),
+                    "--board-timeout",
+                    "30",
+                ],
+            )
+            started.append(planners[name])
+        for proc in planners.values():
+            try:
+                proc.popen.wait(max(1.0, args.timeout - (time.monotonic() - t0)))
+            except subprocess.TimeoutExpired:  # a planner that hangs: a failure, reported
+                failures.append(f"{proc.name} did not finish within {args.timeout:g} s")
+        wall = time.monotonic() - t0
+        time.sleep(1.0)  # the monitor hears the last telemetry
+        outs = {name: proc.stop() for name, proc in planners.items()}
+        board_outs = {name: proc.stop() for name, proc in boards.items()}
+        monitor_out = monitor.stop()
+        router.stop()
+    total = 0
+    print(f"{len(names)} benches on one router, {sum(steps.values()):,} steps in all")
+    for name in names:
+        n, out, board_out = steps[name], outs[name], board_outs[name]
+        run = re.search(r"run (0x[0-9a-f]+): (\d+)/(\d+) steps acknowledged", out)
+        rate = re.search(r"([\d,]+) steps/s.*p99 ([\d,]+) µs", out)
+        runs = re.findall(
+            r"run (0x[0-9a-f]+): (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out
+        )
+        undecodable = re.search(r"(\d+) undecodable", board_out)
+        ok = (
+            run is not None
+            and run.group(2) == run.group(3) == str(n)
+            and runs == [(run.group(1), str(n), "0", "0")]
+            and undecodable is not None
+            and undecodable.group(1) == "0"
+        )
+        if not ok:
+            failures.append(f"{name}: planner {out.strip()[-300:]!r}; board {board_out!r}")
+        total += n if ok else 0
+        figures = f"{rate.group(1)} steps/s, p99 {rate.group(2)} µs" if rate else "no summary"
+        print(f"  {name}: {n:,} steps, {'ok' if ok else 'FAILED'}; board ran {len(runs)} "
+              f"run(s) {runs}; {figures}")  # fmt: skip
+    heard = re.search(r"heard (\d+) messages from (\d+) bench\(es\): (.*)", monitor_out)
+    if heard is None or int(heard.group(2)) != len(names):
+        failures.append(f"monitor: {monitor_out.strip()!r}")
+    else:
+        print(f"  monitor heard {int(heard.group(1)):,} messages from {heard.group(2)} benches")
+    print(f"all benches done in {wall:.1f} s: {total / wall:,.0f} steps/s over all benches")
+    for failure in failures:
+        print("FAILED:", failure)
+    return 1 if failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,283 @@
+"""Soak: ~1,000,000 steps through each transport, board, planner and monitor in separate processes.
+
+``python benchmarks/soak.py [--steps-ds DS] [--transport zenoh can] [--no-monitor]``
+
+zenoh: ``piezoviz board --listen A``, ``piezoviz monitor --zenoh-listen B --zenoh-connect
+A --save soak.rrd`` and ``piezoviz run --board external --connect A --connect B``: three
+peers on tcp/127.0.0.1, every pair linked directly.  CAN: a python-can-remote server
+carries a virtual bus between the three processes (``--can-interface remote``).  The
+path is y = x² over [-2, 2] at α = 120°; Δs = 1.86e-5 mm gives 999,309 events (a turn
+and a move per Δs; Δs = 9.3e-6 gives twice as many).  The board runs as fast as
+possible and keeps a ``--state`` file, which this script reads to follow the run.
+
+Printed per transport: steps, throughput, step→ack latency p50/p99, resends (from the
+planner's summary), what the board executed (duplicates, rejects), what the monitor
+heard, and each process's resident memory (psutil): idle before the run, when the run is
+10 % through (past the warm-up of buffers and caches) and 98 % through, with the growth
+between (the goal: < 10 %), beside its peak.  ``--ds 1e-4`` makes a
+short run (~185k events).
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import psutil
+
+from planner import ExplicitCurve, plan
+
+PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
+CURVE = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port: int = s.getsockname()[1]
+        return port
+
+
+@dataclass
+class Proc:
+    """A child process, its output collected by a thread, its memory sampled on demand."""
+
+    name: str
+    argv: list[str]
+    popen: subprocess.Popen[str] = field(init=False)
+    out: list[str] = field(default_factory=list)
+    err: list[str] = field(default_factory=list)
+    rss: dict[str, int] = field(default_factory=dict)
+    peak: int = 0
+
+    def __post_init__(self) -> None:
+        self.popen = subprocess.Popen(
+            self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for stream, sink in ((self.popen.stdout, self.out), (self.popen.stderr, self.err)):
+            threading.Thread(target=self._pump, args=(stream, sink), daemon=True).start()
+        self.ps = psutil.Process(self.popen.pid)
+
+    @staticmethod
+    def _pump(stream: object, sink: list[str]) -> None:
+        for line in stream:  # type: ignore[attr-defined]
+            sink.append(line)
+
+    def wait_for(self, pattern: str, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while not any(re.search(pattern, line) for line in self.out):
+            if self.popen.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(f"{self.name} did not say {pattern!r}: {self.out} {self.err}")
+            time.sleep(0.02)
+
+    def sample(self, label: str | None = None) -> int:
+        try:
+            rss = int(self.ps.memory_info().rss)
+        except psutil.Error:
+            return 0
+        self.peak = max(self.peak, rss)
+        if label is not None:
+            self.rss[label] = rss
+        return rss
+
+    def stop(self, timeout: float = 60.0) -> str:
+        if self.popen.poll() is None:
+            self.popen.send_signal(signal.SIGTERM)
+        try:
+            self.popen.wait(timeout)
+        except subprocess.TimeoutExpired:
+            self.popen.kill()
+            self.popen.wait(10)
+        time.sleep(0.1)  # the pumps read the last lines
+        return "".join(self.out)
+
+
+@contextlib.contextmanager
+def processes() -> Iterator[list[Proc]]:
+    """Every process started in the block is stopped (SIGTERM, then SIGKILL) at its end."""
+    started: list[Proc] = []
+    try:
+        yield started
+    finally:
+        for proc in reversed(started):
+            if proc.popen.poll() is None:
+                proc.popen.kill()
+                proc.popen.wait(10)
+
+
+def state_seq(path: Path) -> int:
+    """The board's last executed step, from its ``--state`` file (-1 before any)."""
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return -1
+    return struct.unpack_from("<q", data, 16)[0] if len(data) >= 24 else -1
+
+
+def wires(transport: str, tmp: Path, started: list[Proc]) -> tuple[list[str], list[str], list[str]]:
+    """(board, monitor, planner) wire options; starts the CAN bus server when needed."""
+    if transport == "zenoh":
+        a, b = f"tcp/127.0.0.1:{free_port()}", f"tcp/127.0.0.1:{free_port()}"
+        base = ["--transport", "zenoh", "--bench", "soak"]
+        return (
+            [*base, "--listen", a],
+            [*base, "--zenoh-listen", b, "--zenoh-connect", a],
+            [*base, "--connect", a, "--connect", b],
+        )
+    from transports.can import remote_server_command
+
+    port = free_port()
+    server = Proc("can-remote", remote_server_command(port, channel="soak"))
+    started.append(server)
+    deadline = time.monotonic() + 20
+    while True:
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                break
+        if time.monotonic() > deadline:
+            raise RuntimeError("python-can-remote did not start")
+        time.sleep(0.05)
+    can = ["--transport", "can", "--bench", "soak1", "--can-interface", "remote",
+           "--can-channel", f"ws://127.0.0.1:{port}/"]  # fmt: skip
+    return can, can, can
+
+
+def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, object]:
+    n = len(plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=ds))
+    tmp = Path(tempfile.mkdtemp(prefix="piezoviz-soak-"))
+    state = tmp / "board.state"
+    with processes() as started:
+        board_wire, monitor_wire, planner_wire = wires(transport, tmp, started)
+        board = Proc("board", [*PIEZOVIZ, "board", *board_wire, "--state", str(state)])
+        started.append(board)
+        board.wait_for("ready")
+        watched = [board]
+        mon = None
+        if monitor:
+            mon = Proc(
+                "monitor",
+                [*PIEZOVIZ, "monitor", *monitor_wire, "--save", str(tmp / "soak.rrd")],
+            )
+            started.append(mon)
+            mon.wait_for("monitoring")
+            watched.append(mon)
+        for proc in watched:
+            proc.sample("ready")
+        t0 = time.monotonic()
+        run = Proc(
+            "planner",
+            [
+                *PIEZOVIZ,
+                "run",
+                "--board",
+                "external",
+                "--board-timeout",
+                "30",
+                *CURVE,
+                "--ds",
+                repr(ds),
+                *planner_wire,
+            ],
+        )
+        started.append(run)
+        watched.append(run)
+        marks = {"start": 0.10 * n, "end": 0.98 * n}
+        while run.popen.poll() is None and time.monotonic() - t0 < timeout:
+            seq = state_seq(state)
+            for label, at in marks.items():
+                if seq >= at and label not in board.rss:
+                    for proc in watched:
+                        proc.sample(label)
+            for proc in watched:
+                proc.sample()
+            time.sleep(0.05)
+        wall = time.monotonic() - t0
+        if run.popen.poll() is None:
+            run.popen.kill()
+        run.stop()
+        time.sleep(0.5)
+        board_out = board.stop()
+        monitor_out = mon.stop() if mon is not None else ""
+    summary = "".join(run.out)
+    figures: dict[str, object] = {"transport": transport, "events": n, "wall_s": wall}
+    if found := re.search(
+        r"(\d+)/(\d+) steps acknowledged, (\d+) sent \((\d+) resent in (\d+) resends", summary
+    ):
+        figures.update(zip(("acked", "steps", "sent", "resent", "resends"),
+                           map(int, found.groups()), strict=True))  # fmt: skip
+    if found := re.search(
+        r"([\d.]+) s, ([\d,]+) steps/s.*p50 ([\d,]+) µs p99 ([\d,]+) µs", summary
+    ):
+        elapsed, rate, p50, p99 = found.groups()
+        figures.update(
+            elapsed_s=float(elapsed),
+            steps_per_s=int(rate.replace(",", "")),
+            p50_us=int(p50.replace(",", "")),
+            p99_us=int(p99.replace(",", "")),
+        )
+    if found := re.search(r"(\d+) executed, (\d+) duplicates, (\d+) rejected", board_out):
+        figures.update(zip(("executed", "duplicates", "rejected"),
+                           map(int, found.groups()), strict=True))  # fmt: skip
+    if found := re.search(r"heard (\d+) messages", monitor_out):
+        figures["monitor_messages"] = int(found.group(1))
+    for proc in watched:
+        ready, start, end = (proc.rss.get(k, 0) for k in ("ready", "start", "end"))
+        figures[f"rss_{proc.name}"] = (ready, start, end, proc.peak)
+    figures["errors"] = "".join(run.err).strip().splitlines()[-3:]
+    return figures
+
+
+def show(f: dict[str, object]) -> None:
+    mb = 1 / 2**20
+    print(f"\n== {f['transport']}: {f['events']:,} events, {f['wall_s']:.1f} s wall ==")
+    if "acked" in f:
+        print(f"  planner: {f['acked']:,}/{f['steps']:,} acknowledged, {f['sent']:,} sent, "
+              f"{f['resent']:,} resent in {f['resends']} resends")  # fmt: skip
+    if "steps_per_s" in f:
+        print(f"  throughput {f['steps_per_s']:,} steps/s over {f['elapsed_s']:.1f} s; "
+              f"step→ack latency p50 {f['p50_us']:,} µs, p99 {f['p99_us']:,} µs")  # fmt: skip
+    if "executed" in f:
+        print(f"  board: {f['executed']:,} executed, {f['duplicates']:,} duplicates, "
+              f"{f['rejected']:,} rejected")  # fmt: skip
+    if "monitor_messages" in f:
+        print(f"  monitor: heard {f['monitor_messages']:,} messages")
+    for key, value in f.items():
+        if key.startswith("rss_"):
+            assert isinstance(value, tuple)
+            ready, start, end, peak = (int(v) for v in value)
+            growth = (end / start - 1) * 100 if start else float("nan")
+            verdict = "flat" if growth < 10 else "GROWS"
+            before = f"{ready * mb:6.1f} MB idle, " if ready else ""
+            print(f"  {key[4:]:8s} RSS {before}{start * mb:6.1f} MB at 10 % → {end * mb:6.1f} MB "
+                  f"at 98 % ({growth:+.1f} %, {verdict}), peak {peak * mb:.1f} MB")  # fmt: skip
+    if f.get("acked") != f.get("steps") and f.get("errors"):
+        print("  planner said:", *f["errors"], sep="\n    ")  # type: ignore[misc]
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--ds", type=float, default=1.86e-5, help="Δs (mm); 1e-4 for a short run")
+    parser.add_argument("--transport", nargs="+", default=["zenoh", "can"],
+                        choices=("zenoh", "can"))  # fmt: skip
+    parser.add_argument("--no-monitor", action="store_true", help="board and planner only")
+    parser.add_argument("--timeout", type=float, default=170.0, help="per transport (s)")
+    args = parser.parse_args()
+    for transport in args.transport:
+        show(soak(transport, args.ds, not args.no_monitor, args.timeout))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
