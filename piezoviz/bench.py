@@ -25,6 +25,15 @@ one.  It is go-back-N over an idempotent board (see :mod:`piezoviz.board`):
 * **Resume** (``resume``, e.g. after a planner crash): the first message is
   the given ``Sync``; a board still in that run and further along simply
   re-acknowledges its own, newer state, so no step is repeated.
+* **One controller per bench** (the board's lease, see :mod:`piezoviz.board`):
+  while the planner has nothing to send for :data:`KEEPALIVE_S` it sends a
+  ``Sync`` of its last ack (the board only re-acknowledges it), so its run
+  keeps the board however long the board takes; after the last ack, and when
+  it gives up, it releases the board with an empty ``Steps`` batch of its run.
+  Until the board acknowledges something of the run, only one batch is in
+  flight.  A board held by another run refuses this one as ``busy``: the run fails at
+  once (:class:`BenchError`, "bench … is busy: run … is in progress"),
+  nothing of it executed.
 
 Any other refusal (an unknown kind, a bad actuator, …) is a :class:`BenchError`:
 the plan is wrong for this board, and guessing would move the robot wrongly.
@@ -35,6 +44,7 @@ it, one sample per step (:attr:`RunResult.latencies_s`).
 
 from __future__ import annotations
 
+import contextlib
 import math
 import secrets
 import time
@@ -48,7 +58,7 @@ import numpy.typing as npt
 
 from piezoviz.errors import PiezovizError
 from planner.events import KIND_START, Plan
-from transports.base import Transport
+from transports.base import Transport, TransportError
 from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
 
 __all__ = [
@@ -74,6 +84,9 @@ DEFAULT_RESEND_LIMIT: Final = 10
 DEFAULT_BOARD_TIMEOUT_S: Final = 5.0
 #: How often a planner waiting for acks asks the transport whether the board is up (s).
 LIVENESS_CHECK_S: Final = 0.1
+#: A planner that sent nothing for this long renews its lease on the board (s); keep
+#: the board's lease (``piezoviz board --lease``, 2 s by default) several times longer.
+KEEPALIVE_S: Final = 0.25
 
 #: Refusals that the planner repairs by itself.
 _REPAIRABLE: Final = ("gap", "unknown-run")
@@ -109,6 +122,7 @@ class RunResult:
     resent: int = 0  # step retransmissions
     resends: int = 0  # go-back events (timeouts, gaps, re-syncs)
     syncs: int = 0
+    keepalives: int = 0  # Syncs of the last ack that only renew the lease
     messages: int = 0  # Steps/Sync messages sent
     acks: int = 0
     telemetry: int = 0
@@ -333,6 +347,10 @@ class _Streamer:
         self.failures = 0  # resends in a row without progress
         self.srtt = 0.0  # smoothed step → ack latency (s)
         self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
+        self.sent_last = self.progress_at  # when a Steps/Sync last went out
+        self.other_run = 0  # the last other run the board was heard in
+        self.accepted = False  # the board acknowledged something of this run
+        self.released = False
 
     # -- helpers -------------------------------------------------------------------
     def note(self, text: str) -> None:
@@ -341,7 +359,33 @@ class _Streamer:
 
     def fail(self, message: str) -> BenchError:
         self.finish()
+        self.release()
         return BenchError(message, self.result)
+
+    def release(self) -> None:
+        """Tell the board this run is over (an empty batch): it frees the bench at once.
+
+        Best effort: a lost release only means the board's lease runs out instead.
+        """
+        if self.released:
+            return
+        self.released = True
+        with contextlib.suppress(TransportError):
+            self.transport.send(Steps(self.run_id, []))
+
+    def busy(self, msg: Reject) -> BenchError:
+        """The error of a run refused because another run holds the board."""
+        other = self.other_run
+        if not other:  # CAN carries no detail: learn the holder from the board's heartbeat
+            deadline = time.monotonic() + 0.5
+            while not other and (remaining := deadline - time.monotonic()) > 0:
+                heard = self.transport.recv(remaining)
+                if isinstance(heard, Heartbeat | Ack | Telemetry) and heard.run != self.run_id:
+                    other = heard.run
+        holder = f"run {other:#010x}" if other else "another run"
+        return self.fail(
+            f"bench {self.transport.bench} is busy: {holder} is in progress; wait for it or stop it"
+        )
 
     def finish(self) -> None:
         r = self.result
@@ -399,6 +443,8 @@ class _Streamer:
         r = self.result
         if self.observer is not None:
             self.observer(msg)
+        if isinstance(msg, Ack | Telemetry | Heartbeat) and msg.run not in (0, self.run_id):
+            self.other_run = msg.run
         if isinstance(msg, Ack):
             if msg.run == self.run_id:
                 self.on_ack(msg, now)
@@ -414,6 +460,7 @@ class _Streamer:
     def on_ack(self, msg: Ack, now: float) -> None:
         r = self.result
         r.acks += 1
+        self.accepted = True
         seq = min(msg.seq, self.n - 1)
         if seq > self.acked:
             lo = self.acked + 1
@@ -451,14 +498,34 @@ class _Streamer:
             if now - self.last_rewind > self.ack_timeout / 4:  # once per burst of refusals
                 self.note(f"board does not know run {self.run_id:#x}: re-syncing at {self.acked}")
                 self.rewind(now, sync=True)
+        elif msg.code == "busy":
+            raise self.busy(msg)
+        elif msg.code == "stale-run":
+            raise self.fail(
+                f"the board on bench {self.transport.bench} has left run {self.run_id:#010x} "
+                "for another run (this planner was silent for longer than the board's lease?)"
+            )
         else:
             raise self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
 
     # -- the loop -------------------------------------------------------------------------
     def run(self, linger: float = 0.0) -> RunResult:
+        r, t0 = self.result, self.t0
+        try:
+            self.loop()
+        except BaseException:
+            self.release()  # a run that stops for any reason frees the bench
+            raise
+        r.elapsed_s = time.monotonic() - t0
+        self.finish()
+        self.release()
+        self.linger(linger)
+        return r
+
+    def loop(self) -> None:
+        """Stream until every step is acknowledged (or raise :class:`BenchError`)."""
         transport, r = self.transport, self.result
         send, recv, steps = transport.send, transport.recv, self.steps
-        t0 = self.t0
         self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
         last = self.n - 1
@@ -469,8 +536,10 @@ class _Streamer:
                 r.syncs += 1
                 r.messages += 1
                 self.pending_sync = None
-            # Fill the window.
-            limit = min(self.acked + 1 + self.window, self.n)
+                self.sent_last = now
+            # Fill the window; until the board has taken the run, one batch only (a busy
+            # board refuses one batch, not a window of them).
+            limit = min(self.acked + 1 + (self.window if self.accepted else self.batch), self.n)
             while self.next < limit:
                 hi = min(self.next + self.batch, limit)
                 send(Steps(self.run_id, steps[self.next : hi]))
@@ -478,6 +547,7 @@ class _Streamer:
                 r.sent += hi - self.next
                 r.messages += 1
                 self.next = hi
+                self.sent_last = now
             # Wait for what the board says (checking on the board every LIVENESS_CHECK_S);
             # drain what is queued.
             timeout = max(0.0, min(LIVENESS_CHECK_S, self.progress_at + self.ack_timeout - now))
@@ -490,6 +560,12 @@ class _Streamer:
             if self.acked >= last:
                 break
             now = time.monotonic()
+            if now - self.sent_last >= KEEPALIVE_S and self.last_pose is not None:
+                # Renew the lease: a Sync of the last ack changes nothing on the board.
+                send(Sync(self.run_id, self.acked, *self.last_pose))
+                r.keepalives += 1
+                r.messages += 1
+                self.sent_last = now
             if now - self.alive_checked >= LIVENESS_CHECK_S:
                 self.alive_checked = now
                 if transport.peer_alive() is False:  # a board crash: pause, then re-sync
@@ -514,10 +590,6 @@ class _Streamer:
             self.note(f"no ack for {self.ack_timeout:g} s: resending from step {self.acked + 1}")
             self.progress_at = now
             self.rewind(now, sync=False)
-        r.elapsed_s = time.monotonic() - t0
-        self.finish()
-        self.linger(linger)
-        return r
 
     def linger(self, seconds: float) -> None:
         """Dispatch what the board still says, until its idle telemetry of the last step."""

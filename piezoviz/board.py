@@ -44,15 +44,33 @@ Protocol, per run (a run is named by a 32-bit id, 0 meaning "no run"):
   re-acknowledged (the board's state is newer); otherwise it sets the run,
   ``last = seq`` and the pose.
 
+One controller per bench: the current run holds the board by a **lease**.  It
+is *live* from its first message until its planner releases it (an empty
+``Steps`` batch of the run: "end of run", sent after the last ack) or until
+``lease_s`` (default 2 s) pass without a message of the run and without the
+board executing any of its steps (a planner keeps it alive while it waits,
+see :mod:`piezoviz.bench`).  While it is live, anything that would begin
+another run (a start step, a ``Sync`` or steps of another run id) is refused
+as ``busy`` and changes nothing, so two planners never interleave steps on one
+robot; the planner of the current run may always continue (``--resume``).
+A crashed planner stops sending, so its lease expires and the next run is
+accepted.  A board restarted on its state file holds the saved run for a
+lease from its start, which gives that run's planner time to come back.
+``lease_s = 0`` turns the lease off (any new run takes over at once).
+
 Crashes: with a ``state_file``, the board writes its run, last step, pose and
 bench time there (one ``pwrite`` of 56 bytes, which survives the process being
-killed) *before* every ack, and a board started on the same file continues
-from it.  So a board killed mid-run and restarted executes no acknowledged step
-again, and none it executed but had not yet acknowledged either: the planner's
-``Sync`` with its last ack is then older than the board's state and is only
-re-acknowledged.  Without a state file a fresh board knows nothing; the
-planner's ``Sync`` places it, and the steps the dead board executed after its
-last ack (at most one window) are executed again.
+killed) *before* every ack, and, when paced, as each step begins; a board
+started on the same file continues from it.  So a board killed mid-run and
+restarted executes no acknowledged step again, and none it executed but had
+not yet acknowledged either: the planner's ``Sync`` with its last ack is then
+older than the board's state and is only re-acknowledged.  (What is not
+covered: a kill in the microseconds between a step's execution and its
+``pwrite``, which repeats that step — or that batch, on a board as fast as
+possible.)  Without a state file a fresh board knows nothing; the planner's
+``Sync`` places it at the last *acknowledged* step and pose, and the steps the
+dead board executed after its last ack (at most one window; a paced board acks
+every ``ack_interval_s``) are executed again: at-least-once, not exactly-once.
 
 Speed: ``as_fast_as_possible`` (default) executes at once and advances a
 *simulated* bench time by θ/ω or Δs/v per step; otherwise the board paces the
@@ -68,6 +86,7 @@ import struct
 import threading
 import time
 import zlib
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -114,6 +133,7 @@ REJECT_BAD_DIRECTION: Final = "bad-direction"
 REJECT_BAD_VALUE: Final = "bad-value"
 REJECT_UNKNOWN_RUN: Final = "unknown-run"
 REJECT_STALE_RUN: Final = "stale-run"
+REJECT_BUSY: Final = "busy"
 REJECT_CODES: Final = (
     REJECT_GAP,
     REJECT_UNKNOWN_KIND,
@@ -122,7 +142,11 @@ REJECT_CODES: Final = (
     REJECT_BAD_VALUE,
     REJECT_UNKNOWN_RUN,
     REJECT_STALE_RUN,
+    REJECT_BUSY,
 )
+
+#: How long a run holds the board after its planner was last heard from (s).
+DEFAULT_LEASE_S: Final = 2.0
 
 #: The longest move a board takes (mm): a step, not a journey (and never an infinite pose).
 MAX_DS_MM: Final = 1e6
@@ -229,6 +253,8 @@ class BoardConfig:
     telemetry_interval_s: float = 0.02
     #: A heartbeat this often (s of wall time).
     heartbeat_interval_s: float = 0.2
+    #: The current run holds the board this long after its last message (s; 0: no lease).
+    lease_s: float = DEFAULT_LEASE_S
 
     def __post_init__(self) -> None:
         if self.actuators < 1:
@@ -243,6 +269,8 @@ class BoardConfig:
             raise ValueError(f"ack_every must be >= 0, not {self.ack_every}")
         if min(self.ack_interval_s, self.telemetry_interval_s, self.heartbeat_interval_s) <= 0.0:
             raise ValueError("ack, telemetry and heartbeat intervals must be positive")
+        if not 0.0 <= self.lease_s < math.inf:
+            raise ValueError(f"lease must be a finite number of seconds >= 0, not {self.lease_s}")
 
     @property
     def imperfect(self) -> bool:
@@ -271,6 +299,8 @@ class _State:
     actuator: int = 0
     direction: int = 0
     counts: dict[int, RunCounts] = field(default_factory=dict)
+    heard_at: float = -math.inf  # monotonic time the current run last held the board
+    released: bool = False  # the current run's planner said it is done
 
 
 class VirtualBoard:
@@ -280,7 +310,8 @@ class VirtualBoard:
     in the foreground (:meth:`serve_forever`, until :meth:`stop`).  The board
     does not close its transport: whoever opened it does.  ``record`` keeps the
     executed steps as ``(run, first_seq, last_seq)`` segments in
-    :attr:`executed_log` (for tests and audits).
+    :attr:`executed_log` (for tests and audits); ``clock`` (s, monotonic) times
+    the lease.
     """
 
     def __init__(
@@ -290,9 +321,11 @@ class VirtualBoard:
         *,
         record: bool = False,
         state_file: str | Path | None = None,
+        clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.transport = transport
         self.config = config or BoardConfig()
+        self._clock = clock  # of the lease (s)
         self._s = _State()
         self.state_file = None if state_file is None else Path(state_file)
         self._state_fd: int | None = None
@@ -310,11 +343,15 @@ class VirtualBoard:
         self.telemetry_sent = 0
         self.heartbeats_sent = 0
         self.rejects_sent = 0
+        #: Messages refused as ``busy``: another run tried to take the board while one held it.
+        self.busy_refusals = 0
         #: Failures of the wire while serving (retried with back-off), and the last one.
         self.wire_errors = 0
         self.last_wire_error = ""
         self.on_reject: Callable[[Reject], None] | None = None
         self._tel_due = False  # an idle telemetry is owed
+        #: Messages taken off the wire while a paced batch ran, handled after it.
+        self._pending: deque[Message] = deque()
         self._last_tel = -math.inf
         self._last_hb = -math.inf
         self._last_ack = -math.inf
@@ -328,6 +365,15 @@ class VirtualBoard:
     @property
     def run(self) -> int:
         return self._s.run
+
+    @property
+    def holder(self) -> int:
+        """The run that holds the board now (its lease is live), or :data:`NO_RUN`."""
+        return self._s.run if self._live(self._clock()) else NO_RUN
+
+    def _live(self, now: float) -> bool:
+        s = self._s
+        return s.run != NO_RUN and not s.released and now - s.heard_at < self.config.lease_s
 
     @property
     def last_seq(self) -> int:
@@ -434,7 +480,7 @@ class VirtualBoard:
                 timeout = max(
                     0.0, min(poll, self._last_tel + self.config.telemetry_interval_s - now)
                 )
-            msg = recv(timeout)
+            msg = self._pending.popleft() if self._pending else recv(timeout)
             if msg is None:
                 if (
                     self._tel_due
@@ -480,6 +526,20 @@ class VirtualBoard:
         if self.on_reject is not None:
             self.on_reject(reject)
 
+    def _refused_busy(self, run: int, seq: int) -> bool:
+        """Refuse ``run`` (not the current one) as ``busy`` if the current run holds the board."""
+        s = self._s
+        if not self._live(self._clock()):
+            return False
+        self.busy_refusals += 1
+        detail = f"bench {self.transport.bench} is busy: run {s.run:#010x} is in progress"
+        self._reject(run, seq, REJECT_BUSY, detail)
+        return True
+
+    def _hold(self) -> None:
+        """The current run was heard from (or executed): its lease runs from now on."""
+        self._s.heard_at = self._clock()
+
     # -- the state file -------------------------------------------------------------
     def _open_state(self, path: Path) -> None:
         """Continue from ``path`` if it holds a state; keep it up to date from now on."""
@@ -501,6 +561,7 @@ class VirtualBoard:
         s = self._s
         s.run, s.last, s.x, s.y, s.alpha, s.time_s = run, last, x, y, alpha, time_s
         s.counts[run] = RunCounts()
+        s.heard_at = self._clock()  # the saved run's planner gets a lease to come back
 
     def _save_state(self) -> None:
         s = self._s
@@ -535,27 +596,37 @@ class VirtualBoard:
         if not all(map(math.isfinite, (msg.x, msg.y, msg.alpha_deg))) or msg.seq < -1:
             self._reject(msg.run, msg.seq, REJECT_BAD_VALUE, "sync pose must be finite, seq >= -1")
             return
+        if msg.run != s.run and self._refused_busy(msg.run, msg.seq):
+            return
         with self._lock:
             self._counts(msg.run).syncs += 1
+            if msg.run != s.run:
+                s.released = False
             if msg.run != s.run or msg.seq > s.last:
                 s.run, s.last = msg.run, msg.seq
                 s.x, s.y, s.alpha = msg.x, msg.y, wrap_deg(msg.alpha_deg)
                 s.kind, s.actuator, s.direction = KIND_START, 0, 0
+        if not s.released:
+            self._hold()
         self._ack()
         self._after_batch()
 
     def _on_steps(self, msg: Steps) -> None:
         s = self._s
         steps = msg.steps
-        if not steps:
-            return
         run = msg.run
+        if not steps:  # end of run: the planner releases the board
+            if run == s.run and run != NO_RUN:
+                s.released = True
+            return
         if run != s.run:
             first = steps[0]
             if run in s.counts:
                 self._reject(
                     run, first.seq, REJECT_STALE_RUN, f"run {run} has been left for {s.run}"
                 )
+                return
+            if run != NO_RUN and self._refused_busy(run, first.seq):
                 return
             if first.kind != KIND_START or run == NO_RUN:
                 self._reject(
@@ -566,10 +637,12 @@ class VirtualBoard:
                 )
                 return
             with self._lock:
-                s.run, s.last = run, first.seq - 1
+                s.run, s.last, s.released = run, first.seq - 1, False
                 self._counts(run)
         with self._lock:
             self._execute(run, steps)
+        if not s.released:
+            self._hold()  # after the batch: a long paced batch does not expire the lease
         self._ack()
         self._after_batch()
 
@@ -628,6 +701,7 @@ class VirtualBoard:
                 self._stop.wait(max(0.0, due - time.monotonic()))
             finally:
                 self._lock.acquire()
+            self._look_ahead()
             now = time.monotonic()
             if now - self._last_tel >= cfg.telemetry_interval_s:
                 self._send_telemetry(idle=False)
@@ -637,6 +711,18 @@ class VirtualBoard:
         if ack:
             self._ack()
         return ack
+
+    def _look_ahead(self) -> None:
+        """Inside a paced batch: take what has arrived; refuse another run's attempt at
+        once (``busy``/``stale-run``) instead of after this run's backlog, keep the rest
+        for after the batch."""
+        s = self._s
+        while (msg := self.transport.recv(0.0)) is not None:
+            other = isinstance(msg, Steps | Sync) and msg.run not in (s.run, NO_RUN)
+            if other and (msg.run in s.counts or self._live(self._clock())):
+                self.handle(msg)  # a refusal: changes nothing
+            else:
+                self._pending.append(msg)
 
     def _execute(self, run: int, steps: list[Step]) -> None:
         """Execute ``steps`` of the current run in order.
@@ -651,6 +737,7 @@ class VirtualBoard:
         inv_v = 1.0 / cfg.linear_speed_mm_s
         rng = self._rng
         paced = not cfg.as_fast_as_possible
+        save_each = paced and self._state_fd is not None
         ack_every = cfg.ack_every
         cos, sin, rad = math.cos, math.sin, math.radians
         last, x, y, a, t = s.last, s.x, s.y, s.alpha, s.time_s
@@ -723,6 +810,8 @@ class VirtualBoard:
                 since_ack += 1
                 s.last, s.x, s.y, s.alpha, s.time_s = last, x, y, a, t
                 s.kind, s.actuator, s.direction = done
+                if save_each:
+                    self._save_state()  # a paced step is recorded as it begins
                 if self._between_steps(wall0 + (t - bench0), since_ack):
                     since_ack = 0
                 if self._stop.is_set():

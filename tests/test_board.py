@@ -247,12 +247,14 @@ def test_steps_executed_before_a_refusal_in_the_same_batch_stand(board: VirtualB
 def test_steps_of_a_run_the_board_is_not_in_are_refused(board: VirtualBoard) -> None:
     _refused(board, Steps(RUN, [move(1, 1)]), "unknown-run")  # fresh board, no start
     board.handle(Steps(RUN, [start(0, 5.0, 5.0)]))
+    board.handle(Steps(RUN, []))  # RUN's planner is done: the board is free
     _refused(board, Steps(RUN + 1, [move(7, 1)]), "unknown-run")
     _refused(board, Sync(0, 3, 0.0, 0.0, 0.0), "unknown-run")  # 0 means no run
 
 
 def test_a_new_run_with_a_start_begins_and_the_old_run_is_stale(board: VirtualBoard) -> None:
     board.handle(Steps(RUN, [start(), move(1, 1)]))
+    board.handle(Steps(RUN, []))  # end of run
     board.handle(Steps(RUN + 1, [start(0, 9.0, 9.0, 45.0)]))
     assert (board.run, board.last_seq, board.pose) == (RUN + 1, 0, (9.0, 9.0, 45.0))
     _refused(board, Steps(RUN, [start(), move(1, 1)]), "stale-run")  # a late duplicate
@@ -297,6 +299,92 @@ def test_any_resend_schedule_executes_every_step_exactly_once(data: st.DataObjec
     assert board.pose == reference.pose
 
 
+# -- one controller per bench: the lease ------------------------------------------------------
+def _held(board: VirtualBoard) -> tuple[tuple[float, float, float], int, int, int]:
+    return (board.pose, board.run, board.last_seq, board.counts[RUN].executed)
+
+
+def test_a_live_run_holds_the_board_another_run_is_refused_as_busy(board: VirtualBoard) -> None:
+    board.handle(Steps(RUN, [start(0, 1.0, 2.0), move(1, 1)]))
+    assert board.holder == RUN
+    held = _held(board)
+    for other in (
+        Steps(RUN + 1, [start(0, 9.0, 9.0)]),  # a new run's start
+        Sync(RUN + 1, 5, 9.0, 9.0, 9.0),  # a new run's sync
+        Steps(RUN + 1, [move(7, 1)]),  # steps of a run the board is not in
+    ):
+        reject = _refused(board, other, "busy")
+        assert reject.run == RUN + 1
+        assert f"run {RUN:#010x} is in progress" in reject.detail
+    assert _held(board) == held
+    assert RUN + 1 not in board.counts  # nothing of the refused run is executed, or known
+    assert board.busy_refusals == 3
+    board.handle(Steps(RUN, [move(2, 2)]))  # the holder continues
+    board.handle(Sync(RUN, 0, 0.0, 0.0, 0.0))  # and may re-sync (resume)
+    assert (board.last_seq, board.counts[RUN].executed) == (2, 3)
+
+
+def test_the_end_of_a_run_frees_the_board_at_once(board: VirtualBoard) -> None:
+    board.handle(Steps(RUN, [start(), move(1, 1)]))
+    board.handle(Steps(RUN + 7, []))  # another run's end says nothing about this one
+    assert board.holder == RUN
+    board.handle(Steps(RUN, []))
+    assert board.holder == 0
+    board.handle(Steps(RUN, [move(1, 1)]))  # a late duplicate of the run does not hold it again
+    assert board.holder == 0
+    board.handle(Steps(RUN + 1, [start(0, 3.0, 4.0)]))
+    assert (board.run, board.holder, board.pose) == (RUN + 1, RUN + 1, (3.0, 4.0, 0.0))
+
+
+class Clock:
+    """A clock that moves only when told (s)."""
+
+    def __init__(self) -> None:
+        self.now = 100.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def test_a_silent_runs_lease_expires_and_a_new_run_is_accepted() -> None:
+    clock = Clock()
+    board = VirtualBoard(Recorder(), BoardConfig(lease_s=2.0), clock=clock)
+    board.handle(Steps(RUN, [start(), move(1, 1)]))
+    clock.now += 1.5
+    _refused(board, Steps(RUN + 1, [start()]), "busy")
+    board.handle(Sync(RUN, 1, 0.0, 0.0, 0.0))  # the planner's keep-alive renews the lease
+    clock.now += 1.5
+    _refused(board, Steps(RUN + 1, [start()]), "busy")
+    clock.now += 0.6  # the planner crashed: nothing renews it
+    assert board.holder == 0
+    board.handle(Sync(RUN + 1, 4, 1.0, 1.0, 1.0))  # a new run (by a sync) is accepted
+    assert (board.run, board.last_seq, board.holder) == (RUN + 1, 4, RUN + 1)
+    _refused(board, Steps(RUN, [move(2, 1)]), "stale-run")  # the old run cannot come back
+
+
+def test_without_a_lease_a_new_run_takes_over_at_once() -> None:
+    board = VirtualBoard(Recorder(), BoardConfig(lease_s=0.0))
+    board.handle(Steps(RUN, [start(), move(1, 1)]))
+    assert board.holder == 0
+    board.handle(Steps(RUN + 1, [start(0, 3.0, 4.0)]))
+    assert board.run == RUN + 1
+
+
+def test_a_board_restarted_on_its_state_holds_the_saved_run_for_a_lease(tmp_path: Path) -> None:
+    state = tmp_path / "board.state"
+    clock = Clock()
+    first = VirtualBoard(Recorder(), state_file=state, clock=clock)
+    first.handle(Steps(RUN, [start(), move(1, 1)]))
+    clock.now += 60.0  # long after the crash
+    second = VirtualBoard(Recorder(), state_file=state, clock=clock)
+    assert second.holder == RUN  # its planner gets a lease to come back ...
+    _refused(second, Steps(RUN + 1, [start()]), "busy")  # ... before anyone else
+    clock.now += 2.0
+    assert second.holder == 0
+    first.close_state()
+    second.close_state()
+
+
 # -- imperfection ---------------------------------------------------------------------------------
 def _final_pose(config: BoardConfig) -> tuple[float, float, float]:
     board = VirtualBoard(Recorder(), config)
@@ -323,7 +411,15 @@ def test_slip_alone_shortens_every_move() -> None:
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"slip": 1.0}, {"slip": -0.1}, {"noise": -1.0}, {"actuators": 0}, {"angular_speed_dps": 0.0}],
+    [
+        {"slip": 1.0},
+        {"slip": -0.1},
+        {"noise": -1.0},
+        {"actuators": 0},
+        {"angular_speed_dps": 0.0},
+        {"lease_s": -1.0},
+        {"lease_s": math.inf},
+    ],
 )
 def test_a_bad_config_is_refused(kwargs: dict[str, float]) -> None:
     with pytest.raises(ValueError, match=r"must|fraction|deviation"):
@@ -425,6 +521,9 @@ def test_a_torn_or_foreign_state_file(tmp_path: Path) -> None:
     fresh.close_state()
     foreign = tmp_path / "notes.txt"
     foreign.write_text("not a board state, just some text that is long enough to read")
+    with pytest.raises(ValueError, match="not a piezoviz board state file"):
+        VirtualBoard(Recorder(), state_file=foreign)
+    foreign.write_bytes(b"PZB1" + bytes(10))  # our magic, but cut short
     with pytest.raises(ValueError, match="not a piezoviz board state file"):
         VirtualBoard(Recorder(), state_file=foreign)
     with pytest.raises(ValueError, match="cannot open the board state file"):

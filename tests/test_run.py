@@ -15,7 +15,14 @@ from contextlib import ExitStack, contextmanager
 import pytest
 from test_board import fig5_plan, pose_close, table1_plan
 
-from piezoviz.bench import BenchError, RunResult, board_state, resume_point, stream_plan
+from piezoviz.bench import (
+    BenchError,
+    RunResult,
+    board_state,
+    plan_steps,
+    resume_point,
+    stream_plan,
+)
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.commands.run import free_port
 from planner import Plan
@@ -34,6 +41,7 @@ TRANSPORTS = [
     ),
 ]
 _names = itertools.count()
+CRASHED = 0xC0FFEE  # the run id of a planner that crashes
 
 
 @contextmanager
@@ -413,3 +421,101 @@ def test_ten_percent_lost_duplicated_and_reordered_both_ways_still_runs_exactly_
             result = stream_plan(plan, lossy_planner, window=6, batch=2, ack_timeout=0.03)
     assert_exactly_once(plan, board, result)
     assert sum(lossy_planner.faults.values()) + sum(lossy_board.faults.values()) > 0
+
+
+# -- one controller per bench ------------------------------------------------------------------
+@contextmanager
+def streaming(plan: Plan, transport: Transport, **options: int) -> Iterator[list[RunResult]]:
+    """``stream_plan`` in a thread while the body runs; the list gets its result."""
+    results: list[RunResult] = []
+    thread = threading.Thread(
+        target=lambda: results.append(stream_plan(plan, transport, **options)),  # type: ignore[arg-type]
+        name="planner",
+    )
+    thread.start()
+    try:
+        yield results
+    finally:
+        thread.join(30)
+
+
+def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() -> None:
+    plan = fig5_plan()
+    paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=900.0, linear_speed_mm_s=20.0)
+    with (
+        transport_pair("loopback") as (first_end, board_end),
+        LoopbackTransport(first_end.bench, "planner", channel=first_end.bench) as second_end,
+        VirtualBoard(board_end, paced, record=True) as board,
+    ):
+        with streaming(plan, first_end, window=8, batch=2) as results:
+            deadline = time.monotonic() + 10
+            while board.last_seq < 3:
+                assert time.monotonic() < deadline, "the first run did not start"
+                time.sleep(0.005)
+            with pytest.raises(BenchError, match=r"bench \S+ is busy: run 0x\w{8} is in progress; "
+                               r"wait for it or stop it") as refused:  # fmt: skip
+                stream_plan(plan, second_end, window=8, batch=2)
+        [result] = results
+        assert f"run {result.run_id:#010x} is in progress" in str(refused.value)
+        second = refused.value.result
+        assert second is not None
+        assert second.acknowledged == 0
+        assert second.rejects["busy"] >= 1
+        assert second.run_id not in board.counts  # not one of its steps executed
+        assert_exactly_once(plan, board, result)
+        assert board.counts[result.run_id].rejected == 0
+        # The first planner released the board when done: the next run is accepted at once.
+        again = stream_plan(plan, second_end, window=8, batch=2)
+        assert again.complete
+        assert board.counts[again.run_id].executed == len(plan)
+
+
+def test_a_crashed_planners_lease_expires_and_the_next_run_is_accepted() -> None:
+    plan = table1_plan()
+    steps = plan_steps(plan)
+    config = BoardConfig(lease_s=0.5)  # the shortest `piezoviz board --lease` takes
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, config, record=True) as board,
+    ):
+        planner.send(Steps(CRASHED, steps[:5]))  # a planner that dies without a word
+        deadline = time.monotonic() + 5
+        while board.holder != CRASHED:
+            assert time.monotonic() < deadline
+            time.sleep(0.005)
+        with pytest.raises(BenchError, match="is busy: run 0x00c0ffee is in progress"):
+            stream_plan(plan, planner)
+        while board.holder == CRASHED:  # nothing renews the crashed run's lease
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        result = stream_plan(plan, planner)
+    assert_exactly_once(plan, board, result)
+    assert board.counts[CRASHED].executed == 5
+
+
+def test_a_waiting_planner_keeps_its_lease_however_long_the_board_takes() -> None:
+    """A paced board works longer than its lease on each batch; the planner, with nothing
+    to send, renews its lease; an intruder meanwhile is refused."""
+    plan = table1_plan()
+    slow = BoardConfig(
+        as_fast_as_possible=False,
+        angular_speed_dps=250.0,
+        linear_speed_mm_s=10.0,
+        lease_s=0.5,
+        ack_interval_s=10.0,  # one ack per batch
+    )
+    half = len(plan) // 2 + 1
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        LoopbackTransport(planner.bench, "planner", channel=planner.bench) as other,
+        VirtualBoard(board_end, slow, record=True) as board,
+        streaming(plan, planner, batch=half) as results,
+    ):
+        time.sleep(0.3)
+        other.send(Steps(0x0BAD, plan_steps(plan)[:1]))  # an intruder, queued meanwhile
+    [result] = results
+    assert board.bench_time_s > 2 * slow.lease_s  # two batches, each longer than the lease
+    assert_exactly_once(plan, board, result)
+    assert result.keepalives >= 1
+    assert 0x0BAD not in board.counts
+    assert board.busy_refusals == 1

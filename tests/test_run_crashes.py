@@ -1,11 +1,21 @@
-"""Crashes across processes: ``kill -9`` of a board or of a planner mid-run.
+"""Crashes across processes: ``kill -9`` of a board or of a planner mid-run, two planners.
 
 Over a zenoh router (both ends its clients) and over a python-can-remote bus.
 
-A board restarted on its ``--state`` file continues where it was and the planner, which
-paused while the board was gone, re-synchronises and finishes: every step executed
-exactly once over both boards.  A planner killed mid-run is replaced by
-``piezoviz run --resume``, which continues from the board's last step.
+* A board killed mid-run and restarted on its ``--state`` file continues where it was;
+  the planner notices the board gone (zenoh liveliness at once, CAN's heartbeat timeout
+  of 1 s), pauses and says so, then re-synchronises and finishes: every step executed
+  exactly once over both boards.  (Without ``--state`` the new board is placed at the
+  planner's last ack and repeats what the dead board executed after it: at-least-once;
+  that is what the state file is for, see :mod:`piezoviz.board`.)
+* A planner killed mid-run leaves the board at the step it has; ``piezoviz run
+  --resume`` continues from the board's last step without repeating one.
+* One controller per bench: a second planner on a busy board is refused at once,
+  nothing of it executed; a killed planner's lease expires and a new run is accepted.
+
+Each test prints its counts (``pytest -s`` shows them): sent, acknowledged, executed,
+resent, lost, duplicated — lost and duplicated are asserted 0.  No test asserts a time:
+every wait has a deadline, and what is timed is printed.
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 from test_run_processes import PIEZOVIZ, Proc, can_remote_bus, spawn  # noqa: F401 - a fixture
@@ -25,9 +36,11 @@ from planner import ExplicitCurve, plan
 
 pytestmark = pytest.mark.slow
 
-#: A path of ~970 steps; a paced board takes ~1-2 s for it.
+#: A path of ~970 steps; a board paced with PACE takes ~1.3 s for it.
 CURVE = ["--curve", "sin(x)", "--x0", "0", "--x-end", "40", "--ds", "0.1", "--alpha", "0"]
 PACE = ["--speed", "3600", "50"]
+#: ~4.4 s for the path: long enough for a second planner to start while the first runs.
+SLOW = ["--speed", "900", "16"]
 
 
 def curve_steps() -> int:
@@ -35,6 +48,7 @@ def curve_steps() -> int:
 
 
 def state_last_seq(path: Path) -> int:
+    """The last step a board with ``--state path`` executed (-1: none yet)."""
     data = path.read_bytes() if path.exists() else b""
     if len(data) < 24:
         return -1
@@ -49,9 +63,75 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None
         time.sleep(0.01)
 
 
+def wait_until_still(path: Path, quiet: float = 0.5, timeout: float = 30) -> int:
+    """The board's last step once it has not moved for ``quiet`` s."""
+    deadline = time.monotonic() + timeout
+    last, since = state_last_seq(path), time.monotonic()
+    while time.monotonic() - since < quiet:
+        assert time.monotonic() < deadline, "the board never came to rest"
+        time.sleep(0.02)
+        now = state_last_seq(path)
+        if now != last:
+            last, since = now, time.monotonic()
+    return last
+
+
 def executed_counts(board_out: str) -> list[tuple[int, int, int]]:
+    """Per run, from a board's summary: (executed, duplicates, rejected)."""
     found = re.findall(r"run \S+: (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out)
     return [(int(a), int(b), int(c)) for a, b, c in found]
+
+
+class Planned(NamedTuple):
+    """A planner's summary: its run id and counts."""
+
+    run: str
+    acknowledged: int
+    steps: int
+    sent: int
+    resent: int
+
+
+def planned(out: str) -> Planned:
+    match = re.search(
+        r"^run (0x[0-9a-f]{8}): (\d+)/(\d+) steps acknowledged, (\d+) sent \((\d+) resent",
+        out,
+        re.M,
+    )
+    assert match is not None, out
+    run, *counts = match.groups()
+    return Planned(run, *map(int, counts))
+
+
+def check_counts(
+    test: str, n: int, runs: list[Planned], executed: list[tuple[int, int]], *extra: str
+) -> None:
+    """Print and check a fault test's counts.
+
+    ``runs``: the planners' summaries; ``executed``: the inclusive ranges of steps each
+    board executed, in order.  Lost = steps of 0..n-1 that no board executed; duplicated
+    = executions beyond one per step.
+    """
+    done = [s for lo, hi in executed for s in range(lo, hi + 1)]
+    lost = len(set(range(n)) - set(done))
+    duplicated = len(done) - len(set(done))
+    sent = sum(r.sent for r in runs)
+    resent = sum(r.resent for r in runs)
+    acknowledged = sum(r.acknowledged for r in runs)
+    print(
+        f"\n{test}: {n} steps, sent {sent}, acknowledged {acknowledged}, executed "
+        f"{len(done)}, resent {resent}, lost {lost}, duplicated {duplicated}",
+        *extra,
+    )
+    assert all(r.sent == r.acknowledged + r.resent for r in runs), runs
+    assert (lost, duplicated) == (0, 0)
+    assert done == list(range(n))  # in order
+
+
+def largest_difference(out: str) -> float:
+    diff = re.search(r"largest difference: (\S+) mm, (\S+)°", out)
+    assert diff is not None, out
+    return max(float(diff.group(1)), float(diff.group(2)))
 
 
 @pytest.fixture(params=["zenoh", "can"])
@@ -59,10 +139,31 @@ def router(request: pytest.FixtureRequest, spawn: Callable[[list[str]], Proc]) -
     """The wire's options: clients of a zenoh router, or a python-can-remote bus."""
     if request.param == "can":
         url = can_remote_bus(spawn, "crash")
-        return ["--transport", "can", "--can-interface", "remote", "--can-channel", url]
+        return ["--transport", "can", "--bench", "crash", "--can-interface", "remote",
+                "--can-channel", url]  # fmt: skip
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
     return ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect", endpoint]
+
+
+def start_board(
+    spawn: Callable[[list[str]], Proc],  # noqa: F811
+    router: list[str],
+    state: Path,
+    *options: str,
+) -> Proc:
+    board = spawn([*PIEZOVIZ, "board", *router, "--state", str(state), *options])
+    board.wait_for_line("ready")
+    return board
+
+
+def planner_argv(router: list[str], *options: str) -> list[str]:
+    return [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "20", *CURVE, *router,
+            *options]  # fmt: skip
+
+
+def run_to_end(argv: list[str]) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(argv, capture_output=True, text=True, timeout=90, check=False)
 
 
 def test_a_board_killed_mid_run_and_restarted_on_its_state_executes_each_step_once(
@@ -72,29 +173,31 @@ def test_a_board_killed_mid_run_and_restarted_on_its_state_executes_each_step_on
 ) -> None:
     n = curve_steps()
     state = tmp_path / "board.state"
-    board = [*PIEZOVIZ, "board", *router, *PACE, "--state", str(state)]
-    first = spawn(board)
-    first.wait_for_line("ready")
-    run = spawn([*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "20", *CURVE, *router])
+    first = start_board(spawn, router, state, *PACE)
+    run = spawn(planner_argv(router))
     wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
     first.popen.kill()  # kill -9
+    killed_at = time.monotonic()
     first.popen.wait(10)
-    k = state_last_seq(state)
+    k = state_last_seq(state)  # the first board executed 0..k (the state records each step)
     assert 0 <= k < n - 1, "the run ended before the crash: pace the board slower"
-    time.sleep(1.5)  # longer than CAN's heartbeat timeout (1 s): the planner sees the board gone
-    second = spawn(board)
-    second.wait_for_line("ready")
+    run.wait_for_line(r"board lost: waiting up to", timeout=10, stream="stderr")  # it pauses
+    noticed = time.monotonic() - killed_at
+    second = start_board(spawn, router, state, *PACE)
+    run.wait_for_line(r"board on 'crash' is up", timeout=10, stream="stderr")
     code, out, err = run.finish(timeout=60)
     assert code == 0, err
-    assert f"{n}/{n} steps acknowledged" in out
-    assert "waiting up to" in err  # the planner paused while the board was gone
-    diff = re.search(r"largest difference: (\S+) mm", out)
-    assert diff is not None
-    assert float(diff.group(1)) <= 1e-6
+    assert largest_difference(out) <= 1e-6  # the final pose is the plan's
     _, board_out, _ = second.stop()
-    [(executed, _duplicates, rejected)] = executed_counts(board_out)
-    assert executed == n - 1 - k  # the rest, and nothing the first board had done
+    [(executed, duplicates, rejected)] = executed_counts(board_out)
     assert rejected == 0
+    summary = planned(out)
+    assert (summary.acknowledged, summary.steps) == (n, n)
+    check_counts(
+        "board killed", n, [summary], [(0, k), (k + 1, k + executed)],
+        f"(killed after step {k}, noticed in {noticed:.2f} s, the new board re-acknowledged "
+        f"{duplicates} resent steps)",
+    )  # fmt: skip
 
 
 def test_a_planner_killed_mid_run_is_resumed_without_repeating_a_step(
@@ -104,37 +207,109 @@ def test_a_planner_killed_mid_run_is_resumed_without_repeating_a_step(
 ) -> None:
     n = curve_steps()
     state = tmp_path / "board.state"  # only to watch the board's progress
-    board = spawn([*PIEZOVIZ, "board", *router, *PACE, "--state", str(state)])
-    board.wait_for_line("ready")
-    planner = spawn([*PIEZOVIZ, "run", "--board", "external", *CURVE, *router])
+    board = start_board(spawn, router, state, *PACE)
+    planner = spawn(planner_argv(router, "--window", "100"))
     wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
     planner.popen.kill()
     planner.popen.wait(10)
-    assert state_last_seq(state) < n - 1, "the run ended before the crash: pace the board slower"
-    resumed = subprocess.run(
-        [
-            *PIEZOVIZ,
-            "run",
-            "--board",
-            "external",
-            "--resume",
-            "--board-timeout",
-            "20",
-            *CURVE,
-            *router,
-        ],
-        capture_output=True,
-        text=True,
-        timeout=90,
-        check=False,
-    )
+    k = wait_until_still(state)  # the board stops at the step it has
+    assert k < n - 1, "the run ended before the crash: pace the board slower"
+    resumed = run_to_end(planner_argv(router, "--resume"))
     assert resumed.returncode == 0, resumed.stderr
-    assert "resuming run" in resumed.stderr
-    match = re.search(r"(\d+)/(\d+) steps acknowledged", resumed.stdout)
-    assert match is not None
-    assert match.group(1) == match.group(2)
+    assert "resuming run 0x" in resumed.stderr
+    assert f"after step {k}" in resumed.stderr
+    summary = planned(resumed.stdout)
+    assert (summary.acknowledged, summary.steps) == (n - 1 - k, n - 1 - k)
+    assert largest_difference(resumed.stdout) <= 1e-6
     code, board_out, board_err = board.stop()
     assert code == 0, board_err
-    [(executed, _duplicates, rejected)] = executed_counts(board_out)
-    assert executed == n  # one run, every step once
+    [(executed, _duplicates, rejected)] = executed_counts(board_out)  # one run
     assert rejected == 0
+    check_counts(
+        "planner killed, resumed", n, [summary], [(0, executed - 1)],
+        f"(killed after step {k}; the resumed planner sent the {n - 1 - k} steps left)",
+    )  # fmt: skip
+
+
+# -- one controller per bench ------------------------------------------------------------------
+BUSY = re.compile(
+    r"^piezoviz: bench crash is busy: run (0x[0-9a-f]{8}) is in progress; wait for it or stop it$"
+)
+
+
+def refused_as_busy(run: subprocess.CompletedProcess[str]) -> str:
+    """The run the refused planner names; it failed at once with one line, exit 1."""
+    assert run.returncode == 1, (run.stdout, run.stderr)
+    assert "Traceback" not in run.stderr
+    match = BUSY.match(run.stderr.strip().splitlines()[-1])
+    assert match is not None, run.stderr
+    assert "steps acknowledged" not in run.stdout  # nothing of it was done
+    assert "resending" not in run.stderr  # refused at once, not after the holder's backlog
+    return match.group(1)
+
+
+def busy_refusals(board_out: str) -> int:
+    busy = re.search(r"rejects \((\d+) busy\)", board_out)
+    assert busy is not None, board_out
+    return int(busy.group(1))
+
+
+def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
+    spawn: Callable[[list[str]], Proc],  # noqa: F811
+    router: list[str],
+    tmp_path: Path,
+) -> None:
+    n = curve_steps()
+    state = tmp_path / "board.state"  # only to watch the board's progress
+    board = start_board(spawn, router, state, *SLOW)
+    first = spawn(planner_argv(router))
+    wait_until(lambda: state_last_seq(state) >= 10, 30, "the first run to start")
+    second = run_to_end(planner_argv(router))
+    holder = refused_as_busy(second)  # (had the first run ended already, it would have run)
+    code, out, err = first.finish(timeout=60)
+    assert code == 0, err
+    summary = planned(out)
+    assert summary.run == holder
+    assert (summary.acknowledged, summary.steps) == (n, n)
+    _, board_out, _ = board.stop()
+    # one run: not one step of the refused run was executed
+    [(executed, _duplicates, rejected)] = executed_counts(board_out)
+    assert rejected == 0
+    refusals = busy_refusals(board_out)
+    assert refusals >= 1
+    check_counts(
+        "two planners", n, [summary], [(0, executed - 1)],
+        f"(the second planner refused {refusals} time(s), none of its steps executed)",
+    )  # fmt: skip
+
+
+def test_after_a_planner_is_killed_its_lease_expires_and_a_new_run_is_accepted(
+    spawn: Callable[[list[str]], Proc],  # noqa: F811
+    router: list[str],
+    tmp_path: Path,
+) -> None:
+    n = curve_steps()
+    lease = 4.0  # longer than a planner takes to start on a loaded machine
+    state = tmp_path / "board.state"
+    board = start_board(spawn, router, state, *PACE, "--lease", str(lease))
+    first = spawn(planner_argv(router, "--window", "100"))
+    wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
+    first.popen.kill()  # kill -9: the planner says nothing more
+    first.popen.wait(10)
+    refused_as_busy(run_to_end(planner_argv(router)))  # within the lease: still the dead one's
+    k = wait_until_still(state)
+    time.sleep(lease + 0.5)  # the refusal came within the lease: it has expired now
+    accepted = run_to_end(planner_argv(router))
+    assert accepted.returncode == 0, accepted.stderr
+    summary = planned(accepted.stdout)
+    assert (summary.acknowledged, summary.steps) == (n, n)
+    assert largest_difference(accepted.stdout) <= 1e-6
+    _, board_out, _ = board.stop()
+    (killed, _, killed_rejected), (new, _, new_rejected) = executed_counts(board_out)
+    assert killed == k + 1 < n  # the dead planner's run stopped where its steps ended
+    assert (killed_rejected, new_rejected) == (0, 0)
+    assert busy_refusals(board_out) >= 1
+    check_counts(
+        "lease expired", n, [summary], [(0, new - 1)],
+        f"(the killed run stopped after step {k}; one run refused while its lease lasted)",
+    )  # fmt: skip

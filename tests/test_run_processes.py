@@ -10,11 +10,11 @@ from __future__ import annotations
 
 import os
 import re
-import select
 import signal
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack
@@ -40,7 +40,8 @@ QUARTIC = [
 
 
 class Proc:
-    """A child process whose stdout is read line by line with deadlines."""
+    """A child process whose stdout and stderr are read line by line, by two threads,
+    so that waiting for a line never misses one (no select on a buffered pipe)."""
 
     def __init__(self, argv: list[str]) -> None:
         env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -48,32 +49,57 @@ class Proc:
         self.popen = subprocess.Popen(
             argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
         )
-        self.lines: list[str] = []
+        self.started = time.monotonic()
+        self._out: dict[str, list[str]] = {"stdout": [], "stderr": []}
+        self._seen = {"stdout": 0, "stderr": 0}  # lines already matched by wait_for_line
+        self._changed = threading.Condition()
+        self._readers = [
+            threading.Thread(target=self._read, args=(name,), name=f"proc-{name}", daemon=True)
+            for name in self._out
+        ]
+        for reader in self._readers:
+            reader.start()
         self.result: tuple[int, str, str] | None = None
 
-    def wait_for_line(self, pattern: str, timeout: float = 20.0) -> str:
-        assert self.popen.stdout is not None
+    def _read(self, name: str) -> None:
+        stream = getattr(self.popen, name)
+        for line in stream:
+            with self._changed:
+                self._out[name].append(line)
+                self._changed.notify_all()
+        stream.close()
+        with self._changed:
+            self._changed.notify_all()
+
+    @property
+    def lines(self) -> list[str]:
+        with self._changed:
+            return list(self._out["stdout"])
+
+    def wait_for_line(self, pattern: str, timeout: float = 20.0, stream: str = "stdout") -> str:
+        """The next line of ``stream`` (after those matched before) that matches ``pattern``."""
         deadline = time.monotonic() + timeout
-        while True:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0 or self.popen.poll() is not None:
-                raise AssertionError(
-                    f"{self.argv[3:5]} did not print {pattern!r}: {self.lines} {self.stderr()}"
-                )
-            ready, _, _ = select.select([self.popen.stdout], [], [], remaining)
-            if ready:
-                line = self.popen.stdout.readline()
-                self.lines.append(line)
-                if re.search(pattern, line):
-                    return line
+        with self._changed:
+            while True:
+                lines = self._out[stream]
+                while self._seen[stream] < len(lines):
+                    line = lines[self._seen[stream]]
+                    self._seen[stream] += 1
+                    if re.search(pattern, line):
+                        return line
+                remaining = deadline - time.monotonic()
+                if remaining <= 0 or self.popen.poll() is not None:
+                    raise AssertionError(
+                        f"{self.argv[3:5]} did not print {pattern!r} on {stream}: {self._out}"
+                    )
+                self._changed.wait(min(remaining, 0.1))
 
     def stderr(self) -> str:
-        if self.popen.poll() is None or self.popen.stderr is None:
-            return ""
-        return self.popen.stderr.read()
+        with self._changed:
+            return "".join(self._out["stderr"])
 
     def stop(self, timeout: float = 10.0) -> tuple[int, str, str]:
-        """SIGTERM, wait, SIGKILL if needed; returns (exit code, rest of stdout, stderr)."""
+        """SIGTERM, wait, SIGKILL if needed; returns (exit code, stdout, stderr)."""
         if self.result is not None:
             return self.result
         if self.popen.poll() is None:
@@ -85,10 +111,14 @@ class Proc:
         if self.result is not None:
             return self.result
         try:
-            out, err = self.popen.communicate(timeout=timeout)
+            self.popen.wait(timeout)
         except subprocess.TimeoutExpired:
             self.popen.kill()
-            out, err = self.popen.communicate(timeout=5)
+            self.popen.wait(5)
+        for reader in self._readers:
+            reader.join(5)
+        with self._changed:
+            out, err = ("".join(self._out[name]) for name in ("stdout", "stderr"))
         self.result = (self.popen.returncode, out, err)
         return self.result
 

@@ -14,7 +14,7 @@ import signal
 from collections.abc import Callable
 from types import FrameType
 
-from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, VirtualBoard
 from piezoviz.errors import UsageError
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 
@@ -50,6 +50,16 @@ _positive = number(float, 0.0, open_low=True)
 _fraction = number(float, 0.0, 1.0)
 _non_negative = number(float, 0.0)
 _actuators = number(int, 1, 64, open_high=False)
+
+
+def _lease(text: str) -> float:
+    """--lease: 0 (off) or at least 0.5 s (a planner renews its lease every 0.25 s)."""
+    value = _non_negative(text)
+    if 0.0 < value < 0.5:
+        raise argparse.ArgumentTypeError(
+            f"a lease is 0 (off) or at least 0.5 s (planners renew it every 0.25 s), not {text!r}"
+        )
+    return value
 
 
 def add_board_arguments(
@@ -121,6 +131,7 @@ def board_config_from_args(
             slip=args.slip,
             noise=args.noise,
             seed=args.seed,
+            lease_s=getattr(args, "lease", DEFAULT_LEASE_S),
         )
     except ValueError as exc:
         raise UsageError(f"piezoviz: {exc}") from None
@@ -135,6 +146,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="keep the board's state (run, last step, pose) in FILE and continue from it "
         "when restarted: exactly-once execution across a board crash",
     )
+    parser.add_argument(
+        "--lease",
+        type=_lease,
+        default=DEFAULT_LEASE_S,
+        metavar="S",
+        help="one planner at a time: a run holds the board until its planner is done or "
+        f"silent for S s; other runs are refused as busy meanwhile (default {DEFAULT_LEASE_S:g}; "
+        "0: no lease, a new run takes over at once)",
+    )
 
 
 def counts_summary(board: VirtualBoard) -> str:
@@ -147,7 +167,8 @@ def counts_summary(board: VirtualBoard) -> str:
     x, y, a = board.pose
     lines.append(
         f"pose x={x:.6f} y={y:.6f} α={a:.6f}°, bench time {board.bench_time_s:.3f} s, "
-        f"{board.acks_sent} acks, {board.rejects_sent} rejects, "
+        f"{board.acks_sent} acks, {board.rejects_sent} rejects "
+        f"({board.busy_refusals} busy), "
         f"{board.transport.rejected} undecodable messages"
     )
     return "\n".join(lines)

@@ -208,8 +208,8 @@ def run(args: argparse.Namespace) -> int:
                 recording = stack.enter_context(run_recording(args, plan))
             result = _run(plan, args, recording)
     except BenchError as exc:
-        if exc.result is not None:
-            print(exc.result.summary(), flush=True)
+        if exc.result is not None and exc.result.acknowledged:
+            print(exc.result.summary(), flush=True)  # what the run achieved before it failed
         raise
     print(result.summary(), flush=True)
     return 0 if result.complete else 1
