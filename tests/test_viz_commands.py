@@ -253,3 +253,49 @@ def _run_parser_without_sinks() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser()
     run_command.add_arguments(parser)
     return parser
+
+
+def test_a_monitor_started_mid_run_records_the_rest(tmp_path: Path) -> None:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = ["--bench", "late", "--mode", "client", "--connect", endpoint]
+    path = tmp_path / "late.rrd"
+    procs: list[subprocess.Popen[str]] = []
+
+    def start(*argv: str) -> subprocess.Popen[str]:
+        proc = subprocess.Popen(
+            [*PIEZOVIZ, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV
+        )
+        procs.append(proc)
+        return proc
+
+    try:
+        start("router", "--listen", endpoint)
+        wait_for_port(port, 20.0)
+        board = start("board", *client, "--speed", "90", "10")  # paced: the run lasts ~3 s
+        assert board.stdout is not None
+        assert "ready" in board.stdout.readline()
+        run = start(
+            "run", "--board", "external", "--curve", "x**2", "--x0", "-2", "--x-end", "2",
+            "--ds", "0.1", *client,
+        )  # fmt: skip
+        time.sleep(1.0)  # the planner has sent its steps; the board is executing them
+        monitor = start("monitor", "--save", str(path), *client)
+        assert monitor.stdout is not None
+        assert "monitoring" in monitor.stdout.readline()
+        _out, err = run.communicate(timeout=60)
+        assert run.returncode == 0, err
+        time.sleep(0.5)
+        monitor.terminate()
+        monitor.communicate(timeout=30)
+        assert monitor.returncode == 0
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.communicate(timeout=10)
+    bench = read_recording(path).as_dict()["runs"]["benches/late"]
+    n = len(fig4_plan())
+    assert bench["acked"] == n  # acks are cumulative: the last one covers every step
+    assert bench["rows"]["data/board"] > 0  # the board's reports from the moment it joined
+    assert bench["steps"] < n  # the steps sent before it joined were not heard
