@@ -26,8 +26,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from soak import PIEZOVIZ, Proc, free_port, processes
+from soak import PIEZOVIZ, Proc, processes
 
+from piezoviz.commands.run import free_port
 from planner import ExplicitCurve, plan
 
 CURVE = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"]

@@ -37,17 +37,11 @@ from pathlib import Path
 
 import psutil
 
+from piezoviz.commands.run import free_port
 from planner import ExplicitCurve, plan
 
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
 CURVE = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 @dataclass
