@@ -119,7 +119,7 @@ class RunResult:
     steps: int  # steps in the plan (or left to send, when resuming)
     sent: int = 0  # step transmissions, resends included
     acknowledged: int = 0  # distinct steps acknowledged
-    resent: int = 0  # step retransmissions
+    resent: int = 0  # step retransmissions (sent = distinct steps sent + resent)
     resends: int = 0  # go-back events (timeouts, gaps, re-syncs)
     syncs: int = 0
     keepalives: int = 0  # Syncs of the last ack that only renew the lease
@@ -334,6 +334,7 @@ class _Streamer:
         self.first = first  # acknowledged before this call
         self.acked = first  # highest acknowledged seq
         self.next = first + 1  # next seq to send
+        self.high = first + 1  # every seq below was sent at least once
         self.last_pose: tuple[float, float, float] | None = (
             None if resume is None else (resume.x, resume.y, resume.alpha_deg)
         )
@@ -430,9 +431,7 @@ class _Streamer:
             self.pending_sync = Sync(self.run_id, self.acked, *self.last_pose)
         elif sync:
             self.pending_sync = None  # nothing acknowledged: the start event places the robot
-        resent = self.next - self.acked - 1
-        if resent or self.pending_sync is not None:
-            self.result.resent += resent
+        if self.next - self.acked - 1 or self.pending_sync is not None:
             self.result.resends += 1
         self.next = self.acked + 1
         self.last_rewind = now
@@ -545,6 +544,9 @@ class _Streamer:
                 send(Steps(self.run_id, steps[self.next : hi]))
                 self.sent_at[self.next : hi] = now
                 r.sent += hi - self.next
+                if self.next < self.high:  # a go-back: these were sent before
+                    r.resent += min(hi, self.high) - self.next
+                self.high = max(self.high, hi)
                 r.messages += 1
                 self.next = hi
                 self.sent_last = now

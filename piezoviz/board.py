@@ -82,6 +82,7 @@ from __future__ import annotations
 import math
 import os
 import random
+import stat
 import struct
 import threading
 import time
@@ -121,6 +122,7 @@ __all__ = [
     "Pose",
     "RunCounts",
     "VirtualBoard",
+    "open_state_file",
     "sector_drive",
     "sector_voltages",
 ]
@@ -301,6 +303,43 @@ class _State:
     counts: dict[int, RunCounts] = field(default_factory=dict)
     heard_at: float = -math.inf  # monotonic time the current run last held the board
     released: bool = False  # the current run's planner said it is done
+
+
+def open_state_file(
+    path: str | Path,
+) -> tuple[int, tuple[int, int, float, float, float, float] | None]:
+    """Open a board state file for reading and writing (created if missing) and read it.
+
+    Returns the open descriptor and the saved (run, last seq, x, y, α, bench time),
+    or None for a new file or one torn by a crash in mid-write (the board starts
+    fresh and the planner re-syncs it).  Raises ValueError, with the reason in one
+    line, for anything that is not a regular file of ours or cannot be read.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise ValueError(f"cannot open the board state file {path}: {exc.strerror}") from None
+    try:
+        info = os.fstat(fd)
+        if not stat.S_ISREG(info.st_mode):
+            raise ValueError(f"{path} is not a regular file: not a piezoviz board state file")
+        record = os.pread(fd, _STATE.size + 1, 0)
+    except OSError as exc:
+        os.close(fd)
+        raise ValueError(f"cannot read the board state file {path}: {exc.strerror}") from None
+    except ValueError:
+        os.close(fd)
+        raise
+    if not record:
+        return fd, None
+    if len(record) != _STATE.size or record[:4] != _STATE_MAGIC:
+        os.close(fd)
+        raise ValueError(f"{path} is not a piezoviz board state file")
+    _, crc, run, last, x, y, alpha, time_s = _STATE.unpack(record)
+    if zlib.crc32(record[8:]) != crc:
+        return fd, None
+    return fd, (run, last, x, y, alpha, time_s)
 
 
 class VirtualBoard:
@@ -543,24 +582,13 @@ class VirtualBoard:
     # -- the state file -------------------------------------------------------------
     def _open_state(self, path: Path) -> None:
         """Continue from ``path`` if it holds a state; keep it up to date from now on."""
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        except OSError as exc:
-            raise ValueError(f"cannot open the board state file {path}: {exc.strerror}") from None
+        fd, saved = open_state_file(path)
         self._state_fd = fd
-        record = os.pread(fd, _STATE.size, 0)
-        if not record:
+        if saved is None:
             return
-        if len(record) != _STATE.size or record[:4] != _STATE_MAGIC:
-            os.close(fd)
-            self._state_fd = None
-            raise ValueError(f"{path} is not a piezoviz board state file")
-        _, crc, run, last, x, y, alpha, time_s = _STATE.unpack(record)
-        if zlib.crc32(record[8:]) != crc:
-            return  # torn by a crash in mid-write: start fresh (the planner re-syncs)
         s = self._s
-        s.run, s.last, s.x, s.y, s.alpha, s.time_s = run, last, x, y, alpha, time_s
-        s.counts[run] = RunCounts()
+        s.run, s.last, s.x, s.y, s.alpha, s.time_s = saved
+        s.counts[s.run] = RunCounts()
         s.heard_at = self._clock()  # the saved run's planner gets a lease to come back
 
     def _save_state(self) -> None:

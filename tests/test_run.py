@@ -25,7 +25,7 @@ from piezoviz.bench import (
 )
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.commands.run import free_port
-from planner import Plan
+from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, Steps, Sync, Telemetry
@@ -406,21 +406,77 @@ class Faulty(Transport):
         return self.inner.peer_alive()
 
 
-@pytest.mark.parametrize("seed", range(4))
-@pytest.mark.parametrize("make", [table1_plan, fig5_plan], ids=["table1", "fig5"])
+def exactly_once_counts(plan: Plan, board: VirtualBoard, result: RunResult) -> dict[str, int]:
+    """The fault tests' counts: sent, acknowledged, executed, resent, lost, duplicated."""
+    done = [s for run, a, b in board.executed_log if run == result.run_id for s in range(a, b + 1)]
+    return {
+        "sent": result.sent,
+        "acknowledged": result.acknowledged,
+        "executed": len(done),
+        "resent": result.resent,
+        "lost": len(set(range(len(plan))) - set(done)),
+        "duplicated": len(done) - len(set(done)),
+    }
+
+
+def sine_plan() -> Plan:
+    """A longer path (485 events), for fault counts that mean something."""
+    return plan(ExplicitCurve("sin(x)", x0=0, x_end=20), alpha_deg=0, ds=0.1)
+
+
+LOSSY = [
+    *(
+        pytest.param(make, kind, seed, id=f"{make.__name__[:-5]}-{kind}-{seed}")
+        for make in (table1_plan, fig5_plan)
+        for kind, seed in [*(("loopback", seed) for seed in range(4)), ("zenoh", 0), ("can", 0)]
+    ),
+    *(
+        pytest.param(sine_plan, kind, 0, id=f"sine-{kind}-0")
+        for kind in ("loopback", "zenoh", "can")
+    ),
+]
+
+
+@pytest.mark.parametrize(("make", "kind", "seed"), LOSSY)
 def test_ten_percent_lost_duplicated_and_reordered_both_ways_still_runs_exactly_once(
-    make: Callable[[], Plan], seed: int
+    make: Callable[[], Plan], kind: str, seed: int
 ) -> None:
+    """10 % of the messages each way are dropped, 10 % sent twice, 10 % held back (sent
+    after a later one): the run still executes every step once, in order.  (No resend
+    limit: on a loaded machine a burst of losses and a stall must not end the run; the
+    board timeout still bounds it.)"""
     plan = make()
-    with transport_pair("loopback") as (planner, board_end):
+    n = len(plan)
+    with transport_pair(kind) as (planner, board_end):
         lossy_planner = Faulty(planner, 0.1, seed)
         lossy_board = Faulty(board_end, 0.1, seed + 100)
         with VirtualBoard(
             lossy_board, BoardConfig(heartbeat_interval_s=0.05), record=True
         ) as board:
-            result = stream_plan(plan, lossy_planner, window=6, batch=2, ack_timeout=0.03)
+            result = stream_plan(
+                plan,
+                lossy_planner,
+                window=6,
+                batch=2,
+                ack_timeout=0.03,
+                resend_limit=1_000_000,
+                board_timeout=20,
+            )
+    counts = exactly_once_counts(plan, board, result)
+    faults = lossy_planner.faults + lossy_board.faults
+    print(f"\n10 % faults ({kind}, seed {seed}, {n} steps):", counts, "injected:", dict(faults))
     assert_exactly_once(plan, board, result)
-    assert sum(lossy_planner.faults.values()) + sum(lossy_board.faults.values()) > 0
+    assert counts == {
+        "sent": n + result.resent,
+        "acknowledged": n,
+        "executed": n,
+        "resent": result.resent,
+        "lost": 0,
+        "duplicated": 0,
+    }
+    assert min(faults[f] for f in ("drop", "dup", "reorder")) > 0
+    assert sum(lossy_planner.faults.values()) > 0
+    assert sum(lossy_board.faults.values()) > 0
 
 
 # -- one controller per bench ------------------------------------------------------------------

@@ -10,11 +10,12 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import signal
 from collections.abc import Callable
 from types import FrameType
 
-from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, VirtualBoard
+from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, VirtualBoard, open_state_file
 from piezoviz.errors import UsageError
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 
@@ -176,6 +177,12 @@ def counts_summary(board: VirtualBoard) -> str:
 
 def run(args: argparse.Namespace) -> int:
     config = board_config_from_args(args)
+    if args.state is not None:  # a bad state file is refused before the wire is opened
+        try:
+            fd, _ = open_state_file(args.state)
+        except ValueError as exc:
+            raise UsageError(f"piezoviz board: {exc}") from None
+        os.close(fd)
     with transport_from_args(args, "board") as transport:
         try:
             board = VirtualBoard(transport, config, state_file=args.state)
