@@ -667,6 +667,8 @@ class VirtualBoard:
             with self._lock:
                 s.run, s.last, s.released = run, first.seq - 1, False
                 self._counts(run)
+        if not s.released:
+            self._hold()  # from its first message: a run is live while its first batch runs
         with self._lock:
             self._execute(run, steps)
         if not s.released:

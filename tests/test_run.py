@@ -28,7 +28,7 @@ from piezoviz.commands.run import free_port
 from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Heartbeat, Message, Steps, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
 
 TRANSPORTS = [
     "loopback",
@@ -42,6 +42,7 @@ TRANSPORTS = [
 ]
 _names = itertools.count()
 CRASHED = 0xC0FFEE  # the run id of a planner that crashes
+RUN_A, RUN_B = 0xA, 0xB
 
 
 @contextmanager
@@ -524,6 +525,30 @@ def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() ->
         again = stream_plan(plan, second_end, window=8, batch=2)
         assert again.complete
         assert board.counts[again.run_id].executed == len(plan)
+
+
+def test_a_paced_board_refuses_another_run_at_once_even_inside_the_first_batch() -> None:
+    """Not after the holder's backlog: the refusal comes before the holder's batch is done."""
+    steps = plan_steps(fig5_plan())
+    paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=300.0, linear_speed_mm_s=10.0)
+    seen: list[tuple[int, str]] = []
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, paced) as board,
+    ):
+        planner.send(Steps(RUN_A, steps))  # one long batch: a new run
+        planner.send(Steps(RUN_A, []))  # ... and its end, queued behind the batch
+        planner.send(Steps(RUN_B, steps[:3]))  # another run, while the batch runs
+        deadline = time.monotonic() + 20
+        while not seen or seen[-1] != (len(steps) - 1, "ack"):
+            assert time.monotonic() < deadline
+            msg = planner.recv(0.1)
+            if isinstance(msg, Reject) and msg.run == RUN_B:
+                seen.append((msg.seq, msg.code))
+            elif isinstance(msg, Ack) and msg.run == RUN_A:
+                seen.append((msg.seq, "ack"))
+        assert board.holder == 0  # released
+    assert seen.index((0, "busy")) < seen.index((len(steps) - 1, "ack"))  # before it ended
 
 
 def test_a_crashed_planners_lease_expires_and_the_next_run_is_accepted() -> None:

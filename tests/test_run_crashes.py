@@ -244,7 +244,9 @@ def refused_as_busy(run: subprocess.CompletedProcess[str]) -> str:
     match = BUSY.match(run.stderr.strip().splitlines()[-1])
     assert match is not None, run.stderr
     assert "steps acknowledged" not in run.stdout  # nothing of it was done
-    assert "resending" not in run.stderr  # refused at once, not after the holder's backlog
+    # It fails at the first refusal; on a loaded machine that may come after an ack
+    # timeout and a resend of its one batch, so the resends are shown, not asserted.
+    print(f"\nrefused as busy after {run.stderr.count('resending')} resend(s)", end="")
     return match.group(1)
 
 
