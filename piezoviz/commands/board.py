@@ -4,6 +4,12 @@ The board executes the step commands a planner (``piezoviz run --board
 external``) sends on the bench, acknowledges them, publishes telemetry and
 heartbeats, and refuses what it cannot do.  It prints one line when it is ready
 (``board bench1 ready on zenoh``) and a summary when it stops.
+
+One planner at a time: a run holds the board until its planner says it is done
+or has been silent for ``--lease`` s (2 s); meanwhile another run is refused
+as ``busy``.  ``--state FILE`` makes execution exactly-once across a crash of
+the board (see :mod:`piezoviz.board`); a file that is not a board's state is
+refused before the wire is opened.
 """
 
 from __future__ import annotations
