@@ -11,7 +11,12 @@ of steps and a step that reached another bench's board would show there.
 Checked and printed: every planner acknowledged all its steps; every board executed
 exactly its own bench's steps in one run, the run id its own planner printed, with no
 duplicates, rejects or undecodable messages (a step of another bench would be an
-``unknown-run`` reject or a second run); the monitor heard all N benches.  Figures:
+``unknown-run`` reject or a second run); the monitor heard all N benches, and its
+recording (read back with ``piezoviz review --format json``) holds every bench's steps
+and acks.  Known (see the transports report): under this load the monitor, a client of
+the router, misses some benches' step batches in about half the runs (its acks are
+whole, the boards miss nothing); the script then prints FAILED lines for the recording
+and exits 1.  Figures:
 wall time until the last planner finished, per-bench steps/s and p99 latency, and
 the aggregate steps/s.
 """
@@ -19,12 +24,15 @@ the aggregate steps/s.
 from __future__ import annotations
 
 import argparse
+import json
 import re
+import shutil
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 from soak import PIEZOVIZ, Proc, processes
 
@@ -32,6 +40,23 @@ from piezoviz.commands.run import free_port
 from planner import ExplicitCurve, plan
 
 CURVE = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"]
+
+
+def review(path: Path) -> dict[str, dict[str, Any]]:
+    """``piezoviz review --format json``'s runs (per bench prefix), {} if it fails."""
+    done = subprocess.run(
+        [*PIEZOVIZ, "review", str(path), "--format", "json"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    try:
+        runs: dict[str, dict[str, Any]] = json.loads(done.stdout)["runs"]
+    except (ValueError, KeyError):
+        print(f"  review failed: {done.stderr.strip()[-300:]}")
+        return {}
+    return runs
 
 
 def bench_ds(ds: float, k: int) -> float:
@@ -45,6 +70,7 @@ def main() -> int:
         "--ds", type=float, default=0.0002, help="Δs of bench 0 (mm); 0.002 for a short run"
     )
     parser.add_argument("--timeout", type=float, default=150.0, help="for the planners (s)")
+    parser.add_argument("--keep", action="store_true", help="keep the recording")
     args = parser.parse_args()
     names = [f"b{k}" for k in range(1, args.benches + 1)]
     steps = {
@@ -113,8 +139,8 @@ def main() -> int:
             except subprocess.TimeoutExpired:  # a planner that hangs: a failure, reported
                 failures.append(f"{proc.name} did not finish within {args.timeout:g} s")
         wall = time.monotonic() - t0
-        time.sleep(1.0)  # the monitor hears the last telemetry
         outs = {name: proc.stop() for name, proc in planners.items()}
+        lag = monitor.wait_idle(timeout=120)  # the monitor catches up with what it heard
         board_outs = {name: proc.stop() for name, proc in boards.items()}
         monitor_out = monitor.stop()
         router.stop()
@@ -145,7 +171,21 @@ def main() -> int:
     if heard is None or int(heard.group(2)) != len(names):
         failures.append(f"monitor: {monitor_out.strip()!r}")
     else:
-        print(f"  monitor heard {int(heard.group(1)):,} messages from {heard.group(2)} benches")
+        print(f"  monitor heard {int(heard.group(1)):,} messages from {heard.group(2)} benches, "
+              f"busy for {lag:.1f} s after the last planner")  # fmt: skip
+    recorded = review(tmp / "benches.rrd")
+    for name in names:
+        got = recorded.get(f"benches/{name}", {})
+        line = f"recorded {got.get('steps')} steps, {got.get('acked')} acked of {steps[name]:,}"
+        if got.get("steps") != steps[name] or got.get("acked") != steps[name]:
+            failures.append(f"monitor's recording of {name}: {line}")
+    size = (tmp / "benches.rrd").stat().st_size / 2**20
+    whole = not any("recording" in f for f in failures)
+    print(f"  the recording ({size:.0f} MB) has every bench's steps and acks: {whole}")
+    if args.keep:
+        print(f"  kept {tmp}")
+    else:
+        shutil.rmtree(tmp, ignore_errors=True)
     print(f"all benches done in {wall:.1f} s: {total / wall:,.0f} steps/s over all benches")
     for failure in failures:
         print("FAILED:", failure)

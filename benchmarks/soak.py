@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import re
+import shutil
 import signal
 import socket
 import struct
@@ -60,8 +61,12 @@ class Proc:
         self.popen = subprocess.Popen(
             self.argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
         )
-        for stream, sink in ((self.popen.stdout, self.out), (self.popen.stderr, self.err)):
-            threading.Thread(target=self._pump, args=(stream, sink), daemon=True).start()
+        self.pumps = [
+            threading.Thread(target=self._pump, args=(stream, sink), daemon=True)
+            for stream, sink in ((self.popen.stdout, self.out), (self.popen.stderr, self.err))
+        ]
+        for pump in self.pumps:
+            pump.start()
         self.ps = psutil.Process(self.popen.pid)
 
     @staticmethod
@@ -94,8 +99,21 @@ class Proc:
         except subprocess.TimeoutExpired:
             self.popen.kill()
             self.popen.wait(10)
-        time.sleep(0.1)  # the pumps read the last lines
+        for pump in self.pumps:  # they end at the end of the output
+            pump.join(10)
         return "".join(self.out)
+
+    def wait_idle(self, timeout: float = 60.0, busy: float = 5.0) -> float:
+        """Wait until the process uses under ``busy`` % of a core over 0.5 s (it has caught
+        up); returns how long that took (s)."""
+        t0 = time.monotonic()
+        with contextlib.suppress(psutil.Error):
+            self.ps.cpu_percent(None)
+            while time.monotonic() - t0 < timeout:
+                time.sleep(0.5)
+                if self.ps.cpu_percent(None) < busy:
+                    break
+        return time.monotonic() - t0
 
 
 @contextlib.contextmanager
@@ -201,7 +219,7 @@ def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, 
         if run.popen.poll() is None:
             run.popen.kill()
         run.stop()
-        time.sleep(0.5)
+        lag = mon.wait_idle() if mon is not None else 0.0  # the monitor catches up
         board_out = board.stop()
         monitor_out = mon.stop() if mon is not None else ""
     summary = "".join(run.out)
@@ -226,10 +244,12 @@ def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, 
                            map(int, found.groups()), strict=True))  # fmt: skip
     if found := re.search(r"heard (\d+) messages", monitor_out):
         figures["monitor_messages"] = int(found.group(1))
+        figures["monitor_lag_s"] = lag
     for proc in watched:
         ready, start, end = (proc.rss.get(k, 0) for k in ("ready", "start", "end"))
         figures[f"rss_{proc.name}"] = (ready, start, end, proc.peak)
     figures["errors"] = "".join(run.err).strip().splitlines()[-3:]
+    shutil.rmtree(tmp, ignore_errors=True)
     return figures
 
 
@@ -246,7 +266,8 @@ def show(f: dict[str, object]) -> None:
         print(f"  board: {f['executed']:,} executed, {f['duplicates']:,} duplicates, "
               f"{f['rejected']:,} rejected")  # fmt: skip
     if "monitor_messages" in f:
-        print(f"  monitor: heard {f['monitor_messages']:,} messages")
+        print(f"  monitor: heard {f['monitor_messages']:,} messages, busy for "
+              f"{f['monitor_lag_s']:.1f} s after the run ended")  # fmt: skip
     for key, value in f.items():
         if key.startswith("rss_"):
             assert isinstance(value, tuple)
