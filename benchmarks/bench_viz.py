@@ -9,6 +9,11 @@ Figures, each beside a baseline measured in the same run:
   columns, computed beforehand (so only rerun's cost is timed), and beside
   per-row ``rr.log`` of the same scene for a few thousand steps;
 * **memory**: the process's RSS after every 100,000 steps of the recorded run;
+* **monitor memory**: a :class:`Monitor` fed a planner's and a board's traffic
+  (64-step ``Steps``, one ``Ack`` each, 50 Hz telemetry) for ``--monitor-steps``
+  steps at 10,000 steps/s (the soak's pace), RSS at 10 % and at the end, with
+  the file-only batch period (what ``monitor --save`` uses) beside the viewer's
+  10 ms (rerun's file sink keeps an index entry per chunk written);
 * **live**: acks (one per step, the worst case) and 50 Hz telemetry fed to
   :meth:`Recorder.observe` at a paced 20,000 steps/s, then as fast as possible:
   steps/s and the latency from an ack to its batch having been handed to
@@ -18,6 +23,7 @@ Goals: recorded ≥ 200,000 full-scene steps/s; live ≥ 20,000 steps/s with
 ≤ 100 ms ack → viewer; memory flat.
 
     python benchmarks/bench_viz.py [--steps 1000000] [--live-steps 100000]
+        [--monitor-steps 1000000] [--only recorded live monitor]
 """
 
 from __future__ import annotations
@@ -36,10 +42,19 @@ import psutil
 import rerun as rr
 
 from piezoviz.viz import Recorder, scene
-from piezoviz.viz.recorder import BLOCK_ROWS, LIVE_INTERVAL, _columns, _levels, _step_texts
+from piezoviz.viz.monitor import Monitor
+from piezoviz.viz.recorder import (
+    BLOCK_ROWS,
+    FILE_INTERVAL,
+    LIVE_INTERVAL,
+    _columns,
+    _levels,
+    _step_texts,
+)
 from planner import ExplicitCurve, Plan, plan
 from planner.events import KIND_MOVE, KIND_ROTATE
-from transports.messages import Ack, Message, Telemetry
+from transports.loopback import LoopbackTransport
+from transports.messages import Ack, Message, Step, Steps, Telemetry
 
 os.environ.setdefault("CI", "1")
 CURVE = ExplicitCurve("x**2", x0=-2, x_end=2)
@@ -262,46 +277,109 @@ def bench_live(
     return len(p) / elapsed, np.array(recorder.latencies) * 1e3
 
 
-def main(steps: int, live_steps: int) -> None:
-    p = long_plan(steps)
+def bench_monitor(
+    n: int, path: Path, interval: float, rate: float = 10_000.0
+) -> tuple[float, float, float, int]:
+    """A monitor fed ``n`` steps of wire traffic at ``rate`` steps/s, recording to a file.
+
+    Returns (RSS at 10 %, RSS at the end, the largest sample between, in MB; chunks written).
+    """
+    stream = rr.RecordingStream(
+        "piezoviz-bench", batcher_config=rr.ChunkBatcherConfig(flush_tick=0.02)
+    )
+    stream.set_sinks(rr.FileSink(str(path)))
+    run, size = 0x50A4, 64
+    at_10 = peak = 0.0
+    with LoopbackTransport("soak", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=interval)
+        start = time.perf_counter()
+        next_tel = start
+        for first in range(0, n, size):
+            wait = start + first / rate - time.perf_counter()
+            if wait > 0:
+                time.sleep(wait)
+            steps = [
+                Step(s, 1 + s % 2, 1 + s % 3, 1, 3.0, 1e-5, 1e-5 * s, 0.0, 120.0)
+                for s in range(first, min(first + size, n))
+            ]
+            last = steps[-1].seq
+            monitor.handle("soak", Steps(run, steps))
+            monitor.handle("soak", Ack(run, last, 1e-5 * last, 0.0, 120.0))
+            now = time.perf_counter()
+            if now >= next_tel:
+                next_tel = now + 0.02
+                monitor.handle(
+                    "soak",
+                    Telemetry(run, last, now - start, 1e-5 * last, 0.0, 120.0, 1, [100.0, 0, 0],
+                              "moving"),
+                )  # fmt: skip
+            monitor.tick()
+            if first % (16 * size) == 0:
+                peak = max(peak, rss())
+                if not at_10 and first >= n // 10:
+                    at_10 = rss()
+        end = rss()
+        monitor.close()
+    stream.flush()
+    stream.disconnect()
+    from rerun.chunk import RrdReader
+
+    chunks = sum(1 for _ in RrdReader(path).stream())
+    return at_10, end, max(peak, end), chunks
+
+
+def main(steps: int, live_steps: int, monitor_steps: int, only: set[str]) -> None:
+    p = long_plan(steps) if "recorded" in only else long_plan(1)
     live = long_plan(live_steps)
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
-        print(f"plan: {len(p):,} events ({p.rotations:,} turns, {p.moves:,} moves)")
-        rate, memory = bench_recorded(p, d / "recorded.rrd")
-        baseline = bench_baseline(p, d / "baseline.rrd", None)
-        blocked = bench_baseline(p, d / "blocked.rrd", BLOCK_ROWS)
-        naive = bench_per_row(long_plan(3000), d / "rows.rrd")
-        size = (d / "recorded.rrd").stat().st_size / MB
-        print(f"recorded  Recorder.log_plan      {rate:>12,.0f} steps/s   (file {size:,.0f} MB)")
-        print(
-            f"baseline  rerun send_columns     {baseline:>12,.0f} steps/s   "
-            "(same columns, precomputed)"
-        )
-        print(
-            f"baseline  rerun send_columns     {blocked:>12,.0f} steps/s   "
-            f"(same, in {BLOCK_ROWS:,}-row blocks like the recorder)"
-        )
-        print(f"baseline  rerun rr.log per row   {naive:>12,.0f} steps/s   (3,000 steps)")
-        growth = [b - a for a, b in itertools.pairwise(memory)]
-        print(
-            "memory    RSS per 100k steps (MB): "
-            + " ".join(f"{m:.0f}" for m in memory)
-            + f"   (largest step {max(growth):+.0f} MB, last five {sum(growth[-5:]):+.0f} MB)"
-        )
-        runs = (
-            (f"paced 20,000/s, {LIVE_INTERVAL * 1e3:.0f} ms", 20_000.0, LIVE_INTERVAL),
-            ("paced 20,000/s, 30 ms", 20_000.0, 0.03),
-            ("paced 50,000/s", 50_000.0, LIVE_INTERVAL),
-            (f"flat out, {LIVE_INTERVAL * 1e3:.0f} ms", None, LIVE_INTERVAL),
-        )
-        for label, target, interval in runs:
-            got, lat = bench_live(live, d / "live.rrd", target, interval)
+        if "monitor" in only:
+            for label, interval in (("file only", FILE_INTERVAL), ("viewer", LIVE_INTERVAL)):
+                a, b, top, chunks = bench_monitor(monitor_steps, d / "monitor.rrd", interval)
+                print(
+                    f"monitor   {label:<9} {interval * 1e3:4.0f} ms batches, {monitor_steps:,} "
+                    f"steps at 10,000/s: RSS {a:.0f} MB at 10 % → {b:.0f} MB at the end "
+                    f"({(b / a - 1) * 100:+.1f} %), peak {top:.0f} MB; {chunks:,} chunks"
+                )
+        if "recorded" in only:
+            print(f"plan: {len(p):,} events ({p.rotations:,} turns, {p.moves:,} moves)")
+            rate, memory = bench_recorded(p, d / "recorded.rrd")
+            baseline = bench_baseline(p, d / "baseline.rrd", None)
+            blocked = bench_baseline(p, d / "blocked.rrd", BLOCK_ROWS)
+            naive = bench_per_row(long_plan(3000), d / "rows.rrd")
+            size = (d / "recorded.rrd").stat().st_size / MB
             print(
-                f"live      {label:<24} {got:>10,.0f} steps/s   ack→rerun latency ms: "
-                f"p50 {np.percentile(lat, 50):.1f} p99 {np.percentile(lat, 99):.1f} "
-                f"max {lat.max():.1f} ({len(lat)} batches)"
+                f"recorded  Recorder.log_plan      {rate:>12,.0f} steps/s   (file {size:,.0f} MB)"
             )
+            print(
+                f"baseline  rerun send_columns     {baseline:>12,.0f} steps/s   "
+                "(same columns, precomputed)"
+            )
+            print(
+                f"baseline  rerun send_columns     {blocked:>12,.0f} steps/s   "
+                f"(same, in {BLOCK_ROWS:,}-row blocks like the recorder)"
+            )
+            print(f"baseline  rerun rr.log per row   {naive:>12,.0f} steps/s   (3,000 steps)")
+            growth = [b - a for a, b in itertools.pairwise(memory)]
+            print(
+                "memory    RSS per 100k steps (MB): "
+                + " ".join(f"{m:.0f}" for m in memory)
+                + f"   (largest step {max(growth):+.0f} MB, last five {sum(growth[-5:]):+.0f} MB)"
+            )
+        if "live" in only:
+            runs = (
+                (f"paced 20,000/s, {LIVE_INTERVAL * 1e3:.0f} ms", 20_000.0, LIVE_INTERVAL),
+                ("paced 20,000/s, 30 ms", 20_000.0, 0.03),
+                ("paced 50,000/s", 50_000.0, LIVE_INTERVAL),
+                (f"flat out, {LIVE_INTERVAL * 1e3:.0f} ms", None, LIVE_INTERVAL),
+            )
+            for label, target, interval in runs:
+                got, lat = bench_live(live, d / "live.rrd", target, interval)
+                print(
+                    f"live      {label:<24} {got:>10,.0f} steps/s   ack→rerun latency ms: "
+                    f"p50 {np.percentile(lat, 50):.1f} p99 {np.percentile(lat, 99):.1f} "
+                    f"max {lat.max():.1f} ({len(lat)} batches)"
+                )
     print("goals: recorded >= 200,000 steps/s; live >= 20,000 steps/s at <= 100 ms; memory flat")
 
 
@@ -309,5 +387,10 @@ if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--live-steps", type=int, default=100_000)
+    parser.add_argument("--monitor-steps", type=int, default=1_000_000)
+    parser.add_argument(
+        "--only", nargs="+", choices=("recorded", "live", "monitor"),
+        default=["recorded", "live", "monitor"],
+    )  # fmt: skip
     args = parser.parse_args()
-    main(args.steps, args.live_steps)
+    main(args.steps, args.live_steps, args.monitor_steps, set(args.only))

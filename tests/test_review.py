@@ -8,6 +8,7 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import Any
 
 import pytest
 import rerun as rr
@@ -203,3 +204,52 @@ def test_review_reads_back_what_was_planned(
     assert total["max_error"] == plan.max_error
     x, y, a = plan.final_pose()
     assert total["final_pose"] == {"x": x, "y": y, "alpha_deg": a}
+
+
+def _wire_run(monitor: Any, bench: str, run: int, n: int, resend_from: int | None) -> None:
+    """One run of ``n`` steps in 10-step batches, each acknowledged; the batch at
+    ``resend_from`` is sent twice (its steps count as resent)."""
+    from transports.messages import Ack, Step, Steps
+
+    for first in range(0, n, 10):
+        steps = [
+            Step(s, 1 + s % 2, 1 + s % 3, 1, 3.0, 0.1, 0.1 * s, 0.0, 120.0)
+            for s in range(first, min(first + 10, n))
+        ]
+        for _ in range(2 if first == resend_from else 1):
+            monitor.handle(bench, Steps(run, steps), now=0.0)
+        last = steps[-1].seq
+        monitor.handle(bench, Ack(run, last, 0.1 * last, 0.0, 120.0), now=0.0)
+
+
+def test_json_totals_add_up_over_runs_and_benches(tmp_path: Path) -> None:
+    """Two runs on one bench, one on another: every top-level figure is the sum over
+    ``runs`` (the benches), and each bench's the sum over its runs (``by_run``)."""
+    from piezoviz.viz.monitor import Monitor
+    from transports.loopback import LoopbackTransport
+
+    path = tmp_path / "two-runs.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with LoopbackTransport("x", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0)
+        _wire_run(monitor, "b1", 0xA, 100, resend_from=30)  # 10 steps resent
+        _wire_run(monitor, "b1", 0xB, 50, resend_from=0)  # the next run, smaller: 10 resent
+        _wire_run(monitor, "b2", 0xC, 30, resend_from=None)
+        monitor.close()
+    stream.disconnect()
+    done = piezoviz("review", str(path), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    runs = out["runs"]
+    assert set(runs) == {"benches/b1", "benches/b2"}
+    for key in ("steps", "acked", "resent", "rotations", "moves"):
+        assert out[key] == sum(r[key] for r in runs.values()), key
+    assert (out["steps"], out["acked"], out["resent"]) == (180, 180, 20)
+    b1 = runs["benches/b1"]
+    assert b1["by_run"] == {
+        "0x0000000a": {"steps": 100, "acked": 100, "resent": 10},
+        "0x0000000b": {"steps": 50, "acked": 50, "resent": 10},
+    }
+    assert (b1["steps"], b1["acked"], b1["resent"]) == (150, 150, 20)
+    assert runs["benches/b2"]["by_run"] == {"0x0000000c": {"steps": 30, "acked": 30, "resent": 0}}

@@ -179,7 +179,12 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     assert runs["benches/benchB"]["total_rotation_deg"] == pytest.approx(
         fig5_plan().total_rotation_deg
     )
-    assert runs["benches/benchA"]["acked"] == len(table1_plan())
+    # Acks add up over benchA's two runs, each run's under by_run.
+    assert runs["benches/benchA"]["acked"] == 2 * len(table1_plan())
+    by_run = runs["benches/benchA"]["by_run"]
+    assert len(by_run) == 2
+    assert [r["acked"] for r in by_run.values()] == [len(table1_plan())] * 2
+    assert [r["steps"] for r in by_run.values()] == [len(table1_plan())] * 2
     events = runs["benches/benchA"]["rows"]["log/events"]
     assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
 

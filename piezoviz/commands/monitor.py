@@ -37,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.options.transport import transport_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.monitor import Monitor
+    from piezoviz.viz.recorder import live_interval
 
     spec = sink_from_args(args)
     if not spec:
@@ -56,7 +57,11 @@ def run(args: argparse.Namespace) -> int:
             if sink.server is not None:
                 print(f"web viewer: {sink.server.url}", flush=True)
             monitor = Monitor(
-                sink.stream, transport, actuators=args.actuators, on_blueprint=sink.send_blueprint
+                sink.stream,
+                transport,
+                actuators=args.actuators,
+                on_blueprint=sink.send_blueprint,
+                interval=live_interval(spec.viewer),
             )
             print(
                 f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop", flush=True

@@ -52,6 +52,11 @@ class SinkSpec:
     def __bool__(self) -> bool:
         return bool(self.save or self.spawn or self.connect or self.serve_web)
 
+    @property
+    def viewer(self) -> bool:
+        """A viewer watches live (spawned, connected or served), not only a file."""
+        return bool(self.spawn or self.connect or self.serve_web)
+
     def describe(self) -> str:
         parts = []
         if self.save:

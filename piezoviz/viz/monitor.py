@@ -20,7 +20,7 @@ from typing import Final
 import rerun as rr
 
 from piezoviz.viz.blueprint import default_blueprint
-from piezoviz.viz.recorder import Recorder
+from piezoviz.viz.recorder import LIVE_INTERVAL, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
 
@@ -42,7 +42,9 @@ class Monitor:
     """Logs every bench heard on ``transport`` to ``stream``.
 
     ``on_blueprint`` is called with a new layout whenever a bench appears
-    (the sink sends it); ``actuators`` is the robots' c until telemetry says.
+    (the sink sends it); ``actuators`` is the robots' c until telemetry says;
+    ``interval`` (s) is each bench recorder's batch period
+    (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records).
     """
 
     def __init__(
@@ -53,12 +55,14 @@ class Monitor:
         actuators: int = 3,
         offline_after: float = OFFLINE_AFTER,
         on_blueprint: Callable[[rr.blueprint.Blueprint], None] | None = None,
+        interval: float = LIVE_INTERVAL,
     ) -> None:
         self.stream = stream
         self.transport = transport
         self.actuators = actuators
         self.offline_after = offline_after
         self.on_blueprint = on_blueprint
+        self.interval = interval
         self.benches: dict[str, _Bench] = {}
         self.messages = 0
         self._flushed_at = time.monotonic()
@@ -68,7 +72,9 @@ class Monitor:
         return f"benches/{bench}"
 
     def _recorder(self, bench: str, actuators: int) -> Recorder:
-        recorder = Recorder(self.stream, prefix=self.prefix(bench), actuators=actuators)
+        recorder = Recorder(
+            self.stream, prefix=self.prefix(bench), actuators=actuators, interval=self.interval
+        )
         recorder.start_live(None)
         return recorder
 

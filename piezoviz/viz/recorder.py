@@ -32,7 +32,10 @@ A plan is already columnar, so :meth:`Recorder.log_plan` sends it with
 bench's observer) are buffered and sent as columns by a background thread
 every ``interval`` seconds (10 ms by default), so an ack reaches the viewer
 within a few tens of milliseconds whatever the rate.  Nothing is kept per step
-once a batch is sent: memory stays flat on long runs.
+once a batch is sent; but rerun's file sink keeps an index entry per chunk
+until it writes the footer, so a recording that only goes to a file batches
+every :data:`FILE_INTERVAL` instead (:func:`live_interval`), which keeps the
+memory of a long run flat.
 """
 
 from __future__ import annotations
@@ -47,20 +50,28 @@ import numpy.typing as npt
 import pyarrow as pa
 import pyarrow.compute as pc
 import rerun as rr
+from msgspec.structs import astuple
 
 from piezoviz import __version__
 from piezoviz.viz import scene
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
 from planner.curves import Curve
 from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
-from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Telemetry
 
 #: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
 BLOCK_ROWS: Final = 65_536
+#: Rows per ``send_columns`` call of live steps (bounds the temporaries of a backlog).
+LIVE_BLOCK_ROWS: Final = 16_384
 #: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
 FLUSH_ROWS: Final = 4 * BLOCK_ROWS
-#: Seconds between two live batches.
+#: Seconds between two live batches when a viewer watches (an ack reaches it within ~tens of ms).
 LIVE_INTERVAL: Final = 0.01
+#: Seconds between two live batches when only a file records.  rerun's file sink keeps
+#: an index entry (~0.5-3 kB) for every chunk it writes until the footer, and every
+#: batch is one chunk per entity (~15): at 10 ms a recording grows ~0.5 MB/s whatever the
+#: step rate; at 0.25 s, 25x less.  (A kill loses at most this much more.)
+FILE_INTERVAL: Final = 0.25
 #: Acks of one live batch drawn at most (the measured path, tracking error).
 MAX_REPORTS: Final = 256
 #: Points of the polyline that stands for the curve (tracking error within its sag).
@@ -68,6 +79,12 @@ CURVE_SAMPLES: Final = 10_000
 
 #: Plan metadata that :meth:`Recorder.log_properties` names itself.
 _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
+
+
+def live_interval(viewer: bool) -> float:
+    """Seconds between live batches: short for a ``viewer`` (latency), long for a file only
+    (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat)."""
+    return LIVE_INTERVAL if viewer else FILE_INTERVAL
 
 
 def _seq_time(steps: npt.ArrayLike, times: npt.ArrayLike) -> list[rr.TimeColumn]:
@@ -118,7 +135,7 @@ class Recorder:
         self._flush_lock = threading.Lock()  # one batch at a time
         self._telemetry: list[Telemetry] = []
         self._acks: list[Ack] = []
-        self._steps: list[Steps] = []
+        self._steps: list[FloatArray] = []  # wire steps as (n, 9) rows of Step's fields
         self._texts: list[tuple[int, float, str, str]] = []
         self._acked = -1  # highest seq acknowledged (cumulative)
         self._seen = -1  # highest seq of a step seen on the wire
@@ -327,12 +344,6 @@ class Recorder:
             t = self._times(rows) if times is None else np.asarray(times[start:stop], float)
             seq = np.arange(first_seq + start, first_seq + stop, dtype=np.int64)
             self._log_steps(seq, rows, t)
-            self._unflushed += stop - start
-            if self._unflushed >= FLUSH_ROWS:
-                # rerun's sink queues what it has not written yet: without a flush now and
-                # then, a long plan logged faster than the file is written grows in memory.
-                self.stream.flush(timeout_sec=60.0)
-                self._unflushed = 0
 
     def _times(self, rows: Plan) -> FloatArray:
         """Bench times at the end of ``rows``, continuing from the last event logged."""
@@ -411,6 +422,13 @@ class Recorder:
         self._log_robot(
             seq, times, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction
         )
+        self._unflushed += len(seq)
+        if self._unflushed >= FLUSH_ROWS:
+            # rerun's sink queues what it has not written yet: without a wait now and then,
+            # steps logged faster than the file is written (a plan, or a live burst) pile up
+            # in memory.  A live backlog waits meanwhile in the compact buffers instead.
+            self.stream.flush(timeout_sec=60.0)
+            self._unflushed = 0
 
     def _log_robot(
         self,
@@ -466,7 +484,9 @@ class Recorder:
             elif isinstance(msg, Ack):
                 self._acks.append(msg)
             elif isinstance(msg, Steps):
-                self._steps.append(msg)
+                # Compact at once: a backlog (steps arriving faster than rerun takes them)
+                # holds 72 bytes a step, not a few hundred of Python objects.
+                self._steps.append(_step_rows(msg.steps))
             elif isinstance(msg, Reject):
                 self._texts.append(
                     (
@@ -528,12 +548,7 @@ class Recorder:
         if acks or telemetry:
             self._log_reports(acks, telemetry)
         if resends_dirty:
-            seq = max(self._acked + 1, 0)
-            self.stream.send_columns(
-                self.path(scene.RESENDS),
-                _seq_time([seq], [self._last_time]),
-                rr.Scalars.columns(scalars=[float(self._resent)]),
-            )
+            self._log_count(scene.RESENDS, [max(self._acked + 1, 0)], [float(self._resent)])
         if texts:
             seq_t, t_t, levels, lines = zip(*texts, strict=True)
             self.stream.send_columns(
@@ -542,12 +557,12 @@ class Recorder:
                 rr.TextLog.columns(text=list(lines), level=list(levels)),
             )
 
-    def _log_wire_steps(self, batches: list[Steps]) -> None:
+    def _log_wire_steps(self, batches: list[FloatArray]) -> None:
         """Steps seen on the wire: resends counted; without the plan, θ, α and points logged."""
-        rows = [s for b in batches for s in b.steps]
-        if not rows:
+        rows = np.concatenate(batches) if len(batches) > 1 else batches[0]
+        if not len(rows):
             return
-        seq = np.array([s.seq for s in rows], dtype=np.int64)
+        seq = rows[:, 0].astype(np.int64)
         # A step is new if its seq is beyond every seq seen before it; the rest are resends.
         before = np.maximum.accumulate(np.concatenate([[self._seen], seq[:-1]]))
         fresh = seq > before
@@ -555,27 +570,29 @@ class Recorder:
         self._seen = max(self._seen, int(seq.max()))
         if resent:
             self._resent += resent
-            self.stream.send_columns(
-                self.path(scene.RESENDS),
-                _seq_time([self._seen], [self._last_time]),
-                rr.Scalars.columns(scalars=[float(self._resent)]),
-            )
+            self._log_count(scene.RESENDS, [self._seen], [float(self._resent)])
         if self._plan is not None or not fresh.any():
             return
-        keep = [r for r, f in zip(rows, fresh.tolist(), strict=True) if f]
+        keep_all, seq_all = rows[fresh], seq[fresh]
+        # In slices: a backlog sent at once would need its temporaries all at once.
+        for lo in range(0, len(keep_all), LIVE_BLOCK_ROWS):
+            keep = keep_all[lo : lo + LIVE_BLOCK_ROWS]
+            self._log_wire_plan(seq_all[lo : lo + LIVE_BLOCK_ROWS], keep)
+
+    def _log_wire_plan(self, seq: npt.NDArray[np.int64], keep: FloatArray) -> None:
         plan = Plan(
-            np.array([s.kind for s in keep], dtype=np.int8),
-            np.array([s.actuator for s in keep], dtype=np.int64),
-            np.array([s.direction for s in keep], dtype=np.int8),
-            np.array([s.theta_deg for s in keep], dtype=np.float64),
-            np.array([s.ds for s in keep], dtype=np.float64),
-            np.array([s.x for s in keep], dtype=np.float64),
-            np.array([s.y for s in keep], dtype=np.float64),
-            np.array([s.alpha_deg for s in keep], dtype=np.float64),
+            keep[:, 1].astype(np.int8),
+            keep[:, 2].astype(np.int64),
+            keep[:, 3].astype(np.int8),
+            keep[:, 4].copy(),  # theta_deg
+            keep[:, 5].copy(),  # ds
+            keep[:, 6].copy(),  # x
+            keep[:, 7].copy(),  # y
+            keep[:, 8].copy(),  # alpha_deg
             np.full(len(keep), np.nan),
             actuators=self.actuators,
         )
-        self._log_steps(seq[fresh], plan, self._times(plan))
+        self._log_steps(seq, plan, self._times(plan))
 
     def _log_voltages(self, rows: list[Telemetry]) -> None:
         """The amplitudes the board drives on each sector (V)."""
@@ -633,13 +650,22 @@ class Recorder:
             send(p(scene.TRACKING), index, rr.Scalars.columns(scalars=self._distance(x, y)))
         self._last_pose = (float(x[-1]), float(y[-1]), float(alpha[-1]))
 
+    def _log_count(self, rel: str, seq: npt.ArrayLike, values: npt.ArrayLike) -> None:
+        """A counter series (acks, resends) with the run it counts (review adds runs up)."""
+        n = len(np.atleast_1d(np.asarray(seq)))
+        self.stream.send_columns(
+            self.path(rel),
+            _seq_time(seq, np.full(n, self._last_time)),
+            [
+                *rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
+                *_columns(run=np.full(n, self.run_id or 0, dtype=np.int64)),
+            ],
+        )
+
     def _log_acks(self, acks: list[Ack]) -> None:
         seq = np.array([a.seq for a in acks], dtype=np.int64)
         top = int(seq.max())
-        t = np.full(len(seq), self._last_time)
-        self.stream.send_columns(
-            self.path(scene.ACKS), _seq_time(seq, t), rr.Scalars.columns(scalars=seq + 1.0)
-        )
+        self._log_count(scene.ACKS, seq, seq + 1.0)
         if self._plan is not None and top > self._acked:
             lo, hi = self._acked + 1, min(top + 1, len(self._plan))
             for start in range(lo, hi, BLOCK_ROWS):
@@ -668,6 +694,17 @@ class Recorder:
         self.close()
 
 
+_STEP_FIELDS: Final = 9  # seq, kind, actuator, direction, theta_deg, ds, x, y, alpha_deg
+
+
+def _step_rows(steps: list[Step]) -> FloatArray:
+    """Wire steps as an ``(n, 9)`` float64 array of their fields (seq exact below 2**53)."""
+    flat = np.fromiter(
+        (v for s in steps for v in astuple(s)), dtype=np.float64, count=_STEP_FIELDS * len(steps)
+    )
+    return flat.reshape(len(steps), _STEP_FIELDS)
+
+
 def _columns(**arrays: npt.ArrayLike) -> rr.ComponentColumnList:
     """``rr.AnyValues.columns`` of numpy arrays, handed over as Arrow (10x faster than lists)."""
     return rr.AnyValues.columns(**{k: pa.array(np.asarray(v)) for k, v in arrays.items()})
@@ -681,23 +718,40 @@ def _text(values: npt.ArrayLike, decimals: int | None = None) -> pa.Array:
 
 
 def _step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> pa.Array:
-    """One line per event for the text log, formatted by Arrow (no Python loop per event)."""
+    """One line per event for the text log, formatted by Arrow (no Python loop per event).
+
+    Each kind's line is formatted for the rows of that kind only, then put back in order.
+    """
     join = pc.binary_join_element_wise
-    s, a = _text(seq), _text(rows.actuator)
-    x, y = _text(rows.x, 6), _text(rows.y, 6)
-    direction = pc.take(pa.array(["", "cw", "ccw"]), pa.array(rows.direction.astype(np.int64)))
-    rotate = join(
-        "#", s, " rotate ", direction, " ", _text(rows.theta_deg, 5), "° → actuator ", a, ""
-    )
-    move = join(
-        "#", s, " move A", a, " Δs=", _text(rows.ds, 6), " → (", x, ", ", y, ") ε=",
-        _text(rows.error, 6), "",
-    )  # fmt: skip
-    start = join("#", s, " start at (", x, ", ", y, ")", "")
-    kind = pa.array(rows.kind.astype(np.int64))
-    return pc.if_else(
-        pc.equal(kind, KIND_ROTATE), rotate, pc.if_else(pc.equal(kind, KIND_MOVE), move, start)
-    )
+    kind = rows.kind
+    parts: list[pa.Array] = []
+    order: list[npt.NDArray[np.intp]] = []
+    for code in (KIND_ROTATE, KIND_MOVE, KIND_START):
+        (where,) = np.nonzero(kind == code)
+        if not len(where):
+            continue
+        s, a = _text(seq[where]), _text(rows.actuator[where])
+        if code == KIND_ROTATE:
+            direction = pc.take(
+                pa.array(["", "cw", "ccw"]), pa.array(rows.direction[where].astype(np.int64))
+            )
+            theta = _text(rows.theta_deg[where], 5)
+            line = join("#", s, " rotate ", direction, " ", theta, "° → actuator ", a, "")
+        else:
+            x, y = _text(rows.x[where], 6), _text(rows.y[where], 6)
+            if code == KIND_MOVE:
+                ds, eps = _text(rows.ds[where], 6), _text(rows.error[where], 6)
+                line = join("#", s, " move A", a, " Δs=", ds, " → (", x, ", ", y, ") ε=", eps, "")
+            else:
+                line = join("#", s, " start at (", x, ", ", y, ")", "")
+        parts.append(line)
+        order.append(where)
+    if not parts:
+        return pa.array([], type=pa.string())
+    texts = pa.concat_arrays(parts)
+    inverse = np.empty(len(kind), dtype=np.int64)
+    inverse[np.concatenate(order)] = np.arange(len(kind))
+    return texts.take(pa.array(inverse))
 
 
 def _levels(kind: npt.NDArray[np.int8]) -> pa.Array:

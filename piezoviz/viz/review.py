@@ -10,7 +10,9 @@ the middle of a frame: it is read as far as its last complete frame, and the
 summary says it is truncated.
 
 Several runs under one prefix (a monitored bench that ran twice) count their
-steps per (run, seq); ``acked`` and ``resent`` are then the largest run's.
+steps per (run, seq), and their acks and resends per run: each prefix's figures
+are the sums over its runs (each run's under ``by_run``), and the top-level
+figures the sums over the prefixes.
 """
 
 from __future__ import annotations
@@ -74,11 +76,14 @@ class RunSummary:
     final_pose: dict[str, float] | None = None
     #: Rows per entity path (relative to the prefix), static rows excluded.
     rows: dict[str, int] = field(default_factory=dict)
+    #: Per run id ("0x%08x"; 0 when unknown): steps, acked, resent (they add up to the above).
+    by_run: dict[str, dict[str, int]] = field(default_factory=dict)
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"prefix": self.prefix, "properties": self.properties}
         out.update({key: getattr(self, key) for key in SUMMARY_KEYS})
         out["rows"] = self.rows
+        out["by_run"] = self.by_run
         return out
 
 
@@ -218,7 +223,10 @@ class _Collector:
     def __init__(self) -> None:
         self.steps: dict[str, list[dict[str, FloatArray]]] = defaultdict(list)
         self.board: dict[str, list[dict[str, FloatArray]]] = defaultdict(list)
-        self.scalars: dict[tuple[str, str], list[tuple[FloatArray, FloatArray]]] = defaultdict(list)
+        #: (prefix, rel) -> [(seq, values, run ids)] of every scalar chunk.
+        self.scalars: dict[tuple[str, str], list[tuple[FloatArray, FloatArray, FloatArray]]] = (
+            defaultdict(list)
+        )
         self.rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
         self.properties: dict[str, dict[str, Any]] = {}
         self.order: list[str] = []
@@ -251,7 +259,9 @@ class _Collector:
             (self.steps if rel == scene.STEPS_RECORD else self.board)[prefix].append(cols)
         elif "Scalars:scalars" in names and scene.STEP_TIMELINE in names:
             seq = np.asarray(batch.column(scene.STEP_TIMELINE).to_numpy(), dtype=np.float64)
-            self.scalars[(prefix, rel)].append((seq, _flat(batch, "Scalars:scalars")))
+            # Counters carry their run id (recordings before that: one run, id 0).
+            run = _flat(batch, "run") if "run" in names else np.zeros(len(seq))
+            self.scalars[(prefix, rel)].append((seq, _flat(batch, "Scalars:scalars"), run))
 
     def _property(self, chunk: Any) -> None:
         batch = chunk.to_record_batch()
@@ -312,14 +322,26 @@ def _summarise(prefix: str, c: _Collector) -> RunSummary:
         }
     tracking = c.scalars.get((prefix, scene.TRACKING))
     if tracking:
-        values = np.concatenate([v for _, v in tracking])
+        values = np.concatenate([v for _, v, _ in tracking])
         if len(values):
             run.max_tracking_error = float(values.max())
             run.rms_tracking_error = float(np.sqrt(np.mean(values**2)))
+    by_run: dict[int, dict[str, int]] = {}
+    if steps:
+        ids, counts = np.unique(steps.get("run", np.zeros(run.steps)), return_counts=True)
+        for rid, count in zip(ids.astype(np.int64).tolist(), counts.tolist(), strict=True):
+            by_run[rid] = {"steps": count, "acked": 0, "resent": 0}
     for rel, attr in ((scene.ACKS, "acked"), (scene.RESENDS, "resent")):
-        series = c.scalars.get((prefix, rel))
-        if series:
-            setattr(run, attr, int(max(float(v.max()) for _, v in series if len(v))))
+        series = [(v, r) for _, v, r in c.scalars.get((prefix, rel), []) if len(v)]
+        if not series:
+            continue
+        values = np.concatenate([v for v, _ in series])
+        runs = np.concatenate([r for _, r in series]).astype(np.int64)
+        for rid in np.unique(runs).tolist():  # counters are cumulative per run: its largest
+            top = int(values[runs == rid].max())
+            by_run.setdefault(rid, {"steps": 0, "acked": 0, "resent": 0})[attr] = top
+        setattr(run, attr, sum(r[attr] for r in by_run.values()))
+    run.by_run = {f"0x{rid:08x}": figures for rid, figures in sorted(by_run.items())}
     return run
 
 

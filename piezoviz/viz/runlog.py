@@ -35,7 +35,7 @@ def run_recording(
         return
     from piezoviz.options.curve import curve_from_args
     from piezoviz.viz.blueprint import default_blueprint
-    from piezoviz.viz.recorder import Recorder
+    from piezoviz.viz.recorder import Recorder, live_interval
     from piezoviz.viz.scene import NOMINAL_SPEED, NOMINAL_TURN_RATE
 
     # The board's pace (--speed DEG_PER_S MM_PER_S) gives the plan's bench times.
@@ -53,6 +53,7 @@ def run_recording(
             transport=str(getattr(args, "transport", "unknown")),
             speed=speed,
             turn_rate=turn_rate,
+            interval=live_interval(spec.viewer),
         )
         with recorder:
             recorder.start_live(plan)
