@@ -168,6 +168,9 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
         out, err = monitor.communicate(timeout=30)
         assert monitor.returncode == 0, err
         assert "benchA, benchB" in out
+        n, m = len(table1_plan()), len(fig5_plan())
+        assert f"bench benchA: 2 run(s), {2 * n} steps and {2 * n} acks recorded" in out
+        assert f"bench benchB: 1 run(s), {m} steps and {m} acks recorded" in out
     done = piezoviz("review", str(path), "--format", "json")
     assert done.returncode == 0, done.stderr
     runs = json.loads(done.stdout)["runs"]

@@ -63,3 +63,20 @@ def test_a_file_only_recording_batches_long_a_viewer_short() -> None:
     assert SinkSpec(spawn=True).viewer
     assert live_interval(viewer=False) == FILE_INTERVAL > 10 * LIVE_INTERVAL
     assert live_interval(viewer=True) == LIVE_INTERVAL <= 0.02
+
+
+def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None:
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "monitor.rrd"))
+    with LoopbackTransport("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0)
+        _feed(monitor, "b1", batches=3)
+        _feed(monitor, "b2", batches=2)
+        monitor.handle("b1", Steps(RUN + 1, [Step(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 120.0)]))
+        monitor.handle("b1", Steps(RUN + 1, [Step(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 120.0)]))
+        monitor.close()
+    stream.disconnect()
+    assert monitor.summary() == [
+        "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent",
+        "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent",
+    ]

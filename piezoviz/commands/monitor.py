@@ -77,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
                 f"{', '.join(sorted(monitor.benches)) or 'none'}",
                 flush=True,
             )
+            for line in monitor.summary():
+                print(f"  {line}", flush=True)
         if spec.save is not None:
             print(f"recorded to {spec.save}: `piezoviz review {spec.save}`", file=sys.stdout)
     finally:

@@ -36,6 +36,20 @@ class _Bench:
     run: int | None = None
     online: bool = False
     heard_at: float = 0.0
+    runs: int = 0  # runs heard
+    steps: int = 0  # steps, acks, resends of the runs before the current recorder's
+    acked: int = 0
+    resent: int = 0
+
+    def totals(self) -> tuple[int, int, int, int]:
+        """(runs, steps recorded, steps acknowledged, steps resent) over every run."""
+        r = self.recorder
+        return (
+            self.runs,
+            self.steps + r.steps_logged,
+            self.acked + r.acked,
+            self.resent + r.resent,
+        )
 
 
 class Monitor:
@@ -92,8 +106,12 @@ class Monitor:
         if isinstance(msg, (Steps, Sync)) and run is not None and run != state.run:
             if state.run is not None:  # a new run: fresh counters under the same path
                 state.recorder.close()
+                state.steps += state.recorder.steps_logged
+                state.acked += state.recorder.acked
+                state.resent += state.recorder.resent
                 state.recorder = self._recorder(bench, c)
             state.run = run
+            state.runs += 1
             state.recorder.note(f"run 0x{run:08x} on bench {bench!r}")
         return state
 
@@ -138,3 +156,17 @@ class Monitor:
         """Close every bench's recorder (sends what is buffered)."""
         for state in self.benches.values():
             state.recorder.close()
+
+    def summary(self) -> list[str]:
+        """One line per bench (sorted): runs, steps and acks recorded, resends.
+
+        Call after :meth:`close`, when the last batches are counted.
+        """
+        lines = []
+        for bench in sorted(self.benches):
+            runs, steps, acked, resent = self.benches[bench].totals()
+            lines.append(
+                f"bench {bench}: {runs} run(s), {steps:,} steps and {acked:,} acks recorded, "
+                f"{resent:,} resent"
+            )
+        return lines

@@ -145,6 +145,8 @@ class Recorder:
         self._last_pose: tuple[float, float, float] | None = None
         self._clock = 0.0  # bench time at the end of the last event logged (s)
         self._unflushed = 0  # rows logged since the last wait for the sink
+        #: Steps logged so far (each once: resends are not counted again).
+        self.steps_logged = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._closed = False
@@ -422,6 +424,7 @@ class Recorder:
         self._log_robot(
             seq, times, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction
         )
+        self.steps_logged += len(seq)
         self._unflushed += len(seq)
         if self._unflushed >= FLUSH_ROWS:
             # rerun's sink queues what it has not written yet: without a wait now and then,
@@ -673,6 +676,16 @@ class Recorder:
                 rows = self._plan.slice(start, stop)
                 self._log_steps(np.arange(start, stop, dtype=np.int64), rows, self._times(rows))
         self._acked = max(self._acked, top)
+
+    @property
+    def acked(self) -> int:
+        """Steps acknowledged so far (the highest cumulative ack + 1)."""
+        return max(self._acked + 1, 0)
+
+    @property
+    def resent(self) -> int:
+        """Steps sent again so far (seen twice on the wire, or counted by the planner)."""
+        return self._resent
 
     # -- life cycle --------------------------------------------------------------
     def close(self) -> None:
