@@ -14,7 +14,9 @@ monitor hears every node and reports node ``n`` as bench ``f"bench{n}"``.
 ``log`` records every frame sent and received with python-can's
 ``can.Logger`` (format by extension: ``.log`` candump, ``.asc``, ``.blf``, ...).
 A board is alive while any of its frames (heartbeats at least) arrived within
-``heartbeat_timeout`` seconds.
+``heartbeat_timeout`` seconds: 0.6 s by default, three of the board's 0.2 s
+heartbeats, so that a planner polling every 0.1 s notices a dead board within
+the 1 s the bench promises.
 
 Bus faults:
 
@@ -65,6 +67,8 @@ from transports.messages import Message
 
 DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
+#: A board is lost after this long without any of its frames (three 0.2 s heartbeats).
+HEARTBEAT_TIMEOUT_S: Final = 0.6
 #: how long a partial batch waits for its missing frames before it is handed over (s)
 PARTIAL_TIMEOUT: Final = 0.2
 #: how long a frame the bus refuses is tried again before the send fails (s)
@@ -179,7 +183,7 @@ class CanTransport(Transport):
         bitrate: int | None = None,
         log: str | Path | None = None,
         node: int | None = None,
-        heartbeat_timeout: float = 1.0,
+        heartbeat_timeout: float = HEARTBEAT_TIMEOUT_S,
         bus: can.BusABC | None = None,
         bus_options: dict[str, Any] | None = None,
         send_timeout: float = DEFAULT_SEND_TIMEOUT_S,
