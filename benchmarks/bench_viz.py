@@ -11,7 +11,7 @@ Figures, each beside a baseline measured in the same run:
 * **memory**: the process's RSS after every 100,000 steps of the recorded run;
 * **monitor memory**: a :class:`Monitor` fed a planner's and a board's traffic
   (64-step ``Steps``, one ``Ack`` each, 50 Hz telemetry) for ``--monitor-steps``
-  steps at 10,000 steps/s (the soak's pace), RSS at 10 % and at the end, with
+  steps at ``--monitor-rate`` steps/s (100,000 by default), RSS at 10 % and at the end, with
   the file-only batch period (what ``monitor --save`` uses) beside the viewer's
   10 ms (rerun's file sink keeps an index entry per chunk written);
 * **live**: acks (one per step, the worst case) and 50 Hz telemetry fed to
@@ -328,18 +328,22 @@ def bench_monitor(
     return at_10, end, max(peak, end), chunks
 
 
-def main(steps: int, live_steps: int, monitor_steps: int, only: set[str]) -> None:
+def main(
+    steps: int, live_steps: int, monitor_steps: int, monitor_rate: float, only: set[str]
+) -> None:
     p = long_plan(steps) if "recorded" in only else long_plan(1)
     live = long_plan(live_steps)
     with tempfile.TemporaryDirectory() as tmp:
         d = Path(tmp)
         if "monitor" in only:
             for label, interval in (("file only", FILE_INTERVAL), ("viewer", LIVE_INTERVAL)):
-                a, b, top, chunks = bench_monitor(monitor_steps, d / "monitor.rrd", interval)
+                a, b, top, chunks = bench_monitor(
+                    monitor_steps, d / "monitor.rrd", interval, monitor_rate
+                )
                 print(
                     f"monitor   {label:<9} {interval * 1e3:4.0f} ms batches, {monitor_steps:,} "
-                    f"steps at 10,000/s: RSS {a:.0f} MB at 10 % → {b:.0f} MB at the end "
-                    f"({(b / a - 1) * 100:+.1f} %), peak {top:.0f} MB; {chunks:,} chunks"
+                    f"steps at {monitor_rate:,.0f}/s: RSS {a:.0f} MB at 10 % → {b:.0f} MB at the "
+                    f"end ({(b / a - 1) * 100:+.1f} %), peak {top:.0f} MB; {chunks:,} chunks"
                 )
         if "recorded" in only:
             print(f"plan: {len(p):,} events ({p.rotations:,} turns, {p.moves:,} moves)")
@@ -388,9 +392,10 @@ if __name__ == "__main__":
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--live-steps", type=int, default=100_000)
     parser.add_argument("--monitor-steps", type=int, default=1_000_000)
+    parser.add_argument("--monitor-rate", type=float, default=100_000.0, help="steps/s fed")
     parser.add_argument(
         "--only", nargs="+", choices=("recorded", "live", "monitor"),
         default=["recorded", "live", "monitor"],
     )  # fmt: skip
     args = parser.parse_args()
-    main(args.steps, args.live_steps, args.monitor_steps, set(args.only))
+    main(args.steps, args.live_steps, args.monitor_steps, args.monitor_rate, set(args.only))

@@ -5,7 +5,12 @@ and logs each bench under ``benches/<bench>/``: the planner's steps, the
 board's acks and telemetry, rejects, and the board coming and going.  Start
 it before or after the planner and the board; it keeps listening while they
 come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  The recording is
-flushed every half second, so a killed monitor leaves a reviewable file.
+flushed every half second, so a killed monitor leaves a reviewable file.  When it
+stops it prints one line per bench: runs heard, steps and acks recorded, resends.
+
+Recording only to a file it batches every 0.25 s (a viewer: every 10 ms): rerun's
+file sink keeps an index entry per chunk it writes, so fewer, larger chunks keep a
+long recording's memory flat.
 """
 
 from __future__ import annotations
