@@ -368,9 +368,10 @@ class Recorder:
         kind, direction, actuator = rows.kind, rows.direction, rows.actuator
         theta, ds, x, y = rows.theta_deg, rows.ds, rows.x, rows.y
         alpha, error = rows.alpha_deg, rows.error
+        index = _seq_time(seq, times)  # the timelines of every row, shared by the entities
         send(
             p(scene.STEPS_RECORD),
-            _seq_time(seq, times),
+            index,
             _columns(
                 run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
                 kind=kind.astype(np.int64),
@@ -413,17 +414,15 @@ class Recorder:
             )
         send(
             p(scene.EVENTS),
-            _seq_time(seq, times),
+            index,
             rr.TextLog.columns(
                 text=_step_texts(seq, rows),
                 level=_levels(kind),
             ),
         )
-        send(p(scene.ALPHA), _seq_time(seq, times), rr.Scalars.columns(scalars=alpha))
+        send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
         sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
-        self._log_robot(
-            seq, times, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction
-        )
+        self._log_robot(index, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction)
         self.steps_logged += len(seq)
         self._unflushed += len(seq)
         if self._unflushed >= FLUSH_ROWS:
@@ -435,8 +434,7 @@ class Recorder:
 
     def _log_robot(
         self,
-        seq: npt.NDArray[np.int64],
-        times: FloatArray,
+        index: list[rr.TimeColumn],
         *,
         x: FloatArray,
         y: FloatArray,
@@ -445,8 +443,7 @@ class Recorder:
         sector: npt.NDArray[np.int64],
         direction: npt.NDArray[np.int8],
     ) -> None:
-        send, p, n, c = self.stream.send_columns, self.path, len(seq), self.actuators
-        index = _seq_time(seq, times)
+        send, p, n, c = self.stream.send_columns, self.path, len(x), self.actuators
         send(
             p(scene.ROBOT),
             index,
