@@ -34,9 +34,22 @@ error.  A router killed is noticed at once (its TCP connection closes); a frozen
 one only after zenoh's lease (``transport/link/tx/lease``, 10 s).
 
 Commands (steps, syncs) are put with ``CongestionControl.BLOCK``, so a slow
-board slows the planner instead of losing steps.  Received samples go from
-zenoh's callback thread into a queue, decoded by the receiving thread.
-Publishers are declared once per key and reused.
+board slows the planner instead of losing steps.  Received samples go into a
+zenoh FIFO channel of :data:`RECEIVE_CAPACITY` samples (filled by zenoh's own
+thread without the GIL; when full it blocks upstream, it never drops), moved by
+one thread per subscriber into a queue and decoded by the receiving thread: a
+busy receiver (a monitor logging to rerun) no longer slows zenoh's network
+thread.  Publishers are declared once per key and reused.
+
+Closing a session right after its last put can lose the tail of what it put
+for a slow subscriber behind a router, while a fast one (the board) has it all
+and the sender has its acks; zenoh says nothing, and raising the router's
+queues or its ``wait_before_close`` does not help.  Observed with 8 benches on
+one router: the ``'*'`` monitor missed runs of consecutive step batches (2-60 %
+of some benches) in about half the runs when planners closed at once, none
+when they kept their sessions open 0.5 s longer.  So
+:meth:`ZenohTransport.close` waits until :data:`LINGER` s have passed since the
+last put before it closes its own session (``linger=0`` turns that off).
 
 Order is kept per key: acks, rejects and heartbeats among themselves, telemetry
 among itself.  A put before the peers have found each other is lost: a board
@@ -51,6 +64,7 @@ import contextlib
 import json
 import queue
 import threading
+import time
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
@@ -75,6 +89,10 @@ BOARD_TOKEN: Final = "board"
 LOOPBACK_LISTEN: Final = "tcp/127.0.0.1:0"
 #: Where a client looks for its router when nothing else is said.
 DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
+#: Samples a subscriber's channel holds before zenoh's thread waits for the reader.
+RECEIVE_CAPACITY: Final = 65536
+#: How long (s) after its last put a transport keeps its session open on close.
+LINGER: Final = 0.5
 #: ``connect/retry``: how a session re-connects to a router that went away (ms).
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 
@@ -188,7 +206,8 @@ class ZenohTransport(Transport):
     ``config_file``: a zenoh JSON5 config; ``listen``/``connect``: endpoints
     such as ``tcp/127.0.0.1:7447``; ``mode``: ``peer`` or ``client`` (a client
     needs a router: ``piezoviz router``).  ``session``: share an open session
-    instead (then ``close`` leaves it open).
+    instead (then ``close`` leaves it open).  ``linger``: seconds after the
+    last put that ``close`` waits before closing (see the module doc).
     """
 
     name = "zenoh"
@@ -203,8 +222,14 @@ class ZenohTransport(Transport):
         connect: Sequence[str] = (),
         mode: Mode = "peer",
         session: zenoh.Session | None = None,
+        linger: float = LINGER,
     ) -> None:
         super().__init__(bench, role)
+        if linger < 0:
+            raise TransportError(f"linger must be >= 0 s (got {linger})")
+        self._linger = linger
+        self._last_put: float | None = None
+        self._drains: list[threading.Thread] = []
         self._codec = MessageCodec()
         self._encoding = encoding()
         self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
@@ -230,9 +255,18 @@ class ZenohTransport(Transport):
 
     def _declare(self) -> None:
         for suffix in _LISTENS[self.role]:
-            self._subscribers.append(
-                self._session.declare_subscriber(self.key(suffix), self._on_sample)
+            subscriber = self._session.declare_subscriber(
+                self.key(suffix), zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
             )
+            self._subscribers.append(subscriber)
+            drain = threading.Thread(
+                target=self._drain,
+                args=(subscriber.handler,),
+                name=f"zenoh-drain-{self.key(suffix)}",
+                daemon=True,
+            )
+            drain.start()
+            self._drains.append(drain)
         if self.role == "board":
             self._token = self._session.liveliness().declare_token(self.key(BOARD_TOKEN))
         else:
@@ -242,9 +276,15 @@ class ZenohTransport(Transport):
                 )
             )
 
-    # -- zenoh's threads ---------------------------------------------------------
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        self._queue.put((str(sample.key_expr), sample.payload.to_bytes()))
+    # -- zenoh's threads and ours --------------------------------------------------
+    def _drain(self, handler: zenoh.Handler[zenoh.Sample]) -> None:
+        """Move samples from zenoh's channel to our queue until it is closed (undeclared)."""
+        while True:
+            try:
+                sample = handler.recv()
+            except zenoh.ZError:  # channel empty and closed
+                return
+            self._queue.put((str(sample.key_expr), sample.payload.to_bytes()))
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -275,6 +315,7 @@ class ZenohTransport(Transport):
             publisher.put(self._codec.encode(msg))
         except zenoh.ZError as exc:
             raise TransportError(f"zenoh refused to send on {self.key(suffix)}: {exc}") from None
+        self._last_put = time.monotonic()
         self.sent += 1
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
@@ -302,12 +343,17 @@ class ZenohTransport(Transport):
 
     def _close(self) -> None:
         _OPEN.discard(self)
+        if self._last_put is not None and self._owns_session:
+            time.sleep(max(0.0, self._last_put + self._linger - time.monotonic()))
         for entity in [*self._subscribers, *self._publishers.values(), self._token]:
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):  # the session went first
                     entity.undeclare()  # type: ignore[no-untyped-call]
         self._subscribers.clear()
         self._publishers.clear()
+        for drain in self._drains:  # their channels are closed: they end at once
+            drain.join(1.0)
+        self._drains.clear()
         self._token = None
         if self._owns_session:
             self._session.close()  # type: ignore[no-untyped-call]
