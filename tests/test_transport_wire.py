@@ -28,7 +28,7 @@ from transports import TransportError
 from transports.can import CanTransport, af_can_available, remote_server
 from transports.canframes import FRAME_ID_MASK, FrameDecoder
 from transports.codec import MessageCodec
-from transports.messages import Ack, Heartbeat, Message, Reject, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
 from transports.zenoh import ZenohTransport
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -119,6 +119,79 @@ def test_zenoh_garbage_is_counted_and_the_board_keeps_working() -> None:
             session.put(key, codec.encode(steps))
             assert board.recv(timeout=5) == steps
             assert board.rejected - rejected == len(garbage) + 1
+
+
+def test_zenoh_close_keeps_the_session_linger_seconds_after_the_last_put() -> None:
+    """A session closed right after its last put can lose it for a slow subscriber behind
+    a router (see transports.zenoh): close waits ``linger`` s after the last put."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with pytest.raises(TransportError, match="linger must be >= 0"):
+        ZenohTransport("bench1", "planner", connect=[endpoint], linger=-1.0)
+    with ZenohTransport("bench1", "board", listen=[endpoint]) as board:
+        planner = ZenohTransport("bench1", "planner", connect=[endpoint], linger=0.3)
+        try:
+            planner.send(sample_steps(1, 0, 4))
+        finally:
+            start = time.monotonic()
+            planner.close()
+            waited = time.monotonic() - start
+        assert waited >= 0.25  # a lower bound: the wait is a sleep, load only lengthens it
+        assert board.sent == 0
+
+
+_BURST = """
+import sys
+from transport_helpers import sample_steps
+from transports.zenoh import ZenohTransport
+planners = [ZenohTransport(f"b{k}", "planner", mode="client", connect=[sys.argv[1]])
+            for k in range(4)]
+for planner in planners:  # wait for the monitor's subscription to reach this session
+    while planner.sent < 1:
+        planner.send(sample_steps(0, 0, 1))
+print("ready", flush=True)
+sys.stdin.readline()
+for i in range(int(sys.argv[2])):
+    for planner in planners:
+        planner.send(sample_steps(1, 64 * i, 64))
+for planner in planners:
+    planner.close()  # at once, as a planner does after its last ack
+print("closed", flush=True)
+"""
+
+
+@pytest.mark.slow
+def test_a_busy_monitor_behind_the_router_gets_a_burst_put_just_before_close(
+    router: str,
+) -> None:
+    batches = 300
+    with ZenohTransport("*", "monitor", mode="client", connect=[router]) as monitor:
+        proc = subprocess.Popen(
+            [sys.executable, "-c", _BURST, router, str(batches)],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            env={**ENV, "PYTHONPATH": f"{ROOT}{os.pathsep}{ROOT / 'tests'}"},
+        )
+        try:
+            assert _wait_line(proc, "ready")
+            assert proc.stdin is not None
+            proc.stdin.write("go\n")
+            proc.stdin.flush()
+            got: dict[str, int] = {}
+            deadline = time.monotonic() + 30
+            while sum(got.values()) < 4 * batches and time.monotonic() < deadline:
+                heard = monitor.recv_from(timeout=0.5)
+                if heard is not None and isinstance(heard[1], Steps) and heard[1].run == 1:
+                    got[heard[0]] = got.get(heard[0], 0) + 1
+                    busy = time.perf_counter() + 0.0005  # a monitor busy logging, GIL held
+                    while time.perf_counter() < busy:
+                        pass
+            assert proc.wait(30) == 0
+        finally:
+            if proc.poll() is None:
+                proc.kill()
+                proc.wait(10)
+    assert got == {f"b{k}": batches for k in range(4)}
 
 
 def test_zenoh_client_without_router_is_a_clear_error() -> None:
