@@ -18,6 +18,7 @@ import argparse
 import math
 import os
 import signal
+import threading
 from collections.abc import Callable
 from types import FrameType
 
@@ -196,7 +197,10 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(f"piezoviz board: {exc}") from None
 
         def _stop(signum: int, frame: FrameType | None) -> None:
-            board.stop()
+            # Not board.stop() here: Event.set() takes the lock that the main
+            # thread may hold inside Event.wait() when the signal lands, and a
+            # signal handler that waits for its own thread never returns.
+            threading.Thread(target=board.stop, name="board-stop", daemon=True).start()
 
         previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
         try:

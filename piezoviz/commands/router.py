@@ -12,7 +12,7 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
-import threading
+import time
 from types import FrameType
 
 from piezoviz.options.transport import DEFAULT_ROUTER_LISTEN, add_zenoh_arguments, zenoh_config_file
@@ -29,10 +29,12 @@ def run(args: argparse.Namespace) -> int:
     config = build_config(
         zenoh_config_file(args), listen=listen, connect=args.zenoh_connect or (), mode="router"
     )
-    stop = threading.Event()
+    # A plain flag, not an Event: Event.set() in a signal handler can deadlock on
+    # the lock the interrupted Event.wait() holds.
+    stopping = [False]
 
     def _stop(signum: int, frame: FrameType | None) -> None:
-        stop.set()
+        stopping[0] = True
 
     previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -40,8 +42,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             where = ", ".join(listen)
             print(f"router listening on {where} (zid {session.info.zid()})", flush=True)
-            while not stop.wait(0.2):
-                pass
+            while not stopping[0]:
+                time.sleep(0.1)
         finally:
             session.close()  # type: ignore[no-untyped-call]
     finally:
