@@ -13,10 +13,9 @@ exactly its own bench's steps in one run, the run id its own planner printed, wi
 duplicates, rejects or undecodable messages (a step of another bench would be an
 ``unknown-run`` reject or a second run); the monitor heard all N benches, and its
 recording (read back with ``piezoviz review --format json``) holds every bench's steps
-and acks.  Known (see the transports report): under this load the monitor, a client of
-the router, misses some benches' step batches in about half the runs (its acks are
-whole, the boards miss nothing); the script then prints FAILED lines for the recording
-and exits 1.  Figures:
+and acks (a bench's batches lost on the way to the monitor print FAILED lines and exit
+1: under this load they were, until the zenoh transport kept a closing session open a
+moment after its last put — see ``LINGER`` in ``transports/zenoh.py``).  Figures:
 wall time until the last planner finished, per-bench steps/s and p99 latency, and
 the aggregate steps/s.
 """
