@@ -170,9 +170,10 @@ def march(
                 f"the curve is not finite at t = {ts[bad]:.6g} "
                 f"(x = {xs[bad]:.6g}, y = {ys[bad]:.6g}), on the way from ({xi:.6g}, {yi:.6g})"
             )
+        xa, ya = path.at(t_a)
         seg = np.hypot(
-            np.diff(np.concatenate(([path.at(t_a)[0]], xs))),
-            np.diff(np.concatenate(([path.at(t_a)[1]], ys))),
+            np.diff(np.concatenate(([xa], xs))),
+            np.diff(np.concatenate(([ya], ys))),
         )
         if seg.max() > ds / 4 and h > 1e-12 * max(1.0, abs(t_a)):
             h /= 8.0  # too coarse to see a crossing here: walk finer
@@ -351,8 +352,9 @@ def _check_chain(
 ) -> int:
     """How many leading points of a solved chain pass every check."""
     sgn = path.sgn
-    x_prev = np.concatenate(([path.at(t_start)[0]], x[:-1]))
-    y_prev = np.concatenate(([path.at(t_start)[1]], y[:-1]))
+    x_start, y_start = path.at(t_start)
+    x_prev = np.concatenate(([x_start], x[:-1]))
+    y_prev = np.concatenate(([y_start], y[:-1]))
     t_prev = np.concatenate(([t_start], t[:-1]))
     bad = (t - t_prev) * sgn <= 0  # ahead
     bad |= (t - path.t1) * sgn > 0  # within the path
