@@ -18,9 +18,11 @@ import argparse
 import math
 import os
 import signal
+import sys
 import threading
 from collections.abc import Callable
 from types import FrameType
+from typing import Final
 
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, VirtualBoard, open_state_file
 from piezoviz.errors import UsageError
@@ -182,6 +184,55 @@ def counts_summary(board: VirtualBoard) -> str:
     return "\n".join(lines)
 
 
+STOP_SIGNALS: Final = (signal.SIGINT, signal.SIGTERM)
+#: After a stop signal the board has this long to finish and close its wire.
+STOP_GRACE_S: Final = 5.0
+
+
+class _Once:
+    """Call ``fn`` the first time only (from whichever thread gets there)."""
+
+    def __init__(self, fn: Callable[[], None]) -> None:
+        self._fn = fn
+        self._lock = threading.Lock()
+        self._done = False
+
+    def __call__(self) -> None:
+        with self._lock:
+            if not self._done:
+                self._done = True
+                self._fn()
+
+
+def _ignore(signum: int, frame: FrameType | None) -> None:
+    """The stop signals' Python-level handler: the wakeup fd does the work."""
+
+
+def _stop_on_signal(
+    wake: int, board: VirtualBoard, closed: threading.Event, summary: _Once
+) -> None:
+    """Stop the board when a stop signal arrives, and exit anyway if its wire hangs.
+
+    Python's own handlers run only when the main thread runs Python code; the
+    wakeup fd is written by the C handler in whatever thread the signal lands,
+    so this works even with the main thread stuck in the wire.
+    """
+    os.read(wake, 1)  # a signal's number, or our own byte once the board is done
+    if closed.is_set():
+        return
+    board.stop()
+    if closed.wait(STOP_GRACE_S):
+        return
+    summary()
+    print(
+        f"piezoviz board: the wire did not close within {STOP_GRACE_S:g} s of the stop "
+        "signal; exiting anyway (the state file is written before every ack)",
+        file=sys.stderr,
+        flush=True,
+    )
+    os._exit(0)
+
+
 def run(args: argparse.Namespace) -> int:
     config = board_config_from_args(args)
     if args.state is not None:  # a bad state file is refused before the wire is opened
@@ -195,20 +246,33 @@ def run(args: argparse.Namespace) -> int:
             board = VirtualBoard(transport, config, state_file=args.state)
         except ValueError as exc:
             raise UsageError(f"piezoviz board: {exc}") from None
-
-        def _stop(signum: int, frame: FrameType | None) -> None:
-            # Not board.stop() here: Event.set() takes the lock that the main
-            # thread may hold inside Event.wait() when the signal lands, and a
-            # signal handler that waits for its own thread never returns.
-            threading.Thread(target=board.stop, name="board-stop", daemon=True).start()
-
-        previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+        # Stop signals reach a thread of ours through the wakeup fd (see
+        # _stop_on_signal); the Python-level handler does nothing, so it can
+        # neither deadlock (Event.set() inside an interrupted Event.wait()) nor
+        # wait for a main thread stuck in the wire.
+        wake_r, wake_w = os.pipe()
+        os.set_blocking(wake_w, False)
+        previous_fd = signal.set_wakeup_fd(wake_w)
+        previous = {sig: signal.signal(sig, _ignore) for sig in STOP_SIGNALS}
+        closed = threading.Event()
+        summary = _Once(lambda: print(counts_summary(board), flush=True))
+        watcher = threading.Thread(
+            target=_stop_on_signal, args=(wake_r, board, closed, summary), name="board-signals"
+        )
+        watcher.start()
         try:
             print(f"board {transport.bench} ready on {transport.name}", flush=True)
             board.serve_forever()
         finally:
+            board.close_state()
+            summary()
+            transport.close()
+            closed.set()
+            os.write(wake_w, b"\0")  # let the watcher see that we are done
+            watcher.join()
+            signal.set_wakeup_fd(previous_fd)
             for sig, handler in previous.items():
                 signal.signal(sig, handler)
-            board.close_state()
-        print(counts_summary(board), flush=True)
+            os.close(wake_r)
+            os.close(wake_w)
     return 0
