@@ -72,6 +72,7 @@ from typing import Any, Final, Literal
 
 import zenoh
 
+from transports import tls
 from transports.base import Role, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
@@ -147,6 +148,7 @@ def build_config(
         except zenoh.ZError as exc:
             first = str(exc).splitlines()[0].split(" at /")[0]
             raise TransportError(f"cannot read zenoh config {config_file}: {first}") from None
+        tls.prepare(config, Path(config_file))
     if config.get_json("mode") == "null" or config_file is None:
         _insert(config, "mode", mode)
     chosen = json.loads(config.get_json("mode"))
@@ -175,6 +177,9 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
         return zenoh.open(config)
     except zenoh.ZError as exc:
         text = str(exc).split(" at /")[0].strip()
+        why = tls.explain_connect_failure(config)
+        if why is not None:
+            raise TransportError(f"cannot connect: {why}") from None
         if json.loads(config.get_json("mode")) == "client":
             endpoints = json.loads(config.get_json("connect/endpoints")) or [DEFAULT_ROUTER]
             raise TransportError(
@@ -239,9 +244,11 @@ class ZenohTransport(Transport):
         self._boards: set[str] = set()
         self._lock = threading.Lock()
         self._owns_session = session is None
-        self._session = session or open_session(
-            build_config(config_file, listen=listen, connect=connect, mode=mode)
-        )
+        if session is None:
+            config = build_config(config_file, listen=listen, connect=connect, mode=mode)
+            tls.check_identity(config, role, bench)
+            session = open_session(config)
+        self._session = session
         _OPEN.add(self)
         try:
             self._declare()

@@ -41,13 +41,18 @@ def _zenoh_config(text: str) -> Path:
         raise argparse.ArgumentTypeError(f"no such zenoh config file: {text}")
     import zenoh
 
+    from transports.base import TransportError
+    from transports.tls import prepare
+
     try:
-        zenoh.Config.from_file(str(path))
+        prepare(zenoh.Config.from_file(str(path)), path)  # its TLS files: one line naming one
     except zenoh.ZError as exc:
         first = " ".join(str(exc).split(" at /")[0].split())
         raise argparse.ArgumentTypeError(
             f"{text} is not a valid zenoh JSON5 config: {first}"
         ) from None
+    except TransportError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
     return path
 
 
