@@ -1,0 +1,430 @@
+"""A secure bench network: mutual TLS and the router's access control, made by `piezoviz certs`.
+
+Certificates are made once per session (ECDSA keys: milliseconds).  Every test
+starts its own `piezoviz router --zenoh-config router.json5` on a free
+``tls/127.0.0.1`` port and points the other processes at it with ``--connect``.
+Each refusal is observed where it happens: the router's ``--log-denials`` line
+for what its access control dropped, the board's executed counts for what
+reached (or did not reach) the robot, the client's one-line error for a TLS
+handshake the router refused.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import json
+import re
+import shutil
+import subprocess
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+import test_run_processes
+import zenoh
+from test_run_processes import PIEZOVIZ, Proc, check_exactly_once
+from viz_helpers import ENV, table1_plan
+
+from piezoviz.bench import plan_steps
+from piezoviz.certs import (
+    Issued,
+    access_control,
+    board_name,
+    issue,
+    make_ca,
+    planner_name,
+    write_bench_network,
+)
+from piezoviz.commands.run import free_port
+from piezoviz.denials import Denial, ParseState, parse
+from transports import tls
+from transports.base import TransportError
+from transports.codec import MessageCodec
+from transports.messages import Ack, Steps
+from transports.zenoh import build_config, encoding
+
+pytestmark = pytest.mark.slow
+
+EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "secure"
+N = len(table1_plan())
+spawn = test_run_processes.spawn  # the fixture: processes killed when a test ends
+
+
+@dataclass(frozen=True)
+class Network:
+    directory: Path
+
+    def config(self, name: str) -> Path:
+        return self.directory / f"{name}.json5"
+
+
+@pytest.fixture(scope="session")
+def network(tmp_path_factory: pytest.TempPathFactory) -> Network:
+    directory = tmp_path_factory.mktemp("secure")
+    write_bench_network(directory, ["A", "B"])
+    return Network(directory)
+
+
+def start_router(
+    spawn: Callable[[list[str]], Proc], config: Path, *, log_denials: bool = True
+) -> tuple[Proc, str]:
+    endpoint = f"tls/127.0.0.1:{free_port()}"
+    flags = ["--log-denials"] if log_denials else []
+    router = spawn(
+        [*PIEZOVIZ, "router", "--zenoh-config", str(config), "--listen", endpoint, *flags]
+    )
+    router.wait_for_line("router listening on tls/")
+    return router, endpoint
+
+
+def as_client(network: Network, name: str, endpoint: str, bench: str = "A") -> list[str]:
+    return ["--bench", bench, "--zenoh-config", str(network.config(name)), "--connect", endpoint]
+
+
+def run_planner(args: list[str], timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "10", *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=ENV,
+        check=False,
+    )
+
+
+def session(network: Network, name: str, endpoint: str) -> zenoh.Session:
+    """A raw zenoh session with ``name``'s certificate: a client that skips piezoviz's checks."""
+    return zenoh.open(build_config(network.config(name), connect=[endpoint]))
+
+
+def put_steps(s: zenoh.Session, bench: str, run: int, count: int = 3) -> None:
+    """Put valid step commands on ``piezo/<bench>/step``, as a hostile client would."""
+    msg = Steps(run, plan_steps(table1_plan())[:count])
+    s.put(f"piezo/{bench}/step", MessageCodec().encode(msg), encoding=encoding())
+
+
+def executed(board_out: str) -> dict[str, int]:
+    """The board's summary: run id -> steps executed."""
+    return {run: int(n) for run, n in re.findall(r"run (\S+): (\d+) executed", board_out)}
+
+
+# -- the bench through the secure router -------------------------------------------------------
+
+
+def test_planner_board_and_monitor_of_a_bench_run_through_the_secure_router(
+    network: Network, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    router, endpoint = start_router(spawn, network.config("router"))
+    rrd = tmp_path / "monitor.rrd"
+    monitor = spawn(
+        [*PIEZOVIZ, "monitor", *as_client(network, "monitor", endpoint), "--save", str(rrd)]
+    )
+    monitor.wait_for_line("monitoring bench 'A'")
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
+    assert board.wait_for_line("ready") == "board A ready on zenoh\n"
+    run = run_planner(as_client(network, planner_name("A"), endpoint))
+    code, board_out, board_err = board.stop()
+    assert code == 0, board_err
+    check_exactly_once(run, board_out, N)
+    code, monitor_out, monitor_err = monitor.stop()
+    assert code == 0, monitor_err
+    assert f"bench A: 1 run(s), {N} steps and {N} acks recorded" in monitor_out
+    # Nothing of the legitimate run was refused.
+    code, router_out, _ = router.stop()
+    assert "refused" not in router_out, router_out
+
+
+def test_a_monitor_records_but_its_steps_reach_no_board(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    router, endpoint = start_router(spawn, network.config("router"))
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
+    board.wait_for_line("ready")
+    heard: list[Ack] = []
+    got_ack = threading.Event()
+
+    def on_ack(sample: zenoh.Sample) -> None:
+        msg = MessageCodec().decode(sample.payload.to_bytes())
+        if isinstance(msg, Ack):
+            heard.append(msg)
+            got_ack.set()
+
+    with (
+        session(network, "monitor", endpoint) as monitor,
+        monitor.declare_subscriber("piezo/A/ack", on_ack),
+    ):
+        put_steps(monitor, "A", run=0x0BAD)
+        router.wait_for_line(r"refused: monitor may not Put \(ingress\) on piezo/A/step")
+        # The control: the same put with bench A's planner certificate does move the
+        # robot, and the monitor hears its ack (it may listen to everything).
+        with session(network, planner_name("A"), endpoint) as planner:
+            put_steps(planner, "A", run=0x0600D)
+            assert got_ack.wait(20), "the planner's steps were not acknowledged"
+    code, board_out, _ = board.stop()
+    assert code == 0
+    assert executed(board_out) == {"0x0000600d": 3}, board_out
+    assert {a.run for a in heard} == {0x600D}
+
+
+def test_bench_b_planner_and_bench_a_board_cannot_command_bench_a(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    router, endpoint = start_router(spawn, network.config("router"))
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
+    board.wait_for_line("ready")
+    with session(network, planner_name("B"), endpoint) as other_planner:
+        put_steps(other_planner, "A", run=0xB)
+        router.wait_for_line(r"refused: planner\.B may not Put \(ingress\) on piezo/A/step")
+    # A board certificate posing as a planner, on its own bench.
+    with session(network, board_name("A"), endpoint) as poser:
+        put_steps(poser, "A", run=0xA)
+        router.wait_for_line(r"refused: board\.A may not Put \(ingress\) on piezo/A/step")
+    # The real planner still runs the whole path, and nothing else was executed.
+    run = run_planner(as_client(network, planner_name("A"), endpoint))
+    code, board_out, _ = board.stop()
+    assert code == 0
+    check_exactly_once(run, board_out, N)
+
+
+def test_the_commands_refuse_a_certificate_of_another_role_or_bench_at_once(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    router, endpoint = start_router(spawn, network.config("router"))
+    wrong = {
+        "run": (planner_name("B"), "is bench B's planner (planner.B): the router refuses it"),
+        "board": (planner_name("A"), "is a planner's (planner.A)"),
+    }
+    for command, (name, said) in wrong.items():
+        argv = [*PIEZOVIZ, command, *as_client(network, name, endpoint)]
+        if command == "run":
+            argv += ["--board", "external"]
+        done = subprocess.run(argv, capture_output=True, text=True, timeout=60, check=False)
+        assert done.returncode == 1, done.stderr
+        lines = done.stderr.strip().splitlines()
+        assert len(lines) == 1, done.stderr
+        assert said in lines[0]
+        assert str(network.config(name).with_suffix(".pem")) in lines[0]
+    router.stop()
+
+
+# -- what fails, said in one line -------------------------------------------------------------
+
+
+def one_line(done: subprocess.CompletedProcess[str], code: int) -> str:
+    assert done.returncode == code, (done.returncode, done.stderr)
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert "Traceback" not in done.stderr
+    assert "zenoh::" not in done.stderr  # no Rust log lines
+    assert "WARN" not in done.stderr
+    return lines[0]
+
+
+def test_a_client_without_a_certificate_cannot_connect(
+    network: Network, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    _, endpoint = start_router(spawn, network.config("router"))
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
+    board.wait_for_line("ready")
+    plain = ["--bench", "A", "--mode", "client", "--connect", endpoint]
+    line = one_line(run_planner(plain), 1)
+    assert f"the router at {endpoint} presented a certificate that the CA of this system" in line
+    # the bench network's CA, but no certificate of its own
+    ca_only = tmp_path / "ca-only.json5"
+    tls_section = {"root_ca_certificate": str(network.directory / "ca.pem")}
+    ca_only.write_text(json.dumps({"mode": "client", "transport": {"link": {"tls": tls_section}}}))
+    line = one_line(run_planner([*plain, "--zenoh-config", str(ca_only)]), 1)
+    assert f"the router at {endpoint} requires a client certificate (mutual TLS)" in line
+    # plain TCP to the TLS port: no zenoh session either
+    tcp = endpoint.replace("tls/", "tcp/")
+    line = one_line(run_planner(["--bench", "A", "--mode", "client", "--connect", tcp]), 1)
+    assert "no zenoh router at" in line
+    # raw zenoh, no piezoviz in between: refused as well
+    config = zenoh.Config()
+    config.insert_json5("mode", '"client"')
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    config.insert_json5("scouting/multicast/enabled", "false")
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(config)
+    _, board_out, _ = board.stop()
+    assert executed(board_out) == {}, board_out
+
+
+def copy_network(network: Network, tmp_path: Path) -> Network:
+    shutil.copytree(network.directory, tmp_path / "net")
+    return Network(tmp_path / "net")
+
+
+def test_a_missing_certificate_is_named_before_the_wire_opens(
+    network: Network, tmp_path: Path
+) -> None:
+    copy = copy_network(network, tmp_path)
+    (copy.directory / "planner.A.pem").unlink()
+    line = one_line(
+        run_planner(["--bench", "A", "--zenoh-config", str(copy.config("planner.A"))]), 2
+    )
+    assert "no such certificate file" in line
+    assert str(copy.directory / "planner.A.pem") in line
+    assert "transport/link/tls/connect_certificate" in line
+
+
+def refused_by_router(
+    network: Network, spawn: Callable[[list[str]], Proc], config_file: Path
+) -> str:
+    """Why the secure router refuses a raw zenoh client of ``config_file`` (no piezoviz checks)."""
+    _, endpoint = start_router(spawn, network.config("router"))
+    config = zenoh.Config.from_file(str(config_file))
+    tls.resolve_paths(config, config_file.parent)
+    config.insert_json5("connect/endpoints", json.dumps([endpoint]))
+    with pytest.raises(zenoh.ZError):
+        zenoh.open(config)
+    why = tls.explain_connect_failure(config)
+    assert why is not None
+    return why
+
+
+def test_an_expired_certificate_is_named_and_the_router_refuses_it(
+    network: Network, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    copy = copy_network(network, tmp_path)
+    ca = Issued("ca", copy.directory / "ca.pem", copy.directory / "ca.key")
+    long_ago = dt.datetime.now(dt.UTC) - dt.timedelta(days=30)
+    issue(ca, copy.directory, planner_name("A"), days=1, not_before=long_ago)
+    line = one_line(
+        run_planner(["--bench", "A", "--zenoh-config", str(copy.config("planner.A"))]), 2
+    )
+    assert f"certificate {copy.directory / 'planner.A.pem'} (planner.A) expired on" in line
+    # past piezoviz's check, the router itself refuses it in the TLS handshake
+    why = refused_by_router(network, spawn, copy.config("planner.A"))
+    assert "refused the certificate" in why
+    assert "expired" in why
+
+
+def test_a_router_certificate_for_another_host_is_refused_by_its_clients(
+    network: Network, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    copy = copy_network(network, tmp_path)
+    ca = Issued("ca", copy.directory / "ca.pem", copy.directory / "ca.key")
+    issue(ca, copy.directory, "router", hosts=["bench-router.example"])
+    _, endpoint = start_router(spawn, copy.config("router"))
+    line = one_line(run_planner(as_client(network, planner_name("A"), endpoint)), 1)
+    assert f"the router at {endpoint} presented a certificate for another host" in line
+    assert "127.0.0.1" in line
+
+
+def test_a_certificate_of_another_ca_is_named_and_refused_by_the_router(
+    network: Network, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    stranger = tmp_path / "stranger"
+    stranger.mkdir()
+    issue(make_ca(stranger), stranger, planner_name("A"))
+    copy = copy_network(network, tmp_path)
+    for suffix in (".pem", ".key"):
+        shutil.copy(stranger / f"planner.A{suffix}", copy.directory / f"planner.A{suffix}")
+    line = one_line(
+        run_planner(["--bench", "A", "--zenoh-config", str(copy.config("planner.A"))]), 2
+    )
+    assert "is not signed by the CA" in line
+    why = refused_by_router(network, spawn, copy.config("planner.A"))
+    assert "refused the certificate" in why
+
+
+def test_a_key_that_is_not_the_certificates_is_named(network: Network, tmp_path: Path) -> None:
+    copy = copy_network(network, tmp_path)
+    shutil.copy(copy.directory / "board.A.key", copy.directory / "planner.A.key")
+    with pytest.raises(TransportError, match=r"planner\.A\.key is not the key of certificate"):
+        build_config(copy.config("planner.A"))
+
+
+# -- the generated files -----------------------------------------------------------------------
+
+
+def test_the_example_configs_are_what_piezoviz_certs_writes(tmp_path: Path) -> None:
+    write_bench_network(tmp_path, ["A", "B"])
+    examples = sorted(p.name for p in EXAMPLES.glob("*.json5"))
+    assert examples == sorted(p.name for p in tmp_path.glob("*.json5"))
+    for name in examples:
+        assert (EXAMPLES / name).read_text() == (tmp_path / name).read_text(), name
+    assert not list(EXAMPLES.glob("*.key")), "no private key belongs in the repository"
+
+
+def test_certs_adds_a_bench_and_keeps_what_is_there(tmp_path: Path) -> None:
+    first = write_bench_network(tmp_path, ["A"])
+    ca = (tmp_path / "ca.pem").read_bytes()
+    planner_a = (tmp_path / "planner.A.pem").read_bytes()
+    second = write_bench_network(tmp_path, ["C"])
+    assert second.benches == ("A", "C")
+    assert (tmp_path / "ca.pem").read_bytes() == ca
+    assert (tmp_path / "planner.A.pem").read_bytes() == planner_a
+    assert tmp_path / "planner.C.pem" in second.written
+    assert first.benches == ("A",)
+    rules = json.loads((tmp_path / "router.json5").read_text().split("\n", 2)[2])
+    subjects = {s["id"] for s in rules["access_control"]["subjects"]}
+    assert subjects == {"planner.A", "board.A", "planner.C", "board.C", "monitor"}
+    assert oct((tmp_path / "ca.key").stat().st_mode & 0o777) == "0o600"
+
+
+def test_certs_command_refuses_bad_input_in_one_line(tmp_path: Path) -> None:
+    for bad in (["--bench", "a/b"], [], ["--bench", "A", "--router", "tcp/127.0.0.1:1"]):
+        done = subprocess.run(
+            [*PIEZOVIZ, "certs", "--out", str(tmp_path / "x"), *bad],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+        one_line(done, 2)
+
+
+def test_every_rule_is_for_one_bench_or_for_listening() -> None:
+    """What a subject may put is on its own bench only, and a monitor puts nothing."""
+    acl = access_control(["A", "B", "lab-3"])
+    rules = {r["id"]: r for r in acl["rules"]}
+    assert acl["default_permission"] == "deny"
+    for policy in acl["policies"]:
+        (subject,) = policy["subjects"]
+        for rule in (rules[r] for r in policy["rules"]):
+            assert rule["permission"] == "allow"
+            ingress_puts = rule["flows"] == ["ingress"] and "put" in rule["messages"]
+            if subject == "monitor":
+                assert not ingress_puts
+                continue
+            bench = subject.split(".", 1)[1]
+            assert all(k.startswith(f"piezo/{bench}/") for k in rule["key_exprs"]), rule
+            if ingress_puts:
+                role = subject.split(".")[0]
+                suffixes = {k.rsplit("/", 1)[1] for k in rule["key_exprs"]}
+                assert suffixes == (
+                    {"step", "stop", "run"} if role == "planner" else {"ack", "telemetry"}
+                )
+
+
+# -- the router's denial log, parsed -----------------------------------------------------------
+
+ZID = "6a6174558181bca8aa48885922667758"
+SUBJECT = f"Interface(lo)+CertCommonName(planner.B)+Transport(Tls)+{ZID}"
+PREFIX = (
+    "2026-12-15T16:09:20.023868Z TRACE rx-1 ThreadId(09) "
+    + "zenoh::net::routing::interceptor::access_control: "
+)
+
+
+def test_denials_are_parsed_from_refusals_not_from_the_permission_cache() -> None:
+    state = ParseState()
+    caching = ["ACL (ingress): caching permissions for `piezo/A/step` ..."] + [
+        f"{ZID} on {SUBJECT} is unauthorized to Query (ingress) on piezo/A/step"
+    ] * 9
+    assert [parse(PREFIX + line, state) for line in caching] == [None] * 10
+    refused = f"Using cached result: {ZID} is unauthorized to Put (ingress) on piezo/A/step"
+    assert parse("\x1b[2m" + PREFIX + refused, state) == Denial(
+        "planner.B", ZID, "Put (ingress)", "piezo/A/step"
+    )
+    direct = f"{ZID} on {SUBJECT} is unauthorized to Put (ingress) on piezo/B/step"
+    assert parse(PREFIX + direct, state) == Denial(
+        "planner.B", ZID, "Put (ingress)", "piezo/B/step"
+    )
+    allowed = f"{ZID} on {SUBJECT} is authorized to Put (ingress) on piezo/B/step"
+    assert parse(PREFIX + allowed, state) is None
+    assert parse("router listening on tls/127.0.0.1:7447", state) is None
