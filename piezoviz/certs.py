@@ -226,7 +226,7 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
         key = f"piezo/{bench}"
         commands = [f"{key}/{suffix}" for suffix in PLANNER_PUTS]
         reports = [f"{key}/{suffix}" for suffix in BOARD_PUTS]
-        token = [f"{key}/{BOARD_TOKEN}"]
+        token = [f"{key}/{BOARD_TOKEN}/**"]  # the token, and any below it (a board's id)
         planner = [
             _rule(f"{bench}-planner-puts", "ingress", ["put"], commands),
             # the board's subscriber of the commands, so the planner sends them
@@ -261,9 +261,11 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             "monitor-watches",
             "ingress",
             ["declare_liveliness_subscriber", "liveliness_query"],
-            [f"piezo/*/{BOARD_TOKEN}"],
+            [f"piezo/*/{BOARD_TOKEN}/**"],
         ),
-        _rule("monitor-sees", "egress", ["liveliness_token", "reply"], [f"piezo/*/{BOARD_TOKEN}"]),
+        _rule(
+            "monitor-sees", "egress", ["liveliness_token", "reply"], [f"piezo/*/{BOARD_TOKEN}/**"]
+        ),
     ]
     rules += monitor
     subjects.append({"id": MONITOR_NAME, "cert_common_names": [MONITOR_NAME]})

@@ -188,6 +188,26 @@ def test_bench_b_planner_and_bench_a_board_cannot_command_bench_a(
     check_exactly_once(run, board_out, N)
 
 
+def test_another_bench_board_cannot_pose_as_bench_a_board(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    router, endpoint = start_router(spawn, network.config("router"))
+    with session(network, board_name("B"), endpoint) as poser:
+        token = poser.liveliness().declare_token("piezo/A/board")
+        router.wait_for_line(
+            r"refused: board\.B may not Liveliness Token \(ingress\) on piezo/A/board"
+        )
+        ack = MessageCodec().encode(Ack(0xA, 0, 0.0, 0.0, 0.0))
+        poser.put("piezo/A/ack", ack, encoding=encoding())
+        router.wait_for_line(r"refused: board\.B may not Put \(ingress\) on piezo/A/ack")
+        # bench A's planner never sees a board: it gives up after its board timeout
+        planner = as_client(network, planner_name("A"), endpoint)
+        done = run_planner([*planner, "--board-timeout", "1"])
+        token.undeclare()
+    assert done.returncode == 1, done.stderr
+    assert "no board on bench 'A'" in done.stderr
+
+
 def test_the_commands_refuse_a_certificate_of_another_role_or_bench_at_once(
     network: Network, spawn: Callable[[list[str]], Proc]
 ) -> None:

@@ -178,11 +178,12 @@ def check_identity(config: Any, role: str, bench: str) -> None:
     """Refuse to be ``role`` on ``bench`` with another role's or bench's certificate.
 
     Only for the common names ``piezoviz certs`` gives (``planner.<bench>``,
-    ``board.<bench>``, ``monitor``); any other name is the router's to judge.
+    ``board.<bench>``, ``monitor``) and those three roles; any other name or
+    role is the router's to judge.
     """
     name = connect_identity(config)
     found = _NAMED.fullmatch(name or "")
-    if found is None:
+    if found is None or role not in ("planner", "board", "monitor"):
         return
     cert = tls_files(config)["connect_certificate"]
     its_role, its_bench = (found.group(1), found.group(2)) if found.group(1) else ("monitor", None)
