@@ -142,10 +142,16 @@ def make_ca(
 
 def load_ca(ca: Issued) -> tuple[x509.Certificate, ec.EllipticCurvePrivateKey]:
     """The CA's certificate and key, read back."""
-    cert = x509.load_pem_x509_certificate(ca.certificate.read_bytes())
-    key = serialization.load_pem_private_key(ca.key.read_bytes(), password=None)
-    if not isinstance(key, ec.EllipticCurvePrivateKey):
-        raise CertError(f"{ca.key} is not the key of a piezoviz CA (not an EC key)")
+    try:
+        cert = x509.load_pem_x509_certificate(ca.certificate.read_bytes())
+    except ValueError:
+        raise CertError(f"{ca.certificate} is not a PEM certificate (a damaged CA?)") from None
+    try:
+        key = serialization.load_pem_private_key(ca.key.read_bytes(), password=None)
+    except (ValueError, TypeError):
+        raise CertError(f"{ca.key} is not an unencrypted PEM key (a damaged CA?)") from None
+    if not isinstance(key, ec.EllipticCurvePrivateKey) or key.public_key() != cert.public_key():
+        raise CertError(f"{ca.key} is not the key of the CA {ca.certificate}")
     return cert, key
 
 

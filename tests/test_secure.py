@@ -203,7 +203,7 @@ def test_another_bench_board_cannot_pose_as_bench_a_board(
         # bench A's planner never sees a board: it gives up after its board timeout
         planner = as_client(network, planner_name("A"), endpoint)
         done = run_planner([*planner, "--board-timeout", "1"])
-        token.undeclare()
+        token.undeclare()  # type: ignore[no-untyped-call]
     assert done.returncode == 1, done.stderr
     assert "no board on bench 'A'" in done.stderr
 

@@ -245,7 +245,7 @@ def explain_connect_failure(config: Any) -> str | None:
             tls.settimeout(PROBE_TIMEOUT)
             tls.recv(1)  # TLS 1.3: the router judges our certificate after the handshake
     except ConnectionRefusedError:
-        return f"nothing listens at {endpoint}"
+        return f"nothing listens at {endpoint}; is its router up (`piezoviz router`)?"
     except ssl.SSLCertVerificationError as exc:
         return _router_certificate(endpoint, exc, files)
     except ssl.SSLError as exc:
