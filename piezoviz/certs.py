@@ -223,11 +223,15 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
 
     "Hears" is the router's egress (and the subscriber declaration that asks for
     it), "puts" its ingress: a put the rules do not allow is dropped by the
-    router before it reaches anyone.
+    router before it reaches anyone.  The side that puts is told of the
+    subscribers on its own keys, a ``'*'`` monitor's (``piezo/*/ack``) too, so
+    that it sends what they listen to.
     """
     rules: list[dict[str, Any]] = []
     subjects: list[dict[str, Any]] = []
     policies: list[dict[str, Any]] = []
+    every_c = [f"piezo/*/{suffix}" for suffix in PLANNER_PUTS]  # a '*' monitor's subscribers
+    every_r = [f"piezo/*/{suffix}" for suffix in BOARD_PUTS]
     for bench in benches:
         key = f"piezo/{bench}"
         commands = [f"{key}/{suffix}" for suffix in PLANNER_PUTS]
@@ -235,8 +239,8 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
         token = [f"{key}/{BOARD_TOKEN}/**"]  # the token, and any below it (a board's id)
         planner = [
             _rule(f"{bench}-planner-puts", "ingress", ["put"], commands),
-            # the board's subscriber of the commands, so the planner sends them
-            _rule(f"{bench}-planner-routes", "egress", ["declare_subscriber"], commands),
+            # the board's (and a '*' monitor's) subscriber of the commands: where they go
+            _rule(f"{bench}-planner-routes", "egress", ["declare_subscriber"], commands + every_c),
             _rule(f"{bench}-planner-hears", "ingress", ["declare_subscriber"], reports),
             _rule(f"{bench}-planner-heard", "egress", ["put"], reports),
             _rule(
@@ -249,7 +253,7 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
         ]
         board = [
             _rule(f"{bench}-board-puts", "ingress", ["put"], reports),
-            _rule(f"{bench}-board-routes", "egress", ["declare_subscriber"], reports),
+            _rule(f"{bench}-board-routes", "egress", ["declare_subscriber"], reports + every_r),
             _rule(f"{bench}-board-hears", "ingress", ["declare_subscriber"], commands),
             _rule(f"{bench}-board-heard", "egress", ["put"], commands),
             _rule(f"{bench}-board-alive", "ingress", ["liveliness_token"], token),

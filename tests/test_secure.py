@@ -24,6 +24,8 @@ from pathlib import Path
 import pytest
 import test_run_processes
 import zenoh
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_run_processes import PIEZOVIZ, Proc, check_exactly_once
 from viz_helpers import ENV, table1_plan
 
@@ -35,6 +37,7 @@ from piezoviz.certs import (
     issue,
     make_ca,
     planner_name,
+    router_config,
     write_bench_network,
 )
 from piezoviz.commands.run import free_port
@@ -62,8 +65,17 @@ class Network:
 
 @pytest.fixture(scope="session")
 def network(tmp_path_factory: pytest.TempPathFactory) -> Network:
+    """Benches A and B, made as the README says: `piezoviz certs`."""
     directory = tmp_path_factory.mktemp("secure")
-    write_bench_network(directory, ["A", "B"])
+    done = subprocess.run(
+        [*PIEZOVIZ, "certs", "--out", str(directory), "--bench", "A", "--bench", "B"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "benches A, B; the router: piezoviz router --zenoh-config" in done.stdout
     return Network(directory)
 
 
@@ -118,10 +130,9 @@ def test_planner_board_and_monitor_of_a_bench_run_through_the_secure_router(
 ) -> None:
     router, endpoint = start_router(spawn, network.config("router"))
     rrd = tmp_path / "monitor.rrd"
-    monitor = spawn(
-        [*PIEZOVIZ, "monitor", *as_client(network, "monitor", endpoint), "--save", str(rrd)]
-    )
-    monitor.wait_for_line("monitoring bench 'A'")
+    every = as_client(network, "monitor", endpoint, bench="*")
+    monitor = spawn([*PIEZOVIZ, "monitor", *every, "--save", str(rrd)])
+    monitor.wait_for_line("monitoring bench '[*]'")
     board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
     assert board.wait_for_line("ready") == "board A ready on zenoh\n"
     run = run_planner(as_client(network, planner_name("A"), endpoint))
@@ -131,9 +142,11 @@ def test_planner_board_and_monitor_of_a_bench_run_through_the_secure_router(
     code, monitor_out, monitor_err = monitor.stop()
     assert code == 0, monitor_err
     assert f"bench A: 1 run(s), {N} steps and {N} acks recorded" in monitor_out
-    # Nothing of the legitimate run was refused.
-    code, router_out, _ = router.stop()
+    # Nothing of the legitimate run was refused, and the router stops cleanly.
+    code, router_out, router_err = router.stop()
+    assert code == 0, router_err
     assert "refused" not in router_out, router_out
+    assert router_err == "router stopped\n"  # no zenoh log line on the terminal
 
 
 def test_a_monitor_records_but_its_steps_reach_no_board(
@@ -358,6 +371,28 @@ def test_a_key_that_is_not_the_certificates_is_named(network: Network, tmp_path:
         build_config(copy.config("planner.A"))
 
 
+def test_every_bad_tls_file_is_one_line_naming_it(network: Network, tmp_path: Path) -> None:
+    copy = copy_network(network, tmp_path)
+    ca = Issued("ca", copy.directory / "ca.pem", copy.directory / "ca.key")
+    config = copy.config(planner_name("A"))
+    later = dt.datetime.now(dt.UTC) + dt.timedelta(days=3)
+    issue(ca, copy.directory, planner_name("A"), not_before=later)
+    with pytest.raises(TransportError, match=r"planner\.A\.pem \(planner\.A\) is not valid before"):
+        build_config(config)
+    (copy.directory / "planner.A.pem").write_text("not a certificate")
+    with pytest.raises(TransportError, match=r"planner\.A\.pem is not a PEM certificate"):
+        build_config(config)
+    (copy.directory / "planner.A.key").unlink()
+    issue(ca, copy.directory, planner_name("A"))
+    (copy.directory / "planner.A.key").write_text("junk")
+    with pytest.raises(TransportError, match=r"planner\.A\.key is not an unencrypted PEM"):
+        build_config(config)
+    text = config.read_text().replace('"connect_private_key": "planner.A.key",', "")
+    config.write_text(text)
+    with pytest.raises(TransportError, match="connect_certificate is set but connect_private_key"):
+        build_config(config)
+
+
 # -- the generated files -----------------------------------------------------------------------
 
 
@@ -398,9 +433,17 @@ def test_certs_command_refuses_bad_input_in_one_line(tmp_path: Path) -> None:
         one_line(done, 2)
 
 
-def test_every_rule_is_for_one_bench_or_for_listening() -> None:
-    """What a subject may put is on its own bench only, and a monitor puts nothing."""
-    acl = access_control(["A", "B", "lab-3"])
+@settings(max_examples=50, deadline=None)
+@given(st.lists(st.from_regex(r"[A-Za-z0-9_-]{1,12}", fullmatch=True), min_size=1, max_size=6))
+def test_every_rule_is_for_one_bench_or_for_listening(benches: list[str]) -> None:
+    """What a subject may put is on its own bench only, and a monitor puts nothing; ids are
+    unique and zenoh takes the router's config, whatever the bench names."""
+    benches = list(dict.fromkeys(benches))
+    acl = access_control(benches)
+    for section in ("rules", "subjects", "policies"):
+        ids = [entry["id"] for entry in acl[section]]
+        assert len(ids) == len(set(ids)), section
+    zenoh.Config.from_json5(json.dumps(router_config(benches)))
     rules = {r["id"]: r for r in acl["rules"]}
     assert acl["default_permission"] == "deny"
     for policy in acl["policies"]:
@@ -412,7 +455,10 @@ def test_every_rule_is_for_one_bench_or_for_listening() -> None:
                 assert not ingress_puts
                 continue
             bench = subject.split(".", 1)[1]
-            assert all(k.startswith(f"piezo/{bench}/") for k in rule["key_exprs"]), rule
+            # only where others' subscribers are announced may a '*' monitor's show
+            routes = rule["flows"] == ["egress"] and rule["messages"] == ["declare_subscriber"]
+            mine = (f"piezo/{bench}/", "piezo/*/") if routes else (f"piezo/{bench}/",)
+            assert all(k.startswith(mine) for k in rule["key_exprs"]), rule
             if ingress_puts:
                 role = subject.split(".")[0]
                 suffixes = {k.rsplit("/", 1)[1] for k in rule["key_exprs"]}
