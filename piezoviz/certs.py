@@ -2,8 +2,8 @@
 
 One certificate authority (CA) signs one certificate per role and bench: the
 router's (a TLS server certificate for the hosts it is reached at), and for
-each bench ``planner.<bench>`` and ``board.<bench>``, plus ``monitor`` (every
-bench).  The certificate's common name is who the router's access control
+each bench ``planner.<bench>``, ``board.<bench>`` and ``monitor.<bench>``,
+plus ``monitor`` (every bench).  The certificate's common name is who the router's access control
 sees: :func:`access_control` turns the bench list into zenoh's rules, default
 deny.  :func:`write_bench_network` writes it all into one directory: the keys
 (mode 0600), the certificates and a zenoh JSON5 config per role and bench whose
@@ -57,6 +57,16 @@ def planner_name(bench: str) -> str:
 def board_name(bench: str) -> str:
     """The common name of bench ``bench``'s board certificate."""
     return f"board.{bench}"
+
+
+def monitor_name(bench: str) -> str:
+    """The common name of a monitor of bench ``bench`` only (``monitor``: every bench)."""
+    return f"monitor.{bench}"
+
+
+def bench_names(bench: str) -> tuple[str, str, str]:
+    """The certificates of one bench: its planner's, its board's and its monitor's."""
+    return planner_name(bench), board_name(bench), monitor_name(bench)
 
 
 @dataclass(frozen=True)
@@ -212,6 +222,22 @@ def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict
     }
 
 
+def _monitor(rule_id: str, key: str) -> list[dict[str, Any]]:
+    """A monitor's rules: hear everything under ``key`` (``piezo/A`` or ``piezo/*``)."""
+    token = [f"{key}/{BOARD_TOKEN}/**"]
+    return [
+        _rule(f"{rule_id}-hears", "ingress", ["declare_subscriber"], [f"{key}/**"]),
+        _rule(f"{rule_id}-heard", "egress", ["put"], [f"{key}/**"]),
+        _rule(
+            f"{rule_id}-watches",
+            "ingress",
+            ["declare_liveliness_subscriber", "liveliness_query"],
+            token,
+        ),
+        _rule(f"{rule_id}-sees", "egress", ["liveliness_token", "reply"], token),
+    ]
+
+
 def access_control(benches: Sequence[str]) -> dict[str, Any]:
     """zenoh's ``access_control`` section for ``benches``: default deny, then per bench
 
@@ -219,7 +245,8 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
       hears its acks and telemetry and its board's liveliness;
     - ``board.<bench>`` hears those puts, and puts acks and telemetry (heartbeats
       travel on ``ack``) and holds its liveliness token, on its bench only;
-    - ``monitor`` hears everything on every bench and puts nothing.
+    - ``monitor.<bench>`` hears everything on its bench, ``monitor`` on every
+      bench; neither puts anything.
 
     "Hears" is the router's egress (and the subscriber declaration that asks for
     it), "puts" its ingress: a put the rules do not allow is dropped by the
@@ -227,11 +254,9 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
     subscribers on its own keys, a ``'*'`` monitor's (``piezo/*/ack``) too, so
     that it sends what they listen to.
     """
-    rules: list[dict[str, Any]] = []
-    subjects: list[dict[str, Any]] = []
-    policies: list[dict[str, Any]] = []
     every_c = [f"piezo/*/{suffix}" for suffix in PLANNER_PUTS]  # a '*' monitor's subscribers
     every_r = [f"piezo/*/{suffix}" for suffix in BOARD_PUTS]
+    roles: list[tuple[str, list[dict[str, Any]]]] = []
     for bench in benches:
         key = f"piezo/{bench}"
         commands = [f"{key}/{suffix}" for suffix in PLANNER_PUTS]
@@ -258,40 +283,21 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             _rule(f"{bench}-board-heard", "egress", ["put"], commands),
             _rule(f"{bench}-board-alive", "ingress", ["liveliness_token"], token),
         ]
-        rules += planner + board
-        for name, its_rules in ((planner_name(bench), planner), (board_name(bench), board)):
-            subjects.append({"id": name, "cert_common_names": [name]})
-            policies.append(
-                {"id": f"{name}-policy", "rules": [r["id"] for r in its_rules], "subjects": [name]}
-            )
-    monitor = [
-        _rule("monitor-hears", "ingress", ["declare_subscriber"], ["piezo/**"]),
-        _rule("monitor-heard", "egress", ["put"], ["piezo/**"]),
-        _rule(
-            "monitor-watches",
-            "ingress",
-            ["declare_liveliness_subscriber", "liveliness_query"],
-            [f"piezo/*/{BOARD_TOKEN}/**"],
-        ),
-        _rule(
-            "monitor-sees", "egress", ["liveliness_token", "reply"], [f"piezo/*/{BOARD_TOKEN}/**"]
-        ),
-    ]
-    rules += monitor
-    subjects.append({"id": MONITOR_NAME, "cert_common_names": [MONITOR_NAME]})
-    policies.append(
-        {
-            "id": f"{MONITOR_NAME}-policy",
-            "rules": [r["id"] for r in monitor],
-            "subjects": [MONITOR_NAME],
-        }
-    )
+        roles += [
+            (planner_name(bench), planner),
+            (board_name(bench), board),
+            (monitor_name(bench), _monitor(f"{bench}-monitor", key)),
+        ]
+    roles.append((MONITOR_NAME, _monitor(MONITOR_NAME, "piezo/*")))
     return {
         "enabled": True,
         "default_permission": "deny",
-        "rules": rules,
-        "subjects": subjects,
-        "policies": policies,
+        "rules": [rule for _, its_rules in roles for rule in its_rules],
+        "subjects": [{"id": name, "cert_common_names": [name]} for name, _ in roles],
+        "policies": [
+            {"id": f"{name}-policy", "rules": [r["id"] for r in its_rules], "subjects": [name]}
+            for name, its_rules in roles
+        ],
     }
 
 
@@ -419,7 +425,7 @@ def write_bench_network(
         make_ca(directory)
         written.append(ca.certificate)
     names = [ROUTER_NAME, MONITOR_NAME]
-    names += [n for b in benches for n in (planner_name(b), board_name(b))]
+    names += [n for b in benches for n in bench_names(b)]
     for name in names:
         cert = directory / f"{name}.pem"
         if cert.exists() and (directory / f"{name}.key").exists():
@@ -430,11 +436,7 @@ def write_bench_network(
     every = benches_in(directory)
     configs = {ROUTER_NAME: router_config(every, endpoint=endpoint)}
     configs |= {n: client_config(n, endpoint=endpoint) for n in [MONITOR_NAME]}
-    configs |= {
-        n: client_config(n, endpoint=endpoint)
-        for b in every
-        for n in (planner_name(b), board_name(b))
-    }
+    configs |= {n: client_config(n, endpoint=endpoint) for b in every for n in bench_names(b)}
     for name, config in configs.items():
         path = directory / f"{name}.json5"
         what = f"the {name} of a secure bench network (benches {', '.join(every)})"

@@ -36,6 +36,7 @@ from piezoviz.certs import (
     board_name,
     issue,
     make_ca,
+    monitor_name,
     planner_name,
     router_config,
     write_bench_network,
@@ -219,6 +220,26 @@ def test_another_bench_board_cannot_pose_as_bench_a_board(
         token.undeclare()  # type: ignore[no-untyped-call]
     assert done.returncode == 1, done.stderr
     assert "no board on bench 'A'" in done.stderr
+
+
+def test_a_bench_monitor_hears_its_bench_only(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    router, endpoint = start_router(spawn, network.config("router"))
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("B"), endpoint, "B")])
+    board.wait_for_line("ready")
+    heard: list[str] = []
+    with (
+        session(network, monitor_name("A"), endpoint) as watcher,
+        watcher.declare_subscriber("piezo/B/ack", lambda s: heard.append(str(s.key_expr))),
+    ):
+        router.wait_for_line(
+            r"refused: monitor\.A may not Declare Subscriber \(ingress\) on piezo/B/ack"
+        )
+        # bench B's planner runs; its acks never reach bench A's monitor
+        run = run_planner(as_client(network, planner_name("B"), endpoint, "B"))
+    assert run.returncode == 0, run.stderr
+    assert heard == []
 
 
 def test_the_commands_refuse_a_certificate_of_another_role_or_bench_at_once(
@@ -417,7 +438,11 @@ def test_certs_adds_a_bench_and_keeps_what_is_there(tmp_path: Path) -> None:
     assert first.benches == ("A",)
     rules = json.loads((tmp_path / "router.json5").read_text().split("\n", 2)[2])
     subjects = {s["id"] for s in rules["access_control"]["subjects"]}
-    assert subjects == {"planner.A", "board.A", "planner.C", "board.C", "monitor"}
+    assert subjects == {
+        *("planner.A", "board.A", "monitor.A"),
+        *("planner.C", "board.C", "monitor.C"),
+        "monitor",
+    }
     assert oct((tmp_path / "ca.key").stat().st_mode & 0o777) == "0o600"
 
 
@@ -451,16 +476,17 @@ def test_every_rule_is_for_one_bench_or_for_listening(benches: list[str]) -> Non
         for rule in (rules[r] for r in policy["rules"]):
             assert rule["permission"] == "allow"
             ingress_puts = rule["flows"] == ["ingress"] and "put" in rule["messages"]
-            if subject == "monitor":
+            role, _, bench = subject.partition(".")
+            if role == "monitor":
                 assert not ingress_puts
+                assert "liveliness_token" not in rule["messages"] or rule["flows"] == ["egress"]
+            if not bench:
                 continue
-            bench = subject.split(".", 1)[1]
             # only where others' subscribers are announced may a '*' monitor's show
             routes = rule["flows"] == ["egress"] and rule["messages"] == ["declare_subscriber"]
             mine = (f"piezo/{bench}/", "piezo/*/") if routes else (f"piezo/{bench}/",)
             assert all(k.startswith(mine) for k in rule["key_exprs"]), rule
             if ingress_puts:
-                role = subject.split(".")[0]
                 suffixes = {k.rsplit("/", 1)[1] for k in rule["key_exprs"]}
                 assert suffixes == (
                     {"step", "stop", "run"} if role == "planner" else {"ack", "telemetry"}

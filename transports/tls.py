@@ -14,7 +14,7 @@ and says little when it fails: "Unable to connect to any of [tls/...]".  Here:
   listens, the router's certificate is for another host or another CA or
   expired, the router refused ours);
 - :func:`check_identity`: a certificate named as ``piezoviz certs`` names them
-  (``planner.A``, ``board.A``, ``monitor``) is used for its own role and bench,
+  (``planner.A``, ``board.A``, ``monitor.A``, ``monitor``) is used for its own role and bench,
   so a wrong config fails at once instead of timing out on a router that drops
   everything it puts.  The router's access control is what enforces this; the
   check only saves a user the wait.
@@ -47,7 +47,7 @@ KEY_FOR: Final = {
 FILE_KEYS: Final = (CA_KEY, *CERTIFICATE_KEYS, *KEY_FOR.values())
 #: How long the diagnosis of a failed connection waits for a router's answer (s).
 PROBE_TIMEOUT: Final = 2.0
-_NAMED: Final = re.compile(r"(planner|board)\.([A-Za-z0-9_-]+)|(monitor)")
+_NAMED: Final = re.compile(r"(planner|board|monitor)(?:\.([A-Za-z0-9_-]+))?")
 
 
 def _get(config: Any, key: str) -> Any:
@@ -178,7 +178,7 @@ def check_identity(config: Any, role: str, bench: str) -> None:
     """Refuse to be ``role`` on ``bench`` with another role's or bench's certificate.
 
     Only for the common names ``piezoviz certs`` gives (``planner.<bench>``,
-    ``board.<bench>``, ``monitor``) and those three roles; any other name or
+    ``board.<bench>``, ``monitor.<bench>``, ``monitor``) and those three roles; any other name or
     role is the router's to judge.
     """
     name = connect_identity(config)
@@ -186,7 +186,9 @@ def check_identity(config: Any, role: str, bench: str) -> None:
     if found is None or role not in ("planner", "board", "monitor"):
         return
     cert = tls_files(config)["connect_certificate"]
-    its_role, its_bench = (found.group(1), found.group(2)) if found.group(1) else ("monitor", None)
+    its_role, its_bench = found.group(1), found.group(2)
+    if its_bench is None and its_role != "monitor":
+        return  # not one of ours
     if its_role != role:
         raise TransportError(
             f"certificate {cert} is a {its_role}'s ({name}): the router refuses what a {role} "
