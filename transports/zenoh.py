@@ -72,7 +72,6 @@ from typing import Any, Final, Literal
 
 import zenoh
 
-from transports import tls
 from transports.base import Role, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
@@ -148,7 +147,9 @@ def build_config(
         except zenoh.ZError as exc:
             first = str(exc).splitlines()[0].split(" at /")[0]
             raise TransportError(f"cannot read zenoh config {config_file}: {first}") from None
-        tls.prepare(config, Path(config_file))
+        from transports.tls import prepare
+
+        prepare(config, Path(config_file))  # its TLS files: relative to it, and checked
     if config.get_json("mode") == "null" or config_file is None:
         _insert(config, "mode", mode)
     chosen = json.loads(config.get_json("mode"))
@@ -177,7 +178,9 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
         return zenoh.open(config)
     except zenoh.ZError as exc:
         text = str(exc).split(" at /")[0].strip()
-        why = tls.explain_connect_failure(config)
+        from transports.tls import explain_connect_failure
+
+        why = explain_connect_failure(config)
         if why is not None:
             raise TransportError(f"cannot connect: {why}") from None
         if json.loads(config.get_json("mode")) == "client":
@@ -245,8 +248,10 @@ class ZenohTransport(Transport):
         self._lock = threading.Lock()
         self._owns_session = session is None
         if session is None:
+            from transports.tls import check_identity
+
             config = build_config(config_file, listen=listen, connect=connect, mode=mode)
-            tls.check_identity(config, role, bench)
+            check_identity(config, role, bench)
             session = open_session(config)
         self._session = session
         _OPEN.add(self)
