@@ -230,15 +230,18 @@ def explain_connect_failure(config: Any) -> str | None:
     files = tls_files(config)
     context = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
     context.check_hostname = _get(config, "verify_name_on_connect") is not False
-    if CA_KEY in files:
-        context.load_verify_locations(cafile=str(files[CA_KEY]))
-    else:
-        context.load_default_certs()
     cert = files.get("connect_certificate")
-    if cert is not None and _get(config, "enable_mtls") is True:
-        context.load_cert_chain(str(cert), str(files["connect_private_key"]))
-    else:
-        cert = None
+    try:
+        if CA_KEY in files:
+            context.load_verify_locations(cafile=str(files[CA_KEY]))
+        else:
+            context.load_default_certs()
+        if cert is not None and _get(config, "enable_mtls") is True:
+            context.load_cert_chain(str(cert), str(files["connect_private_key"]))
+        else:
+            cert = None
+    except (ssl.SSLError, OSError, KeyError):
+        return None  # files check_files would have refused: nothing to learn here
     try:
         with (
             socket.create_connection((host, port), timeout=PROBE_TIMEOUT) as raw,

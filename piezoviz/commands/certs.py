@@ -4,8 +4,9 @@ Writes into DIR a CA, a certificate per role and bench (``router``,
 ``monitor`` for every bench, and per bench ``planner.<bench>``,
 ``board.<bench>``, ``monitor.<bench>``) and a zenoh config for each, with the
 router's access control: a bench's planner commands only its bench, its board
-reports only on its bench, a monitor only listens; the rest is refused.  Run it again with another ``--bench`` to add a bench: the CA and
-the certificates already there are kept.  Keep ``ca.key`` off the benches.
+reports only on its bench, a monitor only listens; the rest is refused.  Run
+it again with another ``--bench`` to add a bench: the CA and the certificates
+already there are kept.  Keep ``ca.key`` off the benches.
 
 Example:
   piezoviz certs --out lab --bench A --bench B
