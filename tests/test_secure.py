@@ -20,6 +20,7 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import pytest
 import test_run_processes
@@ -35,6 +36,7 @@ from piezoviz.certs import (
     access_control,
     board_name,
     issue,
+    load_ca,
     make_ca,
     monitor_name,
     planner_name,
@@ -412,6 +414,53 @@ def test_every_bad_tls_file_is_one_line_naming_it(network: Network, tmp_path: Pa
     config.write_text(text)
     with pytest.raises(TransportError, match="connect_certificate is set but connect_private_key"):
         build_config(config)
+
+
+def test_a_chain_through_an_intermediate_ca_is_left_to_the_router(
+    network: Network, tmp_path: Path
+) -> None:
+    """A leaf signed by an intermediate CA, with the intermediate in its file, passes the check."""
+    from cryptography import x509
+    from cryptography.hazmat.primitives import hashes, serialization
+    from cryptography.hazmat.primitives.asymmetric import ec
+    from cryptography.x509.oid import NameOID
+
+    copy = copy_network(network, tmp_path)
+    root = Issued("ca", copy.directory / "ca.pem", copy.directory / "ca.key")
+    root_cert, root_key = load_ca(root)
+    now = dt.datetime.now(dt.UTC) - dt.timedelta(minutes=1)
+
+    def signed(name: str, key: Any, issuer: Any, issuer_key: Any, *, ca: bool) -> Any:
+        subject = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)])
+        builder = (
+            x509.CertificateBuilder()
+            .subject_name(subject)
+            .issuer_name(issuer)
+            .public_key(key.public_key())
+            .serial_number(x509.random_serial_number())
+            .not_valid_before(now)
+            .not_valid_after(now + dt.timedelta(days=1))
+            .add_extension(x509.BasicConstraints(ca=ca, path_length=None), critical=True)
+        )
+        return builder.sign(issuer_key, hashes.SHA256())
+
+    middle_key, leaf_key = (
+        ec.generate_private_key(ec.SECP256R1()),
+        ec.generate_private_key(ec.SECP256R1()),
+    )
+    middle = signed("lab intermediate", middle_key, root_cert.subject, root_key, ca=True)
+    leaf = signed("planner.A", leaf_key, middle.subject, middle_key, ca=False)
+    pem = serialization.Encoding.PEM
+    (copy.directory / "planner.A.pem").write_bytes(
+        leaf.public_bytes(pem) + middle.public_bytes(pem)
+    )
+    (copy.directory / "planner.A.key").write_bytes(
+        leaf_key.private_bytes(pem, serialization.PrivateFormat.PKCS8, serialization.NoEncryption())
+    )
+    build_config(copy.config(planner_name("A")))  # no TransportError
+    (copy.directory / "planner.A.pem").write_bytes(leaf.public_bytes(pem))  # the leaf alone
+    with pytest.raises(TransportError, match="is not signed by the CA"):
+        build_config(copy.config(planner_name("A")))
 
 
 # -- the generated files -----------------------------------------------------------------------

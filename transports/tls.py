@@ -122,17 +122,28 @@ def _check_dates(cert: Any, path: Path, now: dt.datetime) -> None:
         )
 
 
+def _issued_by_any(cert: Any, authorities: list[Any]) -> bool:
+    from cryptography.exceptions import InvalidSignature
+
+    for authority in authorities:
+        try:
+            cert.verify_directly_issued_by(authority)
+        except (InvalidSignature, ValueError, TypeError):
+            continue
+        return True
+    return False
+
+
 def check_files(config: Any, source: str = "the zenoh config") -> None:
     """Refuse (TransportError, one line) a TLS file that zenoh would fail on, naming it."""
-    from cryptography.exceptions import InvalidSignature
     from cryptography.hazmat.primitives import serialization
 
     files = tls_files(config)
     now = dt.datetime.now(dt.UTC)
-    ca = None
+    authorities = []
     if CA_KEY in files:
-        ca = _certificates(files[CA_KEY], CA_KEY, source)[0]
-        _check_dates(ca, files[CA_KEY], now)
+        authorities = _certificates(files[CA_KEY], CA_KEY, source)
+        _check_dates(authorities[0], files[CA_KEY], now)
     for cert_key, key_key in KEY_FOR.items():
         if (cert_key in files) != (key_key in files):
             given, missing = (cert_key, key_key) if cert_key in files else (key_key, cert_key)
@@ -143,16 +154,15 @@ def check_files(config: Any, source: str = "the zenoh config") -> None:
         if cert_key not in files:
             continue
         path = files[cert_key]
-        cert = _certificates(path, cert_key, source)[0]
+        chain = _certificates(path, cert_key, source)
+        cert = chain[0]
         _check_dates(cert, path, now)
-        if ca is not None:
-            try:
-                cert.verify_directly_issued_by(ca)
-            except (InvalidSignature, ValueError, TypeError):
-                raise TransportError(
-                    f"certificate {path} is not signed by the CA {files[CA_KEY]} "
-                    f"{_where(cert_key, source)}: the other side will refuse it"
-                ) from None
+        # A chain (leaf + intermediates) is left to the other side to judge.
+        if authorities and len(chain) == 1 and not _issued_by_any(cert, authorities):
+            raise TransportError(
+                f"certificate {path} is not signed by the CA {files[CA_KEY]} "
+                f"{_where(cert_key, source)}: the other side will refuse it"
+            )
         key_path = files[key_key]
         try:
             key = serialization.load_pem_private_key(key_path.read_bytes(), password=None)
