@@ -6,7 +6,7 @@ but its trace log (target ``zenoh::net::routing::interceptor::access_control``).
 that stands in for file descriptor 1 (where zenoh's Rust logger writes), and
 reports each refused (who, message, key expression) once::
 
-    refused: planner.B may not Put (ingress) on piezo/A/step (zid 6a61…)
+    refused: Put (ingress) on piezo/A/step from planner.B (zid 6a61…)
 
 Everything else zenoh logs is dropped; Python's own ``sys.stdout`` is moved to
 a copy of the original descriptor, so the process prints as before.  The trace
@@ -59,7 +59,8 @@ class Denial:
                 f"refused: zid {self.zid} matches no subject of the access control; "
                 "everything it does is refused"
             )
-        return f"refused: {self.who} may not {self.action} on {self.key} (zid {self.zid})"
+        side = "to" if "(egress)" in self.action else "from"
+        return f"refused: {self.action} on {self.key} {side} {self.who} (zid {self.zid})"
 
 
 @dataclass

@@ -172,7 +172,7 @@ def test_a_monitor_records_but_its_steps_reach_no_board(
         monitor.declare_subscriber("piezo/A/ack", on_ack),
     ):
         put_steps(monitor, "A", run=0x0BAD)
-        router.wait_for_line(r"refused: monitor may not Put \(ingress\) on piezo/A/step")
+        router.wait_for_line(r"refused: Put \(ingress\) on piezo/A/step from monitor")
         # The control: the same put with bench A's planner certificate does move the
         # robot, and the monitor hears its ack (it may listen to everything).
         with session(network, planner_name("A"), endpoint) as planner:
@@ -192,11 +192,11 @@ def test_bench_b_planner_and_bench_a_board_cannot_command_bench_a(
     board.wait_for_line("ready")
     with session(network, planner_name("B"), endpoint) as other_planner:
         put_steps(other_planner, "A", run=0xB)
-        router.wait_for_line(r"refused: planner\.B may not Put \(ingress\) on piezo/A/step")
+        router.wait_for_line(r"refused: Put \(ingress\) on piezo/A/step from planner\.B")
     # A board certificate posing as a planner, on its own bench.
     with session(network, board_name("A"), endpoint) as poser:
         put_steps(poser, "A", run=0xA)
-        router.wait_for_line(r"refused: board\.A may not Put \(ingress\) on piezo/A/step")
+        router.wait_for_line(r"refused: Put \(ingress\) on piezo/A/step from board\.A")
     # The real planner still runs the whole path, and nothing else was executed.
     run = run_planner(as_client(network, planner_name("A"), endpoint))
     code, board_out, _ = board.stop()
@@ -211,11 +211,11 @@ def test_another_bench_board_cannot_pose_as_bench_a_board(
     with session(network, board_name("B"), endpoint) as poser:
         token = poser.liveliness().declare_token("piezo/A/board")
         router.wait_for_line(
-            r"refused: board\.B may not Liveliness Token \(ingress\) on piezo/A/board"
+            r"refused: Liveliness Token \(ingress\) on piezo/A/board from board\.B"
         )
         ack = MessageCodec().encode(Ack(0xA, 0, 0.0, 0.0, 0.0))
         poser.put("piezo/A/ack", ack, encoding=encoding())
-        router.wait_for_line(r"refused: board\.B may not Put \(ingress\) on piezo/A/ack")
+        router.wait_for_line(r"refused: Put \(ingress\) on piezo/A/ack from board\.B")
         # bench A's planner never sees a board: it gives up after its board timeout
         planner = as_client(network, planner_name("A"), endpoint)
         done = run_planner([*planner, "--board-timeout", "1"])
@@ -236,7 +236,7 @@ def test_a_bench_monitor_hears_its_bench_only(
         watcher.declare_subscriber("piezo/B/ack", lambda s: heard.append(str(s.key_expr))),
     ):
         router.wait_for_line(
-            r"refused: monitor\.A may not Declare Subscriber \(ingress\) on piezo/B/ack"
+            r"refused: Declare Subscriber \(ingress\) on piezo/B/ack from monitor\.A"
         )
         # bench B's planner runs; its acks never reach bench A's monitor
         run = run_planner(as_client(network, planner_name("B"), endpoint, "B"))
@@ -569,3 +569,11 @@ def test_denials_are_parsed_from_refusals_not_from_the_permission_cache() -> Non
     allowed = f"{ZID} on {SUBJECT} is authorized to Put (ingress) on piezo/B/step"
     assert parse(PREFIX + allowed, state) is None
     assert parse("router listening on tls/127.0.0.1:7447", state) is None
+    egress = (
+        f"Using cached result: {ZID} is unauthorized to Declare Subscriber (egress) on piezo/*/ack"
+    )
+    denial = parse(PREFIX + egress, state)
+    assert (
+        str(denial)
+        == f"refused: Declare Subscriber (egress) on piezo/*/ack to planner.B (zid {ZID})"
+    )
