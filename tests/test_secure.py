@@ -28,7 +28,7 @@ import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_run_processes import PIEZOVIZ, Proc, check_exactly_once
-from viz_helpers import ENV, table1_plan
+from viz_helpers import ENV, fig4_plan, table1_plan
 
 from piezoviz.bench import plan_steps
 from piezoviz.certs import (
@@ -150,6 +150,54 @@ def test_planner_board_and_monitor_of_a_bench_run_through_the_secure_router(
     assert code == 0, router_err
     assert "refused" not in router_out, router_out
     assert router_err == "router stopped\n"  # no zenoh log line on the terminal
+
+
+def test_a_secure_router_killed_mid_run_comes_back_and_the_run_completes_once(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """kill -9 of the router: board and planner re-connect over TLS, with their certificates."""
+    router, endpoint = start_router(spawn, network.config("router"))
+    board = spawn(
+        [*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint), "--speed", "90", "20"]
+    )
+    board.wait_for_line("ready")
+    acks = threading.Event()
+
+    def on_ack(sample: zenoh.Sample) -> None:  # an Ack of a step, not a board's heartbeat
+        if isinstance(MessageCodec().decode(sample.payload.to_bytes()), Ack):
+            acks.set()
+
+    with (
+        session(network, "monitor", endpoint) as watcher,
+        watcher.declare_subscriber("piezo/A/ack", on_ack),
+    ):
+        planner = spawn(
+            [
+                *PIEZOVIZ,
+                "run",
+                "--board",
+                "external",
+                "--board-timeout",
+                "20",
+                "--ds",
+                "0.1",
+                *as_client(network, planner_name("A"), endpoint),
+            ]
+        )
+        assert acks.wait(30), "no ack before the kill"
+    router.popen.kill()
+    router.finish()
+    planner.wait_for_line("board lost", stream="stderr", timeout=30)
+    again = spawn(
+        [*PIEZOVIZ, "router", "--zenoh-config", str(network.config("router")), "--listen", endpoint]
+    )
+    again.wait_for_line("router listening")
+    code, out, err = planner.finish(120)
+    assert code == 0, err
+    n = len(fig4_plan())  # Table 1's parabola with Δs 0.1
+    assert f"{n}/{n} steps acknowledged" in out
+    _, board_out, _ = board.stop()
+    assert list(executed(board_out).values()) == [n], board_out
 
 
 def test_a_monitor_records_but_its_steps_reach_no_board(
