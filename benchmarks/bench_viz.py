@@ -55,6 +55,7 @@ from planner import ExplicitCurve, Plan, plan
 from planner.events import KIND_MOVE, KIND_ROTATE
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Message, Step, Steps, Telemetry
+from transports.protocol import Status
 
 os.environ.setdefault("CI", "1")
 CURVE = ExplicitCurve("x**2", x0=-2, x_end=2)
@@ -268,7 +269,9 @@ def bench_live(
         if now >= next_tel:
             next_tel = now + 0.02
             recorder.observe(
-                Telemetry(1, i, now - start, xs[i], ys[i], alphas[i], 1, [100.0, 0, 0], "moving")
+                Telemetry(
+                    1, i, now - start, xs[i], ys[i], alphas[i], 1, [100.0, 0, 0], Status.MOVING
+                )
             )
     recorder.close()
     elapsed = time.perf_counter() - start
@@ -311,7 +314,7 @@ def bench_monitor(
                 monitor.handle(
                     "soak",
                     Telemetry(run, last, now - start, 1e-5 * last, 0.0, 120.0, 1, [100.0, 0, 0],
-                              "moving"),
+                              Status.MOVING),
                 )  # fmt: skip
             monitor.tick()
             if first % (16 * size) == 0:

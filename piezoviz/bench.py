@@ -60,6 +60,7 @@ from piezoviz.errors import PiezovizError
 from planner.events import KIND_START, Plan
 from transports.base import Transport, TransportError
 from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
+from transports.protocol import RejectCode, Role, Status
 
 __all__ = [
     "DEFAULT_ACK_TIMEOUT_S",
@@ -87,9 +88,6 @@ LIVENESS_CHECK_S: Final = 0.1
 #: A planner that sent nothing for this long renews its lease on the board (s); keep
 #: the board's lease (``piezoviz board --lease``, 2 s by default) several times longer.
 KEEPALIVE_S: Final = 0.25
-
-#: Refusals that the planner repairs by itself.
-_REPAIRABLE: Final = ("gap", "unknown-run")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -211,7 +209,7 @@ def board_state(transport: Transport, timeout: float) -> Heartbeat:
     deadline = time.monotonic() + timeout
     while (remaining := deadline - time.monotonic()) > 0:
         msg = transport.recv(remaining)
-        if isinstance(msg, Heartbeat) and msg.role == "board":
+        if isinstance(msg, Heartbeat) and msg.role == Role.BOARD:
             return msg
     raise BenchError(
         f"no board heartbeat on bench {transport.bench!r} within {timeout:g} s; "
@@ -483,7 +481,7 @@ class _Streamer:
 
     def on_reject(self, msg: Reject, now: float) -> None:
         self.result.rejects[msg.code] += 1
-        if msg.code == "gap":
+        if msg.code == RejectCode.GAP:
             # Stale: sent before the last rewind, or within a round trip of it.
             stale = (
                 not 0 <= msg.seq < self.n
@@ -493,13 +491,13 @@ class _Streamer:
             if not stale and msg.seq > self.acked:
                 self.note(f"board missed steps before {msg.seq}: resending from {self.acked + 1}")
                 self.rewind(now, sync=False)
-        elif msg.code == "unknown-run":
+        elif msg.code == RejectCode.UNKNOWN_RUN:
             if now - self.last_rewind > self.ack_timeout / 4:  # once per burst of refusals
                 self.note(f"board does not know run {self.run_id:#x}: re-syncing at {self.acked}")
                 self.rewind(now, sync=True)
-        elif msg.code == "busy":
+        elif msg.code == RejectCode.BUSY:
             raise self.busy(msg)
-        elif msg.code == "stale-run":
+        elif msg.code == RejectCode.STALE_RUN:
             raise self.fail(
                 f"the board on bench {self.transport.bench} has left run {self.run_id:#010x} "
                 "for another run (this planner was silent for longer than the board's lease?)"
@@ -605,6 +603,6 @@ class _Streamer:
                 isinstance(msg, Telemetry)
                 and msg.run == self.run_id
                 and msg.seq == self.n - 1
-                and msg.status == "idle"
+                and msg.status == Status.IDLE
             ):
                 return

@@ -8,7 +8,7 @@ cumulative :class:`~transports.messages.Ack`, rate-limited
 :class:`~transports.messages.Heartbeat` and, for what it cannot do,
 :class:`~transports.messages.Reject`.
 
-The robot (see ``/work/shared/paper/README.md``): a ring of ``c`` sectors,
+The robot (see the paper's README in the shared notes): a ring of ``c`` sectors,
 actuator ``j``'s axis at γ_j = α + β·(j − 1), β = 360°/c.
 
 * **rotate** drives every sector with the same harmonic voltage, phases β
@@ -114,6 +114,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
+from transports.protocol import RejectCode, Role, Status
 
 __all__ = [
     "REJECT_CODES",
@@ -128,24 +129,15 @@ __all__ = [
 ]
 
 #: Why a board refuses something (``Reject.code``).
-REJECT_GAP: Final = "gap"
-REJECT_UNKNOWN_KIND: Final = "unknown-kind"
-REJECT_BAD_ACTUATOR: Final = "bad-actuator"
-REJECT_BAD_DIRECTION: Final = "bad-direction"
-REJECT_BAD_VALUE: Final = "bad-value"
-REJECT_UNKNOWN_RUN: Final = "unknown-run"
-REJECT_STALE_RUN: Final = "stale-run"
-REJECT_BUSY: Final = "busy"
-REJECT_CODES: Final = (
-    REJECT_GAP,
-    REJECT_UNKNOWN_KIND,
-    REJECT_BAD_ACTUATOR,
-    REJECT_BAD_DIRECTION,
-    REJECT_BAD_VALUE,
-    REJECT_UNKNOWN_RUN,
-    REJECT_STALE_RUN,
-    REJECT_BUSY,
-)
+REJECT_GAP: Final = RejectCode.GAP
+REJECT_UNKNOWN_KIND: Final = RejectCode.UNKNOWN_KIND
+REJECT_BAD_ACTUATOR: Final = RejectCode.BAD_ACTUATOR
+REJECT_BAD_DIRECTION: Final = RejectCode.BAD_DIRECTION
+REJECT_BAD_VALUE: Final = RejectCode.BAD_VALUE
+REJECT_UNKNOWN_RUN: Final = RejectCode.UNKNOWN_RUN
+REJECT_STALE_RUN: Final = RejectCode.STALE_RUN
+REJECT_BUSY: Final = RejectCode.BUSY
+REJECT_CODES: Final = tuple(RejectCode)
 
 #: How long a run holds the board after its planner was last heard from (s).
 DEFAULT_LEASE_S: Final = 2.0
@@ -539,7 +531,7 @@ class VirtualBoard:
         else:
             self.ignored += 1
 
-    def heartbeat(self, status: str = STATUS_IDLE) -> None:
+    def heartbeat(self, status: Status = STATUS_IDLE) -> None:
         """Announce the board (role, status, run, last seq).
 
         Between batches the board is idle; a paced board inside a batch says
@@ -547,7 +539,7 @@ class VirtualBoard:
         """
         s = self._s
         self._last_hb = time.monotonic()
-        self.transport.send(Heartbeat("board", status, s.run, s.last))
+        self.transport.send(Heartbeat(Role.BOARD, status, s.run, s.last))
         self.heartbeats_sent += 1
 
     def _counts(self, run: int) -> RunCounts:
@@ -556,7 +548,7 @@ class VirtualBoard:
             counts = self._s.counts[run] = RunCounts()
         return counts
 
-    def _reject(self, run: int, seq: int, code: str, detail: str) -> None:
+    def _reject(self, run: int, seq: int, code: RejectCode, detail: str) -> None:
         if run in self._s.counts:
             self._s.counts[run].rejected += 1
         reject = Reject(run, seq, code, detail)
@@ -698,7 +690,7 @@ class VirtualBoard:
         )
         self.telemetry_sent += 1
 
-    def _check(self, step: Step) -> tuple[str, str] | None:
+    def _check(self, step: Step) -> tuple[RejectCode, str] | None:
         """Why ``step`` cannot be executed, or None (the slow path of :meth:`_execute`)."""
         c = self.config.actuators
         kind = step.kind
@@ -778,7 +770,7 @@ class VirtualBoard:
         bench0 = t
         kind = actuator = direction = 0
         done = (s.kind, s.actuator, s.direction)  # of the last executed step
-        reject: tuple[int, str, str] | None = None
+        reject: tuple[int, RejectCode, str] | None = None
         for step in steps:
             seq = step.seq
             if seq <= last:

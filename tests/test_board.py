@@ -39,6 +39,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
+from transports.protocol import Role, Status
 
 RUN = 0x1234
 M = TypeVar("M", Ack, Reject, Telemetry, Heartbeat)
@@ -445,7 +446,7 @@ def test_telemetry_reports_the_drive_and_the_idle_state_follows() -> None:
     assert (idle.sector, idle.voltages, idle.status) == (0, [0.0, 0.0, 0.0], "idle")
     beats = [m for m in transport.out if isinstance(m, Heartbeat)]
     assert beats
-    assert beats[-1] == Heartbeat("board", "idle", RUN, 1)
+    assert beats[-1] == Heartbeat(Role.BOARD, Status.IDLE, RUN, 1)
 
 
 def test_bench_time_is_theta_over_omega_plus_ds_over_v() -> None:

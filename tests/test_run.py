@@ -29,6 +29,7 @@ from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+from transports.protocol import Role, Status
 
 TRANSPORTS = [
     "loopback",
@@ -323,12 +324,12 @@ def test_bad_arguments_are_refused() -> None:
 
 def test_resume_point_is_the_boards_own_last_step() -> None:
     plan = fig5_plan()
-    sync = resume_point(plan, Heartbeat("board", "idle", 7, 12))
+    sync = resume_point(plan, Heartbeat(Role.BOARD, Status.IDLE, 7, 12))
     assert sync == Sync(7, 12, float(plan.x[12]), float(plan.y[12]), float(plan.alpha_deg[12]))
     with pytest.raises(BenchError, match="no run to resume"):
-        resume_point(plan, Heartbeat("board", "idle", 0, -1))
+        resume_point(plan, Heartbeat(Role.BOARD, Status.IDLE, 0, -1))
     with pytest.raises(BenchError, match="not the same plan"):
-        resume_point(plan, Heartbeat("board", "idle", 7, 99))
+        resume_point(plan, Heartbeat(Role.BOARD, Status.IDLE, 7, 99))
 
 
 def test_a_planner_learns_the_boards_state_from_its_heartbeat() -> None:

@@ -19,14 +19,15 @@ from can.interfaces import virtual
 from transport_helpers import close_enough, free_port, on_can, sample_steps
 
 from transports import Transport, TransportError, open_transport
-from transports.base import Role
+from transports.base import RoleLike
 from transports.messages import Ack, Heartbeat, Message, Reject, Sync, Telemetry
+from transports.protocol import RejectCode, Role, Status
 
 BOARD_MESSAGES: list[Message] = [
     Ack(7, 63, 1.5, -2.25, 120.0),
-    Telemetry(7, 63, 0.5, 1.5, -2.25, 120.0, -1, [100.0, 100.0, 100.0], "rotating"),
-    Reject(7, 64, "gap", "expected 64"),
-    Heartbeat("board", "idle", 7, 63),
+    Telemetry(7, 63, 0.5, 1.5, -2.25, 120.0, -1, [100.0, 100.0, 100.0], Status.ROTATING),
+    Reject(7, 64, RejectCode.GAP, "expected 64"),
+    Heartbeat(Role.BOARD, Status.IDLE, 7, 63),
 ]
 
 
@@ -47,7 +48,7 @@ class Wire:
             return {"channel": self.channel, "heartbeat_timeout": 0.3}
         return {"channel": self.channel}
 
-    def open(self, bench: str, role: Role) -> Transport:
+    def open(self, bench: str, role: RoleLike) -> Transport:
         transport = open_transport(self.name, bench, role, **self.options())
         self.opened.append(transport)
         return transport
@@ -93,7 +94,7 @@ def _trio(wire: Wire, bench: str = "bench3") -> tuple[Transport, Transport, Tran
     planner = wire.open(bench, "planner")
     monitor = wire.open("*", "monitor")
     wire.settle(planner, Sync(0, -1, 0.0, 0.0, 0.0), board, monitor)
-    wire.settle(board, Heartbeat("board", "idle", 0, -1), planner, monitor)
+    wire.settle(board, Heartbeat(Role.BOARD, Status.IDLE, 0, -1), planner, monitor)
     return planner, board, monitor
 
 
@@ -138,7 +139,7 @@ class TestBackToBack:
     def test_monitor_of_every_bench_tells_the_bench(self, wire: Wire) -> None:
         monitor = wire.open("*", "monitor")
         board = wire.open("bench5", "board")
-        probe = Heartbeat("board", "idle", 0, -1)
+        probe = Heartbeat(Role.BOARD, Status.IDLE, 0, -1)
         wire.settle(board, probe, monitor)
         board.send(Ack(1, 2, 0.0, 0.0, 0.0))
         got = monitor.recv_from(timeout=5.0)
@@ -163,7 +164,7 @@ class TestBackToBack:
         deadline = time.monotonic() + 10.0
         while not planner.peer_alive():
             assert time.monotonic() < deadline, "the board never came up"
-            board.send(Heartbeat("board", "idle", 0, -1))  # CAN's liveliness
+            board.send(Heartbeat(Role.BOARD, Status.IDLE, 0, -1))  # CAN's liveliness
             time.sleep(0.02)
         board.close()
         deadline = time.monotonic() + 10.0

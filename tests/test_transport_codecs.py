@@ -9,6 +9,7 @@ raised.
 from __future__ import annotations
 
 import math
+from enum import Enum, IntEnum
 
 import pytest
 from hypothesis import given, settings
@@ -37,6 +38,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
+from transports.protocol import Direction, RejectCode, Role, Status, StepKind, can_values
 
 # -- strategies within the CAN ranges (msgpack carries anything) ----------------
 runs = st.integers(0, 2**32 - 1)
@@ -174,15 +176,54 @@ def test_can_round_trip_within_resolution(msg: Message) -> None:
             Steps(1, [Step(1, 2, 16, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
             Steps(1, [Step(1, 3, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
             Steps(1, [Step(-1, 2, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
-            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [400.0], "idle"),
-            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [0.0], "dancing"),
-            Heartbeat("tester", "idle", 1, 1),
+            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [400.0], Status.IDLE),
+            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [0.0], "dancing"),  # type: ignore[arg-type]
+            Heartbeat("tester", "idle", 1, 1),  # type: ignore[arg-type]
+            Reject(1, 1, "other", ""),  # type: ignore[arg-type]
         ]
     )
 )
 def test_can_refuses_what_it_cannot_carry(msg: Message) -> None:
     with pytest.raises(TransportError, match="CAN"):
         ENCODER.encode(msg)
+
+
+@pytest.mark.parametrize(
+    ("frame", "signal", "enum"),
+    [
+        ("REJECT", "code", RejectCode),
+        ("HEARTBEAT", "status", Status),
+        ("BOARD_HEADING", "status", Status),
+        ("HEARTBEAT", "role", Role),
+        ("STEP", "kind", StepKind),
+        ("STEP", "direction", Direction),
+    ],
+)
+def test_every_dbc_value_table_is_its_enum_and_its_range_holds_every_member(
+    frame: str, signal: str, enum: type[Enum]
+) -> None:
+    """The DBC and transports.protocol say the same: no member missing, none extra,
+    none renumbered, and the signal's range admits every member (so a new code
+    cannot travel as something else)."""
+    sig = load_database().get_message_by_name(frame).get_signal_by_name(signal)
+    assert sig.choices is not None
+    table = {int(raw): str(name) for raw, name in sig.choices.items()}
+    if issubclass(enum, IntEnum):
+        want = {m.value: m.name.lower() for m in enum}
+    else:
+        want = can_values(enum)  # type: ignore[arg-type]
+    assert table == want
+    assert (sig.minimum, sig.maximum) == (min(want), max(want))
+
+
+def test_a_reject_code_outside_the_table_is_a_rejected_frame_not_another_code() -> None:
+    encoder, decoder = FrameEncoder(1), FrameDecoder(1)
+    ((fid, data),) = encoder.encode(Reject(3, 4, RejectCode.BUSY, ""))
+    assert decoder.feed(fid, data) == [(1, Reject(3, 4, RejectCode.BUSY, ""))]
+    for raw in (0, max(can_values(RejectCode)) + 1, 255):
+        forged = data[:7] + bytes([raw])
+        assert decoder.feed(fid, forged) == []
+    assert decoder.rejected == 3
 
 
 def test_step_seq_wraps_at_16_bits_and_unwraps() -> None:

@@ -29,6 +29,7 @@ from transports.can import CanTransport, af_can_available, remote_server
 from transports.canframes import FRAME_ID_MASK, FrameDecoder
 from transports.codec import MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+from transports.protocol import RejectCode, Role, Status
 from transports.zenoh import ZenohTransport
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -225,6 +226,7 @@ def test_router_carries_a_bench_between_clients(router: str) -> None:
 OPEN_AND_EXIT = """
 import sys
 from transports.zenoh import ZenohTransport
+from transports.protocol import RejectCode, Role, Status
 board = ZenohTransport("bench1", "board", listen=[sys.argv[1]])
 planner = ZenohTransport("bench1", "planner", connect=[sys.argv[1]])
 print("open")
@@ -333,9 +335,9 @@ def test_can_capture_reads_back_into_the_messages_sent(
     planner_msgs += [sample_steps(7, first, 16) for first in range(0, 64, 16)]
     board_msgs: list[Message] = [
         Ack(7, 63, 1.5, -2.25, 120.0),
-        Telemetry(7, 63, 0.5, 1.5, -2.25, 120.0, 2, [0.0, 100.0, 0.0], "moving"),
-        Reject(7, 64, "gap", "ignored on CAN"),
-        Heartbeat("board", "idle", 7, 63),
+        Telemetry(7, 63, 0.5, 1.5, -2.25, 120.0, 2, [0.0, 100.0, 0.0], Status.MOVING),
+        Reject(7, 64, RejectCode.GAP, "ignored on CAN"),
+        Heartbeat(Role.BOARD, Status.IDLE, 7, 63),
     ]
     with (
         CanTransport("bench2", "planner", channel=channel, log=capture) as planner,
@@ -394,8 +396,8 @@ def test_can_across_a_python_can_remote_server() -> None:
     with remote_server(free_port()) as url:
         board = CanTransport("bench1", "board", interface="remote", channel=url)
         with board, CanTransport("bench1", "planner", interface="remote", channel=url) as planner:
-            board.send(Heartbeat("board", "idle", 0, -1))
-            assert planner.recv(timeout=5) == Heartbeat("board", "idle", 0, -1)
+            board.send(Heartbeat(Role.BOARD, Status.IDLE, 0, -1))
+            assert planner.recv(timeout=5) == Heartbeat(Role.BOARD, Status.IDLE, 0, -1)
             assert planner.peer_alive()
             steps = sample_steps(3, 0, 64)
             planner.send(steps)

@@ -16,6 +16,7 @@ from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.recorder import FILE_INTERVAL, LIVE_INTERVAL, live_interval
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Step, Steps, Telemetry
+from transports.protocol import Status
 
 RUN = 0x5EED
 
@@ -31,7 +32,9 @@ def _feed(monitor: Monitor, bench: str, batches: int, size: int = 64) -> None:
         last = steps[-1].seq
         monitor.handle(bench, Ack(RUN, last, 0.01 * last, 0.0, 120.0), now=float(b))
         if b % 10 == 0:
-            tel = Telemetry(RUN, last, 0.1 * b, 0.01 * last, 0.0, 120.0, 1, [100.0, 0, 0], "moving")
+            tel = Telemetry(
+                RUN, last, 0.1 * b, 0.01 * last, 0.0, 120.0, 1, [100.0, 0, 0], Status.MOVING
+            )
             monitor.handle(bench, tel, now=float(b))
 
 

@@ -14,6 +14,7 @@ from piezoviz.viz import Recorder, default_blueprint, read_recording
 from piezoviz.viz.scene import signed_theta
 from planner.events import KIND_MOVE, KIND_ROTATE, Plan
 from transports.messages import Ack, Reject, Step, Steps, Telemetry
+from transports.protocol import RejectCode, Status
 
 
 def _record(path: Path, plan: Plan, *, prefix: str = "") -> None:
@@ -99,7 +100,7 @@ def _board_messages(plan: Plan, run: int, offset: float) -> list[Ack | Telemetry
                 e.alpha_deg,
                 sector,
                 [100.0, 0.0, 0.0],
-                "moving",
+                Status.MOVING,
             )
         )
     return out
@@ -114,7 +115,7 @@ def test_a_live_run_logs_acks_the_measured_path_and_the_tracking_error(tmp_path:
         rec.start_live(plan)
         for msg in _board_messages(plan, run=7, offset=0.0):
             rec.observe(msg)
-        rec.observe(Reject(7, 3, "gap", "expected 2"))
+        rec.observe(Reject(7, 3, RejectCode.GAP, "expected 2"))
         rec.note("board offline", "WARN")
     stream.disconnect()
     cols = read_columns(path)

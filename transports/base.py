@@ -16,16 +16,25 @@ import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from types import TracebackType
-from typing import Any, Final, Literal, Self
+from typing import Any, Final, Self
 
 from transports.messages import Message
+from transports.protocol import Role, RoleName, bench_name_problem
 
-Role = Literal["planner", "board", "monitor"]
-ROLES: Final = ("planner", "board", "monitor")
+#: What a role is given as: the enum or its spelling.
+RoleLike = Role | RoleName
+ROLES: Final = tuple(r.value for r in Role)
 
 
 class TransportError(Exception):
     """Anything the wire cannot do: say what, and what to do about it."""
+
+
+class EndpointError(TransportError):
+    """An endpoint that cannot exist: a bad bench name, an unknown role, a '*' that sends.
+
+    The caller's input was wrong (the command line reports it as a usage error).
+    """
 
 
 class Transport(ABC):
@@ -39,17 +48,14 @@ class Transport(ABC):
 
     name: str = "abstract"
 
-    def __init__(self, bench: str, role: Role) -> None:
+    def __init__(self, bench: str, role: RoleLike) -> None:
         if role not in ROLES:
-            raise TransportError(f"unknown role {role!r}: use one of {', '.join(ROLES)}")
-        if not bench or any(ch in bench for ch in "/?#$ ") or ("*" in bench and bench != "*"):
-            raise TransportError(
-                f"bad bench name {bench!r}: use letters, digits, '-' and '_' ('*' for all)"
-            )
-        if bench == "*" and role != "monitor":
-            raise TransportError("only a monitor can listen to every bench ('*')")
+            raise EndpointError(f"unknown role {role!r}: use one of {', '.join(ROLES)}")
+        problem = bench_name_problem(bench, any_allowed=role == Role.MONITOR)
+        if problem is not None:
+            raise EndpointError(problem)
         self.bench = bench
-        self.role: Role = role
+        self.role = Role(role)
         self.sent = 0
         self.received = 0
         #: Payloads or frames that arrived but did not decode (counted, never raised).
@@ -160,6 +166,6 @@ def backend_class(name: str) -> type[Transport]:
     return cls
 
 
-def open_transport(name: str, bench: str, role: Role, **options: Any) -> Transport:
+def open_transport(name: str, bench: str, role: RoleLike, **options: Any) -> Transport:
     """Open a transport by registry name; ``options`` go to the backend."""
     return backend_class(name)(bench, role, **options)

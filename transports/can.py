@@ -53,7 +53,7 @@ from typing import Any, Final
 
 import can
 
-from transports.base import Role, Transport, TransportError
+from transports.base import RoleLike, Transport, TransportError
 from transports.canframes import (
     BOARD_FRAMES,
     MAX_NODE,
@@ -133,6 +133,16 @@ def remote_server(
             server.wait(timeout=10)
 
 
+def _configured_interface() -> str | None:
+    """The interface python-can's own configuration names (``can.rc``, CAN_INTERFACE,
+    ``~/.canrc``...), or None."""
+    for source in (can.rc, can.util.load_environment_config(), can.util.load_file_config()):
+        named = source.get("interface") or source.get("bustype")
+        if named:
+            return str(named)
+    return None
+
+
 def bus_config(interface: str | None, channel: str | None, bitrate: int | None) -> dict[str, Any]:
     """The ``can.Bus`` arguments: the given ones over python-can's config, over virtual."""
     config: dict[str, Any] = {}
@@ -140,8 +150,8 @@ def bus_config(interface: str | None, channel: str | None, bitrate: int | None) 
         try:
             config = dict(can.util.load_config(config={"channel": channel} if channel else None))
         except can.CanInterfaceNotImplementedError as exc:
-            # python-can says 'Unknown interface type "None"' when nothing names one
-            if '"None"' not in str(exc):
+            # python-can also raises this when nothing names an interface at all
+            if _configured_interface() is not None:
                 raise TransportError(f"python-can's configuration is not usable: {exc}") from None
         config = {k: v for k, v in config.items() if v is not None}
         if "interface" not in config:
@@ -176,7 +186,7 @@ class CanTransport(Transport):
     def __init__(
         self,
         bench: str,
-        role: Role,
+        role: RoleLike,
         *,
         interface: str | None = DEFAULT_INTERFACE,
         channel: str | None = None,

@@ -14,7 +14,8 @@ frame      id     signal           resolution              range
 REJECT     0x040  run              1                       0 .. 2³²-1
                   seq              1                       -1 .. 2²³-1
                   code             enumerated              gap, unknown-kind, bad-actuator, ...
-                                                           (other codes travel as ``other``)
+                                                           (transports.protocol.RejectCode;
+                                                           a code not in the table is refused)
 SYNC       0x080  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2³¹-1
 BATCH      0x0C0  run              1                       0 .. 2³²-1
                   count            1 (STEP frames follow)  0 .. 65535
@@ -34,8 +35,8 @@ ACK        0x200  run, seq         1                       as SYNC
 BOARD_POSE 0x240  x, y             1e-6 mm                 ±2147.483647 mm
 BOARD_HEAD 0x280  alpha            1e-9 °                  -540 .. 540 °
                   sector           1                       -1 (all) .. 15
-                  status           idle/rotating/moving/   0 .. 3
-                                   fault
+                  status           idle/rotating/moving/   0 .. 4
+                                   fault/stopped
                   n_volts          1                       0 .. 15
 TELEMETRY  0x2C0  run, seq         1                       as SYNC
 TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
@@ -75,8 +76,9 @@ import zlib
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import StrEnum
 from importlib import resources
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 import cantools
 
@@ -94,6 +96,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
+from transports.protocol import RejectCode, Role, Status, can_values
 
 MAX_NODE: Final = 63
 NODE_BITS: Final = 6
@@ -107,20 +110,18 @@ MAX_BATCH: Final = 65535
 MAX_THETA: Final = 360.0
 VOLTS_PER_FRAME: Final = 3
 
-REJECT_CODES: Final = (
-    "other",
-    "gap",
-    "unknown-kind",
-    "bad-actuator",
-    "bad-direction",
-    "bad-value",
-    "unknown-run",
-    "stale-run",
-    "undecodable",
-    "busy",
-)
-STATUSES: Final = ("idle", "rotating", "moving", "fault")
-ROLES: Final = ("planner", "board", "monitor")
+#: The value tables of the frames' enumerated signals (raw value → name), from the enums.
+REJECT_TABLE: Final = can_values(RejectCode)
+STATUS_TABLE: Final = can_values(Status)
+ROLE_TABLE: Final = can_values(Role)
+REJECT_CODES: Final = tuple(RejectCode)
+STATUSES: Final = tuple(Status)
+ROLES: Final = tuple(Role)
+_RAW: Final[dict[str, int]] = {
+    **{f"code:{name}": raw for raw, name in REJECT_TABLE.items()},
+    **{f"status:{name}": raw for raw, name in STATUS_TABLE.items()},
+    **{f"role:{name}": raw for raw, name in ROLE_TABLE.items()},
+}
 
 #: frames sent by the planner / by the board
 PLANNER_FRAMES: Final = frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING"})
@@ -129,6 +130,7 @@ BOARD_FRAMES: Final = frozenset(
 )
 
 Frame = tuple[int, bytes]
+StrEnumT = TypeVar("StrEnumT", bound=StrEnum)
 #: the first frame of a multi-frame message -> the frames that follow it
 _STARTS: Final = {
     "SYNC": ("PLAN_POSE", "PLAN_HEADING"),
@@ -215,15 +217,21 @@ class _Frame:
         return values
 
 
-def _choice(table: tuple[str, ...], value: str, what: str, default: int | None = None) -> int:
-    try:
-        return table.index(value)
-    except ValueError:
-        if default is not None:
-            return default
-        raise TransportError(
-            f"CAN cannot carry {what} {value!r}: use one of {', '.join(table)}"
-        ) from None
+def _raw(signal: str, value: str) -> int:
+    """The raw CAN value of an enumerated ``signal`` (code, status, role)."""
+    raw = _RAW.get(f"{signal}:{value}")
+    if raw is None:
+        raise TransportError(f"CAN cannot carry {signal} {value!r}: not in its value table")
+    return raw
+
+
+def _member(table: dict[int, str], enum: type[StrEnumT], raw: float) -> StrEnumT:
+    """The member of ``enum`` whose raw CAN value is ``raw``; ValueError if none (the
+    frame is rejected, never decoded as something else)."""
+    name = table.get(int(raw))
+    if name is None:
+        raise ValueError(f"{raw} is not in the value table of {enum.__name__}")
+    return enum(name)
 
 
 def unwrap_seq(low: int, last: int) -> int:
@@ -260,14 +268,14 @@ class FrameEncoder:
         if isinstance(msg, Telemetry):
             return self._telemetry(msg)
         if isinstance(msg, Reject):
-            code = _choice(REJECT_CODES, msg.code, "reject code", default=0)
+            code = _raw("code", msg.code)
             return [f["REJECT"].encode(n, {"run": msg.run, "seq": msg.seq, "code": code})]
         if isinstance(msg, Heartbeat):
             data = {
                 "run": msg.run,
                 "seq": msg.seq,
-                "role": _choice(ROLES, msg.role, "role"),
-                "status": _choice(STATUSES, msg.status, "status"),
+                "role": _raw("role", msg.role),
+                "status": _raw("status", msg.status),
             }
             return [f["HEARTBEAT"].encode(n, data)]
         raise TransportError(f"not a bench message: {type(msg).__name__}")
@@ -331,7 +339,7 @@ class FrameEncoder:
         volts = list(msg.voltages)
         if len(volts) > 15:
             raise TransportError(f"CAN carries at most 15 sector voltages, not {len(volts)}")
-        status = _choice(STATUSES, msg.status, "status")
+        status = _raw("status", msg.status)
         frames = [
             f["TELEMETRY"].encode(n, {"run": msg.run, "seq": msg.seq}),
             f["TEL_TIME"].encode(n, {"time": msg.time_s}),
@@ -456,13 +464,16 @@ class FrameDecoder:
 
     def _consume(self, stream: _Stream, name: str, v: dict[str, Any], out: list[Message]) -> None:
         if name == "REJECT":
-            code = REJECT_CODES[int(v["code"])] if v["code"] < len(REJECT_CODES) else "other"
+            code = _member(REJECT_TABLE, RejectCode, v["code"])
             out.append(Reject(int(v["run"]), int(v["seq"]), code, ""))
             return
         if name == "HEARTBEAT":
             out.append(
                 Heartbeat(
-                    ROLES[int(v["role"])], STATUSES[int(v["status"])], int(v["run"]), int(v["seq"])
+                    _member(ROLE_TABLE, Role, v["role"]),
+                    _member(STATUS_TABLE, Status, v["status"]),
+                    int(v["run"]),
+                    int(v["seq"]),
                 )
             )
             return
@@ -549,5 +560,5 @@ class FrameDecoder:
         n = int(v["n_volts"])
         return Telemetry(
             run, int(v["seq"]), v["time"], v["x"], v["y"], v["alpha"],
-            int(v["sector"]), p.volts[:n], STATUSES[int(v["status"])],
+            int(v["sector"]), p.volts[:n], _member(STATUS_TABLE, Status, v["status"]),
         )  # fmt: skip

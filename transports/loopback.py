@@ -10,7 +10,7 @@ import queue
 import threading
 from typing import ClassVar
 
-from transports.base import Role, Transport, TransportError
+from transports.base import RoleLike, Transport, TransportError
 from transports.messages import Message, Steps, Sync
 
 
@@ -21,7 +21,7 @@ class LoopbackTransport(Transport):
     _lock: ClassVar[threading.Lock] = threading.Lock()
     _endpoints: ClassVar[dict[str, list[LoopbackTransport]]] = {}
 
-    def __init__(self, bench: str, role: Role, *, channel: str = "default") -> None:
+    def __init__(self, bench: str, role: RoleLike, *, channel: str = "default") -> None:
         super().__init__(bench, role)
         self.channel = channel
         self._queue: queue.SimpleQueue[tuple[str, Message]] = queue.SimpleQueue()

@@ -17,6 +17,7 @@ from typing import Final
 import msgspec
 
 from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, StepEvent
+from transports.protocol import MessageKind, RejectCode, Role, Status
 
 __all__ = [
     "DIR_CCW",
@@ -36,11 +37,11 @@ __all__ = [
     "step_from_event",
 ]
 
-# Board status values (Telemetry.status, Heartbeat.status).
-STATUS_IDLE: Final = "idle"
-STATUS_ROTATING: Final = "rotating"
-STATUS_MOVING: Final = "moving"
-STATUS_FAULT: Final = "fault"
+# Board status values (Telemetry.status, Heartbeat.status): see transports.protocol.Status.
+STATUS_IDLE: Final = Status.IDLE
+STATUS_ROTATING: Final = Status.ROTATING
+STATUS_MOVING: Final = Status.MOVING
+STATUS_FAULT: Final = Status.FAULT
 
 # Telemetry.sector: 0 = no sector driven, j = sector j alone, ALL_SECTORS = all (a turn).
 ALL_SECTORS: Final = -1
@@ -66,14 +67,14 @@ class Step(msgspec.Struct, frozen=True, array_like=True):
     alpha_deg: float
 
 
-class Steps(msgspec.Struct, frozen=True, tag="steps", array_like=True):
+class Steps(msgspec.Struct, frozen=True, tag=MessageKind.STEPS.value, array_like=True):
     """A batch of consecutive steps of one run (planner → board)."""
 
     run: int
     steps: list[Step]
 
 
-class Sync(msgspec.Struct, frozen=True, tag="sync", array_like=True):
+class Sync(msgspec.Struct, frozen=True, tag=MessageKind.SYNC.value, array_like=True):
     """Place the robot: the state a (fresh) board continues from (planner → board).
 
     ``seq`` is the last step whose effect this pose includes; the board's next
@@ -87,7 +88,7 @@ class Sync(msgspec.Struct, frozen=True, tag="sync", array_like=True):
     alpha_deg: float
 
 
-class Ack(msgspec.Struct, frozen=True, tag="ack", array_like=True):
+class Ack(msgspec.Struct, frozen=True, tag=MessageKind.ACK.value, array_like=True):
     """Cumulative acknowledgement: every step of ``run`` up to ``seq`` is executed.
 
     The pose is the board's own (integrated) pose after ``seq``.
@@ -100,7 +101,7 @@ class Ack(msgspec.Struct, frozen=True, tag="ack", array_like=True):
     alpha_deg: float
 
 
-class Telemetry(msgspec.Struct, frozen=True, tag="tel", array_like=True):
+class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, array_like=True):
     """What the board drives and where it believes it is (board → everyone).
 
     ``time_s``: bench time (simulated when the board runs as fast as possible).
@@ -116,23 +117,23 @@ class Telemetry(msgspec.Struct, frozen=True, tag="tel", array_like=True):
     alpha_deg: float
     sector: int
     voltages: list[float]
-    status: str
+    status: Status
 
 
-class Reject(msgspec.Struct, frozen=True, tag="reject", array_like=True):
+class Reject(msgspec.Struct, frozen=True, tag=MessageKind.REJECT.value, array_like=True):
     """A step or message the board refused, and why (board → everyone)."""
 
     run: int
     seq: int
-    code: str
+    code: RejectCode
     detail: str
 
 
-class Heartbeat(msgspec.Struct, frozen=True, tag="hb", array_like=True):
+class Heartbeat(msgspec.Struct, frozen=True, tag=MessageKind.HEARTBEAT.value, array_like=True):
     """I am alive (CAN has no liveliness; zenoh uses a token besides)."""
 
-    role: str
-    status: str
+    role: Role
+    status: Status
     run: int
     seq: int
 

@@ -72,7 +72,7 @@ from typing import Any, Final, Literal
 
 import zenoh
 
-from transports.base import Role, Transport, TransportError
+from transports.base import RoleLike, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
 
@@ -215,7 +215,7 @@ class ZenohTransport(Transport):
     def __init__(
         self,
         bench: str,
-        role: Role,
+        role: RoleLike,
         *,
         config_file: str | Path | None = None,
         listen: Sequence[str] = (),

@@ -25,7 +25,8 @@ from pathlib import Path
 from typing import Any, Final
 
 from piezoviz.errors import UsageError
-from transports.base import BACKENDS, Role, Transport
+from transports.base import BACKENDS, RoleLike, Transport
+from transports.protocol import bench_name_problem
 
 DEFAULT_TRANSPORT: Final = "zenoh"
 DEFAULT_BENCH: Final = "bench1"
@@ -94,11 +95,9 @@ def _endpoint(text: str) -> str:
 
 def _bench(text: str) -> str:
     """argparse type: a bench name (letters, digits, '-', '_'; '*' alone for every bench)."""
-    if text != "*" and not re.fullmatch(r"[A-Za-z0-9_-]+", text):
-        raise argparse.ArgumentTypeError(
-            f"bad bench name {text!r}: use letters, digits, '-' and '_' ('*' alone: every "
-            "bench, for a monitor)"
-        )
+    problem = bench_name_problem(text)
+    if problem is not None:
+        raise argparse.ArgumentTypeError(problem)
     return text
 
 
@@ -265,18 +264,16 @@ def transport_options(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def transport_from_args(
-    args: argparse.Namespace, role: Role, bench: str | None = None
+    args: argparse.Namespace, role: RoleLike, bench: str | None = None
 ) -> Transport:
     """Open the transport that ``args`` describe, as ``role`` on ``bench`` (default ``--bench``).
 
     A bad bench name is a usage error; a wire that cannot open is a TransportError.
     """
-    from transports.base import TransportError, backend_class
+    from transports.base import EndpointError, backend_class
 
     cls = backend_class(args.transport)
     try:
         return cls(bench or args.bench, role, **transport_options(args))
-    except TransportError as exc:
-        if str(exc).startswith(("bad bench name", "only a monitor")):
-            raise UsageError(f"piezoviz: {exc}") from None
-        raise
+    except EndpointError as exc:
+        raise UsageError(f"piezoviz: {exc}") from None
