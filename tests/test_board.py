@@ -16,6 +16,7 @@ from piezoviz.bench import plan_steps
 from piezoviz.board import (
     BoardConfig,
     Drive,
+    StateFileError,
     VirtualBoard,
     sector_drive,
     sector_voltages,
@@ -515,11 +516,16 @@ def test_a_torn_or_foreign_state_file(tmp_path: Path) -> None:
     board.handle(Steps(RUN, [start(0, 1.0, 1.0)]))
     board.close_state()
     data = bytearray(state.read_bytes())
-    data[-1] ^= 0xFF  # a torn write: the checksum fails, the board starts fresh
-    state.write_bytes(bytes(data))
-    fresh = VirtualBoard(Recorder(), state_file=state)
+    for bit in (0, 8 * 20 + 3, 8 * len(data) - 1):  # one flipped bit anywhere: refused
+        flipped = bytearray(data)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        state.write_bytes(bytes(flipped))
+        with pytest.raises(StateFileError, match=r"checksum|not a piezoviz board state file"):
+            VirtualBoard(Recorder(), state_file=state)
+    fresh = VirtualBoard(Recorder(), state_file=state, state_reset=True)  # told to start afresh
     assert (fresh.run, fresh.last_seq) == (0, -1)
     fresh.close_state()
+    assert VirtualBoard(Recorder(), state_file=state).board_id == fresh.board_id  # saved anew
     foreign = tmp_path / "notes.txt"
     foreign.write_text("not a board state, just some text that is long enough to read")
     with pytest.raises(ValueError, match="not a piezoviz board state file"):

@@ -24,7 +24,7 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Final
 
-from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, VirtualBoard, open_state_file
+from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, StateFileError, VirtualBoard, read_state
 from piezoviz.errors import UsageError
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 
@@ -154,7 +154,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--state",
         metavar="FILE",
         help="keep the board's state (run, last step, pose) in FILE and continue from it "
-        "when restarted: exactly-once execution across a board crash",
+        "when restarted: exactly-once execution across a board crash; a FILE that fails "
+        "its check is refused",
+    )
+    parser.add_argument(
+        "--state-reset",
+        action="store_true",
+        help="start afresh on a --state FILE that fails its check (forgetting its run)",
     )
     parser.add_argument(
         "--lease",
@@ -235,16 +241,19 @@ def _stop_on_signal(
 
 def run(args: argparse.Namespace) -> int:
     config = board_config_from_args(args)
+    if args.state_reset and args.state is None:
+        raise UsageError("piezoviz board: --state-reset needs --state FILE")
     if args.state is not None:  # a bad state file is refused before the wire is opened
         try:
-            fd, _ = open_state_file(args.state)
-        except ValueError as exc:
+            read_state(args.state, reset=args.state_reset)
+        except StateFileError as exc:
             raise UsageError(f"piezoviz board: {exc}") from None
-        os.close(fd)
     with transport_from_args(args, "board") as transport:
         try:
-            board = VirtualBoard(transport, config, state_file=args.state)
-        except ValueError as exc:
+            board = VirtualBoard(
+                transport, config, state_file=args.state, state_reset=args.state_reset
+            )
+        except StateFileError as exc:
             raise UsageError(f"piezoviz board: {exc}") from None
         # Stop signals reach a thread of ours through the wakeup fd (see
         # _stop_on_signal); the Python-level handler does nothing, so it can

@@ -1,0 +1,66 @@
+"""The virtual driver board: executes step commands on a simulated robot and reports.
+
+A :class:`VirtualBoard` owns one transport endpoint (role ``board``): it
+receives :class:`~transports.messages.Steps` and :class:`~transports.messages.Sync`,
+executes each step on a simulated rotating piezorobot and answers with
+cumulative acks, telemetry, heartbeats and, for what it cannot do, rejects.
+The package's modules are its jobs:
+
+* :mod:`~piezoviz.board.physics` — the robot: drive, sector voltages, pose, time;
+* :mod:`~piezoviz.board.config` — how a board behaves (:class:`BoardConfig`);
+* :mod:`~piezoviz.board.state` — the state file that survives a crash;
+* :mod:`~piezoviz.board.lease` — which run holds the board (a pure state machine);
+* :mod:`~piezoviz.board.core` — what the board does with each message;
+* :mod:`~piezoviz.board.serve` — its loop and thread.
+"""
+
+from __future__ import annotations
+
+from piezoviz.board.config import DEFAULT_LEASE_S, BoardConfig
+from piezoviz.board.core import BoardCore, RunCounts
+from piezoviz.board.lease import Lease, Verdict
+from piezoviz.board.physics import (
+    MAX_DS_MM,
+    Drive,
+    Pose,
+    motion,
+    sector_drive,
+    sector_voltages,
+    step_duration_s,
+    step_problem,
+    wrap_deg,
+)
+from piezoviz.board.serve import VirtualBoard
+from piezoviz.board.state import RECORD, SavedState, StateFile, StateFileError, read_state
+from transports.protocol import NO_RUN, RejectCode
+
+#: Why a board refuses something (``Reject.code``).
+REJECT_CODES = tuple(RejectCode)
+#: The size of a state file (bytes).
+RECORD_SIZE = RECORD.size
+
+__all__ = [
+    "DEFAULT_LEASE_S",
+    "MAX_DS_MM",
+    "NO_RUN",
+    "RECORD_SIZE",
+    "REJECT_CODES",
+    "BoardConfig",
+    "BoardCore",
+    "Drive",
+    "Lease",
+    "Pose",
+    "RunCounts",
+    "SavedState",
+    "StateFile",
+    "StateFileError",
+    "Verdict",
+    "VirtualBoard",
+    "motion",
+    "read_state",
+    "sector_drive",
+    "sector_voltages",
+    "step_duration_s",
+    "step_problem",
+    "wrap_deg",
+]

@@ -1,0 +1,534 @@
+"""What a board does with each message: the bench protocol, board side.
+
+:class:`BoardCore` takes one received message at a time (:meth:`BoardCore.handle`)
+and answers on its transport; :class:`~piezoviz.board.serve.VirtualBoard` adds
+the loop and thread around it.  Per run (a 32-bit id, 0 meaning "no run"):
+
+* A run begins with a ``Steps`` batch whose first step is a ``start``, or a
+  ``Sync`` (which places the robot after step ``seq``), when no other run holds
+  the board (:mod:`piezoviz.board.lease`): else ``busy``; a run the board has
+  left is ``stale-run``; steps of a run it is not in are ``unknown-run``.
+* Steps come in order: the next executed step is ``last + 1``; a step with
+  ``seq <= last`` is a duplicate, acknowledged again and not executed (hence
+  exactly-once under resends); a step beyond is a ``gap``; a step
+  :func:`~piezoviz.board.physics.step_problem` finds wrong is refused.  A
+  refusal changes nothing and ends the batch.
+* After every batch the board sends ``Ack(run, last, pose)`` (also when nothing
+  new was executed); with ``ack_every`` or, when paced, ``ack_interval_s``, it
+  also acknowledges inside a batch.
+* A ``Sync`` of the current run at or before ``last`` changes nothing and is
+  re-acknowledged (the board's state is newer); otherwise it sets the run,
+  ``last = seq`` and the pose.
+* With a state file (:mod:`piezoviz.board.state`) the state is saved before
+  every ack and, when paced, as each step begins.
+
+Speed: ``as_fast_as_possible`` executes at once and advances a simulated bench
+time by θ/ω or Δs/v per step; otherwise the board paces the steps in wall time.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+import secrets
+import threading
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Final
+
+from piezoviz.board.config import BoardConfig
+from piezoviz.board.lease import Lease, Verdict
+from piezoviz.board.physics import Drive, Pose, motion, sector_drive, step_problem, wrap_deg
+from piezoviz.board.state import SavedState, StateFile, read_state
+from transports.base import Transport
+from transports.messages import (
+    ALL_SECTORS,
+    Ack,
+    Heartbeat,
+    Message,
+    Reject,
+    Step,
+    Steps,
+    Sync,
+    Telemetry,
+)
+from transports.protocol import NO_RUN, RejectCode, Role, Status, StepKind
+
+__all__ = ["BoardCore", "RunCounts"]
+
+_STATUS_OF_KIND: Final = {
+    StepKind.START: Status.IDLE,
+    StepKind.ROTATE: Status.ROTATING,
+    StepKind.MOVE: Status.MOVING,
+}
+
+
+@dataclass(slots=True)
+class RunCounts:
+    """What a board did with one run's steps."""
+
+    executed: int = 0
+    duplicates: int = 0
+    rejected: int = 0
+    syncs: int = 0
+
+
+@dataclass(slots=True)
+class _Robot:
+    """Where the robot is: after step ``last`` of the current run."""
+
+    last: int = -1
+    pose: Pose = field(default_factory=lambda: Pose(0.0, 0.0, 0.0))  # one tuple: seen whole
+    time_s: float = 0.0
+    done: tuple[int, int, int] = (StepKind.START, 0, 0)  # kind, actuator, direction of `last`
+
+
+@dataclass(slots=True)
+class _Batch:
+    """One batch's execution, as it goes."""
+
+    run: int
+    last: int
+    x: float
+    y: float
+    a: float
+    t: float
+    executed: int = 0
+    duplicates: int = 0
+    reject: tuple[int, RejectCode, str] | None = None
+    halted: bool = False
+    since_ack: int = 0
+    done: tuple[int, int, int] = (StepKind.START, 0, 0)
+    first: int = field(default=0)
+
+
+class BoardCore:
+    """The board's side of the protocol on one transport endpoint (see the module doc).
+
+    ``record`` keeps the executed steps as ``(run, first_seq, last_seq)``
+    segments in :attr:`executed_log`; ``clock`` (s, monotonic) times the lease;
+    ``state_file`` keeps the state across a crash (``state_reset``: start afresh
+    on a file that fails its check).
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        config: BoardConfig | None = None,
+        *,
+        record: bool = False,
+        state_file: str | Path | None = None,
+        state_reset: bool = False,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        self.transport = transport
+        self.config = config or BoardConfig()
+        self._clock = clock
+        c = self.config
+        self._integrate = motion(
+            c.actuators,
+            c.angular_speed_dps,
+            c.linear_speed_mm_s,
+            slip=c.slip,
+            noise=c.noise,
+            rng=random.Random(c.seed) if c.imperfect else None,
+        )
+        self._lease = Lease(c.lease_s)
+        self._robot = _Robot()
+        self._counts: dict[int, RunCounts] = {}
+        self.board_id = secrets.randbits(63) + 1
+        self.plan = 0  # the current run's plan fingerprint (0: not known)
+        self.state_file = None if state_file is None else Path(state_file)
+        self._state: StateFile | None = None
+        if self.state_file is not None:
+            self._open_state(self.state_file, reset=state_reset)
+        self._stop = threading.Event()
+        self._record = record
+        self.executed_log: list[tuple[int, int, int]] = []
+        #: Messages the board does not take (acks, telemetry of others): counted, dropped.
+        self.ignored = 0
+        self.acks_sent = 0
+        self.telemetry_sent = 0
+        self.heartbeats_sent = 0
+        self.rejects_sent = 0
+        #: Messages refused as ``busy``: another run tried to take the board while one held it.
+        self.busy_refusals = 0
+        self.on_reject: Callable[[Reject], None] | None = None
+        self._tel_due = False  # an idle telemetry is owed
+        #: Messages taken off the wire while a paced batch ran, handled after it.
+        self._pending: deque[Message] = deque()
+        self._last_tel = -math.inf
+        self._last_hb = -math.inf
+        self._last_ack = -math.inf
+
+    # -- state, for readers (any thread) -------------------------------------------
+    @property
+    def pose(self) -> Pose:
+        return self._robot.pose
+
+    @property
+    def run(self) -> int:
+        return self._lease.run
+
+    @property
+    def holder(self) -> int:
+        """The run that holds the board now (its lease is live), or :data:`NO_RUN`."""
+        lease = self._lease
+        return lease.run if lease.live(self._clock()) else NO_RUN
+
+    @property
+    def last_seq(self) -> int:
+        """The last executed step of the current run (-1: none)."""
+        return self._robot.last
+
+    @property
+    def bench_time_s(self) -> float:
+        """Bench time (s): simulated when as fast as possible."""
+        return self._robot.time_s
+
+    @property
+    def status(self) -> Status:
+        """What the board does now: stopped, driving (inside a batch) or idle."""
+        if self._lease.stopped:
+            return Status.STOPPED
+        if self._lease.executing:
+            return _STATUS_OF_KIND[StepKind(self._robot.done[0])]
+        return Status.IDLE
+
+    @property
+    def counts(self) -> dict[int, RunCounts]:
+        """Per run id: executed, duplicates, rejected, syncs."""
+        return {
+            run: RunCounts(c.executed, c.duplicates, c.rejected, c.syncs)
+            for run, c in list(self._counts.items())
+        }
+
+    @property
+    def drive(self) -> Drive:
+        """The drive of the last executed step."""
+        kind, actuator, direction = self._robot.done
+        c = self.config
+        return sector_drive(
+            kind,
+            actuator,
+            direction,
+            actuators=c.actuators,
+            amplitude_v=c.amplitude_v,
+            frequency_hz=c.frequency_hz,
+        )
+
+    @property
+    def stopping(self) -> bool:
+        return self._stop.is_set()
+
+    # -- the protocol ----------------------------------------------------------------
+    def handle(self, msg: Message) -> None:
+        """Handle one received message (``Steps``/``Sync``; anything else is ignored)."""
+        if isinstance(msg, Steps):
+            self._on_steps(msg)
+        elif isinstance(msg, Sync):
+            self._on_sync(msg)
+        else:
+            self.ignored += 1
+
+    def heartbeat(self, status: Status | None = None) -> None:
+        """Announce the board: role, status (:attr:`status` unless given), run, last seq."""
+        self._last_hb = time.monotonic()
+        self.transport.send(
+            Heartbeat(Role.BOARD, status or self.status, self._lease.run, self._robot.last)
+        )
+        self.heartbeats_sent += 1
+
+    def _on_sync(self, msg: Sync) -> None:
+        """Place the robot after step ``seq`` of ``run`` (a fresh board joins a run so),
+        or re-acknowledge a board that is further along."""
+        if msg.run == NO_RUN:
+            self._reject(msg.run, msg.seq, RejectCode.UNKNOWN_RUN, "run id 0 means no run")
+            return
+        if not all(map(math.isfinite, (msg.x, msg.y, msg.alpha_deg))) or msg.seq < -1:
+            self._reject(
+                msg.run, msg.seq, RejectCode.BAD_VALUE, "sync pose must be finite, seq >= -1"
+            )
+            return
+        now = self._clock()
+        verdict = self._lease.admit(msg.run, now)
+        if not self._admitted(verdict, msg.run, msg.seq, now):
+            return
+        if verdict is Verdict.BEGIN:
+            self._begin(msg.run, now, last=msg.seq)
+        robot = self._robot
+        if verdict is Verdict.BEGIN or msg.seq > robot.last:
+            robot.last = msg.seq
+            robot.pose = Pose(msg.x, msg.y, wrap_deg(msg.alpha_deg))
+            robot.done = (StepKind.START, 0, 0)
+        self._counts_of(msg.run).syncs += 1
+        self._ack()
+        self._after_batch()
+
+    def _on_steps(self, msg: Steps) -> None:
+        """Execute a batch of the current run (or begin a run with it), then acknowledge."""
+        run, steps = msg.run, msg.steps
+        lease = self._lease
+        if not steps:  # end of run: the planner releases the board
+            if run == lease.run and run != NO_RUN:
+                lease.release()
+            return
+        first = steps[0]
+        now = self._clock()
+        verdict = lease.admit(run, now) if run != NO_RUN else Verdict.BEGIN
+        if verdict is Verdict.BEGIN and (run == NO_RUN or first.kind != StepKind.START):
+            self._reject(
+                run,
+                first.seq,
+                RejectCode.UNKNOWN_RUN,
+                f"not in run {run}: a run begins with a start step or a sync",
+            )
+            return
+        if not self._admitted(verdict, run, first.seq, now):
+            return
+        if verdict is Verdict.BEGIN:
+            self._begin(run, now, last=first.seq - 1)
+        self._execute(run, steps)
+        self._ack()
+        self._after_batch()
+
+    def _begin(self, run: int, now: float, *, last: int) -> None:
+        """``run`` takes the board, its next step ``last + 1``."""
+        self._lease.begin(run, now)
+        self._robot.last = last
+        self.plan = 0
+        self._counts_of(run)
+
+    def _admitted(self, verdict: Verdict, run: int, seq: int, now: float) -> bool:
+        """Whether a message of ``run`` judged ``verdict`` at ``now`` may act; refuses it if
+        not.  A message of the current run renews its lease."""
+        lease = self._lease
+        if verdict is Verdict.CONTINUE:
+            lease.heard(now)
+            return True
+        if verdict is Verdict.BEGIN:
+            return True
+        if verdict is Verdict.STALE:
+            self._reject(run, seq, RejectCode.STALE_RUN, f"run {run} has been left for {lease.run}")
+        elif verdict is Verdict.BUSY:
+            self.busy_refusals += 1
+            self._reject(
+                run,
+                seq,
+                RejectCode.BUSY,
+                f"bench {self.transport.bench} is busy: run {lease.run:#010x} is in progress",
+            )
+        else:
+            self._reject(
+                run, seq, RejectCode.STOPPED, f"run {run:#010x} was stopped: resume it to go on"
+            )
+        return False
+
+    # -- executing a batch -----------------------------------------------------------
+    def _execute(self, run: int, steps: list[Step]) -> None:
+        """Execute ``steps`` of the current run in order (see the module doc)."""
+        robot, cfg = self._robot, self.config
+        x, y, a = robot.pose
+        b = _Batch(run, robot.last, x, y, a, robot.time_s, done=robot.done, first=robot.last + 1)
+        step_by_step = not cfg.as_fast_as_possible or bool(cfg.ack_every)
+        self._lease.executing_batch(True)
+        try:
+            if step_by_step:
+                self._execute_step_by_step(b, steps)
+            else:
+                self._execute_at_once(b, steps)
+        finally:
+            self._lease.executing_batch(False)
+        self._settle(b)
+
+    def _execute_at_once(self, b: _Batch, steps: list[Step]) -> None:
+        """The hot path: the executable steps are found, then integrated in one go."""
+        todo = self._executable(b, steps)
+        b.x, b.y, b.a, b.t = self._integrate(todo, b.x, b.y, b.a, b.t)
+        if todo:
+            b.last, b.executed = todo[-1].seq, len(todo)
+            last = todo[-1]
+            b.done = (last.kind, last.actuator, last.direction)
+
+    def _executable(self, b: _Batch, steps: list[Step]) -> list[Step]:
+        """The steps of the batch the board executes, in order: duplicates (``seq <=
+        last``) are skipped and counted; a gap or a step it cannot do ends the batch
+        (:attr:`_Batch.reject`)."""
+        c = self.config.actuators
+        last = b.last
+        todo: list[Step] = []
+        for step in steps:
+            seq = step.seq
+            if seq <= last:
+                b.duplicates += 1
+                continue
+            if seq != last + 1:
+                b.reject = (seq, RejectCode.GAP, f"step {seq}: expected {last + 1}")
+                break
+            problem = step_problem(step, c)
+            if problem is not None:
+                b.reject = (seq, *problem)
+                break
+            todo.append(step)
+            last = seq
+        return todo
+
+    def _execute_step_by_step(self, b: _Batch, steps: list[Step]) -> None:
+        """Paced or acknowledging inside the batch: each step is published (and saved) as
+        it begins, then the board waits for its end."""
+        wall0, bench0 = time.monotonic(), b.t
+        todo = self._executable(b, steps)
+        reject, b.reject = b.reject, None  # sent after the steps before it, if none halts
+        for step in todo:
+            b.x, b.y, b.a, b.t = self._integrate((step,), b.x, b.y, b.a, b.t)
+            b.last = step.seq
+            b.executed += 1
+            b.since_ack += 1
+            b.done = (step.kind, step.actuator, step.direction)
+            self._publish(b)
+            if self._state is not None and not self.config.as_fast_as_possible:
+                self._save_state()  # a paced step is recorded as it begins
+            if self._between_steps(b, wall0 + (b.t - bench0)):
+                return  # halted: the rest of the batch is dropped, and its refusal with it
+        b.reject = reject
+
+    def _between_steps(self, b: _Batch, due: float) -> bool:
+        """Inside a batch: pace until wall time ``due`` while telemetry and heartbeats flow,
+        acknowledge when due.  True if the batch must end here (the board stops)."""
+        cfg = self.config
+        ack = bool(cfg.ack_every) and b.since_ack >= cfg.ack_every
+        if not cfg.as_fast_as_possible:
+            self._stop.wait(max(0.0, due - time.monotonic()))
+            self._look_ahead()
+            now = time.monotonic()
+            if now - self._last_tel >= cfg.telemetry_interval_s:
+                self._send_telemetry(idle=False)
+            if now - self._last_hb >= cfg.heartbeat_interval_s:
+                self.heartbeat()
+            ack = ack or now - self._last_ack >= cfg.ack_interval_s
+        if ack:
+            self._ack()
+            b.since_ack = 0
+        return self._stop.is_set()
+
+    def _look_ahead(self) -> None:
+        """Inside a paced batch: take what has arrived.  The current run's planner is alive
+        (its lease is renewed); another run's attempt is refused at once (``busy`` or
+        ``stale-run``), not after this run's backlog; the rest waits for the batch's end."""
+        lease = self._lease
+        while (msg := self.transport.recv(0.0)) is not None:
+            if isinstance(msg, Steps | Sync) and msg.run not in (lease.run, NO_RUN):
+                verdict = lease.admit(msg.run, self._clock())
+                if verdict in (Verdict.BUSY, Verdict.STALE):
+                    self.handle(msg)  # a refusal: changes nothing
+                    continue
+            elif isinstance(msg, Steps | Sync) and msg.run == lease.run:
+                lease.heard(self._clock())
+            self._pending.append(msg)
+
+    def _publish(self, b: _Batch) -> None:
+        """Make the batch's progress the board's state (what readers and acks see)."""
+        robot = self._robot
+        robot.last, robot.pose, robot.time_s = b.last, Pose(b.x, b.y, b.a), b.t
+        robot.done = b.done
+
+    def _settle(self, b: _Batch) -> None:
+        """The batch is over: its state stands, its counts add up, its refusal is sent."""
+        self._publish(b)
+        counts = self._counts[b.run]
+        counts.executed += b.executed
+        counts.duplicates += b.duplicates
+        if b.executed and self._record:
+            self.executed_log.append((b.run, b.first, b.last))
+        if b.reject is not None:
+            self._reject(b.run, *b.reject)
+
+    # -- answers ------------------------------------------------------------------------
+    def _counts_of(self, run: int) -> RunCounts:
+        counts = self._counts.get(run)
+        if counts is None:
+            counts = self._counts[run] = RunCounts()
+        return counts
+
+    def _reject(self, run: int, seq: int, code: RejectCode, detail: str) -> None:
+        if run in self._counts:
+            self._counts[run].rejected += 1
+        reject = Reject(run, seq, code, detail)
+        self.transport.send(reject)
+        self.rejects_sent += 1
+        if self.on_reject is not None:
+            self.on_reject(reject)
+
+    def _ack(self) -> None:
+        robot = self._robot
+        if self._state is not None:
+            self._save_state()  # before the ack: what is acknowledged survives a crash
+        self.transport.send(Ack(self._lease.run, robot.last, *robot.pose))
+        self.acks_sent += 1
+        self._last_ack = time.monotonic()
+
+    def _after_batch(self) -> None:
+        if time.monotonic() - self._last_tel >= self.config.telemetry_interval_s:
+            self._send_telemetry(idle=False)
+        self._tel_due = True  # the idle state follows once the board is quiet
+
+    def _send_telemetry(self, *, idle: bool) -> None:
+        robot, c = self._robot, self.config
+        kind, actuator, _ = robot.done
+        if idle:
+            sector, voltages = 0, [0.0] * c.actuators
+            status = Status.STOPPED if self._lease.stopped else Status.IDLE
+            self._tel_due = False
+        else:
+            status = _STATUS_OF_KIND[StepKind(kind)]
+            sector = (
+                ALL_SECTORS
+                if kind == StepKind.ROTATE
+                else (actuator if kind == StepKind.MOVE else 0)
+            )
+            voltages = list(self.drive.amplitudes)
+        self._last_tel = time.monotonic()
+        self.transport.send(
+            Telemetry(
+                self._lease.run, robot.last, robot.time_s, *robot.pose, sector, voltages, status
+            )
+        )
+        self.telemetry_sent += 1
+
+    # -- the state file -------------------------------------------------------------------
+    def _open_state(self, path: Path, *, reset: bool) -> None:
+        """Continue from ``path`` if it holds a state; keep it up to date from now on."""
+        saved = read_state(path, reset=reset)
+        self._state = StateFile(path)
+        if saved is None:
+            self._save_state()  # a fresh board's id is kept from its first start
+            return
+        robot = self._robot
+        self.board_id, self.plan = saved.board_id, saved.plan
+        robot.last, robot.pose, robot.time_s = (
+            saved.last,
+            Pose(saved.x, saved.y, saved.alpha),
+            saved.time_s,
+        )
+        if saved.run != NO_RUN:
+            self._lease.restore(saved.run, self._clock(), stopped=saved.stopped)
+            self._counts[saved.run] = RunCounts()
+
+    def _save_state(self) -> None:
+        assert self._state is not None
+        robot, lease = self._robot, self._lease
+        self._state.save(
+            SavedState(
+                lease.run, robot.last, *robot.pose, robot.time_s, self.board_id, self.plan,
+                lease.stopped,
+            )
+        )  # fmt: skip
+
+    def close_state(self) -> None:
+        """Close the state file (the board keeps working without it)."""
+        state, self._state = self._state, None
+        if state is not None:
+            state.close()

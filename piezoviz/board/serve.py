@@ -1,0 +1,102 @@
+"""The virtual board at work: its receive loop, heartbeats, idle telemetry and thread.
+
+:class:`VirtualBoard` is a :class:`~piezoviz.board.core.BoardCore` that serves
+its transport: in a daemon thread (:meth:`VirtualBoard.start` /
+:meth:`VirtualBoard.stop`, or as a context manager) or in the foreground
+(:meth:`VirtualBoard.serve_forever`, until :meth:`VirtualBoard.stop`).  The
+board does not close its transport: whoever opened it does.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from types import TracebackType
+
+from piezoviz.board.core import BoardCore
+from transports.base import TransportError
+
+__all__ = ["VirtualBoard"]
+
+
+class VirtualBoard(BoardCore):
+    """A simulated driver board on one transport endpoint (see :mod:`piezoviz.board`)."""
+
+    _thread: threading.Thread | None = None
+    #: Failures of the wire while serving (retried with back-off), and the last one.
+    wire_errors = 0
+    last_wire_error = ""
+
+    def start(self) -> VirtualBoard:
+        """Serve in a daemon thread; returns self."""
+        if self._thread is not None:
+            raise RuntimeError("board already started")
+        self._stop.clear()
+        self._thread = threading.Thread(
+            target=self.serve_forever, name=f"board-{self.transport.bench}", daemon=True
+        )
+        self._thread.start()
+        return self
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop serving (from any thread or a signal handler); joins the thread if any.
+
+        The state file, if any, stays open (see :meth:`close_state`).
+        """
+        self._stop.set()
+        thread, self._thread = self._thread, None
+        if thread is not None and thread is not threading.current_thread():
+            thread.join(timeout)
+            if thread.is_alive():
+                raise RuntimeError(f"board thread did not stop within {timeout} s")
+
+    def __enter__(self) -> VirtualBoard:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.stop()
+        self.close_state()
+
+    def serve_forever(self) -> None:
+        """Receive and handle messages until :meth:`stop`; heartbeats keep going while idle.
+
+        A wire that fails (a :class:`~transports.base.TransportError` on send or
+        receive) is counted in :attr:`wire_errors` and retried with back-off
+        (10 ms doubling to 1 s); the board stops serving when its transport is
+        closed.
+        """
+        failures = 0
+        while not self._stop.is_set() and not self.transport.closed:
+            try:
+                self._serve()
+            except TransportError as exc:
+                self.wire_errors += 1
+                self.last_wire_error = str(exc)
+                failures += 1
+                self._stop.wait(min(1.0, 0.01 * 2 ** min(failures, 7)))
+            else:
+                return
+
+    def _serve(self) -> None:
+        """One message at a time; between them, the heartbeat and the owed idle telemetry."""
+        recv = self.transport.recv
+        cfg = self.config
+        poll = min(0.05, cfg.heartbeat_interval_s)
+        self.heartbeat()
+        while not self._stop.is_set():
+            now = time.monotonic()
+            if now - self._last_hb >= cfg.heartbeat_interval_s:
+                self.heartbeat()
+            timeout = poll
+            if self._tel_due:
+                timeout = max(0.0, min(poll, self._last_tel + cfg.telemetry_interval_s - now))
+            msg = self._pending.popleft() if self._pending else recv(timeout)
+            if msg is not None:
+                self.handle(msg)
+            elif self._tel_due and time.monotonic() - self._last_tel >= cfg.telemetry_interval_s:
+                self._send_telemetry(idle=True)

@@ -1,0 +1,125 @@
+"""The board's state file: what a board restarted on it continues from, and that it never lies.
+
+One fixed-size record (:data:`RECORD`, little-endian)::
+
+    magic "PZB2" | crc32 of the rest | run u64 | last seq i64 | x, y, α, bench time f64 |
+    board id u64 | plan fingerprint u64 | flags u32 (bit 0: stopped)
+
+A save writes the record to ``FILE.tmp``, fsyncs it, renames it over ``FILE``
+and fsyncs the directory: a reader sees the old record or the new one, never a
+torn one, also after a power cut.  An empty file is a fresh board.  Anything
+else that is not one valid record (a foreign file, one cut short or too long,
+a flipped bit, an older format) is refused with :class:`StateFileError`, one
+line; ``reset=True`` (``piezoviz board --state-reset``) starts afresh instead,
+keeping nothing but the file's name.
+"""
+
+from __future__ import annotations
+
+import os
+import stat
+import struct
+import zlib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Final
+
+__all__ = ["RECORD", "SavedState", "StateFile", "StateFileError", "read_state"]
+
+RECORD: Final = struct.Struct("<4sIQqddddQQI")
+MAGIC: Final = b"PZB2"
+_STOPPED: Final = 1
+
+
+class StateFileError(ValueError):
+    """A state file that cannot be used as it is (the reason in one line)."""
+
+
+@dataclass(frozen=True, slots=True)
+class SavedState:
+    """What a board keeps across a crash."""
+
+    run: int
+    last: int
+    x: float
+    y: float
+    alpha: float
+    time_s: float
+    board_id: int
+    plan: int = 0  # the run's plan fingerprint (0: not known)
+    stopped: bool = False
+
+    def pack(self) -> bytes:
+        body = RECORD.pack(
+            MAGIC, 0, self.run, self.last, self.x, self.y, self.alpha, self.time_s,
+            self.board_id, self.plan, _STOPPED if self.stopped else 0,
+        )[8:]  # fmt: skip
+        return MAGIC + struct.pack("<I", zlib.crc32(body)) + body
+
+
+def _check_file(path: Path) -> bytes:
+    """The bytes of ``path`` (created empty when missing); StateFileError when unusable."""
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+    except OSError as exc:
+        raise StateFileError(f"cannot open the board state file {path}: {exc.strerror}") from None
+    try:
+        if not stat.S_ISREG(os.fstat(fd).st_mode):
+            raise StateFileError(f"{path} is not a regular file: not a piezoviz board state file")
+        return os.pread(fd, RECORD.size + 1, 0)
+    except OSError as exc:
+        raise StateFileError(f"cannot read the board state file {path}: {exc.strerror}") from None
+    finally:
+        os.close(fd)
+
+
+def read_state(path: str | Path, *, reset: bool = False) -> SavedState | None:
+    """The state saved in ``path``, None for a new (empty or missing) file.
+
+    Raises :class:`StateFileError` for a file that cannot be opened, is not a
+    regular file, or (unless ``reset``) does not hold one valid record.
+    """
+    path = Path(path)
+    record = _check_file(path)
+    if not record or reset:
+        return None
+    if len(record) != RECORD.size or record[:4] != MAGIC:
+        old = record[:4] == b"PZB1"
+        raise StateFileError(
+            f"{path} is not a piezoviz board state file"
+            + (" of this version (PZB1)" if old else "")
+            + "; --state-reset starts afresh"
+        )
+    _, crc, run, last, x, y, alpha, time_s, board_id, plan, flags = RECORD.unpack(record)
+    if zlib.crc32(record[8:]) != crc:
+        raise StateFileError(
+            f"the board state file {path} fails its checksum (damaged): refusing to guess "
+            "where the robot is; --state-reset starts afresh"
+        )
+    return SavedState(run, last, x, y, alpha, time_s, board_id, plan, bool(flags & _STOPPED))
+
+
+class StateFile:
+    """Saves a board's state to ``path`` atomically (see the module doc)."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self._tmp = self.path.with_name(self.path.name + ".tmp")
+        self._dir = os.open(self.path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        self.saves = 0
+
+    def save(self, state: SavedState) -> None:
+        fd = os.open(self._tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o644)
+        try:
+            os.write(fd, state.pack())
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+        os.replace(self._tmp, self.path)
+        os.fsync(self._dir)
+        self.saves += 1
+
+    def close(self) -> None:
+        if self._dir >= 0:
+            os.close(self._dir)
+            self._dir = -1
