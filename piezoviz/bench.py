@@ -56,10 +56,11 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from piezoviz.errors import PiezovizError
+from piezoviz.errors import EXIT_USAGE, PiezovizError
 from planner.events import KIND_START, Plan
 from transports.base import Transport, TransportError
-from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
+from transports.fingerprint import plan_fingerprint
+from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Stop, Sync, Telemetry
 from transports.protocol import RejectCode, Role, Status
 
 __all__ = [
@@ -85,6 +86,9 @@ DEFAULT_RESEND_LIMIT: Final = 10
 DEFAULT_BOARD_TIMEOUT_S: Final = 5.0
 #: How often a planner waiting for acks asks the transport whether the board is up (s).
 LIVENESS_CHECK_S: Final = 0.1
+#: The board a run is bound to, silent this long while another board talks, is taken as
+#: replaced (a crashed board restarted without its state file has a new id) (s).
+BOARD_SILENT_S: Final = 0.5
 #: A planner that sent nothing for this long renews its lease on the board (s); keep
 #: the board's lease (``piezoviz board --lease``, 2 s by default) several times longer.
 KEEPALIVE_S: Final = 0.25
@@ -101,6 +105,19 @@ class BenchError(PiezovizError):
     def __init__(self, message: str, result: RunResult | None = None) -> None:
         super().__init__(message)
         self.result = result
+
+
+class OtherPlanError(BenchError):
+    """A resume refused: the board's run is of another plan (an input error: exit 2)."""
+
+    exit_code = EXIT_USAGE
+
+
+def _other_plan(run: int, board_plan: int, plan: int) -> str:
+    return (
+        f"the board's run {run:#010x} is of plan {board_plan:016x}, this plan is "
+        f"{plan:016x}: not the same plan, nothing resumed (start it anew, without --resume)"
+    )
 
 
 @dataclass(slots=True)
@@ -127,6 +144,9 @@ class RunResult:
     heartbeats: int = 0
     rejects: Counter[str] = field(default_factory=Counter)
     pauses: int = 0  # waits for a board to appear (at the start) or to come back
+    board_id: int = 0  # the board this run is bound to (the first that answered)
+    foreign: int = 0  # messages of another board on the bench, ignored
+    stopped: bool = False  # the run ended by a Stop (ours on an interrupt, or another's)
     planned_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     measured_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
     max_position_error: float = 0.0
@@ -217,22 +237,37 @@ def board_state(transport: Transport, timeout: float) -> Heartbeat:
     )
 
 
-def resume_point(plan: Plan, heartbeat: Heartbeat) -> Sync:
+def resume_point(plan: Plan, heartbeat: Heartbeat, fingerprint: int | None = None) -> Sync:
     """Where to resume ``plan`` on the board that sent ``heartbeat``.
 
-    The board keeps its run (a planner that crashed leaves it as it was), so the
-    resume point is its own last step; the pose sent is the plan's there, and a
-    board at that step keeps its own (a ``Sync`` never moves a board back).
+    The board keeps its run (a planner that crashed leaves it as it was; a Stop
+    leaves it stopped), so the resume point is its own last step; the pose sent is
+    the plan's there, and a board at that step keeps its own (a ``Sync`` never
+    moves a board back).  The Sync is an explicit resume carrying the plan's
+    fingerprint (``fingerprint``, computed when not given): a board whose run is
+    of another plan is refused here (:class:`OtherPlanError`) before anything is
+    sent, and refuses it itself too.
     """
     if heartbeat.run == 0 or heartbeat.seq < 0:
         raise BenchError("the board has no run to resume (it is fresh): run the plan anew")
+    fp = plan_fingerprint(plan) if fingerprint is None else fingerprint
+    if heartbeat.plan and heartbeat.plan != fp:
+        raise OtherPlanError(_other_plan(heartbeat.run, heartbeat.plan, fp))
     if heartbeat.seq >= len(plan):
-        raise BenchError(
+        raise OtherPlanError(
             f"the board is at step {heartbeat.seq} of run {heartbeat.run:#x}, beyond this "
             f"plan's {len(plan)} events: not the same plan?"
         )
     k = heartbeat.seq
-    return Sync(heartbeat.run, k, float(plan.x[k]), float(plan.y[k]), float(plan.alpha_deg[k]))
+    return Sync(
+        heartbeat.run,
+        k,
+        float(plan.x[k]),
+        float(plan.y[k]),
+        float(plan.alpha_deg[k]),
+        plan=fp,
+        resume=True,
+    )
 
 
 def stream_plan(
@@ -249,6 +284,7 @@ def stream_plan(
     observer: Callable[[Message], None] | None = None,
     on_note: Callable[[str], None] | None = None,
     linger: float = 0.0,
+    fingerprint: int | None = None,
 ) -> RunResult:
     """Stream ``plan`` to the board on ``transport`` (role planner) and wait for every ack.
 
@@ -262,9 +298,12 @@ def stream_plan(
     message from the board (acks, telemetry, rejects, heartbeats), e.g. to log
     them; ``on_note``: called with a line when the run pauses, resumes or
     resends; ``linger`` (s): after the last ack, keep listening this long at
-    most for the board's final (idle) telemetry, so that an observer sees it.
-    Raises :class:`BenchError` (with the partial result) when the run cannot
-    finish.
+    most for the board's final (idle) telemetry, so that an observer sees it;
+    ``fingerprint``: the plan's (:func:`~transports.fingerprint.plan_fingerprint`,
+    computed when not given).  Raises :class:`BenchError` (with the partial
+    result) when the run cannot finish.  Interrupted (``KeyboardInterrupt``,
+    ``SystemExit``), it stops the board (a ``Stop`` of its run) before it
+    re-raises.
     """
     if window < 1 or batch < 1:
         raise ValueError(f"window and batch must be >= 1 (got {window}, {batch})")
@@ -289,6 +328,7 @@ def stream_plan(
         resume=resume,
         observer=observer,
         on_note=on_note,
+        fingerprint=plan_fingerprint(plan) if fingerprint is None else fingerprint,
     ).run(linger)
 
 
@@ -309,8 +349,10 @@ class _Streamer:
         resume: Sync | None,
         observer: Callable[[Message], None] | None,
         on_note: Callable[[str], None] | None,
+        fingerprint: int,
     ) -> None:
-        self.t0 = time.monotonic()  # elapsed counts the conversion of the plan too
+        self.t0 = time.monotonic()
+        self.fingerprint = fingerprint  # elapsed counts the conversion of the plan too
         self.plan, self.transport = plan, transport
         self.window, self.batch = window, batch
         self.ack_timeout, self.resend_limit, self.board_timeout = (
@@ -336,22 +378,59 @@ class _Streamer:
         self.last_pose: tuple[float, float, float] | None = (
             None if resume is None else (resume.x, resume.y, resume.alpha_deg)
         )
-        self.pending_sync = resume  # sent before the next steps
+        # Sent before the next steps: a new run begins with a Sync that names its plan.
+        self.pending_sync: Sync | None = resume if resume is not None else self.first_sync()
         self.result = RunResult(run_id, n - 1 - first)
         self.result.planned_pose = plan.final_pose()
         if resume is not None:
             self.result.measured_pose = (resume.x, resume.y, resume.alpha_deg)
             self.result.last_acked_seq = resume.seq
         self.last_rewind = -math.inf
+        self.last_resync = -math.inf  # the last rewind that re-synchronised the board
         self.failures = 0  # resends in a row without progress
         self.srtt = 0.0  # smoothed step → ack latency (s)
         self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
         self.sent_last = self.progress_at  # when a Steps/Sync last went out
         self.other_run = 0  # the last other run the board was heard in
+        self.bound_heard_at = self.progress_at  # when the bound board last said anything
         self.accepted = False  # the board acknowledged something of this run
         self.released = False
 
     # -- helpers -------------------------------------------------------------------
+    def first_sync(self) -> Sync:
+        """What begins the run on a board: before step 0, at the plan's start, its plan."""
+        return Sync(self.run_id, -1, self.px[0], self.py[0], self.pa[0], plan=self.fingerprint)
+
+    def keepalive(self) -> Sync:
+        """A Sync of the last ack (before any, the run's first): changes nothing on the
+        board, renews the lease."""
+        if self.last_pose is None:
+            return self.first_sync()
+        return Sync(self.run_id, self.acked, *self.last_pose, plan=self.fingerprint)
+
+    def stop_board(self) -> None:
+        """Interrupted: stop the board (our run only) and say where it stopped.
+
+        Best effort, within half a second: the board halts at its next step boundary
+        whether or not its answer arrives here.
+        """
+        with contextlib.suppress(TransportError):
+            self.transport.send(Stop(self.run_id))
+            self.result.stopped = True
+            deadline = time.monotonic() + 0.5
+            while (remaining := deadline - time.monotonic()) > 0:
+                msg = self.transport.recv(remaining)
+                if (
+                    isinstance(msg, Heartbeat)
+                    and msg.run == self.run_id
+                    and msg.status == Status.STOPPED
+                ):
+                    self.note(
+                        f"stopped the board of bench {self.transport.bench} at step {msg.seq}"
+                    )
+                    return
+            self.note(f"sent Stop to bench {self.transport.bench} (no answer within 0.5 s)")
+
     def note(self, text: str) -> None:
         if self.on_note is not None:
             self.on_note(text)
@@ -426,18 +505,40 @@ class _Streamer:
     def rewind(self, now: float, *, sync: bool) -> None:
         """Go back to the first unacknowledged step (and re-sync the board first if asked)."""
         if sync and self.acked >= 0 and self.last_pose is not None:
-            self.pending_sync = Sync(self.run_id, self.acked, *self.last_pose)
+            self.pending_sync = self.keepalive()
         elif sync:
-            self.pending_sync = None  # nothing acknowledged: the start event places the robot
+            self.pending_sync = self.first_sync()  # nothing acknowledged: begin anew
         if self.next - self.acked - 1 or self.pending_sync is not None:
             self.result.resends += 1
         self.next = self.acked + 1
         self.last_rewind = now
+        if sync:
+            self.last_resync = now
 
     # -- receiving -------------------------------------------------------------------
     def dispatch(self, msg: Message, now: float) -> None:
         """Take one message from the board."""
         r = self.result
+        if not isinstance(msg, Steps | Sync | Stop) and msg.board:
+            if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
+                r.board_id = msg.board  # bound to the board that answered first
+            elif r.board_id and msg.board != r.board_id:
+                if now - self.bound_heard_at < BOARD_SILENT_S:
+                    r.foreign += 1
+                    if r.foreign == 1:
+                        self.note(
+                            f"another board ({msg.board:#010x}) is on bench "
+                            f"{self.transport.bench}: ignoring it, this run is bound to board "
+                            f"{r.board_id:#010x}"
+                        )
+                    return
+                self.note(
+                    f"board {r.board_id:#010x} silent for {BOARD_SILENT_S:g} s: this run is "
+                    f"now bound to board {msg.board:#010x}"
+                )
+                r.board_id = 0 if not isinstance(msg, Ack | Reject) else msg.board
+            if msg.board == r.board_id:
+                self.bound_heard_at = now
         if self.observer is not None:
             self.observer(msg)
         if isinstance(msg, Ack | Telemetry | Heartbeat) and msg.run not in (0, self.run_id):
@@ -450,9 +551,21 @@ class _Streamer:
                 self.on_reject(msg, now)
         elif isinstance(msg, Telemetry):
             r.telemetry += 1
+            if msg.run == self.run_id and msg.eta_s > 0.0:  # a long step: no ack before its end
+                self.progress_at = max(self.progress_at, now + msg.eta_s)
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
+            if msg.run == self.run_id and msg.status == Status.STOPPED:
+                raise self.stopped(msg.seq)
         self.heard_at = now
+
+    def stopped(self, seq: int) -> BenchError:
+        """The error of a run whose board was stopped (by `piezoviz stop`, or its lease)."""
+        self.result.stopped = True
+        return self.fail(
+            f"the board of bench {self.transport.bench} was stopped at step {seq} of run "
+            f"{self.run_id:#010x}; `piezoviz run --resume` continues it"
+        )
 
     def on_ack(self, msg: Ack, now: float) -> None:
         r = self.result
@@ -492,11 +605,21 @@ class _Streamer:
                 self.note(f"board missed steps before {msg.seq}: resending from {self.acked + 1}")
                 self.rewind(now, sync=False)
         elif msg.code == RejectCode.UNKNOWN_RUN:
-            if now - self.last_rewind > self.ack_timeout / 4:  # once per burst of refusals
+            if now - self.last_resync > self.ack_timeout / 4:  # once per burst of refusals
                 self.note(f"board does not know run {self.run_id:#x}: re-syncing at {self.acked}")
                 self.rewind(now, sync=True)
         elif msg.code == RejectCode.BUSY:
             raise self.busy(msg)
+        elif msg.code == RejectCode.STOPPED:
+            raise self.stopped(self.acked)
+        elif msg.code == RejectCode.OTHER_PLAN:
+            self.finish()
+            self.release()
+            raise OtherPlanError(
+                f"the board refused to resume run {self.run_id:#010x} with plan "
+                f"{self.fingerprint:016x}: its run is of another plan ({msg.detail or 'refused'})",
+                self.result,
+            )
         elif msg.code == RejectCode.STALE_RUN:
             raise self.fail(
                 f"the board on bench {self.transport.bench} has left run {self.run_id:#010x} "
@@ -510,6 +633,10 @@ class _Streamer:
         r, t0 = self.result, self.t0
         try:
             self.loop()
+        except (KeyboardInterrupt, SystemExit):
+            self.stop_board()  # Ctrl-C or SIGTERM: nothing more of this run moves
+            self.finish()
+            raise
         except BaseException:
             self.release()  # a run that stops for any reason frees the bench
             raise
@@ -560,15 +687,16 @@ class _Streamer:
             if self.acked >= last:
                 break
             now = time.monotonic()
-            if now - self.sent_last >= KEEPALIVE_S and self.last_pose is not None:
+            if now - self.sent_last >= KEEPALIVE_S:
                 # Renew the lease: a Sync of the last ack changes nothing on the board.
-                send(Sync(self.run_id, self.acked, *self.last_pose))
+                send(self.keepalive())
                 r.keepalives += 1
                 r.messages += 1
                 self.sent_last = now
             if now - self.alive_checked >= LIVENESS_CHECK_S:
                 self.alive_checked = now
                 if transport.peer_alive() is False:  # a board crash: pause, then re-sync
+                    self.result.board_id = 0  # bound to whichever board answers next
                     self.wait_for_board("board lost")
                     self.progress_at = now = time.monotonic()
                     self.rewind(now, sync=True)

@@ -23,6 +23,7 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
     "router": ("piezoviz.commands.router", "run a zenoh router on loopback (tcp/127.0.0.1:7447)"),
     "board": ("piezoviz.commands.board", "run a virtual driver board for a bench"),
     "run": ("piezoviz.commands.run", "plan a path, stream it to a board, wait for every ack"),
+    "stop": ("piezoviz.commands.stop", "stop the board of a bench at its next step boundary"),
     "demo": (
         "piezoviz.commands.demo",
         "run the paper's scenarios on a bench, record to piezo-demo.rrd",

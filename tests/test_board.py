@@ -160,7 +160,7 @@ def test_start_places_rotate_turns_and_move_slides_along_the_actuator_axis(
     )
     acks = rec(board).of(Ack)
     assert [a.seq for a in acks] == [1, 2, 3]
-    assert acks[-1] == Ack(RUN, 3, x, y, board.pose.alpha_deg)
+    assert acks[-1] == Ack(RUN, 3, x, y, board.pose.alpha_deg, board.board_id)
 
 
 @pytest.mark.parametrize("make", [table1_plan, fig5_plan], ids=["table1", "fig5"])
@@ -272,7 +272,7 @@ def test_a_sync_places_a_fresh_board_and_never_moves_a_board_back(board: Virtual
     pose = board.pose
     board.handle(Sync(RUN, 11, 0.0, 0.0, 0.0))  # older than the board's state
     assert (board.last_seq, board.pose) == (12, pose)
-    assert rec(board).of(Ack)[-1] == Ack(RUN, 12, *pose)
+    assert rec(board).of(Ack)[-1] == Ack(RUN, 12, *pose, board.board_id)
     board.handle(Sync(RUN, 20, 3.0, 4.0, 5.0))  # newer: the planner knows better
     assert (board.last_seq, board.pose) == (20, (3.0, 4.0, 5.0))
     assert board.counts[RUN].syncs == 3
@@ -447,7 +447,7 @@ def test_telemetry_reports_the_drive_and_the_idle_state_follows() -> None:
     assert (idle.sector, idle.voltages, idle.status) == (0, [0.0, 0.0, 0.0], "idle")
     beats = [m for m in transport.out if isinstance(m, Heartbeat)]
     assert beats
-    assert beats[-1] == Heartbeat(Role.BOARD, Status.IDLE, RUN, 1)
+    assert beats[-1] == Heartbeat(Role.BOARD, Status.IDLE, RUN, 1, board.board_id)
 
 
 def test_bench_time_is_theta_over_omega_plus_ds_over_v() -> None:
@@ -502,7 +502,7 @@ def test_a_board_restarted_on_its_state_file_continues_where_it_was(tmp_path: Pa
     second = VirtualBoard(Recorder(), state_file=state)
     assert (second.run, second.last_seq, second.pose) == (RUN, 9, pose)
     second.handle(Sync(RUN, 5, 0.0, 0.0, 0.0))  # the planner's last ack was older
-    assert rec(second).of(Ack)[-1] == Ack(RUN, 9, *pose)
+    assert rec(second).of(Ack)[-1] == Ack(RUN, 9, *pose, second.board_id)
     second.handle(Steps(RUN, steps[6:]))
     assert second.counts[RUN].executed == len(steps) - 10
     assert pose_close(second.pose, fig5_plan().final_pose(), 1e-6)

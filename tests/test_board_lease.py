@@ -26,7 +26,7 @@ from piezoviz.board import (
 )
 from transports.base import Transport
 from transports.messages import Ack, Message, Reject, Step, Steps
-from transports.protocol import Direction, RejectCode, StepKind
+from transports.protocol import Direction, RejectCode, Status, StepKind
 
 A, B = 0xA, 0xB
 
@@ -159,25 +159,28 @@ def start() -> Step:
 def test_another_run_mid_paced_batch_is_answered_whatever_the_clock_does(jump: float) -> None:
     """Regression: the board once read the clock twice for one decision; with the lease
     ending between the readings, the look-ahead inside a paced batch re-entered the
-    batch's lock and the board hung for ever.  Now: one reading per decision, no lock,
-    and the batch is never taken over — the intruder is refused at once."""
+    batch's lock and the board hung for ever.  Now: one reading per decision, no lock;
+    the intruder is refused at once (executing holds the board), and the batch either
+    completes or, when the clock says the holder's planner has been silent for the
+    lease, stops at a step boundary."""
     wire = Queued()
     config = BoardConfig(as_fast_as_possible=False, linear_speed_mm_s=200.0, lease_s=1.0)
     board = VirtualBoard(wire, config, clock=Jumping(jump))
     wire.inbox.put(Steps(A, [start(), *(move(i) for i in range(1, 21))]))  # ~0.1 s
+    wire.inbox.put(Steps(B, [start()]))  # seen by the batch's first look-ahead
     with board:
         deadline = time.monotonic() + 10
-        while board.last_seq < 2:
-            assert time.monotonic() < deadline, "the paced batch never began"
+        while not any(isinstance(m, Ack) and m.seq == board.last_seq for m in wire.out[-3:]):
+            assert time.monotonic() < deadline, "the board never finished the batch (a hang?)"
             time.sleep(0.001)
-        wire.inbox.put(Steps(B, [start()]))
-        while not any(isinstance(m, Reject) and m.run == B for m in wire.out):
-            assert time.monotonic() < deadline, "the intruder was never answered (a hang?)"
-            time.sleep(0.001)
-        assert board.run == A
-        (refusal,) = [m for m in wire.out if isinstance(m, Reject)]
-        assert refusal.code == RejectCode.BUSY
-        assert refusal.seq < 20 or jump == 0.0  # answered mid-batch, not after it
+    refusals = [m for m in wire.out if isinstance(m, Reject)]
+    assert [(m.run, m.code) for m in refusals] == [(B, RejectCode.BUSY)]
+    assert board.run == A
+    if jump < 1.0 / 3:  # a planner never silent for the lease: the batch completes
+        assert board.last_seq == 20
+    else:  # the lease lapsed at the first boundary read after it: stopped there
+        assert board.last_seq < 20
+        assert board.status == Status.STOPPED
 
 
 # -- the state file -----------------------------------------------------------------------------

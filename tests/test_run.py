@@ -17,6 +17,7 @@ from test_board import fig5_plan, pose_close, table1_plan
 
 from piezoviz.bench import (
     BenchError,
+    OtherPlanError,
     RunResult,
     board_state,
     plan_steps,
@@ -27,6 +28,7 @@ from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.commands.run import free_port
 from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
+from transports.fingerprint import plan_fingerprint
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
 from transports.protocol import Role, Status
@@ -144,12 +146,12 @@ class Dropping(Transport):
 
     def __init__(self, inner: Transport, drop: Callable[[int, Message], bool]) -> None:
         super().__init__(inner.bench, inner.role)
-        self.inner, self.drop, self.count, self.dropped = inner, drop, 0, 0
+        self.inner, self.drop, self.count, self.withheld = inner, drop, 0, 0
 
     def send(self, msg: Message) -> None:
         i, self.count = self.count, self.count + 1
         if self.drop(i, msg):
-            self.dropped += 1
+            self.withheld += 1
             return
         self.inner.send(msg)
 
@@ -179,7 +181,9 @@ def test_lost_batches_and_acks_are_resent_and_nothing_runs_twice(
     with transport_pair("loopback") as (planner, board_end):
         acks_seen = itertools.count()
         lossy_board = Dropping(
-            board_end, lambda i, m: isinstance(m, Ack) and next(acks_seen) in drop_acks
+            # the acks of steps (not the run's opening Sync's, of seq -1)
+            board_end,
+            lambda i, m: isinstance(m, Ack) and m.seq >= 0 and next(acks_seen) in drop_acks,
         )
         batches_seen = itertools.count()
         lossy_planner = Dropping(
@@ -189,7 +193,7 @@ def test_lost_batches_and_acks_are_resent_and_nothing_runs_twice(
             result = stream_plan(plan, lossy_planner, window=6, batch=3, ack_timeout=0.05)
     assert_exactly_once(plan, board, result)
     assert (result.resent > 0) == resends
-    assert lossy_planner.dropped == len(drop_steps)
+    assert lossy_planner.withheld == len(drop_steps)
 
 
 def test_no_board_is_an_error_after_the_board_timeout() -> None:
@@ -244,8 +248,16 @@ def test_a_replaced_board_is_re_synchronised_and_the_run_finishes() -> None:
 
         try:
             # One batch in flight: the board that goes has acknowledged all it executed.
+            # (the new board has a new id: the planner takes it once the old one was
+            # silent for BOARD_SILENT_S, meanwhile resending)
             result = stream_plan(
-                plan, planner, window=2, batch=2, ack_timeout=0.05, observer=observe
+                plan,
+                planner,
+                window=2,
+                batch=2,
+                ack_timeout=0.05,
+                resend_limit=100,
+                observer=observe,
             )
         finally:
             for board in boards:
@@ -324,12 +336,17 @@ def test_bad_arguments_are_refused() -> None:
 
 def test_resume_point_is_the_boards_own_last_step() -> None:
     plan = fig5_plan()
-    sync = resume_point(plan, Heartbeat(Role.BOARD, Status.IDLE, 7, 12))
-    assert sync == Sync(7, 12, float(plan.x[12]), float(plan.y[12]), float(plan.alpha_deg[12]))
+    fp = plan_fingerprint(plan)
+    sync = resume_point(plan, Heartbeat(Role.BOARD, Status.STOPPED, 7, 12, 3, fp))
+    here = (float(plan.x[12]), float(plan.y[12]), float(plan.alpha_deg[12]))
+    assert sync == Sync(7, 12, *here, plan=fp, resume=True)  # an explicit resume, of this plan
     with pytest.raises(BenchError, match="no run to resume"):
         resume_point(plan, Heartbeat(Role.BOARD, Status.IDLE, 0, -1))
     with pytest.raises(BenchError, match="not the same plan"):
         resume_point(plan, Heartbeat(Role.BOARD, Status.IDLE, 7, 99))
+    other = plan_fingerprint(table1_plan())
+    with pytest.raises(OtherPlanError, match=f"plan {other:016x}, this plan is {fp:016x}"):
+        resume_point(plan, Heartbeat(Role.BOARD, Status.IDLE, 7, 12, 3, other))
 
 
 def test_a_planner_learns_the_boards_state_from_its_heartbeat() -> None:
@@ -338,7 +355,8 @@ def test_a_planner_learns_the_boards_state_from_its_heartbeat() -> None:
         transport_pair("loopback") as (planner, board_end),
         VirtualBoard(board_end, BoardConfig(heartbeat_interval_s=0.02)),
     ):
-        first = stream_plan(plan.slice(0, 9), planner)  # the planner "crashes" after step 8
+        # the planner of the whole plan "crashes" after step 8
+        first = stream_plan(plan.slice(0, 9), planner, fingerprint=plan_fingerprint(plan))
         heartbeat = board_state(planner, timeout=5)
         while heartbeat.seq != 8:
             heartbeat = board_state(planner, timeout=5)
@@ -531,7 +549,10 @@ def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() ->
 def test_a_paced_board_refuses_another_run_at_once_even_inside_the_first_batch() -> None:
     """Not after the holder's backlog: the refusal comes before the holder's batch is done."""
     steps = plan_steps(fig5_plan())
-    paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=300.0, linear_speed_mm_s=10.0)
+    # A lease longer than the batch: this planner says nothing while it runs.
+    paced = BoardConfig(
+        as_fast_as_possible=False, angular_speed_dps=300.0, linear_speed_mm_s=10.0, lease_s=60
+    )
     seen: list[tuple[int, str]] = []
     with (
         transport_pair("loopback") as (planner, board_end),

@@ -35,6 +35,7 @@ from transports.messages import (
     Reject,
     Step,
     Steps,
+    Stop,
     Sync,
     Telemetry,
 )
@@ -70,10 +71,13 @@ def step_lists(draw: st.DrawFn) -> list[Step]:
     return steps
 
 
+boards = st.integers(0, 2**32 - 1)
+
 messages: st.SearchStrategy[Message] = st.one_of(
     st.builds(Steps, runs, step_lists()),
-    st.builds(Sync, runs, seqs, coords, coords, headings),
-    st.builds(Ack, runs, seqs, coords, coords, headings),
+    st.builds(Sync, runs, seqs, coords, coords, headings, st.integers(0, 2**64 - 1), st.booleans()),
+    st.builds(Stop, runs),
+    st.builds(Ack, runs, seqs, coords, coords, headings, boards),
     st.builds(
         Telemetry,
         runs,
@@ -85,14 +89,12 @@ messages: st.SearchStrategy[Message] = st.one_of(
         st.integers(-1, 15),
         st.lists(volts, max_size=15),
         st.sampled_from(STATUSES),
+        st.floats(0.0, 655.0),
+        boards,
     ),
-    st.builds(Reject, runs, seqs, st.sampled_from(REJECT_CODES), st.text(max_size=20)),
+    st.builds(Reject, runs, seqs, st.sampled_from(REJECT_CODES), st.text(max_size=20), boards),
     st.builds(
-        Heartbeat,
-        st.sampled_from(("planner", "board", "monitor")),
-        st.sampled_from(STATUSES),
-        runs,
-        seqs,
+        Heartbeat, st.sampled_from(tuple(Role)), st.sampled_from(STATUSES), runs, seqs, boards
     ),
 )
 
@@ -140,6 +142,7 @@ RESOLUTION = {
     "y": 1e-6,
     "alpha_deg": 1e-9,
     "time_s": 1e-6,
+    "eta_s": 0.01,
     "voltages": 0.01,
 }
 
@@ -218,12 +221,22 @@ def test_every_dbc_value_table_is_its_enum_and_its_range_holds_every_member(
 
 def test_a_reject_code_outside_the_table_is_a_rejected_frame_not_another_code() -> None:
     encoder, decoder = FrameEncoder(1), FrameDecoder(1)
-    ((fid, data),) = encoder.encode(Reject(3, 4, RejectCode.BUSY, ""))
-    assert decoder.feed(fid, data) == [(1, Reject(3, 4, RejectCode.BUSY, ""))]
+    (fid, data), board_id = encoder.encode(Reject(3, 4, RejectCode.BUSY, "", 9))
+    assert decoder.feed(fid, data) == []  # the board id follows
+    assert decoder.feed(*board_id) == [(1, Reject(3, 4, RejectCode.BUSY, "", 9))]
     for raw in (0, max(can_values(RejectCode)) + 1, 255):
         forged = data[:7] + bytes([raw])
         assert decoder.feed(fid, forged) == []
-    assert decoder.rejected == 3
+        assert decoder.feed(*board_id) == []
+    assert decoder.rejected == 6  # each forged frame, and the board id left without it
+
+
+def test_stop_has_the_highest_can_priority_of_every_frame() -> None:
+    db = load_database()
+    stop = db.get_message_by_name("STOP").frame_id
+    assert all(stop < m.frame_id for m in db.messages if m.name != "STOP")
+    ((fid, _),) = FrameEncoder(5).encode(Stop(0x1234))
+    assert fid == stop | 5
 
 
 def test_step_seq_wraps_at_16_bits_and_unwraps() -> None:

@@ -83,7 +83,7 @@ def test_the_zenoh_receiver_counts_every_payload_it_refuses() -> None:
             received, rejected = transport.received, transport.rejected
             expected_ok = 0
             for suffix, payload in inputs:
-                transport._queue.put((f"{PREFIX}/fz/{suffix}", payload))
+                transport._inbox.put((f"{PREFIX}/fz/{suffix}", payload))
                 expected_ok += _belongs(codec, suffix, payload)
             got = [transport.recv(timeout=0) for _ in inputs]
             assert sum(m is not None for m in got) == expected_ok

@@ -302,7 +302,7 @@ def test_can_unknown_ids_are_counted_by_the_transport(channel: str) -> None:
         CanTransport("bench5", "board", channel=channel) as board,
         can.Bus(interface="virtual", channel=channel) as raw,
     ):
-        for arbitration_id in (0x005, 0x7C5, 0x3C5):  # node 5, functions the DBC lacks
+        for arbitration_id in (0x385, 0x405, 0x3C5):  # node 5, functions the DBC lacks
             raw.send(
                 can.Message(arbitration_id=arbitration_id, data=bytes(8), is_extended_id=False)
             )

@@ -73,7 +73,7 @@ def on_can(msg: Message) -> Message:
             )
         return Steps(msg.run, steps)
     if isinstance(msg, Reject):
-        return Reject(msg.run, msg.seq, msg.code, "")
+        return Reject(msg.run, msg.seq, msg.code, "", msg.board)
     return msg
 
 

@@ -12,11 +12,13 @@ the backend it needs, and a backend that cannot be imported is one clear
 from __future__ import annotations
 
 import importlib
+import threading
 import time
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Iterator
 from types import TracebackType
-from typing import Any, Final, Self
+from typing import Any, Final, Generic, Self, TypeVar
 
 from transports.messages import Message
 from transports.protocol import Role, RoleName, bench_name_problem
@@ -35,6 +37,76 @@ class EndpointError(TransportError):
 
     The caller's input was wrong (the command line reports it as a usage error).
     """
+
+
+T = TypeVar("T")
+
+#: What a receive queue holds by default (messages or payloads).
+RECEIVE_QUEUE: Final = 65536
+
+
+class Inbox(Generic[T]):
+    """A bounded receive queue with an urgent lane (a Stop overtakes what is queued).
+
+    ``lossy``: when full, :meth:`put` drops the new item and counts it in
+    :attr:`dropped` (a monitor: the wire's senders never wait for it); else it
+    waits for room (a board or planner: flow control, nothing lost).
+    :attr:`high_water` is the most items it ever held.
+    """
+
+    def __init__(self, capacity: int = RECEIVE_QUEUE, *, lossy: bool = False) -> None:
+        if capacity < 1:
+            raise ValueError(f"an inbox holds at least one item, not {capacity}")
+        self.capacity, self.lossy = capacity, lossy
+        self._items: deque[T] = deque()
+        self._urgent: deque[T] = deque()
+        self._ready = threading.Condition(threading.Lock())
+        self.dropped = 0
+        self.high_water = 0
+        self._closed = False
+
+    def __len__(self) -> int:
+        return len(self._items) + len(self._urgent)
+
+    def put(self, item: T, *, urgent: bool = False) -> bool:
+        """Queue ``item``; False if it was dropped (lossy and full, or closed)."""
+        with self._ready:
+            if urgent:
+                self._urgent.append(item)  # few and small: never refused
+            else:
+                while len(self._items) >= self.capacity and not self._closed:
+                    if self.lossy:
+                        self.dropped += 1
+                        return False
+                    self._ready.wait(0.1)
+                if self._closed:
+                    return False
+                self._items.append(item)
+            self.high_water = max(self.high_water, len(self._items) + len(self._urgent))
+            self._ready.notify_all()
+            return True
+
+    def get(self, timeout: float | None) -> T | None:
+        """The next item (urgent ones first), or None after ``timeout`` s."""
+        with self._ready:
+            if not (self._urgent or self._items):
+                if timeout is not None and timeout <= 0:
+                    return None
+                self._ready.wait_for(lambda: self._urgent or self._items or self._closed, timeout)
+            if self._urgent:
+                item = self._urgent.popleft()
+            elif self._items:
+                item = self._items.popleft()
+            else:
+                return None
+            self._ready.notify_all()
+            return item
+
+    def close(self) -> None:
+        """Wake every waiter; later puts are dropped."""
+        with self._ready:
+            self._closed = True
+            self._ready.notify_all()
 
 
 class Transport(ABC):
@@ -84,8 +156,30 @@ class Transport(ABC):
 
     def counts(self) -> dict[str, int]:
         """What went through the wire, by name (backends add their faults, e.g. CAN's
-        ``error_frames``): for summaries and tests."""
-        return {"sent": self.sent, "received": self.received, "rejected": self.rejected}
+        ``error_frames``): for summaries and tests.  ``dropped``: messages that arrived
+        while the receive queue was full and were dropped (a monitor that cannot keep
+        up; boards and planners wait instead); ``queue_high_water``: the most messages
+        the receive queue held."""
+        return {
+            "sent": self.sent,
+            "received": self.received,
+            "rejected": self.rejected,
+            "dropped": self.dropped,
+            "queue_high_water": self.queue_high_water,
+        }
+
+    #: The receive queue, for backends that keep one (see :class:`Inbox`).
+    _inbox: Inbox[Any] | None = None
+
+    @property
+    def dropped(self) -> int:
+        """Messages dropped because the receive queue was full (monitors only)."""
+        return 0 if self._inbox is None else self._inbox.dropped
+
+    @property
+    def queue_high_water(self) -> int:
+        """The most messages the receive queue held at once."""
+        return 0 if self._inbox is None else self._inbox.high_water
 
     # -- common work -------------------------------------------------------------
     def recv(self, timeout: float | None = None) -> Message | None:

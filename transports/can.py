@@ -53,7 +53,7 @@ from typing import Any, Final
 
 import can
 
-from transports.base import RoleLike, Transport, TransportError
+from transports.base import RECEIVE_QUEUE, RoleLike, Transport, TransportError
 from transports.canframes import (
     BOARD_FRAMES,
     MAX_NODE,
@@ -63,7 +63,8 @@ from transports.canframes import (
     FrameEncoder,
     node_of,
 )
-from transports.messages import Message
+from transports.messages import Message, Stop
+from transports.protocol import Role
 
 DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
@@ -221,6 +222,8 @@ class CanTransport(Transport):
             f.base_id for f in self._encoder.frames.values() if f.name in BOARD_FRAMES
         )
         self._ready: collections.deque[tuple[int, Message]] = collections.deque()
+        self._dropped = 0
+        self._high_water = 0
         self._last_board = -1e9  # monotonic time of the last board frame
         self._last_frame = time.monotonic()  # of the last frame received
         self._send_lock = threading.Lock()
@@ -354,8 +357,28 @@ class CanTransport(Transport):
             arbitration_id & NODE_MASK,
         ):
             self._last_board = now
-        if got:
-            self._ready.extend(got)
+        for item in got:
+            self._queue_message(item)
+
+    def _queue_message(self, item: tuple[int, Message]) -> None:
+        """A decoded message into the ready queue: a Stop first, the rest in order; a
+        monitor's queue drops what does not fit (counted)."""
+        ready = self._ready
+        if isinstance(item[1], Stop):
+            ready.appendleft(item)
+        elif len(ready) < RECEIVE_QUEUE or self.role != Role.MONITOR:
+            ready.append(item)
+        else:
+            self._dropped += 1
+        self._high_water = max(self._high_water, len(ready))
+
+    @property
+    def dropped(self) -> int:
+        return self._dropped
+
+    @property
+    def queue_high_water(self) -> int:
+        return self._high_water
 
     def _bench_of(self, node: int) -> str:
         return self.bench if self.bench != "*" else f"bench{node}"
@@ -367,9 +390,16 @@ class CanTransport(Transport):
     def _recv_locked(self, timeout: float | None) -> tuple[str, Message] | None:
         ready, recv, feed = self._ready, self.bus.recv, self._feed
         deadline = None if timeout is None else time.monotonic() + timeout
+        room = self.role == Role.MONITOR or len(ready) < RECEIVE_QUEUE
         try:
+            # What the bus already holds, without the clock, as far as the queue has
+            # room (a monitor takes it all, dropping the excess): a Stop behind it
+            # overtakes the queue.
+            while room and (frame := recv(0.0)) is not None:
+                feed(frame)
+                room = self.role == Role.MONITOR or len(ready) < RECEIVE_QUEUE
             while not ready:
-                frame = recv(0.0)  # what the bus already holds, without the clock
+                frame = recv(0.0)
                 if frame is not None:
                     feed(frame)
                     continue
@@ -393,7 +423,8 @@ class CanTransport(Transport):
 
     def _give_up_partials(self) -> None:
         before = self._decoder.rejected
-        self._ready.extend(self._decoder.flush())
+        for item in self._decoder.flush():
+            self._queue_message(item)
         self.rejected += self._decoder.rejected - before
 
     def peer_alive(self) -> bool | None:

@@ -11,6 +11,7 @@ clipped.
 ========== ====== ================ ======================= =====================================
 frame      id     signal           resolution              range
 ========== ====== ================ ======================= =====================================
+STOP       0x000  run              1 (0: any run)          0 .. 2³²-1 (the highest priority)
 REJECT     0x040  run              1                       0 .. 2³²-1
                   seq              1                       -1 .. 2²³-1
                   code             enumerated              gap, unknown-kind, bad-actuator, ...
@@ -31,6 +32,9 @@ STEP       0x100  seq              1, low 16 bits          0 .. 65535 (the first
                                                            move: Δs ±549.755813887 mm
 PLAN_POSE  0x140  x, y             1e-6 mm                 ±2147.483647 mm (±2.1 m)
 PLAN_HEAD. 0x180  alpha            1e-9 °                  -540 .. 540 °
+                  resume           1                       0/1 (an explicit resume of a sync)
+PLAN_ID    0x1C0  plan_lo, plan_hi 1 (a 64-bit fingerprint 0 .. 2³²-1 each
+                                   low word first)
 ACK        0x200  run, seq         1                       as SYNC
 BOARD_POSE 0x240  x, y             1e-6 mm                 ±2147.483647 mm
 BOARD_HEAD 0x280  alpha            1e-9 °                  -540 .. 540 °
@@ -40,10 +44,13 @@ BOARD_HEAD 0x280  alpha            1e-9 °                  -540 .. 540 °
                   n_volts          1                       0 .. 15
 TELEMETRY  0x2C0  run, seq         1                       as SYNC
 TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
+                  eta              0.01 s                  0 .. 655.35 s (longer: 655.35)
 VOLTS      0x340  index            1 (first of three)      0 .. 15
                   v0, v1, v2       0.01 V                  ±327.67 V
 HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2²³-1
                   role, status     enumerated              planner/board/monitor, as above
+BOARD_PLAN 0x740  plan_lo, plan_hi as PLAN_ID               the fingerprint of the board's run
+BOARD_ID   0x7C0  board            1                       0 .. 2³²-1 (ends every board message)
 ========== ====== ================ ======================= =====================================
 
 Why these resolutions: the bench is a table (units mm), so 1 nm over ±2.1 m
@@ -61,11 +68,12 @@ Messages and their frames (a message's frames are sent back to back):
   followed by PLAN_POSE and PLAN_HEADING (the only planned pose the board
   uses).  The planned pose of other steps is not on the wire: it decodes as
   NaN; the θ of a move and the Δs of a rotate decode as 0.
-- ``Sync``: SYNC, PLAN_POSE, PLAN_HEADING.
-- ``Ack``: ACK, BOARD_POSE, BOARD_HEADING (sector 0, status idle, no volts).
-- ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS.
-- ``Reject``: REJECT (``detail`` is not carried: it decodes as "").
-- ``Heartbeat``: HEARTBEAT.
+- ``Sync``: SYNC, PLAN_POSE, PLAN_HEADING, PLAN_ID.
+- ``Stop``: STOP (one frame, the lowest id: it wins arbitration over every step).
+- ``Ack``: ACK, BOARD_POSE, BOARD_HEADING (sector 0, status idle, no volts), BOARD_ID.
+- ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS, BOARD_ID.
+- ``Reject``: REJECT (``detail`` is not carried: it decodes as ""), BOARD_ID.
+- ``Heartbeat``: HEARTBEAT, BOARD_ID, BOARD_PLAN.
 """
 
 from __future__ import annotations
@@ -93,6 +101,7 @@ from transports.messages import (
     Reject,
     Step,
     Steps,
+    Stop,
     Sync,
     Telemetry,
 )
@@ -108,6 +117,7 @@ STEP_SEQ_MODULO: Final = 1 << 16
 MAX_STEP_SEQ: Final = (1 << 32) - 1
 MAX_BATCH: Final = 65535
 MAX_THETA: Final = 360.0
+MAX_PLAN: Final = (1 << 64) - 1
 VOLTS_PER_FRAME: Final = 3
 
 #: The value tables of the frames' enumerated signals (raw value → name), from the enums.
@@ -124,20 +134,38 @@ _RAW: Final[dict[str, int]] = {
 }
 
 #: frames sent by the planner / by the board
-PLANNER_FRAMES: Final = frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING"})
-BOARD_FRAMES: Final = frozenset(
-    {"REJECT", "ACK", "BOARD_POSE", "BOARD_HEADING", "TELEMETRY", "TEL_TIME", "VOLTS", "HEARTBEAT"}
+PLANNER_FRAMES: Final = frozenset(
+    {"STOP", "SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID"}
 )
+BOARD_FRAMES: Final = frozenset(
+    {
+        "REJECT",
+        "ACK",
+        "BOARD_POSE",
+        "BOARD_HEADING",
+        "TELEMETRY",
+        "TEL_TIME",
+        "VOLTS",
+        "HEARTBEAT",
+        "BOARD_ID",
+        "BOARD_PLAN",
+    }
+)
+#: The longest ``Telemetry.eta_s`` a TEL_TIME frame carries (s); longer is sent as this.
+MAX_ETA_S: Final = 655.35
 
 Frame = tuple[int, bytes]
 StrEnumT = TypeVar("StrEnumT", bound=StrEnum)
 #: the first frame of a multi-frame message -> the frames that follow it
 _STARTS: Final = {
-    "SYNC": ("PLAN_POSE", "PLAN_HEADING"),
+    "SYNC": ("PLAN_POSE", "PLAN_HEADING", "PLAN_ID"),
     "BATCH": (),
-    "ACK": ("BOARD_POSE", "BOARD_HEADING"),
-    "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING"),
+    "ACK": ("BOARD_POSE", "BOARD_HEADING", "BOARD_ID"),
+    "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING", "BOARD_ID"),
+    "REJECT": ("BOARD_ID",),
+    "HEARTBEAT": ("BOARD_ID", "BOARD_PLAN"),
 }
+_WORD: Final = (1 << 32) - 1
 NAN: Final = math.nan
 
 
@@ -234,6 +262,18 @@ def _member(table: dict[int, str], enum: type[StrEnumT], raw: float) -> StrEnumT
     return enum(name)
 
 
+def _plan_words(plan: int) -> dict[str, float]:
+    """A 64-bit plan fingerprint as the two words of PLAN_ID / BOARD_PLAN."""
+    if not 0 <= plan <= MAX_PLAN:
+        raise TransportError(f"CAN carries a plan fingerprint 0 .. 2⁶⁴-1, not {plan}")
+    return {"plan_lo": plan & _WORD, "plan_hi": plan >> 32}
+
+
+def _eta(eta_s: float) -> float:
+    """``Telemetry.eta_s`` as TEL_TIME carries it: advice, so clipped to 0 .. MAX_ETA_S."""
+    return min(max(eta_s, 0.0), MAX_ETA_S) if math.isfinite(eta_s) else MAX_ETA_S
+
+
 def unwrap_seq(low: int, last: int) -> int:
     """The full sequence number whose low 16 bits are ``low``, nearest to ``last``."""
     delta = (low - last + STEP_SEQ_MODULO // 2) % STEP_SEQ_MODULO - STEP_SEQ_MODULO // 2
@@ -258,18 +298,25 @@ class FrameEncoder:
         if isinstance(msg, Sync):
             return [
                 f["SYNC"].encode(n, {"run": msg.run, "seq": msg.seq}),
-                *self._pose("PLAN", msg.x, msg.y, msg.alpha_deg),
+                *self._pose("PLAN", msg.x, msg.y, msg.alpha_deg, resume=msg.resume),
+                f["PLAN_ID"].encode(n, _plan_words(msg.plan)),
             ]
+        if isinstance(msg, Stop):
+            return [f["STOP"].encode(n, {"run": msg.run})]
         if isinstance(msg, Ack):
             return [
                 f["ACK"].encode(n, {"run": msg.run, "seq": msg.seq}),
                 *self._pose("BOARD", msg.x, msg.y, msg.alpha_deg, status=0),
+                self._board_id(msg.board),
             ]
         if isinstance(msg, Telemetry):
             return self._telemetry(msg)
         if isinstance(msg, Reject):
             code = _raw("code", msg.code)
-            return [f["REJECT"].encode(n, {"run": msg.run, "seq": msg.seq, "code": code})]
+            return [
+                f["REJECT"].encode(n, {"run": msg.run, "seq": msg.seq, "code": code}),
+                self._board_id(msg.board),
+            ]
         if isinstance(msg, Heartbeat):
             data = {
                 "run": msg.run,
@@ -277,8 +324,15 @@ class FrameEncoder:
                 "role": _raw("role", msg.role),
                 "status": _raw("status", msg.status),
             }
-            return [f["HEARTBEAT"].encode(n, data)]
+            return [
+                f["HEARTBEAT"].encode(n, data),
+                self._board_id(msg.board),
+                f["BOARD_PLAN"].encode(n, _plan_words(msg.plan)),
+            ]
         raise TransportError(f"not a bench message: {type(msg).__name__}")
+
+    def _board_id(self, board: int) -> Frame:
+        return self.frames["BOARD_ID"].encode(self.node, {"board": board})
 
     def _pose(
         self,
@@ -290,10 +344,13 @@ class FrameEncoder:
         status: int | None = None,
         sector: int = 0,
         n_volts: int = 0,
+        resume: bool = False,
     ) -> list[Frame]:
         heading: dict[str, float] = {"alpha": alpha}
         if status is not None:
             heading.update(sector=sector, status=status, n_volts=n_volts)
+        else:
+            heading["resume"] = int(resume)
         return [
             self.frames[f"{who}_POSE"].encode(self.node, {"x": x, "y": y}),
             self.frames[f"{who}_HEADING"].encode(self.node, heading),
@@ -342,7 +399,7 @@ class FrameEncoder:
         status = _raw("status", msg.status)
         frames = [
             f["TELEMETRY"].encode(n, {"run": msg.run, "seq": msg.seq}),
-            f["TEL_TIME"].encode(n, {"time": msg.time_s}),
+            f["TEL_TIME"].encode(n, {"time": msg.time_s, "eta": _eta(msg.eta_s)}),
             *self._pose(
                 "BOARD",
                 msg.x,
@@ -357,6 +414,7 @@ class FrameEncoder:
             three = [*volts[index : index + VOLTS_PER_FRAME], 0.0, 0.0][:VOLTS_PER_FRAME]
             data = {"index": index, "v0": three[0], "v1": three[1], "v2": three[2]}
             frames.append(f["VOLTS"].encode(n, data))
+        frames.append(self._board_id(msg.board))
         return frames
 
 
@@ -463,19 +521,8 @@ class FrameDecoder:
         return None
 
     def _consume(self, stream: _Stream, name: str, v: dict[str, Any], out: list[Message]) -> None:
-        if name == "REJECT":
-            code = _member(REJECT_TABLE, RejectCode, v["code"])
-            out.append(Reject(int(v["run"]), int(v["seq"]), code, ""))
-            return
-        if name == "HEARTBEAT":
-            out.append(
-                Heartbeat(
-                    _member(ROLE_TABLE, Role, v["role"]),
-                    _member(STATUS_TABLE, Status, v["status"]),
-                    int(v["run"]),
-                    int(v["seq"]),
-                )
-            )
+        if name == "STOP":
+            out.append(Stop(int(v["run"])))
             return
         starts = _STARTS
         if name in starts:
@@ -504,6 +551,7 @@ class FrameDecoder:
             p.values["x"], p.values["y"] = v["x"], v["y"]
         elif name == "PLAN_HEADING":
             p.values["alpha"] = v["alpha"]
+            p.values["resume"] = bool(v["resume"])
             if p.kind == "BATCH":
                 s = p.steps[-1]
                 p.steps[-1] = Step(
@@ -512,11 +560,14 @@ class FrameDecoder:
                 )  # fmt: skip
         elif name == "BOARD_HEADING":
             p.values.update(v)
-            for _ in range(0, int(v["n_volts"]), VOLTS_PER_FRAME):
-                if p.kind == "TELEMETRY":
-                    p.expect.append("VOLTS")
+            if p.kind == "TELEMETRY":  # the VOLTS frames come before BOARD_ID
+                p.expect.extendleft(["VOLTS"] * -(-int(v["n_volts"]) // VOLTS_PER_FRAME))
         elif name == "TEL_TIME":
-            p.values["time"] = v["time"]
+            p.values["time"], p.values["eta"] = v["time"], v["eta"]
+        elif name in ("PLAN_ID", "BOARD_PLAN"):
+            p.values["plan"] = int(v["plan_lo"]) | int(v["plan_hi"]) << 32
+        elif name == "BOARD_ID":
+            p.values["board"] = int(v["board"])
         elif name == "VOLTS":
             if int(v["index"]) != len(p.volts):
                 raise ValueError("VOLTS out of order")
@@ -554,11 +605,25 @@ class FrameDecoder:
         if p.kind == "BATCH":
             return Steps(run, p.steps)
         if p.kind == "SYNC":
-            return Sync(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
+            return Sync(run, int(v["seq"]), v["x"], v["y"], v["alpha"], v["plan"], v["resume"])
+        board = int(v["board"])
         if p.kind == "ACK":
-            return Ack(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
+            return Ack(run, int(v["seq"]), v["x"], v["y"], v["alpha"], board)
+        if p.kind == "REJECT":
+            code = _member(REJECT_TABLE, RejectCode, v["code"])
+            return Reject(run, int(v["seq"]), code, "", board)
+        if p.kind == "HEARTBEAT":
+            return Heartbeat(
+                _member(ROLE_TABLE, Role, v["role"]),
+                _member(STATUS_TABLE, Status, v["status"]),
+                run,
+                int(v["seq"]),
+                board,
+                v["plan"],
+            )
         n = int(v["n_volts"])
         return Telemetry(
             run, int(v["seq"]), v["time"], v["x"], v["y"], v["alpha"],
             int(v["sector"]), p.volts[:n], _member(STATUS_TABLE, Status, v["status"]),
+            v["eta"], board,
         )  # fmt: skip

@@ -6,12 +6,12 @@ as objects (no encoding), so it measures the bench's own logic, not a wire.
 
 from __future__ import annotations
 
-import queue
 import threading
 from typing import ClassVar
 
-from transports.base import RoleLike, Transport, TransportError
-from transports.messages import Message, Steps, Sync
+from transports.base import Inbox, RoleLike, Transport, TransportError
+from transports.messages import Message, Steps, Stop, Sync
+from transports.protocol import Role
 
 
 class LoopbackTransport(Transport):
@@ -24,14 +24,15 @@ class LoopbackTransport(Transport):
     def __init__(self, bench: str, role: RoleLike, *, channel: str = "default") -> None:
         super().__init__(bench, role)
         self.channel = channel
-        self._queue: queue.SimpleQueue[tuple[str, Message]] = queue.SimpleQueue()
+        # a monitor drops what does not fit; the others wait for room (see Inbox)
+        self._inbox: Inbox[tuple[str, Message]] = Inbox(lossy=self.role == Role.MONITOR)
         with self._lock:
             self._endpoints.setdefault(channel, []).append(self)
 
     def _wants(self, bench: str, msg: Message) -> bool:
         if self.bench not in ("*", bench):
             return False
-        to_board = isinstance(msg, Steps | Sync)
+        to_board = isinstance(msg, Steps | Sync | Stop)
         if self.role == "board":
             return to_board
         if self.role == "planner":
@@ -45,14 +46,11 @@ class LoopbackTransport(Transport):
             peers = [p for p in self._endpoints.get(self.channel, ()) if p is not self]
         for peer in peers:
             if peer._wants(self.bench, msg):
-                peer._queue.put((self.bench, msg))
+                peer._inbox.put((self.bench, msg), urgent=isinstance(msg, Stop))
         self.sent += 1
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
-        try:
-            return self._queue.get(timeout=timeout)
-        except queue.Empty:
-            return None
+        return self._inbox.get(timeout)
 
     def peer_alive(self) -> bool | None:
         with self._lock:
@@ -64,3 +62,4 @@ class LoopbackTransport(Transport):
             peers = self._endpoints.get(self.channel, [])
             if self in peers:
                 peers.remove(self)
+        self._inbox.close()

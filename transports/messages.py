@@ -5,7 +5,7 @@ as the frames of ``piezo.dbc`` (see :mod:`transports.can`).  Sequence numbers
 are the plan's event ``seq``; a run is one plan sent to one board, named by a
 random 32-bit ``run`` id so that a board can tell a resend from a new run.
 
-Directions: planner → board: :class:`Steps`, :class:`Sync`;
+Directions: planner → board: :class:`Steps`, :class:`Sync`, :class:`Stop`;
 board → everyone: :class:`Ack`, :class:`Telemetry`, :class:`Reject`,
 :class:`Heartbeat`.
 """
@@ -32,6 +32,7 @@ __all__ = [
     "Reject",
     "Step",
     "Steps",
+    "Stop",
     "Sync",
     "Telemetry",
     "step_from_event",
@@ -86,12 +87,28 @@ class Sync(msgspec.Struct, frozen=True, tag=MessageKind.SYNC.value, array_like=T
     x: float
     y: float
     alpha_deg: float
+    #: The plan's fingerprint (:func:`transports.fingerprint.plan_fingerprint`; 0: not said).
+    plan: int = 0
+    #: An explicit resume: continues a stopped run (a plain Sync of it is refused).
+    resume: bool = False
+
+
+class Stop(msgspec.Struct, frozen=True, tag=MessageKind.STOP.value, array_like=True):
+    """Halt at the next step boundary and drop the queue (planner → board).
+
+    ``run``: only if the board is in this run (:data:`~transports.protocol.NO_RUN`:
+    whatever it is doing).  The board answers with an :class:`Ack` of its last
+    executed step and a :class:`Heartbeat` whose status is ``stopped``.
+    """
+
+    run: int = 0
 
 
 class Ack(msgspec.Struct, frozen=True, tag=MessageKind.ACK.value, array_like=True):
     """Cumulative acknowledgement: every step of ``run`` up to ``seq`` is executed.
 
-    The pose is the board's own (integrated) pose after ``seq``.
+    The pose is the board's own (integrated) pose after ``seq``; ``board`` the
+    id of the board that sent it (0: not said).
     """
 
     run: int
@@ -99,6 +116,7 @@ class Ack(msgspec.Struct, frozen=True, tag=MessageKind.ACK.value, array_like=Tru
     x: float
     y: float
     alpha_deg: float
+    board: int = 0
 
 
 class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, array_like=True):
@@ -107,6 +125,8 @@ class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, ar
     ``time_s``: bench time (simulated when the board runs as fast as possible).
     ``sector``: 0 none, j the one sector of a move, :data:`ALL_SECTORS` on a turn.
     ``voltages``: the amplitude (V) driven on each sector, one per actuator.
+    ``eta_s``: when a long step begins (paced), the seconds until it ends (the
+    board's time model): a planner waits that long before it misses an ack.
     """
 
     run: int
@@ -118,6 +138,8 @@ class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, ar
     sector: int
     voltages: list[float]
     status: Status
+    eta_s: float = 0.0
+    board: int = 0
 
 
 class Reject(msgspec.Struct, frozen=True, tag=MessageKind.REJECT.value, array_like=True):
@@ -127,18 +149,23 @@ class Reject(msgspec.Struct, frozen=True, tag=MessageKind.REJECT.value, array_li
     seq: int
     code: RejectCode
     detail: str
+    board: int = 0
 
 
 class Heartbeat(msgspec.Struct, frozen=True, tag=MessageKind.HEARTBEAT.value, array_like=True):
-    """I am alive (CAN has no liveliness; zenoh uses a token besides)."""
+    """I am alive (CAN has no liveliness; zenoh uses a token besides); ``board`` is the
+    board's id (random at its first start, kept in its state file)."""
 
     role: Role
     status: Status
     run: int
     seq: int
+    board: int = 0
+    #: The fingerprint of the plan of ``run`` (0: not known).
+    plan: int = 0
 
 
-Message = Steps | Sync | Ack | Telemetry | Reject | Heartbeat
+Message = Steps | Sync | Stop | Ack | Telemetry | Reject | Heartbeat
 
 
 def step_from_event(event: StepEvent) -> Step:

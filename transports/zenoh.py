@@ -3,6 +3,7 @@
 Key expressions, one namespace per bench::
 
     piezo/<bench>/step        planner → board: Steps, Sync
+    piezo/<bench>/stop        planner → board: Stop (taken before anything queued)
     piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
     piezo/<bench>/telemetry   board → everyone: Telemetry
     piezo/<bench>/board       liveliness token, held while a board is up
@@ -36,10 +37,14 @@ one only after zenoh's lease (``transport/link/tx/lease``, 10 s).
 Commands (steps, syncs) are put with ``CongestionControl.BLOCK``, so a slow
 board slows the planner instead of losing steps.  Received samples go into a
 zenoh FIFO channel of :data:`RECEIVE_CAPACITY` samples (filled by zenoh's own
-thread without the GIL; when full it blocks upstream, it never drops), moved by
-one thread per subscriber into a queue and decoded by the receiving thread: a
-busy receiver (a monitor logging to rerun) no longer slows zenoh's network
-thread.  Publishers are declared once per key and reused.
+thread without the GIL), moved by one thread per subscriber into a bounded
+:class:`~transports.base.Inbox` of as many and decoded by the receiving thread.
+A board's or planner's inbox, when full, makes the mover wait (and zenoh, in
+turn, the sender: flow control, nothing lost); a monitor's drops what does not
+fit and counts it (``counts()["dropped"]``), so that nothing on the bench ever
+waits for a monitor and its memory stays bounded.  A Stop is moved into the
+inbox's urgent lane: it is received before anything already queued.
+Publishers are declared once per key and reused.
 
 Closing a session right after its last put can lose the tail of what it put
 for a slow subscriber behind a router, while a fast one (the board) has it all
@@ -62,7 +67,6 @@ from __future__ import annotations
 import atexit
 import contextlib
 import json
-import queue
 import threading
 import time
 import weakref
@@ -72,15 +76,17 @@ from typing import Any, Final, Literal
 
 import zenoh
 
-from transports.base import RoleLike, Transport, TransportError
+from transports.base import Inbox, RoleLike, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Stop, Sync, Telemetry
+from transports.protocol import Role
 
 Mode = Literal["peer", "client"]
 MODES: Final = ("peer", "client")
 
 PREFIX: Final = "piezo"
 STEP: Final = "step"
+STOP: Final = "stop"
 ACK: Final = "ack"
 TELEMETRY: Final = "telemetry"
 BOARD_TOKEN: Final = "board"
@@ -100,6 +106,7 @@ RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_i
 _SUFFIX: Final[dict[type, str]] = {
     Steps: STEP,
     Sync: STEP,
+    Stop: STOP,
     Ack: ACK,
     Reject: ACK,
     Heartbeat: ACK,
@@ -107,9 +114,9 @@ _SUFFIX: Final[dict[type, str]] = {
 }
 #: what each role listens to
 _LISTENS: Final[dict[str, tuple[str, ...]]] = {
-    "board": (STEP,),
+    "board": (STOP, STEP),
     "planner": (ACK, TELEMETRY),
-    "monitor": (STEP, ACK, TELEMETRY),
+    "monitor": (STOP, STEP, ACK, TELEMETRY),
 }
 
 
@@ -232,7 +239,9 @@ class ZenohTransport(Transport):
         self._drains: list[threading.Thread] = []
         self._codec = MessageCodec()
         self._encoding = encoding()
-        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        self._inbox: Inbox[tuple[str, bytes]] = Inbox(
+            RECEIVE_CAPACITY, lossy=self.role == Role.MONITOR
+        )
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None
@@ -261,7 +270,7 @@ class ZenohTransport(Transport):
             self._subscribers.append(subscriber)
             drain = threading.Thread(
                 target=self._drain,
-                args=(subscriber.handler,),
+                args=(subscriber.handler, suffix == STOP),
                 name=f"zenoh-drain-{self.key(suffix)}",
                 daemon=True,
             )
@@ -277,14 +286,15 @@ class ZenohTransport(Transport):
             )
 
     # -- zenoh's threads and ours --------------------------------------------------
-    def _drain(self, handler: zenoh.Handler[zenoh.Sample]) -> None:
-        """Move samples from zenoh's channel to our queue until it is closed (undeclared)."""
+    def _drain(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool) -> None:
+        """Move samples from zenoh's channel to our inbox until it is closed (undeclared)."""
+        put = self._inbox.put
         while True:
             try:
                 sample = handler.recv()
             except zenoh.ZError:  # channel empty and closed
                 return
-            self._queue.put((str(sample.key_expr), sample.payload.to_bytes()))
+            put((str(sample.key_expr), sample.payload.to_bytes()), urgent=urgent)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -319,10 +329,10 @@ class ZenohTransport(Transport):
         self.sent += 1
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
-        try:
-            key, payload = self._queue.get(timeout=timeout)
-        except queue.Empty:
+        got = self._inbox.get(timeout)
+        if got is None:
             return None
+        key, payload = got
         parts = key.split("/")
         try:
             msg = self._codec.decode(payload)
@@ -351,6 +361,7 @@ class ZenohTransport(Transport):
                     entity.undeclare()  # type: ignore[no-untyped-call]
         self._subscribers.clear()
         self._publishers.clear()
+        self._inbox.close()
         for drain in self._drains:  # their channels are closed: they end at once
             drain.join(1.0)
         self._drains.clear()

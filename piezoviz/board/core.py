@@ -52,6 +52,7 @@ from transports.messages import (
     Reject,
     Step,
     Steps,
+    Stop,
     Sync,
     Telemetry,
 )
@@ -139,7 +140,8 @@ class BoardCore:
         self._lease = Lease(c.lease_s)
         self._robot = _Robot()
         self._counts: dict[int, RunCounts] = {}
-        self.board_id = secrets.randbits(63) + 1
+        #: Random at a board's first start, kept in its state file (0 is never an id).
+        self.board_id = secrets.randbelow(0xFFFF_FFFF) + 1
         self.plan = 0  # the current run's plan fingerprint (0: not known)
         self.state_file = None if state_file is None else Path(state_file)
         self._state: StateFile | None = None
@@ -160,6 +162,14 @@ class BoardCore:
         self._tel_due = False  # an idle telemetry is owed
         #: Messages taken off the wire while a paced batch ran, handled after it.
         self._pending: deque[Message] = deque()
+        #: A Stop seen inside a batch: the batch ends at the next step boundary.
+        self._halt: Stop | None = None
+        #: Steps and syncs of a run dropped from the queue by a Stop or a lapsed lease.
+        self.dropped_on_stop = 0
+        #: Why the board is stopping (a Stop, or the lease lapsing mid-queue).
+        self.stop_reason = ""
+        #: How often the board stopped.
+        self.stopped_count = 0
         self._last_tel = -math.inf
         self._last_hb = -math.inf
         self._last_ack = -math.inf
@@ -231,6 +241,8 @@ class BoardCore:
             self._on_steps(msg)
         elif isinstance(msg, Sync):
             self._on_sync(msg)
+        elif isinstance(msg, Stop):
+            self._on_stop(msg)
         else:
             self.ignored += 1
 
@@ -238,7 +250,14 @@ class BoardCore:
         """Announce the board: role, status (:attr:`status` unless given), run, last seq."""
         self._last_hb = time.monotonic()
         self.transport.send(
-            Heartbeat(Role.BOARD, status or self.status, self._lease.run, self._robot.last)
+            Heartbeat(
+                Role.BOARD,
+                status or self.status,
+                self._lease.run,
+                self._robot.last,
+                self.board_id,
+                self.plan,
+            )
         )
         self.heartbeats_sent += 1
 
@@ -254,11 +273,23 @@ class BoardCore:
             )
             return
         now = self._clock()
-        verdict = self._lease.admit(msg.run, now)
+        verdict = self._lease.admit(msg.run, now, resume=msg.resume)
+        if verdict is Verdict.CONTINUE and msg.plan and self.plan and msg.plan != self.plan:
+            self._reject(
+                msg.run,
+                msg.seq,
+                RejectCode.OTHER_PLAN,
+                f"run {msg.run:#010x} is of plan {self.plan:016x}, not {msg.plan:016x}",
+            )
+            return
         if not self._admitted(verdict, msg.run, msg.seq, now):
             return
         if verdict is Verdict.BEGIN:
             self._begin(msg.run, now, last=msg.seq)
+        if msg.resume:
+            self._lease.resume(now)
+        if msg.plan and not self.plan:
+            self.plan = msg.plan  # a run begun without a fingerprint takes the first one
         robot = self._robot
         if verdict is Verdict.BEGIN or msg.seq > robot.last:
             robot.last = msg.seq
@@ -292,8 +323,37 @@ class BoardCore:
         if verdict is Verdict.BEGIN:
             self._begin(run, now, last=first.seq - 1)
         self._execute(run, steps)
+        if self._halt is not None:
+            self._on_stop(self._halt)  # answers with the last executed step
+            return
         self._ack()
         self._after_batch()
+
+    def _on_stop(self, msg: Stop) -> None:
+        """Halt: nothing more of the run's queue is executed; only an explicit resume
+        continues it.  The answer: an ack of the last executed step, and the status
+        ``stopped`` (a heartbeat and the idle telemetry)."""
+        self._halt = None
+        lease = self._lease
+        if msg.run not in (NO_RUN, lease.run):
+            self.ignored += 1  # a Stop of a run this board is not in
+            self.heartbeat()
+            return
+        if not self.stop_reason:
+            self.stop_reason = f"a Stop of run {msg.run:#010x}" if msg.run else "a Stop"
+        lease.stop()
+        kept: deque[Message] = deque()
+        for queued in self._pending:
+            if isinstance(queued, Steps | Sync) and queued.run == lease.run:
+                self.dropped_on_stop += 1
+            else:
+                kept.append(queued)
+        self._pending = kept
+        self._ack()  # saves the state (stopped) first
+        self.heartbeat(Status.STOPPED)
+        self._send_telemetry(idle=True)
+        self.stopped_count += 1
+        self.stop_reason = ""
 
     def _begin(self, run: int, now: float, *, last: int) -> None:
         """``run`` takes the board, its next step ``last + 1``."""
@@ -382,37 +442,58 @@ class BoardCore:
         wall0, bench0 = time.monotonic(), b.t
         todo = self._executable(b, steps)
         reject, b.reject = b.reject, None  # sent after the steps before it, if none halts
+        paced = not self.config.as_fast_as_possible
         for step in todo:
+            began = b.t
             b.x, b.y, b.a, b.t = self._integrate((step,), b.x, b.y, b.a, b.t)
             b.last = step.seq
             b.executed += 1
             b.since_ack += 1
             b.done = (step.kind, step.actuator, step.direction)
             self._publish(b)
-            if self._state is not None and not self.config.as_fast_as_possible:
+            if paced and self._state is not None:
                 self._save_state()  # a paced step is recorded as it begins
+            if paced and b.t - began >= self.config.telemetry_interval_s:
+                self._send_telemetry(idle=False, eta_s=b.t - began)  # a long step: its end
             if self._between_steps(b, wall0 + (b.t - bench0)):
                 return  # halted: the rest of the batch is dropped, and its refusal with it
         b.reject = reject
 
     def _between_steps(self, b: _Batch, due: float) -> bool:
-        """Inside a batch: pace until wall time ``due`` while telemetry and heartbeats flow,
-        acknowledge when due.  True if the batch must end here (the board stops)."""
+        """Inside a batch: pace until wall time ``due`` (the end of the step in progress)
+        while heartbeats, telemetry and the look-ahead go on, acknowledge when due.  True
+        if the batch must end at this boundary: a Stop came, the holder's planner has
+        been silent for the lease, or the board is shutting down."""
         cfg = self.config
         ack = bool(cfg.ack_every) and b.since_ack >= cfg.ack_every
         if not cfg.as_fast_as_possible:
-            self._stop.wait(max(0.0, due - time.monotonic()))
+            self._pace_until(due)
+            ack = ack or time.monotonic() - self._last_ack >= cfg.ack_interval_s
+        if ack:
+            self._ack()
+            b.since_ack = 0
+        if self._halt is None and self._lease.lapsed(self._clock()):
+            self._halt = Stop(b.run)
+            self.stop_reason = f"the lease of run {b.run:#010x} lapsed (no word from its planner)"
+        return self._halt is not None or self._stop.is_set()
+
+    def _pace_until(self, due: float) -> None:
+        """Wait until wall time ``due``, never longer than a heartbeat interval without a
+        heartbeat, telemetry and a look at what arrived."""
+        cfg = self.config
+        slice_s = min(cfg.heartbeat_interval_s, max(cfg.telemetry_interval_s, 0.05))
+        while True:
+            left = due - time.monotonic()
+            if left > 0.0:
+                self._stop.wait(min(left, slice_s))
             self._look_ahead()
             now = time.monotonic()
             if now - self._last_tel >= cfg.telemetry_interval_s:
                 self._send_telemetry(idle=False)
             if now - self._last_hb >= cfg.heartbeat_interval_s:
                 self.heartbeat()
-            ack = ack or now - self._last_ack >= cfg.ack_interval_s
-        if ack:
-            self._ack()
-            b.since_ack = 0
-        return self._stop.is_set()
+            if now >= due or self._stop.is_set():
+                return
 
     def _look_ahead(self) -> None:
         """Inside a paced batch: take what has arrived.  The current run's planner is alive
@@ -420,7 +501,11 @@ class BoardCore:
         ``stale-run``), not after this run's backlog; the rest waits for the batch's end."""
         lease = self._lease
         while (msg := self.transport.recv(0.0)) is not None:
-            if isinstance(msg, Steps | Sync) and msg.run not in (lease.run, NO_RUN):
+            if isinstance(msg, Stop):
+                if msg.run in (NO_RUN, lease.run):
+                    self._halt = msg
+                    continue
+            elif isinstance(msg, Steps | Sync) and msg.run not in (lease.run, NO_RUN):
                 verdict = lease.admit(msg.run, self._clock())
                 if verdict in (Verdict.BUSY, Verdict.STALE):
                     self.handle(msg)  # a refusal: changes nothing
@@ -456,7 +541,7 @@ class BoardCore:
     def _reject(self, run: int, seq: int, code: RejectCode, detail: str) -> None:
         if run in self._counts:
             self._counts[run].rejected += 1
-        reject = Reject(run, seq, code, detail)
+        reject = Reject(run, seq, code, detail, self.board_id)
         self.transport.send(reject)
         self.rejects_sent += 1
         if self.on_reject is not None:
@@ -466,7 +551,7 @@ class BoardCore:
         robot = self._robot
         if self._state is not None:
             self._save_state()  # before the ack: what is acknowledged survives a crash
-        self.transport.send(Ack(self._lease.run, robot.last, *robot.pose))
+        self.transport.send(Ack(self._lease.run, robot.last, *robot.pose, self.board_id))
         self.acks_sent += 1
         self._last_ack = time.monotonic()
 
@@ -475,7 +560,7 @@ class BoardCore:
             self._send_telemetry(idle=False)
         self._tel_due = True  # the idle state follows once the board is quiet
 
-    def _send_telemetry(self, *, idle: bool) -> None:
+    def _send_telemetry(self, *, idle: bool, eta_s: float = 0.0) -> None:
         robot, c = self._robot, self.config
         kind, actuator, _ = robot.done
         if idle:
@@ -493,7 +578,15 @@ class BoardCore:
         self._last_tel = time.monotonic()
         self.transport.send(
             Telemetry(
-                self._lease.run, robot.last, robot.time_s, *robot.pose, sector, voltages, status
+                self._lease.run,
+                robot.last,
+                robot.time_s,
+                *robot.pose,
+                sector,
+                voltages,
+                status,
+                eta_s,
+                self.board_id,
             )
         )
         self.telemetry_sent += 1

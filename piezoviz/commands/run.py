@@ -5,18 +5,27 @@ the same kind of wire (two zenoh sessions over tcp/127.0.0.1, or the same CAN
 bus), so one command needs nothing else; with ``--board external`` it talks
 to a ``piezoviz board`` running elsewhere.  Flow control: at most ``--window``
 steps unacknowledged, ``--batch`` steps a message, a resend after
-``--ack-timeout`` s without progress.  The exit code is 0 only when every step
-was acknowledged; a board that never answers is an error after
+``--ack-timeout`` s without progress (a board executing a long step says when
+it will end, and the planner waits that long).  The exit code is 0 only when
+every step was acknowledged; a board that never answers is an error after
 ``--board-timeout`` s.
+
+Ctrl-C or SIGTERM stops the board (a Stop of this run: it halts at its next
+step boundary and drops the rest) before the command exits with 130; only
+``--resume`` continues that run, and only with the same plan (its fingerprint
+is checked: another plan is refused, exit 2, nothing moved).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import socket
 import sys
+import threading
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
+from types import FrameType
 
 from piezoviz.bench import (
     DEFAULT_ACK_TIMEOUT_S,
@@ -38,6 +47,7 @@ from piezoviz.options.sinks import add_sink_arguments, sink_from_args
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from planner.events import Plan
 from transports.base import Transport
+from transports.fingerprint import plan_fingerprint
 from transports.messages import Message, Sync
 
 #: Called with the parsed arguments and the plan; returns an observer of the
@@ -165,6 +175,7 @@ def run_plan(
     observer = _observer(args, plan, recording)
     options = {
         "resume": resume,
+        "fingerprint": resume.plan if resume is not None else None,
         "window": args.window,
         "batch": args.batch,
         "ack_timeout": args.ack_timeout,
@@ -190,12 +201,28 @@ def _run(
     with transport_from_args(args, "planner") as planner:
         resume = None
         if args.resume:
-            resume = resume_point(plan, board_state(planner, args.board_timeout))
+            heartbeat = board_state(planner, args.board_timeout)
+            resume = resume_point(plan, heartbeat, plan_fingerprint(plan))
             _note(f"resuming run {resume.run:#010x} after step {resume.seq}")
         return run_plan(plan, planner, args, resume, recording)
 
 
+def _terminated(signum: int, frame: FrameType | None) -> None:
+    """SIGTERM as Ctrl-C: the planner stops the board, then the command exits 130."""
+    raise KeyboardInterrupt
+
+
 def run(args: argparse.Namespace) -> int:
+    if threading.current_thread() is not threading.main_thread():
+        return _run_command(args)  # signals reach the main thread only
+    previous = signal.signal(signal.SIGTERM, _terminated)
+    try:
+        return _run_command(args)
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
+def _run_command(args: argparse.Namespace) -> int:
     if args.resume and args.board == "internal":
         raise UsageError("piezoviz run: --resume continues on an external board (--board external)")
     plan = plan_from_args(args)

@@ -1,0 +1,83 @@
+"""Stop the board of a bench: it halts at its next step boundary and drops its queue.
+
+The step in progress completes (a step is the smallest motion a board
+commands); nothing queued after it is executed.  The board answers with its
+last executed step and pose, and reports the status ``stopped`` until a run
+begins anew or ``piezoviz run --resume`` (with the same plan) continues the
+stopped one.  Prints one line: where the board stopped.  Exit 0 when a board
+answered, 1 when none did within ``--timeout`` s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from piezoviz.bench import BenchError
+from piezoviz.commands.board import number
+from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from transports.base import Transport
+from transports.messages import Ack, Heartbeat, Stop
+from transports.protocol import NO_RUN, Role, Status
+
+DEFAULT_TIMEOUT_S = 5.0
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    add_transport_arguments(parser)
+    parser.add_argument(
+        "--timeout",
+        type=number(float, 0.0, open_low=True),
+        default=DEFAULT_TIMEOUT_S,
+        metavar="S",
+        help=f"give up when no board answers within S s (default {DEFAULT_TIMEOUT_S:g})",
+    )
+
+
+def stop_board(transport: Transport, timeout: float) -> tuple[Heartbeat, Ack | None]:
+    """Send a Stop (of whatever run) and wait for the board's ``stopped`` heartbeat.
+
+    Returns it with the ack of its last executed step (None if the ack did not come);
+    :class:`~piezoviz.bench.BenchError` when no board answers within ``timeout`` s.
+    Sent again every 0.5 s while unanswered (a Stop is idempotent).
+    """
+    deadline = time.monotonic() + timeout
+    ack: Ack | None = None
+    sent_at = -1.0
+    while (now := time.monotonic()) < deadline:
+        if now - sent_at >= 0.5 and transport.peer_alive() is not False:
+            transport.send(Stop(NO_RUN))
+            sent_at = now
+        msg = transport.recv(min(0.1, deadline - now))
+        if isinstance(msg, Ack) and sent_at >= 0:
+            ack = msg
+        elif (
+            isinstance(msg, Heartbeat)
+            and msg.role == Role.BOARD
+            and msg.status == Status.STOPPED
+            and sent_at >= 0
+        ):
+            if ack is None or ack.run != msg.run:  # the ack goes first: wait a moment for it
+                end = time.monotonic() + 0.2
+                while (left := end - time.monotonic()) > 0 and ack is None:
+                    late = transport.recv(left)
+                    if isinstance(late, Ack) and late.run == msg.run:
+                        ack = late
+            return msg, ack
+    raise BenchError(
+        f"no board on bench {transport.bench!r} answered a Stop within {timeout:g} s; "
+        "is `piezoviz board` running?"
+    )
+
+
+def run(args: argparse.Namespace) -> int:
+    with transport_from_args(args, "planner") as transport:
+        heartbeat, ack = stop_board(transport, args.timeout)
+    where = "no run" if heartbeat.run == NO_RUN else f"run {heartbeat.run:#010x}"
+    pose = "" if ack is None else f", pose x={ack.x:.6f} y={ack.y:.6f} α={ack.alpha_deg:.6f}°"
+    print(
+        f"bench {args.bench} stopped: board {heartbeat.board:#010x}, {where} at step "
+        f"{heartbeat.seq}{pose}",
+        flush=True,
+    )
+    return 0
