@@ -380,6 +380,7 @@ class _Streamer:
         )
         # Sent before the next steps: a new run begins with a Sync that names its plan.
         self.pending_sync: Sync | None = resume if resume is not None else self.first_sync()
+        self.resuming = resume is not None
         self.result = RunResult(run_id, n - 1 - first)
         self.result.planned_pose = plan.final_pose()
         if resume is not None:
@@ -555,7 +556,8 @@ class _Streamer:
                 self.progress_at = max(self.progress_at, now + msg.eta_s)
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
-            if msg.run == self.run_id and msg.status == Status.STOPPED:
+            # (before the board acknowledged this planner, a resumed run is still stopped)
+            if msg.run == self.run_id and msg.status == Status.STOPPED and self.accepted:
                 raise self.stopped(msg.seq)
         self.heard_at = now
 
@@ -579,7 +581,8 @@ class _Streamer:
             self.acked = seq
             self.next = max(self.next, seq + 1)
             self.failures = 0
-            self.progress_at = now
+            # (a long step's announced end may be later: telemetry and acks travel apart)
+            self.progress_at = max(self.progress_at, now)
         if seq < 0:
             return
         if seq == self.acked:  # the newest state (a stale ack says nothing new)
@@ -664,6 +667,8 @@ class _Streamer:
             # Fill the window; until the board has taken the run, one batch only (a busy
             # board refuses one batch, not a window of them).
             limit = min(self.acked + 1 + (self.window if self.accepted else self.batch), self.n)
+            if self.resuming and not self.accepted:
+                limit = self.next  # a resume's Sync is acknowledged before any step goes
             while self.next < limit:
                 hi = min(self.next + self.batch, limit)
                 send(Steps(self.run_id, steps[self.next : hi]))

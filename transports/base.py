@@ -109,6 +109,10 @@ class Inbox(Generic[T]):
             self._ready.notify_all()
 
 
+class BoardConflictError(TransportError):
+    """Another board already serves this bench (or this CAN node): this one must not start."""
+
+
 class Transport(ABC):
     """One endpoint of a bench's wire.
 
@@ -153,6 +157,14 @@ class Transport(ABC):
     def peer_alive(self) -> bool | None:
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None
+
+    def claim_bench(self, board_id: int, wait_s: float) -> None:  # noqa: B027 - optional
+        """Make this board (role board, id ``board_id``) the only one of its bench.
+
+        Looks ``wait_s`` s at most for another board of the bench and raises
+        :class:`BoardConflictError`, naming it, if there is one; else announces
+        this one (where the backend has a way).  The default: nothing to look at.
+        """
 
     def counts(self) -> dict[str, int]:
         """What went through the wire, by name (backends add their faults, e.g. CAN's

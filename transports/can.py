@@ -18,6 +18,14 @@ A board is alive while any of its frames (heartbeats at least) arrived within
 heartbeats, so that a planner polling every 0.1 s notices a dead board within
 the 1 s the bench promises.
 
+Receive queue: decoded messages wait in a queue of ``queue_size``
+(:data:`~transports.base.RECEIVE_QUEUE`) messages; each receive first takes
+what the bus already holds as far as the queue has room, so a STOP frame
+behind queued steps goes to the front.  A monitor's queue drops what does not
+fit (``counts()["dropped"]``), so no sender waits for it.  What python-can holds
+below that is the interface's (SocketCAN: the kernel's socket buffer, which
+drops when full; ``virtual``: python-can's own unbounded queue).
+
 Bus faults:
 
 * **Error frames** (a controller's error signalling: python-can's
@@ -53,7 +61,13 @@ from typing import Any, Final
 
 import can
 
-from transports.base import RECEIVE_QUEUE, RoleLike, Transport, TransportError
+from transports.base import (
+    RECEIVE_QUEUE,
+    BoardConflictError,
+    RoleLike,
+    Transport,
+    TransportError,
+)
 from transports.canframes import (
     BOARD_FRAMES,
     MAX_NODE,
@@ -179,7 +193,9 @@ class CanTransport(Transport):
     name); ``log``: a capture file; ``bus``: use an open bus instead (then
     ``close`` leaves it open); ``bus_options``: more ``can.Bus`` arguments;
     ``send_timeout`` (s): how long a frame the bus refuses is retried before
-    :meth:`send` fails (see the module doc).
+    :meth:`send` fails (see the module doc); ``queue_size``: the decoded messages
+    the receive queue holds (a monitor's drops the excess, counted in
+    ``counts()["dropped"]``; a board's or planner's leaves it on the bus).
     """
 
     name = "can"
@@ -198,6 +214,7 @@ class CanTransport(Transport):
         bus: can.BusABC | None = None,
         bus_options: dict[str, Any] | None = None,
         send_timeout: float = DEFAULT_SEND_TIMEOUT_S,
+        queue_size: int = RECEIVE_QUEUE,
     ) -> None:
         super().__init__(bench, role)
         if not send_timeout >= 0:
@@ -222,6 +239,9 @@ class CanTransport(Transport):
             f.base_id for f in self._encoder.frames.values() if f.name in BOARD_FRAMES
         )
         self._ready: collections.deque[tuple[int, Message]] = collections.deque()
+        if queue_size < 1:
+            raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
+        self.queue_size = queue_size
         self._dropped = 0
         self._high_water = 0
         self._last_board = -1e9  # monotonic time of the last board frame
@@ -366,7 +386,7 @@ class CanTransport(Transport):
         ready = self._ready
         if isinstance(item[1], Stop):
             ready.appendleft(item)
-        elif len(ready) < RECEIVE_QUEUE or self.role != Role.MONITOR:
+        elif len(ready) < self.queue_size or self.role != Role.MONITOR:
             ready.append(item)
         else:
             self._dropped += 1
@@ -390,14 +410,14 @@ class CanTransport(Transport):
     def _recv_locked(self, timeout: float | None) -> tuple[str, Message] | None:
         ready, recv, feed = self._ready, self.bus.recv, self._feed
         deadline = None if timeout is None else time.monotonic() + timeout
-        room = self.role == Role.MONITOR or len(ready) < RECEIVE_QUEUE
+        room = self.role == Role.MONITOR or len(ready) < self.queue_size
         try:
             # What the bus already holds, without the clock, as far as the queue has
             # room (a monitor takes it all, dropping the excess): a Stop behind it
             # overtakes the queue.
             while room and (frame := recv(0.0)) is not None:
                 feed(frame)
-                room = self.role == Role.MONITOR or len(ready) < RECEIVE_QUEUE
+                room = self.role == Role.MONITOR or len(ready) < self.queue_size
             while not ready:
                 frame = recv(0.0)
                 if frame is not None:
@@ -426,6 +446,42 @@ class CanTransport(Transport):
         for item in self._decoder.flush():
             self._queue_message(item)
         self.rejected += self._decoder.rejected - before
+
+    def claim_bench(self, board_id: int, wait_s: float) -> None:
+        """Listen ``wait_s`` s on this node before serving: any board frame (a heartbeat at
+        least every 0.2 s) is another board of this node, which may be of this bench or of
+        another bench whose name maps to the same node."""
+        if self.node is None:
+            return
+        decoder = FrameDecoder(self.node, BOARD_FRAMES)
+        deadline = time.monotonic() + wait_s
+        seen = False
+        other = 0
+        with self._recv_lock:
+            while (left := deadline - time.monotonic()) > 0 and not other:
+                try:
+                    frame = self.bus.recv(left)
+                except can.CanError as exc:
+                    raise TransportError(f"the CAN bus failed: {exc}") from None
+                if frame is None or frame.is_error_frame or frame.is_extended_id:
+                    continue
+                if frame.arbitration_id & ~NODE_MASK not in self._board_ids:
+                    self._feed(frame)  # a planner's frame: keep it for the board
+                    continue
+                if frame.arbitration_id & NODE_MASK != self.node:
+                    continue
+                seen = True
+                for _, msg in decoder.feed(frame.arbitration_id, frame.data):
+                    board = getattr(msg, "board", 0)
+                    if board and board != board_id:
+                        other = board
+        if seen:
+            who = f"board {other:#010x}" if other else "another board"
+            raise BoardConflictError(
+                f"CAN node {self.node} (bench {self.bench}) is already served by {who}: "
+                "another board of this bench, or of a bench whose name maps to the same node; "
+                "stop it, or give each bench its own --can-node"
+            )
 
     def peer_alive(self) -> bool | None:
         """Whether a board frame arrived within ``heartbeat_timeout`` s (None for a board).

@@ -7,6 +7,8 @@ Key expressions, one namespace per bench::
     piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
     piezo/<bench>/telemetry   board → everyone: Telemetry
     piezo/<bench>/board       liveliness token, held while a board is up
+    piezo/<bench>/board/<id>  liveliness token of the board with that id (8 hex digits),
+                              declared when it claims the bench (:meth:`claim_bench`)
 
 Payloads are the msgpack form of :mod:`transports.messages` (see
 :mod:`transports.codec`), with the zenoh encoding
@@ -76,7 +78,7 @@ from typing import Any, Final, Literal
 
 import zenoh
 
-from transports.base import Inbox, RoleLike, Transport, TransportError
+from transports.base import BoardConflictError, Inbox, RoleLike, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Stop, Sync, Telemetry
 from transports.protocol import Role
@@ -215,6 +217,7 @@ class ZenohTransport(Transport):
     needs a router: ``piezoviz router``).  ``session``: share an open session
     instead (then ``close`` leaves it open).  ``linger``: seconds after the
     last put that ``close`` waits before closing (see the module doc).
+    ``queue_size``: the messages the receive queue holds (see the module doc).
     """
 
     name = "zenoh"
@@ -230,6 +233,7 @@ class ZenohTransport(Transport):
         mode: Mode = "peer",
         session: zenoh.Session | None = None,
         linger: float = LINGER,
+        queue_size: int = RECEIVE_CAPACITY,
     ) -> None:
         super().__init__(bench, role)
         if linger < 0:
@@ -239,12 +243,13 @@ class ZenohTransport(Transport):
         self._drains: list[threading.Thread] = []
         self._codec = MessageCodec()
         self._encoding = encoding()
-        self._inbox: Inbox[tuple[str, bytes]] = Inbox(
-            RECEIVE_CAPACITY, lossy=self.role == Role.MONITOR
-        )
+        if queue_size < 1:
+            raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
+        self._inbox: Inbox[tuple[str, bytes]] = Inbox(queue_size, lossy=self.role == Role.MONITOR)
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None
+        self._claim: zenoh.LivelinessToken | None = None
         self._boards: set[str] = set()
         self._lock = threading.Lock()
         self._owns_session = session is None
@@ -281,7 +286,7 @@ class ZenohTransport(Transport):
         else:
             self._subscribers.append(
                 self._session.liveliness().declare_subscriber(
-                    self.key(BOARD_TOKEN), self._on_liveliness, history=True
+                    self.key(f"{BOARD_TOKEN}/**"), self._on_liveliness, history=True
                 )
             )
 
@@ -344,6 +349,49 @@ class ZenohTransport(Transport):
             return None
         return parts[1], msg
 
+    def claim_bench(self, board_id: int, wait_s: float) -> None:
+        """Declare this board's token and watch ``wait_s`` s for a token of another id
+        (tokens take a moment to travel, so one look is not enough); if one is up, take
+        ours back and refuse.  Two boards started at once both refuse."""
+        key = self.key(f"{BOARD_TOKEN}/*")
+        ours = f"{board_id:08x}"
+        others: set[str] = set()
+        lock = threading.Lock()
+
+        def seen(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                with lock:
+                    others.add(str(sample.key_expr).rsplit("/", 1)[-1])
+
+        liveliness = self._session.liveliness()
+        token = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{ours}"))
+        watch = liveliness.declare_subscriber(key, seen, history=True)
+        try:
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline:
+                with lock:
+                    if others - {ours}:
+                        break
+                time.sleep(0.02)
+            for reply in liveliness.get(key, timeout=min(wait_s, 1.0)):
+                if reply.ok is not None:
+                    seen(reply.ok)
+        except zenoh.ZError as exc:
+            token.undeclare()  # type: ignore[no-untyped-call]
+            raise TransportError(f"zenoh cannot look for other boards on {key}: {exc}") from None
+        finally:
+            watch.undeclare()  # type: ignore[no-untyped-call]
+        with lock:
+            other = sorted(others - {ours})
+        if other:
+            token.undeclare()  # type: ignore[no-untyped-call]
+            raise BoardConflictError(
+                f"bench {self.bench} is already served by board 0x{other[0]} "
+                f"(its zenoh liveliness token {self.key(BOARD_TOKEN)}/{other[0]}): "
+                "stop that one first, or use another --bench"
+            )
+        self._claim = token
+
     def peer_alive(self) -> bool | None:
         """Whether a board's liveliness token is up on this bench (None for a board)."""
         if self.role == "board":
@@ -355,7 +403,7 @@ class ZenohTransport(Transport):
         _OPEN.discard(self)
         if self._last_put is not None and self._owns_session:
             time.sleep(max(0.0, self._last_put + self._linger - time.monotonic()))
-        for entity in [*self._subscribers, *self._publishers.values(), self._token]:
+        for entity in [*self._subscribers, *self._publishers.values(), self._token, self._claim]:
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):  # the session went first
                     entity.undeclare()  # type: ignore[no-untyped-call]

@@ -275,12 +275,17 @@ class BoardCore:
         now = self._clock()
         verdict = self._lease.admit(msg.run, now, resume=msg.resume)
         if verdict is Verdict.CONTINUE and msg.plan and self.plan and msg.plan != self.plan:
+            # Another plan for this run: refused, and the run stopped, so that no step
+            # sent behind this sync moves the robot (only a resume of its plan goes on).
             self._reject(
                 msg.run,
                 msg.seq,
                 RejectCode.OTHER_PLAN,
                 f"run {msg.run:#010x} is of plan {self.plan:016x}, not {msg.plan:016x}",
             )
+            if not self._lease.stopped:
+                self.stop_reason = f"a sync of run {msg.run:#010x} with another plan"
+                self._on_stop(Stop(msg.run))
             return
         if not self._admitted(verdict, msg.run, msg.seq, now):
             return

@@ -12,11 +12,16 @@ from __future__ import annotations
 import threading
 import time
 from types import TracebackType
+from typing import Final
 
 from piezoviz.board.core import BoardCore
 from transports.base import TransportError
 
-__all__ = ["VirtualBoard"]
+__all__ = ["CLAIM_WAIT_S", "VirtualBoard"]
+
+#: How long a board listens for another board of its bench before it serves (s): three
+#: heartbeat periods, so that a CAN board hears one of the other's heartbeats.
+CLAIM_WAIT_S: Final = 0.6
 
 
 class VirtualBoard(BoardCore):
@@ -26,6 +31,11 @@ class VirtualBoard(BoardCore):
     #: Failures of the wire while serving (retried with back-off), and the last one.
     wire_errors = 0
     last_wire_error = ""
+
+    def claim_bench(self, wait_s: float = CLAIM_WAIT_S) -> None:
+        """Before serving: make sure no other board serves this bench (or this CAN node);
+        :class:`~transports.base.BoardConflictError`, naming the other, if one does."""
+        self.transport.claim_bench(self.board_id, wait_s)
 
     def start(self) -> VirtualBoard:
         """Serve in a daemon thread; returns self."""

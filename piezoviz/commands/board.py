@@ -5,11 +5,17 @@ external``) sends on the bench, acknowledges them, publishes telemetry and
 heartbeats, and refuses what it cannot do.  It prints one line when it is ready
 (``board bench1 ready on zenoh``) and a summary when it stops.
 
-One planner at a time: a run holds the board until its planner says it is done
-or has been silent for ``--lease`` s (2 s); meanwhile another run is refused
-as ``busy``.  ``--state FILE`` makes execution exactly-once across a crash of
-the board (see :mod:`piezoviz.board`); a file that is not a board's state is
-refused before the wire is opened.
+One board per bench: before it serves, a board listens for another board of
+its bench (zenoh: a liveliness token of another id; CAN: any board frame on its
+node, which may also come from another bench whose name maps to the same
+node) and refuses to start, naming it (exit 2).  One planner at a time: a run
+holds the board until its planner says it is done or has been silent for
+``--lease`` s (2 s); meanwhile another run is refused as ``busy``; a paced
+board whose planner falls silent for the lease in the middle of its queue stops
+there.  ``--state FILE`` makes execution exactly-once across a crash of the
+board (see :mod:`piezoviz.board`); a file that is not a board's state, or fails
+its check, is refused before the wire is opened (``--state-reset`` starts
+afresh).
 """
 
 from __future__ import annotations
@@ -27,6 +33,7 @@ from typing import Final
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, StateFileError, VirtualBoard, read_state
 from piezoviz.errors import UsageError
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from transports.base import BoardConflictError
 
 
 def number(
@@ -254,6 +261,16 @@ def run(args: argparse.Namespace) -> int:
                 transport, config, state_file=args.state, state_reset=args.state_reset
             )
         except StateFileError as exc:
+            raise UsageError(f"piezoviz board: {exc}") from None
+        try:
+            board.claim_bench()
+        except BoardConflictError as exc:
+            board.close_state()
+            raise UsageError(f"piezoviz board: {exc}") from None
+        try:
+            board.claim_bench()
+        except BoardConflictError as exc:
+            board.close_state()
             raise UsageError(f"piezoviz board: {exc}") from None
         # Stop signals reach a thread of ours through the wakeup fd (see
         # _stop_on_signal); the Python-level handler does nothing, so it can
