@@ -162,6 +162,9 @@ class BoardCore:
         self._tel_due = False  # an idle telemetry is owed
         #: Messages taken off the wire while a paced batch ran, handled after it.
         self._pending: deque[Message] = deque()
+        #: While set, a batch's ack is owed instead of sent (see VirtualBoard._serve).
+        self._defer_ack = False
+        self._ack_owed = False
         #: A Stop seen inside a batch: the batch ends at the next step boundary.
         self._halt: Stop | None = None
         #: Steps and syncs of a run dropped from the queue by a Stop or a lapsed lease.
@@ -330,6 +333,9 @@ class BoardCore:
         self._execute(run, steps)
         if self._halt is not None:
             self._on_stop(self._halt)  # answers with the last executed step
+            return
+        if self._defer_ack:
+            self._ack_owed = True  # one (saved) ack for the batches queued behind this one
             return
         self._ack()
         self._after_batch()
@@ -553,6 +559,7 @@ class BoardCore:
             self.on_reject(reject)
 
     def _ack(self) -> None:
+        self._ack_owed = False
         robot = self._robot
         if self._state is not None:
             self._save_state()  # before the ack: what is acknowledged survives a crash

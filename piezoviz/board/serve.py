@@ -16,9 +16,12 @@ from typing import Final
 
 from piezoviz.board.core import BoardCore
 from transports.base import TransportError
+from transports.messages import Steps
 
 __all__ = ["CLAIM_WAIT_S", "VirtualBoard"]
 
+#: The longest a board with a state file executes queued batches before it acknowledges (s).
+BACKLOG_S: Final = 0.02
 #: How long a board listens for another board of its bench before it serves (s): three
 #: heartbeat periods, so that a CAN board hears one of the other's heartbeats.
 CLAIM_WAIT_S: Final = 0.6
@@ -92,6 +95,27 @@ class VirtualBoard(BoardCore):
             else:
                 return
 
+    def _handle_backlog(self, first: Steps) -> None:
+        """With a state file, each ack costs a save (two fsyncs): batches already queued
+        behind ``first`` are executed before one ack covers them all (acks are cumulative),
+        for at most :data:`BACKLOG_S`."""
+        self._defer_ack = True
+        try:
+            self.handle(first)
+            deadline = time.monotonic() + BACKLOG_S
+            while self._ack_owed and time.monotonic() < deadline:
+                msg = self._pending.popleft() if self._pending else self.transport.recv(0.0)
+                if msg is None:
+                    break
+                self.handle(msg)
+                if not isinstance(msg, Steps):
+                    break
+        finally:
+            self._defer_ack = False
+        if self._ack_owed:
+            self._ack()
+            self._after_batch()
+
     def _serve(self) -> None:
         """One message at a time; between them, the heartbeat and the owed idle telemetry."""
         recv = self.transport.recv
@@ -106,7 +130,9 @@ class VirtualBoard(BoardCore):
             if self._tel_due:
                 timeout = max(0.0, min(poll, self._last_tel + cfg.telemetry_interval_s - now))
             msg = self._pending.popleft() if self._pending else recv(timeout)
-            if msg is not None:
+            if msg is not None and self._state is not None and isinstance(msg, Steps):
+                self._handle_backlog(msg)
+            elif msg is not None:
                 self.handle(msg)
             elif self._tel_due and time.monotonic() - self._last_tel >= cfg.telemetry_interval_s:
                 self._send_telemetry(idle=True)
