@@ -140,6 +140,7 @@ def test_a_stop_overtakes_whatever_is_queued() -> None:
         CanTransport("lab3", "board", channel="pz-overtake") as board,
         CanTransport("lab3", "planner", channel="pz-overtake") as planner,
     ):
+        board.stops_first = True  # as a paced board asks
         steps = plan_steps(table1_plan())
         for i in range(0, 18, 3):
             planner.send(Steps(7, steps[i : i + 3]))

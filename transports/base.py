@@ -180,6 +180,9 @@ class Transport(ABC):
             "queue_high_water": self.queue_high_water,
         }
 
+    #: Whether a Stop must overtake what is already queued even where that costs (CAN
+    #: reads ahead of its queue for it); a paced board sets it.
+    stops_first = False
     #: The receive queue, for backends that keep one (see :class:`Inbox`).
     _inbox: Inbox[Any] | None = None
 

@@ -19,9 +19,10 @@ heartbeats, so that a planner polling every 0.1 s notices a dead board within
 the 1 s the bench promises.
 
 Receive queue: decoded messages wait in a queue of ``queue_size``
-(:data:`~transports.base.RECEIVE_QUEUE`) messages; each receive first takes
-what the bus already holds as far as the queue has room, so a STOP frame
-behind queued steps goes to the front.  A monitor's queue drops what does not
+(:data:`~transports.base.RECEIVE_QUEUE`) messages; a STOP frame goes to its
+front, and with :attr:`CanTransport.stops_first` (a paced board sets it) each
+receive first takes what the bus already holds as far as the queue has room,
+so a STOP behind queued steps overtakes them.  A monitor's queue drops what does not
 fit (``counts()["dropped"]``), so no sender waits for it.  What python-can holds
 below that is the interface's (SocketCAN: the kernel's socket buffer, which
 drops when full; ``virtual``: python-can's own unbounded queue).
@@ -242,6 +243,10 @@ class CanTransport(Transport):
         if queue_size < 1:
             raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
         self.queue_size = queue_size
+        #: Read ahead of the queue so that a STOP frame overtakes it (a paced board asks for
+        #: it; it costs a board as fast as possible ~40 % of its rate, for a backlog it
+        #: executes in milliseconds anyway).
+        self.stops_first = False
         self._dropped = 0
         self._high_water = 0
         self._last_board = -1e9  # monotonic time of the last board frame
@@ -410,14 +415,15 @@ class CanTransport(Transport):
     def _recv_locked(self, timeout: float | None) -> tuple[str, Message] | None:
         ready, recv, feed = self._ready, self.bus.recv, self._feed
         deadline = None if timeout is None else time.monotonic() + timeout
-        room = self.role == Role.MONITOR or len(ready) < self.queue_size
+        monitor = self.role == Role.MONITOR
+        room = monitor or (self.stops_first and len(ready) < self.queue_size)
         try:
-            # What the bus already holds, without the clock, as far as the queue has
-            # room (a monitor takes it all, dropping the excess): a Stop behind it
-            # overtakes the queue.
+            # A monitor takes all the bus holds, dropping what its queue has no room for
+            # (python-can's own queue does not grow behind it); with stops_first, what the
+            # bus holds as far as the queue has room, so that a Stop overtakes the queue.
             while room and (frame := recv(0.0)) is not None:
                 feed(frame)
-                room = self.role == Role.MONITOR or len(ready) < self.queue_size
+                room = monitor or len(ready) < self.queue_size
             while not ready:
                 frame = recv(0.0)
                 if frame is not None:

@@ -21,6 +21,16 @@ the loop and thread around it.  Per run (a 32-bit id, 0 meaning "no run"):
   ``last = seq`` and the pose.
 * With a state file (:mod:`piezoviz.board.state`) the state is saved before
   every ack and, when paced, as each step begins.
+* A ``Stop`` (of the current run, or of run 0) halts the board at the next step
+  boundary: the step in progress completes, the run's queued steps are dropped,
+  the board answers with an ack of its last executed step and reports
+  ``stopped``; steps and plain syncs of the run are then refused ``stopped``,
+  and only a ``Sync`` with ``resume`` continues it.  A paced board whose holder's
+  planner has been silent for the lease in the middle of its queue stops alike.
+* A run's plan fingerprint comes with its syncs and is kept (in the state file
+  too, with the board's id); a sync of the run with another plan is refused
+  ``other-plan`` and stops the run.
+* Everything the board sends carries its id (random at its first start).
 
 Speed: ``as_fast_as_possible`` executes at once and advances a simulated bench
 time by θ/ω or Δs/v per step; otherwise the board paces the steps in wall time.
@@ -59,6 +69,10 @@ from transports.messages import (
 from transports.protocol import NO_RUN, RejectCode, Role, Status, StepKind
 
 __all__ = ["BoardCore", "RunCounts"]
+
+#: The most messages a paced batch's look-ahead holds for after the batch (beyond that they
+#: wait in the transport's queue; a planner's window keeps far fewer in flight).
+PENDING_MAX: Final = 65536
 
 _STATUS_OF_KIND: Final = {
     StepKind.START: Status.IDLE,
@@ -138,6 +152,8 @@ class BoardCore:
             rng=random.Random(c.seed) if c.imperfect else None,
         )
         self._lease = Lease(c.lease_s)
+        if not c.as_fast_as_possible:
+            transport.stops_first = True  # a Stop overtakes the queue of a paced board
         self._robot = _Robot()
         self._counts: dict[int, RunCounts] = {}
         #: Random at a board's first start, kept in its state file (0 is never an id).
@@ -280,13 +296,15 @@ class BoardCore:
         if verdict is Verdict.CONTINUE and msg.plan and self.plan and msg.plan != self.plan:
             # Another plan for this run: refused, and the run stopped, so that no step
             # sent behind this sync moves the robot (only a resume of its plan goes on).
+            already = self._lease.stopped
+            self._lease.stop()  # before the refusal goes out: whoever hears it sees it stopped
             self._reject(
                 msg.run,
                 msg.seq,
                 RejectCode.OTHER_PLAN,
                 f"run {msg.run:#010x} is of plan {self.plan:016x}, not {msg.plan:016x}",
             )
-            if not self._lease.stopped:
+            if not already:
                 self.stop_reason = f"a sync of run {msg.run:#010x} with another plan"
                 self._on_stop(Stop(msg.run))
             return
@@ -511,7 +529,7 @@ class BoardCore:
         (its lease is renewed); another run's attempt is refused at once (``busy`` or
         ``stale-run``), not after this run's backlog; the rest waits for the batch's end."""
         lease = self._lease
-        while (msg := self.transport.recv(0.0)) is not None:
+        while len(self._pending) < PENDING_MAX and (msg := self.transport.recv(0.0)) is not None:
             if isinstance(msg, Stop):
                 if msg.run in (NO_RUN, lease.run):
                     self._halt = msg
