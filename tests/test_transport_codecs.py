@@ -9,6 +9,7 @@ raised.
 from __future__ import annotations
 
 import math
+from enum import Enum, IntEnum
 
 import pytest
 from hypothesis import given, settings
@@ -34,9 +35,11 @@ from transports.messages import (
     Reject,
     Step,
     Steps,
+    Stop,
     Sync,
     Telemetry,
 )
+from transports.protocol import Direction, RejectCode, Role, Status, StepKind, can_values
 
 # -- strategies within the CAN ranges (msgpack carries anything) ----------------
 runs = st.integers(0, 2**32 - 1)
@@ -68,10 +71,13 @@ def step_lists(draw: st.DrawFn) -> list[Step]:
     return steps
 
 
+boards = st.integers(0, 2**32 - 1)
+
 messages: st.SearchStrategy[Message] = st.one_of(
     st.builds(Steps, runs, step_lists()),
-    st.builds(Sync, runs, seqs, coords, coords, headings),
-    st.builds(Ack, runs, seqs, coords, coords, headings),
+    st.builds(Sync, runs, seqs, coords, coords, headings, st.integers(0, 2**64 - 1), st.booleans()),
+    st.builds(Stop, runs),
+    st.builds(Ack, runs, seqs, coords, coords, headings, boards),
     st.builds(
         Telemetry,
         runs,
@@ -83,14 +89,12 @@ messages: st.SearchStrategy[Message] = st.one_of(
         st.integers(-1, 15),
         st.lists(volts, max_size=15),
         st.sampled_from(STATUSES),
+        st.floats(0.0, 655.0),
+        boards,
     ),
-    st.builds(Reject, runs, seqs, st.sampled_from(REJECT_CODES), st.text(max_size=20)),
+    st.builds(Reject, runs, seqs, st.sampled_from(REJECT_CODES), st.text(max_size=20), boards),
     st.builds(
-        Heartbeat,
-        st.sampled_from(("planner", "board", "monitor")),
-        st.sampled_from(STATUSES),
-        runs,
-        seqs,
+        Heartbeat, st.sampled_from(tuple(Role)), st.sampled_from(STATUSES), runs, seqs, boards
     ),
 )
 
@@ -138,6 +142,7 @@ RESOLUTION = {
     "y": 1e-6,
     "alpha_deg": 1e-9,
     "time_s": 1e-6,
+    "eta_s": 0.01,
     "voltages": 0.01,
 }
 
@@ -174,15 +179,64 @@ def test_can_round_trip_within_resolution(msg: Message) -> None:
             Steps(1, [Step(1, 2, 16, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
             Steps(1, [Step(1, 3, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
             Steps(1, [Step(-1, 2, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
-            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [400.0], "idle"),
-            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [0.0], "dancing"),
-            Heartbeat("tester", "idle", 1, 1),
+            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [400.0], Status.IDLE),
+            Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [0.0], "dancing"),  # type: ignore[arg-type]
+            Heartbeat("tester", "idle", 1, 1),  # type: ignore[arg-type]
+            Reject(1, 1, "other", ""),  # type: ignore[arg-type]
         ]
     )
 )
 def test_can_refuses_what_it_cannot_carry(msg: Message) -> None:
     with pytest.raises(TransportError, match="CAN"):
         ENCODER.encode(msg)
+
+
+@pytest.mark.parametrize(
+    ("frame", "signal", "enum"),
+    [
+        ("REJECT", "code", RejectCode),
+        ("HEARTBEAT", "status", Status),
+        ("BOARD_HEADING", "status", Status),
+        ("HEARTBEAT", "role", Role),
+        ("STEP", "kind", StepKind),
+        ("STEP", "direction", Direction),
+    ],
+)
+def test_every_dbc_value_table_is_its_enum_and_its_range_holds_every_member(
+    frame: str, signal: str, enum: type[Enum]
+) -> None:
+    """The DBC and transports.protocol say the same: no member missing, none extra,
+    none renumbered, and the signal's range admits every member (so a new code
+    cannot travel as something else)."""
+    sig = load_database().get_message_by_name(frame).get_signal_by_name(signal)
+    assert sig.choices is not None
+    table = {int(raw): str(name) for raw, name in sig.choices.items()}
+    if issubclass(enum, IntEnum):
+        want = {m.value: m.name.lower() for m in enum}
+    else:
+        want = can_values(enum)  # type: ignore[arg-type]
+    assert table == want
+    assert (sig.minimum, sig.maximum) == (min(want), max(want))
+
+
+def test_a_reject_code_outside_the_table_is_a_rejected_frame_not_another_code() -> None:
+    encoder, decoder = FrameEncoder(1), FrameDecoder(1)
+    (fid, data), board_id = encoder.encode(Reject(3, 4, RejectCode.BUSY, "", 9))
+    assert decoder.feed(fid, data) == []  # the board id follows
+    assert decoder.feed(*board_id) == [(1, Reject(3, 4, RejectCode.BUSY, "", 9))]
+    for raw in (0, max(can_values(RejectCode)) + 1, 255):
+        forged = data[:7] + bytes([raw])
+        assert decoder.feed(fid, forged) == []
+        assert decoder.feed(*board_id) == []
+    assert decoder.rejected == 6  # each forged frame, and the board id left without it
+
+
+def test_stop_has_the_highest_can_priority_of_every_frame() -> None:
+    db = load_database()
+    stop = db.get_message_by_name("STOP").frame_id
+    assert all(stop < m.frame_id for m in db.messages if m.name != "STOP")
+    ((fid, _),) = FrameEncoder(5).encode(Stop(0x1234))
+    assert fid == stop | 5
 
 
 def test_step_seq_wraps_at_16_bits_and_unwraps() -> None:

@@ -18,6 +18,15 @@ A board is alive while any of its frames (heartbeats at least) arrived within
 heartbeats, so that a planner polling every 0.1 s notices a dead board within
 the 1 s the bench promises.
 
+Receive queue: decoded messages wait in a queue of ``queue_size``
+(:data:`~transports.base.RECEIVE_QUEUE`) messages; a STOP frame goes to its
+front, and with :attr:`CanTransport.stops_first` (a paced board sets it) each
+receive first takes what the bus already holds as far as the queue has room,
+so a STOP behind queued steps overtakes them.  A monitor's queue drops what does not
+fit (``counts()["dropped"]``), so no sender waits for it.  What python-can holds
+below that is the interface's (SocketCAN: the kernel's socket buffer, which
+drops when full; ``virtual``: python-can's own unbounded queue).
+
 Bus faults:
 
 * **Error frames** (a controller's error signalling: python-can's
@@ -53,7 +62,13 @@ from typing import Any, Final
 
 import can
 
-from transports.base import Role, Transport, TransportError
+from transports.base import (
+    RECEIVE_QUEUE,
+    BoardConflictError,
+    RoleLike,
+    Transport,
+    TransportError,
+)
 from transports.canframes import (
     BOARD_FRAMES,
     MAX_NODE,
@@ -63,7 +78,8 @@ from transports.canframes import (
     FrameEncoder,
     node_of,
 )
-from transports.messages import Message
+from transports.messages import Message, Stop
+from transports.protocol import Role
 
 DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
@@ -133,6 +149,16 @@ def remote_server(
             server.wait(timeout=10)
 
 
+def _configured_interface() -> str | None:
+    """The interface python-can's own configuration names (``can.rc``, CAN_INTERFACE,
+    ``~/.canrc``...), or None."""
+    for source in (can.rc, can.util.load_environment_config(), can.util.load_file_config()):
+        named = source.get("interface") or source.get("bustype")
+        if named:
+            return str(named)
+    return None
+
+
 def bus_config(interface: str | None, channel: str | None, bitrate: int | None) -> dict[str, Any]:
     """The ``can.Bus`` arguments: the given ones over python-can's config, over virtual."""
     config: dict[str, Any] = {}
@@ -140,8 +166,8 @@ def bus_config(interface: str | None, channel: str | None, bitrate: int | None) 
         try:
             config = dict(can.util.load_config(config={"channel": channel} if channel else None))
         except can.CanInterfaceNotImplementedError as exc:
-            # python-can says 'Unknown interface type "None"' when nothing names one
-            if '"None"' not in str(exc):
+            # python-can also raises this when nothing names an interface at all
+            if _configured_interface() is not None:
                 raise TransportError(f"python-can's configuration is not usable: {exc}") from None
         config = {k: v for k, v in config.items() if v is not None}
         if "interface" not in config:
@@ -168,7 +194,9 @@ class CanTransport(Transport):
     name); ``log``: a capture file; ``bus``: use an open bus instead (then
     ``close`` leaves it open); ``bus_options``: more ``can.Bus`` arguments;
     ``send_timeout`` (s): how long a frame the bus refuses is retried before
-    :meth:`send` fails (see the module doc).
+    :meth:`send` fails (see the module doc); ``queue_size``: the decoded messages
+    the receive queue holds (a monitor's drops the excess, counted in
+    ``counts()["dropped"]``; a board's or planner's leaves it on the bus).
     """
 
     name = "can"
@@ -176,7 +204,7 @@ class CanTransport(Transport):
     def __init__(
         self,
         bench: str,
-        role: Role,
+        role: RoleLike,
         *,
         interface: str | None = DEFAULT_INTERFACE,
         channel: str | None = None,
@@ -187,6 +215,7 @@ class CanTransport(Transport):
         bus: can.BusABC | None = None,
         bus_options: dict[str, Any] | None = None,
         send_timeout: float = DEFAULT_SEND_TIMEOUT_S,
+        queue_size: int = RECEIVE_QUEUE,
     ) -> None:
         super().__init__(bench, role)
         if not send_timeout >= 0:
@@ -211,6 +240,15 @@ class CanTransport(Transport):
             f.base_id for f in self._encoder.frames.values() if f.name in BOARD_FRAMES
         )
         self._ready: collections.deque[tuple[int, Message]] = collections.deque()
+        if queue_size < 1:
+            raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
+        self.queue_size = queue_size
+        #: Read ahead of the queue so that a STOP frame overtakes it (a paced board asks for
+        #: it; it costs a board as fast as possible ~40 % of its rate, for a backlog it
+        #: executes in milliseconds anyway).
+        self.stops_first = False
+        self._dropped = 0
+        self._high_water = 0
         self._last_board = -1e9  # monotonic time of the last board frame
         self._last_frame = time.monotonic()  # of the last frame received
         self._send_lock = threading.Lock()
@@ -344,8 +382,28 @@ class CanTransport(Transport):
             arbitration_id & NODE_MASK,
         ):
             self._last_board = now
-        if got:
-            self._ready.extend(got)
+        for item in got:
+            self._queue_message(item)
+
+    def _queue_message(self, item: tuple[int, Message]) -> None:
+        """A decoded message into the ready queue: a Stop first, the rest in order; a
+        monitor's queue drops what does not fit (counted)."""
+        ready = self._ready
+        if isinstance(item[1], Stop):
+            ready.appendleft(item)
+        elif len(ready) < self.queue_size or self.role != Role.MONITOR:
+            ready.append(item)
+        else:
+            self._dropped += 1
+        self._high_water = max(self._high_water, len(ready))
+
+    @property
+    def dropped(self) -> int:
+        return self._dropped
+
+    @property
+    def queue_high_water(self) -> int:
+        return self._high_water
 
     def _bench_of(self, node: int) -> str:
         return self.bench if self.bench != "*" else f"bench{node}"
@@ -357,9 +415,17 @@ class CanTransport(Transport):
     def _recv_locked(self, timeout: float | None) -> tuple[str, Message] | None:
         ready, recv, feed = self._ready, self.bus.recv, self._feed
         deadline = None if timeout is None else time.monotonic() + timeout
+        monitor = self.role == Role.MONITOR
+        room = monitor or (self.stops_first and len(ready) < self.queue_size)
         try:
+            # A monitor takes all the bus holds, dropping what its queue has no room for
+            # (python-can's own queue does not grow behind it); with stops_first, what the
+            # bus holds as far as the queue has room, so that a Stop overtakes the queue.
+            while room and (frame := recv(0.0)) is not None:
+                feed(frame)
+                room = monitor or len(ready) < self.queue_size
             while not ready:
-                frame = recv(0.0)  # what the bus already holds, without the clock
+                frame = recv(0.0)
                 if frame is not None:
                     feed(frame)
                     continue
@@ -383,8 +449,45 @@ class CanTransport(Transport):
 
     def _give_up_partials(self) -> None:
         before = self._decoder.rejected
-        self._ready.extend(self._decoder.flush())
+        for item in self._decoder.flush():
+            self._queue_message(item)
         self.rejected += self._decoder.rejected - before
+
+    def claim_bench(self, board_id: int, wait_s: float) -> None:
+        """Listen ``wait_s`` s on this node before serving: any board frame (a heartbeat at
+        least every 0.2 s) is another board of this node, which may be of this bench or of
+        another bench whose name maps to the same node."""
+        if self.node is None:
+            return
+        decoder = FrameDecoder(self.node, BOARD_FRAMES)
+        deadline = time.monotonic() + wait_s
+        seen = False
+        other = 0
+        with self._recv_lock:
+            while (left := deadline - time.monotonic()) > 0 and not other:
+                try:
+                    frame = self.bus.recv(left)
+                except can.CanError as exc:
+                    raise TransportError(f"the CAN bus failed: {exc}") from None
+                if frame is None or frame.is_error_frame or frame.is_extended_id:
+                    continue
+                if frame.arbitration_id & ~NODE_MASK not in self._board_ids:
+                    self._feed(frame)  # a planner's frame: keep it for the board
+                    continue
+                if frame.arbitration_id & NODE_MASK != self.node:
+                    continue
+                seen = True
+                for _, msg in decoder.feed(frame.arbitration_id, frame.data):
+                    board = getattr(msg, "board", 0)
+                    if board and board != board_id:
+                        other = board
+        if seen:
+            who = f"board {other:#010x}" if other else "another board"
+            raise BoardConflictError(
+                f"CAN node {self.node} (bench {self.bench}) is already served by {who}: "
+                "another board of this bench, or of a bench whose name maps to the same node; "
+                "stop it, or give each bench its own --can-node"
+            )
 
     def peer_alive(self) -> bool | None:
         """Whether a board frame arrived within ``heartbeat_timeout`` s (None for a board).

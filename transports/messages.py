@@ -5,7 +5,7 @@ as the frames of ``piezo.dbc`` (see :mod:`transports.can`).  Sequence numbers
 are the plan's event ``seq``; a run is one plan sent to one board, named by a
 random 32-bit ``run`` id so that a board can tell a resend from a new run.
 
-Directions: planner → board: :class:`Steps`, :class:`Sync`;
+Directions: planner → board: :class:`Steps`, :class:`Sync`, :class:`Stop`;
 board → everyone: :class:`Ack`, :class:`Telemetry`, :class:`Reject`,
 :class:`Heartbeat`.
 """
@@ -17,6 +17,7 @@ from typing import Final
 import msgspec
 
 from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, StepEvent
+from transports.protocol import MessageKind, RejectCode, Role, Status
 
 __all__ = [
     "DIR_CCW",
@@ -31,16 +32,17 @@ __all__ = [
     "Reject",
     "Step",
     "Steps",
+    "Stop",
     "Sync",
     "Telemetry",
     "step_from_event",
 ]
 
-# Board status values (Telemetry.status, Heartbeat.status).
-STATUS_IDLE: Final = "idle"
-STATUS_ROTATING: Final = "rotating"
-STATUS_MOVING: Final = "moving"
-STATUS_FAULT: Final = "fault"
+# Board status values (Telemetry.status, Heartbeat.status): see transports.protocol.Status.
+STATUS_IDLE: Final = Status.IDLE
+STATUS_ROTATING: Final = Status.ROTATING
+STATUS_MOVING: Final = Status.MOVING
+STATUS_FAULT: Final = Status.FAULT
 
 # Telemetry.sector: 0 = no sector driven, j = sector j alone, ALL_SECTORS = all (a turn).
 ALL_SECTORS: Final = -1
@@ -66,14 +68,14 @@ class Step(msgspec.Struct, frozen=True, array_like=True):
     alpha_deg: float
 
 
-class Steps(msgspec.Struct, frozen=True, tag="steps", array_like=True):
+class Steps(msgspec.Struct, frozen=True, tag=MessageKind.STEPS.value, array_like=True):
     """A batch of consecutive steps of one run (planner → board)."""
 
     run: int
     steps: list[Step]
 
 
-class Sync(msgspec.Struct, frozen=True, tag="sync", array_like=True):
+class Sync(msgspec.Struct, frozen=True, tag=MessageKind.SYNC.value, array_like=True):
     """Place the robot: the state a (fresh) board continues from (planner → board).
 
     ``seq`` is the last step whose effect this pose includes; the board's next
@@ -85,12 +87,28 @@ class Sync(msgspec.Struct, frozen=True, tag="sync", array_like=True):
     x: float
     y: float
     alpha_deg: float
+    #: The plan's fingerprint (:func:`transports.fingerprint.plan_fingerprint`; 0: not said).
+    plan: int = 0
+    #: An explicit resume: continues a stopped run (a plain Sync of it is refused).
+    resume: bool = False
 
 
-class Ack(msgspec.Struct, frozen=True, tag="ack", array_like=True):
+class Stop(msgspec.Struct, frozen=True, tag=MessageKind.STOP.value, array_like=True):
+    """Halt at the next step boundary and drop the queue (planner → board).
+
+    ``run``: only if the board is in this run (:data:`~transports.protocol.NO_RUN`:
+    whatever it is doing).  The board answers with an :class:`Ack` of its last
+    executed step and a :class:`Heartbeat` whose status is ``stopped``.
+    """
+
+    run: int = 0
+
+
+class Ack(msgspec.Struct, frozen=True, tag=MessageKind.ACK.value, array_like=True):
     """Cumulative acknowledgement: every step of ``run`` up to ``seq`` is executed.
 
-    The pose is the board's own (integrated) pose after ``seq``.
+    The pose is the board's own (integrated) pose after ``seq``; ``board`` the
+    id of the board that sent it (0: not said).
     """
 
     run: int
@@ -98,14 +116,17 @@ class Ack(msgspec.Struct, frozen=True, tag="ack", array_like=True):
     x: float
     y: float
     alpha_deg: float
+    board: int = 0
 
 
-class Telemetry(msgspec.Struct, frozen=True, tag="tel", array_like=True):
+class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, array_like=True):
     """What the board drives and where it believes it is (board → everyone).
 
     ``time_s``: bench time (simulated when the board runs as fast as possible).
     ``sector``: 0 none, j the one sector of a move, :data:`ALL_SECTORS` on a turn.
     ``voltages``: the amplitude (V) driven on each sector, one per actuator.
+    ``eta_s``: when a long step begins (paced), the seconds until it ends (the
+    board's time model): a planner waits that long before it misses an ack.
     """
 
     run: int
@@ -116,28 +137,35 @@ class Telemetry(msgspec.Struct, frozen=True, tag="tel", array_like=True):
     alpha_deg: float
     sector: int
     voltages: list[float]
-    status: str
+    status: Status
+    eta_s: float = 0.0
+    board: int = 0
 
 
-class Reject(msgspec.Struct, frozen=True, tag="reject", array_like=True):
+class Reject(msgspec.Struct, frozen=True, tag=MessageKind.REJECT.value, array_like=True):
     """A step or message the board refused, and why (board → everyone)."""
 
     run: int
     seq: int
-    code: str
+    code: RejectCode
     detail: str
+    board: int = 0
 
 
-class Heartbeat(msgspec.Struct, frozen=True, tag="hb", array_like=True):
-    """I am alive (CAN has no liveliness; zenoh uses a token besides)."""
+class Heartbeat(msgspec.Struct, frozen=True, tag=MessageKind.HEARTBEAT.value, array_like=True):
+    """I am alive (CAN has no liveliness; zenoh uses a token besides); ``board`` is the
+    board's id (random at its first start, kept in its state file)."""
 
-    role: str
-    status: str
+    role: Role
+    status: Status
     run: int
     seq: int
+    board: int = 0
+    #: The fingerprint of the plan of ``run`` (0: not known).
+    plan: int = 0
 
 
-Message = Steps | Sync | Ack | Telemetry | Reject | Heartbeat
+Message = Steps | Sync | Stop | Ack | Telemetry | Reject | Heartbeat
 
 
 def step_from_event(event: StepEvent) -> Step:

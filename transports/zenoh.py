@@ -3,9 +3,12 @@
 Key expressions, one namespace per bench::
 
     piezo/<bench>/step        planner → board: Steps, Sync
+    piezo/<bench>/stop        planner → board: Stop (taken before anything queued)
     piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
     piezo/<bench>/telemetry   board → everyone: Telemetry
     piezo/<bench>/board       liveliness token, held while a board is up
+    piezo/<bench>/board/<id>  liveliness token of the board with that id (8 hex digits),
+                              declared when it claims the bench (:meth:`claim_bench`)
 
 Payloads are the msgpack form of :mod:`transports.messages` (see
 :mod:`transports.codec`), with the zenoh encoding
@@ -36,10 +39,14 @@ one only after zenoh's lease (``transport/link/tx/lease``, 10 s).
 Commands (steps, syncs) are put with ``CongestionControl.BLOCK``, so a slow
 board slows the planner instead of losing steps.  Received samples go into a
 zenoh FIFO channel of :data:`RECEIVE_CAPACITY` samples (filled by zenoh's own
-thread without the GIL; when full it blocks upstream, it never drops), moved by
-one thread per subscriber into a queue and decoded by the receiving thread: a
-busy receiver (a monitor logging to rerun) no longer slows zenoh's network
-thread.  Publishers are declared once per key and reused.
+thread without the GIL), moved by one thread per subscriber into a bounded
+:class:`~transports.base.Inbox` of as many and decoded by the receiving thread.
+A board's or planner's inbox, when full, makes the mover wait (and zenoh, in
+turn, the sender: flow control, nothing lost); a monitor's drops what does not
+fit and counts it (``counts()["dropped"]``), so that nothing on the bench ever
+waits for a monitor and its memory stays bounded.  A Stop is moved into the
+inbox's urgent lane: it is received before anything already queued.
+Publishers are declared once per key and reused.
 
 Closing a session right after its last put can lose the tail of what it put
 for a slow subscriber behind a router, while a fast one (the board) has it all
@@ -62,7 +69,6 @@ from __future__ import annotations
 import atexit
 import contextlib
 import json
-import queue
 import threading
 import time
 import weakref
@@ -72,15 +78,17 @@ from typing import Any, Final, Literal
 
 import zenoh
 
-from transports.base import Role, Transport, TransportError
+from transports.base import BoardConflictError, Inbox, RoleLike, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Stop, Sync, Telemetry
+from transports.protocol import Role
 
 Mode = Literal["peer", "client"]
 MODES: Final = ("peer", "client")
 
 PREFIX: Final = "piezo"
 STEP: Final = "step"
+STOP: Final = "stop"
 ACK: Final = "ack"
 TELEMETRY: Final = "telemetry"
 BOARD_TOKEN: Final = "board"
@@ -100,6 +108,7 @@ RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_i
 _SUFFIX: Final[dict[type, str]] = {
     Steps: STEP,
     Sync: STEP,
+    Stop: STOP,
     Ack: ACK,
     Reject: ACK,
     Heartbeat: ACK,
@@ -107,9 +116,9 @@ _SUFFIX: Final[dict[type, str]] = {
 }
 #: what each role listens to
 _LISTENS: Final[dict[str, tuple[str, ...]]] = {
-    "board": (STEP,),
+    "board": (STOP, STEP),
     "planner": (ACK, TELEMETRY),
-    "monitor": (STEP, ACK, TELEMETRY),
+    "monitor": (STOP, STEP, ACK, TELEMETRY),
 }
 
 
@@ -216,6 +225,7 @@ class ZenohTransport(Transport):
     needs a router: ``piezoviz router``).  ``session``: share an open session
     instead (then ``close`` leaves it open).  ``linger``: seconds after the
     last put that ``close`` waits before closing (see the module doc).
+    ``queue_size``: the messages the receive queue holds (see the module doc).
     """
 
     name = "zenoh"
@@ -223,7 +233,7 @@ class ZenohTransport(Transport):
     def __init__(
         self,
         bench: str,
-        role: Role,
+        role: RoleLike,
         *,
         config_file: str | Path | None = None,
         listen: Sequence[str] = (),
@@ -231,6 +241,7 @@ class ZenohTransport(Transport):
         mode: Mode = "peer",
         session: zenoh.Session | None = None,
         linger: float = LINGER,
+        queue_size: int = RECEIVE_CAPACITY,
     ) -> None:
         super().__init__(bench, role)
         if linger < 0:
@@ -240,10 +251,13 @@ class ZenohTransport(Transport):
         self._drains: list[threading.Thread] = []
         self._codec = MessageCodec()
         self._encoding = encoding()
-        self._queue: queue.SimpleQueue[tuple[str, bytes]] = queue.SimpleQueue()
+        if queue_size < 1:
+            raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
+        self._inbox: Inbox[tuple[str, bytes]] = Inbox(queue_size, lossy=self.role == Role.MONITOR)
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None
+        self._claim: zenoh.LivelinessToken | None = None
         self._boards: set[str] = set()
         self._lock = threading.Lock()
         self._owns_session = session is None
@@ -273,7 +287,7 @@ class ZenohTransport(Transport):
             self._subscribers.append(subscriber)
             drain = threading.Thread(
                 target=self._drain,
-                args=(subscriber.handler,),
+                args=(subscriber.handler, suffix == STOP),
                 name=f"zenoh-drain-{self.key(suffix)}",
                 daemon=True,
             )
@@ -284,19 +298,20 @@ class ZenohTransport(Transport):
         else:
             self._subscribers.append(
                 self._session.liveliness().declare_subscriber(
-                    self.key(BOARD_TOKEN), self._on_liveliness, history=True
+                    self.key(f"{BOARD_TOKEN}/**"), self._on_liveliness, history=True
                 )
             )
 
     # -- zenoh's threads and ours --------------------------------------------------
-    def _drain(self, handler: zenoh.Handler[zenoh.Sample]) -> None:
-        """Move samples from zenoh's channel to our queue until it is closed (undeclared)."""
+    def _drain(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool) -> None:
+        """Move samples from zenoh's channel to our inbox until it is closed (undeclared)."""
+        put = self._inbox.put
         while True:
             try:
                 sample = handler.recv()
             except zenoh.ZError:  # channel empty and closed
                 return
-            self._queue.put((str(sample.key_expr), sample.payload.to_bytes()))
+            put((str(sample.key_expr), sample.payload.to_bytes()), urgent=urgent)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -331,10 +346,10 @@ class ZenohTransport(Transport):
         self.sent += 1
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
-        try:
-            key, payload = self._queue.get(timeout=timeout)
-        except queue.Empty:
+        got = self._inbox.get(timeout)
+        if got is None:
             return None
+        key, payload = got
         parts = key.split("/")
         try:
             msg = self._codec.decode(payload)
@@ -345,6 +360,49 @@ class ZenohTransport(Transport):
             self.rejected += 1  # a message on a key it does not belong to
             return None
         return parts[1], msg
+
+    def claim_bench(self, board_id: int, wait_s: float) -> None:
+        """Declare this board's token and watch ``wait_s`` s for a token of another id
+        (tokens take a moment to travel, so one look is not enough); if one is up, take
+        ours back and refuse.  Two boards started at once both refuse."""
+        key = self.key(f"{BOARD_TOKEN}/*")
+        ours = f"{board_id:08x}"
+        others: set[str] = set()
+        lock = threading.Lock()
+
+        def seen(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.PUT:
+                with lock:
+                    others.add(str(sample.key_expr).rsplit("/", 1)[-1])
+
+        liveliness = self._session.liveliness()
+        token = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{ours}"))
+        watch = liveliness.declare_subscriber(key, seen, history=True)
+        try:
+            deadline = time.monotonic() + wait_s
+            while time.monotonic() < deadline:
+                with lock:
+                    if others - {ours}:
+                        break
+                time.sleep(0.02)
+            for reply in liveliness.get(key, timeout=min(wait_s, 1.0)):
+                if reply.ok is not None:
+                    seen(reply.ok)
+        except zenoh.ZError as exc:
+            token.undeclare()  # type: ignore[no-untyped-call]
+            raise TransportError(f"zenoh cannot look for other boards on {key}: {exc}") from None
+        finally:
+            watch.undeclare()  # type: ignore[no-untyped-call]
+        with lock:
+            other = sorted(others - {ours})
+        if other:
+            token.undeclare()  # type: ignore[no-untyped-call]
+            raise BoardConflictError(
+                f"bench {self.bench} is already served by board 0x{other[0]} "
+                f"(its zenoh liveliness token {self.key(BOARD_TOKEN)}/{other[0]}): "
+                "stop that one first, or use another --bench"
+            )
+        self._claim = token
 
     def peer_alive(self) -> bool | None:
         """Whether a board's liveliness token is up on this bench (None for a board)."""
@@ -357,12 +415,13 @@ class ZenohTransport(Transport):
         _OPEN.discard(self)
         if self._last_put is not None and self._owns_session:
             time.sleep(max(0.0, self._last_put + self._linger - time.monotonic()))
-        for entity in [*self._subscribers, *self._publishers.values(), self._token]:
+        for entity in [*self._subscribers, *self._publishers.values(), self._token, self._claim]:
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):  # the session went first
                     entity.undeclare()  # type: ignore[no-untyped-call]
         self._subscribers.clear()
         self._publishers.clear()
+        self._inbox.close()
         for drain in self._drains:  # their channels are closed: they end at once
             drain.join(1.0)
         self._drains.clear()
