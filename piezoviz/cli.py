@@ -30,6 +30,10 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
     "review": ("piezoviz.commands.review", "summarise a recording (.rrd); compare two"),
     "monitor": ("piezoviz.commands.monitor", "record every run on one bench or all benches"),
     "dbc": ("piezoviz.commands.dbc", "write the CAN DBC with one bench's node in the frame ids"),
+    "conformance": (
+        "piezoviz.commands.conformance",
+        "check that the board on a bench keeps the bench protocol",
+    ),
 }
 
 

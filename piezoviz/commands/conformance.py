@@ -1,0 +1,135 @@
+"""Check that the board on a bench keeps the bench protocol (a conformance kit for boards).
+
+Runs the checks of :mod:`piezoviz.conformance` against whatever board answers
+on ``--bench`` over the transport given (zenoh or CAN, the same options as
+``piezoviz run --board external``) and prints one line per check: pass or
+FAIL, and what the board did.  The exit code is 0 only when every check
+passes (1 otherwise).  Before it sends anything it says what it will move: a
+start step that places the robot (no motion), then turns of ``--turn``
+degrees and moves of ``--move`` mm, a fraction of a millimetre in all.  A
+board that holds a run (another planner's) fails the checks that need the
+bench (``busy``): run it on an idle bench.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
+from typing import Any
+
+from piezoviz.commands.board import number
+from piezoviz.errors import UsageError
+from piezoviz.options.transport import (
+    add_transport_arguments,
+    transport_from_args,
+    transport_options,
+)
+from transports.base import Transport
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from piezoviz.conformance import CHECKS, Settings
+
+    add_transport_arguments(parser)
+    defaults = Settings()
+    kit = parser.add_argument_group("conformance")
+    kit.add_argument(
+        "--actuators",
+        type=number(int, 1, 15, open_high=False),
+        default=defaults.actuators,
+        metavar="C",
+        help=f"the board's actuators (sectors), c (default {defaults.actuators})",
+    )
+    kit.add_argument(
+        "--turn",
+        type=number(float, 0.0, 90.0, open_low=True, open_high=False),
+        default=defaults.turn_deg,
+        metavar="DEG",
+        help=f"each turn (default {defaults.turn_deg:g}°)",
+    )
+    kit.add_argument(
+        "--move",
+        type=number(float, 0.0, 10.0, open_low=True, open_high=False),
+        default=defaults.move_mm,
+        metavar="MM",
+        help=f"each move (default {defaults.move_mm:g} mm)",
+    )
+    kit.add_argument(
+        "--reply-timeout",
+        type=number(float, 0.0, 60.0, open_low=True, open_high=False),
+        default=defaults.reply_s,
+        metavar="S",
+        help=f"longest wait for an answer of the board (default {defaults.reply_s:g} s)",
+    )
+    kit.add_argument(
+        "--check",
+        dest="only",
+        action="append",
+        choices=[name for name, _ in CHECKS],
+        metavar="NAME",
+        help="run only this check (repeatable): " + ", ".join(name for name, _ in CHECKS),
+    )
+
+
+@contextmanager
+def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
+    """The planner endpoint of ``args``, and what puts garbage on its wire."""
+    from piezoviz.conformance import can_garbage, zenoh_garbage
+
+    if args.transport == "can":
+        with transport_from_args(args, "planner") as transport:
+            yield transport, can_garbage(transport)
+        return
+    # zenoh: our own session, shared with the transport, carries the garbage
+    from transports.zenoh import ZenohTransport, build_config, open_session
+
+    options = transport_options(args)
+    session = open_session(
+        build_config(
+            options["config_file"],
+            listen=options["listen"],
+            connect=options["connect"],
+            mode=options["mode"],
+        )
+    )
+    try:
+        with ZenohTransport(args.bench, "planner", session=session) as transport:
+            yield transport, zenoh_garbage(session, args.bench)
+    finally:
+        session.close()  # type: ignore[no-untyped-call]
+
+
+def run(args: argparse.Namespace) -> int:
+    from piezoviz.conformance import CHECKS, Settings, describe_motion, run_checks
+
+    if args.transport == "loopback":
+        raise UsageError(
+            "piezoviz conformance: the loopback transport has no board to check: "
+            "use --transport zenoh or can"
+        )
+    if args.bench == "*":
+        raise UsageError("piezoviz conformance: --bench names one bench, not '*'")
+    settings = Settings(
+        actuators=args.actuators,
+        turn_deg=args.turn,
+        move_mm=args.move,
+        reply_s=args.reply_timeout,
+    )
+    print(describe_motion(settings, args.bench, len(args.only or CHECKS)), flush=True)
+    with _planner(args) as (transport, garbage):
+        outcomes = run_checks(
+            transport,
+            settings,
+            garbage=garbage,
+            only=args.only,
+            on_outcome=lambda outcome: print(outcome.line(), flush=True),
+        )
+    failed = [o.name for o in outcomes if not o.passed]
+    summary = f"{len(outcomes) - len(failed)}/{len(outcomes)} checks passed"
+    print(summary + (f"; failed: {', '.join(failed)}" if failed else ""), flush=True)
+    if failed:
+        print(f"piezoviz conformance: the board on bench {args.bench} failed "
+              f"{', '.join(failed)}", file=sys.stderr)  # fmt: skip
+    return 1 if failed else 0

@@ -1,0 +1,204 @@
+"""``piezoviz conformance``: the virtual board passes every check, broken boards fail theirs.
+
+The virtual board is checked over zenoh (the command, in this process, against a
+board thread), over CAN in one process (the library) and over CAN across processes
+(python-can-remote: ``piezoviz board`` and ``piezoviz conformance`` as two
+processes).  Each broken board is a few lines over the virtual board and fails at
+the check named for its fault.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Iterator
+from contextlib import contextmanager
+
+import pytest
+from test_dbc import assert_usage_error
+from test_run_processes import PIEZOVIZ, Proc
+from transport_helpers import free_port
+
+from piezoviz.board import VirtualBoard
+from piezoviz.cli import main
+from piezoviz.conformance import CHECKS, Outcome, Settings, can_garbage, run_checks
+from transports.can import CanTransport, remote_server
+from transports.messages import KIND_START, Ack, Step
+from transports.zenoh import ZenohTransport
+
+NAMES = [name for name, _ in CHECKS]
+_LINE = re.compile(r"^(pass|FAIL)  (\S+) +(.+)$")
+
+
+# -- broken boards: each a few lines over the virtual board ---------------------------------
+class AcksBeforeExecuting(VirtualBoard):
+    """Acknowledges a batch as soon as it arrives, with the pose from before it."""
+
+    def _execute(self, run: int, steps: list[Step]) -> None:
+        s = self._s
+        self.transport.send(Ack(run, steps[-1].seq, s.x, s.y, s.alpha))
+        super()._execute(run, steps)
+
+
+class ExecutesResentStepsTwice(VirtualBoard):
+    """Takes a batch that begins at or before its last step as new steps."""
+
+    def _execute(self, run: int, steps: list[Step]) -> None:
+        if steps[0].seq <= self._s.last and steps[0].kind != KIND_START:
+            self._s.last = steps[0].seq - 1
+        super()._execute(run, steps)
+
+
+class NeverHeartbeats(VirtualBoard):
+    """Answers everything, but never says it is alive."""
+
+    def heartbeat(self, status: str = "idle") -> None:
+        pass
+
+
+@contextmanager
+def can_bench(board: type[VirtualBoard], channel: str) -> Iterator[CanTransport]:
+    """A planner endpoint on an in-process CAN bus with ``board`` serving bench lab7."""
+    with (
+        CanTransport("lab7", "board", channel=channel) as board_end,
+        board(board_end),
+        CanTransport("lab7", "planner", channel=channel) as planner,
+    ):
+        yield planner
+
+
+def failed(outcomes: list[Outcome]) -> dict[str, str]:
+    return {o.name: o.seen for o in outcomes if not o.passed}
+
+
+def parse_report(stdout: str) -> dict[str, tuple[bool, str]]:
+    """The check lines of ``piezoviz conformance``'s output: name -> (passed, seen)."""
+    checks = {}
+    for line in stdout.splitlines():
+        found = _LINE.match(line)
+        if found is not None:
+            checks[found[2]] = (found[1] == "pass", found[3])
+    return checks
+
+
+# -- the virtual board passes -----------------------------------------------------------------
+def test_the_virtual_board_passes_over_can_in_one_process() -> None:
+    with can_bench(VirtualBoard, "conf-ok") as planner:
+        outcomes = run_checks(planner, garbage=can_garbage(planner))
+    assert [o.name for o in outcomes] == NAMES
+    assert failed(outcomes) == {}
+    assert "garbage frames on node 7" in outcomes[NAMES.index("garbage-survived")].seen
+
+
+def test_the_virtual_board_passes_over_zenoh(capsys: pytest.CaptureFixture[str]) -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ZenohTransport("conf-z", "board", listen=[endpoint]) as board_end,
+        VirtualBoard(board_end) as board,
+    ):
+        code = main(["conformance", "--bench", "conf-z", "--connect", endpoint])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    lines = out.splitlines()
+    assert lines[0].startswith("conformance on bench conf-z: 7 checks")  # said before it moved
+    assert "at most 0.107 mm" in lines[0]
+    report = parse_report(out)
+    assert list(report) == NAMES
+    assert all(passed for passed, _ in report.values()), out
+    assert "garbage payloads on piezo/conf-z/step" in report["garbage-survived"][1]
+    assert lines[-1] == "7/7 checks passed"
+    assert board.transport.rejected > 200  # the garbage reached the board and was counted
+
+
+@pytest.mark.slow
+def test_the_virtual_board_passes_over_can_across_processes() -> None:
+    with remote_server(free_port()) as url:
+        wire = ["--transport", "can", "--can-interface", "remote", "--can-channel", url]
+        board = Proc([*PIEZOVIZ, "board", "--bench", "lab7", *wire])
+        try:
+            board.wait_for_line("ready")
+            kit = Proc([*PIEZOVIZ, "conformance", "--bench", "lab7", *wire])
+            code, out, err = kit.finish(120)
+        finally:
+            board.stop()
+    assert code == 0, out + err
+    report = parse_report(out)
+    assert list(report) == NAMES
+    assert all(passed for passed, _ in report.values()), out
+
+
+# -- broken boards fail at their check ------------------------------------------------------
+@pytest.mark.parametrize(
+    ("board", "check", "says"),
+    [
+        (AcksBeforeExecuting, "in-order-acks", "the ack of step 2 says"),
+        (ExecutesResentStepsTwice, "idempotent-resend", "steps 3..4 sent again"),
+        (NeverHeartbeats, "heartbeat", "0 board heartbeat(s)"),
+    ],
+    ids=lambda v: v.__name__ if isinstance(v, type) else None,
+)
+def test_a_broken_board_fails_at_its_check(
+    board: type[VirtualBoard], check: str, says: str
+) -> None:
+    with can_bench(board, f"conf-{board.__name__}") as planner:
+        outcomes = run_checks(planner, garbage=can_garbage(planner))
+    fails = failed(outcomes)
+    assert check in fails, fails
+    assert says in fails[check]
+    # the first failure is the fault's own check; the checks that do not look at it pass
+    assert next(name for name in NAMES if name in fails) == check
+    assert "heartbeat" in fails or board is not NeverHeartbeats
+    assert {"unknown-run-refused"} & set(fails) == set()
+    if board is not AcksBeforeExecuting:  # its acks lie about the pose in every check
+        assert set(fails) == {check}
+
+
+def test_the_command_exits_1_and_names_the_failed_check(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    # A board that never heartbeats, behind the command over zenoh.
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ZenohTransport("conf-m", "board", listen=[endpoint]) as board_end,
+        NeverHeartbeats(board_end),
+    ):
+        code = main(["conformance", "--bench", "conf-m", "--connect", endpoint,
+                     "--check", "heartbeat", "--check", "gap-refused"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 1
+    report = parse_report(captured.out)
+    assert list(report) == ["heartbeat", "gap-refused"]
+    assert report["heartbeat"][0] is False
+    assert report["gap-refused"][0] is True
+    assert captured.out.splitlines()[-1] == "1/2 checks passed; failed: heartbeat"
+    assert captured.err.strip().splitlines() == [
+        "piezoviz conformance: the board on bench conf-m failed heartbeat"
+    ]
+
+
+def test_no_board_fails_every_check_without_hanging() -> None:
+    with CanTransport("lab9", "planner", channel="conf-none") as planner:
+        settings = Settings(reply_s=0.2, settle_s=0.05, listen_s=0.3)
+        outcomes = run_checks(planner, settings, garbage=can_garbage(planner))
+    assert [o.name for o in outcomes if not o.passed] == NAMES
+    assert all("no ack" in o.seen or "0 board heartbeat" in o.seen or "got nothing" in o.seen
+               for o in outcomes), outcomes  # fmt: skip
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["conformance", "--transport", "loopback"],
+        ["conformance", "--bench", "*"],
+        ["conformance", "--check", "nonsense"],
+        ["conformance", "--turn", "0"],
+        ["conformance", "--turn", "91"],
+        ["conformance", "--move", "-1"],
+        ["conformance", "--actuators", "16"],
+        ["conformance", "--reply-timeout", "nan"],
+    ],
+    ids=" ".join,
+)
+def test_bad_input_is_one_line_and_exit_2(
+    argv: list[str], capsys: pytest.CaptureFixture[str]
+) -> None:
+    assert_usage_error(argv, capsys)
