@@ -1,0 +1,246 @@
+"""``docs/protocol.md`` holds for the code: its tables are read back and compared.
+
+Every table of the document that states a fact of the wire is marked with an
+HTML comment (``<!-- table: frames -->``) and is compared, cell by cell, with
+what this module renders from the code: frames and signals from
+``transports/piezo.dbc`` (through cantools), value tables from the DBC and the
+protocol's enums, messages from the msgspec structs, zenoh keys and timing
+constants from the modules that define them.  ``python tests/test_dbc_doc.py``
+prints the tables as they should be; ``--write`` puts them into the document.
+"""
+
+from __future__ import annotations
+
+import re
+import struct
+import sys
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any, Final
+
+import msgspec
+import pytest
+
+from piezoviz import bench, board
+from transports import can, canframes, zenoh
+from transports import messages as wire
+from transports.canframes import load_database
+
+DOC: Final = Path(__file__).parent.parent / "docs" / "protocol.md"
+_MARK: Final = re.compile(r"^<!-- table: (?P<name>[a-z-]+) -->$")
+
+Rows = list[list[str]]
+
+
+def _num(value: float | None) -> str:
+    """A number as the document writes it: integers plain, others in %g (1e-09 → 1e-9)."""
+    assert value is not None, "a DBC signal without a range"
+    if float(value).is_integer() and abs(value) < 1e15:
+        return str(int(value))
+    text = f"{value:.12g}"
+    mantissa, e, exponent = text.partition("e")
+    return f"{mantissa}e{int(exponent)}" if e else text
+
+
+def frames() -> Rows:
+    """Every DBC frame: name, id at node 0, sender, length, its comment."""
+    return [
+        [m.name, f"0x{m.frame_id:03X}", m.senders[0].lower(), str(m.length), m.comment or ""]
+        for m in sorted(load_database().messages, key=lambda m: m.frame_id)
+    ]
+
+
+def signals() -> Rows:
+    """Every DBC signal: frame, name, bits, type, scale, unit, range."""
+    rows = []
+    for m in sorted(load_database().messages, key=lambda m: m.frame_id):
+        for s in sorted(m.signals, key=lambda s: s.start):
+            kind = ("signed" if s.is_signed else "unsigned") + (", enumerated" if s.choices else "")
+            rows.append(
+                [
+                    m.name,
+                    s.name,
+                    f"{s.start}..{s.start + s.length - 1}",
+                    kind,
+                    _num(s.scale),
+                    s.unit or "",
+                    f"{_num(s.minimum)} .. {_num(s.maximum)}",
+                ]
+            )
+    return rows
+
+
+def values() -> Rows:
+    """Every DBC value table: frame.signal, raw value, name."""
+    rows = []
+    for m in sorted(load_database().messages, key=lambda m: m.frame_id):
+        for s in sorted(m.signals, key=lambda s: s.start):
+            for raw, name in (s.choices or {}).items():
+                rows.append([f"{m.name}.{s.name}", str(raw), str(name)])
+    return rows
+
+
+def message_fields() -> Rows:
+    """Every message: its msgpack tag and fields, in wire order."""
+    rows = []
+    for cls in (wire.Steps, wire.Sync, wire.Ack, wire.Telemetry, wire.Reject, wire.Heartbeat):
+        info = msgspec.inspect.type_info(cls)
+        assert isinstance(info, msgspec.inspect.StructType)
+        fields = ", ".join(f.name for f in info.fields)
+        rows.append([cls.__name__, str(info.tag), fields])
+    info = msgspec.inspect.type_info(wire.Step)
+    assert isinstance(info, msgspec.inspect.StructType)
+    rows.append(["Step", "", ", ".join(f.name for f in info.fields)])
+    return rows
+
+
+def zenoh_keys() -> Rows:
+    """The zenoh key of each kind of message."""
+    p = zenoh.PREFIX
+    return [
+        [f"{p}/<bench>/{zenoh.STEP}", "planner", "Steps, Sync"],
+        [f"{p}/<bench>/{zenoh.ACK}", "board", "Ack, Reject, Heartbeat"],
+        [f"{p}/<bench>/{zenoh.TELEMETRY}", "board", "Telemetry"],
+        [f"{p}/<bench>/{zenoh.BOARD_TOKEN}", "board", "liveliness token"],
+    ]
+
+
+def constants() -> Rows:
+    """The numbers of the protocol and where the code defines them."""
+    cfg = board.BoardConfig()
+    table: list[tuple[str, Any, str]] = [
+        ("heartbeat period", cfg.heartbeat_interval_s, "s"),
+        ("board lost after (CAN, no board frame)", can.HEARTBEAT_TIMEOUT_S, "s"),
+        ("lease", board.DEFAULT_LEASE_S, "s"),
+        ("planner keep-alive after", bench.KEEPALIVE_S, "s"),
+        ("ack timeout", bench.DEFAULT_ACK_TIMEOUT_S, "s"),
+        ("resends in a row before giving up", bench.DEFAULT_RESEND_LIMIT, ""),
+        ("board timeout", bench.DEFAULT_BOARD_TIMEOUT_S, "s"),
+        ("window", bench.DEFAULT_WINDOW, "steps"),
+        ("batch", bench.DEFAULT_BATCH, "steps"),
+        ("paced ack interval", cfg.ack_interval_s, "s"),
+        ("telemetry interval", cfg.telemetry_interval_s, "s"),
+        ("longest move", board.MAX_DS_MM, "mm"),
+        ("largest turn", canframes.MAX_THETA, "°"),
+        ("steps per BATCH frame", canframes.MAX_BATCH, "steps"),
+        ("partial batch given up after", can.PARTIAL_TIMEOUT, "s"),
+        ("no run", board.NO_RUN, "run id"),
+    ]
+    return [[name, _num(value), unit] for name, value, unit in table]
+
+
+def state_file() -> Rows:
+    """The board state file's fields: offset, bytes, type, name."""
+    layout = board._STATE.format
+    names = ["magic", "crc32", "run", "last", "x", "y", "alpha", "time"]
+    types = {"4s": "bytes", "I": "u32", "Q": "u64", "q": "i64", "d": "f64"}
+    codes = re.findall(r"\d*[A-Za-z]", layout.lstrip("<"))
+    rows, offset = [], 0
+    for name, code in zip(names, codes, strict=True):
+        size = struct.calcsize("<" + code)
+        rows.append([str(offset), str(size), types[code], name])
+        offset += size
+    assert offset == board._STATE.size
+    return rows
+
+
+TABLES: Final[dict[str, tuple[Callable[[], Rows], list[str]]]] = {
+    "frames": (frames, ["frame", "id (node 0)", "sent by", "bytes", "what it says"]),
+    "signals": (signals, ["frame", "signal", "bits", "type", "scale", "unit", "range"]),
+    "values": (values, ["signal", "raw", "name"]),
+    "messages": (message_fields, ["message", "msgpack tag", "fields, in order"]),
+    "zenoh-keys": (zenoh_keys, ["key", "put by", "carries"]),
+    "constants": (constants, ["what", "value", "unit"]),
+    "state-file": (state_file, ["offset", "bytes", "type", "field"]),
+}
+
+
+def render(name: str) -> str:
+    """The markdown of table ``name``, as the document should hold it."""
+    make, header = TABLES[name]
+    lines = [f"<!-- table: {name} -->", "| " + " | ".join(header) + " |"]
+    lines.append("|" + "|".join("---" for _ in header) + "|")
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in make()]
+    return "\n".join(lines)
+
+
+def _cell(text: str) -> str:
+    """A table cell: keys in backticks, ``|`` escaped."""
+    if re.fullmatch(r"[\w./<>-]+", text) and "/" in text:
+        return f"`{text}`"
+    return text.replace("|", "\\|")
+
+
+def doc_tables(text: str) -> dict[str, Rows]:
+    """The marked tables of a markdown text: name -> rows (header and rule dropped)."""
+    tables: dict[str, Rows] = {}
+    lines = text.splitlines()
+    for i, line in enumerate(lines):
+        found = _MARK.match(line.strip())
+        if found is None:
+            continue
+        rows = []
+        for row in lines[i + 1 :]:
+            if not row.startswith("|"):
+                break
+            cells = re.split(r"(?<!\\)\|", row.strip()[1:-1])
+            rows.append([c.strip().strip("`").replace("\\|", "|") for c in cells])
+        assert found["name"] not in tables, f"table {found['name']} twice"
+        tables[found["name"]] = rows[2:]
+    return tables
+
+
+@pytest.fixture(scope="module")
+def document() -> dict[str, Rows]:
+    return doc_tables(DOC.read_text(encoding="utf-8"))
+
+
+@pytest.mark.parametrize("name", list(TABLES))
+def test_the_documents_table_is_the_codes(name: str, document: dict[str, Rows]) -> None:
+    assert name in document, f"docs/protocol.md has no table {name}; it should be:\n{render(name)}"
+    want = [[c.strip("`") for c in row] for row in TABLES[name][0]()]
+    assert document[name] == want, f"docs/protocol.md's table {name} should be:\n{render(name)}"
+
+
+def test_the_value_tables_are_the_transports_codes() -> None:
+    got: dict[str, dict[int, str]] = {}
+    for signal, raw, name in values():
+        got.setdefault(signal, {})[int(raw)] = name
+    assert got["STEP.kind"] == {0: "start", 1: "rotate", 2: "move"}
+    assert got["STEP.direction"] == {0: "none", 1: "cw", 2: "ccw"}
+    assert got["REJECT.code"] == dict(enumerate(canframes.REJECT_CODES))
+    assert got["HEARTBEAT.status"] == dict(enumerate(canframes.STATUSES))
+    assert got["BOARD_HEADING.status"] == got["HEARTBEAT.status"]
+    assert got["HEARTBEAT.role"] == dict(enumerate(canframes.ROLES))
+    assert set(board.REJECT_CODES) <= set(got["REJECT.code"].values())
+
+
+def test_a_table_that_differs_is_caught() -> None:
+    text = "\n".join(render(name) for name in TABLES).replace("0x200", "0x201")
+    parsed = doc_tables(text)
+    assert parsed["frames"] != frames()
+    assert parsed["signals"] == [[c.strip("`") for c in row] for row in signals()]
+
+
+def rewrite(text: str) -> str:
+    """``text`` with every marked table replaced by the code's."""
+    lines, out, skipping = text.splitlines(), [], False
+    for line in lines:
+        if skipping and line.startswith("|"):
+            continue
+        skipping = False
+        found = _MARK.match(line.strip())
+        if found is not None and found["name"] in TABLES:
+            out.append(render(found["name"]))
+            skipping = True
+        else:
+            out.append(line)
+    return "\n".join(out) + "\n"
+
+
+if __name__ == "__main__":
+    if sys.argv[1:] == ["--write"]:  # regenerate the tables of docs/protocol.md in place
+        DOC.write_text(rewrite(DOC.read_text(encoding="utf-8")), encoding="utf-8")
+    else:
+        for table in TABLES:
+            sys.stdout.write(render(table) + "\n\n")
