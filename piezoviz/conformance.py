@@ -58,6 +58,7 @@ from transports.messages import (
     Steps,
     Telemetry,
 )
+from transports.protocol import NO_RUN, RejectCode, Role
 
 __all__ = [
     "CHECKS",
@@ -300,7 +301,9 @@ def check_heartbeat(probe: Probe) -> Outcome:
     probe.listen(probe.settings.listen_s)
     end = time.monotonic()
     times = [
-        t for t, m in probe.heard if t >= start and isinstance(m, Heartbeat) and m.role == "board"
+        t
+        for t, m in probe.heard
+        if t >= start and isinstance(m, Heartbeat) and m.role == Role.BOARD
     ]
     if len(times) < 2:
         return Outcome(
@@ -323,7 +326,7 @@ def check_heartbeat(probe: Probe) -> Outcome:
 
 def check_in_order_acks(probe: Probe) -> Outcome:
     """Cumulative, in-order acks of two batches sent back to back; each ack's pose is
-    the pose after its step; no later report of the run is behind an ack."""
+    the pose after its step; no later heartbeat is behind an ack, telemetry never goes back."""
     name = "in-order-acks"
     since = time.monotonic()
     with probe.new_run() as run:
@@ -344,17 +347,24 @@ def check_in_order_acks(probe: Probe) -> Outcome:
     for ack in run.acks:
         if (why := run.pose_error(ack)) is not None:
             return Outcome(name, False, f"{why}: acknowledged before it was executed?")
-    acked = -1
-    for msg in [m for t, m in probe.heard if t >= since]:
-        if isinstance(msg, Ack) and msg.run == run.run:
+    # Heartbeats travel in order with acks (zenoh: one key), telemetry among itself.
+    acked = reported = -1
+    for msg in [m for t, m in probe.heard if t >= since and getattr(m, "run", None) == run.run]:
+        if isinstance(msg, Ack):
             acked = max(acked, msg.seq)
-        elif isinstance(msg, Telemetry | Heartbeat) and msg.run == run.run and msg.seq < acked:
-            kind = type(msg).__name__.lower()
+        elif isinstance(msg, Heartbeat) and msg.seq < acked:
             return Outcome(
                 name,
                 False,
-                f"step {acked} was acknowledged, then a {kind} said the last executed is {msg.seq}",
+                f"step {acked} was acknowledged, then a heartbeat said the last executed is "
+                f"{msg.seq}",
             )
+        elif isinstance(msg, Telemetry):
+            if msg.seq < reported:
+                return Outcome(
+                    name, False, f"telemetry went back from step {reported} to {msg.seq}"
+                )
+            reported = msg.seq
     return Outcome(
         name,
         True,
@@ -404,7 +414,7 @@ def check_gap_refused(probe: Probe) -> Outcome:
         run.acks.clear()
         run.send(4, 5)  # step 3 missing
         reject = run.reject()
-        if reject is None or reject.code != "gap" or reject.seq != 4:
+        if reject is None or reject.code != RejectCode.GAP or reject.seq != 4:
             got = "nothing" if reject is None else f"{reject.code} of step {reject.seq}"
             beyond = [a.seq for a in run.acks if a.seq > 2]
             return Outcome(
@@ -436,7 +446,7 @@ def check_busy_while_leased(probe: Probe) -> Outcome:
         with probe.new_run() as second:
             second.send(0, 2)
             reject = second.reject()
-            if reject is None or reject.code != "busy":
+            if reject is None or reject.code != RejectCode.BUSY:
                 got = "nothing" if reject is None else f"{reject.code} of step {reject.seq}"
                 return Outcome(
                     name,
@@ -474,10 +484,10 @@ def check_unknown_run_refused(probe: Probe) -> Outcome:
     settle = probe.settings.settle_s
     seen = []
     for label, run, first in (("no start step", probe.new_run(), 3), ("run id 0", None, 0)):
-        target = run if run is not None else Run(probe, 0)
+        target = run if run is not None else Run(probe, NO_RUN)
         target.send(first, first + 1)
         reject = target.reject()
-        if reject is None or reject.code != "unknown-run":
+        if reject is None or reject.code != RejectCode.UNKNOWN_RUN:
             got = "nothing" if reject is None else f"{reject.code} of step {reject.seq}"
             return Outcome(name, False, f"{label}: expected unknown-run, got {got}")
         probe.listen(settle)

@@ -22,12 +22,14 @@ import msgspec
 import pytest
 
 from piezoviz import bench, board
+from piezoviz.conformance import CHECKS
 from transports import can, canframes, zenoh
 from transports import messages as wire
 from transports.canframes import load_database
+from transports.protocol import Direction, RejectCode, Role, Status, StepKind, can_values
 
 DOC: Final = Path(__file__).parent.parent / "docs" / "protocol.md"
-_MARK: Final = re.compile(r"^<!-- table: (?P<name>[a-z-]+) -->$")
+_MARK: Final = re.compile(r"^<!-- (?P<what>table|codes): (?P<name>[a-z-]+) -->$")
 
 Rows = list[list[str]]
 
@@ -185,8 +187,9 @@ def doc_tables(text: str) -> dict[str, Rows]:
                 break
             cells = re.split(r"(?<!\\)\|", row.strip()[1:-1])
             rows.append([c.strip().strip("`").replace("\\|", "|") for c in cells])
-        assert found["name"] not in tables, f"table {found['name']} twice"
-        tables[found["name"]] = rows[2:]
+        key = found["name"] if found["what"] == "table" else f"codes: {found['name']}"
+        assert key not in tables, f"table {key} twice"
+        tables[key] = rows[2:]
     return tables
 
 
@@ -202,17 +205,30 @@ def test_the_documents_table_is_the_codes(name: str, document: dict[str, Rows]) 
     assert document[name] == want, f"docs/protocol.md's table {name} should be:\n{render(name)}"
 
 
-def test_the_value_tables_are_the_transports_codes() -> None:
+#: Hand-written tables whose first column must name exactly these, in this order.
+CODES: Final[dict[str, Callable[[], list[str]]]] = {
+    "reject": lambda: [c.value for c in RejectCode],
+    "message": lambda: [m[0] for m in message_fields() if m[1]],
+    "check": lambda: [name for name, _ in CHECKS],
+}
+
+
+@pytest.mark.parametrize("name", list(CODES))
+def test_the_documents_list_of_codes_is_the_codes(name: str, document: dict[str, Rows]) -> None:
+    assert f"codes: {name}" in document
+    assert [row[0] for row in document[f"codes: {name}"]] == CODES[name]()
+
+
+def test_the_value_tables_are_the_protocols_enums() -> None:
     got: dict[str, dict[int, str]] = {}
     for signal, raw, name in values():
         got.setdefault(signal, {})[int(raw)] = name
-    assert got["STEP.kind"] == {0: "start", 1: "rotate", 2: "move"}
-    assert got["STEP.direction"] == {0: "none", 1: "cw", 2: "ccw"}
-    assert got["REJECT.code"] == dict(enumerate(canframes.REJECT_CODES))
-    assert got["HEARTBEAT.status"] == dict(enumerate(canframes.STATUSES))
-    assert got["BOARD_HEADING.status"] == got["HEARTBEAT.status"]
-    assert got["HEARTBEAT.role"] == dict(enumerate(canframes.ROLES))
-    assert set(board.REJECT_CODES) <= set(got["REJECT.code"].values())
+    assert got["STEP.kind"] == {int(k): k.name.lower() for k in StepKind}
+    assert got["STEP.direction"] == {int(d): d.name.lower() for d in Direction}
+    assert got["REJECT.code"] == can_values(RejectCode)
+    assert got["HEARTBEAT.status"] == can_values(Status)
+    assert got["BOARD_HEADING.status"] == can_values(Status)
+    assert got["HEARTBEAT.role"] == can_values(Role)
 
 
 def test_a_table_that_differs_is_caught() -> None:
@@ -230,7 +246,7 @@ def rewrite(text: str) -> str:
             continue
         skipping = False
         found = _MARK.match(line.strip())
-        if found is not None and found["name"] in TABLES:
+        if found is not None and found["what"] == "table" and found["name"] in TABLES:
             out.append(render(found["name"]))
             skipping = True
         else:
