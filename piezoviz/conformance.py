@@ -170,12 +170,17 @@ def describe_motion(settings: Settings, bench: str, checks: int = 0) -> str:
     reach = max(math.hypot(x - x0, y - y0) for x, y, _ in poses)
     swing = max(_angle_diff(a, a0 % 360.0) for _, _, a in poses)
     return (
-        f"conformance on bench {bench}: {checks or len(CHECKS)} checks, each in runs of at most "
-        f"{MAX_RUN_STEPS} steps that place the robot at x={x0:g} mm, y={y0:g} mm, α={a0:g}° "
-        f"(a start step: no motion), then turn {settings.turn_deg:g}° (ccw, then back cw) and "
-        f"move {settings.move_mm:g} mm on actuators 1..{settings.actuators} in turn: at most "
-        f"{reach:.3g} mm from there and {swing:g}° off its heading"
+        f"conformance on bench {bench}: {_count(checks or len(CHECKS), 'check')}, each in runs "
+        f"of at most {MAX_RUN_STEPS} steps that place the robot at x={x0:g} mm, y={y0:g} mm, "
+        f"α={a0:g}° (a start step: no motion), then turn {settings.turn_deg:g}° "
+        f"(ccw, then back cw) and move {settings.move_mm:g} mm on actuators "
+        f"1..{settings.actuators} in turn: at most {reach:.3g} mm from there and {swing:g}° "
+        "off its heading"
     )
+
+
+def _count(n: int, what: str) -> str:
+    return f"{n} {what}" + ("" if n == 1 else "s")
 
 
 def _angle_diff(a: float, b: float) -> float:
@@ -263,19 +268,34 @@ class Run:
         self.probe.send(Steps(self.run, []))
 
     def pose_error(self, ack: Ack) -> str | None:
-        """Why ``ack``'s pose is not the pose after its step (None when it is)."""
+        """Why ``ack``'s pose is not the pose after its step (None when it is), and
+        which earlier step's pose it is, if any (an ack before the execution)."""
         s = self.probe.settings
         if not 0 <= ack.seq <= MAX_RUN_STEPS:
             return f"an ack of step {ack.seq}, which was never sent"
-        x, y, a = probe_poses(s, ack.seq)[ack.seq]
-        off_mm = math.hypot(ack.x - x, ack.y - y)
-        off_deg = _angle_diff(ack.alpha_deg, a)
-        if off_mm <= s.tolerance_mm and off_deg <= s.tolerance_deg:
+        poses = probe_poses(s, ack.seq)
+
+        def off(pose: Pose) -> tuple[float, float]:
+            return math.hypot(ack.x - pose[0], ack.y - pose[1]), _angle_diff(ack.alpha_deg, pose[2])
+
+        def close(pose: Pose) -> bool:
+            off_mm, off_deg = off(pose)
+            return off_mm <= s.tolerance_mm and off_deg <= s.tolerance_deg
+
+        x, y, a = poses[ack.seq]
+        if close((x, y, a)):
             return None
+        off_mm, off_deg = off((x, y, a))
+        earlier = [k for k in range(ack.seq) if close(poses[k])]
+        why = (
+            f"the pose after step {earlier[-1]}: acknowledged before it was executed"
+            if earlier
+            else "no step's pose: slip, or executed twice? (--tolerance)"
+        )
         return (
             f"the ack of step {ack.seq} says x={ack.x:.6g} y={ack.y:.6g} α={ack.alpha_deg:.6g}°, "
             f"but step {ack.seq} ends at x={x:.6g} y={y:.6g} α={a:.6g}° "
-            f"({off_mm:.3g} mm, {off_deg:.3g}° off)"
+            f"({off_mm:.3g} mm, {off_deg:.3g}° off; {why})"
         )
 
     def __enter__(self) -> Run:
@@ -346,7 +366,7 @@ def check_in_order_acks(probe: Probe) -> Outcome:
         return Outcome(name, False, f"acks out of order: {_fmt_acks(run.acks)}")
     for ack in run.acks:
         if (why := run.pose_error(ack)) is not None:
-            return Outcome(name, False, f"{why}: acknowledged before it was executed?")
+            return Outcome(name, False, why)
     # Heartbeats travel in order with acks (zenoh: one key), telemetry among itself.
     acked = reported = -1
     for msg in [m for t, m in probe.heard if t >= since and getattr(m, "run", None) == run.run]:
@@ -389,7 +409,7 @@ def check_idempotent_resend(probe: Probe) -> Outcome:
             return Outcome(
                 name,
                 False,
-                f"steps 3..4 sent again: {why or f'ack of {again.seq}'} (executed twice?)",
+                f"steps 3..4 sent again: {why or f'ack of {again.seq}'}",
             )
         overlap = run.step(2, 6)
         if overlap is None:

@@ -130,7 +130,7 @@ def test_the_virtual_board_passes_over_can_across_processes() -> None:
 @pytest.mark.parametrize(
     ("board", "check", "says"),
     [
-        (AcksBeforeExecuting, "in-order-acks", "the ack of step 2 says"),
+        (AcksBeforeExecuting, "in-order-acks", "acknowledged before it was executed"),
         (ExecutesResentStepsTwice, "idempotent-resend", "steps 3..4 sent again"),
         (NeverHeartbeats, "heartbeat", "0 board heartbeat(s)"),
     ],
@@ -195,6 +195,8 @@ def test_no_board_fails_every_check_without_hanging() -> None:
         ["conformance", "--move", "-1"],
         ["conformance", "--actuators", "16"],
         ["conformance", "--reply-timeout", "nan"],
+        ["conformance", "--tolerance", "0.01"],
+        ["conformance", "--tolerance", "0", "1"],
     ],
     ids=" ".join,
 )

@@ -64,6 +64,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"longest wait for an answer of the board (default {defaults.reply_s:g} s)",
     )
     kit.add_argument(
+        "--tolerance",
+        nargs=2,
+        type=number(float, 0.0, open_low=True),
+        default=(defaults.tolerance_mm, defaults.tolerance_deg),
+        metavar=("MM", "DEG"),
+        help="how far an acknowledged pose may be from the steps' (default "
+        f"{defaults.tolerance_mm:g} mm {defaults.tolerance_deg:g}°; a board that reports a "
+        "measured pose needs more, but less than a move and a turn to still catch an early ack)",
+    )
+    kit.add_argument(
         "--check",
         dest="only",
         action="append",
@@ -116,6 +126,8 @@ def run(args: argparse.Namespace) -> int:
         turn_deg=args.turn,
         move_mm=args.move,
         reply_s=args.reply_timeout,
+        tolerance_mm=args.tolerance[0],
+        tolerance_deg=args.tolerance[1],
     )
     print(describe_motion(settings, args.bench, len(args.only or CHECKS)), flush=True)
     with _planner(args) as (transport, garbage):
