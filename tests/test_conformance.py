@@ -23,6 +23,7 @@ from piezoviz.cli import main
 from piezoviz.conformance import CHECKS, Outcome, Settings, can_garbage, run_checks
 from transports.can import CanTransport, remote_server
 from transports.messages import KIND_START, Ack, Step
+from transports.protocol import Status
 from transports.zenoh import ZenohTransport
 
 NAMES = [name for name, _ in CHECKS]
@@ -34,8 +35,7 @@ class AcksBeforeExecuting(VirtualBoard):
     """Acknowledges a batch as soon as it arrives, with the pose from before it."""
 
     def _execute(self, run: int, steps: list[Step]) -> None:
-        s = self._s
-        self.transport.send(Ack(run, steps[-1].seq, s.x, s.y, s.alpha))
+        self.transport.send(Ack(run, steps[-1].seq, *self.pose))
         super()._execute(run, steps)
 
 
@@ -43,15 +43,15 @@ class ExecutesResentStepsTwice(VirtualBoard):
     """Takes a batch that begins at or before its last step as new steps."""
 
     def _execute(self, run: int, steps: list[Step]) -> None:
-        if steps[0].seq <= self._s.last and steps[0].kind != KIND_START:
-            self._s.last = steps[0].seq - 1
+        if steps[0].seq <= self.last_seq and steps[0].kind != KIND_START:
+            self._robot.last = steps[0].seq - 1
         super()._execute(run, steps)
 
 
 class NeverHeartbeats(VirtualBoard):
     """Answers everything, but never says it is alive."""
 
-    def heartbeat(self, status: str = "idle") -> None:
+    def heartbeat(self, status: Status | None = None) -> None:
         pass
 
 

@@ -22,6 +22,7 @@ import msgspec
 import pytest
 
 from piezoviz import bench, board
+from piezoviz.board.state import MAGIC, RECORD
 from piezoviz.conformance import CHECKS
 from transports import can, canframes, zenoh
 from transports import messages as wire
@@ -133,16 +134,16 @@ def constants() -> Rows:
 
 def state_file() -> Rows:
     """The board state file's fields: offset, bytes, type, name."""
-    layout = board._STATE.format
-    names = ["magic", "crc32", "run", "last", "x", "y", "alpha", "time"]
+    names = ["magic", "crc32", "run", "last", "x", "y", "alpha", "time", "board_id", "plan",
+             "flags"]  # fmt: skip
     types = {"4s": "bytes", "I": "u32", "Q": "u64", "q": "i64", "d": "f64"}
-    codes = re.findall(r"\d*[A-Za-z]", layout.lstrip("<"))
+    codes = re.findall(r"\d+s|[A-Za-z]", RECORD.format.lstrip("<"))
     rows, offset = [], 0
     for name, code in zip(names, codes, strict=True):
         size = struct.calcsize("<" + code)
         rows.append([str(offset), str(size), types[code], name])
         offset += size
-    assert offset == board._STATE.size
+    assert offset == RECORD.size
     return rows
 
 
@@ -229,6 +230,18 @@ def test_the_value_tables_are_the_protocols_enums() -> None:
     assert got["HEARTBEAT.status"] == can_values(Status)
     assert got["BOARD_HEADING.status"] == can_values(Status)
     assert got["HEARTBEAT.role"] == can_values(Role)
+
+
+def test_the_documents_numbers_in_prose_are_the_codes() -> None:
+    text = " ".join(DOC.read_text(encoding="utf-8").split())
+    assert f"one record of {RECORD.size} bytes" in text
+    assert f"CRC-32 of bytes 8..{RECORD.size - 1}" in text
+    assert f"`magic` is `{MAGIC.decode()}`" in text
+    assert f"mask `0x{canframes.FRAME_ID_MASK:03X}`" in text
+    assert f"node`, 0..{canframes.MAX_NODE}" in text
+    heartbeat = load_database().get_message_by_name("HEARTBEAT")
+    longest = int(heartbeat.get_signal_by_name("seq").maximum or 0) + 1
+    assert f"on CAN a run has at most {longest:,} steps" in text
 
 
 def test_a_table_that_differs_is_caught() -> None:
