@@ -305,8 +305,21 @@ class Run:
         self.release()
 
 
-def _no_ack(what: str, seq: int, seconds: float) -> str:
-    return f"no ack of {what} step {seq} within {seconds:g} s"
+def _no_ack(run: Run, what: str, seq: int) -> str:
+    """No ack of ``seq``: say so, and what the board refused of the run meanwhile."""
+    text = f"no ack of {what} step {seq} within {run.probe.settings.reply_s:g} s"
+    refusals = [m for _, m in run.probe.heard if isinstance(m, Reject) and m.run == run.run]
+    if refusals:
+        first = refusals[0]
+        detail = first.detail or (
+            "another run holds the board: is a planner running on this bench?"
+            if first.code == RejectCode.BUSY
+            else ""
+        )
+        text += f" (refused as {first.code} at step {first.seq}" + (
+            f": {detail})" if detail else ")"
+        )
+    return text
 
 
 def _fmt_acks(acks: Iterable[Ack]) -> str:
@@ -357,8 +370,7 @@ def check_in_order_acks(probe: Probe) -> Outcome:
             return Outcome(
                 name,
                 False,
-                f"{_no_ack('the last', 6, probe.settings.reply_s)}; "
-                f"acks seen: {_fmt_acks(run.acks)}",
+                f"{_no_ack(run, 'the last', 6)}; acks seen: {_fmt_acks(run.acks)}",
             )
         probe.listen(probe.settings.settle_s)  # what the board says after its ack
     seqs = [a.seq for a in run.acks]
@@ -396,15 +408,14 @@ def check_in_order_acks(probe: Probe) -> Outcome:
 def check_idempotent_resend(probe: Probe) -> Outcome:
     """Steps sent again are re-acknowledged, not executed; an overlap runs only its new steps."""
     name = "idempotent-resend"
-    reply = probe.settings.reply_s
     with probe.new_run() as run:
         if run.step(0, 4) is None:
-            return Outcome(name, False, _no_ack("the first batch's", 4, reply))
+            return Outcome(name, False, _no_ack(run, "the first batch's", 4))
         run.acks.clear()
         run.send(3, 4)  # a turn and a move, both executed already
         again = run.ack_of(4)
         if again is None:
-            return Outcome(name, False, f"steps 3..4 sent again: {_no_ack('re-sent', 4, reply)}")
+            return Outcome(name, False, f"steps 3..4 sent again: {_no_ack(run, 're-sent', 4)}")
         if again.seq != 4 or (why := run.pose_error(again)) is not None:
             return Outcome(
                 name,
@@ -413,7 +424,7 @@ def check_idempotent_resend(probe: Probe) -> Outcome:
             )
         overlap = run.step(2, 6)
         if overlap is None:
-            return Outcome(name, False, f"steps 2..6 (2..4 done): {_no_ack('new', 6, reply)}")
+            return Outcome(name, False, f"steps 2..6 (2..4 done): {_no_ack(run, 'new', 6)}")
         if (why := run.pose_error(overlap)) is not None:
             return Outcome(name, False, f"steps 2..6 (2..4 done): {why}")
     return Outcome(
@@ -427,10 +438,9 @@ def check_idempotent_resend(probe: Probe) -> Outcome:
 def check_gap_refused(probe: Probe) -> Outcome:
     """A step beyond the next expected one is refused as ``gap`` and changes nothing."""
     name = "gap-refused"
-    reply = probe.settings.reply_s
     with probe.new_run() as run:
         if run.step(0, 2) is None:
-            return Outcome(name, False, _no_ack("the first batch's", 2, reply))
+            return Outcome(name, False, _no_ack(run, "the first batch's", 2))
         run.acks.clear()
         run.send(4, 5)  # step 3 missing
         reject = run.reject()
@@ -445,7 +455,7 @@ def check_gap_refused(probe: Probe) -> Outcome:
             )
         done = run.step(3, 5)
         if done is None:
-            return Outcome(name, False, f"steps 3..5 after the gap: {_no_ack('the', 5, reply)}")
+            return Outcome(name, False, f"steps 3..5 after the gap: {_no_ack(run, 'the', 5)}")
         if (why := run.pose_error(done)) is not None:
             return Outcome(name, False, f"steps 3..5 after the gap: {why}")
     return Outcome(
@@ -458,11 +468,10 @@ def check_gap_refused(probe: Probe) -> Outcome:
 def check_busy_while_leased(probe: Probe) -> Outcome:
     """A second run is refused as ``busy`` while the first holds the board."""
     name = "busy-while-leased"
-    reply = probe.settings.reply_s
     first = probe.new_run()
     with first:
         if first.step(0, 2) is None:
-            return Outcome(name, False, _no_ack("the holder's", 2, reply))
+            return Outcome(name, False, _no_ack(first, "the holder's", 2))
         with probe.new_run() as second:
             second.send(0, 2)
             reject = second.reject()
@@ -479,7 +488,7 @@ def check_busy_while_leased(probe: Probe) -> Outcome:
             held = first.step(3, 4)
             if held is None or (why := first.pose_error(held)) is not None:
                 return Outcome(
-                    name, False, f"the holder after the refusal: {why or _no_ack('its', 4, reply)}"
+                    name, False, f"the holder after the refusal: {why or _no_ack(first, 'its', 4)}"
                 )
             first.release()
             taken = second.step(0, 2)
@@ -488,7 +497,7 @@ def check_busy_while_leased(probe: Probe) -> Outcome:
                     name,
                     False,
                     "busy while held, but after the holder released the "
-                    f"board: {_no_ack('the next run', 2, reply)}",
+                    f"board: {_no_ack(second, 'the next run', 2)}",
                 )
     return Outcome(
         name,
@@ -526,9 +535,7 @@ def check_garbage_survived(probe: Probe) -> Outcome:
     with probe.new_run() as run:
         done = run.step(0, 6)
         if done is None:
-            return Outcome(
-                name, False, f"after {what}: {_no_ack('a new run', 6, probe.settings.reply_s)}"
-            )
+            return Outcome(name, False, f"after {what}: {_no_ack(run, 'a new run', 6)}")
         if (why := run.pose_error(done)) is not None:
             return Outcome(name, False, f"after {what}: {why}")
     return Outcome(name, True, f"after {what}: a run of 7 steps acknowledged at the right pose")

@@ -20,9 +20,16 @@ from transport_helpers import free_port
 
 from piezoviz.board import VirtualBoard
 from piezoviz.cli import main
-from piezoviz.conformance import CHECKS, Outcome, Settings, can_garbage, run_checks
+from piezoviz.conformance import (
+    CHECKS,
+    Outcome,
+    Settings,
+    can_garbage,
+    probe_steps,
+    run_checks,
+)
 from transports.can import CanTransport, remote_server
-from transports.messages import KIND_START, Ack, Step
+from transports.messages import KIND_START, Ack, Step, Steps
 from transports.protocol import Status
 from transports.zenoh import ZenohTransport
 
@@ -173,6 +180,18 @@ def test_the_command_exits_1_and_names_the_failed_check(
     assert captured.err.strip().splitlines() == [
         "piezoviz conformance: the board on bench conf-m failed heartbeat"
     ]
+
+
+def test_a_bench_held_by_another_run_fails_and_says_why() -> None:
+    with (
+        can_bench(VirtualBoard, "conf-held") as planner,
+        CanTransport("lab7", "planner", channel="conf-held") as other,
+    ):
+        other.send(Steps(42, probe_steps(Settings(), 0, 2)))  # holds the board for 2 s
+        outcomes = run_checks(planner, Settings(reply_s=0.5), only=["in-order-acks"])
+    assert len(outcomes) == 1
+    assert not outcomes[0].passed
+    assert "refused as busy at step 0: another run holds the board" in outcomes[0].seen
 
 
 def test_no_board_fails_every_check_without_hanging() -> None:
