@@ -16,6 +16,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+import can
 import cantools
 import pytest
 from transport_helpers import sample_steps
@@ -118,6 +119,26 @@ def test_a_capture_of_lab7_decodes_without_a_mask(tmp_path: Path) -> None:
     assert all(
         text.startswith("Unknown frame id") for _, text in decode_with_cantools(base, capture)
     )
+
+
+def test_an_asc_capture_of_lab7_decodes_by_whole_ids(tmp_path: Path) -> None:
+    """Vector's .asc, read by python-can, decoded by the node's DBC with no mask."""
+    capture = tmp_path / "lab7.asc"
+    argv = ["run", "--transport", "can", "--bench", "lab7", "--can-log", str(capture), *LAB7]
+    assert main(argv) == 0
+    db = cantools.database.load_string(node_dbc(7, "lab7"), database_format="dbc")
+    assert isinstance(db, cantools.database.can.Database)
+    with can.LogReader(str(capture)) as reader:
+        frames = list(reader)
+    names = [db.get_message_by_frame_id(f.arbitration_id).name for f in frames]
+    assert names.count("STEP") == 19
+    steps = [
+        db.get_message_by_frame_id(f.arbitration_id).decode(bytes(f.data))
+        for f, name in zip(frames, names, strict=True)
+        if name == "STEP"
+    ]
+    assert [s["seq"] for s in steps if isinstance(s, dict)] == list(range(19))
+    assert names[-1] == "BATCH"  # the release
 
 
 @pytest.mark.parametrize("node", [0, 1, 7, 42, 63])
