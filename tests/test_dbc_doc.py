@@ -86,7 +86,9 @@ def values() -> Rows:
 def message_fields() -> Rows:
     """Every message: its msgpack tag and fields, in wire order."""
     rows = []
-    for cls in (wire.Steps, wire.Sync, wire.Ack, wire.Telemetry, wire.Reject, wire.Heartbeat):
+    for cls in (
+        wire.Steps, wire.Sync, wire.Stop, wire.Ack, wire.Telemetry, wire.Reject, wire.Heartbeat
+    ):  # fmt: skip
         info = msgspec.inspect.type_info(cls)
         assert isinstance(info, msgspec.inspect.StructType)
         fields = ", ".join(f.name for f in info.fields)
@@ -101,6 +103,7 @@ def zenoh_keys() -> Rows:
     """The zenoh key of each kind of message."""
     p = zenoh.PREFIX
     return [
+        [f"{p}/<bench>/{zenoh.STOP}", "planner", "Stop"],
         [f"{p}/<bench>/{zenoh.STEP}", "planner", "Steps, Sync"],
         [f"{p}/<bench>/{zenoh.ACK}", "board", "Ack, Reject, Heartbeat"],
         [f"{p}/<bench>/{zenoh.TELEMETRY}", "board", "Telemetry"],
@@ -119,6 +122,7 @@ def constants() -> Rows:
         ("ack timeout", bench.DEFAULT_ACK_TIMEOUT_S, "s"),
         ("resends in a row before giving up", bench.DEFAULT_RESEND_LIMIT, ""),
         ("board timeout", bench.DEFAULT_BOARD_TIMEOUT_S, "s"),
+        ("planner rebinds after its board is silent", bench.BOARD_SILENT_S, "s"),
         ("window", bench.DEFAULT_WINDOW, "steps"),
         ("batch", bench.DEFAULT_BATCH, "steps"),
         ("paced ack interval", cfg.ack_interval_s, "s"),
