@@ -18,9 +18,19 @@ per check.  What is checked is what ``docs/protocol.md`` promises a planner:
   holds the board, and accepted once the first released it;
 * ``unknown-run-refused``: steps of a run that never began (no start step), and
   of run id 0, are refused as ``unknown-run`` and acknowledged never;
+* ``stop-within-one-step``: a Stop sent while a batch runs halts the board
+  within the step in progress; it says ``stopped`` with its last step, executes
+  nothing more and refuses the run's steps as ``stopped`` until an explicit
+  resume, which continues the run;
+* ``resume-other-plan-refused``: a resume with another plan's fingerprint is
+  refused as ``other-plan`` and changes nothing; the same plan resumes;
 * ``garbage-survived``: after a burst of frames or payloads that are not
   messages (wrong lengths, unknown ids, extended and remote frames, random
-  bytes, messages on the wrong key), the board still executes a run correctly.
+  bytes, messages on the wrong key), the board still executes a run correctly;
+* ``one-board-id``: everything the board said carries one board id, never 0.
+
+A run that ends with an exception (Ctrl-C) sends a Stop before it releases the
+board.
 
 Safe for hardware: every run places the robot with a ``start`` step at
 :attr:`Settings.origin` (no motion) and then only turns of
@@ -38,6 +48,7 @@ from __future__ import annotations
 import math
 import secrets
 import time
+from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from typing import Any, Final
@@ -56,9 +67,11 @@ from transports.messages import (
     Reject,
     Step,
     Steps,
+    Stop,
+    Sync,
     Telemetry,
 )
-from transports.protocol import NO_RUN, RejectCode, Role
+from transports.protocol import NO_RUN, RejectCode, Role, Status
 
 __all__ = [
     "CHECKS",
@@ -77,6 +90,8 @@ HEARTBEAT_PERIOD_S: Final = 0.2
 HEARTBEAT_LOST_S: Final = 0.6
 #: The most steps any check sends in one run.
 MAX_RUN_STEPS: Final = 9
+#: The Stop check sends steps 3..this in one batch and stops it on the way.
+STOP_BATCH_LAST: Final = 8
 
 #: Puts garbage on the wire; returns what it put, in a few words.
 Garbage = Callable[[], str]
@@ -93,7 +108,8 @@ class Settings:
     how long "nothing happens" is watched (no ack of a refused run);
     ``listen_s``: how long heartbeats are timed; ``tolerance_mm``,
     ``tolerance_deg``: how far an acknowledged pose may be from the expected
-    one (a real board's own model may round).
+    one (a real board's own model may round); ``heartbeat_lost_s``: the longest
+    silence allowed between heartbeats (a planner's limit).
     """
 
     actuators: int = 3
@@ -105,6 +121,7 @@ class Settings:
     listen_s: float = 1.2
     tolerance_mm: float = 0.01
     tolerance_deg: float = 0.1
+    heartbeat_lost_s: float = HEARTBEAT_LOST_S
 
     def __post_init__(self) -> None:
         if not 1 <= self.actuators <= 15:
@@ -259,6 +276,17 @@ class Run:
         msg = self.probe.wait(lambda m: isinstance(m, Reject) and m.run == self.run, seconds)
         return msg if isinstance(msg, Reject) else None
 
+    def refused(self, code: RejectCode, seq: int | None = None) -> str | None:
+        """Wait for this run's next refusal: None if it is ``code`` (of step ``seq``),
+        else what came instead."""
+        got = self.reject()
+        if got is not None and got.code == code and seq in (None, got.seq):
+            return None
+        want = f"{code}" + ("" if seq is None else f" of step {seq}")
+        return f"expected {want}, got " + (
+            "nothing" if got is None else f"{got.code} of step {got.seq}"
+        )
+
     def acks_heard(self) -> list[Ack]:
         """Every ack of this run heard so far."""
         return [m for _, m in self.probe.heard if isinstance(m, Ack) and m.run == self.run]
@@ -301,7 +329,9 @@ class Run:
     def __enter__(self) -> Run:
         return self
 
-    def __exit__(self, *exc: object) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
+        if exc_type is not None:  # interrupted (Ctrl-C) or failed: halt the robot first
+            self.probe.send(Stop(self.run))
         self.release()
 
 
@@ -347,13 +377,14 @@ def check_heartbeat(probe: Probe) -> Outcome:
         )
     longest = max(b - a for a, b in zip([start, *times], [*times, end], strict=True))
     period = (times[-1] - times[0]) / (len(times) - 1)
-    passed = longest < HEARTBEAT_LOST_S and period <= 1.5 * HEARTBEAT_PERIOD_S
+    lost = probe.settings.heartbeat_lost_s
+    passed = longest < lost and period <= 1.5 * HEARTBEAT_PERIOD_S
     return Outcome(
         name,
         passed,
         f"{len(times)} board heartbeats in {end - start:.2f} s: every {period:.3f} s, longest "
         f"silence {longest:.3f} s (expected: every {HEARTBEAT_PERIOD_S:g} s, "
-        f"never {HEARTBEAT_LOST_S:g} s without)",
+        f"never {lost:g} s without)",
     )
 
 
@@ -443,16 +474,10 @@ def check_gap_refused(probe: Probe) -> Outcome:
             return Outcome(name, False, _no_ack(run, "the first batch's", 2))
         run.acks.clear()
         run.send(4, 5)  # step 3 missing
-        reject = run.reject()
-        if reject is None or reject.code != RejectCode.GAP or reject.seq != 4:
-            got = "nothing" if reject is None else f"{reject.code} of step {reject.seq}"
+        if (why := run.refused(RejectCode.GAP, 4)) is not None:
             beyond = [a.seq for a in run.acks if a.seq > 2]
-            return Outcome(
-                name,
-                False,
-                f"steps 4..5 after 2: expected a gap refusal of step 4, "
-                f"got {got}" + (f", acks of {beyond}" if beyond else ""),
-            )
+            acked = f", acks of {beyond}" if beyond else ""
+            return Outcome(name, False, f"steps 4..5 after 2: {why}{acked}")
         done = run.step(3, 5)
         if done is None:
             return Outcome(name, False, f"steps 3..5 after the gap: {_no_ack(run, 'the', 5)}")
@@ -474,14 +499,8 @@ def check_busy_while_leased(probe: Probe) -> Outcome:
             return Outcome(name, False, _no_ack(first, "the holder's", 2))
         with probe.new_run() as second:
             second.send(0, 2)
-            reject = second.reject()
-            if reject is None or reject.code != RejectCode.BUSY:
-                got = "nothing" if reject is None else f"{reject.code} of step {reject.seq}"
-                return Outcome(
-                    name,
-                    False,
-                    f"a second run while the first holds the board: expected busy, got {got}",
-                )
+            if (why := second.refused(RejectCode.BUSY)) is not None:
+                return Outcome(name, False, f"a second run while the first holds the board: {why}")
             probe.listen(probe.settings.settle_s)
             if acks := second.acks_heard():
                 return Outcome(name, False, f"the refused run was acknowledged: {_fmt_acks(acks)}")
@@ -515,10 +534,8 @@ def check_unknown_run_refused(probe: Probe) -> Outcome:
     for label, run, first in (("no start step", probe.new_run(), 3), ("run id 0", None, 0)):
         target = run if run is not None else Run(probe, NO_RUN)
         target.send(first, first + 1)
-        reject = target.reject()
-        if reject is None or reject.code != RejectCode.UNKNOWN_RUN:
-            got = "nothing" if reject is None else f"{reject.code} of step {reject.seq}"
-            return Outcome(name, False, f"{label}: expected unknown-run, got {got}")
+        if (why := target.refused(RejectCode.UNKNOWN_RUN)) is not None:
+            return Outcome(name, False, f"{label}: {why}")
         probe.listen(settle)
         if acks := target.acks_heard():
             return Outcome(name, False, f"{label}: refused, yet acknowledged: {_fmt_acks(acks)}")
@@ -541,6 +558,125 @@ def check_garbage_survived(probe: Probe) -> Outcome:
     return Outcome(name, True, f"after {what}: a run of 7 steps acknowledged at the right pose")
 
 
+def _reported(msg: Message | None, run: int) -> int:
+    """The last executed step a board message of ``run`` reports (-2: none)."""
+    if isinstance(msg, Ack | Telemetry | Heartbeat) and msg.run == run:
+        return msg.seq
+    return -2
+
+
+def _stopped(run: int) -> Callable[[Message], bool]:
+    """A heartbeat or telemetry of ``run`` that says ``stopped`` (the answer to a Stop)."""
+    return lambda m: (
+        isinstance(m, Heartbeat | Telemetry) and m.run == run and m.status == Status.STOPPED
+    )
+
+
+def check_stop_within_one_step(probe: Probe) -> Outcome:
+    """A Stop sent while a batch runs halts the board at the next step boundary: it says
+    ``stopped`` with its last step, executes nothing more, refuses the run's steps as
+    ``stopped`` until an explicit resume, which continues the run."""
+    name = "stop-within-one-step"
+    s = probe.settings
+    with probe.new_run() as run:
+        if run.step(0, 2) is None:
+            return Outcome(name, False, _no_ack(run, "the first batch's", 2))
+        run.send(3, STOP_BATCH_LAST)
+        progress = probe.wait(lambda m: _reported(m, run.run) >= 3)
+        k = max(2, _reported(progress, run.run))
+        probe.send(Stop(run.run))
+        sent = time.monotonic()
+        answer = probe.wait(_stopped(run.run))
+        if not isinstance(answer, Heartbeat | Telemetry):
+            return Outcome(
+                name,
+                False,
+                f"Stop sent when step {k} was reported: no word of status stopped within "
+                f"{s.reply_s:g} s",
+            )
+        took, halted = time.monotonic() - sent, answer.seq
+        if halted > k + 2:
+            return Outcome(
+                name, False, f"Stop sent when step {k} was reported: it went on to step {halted}"
+            )
+        answered = probe.heard[-1][0]
+        probe.listen(s.settle_s)
+        later = [_reported(m, run.run) for t, m in probe.heard if t > answered]
+        if max(later, default=-2) > halted:
+            return Outcome(
+                name, False, f"said stopped at step {halted}, then executed {max(later)}"
+            )
+        run.send(halted + 1, halted + 1)
+        if (why := run.refused(RejectCode.STOPPED)) is not None:
+            return Outcome(name, False, f"step {halted + 1} after the Stop: {why}")
+        probe.send(Sync(run.run, halted, *probe_poses(s, halted)[halted], resume=True))
+        if run.ack_of(halted) is None or (done := run.step(halted + 1, MAX_RUN_STEPS)) is None:
+            return Outcome(
+                name,
+                False,
+                f"after a resume at step {halted}: {_no_ack(run, 'the', MAX_RUN_STEPS)}",
+            )
+        if (why := run.pose_error(done)) is not None:
+            return Outcome(name, False, f"after a resume at step {halted}: {why}")
+    return Outcome(
+        name,
+        True,
+        f"Stop sent when step {k} was reported: stopped after step {halted} in "
+        f"{took * 1e3:.0f} ms, nothing executed after; its steps refused as stopped until a "
+        "resume, which went on",
+    )
+
+
+def check_resume_other_plan_refused(probe: Probe) -> Outcome:
+    """A resume of a run with another plan's fingerprint is refused as ``other-plan`` and
+    changes nothing (the run goes on where it was); a resume with the same plan is taken."""
+    name = "resume-other-plan-refused"
+    s = probe.settings
+    plan, other = secrets.randbits(64) | 1, secrets.randbits(64) | 2
+    with probe.new_run() as run:
+        probe.send(Sync(run.run, -1, *s.origin, plan=plan))
+        if run.ack_of(-1) is None or run.step(0, 4) is None:
+            return Outcome(name, False, _no_ack(run, "a run with a plan: its", 4))
+        pose = probe_poses(s, 4)[4]
+        probe.send(Sync(run.run, 4, *pose, plan=other, resume=True))
+        if (why := run.refused(RejectCode.OTHER_PLAN)) is not None:
+            return Outcome(
+                name, False, f"a resume with plan {other:016x} of a run of plan {plan:016x}: {why}"
+            )
+        done = run.step(5, 6)
+        if done is None or (why := run.pose_error(done)) is not None:
+            return Outcome(
+                name, False, f"the run after the refused resume: {why or _no_ack(run, 'its', 6)}"
+            )
+        probe.send(Sync(run.run, 6, *probe_poses(s, 6)[6], plan=plan, resume=True))
+        if (again := run.ack_of(6)) is None or again.seq != 6:
+            return Outcome(name, False, f"a resume with the same plan: {_no_ack(run, 'its', 6)}")
+    return Outcome(
+        name,
+        True,
+        "a resume with another plan refused as other-plan, the run unchanged; with the same "
+        "plan taken",
+    )
+
+
+def check_one_board_id(probe: Probe) -> Outcome:
+    """Everything the board said in the session carries one board id (never 0)."""
+    name = "one-board-id"
+    probe.listen(probe.settings.settle_s)
+    ids = Counter(
+        m.board for _, m in probe.heard if isinstance(m, Ack | Telemetry | Reject | Heartbeat)
+    )
+    if not ids:
+        return Outcome(name, False, "the board said nothing")
+    if 0 in ids:
+        return Outcome(name, False, f"{ids[0]} of {ids.total()} board messages carry no id (0)")
+    if len(ids) > 1:
+        listed = ", ".join(f"{i:#010x} ({n})" for i, n in ids.most_common(5))
+        return Outcome(name, False, f"{len(ids)} board ids on one bench: {listed}")
+    ((board, count),) = ids.items()
+    return Outcome(name, True, f"all {count} board messages from board {board:#010x}")
+
+
 #: The checks, in the order they run (each leaves the board released).
 CHECKS: Final[tuple[tuple[str, Callable[[Probe], Outcome]], ...]] = (
     ("heartbeat", check_heartbeat),
@@ -549,7 +685,10 @@ CHECKS: Final[tuple[tuple[str, Callable[[Probe], Outcome]], ...]] = (
     ("gap-refused", check_gap_refused),
     ("busy-while-leased", check_busy_while_leased),
     ("unknown-run-refused", check_unknown_run_refused),
+    ("stop-within-one-step", check_stop_within_one_step),
+    ("resume-other-plan-refused", check_resume_other_plan_refused),
     ("garbage-survived", check_garbage_survived),
+    ("one-board-id", check_one_board_id),
 )
 
 

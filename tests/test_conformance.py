@@ -10,6 +10,7 @@ the check named for its fault.
 from __future__ import annotations
 
 import re
+import secrets
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -18,7 +19,7 @@ from test_dbc import assert_usage_error
 from test_run_processes import PIEZOVIZ, Proc
 from transport_helpers import free_port
 
-from piezoviz.board import VirtualBoard
+from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.cli import main
 from piezoviz.conformance import (
     CHECKS,
@@ -29,11 +30,16 @@ from piezoviz.conformance import (
     run_checks,
 )
 from transports.can import CanTransport, remote_server
-from transports.messages import KIND_START, Ack, Step, Steps
+from transports.messages import KIND_START, Ack, Message, Step, Steps, Stop
 from transports.protocol import Status
 from transports.zenoh import ZenohTransport
 
 NAMES = [name for name, _ in CHECKS]
+#: The checks in this process share two cores with other jobs, which stall a thread for
+#: more than the 0.6 s a planner allows between heartbeats now and then: 1 s here (a board
+#: that never heartbeats, or every 2 s, still fails).
+LOADED = Settings(heartbeat_lost_s=1.0)
+LOADED_ARGS = ["--max-silence", "1"]
 _LINE = re.compile(r"^(pass|FAIL)  (\S+) +(.+)$")
 
 
@@ -53,6 +59,22 @@ class ExecutesResentStepsTwice(VirtualBoard):
         if steps[0].seq <= self.last_seq and steps[0].kind != KIND_START:
             self._robot.last = steps[0].seq - 1
         super()._execute(run, steps)
+
+
+class IgnoresStop(VirtualBoard):
+    """Takes a Stop for nothing."""
+
+    def handle(self, msg: Message) -> None:
+        if not isinstance(msg, Stop):
+            super().handle(msg)
+
+
+class ForgetsItsId(VirtualBoard):
+    """Draws a new board id for every heartbeat (as two boards on one bench would look)."""
+
+    def heartbeat(self, status: Status | None = None) -> None:
+        self.board_id = secrets.randbelow(0xFFFF_FFFF) + 1
+        super().heartbeat(status)
 
 
 class NeverHeartbeats(VirtualBoard):
@@ -90,10 +112,28 @@ def parse_report(stdout: str) -> dict[str, tuple[bool, str]]:
 # -- the virtual board passes -----------------------------------------------------------------
 def test_the_virtual_board_passes_over_can_in_one_process() -> None:
     with can_bench(VirtualBoard, "conf-ok") as planner:
-        outcomes = run_checks(planner, garbage=can_garbage(planner))
+        outcomes = run_checks(planner, LOADED, garbage=can_garbage(planner))
     assert [o.name for o in outcomes] == NAMES
     assert failed(outcomes) == {}
     assert "garbage frames on node 7" in outcomes[NAMES.index("garbage-survived")].seen
+
+
+def test_a_paced_board_stops_within_one_step_and_passes_everything() -> None:
+    paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=45.0, linear_speed_mm_s=5.0)
+    with (
+        CanTransport("lab7", "board", channel="conf-paced") as board_end,
+        VirtualBoard(board_end, paced) as board,
+        CanTransport("lab7", "planner", channel="conf-paced") as planner,
+    ):
+        outcomes = run_checks(planner, LOADED, garbage=can_garbage(planner))
+    assert failed(outcomes) == {}
+    seen = outcomes[NAMES.index("stop-within-one-step")].seen
+    found = re.search(r"when step (\d+) was reported: stopped after step (\d+)", seen)
+    assert found is not None, seen
+    reported, halted = int(found[1]), int(found[2])
+    assert 3 <= reported <= halted <= reported + 2
+    assert halted < 8, seen  # the batch (3..8, ~0.4 s) was cut short
+    assert board.stopped_count >= 1
 
 
 def test_the_virtual_board_passes_over_zenoh(capsys: pytest.CaptureFixture[str]) -> None:
@@ -102,17 +142,17 @@ def test_the_virtual_board_passes_over_zenoh(capsys: pytest.CaptureFixture[str])
         ZenohTransport("conf-z", "board", listen=[endpoint]) as board_end,
         VirtualBoard(board_end) as board,
     ):
-        code = main(["conformance", "--bench", "conf-z", "--connect", endpoint])
+        code = main(["conformance", "--bench", "conf-z", "--connect", endpoint, *LOADED_ARGS])
     out = capsys.readouterr().out
     assert code == 0, out
     lines = out.splitlines()
-    assert lines[0].startswith("conformance on bench conf-z: 7 checks")  # said before it moved
+    assert lines[0].startswith(f"conformance on bench conf-z: {len(NAMES)} checks")  # said first
     assert "at most 0.107 mm" in lines[0]
     report = parse_report(out)
     assert list(report) == NAMES
     assert all(passed for passed, _ in report.values()), out
     assert "garbage payloads on piezo/conf-z/step" in report["garbage-survived"][1]
-    assert lines[-1] == "7/7 checks passed"
+    assert lines[-1] == f"{len(NAMES)}/{len(NAMES)} checks passed"
     assert board.transport.rejected > 200  # the garbage reached the board and was counted
 
 
@@ -123,7 +163,7 @@ def test_the_virtual_board_passes_over_can_across_processes() -> None:
         board = Proc([*PIEZOVIZ, "board", "--bench", "lab7", *wire])
         try:
             board.wait_for_line("ready")
-            kit = Proc([*PIEZOVIZ, "conformance", "--bench", "lab7", *wire])
+            kit = Proc([*PIEZOVIZ, "conformance", "--bench", "lab7", *wire, *LOADED_ARGS])
             code, out, err = kit.finish(120)
         finally:
             board.stop()
@@ -140,6 +180,8 @@ def test_the_virtual_board_passes_over_can_across_processes() -> None:
         (AcksBeforeExecuting, "in-order-acks", "acknowledged before it was executed"),
         (ExecutesResentStepsTwice, "idempotent-resend", "steps 3..4 sent again"),
         (NeverHeartbeats, "heartbeat", "0 board heartbeat(s)"),
+        (IgnoresStop, "stop-within-one-step", "no word of status stopped"),
+        (ForgetsItsId, "one-board-id", "board ids on one bench"),
     ],
     ids=lambda v: v.__name__ if isinstance(v, type) else None,
 )
@@ -147,7 +189,7 @@ def test_a_broken_board_fails_at_its_check(
     board: type[VirtualBoard], check: str, says: str
 ) -> None:
     with can_bench(board, f"conf-{board.__name__}") as planner:
-        outcomes = run_checks(planner, garbage=can_garbage(planner))
+        outcomes = run_checks(planner, LOADED, garbage=can_garbage(planner))
     fails = failed(outcomes)
     assert check in fails, fails
     assert says in fails[check]
@@ -199,8 +241,8 @@ def test_no_board_fails_every_check_without_hanging() -> None:
         settings = Settings(reply_s=0.2, settle_s=0.05, listen_s=0.3)
         outcomes = run_checks(planner, settings, garbage=can_garbage(planner))
     assert [o.name for o in outcomes if not o.passed] == NAMES
-    assert all("no ack" in o.seen or "0 board heartbeat" in o.seen or "got nothing" in o.seen
-               for o in outcomes), outcomes  # fmt: skip
+    silence = ("no ack", "0 board heartbeat", "got nothing", "the board said nothing")
+    assert all(any(words in o.seen for words in silence) for o in outcomes), outcomes
 
 
 @pytest.mark.parametrize(

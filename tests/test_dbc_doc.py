@@ -21,7 +21,7 @@ from typing import Any, Final
 import msgspec
 import pytest
 
-from piezoviz import bench, board
+from piezoviz import bench, board, conformance
 from piezoviz.board.state import MAGIC, RECORD
 from piezoviz.conformance import CHECKS
 from transports import can, canframes, zenoh
@@ -234,6 +234,11 @@ def test_the_value_tables_are_the_protocols_enums() -> None:
     assert got["HEARTBEAT.status"] == can_values(Status)
     assert got["BOARD_HEADING.status"] == can_values(Status)
     assert got["HEARTBEAT.role"] == can_values(Role)
+
+
+def test_the_conformance_kits_numbers_are_the_boards_and_the_planners() -> None:
+    assert board.BoardConfig().heartbeat_interval_s == conformance.HEARTBEAT_PERIOD_S
+    assert conformance.HEARTBEAT_LOST_S == can.HEARTBEAT_TIMEOUT_S
 
 
 def test_the_documents_numbers_in_prose_are_the_codes() -> None:

@@ -74,6 +74,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "measured pose needs more, but less than a move and a turn to still catch an early ack)",
     )
     kit.add_argument(
+        "--max-silence",
+        type=number(float, 0.0, 60.0, open_low=True, open_high=False),
+        default=defaults.heartbeat_lost_s,
+        metavar="S",
+        help="longest silence allowed between heartbeats (default "
+        f"{defaults.heartbeat_lost_s:g} s: after that a planner takes the board for lost)",
+    )
+    kit.add_argument(
         "--check",
         dest="only",
         action="append",
@@ -128,6 +136,7 @@ def run(args: argparse.Namespace) -> int:
         reply_s=args.reply_timeout,
         tolerance_mm=args.tolerance[0],
         tolerance_deg=args.tolerance[1],
+        heartbeat_lost_s=args.max_silence,
     )
     print(describe_motion(settings, args.bench, len(args.only or CHECKS)), flush=True)
     with _planner(args) as (transport, garbage):
