@@ -11,6 +11,10 @@ from __future__ import annotations
 
 import re
 import secrets
+import signal
+import subprocess
+import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
@@ -31,7 +35,7 @@ from piezoviz.conformance import (
 )
 from transports.can import CanTransport, remote_server
 from transports.messages import KIND_START, Ack, Message, Step, Steps, Stop
-from transports.protocol import Status
+from transports.protocol import NO_RUN, Status
 from transports.zenoh import ZenohTransport
 
 NAMES = [name for name, _ in CHECKS]
@@ -199,6 +203,46 @@ def test_a_broken_board_fails_at_its_check(
     assert {"unknown-run-refused"} & set(fails) == set()
     if board is not AcksBeforeExecuting:  # its acks lie about the pose in every check
         assert set(fails) == {check}
+
+
+#: ``piezoviz ARGS`` with Ctrl-C as in a terminal (a background job of a non-interactive
+#: shell, as the test runner may be, ignores SIGINT, and a child inherits that).
+WITH_SIGINT = (
+    "import signal, sys; signal.signal(signal.SIGINT, signal.default_int_handler); "
+    "from piezoviz.cli import main; sys.exit(main(sys.argv[1:]))"
+)
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_board_and_exits_130() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=10.0, linear_speed_mm_s=1.0)
+    with (
+        ZenohTransport("conf-int", "board", listen=[endpoint]) as board_end,
+        VirtualBoard(board_end, paced) as board,
+    ):
+        argv = [sys.executable, "-c", WITH_SIGINT, "conformance", "--bench", "conf-int",
+                "--connect", endpoint, "--check", "in-order-acks"]  # fmt: skip
+        kit = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert kit.stdout is not None
+            assert kit.stdout.readline().startswith("conformance on bench conf-int")
+            deadline = time.monotonic() + 20
+            while board.run == NO_RUN:  # its first run began: the robot is moving (~1 s)
+                assert time.monotonic() < deadline, "the conformance run never began"
+                time.sleep(0.01)
+            kit.send_signal(signal.SIGINT)
+            _, err = kit.communicate(timeout=30)
+        finally:
+            kit.kill()
+        deadline = time.monotonic() + 5
+        while board.stopped_count == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)
+    assert kit.returncode == 130, err
+    assert "interrupted" in err
+    assert "Traceback" not in err
+    assert board.stopped_count == 1  # the Stop reached the board
+    assert board.last_seq < 6  # it halted in the middle of the batch
 
 
 def test_the_command_exits_1_and_names_the_failed_check(

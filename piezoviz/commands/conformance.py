@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
@@ -101,7 +102,7 @@ def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
             yield transport, can_garbage(transport)
         return
     # zenoh: our own session, shared with the transport, carries the garbage
-    from transports.zenoh import ZenohTransport, build_config, open_session
+    from transports.zenoh import LINGER, ZenohTransport, build_config, open_session
 
     options = transport_options(args)
     session = open_session(
@@ -116,6 +117,8 @@ def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
         with ZenohTransport(args.bench, "planner", session=session) as transport:
             yield transport, zenoh_garbage(session, args.bench)
     finally:
+        # closing drops what is still queued: the last release (or a Stop, after Ctrl-C)
+        time.sleep(LINGER)
         session.close()  # type: ignore[no-untyped-call]
 
 
