@@ -23,7 +23,8 @@ per check.  What is checked is what ``docs/protocol.md`` promises a planner:
   nothing more and refuses the run's steps as ``stopped`` until an explicit
   resume, which continues the run;
 * ``resume-other-plan-refused``: a resume with another plan's fingerprint is
-  refused as ``other-plan`` and changes nothing; the same plan resumes;
+  refused as ``other-plan`` and stops the run (the steps behind it are refused
+  as ``stopped``); the same plan resumes;
 * ``garbage-survived``: after a burst of frames or payloads that are not
   messages (wrong lengths, unknown ids, extended and remote frames, random
   bytes, messages on the wrong key), the board still executes a run correctly;
@@ -629,7 +630,8 @@ def check_stop_within_one_step(probe: Probe) -> Outcome:
 
 def check_resume_other_plan_refused(probe: Probe) -> Outcome:
     """A resume of a run with another plan's fingerprint is refused as ``other-plan`` and
-    changes nothing (the run goes on where it was); a resume with the same plan is taken."""
+    stops the run (nothing sent behind it moves the robot); a resume with the same plan
+    continues it from where it was."""
     name = "resume-other-plan-refused"
     s = probe.settings
     plan, other = secrets.randbits(64) | 1, secrets.randbits(64) | 2
@@ -643,19 +645,21 @@ def check_resume_other_plan_refused(probe: Probe) -> Outcome:
             return Outcome(
                 name, False, f"a resume with plan {other:016x} of a run of plan {plan:016x}: {why}"
             )
-        done = run.step(5, 6)
-        if done is None or (why := run.pose_error(done)) is not None:
-            return Outcome(
-                name, False, f"the run after the refused resume: {why or _no_ack(run, 'its', 6)}"
-            )
-        probe.send(Sync(run.run, 6, *probe_poses(s, 6)[6], plan=plan, resume=True))
-        if (again := run.ack_of(6)) is None or again.seq != 6:
+        run.send(5, 6)  # behind the refused resume: must not move the robot
+        if (why := run.refused(RejectCode.STOPPED)) is not None:
+            executed = [a.seq for a in run.acks_heard() if a.seq > 4]
+            moved = f"; steps up to {max(executed)} executed" if executed else ""
+            return Outcome(name, False, f"steps after the refused resume: {why}{moved}")
+        probe.send(Sync(run.run, 4, *pose, plan=plan, resume=True))
+        if run.ack_of(4) is None or (done := run.step(5, 6)) is None:
             return Outcome(name, False, f"a resume with the same plan: {_no_ack(run, 'its', 6)}")
+        if (why := run.pose_error(done)) is not None:
+            return Outcome(name, False, f"a resume with the same plan: {why}")
     return Outcome(
         name,
         True,
-        "a resume with another plan refused as other-plan, the run unchanged; with the same "
-        "plan taken",
+        "a resume with another plan refused as other-plan, the steps behind it as stopped "
+        "(nothing moved); with the same plan the run went on",
     )
 
 

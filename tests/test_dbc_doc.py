@@ -22,6 +22,7 @@ import msgspec
 import pytest
 
 from piezoviz import bench, board, conformance
+from piezoviz.board import serve
 from piezoviz.board.state import MAGIC, RECORD
 from piezoviz.conformance import CHECKS
 from transports import can, canframes, zenoh
@@ -107,7 +108,12 @@ def zenoh_keys() -> Rows:
         [f"{p}/<bench>/{zenoh.STEP}", "planner", "Steps, Sync"],
         [f"{p}/<bench>/{zenoh.ACK}", "board", "Ack, Reject, Heartbeat"],
         [f"{p}/<bench>/{zenoh.TELEMETRY}", "board", "Telemetry"],
-        [f"{p}/<bench>/{zenoh.BOARD_TOKEN}", "board", "liveliness token"],
+        [f"{p}/<bench>/{zenoh.BOARD_TOKEN}", "board", "liveliness token: a board is up"],
+        [
+            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/<id>",
+            "board",
+            "liveliness token: its id (hex)",
+        ],
     ]
 
 
@@ -123,6 +129,7 @@ def constants() -> Rows:
         ("resends in a row before giving up", bench.DEFAULT_RESEND_LIMIT, ""),
         ("board timeout", bench.DEFAULT_BOARD_TIMEOUT_S, "s"),
         ("planner rebinds after its board is silent", bench.BOARD_SILENT_S, "s"),
+        ("a board listens for another before it serves", serve.CLAIM_WAIT_S, "s"),
         ("window", bench.DEFAULT_WINDOW, "steps"),
         ("batch", bench.DEFAULT_BATCH, "steps"),
         ("paced ack interval", cfg.ack_interval_s, "s"),
