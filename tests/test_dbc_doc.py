@@ -20,6 +20,7 @@ from typing import Any, Final
 
 import msgspec
 import pytest
+from transport_helpers import sample_steps
 
 from piezoviz import bench, board, conformance
 from piezoviz.board import serve
@@ -229,6 +230,28 @@ CODES: Final[dict[str, Callable[[], list[str]]]] = {
 def test_the_documents_list_of_codes_is_the_codes(name: str, document: dict[str, Rows]) -> None:
     assert f"codes: {name}" in document
     assert [row[0] for row in document[f"codes: {name}"]] == CODES[name]()
+
+
+def test_the_frames_of_each_message_are_the_encoders(document: dict[str, Rows]) -> None:
+    """The frames each row names are those FrameEncoder sends for the message, in order."""
+    samples: dict[str, wire.Message] = {
+        "Steps": sample_steps(1, 0, 3),
+        "Sync": wire.Sync(1, 2, 0.0, 0.0, 0.0, plan=5, resume=True),
+        "Stop": wire.Stop(1),
+        "Ack": wire.Ack(1, 2, 0.0, 0.0, 0.0, board=3),
+        "Telemetry": wire.Telemetry(
+            1, 2, 0.0, 0.0, 0.0, 0.0, 1, [1.0, 2.0, 3.0, 4.0], Status.MOVING, 0.5, 3
+        ),
+        "Reject": wire.Reject(1, 2, RejectCode.GAP, "", 3),
+        "Heartbeat": wire.Heartbeat(Role.BOARD, Status.IDLE, 1, 2, 3, 4),
+    }
+    names = {m.frame_id: m.name for m in load_database().messages}
+    for message, frames_text in document["codes: message"]:
+        sent = [names[i] for i, _ in canframes.FrameEncoder(0).encode(samples[message])]
+        said = re.findall(r"\b[A-Z][A-Z_]{2,}\b", frames_text)
+        assert set(said) == set(sent), message
+        if message != "Steps":  # Steps says "one STEP per step", its pose after the start
+            assert list(dict.fromkeys(said)) == list(dict.fromkeys(sent)), message
 
 
 def test_the_value_tables_are_the_protocols_enums() -> None:
