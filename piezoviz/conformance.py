@@ -339,6 +339,8 @@ class Run:
 def _no_ack(run: Run, what: str, seq: int) -> str:
     """No ack of ``seq``: say so, and what the board refused of the run meanwhile."""
     text = f"no ack of {what} step {seq} within {run.probe.settings.reply_s:g} s"
+    if run.probe.transport.peer_alive() is False:
+        text += ", and no board is heard on the bench"
     refusals = [m for _, m in run.probe.heard if isinstance(m, Reject) and m.run == run.run]
     if refusals:
         first = refusals[0]

@@ -287,6 +287,7 @@ def test_no_board_fails_every_check_without_hanging() -> None:
     assert [o.name for o in outcomes if not o.passed] == NAMES
     silence = ("no ack", "0 board heartbeat", "got nothing", "the board said nothing")
     assert all(any(words in o.seen for words in silence) for o in outcomes), outcomes
+    assert "no board is heard on the bench" in outcomes[NAMES.index("in-order-acks")].seen
 
 
 @pytest.mark.parametrize(
