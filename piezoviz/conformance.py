@@ -319,7 +319,7 @@ class Run:
         why = (
             f"the pose after step {earlier[-1]}: acknowledged before it was executed"
             if earlier
-            else "no step's pose: slip, or executed twice? (--tolerance)"
+            else "no step's pose: slip (--tolerance), other actuators (--actuators), or twice?"
         )
         return (
             f"the ack of step {ack.seq} says x={ack.x:.6g} y={ack.y:.6g} α={ack.alpha_deg:.6g}°, "
