@@ -779,16 +779,18 @@ def can_garbage(transport: Any, *, count: int = 200, seed: int = 1) -> Garbage:
 
 
 def zenoh_garbage(session: Any, bench: str, *, count: int = 200, seed: int = 1) -> Garbage:
-    """Garbage payloads on the bench's step key of an open zenoh ``session``: empty,
-    random bytes, msgpack that is no message, a truncated batch, a 1 MB payload and
-    board messages where steps belong."""
+    """Garbage payloads on the bench's step and stop keys of an open zenoh ``session``:
+    empty, random bytes, msgpack that is no message, a truncated batch, a 1 MB payload,
+    board messages where steps belong and steps where a Stop belongs."""
     import random
+
+    import zenoh
 
     from transports.codec import MessageCodec
     from transports.messages import Sync
-    from transports.zenoh import PREFIX, STEP
+    from transports.zenoh import PREFIX, STEP, STOP
 
-    key = f"{PREFIX}/{bench}/{STEP}"
+    key, stop_key = f"{PREFIX}/{bench}/{STEP}", f"{PREFIX}/{bench}/{STOP}"
     codec = MessageCodec()
 
     def put() -> str:
@@ -804,8 +806,12 @@ def zenoh_garbage(session: Any, bench: str, *, count: int = 200, seed: int = 1) 
             rng.randbytes(1 << 20),
         ]
         payloads += [rng.randbytes(rng.randrange(64)) for _ in range(count)]
+        block = zenoh.CongestionControl.BLOCK  # as the bench's own puts: none dropped
         for payload in payloads:
-            session.put(key, payload)
-        return f"{len(payloads)} garbage payloads on {key}"
+            session.put(key, payload, congestion_control=block)
+        on_stop = [b"", b"\xc1", steps, codec.encode(Stop(0))[:-1], rng.randbytes(9)]
+        for payload in on_stop:
+            session.put(stop_key, payload, congestion_control=block)
+        return f"{len(payloads)} garbage payloads on {key}, {len(on_stop)} on {stop_key}"
 
     return put

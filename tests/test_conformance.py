@@ -155,9 +155,12 @@ def test_the_virtual_board_passes_over_zenoh(capsys: pytest.CaptureFixture[str])
     report = parse_report(out)
     assert list(report) == NAMES
     assert all(passed for passed, _ in report.values()), out
-    assert "garbage payloads on piezo/conf-z/step" in report["garbage-survived"][1]
+    assert (
+        "garbage payloads on piezo/conf-z/step, 5 on piezo/conf-z/stop"
+        in report["garbage-survived"][1]
+    )
     assert lines[-1] == f"{len(NAMES)}/{len(NAMES)} checks passed"
-    assert board.transport.rejected > 200  # the garbage reached the board and was counted
+    assert board.transport.rejected >= 212  # all the garbage reached the board, was counted
 
 
 @pytest.mark.slow
