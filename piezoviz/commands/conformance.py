@@ -141,7 +141,8 @@ def run(args: argparse.Namespace) -> int:
         tolerance_deg=args.tolerance[1],
         heartbeat_lost_s=args.max_silence,
     )
-    print(describe_motion(settings, args.bench, len(args.only or CHECKS)), flush=True)
+    checks = len(set(args.only)) if args.only else len(CHECKS)
+    print(describe_motion(settings, args.bench, checks), flush=True)
     with _planner(args) as (transport, garbage):
         outcomes = run_checks(
             transport,
