@@ -192,9 +192,17 @@ def describe_motion(settings: Settings, bench: str, checks: int = 0) -> str:
         f"of at most {MAX_RUN_STEPS} steps that place the robot at x={x0:g} mm, y={y0:g} mm, "
         f"α={a0:g}° (a start step: no motion), then turn {settings.turn_deg:g}° "
         f"(ccw, then back cw) and move {settings.move_mm:g} mm on actuators "
-        f"1..{settings.actuators} in turn: at most {reach:.3g} mm from there and {swing:g}° "
-        "off its heading"
+        f"1..{settings.actuators} in turn: at most {_up(reach):g} mm from there and "
+        f"{_up(swing):g}° off its heading"
     )
+
+
+def _up(value: float) -> float:
+    """``value`` rounded *up* to three significant digits (a bound never understated)."""
+    if value <= 0:
+        return 0.0
+    unit = 10.0 ** (math.floor(math.log10(value)) - 2)
+    return float(f"{math.ceil(value / unit - 1e-9) * unit:.3g}")
 
 
 def _count(n: int, what: str) -> str:

@@ -9,6 +9,7 @@ the check named for its fault.
 
 from __future__ import annotations
 
+import math
 import re
 import secrets
 import signal
@@ -19,17 +20,23 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from test_dbc import assert_usage_error
 from test_run_processes import PIEZOVIZ, Proc
 from transport_helpers import free_port
 
 from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.board.physics import motion
 from piezoviz.cli import main
 from piezoviz.conformance import (
     CHECKS,
+    MAX_RUN_STEPS,
     Outcome,
     Settings,
     can_garbage,
+    describe_motion,
+    probe_poses,
     probe_steps,
     run_checks,
 )
@@ -113,6 +120,38 @@ def parse_report(stdout: str) -> dict[str, tuple[bool, str]]:
     return checks
 
 
+# -- the kit's own motion ---------------------------------------------------------------------
+@settings(max_examples=200, deadline=None)
+@given(
+    actuators=st.integers(1, 15),
+    turn=st.floats(0.01, 90.0),
+    move=st.floats(0.001, 10.0),
+    origin=st.tuples(st.floats(-100, 100), st.floats(-100, 100), st.floats(-720, 720)),
+)
+def test_the_kits_expected_poses_are_the_boards_kinematics(
+    actuators: int, turn: float, move: float, origin: tuple[float, float, float]
+) -> None:
+    """The poses the checks expect (computed in the kit) are those the virtual board's
+    physics integrates from the kit's steps; and the motion stays within what
+    describe_motion announces."""
+    kit = Settings(actuators=actuators, turn_deg=turn, move_mm=move, origin=origin)
+    integrate = motion(actuators, 90.0, 10.0)
+    steps = probe_steps(kit, 0, MAX_RUN_STEPS)
+    x, y, a = origin
+    for step, want in zip(steps, probe_poses(kit, MAX_RUN_STEPS), strict=True):
+        if step.kind == KIND_START:
+            x, y, a = step.x, step.y, step.alpha_deg % 360.0
+        else:
+            x, y, a, _ = integrate([step], x, y, a, 0.0)
+        assert math.hypot(x - want[0], y - want[1]) < 1e-9
+        assert min((a - want[2]) % 360.0, (want[2] - a) % 360.0) < 1e-9
+    reach = float(re.search(r"at most (\S+) mm", describe_motion(kit, "b"))[1])  # type: ignore[index]
+    assert all(math.hypot(p[0] - origin[0], p[1] - origin[1]) <= reach * 1.001 + 1e-12
+               for p in probe_poses(kit, MAX_RUN_STEPS))  # fmt: skip
+    assert max(s.ds for s in steps) == move
+    assert max(s.theta_deg for s in steps) == turn
+
+
 # -- the virtual board passes -----------------------------------------------------------------
 def test_the_virtual_board_passes_over_can_in_one_process() -> None:
     with can_bench(VirtualBoard, "conf-ok") as planner:
@@ -151,7 +190,7 @@ def test_the_virtual_board_passes_over_zenoh(capsys: pytest.CaptureFixture[str])
     assert code == 0, out
     lines = out.splitlines()
     assert lines[0].startswith(f"conformance on bench conf-z: {len(NAMES)} checks")  # said first
-    assert "at most 0.107 mm" in lines[0]
+    assert "at most 0.108 mm" in lines[0]  # 0.10746 rounded up: never understated
     report = parse_report(out)
     assert list(report) == NAMES
     assert all(passed for passed, _ in report.values()), out
