@@ -146,7 +146,7 @@ def test_the_kits_expected_poses_are_the_boards_kinematics(
         assert math.hypot(x - want[0], y - want[1]) < 1e-9
         assert min((a - want[2]) % 360.0, (want[2] - a) % 360.0) < 1e-9
     reach = float(re.search(r"at most (\S+) mm", describe_motion(kit, "b"))[1])  # type: ignore[index]
-    assert all(math.hypot(p[0] - origin[0], p[1] - origin[1]) <= reach * 1.001 + 1e-12
+    assert all(math.hypot(p[0] - origin[0], p[1] - origin[1]) <= reach * (1 + 1e-9)
                for p in probe_poses(kit, MAX_RUN_STEPS))  # fmt: skip
     assert max(s.ds for s in steps) == move
     assert max(s.theta_deg for s in steps) == turn
