@@ -131,6 +131,7 @@ def constants() -> Rows:
         ("board timeout", bench.DEFAULT_BOARD_TIMEOUT_S, "s"),
         ("planner rebinds after its board is silent", bench.BOARD_SILENT_S, "s"),
         ("a board listens for another before it serves", serve.CLAIM_WAIT_S, "s"),
+        ("queued batches under one ack, at most (state file)", serve.BACKLOG_S, "s"),
         ("window", bench.DEFAULT_WINDOW, "steps"),
         ("batch", bench.DEFAULT_BATCH, "steps"),
         ("paced ack interval", cfg.ack_interval_s, "s"),
