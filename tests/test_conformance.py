@@ -34,12 +34,12 @@ from piezoviz.conformance import (
     MAX_RUN_STEPS,
     Outcome,
     Settings,
-    can_garbage,
     describe_motion,
     probe_poses,
     probe_steps,
     run_checks,
 )
+from piezoviz.conformance_garbage import can_garbage
 from transports.can import CanTransport, remote_server
 from transports.messages import KIND_START, Ack, Message, Step, Steps, Stop
 from transports.protocol import NO_RUN, Status

@@ -95,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 @contextmanager
 def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
     """The planner endpoint of ``args``, and what puts garbage on its wire."""
-    from piezoviz.conformance import can_garbage, zenoh_garbage
+    from piezoviz.conformance_garbage import can_garbage, zenoh_garbage
 
     if args.transport == "can":
         with transport_from_args(args, "planner") as transport:
