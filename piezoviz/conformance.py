@@ -76,10 +76,13 @@ from transports.protocol import NO_RUN, RejectCode, Role, Status
 
 __all__ = [
     "CHECKS",
+    "Garbage",
     "Outcome",
     "Probe",
     "Settings",
     "describe_motion",
+    "probe_poses",
+    "probe_steps",
     "run_checks",
 ]
 
@@ -604,6 +607,8 @@ def check_stop_within_one_step(probe: Probe) -> Outcome:
                 f"{s.reply_s:g} s",
             )
         took, halted = time.monotonic() - sent, answer.seq
+        if halted > STOP_BATCH_LAST:
+            return Outcome(name, False, f"said stopped after step {halted}, which was never sent")
         if halted > k + 2:
             return Outcome(
                 name, False, f"Stop sent when step {k} was reported: it went on to step {halted}"
