@@ -29,6 +29,7 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
     ),
     "review": ("piezoviz.commands.review", "summarise a recording (.rrd); compare two"),
     "monitor": ("piezoviz.commands.monitor", "record every run on one bench or all benches"),
+    "export": ("piezoviz.commands.export", "export a recording's events: CSV, Parquet or MCAP"),
 }
 
 

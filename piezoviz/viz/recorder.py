@@ -20,6 +20,7 @@ under an entity prefix of a rerun recording stream::
     metrics/acks, metrics/resends   steps acknowledged, steps resent (counts)
     log/events               text: steps, warnings, board online/offline
     data/steps, data/board   the same numbers as plain columns, for review
+    data/resends             each step seen again on the wire (a monitor's count per step)
 
 on the timelines ``step`` (the plan's sequence number) and ``bench_time`` (the
 board's time, or nominal speeds for a plan without a board).  The robot is
@@ -571,6 +572,12 @@ class Recorder:
         if resent:
             self._resent += resent
             self._log_count(scene.RESENDS, [self._seen], [float(self._resent)])
+            again = seq[~fresh]
+            self.stream.send_columns(
+                self.path(scene.RESENDS_RECORD),
+                _seq_time(again, np.full(len(again), self._last_time)),
+                _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
+            )
         if self._plan is not None or not fresh.any():
             return
         keep_all, seq_all = rows[fresh], seq[fresh]

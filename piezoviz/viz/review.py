@@ -23,6 +23,8 @@ import struct
 import tempfile
 import warnings
 from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -232,12 +234,7 @@ class _Collector:
         self.order: list[str] = []
 
     def take(self, chunk: Any) -> None:
-        entity: str = chunk.entity_path
-        if entity.startswith("/__properties"):
-            if chunk.is_static and entity != "/__properties":
-                self._property(chunk)
-            return
-        split = _split_prefix(entity)
+        split = route_chunk(chunk, self.properties)
         if split is None:
             return
         prefix, rel = split
@@ -263,16 +260,23 @@ class _Collector:
             run = _flat(batch, "run") if "run" in names else np.zeros(len(seq))
             self.scalars[(prefix, rel)].append((seq, _flat(batch, "Scalars:scalars"), run))
 
-    def _property(self, chunk: Any) -> None:
-        batch = chunk.to_record_batch()
-        values: dict[str, Any] = {}
-        for name in batch.schema.names:
-            if name == "rerun.controls.RowId":
-                continue
-            items = batch.column(name).to_pylist()[-1]
-            values[name] = items[0] if isinstance(items, list) and len(items) == 1 else items
-        prefix = str(values.get("prefix", ""))
-        self.properties.setdefault(prefix, {}).update(values)
+
+def route_chunk(chunk: Any, properties: dict[str, dict[str, Any]]) -> tuple[str, str] | None:
+    """(prefix, path relative to it) of a chunk of a bench; a run's properties go into
+    ``properties[prefix]`` instead (None then, and for chunks of no bench)."""
+    entity: str = chunk.entity_path
+    if entity.startswith("/__properties"):
+        if chunk.is_static and entity != "/__properties":
+            batch = chunk.to_record_batch()
+            values: dict[str, Any] = {}
+            for name in batch.schema.names:
+                if name == "rerun.controls.RowId":
+                    continue
+                items = batch.column(name).to_pylist()[-1]
+                values[name] = items[0] if isinstance(items, list) and len(items) == 1 else items
+            properties.setdefault(str(values.get("prefix", "")), {}).update(values)
+        return None
+    return _split_prefix(entity)
 
 
 def _columns(parts: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
@@ -345,46 +349,77 @@ def _summarise(prefix: str, c: _Collector) -> RunSummary:
     return run
 
 
-def read_recording(path: str | Path) -> RecordingSummary:
-    """Summarise the recording at ``path``; raises :class:`UsageError` if it is not one."""
-    path = Path(path)
-    if path.suffix != ".rrd":
-        raise UsageError(f"piezoviz: {path} is not a rerun recording (.rrd)")
-    reader, truncated, note, copy = _open_reader(path)
-    try:
-        collector = _Collector()
-        recordings = reader.recordings()
+class RecordingSource:
+    """An open recording: its chunks in log order, read as far as they go.
+
+    ``truncated`` and ``warning`` say whether (and why) the file was read only
+    in part; :meth:`chunks` may set them when a frame in the middle does not
+    decode.  Close it (or use :func:`open_recording`) to delete a temporary copy.
+    """
+
+    def __init__(self, path: Path) -> None:
+        if path.suffix != ".rrd":
+            raise UsageError(f"piezoviz: {path} is not a rerun recording (.rrd)")
+        self.path = path
+        self.reader, self.truncated, self.warning, self._copy = _open_reader(path)
+        recordings = self.reader.recordings()
         if not recordings:
+            self.close()
             raise UsageError(f"piezoviz: {path} holds no recording")
-        entry = recordings[0]
-        stream = iter(reader.stream(store=entry))
+        self.entry = recordings[0]
+
+    def chunks(self) -> Iterator[Any]:
+        """Every chunk of the recording, in log order (stops at a damaged frame)."""
+        stream = iter(self.reader.stream(store=self.entry))
         while True:
             try:
                 chunk = next(stream)
             except StopIteration:
-                break
+                return
             except (RuntimeError, ValueError) as exc:  # a frame that does not decode
-                truncated = True
-                note = f"the recording ends in a damaged frame ({exc}): read as far as it goes"
-                break
+                self.truncated = True
+                self.warning = (
+                    f"the recording ends in a damaged frame ({exc}): read as far as it goes"
+                )
+                return
+            yield chunk
+
+    def close(self) -> None:
+        self.reader = None
+        if self._copy is not None:
+            self._copy.unlink(missing_ok=True)
+            self._copy = None
+
+
+@contextmanager
+def open_recording(path: str | Path) -> Iterator[RecordingSource]:
+    """Open the recording at ``path`` (raises :class:`UsageError` if it is not one)."""
+    source = RecordingSource(Path(path))
+    try:
+        yield source
+    finally:
+        source.close()
+
+
+def read_recording(path: str | Path) -> RecordingSummary:
+    """Summarise the recording at ``path``; raises :class:`UsageError` if it is not one."""
+    with open_recording(path) as source:
+        collector = _Collector()
+        for chunk in source.chunks():
             collector.take(chunk)
         prefixes = collector.order or sorted(
             {p for p, _ in collector.scalars} | set(collector.rows)
         )
         runs = [_summarise(prefix, collector) for prefix in prefixes]
         return RecordingSummary(
-            path=path,
+            path=source.path,
             runs=runs,
-            truncated=truncated,
-            warning=note,
-            application_id=entry.application_id,
-            recording_id=entry.recording_id,
-            has_blueprint=bool(reader.blueprints()),
+            truncated=source.truncated,
+            warning=source.warning,
+            application_id=source.entry.application_id,
+            recording_id=source.entry.recording_id,
+            has_blueprint=bool(source.reader.blueprints()),
         )
-    finally:
-        del reader
-        if copy is not None:
-            copy.unlink(missing_ok=True)
 
 
 # -- printing ------------------------------------------------------------------------

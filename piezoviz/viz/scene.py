@@ -43,6 +43,8 @@ EVENTS: Final = "log/events"
 #: Machine-readable records (not drawn): what review reads back exactly.
 STEPS_RECORD: Final = "data/steps"
 BOARD_RECORD: Final = "data/board"
+#: One row per step seen again on the wire (run, seq): the resends of each step.
+RESENDS_RECORD: Final = "data/resends"
 
 # -- timelines -----------------------------------------------------------------
 STEP_TIMELINE: Final = "step"
