@@ -30,6 +30,10 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
     "review": ("piezoviz.commands.review", "summarise a recording (.rrd); compare two"),
     "monitor": ("piezoviz.commands.monitor", "record every run on one bench or all benches"),
     "export": ("piezoviz.commands.export", "export a recording's events: CSV, Parquet or MCAP"),
+    "figure": (
+        "piezoviz.commands.figure",
+        "draw the paper's kind of figure (SVG, PNG) of a plan or run",
+    ),
 }
 
 

@@ -1,0 +1,119 @@
+"""`piezoviz figure`: the paper's kind of figure, its size, its colours where the geometry is."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+from bench_recording import Bench, record_runs
+from matplotlib.colors import to_rgb
+from PIL import Image
+from viz_helpers import PARABOLA, QUARTIC, fig5_plan, piezoviz, table1_plan
+
+from piezoviz import figure
+from planner import plan as planner_plan
+
+
+def _pixels(path: Path) -> np.ndarray[Any, Any]:
+    with Image.open(path) as image:
+        return np.asarray(image.convert("RGB"), dtype=np.int64)
+
+
+def _near(img: np.ndarray[Any, Any], ax: Any, x: float, y: float, color: str, r: int = 2) -> bool:
+    """Whether a pixel within ``r`` of the data point (x, y) has ``color``."""
+    px, py = ax.transData.transform((x, y))
+    row, col = round(img.shape[0] - py), round(px)
+    patch = img[max(row - r, 0) : row + r + 1, max(col - r, 0) : col + r + 1]
+    want = np.array([round(255 * v) for v in to_rgb(color)])
+    return bool((np.abs(patch - want).sum(axis=2) < 40).any())
+
+
+def test_a_plan_figure_draws_curve_chords_and_robot_where_they_are(tmp_path: Path) -> None:
+    plan = table1_plan()
+    fig = figure.plan_figure(plan, PARABOLA, ring=0.3, size_in=(8, 5), dpi=100)
+    out = tmp_path / "fig3.png"
+    figure.save(fig, [out])
+    img = _pixels(out)
+    assert img.shape[:2] == (500, 800)
+    (ax,) = fig.axes
+    moves = [i for i, k in enumerate(plan.kind.tolist()) if k == 2]
+    # The curve where it leaves the chord most (mid-chord), away from every ring.
+    worst = max(moves, key=lambda i: plan.error[i])
+    x0, x1 = plan.x[worst - 2], plan.x[worst]
+    xm = 0.5 * (x0 + x1)
+    assert _near(img, ax, xm, xm**2, figure.CURVE_COLOR)
+    assert not _near(img, ax, xm, xm**2, figure.ROBOT_COLOR)
+    # The chord at its middle; the robot's ring at a right angle to its first move.
+    assert _near(img, ax, xm, 0.5 * (plan.y[worst - 2] + plan.y[worst]), figure.CHORD_COLOR)
+    heading = math.radians(plan.alpha_deg[1] + 120.0 * (plan.actuator[1] - 1))
+    cx, cy = plan.x[0], plan.y[0]
+    ring = (cx + 0.3 * math.cos(heading + math.pi / 2), cy + 0.3 * math.sin(heading + math.pi / 2))
+    assert _near(img, ax, *ring, figure.ROBOT_COLOR)
+    # The active axis (actuator 2 drives the first move) along the first chord, in its colour.
+    axis = (cx + 0.2 * math.cos(heading), cy + 0.2 * math.sin(heading))
+    assert _near(img, ax, *axis, figure.AXIS_COLORS[int(plan.actuator[1]) - 1])
+    # Nothing where nothing is: the top left corner of the axes is blank.
+    assert not _near(img, ax, -1.8, 3.6, figure.CURVE_COLOR, r=6)
+
+
+def test_the_commands_for_figs_3_to_5_write_svg_and_png(tmp_path: Path) -> None:
+    svg, png = tmp_path / "fig5.svg", tmp_path / "fig5.png"
+    done = piezoviz(
+        "figure",
+        "--curve", "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", "--x0", "-4", "--x-end", "3",
+        "--alpha", "30", "-o", str(svg), "-o", str(png),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert f"{fig5_plan().moves} moves" in done.stdout
+    assert svg.read_text().lstrip().startswith(("<?xml", "<svg"))
+    assert _pixels(png).shape[:2] == (500, 800)
+
+
+def test_a_recorded_run_is_drawn_planned_beside_measured(tmp_path: Path) -> None:
+    rrd = tmp_path / "slip.rrd"
+    plan = planner_plan(QUARTIC, alpha_deg=30, ds=1, actuators=3, direction=1)
+    record_runs(rrd, [Bench("b", plan, QUARTIC, slip=0.05)])
+    from piezoviz.viz.export import read_events
+
+    (run,) = read_events(rrd).runs
+    fig = figure.run_figure(run, ring=0.3, size_in=(12, 5), dpi=100)
+    out = tmp_path / "run.png"
+    figure.save(fig, [out])
+    img = _pixels(out)
+    assert img.shape[:2] == (500, 1200)
+    left, right = fig.axes
+    t = run.table.to_pydict()
+    moves = [i for i, k in enumerate(t["kind"]) if k == "move"]
+    i = moves[len(moves) // 2]
+    j = i - 2
+    planned_mid = (0.5 * (t["x"][i] + t["x"][j]), 0.5 * (t["y"][i] + t["y"][j]))
+    measured_mid = (
+        0.5 * (t["measured_x"][i] + t["measured_x"][j]),
+        0.5 * (t["measured_y"][i] + t["measured_y"][j]),
+    )
+    assert _near(img, left, *planned_mid, figure.CHORD_COLOR)
+    assert _near(img, right, *measured_mid, figure.MEASURED_COLOR)
+    assert not _near(img, left, *measured_mid, figure.MEASURED_COLOR)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["-o", "fig.jpg"], "must end in"),
+        (["-o", "nowhere/fig.png"], "no such directory"),
+        (["-o", "fig.png", "--ring", "-1"], "a positive number"),
+        (["-o", "fig.png", "--size", "8by5"], "WxH"),
+        (["-o", "fig.png", "--from", "missing.rrd"], "no such recording"),
+        (["-o", "fig.png", "--curve", "x**"], "piezoviz"),
+    ],
+)
+def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
+    done = piezoviz(
+        "figure", *(str(tmp_path / a) if a.startswith(("fig", "nowhere")) else a for a in args)
+    )
+    assert done.returncode == 2, done
+    assert message in done.stderr
+    assert done.stderr.count("\n") == 1
