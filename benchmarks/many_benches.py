@@ -175,8 +175,8 @@ def main() -> int:
     recorded = review(tmp / "benches.rrd")
     for name in names:
         got = recorded.get(f"benches/{name}", {})
-        line = f"recorded {got.get('steps')} steps, {got.get('acked')} acked of {steps[name]:,}"
-        if got.get("steps") != steps[name] or got.get("acked") != steps[name]:
+        line = f"recorded {got.get('events')} steps, {got.get('acked')} acked of {steps[name]:,}"
+        if got.get("events") != steps[name] or got.get("acked") != steps[name]:
             failures.append(f"monitor's recording of {name}: {line}")
     size = (tmp / "benches.rrd").stat().st_size / 2**20
     whole = not any("recording" in f for f in failures)

@@ -33,7 +33,7 @@ def main(out: Path) -> None:
 
     summary = read_recording(out)
     print(format_table(summary))
-    assert summary.total()["steps"] == len(steps)
+    assert summary.total()["events"] == len(steps)
 
 
 if __name__ == "__main__":

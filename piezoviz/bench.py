@@ -161,12 +161,13 @@ class RunResult:
         px, py, pa = self.planned_pose
         mx, my, ma = self.measured_pose
         rejects = ", ".join(f"{code} {n}" for code, n in sorted(self.rejects.items())) or "none"
+        at = "" if self.complete else f" after step {self.last_acked_seq} (the last acknowledged)"
         return "\n".join(
             [
                 f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} steps acknowledged, "
                 f"{self.sent} sent ({self.resent} resent in {self.resends} resends), "
                 f"rejects: {rejects}",
-                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°",
+                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°{at}",
                 f"measured pose x={mx:.6f} y={my:.6f} α={ma:.6f}°",
                 f"largest difference: {self.max_position_error:.3g} mm, "
                 f"{self.max_heading_error_deg:.3g}°",
@@ -393,6 +394,14 @@ class _Streamer:
         r.latencies_s = self.latency[self.first + 1 :]
         r.acknowledged = self.acked - self.first
         r.last_acked_seq = self.acked
+        if not r.elapsed_s:  # a failed run too: its rate is over the time it ran
+            r.elapsed_s = time.monotonic() - self.t0
+        if self.acked < self.n - 1:  # stopped short: planned is where the plan was at the last ack
+            r.planned_pose = (
+                (float(self.px[self.acked]), float(self.py[self.acked]), float(self.pa[self.acked]))
+                if self.acked >= 0
+                else (math.nan, math.nan, math.nan)
+            )
 
     def wait_for_board(self, why: str, *, quiet_s: float = 0.0) -> None:
         """Block until the transport sees a board (if it can tell), at most board_timeout.

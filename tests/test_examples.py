@@ -37,7 +37,7 @@ def test_example_runs_and_records(tmp_path: Path, script: str, steps: int, expec
     assert expect in done.stdout
     summary = read_recording(out)
     assert not summary.truncated
-    assert summary.total()["steps"] == steps
+    assert summary.total()["events"] == steps
 
 
 def test_the_slipping_board_drifts_off_the_curve(tmp_path: Path) -> None:

@@ -21,8 +21,8 @@ from planner import ExplicitCurve
 from planner import plan as planner_plan
 
 REQUIRED = (
-    "steps",
-    "rotations",
+    "events",
+    "turns",
     "moves",
     "total_rotation_deg",
     "max_error",
@@ -63,7 +63,7 @@ def test_review_json_has_the_reviewers_keys(table1_rrd: Path) -> None:
     out = json.loads(done.stdout)
     assert set(REQUIRED) <= set(out)
     plan = table1_plan()
-    assert (out["steps"], out["rotations"], out["moves"]) == (len(plan), 9, 9)
+    assert (out["events"], out["turns"], out["moves"]) == (len(plan), 9, 9)
     assert out["total_rotation_deg"] == pytest.approx(plan.total_rotation_deg)
     assert set(out["final_pose"]) == {"x", "y", "alpha_deg"}
     assert out["properties"]["curve"] == "y = x**2"
@@ -74,7 +74,7 @@ def test_review_json_has_the_reviewers_keys(table1_rrd: Path) -> None:
 def test_review_table_names_the_run(table1_rrd: Path) -> None:
     done = piezoviz("review", str(table1_rrd))
     assert done.returncode == 0, done.stderr
-    for text in ("steps", "turns", "largest ε", "final pose", "y = x**2", "19"):
+    for text in ("events", "turns", "largest ε", "final pose", "y = x**2", "19"):
         assert text in done.stdout
 
 
@@ -82,7 +82,9 @@ def test_compare_puts_two_recordings_side_by_side(table1_rrd: Path, fig4_rrd: Pa
     done = piezoviz("review", str(table1_rrd), "--compare", str(fig4_rrd), "--format", "json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
-    assert out["difference"]["steps"] == out["second"]["steps"] - out["first"]["steps"] == 185 - 19
+    assert (
+        out["difference"]["events"] == out["second"]["events"] - out["first"]["events"] == 185 - 19
+    )
     table = piezoviz("review", str(table1_rrd), "--compare", str(fig4_rrd))
     assert table.returncode == 0
     assert "difference" in table.stdout
@@ -118,7 +120,7 @@ def test_a_truncated_recording_is_reviewed_as_far_as_it_goes(fig4_rrd: Path) -> 
     assert "truncated" in done.stderr
     out = json.loads(done.stdout)
     assert out["truncated"] is True
-    assert 0 < out["steps"] <= 185
+    assert 0 < out["events"] <= 185
 
 
 # A recording process: logs Fig. 4's plan live, one ack at a time, as a bench would.
@@ -172,7 +174,7 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     out = json.loads(done.stdout)
     assert out["truncated"] is True
     assert 300 <= out["acked"] < 1859
-    assert 300 <= out["steps"] < 1859
+    assert 300 <= out["events"] < 1859
 
 
 @settings(
@@ -195,7 +197,7 @@ def test_review_reads_back_what_was_planned(
         rec.log_plan(plan)
     stream.disconnect()
     total = read_recording(path).total()
-    assert (total["steps"], total["rotations"], total["moves"]) == (
+    assert (total["events"], total["turns"], total["moves"]) == (
         len(plan),
         plan.rotations,
         plan.moves,
@@ -243,13 +245,149 @@ def test_json_totals_add_up_over_runs_and_benches(tmp_path: Path) -> None:
     out = json.loads(done.stdout)
     runs = out["runs"]
     assert set(runs) == {"benches/b1", "benches/b2"}
-    for key in ("steps", "acked", "resent", "rotations", "moves"):
+    for key in ("events", "acked", "resent", "turns", "moves"):
         assert out[key] == sum(r[key] for r in runs.values()), key
-    assert (out["steps"], out["acked"], out["resent"]) == (180, 180, 20)
+    assert (out["events"], out["acked"], out["resent"]) == (180, 180, 20)
     b1 = runs["benches/b1"]
-    assert b1["by_run"] == {
-        "0x0000000a": {"steps": 100, "acked": 100, "resent": 10},
-        "0x0000000b": {"steps": 50, "acked": 50, "resent": 10},
-    }
-    assert (b1["steps"], b1["acked"], b1["resent"]) == (150, 150, 20)
-    assert runs["benches/b2"]["by_run"] == {"0x0000000c": {"steps": 30, "acked": 30, "resent": 0}}
+
+    def counts(bench: dict[str, Any]) -> dict[str, tuple[int, int, int]]:
+        return {rid: (r["events"], r["acked"], r["resent"]) for rid, r in bench["by_run"].items()}
+
+    assert counts(b1) == {"0x0000000a": (100, 100, 10), "0x0000000b": (50, 50, 10)}
+    assert (b1["events"], b1["acked"], b1["resent"]) == (150, 150, 20)
+    assert counts(runs["benches/b2"]) == {"0x0000000c": (30, 30, 0)}
+
+
+def _live_run(path: Path, acks: list[tuple[int, float]], *, prefix: str = "") -> None:
+    """Table 1 run live, the board acknowledging ``acks`` (seq, offset of its pose in x)."""
+    from transports.messages import Ack
+
+    plan = table1_plan()
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with Recorder.for_plan(stream, plan, curve=PARABOLA, prefix=prefix) as rec:
+        rec.start_live(plan)
+        for seq, dx in acks:
+            rec.observe(Ack(7, seq, plan.x[seq] + dx, plan.y[seq], plan.alpha_deg[seq]))
+    stream.disconnect()
+
+
+def test_a_failed_run_is_summarised_truthfully(tmp_path: Path) -> None:
+    path = tmp_path / "failed.rrd"
+    _live_run(path, [(0, 0.0), (3, 0.5), (6, 2.5)])  # the board slipped, then went silent
+    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    (run,) = out["runs"][""]["by_run"].values()
+    assert (run["events"], run["acked"], run["planned_events"]) == (7, 7, 19)
+    assert run["complete"] is False
+    assert run["max_position_difference"] == pytest.approx(2.5)
+    assert run["final_pose"]["x"] == pytest.approx(table1_plan().x[6] + 2.5)
+    assert run["planned_final_pose"]["x"] == pytest.approx(table1_plan().x[6])
+    table = piezoviz("review", str(path)).stdout
+    assert "INCOMPLETE" in table
+    assert "7 of 19 events acknowledged" in table
+    assert "nan" not in table
+
+
+def test_an_empty_recording_says_no_runs(tmp_path: Path) -> None:
+    path = tmp_path / "empty.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    stream.log("note", rr.TextLog("nothing ran"), static=True)
+    stream.disconnect()
+    done = piezoviz("review", str(path))
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.splitlines()[-1] == "no runs"
+    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    assert (out["events"], out["runs"], out["final_pose"], out["final_poses"]) == (0, {}, None, {})
+
+
+def test_totals_keep_a_final_pose_per_bench_and_a_table_per_run(tmp_path: Path) -> None:
+    from bench_recording import Bench, record_runs
+    from viz_helpers import QUARTIC, fig5_plan
+
+    path = tmp_path / "two.rrd"
+    record_runs(
+        path,
+        [Bench("demo/table1", table1_plan(), PARABOLA), Bench("demo/fig5", fig5_plan(), QUARTIC)],
+    )
+    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    assert out["final_pose"] is None  # two benches: no one pose stands for both
+    poses = out["final_poses"]
+    assert poses["demo/table1"]["x"] == pytest.approx(table1_plan().final_pose()[0])
+    assert poses["demo/fig5"]["x"] == pytest.approx(fig5_plan().final_pose()[0])
+    table = piezoviz("review", str(path)).stdout
+    assert "[all benches: 2 benches, 2 runs]" in table
+    assert "final pose of demo/table1" in table
+    assert "final pose of demo/fig5" in table
+    assert table.count("events acknowledged") == 3  # a table per bench's run, and the total
+
+
+def test_compare_goes_run_by_run_by_name_then_by_plan(tmp_path: Path) -> None:
+    from bench_recording import Bench, record_runs
+    from viz_helpers import QUARTIC, fig5_plan
+
+    demo = tmp_path / "demo.rrd"
+    record_runs(
+        demo,
+        [Bench("demo/table1", table1_plan(), PARABOLA), Bench("demo/fig5", fig5_plan(), QUARTIC)],
+    )
+    one = tmp_path / "one.rrd"
+    record_runs(one, [Bench("", table1_plan(), PARABOLA, slip=0.05)])
+    done = piezoviz("review", str(one), "--compare", str(demo), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    out = json.loads(done.stdout)
+    pairs = out["pairs"]
+    matched = [p for p in pairs if p["matched_by"]]
+    assert len(matched) == 1
+    (pair,) = matched
+    assert pair["matched_by"] == "plan"
+    assert pair["first"].startswith("run/0x")
+    assert pair["second"].startswith("demo/table1/0x")
+    assert pair["difference"]["events"] == 0  # the same plan: Table 1 against Table 1
+    assert pair["difference"]["max_position_difference"] < 0  # the slipping board was off
+    assert [p["second"].split("/0x")[0] for p in pairs if not p["matched_by"]] == ["demo/fig5"]
+    table = piezoviz("review", str(one), "--compare", str(demo)).stdout
+    assert "(matched by plan)" in table
+    assert "(no counterpart)" in table
+
+
+def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() -> None:
+    """The planner's summary of a run whose board went silent after step 6, 2.5 off in x."""
+    import threading
+
+    from piezoviz.bench import BenchError, stream_plan
+    from transports.loopback import LoopbackTransport
+    from transports.messages import Ack, Heartbeat, Steps
+
+    plan = table1_plan()
+    stop = threading.Event()
+
+    def board(wire: LoopbackTransport) -> None:
+        while not stop.is_set():
+            msg = wire.recv(0.05)
+            if isinstance(msg, Steps) and msg.steps:
+                top = min(msg.steps[-1].seq, 6)
+                wire.send(Ack(msg.run, top, plan.x[top] + 2.5, plan.y[top], plan.alpha_deg[top]))
+            wire.send(Heartbeat("board", "idle", 0, -1))
+
+    with (
+        LoopbackTransport("f", "planner", channel="failed-run") as planner,
+        LoopbackTransport("f", "board", channel="failed-run") as wire,
+    ):
+        thread = threading.Thread(target=board, args=(wire,), daemon=True)
+        thread.start()
+        try:
+            with pytest.raises(BenchError) as caught:
+                stream_plan(plan, planner, ack_timeout=0.1, resend_limit=2, board_timeout=5.0)
+        finally:
+            stop.set()
+            thread.join(5.0)
+    result = caught.value.result
+    assert result is not None
+    text = result.summary()
+    assert "nan" not in text
+    assert "7/19 steps acknowledged" in text
+    assert "after step 6 (the last acknowledged)" in text
+    assert result.planned_pose == pytest.approx((plan.x[6], plan.y[6], plan.alpha_deg[6]))
+    assert result.max_position_error == pytest.approx(2.5)
+    assert result.steps_per_s > 0

@@ -51,7 +51,7 @@ def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -
     assert list(out["runs"]) == list(plans)
     for prefix, plan in plans.items():
         run = out["runs"][prefix]
-        assert (run["steps"], run["rotations"], run["moves"]) == (
+        assert (run["events"], run["turns"], run["moves"]) == (
             len(plan),
             plan.rotations,
             plan.moves,
@@ -68,7 +68,7 @@ def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -
         assert run["rows"]["metrics/theta_deg"] == plan.rotations
         assert run["rows"]["metrics/error"] == plan.moves
         assert run["rows"]["data/board"] >= len(plan)  # an ack per step (and telemetry)
-    assert out["steps"] == sum(len(p) for p in plans.values())
+    assert out["events"] == sum(len(p) for p in plans.values())
 
 
 def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd: Path) -> None:
@@ -176,9 +176,9 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     runs = json.loads(done.stdout)["runs"]
     assert set(runs) == {"benches/benchA", "benches/benchB"}
     # benchA ran Table 1 twice (two runs, one bench path); benchB Fig. 5 once.
-    assert runs["benches/benchA"]["steps"] == 2 * len(table1_plan())
-    assert runs["benches/benchB"]["steps"] == len(fig5_plan())
-    assert runs["benches/benchB"]["rotations"] == fig5_plan().rotations
+    assert runs["benches/benchA"]["events"] == 2 * len(table1_plan())
+    assert runs["benches/benchB"]["events"] == len(fig5_plan())
+    assert runs["benches/benchB"]["turns"] == fig5_plan().rotations
     assert runs["benches/benchB"]["total_rotation_deg"] == pytest.approx(
         fig5_plan().total_rotation_deg
     )
@@ -187,7 +187,7 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     by_run = runs["benches/benchA"]["by_run"]
     assert len(by_run) == 2
     assert [r["acked"] for r in by_run.values()] == [len(table1_plan())] * 2
-    assert [r["steps"] for r in by_run.values()] == [len(table1_plan())] * 2
+    assert [r["events"] for r in by_run.values()] == [len(table1_plan())] * 2
     events = runs["benches/benchA"]["rows"]["log/events"]
     assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
 
@@ -204,7 +204,7 @@ def test_a_killed_monitor_leaves_a_reviewable_recording(tmp_path: Path) -> None:
     assert "warning" in done.stderr
     out = json.loads(done.stdout)
     assert out["truncated"] is True
-    assert out["runs"]["benches/benchK"]["steps"] == len(fig4_plan())
+    assert out["runs"]["benches/benchK"]["events"] == len(fig4_plan())
     assert out["runs"]["benches/benchK"]["acked"] == len(fig4_plan())
 
 
@@ -239,7 +239,7 @@ def test_a_run_wrapped_in_run_recording_is_recorded(tmp_path: Path) -> None:
         result = stream_plan(plan, planner, observer=observer)
     assert result.complete
     out = read_recording(path).as_dict()
-    assert (out["steps"], out["rotations"], out["acked"]) == (len(plan), plan.rotations, len(plan))
+    assert (out["events"], out["turns"], out["acked"]) == (len(plan), plan.rotations, len(plan))
     assert out["properties"]["transport"] == "zenoh"
     assert out["max_error"] == pytest.approx(plan.max_error, abs=0)
 
@@ -251,7 +251,7 @@ def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     done = piezoviz("run", "--curve", "x**2", "--x0", "-2", "--x-end", "2", "--save", str(path))
     assert done.returncode == 0, done.stderr
     out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
-    assert (out["steps"], out["acked"]) == (len(table1_plan()), len(table1_plan()))
+    assert (out["events"], out["acked"]) == (len(table1_plan()), len(table1_plan()))
     assert out["blueprint"] is True
 
 
@@ -306,4 +306,4 @@ def test_a_monitor_started_mid_run_records_the_rest(tmp_path: Path) -> None:
     n = len(fig4_plan())
     assert bench["acked"] == n  # acks are cumulative: the last one covers every step
     assert bench["rows"]["data/board"] > 0  # the board's reports from the moment it joined
-    assert bench["steps"] < n  # the steps sent before it joined were not heard
+    assert bench["events"] < n  # the steps sent before it joined were not heard

@@ -53,7 +53,7 @@ def test_one_batch_of_many_messages_is_one_chunk_per_entity(tmp_path: Path) -> N
     assert len(chunks) > 10
     assert set(chunks.values()) == {1}, chunks
     run = read_recording(path).runs[0]
-    assert (run.steps, run.acked, run.resent) == (200 * 64, 200 * 64, 0)
+    assert (run.events, run.acked, run.resent) == (200 * 64, 200 * 64, 0)
 
 
 def test_a_file_only_recording_batches_long_a_viewer_short() -> None:

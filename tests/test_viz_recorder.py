@@ -61,12 +61,12 @@ def test_blueprint_and_properties_are_in_the_recording(tmp_path: Path) -> None:
     reader = RrdReader(path)
     assert reader.blueprints(), "no blueprint stored"
     summary = read_recording(path)
-    props = summary.runs[0].properties
+    props = summary.benches[0].properties
     assert props["curve"] == "y = x**2"
     assert (props["c"], props["alpha_deg"], props["ds"], props["D"]) == (3, 120.0, 1.0, 1)
     assert props["transport"] == "none"
     assert props["piezoviz_version"]
-    assert summary.runs[0].prefix == "demo/table1"
+    assert summary.benches[0].prefix == "demo/table1"
 
 
 def test_review_of_a_recorded_plan_equals_the_plan(tmp_path: Path) -> None:
@@ -74,7 +74,7 @@ def test_review_of_a_recorded_plan_equals_the_plan(tmp_path: Path) -> None:
     path = tmp_path / "t1.rrd"
     _record(path, plan)
     total = read_recording(path).total()
-    assert (total["steps"], total["rotations"], total["moves"]) == (19, 9, 9)
+    assert (total["events"], total["turns"], total["moves"]) == (19, 9, 9)
     assert total["total_rotation_deg"] == pytest.approx(plan.total_rotation_deg)
     assert total["max_error"] == pytest.approx(plan.max_error)
     x, y, alpha = plan.final_pose()
@@ -126,10 +126,10 @@ def test_a_live_run_logs_acks_the_measured_path_and_the_tracking_error(tmp_path:
     assert len(column(cols, "/data/steps", "step")) == n
     summary = read_recording(path).total()
     assert summary["acked"] == n
-    assert summary["steps"] == n
+    assert summary["events"] == n
     assert summary["max_tracking_error"] < 1e-6  # an ideal board stays on the curve
-    run = read_recording(path).runs[0]
-    assert run.rows["log/events"] == n + 2  # one line per step, the reject, the note
+    bench = read_recording(path).benches[0]
+    assert bench.rows["log/events"] == n + 2  # one line per step, the reject, the note
 
 
 def test_tracking_error_is_the_boards_distance_from_the_curve(tmp_path: Path) -> None:
@@ -172,6 +172,6 @@ def test_wire_steps_without_a_plan_are_logged_and_resends_counted(tmp_path: Path
     stream.disconnect()
     run = read_recording(path).runs[0]
     assert run.prefix == "benches/b1"
-    assert (run.steps, run.rotations, run.resent) == (len(plan), plan.rotations, 4)
+    assert (run.events, run.turns, run.resent) == (len(plan), plan.rotations, 4)
     assert run.total_rotation_deg == pytest.approx(plan.total_rotation_deg)
     assert run.max_error is None  # ε does not travel on the wire

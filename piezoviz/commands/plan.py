@@ -55,7 +55,8 @@ def write_csv(p: Plan, out: TextIO) -> None:
 def summary(p: Plan) -> str:
     x, y, alpha = p.final_pose()
     return (
-        f"{p.moves} steps, {p.rotations} turns, total turn {p.total_rotation_deg:.6g}°, "
+        f"{len(p)} events: {p.rotations} turns, {p.moves} moves, "
+        f"total turn {p.total_rotation_deg:.6g}°, "
         f"largest ε {p.max_error:.6g}; final pose x = {x:.6g}, y = {y:.6g}, α = {alpha:.6g}°"
     )
 

@@ -1,7 +1,9 @@
-"""Review a recording: its properties, steps, turns, ε, tracking error, acks and final pose.
+"""Review a recording: per bench a table of its runs (events, turns, moves, ε, tracking error,
+acks, resends, planned against measured, final pose) and their total, then the recording's.
 
 Reads the ``.rrd`` with rerun's own reader.  ``--compare OTHER.rrd`` puts a
-second recording beside it, with the differences (other − first).  A
+second recording beside it run by run (the same bench, else the same plan),
+with the differences (other − first).  A
 recording cut short (a killed process) is reviewed as far as it goes, with a
 warning on stderr.
 """
@@ -25,7 +27,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from piezoviz.viz.review import difference, format_compare, format_table, read_recording
+    from piezoviz.viz.review import compare_dict, format_compare, format_table, read_recording
 
     first = read_recording(args.recording)
     second = read_recording(args.compare) if args.compare is not None else None
@@ -33,14 +35,7 @@ def run(args: argparse.Namespace) -> int:
         if summary is not None and summary.warning:
             print(f"piezoviz: warning: {summary.path}: {summary.warning}", file=sys.stderr)
     if args.format == "json":
-        if second is None:
-            out = first.as_dict()
-        else:
-            out = {
-                "first": first.as_dict(),
-                "second": second.as_dict(),
-                "difference": difference(first.total(), second.total()),
-            }
+        out = first.as_dict() if second is None else compare_dict(first, second)
         print(json.dumps(out, indent=2, allow_nan=False, default=str))
     else:
         print(format_table(first) if second is None else format_compare(first, second))

@@ -7,6 +7,13 @@ from __future__ import annotations
 
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.recorder import Recorder
-from piezoviz.viz.review import RecordingSummary, RunSummary, read_recording
+from piezoviz.viz.review import BenchSummary, RecordingSummary, RunSummary, read_recording
 
-__all__ = ["Recorder", "RecordingSummary", "RunSummary", "default_blueprint", "read_recording"]
+__all__ = [
+    "BenchSummary",
+    "Recorder",
+    "RecordingSummary",
+    "RunSummary",
+    "default_blueprint",
+    "read_recording",
+]

@@ -38,7 +38,17 @@ import pyarrow as pa
 
 from piezoviz.errors import UsageError
 from piezoviz.viz import scene
-from piezoviz.viz.review import FloatArray, _columns, _flat, open_recording, route_chunk
+from piezoviz.viz.review import (
+    FloatArray,
+    _columns,
+    _flat,
+    open_recording,
+    record_columns,
+    route_chunk,
+    rows_of_runs,
+    timelines,
+    tracking_by_run,
+)
 from planner.events import DIRECTIONS, FIELDS, KINDS
 
 FORMATS: Final = ("csv", "parquet", "mcap")
@@ -108,6 +118,10 @@ class _Gatherer:
         self.scalars: dict[tuple[str, str], list[tuple[FloatArray, FloatArray, FloatArray]]] = (
             defaultdict(list)
         )
+        #: prefix -> [(seq, bench time s, values)] of the tracking error.
+        self.tracking: dict[str, list[tuple[FloatArray, FloatArray, FloatArray]]] = defaultdict(
+            list
+        )
         self.texts: dict[tuple[str, int], list[tuple[int, float, str, str]]] = defaultdict(list)
         self.strips: dict[tuple[str, str], FloatArray] = {}
         self.properties: dict[str, dict[str, Any]] = {}
@@ -130,31 +144,22 @@ class _Gatherer:
                     self.strips[(prefix, rel)] = np.asarray(strips[0], dtype=np.float64)
             return
         names = set(batch.schema.names)
-        if scene.STEP_TIMELINE not in names:
+        index = timelines(batch)
+        if index is None:
             return
-        seq = np.asarray(batch.column(scene.STEP_TIMELINE).to_numpy(), dtype=np.float64)
-        t = _seconds(batch.column(scene.TIME_TIMELINE)) if scene.TIME_TIMELINE in names else None
+        seq, t = index
         if rel in (scene.STEPS_RECORD, scene.BOARD_RECORD, scene.RESENDS_RECORD):
             if prefix not in self.order and rel == scene.STEPS_RECORD:
                 self.order.append(prefix)
-            cols = {
-                n: _flat(batch, n)
-                for n in names
-                if n not in ("rerun.controls.RowId", "status", scene.STEP_TIMELINE)
-                and n != scene.TIME_TIMELINE
-            }
-            cols["seq"] = seq
-            cols["t"] = t if t is not None else np.full(len(seq), np.nan)
+            cols = record_columns(batch, seq, t)
             if rel == scene.STEPS_RECORD and len(cols.get("run", ())):
                 self._current_run[prefix] = int(cols["run"][-1])
             self.records[(prefix, rel)].append(cols)
+        elif rel == scene.TRACKING and "Scalars:scalars" in names:
+            self.tracking[prefix].append((seq, t, _flat(batch, "Scalars:scalars")))
         elif "Scalars:scalars" in names:
             run = _flat(batch, "run") if "run" in names else np.zeros(len(seq))
             self.scalars[(prefix, rel)].append((seq, _flat(batch, "Scalars:scalars"), run))
-            if rel == scene.TRACKING:  # the tracking error carries no run id: its time does
-                self.scalars[(prefix, rel + "#t")].append(
-                    (seq, t if t is not None else np.full(len(seq), np.nan), run)
-                )
         elif rel == scene.EVENTS and "TextLog:text" in names:
             texts = batch.column("TextLog:text").to_pylist()
             levels = (
@@ -163,17 +168,11 @@ class _Gatherer:
                 else [None] * len(texts)
             )
             owner = self._current_run.get(prefix, 0)
-            times = t if t is not None else np.zeros(len(seq))
+            times = np.nan_to_num(t)
             for s, tt, lv, tx in zip(seq.tolist(), times.tolist(), levels, texts, strict=True):
                 self.texts[(prefix, owner)].append(
                     (int(s), float(tt), (lv or ["INFO"])[0], (tx or [""])[0])
                 )
-
-
-def _seconds(column: Any) -> FloatArray:
-    """A duration timeline column as float seconds."""
-    ns = np.asarray(column.cast(pa.int64()).to_numpy(zero_copy_only=False), dtype=np.float64)
-    return ns / 1e9
 
 
 def _first_at_or_after(
@@ -260,15 +259,6 @@ def _run_table(
     )
 
 
-def _split_runs(cols: dict[str, FloatArray]) -> dict[int, dict[str, FloatArray]]:
-    if not cols:
-        return {}
-    run = cols.get("run", np.zeros(len(cols["seq"]))).astype(np.int64)
-    return {
-        int(rid): {k: v[run == rid] for k, v in cols.items()} for rid in np.unique(run).tolist()
-    }
-
-
 def read_events(path: str | Path) -> ExportedRecording:
     """Every bench and run of the recording at ``path``, one row per step event."""
     with open_recording(path) as source:
@@ -277,11 +267,14 @@ def read_events(path: str | Path) -> ExportedRecording:
             g.take(chunk)
         runs: list[RunEvents] = []
         for prefix in g.order:
-            steps = _split_runs(_columns(g.records[(prefix, scene.STEPS_RECORD)]))
-            board = _split_runs(_columns_all(g.records.get((prefix, scene.BOARD_RECORD), [])))
-            resends = _split_runs(_columns_all(g.records.get((prefix, scene.RESENDS_RECORD), [])))
+            steps = rows_of_runs(_columns(g.records[(prefix, scene.STEPS_RECORD)]))
+            board = rows_of_runs(_columns_all(g.records.get((prefix, scene.BOARD_RECORD), [])))
+            resends = rows_of_runs(_columns_all(g.records.get((prefix, scene.RESENDS_RECORD), [])))
             totals = _counter_totals(g.scalars.get((prefix, scene.RESENDS), []))
-            tracking = _tracking(g, prefix)
+            tracking = tracking_by_run(
+                _columns_all(g.records.get((prefix, scene.BOARD_RECORD), [])),
+                g.tracking.get(prefix, []),
+            )
             for rid, cols in steps.items():
                 table = _run_table(
                     cols,
@@ -322,28 +315,6 @@ def _counter_totals(series: list[tuple[FloatArray, FloatArray, FloatArray]]) -> 
     for _, values, run in series:
         for rid, value in zip(run.astype(np.int64).tolist(), values.tolist(), strict=True):
             out[rid] = max(out.get(rid, 0), int(value))
-    return out
-
-
-def _tracking(g: _Gatherer, prefix: str) -> dict[int, list[tuple[int, float, float]]]:
-    """The tracking error series of each run: the run of the board report of the same
-    step and bench time (the recorder logs both from one report)."""
-    board = _columns_all(g.records.get((prefix, scene.BOARD_RECORD), []))
-    owner: dict[tuple[int, float], int] = {}
-    if board:
-        for s, t, r in zip(
-            board["seq"].tolist(), board["t"].tolist(), board["run"].tolist(), strict=True
-        ):
-            owner.setdefault((int(s), round(t, 9)), int(r))
-    single = len(set(owner.values())) == 1
-    fallback = next(iter(owner.values())) if single else 0
-    out: dict[int, list[tuple[int, float, float]]] = defaultdict(list)
-    values = g.scalars.get((prefix, scene.TRACKING), [])
-    times = g.scalars.get((prefix, scene.TRACKING + "#t"), [])
-    for (seq, value, _), (_, t, _) in zip(values, times, strict=True):
-        for s, v, tt in zip(seq.tolist(), value.tolist(), t.tolist(), strict=True):
-            rid = owner.get((int(s), round(tt, 9)), fallback)
-            out[rid].append((int(s), float(tt), float(v)))
     return out
 
 

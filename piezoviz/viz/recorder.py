@@ -192,6 +192,7 @@ class Recorder:
             text = str(described) if described is not None else "unknown"
             extra = {}
         extra.update({k: v for k, v in meta.items() if k not in _RUN_KEYS and v is not None})
+        extra["events"] = len(plan)  # what a complete run acknowledges (review: "incomplete")
         recorder.log_properties(
             curve=text,
             actuators=plan.actuators,

@@ -44,9 +44,11 @@ _FRAME: Final = struct.Struct("<QQ")  # message kind, payload length
 _KINDS: Final = (1, 2, 3)  # store info, arrow data, blueprint activation
 _ROOTS: Final = ("world", "metrics", "log", "data")
 
+#: The figures of a run (and of a bench's or a recording's runs together), in table order.
+#: Counts use one vocabulary: *events* (every row of a plan), of which *turns* and *moves*.
 SUMMARY_KEYS: Final = (
-    "steps",
-    "rotations",
+    "events",
+    "turns",
     "moves",
     "total_rotation_deg",
     "max_error",
@@ -55,74 +57,138 @@ SUMMARY_KEYS: Final = (
     "rms_tracking_error",
     "acked",
     "resent",
+    "max_position_difference",
+    "max_heading_difference_deg",
     "final_pose",
 )
 
 
 @dataclass
 class RunSummary:
-    """The summary of one bench (one entity prefix) of a recording."""
+    """One run of one bench (one entity prefix and run id) of a recording.
+
+    ``events`` are the events recorded (a live run records each as the board
+    acknowledges it); ``planned_events`` the plan's, when the recording says.
+    ``final_pose`` is the board's last reported pose (the plan's last recorded
+    one when no board reported); ``max_position_difference`` and
+    ``max_heading_difference_deg`` the largest distance between the planned and
+    the measured pose over the events the board reported (None: no report).
+    """
 
     prefix: str
-    properties: dict[str, Any] = field(default_factory=dict)
-    steps: int = 0
-    rotations: int = 0
+    run: str = "0x00000000"
+    events: int = 0
+    turns: int = 0
     moves: int = 0
     total_rotation_deg: float = 0.0
     max_error: float | None = None
     rms_error: float | None = None
     max_tracking_error: float | None = None
     rms_tracking_error: float | None = None
+    tracking_samples: int = 0
     acked: int = 0
     resent: int = 0
+    max_position_difference: float | None = None
+    max_heading_difference_deg: float | None = None
     final_pose: dict[str, float] | None = None
+    planned_final_pose: dict[str, float] | None = None
+    planned_events: int | None = None
+
+    @property
+    def complete(self) -> bool | None:
+        """Every planned event acknowledged (None: the plan's size is not recorded)."""
+        if self.planned_events is None:
+            return None
+        return self.acked >= self.planned_events
+
+    @property
+    def name(self) -> str:
+        return f"{self.prefix or 'run'}/{self.run}"
+
+    def as_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"prefix": self.prefix, "run": self.run}
+        out.update({key: getattr(self, key) for key in SUMMARY_KEYS})
+        out.update(
+            planned_final_pose=self.planned_final_pose,
+            planned_events=self.planned_events,
+            complete=self.complete,
+        )
+        return out
+
+
+def _total(runs: list[RunSummary]) -> dict[str, Any]:
+    """Runs together: counts add up, maxima are the largest, RMS over all samples."""
+    return {
+        "events": sum(r.events for r in runs),
+        "turns": sum(r.turns for r in runs),
+        "moves": sum(r.moves for r in runs),
+        "total_rotation_deg": sum(r.total_rotation_deg for r in runs),
+        "max_error": _max(r.max_error for r in runs),
+        "rms_error": _rms_of(runs, "rms_error", "moves"),
+        "max_tracking_error": _max(r.max_tracking_error for r in runs),
+        "rms_tracking_error": _rms_of(runs, "rms_tracking_error", "tracking_samples"),
+        "acked": sum(r.acked for r in runs),
+        "resent": sum(r.resent for r in runs),
+        "max_position_difference": _max(r.max_position_difference for r in runs),
+        "max_heading_difference_deg": _max(r.max_heading_difference_deg for r in runs),
+    }
+
+
+@dataclass
+class BenchSummary:
+    """One bench (one entity prefix) of a recording: its properties and its runs."""
+
+    prefix: str
+    properties: dict[str, Any] = field(default_factory=dict)
+    runs: list[RunSummary] = field(default_factory=list)
     #: Rows per entity path (relative to the prefix), static rows excluded.
     rows: dict[str, int] = field(default_factory=dict)
-    #: Per run id ("0x%08x"; 0 when unknown): steps, acked, resent (they add up to the above).
-    by_run: dict[str, dict[str, int]] = field(default_factory=dict)
+
+    def total(self) -> dict[str, Any]:
+        """The bench's runs together; its final pose is its last run's."""
+        out = _total(self.runs)
+        out["final_pose"] = self.runs[-1].final_pose if self.runs else None
+        return out
 
     def as_dict(self) -> dict[str, Any]:
         out: dict[str, Any] = {"prefix": self.prefix, "properties": self.properties}
-        out.update({key: getattr(self, key) for key in SUMMARY_KEYS})
+        out.update(self.total())
         out["rows"] = self.rows
-        out["by_run"] = self.by_run
+        out["by_run"] = {r.run: r.as_dict() for r in self.runs}
         return out
 
 
 @dataclass
 class RecordingSummary:
-    """A whole recording: its runs, whether it is complete, and what it holds."""
+    """A whole recording: its benches and their runs, whether it is complete, what it holds."""
 
     path: Path
-    runs: list[RunSummary]
+    benches: list[BenchSummary]
     truncated: bool = False
     warning: str | None = None
     application_id: str | None = None
     recording_id: str | None = None
     has_blueprint: bool = False
 
+    @property
+    def runs(self) -> list[RunSummary]:
+        """Every run of every bench, bench by bench."""
+        return [r for b in self.benches for r in b.runs]
+
     def total(self) -> dict[str, Any]:
-        """The runs together: counts add up, maxima are the largest, the pose is the last run's."""
-        runs = self.runs
-        out: dict[str, Any] = {
-            "steps": sum(r.steps for r in runs),
-            "rotations": sum(r.rotations for r in runs),
-            "moves": sum(r.moves for r in runs),
-            "total_rotation_deg": sum(r.total_rotation_deg for r in runs),
-            "max_error": _max(r.max_error for r in runs),
-            "rms_error": _rms_of(runs, "rms_error", "moves"),
-            "max_tracking_error": _max(r.max_tracking_error for r in runs),
-            "rms_tracking_error": _rms_of(runs, "rms_tracking_error", "steps"),
-            "acked": sum(r.acked for r in runs),
-            "resent": sum(r.resent for r in runs),
-            "final_pose": runs[-1].final_pose if runs else None,
-        }
+        """Every run together.  A final pose is a bench's: ``final_poses`` has each bench's,
+        ``final_pose`` only when the recording holds one bench."""
+        out = _total(self.runs)
+        poses = {b.prefix: b.total()["final_pose"] for b in self.benches}
+        out["final_pose"] = next(iter(poses.values())) if len(poses) == 1 else None
+        out["final_poses"] = poses
         return out
 
     def as_dict(self) -> dict[str, Any]:
-        """The JSON form: the totals at the top, each run under ``runs``."""
+        """The JSON form: the totals at the top, each bench under ``runs`` (by prefix),
+        each of its runs under its ``by_run`` (by run id)."""
         out = self.total()
-        out["properties"] = self.runs[0].properties if len(self.runs) == 1 else {}
+        out["properties"] = self.benches[0].properties if len(self.benches) == 1 else {}
         out.update(
             path=str(self.path),
             truncated=self.truncated,
@@ -130,7 +196,7 @@ class RecordingSummary:
             application_id=self.application_id,
             recording_id=self.recording_id,
             blueprint=self.has_blueprint,
-            runs={r.prefix: r.as_dict() for r in self.runs},
+            runs={b.prefix: b.as_dict() for b in self.benches},
         )
         return out
 
@@ -229,6 +295,10 @@ class _Collector:
         self.scalars: dict[tuple[str, str], list[tuple[FloatArray, FloatArray, FloatArray]]] = (
             defaultdict(list)
         )
+        #: prefix -> [(seq, bench time s, values)] of the tracking error (it has no run id).
+        self.tracking: dict[str, list[tuple[FloatArray, FloatArray, FloatArray]]] = defaultdict(
+            list
+        )
         self.rows: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
         self.properties: dict[str, dict[str, Any]] = {}
         self.order: list[str] = []
@@ -245,20 +315,69 @@ class _Collector:
         batch = chunk.to_record_batch()
         names = set(batch.schema.names)
         self.rows[prefix][rel] += chunk.num_rows
-        if rel in (scene.STEPS_RECORD, scene.BOARD_RECORD) and scene.STEP_TIMELINE in names:
-            cols = {
-                n: _flat(batch, n)
-                for n in names
-                if n not in ("rerun.controls.RowId", scene.TIME_TIMELINE, "status")
-                and n != scene.STEP_TIMELINE
-            }
-            cols["seq"] = np.asarray(batch.column(scene.STEP_TIMELINE).to_numpy(), dtype=np.float64)
+        index = timelines(batch)
+        if index is None:
+            return
+        seq, t = index
+        if rel in (scene.STEPS_RECORD, scene.BOARD_RECORD):
+            cols = record_columns(batch, seq, t)
             (self.steps if rel == scene.STEPS_RECORD else self.board)[prefix].append(cols)
-        elif "Scalars:scalars" in names and scene.STEP_TIMELINE in names:
-            seq = np.asarray(batch.column(scene.STEP_TIMELINE).to_numpy(), dtype=np.float64)
+        elif rel == scene.TRACKING and "Scalars:scalars" in names:
+            self.tracking[prefix].append((seq, t, _flat(batch, "Scalars:scalars")))
+        elif "Scalars:scalars" in names:
             # Counters carry their run id (recordings before that: one run, id 0).
             run = _flat(batch, "run") if "run" in names else np.zeros(len(seq))
             self.scalars[(prefix, rel)].append((seq, _flat(batch, "Scalars:scalars"), run))
+
+
+def timelines(batch: Any) -> tuple[FloatArray, FloatArray] | None:
+    """(step, bench time s) of a temporal chunk's rows (NaN times without a bench time)."""
+    names = batch.schema.names
+    if scene.STEP_TIMELINE not in names:
+        return None
+    seq = np.asarray(batch.column(scene.STEP_TIMELINE).to_numpy(), dtype=np.float64)
+    if scene.TIME_TIMELINE not in names:
+        return seq, np.full(len(seq), np.nan)
+    return seq, seconds(batch.column(scene.TIME_TIMELINE))
+
+
+def seconds(column: Any) -> FloatArray:
+    """A duration timeline column as float seconds."""
+    import pyarrow as pa
+
+    ns = np.asarray(column.cast(pa.int64()).to_numpy(zero_copy_only=False), dtype=np.float64)
+    return ns / 1e9
+
+
+def record_columns(batch: Any, seq: FloatArray, t: FloatArray) -> dict[str, FloatArray]:
+    """A record chunk (``data/...``) as flat columns, with ``seq`` and bench time ``t`` (s)."""
+    skip = ("rerun.controls.RowId", scene.TIME_TIMELINE, scene.STEP_TIMELINE, "status")
+    cols = {n: _flat(batch, n) for n in batch.schema.names if n not in skip}
+    cols["seq"] = seq
+    cols["t"] = t
+    return cols
+
+
+def tracking_by_run(
+    board: dict[str, FloatArray], parts: list[tuple[FloatArray, FloatArray, FloatArray]]
+) -> dict[int, list[tuple[int, float, float]]]:
+    """The tracking error samples (seq, bench time s, value) of each run.
+
+    The recorder logs a tracking error with each board report, on the same step and
+    bench time: a sample belongs to the run of that report (to the only run, if one).
+    """
+    owner: dict[tuple[int, float], int] = {}
+    if board:
+        rows = zip(board["seq"].tolist(), board["t"].tolist(), board["run"].tolist(), strict=True)
+        for s, t, r in rows:
+            owner.setdefault((int(s), round(t, 9)), int(r))
+    runs = set(owner.values())
+    fallback = next(iter(runs)) if len(runs) == 1 else 0
+    out: dict[int, list[tuple[int, float, float]]] = defaultdict(list)
+    for seq, t, values in parts:
+        for s, tt, v in zip(seq.tolist(), t.tolist(), values.tolist(), strict=True):
+            out[owner.get((int(s), round(tt, 9)), fallback)].append((int(s), float(tt), float(v)))
+    return dict(out)
 
 
 def route_chunk(chunk: Any, properties: dict[str, dict[str, Any]]) -> tuple[str, str] | None:
@@ -297,56 +416,99 @@ def _columns(parts: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
     return {k: v[keep] for k, v in cols.items()}
 
 
-def _summarise(prefix: str, c: _Collector) -> RunSummary:
-    run = RunSummary(prefix=prefix, properties=c.properties.get(prefix, {}))
-    run.rows = dict(sorted(c.rows[prefix].items()))
-    steps = _columns(c.steps[prefix])
+def rows_of_runs(cols: dict[str, FloatArray]) -> dict[int, dict[str, FloatArray]]:
+    """Record columns split by their ``run`` column (0: a recording without run ids)."""
+    if not cols:
+        return {}
+    run = cols.get("run", np.zeros(len(cols["seq"]))).astype(np.int64)
+    ids = dict.fromkeys(run.tolist())  # in order of appearance
+    return {int(rid): {k: v[run == rid] for k, v in cols.items()} for rid in ids}
+
+
+def _pose(cols: dict[str, FloatArray], i: int = -1) -> dict[str, float]:
+    return {k: float(cols[k][i]) for k in ("x", "y", "alpha_deg")}
+
+
+def _run_summary(
+    prefix: str,
+    rid: int,
+    steps: dict[str, FloatArray],
+    board: dict[str, FloatArray],
+    tracking: list[tuple[int, float, float]],
+    counters: dict[str, int],
+    planned_events: int | None,
+) -> RunSummary:
+    run = RunSummary(prefix=prefix, run=f"0x{rid:08x}", planned_events=planned_events)
+    run.acked, run.resent = counters.get("acked", 0), counters.get("resent", 0)
     if steps:
         kind = steps["kind"]
-        run.steps = len(kind)
+        run.events = len(kind)
         rot, mv = kind == KIND_ROTATE, kind == KIND_MOVE
-        run.rotations, run.moves = int(rot.sum()), int(mv.sum())
+        run.turns, run.moves = int(rot.sum()), int(mv.sum())
         run.total_rotation_deg = float(np.abs(steps["theta_deg"][rot]).sum())
         eps = steps["error"][mv]
         eps = eps[np.isfinite(eps)]
         if len(eps):
             run.max_error = float(eps.max())
             run.rms_error = float(np.sqrt(np.mean(eps**2)))
-        run.final_pose = {
-            "x": float(steps["x"][-1]),
-            "y": float(steps["y"][-1]),
-            "alpha_deg": float(steps["alpha_deg"][-1]),
-        }
-    board = _columns(c.board[prefix])
-    if board:  # the board's own pose wins over the plan's
-        run.final_pose = {
-            "x": float(board["x"][-1]),
-            "y": float(board["y"][-1]),
-            "alpha_deg": float(board["alpha_deg"][-1]),
-        }
-    tracking = c.scalars.get((prefix, scene.TRACKING))
+        run.planned_final_pose = _pose(steps)
+        run.final_pose = run.planned_final_pose
+    if board:
+        run.final_pose = _pose(board)  # the board's own pose wins over the plan's
+        if steps:
+            # Planned against measured at every event the board reported the pose after.
+            where = {int(s): i for i, s in enumerate(steps["seq"].tolist())}
+            pairs = [
+                (where[int(s)], j) for j, s in enumerate(board["seq"].tolist()) if int(s) in where
+            ]
+            if pairs:
+                i_s, i_b = (np.array(v, dtype=np.int64) for v in zip(*pairs, strict=True))
+                dx = board["x"][i_b] - steps["x"][i_s]
+                dy = board["y"][i_b] - steps["y"][i_s]
+                da = (board["alpha_deg"][i_b] - steps["alpha_deg"][i_s] + 180.0) % 360.0 - 180.0
+                run.max_position_difference = float(np.hypot(dx, dy).max())
+                run.max_heading_difference_deg = float(np.abs(da).max())
     if tracking:
-        values = np.concatenate([v for _, v, _ in tracking])
-        if len(values):
-            run.max_tracking_error = float(values.max())
-            run.rms_tracking_error = float(np.sqrt(np.mean(values**2)))
-    by_run: dict[int, dict[str, int]] = {}
-    if steps:
-        ids, counts = np.unique(steps.get("run", np.zeros(run.steps)), return_counts=True)
-        for rid, count in zip(ids.astype(np.int64).tolist(), counts.tolist(), strict=True):
-            by_run[rid] = {"steps": count, "acked": 0, "resent": 0}
-    for rel, attr in ((scene.ACKS, "acked"), (scene.RESENDS, "resent")):
-        series = [(v, r) for _, v, r in c.scalars.get((prefix, rel), []) if len(v)]
-        if not series:
-            continue
-        values = np.concatenate([v for v, _ in series])
-        runs = np.concatenate([r for _, r in series]).astype(np.int64)
-        for rid in np.unique(runs).tolist():  # counters are cumulative per run: its largest
-            top = int(values[runs == rid].max())
-            by_run.setdefault(rid, {"steps": 0, "acked": 0, "resent": 0})[attr] = top
-        setattr(run, attr, sum(r[attr] for r in by_run.values()))
-    run.by_run = {f"0x{rid:08x}": figures for rid, figures in sorted(by_run.items())}
+        values = np.array([v for _, _, v in tracking])
+        run.max_tracking_error = float(values.max())
+        run.rms_tracking_error = float(np.sqrt(np.mean(values**2)))
+        run.tracking_samples = len(values)
     return run
+
+
+def _counters(c: _Collector, prefix: str) -> dict[int, dict[str, int]]:
+    """acked and resent per run: cumulative counters, so each run's largest value."""
+    out: dict[int, dict[str, int]] = defaultdict(dict)
+    for rel, attr in ((scene.ACKS, "acked"), (scene.RESENDS, "resent")):
+        for _, values, runs in c.scalars.get((prefix, rel), []):
+            for rid, value in zip(runs.astype(np.int64).tolist(), values.tolist(), strict=True):
+                out[rid][attr] = max(out[rid].get(attr, 0), int(value))
+    return out
+
+
+def _summarise(prefix: str, c: _Collector) -> BenchSummary:
+    props = c.properties.get(prefix, {})
+    bench = BenchSummary(prefix=prefix, properties=props, rows=dict(sorted(c.rows[prefix].items())))
+    steps = rows_of_runs(_columns(c.steps[prefix]))
+    board_cols = _columns(c.board[prefix])
+    board = rows_of_runs(board_cols)
+    tracking = tracking_by_run(board_cols, c.tracking.get(prefix, []))
+    counters = _counters(c, prefix)
+    planned = props.get("events")
+    ids = list(dict.fromkeys([*steps, *board, *counters]))
+    for rid in ids:
+        bench.runs.append(
+            _run_summary(
+                prefix,
+                rid,
+                steps.get(rid, {}),
+                board.get(rid, {}),
+                tracking.get(rid, []),
+                counters.get(rid, {}),
+                int(planned) if isinstance(planned, (int, float)) and len(ids) == 1 else None,
+            )
+        )
+    return bench
 
 
 class RecordingSource:
@@ -410,10 +572,10 @@ def read_recording(path: str | Path) -> RecordingSummary:
         prefixes = collector.order or sorted(
             {p for p, _ in collector.scalars} | set(collector.rows)
         )
-        runs = [_summarise(prefix, collector) for prefix in prefixes]
+        benches = [_summarise(prefix, collector) for prefix in prefixes]
         return RecordingSummary(
             path=source.path,
-            runs=runs,
+            benches=benches,
             truncated=source.truncated,
             warning=source.warning,
             application_id=source.entry.application_id,
@@ -423,48 +585,82 @@ def read_recording(path: str | Path) -> RecordingSummary:
 
 
 # -- printing ------------------------------------------------------------------------
+_LABELS: Final = {
+    "events": "events",
+    "turns": "turns",
+    "moves": "moves",
+    "total_rotation_deg": "total turn (°)",
+    "max_error": "largest ε",
+    "rms_error": "RMS ε",
+    "max_tracking_error": "largest tracking error",
+    "rms_tracking_error": "RMS tracking error",
+    "acked": "events acknowledged",
+    "resent": "events resent",
+    "max_position_difference": "largest planned–measured distance",
+    "max_heading_difference_deg": "largest planned–measured heading (°)",
+    "final_pose": "final pose (x, y, α°)",
+}
+_WIDTH: Final = 36
+
+
 def _fmt(value: Any) -> str:
     if value is None:
         return "—"
+    if isinstance(value, bool):
+        return "yes" if value else "no"
     if isinstance(value, float):
         return f"{value:.6g}"
     if isinstance(value, dict):
-        return ", ".join(f"{k}={_fmt(v)}" for k, v in value.items())
+        return ", ".join(_fmt(v) for v in value.values())
     return str(value)
 
 
-def _table_rows(d: dict[str, Any]) -> list[tuple[str, str]]:
-    labels = {
-        "steps": "steps",
-        "rotations": "turns",
-        "moves": "moves",
-        "total_rotation_deg": "total turn (°)",
-        "max_error": "largest ε",
-        "rms_error": "RMS ε",
-        "max_tracking_error": "largest tracking error",
-        "rms_tracking_error": "RMS tracking error",
-        "acked": "steps acknowledged",
-        "resent": "steps resent",
-        "final_pose": "final pose (x, y, α°)",
-    }
-    return [(label, _fmt(d.get(key))) for key, label in labels.items()]
+def _grid(head: list[str], rows: list[list[str]], indent: str = "  ") -> list[str]:
+    """Rows of cells, the first column labels, the others as wide as their widest cell."""
+    widths = [max(len(r[i]) for r in [head, *rows]) for i in range(len(head))]
+    widths[0] = max(widths[0], _WIDTH)
+    return [
+        indent + "  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+        for r in [head, *rows]
+    ]
+
+
+def _figure_rows(columns: list[dict[str, Any]]) -> list[list[str]]:
+    return [[label, *(_fmt(col.get(key)) for col in columns)] for key, label in _LABELS.items()]
 
 
 def format_table(summary: RecordingSummary) -> str:
-    """The summary as a text table."""
+    """The summary as text: a table per bench (a column per run, and their total), then
+    the recording's total."""
     lines = [f"recording {summary.path}" + ("  (TRUNCATED)" if summary.truncated else "")]
-    for run in summary.runs:
+    if not summary.runs:
+        lines.append("no runs")
+        return "\n".join(lines)
+    for bench in summary.benches:
         lines.append("")
-        lines.append(f"[{run.prefix or 'run'}]")
-        for key, value in run.properties.items():
-            lines.append(f"  {key:<24} {_fmt(value)}")
-        for label, value in _table_rows(run.as_dict()):
-            lines.append(f"  {label:<24} {value}")
-    if len(summary.runs) > 1:
+        lines.append(f"[{bench.prefix or 'run'}]")
+        for key, value in bench.properties.items():
+            lines.append(f"  {key:<{_WIDTH}}  {_fmt(value)}")
+        columns = [r.as_dict() for r in bench.runs]
+        head = ["run", *(r.run for r in bench.runs)]
+        if len(bench.runs) > 1:
+            columns.append(bench.total())
+            head.append("total")
+        rows = _figure_rows(columns)
+        for r in bench.runs:
+            if r.complete is False:
+                rows.append(
+                    [f"INCOMPLETE {r.run}", f"{r.acked} of {r.planned_events} events acknowledged"]
+                    + [""] * (len(head) - 2)
+                )
+        lines.extend(_grid(head, rows))
+    if len(summary.benches) > 1:
+        total = summary.total()
         lines.append("")
-        lines.append("[all runs]")
-        for label, value in _table_rows(summary.total()):
-            lines.append(f"  {label:<24} {value}")
+        lines.append(f"[all benches: {len(summary.benches)} benches, {len(summary.runs)} runs]")
+        rows = [r for r in _figure_rows([total]) if r[0] != _LABELS["final_pose"]]
+        rows += [[f"final pose of {p or 'run'}", _fmt(v)] for p, v in total["final_poses"].items()]
+        lines.extend(_grid(["", "total"], rows))
     return "\n".join(lines)
 
 
@@ -482,22 +678,119 @@ def difference(a: dict[str, Any], b: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+#: Properties that say where or how a run was recorded, not which plan it ran.
+_NOT_THE_PLAN: Final = frozenset({"transport", "piezoviz_version", "prefix", "events"})
+
+
+def plan_key(properties: dict[str, Any]) -> tuple[Any, ...] | None:
+    """What identifies a run's plan: its fingerprint if recorded, else the plan's inputs."""
+    for name in ("fingerprint", "plan_fingerprint"):
+        if properties.get(name):
+            return (name, properties[name])
+    inputs = tuple(sorted((k, str(v)) for k, v in properties.items() if k not in _NOT_THE_PLAN))
+    return inputs or None
+
+
+@dataclass(frozen=True)
+class Pair:
+    """A run of the first recording and its counterpart in the second (None: none)."""
+
+    first: RunSummary | None
+    second: RunSummary | None
+    first_properties: dict[str, Any]
+    second_properties: dict[str, Any]
+    matched_by: str  # "name", "plan" or "" (unmatched)
+
+
+def align(a: RecordingSummary, b: RecordingSummary) -> list[Pair]:
+    """Pair the runs of ``a`` and ``b``: the same bench and rank among its runs first
+    (by name), then the same plan (fingerprint, else the plan's inputs); the rest alone."""
+    props_a = {r.name: bench.properties for bench in a.benches for r in bench.runs}
+    props_b = {r.name: bench.properties for bench in b.benches for r in bench.runs}
+
+    def ranked(s: RecordingSummary) -> dict[tuple[str, int], RunSummary]:
+        return {(bench.prefix, i): r for bench in s.benches for i, r in enumerate(bench.runs)}
+
+    ra, rb = ranked(a), ranked(b)
+    pairs: list[Pair] = []
+    left = list(ra.values())
+    right = list(rb.values())
+    for key, run in ra.items():
+        other = rb.get(key)
+        if other is not None:
+            pairs.append(Pair(run, other, props_a[run.name], props_b[other.name], "name"))
+            left.remove(run)
+            right.remove(other)
+    for run in list(left):
+        wanted = plan_key(props_a[run.name])
+        other = next(
+            (o for o in right if wanted is not None and plan_key(props_b[o.name]) == wanted), None
+        )
+        if other is not None:
+            pairs.append(Pair(run, other, props_a[run.name], props_b[other.name], "plan"))
+            left.remove(run)
+            right.remove(other)
+    pairs += [Pair(r, None, props_a[r.name], {}, "") for r in left]
+    pairs += [Pair(None, r, {}, props_b[r.name], "") for r in right]
+    return pairs
+
+
+def compare_dict(a: RecordingSummary, b: RecordingSummary) -> dict[str, Any]:
+    """The JSON form of a comparison: both summaries, their totals' difference and each pair."""
+    return {
+        "first": a.as_dict(),
+        "second": b.as_dict(),
+        "difference": difference(a.total(), b.total()),
+        "pairs": [
+            {
+                "first": p.first.name if p.first else None,
+                "second": p.second.name if p.second else None,
+                "matched_by": p.matched_by or None,
+                "difference": difference(p.first.as_dict(), p.second.as_dict())
+                if p.first and p.second
+                else None,
+            }
+            for p in align(a, b)
+        ],
+    }
+
+
 def format_compare(a: RecordingSummary, b: RecordingSummary) -> str:
-    """Two summaries side by side, with b − a."""
-    da, db = a.total(), b.total()
-    diff = difference(da, db)
-    ra, rb, rd = _table_rows(da), _table_rows(db), _table_rows(diff)
-    width = max(24, len(str(a.path)), 12)
-    head = f"{'':<24} {a.path!s:<{width}} {b.path!s:<{width}} difference"
-    lines = [head]
-    props = sorted(
-        set(a.runs[0].properties if a.runs else {}) | set(b.runs[0].properties if b.runs else {})
-    )
-    pa = a.runs[0].properties if a.runs else {}
-    pb = b.runs[0].properties if b.runs else {}
-    for key in props:
-        mark = "" if pa.get(key) == pb.get(key) else "differs"
-        lines.append(f"{key:<24} {_fmt(pa.get(key)):<{width}} {_fmt(pb.get(key)):<{width}} {mark}")
-    for (label, va), (_, vb), (_, vd) in zip(ra, rb, rd, strict=True):
-        lines.append(f"{label:<24} {va:<{width}} {vb:<{width}} {vd}")
+    """Two recordings run by run: each pair's properties and figures side by side, with
+    the difference (second − first), then the totals."""
+    lines = [f"first  {a.path}" + ("  (TRUNCATED)" if a.truncated else "")]
+    lines.append(f"second {b.path}" + ("  (TRUNCATED)" if b.truncated else ""))
+    pairs = align(a, b)
+    if not pairs:
+        lines.append("no runs in either recording")
+        return "\n".join(lines)
+    for p in pairs:
+        lines.append("")
+        na = p.first.name if p.first else "—"
+        nb = p.second.name if p.second else "—"
+        how = f"matched by {p.matched_by}" if p.matched_by else "no counterpart"
+        lines.append(f"[{na}  vs  {nb}]  ({how})")
+        rows = []
+        for key in sorted(set(p.first_properties) | set(p.second_properties)):
+            va, vb = p.first_properties.get(key), p.second_properties.get(key)
+            same = va == vb or p.first is None or p.second is None
+            rows.append([key, _fmt(va), _fmt(vb), "" if same else "differs"])
+        da = p.first.as_dict() if p.first else {}
+        db = p.second.as_dict() if p.second else {}
+        diff = difference(da, db)
+        rows += [
+            [label, _fmt(da.get(key)), _fmt(db.get(key)), _fmt(diff.get(key))]
+            for key, label in _LABELS.items()
+        ]
+        lines.extend(_grid(["", "first", "second", "difference"], rows))
+    ta, tb = a.total(), b.total()
+    diff = difference(ta, tb)
+    lines.append("")
+    lines.append(f"[all runs: {len(a.runs)} vs {len(b.runs)}]")
+    rows = [
+        [label, _fmt(ta.get(key)), _fmt(tb.get(key)), _fmt(diff.get(key))]
+        for key, label in _LABELS.items()
+        if key != "final_pose"
+    ]
+    lines.extend(_grid(["", "first", "second", "difference"], rows))
     return "\n".join(lines)
