@@ -36,6 +36,10 @@ DEFAULT_CONNECT: Final = "rerun+http://127.0.0.1:9876/proxy"
 LOOPBACK: Final = "127.0.0.1"
 #: How long the ``rerun`` CLI may take to open its gRPC port (s).
 SERVE_START_TIMEOUT: Final = 20.0
+#: How long a viewer given by --rerun-connect may take to accept a connection (s).
+VIEWER_PROBE_TIMEOUT: Final = 1.0
+#: rerun's gRPC port when a URL gives none.
+RERUN_GRPC_PORT: Final = 9876
 
 
 @dataclass(frozen=True, slots=True)
@@ -297,12 +301,42 @@ class WebServer:
         self.stop()
 
 
+def viewer_absent(url: str, timeout: float = VIEWER_PROBE_TIMEOUT) -> str | None:
+    """Why nothing can take a recording at the viewer ``url`` (None: something listens).
+
+    rerun's gRPC sink retries a viewer that is not there for seconds, logs Rust
+    warnings on the terminal and fails the flush at the end; one TCP connection
+    tells at once (a refusal on loopback is immediate).
+    """
+    from urllib.parse import urlsplit
+
+    parts = urlsplit(url.removeprefix("rerun+").replace("rerun://", "http://", 1))
+    host = parts.hostname or LOOPBACK
+    try:
+        port = parts.port or RERUN_GRPC_PORT
+    except ValueError:
+        return f"bad port in {url}"
+    try:
+        with socket.create_connection((host, port), timeout=timeout):
+            return None
+    except OSError as exc:
+        return exc.strerror or type(exc).__name__
+
+
+def warn(text: str) -> None:
+    """One warning line on stderr."""
+    print(f"piezoviz: warning: {text}", file=sys.stderr, flush=True)
+
+
 class OpenSink:
     """A recording stream attached to the sinks of a :class:`SinkSpec`.
 
     :attr:`stream` is the ``rerun.RecordingStream`` to log to; :meth:`close`
     flushes it, writes the file's footer and (with ``--serve-web``) keeps
-    serving until Ctrl-C when ``linger`` is true.
+    serving until Ctrl-C when ``linger`` is true.  A viewer given by
+    ``--rerun-connect`` that is not there is left out with one warning line;
+    :attr:`recording` is false when no sink is left (the stream then goes
+    nowhere, and a caller may skip logging).
     """
 
     def __init__(
@@ -326,8 +360,18 @@ class OpenSink:
         sinks: list[Any] = []
         if spec.save is not None:
             sinks.append(rr.FileSink(str(spec.save)))
+        self.recording = True
         if spec.connect:
-            sinks.append(rr.GrpcSink(spec.connect))
+            why = viewer_absent(spec.connect)
+            if why is None:
+                sinks.append(rr.GrpcSink(spec.connect))
+            else:
+                rest = (
+                    "; recording only to the other sinks"
+                    if spec.save or spec.spawn or spec.serve_web
+                    else "; nothing is recorded (add --save FILE.rrd to keep a recording)"
+                )
+                warn(f"no rerun viewer at {spec.connect} ({why}){rest}")
         if spec.spawn:
             check_display()
             port = free_port()
@@ -336,10 +380,13 @@ class OpenSink:
         if spec.serve_web:
             self.server = WebServer(web_port=spec.web_port, grpc_port=spec.grpc_port)
             sinks.append(rr.GrpcSink(self.server.grpc_url))
-        if not sinks:
+        if not sinks and not spec.connect:
             raise UsageError(
                 "piezoviz: no rerun sink: give --save, --spawn, --connect or --serve-web"
             )
+        if not sinks:  # the viewer asked for is not there: the stream goes nowhere
+            self.recording = False
+            sinks.append(rr.FileSink(os.devnull))
         self.stream.set_sinks(*sinks, default_blueprint=blueprint)
         if blueprint is not None:
             self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
@@ -352,7 +399,10 @@ class OpenSink:
 
     def close(self, *, linger: bool = False) -> None:
         """Flush and close; with a web server and ``linger``, serve until Ctrl-C first."""
-        self.stream.flush(timeout_sec=30.0)
+        try:
+            self.stream.flush(timeout_sec=30.0)
+        except RuntimeError as exc:  # a viewer that went away: the other sinks have it all
+            warn(f"the rerun viewer did not take the whole recording: {exc}")
         if self.server is not None and linger:
             try:  # Ctrl-C may come as soon as the line is out
                 print(f"serving the web viewer at {self.server.url} (Ctrl-C to stop)", flush=True)

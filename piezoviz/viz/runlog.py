@@ -44,6 +44,9 @@ def run_recording(
         (float(pace[0]), float(pace[1])) if pace else (NOMINAL_TURN_RATE, NOMINAL_SPEED)
     )
     with open_sink(spec, recording_name=name, blueprint=default_blueprint()) as sink:
+        if not sink.recording:  # the viewer asked for is not there (warned): run unlogged
+            yield None
+            return
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
         recorder = Recorder.for_plan(
