@@ -391,3 +391,23 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
     assert result.planned_pose == pytest.approx((plan.x[6], plan.y[6], plan.alpha_deg[6]))
     assert result.max_position_error == pytest.approx(2.5)
     assert result.steps_per_s > 0
+
+
+def test_run_save_records_the_planners_resends(tmp_path: Path) -> None:
+    """A paced board slower than the ack timeout: the planner resends, and its recording says
+    how many (it said 0: only the demo handed the count over)."""
+    import re
+
+    path = tmp_path / "paced.rrd"
+    done = piezoviz(
+        "run", "--speed", "900", "20", "--ack-timeout", "0.02", "--save", str(path)
+    )  # a move of Δs = 1 takes 50 ms
+    assert done.returncode == 0, done.stderr
+    found = re.search(r"\((\d+) resent in (\d+) resends\)", done.stdout)
+    assert found, done.stdout
+    resent = int(found.group(1))
+    assert resent > 0
+    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    assert out["resent"] == resent
+    (run,) = out["runs"][""]["by_run"].values()
+    assert run["resent"] == resent

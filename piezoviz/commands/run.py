@@ -203,10 +203,18 @@ def run(args: argparse.Namespace) -> int:
         with ExitStack() as stack:
             recording = None
             if sink_from_args(args):  # rerun is imported only when a sink is asked for
-                from piezoviz.viz.runlog import run_recording
+                from piezoviz.viz.runlog import record_result, run_recording
 
                 recording = stack.enter_context(run_recording(args, plan))
-            result = _run(plan, args, recording)
+                # The planner's resends go into the recording, also of a failed run.
+                try:
+                    result = _run(plan, args, recording)
+                except BenchError as exc:
+                    record_result(recording, exc.result)
+                    raise
+                record_result(recording, result)
+            else:
+                result = _run(plan, args, recording)
     except BenchError as exc:
         if exc.result is not None and exc.result.acknowledged:
             print(exc.result.summary(), flush=True)  # what the run achieved before it failed

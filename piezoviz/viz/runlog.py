@@ -10,24 +10,30 @@ The run command adds the sink options and wraps its run::
 ``observer`` is None when no sink was asked for (nothing is imported or
 logged then); otherwise a live :class:`~piezoviz.viz.recorder.Recorder` that
 logs every ack and telemetry of the run, and is closed (its last batch sent,
-the file's footer written) when the block ends, also on an error.
+the file's footer written) when the block ends, also on an error.  The
+planner's own counts (steps resent, go-backs) are only known to it: hand
+them over with :func:`record_result` before the block ends.
 """
 
 from __future__ import annotations
 
 import argparse
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
+from typing import TYPE_CHECKING
 
 from piezoviz.options.sinks import open_sink, sink_from_args
 from planner.events import Plan
-from transports.messages import Message
+
+if TYPE_CHECKING:
+    from piezoviz.bench import RunResult
+    from piezoviz.viz.recorder import Recorder
 
 
 @contextmanager
 def run_recording(
     args: argparse.Namespace, plan: Plan, *, name: str = "piezoviz run"
-) -> Iterator[Callable[[Message], None] | None]:
+) -> Iterator[Recorder | None]:
     """A live recording of one run to the sinks of ``args`` (None: no sink asked for)."""
     spec = sink_from_args(args)
     if not spec:
@@ -61,4 +67,11 @@ def run_recording(
         with recorder:
             recorder.start_live(plan)
             recorder.note(f"{name}: {len(plan)} events")
-            yield recorder.observe
+            yield recorder
+
+
+def record_result(recorder: Recorder | None, result: RunResult | None) -> None:
+    """Record what only the planner counted: the steps it sent again, in how many go-backs."""
+    if recorder is not None and result is not None and result.resent:
+        recorder.count_resends(result.resent)
+        recorder.note(f"{result.resent} step(s) resent in {result.resends} go-back(s)", "WARN")
