@@ -55,6 +55,7 @@ def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) 
         assert rows["measured_x"] == pytest.approx(rows["x"], abs=1e-9)
         assert rows["measured_y"] == pytest.approx(rows["y"], abs=1e-9)
         assert all(r == 0 for r in rows["resent"])
+        assert max(rows["tracking_error"]) < 1e-6  # on the curve at every step point
         assert all(t is not None and t >= 0 for t in rows["ack_time_s"])
         assert len(set(rows["run"])) == 1
     meta = json.loads(table.schema.metadata[b"piezoviz.runs"])
@@ -87,6 +88,7 @@ def test_a_slipping_board_is_measured_off_the_plan(tmp_path: Path) -> None:
         )
     ]
     assert max(off) > 0.01  # the board's own pose, not the plan's copied
+    assert max(rows["tracking_error"]) > 0.01
 
 
 class _JsonDecoders(McapDecoderFactory):

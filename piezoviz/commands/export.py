@@ -2,7 +2,7 @@
 
 Each row holds the plan's columns (seq, kind, actuator, direction, θ, Δs, x, y,
 α, ε), the planned bench time, the pose the board measured after the event,
-the bench time of the ack that covered it and how often the event was sent
+the bench time of the ack that covered it, the tracking error and how often the event was sent
 again.  MCAP holds one channel set per bench and run with Foxglove's schemas
 (a scene, θ/α/ε/tracking error series, the log).  A recording cut short (a
 killed process) is exported as far as it goes, with a warning on stderr.

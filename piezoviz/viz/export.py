@@ -4,7 +4,8 @@
 was cut short) into one table per bench and run: one row per step event with
 the plan's columns (:data:`planner.FIELDS`), the planned bench time, the pose
 the board measured after the event, the bench time of the ack that covered
-it and how often it was sent again.  :func:`write_table` writes the rows of
+it, the board's distance from the curve there (tracking error) and how often
+the event was sent again.  :func:`write_table` writes the rows of
 every run as one CSV or Parquet file (pyarrow); :func:`write_mcap` writes an
 MCAP file with Foxglove's own schemas (foxglove-sdk), one channel set per bench
 and run::
@@ -60,6 +61,7 @@ BENCH_COLUMNS: Final = (
     "measured_y",
     "measured_alpha_deg",
     "ack_time_s",
+    "tracking_error",
     "resent",
 )
 
@@ -197,6 +199,7 @@ def _run_table(
     steps: dict[str, FloatArray],
     board: dict[str, FloatArray],
     resends: dict[str, FloatArray] | None,
+    tracking: list[tuple[int, float, float]],
     *,
     bench: str,
     run: int,
@@ -229,6 +232,9 @@ def _run_table(
         resent = pa.array(np.zeros(n, dtype=np.int64))
     else:  # resends counted for the run as a whole (the planner's counter): not per event
         resent = pa.nulls(n, pa.int64())
+    # The board's distance from the curve where it reported the pose after the event.
+    by_seq = {s: v for s, _, v in tracking}
+    track = np.array([by_seq.get(int(s), np.nan) for s in seq.tolist()], dtype=np.float64)
     kind = steps["kind"].astype(np.int64)
     direction = steps["direction"].astype(np.int64)
 
@@ -254,6 +260,7 @@ def _run_table(
             "measured_y": nullable(measured[:, 1]),
             "measured_alpha_deg": nullable(measured[:, 2]),
             "ack_time_s": nullable(ack_time),
+            "tracking_error": nullable(track),
             "resent": resent,
         }
     )
@@ -280,6 +287,7 @@ def read_events(path: str | Path) -> ExportedRecording:
                     cols,
                     board.get(rid, {}),
                     resends.get(rid) if resends else None,
+                    tracking.get(rid, []),
                     bench=prefix,
                     run=rid,
                     resent_total=totals.get(rid, 0),
