@@ -57,6 +57,7 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import PiezovizError
+from piezoviz.runinfo import run_info
 from planner.events import KIND_START, Plan
 from transports.base import Transport, TransportError
 from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
@@ -534,6 +535,9 @@ class _Streamer:
         send, recv, steps = transport.send, transport.recv, self.steps
         self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
+        # What this run is, for whoever records it (a monitor plans it again from this).
+        send(run_info(self.plan, self.run_id))
+        r.messages += 1
         last = self.n - 1
         while self.acked < last:
             now = time.monotonic()

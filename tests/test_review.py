@@ -358,6 +358,7 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
     from piezoviz.bench import BenchError, stream_plan
     from transports.loopback import LoopbackTransport
     from transports.messages import Ack, Heartbeat, Steps
+    from transports.protocol import Role, Status
 
     plan = table1_plan()
     stop = threading.Event()
@@ -368,7 +369,7 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
             if isinstance(msg, Steps) and msg.steps:
                 top = min(msg.steps[-1].seq, 6)
                 wire.send(Ack(msg.run, top, plan.x[top] + 2.5, plan.y[top], plan.alpha_deg[top]))
-            wire.send(Heartbeat("board", "idle", 0, -1))
+            wire.send(Heartbeat(Role.BOARD, Status.IDLE, 0, -1))
 
     with (
         LoopbackTransport("f", "planner", channel="failed-run") as planner,
@@ -411,3 +412,43 @@ def test_run_save_records_the_planners_resends(tmp_path: Path) -> None:
     assert out["resent"] == resent
     (run,) = out["runs"][""]["by_run"].values()
     assert run["resent"] == resent
+
+
+def _shared(review: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(the one run's figures, its bench's properties but where it was recorded)."""
+    (bench,) = review["runs"].values()
+    (run,) = bench["by_run"].values()
+    where = ("prefix", "piezoviz_version")
+    return run, {k: v for k, v in bench["properties"].items() if k not in where}
+
+
+@pytest.mark.slow
+def test_a_monitors_recording_reviews_as_the_runs_own(tmp_path: Path) -> None:
+    """The planner announces its run (curve, α, Δs, c, D, fingerprint, events): a monitor
+    plans it again and records what the run's own --save records, planned ε included."""
+    from test_viz_commands import monitored_router
+
+    monitored, own = tmp_path / "monitor.rrd", tmp_path / "own.rrd"
+    with monitored_router(monitored) as (client, monitor):
+        done = piezoviz(
+            "run", "--bench", "lab1", "--curve", "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5",
+            "--x0", "-4", "--x-end", "3", "--alpha", "30", "--save", str(own), *client,
+        )  # fmt: skip
+        assert done.returncode == 0, done.stderr
+        monitor.terminate()
+        monitor.communicate(timeout=30)
+        assert monitor.returncode == 0
+    ra, pa = _shared(json.loads(piezoviz("review", str(own), "--format", "json").stdout))
+    rb, pb = _shared(json.loads(piezoviz("review", str(monitored), "--format", "json").stdout))
+    assert pa == pb
+    assert pa["events"] == len(planner_plan(
+        ExplicitCurve("1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", x0=-4, x_end=3),
+        alpha_deg=30, ds=1, actuators=3, direction=1,
+    ))  # fmt: skip
+    assert rb["max_error"] is not None  # ε, which the wire does not carry
+    for key in ("run", "events", "turns", "moves", "total_rotation_deg", "max_error", "rms_error",
+                "acked", "resent", "final_pose", "planned_final_pose", "planned_events",
+                "complete", "max_position_difference", "max_heading_difference_deg"):  # fmt: skip
+        assert ra[key] == rb[key], key
+    for key in ("max_tracking_error", "rms_tracking_error"):
+        assert ra[key] == pytest.approx(rb[key], abs=1e-9), key

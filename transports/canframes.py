@@ -42,6 +42,11 @@ TELEMETRY  0x2C0  run, seq         1                       as SYNC
 TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
 VOLTS      0x340  index            1 (first of three)      0 .. 15
                   v0, v1, v2       0.01 V                  ±327.67 V
+RUN_INFO   0x6C0  run              1                       0 .. 2³²-1
+                  length           1 (bytes of text)       0 .. 65535
+RUN_PLAN   0x700  fingerprint      1                       0 .. 2⁶⁴-1
+RUN_TEXT   0x740  index            1 (6 bytes per frame)   0 .. 65535
+                  b0 .. b5         the text's bytes        0 .. 255
 HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2²³-1
                   role, status     enumerated              planner/board/monitor, as above
 ========== ====== ================ ======================= =====================================
@@ -66,6 +71,8 @@ Messages and their frames (a message's frames are sent back to back):
 - ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS.
 - ``Reject``: REJECT (``detail`` is not carried: it decodes as "").
 - ``Heartbeat``: HEARTBEAT.
+- ``RunInfo``: RUN_INFO, RUN_PLAN, then ⌈length/6⌉ RUN_TEXT (the UTF-8 properties; a
+  board does not decode them, a monitor does).
 """
 
 from __future__ import annotations
@@ -91,6 +98,7 @@ from transports.messages import (
     Heartbeat,
     Message,
     Reject,
+    RunInfo,
     Step,
     Steps,
     Sync,
@@ -109,6 +117,8 @@ MAX_STEP_SEQ: Final = (1 << 32) - 1
 MAX_BATCH: Final = 65535
 MAX_THETA: Final = 360.0
 VOLTS_PER_FRAME: Final = 3
+TEXT_PER_FRAME: Final = 6
+MAX_TEXT: Final = 65535
 
 #: The value tables of the frames' enumerated signals (raw value → name), from the enums.
 REJECT_TABLE: Final = can_values(RejectCode)
@@ -128,6 +138,8 @@ PLANNER_FRAMES: Final = frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_H
 BOARD_FRAMES: Final = frozenset(
     {"REJECT", "ACK", "BOARD_POSE", "BOARD_HEADING", "TELEMETRY", "TEL_TIME", "VOLTS", "HEARTBEAT"}
 )
+#: frames the planner sends for everyone but the board (a board does not decode them)
+RUN_FRAMES: Final = frozenset({"RUN_INFO", "RUN_PLAN", "RUN_TEXT"})
 
 Frame = tuple[int, bytes]
 StrEnumT = TypeVar("StrEnumT", bound=StrEnum)
@@ -137,6 +149,7 @@ _STARTS: Final = {
     "BATCH": (),
     "ACK": ("BOARD_POSE", "BOARD_HEADING"),
     "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING"),
+    "RUN_INFO": ("RUN_PLAN",),
 }
 NAN: Final = math.nan
 
@@ -270,6 +283,8 @@ class FrameEncoder:
         if isinstance(msg, Reject):
             code = _raw("code", msg.code)
             return [f["REJECT"].encode(n, {"run": msg.run, "seq": msg.seq, "code": code})]
+        if isinstance(msg, RunInfo):
+            return self._run_info(msg)
         if isinstance(msg, Heartbeat):
             data = {
                 "run": msg.run,
@@ -334,6 +349,21 @@ class FrameEncoder:
                     frames += self._pose("PLAN", step.x, step.y, step.alpha_deg)
         return frames
 
+    def _run_info(self, msg: RunInfo) -> list[Frame]:
+        f, n = self.frames, self.node
+        text = msg.properties.encode("utf-8")
+        if len(text) > MAX_TEXT:
+            raise TransportError(f"CAN carries at most {MAX_TEXT} bytes of run properties")
+        frames = [
+            f["RUN_INFO"].encode(n, {"run": msg.run, "length": len(text)}),
+            f["RUN_PLAN"].encode(n, {"fingerprint": msg.fingerprint}),
+        ]
+        for index, at in enumerate(range(0, len(text), TEXT_PER_FRAME)):
+            part = text[at : at + TEXT_PER_FRAME].ljust(TEXT_PER_FRAME, b"\0")
+            data = {"index": index, **{f"b{k}": part[k] for k in range(TEXT_PER_FRAME)}}
+            frames.append(f["RUN_TEXT"].encode(n, data))
+        return frames
+
     def _telemetry(self, msg: Telemetry) -> list[Frame]:
         f, n = self.frames, self.node
         volts = list(msg.voltages)
@@ -370,6 +400,7 @@ class _Partial:
     steps: list[Step] = field(default_factory=list)
     left: int = 0  # STEP frames still to come (a batch)
     volts: list[float] = field(default_factory=list)
+    text: bytearray = field(default_factory=bytearray)
 
 
 @dataclass
@@ -396,7 +427,7 @@ class FrameDecoder:
         db = load_database()
         self.by_id = {m.frame_id: _Frame(m) for m in db.messages}
         self._step_frame = next(f for f in self.by_id.values() if f.name == "STEP")
-        self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES
+        self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES | RUN_FRAMES
         self._streams: dict[tuple[int, bool], _Stream] = {}
 
     def feed(
@@ -485,6 +516,8 @@ class FrameDecoder:
             new = _Partial(name, dict(v), deque(starts[name]))
             if name == "SYNC":
                 stream.last_seq = int(v["seq"])
+            if name == "RUN_INFO":
+                new.expect.extend(["RUN_TEXT"] * -(-int(v["length"]) // TEXT_PER_FRAME))
             if name == "BATCH":
                 new.left = int(v["count"])
                 if new.left == 0:
@@ -521,6 +554,12 @@ class FrameDecoder:
             if int(v["index"]) != len(p.volts):
                 raise ValueError("VOLTS out of order")
             p.volts += [v["v0"], v["v1"], v["v2"]]
+        elif name == "RUN_PLAN":
+            p.values["fingerprint"] = int(v["fingerprint"])
+        elif name == "RUN_TEXT":
+            if int(v["index"]) * TEXT_PER_FRAME != len(p.text):
+                raise ValueError("RUN_TEXT out of order")
+            p.text += bytes(int(v[f"b{k}"]) for k in range(TEXT_PER_FRAME))
         if not p.expect:
             stream.partial = None
             out.append(self._complete(p))
@@ -557,6 +596,9 @@ class FrameDecoder:
             return Sync(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
         if p.kind == "ACK":
             return Ack(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
+        if p.kind == "RUN_INFO":  # bad UTF-8 is a ValueError: the frames are rejected
+            text = bytes(p.text[: int(v["length"])]).decode("utf-8")
+            return RunInfo(run, int(v["fingerprint"]), text)
         n = int(v["n_volts"])
         return Telemetry(
             run, int(v["seq"]), v["time"], v["x"], v["y"], v["alpha"],

@@ -11,7 +11,7 @@ import threading
 from typing import ClassVar
 
 from transports.base import RoleLike, Transport, TransportError
-from transports.messages import Message, Steps, Sync
+from transports.messages import Message, RunInfo, Steps, Sync
 
 
 class LoopbackTransport(Transport):
@@ -34,8 +34,8 @@ class LoopbackTransport(Transport):
         to_board = isinstance(msg, Steps | Sync)
         if self.role == "board":
             return to_board
-        if self.role == "planner":
-            return not to_board
+        if self.role == "planner":  # what boards say (a run's announcement is for monitors)
+            return not to_board and not isinstance(msg, RunInfo)
         return True
 
     def send(self, msg: Message) -> None:

@@ -5,7 +5,8 @@ as the frames of ``piezo.dbc`` (see :mod:`transports.can`).  Sequence numbers
 are the plan's event ``seq``; a run is one plan sent to one board, named by a
 random 32-bit ``run`` id so that a board can tell a resend from a new run.
 
-Directions: planner → board: :class:`Steps`, :class:`Sync`;
+Directions: planner → board: :class:`Steps`, :class:`Sync`; planner → everyone:
+:class:`RunInfo`;
 board → everyone: :class:`Ack`, :class:`Telemetry`, :class:`Reject`,
 :class:`Heartbeat`.
 """
@@ -30,6 +31,7 @@ __all__ = [
     "Heartbeat",
     "Message",
     "Reject",
+    "RunInfo",
     "Step",
     "Steps",
     "Sync",
@@ -138,7 +140,22 @@ class Heartbeat(msgspec.Struct, frozen=True, tag=MessageKind.HEARTBEAT.value, ar
     seq: int
 
 
-Message = Steps | Sync | Ack | Telemetry | Reject | Heartbeat
+class RunInfo(msgspec.Struct, frozen=True, tag=MessageKind.RUN.value, array_like=True):
+    """What run ``run`` is (planner → everyone, once before its first steps).
+
+    ``fingerprint``: the plan's (u64, :func:`piezoviz.runinfo.plan_fingerprint`);
+    ``properties``: a JSON object of the plan's inputs (its curve described, α°,
+    Δs, c, D, max_error, ...) and its ``events``.  A board needs none of it; a
+    monitor records it as the run's own recording does and can plan the run
+    again from it (ε is not on the wire).
+    """
+
+    run: int
+    fingerprint: int
+    properties: str
+
+
+Message = Steps | Sync | Ack | Telemetry | Reject | Heartbeat | RunInfo
 
 
 def step_from_event(event: StepEvent) -> Step:

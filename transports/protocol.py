@@ -43,6 +43,7 @@ class MessageKind(StrEnum):
     REJECT = "reject"
     HEARTBEAT = "hb"
     STOPPED = "stopped"
+    RUN = "run"  # what a run is (planner → everyone, before its steps)
 
 
 class StepKind(IntEnum):

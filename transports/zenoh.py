@@ -5,6 +5,7 @@ Key expressions, one namespace per bench::
     piezo/<bench>/step        planner → board: Steps, Sync
     piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
     piezo/<bench>/telemetry   board → everyone: Telemetry
+    piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps)
     piezo/<bench>/board       liveliness token, held while a board is up
 
 Payloads are the msgpack form of :mod:`transports.messages` (see
@@ -74,7 +75,7 @@ import zenoh
 
 from transports.base import RoleLike, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
 
 Mode = Literal["peer", "client"]
 MODES: Final = ("peer", "client")
@@ -83,6 +84,7 @@ PREFIX: Final = "piezo"
 STEP: Final = "step"
 ACK: Final = "ack"
 TELEMETRY: Final = "telemetry"
+RUN: Final = "run"
 BOARD_TOKEN: Final = "board"
 
 #: The listener of a peer when neither the config file nor ``listen`` names one.
@@ -104,12 +106,13 @@ _SUFFIX: Final[dict[type, str]] = {
     Reject: ACK,
     Heartbeat: ACK,
     Telemetry: TELEMETRY,
+    RunInfo: RUN,
 }
 #: what each role listens to
 _LISTENS: Final[dict[str, tuple[str, ...]]] = {
     "board": (STEP,),
     "planner": (ACK, TELEMETRY),
-    "monitor": (STEP, ACK, TELEMETRY),
+    "monitor": (STEP, ACK, TELEMETRY, RUN),
 }
 
 

@@ -7,7 +7,9 @@ sends (θ, α, planned points, resends), the board's acks and telemetry (the
 measured path, voltages), rejects, and the board coming and going (no message
 for ``offline_after`` seconds).  It needs nobody: planners and boards can
 start, stop and restart around it; a new run on a bench starts a new recorder
-under the same path.
+under the same path.  A run that announces itself (``RunInfo``, see
+:mod:`piezoviz.runinfo`) is planned again here and recorded as the run's own
+recording has it: its properties, the planned ε, the curve.
 """
 
 from __future__ import annotations
@@ -19,10 +21,11 @@ from typing import Final
 
 import rerun as rr
 
+from piezoviz.runinfo import replan
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.recorder import LIVE_INTERVAL, Recorder
 from transports.base import Transport
-from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
 
 #: A board silent for this long is reported offline (s); boards beat every 0.2 s.
 OFFLINE_AFTER: Final = 2.0
@@ -103,7 +106,7 @@ class Monitor:
                 prefixes = [self.prefix(b) for b in self.benches]
                 self.on_blueprint(default_blueprint(prefixes, names=list(self.benches)))
         run = getattr(msg, "run", None)
-        if isinstance(msg, (Steps, Sync)) and run is not None and run != state.run:
+        if isinstance(msg, (Steps, Sync, RunInfo)) and run is not None and run != state.run:
             if state.run is not None:  # a new run: fresh counters under the same path
                 state.recorder.close()
                 state.steps += state.recorder.steps_logged
@@ -128,7 +131,35 @@ class Monitor:
             if not state.online:
                 state.online = True
                 state.recorder.note(f"board on {bench!r} online")
+        if isinstance(msg, RunInfo):
+            self._announced(bench, state, msg)
         state.recorder.observe(msg)
+
+    def _announced(self, bench: str, state: _Bench, info: RunInfo) -> None:
+        """A run announced itself: plan it again, and record it as the run's own recording
+        does (its properties, the planned ε, the curve); else say why not and go on."""
+        if state.recorder.steps_logged or state.recorder.acked:
+            return  # heard after its steps: keep what is recorded
+        planned = replan(info)
+        if planned is None:
+            state.recorder.note(
+                f"run 0x{info.run:08x}: its announcement does not plan again to the same plan "
+                "(fingerprint): recording the wire's steps only",
+                "WARN",
+            )
+            return
+        plan, curve = planned
+        state.recorder.close()
+        state.recorder = Recorder.for_plan(
+            self.stream,
+            plan,
+            curve=curve,
+            prefix=self.prefix(bench),
+            transport=self.transport.name,
+            interval=self.interval,
+        )
+        state.recorder.start_live(plan)
+        state.recorder.note(f"run 0x{info.run:08x}: {len(plan)} events planned")
 
     def tick(self, now: float | None = None) -> None:
         """Housekeeping: boards gone silent are offline; flush now and then."""

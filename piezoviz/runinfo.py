@@ -1,0 +1,126 @@
+"""A run's announcement on the wire: its plan, so that a monitor records it as the run does.
+
+The planner sends :func:`run_info` (a :class:`~transports.messages.RunInfo`)
+before a run's first steps: the plan's inputs as its ``meta`` has them (the
+curve described, α, Δs, c, D, max_error, ...), its event count and its
+:func:`plan_fingerprint`.  A monitor plans the run again from them
+(:func:`replan`): the same planner on the same inputs gives the same plan,
+which the fingerprint confirms, so that the monitor has what the wire does not
+carry (the planned ε of every move, the curve to draw and to measure the
+tracking error against) and records the run as the run's own ``--save`` does.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import re
+from typing import Any, Final
+
+import numpy as np
+
+from planner import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
+from transports.messages import RunInfo
+
+#: Positions and angles are hashed at this resolution (curve units, degrees), so that
+#: a plan computed again elsewhere matches despite the last bits of its libm.
+FINGERPRINT_RESOLUTION: Final = 1e-9
+#: The largest plan a monitor plans again (the planner's own default bound).
+MAX_EVENTS: Final = 20_000_000
+
+
+def plan_fingerprint(p: Plan) -> int:
+    """A 64-bit fingerprint of the plan's events (kinds, actuators, turns, moves, poses)."""
+    digest = hashlib.blake2b(digest_size=8)
+    digest.update(np.int64(p.actuators).tobytes())
+    for codes in (p.kind, p.actuator, p.direction):
+        digest.update(np.ascontiguousarray(codes, dtype=np.int64).tobytes())
+    for column in (p.theta_deg, p.ds, p.x, p.y, p.alpha_deg):
+        values = np.nan_to_num(np.asarray(column, dtype=np.float64))
+        digest.update(np.rint(values / FINGERPRINT_RESOLUTION).astype(np.int64).tobytes())
+    return int.from_bytes(digest.digest(), "little")
+
+
+def run_info(p: Plan, run_id: int) -> RunInfo:
+    """The announcement of run ``run_id`` of plan ``p``."""
+    properties = {**dict(p.meta or {}), "events": len(p)}
+    text = json.dumps(properties, allow_nan=False, default=_plain, separators=(",", ":"))
+    return RunInfo(run_id, plan_fingerprint(p), text)
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, (np.integer, np.floating)):
+        return value.item()
+    if isinstance(value, (tuple, set)):
+        return list(value)
+    return str(value)
+
+
+def properties_of(info: RunInfo) -> dict[str, Any]:
+    """The announced properties (empty when the text is not a JSON object)."""
+    try:
+        value = json.loads(info.properties)
+    except ValueError:
+        return {}
+    return value if isinstance(value, dict) else {}
+
+
+_EXPLICIT: Final = re.compile(r"y = (?P<f>.+)")
+_PARAMETRIC: Final = re.compile(r"x\(t\) = (?P<x>.+); y\(t\) = (?P<y>.+)")
+_IMPLICIT: Final = re.compile(r"(?P<F>.+) = 0")
+
+
+def curve_of(described: Any) -> Curve | None:
+    """The curve a plan's ``meta["curve"]`` describes (None: a callable, or a custom label)."""
+    if not isinstance(described, dict):
+        return None
+    label, kind = str(described.get("curve", "")), described.get("type")
+    try:
+        if kind == "explicit" and (m := _EXPLICIT.fullmatch(label)):
+            return ExplicitCurve(m["f"], float(described["x0"]), float(described["x_end"]))
+        if kind == "parametric" and (m := _PARAMETRIC.fullmatch(label)):
+            return ParametricCurve(m["x"], m["y"], float(described["t0"]), float(described["t1"]))
+        if kind == "implicit" and (m := _IMPLICIT.fullmatch(label)):
+            start = described["start"]
+            end = described.get("end")
+            return ImplicitCurve(
+                m["F"],
+                start=(float(start[0]), float(start[1])),
+                end=None if end is None else (float(end[0]), float(end[1])),
+                orientation=described.get("orientation"),
+                laps=float(described.get("laps", 1.0)),
+            )
+    except (PlanError, KeyError, TypeError, ValueError, IndexError):
+        return None
+    return None
+
+
+def replan(info: RunInfo) -> tuple[Plan, Curve] | None:
+    """The plan ``info`` announces, planned again, and its curve; None when it cannot be
+    (an undescribed curve, inputs the announcement lacks) or comes out another plan."""
+    props = properties_of(info)
+    curve = curve_of(props.get("curve"))
+    if curve is None:
+        return None
+    max_error = props.get("max_error")
+    events = props.get("events")
+    bound = min(events, MAX_EVENTS) if isinstance(events, int) and events > 0 else MAX_EVENTS
+    try:
+        again = plan(
+            curve,
+            alpha_deg=float(props["alpha_deg"]),
+            ds=float(props["ds"]),
+            actuators=int(props["actuators"]),
+            direction=int(props["direction"]),
+            land_on_end=bool(props.get("land_on_end", False)),
+            max_error=None if max_error is None else float(max_error),
+            max_steps=bound,
+        )
+    except (PlanError, KeyError, TypeError, ValueError, OverflowError):
+        return None
+    if plan_fingerprint(again) != info.fingerprint:
+        return None
+    if not all(math.isfinite(v) for v in again.final_pose()):
+        return None
+    return again, curve
