@@ -198,17 +198,22 @@ def run_figure(
     size_in: tuple[float, float] = RUN_SIZE_IN,
     dpi: int = DEFAULT_DPI,
 ) -> Figure:
-    """A recorded run (:class:`~piezoviz.viz.export.RunEvents`): planned beside measured."""
+    """A recorded run (:class:`~piezoviz.viz.export.RunEvents`): planned beside measured
+    (planned alone when no board reported a pose)."""
     t = run.table.to_pydict()
     props = run.properties
     ds = float(props.get("ds", 1.0) or 1.0)
     c = int(props.get("c", 3) or 3)
     planned = Steps.from_columns(t["kind"], t["x"], t["y"], t["alpha_deg"], t["actuator"], c)
     have = [i for i, v in enumerate(t["measured_x"]) if v is not None]
-    if not have:
-        raise UsageError(
-            f"piezoviz figure: run {run.name} has no measured pose (no board report recorded)"
-        )
+    curve_xy = (run.curve[:, 0], run.curve[:, 1]) if run.curve is not None else None
+    radius = ring_radius(ds, ring)
+    name = props.get("curve", run.name)
+    if not have:  # a plan recorded without a board: what was planned is all there is
+        fig, (only,) = _new_figure(1, (size_in[0] / 2 + 1, size_in[1]), dpi)
+        draw_steps(only, planned, curve_xy=curve_xy, radius=radius, title="planned (no board)")
+        fig.suptitle(f"{name}  ({run.name})", fontsize=10)
+        return fig
     measured = Steps.from_columns(
         [t["kind"][i] for i in have],
         [t["measured_x"][i] for i in have],
@@ -217,10 +222,7 @@ def run_figure(
         [t["actuator"][i] for i in have],
         c,
     )
-    curve_xy = (run.curve[:, 0], run.curve[:, 1]) if run.curve is not None else None
-    radius = ring_radius(ds, ring)
     fig, (left, right) = _new_figure(2, size_in, dpi)
-    name = props.get("curve", run.name)
     fig.suptitle(f"{name}  ({run.name})", fontsize=10)
     draw_steps(left, planned, curve_xy=curve_xy, radius=radius, title="planned")
     draw_steps(
@@ -229,7 +231,7 @@ def run_figure(
         curve_xy=curve_xy,
         radius=radius,
         chord_color=MEASURED_COLOR,
-        title="measured by the board",
+        title=f"measured by the board ({len(measured.x)} of {len(planned.x)} step points reported)",
     )
     # One scale for both panels: the union of their limits.
     xs = [*left.get_xlim(), *right.get_xlim()]

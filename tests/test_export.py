@@ -184,6 +184,7 @@ def test_a_truncated_recording_exports_what_it_holds(
         (["{rrd}", "-o", "out.xlsx"], "cannot tell the format"),
         (["{rrd}", "-o", "{rrd}", "--format", "csv"], "is the recording itself"),
         (["{rrd}", "-o", "nowhere/out.csv"], "no such directory"),
+        (["{rrd}", "-o", ".", "--format", "csv"], "is a directory"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(

@@ -597,6 +597,8 @@ def export(
     target = Path(out) if out is not None else default_output(path, fmt)
     if target.exists() and target.resolve() == path.resolve():
         raise UsageError(f"piezoviz export: the output {target} is the recording itself")
+    if target.is_dir():
+        raise UsageError(f"piezoviz export: the output {target} is a directory: name a file")
     if not (target.parent if str(target.parent) else Path(".")).is_dir():
         raise UsageError(f"piezoviz export: no such directory for the output: {target.parent}")
     recording = read_events(path)
