@@ -51,3 +51,13 @@ def record_runs(path: Path, benches: Sequence[Bench]) -> list[RunResult]:
         results.append(result)
     stream.disconnect()
     return results
+
+
+def record_plan(path: Path, plan: Plan, curve: Curve, *, blueprint: bool = False) -> Path:
+    """``plan`` recorded whole (no board): what ``Recorder.log_plan`` writes."""
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path), default_blueprint=default_blueprint() if blueprint else None)
+    with Recorder.for_plan(stream, plan, curve=curve) as recorder:
+        recorder.log_plan(plan)
+    stream.disconnect()
+    return path

@@ -120,19 +120,12 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], messa
 
 
 def test_a_recording_without_a_board_is_drawn_as_planned(tmp_path: Path) -> None:
-    import rerun as rr
+    from bench_recording import record_plan
 
-    from piezoviz.viz import Recorder
     from piezoviz.viz.export import read_events
 
     plan = table1_plan()
-    rrd = tmp_path / "plan.rrd"
-    stream = rr.RecordingStream("piezoviz-test")
-    stream.save(str(rrd))
-    with Recorder.for_plan(stream, plan, curve=PARABOLA) as rec:
-        rec.log_plan(plan)
-    stream.disconnect()
-    (run,) = read_events(rrd).runs
+    (run,) = read_events(record_plan(tmp_path / "plan.rrd", plan, PARABOLA)).runs
     fig = figure.run_figure(run, ring=0.3, size_in=(12, 5), dpi=100)
     out = tmp_path / "plan.png"
     figure.save(fig, [out])

@@ -12,11 +12,12 @@ from typing import Any
 
 import pytest
 import rerun as rr
+from bench_recording import record_plan
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from viz_helpers import ENV, PARABOLA, fig4_plan, piezoviz, table1_plan
 
-from piezoviz.viz import Recorder, default_blueprint, read_recording
+from piezoviz.viz import Recorder, read_recording
 from planner import ExplicitCurve
 from planner import plan as planner_plan
 
@@ -35,26 +36,12 @@ REQUIRED = (
 
 @pytest.fixture
 def table1_rrd(tmp_path: Path) -> Path:
-    path = tmp_path / "table1.rrd"
-    plan = table1_plan()
-    stream = rr.RecordingStream("piezoviz-test")
-    stream.save(str(path), default_blueprint=default_blueprint())
-    with Recorder.for_plan(stream, plan, curve=PARABOLA) as rec:
-        rec.log_plan(plan)
-    stream.disconnect()
-    return path
+    return record_plan(tmp_path / "table1.rrd", table1_plan(), PARABOLA, blueprint=True)
 
 
 @pytest.fixture
 def fig4_rrd(tmp_path: Path) -> Path:
-    path = tmp_path / "fig4.rrd"
-    plan = fig4_plan()
-    stream = rr.RecordingStream("piezoviz-test")
-    stream.save(str(path))
-    with Recorder.for_plan(stream, plan, curve=PARABOLA) as rec:
-        rec.log_plan(plan)
-    stream.disconnect()
-    return path
+    return record_plan(tmp_path / "fig4.rrd", fig4_plan(), PARABOLA)
 
 
 def test_review_json_has_the_reviewers_keys(table1_rrd: Path) -> None:
