@@ -195,3 +195,22 @@ def test_bad_input_is_one_line_and_exit_2(
     assert message in done.stderr
     assert done.stderr.count("\n") == 1
     assert "Traceback" not in done.stderr
+
+
+def test_two_runs_on_one_bench_are_two_channel_sets(tmp_path: Path) -> None:
+    path = tmp_path / "again.rrd"
+    results = record_runs(
+        path,
+        [Bench("benches/lab", table1_plan(), PARABOLA), Bench("benches/lab", fig5_plan(), QUARTIC)],
+    )
+    parquet = tmp_path / "again.parquet"
+    assert piezoviz("export", str(path), "-o", str(parquet)).returncode == 0
+    rows = pq.read_table(parquet).to_pydict()
+    runs = [f"0x{r.run_id:08x}" for r in results]
+    assert [rows["run"].count(r) for r in runs] == [len(table1_plan()), len(fig5_plan())]
+    out = tmp_path / "again.mcap"
+    assert piezoviz("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
+    channels, messages, _ = _read_mcap(out)
+    for run, plan in zip(runs, (table1_plan(), fig5_plan()), strict=True):
+        assert len(messages[f"/benches/lab/{run}/alpha_deg"]) == len(plan)
+    assert len({t.rsplit("/", 1)[0] for t in channels}) == 2

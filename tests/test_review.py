@@ -6,7 +6,6 @@ import json
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 from typing import Any
 
@@ -144,8 +143,7 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()  # blocks until the process is well into the run
-        assert line.strip() == "logging"
-        time.sleep(0.3)
+        assert line.strip() == "logging"  # 300 steps acknowledged and flushed to the file
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
     finally:
@@ -162,6 +160,21 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     assert out["truncated"] is True
     assert 300 <= out["acked"] < 1859
     assert 300 <= out["events"] < 1859
+    # export holds the same events, each as planned, with one warning
+    parquet = tmp_path / "killed.parquet"
+    done = piezoviz("export", str(path), "-o", str(parquet))
+    assert done.returncode == 0, done.stderr
+    assert done.stderr.startswith("piezoviz: warning:")
+    assert len(done.stderr.splitlines()) == 1
+    import pyarrow.parquet as pq
+
+    rows = pq.read_table(parquet).to_pydict()
+    assert len(rows["seq"]) == out["events"]
+    plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.01)
+    assert rows["x"] == pytest.approx(plan.x[rows["seq"]].tolist())
+    mcap = piezoviz("export", str(path), "--format", "mcap", "-o", str(tmp_path / "k.mcap"))
+    assert mcap.returncode == 0, mcap.stderr
+    assert f"exported {out['events']} events" in mcap.stdout
 
 
 @settings(
