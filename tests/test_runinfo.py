@@ -177,3 +177,43 @@ def test_a_monitor_on_can_records_the_announced_run(tmp_path: Path) -> None:
     (run,) = bench.runs
     assert run.max_error == pytest.approx(plan.max_error)  # planned again: ε is known
     assert (run.events, run.acked) == (len(plan), len(plan))
+
+
+def test_an_announcement_heard_after_the_first_steps_still_plans_the_run(tmp_path: Path) -> None:
+    """zenoh orders samples per key only: the run's first batch may reach a monitor before
+    its announcement.  The run is recorded whole, with ε, and its resends still add up."""
+    import rerun as rr
+
+    from piezoviz.bench import plan_steps
+    from piezoviz.viz import read_recording
+    from piezoviz.viz.monitor import Monitor
+    from transports.messages import Ack
+
+    plan = table1_plan()
+    steps = plan_steps(plan)
+    run = 0x77
+    path = tmp_path / "late.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with LoopbackTransport("x", "monitor", channel="late") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0)
+
+        def ack(seq: int) -> Ack:
+            return Ack(run, seq, plan.x[seq], plan.y[seq], plan.alpha_deg[seq])
+
+        monitor.handle("b", Steps(run, steps[:10]), now=0.0)
+        monitor.handle("b", Steps(run, steps[5:10]), now=0.0)  # 5 resent before the news
+        monitor.benches["b"].recorder.flush_live()  # already logged from the wire
+        monitor.handle("b", ack(9), now=0.0)
+        monitor.handle("b", run_info(plan, run), now=0.0)
+        monitor.handle("b", Steps(run, steps[10:]), now=0.0)
+        monitor.handle("b", Steps(run, steps[15:]), now=0.0)  # 4 more resent
+        monitor.handle("b", ack(len(plan) - 1), now=0.0)
+        monitor.close()
+    stream.disconnect()
+    (bench,) = read_recording(path).benches
+    assert bench.properties["events"] == len(plan)
+    (summary,) = bench.runs
+    assert (summary.events, summary.acked, summary.resent) == (len(plan), len(plan), 9)
+    assert summary.max_error == pytest.approx(plan.max_error)
+    assert summary.complete is True

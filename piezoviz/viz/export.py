@@ -29,7 +29,7 @@ import math
 import os
 import tempfile
 from collections import defaultdict
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
@@ -607,9 +607,3 @@ def export(
     else:
         write_table(recording, target, fmt)
     return target, recording
-
-
-def iter_rows(recording: ExportedRecording) -> Iterator[dict[str, Any]]:
-    """Every exported row as a dict (tests, small recordings)."""
-    for run in recording.runs:
-        yield from run.table.to_pylist()

@@ -138,8 +138,6 @@ class Monitor:
     def _announced(self, bench: str, state: _Bench, info: RunInfo) -> None:
         """A run announced itself: plan it again, and record it as the run's own recording
         does (its properties, the planned ε, the curve); else say why not and go on."""
-        if state.recorder.steps_logged or state.recorder.acked:
-            return  # heard after its steps: keep what is recorded
         planned = replan(info)
         if planned is None:
             state.recorder.note(
@@ -149,7 +147,10 @@ class Monitor:
             )
             return
         plan, curve = planned
-        state.recorder.close()
+        # The announcement travels on a key of its own: the run's first steps may have come
+        # first.  The planned recorder takes over from the one that logged them.
+        previous = state.recorder
+        previous.close()
         state.recorder = Recorder.for_plan(
             self.stream,
             plan,
@@ -158,6 +159,7 @@ class Monitor:
             transport=self.transport.name,
             interval=self.interval,
         )
+        state.recorder.take_over(previous)
         state.recorder.start_live(plan)
         state.recorder.note(f"run 0x{info.run:08x}: {len(plan)} events planned")
 

@@ -511,6 +511,15 @@ class Recorder:
             step = self._acked + 1 if seq is None else seq
             self._texts.append((max(step, 0), self._last_time, level, text))
 
+    def take_over(self, previous: Recorder) -> None:
+        """Continue the run ``previous`` (closed) was recording: the run id, the steps it saw
+        on the wire and the resends it counted.  Acks are not taken over: the next one logs
+        every event up to it again, from this recorder's plan (the last logged row wins)."""
+        with self._lock:
+            self.run_id = previous.run_id
+            self._seen = previous._seen
+            self._resent = previous._resent
+
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
         with self._lock:
