@@ -1,18 +1,21 @@
-"""Read a piezoviz recording back (rerun's own ``.rrd`` reader) and summarise it.
+"""Read a piezoviz recording back (rerun's own ``.rrd`` reader) and summarise it, run by run.
 
-What a reviewer wants first: the run's properties, its steps, turns and their
-total, the largest and RMS deflection ε and tracking error, acks and resends,
-and the final pose.  The numbers come from the recording's plain records
-(``data/steps``, ``data/board``) and metrics, so they equal what was logged.
+What a reviewer wants first: each run's properties, its events, turns and
+moves, the total turn, the largest and RMS deflection ε and tracking error,
+acks and resends, planned against measured, and the final pose.  The numbers
+come from the recording's plain records (``data/steps``, ``data/board``) and
+metrics, so they equal what was logged.
+
+A recording holds benches (entity prefixes), each with one run or several (a
+monitored bench that ran twice): a run is one run id.  Events count per (run,
+seq), acks and resends per run; a bench's figures are its runs' together and
+the recording's its benches' together, with a final pose per bench.
+``--compare`` pairs the runs of two recordings (:func:`align`).
 
 A recording cut short (the process was killed) has no footer and may end in
 the middle of a frame: it is read as far as its last complete frame, and the
-summary says it is truncated.
-
-Several runs under one prefix (a monitored bench that ran twice) count their
-steps per (run, seq), and their acks and resends per run: each prefix's figures
-are the sums over its runs (each run's under ``by_run``), and the top-level
-figures the sums over the prefixes.
+summary says it is truncated.  :class:`RecordingSource` is that reading, for
+the export too.
 """
 
 from __future__ import annotations
