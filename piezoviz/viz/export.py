@@ -356,6 +356,9 @@ def _atomic(out: Path, write: Callable[[Path], None]) -> None:
     tmp = Path(name)
     try:
         write(tmp)
+        umask = os.umask(0)
+        os.umask(umask)
+        tmp.chmod(0o666 & ~umask)  # as an ordinary new file (mkstemp made it owner-only)
         os.replace(tmp, out)
     except BaseException:
         tmp.unlink(missing_ok=True)
