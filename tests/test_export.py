@@ -214,3 +214,33 @@ def test_two_runs_on_one_bench_are_two_channel_sets(tmp_path: Path) -> None:
     for run, plan in zip(runs, (table1_plan(), fig5_plan()), strict=True):
         assert len(messages[f"/benches/lab/{run}/alpha_deg"]) == len(plan)
     assert len({t.rsplit("/", 1)[0] for t in channels}) == 2
+
+
+def test_a_monitors_recording_says_which_events_were_sent_again(tmp_path: Path) -> None:
+    import rerun as rr
+
+    from piezoviz.bench import plan_steps
+    from piezoviz.viz.monitor import Monitor
+    from transports.loopback import LoopbackTransport
+    from transports.messages import Ack, Steps
+
+    plan = table1_plan()
+    steps = plan_steps(plan)
+    path = tmp_path / "monitor.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with LoopbackTransport("x", "monitor", channel="resends") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0)
+        monitor.handle("b", Steps(5, steps[:12]), now=0.0)
+        monitor.handle("b", Steps(5, steps[8:12]), now=0.0)  # 8..11 again (a go-back)
+        monitor.handle("b", Steps(5, steps[10:]), now=0.0)  # 10, 11 a third time
+        last = len(plan) - 1
+        monitor.handle("b", Ack(5, last, plan.x[last], plan.y[last], plan.alpha_deg[last]))
+        monitor.close()
+    stream.disconnect()
+    out = tmp_path / "monitor.parquet"
+    assert piezoviz("export", str(path), "-o", str(out)).returncode == 0
+    rows = pq.read_table(out).to_pydict()
+    assert rows["seq"] == list(range(len(plan)))
+    want = [2 if s in (10, 11) else 1 if s in (8, 9) else 0 for s in rows["seq"]]
+    assert rows["resent"] == want
