@@ -3,7 +3,7 @@
 The planner sends :func:`run_info` (a :class:`~transports.messages.RunInfo`)
 before a run's first steps: the plan's inputs as its ``meta`` has them (the
 curve described, α, Δs, c, D, max_error, ...), its event count and its
-:func:`plan_fingerprint`.  A monitor plans the run again from them
+:func:`~transports.fingerprint.plan_fingerprint`.  A monitor plans the run again from them
 (:func:`replan`): the same planner on the same inputs gives the same plan,
 which the fingerprint confirms, so that the monitor has what the wire does not
 carry (the planned ε of every move, the curve to draw and to measure the
@@ -12,7 +12,6 @@ tracking error against) and records the run as the run's own ``--save`` does.
 
 from __future__ import annotations
 
-import hashlib
 import json
 import math
 import re
@@ -21,32 +20,19 @@ from typing import Any, Final
 import numpy as np
 
 from planner import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
+from transports.fingerprint import plan_fingerprint
 from transports.messages import RunInfo
 
-#: Positions and angles are hashed at this resolution (curve units, degrees), so that
-#: a plan computed again elsewhere matches despite the last bits of its libm.
-FINGERPRINT_RESOLUTION: Final = 1e-9
 #: The largest plan a monitor plans again (the planner's own default bound).
 MAX_EVENTS: Final = 20_000_000
 
 
-def plan_fingerprint(p: Plan) -> int:
-    """A 64-bit fingerprint of the plan's events (kinds, actuators, turns, moves, poses)."""
-    digest = hashlib.blake2b(digest_size=8)
-    digest.update(np.int64(p.actuators).tobytes())
-    for codes in (p.kind, p.actuator, p.direction):
-        digest.update(np.ascontiguousarray(codes, dtype=np.int64).tobytes())
-    for column in (p.theta_deg, p.ds, p.x, p.y, p.alpha_deg):
-        values = np.nan_to_num(np.asarray(column, dtype=np.float64))
-        digest.update(np.rint(values / FINGERPRINT_RESOLUTION).astype(np.int64).tobytes())
-    return int.from_bytes(digest.digest(), "little")
-
-
-def run_info(p: Plan, run_id: int) -> RunInfo:
-    """The announcement of run ``run_id`` of plan ``p``."""
+def run_info(p: Plan, run_id: int, fingerprint: int | None = None) -> RunInfo:
+    """The announcement of run ``run_id`` of plan ``p`` (``fingerprint``: the plan's, when
+    already computed)."""
     properties = {**dict(p.meta or {}), "events": len(p)}
     text = json.dumps(properties, allow_nan=False, default=_plain, separators=(",", ":"))
-    return RunInfo(run_id, plan_fingerprint(p), text)
+    return RunInfo(run_id, plan_fingerprint(p) if fingerprint is None else fingerprint, text)
 
 
 def _plain(value: Any) -> Any:

@@ -10,11 +10,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 from viz_helpers import PARABOLA, fig5_plan, table1_plan
 
-from piezoviz.runinfo import plan_fingerprint, properties_of, replan, run_info
+from piezoviz.runinfo import properties_of, replan, run_info
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner import plan as planner_plan
 from transports.canframes import PLANNER_FRAMES, FrameDecoder, FrameEncoder
 from transports.codec import MessageCodec
+from transports.fingerprint import plan_fingerprint
 from transports.loopback import LoopbackTransport
 from transports.messages import RunInfo, Steps
 
