@@ -394,24 +394,47 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
     assert result.steps_per_s > 0
 
 
-def test_run_save_records_the_planners_resends(tmp_path: Path) -> None:
-    """A paced board slower than the ack timeout: the planner resends, and its recording says
-    how many (it said 0: only the demo handed the count over)."""
+def test_run_save_records_the_planners_resends(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """A batch lost on the way to the board: the planner resends, and its recording says how
+    many (it said 0: only the demo handed the count over)."""
     import re
+    from collections.abc import Iterator
+    from contextlib import contextmanager
 
-    path = tmp_path / "paced.rrd"
-    done = piezoviz(
-        "run", "--speed", "900", "20", "--ack-timeout", "0.02", "--save", str(path)
-    )  # a move of Δs = 1 takes 50 ms
-    assert done.returncode == 0, done.stderr
-    found = re.search(r"\((\d+) resent in (\d+) resends\)", done.stdout)
-    assert found, done.stdout
+    from test_run import Dropping
+
+    import piezoviz.commands.run as run_command
+    from piezoviz.cli import main
+    from transports.base import Transport
+    from transports.messages import Message, Steps
+
+    real_pair = run_command.internal_pair
+    batches = iter(range(1_000_000))
+
+    def third_batch(_: int, msg: Message) -> bool:
+        return isinstance(msg, Steps) and bool(msg.steps) and next(batches) == 2
+
+    @contextmanager
+    def lossy_pair(args: Any) -> Iterator[tuple[Transport, Transport]]:
+        with real_pair(args) as (planner, board):
+            yield Dropping(planner, third_batch), board
+
+    monkeypatch.setattr(run_command, "internal_pair", lossy_pair)
+    monkeypatch.setenv("CI", "1")
+    path = tmp_path / "lossy.rrd"
+    code = main(["run", "--batch", "3", "--ack-timeout", "0.2", "--save", str(path)])
+    out = capsys.readouterr().out
+    assert code == 0, out
+    found = re.search(r"\((\d+) resent in (\d+) resends\)", out)
+    assert found, out
     resent = int(found.group(1))
     assert resent > 0
-    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
-    assert out["resent"] == resent
-    (run,) = out["runs"][""]["by_run"].values()
-    assert run["resent"] == resent
+    summary = read_recording(path)
+    assert summary.total()["resent"] == resent
+    (run,) = summary.runs
+    assert (run.resent, run.acked, run.events) == (resent, 19, 19)
 
 
 def _shared(review: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
