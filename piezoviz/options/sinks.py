@@ -145,6 +145,7 @@ def add_sink_arguments(parser: argparse.ArgumentParser, *, default_save: str | N
 
 def sink_from_args(args: argparse.Namespace, *, default_save: str | None = None) -> SinkSpec:
     """The sinks asked for on the command line (``default_save`` when none is)."""
+    fallback = default_save or getattr(args, "_default_save", None)
     spec = SinkSpec(
         save=args.save,
         spawn=args.spawn,
@@ -153,7 +154,6 @@ def sink_from_args(args: argparse.Namespace, *, default_save: str | None = None)
         web_port=args.web_port,
         grpc_port=args.grpc_port,
     )
-    fallback = default_save or getattr(args, "_default_save", None)
     if not spec and fallback:
         spec = SinkSpec(save=Path(fallback), web_port=args.web_port, grpc_port=args.grpc_port)
     if spec.spawn:
@@ -323,6 +323,21 @@ def viewer_absent(url: str, timeout: float = VIEWER_PROBE_TIMEOUT) -> str | None
         return exc.strerror or type(exc).__name__
 
 
+def viewer_there(url: str, instead: str | None) -> bool:
+    """Whether a viewer takes connections at ``url``; if not, one warning line saying so and
+    where the recording goes ``instead`` (None: nowhere)."""
+    why = viewer_absent(url)
+    if why is None:
+        return True
+    rest = (
+        f"recording only to {instead}"
+        if instead
+        else "nothing is recorded (add --save FILE.rrd to keep a recording)"
+    )
+    warn(f"no rerun viewer at {url} ({why}); {rest}")
+    return False
+
+
 def warn(text: str) -> None:
     """One warning line on stderr."""
     print(f"piezoviz: warning: {text}", file=sys.stderr, flush=True)
@@ -362,16 +377,9 @@ class OpenSink:
             sinks.append(rr.FileSink(str(spec.save)))
         self.recording = True
         if spec.connect:
-            why = viewer_absent(spec.connect)
-            if why is None:
+            others = spec.save or spec.spawn or spec.serve_web
+            if viewer_there(spec.connect, "the other sinks" if others else None):
                 sinks.append(rr.GrpcSink(spec.connect))
-            else:
-                rest = (
-                    "; recording only to the other sinks"
-                    if spec.save or spec.spawn or spec.serve_web
-                    else "; nothing is recorded (add --save FILE.rrd to keep a recording)"
-                )
-                warn(f"no rerun viewer at {spec.connect} ({why}){rest}")
         if spec.spawn:
             check_display()
             port = free_port()
