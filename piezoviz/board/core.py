@@ -162,6 +162,9 @@ class BoardCore:
         self._tel_due = False  # an idle telemetry is owed
         #: Messages taken off the wire while a paced batch ran, handled after it.
         self._pending: deque[Message] = deque()
+        #: While set, a batch's ack is owed instead of sent (see VirtualBoard._serve).
+        self._defer_ack = False
+        self._ack_owed = False
         #: A Stop seen inside a batch: the batch ends at the next step boundary.
         self._halt: Stop | None = None
         #: Steps and syncs of a run dropped from the queue by a Stop or a lapsed lease.
@@ -275,12 +278,17 @@ class BoardCore:
         now = self._clock()
         verdict = self._lease.admit(msg.run, now, resume=msg.resume)
         if verdict is Verdict.CONTINUE and msg.plan and self.plan and msg.plan != self.plan:
+            # Another plan for this run: refused, and the run stopped, so that no step
+            # sent behind this sync moves the robot (only a resume of its plan goes on).
             self._reject(
                 msg.run,
                 msg.seq,
                 RejectCode.OTHER_PLAN,
                 f"run {msg.run:#010x} is of plan {self.plan:016x}, not {msg.plan:016x}",
             )
+            if not self._lease.stopped:
+                self.stop_reason = f"a sync of run {msg.run:#010x} with another plan"
+                self._on_stop(Stop(msg.run))
             return
         if not self._admitted(verdict, msg.run, msg.seq, now):
             return
@@ -325,6 +333,9 @@ class BoardCore:
         self._execute(run, steps)
         if self._halt is not None:
             self._on_stop(self._halt)  # answers with the last executed step
+            return
+        if self._defer_ack:
+            self._ack_owed = True  # one (saved) ack for the batches queued behind this one
             return
         self._ack()
         self._after_batch()
@@ -548,6 +559,7 @@ class BoardCore:
             self.on_reject(reject)
 
     def _ack(self) -> None:
+        self._ack_owed = False
         robot = self._robot
         if self._state is not None:
             self._save_state()  # before the ack: what is acknowledged survives a crash
