@@ -57,10 +57,22 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import EXIT_USAGE, PiezovizError
+from piezoviz.runinfo import run_info
 from planner.events import KIND_START, Plan
 from transports.base import Transport, TransportError
 from transports.fingerprint import plan_fingerprint
-from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Stop, Sync, Telemetry
+from transports.messages import (
+    Ack,
+    Heartbeat,
+    Message,
+    Reject,
+    RunInfo,
+    Step,
+    Steps,
+    Stop,
+    Sync,
+    Telemetry,
+)
 from transports.protocol import RejectCode, Role, Status
 
 __all__ = [
@@ -179,12 +191,13 @@ class RunResult:
         px, py, pa = self.planned_pose
         mx, my, ma = self.measured_pose
         rejects = ", ".join(f"{code} {n}" for code, n in sorted(self.rejects.items())) or "none"
+        at = "" if self.complete else f" after step {self.last_acked_seq} (the last acknowledged)"
         return "\n".join(
             [
                 f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} steps acknowledged, "
                 f"{self.sent} sent ({self.resent} resent in {self.resends} resends), "
                 f"rejects: {rejects}",
-                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°",
+                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°{at}",
                 f"measured pose x={mx:.6f} y={my:.6f} α={ma:.6f}°",
                 f"largest difference: {self.max_position_error:.3g} mm, "
                 f"{self.max_heading_error_deg:.3g}°",
@@ -471,6 +484,14 @@ class _Streamer:
         r.latencies_s = self.latency[self.first + 1 :]
         r.acknowledged = self.acked - self.first
         r.last_acked_seq = self.acked
+        if not r.elapsed_s:  # a failed run too: its rate is over the time it ran
+            r.elapsed_s = time.monotonic() - self.t0
+        if self.acked < self.n - 1:  # stopped short: planned is where the plan was at the last ack
+            r.planned_pose = (
+                (float(self.px[self.acked]), float(self.py[self.acked]), float(self.pa[self.acked]))
+                if self.acked >= 0
+                else (math.nan, math.nan, math.nan)
+            )
 
     def wait_for_board(self, why: str, *, quiet_s: float = 0.0) -> None:
         """Block until the transport sees a board (if it can tell), at most board_timeout.
@@ -520,6 +541,8 @@ class _Streamer:
     def dispatch(self, msg: Message, now: float) -> None:
         """Take one message from the board."""
         r = self.result
+        if isinstance(msg, RunInfo):  # a planner's announcement (for monitors): not the board
+            return
         if not isinstance(msg, Steps | Sync | Stop) and msg.board:
             if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
                 r.board_id = msg.board  # bound to the board that answered first
@@ -655,6 +678,9 @@ class _Streamer:
         send, recv, steps = transport.send, transport.recv, self.steps
         self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
+        # What this run is, for whoever records it (a monitor plans it again from this).
+        send(run_info(self.plan, self.run_id, self.fingerprint))
+        r.messages += 1
         last = self.n - 1
         while self.acked < last:
             now = time.monotonic()

@@ -36,6 +36,11 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
         "piezoviz.commands.conformance",
         "check that the board on a bench keeps the bench protocol",
     ),
+    "export": ("piezoviz.commands.export", "export a recording's events: CSV, Parquet or MCAP"),
+    "figure": (
+        "piezoviz.commands.figure",
+        "draw the paper's kind of figure (SVG, PNG) of a plan or run",
+    ),
 }
 
 

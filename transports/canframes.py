@@ -47,6 +47,11 @@ TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
                   eta              0.01 s                  0 .. 655.35 s (longer: 655.35)
 VOLTS      0x340  index            1 (first of three)      0 .. 15
                   v0, v1, v2       0.01 V                  ±327.67 V
+RUN_INFO   0x680  run              1                       0 .. 2³²-1
+                  length           1 (bytes of text)       0 .. 65535
+RUN_PLAN   0x6C0  plan_lo, plan_hi as PLAN_ID               the fingerprint of the run's plan
+RUN_TEXT   0x700  index            1 (6 bytes per frame)   0 .. 65535
+                  b0 .. b5         the text's bytes        0 .. 255
 HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2²³-1
                   role, status     enumerated              planner/board/monitor, as above
 BOARD_PLAN 0x740  plan_lo, plan_hi as PLAN_ID               the fingerprint of the board's run
@@ -74,6 +79,8 @@ Messages and their frames (a message's frames are sent back to back):
 - ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS, BOARD_ID.
 - ``Reject``: REJECT (``detail`` is not carried: it decodes as ""), BOARD_ID.
 - ``Heartbeat``: HEARTBEAT, BOARD_ID, BOARD_PLAN.
+- ``RunInfo``: RUN_INFO, RUN_PLAN, then ⌈length/6⌉ RUN_TEXT (the UTF-8 properties; a
+  board does not decode them, a monitor does).
 """
 
 from __future__ import annotations
@@ -99,6 +106,7 @@ from transports.messages import (
     Heartbeat,
     Message,
     Reject,
+    RunInfo,
     Step,
     Steps,
     Stop,
@@ -119,6 +127,8 @@ MAX_BATCH: Final = 65535
 MAX_THETA: Final = 360.0
 MAX_PLAN: Final = (1 << 64) - 1
 VOLTS_PER_FRAME: Final = 3
+TEXT_PER_FRAME: Final = 6
+MAX_TEXT: Final = 65535
 
 #: The value tables of the frames' enumerated signals (raw value → name), from the enums.
 REJECT_TABLE: Final = can_values(RejectCode)
@@ -137,6 +147,8 @@ _RAW: Final[dict[str, int]] = {
 PLANNER_FRAMES: Final = frozenset(
     {"STOP", "SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID"}
 )
+#: frames the planner sends for everyone but the board (a board does not decode them)
+RUN_FRAMES: Final = frozenset({"RUN_INFO", "RUN_PLAN", "RUN_TEXT"})
 BOARD_FRAMES: Final = frozenset(
     {
         "REJECT",
@@ -164,6 +176,7 @@ _STARTS: Final = {
     "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING", "BOARD_ID"),
     "REJECT": ("BOARD_ID",),
     "HEARTBEAT": ("BOARD_ID", "BOARD_PLAN"),
+    "RUN_INFO": ("RUN_PLAN",),
 }
 _WORD: Final = (1 << 32) - 1
 NAN: Final = math.nan
@@ -317,6 +330,8 @@ class FrameEncoder:
                 f["REJECT"].encode(n, {"run": msg.run, "seq": msg.seq, "code": code}),
                 self._board_id(msg.board),
             ]
+        if isinstance(msg, RunInfo):
+            return self._run_info(msg)
         if isinstance(msg, Heartbeat):
             data = {
                 "run": msg.run,
@@ -391,6 +406,21 @@ class FrameEncoder:
                     frames += self._pose("PLAN", step.x, step.y, step.alpha_deg)
         return frames
 
+    def _run_info(self, msg: RunInfo) -> list[Frame]:
+        f, n = self.frames, self.node
+        text = msg.properties.encode("utf-8")
+        if len(text) > MAX_TEXT:
+            raise TransportError(f"CAN carries at most {MAX_TEXT} bytes of run properties")
+        frames = [
+            f["RUN_INFO"].encode(n, {"run": msg.run, "length": len(text)}),
+            f["RUN_PLAN"].encode(n, _plan_words(msg.fingerprint)),
+        ]
+        for index, at in enumerate(range(0, len(text), TEXT_PER_FRAME)):
+            part = text[at : at + TEXT_PER_FRAME].ljust(TEXT_PER_FRAME, b"\0")
+            data = {"index": index, **{f"b{k}": part[k] for k in range(TEXT_PER_FRAME)}}
+            frames.append(f["RUN_TEXT"].encode(n, data))
+        return frames
+
     def _telemetry(self, msg: Telemetry) -> list[Frame]:
         f, n = self.frames, self.node
         volts = list(msg.voltages)
@@ -428,6 +458,7 @@ class _Partial:
     steps: list[Step] = field(default_factory=list)
     left: int = 0  # STEP frames still to come (a batch)
     volts: list[float] = field(default_factory=list)
+    text: bytearray = field(default_factory=bytearray)
 
 
 @dataclass
@@ -454,7 +485,7 @@ class FrameDecoder:
         db = load_database()
         self.by_id = {m.frame_id: _Frame(m) for m in db.messages}
         self._step_frame = next(f for f in self.by_id.values() if f.name == "STEP")
-        self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES
+        self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES | RUN_FRAMES
         self._streams: dict[tuple[int, bool], _Stream] = {}
 
     def feed(
@@ -532,6 +563,8 @@ class FrameDecoder:
             new = _Partial(name, dict(v), deque(starts[name]))
             if name == "SYNC":
                 stream.last_seq = int(v["seq"])
+            if name == "RUN_INFO":
+                new.expect.extend(["RUN_TEXT"] * -(-int(v["length"]) // TEXT_PER_FRAME))
             if name == "BATCH":
                 new.left = int(v["count"])
                 if new.left == 0:
@@ -564,7 +597,7 @@ class FrameDecoder:
                 p.expect.extendleft(["VOLTS"] * -(-int(v["n_volts"]) // VOLTS_PER_FRAME))
         elif name == "TEL_TIME":
             p.values["time"], p.values["eta"] = v["time"], v["eta"]
-        elif name in ("PLAN_ID", "BOARD_PLAN"):
+        elif name in ("PLAN_ID", "BOARD_PLAN", "RUN_PLAN"):
             p.values["plan"] = int(v["plan_lo"]) | int(v["plan_hi"]) << 32
         elif name == "BOARD_ID":
             p.values["board"] = int(v["board"])
@@ -572,6 +605,10 @@ class FrameDecoder:
             if int(v["index"]) != len(p.volts):
                 raise ValueError("VOLTS out of order")
             p.volts += [v["v0"], v["v1"], v["v2"]]
+        elif name == "RUN_TEXT":
+            if int(v["index"]) * TEXT_PER_FRAME != len(p.text):
+                raise ValueError("RUN_TEXT out of order")
+            p.text += bytes(int(v[f"b{k}"]) for k in range(TEXT_PER_FRAME))
         if not p.expect:
             stream.partial = None
             out.append(self._complete(p))
@@ -606,6 +643,9 @@ class FrameDecoder:
             return Steps(run, p.steps)
         if p.kind == "SYNC":
             return Sync(run, int(v["seq"]), v["x"], v["y"], v["alpha"], v["plan"], v["resume"])
+        if p.kind == "RUN_INFO":  # bad UTF-8 is a ValueError: the frames are rejected
+            text = bytes(p.text[: int(v["length"])]).decode("utf-8")
+            return RunInfo(run, int(v["plan"]), text)
         board = int(v["board"])
         if p.kind == "ACK":
             return Ack(run, int(v["seq"]), v["x"], v["y"], v["alpha"], board)

@@ -10,7 +10,7 @@ import threading
 from typing import ClassVar
 
 from transports.base import Inbox, RoleLike, Transport, TransportError
-from transports.messages import Message, Steps, Stop, Sync
+from transports.messages import Message, RunInfo, Steps, Stop, Sync
 from transports.protocol import Role
 
 
@@ -35,8 +35,8 @@ class LoopbackTransport(Transport):
         to_board = isinstance(msg, Steps | Sync | Stop)
         if self.role == "board":
             return to_board
-        if self.role == "planner":
-            return not to_board
+        if self.role == "planner":  # what boards say (a run's announcement is for monitors)
+            return not to_board and not isinstance(msg, RunInfo)
         return True
 
     def send(self, msg: Message) -> None:

@@ -6,6 +6,7 @@ Key expressions, one namespace per bench::
     piezo/<bench>/stop        planner → board: Stop (taken before anything queued)
     piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
     piezo/<bench>/telemetry   board → everyone: Telemetry
+    piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps)
     piezo/<bench>/board       liveliness token, held while a board is up
     piezo/<bench>/board/<id>  liveliness token of the board with that id (8 hex digits),
                               declared when it claims the bench (:meth:`claim_bench`)
@@ -80,7 +81,17 @@ import zenoh
 
 from transports.base import BoardConflictError, Inbox, RoleLike, Transport, TransportError
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Stop, Sync, Telemetry
+from transports.messages import (
+    Ack,
+    Heartbeat,
+    Message,
+    Reject,
+    RunInfo,
+    Steps,
+    Stop,
+    Sync,
+    Telemetry,
+)
 from transports.protocol import Role
 
 Mode = Literal["peer", "client"]
@@ -91,6 +102,7 @@ STEP: Final = "step"
 STOP: Final = "stop"
 ACK: Final = "ack"
 TELEMETRY: Final = "telemetry"
+RUN: Final = "run"
 BOARD_TOKEN: Final = "board"
 
 #: The listener of a peer when neither the config file nor ``listen`` names one.
@@ -113,12 +125,13 @@ _SUFFIX: Final[dict[type, str]] = {
     Reject: ACK,
     Heartbeat: ACK,
     Telemetry: TELEMETRY,
+    RunInfo: RUN,
 }
 #: what each role listens to
 _LISTENS: Final[dict[str, tuple[str, ...]]] = {
     "board": (STOP, STEP),
     "planner": (ACK, TELEMETRY),
-    "monitor": (STOP, STEP, ACK, TELEMETRY),
+    "monitor": (STOP, STEP, ACK, TELEMETRY, RUN),
 }
 
 

@@ -20,6 +20,7 @@ under an entity prefix of a rerun recording stream::
     metrics/acks, metrics/resends   steps acknowledged, steps resent (counts)
     log/events               text: steps, warnings, board online/offline
     data/steps, data/board   the same numbers as plain columns, for review
+    data/resends             each step seen again on the wire (a monitor's count per step)
 
 on the timelines ``step`` (the plan's sequence number) and ``bench_time`` (the
 board's time, or nominal speeds for a plan without a board).  The robot is
@@ -191,6 +192,7 @@ class Recorder:
             text = str(described) if described is not None else "unknown"
             extra = {}
         extra.update({k: v for k, v in meta.items() if k not in _RUN_KEYS and v is not None})
+        extra["events"] = len(plan)  # what a complete run acknowledges (review: "incomplete")
         recorder.log_properties(
             curve=text,
             actuators=plan.actuators,
@@ -509,6 +511,15 @@ class Recorder:
             step = self._acked + 1 if seq is None else seq
             self._texts.append((max(step, 0), self._last_time, level, text))
 
+    def take_over(self, previous: Recorder) -> None:
+        """Continue the run ``previous`` (closed) was recording: the run id, the steps it saw
+        on the wire and the resends it counted.  Acks are not taken over: the next one logs
+        every event up to it again, from this recorder's plan (the last logged row wins)."""
+        with self._lock:
+            self.run_id = previous.run_id
+            self._seen = previous._seen
+            self._resent = previous._resent
+
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
         with self._lock:
@@ -571,6 +582,12 @@ class Recorder:
         if resent:
             self._resent += resent
             self._log_count(scene.RESENDS, [self._seen], [float(self._resent)])
+            again = seq[~fresh]
+            self.stream.send_columns(
+                self.path(scene.RESENDS_RECORD),
+                _seq_time(again, np.full(len(again), self._last_time)),
+                _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
+            )
         if self._plan is not None or not fresh.any():
             return
         keep_all, seq_all = rows[fresh], seq[fresh]
