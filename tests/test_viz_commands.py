@@ -63,8 +63,10 @@ def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -
         assert run["properties"]["transport"] == "zenoh"
         assert plan.meta is not None
         assert run["properties"]["ds"] == plan.meta["ds"]
-        # Every step drawn once, every turn and move plotted once.
-        assert run["rows"]["world/robot"] == len(plan)
+        # Every step's lit sector drawn once, every turn and move plotted once, and the
+        # robot at every pose the board reported (live: the measured pose, not the plan's).
+        assert run["rows"]["world/robot/axes"] == len(plan)
+        assert run["rows"]["world/robot"] == run["rows"]["data/board"]
         assert run["rows"]["metrics/theta_deg"] == plan.rotations
         assert run["rows"]["metrics/error"] == plan.moves
         assert run["rows"]["data/board"] >= len(plan)  # an ack per step (and telemetry)

@@ -77,6 +77,6 @@ def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None
         monitor.close()
     stream.disconnect()
     assert monitor.summary() == [
-        "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent",
-        "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent",
+        "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent, 0 executed but not heard",
+        "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent, 0 executed but not heard",
     ]

@@ -6,7 +6,16 @@ board's acks and telemetry, rejects, and the board coming and going.  Start
 it before or after the planner and the board; it keeps listening while they
 come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  The recording is
 flushed every half second, so a killed monitor leaves a reviewable file.  When it
-stops it prints one line per bench: runs heard, steps and acks recorded, resends.
+stops it prints one line per bench: runs heard, steps and acks recorded, resends,
+and steps executed that it never heard.
+
+A monitor that falls behind says so on stderr ("piezoviz monitor: warning: ...") and
+in the recording's event log: a gap in a run's sequence numbers (steps the board
+executed that never reached the monitor), or messages its transport let go.
+
+In a viewer the robot is drawn where the board says it is (acks and telemetry), at
+the step it has executed; what is sent but not executed yet is the path ahead, and
+the plan's series as far as heard are under ``plan/`` on the ``plan_step`` timeline.
 
 Recording only to a file it batches every 0.25 s (a viewer: every 10 ms): rerun's
 file sink keeps an index entry per chunk it writes, so fewer, larger chunks keep a
@@ -52,6 +61,9 @@ def run(args: argparse.Namespace) -> int:
     def stop(signum: int, frame: FrameType | None) -> None:
         stopping[0] = True
 
+    def warn(text: str) -> None:
+        print(f"piezoviz monitor: warning: {text}", file=sys.stderr, flush=True)
+
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         name = f"piezoviz monitor {args.bench}"
@@ -67,6 +79,7 @@ def run(args: argparse.Namespace) -> int:
                 actuators=args.actuators,
                 on_blueprint=sink.send_blueprint,
                 interval=live_interval(spec.viewer),
+                on_warning=warn,
             )
             print(
                 f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop", flush=True

@@ -2,7 +2,10 @@
 
 Sent as a rerun blueprint with every recording (``default_blueprint=`` on the
 sink), so that an ``.rrd`` opens the same way in any viewer.  One tab per
-prefix when several runs or benches share a recording.
+prefix when several runs or benches share a recording.  The time panel starts
+on the ``step`` timeline, following: a live view shows the step the board has
+executed now (a recording opens at its end).  The plan's own series (``plan/``)
+are a tab beside the event log, drawn on the ``plan_step`` timeline.
 """
 
 from __future__ import annotations
@@ -18,10 +21,10 @@ def _join(prefix: str, relative: str) -> str:
     return f"/{prefix}/{relative}" if prefix else f"/{relative}"
 
 
-def _series(prefix: str, name: str, *relatives: str) -> rrb.TimeSeriesView:
-    """A time series view of some ``metrics/...`` entities of one bench."""
+def _series(prefix: str, name: str, *relatives: str, root: str = "metrics") -> rrb.TimeSeriesView:
+    """A time series view of some ``metrics/...`` (or ``root/...``) entities of one bench."""
     return rrb.TimeSeriesView(
-        origin=_join(prefix, "metrics"),
+        origin=_join(prefix, root),
         contents=[f"+ {_join(prefix, rel)}" for rel in relatives],
         name=name,
     )
@@ -56,11 +59,20 @@ def bench_layout(prefix: str = "", *, name: str | None = None) -> rrb.Horizontal
         f"{scene.VOLTAGE}/**",
         scene.ACKS,
         scene.RESENDS,
+        scene.MISSED,
     )
     events = rrb.TextLogView(origin=_join(prefix, "log"), name="events")
+    planned = _series(
+        prefix,
+        f"plan ahead: θ, α, ε (timeline {scene.PLAN_TIMELINE})",
+        scene.PLAN_THETA,
+        scene.PLAN_ALPHA,
+        scene.PLAN_ERROR,
+        root="plan",
+    )
     return rrb.Horizontal(
         world,
-        rrb.Vertical(angles, errors, board, events, row_shares=[1, 1, 1, 1]),
+        rrb.Vertical(angles, errors, board, rrb.Tabs(events, planned), row_shares=[1, 1, 1, 1]),
         column_shares=[3, 2],
         name=name or prefix or "bench",
     )
@@ -72,7 +84,9 @@ def default_blueprint(prefixes: Sequence[str] = ("",), names: Sequence[str] = ()
         bench_layout(prefix, name=names[i] if i < len(names) else None)
         for i, prefix in enumerate(prefixes)
     ]
+    # Follow the executed step: a live view shows now, a recording opens at its end.
+    time_panel = rrb.TimePanel(timeline=scene.STEP_TIMELINE, play_state="following")
     if not layouts:  # nothing known yet (a monitor that has heard no bench)
-        return rrb.Blueprint(auto_layout=True, auto_views=True)
+        return rrb.Blueprint(time_panel, auto_layout=True, auto_views=True)
     root = layouts[0] if len(layouts) == 1 else rrb.Tabs(*layouts)
-    return rrb.Blueprint(root, collapse_panels=False)
+    return rrb.Blueprint(root, time_panel, collapse_panels=False)

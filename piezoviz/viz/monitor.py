@@ -8,6 +8,13 @@ measured path, voltages), rejects, and the board coming and going (no message
 for ``offline_after`` seconds).  It needs nobody: planners and boards can
 start, stop and restart around it; a new run on a bench starts a new recorder
 under the same path.
+
+A monitor that cannot keep up says so, never silently: steps of a run that the
+board executed but the monitor never heard (a jump in the wire's sequence
+numbers) are a gap, and messages its transport's bounded receive queue let go
+(any count of :meth:`Transport.counts` named ``*drop*`` or ``*overflow*``) are
+reported; each is a warning in the recording's event log (``metrics/missed``
+counts a run's unheard steps) and goes to ``on_warning`` (the command prints it).
 """
 
 from __future__ import annotations
@@ -28,6 +35,13 @@ from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Te
 OFFLINE_AFTER: Final = 2.0
 #: How often the recording is flushed to its sinks (s), so that a kill loses little.
 FLUSH_EVERY: Final = 0.5
+#: Words that name a transport's count of messages let go (bounded receive queues).
+DROP_WORDS: Final = ("drop", "overflow")
+
+
+def dropped_count(counts: dict[str, int]) -> int:
+    """Messages a transport let go: the sum of its counts named ``*drop*`` or ``*overflow*``."""
+    return sum(v for k, v in counts.items() if any(w in k.lower() for w in DROP_WORDS))
 
 
 @dataclass
@@ -37,18 +51,20 @@ class _Bench:
     online: bool = False
     heard_at: float = 0.0
     runs: int = 0  # runs heard
-    steps: int = 0  # steps, acks, resends of the runs before the current recorder's
+    steps: int = 0  # steps, acks, resends, unheard steps of the runs before the current one
     acked: int = 0
     resent: int = 0
+    missed: int = 0
 
-    def totals(self) -> tuple[int, int, int, int]:
-        """(runs, steps recorded, steps acknowledged, steps resent) over every run."""
+    def totals(self) -> tuple[int, int, int, int, int]:
+        """(runs, steps recorded, acknowledged, resent, executed but not heard), every run."""
         r = self.recorder
         return (
             self.runs,
             self.steps + r.steps_logged,
             self.acked + r.acked,
             self.resent + r.resent,
+            self.missed + r.missed,
         )
 
 
@@ -58,7 +74,8 @@ class Monitor:
     ``on_blueprint`` is called with a new layout whenever a bench appears
     (the sink sends it); ``actuators`` is the robots' c until telemetry says;
     ``interval`` (s) is each bench recorder's batch period
-    (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records).
+    (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records);
+    ``on_warning`` is called with each warning of data lost (gaps, drops).
     """
 
     def __init__(
@@ -70,8 +87,10 @@ class Monitor:
         offline_after: float = OFFLINE_AFTER,
         on_blueprint: Callable[[rr.blueprint.Blueprint], None] | None = None,
         interval: float = LIVE_INTERVAL,
+        on_warning: Callable[[str], None] | None = None,
     ) -> None:
         self.stream = stream
+        self.on_warning = on_warning
         self.transport = transport
         self.actuators = actuators
         self.offline_after = offline_after
@@ -79,6 +98,9 @@ class Monitor:
         self.interval = interval
         self.benches: dict[str, _Bench] = {}
         self.messages = 0
+        #: Messages the transport let go (its drop counters) since the monitor started.
+        self.dropped = 0
+        self._dropped_base = dropped_count(transport.counts())
         self._flushed_at = time.monotonic()
 
     @staticmethod
@@ -87,7 +109,11 @@ class Monitor:
 
     def _recorder(self, bench: str, actuators: int) -> Recorder:
         recorder = Recorder(
-            self.stream, prefix=self.prefix(bench), actuators=actuators, interval=self.interval
+            self.stream,
+            prefix=self.prefix(bench),
+            actuators=actuators,
+            interval=self.interval,
+            on_warning=self.on_warning,
         )
         recorder.start_live(None)
         return recorder
@@ -109,6 +135,7 @@ class Monitor:
                 state.steps += state.recorder.steps_logged
                 state.acked += state.recorder.acked
                 state.resent += state.recorder.resent
+                state.missed += state.recorder.missed
                 state.recorder = self._recorder(bench, c)
             state.run = run
             state.runs += 1
@@ -139,7 +166,28 @@ class Monitor:
                 state.recorder.note(f"board on {bench!r} offline", "WARN")
         if now - self._flushed_at >= FLUSH_EVERY:
             self._flushed_at = now
+            self.check_drops()
             self.stream.flush(timeout_sec=0.0)  # start writing; the recorders batch themselves
+
+    def check_drops(self) -> int:
+        """Report messages the transport let go since the last check; returns how many.
+
+        They cannot be told apart by bench: the warning goes to every bench's log.
+        """
+        total = dropped_count(self.transport.counts()) - self._dropped_base
+        new = total - self.dropped
+        if new <= 0:
+            return 0
+        self.dropped = total
+        text = (
+            f"the monitor fell behind: its transport let go {new:,} message(s) "
+            f"({total:,} in all); what they carried is missing from this recording"
+        )
+        for state in self.benches.values():
+            state.recorder.note(text, "WARN")
+        if self.on_warning is not None:
+            self.on_warning(text)
+        return new
 
     def run(
         self, *, duration: float | None = None, should_stop: Callable[[], bool] | None = None
@@ -154,6 +202,7 @@ class Monitor:
 
     def close(self) -> None:
         """Close every bench's recorder (sends what is buffered)."""
+        self.check_drops()
         for state in self.benches.values():
             state.recorder.close()
 
@@ -164,9 +213,11 @@ class Monitor:
         """
         lines = []
         for bench in sorted(self.benches):
-            runs, steps, acked, resent = self.benches[bench].totals()
+            runs, steps, acked, resent, missed = self.benches[bench].totals()
             lines.append(
                 f"bench {bench}: {runs} run(s), {steps:,} steps and {acked:,} acks recorded, "
-                f"{resent:,} resent"
+                f"{resent:,} resent, {missed:,} executed but not heard"
             )
+        if self.dropped:
+            lines.append(f"the transport let go {self.dropped:,} message(s): see the warnings")
         return lines

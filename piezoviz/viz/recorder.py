@@ -8,7 +8,7 @@ under an entity prefix of a rerun recording stream::
     world/plan/points        the planned centres, one per start/move
     world/board/path         the poses the board reports (acks, telemetry), one point each
     world/board/pose         the board's latest reported pose
-    world/robot              the robot at each event (2D transform: (x, y), rotation α)
+    world/robot              the robot (2D transform: (x, y), rotation α): planned, or measured
     world/robot/{ring,cylinders}   its body, static in its own frame
     world/robot/axes         each actuator's axis; the driven one lit, the others dimmed
     world/robot/active       the driven axis on a move; on a turn, the turn direction
@@ -20,19 +20,27 @@ under an entity prefix of a rerun recording stream::
     metrics/acks, metrics/resends   steps acknowledged, steps resent (counts)
     log/events               text: steps, warnings, board online/offline
     data/steps, data/board   the same numbers as plain columns, for review
+    world/plan/ahead         live: the planned path ahead of the executed step
+    plan/{theta_deg,alpha_deg,error}   live: the plan's whole series (timeline ``plan_step``)
+    metrics/missed           a monitor: steps executed that it never heard (a gap)
 
 on the timelines ``step`` (the plan's sequence number) and ``bench_time`` (the
-board's time, or nominal speeds for a plan without a board).  The robot is
-drawn at each event as planned (in a live run, once the board acknowledges
-it; in a monitor, as the steps pass on the wire); what the board measures is
-the ``world/board`` path and pose beside it.
+board's time, or nominal speeds for a plan without a board).  A recorded plan
+(:meth:`Recorder.log_plan`) draws the robot at each event as planned.  A live
+view draws what the board has *done*: the steps' rows (θ, α, ε, text, lit
+sector) are logged when the board acknowledges them, the robot at the poses
+the board reports (acks and telemetry), so ``step`` and ``bench_time`` advance
+with execution and a viewer that follows the timeline shows now.  What is sent
+but not executed yet is the path ahead (``world/plan/ahead``), and the plan's
+full series are under ``plan/`` on a timeline of their own, ``plan_step``.
 
 A plan is already columnar, so :meth:`Recorder.log_plan` sends it with
 ``send_columns`` in blocks.  Live messages (:meth:`Recorder.observe`, the
 bench's observer) are buffered and sent as columns by a background thread
 every ``interval`` seconds (10 ms by default), so an ack reaches the viewer
 within a few tens of milliseconds whatever the rate.  Nothing is kept per step
-once a batch is sent; but rerun's file sink keeps an index entry per chunk
+once it is executed and sent (a monitor keeps the wire's steps until the board
+executes them, at most :data:`MAX_AHEAD`); but rerun's file sink keeps an index entry per chunk
 until it writes the footer, so a recording that only goes to a file batches
 every :data:`FILE_INTERVAL` instead (:func:`live_interval`), which keeps the
 memory of a long run flat.
@@ -42,7 +50,7 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from typing import Any, Final
 
 import numpy as np
@@ -76,6 +84,14 @@ FILE_INTERVAL: Final = 0.25
 MAX_REPORTS: Final = 256
 #: Points of the polyline that stands for the curve (tracking error within its sag).
 CURVE_SAMPLES: Final = 10_000
+#: Points of the path ahead drawn at most (thinned evenly beyond that).
+AHEAD_POINTS: Final = 512
+#: Steps ahead of execution a monitor keeps at most (a planner's window is 4,096);
+#: beyond, the oldest are let go, with a warning (a bench whose acks it does not hear).
+MAX_AHEAD: Final = 262_144
+#: Seconds a monitor waits for a step it has not heard after its ack before calling it a
+#: gap: steps and acks travel on different keys, and either may arrive first.
+GAP_GRACE: Final = 1.0
 
 #: Plan metadata that :meth:`Recorder.log_properties` names itself.
 _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
@@ -102,6 +118,8 @@ class Recorder:
     dense polyline of the target curve (``Curve.sample()``): it is drawn, and
     it gives the tracking error.  Use as a context manager, or call
     :meth:`close`, which sends what is still buffered and stops the thread.
+    ``on_warning`` is called with every warning of data lost on the way (a
+    gap in the wire's steps, steps let go), which also goes to the event log.
     """
 
     def __init__(
@@ -115,8 +133,11 @@ class Recorder:
         interval: float = LIVE_INTERVAL,
         speed: float = scene.NOMINAL_SPEED,
         turn_rate: float = scene.NOMINAL_TURN_RATE,
+        on_warning: Callable[[str], None] | None = None,
     ) -> None:
         self.stream = stream
+        #: Called with each warning about lost data (gaps) besides the event log.
+        self.on_warning = on_warning
         self.prefix = prefix.strip("/")
         self.actuators = actuators
         self.interval = interval
@@ -136,6 +157,13 @@ class Recorder:
         self._telemetry: list[Telemetry] = []
         self._acks: list[Ack] = []
         self._steps: list[FloatArray] = []  # wire steps as (n, 9) rows of Step's fields
+        self._ahead: list[FloatArray] = []  # fresh wire steps not executed yet (no plan)
+        self._ahead_rows = 0
+        self._first_heard: int | None = None  # the first step heard on the wire
+        #: Executed ranges still open to late steps: [deadline, lo, hi, seqs heard so far].
+        self._pending: list[tuple[float, int, int, list[npt.NDArray[np.int64]]]] = []
+        self._ahead_dirty = False  # the path ahead is to be drawn again
+        self._board_time = False  # a telemetry gave the board's own time
         self._texts: list[tuple[int, float, str, str]] = []
         self._acked = -1  # highest seq acknowledged (cumulative)
         self._seen = -1  # highest seq of a step seen on the wire
@@ -147,6 +175,8 @@ class Recorder:
         self._unflushed = 0  # rows logged since the last wait for the sink
         #: Steps logged so far (each once: resends are not counted again).
         self.steps_logged = 0
+        #: Steps the board executed that were never heard on the wire (a monitor's gaps).
+        self.missed = 0
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._closed = False
@@ -269,6 +299,11 @@ class Recorder:
             static=True,
         )
         log(
+            p(scene.PLAN_AHEAD),
+            rr.LineStrips2D.from_fields(colors=[scene.AHEAD_COLOR], radii=0.06 * r),
+            static=True,
+        )
+        log(
             p(scene.BOARD_POSE),
             rr.Points2D.from_fields(radii=0.1 * r, colors=[scene.BOARD_COLOR]),
             static=True,
@@ -284,12 +319,20 @@ class Recorder:
             scene.TRACKING: ("tracking error (units)", scene.BOARD_COLOR),
             scene.ACKS: ("steps acknowledged", (160, 220, 160, 255)),
             scene.RESENDS: ("steps resent", (255, 120, 80, 255)),
+            scene.MISSED: ("steps not heard (gap)", (255, 60, 60, 255)),
+            scene.PLAN_ALPHA: ("planned α (°)", (90, 160, 255, 255)),
+            scene.PLAN_ERROR: ("planned ε (units)", (255, 200, 0, 255)),
         }
         for rel, (name, color) in series.items():
             log(p(rel), rr.SeriesLines(names=name, colors=color), static=True)
         log(
             p(scene.THETA),
             rr.SeriesPoints(names="θ (°, + ccw / − cw)", markers="circle", marker_sizes=3.0),
+            static=True,
+        )
+        log(
+            p(scene.PLAN_THETA),
+            rr.SeriesPoints(names="planned θ (°)", markers="circle", marker_sizes=3.0),
             static=True,
         )
         for j in range(1, self.actuators + 1):
@@ -358,33 +401,43 @@ class Recorder:
             self._last_time = max(self._last_time, self._clock)
         return t
 
-    def _log_steps(self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray) -> None:
-        """Log the events ``rows`` (a plan's columns) as steps ``seq`` at bench ``times``.
-
-        The step record, θ, α, ε, planned points, text, and the robot at each
-        event: its planned pose, its sector(s) lit.
-        """
-        send, p = self.stream.send_columns, self.path
-        kind, direction, actuator = rows.kind, rows.direction, rows.actuator
-        theta, ds, x, y = rows.theta_deg, rows.ds, rows.x, rows.y
-        alpha, error = rows.alpha_deg, rows.error
+    def _log_record(
+        self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray
+    ) -> list[rr.TimeColumn]:
+        """The step record (``data/steps``) of ``rows``; returns the rows' timelines."""
         index = _seq_time(seq, times)  # the timelines of every row, shared by the entities
-        send(
-            p(scene.STEPS_RECORD),
+        self.stream.send_columns(
+            self.path(scene.STEPS_RECORD),
             index,
             _columns(
                 run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
-                kind=kind.astype(np.int64),
-                actuator=actuator,
-                direction=direction.astype(np.int64),
-                theta_deg=theta,
-                ds=ds,
-                x=x,
-                y=y,
-                alpha_deg=alpha,
-                error=error,
+                kind=rows.kind.astype(np.int64),
+                actuator=rows.actuator,
+                direction=rows.direction.astype(np.int64),
+                theta_deg=rows.theta_deg,
+                ds=rows.ds,
+                x=rows.x,
+                y=rows.y,
+                alpha_deg=rows.alpha_deg,
+                error=rows.error,
             ),
         )
+        return index
+
+    def _log_steps(
+        self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray, *, pose: bool = True
+    ) -> None:
+        """Log the events ``rows`` (a plan's columns) as steps ``seq`` at bench ``times``.
+
+        The step record, θ, α, ε, planned points, text, and the robot at each
+        event: its sector(s) lit and, with ``pose``, its planned pose (a live
+        view draws the pose the board reports instead).
+        """
+        send, p = self.stream.send_columns, self.path
+        kind, direction, actuator = rows.kind, rows.direction, rows.actuator
+        theta, x, y = rows.theta_deg, rows.x, rows.y
+        alpha, error = rows.alpha_deg, rows.error
+        index = self._log_record(seq, rows, times)
         rot = kind == KIND_ROTATE
         if rot.any():
             colors = np.where(
@@ -422,7 +475,8 @@ class Recorder:
         )
         send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
         sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
-        self._log_robot(index, x=x, y=y, alpha=alpha, kind=kind, sector=sector, direction=direction)
+        planned = (x, y, alpha) if pose else None
+        self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
         self.steps_logged += len(seq)
         self._unflushed += len(seq)
         if self._unflushed >= FLUSH_ROWS:
@@ -436,22 +490,14 @@ class Recorder:
         self,
         index: list[rr.TimeColumn],
         *,
-        x: FloatArray,
-        y: FloatArray,
-        alpha: FloatArray,
         kind: npt.NDArray[np.int8],
         sector: npt.NDArray[np.int64],
         direction: npt.NDArray[np.int8],
+        pose: tuple[FloatArray, FloatArray, FloatArray] | None,
     ) -> None:
-        send, p, n, c = self.stream.send_columns, self.path, len(x), self.actuators
-        send(
-            p(scene.ROBOT),
-            index,
-            rr.Transform3D.columns(
-                translation=np.column_stack([x, y, np.zeros(n)]).astype(np.float32),
-                quaternion=scene.z_quaternions(alpha),
-            ),
-        )
+        send, p, n, c = self.stream.send_columns, self.path, len(kind), self.actuators
+        if pose is not None:
+            self._log_pose(index, *pose)
         send(
             p(scene.AXES),
             index,
@@ -464,10 +510,33 @@ class Recorder:
             rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors),
         )
 
+    def _log_pose(
+        self, index: list[rr.TimeColumn], x: FloatArray, y: FloatArray, alpha: FloatArray
+    ) -> None:
+        """The robot placed at ``(x, y)``, turned by ``alpha`` (°), one row per index row."""
+        self.stream.send_columns(
+            self.path(scene.ROBOT),
+            index,
+            rr.Transform3D.columns(
+                translation=np.column_stack([x, y, np.zeros(len(x))]).astype(np.float32),
+                quaternion=scene.z_quaternions(alpha),
+            ),
+        )
+
     # -- live ------------------------------------------------------------------
     def start_live(self, plan: Plan | None = None) -> None:
-        """Start the live batches; ``plan``, when known, gives θ and ε per acked step."""
+        """Start the live batches; ``plan``, when known, gives θ and ε per acked step.
+
+        The plan's whole series go to ``plan/`` on the ``plan_step`` timeline at
+        once; ``step`` and ``bench_time`` get each step as the board executes it.
+        """
         self._plan = plan
+        if plan is not None and len(plan):
+            for start in range(0, len(plan), BLOCK_ROWS):
+                stop = min(start + BLOCK_ROWS, len(plan))
+                seq = np.arange(start, stop, dtype=np.int64)
+                self._log_plan_series(seq, plan.slice(start, stop))
+            self._ahead_dirty = True
         if self._thread is None:
             self._thread = threading.Thread(
                 target=self._run, name=f"piezoviz-recorder-{self.prefix or 'root'}", daemon=True
@@ -490,7 +559,7 @@ class Recorder:
             elif isinstance(msg, Reject):
                 self._texts.append(
                     (
-                        msg.seq,
+                        self._now_step(),
                         self._last_time,
                         "WARN",
                         f"board rejected #{msg.seq}: {msg.code} {msg.detail}",
@@ -498,24 +567,34 @@ class Recorder:
                 )
             elif isinstance(msg, Heartbeat) and msg.status == "fault":
                 self._texts.append(
-                    (msg.seq, self._last_time, "ERROR", f"{msg.role} reports a fault")
+                    (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
                 )
 
     __call__ = observe
 
+    def _now_step(self) -> int:
+        """The step the board is at (the next to execute): where a live note goes."""
+        return max(self._acked + 1, 0)
+
+    def _warn(self, text: str, *, seq: int | None = None) -> None:
+        """A warning about data lost on the way: the event log, and ``on_warning``."""
+        prefix = f"{self.prefix}: " if self.prefix else ""
+        self.note(text, "WARN", seq=seq)
+        if self.on_warning is not None:
+            self.on_warning(prefix + text)
+
     def note(self, text: str, level: str = "INFO", *, seq: int | None = None) -> None:
         """A line of the event log (warnings, board online/offline, ...)."""
         with self._lock:
-            step = self._acked + 1 if seq is None else seq
+            step = self._now_step() if seq is None else seq
             self._texts.append((max(step, 0), self._last_time, level, text))
 
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
         with self._lock:
             self._resent += steps
-            self._texts.append(
-                (max(self._acked + 1, 0), self._last_time, "WARN", f"resent {steps} step(s)")
-            )
+            line = f"resent {steps} step(s)"
+            self._texts.append((self._now_step(), self._last_time, "WARN", line))
             self._resends_dirty = True
 
     def _run(self) -> None:
@@ -535,20 +614,27 @@ class Recorder:
             telemetry, self._telemetry = self._telemetry, []
             acks, self._acks = self._acks, []
             steps, self._steps = self._steps, []
-            texts, self._texts = self._texts, []
             resends_dirty = self._resends_dirty
             self._resends_dirty = False
         if steps:
-            self._log_wire_steps(steps)
+            self._take_wire_steps(steps)
         if telemetry:
             self._last_time = max(self._last_time, *(r.time_s for r in telemetry))
+            self._board_time = True
             self._log_voltages(telemetry)
         if acks:
             self._log_acks(acks)
         if acks or telemetry:
             self._log_reports(acks, telemetry)
+        if self._pending:
+            self._check_gaps()
+        if self._ahead_dirty:
+            self._ahead_dirty = False
+            self._log_ahead()
         if resends_dirty:
-            self._log_count(scene.RESENDS, [max(self._acked + 1, 0)], [float(self._resent)])
+            self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
+        with self._lock:  # the texts last: those of this batch's gaps, and any new notes
+            texts, self._texts = self._texts, []
         if texts:
             seq_t, t_t, levels, lines = zip(*texts, strict=True)
             self.stream.send_columns(
@@ -557,8 +643,12 @@ class Recorder:
                 rr.TextLog.columns(text=list(lines), level=list(levels)),
             )
 
-    def _log_wire_steps(self, batches: list[FloatArray]) -> None:
-        """Steps seen on the wire: resends counted; without the plan, θ, α and points logged."""
+    def _take_wire_steps(self, batches: list[FloatArray]) -> None:
+        """Steps seen on the wire: resends counted; without the plan, kept until executed.
+
+        Fresh steps (beyond every seq seen before them) go to the ``plan/``
+        series at once and wait in the buffer ahead until an ack covers them.
+        """
         rows = np.concatenate(batches) if len(batches) > 1 else batches[0]
         if not len(rows):
             return
@@ -570,29 +660,194 @@ class Recorder:
         self._seen = max(self._seen, int(seq.max()))
         if resent:
             self._resent += resent
-            self._log_count(scene.RESENDS, [self._seen], [float(self._resent)])
-        if self._plan is not None or not fresh.any():
+            self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
+        if self._plan is not None:
             return
-        keep_all, seq_all = rows[fresh], seq[fresh]
-        # In slices: a backlog sent at once would need its temporaries all at once.
-        for lo in range(0, len(keep_all), LIVE_BLOCK_ROWS):
-            keep = keep_all[lo : lo + LIVE_BLOCK_ROWS]
-            self._log_wire_plan(seq_all[lo : lo + LIVE_BLOCK_ROWS], keep)
+        if self._first_heard is None:
+            self._first_heard = int(seq.min())
+        late = seq <= self._acked
+        if late.any():
+            self._log_late(rows[late])
+        # Not executed yet: wait ahead.
+        waiting = rows[~late]
+        if len(waiting):
+            self._ahead.append(waiting)
+            self._ahead_rows += len(waiting)
+            self._ahead_dirty = True
+            self._bound_ahead()
+        if fresh.any():
+            keep = rows[fresh]
+            for lo in range(0, len(keep), LIVE_BLOCK_ROWS):
+                part = keep[lo : lo + LIVE_BLOCK_ROWS]
+                self._log_plan_series(part[:, 0].astype(np.int64), _wire_plan(part, self.actuators))
 
-    def _log_wire_plan(self, seq: npt.NDArray[np.int64], keep: FloatArray) -> None:
-        plan = Plan(
-            keep[:, 1].astype(np.int8),
-            keep[:, 2].astype(np.int64),
-            keep[:, 3].astype(np.int8),
-            keep[:, 4].copy(),  # theta_deg
-            keep[:, 5].copy(),  # ds
-            keep[:, 6].copy(),  # x
-            keep[:, 7].copy(),  # y
-            keep[:, 8].copy(),  # alpha_deg
-            np.full(len(keep), np.nan),
-            actuators=self.actuators,
+    def _log_late(self, rows: FloatArray) -> None:
+        """Steps heard after their ack (another key, another queue): logged if still missing."""
+        seq = rows[:, 0].astype(np.int64)
+        take = np.zeros(len(rows), dtype=bool)
+        for _deadline, lo, hi, heard in self._pending:
+            inside = (seq >= lo) & (seq <= hi) & ~take
+            if inside.any():
+                known = np.concatenate(heard) if heard else np.empty(0, dtype=np.int64)
+                new = inside & ~np.isin(seq, known)
+                take |= new
+                heard.append(seq[new])
+        if take.any():
+            self._log_wire_executed(rows[take])
+
+    def _bound_ahead(self) -> None:
+        """Keep at most :data:`MAX_AHEAD` steps ahead: the oldest go, with a warning."""
+        if self._ahead_rows <= MAX_AHEAD:
+            return
+        rows = np.concatenate(self._ahead)
+        drop = len(rows) - MAX_AHEAD
+        self._ahead, self._ahead_rows = [rows[drop:]], MAX_AHEAD
+        self._warn(
+            f"{drop:,} step(s) sent but not acknowledged were let go (more than "
+            f"{MAX_AHEAD:,} ahead of the board: are its acks heard?)"
         )
-        self._log_steps(seq, plan, self._times(plan))
+
+    def _log_plan_series(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
+        """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead)."""
+        send, p = self.stream.send_columns, self.path
+        index = [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq)]
+        send(p(scene.PLAN_ALPHA), index, rr.Scalars.columns(scalars=rows.alpha_deg))
+        rot = rows.kind == KIND_ROTATE
+        if rot.any():
+            send(
+                p(scene.PLAN_THETA),
+                [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq[rot])],
+                rr.Scalars.columns(
+                    scalars=scene.signed_theta(rows.theta_deg[rot], rows.direction[rot])
+                ),
+            )
+        mv = (rows.kind == KIND_MOVE) & np.isfinite(rows.error)
+        if mv.any():
+            send(
+                p(scene.PLAN_ERROR),
+                [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq[mv])],
+                rr.Scalars.columns(scalars=rows.error[mv]),
+            )
+
+    def _executed_times(self, rows: Plan) -> FloatArray:
+        """Bench times of steps just executed: the board's latest reported time (s), or,
+        from a board that sends no telemetry, nominal speeds."""
+        if self._board_time:
+            return np.full(len(rows), self._last_time)
+        return self._times(rows)
+
+    def _log_executed(self, lo: int, top: int) -> None:
+        """Log the steps ``lo..top`` the board has just executed (acknowledged)."""
+        if self._plan is not None:
+            hi = min(top + 1, len(self._plan))
+            for start in range(lo, hi, BLOCK_ROWS):
+                stop = min(start + BLOCK_ROWS, hi)
+                rows = self._plan.slice(start, stop)
+                seq = np.arange(start, stop, dtype=np.int64)
+                self._log_steps(seq, rows, self._executed_times(rows), pose=False)
+            if hi > lo:
+                self._ahead_dirty = True
+            return
+        done: FloatArray = np.empty((0, _STEP_FIELDS))
+        if self._ahead:
+            ahead = np.concatenate(self._ahead) if len(self._ahead) > 1 else self._ahead[0]
+            at = ahead[:, 0].astype(np.int64)
+            later = at > top
+            self._ahead = [ahead[later]] if later.any() else []
+            self._ahead_rows = int(np.count_nonzero(later))
+            done = ahead[~later & (at >= lo)]
+        self._ahead_dirty = True
+        heard = self._log_wire_executed(done)
+        # Whether a step of lo..top was never heard is known only after a grace period.
+        self._pending.append((time.monotonic() + GAP_GRACE, lo, top, [heard]))
+
+    def _record_unexecuted(self) -> None:
+        """At the end: steps heard but never acknowledged go to the step record (not drawn),
+        so that a review counts every step heard, with one note saying how many."""
+        if not self._ahead:
+            return
+        rows = np.concatenate(self._ahead)
+        self._ahead, self._ahead_rows = [], 0
+        _, first = np.unique(rows[:, 0].astype(np.int64), return_index=True)
+        rows = rows[first]
+        seq = rows[:, 0].astype(np.int64)
+        plan = _wire_plan(rows, self.actuators)
+        self._log_record(seq, plan, np.full(len(seq), self._last_time))
+        self.steps_logged += len(seq)
+        with self._lock:
+            self._texts.append(
+                (
+                    int(seq[0]),
+                    self._last_time,
+                    "WARN",
+                    f"{len(seq):,} step(s) heard but not acknowledged when the recording ended "
+                    f"(#{seq[0]}-#{seq[-1]}): in the step record, not drawn",
+                )
+            )
+
+    def _log_wire_executed(self, rows: FloatArray) -> npt.NDArray[np.int64]:
+        """Log executed wire steps, one per seq, in order; returns their seqs."""
+        _, first = np.unique(rows[:, 0].astype(np.int64), return_index=True)
+        rows = rows[first]
+        for start in range(0, len(rows), LIVE_BLOCK_ROWS):
+            part = rows[start : start + LIVE_BLOCK_ROWS]
+            plan = _wire_plan(part, self.actuators)
+            seq = part[:, 0].astype(np.int64)
+            self._log_steps(seq, plan, self._executed_times(plan), pose=False)
+        return rows[:, 0].astype(np.int64)
+
+    def _check_gaps(self, *, final: bool = False) -> None:
+        """Warn of the executed steps never heard, once their grace period is over."""
+        now = time.monotonic()
+        while self._pending and (final or self._pending[0][0] <= now):
+            _deadline, lo, hi, heard = self._pending.pop(0)
+            if self._first_heard is None or hi < self._first_heard:
+                continue  # nothing of the run heard yet: a monitor that joined late
+            seqs = np.unique(np.concatenate(heard)) if heard else np.empty(0, dtype=np.int64)
+            self._note_missed(seqs, max(lo, self._first_heard), hi)
+
+    def _note_missed(self, heard: npt.NDArray[np.int64], lo: int, hi: int) -> None:
+        """Steps ``lo..hi`` executed but absent from ``heard``: a gap, warned and counted."""
+        holes = scene.missing_runs(heard, lo, hi)
+        if not holes:
+            return
+        count = sum(b - a + 1 for a, b in holes)
+        self.missed += count
+        spans = ", ".join(f"#{a}" if a == b else f"#{a}-#{b}" for a, b in holes[:4])
+        more = f" and {len(holes) - 4} more" if len(holes) > 4 else ""
+        run = f"run 0x{self.run_id:08x}" if self.run_id else "the run"
+        self._warn(
+            f"gap: {count:,} step(s) of {run} executed but not heard by this monitor "
+            f"({spans}{more}); the robot is drawn from the board's reports",
+            seq=hi,
+        )
+        self._log_count(scene.MISSED, [hi], [float(self.missed)])
+
+    def _log_ahead(self) -> None:
+        """The planned path from the robot's reported pose on, thinned to :data:`AHEAD_POINTS`."""
+        if self._plan is not None:
+            start = max(self._acked + 1, 0)
+            rows = self._plan.slice(start, min(len(self._plan), start + 64 * AHEAD_POINTS))
+            keep = rows.kind != KIND_ROTATE
+            x, y = rows.x[keep], rows.y[keep]
+        elif self._ahead:
+            ahead = np.concatenate(self._ahead) if len(self._ahead) > 1 else self._ahead[0]
+            self._ahead = [ahead]
+            ahead = ahead[np.argsort(ahead[:, 0], kind="stable")]
+            ahead = ahead[ahead[:, 1] != KIND_ROTATE]
+            x, y = ahead[:, 6], ahead[:, 7]
+        else:
+            x = y = np.empty(0)
+        if len(x) and self._last_pose is not None:
+            x = np.concatenate([[self._last_pose[0]], x])
+            y = np.concatenate([[self._last_pose[1]], y])
+        pick = scene.thin(len(x), AHEAD_POINTS)
+        strips = [np.column_stack([x[pick], y[pick]])] if len(pick) > 1 else [np.empty((0, 2))]
+        self.stream.send_columns(
+            self.path(scene.PLAN_AHEAD),
+            _seq_time([max(self._acked, 0)], [self._last_time]),
+            rr.LineStrips2D.columns(strips=strips),
+        )
 
     def _log_voltages(self, rows: list[Telemetry]) -> None:
         """The amplitudes the board drives on each sector (V)."""
@@ -643,6 +898,8 @@ class Recorder:
             ),
         )
         xy = np.column_stack([x, y])
+        # The robot where the board says it is, when it says so.
+        self._log_pose(index, x, y, alpha)
         send(p(scene.BOARD_POSE), index, rr.Points2D.columns(positions=xy))
         # The measured path: one point per report; the layout shows them up to the cursor.
         send(p(scene.BOARD_PATH), index, rr.Points2D.columns(positions=xy))
@@ -666,13 +923,9 @@ class Recorder:
         seq = np.array([a.seq for a in acks], dtype=np.int64)
         top = int(seq.max())
         self._log_count(scene.ACKS, seq, seq + 1.0)
-        if self._plan is not None and top > self._acked:
-            lo, hi = self._acked + 1, min(top + 1, len(self._plan))
-            for start in range(lo, hi, BLOCK_ROWS):
-                stop = min(start + BLOCK_ROWS, hi)
-                rows = self._plan.slice(start, stop)
-                self._log_steps(np.arange(start, stop, dtype=np.int64), rows, self._times(rows))
-        self._acked = max(self._acked, top)
+        if top > self._acked:
+            lo, self._acked = self._acked + 1, top
+            self._log_executed(lo, top)
 
     @property
     def acked(self) -> int:
@@ -694,7 +947,11 @@ class Recorder:
         if self._thread is not None:
             self._thread.join(timeout=5.0)
             self._thread = None
-        self.flush_live()
+        with self._flush_lock:
+            self._flush_live()
+            self._check_gaps(final=True)
+            self._record_unexecuted()
+            self._flush_live()  # the warnings of the last gaps
         self.stream.flush(timeout_sec=10.0)
 
     def __enter__(self) -> Recorder:
@@ -713,6 +970,22 @@ def _step_rows(steps: list[Step]) -> FloatArray:
         (v for s in steps for v in astuple(s)), dtype=np.float64, count=_STEP_FIELDS * len(steps)
     )
     return flat.reshape(len(steps), _STEP_FIELDS)
+
+
+def _wire_plan(rows: FloatArray, actuators: int) -> Plan:
+    """Wire steps (``(n, 9)`` rows) as a plan's columns; ε does not travel: NaN."""
+    return Plan(
+        rows[:, 1].astype(np.int8),
+        rows[:, 2].astype(np.int64),
+        rows[:, 3].astype(np.int8),
+        rows[:, 4].copy(),  # theta_deg
+        rows[:, 5].copy(),  # ds
+        rows[:, 6].copy(),  # x
+        rows[:, 7].copy(),  # y
+        rows[:, 8].copy(),  # alpha_deg
+        np.full(len(rows), np.nan),
+        actuators=actuators,
+    )
 
 
 def _columns(**arrays: npt.ArrayLike) -> rr.ComponentColumnList:

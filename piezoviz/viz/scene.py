@@ -25,6 +25,8 @@ WORLD: Final = "world"  # the bench plane (x, y up), mirrored for rerun's y-down
 CURVE: Final = "world/curve"
 PLAN_POINTS: Final = "world/plan/points"
 PLAN_PATH: Final = "world/plan/path"
+#: Live: the planned path ahead of the executed step (a distinct style, not the robot).
+PLAN_AHEAD: Final = "world/plan/ahead"
 BOARD_PATH: Final = "world/board/path"
 BOARD_POSE: Final = "world/board/pose"
 ROBOT: Final = "world/robot"
@@ -39,19 +41,29 @@ TRACKING: Final = "metrics/tracking_error"
 VOLTAGE: Final = "metrics/voltage"  # + "/{j}", j = 1 .. c
 ACKS: Final = "metrics/acks"
 RESENDS: Final = "metrics/resends"
+#: Steps executed that a monitor never heard on the wire (cumulative per run).
+MISSED: Final = "metrics/missed"
 EVENTS: Final = "log/events"
 #: Machine-readable records (not drawn): what review reads back exactly.
 STEPS_RECORD: Final = "data/steps"
 BOARD_RECORD: Final = "data/board"
+#: Live: the plan's whole series (as far as known), on :data:`PLAN_TIMELINE` only.
+PLAN_THETA: Final = "plan/theta_deg"
+PLAN_ALPHA: Final = "plan/alpha_deg"
+PLAN_ERROR: Final = "plan/error"
 
 # -- timelines -----------------------------------------------------------------
 STEP_TIMELINE: Final = "step"
 TIME_TIMELINE: Final = "bench_time"
+#: The plan's own sequence, ahead of execution: a live view's ``plan/`` series live on it
+#: alone, so that ``step`` and ``bench_time`` advance with what the board has executed.
+PLAN_TIMELINE: Final = "plan_step"
 
 # -- colours (RGBA) ------------------------------------------------------------
 CURVE_COLOR: Final = (120, 120, 120, 255)
 PLAN_COLOR: Final = (255, 200, 0, 255)
 BOARD_COLOR: Final = (0, 200, 255, 255)
+AHEAD_COLOR: Final = (235, 235, 235, 170)
 RING_COLOR: Final = (200, 200, 210, 255)
 CYLINDER_COLOR: Final = (150, 150, 160, 255)
 CW_COLOR: Final = (255, 80, 200, 255)
@@ -248,3 +260,24 @@ class PolylineDistance:
 def ccw_name(direction: int) -> str:
     """'ccw', 'cw' or '' for a direction code."""
     return {DIR_CW: "cw", DIR_CCW: "ccw"}.get(direction, "")
+
+
+def thin(n: int, limit: int) -> npt.NDArray[np.intp]:
+    """Indices of at most ``limit`` (≥ 2) of ``n`` points, evenly spaced, first and last kept."""
+    if n <= limit:
+        return np.arange(n)
+    stride = -(-(n - 1) // (limit - 1))
+    idx = np.arange(0, n, stride)
+    return idx if idx[-1] == n - 1 else np.append(idx, n - 1)
+
+
+def missing_runs(heard: npt.NDArray[np.int64], lo: int, hi: int) -> list[tuple[int, int]]:
+    """The runs ``(first, last)`` of the seqs in ``lo..hi`` (inclusive) absent from ``heard``
+    (sorted, unique), in order: the steps a monitor never heard."""
+    if hi < lo:
+        return []
+    inside = heard[(heard >= lo) & (heard <= hi)]
+    # Boundaries lo-1 and hi+1 turn each hole between heard seqs into a (first, last) pair.
+    edges = np.concatenate([[lo - 1], inside, [hi + 1]])
+    (holes,) = np.nonzero(np.diff(edges) > 1)
+    return [(int(edges[i] + 1), int(edges[i + 1] - 1)) for i in holes]
