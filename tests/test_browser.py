@@ -167,3 +167,219 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
     assert proc.returncode == 0, err
     assert "19 acknowledged" in out
     assert not [p for p in servers if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+# -- a live run: the robot drawn where the board is --------------------------------------
+#: The paced run: y = x² by Δs = 0.5 on a board moving 0.5 units/s (one move a second).
+LIVE_RUN = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120", "--ds", "0.5"]
+LIVE_PACE = ["--speed", "45", "0.5"]
+#: How far (events: a turn and a move are two) the robot drawn may be from the board.
+FEW_STEPS = 6
+
+
+class PoseLog:
+    """The board's reported poses (acks and telemetry) as they arrive: (time, seq, x, y)."""
+
+    def __init__(self) -> None:
+        import threading
+
+        self.rows: list[tuple[float, int, float, float]] = []
+        self._lock = threading.Lock()
+
+    def take(self, msg: object) -> None:
+        import time
+
+        from transports.messages import Ack, Telemetry
+
+        if isinstance(msg, (Ack, Telemetry)):
+            with self._lock:
+                self.rows.append((time.monotonic(), msg.seq, msg.x, msg.y))
+
+    def at(self, t: float) -> tuple[int, float, float]:
+        """(seq, x, y) last reported at or before ``t``."""
+        with self._lock:
+            before = [r for r in self.rows if r[0] <= t]
+        _, seq, x, y = before[-1]
+        return seq, x, y
+
+    def seq_near_x(self, x: float) -> int:
+        """The seq whose reported pose is nearest in x (x grows along y = x²)."""
+        with self._lock:
+            rows = list(self.rows)
+        return min(rows, key=lambda r: abs(r[2] - x))[1]
+
+    def top(self) -> int:
+        with self._lock:
+            return max((r[1] for r in self.rows), default=-1)
+
+
+def _mask(pixels: np.ndarray, color: tuple[int, ...], tol: int) -> np.ndarray:
+    diff = np.abs(pixels[..., :3].astype(int) - np.array(color[:3]))
+    near: np.ndarray = np.all(diff <= tol, axis=-1)
+    return near
+
+
+def _scene_pixels(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The robot's pixel (x, y), and the pixel centres of the points of the path behind.
+
+    Only the left part of the page (the plane view) is searched: the time series
+    on the right use the same colours.  The robot is its ring and cylinders near
+    the points.
+    """
+    from scipy import ndimage
+
+    h, w = pixels.shape[:2]
+    view = np.zeros((h, w), dtype=bool)
+    view[int(0.07 * h) : int(0.78 * h), int(0.17 * w) : int(0.52 * w)] = True
+    # The planned point (amber) and the measured pose over it (cyan): one disc per move.
+    # (Not the A3 arrow, (250, 190, 40), nor the A2 one, (60, 160, 255).)
+    dots = view & (_mask(pixels, scene.PLAN_COLOR, 20) | _mask(pixels, scene.BOARD_COLOR, 45))
+    labels, count = ndimage.label(dots)
+    sizes = ndimage.sum(dots, labels, range(1, count + 1))
+    keep = [i + 1 for i, size in enumerate(sizes) if size >= 4]
+    assert len(keep) >= 4, "the planned points and the measured path are not drawn"
+    centres = np.array(ndimage.center_of_mass(dots, labels, keep))[:, ::-1]  # (x, y)
+    x0, y0 = centres.min(axis=0)
+    x1, y1 = centres.max(axis=0)
+    margin = int(0.25 * max(x1 - x0, y1 - y0))
+    near = np.zeros_like(view)
+    near[
+        max(int(y0) - margin, 0) : int(y1) + margin, max(int(x0) - margin, 0) : int(x1) + margin
+    ] = True
+    body = near & view
+    body &= _mask(pixels, scene.RING_COLOR, 12) | _mask(pixels, scene.CYLINDER_COLOR, 12)
+    by, bx = np.nonzero(body)
+    assert len(bx) > 20, "the robot is not drawn"
+    return np.array([np.median(bx), np.median(by)]), centres
+
+
+def _bench_x(centres: np.ndarray, px: float) -> float:
+    """The bench's x at pixel column ``px``, from the points of y = x² drawn.
+
+    The plane is drawn to one scale s, y up: a point (x, x²) is at pixel
+    (px0 + s·x, py0 − s·x²), so the points' pixels lie on py = py0 − (px − px0)²/s:
+    a parabola fitted through them gives px0 and s whatever the zoom.
+    """
+    a, b, _c = np.polyfit(centres[:, 0], centres[:, 1], 2)
+    px0, scale = -b / (2 * a), -1 / a
+    return float((px - px0) / scale)
+
+
+def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_path: Path) -> None:
+    """A paced run watched by `piezoviz monitor --serve-web` in headless Chromium: at two
+    moments the robot drawn is within a few steps of the board's reported pose, and the
+    two screenshots differ where it moved."""
+    import sys
+    import threading
+    import time
+
+    from PIL import Image
+    from playwright.sync_api import sync_playwright
+    from viz_helpers import ENV
+
+    from piezoviz.options.sinks import free_port, wait_for_port
+    from planner import ExplicitCurve, plan
+    from transports.zenoh import ZenohTransport
+
+    planned = plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=0.5)
+    n = len(planned)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = ["--bench", "live", "--mode", "client", "--connect", endpoint]
+    procs: list[subprocess.Popen[str]] = []
+
+    def start(*argv: str) -> subprocess.Popen[str]:
+        proc = subprocess.Popen(
+            [sys.executable, "-m", "piezoviz", *argv], stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE, text=True, env=ENV,
+        )  # fmt: skip
+        procs.append(proc)
+        return proc
+
+    poses = PoseLog()
+    done = threading.Event()
+    shots: list[tuple[Path, float, float]] = []
+    try:
+        start("router", "--listen", endpoint)
+        wait_for_port(port, 20.0)
+        board = start("board", *client, *LIVE_PACE)
+        assert board.stdout is not None
+        assert "ready" in board.stdout.readline()
+        monitor = start("monitor", *client, "--serve-web")
+        assert monitor.stdout is not None
+        url = monitor.stdout.readline().split()[-1]
+        assert url.startswith("http://127.0.0.1:"), url
+        assert "monitoring" in monitor.stdout.readline()
+        with (
+            ZenohTransport("live", "monitor", mode="client", connect=[endpoint]) as ear,
+            tempfile.TemporaryDirectory() as profile,
+            sync_playwright() as pw,
+        ):
+
+            def listen() -> None:
+                while not done.is_set():
+                    got = ear.recv(timeout=0.05)
+                    if got is not None:
+                        poses.take(got)
+
+            listener = threading.Thread(target=listen, daemon=True)
+            listener.start()
+            context = pw.chromium.launch_persistent_context(
+                profile, executable_path=str(chromium), headless=True, args=FLAGS,
+                viewport={"width": 1280, "height": 720},
+            )  # fmt: skip
+            console: list[str] = []
+            try:
+                page = context.new_page()
+                page.on("console", lambda m: console.append(m.text))
+                page.goto(url, timeout=30_000)
+                page.wait_for_selector("canvas", timeout=30_000)
+                deadline = time.monotonic() + 30
+                while not any("Starting app" in m for m in console):
+                    assert time.monotonic() < deadline, "the viewer did not start"
+                    page.wait_for_timeout(100)
+                run = start("run", "--board", "external", *LIVE_RUN, *client)
+                for fraction in (0.3, 0.7):
+                    deadline = time.monotonic() + 60
+                    while poses.top() < fraction * n:  # an event: the board got there
+                        assert time.monotonic() < deadline, "the board does not advance"
+                        page.wait_for_timeout(100)
+                    shot = tmp_path / f"live{fraction}.png"
+                    before = time.monotonic()
+                    page.screenshot(path=str(shot))
+                    shots.append((shot, before, time.monotonic()))
+            finally:
+                context.close()
+                done.set()
+                listener.join(timeout=5)
+        _out, err = run.communicate(timeout=120)
+        assert run.returncode == 0, err
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in procs:
+            try:
+                proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate(timeout=10)
+    drawn = []
+    for shot, before, after in shots:
+        pixels = np.asarray(Image.open(shot).convert("RGBA"))
+        robot, centres = _scene_pixels(pixels)
+        world_x = _bench_x(centres, robot[0])
+        seq_drawn = poses.seq_near_x(world_x)
+        seq_lo, seq_hi = poses.at(before)[0], poses.at(after)[0]
+        print(f"{shot.name}: robot drawn at x = {world_x:.3f} (#{seq_drawn}), board at "
+              f"#{seq_lo}-#{seq_hi} while the screenshot was taken")  # fmt: skip
+        assert seq_lo - FEW_STEPS <= seq_drawn <= seq_hi + FEW_STEPS, (seq_drawn, seq_lo, seq_hi)
+        drawn.append((pixels, robot))
+    (first, at1), (second, at2) = drawn
+    assert np.linalg.norm(at2 - at1) > 20, "the robot did not move on screen"
+    changed = np.any(first[..., :3] != second[..., :3], axis=-1)
+    for at in (at1, at2):  # where it stood, and where it stands: the pictures differ
+        x, y = int(at[0]), int(at[1])
+        assert changed[y - 15 : y + 15, x - 15 : x + 15].mean() > 0.05
+    if os.environ.get("PIEZOVIZ_UPDATE_SCREENSHOT"):
+        shutil.copyfile(shots[0][0], DOCS.with_name("screenshot-live.png"))

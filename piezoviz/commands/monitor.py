@@ -4,7 +4,8 @@ Subscribes as a ``monitor`` (zenoh by default: peer or client of a router)
 and logs each bench under ``benches/<bench>/``: the planner's steps, the
 board's acks and telemetry, rejects, and the board coming and going.  Start
 it before or after the planner and the board; it keeps listening while they
-come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  The recording is
+come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  With ``--serve-web``
+it then keeps serving the viewer until a second Ctrl-C; SIGTERM stops both.  The recording is
 flushed every half second, so a killed monitor leaves a reviewable file.  When it
 stops it prints one line per bench: runs heard, steps and acks recorded, resends,
 and steps executed that it never heard.
@@ -64,39 +65,49 @@ def run(args: argparse.Namespace) -> int:
     def warn(text: str) -> None:
         print(f"piezoviz monitor: warning: {text}", file=sys.stderr, flush=True)
 
+    def interrupt(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         name = f"piezoviz monitor {args.bench}"
-        with (
-            open_sink(spec, recording_name=name, blueprint=default_blueprint([])) as sink,
-            transport_from_args(args, "monitor") as transport,
-        ):
-            if sink.server is not None:
-                print(f"web viewer: {sink.server.url}", flush=True)
-            monitor = Monitor(
-                sink.stream,
-                transport,
-                actuators=args.actuators,
-                on_blueprint=sink.send_blueprint,
-                interval=live_interval(spec.viewer),
-                on_warning=warn,
-            )
-            print(
-                f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop", flush=True
-            )
-            try:
-                monitor.run(duration=args.duration, should_stop=lambda: stopping[0])
-            except KeyboardInterrupt:
-                pass
-            finally:
-                monitor.close()
-            print(
-                f"heard {monitor.messages} messages from {len(monitor.benches)} bench(es): "
-                f"{', '.join(sorted(monitor.benches)) or 'none'}",
-                flush=True,
-            )
-            for line in monitor.summary():
-                print(f"  {line}", flush=True)
+        sink = open_sink(spec, recording_name=name, blueprint=default_blueprint([]))
+        linger = False
+        try:
+            with transport_from_args(args, "monitor") as transport:
+                if sink.server is not None:
+                    print(f"web viewer: {sink.server.url}", flush=True)
+                monitor = Monitor(
+                    sink.stream,
+                    transport,
+                    actuators=args.actuators,
+                    on_blueprint=sink.send_blueprint,
+                    interval=live_interval(spec.viewer),
+                    on_warning=warn,
+                )
+                print(
+                    f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop",
+                    flush=True,
+                )
+                try:
+                    monitor.run(duration=args.duration, should_stop=lambda: stopping[0])
+                except KeyboardInterrupt:
+                    pass
+                finally:
+                    monitor.close()
+                print(
+                    f"heard {monitor.messages} messages from {len(monitor.benches)} bench(es): "
+                    f"{', '.join(sorted(monitor.benches)) or 'none'}",
+                    flush=True,
+                )
+                for line in monitor.summary():
+                    print(f"  {line}", flush=True)
+            # Ctrl-C (or --duration): a web viewer keeps serving until the next Ctrl-C;
+            # SIGTERM means stop, serving included.
+            linger = not stopping[0]
+        finally:
+            signal.signal(signal.SIGTERM, interrupt)  # a SIGTERM while serving ends it
+            sink.close(linger=linger)
         if spec.save is not None:
             print(f"recorded to {spec.save}: `piezoviz review {spec.save}`", file=sys.stdout)
     finally:

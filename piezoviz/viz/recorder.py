@@ -272,13 +272,17 @@ class Recorder:
                 centers=[[0.0, 0.0], [0.0, 0.0]],
                 half_sizes=[[r, r], [0.55 * r, 0.55 * r]],
                 colors=[scene.RING_COLOR, scene.RING_COLOR],
+                draw_order=scene.DRAW_ROBOT,
             ),
             static=True,
         )
         log(
             p(scene.CYLINDERS),
             rr.Points2D(
-                shape.cylinder_centres(), radii=0.12 * r, colors=[scene.CYLINDER_COLOR] * 3
+                shape.cylinder_centres(),
+                radii=0.12 * r,
+                colors=[scene.CYLINDER_COLOR] * 3,
+                draw_order=scene.DRAW_ROBOT + 1,
             ),
             static=True,
         )
@@ -288,29 +292,42 @@ class Recorder:
                 vectors=shape.axis_vectors(),
                 labels=[f"A{j + 1}" for j in range(self.actuators)],
                 radii=0.03 * r,
+                draw_order=scene.DRAW_ROBOT + 2,
             ),
             static=True,
         )
         # Styling only: a static component would shadow the same component's time series.
-        log(p(scene.ACTIVE), rr.Arrows2D.from_fields(radii=0.06 * r), static=True)
+        log(
+            p(scene.ACTIVE),
+            rr.Arrows2D.from_fields(radii=0.06 * r, draw_order=scene.DRAW_ROBOT + 3),
+            static=True,
+        )
         log(
             p(scene.PLAN_POINTS),
-            rr.Points2D.from_fields(radii=0.1 * r, colors=[scene.PLAN_COLOR]),
+            rr.Points2D.from_fields(
+                radii=0.1 * r, colors=[scene.PLAN_COLOR], draw_order=scene.DRAW_PLAN
+            ),
             static=True,
         )
         log(
             p(scene.PLAN_AHEAD),
-            rr.LineStrips2D.from_fields(colors=[scene.AHEAD_COLOR], radii=0.06 * r),
+            rr.LineStrips2D.from_fields(
+                colors=[scene.AHEAD_COLOR], radii=0.04 * r, draw_order=scene.DRAW_AHEAD
+            ),
             static=True,
         )
         log(
             p(scene.BOARD_POSE),
-            rr.Points2D.from_fields(radii=0.1 * r, colors=[scene.BOARD_COLOR]),
+            rr.Points2D.from_fields(
+                radii=0.1 * r, colors=[scene.BOARD_COLOR], draw_order=scene.DRAW_BOARD + 1
+            ),
             static=True,
         )
         log(
             p(scene.BOARD_PATH),
-            rr.Points2D.from_fields(colors=[scene.BOARD_COLOR], radii=0.05 * r),
+            rr.Points2D.from_fields(
+                colors=[scene.BOARD_COLOR], radii=0.06 * r, draw_order=scene.DRAW_BOARD
+            ),
             static=True,
         )
         series = {

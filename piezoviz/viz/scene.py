@@ -63,12 +63,18 @@ PLAN_TIMELINE: Final = "plan_step"
 CURVE_COLOR: Final = (120, 120, 120, 255)
 PLAN_COLOR: Final = (255, 200, 0, 255)
 BOARD_COLOR: Final = (0, 200, 255, 255)
-AHEAD_COLOR: Final = (235, 235, 235, 170)
+AHEAD_COLOR: Final = (140, 110, 255, 255)
 RING_COLOR: Final = (200, 200, 210, 255)
 CYLINDER_COLOR: Final = (150, 150, 160, 255)
 CW_COLOR: Final = (255, 80, 200, 255)
 CCW_COLOR: Final = (80, 255, 120, 255)
 DIM_ALPHA: Final = 60
+#: Draw order in the plane, back to front: the path ahead, the plan behind, what the
+#: board measured over it, the robot on top.
+DRAW_AHEAD: Final = 10.0
+DRAW_PLAN: Final = 20.0
+DRAW_BOARD: Final = 30.0
+DRAW_ROBOT: Final = 40.0
 #: One colour per actuator (cycled past three).
 ACTUATOR_COLORS: Final = ((230, 60, 60), (60, 160, 255), (250, 190, 40), (170, 90, 230))
 
