@@ -19,11 +19,19 @@ Figures, each beside a baseline measured in the same run:
   steps/s and the latency from an ack to its batch having been handed to
   rerun (``send_columns`` returned; the oldest ack of each batch, so the worst).
 
+* **viewer**: the same live feed at 100, 1,000 and 20,000 steps/s through a
+  ``rerun --serve-web`` server (what ``piezoviz monitor --serve-web`` starts): the
+  latency from each ack to its arrival at a client of that server that receives
+  what a web viewer receives (``rerun URL --save``, read as it grows every 2 ms).
+  It stops short of the browser's own decoding and drawing (see the README: in
+  headless Chromium's software rendering those take seconds).
+
 Goals: recorded ≥ 200,000 full-scene steps/s; live ≥ 20,000 steps/s with
-≤ 100 ms ack → viewer; memory flat.
+≤ 100 ms ack → viewer; viewer p99 ≤ 100 ms at 1,000 steps/s, ≤ 200 ms at 20,000;
+memory flat.
 
     python benchmarks/bench_viz.py [--steps 1000000] [--live-steps 100000]
-        [--monitor-steps 1000000] [--only recorded live monitor]
+        [--monitor-steps 1000000] [--only recorded live monitor viewer]
 """
 
 from __future__ import annotations
@@ -277,6 +285,131 @@ def bench_live(
     return len(p) / elapsed, np.array(recorder.latencies) * 1e3
 
 
+class ViewerTap:
+    """What a web viewer receives, as it arrives: ``rerun URL --save FILE`` (a client of the
+    same rerun server as the browser; bound to 127.0.0.1), its file read as it grows.
+
+    :meth:`arrivals` returns, per ``metrics/acks`` value seen (seq + 1), when it arrived
+    (``time.perf_counter``): frames are read every ``poll`` s, so that is the resolution.
+    """
+
+    def __init__(self, grpc_url: str, path: Path, poll: float = 0.002) -> None:
+        import subprocess
+
+        from piezoviz.options.sinks import free_port, rerun_cli
+
+        self.path, self.poll = path, poll
+        self._proc = subprocess.Popen(
+            [rerun_cli(), grpc_url, "--save", str(path), "--bind", "127.0.0.1",
+             "--port", str(free_port())],
+            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+        )  # fmt: skip
+        self._seen: dict[int, float] = {}
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._read, daemon=True)
+        self._thread.start()
+
+    def _read(self) -> None:
+        import struct
+        import warnings
+
+        from rerun.chunk import RrdReader
+
+        frame = struct.Struct("<QQ")
+        head, offset, tmp = b"", 12, self.path.with_suffix(".part.rrd")
+        pending = b""  # bytes read past the last complete frame
+        while not self._stop.wait(self.poll):
+            if not self.path.exists():
+                continue
+            with self.path.open("rb") as f:
+                if not head:
+                    head = f.read(12)
+                    if len(head) < 12:
+                        head = b""
+                        continue
+                f.seek(offset + len(pending))
+                data = pending + f.read()
+            now = time.perf_counter()
+            new, at = [], 0
+            while at + frame.size <= len(data):
+                kind, length = frame.unpack_from(data, at)
+                end = at + frame.size + length
+                if end > len(data):
+                    break
+                if kind == 1:  # store info: every part needs it
+                    head += data[at:end]
+                else:
+                    new.append(data[at:end])
+                at = end
+            offset, pending = offset + at, data[at:]
+            if not new:
+                continue
+            tmp.write_bytes(head + b"".join(new))
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                for chunk in RrdReader(tmp).stream():
+                    if chunk.entity_path.endswith("metrics/acks") and not chunk.is_static:
+                        batch = chunk.to_record_batch()
+                        values = batch.column("Scalars:scalars").flatten().to_numpy()
+                        for v in values.astype(np.int64).tolist():
+                            self._seen.setdefault(v, now)
+
+    def arrivals(self) -> dict[int, float]:
+        return dict(self._seen)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._thread.join(timeout=5)
+        self._proc.terminate()
+        self._proc.wait(timeout=10)
+
+
+def bench_viewer(p: Plan, d: Path, rate: float, seconds: float) -> tuple[np.ndarray, int, int]:
+    """Acks fed to a live recorder at ``rate`` steps/s (one per step) for ``seconds``,
+    streamed through a ``rerun --serve-web`` server as ``piezoviz monitor --serve-web``
+    does: latency from each ack to its arrival at a viewer-side client of that server (ms).
+
+    Returns (latencies, acks fed, acks that arrived).
+    """
+    from piezoviz.options.sinks import WebServer
+
+    n = min(len(p), int(rate * seconds))
+    fed = np.full(n, np.nan)
+    xs, ys, alphas = p.x.tolist(), p.y.tolist(), p.alpha_deg.tolist()
+    with WebServer() as server:
+        tap = ViewerTap(server.grpc_url, d / f"tap{rate:.0f}.rrd")
+        stream = rr.RecordingStream("piezoviz-bench")
+        stream.set_sinks(rr.GrpcSink(server.grpc_url))
+        recorder = Recorder.for_plan(stream, p.slice(0, n), curve=CURVE)
+        recorder.start_live(p.slice(0, n))
+        time.sleep(1.0)  # the tap connects and gets the static scene first
+        start = time.perf_counter()
+        next_tel = start
+        burst = max(1, int(rate // 1000))  # a board's acks come in small bursts
+        for i in range(n):
+            if i % burst == 0:
+                wait = start + i / rate - time.perf_counter()
+                if wait > 0:
+                    time.sleep(wait)
+            fed[i] = time.perf_counter()
+            recorder.observe(Ack(1, i, xs[i], ys[i], alphas[i]))
+            if fed[i] >= next_tel:
+                next_tel = fed[i] + 0.02
+                recorder.observe(
+                    Telemetry(1, i, fed[i] - start, xs[i], ys[i], alphas[i], 1, [100.0, 0, 0],
+                              "moving")
+                )  # fmt: skip
+        recorder.close()
+        deadline = time.perf_counter() + 10.0
+        while len(tap.arrivals()) < n and time.perf_counter() < deadline:
+            time.sleep(0.05)
+        seen = tap.arrivals()
+        tap.close()
+        stream.disconnect()
+    lat = np.array([seen[v] - fed[v - 1] for v in seen if 1 <= v <= n]) * 1e3
+    return lat, n, len(seen)
+
+
 def bench_monitor(
     n: int, path: Path, interval: float, rate: float = 10_000.0
 ) -> tuple[float, float, float, int]:
@@ -329,7 +462,12 @@ def bench_monitor(
 
 
 def main(
-    steps: int, live_steps: int, monitor_steps: int, monitor_rate: float, only: set[str]
+    steps: int,
+    live_steps: int,
+    monitor_steps: int,
+    monitor_rate: float,
+    only: set[str],
+    viewer_seconds: float = 5.0,
 ) -> None:
     p = long_plan(steps) if "recorded" in only else long_plan(1)
     live = long_plan(live_steps)
@@ -370,6 +508,15 @@ def main(
                 + " ".join(f"{m:.0f}" for m in memory)
                 + f"   (largest step {max(growth):+.0f} MB, last five {sum(growth[-5:]):+.0f} MB)"
             )
+        if "viewer" in only:
+            for rate in (100.0, 1_000.0, 20_000.0):
+                lat, n, arrived = bench_viewer(live, d, rate, viewer_seconds)
+                print(
+                    f"viewer    {rate:>8,.0f} steps/s, an ack a step: ack → received by a viewer "
+                    f"of the rerun server, ms: p50 {np.percentile(lat, 50):.1f} "
+                    f"p99 {np.percentile(lat, 99):.1f} max {lat.max():.1f} "
+                    f"({arrived:,} of {n:,} acks arrived)"
+                )
         if "live" in only:
             runs = (
                 (f"paced 20,000/s, {LIVE_INTERVAL * 1e3:.0f} ms", 20_000.0, LIVE_INTERVAL),
@@ -384,7 +531,10 @@ def main(
                     f"p50 {np.percentile(lat, 50):.1f} p99 {np.percentile(lat, 99):.1f} "
                     f"max {lat.max():.1f} ({len(lat)} batches)"
                 )
-    print("goals: recorded >= 200,000 steps/s; live >= 20,000 steps/s at <= 100 ms; memory flat")
+    print(
+        "goals: recorded >= 200,000 steps/s; live >= 20,000 steps/s at <= 100 ms; memory flat; "
+        "viewer p99 <= 100 ms at 1,000 steps/s, <= 200 ms at 20,000"
+    )
 
 
 if __name__ == "__main__":
@@ -394,8 +544,12 @@ if __name__ == "__main__":
     parser.add_argument("--monitor-steps", type=int, default=1_000_000)
     parser.add_argument("--monitor-rate", type=float, default=100_000.0, help="steps/s fed")
     parser.add_argument(
-        "--only", nargs="+", choices=("recorded", "live", "monitor"),
-        default=["recorded", "live", "monitor"],
+        "--only", nargs="+", choices=("recorded", "live", "monitor", "viewer"),
+        default=["recorded", "live", "monitor", "viewer"],
     )  # fmt: skip
+    parser.add_argument("--viewer-seconds", type=float, default=5.0, help="per rate")
     args = parser.parse_args()
-    main(args.steps, args.live_steps, args.monitor_steps, args.monitor_rate, set(args.only))
+    main(
+        args.steps, args.live_steps, args.monitor_steps, args.monitor_rate, set(args.only),
+        args.viewer_seconds,
+    )  # fmt: skip

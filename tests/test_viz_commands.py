@@ -309,3 +309,26 @@ def test_a_monitor_started_mid_run_records_the_rest(tmp_path: Path) -> None:
     assert bench["acked"] == n  # acks are cumulative: the last one covers every step
     assert bench["rows"]["data/board"] > 0  # the board's reports from the moment it joined
     assert bench["steps"] < n  # the steps sent before it joined were not heard
+
+
+def test_sigterm_stops_a_serving_monitor_and_its_web_viewer() -> None:
+    import psutil
+    from viz_helpers import communicate_or_kill, running
+
+    proc = subprocess.Popen(
+        [*PIEZOVIZ, "monitor", "--bench", "quiet", "--serve-web"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV,
+    )  # fmt: skip
+    servers: list[psutil.Process] = []
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().startswith("web viewer: http://127.0.0.1:")
+        assert "monitoring" in proc.stdout.readline()
+        servers = psutil.Process(proc.pid).children(recursive=True)
+        assert servers, "no rerun server process"
+        proc.terminate()  # SIGTERM: stop recording and serving, not linger for a Ctrl-C
+    finally:
+        out, err = communicate_or_kill(proc)
+    assert proc.returncode == 0, err
+    assert "heard 0 messages" in out
+    assert not running(servers)

@@ -240,3 +240,30 @@ def test_thin_keeps_the_ends_and_at_most_the_limit(n: int, limit: int) -> None:
         assert idx[0] == 0
         assert idx[-1] == n - 1
         assert np.all(np.diff(idx) > 0)
+
+
+def test_steps_ahead_stay_bounded_resent_or_never_acknowledged(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from piezoviz.viz import recorder as recorder_module
+
+    steps = _fine()
+    path = tmp_path / "ahead.rrd"
+    warnings: list[str] = []
+    monitor, stream, transport = _monitor(path, on_warning=warnings.append)
+    monitor.handle("b1", Steps(RUN, steps[:256]))
+    rec = monitor.benches["b1"].recorder
+    for _ in range(20):  # a planner going back over its window, the board silent
+        monitor.handle("b1", Steps(RUN, steps[:256]))
+        rec.flush_live()
+    assert rec._ahead_rows == 256  # one row per step, however often it is sent
+    monkeypatch.setattr(recorder_module, "MAX_AHEAD", 300)
+    monitor.handle("b1", Steps(RUN, steps[256:512]))  # no ack ever: the oldest go, said once
+    rec.flush_live()
+    assert rec._ahead_rows == 300
+    assert len(warnings) == 1
+    assert "212 step(s) sent but not acknowledged were let go" in warnings[0]
+    monitor.close()
+    transport.close()
+    stream.disconnect()
+    assert rec.resent == 20 * 256

@@ -72,3 +72,20 @@ def static_entities(path: Path) -> set[str]:
     from rerun.chunk import RrdReader
 
     return {c.entity_path for c in RrdReader(path).stream() if c.is_static}
+
+
+def communicate_or_kill(proc: subprocess.Popen[str], timeout: float = 30.0) -> tuple[str, str]:
+    """Wait for ``proc`` to end and return its (stdout, stderr); killed if it does not."""
+    try:
+        return proc.communicate(timeout=timeout)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate(timeout=10)
+
+
+def running(procs: list[Any]) -> list[Any]:
+    """The psutil processes of ``procs`` still running (zombies are ended)."""
+    import psutil
+
+    return [p for p in procs if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]

@@ -849,8 +849,10 @@ class Recorder:
             x, y = rows.x[keep], rows.y[keep]
         elif self._ahead:
             ahead = np.concatenate(self._ahead) if len(self._ahead) > 1 else self._ahead[0]
-            self._ahead = [ahead]
-            ahead = ahead[np.argsort(ahead[:, 0], kind="stable")]
+            # One row per seq, in order (a planner going back resends what is ahead).
+            _, first = np.unique(ahead[:, 0].astype(np.int64), return_index=True)
+            ahead = ahead[first]
+            self._ahead, self._ahead_rows = [ahead], len(ahead)
             ahead = ahead[ahead[:, 1] != KIND_ROTATE]
             x, y = ahead[:, 6], ahead[:, 7]
         else:
