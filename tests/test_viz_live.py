@@ -267,3 +267,23 @@ def test_steps_ahead_stay_bounded_resent_or_never_acknowledged(
     transport.close()
     stream.disconnect()
     assert rec.resent == 20 * 256
+
+
+def test_many_gaps_make_one_warning_not_a_flood(tmp_path: Path) -> None:
+    steps = _fine()
+    path = tmp_path / "gaps.rrd"
+    warnings: list[str] = []
+    monitor, stream, transport = _monitor(path, on_warning=warnings.append)
+    for b in range(0, 10, 2):  # batches 1, 3, 5, 7, 9 of 64 steps lost on the way
+        monitor.handle("b1", Steps(RUN, steps[64 * b : 64 * (b + 1)]))
+        last = steps[64 * (b + 2) - 1]
+        monitor.handle("b1", Ack(RUN, last.seq, last.x, last.y, last.alpha_deg))
+        rec = monitor.benches["b1"].recorder
+        rec.flush_live()
+    monitor.close()
+    transport.close()
+    stream.disconnect()
+    assert rec.missed == 5 * 64
+    assert len(warnings) == 1, warnings
+    assert "gap: 320 step(s)" in warnings[0]
+    assert "#64-#127, #192-#255, #320-#383, #448-#511 and 1 more" in warnings[0]

@@ -92,6 +92,8 @@ MAX_AHEAD: Final = 262_144
 #: Seconds a monitor waits for a step it has not heard after its ack before calling it a
 #: gap: steps and acks travel on different keys, and either may arrive first.
 GAP_GRACE: Final = 1.0
+#: Seconds between two warnings of gaps (those in between are summed into the next).
+GAP_WARN_EVERY: Final = 1.0
 
 #: Plan metadata that :meth:`Recorder.log_properties` names itself.
 _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
@@ -162,6 +164,9 @@ class Recorder:
         self._first_heard: int | None = None  # the first step heard on the wire
         #: Executed ranges still open to late steps: [deadline, lo, hi, seqs heard so far].
         self._pending: list[tuple[float, int, int, list[npt.NDArray[np.int64]]]] = []
+        self._holes: list[tuple[int, int]] = []  # the first gaps not warned of yet
+        self._gap_runs = self._gap_steps = self._gap_last = 0  # and how many, up to where
+        self._gap_warned_at = -float("inf")
         self._ahead_dirty = False  # the path ahead is to be drawn again
         self._board_time = False  # a telemetry gave the board's own time
         self._texts: list[tuple[int, float, str, str]] = []
@@ -814,31 +819,37 @@ class Recorder:
         return rows[:, 0].astype(np.int64)
 
     def _check_gaps(self, *, final: bool = False) -> None:
-        """Warn of the executed steps never heard, once their grace period is over."""
+        """Count the executed steps never heard, once their grace period is over; warn at
+        most every :data:`GAP_WARN_EVERY` s (and at the end) of the gaps since the last."""
         now = time.monotonic()
+        holes: list[tuple[int, int]] = []
         while self._pending and (final or self._pending[0][0] <= now):
             _deadline, lo, hi, heard = self._pending.pop(0)
             if self._first_heard is None or hi < self._first_heard:
                 continue  # nothing of the run heard yet: a monitor that joined late
             seqs = np.unique(np.concatenate(heard)) if heard else np.empty(0, dtype=np.int64)
-            self._note_missed(seqs, max(lo, self._first_heard), hi)
-
-    def _note_missed(self, heard: npt.NDArray[np.int64], lo: int, hi: int) -> None:
-        """Steps ``lo..hi`` executed but absent from ``heard``: a gap, warned and counted."""
-        holes = scene.missing_runs(heard, lo, hi)
-        if not holes:
-            return
-        count = sum(b - a + 1 for a, b in holes)
-        self.missed += count
-        spans = ", ".join(f"#{a}" if a == b else f"#{a}-#{b}" for a, b in holes[:4])
-        more = f" and {len(holes) - 4} more" if len(holes) > 4 else ""
-        run = f"run 0x{self.run_id:08x}" if self.run_id else "the run"
-        self._warn(
-            f"gap: {count:,} step(s) of {run} executed but not heard by this monitor "
-            f"({spans}{more}); the robot is drawn from the board's reports",
-            seq=hi,
-        )
-        self._log_count(scene.MISSED, [hi], [float(self.missed)])
+            holes += scene.missing_runs(seqs, max(lo, self._first_heard), hi)
+        if holes:
+            count = sum(b - a + 1 for a, b in holes)
+            self.missed += count
+            self._log_count(scene.MISSED, [holes[-1][1]], [float(self.missed)])
+            # What the next warning says: the first few gaps, how many, and the last.
+            self._holes = (self._holes + holes)[:4]
+            self._gap_runs += len(holes)
+            self._gap_steps += count
+            self._gap_last = holes[-1][1]
+        if self._gap_runs and (final or now - self._gap_warned_at >= GAP_WARN_EVERY):
+            self._gap_warned_at = now
+            spans = ", ".join(f"#{a}" if a == b else f"#{a}-#{b}" for a, b in self._holes)
+            more = f" and {self._gap_runs - 4} more" if self._gap_runs > 4 else ""
+            run = f"run 0x{self.run_id:08x}" if self.run_id else "the run"
+            self._warn(
+                f"gap: {self._gap_steps:,} step(s) of {run} executed but not heard by this "
+                f"monitor ({spans}{more}; {self.missed:,} in all); the robot is drawn from the "
+                "board's reports",
+                seq=self._gap_last,
+            )
+            self._holes, self._gap_runs, self._gap_steps = [], 0, 0
 
     def _log_ahead(self) -> None:
         """The planned path from the robot's reported pose on, thinned to :data:`AHEAD_POINTS`."""
