@@ -258,14 +258,21 @@ def test_steps_ahead_stay_bounded_resent_or_never_acknowledged(
         rec.flush_live()
     assert rec._ahead_rows == 256  # one row per step, however often it is sent
     monkeypatch.setattr(recorder_module, "MAX_AHEAD", 300)
-    monitor.handle("b1", Steps(RUN, steps[256:512]))  # no ack ever: the oldest go, said once
+    # No ack for so long: the oldest are recorded at once (not drawn), down to half, said once.
+    monitor.handle("b1", Steps(RUN, steps[256:512]))
     rec.flush_live()
-    assert rec._ahead_rows == 300
+    assert (rec._ahead_rows, rec.spilled) == (150, 362)
     assert len(warnings) == 1
-    assert "212 step(s) sent but not acknowledged were let go" in warnings[0]
+    assert "acks more than 300 steps after the planner's steps" in warnings[0]
+    last = steps[511]  # the acks come at last: the steps recorded early are no gap
+    monitor.handle("b1", Ack(RUN, last.seq, last.x, last.y, last.alpha_deg))
     monitor.close()
     transport.close()
     stream.disconnect()
+    assert "362 step(s) recorded without their scene" in warnings[-1]
+    summary = read_recording(path).runs[0]
+    assert (summary.steps, summary.acked, rec.missed) == (512, 512, 0)  # every step, once
+    assert not [w for w in warnings if "gap" in w]
     assert rec.resent == 20 * 256
 
 

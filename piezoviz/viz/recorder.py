@@ -87,7 +87,8 @@ CURVE_SAMPLES: Final = 10_000
 #: Points of the path ahead drawn at most (thinned evenly beyond that).
 AHEAD_POINTS: Final = 512
 #: Steps ahead of execution a monitor keeps at most (a planner's window is 4,096);
-#: beyond, the oldest are let go, with a warning (a bench whose acks it does not hear).
+#: beyond, the oldest go to the step record undrawn, with a warning (a monitor that hears
+#: the acks far behind the steps, or not at all).
 MAX_AHEAD: Final = 262_144
 #: Seconds a monitor waits for a step it has not heard after its ack before calling it a
 #: gap: steps and acks travel on different keys, and either may arrive first.
@@ -182,6 +183,9 @@ class Recorder:
         self.steps_logged = 0
         #: Steps the board executed that were never heard on the wire (a monitor's gaps).
         self.missed = 0
+        #: Steps recorded without their scene (heard too far ahead of their acks).
+        self.spilled = 0
+        self._spilled: list[npt.NDArray[np.int64]] = []  # their seqs, until acknowledged
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
         self._closed = False
@@ -718,16 +722,30 @@ class Recorder:
             self._log_wire_executed(rows[take])
 
     def _bound_ahead(self) -> None:
-        """Keep at most :data:`MAX_AHEAD` steps ahead: the oldest go, with a warning."""
+        """Keep at most :data:`MAX_AHEAD` steps ahead: past it, the lowest go to the step
+        record now, down to half of it (recorded, not drawn: their acks come too late to
+        draw them), with a warning."""
         if self._ahead_rows <= MAX_AHEAD:
             return
         rows = np.concatenate(self._ahead)
-        drop = len(rows) - MAX_AHEAD
-        self._ahead, self._ahead_rows = [rows[drop:]], MAX_AHEAD
-        self._warn(
-            f"{drop:,} step(s) sent but not acknowledged were let go (more than "
-            f"{MAX_AHEAD:,} ahead of the board: are its acks heard?)"
-        )
+        _, first = np.unique(rows[:, 0].astype(np.int64), return_index=True)
+        rows = rows[first]  # one row per seq, in order
+        spill = rows[: max(len(rows) - MAX_AHEAD // 2, 0)]  # down to half: not every batch
+        keep = rows[len(spill) :]
+        self._ahead, self._ahead_rows = [keep], len(keep)
+        if not len(spill):
+            return
+        seq = spill[:, 0].astype(np.int64)
+        self._log_record(seq, _wire_plan(spill, self.actuators), np.full(len(seq), self._last_time))
+        self.steps_logged += len(seq)
+        self._spilled.append(seq)
+        if not self.spilled:
+            self._warn(
+                f"this monitor hears the board's acks more than {MAX_AHEAD:,} steps after "
+                "the planner's steps: steps that far ahead go to the step record without "
+                "their scene (counted at the end)"
+            )
+        self.spilled += len(seq)
 
     def _log_plan_series(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
         """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead)."""
@@ -779,9 +797,14 @@ class Recorder:
             self._ahead_rows = int(np.count_nonzero(later))
             done = ahead[~later & (at >= lo)]
         self._ahead_dirty = True
-        heard = self._log_wire_executed(done)
+        heard = [self._log_wire_executed(done)]
+        if self._spilled:  # recorded ahead of their acks: heard, not a gap
+            spilled = np.concatenate(self._spilled)
+            heard.append(spilled[(spilled >= lo) & (spilled <= top)])
+            later_spilled = spilled[spilled > top]
+            self._spilled = [later_spilled] if len(later_spilled) else []
         # Whether a step of lo..top was never heard is known only after a grace period.
-        self._pending.append((time.monotonic() + GAP_GRACE, lo, top, [heard]))
+        self._pending.append((time.monotonic() + GAP_GRACE, lo, top, heard))
 
     def _record_unexecuted(self) -> None:
         """At the end: steps heard but never acknowledged go to the step record (not drawn),
@@ -981,6 +1004,11 @@ class Recorder:
             self._flush_live()
             self._check_gaps(final=True)
             self._record_unexecuted()
+            if self.spilled:
+                self._warn(
+                    f"{self.spilled:,} step(s) recorded without their scene (heard more than "
+                    f"{MAX_AHEAD:,} steps before their acks)"
+                )
             self._flush_live()  # the warnings of the last gaps
         self.stream.flush(timeout_sec=10.0)
 
