@@ -62,7 +62,7 @@ from piezoviz.viz.recorder import (
 from planner import ExplicitCurve, Plan, plan
 from planner.events import KIND_MOVE, KIND_ROTATE
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Message, Step, Steps, Telemetry
+from transports.messages import STATUS_MOVING, Ack, Message, Step, Steps, Telemetry
 
 os.environ.setdefault("CI", "1")
 CURVE = ExplicitCurve("x**2", x0=-2, x_end=2)
@@ -397,7 +397,7 @@ def bench_viewer(p: Plan, d: Path, rate: float, seconds: float) -> tuple[np.ndar
                 next_tel = fed[i] + 0.02
                 recorder.observe(
                     Telemetry(1, i, fed[i] - start, xs[i], ys[i], alphas[i], 1, [100.0, 0, 0],
-                              "moving")
+                              STATUS_MOVING)
                 )  # fmt: skip
         recorder.close()
         deadline = time.perf_counter() + 10.0

@@ -26,7 +26,7 @@ from piezoviz.viz.recorder import GAP_GRACE
 from planner import plan as make_plan
 from planner.events import KIND_ROTATE, Plan
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Step, Steps, Telemetry, step_from_event
+from transports.messages import STATUS_MOVING, Ack, Step, Steps, Telemetry, step_from_event
 
 RUN = 0x1234
 
@@ -73,7 +73,7 @@ def test_a_live_plan_is_drawn_up_to_the_executed_step_at_the_measured_pose(
             rec.observe(Ack(RUN, e.seq, e.x, e.y + offset, e.alpha_deg))
             rec.observe(
                 Telemetry(RUN, e.seq, 0.01 * e.seq, e.x, e.y + offset, e.alpha_deg, 1,
-                          [100.0, 0.0, 0.0], "moving")
+                          [100.0, 0.0, 0.0], STATUS_MOVING)
             )  # fmt: skip
     stream.disconnect()
     chunks = _chunks(path)
