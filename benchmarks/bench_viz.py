@@ -62,7 +62,7 @@ from piezoviz.viz.recorder import (
 from planner import ExplicitCurve, Plan, plan
 from planner.events import KIND_MOVE, KIND_ROTATE
 from transports.loopback import LoopbackTransport
-from transports.messages import STATUS_MOVING, Ack, Message, Step, Steps, Telemetry
+from transports.messages import Ack, Message, Step, Steps, Telemetry
 
 os.environ.setdefault("CI", "1")
 CURVE = ExplicitCurve("x**2", x0=-2, x_end=2)
@@ -372,6 +372,7 @@ def bench_viewer(p: Plan, d: Path, rate: float, seconds: float) -> tuple[np.ndar
     Returns (latencies, acks fed, acks that arrived).
     """
     from piezoviz.options.sinks import WebServer
+    from transports.messages import STATUS_MOVING
 
     n = min(len(p), int(rate * seconds))
     fed = np.full(n, np.nan)
