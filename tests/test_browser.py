@@ -170,9 +170,10 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
 
 
 # -- a live run: the robot drawn where the board is --------------------------------------
-#: The paced run: y = x² by Δs = 0.5 on a board moving 0.5 units/s (one move a second).
+#: The paced run: y = x² by Δs = 0.5 on a board moving 0.25 units/s (a move in 2 s): slow
+#: enough that a headless viewer drawing a few frames a second keeps within a few steps.
 LIVE_RUN = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120", "--ds", "0.5"]
-LIVE_PACE = ["--speed", "45", "0.5"]
+LIVE_PACE = ["--speed", "45", "0.25"]
 #: How far (events: a turn and a move are two) the robot drawn may be from the board.
 FEW_STEPS = 6
 
