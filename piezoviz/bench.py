@@ -57,9 +57,11 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import PiezovizError
+from piezoviz.runinfo import run_info
 from planner.events import KIND_START, Plan
 from transports.base import Transport, TransportError
 from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
+from transports.protocol import RejectCode, Role, Status
 
 __all__ = [
     "DEFAULT_ACK_TIMEOUT_S",
@@ -87,9 +89,6 @@ LIVENESS_CHECK_S: Final = 0.1
 #: A planner that sent nothing for this long renews its lease on the board (s); keep
 #: the board's lease (``piezoviz board --lease``, 2 s by default) several times longer.
 KEEPALIVE_S: Final = 0.25
-
-#: Refusals that the planner repairs by itself.
-_REPAIRABLE: Final = ("gap", "unknown-run")
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -161,12 +160,13 @@ class RunResult:
         px, py, pa = self.planned_pose
         mx, my, ma = self.measured_pose
         rejects = ", ".join(f"{code} {n}" for code, n in sorted(self.rejects.items())) or "none"
+        at = "" if self.complete else f" after step {self.last_acked_seq} (the last acknowledged)"
         return "\n".join(
             [
                 f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} steps acknowledged, "
                 f"{self.sent} sent ({self.resent} resent in {self.resends} resends), "
                 f"rejects: {rejects}",
-                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°",
+                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°{at}",
                 f"measured pose x={mx:.6f} y={my:.6f} α={ma:.6f}°",
                 f"largest difference: {self.max_position_error:.3g} mm, "
                 f"{self.max_heading_error_deg:.3g}°",
@@ -211,7 +211,7 @@ def board_state(transport: Transport, timeout: float) -> Heartbeat:
     deadline = time.monotonic() + timeout
     while (remaining := deadline - time.monotonic()) > 0:
         msg = transport.recv(remaining)
-        if isinstance(msg, Heartbeat) and msg.role == "board":
+        if isinstance(msg, Heartbeat) and msg.role == Role.BOARD:
             return msg
     raise BenchError(
         f"no board heartbeat on bench {transport.bench!r} within {timeout:g} s; "
@@ -393,6 +393,14 @@ class _Streamer:
         r.latencies_s = self.latency[self.first + 1 :]
         r.acknowledged = self.acked - self.first
         r.last_acked_seq = self.acked
+        if not r.elapsed_s:  # a failed run too: its rate is over the time it ran
+            r.elapsed_s = time.monotonic() - self.t0
+        if self.acked < self.n - 1:  # stopped short: planned is where the plan was at the last ack
+            r.planned_pose = (
+                (float(self.px[self.acked]), float(self.py[self.acked]), float(self.pa[self.acked]))
+                if self.acked >= 0
+                else (math.nan, math.nan, math.nan)
+            )
 
     def wait_for_board(self, why: str, *, quiet_s: float = 0.0) -> None:
         """Block until the transport sees a board (if it can tell), at most board_timeout.
@@ -483,7 +491,7 @@ class _Streamer:
 
     def on_reject(self, msg: Reject, now: float) -> None:
         self.result.rejects[msg.code] += 1
-        if msg.code == "gap":
+        if msg.code == RejectCode.GAP:
             # Stale: sent before the last rewind, or within a round trip of it.
             stale = (
                 not 0 <= msg.seq < self.n
@@ -493,13 +501,13 @@ class _Streamer:
             if not stale and msg.seq > self.acked:
                 self.note(f"board missed steps before {msg.seq}: resending from {self.acked + 1}")
                 self.rewind(now, sync=False)
-        elif msg.code == "unknown-run":
+        elif msg.code == RejectCode.UNKNOWN_RUN:
             if now - self.last_rewind > self.ack_timeout / 4:  # once per burst of refusals
                 self.note(f"board does not know run {self.run_id:#x}: re-syncing at {self.acked}")
                 self.rewind(now, sync=True)
-        elif msg.code == "busy":
+        elif msg.code == RejectCode.BUSY:
             raise self.busy(msg)
-        elif msg.code == "stale-run":
+        elif msg.code == RejectCode.STALE_RUN:
             raise self.fail(
                 f"the board on bench {self.transport.bench} has left run {self.run_id:#010x} "
                 "for another run (this planner was silent for longer than the board's lease?)"
@@ -527,6 +535,9 @@ class _Streamer:
         send, recv, steps = transport.send, transport.recv, self.steps
         self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
+        # What this run is, for whoever records it (a monitor plans it again from this).
+        send(run_info(self.plan, self.run_id))
+        r.messages += 1
         last = self.n - 1
         while self.acked < last:
             now = time.monotonic()
@@ -605,6 +616,6 @@ class _Streamer:
                 isinstance(msg, Telemetry)
                 and msg.run == self.run_id
                 and msg.seq == self.n - 1
-                and msg.status == "idle"
+                and msg.status == Status.IDLE
             ):
                 return

@@ -16,6 +16,7 @@ from piezoviz.bench import plan_steps
 from piezoviz.board import (
     BoardConfig,
     Drive,
+    StateFileError,
     VirtualBoard,
     sector_drive,
     sector_voltages,
@@ -39,6 +40,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
+from transports.protocol import Role, Status
 
 RUN = 0x1234
 M = TypeVar("M", Ack, Reject, Telemetry, Heartbeat)
@@ -445,7 +447,7 @@ def test_telemetry_reports_the_drive_and_the_idle_state_follows() -> None:
     assert (idle.sector, idle.voltages, idle.status) == (0, [0.0, 0.0, 0.0], "idle")
     beats = [m for m in transport.out if isinstance(m, Heartbeat)]
     assert beats
-    assert beats[-1] == Heartbeat("board", "idle", RUN, 1)
+    assert beats[-1] == Heartbeat(Role.BOARD, Status.IDLE, RUN, 1)
 
 
 def test_bench_time_is_theta_over_omega_plus_ds_over_v() -> None:
@@ -514,11 +516,16 @@ def test_a_torn_or_foreign_state_file(tmp_path: Path) -> None:
     board.handle(Steps(RUN, [start(0, 1.0, 1.0)]))
     board.close_state()
     data = bytearray(state.read_bytes())
-    data[-1] ^= 0xFF  # a torn write: the checksum fails, the board starts fresh
-    state.write_bytes(bytes(data))
-    fresh = VirtualBoard(Recorder(), state_file=state)
+    for bit in (0, 8 * 20 + 3, 8 * len(data) - 1):  # one flipped bit anywhere: refused
+        flipped = bytearray(data)
+        flipped[bit // 8] ^= 1 << (bit % 8)
+        state.write_bytes(bytes(flipped))
+        with pytest.raises(StateFileError, match=r"checksum|not a piezoviz board state file"):
+            VirtualBoard(Recorder(), state_file=state)
+    fresh = VirtualBoard(Recorder(), state_file=state, state_reset=True)  # told to start afresh
     assert (fresh.run, fresh.last_seq) == (0, -1)
     fresh.close_state()
+    assert VirtualBoard(Recorder(), state_file=state).board_id == fresh.board_id  # saved anew
     foreign = tmp_path / "notes.txt"
     foreign.write_text("not a board state, just some text that is long enough to read")
     with pytest.raises(ValueError, match="not a piezoviz board state file"):

@@ -147,7 +147,7 @@ def test_a_monitor_draws_wire_steps_when_executed_and_warns_of_a_gap(tmp_path: P
     assert missed == [64.0]
     assert monitor.summary()[0].endswith("0 resent, 64 executed but not heard")
     summary = read_recording(path).runs[0]
-    assert summary.steps == 128
+    assert summary.events == 128
     assert summary.acked == 192
 
 
@@ -167,7 +167,7 @@ def test_steps_heard_after_their_ack_are_no_gap(tmp_path: Path) -> None:
     transport.close()
     stream.disconnect()
     assert (rec.missed, warnings) == (0, [])
-    assert read_recording(path).runs[0].steps == 128
+    assert read_recording(path).runs[0].events == 128
     assert GAP_GRACE > 0.1  # the wait that lets a late step in
 
 
@@ -185,7 +185,7 @@ def test_a_monitor_that_joins_mid_run_reports_no_gap_for_what_came_before(
     transport.close()
     stream.disconnect()
     assert warnings == []
-    assert read_recording(path).runs[0].steps == 64
+    assert read_recording(path).runs[0].events == 64
 
 
 class _Dropping(LoopbackTransport):
@@ -271,7 +271,7 @@ def test_steps_ahead_stay_bounded_resent_or_never_acknowledged(
     stream.disconnect()
     assert "362 step(s) recorded without their scene" in warnings[-1]
     summary = read_recording(path).runs[0]
-    assert (summary.steps, summary.acked, rec.missed) == (512, 512, 0)  # every step, once
+    assert (summary.events, summary.acked, rec.missed) == (512, 512, 0)  # every step, once
     assert not [w for w in warnings if "gap" in w]
     assert rec.resent == 20 * 256
 

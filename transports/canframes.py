@@ -14,7 +14,8 @@ frame      id     signal           resolution              range
 REJECT     0x040  run              1                       0 .. 2³²-1
                   seq              1                       -1 .. 2²³-1
                   code             enumerated              gap, unknown-kind, bad-actuator, ...
-                                                           (other codes travel as ``other``)
+                                                           (transports.protocol.RejectCode;
+                                                           a code not in the table is refused)
 SYNC       0x080  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2³¹-1
 BATCH      0x0C0  run              1                       0 .. 2³²-1
                   count            1 (STEP frames follow)  0 .. 65535
@@ -34,13 +35,18 @@ ACK        0x200  run, seq         1                       as SYNC
 BOARD_POSE 0x240  x, y             1e-6 mm                 ±2147.483647 mm
 BOARD_HEAD 0x280  alpha            1e-9 °                  -540 .. 540 °
                   sector           1                       -1 (all) .. 15
-                  status           idle/rotating/moving/   0 .. 3
-                                   fault
+                  status           idle/rotating/moving/   0 .. 4
+                                   fault/stopped
                   n_volts          1                       0 .. 15
 TELEMETRY  0x2C0  run, seq         1                       as SYNC
 TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
 VOLTS      0x340  index            1 (first of three)      0 .. 15
                   v0, v1, v2       0.01 V                  ±327.67 V
+RUN_INFO   0x6C0  run              1                       0 .. 2³²-1
+                  length           1 (bytes of text)       0 .. 65535
+RUN_PLAN   0x700  fingerprint      1                       0 .. 2⁶⁴-1
+RUN_TEXT   0x740  index            1 (6 bytes per frame)   0 .. 65535
+                  b0 .. b5         the text's bytes        0 .. 255
 HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2²³-1
                   role, status     enumerated              planner/board/monitor, as above
 ========== ====== ================ ======================= =====================================
@@ -65,6 +71,8 @@ Messages and their frames (a message's frames are sent back to back):
 - ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS.
 - ``Reject``: REJECT (``detail`` is not carried: it decodes as "").
 - ``Heartbeat``: HEARTBEAT.
+- ``RunInfo``: RUN_INFO, RUN_PLAN, then ⌈length/6⌉ RUN_TEXT (the UTF-8 properties; a
+  board does not decode them, a monitor does).
 """
 
 from __future__ import annotations
@@ -75,8 +83,9 @@ import zlib
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from enum import StrEnum
 from importlib import resources
-from typing import Any, Final
+from typing import Any, Final, TypeVar
 
 import cantools
 
@@ -89,11 +98,13 @@ from transports.messages import (
     Heartbeat,
     Message,
     Reject,
+    RunInfo,
     Step,
     Steps,
     Sync,
     Telemetry,
 )
+from transports.protocol import RejectCode, Role, Status, can_values
 
 MAX_NODE: Final = 63
 NODE_BITS: Final = 6
@@ -106,35 +117,39 @@ MAX_STEP_SEQ: Final = (1 << 32) - 1
 MAX_BATCH: Final = 65535
 MAX_THETA: Final = 360.0
 VOLTS_PER_FRAME: Final = 3
+TEXT_PER_FRAME: Final = 6
+MAX_TEXT: Final = 65535
 
-REJECT_CODES: Final = (
-    "other",
-    "gap",
-    "unknown-kind",
-    "bad-actuator",
-    "bad-direction",
-    "bad-value",
-    "unknown-run",
-    "stale-run",
-    "undecodable",
-    "busy",
-)
-STATUSES: Final = ("idle", "rotating", "moving", "fault")
-ROLES: Final = ("planner", "board", "monitor")
+#: The value tables of the frames' enumerated signals (raw value → name), from the enums.
+REJECT_TABLE: Final = can_values(RejectCode)
+STATUS_TABLE: Final = can_values(Status)
+ROLE_TABLE: Final = can_values(Role)
+REJECT_CODES: Final = tuple(RejectCode)
+STATUSES: Final = tuple(Status)
+ROLES: Final = tuple(Role)
+_RAW: Final[dict[str, int]] = {
+    **{f"code:{name}": raw for raw, name in REJECT_TABLE.items()},
+    **{f"status:{name}": raw for raw, name in STATUS_TABLE.items()},
+    **{f"role:{name}": raw for raw, name in ROLE_TABLE.items()},
+}
 
 #: frames sent by the planner / by the board
 PLANNER_FRAMES: Final = frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING"})
 BOARD_FRAMES: Final = frozenset(
     {"REJECT", "ACK", "BOARD_POSE", "BOARD_HEADING", "TELEMETRY", "TEL_TIME", "VOLTS", "HEARTBEAT"}
 )
+#: frames the planner sends for everyone but the board (a board does not decode them)
+RUN_FRAMES: Final = frozenset({"RUN_INFO", "RUN_PLAN", "RUN_TEXT"})
 
 Frame = tuple[int, bytes]
+StrEnumT = TypeVar("StrEnumT", bound=StrEnum)
 #: the first frame of a multi-frame message -> the frames that follow it
 _STARTS: Final = {
     "SYNC": ("PLAN_POSE", "PLAN_HEADING"),
     "BATCH": (),
     "ACK": ("BOARD_POSE", "BOARD_HEADING"),
     "TELEMETRY": ("TEL_TIME", "BOARD_POSE", "BOARD_HEADING"),
+    "RUN_INFO": ("RUN_PLAN",),
 }
 NAN: Final = math.nan
 
@@ -215,15 +230,21 @@ class _Frame:
         return values
 
 
-def _choice(table: tuple[str, ...], value: str, what: str, default: int | None = None) -> int:
-    try:
-        return table.index(value)
-    except ValueError:
-        if default is not None:
-            return default
-        raise TransportError(
-            f"CAN cannot carry {what} {value!r}: use one of {', '.join(table)}"
-        ) from None
+def _raw(signal: str, value: str) -> int:
+    """The raw CAN value of an enumerated ``signal`` (code, status, role)."""
+    raw = _RAW.get(f"{signal}:{value}")
+    if raw is None:
+        raise TransportError(f"CAN cannot carry {signal} {value!r}: not in its value table")
+    return raw
+
+
+def _member(table: dict[int, str], enum: type[StrEnumT], raw: float) -> StrEnumT:
+    """The member of ``enum`` whose raw CAN value is ``raw``; ValueError if none (the
+    frame is rejected, never decoded as something else)."""
+    name = table.get(int(raw))
+    if name is None:
+        raise ValueError(f"{raw} is not in the value table of {enum.__name__}")
+    return enum(name)
 
 
 def unwrap_seq(low: int, last: int) -> int:
@@ -260,14 +281,16 @@ class FrameEncoder:
         if isinstance(msg, Telemetry):
             return self._telemetry(msg)
         if isinstance(msg, Reject):
-            code = _choice(REJECT_CODES, msg.code, "reject code", default=0)
+            code = _raw("code", msg.code)
             return [f["REJECT"].encode(n, {"run": msg.run, "seq": msg.seq, "code": code})]
+        if isinstance(msg, RunInfo):
+            return self._run_info(msg)
         if isinstance(msg, Heartbeat):
             data = {
                 "run": msg.run,
                 "seq": msg.seq,
-                "role": _choice(ROLES, msg.role, "role"),
-                "status": _choice(STATUSES, msg.status, "status"),
+                "role": _raw("role", msg.role),
+                "status": _raw("status", msg.status),
             }
             return [f["HEARTBEAT"].encode(n, data)]
         raise TransportError(f"not a bench message: {type(msg).__name__}")
@@ -326,12 +349,27 @@ class FrameEncoder:
                     frames += self._pose("PLAN", step.x, step.y, step.alpha_deg)
         return frames
 
+    def _run_info(self, msg: RunInfo) -> list[Frame]:
+        f, n = self.frames, self.node
+        text = msg.properties.encode("utf-8")
+        if len(text) > MAX_TEXT:
+            raise TransportError(f"CAN carries at most {MAX_TEXT} bytes of run properties")
+        frames = [
+            f["RUN_INFO"].encode(n, {"run": msg.run, "length": len(text)}),
+            f["RUN_PLAN"].encode(n, {"fingerprint": msg.fingerprint}),
+        ]
+        for index, at in enumerate(range(0, len(text), TEXT_PER_FRAME)):
+            part = text[at : at + TEXT_PER_FRAME].ljust(TEXT_PER_FRAME, b"\0")
+            data = {"index": index, **{f"b{k}": part[k] for k in range(TEXT_PER_FRAME)}}
+            frames.append(f["RUN_TEXT"].encode(n, data))
+        return frames
+
     def _telemetry(self, msg: Telemetry) -> list[Frame]:
         f, n = self.frames, self.node
         volts = list(msg.voltages)
         if len(volts) > 15:
             raise TransportError(f"CAN carries at most 15 sector voltages, not {len(volts)}")
-        status = _choice(STATUSES, msg.status, "status")
+        status = _raw("status", msg.status)
         frames = [
             f["TELEMETRY"].encode(n, {"run": msg.run, "seq": msg.seq}),
             f["TEL_TIME"].encode(n, {"time": msg.time_s}),
@@ -362,6 +400,7 @@ class _Partial:
     steps: list[Step] = field(default_factory=list)
     left: int = 0  # STEP frames still to come (a batch)
     volts: list[float] = field(default_factory=list)
+    text: bytearray = field(default_factory=bytearray)
 
 
 @dataclass
@@ -388,7 +427,7 @@ class FrameDecoder:
         db = load_database()
         self.by_id = {m.frame_id: _Frame(m) for m in db.messages}
         self._step_frame = next(f for f in self.by_id.values() if f.name == "STEP")
-        self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES
+        self.accept = accept if accept is not None else PLANNER_FRAMES | BOARD_FRAMES | RUN_FRAMES
         self._streams: dict[tuple[int, bool], _Stream] = {}
 
     def feed(
@@ -456,13 +495,16 @@ class FrameDecoder:
 
     def _consume(self, stream: _Stream, name: str, v: dict[str, Any], out: list[Message]) -> None:
         if name == "REJECT":
-            code = REJECT_CODES[int(v["code"])] if v["code"] < len(REJECT_CODES) else "other"
+            code = _member(REJECT_TABLE, RejectCode, v["code"])
             out.append(Reject(int(v["run"]), int(v["seq"]), code, ""))
             return
         if name == "HEARTBEAT":
             out.append(
                 Heartbeat(
-                    ROLES[int(v["role"])], STATUSES[int(v["status"])], int(v["run"]), int(v["seq"])
+                    _member(ROLE_TABLE, Role, v["role"]),
+                    _member(STATUS_TABLE, Status, v["status"]),
+                    int(v["run"]),
+                    int(v["seq"]),
                 )
             )
             return
@@ -474,6 +516,8 @@ class FrameDecoder:
             new = _Partial(name, dict(v), deque(starts[name]))
             if name == "SYNC":
                 stream.last_seq = int(v["seq"])
+            if name == "RUN_INFO":
+                new.expect.extend(["RUN_TEXT"] * -(-int(v["length"]) // TEXT_PER_FRAME))
             if name == "BATCH":
                 new.left = int(v["count"])
                 if new.left == 0:
@@ -510,6 +554,12 @@ class FrameDecoder:
             if int(v["index"]) != len(p.volts):
                 raise ValueError("VOLTS out of order")
             p.volts += [v["v0"], v["v1"], v["v2"]]
+        elif name == "RUN_PLAN":
+            p.values["fingerprint"] = int(v["fingerprint"])
+        elif name == "RUN_TEXT":
+            if int(v["index"]) * TEXT_PER_FRAME != len(p.text):
+                raise ValueError("RUN_TEXT out of order")
+            p.text += bytes(int(v[f"b{k}"]) for k in range(TEXT_PER_FRAME))
         if not p.expect:
             stream.partial = None
             out.append(self._complete(p))
@@ -546,8 +596,11 @@ class FrameDecoder:
             return Sync(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
         if p.kind == "ACK":
             return Ack(run, int(v["seq"]), v["x"], v["y"], v["alpha"])
+        if p.kind == "RUN_INFO":  # bad UTF-8 is a ValueError: the frames are rejected
+            text = bytes(p.text[: int(v["length"])]).decode("utf-8")
+            return RunInfo(run, int(v["fingerprint"]), text)
         n = int(v["n_volts"])
         return Telemetry(
             run, int(v["seq"]), v["time"], v["x"], v["y"], v["alpha"],
-            int(v["sector"]), p.volts[:n], STATUSES[int(v["status"])],
+            int(v["sector"]), p.volts[:n], _member(STATUS_TABLE, Status, v["status"]),
         )  # fmt: skip

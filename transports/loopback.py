@@ -10,8 +10,8 @@ import queue
 import threading
 from typing import ClassVar
 
-from transports.base import Role, Transport, TransportError
-from transports.messages import Message, Steps, Sync
+from transports.base import RoleLike, Transport, TransportError
+from transports.messages import Message, RunInfo, Steps, Sync
 
 
 class LoopbackTransport(Transport):
@@ -21,7 +21,7 @@ class LoopbackTransport(Transport):
     _lock: ClassVar[threading.Lock] = threading.Lock()
     _endpoints: ClassVar[dict[str, list[LoopbackTransport]]] = {}
 
-    def __init__(self, bench: str, role: Role, *, channel: str = "default") -> None:
+    def __init__(self, bench: str, role: RoleLike, *, channel: str = "default") -> None:
         super().__init__(bench, role)
         self.channel = channel
         self._queue: queue.SimpleQueue[tuple[str, Message]] = queue.SimpleQueue()
@@ -34,8 +34,8 @@ class LoopbackTransport(Transport):
         to_board = isinstance(msg, Steps | Sync)
         if self.role == "board":
             return to_board
-        if self.role == "planner":
-            return not to_board
+        if self.role == "planner":  # what boards say (a run's announcement is for monitors)
+            return not to_board and not isinstance(msg, RunInfo)
         return True
 
     def send(self, msg: Message) -> None:

@@ -5,7 +5,8 @@ as the frames of ``piezo.dbc`` (see :mod:`transports.can`).  Sequence numbers
 are the plan's event ``seq``; a run is one plan sent to one board, named by a
 random 32-bit ``run`` id so that a board can tell a resend from a new run.
 
-Directions: planner → board: :class:`Steps`, :class:`Sync`;
+Directions: planner → board: :class:`Steps`, :class:`Sync`; planner → everyone:
+:class:`RunInfo`;
 board → everyone: :class:`Ack`, :class:`Telemetry`, :class:`Reject`,
 :class:`Heartbeat`.
 """
@@ -17,6 +18,7 @@ from typing import Final
 import msgspec
 
 from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, StepEvent
+from transports.protocol import MessageKind, RejectCode, Role, Status
 
 __all__ = [
     "DIR_CCW",
@@ -29,6 +31,7 @@ __all__ = [
     "Heartbeat",
     "Message",
     "Reject",
+    "RunInfo",
     "Step",
     "Steps",
     "Sync",
@@ -36,11 +39,11 @@ __all__ = [
     "step_from_event",
 ]
 
-# Board status values (Telemetry.status, Heartbeat.status).
-STATUS_IDLE: Final = "idle"
-STATUS_ROTATING: Final = "rotating"
-STATUS_MOVING: Final = "moving"
-STATUS_FAULT: Final = "fault"
+# Board status values (Telemetry.status, Heartbeat.status): see transports.protocol.Status.
+STATUS_IDLE: Final = Status.IDLE
+STATUS_ROTATING: Final = Status.ROTATING
+STATUS_MOVING: Final = Status.MOVING
+STATUS_FAULT: Final = Status.FAULT
 
 # Telemetry.sector: 0 = no sector driven, j = sector j alone, ALL_SECTORS = all (a turn).
 ALL_SECTORS: Final = -1
@@ -66,14 +69,14 @@ class Step(msgspec.Struct, frozen=True, array_like=True):
     alpha_deg: float
 
 
-class Steps(msgspec.Struct, frozen=True, tag="steps", array_like=True):
+class Steps(msgspec.Struct, frozen=True, tag=MessageKind.STEPS.value, array_like=True):
     """A batch of consecutive steps of one run (planner → board)."""
 
     run: int
     steps: list[Step]
 
 
-class Sync(msgspec.Struct, frozen=True, tag="sync", array_like=True):
+class Sync(msgspec.Struct, frozen=True, tag=MessageKind.SYNC.value, array_like=True):
     """Place the robot: the state a (fresh) board continues from (planner → board).
 
     ``seq`` is the last step whose effect this pose includes; the board's next
@@ -87,7 +90,7 @@ class Sync(msgspec.Struct, frozen=True, tag="sync", array_like=True):
     alpha_deg: float
 
 
-class Ack(msgspec.Struct, frozen=True, tag="ack", array_like=True):
+class Ack(msgspec.Struct, frozen=True, tag=MessageKind.ACK.value, array_like=True):
     """Cumulative acknowledgement: every step of ``run`` up to ``seq`` is executed.
 
     The pose is the board's own (integrated) pose after ``seq``.
@@ -100,7 +103,7 @@ class Ack(msgspec.Struct, frozen=True, tag="ack", array_like=True):
     alpha_deg: float
 
 
-class Telemetry(msgspec.Struct, frozen=True, tag="tel", array_like=True):
+class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, array_like=True):
     """What the board drives and where it believes it is (board → everyone).
 
     ``time_s``: bench time (simulated when the board runs as fast as possible).
@@ -116,28 +119,43 @@ class Telemetry(msgspec.Struct, frozen=True, tag="tel", array_like=True):
     alpha_deg: float
     sector: int
     voltages: list[float]
-    status: str
+    status: Status
 
 
-class Reject(msgspec.Struct, frozen=True, tag="reject", array_like=True):
+class Reject(msgspec.Struct, frozen=True, tag=MessageKind.REJECT.value, array_like=True):
     """A step or message the board refused, and why (board → everyone)."""
 
     run: int
     seq: int
-    code: str
+    code: RejectCode
     detail: str
 
 
-class Heartbeat(msgspec.Struct, frozen=True, tag="hb", array_like=True):
+class Heartbeat(msgspec.Struct, frozen=True, tag=MessageKind.HEARTBEAT.value, array_like=True):
     """I am alive (CAN has no liveliness; zenoh uses a token besides)."""
 
-    role: str
-    status: str
+    role: Role
+    status: Status
     run: int
     seq: int
 
 
-Message = Steps | Sync | Ack | Telemetry | Reject | Heartbeat
+class RunInfo(msgspec.Struct, frozen=True, tag=MessageKind.RUN.value, array_like=True):
+    """What run ``run`` is (planner → everyone, once before its first steps).
+
+    ``fingerprint``: the plan's (u64, :func:`piezoviz.runinfo.plan_fingerprint`);
+    ``properties``: a JSON object of the plan's inputs (its curve described, α°,
+    Δs, c, D, max_error, ...) and its ``events``.  A board needs none of it; a
+    monitor records it as the run's own recording does and can plan the run
+    again from it (ε is not on the wire).
+    """
+
+    run: int
+    fingerprint: int
+    properties: str
+
+
+Message = Steps | Sync | Ack | Telemetry | Reject | Heartbeat | RunInfo
 
 
 def step_from_event(event: StepEvent) -> Step:

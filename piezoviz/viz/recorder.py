@@ -23,6 +23,7 @@ under an entity prefix of a rerun recording stream::
     world/plan/ahead         live: the planned path ahead of the executed step
     plan/{theta_deg,alpha_deg,error}   live: the plan's whole series (timeline ``plan_step``)
     metrics/missed           a monitor: steps executed that it never heard (a gap)
+    data/resends             each step seen again on the wire (a monitor's count per step)
 
 on the timelines ``step`` (the plan's sequence number) and ``bench_time`` (the
 board's time, or nominal speeds for a plan without a board).  A recorded plan
@@ -203,6 +204,7 @@ class Recorder:
         speed: float = scene.NOMINAL_SPEED,
         turn_rate: float = scene.NOMINAL_TURN_RATE,
         interval: float = LIVE_INTERVAL,
+        on_warning: Callable[[str], None] | None = None,
     ) -> Recorder:
         """A recorder for ``plan``: the curve drawn (dense polyline), the properties sent.
 
@@ -220,6 +222,7 @@ class Recorder:
             interval=interval,
             speed=speed,
             turn_rate=turn_rate,
+            on_warning=on_warning,
         )
         recorder.log_planned_path(plan)
         described = meta.get("curve")
@@ -230,6 +233,7 @@ class Recorder:
             text = str(described) if described is not None else "unknown"
             extra = {}
         extra.update({k: v for k, v in meta.items() if k not in _RUN_KEYS and v is not None})
+        extra["events"] = len(plan)  # what a complete run acknowledges (review: "incomplete")
         recorder.log_properties(
             curve=text,
             actuators=plan.actuators,
@@ -615,6 +619,24 @@ class Recorder:
             step = self._now_step() if seq is None else seq
             self._texts.append((max(step, 0), self._last_time, level, text))
 
+    def hand_over(self) -> None:
+        """Forget the wire's steps not executed yet, and the gaps not yet decided: a
+        recorder of the same run with its plan takes over (:meth:`take_over`) and logs
+        them as they are executed.  Call before :meth:`close`."""
+        with self._flush_lock:
+            self._flush_live()
+            self._ahead, self._ahead_rows, self._spilled = [], 0, []
+            self._pending = []
+
+    def take_over(self, previous: Recorder) -> None:
+        """Continue the run ``previous`` (closed) was recording: the run id, the steps it saw
+        on the wire and the resends it counted.  Acks are not taken over: the next one logs
+        every event up to it again, from this recorder's plan (the last logged row wins)."""
+        with self._lock:
+            self.run_id = previous.run_id
+            self._seen = previous._seen
+            self._resent = previous._resent
+
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
         with self._lock:
@@ -687,6 +709,12 @@ class Recorder:
         if resent:
             self._resent += resent
             self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
+            again = seq[~fresh]
+            self.stream.send_columns(
+                self.path(scene.RESENDS_RECORD),
+                _seq_time(again, np.full(len(again), self._last_time)),
+                _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
+            )
         if self._plan is not None:
             return
         if self._first_heard is None:

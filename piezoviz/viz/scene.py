@@ -51,6 +51,8 @@ BOARD_RECORD: Final = "data/board"
 PLAN_THETA: Final = "plan/theta_deg"
 PLAN_ALPHA: Final = "plan/alpha_deg"
 PLAN_ERROR: Final = "plan/error"
+#: One row per step seen again on the wire (run, seq): the resends of each step.
+RESENDS_RECORD: Final = "data/resends"
 
 # -- timelines -----------------------------------------------------------------
 STEP_TIMELINE: Final = "step"
