@@ -69,6 +69,9 @@ def test_a_live_plan_is_drawn_up_to_the_executed_step_at_the_measured_pose(
     stream.save(str(path))
     with Recorder.for_plan(stream, plan, curve=PARABOLA) as rec:
         rec.start_live(plan)
+        ahead = _wire(plan)[done : done + 20]
+        rec.observe(Steps(RUN, ahead))
+        rec.observe(Steps(RUN, ahead))  # sent again (go-back-N): recorded, not "now"
         for e in list(plan)[:done]:
             rec.observe(Ack(RUN, e.seq, e.x, e.y + offset, e.alpha_deg))
             rec.observe(
@@ -77,6 +80,7 @@ def test_a_live_plan_is_drawn_up_to_the_executed_step_at_the_measured_pose(
             )  # fmt: skip
     stream.disconnect()
     chunks = _chunks(path)
+    assert len(_col(chunks["/data/resends"], "seq")) == 20
     # Nothing on the timelines the viewer follows goes beyond the executed step...
     for entity, batches in chunks.items():
         steps = _col(batches, scene.STEP_TIMELINE)

@@ -254,6 +254,7 @@ class Recorder:
                 [np.column_stack([x, y])],
                 colors=[scene.PLAN_COLOR],
                 radii=0.015 * self._shape.radius,
+                draw_order=scene.DRAW_CURVE + 1,
             ),
             static=True,
         )
@@ -275,7 +276,12 @@ class Recorder:
             strip = strip[np.all(np.isfinite(strip), axis=1)]
             log(
                 p(scene.CURVE),
-                rr.LineStrips2D([strip], colors=[scene.CURVE_COLOR], labels=["target curve"]),
+                rr.LineStrips2D(
+                    [strip],
+                    colors=[scene.CURVE_COLOR],
+                    labels=["target curve"],
+                    draw_order=scene.DRAW_CURVE,
+                ),
                 static=True,
             )
         r = shape.radius
@@ -712,7 +718,11 @@ class Recorder:
             again = seq[~fresh]
             self.stream.send_columns(
                 self.path(scene.RESENDS_RECORD),
-                _seq_time(again, np.full(len(again), self._last_time)),
+                # At the step being executed (a resend is of steps ahead: the timeline a
+                # viewer follows stays at now); the step sent again is the record's seq.
+                _seq_time(
+                    np.full(len(again), self._now_step()), np.full(len(again), self._last_time)
+                ),
                 _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
             )
         if self._plan is not None:

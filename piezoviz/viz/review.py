@@ -353,10 +353,13 @@ def seconds(column: Any) -> FloatArray:
 
 
 def record_columns(batch: Any, seq: FloatArray, t: FloatArray) -> dict[str, FloatArray]:
-    """A record chunk (``data/...``) as flat columns, with ``seq`` and bench time ``t`` (s)."""
+    """A record chunk (``data/...``) as flat columns, with ``seq`` and bench time ``t`` (s).
+
+    ``seq`` is the step timeline's, unless the record carries its own (``data/resends``
+    is logged at the step being executed, the step sent again in its ``seq``)."""
     skip = ("rerun.controls.RowId", scene.TIME_TIMELINE, scene.STEP_TIMELINE, "status")
     cols = {n: _flat(batch, n) for n in batch.schema.names if n not in skip}
-    cols["seq"] = seq
+    cols.setdefault("seq", seq)
     cols["t"] = t
     return cols
 

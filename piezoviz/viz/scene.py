@@ -71,8 +71,9 @@ CYLINDER_COLOR: Final = (150, 150, 160, 255)
 CW_COLOR: Final = (255, 80, 200, 255)
 CCW_COLOR: Final = (80, 255, 120, 255)
 DIM_ALPHA: Final = 60
-#: Draw order in the plane, back to front: the path ahead, the plan behind, what the
-#: board measured over it, the robot on top.
+#: Draw order in the plane, back to front: the target curve and the plan's chords, the
+#: path ahead, the planned points, what the board measured over them, the robot on top.
+DRAW_CURVE: Final = 5.0
 DRAW_AHEAD: Final = 10.0
 DRAW_PLAN: Final = 20.0
 DRAW_BOARD: Final = 30.0
