@@ -324,7 +324,7 @@ class Recorder:
         log(
             p(scene.PLAN_POINTS),
             rr.Points2D.from_fields(
-                radii=0.1 * r, colors=[scene.PLAN_COLOR], draw_order=scene.DRAW_PLAN
+                radii=0.14 * r, colors=[scene.PLAN_COLOR], draw_order=scene.DRAW_PLAN
             ),
             static=True,
         )
@@ -345,7 +345,7 @@ class Recorder:
         log(
             p(scene.BOARD_PATH),
             rr.Points2D.from_fields(
-                colors=[scene.BOARD_COLOR], radii=0.06 * r, draw_order=scene.DRAW_BOARD
+                colors=[scene.BOARD_COLOR], radii=0.1 * r, draw_order=scene.DRAW_BOARD
             ),
             static=True,
         )
