@@ -4,9 +4,19 @@ Subscribes as a ``monitor`` (zenoh by default: peer or client of a router)
 and logs each bench under ``benches/<bench>/``: the planner's steps, the
 board's acks and telemetry, rejects, and the board coming and going.  Start
 it before or after the planner and the board; it keeps listening while they
-come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  The recording is
+come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  With ``--serve-web``
+it then keeps serving the viewer until a second Ctrl-C; SIGTERM stops both.  The recording is
 flushed every half second, so a killed monitor leaves a reviewable file.  When it
-stops it prints one line per bench: runs heard, steps and acks recorded, resends.
+stops it prints one line per bench: runs heard, steps and acks recorded, resends,
+and steps executed that it never heard.
+
+A monitor that falls behind says so on stderr ("piezoviz monitor: warning: ...") and
+in the recording's event log: a gap in a run's sequence numbers (steps the board
+executed that never reached the monitor), or messages its transport let go.
+
+In a viewer the robot is drawn where the board says it is (acks and telemetry), at
+the step it has executed; what is sent but not executed yet is the path ahead, and
+the plan's series as far as heard are under ``plan/`` on the ``plan_step`` timeline.
 
 Recording only to a file it batches every 0.25 s (a viewer: every 10 ms): rerun's
 file sink keeps an index entry per chunk it writes, so fewer, larger chunks keep a
@@ -52,38 +62,52 @@ def run(args: argparse.Namespace) -> int:
     def stop(signum: int, frame: FrameType | None) -> None:
         stopping[0] = True
 
+    def warn(text: str) -> None:
+        print(f"piezoviz monitor: warning: {text}", file=sys.stderr, flush=True)
+
+    def interrupt(signum: int, frame: FrameType | None) -> None:
+        raise KeyboardInterrupt
+
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         name = f"piezoviz monitor {args.bench}"
-        with (
-            open_sink(spec, recording_name=name, blueprint=default_blueprint([])) as sink,
-            transport_from_args(args, "monitor") as transport,
-        ):
-            if sink.server is not None:
-                print(f"web viewer: {sink.server.url}", flush=True)
-            monitor = Monitor(
-                sink.stream,
-                transport,
-                actuators=args.actuators,
-                on_blueprint=sink.send_blueprint,
-                interval=live_interval(spec.viewer),
-            )
-            print(
-                f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop", flush=True
-            )
-            try:
-                monitor.run(duration=args.duration, should_stop=lambda: stopping[0])
-            except KeyboardInterrupt:
-                pass
-            finally:
-                monitor.close()
-            print(
-                f"heard {monitor.messages} messages from {len(monitor.benches)} bench(es): "
-                f"{', '.join(sorted(monitor.benches)) or 'none'}",
-                flush=True,
-            )
-            for line in monitor.summary():
-                print(f"  {line}", flush=True)
+        sink = open_sink(spec, recording_name=name, blueprint=default_blueprint([]))
+        linger = False
+        try:
+            with transport_from_args(args, "monitor") as transport:
+                if sink.server is not None:
+                    print(f"web viewer: {sink.server.url}", flush=True)
+                monitor = Monitor(
+                    sink.stream,
+                    transport,
+                    actuators=args.actuators,
+                    on_blueprint=sink.send_blueprint,
+                    interval=live_interval(spec.viewer),
+                    on_warning=warn,
+                )
+                print(
+                    f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop",
+                    flush=True,
+                )
+                try:
+                    monitor.run(duration=args.duration, should_stop=lambda: stopping[0])
+                except KeyboardInterrupt:
+                    pass
+                finally:
+                    monitor.close()
+                print(
+                    f"heard {monitor.messages} messages from {len(monitor.benches)} bench(es): "
+                    f"{', '.join(sorted(monitor.benches)) or 'none'}",
+                    flush=True,
+                )
+                for line in monitor.summary():
+                    print(f"  {line}", flush=True)
+            # Ctrl-C (or --duration): a web viewer keeps serving until the next Ctrl-C;
+            # SIGTERM means stop, serving included.
+            linger = not stopping[0]
+        finally:
+            signal.signal(signal.SIGTERM, interrupt)  # a SIGTERM while serving ends it
+            sink.close(linger=linger)
         if spec.save is not None:
             print(f"recorded to {spec.save}: `piezoviz review {spec.save}`", file=sys.stdout)
     finally:

@@ -10,6 +10,13 @@ start, stop and restart around it; a new run on a bench starts a new recorder
 under the same path.  A run that announces itself (``RunInfo``, see
 :mod:`piezoviz.runinfo`) is planned again here and recorded as the run's own
 recording has it: its properties, the planned ε, the curve.
+
+A monitor that cannot keep up says so, never silently: steps of a run that the
+board executed but the monitor never heard (a jump in the wire's sequence
+numbers) are a gap, and messages its transport's bounded receive queue let go
+(any count of :meth:`Transport.counts` named ``*drop*`` or ``*overflow*``) are
+reported; each is a warning in the recording's event log (``metrics/missed``
+counts a run's unheard steps) and goes to ``on_warning`` (the command prints it).
 """
 
 from __future__ import annotations
@@ -31,6 +38,13 @@ from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps,
 OFFLINE_AFTER: Final = 2.0
 #: How often the recording is flushed to its sinks (s), so that a kill loses little.
 FLUSH_EVERY: Final = 0.5
+#: Words that name a transport's count of messages let go (bounded receive queues).
+DROP_WORDS: Final = ("drop", "overflow")
+
+
+def dropped_count(counts: dict[str, int]) -> int:
+    """Messages a transport let go: the sum of its counts named ``*drop*`` or ``*overflow*``."""
+    return sum(v for k, v in counts.items() if any(w in k.lower() for w in DROP_WORDS))
 
 
 @dataclass
@@ -40,18 +54,20 @@ class _Bench:
     online: bool = False
     heard_at: float = 0.0
     runs: int = 0  # runs heard
-    steps: int = 0  # steps, acks, resends of the runs before the current recorder's
+    steps: int = 0  # steps, acks, resends, unheard steps of the runs before the current one
     acked: int = 0
     resent: int = 0
+    missed: int = 0
 
-    def totals(self) -> tuple[int, int, int, int]:
-        """(runs, steps recorded, steps acknowledged, steps resent) over every run."""
+    def totals(self) -> tuple[int, int, int, int, int]:
+        """(runs, steps recorded, acknowledged, resent, executed but not heard), every run."""
         r = self.recorder
         return (
             self.runs,
             self.steps + r.steps_logged,
             self.acked + r.acked,
             self.resent + r.resent,
+            self.missed + r.missed,
         )
 
 
@@ -61,7 +77,8 @@ class Monitor:
     ``on_blueprint`` is called with a new layout whenever a bench appears
     (the sink sends it); ``actuators`` is the robots' c until telemetry says;
     ``interval`` (s) is each bench recorder's batch period
-    (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records).
+    (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records);
+    ``on_warning`` is called with each warning of data lost (gaps, drops).
     """
 
     def __init__(
@@ -73,8 +90,10 @@ class Monitor:
         offline_after: float = OFFLINE_AFTER,
         on_blueprint: Callable[[rr.blueprint.Blueprint], None] | None = None,
         interval: float = LIVE_INTERVAL,
+        on_warning: Callable[[str], None] | None = None,
     ) -> None:
         self.stream = stream
+        self.on_warning = on_warning
         self.transport = transport
         self.actuators = actuators
         self.offline_after = offline_after
@@ -82,6 +101,9 @@ class Monitor:
         self.interval = interval
         self.benches: dict[str, _Bench] = {}
         self.messages = 0
+        #: Messages the transport let go (its drop counters) since the monitor started.
+        self.dropped = 0
+        self._dropped_base = dropped_count(transport.counts())
         self._flushed_at = time.monotonic()
 
     @staticmethod
@@ -90,7 +112,11 @@ class Monitor:
 
     def _recorder(self, bench: str, actuators: int) -> Recorder:
         recorder = Recorder(
-            self.stream, prefix=self.prefix(bench), actuators=actuators, interval=self.interval
+            self.stream,
+            prefix=self.prefix(bench),
+            actuators=actuators,
+            interval=self.interval,
+            on_warning=self.on_warning,
         )
         recorder.start_live(None)
         return recorder
@@ -112,6 +138,7 @@ class Monitor:
                 state.steps += state.recorder.steps_logged
                 state.acked += state.recorder.acked
                 state.resent += state.recorder.resent
+                state.missed += state.recorder.missed
                 state.recorder = self._recorder(bench, c)
             state.run = run
             state.runs += 1
@@ -150,6 +177,7 @@ class Monitor:
         # The announcement travels on a key of its own: the run's first steps may have come
         # first.  The planned recorder takes over from the one that logged them.
         previous = state.recorder
+        previous.hand_over()  # what it holds ahead is this plan's: the new one logs it
         previous.close()
         state.recorder = Recorder.for_plan(
             self.stream,
@@ -158,6 +186,7 @@ class Monitor:
             prefix=self.prefix(bench),
             transport=self.transport.name,
             interval=self.interval,
+            on_warning=self.on_warning,
         )
         state.recorder.take_over(previous)
         state.recorder.start_live(plan)
@@ -172,7 +201,28 @@ class Monitor:
                 state.recorder.note(f"board on {bench!r} offline", "WARN")
         if now - self._flushed_at >= FLUSH_EVERY:
             self._flushed_at = now
+            self.check_drops()
             self.stream.flush(timeout_sec=0.0)  # start writing; the recorders batch themselves
+
+    def check_drops(self) -> int:
+        """Report messages the transport let go since the last check; returns how many.
+
+        They cannot be told apart by bench: the warning goes to every bench's log.
+        """
+        total = dropped_count(self.transport.counts()) - self._dropped_base
+        new = total - self.dropped
+        if new <= 0:
+            return 0
+        self.dropped = total
+        text = (
+            f"the monitor fell behind: its transport let go {new:,} message(s) "
+            f"({total:,} in all); what they carried is missing from this recording"
+        )
+        for state in self.benches.values():
+            state.recorder.note(text, "WARN")
+        if self.on_warning is not None:
+            self.on_warning(text)
+        return new
 
     def run(
         self, *, duration: float | None = None, should_stop: Callable[[], bool] | None = None
@@ -187,6 +237,7 @@ class Monitor:
 
     def close(self) -> None:
         """Close every bench's recorder (sends what is buffered)."""
+        self.check_drops()
         for state in self.benches.values():
             state.recorder.close()
 
@@ -197,9 +248,11 @@ class Monitor:
         """
         lines = []
         for bench in sorted(self.benches):
-            runs, steps, acked, resent = self.benches[bench].totals()
+            runs, steps, acked, resent, missed = self.benches[bench].totals()
             lines.append(
                 f"bench {bench}: {runs} run(s), {steps:,} steps and {acked:,} acks recorded, "
-                f"{resent:,} resent"
+                f"{resent:,} resent, {missed:,} executed but not heard"
             )
+        if self.dropped:
+            lines.append(f"the transport let go {self.dropped:,} message(s): see the warnings")
         return lines
