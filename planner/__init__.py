@@ -15,7 +15,7 @@ from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError
 from planner.events import FIELDS, Plan, StepEvent
 from planner.expr import Expression
-from planner.plan import assemble, plan
+from planner.plan import assemble, plan, plan_blocks
 
 __all__ = [
     "FIELDS",
@@ -29,4 +29,5 @@ __all__ = [
     "StepEvent",
     "assemble",
     "plan",
+    "plan_blocks",
 ]

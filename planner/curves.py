@@ -111,6 +111,11 @@ class Curve:
         raise NotImplementedError
 
 
+def _explain(fn: Any, *values: float) -> str:
+    """Why an expression is not finite at a point ("" for a callable: it cannot say)."""
+    return fn.explain(*values) if isinstance(fn, Expression) else ""
+
+
 @dataclass(frozen=True)
 class ParametricCurve(Curve):
     """The path (x(t), y(t)) for t from ``t0`` to ``t1`` (either order)."""
@@ -137,6 +142,11 @@ class ParametricCurve(Curve):
 
     def point(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         return self._x(t), self._y(t)
+
+    def explain(self, t: float) -> str:
+        """Which sub-expression of x(t) or y(t) is not finite at t, and why."""
+        why = _explain(self._x, t)
+        return f"x(t): {why}" if why else (f"y(t): {w}" if (w := _explain(self._y, t)) else "")
 
     def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
         return self.point(np.linspace(self.t0, self.t1, n))
@@ -171,6 +181,10 @@ class ExplicitCurve(Curve):
 
     def point(self, t: FloatArray) -> tuple[FloatArray, FloatArray]:
         return t, self._f(t)
+
+    def explain(self, x: float) -> str:
+        """Which sub-expression of f is not finite at x, and why."""
+        return _explain(self._f, x)
 
     def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
         xs = np.linspace(self.x0, self.x_end, n)
@@ -224,6 +238,10 @@ class ImplicitCurve(Curve):
 
     def value(self, x: FloatArray, y: FloatArray) -> FloatArray:
         return self._F(x, y)
+
+    def explain(self, x: float, y: float) -> str:
+        """Which sub-expression of F is not finite at (x, y), and why."""
+        return _explain(self._F, x, y)
 
     def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
         from planner.implicit import trace

@@ -12,7 +12,8 @@ are degrees, counterclockwise positive from the x axis.
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Mapping
+import itertools
+from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any, Final, Literal, NamedTuple, overload
 
@@ -100,6 +101,7 @@ class Plan:
     error: FloatArray
     actuators: int = 3
     meta: Mapping[str, Any] | None = None
+    first: int = 0  # seq of the first row: a block of a streamed plan starts where the last ended
 
     def __post_init__(self) -> None:
         n = len(self.kind)
@@ -115,8 +117,8 @@ class Plan:
 
     @property
     def seq(self) -> IntArray:
-        """Sequence numbers: 0 .. len - 1."""
-        return np.arange(len(self.kind), dtype=np.int64)
+        """Sequence numbers: ``first`` .. ``first`` + len - 1."""
+        return np.arange(self.first, self.first + len(self.kind), dtype=np.int64)
 
     @property
     def moves(self) -> int:
@@ -143,7 +145,7 @@ class Plan:
         if not 0 <= i < n:
             raise IndexError(f"event {i} out of range for a plan of {n} events")
         return StepEvent(
-            i,
+            self.first + i,
             KINDS[self.kind[i]],
             int(self.actuator[i]),
             DIRECTIONS[self.direction[i]],
@@ -168,7 +170,7 @@ class Plan:
         kinds = [KINDS[k] for k in self.kind.tolist()]
         directions = [DIRECTIONS[d] for d in self.direction.tolist()]
         columns = zip(
-            range(len(self.kind)),
+            range(self.first, self.first + len(self.kind)),
             kinds,
             self.actuator.tolist(),
             directions,
@@ -192,8 +194,9 @@ class Plan:
         return float(self.x[-1]), float(self.y[-1]), float(self.alpha_deg[-1])
 
     def slice(self, start: int, stop: int | None = None) -> Plan:
-        """Events ``start`` .. ``stop`` - 1 as a plan (copies nothing but views)."""
+        """Events ``start`` .. ``stop`` - 1 (row indices) as a plan (copies nothing but views)."""
         sl = slice(start, stop)
+        begin = sl.indices(len(self.kind))[0]
         return Plan(
             self.kind[sl],
             self.actuator[sl],
@@ -206,6 +209,31 @@ class Plan:
             self.error[sl],
             actuators=self.actuators,
             meta=self.meta,
+            first=self.first + begin,
+        )
+
+    @classmethod
+    def concat(cls, blocks: Sequence[Plan]) -> Plan:
+        """Consecutive blocks of one plan as one plan (the first block's meta and ``first``)."""
+        if not blocks:
+            raise ValueError("no blocks to join")
+        for a, b in itertools.pairwise(blocks):
+            if b.first != a.first + len(a):
+                raise ValueError(f"block at seq {b.first} does not follow {a.first} + {len(a)}")
+        cols = [np.concatenate([getattr(b, name) for b in blocks]) for name in FIELDS[1:]]
+        return cls(
+            cols[0],
+            cols[1],
+            cols[2],
+            cols[3],
+            cols[4],
+            cols[5],
+            cols[6],
+            cols[7],
+            cols[8],
+            actuators=blocks[0].actuators,
+            meta=blocks[0].meta,
+            first=blocks[0].first,
         )
 
     @classmethod

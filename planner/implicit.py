@@ -51,7 +51,10 @@ def project(
     for _ in range(60):
         f, fx, fy = _grad(curve, x, y)
         if not math.isfinite(f):
-            raise PlanError(f"F is not finite at the {what} ({x:.6g}, {y:.6g})")
+            why = curve.explain(x, y)
+            raise PlanError(
+                f"F is not finite at the {what} ({x:.6g}, {y:.6g})" + (f"; {why}" if why else "")
+            )
         g2 = fx * fx + fy * fy
         if g2 == 0 or not math.isfinite(g2):
             raise PlanError(
@@ -210,10 +213,31 @@ def polish(
     return x, y
 
 
+def check_on_curve(curve: ImplicitCurve, ds: float) -> None:
+    """Refuse a start or end farther than Δs from the curve, with the distance."""
+    for what, p in (("start", curve.start), ("end", curve.end)):
+        if p is None:
+            continue
+        qx, qy = project(curve, *p, what=what)
+        off = math.dist(p, (qx, qy))
+        article = "an" if what == "end" else "a"
+        if off > ds:
+            raise PlanError(
+                f"the {what} ({p[0]:.6g}, {p[1]:.6g}) is {off:.6g} from the curve {curve.label} "
+                f"(its nearest point along the gradient is ({qx:.6g}, {qy:.6g})); "
+                f"{article} {what} must lie on the curve to within one step Δs = {ds:.6g}"
+            )
+
+
 def steps(
     curve: ImplicitCurve, ds: float, *, direction: int, max_steps: int
 ) -> tuple[FloatArray, FloatArray, Trace]:
-    """Step points on an implicit curve, start included, and the trace they came from."""
+    """Step points on an implicit curve, start included, and the trace they came from.
+
+    The start and the end must lie on the curve to within one step Δs
+    (:func:`check_on_curve`).
+    """
+    check_on_curve(curve, ds)
     tr = trace(curve, spacing=ds / 8, direction=direction, max_length=(max_steps + 2) * ds * 4)
     nx, ny = tr.x, tr.y
     out_x, out_y = [float(nx[0])], [float(ny[0])]

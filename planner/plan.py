@@ -9,11 +9,19 @@
    :mod:`planner.rotation`);
 4. the deflection ε of each move: the largest distance between its chord and the curve
    (the paper's requirement 4), optionally bounded by shortening the step (``max_error``).
+
+:func:`plan_blocks` streams the plan as consecutive :class:`~planner.events.Plan`
+blocks, so a plan of any length is made, printed or sent in constant memory;
+:func:`plan` joins them.  Both are the same plan, bit for bit, whatever the
+block size: the solvers work in windows of their own and every value of an
+event depends only on its neighbourhood and on the integer/angle state carried
+between windows (:class:`~planner.rotation.Carry`).
 """
 
 from __future__ import annotations
 
 import math
+from collections.abc import Generator, Iterator
 from typing import Any
 
 import numpy as np
@@ -24,14 +32,16 @@ from planner.errors import PlanError
 from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from planner.implicit import steps as implicit_steps
 from planner.regular import check_regular
-from planner.rotation import schedule
-from planner.stepping import Path, arc_table, chain, march
+from planner.rotation import Carry, reduce_deg, schedule
+from planner.stepping import Path, arc_table, chain_blocks, march
 
 FloatArray = npt.NDArray[np.float64]
 
 ANGLE_TOL_DEG = 1e-9  # a turn at or below this is not made (no rotate event)
 MAX_STEPS = 20_000_000
 EPS_SAMPLES = 9  # samples per move for ε, refined by a parabola through the largest
+BLOCK = 65_536  # events per block of a streamed plan (the default)
+SHORTENED_CHUNK = 256  # steps per block when max_error shortens steps one by one
 
 
 def _check_inputs(
@@ -76,9 +86,9 @@ def _path_of(curve: Curve, direction: int) -> Path:
                 f"the end x = {curve.x_end} is behind the start x = {curve.x0} "
                 f"for D = {direction} (x {way}); swap them or use D = {-direction}"
             )
-        return Path(curve.point, curve.x0, curve.x_end, explicit=True)
+        return Path(curve.point, curve.x0, curve.x_end, explicit=True, why=curve.explain)
     if isinstance(curve, ParametricCurve):
-        return Path(curve.point, curve.t0, curve.t1)
+        return Path(curve.point, curve.t0, curve.t1, why=curve.explain)
     raise PlanError(f"cannot plan on a {type(curve).__name__}")
 
 
@@ -144,13 +154,20 @@ def _deviation_polyline(nx: FloatArray, ny: FloatArray, x: FloatArray, y: FloatA
 
 def _shortened_steps(
     path: Path, ds: float, max_error: float, max_steps: int
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """Step points where each step is Δs or shorter, so that ε ≤ max_error (requirement 4)."""
+) -> Iterator[tuple[FloatArray, FloatArray, FloatArray]]:
+    """Step points where each step is Δs or shorter, so that ε ≤ max_error (requirement 4).
+
+    In blocks of (t, x, y) like :func:`~planner.stepping.chain_blocks`; the first holds the start.
+    """
     t_c = path.t0
     x_c, y_c = path.at(t_c)
-    ts, xs, ys = [t_c], [x_c], [y_c]
+    yield np.array([t_c]), np.array([x_c]), np.array([y_c])
+    count = 0
+    ts: list[float] = []
+    xs: list[float] = []
+    ys: list[float] = []
     while True:
-        if len(ts) > max_steps:
+        if count > max_steps:
             raise PlanError(
                 f"the plan needs more than {max_steps} steps; raise max_steps or use a larger Δs"
             )
@@ -181,7 +198,175 @@ def _shortened_steps(
         ts.append(t_c)
         xs.append(x_c)
         ys.append(y_c)
-    return np.array(ts), np.array(xs), np.array(ys)
+        count += 1
+        if len(ts) == SHORTENED_CHUNK:
+            yield np.array(ts), np.array(xs), np.array(ys)
+            ts, xs, ys = [], [], []
+    if ts:
+        yield np.array(ts), np.array(xs), np.array(ys)
+
+
+#: Blocks of step points with each move's ε: (x, y, ε); x and y begin with the point
+#: the block's first move starts from (the start itself in the first block).
+PointBlocks = Iterator[tuple[FloatArray, FloatArray, FloatArray]]
+
+
+def _param_points(
+    path: Path,
+    blocks: Iterator[tuple[FloatArray, FloatArray, FloatArray]],
+    land_on_end: bool,
+    ds: float,
+) -> PointBlocks:
+    """ε for each block of a p(t) curve's step points, and the landing step if asked."""
+    t_p, x_p, y_p = next(blocks)
+    for t, x, y in blocks:
+        if len(t) == 0:
+            continue
+        tt = np.concatenate((t_p[-1:], t))
+        xx = np.concatenate((x_p[-1:], x))
+        yy = np.concatenate((y_p[-1:], y))
+        yield xx, yy, _deviation_param(path, tt, xx, yy)
+        t_p, x_p, y_p = t, x, y
+    if land_on_end:
+        ex, ey = path.at(path.t1)
+        if math.dist((float(x_p[-1]), float(y_p[-1])), (ex, ey)) > 1e-9 * max(ds, 1.0):
+            tt = np.array([t_p[-1], path.t1])
+            xx, yy = np.array([x_p[-1], ex]), np.array([y_p[-1], ey])
+            yield xx, yy, _deviation_param(path, tt, xx, yy)
+
+
+def _implicit_points(
+    curve: ImplicitCurve, ds: float, direction: int, max_steps: int, land_on_end: bool
+) -> tuple[tuple[float, float], PointBlocks]:
+    px, py, tr = implicit_steps(curve, ds, direction=direction, max_steps=max_steps)
+    end_point = (float(tr.x[-1]), float(tr.y[-1]))
+
+    def gen() -> PointBlocks:
+        x, y = px, py
+        if land_on_end and math.dist((float(x[-1]), float(y[-1])), end_point) > 1e-9 * max(ds, 1.0):
+            x = np.concatenate((x, [end_point[0]]))
+            y = np.concatenate((y, [end_point[1]]))
+        if len(x) >= 2:
+            yield x, y, _deviation_polyline(tr.x, tr.y, x, y)
+
+    return (float(px[0]), float(py[0])), gen()
+
+
+class _Assembler:
+    """Events from consecutive blocks of step points, with the schedule carried between them."""
+
+    def __init__(self, alpha0: float, actuators: int, tol: float, meta: dict[str, Any]) -> None:
+        self.carry = Carry.start(alpha0)
+        self.actuators = actuators
+        self.tol = tol
+        self.meta = meta
+        self.seq = 0
+
+    def block(self, px: FloatArray, py: FloatArray, eps: FloatArray) -> Plan:
+        p = _assemble(
+            px,
+            py,
+            eps,
+            carry=self.carry,
+            actuators=self.actuators,
+            angle_tol_deg=self.tol,
+            meta=self.meta,
+            with_start=self.seq == 0,
+            first=self.seq,
+        )
+        self.carry = p[1]
+        self.seq += len(p[0])
+        return p[0]
+
+
+def _reslice(blocks: Iterator[Plan], size: int) -> Generator[Plan, None, None]:
+    """The same events in blocks of exactly ``size`` (the last one shorter)."""
+    pending: list[Plan] = []
+    count = 0
+    for b in blocks:
+        pending.append(b)
+        count += len(b)
+        while count >= size:
+            whole = pending[0] if len(pending) == 1 else Plan.concat(pending)
+            yield whole.slice(0, size)
+            rest = whole.slice(size)
+            pending = [rest] if len(rest) else []
+            count = len(rest)
+    if count:
+        yield pending[0] if len(pending) == 1 else Plan.concat(pending)
+
+
+def plan_blocks(
+    curve: Curve,
+    *,
+    alpha_deg: float = 120.0,
+    ds: float = 1.0,
+    actuators: int = 3,
+    direction: int = 1,
+    land_on_end: bool = False,
+    max_error: float | None = None,
+    angle_tol_deg: float = ANGLE_TOL_DEG,
+    max_steps: int = MAX_STEPS,
+    block: int = BLOCK,
+) -> Generator[Plan, None, None]:
+    """The plan of :func:`plan`, as consecutive blocks of ``block`` events (the last shorter).
+
+    The inputs and the curve are checked before this returns (a
+    :class:`PlanError` then); a problem met further along the path (a point
+    where the curve stops being finite between the checks' samples, too many
+    steps) is raised by the iterator when the planner reaches it, after the
+    blocks before it.  ``Plan.concat(list(plan_blocks(...)))`` equals
+    ``plan(...)`` bit for bit, for every ``block``.
+    """
+    _check_inputs(alpha_deg, ds, actuators, direction, angle_tol_deg, max_error, max_steps)
+    if isinstance(block, bool) or not isinstance(block, int) or block < 1:
+        raise PlanError(f"the block size must be a whole number ≥ 1, got {block!r}")
+    if not isinstance(curve, Curve):
+        raise PlanError(f"plan() needs a curve (ExplicitCurve, ...), got {type(curve).__name__}")
+    meta: dict[str, Any] = {
+        "curve": curve.describe(),
+        "alpha_deg": float(alpha_deg),
+        "ds": float(ds),
+        "actuators": int(actuators),
+        "direction": int(direction),
+        "land_on_end": bool(land_on_end),
+        "max_error": max_error,
+    }
+    start: tuple[float, float]
+    points: PointBlocks
+    if isinstance(curve, ImplicitCurve):
+        if max_error is not None:
+            raise PlanError("max_error is supported on explicit and parametric curves only")
+        start, points = _implicit_points(curve, ds, direction, max_steps, land_on_end)
+    else:
+        path = _path_of(curve, direction)
+        check_regular(path, ds)
+        _, _, _, s = arc_table(path, 4097)
+        if s[-1] / ds > max_steps:
+            raise PlanError(
+                f"the path is {s[-1]:.6g} long: about {s[-1] / ds:.3g} steps of Δs = {ds}, "
+                f"more than the bound of {max_steps}; use a larger Δs or raise max_steps"
+            )
+        steps = (
+            chain_blocks(path, ds, max_steps=max_steps)
+            if max_error is None
+            else _shortened_steps(path, ds, max_error, max_steps)
+        )
+        start = path.at(path.t0)
+        points = _param_points(path, steps, land_on_end, ds)
+    assembler = _Assembler(reduce_deg(alpha_deg), actuators, angle_tol_deg, meta)
+
+    def events() -> Iterator[Plan]:
+        for px, py, eps in points:
+            yield assembler.block(px, py, eps)
+        if assembler.seq == 0:
+            raise PlanError(
+                f"no intersection ahead of the start ({start[0]:.6g}, {start[1]:.6g}): the whole "
+                f"path to its end lies within Δs = {ds} of it; use a smaller Δs, "
+                f"or land on the end"
+            )
+
+    return _reslice(events(), block)
 
 
 def plan(
@@ -198,8 +383,9 @@ def plan(
 ) -> Plan:
     """Plan the robot's steps along ``curve``.
 
-    ``alpha_deg`` (α): actuator 1's axis to the x axis at the start, degrees;
-    ``ds`` (Δs): the step, in the curve's units; ``actuators`` (c): β = 360°/c;
+    ``alpha_deg`` (α): actuator 1's axis to the x axis at the start, degrees
+    (any finite value: it is reduced exactly modulo 360°); ``ds`` (Δs): the
+    step, in the curve's units; ``actuators`` (c): β = 360°/c;
     ``direction`` (D): 1 — x increases, −1 — x decreases (for parametric curves
     the parameter's range sets the way; for implicit ones D picks the way at the
     start unless the curve has an orientation).  The run stops as the paper's
@@ -207,68 +393,23 @@ def plan(
     ``land_on_end``, which adds a shorter last step onto the end point.
     ``max_error`` shortens any step whose chord would deviate from the curve by
     more than that.  Raises :class:`PlanError` for anything that cannot be planned.
+    The whole plan in memory: :func:`plan_blocks` streams it.
     """
-    _check_inputs(alpha_deg, ds, actuators, direction, angle_tol_deg, max_error, max_steps)
-    if not isinstance(curve, Curve):
-        raise PlanError(f"plan() needs a curve (ExplicitCurve, ...), got {type(curve).__name__}")
-
-    end_point: tuple[float, float]
-    if isinstance(curve, ImplicitCurve):
-        if max_error is not None:
-            raise PlanError("max_error is supported on explicit and parametric curves only")
-        px, py, tr = implicit_steps(curve, ds, direction=direction, max_steps=max_steps)
-        end_point = (float(tr.x[-1]), float(tr.y[-1]))
-
-        def eps_of(x: FloatArray, y: FloatArray) -> FloatArray:
-            return _deviation_polyline(tr.x, tr.y, x, y)
-    else:
-        path = _path_of(curve, direction)
-        check_regular(path, ds)
-        _, _, _, s = arc_table(path, 4097)
-        if s[-1] / ds > max_steps:
-            raise PlanError(
-                f"the path is {s[-1]:.6g} long: about {s[-1] / ds:.3g} steps of Δs = {ds}, "
-                f"more than the bound of {max_steps}; use a larger Δs or raise max_steps"
-            )
-        if max_error is None:
-            pt, px, py = chain(path, ds, max_steps=max_steps)
-        else:
-            pt, px, py = _shortened_steps(path, ds, max_error, max_steps)
-        end_point = path.at(path.t1)
-
-        def eps_of(x: FloatArray, y: FloatArray) -> FloatArray:
-            t = pt if len(pt) == len(x) else np.concatenate((pt, [path.t1]))
-            return _deviation_param(path, t, x, y)
-
-    if land_on_end:
-        gap = math.dist((float(px[-1]), float(py[-1])), end_point)
-        if gap > 1e-9 * max(ds, 1.0):
-            px = np.concatenate((px, [end_point[0]]))
-            py = np.concatenate((py, [end_point[1]]))
-    if len(px) < 2:
-        raise PlanError(
-            f"no intersection ahead of the start ({px[0]:.6g}, {py[0]:.6g}): the whole path to "
-            f"its end lies within Δs = {ds} of it; use a smaller Δs, or land on the end"
+    blocks = list(
+        plan_blocks(
+            curve,
+            alpha_deg=alpha_deg,
+            ds=ds,
+            actuators=actuators,
+            direction=direction,
+            land_on_end=land_on_end,
+            max_error=max_error,
+            angle_tol_deg=angle_tol_deg,
+            max_steps=max_steps,
+            block=BLOCK,
         )
-    eps = eps_of(px, py)
-    meta: dict[str, Any] = {
-        "curve": curve.describe(),
-        "alpha_deg": float(alpha_deg),
-        "ds": float(ds),
-        "actuators": int(actuators),
-        "direction": int(direction),
-        "land_on_end": bool(land_on_end),
-        "max_error": max_error,
-    }
-    return assemble(
-        px,
-        py,
-        eps,
-        alpha_deg=alpha_deg,
-        actuators=actuators,
-        angle_tol_deg=angle_tol_deg,
-        meta=meta,
     )
+    return blocks[0] if len(blocks) == 1 else Plan.concat(blocks)
 
 
 def assemble(
@@ -282,16 +423,43 @@ def assemble(
     meta: dict[str, Any] | None = None,
 ) -> Plan:
     """Events from the step points: start, then (rotate?, move) per step, as columns."""
+    return _assemble(
+        px,
+        py,
+        eps,
+        carry=Carry.start(alpha_deg),
+        actuators=actuators,
+        angle_tol_deg=angle_tol_deg,
+        meta=meta,
+        with_start=True,
+        first=0,
+    )[0]
+
+
+def _assemble(
+    px: FloatArray,
+    py: FloatArray,
+    eps: FloatArray,
+    *,
+    carry: Carry,
+    actuators: int,
+    angle_tol_deg: float,
+    meta: dict[str, Any] | None,
+    with_start: bool,
+    first: int,
+) -> tuple[Plan, Carry]:
+    """Events of the moves px[k] → px[k+1]: (rotate?, move) each, after a start row if asked."""
     dx, dy = np.diff(px), np.diff(py)
     phi = np.degrees(np.arctan2(dy, dx)) % 360.0  # eqs. 6–7, in [0°, 360°)
-    sched = schedule(phi, alpha_deg, actuators, angle_tol_deg)
+    sched = schedule(phi, carry.alpha_deg, actuators, angle_tol_deg, carry)
     n = len(phi)
     turned = sched.turned
+    head = 1 if with_start else 0
     # Row of each step's move: after the start row and every earlier rotate/move.
     per_step = 1 + turned.astype(np.int64)
-    move_row = np.cumsum(per_step)
+    move_row = np.cumsum(per_step) - (1 - head)
     rot_row = move_row[turned] - 1
-    total = 1 + n + int(turned.sum())
+    total = head + n + int(turned.sum())
 
     kind = np.full(total, KIND_MOVE, dtype=np.int8)
     actuator = np.zeros(total, dtype=np.int64)
@@ -303,8 +471,9 @@ def assemble(
     alpha = np.empty(total)
     error = np.zeros(total)
 
-    kind[0] = KIND_START
-    x[0], y[0], alpha[0] = px[0], py[0], alpha_deg % 360.0
+    if with_start:
+        kind[0] = KIND_START
+        x[0], y[0], alpha[0] = px[0], py[0], carry.alpha_deg
 
     kind[rot_row] = KIND_ROTATE
     actuator[rot_row] = sched.actuator[turned]
@@ -320,6 +489,19 @@ def assemble(
     y[move_row] = py[1:]
     alpha[move_row] = sched.alpha_deg
     error[move_row] = eps
-    return Plan(
-        kind, actuator, direction, theta, ds_col, x, y, alpha, error, actuators=actuators, meta=meta
+    plan_block = Plan(
+        kind,
+        actuator,
+        direction,
+        theta,
+        ds_col,
+        x,
+        y,
+        alpha,
+        error,
+        actuators=actuators,
+        meta=meta,
+        first=first,
     )
+    assert sched.carry is not None
+    return plan_block, sched.carry

@@ -42,8 +42,8 @@ def check_regular(path: Path, ds: float) -> None:
         k = int(np.argmax(~finite))
         raise PlanError(
             f"the curve is not finite at {_where(path, float(t[k]))} "
-            f"(x = {x[k]:.6g}, y = {y[k]:.6g}); the robot needs a defined path "
-            f"from start to end"
+            f"(x = {x[k]:.6g}, y = {y[k]:.6g}){path.not_finite(float(t[k]))}; the robot needs "
+            f"a defined path from start to end"
         )
     _check_jumps(path, t, x, y, ds)
     _check_kinks(path, t, x, y)
@@ -72,7 +72,10 @@ def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: fl
     final = np.hypot(xb - xa, yb - ya)
     if not np.all(np.isfinite(final)):
         k = int(np.argmax(~np.isfinite(final)))
-        raise PlanError(f"the curve is not finite near {_where(path, float(a[k]))}")
+        raise PlanError(
+            f"the curve is not finite near {_where(path, float(a[k]))}"
+            + path.not_finite(float(a[k]))
+        )
     jumps = final > np.maximum(1e-3 * ds, 1e-9 * np.maximum(1.0, np.abs(ya)))
     jumps &= final > 0.25 * start_chord
     if jumps.any():

@@ -18,6 +18,7 @@ it where floating point leaves the choice tied.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -46,6 +47,7 @@ class Schedule:
     actuator: IntArray
     alpha_deg: FloatArray
     turned: npt.NDArray[np.bool_]
+    carry: Carry | None = None  # the state after the last move (for the next block)
 
 
 def theta_matrix(alpha_deg: float, phi_deg: float, c: int) -> FloatArray:
@@ -83,27 +85,82 @@ def schedule_reference(
     return Schedule(theta, direction, actuator, alpha_out, turned)
 
 
-def schedule(phi_deg: FloatArray, alpha0_deg: float, c: int, tol_deg: float = 0.0) -> Schedule:
+@dataclass(frozen=True, slots=True)
+class Carry:
+    """Where the schedule stands between blocks of moves.
+
+    ``alpha_deg``: actuator 1's axis now, in [0, 360); ``ref_deg``: the heading
+    of the last move that turned (α itself before any turn), whose residue
+    modulo β the next turn starts from; ``m``: the 0-based actuator of the last
+    turn (None before any turn).
+    """
+
+    alpha_deg: float
+    ref_deg: float
+    m: int | None = None
+
+    @classmethod
+    def start(cls, alpha0_deg: float) -> Carry:
+        alpha = reduce_deg(alpha0_deg)
+        return cls(alpha, alpha, None)
+
+
+def reduce_deg(angle: float) -> float:
+    """``angle`` modulo 360° in [0, 360), exactly (``math.fmod`` does not round)."""
+    r = math.fmod(float(angle), 360.0)
+    if r < 0:
+        r += 360.0  # rounds only for |r| below 360° · 2⁻⁵³
+    return 0.0 if r >= 360.0 else r
+
+
+def _mod360(a: FloatArray) -> FloatArray:
+    r: FloatArray = np.mod(a, 360.0)
+    return np.where(r >= 360.0, 0.0, r)
+
+
+def schedule(
+    phi_deg: FloatArray,
+    alpha0_deg: float,
+    c: int,
+    tol_deg: float = 0.0,
+    carry: Carry | None = None,
+) -> Schedule:
     """The rotation schedule of moves with headings ``phi_deg`` (degrees), vectorised.
 
     Equal to :func:`schedule_reference` (the tests hold it so); a turn at or
     below ``tol_deg`` is not made, and the next turn starts from where the
-    robot really points.
+    robot really points.  ``carry`` continues the schedule of earlier moves
+    (``Schedule.carry``): a plan scheduled block by block is the same, bit for
+    bit, as one scheduled at once, because no value accumulates along the
+    plan.  After a turn the chosen actuator j points along φ, so α is
+    φ − β(j − 1) modulo 360° (eq. 12 without the running sum's rounding); j
+    itself is kept as an integer, advanced by the whole number of sectors each
+    turn moves it.
     """
     phi = np.asarray(phi_deg, dtype=np.float64)
+    state = carry if carry is not None else Carry.start(alpha0_deg)
     n = len(phi)
-    if n == 0:
-        return schedule_reference(phi, alpha0_deg, c, tol_deg)
     beta = 360.0 / c
-    # α before move i, modulo β: the heading of the last move that turned (α0 at first).
-    # Which moves turn depends on that, so iterate on the set of turns: it settles
-    # in one or two passes, since a skipped turn changes the next θ by ≤ tol.
+    if n == 0:
+        empty = np.zeros(0)
+        return Schedule(
+            empty,
+            np.zeros(0, dtype=np.int8),
+            np.zeros(0, dtype=np.int64),
+            empty,
+            np.zeros(0, dtype=np.bool_),
+            state,
+        )
+    # The reference before move i, modulo β: the heading of the last move that turned
+    # (the carried reference at first).  Which moves turn depends on that, so iterate
+    # on the set of turns: it settles in one or two passes, since a skipped turn
+    # changes the next θ by ≤ tol.
     turned = np.ones(n, dtype=np.bool_)
     for _ in range(8):
         idx = np.where(turned, np.arange(n), -1)
         last = np.maximum.accumulate(idx)
         prev_last = np.concatenate(([-1], last[:-1]))
-        ref = np.where(prev_last >= 0, phi[np.maximum(prev_last, 0)], alpha0_deg)
+        ref = np.where(prev_last >= 0, phi[np.maximum(prev_last, 0)], state.ref_deg)
         r_cw = (ref - phi) % beta  # the smallest clockwise entry of Θ
         r_ccw = (phi - ref) % beta  # the smallest counterclockwise entry
         cw = r_cw <= r_ccw
@@ -113,20 +170,67 @@ def schedule(phi_deg: FloatArray, alpha0_deg: float, c: int, tol_deg: float = 0.
             break
         turned = new_turned
     else:  # pragma: no cover - the set of turns did not settle: take the paper's loop
-        return schedule_reference(phi, alpha0_deg, c, tol_deg)
+        return _reference_with_carry(phi, state, c, tol_deg)
     ties = np.abs(r_cw - r_ccw) < TIE_EPS
     ties &= theta > tol_deg
     if np.any(ties):
         # Equal cw and ccw turns (θ = β/2): the paper's matrix order decides.
-        return schedule_reference(phi, alpha0_deg, c, tol_deg)
-    signed = np.where(turned, np.where(cw, -theta, theta), 0.0)
-    alpha = alpha0_deg + np.cumsum(signed)
-    # The actuator whose axis points along φ after the turn (or nearest it, if none).
+        return _reference_with_carry(phi, state, c, tol_deg)
+    signed = np.where(cw, -theta, theta)
+    turns = np.nonzero(turned)[0]
+    m_turn = np.zeros(len(turns), dtype=np.int64)
+    if len(turns):
+        phi_t = phi[turns]
+        if state.m is None:
+            # The first turn of the plan: α0 + θ, and the actuator that lands on φ.
+            a1 = state.alpha_deg + float(signed[turns[0]])
+            m_first = int(np.rint(((phi_t[0] - a1) % 360.0) / beta)) % c
+            phi_p = np.concatenate(([phi_t[0]], phi_t[:-1]))
+            q = np.rint((phi_t - phi_p - signed[turns]) / beta).astype(np.int64)
+            q[0] = m_first
+            m_turn = np.cumsum(q) % c
+        else:
+            phi_p = np.concatenate(([state.ref_deg], phi_t[:-1]))
+            q = np.rint((phi_t - phi_p - signed[turns]) / beta).astype(np.int64)
+            m_turn = (state.m + np.cumsum(q)) % c
+    alpha_turn = _mod360(phi[turns] - beta * m_turn) if len(turns) else np.zeros(0)
+    # α after each move: that of the last turn so far (the carried α before any).
+    after = np.maximum.accumulate(np.where(turned, np.arange(n), -1))
+    slot = np.cumsum(turned) - 1  # index into `turns` of the last turn so far
+    alpha = np.where(
+        after >= 0, alpha_turn[np.maximum(slot, 0)] if len(turns) else 0.0, state.alpha_deg
+    )
+    # The actuator: the turned one, else the one whose axis is nearest φ.
     j0 = np.rint(((phi - alpha) % 360.0) / beta).astype(np.int64) % c
+    if len(turns):
+        j0[turns] = m_turn
+    new_carry = (
+        Carry(float(alpha_turn[-1]), float(phi[turns[-1]]), int(m_turn[-1]))
+        if len(turns)
+        else state
+    )
     return Schedule(
         np.where(turned, theta, 0.0),
         np.where(cw, DIR_CW, DIR_CCW).astype(np.int8),
         j0 + 1,
-        alpha % 360.0,
+        alpha,
         turned,
+        new_carry,
+    )
+
+
+def _reference_with_carry(phi: FloatArray, state: Carry, c: int, tol_deg: float) -> Schedule:
+    """The paper's loop from a carried state (ties), with the carry it leaves."""
+    s = schedule_reference(phi, state.alpha_deg, c, tol_deg)
+    turns = np.nonzero(s.turned)[0]
+    if len(turns) == 0:
+        return s
+    k = int(turns[-1])
+    return Schedule(
+        s.theta_deg,
+        s.direction,
+        s.actuator,
+        s.alpha_deg,
+        s.turned,
+        Carry(float(s.alpha_deg[k]), float(phi[k]), int(s.actuator[k]) - 1),
     )

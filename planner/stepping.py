@@ -27,7 +27,7 @@ Two solvers, one answer:
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -62,6 +62,12 @@ class Path:
     t0: float
     t1: float
     explicit: bool = False
+    why: Callable[[float], str] | None = None  # which sub-expression is not finite at t
+
+    def not_finite(self, t: float) -> str:
+        """ "; <why>" for a message about a point where the curve is not finite ("" if unknown)."""
+        why = self.why(t) if self.why is not None else ""
+        return f"; {why}" if why else ""
 
     @property
     def sgn(self) -> int:
@@ -166,9 +172,11 @@ def march(
         xs, ys = path.point(ts)
         if not (np.all(np.isfinite(xs)) and np.all(np.isfinite(ys))):
             bad = int(np.argmax(~(np.isfinite(xs) & np.isfinite(ys))))
+            var = "x" if path.explicit else "t"
             raise PlanError(
-                f"the curve is not finite at t = {ts[bad]:.6g} "
+                f"the curve is not finite at {var} = {ts[bad]:.6g} "
                 f"(x = {xs[bad]:.6g}, y = {ys[bad]:.6g}), on the way from ({xi:.6g}, {yi:.6g})"
+                + path.not_finite(float(ts[bad]))
             )
         xa, ya = path.at(t_a)
         seg = np.hypot(
@@ -222,30 +230,91 @@ def arc_table(path: Path, n: int) -> tuple[FloatArray, FloatArray, FloatArray, F
     """
     t = np.linspace(path.t0, path.t1, n)
     x, y = path.point(t)
-    s = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
+    s = _cumulative(x, y)
     if s[-1] > 0:
         t = np.interp(np.linspace(0.0, s[-1], n), s, t)
         t[0], t[-1] = path.t0, path.t1
         x, y = path.point(t)
-        s = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))))
+        s = _cumulative(x, y)
     return t, x, y, s
 
 
-def _derivative(path: Path, t: FloatArray) -> tuple[FloatArray, FloatArray]:
-    """dp/dt by central differences (one vectorised call)."""
-    h = 1e-6 * np.maximum(1.0, np.abs(t))
+def _cumulative(x: FloatArray, y: FloatArray) -> FloatArray:
+    s = np.empty(len(x))
+    s[0] = 0.0
+    np.cumsum(np.hypot(np.diff(x), np.diff(y)), out=s[1:])
+    return s
+
+
+def _ulp(x: FloatArray, y: FloatArray) -> float:
+    """The rounding of the coordinates: 2⁻⁵² of the largest of them (at least of 1e-300)."""
+    return 2.2e-16 * max(float(np.max(np.abs(x))), float(np.max(np.abs(y))), 1e-300)
+
+
+@dataclass(slots=True)
+class _Window:
+    """The path ahead of t_c sampled at about equal arc length (the chain's guesses and checks)."""
+
+    t: FloatArray
+    x: FloatArray
+    y: FloatArray
+    s: FloatArray
+    to_end: bool  # the window reaches the path's end
+
+
+def _window(path: Path, t_c: float, length: float, n: int, rate: float) -> tuple[_Window, float]:
+    """``length`` of arc ahead of t_c (or less, at the end) on n points; and t per unit arc.
+
+    ``rate`` (t per unit of arc) guesses how far in t that length reaches; it is
+    corrected while the window grows, and returned for the next window.
+    """
+    sgn = path.sgn
+    far = abs(path.t1 - t_c)
+    for _ in range(60):
+        span = min(far, length * rate * 1.1)
+        to_end = span >= far
+        t_hi = path.t1 if to_end else t_c + sgn * span
+        t = np.linspace(t_c, t_hi, n)
+        x, y = path.point(t)
+        s = _cumulative(x, y)
+        if not np.isfinite(s[-1]):
+            break  # the chain's solver and the march report where
+        if s[-1] >= length or to_end:
+            if s[-1] > 0:
+                keep = min(length, float(s[-1]))
+                t2 = np.interp(np.linspace(0.0, keep, n), s, t)
+                t2[0] = t_c
+                if keep == s[-1]:
+                    t2[-1] = t_hi
+                x, y = path.point(t2)
+                t = t2
+                s = _cumulative(x, y)
+                rate = abs(float(t[-1]) - t_c) / max(float(s[-1]), 1e-300)
+            return _Window(t, x, y, s, to_end and s[-1] <= length), rate
+        rate *= 4.0 if s[-1] <= 0 else min(4.0, 1.2 * length / float(s[-1]))
+    return _Window(t, x, y, s, True), rate
+
+
+def _derivative(path: Path, t: FloatArray, h: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """dp/dt by central differences of half-width h (one vectorised call)."""
     xs, ys = path.point(np.concatenate((t + h, t - h)))
     n = len(t)
     return (xs[:n] - xs[n:]) / (2 * h), (ys[:n] - ys[n:]) / (2 * h)
 
 
 def _solve_chain(
-    path: Path, t_start: float, guesses: FloatArray, ds: float
+    path: Path, t_start: float, guesses: FloatArray, ds: float, h: FloatArray
 ) -> tuple[FloatArray, FloatArray, FloatArray, bool]:
-    """Newton on the whole chain |p(t_k) − p(t_{k−1})| = Δs, t_0 = t_start fixed."""
+    """Newton on the whole chain |p(t_k) − p(t_{k−1})| = Δs, t_0 = t_start fixed.
+
+    The Jacobian is taken once, at the guesses (a simplified Newton: the
+    guesses are within a small fraction of a step of the roots, so each
+    iteration still gains several digits).
+    """
     t = np.concatenate(([t_start], guesses))
     ok = False
     x = y = t
+    px, py = _derivative(path, t, h)
     for _ in range(NEWTON_ITERS):
         x, y = path.point(t)
         dx, dy = np.diff(x), np.diff(y)
@@ -253,19 +322,17 @@ def _solve_chain(
         if not np.all(np.isfinite(g)):
             return t[1:], x[1:], y[1:], False
         # Converged: chords equal Δs to 1e-12 of Δs, or to the rounding of the coordinates.
-        scale = max(1.0, float(np.max(np.abs(x))), float(np.max(np.abs(y))))
-        if np.max(np.abs(g)) <= 2 * ds * (REL_TOL * ds + 16 * 2.2e-16 * scale):
+        if np.max(np.abs(g)) <= 2 * ds * (REL_TOL * ds + 16 * _ulp(x, y)):
             ok = True
             break
-        px, py = _derivative(path, t)
         a = 2 * (dx * px[1:] + dy * py[1:])  # ∂g_k/∂t_k
         b = -2 * (dx * px[:-1] + dy * py[:-1])  # ∂g_k/∂t_{k−1}
         with np.errstate(all="ignore"):
             c = -b / a
             d = -g / a
             # δ_k = c_k δ_{k−1} + d_k, δ_0 = 0: δ = C · cumsum(d / C), C = cumprod(c).
-            cc = np.concatenate(([1.0], c[1:]))
-            C = np.cumprod(cc)
+            c[0] = 1.0
+            C = np.cumprod(c)
             delta = C * np.cumsum(d / C)
         if not np.all(np.isfinite(delta)):
             return t[1:], x[1:], y[1:], False
@@ -275,53 +342,46 @@ def _solve_chain(
     return t[1:], x[1:], y[1:], ok
 
 
-def chain(
+def chain_blocks(
     path: Path, ds: float, *, max_steps: int, paper_rule: bool = True
-) -> tuple[FloatArray, FloatArray, FloatArray]:
-    """All step points from t0 to the end: (t, x, y) including the start.
+) -> Iterator[tuple[FloatArray, FloatArray, FloatArray]]:
+    """The step points from t0 to the end, in blocks of (t, x, y); the first holds the start.
 
-    The fast solver: chunks of :data:`CHUNK` steps by Newton on the chain,
-    checked point by point, with :func:`march` for any point that fails its
-    checks and for the last steps before the end.
+    The fast solver: windows of :data:`CHUNK` steps solved by Newton on the
+    chain, checked point by point, with :func:`march` for any point that fails
+    its checks and for the last steps before the end.  Every window is local
+    (it samples only the path ahead of the robot), so the work per step does not
+    grow with the path; every check is scaled to the coordinates' rounding, so
+    it holds however small Δs is beside them.
     """
     x0, y0 = path.at(path.t0)
-    ts: list[FloatArray] = [np.array([path.t0])]
-    xs: list[FloatArray] = [np.array([x0])]
-    ys: list[FloatArray] = [np.array([y0])]
+    yield np.array([path.t0]), np.array([x0]), np.array([y0])
     count = 0
     t_c = path.t0
     sgn = path.sgn
+    rate = _initial_rate(path, ds)
     while True:
         if count > max_steps:
             raise PlanError(
                 f"the plan needs more than {max_steps} steps; raise max_steps or use a larger Δs"
             )
-        # The remaining path, sampled densely in arc length.
-        remaining = Path(path.point, t_c, path.t1, path.explicit)
-        coarse_t, _, _, coarse_s = arc_table(remaining, 2049)
-        length = float(coarse_s[-1])
-        k_fast = min(CHUNK, int(length / ds) - 2)
-        done_fast = 0
-        if k_fast >= 4:
-            span = min(length, (k_fast + 2) * ds * 1.05)
-            t_hi = float(np.interp(span, coarse_s, coarse_t))
-            grid_t, grid_x, grid_y, grid_s = arc_table(
-                Path(path.point, t_c, t_hi, path.explicit), GRID_PER_STEP * (k_fast + 2) + 1
-            )
-            guess = np.interp(ds * np.arange(1, k_fast + 1), grid_s, grid_t)
-            t_k, x_k, y_k, converged = _solve_chain(path, t_c, guess, ds)
+        want = CHUNK + 2
+        win, rate = _window(path, t_c, want * ds * 1.05, GRID_PER_STEP * want + 1, rate)
+        length = float(win.s[-1])
+        k_fast = min(CHUNK, int(length / ds) - 2) if win.to_end else CHUNK
+        good = 0
+        if k_fast >= 4 and np.isfinite(length):
+            guess = np.interp(ds * np.arange(1, k_fast + 1), win.s, win.t)
+            h = np.maximum(np.abs(np.diff(np.concatenate(([t_c], guess)))), 1e-300) * 0.25
+            h = np.concatenate((h[:1], h))
+            t_k, x_k, y_k, converged = _solve_chain(path, t_c, guess, ds, h)
             if converged:
-                good = _check_chain(
-                    path, t_c, t_k, x_k, y_k, grid_t, grid_x, grid_y, ds, paper_rule
-                )
-                done_fast = good
+                good = _check_chain(path, t_c, t_k, x_k, y_k, win, ds, paper_rule)
                 if good:
-                    ts.append(t_k[:good])
-                    xs.append(x_k[:good])
-                    ys.append(y_k[:good])
+                    yield t_k[:good], x_k[:good], y_k[:good]
                     t_c = float(t_k[good - 1])
                     count += good
-        if done_fast == k_fast and k_fast >= 4:
+        if good == k_fast and k_fast >= 4:
             continue
         # One careful step (a point that failed its checks, or the path's end).
         nxt = march(path, t_c, ds, paper_rule=paper_rule)
@@ -330,12 +390,30 @@ def chain(
         t_n, x_n, y_n = nxt
         if (t_n - t_c) * sgn <= 0:
             break
-        ts.append(np.array([t_n]))
-        xs.append(np.array([x_n]))
-        ys.append(np.array([y_n]))
+        yield np.array([t_n]), np.array([x_n]), np.array([y_n])
         t_c = t_n
         count += 1
-    return np.concatenate(ts), np.concatenate(xs), np.concatenate(ys)
+
+
+def _initial_rate(path: Path, ds: float) -> float:
+    """t per unit of arc near the start (a first guess for the windows)."""
+    probe = max(1e-9 * max(1.0, abs(path.t0)), min(abs(path.t1 - path.t0), ds) * 1e-3)
+    x0, y0 = path.at(path.t0)
+    x1, y1 = path.at(path.t0 + path.sgn * probe)
+    moved = math.hypot(x1 - x0, y1 - y0)
+    return probe / moved if math.isfinite(moved) and moved > 0 else 1.0
+
+
+def chain(
+    path: Path, ds: float, *, max_steps: int, paper_rule: bool = True
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """All step points from t0 to the end: (t, x, y) including the start."""
+    blocks = list(chain_blocks(path, ds, max_steps=max_steps, paper_rule=paper_rule))
+    return (
+        np.concatenate([b[0] for b in blocks]),
+        np.concatenate([b[1] for b in blocks]),
+        np.concatenate([b[2] for b in blocks]),
+    )
 
 
 def _check_chain(
@@ -344,38 +422,40 @@ def _check_chain(
     t: FloatArray,
     x: FloatArray,
     y: FloatArray,
-    grid_t: FloatArray,
-    grid_x: FloatArray,
-    grid_y: FloatArray,
+    win: _Window,
     ds: float,
     paper_rule: bool,
 ) -> int:
-    """How many leading points of a solved chain pass every check."""
+    """How many leading points of a solved chain pass every check.
+
+    The tolerances are 1e-9 of Δs plus a few roundings of the coordinates: a
+    chord between points near (4, 16) cannot be known better than ~1e-14
+    however small Δs is.
+    """
     sgn = path.sgn
     x_start, y_start = path.at(t_start)
     x_prev = np.concatenate(([x_start], x[:-1]))
     y_prev = np.concatenate(([y_start], y[:-1]))
     t_prev = np.concatenate(([t_start], t[:-1]))
+    slack = 1e-9 * ds + 64 * _ulp(x, y)
     bad = (t - t_prev) * sgn <= 0  # ahead
     bad |= (t - path.t1) * sgn > 0  # within the path
     chord = np.hypot(x - x_prev, y - y_prev)
-    bad |= np.abs(chord - ds) > 1e-9 * ds
+    bad |= np.abs(chord - ds) > slack
     if path.explicit:
-        bad |= np.abs(x - x_prev) > ds * (1 + 1e-12)
+        bad |= np.abs(x - x_prev) > ds + slack
         if paper_rule:
             y_f = path.point(x_prev + sgn * ds)[1]
-            d_y = np.where(y_f - y_prev >= 0, 1, -1)
-            r_y = np.where(y - y_prev >= 0, 1, -1)
-            bad |= d_y != r_y
+            bad |= (y_f - y_prev >= 0) != (y - y_prev >= 0)
     # No earlier crossing: every dense-sample point strictly inside a step lies
     # inside that step's circle.
     order = t * sgn
-    step = np.searchsorted(order, grid_t * sgn, side="left")
+    step = np.searchsorted(order, win.t * sgn, side="left")
     inside = step < len(t)
     step = np.minimum(step, len(t) - 1)
-    strictly = inside & ((grid_t - t_prev[step]) * sgn > 0) & ((t[step] - grid_t) * sgn > 0)
-    dist2 = (grid_x - x_prev[step]) ** 2 + (grid_y - y_prev[step]) ** 2
-    escaped = strictly & (dist2 > (ds * (1 + 1e-9)) ** 2)
+    strictly = inside & ((win.t - t_prev[step]) * sgn > 0) & ((t[step] - win.t) * sgn > 0)
+    dist2 = (win.x - x_prev[step]) ** 2 + (win.y - y_prev[step]) ** 2
+    escaped = strictly & (dist2 > (ds + slack) ** 2)
     if escaped.any():
         bad[np.unique(step[escaped])] = True
     if not bad.any():

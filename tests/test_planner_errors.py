@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
+from fractions import Fraction
 
+import numpy as np
 import pytest
 
 from planner import ExplicitCurve, Expression, ImplicitCurve, ParametricCurve, PlanError, plan
@@ -155,10 +158,172 @@ def cli(*args: str) -> subprocess.CompletedProcess[str]:
     ],
 )
 def test_cli_bad_input_is_one_line_and_exit_2(args: list[str], message: str) -> None:
-    result = cli(*args)
+    assert_one_line_exit_2(cli(*args), message)
+
+
+def assert_one_line_exit_2(result: subprocess.CompletedProcess[str], message: str) -> None:
     assert result.returncode == 2, result.stderr
     assert "Traceback" not in result.stderr
+    assert "internal error" not in result.stderr
     lines = result.stderr.strip().splitlines()
     assert len(lines) == 1, result.stderr
-    assert __import__("re").search(message, lines[0]), lines[0]
+    assert re.search(message, lines[0]), lines[0]
     assert result.stdout == ""
+
+
+# -- float64 only: expressions that overflow, divide by zero or leave the reals -------------
+
+
+@pytest.mark.parametrize(
+    ("text", "message"),
+    [
+        ("9**9**9", r"'9\*\*9\*\*9' overflows float64 for every x"),
+        ("0/0", r"'0/0' divides by zero for every x"),
+        ("1%0", r"'1%0' takes a remainder modulo zero"),
+        ("x + 1/0", r"'1/0' divides by zero for every x"),
+        ("10**400", r"'10\*\*400' overflows float64"),
+        ("e**1000", r"'e\*\*1000' overflows float64"),
+        ("(-8)**(1/3)+x", r"'\(-8\)\*\*\(1/3\)' is not a real number .*complex"),
+        ("sqrt(-1)*x", r"'sqrt\(-1\)' is not a real number"),
+        ("x*0**-1", r"'0\*\*-1' divides by zero"),
+        ("asin(2)+x", r"'asin\(2\)' is not a real number"),
+        ("1e400*x", r"the number 1e400 .* beyond float64"),
+        ("1" * 400 + "*x", r"the number 1111.* beyond float64"),
+    ],
+)
+def test_constant_sub_expressions_that_are_not_finite_are_refused_at_once(
+    text: str, message: str
+) -> None:
+    # Every number is a float64: 9**9**9 is an overflow found at parse time, not a
+    # Python big integer computed for ever.
+    with pytest.raises(PlanError, match=message):
+        Expression(text, ("x",))
+
+
+def test_a_complex_result_is_never_truncated_to_its_real_part() -> None:
+    # (-8)**(1/3) is complex in Python; in float64 it is NaN, and it is named.
+    with pytest.raises(PlanError, match="not a real number"):
+        plan(ExplicitCurve("(-8)**(1/3) + x", -1, 1))
+    f = Expression("(x - 1)**(1/3)", ("x",))
+    assert math.isnan(float(f(0.0)))
+    assert "a negative number to a fractional power" in f.explain(0.0)
+    assert f.explain(2.0) == ""
+
+
+@pytest.mark.parametrize(
+    ("curve", "message"),
+    [
+        (ExplicitCurve("log(x)", -1, 1), r"not finite at x = -1 .*'log\(x\)' is not a real "),
+        (ExplicitCurve("1/x", -1, 1), r"not finite at x = 0 .*'1/x' divides by zero at x = 0"),
+        (ExplicitCurve("exp(1000*x)", 0, 1), r"'exp\(1000\*x\)' overflows float64 at x = 0\.7"),
+        (ExplicitCurve("x + 1/(x - 0.5)", 0, 1), r"'1/\(x - 0\.5\)' divides by zero at x = 0\.5"),
+        (
+            ParametricCurve("t", "1/(t - 0.25)", 0, 1),
+            r"not finite at t = 0\.25 .*y\(t\): '1/\(t - 0\.25\)' divides by zero at t = 0\.25",
+        ),
+    ],
+)
+def test_the_sub_expression_and_the_point_where_a_curve_stops_being_finite_are_named(
+    curve: ExplicitCurve | ParametricCurve, message: str
+) -> None:
+    with pytest.raises(PlanError, match=message):
+        plan(curve, ds=0.1)
+
+
+def test_implicit_f_not_finite_at_the_start_is_named() -> None:
+    with pytest.raises(PlanError, match=r"not finite at the start .*'log\(x\)' .* x = -1, y = 0"):
+        plan(ImplicitCurve("log(x) + y", start=(-1, 0)), ds=0.1)
+
+
+# -- α of any size, starts off the curve ---------------------------------------------------
+
+
+def test_a_huge_alpha_is_reduced_exactly_and_the_axes_stay_on_the_moves() -> None:
+    # 1e17 is exactly 10**17, and 10**17 mod 360 = 280.
+    p = plan(ExplicitCurve("x**2", -2, 2), alpha_deg=1e17, ds=0.25)
+    assert p.alpha_deg[0] == 280.0
+    q = plan(ExplicitCurve("x**2", -2, 2), alpha_deg=280.0, ds=0.25)
+    for name in ("kind", "actuator", "direction", "theta_deg", "alpha_deg"):
+        np.testing.assert_array_equal(getattr(p, name), getattr(q, name))
+    for alpha in (-1e300, 1e300, -1e-300, 359.99999999999994, -720.0):
+        r = plan(ExplicitCurve("x**2", -2, 2), alpha_deg=alpha, ds=0.25)
+        assert 0.0 <= r.alpha_deg[0] < 360.0
+        exact = float(Fraction(alpha) % 360)  # the exact residue, rounded once
+        assert r.alpha_deg[0] == (0.0 if exact == 360.0 else exact)
+        moves = r.kind == 2
+        beta = 360.0 / r.actuators
+        px, py = r.points()
+        phi = np.degrees(np.arctan2(np.diff(py), np.diff(px)))
+        axis = r.alpha_deg[moves] + beta * (r.actuator[moves] - 1)
+        assert np.all(np.abs((axis - phi + 180) % 360 - 180) < 1e-9)
+
+
+@pytest.mark.parametrize(
+    ("curve", "message"),
+    [
+        (
+            ImplicitCurve("x**2 + y**2 - 1", start=(100, 0)),
+            r"the start \(100, 0\) is 99 from the curve .* within one step Δs = 0\.1",
+        ),
+        (
+            ImplicitCurve("x**2 + y**2 - 1", start=(1, 0), end=(0, -3)),
+            r"the end \(0, -3\) is 2 from the curve .*\(0, -1\)",
+        ),
+    ],
+)
+def test_an_implicit_start_or_end_off_the_curve_is_refused_with_its_distance(
+    curve: ImplicitCurve, message: str
+) -> None:
+    with pytest.raises(PlanError, match=message):
+        plan(curve, ds=0.1)
+    # Within one step it is projected onto the curve.
+    near = ImplicitCurve("x**2 + y**2 - 1", start=(1.05, 0))
+    p = plan(near, ds=0.1)
+    assert p.x[0] == pytest.approx(1.0, abs=1e-12)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["plan", "--curve", "9**9**9"], r"'9\*\*9\*\*9' overflows float64"),
+        (["plan", "--curve", "0/0"], r"'0/0' divides by zero"),
+        (["plan", "--curve", "1%0"], r"'1%0' takes a remainder modulo zero"),
+        (["plan", "--curve", "x + 1/0"], r"'1/0' divides by zero"),
+        (["plan", "--curve", "10**400"], r"'10\*\*400' overflows float64"),
+        (["plan", "--curve", "e**1000"], r"'e\*\*1000' overflows float64"),
+        (["plan", "--curve", "(-8)**(1/3)+x"], r"is not a real number"),
+        (["plan", "--curve", "1/(x-0.5)"], r"'1/\(x-0\.5\)' divides by zero at x = 0\.5"),
+        (["plan", "--x0", "2*pi*q"], r"argument --x0: .*unknown name 'q'"),
+        (["plan", "--t0", "9**9**9"], r"argument --t0: .*overflows float64"),
+        (["plan", "--start", "1,2,3", "--implicit", "x"], r"argument --start: expected X,Y"),
+        (
+            ["plan", "--implicit", "x**2+y**2-1", "--start", "100,0"],
+            r"the start \(100, 0\) is 99 from the curve",
+        ),
+        (["plan", "--ds", "-1"], r"Δs must be > 0, got -1"),
+        (["plan", "-x"], r"unrecognized arguments: -x"),
+    ],
+)
+def test_cli_hostile_expressions_are_one_line_and_exit_2(args: list[str], message: str) -> None:
+    assert_one_line_exit_2(cli(*args), message)
+
+
+def test_cli_ranges_and_points_take_constant_expressions_and_leading_minus() -> None:
+    csv_out = ["--land-on-end", "--format", "csv"]
+    lap = cli("plan", "--parametric", "cos(t); sin(t)", "--t1", "2*pi", "--ds", "0.5", *csv_out)
+    assert lap.returncode == 0, lap.stderr
+    last = lap.stdout.strip().splitlines()[-1].split(",")
+    assert (float(last[6]), float(last[7])) == pytest.approx((1.0, 0.0), abs=1e-12)
+    half = cli(
+        "plan", "--implicit", "x**2+y**2-1", "--start", "cos(0), sin(0)", "--end", "-1,0",
+        *["--ds", "0.1"], *csv_out,
+    )  # fmt: skip
+    assert half.returncode == 0, half.stderr
+    last = half.stdout.strip().splitlines()[-1].split(",")
+    assert (float(last[6]), float(last[7])) == pytest.approx((-1.0, 0.0), abs=1e-9)
+    neg = cli(
+        *["plan", "--curve", "-x", "--x0", "-1", "--x-end", "1", "--ds", "0.5", "--format", "csv"]
+    )
+    assert neg.returncode == 0, neg.stderr
+    rows = [r.split(",") for r in neg.stdout.strip().splitlines()[1:]]
+    assert all(float(r[7]) == pytest.approx(-float(r[6])) for r in rows)

@@ -3,42 +3,101 @@
 ``--curve`` (y = f(x)), ``--implicit`` (F(x, y) = 0) or ``--parametric``
 ("x(t); y(t)"), with their ranges, and the robot's α, Δs, c and D.  Without a
 curve the paper's Table 1 is planned: y = x², x from −2 to 2, α = 120°, Δs = 1.
+Ranges and points take constant expressions (``--t1 2*pi``, ``--end -1,0``), and
+a value may begin with a minus without ``=`` (``--curve -x``).
 """
 
 from __future__ import annotations
 
 import argparse
+import re
+from collections.abc import Generator
 
 from piezoviz.errors import UsageError
-from planner import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, plan
+from planner import (
+    Curve,
+    ExplicitCurve,
+    Expression,
+    ImplicitCurve,
+    ParametricCurve,
+    Plan,
+    PlanError,
+    plan_blocks,
+)
 
 
-def _point(text: str) -> tuple[float, float]:
-    """``X,Y`` as a point (argparse type)."""
+def constant(text: str) -> float:
+    """A number or a constant expression (``2*pi``, ``-1/3``) as a float (argparse type)."""
     try:
-        x, y = (float(v) for v in text.split(","))
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected X,Y (two numbers), got {text!r}") from None
-    return x, y
+        value = Expression(text, ()).constant()
+    except PlanError as exc:
+        raise argparse.ArgumentTypeError(
+            f"expected a number or a constant expression such as 2*pi, got {text!r}: {exc}"
+        ) from None
+    return value
+
+
+def _split_top_level(text: str) -> list[str]:
+    """``text`` split at the commas outside parentheses (``atan2(1, 2), 0`` is two parts)."""
+    parts, depth, start = [], 0, 0
+    for i, ch in enumerate(text):
+        depth += (ch == "(") - (ch == ")")
+        if ch == "," and depth == 0:
+            parts.append(text[start:i])
+            start = i + 1
+    parts.append(text[start:])
+    return parts
+
+
+def point(text: str) -> tuple[float, float]:
+    """``X,Y`` as a point; each a number or a constant expression (argparse type)."""
+    parts = _split_top_level(text)
+    if len(parts) != 2:
+        raise argparse.ArgumentTypeError(
+            f"expected X,Y (two numbers or constant expressions), got {text!r}"
+        )
+    return constant(parts[0]), constant(parts[1])
+
+
+def accept_leading_minus(parser: argparse.ArgumentParser) -> None:
+    """Let option values begin with ``-`` without ``=`` (``--end -1,0``, ``--curve -x``).
+
+    argparse takes any argument that starts with ``-`` for an option unless it
+    looks like a negative number (``-1``, ``-.5``); this widens "looks like a
+    value" to anything that starts with a single ``-`` and is not one of the
+    parser's own option strings (those are recognised first).  argparse keeps
+    the pattern as ``_negative_number_matcher`` (3.11 to 3.13): no public hook
+    exists for this.
+    """
+    parser._negative_number_matcher = re.compile(r"^-(?!-).+")
 
 
 def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the path and robot options to ``parser``."""
+    accept_leading_minus(parser)
     path = parser.add_argument_group("path (one of --curve, --implicit, --parametric)")
     shape = path.add_mutually_exclusive_group()
     shape.add_argument("--curve", metavar="EXPR", help="y = f(x), e.g. 'x**2' (the default)")
     shape.add_argument("--implicit", metavar="EXPR", help="F(x, y) = 0, e.g. 'x**2 + y**2 - 1'")
     shape.add_argument("--parametric", metavar="'X; Y'", help="x(t); y(t), e.g. 'cos(t); sin(t)'")
-    path.add_argument("--x0", type=float, default=-2.0, help="start x of --curve (default -2)")
-    path.add_argument("--x-end", type=float, default=2.0, help="end x of --curve (default 2)")
-    path.add_argument("--t0", type=float, default=0.0, help="start t of --parametric (default 0)")
-    path.add_argument("--t1", type=float, default=1.0, help="end t of --parametric (default 1)")
-    path.add_argument("--start", type=_point, metavar="X,Y", help="start point of --implicit")
+    path.add_argument("--x0", type=constant, default=-2.0, help="start x of --curve (default -2)")
+    path.add_argument("--x-end", type=constant, default=2.0, help="end x of --curve (default 2)")
+    path.add_argument(
+        "--t0", type=constant, default=0.0, help="start t of --parametric (default 0)"
+    )
+    path.add_argument("--t1", type=constant, default=1.0, help="end t of --parametric (default 1)")
+    path.add_argument(
+        "--start",
+        type=point,
+        metavar="X,Y",
+        help="start point of --implicit, on the curve to within one step Δs",
+    )
     path.add_argument(
         "--end",
-        type=_point,
+        type=point,
         metavar="X,Y",
-        help="end point of --implicit (default: one lap of a closed curve)",
+        help="end point of --implicit, on the curve to within Δs (default: one lap of a "
+        "closed curve)",
     )
     path.add_argument(
         "--orientation",
@@ -109,8 +168,20 @@ def curve_from_args(args: argparse.Namespace) -> Curve:
 
 
 def plan_from_args(args: argparse.Namespace) -> Plan:
-    """Plan what the options describe (raises :class:`~planner.PlanError`)."""
-    return plan(
+    """Plan what the options describe, whole (raises :class:`~planner.PlanError`)."""
+    return Plan.concat(list(plan_blocks_from_args(args)))
+
+
+def plan_blocks_from_args(
+    args: argparse.Namespace, block: int | None = None
+) -> Generator[Plan, None, None]:
+    """The plan the options describe, streamed in blocks of ``block`` events.
+
+    The inputs are checked before this returns (:class:`~planner.PlanError`);
+    see :func:`planner.plan_blocks`.
+    """
+    options = {} if block is None else {"block": block}
+    return plan_blocks(
         curve_from_args(args),
         alpha_deg=args.alpha,
         ds=args.ds,
@@ -120,4 +191,5 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
         max_error=args.max_error,
         angle_tol_deg=args.angle_tol,
         max_steps=args.max_steps,
+        **options,
     )
