@@ -2,19 +2,31 @@
 
 Example (the paper's Table 1):
   piezoviz plan --curve "x**2" --x0 -2 --x-end 2 --alpha 120 --ds 1 --actuators 3 --direction 1
+
+The plan is written as it is made, block by block, so the first lines come at
+once and a plan of any length needs no more memory than one block.  CSV and
+JSON lines are formatted by pyarrow, a whole block at a time; floats are written
+in the shortest form that reads back to the same float64 (always with a '.' or an
+exponent, so a JSON reader sees a float).  The table's column widths are those of
+the first block (later, wider values push their row).  A problem met further
+along the path ends the output with one line on stderr and exit code 2.
 """
 
 from __future__ import annotations
 
 import argparse
-import csv
-import json
 import math
 import sys
-from typing import TextIO
+from collections.abc import Iterable
+from typing import Any, TextIO
 
-from piezoviz.options.curve import add_curve_arguments, plan_from_args
+import numpy as np
+
+from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args
 from planner import FIELDS, Plan
+from planner.events import DIRECTIONS, KIND_ROTATE, KINDS
+
+Blocks = Plan | Iterable[Plan]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -28,68 +40,222 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    p = plan_from_args(args)
+    blocks = plan_blocks_from_args(args)
     out = sys.stdout
     if args.format == "jsonl":
-        write_jsonl(p, out)
+        write_jsonl(blocks, out)
     elif args.format == "csv":
-        write_csv(p, out)
+        write_csv(blocks, out)
     else:
-        write_table(p, out)
+        write_table(blocks, out)
     return 0
 
 
-def write_jsonl(p: Plan, out: TextIO) -> None:
+def _blocks(p: Blocks) -> Iterable[Plan]:
+    return [p] if isinstance(p, Plan) else p
+
+
+def _write_bytes(out: TextIO, data: Any) -> None:
+    """Bytes to a text stream: straight to its buffer when it has one (stdout), then flush."""
+    raw = getattr(out, "buffer", None)
+    if raw is not None:
+        out.flush()
+        raw.write(data)
+        raw.flush()
+    else:
+        out.write(bytes(data).decode())
+        out.flush()
+
+
+def _floats(values: np.ndarray) -> Any:
+    """float64 → shortest round-trip text that a JSON reader takes for a float.
+
+    pyarrow writes 0.0 as "0" and 120.0 as "120" (an integer to JSON): +0.0
+    becomes "0.0", and the few other whole values take Python's repr.
+    """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    text = pc.cast(pa.array(values), pa.string())
+    zero = (values == 0) & ~np.signbit(values)
+    if zero.any():
+        text = pc.if_else(pa.array(zero), pa.scalar("0.0"), text)
+    whole = (values == np.trunc(values)) & ~zero
+    if whole.any():
+        fixed = [repr(v) for v in values[whole].tolist()]
+        text = pc.replace_with_mask(text, pa.array(whole), pa.array(fixed, pa.string()))
+    return text
+
+
+def _ints(values: np.ndarray) -> Any:
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
+    return pc.cast(pa.array(values), pa.string())
+
+
+def _pick(names: list[str | None], codes: np.ndarray) -> Any:
+    import pyarrow as pa
+
+    return pa.array(names, pa.string()).take(pa.array(codes.astype(np.int32)))
+
+
+def _write_rows(
+    out: TextIO,
+    block: Plan,
+    kinds: list[str | None],
+    directions: list[str | None],
+    separators: list[str],
+    end: str,
+) -> None:
+    """One line per event: separators[k] before column k, ``end`` after the last (pyarrow)."""
+    import pyarrow.compute as pc
+
+    cols = [
+        _ints(block.seq),
+        _pick(kinds, block.kind),
+        _ints(block.actuator),
+        _pick(directions, block.direction),
+        *(_floats(getattr(block, name)) for name in FIELDS[4:]),
+    ]
+    pieces: list[Any] = []
+    for sep, col in zip(separators, cols, strict=True):
+        pieces += [sep, col] if sep else [col]
+    joined = pc.binary_join_element_wise(*pieces, end, "")
+    # The rows' bytes, back to back: the data buffer between the first and last offset.
+    offsets = np.frombuffer(joined.buffers()[1], dtype=np.int32)
+    start, stop = int(offsets[joined.offset]), int(offsets[joined.offset + len(joined)])
+    _write_bytes(out, memoryview(joined.buffers()[2])[start:stop])
+
+
+def write_jsonl(p: Blocks, out: TextIO) -> None:
     """One JSON object per event, with the contract's field names."""
-    dumps = json.dumps
-    out.writelines(dumps(e._asdict()) + "\n" for e in p)
+    kinds: list[str | None] = [f'"{k}"' for k in KINDS]
+    directions: list[str | None] = ["null" if d is None else f'"{d}"' for d in DIRECTIONS]
+    keys = [("{" if i == 0 else ", ") + f'"{name}": ' for i, name in enumerate(FIELDS)]
+    for block in _blocks(p):
+        if len(block):
+            _write_rows(out, block, kinds, directions, keys, "}\n")
 
 
-def write_csv(p: Plan, out: TextIO) -> None:
-    writer = csv.writer(out, lineterminator="\n")
-    writer.writerow(FIELDS)
-    for e in p:
-        writer.writerow(["" if v is None else v for v in e])
+def write_csv(p: Blocks, out: TextIO) -> None:
+    """A header row with the contract's field names, then one row per event."""
+    out.write(",".join(FIELDS) + "\n")
+    out.flush()
+    directions: list[str | None] = ["" if d is None else d for d in DIRECTIONS]
+    separators = ["", *([","] * (len(FIELDS) - 1))]
+    for block in _blocks(p):
+        if len(block):
+            _write_rows(out, block, list(KINDS), directions, separators, "\n")
+
+
+class _Summary:
+    """Totals over the blocks of a plan, for the table's last line."""
+
+    def __init__(self) -> None:
+        self.moves = self.rotations = 0
+        self.turn = 0.0
+        self.eps = 0.0
+        self.last: Plan | None = None
+
+    def add(self, p: Plan) -> None:
+        self.moves += p.moves
+        self.rotations += p.rotations
+        self.turn += p.total_rotation_deg
+        self.eps = max(self.eps, p.max_error)
+        if len(p):
+            self.last = p
+
+    def line(self) -> str:
+        x, y, alpha = self.last.final_pose() if self.last is not None else (0.0, 0.0, 0.0)
+        return (
+            f"{self.moves} steps, {self.rotations} turns, total turn {self.turn:.6g}°, "
+            f"largest ε {self.eps:.6g}; final pose x = {x:.6g}, y = {y:.6g}, α = {alpha:.6g}°"
+        )
 
 
 def summary(p: Plan) -> str:
-    x, y, alpha = p.final_pose()
-    return (
-        f"{p.moves} steps, {p.rotations} turns, total turn {p.total_rotation_deg:.6g}°, "
-        f"largest ε {p.max_error:.6g}; final pose x = {x:.6g}, y = {y:.6g}, α = {alpha:.6g}°"
-    )
+    s = _Summary()
+    s.add(p)
+    return s.line()
 
 
-def write_table(p: Plan, out: TextIO) -> None:
-    """The paper's Table 1 columns (i, j, rotation direction, θ_min °, Δs or θ rad, x, y), α, ε."""
-    names = {None: "0", "cw": "clockwise", "ccw": "counterclockwise"}
+HEADER = ("i", "j", "rotation", "θmin °", "Δs / θ rad", "x", "y", "α °", "ε")
+NAMES = ("0", "clockwise", "counterclockwise")
+
+
+def _cells(p: Plan, rows: np.ndarray) -> list[tuple[str, ...]]:
+    """Some rows of the table as text, cell by cell (to size the columns)."""
     every = ",".join(str(j) for j in range(1, p.actuators + 1))
-    header = ("i", "j", "rotation", "θmin °", "Δs / θ rad", "x", "y", "α °", "ε")
-    rows = []
-    for e in p:
+    out: list[tuple[str, ...]] = []
+    for i in rows.tolist():
+        e = p.event(i)
+        cells: tuple[str, ...]
         if e.kind == "rotate":
-            cells = (
-                every,
-                names[e.direction],
-                f"{e.theta_deg:.6f}",
-                f"{math.radians(e.theta_deg):.6f}",
-            )
+            cells = (every, NAMES[p.direction[i]], f"{e.theta_deg:.6f}")
+            cells += (f"{math.radians(e.theta_deg):.6f}",)
         elif e.kind == "move":
             cells = (str(e.actuator), "0", "0", f"{e.ds:.6g}")
         else:
             cells = ("0", "0", "0", "0")
-        rows.append(
-            (
-                str(e.seq + 1),
-                *cells,
-                f"{e.x:.6f}",
-                f"{e.y:.6f}",
-                f"{e.alpha_deg:.4f}",
-                f"{e.error:.3g}",
-            )
+        xs = (f"{e.x:.6f}", f"{e.y:.6f}", f"{e.alpha_deg:.4f}", f"{e.error:.3g}")
+        out.append((str(e.seq + 1), *cells, *xs))
+    return out
+
+
+def _widths(p: Plan) -> list[int]:
+    """Column widths from a block: its first rows and those with the extreme values."""
+    probe = [np.arange(min(len(p), 4096))]
+    for column in (p.theta_deg, p.ds, p.x, p.y, p.alpha_deg, p.error):
+        probe.append(np.array([np.argmin(column), np.argmax(column)]))
+    probe.append(np.array([len(p) - 1]))
+    rows = _cells(p, np.unique(np.concatenate(probe)))
+    return [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(HEADER)]
+
+
+def write_table(p: Blocks, out: TextIO) -> None:
+    """The paper's Table 1 columns (i, j, rotation direction, θ_min °, Δs or θ rad, x, y), α, ε.
+
+    One %-format per row; the column widths are the first block's (with room for
+    10⁸ events when more blocks may follow); a later, wider value pushes its row.
+    """
+    total = _Summary()
+    rot = mov = ""
+    for block in _blocks(p):
+        if len(block) == 0:
+            continue
+        total.add(block)
+        if not rot:
+            w = _widths(block)
+            if not isinstance(p, Plan):
+                w[0] = max(w[0], 8)  # more blocks may follow: room for 10⁸ events
+            head = "  ".join(f"%{n}s" for n in w) % HEADER
+            out.write(head + "\n")
+            tail = f"%{w[5]}.6f  %{w[6]}.6f  %{w[7]}.4f  %{w[8]}.3g\n"
+            rot = f"%{w[0]}d  %{w[1]}s  %{w[2]}s  %{w[3]}.6f  %{w[4]}.6f  " + tail
+            mov = f"%{w[0]}d  %{w[1]}d  %{w[2]}s  %{w[3]}s  %{w[4]}.6g  " + tail
+        every = ",".join(str(j) for j in range(1, block.actuators + 1))
+        text = "".join(
+            [
+                rot % (i, every, NAMES[d], th, rad, x, y, a, e)
+                if k == KIND_ROTATE
+                else mov % (i, j, "0", "0", ds, x, y, a, e)
+                for i, k, j, d, th, rad, ds, x, y, a, e in zip(
+                    (block.seq + 1).tolist(),
+                    block.kind.tolist(),
+                    block.actuator.tolist(),
+                    block.direction.tolist(),
+                    block.theta_deg.tolist(),
+                    np.radians(block.theta_deg).tolist(),
+                    block.ds.tolist(),
+                    block.x.tolist(),
+                    block.y.tolist(),
+                    block.alpha_deg.tolist(),
+                    block.error.tolist(),
+                    strict=True,
+                )
+            ]
         )
-    widths = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(header)]
-    out.write("  ".join(h.rjust(w) for h, w in zip(header, widths, strict=True)) + "\n")
-    for r in rows:
-        out.write("  ".join(c.rjust(w) for c, w in zip(r, widths, strict=True)) + "\n")
-    out.write(summary(p) + "\n")
+        out.write(text)
+        out.flush()
+    out.write(total.line() + "\n")
