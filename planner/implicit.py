@@ -12,13 +12,14 @@ F(p) = 0, |p − p_i|² = Δs² (eq. 1).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
 import numpy.typing as npt
 
 from planner.curves import ImplicitCurve
-from planner.errors import PlanError
+from planner.errors import PlanError, shorter_step, too_many_steps
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -94,6 +95,124 @@ def orientation_sign(curve: ImplicitCurve, direction: int) -> int:
     return 1 if tx * direction > 0 else -1
 
 
+#: A trace node: (x, y, unit tangent x, unit tangent y) in travel order.
+Node = tuple[float, float, float, float]
+
+
+def trace_nodes(
+    curve: ImplicitCurve,
+    *,
+    spacing: float,
+    direction: int = 1,
+    max_length: float = math.inf,
+    grow: float = 1.5,
+    h_max: float | None = None,
+    unit: str = "",
+) -> Iterator[Node]:
+    """Trace F = 0 from its start, node by node, to its end or round ``laps`` times.
+
+    The predictor goes ``h`` along the tangent, the corrector projects back onto
+    F = 0; ``h`` is halved while the projection lands too far or the tangent
+    turns by more than 15°, and grows by ``grow`` up to ``h_max`` (``spacing``
+    unless given) after each node.  The last node is the end point (or the
+    start, after the last lap).  Raises :class:`PlanError` past ``max_length``
+    of curve (in ``unit``) without reaching it.
+    """
+    orient = orientation_sign(curve, direction)
+    x, y = project(curve, *curve.start, what="start")
+    end = None
+    if curve.end is not None:
+        end = project(curve, *curve.end, what="end")
+    top = spacing if h_max is None else h_max
+    h = spacing
+    x0, y0 = x, y
+    t0x, t0y = _tangent(curve, x, y, orient)
+    yield x, y, t0x, t0y
+    travelled = 0.0
+    first_step = 0.0
+    nodes = 1
+    laps_left = curve.laps
+    tx, ty = t0x, t0y
+    while True:
+        if nodes > MAX_NODES or travelled > max_length:
+            goal = "its end point" if end else "its start again"
+            hint = "check --end and the orientation" if end else "an open curve needs --end"
+            raise PlanError(
+                f"the curve {curve.label} was traced for a length of {travelled:.6g}{unit} "
+                f"without reaching {goal}; {hint}"
+            )
+        # Predictor along the tangent, corrector back onto F = 0.
+        for _ in range(200):
+            px, py = x + h * tx, y + h * ty
+            try:
+                qx, qy = project(curve, px, py, what="trace point")
+            except PlanError:
+                qx = qy = math.nan
+            step = math.hypot(qx - x, qy - y) if math.isfinite(qx) else math.inf
+            if step <= 1.5 * h:
+                ntx, nty = _tangent(curve, qx, qy, orient)
+                if ntx * tx + nty * ty > math.cos(math.radians(15)) and _straight_between(
+                    curve, x, y, qx, qy, tx, ty, orient
+                ):
+                    break
+            h /= 2
+            if h < 1e-12 * max(1.0, abs(x), abs(y)):
+                raise PlanError(
+                    f"the curve {curve.label} cannot be followed past ({x:.6g}, {y:.6g}): "
+                    f"it is not smooth there or it crosses itself"
+                )
+        else:  # pragma: no cover - the halving above raises first
+            raise PlanError(f"cannot trace {curve.label} near ({x:.6g}, {y:.6g})")
+        # Reached the end point?
+        if end is not None and _passes(x, y, qx, qy, *end):
+            yield end[0], end[1], *_tangent(curve, end[0], end[1], orient)
+            return
+        travelled += step
+        first_step = first_step or step
+        # Back at the start of a closed curve (after leaving it)?
+        if (
+            end is None
+            and travelled > 4 * first_step
+            and _passes(x, y, qx, qy, x0, y0)
+            and ntx * t0x + nty * t0y > 0
+        ):
+            laps_left -= 1
+            if laps_left <= 1e-12:
+                yield x0, y0, t0x, t0y
+                return
+        x, y, tx, ty = qx, qy, ntx, nty
+        yield x, y, tx, ty
+        nodes += 1
+        h = min(top, h * grow, max(spacing, travelled))
+
+
+def _straight_between(
+    curve: ImplicitCurve,
+    x: float,
+    y: float,
+    qx: float,
+    qy: float,
+    tx: float,
+    ty: float,
+    orient: int,
+) -> bool:
+    """Whether the curve between two nodes bends no more than the nodes say (no S-bend).
+
+    The chord's midpoint projected onto F = 0 must lie within a tenth of the
+    chord from it, with a tangent within 15° of the first node's.
+    """
+    mx, my = 0.5 * (x + qx), 0.5 * (y + qy)
+    try:
+        px, py = project(curve, mx, my, what="trace point")
+        ntx, nty = _tangent(curve, px, py, orient)
+    except PlanError:
+        return False
+    chord = math.hypot(qx - x, qy - y)
+    return math.hypot(px - mx, py - my) <= 0.1 * chord and ntx * tx + nty * ty > math.cos(
+        math.radians(15)
+    )
+
+
 def trace(
     curve: ImplicitCurve,
     *,
@@ -106,76 +225,16 @@ def trace(
 
     ``spacing`` is the largest node spacing (None: the curve's size / ``n_hint``).
     """
-    orient = orientation_sign(curve, direction)
-    x, y = project(curve, *curve.start, what="start")
-    end = None
-    if curve.end is not None:
-        end = project(curve, *curve.end, what="end")
     if spacing is None:
         # Size from a short probe: the distance to the end, else a lap guess.
+        x, y = project(curve, *curve.start, what="start")
+        end = None if curve.end is None else project(curve, *curve.end, what="end")
         spacing = max(1e-6, (math.dist((x, y), end) if end else 1.0) / max(n_hint, 10) * 4)
-    h_max = spacing
-    h = h_max
-    xs, ys = [x], [y]
-    x0, y0 = x, y
-    t0x, t0y = _tangent(curve, x, y, orient)
-    travelled = 0.0
-    laps_left = curve.laps
-    lap_length = 0.0
-    closed = False
-    tx, ty = t0x, t0y
-    while True:
-        if len(xs) > MAX_NODES or travelled > max_length:
-            raise PlanError(
-                f"the curve {curve.label} was traced for {travelled:.6g} without reaching "
-                + ("its end point" if end else "its start again (is it closed?)")
-                + "; give an end point or check the orientation"
-            )
-        # Predictor along the tangent, corrector back onto F = 0.
-        for _ in range(40):
-            px, py = x + h * tx, y + h * ty
-            try:
-                qx, qy = project(curve, px, py, what="trace point")
-            except PlanError:
-                qx = qy = math.nan
-            step = math.hypot(qx - x, qy - y) if math.isfinite(qx) else math.inf
-            if step <= 1.5 * h:
-                ntx, nty = _tangent(curve, qx, qy, orient)
-                if ntx * tx + nty * ty > math.cos(math.radians(15)):
-                    break
-            h /= 2
-            if h < 1e-12 * max(1.0, abs(x), abs(y)):
-                raise PlanError(
-                    f"the curve {curve.label} cannot be followed past ({x:.6g}, {y:.6g}): "
-                    f"it is not smooth there or it crosses itself"
-                )
-        else:  # pragma: no cover - the halving above raises first
-            raise PlanError(f"cannot trace {curve.label} near ({x:.6g}, {y:.6g})")
-        # Reached the end point?
-        if end is not None and _passes(x, y, qx, qy, *end):
-            xs.append(end[0])
-            ys.append(end[1])
-            break
-        travelled += step
-        # Back at the start of a closed curve (after leaving it)?
-        if (
-            end is None
-            and travelled > 4 * h_max
-            and _passes(x, y, qx, qy, x0, y0)
-            and ntx * t0x + nty * t0y > 0
-        ):
-            lap_length = lap_length or travelled
-            laps_left -= 1
-            if laps_left <= 1e-12:
-                xs.append(x0)
-                ys.append(y0)
-                closed = True
-                break
-        x, y, tx, ty = qx, qy, ntx, nty
-        xs.append(x)
-        ys.append(y)
-        h = min(h_max, h * 1.5)
-    return Trace(np.array(xs), np.array(ys), closed)
+    nodes = list(trace_nodes(curve, spacing=spacing, direction=direction, max_length=max_length))
+    xs = np.array([n[0] for n in nodes])
+    ys = np.array([n[1] for n in nodes])
+    closed = curve.end is None
+    return Trace(xs, ys, closed)
 
 
 def _passes(x1: float, y1: float, x2: float, y2: float, px: float, py: float) -> bool:
@@ -229,10 +288,12 @@ def check_on_curve(curve: ImplicitCurve, ds: float) -> None:
             )
 
 
-def steps(
+def steps_reference(
     curve: ImplicitCurve, ds: float, *, direction: int, max_steps: int
 ) -> tuple[FloatArray, FloatArray, Trace]:
-    """Step points on an implicit curve, start included, and the trace they came from.
+    """Step points on an implicit curve, one by one in Python: the oracle of :func:`step_blocks`.
+
+    Start included, with the dense trace (nodes Δs/8 apart) they came from.
 
     The start and the end must lie on the curve to within one step Δs
     (:func:`check_on_curve`).
@@ -266,9 +327,423 @@ def steps(
         out_y.append(y)
         k = j - 1
     else:
-        raise PlanError(
-            f"the plan needs more than {max_steps} steps; raise max_steps or use a larger Δs"
-        )
+        raise too_many_steps(max_steps)
     if n < 2:
         raise PlanError(f"the curve {curve.label} is too short to trace")
     return np.array(out_x), np.array(out_y), tr
+
+
+# -- vectorised stepping -------------------------------------------------------------------
+
+NODE_STEPS = 128  # trace nodes at most this many steps apart (and 15° of turn)
+CHUNK = 4096  # steps solved at once
+SCAN = 32  # steps per sub-block of the chain's linear recurrence (its products stay O(1))
+NEWTON_ITERS = 10
+
+
+class _Trace:
+    """Trace nodes pulled on demand, with arc length and cubic Hermite interpolation."""
+
+    def __init__(self, nodes: Iterator[Node]) -> None:
+        self._nodes = nodes
+        self.done = False
+        first = next(nodes)
+        self.x = np.array([first[0]])
+        self.y = np.array([first[1]])
+        self.tx = np.array([first[2]])
+        self.ty = np.array([first[3]])
+        self.s = np.array([0.0])
+        self.base = 0.0  # arc length dropped from the front (nodes behind the robot)
+
+    def extend(self, until: float) -> None:
+        """Pull nodes until the trace reaches arc length ``until`` (or its end)."""
+        got: list[Node] = []
+        reach = float(self.s[-1])
+        last_x, last_y = float(self.x[-1]), float(self.y[-1])
+        while not self.done and reach < until:
+            try:
+                node = next(self._nodes)
+            except StopIteration:
+                self.done = True
+                break
+            reach += math.hypot(node[0] - last_x, node[1] - last_y)
+            last_x, last_y = node[0], node[1]
+            got.append(node)
+        if got:
+            arr = np.array(got)
+            x = np.concatenate((self.x, arr[:, 0]))
+            y = np.concatenate((self.y, arr[:, 1]))
+            seg = np.hypot(np.diff(x[len(self.x) - 1 :]), np.diff(y[len(self.y) - 1 :]))
+            self.s = np.concatenate((self.s, self.s[-1] + np.cumsum(seg)))
+            self.x, self.y = x, y
+            self.tx = np.concatenate((self.tx, arr[:, 2]))
+            self.ty = np.concatenate((self.ty, arr[:, 3]))
+
+    def drop_before(self, s: float) -> None:
+        """Forget nodes wholly behind arc length ``s`` (memory stays bounded)."""
+        k = int(np.searchsorted(self.s, s, side="right")) - 2
+        if k > 0:
+            self.x, self.y = self.x[k:], self.y[k:]
+            self.tx, self.ty = self.tx[k:], self.ty[k:]
+            self.s = self.s[k:]
+
+    def at(self, s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """Points and unit tangents at arc lengths ``s`` (cubic Hermite between nodes)."""
+        j = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, max(len(self.s) - 2, 0))
+        if len(self.s) < 2:
+            n = len(s)
+            return (np.full(n, self.x[0]), np.full(n, self.y[0]), np.full(n, self.tx[0]),
+                    np.full(n, self.ty[0]))  # fmt: skip
+        h = self.s[j + 1] - self.s[j]
+        u = np.clip((s - self.s[j]) / np.where(h > 0, h, 1.0), 0.0, 1.0)
+        u2, u3 = u * u, u * u * u
+        h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
+        x = h00 * self.x[j] + h10 * h * self.tx[j] + h01 * self.x[j + 1] + h11 * h * self.tx[j + 1]
+        y = h00 * self.y[j] + h10 * h * self.ty[j] + h01 * self.y[j + 1] + h11 * h * self.ty[j + 1]
+        d00, d10, d01, d11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
+        dx = d00 * self.x[j] / h + d10 * self.tx[j] + d01 * self.x[j + 1] / h + d11 * self.tx[j + 1]
+        dy = d00 * self.y[j] / h + d10 * self.ty[j] + d01 * self.y[j + 1] / h + d11 * self.ty[j + 1]
+        norm = np.hypot(dx, dy)
+        norm = np.where(norm > 0, norm, 1.0)
+        return x, y, dx / norm, dy / norm
+
+    def curvature(self, s: FloatArray) -> FloatArray:
+        """|dθ/ds| between the nodes around each arc length (for chord → arc)."""
+        if len(self.s) < 2:
+            return np.zeros(len(s))
+        j = np.clip(np.searchsorted(self.s, s, side="right") - 1, 0, len(self.s) - 2)
+        dot = np.clip(self.tx[j] * self.tx[j + 1] + self.ty[j] * self.ty[j + 1], -1.0, 1.0)
+        h = self.s[j + 1] - self.s[j]
+        out: FloatArray = np.arccos(dot) / np.where(h > 0, h, np.inf)
+        return out
+
+
+def _gradient(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """∇F at many points by central differences (one vectorised call)."""
+    h = 1e-7 * np.maximum(1.0, np.maximum(np.abs(x), np.abs(y)))
+    n = len(x)
+    f = curve.value(np.concatenate((x + h, x - h, x, x)), np.concatenate((y, y, y + h, y - h)))
+    return (f[:n] - f[n : 2 * n]) / (2 * h), (f[2 * n : 3 * n] - f[3 * n :]) / (2 * h)
+
+
+def _recurrence(a: FloatArray, b: FloatArray) -> FloatArray:
+    """σ_k = a_k + b_k σ_{k−1}, σ_{−1} = 0, in sub-blocks whose products stay O(1).
+
+    (One cumulative product over thousands of |b| < 1 would underflow.)
+    """
+    n = len(a)
+    pad = (-n) % SCAN
+    a2 = np.concatenate((a, np.zeros(pad))).reshape(-1, SCAN)
+    b2 = np.concatenate(([1.0], b[1:], np.ones(pad))).reshape(-1, SCAN)  # b_0 meets σ_{−1} = 0
+    with np.errstate(all="ignore"):
+        c = np.cumprod(b2, axis=1)
+        local = c * np.cumsum(a2 / c, axis=1)
+    carry = np.zeros(len(a2))
+    last_local, last_c = local[:, -1].tolist(), c[:, -1].tolist()
+    s = 0.0
+    for i in range(1, len(a2)):
+        s = last_local[i - 1] + last_c[i - 1] * s
+        carry[i] = s
+    out: FloatArray = (local + c * carry[:, None]).ravel()[:n]
+    return out
+
+
+def _solve_chain(
+    curve: ImplicitCurve, x0: float, y0: float, gx: FloatArray, gy: FloatArray, ds: float
+) -> tuple[FloatArray, FloatArray, bool]:
+    """Newton on the chain F(q_k) = 0, |q_k − q_{k−1}|² = Δs² (eq. 1), q_0 fixed.
+
+    Each step's 2 × 2 system couples to the step before only through the scalar
+    σ_k = 2 d_k · δ_{k−1}, a linear recurrence solved for all k at once.  The
+    gradient is taken once, at the guesses.
+    """
+    x, y = gx.copy(), gy.copy()
+    fx, fy = _gradient(curve, x, y)
+    ok = False
+    scale = max(1.0, float(np.max(np.abs(x))), float(np.max(np.abs(y))))
+    for _ in range(NEWTON_ITERS):
+        f = curve.value(x, y)
+        xp = np.concatenate(([x0], x[:-1]))
+        yp = np.concatenate(([y0], y[:-1]))
+        dx, dy = x - xp, y - yp
+        with np.errstate(all="ignore"):
+            g = dx * dx + dy * dy - ds * ds
+        if not (np.all(np.isfinite(f)) and np.all(np.isfinite(g))):
+            return x, y, False
+        grad = np.hypot(fx, fy)
+        off = np.abs(f) / np.where(grad > 0, grad, np.inf)
+        slack = 1e-12 * ds + 16 * 2.2e-16 * scale
+        if np.max(off) <= slack and np.max(np.abs(g)) <= 2 * ds * slack:
+            ok = True
+            break
+        with np.errstate(all="ignore"):
+            det = 2 * (fx * dy - fy * dx)
+            # δ_k = a_k + c_k σ_k with a = J⁻¹(−F, −G), c = J⁻¹(0, 1).
+            ax = (-f * 2 * dy + g * fy) / det
+            ay = (f * 2 * dx - g * fx) / det
+            cx, cy = -fy / det, fx / det
+            # σ_{k+1} = 2 d_{k+1}·a_k + (2 d_{k+1}·c_k) σ_k, σ_0 = 0.
+            a_rec = np.concatenate(([0.0], 2 * (dx[1:] * ax[:-1] + dy[1:] * ay[:-1])))
+            b_rec = np.concatenate(([0.0], 2 * (dx[1:] * cx[:-1] + dy[1:] * cy[:-1])))
+            sigma = _recurrence(a_rec, b_rec)
+            ddx, ddy = ax + cx * sigma, ay + cy * sigma
+        if not (np.all(np.isfinite(ddx)) and np.all(np.isfinite(ddy))):
+            return x, y, False
+        x, y = x + ddx, y + ddy
+    return x, y, ok
+
+
+def step_blocks(
+    curve: ImplicitCurve,
+    ds: float,
+    *,
+    direction: int,
+    max_steps: int,
+    land_on_end: bool = False,
+) -> Iterator[tuple[FloatArray, FloatArray, FloatArray]]:
+    """Step points on an implicit curve in blocks (x, y, ε); x, y begin with the point
+    the block's first move starts from (the start itself in the first block).
+
+    The curve is traced lazily with nodes up to :data:`NODE_STEPS` steps apart
+    (and 15° of turn), the nodes carry their tangents, and a cubic Hermite
+    through them gives each window's guesses; Newton on the whole chain of
+    :data:`CHUNK` steps then puts them on F = 0 at Δs from each other
+    (:func:`_solve_chain`).  A step that fails its checks, and the last steps
+    before the end, are taken one by one as :func:`steps_reference` does.
+    The open-curve check (:func:`check_closes`) runs first.
+    """
+    tr = _open_trace(curve, ds, direction, max_steps)
+    x_c, y_c = float(tr.x[0]), float(tr.y[0])
+    s_c = 0.0
+    count = 0
+    first = True
+    pending_x: list[float] = [x_c]
+    pending_y: list[float] = [y_c]
+    while True:
+        if count > max_steps:
+            raise too_many_steps(max_steps)
+        tr.extend(s_c + (CHUNK + 8) * ds * 1.2)
+        room = float(tr.s[-1]) - s_c
+        k_fast = CHUNK if not tr.done else min(CHUNK, int(room / ds) - 3)
+        good = 0
+        if k_fast >= 4:
+            kappa = tr.curvature(s_c + ds * np.arange(1, k_fast + 1, dtype=np.float64))
+            half = np.clip(kappa * ds / 2, 0.0, 1.0)
+            arc = np.where(half > 1e-8, ds * np.arcsin(half) / np.where(half > 0, half, 1.0), ds)
+            s_guess = s_c + np.cumsum(arc)
+            gx, gy, gtx, gty = tr.at(s_guess)
+            x, y, ok = _solve_chain(curve, x_c, y_c, gx, gy, ds)
+            if ok:
+                good = _check(tr, x_c, y_c, x, y, gx, gy, gtx, gty, s_c, s_guess, ds)
+            if good:
+                bx = np.concatenate((pending_x, x[:good]))
+                by = np.concatenate((pending_y, y[:good]))
+                yield bx, by, _deviation(curve, bx, by)
+                first = False
+                pending_x, pending_y = [float(x[good - 1])], [float(y[good - 1])]
+                x_c, y_c = pending_x[0], pending_y[0]
+                k = good - 1
+                s_c = float(s_guess[k] + (x[k] - gx[k]) * gtx[k] + (y[k] - gy[k]) * gty[k])
+                count += good
+                tr.drop_before(s_c - 2 * ds)
+        if good == k_fast and k_fast >= 4:
+            continue
+        nxt = _one_step(curve, tr, x_c, y_c, s_c, ds)
+        if nxt is None:
+            break
+        if first:
+            first = False
+        x_n, y_n, s_n = nxt
+        bx, by = np.array([x_c, x_n]), np.array([y_c, y_n])
+        yield bx, by, _deviation(curve, bx, by)
+        pending_x, pending_y = [x_n], [y_n]
+        x_c, y_c, s_c = x_n, y_n, s_n
+        count += 1
+    if first and not land_on_end:
+        return  # no step at all: the planner says so
+    ex, ey = float(tr.x[-1]), float(tr.y[-1])
+    if land_on_end and math.dist((x_c, y_c), (ex, ey)) > 1e-9 * max(ds, 1.0):
+        bx, by = np.array([x_c, ex]), np.array([y_c, ey])
+        yield bx, by, _deviation(curve, bx, by)
+
+
+def _open_trace(curve: ImplicitCurve, ds: float, direction: int, max_steps: int) -> _Trace:
+    """The checks before any step (start and end on the curve, the curve closes), and its trace."""
+    check_on_curve(curve, ds)
+    budget = (max_steps + 2) * ds * 1.1
+    length = check_closes(curve, ds, direction, budget)
+    nodes = trace_nodes(
+        curve, spacing=min(NODE_STEPS * ds, max(ds, length / 64)), direction=direction,
+        max_length=budget, unit=" (curve units)",
+    )  # fmt: skip
+    return _Trace(nodes)
+
+
+def shortened_blocks(
+    curve: ImplicitCurve,
+    ds: float,
+    max_error: float,
+    *,
+    direction: int,
+    max_steps: int,
+    land_on_end: bool = False,
+) -> Iterator[tuple[FloatArray, FloatArray, FloatArray]]:
+    """Like :func:`step_blocks`, with each step Δs or shorter so that ε ≤ max_error.
+
+    One step at a time: the step's radius shrinks by √(max_error / ε) until its
+    chord keeps within max_error of the curve (requirement 4).
+    """
+    tr = _open_trace(curve, ds, direction, max_steps)
+    x_c, y_c, s_c = float(tr.x[0]), float(tr.y[0]), 0.0
+    xs, ys, es = [x_c], [y_c], []
+    count = 0
+    while True:
+        if count > max_steps:
+            raise too_many_steps(max_steps)
+        r = ds
+        best: tuple[float, float, float, float] | None = None
+        for _ in range(60):
+            nxt = _one_step(curve, tr, x_c, y_c, s_c, r)
+            if nxt is None:
+                break
+            eps = float(_deviation(curve, np.array([x_c, nxt[0]]), np.array([y_c, nxt[1]]))[0])
+            if eps <= max_error:
+                best = (*nxt, eps)
+                break
+            r = shorter_step(r, eps, max_error, ds, x_c, y_c)
+        if best is None:
+            break
+        x_c, y_c, s_c, eps = best
+        xs.append(x_c)
+        ys.append(y_c)
+        es.append(eps)
+        count += 1
+        if len(es) == 256:
+            yield np.array(xs), np.array(ys), np.array(es)
+            xs, ys, es = [x_c], [y_c], []
+            tr.drop_before(s_c - 2 * ds)
+    if es:
+        yield np.array(xs), np.array(ys), np.array(es)
+    ex, ey = float(tr.x[-1]), float(tr.y[-1])
+    if land_on_end and count and math.dist((x_c, y_c), (ex, ey)) > 1e-9 * max(ds, 1.0):
+        bx, by = np.array([x_c, ex]), np.array([y_c, ey])
+        yield bx, by, _deviation(curve, bx, by)
+
+
+def _check(
+    tr: _Trace,
+    x0: float,
+    y0: float,
+    x: FloatArray,
+    y: FloatArray,
+    gx: FloatArray,
+    gy: FloatArray,
+    gtx: FloatArray,
+    gty: FloatArray,
+    s_c: float,
+    s_guess: FloatArray,
+    ds: float,
+) -> int:
+    """How many leading points of a solved chain pass every check.
+
+    Each point near its guess on the trace (the same branch), each move forward
+    along the trace's tangent, and along the move the curve turning by less
+    than 60° from the chord, so the distance from the step's start grows
+    along the curve and the point is the circle's first crossing.
+    """
+    xp = np.concatenate(([x0], x[:-1]))
+    yp = np.concatenate(([y0], y[:-1]))
+    dx, dy = x - xp, y - yp
+    bad = np.hypot(x - gx, y - gy) > ds / 4
+    bad |= dx * gtx + dy * gty <= 0
+    # The tangent at the nodes inside each move, against the move's chord.
+    inside = (tr.s > s_c) & (tr.s < s_guess[-1])
+    if inside.any():
+        s_nodes = tr.s[inside]
+        k = np.clip(np.searchsorted(s_guess, s_nodes, side="left"), 0, len(x) - 1)
+        cos = (tr.tx[inside] * dx[k] + tr.ty[inside] * dy[k]) / ds
+        turned = cos < 0.5
+        if turned.any():
+            bad[k[turned]] = True
+    # The chord directions of neighbouring moves (a kink would show here).
+    cos_moves = (dx[1:] * dx[:-1] + dy[1:] * dy[:-1]) / (ds * ds)
+    bad[1:] |= cos_moves < 0.5
+    if not bad.any():
+        return len(x)
+    return int(np.argmax(bad))
+
+
+def _one_step(
+    curve: ImplicitCurve, tr: _Trace, xi: float, yi: float, s_c: float, ds: float
+) -> tuple[float, float, float] | None:
+    """The next step point one at a time (as :func:`steps_reference`), or None at the end."""
+    tr.extend(s_c + 4 * ds)
+    s_end = float(tr.s[-1])
+    stop = min(s_end, s_c + 3 * ds)
+    n = max(16, int(48 * (stop - s_c) / ds))
+    s = np.linspace(s_c, stop, n + 1)
+    nx, ny, _, _ = tr.at(s)
+    if stop >= s_end:
+        nx[-1], ny[-1] = float(tr.x[-1]), float(tr.y[-1])
+    d2 = (nx[1:] - xi) ** 2 + (ny[1:] - yi) ** 2
+    hit = np.nonzero(d2 >= ds * ds)[0]
+    if len(hit) == 0:
+        return None  # the next intersection would pass the end
+    j = 1 + int(hit[0])
+    da = math.sqrt(float((nx[j - 1] - xi) ** 2 + (ny[j - 1] - yi) ** 2))
+    db = math.sqrt(float(d2[hit[0]]))
+    u = 0.0 if db == da else (ds - da) / (db - da)
+    gx = float(nx[j - 1] + u * (nx[j] - nx[j - 1]))
+    gy = float(ny[j - 1] + u * (ny[j] - ny[j - 1]))
+    x, y = polish(curve, xi, yi, gx, gy, ds)
+    if math.dist((x, y), (gx, gy)) > ds / 4 or abs(math.dist((x, y), (xi, yi)) - ds) > 1e-9 * ds:
+        x, y = gx, gy  # Newton left the neighbourhood: keep the traced point
+    return x, y, float(s[j - 1] + u * (s[j] - s[j - 1]))
+
+
+def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray:
+    """ε of each move x[k] → x[k+1]: the largest distance between the chord and the curve.
+
+    Points at a quarter, half and three quarters of each chord are projected onto
+    F = 0 (two Newton steps along the gradient, vectorised); a parabola through
+    their three distances gives the largest (exact for a circular arc, whose
+    distances there are ¾ε, ε, ¾ε).
+    """
+    n = len(x) - 1
+    u = np.array([0.25, 0.5, 0.75])
+    cx = (x[:-1, None] + (x[1:] - x[:-1])[:, None] * u[None, :]).ravel()
+    cy = (y[:-1, None] + (y[1:] - y[:-1])[:, None] * u[None, :]).ravel()
+    px, py = cx, cy
+    for _ in range(2):
+        f = curve.value(px, py)
+        fx, fy = _gradient(curve, px, py)
+        g2 = fx * fx + fy * fy
+        with np.errstate(all="ignore"):
+            step = np.where(g2 > 0, f / g2, 0.0)
+        px, py = px - step * fx, py - step * fy
+    d = np.hypot(px - cx, py - cy).reshape(n, 3)
+    d0, d1, d2 = d[:, 0], d[:, 1], d[:, 2]
+    denom = d0 - 2 * d1 + d2
+    with np.errstate(all="ignore"):
+        peak = np.where(denom < 0, d1 - 0.125 * (d0 - d2) ** 2 / denom, d1)
+    out: FloatArray = np.maximum(d.max(axis=1), np.nan_to_num(peak))
+    return out
+
+
+def check_closes(curve: ImplicitCurve, ds: float, direction: int, budget: float) -> float:
+    """Refuse, within a second, a curve that does not reach its end (or close) in ``budget``.
+
+    A coarse trace whose step doubles while the curve is straight enough (15°
+    per node, no S-bend between nodes) runs along an open curve's far reaches in
+    a few dozen nodes.  Returns the length it traced (about the path's).
+    """
+    length = 0.0
+    last: Node | None = None
+    for node in trace_nodes(
+        curve, spacing=16 * ds, direction=direction, max_length=budget, grow=2.0,
+        h_max=math.inf, unit=" (curve units; the bound is (max_steps + 2) × Δs × 1.1)",
+    ):  # fmt: skip
+        if last is not None:
+            length += math.hypot(node[0] - last[0], node[1] - last[1])
+        last = node
+    return length

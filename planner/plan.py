@@ -28,9 +28,9 @@ import numpy as np
 import numpy.typing as npt
 
 from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
-from planner.errors import PlanError
+from planner.errors import PlanError, shorter_step, too_many_steps
 from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
-from planner.implicit import steps as implicit_steps
+from planner.implicit import project, shortened_blocks, step_blocks
 from planner.regular import check_regular
 from planner.rotation import Carry, reduce_deg, schedule
 from planner.stepping import Path, arc_table, chain_blocks, march
@@ -168,9 +168,7 @@ def _shortened_steps(
     ys: list[float] = []
     while True:
         if count > max_steps:
-            raise PlanError(
-                f"the plan needs more than {max_steps} steps; raise max_steps or use a larger Δs"
-            )
+            raise too_many_steps(max_steps)
         r = ds
         best: tuple[float, float, float] | None = None
         for _ in range(60):
@@ -186,12 +184,7 @@ def _shortened_steps(
             if eps <= max_error:
                 best = nxt
                 break
-            r *= max(0.1, min(0.99, 0.995 * math.sqrt(max_error / eps)))
-            if r < 1e-9 * ds:
-                raise PlanError(
-                    f"no step from ({x_c:.6g}, {y_c:.6g}) keeps ε ≤ max_error = {max_error}: "
-                    f"the curve bends too sharply there"
-                )
+            r = shorter_step(r, eps, max_error, ds, x_c, y_c)
         if best is None:
             break
         t_c, x_c, y_c = best
@@ -233,23 +226,6 @@ def _param_points(
             tt = np.array([t_p[-1], path.t1])
             xx, yy = np.array([x_p[-1], ex]), np.array([y_p[-1], ey])
             yield xx, yy, _deviation_param(path, tt, xx, yy)
-
-
-def _implicit_points(
-    curve: ImplicitCurve, ds: float, direction: int, max_steps: int, land_on_end: bool
-) -> tuple[tuple[float, float], PointBlocks]:
-    px, py, tr = implicit_steps(curve, ds, direction=direction, max_steps=max_steps)
-    end_point = (float(tr.x[-1]), float(tr.y[-1]))
-
-    def gen() -> PointBlocks:
-        x, y = px, py
-        if land_on_end and math.dist((float(x[-1]), float(y[-1])), end_point) > 1e-9 * max(ds, 1.0):
-            x = np.concatenate((x, [end_point[0]]))
-            y = np.concatenate((y, [end_point[1]]))
-        if len(x) >= 2:
-            yield x, y, _deviation_polyline(tr.x, tr.y, x, y)
-
-    return (float(px[0]), float(py[0])), gen()
 
 
 class _Assembler:
@@ -335,9 +311,16 @@ def plan_blocks(
     start: tuple[float, float]
     points: PointBlocks
     if isinstance(curve, ImplicitCurve):
-        if max_error is not None:
-            raise PlanError("max_error is supported on explicit and parametric curves only")
-        start, points = _implicit_points(curve, ds, direction, max_steps, land_on_end)
+        start = project(curve, *curve.start, what="start")
+        if max_error is None:
+            points = step_blocks(
+                curve, ds, direction=direction, max_steps=max_steps, land_on_end=land_on_end
+            )
+        else:
+            points = shortened_blocks(
+                curve, ds, max_error, direction=direction, max_steps=max_steps,
+                land_on_end=land_on_end,
+            )  # fmt: skip
     else:
         path = _path_of(curve, direction)
         check_regular(path, ds)

@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planner.errors import PlanError
+from planner.errors import PlanError, too_many_steps
 
 FloatArray = npt.NDArray[np.float64]
 PointFn = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
@@ -362,9 +362,7 @@ def chain_blocks(
     rate = _initial_rate(path, ds)
     while True:
         if count > max_steps:
-            raise PlanError(
-                f"the plan needs more than {max_steps} steps; raise max_steps or use a larger Δs"
-            )
+            raise too_many_steps(max_steps)
         want = CHUNK + 2
         win, rate = _window(path, t_c, want * ds * 1.05, GRID_PER_STEP * want + 1, rate)
         length = float(win.s[-1])
