@@ -1,27 +1,50 @@
-"""Planner throughput: events per second, beside a straightforward baseline in the same run.
+"""Planner throughput and memory per plan size, beside a straightforward baseline in the same run.
 
 The baseline is what a user would write from the paper: scipy's ``brentq`` on
 each step's circle–curve equation after a bracket scan, the 3 × 2 matrix of
-eqs. 9–10 scanned in Python, one tuple per event.  The planner solves the chain
-of intersections with vectorised Newton and the rotation schedule as an array
-function of the headings (see planner/stepping.py and planner/rotation.py).
+eqs. 9–10 scanned in Python, one tuple per event.  The planner solves windows
+of the chain of intersections with vectorised Newton, streams the plan in
+blocks (planner.plan_blocks) and computes the rotation schedule as an array
+function of the headings (planner/stepping.py, planner/rotation.py).
 
-Run:  python benchmarks/bench_planner.py
+Each size runs in a fresh process, so its peak RSS is its own.  The baseline
+runs up to 10⁶ events (beyond, its rate is that of 10⁶: it is linear, and a
+10⁷-event run of it takes minutes); the ratio column divides by the baseline at
+the same size, or at the largest one measured.
+
+Also: the unit circle traced implicitly beside the explicit parabola at the same
+Δs, the output writers (csv, jsonl, table) beside the per-event writers they
+replaced, and how soon ``piezoviz plan`` prints its first row.
+
+Run:  python benchmarks/bench_planner.py            (about three minutes)
+      python benchmarks/bench_planner.py --quick    (sizes up to 10⁶)
 """
 
 from __future__ import annotations
 
-import functools
+import argparse
+import csv
+import io
+import json
 import math
+import os
 import platform
+import resource
+import subprocess
+import sys
 import time
 from collections.abc import Callable
 
 from scipy.optimize import brentq
 
-from planner import ExplicitCurve, plan
-
 Event = tuple[str, int, str, float, float, float, float]
+
+CURVES: dict[str, tuple[str, Callable[[float], float], float, float]] = {
+    "parabola": ("x**2", lambda x: x * x, -2.0, 2.0),
+    "sine": ("sin(x)", math.sin, 0.0, 1e5),
+}
+PARABOLA_LENGTH = 9.2936  # arc length of y = x² on [−2, 2]
+SINE_PER_X = 1.2160  # arc length of y = sin(x) per unit of x
 
 
 def baseline(
@@ -64,54 +87,178 @@ def baseline(
     return events
 
 
-def rate(fn: Callable[[], int], seconds: float = 1.0) -> tuple[float, int]:
-    """Best events/s over three rounds of about ``seconds`` each."""
-    best = 0.0
-    n = 0
-    for _ in range(3):
+def _maxrss_mb() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+
+
+def one(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
+    """One measurement in this process (run as a child: its peak RSS is the figure's)."""
+    from planner import ExplicitCurve, ImplicitCurve, plan_blocks
+
+    expr, fn, x0, _ = CURVES[curve]
+    big = 10**8  # max_steps: Δs = 4e-7 on y = x² is 2.3e7 steps
+    # Warm up (imports, numpy's first calls), then time one run.
+    baseline(fn, x0, x0 + 0.01, 120.0, 0.001)
+    list(plan_blocks(ExplicitCurve("x**2", 0, 0.5), ds=0.001))
+    t0 = time.perf_counter()
+    if kind == "baseline":
+        n = len(baseline(fn, x0, x_end, 120.0, ds))
+    elif kind == "implicit":
+        circle = ImplicitCurve(expr, start=(1.0, 0.0))
+        n = sum(len(b) for b in plan_blocks(circle, ds=ds, max_steps=big))
+    else:
+        n = sum(len(b) for b in plan_blocks(ExplicitCurve(expr, x0, x_end), ds=ds, max_steps=big))
+    dt = time.perf_counter() - t0
+    return {"events": n, "seconds": dt, "rss_mb": _maxrss_mb()}
+
+
+def child(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
+    out = subprocess.run(
+        [sys.executable, __file__, "--one", kind, curve, repr(ds), repr(x_end)],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    result: dict[str, float] = json.loads(out.stdout.strip().splitlines()[-1])
+    return result
+
+
+def sizes(quick: bool) -> list[tuple[str, float, float]]:
+    """(curve, Δs, x_end) for about 10⁴ .. 10⁷ events, and the issue's extremes."""
+    rows = []
+    for events in (1e4, 1e5, 1e6) if quick else (1e4, 1e5, 1e6, 1e7):
+        rows.append(("parabola", 2 * PARABOLA_LENGTH / events, 2.0))
+    if not quick:
+        rows.append(("parabola", 4e-7, 2.0))  # Δs = 1e-7 of the curve's extent
+    for events in (1e4, 1e5, 1e6) if quick else (1e4, 1e5, 1e6, 1e7):
+        rows.append(("sine", 0.01, events * 0.01 / (2 * SINE_PER_X)))
+    if not quick:
+        rows.append(("sine", 0.01, 1e5))
+    return rows
+
+
+def planner_table(quick: bool) -> None:
+    print(
+        f"{'path':34} {'events':>11} {'planner ev/s':>13} {'RSS MB':>7} "
+        f"{'brentq ev/s':>12} {'RSS MB':>7} {'ratio':>6}"
+    )
+    base: dict[str, float] = {}
+    for curve, ds, x_end in sizes(quick):
+        fast = child("planner", curve, ds, x_end)
+        rate = fast["events"] / fast["seconds"]
+        slow_txt = f"{'(as 1e6)':>12} {'':>7}"
+        if fast["events"] <= 1.5e6:
+            slow = child("baseline", curve, ds, x_end)
+            base[curve] = slow["events"] / slow["seconds"]
+            slow_txt = f"{base[curve]:12,.0f} {slow['rss_mb']:7.0f}"
+        expr = CURVES[curve][0]
+        label = f"y = {expr}, Δs = {ds:.3g}, x ≤ {x_end:.4g}"
+        print(
+            f"{label:34} {fast['events']:11,.0f} {rate:13,.0f} {fast['rss_mb']:7.0f} "
+            f"{slow_txt} {rate / base[curve]:5.1f}×"
+        )
+    print("goals: events/s within 2× over the sizes of each curve; ≥ 1 M events/s; ≥ 8× brentq")
+
+
+def implicit_row() -> None:
+    ds = 1e-4
+    circle = child("implicit", "parabola", ds, 0.0)  # the curve's text is replaced below
+    parabola = child("planner", "parabola", ds, 2.0)
+    c_rate = circle["events"] / circle["seconds"]
+    p_rate = parabola["events"] / parabola["seconds"]
+    print(
+        f"unit circle (implicit), Δs = 1e-4: {circle['events']:,.0f} events, {c_rate:,.0f} ev/s, "
+        f"RSS {circle['rss_mb']:.0f} MB; explicit parabola at the same Δs: {p_rate:,.0f} ev/s; "
+        f"ratio {c_rate / p_rate:.2f} (goal ≥ 0.5)"
+    )
+
+
+def old_jsonl(p: object, out: io.StringIO) -> None:
+    out.writelines(json.dumps(e._asdict()) + "\n" for e in p)  # type: ignore[attr-defined]
+
+
+def old_csv(p: object, out: io.StringIO) -> None:
+    writer = csv.writer(out, lineterminator="\n")
+    for e in p:  # type: ignore[attr-defined]
+        writer.writerow(["" if v is None else v for v in e])
+
+
+def writers_table() -> None:
+    from piezoviz.commands.plan import write_csv, write_jsonl, write_table
+    from planner import ExplicitCurve, plan_blocks
+
+    curve = ExplicitCurve("x**2", -2, 2)
+    blocks = list(plan_blocks(curve, ds=2e-5))
+    rows = sum(len(b) for b in blocks)
+    print(f"{'writer':8} {'rows':>10} {'rows/s':>12} {'per-event writer rows/s':>24} {'ratio':>6}")
+    for name, new, old in (("csv", write_csv, old_csv), ("jsonl", write_jsonl, old_jsonl)):
+        with open(os.devnull, "w") as sink:
+            t0 = time.perf_counter()
+            new(iter(blocks), sink)
+            fast = rows / (time.perf_counter() - t0)
+        some = blocks[:3]
+        n_old = sum(len(b) for b in some)
         t0 = time.perf_counter()
-        count = 0
-        runs = 0
-        while (elapsed := time.perf_counter() - t0) < seconds or runs == 0:
-            n = fn()
-            count += n
-            runs += 1
-        best = max(best, count / elapsed)
-    return best, n
+        for b in some:
+            old(b, io.StringIO())
+        slow = n_old / (time.perf_counter() - t0)
+        print(f"{name:8} {rows:10,} {fast:12,.0f} {slow:24,.0f} {fast / slow:5.1f}×")
+    with open(os.devnull, "w") as sink:
+        t0 = time.perf_counter()
+        write_table(iter(blocks), sink)
+        fast = rows / (time.perf_counter() - t0)
+    print(f"{'table':8} {rows:10,} {fast:12,.0f}")
+    print("goals: csv and jsonl ≥ 1 M rows/s, table ≥ 300 k rows/s")
 
 
-def _planned(curve: ExplicitCurve, alpha: float, ds: float) -> int:
-    return len(plan(curve, alpha_deg=alpha, ds=ds))
-
-
-def _baseline(fn: Callable[[float], float], x0: float, x1: float, alpha: float, ds: float) -> int:
-    return len(baseline(fn, x0, x1, alpha, ds))
+def first_line() -> None:
+    for args in (
+        ["--ds", "4e-7", "--max-steps", "100000000", "--format", "csv"],
+        [
+            "--implicit",
+            "x**2+y**2-1",
+            "--start",
+            "1,0",
+            "--ds",
+            "1e-7",
+            "--max-steps",
+            "100000000",
+            "--format",
+            "jsonl",
+        ],
+        ["--ds", "4e-7", "--max-steps", "100000000"],
+    ):
+        cmd = [sys.executable, "-m", "piezoviz", "plan", *args]
+        t0 = time.perf_counter()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        assert proc.stdout is not None
+        proc.stdout.readline()  # the header (csv, table) or the start event
+        proc.stdout.readline()
+        dt = time.perf_counter() - t0
+        proc.kill()
+        proc.communicate()
+        print(f"piezoviz plan {' '.join(args)}: first rows after {dt:.2f} s (goal ≤ 1 s)")
 
 
 def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="sizes up to 10⁶ events")
+    parser.add_argument("--one", nargs=4, metavar=("KIND", "CURVE", "DS", "X_END"))
+    args = parser.parse_args()
+    if args.one:
+        kind, curve, ds, x_end = args.one
+        if kind == "implicit":
+            CURVES["parabola"] = ("x**2 + y**2 - 1", CURVES["parabola"][1], 0.0, 0.0)
+        print(json.dumps(one(kind, curve, float(ds), float(x_end))))
+        return
     print(
-        f"machine: {platform.processor() or platform.machine()}, Python {platform.python_version()}"
+        f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
+        f"Python {platform.python_version()}, load {os.getloadavg()[0]:.1f}"
     )
-    cases = [
-        ("y = x², Δs = 0.001, x ∈ [−2, 2], α = 120°", "x**2", lambda x: x * x, -2.0, 2.0, 120.0),
-        (
-            "Fig. 5 quartic, Δs = 0.001, x ∈ [−4, 3], α = 30°",
-            "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5",
-            lambda x: (x + 4) * (x + 1) * (x - 1) * (x - 3) / 14 + 0.5,
-            -4.0,
-            3.0,
-            30.0,
-        ),
-    ]
-    ds = 0.001
-    print(f"{'path':52} {'events':>8} {'planner ev/s':>14} {'baseline ev/s':>14} {'ratio':>7}")
-    for label, expr, fn, x0, x1, alpha in cases:
-        curve = ExplicitCurve(expr, x0, x1)
-        fast, n_fast = rate(functools.partial(_planned, curve, alpha, ds))
-        slow, n_slow = rate(functools.partial(_baseline, fn, x0, x1, alpha, ds))
-        assert abs(n_fast - n_slow) <= 2, (n_fast, n_slow)  # the same plan, give or take the end
-        print(f"{label:52} {n_fast:8d} {fast:14,.0f} {slow:14,.0f} {fast / slow:6.1f}×")
-    print("goal: ≥ 500,000 events/s and ≥ 5× the baseline")
+    planner_table(args.quick)
+    implicit_row()
+    writers_table()
+    first_line()
 
 
 if __name__ == "__main__":

@@ -137,6 +137,8 @@ def trace_nodes(
         if nodes > MAX_NODES or travelled > max_length:
             goal = "its end point" if end else "its start again"
             hint = "check --end and the orientation" if end else "an open curve needs --end"
+            if math.isfinite(max_length):
+                hint += ", a longer one a larger max_steps or Δs"
             raise PlanError(
                 f"the curve {curve.label} was traced for a length of {travelled:.6g}{unit} "
                 f"without reaching {goal}; {hint}"
