@@ -244,7 +244,8 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
     - ``planner.<bench>`` puts steps, stops and run metadata on its bench's keys,
       hears its acks and telemetry and its board's liveliness;
     - ``board.<bench>`` hears those puts, and puts acks and telemetry (heartbeats
-      travel on ``ack``) and holds its liveliness token, on its bench only;
+      travel on ``ack``) and holds its liveliness token, on its bench only, and
+      sees the tokens of its bench (to refuse to start beside another board);
     - ``monitor.<bench>`` hears everything on its bench, ``monitor`` on every
       bench; neither puts anything.
 
@@ -282,6 +283,14 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             _rule(f"{bench}-board-hears", "ingress", ["declare_subscriber"], commands),
             _rule(f"{bench}-board-heard", "egress", ["put"], commands),
             _rule(f"{bench}-board-alive", "ingress", ["liveliness_token"], token),
+            # one board per bench: a board starting looks for another one's token
+            _rule(
+                f"{bench}-board-watches",
+                "ingress",
+                ["declare_liveliness_subscriber", "liveliness_query"],
+                token,
+            ),
+            _rule(f"{bench}-board-sees", "egress", ["liveliness_token", "reply"], token),
         ]
         roles += [
             (planner_name(bench), planner),
