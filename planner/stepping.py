@@ -122,7 +122,12 @@ def _brent(g: Callable[[float], float], a: float, b: float, ga: float, gb: float
 
 
 def march(
-    path: Path, t_i: float, ds: float, *, paper_rule: bool = True
+    path: Path,
+    t_i: float,
+    ds: float,
+    *,
+    paper_rule: bool = True,
+    centre: tuple[float, float] | None = None,
 ) -> tuple[float, float, float] | None:
     """The next step point from t_i: (t, x, y), or None when the path ends first.
 
@@ -130,9 +135,10 @@ def march(
     sign changes of g and refines each with Brent.  For y = f(x) with
     ``paper_rule`` it returns the first root whose move directions equal the
     predicted ones (eqs. 2–5), or the first root if none does; otherwise the
-    first root along the path.
+    first root along the path.  ``centre`` is the circle's centre when it is
+    not p(t_i) (a measured robot centre off the curve, within Δs of p(t_i)).
     """
-    xi, yi = path.at(t_i)
+    xi, yi = path.at(t_i) if centre is None else centre
     sgn = path.sgn
 
     def g(t: float) -> float:

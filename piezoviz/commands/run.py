@@ -61,6 +61,21 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="continue the run the (external) board is in, from its last step, "
         "instead of starting anew (after a planner crash)",
     )
+    loop = parser.add_argument_group("closed loop")
+    loop.add_argument(
+        "--closed-loop",
+        action="store_true",
+        help="plan each step from the board's measured pose (its ack) instead of streaming "
+        "the open-loop plan: slip and noise no longer add up",
+    )
+    loop.add_argument(
+        "--look-ahead",
+        type=number(int, 0),
+        default=0,
+        metavar="N",
+        help="closed loop: N more steps in flight, planned from the last measured pose "
+        "carried forward (faster; a correction comes N steps later; default 0)",
+    )
     flow = parser.add_argument_group("flow control")
     flow.add_argument(
         "--window",
@@ -196,6 +211,10 @@ def _run(
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.closed_loop:
+        from piezoviz.commands.closed_loop import run_closed
+
+        return run_closed(args)
     if args.resume and args.board == "internal":
         raise UsageError("piezoviz run: --resume continues on an external board (--board external)")
     plan = plan_from_args(args)

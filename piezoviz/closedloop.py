@@ -1,0 +1,493 @@
+"""The closed loop on the bench: each step planned from the board's measured pose.
+
+:func:`run_closed_loop` places the robot at the path's start, then repeats: take
+the pose the board reports in its :class:`~transports.messages.Ack` of the last
+step, plan the next step from it (:class:`planner.closedloop.ClosedLoop`: the
+circle of radius Δs around the measured centre meets the path ahead, the turn
+is the smallest from the measured α), send that step (a rotate if it turns,
+then the move) as one ``Steps`` batch, and wait for its ack.  Slip and noise no
+longer add up: each step's error is that step's own.
+
+**Look-ahead** (``look_ahead`` = N ≥ 0): N further steps may be in flight while
+the board executes; each is planned from the last measured pose carried
+forward through the steps in flight as commanded (dead reckoning).  N = 0 (the
+default) plans every step from a measurement; with N > 0 the correction of an
+error comes N steps later, so the errors of N + 1 steps add up before it
+(``benchmarks/bench_closedloop.py`` measures the effect) while N round trips
+overlap.
+
+Over any :class:`~transports.base.Transport`, with the exactly-once machinery
+of the open loop in small: steps carry the run's sequence numbers, the board
+acknowledges cumulatively and ignores duplicates, so a lost batch or ack is
+sent again after ``ack_timeout`` (at most ``resend_limit`` times in a row).
+
+**What stops a run** (a :class:`~piezoviz.bench.BenchError` with one line, the
+board told to stop and released, nothing further sent): a measured centre
+farther than Δs from the path (nothing to aim at: no wild move), a board that
+is lost (its liveliness or heartbeats gone, or it no longer knows the run), a
+board that refuses a step or is busy with another run, no ack after the
+resends.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import math
+import time
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+from piezoviz.bench import (
+    DEFAULT_ACK_TIMEOUT_S,
+    DEFAULT_BOARD_TIMEOUT_S,
+    DEFAULT_RESEND_LIMIT,
+    KEEPALIVE_S,
+    LIVENESS_CHECK_S,
+    BenchError,
+    RunResult,
+    new_run_id,
+)
+from planner.closedloop import ClosedLoop, OffPathError
+from planner.closedloop import Step as PlannedStep
+from planner.errors import PlanError
+from planner.events import (
+    DIR_CCW,
+    DIR_NONE,
+    DIRECTIONS,
+    KIND_MOVE,
+    KIND_ROTATE,
+    KIND_START,
+    KINDS,
+    Plan,
+    StepEvent,
+)
+from transports.base import Transport, TransportError
+from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
+from transports.protocol import RejectCode, Status
+
+__all__ = ["DEFAULT_LOOK_AHEAD", "ClosedLoopResult", "run_closed_loop"]
+
+DEFAULT_LOOK_AHEAD: Final = 0
+
+FloatArray = npt.NDArray[np.float64]
+
+
+@dataclass(slots=True)
+class ClosedLoopResult(RunResult):
+    """What a closed-loop run achieved, step by step.
+
+    Per move ``i`` (arrays of one row per move): ``targets`` the re-planned
+    centre (x, y) it aimed at; ``measured`` the pose (x, y, α) the board
+    reported after it (NaN where no ack named that move); ``tracking_error``
+    the distance of that measured centre from the path (mm); ``correction``
+    the measured pose the step was planned from minus the pose the step before
+    it targeted (dx, dy mm, dα °): what the loop corrected.  ``planned`` is the
+    open-loop plan of the same path, ``executed`` the events as sent.
+    """
+
+    look_ahead: int = 0
+    planned: Plan | None = None
+    executed: Plan | None = None
+    targets: FloatArray = field(default_factory=lambda: np.zeros((0, 2)))
+    measured: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    tracking_error: FloatArray = field(default_factory=lambda: np.zeros(0))
+    correction: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    planned_max_error: float = 0.0  # the open-loop plan's largest ε
+
+    @property
+    def max_tracking_error(self) -> float:
+        err = self.tracking_error[np.isfinite(self.tracking_error)]
+        return float(err.max()) if len(err) else math.nan
+
+    @property
+    def rms_tracking_error(self) -> float:
+        err = self.tracking_error[np.isfinite(self.tracking_error)]
+        return float(np.sqrt(np.mean(err * err))) if len(err) else math.nan
+
+    def summary(self) -> str:
+        return "\n".join(
+            [
+                RunResult.summary(self),
+                f"closed loop (look-ahead {self.look_ahead}): {len(self.targets)} steps re-planned,"
+                f" tracking error largest {self.max_tracking_error:.3g} mm, "
+                f"RMS {self.rms_tracking_error:.3g} mm "
+                f"(planned ε largest {self.planned_max_error:.3g} mm)",
+            ]
+        )
+
+
+@dataclass(slots=True)
+class _InFlight:
+    """A step sent and not yet acknowledged: its move's seq and what it commands."""
+
+    seq: int
+    index: int  # which move of the run
+    rotate_seq: int  # its rotate's seq (-1: no turn)
+    turn_deg: float  # signed: + ccw, − cw
+    actuator: int
+    ds: float
+
+
+def _wire(seq: int, s: PlannedStep) -> list[Step]:
+    """The wire steps of one planned step: a rotate (if it turns), then the move."""
+    out = []
+    if s.turned:
+        out.append(
+            Step(seq, KIND_ROTATE, s.actuator, s.direction, s.theta_deg, 0.0, s.start[0],
+                 s.start[1], s.alpha_deg)
+        )  # fmt: skip
+        seq += 1
+    out.append(Step(seq, KIND_MOVE, s.actuator, DIR_NONE, 0.0, s.ds, s.x, s.y, s.alpha_deg))
+    return out
+
+
+def run_closed_loop(
+    loop: ClosedLoop,
+    transport: Transport,
+    *,
+    look_ahead: int = DEFAULT_LOOK_AHEAD,
+    ack_timeout: float = DEFAULT_ACK_TIMEOUT_S,
+    resend_limit: int = DEFAULT_RESEND_LIMIT,
+    board_timeout: float = DEFAULT_BOARD_TIMEOUT_S,
+    run_id: int | None = None,
+    observer: Callable[[Message], None] | None = None,
+    on_note: Callable[[str], None] | None = None,
+) -> ClosedLoopResult:
+    """Follow ``loop``'s path on the board of ``transport`` (role planner), closed loop.
+
+    ``look_ahead``: steps in flight beyond the one measured (see the module
+    doc); the rest as :func:`~piezoviz.bench.stream_plan`.  Raises
+    :class:`~piezoviz.bench.BenchError` with the partial result when the run
+    cannot go on (after stopping and releasing the board).
+    """
+    if look_ahead < 0:
+        raise ValueError(f"look_ahead must be >= 0, not {look_ahead}")
+    if ack_timeout <= 0 or board_timeout <= 0 or resend_limit < 0:
+        raise ValueError("ack_timeout and board_timeout must be > 0, resend_limit >= 0")
+    return _Loop(
+        loop,
+        transport,
+        look_ahead=look_ahead,
+        ack_timeout=ack_timeout,
+        resend_limit=resend_limit,
+        board_timeout=board_timeout,
+        run_id=run_id or new_run_id(),
+        observer=observer,
+        on_note=on_note,
+    ).run()
+
+
+class _Loop:
+    """The state of one :func:`run_closed_loop` call."""
+
+    def __init__(
+        self,
+        loop: ClosedLoop,
+        transport: Transport,
+        *,
+        look_ahead: int,
+        ack_timeout: float,
+        resend_limit: int,
+        board_timeout: float,
+        run_id: int,
+        observer: Callable[[Message], None] | None,
+        on_note: Callable[[str], None] | None,
+    ) -> None:
+        self.t0 = time.monotonic()
+        self.loop, self.transport = loop, transport
+        self.look_ahead = look_ahead
+        self.ack_timeout, self.resend_limit, self.board_timeout = (
+            ack_timeout,
+            resend_limit,
+            board_timeout,
+        )
+        self.run_id = run_id
+        self.observer, self.on_note = observer, on_note
+        self.beta = 360.0 / loop.actuators
+        x0, y0, a0 = loop.start_pose
+        self.wire: list[Step] = [Step(0, KIND_START, 0, DIR_NONE, 0.0, 0.0, x0, y0, a0)]
+        self.sent_at: list[float] = [math.nan]
+        self.latency: list[float] = [math.nan]
+        self.planned_steps: list[PlannedStep] = []
+        self.measured: list[tuple[float, float, float]] = []  # after each move (NaN: unknown)
+        self.move_of_seq: dict[int, int] = {}
+        self.inflight: deque[_InFlight] = deque()
+        self.acked = -1
+        self.pose = (x0, y0, a0)  # the latest measured pose (after seq `acked`)
+        self.done = False
+        self.failures = 0
+        self.progress_at = self.heard_at = self.sent_last = self.alive_checked = self.t0
+        self.result = ClosedLoopResult(run_id, 0, look_ahead=look_ahead)
+        self.result.planned = loop.planned
+        self.result.planned_max_error = loop.planned.max_error
+        self.released = False
+
+    # -- helpers -------------------------------------------------------------------
+    def note(self, text: str) -> None:
+        if self.on_note is not None:
+            self.on_note(text)
+
+    def send(self, msg: Steps | Sync) -> None:
+        self.transport.send(msg)
+        if self.observer is not None and isinstance(msg, Steps):
+            self.observer(msg)  # a recorder logs the steps as they were re-planned
+        self.result.messages += 1
+        self.sent_last = time.monotonic()
+
+    def halt(self) -> None:
+        """Stop the board where it is and release it (best effort: each may be lost)."""
+        if self.released:
+            return
+        self.released = True
+        with contextlib.suppress(TransportError):
+            self.transport.send(Steps(self.run_id, []))  # end of run: frees the bench
+
+    def fail(self, message: str) -> BenchError:
+        self.halt()
+        self.finish()
+        return BenchError(message, self.result)
+
+    def finish(self) -> None:
+        r = self.result
+        r.elapsed_s = time.monotonic() - self.t0
+        r.steps = len(self.wire)
+        r.acknowledged = self.acked + 1
+        r.last_acked_seq = self.acked
+        r.measured_pose = self.pose
+        r.latencies_s = np.array(self.latency[1:])
+        steps = self.planned_steps
+        n = len(steps)
+        r.targets = np.array([(s.x, s.y) for s in steps]).reshape(n, 2)
+        measured = self.measured + [(math.nan,) * 3] * (n - len(self.measured))
+        r.measured = np.array(measured[:n], dtype=np.float64).reshape(n, 3)
+        ok = np.isfinite(r.measured[:, 0])
+        err = np.full(n, math.nan)
+        if ok.any():
+            err[ok] = self.loop.distance(r.measured[ok, 0], r.measured[ok, 1])
+        r.tracking_error = err
+        aims = [self.loop.start_pose] + [(s.x, s.y, s.alpha_deg) for s in steps[:-1]]
+        corr = np.array([s.start for s in steps]).reshape(n, 3) - np.array(aims).reshape(n, 3)
+        if n:
+            corr[:, 2] = (corr[:, 2] + 180.0) % 360.0 - 180.0
+        r.correction = corr
+        if steps:
+            last = steps[-1]
+            r.planned_pose = (last.x, last.y, last.alpha_deg)
+        else:
+            r.planned_pose = self.loop.start_pose
+        if r.acknowledged:
+            eps = {seq: steps[i].error for seq, i in self.move_of_seq.items()}
+            r.executed = Plan.from_events(
+                [_event(s, eps.get(s.seq, 0.0)) for s in self.wire[: self.acked + 1]],
+                actuators=self.loop.actuators,
+            )
+        diffs = [
+            math.hypot(m[0] - s.x, m[1] - s.y)
+            for m, s in zip(self.measured, steps, strict=False)
+            if math.isfinite(m[0])
+        ]
+        r.max_position_error = max(diffs, default=0.0)
+
+    def predicted(self) -> tuple[float, float, float]:
+        """The measured pose carried through the steps in flight, as commanded."""
+        x, y, a = self.pose
+        for f in self.inflight:
+            if f.rotate_seq > self.acked:  # (an ack inside a paced batch may follow the turn)
+                a = (a + f.turn_deg) % 360.0
+            axis = math.radians(a + self.beta * (f.actuator - 1))
+            x += f.ds * math.cos(axis)
+            y += f.ds * math.sin(axis)
+        return x, y, a
+
+    # -- the loop --------------------------------------------------------------------
+    def run(self) -> ClosedLoopResult:
+        try:
+            self.wait_for_board()
+            self.send_from(0)
+            while True:
+                self.plan_ahead()
+                if self.done and self.acked == len(self.wire) - 1:
+                    break
+                self.wait()
+        except BaseException:
+            self.halt()
+            raise
+        self.halt()
+        self.finish()
+        return self.result
+
+    def wait_for_board(self) -> None:
+        deadline = time.monotonic() + self.board_timeout
+        while self.transport.peer_alive() is False:
+            if time.monotonic() >= deadline:
+                raise self.fail(
+                    f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s; "
+                    "is `piezoviz board` running?"
+                )
+            msg = self.transport.recv(0.01)
+            if msg is not None and self.observer is not None:
+                self.observer(msg)
+
+    def plan_ahead(self) -> None:
+        """Plan and send steps until ``look_ahead`` + 1 are in flight (none before the start)."""
+        while not self.done and self.acked >= 0 and len(self.inflight) <= self.look_ahead:
+            x, y, a = self.predicted()
+            try:
+                step = self.loop.next_step(x, y, a)
+            except OffPathError as exc:
+                raise self.fail(
+                    f"closed loop stopped after step {self.acked}: {exc} (the robot is lost; "
+                    "nothing more was sent)"
+                ) from None
+            except PlanError as exc:
+                raise self.fail(f"closed loop stopped after step {self.acked}: {exc}") from None
+            if step is None:
+                self.done = True
+                return
+            first = len(self.wire)
+            wire = _wire(first, step)
+            self.wire.extend(wire)
+            self.sent_at.extend([math.nan] * len(wire))
+            self.latency.extend([math.nan] * len(wire))
+            index = len(self.planned_steps)
+            self.planned_steps.append(step)
+            seq = wire[-1].seq
+            self.move_of_seq[seq] = index
+            turn = step.theta_deg if step.direction == DIR_CCW else -step.theta_deg
+            rotate = first if step.turned else -1
+            self.inflight.append(_InFlight(seq, index, rotate, turn, step.actuator, step.ds))
+            self.send_from(first)
+
+    def send_from(self, first: int) -> None:
+        """Send the steps from ``first`` to the last planned one as one batch."""
+        now = time.monotonic()
+        batch = self.wire[first:]
+        if not batch:
+            return
+        self.send(Steps(self.run_id, batch))
+        for s in batch:
+            self.sent_at[s.seq] = now
+        self.result.sent += len(batch)
+
+    def wait(self) -> None:
+        """Wait for the board's next word; resend, keep the lease, or give up as due."""
+        now = time.monotonic()
+        timeout = max(0.0, min(LIVENESS_CHECK_S, self.progress_at + self.ack_timeout - now))
+        msg = self.transport.recv(timeout)
+        while msg is not None:
+            self.dispatch(msg, time.monotonic())
+            if len(self.inflight) <= self.look_ahead and self.acked >= 0:
+                return  # room to plan: the newest measurement is in
+            msg = self.transport.recv(0.0)
+        now = time.monotonic()
+        if now - self.sent_last >= KEEPALIVE_S and self.acked >= 0:
+            self.send(Sync(self.run_id, self.acked, *self.pose))  # renews the lease
+            self.result.keepalives += 1
+        if now - self.alive_checked >= LIVENESS_CHECK_S:
+            self.alive_checked = now
+            if self.transport.peer_alive() is False:
+                raise self.fail(
+                    f"closed loop stopped after step {self.acked}: the board on bench "
+                    f"{self.transport.bench!r} is lost (nothing more was sent)"
+                )
+        if now - self.progress_at < self.ack_timeout:
+            return
+        if now - self.heard_at >= self.board_timeout:
+            raise self.fail(
+                f"closed loop stopped after step {self.acked}: the board on bench "
+                f"{self.transport.bench!r} said nothing for {self.board_timeout:g} s"
+            )
+        if self.failures >= self.resend_limit:
+            raise self.fail(
+                f"closed loop stopped: step {self.acked + 1} not acknowledged after "
+                f"{self.failures} resends ({self.ack_timeout:g} s apart)"
+            )
+        self.failures += 1
+        self.progress_at = now
+        self.resend()
+
+    def resend(self) -> None:
+        first = self.acked + 1
+        if first < len(self.wire):
+            self.result.resends += 1
+            self.result.resent += len(self.wire) - first
+            self.note(f"no ack for {self.ack_timeout:g} s: resending from step {first}")
+            self.send_from(first)
+
+    def dispatch(self, msg: Message, now: float) -> None:
+        r = self.result
+        if self.observer is not None:
+            self.observer(msg)
+        self.heard_at = now
+        if isinstance(msg, Ack):
+            if msg.run == self.run_id:
+                self.on_ack(msg, now)
+        elif isinstance(msg, Reject):
+            if msg.run == self.run_id:
+                self.on_reject(msg)
+        elif isinstance(msg, Telemetry):
+            r.telemetry += 1
+        elif isinstance(msg, Heartbeat):
+            r.heartbeats += 1
+            if msg.run == self.run_id and msg.status == Status.STOPPED:
+                raise self.fail(
+                    f"closed loop stopped after step {self.acked}: the board of bench "
+                    f"{self.transport.bench} was stopped"
+                )
+
+    def on_ack(self, msg: Ack, now: float) -> None:
+        self.result.acks += 1
+        seq = min(msg.seq, len(self.wire) - 1)
+        if seq <= self.acked:
+            return
+        for k in range(self.acked + 1, seq + 1):
+            self.latency[k] = now - self.sent_at[k]
+        self.acked = seq
+        self.pose = (msg.x, msg.y, msg.alpha_deg)
+        self.failures = 0
+        self.progress_at = now
+        while self.inflight and self.inflight[0].seq <= seq:
+            done = self.inflight.popleft()
+            while len(self.measured) < done.index:
+                self.measured.append((math.nan,) * 3)
+            self.measured.append(self.pose if done.seq == seq else (math.nan,) * 3)
+
+    def on_reject(self, msg: Reject) -> None:
+        self.result.rejects[msg.code] += 1
+        if msg.code == RejectCode.GAP:
+            self.resend()
+            return
+        if msg.code == RejectCode.UNKNOWN_RUN and self.acked < 0:
+            return  # the start was lost: the resend after ack_timeout carries it again
+        if msg.code == RejectCode.UNKNOWN_RUN:
+            raise self.fail(
+                f"closed loop stopped after step {self.acked}: the board no longer knows run "
+                f"{self.run_id:#010x} (it restarted?); the robot's pose is unknown"
+            )
+        if msg.code == RejectCode.BUSY:
+            raise self.fail(
+                f"bench {self.transport.bench} is busy: another run is in progress; "
+                "wait for it or stop it"
+            )
+        raise self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
+
+
+def _event(step: Step, error: float) -> StepEvent:
+    """A wire step as a plan event (with its chord's ε)."""
+    return StepEvent(
+        step.seq,
+        KINDS[step.kind],
+        step.actuator,
+        DIRECTIONS[step.direction],
+        step.theta_deg,
+        step.ds,
+        step.x,
+        step.y,
+        step.alpha_deg,
+        error,
+    )

@@ -1,0 +1,255 @@
+"""Closed-loop stepping: the paper's step planned from where the robot really is.
+
+The paper plans every step from the last *planned* centre.  Its step works from
+any centre within Δs of the path, though: intersect the circle of radius Δs
+around the robot's *measured* centre with the path (eq. 1), take the forward
+intersection (eqs. 2–5), and turn from the *measured* α by the smallest angle of
+Θ (eqs. 8–12).  :class:`ClosedLoop` does exactly that, one step at a time, with
+the planner's own solvers (:func:`~planner.stepping.march` from an off-path
+centre, :func:`~planner.rotation.schedule` for one move), so on a robot that
+goes where it is told it plans the open-loop plan again.
+
+A measured centre farther than Δs from the path has no intersection to aim at:
+:class:`OffPathError`, never a guess.  The path's end, D, c and ``land_on_end``
+behave as in :func:`~planner.plan`; explicit (y = f(x)) and parametric curves
+only.  :func:`path_distance` is the tracking error: the distance of points
+from the path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+from planner.curves import Curve, ImplicitCurve
+from planner.errors import PlanError
+from planner.events import DIR_NONE, Plan
+from planner.plan import ANGLE_TOL_DEG, MAX_STEPS, _deviation_param, _path_of, plan
+from planner.rotation import schedule
+from planner.stepping import Path, _substep, march
+
+__all__ = ["ClosedLoop", "OffPathError", "Step", "path_distance"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: How far along the path (in Δs) the nearest point to a measured centre is looked for,
+#: each way from the last target.
+SEARCH_STEPS: Final = 4.0
+ZOOMS: Final = 6  # parabola refinements of the nearest point
+
+
+class OffPathError(PlanError):
+    """The measured centre is farther than Δs from the path: no step can be planned."""
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """One closed-loop step: the turn from the measured α, then the move to ``target``.
+
+    ``start`` is the measured pose it was planned from (x, y mm, α °);
+    ``off_path`` that centre's distance from the path (mm); ``t`` the target's
+    curve parameter (x for y = f(x)); ``phi_deg`` the move's heading;
+    ``theta_deg`` / ``direction`` / ``actuator`` the turn (θ 0 and
+    ``turned`` False when at or below the tolerance); ``alpha_deg`` actuator
+    1's axis after the turn; ``ds`` the move (Δs, shorter only when landing on
+    the end); ``error`` the chord's deflection ε from the path.
+    """
+
+    start: tuple[float, float, float]
+    off_path: float
+    t: float
+    x: float
+    y: float
+    phi_deg: float
+    theta_deg: float
+    direction: int
+    actuator: int
+    alpha_deg: float
+    turned: bool
+    ds: float
+    error: float
+
+
+class ClosedLoop:
+    """Plans each next step of ``curve`` from a measured pose (see the module doc).
+
+    The arguments are :func:`~planner.plan`'s; the open-loop plan is made once
+    (:attr:`planned`): it checks the inputs and the path, and is what a
+    recording shows as "planned".  Call :meth:`next_step` with each measured
+    pose until it returns None (the path's end).
+    """
+
+    def __init__(
+        self,
+        curve: Curve,
+        *,
+        alpha_deg: float = 120.0,
+        ds: float = 1.0,
+        actuators: int = 3,
+        direction: int = 1,
+        land_on_end: bool = False,
+        angle_tol_deg: float = ANGLE_TOL_DEG,
+        max_steps: int = MAX_STEPS,
+    ) -> None:
+        if isinstance(curve, ImplicitCurve):
+            raise PlanError(
+                "the closed loop follows y = f(x) and parametric curves; "
+                "an implicit curve F(x, y) = 0 is planned open loop only"
+            )
+        self.planned: Plan = plan(
+            curve,
+            alpha_deg=alpha_deg,
+            ds=ds,
+            actuators=actuators,
+            direction=direction,
+            land_on_end=land_on_end,
+            angle_tol_deg=angle_tol_deg,
+            max_steps=max_steps,
+        )
+        self.curve = curve
+        self.path: Path = _path_of(curve, direction)
+        self.ds = float(ds)
+        self.actuators = int(actuators)
+        self.land_on_end = land_on_end
+        self.angle_tol_deg = float(angle_tol_deg)
+        self.max_steps = max_steps
+        self.t = self.path.t0  # the last target's parameter: the robot's progress
+        self.steps = 0
+        self.done = False
+        self._h = _substep(self.path, self.path.t0, self.ds)  # t per Δs/16 of arc, near t
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        """Where the robot is placed before the first step (the plan's start)."""
+        return (
+            float(self.planned.x[0]),
+            float(self.planned.y[0]),
+            float(self.planned.alpha_deg[0]),
+        )
+
+    def nearest(self, x: float, y: float) -> tuple[float, float]:
+        """(t, distance) of the path point nearest (x, y), near the robot's progress."""
+        path = self.path
+        self._h = _substep(path, self.t, self.ds)
+        span = SEARCH_STEPS * 16 * self._h
+        lo, hi = sorted((self.t - span, self.t + span))
+        t, d = _nearest(path, np.array([x]), np.array([y]), np.array([lo]), np.array([hi]), 65)
+        return float(t[0]), float(d[0])
+
+    def next_step(self, x: float, y: float, alpha_deg: float) -> Step | None:
+        """The step from the measured pose (x, y, α), or None at the path's end.
+
+        Raises :class:`OffPathError` when (x, y) is farther than Δs from the path.
+        """
+        if self.done:
+            return None
+        if not all(map(math.isfinite, (x, y, alpha_deg))):
+            raise OffPathError(f"the measured pose ({x}, {y}, {alpha_deg}°) is not finite")
+        if self.steps >= self.max_steps:
+            raise PlanError(
+                f"the closed loop needs more than {self.max_steps} steps; raise max_steps"
+            )
+        path, ds = self.path, self.ds
+        t_near, off = self.nearest(x, y)
+        if off > ds:
+            raise OffPathError(
+                f"the measured centre ({x:.6g}, {y:.6g}) is {off:.3g} from the path, farther "
+                f"than Δs = {ds:g}: no step can be planned from it"
+            )
+        nxt = march(path, t_near, ds, centre=(x, y))
+        if nxt is None:
+            self.done = True
+            if not self.land_on_end:
+                return None
+            ex, ey = path.at(path.t1)
+            if math.dist((x, y), (ex, ey)) <= 1e-9 * max(ds, 1.0):
+                return None
+            nxt = (path.t1, ex, ey)
+        t_n, x_n, y_n = nxt
+        phi = math.degrees(math.atan2(y_n - y, x_n - x)) % 360.0  # eqs. 6–7
+        sched = schedule(np.array([phi]), alpha_deg, self.actuators, self.angle_tol_deg)
+        turned = bool(sched.turned[0])
+        eps = float(
+            _deviation_param(path, np.array([t_near, t_n]), np.array([x, x_n]), np.array([y, y_n]))[
+                0
+            ]
+        )
+        self.t = t_n
+        self.steps += 1
+        return Step(
+            start=(x, y, alpha_deg % 360.0),
+            off_path=off,
+            t=t_n,
+            x=x_n,
+            y=y_n,
+            phi_deg=phi,
+            theta_deg=float(sched.theta_deg[0]) if turned else 0.0,
+            direction=int(sched.direction[0]) if turned else DIR_NONE,
+            actuator=int(sched.actuator[0]),
+            alpha_deg=float(sched.alpha_deg[0]),
+            turned=turned,
+            ds=math.hypot(x_n - x, y_n - y),
+            error=eps,
+        )
+
+    def distance(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
+        """The distance of each point (x, y) from the whole path (the tracking error)."""
+        return path_distance(self.path, x, y)
+
+
+def _nearest(
+    path: Path, x: FloatArray, y: FloatArray, lo: FloatArray, hi: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray]:
+    """Per point, the t in [lo, hi] nearest it on the path and the distance.
+
+    A grid of ``n`` samples finds the nearest one; parabolas through the squared
+    distance at t − h, t, t + h (h shrinking) then place the minimum.
+    """
+    a, b = path.clip(np.minimum(lo, hi)), path.clip(np.maximum(lo, hi))
+    rows = np.arange(len(x))
+    u = np.linspace(0.0, 1.0, n)
+    ts = a[:, None] + (b - a)[:, None] * u[None, :]
+    px, py = path.point(ts.ravel())
+    d2 = (px.reshape(ts.shape) - x[:, None]) ** 2 + (py.reshape(ts.shape) - y[:, None]) ** 2
+    t = ts[rows, np.argmin(np.where(np.isfinite(d2), d2, np.inf), axis=1)]
+    h = (b - a) / (n - 1)
+    floor = 1e-12 * np.maximum(1.0, np.abs(t))
+    for _ in range(ZOOMS):
+        h = np.maximum(h, floor)
+        probe = path.clip(np.concatenate((t - h, t, t + h)))
+        qx, qy = path.point(probe)
+        q = ((qx - np.tile(x, 3)) ** 2 + (qy - np.tile(y, 3)) ** 2).reshape(3, -1)
+        curv = q[0] - 2 * q[1] + q[2]
+        with np.errstate(all="ignore"):
+            shift = np.where(curv > 0, 0.5 * (q[0] - q[2]) / curv, 0.0)
+        shift = np.clip(np.nan_to_num(shift), -1.0, 1.0)
+        t = path.clip(t + shift * h)
+        h = np.abs(shift * h) * 0.5 + h * 1e-3
+        if np.all(h <= floor):
+            break
+    px, py = path.point(t)
+    return t, np.hypot(px - x, py - y)
+
+
+def path_distance(
+    path: Path, x: npt.ArrayLike, y: npt.ArrayLike, samples: int = 20_001
+) -> FloatArray:
+    """The distance of each point (x, y) from ``path``: a dense sample, then zoomed in."""
+    xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    t = np.linspace(path.t0, path.t1, samples)
+    px, py = path.point(t)
+    near = np.empty(len(xs), dtype=np.int64)
+    chunk = max(1, 4_000_000 // samples)
+    for i in range(0, len(xs), chunk):
+        d2 = (px[None, :] - xs[i : i + chunk, None]) ** 2 + (
+            py[None, :] - ys[i : i + chunk, None]
+        ) ** 2
+        near[i : i + chunk] = np.argmin(d2, axis=1)
+    lo = t[np.maximum(near - 1, 0)]
+    hi = t[np.minimum(near + 1, samples - 1)]
+    return _nearest(path, xs, ys, lo, hi, 17)[1]
