@@ -1,0 +1,341 @@
+"""The closed loop: each step planned from the board's measured pose (issue 12)."""
+
+from __future__ import annotations
+
+import itertools
+import math
+import random
+import threading
+from collections.abc import Iterator
+from contextlib import ExitStack, contextmanager
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from piezoviz.bench import BenchError, stream_plan
+from piezoviz.board import BoardConfig, VirtualBoard, motion
+from piezoviz.cli import main
+from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
+from piezoviz.commands.run import free_port
+from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
+from planner.closedloop import ClosedLoop, OffPathError
+from transports.base import Transport, open_transport
+from transports.loopback import LoopbackTransport
+from transports.messages import Ack, Message, Step, Steps
+from transports.protocol import NO_RUN
+
+FIG5 = "(x + 4)*(x + 1)*(x - 1)*(x - 3)/14 + 0.5"
+_names = itertools.count()
+
+
+def fig5(ds: float = 0.01) -> ClosedLoop:
+    return ClosedLoop(ExplicitCurve(FIG5, -4, 3), alpha_deg=30, ds=ds)
+
+
+@contextmanager
+def bench(kind: str = "loopback") -> Iterator[tuple[Transport, Transport]]:
+    """(planner, board) endpoints of a fresh bench."""
+    name = f"cl{next(_names)}"
+    with ExitStack() as stack:
+        if kind == "zenoh":
+            endpoint = f"tcp/127.0.0.1:{free_port()}"
+            board = stack.enter_context(open_transport(kind, name, "board", listen=[endpoint]))
+            planner = stack.enter_context(open_transport(kind, name, "planner", connect=[endpoint]))
+        elif kind == "can":
+            channel = f"pz-{name}"
+            board = stack.enter_context(
+                open_transport(kind, name, "board", interface="virtual", channel=channel)
+            )
+            planner = stack.enter_context(
+                open_transport(kind, name, "planner", interface="virtual", channel=channel)
+            )
+        else:
+            board = stack.enter_context(LoopbackTransport(name, "board", channel=name))
+            planner = stack.enter_context(LoopbackTransport(name, "planner", channel=name))
+        yield planner, board
+
+
+def closed(loop: ClosedLoop, config: BoardConfig, kind: str = "loopback") -> ClosedLoopResult:
+    with bench(kind) as (planner, board), VirtualBoard(board, config):
+        return run_closed_loop(loop, planner)
+
+
+def assert_equal_to_plan(
+    result: ClosedLoopResult, loop: ClosedLoop, tol: float = 1e-9, tol_deg: float = 1e-9
+) -> None:
+    executed, planned = result.executed, loop.planned
+    assert executed is not None
+    assert len(executed) == len(planned)
+    assert np.array_equal(executed.kind, planned.kind)
+    assert np.array_equal(executed.actuator, planned.actuator)
+    assert np.array_equal(executed.direction, planned.direction)
+    for column in ("x", "y", "ds"):
+        assert np.max(np.abs(getattr(executed, column) - getattr(planned, column))) < tol
+    assert np.max(np.abs(executed.theta_deg - planned.theta_deg)) < tol_deg
+    turn = (executed.alpha_deg - planned.alpha_deg + 180.0) % 360.0 - 180.0
+    assert np.max(np.abs(turn)) < tol_deg
+
+
+# -- the ideal board: the open-loop plan again ---------------------------------------
+@pytest.mark.parametrize("kind", ["loopback", "zenoh", "can"])
+def test_ideal_board_closed_loop_is_the_open_loop_plan(kind: str) -> None:
+    loop = ClosedLoop(
+        ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1 if kind != "loopback" else 0.01
+    )
+    result = closed(loop, BoardConfig(), kind)
+    assert result.complete
+    assert loop.done
+    # zenoh and loopback carry the pose as float64; CAN frames in steps of 1e-6 mm
+    # (piezo.dbc), and each step is planned from that pose: the plan to that resolution.
+    tol = 1e-9 if kind != "can" else 2e-6
+    assert_equal_to_plan(result, loop, tol, 1e-9 if kind != "can" else math.degrees(2 * tol / 1))
+    assert result.max_tracking_error < tol
+
+
+def test_ideal_board_fig5_and_backwards_and_landing() -> None:
+    loop = fig5()
+    assert_equal_to_plan(closed(loop, BoardConfig()), loop)
+    back = ClosedLoop(ExplicitCurve("sin(x)", 3, -3), alpha_deg=200, ds=0.05, direction=-1)
+    assert_equal_to_plan(closed(back, BoardConfig()), back)
+    land = ClosedLoop(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1, land_on_end=True)
+    result = closed(land, BoardConfig())
+    assert_equal_to_plan(result, land)
+    assert result.measured[-1, :2] == pytest.approx((2.0, 4.0), abs=1e-9)
+
+
+# -- slip and noise: bounded, far below open loop ------------------------------------
+@pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01)])
+def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise: float) -> None:
+    ds = 0.01
+    config = BoardConfig(slip=slip, noise=noise, seed=3)
+    loop = fig5(ds)
+    result = closed(loop, config)
+    bound = 2 * (slip + noise) * ds + loop.planned.max_error
+    assert result.complete
+    assert loop.done
+    assert len(result.tracking_error) >= loop.planned.moves - 2
+    assert result.max_tracking_error <= bound
+    # Open loop on the same seeded board, every move acknowledged (so every pose is seen).
+    seen: list[Ack] = []
+    with (
+        bench() as (planner, board),
+        VirtualBoard(board, BoardConfig(slip=slip, noise=noise, seed=3, ack_every=1)),
+    ):
+        stream_plan(
+            loop.planned, planner, observer=lambda m: seen.append(m) if isinstance(m, Ack) else None
+        )
+    open_error = loop.distance([a.x for a in seen], [a.y for a in seen]).max()
+    assert open_error >= 50 * result.max_tracking_error
+
+
+def test_every_step_starts_where_the_board_said_and_moves_ds() -> None:
+    loop = fig5()
+    result = closed(loop, BoardConfig(slip=0.02, noise=0.01, seed=5))
+    executed = result.executed
+    assert executed is not None
+    moves = executed.ds[executed.kind == 2]
+    assert np.allclose(moves, 0.01, rtol=1e-9)
+    # Each step was planned from the pose the board reported after the step before.
+    starts = np.array(list(result.correction[1:, :2])) + result.targets[:-1]
+    assert np.allclose(starts, result.measured[:-1, :2], atol=1e-12)
+
+
+# -- a property: random smooth curves, slips and seeds, on the robot's own physics ---
+def follow(
+    loop: ClosedLoop, slip: float, noise: float, seed: int
+) -> tuple[np.ndarray, list[float]]:
+    """Run ``loop`` on the board's motion model directly (no wire): measured centres, Δs's."""
+    integrate = motion(3, 90.0, 10.0, slip=slip, noise=noise, rng=random.Random(seed))
+    x, y, a = loop.start_pose
+    t = 0.0
+    centres, moves = [], []
+    seq = itertools.count(1)
+    while (step := loop.next_step(x, y, a)) is not None:
+        wire = []
+        if step.turned:
+            wire.append(
+                Step(next(seq), 1, step.actuator, step.direction, step.theta_deg, 0.0, 0, 0, 0)
+            )
+        wire.append(Step(next(seq), 2, step.actuator, 0, 0.0, step.ds, 0, 0, 0))
+        moves.append(step.ds)
+        x, y, a, t = integrate(wire, x, y, a, t)
+        centres.append((x, y))
+    return np.array(centres), moves
+
+
+@settings(max_examples=25, deadline=None)
+@given(
+    amp=st.floats(0.0, 1.0),
+    freq=st.floats(0.2, 1.5),
+    phase=st.floats(-math.pi, math.pi),
+    quad=st.floats(-0.3, 0.3),
+    alpha=st.floats(0.0, 360.0),
+    ds=st.sampled_from([0.02, 0.05]),
+    slip=st.floats(0.0, 0.08),
+    seed=st.integers(0, 2**16),
+)
+def test_property_slip_never_accumulates(
+    amp: float,
+    freq: float,
+    phase: float,
+    quad: float,
+    alpha: float,
+    ds: float,
+    slip: float,
+    seed: int,
+) -> None:
+    curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -2, 2)
+    loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds)
+    centres, moves = follow(loop, slip, 0.0, seed)
+    assert np.allclose(moves, ds, rtol=1e-9)
+    error = loop.distance(centres[:, 0], centres[:, 1])
+    assert error.max() <= 2 * slip * ds + loop.planned.max_error + 1e-12
+    # With noise, each step's error is that step's own: never more than Δs off the path.
+    noisy = ClosedLoop(curve, alpha_deg=alpha, ds=ds)
+    centres, _ = follow(noisy, slip, 0.01, seed)
+    assert loop.distance(centres[:, 0], centres[:, 1]).max() < 0.1 * ds
+
+
+@settings(max_examples=15, deadline=None)
+@given(radius=st.floats(0.5, 3.0), alpha=st.floats(0.0, 360.0), ds=st.sampled_from([0.05, 0.2]))
+def test_property_ideal_closed_loop_replans_the_plan(
+    radius: float, alpha: float, ds: float
+) -> None:
+    curve = ParametricCurve(f"{radius}*cos(t)", f"{radius}*sin(t)", 0.0, 3.0)
+    loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds)
+    centres, _ = follow(loop, 0.0, 0.0, 0)
+    px, py = loop.planned.points()
+    assert len(centres) == len(px) - 1
+    assert np.max(np.hypot(centres[:, 0] - px[1:], centres[:, 1] - py[1:])) < 1e-9
+
+
+# -- what cannot be planned stops the run -------------------------------------------
+class LyingBoard(LoopbackTransport):
+    """A board whose acks after step ``after`` put the robot ``offset`` away (a bad sensor)."""
+
+    def __init__(self, bench: str, *, after: int, offset: float) -> None:
+        super().__init__(bench, "board", channel=bench)
+        self.after, self.offset = after, offset
+        self.heard: list[Message] = []
+
+    def send(self, msg: Message) -> None:
+        if isinstance(msg, Ack) and msg.seq > self.after:
+            msg = Ack(msg.run, msg.seq, msg.x, msg.y + self.offset, msg.alpha_deg)
+        super().send(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        got = super()._recv_internal(timeout)
+        if got is not None:
+            self.heard.append(got[1])
+        return got
+
+
+def test_a_measured_centre_off_the_path_stops_with_one_line_and_frees_the_board() -> None:
+    name = f"cl{next(_names)}"
+    loop = fig5()
+    with (
+        LyingBoard(name, after=20, offset=0.5) as board_side,
+        LoopbackTransport(name, "planner", channel=name) as planner,
+        VirtualBoard(board_side, BoardConfig()) as board,
+    ):
+        with pytest.raises(BenchError) as caught:
+            run_closed_loop(loop, planner)
+        text = str(caught.value)
+        assert "\n" not in text
+        assert "from the path, farther than Δs = 0.01: no step can be planned" in text
+        result = caught.value.result
+        assert isinstance(result, ClosedLoopResult)
+        # Nothing was sent after the bad measurement: the board executed just what was acked.
+        assert board.last_seq == result.last_acked_seq
+        sent = [m for m in board_side.heard if isinstance(m, Steps)]
+        assert sent[-1].steps == []  # the run released the board
+        assert max(s.seq for m in sent for s in m.steps) == result.last_acked_seq
+    assert board.holder == NO_RUN
+
+
+def test_a_lost_board_stops_the_run() -> None:
+    loop = fig5()
+    with bench() as (planner, board_side):
+        board = VirtualBoard(board_side, BoardConfig())
+        board.start()
+        acks = 0
+
+        def lose_board() -> None:
+            board.stop()
+            board_side.close()
+
+        def kill_after_ten(msg: Message) -> None:
+            nonlocal acks
+            if isinstance(msg, Ack):
+                acks += 1
+                if acks == 10:
+                    threading.Thread(target=lose_board).start()
+
+        with pytest.raises(BenchError, match=r"is lost|said nothing"):
+            run_closed_loop(loop, planner, observer=kill_after_ten, board_timeout=1.0)
+        board.stop()
+
+
+def test_what_the_closed_loop_refuses() -> None:
+    with pytest.raises(PlanError, match="implicit"):
+        ClosedLoop(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0)), ds=0.1)
+    loop = fig5()
+    x, y, a = loop.start_pose
+    with pytest.raises(OffPathError, match="farther than"):
+        loop.next_step(x, y + 0.02, a)
+    with pytest.raises(OffPathError, match="not finite"):
+        loop.next_step(math.nan, y, a)
+    with pytest.raises(ValueError, match="look_ahead"):
+        run_closed_loop(loop, LoopbackTransport("x", "planner"), look_ahead=-1)
+
+
+def test_look_ahead_keeps_steps_in_flight_and_stays_close() -> None:
+    loop = fig5()
+    result = None
+    with (
+        bench() as (planner, board),
+        VirtualBoard(board, BoardConfig(slip=0.02, noise=0.01, seed=3)),
+    ):
+        result = run_closed_loop(loop, planner, look_ahead=3)
+    assert result.complete
+    assert loop.done
+    # The errors of look-ahead + 1 steps add up before a correction.
+    assert result.max_tracking_error <= 4 * 2 * 0.03 * 0.01
+
+
+# -- the command line ------------------------------------------------------------------
+@pytest.mark.parametrize("transport", ["zenoh", "can"])
+def test_run_closed_loop_command(transport: str, capsys: pytest.CaptureFixture[str]) -> None:
+    extra = (
+        ["--can-interface", "virtual", "--can-channel", f"pz-cli{next(_names)}"]
+        if transport == "can"
+        else []
+    )
+    code = main(
+        ["run", "--closed-loop", "--transport", transport, *extra, "--bench", f"cl{next(_names)}",
+         "--slip", "0.02", "--seed", "1", "--ds", "0.1"]
+    )  # fmt: skip
+    out = capsys.readouterr().out
+    assert code == 0
+    assert "closed loop (look-ahead 0)" in out
+    assert "tracking error largest" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "says"),
+    [
+        (["--resume", "--board", "external"], "--resume"),
+        (["--max-error", "0.01"], "--max-error"),
+        (["--implicit", "x**2 + y**2 - 1", "--start", "1,0"], "implicit"),
+    ],
+)
+def test_run_closed_loop_refuses_with_one_line(
+    argv: list[str], says: str, capsys: pytest.CaptureFixture[str]
+) -> None:
+    code = main(["run", "--closed-loop", "--transport", "loopback", *argv])
+    err = capsys.readouterr().err.strip()
+    assert code == 2
+    assert len(err.splitlines()) == 1
+    assert says in err
