@@ -21,8 +21,8 @@ of the open loop in small: steps carry the run's sequence numbers, the board
 acknowledges cumulatively and ignores duplicates, so a lost batch or ack is
 sent again after ``ack_timeout`` (at most ``resend_limit`` times in a row).
 
-**What stops a run** (a :class:`~piezoviz.bench.BenchError` with one line, the
-board told to stop and released, nothing further sent): a measured centre
+**What stops a run** (a :class:`~piezoviz.bench.BenchError` with one line, a
+:class:`~transports.messages.Stop` of the run sent to the board, nothing further): a measured centre
 farther than Δs from the path (nothing to aim at: no wild move), a board that
 is lost (its liveliness or heartbeats gone, or it no longer knows the run), a
 board that refuses a step or is busy with another run, no ack after the
@@ -67,7 +67,17 @@ from planner.events import (
     StepEvent,
 )
 from transports.base import Transport, TransportError
-from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
+from transports.messages import (
+    Ack,
+    Heartbeat,
+    Message,
+    Reject,
+    Step,
+    Steps,
+    Stop,
+    Sync,
+    Telemetry,
+)
 from transports.protocol import RejectCode, Status
 
 __all__ = ["DEFAULT_LOOK_AHEAD", "ClosedLoopResult", "run_closed_loop"]
@@ -161,7 +171,9 @@ def run_closed_loop(
     """Follow ``loop``'s path on the board of ``transport`` (role planner), closed loop.
 
     ``look_ahead``: steps in flight beyond the one measured (see the module
-    doc); the rest as :func:`~piezoviz.bench.stream_plan`.  Raises
+    doc); ``observer`` is called with every message the board sends and every
+    ``Steps`` batch sent to it (a recorder logs the re-planned steps so); the
+    rest as :func:`~piezoviz.bench.stream_plan`.  Raises
     :class:`~piezoviz.bench.BenchError` with the partial result when the run
     cannot go on (after stopping and releasing the board).
     """
@@ -240,12 +252,19 @@ class _Loop:
         self.sent_last = time.monotonic()
 
     def halt(self) -> None:
-        """Stop the board where it is and release it (best effort: each may be lost)."""
+        """The run is over: done, the board is released; failed or interrupted, it is
+        stopped (a ``Stop`` of this run: it halts at its next step boundary and drops
+        what is queued, whatever is still in flight).  Best effort: either may be lost,
+        and the board's lease then runs out instead."""
         if self.released:
             return
         self.released = True
         with contextlib.suppress(TransportError):
-            self.transport.send(Steps(self.run_id, []))  # end of run: frees the bench
+            if self.done and self.acked == len(self.wire) - 1:
+                self.transport.send(Steps(self.run_id, []))  # end of run: frees the bench
+            else:
+                self.transport.send(Stop(self.run_id))
+                self.result.stopped = True
 
     def fail(self, message: str) -> BenchError:
         self.halt()
@@ -434,7 +453,7 @@ class _Loop:
             r.telemetry += 1
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
-            if msg.run == self.run_id and msg.status == Status.STOPPED:
+            if msg.run == self.run_id and msg.status == Status.STOPPED and not self.released:
                 raise self.fail(
                     f"closed loop stopped after step {self.acked}: the board of bench "
                     f"{self.transport.bench} was stopped"

@@ -23,8 +23,8 @@ from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Message, Step, Steps
-from transports.protocol import NO_RUN
+from transports.messages import Ack, Message, Step, Steps, Stop
+from transports.protocol import NO_RUN, Status
 
 FIG5 = "(x + 4)*(x + 1)*(x - 1)*(x - 3)/14 + 0.5"
 _names = itertools.count()
@@ -249,9 +249,12 @@ def test_a_measured_centre_off_the_path_stops_with_one_line_and_frees_the_board(
         assert isinstance(result, ClosedLoopResult)
         # Nothing was sent after the bad measurement: the board executed just what was acked.
         assert board.last_seq == result.last_acked_seq
+        assert isinstance(board_side.heard[-1], Stop)  # the board was told to stop
+        assert board_side.heard[-1].run == result.run_id
+        assert result.stopped
         sent = [m for m in board_side.heard if isinstance(m, Steps)]
-        assert sent[-1].steps == []  # the run released the board
         assert max(s.seq for m in sent for s in m.steps) == result.last_acked_seq
+        assert board.status == Status.STOPPED
     assert board.holder == NO_RUN
 
 
