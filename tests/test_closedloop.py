@@ -5,20 +5,25 @@ from __future__ import annotations
 import itertools
 import math
 import random
+import subprocess
+import sys
 import threading
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
+from pathlib import Path
 
 import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from viz_helpers import ENV
 
 from piezoviz.bench import BenchError, stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard, motion
 from piezoviz.cli import main
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.commands.run import free_port
+from piezoviz.viz import read_recording
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
@@ -342,3 +347,23 @@ def test_run_closed_loop_refuses_with_one_line(
     assert code == 2
     assert len(err.splitlines()) == 1
     assert says in err
+
+
+# -- the example: both modes recorded, then compared --------------------------------------
+def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
+    script = Path(__file__).resolve().parent.parent / "examples" / "closed_loop.py"
+    done = subprocess.run(
+        [sys.executable, str(script), "--out", str(tmp_path / "fig5.rrd")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert "largest tracking error" in done.stdout
+    opened = read_recording(tmp_path / "fig5-open.rrd").total()
+    closed_loop = read_recording(tmp_path / "fig5-closed.rrd").total()
+    assert opened["steps"] == len(fig5().planned)
+    assert closed_loop["max_tracking_error"] * 50 <= opened["max_tracking_error"]
