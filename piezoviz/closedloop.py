@@ -20,6 +20,8 @@ Over any :class:`~transports.base.Transport`, with the exactly-once machinery
 of the open loop in small: steps carry the run's sequence numbers, the board
 acknowledges cumulatively and ignores duplicates, so a lost batch or ack is
 sent again after ``ack_timeout`` (at most ``resend_limit`` times in a row).
+The run is bound to the first board that answers it: what another board on the
+bench says is counted (``foreign``) and ignored, never taken for the robot's pose.
 
 **What stops a run** (a :class:`~piezoviz.bench.BenchError` with one line, a
 :class:`~transports.messages.Stop` of the run sent to the board, nothing further): a measured centre
@@ -300,7 +302,8 @@ class _Loop:
         else:
             r.planned_pose = self.loop.start_pose
         if r.acknowledged:
-            eps = {seq: steps[i].error for seq, i in self.move_of_seq.items()}
+            deflection = self.loop.deflection(steps)
+            eps = {seq: float(deflection[i]) for seq, i in self.move_of_seq.items()}
             r.executed = Plan.from_events(
                 [_event(s, eps.get(s.seq, 0.0)) for s in self.wire[: self.acked + 1]],
                 actuators=self.loop.actuators,
@@ -440,6 +443,17 @@ class _Loop:
 
     def dispatch(self, msg: Message, now: float) -> None:
         r = self.result
+        if isinstance(msg, Ack | Telemetry | Reject | Heartbeat) and msg.board:
+            if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
+                r.board_id = msg.board  # bound to the board that answered first
+            elif r.board_id and msg.board != r.board_id:
+                r.foreign += 1  # another board on the bench: its poses are not this robot's
+                if r.foreign == 1:
+                    self.note(
+                        f"another board ({msg.board:#010x}) is on bench {self.transport.bench}: "
+                        f"ignoring it, this run is bound to board {r.board_id:#010x}"
+                    )
+                return
         if self.observer is not None:
             self.observer(msg)
         self.heard_at = now

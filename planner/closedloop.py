@@ -56,7 +56,8 @@ class Step:
     ``theta_deg`` / ``direction`` / ``actuator`` the turn (θ 0 and
     ``turned`` False when at or below the tolerance); ``alpha_deg`` actuator
     1's axis after the turn; ``ds`` the move (Δs, shorter only when landing on
-    the end); ``error`` the chord's deflection ε from the path.
+    the end); ``t_start`` the curve parameter nearest the start (ε of the
+    chord is :meth:`ClosedLoop.deflection`'s, for many steps at once).
     """
 
     start: tuple[float, float, float]
@@ -71,7 +72,7 @@ class Step:
     alpha_deg: float
     turned: bool
     ds: float
-    error: float
+    t_start: float
 
 
 class ClosedLoop:
@@ -137,7 +138,7 @@ class ClosedLoop:
         self._h = _substep(path, self.t, self.ds)
         span = SEARCH_STEPS * 16 * self._h
         lo, hi = sorted((self.t - span, self.t + span))
-        t, d = _nearest(path, np.array([x]), np.array([y]), np.array([lo]), np.array([hi]), 65)
+        t, d = _nearest(path, np.array([x]), np.array([y]), np.array([lo]), np.array([hi]), 33)
         return float(t[0]), float(d[0])
 
     def next_step(self, x: float, y: float, alpha_deg: float) -> Step | None:
@@ -173,11 +174,6 @@ class ClosedLoop:
         phi = math.degrees(math.atan2(y_n - y, x_n - x)) % 360.0  # eqs. 6–7
         sched = schedule(np.array([phi]), alpha_deg, self.actuators, self.angle_tol_deg)
         turned = bool(sched.turned[0])
-        eps = float(
-            _deviation_param(path, np.array([t_near, t_n]), np.array([x, x_n]), np.array([y, y_n]))[
-                0
-            ]
-        )
         self.t = t_n
         self.steps += 1
         return Step(
@@ -193,8 +189,21 @@ class ClosedLoop:
             alpha_deg=float(sched.alpha_deg[0]),
             turned=turned,
             ds=math.hypot(x_n - x, y_n - y),
-            error=eps,
+            t_start=t_near,
         )
+
+    def deflection(self, steps: list[Step]) -> FloatArray:
+        """ε of each step's chord: its largest distance from the path (the paper's
+        requirement 4), from the measured start to the target, for all at once."""
+        n = len(steps)
+        if n == 0:
+            return np.zeros(0)
+        t = np.array([(s.t_start, s.t) for s in steps]).ravel()
+        x = np.array([(s.start[0], s.x) for s in steps]).ravel()
+        y = np.array([(s.start[1], s.y) for s in steps]).ravel()
+        # As a chain start → target → next start → …: every other link is a step.
+        eps: FloatArray = _deviation_param(self.path, t, x, y)[::2]
+        return eps
 
     def distance(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
         """The distance of each point (x, y) from the whole path (the tracking error)."""
@@ -218,16 +227,17 @@ def _nearest(
     t = ts[rows, np.argmin(np.where(np.isfinite(d2), d2, np.inf), axis=1)]
     h = (b - a) / (n - 1)
     floor = 1e-12 * np.maximum(1.0, np.abs(t))
+    lo_t, hi_t = min(path.t0, path.t1), max(path.t0, path.t1)
+    sides = np.array([-1.0, 0.0, 1.0])[:, None]
     for _ in range(ZOOMS):
         h = np.maximum(h, floor)
-        probe = path.clip(np.concatenate((t - h, t, t + h)))
-        qx, qy = path.point(probe)
-        q = ((qx - np.tile(x, 3)) ** 2 + (qy - np.tile(y, 3)) ** 2).reshape(3, -1)
+        probe = np.clip(t[None, :] + sides * h[None, :], lo_t, hi_t)
+        qx, qy = path.point(probe.ravel())
+        q = (qx.reshape(3, -1) - x[None, :]) ** 2 + (qy.reshape(3, -1) - y[None, :]) ** 2
         curv = q[0] - 2 * q[1] + q[2]
         with np.errstate(all="ignore"):
-            shift = np.where(curv > 0, 0.5 * (q[0] - q[2]) / curv, 0.0)
-        shift = np.clip(np.nan_to_num(shift), -1.0, 1.0)
-        t = path.clip(t + shift * h)
+            shift = np.clip(np.where(curv > 0, 0.5 * (q[0] - q[2]) / curv, 0.0), -1.0, 1.0)
+        t = np.clip(t + shift * h, lo_t, hi_t)
         h = np.abs(shift * h) * 0.5 + h * 1e-3
         if np.all(h <= floor):
             break

@@ -8,6 +8,7 @@ import random
 import subprocess
 import sys
 import threading
+import time
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -367,3 +368,46 @@ def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
     closed_loop = read_recording(tmp_path / "fig5-closed.rrd").total()
     assert opened["steps"] == len(fig5().planned)
     assert closed_loop["max_tracking_error"] * 50 <= opened["max_tracking_error"]
+
+
+def test_the_run_follows_its_own_board_only() -> None:
+    """A second board on the bench (a misconfiguration): its poses are never used."""
+    loop = ClosedLoop(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=0.05)
+    with (
+        bench() as (planner, board),
+        VirtualBoard(board, BoardConfig()),
+        LoopbackTransport(board.bench, "board", channel=board.bench) as other,
+        VirtualBoard(other, BoardConfig(slip=0.5, seed=1)),
+    ):
+        result = run_closed_loop(loop, planner)
+    assert result.foreign > 0
+    assert result.board_id != 0
+    assert result.max_tracking_error <= 2 * 0.5 * 0.05  # whichever board it bound to
+    assert result.complete
+
+
+def test_an_interrupt_stops_the_board() -> None:
+    loop = fig5()
+    name = f"cl{next(_names)}"
+    with (
+        LyingBoard(name, after=10**9, offset=0.0) as board_side,
+        LoopbackTransport(name, "planner", channel=name) as planner,
+        VirtualBoard(board_side, BoardConfig()) as board,
+    ):
+        acks = 0
+
+        def interrupt(msg: Message) -> None:
+            nonlocal acks
+            if isinstance(msg, Ack):
+                acks += 1
+                if acks == 5:
+                    raise KeyboardInterrupt
+
+        with pytest.raises(KeyboardInterrupt):
+            run_closed_loop(loop, planner, observer=interrupt)
+        deadline = time.monotonic() + 5
+        while board.status != Status.STOPPED:
+            assert time.monotonic() < deadline, "the board was not stopped"
+            time.sleep(0.01)
+        assert any(isinstance(m, Stop) for m in board_side.heard)
+        assert board.last_seq <= 2 * 5 + 2
