@@ -255,12 +255,15 @@ def test_a_measured_centre_off_the_path_stops_with_one_line_and_frees_the_board(
         assert isinstance(result, ClosedLoopResult)
         # Nothing was sent after the bad measurement: the board executed just what was acked.
         assert board.last_seq == result.last_acked_seq
+        deadline = time.monotonic() + 5
+        while board.status != Status.STOPPED:  # the board takes the Stop in its own thread
+            assert time.monotonic() < deadline, "the board was not stopped"
+            time.sleep(0.01)
         assert isinstance(board_side.heard[-1], Stop)  # the board was told to stop
         assert board_side.heard[-1].run == result.run_id
         assert result.stopped
         sent = [m for m in board_side.heard if isinstance(m, Steps)]
         assert max(s.seq for m in sent for s in m.steps) == result.last_acked_seq
-        assert board.status == Status.STOPPED
     assert board.holder == NO_RUN
 
 
