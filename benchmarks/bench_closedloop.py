@@ -27,6 +27,8 @@ import socket
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 
+import numpy as np
+
 from piezoviz.bench import stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
@@ -119,12 +121,12 @@ def main() -> None:
     print(f"## tracking error (mm), same seeded board (seed {args.seed}), loopback")
     print()
     print(
-        "| path | slip, noise | planned ε | goal ≤ 2(slip+noise)Δs + ε | closed loop "
-        "| open loop | open / closed (goal ≥ 50) | "
+        "| path | slip, noise | planned ε | goal ≤ 2(slip+noise)Δs + ε | closed loop, largest "
+        "| closed loop, p99 | open loop, largest | open / closed (goal ≥ 50) | "
         + " | ".join(f"look-ahead {n}" for n in args.look_ahead)
         + " |"
     )
-    print("|" + " --- |" * (7 + len(args.look_ahead)))
+    print("|" + " --- |" * (8 + len(args.look_ahead)))
     for path in paths:
         ds = PATHS[path][2]
         for slip, noise in ((0.02, 0.01), (0.02, 0.05)):
@@ -137,9 +139,11 @@ def main() -> None:
                 closed_loop(path, config, look_ahead=n).max_tracking_error for n in args.look_ahead
             ]
             met = "met" if err <= bound else "NOT met"
+            p99 = float(np.nanpercentile(result.tracking_error, 99))
             print(
                 f"| {path} | {slip:g}, {noise:g} | {result.planned_max_error:.3g} | {bound:.3g} "
-                f"| {err:.3g} ({met}; {err / (noise * ds):.2f}·noise·Δs) | {opened:.3g} "
+                f"| {err:.3g} ({met}; {err / (noise * ds):.2f}·noise·Δs) | {p99:.3g} "
+                f"| {opened:.3g} "
                 f"| {opened / err:,.0f}× | " + " | ".join(f"{a:.3g}" for a in ahead) + " |"
             )
     print()
