@@ -85,6 +85,8 @@ from transports.protocol import RejectCode, Status
 __all__ = ["DEFAULT_LOOK_AHEAD", "ClosedLoopResult", "run_closed_loop"]
 
 DEFAULT_LOOK_AHEAD: Final = 0
+#: How long a stopped run waits for the board to confirm the Stop (s).
+STOP_ANSWER_S: Final = 0.5
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -267,6 +269,23 @@ class _Loop:
             else:
                 self.transport.send(Stop(self.run_id))
                 self.result.stopped = True
+                self.confirm_stop()
+
+    def confirm_stop(self) -> None:
+        """Say where the board stopped (its ``stopped`` heartbeat), waiting 0.5 s at most."""
+        deadline = time.monotonic() + STOP_ANSWER_S
+        while (remaining := deadline - time.monotonic()) > 0:
+            msg = self.transport.recv(remaining)
+            if (
+                isinstance(msg, Heartbeat)
+                and msg.run == self.run_id
+                and msg.status == Status.STOPPED
+            ):
+                self.note(f"stopped the board of bench {self.transport.bench} at step {msg.seq}")
+                return
+        self.note(
+            f"sent Stop to bench {self.transport.bench} (no answer within {STOP_ANSWER_S:g} s)"
+        )
 
     def fail(self, message: str) -> BenchError:
         self.halt()
@@ -465,6 +484,8 @@ class _Loop:
                 self.on_reject(msg)
         elif isinstance(msg, Telemetry):
             r.telemetry += 1
+            if msg.run == self.run_id and msg.eta_s > 0.0:  # a long step: no ack before its end
+                self.progress_at = max(self.progress_at, now + msg.eta_s)
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
             if msg.run == self.run_id and msg.status == Status.STOPPED and not self.released:
