@@ -11,9 +11,10 @@ goes where it is told it plans the open-loop plan again.
 
 A measured centre farther than Δs from the path has no intersection to aim at:
 :class:`OffPathError`, never a guess.  The path's end, D, c and ``land_on_end``
-behave as in :func:`~planner.plan`; explicit (y = f(x)) and parametric curves
-only.  :func:`path_distance` is the tracking error: the distance of points
-from the path.
+behave as in :func:`~planner.plan`; an implicit curve F(x, y) = 0 is followed
+on its trace, each intersection polished onto F = 0 as the planner does.
+:func:`path_distance` is the tracking error: the distance of points from the
+path.
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ import numpy.typing as npt
 from planner.curves import Curve, ImplicitCurve
 from planner.errors import PlanError
 from planner.events import DIR_NONE, Plan
+from planner.implicit import polish, project, trace
 from planner.plan import ANGLE_TOL_DEG, MAX_STEPS, _deviation_param, _path_of, plan
 from planner.rotation import schedule
 from planner.stepping import Path, _substep, march
@@ -96,11 +98,6 @@ class ClosedLoop:
         angle_tol_deg: float = ANGLE_TOL_DEG,
         max_steps: int = MAX_STEPS,
     ) -> None:
-        if isinstance(curve, ImplicitCurve):
-            raise PlanError(
-                "the closed loop follows y = f(x) and parametric curves; "
-                "an implicit curve F(x, y) = 0 is planned open loop only"
-            )
         self.planned: Plan = plan(
             curve,
             alpha_deg=alpha_deg,
@@ -112,7 +109,12 @@ class ClosedLoop:
             max_steps=max_steps,
         )
         self.curve = curve
-        self.path: Path = _path_of(curve, direction)
+        self.implicit = curve if isinstance(curve, ImplicitCurve) else None
+        self.path: Path = (
+            _polyline(curve, ds, direction, max_steps)
+            if isinstance(curve, ImplicitCurve)
+            else _path_of(curve, direction)
+        )
         self.ds = float(ds)
         self.actuators = int(actuators)
         self.land_on_end = land_on_end
@@ -162,6 +164,8 @@ class ClosedLoop:
                 f"than Δs = {ds:g}: no step can be planned from it"
             )
         nxt = march(path, t_near, ds, centre=(x, y))
+        if nxt is not None and self.implicit is not None:
+            nxt = (nxt[0], *_onto(self.implicit, (x, y), nxt[1:], ds))
         if nxt is None:
             self.done = True
             if not self.land_on_end:
@@ -207,7 +211,41 @@ class ClosedLoop:
 
     def distance(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
         """The distance of each point (x, y) from the whole path (the tracking error)."""
-        return path_distance(self.path, x, y)
+        d = path_distance(self.path, x, y)
+        if self.implicit is None:
+            return d
+        # The trace's chords lie within a sagitta of F = 0: the foot point on F = 0 itself.
+        curve = self.implicit
+        for i, (px, py) in enumerate(zip(np.atleast_1d(x), np.atleast_1d(y), strict=True)):
+            try:
+                fx, fy = project(curve, float(px), float(py))
+            except PlanError:
+                continue
+            d[i] = min(d[i], math.hypot(fx - px, fy - py))
+        return d
+
+
+def _polyline(curve: ImplicitCurve, ds: float, direction: int, max_steps: int) -> Path:
+    """F(x, y) = 0 as a path: its trace (nodes Δs/8 apart at most, as the planner
+    traces it), linear between nodes, parametrised by the node index."""
+    tr = trace(curve, spacing=ds / 8, direction=direction, max_length=(max_steps + 2) * ds * 4)
+    index = np.arange(len(tr.x), dtype=np.float64)
+    nx, ny = tr.x, tr.y
+
+    def point(u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.interp(u, index, nx), np.interp(u, index, ny)
+
+    return Path(point, 0.0, float(len(nx) - 1))
+
+
+def _onto(
+    curve: ImplicitCurve, centre: tuple[float, float], guess: tuple[float, float], ds: float
+) -> tuple[float, float]:
+    """The intersection on F = 0 itself near the trace's (eq. 1, Newton: as the planner)."""
+    x, y = polish(curve, *centre, *guess, ds)
+    if math.dist((x, y), guess) > ds / 4 or abs(math.dist((x, y), centre) - ds) > 1e-9 * ds:
+        return guess  # Newton left the neighbourhood: keep the traced point
+    return x, y
 
 
 def _nearest(

@@ -111,6 +111,14 @@ def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     assert result.measured[-1, :2] == pytest.approx((2.0, 4.0), abs=1e-9)
 
 
+def test_ideal_board_implicit_curves() -> None:
+    circle = ClosedLoop(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0)), alpha_deg=90, ds=0.05)
+    assert_equal_to_plan(closed(circle, BoardConfig()), circle)
+    arc = ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0), end=(-2, 0), orientation="ccw")
+    half = ClosedLoop(arc, alpha_deg=0, ds=0.02, land_on_end=True)
+    assert_equal_to_plan(closed(half, BoardConfig()), half)
+
+
 # -- slip and noise: bounded, far below open loop ------------------------------------
 @pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01)])
 def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise: float) -> None:
@@ -204,6 +212,23 @@ def test_property_slip_never_accumulates(
     assert loop.distance(centres[:, 0], centres[:, 1]).max() < 0.1 * ds
 
 
+@settings(max_examples=10, deadline=None)
+@given(
+    radius=st.floats(0.5, 2.0),
+    ds=st.sampled_from([0.02, 0.05]),
+    slip=st.floats(0.0, 0.08),
+    seed=st.integers(0, 2**16),
+)
+def test_property_implicit_slip_never_accumulates(
+    radius: float, ds: float, slip: float, seed: int
+) -> None:
+    loop = ClosedLoop(ImplicitCurve(f"x**2 + y**2 - {radius**2}", start=(radius, 0)), ds=ds)
+    centres, moves = follow(loop, slip, 0.0, seed)
+    assert np.allclose(moves, ds, rtol=1e-9)
+    error = loop.distance(centres[:, 0], centres[:, 1])
+    assert error.max() <= 2 * slip * ds + loop.planned.max_error + 1e-12
+
+
 @settings(max_examples=15, deadline=None)
 @given(radius=st.floats(0.5, 3.0), alpha=st.floats(0.0, 360.0), ds=st.sampled_from([0.05, 0.2]))
 def test_property_ideal_closed_loop_replans_the_plan(
@@ -291,8 +316,8 @@ def test_a_lost_board_stops_the_run() -> None:
 
 
 def test_what_the_closed_loop_refuses() -> None:
-    with pytest.raises(PlanError, match="implicit"):
-        ClosedLoop(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0)), ds=0.1)
+    with pytest.raises(PlanError, match="Δs must be > 0"):
+        ClosedLoop(ExplicitCurve("x**2", -2, 2), ds=0.0)  # the planner's checks
     loop = fig5()
     x, y, a = loop.start_pose
     with pytest.raises(OffPathError, match="farther than"):
@@ -340,7 +365,7 @@ def test_run_closed_loop_command(transport: str, capsys: pytest.CaptureFixture[s
     [
         (["--resume", "--board", "external"], "--resume"),
         (["--max-error", "0.01"], "--max-error"),
-        (["--implicit", "x**2 + y**2 - 1", "--start", "1,0"], "implicit"),
+        (["--implicit", "x**2 + y**2 - 1"], "--start"),
     ],
 )
 def test_run_closed_loop_refuses_with_one_line(
