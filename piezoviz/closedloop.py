@@ -504,7 +504,7 @@ class _Loop:
         self.acked = seq
         self.pose = (msg.x, msg.y, msg.alpha_deg)
         self.failures = 0
-        self.progress_at = now
+        self.progress_at = max(self.progress_at, now)  # not before a long step's announced end
         while self.inflight and self.inflight[0].seq <= seq:
             done = self.inflight.popleft()
             while len(self.measured) < done.index:
