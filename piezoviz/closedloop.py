@@ -308,7 +308,8 @@ class _Loop:
         ok = np.isfinite(r.measured[:, 0])
         err = np.full(n, math.nan)
         if ok.any():
-            err[ok] = self.loop.distance(r.measured[ok, 0], r.measured[ok, 1])
+            near = np.array([s.t for s in steps])[ok]
+            err[ok] = self.loop.distance(r.measured[ok, 0], r.measured[ok, 1], near)
         r.tracking_error = err
         aims = [self.loop.start_pose] + [(s.x, s.y, s.alpha_deg) for s in steps[:-1]]
         corr = np.array([s.start for s in steps]).reshape(n, 3) - np.array(aims).reshape(n, 3)

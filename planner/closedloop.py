@@ -209,9 +209,30 @@ class ClosedLoop:
         eps: FloatArray = _deviation_param(self.path, t, x, y)[::2]
         return eps
 
-    def distance(self, x: npt.ArrayLike, y: npt.ArrayLike) -> FloatArray:
-        """The distance of each point (x, y) from the whole path (the tracking error)."""
-        d = path_distance(self.path, x, y)
+    def distance(
+        self, x: npt.ArrayLike, y: npt.ArrayLike, near: npt.ArrayLike | None = None
+    ) -> FloatArray:
+        """The distance of each point (x, y) from the path (the tracking error).
+
+        ``near``: for each point, a curve parameter it is known to be near (the
+        target of the step that put it there, :attr:`Step.t`, in travel order):
+        the search is then local (a few Δs each way), linear in the points;
+        without it, the whole path is searched.
+        """
+        if near is None:
+            d = path_distance(self.path, x, y)
+        else:
+            t = np.asarray(near, dtype=np.float64)
+            gap = np.abs(np.diff(t, prepend=self.path.t0))
+            gap = np.maximum(gap, np.median(gap) if len(gap) else 0.0)
+            d = _nearest(
+                self.path,
+                np.asarray(x, dtype=np.float64),
+                np.asarray(y, dtype=np.float64),
+                t - SEARCH_STEPS * gap,
+                t + SEARCH_STEPS * gap,
+                33,
+            )[1]
         if self.implicit is None:
             return d
         # The trace's chords lie within a sagitta of F = 0: the foot point on F = 0 itself.
