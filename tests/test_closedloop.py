@@ -17,7 +17,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from viz_helpers import ENV
+from viz_helpers import ENV, piezoviz, read_columns, static_entities
+from viz_helpers import column as column_of
 
 from piezoviz.bench import BenchError, stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard, motion
@@ -439,3 +440,26 @@ def test_an_interrupt_stops_the_board() -> None:
             time.sleep(0.01)
         assert any(isinstance(m, Stop) for m in board_side.heard)
         assert board.last_seq <= 2 * 5 + 2
+
+
+def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path: Path) -> None:
+    out = tmp_path / "closed.rrd"
+    done = piezoviz(
+        "run", "--closed-loop", "--transport", "loopback", "--bench", f"cl{next(_names)}",
+        "--curve", FIG5, "--x0", "-4", "--x-end", "3", "--alpha", "30", "--ds", "0.01",
+        "--slip", "0.02", "--noise", "0.01", "--seed", "3", "--save", str(out),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    static = static_entities(out)
+    assert {"/world/plan/path", "/world/closed_loop/replanned", "/world/curve"} <= static
+    cols = read_columns(out)
+    tracking = column_of(cols, "/metrics/closed_loop/tracking_error", "Scalars:scalars")
+    correction = column_of(cols, "/metrics/closed_loop/correction", "Scalars:scalars")
+    moves = len(tracking)
+    assert moves > fig5().planned.moves  # a slipping robot needs more steps than planned
+    assert len(correction) == moves
+    assert 0 < tracking.max() <= 2 * 0.03 * 0.01 + fig5().planned.max_error
+    assert correction.max() > 0  # each step started off its predecessor's target
+    assert "/world/board/path" in cols  # the measured path, from the acks
+    summary = read_recording(out).total()
+    assert summary["max_tracking_error"] == pytest.approx(tracking.max(), rel=0.05)
