@@ -311,7 +311,7 @@ class _Loop:
             near = np.array([s.t for s in steps])[ok]
             err[ok] = self.loop.distance(r.measured[ok, 0], r.measured[ok, 1], near)
         r.tracking_error = err
-        aims = [self.loop.start_pose] + [(s.x, s.y, s.alpha_deg) for s in steps[:-1]]
+        aims = ([self.loop.start_pose] + [(s.x, s.y, s.alpha_deg) for s in steps])[:n]
         corr = np.array([s.start for s in steps]).reshape(n, 3) - np.array(aims).reshape(n, 3)
         if n:
             corr[:, 2] = (corr[:, 2] + 180.0) % 360.0 - 180.0

@@ -463,3 +463,17 @@ def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path
     assert "/world/board/path" in cols  # the measured path, from the acks
     summary = read_recording(out).total()
     assert summary["max_tracking_error"] == pytest.approx(tracking.max(), rel=0.05)
+
+
+def test_no_board_is_one_line_after_the_board_timeout() -> None:
+    loop = fig5()
+    name = f"cl{next(_names)}"
+    with (
+        LoopbackTransport(name, "planner", channel=name) as planner,  # nobody else on it
+        pytest.raises(BenchError, match="no board on bench") as caught,
+    ):
+        run_closed_loop(loop, planner, board_timeout=0.3)
+    result = caught.value.result
+    assert isinstance(result, ClosedLoopResult)
+    assert result.acknowledged == 0
+    assert len(result.targets) == 0
