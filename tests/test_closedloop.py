@@ -30,7 +30,7 @@ from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Message, Step, Steps, Stop
+from transports.messages import Ack, Message, Step, Steps, Stop, Sync
 from transports.protocol import NO_RUN, Status
 
 FIG5 = "(x + 4)*(x + 1)*(x - 1)*(x - 3)/14 + 0.5"
@@ -477,3 +477,19 @@ def test_no_board_is_one_line_after_the_board_timeout() -> None:
     assert isinstance(result, ClosedLoopResult)
     assert result.acknowledged == 0
     assert len(result.targets) == 0
+
+
+def test_a_busy_bench_refuses_the_closed_loop_and_its_stop_leaves_the_holder_alone() -> None:
+    loop = fig5()
+    with bench() as (planner, board_side), VirtualBoard(board_side, BoardConfig()) as board:
+        holder = 0xAB
+        planner.send(Sync(holder, -1, 0.0, 0.0, 0.0))  # another run takes the board
+        deadline = time.monotonic() + 5
+        while board.holder != holder:
+            assert time.monotonic() < deadline, "the other run did not take the board"
+            time.sleep(0.01)
+        with pytest.raises(BenchError, match="is busy"):
+            run_closed_loop(loop, planner, run_id=0xCD)
+        assert board.holder == holder  # our Stop was of our run only
+        assert board.status != Status.STOPPED
+        assert board.counts[holder].executed == 0
