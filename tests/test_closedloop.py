@@ -162,7 +162,7 @@ def follow(
     loop: ClosedLoop, slip: float, noise: float, seed: int
 ) -> tuple[np.ndarray, list[float]]:
     """Run ``loop`` on the board's motion model directly (no wire): measured centres, Δs's."""
-    integrate = motion(3, 90.0, 10.0, slip=slip, noise=noise, rng=random.Random(seed))
+    integrate = motion(loop.actuators, 90.0, 10.0, slip=slip, noise=noise, rng=random.Random(seed))
     x, y, a = loop.start_pose
     t = 0.0
     centres, moves = [], []
@@ -190,6 +190,7 @@ def follow(
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
     seed=st.integers(0, 2**16),
+    actuators=st.sampled_from([2, 3, 4, 6]),
 )
 def test_property_slip_never_accumulates(
     amp: float,
@@ -200,15 +201,18 @@ def test_property_slip_never_accumulates(
     ds: float,
     slip: float,
     seed: int,
+    actuators: int,
 ) -> None:
+    """The bound holds for c ≥ 2: a turn is then at most 90°, so the slip of a turn
+    (θ·slip) puts a move at most π/2·slip·Δs aside (c = 1 turns up to 180°)."""
     curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -2, 2)
-    loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds)
+    loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
     centres, moves = follow(loop, slip, 0.0, seed)
     assert np.allclose(moves, ds, rtol=1e-9)
     error = loop.distance(centres[:, 0], centres[:, 1])
     assert error.max() <= 2 * slip * ds + loop.planned.max_error + 1e-12
     # With noise, each step's error is that step's own: never more than Δs off the path.
-    noisy = ClosedLoop(curve, alpha_deg=alpha, ds=ds)
+    noisy = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
     centres, _ = follow(noisy, slip, 0.01, seed)
     assert loop.distance(centres[:, 0], centres[:, 1]).max() < 0.1 * ds
 
@@ -231,12 +235,17 @@ def test_property_implicit_slip_never_accumulates(
 
 
 @settings(max_examples=15, deadline=None)
-@given(radius=st.floats(0.5, 3.0), alpha=st.floats(0.0, 360.0), ds=st.sampled_from([0.05, 0.2]))
+@given(
+    radius=st.floats(0.5, 3.0),
+    alpha=st.floats(0.0, 360.0),
+    ds=st.sampled_from([0.05, 0.2]),
+    actuators=st.sampled_from([1, 2, 3, 4, 6]),
+)
 def test_property_ideal_closed_loop_replans_the_plan(
-    radius: float, alpha: float, ds: float
+    radius: float, alpha: float, ds: float, actuators: int
 ) -> None:
     curve = ParametricCurve(f"{radius}*cos(t)", f"{radius}*sin(t)", 0.0, 3.0)
-    loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds)
+    loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
     centres, _ = follow(loop, 0.0, 0.0, 0)
     px, py = loop.planned.points()
     assert len(centres) == len(px) - 1
