@@ -28,7 +28,8 @@ bench says is counted (``foreign``) and ignored, never taken for the robot's pos
 farther than Δs from the path (nothing to aim at: no wild move), a board that
 is lost (its liveliness or heartbeats gone, or it no longer knows the run), a
 board that refuses a step or is busy with another run, no ack after the
-resends.
+resends.  An interrupt (``KeyboardInterrupt``, SIGTERM in ``piezoviz run``)
+stops the board the same way before it propagates.
 """
 
 from __future__ import annotations
@@ -52,6 +53,7 @@ from piezoviz.bench import (
     LIVENESS_CHECK_S,
     BenchError,
     RunResult,
+    angle_diff_deg,
     new_run_id,
 )
 from planner.closedloop import ClosedLoop, OffPathError
@@ -328,12 +330,13 @@ class _Loop:
                 [_event(s, eps.get(s.seq, 0.0)) for s in self.wire[: self.acked + 1]],
                 actuators=self.loop.actuators,
             )
-        diffs = [
-            math.hypot(m[0] - s.x, m[1] - s.y)
-            for m, s in zip(self.measured, steps, strict=False)
-            if math.isfinite(m[0])
-        ]
-        r.max_position_error = max(diffs, default=0.0)
+        pairs = [(m, s) for m, s in zip(self.measured, steps, strict=False) if math.isfinite(m[0])]
+        r.max_position_error = max(
+            (math.hypot(m[0] - s.x, m[1] - s.y) for m, s in pairs), default=0.0
+        )
+        r.max_heading_error_deg = max(
+            (angle_diff_deg(m[2], s.alpha_deg) for m, s in pairs), default=0.0
+        )
 
     def predicted(self) -> tuple[float, float, float]:
         """The measured pose carried through the steps in flight, as commanded."""
