@@ -404,7 +404,8 @@ def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
     assert "largest tracking error" in done.stdout
     opened = read_recording(tmp_path / "fig5-open.rrd").total()
     closed_loop = read_recording(tmp_path / "fig5-closed.rrd").total()
-    assert opened["steps"] == len(fig5().planned)
+    # (review counts "steps"; on the recordings branch, "events")
+    assert opened.get("events", opened.get("steps")) == len(fig5().planned)
     assert closed_loop["max_tracking_error"] * 50 <= opened["max_tracking_error"]
 
 
