@@ -334,8 +334,11 @@ def test_what_the_closed_loop_refuses() -> None:
         loop.next_step(x, y + 0.02, a)
     with pytest.raises(OffPathError, match="not finite"):
         loop.next_step(math.nan, y, a)
-    with pytest.raises(ValueError, match="look_ahead"):
-        run_closed_loop(loop, LoopbackTransport("x", "planner"), look_ahead=-1)
+    with (
+        LoopbackTransport(f"cl{next(_names)}", "planner") as planner,
+        pytest.raises(ValueError, match="look_ahead"),
+    ):
+        run_closed_loop(loop, planner, look_ahead=-1)
 
 
 def test_look_ahead_keeps_steps_in_flight_and_stays_close() -> None:
@@ -503,3 +506,10 @@ def test_a_busy_bench_refuses_the_closed_loop_and_its_stop_leaves_the_holder_alo
         assert board.holder == holder  # our Stop was of our run only
         assert board.status != Status.STOPPED
         assert board.counts[holder].executed == 0
+
+
+@pytest.fixture(autouse=True)
+def _no_endpoint_left_open() -> Iterator[None]:
+    """Every loopback endpoint a test opens is closed when it ends."""
+    yield
+    assert not any(LoopbackTransport._endpoints.values()), "a loopback endpoint was left open"
