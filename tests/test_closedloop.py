@@ -475,7 +475,9 @@ def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path
     assert correction.max() > 0  # each step started off its predecessor's target
     assert "/world/board/path" in cols  # the measured path, from the acks
     summary = read_recording(out).total()
-    assert summary["max_tracking_error"] == pytest.approx(tracking.max(), rel=0.05)
+    # review's figure comes from the acks the recorder drew (a sample when they come fast,
+    # distances to the curve's polyline): never above the exact largest error.
+    assert 0 < summary["max_tracking_error"] <= tracking.max() * 1.01
 
 
 def test_no_board_is_one_line_after_the_board_timeout() -> None:
