@@ -1,0 +1,324 @@
+"""Closed-loop stepping: the paper's step planned from where the robot really is.
+
+The paper plans every step from the last *planned* centre.  Its step works from
+any centre within Δs of the path, though: intersect the circle of radius Δs
+around the robot's *measured* centre with the path (eq. 1), take the forward
+intersection (eqs. 2–5), and turn from the *measured* α by the smallest angle of
+Θ (eqs. 8–12).  :class:`ClosedLoop` does exactly that, one step at a time, with
+the planner's own solvers (:func:`~planner.stepping.march` from an off-path
+centre, :func:`~planner.rotation.schedule` for one move), so on a robot that
+goes where it is told it plans the open-loop plan again.
+
+A measured centre farther than Δs from the path has no intersection to aim at:
+:class:`OffPathError`, never a guess.  The path's end, D, c and ``land_on_end``
+behave as in :func:`~planner.plan`; an implicit curve F(x, y) = 0 is followed
+on its trace, each intersection polished onto F = 0 as the planner does.
+:func:`path_distance` is the tracking error: the distance of points from the
+path.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Final
+
+import numpy as np
+import numpy.typing as npt
+
+from planner.curves import Curve, ImplicitCurve
+from planner.errors import PlanError
+from planner.events import DIR_NONE, Plan
+from planner.implicit import polish, project, trace
+from planner.plan import ANGLE_TOL_DEG, MAX_STEPS, _deviation_param, _path_of, plan
+from planner.rotation import schedule
+from planner.stepping import Path, _substep, march
+
+__all__ = ["ClosedLoop", "OffPathError", "Step", "path_distance"]
+
+FloatArray = npt.NDArray[np.float64]
+
+#: How far along the path (in Δs) the nearest point to a measured centre is looked for,
+#: each way from the last target.
+SEARCH_STEPS: Final = 4.0
+ZOOMS: Final = 6  # parabola refinements of the nearest point
+
+
+class OffPathError(PlanError):
+    """The measured centre is farther than Δs from the path: no step can be planned."""
+
+
+@dataclass(frozen=True, slots=True)
+class Step:
+    """One closed-loop step: the turn from the measured α, then the move to ``target``.
+
+    ``start`` is the measured pose it was planned from (x, y mm, α °);
+    ``off_path`` that centre's distance from the path (mm); ``t`` the target's
+    curve parameter (x for y = f(x)); ``phi_deg`` the move's heading;
+    ``theta_deg`` / ``direction`` / ``actuator`` the turn (θ 0 and
+    ``turned`` False when at or below the tolerance); ``alpha_deg`` actuator
+    1's axis after the turn; ``ds`` the move (Δs, shorter only when landing on
+    the end); ``t_start`` the curve parameter nearest the start (ε of the
+    chord is :meth:`ClosedLoop.deflection`'s, for many steps at once).
+    """
+
+    start: tuple[float, float, float]
+    off_path: float
+    t: float
+    x: float
+    y: float
+    phi_deg: float
+    theta_deg: float
+    direction: int
+    actuator: int
+    alpha_deg: float
+    turned: bool
+    ds: float
+    t_start: float
+
+
+class ClosedLoop:
+    """Plans each next step of ``curve`` from a measured pose (see the module doc).
+
+    The arguments are :func:`~planner.plan`'s; the open-loop plan is made once
+    (:attr:`planned`): it checks the inputs and the path, and is what a
+    recording shows as "planned".  Call :meth:`next_step` with each measured
+    pose until it returns None (the path's end).
+    """
+
+    def __init__(
+        self,
+        curve: Curve,
+        *,
+        alpha_deg: float = 120.0,
+        ds: float = 1.0,
+        actuators: int = 3,
+        direction: int = 1,
+        land_on_end: bool = False,
+        angle_tol_deg: float = ANGLE_TOL_DEG,
+        max_steps: int = MAX_STEPS,
+    ) -> None:
+        self.planned: Plan = plan(
+            curve,
+            alpha_deg=alpha_deg,
+            ds=ds,
+            actuators=actuators,
+            direction=direction,
+            land_on_end=land_on_end,
+            angle_tol_deg=angle_tol_deg,
+            max_steps=max_steps,
+        )
+        self.curve = curve
+        self.implicit = curve if isinstance(curve, ImplicitCurve) else None
+        self.path: Path = (
+            _polyline(curve, ds, direction, max_steps)
+            if isinstance(curve, ImplicitCurve)
+            else _path_of(curve, direction)
+        )
+        self.ds = float(ds)
+        self.actuators = int(actuators)
+        self.land_on_end = land_on_end
+        self.angle_tol_deg = float(angle_tol_deg)
+        self.max_steps = max_steps
+        self.t = self.path.t0  # the last target's parameter: the robot's progress
+        self.steps = 0
+        self.done = False
+        self._h = _substep(self.path, self.path.t0, self.ds)  # t per Δs/16 of arc, near t
+
+    @property
+    def start_pose(self) -> tuple[float, float, float]:
+        """Where the robot is placed before the first step (the plan's start)."""
+        return (
+            float(self.planned.x[0]),
+            float(self.planned.y[0]),
+            float(self.planned.alpha_deg[0]),
+        )
+
+    def nearest(self, x: float, y: float) -> tuple[float, float]:
+        """(t, distance) of the path point nearest (x, y), near the robot's progress."""
+        path = self.path
+        self._h = _substep(path, self.t, self.ds)
+        span = SEARCH_STEPS * 16 * self._h
+        lo, hi = sorted((self.t - span, self.t + span))
+        t, d = _nearest(path, np.array([x]), np.array([y]), np.array([lo]), np.array([hi]), 33)
+        return float(t[0]), float(d[0])
+
+    def next_step(self, x: float, y: float, alpha_deg: float) -> Step | None:
+        """The step from the measured pose (x, y, α), or None at the path's end.
+
+        Raises :class:`OffPathError` when (x, y) is farther than Δs from the path.
+        """
+        if self.done:
+            return None
+        if not all(map(math.isfinite, (x, y, alpha_deg))):
+            raise OffPathError(f"the measured pose ({x}, {y}, {alpha_deg}°) is not finite")
+        if self.steps >= self.max_steps:
+            raise PlanError(
+                f"the closed loop needs more than {self.max_steps} steps; raise max_steps"
+            )
+        path, ds = self.path, self.ds
+        t_near, off = self.nearest(x, y)
+        if off > ds:
+            raise OffPathError(
+                f"the measured centre ({x:.6g}, {y:.6g}) is {off:.3g} from the path, farther "
+                f"than Δs = {ds:g}: no step can be planned from it"
+            )
+        nxt = march(path, t_near, ds, centre=(x, y))
+        if nxt is not None and self.implicit is not None:
+            nxt = (nxt[0], *_onto(self.implicit, (x, y), nxt[1:], ds))
+        if nxt is None:
+            self.done = True
+            if not self.land_on_end:
+                return None
+            ex, ey = path.at(path.t1)
+            if math.dist((x, y), (ex, ey)) <= 1e-9 * max(ds, 1.0):
+                return None
+            nxt = (path.t1, ex, ey)
+        t_n, x_n, y_n = nxt
+        phi = math.degrees(math.atan2(y_n - y, x_n - x)) % 360.0  # eqs. 6–7
+        sched = schedule(np.array([phi]), alpha_deg, self.actuators, self.angle_tol_deg)
+        turned = bool(sched.turned[0])
+        self.t = t_n
+        self.steps += 1
+        return Step(
+            start=(x, y, alpha_deg % 360.0),
+            off_path=off,
+            t=t_n,
+            x=x_n,
+            y=y_n,
+            phi_deg=phi,
+            theta_deg=float(sched.theta_deg[0]) if turned else 0.0,
+            direction=int(sched.direction[0]) if turned else DIR_NONE,
+            actuator=int(sched.actuator[0]),
+            alpha_deg=float(sched.alpha_deg[0]),
+            turned=turned,
+            ds=math.hypot(x_n - x, y_n - y),
+            t_start=t_near,
+        )
+
+    def deflection(self, steps: list[Step]) -> FloatArray:
+        """ε of each step's chord: its largest distance from the path (the paper's
+        requirement 4), from the measured start to the target, for all at once."""
+        n = len(steps)
+        if n == 0:
+            return np.zeros(0)
+        t = np.array([(s.t_start, s.t) for s in steps]).ravel()
+        x = np.array([(s.start[0], s.x) for s in steps]).ravel()
+        y = np.array([(s.start[1], s.y) for s in steps]).ravel()
+        # As a chain start → target → next start → …: every other link is a step.
+        eps: FloatArray = _deviation_param(self.path, t, x, y)[::2]
+        return eps
+
+    def distance(
+        self, x: npt.ArrayLike, y: npt.ArrayLike, near: npt.ArrayLike | None = None
+    ) -> FloatArray:
+        """The distance of each point (x, y) from the path (the tracking error).
+
+        ``near``: for each point, a curve parameter it is known to be near (the
+        target of the step that put it there, :attr:`Step.t`, in travel order):
+        the search is then local (a few Δs each way), linear in the points;
+        without it, the whole path is searched.
+        """
+        if near is None:
+            d = path_distance(self.path, x, y)
+        else:
+            t = np.asarray(near, dtype=np.float64)
+            gap = np.abs(np.diff(t, prepend=self.path.t0))
+            gap = np.maximum(gap, np.median(gap) if len(gap) else 0.0)
+            d = _nearest(
+                self.path,
+                np.asarray(x, dtype=np.float64),
+                np.asarray(y, dtype=np.float64),
+                t - SEARCH_STEPS * gap,
+                t + SEARCH_STEPS * gap,
+                33,
+            )[1]
+        if self.implicit is None:
+            return d
+        # The trace's chords lie within a sagitta of F = 0: the foot point on F = 0 itself.
+        curve = self.implicit
+        for i, (px, py) in enumerate(zip(np.atleast_1d(x), np.atleast_1d(y), strict=True)):
+            try:
+                fx, fy = project(curve, float(px), float(py))
+            except PlanError:
+                continue
+            d[i] = min(d[i], math.hypot(fx - px, fy - py))
+        return d
+
+
+def _polyline(curve: ImplicitCurve, ds: float, direction: int, max_steps: int) -> Path:
+    """F(x, y) = 0 as a path: its trace (nodes Δs/8 apart at most, as the planner
+    traces it), linear between nodes, parametrised by the node index."""
+    tr = trace(curve, spacing=ds / 8, direction=direction, max_length=(max_steps + 2) * ds * 4)
+    index = np.arange(len(tr.x), dtype=np.float64)
+    nx, ny = tr.x, tr.y
+
+    def point(u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        return np.interp(u, index, nx), np.interp(u, index, ny)
+
+    return Path(point, 0.0, float(len(nx) - 1))
+
+
+def _onto(
+    curve: ImplicitCurve, centre: tuple[float, float], guess: tuple[float, float], ds: float
+) -> tuple[float, float]:
+    """The intersection on F = 0 itself near the trace's (eq. 1, Newton: as the planner)."""
+    x, y = polish(curve, *centre, *guess, ds)
+    if math.dist((x, y), guess) > ds / 4 or abs(math.dist((x, y), centre) - ds) > 1e-9 * ds:
+        return guess  # Newton left the neighbourhood: keep the traced point
+    return x, y
+
+
+def _nearest(
+    path: Path, x: FloatArray, y: FloatArray, lo: FloatArray, hi: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray]:
+    """Per point, the t in [lo, hi] nearest it on the path and the distance.
+
+    A grid of ``n`` samples finds the nearest one; parabolas through the squared
+    distance at t − h, t, t + h (h shrinking) then place the minimum.
+    """
+    a, b = path.clip(np.minimum(lo, hi)), path.clip(np.maximum(lo, hi))
+    rows = np.arange(len(x))
+    u = np.linspace(0.0, 1.0, n)
+    ts = a[:, None] + (b - a)[:, None] * u[None, :]
+    px, py = path.point(ts.ravel())
+    d2 = (px.reshape(ts.shape) - x[:, None]) ** 2 + (py.reshape(ts.shape) - y[:, None]) ** 2
+    t = ts[rows, np.argmin(np.where(np.isfinite(d2), d2, np.inf), axis=1)]
+    h = (b - a) / (n - 1)
+    floor = 1e-12 * np.maximum(1.0, np.abs(t))
+    lo_t, hi_t = min(path.t0, path.t1), max(path.t0, path.t1)
+    sides = np.array([-1.0, 0.0, 1.0])[:, None]
+    for _ in range(ZOOMS):
+        h = np.maximum(h, floor)
+        probe = np.clip(t[None, :] + sides * h[None, :], lo_t, hi_t)
+        qx, qy = path.point(probe.ravel())
+        q = (qx.reshape(3, -1) - x[None, :]) ** 2 + (qy.reshape(3, -1) - y[None, :]) ** 2
+        curv = q[0] - 2 * q[1] + q[2]
+        with np.errstate(all="ignore"):
+            shift = np.clip(np.where(curv > 0, 0.5 * (q[0] - q[2]) / curv, 0.0), -1.0, 1.0)
+        t = np.clip(t + shift * h, lo_t, hi_t)
+        h = np.abs(shift * h) * 0.5 + h * 1e-3
+        if np.all(h <= floor):
+            break
+    px, py = path.point(t)
+    return t, np.hypot(px - x, py - y)
+
+
+def path_distance(
+    path: Path, x: npt.ArrayLike, y: npt.ArrayLike, samples: int = 20_001
+) -> FloatArray:
+    """The distance of each point (x, y) from ``path``: a dense sample, then zoomed in."""
+    xs = np.atleast_1d(np.asarray(x, dtype=np.float64))
+    ys = np.atleast_1d(np.asarray(y, dtype=np.float64))
+    t = np.linspace(path.t0, path.t1, samples)
+    px, py = path.point(t)
+    near = np.empty(len(xs), dtype=np.int64)
+    chunk = max(1, 4_000_000 // samples)
+    for i in range(0, len(xs), chunk):
+        d2 = (px[None, :] - xs[i : i + chunk, None]) ** 2 + (
+            py[None, :] - ys[i : i + chunk, None]
+        ) ** 2
+        near[i : i + chunk] = np.argmin(d2, axis=1)
+    lo = t[np.maximum(near - 1, 0)]
+    hi = t[np.minimum(near + 1, samples - 1)]
+    return _nearest(path, xs, ys, lo, hi, 17)[1]
