@@ -29,7 +29,16 @@ from piezoviz.conformance import CHECKS
 from transports import can, canframes, zenoh
 from transports import messages as wire
 from transports.canframes import load_database
-from transports.protocol import Direction, RejectCode, Role, Status, StepKind, can_values
+from transports.loopback import LoopbackTransport
+from transports.protocol import (
+    NO_RUN,
+    Direction,
+    RejectCode,
+    Role,
+    Status,
+    StepKind,
+    can_values,
+)
 
 DOC: Final = Path(__file__).parent.parent / "docs" / "protocol.md"
 _MARK: Final = re.compile(r"^<!-- (?P<what>table|codes): (?P<name>[a-z-]+) -->$")
@@ -224,13 +233,23 @@ CODES: Final[dict[str, Callable[[], list[str]]]] = {
     "reject": lambda: [c.value for c in RejectCode],
     "message": lambda: [m[0] for m in message_fields() if m[1]],
     "check": lambda: [name for name, _ in CHECKS],
+    "example": lambda: [
+        "`Sync(R, −1, start pose, plan=F)`",
+        "`Steps(R, [0 start, 1 rotate, 2 move, …, 63])`",
+        "`Steps(R, [64..127])` — lost on the wire",
+        "`Steps(R, [128..191])`",
+        "`Steps(R, [64..127])`, `Steps(R, [128..191])` (go-back-N)",
+        "`Steps(R, [192..199])`",
+        "`Steps(R, [])` (end of run)",
+    ],
 }
 
 
 @pytest.mark.parametrize("name", list(CODES))
 def test_the_documents_list_of_codes_is_the_codes(name: str, document: dict[str, Rows]) -> None:
     assert f"codes: {name}" in document
-    assert [row[0] for row in document[f"codes: {name}"]] == CODES[name]()
+    got = [row[0].replace("`", "") for row in document[f"codes: {name}"]]
+    assert got == [code.replace("`", "") for code in CODES[name]()]
 
 
 def test_the_frames_of_each_message_are_the_encoders(document: dict[str, Rows]) -> None:
@@ -253,6 +272,43 @@ def test_the_frames_of_each_message_are_the_encoders(document: dict[str, Rows]) 
         assert set(said) == set(sent), message
         if message != "Steps":  # Steps says "one STEP per step", its pose after the start
             assert list(dict.fromkeys(said)) == list(dict.fromkeys(sent)), message
+
+
+def test_the_example_run_is_what_the_board_answers(document: dict[str, Rows]) -> None:
+    """The answers of the example run, read from the document, are the virtual board's."""
+    run, plan = 0x5EED, 0xF1
+    steps = conformance.probe_steps(conformance.Settings(), 0, 199)
+    sent: list[list[wire.Message]] = [
+        [wire.Sync(run, -1, 0.0, 0.0, 0.0, plan=plan)],
+        [wire.Steps(run, steps[0:64])],
+        [],  # lost
+        [wire.Steps(run, steps[128:192])],
+        [wire.Steps(run, steps[64:128]), wire.Steps(run, steps[128:192])],
+        [wire.Steps(run, steps[192:200])],
+        [wire.Steps(run, [])],
+    ]
+    rows = document["codes: example"]
+    assert len(rows) == len(sent)
+    answer = re.compile(r"(Ack|Reject)\(R, (−?\d+)(?:, ([a-z-]+)\))?")
+    with (
+        LoopbackTransport("example", "board", channel="doc") as board_end,
+        LoopbackTransport("example", "planner", channel="doc") as planner,
+    ):
+        board_core = board.BoardCore(board_end)
+        for (_, says), messages in zip(rows, sent, strict=True):
+            for msg in messages:
+                board_core.handle(msg)
+            heard: list[tuple[str, int, str | None]] = []
+            while (got := planner.recv(0.0)) is not None:
+                if isinstance(got, wire.Ack):
+                    heard.append(("Ack", got.seq, None))
+                elif isinstance(got, wire.Reject):
+                    heard.append(("Reject", got.seq, str(got.code)))
+            said = [(k, int(seq.replace("−", "-")), code) for k, seq, code in answer.findall(says)]
+            said = [(k, seq, code or None) for k, seq, code in said]
+            assert heard == said, says
+        assert board_core.last_seq == 199
+        assert board_core.holder == NO_RUN  # released
 
 
 def test_the_value_tables_are_the_protocols_enums() -> None:
