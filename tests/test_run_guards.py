@@ -207,7 +207,7 @@ def test_a_killed_planners_board_stops_within_the_lease_and_a_step(
     every 0.25 s at most before the kill), then stops and executes nothing of its queue."""
     n = n_steps()
     state = tmp_path / "board.state"
-    start_board(spawn, router, state, *SLOW, "--lease", "0.5")
+    board = start_board(spawn, router, state, *SLOW, "--lease", "0.5")
     planner = spawn(planner_argv(router))
     wait_until(lambda: state_last_seq(state) >= n // 5, 30, "the board to get a fifth through")
     planner.popen.kill()
@@ -216,12 +216,22 @@ def test_a_killed_planners_board_stops_within_the_lease_and_a_step(
     wait_until(lambda: (s := read_state(state)) is not None and s.stopped, 10, "a stop")
     stopped_after = state.stat().st_mtime - killed  # the stop is the state's last save
     k = state_last_seq(state)
-    longest_step = max(360.0 / 900.0, 0.1 / 16.0)  # the curve's steps at this pace, at most
-    # lease + the planner's keep-alive period (its last word may precede the kill) + the step
-    # in progress + one heartbeat slice of the board's wait
-    bound = 0.5 + KEEPALIVE_S + longest_step + 0.2
-    print(f"\nthe board stopped {stopped_after:.2f} s after the kill (bound {bound:.2f} s), at {k}")
-    assert stopped_after <= bound + 0.5  # 0.5 s: a loaded machine, a relayed CAN bus
-    assert k < n - 1
     time.sleep(0.5)
-    assert state_last_seq(state) == k
+    assert state_last_seq(state) == k  # nothing more of the queue
+    assert k < n - 1
+    _, board_out, _ = board.stop()
+    said = re.search(r"stopped at step (\d+): .*no word from its planner for (\S+) s", board_out)
+    assert said is not None, board_out
+    silent = float(said.group(2))
+    longest_step = max(360.0 / 900.0, 0.1 / 16.0)  # the curve's steps at this pace, at most
+    # After the planner's last word reached the board: the lease, the step in progress, one
+    # heartbeat slice of the board's wait.  After the kill, also the keep-alive period (its
+    # last word may precede the kill) and what was still in transit (a loaded machine).
+    bound = 0.5 + longest_step + 0.2
+    print(
+        f"\nthe board stopped at step {k}, {silent:.2f} s after the planner's last word "
+        f"reached it (bound {bound:.2f} s), {stopped_after:.2f} s after the kill"
+    )
+    assert int(said.group(1)) == k
+    assert 0.5 <= silent <= bound + 0.1
+    assert stopped_after <= bound + KEEPALIVE_S + 2.0

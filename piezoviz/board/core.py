@@ -178,6 +178,7 @@ class BoardCore:
         self._tel_due = False  # an idle telemetry is owed
         #: Messages taken off the wire while a paced batch ran, handled after it.
         self._pending: deque[Message] = deque()
+        self._replayed = False  # the message being handled comes from _pending
         #: While set, a batch's ack is owed instead of sent (see VirtualBoard._serve).
         self._defer_ack = False
         self._ack_owed = False
@@ -187,8 +188,9 @@ class BoardCore:
         self.dropped_on_stop = 0
         #: Why the board is stopping (a Stop, or the lease lapsing mid-queue).
         self.stop_reason = ""
-        #: How often the board stopped.
+        #: How often the board stopped, and why (the last ten).
         self.stopped_count = 0
+        self.stops: list[str] = []
         self._last_tel = -math.inf
         self._last_hb = -math.inf
         self._last_ack = -math.inf
@@ -252,6 +254,13 @@ class BoardCore:
     @property
     def stopping(self) -> bool:
         return self._stop.is_set()
+
+    def _next(self, timeout: float) -> Message | None:
+        """The next message: one the look-ahead held (its planner was heard when it came:
+        it does not renew the lease again, so a dead planner's queue cannot keep the
+        board going), else one from the wire within ``timeout`` s."""
+        self._replayed = bool(self._pending)
+        return self._pending.popleft() if self._pending else self.transport.recv(timeout)
 
     # -- the protocol ----------------------------------------------------------------
     def handle(self, msg: Message) -> None:
@@ -382,6 +391,8 @@ class BoardCore:
         self.heartbeat(Status.STOPPED)
         self._send_telemetry(idle=True)
         self.stopped_count += 1
+        self.stops.append(f"at step {self._robot.last}: {self.stop_reason}")
+        del self.stops[:-10]
         self.stop_reason = ""
 
     def _begin(self, run: int, now: float, *, last: int) -> None:
@@ -396,7 +407,8 @@ class BoardCore:
         not.  A message of the current run renews its lease."""
         lease = self._lease
         if verdict is Verdict.CONTINUE:
-            lease.heard(now)
+            if not self._replayed:  # a message held by the look-ahead was heard on arrival
+                lease.heard(now)
             return True
         if verdict is Verdict.BEGIN:
             return True
@@ -503,7 +515,11 @@ class BoardCore:
             b.since_ack = 0
         if self._halt is None and self._lease.lapsed(self._clock()):
             self._halt = Stop(b.run)
-            self.stop_reason = f"the lease of run {b.run:#010x} lapsed (no word from its planner)"
+            silent = self._clock() - self._lease.heard_at
+            self.stop_reason = (
+                f"the lease of run {b.run:#010x} lapsed (no word from its planner for "
+                f"{silent:.2f} s)"
+            )
         return self._halt is not None or self._stop.is_set()
 
     def _pace_until(self, due: float) -> None:

@@ -104,7 +104,7 @@ class VirtualBoard(BoardCore):
             self.handle(first)
             deadline = time.monotonic() + BACKLOG_S
             while self._ack_owed and time.monotonic() < deadline:
-                msg = self._pending.popleft() if self._pending else self.transport.recv(0.0)
+                msg = self._next(0.0)
                 if msg is None:
                     break
                 self.handle(msg)
@@ -118,7 +118,6 @@ class VirtualBoard(BoardCore):
 
     def _serve(self) -> None:
         """One message at a time; between them, the heartbeat and the owed idle telemetry."""
-        recv = self.transport.recv
         cfg = self.config
         poll = min(0.05, cfg.heartbeat_interval_s)
         self.heartbeat()
@@ -129,7 +128,7 @@ class VirtualBoard(BoardCore):
             timeout = poll
             if self._tel_due:
                 timeout = max(0.0, min(poll, self._last_tel + cfg.telemetry_interval_s - now))
-            msg = self._pending.popleft() if self._pending else recv(timeout)
+            msg = self._next(timeout)
             if msg is not None and self._state is not None and isinstance(msg, Steps):
                 self._handle_backlog(msg)
             elif msg is not None:

@@ -181,7 +181,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def counts_summary(board: VirtualBoard) -> str:
-    """One line per run: executed, duplicates, rejected."""
+    """One line per run (executed, duplicates, rejected), the pose and counts, the stops."""
     lines = [
         f"run {run:#010x}: {c.executed} executed, {c.duplicates} duplicates, "
         f"{c.rejected} rejected, {c.syncs} syncs"
@@ -194,6 +194,7 @@ def counts_summary(board: VirtualBoard) -> str:
         f"({board.busy_refusals} busy), "
         f"{board.transport.rejected} undecodable messages"
     )
+    lines += [f"stopped {why}" for why in board.stops]
     return "\n".join(lines)
 
 
