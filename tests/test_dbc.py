@@ -25,7 +25,7 @@ from piezoviz.cli import main
 from piezoviz.dbc import base_dbc, node_dbc
 from planner import ExplicitCurve, plan
 from transports.canframes import FrameDecoder, FrameEncoder, load_database, node_of
-from transports.messages import Ack, Heartbeat, Message, Reject, Stop, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Stop, Sync, Telemetry
 from transports.protocol import RejectCode, Role, Status
 
 LAB7 = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120", "--ds", "1",
@@ -157,6 +157,7 @@ def test_node_dbc_decodes_every_frame_of_its_node_as_the_transport_does(node: in
         Telemetry(7, 41, 12.5, 1.5, -2.25, 33.0, 2, [0.0, 100.0, 0.0], Status.MOVING, 1.5, 0xBEEF),
         Reject(7, 42, RejectCode.GAP, "", board=0xBEEF),
         Heartbeat(Role.BOARD, Status.STOPPED, 7, 41, board=0xBEEF, plan=0x0123_4567_89AB_CDEF),
+        RunInfo(7, 0x0123_4567_89AB_CDEF, '{"curve": "y = x**2", "events": 19}'),
     ]
     encoder, decoder = FrameEncoder(node), FrameDecoder(node)
     names = set()

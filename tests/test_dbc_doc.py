@@ -14,6 +14,7 @@ from __future__ import annotations
 import re
 import struct
 import sys
+import typing
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Final
@@ -97,9 +98,7 @@ def values() -> Rows:
 def message_fields() -> Rows:
     """Every message: its msgpack tag and fields, in wire order."""
     rows = []
-    for cls in (
-        wire.Steps, wire.Sync, wire.Stop, wire.Ack, wire.Telemetry, wire.Reject, wire.Heartbeat
-    ):  # fmt: skip
+    for cls in typing.get_args(wire.Message):  # every message the wire knows, in its order
         info = msgspec.inspect.type_info(cls)
         assert isinstance(info, msgspec.inspect.StructType)
         fields = ", ".join(f.name for f in info.fields)
@@ -118,6 +117,7 @@ def zenoh_keys() -> Rows:
         [f"{p}/<bench>/{zenoh.STEP}", "planner", "Steps, Sync"],
         [f"{p}/<bench>/{zenoh.ACK}", "board", "Ack, Reject, Heartbeat"],
         [f"{p}/<bench>/{zenoh.TELEMETRY}", "board", "Telemetry"],
+        [f"{p}/<bench>/{zenoh.RUN}", "planner", "RunInfo"],
         [f"{p}/<bench>/{zenoh.BOARD_TOKEN}", "board", "liveliness token: a board is up"],
         [
             f"{p}/<bench>/{zenoh.BOARD_TOKEN}/<id>",
@@ -264,6 +264,7 @@ def test_the_frames_of_each_message_are_the_encoders(document: dict[str, Rows]) 
         ),
         "Reject": wire.Reject(1, 2, RejectCode.GAP, "", 3),
         "Heartbeat": wire.Heartbeat(Role.BOARD, Status.IDLE, 1, 2, 3, 4),
+        "RunInfo": wire.RunInfo(1, 5, '{"events": 3}'),
     }
     names = {m.frame_id: m.name for m in load_database().messages}
     for message, frames_text in document["codes: message"]:
