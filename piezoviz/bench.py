@@ -552,8 +552,10 @@ class _Streamer:
                 self.on_reject(msg, now)
         elif isinstance(msg, Telemetry):
             r.telemetry += 1
-            if msg.run == self.run_id and msg.eta_s > 0.0:  # a long step: no ack before its end
-                self.progress_at = max(self.progress_at, now + msg.eta_s)
+            if msg.run == self.run_id and msg.seq > self.acked:
+                # The board reports a step beyond the last ack in progress: it is working
+                # (a slow disk under its state file, a long step: its announced end).
+                self.progress_at = max(self.progress_at, now + max(msg.eta_s, 0.0))
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
             # (before the board acknowledged this planner, a resumed run is still stopped)

@@ -184,7 +184,8 @@ def test_a_fault_free_paced_run_with_long_steps_resends_nothing(
     curve: list[str],
 ) -> None:
     """`piezoviz board --speed 45 5`: turns of ~1 s, longer than the 0.5 s ack timeout."""
-    board = start_board(spawn, router, tmp_path / "board.state", "--speed", "45", "5")
+    board = spawn([*PIEZOVIZ, "board", *router, "--speed", "45", "5"])  # the issue's board
+    board.wait_for_line("ready")
     done = run([*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "20", *curve, *router])
     assert done.returncode == 0, done.stderr
     summary = planned(done.stdout)
