@@ -83,6 +83,7 @@ __all__ = [
     "DEFAULT_WINDOW",
     "BenchError",
     "RunResult",
+    "TooLongError",
     "angle_diff_deg",
     "board_state",
     "new_run_id",
@@ -121,6 +122,12 @@ class BenchError(PiezovizError):
 
 class OtherPlanError(BenchError):
     """A resume refused: the board's run is of another plan (an input error: exit 2)."""
+
+    exit_code = EXIT_USAGE
+
+
+class TooLongError(BenchError):
+    """A plan with more events than the wire can number (an input error: exit 2)."""
 
     exit_code = EXIT_USAGE
 
@@ -328,6 +335,13 @@ def stream_plan(
         raise ValueError(
             "a plan begins with its start event (which places the robot); "
             "to continue one from a later step, pass resume=Sync(...)"
+        )
+    last = plan.first + len(plan) - 1
+    if transport.max_seq is not None and last > transport.max_seq:
+        raise TooLongError(
+            f"the plan's events run to #{last:,}, but a run on {transport.name} numbers its "
+            f"steps up to #{transport.max_seq:,} (its board messages carry 24-bit sequence "
+            "numbers): plan a shorter path (fewer, longer steps) or run it over zenoh"
         )
     return _Streamer(
         plan,

@@ -4,6 +4,7 @@ planner's bound, bounded receive queues.  The same across processes: test_run_gu
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import threading
 import time
@@ -356,3 +357,29 @@ def test_a_monitor_that_never_reads_holds_a_bounded_queue_and_nobody_waits_for_i
         f"\n{kind}: run of {result.steps} steps in {took:.2f} s beside a stalled monitor: {counts}"
     )
     assert board.counts[result.run_id].duplicates == 0
+
+
+def test_a_plan_longer_than_the_can_wire_numbers_is_refused_before_anything_is_sent() -> None:
+    """HEARTBEAT and REJECT carry seq in 24 bits: a run on CAN whose events go past
+    that is refused before its first message (it would fail mid-run, robot moving)."""
+    from piezoviz.bench import TooLongError
+    from transports.base import TransportError
+    from transports.canframes import FrameEncoder, max_seq
+    from transports.messages import Heartbeat
+    from transports.protocol import Role
+
+    top = max_seq()
+    FrameEncoder(1).encode(Heartbeat(Role.BOARD, Status.IDLE, 7, top, board=1))
+    with pytest.raises(TransportError):
+        FrameEncoder(1).encode(Heartbeat(Role.BOARD, Status.IDLE, 7, top + 1, board=1))
+    base = table1_plan()
+    late = dataclasses.replace(base, first=top - len(base) + 2)  # its last event is top + 1
+    with bench("can", "planner") as (_board, planner):
+        assert planner.max_seq == top
+        sent = planner.sent
+        with pytest.raises(TooLongError, match=r"#8,388,608.*up to #8,388,607"):
+            stream_plan(late, planner, resume=Sync(1, late.first - 1, 0.0, 0.0, 0.0))
+        assert planner.sent == sent
+    for kind in ("loopback", "zenoh"):
+        with bench(kind, "planner") as (_board, planner):
+            assert planner.max_seq is None  # msgpack numbers any step

@@ -123,6 +123,8 @@ class Transport(ABC):
     """
 
     name: str = "abstract"
+    #: The largest sequence number every message of this wire carries (None: any).
+    max_seq: int | None = None
 
     def __init__(self, bench: str, role: RoleLike) -> None:
         if role not in ROLES:

@@ -76,6 +76,7 @@ from transports.canframes import (
     PLANNER_FRAMES,
     FrameDecoder,
     FrameEncoder,
+    max_seq,
     node_of,
 )
 from transports.messages import Message, Stop
@@ -232,6 +233,7 @@ class CanTransport(Transport):
         elif not 0 <= node <= MAX_NODE:
             raise TransportError(f"CAN node must be 0..{MAX_NODE}, not {node}")
         self.node = node
+        self.max_seq = max_seq()
         self.heartbeat_timeout = heartbeat_timeout
         accept = {"board": PLANNER_FRAMES, "planner": BOARD_FRAMES}.get(role)
         self._encoder = FrameEncoder(node or 0)

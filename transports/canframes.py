@@ -191,6 +191,19 @@ def load_database() -> cantools.database.can.Database:
     return db
 
 
+@functools.cache
+def max_seq() -> int:
+    """The largest sequence number a run on CAN may reach: every board message that
+    names a step must be able to say it, and HEARTBEAT's and REJECT's ``seq`` are the
+    narrowest (24 bits, signed: −1 is "none")."""
+    db = load_database()
+    tops = [
+        db.get_message_by_name(m).get_signal_by_name("seq").maximum for m in ("HEARTBEAT", "REJECT")
+    ]
+    assert None not in tops, "piezo.dbc gives every seq signal its range"
+    return int(min(t for t in tops if t is not None))
+
+
 def node_of(bench: str) -> int:
     """The CAN node of a bench: its trailing number (``bench7`` → 7) if ≤ 63, else a CRC."""
     digits = len(bench) - len(bench.rstrip("0123456789"))
