@@ -147,8 +147,8 @@ def main() -> int:
     print(f"{len(names)} benches on one router, {sum(steps.values()):,} steps in all")
     for name in names:
         n, out, board_out = steps[name], outs[name], board_outs[name]
-        run = re.search(r"run (0x[0-9a-f]+): (\d+)/(\d+) steps acknowledged", out)
-        rate = re.search(r"([\d,]+) steps/s.*p99 ([\d,]+) µs", out)
+        run = re.search(r"run (0x[0-9a-f]+): (\d+)/(\d+) events acknowledged", out)
+        rate = re.search(r"([\d,]+) events/s.*p99 ([\d,]+) µs", out)
         runs = re.findall(
             r"run (0x[0-9a-f]+): (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out
         )

@@ -225,7 +225,7 @@ def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, 
     summary = "".join(run.out)
     figures: dict[str, object] = {"transport": transport, "events": n, "wall_s": wall}
     if found := re.search(
-        r"(\d+)/(\d+) steps acknowledged, (\d+) sent \((\d+) resent in (\d+) resends", summary
+        r"(\d+)/(\d+) events acknowledged, (\d+) sent \((\d+) resent in (\d+) resends", summary
     ):
         figures.update(zip(("acked", "steps", "sent", "resent", "resends"),
                            map(int, found.groups()), strict=True))  # fmt: skip

@@ -58,7 +58,7 @@ def main(out: Path, bench: str = "lab1") -> None:
             listener.join(timeout=10)
             monitor.close()
     stream.disconnect()
-    print(f"planner: {result.acknowledged}/{len(steps)} steps acknowledged")
+    print(f"planner: {result.acknowledged}/{len(steps)} events acknowledged")
     print(format_table(read_recording(out)))
 
 

@@ -152,7 +152,7 @@ class RunResult:
     run_id: int
     steps: int  # steps in the plan (or left to send, when resuming)
     sent: int = 0  # step transmissions, resends included
-    acknowledged: int = 0  # distinct steps acknowledged
+    acknowledged: int = 0  # distinct events acknowledged
     resent: int = 0  # step retransmissions (sent = distinct steps sent + resent)
     resends: int = 0  # go-back events (timeouts, gaps, re-syncs)
     syncs: int = 0
@@ -201,14 +201,14 @@ class RunResult:
         at = "" if self.complete else f" after step {self.last_acked_seq} (the last acknowledged)"
         return "\n".join(
             [
-                f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} steps acknowledged, "
+                f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} events acknowledged, "
                 f"{self.sent} sent ({self.resent} resent in {self.resends} resends), "
                 f"rejects: {rejects}",
                 f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°{at}",
                 f"measured pose x={mx:.6f} y={my:.6f} α={ma:.6f}°",
                 f"largest difference: {self.max_position_error:.3g} mm, "
                 f"{self.max_heading_error_deg:.3g}°",
-                f"{self.elapsed_s:.3f} s, {self.steps_per_s:,.0f} steps/s, step→ack latency "
+                f"{self.elapsed_s:.3f} s, {self.steps_per_s:,.0f} events/s, step→ack latency "
                 f"p50 {self.latency_percentile_s(50) * 1e6:,.0f} µs "
                 f"p99 {self.latency_percentile_s(99) * 1e6:,.0f} µs",
             ]
@@ -530,7 +530,7 @@ class _Streamer:
             if now >= deadline:
                 raise self.fail(
                     f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s "
-                    f"({self.acked + 1}/{self.n} steps acknowledged); is `piezoviz board` running?"
+                    f"({self.acked + 1}/{self.n} events acknowledged); is `piezoviz board` running?"
                 )
             msg = self.transport.recv(0.01)
             if msg is not None:
@@ -754,7 +754,7 @@ class _Streamer:
             if now - self.heard_at >= self.board_timeout:
                 raise self.fail(
                     f"the board on bench {transport.bench!r} said nothing for "
-                    f"{self.board_timeout:g} s ({self.acked + 1}/{self.n} steps acknowledged)"
+                    f"{self.board_timeout:g} s ({self.acked + 1}/{self.n} events acknowledged)"
                 )
             if self.failures >= self.resend_limit:
                 raise self.fail(

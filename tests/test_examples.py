@@ -34,7 +34,7 @@ def run_example(
     [
         ("record_and_review.py", 19, "final pose"),
         ("custom_curve.py", 61, "largest tracking error"),
-        ("live_monitoring.py", 185, "185/185 steps acknowledged"),
+        ("live_monitoring.py", 185, "185/185 events acknowledged"),
     ],
 )
 def test_example_runs_and_records(tmp_path: Path, script: str, steps: int, expect: str) -> None:

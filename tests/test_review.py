@@ -387,7 +387,7 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
     assert result is not None
     text = result.summary()
     assert "nan" not in text
-    assert "7/19 steps acknowledged" in text
+    assert "7/19 events acknowledged" in text
     assert "after step 6 (the last acknowledged)" in text
     assert result.planned_pose == pytest.approx((plan.x[6], plan.y[6], plan.alpha_deg[6]))
     assert result.max_position_error == pytest.approx(2.5)

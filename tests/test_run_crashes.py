@@ -94,7 +94,7 @@ class Planned(NamedTuple):
 
 def planned(out: str) -> Planned:
     match = re.search(
-        r"^run (0x[0-9a-f]{8}): (\d+)/(\d+) steps acknowledged, (\d+) sent \((\d+) resent",
+        r"^run (0x[0-9a-f]{8}): (\d+)/(\d+) events acknowledged, (\d+) sent \((\d+) resent",
         out,
         re.M,
     )
@@ -243,7 +243,7 @@ def refused_as_busy(run: subprocess.CompletedProcess[str]) -> str:
     assert "Traceback" not in run.stderr
     match = BUSY.match(run.stderr.strip().splitlines()[-1])
     assert match is not None, run.stderr
-    assert "steps acknowledged" not in run.stdout  # nothing of it was done
+    assert "events acknowledged" not in run.stdout  # nothing of it was done
     # It fails at the first refusal; on a loaded machine that may come after an ack
     # timeout and a resend of its one batch, so the resends are shown, not asserted.
     print(f"\nrefused as busy after {run.stderr.count('resending')} resend(s)", end="")

@@ -169,7 +169,7 @@ def run_external(args: list[str], timeout: float = 60.0) -> subprocess.Completed
 
 def check_exactly_once(run: subprocess.CompletedProcess[str], board_out: str, n: int) -> None:
     assert run.returncode == 0, run.stderr
-    assert f"{n}/{n} steps acknowledged, {n} sent (0 resent" in run.stdout
+    assert f"{n}/{n} events acknowledged, {n} sent (0 resent" in run.stdout
     diff = re.search(r"largest difference: (\S+) mm, (\S+)°", run.stdout)
     assert diff is not None, run.stdout
     assert float(diff.group(1)) <= 1e-6

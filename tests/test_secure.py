@@ -195,7 +195,7 @@ def test_a_secure_router_killed_mid_run_comes_back_and_the_run_completes_once(
     code, out, err = planner.finish(120)
     assert code == 0, err
     n = len(fig4_plan())  # Table 1's parabola with Δs 0.1
-    assert f"{n}/{n} steps acknowledged" in out
+    assert f"{n}/{n} events acknowledged" in out
     _, board_out, _ = board.stop()
     assert list(executed(board_out).values()) == [n], board_out
 

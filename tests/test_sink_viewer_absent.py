@@ -32,7 +32,7 @@ def test_run_with_no_viewer_warns_once_and_saves_the_whole_run(tmp_path: Path) -
     assert len(lines) == 1, done.stderr  # no Rust log lines, no traceback
     assert lines[0].startswith("piezoviz: warning: no rerun viewer at rerun+http://127.0.0.1:")
     assert "\x1b[" not in done.stderr
-    assert "19/19 steps acknowledged" in done.stdout  # the summary
+    assert "19/19 events acknowledged" in done.stdout  # the summary
     review = json.loads(piezoviz("review", str(save), "--format", "json").stdout)
     assert review["truncated"] is False
     assert (review["events"], review["acked"]) == (19, 19)
@@ -43,4 +43,4 @@ def test_run_with_only_an_absent_viewer_runs_unrecorded() -> None:
     assert done.returncode == 0, done.stderr
     assert "nothing is recorded" in done.stderr
     assert len(done.stderr.splitlines()) == 1
-    assert "19/19 steps acknowledged" in done.stdout
+    assert "19/19 events acknowledged" in done.stdout
