@@ -185,6 +185,9 @@ def test_a_truncated_recording_exports_what_it_holds(
         (["{rrd}", "-o", "{rrd}", "--format", "csv"], "is the recording itself"),
         (["{rrd}", "-o", "nowhere/out.csv"], "no such directory"),
         (["{rrd}", "-o", ".", "--format", "csv"], "is a directory"),
+        # a directory no one may create a file in (/proc refuses even root)
+        (["{rrd}", "-o", "/proc/out.csv"], "cannot write /proc/out.csv"),
+        (["{rrd}", "-o", "/proc/out.mcap"], "cannot write /proc/out.mcap"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(

@@ -350,8 +350,17 @@ def _empty_table() -> pa.Table:
 
 # -- writing --------------------------------------------------------------------------
 def _atomic(out: Path, write: Callable[[Path], None]) -> None:
-    """Write through a temporary file beside ``out``: a failure leaves no half file."""
-    fd, name = tempfile.mkstemp(dir=out.parent if str(out.parent) else ".", prefix=f".{out.name}.")
+    """Write through a temporary file beside ``out``: a failure leaves no half file.
+
+    An output that cannot be written (a read-only directory, a full disk) is one
+    :class:`UsageError` naming it, not a traceback.
+    """
+    try:
+        fd, name = tempfile.mkstemp(
+            dir=out.parent if str(out.parent) else ".", prefix=f".{out.name}."
+        )
+    except OSError as exc:
+        raise UsageError(f"piezoviz export: cannot write {out}: {exc.strerror}") from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -360,6 +369,9 @@ def _atomic(out: Path, write: Callable[[Path], None]) -> None:
         os.umask(umask)
         tmp.chmod(0o666 & ~umask)  # as an ordinary new file (mkstemp made it owner-only)
         os.replace(tmp, out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UsageError(f"piezoviz export: cannot write {out}: {exc.strerror}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
