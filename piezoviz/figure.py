@@ -43,6 +43,7 @@ DEFAULT_SIZE_IN: Final = (8.0, 5.0)
 #: A recorded run: two panels side by side.
 RUN_SIZE_IN: Final = (12.0, 5.0)
 DEFAULT_DPI: Final = 100
+MAX_PIXELS: Final = 16_384  # a PNG's longest side (16384² RGBA is 1 GiB to render)
 #: Robots drawn at most per panel (every k-th step point beyond that; a long path stays legible).
 MAX_ROBOTS: Final = 400
 
@@ -246,7 +247,10 @@ def save(fig: Figure, outputs: Sequence[Path]) -> None:
     """Write ``fig`` to each of ``outputs`` (the format from the suffix)."""
     for out in outputs:
         check_output(out)
-        fig.savefig(out, format=out.suffix.lstrip("."))
+        try:
+            fig.savefig(out, format=out.suffix.lstrip("."))
+        except OSError as exc:  # a read-only directory, a full disk
+            raise UsageError(f"piezoviz figure: cannot write {out}: {exc.strerror}") from None
 
 
 def check_output(out: Path) -> None:
@@ -257,3 +261,17 @@ def check_output(out: Path) -> None:
         )
     if not (out.parent if str(out.parent) else Path(".")).is_dir():
         raise UsageError(f"piezoviz figure: no such directory for {out}")
+    if out.is_dir():
+        raise UsageError(f"piezoviz figure: cannot write {out}: it is a directory")
+
+
+def check_raster(outputs: Sequence[Path], size_in: tuple[float, float], dpi: int) -> None:
+    """Refuse a PNG larger than :data:`MAX_PIXELS` on a side (it would not fit in memory)."""
+    if not any(out.suffix.lower() == ".png" for out in outputs):
+        return
+    w, h = (round(side * dpi) for side in size_in)
+    if max(w, h) > MAX_PIXELS:
+        raise UsageError(
+            f"piezoviz figure: a {w}x{h}-pixel PNG ({size_in[0]:g}x{size_in[1]:g} in at "
+            f"{dpi} dpi) is larger than {MAX_PIXELS} pixels on a side: lower --dpi or --size"
+        )

@@ -108,9 +108,14 @@ def test_a_recorded_run_is_drawn_planned_beside_measured(tmp_path: Path) -> None
         (["-o", "fig.png", "--size", "8by5"], "WxH"),
         (["-o", "fig.png", "--from", "missing.rrd"], "no such recording"),
         (["-o", "fig.png", "--curve", "x**"], "piezoviz"),
+        (["-o", "fig.png", "--dpi", "100000"], "larger than 16384 pixels"),
+        (["-o", "fig.png", "--from", "missing.rrd", "--dpi", "5000"], "larger than"),
+        (["-o", "/proc/fig.png"], "cannot write /proc/fig.png"),
+        (["-o", "figdir.png"], "it is a directory"),
     ],
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
+    (tmp_path / "figdir.png").mkdir()
     done = piezoviz(
         "figure", *(str(tmp_path / a) if a.startswith(("fig", "nowhere")) else a for a in args)
     )

@@ -86,6 +86,7 @@ def run(args: argparse.Namespace) -> int:
         DEFAULT_SIZE_IN,
         RUN_SIZE_IN,
         check_output,
+        check_raster,
         plan_figure,
         run_figure,
         save,
@@ -98,6 +99,7 @@ def run(args: argparse.Namespace) -> int:
         from piezoviz.options.curve import curve_from_args, plan_from_args
 
         size = args.size or DEFAULT_SIZE_IN
+        check_raster(args.output, size, dpi)
         plan = plan_from_args(args)
         title = args.title or (
             f"{_describe(plan)}: α = {args.alpha:g}°, Δs = {args.ds:g}, c = {args.actuators}"
@@ -115,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.viz.export import read_events
 
     size = args.size or RUN_SIZE_IN
+    check_raster(args.output, size, dpi)
     recording = read_events(args.recording)
     runs = [r for r in recording.runs if args.bench is None or r.bench == args.bench]
     if not runs:
