@@ -124,3 +124,14 @@ def test_plan_writes_its_first_lines_long_before_the_plan_is_made() -> None:
     finally:
         proc.kill()
         proc.communicate(timeout=60)
+
+
+@pytest.mark.parametrize("actuators", [3, 1_000, 10**9])
+def test_a_turn_row_names_every_actuator_in_a_bounded_cell(actuators: int) -> None:
+    """c = 10⁹ is a plan like any other: its table must not list 10⁹ numbers per turn."""
+    out = io.StringIO()
+    write_table(plan(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1, actuators=actuators), out)
+    turns = [line for line in out.getvalue().splitlines() if "clockwise" in line]
+    assert turns
+    want = "1,2,3" if actuators == 3 else f"1..{actuators}"
+    assert all(line.split()[1] == want and len(line) < 200 for line in turns)

@@ -184,11 +184,20 @@ def summary(p: Plan) -> str:
 
 HEADER = ("i", "j", "rotation", "θmin °", "Δs / θ rad", "x", "y", "α °", "ε")
 NAMES = ("0", "clockwise", "counterclockwise")
+LISTED = 12  # a turn's j cell lists the actuators up to this c, else gives their range
+
+
+def _every(actuators: int) -> str:
+    """The j cell of a turn: every actuator, listed as the paper does ("1,2,3") up to
+    :data:`LISTED`, else as a range (c = 10⁹ would make each row gigabytes)."""
+    if actuators <= LISTED:
+        return ",".join(str(j) for j in range(1, actuators + 1))
+    return f"1..{actuators}"
 
 
 def _cells(p: Plan, rows: np.ndarray) -> list[tuple[str, ...]]:
     """Some rows of the table as text, cell by cell (to size the columns)."""
-    every = ",".join(str(j) for j in range(1, p.actuators + 1))
+    every = _every(p.actuators)
     out: list[tuple[str, ...]] = []
     for i in rows.tolist():
         e = p.event(i)
@@ -236,7 +245,7 @@ def write_table(p: Blocks, out: TextIO) -> None:
             tail = f"%{w[5]}.6f  %{w[6]}.6f  %{w[7]}.4f  %{w[8]}.3g\n"
             rot = f"%{w[0]}d  %{w[1]}s  %{w[2]}s  %{w[3]}.6f  %{w[4]}.6f  " + tail
             mov = f"%{w[0]}d  %{w[1]}d  %{w[2]}s  %{w[3]}s  %{w[4]}.6g  " + tail
-        every = ",".join(str(j) for j in range(1, block.actuators + 1))
+        every = _every(block.actuators)
         text = "".join(
             [
                 rot % (i, every, NAMES[d], th, rad, x, y, a, e)
