@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import numpy.typing as npt
@@ -737,8 +737,18 @@ def check_closes(curve: ImplicitCurve, ds: float, direction: int, budget: float)
 
     A coarse trace whose step doubles while the curve is straight enough (15°
     per node, no S-bend between nodes) runs along an open curve's far reaches in
-    a few dozen nodes.  Returns the length it traced (about the path's).
+    a few dozen nodes.  Returns the length it traced (about the path's).  A closed
+    curve of many laps is traced once round: its laps × that lap must fit in the budget.
     """
+    if curve.end is None and curve.laps > 1:
+        lap = check_closes(replace(curve, laps=1.0), ds, direction, budget)
+        if curve.laps * lap > budget:
+            raise PlanError(
+                f"{curve.laps:g} laps of {curve.label} are {curve.laps * lap:.6g} long "
+                f"(curve units): more than the bound of (max_steps + 2) × Δs × 1.1 = "
+                f"{budget:.6g}; use fewer laps, a larger Δs or raise max_steps"
+            )
+        return curve.laps * lap
     length = 0.0
     last: Node | None = None
     for node in trace_nodes(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -129,3 +130,21 @@ def test_an_open_curve_without_a_reachable_end_is_refused_before_any_step(
     # doubles: a few dozen nodes, not 2e7 (pytest would wait minutes otherwise).
     with pytest.raises(PlanError, match=message):
         plan(curve)
+
+
+@pytest.mark.parametrize("laps", [1_000.0, 1e18])
+def test_more_laps_than_the_step_bound_allows_are_refused_from_one_lap(laps: float) -> None:
+    """The bound is checked against laps × one traced lap, not by tracing every lap
+    (1e18 laps traced the circle for its whole budget: minutes in scalar Python)."""
+    circle = ImplicitCurve("x**2 + y**2 - 1", start=(1, 0), laps=laps)
+    refusal = rf"^{re.escape(f'{laps:g}')} laps of .* are \S+ long"
+    with pytest.raises(PlanError, match=refusal) as refused:
+        plan(circle, ds=0.1, max_steps=1_000)
+    length = float(str(refused.value).split(" are ")[1].split()[0])
+    assert length == pytest.approx(laps * 2 * math.pi, rel=0.01)
+
+
+def test_laps_within_the_bound_still_go_round_that_many_times() -> None:
+    p = plan(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0), laps=3), ds=0.01, max_steps=10_000)
+    moves = int(np.count_nonzero(p.kind == KIND_MOVE))
+    assert moves * 0.01 == pytest.approx(3 * 2 * math.pi, abs=0.02)
