@@ -123,7 +123,10 @@ class ClosedLoopResult(RunResult):
     @property
     def rms_tracking_error(self) -> float:
         err = self.tracking_error[np.isfinite(self.tracking_error)]
-        return float(np.sqrt(np.mean(err * err))) if len(err) else math.nan
+        top = float(np.abs(err).max()) if len(err) else math.nan
+        if not top > 0:
+            return top
+        return top * float(np.sqrt(np.mean((err / top) ** 2)))  # scaled: 1e300² overflows
 
     def summary(self) -> str:
         return "\n".join(

@@ -277,6 +277,13 @@ def _nearest(
     A grid of ``n`` samples finds the nearest one; parabolas through the squared
     distance at t − h, t, t + h (h shrinking) then place the minimum.
     """
+    with np.errstate(over="ignore", invalid="ignore"):  # a point at 1e300: d² is inf
+        return _nearest_in(path, x, y, lo, hi, n)
+
+
+def _nearest_in(
+    path: Path, x: FloatArray, y: FloatArray, lo: FloatArray, hi: FloatArray, n: int
+) -> tuple[FloatArray, FloatArray]:
     a, b = path.clip(np.minimum(lo, hi)), path.clip(np.maximum(lo, hi))
     rows = np.arange(len(x))
     u = np.linspace(0.0, 1.0, n)

@@ -9,6 +9,7 @@ import subprocess
 import sys
 import threading
 import time
+import warnings
 from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
@@ -300,6 +301,25 @@ def test_a_measured_centre_off_the_path_stops_with_one_line_and_frees_the_board(
         sent = [m for m in board_side.heard if isinstance(m, Steps)]
         assert max(s.seq for m in sent for s in m.steps) == result.last_acked_seq
     assert board.holder == NO_RUN
+
+
+def test_a_measured_centre_at_1e300_is_refused_without_numpy_warnings() -> None:
+    """`run --closed-loop --noise 1e300` printed ten RuntimeWarning lines (squared
+    distances overflowing) around its one-line refusal."""
+    name = f"cl{next(_names)}"
+    with (
+        warnings.catch_warnings(),
+        LyingBoard(name, after=20, offset=1e300) as board_side,
+        LoopbackTransport(name, "planner", channel=name) as planner,
+        VirtualBoard(board_side, BoardConfig()),
+    ):
+        warnings.simplefilter("error")
+        with pytest.raises(BenchError, match=r"is 1e\+300 from the path") as caught:
+            run_closed_loop(fig5(), planner)
+        result = caught.value.result
+        assert isinstance(result, ClosedLoopResult)
+        assert result.max_tracking_error == pytest.approx(1e300)
+        assert result.rms_tracking_error <= result.max_tracking_error < math.inf
 
 
 def test_a_lost_board_stops_the_run() -> None:
