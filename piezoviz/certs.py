@@ -27,9 +27,12 @@ from pathlib import Path
 from typing import Any, Final
 
 from cryptography import x509
+from cryptography.exceptions import InvalidSignature
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
+
+from transports.protocol import BENCH_NAME
 
 #: Key expressions of one bench (see :mod:`transports.zenoh`); ``stop`` and
 #: ``run`` carry a planner's Stop and its run metadata.
@@ -41,7 +44,9 @@ ROUTER_NAME: Final = "router"
 MONITOR_NAME: Final = "monitor"
 DEFAULT_ROUTER_ENDPOINT: Final = "tls/127.0.0.1:7447"
 DEFAULT_DAYS: Final = 365
-_BENCH: Final = re.compile(r"[A-Za-z0-9_-]+")
+_HOST: Final = re.compile(
+    r"[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*"
+)
 _ENDPOINT: Final = re.compile(r"tls/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})")
 
 
@@ -366,8 +371,8 @@ def _json5(config: dict[str, Any], what: str) -> str:
 
 def check_bench(bench: str) -> str:
     """A bench name as ``--bench`` takes it (no '*': a certificate is for one bench)."""
-    if not _BENCH.fullmatch(bench):
-        raise CertError(f"bad bench name {bench!r}: use letters, digits, '-' and '_'")
+    if not BENCH_NAME.fullmatch(bench):
+        raise CertError(f"bad bench name {bench!r}: use 1 to 64 letters, digits, '-' and '_'")
     return bench
 
 
@@ -379,8 +384,55 @@ def router_hosts(endpoint: str, extra: Sequence[str] = ()) -> list[str]:
             f"bad router endpoint {endpoint!r}: use tls/HOST:PORT, e.g. tls/127.0.0.1:7447"
         )
     hosts = [found.group(1).strip("[]")]
+    for host in extra:
+        try:
+            ipaddress.ip_address(host.strip("[]"))
+        except ValueError:
+            if not _HOST.fullmatch(host) or len(host) > 253:
+                raise CertError(
+                    f"bad --host {host!r}: use a host name (letters, digits, '-', dots) "
+                    "or an IP address"
+                ) from None
     hosts += [h for h in extra if h not in hosts]
     return hosts
+
+
+def _check_kept(ca_cert: x509.Certificate, cert: Path, name: str, hosts: Sequence[str]) -> None:
+    """Refuse a certificate already in the directory that this network cannot use.
+
+    It must be a PEM certificate of this CA, for ``name``, with its own key beside
+    it; the router's must be for every host it is reached at.  Kept as it is, it
+    would only fail later, when a router or a client loads it.
+    """
+    redo = f"remove it and {cert.with_suffix('.key').name} to have it issued anew"
+    try:
+        kept = x509.load_pem_x509_certificate(cert.read_bytes())
+        kept.verify_directly_issued_by(ca_cert)
+    except (ValueError, TypeError, InvalidSignature):
+        raise CertError(f"{cert} is not a certificate of this CA: {redo}") from None
+    common = kept.subject.get_attributes_for_oid(NameOID.COMMON_NAME)
+    if [a.value for a in common] != [name]:
+        raise CertError(f"{cert} is not {name}'s certificate: {redo}")
+    try:
+        key = serialization.load_pem_private_key(
+            cert.with_suffix(".key").read_bytes(), password=None
+        )
+    except (ValueError, TypeError):
+        raise CertError(
+            f"{cert.with_suffix('.key')} is not an unencrypted PEM key: {redo}"
+        ) from None
+    if key.public_key() != kept.public_key():
+        raise CertError(f"{cert.with_suffix('.key')} is not the key of {cert}: {redo}")
+    if hosts:
+        try:
+            san = kept.extensions.get_extension_for_class(x509.SubjectAlternativeName).value
+        except x509.ExtensionNotFound:
+            san = x509.SubjectAlternativeName([])
+        have = {str(v) for v in san.get_values_for_type(x509.IPAddress)}
+        have |= set(san.get_values_for_type(x509.DNSName))
+        missing = [h for h in hosts if h.strip("[]") not in have]
+        if missing:
+            raise CertError(f"{cert} is not for {', '.join(missing)}: {redo}")
 
 
 @dataclass(frozen=True)
@@ -400,7 +452,7 @@ class BenchNetwork:
 def benches_in(directory: Path) -> list[str]:
     """The benches whose planner certificates are in ``directory``."""
     found = (p.name[len("planner.") : -len(".pem")] for p in directory.glob("planner.*.pem"))
-    return sorted(b for b in found if _BENCH.fullmatch(b))
+    return sorted(b for b in found if BENCH_NAME.fullmatch(b))
 
 
 def write_bench_network(
@@ -428,16 +480,18 @@ def write_bench_network(
         missing = ca.key if ca.certificate.exists() else ca.certificate
         raise CertError(f"{missing} is missing: a CA needs both ca.pem and ca.key")
     if ca.certificate.exists():
-        load_ca(ca)  # refuse a damaged CA before anything is signed with it
+        ca_cert, _ = load_ca(ca)  # refuse a damaged CA before anything is signed with it
         kept.append(ca.certificate)
     else:
         make_ca(directory)
+        ca_cert, _ = load_ca(ca)
         written.append(ca.certificate)
     names = [ROUTER_NAME, MONITOR_NAME]
     names += [n for b in benches for n in bench_names(b)]
     for name in names:
         cert = directory / f"{name}.pem"
         if cert.exists() and (directory / f"{name}.key").exists():
+            _check_kept(ca_cert, cert, name, hosts if name == ROUTER_NAME else ())
             kept.append(cert)
             continue
         issue(ca, directory, name, hosts=hosts if name == ROUTER_NAME else (), days=days)

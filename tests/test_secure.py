@@ -32,6 +32,7 @@ from viz_helpers import ENV, fig4_plan, table1_plan
 
 from piezoviz.bench import plan_steps
 from piezoviz.certs import (
+    CertError,
     Issued,
     access_control,
     board_name,
@@ -553,6 +554,40 @@ def test_certs_command_refuses_bad_input_in_one_line(tmp_path: Path) -> None:
             check=False,
         )
         one_line(done, 2)
+
+
+def test_certs_refuses_to_keep_a_certificate_the_network_cannot_use(tmp_path: Path) -> None:
+    """A rerun kept whatever lay under a certificate's name: junk, another CA's, another
+    role's, a router's for other hosts; the router or a client failed only later."""
+    net, other = tmp_path / "net", tmp_path / "other"
+    write_bench_network(net, ["A"])
+    write_bench_network(other, ["A"])
+    cases: list[tuple[str, Callable[[], object], str]] = [
+        ("board.A", lambda: (net / "board.A.pem").write_text("junk\n"), "of this CA"),
+        ("board.A", lambda: _copy_pair(other, "board.A", net, "board.A"), "of this CA"),
+        ("board.A", lambda: _copy_pair(net, "planner.A", net, "board.A"), "not board.A's"),
+    ]
+    for name, damage, message in cases:
+        saved = {sfx: (net / f"{name}{sfx}").read_bytes() for sfx in (".pem", ".key")}
+        damage()
+        with pytest.raises(CertError, match=rf"{name}\.pem .*{message}.* issued anew"):
+            write_bench_network(net, ["A"])
+        for sfx, data in saved.items():
+            (net / f"{name}{sfx}").write_bytes(data)
+    with pytest.raises(CertError, match=r"router\.pem is not for 10\.0\.0\.5"):
+        write_bench_network(net, ["A"], endpoint="tls/10.0.0.5:7447")
+    write_bench_network(net, ["A"])  # restored: kept as before
+    with pytest.raises(CertError, match="bad bench name 'aaaa"):  # 65: as every command
+        write_bench_network(tmp_path / "long", ["a" * 65])
+    for bad in ("a b", "", "-x", "a..b"):
+        with pytest.raises(CertError, match="bad --host"):
+            write_bench_network(tmp_path / "h", ["A"], hosts=[bad])
+    write_bench_network(tmp_path / "h", ["A"], hosts=["lab-router.local", "10.0.0.5", "::1"])
+
+
+def _copy_pair(src: Path, src_name: str, dst: Path, dst_name: str) -> None:
+    for sfx in (".pem", ".key"):
+        shutil.copyfile(src / f"{src_name}{sfx}", dst / f"{dst_name}{sfx}")
 
 
 @settings(max_examples=50, deadline=None)
