@@ -124,7 +124,7 @@ class Expression:
     def _check(self, node: ast.AST, depth: int) -> None:
         if depth > MAX_DEPTH:
             raise PlanError(f"the curve expression {self.text!r} is nested too deeply")
-        allowed = ", ".join(self.variables) or "no variables"
+        allowed = ", ".join(self.variables)
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool) or not isinstance(node.value, int | float):
                 raise PlanError(
@@ -148,7 +148,8 @@ class Expression:
                 hint = " (a function needs parentheses)" if node.id in FUNCTIONS else ""
                 raise PlanError(
                     f"unknown name {node.id!r} in the curve expression {self.text!r}{hint}; "
-                    f"use the variables {allowed} and the constants {', '.join(CONSTANTS)}"
+                    + (f"use the variables {allowed} and" if self.variables else "use numbers and")
+                    + f" the constants {', '.join(CONSTANTS)}"
                 )
             return
         if isinstance(node, ast.BinOp):

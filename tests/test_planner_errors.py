@@ -294,6 +294,7 @@ def test_an_implicit_start_or_end_off_the_curve_is_refused_with_its_distance(
         (["plan", "--curve", "(-8)**(1/3)+x"], r"is not a real number"),
         (["plan", "--curve", "1/(x-0.5)"], r"'1/\(x-0\.5\)' divides by zero at x = 0\.5"),
         (["plan", "--x0", "2*pi*q"], r"argument --x0: .*unknown name 'q'"),
+        (["plan", "--x0", "nan"], r"'nan' .*; use numbers and the constants pi, e, tau$"),
         (["plan", "--t0", "9**9**9"], r"argument --t0: .*overflows float64"),
         (["plan", "--start", "1,2,3", "--implicit", "x"], r"argument --start: expected X,Y"),
         (
