@@ -287,6 +287,21 @@ def test_ctrl_c_stops_the_board_and_exits_130() -> None:
     assert board.last_seq < 6  # it halted in the middle of the batch
 
 
+def test_the_command_with_no_board_on_zenoh_says_so_in_one_line(
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """No liveliness token on the bench: one line, exit 1, no motion announced as failed
+    check by check (ten FAIL lines over 20 s before)."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    code = main(["conformance", "--bench", "conf-none", "--listen", endpoint,
+                 "--reply-timeout", "0.5"])  # fmt: skip
+    captured = capsys.readouterr()
+    assert code == 1
+    assert "FAIL" not in captured.out
+    (line,) = captured.err.strip().splitlines()
+    assert line.startswith("piezoviz: conformance: no board answers on bench conf-none within")
+
+
 def test_the_command_exits_1_and_names_the_failed_check(
     capsys: pytest.CaptureFixture[str],
 ) -> None:

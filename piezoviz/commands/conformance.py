@@ -122,6 +122,23 @@ def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
         session.close()  # type: ignore[no-untyped-call]
 
 
+def _wait_for_a_board(transport: Transport, bench: str, wait_s: float) -> None:
+    """Refuse, in one line, a bench where zenoh's liveliness says no board is up
+    (a board's token is there whether or not it heartbeats): ten failed checks
+    would take 20 s to say it."""
+    from piezoviz.errors import PiezovizError
+
+    deadline = time.monotonic() + wait_s
+    while transport.peer_alive() is False:
+        if time.monotonic() >= deadline:
+            raise PiezovizError(
+                f"conformance: no board answers on bench {bench} within {wait_s:g} s: "
+                f"is `piezoviz board --bench {bench}` running, and reachable "
+                "(--connect, --listen, --zenoh-config)?"
+            )
+        time.sleep(0.05)
+
+
 def run(args: argparse.Namespace) -> int:
     from piezoviz.conformance import CHECKS, Settings, describe_motion, run_checks
 
@@ -144,6 +161,8 @@ def run(args: argparse.Namespace) -> int:
     checks = len(set(args.only)) if args.only else len(CHECKS)
     print(describe_motion(settings, args.bench, checks), flush=True)
     with _planner(args) as (transport, garbage):
+        if args.transport == "zenoh":  # a silent CAN board may still be there
+            _wait_for_a_board(transport, args.bench, settings.reply_s)
         outcomes = run_checks(
             transport,
             settings,
