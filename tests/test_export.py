@@ -180,6 +180,7 @@ def test_a_truncated_recording_exports_what_it_holds(
     ("args", "message"),
     [
         (["missing.rrd"], "no such recording"),
+        (["."], ". is a directory, not a recording"),
         (["{rrd}", "--format", "xlsx"], "invalid choice"),
         (["{rrd}", "-o", "out.xlsx"], "cannot tell the format"),
         (["{rrd}", "-o", "{rrd}", "--format", "csv"], "is the recording itself"),

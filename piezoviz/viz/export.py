@@ -43,6 +43,7 @@ from piezoviz.viz.review import (
     FloatArray,
     _columns,
     _flat,
+    check_recording,
     open_recording,
     record_columns,
     route_chunk,
@@ -609,6 +610,7 @@ def export(
         raise UsageError(
             f"piezoviz export: unknown format {fmt!r}: use one of {', '.join(FORMATS)}"
         )
+    check_recording(path)  # first: `export .` has no name to put the format's suffix on
     target = Path(out) if out is not None else default_output(path, fmt)
     if target.exists() and target.resolve() == path.resolve():
         raise UsageError(f"piezoviz export: the output {target} is the recording itself")

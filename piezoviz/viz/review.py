@@ -235,12 +235,19 @@ def complete_prefix(path: Path) -> int:
     return offset
 
 
+def check_recording(path: Path) -> None:
+    """Refuse a recording path that is a directory or not there, in one line."""
+    if path.is_dir():
+        raise UsageError(f"piezoviz: {path} is a directory, not a recording (.rrd)")
+    if not path.is_file():
+        raise UsageError(f"piezoviz: no such recording: {path}")
+
+
 def _open_reader(path: Path) -> tuple[Any, bool, str | None, Path | None]:
     """(reader, truncated, warning, temporary copy to delete)."""
     from rerun.chunk import RrdReader
 
-    if not path.is_file():
-        raise UsageError(f"piezoviz: no such recording: {path}")
+    check_recording(path)
     with path.open("rb") as f:
         if f.read(4) != _MAGIC:
             raise UsageError(f"piezoviz: {path} is not a rerun recording (.rrd)")
