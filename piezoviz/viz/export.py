@@ -43,6 +43,7 @@ from piezoviz.viz.review import (
     FloatArray,
     _columns,
     _flat,
+    check_recording,
     open_recording,
     record_columns,
     route_chunk,
@@ -350,8 +351,17 @@ def _empty_table() -> pa.Table:
 
 # -- writing --------------------------------------------------------------------------
 def _atomic(out: Path, write: Callable[[Path], None]) -> None:
-    """Write through a temporary file beside ``out``: a failure leaves no half file."""
-    fd, name = tempfile.mkstemp(dir=out.parent if str(out.parent) else ".", prefix=f".{out.name}.")
+    """Write through a temporary file beside ``out``: a failure leaves no half file.
+
+    An output that cannot be written (a read-only directory, a full disk) is one
+    :class:`UsageError` naming it, not a traceback.
+    """
+    try:
+        fd, name = tempfile.mkstemp(
+            dir=out.parent if str(out.parent) else ".", prefix=f".{out.name}."
+        )
+    except OSError as exc:
+        raise UsageError(f"piezoviz export: cannot write {out}: {exc.strerror}") from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -360,6 +370,9 @@ def _atomic(out: Path, write: Callable[[Path], None]) -> None:
         os.umask(umask)
         tmp.chmod(0o666 & ~umask)  # as an ordinary new file (mkstemp made it owner-only)
         os.replace(tmp, out)
+    except OSError as exc:
+        tmp.unlink(missing_ok=True)
+        raise UsageError(f"piezoviz export: cannot write {out}: {exc.strerror}") from None
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
@@ -597,6 +610,7 @@ def export(
         raise UsageError(
             f"piezoviz export: unknown format {fmt!r}: use one of {', '.join(FORMATS)}"
         )
+    check_recording(path)  # first: `export .` has no name to put the format's suffix on
     target = Path(out) if out is not None else default_output(path, fmt)
     if target.exists() and target.resolve() == path.resolve():
         raise UsageError(f"piezoviz export: the output {target} is the recording itself")
