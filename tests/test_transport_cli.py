@@ -42,6 +42,7 @@ CASES: dict[str, tuple[list[str], str, tuple[str, ...]]] = {
     "can-send-timeout": (["--can-send-timeout", "-1"], "seconds", BENCH_COMMANDS),
     "bench-slash": (["--bench", "lab/1"], "bad bench name", BENCH_COMMANDS),
     "bench-star-in-name": (["--bench", "lab*"], "bad bench name", BENCH_COMMANDS),
+    "bench-leading-dash": (["--bench=-x"], "bad bench name", BENCH_COMMANDS),
     "bench-every-not-monitor": (["--bench", "*"], "only a monitor", ("board", "run")),
 }
 

@@ -101,8 +101,9 @@ RoleName = Literal["planner", "board", "monitor"]
 #: Run id meaning "no run" (heartbeats and telemetry of a fresh board).
 NO_RUN: Final = 0
 
-#: A bench name: letters, digits, '-' and '_' (it is a zenoh key chunk and names a CAN node).
-BENCH_NAME: Final = re.compile(r"[A-Za-z0-9_-]{1,64}")
+#: A bench name: letters, digits, '-' and '_', not beginning with '-' (it is a zenoh key
+#: chunk, names a CAN node and follows ``--bench`` on a command line).
+BENCH_NAME: Final = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_-]{0,63}")
 #: What a monitor listens to for every bench.
 ANY_BENCH: Final = "*"
 
@@ -113,7 +114,8 @@ def bench_name_problem(name: str, *, any_allowed: bool = True) -> str | None:
         return None if any_allowed else "only a monitor can listen to every bench ('*')"
     if BENCH_NAME.fullmatch(name) is None:
         return (
-            f"bad bench name {name!r}: use 1 to 64 letters, digits, '-' and '_' "
+            f"bad bench name {name!r}: use 1 to 64 letters, digits, '-' and '_', "
+            "not beginning with '-' "
             "('*' alone: every bench, for a monitor)"
         )
     return None
