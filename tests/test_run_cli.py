@@ -26,7 +26,7 @@ BAD_NUMBERS = [
         ["--actuators", "0"], ["--actuators", "65"], ["--actuators", "three"],
         ["--speed", "0", "10"], ["--speed", "90"], ["--speed", "90", "-1"],
         ["--slip", "1"], ["--slip", "-0.1"], ["--noise", "-1"], ["--noise", "nan"],
-        ["--amplitude", "inf"], ["--frequency", "0"], ["--seed", "1.5"],
+        ["--noise", "1e300"], ["--amplitude", "inf"], ["--frequency", "0"], ["--seed", "1.5"],
         ["--lease", "-1"], ["--lease", "0.1"], ["--lease", "soon"], ["--lease", "inf"],
     )),
     *(["run", *bad] for bad in (

@@ -111,10 +111,10 @@ def add_board_arguments(
     )
     group.add_argument(
         "--noise",
-        type=_non_negative,
+        type=_fraction,
         default=0.0,
         metavar="F",
-        help="relative Gaussian error per step (default 0)",
+        help="relative Gaussian error per step, below 1 (default 0)",
     )
     group.add_argument("--seed", type=int, default=None, metavar="N", help="seed of slip/noise")
     group.add_argument(
