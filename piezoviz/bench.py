@@ -305,6 +305,7 @@ def stream_plan(
     on_note: Callable[[str], None] | None = None,
     linger: float = 0.0,
     fingerprint: int | None = None,
+    on_resend: Callable[[int, int], None] | None = None,
 ) -> RunResult:
     """Stream ``plan`` to the board on ``transport`` (role planner) and wait for every ack.
 
@@ -320,7 +321,9 @@ def stream_plan(
     resends; ``linger`` (s): after the last ack, keep listening this long at
     most for the board's final (idle) telemetry, so that an observer sees it;
     ``fingerprint``: the plan's (:func:`~transports.fingerprint.plan_fingerprint`,
-    computed when not given).  Raises :class:`BenchError` (with the partial
+    computed when not given); ``on_resend``: called with ``(first, end)`` when the
+    steps of sequence numbers ``first`` .. ``end − 1`` are sent again (a go-back),
+    e.g. to record which.  Raises :class:`BenchError` (with the partial
     result) when the run cannot finish.  Interrupted (``KeyboardInterrupt``,
     ``SystemExit``), it stops the board (a ``Stop`` of its run) before it
     re-raises.
@@ -355,6 +358,7 @@ def stream_plan(
         resume=resume,
         observer=observer,
         on_note=on_note,
+        on_resend=on_resend,
         fingerprint=plan_fingerprint(plan) if fingerprint is None else fingerprint,
     ).run(linger)
 
@@ -376,6 +380,7 @@ class _Streamer:
         resume: Sync | None,
         observer: Callable[[Message], None] | None,
         on_note: Callable[[str], None] | None,
+        on_resend: Callable[[int, int], None] | None,
         fingerprint: int,
     ) -> None:
         self.t0 = time.monotonic()
@@ -388,7 +393,7 @@ class _Streamer:
             board_timeout,
         )
         self.run_id = run_id
-        self.observer, self.on_note = observer, on_note
+        self.observer, self.on_note, self.on_resend = observer, on_note, on_resend
         n = len(plan)
         self.n = n
         self.steps = plan_steps(plan)
@@ -717,7 +722,10 @@ class _Streamer:
                 self.sent_at[self.next : hi] = now
                 r.sent += hi - self.next
                 if self.next < self.high:  # a go-back: these were sent before
-                    r.resent += min(hi, self.high) - self.next
+                    again = min(hi, self.high)
+                    r.resent += again - self.next
+                    if self.on_resend is not None:
+                        self.on_resend(steps[self.next].seq, steps[again - 1].seq + 1)
                 self.high = max(self.high, hi)
                 r.messages += 1
                 self.next = hi

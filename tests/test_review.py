@@ -435,6 +435,15 @@ def test_run_save_records_the_planners_resends(
     assert summary.total()["resent"] == resent
     (run,) = summary.runs
     assert (run.resent, run.acked, run.events) == (resent, 19, 19)
+    # ... and which events: each step sent again, once per time (the export's column).
+    from piezoviz.viz.export import events_table, read_events
+
+    table = events_table(read_events(path))
+    per_event = table.column("resent").to_pylist()
+    assert None not in per_event
+    assert sum(per_event) == resent
+    again = [seq for seq, n in zip(table.column("seq").to_pylist(), per_event, strict=True) if n]
+    assert again and min(again) >= 6  # the third batch of 3 (steps 6..8) and what followed it
 
 
 def _shared(review: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:

@@ -184,9 +184,11 @@ def run_plan(
     args: argparse.Namespace,
     resume: Sync | None = None,
     recording: Callable[[Message], None] | None = None,
+    on_resend: Callable[[int, int], None] | None = None,
 ) -> RunResult:
     """Stream ``plan`` on ``transport`` with ``args``' flow control and observers
-    (``recording``, and those of :data:`OBSERVER_FACTORIES`)."""
+    (``recording``, and those of :data:`OBSERVER_FACTORIES`); ``on_resend`` hears
+    which steps are sent again."""
     observer = _observer(args, plan, recording)
     options = {
         "resume": resume,
@@ -199,12 +201,16 @@ def run_plan(
         "observer": observer,
         "on_note": _note,
         "linger": 0.0 if observer is None else 0.2,  # let an observer see the final telemetry
+        "on_resend": on_resend,
     }
     return stream_plan(plan, transport, **options)
 
 
 def _run(
-    plan: Plan, args: argparse.Namespace, recording: Callable[[Message], None] | None
+    plan: Plan,
+    args: argparse.Namespace,
+    recording: Callable[[Message], None] | None,
+    on_resend: Callable[[int, int], None] | None = None,
 ) -> RunResult:
     if args.board == "internal":
         config = board_config_from_args(args, actuators=plan.actuators)
@@ -212,14 +218,14 @@ def _run(
             internal_pair(args) as (planner, board_transport),
             VirtualBoard(board_transport, config),
         ):
-            return run_plan(plan, planner, args, recording=recording)
+            return run_plan(plan, planner, args, recording=recording, on_resend=on_resend)
     with transport_from_args(args, "planner") as planner:
         resume = None
         if args.resume:
             heartbeat = board_state(planner, args.board_timeout)
             resume = resume_point(plan, heartbeat, plan_fingerprint(plan))
             _note(f"resuming run {resume.run:#010x} after step {resume.seq}")
-        return run_plan(plan, planner, args, resume, recording)
+        return run_plan(plan, planner, args, resume, recording, on_resend)
 
 
 def _terminated(signum: int, frame: FrameType | None) -> None:
@@ -254,7 +260,8 @@ def _run_command(args: argparse.Namespace) -> int:
                 recording = stack.enter_context(run_recording(args, plan))
                 # The planner's resends go into the recording, also of a failed run.
                 try:
-                    result = _run(plan, args, recording)
+                    on_resend = recording.record_resent if recording is not None else None
+                    result = _run(plan, args, recording, on_resend)
                 except BenchError as exc:
                     record_result(recording, exc.result)
                     raise

@@ -176,6 +176,7 @@ class Recorder:
         self._seen = -1  # highest seq of a step seen on the wire
         self._resent = 0
         self._resends_dirty = False
+        self._resent_ranges: list[tuple[int, int]] = []  # the planner's go-backs, to log
         self._last_time = 0.0
         self._last_pose: tuple[float, float, float] | None = None
         self._clock = 0.0  # bench time at the end of the last event logged (s)
@@ -651,6 +652,14 @@ class Recorder:
             self._texts.append((self._now_step(), self._last_time, "WARN", line))
             self._resends_dirty = True
 
+    def record_resent(self, first: int, end: int) -> None:
+        """The planner sent steps ``first`` .. ``end − 1`` again (a go-back): counted, and
+        each recorded as a resend of its step (``stream_plan``'s ``on_resend``)."""
+        with self._lock:
+            self._resent += end - first
+            self._resent_ranges.append((first, end))
+            self._resends_dirty = True
+
     def _run(self) -> None:
         # A fixed rate: the time a batch takes to send counts against the next wait.
         due = time.monotonic() + self.interval
@@ -670,6 +679,7 @@ class Recorder:
             steps, self._steps = self._steps, []
             resends_dirty = self._resends_dirty
             self._resends_dirty = False
+            ranges, self._resent_ranges = self._resent_ranges, []
         if steps:
             self._take_wire_steps(steps)
         if telemetry:
@@ -685,6 +695,8 @@ class Recorder:
         if self._ahead_dirty:
             self._ahead_dirty = False
             self._log_ahead()
+        if ranges:
+            self._log_resent_steps(np.concatenate([np.arange(a, b) for a, b in ranges]))
         if resends_dirty:
             self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
         with self._lock:  # the texts last: those of this batch's gaps, and any new notes
@@ -696,6 +708,15 @@ class Recorder:
                 _seq_time(seq_t, t_t),
                 rr.TextLog.columns(text=list(lines), level=list(levels)),
             )
+
+    def _log_resent_steps(self, again: npt.NDArray[np.int64]) -> None:
+        """A record per step sent again, at the step being executed (a resend is of steps
+        ahead: the timeline a viewer follows stays at now); its seq is the step's."""
+        self.stream.send_columns(
+            self.path(scene.RESENDS_RECORD),
+            _seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
+            _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
+        )
 
     def _take_wire_steps(self, batches: list[FloatArray]) -> None:
         """Steps seen on the wire: resends counted; without the plan, kept until executed.
@@ -713,18 +734,10 @@ class Recorder:
         resent = int(np.count_nonzero(~fresh))
         self._seen = max(self._seen, int(seq.max()))
         if resent:
-            self._resent += resent
+            with self._lock:
+                self._resent += resent
             self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
-            again = seq[~fresh]
-            self.stream.send_columns(
-                self.path(scene.RESENDS_RECORD),
-                # At the step being executed (a resend is of steps ahead: the timeline a
-                # viewer follows stays at now); the step sent again is the record's seq.
-                _seq_time(
-                    np.full(len(again), self._now_step()), np.full(len(again), self._last_time)
-                ),
-                _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
-            )
+            self._log_resent_steps(seq[~fresh])
         if self._plan is not None:
             return
         if self._first_heard is None:

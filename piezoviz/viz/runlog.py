@@ -11,8 +11,9 @@ The run command adds the sink options and wraps its run::
 logged then); otherwise a live :class:`~piezoviz.viz.recorder.Recorder` that
 logs every ack and telemetry of the run, and is closed (its last batch sent,
 the file's footer written) when the block ends, also on an error.  The
-planner's own counts (steps resent, go-backs) are only known to it: hand
-them over with :func:`record_result` before the block ends.
+planner's own counts are only known to it: pass ``Recorder.record_resent`` as
+``stream_plan``'s ``on_resend`` (each step sent again is then recorded as it
+goes) and hand the result over with :func:`record_result` before the block ends.
 """
 
 from __future__ import annotations
@@ -71,7 +72,9 @@ def run_recording(
 
 
 def record_result(recorder: Recorder | None, result: RunResult | None) -> None:
-    """Record what only the planner counted: the steps it sent again, in how many go-backs."""
+    """Record what only the planner counted: its go-backs, and any step it sent again
+    that was not recorded as it went (``Recorder.record_resent``)."""
     if recorder is not None and result is not None and result.resent:
-        recorder.count_resends(result.resent)
+        if result.resent > recorder.resent:
+            recorder.count_resends(result.resent - recorder.resent)
         recorder.note(f"{result.resent} step(s) resent in {result.resends} go-back(s)", "WARN")
