@@ -230,7 +230,7 @@ def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, 
         figures.update(zip(("acked", "steps", "sent", "resent", "resends"),
                            map(int, found.groups()), strict=True))  # fmt: skip
     if found := re.search(
-        r"([\d.]+) s, ([\d,]+) steps/s.*p50 ([\d,]+) µs p99 ([\d,]+) µs", summary
+        r"([\d.]+) s, ([\d,]+) events/s.*p50 ([\d,]+) µs p99 ([\d,]+) µs", summary
     ):
         elapsed, rate, p50, p99 = found.groups()
         figures.update(
