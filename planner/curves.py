@@ -42,6 +42,15 @@ def _finite(value: float, name: str) -> float:
     return v
 
 
+def _span(a: float, b: float, name: str) -> None:
+    """Refuse a range whose width is beyond float64 (its samples would be NaN)."""
+    if not math.isfinite(b - a):
+        raise PlanError(
+            f"the range of {name} from {a:.6g} to {b:.6g} is wider than float64 can hold "
+            f"(about 1.8e308); use a narrower one"
+        )
+
+
 def _vectorised(fn: Callable[..., Any], nargs: int, label: str) -> Callable[..., FloatArray]:
     """Wrap a user callable so that it maps arrays to float arrays.
 
@@ -135,6 +144,7 @@ class ParametricCurve(Curve):
         object.__setattr__(self, "_y", fy)
         object.__setattr__(self, "t0", _finite(self.t0, "t0"))
         object.__setattr__(self, "t1", _finite(self.t1, "t1"))
+        _span(self.t0, self.t1, "t")
         if self.t0 == self.t1:
             raise PlanError(f"the parameter range is empty: t0 = t1 = {self.t0}")
         if not self.label:
@@ -173,6 +183,7 @@ class ExplicitCurve(Curve):
         object.__setattr__(self, "_f", fn)
         object.__setattr__(self, "x0", _finite(self.x0, "the start x0"))
         object.__setattr__(self, "x_end", _finite(self.x_end, "the end x_end"))
+        _span(self.x0, self.x_end, "x")
         if not self.label:
             object.__setattr__(self, "label", f"y = {label}")
 

@@ -146,9 +146,10 @@ class Expression:
         if isinstance(node, ast.Name):
             if node.id not in self.variables and node.id not in CONSTANTS:
                 hint = " (a function needs parentheses)" if node.id in FUNCTIONS else ""
+                use = f"the variables {allowed} and " if self.variables else "numbers and "
                 raise PlanError(
-                    f"unknown name {node.id!r} in the curve expression {self.text!r}{hint}; "
-                    f"use the variables {allowed} and the constants {', '.join(CONSTANTS)}"
+                    f"unknown name {node.id!r} in the expression {self.text!r}{hint}; "
+                    f"use {use}the constants {', '.join(CONSTANTS)}"
                 )
             return
         if isinstance(node, ast.BinOp):

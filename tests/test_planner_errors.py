@@ -327,3 +327,22 @@ def test_cli_ranges_and_points_take_constant_expressions_and_leading_minus() -> 
     assert neg.returncode == 0, neg.stderr
     rows = [r.split(",") for r in neg.stdout.strip().splitlines()[1:]]
     assert all(float(r[7]) == pytest.approx(-float(r[6])) for r in rows)
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["plan", "--curve", "x", "--x0", "-1e308", "--x-end", "1e308"], r"wider than float64"),
+        (
+            ["plan", "--parametric", "t; t", "--t0", "-1e308", "--t1", "1e308"],
+            r"range of t .*wider",
+        ),
+        (["plan", "--t1", "inf"], r"argument --t1: .*unknown name 'inf' .*use numbers and the "),
+        (["plan", "--start", "nan,0", "--implicit", "x"], r"argument --start: .*'nan'"),
+        (["plan", "--implicit", "x**2+y**2", "--start", "0,0"], r"singular at the start"),
+        (["plan", "--implicit", "x*y-1", "--start", "1,1"], r"an open curve needs --end"),
+        (["plan", "--ds", "1e-300"], r"about 9.29e\+300 steps"),
+    ],
+)
+def test_cli_extreme_numbers_are_one_line_and_exit_2(args: list[str], message: str) -> None:
+    assert_one_line_exit_2(cli(*args), message)
