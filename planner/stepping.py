@@ -271,10 +271,12 @@ def _window(path: Path, t_c: float, length: float, n: int, rate: float) -> tuple
     sgn = path.sgn
     far = abs(path.t1 - t_c)
     for _ in range(60):
-        span = min(far, length * rate * 1.1)
+        want = length * rate * 1.1
+        span = min(far, want)
         to_end = span >= far
         t_hi = path.t1 if to_end else t_c + sgn * span
-        t = np.linspace(t_c, t_hi, n)
+        # Near the end, fewer points for the shorter rest (as densely as a full window).
+        t = np.linspace(t_c, t_hi, max(17, min(n, int(n * span / want) + 2)))
         x, y = path.point(t)
         s = _cumulative(x, y)
         if not np.isfinite(s[-1]):
@@ -282,7 +284,8 @@ def _window(path: Path, t_c: float, length: float, n: int, rate: float) -> tuple
         if s[-1] >= length or to_end:
             if s[-1] > 0:
                 keep = min(length, float(s[-1]))
-                t2 = np.interp(np.linspace(0.0, keep, n), s, t)
+                m = max(17, min(n, int(n * keep / length) + 2))
+                t2 = np.interp(np.linspace(0.0, keep, m), s, t)
                 t2[0] = t_c
                 if keep == s[-1]:
                     t2[-1] = t_hi
