@@ -97,9 +97,10 @@ def one(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
 
     expr, fn, x0, _ = CURVES[curve]
     big = 10**8  # max_steps: Δs = 4e-7 on y = x² is 2.3e7 steps
-    # Warm up (imports, numpy's first calls), then time one run.
+    # Warm up (imports, numpy's first calls, a full window's arrays), then time one run:
+    # the figures are a warm process's (a cold first plan costs some 20 ms more).
     baseline(fn, x0, x0 + 0.01, 120.0, 0.001)
-    list(plan_blocks(ExplicitCurve("x**2", 0, 0.5), ds=0.001))
+    list(plan_blocks(ExplicitCurve("x**2", 0, 1), ds=1e-4))
     t0 = time.perf_counter()
     if kind == "baseline":
         n = len(baseline(fn, x0, x_end, 120.0, ds))
