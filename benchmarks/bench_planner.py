@@ -241,6 +241,21 @@ def first_line() -> None:
         print(f"piezoviz plan {' '.join(args)}: first rows after {dt:.2f} s (goal ≤ 1 s)")
 
 
+def hostile() -> None:
+    """How long the refusal of an expression that Python would compute for ever takes."""
+    from planner import Expression, PlanError
+
+    for text in ("9**9**9", "(-8)**(1/3) + x", "x + 1/0"):
+        t0 = time.perf_counter()
+        try:
+            Expression(text, ("x",))
+            verdict = "NOT refused"
+        except PlanError:
+            verdict = "refused"
+        ms = (time.perf_counter() - t0) * 1e3
+        print(f"{text!r}: {verdict} after {ms:.2f} ms (goal < 10 ms)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="sizes up to 10⁶ events")
@@ -260,6 +275,7 @@ def main() -> None:
     implicit_row()
     writers_table()
     first_line()
+    hostile()
 
 
 if __name__ == "__main__":
