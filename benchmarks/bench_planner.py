@@ -97,9 +97,10 @@ def one(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
 
     expr, fn, x0, _ = CURVES[curve]
     big = 10**8  # max_steps: Δs = 4e-7 on y = x² is 2.3e7 steps
-    # Warm up (imports, numpy's first calls), then time one run.
+    # Warm up (imports, numpy's first calls, a full window's arrays), then time one run:
+    # the figures are a warm process's (a cold first plan costs some 20 ms more).
     baseline(fn, x0, x0 + 0.01, 120.0, 0.001)
-    list(plan_blocks(ExplicitCurve("x**2", 0, 0.5), ds=0.001))
+    list(plan_blocks(ExplicitCurve("x**2", 0, 1), ds=1e-4))
     t0 = time.perf_counter()
     if kind == "baseline":
         n = len(baseline(fn, x0, x_end, 120.0, ds))
@@ -240,6 +241,21 @@ def first_line() -> None:
         print(f"piezoviz plan {' '.join(args)}: first rows after {dt:.2f} s (goal ≤ 1 s)")
 
 
+def hostile() -> None:
+    """How long the refusal of an expression that Python would compute for ever takes."""
+    from planner import Expression, PlanError
+
+    for text in ("9**9**9", "(-8)**(1/3) + x", "x + 1/0"):
+        t0 = time.perf_counter()
+        try:
+            Expression(text, ("x",))
+            verdict = "NOT refused"
+        except PlanError:
+            verdict = "refused"
+        ms = (time.perf_counter() - t0) * 1e3
+        print(f"{text!r}: {verdict} after {ms:.2f} ms (goal < 10 ms)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="sizes up to 10⁶ events")
@@ -259,6 +275,7 @@ def main() -> None:
     implicit_row()
     writers_table()
     first_line()
+    hostile()
 
 
 if __name__ == "__main__":

@@ -124,7 +124,7 @@ class Expression:
     def _check(self, node: ast.AST, depth: int) -> None:
         if depth > MAX_DEPTH:
             raise PlanError(f"the curve expression {self.text!r} is nested too deeply")
-        allowed = ", ".join(self.variables)
+        allowed = ", ".join(self.variables) or "no variables"
         if isinstance(node, ast.Constant):
             if isinstance(node.value, bool) or not isinstance(node.value, int | float):
                 raise PlanError(
@@ -146,10 +146,10 @@ class Expression:
         if isinstance(node, ast.Name):
             if node.id not in self.variables and node.id not in CONSTANTS:
                 hint = " (a function needs parentheses)" if node.id in FUNCTIONS else ""
+                use = f"the variables {allowed} and " if self.variables else "numbers and "
                 raise PlanError(
-                    f"unknown name {node.id!r} in the curve expression {self.text!r}{hint}; "
-                    + (f"use the variables {allowed} and" if self.variables else "use numbers and")
-                    + f" the constants {', '.join(CONSTANTS)}"
+                    f"unknown name {node.id!r} in the expression {self.text!r}{hint}; "
+                    f"use {use}the constants {', '.join(CONSTANTS)}"
                 )
             return
         if isinstance(node, ast.BinOp):
