@@ -443,7 +443,8 @@ def test_run_save_records_the_planners_resends(
     assert None not in per_event
     assert sum(per_event) == resent
     again = [seq for seq, n in zip(table.column("seq").to_pylist(), per_event, strict=True) if n]
-    assert again and min(again) >= 6  # the third batch of 3 (steps 6..8) and what followed it
+    assert again
+    assert min(again) >= 6  # the third batch of 3 (steps 6..8) and what followed it
 
 
 def _shared(review: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
