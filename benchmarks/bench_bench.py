@@ -27,7 +27,6 @@ import math
 import os
 import queue
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -41,19 +40,13 @@ import numpy as np
 
 from piezoviz.bench import RunResult, stream_plan
 from piezoviz.board import VirtualBoard
+from piezoviz.ports import free_port
 from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
 
 PAYLOAD = b"\x5a" * 64
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
 HERE = os.path.abspath(__file__)
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 def endpoint() -> str:

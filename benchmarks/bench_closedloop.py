@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import argparse
 import itertools
-import socket
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 
@@ -32,6 +31,7 @@ import numpy as np
 from piezoviz.bench import stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
+from piezoviz.ports import free_port
 from planner import ExplicitCurve
 from planner.closedloop import ClosedLoop
 from transports.base import Transport, open_transport
@@ -44,13 +44,6 @@ PATHS: dict[str, tuple[Callable[[], ExplicitCurve], float, float]] = {
     "y = x², Δs = 0.001": (lambda: ExplicitCurve("x**2", -2, 2), 120.0, 0.001),
 }
 _names = itertools.count()
-
-
-def free_port() -> int:
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 @contextmanager

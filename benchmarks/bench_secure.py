@@ -26,10 +26,11 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-from bench_bench import bench_plan, board_process, free_port, stream
+from bench_bench import bench_plan, board_process, stream
 
 from piezoviz.bench import RunResult
 from piezoviz.certs import board_name, planner_name, write_bench_network
+from piezoviz.ports import free_port
 from transports.base import Transport, open_transport
 
 BENCH = "bs"

@@ -36,6 +36,7 @@ import zenoh
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+from piezoviz.ports import free_port  # noqa: E402
 from transports.base import Transport  # noqa: E402
 from transports.can import CanTransport, remote_server  # noqa: E402
 from transports.canframes import load_database  # noqa: E402
@@ -48,11 +49,7 @@ NAN = math.nan
 
 
 def free_endpoint() -> str:
-    import socket
-
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+    return f"tcp/127.0.0.1:{free_port()}"
 
 
 def zconfig(*, listen: str | None = None, connect: str | None = None) -> zenoh.Config:
@@ -440,7 +437,7 @@ def main() -> None:
     report("board thread: steps/s, acked per batch", c1[2], "steps/s", raw_frames)
 
     print("CAN across two processes (python-can-remote on loopback, a virtual bus)")
-    with remote_server(int(free_endpoint().rsplit(":", 1)[1])) as url:
+    with remote_server(free_port()) as url:
         raw_remote = raw_can_remote(url, 10_000)
         report("raw: frames sent and received", raw_remote, "frames/s")
         c2 = through_can_processes(url, 300, 100)

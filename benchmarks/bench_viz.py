@@ -299,7 +299,8 @@ class ViewerTap:
     def __init__(self, grpc_url: str, path: Path, poll: float = 0.002) -> None:
         import subprocess
 
-        from piezoviz.options.sinks import free_port, rerun_cli
+        from piezoviz.options.sinks import rerun_cli
+        from piezoviz.ports import free_port
 
         self.path, self.poll = path, poll
         self._proc = subprocess.Popen(

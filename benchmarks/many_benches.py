@@ -35,7 +35,7 @@ from typing import Any
 
 from soak import PIEZOVIZ, Proc, processes
 
-from piezoviz.commands.run import free_port
+from piezoviz.ports import free_port
 from planner import ExplicitCurve, plan
 
 CURVE = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"]

@@ -25,7 +25,6 @@ import contextlib
 import re
 import shutil
 import signal
-import socket
 import struct
 import subprocess
 import sys
@@ -38,7 +37,7 @@ from pathlib import Path
 
 import psutil
 
-from piezoviz.commands.run import free_port
+from piezoviz.ports import free_port, wait_for_port
 from planner import ExplicitCurve, plan
 
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
@@ -153,14 +152,7 @@ def wires(transport: str, tmp: Path, started: list[Proc]) -> tuple[list[str], li
     port = free_port()
     server = Proc("can-remote", remote_server_command(port, channel="soak"))
     started.append(server)
-    deadline = time.monotonic() + 20
-    while True:
-        with socket.socket() as s:
-            if s.connect_ex(("127.0.0.1", port)) == 0:
-                break
-        if time.monotonic() > deadline:
-            raise RuntimeError("python-can-remote did not start")
-        time.sleep(0.05)
+    wait_for_port(port, 20.0, server.popen, what="python-can-remote")
     can = ["--transport", "can", "--bench", "soak1", "--can-interface", "remote",
            "--can-channel", f"ws://127.0.0.1:{port}/"]  # fmt: skip
     return can, can, can

@@ -12,7 +12,6 @@ separate process; give ``--serve-web`` there to watch it in a browser.
 from __future__ import annotations
 
 import argparse
-import socket
 import threading
 import time
 from pathlib import Path
@@ -21,21 +20,16 @@ import rerun as rr
 
 from piezoviz.bench import stream_plan
 from piezoviz.board import VirtualBoard
+from piezoviz.ports import free_port
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.review import format_table, read_recording
 from planner import ExplicitCurve, plan
 from transports.base import open_transport
 
 
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
-
-
 def main(out: Path, bench: str = "lab1") -> None:
     steps = plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=0.1)
-    endpoint = free_endpoint()  # the board listens here; the others connect
+    endpoint = f"tcp/127.0.0.1:{free_port()}"  # the board listens here; the others connect
 
     stream = rr.RecordingStream("piezoviz")
     stream.save(str(out))

@@ -22,7 +22,8 @@ import psutil
 import pytest
 from viz_helpers import piezoviz
 
-from piezoviz.options.sinks import LOOPBACK, WebServer
+from piezoviz.options.sinks import WebServer
+from piezoviz.ports import LOOPBACK
 from piezoviz.viz import scene
 
 CHROMIUM = Path("/usr/bin/chromium")
@@ -278,7 +279,7 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
     from playwright.sync_api import sync_playwright
     from viz_helpers import ENV
 
-    from piezoviz.options.sinks import free_port, wait_for_port
+    from piezoviz.ports import free_port, wait_for_port
     from planner import ExplicitCurve, plan
     from transports.zenoh import ZenohTransport
 

@@ -25,7 +25,7 @@ from piezoviz.bench import BenchError, stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard, motion
 from piezoviz.cli import main
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
-from piezoviz.commands.run import free_port
+from piezoviz.ports import free_port
 from piezoviz.viz import read_recording
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError

@@ -17,10 +17,10 @@ from contextlib import ExitStack
 from pathlib import Path
 
 import pytest
-from test_run_processes import Proc, can_remote_bus
+from process_helpers import Proc, can_remote_bus
 
 from piezoviz.board import read_state
-from piezoviz.commands.run import free_port
+from piezoviz.ports import free_port
 
 pytestmark = pytest.mark.slow
 

@@ -22,9 +22,8 @@ from contextlib import contextmanager
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from process_helpers import PIEZOVIZ, Proc
 from test_dbc import assert_usage_error
-from test_run_processes import PIEZOVIZ, Proc
-from transport_helpers import free_port
 
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.board.physics import motion
@@ -40,6 +39,7 @@ from piezoviz.conformance import (
     run_checks,
 )
 from piezoviz.conformance_garbage import can_garbage
+from piezoviz.ports import free_port
 from transports.can import CanTransport, remote_server
 from transports.messages import KIND_START, Ack, Message, Step, Steps, Stop
 from transports.protocol import NO_RUN, Status

@@ -29,9 +29,9 @@ from pathlib import Path
 from typing import NamedTuple
 
 import pytest
-from test_run_processes import PIEZOVIZ, Proc, can_remote_bus, spawn  # noqa: F401 - a fixture
+from process_helpers import PIEZOVIZ, Proc, can_remote_bus, spawn  # noqa: F401 - a fixture
 
-from piezoviz.commands.run import free_port
+from piezoviz.ports import free_port
 from planner import ExplicitCurve, plan
 
 pytestmark = pytest.mark.slow

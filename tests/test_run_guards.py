@@ -14,6 +14,7 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn
 from test_run_crashes import (
     executed_counts,
     planned,
@@ -24,7 +25,6 @@ from test_run_crashes import (
     wait_until,
     wait_until_still,
 )
-from test_run_processes import PIEZOVIZ, QUARTIC, Proc, spawn
 
 from piezoviz.bench import KEEPALIVE_S
 from piezoviz.board import read_state
@@ -157,7 +157,7 @@ def test_a_second_board_for_a_bench_refuses_to_start_naming_the_first(
 def test_two_bench_names_on_one_can_node_second_board_says_set_can_node(
     spawn: Callable[[list[str]], Proc],
 ) -> None:
-    from test_run_processes import can_remote_bus
+    from process_helpers import can_remote_bus
 
     url = can_remote_bus(spawn, "nodes")
     wire = ["--transport", "can", "--can-interface", "remote", "--can-channel", url]

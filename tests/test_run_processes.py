@@ -8,174 +8,27 @@ Every process runs with a timeout and is killed when the test ends.
 
 from __future__ import annotations
 
-import os
-import re
-import signal
-import socket
 import subprocess
 import sys
-import threading
 import time
-from collections.abc import Callable, Iterator
-from contextlib import ExitStack
+from collections.abc import Callable
 
 import pytest
+from process_helpers import (
+    PIEZOVIZ,
+    QUARTIC,
+    Proc,
+    can_remote_bus,
+    check_exactly_once,
+    run_external,
+    spawn,
+)
 from test_board import fig5_plan, table1_plan
 
-from piezoviz.commands.run import free_port
+from piezoviz.ports import free_port
 
 pytestmark = pytest.mark.slow
-
-PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
-QUARTIC = [
-    "--curve",
-    "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5",
-    "--x0",
-    "-4",
-    "--x-end",
-    "3",
-    "--alpha",
-    "30",
-]
-
-
-class Proc:
-    """A child process whose stdout and stderr are read line by line, by two threads,
-    so that waiting for a line never misses one (no select on a buffered pipe)."""
-
-    def __init__(self, argv: list[str]) -> None:
-        env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-        self.argv = argv
-        self.popen = subprocess.Popen(
-            argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env
-        )
-        self.started = time.monotonic()
-        self._out: dict[str, list[str]] = {"stdout": [], "stderr": []}
-        self._seen = {"stdout": 0, "stderr": 0}  # lines already matched by wait_for_line
-        self._changed = threading.Condition()
-        self._readers = [
-            threading.Thread(target=self._read, args=(name,), name=f"proc-{name}", daemon=True)
-            for name in self._out
-        ]
-        for reader in self._readers:
-            reader.start()
-        self.result: tuple[int, str, str] | None = None
-
-    def _read(self, name: str) -> None:
-        stream = getattr(self.popen, name)
-        for line in stream:
-            with self._changed:
-                self._out[name].append(line)
-                self._changed.notify_all()
-        stream.close()
-        with self._changed:
-            self._changed.notify_all()
-
-    @property
-    def lines(self) -> list[str]:
-        with self._changed:
-            return list(self._out["stdout"])
-
-    def wait_for_line(self, pattern: str, timeout: float = 20.0, stream: str = "stdout") -> str:
-        """The next line of ``stream`` (after those matched before) that matches ``pattern``."""
-        deadline = time.monotonic() + timeout
-        with self._changed:
-            while True:
-                lines = self._out[stream]
-                while self._seen[stream] < len(lines):
-                    line = lines[self._seen[stream]]
-                    self._seen[stream] += 1
-                    if re.search(pattern, line):
-                        return line
-                remaining = deadline - time.monotonic()
-                if remaining <= 0 or self.popen.poll() is not None:
-                    raise AssertionError(
-                        f"{self.argv[3:5]} did not print {pattern!r} on {stream}: {self._out}"
-                    )
-                self._changed.wait(min(remaining, 0.1))
-
-    def stderr(self) -> str:
-        with self._changed:
-            return "".join(self._out["stderr"])
-
-    def stop(self, timeout: float = 10.0) -> tuple[int, str, str]:
-        """SIGTERM, wait, SIGKILL if needed; returns (exit code, stdout, stderr)."""
-        if self.result is not None:
-            return self.result
-        if self.popen.poll() is None:
-            self.popen.send_signal(signal.SIGTERM)
-        return self.finish(timeout)
-
-    def finish(self, timeout: float = 60.0) -> tuple[int, str, str]:
-        """Wait for the process to end by itself (killed after ``timeout`` s)."""
-        if self.result is not None:
-            return self.result
-        try:
-            self.popen.wait(timeout)
-        except subprocess.TimeoutExpired:
-            self.popen.kill()
-            self.popen.wait(5)
-        for reader in self._readers:
-            reader.join(5)
-        with self._changed:
-            out, err = ("".join(self._out[name]) for name in ("stdout", "stderr"))
-        self.result = (self.popen.returncode, out, err)
-        return self.result
-
-
-@pytest.fixture
-def spawn() -> Iterator[Callable[[list[str]], Proc]]:
-    """Start processes; every one is killed at the end of the test, whatever happens."""
-    with ExitStack() as stack:
-
-        def start(argv: list[str]) -> Proc:
-            proc = Proc(argv)
-            stack.callback(proc.stop)
-            return proc
-
-        yield start
-
-
-def wait_for_port(port: int, timeout: float = 20.0) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        with socket.socket() as sock:
-            if sock.connect_ex(("127.0.0.1", port)) == 0:
-                return
-        time.sleep(0.05)
-    raise AssertionError(f"nothing listens on 127.0.0.1:{port}")
-
-
-def can_remote_bus(spawn: Callable[[list[str]], Proc], channel: str) -> str:
-    """Start a python-can-remote server of a virtual bus on loopback; its client channel."""
-    pytest.importorskip("can_remote")
-    from transports.can import remote_server_command
-
-    port = free_port()
-    spawn(remote_server_command(port, channel=channel))
-    wait_for_port(port)
-    return f"ws://127.0.0.1:{port}/"
-
-
-def run_external(args: list[str], timeout: float = 60.0) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "10", *args],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=False,
-    )
-
-
-def check_exactly_once(run: subprocess.CompletedProcess[str], board_out: str, n: int) -> None:
-    assert run.returncode == 0, run.stderr
-    assert f"{n}/{n} events acknowledged, {n} sent (0 resent" in run.stdout
-    diff = re.search(r"largest difference: (\S+) mm, (\S+)°", run.stdout)
-    assert diff is not None, run.stdout
-    assert float(diff.group(1)) <= 1e-6
-    assert float(diff.group(2)) <= 1e-6
-    counts = re.findall(r"run \S+: (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out)
-    assert counts == [(str(n), "0", "0")], board_out
+__all__ = ["spawn"]  # a fixture
 
 
 @pytest.mark.parametrize(

@@ -23,11 +23,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-import test_run_processes
 import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_run_processes import PIEZOVIZ, Proc, check_exactly_once
+from process_helpers import PIEZOVIZ, Proc, check_exactly_once, spawn
 from viz_helpers import ENV, fig4_plan, table1_plan
 
 from piezoviz.bench import plan_steps
@@ -44,8 +43,8 @@ from piezoviz.certs import (
     router_config,
     write_bench_network,
 )
-from piezoviz.commands.run import free_port
 from piezoviz.denials import Denial, ParseState, parse
+from piezoviz.ports import free_port
 from transports import tls
 from transports.base import TransportError
 from transports.codec import MessageCodec
@@ -56,7 +55,7 @@ pytestmark = pytest.mark.slow
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples" / "secure"
 N = len(table1_plan())
-spawn = test_run_processes.spawn  # the fixture: processes killed when a test ends
+__all__ = ["spawn"]  # the fixture: processes killed when a test ends
 
 
 @dataclass(frozen=True)

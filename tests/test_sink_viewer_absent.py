@@ -9,7 +9,8 @@ from pathlib import Path
 
 from viz_helpers import piezoviz
 
-from piezoviz.options.sinks import free_port, viewer_absent
+from piezoviz.options.sinks import viewer_absent
+from piezoviz.ports import free_port
 
 
 def test_the_probe_tells_a_listening_port_from_a_closed_one() -> None:

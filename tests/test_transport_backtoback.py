@@ -16,8 +16,9 @@ from typing import Any
 
 import pytest
 from can.interfaces import virtual
-from transport_helpers import close_enough, free_port, on_can, sample_steps
+from transport_helpers import close_enough, on_can, sample_steps
 
+from piezoviz.ports import free_port
 from transports import Transport, TransportError, open_transport
 from transports.base import RoleLike
 from transports.messages import Ack, Heartbeat, Message, Reject, Sync, Telemetry

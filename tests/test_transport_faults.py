@@ -19,11 +19,12 @@ from pathlib import Path
 
 import can
 import pytest
+from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn  # noqa: F401 - a fixture
 from test_board import fig5_plan
 from test_run_crashes import CURVE, PACE, curve_steps, executed_counts, state_last_seq, wait_until
-from test_run_processes import PIEZOVIZ, QUARTIC, Proc, spawn  # noqa: F401 - a fixture
-from transport_helpers import FAULTY_PRELUDE, FaultyBus, free_port, on_can, sample_steps
+from transport_helpers import FAULTY_PRELUDE, FaultyBus, on_can, sample_steps
 
+from piezoviz.ports import free_port
 from transports.base import TransportError
 from transports.can import CanTransport
 from transports.canframes import FrameEncoder, node_of

@@ -20,10 +20,11 @@ import pytest
 import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from transport_helpers import close_enough, free_port, on_can, sample_steps
+from transport_helpers import close_enough, on_can, sample_steps
 
 from piezoviz.cli import main
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from piezoviz.ports import free_port
 from transports import TransportError
 from transports.can import CanTransport, af_can_available, remote_server
 from transports.canframes import FRAME_ID_MASK, FrameDecoder

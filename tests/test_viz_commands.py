@@ -26,7 +26,8 @@ from viz_helpers import (
 )
 
 from piezoviz.bench import stream_plan
-from piezoviz.options.sinks import add_sink_arguments, free_port, wait_for_port
+from piezoviz.options.sinks import add_sink_arguments
+from piezoviz.ports import free_port, wait_for_port
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 from pathlib import Path
 from typing import Any, Final
 
@@ -23,14 +22,6 @@ from transports.messages import (
 )
 
 NAN = math.nan
-
-
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that nothing listens on right now."""
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        port: int = s.getsockname()[1]
-        return port
 
 
 def close_enough(a: Any, b: Any, tol: float = 1e-9) -> bool:

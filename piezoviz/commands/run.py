@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import signal
-import socket
 import sys
 import threading
 from collections.abc import Callable, Iterator
@@ -45,6 +44,7 @@ from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_from_args
 from piezoviz.options.sinks import add_sink_arguments, sink_from_args
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from piezoviz.ports import free_port
 from planner.events import Plan
 from transports.base import Transport
 from transports.fingerprint import plan_fingerprint
@@ -124,14 +124,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     add_board_arguments(parser, title="internal board", actuators=False)
     add_sink_arguments(parser)  # after the transport: zenoh keeps --connect
-
-
-def free_port() -> int:
-    """A free TCP port on 127.0.0.1 (for a zenoh listener)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
 
 
 @contextmanager

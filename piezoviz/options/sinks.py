@@ -27,13 +27,13 @@ from types import TracebackType
 from typing import TYPE_CHECKING, Any, Final
 
 from piezoviz.errors import PiezovizError, UsageError
+from piezoviz.ports import LOOPBACK, free_port, wait_for_port
 
 if TYPE_CHECKING:
     import rerun as rr
     import rerun.blueprint as rrb
 
 DEFAULT_CONNECT: Final = "rerun+http://127.0.0.1:9876/proxy"
-LOOPBACK: Final = "127.0.0.1"
 #: How long the ``rerun`` CLI may take to open its gRPC port (s).
 SERVE_START_TIMEOUT: Final = 20.0
 #: How long a viewer given by --rerun-connect may take to accept a connection (s).
@@ -178,28 +178,6 @@ def check_display() -> None:
         )
 
 
-def free_port() -> int:
-    """A TCP port on 127.0.0.1 that is free right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind((LOOPBACK, 0))
-        port: int = s.getsockname()[1]
-        return port
-
-
-def wait_for_port(port: int, timeout: float, proc: subprocess.Popen[bytes] | None = None) -> None:
-    """Wait until something accepts TCP connections on 127.0.0.1:``port``."""
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        if proc is not None and proc.poll() is not None:
-            raise PiezovizError(f"the rerun server exited at once (code {proc.returncode})")
-        try:
-            with socket.create_connection((LOOPBACK, port), timeout=0.2):
-                return
-        except OSError:
-            time.sleep(0.05)
-    raise PiezovizError(f"the rerun server did not open 127.0.0.1:{port} within {timeout:g} s")
-
-
 def rerun_cli() -> str:
     """The ``rerun`` viewer binary (not its Python launcher, which would outlive a kill).
 
@@ -252,8 +230,8 @@ class WebServer:
             start_new_session=True,  # its own process group: stop() ends all of it
         )
         try:
-            wait_for_port(self.grpc_port, SERVE_START_TIMEOUT, self._proc)
-            wait_for_port(self.web_port, SERVE_START_TIMEOUT, self._proc)
+            wait_for_port(self.grpc_port, SERVE_START_TIMEOUT, self._proc, what="the rerun server")
+            wait_for_port(self.web_port, SERVE_START_TIMEOUT, self._proc, what="the rerun server")
         except BaseException:
             self.stop()
             raise
