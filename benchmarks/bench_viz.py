@@ -299,8 +299,8 @@ class ViewerTap:
     def __init__(self, grpc_url: str, path: Path, poll: float = 0.002) -> None:
         import subprocess
 
-        from piezoviz.options.sinks import rerun_cli
         from piezoviz.ports import free_port
+        from piezoviz.viz.sinks import rerun_cli
 
         self.path, self.poll = path, poll
         self._proc = subprocess.Popen(
@@ -375,7 +375,7 @@ def bench_viewer(p: Plan, d: Path, rate: float, seconds: float) -> tuple[np.ndar
 
     Returns (latencies, acks fed, acks that arrived).
     """
-    from piezoviz.options.sinks import WebServer
+    from piezoviz.viz.sinks import WebServer
     from transports.messages import STATUS_MOVING
 
     n = min(len(p), int(rate * seconds))

@@ -22,9 +22,9 @@ import psutil
 import pytest
 from viz_helpers import piezoviz
 
-from piezoviz.options.sinks import WebServer
 from piezoviz.ports import LOOPBACK
 from piezoviz.viz import scene
+from piezoviz.viz.sinks import WebServer
 
 CHROMIUM = Path("/usr/bin/chromium")
 FLAGS = [

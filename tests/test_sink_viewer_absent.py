@@ -9,8 +9,8 @@ from pathlib import Path
 
 from viz_helpers import piezoviz
 
-from piezoviz.options.sinks import viewer_absent
 from piezoviz.ports import free_port
+from piezoviz.viz.sinks import viewer_absent
 
 
 def test_the_probe_tells_a_listening_port_from_a_closed_one() -> None:

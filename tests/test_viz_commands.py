@@ -26,7 +26,7 @@ from viz_helpers import (
 )
 
 from piezoviz.bench import stream_plan
-from piezoviz.options.sinks import add_sink_arguments
+from piezoviz.options.sinks import add_sink_arguments, recording_from_args
 from piezoviz.ports import free_port, wait_for_port
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
@@ -234,7 +234,7 @@ def test_a_run_wrapped_in_run_recording_is_recorded(tmp_path: Path) -> None:
     )
     plan = plan_from_args(args)
     with (
-        run_recording(args, plan) as observer,
+        run_recording(recording_from_args(args), plan) as observer,
         internal_pair(args) as (planner, board_wire),
         VirtualBoard(board_wire, board_config_from_args(args, actuators=plan.actuators)),
     ):

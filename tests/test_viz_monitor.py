@@ -10,10 +10,10 @@ from pathlib import Path
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from piezoviz.options.sinks import SinkSpec
 from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.recorder import FILE_INTERVAL, LIVE_INTERVAL, live_interval
+from piezoviz.viz.sinks import SinkSpec
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Step, Steps, Telemetry
 from transports.protocol import Status

@@ -3,14 +3,18 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import subprocess
+import sys
 from pathlib import Path
 
 import pytest
 
 from piezoviz.errors import UsageError
-from piezoviz.options import sinks
-from piezoviz.options.sinks import SinkSpec, add_sink_arguments, sink_from_args
+from piezoviz.options.sinks import add_sink_arguments, sink_from_args
 from piezoviz.options.transport import add_transport_arguments
+from piezoviz.viz import scene, sinks
+from piezoviz.viz.sinks import SinkSpec
 
 
 class _Parser(argparse.ArgumentParser):
@@ -75,3 +79,35 @@ def test_the_spec_says_where_the_recording_goes(tmp_path: Path) -> None:
     assert "x.rrd" in spec.describe()
     assert "web viewer" in spec.describe()
     assert SinkSpec().describe() == "nowhere"
+
+
+def test_a_runs_recording_settings_come_typed_from_its_options(tmp_path: Path) -> None:
+    from piezoviz.commands import run as run_command
+    from piezoviz.options.sinks import recording_from_args
+
+    parser = _Parser()
+    run_command.add_arguments(parser)
+    base = ["--curve", "x**2", "--x0", "-1", "--x-end", "1", "--save", str(tmp_path / "r.rrd")]
+    paced = recording_from_args(parser.parse_args([*base, "--speed", "45", "2.5"]))
+    assert (paced.turn_rate, paced.speed) == (45.0, 2.5)
+    assert paced.sinks == SinkSpec(save=tmp_path / "r.rrd")
+    assert paced.transport == "zenoh"
+    assert paced.curve is not None
+    assert paced.curve.label == "y = x**2"
+    unpaced = recording_from_args(parser.parse_args([*base, "--transport", "loopback"]))
+    assert (unpaced.turn_rate, unpaced.speed) == (scene.NOMINAL_TURN_RATE, scene.NOMINAL_SPEED)
+    assert unpaced.transport == "loopback"
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        unpaced.speed = 1.0  # type: ignore[misc]
+
+
+def test_the_sink_modules_do_not_import_rerun_until_a_sink_opens() -> None:
+    code = (
+        "import sys, piezoviz.viz.sinks, piezoviz.options.sinks, piezoviz.viz.runlog;"
+        "print('rerun' in sys.modules)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "False"

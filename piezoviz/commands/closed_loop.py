@@ -19,7 +19,7 @@ from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.commands.board import board_config_from_args
 from piezoviz.errors import UsageError
 from piezoviz.options.curve import curve_from_args
-from piezoviz.options.sinks import sink_from_args
+from piezoviz.options.sinks import recording_from_args, sink_from_args
 from piezoviz.options.transport import transport_from_args
 from planner.closedloop import ClosedLoop
 from transports.base import Transport
@@ -79,7 +79,7 @@ def run_closed(args: argparse.Namespace) -> int:
         if sink_from_args(args):  # rerun is imported only when a sink is asked for
             from piezoviz.viz.closedloop_log import closed_loop_recording
 
-            recorder = stack.enter_context(closed_loop_recording(args, loop))
+            recorder = stack.enter_context(closed_loop_recording(recording_from_args(args), loop))
         observer = None if recorder is None else recorder.observe
         try:
             if args.board == "internal":

@@ -73,8 +73,9 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.bench import stream_plan
     from piezoviz.board import BoardConfig, VirtualBoard
     from piezoviz.commands.run import internal_pair
-    from piezoviz.options.sinks import open_sink, sink_from_args
+    from piezoviz.options.sinks import sink_from_args
     from piezoviz.viz import Recorder, default_blueprint
+    from piezoviz.viz.sinks import open_sink
     from planner import ExplicitCurve, plan
     from transports.messages import Ack, Message
 

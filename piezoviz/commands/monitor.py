@@ -48,11 +48,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from piezoviz.errors import UsageError
-    from piezoviz.options.sinks import open_sink, sink_from_args
+    from piezoviz.options.sinks import sink_from_args
     from piezoviz.options.transport import transport_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.monitor import Monitor
     from piezoviz.viz.recorder import live_interval
+    from piezoviz.viz.sinks import open_sink
 
     spec = sink_from_args(args)
     if not spec:

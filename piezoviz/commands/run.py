@@ -42,7 +42,7 @@ from piezoviz.board import VirtualBoard
 from piezoviz.commands.board import add_board_arguments, board_config_from_args, number
 from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_from_args
-from piezoviz.options.sinks import add_sink_arguments, sink_from_args
+from piezoviz.options.sinks import add_sink_arguments, recording_from_args, sink_from_args
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from piezoviz.ports import free_port
 from planner.events import Plan
@@ -249,7 +249,7 @@ def _run_command(args: argparse.Namespace) -> int:
             if sink_from_args(args):  # rerun is imported only when a sink is asked for
                 from piezoviz.viz.runlog import record_result, run_recording
 
-                recording = stack.enter_context(run_recording(args, plan))
+                recording = stack.enter_context(run_recording(recording_from_args(args), plan))
                 # The planner's resends go into the recording, also of a failed run.
                 try:
                     on_resend = recording.record_resent if recording is not None else None

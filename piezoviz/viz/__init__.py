@@ -1,13 +1,28 @@
-"""rerun visualisation of a bench: recording (:class:`Recorder`), layout, review.
+"""rerun visualisation of a bench: recording (:class:`Recorder`), layout, review, sinks.
 
-Importing this package imports rerun (~0.6 s): commands import it inside ``run``.
+The names below are loaded on first use, so that importing a light module of
+this package (:mod:`piezoviz.viz.sinks`, :mod:`piezoviz.viz.scene`) does not
+import rerun (~0.6 s); :class:`Recorder` and the review do.
 """
 
 from __future__ import annotations
 
-from piezoviz.viz.blueprint import default_blueprint
-from piezoviz.viz.recorder import Recorder
-from piezoviz.viz.review import BenchSummary, RecordingSummary, RunSummary, read_recording
+import importlib
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from piezoviz.viz.blueprint import default_blueprint
+    from piezoviz.viz.recorder import Recorder
+    from piezoviz.viz.review import BenchSummary, RecordingSummary, RunSummary, read_recording
+
+_HOMES = {
+    "BenchSummary": "piezoviz.viz.review",
+    "Recorder": "piezoviz.viz.recorder",
+    "RecordingSummary": "piezoviz.viz.review",
+    "RunSummary": "piezoviz.viz.review",
+    "default_blueprint": "piezoviz.viz.blueprint",
+    "read_recording": "piezoviz.viz.review",
+}
 
 __all__ = [
     "BenchSummary",
@@ -17,3 +32,10 @@ __all__ = [
     "default_blueprint",
     "read_recording",
 ]
+
+
+def __getattr__(name: str) -> object:
+    home = _HOMES.get(name)
+    if home is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    return getattr(importlib.import_module(home), name)

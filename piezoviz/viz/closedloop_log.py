@@ -18,7 +18,6 @@ closed loop has, per move (on the ``step`` timeline, the move's seq):
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Final
@@ -27,9 +26,10 @@ import numpy as np
 import rerun as rr
 
 from piezoviz.closedloop import ClosedLoopResult
-from piezoviz.options.sinks import open_sink, sink_from_args
 from piezoviz.viz import scene
 from piezoviz.viz.recorder import Recorder, live_interval
+from piezoviz.viz.runlog import RecordingSettings
+from piezoviz.viz.sinks import open_sink
 from planner.closedloop import ClosedLoop
 from planner.events import KIND_MOVE
 from transports.messages import Message
@@ -85,27 +85,22 @@ class ClosedLoopRecording:
 
 @contextmanager
 def closed_loop_recording(
-    args: argparse.Namespace, loop: ClosedLoop, *, name: str = "piezoviz run --closed-loop"
+    settings: RecordingSettings, loop: ClosedLoop, *, name: str = "piezoviz run --closed-loop"
 ) -> Iterator[ClosedLoopRecording]:
-    """A live recording of one closed-loop run to the sinks of ``args`` (asked for)."""
-    from piezoviz.options.curve import curve_from_args
+    """A live recording of one closed-loop run to the sinks of ``settings`` (asked for)."""
     from piezoviz.viz.blueprint import default_blueprint
 
-    spec = sink_from_args(args)
-    pace = getattr(args, "speed", None)
-    turn_rate, speed = (
-        (float(pace[0]), float(pace[1])) if pace else (scene.NOMINAL_TURN_RATE, scene.NOMINAL_SPEED)
-    )
+    spec = settings.sinks
     with open_sink(spec, recording_name=name, blueprint=default_blueprint()) as sink:
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
         recorder = Recorder.for_plan(
             sink.stream,
             loop.planned,
-            curve=curve_from_args(args),
-            transport=str(getattr(args, "transport", "unknown")),
-            speed=speed,
-            turn_rate=turn_rate,
+            curve=settings.curve,
+            transport=settings.transport,
+            speed=settings.speed,
+            turn_rate=settings.turn_rate,
             interval=live_interval(spec.viewer),
         )
         with recorder:

@@ -1,10 +1,9 @@
-"""Logging for ``piezoviz run``: the sink options and one context around the run.
+"""Logging for a run: one context around it that records it to the sinks asked for.
 
-The run command adds the sink options and wraps its run::
+The run command builds a :class:`RecordingSettings` (from its options, with
+:func:`piezoviz.options.sinks.recording_from_args`) and wraps its run::
 
-    add_sink_arguments(parser)          # before add_transport_arguments (--connect)
-    ...
-    with run_recording(args, plan) as observer:
+    with run_recording(settings, plan) as observer:
         result = stream_plan(plan, transport, observer=observer, ...)
 
 ``observer`` is None when no sink was asked for (nothing is imported or
@@ -18,38 +17,47 @@ goes) and hand the result over with :func:`record_result` before the block ends.
 
 from __future__ import annotations
 
-import argparse
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from piezoviz.options.sinks import open_sink, sink_from_args
+from piezoviz.viz.scene import NOMINAL_SPEED, NOMINAL_TURN_RATE
+from piezoviz.viz.sinks import SinkSpec, open_sink
 from planner.events import Plan
 
 if TYPE_CHECKING:
     from piezoviz.bench import RunResult
     from piezoviz.viz.recorder import Recorder
+    from planner.curves import Curve
+
+
+@dataclass(frozen=True, slots=True)
+class RecordingSettings:
+    """What a run's recording needs besides the plan: where it goes and what it shows."""
+
+    sinks: SinkSpec
+    #: the curve followed (None: the plan's own points stand for it)
+    curve: Curve | None = None
+    #: the wire's kind, stored as a recording property
+    transport: str = "unknown"
+    #: the board's pace, which gives the plan's bench times: turns (°/s) and moves (mm/s)
+    turn_rate: float = NOMINAL_TURN_RATE
+    speed: float = NOMINAL_SPEED
 
 
 @contextmanager
 def run_recording(
-    args: argparse.Namespace, plan: Plan, *, name: str = "piezoviz run"
+    settings: RecordingSettings, plan: Plan, *, name: str = "piezoviz run"
 ) -> Iterator[Recorder | None]:
-    """A live recording of one run to the sinks of ``args`` (None: no sink asked for)."""
-    spec = sink_from_args(args)
+    """A live recording of one run to the sinks of ``settings`` (None: no sink asked for)."""
+    spec = settings.sinks
     if not spec:
         yield None
         return
-    from piezoviz.options.curve import curve_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.recorder import Recorder, live_interval
-    from piezoviz.viz.scene import NOMINAL_SPEED, NOMINAL_TURN_RATE
 
-    # The board's pace (--speed DEG_PER_S MM_PER_S) gives the plan's bench times.
-    pace = getattr(args, "speed", None)
-    turn_rate, speed = (
-        (float(pace[0]), float(pace[1])) if pace else (NOMINAL_TURN_RATE, NOMINAL_SPEED)
-    )
     with open_sink(spec, recording_name=name, blueprint=default_blueprint()) as sink:
         if not sink.recording:  # the viewer asked for is not there (warned): run unlogged
             yield None
@@ -59,10 +67,10 @@ def run_recording(
         recorder = Recorder.for_plan(
             sink.stream,
             plan,
-            curve=curve_from_args(args),
-            transport=str(getattr(args, "transport", "unknown")),
-            speed=speed,
-            turn_rate=turn_rate,
+            curve=settings.curve,
+            transport=settings.transport,
+            speed=settings.speed,
+            turn_rate=settings.turn_rate,
             interval=live_interval(spec.viewer),
         )
         with recorder:
