@@ -20,13 +20,14 @@ from hypothesis import strategies as st
 from rerun.chunk import RrdReader
 from viz_helpers import PARABOLA, fig4_plan, table1_plan
 
+from piezoviz.bench import plan_steps
 from piezoviz.viz import Recorder, read_recording, scene
 from piezoviz.viz.monitor import Monitor, dropped_count
 from piezoviz.viz.recorder import GAP_GRACE
 from planner import plan as make_plan
 from planner.events import KIND_ROTATE, Plan
 from transports.loopback import LoopbackTransport
-from transports.messages import STATUS_MOVING, Ack, Step, Steps, Telemetry, step_from_event
+from transports.messages import STATUS_MOVING, Ack, Step, Steps, Telemetry
 
 RUN = 0x1234
 
@@ -51,7 +52,7 @@ def _texts(path: Path, prefix: str = "") -> list[str]:
 
 
 def _wire(plan: Plan) -> list[Step]:
-    return [step_from_event(e) for e in plan]
+    return plan_steps(plan)
 
 
 def _fine() -> list[Step]:

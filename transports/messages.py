@@ -17,7 +17,7 @@ from typing import Final
 
 import msgspec
 
-from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, StepEvent
+from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START
 from transports.protocol import MessageKind, RejectCode, Role, Status
 
 __all__ = [
@@ -37,7 +37,6 @@ __all__ = [
     "Stop",
     "Sync",
     "Telemetry",
-    "step_from_event",
 ]
 
 # Board status values (Telemetry.status, Heartbeat.status): see transports.protocol.Status.
@@ -183,18 +182,3 @@ class RunInfo(msgspec.Struct, frozen=True, tag=MessageKind.RUN.value, array_like
 
 
 Message = Steps | Sync | Stop | Ack | Telemetry | Reject | Heartbeat | RunInfo
-
-
-def step_from_event(event: StepEvent) -> Step:
-    """The wire form of a plan event."""
-    return Step(
-        event.seq,
-        ("start", "rotate", "move").index(event.kind),
-        event.actuator,
-        (None, "cw", "ccw").index(event.direction),
-        event.theta_deg,
-        event.ds,
-        event.x,
-        event.y,
-        event.alpha_deg,
-    )

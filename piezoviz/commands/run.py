@@ -50,11 +50,6 @@ from transports.base import Transport
 from transports.fingerprint import plan_fingerprint
 from transports.messages import Message, Sync
 
-#: Called with the parsed arguments and the plan; returns an observer of the
-#: board's messages (or None).  The place where logging (rerun) attaches.
-ObserverFactory = Callable[[argparse.Namespace, Plan], Callable[[Message], None] | None]
-OBSERVER_FACTORIES: list[ObserverFactory] = []
-
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_curve_arguments(parser)
@@ -149,23 +144,6 @@ def internal_pair(args: argparse.Namespace) -> Iterator[tuple[Transport, Transpo
         yield planner, board
 
 
-def _observer(
-    args: argparse.Namespace, plan: Plan, *extra: Callable[[Message], None] | None
-) -> Callable[[Message], None] | None:
-    factories = (factory(args, plan) for factory in OBSERVER_FACTORIES)
-    observers = [o for o in (*extra, *factories) if o is not None]
-    if not observers:
-        return None
-    if len(observers) == 1:
-        return observers[0]
-
-    def fan_out(msg: Message) -> None:
-        for observer in observers:
-            observer(msg)
-
-    return fan_out
-
-
 def _note(text: str) -> None:
     print(f"piezoviz run: {text}", file=sys.stderr, flush=True)
 
@@ -178,10 +156,9 @@ def run_plan(
     recording: Callable[[Message], None] | None = None,
     on_resend: Callable[[int, int], None] | None = None,
 ) -> RunResult:
-    """Stream ``plan`` on ``transport`` with ``args``' flow control and observers
-    (``recording``, and those of :data:`OBSERVER_FACTORIES`); ``on_resend`` hears
-    which steps are sent again."""
-    observer = _observer(args, plan, recording)
+    """Stream ``plan`` on ``transport`` with ``args``' flow control; ``recording`` hears
+    every message, ``on_resend`` which steps are sent again."""
+    observer = recording
     options = {
         "resume": resume,
         "fingerprint": resume.plan if resume is not None else None,
