@@ -98,7 +98,7 @@ def _endpoint(text: str) -> str:
     return text
 
 
-def _bench(text: str) -> str:
+def bench_name(text: str) -> str:
     """argparse type: a bench name (letters, digits, '-', '_'; '*' alone for every bench)."""
     problem = bench_name_problem(text)
     if problem is not None:
@@ -130,7 +130,8 @@ def _seconds(text: str) -> float:
     return value
 
 
-def _node(text: str) -> int:
+def can_node(text: str) -> int:
+    """argparse type: a CAN node id (0..63; 0x.. also works)."""
     from transports.canframes import MAX_NODE
 
     try:
@@ -202,7 +203,7 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--can-node",
         metavar="N",
-        type=_node,
+        type=can_node,
         help="node id of the bench in the frame ids (default: derived from --bench)",
     )
     group.add_argument(
@@ -230,7 +231,7 @@ def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bench",
         default=DEFAULT_BENCH,
-        type=_bench,
+        type=bench_name,
         metavar="NAME",
         help=f"bench name: the zenoh key namespace and the CAN node (default: {DEFAULT_BENCH})",
     )
