@@ -1,4 +1,4 @@
-"""The bench over zenoh (eclipse-zenoh 1.x).
+"""The bench over zenoh (eclipse-zenoh 1.x): :class:`ZenohTransport`.
 
 Key expressions, one namespace per bench::
 
@@ -11,58 +11,13 @@ Key expressions, one namespace per bench::
     piezo/<bench>/board/<id>  liveliness token of the board with that id (8 hex digits),
                               declared when it claims the bench (:meth:`claim_bench`)
 
-Payloads are the msgpack form of :mod:`transports.messages` (see
-:mod:`transports.codec`), with the zenoh encoding
-``application/msgpack;piezoviz.messages/1``.  A payload that does not decode,
-or a message on the wrong key, is counted in ``rejected`` and dropped.
-
-Defaults keep everything on this machine: peer mode, multicast scouting off,
-listening on ``tcp/127.0.0.1:0`` (an ephemeral loopback port) and connecting
-only to the endpoints given.  A zenoh JSON5 config file replaces zenoh's
-defaults, but multicast scouting stays off unless the file itself turns it on,
-and zenoh's all-interface default listener is still replaced by the loopback
-one unless the file or ``listen`` names endpoints.
-
-Router restarts: a client (or a peer that connects to a router) whose router
-goes away keeps its session and re-connects by itself when the router comes
-back; its subscribers and liveliness tokens are declared again, so a board's
-token reappears and a planner sees "board up" again.  What is lost is what was
-put while the router was away (a planner re-syncs the board then, see
-:mod:`piezoviz.bench`).  zenoh 1.10 retries the connection with back-off from
-1 s up to 4 s by default, so a router down for 10 s was reached again only
-~2 s after it was back; :data:`RECONNECT_RETRY` (0.1 s up to 0.5 s) makes that
-~0.1 s, and is set unless the config file sets ``connect/retry`` itself.  The
-first connection is not retried: a client whose router is not up fails at
-once (zenoh's client default ``connect/exit_on_failure: true``), with a clear
-error.  A router killed is noticed at once (its TCP connection closes); a frozen
-one only after zenoh's lease (``transport/link/tx/lease``, 10 s).
-
-Commands (steps, syncs) are put with ``CongestionControl.BLOCK``, so a slow
-board slows the planner instead of losing steps.  Received samples go into a
-zenoh FIFO channel of :data:`RECEIVE_CAPACITY` samples (filled by zenoh's own
-thread without the GIL), moved by one thread per subscriber into a bounded
-:class:`~transports.base.Inbox` of as many and decoded by the receiving thread.
-A board's or planner's inbox, when full, makes the mover wait (and zenoh, in
-turn, the sender: flow control, nothing lost); a monitor's drops what does not
-fit and counts it (``counts()["dropped"]``), so that nothing on the bench ever
-waits for a monitor and its memory stays bounded.  A Stop is moved into the
-inbox's urgent lane: it is received before anything already queued.
-Publishers are declared once per key and reused.
-
-Closing a session right after its last put can lose the tail of what it put
-for a slow subscriber behind a router, while a fast one (the board) has it all
-and the sender has its acks; zenoh says nothing, and raising the router's
-queues or its ``wait_before_close`` does not help.  Observed with 8 benches on
-one router: the ``'*'`` monitor missed runs of consecutive step batches (2-60 %
-of some benches) in about half the runs when planners closed at once, none
-when they kept their sessions open 0.5 s longer.  So
-:meth:`ZenohTransport.close` waits until :data:`LINGER` s have passed since the
-last put before it closes its own session (``linger=0`` turns that off).
-
-Order is kept per key: acks, rejects and heartbeats among themselves, telemetry
-among itself.  A put before the peers have found each other is lost: a board
-declares its subscriber before its liveliness token, so a planner that waits
-for :meth:`ZenohTransport.peer_alive` before its first step has a route.
+Payloads are the msgpack form of :mod:`transports.messages` (:mod:`transports.codec`,
+encoding ``application/msgpack;piezoviz.messages/1``); one that does not decode, or
+a message on the wrong key, is counted in ``rejected`` and dropped.  Order is kept
+per key.  Defaults keep everything on this machine: peer mode, multicast scouting
+off, a listener on ``tcp/127.0.0.1:0``, connections only to the endpoints given.
+Commands are put with ``CongestionControl.BLOCK``: a slow board slows the planner
+and nothing is lost; a monitor drops what it cannot take, and counts it.
 """
 
 from __future__ import annotations
@@ -109,11 +64,24 @@ BOARD_TOKEN: Final = "board"
 LOOPBACK_LISTEN: Final = "tcp/127.0.0.1:0"
 #: Where a client looks for its router when nothing else is said.
 DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
-#: Samples a subscriber's channel holds before zenoh's thread waits for the reader.
+#: Samples a subscriber's zenoh FIFO channel holds (filled by zenoh's thread without the
+#: GIL).  One thread per subscriber moves them into a bounded :class:`~transports.base.Inbox`
+#: of as many: a board's or planner's, when full, makes the mover wait (and zenoh, in turn,
+#: the sender); a monitor's drops what does not fit and counts it (``counts()["dropped"]``),
+#: so nothing on the bench waits for a monitor.  A Stop goes to the inbox's urgent lane.
 RECEIVE_CAPACITY: Final = 65536
-#: How long (s) after its last put a transport keeps its session open on close.
+#: How long (s) after its last put a transport keeps its session open on close.  Closing
+#: right after the last put can lose its tail for a slow subscriber behind a router (the
+#: '*' monitor of 8 benches on one router missed step batches), and zenoh says nothing;
+#: neither the router's queues nor its ``wait_before_close`` help, 0.5 s more did.
 LINGER: Final = 0.5
-#: ``connect/retry``: how a session re-connects to a router that went away (ms).
+#: ``connect/retry``: how a session re-connects to a router that went away (ms), unless
+#: the config file sets it.  A client keeps its session while its router is away and
+#: declares its subscribers and tokens again when it is back; zenoh's default back-off
+#: (1 s up to 4 s) took ~2 s to notice a router back, this one ~0.1 s.  What was put
+#: meanwhile is lost (the planner re-syncs the board: :mod:`piezoviz.bench`).  The first
+#: connection is not retried: a client whose router is not up fails at once.  A router
+#: killed is noticed at once; a frozen one after zenoh's lease (10 s).
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 
 #: message type -> the key suffix it travels on
@@ -154,8 +122,11 @@ def build_config(
     connect: Sequence[str] = (),
     mode: Mode | Literal["router"] = "peer",
 ) -> zenoh.Config:
-    """A zenoh config that stays on loopback unless told otherwise (see the module doc).
+    """A zenoh config that stays on loopback unless told otherwise.
 
+    A JSON5 ``config_file`` replaces zenoh's defaults, but multicast scouting
+    stays off unless the file turns it on, and zenoh's all-interface listener is
+    replaced by :data:`LOOPBACK_LISTEN` unless the file or ``listen`` names one.
     ``mode`` overrides the file's mode only when the file does not set one.
     """
     if mode not in (*MODES, "router"):
@@ -237,8 +208,11 @@ class ZenohTransport(Transport):
     such as ``tcp/127.0.0.1:7447``; ``mode``: ``peer`` or ``client`` (a client
     needs a router: ``piezoviz router``).  ``session``: share an open session
     instead (then ``close`` leaves it open).  ``linger``: seconds after the
-    last put that ``close`` waits before closing (see the module doc).
-    ``queue_size``: the messages the receive queue holds (see the module doc).
+    last put that ``close`` waits before closing (:data:`LINGER`).
+    ``queue_size``: the messages the receive queue holds (:data:`RECEIVE_CAPACITY`).
+    A put before the peers have found each other is lost: a board declares its
+    subscriber before its liveliness token, so a planner that waits for
+    :meth:`peer_alive` before its first step has a route.
     """
 
     name = "zenoh"

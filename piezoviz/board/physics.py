@@ -1,6 +1,6 @@
 """The simulated robot: what a step drives, how the pose follows, how long a step takes.
 
-The robot (see the paper's README in the repository's shared notes): a ring of
+The robot (Bansevicius, Drukteiniene and Kulvietis, 2009): a ring of
 ``c`` sectors, actuator ``j``'s axis at γ_j = α + β·(j − 1), β = 360°/c.
 
 * **rotate** drives every sector with the same harmonic voltage, phases β
