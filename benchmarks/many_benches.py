@@ -14,8 +14,7 @@ duplicates, rejects or undecodable messages (a step of another bench would be an
 ``unknown-run`` reject or a second run); the monitor heard all N benches, and its
 recording (read back with ``piezoviz review --format json``) holds every bench's steps
 and acks (a bench's batches lost on the way to the monitor print FAILED lines and exit
-1: under this load they were, until the zenoh transport kept a closing session open a
-moment after its last put — see ``LINGER`` in ``transports/zenoh.py``).  Figures:
+1; ``LINGER`` in ``transports/zenoh.py`` is what keeps them).  Figures:
 wall time until the last planner finished, per-bench steps/s and p99 latency, and
 the aggregate steps/s.
 """
