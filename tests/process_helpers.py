@@ -3,7 +3,10 @@
 :class:`Proc` reads a child's output line by line so a test waits for a line,
 never for a fixed time; the :func:`spawn` fixture kills every child when the
 test ends; :func:`can_remote_bus` starts a python-can-remote server carrying a
-virtual bus between processes.
+virtual bus between processes; the :func:`router` fixture gives the options of
+a wire between processes (a zenoh router's clients, or a python-can-remote
+bus).  The rest read what a board and a planner print and leave behind (their
+summaries, a board's ``--state`` file) for the crash and fault tests.
 """
 
 from __future__ import annotations
@@ -11,16 +14,20 @@ from __future__ import annotations
 import os
 import re
 import signal
+import struct
 import subprocess
 import sys
 import threading
 import time
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack
+from pathlib import Path
+from typing import NamedTuple
 
 import pytest
 
 from piezoviz.ports import free_port, wait_for_port
+from planner import ExplicitCurve, plan
 
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
 QUARTIC = [
@@ -162,3 +169,98 @@ def check_exactly_once(run: subprocess.CompletedProcess[str], board_out: str, n:
     assert float(diff.group(2)) <= 1e-6
     counts = re.findall(r"run \S+: (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out)
     assert counts == [(str(n), "0", "0")], board_out
+
+
+#: A path of ~970 steps; a board paced with PACE takes ~1.3 s for it.
+CURVE = ["--curve", "sin(x)", "--x0", "0", "--x-end", "40", "--ds", "0.1", "--alpha", "0"]
+PACE = ["--speed", "3600", "50"]
+#: ~4.4 s for the path: long enough for a second planner to start while the first runs.
+SLOW = ["--speed", "900", "16"]
+
+
+def curve_steps() -> int:
+    return len(plan(ExplicitCurve("sin(x)", x0=0, x_end=40), alpha_deg=0, ds=0.1))
+
+
+def state_last_seq(path: Path) -> int:
+    """The last step a board with ``--state path`` executed (-1: none yet)."""
+    data = path.read_bytes() if path.exists() else b""
+    if len(data) < 24:
+        return -1
+    last: int = struct.unpack_from("<q", data, 16)[0]
+    return last
+
+
+def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.01)
+
+
+def wait_until_still(path: Path, quiet: float = 0.5, timeout: float = 30) -> int:
+    """The board's last step once it has not moved for ``quiet`` s."""
+    deadline = time.monotonic() + timeout
+    last, since = state_last_seq(path), time.monotonic()
+    while time.monotonic() - since < quiet:
+        assert time.monotonic() < deadline, "the board never came to rest"
+        time.sleep(0.02)
+        now = state_last_seq(path)
+        if now != last:
+            last, since = now, time.monotonic()
+    return last
+
+
+def executed_counts(board_out: str) -> list[tuple[int, int, int]]:
+    """Per run, from a board's summary: (executed, duplicates, rejected)."""
+    found = re.findall(r"run \S+: (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out)
+    return [(int(a), int(b), int(c)) for a, b, c in found]
+
+
+class Planned(NamedTuple):
+    """A planner's summary: its run id and counts."""
+
+    run: str
+    acknowledged: int
+    steps: int
+    sent: int
+    resent: int
+
+
+def planned(out: str) -> Planned:
+    match = re.search(
+        r"^run (0x[0-9a-f]{8}): (\d+)/(\d+) events acknowledged, (\d+) sent \((\d+) resent",
+        out,
+        re.M,
+    )
+    assert match is not None, out
+    run, *counts = match.groups()
+    return Planned(run, *map(int, counts))
+
+
+@pytest.fixture(params=["zenoh", "can"])
+def router(request: pytest.FixtureRequest, spawn: Callable[[list[str]], Proc]) -> list[str]:
+    """The wire's options: clients of a zenoh router, or a python-can-remote bus."""
+    if request.param == "can":
+        url = can_remote_bus(spawn, "crash")
+        return ["--transport", "can", "--bench", "crash", "--can-interface", "remote",
+                "--can-channel", url]  # fmt: skip
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
+    return ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect", endpoint]
+
+
+def start_board(
+    spawn: Callable[[list[str]], Proc],
+    router: list[str],
+    state: Path,
+    *options: str,
+) -> Proc:
+    board = spawn([*PIEZOVIZ, "board", *router, "--state", str(state), *options])
+    board.wait_for_line("ready")
+    return board
+
+
+def planner_argv(router: list[str], *options: str) -> list[str]:
+    return [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "20", *CURVE, *router,
+            *options]  # fmt: skip

@@ -11,6 +11,7 @@ from typing import TypeVar
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from plan_helpers import fig5_plan, pose_close, table1_plan
 
 from piezoviz.bench import plan_steps
 from piezoviz.board import (
@@ -21,7 +22,6 @@ from piezoviz.board import (
     sector_drive,
     sector_voltages,
 )
-from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, TransportError
 from transports.messages import (
     ALL_SECTORS,
@@ -46,24 +46,6 @@ RUN = 0x1234
 M = TypeVar("M", Ack, Reject, Telemetry, Heartbeat)
 
 
-def table1_plan() -> Plan:
-    """The paper's Table 1 path (19 events)."""
-    return plan(
-        ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=1, actuators=3, direction=1
-    )
-
-
-def fig5_plan() -> Plan:
-    """The paper's Fig. 5 quartic."""
-    return plan(
-        ExplicitCurve("1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", x0=-4, x_end=3),
-        alpha_deg=30,
-        ds=1,
-        actuators=3,
-        direction=1,
-    )
-
-
 class Recorder(Transport):
     """A board endpoint that keeps what the board sends (nothing arrives by itself)."""
 
@@ -83,11 +65,6 @@ class Recorder(Transport):
 
     def of(self, cls: type[M]) -> list[M]:
         return [m for m in self.out if isinstance(m, cls)]
-
-
-def pose_close(a: tuple[float, float, float], b: tuple[float, float, float], tol: float) -> bool:
-    da = (a[2] - b[2]) % 360.0
-    return math.hypot(a[0] - b[0], a[1] - b[1]) <= tol and min(da, 360.0 - da) <= tol
 
 
 @pytest.fixture

@@ -20,10 +20,10 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
+from cli_helpers import assert_usage_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from process_helpers import PIEZOVIZ, Proc
-from test_dbc import assert_usage_error
 
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.board.physics import motion

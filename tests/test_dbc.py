@@ -19,6 +19,7 @@ from typing import Any
 import can
 import cantools
 import pytest
+from cli_helpers import assert_usage_error
 from transport_helpers import sample_steps
 
 from piezoviz.cli import main
@@ -216,13 +217,3 @@ def test_bad_input_is_one_line_and_exit_2(
     argv: list[str], capsys: pytest.CaptureFixture[str]
 ) -> None:
     assert_usage_error(argv, capsys)
-
-
-def assert_usage_error(argv: list[str], capsys: pytest.CaptureFixture[str]) -> None:
-    """``piezoviz ARGV`` exits 2 with one line on stderr that names the command, no output."""
-    assert main(argv) == 2
-    captured = capsys.readouterr()
-    assert captured.out == ""
-    lines = captured.err.strip().splitlines()
-    assert len(lines) == 1, captured.err
-    assert lines[0].startswith(f"piezoviz {argv[0]}: ")

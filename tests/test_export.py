@@ -13,7 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 from bench_recording import Bench, record_runs
 from mcap.decoder import DecoderFactory as McapDecoderFactory
-from viz_helpers import PARABOLA, QUARTIC, fig5_plan, piezoviz, table1_plan
+from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
+from viz_helpers import piezoviz
 
 from planner import FIELDS, Plan
 

@@ -11,7 +11,8 @@ import pytest
 from bench_recording import Bench, record_runs
 from matplotlib.colors import to_rgb
 from PIL import Image
-from viz_helpers import PARABOLA, QUARTIC, fig5_plan, piezoviz, table1_plan
+from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
+from viz_helpers import piezoviz
 
 from piezoviz import figure
 from planner import plan as planner_plan

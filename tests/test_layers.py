@@ -194,3 +194,13 @@ def test_a_machine_path_is_found(line: str) -> None:
 )
 def test_what_is_not_a_machine_path_is_left_alone(line: str) -> None:
     assert machine_paths(line) == []
+
+
+def test_no_test_module_imports_another_test_module() -> None:
+    """Shared test code lives in ``tests/*_helpers.py``, never in a ``test_*.py`` file."""
+    found = []
+    for path in sorted((ROOT / "tests").glob("*.py")):
+        for line, target in imports(path.read_text(encoding="utf-8"), path.stem):
+            if top(target).startswith("test_"):
+                found.append(f"tests/{path.name}:{line} imports {target}")
+    assert found == []

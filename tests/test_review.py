@@ -14,7 +14,8 @@ import rerun as rr
 from bench_recording import record_plan
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from viz_helpers import ENV, PARABOLA, fig4_plan, piezoviz, table1_plan
+from plan_helpers import PARABOLA, fig4_plan, table1_plan
+from viz_helpers import ENV, piezoviz
 
 from piezoviz.viz import Recorder, read_recording
 from planner import ExplicitCurve
@@ -303,7 +304,7 @@ def test_an_empty_recording_says_no_runs(tmp_path: Path) -> None:
 
 def test_totals_keep_a_final_pose_per_bench_and_a_table_per_run(tmp_path: Path) -> None:
     from bench_recording import Bench, record_runs
-    from viz_helpers import QUARTIC, fig5_plan
+    from plan_helpers import QUARTIC, fig5_plan
 
     path = tmp_path / "two.rrd"
     record_runs(
@@ -324,7 +325,7 @@ def test_totals_keep_a_final_pose_per_bench_and_a_table_per_run(tmp_path: Path) 
 
 def test_compare_goes_run_by_run_by_name_then_by_plan(tmp_path: Path) -> None:
     from bench_recording import Bench, record_runs
-    from viz_helpers import QUARTIC, fig5_plan
+    from plan_helpers import QUARTIC, fig5_plan
 
     demo = tmp_path / "demo.rrd"
     record_runs(
@@ -403,7 +404,7 @@ def test_run_save_records_the_planners_resends(
     from collections.abc import Iterator
     from contextlib import contextmanager
 
-    from test_run import Dropping
+    from transport_helpers import Dropping
 
     import piezoviz.commands.run as run_command
     from piezoviz.cli import main
@@ -459,7 +460,7 @@ def _shared(review: dict[str, Any]) -> tuple[dict[str, Any], dict[str, Any]]:
 def test_a_monitors_recording_reviews_as_the_runs_own(tmp_path: Path) -> None:
     """The planner announces its run (curve, α, Δs, c, D, fingerprint, events): a monitor
     plans it again and records what the run's own --save records, planned ε included."""
-    from test_viz_commands import monitored_router
+    from viz_helpers import monitored_router
 
     monitored, own = tmp_path / "monitor.rrd", tmp_path / "own.rrd"
     with monitored_router(monitored) as (client, monitor):

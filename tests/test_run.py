@@ -13,7 +13,8 @@ from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 
 import pytest
-from test_board import fig5_plan, pose_close, table1_plan
+from plan_helpers import fig5_plan, pose_close, table1_plan
+from transport_helpers import TRANSPORTS, Dropping
 
 from piezoviz.bench import (
     BenchError,
@@ -33,16 +34,6 @@ from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
 from transports.protocol import Role, Status
 
-TRANSPORTS = [
-    "loopback",
-    "zenoh",
-    pytest.param(
-        "can",
-        marks=pytest.mark.skipif(
-            importlib.util.find_spec("transports.can") is None, reason="no CAN transport yet"
-        ),
-    ),
-]
 _names = itertools.count()
 CRASHED = 0xC0FFEE  # the run id of a planner that crashes
 RUN_A, RUN_B = 0xA, 0xB
@@ -139,27 +130,6 @@ def test_any_window_and_batch_deliver_every_step_once(window: int, batch: int) -
         result = stream_plan(plan, planner, window=window, batch=batch)
     assert_exactly_once(plan, board, result)
     assert result.messages >= math.ceil(len(plan) / batch)
-
-
-class Dropping(Transport):
-    """Wraps a transport and drops the outgoing messages that ``drop(i, msg)`` picks."""
-
-    def __init__(self, inner: Transport, drop: Callable[[int, Message], bool]) -> None:
-        super().__init__(inner.bench, inner.role)
-        self.inner, self.drop, self.count, self.withheld = inner, drop, 0, 0
-
-    def send(self, msg: Message) -> None:
-        i, self.count = self.count, self.count + 1
-        if self.drop(i, msg):
-            self.withheld += 1
-            return
-        self.inner.send(msg)
-
-    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
-        return self.inner.recv_from(timeout)
-
-    def peer_alive(self) -> bool | None:
-        return self.inner.peer_alive()
 
 
 @pytest.mark.parametrize(

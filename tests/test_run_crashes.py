@@ -21,86 +21,31 @@ every wait has a deadline, and what is timed is printed.
 from __future__ import annotations
 
 import re
-import struct
 import subprocess
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import NamedTuple
 
 import pytest
-from process_helpers import PIEZOVIZ, Proc, can_remote_bus, spawn  # noqa: F401 - a fixture
-
-from piezoviz.ports import free_port
-from planner import ExplicitCurve, plan
+from process_helpers import (
+    PACE,
+    SLOW,
+    Planned,
+    Proc,
+    curve_steps,
+    executed_counts,
+    planned,
+    planner_argv,
+    router,
+    spawn,
+    start_board,
+    state_last_seq,
+    wait_until,
+    wait_until_still,
+)
 
 pytestmark = pytest.mark.slow
-
-#: A path of ~970 steps; a board paced with PACE takes ~1.3 s for it.
-CURVE = ["--curve", "sin(x)", "--x0", "0", "--x-end", "40", "--ds", "0.1", "--alpha", "0"]
-PACE = ["--speed", "3600", "50"]
-#: ~4.4 s for the path: long enough for a second planner to start while the first runs.
-SLOW = ["--speed", "900", "16"]
-
-
-def curve_steps() -> int:
-    return len(plan(ExplicitCurve("sin(x)", x0=0, x_end=40), alpha_deg=0, ds=0.1))
-
-
-def state_last_seq(path: Path) -> int:
-    """The last step a board with ``--state path`` executed (-1: none yet)."""
-    data = path.read_bytes() if path.exists() else b""
-    if len(data) < 24:
-        return -1
-    last: int = struct.unpack_from("<q", data, 16)[0]
-    return last
-
-
-def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None:
-    deadline = time.monotonic() + timeout
-    while not condition():
-        assert time.monotonic() < deadline, f"timed out waiting for {what}"
-        time.sleep(0.01)
-
-
-def wait_until_still(path: Path, quiet: float = 0.5, timeout: float = 30) -> int:
-    """The board's last step once it has not moved for ``quiet`` s."""
-    deadline = time.monotonic() + timeout
-    last, since = state_last_seq(path), time.monotonic()
-    while time.monotonic() - since < quiet:
-        assert time.monotonic() < deadline, "the board never came to rest"
-        time.sleep(0.02)
-        now = state_last_seq(path)
-        if now != last:
-            last, since = now, time.monotonic()
-    return last
-
-
-def executed_counts(board_out: str) -> list[tuple[int, int, int]]:
-    """Per run, from a board's summary: (executed, duplicates, rejected)."""
-    found = re.findall(r"run \S+: (\d+) executed, (\d+) duplicates, (\d+) rejected", board_out)
-    return [(int(a), int(b), int(c)) for a, b, c in found]
-
-
-class Planned(NamedTuple):
-    """A planner's summary: its run id and counts."""
-
-    run: str
-    acknowledged: int
-    steps: int
-    sent: int
-    resent: int
-
-
-def planned(out: str) -> Planned:
-    match = re.search(
-        r"^run (0x[0-9a-f]{8}): (\d+)/(\d+) events acknowledged, (\d+) sent \((\d+) resent",
-        out,
-        re.M,
-    )
-    assert match is not None, out
-    run, *counts = match.groups()
-    return Planned(run, *map(int, counts))
+__all__ = ["router", "spawn"]  # fixtures
 
 
 def check_counts(
@@ -134,40 +79,12 @@ def largest_difference(out: str) -> float:
     return max(float(diff.group(1)), float(diff.group(2)))
 
 
-@pytest.fixture(params=["zenoh", "can"])
-def router(request: pytest.FixtureRequest, spawn: Callable[[list[str]], Proc]) -> list[str]:  # noqa: F811
-    """The wire's options: clients of a zenoh router, or a python-can-remote bus."""
-    if request.param == "can":
-        url = can_remote_bus(spawn, "crash")
-        return ["--transport", "can", "--bench", "crash", "--can-interface", "remote",
-                "--can-channel", url]  # fmt: skip
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
-    return ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect", endpoint]
-
-
-def start_board(
-    spawn: Callable[[list[str]], Proc],  # noqa: F811
-    router: list[str],
-    state: Path,
-    *options: str,
-) -> Proc:
-    board = spawn([*PIEZOVIZ, "board", *router, "--state", str(state), *options])
-    board.wait_for_line("ready")
-    return board
-
-
-def planner_argv(router: list[str], *options: str) -> list[str]:
-    return [*PIEZOVIZ, "run", "--board", "external", "--board-timeout", "20", *CURVE, *router,
-            *options]  # fmt: skip
-
-
 def run_to_end(argv: list[str]) -> subprocess.CompletedProcess[str]:
     return subprocess.run(argv, capture_output=True, text=True, timeout=90, check=False)
 
 
 def test_a_board_killed_mid_run_and_restarted_on_its_state_executes_each_step_once(
-    spawn: Callable[[list[str]], Proc],  # noqa: F811
+    spawn: Callable[[list[str]], Proc],
     router: list[str],
     tmp_path: Path,
 ) -> None:
@@ -201,7 +118,7 @@ def test_a_board_killed_mid_run_and_restarted_on_its_state_executes_each_step_on
 
 
 def test_a_planner_killed_mid_run_is_resumed_without_repeating_a_step(
-    spawn: Callable[[list[str]], Proc],  # noqa: F811
+    spawn: Callable[[list[str]], Proc],
     router: list[str],
     tmp_path: Path,
 ) -> None:
@@ -257,7 +174,7 @@ def busy_refusals(board_out: str) -> int:
 
 
 def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
-    spawn: Callable[[list[str]], Proc],  # noqa: F811
+    spawn: Callable[[list[str]], Proc],
     router: list[str],
     tmp_path: Path,
 ) -> None:
@@ -286,7 +203,7 @@ def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
 
 
 def test_after_a_planner_is_killed_its_lease_expires_and_a_new_run_is_accepted(
-    spawn: Callable[[list[str]], Proc],  # noqa: F811
+    spawn: Callable[[list[str]], Proc],
     router: list[str],
     tmp_path: Path,
 ) -> None:

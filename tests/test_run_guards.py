@@ -14,12 +14,15 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
-from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn
-from test_run_crashes import (
+from process_helpers import (
+    PIEZOVIZ,
+    QUARTIC,
+    Proc,
     executed_counts,
     planned,
     planner_argv,
     router,
+    spawn,
     start_board,
     state_last_seq,
     wait_until,

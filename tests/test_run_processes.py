@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable
 
 import pytest
+from plan_helpers import fig5_plan, table1_plan
 from process_helpers import (
     PIEZOVIZ,
     QUARTIC,
@@ -23,7 +24,6 @@ from process_helpers import (
     run_external,
     spawn,
 )
-from test_board import fig5_plan, table1_plan
 
 from piezoviz.ports import free_port
 

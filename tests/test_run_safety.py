@@ -15,8 +15,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from test_board import fig5_plan, table1_plan
-from test_run import TRANSPORTS
+from plan_helpers import fig5_plan, table1_plan
+from transport_helpers import TRANSPORTS
 
 from piezoviz.bench import (
     BenchError,

@@ -8,7 +8,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given
 from hypothesis import strategies as st
-from viz_helpers import PARABOLA, fig5_plan, table1_plan
+from plan_helpers import PARABOLA, fig5_plan, table1_plan
 
 from piezoviz.runinfo import properties_of, replan, run_info
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve

@@ -26,8 +26,9 @@ import pytest
 import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from plan_helpers import fig4_plan, table1_plan
 from process_helpers import PIEZOVIZ, Proc, check_exactly_once, spawn
-from viz_helpers import ENV, fig4_plan, table1_plan
+from viz_helpers import ENV
 
 from piezoviz.bench import plan_steps
 from piezoviz.certs import (

@@ -19,9 +19,19 @@ from pathlib import Path
 
 import can
 import pytest
-from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn  # noqa: F401 - a fixture
-from test_board import fig5_plan
-from test_run_crashes import CURVE, PACE, curve_steps, executed_counts, state_last_seq, wait_until
+from plan_helpers import fig5_plan
+from process_helpers import (
+    CURVE,
+    PACE,
+    PIEZOVIZ,
+    QUARTIC,
+    Proc,
+    curve_steps,
+    executed_counts,
+    spawn,  # noqa: F401 - a fixture
+    state_last_seq,
+    wait_until,
+)
 from transport_helpers import FAULTY_PRELUDE, FaultyBus, on_can, sample_steps
 
 from piezoviz.ports import free_port

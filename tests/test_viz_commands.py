@@ -7,23 +7,13 @@ import json
 import signal
 import subprocess
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 
 import numpy as np
 import pytest
+from plan_helpers import fig4_plan, fig5_plan, table1_plan
 from rerun.chunk import RrdReader
-from viz_helpers import (
-    ENV,
-    PIEZOVIZ,
-    column,
-    fig4_plan,
-    fig5_plan,
-    piezoviz,
-    read_columns,
-    table1_plan,
-)
+from viz_helpers import ENV, PIEZOVIZ, column, monitored_router, piezoviz, read_columns
 
 from piezoviz.bench import stream_plan
 from piezoviz.options.sinks import add_sink_arguments, recording_from_args
@@ -116,42 +106,6 @@ def test_spawn_without_a_display_says_what_to_do_instead(tmp_path: Path) -> None
     assert "--save" in done.stderr
     assert "--serve-web" in done.stderr
     assert len(done.stderr.strip().splitlines()) == 1
-
-
-@contextmanager
-def monitored_router(path: Path) -> Iterator[tuple[list[str], subprocess.Popen[str]]]:
-    """A zenoh router on a free port and `piezoviz monitor --bench '*'` on it, both ended after.
-
-    Yields the client options for the benches and the monitor's process.
-    """
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    client = ["--mode", "client", "--zenoh-connect", endpoint]
-    procs: list[subprocess.Popen[str]] = []
-    try:
-        router = [*PIEZOVIZ, "router", "--listen", endpoint]
-        procs.append(
-            subprocess.Popen(
-                router, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True, env=ENV
-            )
-        )
-        wait_for_port(port, 20.0)
-        monitor = subprocess.Popen(
-            [*PIEZOVIZ, "monitor", "--bench", "*", "--save", str(path), *client],
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-            env=ENV,
-        )
-        procs.append(monitor)
-        assert monitor.stdout is not None
-        assert "monitoring" in monitor.stdout.readline()
-        yield client, monitor
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-            proc.communicate(timeout=10)
 
 
 def _demo(client: list[str], bench: str, scenario: str, tmp_path: Path) -> None:

@@ -17,8 +17,8 @@ import pytest
 import rerun as rr
 from hypothesis import given
 from hypothesis import strategies as st
+from plan_helpers import PARABOLA, fig4_plan, table1_plan
 from rerun.chunk import RrdReader
-from viz_helpers import PARABOLA, fig4_plan, table1_plan
 
 from piezoviz.bench import plan_steps
 from piezoviz.viz import Recorder, read_recording, scene

@@ -7,8 +7,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import rerun as rr
+from plan_helpers import PARABOLA, table1_plan
 from rerun.chunk import RrdReader
-from viz_helpers import PARABOLA, column, read_columns, static_entities, table1_plan
+from viz_helpers import column, read_columns, static_entities
 
 from piezoviz.viz import Recorder, default_blueprint, read_recording
 from piezoviz.viz.scene import signed_theta

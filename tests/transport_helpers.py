@@ -1,16 +1,21 @@
-"""Test helpers for the transports: free ports, message comparison, the CAN wire's view."""
+"""Test helpers for the transports: the kinds a test runs over, message comparison, a wire
+that drops what it is told to, the CAN wire's view."""
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any, Final
 
 import can
 import can.interfaces.virtual
 import msgspec
+import pytest
 
+from transports.base import Transport
 from transports.messages import (
     KIND_MOVE,
     KIND_ROTATE,
@@ -22,6 +27,39 @@ from transports.messages import (
 )
 
 NAN = math.nan
+
+#: The kinds of wire a test runs over, as a parametrize list.
+TRANSPORTS = [
+    "loopback",
+    "zenoh",
+    pytest.param(
+        "can",
+        marks=pytest.mark.skipif(
+            importlib.util.find_spec("transports.can") is None, reason="no CAN transport yet"
+        ),
+    ),
+]
+
+
+class Dropping(Transport):
+    """Wraps a transport and drops the outgoing messages that ``drop(i, msg)`` picks."""
+
+    def __init__(self, inner: Transport, drop: Callable[[int, Message], bool]) -> None:
+        super().__init__(inner.bench, inner.role)
+        self.inner, self.drop, self.count, self.withheld = inner, drop, 0, 0
+
+    def send(self, msg: Message) -> None:
+        i, self.count = self.count, self.count + 1
+        if self.drop(i, msg):
+            self.withheld += 1
+            return
+        self.inner.send(msg)
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        return self.inner.recv_from(timeout)
+
+    def peer_alive(self) -> bool | None:
+        return self.inner.peer_alive()
 
 
 def close_enough(a: Any, b: Any, tol: float = 1e-9) -> bool:

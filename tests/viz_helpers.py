@@ -1,4 +1,5 @@
-"""Test helpers for the rerun view: the paper's plans, reading recordings back, processes."""
+"""Test helpers for the rerun view: running piezoviz, reading recordings back, processes,
+a zenoh router with a monitor recording every bench on it."""
 
 from __future__ import annotations
 
@@ -6,30 +7,17 @@ import os
 import subprocess
 import sys
 from collections import defaultdict
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any, Final
 
 import numpy as np
 
-from planner import ExplicitCurve, Plan, plan
+from piezoviz.ports import free_port, wait_for_port
 
 PIEZOVIZ: Final = [sys.executable, "-m", "piezoviz"]
 ENV: Final = dict(os.environ, CI="1", PYTHONUNBUFFERED="1")
-
-PARABOLA = ExplicitCurve("x**2", x0=-2, x_end=2)
-QUARTIC = ExplicitCurve("1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", x0=-4, x_end=3)
-
-
-def table1_plan() -> Plan:
-    return plan(PARABOLA, alpha_deg=120, ds=1, actuators=3, direction=1)
-
-
-def fig4_plan() -> Plan:
-    return plan(PARABOLA, alpha_deg=120, ds=0.1, actuators=3, direction=1)
-
-
-def fig5_plan() -> Plan:
-    return plan(QUARTIC, alpha_deg=30, ds=1, actuators=3, direction=1)
 
 
 def piezoviz(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
@@ -89,3 +77,39 @@ def running(procs: list[Any]) -> list[Any]:
     import psutil
 
     return [p for p in procs if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+@contextmanager
+def monitored_router(path: Path) -> Iterator[tuple[list[str], subprocess.Popen[str]]]:
+    """A zenoh router on a free port and `piezoviz monitor --bench '*'` on it, both ended after.
+
+    Yields the client options for the benches and the monitor's process.
+    """
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = ["--mode", "client", "--zenoh-connect", endpoint]
+    procs: list[subprocess.Popen[str]] = []
+    try:
+        router = [*PIEZOVIZ, "router", "--listen", endpoint]
+        procs.append(
+            subprocess.Popen(
+                router, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, text=True, env=ENV
+            )
+        )
+        wait_for_port(port, 20.0)
+        monitor = subprocess.Popen(
+            [*PIEZOVIZ, "monitor", "--bench", "*", "--save", str(path), *client],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+        )
+        procs.append(monitor)
+        assert monitor.stdout is not None
+        assert "monitoring" in monitor.stdout.readline()
+        yield client, monitor
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.kill()
+            proc.communicate(timeout=10)
