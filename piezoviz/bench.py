@@ -603,6 +603,11 @@ class _Streamer:
             # (before the board acknowledged this planner, a resumed run is still stopped)
             if msg.run == self.run_id and msg.status == Status.STOPPED and self.accepted:
                 raise self.stopped(msg.seq)
+            if msg.run == self.run_id and msg.status == Status.FAULT:
+                raise self.fail(
+                    f"the board of bench {self.transport.bench} reports a fault after step "
+                    f"{msg.seq}: it executes nothing more (its own output says why)"
+                )
         self.heard_at = now
 
     def stopped(self, seq: int) -> BenchError:

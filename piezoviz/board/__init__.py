@@ -17,7 +17,7 @@ The package's modules are its jobs:
 from __future__ import annotations
 
 from piezoviz.board.config import DEFAULT_LEASE_S, BoardConfig
-from piezoviz.board.core import BoardCore, RunCounts
+from piezoviz.board.core import BoardCore, BoardFaultError, RunCounts
 from piezoviz.board.lease import Lease, Verdict
 from piezoviz.board.physics import (
     MAX_DS_MM,
@@ -47,6 +47,7 @@ __all__ = [
     "REJECT_CODES",
     "BoardConfig",
     "BoardCore",
+    "BoardFaultError",
     "Drive",
     "Lease",
     "Pose",

@@ -31,6 +31,9 @@ the loop and thread around it.  Per run (a 32-bit id, 0 meaning "no run"):
   too, with the board's id); a sync of the run with another plan is refused
   ``other-plan`` and stops the run.
 * Everything the board sends carries its id (random at its first start).
+* A state file that cannot be saved is a fault (:class:`BoardFaultError`): the board
+  acknowledges nothing it could not record, says ``fault`` in a last heartbeat
+  and executes nothing more.
 
 Speed: ``as_fast_as_possible`` executes at once and advances a simulated bench
 time by θ/ω or Δs/v per step; otherwise the board paces the steps in wall time.
@@ -68,11 +71,16 @@ from transports.messages import (
 )
 from transports.protocol import NO_RUN, RejectCode, Role, Status, StepKind
 
-__all__ = ["BoardCore", "RunCounts"]
+__all__ = ["BoardCore", "BoardFaultError", "RunCounts"]
 
 #: The most messages a paced batch's look-ahead holds for after the batch (beyond that they
 #: wait in the transport's queue; a planner's window keeps far fewer in flight).
 PENDING_MAX: Final = 65536
+
+
+class BoardFaultError(Exception):
+    """The board cannot go on (the reason in one line); it has reported ``fault``."""
+
 
 _STATUS_OF_KIND: Final = {
     StepKind.START: Status.IDLE,
@@ -160,6 +168,8 @@ class BoardCore:
         self.board_id = secrets.randbelow(0xFFFF_FFFF) + 1
         self.plan = 0  # the current run's plan fingerprint (0: not known)
         self.state_file = None if state_file is None else Path(state_file)
+        #: Why the board cannot go on (None: it can); see :class:`BoardFaultError`.
+        self.fault: str | None = None
         self._state: StateFile | None = None
         if self.state_file is not None:
             self._open_state(self.state_file, reset=state_reset)
@@ -222,7 +232,9 @@ class BoardCore:
 
     @property
     def status(self) -> Status:
-        """What the board does now: stopped, driving (inside a batch) or idle."""
+        """What the board does now: in fault, stopped, driving (inside a batch) or idle."""
+        if self.fault is not None:
+            return Status.FAULT
         if self._lease.stopped:
             return Status.STOPPED
         if self._lease.executing:
@@ -493,7 +505,7 @@ class BoardCore:
             b.done = (step.kind, step.actuator, step.direction)
             self._publish(b)
             if paced and self._state is not None:
-                self._save_state()  # a paced step is recorded as it begins
+                self._keep_state()  # a paced step is recorded as it begins
             if paced and b.t - began >= self.config.telemetry_interval_s:
                 self._send_telemetry(idle=False, eta_s=b.t - began)  # a long step: its end
             if self._between_steps(b, wall0 + (b.t - bench0)):
@@ -596,7 +608,7 @@ class BoardCore:
         self._ack_owed = False
         robot = self._robot
         if self._state is not None:
-            self._save_state()  # before the ack: what is acknowledged survives a crash
+            self._keep_state()  # before the ack: what is acknowledged survives a crash
         self.transport.send(Ack(self._lease.run, robot.last, *robot.pose, self.board_id))
         self.acks_sent += 1
         self._last_ack = time.monotonic()
@@ -665,6 +677,16 @@ class BoardCore:
                 lease.stopped,
             )
         )  # fmt: skip
+
+    def _keep_state(self) -> None:
+        """Save the state while serving; a save that fails is a fault (:class:`BoardFaultError`)."""
+        try:
+            self._save_state()
+        except OSError as exc:
+            why = exc.strerror or str(exc)
+            self.fault = f"cannot save the board state file {self.state_file}: {why}"
+            self.heartbeat()  # status fault: the planner stops at once
+            raise BoardFaultError(self.fault) from exc
 
     def close_state(self) -> None:
         """Close the state file (the board keeps working without it)."""

@@ -14,7 +14,7 @@ import time
 from types import TracebackType
 from typing import Final
 
-from piezoviz.board.core import BoardCore
+from piezoviz.board.core import BoardCore, BoardFaultError
 from transports.base import TransportError
 from transports.messages import Steps
 
@@ -81,7 +81,7 @@ class VirtualBoard(BoardCore):
         A wire that fails (a :class:`~transports.base.TransportError` on send or
         receive) is counted in :attr:`wire_errors` and retried with back-off
         (10 ms doubling to 1 s); the board stops serving when its transport is
-        closed.
+        closed, and on a fault (:attr:`fault` says why; it has said ``fault`` on the wire).
         """
         failures = 0
         while not self._stop.is_set() and not self.transport.closed:
@@ -92,6 +92,8 @@ class VirtualBoard(BoardCore):
                 self.last_wire_error = str(exc)
                 failures += 1
                 self._stop.wait(min(1.0, 0.01 * 2 ** min(failures, 7)))
+            except BoardFaultError:
+                return
             else:
                 return
 

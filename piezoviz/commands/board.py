@@ -31,7 +31,7 @@ from types import FrameType
 from typing import Final
 
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, StateFileError, VirtualBoard, read_state
-from piezoviz.errors import UsageError
+from piezoviz.errors import PiezovizError, UsageError
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from transports.base import BoardConflictError
 
@@ -290,6 +290,10 @@ def run(args: argparse.Namespace) -> int:
         try:
             print(f"board {transport.bench} ready on {transport.name}", flush=True)
             board.serve_forever()
+            if board.fault is not None:
+                raise PiezovizError(
+                    f"{board.fault}; the board stopped in fault after step {board.last_seq}"
+                )
         finally:
             board.close_state()
             summary()

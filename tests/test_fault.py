@@ -1,0 +1,142 @@
+"""A board in fault: a state file that cannot be saved stops the board and the planner.
+
+The board acknowledges nothing it could not record, says ``fault`` on the wire and
+executes nothing more; the planner stops at once naming the fault (not after its
+board timeout), and ``piezoviz board`` exits 1 with one line that says why and where it stopped.
+"""
+
+from __future__ import annotations
+
+import errno
+import re
+import subprocess
+import sys
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from plan_helpers import fig5_plan
+from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn
+
+from piezoviz.bench import BenchError, stream_plan
+from piezoviz.board import StateFile, VirtualBoard, read_state
+from piezoviz.board.state import SavedState
+from piezoviz.ports import free_port
+from transports.loopback import LoopbackTransport
+from transports.messages import Ack, Message
+from transports.protocol import Status
+
+__all__ = ["spawn"]  # a fixture
+
+#: The step after which every save fails.
+FULL_AFTER = 10
+
+
+def test_a_state_file_that_cannot_be_saved_stops_the_board_and_the_planner(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    saved: list[int] = []
+    save = StateFile.save
+
+    def save_until_full(self: StateFile, state: SavedState) -> None:
+        if state.last > FULL_AFTER:
+            raise OSError(errno.ENOSPC, "No space left on device")
+        save(self, state)
+        saved.append(state.last)
+
+    monkeypatch.setattr(StateFile, "save", save_until_full)
+    path = tmp_path / "board.state"
+    plan = fig5_plan()
+    heard: list[Message] = []
+    with (
+        LoopbackTransport("f1", "board", channel="fault") as board_end,
+        LoopbackTransport("f1", "planner", channel="fault") as planner,
+        VirtualBoard(board_end, state_file=path) as board,
+    ):
+        with pytest.raises(BenchError, match="reports a fault after step") as failed:
+            stream_plan(plan, planner, batch=4, board_timeout=30.0, observer=heard.append)
+        assert board.status == Status.FAULT
+        assert board.fault == f"cannot save the board state file {path}: No space left on device"
+    result = failed.value.result
+    assert result is not None
+    last_saved = max(saved)
+    assert last_saved <= FULL_AFTER < len(plan) - 1
+    acked = max(m.seq for m in heard if isinstance(m, Ack))
+    assert acked <= last_saved  # nothing acknowledged that was not recorded
+    assert result.acknowledged == acked + 1
+    state = read_state(path)
+    assert state is not None
+    assert state.last == last_saved  # the last good record stands
+
+
+def test_piezoviz_board_in_fault_exits_1_saying_why_and_the_run_says_fault(
+    tmp_path: Path, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """Across processes over zenoh: the board's last heartbeat reaches the planner."""
+    path = tmp_path / "board.state"
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    failing_board = (
+        "import errno, sys\n"
+        "from piezoviz.board import StateFile\n"
+        "from piezoviz.cli import main\n"
+        "save = StateFile.save\n"
+        "def save_until_full(self, state):\n"
+        f"    if state.last > {FULL_AFTER}:\n"
+        "        raise OSError(errno.ENOSPC, 'No space left on device')\n"
+        "    save(self, state)\n"
+        "StateFile.save = save_until_full\n"
+        "sys.exit(main(sys.argv[1:]))\n"
+    )
+    board = spawn(
+        [
+            sys.executable,
+            "-c",
+            failing_board,
+            "board",
+            "--bench",
+            "f2",
+            "--listen",
+            endpoint,
+            "--state",
+            str(path),
+        ]
+    )
+    board.wait_for_line("ready")
+    run = subprocess.run(
+        [
+            *PIEZOVIZ,
+            "run",
+            "--board",
+            "external",
+            "--bench",
+            "f2",
+            "--connect",
+            endpoint,
+            "--board-timeout",
+            "30",
+            "--batch",
+            "4",
+            *QUARTIC,
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert run.returncode == 1
+    assert "reports a fault after step" in run.stderr.strip().splitlines()[-1], run.stderr
+    assert "Traceback" not in run.stderr
+    code, _, err = board.finish(timeout=30)
+    assert code == 1
+    last = err.strip().splitlines()[-1]
+    said = re.fullmatch(
+        rf"piezoviz: cannot save the board state file {re.escape(str(path))}: "
+        r"No space left on device; the board stopped in fault after step (\d+)",
+        last,
+    )
+    assert said is not None, err
+    assert int(said.group(1)) > FULL_AFTER  # where the robot is: beyond the last record
+    state = read_state(path)
+    assert state is not None
+    assert state.last <= FULL_AFTER
+    assert "Traceback" not in err
