@@ -17,7 +17,9 @@ import pytest
 from process_helpers import (
     PIEZOVIZ,
     QUARTIC,
+    SLOW,
     Proc,
+    curve_steps,
     executed_counts,
     planned,
     planner_argv,
@@ -31,16 +33,9 @@ from process_helpers import (
 
 from piezoviz.bench import KEEPALIVE_S
 from piezoviz.board import read_state
-from planner import ExplicitCurve, plan
 
 pytestmark = pytest.mark.slow
 __all__ = ["router", "spawn"]  # fixtures
-
-SLOW = ["--speed", "900", "16"]  # the sin(x) path in ~4.4 s
-
-
-def n_steps() -> int:
-    return len(plan(ExplicitCurve("sin(x)", x0=0, x_end=40), alpha_deg=0, ds=0.1))
 
 
 def interruptible(argv: list[str]) -> subprocess.Popen[str]:
@@ -66,7 +61,7 @@ def test_an_interrupted_run_stops_the_board_and_only_the_same_plan_resumes(
     tmp_path: Path,
     sig: signal.Signals,
 ) -> None:
-    n = n_steps()
+    n = curve_steps()
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW)
     planner = interruptible(planner_argv(router))
@@ -105,7 +100,7 @@ def test_piezoviz_stop_halts_a_running_board_and_the_planner_says_so(
     router: list[str],
     tmp_path: Path,
 ) -> None:
-    n = n_steps()
+    n = curve_steps()
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW)
     planner = spawn(planner_argv(router))
@@ -209,7 +204,7 @@ def test_a_killed_planners_board_stops_within_the_lease_and_a_step(
     """kill -9 of the planner: the board executes for at most its lease (0.5 s here), the
     step in progress and one heartbeat slice after the planner's last word (a keep-alive
     every 0.25 s at most before the kill), then stops and executes nothing of its queue."""
-    n = n_steps()
+    n = curve_steps()
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW, "--lease", "0.5")
     planner = spawn(planner_argv(router))
