@@ -500,6 +500,11 @@ class _Loop:
                     f"closed loop stopped after step {self.acked}: the board of bench "
                     f"{self.transport.bench} was stopped"
                 )
+            if msg.run == self.run_id and msg.status == Status.FAULT:
+                raise self.fail(
+                    f"closed loop stopped after step {self.acked}: the board of bench "
+                    f"{self.transport.bench} reports a fault (its own output says why)"
+                )
 
     def on_ack(self, msg: Ack, now: float) -> None:
         self.result.acks += 1

@@ -1,8 +1,9 @@
 """A board in fault: a state file that cannot be saved stops the board and the planner.
 
 The board acknowledges nothing it could not record, says ``fault`` on the wire and
-executes nothing more; the planner stops at once naming the fault (not after its
-board timeout), and ``piezoviz board`` exits 1 with one line that says why and where it stopped.
+executes nothing more; the planner (open or closed loop) stops at once naming the
+fault, not after its board timeout; ``piezoviz board`` exits 1 with one line that
+says why and where it stopped.
 """
 
 from __future__ import annotations
@@ -15,13 +16,16 @@ from collections.abc import Callable
 from pathlib import Path
 
 import pytest
+from plan_helpers import QUARTIC as QUARTIC_CURVE
 from plan_helpers import fig5_plan
 from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn
 
 from piezoviz.bench import BenchError, stream_plan
 from piezoviz.board import StateFile, VirtualBoard, read_state
 from piezoviz.board.state import SavedState
+from piezoviz.closedloop import run_closed_loop
 from piezoviz.ports import free_port
+from planner.closedloop import ClosedLoop
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Message
 from transports.protocol import Status
@@ -32,19 +36,26 @@ __all__ = ["spawn"]  # a fixture
 FULL_AFTER = 10
 
 
-def test_a_state_file_that_cannot_be_saved_stops_the_board_and_the_planner(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    saved: list[int] = []
+@pytest.fixture
+def saved(monkeypatch: pytest.MonkeyPatch) -> list[int]:
+    """Every save of a state file fails once the board is past step FULL_AFTER (a full
+    disk); the last step of each save that succeeded is listed."""
+    done: list[int] = []
     save = StateFile.save
 
     def save_until_full(self: StateFile, state: SavedState) -> None:
         if state.last > FULL_AFTER:
             raise OSError(errno.ENOSPC, "No space left on device")
         save(self, state)
-        saved.append(state.last)
+        done.append(state.last)
 
     monkeypatch.setattr(StateFile, "save", save_until_full)
+    return done
+
+
+def test_a_state_file_that_cannot_be_saved_stops_the_board_and_the_planner(
+    tmp_path: Path, saved: list[int]
+) -> None:
     path = tmp_path / "board.state"
     plan = fig5_plan()
     heard: list[Message] = []
@@ -67,6 +78,21 @@ def test_a_state_file_that_cannot_be_saved_stops_the_board_and_the_planner(
     state = read_state(path)
     assert state is not None
     assert state.last == last_saved  # the last good record stands
+
+
+def test_the_closed_loop_stops_at_once_on_a_board_in_fault(
+    tmp_path: Path, saved: list[int]
+) -> None:
+    loop = ClosedLoop(QUARTIC_CURVE, alpha_deg=30, ds=0.2)
+    with (
+        LoopbackTransport("f3", "board", channel="fault-cl") as board_end,
+        LoopbackTransport("f3", "planner", channel="fault-cl") as planner,
+        VirtualBoard(board_end, state_file=tmp_path / "board.state") as board,
+    ):
+        with pytest.raises(BenchError, match="reports a fault"):
+            run_closed_loop(loop, planner, board_timeout=30.0)
+        assert board.status == Status.FAULT
+    assert max(saved) <= FULL_AFTER
 
 
 def test_piezoviz_board_in_fault_exits_1_saying_why_and_the_run_says_fault(
