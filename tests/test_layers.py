@@ -89,6 +89,10 @@ def test_the_library_imports_nothing_of_the_command_line() -> None:
     assert violations("piezoviz", is_cli) == []
 
 
+def test_the_examples_use_the_library_not_the_command_line() -> None:
+    assert violations("examples", is_cli) == []
+
+
 def test_transports_import_nothing_of_piezoviz() -> None:
     assert violations("transports", lambda t: top(t) == "piezoviz") == []
 
