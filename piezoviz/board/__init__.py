@@ -22,6 +22,7 @@ from piezoviz.board.lease import Lease, Verdict
 from piezoviz.board.physics import (
     MAX_DS_MM,
     Drive,
+    NoiseModel,
     Pose,
     motion,
     sector_drive,
@@ -49,6 +50,7 @@ __all__ = [
     "BoardCore",
     "Drive",
     "Lease",
+    "NoiseModel",
     "Pose",
     "RunCounts",
     "SavedState",

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Final
 
+from piezoviz.board.physics import NoiseModel
+
 __all__ = ["DEFAULT_LEASE_S", "BoardConfig"]
 
 #: How long a run holds the board after its planner was last heard from (s).
@@ -19,9 +21,12 @@ class BoardConfig:
     ``angular_speed_dps`` (°/s) and ``linear_speed_mm_s`` (mm/s) give each
     step's bench duration; they pace the board in wall time unless
     ``as_fast_as_possible``.  ``slip`` (a fraction, 0 ≤ slip < 1) is the share of
-    every commanded θ and Δs that the robot loses; ``noise`` the standard
-    deviation of a relative Gaussian error per step (on θ, on Δs, and in radians
-    on a move's direction), drawn from ``random.Random(seed)``.
+    every commanded θ and Δs that the robot loses; ``noise`` its error per step
+    in ``noise_model``, drawn from ``random.Random(seed)``: bounded (the
+    default), each move's length off by at most ``noise`` relative and its
+    direction by at most ``noise`` rad, uniform (0 ≤ noise < 1); gaussian, the
+    σ of a relative error on θ and Δs and of the direction in rad (see
+    :mod:`~piezoviz.board.physics`).
     """
 
     actuators: int = 3
@@ -32,6 +37,7 @@ class BoardConfig:
     as_fast_as_possible: bool = True
     slip: float = 0.0
     noise: float = 0.0
+    noise_model: NoiseModel = NoiseModel.BOUNDED
     seed: int | None = None
     #: Also acknowledge every ``ack_every`` executed steps inside a batch (0: per batch only).
     ack_every: int = 0
@@ -49,8 +55,17 @@ class BoardConfig:
             raise ValueError(f"actuators must be at least 1, not {self.actuators}")
         if not 0.0 <= self.slip < 1.0:
             raise ValueError(f"slip is a fraction in [0, 1), not {self.slip}")
-        if self.noise < 0.0:
-            raise ValueError(f"noise is a standard deviation (>= 0), not {self.noise}")
+        if self.noise_model not in tuple(NoiseModel):
+            raise ValueError(
+                f"noise_model must be one of {', '.join(NoiseModel)}, not {self.noise_model!r}"
+            )
+        if self.noise_model == NoiseModel.GAUSSIAN and not 0.0 <= self.noise < math.inf:
+            raise ValueError(f"noise must be a standard deviation (>= 0), not {self.noise}")
+        if self.noise_model == NoiseModel.BOUNDED and not 0.0 <= self.noise < 1.0:
+            raise ValueError(
+                f"noise must be a bound in [0, 1) (a move's length off by at most that share), "
+                f"not {self.noise}"
+            )
         if self.angular_speed_dps <= 0.0 or self.linear_speed_mm_s <= 0.0:
             raise ValueError("angular and linear speeds must be positive")
         if self.ack_every < 0:

@@ -149,6 +149,7 @@ class BoardCore:
             c.linear_speed_mm_s,
             slip=c.slip,
             noise=c.noise,
+            noise_model=c.noise_model,
             rng=random.Random(c.seed) if c.imperfect else None,
         )
         self._lease = Lease(c.lease_s)

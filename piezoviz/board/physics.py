@@ -10,6 +10,15 @@ The robot (see the paper's README in the repository's shared notes): a ring of
 * **move** drives actuator ``j``'s sector alone: the robot slides Δs along γ_j.
 * **start** places the robot at the step's planned (x, y, α).
 
+An imperfect robot (:func:`motion` with an ``rng``) loses the share ``slip`` of
+every commanded θ and Δs, and errs by ``noise`` per step, in one of two models
+(:class:`NoiseModel`): **bounded** (the default) — each move's length is off by
+at most ``noise`` relative and its direction by at most ``noise`` rad (uniform),
+a turn only slips — so that one move never lands more than about
+(slip + noise)·Δs from where it was sent; **gaussian** — θ, Δs (relative) and
+the move's direction (rad) each off by a Gaussian error of σ = ``noise``, which
+has no largest value.
+
 :func:`step_problem` is the one validator of a step; the board executes only
 steps it passes.  Time model: a rotate takes θ/ω, a move Δs/v (°/s, mm/s).
 """
@@ -19,6 +28,7 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable, Iterable
+from enum import StrEnum
 from typing import Final, NamedTuple
 
 from transports.messages import Step
@@ -28,6 +38,7 @@ __all__ = [
     "MAX_DS_MM",
     "Drive",
     "Integrate",
+    "NoiseModel",
     "Pose",
     "motion",
     "sector_drive",
@@ -45,6 +56,16 @@ _ROTATE: Final = StepKind.ROTATE.value
 _MOVE: Final = StepKind.MOVE.value
 _CCW: Final = Direction.CCW.value
 _TURNS: Final = (Direction.CW.value, _CCW)
+
+
+class NoiseModel(StrEnum):
+    """How a step's ``noise`` is drawn (see the module doc)."""
+
+    #: Each move's length off by at most noise (relative), its direction by at most noise
+    #: rad, uniform; a turn only slips.
+    BOUNDED = "bounded"
+    #: θ, Δs (relative) and a move's direction (rad), each off by a Gaussian of σ = noise.
+    GAUSSIAN = "gaussian"
 
 
 class Pose(NamedTuple):
@@ -167,12 +188,14 @@ def motion(
     *,
     slip: float = 0.0,
     noise: float = 0.0,
+    noise_model: NoiseModel = NoiseModel.BOUNDED,
     rng: random.Random | None = None,
 ) -> Integrate:
     """How steps move the robot: ``integrate(steps, x, y, α, t)`` is the pose (x, y, α)
     and bench time after valid ``steps`` (see :func:`step_problem`) from (x, y, α) at
     ``t``, on ``actuators`` sectors at speeds ω (°/s) and v (mm/s), with the ``slip``
-    and ``noise`` of an imperfect robot when ``rng`` is given.
+    and ``noise`` (in ``noise_model``, see the module doc) of an imperfect robot when
+    ``rng`` is given.
 
     A move slides Δs along γ_j = α + β·(j − 1) in Δs/v; a rotate turns by θ (ccw: +,
     cw: −) in θ/ω; a start places the robot at its planned pose in no time.  One loop
@@ -182,6 +205,18 @@ def motion(
     inv_w, inv_v = 1.0 / angular_speed_dps, 1.0 / linear_speed_mm_s
     cos, sin, radians, degrees = math.cos, math.sin, math.radians, math.degrees
     keep = 1.0 - slip
+    gaussian = noise_model == NoiseModel.GAUSSIAN
+    if rng is None:
+        draw: Callable[[], float] | None = None
+    elif gaussian:
+        draw = rng.gauss  # σ 1
+    else:
+        uniform = rng.random
+
+        def draw() -> float:  # in [-1, 1)
+            return 2.0 * uniform() - 1.0
+
+    turn_noise = noise if gaussian else 0.0
 
     def integrate(
         steps: Iterable[Step], x: float, y: float, a: float, t: float
@@ -191,9 +226,9 @@ def motion(
             if kind == _MOVE:
                 ds = step.ds
                 axis = a + beta * (step.actuator - 1)
-                if rng is not None:
-                    ds = ds * keep * (1.0 + noise * rng.gauss())
-                    axis += degrees(noise * rng.gauss())
+                if draw is not None:
+                    ds = ds * keep * (1.0 + noise * draw())
+                    axis += degrees(noise * draw())
                 axis = radians(axis)
                 x += ds * cos(axis)
                 y += ds * sin(axis)
@@ -201,8 +236,8 @@ def motion(
             elif kind == _ROTATE:
                 theta = step.theta_deg
                 t += theta * inv_w
-                if rng is not None:
-                    theta = theta * keep * (1.0 + noise * rng.gauss())
+                if draw is not None:
+                    theta = theta * keep * (1.0 + turn_noise * draw() if turn_noise else 1.0)
                 a = (a + theta if step.direction == _CCW else a - theta) % 360.0
                 if a >= 360.0:  # -1e-20 % 360 is 360.0
                     a = 0.0

@@ -30,7 +30,14 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Final
 
-from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, StateFileError, VirtualBoard, read_state
+from piezoviz.board import (
+    DEFAULT_LEASE_S,
+    BoardConfig,
+    NoiseModel,
+    StateFileError,
+    VirtualBoard,
+    read_state,
+)
 from piezoviz.errors import UsageError
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from transports.base import BoardConflictError
@@ -113,8 +120,17 @@ def add_board_arguments(
         "--noise",
         type=_fraction,
         default=0.0,
-        metavar="F",
-        help="relative Gaussian error per step, below 1 (default 0)",
+        metavar="N",
+        help="error per step, below 1 (default 0): each move's direction off by at most N rad "
+        "and its length by at most N relative, uniform (turns only slip); with "
+        "--noise-model gaussian, the σ of a Gaussian error on θ, Δs and direction",
+    )
+    group.add_argument(
+        "--noise-model",
+        choices=tuple(NoiseModel),
+        default=NoiseModel.BOUNDED.value,
+        help="how --noise is drawn: bounded (the default: no move errs by more than N) or "
+        "gaussian (σ = N, no largest error)",
     )
     group.add_argument("--seed", type=int, default=None, metavar="N", help="seed of slip/noise")
     group.add_argument(
@@ -147,6 +163,7 @@ def board_config_from_args(
             ),
             slip=args.slip,
             noise=args.noise,
+            noise_model=NoiseModel(args.noise_model),
             seed=args.seed,
             lease_s=getattr(args, "lease", DEFAULT_LEASE_S),
         )
