@@ -2,7 +2,8 @@
 
 For each path (the paper's Fig. 5 quartic, α = 30°, Δs = 0.01, x ∈ [−4, 3]; and
 y = x², α = 120°, Δs = 0.001, x ∈ [−2, 2]) and board (slip 0.02 with noise 0.01
-and 0.05, seed 3 unless ``--seed``), in the same run:
+and 0.05, seed 3 unless ``--seed``; the bounded noise model, the board's default,
+and the Gaussian one), in the same run:
 
 * open loop: :func:`piezoviz.bench.stream_plan` of the plan to a board that
   acknowledges every step (``ack_every=1``, so that every measured centre is
@@ -11,17 +12,21 @@ and 0.05, seed 3 unless ``--seed``), in the same run:
   (and ``--look-ahead`` values besides), tracking error likewise.
 
 Goal (issue 12): closed-loop largest tracking error ≤ 2·(slip + noise)·Δs + the
-planned largest ε, and at least 50× below open loop on the same seed.  Then the
+planned largest ε, and at least 50× below open loop on the same seed — a law of
+the bounded model (no move errs by more than noise); the Gaussian model has no
+largest error, so its p99 is printed beside the largest.  Then the
 steps/s of both modes over zenoh (two sessions over tcp/127.0.0.1) and CAN
 (python-can ``virtual``), the board in a thread of this process.  The open
 loop's steps/s is the bench's own (default window and batch: one ack a batch).
 
     python benchmarks/bench_closedloop.py [--seed 3] [--look-ahead 1 4] [--quick]
+        [--noise-model bounded gaussian] [--no-speed]
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import itertools
 import socket
 from collections.abc import Callable, Iterator
@@ -30,7 +35,7 @@ from contextlib import ExitStack, contextmanager
 import numpy as np
 
 from piezoviz.bench import stream_plan
-from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from planner import ExplicitCurve
 from planner.closedloop import ClosedLoop
@@ -90,7 +95,7 @@ def open_loop_error(path: str, config: BoardConfig) -> float:
         if isinstance(msg, Ack):
             acks.append(msg)
 
-    every = BoardConfig(slip=config.slip, noise=config.noise, seed=config.seed, ack_every=1)
+    every = dataclasses.replace(config, ack_every=1)
     with bench("loopback") as (planner, board), VirtualBoard(board, every):
         stream_plan(loop.planned, planner, observer=keep)
     return float(loop.distance([a.x for a in acks], [a.y for a in acks]).max())
@@ -110,42 +115,60 @@ def open_steps_per_s(path: str, kind: str) -> float:
         return stream_plan(loop.planned, planner).steps_per_s
 
 
+def tracking_row(path: str, config: BoardConfig, look_ahead: list[int]) -> str:
+    """One row of the tracking table: closed loop (look-ahead 0 and ``look_ahead``) and
+    open loop on boards of ``config``."""
+    ds = PATHS[path][2]
+    result = closed_loop(path, config)
+    err = result.max_tracking_error
+    amplitude = (config.slip + config.noise) * ds
+    bound = 2 * amplitude + result.planned_max_error
+    opened = open_loop_error(path, config)
+    ahead = [closed_loop(path, config, look_ahead=n).max_tracking_error for n in look_ahead]
+    p99 = float(np.nanpercentile(result.tracking_error, 99))
+    ratio = opened / err
+
+    def met(ok: bool) -> str:
+        return "met" if ok else "NOT met"
+
+    return (
+        f"| {path} | {config.noise_model} | {config.slip:g}, {config.noise:g} "
+        f"| {result.planned_max_error:.3g} | {bound:.3g} "
+        f"| {err:.3g} ({met(err <= bound)}; {err / amplitude:.2f}·(slip+noise)·Δs) "
+        f"| {p99:.3g} ({met(p99 <= bound)}) | {opened:.3g} | {ratio:,.0f}× ({met(ratio >= 50)}) | "
+        + " | ".join(f"{a:.3g}" for a in ahead)
+        + " |"
+    )
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seed", type=int, default=3)
     parser.add_argument("--look-ahead", type=int, nargs="*", default=[1, 4])
     parser.add_argument("--quick", action="store_true", help="Fig. 5 only")
+    parser.add_argument(
+        "--noise-model", nargs="*", choices=tuple(NoiseModel), default=list(NoiseModel)
+    )
+    parser.add_argument("--no-speed", action="store_true", help="the tracking error only")
     args = parser.parse_args()
     paths = list(PATHS)[:1] if args.quick else list(PATHS)
 
     print(f"## tracking error (mm), same seeded board (seed {args.seed}), loopback")
     print()
     print(
-        "| path | slip, noise | planned ε | goal ≤ 2(slip+noise)Δs + ε | closed loop, largest "
-        "| closed loop, p99 | open loop, largest | open / closed (goal ≥ 50) | "
+        "| path | noise model | slip, noise | planned ε | goal ≤ 2(slip+noise)Δs + ε "
+        "| closed loop, largest | closed loop, p99 | open loop, largest "
+        "| open / closed (goal ≥ 50) | "
         + " | ".join(f"look-ahead {n}" for n in args.look_ahead)
         + " |"
     )
-    print("|" + " --- |" * (8 + len(args.look_ahead)))
-    for path in paths:
-        ds = PATHS[path][2]
+    print("|" + " --- |" * (9 + len(args.look_ahead)))
+    for path, model in itertools.product(paths, map(NoiseModel, args.noise_model)):
         for slip, noise in ((0.02, 0.01), (0.02, 0.05)):
-            config = BoardConfig(slip=slip, noise=noise, seed=args.seed)
-            result = closed_loop(path, config)
-            err = result.max_tracking_error
-            bound = 2 * (slip + noise) * ds + result.planned_max_error
-            opened = open_loop_error(path, config)
-            ahead = [
-                closed_loop(path, config, look_ahead=n).max_tracking_error for n in args.look_ahead
-            ]
-            met = "met" if err <= bound else "NOT met"
-            p99 = float(np.nanpercentile(result.tracking_error, 99))
-            print(
-                f"| {path} | {slip:g}, {noise:g} | {result.planned_max_error:.3g} | {bound:.3g} "
-                f"| {err:.3g} ({met}; {err / (noise * ds):.2f}·noise·Δs) | {p99:.3g} "
-                f"| {opened:.3g} "
-                f"| {opened / err:,.0f}× | " + " | ".join(f"{a:.3g}" for a in ahead) + " |"
-            )
+            config = BoardConfig(slip=slip, noise=noise, noise_model=model, seed=args.seed)
+            print(tracking_row(path, config, args.look_ahead))
+    if args.no_speed:
+        return
     print()
     print("## steps/s (ideal board, as fast as possible, board in a thread)")
     print()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import random
@@ -22,7 +23,7 @@ from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
 
 from piezoviz.bench import BenchError, stream_plan
-from piezoviz.board import BoardConfig, VirtualBoard, motion
+from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard, motion
 from piezoviz.cli import main
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.commands.run import free_port
@@ -122,8 +123,9 @@ def test_ideal_board_implicit_curves() -> None:
 
 
 # -- slip and noise: bounded, far below open loop ------------------------------------
-@pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01)])
+@pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01), (0.02, 0.05)])
 def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise: float) -> None:
+    """Over the wire, on the board (bounded noise, its default), issue 12's goal."""
     ds = 0.01
     config = BoardConfig(slip=slip, noise=noise, seed=3)
     loop = fig5(ds)
@@ -137,7 +139,7 @@ def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise:
     seen: list[Ack] = []
     with (
         bench() as (planner, board),
-        VirtualBoard(board, BoardConfig(slip=slip, noise=noise, seed=3, ack_every=1)),
+        VirtualBoard(board, dataclasses.replace(config, ack_every=1)),
     ):
         stream_plan(
             loop.planned, planner, observer=lambda m: seen.append(m) if isinstance(m, Ack) else None
@@ -160,10 +162,17 @@ def test_every_step_starts_where_the_board_said_and_moves_ds() -> None:
 
 # -- a property: random smooth curves, slips and seeds, on the robot's own physics ---
 def follow(
-    loop: ClosedLoop, slip: float, noise: float, seed: int
+    loop: ClosedLoop,
+    slip: float,
+    noise: float,
+    seed: int,
+    model: NoiseModel = NoiseModel.BOUNDED,
 ) -> tuple[np.ndarray, list[float]]:
     """Run ``loop`` on the board's motion model directly (no wire): measured centres, Δs's."""
-    integrate = motion(loop.actuators, 90.0, 10.0, slip=slip, noise=noise, rng=random.Random(seed))
+    integrate = motion(
+        loop.actuators, 90.0, 10.0, slip=slip, noise=noise, noise_model=model,
+        rng=random.Random(seed),
+    )  # fmt: skip
     x, y, a = loop.start_pose
     t = 0.0
     centres, moves = [], []
@@ -181,7 +190,21 @@ def follow(
     return np.array(centres), moves
 
 
-@settings(max_examples=25, deadline=None)
+def follow_open(loop: ClosedLoop, slip: float, noise: float, seed: int) -> np.ndarray:
+    """The centres after each move of ``loop``'s open-loop plan on the same motion model."""
+    p = loop.planned
+    integrate = motion(loop.actuators, 90.0, 10.0, slip=slip, noise=noise, rng=random.Random(seed))
+    columns = (p.kind, p.actuator, p.direction, p.theta_deg, p.ds, p.x, p.y, p.alpha_deg)
+    x = y = a = t = 0.0
+    centres = []
+    for seq, row in enumerate(zip(*(c.tolist() for c in columns), strict=True)):
+        x, y, a, t = integrate([Step(seq, *row)], x, y, a, t)
+        if row[0] == 2:
+            centres.append((x, y))
+    return np.array(centres)
+
+
+@settings(max_examples=30, deadline=None)
 @given(
     amp=st.floats(0.0, 1.0),
     freq=st.floats(0.2, 1.5),
@@ -190,10 +213,11 @@ def follow(
     alpha=st.floats(0.0, 360.0),
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
+    noise=st.one_of(st.just(0.0), st.just(0.05), st.floats(0.0, 0.05)),
     seed=st.integers(0, 2**16),
     actuators=st.sampled_from([2, 3, 4, 6]),
 )
-def test_property_slip_never_accumulates(
+def test_property_the_bound_is_a_law_of_the_bounded_noise(
     amp: float,
     freq: float,
     phase: float,
@@ -201,21 +225,48 @@ def test_property_slip_never_accumulates(
     alpha: float,
     ds: float,
     slip: float,
+    noise: float,
     seed: int,
     actuators: int,
 ) -> None:
-    """The bound holds for c ≥ 2: a turn is then at most 90°, so the slip of a turn
-    (θ·slip) puts a move at most π/2·slip·Δs aside (c = 1 turns up to 180°)."""
+    """Largest tracking error ≤ 2·(slip + noise)·Δs + the planned largest ε (issue 12).
+
+    Why it holds for c ≥ 2: every step aims at a point of the path Δs from the
+    measured centre, turning from the measured α, so only that step's own error
+    counts.  A turn is then at most 90° and only slips (θ·slip rad), a move errs
+    by at most noise rad in direction and noise in length: it lands within
+    Δs·|1 − ρ·e^{iδ}| of its aim (ρ ∈ (1 − slip)(1 ± noise), |δ| ≤ π/2·slip + noise),
+    below 2·(slip + noise)·Δs for slip, noise ≤ 0.4 (c = 1 turns up to 180°).
+    """
     curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -2, 2)
     loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
-    centres, moves = follow(loop, slip, 0.0, seed)
-    assert np.allclose(moves, ds, rtol=1e-9)
+    centres, moves = follow(loop, slip, noise, seed)
+    if noise == 0.0:
+        assert np.allclose(moves, ds, rtol=1e-9)
+    else:  # a move that fell short lands nearer: the next one starts off the path
+        assert max(moves) <= ds * (1 + 1e-9)
     error = loop.distance(centres[:, 0], centres[:, 1])
-    assert error.max() <= 2 * slip * ds + loop.planned.max_error + 1e-12
-    # With noise, each step's error is that step's own: never more than Δs off the path.
+    assert error.max() <= 2 * (slip + noise) * ds + loop.planned.max_error + 1e-12
+    # With Gaussian noise each step's error is still that step's own: never Δs off the path.
     noisy = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
-    centres, _ = follow(noisy, slip, 0.01, seed)
+    centres, _ = follow(noisy, slip, 0.01, seed, NoiseModel.GAUSSIAN)
     assert loop.distance(centres[:, 0], centres[:, 1]).max() < 0.1 * ds
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**16), noise=st.sampled_from([0.01, 0.05]))
+def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
+    seed: int, noise: float
+) -> None:
+    """Issue 12's goal on its own path (Fig. 5, Δs = 0.01, slip 0.02) over seeds: the
+    open loop's error adds up (slip shortens every move), the closed loop's does not."""
+    slip, ds = 0.02, 0.01
+    loop = fig5(ds)
+    centres, _ = follow(loop, slip, noise, seed)
+    closed_error = loop.distance(centres[:, 0], centres[:, 1]).max()
+    assert closed_error <= 2 * (slip + noise) * ds + loop.planned.max_error
+    opened = follow_open(loop, slip, noise, seed)
+    assert loop.distance(opened[:, 0], opened[:, 1]).max() >= 50 * closed_error
 
 
 @settings(max_examples=10, deadline=None)
@@ -223,16 +274,17 @@ def test_property_slip_never_accumulates(
     radius=st.floats(0.5, 2.0),
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
+    noise=st.floats(0.0, 0.05),
     seed=st.integers(0, 2**16),
 )
 def test_property_implicit_slip_never_accumulates(
-    radius: float, ds: float, slip: float, seed: int
+    radius: float, ds: float, slip: float, noise: float, seed: int
 ) -> None:
     loop = ClosedLoop(ImplicitCurve(f"x**2 + y**2 - {radius**2}", start=(radius, 0)), ds=ds)
-    centres, moves = follow(loop, slip, 0.0, seed)
-    assert np.allclose(moves, ds, rtol=1e-9)
+    centres, moves = follow(loop, slip, noise, seed)
+    assert max(moves) <= ds * (1 + 1e-9)
     error = loop.distance(centres[:, 0], centres[:, 1])
-    assert error.max() <= 2 * slip * ds + loop.planned.max_error + 1e-12
+    assert error.max() <= 2 * (slip + noise) * ds + loop.planned.max_error + 1e-12
 
 
 @settings(max_examples=15, deadline=None)
