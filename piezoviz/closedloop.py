@@ -102,7 +102,10 @@ class ClosedLoopResult(RunResult):
     reported after it (NaN where no ack named that move); ``tracking_error``
     the distance of that measured centre from the path (mm); ``correction``
     the measured pose the step was planned from minus the pose the step before
-    it targeted (dx, dy mm, dα °): what the loop corrected.  ``planned`` is the
+    it targeted (dx, dy mm, dα °): what the loop corrected; ``epsilon`` the
+    planned ε of its chord, from the measured centre it started from to its
+    target (mm: the chord's largest distance from the path; ε does not travel on
+    the wire, so a recording takes it from here).  ``planned`` is the
     open-loop plan of the same path, ``executed`` the events as sent.
     """
 
@@ -113,6 +116,7 @@ class ClosedLoopResult(RunResult):
     measured: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
     tracking_error: FloatArray = field(default_factory=lambda: np.zeros(0))
     correction: FloatArray = field(default_factory=lambda: np.zeros((0, 3)))
+    epsilon: FloatArray = field(default_factory=lambda: np.zeros(0))
     planned_max_error: float = 0.0  # the open-loop plan's largest ε
 
     @property
@@ -135,7 +139,8 @@ class ClosedLoopResult(RunResult):
                 f"closed loop (look-ahead {self.look_ahead}): {len(self.targets)} steps re-planned,"
                 f" tracking error largest {self.max_tracking_error:.3g} mm, "
                 f"RMS {self.rms_tracking_error:.3g} mm "
-                f"(planned ε largest {self.planned_max_error:.3g} mm)",
+                f"(planned ε largest {self.planned_max_error:.3g} mm, "
+                f"re-planned {float(self.epsilon.max()) if len(self.epsilon) else 0.0:.3g} mm)",
             ]
         )
 
@@ -326,9 +331,9 @@ class _Loop:
             r.planned_pose = (last.x, last.y, last.alpha_deg)
         else:
             r.planned_pose = self.loop.start_pose
+        r.epsilon = self.loop.deflection(steps)
         if r.acknowledged:
-            deflection = self.loop.deflection(steps)
-            eps = {seq: float(deflection[i]) for seq, i in self.move_of_seq.items()}
+            eps = {seq: float(r.epsilon[i]) for seq, i in self.move_of_seq.items()}
             r.executed = Plan.from_events(
                 [_event(s, eps.get(s.seq, 0.0)) for s in self.wire[: self.acked + 1]],
                 actuators=self.loop.actuators,

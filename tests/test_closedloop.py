@@ -105,7 +105,15 @@ def test_ideal_board_closed_loop_is_the_open_loop_plan(kind: str) -> None:
 
 def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     loop = fig5()
-    assert_equal_to_plan(closed(loop, BoardConfig()), loop)
+    result = closed(loop, BoardConfig())
+    assert_equal_to_plan(result, loop)
+    # The re-planned chords' ε are the plan's (ε does not travel: the loop keeps it).
+    moves = loop.planned.kind == 2
+    assert len(result.epsilon) == moves.sum()
+    assert np.max(np.abs(result.epsilon - loop.planned.error[moves])) < 1e-9
+    assert result.executed is not None
+    assert np.isfinite(result.executed.error).all()
+    assert f"re-planned {loop.planned.max_error:.3g} mm" in result.summary()
     back = ClosedLoop(ExplicitCurve("sin(x)", 3, -3), alpha_deg=200, ds=0.05, direction=-1)
     assert_equal_to_plan(closed(back, BoardConfig()), back)
     land = ClosedLoop(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1, land_on_end=True)
@@ -546,7 +554,14 @@ def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path
     assert 0 < tracking.max() <= 2 * 0.03 * 0.01 + fig5().planned.max_error
     assert correction.max() > 0  # each step started off its predecessor's target
     assert "/world/board/path" in cols  # the measured path, from the acks
+    # The planned ε of each re-planned chord (the wire has none), and review reads it.
+    eps = column_of(cols, "/metrics/error", "Scalars:scalars")
+    eps = eps[np.isfinite(eps)]
+    assert len(eps) == moves
+    assert 0 < eps.max() <= 2 * 0.03 * 0.01 + fig5().planned.max_error  # it starts off the path
     summary = read_recording(out).total()
+    assert summary["max_error"] == pytest.approx(eps.max())
+    assert summary["rms_error"] == pytest.approx(np.sqrt(np.mean(eps**2)))
     # review's figure comes from the acks the recorder drew (a sample when they come fast,
     # distances to the curve's polyline): never above the exact largest error.
     assert 0 < summary["max_tracking_error"] <= tracking.max() * 1.01

@@ -13,7 +13,10 @@ closed loop has, per move (on the ``step`` timeline, the move's seq):
   the path after the move (mm, the exact distance, not a polyline's);
 * ``metrics/closed_loop/correction`` — how far the measured centre the move
   started from was off the previous target (mm), and
-  ``metrics/closed_loop/correction_deg`` its α (°): what the step corrected.
+  ``metrics/closed_loop/correction_deg`` its α (°): what the step corrected;
+* ``metrics/error`` — the planned ε of each re-planned chord (mm), which the
+  wire does not carry (the live view logs the steps without it), with the
+  run's id: ``review`` reads a closed-loop run's largest and RMS ε from it.
 """
 
 from __future__ import annotations
@@ -76,6 +79,14 @@ class ClosedLoopRecording:
         )
         for entity, values in columns:
             stream.send_columns(path(entity), index, rr.Scalars.columns(scalars=values))
+        stream.send_columns(
+            path(scene.ERROR),
+            index,
+            [
+                *rr.Scalars.columns(scalars=result.epsilon[:n]),
+                *rr.AnyValues.columns(run=np.full(n, result.run_id, dtype=np.int64)),
+            ],
+        )
         rec.note(
             f"closed loop: largest tracking error {result.max_tracking_error:.3g} mm over {n} "
             f"moves (look-ahead {result.look_ahead})"

@@ -510,18 +510,31 @@ def _summarise(prefix: str, c: _Collector) -> BenchSummary:
     planned = props.get("events")
     ids = list(dict.fromkeys([*steps, *board, *counters]))
     for rid in ids:
-        bench.runs.append(
-            _run_summary(
-                prefix,
-                rid,
-                steps.get(rid, {}),
-                board.get(rid, {}),
-                tracking.get(rid, []),
-                counters.get(rid, {}),
-                int(planned) if isinstance(planned, (int, float)) and len(ids) == 1 else None,
-            )
+        run = _run_summary(
+            prefix,
+            rid,
+            steps.get(rid, {}),
+            board.get(rid, {}),
+            tracking.get(rid, []),
+            counters.get(rid, {}),
+            int(planned) if isinstance(planned, (int, float)) and len(ids) == 1 else None,
         )
+        if run.max_error is None:
+            _epsilon_of_series(run, rid, c.scalars.get((prefix, scene.ERROR), []))
+        bench.runs.append(run)
     return bench
+
+
+def _epsilon_of_series(
+    run: RunSummary, rid: int, parts: list[tuple[FloatArray, FloatArray, FloatArray]]
+) -> None:
+    """ε from the ``metrics/error`` series when the step record has none: a closed-loop
+    run's steps are recorded from the wire, which carries no ε; its ε is logged after."""
+    eps = [values[(runs == rid) & np.isfinite(values)] for _, values, runs in parts]
+    found = np.concatenate(eps) if eps else np.zeros(0)
+    if len(found):
+        run.max_error = float(found.max())
+        run.rms_error = float(np.sqrt(np.mean(found**2)))
 
 
 class RecordingSource:
