@@ -18,7 +18,7 @@ from piezoviz.board import VirtualBoard
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.commands.board import board_config_from_args
 from piezoviz.errors import UsageError
-from piezoviz.options.curve import curve_from_args
+from piezoviz.options.curve import curve_from_args, robot_from_args
 from piezoviz.options.sinks import sink_from_args
 from piezoviz.options.transport import transport_from_args
 from planner.closedloop import ClosedLoop
@@ -35,16 +35,7 @@ def closed_loop_from_args(args: argparse.Namespace) -> ClosedLoop:
             "piezoviz run: --max-error shortens the steps of an open-loop plan; "
             "--closed-loop plans steps of Δs"
         )
-    return ClosedLoop(
-        curve_from_args(args),
-        alpha_deg=args.alpha,
-        ds=args.ds,
-        actuators=args.actuators,
-        direction=args.direction,
-        land_on_end=args.land_on_end,
-        angle_tol_deg=args.angle_tol,
-        max_steps=args.max_steps,
-    )
+    return ClosedLoop(curve_from_args(args), **robot_from_args(args))
 
 
 def _note(text: str) -> None:

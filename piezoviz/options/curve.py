@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import re
 from collections.abc import Generator
+from typing import TypedDict
 
 from piezoviz.errors import UsageError
 from planner import (
@@ -167,6 +168,33 @@ def curve_from_args(args: argparse.Namespace) -> Curve:
     return ExplicitCurve(args.curve if args.curve is not None else "x**2", args.x0, args.x_end)
 
 
+class RobotOptions(TypedDict):
+    """The robot and path options every planner takes (:func:`planner.plan`,
+    :class:`planner.closedloop.ClosedLoop`), as keyword arguments."""
+
+    alpha_deg: float
+    ds: float
+    actuators: int
+    direction: int
+    land_on_end: bool
+    angle_tol_deg: float
+    max_steps: int
+
+
+def robot_from_args(args: argparse.Namespace) -> RobotOptions:
+    """The robot options of ``args`` as the planners' keyword arguments (not --max-error,
+    which only the open-loop plan takes)."""
+    return RobotOptions(
+        alpha_deg=args.alpha,
+        ds=args.ds,
+        actuators=args.actuators,
+        direction=args.direction,
+        land_on_end=args.land_on_end,
+        angle_tol_deg=args.angle_tol,
+        max_steps=args.max_steps,
+    )
+
+
 def plan_from_args(args: argparse.Namespace) -> Plan:
     """Plan what the options describe, whole (raises :class:`~planner.PlanError`)."""
     return Plan.concat(list(plan_blocks_from_args(args)))
@@ -182,14 +210,5 @@ def plan_blocks_from_args(
     """
     options = {} if block is None else {"block": block}
     return plan_blocks(
-        curve_from_args(args),
-        alpha_deg=args.alpha,
-        ds=args.ds,
-        actuators=args.actuators,
-        direction=args.direction,
-        land_on_end=args.land_on_end,
-        max_error=args.max_error,
-        angle_tol_deg=args.angle_tol,
-        max_steps=args.max_steps,
-        **options,
+        curve_from_args(args), **robot_from_args(args), max_error=args.max_error, **options
     )
