@@ -1,13 +1,15 @@
 """Follow the paper's Fig. 5 quartic open loop and closed loop on one slipping board; compare.
 
 Both runs go to the same seeded virtual board (``--slip 0.02 --noise 0.01
---seed 3`` by default) over the in-process wire, each recorded to an .rrd file
-with a :class:`piezoviz.viz.Recorder`: the open loop streams the plan
+--seed 3`` by default: each move off by at most 1 % in length and 0.01 rad in
+direction; ``--noise-model gaussian`` for a Gaussian σ instead) over the
+in-process wire, each recorded to an .rrd file with a
+:class:`piezoviz.viz.Recorder`: the open loop streams the plan
 (:func:`piezoviz.bench.stream_plan`); the closed loop plans every step from
 the pose the board acknowledged (:func:`piezoviz.closedloop.run_closed_loop`),
-and its recording adds the re-planned path, the exact tracking error and each
-step's correction.  Then the two recordings are read back and compared, as
-``piezoviz review --compare`` does.
+and its recording adds the re-planned path, the exact tracking error, each
+step's correction and its chord's ε.  Then the two recordings are read back and
+compared, as ``piezoviz review --compare`` does.
 
     python examples/closed_loop.py --out fig5.rrd      # fig5-open.rrd, fig5-closed.rrd
     piezoviz review --compare fig5-open.rrd fig5-closed.rrd
@@ -22,7 +24,7 @@ from pathlib import Path
 import rerun as rr
 
 from piezoviz.bench import RunResult, stream_plan
-from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard
 from piezoviz.closedloop import run_closed_loop
 from piezoviz.viz import Recorder, default_blueprint, read_recording
 from piezoviz.viz.closedloop_log import ClosedLoopRecording
@@ -78,6 +80,10 @@ if __name__ == "__main__":
     parser.add_argument("--out", type=Path, default=Path("fig5.rrd"))
     parser.add_argument("--slip", type=float, default=0.02)
     parser.add_argument("--noise", type=float, default=0.01)
+    parser.add_argument("--noise-model", choices=tuple(NoiseModel), default=NoiseModel.BOUNDED)
     parser.add_argument("--seed", type=int, default=3)
     args = parser.parse_args()
-    main(args.out, BoardConfig(slip=args.slip, noise=args.noise, seed=args.seed))
+    board = BoardConfig(
+        slip=args.slip, noise=args.noise, noise_model=NoiseModel(args.noise_model), seed=args.seed
+    )
+    main(args.out, board)
