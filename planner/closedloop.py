@@ -296,15 +296,19 @@ def _nearest_in(
     lo_t, hi_t = min(path.t0, path.t1), max(path.t0, path.t1)
     sides = np.array([-1.0, 0.0, 1.0])[:, None]
     for _ in range(ZOOMS):
-        h = np.maximum(h, floor)
-        probe = np.clip(t[None, :] + sides * h[None, :], lo_t, hi_t)
+        h = np.minimum(np.maximum(h, floor), 0.5 * (hi_t - lo_t))
+        # The three probes inside the path: a probe clipped onto an end repeats the
+        # middle one, and the parabola then puts the minimum beyond that end.
+        centre = np.clip(t, lo_t + h, hi_t - h)
+        probe = centre[None, :] + sides * h[None, :]
         qx, qy = path.point(probe.ravel())
         q = (qx.reshape(3, -1) - x[None, :]) ** 2 + (qy.reshape(3, -1) - y[None, :]) ** 2
         curv = q[0] - 2 * q[1] + q[2]
         with np.errstate(all="ignore"):
             shift = np.clip(np.where(curv > 0, 0.5 * (q[0] - q[2]) / curv, 0.0), -1.0, 1.0)
-        t = np.clip(t + shift * h, lo_t, hi_t)
-        h = np.abs(shift * h) * 0.5 + h * 1e-3
+        moved = np.clip(centre + shift * h, lo_t, hi_t)
+        h = np.abs(moved - t) * 0.5 + h * 1e-3
+        t = moved
         if np.all(h <= floor):
             break
     px, py = path.point(t)

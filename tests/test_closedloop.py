@@ -313,6 +313,39 @@ def test_property_ideal_closed_loop_replans_the_plan(
     assert np.max(np.hypot(centres[:, 0] - px[1:], centres[:, 1] - py[1:])) < 1e-9
 
 
+@pytest.mark.parametrize("end", [-4.0, 3.0])
+@pytest.mark.parametrize("inside", [0.0, 1e-4, 2e-3])
+@pytest.mark.parametrize("offset", [-1e-3, 1e-5, 6e-4])
+def test_the_tracking_error_near_an_end_of_the_path_is_exact(
+    end: float, inside: float, offset: float
+) -> None:
+    """Seed 11 reported 7.4e-4 for a centre 6e-6 from Fig. 5 near its end: a probe
+    clipped onto the end made the nearest point's parabola step past the end."""
+    loop = fig5()
+    f = ExplicitCurve(FIG5, -4, 3)
+    t = end + inside if end < 0 else end - inside
+    (fx, fm, fp), (fy, ym, yp) = f.point(np.array([t, t - 1e-7, t + 1e-7]))
+    dx, dy = fp - fm, yp - ym
+    norm = math.hypot(dx, dy)
+    px, py = fx - offset * dy / norm, fy + offset * dx / norm  # off the curve along its normal
+    lo, hi = (end, end + 0.1) if end < 0 else (end - 0.1, end)
+    for _ in range(3):  # dense samples, zoomed in twice: the distance to ~1e-14
+        grid = np.linspace(lo, hi, 200_001)
+        gx, gy = f.point(grid)
+        d = np.hypot(gx - px, gy - py)
+        k = int(np.argmin(d))
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    exact = float(d.min())
+    # As in a run: the targets of the steps before (or after) it, 0.005 apart in x.
+    run = t - 0.005 * np.arange(20, 0, -1) if end > 0 else t + 0.005 * np.arange(1, 21)
+    near = np.append(run, t) if end > 0 else np.insert(run, 0, t)
+    xs, ys = f.point(near)
+    xs[-1 if end > 0 else 0], ys[-1 if end > 0 else 0] = px, py
+    got = loop.distance(xs, ys, near)[-1 if end > 0 else 0]
+    assert got == pytest.approx(exact, rel=1e-6, abs=1e-12)
+    assert loop.distance([px], [py])[0] == pytest.approx(exact, rel=1e-6, abs=1e-12)
+
+
 # -- what cannot be planned stops the run -------------------------------------------
 class LyingBoard(LoopbackTransport):
     """A board whose acks after step ``after`` put the robot ``offset`` away (a bad sensor)."""
