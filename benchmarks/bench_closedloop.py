@@ -20,7 +20,7 @@ steps/s of both modes over zenoh (two sessions over tcp/127.0.0.1) and CAN
 loop's steps/s is the bench's own (default window and batch: one ack a batch).
 
     python benchmarks/bench_closedloop.py [--seed 3] [--look-ahead 1 4] [--quick]
-        [--noise-model bounded gaussian] [--no-speed]
+        [--noise-model bounded gaussian] [--no-speed | --no-tracking]
 """
 
 from __future__ import annotations
@@ -149,10 +149,19 @@ def main() -> None:
     parser.add_argument(
         "--noise-model", nargs="*", choices=tuple(NoiseModel), default=list(NoiseModel)
     )
-    parser.add_argument("--no-speed", action="store_true", help="the tracking error only")
+    only = parser.add_mutually_exclusive_group()
+    only.add_argument("--no-speed", action="store_true", help="the tracking error only")
+    only.add_argument("--no-tracking", action="store_true", help="steps/s only")
     args = parser.parse_args()
     paths = list(PATHS)[:1] if args.quick else list(PATHS)
 
+    if not args.no_tracking:
+        tracking_table(paths, args)
+    if not args.no_speed:
+        speed_table(paths, args.look_ahead)
+
+
+def tracking_table(paths: list[str], args: argparse.Namespace) -> None:
     print(f"## tracking error (mm), same seeded board (seed {args.seed}), loopback")
     print()
     print(
@@ -167,24 +176,24 @@ def main() -> None:
         for slip, noise in ((0.02, 0.01), (0.02, 0.05)):
             config = BoardConfig(slip=slip, noise=noise, noise_model=model, seed=args.seed)
             print(tracking_row(path, config, args.look_ahead))
-    if args.no_speed:
-        return
     print()
+
+
+def speed_table(paths: list[str], look_ahead: list[int]) -> None:
     print("## steps/s (ideal board, as fast as possible, board in a thread)")
     print()
     print(
         "| path | wire | open loop | closed loop | "
-        + " | ".join(f"look-ahead {n}" for n in args.look_ahead)
+        + " | ".join(f"look-ahead {n}" for n in look_ahead)
         + " | closed / open |"
     )
-    print("|" + " --- |" * (5 + len(args.look_ahead)))
+    print("|" + " --- |" * (5 + len(look_ahead)))
     for path in paths:
         for kind in ("zenoh", "can"):
             opened = open_steps_per_s(path, kind)
             closed = closed_loop(path, BoardConfig(), kind).steps_per_s
             ahead = [
-                closed_loop(path, BoardConfig(), kind, look_ahead=n).steps_per_s
-                for n in args.look_ahead
+                closed_loop(path, BoardConfig(), kind, look_ahead=n).steps_per_s for n in look_ahead
             ]
             print(
                 f"| {path} | {kind} | {opened:,.0f} | {closed:,.0f} | "

@@ -4,12 +4,14 @@ from __future__ import annotations
 
 import math
 import random
+import re
 
 import numpy as np
 import pytest
 
 from piezoviz.board import BoardConfig, NoiseModel, motion
 from piezoviz.cli import main
+from planner import ExplicitCurve, plan
 from transports.messages import Step
 from transports.protocol import Direction, StepKind
 
@@ -117,3 +119,27 @@ def test_the_board_command_documents_and_checks_the_noise_model(
     assert code == 2
     assert len(err.splitlines()) == 1
     assert "uniform" in err
+
+
+def _largest_tracking_error(out: str) -> float:
+    found = re.search(r"tracking error largest (\S+) mm", out)
+    assert found is not None, out
+    return float(found.group(1))
+
+
+def test_run_closed_loop_takes_either_model(capsys: pytest.CaptureFixture[str]) -> None:
+    """`run --closed-loop` on its internal board: the bounded model stays within issue 12's
+    bound at noise 0.2; the Gaussian one (same seed) draws other, unbounded errors."""
+    largest = {}
+    for model in NoiseModel:
+        code = main(
+            ["run", "--closed-loop", "--transport", "loopback", "--bench", f"nm-{model}",
+             "--ds", "0.1", "--slip", "0.02", "--noise", "0.2", "--noise-model", model,
+             "--seed", "2"]
+        )  # fmt: skip
+        out = capsys.readouterr().out
+        assert code == 0, out
+        largest[model] = _largest_tracking_error(out)
+    planned = plan(ExplicitCurve("x**2", -2, 2), ds=0.1).max_error
+    assert largest[NoiseModel.BOUNDED] <= 2 * (0.02 + 0.2) * 0.1 + planned
+    assert largest[NoiseModel.GAUSSIAN] != largest[NoiseModel.BOUNDED]
