@@ -175,12 +175,12 @@ def follow(
     noise: float,
     seed: int,
     model: NoiseModel = NoiseModel.BOUNDED,
+    rng: type[random.Random] = random.Random,
 ) -> tuple[np.ndarray, list[float]]:
     """Run ``loop`` on the board's motion model directly (no wire): measured centres, Δs's."""
     integrate = motion(
-        loop.actuators, 90.0, 10.0, slip=slip, noise=noise, noise_model=model,
-        rng=random.Random(seed),
-    )  # fmt: skip
+        loop.actuators, 90.0, 10.0, slip=slip, noise=noise, noise_model=model, rng=rng(seed)
+    )
     x, y, a = loop.start_pose
     t = 0.0
     centres, moves = [], []
@@ -212,6 +212,13 @@ def follow_open(loop: ClosedLoop, slip: float, noise: float, seed: int) -> np.nd
     return np.array(centres)
 
 
+class Corners(random.Random):
+    """Draws only at the ends of [0, 1): every bounded error at its largest, either way."""
+
+    def random(self) -> float:
+        return 0.0 if super().random() < 0.5 else 1.0 - 2.0**-53
+
+
 @settings(max_examples=30, deadline=None)
 @given(
     amp=st.floats(0.0, 1.0),
@@ -223,6 +230,7 @@ def follow_open(loop: ClosedLoop, slip: float, noise: float, seed: int) -> np.nd
     slip=st.floats(0.0, 0.08),
     noise=st.one_of(st.just(0.0), st.just(0.05), st.floats(0.0, 0.05)),
     seed=st.integers(0, 2**16),
+    worst=st.booleans(),
     actuators=st.sampled_from([2, 3, 4, 6]),
 )
 def test_property_the_bound_is_a_law_of_the_bounded_noise(
@@ -235,9 +243,11 @@ def test_property_the_bound_is_a_law_of_the_bounded_noise(
     slip: float,
     noise: float,
     seed: int,
+    worst: bool,
     actuators: int,
 ) -> None:
-    """Largest tracking error ≤ 2·(slip + noise)·Δs + the planned largest ε (issue 12).
+    """Largest tracking error ≤ 2·(slip + noise)·Δs + the planned largest ε (issue 12),
+    with the board's own draws or (``worst``) every error at an end of its bound.
 
     Why it holds for c ≥ 2: every step aims at a point of the path Δs from the
     measured centre, turning from the measured α, so only that step's own error
@@ -248,7 +258,7 @@ def test_property_the_bound_is_a_law_of_the_bounded_noise(
     """
     curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -2, 2)
     loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
-    centres, moves = follow(loop, slip, noise, seed)
+    centres, moves = follow(loop, slip, noise, seed, rng=Corners if worst else random.Random)
     if noise == 0.0:
         assert np.allclose(moves, ds, rtol=1e-9)
     else:  # a move that fell short lands nearer: the next one starts off the path
@@ -259,6 +269,33 @@ def test_property_the_bound_is_a_law_of_the_bounded_noise(
     noisy = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
     centres, _ = follow(noisy, slip, 0.01, seed, NoiseModel.GAUSSIAN)
     assert loop.distance(centres[:, 0], centres[:, 1]).max() < 0.1 * ds
+
+
+@pytest.mark.parametrize("actuators", [2, 3, 4, 6])
+@pytest.mark.parametrize(("slip", "noise"), [(0.0, 0.05), (0.08, 0.05), (0.02, 0.01), (0.08, 0.0)])
+@pytest.mark.parametrize("signs", list(itertools.product((-1, 1), repeat=3)))
+def test_the_bound_holds_for_the_largest_turn_and_the_worst_draws(
+    actuators: int, slip: float, noise: float, signs: tuple[int, int, int]
+) -> None:
+    """A line along x, the robot placed for the largest first turn (β/2), and the draws
+    at the corners of the bound in every combination of signs (a step draws two)."""
+    ends = {-1: 0.0, 1: 1.0 - 2.0**-53}
+
+    class Worst(random.Random):
+        draws = itertools.cycle(ends[s] for s in signs)
+
+        def random(self) -> float:
+            return next(self.draws)
+
+    ds = 0.05
+    loop = ClosedLoop(ExplicitCurve("0*x", 0, 1), alpha_deg=180 / actuators, ds=ds,
+                      actuators=actuators)  # fmt: skip
+    centres, _ = follow(loop, slip, noise, 0, rng=Worst)
+    assert loop.planned.theta_deg[1] == pytest.approx(180 / actuators)  # the largest turn
+    error = np.abs(centres[:, 1])  # the distance from y = 0
+    assert error.max() <= 2 * (slip + noise) * ds
+    if noise:
+        assert error.max() > 0.9 * noise * ds  # the worst case was reached
 
 
 @settings(max_examples=6, deadline=None)
