@@ -133,6 +133,7 @@ class ClosedLoopResult(RunResult):
         return top * float(np.sqrt(np.mean((err / top) ** 2)))  # scaled: 1e300² overflows
 
     def summary(self) -> str:
+        replanned = float(self.epsilon.max()) if len(self.epsilon) else 0.0
         return "\n".join(
             [
                 RunResult.summary(self),
@@ -140,7 +141,7 @@ class ClosedLoopResult(RunResult):
                 f" tracking error largest {self.max_tracking_error:.3g} mm, "
                 f"RMS {self.rms_tracking_error:.3g} mm "
                 f"(planned ε largest {self.planned_max_error:.3g} mm, "
-                f"re-planned {float(self.epsilon.max()) if len(self.epsilon) else 0.0:.3g} mm)",
+                f"re-planned chords' {replanned:.3g} mm)",
             ]
         )
 

@@ -113,7 +113,7 @@ def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     assert np.max(np.abs(result.epsilon - loop.planned.error[moves])) < 1e-9
     assert result.executed is not None
     assert np.isfinite(result.executed.error).all()
-    assert f"re-planned {loop.planned.max_error:.3g} mm" in result.summary()
+    assert f"re-planned chords' {loop.planned.max_error:.3g} mm" in result.summary()
     back = ClosedLoop(ExplicitCurve("sin(x)", 3, -3), alpha_deg=200, ds=0.05, direction=-1)
     assert_equal_to_plan(closed(back, BoardConfig()), back)
     land = ClosedLoop(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1, land_on_end=True)
