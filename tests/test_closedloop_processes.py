@@ -21,6 +21,7 @@ from test_run_processes import Proc, can_remote_bus
 
 from piezoviz.board import read_state
 from piezoviz.commands.run import free_port
+from planner import ExplicitCurve, plan
 
 pytestmark = pytest.mark.slow
 
@@ -61,7 +62,9 @@ def test_closed_loop_with_a_slipping_board_process_on_a_can_bus(
         capture_output=True, text=True, timeout=120, check=False,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
-    assert tracking_error(run.stdout) <= 2 * (0.02 + 0.01) * ds + 2e-3  # + the planned ε
+    # Issue 12's bound (the board's bounded noise) + the planned ε + CAN's pose resolution.
+    planned = plan(ExplicitCurve(FIG5[1], -4, 3), alpha_deg=30, ds=ds).max_error
+    assert tracking_error(run.stdout) <= 2 * (0.02 + 0.01) * ds + planned + 2e-6
     code, out, _ = board.stop()
     assert code == 0
     assert re.search(r"\d+ executed, 0 duplicates, 0 rejected", out), out
