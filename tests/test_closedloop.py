@@ -28,6 +28,7 @@ from piezoviz.cli import main
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.commands.run import free_port
 from piezoviz.viz import read_recording
+from piezoviz.viz.export import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
@@ -629,6 +630,11 @@ def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path
     eps = eps[np.isfinite(eps)]
     assert len(eps) == moves
     assert 0 < eps.max() <= 2 * 0.03 * 0.01 + fig5().planned.max_error  # it starts off the path
+    table = read_events(out).runs[0].table
+    kinds = np.array(table.column("kind").to_pylist())
+    exported = np.array(table.column("error").to_pylist(), dtype=np.float64)[kinds == "move"]
+    assert np.isfinite(exported).all()  # export's per-event ε too
+    assert np.array_equal(np.sort(exported), np.sort(eps))
     summary = read_recording(out).total()
     assert summary["max_error"] == pytest.approx(eps.max())
     assert summary["rms_error"] == pytest.approx(np.sqrt(np.mean(eps**2)))

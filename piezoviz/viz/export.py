@@ -283,9 +283,10 @@ def read_events(path: str | Path) -> ExportedRecording:
                 _columns_all(g.records.get((prefix, scene.BOARD_RECORD), [])),
                 g.tracking.get(prefix, []),
             )
+            epsilon = g.scalars.get((prefix, scene.ERROR), [])
             for rid, cols in steps.items():
                 table = _run_table(
-                    cols,
+                    _with_epsilon(cols, epsilon, rid),
                     board.get(rid, {}),
                     resends.get(rid) if resends else None,
                     tracking.get(rid, []),
@@ -308,6 +309,29 @@ def read_events(path: str | Path) -> ExportedRecording:
         return ExportedRecording(
             path=source.path, runs=runs, truncated=source.truncated, warning=source.warning
         )
+
+
+def _with_epsilon(
+    steps: dict[str, FloatArray],
+    series: list[tuple[FloatArray, FloatArray, FloatArray]],
+    rid: int,
+) -> dict[str, FloatArray]:
+    """``steps`` with the ε of the ``metrics/error`` series of run ``rid`` where the step
+    record has none (a closed-loop run's steps come from the wire, which carries no ε;
+    its ε is logged after the run)."""
+    missing = ~np.isfinite(steps["error"])
+    if not missing.any() or not series:
+        return steps
+    by_seq: dict[int, float] = {}
+    for seq, values, run in series:
+        keep = (run == rid) & np.isfinite(values)
+        by_seq.update(zip(seq[keep].astype(np.int64).tolist(), values[keep].tolist(), strict=True))
+    if not by_seq:
+        return steps
+    error = steps["error"].copy()
+    seqs = steps["seq"].astype(np.int64).tolist()
+    error[missing] = [by_seq.get(seqs[i], np.nan) for i in np.nonzero(missing)[0].tolist()]
+    return {**steps, "error": error}
 
 
 def _columns_all(parts: list[dict[str, FloatArray]]) -> dict[str, FloatArray]:
