@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 import random
@@ -22,11 +23,12 @@ from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
 
 from piezoviz.bench import BenchError, stream_plan
-from piezoviz.board import BoardConfig, VirtualBoard, motion
+from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard, motion
 from piezoviz.cli import main
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.ports import free_port
 from piezoviz.viz import read_recording
+from piezoviz.viz.export import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
@@ -104,7 +106,15 @@ def test_ideal_board_closed_loop_is_the_open_loop_plan(kind: str) -> None:
 
 def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     loop = fig5()
-    assert_equal_to_plan(closed(loop, BoardConfig()), loop)
+    result = closed(loop, BoardConfig())
+    assert_equal_to_plan(result, loop)
+    # The re-planned chords' ε are the plan's (ε does not travel: the loop keeps it).
+    moves = loop.planned.kind == 2
+    assert len(result.epsilon) == moves.sum()
+    assert np.max(np.abs(result.epsilon - loop.planned.error[moves])) < 1e-9
+    assert result.executed is not None
+    assert np.isfinite(result.executed.error).all()
+    assert f"re-planned chords' {loop.planned.max_error:.3g} mm" in result.summary()
     back = ClosedLoop(ExplicitCurve("sin(x)", 3, -3), alpha_deg=200, ds=0.05, direction=-1)
     assert_equal_to_plan(closed(back, BoardConfig()), back)
     land = ClosedLoop(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1, land_on_end=True)
@@ -122,8 +132,9 @@ def test_ideal_board_implicit_curves() -> None:
 
 
 # -- slip and noise: bounded, far below open loop ------------------------------------
-@pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01)])
+@pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01), (0.02, 0.05)])
 def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise: float) -> None:
+    """Over the wire, on the board (bounded noise, its default), issue 12's goal."""
     ds = 0.01
     config = BoardConfig(slip=slip, noise=noise, seed=3)
     loop = fig5(ds)
@@ -137,7 +148,7 @@ def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise:
     seen: list[Ack] = []
     with (
         bench() as (planner, board),
-        VirtualBoard(board, BoardConfig(slip=slip, noise=noise, seed=3, ack_every=1)),
+        VirtualBoard(board, dataclasses.replace(config, ack_every=1)),
     ):
         stream_plan(
             loop.planned, planner, observer=lambda m: seen.append(m) if isinstance(m, Ack) else None
@@ -160,10 +171,17 @@ def test_every_step_starts_where_the_board_said_and_moves_ds() -> None:
 
 # -- a property: random smooth curves, slips and seeds, on the robot's own physics ---
 def follow(
-    loop: ClosedLoop, slip: float, noise: float, seed: int
+    loop: ClosedLoop,
+    slip: float,
+    noise: float,
+    seed: int,
+    model: NoiseModel = NoiseModel.BOUNDED,
+    rng: type[random.Random] = random.Random,
 ) -> tuple[np.ndarray, list[float]]:
     """Run ``loop`` on the board's motion model directly (no wire): measured centres, Δs's."""
-    integrate = motion(loop.actuators, 90.0, 10.0, slip=slip, noise=noise, rng=random.Random(seed))
+    integrate = motion(
+        loop.actuators, 90.0, 10.0, slip=slip, noise=noise, noise_model=model, rng=rng(seed)
+    )
     x, y, a = loop.start_pose
     t = 0.0
     centres, moves = [], []
@@ -181,7 +199,28 @@ def follow(
     return np.array(centres), moves
 
 
-@settings(max_examples=25, deadline=None)
+def follow_open(loop: ClosedLoop, slip: float, noise: float, seed: int) -> np.ndarray:
+    """The centres after each move of ``loop``'s open-loop plan on the same motion model."""
+    p = loop.planned
+    integrate = motion(loop.actuators, 90.0, 10.0, slip=slip, noise=noise, rng=random.Random(seed))
+    columns = (p.kind, p.actuator, p.direction, p.theta_deg, p.ds, p.x, p.y, p.alpha_deg)
+    x = y = a = t = 0.0
+    centres = []
+    for seq, row in enumerate(zip(*(c.tolist() for c in columns), strict=True)):
+        x, y, a, t = integrate([Step(seq, *row)], x, y, a, t)
+        if row[0] == 2:
+            centres.append((x, y))
+    return np.array(centres)
+
+
+class Corners(random.Random):
+    """Draws only at the ends of [0, 1): every bounded error at its largest, either way."""
+
+    def random(self) -> float:
+        return 0.0 if super().random() < 0.5 else 1.0 - 2.0**-53
+
+
+@settings(max_examples=30, deadline=None)
 @given(
     amp=st.floats(0.0, 1.0),
     freq=st.floats(0.2, 1.5),
@@ -190,10 +229,12 @@ def follow(
     alpha=st.floats(0.0, 360.0),
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
+    noise=st.one_of(st.just(0.0), st.just(0.05), st.floats(0.0, 0.05)),
     seed=st.integers(0, 2**16),
+    worst=st.booleans(),
     actuators=st.sampled_from([2, 3, 4, 6]),
 )
-def test_property_slip_never_accumulates(
+def test_property_the_bound_is_a_law_of_the_bounded_noise(
     amp: float,
     freq: float,
     phase: float,
@@ -201,21 +242,77 @@ def test_property_slip_never_accumulates(
     alpha: float,
     ds: float,
     slip: float,
+    noise: float,
     seed: int,
+    worst: bool,
     actuators: int,
 ) -> None:
-    """The bound holds for c ≥ 2: a turn is then at most 90°, so the slip of a turn
-    (θ·slip) puts a move at most π/2·slip·Δs aside (c = 1 turns up to 180°)."""
+    """Largest tracking error ≤ 2·(slip + noise)·Δs + the planned largest ε (issue 12),
+    with the board's own draws or (``worst``) every error at an end of its bound.
+
+    Why it holds for c ≥ 2: every step aims at a point of the path Δs from the
+    measured centre, turning from the measured α, so only that step's own error
+    counts.  A turn is then at most 90° and only slips (θ·slip rad), a move errs
+    by at most noise rad in direction and noise in length: it lands within
+    Δs·|1 − ρ·e^{iδ}| of its aim (ρ ∈ (1 − slip)(1 ± noise), |δ| ≤ π/2·slip + noise),
+    below 2·(slip + noise)·Δs for slip, noise ≤ 0.4 (c = 1 turns up to 180°).
+    """
     curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -2, 2)
     loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
-    centres, moves = follow(loop, slip, 0.0, seed)
-    assert np.allclose(moves, ds, rtol=1e-9)
+    centres, moves = follow(loop, slip, noise, seed, rng=Corners if worst else random.Random)
+    if noise == 0.0:
+        assert np.allclose(moves, ds, rtol=1e-9)
+    else:  # a move that fell short lands nearer: the next one starts off the path
+        assert max(moves) <= ds * (1 + 1e-9)
     error = loop.distance(centres[:, 0], centres[:, 1])
-    assert error.max() <= 2 * slip * ds + loop.planned.max_error + 1e-12
-    # With noise, each step's error is that step's own: never more than Δs off the path.
+    assert error.max() <= 2 * (slip + noise) * ds + loop.planned.max_error + 1e-12
+    # With Gaussian noise each step's error is still that step's own: never Δs off the path.
     noisy = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
-    centres, _ = follow(noisy, slip, 0.01, seed)
+    centres, _ = follow(noisy, slip, 0.01, seed, NoiseModel.GAUSSIAN)
     assert loop.distance(centres[:, 0], centres[:, 1]).max() < 0.1 * ds
+
+
+@pytest.mark.parametrize("actuators", [2, 3, 4, 6])
+@pytest.mark.parametrize(("slip", "noise"), [(0.0, 0.05), (0.08, 0.05), (0.02, 0.01), (0.08, 0.0)])
+@pytest.mark.parametrize("signs", list(itertools.product((-1, 1), repeat=3)))
+def test_the_bound_holds_for_the_largest_turn_and_the_worst_draws(
+    actuators: int, slip: float, noise: float, signs: tuple[int, int, int]
+) -> None:
+    """A line along x, the robot placed for the largest first turn (β/2), and the draws
+    at the corners of the bound in every combination of signs (a step draws two)."""
+    ends = {-1: 0.0, 1: 1.0 - 2.0**-53}
+
+    class Worst(random.Random):
+        draws = itertools.cycle(ends[s] for s in signs)
+
+        def random(self) -> float:
+            return next(self.draws)
+
+    ds = 0.05
+    loop = ClosedLoop(ExplicitCurve("0*x", 0, 1), alpha_deg=180 / actuators, ds=ds,
+                      actuators=actuators)  # fmt: skip
+    centres, _ = follow(loop, slip, noise, 0, rng=Worst)
+    assert loop.planned.theta_deg[1] == pytest.approx(180 / actuators)  # the largest turn
+    error = np.abs(centres[:, 1])  # the distance from y = 0
+    assert error.max() <= 2 * (slip + noise) * ds
+    if noise:
+        assert error.max() > 0.9 * noise * ds  # the worst case was reached
+
+
+@settings(max_examples=6, deadline=None)
+@given(seed=st.integers(0, 2**16), noise=st.sampled_from([0.01, 0.05]))
+def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
+    seed: int, noise: float
+) -> None:
+    """Issue 12's goal on its own path (Fig. 5, Δs = 0.01, slip 0.02) over seeds: the
+    open loop's error adds up (slip shortens every move), the closed loop's does not."""
+    slip, ds = 0.02, 0.01
+    loop = fig5(ds)
+    centres, _ = follow(loop, slip, noise, seed)
+    closed_error = loop.distance(centres[:, 0], centres[:, 1]).max()
+    assert closed_error <= 2 * (slip + noise) * ds + loop.planned.max_error
+    opened = follow_open(loop, slip, noise, seed)
+    assert loop.distance(opened[:, 0], opened[:, 1]).max() >= 50 * closed_error
 
 
 @settings(max_examples=10, deadline=None)
@@ -223,16 +320,17 @@ def test_property_slip_never_accumulates(
     radius=st.floats(0.5, 2.0),
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
+    noise=st.floats(0.0, 0.05),
     seed=st.integers(0, 2**16),
 )
 def test_property_implicit_slip_never_accumulates(
-    radius: float, ds: float, slip: float, seed: int
+    radius: float, ds: float, slip: float, noise: float, seed: int
 ) -> None:
     loop = ClosedLoop(ImplicitCurve(f"x**2 + y**2 - {radius**2}", start=(radius, 0)), ds=ds)
-    centres, moves = follow(loop, slip, 0.0, seed)
-    assert np.allclose(moves, ds, rtol=1e-9)
+    centres, moves = follow(loop, slip, noise, seed)
+    assert max(moves) <= ds * (1 + 1e-9)
     error = loop.distance(centres[:, 0], centres[:, 1])
-    assert error.max() <= 2 * slip * ds + loop.planned.max_error + 1e-12
+    assert error.max() <= 2 * (slip + noise) * ds + loop.planned.max_error + 1e-12
 
 
 @settings(max_examples=15, deadline=None)
@@ -251,6 +349,39 @@ def test_property_ideal_closed_loop_replans_the_plan(
     px, py = loop.planned.points()
     assert len(centres) == len(px) - 1
     assert np.max(np.hypot(centres[:, 0] - px[1:], centres[:, 1] - py[1:])) < 1e-9
+
+
+@pytest.mark.parametrize("end", [-4.0, 3.0])
+@pytest.mark.parametrize("inside", [0.0, 1e-4, 2e-3])
+@pytest.mark.parametrize("offset", [-1e-3, 1e-5, 6e-4])
+def test_the_tracking_error_near_an_end_of_the_path_is_exact(
+    end: float, inside: float, offset: float
+) -> None:
+    """Seed 11 reported 7.4e-4 for a centre 6e-6 from Fig. 5 near its end: a probe
+    clipped onto the end made the nearest point's parabola step past the end."""
+    loop = fig5()
+    f = ExplicitCurve(FIG5, -4, 3)
+    t = end + inside if end < 0 else end - inside
+    (fx, fm, fp), (fy, ym, yp) = f.point(np.array([t, t - 1e-7, t + 1e-7]))
+    dx, dy = fp - fm, yp - ym
+    norm = math.hypot(dx, dy)
+    px, py = fx - offset * dy / norm, fy + offset * dx / norm  # off the curve along its normal
+    lo, hi = (end, end + 0.1) if end < 0 else (end - 0.1, end)
+    for _ in range(3):  # dense samples, zoomed in twice: the distance to ~1e-14
+        grid = np.linspace(lo, hi, 200_001)
+        gx, gy = f.point(grid)
+        d = np.hypot(gx - px, gy - py)
+        k = int(np.argmin(d))
+        lo, hi = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    exact = float(d.min())
+    # As in a run: the targets of the steps before (or after) it, 0.005 apart in x.
+    run = t - 0.005 * np.arange(20, 0, -1) if end > 0 else t + 0.005 * np.arange(1, 21)
+    near = np.append(run, t) if end > 0 else np.insert(run, 0, t)
+    xs, ys = f.point(near)
+    xs[-1 if end > 0 else 0], ys[-1 if end > 0 else 0] = px, py
+    got = loop.distance(xs, ys, near)[-1 if end > 0 else 0]
+    assert got == pytest.approx(exact, rel=1e-6, abs=1e-12)
+    assert loop.distance([px], [py])[0] == pytest.approx(exact, rel=1e-6, abs=1e-12)
 
 
 # -- what cannot be planned stops the run -------------------------------------------
@@ -494,7 +625,19 @@ def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path
     assert 0 < tracking.max() <= 2 * 0.03 * 0.01 + fig5().planned.max_error
     assert correction.max() > 0  # each step started off its predecessor's target
     assert "/world/board/path" in cols  # the measured path, from the acks
+    # The planned ε of each re-planned chord (the wire has none), and review reads it.
+    eps = column_of(cols, "/metrics/error", "Scalars:scalars")
+    eps = eps[np.isfinite(eps)]
+    assert len(eps) == moves
+    assert 0 < eps.max() <= 2 * 0.03 * 0.01 + fig5().planned.max_error  # it starts off the path
+    table = read_events(out).runs[0].table
+    kinds = np.array(table.column("kind").to_pylist())
+    exported = np.array(table.column("error").to_pylist(), dtype=np.float64)[kinds == "move"]
+    assert np.isfinite(exported).all()  # export's per-event ε too
+    assert np.array_equal(np.sort(exported), np.sort(eps))
     summary = read_recording(out).total()
+    assert summary["max_error"] == pytest.approx(eps.max())
+    assert summary["rms_error"] == pytest.approx(np.sqrt(np.mean(eps**2)))
     # review's figure comes from the acks the recorder drew (a sample when they come fast,
     # distances to the curve's polyline): never above the exact largest error.
     assert 0 < summary["max_tracking_error"] <= tracking.max() * 1.01

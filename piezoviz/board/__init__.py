@@ -22,6 +22,7 @@ from piezoviz.board.lease import Lease, Verdict
 from piezoviz.board.physics import (
     MAX_DS_MM,
     Drive,
+    NoiseModel,
     Pose,
     motion,
     sector_drive,
@@ -50,6 +51,7 @@ __all__ = [
     "BoardFaultError",
     "Drive",
     "Lease",
+    "NoiseModel",
     "Pose",
     "RunCounts",
     "SavedState",
