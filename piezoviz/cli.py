@@ -16,6 +16,7 @@ from typing import Final
 
 from piezoviz import __version__
 from piezoviz.errors import UsageError, report
+from piezoviz.options.curve import join_leading_minus
 
 #: command -> (module, one-line help)
 COMMANDS: Final[dict[str, tuple[str, str]]] = {
@@ -69,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(join_leading_minus(sys.argv[1:] if argv is None else argv))
         if args.command is None:
             parser.print_help()
             return 2

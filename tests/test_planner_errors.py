@@ -347,3 +347,39 @@ def test_cli_ranges_and_points_take_constant_expressions_and_leading_minus() -> 
 )
 def test_cli_extreme_numbers_are_one_line_and_exit_2(args: list[str], message: str) -> None:
     assert_one_line_exit_2(cli(*args), message)
+
+
+@pytest.mark.parametrize(
+    ("argv", "joined"),
+    [
+        (["plan", "--curve", "-x"], ["plan", "--curve=-x"]),
+        (["plan", "--end", "-1,0", "--alpha", "-30"], ["plan", "--end=-1,0", "--alpha=-30"]),
+        (["plan", "--x0", "-pi", "--ds", "0.5"], ["plan", "--x0=-pi", "--ds", "0.5"]),
+        # Not a value of a curve option: left for argparse to judge.
+        (["plan", "-x"], ["plan", "-x"]),
+        (["plan", "--curve", "--ds", "1"], ["plan", "--curve", "--ds", "1"]),
+        (["plan", "--format", "-x"], ["plan", "--format", "-x"]),
+        (["plan", "--curve"], ["plan", "--curve"]),
+        # After a bare "--" nothing is an option.
+        (["plan", "--", "--curve", "-x"], ["plan", "--", "--curve", "-x"]),
+    ],
+)
+def test_leading_minus_is_joined_to_its_option(argv: list[str], joined: list[str]) -> None:
+    from piezoviz.options.curve import join_leading_minus
+
+    assert join_leading_minus(argv) == joined
+
+
+@pytest.mark.parametrize(
+    ("args", "column", "value"),
+    [
+        (["--alpha", "-30"], 8, 330.0),  # α is reduced modulo 360°: the start row's α
+        (["--curve", "-x**2", "--x0", "-1", "--x-end", "1"], 7, -1.0),  # the start's y
+        (["--direction", "-1", "--x0", "2", "--x-end", "-2"], 6, 2.0),  # the start's x
+    ],
+)
+def test_cli_values_with_a_leading_minus(args: list[str], column: int, value: float) -> None:
+    out = cli("plan", *args, "--ds", "0.5", "--format", "csv")
+    assert out.returncode == 0, out.stderr
+    start = out.stdout.splitlines()[1].split(",")
+    assert float(start[column]) == pytest.approx(value)

@@ -4,14 +4,14 @@
 ("x(t); y(t)"), with their ranges, and the robot's α, Δs, c and D.  Without a
 curve the paper's Table 1 is planned: y = x², x from −2 to 2, α = 120°, Δs = 1.
 Ranges and points take constant expressions (``--t1 2*pi``, ``--end -1,0``), and
-a value may begin with a minus without ``=`` (``--curve -x``).
+a value may begin with a minus without ``=`` (``--curve -x``): the command line
+passes its arguments through :func:`join_leading_minus` first.
 """
 
 from __future__ import annotations
 
 import argparse
-import re
-from collections.abc import Generator
+from collections.abc import Generator, Sequence
 
 from piezoviz.errors import UsageError
 from planner import (
@@ -59,22 +59,42 @@ def point(text: str) -> tuple[float, float]:
     return constant(parts[0]), constant(parts[1])
 
 
-def accept_leading_minus(parser: argparse.ArgumentParser) -> None:
-    """Let option values begin with ``-`` without ``=`` (``--end -1,0``, ``--curve -x``).
+#: The options whose one value may begin with a minus (an expression or a number).
+VALUE_OPTIONS = frozenset(
+    ("--curve", "--implicit", "--parametric", "--x0", "--x-end", "--t0", "--t1", "--start",
+     "--end", "--alpha", "--direction")
+)  # fmt: skip
 
-    argparse takes any argument that starts with ``-`` for an option unless it
-    looks like a negative number (``-1``, ``-.5``); this widens "looks like a
-    value" to anything that starts with a single ``-`` and is not one of the
-    parser's own option strings (those are recognised first).  argparse keeps
-    the pattern as ``_negative_number_matcher`` (3.11 to 3.13): no public hook
-    exists for this.
+
+def join_leading_minus(argv: Sequence[str]) -> list[str]:
+    """``argv`` with ``--end -1,0`` written ``--end=-1,0`` for the options of :data:`VALUE_OPTIONS`.
+
+    argparse reads any argument that begins with ``-`` and does not look like a
+    negative number as an option, so ``--curve -x`` would fail as "expected one
+    argument"; its documented spelling for such a value is ``--curve=-x``, which
+    this writes for the user.  Only a value beginning with a single ``-`` that
+    follows one of these options exactly is joined (abbreviations such as
+    ``--cur`` still need ``=``); nothing after a bare ``--`` is touched.
     """
-    parser._negative_number_matcher = re.compile(r"^-(?!-).+")
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        arg = argv[i]
+        if arg == "--":
+            out.extend(argv[i:])
+            break
+        nxt = argv[i + 1] if i + 1 < len(argv) else ""
+        if arg in VALUE_OPTIONS and nxt.startswith("-") and not nxt.startswith("--"):
+            out.append(f"{arg}={nxt}")
+            i += 2
+            continue
+        out.append(arg)
+        i += 1
+    return out
 
 
 def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
     """Add the path and robot options to ``parser``."""
-    accept_leading_minus(parser)
     path = parser.add_argument_group("path (one of --curve, --implicit, --parametric)")
     shape = path.add_mutually_exclusive_group()
     shape.add_argument("--curve", metavar="EXPR", help="y = f(x), e.g. 'x**2' (the default)")
