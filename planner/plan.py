@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator, Iterator
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -287,6 +287,7 @@ def plan_blocks(
 ) -> Generator[Plan, None, None]:
     """The plan of :func:`plan`, as consecutive blocks of ``block`` events (the last shorter).
 
+    The keywords are :func:`plan`'s (see there), with their defaults.
     The inputs and the curve are checked before this returns (a
     :class:`PlanError` then); a problem met further along the path (a point
     where the curve stops being finite between the checks' samples, too many
@@ -352,46 +353,37 @@ def plan_blocks(
     return _reslice(events(), block)
 
 
-def plan(
-    curve: Curve,
-    *,
-    alpha_deg: float = 120.0,
-    ds: float = 1.0,
-    actuators: int = 3,
-    direction: int = 1,
-    land_on_end: bool = False,
-    max_error: float | None = None,
-    angle_tol_deg: float = ANGLE_TOL_DEG,
-    max_steps: int = MAX_STEPS,
-) -> Plan:
-    """Plan the robot's steps along ``curve``.
+class PlanOptions(TypedDict, total=False):
+    """The keywords of :func:`plan` (and of :func:`plan_blocks`, which also takes ``block``)."""
+
+    alpha_deg: float
+    ds: float
+    actuators: int
+    direction: int
+    land_on_end: bool
+    max_error: float | None
+    angle_tol_deg: float
+    max_steps: int
+
+
+def plan(curve: Curve, **options: Unpack[PlanOptions]) -> Plan:
+    """Plan the robot's steps along ``curve``: the blocks of :func:`plan_blocks`, joined.
 
     ``alpha_deg`` (α): actuator 1's axis to the x axis at the start, degrees
-    (any finite value: it is reduced exactly modulo 360°); ``ds`` (Δs): the
-    step, in the curve's units; ``actuators`` (c): β = 360°/c;
-    ``direction`` (D): 1 — x increases, −1 — x decreases (for parametric curves
-    the parameter's range sets the way; for implicit ones D picks the way at the
-    start unless the curve has an orientation).  The run stops as the paper's
-    does — before a step whose intersection would pass the end — unless
-    ``land_on_end``, which adds a shorter last step onto the end point.
-    ``max_error`` shortens any step whose chord would deviate from the curve by
-    more than that.  Raises :class:`PlanError` for anything that cannot be planned.
-    The whole plan in memory: :func:`plan_blocks` streams it.
+    (any finite value: it is reduced exactly modulo 360°; default 120); ``ds``
+    (Δs): the step, in the curve's units (default 1); ``actuators`` (c): β =
+    360°/c (default 3); ``direction`` (D): 1 — x increases, −1 — x decreases
+    (for parametric curves the parameter's range sets the way; for implicit
+    ones D picks the way at the start unless the curve has an orientation).
+    The run stops as the paper's does — before a step whose intersection would
+    pass the end — unless ``land_on_end``, which adds a shorter last step onto
+    the end point.  ``max_error`` shortens any step whose chord would deviate
+    from the curve by more than that.  ``angle_tol_deg``: turns at or below it
+    are not made; ``max_steps``: the bound on the number of steps.  Raises
+    :class:`PlanError` for anything that cannot be planned.  The whole plan in
+    memory: :func:`plan_blocks` streams it.
     """
-    blocks = list(
-        plan_blocks(
-            curve,
-            alpha_deg=alpha_deg,
-            ds=ds,
-            actuators=actuators,
-            direction=direction,
-            land_on_end=land_on_end,
-            max_error=max_error,
-            angle_tol_deg=angle_tol_deg,
-            max_steps=max_steps,
-            block=BLOCK,
-        )
-    )
+    blocks = list(plan_blocks(curve, **options))
     return blocks[0] if len(blocks) == 1 else Plan.concat(blocks)
 
 
