@@ -341,6 +341,32 @@ NODE_STEPS = 128  # trace nodes at most this many steps apart (and 15° of turn)
 CHUNK = 4096  # steps solved at once
 SCAN = 32  # steps per sub-block of the chain's linear recurrence (its products stay O(1))
 NEWTON_ITERS = 10
+REFRESH = 3  # iterations between fresh gradients in the chain's Newton
+
+
+def _hermite_length(
+    x: FloatArray, y: FloatArray, tx: FloatArray, ty: FloatArray, chord: FloatArray
+) -> FloatArray:
+    """Arc length of each cubic Hermite piece between consecutive nodes (3-point Gauss).
+
+    The pieces' tangents are the nodes' unit tangents times the chord.  Arc
+    length, not the chord, is what the windows' guesses count steps in: a chord
+    is short of the arc by θ²/24 of it (0.3 % at 15° of turn per node), an error
+    that would add up over thousands of steps.
+    """
+    out = np.zeros(len(chord))
+    for u, w in ((0.5 - 0.5 * math.sqrt(0.6), 5 / 18), (0.5, 8 / 18),
+                 (0.5 + 0.5 * math.sqrt(0.6), 5 / 18)):  # fmt: skip
+        d00, d10, d01, d11 = (
+            6 * u * u - 6 * u,
+            3 * u * u - 4 * u + 1,
+            6 * u - 6 * u * u,
+            3 * u * u - 2 * u,
+        )
+        dx = d00 * x[:-1] + d10 * chord * tx[:-1] + d01 * x[1:] + d11 * chord * tx[1:]
+        dy = d00 * y[:-1] + d10 * chord * ty[:-1] + d01 * y[1:] + d11 * chord * ty[1:]
+        out += w * np.hypot(dx, dy)
+    return out
 
 
 class _Trace:
@@ -354,7 +380,8 @@ class _Trace:
         self.y = np.array([first[1]])
         self.tx = np.array([first[2]])
         self.ty = np.array([first[3]])
-        self.s = np.array([0.0])
+        self.s = np.array([0.0])  # arc length of the Hermite curve at each node
+        self.chord = np.zeros(0)  # node-to-node chords (the Hermite tangents' scale)
         self.base = 0.0  # arc length dropped from the front (nodes behind the robot)
 
     def extend(self, until: float) -> None:
@@ -373,13 +400,18 @@ class _Trace:
             got.append(node)
         if got:
             arr = np.array(got)
-            x = np.concatenate((self.x, arr[:, 0]))
-            y = np.concatenate((self.y, arr[:, 1]))
-            seg = np.hypot(np.diff(x[len(self.x) - 1 :]), np.diff(y[len(self.y) - 1 :]))
-            self.s = np.concatenate((self.s, self.s[-1] + np.cumsum(seg)))
-            self.x, self.y = x, y
-            self.tx = np.concatenate((self.tx, arr[:, 2]))
-            self.ty = np.concatenate((self.ty, arr[:, 3]))
+            x = np.concatenate((self.x[-1:], arr[:, 0]))
+            y = np.concatenate((self.y[-1:], arr[:, 1]))
+            tx = np.concatenate((self.tx[-1:], arr[:, 2]))
+            ty = np.concatenate((self.ty[-1:], arr[:, 3]))
+            chord = np.hypot(np.diff(x), np.diff(y))
+            arc = _hermite_length(x, y, tx, ty, chord)
+            self.s = np.concatenate((self.s, self.s[-1] + np.cumsum(arc)))
+            self.chord = np.concatenate((self.chord, chord))
+            self.x = np.concatenate((self.x, x[1:]))
+            self.y = np.concatenate((self.y, y[1:]))
+            self.tx = np.concatenate((self.tx, tx[1:]))
+            self.ty = np.concatenate((self.ty, ty[1:]))
 
     def drop_before(self, s: float) -> None:
         """Forget nodes wholly behind arc length ``s`` (memory stays bounded)."""
@@ -388,6 +420,7 @@ class _Trace:
             self.x, self.y = self.x[k:], self.y[k:]
             self.tx, self.ty = self.tx[k:], self.ty[k:]
             self.s = self.s[k:]
+            self.chord = self.chord[k:]
 
     def at(self, s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Points and unit tangents at arc lengths ``s`` (cubic Hermite between nodes)."""
@@ -396,8 +429,9 @@ class _Trace:
             n = len(s)
             return (np.full(n, self.x[0]), np.full(n, self.y[0]), np.full(n, self.tx[0]),
                     np.full(n, self.ty[0]))  # fmt: skip
-        h = self.s[j + 1] - self.s[j]
-        u = np.clip((s - self.s[j]) / np.where(h > 0, h, 1.0), 0.0, 1.0)
+        arc = self.s[j + 1] - self.s[j]
+        u = np.clip((s - self.s[j]) / np.where(arc > 0, arc, 1.0), 0.0, 1.0)
+        h = self.chord[j]
         u2, u3 = u * u, u * u * u
         h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
         x = h00 * self.x[j] + h10 * h * self.tx[j] + h01 * self.x[j + 1] + h11 * h * self.tx[j + 1]
@@ -457,13 +491,17 @@ def _solve_chain(
 
     Each step's 2 × 2 system couples to the step before only through the scalar
     σ_k = 2 d_k · δ_{k−1}, a linear recurrence solved for all k at once.  The
-    gradient is taken once, at the guesses.
+    gradient is taken at the guesses and again every :data:`REFRESH` iterations
+    (guesses far along a long chain can be off by a good part of a step, where
+    the guesses' gradient makes Newton linear and slow).
     """
     x, y = gx.copy(), gy.copy()
     fx, fy = _gradient(curve, x, y)
     ok = False
     scale = max(1.0, float(np.max(np.abs(x))), float(np.max(np.abs(y))))
-    for _ in range(NEWTON_ITERS):
+    for it in range(NEWTON_ITERS):
+        if it and it % REFRESH == 0:
+            fx, fy = _gradient(curve, x, y)
         f = curve.value(x, y)
         xp = np.concatenate(([x0], x[:-1]))
         yp = np.concatenate(([y0], y[:-1]))

@@ -148,3 +148,32 @@ def test_laps_within_the_bound_still_go_round_that_many_times() -> None:
     p = plan(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0), laps=3), ds=0.01, max_steps=10_000)
     moves = int(np.count_nonzero(p.kind == KIND_MOVE))
     assert moves * 0.01 == pytest.approx(3 * 2 * math.pi, abs=0.02)
+
+
+def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    # 100 laps at Δs = 0.1: a window of 4096 steps runs 65 times round.  Its guesses count
+    # steps in the trace's arc length (not in node chords, 0.3 % short at 15° per node),
+    # and Newton refreshes its gradient, so the window converges and the careful one-by-one
+    # step is left for the last few steps before the end.
+    one_by_one = 0
+    careful = implicit._one_step
+
+    def counted(*args: object) -> object:
+        nonlocal one_by_one
+        one_by_one += 1
+        return careful(*args)  # type: ignore[arg-type]
+
+    monkeypatch.setattr(implicit, "_one_step", counted)
+    p = plan(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0), laps=100), ds=0.1)
+    arc = 2 * math.asin(0.05)  # the arc of each 0.1 chord
+    assert 100 * 2 * math.pi / arc - 4 < p.moves < 100 * 2 * math.pi / arc
+    assert one_by_one <= 8
+    px, py = p.points()
+    np.testing.assert_allclose(np.hypot(px, py), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), 0.1, rtol=1e-12)
+
+
+def test_many_laps_equal_the_scalar_tracer() -> None:
+    assert_same_points(ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0), laps=12), 0.1)
