@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from planner.curves import ImplicitCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
+from planner.stepping import norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -365,7 +366,7 @@ def _hermite_length(
         )
         dx = d00 * x[:-1] + d10 * chord * tx[:-1] + d01 * x[1:] + d11 * chord * tx[1:]
         dy = d00 * y[:-1] + d10 * chord * ty[:-1] + d01 * y[1:] + d11 * chord * ty[1:]
-        out += w * np.hypot(dx, dy)
+        out += w * norm(dx, dy)
     return out
 
 
@@ -404,7 +405,7 @@ class _Trace:
             y = np.concatenate((self.y[-1:], arr[:, 1]))
             tx = np.concatenate((self.tx[-1:], arr[:, 2]))
             ty = np.concatenate((self.ty[-1:], arr[:, 3]))
-            chord = np.hypot(np.diff(x), np.diff(y))
+            chord = norm(np.diff(x), np.diff(y))
             arc = _hermite_length(x, y, tx, ty, chord)
             self.s = np.concatenate((self.s, self.s[-1] + np.cumsum(arc)))
             self.chord = np.concatenate((self.chord, chord))
@@ -439,9 +440,9 @@ class _Trace:
         d00, d10, d01, d11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
         dx = d00 * self.x[j] / h + d10 * self.tx[j] + d01 * self.x[j + 1] / h + d11 * self.tx[j + 1]
         dy = d00 * self.y[j] / h + d10 * self.ty[j] + d01 * self.y[j + 1] / h + d11 * self.ty[j + 1]
-        norm = np.hypot(dx, dy)
-        norm = np.where(norm > 0, norm, 1.0)
-        return x, y, dx / norm, dy / norm
+        length = norm(dx, dy)
+        length = np.where(length > 0, length, 1.0)
+        return x, y, dx / length, dy / length
 
     def curvature(self, s: FloatArray) -> FloatArray:
         """|dθ/ds| between the nodes around each arc length (for chord → arc)."""
@@ -510,7 +511,7 @@ def _solve_chain(
             g = dx * dx + dy * dy - ds * ds
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(g))):
             return x, y, False
-        grad = np.hypot(fx, fy)
+        grad = norm(fx, fy)
         off = np.abs(f) / np.where(grad > 0, grad, np.inf)
         slack = 1e-12 * ds + 16 * 2.2e-16 * scale
         if np.max(off) <= slack and np.max(np.abs(g)) <= 2 * ds * slack:
@@ -694,7 +695,7 @@ def _check(
     xp = np.concatenate(([x0], x[:-1]))
     yp = np.concatenate(([y0], y[:-1]))
     dx, dy = x - xp, y - yp
-    bad = np.hypot(x - gx, y - gy) > ds / 4
+    bad = norm(x - gx, y - gy) > ds / 4
     bad |= dx * gtx + dy * gty <= 0
     # The tangent at the nodes inside each move, against the move's chord.
     inside = (tr.s > s_c) & (tr.s < s_guess[-1])
@@ -761,7 +762,7 @@ def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray
         with np.errstate(all="ignore"):
             step = np.where(g2 > 0, f / g2, 0.0)
         px, py = px - step * fx, py - step * fy
-    d = np.hypot(px - cx, py - cy).reshape(n, 3)
+    d = norm(px - cx, py - cy).reshape(n, 3)
     d0, d1, d2 = d[:, 0], d[:, 1], d[:, 2]
     denom = d0 - 2 * d1 + d2
     with np.errstate(all="ignore"):

@@ -33,7 +33,7 @@ from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from planner.implicit import project, shortened_blocks, step_blocks
 from planner.regular import check_regular
 from planner.rotation import Carry, reduce_deg, schedule
-from planner.stepping import Path, arc_table, chain_blocks, march
+from planner.stepping import Path, arc_table, chain_blocks, march, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -93,15 +93,24 @@ def _path_of(curve: Curve, direction: int) -> Path:
 
 
 def _deviation_param(path: Path, t: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
-    """ε of each move between consecutive step points of a p(t) curve."""
+    """ε of each move between consecutive step points of a p(t) curve.
+
+    The curve at EPS_SAMPLES − 2 points strictly inside each move (its ends are
+    the chord's own), the distance of each to the chord, and a parabola through
+    the largest and its neighbours for the peak, taken once more on the curve.
+    """
     n = len(t) - 1
     if n <= 0:
         return np.zeros(0)
     u = np.linspace(0.0, 1.0, EPS_SAMPLES)
-    ts = t[:-1, None] + (t[1:] - t[:-1])[:, None] * u[None, :]
+    dt = t[1:] - t[:-1]
+    ts = t[:-1, None] + dt[:, None] * u[None, 1:-1]
     sx, sy = path.point(ts.ravel())
-    sx, sy = sx.reshape(n, -1), sy.reshape(n, -1)
-    d = _seg_distance(sx, sy, x[:-1, None], y[:-1, None], x[1:, None], y[1:, None])
+    ax, ay = x[:-1], y[:-1]
+    vx, vy = x[1:] - ax, y[1:] - ay
+    inner = _chord_distance(sx.reshape(n, -1), sy.reshape(n, -1), ax, ay, vx, vy)
+    d = np.zeros((n, EPS_SAMPLES))
+    d[:, 1:-1] = inner
     k = np.clip(np.argmax(d, axis=1), 1, EPS_SAMPLES - 2)
     rows = np.arange(n)
     d0, d1, d2 = d[rows, k - 1], d[rows, k], d[rows, k + 1]
@@ -110,11 +119,38 @@ def _deviation_param(path: Path, t: FloatArray, x: FloatArray, y: FloatArray) ->
         shift = np.where(denom < 0, 0.5 * (d0 - d2) / denom, 0.0)
     shift = np.clip(np.nan_to_num(shift), -1.0, 1.0)
     u_star = u[k] + shift * (u[1] - u[0])
-    t_star = t[:-1] + (t[1:] - t[:-1]) * u_star
-    px, py = path.point(t_star)
-    d_star = _seg_distance(px, py, x[:-1], y[:-1], x[1:], y[1:])
-    best: FloatArray = np.maximum(d.max(axis=1), np.nan_to_num(d_star))
+    px, py = path.point(t[:-1] + dt * u_star)
+    d_star = _seg_distance(px, py, ax, ay, x[1:], y[1:])
+    best: FloatArray = np.maximum(d1, np.nan_to_num(d_star))
     return best
+
+
+def _chord_distance(
+    px: FloatArray, py: FloatArray, ax: FloatArray, ay: FloatArray, vx: FloatArray, vy: FloatArray
+) -> FloatArray:
+    """Distance from rows of points p to the segments a → a + v, one segment per row.
+
+    The perpendicular distance |v × (p − a)| / |v| where p projects inside its
+    segment (every sample of a smooth, short move); the distance to the nearer
+    end elsewhere.
+    """
+    qx = px - ax[:, None]
+    qy = py - ay[:, None]
+    ll = vx * vx + vy * vy
+    dot = qx * vx[:, None]
+    dot += qy * vy[:, None]
+    cross = qx * vy[:, None]
+    cross -= qy * vx[:, None]
+    with np.errstate(all="ignore"):
+        out: FloatArray = np.abs(cross) * (1.0 / np.sqrt(ll))[:, None]
+    outside = (dot < 0) | (dot > ll[:, None]) | ~(ll > 0)[:, None]
+    if outside.any():
+        rows = np.nonzero(outside.any(axis=1))[0]
+        out[rows] = _seg_distance(
+            px[rows], py[rows], ax[rows, None], ay[rows, None],
+            (ax + vx)[rows, None], (ay + vy)[rows, None],
+        )  # fmt: skip
+    return out
 
 
 def _seg_distance(
@@ -125,7 +161,7 @@ def _seg_distance(
     ll = vx * vx + vy * vy
     with np.errstate(all="ignore"):
         u = np.clip(((px - ax) * vx + (py - ay) * vy) / np.where(ll > 0, ll, 1.0), 0.0, 1.0)
-    out: FloatArray = np.hypot(ax + u * vx - px, ay + u * vy - py)
+    out: FloatArray = norm(ax + u * vx - px, ay + u * vy - py)
     return out
 
 
@@ -135,7 +171,7 @@ def _deviation_polyline(nx: FloatArray, ny: FloatArray, x: FloatArray, y: FloatA
     if n <= 0:
         return np.zeros(0)
     # Which move owns each trace node: nodes run in travel order, as do the step points.
-    node_s = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(nx), np.diff(ny)))))
+    node_s = np.concatenate(([0.0], np.cumsum(norm(np.diff(nx), np.diff(ny)))))
     near = np.empty(len(x), dtype=np.int64)
     j = 0
     for i in range(len(x)):  # step points are sparse beside the trace: cheap
@@ -459,7 +495,7 @@ def _assemble(
     alpha[rot_row] = sched.alpha_deg[turned]
 
     actuator[move_row] = sched.actuator
-    ds_col[move_row] = np.hypot(dx, dy)
+    ds_col[move_row] = norm(dx, dy)
     x[move_row] = px[1:]
     y[move_row] = py[1:]
     alpha[move_row] = sched.alpha_deg

@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from planner.errors import PlanError
-from planner.stepping import Path
+from planner.stepping import Path, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -50,7 +50,7 @@ def check_regular(path: Path, ds: float) -> None:
 
 
 def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: float) -> None:
-    chord = np.hypot(np.diff(x), np.diff(y))
+    chord = norm(np.diff(x), np.diff(y))
     # On a continuous curve neighbouring chords of an even sample are alike; a
     # chord well above a neighbour may hide a jump.
     # (Against the smaller neighbour: a jump met by a sample point splits in two.)

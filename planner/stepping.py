@@ -41,8 +41,24 @@ PointFn = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
 SUBSTEPS = 16  # sub-steps per Δs when marching: a crossing shorter than Δs/16 is missed
 CHUNK = 4096  # steps solved at once by the chain solver
 GRID_PER_STEP = 8  # dense-sample points per step for the chain's checks
+COARSE = 8  # the window's first pass (arc length only) is this many times sparser
 NEWTON_ITERS = 12
 REL_TOL = 1e-12  # |chord − Δs| / Δs at convergence
+
+
+def norm(dx: FloatArray, dy: FloatArray) -> FloatArray:
+    """√(dx² + dy²) elementwise: np.hypot's value, some 15× faster.
+
+    The squares are summed directly; where they would overflow or underflow
+    (a length beyond 1e150 or below 1e-150) np.hypot takes over.
+    """
+    with np.errstate(over="ignore", under="ignore"):
+        out: FloatArray = np.sqrt(dx * dx + dy * dy)
+    odd = ~((out > 1e-150) & (out < 1e150))
+    if odd.any():
+        dx, dy = np.broadcast_arrays(dx, dy)
+        out[odd] = np.hypot(dx[odd], dy[odd])
+    return out
 
 
 def sign(v: float) -> int:
@@ -185,10 +201,7 @@ def march(
                 + path.not_finite(float(ts[bad]))
             )
         xa, ya = path.at(t_a)
-        seg = np.hypot(
-            np.diff(np.concatenate(([xa], xs))),
-            np.diff(np.concatenate(([ya], ys))),
-        )
+        seg = norm(np.diff(np.concatenate(([xa], xs))), np.diff(np.concatenate(([ya], ys))))
         if seg.max() > ds / 4 and h > 1e-12 * max(1.0, abs(t_a)):
             h /= 8.0  # too coarse to see a crossing here: walk finer
             continue
@@ -248,7 +261,7 @@ def arc_table(path: Path, n: int) -> tuple[FloatArray, FloatArray, FloatArray, F
 def _cumulative(x: FloatArray, y: FloatArray) -> FloatArray:
     s = np.empty(len(x))
     s[0] = 0.0
-    np.cumsum(np.hypot(np.diff(x), np.diff(y)), out=s[1:])
+    np.cumsum(norm(x[1:] - x[:-1], y[1:] - y[:-1]), out=s[1:])
     return s
 
 
@@ -271,6 +284,9 @@ class _Window:
 def _window(path: Path, t_c: float, length: float, n: int, rate: float) -> tuple[_Window, float]:
     """``length`` of arc ahead of t_c (or less, at the end) on n points; and t per unit arc.
 
+    A coarse pass in equal steps of t finds how far the arc reaches; the window's
+    points are then placed at equal arc length from it.
+
     ``rate`` (t per unit of arc) guesses how far in t that length reaches; it is
     corrected while the window grows, and returned for the next window.
     """
@@ -281,8 +297,9 @@ def _window(path: Path, t_c: float, length: float, n: int, rate: float) -> tuple
         span = min(far, want)
         to_end = span >= far
         t_hi = path.t1 if to_end else t_c + sgn * span
-        # Near the end, fewer points for the shorter rest (as densely as a full window).
-        t = np.linspace(t_c, t_hi, max(17, min(n, int(n * span / want) + 2)))
+        # A coarse pass (COARSE times sparser) measures the arc; near the end, fewer
+        # points for the shorter rest (as densely as a full window).
+        t = np.linspace(t_c, t_hi, max(17, min(n, int(n * span / want) + 2) // COARSE))
         x, y = path.point(t)
         s = _cumulative(x, y)
         if not np.isfinite(s[-1]):
@@ -447,7 +464,7 @@ def _check_chain(
     slack = 1e-9 * ds + 64 * _ulp(x, y)
     bad = (t - t_prev) * sgn <= 0  # ahead
     bad |= (t - path.t1) * sgn > 0  # within the path
-    chord = np.hypot(x - x_prev, y - y_prev)
+    chord = norm(x - x_prev, y - y_prev)
     bad |= np.abs(chord - ds) > slack
     if path.explicit:
         bad |= np.abs(x - x_prev) > ds + slack
