@@ -386,6 +386,7 @@ def chain_blocks(
     t_c = path.t0
     sgn = path.sgn
     rate = _initial_rate(path, ds)
+    careful: list[tuple[float, float, float]] = []
     while True:
         if count > max_steps:
             raise too_many_steps(max_steps)
@@ -402,21 +403,35 @@ def chain_blocks(
             if converged:
                 good = _check_chain(path, t_c, t_k, x_k, y_k, win, ds, paper_rule)
                 if good:
+                    if careful:
+                        yield _points(careful)
+                        careful = []
                     yield t_k[:good], x_k[:good], y_k[:good]
                     t_c = float(t_k[good - 1])
                     count += good
         if good == k_fast and k_fast >= 4:
             continue
-        # One careful step (a point that failed its checks, or the path's end).
+        # One careful step (a point that failed its checks, or the path's end); the
+        # careful steps in a row go out as one block.
         nxt = march(path, t_c, ds, paper_rule=paper_rule)
-        if nxt is None:
+        if nxt is None or (nxt[0] - t_c) * sgn <= 0:
             break
-        t_n, x_n, y_n = nxt
-        if (t_n - t_c) * sgn <= 0:
-            break
-        yield np.array([t_n]), np.array([x_n]), np.array([y_n])
-        t_c = t_n
+        careful.append(nxt)
+        t_c = nxt[0]
         count += 1
+        if len(careful) >= CHUNK:
+            yield _points(careful)
+            careful = []
+    if careful:
+        yield _points(careful)
+
+
+def _points(
+    steps: list[tuple[float, float, float]],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(t, x, y) columns of a list of step points."""
+    a = np.array(steps, dtype=np.float64).reshape(-1, 3)
+    return a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()
 
 
 def _initial_rate(path: Path, ds: float) -> float:
@@ -473,8 +488,10 @@ def _check_chain(
             bad |= (y_f - y_prev >= 0) != (y - y_prev >= 0)
     # No earlier crossing: every dense-sample point strictly inside a step lies
     # inside that step's circle.
-    order = t * sgn
-    step = np.searchsorted(order, win.t * sgn, side="left")
+    # The step of each sample: how many step points lie before it (both run in travel
+    # order; counted by a histogram of where the step points fall among the samples).
+    where = np.searchsorted(win.t * sgn, t * sgn, side="right")
+    step = np.cumsum(np.bincount(where, minlength=len(win.t) + 1)[: len(win.t)])
     inside = step < len(t)
     step = np.minimum(step, len(t) - 1)
     strictly = inside & ((win.t - t_prev[step]) * sgn > 0) & ((t[step] - win.t) * sgn > 0)
