@@ -20,7 +20,7 @@ import numpy.typing as npt
 
 from planner.curves import ImplicitCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
-from planner.stepping import norm
+from planner.stepping import coordinate_rounding, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -603,9 +603,14 @@ def step_blocks(
     if first and not land_on_end:
         return  # no step at all: the planner says so
     ex, ey = float(tr.x[-1]), float(tr.y[-1])
-    if land_on_end and math.dist((x_c, y_c), (ex, ey)) > 1e-9 * max(ds, 1.0):
+    if land_on_end and math.dist((x_c, y_c), (ex, ey)) > _landing_slack(ds, x_c, y_c, ex, ey):
         bx, by = np.array([x_c, ex]), np.array([y_c, ey])
         yield bx, by, _deviation(curve, bx, by)
+
+
+def _landing_slack(ds: float, *coords: float) -> float:
+    """How near the end the last point may be and no landing step be added."""
+    return 1e-9 * ds + 64 * coordinate_rounding(*coords)
 
 
 def _open_trace(curve: ImplicitCurve, ds: float, direction: int, max_steps: int) -> _Trace:
@@ -666,7 +671,11 @@ def shortened_blocks(
     if es:
         yield np.array(xs), np.array(ys), np.array(es)
     ex, ey = float(tr.x[-1]), float(tr.y[-1])
-    if land_on_end and count and math.dist((x_c, y_c), (ex, ey)) > 1e-9 * max(ds, 1.0):
+    if (
+        land_on_end
+        and count
+        and math.dist((x_c, y_c), (ex, ey)) > _landing_slack(ds, x_c, y_c, ex, ey)
+    ):
         bx, by = np.array([x_c, ex]), np.array([y_c, ey])
         yield bx, by, _deviation(curve, bx, by)
 

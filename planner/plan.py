@@ -33,7 +33,7 @@ from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from planner.implicit import project, shortened_blocks, step_blocks
 from planner.regular import check_regular
 from planner.rotation import Carry, reduce_deg, schedule
-from planner.stepping import Path, arc_table, chain_blocks, march, norm
+from planner.stepping import Path, arc_table, chain_blocks, coordinate_rounding, march, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -258,7 +258,8 @@ def _param_points(
         t_p, x_p, y_p = t, x, y
     if land_on_end:
         ex, ey = path.at(path.t1)
-        if math.dist((float(x_p[-1]), float(y_p[-1])), (ex, ey)) > 1e-9 * max(ds, 1.0):
+        last = (float(x_p[-1]), float(y_p[-1]))
+        if math.dist(last, (ex, ey)) > 1e-9 * ds + 64 * coordinate_rounding(*last, ex, ey):
             tt = np.array([t_p[-1], path.t1])
             xx, yy = np.array([x_p[-1], ex]), np.array([y_p[-1], ey])
             yield xx, yy, _deviation_param(path, tt, xx, yy)

@@ -76,7 +76,8 @@ def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: fl
             f"the curve is not finite near {_where(path, float(a[k]))}"
             + path.not_finite(float(a[k]))
         )
-    jumps = final > np.maximum(1e-3 * ds, 1e-9 * np.maximum(1.0, np.abs(ya)))
+    size = max(float(np.max(np.abs(x))), float(np.max(np.abs(y))), 1e-300)  # the curve's scale
+    jumps = final > np.maximum(1e-3 * ds, 1e-9 * np.maximum(size, np.abs(ya)))
     jumps &= final > 0.25 * start_chord
     if jumps.any():
         k = int(np.argmax(jumps))

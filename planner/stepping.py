@@ -86,6 +86,11 @@ class Path:
         return f"; {why}" if why else ""
 
     @property
+    def t_scale(self) -> float:
+        """The size of the parameter's range: what a tolerance in t is relative to."""
+        return max(abs(self.t0), abs(self.t1), abs(self.t1 - self.t0)) or 1.0
+
+    @property
     def sgn(self) -> int:
         return 1 if self.t1 > self.t0 else -1
 
@@ -101,8 +106,14 @@ class Path:
         return np.clip(t, lo, hi)
 
 
-def _brent(g: Callable[[float], float], a: float, b: float, ga: float, gb: float) -> float:
-    """Brent's root finder on a bracket [a, b] with g(a)·g(b) ≤ 0."""
+def _brent(
+    g: Callable[[float], float], a: float, b: float, ga: float, gb: float, floor: float
+) -> float:
+    """Brent's root finder on a bracket [a, b] with g(a)·g(b) ≤ 0.
+
+    Converged within two roundings of b, or ``floor`` (the rounding of the
+    path's parameter range: no absolute tolerance, the curve sets the scale).
+    """
     if ga == 0.0:
         return a
     if gb == 0.0:
@@ -116,7 +127,7 @@ def _brent(g: Callable[[float], float], a: float, b: float, ga: float, gb: float
         if abs(gc) < abs(gb):
             a, b, c = b, c, b
             ga, gb, gc = gb, gc, gb
-        tol = 2.0 * 2.2e-16 * abs(b) + 1e-15
+        tol = 2.0 * 2.2e-16 * abs(b) + floor
         m = 0.5 * (c - b)
         if abs(m) <= tol or gb == 0.0:
             return b
@@ -162,6 +173,8 @@ def march(
     """
     xi, yi = path.at(t_i) if centre is None else centre
     sgn = path.sgn
+    rounding = coordinate_rounding(xi, yi)  # of the coordinates here
+    t_floor = 2.2e-16 * path.t_scale  # of the parameter
 
     def g(t: float) -> float:
         x, y = path.at(t)
@@ -177,7 +190,7 @@ def march(
             d_y = sign(y_f - yi) if math.isfinite(y_f) else 0
         # |x_{i+1} − x_i| ≤ Δs: no intersection lies further than x_f (a hair
         # beyond, for a flat curve whose root is x_f itself, up to rounding).
-        x_far = x_f + sgn * 1e-9 * ds
+        x_far = x_f + sgn * (1e-9 * ds + 64 * rounding)
         t_stop = x_far if (x_far - path.t1) * sgn < 0 else path.t1
 
     # Step size in t: about Δs/SUBSTEPS of arc, from the local speed.
@@ -202,14 +215,16 @@ def march(
             )
         xa, ya = path.at(t_a)
         seg = norm(np.diff(np.concatenate(([xa], xs))), np.diff(np.concatenate(([ya], ys))))
-        if seg.max() > ds / 4 and h > 1e-12 * max(1.0, abs(t_a)):
+        if seg.max() > ds / 4 and h > 1e-12 * max(path.t_scale, abs(t_a)):
             h /= 8.0  # too coarse to see a crossing here: walk finer
             continue
         gs = (xs - xi) ** 2 + (ys - yi) ** 2 - ds * ds
         prev = np.concatenate(([g_a], gs[:-1]))
         starts = np.concatenate(([t_a], ts[:-1]))
         for k in np.nonzero((prev < 0) != (gs < 0))[0].tolist():
-            t_root = _brent(g, float(starts[k]), float(ts[k]), float(prev[k]), float(gs[k]))
+            t_root = _brent(
+                g, float(starts[k]), float(ts[k]), float(prev[k]), float(gs[k]), t_floor
+            )
             x, y = path.at(t_root)
             if not path.ahead(t_root, t_i):
                 continue
@@ -221,7 +236,7 @@ def march(
         t_a, g_a = float(ts[-1]), float(gs[-1])
         if seg.max() < ds / (4 * SUBSTEPS):
             h *= 2.0
-    if not roots and abs(g_a) <= 1e-10 * ds * ds and path.ahead(t_a, t_i):
+    if not roots and abs(g_a) <= 2 * ds * (5e-11 * ds + 64 * rounding) and path.ahead(t_a, t_i):
         # The circle meets the path at the very end of the range (a flat piece
         # ending at x_f, or a step landing on the end): a root, up to rounding.
         x, y = path.at(t_a)
@@ -232,14 +247,14 @@ def march(
 def _substep(path: Path, t: float, ds: float) -> float:
     """A step in t that moves about Δs/SUBSTEPS along the curve near t."""
     span = abs(path.t1 - path.t0)
-    probe = max(1e-9 * max(1.0, abs(t)), min(span, ds) * 1e-3)
+    probe = max(1e-9 * max(abs(t), path.t_scale), min(span, ds) * 1e-3)
     x0, y0 = path.at(t)
     t2 = t + path.sgn * probe
     x1, y1 = path.at(t2)
     speed = math.hypot(x1 - x0, y1 - y0) / probe
     if not math.isfinite(speed) or speed <= 0:
         return probe
-    return max(min(ds / SUBSTEPS / speed, span / 4), 1e-12 * max(1.0, abs(t)))
+    return max(min(ds / SUBSTEPS / speed, span / 4), 1e-12 * max(abs(t), path.t_scale))
 
 
 def arc_table(path: Path, n: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
@@ -263,6 +278,11 @@ def _cumulative(x: FloatArray, y: FloatArray) -> FloatArray:
     s[0] = 0.0
     np.cumsum(norm(x[1:] - x[:-1], y[1:] - y[:-1]), out=s[1:])
     return s
+
+
+def coordinate_rounding(*values: float) -> float:
+    """The rounding of coordinates of these sizes: 2⁻⁵² of the largest (at least of 1e-300)."""
+    return 2.2e-16 * max(*(abs(v) for v in values), 1e-300)
 
 
 def _ulp(x: FloatArray, y: FloatArray) -> float:
@@ -436,7 +456,7 @@ def _points(
 
 def _initial_rate(path: Path, ds: float) -> float:
     """t per unit of arc near the start (a first guess for the windows)."""
-    probe = max(1e-9 * max(1.0, abs(path.t0)), min(abs(path.t1 - path.t0), ds) * 1e-3)
+    probe = max(1e-9 * max(abs(path.t0), path.t_scale), min(abs(path.t1 - path.t0), ds) * 1e-3)
     x0, y0 = path.at(path.t0)
     x1, y1 = path.at(path.t0 + path.sgn * probe)
     moved = math.hypot(x1 - x0, y1 - y0)

@@ -264,3 +264,34 @@ def test_events_view_and_columns_agree() -> None:
         np.testing.assert_array_equal(getattr(again, name), getattr(p, name))
     with pytest.raises(ValueError, match="read-only"):
         p.x[0] = 1.0
+
+
+@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(
+    st.sampled_from([1e-9, 1e-6, 1e-3, 1.0, 1e3, 1e6]),
+    st.floats(-1.5, 1.5),
+    st.floats(0.05, 0.5),
+    st.booleans(),
+    st.sampled_from(["offset", "origin"]),
+)
+def test_a_scaled_curve_gives_the_scaled_plan(
+    k: float, a: float, ds: float, land: bool, where: str
+) -> None:
+    # The method has no length scale of its own: the curve k·f(x/k) with step k·Δs is
+    # the plan of f with Δs, every point times k (and the same turns), at any k.  So
+    # every tolerance is scaled to the coordinates — none is absolute, none tied to Δs.
+    shift = 3.0 if where == "offset" else 0.0
+    f = f"({a!r})*x**3 + x**2 - sin(3*x) + ({shift!r})"
+    base = plan(ExplicitCurve(f, -1.0, 1.0), ds=ds, land_on_end=land)
+    scaled_f = f"({k!r})*(({a!r})*(x/{k!r})**3 + (x/{k!r})**2 - sin(3*(x/{k!r})) + ({shift!r}))"
+    scaled = plan(ExplicitCurve(scaled_f, -k, k), ds=ds * k, land_on_end=land)
+    assert len(scaled) == len(base)
+    np.testing.assert_array_equal(scaled.kind, base.kind)
+    np.testing.assert_array_equal(scaled.actuator, base.actuator)
+    bx, by = base.points()
+    sx, sy = scaled.points()
+    size = max(1.0, float(np.abs(by).max()))
+    np.testing.assert_allclose(sx / k, bx, rtol=0, atol=1e-9 * size)
+    np.testing.assert_allclose(sy / k, by, rtol=0, atol=1e-9 * size)
+    np.testing.assert_allclose(scaled.theta_deg, base.theta_deg, rtol=0, atol=1e-6)
+    np.testing.assert_allclose(scaled.error / k, base.error, rtol=1e-6, atol=1e-12 * size)
