@@ -135,3 +135,34 @@ def test_a_turn_row_names_every_actuator_in_a_bounded_cell(actuators: int) -> No
     assert turns
     want = "1,2,3" if actuators == 3 else f"1..{actuators}"
     assert all(line.split()[1] == want and len(line) < 200 for line in turns)
+
+
+@pytest.mark.parametrize(
+    "curve",
+    [
+        ExplicitCurve("x**2/100", 0, 300),  # x and y grow 100-fold after the first block
+        ExplicitCurve("-x**3/1000", 0, 60),  # and y gains a minus
+    ],
+)
+def test_table_columns_hold_the_later_blocks_of_a_growing_curve(curve: ExplicitCurve) -> None:
+    from piezoviz.commands.plan import extent
+
+    whole = plan(curve, ds=0.5)
+    out = io.StringIO()
+    write_table(plan_blocks(curve, ds=0.5, block=50), out, extent=extent(curve))
+    lines = out.getvalue().splitlines()
+    assert len(lines) == 1 + len(whole) + 1
+    assert {len(line) for line in lines[:-1]} == {len(lines[0])}
+    # The cells are those of the whole plan's table, only wider.
+    alone = io.StringIO()
+    write_table(whole, alone)
+    assert [r.split() for r in lines] == [r.split() for r in alone.getvalue().splitlines()]
+
+
+def test_the_plan_command_sizes_its_table_on_the_curve() -> None:
+    cmd = [sys.executable, "-m", "piezoviz", "plan", "--curve", "x**2/100", "--x0", "0"]
+    out = subprocess.run([*cmd, "--x-end", "300", "--ds", "0.002"], capture_output=True,
+                         text=True, timeout=120, check=True)  # fmt: skip
+    lines = out.stdout.splitlines()
+    assert len(lines) > 2 * 65_536  # more than one block
+    assert {len(line) for line in lines[:-1]} == {len(lines[0])}

@@ -7,9 +7,14 @@ The plan is written as it is made, block by block, so the first lines come at
 once and a plan of any length needs no more memory than one block.  CSV and
 JSON lines are formatted by pyarrow, a whole block at a time; floats are written
 in the shortest form that reads back to the same float64 (always with a '.' or an
-exponent, so a JSON reader sees a float).  The table's column widths are those of
-the first block (later, wider values push their row).  A problem met further
-along the path ends the output with one line on stderr and exit code 2.
+exponent, so a JSON reader sees a float).  The table is written without holding
+the plan, so its column widths are decided before the last rows exist: i from
+the bound on the number of events, θ, α and ε from their formats' largest
+values, and x, y from the first block together with the curve's extent (an
+explicit or parametric curve is sampled before planning; an implicit one is
+not — it would need its trace).  A later value wider still pushes its row.  A
+problem met further along the path ends the output with one line on stderr
+and exit code 2.
 """
 
 from __future__ import annotations
@@ -22,8 +27,8 @@ from typing import Any, TextIO
 
 import numpy as np
 
-from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args
-from planner import FIELDS, Plan
+from piezoviz.options.curve import add_curve_arguments, curve_from_args, plan_blocks_from_args
+from planner import FIELDS, Curve, ImplicitCurve, Plan
 from planner.events import DIRECTIONS, KIND_ROTATE, KINDS
 
 Blocks = Plan | Iterable[Plan]
@@ -40,15 +45,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    blocks = plan_blocks_from_args(args)
+    curve = curve_from_args(args)
+    blocks = plan_blocks_from_args(args, curve=curve)
     out = sys.stdout
     if args.format == "jsonl":
         write_jsonl(blocks, out)
     elif args.format == "csv":
         write_csv(blocks, out)
     else:
-        write_table(blocks, out)
+        write_table(blocks, out, extent=extent(curve), max_events=2 * args.max_steps + 2)
     return 0
+
+
+def extent(curve: Curve, n: int = 4097) -> tuple[float, float, float, float] | None:
+    """(x min, x max, y min, y max) of a curve sampled at n points, 1 % wider; None for an
+    implicit curve (only its trace would tell) or where the sample is not finite."""
+    if isinstance(curve, ImplicitCurve):
+        return None
+    x, y = curve.sample(n)
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        return None
+    (x0, x1), (y0, y1) = (float(x.min()), float(x.max())), (float(y.min()), float(y.max()))
+    pad_x, pad_y = 0.01 * max(x1 - x0, abs(x0), abs(x1)), 0.01 * max(y1 - y0, abs(y0), abs(y1))
+    return x0 - pad_x, x1 + pad_x, y0 - pad_y, y1 + pad_y
 
 
 def _blocks(p: Blocks) -> Iterable[Plan]:
@@ -214,21 +233,45 @@ def _cells(p: Plan, rows: np.ndarray) -> list[tuple[str, ...]]:
     return out
 
 
-def _widths(p: Plan) -> list[int]:
-    """Column widths from a block: its first rows and those with the extreme values."""
+def _widths(
+    p: Plan, extent: tuple[float, float, float, float] | None, max_events: int | None
+) -> list[int]:
+    """Column widths: those of the block's first rows and extreme values, widened to
+    what later blocks can hold (see the module's docstring)."""
     probe = [np.arange(min(len(p), 4096))]
     for column in (p.theta_deg, p.ds, p.x, p.y, p.alpha_deg, p.error):
         probe.append(np.array([np.argmin(column), np.argmax(column)]))
     probe.append(np.array([len(p) - 1]))
     rows = _cells(p, np.unique(np.concatenate(probe)))
-    return [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(HEADER)]
+    w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(HEADER)]
+    if max_events is None:
+        return w  # the whole plan is in this block
+    w[0] = max(w[0], len(str(max_events)))
+    w[2] = max(w[2], len(NAMES[2]))  # any later turn may be counterclockwise
+    w[3] = max(w[3], len("360.000000"))  # θ < 360°
+    w[4] = max(w[4], len(f"{2 * math.pi:.6f}"))  # θ in rad; a move's Δs is the block's
+    w[7] = max(w[7], len("359.9999"))  # α in [0°, 360°)
+    w[8] = max(w[8], len("1.23e-05"))  # ε, %.3g
+    if extent is not None:
+        x0, x1, y0, y1 = extent
+        w[5] = max(w[5], *(len(f"{v:.6f}") for v in (x0, x1)))
+        w[6] = max(w[6], *(len(f"{v:.6f}") for v in (y0, y1)))
+    return w
 
 
-def write_table(p: Blocks, out: TextIO) -> None:
+def write_table(
+    p: Blocks,
+    out: TextIO,
+    *,
+    extent: tuple[float, float, float, float] | None = None,
+    max_events: int = 10**8,
+) -> None:
     """The paper's Table 1 columns (i, j, rotation direction, θ_min °, Δs or θ rad, x, y), α, ε.
 
-    One %-format per row; the column widths are the first block's (with room for
-    10⁸ events when more blocks may follow); a later, wider value pushes its row.
+    One %-format per row.  A whole :class:`Plan` is sized on itself; blocks are
+    sized on the first one widened to ``max_events`` events, the formats'
+    largest θ, α and ε and the curve's ``extent`` (:func:`extent`) if known; a
+    later, wider value pushes its row.
     """
     total = _Summary()
     rot = mov = ""
@@ -237,9 +280,7 @@ def write_table(p: Blocks, out: TextIO) -> None:
             continue
         total.add(block)
         if not rot:
-            w = _widths(block)
-            if not isinstance(p, Plan):
-                w[0] = max(w[0], 8)  # more blocks may follow: room for 10⁸ events
+            w = _widths(block, extent, None if isinstance(p, Plan) else max_events)
             head = "  ".join(f"%{n}s" for n in w) % HEADER
             out.write(head + "\n")
             tail = f"%{w[5]}.6f  %{w[6]}.6f  %{w[7]}.4f  %{w[8]}.3g\n"

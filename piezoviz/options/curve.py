@@ -193,16 +193,17 @@ def plan_from_args(args: argparse.Namespace) -> Plan:
 
 
 def plan_blocks_from_args(
-    args: argparse.Namespace, block: int | None = None
+    args: argparse.Namespace, block: int | None = None, *, curve: Curve | None = None
 ) -> Generator[Plan, None, None]:
     """The plan the options describe, streamed in blocks of ``block`` events.
 
+    ``curve``: the options' curve if already made (:func:`curve_from_args`).
     The inputs are checked before this returns (:class:`~planner.PlanError`);
     see :func:`planner.plan_blocks`.
     """
     options = {} if block is None else {"block": block}
     return plan_blocks(
-        curve_from_args(args),
+        curve_from_args(args) if curve is None else curve,
         alpha_deg=args.alpha,
         ds=args.ds,
         actuators=args.actuators,
