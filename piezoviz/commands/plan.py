@@ -20,6 +20,8 @@ and exit code 2.
 from __future__ import annotations
 
 import argparse
+import concurrent.futures
+import functools
 import math
 import sys
 from collections.abc import Iterable
@@ -90,20 +92,33 @@ def _floats(values: np.ndarray) -> Any:
     """float64 → shortest round-trip text that a JSON reader takes for a float.
 
     pyarrow writes 0.0 as "0" and 120.0 as "120" (an integer to JSON): +0.0
-    becomes "0.0", and the few other whole values take Python's repr.
+    becomes "0.0", and the few other whole values take Python's repr.  Only
+    the values that differ from the row before, and are not +0.0, are
+    formatted; the others take their text (a plan repeats x, y and α from row
+    to row, and θ, Δs and ε are 0 on half the rows).
     """
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    text = pc.cast(pa.array(values), pa.string())
-    zero = (values == 0) & ~np.signbit(values)
-    if zero.any():
-        text = pc.if_else(pa.array(zero), pa.scalar("0.0"), text)
-    whole = (values == np.trunc(values)) & ~zero
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    bits = values.view(np.int64)
+    zero = bits == 0  # +0.0 only (-0.0 is formatted)
+    fresh = np.empty(len(values), dtype=np.bool_)
+    fresh[:1] = True
+    np.not_equal(bits[1:], bits[:-1], out=fresh[1:])
+    fresh &= ~zero
+    picked = values[fresh]
+    text = pc.cast(pa.array(picked), pa.string())
+    whole = picked == np.trunc(picked)
     if whole.any():
-        fixed = [repr(v) for v in values[whole].tolist()]
+        fixed = [repr(v) for v in picked[whole].tolist()]
         text = pc.replace_with_mask(text, pa.array(whole), pa.array(fixed, pa.string()))
-    return text
+    if len(picked) == len(values):
+        return text
+    table = pa.concat_arrays([pa.array(["0.0"], pa.string()), text])
+    codes = np.cumsum(fresh, dtype=np.int32)
+    codes[zero] = 0
+    return table.take(pa.array(codes))
 
 
 def _ints(values: np.ndarray) -> Any:
@@ -119,6 +134,11 @@ def _pick(names: list[str | None], codes: np.ndarray) -> Any:
     return pa.array(names, pa.string()).take(pa.array(codes.astype(np.int32)))
 
 
+@functools.cache
+def _formatter() -> concurrent.futures.ThreadPoolExecutor:
+    return concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="piezoviz-format")
+
+
 def _write_rows(
     out: TextIO,
     block: Plan,
@@ -130,12 +150,15 @@ def _write_rows(
     """One line per event: separators[k] before column k, ``end`` after the last (pyarrow)."""
     import pyarrow.compute as pc
 
+    # The float columns are most of the work, and pyarrow formats without the GIL:
+    # two threads format them side by side.
+    floats = _formatter().map(_floats, [getattr(block, name) for name in FIELDS[4:]])
     cols = [
         _ints(block.seq),
         _pick(kinds, block.kind),
         _ints(block.actuator),
         _pick(directions, block.direction),
-        *(_floats(getattr(block, name)) for name in FIELDS[4:]),
+        *floats,
     ]
     pieces: list[Any] = []
     for sep, col in zip(separators, cols, strict=True):
