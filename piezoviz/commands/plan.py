@@ -20,11 +20,10 @@ and exit code 2.
 from __future__ import annotations
 
 import argparse
-import concurrent.futures
-import functools
 import math
 import sys
 from collections.abc import Iterable
+from concurrent.futures import Executor, ThreadPoolExecutor
 from typing import Any, TextIO
 
 import numpy as np
@@ -134,13 +133,9 @@ def _pick(names: list[str | None], codes: np.ndarray) -> Any:
     return pa.array(names, pa.string()).take(pa.array(codes.astype(np.int32)))
 
 
-@functools.cache
-def _formatter() -> concurrent.futures.ThreadPoolExecutor:
-    return concurrent.futures.ThreadPoolExecutor(2, thread_name_prefix="piezoviz-format")
-
-
 def _write_rows(
     out: TextIO,
+    pool: Executor,
     block: Plan,
     kinds: list[str | None],
     directions: list[str | None],
@@ -152,7 +147,7 @@ def _write_rows(
 
     # The float columns are most of the work, and pyarrow formats without the GIL:
     # two threads format them side by side.
-    floats = _formatter().map(_floats, [getattr(block, name) for name in FIELDS[4:]])
+    floats = pool.map(_floats, [getattr(block, name) for name in FIELDS[4:]])
     cols = [
         _ints(block.seq),
         _pick(kinds, block.kind),
@@ -175,9 +170,10 @@ def write_jsonl(p: Blocks, out: TextIO) -> None:
     kinds: list[str | None] = [f'"{k}"' for k in KINDS]
     directions: list[str | None] = ["null" if d is None else f'"{d}"' for d in DIRECTIONS]
     keys = [("{" if i == 0 else ", ") + f'"{name}": ' for i, name in enumerate(FIELDS)]
-    for block in _blocks(p):
-        if len(block):
-            _write_rows(out, block, kinds, directions, keys, "}\n")
+    with ThreadPoolExecutor(2, thread_name_prefix="piezoviz-format") as pool:
+        for block in _blocks(p):
+            if len(block):
+                _write_rows(out, pool, block, kinds, directions, keys, "}\n")
 
 
 def write_csv(p: Blocks, out: TextIO) -> None:
@@ -186,9 +182,10 @@ def write_csv(p: Blocks, out: TextIO) -> None:
     out.flush()
     directions: list[str | None] = ["" if d is None else d for d in DIRECTIONS]
     separators = ["", *([","] * (len(FIELDS) - 1))]
-    for block in _blocks(p):
-        if len(block):
-            _write_rows(out, block, list(KINDS), directions, separators, "\n")
+    with ThreadPoolExecutor(2, thread_name_prefix="piezoviz-format") as pool:
+        for block in _blocks(p):
+            if len(block):
+                _write_rows(out, pool, block, list(KINDS), directions, separators, "\n")
 
 
 class _Summary:
