@@ -7,7 +7,9 @@ of the chain of intersections with vectorised Newton, streams the plan in
 blocks (planner.plan_blocks) and computes the rotation schedule as an array
 function of the headings (planner/stepping.py, planner/rotation.py).
 
-Each size runs in a fresh process, so its peak RSS is its own.  The baseline
+Each size runs in a fresh process, so its peak RSS is its own; a run shorter
+than half a second is repeated (both the planner's and the baseline's, up to 9
+runs) and the median taken.  The baseline
 runs up to 10⁶ events (beyond, its rate is that of 10⁶: it is linear, and a
 10⁷-event run of it takes minutes); the ratio column divides by the baseline at
 the same size, or at the largest one measured.
@@ -30,6 +32,7 @@ import math
 import os
 import platform
 import resource
+import statistics
 import subprocess
 import sys
 import time
@@ -43,6 +46,9 @@ CURVES: dict[str, tuple[str, Callable[[float], float], float, float]] = {
     "parabola": ("x**2", lambda x: x * x, -2.0, 2.0),
     "sine": ("sin(x)", math.sin, 0.0, 1e5),
 }
+WRITER_RUNS = 5  # each writer's runs (the median and the range are printed)
+REPEATS = 9  # at most this many runs of one measurement
+REPEAT_FOR = 0.5  # s: runs are repeated until they have taken this long in all
 PARABOLA_LENGTH = 9.2936  # arc length of y = x² on [−2, 2]
 SINE_PER_X = 1.2160  # arc length of y = sin(x) per unit of x
 
@@ -101,16 +107,33 @@ def one(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
     # the figures are a warm process's (a cold first plan costs some 20 ms more).
     baseline(fn, x0, x0 + 0.01, 120.0, 0.001)
     list(plan_blocks(ExplicitCurve("x**2", 0, 1), ds=1e-4))
-    t0 = time.perf_counter()
-    if kind == "baseline":
-        n = len(baseline(fn, x0, x_end, 120.0, ds))
-    elif kind == "implicit":
-        circle = ImplicitCurve(expr, start=(1.0, 0.0))
-        n = sum(len(b) for b in plan_blocks(circle, ds=ds, max_steps=big))
-    else:
-        n = sum(len(b) for b in plan_blocks(ExplicitCurve(expr, x0, x_end), ds=ds, max_steps=big))
-    dt = time.perf_counter() - t0
-    return {"events": n, "seconds": dt, "rss_mb": _maxrss_mb()}
+
+    def run() -> int:
+        if kind == "baseline":
+            return len(baseline(fn, x0, x_end, 120.0, ds))
+        if kind == "implicit":
+            circle = ImplicitCurve(expr, start=(1.0, 0.0))
+            return sum(len(b) for b in plan_blocks(circle, ds=ds, max_steps=big))
+        return sum(
+            len(b) for b in plan_blocks(ExplicitCurve(expr, x0, x_end), ds=ds, max_steps=big)
+        )
+
+    # A short run is repeated (up to REPEATS times, or until REPEAT_FOR seconds), the same for
+    # the planner and the baseline, and its median time taken: one 10 ms run on a shared
+    # machine measures the machine as much as the code.
+    times: list[float] = []
+    while True:
+        t0 = time.perf_counter()
+        n = run()
+        times.append(time.perf_counter() - t0)
+        if len(times) >= REPEATS or sum(times) >= REPEAT_FOR:
+            break
+    return {
+        "events": n,
+        "seconds": statistics.median(times),
+        "runs": len(times),
+        "rss_mb": _maxrss_mb(),
+    }
 
 
 def child(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
@@ -141,22 +164,24 @@ def sizes(quick: bool) -> list[tuple[str, float, float]]:
 def planner_table(quick: bool) -> None:
     print(
         f"{'path':34} {'events':>11} {'planner ev/s':>13} {'RSS MB':>7} "
-        f"{'brentq ev/s':>12} {'RSS MB':>7} {'ratio':>6}"
+        f"{'brentq ev/s':>12} {'RSS MB':>7} {'ratio':>6} {'runs':>5}"
     )
     base: dict[str, float] = {}
     for curve, ds, x_end in sizes(quick):
         fast = child("planner", curve, ds, x_end)
         rate = fast["events"] / fast["seconds"]
         slow_txt = f"{'(as 1e6)':>12} {'':>7}"
+        runs = f"{fast['runs']:.0f}"
         if fast["events"] <= 1.5e6:
             slow = child("baseline", curve, ds, x_end)
             base[curve] = slow["events"] / slow["seconds"]
             slow_txt = f"{base[curve]:12,.0f} {slow['rss_mb']:7.0f}"
+            runs += f"/{slow['runs']:.0f}"
         expr = CURVES[curve][0]
         label = f"y = {expr}, Δs = {ds:.3g}, x ≤ {x_end:.4g}"
         print(
             f"{label:34} {fast['events']:11,.0f} {rate:13,.0f} {fast['rss_mb']:7.0f} "
-            f"{slow_txt} {rate / base[curve]:5.1f}×"
+            f"{slow_txt} {rate / base[curve]:5.1f}× {runs:>5}"
         )
     print("goals: events/s within 2× over the sizes of each curve; ≥ 1 M events/s; ≥ 8× brentq")
 
@@ -191,24 +216,34 @@ def writers_table() -> None:
     curve = ExplicitCurve("x**2", -2, 2)
     blocks = list(plan_blocks(curve, ds=2e-5))
     rows = sum(len(b) for b in blocks)
-    print(f"{'writer':8} {'rows':>10} {'rows/s':>12} {'per-event writer rows/s':>24} {'ratio':>6}")
+
+    def rates(write: Callable[..., None]) -> list[float]:
+        out = []
+        for _ in range(WRITER_RUNS):
+            with open(os.devnull, "w") as sink:
+                t0 = time.perf_counter()
+                write(iter(blocks), sink)
+                out.append(rows / (time.perf_counter() - t0))
+        return sorted(out)
+
+    def text(r: list[float]) -> str:
+        return f"{statistics.median(r):12,.0f} {f'{r[0] / 1e6:.2f}–{r[-1] / 1e6:.2f} M':>14}"
+
+    print(
+        f"{'writer':8} {'rows':>10} {'rows/s':>12} {f'{WRITER_RUNS} runs':>14} "
+        f"{'per-event writer rows/s':>24} {'ratio':>6}"
+    )
     for name, new, old in (("csv", write_csv, old_csv), ("jsonl", write_jsonl, old_jsonl)):
-        with open(os.devnull, "w") as sink:
-            t0 = time.perf_counter()
-            new(iter(blocks), sink)
-            fast = rows / (time.perf_counter() - t0)
+        fast = rates(new)
         some = blocks[:3]
         n_old = sum(len(b) for b in some)
         t0 = time.perf_counter()
         for b in some:
             old(b, io.StringIO())
         slow = n_old / (time.perf_counter() - t0)
-        print(f"{name:8} {rows:10,} {fast:12,.0f} {slow:24,.0f} {fast / slow:5.1f}×")
-    with open(os.devnull, "w") as sink:
-        t0 = time.perf_counter()
-        write_table(iter(blocks), sink)
-        fast = rows / (time.perf_counter() - t0)
-    print(f"{'table':8} {rows:10,} {fast:12,.0f}")
+        ratio = statistics.median(fast) / slow
+        print(f"{name:8} {rows:10,} {text(fast)} {slow:24,.0f} {ratio:5.1f}×")
+    print(f"{'table':8} {rows:10,} {text(rates(write_table))}")
     print("goals: csv and jsonl ≥ 1 M rows/s, table ≥ 300 k rows/s")
 
 
@@ -276,6 +311,7 @@ def main() -> None:
     writers_table()
     first_line()
     hostile()
+    print(f"load average at the end: {os.getloadavg()[0]:.1f}")
 
 
 if __name__ == "__main__":
