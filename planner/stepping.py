@@ -497,8 +497,8 @@ def _check_chain(
     y_prev = np.concatenate(([y_start], y[:-1]))
     t_prev = np.concatenate(([t_start], t[:-1]))
     slack = 1e-9 * ds + 64 * _ulp(x, y)
-    bad = (t - t_prev) * sgn <= 0  # ahead
-    bad |= (t - path.t1) * sgn > 0  # within the path
+    not_ahead = (t - t_prev) * sgn <= 0
+    bad = not_ahead | ((t - path.t1) * sgn > 0)  # ahead, within the path
     chord = norm(x - x_prev, y - y_prev)
     bad |= np.abs(chord - ds) > slack
     if path.explicit:
@@ -507,18 +507,23 @@ def _check_chain(
             y_f = path.point(x_prev + sgn * ds)[1]
             bad |= (y_f - y_prev >= 0) != (y - y_prev >= 0)
     # No earlier crossing: every dense-sample point strictly inside a step lies
-    # inside that step's circle.
-    # The step of each sample: how many step points lie before it (both run in travel
-    # order; counted by a histogram of where the step points fall among the samples).
-    where = np.searchsorted(win.t * sgn, t * sgn, side="right")
+    # inside that step's circle.  Up to the first point that is not ahead the points
+    # run in travel order, as the samples do: the step of each sample is how many
+    # points lie before it, counted by a histogram of where the points fall among
+    # the samples; the samples of the steps are then a prefix of the window's.
+    ordered = int(np.argmax(not_ahead)) if not_ahead.any() else len(t)
+    w_order = win.t if sgn > 0 else -win.t
+    where = np.searchsorted(w_order, t[:ordered] * sgn, side="right")
     step = np.cumsum(np.bincount(where, minlength=len(win.t) + 1)[: len(win.t)])
-    inside = step < len(t)
-    step = np.minimum(step, len(t) - 1)
-    strictly = inside & ((win.t - t_prev[step]) * sgn > 0) & ((t[step] - win.t) * sgn > 0)
-    dist2 = (win.x - x_prev[step]) ** 2 + (win.y - y_prev[step]) ** 2
+    m = int(np.searchsorted(step, ordered, side="left"))  # samples within the steps
+    k = step[:m]
+    wt = win.t[:m]
+    # Strictly inside: after its step's start (t_start for the first) and before its end.
+    strictly = (wt != t[k]) & (wt != t_start)
+    dist2 = (win.x[:m] - x_prev[k]) ** 2 + (win.y[:m] - y_prev[k]) ** 2
     escaped = strictly & (dist2 > (ds + slack) ** 2)
     if escaped.any():
-        bad[np.unique(step[escaped])] = True
+        bad[np.unique(k[escaped])] = True
     if not bad.any():
         return len(t)
     return int(np.argmax(bad))
