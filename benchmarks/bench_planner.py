@@ -7,7 +7,8 @@ of the chain of intersections with vectorised Newton, streams the plan in
 blocks (planner.plan_blocks) and computes the rotation schedule as an array
 function of the headings (planner/stepping.py, planner/rotation.py).
 
-Each size runs in a fresh process, so its peak RSS is its own; a run shorter
+Each size runs in a fresh process, so its peak RSS is its own; rates are given
+in wall-clock time and, for the same runs, in process (CPU) time; a run shorter
 than half a second is repeated (both the planner's and the baseline's, up to 9
 runs) and the median taken.  The baseline
 runs up to 10⁶ events (beyond, its rate is that of 10⁶: it is linear, and a
@@ -122,15 +123,18 @@ def one(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
     # the planner and the baseline, and its median time taken: one 10 ms run on a shared
     # machine measures the machine as much as the code.
     times: list[float] = []
+    cpu: list[float] = []
     while True:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         n = run()
         times.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
         if len(times) >= REPEATS or sum(times) >= REPEAT_FOR:
             break
     return {
         "events": n,
         "seconds": statistics.median(times),
+        "cpu_seconds": statistics.median(cpu),
         "runs": len(times),
         "rss_mb": _maxrss_mb(),
     }
@@ -164,26 +168,33 @@ def sizes(quick: bool) -> list[tuple[str, float, float]]:
 def planner_table(quick: bool) -> None:
     print(
         f"{'path':34} {'events':>11} {'planner ev/s':>13} {'RSS MB':>7} "
-        f"{'brentq ev/s':>12} {'RSS MB':>7} {'ratio':>6} {'runs':>5}"
+        f"{'brentq ev/s':>12} {'RSS MB':>7} {'ratio':>6} {'CPU: planner':>13} "
+        f"{'brentq':>9} {'ratio':>6} {'runs':>5}"
     )
-    base: dict[str, float] = {}
+    base: dict[str, tuple[float, float]] = {}
     for curve, ds, x_end in sizes(quick):
         fast = child("planner", curve, ds, x_end)
         rate = fast["events"] / fast["seconds"]
+        rate_cpu = fast["events"] / fast["cpu_seconds"]
         slow_txt = f"{'(as 1e6)':>12} {'':>7}"
         runs = f"{fast['runs']:.0f}"
         if fast["events"] <= 1.5e6:
             slow = child("baseline", curve, ds, x_end)
-            base[curve] = slow["events"] / slow["seconds"]
-            slow_txt = f"{base[curve]:12,.0f} {slow['rss_mb']:7.0f}"
+            base[curve] = (slow["events"] / slow["seconds"], slow["events"] / slow["cpu_seconds"])
+            slow_txt = f"{base[curve][0]:12,.0f} {slow['rss_mb']:7.0f}"
             runs += f"/{slow['runs']:.0f}"
         expr = CURVES[curve][0]
         label = f"y = {expr}, Δs = {ds:.3g}, x ≤ {x_end:.4g}"
+        wall, cpu = base[curve]
         print(
             f"{label:34} {fast['events']:11,.0f} {rate:13,.0f} {fast['rss_mb']:7.0f} "
-            f"{slow_txt} {rate / base[curve]:5.1f}× {runs:>5}"
+            f"{slow_txt} {rate / wall:5.1f}× {rate_cpu:13,.0f} {cpu:9,.0f} "
+            f"{rate_cpu / cpu:5.1f}× {runs:>5}"
         )
-    print("goals: events/s within 2× over the sizes of each curve; ≥ 1 M events/s; ≥ 8× brentq")
+    print(
+        "goals: events/s within 2× over the sizes of each curve; ≥ 1 M events/s; ≥ 8× brentq "
+        "(wall clock; CPU: the same runs in process time, what the code costs whatever the load)"
+    )
 
 
 def implicit_row() -> None:
@@ -192,10 +203,13 @@ def implicit_row() -> None:
     parabola = child("planner", "parabola", ds, 2.0)
     c_rate = circle["events"] / circle["seconds"]
     p_rate = parabola["events"] / parabola["seconds"]
+    c_cpu = circle["events"] / circle["cpu_seconds"]
+    p_cpu = parabola["events"] / parabola["cpu_seconds"]
     print(
         f"unit circle (implicit), Δs = 1e-4: {circle['events']:,.0f} events, {c_rate:,.0f} ev/s, "
         f"RSS {circle['rss_mb']:.0f} MB; explicit parabola at the same Δs: {p_rate:,.0f} ev/s; "
-        f"ratio {c_rate / p_rate:.2f} (goal ≥ 0.5)"
+        f"ratio {c_rate / p_rate:.2f} (goal ≥ 0.5); in CPU time {c_cpu:,.0f} beside "
+        f"{p_cpu:,.0f} ev/s, ratio {c_cpu / p_cpu:.2f}"
     )
 
 
