@@ -143,7 +143,6 @@ def _write_rows(
     end: str,
 ) -> None:
     """One line per event: separators[k] before column k, ``end`` after the last (pyarrow)."""
-    import pyarrow.compute as pc
 
     # The float columns are most of the work, and pyarrow formats without the GIL:
     # two threads format them side by side.
@@ -155,6 +154,13 @@ def _write_rows(
         _pick(directions, block.direction),
         *floats,
     ]
+    _join_and_write(out, cols, separators, end)
+
+
+def _join_and_write(out: TextIO, cols: list[Any], separators: list[str], end: str) -> None:
+    """Rows of text columns: separators[k] before column k, ``end`` after the last."""
+    import pyarrow.compute as pc
+
     pieces: list[Any] = []
     for sep, col in zip(separators, cols, strict=True):
         pieces += [sep, col] if sep else [col]
@@ -288,46 +294,63 @@ def write_table(
 ) -> None:
     """The paper's Table 1 columns (i, j, rotation direction, θ_min °, Δs or θ rad, x, y), α, ε.
 
-    One %-format per row.  A whole :class:`Plan` is sized on itself; blocks are
-    sized on the first one widened to ``max_events`` events, the formats'
-    largest θ, α and ε and the curve's ``extent`` (:func:`extent`) if known; a
-    later, wider value pushes its row.
+    A whole :class:`Plan` is sized on itself; blocks are sized on the first one
+    widened to ``max_events`` events, the formats' largest θ, α and ε and the
+    curve's ``extent`` (:func:`extent`) if known; a later, wider value pushes
+    its row.  Each distinct value is formatted once (:func:`_fixed`), the cells
+    padded and joined by pyarrow.
     """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
     total = _Summary()
-    rot = mov = ""
+    w: list[int] = []
     for block in _blocks(p):
         if len(block) == 0:
             continue
         total.add(block)
-        if not rot:
+        if not w:
             w = _widths(block, extent, None if isinstance(p, Plan) else max_events)
-            head = "  ".join(f"%{n}s" for n in w) % HEADER
-            out.write(head + "\n")
-            tail = f"%{w[5]}.6f  %{w[6]}.6f  %{w[7]}.4f  %{w[8]}.3g\n"
-            rot = f"%{w[0]}d  %{w[1]}s  %{w[2]}s  %{w[3]}.6f  %{w[4]}.6f  " + tail
-            mov = f"%{w[0]}d  %{w[1]}d  %{w[2]}s  %{w[3]}s  %{w[4]}.6g  " + tail
-        every = _every(block.actuators)
-        text = "".join(
-            [
-                rot % (i, every, NAMES[d], th, rad, x, y, a, e)
-                if k == KIND_ROTATE
-                else mov % (i, j, "0", "0", ds, x, y, a, e)
-                for i, k, j, d, th, rad, ds, x, y, a, e in zip(
-                    (block.seq + 1).tolist(),
-                    block.kind.tolist(),
-                    block.actuator.tolist(),
-                    block.direction.tolist(),
-                    block.theta_deg.tolist(),
-                    np.radians(block.theta_deg).tolist(),
-                    block.ds.tolist(),
-                    block.x.tolist(),
-                    block.y.tolist(),
-                    block.alpha_deg.tolist(),
-                    block.error.tolist(),
-                    strict=True,
-                )
-            ]
-        )
-        out.write(text)
-        out.flush()
+            out.write("  ".join(f"%{n}s" for n in w) % HEADER + "\n")
+        rot = block.kind == KIND_ROTATE
+        rot_a = pa.array(rot)
+        theta = block.theta_deg
+        cells = [
+            _ints(block.seq + 1),
+            pc.if_else(rot_a, pa.scalar(_every(block.actuators)), _ints(block.actuator)),
+            _pick(list(NAMES), np.where(rot, block.direction, 0)),
+            _fixed(theta, "%.6f", rot, "0"),
+            pc.if_else(
+                rot_a, _fixed(np.radians(theta), "%.6f", rot), _fixed(block.ds, "%.6g", ~rot)
+            ),
+            _fixed(block.x, "%.6f"),
+            _fixed(block.y, "%.6f"),
+            _fixed(block.alpha_deg, "%.4f"),
+            _fixed(block.error, "%.3g", ~rot, "0"),  # 0 on a turn: "%.3g" % 0.0
+        ]
+        padded = [pc.utf8_lpad(c, width=n, padding=" ") for c, n in zip(cells, w, strict=True)]
+        _join_and_write(out, padded, ["", *(["  "] * (len(padded) - 1))], "\n")
     out.write(total.line() + "\n")
+
+
+def _fixed(values: np.ndarray, spec: str, rows: np.ndarray | None = None, fill: str = "") -> Any:
+    """``spec % v`` for the values of ``rows`` (a mask; all if None), ``fill`` elsewhere.
+
+    Each value that differs from the one before it is formatted once (as :func:`_floats`).
+    """
+    import pyarrow as pa
+
+    picked = np.ascontiguousarray(values if rows is None else values[rows], dtype=np.float64)
+    bits = picked.view(np.int64)
+    fresh = np.empty(len(picked), dtype=np.bool_)
+    fresh[:1] = True
+    np.not_equal(bits[1:], bits[:-1], out=fresh[1:])
+    text = pa.array([spec % v for v in picked[fresh].tolist()], pa.string())
+    if rows is None and len(text) == len(values):
+        return text
+    codes = np.cumsum(fresh, dtype=np.int32)  # 1-based: 0 is the fill
+    if rows is None:
+        return text.take(pa.array(codes - 1))
+    every = np.zeros(len(values), dtype=np.int32)
+    every[rows] = codes
+    return pa.concat_arrays([pa.array([fill], pa.string()), text]).take(pa.array(every))
