@@ -33,7 +33,7 @@ from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from planner.implicit import project, shortened_blocks, step_blocks
 from planner.regular import check_regular
 from planner.rotation import Carry, reduce_deg, schedule
-from planner.stepping import Path, arc_table, chain_blocks, coordinate_rounding, march, norm
+from planner.stepping import Path, chain_blocks, coordinate_rounding, march, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -361,11 +361,10 @@ def plan_blocks(
             )  # fmt: skip
     else:
         path = _path_of(curve, direction)
-        check_regular(path, ds)
-        _, _, _, s = arc_table(path, 4097)
-        if s[-1] / ds > max_steps:
+        length = check_regular(path, ds)
+        if length / ds > max_steps:
             raise PlanError(
-                f"the path is {s[-1]:.6g} long: about {s[-1] / ds:.3g} steps of Δs = {ds}, "
+                f"the path is {length:.6g} long: about {length / ds:.3g} steps of Δs = {ds}, "
                 f"more than the bound of {max_steps}; use a larger Δs or raise max_steps"
             )
         steps = (

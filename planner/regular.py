@@ -33,8 +33,11 @@ def _where(path: Path, t: float) -> str:
     return f"x = {t:.6g}" if path.explicit else f"t = {t:.6g}"
 
 
-def check_regular(path: Path, ds: float) -> None:
-    """Raise :class:`PlanError` naming where ``path`` is not finite, continuous or smooth."""
+def check_regular(path: Path, ds: float) -> float:
+    """Raise :class:`PlanError` naming where ``path`` is not finite, continuous or smooth.
+
+    Returns the path's length as its sample's chords add up (a little short of the arc).
+    """
     t = np.linspace(path.t0, path.t1, GRID)
     x, y = path.point(t)
     finite = np.isfinite(x) & np.isfinite(y)
@@ -45,12 +48,15 @@ def check_regular(path: Path, ds: float) -> None:
             f"(x = {x[k]:.6g}, y = {y[k]:.6g}){path.not_finite(float(t[k]))}; the robot needs "
             f"a defined path from start to end"
         )
-    _check_jumps(path, t, x, y, ds)
+    length = _check_jumps(path, t, x, y, ds)
     _check_kinks(path, t, x, y)
+    return length
 
 
-def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: float) -> None:
+def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: float) -> float:
+    """Refuse a jump; the sum of the sample's chords (the path's length) otherwise."""
     chord = norm(np.diff(x), np.diff(y))
+    length = float(np.sum(chord))
     # On a continuous curve neighbouring chords of an even sample are alike; a
     # chord well above a neighbour may hide a jump.
     # (Against the smaller neighbour: a jump met by a sample point splits in two.)
@@ -58,7 +64,7 @@ def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: fl
     after = np.concatenate((chord[1:], chord[-1:]))
     candidates = np.nonzero(chord > 1.5 * np.minimum(before, after))[0]
     if len(candidates) == 0:
-        return
+        return length
     a, b = t[candidates].copy(), t[candidates + 1].copy()
     xa, ya = x[candidates].copy(), y[candidates].copy()
     xb, yb = x[candidates + 1].copy(), y[candidates + 1].copy()
@@ -86,6 +92,7 @@ def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: fl
             f"{final[k]:.6g} there, from ({xa[k]:.6g}, {ya[k]:.6g}) to ({xb[k]:.6g}, {yb[k]:.6g}), "
             f"which no step of Δs = {ds} can follow along the curve"
         )
+    return length
 
 
 def _turning(x: FloatArray, y: FloatArray) -> FloatArray:

@@ -257,22 +257,6 @@ def _substep(path: Path, t: float, ds: float) -> float:
     return max(min(ds / SUBSTEPS / speed, span / 4), 1e-12 * max(abs(t), path.t_scale))
 
 
-def arc_table(path: Path, n: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """t, x, y and cumulative chord length s on n points equally spaced in arc length.
-
-    Two passes: equal steps in t, then resampled at equal arc length.
-    """
-    t = np.linspace(path.t0, path.t1, n)
-    x, y = path.point(t)
-    s = _cumulative(x, y)
-    if s[-1] > 0:
-        t = np.interp(np.linspace(0.0, s[-1], n), s, t)
-        t[0], t[-1] = path.t0, path.t1
-        x, y = path.point(t)
-        s = _cumulative(x, y)
-    return t, x, y, s
-
-
 def _cumulative(x: FloatArray, y: FloatArray) -> FloatArray:
     s = np.empty(len(x))
     s[0] = 0.0
@@ -413,7 +397,7 @@ def chain_blocks(
         want = CHUNK + 2
         win, rate = _window(path, t_c, want * ds * 1.05, GRID_PER_STEP * want + 1, rate)
         length = float(win.s[-1])
-        k_fast = min(CHUNK, int(length / ds) - 2) if win.to_end else CHUNK
+        k_fast = min(CHUNK, int(length / ds) - 1) if win.to_end else CHUNK
         good = 0
         if k_fast >= 4 and np.isfinite(length):
             guess = np.interp(ds * np.arange(1, k_fast + 1), win.s, win.t)
