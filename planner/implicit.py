@@ -338,7 +338,7 @@ def steps_reference(
 
 # -- vectorised stepping -------------------------------------------------------------------
 
-NODE_STEPS = 128  # trace nodes at most this many steps apart (and 15° of turn)
+NODE_STEPS = 512  # trace nodes at most this many steps apart (and 15° of turn)
 CHUNK = 4096  # steps solved at once
 SCAN = 32  # steps per sub-block of the chain's linear recurrence (its products stay O(1))
 NEWTON_ITERS = 10
@@ -755,7 +755,7 @@ def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray
     """ε of each move x[k] → x[k+1]: the largest distance between the chord and the curve.
 
     Points at a quarter, half and three quarters of each chord are projected onto
-    F = 0 (two Newton steps along the gradient, vectorised); a parabola through
+    F = 0 (Newton steps along the gradient, vectorised); a parabola through
     their three distances gives the largest (exact for a circular arc, whose
     distances there are ¾ε, ε, ¾ε).
     """
@@ -764,12 +764,22 @@ def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray
     cx = (x[:-1, None] + (x[1:] - x[:-1])[:, None] * u[None, :]).ravel()
     cy = (y[:-1, None] + (y[1:] - y[:-1])[:, None] * u[None, :]).ravel()
     px, py = cx, cy
-    for _ in range(2):
+    fx, fy = _gradient(curve, px, py)
+    g2 = fx * fx + fy * fy
+    moved: list[FloatArray] = []
+    for k in range(3):
+        # Newton along the gradient at the chord's points; the second step reuses it
+        # (on a fine plan it then moves by ~ε²κ, far below ε's rounding), and only if
+        # that step was not tiny beside the first does a third take a fresh gradient.
+        if k == 2:
+            if not np.any(moved[1] > 1e-5 * moved[0]):
+                break
+            fx, fy = _gradient(curve, px, py)
+            g2 = fx * fx + fy * fy
         f = curve.value(px, py)
-        fx, fy = _gradient(curve, px, py)
-        g2 = fx * fx + fy * fy
         with np.errstate(all="ignore"):
             step = np.where(g2 > 0, f / g2, 0.0)
+        moved.append(np.abs(step) * np.sqrt(g2))
         px, py = px - step * fx, py - step * fy
     d = norm(px - cx, py - cy).reshape(n, 3)
     d0, d1, d2 = d[:, 0], d[:, 1], d[:, 2]
