@@ -15,7 +15,7 @@ from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError
 from planner.events import FIELDS, Plan, StepEvent
 from planner.expr import Expression
-from planner.plan import assemble, plan, plan_blocks
+from planner.plan import PlanOptions, assemble, plan, plan_blocks
 
 __all__ = [
     "FIELDS",
@@ -26,6 +26,7 @@ __all__ = [
     "ParametricCurve",
     "Plan",
     "PlanError",
+    "PlanOptions",
     "StepEvent",
     "assemble",
     "plan",
