@@ -47,7 +47,7 @@ REL_TOL = 1e-12  # |chord − Δs| / Δs at convergence
 
 
 def norm(dx: FloatArray, dy: FloatArray) -> FloatArray:
-    """√(dx² + dy²) elementwise: np.hypot's value, 2.5–15× faster here (it skips hypot's scaling).
+    """√(dx² + dy²) elementwise: np.hypot's value to a rounding, 2.5–15× faster here.
 
     The squares are summed directly; where they would overflow or underflow
     (a length beyond 1e150 or below 1e-150) np.hypot takes over.
