@@ -31,7 +31,7 @@ from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
 from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from planner.implicit import project, shortened_blocks, step_blocks
-from planner.regular import check_regular
+from planner.regular import LARGEST, check_regular
 from planner.rotation import Carry, reduce_deg, schedule
 from planner.stepping import Path, chain_blocks, coordinate_rounding, march, norm
 
@@ -64,6 +64,8 @@ def _check_inputs(
             raise PlanError(f"{name} must be finite, got {value}")
     if ds <= 0:
         raise PlanError(f"the step Δs must be > 0, got {ds}")
+    if ds > LARGEST:
+        raise PlanError(f"the step Δs must be at most {LARGEST:g} (Δs² must fit float64), got {ds}")
     if direction not in (1, -1):
         raise PlanError(
             f"the direction D must be 1 (x increases) or -1 (x decreases), got {direction!r}"

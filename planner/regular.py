@@ -33,6 +33,9 @@ def _where(path: Path, t: float) -> str:
     return f"x = {t:.6g}" if path.explicit else f"t = {t:.6g}"
 
 
+LARGEST = 1e150  # the largest coordinate (its square and sums of squares stay finite)
+
+
 def check_regular(path: Path, ds: float) -> float:
     """Raise :class:`PlanError` naming where ``path`` is not finite, continuous or smooth.
 
@@ -47,6 +50,14 @@ def check_regular(path: Path, ds: float) -> float:
             f"the curve is not finite at {_where(path, float(t[k]))} "
             f"(x = {x[k]:.6g}, y = {y[k]:.6g}){path.not_finite(float(t[k]))}; the robot needs "
             f"a defined path from start to end"
+        )
+    size = np.maximum(np.abs(x), np.abs(y))
+    if float(size.max()) > LARGEST:
+        k = int(np.argmax(size))
+        raise PlanError(
+            f"the curve reaches ({x[k]:.6g}, {y[k]:.6g}) at {_where(path, float(t[k]))}: "
+            f"coordinates beyond {LARGEST:g} overflow float64 when squared (the step's circle "
+            f"equation); scale the curve and Δs down"
         )
     length = _check_jumps(path, t, x, y, ds)
     _check_kinks(path, t, x, y)

@@ -383,3 +383,20 @@ def test_cli_values_with_a_leading_minus(args: list[str], column: int, value: fl
     assert out.returncode == 0, out.stderr
     start = out.stdout.splitlines()[1].split(",")
     assert float(start[column]) == pytest.approx(value)
+
+
+@pytest.mark.parametrize(
+    ("curve", "ds", "message"),
+    [
+        (ExplicitCurve("1e200*x", -1, 1), 1.0, r"reaches \(-1, -1e\+200\) at x = -1: .*overflow"),
+        (ParametricCurve("t", "1e160*t", 0, 1), 0.1, r"reaches \(1, 1e\+160\) at t = 1"),
+        (X2, 1e200, r"Δs must be at most 1e\+150"),
+    ],
+)
+def test_coordinates_whose_squares_overflow_are_refused(
+    curve: ExplicitCurve | ParametricCurve, ds: float, message: str
+) -> None:
+    # The step's circle equation squares coordinates: beyond 1e150 that is inf (it was an
+    # OverflowError from deep inside the careful solver).
+    with pytest.raises(PlanError, match=message):
+        plan(curve, ds=ds)
