@@ -53,7 +53,7 @@ def check_regular(path: Path, ds: float) -> float:
         )
     size = np.maximum(np.abs(x), np.abs(y))
     if float(size.max()) > LARGEST:
-        k = int(np.argmax(size))
+        k = int(np.argmax(size > LARGEST))  # the first sample beyond
         raise PlanError(
             f"the curve reaches ({x[k]:.6g}, {y[k]:.6g}) at {_where(path, float(t[k]))}: "
             f"coordinates beyond {LARGEST:g} overflow float64 when squared (the step's circle "
