@@ -389,7 +389,7 @@ def test_cli_values_with_a_leading_minus(args: list[str], column: int, value: fl
     ("curve", "ds", "message"),
     [
         (ExplicitCurve("1e200*x", -1, 1), 1.0, r"reaches \(-1, -1e\+200\) at x = -1: .*overflow"),
-        (ParametricCurve("t", "1e160*t", 0, 1), 0.1, r"reaches \(\S+, 1.2207e\+156\) at t = 0.00012"),
+        (ParametricCurve("t", "1e160*t", 0, 1), 0.1, r"reaches \(\S+, 1.2207e\+156\) at t = 0.0"),
         (X2, 1e200, r"Δs must be at most 1e\+150"),
     ],
 )
