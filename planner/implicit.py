@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from planner.curves import ImplicitCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
+from planner.stepping import coordinate_rounding, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -337,10 +338,36 @@ def steps_reference(
 
 # -- vectorised stepping -------------------------------------------------------------------
 
-NODE_STEPS = 128  # trace nodes at most this many steps apart (and 15° of turn)
+NODE_STEPS = 512  # trace nodes at most this many steps apart (and 15° of turn)
 CHUNK = 4096  # steps solved at once
 SCAN = 32  # steps per sub-block of the chain's linear recurrence (its products stay O(1))
 NEWTON_ITERS = 10
+REFRESH = 3  # iterations between fresh gradients in the chain's Newton
+
+
+def _hermite_length(
+    x: FloatArray, y: FloatArray, tx: FloatArray, ty: FloatArray, chord: FloatArray
+) -> FloatArray:
+    """Arc length of each cubic Hermite piece between consecutive nodes (3-point Gauss).
+
+    The pieces' tangents are the nodes' unit tangents times the chord.  Arc
+    length, not the chord, is what the windows' guesses count steps in: a chord
+    is short of the arc by θ²/24 of it (0.3 % at 15° of turn per node), an error
+    that would add up over thousands of steps.
+    """
+    out = np.zeros(len(chord))
+    for u, w in ((0.5 - 0.5 * math.sqrt(0.6), 5 / 18), (0.5, 8 / 18),
+                 (0.5 + 0.5 * math.sqrt(0.6), 5 / 18)):  # fmt: skip
+        d00, d10, d01, d11 = (
+            6 * u * u - 6 * u,
+            3 * u * u - 4 * u + 1,
+            6 * u - 6 * u * u,
+            3 * u * u - 2 * u,
+        )
+        dx = d00 * x[:-1] + d10 * chord * tx[:-1] + d01 * x[1:] + d11 * chord * tx[1:]
+        dy = d00 * y[:-1] + d10 * chord * ty[:-1] + d01 * y[1:] + d11 * chord * ty[1:]
+        out += w * norm(dx, dy)
+    return out
 
 
 class _Trace:
@@ -354,7 +381,8 @@ class _Trace:
         self.y = np.array([first[1]])
         self.tx = np.array([first[2]])
         self.ty = np.array([first[3]])
-        self.s = np.array([0.0])
+        self.s = np.array([0.0])  # arc length of the Hermite curve at each node
+        self.chord = np.zeros(0)  # node-to-node chords (the Hermite tangents' scale)
         self.base = 0.0  # arc length dropped from the front (nodes behind the robot)
 
     def extend(self, until: float) -> None:
@@ -373,13 +401,18 @@ class _Trace:
             got.append(node)
         if got:
             arr = np.array(got)
-            x = np.concatenate((self.x, arr[:, 0]))
-            y = np.concatenate((self.y, arr[:, 1]))
-            seg = np.hypot(np.diff(x[len(self.x) - 1 :]), np.diff(y[len(self.y) - 1 :]))
-            self.s = np.concatenate((self.s, self.s[-1] + np.cumsum(seg)))
-            self.x, self.y = x, y
-            self.tx = np.concatenate((self.tx, arr[:, 2]))
-            self.ty = np.concatenate((self.ty, arr[:, 3]))
+            x = np.concatenate((self.x[-1:], arr[:, 0]))
+            y = np.concatenate((self.y[-1:], arr[:, 1]))
+            tx = np.concatenate((self.tx[-1:], arr[:, 2]))
+            ty = np.concatenate((self.ty[-1:], arr[:, 3]))
+            chord = norm(np.diff(x), np.diff(y))
+            arc = _hermite_length(x, y, tx, ty, chord)
+            self.s = np.concatenate((self.s, self.s[-1] + np.cumsum(arc)))
+            self.chord = np.concatenate((self.chord, chord))
+            self.x = np.concatenate((self.x, x[1:]))
+            self.y = np.concatenate((self.y, y[1:]))
+            self.tx = np.concatenate((self.tx, tx[1:]))
+            self.ty = np.concatenate((self.ty, ty[1:]))
 
     def drop_before(self, s: float) -> None:
         """Forget nodes wholly behind arc length ``s`` (memory stays bounded)."""
@@ -388,6 +421,7 @@ class _Trace:
             self.x, self.y = self.x[k:], self.y[k:]
             self.tx, self.ty = self.tx[k:], self.ty[k:]
             self.s = self.s[k:]
+            self.chord = self.chord[k:]
 
     def at(self, s: FloatArray) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
         """Points and unit tangents at arc lengths ``s`` (cubic Hermite between nodes)."""
@@ -396,8 +430,9 @@ class _Trace:
             n = len(s)
             return (np.full(n, self.x[0]), np.full(n, self.y[0]), np.full(n, self.tx[0]),
                     np.full(n, self.ty[0]))  # fmt: skip
-        h = self.s[j + 1] - self.s[j]
-        u = np.clip((s - self.s[j]) / np.where(h > 0, h, 1.0), 0.0, 1.0)
+        arc = self.s[j + 1] - self.s[j]
+        u = np.clip((s - self.s[j]) / np.where(arc > 0, arc, 1.0), 0.0, 1.0)
+        h = self.chord[j]
         u2, u3 = u * u, u * u * u
         h00, h10, h01, h11 = 2 * u3 - 3 * u2 + 1, u3 - 2 * u2 + u, -2 * u3 + 3 * u2, u3 - u2
         x = h00 * self.x[j] + h10 * h * self.tx[j] + h01 * self.x[j + 1] + h11 * h * self.tx[j + 1]
@@ -405,9 +440,9 @@ class _Trace:
         d00, d10, d01, d11 = 6 * u2 - 6 * u, 3 * u2 - 4 * u + 1, -6 * u2 + 6 * u, 3 * u2 - 2 * u
         dx = d00 * self.x[j] / h + d10 * self.tx[j] + d01 * self.x[j + 1] / h + d11 * self.tx[j + 1]
         dy = d00 * self.y[j] / h + d10 * self.ty[j] + d01 * self.y[j + 1] / h + d11 * self.ty[j + 1]
-        norm = np.hypot(dx, dy)
-        norm = np.where(norm > 0, norm, 1.0)
-        return x, y, dx / norm, dy / norm
+        length = norm(dx, dy)
+        length = np.where(length > 0, length, 1.0)
+        return x, y, dx / length, dy / length
 
     def curvature(self, s: FloatArray) -> FloatArray:
         """|dθ/ds| between the nodes around each arc length (for chord → arc)."""
@@ -457,13 +492,17 @@ def _solve_chain(
 
     Each step's 2 × 2 system couples to the step before only through the scalar
     σ_k = 2 d_k · δ_{k−1}, a linear recurrence solved for all k at once.  The
-    gradient is taken once, at the guesses.
+    gradient is taken at the guesses and again every :data:`REFRESH` iterations
+    (guesses far along a long chain can be off by a good part of a step, where
+    the guesses' gradient makes Newton linear and slow).
     """
     x, y = gx.copy(), gy.copy()
     fx, fy = _gradient(curve, x, y)
     ok = False
     scale = max(1.0, float(np.max(np.abs(x))), float(np.max(np.abs(y))))
-    for _ in range(NEWTON_ITERS):
+    for it in range(NEWTON_ITERS):
+        if it and it % REFRESH == 0:
+            fx, fy = _gradient(curve, x, y)
         f = curve.value(x, y)
         xp = np.concatenate(([x0], x[:-1]))
         yp = np.concatenate(([y0], y[:-1]))
@@ -472,7 +511,7 @@ def _solve_chain(
             g = dx * dx + dy * dy - ds * ds
         if not (np.all(np.isfinite(f)) and np.all(np.isfinite(g))):
             return x, y, False
-        grad = np.hypot(fx, fy)
+        grad = norm(fx, fy)
         off = np.abs(f) / np.where(grad > 0, grad, np.inf)
         slack = 1e-12 * ds + 16 * 2.2e-16 * scale
         if np.max(off) <= slack and np.max(np.abs(g)) <= 2 * ds * slack:
@@ -564,9 +603,14 @@ def step_blocks(
     if first and not land_on_end:
         return  # no step at all: the planner says so
     ex, ey = float(tr.x[-1]), float(tr.y[-1])
-    if land_on_end and math.dist((x_c, y_c), (ex, ey)) > 1e-9 * max(ds, 1.0):
+    if land_on_end and math.dist((x_c, y_c), (ex, ey)) > _landing_slack(ds, x_c, y_c, ex, ey):
         bx, by = np.array([x_c, ex]), np.array([y_c, ey])
         yield bx, by, _deviation(curve, bx, by)
+
+
+def _landing_slack(ds: float, *coords: float) -> float:
+    """How near the end the last point may be and no landing step be added."""
+    return 1e-9 * ds + 64 * coordinate_rounding(*coords)
 
 
 def _open_trace(curve: ImplicitCurve, ds: float, direction: int, max_steps: int) -> _Trace:
@@ -627,7 +671,11 @@ def shortened_blocks(
     if es:
         yield np.array(xs), np.array(ys), np.array(es)
     ex, ey = float(tr.x[-1]), float(tr.y[-1])
-    if land_on_end and count and math.dist((x_c, y_c), (ex, ey)) > 1e-9 * max(ds, 1.0):
+    if (
+        land_on_end
+        and count
+        and math.dist((x_c, y_c), (ex, ey)) > _landing_slack(ds, x_c, y_c, ex, ey)
+    ):
         bx, by = np.array([x_c, ex]), np.array([y_c, ey])
         yield bx, by, _deviation(curve, bx, by)
 
@@ -656,7 +704,7 @@ def _check(
     xp = np.concatenate(([x0], x[:-1]))
     yp = np.concatenate(([y0], y[:-1]))
     dx, dy = x - xp, y - yp
-    bad = np.hypot(x - gx, y - gy) > ds / 4
+    bad = norm(x - gx, y - gy) > ds / 4
     bad |= dx * gtx + dy * gty <= 0
     # The tangent at the nodes inside each move, against the move's chord.
     inside = (tr.s > s_c) & (tr.s < s_guess[-1])
@@ -707,7 +755,7 @@ def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray
     """ε of each move x[k] → x[k+1]: the largest distance between the chord and the curve.
 
     Points at a quarter, half and three quarters of each chord are projected onto
-    F = 0 (two Newton steps along the gradient, vectorised); a parabola through
+    F = 0 (Newton steps along the gradient, vectorised); a parabola through
     their three distances gives the largest (exact for a circular arc, whose
     distances there are ¾ε, ε, ¾ε).
     """
@@ -716,14 +764,24 @@ def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray
     cx = (x[:-1, None] + (x[1:] - x[:-1])[:, None] * u[None, :]).ravel()
     cy = (y[:-1, None] + (y[1:] - y[:-1])[:, None] * u[None, :]).ravel()
     px, py = cx, cy
-    for _ in range(2):
+    fx, fy = _gradient(curve, px, py)
+    g2 = fx * fx + fy * fy
+    moved: list[FloatArray] = []
+    for k in range(3):
+        # Newton along the gradient at the chord's points; the second step reuses it
+        # (on a fine plan it then moves by ~ε²κ, far below ε's rounding), and only if
+        # that step was not tiny beside the first does a third take a fresh gradient.
+        if k == 2:
+            if not np.any(moved[1] > 1e-5 * moved[0]):
+                break
+            fx, fy = _gradient(curve, px, py)
+            g2 = fx * fx + fy * fy
         f = curve.value(px, py)
-        fx, fy = _gradient(curve, px, py)
-        g2 = fx * fx + fy * fy
         with np.errstate(all="ignore"):
             step = np.where(g2 > 0, f / g2, 0.0)
+        moved.append(np.abs(step) * np.sqrt(g2))
         px, py = px - step * fx, py - step * fy
-    d = np.hypot(px - cx, py - cy).reshape(n, 3)
+    d = norm(px - cx, py - cy).reshape(n, 3)
     d0, d1, d2 = d[:, 0], d[:, 1], d[:, 2]
     denom = d0 - 2 * d1 + d2
     with np.errstate(all="ignore"):

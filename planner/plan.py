@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Generator, Iterator
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -31,9 +31,9 @@ from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
 from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from planner.implicit import project, shortened_blocks, step_blocks
-from planner.regular import check_regular
+from planner.regular import LARGEST, check_regular
 from planner.rotation import Carry, reduce_deg, schedule
-from planner.stepping import Path, arc_table, chain_blocks, march
+from planner.stepping import Path, chain_blocks, coordinate_rounding, march, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -64,6 +64,8 @@ def _check_inputs(
             raise PlanError(f"{name} must be finite, got {value}")
     if ds <= 0:
         raise PlanError(f"the step Δs must be > 0, got {ds}")
+    if ds > LARGEST:
+        raise PlanError(f"the step Δs must be at most {LARGEST:g} (Δs² must fit float64), got {ds}")
     if direction not in (1, -1):
         raise PlanError(
             f"the direction D must be 1 (x increases) or -1 (x decreases), got {direction!r}"
@@ -93,15 +95,24 @@ def _path_of(curve: Curve, direction: int) -> Path:
 
 
 def _deviation_param(path: Path, t: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
-    """ε of each move between consecutive step points of a p(t) curve."""
+    """ε of each move between consecutive step points of a p(t) curve.
+
+    The curve at EPS_SAMPLES − 2 points strictly inside each move (its ends are
+    the chord's own), the distance of each to the chord, and a parabola through
+    the largest and its neighbours for the peak, taken once more on the curve.
+    """
     n = len(t) - 1
     if n <= 0:
         return np.zeros(0)
     u = np.linspace(0.0, 1.0, EPS_SAMPLES)
-    ts = t[:-1, None] + (t[1:] - t[:-1])[:, None] * u[None, :]
+    dt = t[1:] - t[:-1]
+    ts = t[:-1, None] + dt[:, None] * u[None, 1:-1]
     sx, sy = path.point(ts.ravel())
-    sx, sy = sx.reshape(n, -1), sy.reshape(n, -1)
-    d = _seg_distance(sx, sy, x[:-1, None], y[:-1, None], x[1:, None], y[1:, None])
+    ax, ay = x[:-1], y[:-1]
+    vx, vy = x[1:] - ax, y[1:] - ay
+    inner = _chord_distance(sx.reshape(n, -1), sy.reshape(n, -1), ax, ay, vx, vy)
+    d = np.zeros((n, EPS_SAMPLES))
+    d[:, 1:-1] = inner
     k = np.clip(np.argmax(d, axis=1), 1, EPS_SAMPLES - 2)
     rows = np.arange(n)
     d0, d1, d2 = d[rows, k - 1], d[rows, k], d[rows, k + 1]
@@ -110,11 +121,38 @@ def _deviation_param(path: Path, t: FloatArray, x: FloatArray, y: FloatArray) ->
         shift = np.where(denom < 0, 0.5 * (d0 - d2) / denom, 0.0)
     shift = np.clip(np.nan_to_num(shift), -1.0, 1.0)
     u_star = u[k] + shift * (u[1] - u[0])
-    t_star = t[:-1] + (t[1:] - t[:-1]) * u_star
-    px, py = path.point(t_star)
-    d_star = _seg_distance(px, py, x[:-1], y[:-1], x[1:], y[1:])
-    best: FloatArray = np.maximum(d.max(axis=1), np.nan_to_num(d_star))
+    px, py = path.point(t[:-1] + dt * u_star)
+    d_star = _seg_distance(px, py, ax, ay, x[1:], y[1:])
+    best: FloatArray = np.maximum(d1, np.nan_to_num(d_star))
     return best
+
+
+def _chord_distance(
+    px: FloatArray, py: FloatArray, ax: FloatArray, ay: FloatArray, vx: FloatArray, vy: FloatArray
+) -> FloatArray:
+    """Distance from rows of points p to the segments a → a + v, one segment per row.
+
+    The perpendicular distance |v × (p − a)| / |v| where p projects inside its
+    segment (every sample of a smooth, short move); the distance to the nearer
+    end elsewhere.
+    """
+    qx = px - ax[:, None]
+    qy = py - ay[:, None]
+    ll = vx * vx + vy * vy
+    dot = qx * vx[:, None]
+    dot += qy * vy[:, None]
+    cross = qx * vy[:, None]
+    cross -= qy * vx[:, None]
+    with np.errstate(all="ignore"):
+        out: FloatArray = np.abs(cross) * (1.0 / np.sqrt(ll))[:, None]
+    outside = (dot < 0) | (dot > ll[:, None]) | ~(ll > 0)[:, None]
+    if outside.any():
+        rows = np.nonzero(outside.any(axis=1))[0]
+        out[rows] = _seg_distance(
+            px[rows], py[rows], ax[rows, None], ay[rows, None],
+            (ax + vx)[rows, None], (ay + vy)[rows, None],
+        )  # fmt: skip
+    return out
 
 
 def _seg_distance(
@@ -125,7 +163,7 @@ def _seg_distance(
     ll = vx * vx + vy * vy
     with np.errstate(all="ignore"):
         u = np.clip(((px - ax) * vx + (py - ay) * vy) / np.where(ll > 0, ll, 1.0), 0.0, 1.0)
-    out: FloatArray = np.hypot(ax + u * vx - px, ay + u * vy - py)
+    out: FloatArray = norm(ax + u * vx - px, ay + u * vy - py)
     return out
 
 
@@ -135,7 +173,7 @@ def _deviation_polyline(nx: FloatArray, ny: FloatArray, x: FloatArray, y: FloatA
     if n <= 0:
         return np.zeros(0)
     # Which move owns each trace node: nodes run in travel order, as do the step points.
-    node_s = np.concatenate(([0.0], np.cumsum(np.hypot(np.diff(nx), np.diff(ny)))))
+    node_s = np.concatenate(([0.0], np.cumsum(norm(np.diff(nx), np.diff(ny)))))
     near = np.empty(len(x), dtype=np.int64)
     j = 0
     for i in range(len(x)):  # step points are sparse beside the trace: cheap
@@ -222,7 +260,8 @@ def _param_points(
         t_p, x_p, y_p = t, x, y
     if land_on_end:
         ex, ey = path.at(path.t1)
-        if math.dist((float(x_p[-1]), float(y_p[-1])), (ex, ey)) > 1e-9 * max(ds, 1.0):
+        last = (float(x_p[-1]), float(y_p[-1]))
+        if math.dist(last, (ex, ey)) > 1e-9 * ds + 64 * coordinate_rounding(*last, ex, ey):
             tt = np.array([t_p[-1], path.t1])
             xx, yy = np.array([x_p[-1], ex]), np.array([y_p[-1], ey])
             yield xx, yy, _deviation_param(path, tt, xx, yy)
@@ -287,6 +326,7 @@ def plan_blocks(
 ) -> Generator[Plan, None, None]:
     """The plan of :func:`plan`, as consecutive blocks of ``block`` events (the last shorter).
 
+    The keywords are :func:`plan`'s (see there), with their defaults.
     The inputs and the curve are checked before this returns (a
     :class:`PlanError` then); a problem met further along the path (a point
     where the curve stops being finite between the checks' samples, too many
@@ -323,11 +363,10 @@ def plan_blocks(
             )  # fmt: skip
     else:
         path = _path_of(curve, direction)
-        check_regular(path, ds)
-        _, _, _, s = arc_table(path, 4097)
-        if s[-1] / ds > max_steps:
+        length = check_regular(path, ds)
+        if length / ds > max_steps:
             raise PlanError(
-                f"the path is {s[-1]:.6g} long: about {s[-1] / ds:.3g} steps of Δs = {ds}, "
+                f"the path is {length:.6g} long: about {length / ds:.3g} steps of Δs = {ds}, "
                 f"more than the bound of {max_steps}; use a larger Δs or raise max_steps"
             )
         steps = (
@@ -352,46 +391,37 @@ def plan_blocks(
     return _reslice(events(), block)
 
 
-def plan(
-    curve: Curve,
-    *,
-    alpha_deg: float = 120.0,
-    ds: float = 1.0,
-    actuators: int = 3,
-    direction: int = 1,
-    land_on_end: bool = False,
-    max_error: float | None = None,
-    angle_tol_deg: float = ANGLE_TOL_DEG,
-    max_steps: int = MAX_STEPS,
-) -> Plan:
-    """Plan the robot's steps along ``curve``.
+class PlanOptions(TypedDict, total=False):
+    """The keywords of :func:`plan` (and of :func:`plan_blocks`, which also takes ``block``)."""
+
+    alpha_deg: float
+    ds: float
+    actuators: int
+    direction: int
+    land_on_end: bool
+    max_error: float | None
+    angle_tol_deg: float
+    max_steps: int
+
+
+def plan(curve: Curve, **options: Unpack[PlanOptions]) -> Plan:
+    """Plan the robot's steps along ``curve``: the blocks of :func:`plan_blocks`, joined.
 
     ``alpha_deg`` (α): actuator 1's axis to the x axis at the start, degrees
-    (any finite value: it is reduced exactly modulo 360°); ``ds`` (Δs): the
-    step, in the curve's units; ``actuators`` (c): β = 360°/c;
-    ``direction`` (D): 1 — x increases, −1 — x decreases (for parametric curves
-    the parameter's range sets the way; for implicit ones D picks the way at the
-    start unless the curve has an orientation).  The run stops as the paper's
-    does — before a step whose intersection would pass the end — unless
-    ``land_on_end``, which adds a shorter last step onto the end point.
-    ``max_error`` shortens any step whose chord would deviate from the curve by
-    more than that.  Raises :class:`PlanError` for anything that cannot be planned.
-    The whole plan in memory: :func:`plan_blocks` streams it.
+    (any finite value: it is reduced exactly modulo 360°; default 120); ``ds``
+    (Δs): the step, in the curve's units (default 1); ``actuators`` (c): β =
+    360°/c (default 3); ``direction`` (D): 1 — x increases, −1 — x decreases
+    (for parametric curves the parameter's range sets the way; for implicit
+    ones D picks the way at the start unless the curve has an orientation).
+    The run stops as the paper's does — before a step whose intersection would
+    pass the end — unless ``land_on_end``, which adds a shorter last step onto
+    the end point.  ``max_error`` shortens any step whose chord would deviate
+    from the curve by more than that.  ``angle_tol_deg``: turns at or below it
+    are not made; ``max_steps``: the bound on the number of steps.  Raises
+    :class:`PlanError` for anything that cannot be planned.  The whole plan in
+    memory: :func:`plan_blocks` streams it.
     """
-    blocks = list(
-        plan_blocks(
-            curve,
-            alpha_deg=alpha_deg,
-            ds=ds,
-            actuators=actuators,
-            direction=direction,
-            land_on_end=land_on_end,
-            max_error=max_error,
-            angle_tol_deg=angle_tol_deg,
-            max_steps=max_steps,
-            block=BLOCK,
-        )
-    )
+    blocks = list(plan_blocks(curve, **options))
     return blocks[0] if len(blocks) == 1 else Plan.concat(blocks)
 
 
@@ -467,7 +497,7 @@ def _assemble(
     alpha[rot_row] = sched.alpha_deg[turned]
 
     actuator[move_row] = sched.actuator
-    ds_col[move_row] = np.hypot(dx, dy)
+    ds_col[move_row] = norm(dx, dy)
     x[move_row] = px[1:]
     y[move_row] = py[1:]
     alpha[move_row] = sched.alpha_deg

@@ -19,7 +19,7 @@ import numpy as np
 import numpy.typing as npt
 
 from planner.errors import PlanError
-from planner.stepping import Path
+from planner.stepping import Path, norm
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -33,8 +33,14 @@ def _where(path: Path, t: float) -> str:
     return f"x = {t:.6g}" if path.explicit else f"t = {t:.6g}"
 
 
-def check_regular(path: Path, ds: float) -> None:
-    """Raise :class:`PlanError` naming where ``path`` is not finite, continuous or smooth."""
+LARGEST = 1e150  # the largest coordinate (its square and sums of squares stay finite)
+
+
+def check_regular(path: Path, ds: float) -> float:
+    """Raise :class:`PlanError` naming where ``path`` is not finite, continuous or smooth.
+
+    Returns the path's length as its sample's chords add up (a little short of the arc).
+    """
     t = np.linspace(path.t0, path.t1, GRID)
     x, y = path.point(t)
     finite = np.isfinite(x) & np.isfinite(y)
@@ -45,12 +51,23 @@ def check_regular(path: Path, ds: float) -> None:
             f"(x = {x[k]:.6g}, y = {y[k]:.6g}){path.not_finite(float(t[k]))}; the robot needs "
             f"a defined path from start to end"
         )
-    _check_jumps(path, t, x, y, ds)
+    size = np.maximum(np.abs(x), np.abs(y))
+    if float(size.max()) > LARGEST:
+        k = int(np.argmax(size > LARGEST))  # the first sample beyond
+        raise PlanError(
+            f"the curve reaches ({x[k]:.6g}, {y[k]:.6g}) at {_where(path, float(t[k]))}: "
+            f"coordinates beyond {LARGEST:g} overflow float64 when squared (the step's circle "
+            f"equation); scale the curve and Δs down"
+        )
+    length = _check_jumps(path, t, x, y, ds)
     _check_kinks(path, t, x, y)
+    return length
 
 
-def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: float) -> None:
-    chord = np.hypot(np.diff(x), np.diff(y))
+def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: float) -> float:
+    """Refuse a jump; the sum of the sample's chords (the path's length) otherwise."""
+    chord = norm(np.diff(x), np.diff(y))
+    length = float(np.sum(chord))
     # On a continuous curve neighbouring chords of an even sample are alike; a
     # chord well above a neighbour may hide a jump.
     # (Against the smaller neighbour: a jump met by a sample point splits in two.)
@@ -58,7 +75,7 @@ def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: fl
     after = np.concatenate((chord[1:], chord[-1:]))
     candidates = np.nonzero(chord > 1.5 * np.minimum(before, after))[0]
     if len(candidates) == 0:
-        return
+        return length
     a, b = t[candidates].copy(), t[candidates + 1].copy()
     xa, ya = x[candidates].copy(), y[candidates].copy()
     xb, yb = x[candidates + 1].copy(), y[candidates + 1].copy()
@@ -76,7 +93,8 @@ def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: fl
             f"the curve is not finite near {_where(path, float(a[k]))}"
             + path.not_finite(float(a[k]))
         )
-    jumps = final > np.maximum(1e-3 * ds, 1e-9 * np.maximum(1.0, np.abs(ya)))
+    size = max(float(np.max(np.abs(x))), float(np.max(np.abs(y))), 1e-300)  # the curve's scale
+    jumps = final > np.maximum(1e-3 * ds, 1e-9 * np.maximum(size, np.abs(ya)))
     jumps &= final > 0.25 * start_chord
     if jumps.any():
         k = int(np.argmax(jumps))
@@ -85,6 +103,7 @@ def _check_jumps(path: Path, t: FloatArray, x: FloatArray, y: FloatArray, ds: fl
             f"{final[k]:.6g} there, from ({xa[k]:.6g}, {ya[k]:.6g}) to ({xb[k]:.6g}, {yb[k]:.6g}), "
             f"which no step of Δs = {ds} can follow along the curve"
         )
+    return length
 
 
 def _turning(x: FloatArray, y: FloatArray) -> FloatArray:

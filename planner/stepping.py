@@ -41,8 +41,24 @@ PointFn = Callable[[FloatArray], tuple[FloatArray, FloatArray]]
 SUBSTEPS = 16  # sub-steps per Δs when marching: a crossing shorter than Δs/16 is missed
 CHUNK = 4096  # steps solved at once by the chain solver
 GRID_PER_STEP = 8  # dense-sample points per step for the chain's checks
+COARSE = 8  # the window's first pass (arc length only) is this many times sparser
 NEWTON_ITERS = 12
 REL_TOL = 1e-12  # |chord − Δs| / Δs at convergence
+
+
+def norm(dx: FloatArray, dy: FloatArray) -> FloatArray:
+    """√(dx² + dy²) elementwise: np.hypot's value to a rounding, 2.5–15× faster here.
+
+    The squares are summed directly; where they would overflow or underflow
+    (a length beyond 1e150 or below 1e-150) np.hypot takes over.
+    """
+    with np.errstate(over="ignore", under="ignore"):
+        out: FloatArray = np.sqrt(dx * dx + dy * dy)
+    odd = ~((out > 1e-150) & (out < 1e150))
+    if odd.any():
+        dx, dy = np.broadcast_arrays(dx, dy)
+        out[odd] = np.hypot(dx[odd], dy[odd])
+    return out
 
 
 def sign(v: float) -> int:
@@ -70,6 +86,11 @@ class Path:
         return f"; {why}" if why else ""
 
     @property
+    def t_scale(self) -> float:
+        """The size of the parameter's range: what a tolerance in t is relative to."""
+        return max(abs(self.t0), abs(self.t1), abs(self.t1 - self.t0)) or 1.0
+
+    @property
     def sgn(self) -> int:
         return 1 if self.t1 > self.t0 else -1
 
@@ -85,8 +106,14 @@ class Path:
         return np.clip(t, lo, hi)
 
 
-def _brent(g: Callable[[float], float], a: float, b: float, ga: float, gb: float) -> float:
-    """Brent's root finder on a bracket [a, b] with g(a)·g(b) ≤ 0."""
+def _brent(
+    g: Callable[[float], float], a: float, b: float, ga: float, gb: float, floor: float
+) -> float:
+    """Brent's root finder on a bracket [a, b] with g(a)·g(b) ≤ 0.
+
+    Converged within two roundings of b, or ``floor`` (the rounding of the
+    path's parameter range: no absolute tolerance, the curve sets the scale).
+    """
     if ga == 0.0:
         return a
     if gb == 0.0:
@@ -100,7 +127,7 @@ def _brent(g: Callable[[float], float], a: float, b: float, ga: float, gb: float
         if abs(gc) < abs(gb):
             a, b, c = b, c, b
             ga, gb, gc = gb, gc, gb
-        tol = 2.0 * 2.2e-16 * abs(b) + 1e-15
+        tol = 2.0 * 2.2e-16 * abs(b) + floor
         m = 0.5 * (c - b)
         if abs(m) <= tol or gb == 0.0:
             return b
@@ -146,6 +173,8 @@ def march(
     """
     xi, yi = path.at(t_i) if centre is None else centre
     sgn = path.sgn
+    rounding = coordinate_rounding(xi, yi)  # of the coordinates here
+    t_floor = 2.2e-16 * path.t_scale  # of the parameter
 
     def g(t: float) -> float:
         x, y = path.at(t)
@@ -161,7 +190,7 @@ def march(
             d_y = sign(y_f - yi) if math.isfinite(y_f) else 0
         # |x_{i+1} − x_i| ≤ Δs: no intersection lies further than x_f (a hair
         # beyond, for a flat curve whose root is x_f itself, up to rounding).
-        x_far = x_f + sgn * 1e-9 * ds
+        x_far = x_f + sgn * (1e-9 * ds + 64 * rounding)
         t_stop = x_far if (x_far - path.t1) * sgn < 0 else path.t1
 
     # Step size in t: about Δs/SUBSTEPS of arc, from the local speed.
@@ -185,18 +214,17 @@ def march(
                 + path.not_finite(float(ts[bad]))
             )
         xa, ya = path.at(t_a)
-        seg = np.hypot(
-            np.diff(np.concatenate(([xa], xs))),
-            np.diff(np.concatenate(([ya], ys))),
-        )
-        if seg.max() > ds / 4 and h > 1e-12 * max(1.0, abs(t_a)):
+        seg = norm(np.diff(np.concatenate(([xa], xs))), np.diff(np.concatenate(([ya], ys))))
+        if seg.max() > ds / 4 and h > 1e-12 * max(path.t_scale, abs(t_a)):
             h /= 8.0  # too coarse to see a crossing here: walk finer
             continue
         gs = (xs - xi) ** 2 + (ys - yi) ** 2 - ds * ds
         prev = np.concatenate(([g_a], gs[:-1]))
         starts = np.concatenate(([t_a], ts[:-1]))
         for k in np.nonzero((prev < 0) != (gs < 0))[0].tolist():
-            t_root = _brent(g, float(starts[k]), float(ts[k]), float(prev[k]), float(gs[k]))
+            t_root = _brent(
+                g, float(starts[k]), float(ts[k]), float(prev[k]), float(gs[k]), t_floor
+            )
             x, y = path.at(t_root)
             if not path.ahead(t_root, t_i):
                 continue
@@ -208,7 +236,7 @@ def march(
         t_a, g_a = float(ts[-1]), float(gs[-1])
         if seg.max() < ds / (4 * SUBSTEPS):
             h *= 2.0
-    if not roots and abs(g_a) <= 1e-10 * ds * ds and path.ahead(t_a, t_i):
+    if not roots and abs(g_a) <= 2 * ds * (5e-11 * ds + 64 * rounding) and path.ahead(t_a, t_i):
         # The circle meets the path at the very end of the range (a flat piece
         # ending at x_f, or a step landing on the end): a root, up to rounding.
         x, y = path.at(t_a)
@@ -219,37 +247,26 @@ def march(
 def _substep(path: Path, t: float, ds: float) -> float:
     """A step in t that moves about Δs/SUBSTEPS along the curve near t."""
     span = abs(path.t1 - path.t0)
-    probe = max(1e-9 * max(1.0, abs(t)), min(span, ds) * 1e-3)
+    probe = max(1e-9 * max(abs(t), path.t_scale), min(span, ds) * 1e-3)
     x0, y0 = path.at(t)
     t2 = t + path.sgn * probe
     x1, y1 = path.at(t2)
     speed = math.hypot(x1 - x0, y1 - y0) / probe
     if not math.isfinite(speed) or speed <= 0:
         return probe
-    return max(min(ds / SUBSTEPS / speed, span / 4), 1e-12 * max(1.0, abs(t)))
-
-
-def arc_table(path: Path, n: int) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
-    """t, x, y and cumulative chord length s on n points equally spaced in arc length.
-
-    Two passes: equal steps in t, then resampled at equal arc length.
-    """
-    t = np.linspace(path.t0, path.t1, n)
-    x, y = path.point(t)
-    s = _cumulative(x, y)
-    if s[-1] > 0:
-        t = np.interp(np.linspace(0.0, s[-1], n), s, t)
-        t[0], t[-1] = path.t0, path.t1
-        x, y = path.point(t)
-        s = _cumulative(x, y)
-    return t, x, y, s
+    return max(min(ds / SUBSTEPS / speed, span / 4), 1e-12 * max(abs(t), path.t_scale))
 
 
 def _cumulative(x: FloatArray, y: FloatArray) -> FloatArray:
     s = np.empty(len(x))
     s[0] = 0.0
-    np.cumsum(np.hypot(np.diff(x), np.diff(y)), out=s[1:])
+    np.cumsum(norm(x[1:] - x[:-1], y[1:] - y[:-1]), out=s[1:])
     return s
+
+
+def coordinate_rounding(*values: float) -> float:
+    """The rounding of coordinates of these sizes: 2⁻⁵² of the largest (at least of 1e-300)."""
+    return 2.2e-16 * max(*(abs(v) for v in values), 1e-300)
 
 
 def _ulp(x: FloatArray, y: FloatArray) -> float:
@@ -271,6 +288,9 @@ class _Window:
 def _window(path: Path, t_c: float, length: float, n: int, rate: float) -> tuple[_Window, float]:
     """``length`` of arc ahead of t_c (or less, at the end) on n points; and t per unit arc.
 
+    A coarse pass in equal steps of t finds how far the arc reaches; the window's
+    points are then placed at equal arc length from it.
+
     ``rate`` (t per unit of arc) guesses how far in t that length reaches; it is
     corrected while the window grows, and returned for the next window.
     """
@@ -281,8 +301,9 @@ def _window(path: Path, t_c: float, length: float, n: int, rate: float) -> tuple
         span = min(far, want)
         to_end = span >= far
         t_hi = path.t1 if to_end else t_c + sgn * span
-        # Near the end, fewer points for the shorter rest (as densely as a full window).
-        t = np.linspace(t_c, t_hi, max(17, min(n, int(n * span / want) + 2)))
+        # A coarse pass (COARSE times sparser) measures the arc; near the end, fewer
+        # points for the shorter rest (as densely as a full window).
+        t = np.linspace(t_c, t_hi, max(17, min(n, int(n * span / want) + 2) // COARSE))
         x, y = path.point(t)
         s = _cumulative(x, y)
         if not np.isfinite(s[-1]):
@@ -369,13 +390,14 @@ def chain_blocks(
     t_c = path.t0
     sgn = path.sgn
     rate = _initial_rate(path, ds)
+    careful: list[tuple[float, float, float]] = []
     while True:
         if count > max_steps:
             raise too_many_steps(max_steps)
         want = CHUNK + 2
         win, rate = _window(path, t_c, want * ds * 1.05, GRID_PER_STEP * want + 1, rate)
         length = float(win.s[-1])
-        k_fast = min(CHUNK, int(length / ds) - 2) if win.to_end else CHUNK
+        k_fast = min(CHUNK, int(length / ds) - 1) if win.to_end else CHUNK
         good = 0
         if k_fast >= 4 and np.isfinite(length):
             guess = np.interp(ds * np.arange(1, k_fast + 1), win.s, win.t)
@@ -385,26 +407,40 @@ def chain_blocks(
             if converged:
                 good = _check_chain(path, t_c, t_k, x_k, y_k, win, ds, paper_rule)
                 if good:
+                    if careful:
+                        yield _points(careful)
+                        careful = []
                     yield t_k[:good], x_k[:good], y_k[:good]
                     t_c = float(t_k[good - 1])
                     count += good
         if good == k_fast and k_fast >= 4:
             continue
-        # One careful step (a point that failed its checks, or the path's end).
+        # One careful step (a point that failed its checks, or the path's end); the
+        # careful steps in a row go out as one block.
         nxt = march(path, t_c, ds, paper_rule=paper_rule)
-        if nxt is None:
+        if nxt is None or (nxt[0] - t_c) * sgn <= 0:
             break
-        t_n, x_n, y_n = nxt
-        if (t_n - t_c) * sgn <= 0:
-            break
-        yield np.array([t_n]), np.array([x_n]), np.array([y_n])
-        t_c = t_n
+        careful.append(nxt)
+        t_c = nxt[0]
         count += 1
+        if len(careful) >= CHUNK:
+            yield _points(careful)
+            careful = []
+    if careful:
+        yield _points(careful)
+
+
+def _points(
+    steps: list[tuple[float, float, float]],
+) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """(t, x, y) columns of a list of step points."""
+    a = np.array(steps, dtype=np.float64).reshape(-1, 3)
+    return a[:, 0].copy(), a[:, 1].copy(), a[:, 2].copy()
 
 
 def _initial_rate(path: Path, ds: float) -> float:
     """t per unit of arc near the start (a first guess for the windows)."""
-    probe = max(1e-9 * max(1.0, abs(path.t0)), min(abs(path.t1 - path.t0), ds) * 1e-3)
+    probe = max(1e-9 * max(abs(path.t0), path.t_scale), min(abs(path.t1 - path.t0), ds) * 1e-3)
     x0, y0 = path.at(path.t0)
     x1, y1 = path.at(path.t0 + path.sgn * probe)
     moved = math.hypot(x1 - x0, y1 - y0)
@@ -445,9 +481,9 @@ def _check_chain(
     y_prev = np.concatenate(([y_start], y[:-1]))
     t_prev = np.concatenate(([t_start], t[:-1]))
     slack = 1e-9 * ds + 64 * _ulp(x, y)
-    bad = (t - t_prev) * sgn <= 0  # ahead
-    bad |= (t - path.t1) * sgn > 0  # within the path
-    chord = np.hypot(x - x_prev, y - y_prev)
+    not_ahead = (t - t_prev) * sgn <= 0
+    bad = not_ahead | ((t - path.t1) * sgn > 0)  # ahead, within the path
+    chord = norm(x - x_prev, y - y_prev)
     bad |= np.abs(chord - ds) > slack
     if path.explicit:
         bad |= np.abs(x - x_prev) > ds + slack
@@ -455,16 +491,23 @@ def _check_chain(
             y_f = path.point(x_prev + sgn * ds)[1]
             bad |= (y_f - y_prev >= 0) != (y - y_prev >= 0)
     # No earlier crossing: every dense-sample point strictly inside a step lies
-    # inside that step's circle.
-    order = t * sgn
-    step = np.searchsorted(order, win.t * sgn, side="left")
-    inside = step < len(t)
-    step = np.minimum(step, len(t) - 1)
-    strictly = inside & ((win.t - t_prev[step]) * sgn > 0) & ((t[step] - win.t) * sgn > 0)
-    dist2 = (win.x - x_prev[step]) ** 2 + (win.y - y_prev[step]) ** 2
+    # inside that step's circle.  Up to the first point that is not ahead the points
+    # run in travel order, as the samples do: the step of each sample is how many
+    # points lie before it, counted by a histogram of where the points fall among
+    # the samples; the samples of the steps are then a prefix of the window's.
+    ordered = int(np.argmax(not_ahead)) if not_ahead.any() else len(t)
+    w_order = win.t if sgn > 0 else -win.t
+    where = np.searchsorted(w_order, t[:ordered] * sgn, side="right")
+    step = np.cumsum(np.bincount(where, minlength=len(win.t) + 1)[: len(win.t)])
+    m = int(np.searchsorted(step, ordered, side="left"))  # samples within the steps
+    k = step[:m]
+    wt = win.t[:m]
+    # Strictly inside: after its step's start (t_start for the first) and before its end.
+    strictly = (wt != t[k]) & (wt != t_start)
+    dist2 = (win.x[:m] - x_prev[k]) ** 2 + (win.y[:m] - y_prev[k]) ** 2
     escaped = strictly & (dist2 > (ds + slack) ** 2)
     if escaped.any():
-        bad[np.unique(step[escaped])] = True
+        bad[np.unique(k[escaped])] = True
     if not bad.any():
         return len(t)
     return int(np.argmax(bad))

@@ -7,9 +7,14 @@ The plan is written as it is made, block by block, so the first lines come at
 once and a plan of any length needs no more memory than one block.  CSV and
 JSON lines are formatted by pyarrow, a whole block at a time; floats are written
 in the shortest form that reads back to the same float64 (always with a '.' or an
-exponent, so a JSON reader sees a float).  The table's column widths are those of
-the first block (later, wider values push their row).  A problem met further
-along the path ends the output with one line on stderr and exit code 2.
+exponent, so a JSON reader sees a float).  The table is written without holding
+the plan, so its column widths are decided before the last rows exist: i from
+the bound on the number of events, θ, α and ε from their formats' largest
+values, and x, y from the first block together with the curve's extent (an
+explicit or parametric curve is sampled before planning; an implicit one is
+not — it would need its trace).  A later value wider still pushes its row.  A
+problem met further along the path ends the output with one line on stderr
+and exit code 2.
 """
 
 from __future__ import annotations
@@ -18,12 +23,13 @@ import argparse
 import math
 import sys
 from collections.abc import Iterable
+from concurrent.futures import Executor, ThreadPoolExecutor
 from typing import Any, TextIO
 
 import numpy as np
 
-from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args
-from planner import FIELDS, Plan
+from piezoviz.options.curve import add_curve_arguments, curve_from_args, plan_blocks_from_args
+from planner import FIELDS, Curve, ImplicitCurve, Plan
 from planner.events import DIRECTIONS, KIND_ROTATE, KINDS
 
 Blocks = Plan | Iterable[Plan]
@@ -40,15 +46,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    blocks = plan_blocks_from_args(args)
+    curve = curve_from_args(args)
+    blocks = plan_blocks_from_args(args, curve=curve)
     out = sys.stdout
     if args.format == "jsonl":
         write_jsonl(blocks, out)
     elif args.format == "csv":
         write_csv(blocks, out)
     else:
-        write_table(blocks, out)
+        write_table(blocks, out, extent=extent(curve), max_events=2 * args.max_steps + 2)
     return 0
+
+
+def extent(curve: Curve, n: int = 4097) -> tuple[float, float, float, float] | None:
+    """(x min, x max, y min, y max) of a curve sampled at n points, 1 % wider; None for an
+    implicit curve (only its trace would tell) or where the sample is not finite."""
+    if isinstance(curve, ImplicitCurve):
+        return None
+    x, y = curve.sample(n)
+    if not (np.all(np.isfinite(x)) and np.all(np.isfinite(y))):
+        return None
+    (x0, x1), (y0, y1) = (float(x.min()), float(x.max())), (float(y.min()), float(y.max()))
+    pad_x, pad_y = 0.01 * max(x1 - x0, abs(x0), abs(x1)), 0.01 * max(y1 - y0, abs(y0), abs(y1))
+    return x0 - pad_x, x1 + pad_x, y0 - pad_y, y1 + pad_y
 
 
 def _blocks(p: Blocks) -> Iterable[Plan]:
@@ -71,20 +91,33 @@ def _floats(values: np.ndarray) -> Any:
     """float64 → shortest round-trip text that a JSON reader takes for a float.
 
     pyarrow writes 0.0 as "0" and 120.0 as "120" (an integer to JSON): +0.0
-    becomes "0.0", and the few other whole values take Python's repr.
+    becomes "0.0", and the few other whole values take Python's repr.  Only
+    the values that differ from the row before, and are not +0.0, are
+    formatted; the others take their text (a plan repeats x, y and α from row
+    to row, and θ, Δs and ε are 0 on half the rows).
     """
     import pyarrow as pa
     import pyarrow.compute as pc
 
-    text = pc.cast(pa.array(values), pa.string())
-    zero = (values == 0) & ~np.signbit(values)
-    if zero.any():
-        text = pc.if_else(pa.array(zero), pa.scalar("0.0"), text)
-    whole = (values == np.trunc(values)) & ~zero
+    values = np.ascontiguousarray(values, dtype=np.float64)
+    bits = values.view(np.int64)
+    zero = bits == 0  # +0.0 only (-0.0 is formatted)
+    fresh = np.empty(len(values), dtype=np.bool_)
+    fresh[:1] = True
+    np.not_equal(bits[1:], bits[:-1], out=fresh[1:])
+    fresh &= ~zero
+    picked = values[fresh]
+    text = pc.cast(pa.array(picked), pa.string())
+    whole = picked == np.trunc(picked)
     if whole.any():
-        fixed = [repr(v) for v in values[whole].tolist()]
+        fixed = [repr(v) for v in picked[whole].tolist()]
         text = pc.replace_with_mask(text, pa.array(whole), pa.array(fixed, pa.string()))
-    return text
+    if len(picked) == len(values):
+        return text
+    table = pa.concat_arrays([pa.array(["0.0"], pa.string()), text])
+    codes = np.cumsum(fresh, dtype=np.int32)
+    codes[zero] = 0
+    return table.take(pa.array(codes))
 
 
 def _ints(values: np.ndarray) -> Any:
@@ -102,6 +135,7 @@ def _pick(names: list[str | None], codes: np.ndarray) -> Any:
 
 def _write_rows(
     out: TextIO,
+    pool: Executor,
     block: Plan,
     kinds: list[str | None],
     directions: list[str | None],
@@ -109,15 +143,24 @@ def _write_rows(
     end: str,
 ) -> None:
     """One line per event: separators[k] before column k, ``end`` after the last (pyarrow)."""
-    import pyarrow.compute as pc
 
+    # The float columns are most of the work, and pyarrow formats without the GIL:
+    # two threads format them side by side.
+    floats = pool.map(_floats, [getattr(block, name) for name in FIELDS[4:]])
     cols = [
         _ints(block.seq),
         _pick(kinds, block.kind),
         _ints(block.actuator),
         _pick(directions, block.direction),
-        *(_floats(getattr(block, name)) for name in FIELDS[4:]),
+        *floats,
     ]
+    _join_and_write(out, cols, separators, end)
+
+
+def _join_and_write(out: TextIO, cols: list[Any], separators: list[str], end: str) -> None:
+    """Rows of text columns: separators[k] before column k, ``end`` after the last."""
+    import pyarrow.compute as pc
+
     pieces: list[Any] = []
     for sep, col in zip(separators, cols, strict=True):
         pieces += [sep, col] if sep else [col]
@@ -133,9 +176,10 @@ def write_jsonl(p: Blocks, out: TextIO) -> None:
     kinds: list[str | None] = [f'"{k}"' for k in KINDS]
     directions: list[str | None] = ["null" if d is None else f'"{d}"' for d in DIRECTIONS]
     keys = [("{" if i == 0 else ", ") + f'"{name}": ' for i, name in enumerate(FIELDS)]
-    for block in _blocks(p):
-        if len(block):
-            _write_rows(out, block, kinds, directions, keys, "}\n")
+    with ThreadPoolExecutor(2, thread_name_prefix="piezoviz-format") as pool:
+        for block in _blocks(p):
+            if len(block):
+                _write_rows(out, pool, block, kinds, directions, keys, "}\n")
 
 
 def write_csv(p: Blocks, out: TextIO) -> None:
@@ -144,9 +188,10 @@ def write_csv(p: Blocks, out: TextIO) -> None:
     out.flush()
     directions: list[str | None] = ["" if d is None else d for d in DIRECTIONS]
     separators = ["", *([","] * (len(FIELDS) - 1))]
-    for block in _blocks(p):
-        if len(block):
-            _write_rows(out, block, list(KINDS), directions, separators, "\n")
+    with ThreadPoolExecutor(2, thread_name_prefix="piezoviz-format") as pool:
+        for block in _blocks(p):
+            if len(block):
+                _write_rows(out, pool, block, list(KINDS), directions, separators, "\n")
 
 
 class _Summary:
@@ -214,59 +259,98 @@ def _cells(p: Plan, rows: np.ndarray) -> list[tuple[str, ...]]:
     return out
 
 
-def _widths(p: Plan) -> list[int]:
-    """Column widths from a block: its first rows and those with the extreme values."""
+def _widths(
+    p: Plan, extent: tuple[float, float, float, float] | None, max_events: int | None
+) -> list[int]:
+    """Column widths: those of the block's first rows and extreme values, widened to
+    what later blocks can hold (see the module's docstring)."""
     probe = [np.arange(min(len(p), 4096))]
     for column in (p.theta_deg, p.ds, p.x, p.y, p.alpha_deg, p.error):
         probe.append(np.array([np.argmin(column), np.argmax(column)]))
     probe.append(np.array([len(p) - 1]))
     rows = _cells(p, np.unique(np.concatenate(probe)))
-    return [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(HEADER)]
+    w = [max(len(h), *(len(r[i]) for r in rows)) for i, h in enumerate(HEADER)]
+    if max_events is None:
+        return w  # the whole plan is in this block
+    w[0] = max(w[0], len(str(max_events)))
+    w[2] = max(w[2], len(NAMES[2]))  # any later turn may be counterclockwise
+    w[3] = max(w[3], len("360.000000"))  # θ < 360°
+    w[4] = max(w[4], len(f"{2 * math.pi:.6f}"))  # θ in rad; a move's Δs is the block's
+    w[7] = max(w[7], len("359.9999"))  # α in [0°, 360°)
+    w[8] = max(w[8], len("1.23e-05"))  # ε, %.3g
+    if extent is not None:
+        x0, x1, y0, y1 = extent
+        w[5] = max(w[5], *(len(f"{v:.6f}") for v in (x0, x1)))
+        w[6] = max(w[6], *(len(f"{v:.6f}") for v in (y0, y1)))
+    return w
 
 
-def write_table(p: Blocks, out: TextIO) -> None:
+def write_table(
+    p: Blocks,
+    out: TextIO,
+    *,
+    extent: tuple[float, float, float, float] | None = None,
+    max_events: int = 10**8,
+) -> None:
     """The paper's Table 1 columns (i, j, rotation direction, θ_min °, Δs or θ rad, x, y), α, ε.
 
-    One %-format per row; the column widths are the first block's (with room for
-    10⁸ events when more blocks may follow); a later, wider value pushes its row.
+    A whole :class:`Plan` is sized on itself; blocks are sized on the first one
+    widened to ``max_events`` events, the formats' largest θ, α and ε and the
+    curve's ``extent`` (:func:`extent`) if known; a later, wider value pushes
+    its row.  Each distinct value is formatted once (:func:`_fixed`), the cells
+    padded and joined by pyarrow.
     """
+    import pyarrow as pa
+    import pyarrow.compute as pc
+
     total = _Summary()
-    rot = mov = ""
+    w: list[int] = []
     for block in _blocks(p):
         if len(block) == 0:
             continue
         total.add(block)
-        if not rot:
-            w = _widths(block)
-            if not isinstance(p, Plan):
-                w[0] = max(w[0], 8)  # more blocks may follow: room for 10⁸ events
-            head = "  ".join(f"%{n}s" for n in w) % HEADER
-            out.write(head + "\n")
-            tail = f"%{w[5]}.6f  %{w[6]}.6f  %{w[7]}.4f  %{w[8]}.3g\n"
-            rot = f"%{w[0]}d  %{w[1]}s  %{w[2]}s  %{w[3]}.6f  %{w[4]}.6f  " + tail
-            mov = f"%{w[0]}d  %{w[1]}d  %{w[2]}s  %{w[3]}s  %{w[4]}.6g  " + tail
-        every = _every(block.actuators)
-        text = "".join(
-            [
-                rot % (i, every, NAMES[d], th, rad, x, y, a, e)
-                if k == KIND_ROTATE
-                else mov % (i, j, "0", "0", ds, x, y, a, e)
-                for i, k, j, d, th, rad, ds, x, y, a, e in zip(
-                    (block.seq + 1).tolist(),
-                    block.kind.tolist(),
-                    block.actuator.tolist(),
-                    block.direction.tolist(),
-                    block.theta_deg.tolist(),
-                    np.radians(block.theta_deg).tolist(),
-                    block.ds.tolist(),
-                    block.x.tolist(),
-                    block.y.tolist(),
-                    block.alpha_deg.tolist(),
-                    block.error.tolist(),
-                    strict=True,
-                )
-            ]
-        )
-        out.write(text)
-        out.flush()
+        if not w:
+            w = _widths(block, extent, None if isinstance(p, Plan) else max_events)
+            out.write("  ".join(f"%{n}s" for n in w) % HEADER + "\n")
+        rot = block.kind == KIND_ROTATE
+        rot_a = pa.array(rot)
+        theta = block.theta_deg
+        cells = [
+            _ints(block.seq + 1),
+            pc.if_else(rot_a, pa.scalar(_every(block.actuators)), _ints(block.actuator)),
+            _pick(list(NAMES), np.where(rot, block.direction, 0)),
+            _fixed(theta, "%.6f", rot, "0"),
+            pc.if_else(
+                rot_a, _fixed(np.radians(theta), "%.6f", rot), _fixed(block.ds, "%.6g", ~rot)
+            ),
+            _fixed(block.x, "%.6f"),
+            _fixed(block.y, "%.6f"),
+            _fixed(block.alpha_deg, "%.4f"),
+            _fixed(block.error, "%.3g", ~rot, "0"),  # 0 on a turn: "%.3g" % 0.0
+        ]
+        padded = [pc.utf8_lpad(c, width=n, padding=" ") for c, n in zip(cells, w, strict=True)]
+        _join_and_write(out, padded, ["", *(["  "] * (len(padded) - 1))], "\n")
     out.write(total.line() + "\n")
+
+
+def _fixed(values: np.ndarray, spec: str, rows: np.ndarray | None = None, fill: str = "") -> Any:
+    """``spec % v`` for the values of ``rows`` (a mask; all if None), ``fill`` elsewhere.
+
+    Each value that differs from the one before it is formatted once (as :func:`_floats`).
+    """
+    import pyarrow as pa
+
+    picked = np.ascontiguousarray(values if rows is None else values[rows], dtype=np.float64)
+    bits = picked.view(np.int64)
+    fresh = np.empty(len(picked), dtype=np.bool_)
+    fresh[:1] = True
+    np.not_equal(bits[1:], bits[:-1], out=fresh[1:])
+    text = pa.array([spec % v for v in picked[fresh].tolist()], pa.string())
+    if rows is None and len(text) == len(values):
+        return text
+    codes = np.cumsum(fresh, dtype=np.int32)  # 1-based: 0 is the fill
+    if rows is None:
+        return text.take(pa.array(codes - 1))
+    every = np.zeros(len(values), dtype=np.int32)
+    every[rows] = codes
+    return pa.concat_arrays([pa.array([fill], pa.string()), text]).take(pa.array(every))
