@@ -16,7 +16,7 @@ import threading
 import time
 from abc import ABC, abstractmethod
 from collections import deque
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from types import TracebackType
 from typing import Any, Final, Generic, Self, TypeVar
 
@@ -43,6 +43,10 @@ T = TypeVar("T")
 
 #: What a receive queue holds by default (messages or payloads).
 RECEIVE_QUEUE: Final = 65536
+#: Bytes of payload a lossy (monitor's) receive queue holds by default: ~0.5 s of the
+#: wire at 300 k steps/s.  A monitor's memory is bounded by bytes, not by messages (a
+#: message may carry one ack or 64 steps).
+LOSSY_BYTES: Final = 8 * 2**20
 
 
 class Inbox(Generic[T]):
@@ -51,13 +55,25 @@ class Inbox(Generic[T]):
     ``lossy``: when full, :meth:`put` drops the new item and counts it in
     :attr:`dropped` (a monitor: the wire's senders never wait for it); else it
     waits for room (a board or planner: flow control, nothing lost).
-    :attr:`high_water` is the most items it ever held.
+    ``max_bytes`` (with ``size``, an item's bytes) also bounds a lossy inbox by
+    the bytes it holds.  :attr:`high_water` is the most items it ever held.
     """
 
-    def __init__(self, capacity: int = RECEIVE_QUEUE, *, lossy: bool = False) -> None:
+    def __init__(
+        self,
+        capacity: int = RECEIVE_QUEUE,
+        *,
+        lossy: bool = False,
+        max_bytes: int | None = None,
+        size: Callable[[T], int] | None = None,
+    ) -> None:
         if capacity < 1:
             raise ValueError(f"an inbox holds at least one item, not {capacity}")
+        if max_bytes is not None and (max_bytes < 1 or size is None or not lossy):
+            raise ValueError("a byte bound needs max_bytes >= 1, a size function and lossy")
         self.capacity, self.lossy = capacity, lossy
+        self.max_bytes, self._size = max_bytes, size
+        self.bytes = 0  # held now (with max_bytes)
         self._items: deque[T] = deque()
         self._urgent: deque[T] = deque()
         self._ready = threading.Condition(threading.Lock())
@@ -81,6 +97,12 @@ class Inbox(Generic[T]):
                     self._ready.wait(0.1)
                 if self._closed:
                     return False
+                if self._size is not None and self.max_bytes is not None:
+                    n = self._size(item)
+                    if self.bytes + n > self.max_bytes and self._items:
+                        self.dropped += 1
+                        return False
+                    self.bytes += n
                 self._items.append(item)
             self.high_water = max(self.high_water, len(self._items) + len(self._urgent))
             self._ready.notify_all()
@@ -97,6 +119,8 @@ class Inbox(Generic[T]):
                 item = self._urgent.popleft()
             elif self._items:
                 item = self._items.popleft()
+                if self._size is not None:
+                    self.bytes -= self._size(item)
             else:
                 return None
             self._ready.notify_all()

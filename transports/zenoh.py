@@ -44,7 +44,8 @@ thread without the GIL), moved by one thread per subscriber into a bounded
 :class:`~transports.base.Inbox` of as many and decoded by the receiving thread.
 A board's or planner's inbox, when full, makes the mover wait (and zenoh, in
 turn, the sender: flow control, nothing lost); a monitor's drops what does not
-fit and counts it (``counts()["dropped"]``), so that nothing on the bench ever
+fit and counts it (``counts()["dropped"]``), and holds at most
+:data:`~transports.base.LOSSY_BYTES` of payloads, so that nothing on the bench ever
 waits for a monitor and its memory stays bounded.  A Stop is moved into the
 inbox's urgent lane: it is received before anything already queued.
 Publishers are declared once per key and reused.
@@ -79,7 +80,14 @@ from typing import Any, Final, Literal
 
 import zenoh
 
-from transports.base import BoardConflictError, Inbox, RoleLike, Transport, TransportError
+from transports.base import (
+    LOSSY_BYTES,
+    BoardConflictError,
+    Inbox,
+    RoleLike,
+    Transport,
+    TransportError,
+)
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
 from transports.messages import (
     Ack,
@@ -133,6 +141,12 @@ _LISTENS: Final[dict[str, tuple[str, ...]]] = {
     "planner": (ACK, TELEMETRY),
     "monitor": (STOP, STEP, ACK, TELEMETRY, RUN),
 }
+
+
+def _payload_bytes(item: tuple[str, bytes]) -> int:
+    """What a received sample costs in the inbox: its payload and key, and ~200 bytes of
+    Python objects around them."""
+    return len(item[1]) + len(item[0]) + 200
 
 
 def encoding() -> zenoh.Encoding:
@@ -266,7 +280,13 @@ class ZenohTransport(Transport):
         self._encoding = encoding()
         if queue_size < 1:
             raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
-        self._inbox: Inbox[tuple[str, bytes]] = Inbox(queue_size, lossy=self.role == Role.MONITOR)
+        lossy = self.role == Role.MONITOR
+        self._inbox: Inbox[tuple[str, bytes]] = Inbox(
+            queue_size,
+            lossy=lossy,
+            max_bytes=LOSSY_BYTES if lossy else None,
+            size=_payload_bytes if lossy else None,
+        )
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None
