@@ -15,16 +15,29 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Iterator, Mapping
+from dataclasses import dataclass
 from typing import Any, Final
 
 import numpy as np
 
-from planner import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
+from planner import (
+    Curve,
+    ExplicitCurve,
+    ImplicitCurve,
+    ParametricCurve,
+    Plan,
+    PlanError,
+    plan,
+    plan_blocks,
+)
 from transports.fingerprint import plan_fingerprint
 from transports.messages import RunInfo
 
 #: The largest plan a monitor plans again (the planner's own default bound).
 MAX_EVENTS: Final = 20_000_000
+#: Events per block of a plan planned again in blocks (:func:`replan_blocks`).
+WINDOW_BLOCK: Final = 16_384
 
 
 def run_info(p: Plan, run_id: int, fingerprint: int | None = None) -> RunInfo:
@@ -82,9 +95,9 @@ def curve_of(described: Any) -> Curve | None:
     return None
 
 
-def replan(info: RunInfo) -> tuple[Plan, Curve] | None:
-    """The plan ``info`` announces, planned again, and its curve; None when it cannot be
-    (an undescribed curve, inputs the announcement lacks) or comes out another plan."""
+def _inputs(info: RunInfo) -> tuple[Curve, dict[str, Any]] | None:
+    """The curve and the planner's keyword arguments ``info`` announces (None: it cannot
+    say them: an undescribed curve, inputs missing or of the wrong type)."""
     props = properties_of(info)
     curve = curve_of(props.get("curve"))
     if curve is None:
@@ -93,20 +106,63 @@ def replan(info: RunInfo) -> tuple[Plan, Curve] | None:
     events = props.get("events")
     bound = min(events, MAX_EVENTS) if isinstance(events, int) and events > 0 else MAX_EVENTS
     try:
-        again = plan(
-            curve,
-            alpha_deg=float(props["alpha_deg"]),
-            ds=float(props["ds"]),
-            actuators=int(props["actuators"]),
-            direction=int(props["direction"]),
-            land_on_end=bool(props.get("land_on_end", False)),
-            max_error=None if max_error is None else float(max_error),
-            max_steps=bound,
-        )
-    except (PlanError, KeyError, TypeError, ValueError, OverflowError):
+        return curve, {
+            "alpha_deg": float(props["alpha_deg"]),
+            "ds": float(props["ds"]),
+            "actuators": int(props["actuators"]),
+            "direction": int(props["direction"]),
+            "land_on_end": bool(props.get("land_on_end", False)),
+            "max_error": None if max_error is None else float(max_error),
+            "max_steps": bound,
+        }
+    except (KeyError, TypeError, ValueError, OverflowError):
+        return None
+
+
+def replan(info: RunInfo) -> tuple[Plan, Curve] | None:
+    """The plan ``info`` announces, planned again, and its curve; None when it cannot be
+    (an undescribed curve, inputs the announcement lacks) or comes out another plan."""
+    inputs = _inputs(info)
+    if inputs is None:
+        return None
+    curve, kwargs = inputs
+    try:
+        again = plan(curve, **kwargs)
+    except (PlanError, TypeError, ValueError, OverflowError):
         return None
     if plan_fingerprint(again) != info.fingerprint:
         return None
     if not all(math.isfinite(v) for v in again.final_pose()):
         return None
     return again, curve
+
+
+@dataclass(frozen=True)
+class Replanned:
+    """An announced plan to be planned again in blocks as it is needed (never whole): its
+    curve, what it says of itself (``meta``: the run's own plan's, ``events``, c, the
+    ``fingerprint`` to check), and its ``blocks``."""
+
+    curve: Curve
+    meta: Mapping[str, Any]
+    events: int
+    actuators: int
+    fingerprint: int
+    blocks: Iterator[Plan]
+
+
+def replan_blocks(info: RunInfo) -> Replanned | None:
+    """:func:`replan` in blocks: the announced plan's inputs checked now, its blocks planned
+    as they are pulled, its fingerprint to be checked against theirs (see
+    :class:`~piezoviz.viz.planwindow.PlanWindow`); None when it cannot be planned again."""
+    inputs = _inputs(info)
+    props = properties_of(info)
+    events = props.pop("events", None)
+    if inputs is None or not isinstance(events, int) or events < 1:
+        return None
+    curve, kwargs = inputs
+    try:
+        blocks = plan_blocks(curve, **kwargs, block=WINDOW_BLOCK)
+    except (PlanError, TypeError, ValueError, OverflowError):
+        return None
+    return Replanned(curve, props, events, int(kwargs["actuators"]), info.fingerprint, blocks)

@@ -26,10 +26,12 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final
 
+import numpy as np
 import rerun as rr
 
-from piezoviz.runinfo import replan
+from piezoviz.runinfo import replan_blocks
 from piezoviz.viz.blueprint import default_blueprint
+from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import LIVE_INTERVAL, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
@@ -164,8 +166,13 @@ class Monitor:
 
     def _announced(self, bench: str, state: _Bench, info: RunInfo) -> None:
         """A run announced itself: plan it again, and record it as the run's own recording
-        does (its properties, the planned ε, the curve); else say why not and go on."""
-        planned = replan(info)
+        does (its properties, the planned ε, the curve); else say why not and go on.
+
+        The plan is pulled in blocks as the board executes it (a :class:`PlanWindow`: a
+        few blocks held, never the whole plan, and the wire is not kept waiting meanwhile);
+        its fingerprint is checked once the last block is pulled.
+        """
+        planned = replan_blocks(info)
         if planned is None:
             state.recorder.note(
                 f"run 0x{info.run:08x}: its announcement does not plan again to the same plan "
@@ -173,24 +180,32 @@ class Monitor:
                 "WARN",
             )
             return
-        plan, curve = planned
         # The announcement travels on a key of its own: the run's first steps may have come
         # first.  The planned recorder takes over from the one that logged them.
         previous = state.recorder
         previous.hand_over()  # what it holds ahead is this plan's: the new one logs it
         previous.close()
-        state.recorder = Recorder.for_plan(
+        state.recorder = Recorder.for_run(
             self.stream,
-            plan,
-            curve=curve,
+            meta=planned.meta,
+            events=planned.events,
+            actuators=planned.actuators,
+            points=(np.empty(0), np.empty(0)),  # drawn as the plan is pulled
+            curve=planned.curve,
             prefix=self.prefix(bench),
             transport=self.transport.name,
             interval=self.interval,
             on_warning=self.on_warning,
         )
         state.recorder.take_over(previous)
-        state.recorder.start_live(plan)
-        state.recorder.note(f"run 0x{info.run:08x}: {len(plan)} events planned")
+        window = PlanWindow(
+            planned.blocks,
+            events=planned.events,
+            actuators=planned.actuators,
+            fingerprint=planned.fingerprint,
+        )
+        state.recorder.start_live(window)
+        state.recorder.note(f"run 0x{info.run:08x}: {planned.events} events planned")
 
     def tick(self, now: float | None = None) -> None:
         """Housekeeping: boards gone silent are offline; flush now and then."""

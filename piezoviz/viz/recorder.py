@@ -63,17 +63,20 @@ from msgspec.structs import astuple
 
 from piezoviz import __version__
 from piezoviz.viz import scene
+from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
 from planner.curves import Curve
 from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
 from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Telemetry
 
-#: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
-BLOCK_ROWS: Final = 65_536
+#: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).  Measured
+#: on a 1 M-event plan to a file: 8,192-row blocks hold ~25 MB above idle and log ~300 k
+#: rows/s; 65,536-row blocks ~100 MB, and are slower.
+BLOCK_ROWS: Final = 8_192
 #: Rows per ``send_columns`` call of live steps (bounds the temporaries of a backlog).
 LIVE_BLOCK_ROWS: Final = 16_384
 #: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
-FLUSH_ROWS: Final = 4 * BLOCK_ROWS
+FLUSH_ROWS: Final = BLOCK_ROWS
 #: Seconds between two live batches when a viewer watches (an ack reaches it within ~tens of ms).
 LIVE_INTERVAL: Final = 0.01
 #: Seconds between two live batches when only a file records.  rerun's file sink keeps
@@ -87,10 +90,17 @@ MAX_REPORTS: Final = 256
 CURVE_SAMPLES: Final = 10_000
 #: Points of the path ahead drawn at most (thinned evenly beyond that).
 AHEAD_POINTS: Final = 512
-#: Steps ahead of execution a monitor keeps at most (a planner's window is 4,096);
-#: beyond, the oldest go to the step record undrawn, with a warning (a monitor that hears
-#: the acks far behind the steps, or not at all).
-MAX_AHEAD: Final = 262_144
+#: Steps ahead of execution a monitor keeps at most (a planner's window is 4,096; 72 bytes
+#: a step: 4.5 MiB); beyond, the oldest go to the step record undrawn, with a warning (a
+#: monitor that hears the acks far behind the steps, or not at all).
+MAX_AHEAD: Final = 65_536
+#: Bytes of wire steps heard and not yet taken by the live thread (72 a step) a recorder
+#: holds at most: a recorder that falls further behind lets the oldest go, a recorded gap
+#: (a warning, and the executed steps never heard are counted as missed).
+MAX_BACKLOG_BYTES: Final = 4 * 2**20
+#: Executed steps a recorder with the plan draws at most in one batch: a recorder further
+#: behind puts the oldest in the step record only, without their scene (a warning).
+MAX_LAG: Final = 65_536
 #: Seconds a monitor waits for a step it has not heard after its ack before calling it a
 #: gap: steps and acks travel on different keys, and either may arrive first.
 GAP_GRACE: Final = 1.0
@@ -153,7 +163,7 @@ class Recorder:
             xs, ys = (np.asarray(a, dtype=np.float64) for a in curve_xy)
             self._distance = PolylineDistance(xs, ys)
             self._shape = RobotShape.for_path(xs, ys, ds, actuators)
-        self._plan: Plan | None = None
+        self._plan: Plan | PlanWindow | None = None
         #: The run being logged (the first run id heard; 0 in the record when unknown).
         self.run_id: int | None = None
         self._lock = threading.Lock()  # guards the buffers
@@ -161,6 +171,8 @@ class Recorder:
         self._telemetry: list[Telemetry] = []
         self._acks: list[Ack] = []
         self._steps: list[FloatArray] = []  # wire steps as (n, 9) rows of Step's fields
+        self._steps_bytes = 0  # what they hold (bounded by MAX_BACKLOG_BYTES)
+        self._let_go: list[tuple[int, int, int]] = []  # batches let go: (first, last, steps)
         self._ahead: list[FloatArray] = []  # fresh wire steps not executed yet (no plan)
         self._ahead_rows = 0
         self._first_heard: int | None = None  # the first step heard on the wire
@@ -173,6 +185,8 @@ class Recorder:
         self._board_time = False  # a telemetry gave the board's own time
         self._texts: list[tuple[int, float, str, str]] = []
         self._acked = -1  # highest seq acknowledged (cumulative)
+        self._catch_up = -1  # executed before this recorder took over: to log (take_over)
+        self._blocks_pulled = 0  # of a PlanWindow
         self._seen = -1  # highest seq of a step seen on the wire
         self._resent = 0
         self._resends_dirty = False
@@ -187,6 +201,14 @@ class Recorder:
         self.missed = 0
         #: Steps recorded without their scene (heard too far ahead of their acks).
         self.spilled = 0
+        #: Wire steps let go unread (the recorder behind by more than MAX_BACKLOG_BYTES).
+        self.let_go = 0
+        #: Executed steps recorded without their scene (the recorder behind by MAX_LAG).
+        self.behind = 0
+        self._behind_new = 0
+        self._behind_warned_at = -float("inf")
+        self._let_go_new = (0, 2**63, -1)  # not warned of yet: (steps, first, last)
+        self._let_go_warned_at = -float("inf")
         self._spilled: list[npt.NDArray[np.int64]] = []  # their seqs, until acknowledged
         self._thread: threading.Thread | None = None
         self._stop = threading.Event()
@@ -212,12 +234,48 @@ class Recorder:
         Without ``curve`` the plan's own points stand for the curve (the
         tracking error is then the distance from the chords).
         """
-        meta = dict(plan.meta or {})
-        curve_xy = curve.sample(CURVE_SAMPLES) if curve is not None else plan.points()
+        return cls.for_run(
+            stream,
+            meta=dict(plan.meta or {}),
+            events=len(plan),
+            actuators=plan.actuators,
+            points=plan.points(),
+            first_alpha_deg=float(plan.alpha_deg[0]) if len(plan) else 0.0,
+            curve=curve,
+            prefix=prefix,
+            transport=transport,
+            speed=speed,
+            turn_rate=turn_rate,
+            interval=interval,
+            on_warning=on_warning,
+        )
+
+    @classmethod
+    def for_run(
+        cls,
+        stream: rr.RecordingStream,
+        *,
+        meta: Mapping[str, Any],
+        events: int,
+        actuators: int,
+        points: tuple[FloatArray, FloatArray],
+        first_alpha_deg: float = 0.0,
+        curve: Curve | None = None,
+        prefix: str = "",
+        transport: str = "none",
+        speed: float = scene.NOMINAL_SPEED,
+        turn_rate: float = scene.NOMINAL_TURN_RATE,
+        interval: float = LIVE_INTERVAL,
+        on_warning: Callable[[str], None] | None = None,
+    ) -> Recorder:
+        """:meth:`for_plan` from what a plan says of itself (its ``meta``, its length, c,
+        the robot's centres ``points``), for a plan not held whole (a :class:`PlanWindow`)."""
+        meta = dict(meta)
+        curve_xy = curve.sample(CURVE_SAMPLES) if curve is not None else points
         recorder = cls(
             stream,
             prefix=prefix,
-            actuators=plan.actuators,
+            actuators=actuators,
             curve_xy=curve_xy,
             ds=float(meta.get("ds", 1.0)),
             interval=interval,
@@ -225,7 +283,7 @@ class Recorder:
             turn_rate=turn_rate,
             on_warning=on_warning,
         )
-        recorder.log_planned_path(plan)
+        recorder.log_planned_path(points)
         described = meta.get("curve")
         if isinstance(described, Mapping):
             text = str(described.get("curve", described))
@@ -234,11 +292,11 @@ class Recorder:
             text = str(described) if described is not None else "unknown"
             extra = {}
         extra.update({k: v for k, v in meta.items() if k not in _RUN_KEYS and v is not None})
-        extra["events"] = len(plan)  # what a complete run acknowledges (review: "incomplete")
+        extra["events"] = events  # what a complete run acknowledges (review: "incomplete")
         recorder.log_properties(
             curve=text,
-            actuators=plan.actuators,
-            alpha_deg=float(meta.get("alpha_deg", plan.alpha_deg[0] if len(plan) else 0.0)),
+            actuators=actuators,
+            alpha_deg=float(meta.get("alpha_deg", first_alpha_deg)),
             ds=float(meta.get("ds", 0.0)),
             direction=int(meta.get("direction", 1)),
             transport=transport,
@@ -246,9 +304,10 @@ class Recorder:
         )
         return recorder
 
-    def log_planned_path(self, plan: Plan) -> None:
-        """The plan's straight moves, the chords of the curve, as one static line strip."""
-        x, y = plan.points()
+    def log_planned_path(self, points: Plan | tuple[FloatArray, FloatArray]) -> None:
+        """The plan's straight moves, the chords of the curve, as one static line strip
+        (``points``: a plan, or its robot's centres)."""
+        x, y = points.points() if isinstance(points, Plan) else points
         self.stream.log(
             self.path(scene.PLAN_PATH),
             rr.LineStrips2D(
@@ -561,14 +620,18 @@ class Recorder:
         )
 
     # -- live ------------------------------------------------------------------
-    def start_live(self, plan: Plan | None = None) -> None:
+    def start_live(self, plan: Plan | PlanWindow | None = None) -> None:
         """Start the live batches; ``plan``, when known, gives θ and ε per acked step.
 
         The plan's whole series go to ``plan/`` on the ``plan_step`` timeline at
-        once; ``step`` and ``bench_time`` get each step as the board executes it.
+        once (a :class:`PlanWindow`'s block by block, as it pulls them); ``step``
+        and ``bench_time`` get each step as the board executes it.
         """
         self._plan = plan
-        if plan is not None and len(plan):
+        if isinstance(plan, PlanWindow):
+            plan.on_block = self._on_block
+            self._ahead_dirty = True
+        elif plan is not None and len(plan):
             for start in range(0, len(plan), BLOCK_ROWS):
                 stop = min(start + BLOCK_ROWS, len(plan))
                 seq = np.arange(start, stop, dtype=np.int64)
@@ -579,6 +642,25 @@ class Recorder:
                 target=self._run, name=f"piezoviz-recorder-{self.prefix or 'root'}", daemon=True
             )
             self._thread.start()
+
+    def _on_block(self, block: Plan) -> None:
+        """A block of a :class:`PlanWindow` pulled: its series, the planned path so far (after
+        1, 2, 4, ... blocks and the last: a static strip is sent whole each time), and, at
+        the end, whether it is the plan announced."""
+        window = self._plan
+        assert isinstance(window, PlanWindow)
+        for start in range(0, len(block), BLOCK_ROWS):
+            part = block.slice(start, start + BLOCK_ROWS)
+            self._log_plan_series(part.seq, part)
+        self._blocks_pulled += 1
+        if window.finished or self._blocks_pulled & (self._blocks_pulled - 1) == 0:
+            self.log_planned_path(window.path())
+        if window.verified is False:
+            why = window.problem or "its fingerprint is another"
+            self._warn(
+                f"the run's plan, planned again by this monitor, is not the plan announced "
+                f"({why}): ε and the planned path of this recording are not the run's"
+            )
 
     def observe(self, msg: Message) -> None:
         """Take one bench message (the bench's observer callback); cheap, thread-safe."""
@@ -591,8 +673,14 @@ class Recorder:
                 self._acks.append(msg)
             elif isinstance(msg, Steps):
                 # Compact at once: a backlog (steps arriving faster than rerun takes them)
-                # holds 72 bytes a step, not a few hundred of Python objects.
-                self._steps.append(_step_rows(msg.steps))
+                # holds 72 bytes a step, not a few hundred of Python objects; bounded.
+                rows = _step_rows(msg.steps)
+                self._steps.append(rows)
+                self._steps_bytes += rows.nbytes
+                while self._steps_bytes > MAX_BACKLOG_BYTES and len(self._steps) > 1:
+                    old = self._steps.pop(0)
+                    self._steps_bytes -= old.nbytes
+                    self._let_go.append((int(old[0, 0]), int(old[-1, 0]), len(old)))
             elif isinstance(msg, Reject):
                 self._texts.append(
                     (
@@ -637,12 +725,16 @@ class Recorder:
 
     def take_over(self, previous: Recorder) -> None:
         """Continue the run ``previous`` (closed) was recording: the run id, the steps it saw
-        on the wire and the resends it counted.  Acks are not taken over: the next one logs
-        every event up to it again, from this recorder's plan (the last logged row wins)."""
+        on the wire, the resends it counted, the board's time and pose.  The events it saw
+        executed are logged again, from this recorder's plan, in the next batch (the last
+        logged row wins)."""
         with self._lock:
             self.run_id = previous.run_id
             self._seen = previous._seen
             self._resent = previous._resent
+            self._last_time, self._board_time = previous._last_time, previous._board_time
+            self._last_pose = previous._last_pose
+            self._catch_up = previous._acked
 
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
@@ -676,10 +768,17 @@ class Recorder:
         with self._lock:
             telemetry, self._telemetry = self._telemetry, []
             acks, self._acks = self._acks, []
-            steps, self._steps = self._steps, []
+            steps, self._steps, self._steps_bytes = self._steps, [], 0
+            let_go, self._let_go = self._let_go, []
             resends_dirty = self._resends_dirty
             self._resends_dirty = False
             ranges, self._resent_ranges = self._resent_ranges, []
+        if self._catch_up > self._acked and self._plan is not None:
+            lo, self._acked = self._acked + 1, self._catch_up
+            self._log_executed(lo, self._acked)
+        self._catch_up = -1
+        if let_go:
+            self._report_let_go(let_go)
         if steps:
             self._take_wire_steps(steps)
         if telemetry:
@@ -708,6 +807,26 @@ class Recorder:
                 _seq_time(seq_t, t_t),
                 rr.TextLog.columns(text=list(lines), level=list(levels)),
             )
+
+    def _report_let_go(self, batches: list[tuple[int, int, int]], *, final: bool = False) -> None:
+        """Wire steps let go unread: counted, and a warning at most every
+        :data:`GAP_WARN_EVERY` s (a gap: those the board executes are counted as not heard,
+        and drawn from its reports)."""
+        count = sum(n for _, _, n in batches)
+        self.let_go += count
+        new = self._let_go_new
+        if batches:
+            first, last = min(a for a, _, _ in batches), max(b for _, b, _ in batches)
+            new = (new[0] + count, min(new[1], first), max(new[2], last))
+        now = time.monotonic()
+        if new[0] and (final or now - self._let_go_warned_at >= GAP_WARN_EVERY):
+            self._let_go_warned_at = now
+            self._warn(
+                f"the monitor fell behind: let go {new[0]:,} step(s) heard on the wire "
+                f"(#{new[1]}-#{new[2]}; {self.let_go:,} in all) rather than hold them"
+            )
+            new = (0, 2**63, -1)
+        self._let_go_new = new
 
     def _log_resent_steps(self, again: npt.NDArray[np.int64]) -> None:
         """A record per step sent again, at the step being executed (a resend is of steps
@@ -831,11 +950,22 @@ class Recorder:
         """Log the steps ``lo..top`` the board has just executed (acknowledged)."""
         if self._plan is not None:
             hi = min(top + 1, len(self._plan))
+            # Fallen behind by more than MAX_LAG steps: the oldest go to the step record only.
+            scened = max(lo, hi - MAX_LAG)
             for start in range(lo, hi, BLOCK_ROWS):
                 stop = min(start + BLOCK_ROWS, hi)
+                cut = min(max(scened, start), stop)
                 rows = self._plan.slice(start, stop)
-                seq = np.arange(start, stop, dtype=np.int64)
-                self._log_steps(seq, rows, self._executed_times(rows), pose=False)
+                if cut > start:
+                    self._log_behind(
+                        np.arange(start, cut, dtype=np.int64), rows.slice(0, cut - start)
+                    )
+                if stop > cut:
+                    rest = rows.slice(cut - start)
+                    seq = np.arange(cut, stop, dtype=np.int64)
+                    self._log_steps(seq, rest, self._executed_times(rest), pose=False)
+                if isinstance(self._plan, PlanWindow):
+                    self._plan.release(stop)
             if hi > lo:
                 self._ahead_dirty = True
             return
@@ -856,6 +986,25 @@ class Recorder:
             self._spilled = [later_spilled] if len(later_spilled) else []
         # Whether a step of lo..top was never heard is known only after a grace period.
         self._pending.append((time.monotonic() + GAP_GRACE, lo, top, heard))
+
+    def _log_behind(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
+        """Executed steps the recorder is too far behind to draw: to the step record only
+        (a review counts them), counted in :attr:`behind`, with a warning."""
+        self._log_record(seq, rows, self._executed_times(rows))
+        self.steps_logged += len(seq)
+        self._behind_new += len(seq)
+        self.behind += len(seq)
+        self._warn_behind()
+
+    def _warn_behind(self, *, final: bool = False) -> None:
+        now = time.monotonic()
+        if self._behind_new and (final or now - self._behind_warned_at >= GAP_WARN_EVERY):
+            self._behind_warned_at = now
+            self._warn(
+                f"the monitor fell behind: {self._behind_new:,} executed step(s) recorded "
+                f"without their scene ({self.behind:,} in all); they are in the step record"
+            )
+            self._behind_new = 0
 
     def _record_unexecuted(self) -> None:
         """At the end: steps heard but never acknowledged go to the step record (not drawn),
@@ -1053,6 +1202,8 @@ class Recorder:
             self._thread = None
         with self._flush_lock:
             self._flush_live()
+            self._warn_behind(final=True)
+            self._report_let_go([], final=True)
             self._check_gaps(final=True)
             self._record_unexecuted()
             if self.spilled:
