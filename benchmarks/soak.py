@@ -1,6 +1,6 @@
 """Soak: ~1,000,000 steps through each transport, board, planner and monitor in separate processes.
 
-``python benchmarks/soak.py [--steps-ds DS] [--transport zenoh can] [--no-monitor]``
+``python benchmarks/soak.py [--ds DS] [--transport zenoh can] [--no-monitor] [--window N]``
 
 zenoh: ``piezoviz board --listen A``, ``piezoviz monitor --zenoh-listen B --zenoh-connect
 A --save soak.rrd`` and ``piezoviz run --board external --connect A --connect B``: three
@@ -14,8 +14,10 @@ Printed per transport: steps, throughput, step→ack latency p50/p99, resends (f
 planner's summary), what the board executed (duplicates, rejects), what the monitor
 heard, and each process's resident memory (psutil): idle before the run, when the run is
 10 % through (past the warm-up of buffers and caches) and 98 % through, with the growth
-between (the goal: < 10 %), beside its peak.  ``--ds 1e-4`` makes a
-short run (~185k events).
+between (the goal: < 10 %), beside its peak; and what the monitor said it missed (its
+warnings: gaps, steps let go, steps recorded without their scene).  ``--ds 1e-4`` makes
+a short run (~185k events); ``--window N`` (the planner's) slows the run (e.g. 512:
+~100 k steps/s here).
 """
 
 from __future__ import annotations
@@ -166,7 +168,9 @@ def wires(transport: str, tmp: Path, started: list[Proc]) -> tuple[list[str], li
     return can, can, can
 
 
-def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, object]:
+def soak(
+    transport: str, ds: float, monitor: bool, timeout: float, window: int | None = None
+) -> dict[str, object]:
     n = len(plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=ds))
     tmp = Path(tempfile.mkdtemp(prefix="piezoviz-soak-"))
     state = tmp / "board.state"
@@ -200,6 +204,7 @@ def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, 
                 *CURVE,
                 "--ds",
                 repr(ds),
+                *(["--window", str(window)] if window else []),
                 *planner_wire,
             ],
         )
@@ -245,6 +250,11 @@ def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, 
     if found := re.search(r"heard (\d+) messages", monitor_out):
         figures["monitor_messages"] = int(found.group(1))
         figures["monitor_lag_s"] = lag
+    if mon is not None:
+        said = [line.strip() for line in mon.err if "warning" in line]
+        figures["monitor_warnings"] = said
+        if found := re.search(r"([\d,]+) executed but not heard", monitor_out):
+            figures["monitor_missed"] = int(found.group(1).replace(",", ""))
     for proc in watched:
         ready, start, end = (proc.rss.get(k, 0) for k in ("ready", "start", "end"))
         figures[f"rss_{proc.name}"] = (ready, start, end, proc.peak)
@@ -267,7 +277,11 @@ def show(f: dict[str, object]) -> None:
               f"{f['rejected']:,} rejected")  # fmt: skip
     if "monitor_messages" in f:
         print(f"  monitor: heard {f['monitor_messages']:,} messages, busy for "
-              f"{f['monitor_lag_s']:.1f} s after the run ended")  # fmt: skip
+              f"{f['monitor_lag_s']:.1f} s after the run ended; "
+              f"{f.get('monitor_missed', 0):,} steps executed but not heard")  # fmt: skip
+        said = f.get("monitor_warnings") or []
+        assert isinstance(said, list)
+        print(f"  monitor warned {len(said)} time(s)", *said[:4], sep="\n    ")
     for key, value in f.items():
         if key.startswith("rss_"):
             assert isinstance(value, tuple)
@@ -288,9 +302,10 @@ def main() -> int:
                         choices=("zenoh", "can"))  # fmt: skip
     parser.add_argument("--no-monitor", action="store_true", help="board and planner only")
     parser.add_argument("--timeout", type=float, default=170.0, help="per transport (s)")
+    parser.add_argument("--window", type=int, help="the planner's --window (slows the run)")
     args = parser.parse_args()
     for transport in args.transport:
-        show(soak(transport, args.ds, not args.no_monitor, args.timeout))
+        show(soak(transport, args.ds, not args.no_monitor, args.timeout, args.window))
     return 0
 
 

@@ -83,3 +83,84 @@ def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None
         "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent, 0 executed but not heard",
         "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent, 0 executed but not heard",
     ]
+
+
+def test_a_lossy_inbox_bounded_by_bytes_drops_what_does_not_fit_and_counts_it() -> None:
+    from transports.base import Inbox
+
+    inbox: Inbox[bytes] = Inbox(1000, lossy=True, max_bytes=100, size=len)
+    assert [inbox.put(b"x" * 40) for _ in range(4)] == [True, True, False, False]
+    assert (len(inbox), inbox.bytes, inbox.dropped) == (2, 80, 2)
+    assert inbox.get(0) == b"x" * 40
+    assert inbox.put(b"y" * 60)  # room again
+    assert inbox.bytes == 100
+    big: Inbox[bytes] = Inbox(10, lossy=True, max_bytes=10, size=len)
+    assert big.put(b"z" * 50)  # one item larger than the bound still passes when empty
+    assert not big.put(b"z")
+
+
+def test_a_plan_window_gives_the_plan_row_for_row_holding_a_few_blocks() -> None:
+    from piezoviz.viz.planwindow import PlanWindow
+    from planner import ExplicitCurve, plan, plan_blocks
+    from transports.fingerprint import plan_fingerprint
+
+    curve = ExplicitCurve("x**2", x0=-2, x_end=2)
+    whole = plan(curve, alpha_deg=120, ds=0.002)
+    window = PlanWindow(
+        plan_blocks(curve, alpha_deg=120, ds=0.002, block=500),
+        events=len(whole),
+        actuators=3,
+        fingerprint=plan_fingerprint(whole),
+    )
+    for lo in range(0, len(whole), 700):
+        part = window.slice(lo, lo + 700)
+        assert part.first == lo
+        for name in ("kind", "actuator", "theta_deg", "x", "y", "alpha_deg", "error"):
+            expected = getattr(whole, name)[lo : lo + 700]
+            assert (getattr(part, name) == expected).all(), (lo, name)
+        window.release(lo + 700)
+        assert window.held() <= 700 + 2 * 500
+    assert window.verified is True
+    x, y = window.path()
+    px, py = whole.points()
+    assert (x[0], y[0], x[-1], y[-1]) == (px[0], py[0], px[-1], py[-1])
+
+
+def test_a_plan_window_of_another_plan_is_not_verified() -> None:
+    from piezoviz.viz.planwindow import PlanWindow
+    from planner import ExplicitCurve, plan_blocks
+
+    curve = ExplicitCurve("x**2", x0=-2, x_end=2)
+    blocks = plan_blocks(curve, alpha_deg=120, ds=0.01)
+    window = PlanWindow(blocks, events=10**6, actuators=3, fingerprint=12345)
+    assert len(window.slice(0, 10**6)) < 10**6  # shorter than announced
+    assert window.verified is False
+
+
+def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
+    tmp_path: Path, monkeypatch: object
+) -> None:
+    """The live thread never runs (a long interval): past MAX_BACKLOG_BYTES of wire steps
+    the oldest are let go, with a warning in the recording and to on_warning."""
+    import pytest
+
+    from piezoviz.viz import recorder as recorder_module
+
+    assert isinstance(monkeypatch, pytest.MonkeyPatch)
+    monkeypatch.setattr(recorder_module, "MAX_BACKLOG_BYTES", 64 * 72 * 10)  # 10 batches
+    path = tmp_path / "behind.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    warnings: list[str] = []
+    with LoopbackTransport("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        _feed(monitor, "b1", batches=30)
+        recorder = monitor.benches["b1"].recorder
+        assert recorder._steps_bytes <= 64 * 72 * 10
+        monitor.close()
+    stream.disconnect()
+    assert recorder.let_go == 20 * 64
+    assert any("let go 1,280 step(s)" in w for w in warnings), warnings
+    assert recorder.missed == 20 * 64  # executed, acked, never recorded: the gap
+    run = read_recording(path).runs[0]
+    assert (run.events, run.acked) == (10 * 64, 30 * 64)

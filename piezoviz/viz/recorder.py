@@ -818,6 +818,10 @@ class Recorder:
         if batches:
             first, last = min(a for a, _, _ in batches), max(b for _, b, _ in batches)
             new = (new[0] + count, min(new[1], first), max(new[2], last))
+            # Heard, then let go: executed, they are a gap, not steps before the monitor joined.
+            self._first_heard = min(
+                first, self._first_heard if self._first_heard is not None else first
+            )
         now = time.monotonic()
         if new[0] and (final or now - self._let_go_warned_at >= GAP_WARN_EVERY):
             self._let_go_warned_at = now
