@@ -49,6 +49,7 @@ import numpy as np
 import psutil
 import rerun as rr
 
+from piezoviz.board.physics import step_durations_s
 from piezoviz.viz import Recorder, scene
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.recorder import (
@@ -122,10 +123,7 @@ def _prepare(p: Plan, first: int) -> dict[str, Any]:
         "n": n,
         "c": c,
         "seq": seq,
-        "times": np.cumsum(
-            np.where(mv, p.ds / scene.NOMINAL_SPEED, 0.0)
-            + np.where(rot, p.theta_deg / scene.NOMINAL_TURN_RATE, 0.0)
-        ),
+        "times": np.cumsum(step_durations_s(p.kind, p.theta_deg, p.ds)),
         "rot": rot,
         "mv": mv,
         "pts": pts,

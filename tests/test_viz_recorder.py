@@ -176,3 +176,24 @@ def test_wire_steps_without_a_plan_are_logged_and_resends_counted(tmp_path: Path
     assert (run.events, run.turns, run.resent) == (len(plan), plan.rotations, 4)
     assert run.total_rotation_deg == pytest.approx(plan.total_rotation_deg)
     assert run.max_error is None  # ε does not travel on the wire
+
+
+def test_a_recorded_plans_bench_time_is_the_boards_own_time_model() -> None:
+    """One time model: the recorder's bench time of a plan is what a default board takes
+    for each step (its physics), summed."""
+    from piezoviz.bench import plan_steps
+    from piezoviz.board import BoardConfig
+    from piezoviz.board.physics import step_duration_s
+    from piezoviz.viz import Recorder
+    from planner import ExplicitCurve, plan
+
+    p = plan(ExplicitCurve("x**2", x0=-1, x_end=1), alpha_deg=120, ds=0.05)
+    config = BoardConfig()
+    board = np.cumsum(
+        [
+            step_duration_s(s, config.angular_speed_dps, config.linear_speed_mm_s)
+            for s in plan_steps(p)
+        ]
+    )
+    recorder = Recorder(rr.RecordingStream("piezoviz-test"))
+    assert recorder._times(p) == pytest.approx(board, rel=1e-12, abs=1e-15)

@@ -6,6 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Final
 
+from piezoviz.board.physics import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S
+
 __all__ = ["DEFAULT_LEASE_S", "BoardConfig"]
 
 #: How long a run holds the board after its planner was last heard from (s).
@@ -27,8 +29,8 @@ class BoardConfig:
     actuators: int = 3
     amplitude_v: float = 100.0
     frequency_hz: float = 40_000.0
-    angular_speed_dps: float = 90.0
-    linear_speed_mm_s: float = 10.0
+    angular_speed_dps: float = ANGULAR_SPEED_DPS
+    linear_speed_mm_s: float = LINEAR_SPEED_MM_S
     as_fast_as_possible: bool = True
     slip: float = 0.0
     noise: float = 0.0

@@ -19,10 +19,14 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Callable, Iterable
-from typing import Final, NamedTuple
+from typing import TYPE_CHECKING, Final, NamedTuple
 
 from transports.messages import Step
 from transports.protocol import Direction, RejectCode, StepKind
+
+if TYPE_CHECKING:
+    import numpy as np
+    import numpy.typing as npt
 
 __all__ = [
     "MAX_DS_MM",
@@ -116,6 +120,28 @@ def step_duration_s(step: Step, angular_speed_dps: float, linear_speed_mm_s: flo
     if step.kind == _MOVE:
         return step.ds / linear_speed_mm_s
     return 0.0
+
+
+#: The virtual board's speeds unless it is told others (:class:`BoardConfig`'s defaults),
+#: and the bench time of a plan recorded without a board.
+ANGULAR_SPEED_DPS: Final = 90.0
+LINEAR_SPEED_MM_S: Final = 10.0
+
+
+def step_durations_s(
+    kind: npt.NDArray[np.int8],
+    theta_deg: npt.NDArray[np.float64],
+    ds: npt.NDArray[np.float64],
+    angular_speed_dps: float = ANGULAR_SPEED_DPS,
+    linear_speed_mm_s: float = LINEAR_SPEED_MM_S,
+) -> npt.NDArray[np.float64]:
+    """:func:`step_duration_s` of many steps at once (a plan's columns): the one time model
+    of the bench, the board's."""
+    import numpy as np
+
+    return np.where(kind == _MOVE, ds / linear_speed_mm_s, 0.0) + np.where(
+        kind == _ROTATE, theta_deg / angular_speed_dps, 0.0
+    )
 
 
 def sector_drive(

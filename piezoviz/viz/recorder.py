@@ -62,6 +62,7 @@ import rerun as rr
 from msgspec.structs import astuple
 
 from piezoviz import __version__
+from piezoviz.board.physics import step_durations_s
 from piezoviz.viz import scene
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
@@ -488,9 +489,7 @@ class Recorder:
 
     def _times(self, rows: Plan) -> FloatArray:
         """Bench times at the end of ``rows``, continuing from the last event logged."""
-        dt = np.where(rows.kind == KIND_MOVE, rows.ds / self.speed, 0.0) + np.where(
-            rows.kind == KIND_ROTATE, rows.theta_deg / self.turn_rate, 0.0
-        )
+        dt = step_durations_s(rows.kind, rows.theta_deg, rows.ds, self.turn_rate, self.speed)
         t = self._clock + np.cumsum(dt)
         if len(t):
             self._clock = float(t[-1])

@@ -15,6 +15,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
+from piezoviz.board.physics import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S
 from planner.events import DIR_CCW, DIR_CW, KIND_ROTATE
 
 FloatArray = npt.NDArray[np.float64]
@@ -81,9 +82,10 @@ DRAW_ROBOT: Final = 40.0
 #: One colour per actuator (cycled past three).
 ACTUATOR_COLORS: Final = ((230, 60, 60), (60, 160, 255), (250, 190, 40), (170, 90, 230))
 
-#: Nominal speeds (the virtual board's defaults): a move at 10 units/s, a turn at 90 °/s.
-NOMINAL_SPEED: Final = 10.0
-NOMINAL_TURN_RATE: Final = 90.0
+#: Nominal speeds (the virtual board's defaults, from its physics): a move at 10 units/s,
+#: a turn at 90 °/s.
+NOMINAL_SPEED: Final = LINEAR_SPEED_MM_S
+NOMINAL_TURN_RATE: Final = ANGULAR_SPEED_DPS
 
 
 def actuator_color(j: int, alpha: int = 255) -> tuple[int, int, int, int]:
