@@ -737,8 +737,8 @@ class Recorder:
 
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
+        self._add_resent(steps)
         with self._lock:
-            self._resent += steps
             line = f"resent {steps} step(s)"
             self._texts.append((self._now_step(), self._last_time, "WARN", line))
             self._resends_dirty = True
@@ -746,8 +746,8 @@ class Recorder:
     def record_resent(self, first: int, end: int) -> None:
         """The planner sent steps ``first`` .. ``end − 1`` again (a go-back): counted, and
         each recorded as a resend of its step (``stream_plan``'s ``on_resend``)."""
+        self._add_resent(end - first)
         with self._lock:
-            self._resent += end - first
             self._resent_ranges.append((first, end))
             self._resends_dirty = True
 
@@ -773,8 +773,8 @@ class Recorder:
             self._resends_dirty = False
             ranges, self._resent_ranges = self._resent_ranges, []
         if self._catch_up > self._acked and self._plan is not None:
-            lo, self._acked = self._acked + 1, self._catch_up
-            self._log_executed(lo, self._acked)
+            lo = self._advance_acked(self._catch_up)
+            self._log_executed(lo, self._catch_up)
         self._catch_up = -1
         if let_go:
             self._report_let_go(let_go)
@@ -856,8 +856,7 @@ class Recorder:
         resent = int(np.count_nonzero(~fresh))
         self._seen = max(self._seen, int(seq.max()))
         if resent:
-            with self._lock:
-                self._resent += resent
+            self._add_resent(resent)
             self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
             self._log_resent_steps(seq[~fresh])
         if self._plan is not None:
@@ -1180,8 +1179,19 @@ class Recorder:
         top = int(seq.max())
         self._log_count(scene.ACKS, seq, seq + 1.0)
         if top > self._acked:
-            lo, self._acked = self._acked + 1, top
+            lo = self._advance_acked(top)
             self._log_executed(lo, top)
+
+    # -- the counters: written here only, under the lock (read by any thread) -----------
+    def _advance_acked(self, top: int) -> int:
+        """The board has executed up to ``top`` (cumulative): returns the first step new."""
+        with self._lock:
+            lo, self._acked = self._acked + 1, max(self._acked, top)
+        return lo
+
+    def _add_resent(self, steps: int) -> None:
+        with self._lock:
+            self._resent += steps
 
     @property
     def acked(self) -> int:
