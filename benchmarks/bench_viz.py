@@ -51,15 +51,9 @@ import rerun as rr
 
 from piezoviz.board.physics import step_durations_s
 from piezoviz.viz import Recorder, scene
+from piezoviz.viz.columns import any_columns, levels, step_texts
 from piezoviz.viz.monitor import Monitor
-from piezoviz.viz.recorder import (
-    BLOCK_ROWS,
-    FILE_INTERVAL,
-    LIVE_INTERVAL,
-    _columns,
-    _levels,
-    _step_texts,
-)
+from piezoviz.viz.recorder import BLOCK_ROWS, FILE_INTERVAL, LIVE_INTERVAL
 from planner import ExplicitCurve, Plan, plan
 from planner.events import KIND_MOVE, KIND_ROTATE
 from transports.loopback import LoopbackTransport
@@ -132,8 +126,8 @@ def _prepare(p: Plan, first: int) -> dict[str, Any]:
         "vectors": vectors,
         "colors": colors,
         "axes": scene.axis_colors(p.kind, sector, c),
-        "texts": _step_texts(seq, p),  # Arrow strings: the fastest input rerun takes
-        "levels": _levels(p.kind),
+        "texts": step_texts(seq, p),  # Arrow strings: the fastest input rerun takes
+        "levels": levels(p.kind),
         "translation": np.column_stack([p.x, p.y, np.zeros(n)]).astype(np.float32),
         "quats": scene.z_quaternions(p.alpha_deg),
         "theta": scene.signed_theta(p.theta_deg, p.direction)[rot],
@@ -153,7 +147,7 @@ def _send(stream: rr.RecordingStream, b: dict[str, Any]) -> None:
     send(
         "data/steps",
         idx(),
-        _columns(  # AnyValues from Arrow arrays, the fast path
+        any_columns(  # AnyValues from Arrow arrays, the fast path
             kind=p.kind.astype(np.int64), actuator=p.actuator,
             direction=p.direction.astype(np.int64), theta_deg=p.theta_deg, ds=p.ds, x=p.x, y=p.y,
             alpha_deg=p.alpha_deg, error=p.error,

@@ -56,19 +56,25 @@ from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
-import pyarrow as pa
-import pyarrow.compute as pc
 import rerun as rr
-from msgspec.structs import astuple
 
 from piezoviz import __version__
 from piezoviz.board.physics import step_durations_s
 from piezoviz.viz import scene
+from piezoviz.viz.columns import (
+    STEP_FIELDS,
+    any_columns,
+    levels,
+    seq_time,
+    step_rows,
+    step_texts,
+    wire_plan,
+)
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
 from planner.curves import Curve
-from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
-from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Telemetry
+from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, Plan
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
 
 #: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).  Measured
 #: on a 1 M-event plan to a file: 8,192-row blocks hold ~25 MB above idle and log ~300 k
@@ -116,13 +122,6 @@ def live_interval(viewer: bool) -> float:
     """Seconds between live batches: short for a ``viewer`` (latency), long for a file only
     (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat)."""
     return LIVE_INTERVAL if viewer else FILE_INTERVAL
-
-
-def _seq_time(steps: npt.ArrayLike, times: npt.ArrayLike) -> list[rr.TimeColumn]:
-    return [
-        rr.TimeColumn(scene.STEP_TIMELINE, sequence=np.asarray(steps, dtype=np.int64)),
-        rr.TimeColumn(scene.TIME_TIMELINE, duration=np.asarray(times, dtype=np.float64)),
-    ]
 
 
 class Recorder:
@@ -500,11 +499,11 @@ class Recorder:
         self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray
     ) -> list[rr.TimeColumn]:
         """The step record (``data/steps``) of ``rows``; returns the rows' timelines."""
-        index = _seq_time(seq, times)  # the timelines of every row, shared by the entities
+        index = seq_time(seq, times)  # the timelines of every row, shared by the entities
         self.stream.send_columns(
             self.path(scene.STEPS_RECORD),
             index,
-            _columns(
+            any_columns(
                 run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
                 kind=rows.kind.astype(np.int64),
                 actuator=rows.actuator,
@@ -542,7 +541,7 @@ class Recorder:
             )
             send(
                 p(scene.THETA),
-                _seq_time(seq[rot], times[rot]),
+                seq_time(seq[rot], times[rot]),
                 [
                     *rr.Scalars.columns(scalars=scene.signed_theta(theta[rot], direction[rot])),
                     *rr.SeriesPoints.columns(colors=colors),
@@ -551,21 +550,21 @@ class Recorder:
         mv = kind == KIND_MOVE
         if mv.any():
             send(
-                p(scene.ERROR), _seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
+                p(scene.ERROR), seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
             )
         pts = kind != KIND_ROTATE
         if pts.any():
             send(
                 p(scene.PLAN_POINTS),
-                _seq_time(seq[pts], times[pts]),
+                seq_time(seq[pts], times[pts]),
                 rr.Points2D.columns(positions=np.column_stack([x[pts], y[pts]])),
             )
         send(
             p(scene.EVENTS),
             index,
             rr.TextLog.columns(
-                text=_step_texts(seq, rows),
-                level=_levels(kind),
+                text=step_texts(seq, rows),
+                level=levels(kind),
             ),
         )
         send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
@@ -673,7 +672,7 @@ class Recorder:
             elif isinstance(msg, Steps):
                 # Compact at once: a backlog (steps arriving faster than rerun takes them)
                 # holds 72 bytes a step, not a few hundred of Python objects; bounded.
-                rows = _step_rows(msg.steps)
+                rows = step_rows(msg.steps)
                 self._steps.append(rows)
                 self._steps_bytes += rows.nbytes
                 while self._steps_bytes > MAX_BACKLOG_BYTES and len(self._steps) > 1:
@@ -803,7 +802,7 @@ class Recorder:
             seq_t, t_t, levels, lines = zip(*texts, strict=True)
             self.stream.send_columns(
                 self.path(scene.EVENTS),
-                _seq_time(seq_t, t_t),
+                seq_time(seq_t, t_t),
                 rr.TextLog.columns(text=list(lines), level=list(levels)),
             )
 
@@ -836,8 +835,8 @@ class Recorder:
         ahead: the timeline a viewer follows stays at now); its seq is the step's."""
         self.stream.send_columns(
             self.path(scene.RESENDS_RECORD),
-            _seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
-            _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
+            seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
+            any_columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
         )
 
     def _take_wire_steps(self, batches: list[FloatArray]) -> None:
@@ -877,7 +876,7 @@ class Recorder:
             keep = rows[fresh]
             for lo in range(0, len(keep), LIVE_BLOCK_ROWS):
                 part = keep[lo : lo + LIVE_BLOCK_ROWS]
-                self._log_plan_series(part[:, 0].astype(np.int64), _wire_plan(part, self.actuators))
+                self._log_plan_series(part[:, 0].astype(np.int64), wire_plan(part, self.actuators))
 
     def _log_late(self, rows: FloatArray) -> None:
         """Steps heard after their ack (another key, another queue): logged if still missing."""
@@ -908,7 +907,7 @@ class Recorder:
         if not len(spill):
             return
         seq = spill[:, 0].astype(np.int64)
-        self._log_record(seq, _wire_plan(spill, self.actuators), np.full(len(seq), self._last_time))
+        self._log_record(seq, wire_plan(spill, self.actuators), np.full(len(seq), self._last_time))
         self.steps_logged += len(seq)
         self._spilled.append(seq)
         if not self.spilled:
@@ -971,7 +970,7 @@ class Recorder:
             if hi > lo:
                 self._ahead_dirty = True
             return
-        done: FloatArray = np.empty((0, _STEP_FIELDS))
+        done: FloatArray = np.empty((0, STEP_FIELDS))
         if self._ahead:
             ahead = np.concatenate(self._ahead) if len(self._ahead) > 1 else self._ahead[0]
             at = ahead[:, 0].astype(np.int64)
@@ -1018,7 +1017,7 @@ class Recorder:
         _, first = np.unique(rows[:, 0].astype(np.int64), return_index=True)
         rows = rows[first]
         seq = rows[:, 0].astype(np.int64)
-        plan = _wire_plan(rows, self.actuators)
+        plan = wire_plan(rows, self.actuators)
         self._log_record(seq, plan, np.full(len(seq), self._last_time))
         self.steps_logged += len(seq)
         with self._lock:
@@ -1038,7 +1037,7 @@ class Recorder:
         rows = rows[first]
         for start in range(0, len(rows), LIVE_BLOCK_ROWS):
             part = rows[start : start + LIVE_BLOCK_ROWS]
-            plan = _wire_plan(part, self.actuators)
+            plan = wire_plan(part, self.actuators)
             seq = part[:, 0].astype(np.int64)
             self._log_steps(seq, plan, self._executed_times(plan), pose=False)
         return rows[:, 0].astype(np.int64)
@@ -1100,7 +1099,7 @@ class Recorder:
         strips = [np.column_stack([x[pick], y[pick]])] if len(pick) > 1 else [np.empty((0, 2))]
         self.stream.send_columns(
             self.path(scene.PLAN_AHEAD),
-            _seq_time([max(self._acked, 0)], [self._last_time]),
+            seq_time([max(self._acked, 0)], [self._last_time]),
             rr.LineStrips2D.columns(strips=strips),
         )
 
@@ -1111,7 +1110,7 @@ class Recorder:
         for i, r in enumerate(rows):
             k = min(len(r.voltages), c)
             volts[i, :k] = r.voltages[:k]
-        index = _seq_time([r.seq for r in rows], [r.time_s for r in rows])
+        index = seq_time([r.seq for r in rows], [r.time_s for r in rows])
         for j in range(c):
             self.stream.send_columns(
                 self.path(f"{scene.VOLTAGE}/{j + 1}"),
@@ -1138,11 +1137,11 @@ class Recorder:
         seq = cols[:, 0].astype(np.int64)
         t, x, y, alpha = cols[:, 1], cols[:, 2], cols[:, 3], cols[:, 4]
         n = len(seq)
-        index = _seq_time(seq, t)
+        index = seq_time(seq, t)
         send(
             p(scene.BOARD_RECORD),
             index,
-            _columns(
+            any_columns(
                 run=np.full(n, self.run_id or 0, dtype=np.int64),
                 seq=seq,
                 time_s=t,
@@ -1167,10 +1166,10 @@ class Recorder:
         n = len(np.atleast_1d(np.asarray(seq)))
         self.stream.send_columns(
             self.path(rel),
-            _seq_time(seq, np.full(n, self._last_time)),
+            seq_time(seq, np.full(n, self._last_time)),
             [
                 *rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
-                *_columns(run=np.full(n, self.run_id or 0, dtype=np.int64)),
+                *any_columns(run=np.full(n, self.run_id or 0, dtype=np.int64)),
             ],
         )
 
@@ -1232,83 +1231,3 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-_STEP_FIELDS: Final = 9  # seq, kind, actuator, direction, theta_deg, ds, x, y, alpha_deg
-
-
-def _step_rows(steps: list[Step]) -> FloatArray:
-    """Wire steps as an ``(n, 9)`` float64 array of their fields (seq exact below 2**53)."""
-    flat = np.fromiter(
-        (v for s in steps for v in astuple(s)), dtype=np.float64, count=_STEP_FIELDS * len(steps)
-    )
-    return flat.reshape(len(steps), _STEP_FIELDS)
-
-
-def _wire_plan(rows: FloatArray, actuators: int) -> Plan:
-    """Wire steps (``(n, 9)`` rows) as a plan's columns; ε does not travel: NaN."""
-    return Plan(
-        rows[:, 1].astype(np.int8),
-        rows[:, 2].astype(np.int64),
-        rows[:, 3].astype(np.int8),
-        rows[:, 4].copy(),  # theta_deg
-        rows[:, 5].copy(),  # ds
-        rows[:, 6].copy(),  # x
-        rows[:, 7].copy(),  # y
-        rows[:, 8].copy(),  # alpha_deg
-        np.full(len(rows), np.nan),
-        actuators=actuators,
-    )
-
-
-def _columns(**arrays: npt.ArrayLike) -> rr.ComponentColumnList:
-    """``rr.AnyValues.columns`` of numpy arrays, handed over as Arrow (10x faster than lists)."""
-    return rr.AnyValues.columns(**{k: pa.array(np.asarray(v)) for k, v in arrays.items()})
-
-
-def _text(values: npt.ArrayLike, decimals: int | None = None) -> pa.Array:
-    array = pa.array(np.asarray(values))
-    if decimals is not None:
-        array = pc.round(array, decimals)
-    return pc.cast(array, pa.string())
-
-
-def _step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> pa.Array:
-    """One line per event for the text log, formatted by Arrow (no Python loop per event).
-
-    Each kind's line is formatted for the rows of that kind only, then put back in order.
-    """
-    join = pc.binary_join_element_wise
-    kind = rows.kind
-    parts: list[pa.Array] = []
-    order: list[npt.NDArray[np.intp]] = []
-    for code in (KIND_ROTATE, KIND_MOVE, KIND_START):
-        (where,) = np.nonzero(kind == code)
-        if not len(where):
-            continue
-        s, a = _text(seq[where]), _text(rows.actuator[where])
-        if code == KIND_ROTATE:
-            direction = pc.take(
-                pa.array(["", "cw", "ccw"]), pa.array(rows.direction[where].astype(np.int64))
-            )
-            theta = _text(rows.theta_deg[where], 5)
-            line = join("#", s, " rotate ", direction, " ", theta, "° → actuator ", a, "")
-        else:
-            x, y = _text(rows.x[where], 6), _text(rows.y[where], 6)
-            if code == KIND_MOVE:
-                ds, eps = _text(rows.ds[where], 6), _text(rows.error[where], 6)
-                line = join("#", s, " move A", a, " Δs=", ds, " → (", x, ", ", y, ") ε=", eps, "")
-            else:
-                line = join("#", s, " start at (", x, ", ", y, ")", "")
-        parts.append(line)
-        order.append(where)
-    if not parts:
-        return pa.array([], type=pa.string())
-    texts = pa.concat_arrays(parts)
-    inverse = np.empty(len(kind), dtype=np.int64)
-    inverse[np.concatenate(order)] = np.arange(len(kind))
-    return texts.take(pa.array(inverse))
-
-
-def _levels(kind: npt.NDArray[np.int8]) -> pa.Array:
-    return pc.if_else(pc.equal(pa.array(kind.astype(np.int64)), KIND_START), "INFO", "DEBUG")
