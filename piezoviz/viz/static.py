@@ -9,6 +9,7 @@ chords as one strip (:func:`log_planned_path`).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import numpy as np
 import rerun as rr
@@ -100,34 +101,23 @@ def log_scene(
         rr.Arrows2D.from_fields(radii=0.06 * r, draw_order=scene.DRAW_ROBOT + 3),
         static=True,
     )
-    log(
-        p(scene.PLAN_POINTS),
-        rr.Points2D.from_fields(
+    # Styling only, the values come with time.
+    styles: dict[str, Any] = {
+        scene.PLAN_POINTS: rr.Points2D.from_fields(
             radii=0.14 * r, colors=[scene.PLAN_COLOR], draw_order=scene.DRAW_PLAN
         ),
-        static=True,
-    )
-    log(
-        p(scene.PLAN_AHEAD),
-        rr.LineStrips2D.from_fields(
+        scene.PLAN_AHEAD: rr.LineStrips2D.from_fields(
             colors=[scene.AHEAD_COLOR], radii=0.04 * r, draw_order=scene.DRAW_AHEAD
         ),
-        static=True,
-    )
-    log(
-        p(scene.BOARD_POSE),
-        rr.Points2D.from_fields(
+        scene.BOARD_POSE: rr.Points2D.from_fields(
             radii=0.1 * r, colors=[scene.BOARD_COLOR], draw_order=scene.DRAW_BOARD + 1
         ),
-        static=True,
-    )
-    log(
-        p(scene.BOARD_PATH),
-        rr.Points2D.from_fields(
+        scene.BOARD_PATH: rr.Points2D.from_fields(
             colors=[scene.BOARD_COLOR], radii=0.1 * r, draw_order=scene.DRAW_BOARD
         ),
-        static=True,
-    )
+    }
+    for rel, style in styles.items():
+        log(p(rel), style, static=True)
     series = {
         scene.ALPHA: ("α (°)", (90, 160, 255, 255)),
         scene.ERROR: ("ε planned (units)", (255, 200, 0, 255)),
