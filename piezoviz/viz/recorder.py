@@ -71,6 +71,7 @@ from piezoviz.viz.columns import (
     step_texts,
     wire_plan,
 )
+from piezoviz.viz.counters import Counters
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
 from planner.curves import Curve
@@ -185,27 +186,16 @@ class Recorder:
         self._ahead_dirty = False  # the path ahead is to be drawn again
         self._board_time = False  # a telemetry gave the board's own time
         self._texts: list[tuple[int, float, str, str]] = []
-        self._acked = -1  # highest seq acknowledged (cumulative)
+        #: What this recorder has counted (written only through its methods, under its lock).
+        self.counts = Counters()
         self._catch_up = -1  # executed before this recorder took over: to log (take_over)
         self._blocks_pulled = 0  # of a PlanWindow
-        self._seen = -1  # highest seq of a step seen on the wire
-        self._resent = 0
         self._resends_dirty = False
         self._resent_ranges: list[tuple[int, int]] = []  # the planner's go-backs, to log
         self._last_time = 0.0
         self._last_pose: tuple[float, float, float] | None = None
         self._clock = 0.0  # bench time at the end of the last event logged (s)
         self._unflushed = 0  # rows logged since the last wait for the sink
-        #: Steps logged so far (each once: resends are not counted again).
-        self.steps_logged = 0
-        #: Steps the board executed that were never heard on the wire (a monitor's gaps).
-        self.missed = 0
-        #: Steps recorded without their scene (heard too far ahead of their acks).
-        self.spilled = 0
-        #: Wire steps let go unread (the recorder behind by more than MAX_BACKLOG_BYTES).
-        self.let_go = 0
-        #: Executed steps recorded without their scene (the recorder behind by MAX_LAG).
-        self.behind = 0
         self._behind_new = 0
         self._behind_warned_at = -float("inf")
         self._let_go_new = (0, 2**63, -1)  # not warned of yet: (steps, first, last)
@@ -453,7 +443,7 @@ class Recorder:
         sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
         planned = (x, y, alpha) if pose else None
         self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
-        self.steps_logged += len(seq)
+        self.counts.add(steps_logged=len(seq))
         self._unflushed += len(seq)
         if self._unflushed >= FLUSH_ROWS:
             # rerun's sink queues what it has not written yet: without a wait now and then,
@@ -610,15 +600,14 @@ class Recorder:
         logged row wins)."""
         with self._lock:
             self.run_id = previous.run_id
-            self._seen = previous._seen
-            self._resent = previous._resent
+            self.counts.continue_from(previous.counts)
             self._last_time, self._board_time = previous._last_time, previous._board_time
             self._last_pose = previous._last_pose
             self._catch_up = previous._acked
 
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
-        self._add_resent(steps)
+        self.counts.add(resent=steps)
         with self._lock:
             line = f"resent {steps} step(s)"
             self._texts.append((self._now_step(), self._last_time, "WARN", line))
@@ -627,7 +616,7 @@ class Recorder:
     def record_resent(self, first: int, end: int) -> None:
         """The planner sent steps ``first`` .. ``end − 1`` again (a go-back): counted, and
         each recorded as a resend of its step (``stream_plan``'s ``on_resend``)."""
-        self._add_resent(end - first)
+        self.counts.add(resent=end - first)
         with self._lock:
             self._resent_ranges.append((first, end))
             self._resends_dirty = True
@@ -654,7 +643,7 @@ class Recorder:
             self._resends_dirty = False
             ranges, self._resent_ranges = self._resent_ranges, []
         if self._catch_up > self._acked and self._plan is not None:
-            lo = self._advance_acked(self._catch_up)
+            lo = self.counts.advance_acked(self._catch_up)
             self._log_executed(lo, self._catch_up)
         self._catch_up = -1
         if let_go:
@@ -677,7 +666,7 @@ class Recorder:
         if ranges:
             self._log_resent_steps(np.concatenate([np.arange(a, b) for a, b in ranges]))
         if resends_dirty:
-            self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
+            self._log_count(scene.RESENDS, [self._now_step()], [float(self.counts.resent)])
         with self._lock:  # the texts last: those of this batch's gaps, and any new notes
             texts, self._texts = self._texts, []
         if texts:
@@ -693,7 +682,7 @@ class Recorder:
         :data:`GAP_WARN_EVERY` s (a gap: those the board executes are counted as not heard,
         and drawn from its reports)."""
         count = sum(n for _, _, n in batches)
-        self.let_go += count
+        self.counts.add(let_go=count)
         new = self._let_go_new
         if batches:
             first, last = min(a for a, _, _ in batches), max(b for _, b, _ in batches)
@@ -732,13 +721,9 @@ class Recorder:
             return
         seq = rows[:, 0].astype(np.int64)
         # A step is new if its seq is beyond every seq seen before it; the rest are resends.
-        before = np.maximum.accumulate(np.concatenate([[self._seen], seq[:-1]]))
-        fresh = seq > before
-        resent = int(np.count_nonzero(~fresh))
-        self._seen = max(self._seen, int(seq.max()))
-        if resent:
-            self._add_resent(resent)
-            self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
+        fresh = self.counts.see(seq)
+        if not fresh.all():
+            self._log_count(scene.RESENDS, [self._now_step()], [float(self.counts.resent)])
             self._log_resent_steps(seq[~fresh])
         if self._plan is not None:
             return
@@ -790,7 +775,7 @@ class Recorder:
             return
         seq = spill[:, 0].astype(np.int64)
         self._log_record(seq, wire_plan(spill, self.actuators), np.full(len(seq), self._last_time))
-        self.steps_logged += len(seq)
+        self.counts.add(steps_logged=len(seq))
         self._spilled.append(seq)
         if not self.spilled:
             self._warn(
@@ -798,7 +783,7 @@ class Recorder:
                 "the planner's steps: steps that far ahead go to the step record without "
                 "their scene (counted at the end)"
             )
-        self.spilled += len(seq)
+        self.counts.add(spilled=len(seq))
 
     def _log_plan_series(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
         """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead)."""
@@ -874,9 +859,8 @@ class Recorder:
         """Executed steps the recorder is too far behind to draw: to the step record only
         (a review counts them), counted in :attr:`behind`, with a warning."""
         self._log_record(seq, rows, self._executed_times(rows))
-        self.steps_logged += len(seq)
+        self.counts.add(steps_logged=len(seq), behind=len(seq))
         self._behind_new += len(seq)
-        self.behind += len(seq)
         self._warn_behind()
 
     def _warn_behind(self, *, final: bool = False) -> None:
@@ -901,7 +885,7 @@ class Recorder:
         seq = rows[:, 0].astype(np.int64)
         plan = wire_plan(rows, self.actuators)
         self._log_record(seq, plan, np.full(len(seq), self._last_time))
-        self.steps_logged += len(seq)
+        self.counts.add(steps_logged=len(seq))
         with self._lock:
             self._texts.append(
                 (
@@ -937,7 +921,7 @@ class Recorder:
             holes += scene.missing_runs(seqs, max(lo, self._first_heard), hi)
         if holes:
             count = sum(b - a + 1 for a, b in holes)
-            self.missed += count
+            self.counts.add(missed=count)
             self._log_count(scene.MISSED, [holes[-1][1]], [float(self.missed)])
             # What the next warning says: the first few gaps, how many, and the last.
             self._holes = (self._holes + holes)[:4]
@@ -1060,19 +1044,38 @@ class Recorder:
         top = int(seq.max())
         self._log_count(scene.ACKS, seq, seq + 1.0)
         if top > self._acked:
-            lo = self._advance_acked(top)
+            lo = self.counts.advance_acked(top)
             self._log_executed(lo, top)
 
-    # -- the counters: written here only, under the lock (read by any thread) -----------
-    def _advance_acked(self, top: int) -> int:
-        """The board has executed up to ``top`` (cumulative): returns the first step new."""
-        with self._lock:
-            lo, self._acked = self._acked + 1, max(self._acked, top)
-        return lo
+    # -- the counts (see Counters) ----------------------------------------------------
+    @property
+    def _acked(self) -> int:
+        return self.counts.acked_top
 
-    def _add_resent(self, steps: int) -> None:
-        with self._lock:
-            self._resent += steps
+    @property
+    def steps_logged(self) -> int:
+        """Steps logged so far (each once: resends are not counted again)."""
+        return self.counts.steps_logged
+
+    @property
+    def missed(self) -> int:
+        """Steps the board executed that were never heard on the wire (a monitor's gaps)."""
+        return self.counts.missed
+
+    @property
+    def spilled(self) -> int:
+        """Steps recorded without their scene (heard too far ahead of their acks)."""
+        return self.counts.spilled
+
+    @property
+    def let_go(self) -> int:
+        """Wire steps let go unread (the recorder behind by more than MAX_BACKLOG_BYTES)."""
+        return self.counts.let_go
+
+    @property
+    def behind(self) -> int:
+        """Executed steps recorded without their scene (the recorder behind by MAX_LAG)."""
+        return self.counts.behind
 
     @property
     def acked(self) -> int:
@@ -1082,7 +1085,7 @@ class Recorder:
     @property
     def resent(self) -> int:
         """Steps sent again so far (seen twice on the wire, or counted by the planner)."""
-        return self._resent
+        return self.counts.resent
 
     # -- life cycle --------------------------------------------------------------
     def close(self) -> None:
