@@ -156,7 +156,7 @@ def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
         monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
         _feed(monitor, "b1", batches=30)
         recorder = monitor.benches["b1"].recorder
-        assert recorder._steps_bytes <= 64 * 72 * 10
+        assert recorder._live.steps_bytes <= 64 * 72 * 10
         monitor.close()
     stream.disconnect()
     assert recorder.let_go == 20 * 64

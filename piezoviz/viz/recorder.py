@@ -49,7 +49,6 @@ memory of a long run flat.
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable, Mapping
 from typing import Any, Final
@@ -62,6 +61,7 @@ from piezoviz import __version__
 from piezoviz.board.physics import step_durations_s
 from piezoviz.viz import scene
 from piezoviz.viz import static as static_scene
+from piezoviz.viz.batcher import LiveBuffer, Ticker
 from piezoviz.viz.columns import (
     STEP_FIELDS,
     any_columns,
@@ -168,13 +168,13 @@ class Recorder:
         self._plan: Plan | PlanWindow | None = None
         #: The run being logged (the first run id heard; 0 in the record when unknown).
         self.run_id: int | None = None
-        self._lock = threading.Lock()  # guards the buffers
-        self._flush_lock = threading.Lock()  # one batch at a time
-        self._telemetry: list[Telemetry] = []
-        self._acks: list[Ack] = []
-        self._steps: list[FloatArray] = []  # wire steps as (n, 9) rows of Step's fields
-        self._steps_bytes = 0  # what they hold (bounded by MAX_BACKLOG_BYTES)
-        self._let_go: list[tuple[int, int, int]] = []  # batches let go: (first, last, steps)
+        #: What is heard and not yet sent; its lock also guards the run id and the notes.
+        self._live = LiveBuffer(MAX_BACKLOG_BYTES)
+        self._lock = self._live.lock
+        #: The batching thread (started by :meth:`start_live`).
+        self._ticker = Ticker(
+            self._flush_live, interval, name=f"piezoviz-recorder-{self.prefix or 'root'}"
+        )
         self._ahead: list[FloatArray] = []  # fresh wire steps not executed yet (no plan)
         self._ahead_rows = 0
         self._first_heard: int | None = None  # the first step heard on the wire
@@ -185,13 +185,10 @@ class Recorder:
         self._gap_warned_at = -float("inf")
         self._ahead_dirty = False  # the path ahead is to be drawn again
         self._board_time = False  # a telemetry gave the board's own time
-        self._texts: list[tuple[int, float, str, str]] = []
         #: What this recorder has counted (written only through its methods, under its lock).
         self.counts = Counters()
         self._catch_up = -1  # executed before this recorder took over: to log (take_over)
         self._blocks_pulled = 0  # of a PlanWindow
-        self._resends_dirty = False
-        self._resent_ranges: list[tuple[int, int]] = []  # the planner's go-backs, to log
         self._last_time = 0.0
         self._last_pose: tuple[float, float, float] | None = None
         self._clock = 0.0  # bench time at the end of the last event logged (s)
@@ -201,8 +198,6 @@ class Recorder:
         self._let_go_new = (0, 2**63, -1)  # not warned of yet: (steps, first, last)
         self._let_go_warned_at = -float("inf")
         self._spilled: list[npt.NDArray[np.int64]] = []  # their seqs, until acknowledged
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._closed = False
         self._log_static(curve_xy)
 
@@ -507,11 +502,7 @@ class Recorder:
                 seq = np.arange(start, stop, dtype=np.int64)
                 self._log_plan_series(seq, plan.slice(start, stop))
             self._ahead_dirty = True
-        if self._thread is None:
-            self._thread = threading.Thread(
-                target=self._run, name=f"piezoviz-recorder-{self.prefix or 'root'}", daemon=True
-            )
-            self._thread.start()
+        self._ticker.start()
 
     def _on_block(self, block: Plan) -> None:
         """A block of a :class:`PlanWindow` pulled: its series, the planned path so far (after
@@ -538,21 +529,15 @@ class Recorder:
             if self.run_id is None and isinstance(msg, (Steps, Ack, Telemetry)) and msg.run:
                 self.run_id = msg.run
             if isinstance(msg, Telemetry):
-                self._telemetry.append(msg)
+                self._live.add_telemetry(msg)
             elif isinstance(msg, Ack):
-                self._acks.append(msg)
+                self._live.add_ack(msg)
             elif isinstance(msg, Steps):
                 # Compact at once: a backlog (steps arriving faster than rerun takes them)
                 # holds 72 bytes a step, not a few hundred of Python objects; bounded.
-                rows = step_rows(msg.steps)
-                self._steps.append(rows)
-                self._steps_bytes += rows.nbytes
-                while self._steps_bytes > MAX_BACKLOG_BYTES and len(self._steps) > 1:
-                    old = self._steps.pop(0)
-                    self._steps_bytes -= old.nbytes
-                    self._let_go.append((int(old[0, 0]), int(old[-1, 0]), len(old)))
+                self._live.add_steps(step_rows(msg.steps))
             elif isinstance(msg, Reject):
-                self._texts.append(
+                self._live.add_text(
                     (
                         self._now_step(),
                         self._last_time,
@@ -561,7 +546,7 @@ class Recorder:
                     )
                 )
             elif isinstance(msg, Heartbeat) and msg.status == "fault":
-                self._texts.append(
+                self._live.add_text(
                     (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
                 )
 
@@ -582,13 +567,13 @@ class Recorder:
         """A line of the event log (warnings, board online/offline, ...)."""
         with self._lock:
             step = self._now_step() if seq is None else seq
-            self._texts.append((max(step, 0), self._last_time, level, text))
+            self._live.add_text((max(step, 0), self._last_time, level, text))
 
     def hand_over(self) -> None:
         """Forget the wire's steps not executed yet, and the gaps not yet decided: a
         recorder of the same run with its plan takes over (:meth:`take_over`) and logs
         them as they are executed.  Call before :meth:`close`."""
-        with self._flush_lock:
+        with self._ticker.exclusive():
             self._flush_live()
             self._ahead, self._ahead_rows, self._spilled = [], 0, []
             self._pending = []
@@ -610,38 +595,24 @@ class Recorder:
         self.counts.add(resent=steps)
         with self._lock:
             line = f"resent {steps} step(s)"
-            self._texts.append((self._now_step(), self._last_time, "WARN", line))
-            self._resends_dirty = True
+            self._live.add_text((self._now_step(), self._last_time, "WARN", line))
+            self._live.mark_resends()
 
     def record_resent(self, first: int, end: int) -> None:
         """The planner sent steps ``first`` .. ``end − 1`` again (a go-back): counted, and
         each recorded as a resend of its step (``stream_plan``'s ``on_resend``)."""
         self.counts.add(resent=end - first)
         with self._lock:
-            self._resent_ranges.append((first, end))
-            self._resends_dirty = True
-
-    def _run(self) -> None:
-        # A fixed rate: the time a batch takes to send counts against the next wait.
-        due = time.monotonic() + self.interval
-        while not self._stop.wait(max(0.0, due - time.monotonic())):
-            self.flush_live()
-            due = max(due + self.interval, time.monotonic())
+            self._live.add_resent_range(first, end)
 
     def flush_live(self) -> None:
         """Send everything buffered now (the background thread calls this every ``interval``)."""
-        with self._flush_lock:
-            self._flush_live()
+        self._ticker.flush_now()
 
     def _flush_live(self) -> None:
-        with self._lock:
-            telemetry, self._telemetry = self._telemetry, []
-            acks, self._acks = self._acks, []
-            steps, self._steps, self._steps_bytes = self._steps, [], 0
-            let_go, self._let_go = self._let_go, []
-            resends_dirty = self._resends_dirty
-            self._resends_dirty = False
-            ranges, self._resent_ranges = self._resent_ranges, []
+        batch = self._live.take()
+        telemetry, acks, steps, let_go = batch.telemetry, batch.acks, batch.steps, batch.let_go
+        resends_dirty, ranges = batch.resends_dirty, batch.resent_ranges
         if self._catch_up > self._acked and self._plan is not None:
             lo = self.counts.advance_acked(self._catch_up)
             self._log_executed(lo, self._catch_up)
@@ -667,8 +638,7 @@ class Recorder:
             self._log_resent_steps(np.concatenate([np.arange(a, b) for a, b in ranges]))
         if resends_dirty:
             self._log_count(scene.RESENDS, [self._now_step()], [float(self.counts.resent)])
-        with self._lock:  # the texts last: those of this batch's gaps, and any new notes
-            texts, self._texts = self._texts, []
+        texts = self._live.take_texts()  # last: those of this batch's gaps, and any new notes
         if texts:
             seq_t, t_t, levels, lines = zip(*texts, strict=True)
             self.stream.send_columns(
@@ -887,7 +857,7 @@ class Recorder:
         self._log_record(seq, plan, np.full(len(seq), self._last_time))
         self.counts.add(steps_logged=len(seq))
         with self._lock:
-            self._texts.append(
+            self._live.add_text(
                 (
                     int(seq[0]),
                     self._last_time,
@@ -1093,11 +1063,8 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-        with self._flush_lock:
+        self._ticker.stop()
+        with self._ticker.exclusive():
             self._flush_live()
             self._warn_behind(final=True)
             self._report_let_go([], final=True)

@@ -1,0 +1,138 @@
+"""The recorder's live batching: what is heard waits in a :class:`LiveBuffer`, and a
+:class:`Ticker` thread sends it every ``interval`` seconds as columns.
+
+Messages are handed over by the thread that hears them (cheap: a list append, wire
+steps compacted at once to 72 bytes a step) and taken all at once by the batch
+(:meth:`LiveBuffer.take`), under one lock.  Wire steps are bounded by bytes: past
+``max_bytes`` the oldest batches are let go and listed (:attr:`Batch.let_go`), so a
+recorder that falls behind records a gap instead of holding a backlog.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+
+from piezoviz.viz.scene import FloatArray
+from transports.messages import Ack, Telemetry
+
+#: A line of the event log: (step, bench time, level, text).
+Text = tuple[int, float, str, str]
+
+
+@dataclass
+class Batch:
+    """What one live batch takes: messages heard since the last."""
+
+    telemetry: list[Telemetry] = field(default_factory=list)
+    acks: list[Ack] = field(default_factory=list)
+    #: Wire steps as ``(n, 9)`` rows (see :func:`piezoviz.viz.columns.step_rows`).
+    steps: list[FloatArray] = field(default_factory=list)
+    #: Batches of wire steps let go unread: (first seq, last seq, steps).
+    let_go: list[tuple[int, int, int]] = field(default_factory=list)
+    #: The planner's go-backs: steps ``first`` .. ``end − 1`` sent again.
+    resent_ranges: list[tuple[int, int]] = field(default_factory=list)
+    #: The resend count changed.
+    resends_dirty: bool = False
+
+
+class LiveBuffer:
+    """Messages heard and not yet sent, under one lock (see the module doc)."""
+
+    def __init__(self, max_bytes: int) -> None:
+        #: Held by every change of what waits (and by whoever reads state it guards).
+        self.lock = threading.Lock()
+        self.max_bytes = max_bytes
+        self._batch = Batch()
+        self._bytes = 0
+        self._texts: list[Text] = []
+
+    @property
+    def steps_bytes(self) -> int:
+        """Bytes of wire steps waiting."""
+        return self._bytes
+
+    # Callers hold :attr:`lock` for the methods below (the recorder reads its own state
+    # beside them under the same lock).
+    def add_telemetry(self, msg: Telemetry) -> None:
+        self._batch.telemetry.append(msg)
+
+    def add_ack(self, msg: Ack) -> None:
+        self._batch.acks.append(msg)
+
+    def add_steps(self, rows: FloatArray) -> None:
+        """Wire steps (compact rows); the oldest waiting go past :attr:`max_bytes`."""
+        steps = self._batch.steps
+        steps.append(rows)
+        self._bytes += rows.nbytes
+        while self._bytes > self.max_bytes and len(steps) > 1:
+            old = steps.pop(0)
+            self._bytes -= old.nbytes
+            self._batch.let_go.append((int(old[0, 0]), int(old[-1, 0]), len(old)))
+
+    def add_text(self, text: Text) -> None:
+        self._texts.append(text)
+
+    def add_resent_range(self, first: int, end: int) -> None:
+        self._batch.resent_ranges.append((first, end))
+        self._batch.resends_dirty = True
+
+    def mark_resends(self) -> None:
+        self._batch.resends_dirty = True
+
+    def take(self) -> Batch:
+        """Everything waiting but the texts (takes the lock)."""
+        with self.lock:
+            batch, self._batch, self._bytes = self._batch, Batch(), 0
+        return batch
+
+    def take_texts(self) -> list[Text]:
+        """The event log's lines waiting (takes the lock)."""
+        with self.lock:
+            texts, self._texts = self._texts, []
+        return texts
+
+
+class Ticker:
+    """A thread calling ``flush`` every ``interval`` s at a fixed rate (the time a batch
+    takes counts against the next wait), one batch at a time (:meth:`exclusive`)."""
+
+    def __init__(self, flush: Callable[[], None], interval: float, name: str) -> None:
+        self._flush = flush
+        self.interval = interval
+        self._name = name
+        self._lock = threading.Lock()  # one batch at a time
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def start(self) -> None:
+        if self._thread is None:
+            self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        due = time.monotonic() + self.interval
+        while not self._stop.wait(max(0.0, due - time.monotonic())):
+            self.flush_now()
+            due = max(due + self.interval, time.monotonic())
+
+    def flush_now(self) -> None:
+        """One batch now, in the caller's thread."""
+        with self._lock:
+            self._flush()
+
+    @contextlib.contextmanager
+    def exclusive(self) -> Iterator[None]:
+        """No batch runs meanwhile."""
+        with self._lock:
+            yield
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the thread (a batch in progress completes)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
+            self._thread = None
