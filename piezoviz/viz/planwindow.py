@@ -25,7 +25,7 @@ from planner.events import Plan
 from transports.fingerprint import PlanFingerprint
 
 #: Points of the planned path a window keeps at most (every k-th centre beyond that).
-PATH_POINTS: Final = 262_144
+PATH_POINTS: Final = 131_072
 
 
 class PlanWindow:

@@ -505,16 +505,17 @@ class Recorder:
         self._ticker.start()
 
     def _on_block(self, block: Plan) -> None:
-        """A block of a :class:`PlanWindow` pulled: its series, the planned path so far (after
-        1, 2, 4, ... blocks and the last: a static strip is sent whole each time), and, at
-        the end, whether it is the plan announced."""
+        """A block of a :class:`PlanWindow` pulled: its series, the planned path (after the
+        first block, and whole after the last: a static strip is sent whole each time, and
+        each costs the recording its size), and, at the end, whether it is the plan
+        announced."""
         window = self._plan
         assert isinstance(window, PlanWindow)
         for start in range(0, len(block), BLOCK_ROWS):
             part = block.slice(start, start + BLOCK_ROWS)
             self._log_plan_series(part.seq, part)
         self._blocks_pulled += 1
-        if window.finished or self._blocks_pulled & (self._blocks_pulled - 1) == 0:
+        if window.finished or self._blocks_pulled == 1:
             self.log_planned_path(window.path())
         if window.verified is False:
             why = window.problem or "its fingerprint is another"
@@ -1066,6 +1067,8 @@ class Recorder:
         self._ticker.stop()
         with self._ticker.exclusive():
             self._flush_live()
+            if isinstance(self._plan, PlanWindow) and not self._plan.finished:
+                self.log_planned_path(self._plan.path())  # as far as it was pulled
             self._warn_behind(final=True)
             self._report_let_go([], final=True)
             self._check_gaps(final=True)
