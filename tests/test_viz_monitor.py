@@ -7,6 +7,7 @@ from __future__ import annotations
 from collections import Counter
 from pathlib import Path
 
+import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
@@ -164,3 +165,19 @@ def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
     assert recorder.missed == 20 * 64  # executed, acked, never recorded: the gap
     run = read_recording(path).runs[0]
     assert (run.events, run.acked) == (10 * 64, 30 * 64)
+
+
+def test_a_plan_windows_columns_are_its_slices_columns() -> None:
+    from piezoviz.viz.planwindow import PlanWindow
+    from planner import ExplicitCurve, plan_blocks
+
+    curve = ExplicitCurve("x**2", x0=-1, x_end=1)
+    window = PlanWindow(plan_blocks(curve, ds=0.01, block=50), events=10**6, actuators=3)
+    for lo, hi in ((0, 10), (30, 170), (160, 161)):
+        kind, x = window.columns(lo, hi, "kind", "x")
+        part = window.slice(lo, hi)
+        assert (kind == part.kind).all()
+        assert (x == part.x).all()
+    window.release(150)
+    with pytest.raises(ValueError, match="released"):
+        window.slice(100, 120)

@@ -15,7 +15,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Callable, Iterator
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
@@ -120,22 +120,33 @@ class PlanWindow:
             whole = whole[:-1]
         return whole[:, 0], whole[:, 1]
 
-    def slice(self, start: int, stop: int | None = None) -> Plan:
-        """Events ``start`` .. ``stop`` - 1 (clipped to the plan); ``start`` must not be
-        below what was released."""
+    def _parts(self, start: int, stop: int | None) -> list[Plan]:
+        """The held blocks' views of events ``start`` .. ``stop`` - 1 (pulled as needed)."""
         stop = self._events if stop is None else min(stop, self._events)
         if start < self._released:
             raise ValueError(f"rows below #{self._released} were released (asked #{start})")
         self._pull_to(stop)
-        stop = min(stop, self._end)
-        parts = [
+        return [
             b.slice(max(start - b.first, 0), stop - b.first)
             for b in self._held
             if b.first < stop and b.first + len(b) > start
         ]
+
+    def slice(self, start: int, stop: int | None = None) -> Plan:
+        """Events ``start`` .. ``stop`` - 1 (clipped to the plan); ``start`` must not be
+        below what was released."""
+        parts = self._parts(start, stop)
         if not parts:
-            return self._held[-1].slice(0, 0) if self._held else _empty(self.actuators)
+            return _empty(self.actuators)
         return parts[0] if len(parts) == 1 else Plan.concat(parts)
+
+    def columns(self, start: int, stop: int, *names: str) -> list[npt.NDArray[Any]]:
+        """The columns ``names`` of events ``start`` .. ``stop`` - 1 (as :meth:`slice`, but
+        joining only these columns across blocks)."""
+        parts = self._parts(start, stop) or [_empty(self.actuators)]
+        if len(parts) == 1:
+            return [getattr(parts[0], name) for name in names]
+        return [np.concatenate([getattr(b, name) for b in parts]) for name in names]
 
     def release(self, below: int) -> None:
         """Rows below ``below`` will not be asked for again: let go the blocks wholly below."""

@@ -916,9 +916,14 @@ class Recorder:
         """The planned path from the robot's reported pose on, thinned to :data:`AHEAD_POINTS`."""
         if self._plan is not None:
             start = max(self._acked + 1, 0)
-            rows = self._plan.slice(start, min(len(self._plan), start + 64 * AHEAD_POINTS))
-            keep = rows.kind != KIND_ROTATE
-            x, y = rows.x[keep], rows.y[keep]
+            stop = min(len(self._plan), start + 64 * AHEAD_POINTS)
+            if isinstance(self._plan, PlanWindow):  # join only the columns drawn
+                kind, x, y = self._plan.columns(start, stop, "kind", "x", "y")
+            else:
+                rows = self._plan.slice(start, stop)
+                kind, x, y = rows.kind, rows.x, rows.y
+            keep = kind != KIND_ROTATE
+            x, y = x[keep], y[keep]
         elif self._ahead:
             ahead = np.concatenate(self._ahead) if len(self._ahead) > 1 else self._ahead[0]
             # One row per seq, in order (a planner going back resends what is ahead).
