@@ -44,7 +44,14 @@ once it is executed and sent (a monitor keeps the wire's steps until the board
 executes them, at most :data:`MAX_AHEAD`); but rerun's file sink keeps an index entry per chunk
 until it writes the footer, so a recording that only goes to a file batches
 every :data:`FILE_INTERVAL` instead (:func:`live_interval`), which keeps the
-memory of a long run flat.
+memory of a long run flat.  A recorder that falls behind drops rather than holds:
+see :data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.
+
+The recorder logs; its helpers each do one job: :mod:`piezoviz.viz.static` (the
+static scene), :mod:`piezoviz.viz.columns` (conversions to columns),
+:mod:`piezoviz.viz.batcher` (what waits for the next batch, and the batching
+thread), :mod:`piezoviz.viz.counters` (its counts under one lock, and the resend
+rule) and :mod:`piezoviz.viz.planwindow` (a plan held a few blocks at a time).
 """
 
 from __future__ import annotations
