@@ -14,10 +14,11 @@ Printed per transport: steps, throughput, step→ack latency p50/p99, resends (f
 planner's summary), what the board executed (duplicates, rejects), what the monitor
 heard, and each process's resident memory (psutil): idle before the run, when the run is
 10 % through (past the warm-up of buffers and caches) and 98 % through, with the growth
-between (the goal: < 10 %), beside its peak; and what the monitor said it missed (its
-warnings: gaps, steps let go, steps recorded without their scene).  ``--ds 1e-4`` makes
-a short run (~185k events); ``--window N`` (the planner's) slows the run (e.g. 512:
-~100 k steps/s here).
+between (the goal: < 10 %), beside its peak and, for a process whose warm-up outlasts the
+first 10 % (a monitor behind the run), the growth from 30 %; and what the monitor said
+it missed (its warnings: gaps, steps let go, steps recorded without their scene).
+``--ds 1e-4`` makes a short run (~185k events); ``--window N`` (the planner's) slows the
+run (e.g. 512: ~100 k steps/s here).
 """
 
 from __future__ import annotations
@@ -210,7 +211,7 @@ def soak(
         )
         started.append(run)
         watched.append(run)
-        marks = {"start": 0.10 * n, "end": 0.98 * n}
+        marks = {"start": 0.10 * n, "third": 0.30 * n, "end": 0.98 * n}
         while run.popen.poll() is None and time.monotonic() - t0 < timeout:
             seq = state_seq(state)
             for label, at in marks.items():
@@ -256,8 +257,8 @@ def soak(
         if found := re.search(r"([\d,]+) executed but not heard", monitor_out):
             figures["monitor_missed"] = int(found.group(1).replace(",", ""))
     for proc in watched:
-        ready, start, end = (proc.rss.get(k, 0) for k in ("ready", "start", "end"))
-        figures[f"rss_{proc.name}"] = (ready, start, end, proc.peak)
+        ready, start, third, end = (proc.rss.get(k, 0) for k in ("ready", "start", "third", "end"))
+        figures[f"rss_{proc.name}"] = (ready, start, end, proc.peak, third)
     figures["errors"] = "".join(run.err).strip().splitlines()[-3:]
     shutil.rmtree(tmp, ignore_errors=True)
     return figures
@@ -285,12 +286,15 @@ def show(f: dict[str, object]) -> None:
     for key, value in f.items():
         if key.startswith("rss_"):
             assert isinstance(value, tuple)
-            ready, start, end, peak = (int(v) for v in value)
+            ready, start, end, peak, third = (int(v) for v in value)
             growth = (end / start - 1) * 100 if start else float("nan")
             verdict = "flat" if growth < 10 else "GROWS"
             before = f"{ready * mb:6.1f} MB idle, " if ready else ""
             print(f"  {key[4:]:8s} RSS {before}{start * mb:6.1f} MB at 10 % → {end * mb:6.1f} MB "
                   f"at 98 % ({growth:+.1f} %, {verdict}), peak {peak * mb:.1f} MB")  # fmt: skip
+            if third:  # beside the goal: past a warm-up that outlasts the first 10 %
+                print(f"  {'':8s}     {third * mb:6.1f} MB at 30 % → 98 %: "
+                      f"{(end / third - 1) * 100:+.1f} %")  # fmt: skip
     if f.get("acked") != f.get("steps") and f.get("errors"):
         print("  planner said:", *f["errors"], sep="\n    ")  # type: ignore[misc]
 
