@@ -445,8 +445,13 @@ class Recorder:
         sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
         planned = (x, y, alpha) if pose else None
         self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
-        self.counts.add(steps_logged=len(seq))
-        self._unflushed += len(seq)
+        self._logged(len(seq))
+
+    def _logged(self, rows: int) -> None:
+        """``rows`` steps went to rerun (their scene, or their record only): counted, and a
+        wait for the sink every :data:`FLUSH_ROWS`."""
+        self.counts.add(steps_logged=rows)
+        self._unflushed += rows
         if self._unflushed >= FLUSH_ROWS:
             # rerun's sink queues what it has not written yet: without a wait now and then,
             # steps logged faster than the file is written (a plan, or a live burst) pile up
@@ -753,7 +758,7 @@ class Recorder:
             return
         seq = spill[:, 0].astype(np.int64)
         self._log_record(seq, wire_plan(spill, self.actuators), np.full(len(seq), self._last_time))
-        self.counts.add(steps_logged=len(seq))
+        self._logged(len(seq))
         self._spilled.append(seq)
         if not self.spilled:
             self._warn(
@@ -837,7 +842,8 @@ class Recorder:
         """Executed steps the recorder is too far behind to draw: to the step record only
         (a review counts them), counted in :attr:`behind`, with a warning."""
         self._log_record(seq, rows, self._executed_times(rows))
-        self.counts.add(steps_logged=len(seq), behind=len(seq))
+        self.counts.add(behind=len(seq))
+        self._logged(len(seq))
         self._behind_new += len(seq)
         self._warn_behind()
 
@@ -863,7 +869,7 @@ class Recorder:
         seq = rows[:, 0].astype(np.int64)
         plan = wire_plan(rows, self.actuators)
         self._log_record(seq, plan, np.full(len(seq), self._last_time))
-        self.counts.add(steps_logged=len(seq))
+        self._logged(len(seq))
         with self._lock:
             self._live.add_text(
                 (
