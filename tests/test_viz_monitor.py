@@ -15,6 +15,7 @@ from piezoviz.options.sinks import SinkSpec
 from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.recorder import FILE_INTERVAL, LIVE_INTERVAL, live_interval
+from piezoviz.viz.review import format_table
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Step, Steps, Telemetry
 from transports.protocol import Status
@@ -163,8 +164,11 @@ def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
     assert recorder.let_go == 20 * 64
     assert any("let go 1,280 step(s)" in w for w in warnings), warnings
     assert recorder.missed == 20 * 64  # executed, acked, never recorded: the gap
-    run = read_recording(path).runs[0]
+    summary = read_recording(path)
+    run = summary.runs[0]
     assert (run.events, run.acked) == (10 * 64, 30 * 64)
+    assert run.missed == 20 * 64  # review says so
+    assert "1,280 executed events never heard" in format_table(summary)
 
 
 def test_a_plan_windows_columns_are_its_slices_columns() -> None:

@@ -96,6 +96,8 @@ class RunSummary:
     final_pose: dict[str, float] | None = None
     planned_final_pose: dict[str, float] | None = None
     planned_events: int | None = None
+    #: Steps the board executed that the recorder never heard (a monitor's gaps).
+    missed: int = 0
 
     @property
     def complete(self) -> bool | None:
@@ -115,6 +117,7 @@ class RunSummary:
             planned_final_pose=self.planned_final_pose,
             planned_events=self.planned_events,
             complete=self.complete,
+            missed=self.missed,
         )
         return out
 
@@ -453,6 +456,7 @@ def _run_summary(
 ) -> RunSummary:
     run = RunSummary(prefix=prefix, run=f"0x{rid:08x}", planned_events=planned_events)
     run.acked, run.resent = counters.get("acked", 0), counters.get("resent", 0)
+    run.missed = counters.get("missed", 0)
     if steps:
         kind = steps["kind"]
         run.events = len(kind)
@@ -490,9 +494,9 @@ def _run_summary(
 
 
 def _counters(c: _Collector, prefix: str) -> dict[int, dict[str, int]]:
-    """acked and resent per run: cumulative counters, so each run's largest value."""
+    """acked, resent and missed per run: cumulative counters, so each run's largest value."""
     out: dict[int, dict[str, int]] = defaultdict(dict)
-    for rel, attr in ((scene.ACKS, "acked"), (scene.RESENDS, "resent")):
+    for rel, attr in ((scene.ACKS, "acked"), (scene.RESENDS, "resent"), (scene.MISSED, "missed")):
         for _, values, runs in c.scalars.get((prefix, rel), []):
             for rid, value in zip(runs.astype(np.int64).tolist(), values.tolist(), strict=True):
                 out[rid][attr] = max(out[rid].get(attr, 0), int(value))
@@ -664,6 +668,11 @@ def format_table(summary: RecordingSummary) -> str:
             if r.complete is False:
                 rows.append(
                     [f"INCOMPLETE {r.run}", f"{r.acked} of {r.planned_events} events acknowledged"]
+                    + [""] * (len(head) - 2)
+                )
+            if r.missed:
+                rows.append(
+                    [f"GAP {r.run}", f"{r.missed:,} executed events never heard (see the log)"]
                     + [""] * (len(head) - 2)
                 )
         lines.extend(_grid(head, rows))
