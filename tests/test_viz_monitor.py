@@ -185,3 +185,29 @@ def test_a_plan_windows_columns_are_its_slices_columns() -> None:
     window.release(150)
     with pytest.raises(ValueError, match="released"):
         window.slice(100, 120)
+
+
+def test_an_announcement_that_plans_again_to_another_plan_is_a_warning(tmp_path: Path) -> None:
+    """The plan is checked against its fingerprint once its last block is pulled: another
+    plan is said, in the recording and to on_warning."""
+
+    from viz_helpers import table1_plan
+
+    from piezoviz.bench import plan_steps
+    from piezoviz.runinfo import run_info
+
+    plan = table1_plan()
+    steps = plan_steps(plan)
+    info = run_info(plan, 0x99, fingerprint=12345)  # a lie
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "lie.rrd"))
+    warnings: list[str] = []
+    with LoopbackTransport("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        monitor.handle("b", info, now=0.0)
+        monitor.handle("b", Steps(0x99, steps), now=0.0)
+        last = len(plan) - 1
+        monitor.handle("b", Ack(0x99, last, plan.x[last], plan.y[last], plan.alpha_deg[last]))
+        monitor.close()
+    stream.disconnect()
+    assert any("is not the plan announced" in w for w in warnings), warnings

@@ -170,7 +170,9 @@ class Monitor:
 
         The plan is pulled in blocks as the board executes it (a :class:`PlanWindow`: a
         few blocks held, never the whole plan, and the wire is not kept waiting meanwhile);
-        its fingerprint is checked once the last block is pulled.
+        its fingerprint is checked once the last block is pulled: an announcement that
+        plans again to another plan is then a warning in the recording (its ε and planned
+        path are not the run's), no longer refused before the run.
         """
         planned = replan_blocks(info)
         if planned is None:
