@@ -211,3 +211,34 @@ def test_an_announcement_that_plans_again_to_another_plan_is_a_warning(tmp_path:
         monitor.close()
     stream.disconnect()
     assert any("is not the plan announced" in w for w in warnings), warnings
+
+
+def test_wire_steps_that_are_not_the_announced_plan_are_recorded_from_the_wire(
+    tmp_path: Path,
+) -> None:
+    """An announcement of one plan and the steps of another on the wire: at the first step
+    that differs the monitor says so and records the wire's steps."""
+    from viz_helpers import table1_plan
+
+    from piezoviz.bench import plan_steps
+    from piezoviz.runinfo import run_info
+    from planner import ExplicitCurve, plan
+
+    announced = table1_plan()
+    sent = plan(ExplicitCurve("x**2", x0=0.5, x_end=2), alpha_deg=120, ds=0.1)
+    path = tmp_path / "other.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    warnings: list[str] = []
+    with LoopbackTransport("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        monitor.handle("b", run_info(announced, 0x98), now=0.0)
+        monitor.handle("b", Steps(0x98, plan_steps(sent)), now=0.0)
+        last = len(sent) - 1
+        monitor.handle("b", Ack(0x98, last, sent.x[last], sent.y[last], sent.alpha_deg[last]))
+        monitor.close()
+    stream.disconnect()
+    assert any("differs from the wire's steps at #0" in w for w in warnings), warnings
+    (run,) = read_recording(path).runs
+    assert run.planned_final_pose is not None
+    assert run.planned_final_pose["x"] == pytest.approx(sent.x[-1])

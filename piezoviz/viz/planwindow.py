@@ -154,6 +154,11 @@ class PlanWindow:
         while self._held and self._held[0].first + len(self._held[0]) <= self._released:
             self._held.popleft()
 
+    @property
+    def released(self) -> int:
+        """Rows below this were let go."""
+        return self._released
+
     def held(self) -> int:
         """Rows held now."""
         return sum(len(b) for b in self._held)

@@ -117,6 +117,9 @@ MAX_BACKLOG_BYTES: Final = 4 * 2**20
 #: Executed steps a recorder with the plan draws at most in one batch: a recorder further
 #: behind puts the oldest in the step record only, without their scene (a warning).
 MAX_LAG: Final = 65_536
+#: How far a wire step may be from the plan planned again (mm, °) and still be its step:
+#: the CAN frames' resolution is 1e-6.
+PLAN_MATCH: Final = 1e-5
 #: Seconds a monitor waits for a step it has not heard after its ack before calling it a
 #: gap: steps and acks travel on different keys, and either may arrive first.
 GAP_GRACE: Final = 1.0
@@ -708,6 +711,8 @@ class Recorder:
         if not fresh.all():
             self._log_count(scene.RESENDS, [self._now_step()], [float(self.counts.resent)])
             self._log_resent_steps(seq[~fresh])
+        if isinstance(self._plan, PlanWindow):
+            self._check_against_plan(rows, self._plan)
         if self._plan is not None:
             return
         if self._first_heard is None:
@@ -727,6 +732,41 @@ class Recorder:
             for lo in range(0, len(keep), LIVE_BLOCK_ROWS):
                 part = keep[lo : lo + LIVE_BLOCK_ROWS]
                 self._log_plan_series(part[:, 0].astype(np.int64), wire_plan(part, self.actuators))
+
+    def _check_against_plan(self, rows: FloatArray, window: PlanWindow) -> None:
+        """Wire steps against the plan planned again: at the first that differs (kind,
+        actuator, or the planned pose, where the wire carries it, beyond its resolution),
+        say so and record the wire's steps from then on (those heard before and not yet
+        executed are a gap)."""
+        seq = rows[:, 0].astype(np.int64)
+        ok = (seq >= window.released) & (seq < len(window))
+        if not ok.any():
+            return
+        rows, seq = rows[ok], seq[ok]
+        lo, hi = int(seq.min()), int(seq.max()) + 1
+        kind, actuator, x, y, alpha = window.columns(
+            lo, hi, "kind", "actuator", "x", "y", "alpha_deg"
+        )
+        at = seq - lo
+        with np.errstate(invalid="ignore"):  # a wire without a value (CAN's turns): NaN
+            near = [
+                np.isnan(wire) | (np.abs(d) <= PLAN_MATCH)
+                for wire, d in (
+                    (rows[:, 6], x[at] - rows[:, 6]),
+                    (rows[:, 7], y[at] - rows[:, 7]),
+                    (rows[:, 8], (alpha[at] - rows[:, 8] + 180.0) % 360.0 - 180.0),
+                )
+            ]
+        same = (kind[at] == rows[:, 1]) & (actuator[at] == rows[:, 2]) & near[0] & near[1] & near[2]
+        if same.all():
+            return
+        first = int(seq[np.argmin(same)])
+        self._warn(
+            f"the run's plan, planned again by this monitor, differs from the wire's steps at "
+            f"#{first}: recording the wire's steps from here"
+        )
+        self._plan = None  # wire steps from now on
+        self._first_heard = first
 
     def _log_late(self, rows: FloatArray) -> None:
         """Steps heard after their ack (another key, another queue): logged if still missing."""
