@@ -16,8 +16,9 @@ from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.recorder import FILE_INTERVAL, LIVE_INTERVAL, live_interval
 from piezoviz.viz.review import format_table
+from planner.events import Plan
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Step, Steps, Telemetry
+from transports.messages import Ack, RunInfo, Step, Steps, Telemetry
 from transports.protocol import Status
 
 RUN = 0x5EED
@@ -140,15 +141,12 @@ def test_a_plan_window_of_another_plan_is_not_verified() -> None:
 
 
 def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
-    tmp_path: Path, monkeypatch: object
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """The live thread never runs (a long interval): past MAX_BACKLOG_BYTES of wire steps
     the oldest are let go, with a warning in the recording and to on_warning."""
-    import pytest
-
     from piezoviz.viz import recorder as recorder_module
 
-    assert isinstance(monkeypatch, pytest.MonkeyPatch)
     monkeypatch.setattr(recorder_module, "MAX_BACKLOG_BYTES", 64 * 72 * 10)  # 10 batches
     path = tmp_path / "behind.rrd"
     stream = rr.RecordingStream("piezoviz-test")
@@ -187,29 +185,34 @@ def test_a_plan_windows_columns_are_its_slices_columns() -> None:
         window.slice(100, 120)
 
 
-def test_an_announcement_that_plans_again_to_another_plan_is_a_warning(tmp_path: Path) -> None:
-    """The plan is checked against its fingerprint once its last block is pulled: another
-    plan is said, in the recording and to on_warning."""
-
-    from viz_helpers import table1_plan
-
+def _announced_run(path: Path, info: RunInfo, sent: Plan) -> list[str]:
+    """A monitor hears ``info``, then the steps of ``sent`` and the ack of its last, and
+    records to ``path``; returns its warnings."""
     from piezoviz.bench import plan_steps
-    from piezoviz.runinfo import run_info
 
-    plan = table1_plan()
-    steps = plan_steps(plan)
-    info = run_info(plan, 0x99, fingerprint=12345)  # a lie
     stream = rr.RecordingStream("piezoviz-test")
-    stream.save(str(tmp_path / "lie.rrd"))
+    stream.save(str(path))
     warnings: list[str] = []
     with LoopbackTransport("b1", "monitor") as transport:
         monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
         monitor.handle("b", info, now=0.0)
-        monitor.handle("b", Steps(0x99, steps), now=0.0)
-        last = len(plan) - 1
-        monitor.handle("b", Ack(0x99, last, plan.x[last], plan.y[last], plan.alpha_deg[last]))
+        monitor.handle("b", Steps(info.run, plan_steps(sent)), now=0.0)
+        last = len(sent) - 1
+        monitor.handle("b", Ack(info.run, last, sent.x[last], sent.y[last], sent.alpha_deg[last]))
         monitor.close()
     stream.disconnect()
+    return warnings
+
+
+def test_an_announcement_that_plans_again_to_another_plan_is_a_warning(tmp_path: Path) -> None:
+    """The plan is checked against its fingerprint once its last block is pulled: another
+    plan is said, in the recording and to on_warning."""
+    from viz_helpers import table1_plan
+
+    from piezoviz.runinfo import run_info
+
+    plan = table1_plan()
+    warnings = _announced_run(tmp_path / "lie.rrd", run_info(plan, 0x99, fingerprint=12345), plan)
     assert any("is not the plan announced" in w for w in warnings), warnings
 
 
@@ -220,24 +223,12 @@ def test_wire_steps_that_are_not_the_announced_plan_are_recorded_from_the_wire(
     that differs the monitor says so and records the wire's steps."""
     from viz_helpers import table1_plan
 
-    from piezoviz.bench import plan_steps
     from piezoviz.runinfo import run_info
     from planner import ExplicitCurve, plan
 
-    announced = table1_plan()
     sent = plan(ExplicitCurve("x**2", x0=0.5, x_end=2), alpha_deg=120, ds=0.1)
     path = tmp_path / "other.rrd"
-    stream = rr.RecordingStream("piezoviz-test")
-    stream.save(str(path))
-    warnings: list[str] = []
-    with LoopbackTransport("b1", "monitor") as transport:
-        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
-        monitor.handle("b", run_info(announced, 0x98), now=0.0)
-        monitor.handle("b", Steps(0x98, plan_steps(sent)), now=0.0)
-        last = len(sent) - 1
-        monitor.handle("b", Ack(0x98, last, sent.x[last], sent.y[last], sent.alpha_deg[last]))
-        monitor.close()
-    stream.disconnect()
+    warnings = _announced_run(path, run_info(table1_plan(), 0x98), sent)
     assert any("differs from the wire's steps at #0" in w for w in warnings), warnings
     (run,) = read_recording(path).runs
     assert run.planned_final_pose is not None
