@@ -17,7 +17,8 @@ a message on the wrong key, is counted in ``rejected`` and dropped.  Order is ke
 per key.  Defaults keep everything on this machine: peer mode, multicast scouting
 off, a listener on ``tcp/127.0.0.1:0``, connections only to the endpoints given.
 Commands are put with ``CongestionControl.BLOCK``: a slow board slows the planner
-and nothing is lost; a monitor drops what it cannot take, and counts it.
+and nothing is lost; a monitor drops what it cannot take, and counts it, and holds
+at most :data:`~transports.base.LOSSY_BYTES` of payloads.
 """
 
 from __future__ import annotations
@@ -34,7 +35,14 @@ from typing import Any, Final, Literal
 
 import zenoh
 
-from transports.base import BoardConflictError, Inbox, RoleLike, Transport, TransportError
+from transports.base import (
+    LOSSY_BYTES,
+    BoardConflictError,
+    Inbox,
+    RoleLike,
+    Transport,
+    TransportError,
+)
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
 from transports.messages import (
     Ack,
@@ -101,6 +109,12 @@ _LISTENS: Final[dict[str, tuple[str, ...]]] = {
     "planner": (ACK, TELEMETRY),
     "monitor": (STOP, STEP, ACK, TELEMETRY, RUN),
 }
+
+
+def _payload_bytes(item: tuple[str, bytes]) -> int:
+    """What a received sample costs in the inbox: its payload and key, and ~200 bytes of
+    Python objects around them."""
+    return len(item[1]) + len(item[0]) + 200
 
 
 def encoding() -> zenoh.Encoding:
@@ -240,7 +254,13 @@ class ZenohTransport(Transport):
         self._encoding = encoding()
         if queue_size < 1:
             raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
-        self._inbox: Inbox[tuple[str, bytes]] = Inbox(queue_size, lossy=self.role == Role.MONITOR)
+        lossy = self.role == Role.MONITOR
+        self._inbox: Inbox[tuple[str, bytes]] = Inbox(
+            queue_size,
+            lossy=lossy,
+            max_bytes=LOSSY_BYTES if lossy else None,
+            size=_payload_bytes if lossy else None,
+        )
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None

@@ -6,7 +6,7 @@ import math
 from dataclasses import dataclass
 from typing import Final
 
-from piezoviz.board.physics import NoiseModel
+from piezoviz.board.physics import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S, NoiseModel
 
 __all__ = ["DEFAULT_LEASE_S", "BoardConfig"]
 
@@ -32,8 +32,8 @@ class BoardConfig:
     actuators: int = 3
     amplitude_v: float = 100.0
     frequency_hz: float = 40_000.0
-    angular_speed_dps: float = 90.0
-    linear_speed_mm_s: float = 10.0
+    angular_speed_dps: float = ANGULAR_SPEED_DPS
+    linear_speed_mm_s: float = LINEAR_SPEED_MM_S
     as_fast_as_possible: bool = True
     slip: float = 0.0
     noise: float = 0.0

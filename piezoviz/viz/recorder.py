@@ -44,36 +44,55 @@ once it is executed and sent (a monitor keeps the wire's steps until the board
 executes them, at most :data:`MAX_AHEAD`); but rerun's file sink keeps an index entry per chunk
 until it writes the footer, so a recording that only goes to a file batches
 every :data:`FILE_INTERVAL` instead (:func:`live_interval`), which keeps the
-memory of a long run flat.
+memory of a long run flat.  A recorder that falls behind drops rather than holds:
+see :data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.
+
+The recorder logs; its helpers each do one job: :mod:`piezoviz.viz.static` (the
+static scene), :mod:`piezoviz.viz.columns` (conversions to columns),
+:mod:`piezoviz.viz.batcher` (what waits for the next batch, and the batching
+thread), :mod:`piezoviz.viz.counters` (its counts under one lock, and the resend
+rule) and :mod:`piezoviz.viz.planwindow` (a plan held a few blocks at a time).
 """
 
 from __future__ import annotations
 
-import threading
 import time
 from collections.abc import Callable, Mapping
 from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
-import pyarrow as pa
-import pyarrow.compute as pc
 import rerun as rr
-from msgspec.structs import astuple
 
 from piezoviz import __version__
+from piezoviz.board.physics import step_durations_s
 from piezoviz.viz import scene
+from piezoviz.viz import static as static_scene
+from piezoviz.viz.batcher import LiveBuffer, Ticker
+from piezoviz.viz.columns import (
+    STEP_FIELDS,
+    any_columns,
+    levels,
+    seq_time,
+    step_rows,
+    step_texts,
+    wire_plan,
+)
+from piezoviz.viz.counters import Counters
+from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
 from planner.curves import Curve
-from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
-from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Telemetry
+from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, Plan
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
 
-#: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).
-BLOCK_ROWS: Final = 65_536
+#: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).  Measured
+#: on a 1 M-event plan to a file: 8,192-row blocks hold ~25 MB above idle and log ~300 k
+#: rows/s; 65,536-row blocks ~100 MB, and are slower.
+BLOCK_ROWS: Final = 8_192
 #: Rows per ``send_columns`` call of live steps (bounds the temporaries of a backlog).
 LIVE_BLOCK_ROWS: Final = 16_384
 #: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
-FLUSH_ROWS: Final = 4 * BLOCK_ROWS
+FLUSH_ROWS: Final = BLOCK_ROWS
 #: Seconds between two live batches when a viewer watches (an ack reaches it within ~tens of ms).
 LIVE_INTERVAL: Final = 0.01
 #: Seconds between two live batches when only a file records.  rerun's file sink keeps
@@ -87,10 +106,20 @@ MAX_REPORTS: Final = 256
 CURVE_SAMPLES: Final = 10_000
 #: Points of the path ahead drawn at most (thinned evenly beyond that).
 AHEAD_POINTS: Final = 512
-#: Steps ahead of execution a monitor keeps at most (a planner's window is 4,096);
-#: beyond, the oldest go to the step record undrawn, with a warning (a monitor that hears
-#: the acks far behind the steps, or not at all).
-MAX_AHEAD: Final = 262_144
+#: Steps ahead of execution a monitor keeps at most (a planner's window is 4,096; 72 bytes
+#: a step: 4.5 MiB); beyond, the oldest go to the step record undrawn, with a warning (a
+#: monitor that hears the acks far behind the steps, or not at all).
+MAX_AHEAD: Final = 65_536
+#: Bytes of wire steps heard and not yet taken by the live thread (72 a step) a recorder
+#: holds at most: a recorder that falls further behind lets the oldest go, a recorded gap
+#: (a warning, and the executed steps never heard are counted as missed).
+MAX_BACKLOG_BYTES: Final = 4 * 2**20
+#: Executed steps a recorder with the plan draws at most in one batch: a recorder further
+#: behind puts the oldest in the step record only, without their scene (a warning).
+MAX_LAG: Final = 65_536
+#: How far a wire step may be from the plan planned again (mm, °) and still be its step:
+#: the CAN frames' resolution is 1e-6.
+PLAN_MATCH: Final = 1e-5
 #: Seconds a monitor waits for a step it has not heard after its ack before calling it a
 #: gap: steps and acks travel on different keys, and either may arrive first.
 GAP_GRACE: Final = 1.0
@@ -105,13 +134,6 @@ def live_interval(viewer: bool) -> float:
     """Seconds between live batches: short for a ``viewer`` (latency), long for a file only
     (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat)."""
     return LIVE_INTERVAL if viewer else FILE_INTERVAL
-
-
-def _seq_time(steps: npt.ArrayLike, times: npt.ArrayLike) -> list[rr.TimeColumn]:
-    return [
-        rr.TimeColumn(scene.STEP_TIMELINE, sequence=np.asarray(steps, dtype=np.int64)),
-        rr.TimeColumn(scene.TIME_TIMELINE, duration=np.asarray(times, dtype=np.float64)),
-    ]
 
 
 class Recorder:
@@ -153,14 +175,16 @@ class Recorder:
             xs, ys = (np.asarray(a, dtype=np.float64) for a in curve_xy)
             self._distance = PolylineDistance(xs, ys)
             self._shape = RobotShape.for_path(xs, ys, ds, actuators)
-        self._plan: Plan | None = None
+        self._plan: Plan | PlanWindow | None = None
         #: The run being logged (the first run id heard; 0 in the record when unknown).
         self.run_id: int | None = None
-        self._lock = threading.Lock()  # guards the buffers
-        self._flush_lock = threading.Lock()  # one batch at a time
-        self._telemetry: list[Telemetry] = []
-        self._acks: list[Ack] = []
-        self._steps: list[FloatArray] = []  # wire steps as (n, 9) rows of Step's fields
+        #: What is heard and not yet sent; its lock also guards the run id and the notes.
+        self._live = LiveBuffer(MAX_BACKLOG_BYTES)
+        self._lock = self._live.lock
+        #: The batching thread (started by :meth:`start_live`).
+        self._ticker = Ticker(
+            self._flush_live, interval, name=f"piezoviz-recorder-{self.prefix or 'root'}"
+        )
         self._ahead: list[FloatArray] = []  # fresh wire steps not executed yet (no plan)
         self._ahead_rows = 0
         self._first_heard: int | None = None  # the first step heard on the wire
@@ -171,25 +195,19 @@ class Recorder:
         self._gap_warned_at = -float("inf")
         self._ahead_dirty = False  # the path ahead is to be drawn again
         self._board_time = False  # a telemetry gave the board's own time
-        self._texts: list[tuple[int, float, str, str]] = []
-        self._acked = -1  # highest seq acknowledged (cumulative)
-        self._seen = -1  # highest seq of a step seen on the wire
-        self._resent = 0
-        self._resends_dirty = False
-        self._resent_ranges: list[tuple[int, int]] = []  # the planner's go-backs, to log
+        #: What this recorder has counted (written only through its methods, under its lock).
+        self.counts = Counters()
+        self._catch_up = -1  # executed before this recorder took over: to log (take_over)
+        self._blocks_pulled = 0  # of a PlanWindow
         self._last_time = 0.0
         self._last_pose: tuple[float, float, float] | None = None
         self._clock = 0.0  # bench time at the end of the last event logged (s)
         self._unflushed = 0  # rows logged since the last wait for the sink
-        #: Steps logged so far (each once: resends are not counted again).
-        self.steps_logged = 0
-        #: Steps the board executed that were never heard on the wire (a monitor's gaps).
-        self.missed = 0
-        #: Steps recorded without their scene (heard too far ahead of their acks).
-        self.spilled = 0
+        self._behind_new = 0
+        self._behind_warned_at = -float("inf")
+        self._let_go_new = (0, 2**63, -1)  # not warned of yet: (steps, first, last)
+        self._let_go_warned_at = -float("inf")
         self._spilled: list[npt.NDArray[np.int64]] = []  # their seqs, until acknowledged
-        self._thread: threading.Thread | None = None
-        self._stop = threading.Event()
         self._closed = False
         self._log_static(curve_xy)
 
@@ -212,12 +230,48 @@ class Recorder:
         Without ``curve`` the plan's own points stand for the curve (the
         tracking error is then the distance from the chords).
         """
-        meta = dict(plan.meta or {})
-        curve_xy = curve.sample(CURVE_SAMPLES) if curve is not None else plan.points()
+        return cls.for_run(
+            stream,
+            meta=dict(plan.meta or {}),
+            events=len(plan),
+            actuators=plan.actuators,
+            points=plan.points(),
+            first_alpha_deg=float(plan.alpha_deg[0]) if len(plan) else 0.0,
+            curve=curve,
+            prefix=prefix,
+            transport=transport,
+            speed=speed,
+            turn_rate=turn_rate,
+            interval=interval,
+            on_warning=on_warning,
+        )
+
+    @classmethod
+    def for_run(
+        cls,
+        stream: rr.RecordingStream,
+        *,
+        meta: Mapping[str, Any],
+        events: int,
+        actuators: int,
+        points: tuple[FloatArray, FloatArray],
+        first_alpha_deg: float = 0.0,
+        curve: Curve | None = None,
+        prefix: str = "",
+        transport: str = "none",
+        speed: float = scene.NOMINAL_SPEED,
+        turn_rate: float = scene.NOMINAL_TURN_RATE,
+        interval: float = LIVE_INTERVAL,
+        on_warning: Callable[[str], None] | None = None,
+    ) -> Recorder:
+        """:meth:`for_plan` from what a plan says of itself (its ``meta``, its length, c,
+        the robot's centres ``points``), for a plan not held whole (a :class:`PlanWindow`)."""
+        meta = dict(meta)
+        curve_xy = curve.sample(CURVE_SAMPLES) if curve is not None else points
         recorder = cls(
             stream,
             prefix=prefix,
-            actuators=plan.actuators,
+            actuators=actuators,
             curve_xy=curve_xy,
             ds=float(meta.get("ds", 1.0)),
             interval=interval,
@@ -225,7 +279,7 @@ class Recorder:
             turn_rate=turn_rate,
             on_warning=on_warning,
         )
-        recorder.log_planned_path(plan)
+        recorder.log_planned_path(points)
         described = meta.get("curve")
         if isinstance(described, Mapping):
             text = str(described.get("curve", described))
@@ -234,11 +288,11 @@ class Recorder:
             text = str(described) if described is not None else "unknown"
             extra = {}
         extra.update({k: v for k, v in meta.items() if k not in _RUN_KEYS and v is not None})
-        extra["events"] = len(plan)  # what a complete run acknowledges (review: "incomplete")
+        extra["events"] = events  # what a complete run acknowledges (review: "incomplete")
         recorder.log_properties(
             curve=text,
-            actuators=plan.actuators,
-            alpha_deg=float(meta.get("alpha_deg", plan.alpha_deg[0] if len(plan) else 0.0)),
+            actuators=actuators,
+            alpha_deg=float(meta.get("alpha_deg", first_alpha_deg)),
             ds=float(meta.get("ds", 0.0)),
             direction=int(meta.get("direction", 1)),
             transport=transport,
@@ -246,19 +300,11 @@ class Recorder:
         )
         return recorder
 
-    def log_planned_path(self, plan: Plan) -> None:
-        """The plan's straight moves, the chords of the curve, as one static line strip."""
-        x, y = plan.points()
-        self.stream.log(
-            self.path(scene.PLAN_PATH),
-            rr.LineStrips2D(
-                [np.column_stack([x, y])],
-                colors=[scene.PLAN_COLOR],
-                radii=0.015 * self._shape.radius,
-                draw_order=scene.DRAW_CURVE + 1,
-            ),
-            static=True,
-        )
+    def log_planned_path(self, points: Plan | tuple[FloatArray, FloatArray]) -> None:
+        """The plan's straight moves, the chords of the curve, as one static line strip
+        (``points``: a plan, or its robot's centres)."""
+        x, y = points.points() if isinstance(points, Plan) else points
+        static_scene.log_planned_path(self.stream, self.path, self._shape, x, y)
 
     # -- paths ---------------------------------------------------------------
     def path(self, relative: str) -> str:
@@ -267,117 +313,7 @@ class Recorder:
 
     # -- static content --------------------------------------------------------
     def _log_static(self, curve_xy: tuple[FloatArray, FloatArray] | None) -> None:
-        log, p, shape = self.stream.log, self.path, self._shape
-        # rerun's 2D views draw y downwards (image convention, rerun issue #1387);
-        # the bench plane has y up.  Mirroring the scene's root keeps the logged
-        # values the bench's own (hover shows true x, y) and draws y up.
-        log(p(scene.WORLD), rr.Transform3D(scale=[1.0, -1.0, 1.0]), static=True)
-        if curve_xy is not None:
-            strip = np.column_stack([np.asarray(curve_xy[0]), np.asarray(curve_xy[1])])
-            strip = strip[np.all(np.isfinite(strip), axis=1)]
-            log(
-                p(scene.CURVE),
-                rr.LineStrips2D(
-                    [strip],
-                    colors=[scene.CURVE_COLOR],
-                    labels=["target curve"],
-                    draw_order=scene.DRAW_CURVE,
-                ),
-                static=True,
-            )
-        r = shape.radius
-        log(
-            p(scene.RING),
-            rr.Ellipses2D(
-                centers=[[0.0, 0.0], [0.0, 0.0]],
-                half_sizes=[[r, r], [0.55 * r, 0.55 * r]],
-                colors=[scene.RING_COLOR, scene.RING_COLOR],
-                draw_order=scene.DRAW_ROBOT,
-            ),
-            static=True,
-        )
-        log(
-            p(scene.CYLINDERS),
-            rr.Points2D(
-                shape.cylinder_centres(),
-                radii=0.12 * r,
-                colors=[scene.CYLINDER_COLOR] * 3,
-                draw_order=scene.DRAW_ROBOT + 1,
-            ),
-            static=True,
-        )
-        log(
-            p(scene.AXES),
-            rr.Arrows2D(
-                vectors=shape.axis_vectors(),
-                labels=[f"A{j + 1}" for j in range(self.actuators)],
-                radii=0.03 * r,
-                draw_order=scene.DRAW_ROBOT + 2,
-            ),
-            static=True,
-        )
-        # Styling only: a static component would shadow the same component's time series.
-        log(
-            p(scene.ACTIVE),
-            rr.Arrows2D.from_fields(radii=0.06 * r, draw_order=scene.DRAW_ROBOT + 3),
-            static=True,
-        )
-        log(
-            p(scene.PLAN_POINTS),
-            rr.Points2D.from_fields(
-                radii=0.14 * r, colors=[scene.PLAN_COLOR], draw_order=scene.DRAW_PLAN
-            ),
-            static=True,
-        )
-        log(
-            p(scene.PLAN_AHEAD),
-            rr.LineStrips2D.from_fields(
-                colors=[scene.AHEAD_COLOR], radii=0.04 * r, draw_order=scene.DRAW_AHEAD
-            ),
-            static=True,
-        )
-        log(
-            p(scene.BOARD_POSE),
-            rr.Points2D.from_fields(
-                radii=0.1 * r, colors=[scene.BOARD_COLOR], draw_order=scene.DRAW_BOARD + 1
-            ),
-            static=True,
-        )
-        log(
-            p(scene.BOARD_PATH),
-            rr.Points2D.from_fields(
-                colors=[scene.BOARD_COLOR], radii=0.1 * r, draw_order=scene.DRAW_BOARD
-            ),
-            static=True,
-        )
-        series = {
-            scene.ALPHA: ("α (°)", (90, 160, 255, 255)),
-            scene.ERROR: ("ε planned (units)", (255, 200, 0, 255)),
-            scene.TRACKING: ("tracking error (units)", scene.BOARD_COLOR),
-            scene.ACKS: ("steps acknowledged", (160, 220, 160, 255)),
-            scene.RESENDS: ("steps resent", (255, 120, 80, 255)),
-            scene.MISSED: ("steps not heard (gap)", (255, 60, 60, 255)),
-            scene.PLAN_ALPHA: ("planned α (°)", (90, 160, 255, 255)),
-            scene.PLAN_ERROR: ("planned ε (units)", (255, 200, 0, 255)),
-        }
-        for rel, (name, color) in series.items():
-            log(p(rel), rr.SeriesLines(names=name, colors=color), static=True)
-        log(
-            p(scene.THETA),
-            rr.SeriesPoints(names="θ (°, + ccw / − cw)", markers="circle", marker_sizes=3.0),
-            static=True,
-        )
-        log(
-            p(scene.PLAN_THETA),
-            rr.SeriesPoints(names="planned θ (°)", markers="circle", marker_sizes=3.0),
-            static=True,
-        )
-        for j in range(1, self.actuators + 1):
-            log(
-                p(f"{scene.VOLTAGE}/{j}"),
-                rr.SeriesLines(names=f"sector {j} (V)", colors=scene.actuator_color(j)),
-                static=True,
-            )
+        static_scene.log_scene(self.stream, self.path, self._shape, self.actuators, curve_xy)
 
     def log_properties(
         self,
@@ -429,9 +365,7 @@ class Recorder:
 
     def _times(self, rows: Plan) -> FloatArray:
         """Bench times at the end of ``rows``, continuing from the last event logged."""
-        dt = np.where(rows.kind == KIND_MOVE, rows.ds / self.speed, 0.0) + np.where(
-            rows.kind == KIND_ROTATE, rows.theta_deg / self.turn_rate, 0.0
-        )
+        dt = step_durations_s(rows.kind, rows.theta_deg, rows.ds, self.turn_rate, self.speed)
         t = self._clock + np.cumsum(dt)
         if len(t):
             self._clock = float(t[-1])
@@ -442,11 +376,11 @@ class Recorder:
         self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray
     ) -> list[rr.TimeColumn]:
         """The step record (``data/steps``) of ``rows``; returns the rows' timelines."""
-        index = _seq_time(seq, times)  # the timelines of every row, shared by the entities
+        index = seq_time(seq, times)  # the timelines of every row, shared by the entities
         self.stream.send_columns(
             self.path(scene.STEPS_RECORD),
             index,
-            _columns(
+            any_columns(
                 run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
                 kind=rows.kind.astype(np.int64),
                 actuator=rows.actuator,
@@ -484,7 +418,7 @@ class Recorder:
             )
             send(
                 p(scene.THETA),
-                _seq_time(seq[rot], times[rot]),
+                seq_time(seq[rot], times[rot]),
                 [
                     *rr.Scalars.columns(scalars=scene.signed_theta(theta[rot], direction[rot])),
                     *rr.SeriesPoints.columns(colors=colors),
@@ -493,29 +427,34 @@ class Recorder:
         mv = kind == KIND_MOVE
         if mv.any():
             send(
-                p(scene.ERROR), _seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
+                p(scene.ERROR), seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
             )
         pts = kind != KIND_ROTATE
         if pts.any():
             send(
                 p(scene.PLAN_POINTS),
-                _seq_time(seq[pts], times[pts]),
+                seq_time(seq[pts], times[pts]),
                 rr.Points2D.columns(positions=np.column_stack([x[pts], y[pts]])),
             )
         send(
             p(scene.EVENTS),
             index,
             rr.TextLog.columns(
-                text=_step_texts(seq, rows),
-                level=_levels(kind),
+                text=step_texts(seq, rows),
+                level=levels(kind),
             ),
         )
         send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
         sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
         planned = (x, y, alpha) if pose else None
         self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
-        self.steps_logged += len(seq)
-        self._unflushed += len(seq)
+        self._logged(len(seq))
+
+    def _logged(self, rows: int) -> None:
+        """``rows`` steps went to rerun (their scene, or their record only): counted, and a
+        wait for the sink every :data:`FLUSH_ROWS`."""
+        self.counts.add(steps_logged=rows)
+        self._unflushed += rows
         if self._unflushed >= FLUSH_ROWS:
             # rerun's sink queues what it has not written yet: without a wait now and then,
             # steps logged faster than the file is written (a plan, or a live burst) pile up
@@ -561,24 +500,44 @@ class Recorder:
         )
 
     # -- live ------------------------------------------------------------------
-    def start_live(self, plan: Plan | None = None) -> None:
+    def start_live(self, plan: Plan | PlanWindow | None = None) -> None:
         """Start the live batches; ``plan``, when known, gives θ and ε per acked step.
 
         The plan's whole series go to ``plan/`` on the ``plan_step`` timeline at
-        once; ``step`` and ``bench_time`` get each step as the board executes it.
+        once (a :class:`PlanWindow`'s block by block, as it pulls them); ``step``
+        and ``bench_time`` get each step as the board executes it.
         """
         self._plan = plan
-        if plan is not None and len(plan):
+        if isinstance(plan, PlanWindow):
+            plan.on_block = self._on_block
+            self._ahead_dirty = True
+        elif plan is not None and len(plan):
             for start in range(0, len(plan), BLOCK_ROWS):
                 stop = min(start + BLOCK_ROWS, len(plan))
                 seq = np.arange(start, stop, dtype=np.int64)
                 self._log_plan_series(seq, plan.slice(start, stop))
             self._ahead_dirty = True
-        if self._thread is None:
-            self._thread = threading.Thread(
-                target=self._run, name=f"piezoviz-recorder-{self.prefix or 'root'}", daemon=True
+        self._ticker.start()
+
+    def _on_block(self, block: Plan) -> None:
+        """A block of a :class:`PlanWindow` pulled: its series, the planned path (after the
+        first block, and whole after the last: a static strip is sent whole each time, and
+        each costs the recording its size), and, at the end, whether it is the plan
+        announced."""
+        window = self._plan
+        assert isinstance(window, PlanWindow)
+        for start in range(0, len(block), BLOCK_ROWS):
+            part = block.slice(start, start + BLOCK_ROWS)
+            self._log_plan_series(part.seq, part)
+        self._blocks_pulled += 1
+        if window.finished or self._blocks_pulled == 1:
+            self.log_planned_path(window.path())
+        if window.verified is False:
+            why = window.problem or "its fingerprint is another"
+            self._warn(
+                f"the run's plan, planned again by this monitor, is not the plan announced "
+                f"({why}): ε and the planned path of this recording are not the run's"
             )
-            self._thread.start()
 
     def observe(self, msg: Message) -> None:
         """Take one bench message (the bench's observer callback); cheap, thread-safe."""
@@ -586,15 +545,15 @@ class Recorder:
             if self.run_id is None and isinstance(msg, (Steps, Ack, Telemetry)) and msg.run:
                 self.run_id = msg.run
             if isinstance(msg, Telemetry):
-                self._telemetry.append(msg)
+                self._live.add_telemetry(msg)
             elif isinstance(msg, Ack):
-                self._acks.append(msg)
+                self._live.add_ack(msg)
             elif isinstance(msg, Steps):
                 # Compact at once: a backlog (steps arriving faster than rerun takes them)
-                # holds 72 bytes a step, not a few hundred of Python objects.
-                self._steps.append(_step_rows(msg.steps))
+                # holds 72 bytes a step, not a few hundred of Python objects; bounded.
+                self._live.add_steps(step_rows(msg.steps))
             elif isinstance(msg, Reject):
-                self._texts.append(
+                self._live.add_text(
                     (
                         self._now_step(),
                         self._last_time,
@@ -603,7 +562,7 @@ class Recorder:
                     )
                 )
             elif isinstance(msg, Heartbeat) and msg.status == "fault":
-                self._texts.append(
+                self._live.add_text(
                     (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
                 )
 
@@ -624,62 +583,58 @@ class Recorder:
         """A line of the event log (warnings, board online/offline, ...)."""
         with self._lock:
             step = self._now_step() if seq is None else seq
-            self._texts.append((max(step, 0), self._last_time, level, text))
+            self._live.add_text((max(step, 0), self._last_time, level, text))
 
     def hand_over(self) -> None:
         """Forget the wire's steps not executed yet, and the gaps not yet decided: a
         recorder of the same run with its plan takes over (:meth:`take_over`) and logs
         them as they are executed.  Call before :meth:`close`."""
-        with self._flush_lock:
+        with self._ticker.exclusive():
             self._flush_live()
             self._ahead, self._ahead_rows, self._spilled = [], 0, []
             self._pending = []
 
     def take_over(self, previous: Recorder) -> None:
         """Continue the run ``previous`` (closed) was recording: the run id, the steps it saw
-        on the wire and the resends it counted.  Acks are not taken over: the next one logs
-        every event up to it again, from this recorder's plan (the last logged row wins)."""
+        on the wire, the resends it counted, the board's time and pose.  The events it saw
+        executed are logged again, from this recorder's plan, in the next batch (the last
+        logged row wins)."""
         with self._lock:
             self.run_id = previous.run_id
-            self._seen = previous._seen
-            self._resent = previous._resent
+            self.counts.continue_from(previous.counts)
+            self._last_time, self._board_time = previous._last_time, previous._board_time
+            self._last_pose = previous._last_pose
+            self._catch_up = previous._acked
 
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
+        self.counts.add(resent=steps)
         with self._lock:
-            self._resent += steps
             line = f"resent {steps} step(s)"
-            self._texts.append((self._now_step(), self._last_time, "WARN", line))
-            self._resends_dirty = True
+            self._live.add_text((self._now_step(), self._last_time, "WARN", line))
+            self._live.mark_resends()
 
     def record_resent(self, first: int, end: int) -> None:
         """The planner sent steps ``first`` .. ``end − 1`` again (a go-back): counted, and
         each recorded as a resend of its step (``stream_plan``'s ``on_resend``)."""
+        self.counts.add(resent=end - first)
         with self._lock:
-            self._resent += end - first
-            self._resent_ranges.append((first, end))
-            self._resends_dirty = True
-
-    def _run(self) -> None:
-        # A fixed rate: the time a batch takes to send counts against the next wait.
-        due = time.monotonic() + self.interval
-        while not self._stop.wait(max(0.0, due - time.monotonic())):
-            self.flush_live()
-            due = max(due + self.interval, time.monotonic())
+            self._live.add_resent_range(first, end)
 
     def flush_live(self) -> None:
         """Send everything buffered now (the background thread calls this every ``interval``)."""
-        with self._flush_lock:
-            self._flush_live()
+        self._ticker.flush_now()
 
     def _flush_live(self) -> None:
-        with self._lock:
-            telemetry, self._telemetry = self._telemetry, []
-            acks, self._acks = self._acks, []
-            steps, self._steps = self._steps, []
-            resends_dirty = self._resends_dirty
-            self._resends_dirty = False
-            ranges, self._resent_ranges = self._resent_ranges, []
+        batch = self._live.take()
+        telemetry, acks, steps, let_go = batch.telemetry, batch.acks, batch.steps, batch.let_go
+        resends_dirty, ranges = batch.resends_dirty, batch.resent_ranges
+        if self._catch_up > self._acked and self._plan is not None:
+            lo = self.counts.advance_acked(self._catch_up)
+            self._log_executed(lo, self._catch_up)
+        self._catch_up = -1
+        if let_go:
+            self._report_let_go(let_go)
         if steps:
             self._take_wire_steps(steps)
         if telemetry:
@@ -698,24 +653,47 @@ class Recorder:
         if ranges:
             self._log_resent_steps(np.concatenate([np.arange(a, b) for a, b in ranges]))
         if resends_dirty:
-            self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
-        with self._lock:  # the texts last: those of this batch's gaps, and any new notes
-            texts, self._texts = self._texts, []
+            self._log_count(scene.RESENDS, [self._now_step()], [float(self.counts.resent)])
+        texts = self._live.take_texts()  # last: those of this batch's gaps, and any new notes
         if texts:
             seq_t, t_t, levels, lines = zip(*texts, strict=True)
             self.stream.send_columns(
                 self.path(scene.EVENTS),
-                _seq_time(seq_t, t_t),
+                seq_time(seq_t, t_t),
                 rr.TextLog.columns(text=list(lines), level=list(levels)),
             )
+
+    def _report_let_go(self, batches: list[tuple[int, int, int]], *, final: bool = False) -> None:
+        """Wire steps let go unread: counted, and a warning at most every
+        :data:`GAP_WARN_EVERY` s (a gap: those the board executes are counted as not heard,
+        and drawn from its reports)."""
+        count = sum(n for _, _, n in batches)
+        self.counts.add(let_go=count)
+        new = self._let_go_new
+        if batches:
+            first, last = min(a for a, _, _ in batches), max(b for _, b, _ in batches)
+            new = (new[0] + count, min(new[1], first), max(new[2], last))
+            # Heard, then let go: executed, they are a gap, not steps before the monitor joined.
+            self._first_heard = min(
+                first, self._first_heard if self._first_heard is not None else first
+            )
+        now = time.monotonic()
+        if new[0] and (final or now - self._let_go_warned_at >= GAP_WARN_EVERY):
+            self._let_go_warned_at = now
+            self._warn(
+                f"the monitor fell behind: let go {new[0]:,} step(s) heard on the wire "
+                f"(#{new[1]}-#{new[2]}; {self.let_go:,} in all) rather than hold them"
+            )
+            new = (0, 2**63, -1)
+        self._let_go_new = new
 
     def _log_resent_steps(self, again: npt.NDArray[np.int64]) -> None:
         """A record per step sent again, at the step being executed (a resend is of steps
         ahead: the timeline a viewer follows stays at now); its seq is the step's."""
         self.stream.send_columns(
             self.path(scene.RESENDS_RECORD),
-            _seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
-            _columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
+            seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
+            any_columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
         )
 
     def _take_wire_steps(self, batches: list[FloatArray]) -> None:
@@ -729,15 +707,12 @@ class Recorder:
             return
         seq = rows[:, 0].astype(np.int64)
         # A step is new if its seq is beyond every seq seen before it; the rest are resends.
-        before = np.maximum.accumulate(np.concatenate([[self._seen], seq[:-1]]))
-        fresh = seq > before
-        resent = int(np.count_nonzero(~fresh))
-        self._seen = max(self._seen, int(seq.max()))
-        if resent:
-            with self._lock:
-                self._resent += resent
-            self._log_count(scene.RESENDS, [self._now_step()], [float(self._resent)])
+        fresh = self.counts.see(seq)
+        if not fresh.all():
+            self._log_count(scene.RESENDS, [self._now_step()], [float(self.counts.resent)])
             self._log_resent_steps(seq[~fresh])
+        if isinstance(self._plan, PlanWindow):
+            self._check_against_plan(rows, self._plan)
         if self._plan is not None:
             return
         if self._first_heard is None:
@@ -756,7 +731,42 @@ class Recorder:
             keep = rows[fresh]
             for lo in range(0, len(keep), LIVE_BLOCK_ROWS):
                 part = keep[lo : lo + LIVE_BLOCK_ROWS]
-                self._log_plan_series(part[:, 0].astype(np.int64), _wire_plan(part, self.actuators))
+                self._log_plan_series(part[:, 0].astype(np.int64), wire_plan(part, self.actuators))
+
+    def _check_against_plan(self, rows: FloatArray, window: PlanWindow) -> None:
+        """Wire steps against the plan planned again: at the first that differs (kind,
+        actuator, or the planned pose, where the wire carries it, beyond its resolution),
+        say so and record the wire's steps from then on (those heard before and not yet
+        executed are a gap)."""
+        seq = rows[:, 0].astype(np.int64)
+        ok = (seq >= window.released) & (seq < len(window))
+        if not ok.any():
+            return
+        rows, seq = rows[ok], seq[ok]
+        lo, hi = int(seq.min()), int(seq.max()) + 1
+        kind, actuator, x, y, alpha = window.columns(
+            lo, hi, "kind", "actuator", "x", "y", "alpha_deg"
+        )
+        at = seq - lo
+        with np.errstate(invalid="ignore"):  # a wire without a value (CAN's turns): NaN
+            near = [
+                np.isnan(wire) | (np.abs(d) <= PLAN_MATCH)
+                for wire, d in (
+                    (rows[:, 6], x[at] - rows[:, 6]),
+                    (rows[:, 7], y[at] - rows[:, 7]),
+                    (rows[:, 8], (alpha[at] - rows[:, 8] + 180.0) % 360.0 - 180.0),
+                )
+            ]
+        same = (kind[at] == rows[:, 1]) & (actuator[at] == rows[:, 2]) & near[0] & near[1] & near[2]
+        if same.all():
+            return
+        first = int(seq[np.argmin(same)])
+        self._warn(
+            f"the run's plan, planned again by this monitor, differs from the wire's steps at "
+            f"#{first}: recording the wire's steps from here"
+        )
+        self._plan = None  # wire steps from now on
+        self._first_heard = first
 
     def _log_late(self, rows: FloatArray) -> None:
         """Steps heard after their ack (another key, another queue): logged if still missing."""
@@ -787,8 +797,8 @@ class Recorder:
         if not len(spill):
             return
         seq = spill[:, 0].astype(np.int64)
-        self._log_record(seq, _wire_plan(spill, self.actuators), np.full(len(seq), self._last_time))
-        self.steps_logged += len(seq)
+        self._log_record(seq, wire_plan(spill, self.actuators), np.full(len(seq), self._last_time))
+        self._logged(len(seq))
         self._spilled.append(seq)
         if not self.spilled:
             self._warn(
@@ -796,7 +806,7 @@ class Recorder:
                 "the planner's steps: steps that far ahead go to the step record without "
                 "their scene (counted at the end)"
             )
-        self.spilled += len(seq)
+        self.counts.add(spilled=len(seq))
 
     def _log_plan_series(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
         """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead)."""
@@ -831,15 +841,26 @@ class Recorder:
         """Log the steps ``lo..top`` the board has just executed (acknowledged)."""
         if self._plan is not None:
             hi = min(top + 1, len(self._plan))
+            # Fallen behind by more than MAX_LAG steps: the oldest go to the step record only.
+            scened = max(lo, hi - MAX_LAG)
             for start in range(lo, hi, BLOCK_ROWS):
                 stop = min(start + BLOCK_ROWS, hi)
+                cut = min(max(scened, start), stop)
                 rows = self._plan.slice(start, stop)
-                seq = np.arange(start, stop, dtype=np.int64)
-                self._log_steps(seq, rows, self._executed_times(rows), pose=False)
+                if cut > start:
+                    self._log_behind(
+                        np.arange(start, cut, dtype=np.int64), rows.slice(0, cut - start)
+                    )
+                if stop > cut:
+                    rest = rows.slice(cut - start)
+                    seq = np.arange(cut, stop, dtype=np.int64)
+                    self._log_steps(seq, rest, self._executed_times(rest), pose=False)
+                if isinstance(self._plan, PlanWindow):
+                    self._plan.release(stop)
             if hi > lo:
                 self._ahead_dirty = True
             return
-        done: FloatArray = np.empty((0, _STEP_FIELDS))
+        done: FloatArray = np.empty((0, STEP_FIELDS))
         if self._ahead:
             ahead = np.concatenate(self._ahead) if len(self._ahead) > 1 else self._ahead[0]
             at = ahead[:, 0].astype(np.int64)
@@ -857,6 +878,25 @@ class Recorder:
         # Whether a step of lo..top was never heard is known only after a grace period.
         self._pending.append((time.monotonic() + GAP_GRACE, lo, top, heard))
 
+    def _log_behind(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
+        """Executed steps the recorder is too far behind to draw: to the step record only
+        (a review counts them), counted in :attr:`behind`, with a warning."""
+        self._log_record(seq, rows, self._executed_times(rows))
+        self.counts.add(behind=len(seq))
+        self._logged(len(seq))
+        self._behind_new += len(seq)
+        self._warn_behind()
+
+    def _warn_behind(self, *, final: bool = False) -> None:
+        now = time.monotonic()
+        if self._behind_new and (final or now - self._behind_warned_at >= GAP_WARN_EVERY):
+            self._behind_warned_at = now
+            self._warn(
+                f"the monitor fell behind: {self._behind_new:,} executed step(s) recorded "
+                f"without their scene ({self.behind:,} in all); they are in the step record"
+            )
+            self._behind_new = 0
+
     def _record_unexecuted(self) -> None:
         """At the end: steps heard but never acknowledged go to the step record (not drawn),
         so that a review counts every step heard, with one note saying how many."""
@@ -867,11 +907,11 @@ class Recorder:
         _, first = np.unique(rows[:, 0].astype(np.int64), return_index=True)
         rows = rows[first]
         seq = rows[:, 0].astype(np.int64)
-        plan = _wire_plan(rows, self.actuators)
+        plan = wire_plan(rows, self.actuators)
         self._log_record(seq, plan, np.full(len(seq), self._last_time))
-        self.steps_logged += len(seq)
+        self._logged(len(seq))
         with self._lock:
-            self._texts.append(
+            self._live.add_text(
                 (
                     int(seq[0]),
                     self._last_time,
@@ -887,7 +927,7 @@ class Recorder:
         rows = rows[first]
         for start in range(0, len(rows), LIVE_BLOCK_ROWS):
             part = rows[start : start + LIVE_BLOCK_ROWS]
-            plan = _wire_plan(part, self.actuators)
+            plan = wire_plan(part, self.actuators)
             seq = part[:, 0].astype(np.int64)
             self._log_steps(seq, plan, self._executed_times(plan), pose=False)
         return rows[:, 0].astype(np.int64)
@@ -905,7 +945,7 @@ class Recorder:
             holes += scene.missing_runs(seqs, max(lo, self._first_heard), hi)
         if holes:
             count = sum(b - a + 1 for a, b in holes)
-            self.missed += count
+            self.counts.add(missed=count)
             self._log_count(scene.MISSED, [holes[-1][1]], [float(self.missed)])
             # What the next warning says: the first few gaps, how many, and the last.
             self._holes = (self._holes + holes)[:4]
@@ -929,9 +969,14 @@ class Recorder:
         """The planned path from the robot's reported pose on, thinned to :data:`AHEAD_POINTS`."""
         if self._plan is not None:
             start = max(self._acked + 1, 0)
-            rows = self._plan.slice(start, min(len(self._plan), start + 64 * AHEAD_POINTS))
-            keep = rows.kind != KIND_ROTATE
-            x, y = rows.x[keep], rows.y[keep]
+            stop = min(len(self._plan), start + 64 * AHEAD_POINTS)
+            if isinstance(self._plan, PlanWindow):  # join only the columns drawn
+                kind, x, y = self._plan.columns(start, stop, "kind", "x", "y")
+            else:
+                rows = self._plan.slice(start, stop)
+                kind, x, y = rows.kind, rows.x, rows.y
+            keep = kind != KIND_ROTATE
+            x, y = x[keep], y[keep]
         elif self._ahead:
             ahead = np.concatenate(self._ahead) if len(self._ahead) > 1 else self._ahead[0]
             # One row per seq, in order (a planner going back resends what is ahead).
@@ -949,7 +994,7 @@ class Recorder:
         strips = [np.column_stack([x[pick], y[pick]])] if len(pick) > 1 else [np.empty((0, 2))]
         self.stream.send_columns(
             self.path(scene.PLAN_AHEAD),
-            _seq_time([max(self._acked, 0)], [self._last_time]),
+            seq_time([max(self._acked, 0)], [self._last_time]),
             rr.LineStrips2D.columns(strips=strips),
         )
 
@@ -960,7 +1005,7 @@ class Recorder:
         for i, r in enumerate(rows):
             k = min(len(r.voltages), c)
             volts[i, :k] = r.voltages[:k]
-        index = _seq_time([r.seq for r in rows], [r.time_s for r in rows])
+        index = seq_time([r.seq for r in rows], [r.time_s for r in rows])
         for j in range(c):
             self.stream.send_columns(
                 self.path(f"{scene.VOLTAGE}/{j + 1}"),
@@ -987,11 +1032,11 @@ class Recorder:
         seq = cols[:, 0].astype(np.int64)
         t, x, y, alpha = cols[:, 1], cols[:, 2], cols[:, 3], cols[:, 4]
         n = len(seq)
-        index = _seq_time(seq, t)
+        index = seq_time(seq, t)
         send(
             p(scene.BOARD_RECORD),
             index,
-            _columns(
+            any_columns(
                 run=np.full(n, self.run_id or 0, dtype=np.int64),
                 seq=seq,
                 time_s=t,
@@ -1016,10 +1061,10 @@ class Recorder:
         n = len(np.atleast_1d(np.asarray(seq)))
         self.stream.send_columns(
             self.path(rel),
-            _seq_time(seq, np.full(n, self._last_time)),
+            seq_time(seq, np.full(n, self._last_time)),
             [
                 *rr.Scalars.columns(scalars=np.asarray(values, dtype=np.float64)),
-                *_columns(run=np.full(n, self.run_id or 0, dtype=np.int64)),
+                *any_columns(run=np.full(n, self.run_id or 0, dtype=np.int64)),
             ],
         )
 
@@ -1028,8 +1073,38 @@ class Recorder:
         top = int(seq.max())
         self._log_count(scene.ACKS, seq, seq + 1.0)
         if top > self._acked:
-            lo, self._acked = self._acked + 1, top
+            lo = self.counts.advance_acked(top)
             self._log_executed(lo, top)
+
+    # -- the counts (see Counters) ----------------------------------------------------
+    @property
+    def _acked(self) -> int:
+        return self.counts.acked_top
+
+    @property
+    def steps_logged(self) -> int:
+        """Steps logged so far (each once: resends are not counted again)."""
+        return self.counts.steps_logged
+
+    @property
+    def missed(self) -> int:
+        """Steps the board executed that were never heard on the wire (a monitor's gaps)."""
+        return self.counts.missed
+
+    @property
+    def spilled(self) -> int:
+        """Steps recorded without their scene (heard too far ahead of their acks)."""
+        return self.counts.spilled
+
+    @property
+    def let_go(self) -> int:
+        """Wire steps let go unread (the recorder behind by more than MAX_BACKLOG_BYTES)."""
+        return self.counts.let_go
+
+    @property
+    def behind(self) -> int:
+        """Executed steps recorded without their scene (the recorder behind by MAX_LAG)."""
+        return self.counts.behind
 
     @property
     def acked(self) -> int:
@@ -1039,7 +1114,7 @@ class Recorder:
     @property
     def resent(self) -> int:
         """Steps sent again so far (seen twice on the wire, or counted by the planner)."""
-        return self._resent
+        return self.counts.resent
 
     # -- life cycle --------------------------------------------------------------
     def close(self) -> None:
@@ -1047,12 +1122,13 @@ class Recorder:
         if self._closed:
             return
         self._closed = True
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=5.0)
-            self._thread = None
-        with self._flush_lock:
+        self._ticker.stop()
+        with self._ticker.exclusive():
             self._flush_live()
+            if isinstance(self._plan, PlanWindow) and not self._plan.finished:
+                self.log_planned_path(self._plan.path())  # as far as it was pulled
+            self._warn_behind(final=True)
+            self._report_let_go([], final=True)
             self._check_gaps(final=True)
             self._record_unexecuted()
             if self.spilled:
@@ -1068,83 +1144,3 @@ class Recorder:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
-
-
-_STEP_FIELDS: Final = 9  # seq, kind, actuator, direction, theta_deg, ds, x, y, alpha_deg
-
-
-def _step_rows(steps: list[Step]) -> FloatArray:
-    """Wire steps as an ``(n, 9)`` float64 array of their fields (seq exact below 2**53)."""
-    flat = np.fromiter(
-        (v for s in steps for v in astuple(s)), dtype=np.float64, count=_STEP_FIELDS * len(steps)
-    )
-    return flat.reshape(len(steps), _STEP_FIELDS)
-
-
-def _wire_plan(rows: FloatArray, actuators: int) -> Plan:
-    """Wire steps (``(n, 9)`` rows) as a plan's columns; ε does not travel: NaN."""
-    return Plan(
-        rows[:, 1].astype(np.int8),
-        rows[:, 2].astype(np.int64),
-        rows[:, 3].astype(np.int8),
-        rows[:, 4].copy(),  # theta_deg
-        rows[:, 5].copy(),  # ds
-        rows[:, 6].copy(),  # x
-        rows[:, 7].copy(),  # y
-        rows[:, 8].copy(),  # alpha_deg
-        np.full(len(rows), np.nan),
-        actuators=actuators,
-    )
-
-
-def _columns(**arrays: npt.ArrayLike) -> rr.ComponentColumnList:
-    """``rr.AnyValues.columns`` of numpy arrays, handed over as Arrow (10x faster than lists)."""
-    return rr.AnyValues.columns(**{k: pa.array(np.asarray(v)) for k, v in arrays.items()})
-
-
-def _text(values: npt.ArrayLike, decimals: int | None = None) -> pa.Array:
-    array = pa.array(np.asarray(values))
-    if decimals is not None:
-        array = pc.round(array, decimals)
-    return pc.cast(array, pa.string())
-
-
-def _step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> pa.Array:
-    """One line per event for the text log, formatted by Arrow (no Python loop per event).
-
-    Each kind's line is formatted for the rows of that kind only, then put back in order.
-    """
-    join = pc.binary_join_element_wise
-    kind = rows.kind
-    parts: list[pa.Array] = []
-    order: list[npt.NDArray[np.intp]] = []
-    for code in (KIND_ROTATE, KIND_MOVE, KIND_START):
-        (where,) = np.nonzero(kind == code)
-        if not len(where):
-            continue
-        s, a = _text(seq[where]), _text(rows.actuator[where])
-        if code == KIND_ROTATE:
-            direction = pc.take(
-                pa.array(["", "cw", "ccw"]), pa.array(rows.direction[where].astype(np.int64))
-            )
-            theta = _text(rows.theta_deg[where], 5)
-            line = join("#", s, " rotate ", direction, " ", theta, "° → actuator ", a, "")
-        else:
-            x, y = _text(rows.x[where], 6), _text(rows.y[where], 6)
-            if code == KIND_MOVE:
-                ds, eps = _text(rows.ds[where], 6), _text(rows.error[where], 6)
-                line = join("#", s, " move A", a, " Δs=", ds, " → (", x, ", ", y, ") ε=", eps, "")
-            else:
-                line = join("#", s, " start at (", x, ", ", y, ")", "")
-        parts.append(line)
-        order.append(where)
-    if not parts:
-        return pa.array([], type=pa.string())
-    texts = pa.concat_arrays(parts)
-    inverse = np.empty(len(kind), dtype=np.int64)
-    inverse[np.concatenate(order)] = np.arange(len(kind))
-    return texts.take(pa.array(inverse))
-
-
-def _levels(kind: npt.NDArray[np.int8]) -> pa.Array:
-    return pc.if_else(pc.equal(pa.array(kind.astype(np.int64)), KIND_START), "INFO", "DEBUG")
