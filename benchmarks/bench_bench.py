@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoviz.bench import RunResult, stream_plan
+from piezoviz.bench import FlowControl, RunResult, stream_plan
 from piezoviz.board import VirtualBoard
 from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
@@ -340,7 +340,9 @@ def bench_plan(steps: int) -> Plan:
 
 
 def stream(planner: Transport, p: Plan, window: int, batch: int) -> RunResult:
-    result = stream_plan(p, planner, window=window, batch=batch, board_timeout=20, ack_timeout=2)
+    result = stream_plan(
+        p, planner, FlowControl(window=window, batch=batch, board_timeout=20, ack_timeout=2)
+    )
     if not result.complete:
         raise RuntimeError("run incomplete")
     return result

@@ -45,29 +45,30 @@ it, one sample per step (:attr:`RunResult.latencies_s`).
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import math
 import secrets
 import time
 from collections import Counter
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import EXIT_USAGE, PiezovizError
-from piezoviz.runinfo import run_info
+from piezoviz.flow import AckClock, FlowControl, LatencySample, Window, plan_steps
+from piezoviz.runinfo import announcement
 from planner.events import KIND_START, Plan
 from transports.base import Transport, TransportError
-from transports.fingerprint import plan_fingerprint
+from transports.fingerprint import PlanFingerprint, plan_fingerprint
 from transports.messages import (
     Ack,
     Heartbeat,
     Message,
     Reject,
     RunInfo,
-    Step,
     Steps,
     Stop,
     Sync,
@@ -79,9 +80,12 @@ __all__ = [
     "DEFAULT_ACK_TIMEOUT_S",
     "DEFAULT_BATCH",
     "DEFAULT_BOARD_TIMEOUT_S",
+    "DEFAULT_FLOW",
     "DEFAULT_RESEND_LIMIT",
     "DEFAULT_WINDOW",
     "BenchError",
+    "FlowControl",
+    "PlanSource",
     "RunResult",
     "TooLongError",
     "angle_diff_deg",
@@ -92,11 +96,13 @@ __all__ = [
     "stream_plan",
 ]
 
-DEFAULT_WINDOW: Final = 4096  # steps in flight
-DEFAULT_BATCH: Final = 64  # steps per message
-DEFAULT_ACK_TIMEOUT_S: Final = 0.5
-DEFAULT_RESEND_LIMIT: Final = 10
-DEFAULT_BOARD_TIMEOUT_S: Final = 5.0
+#: The flow settings of a run unless told otherwise (their one declaration: :class:`FlowControl`).
+DEFAULT_FLOW: Final = FlowControl()
+DEFAULT_WINDOW: Final = DEFAULT_FLOW.window  # steps in flight
+DEFAULT_BATCH: Final = DEFAULT_FLOW.batch  # steps per message
+DEFAULT_ACK_TIMEOUT_S: Final = DEFAULT_FLOW.ack_timeout
+DEFAULT_RESEND_LIMIT: Final = DEFAULT_FLOW.resend_limit
+DEFAULT_BOARD_TIMEOUT_S: Final = DEFAULT_FLOW.board_timeout
 #: How often a planner waiting for acks asks the transport whether the board is up (s).
 LIVENESS_CHECK_S: Final = 0.1
 #: The board a run is bound to, silent this long while another board talks, is taken as
@@ -226,22 +232,77 @@ def angle_diff_deg(a: float, b: float) -> float:
     return min(d, 360.0 - d)
 
 
-def plan_steps(plan: Plan) -> list[Step]:
-    """The wire steps of ``plan``, built from its columns at once (~0.3 µs a step)."""
-    return list(
-        map(
-            Step,
-            range(len(plan)),
-            plan.kind.tolist(),
-            plan.actuator.tolist(),
-            plan.direction.tolist(),
-            plan.theta_deg.tolist(),
-            plan.ds.tolist(),
-            plan.x.tolist(),
-            plan.y.tolist(),
-            plan.alpha_deg.tolist(),
+@dataclass(frozen=True, slots=True)
+class PlanSource:
+    """A plan to stream without holding it whole.
+
+    ``blocks()`` yields the plan's blocks anew from its first event at every
+    call (e.g. :func:`planner.plan_blocks` again: the planner is deterministic);
+    the other fields are what a run must know before its first step goes out
+    (the first ``Sync`` names the plan by its fingerprint and places the robot
+    at its start).  :meth:`of` wraps a whole plan; :meth:`scan` plans once to
+    learn them, holding one block at a time.
+    """
+
+    blocks: Callable[[], Iterator[Plan]]
+    events: int
+    fingerprint: int
+    start: tuple[float, float, float]  # the pose of event 0 (x, y, α)
+    final_pose: tuple[float, float, float]
+    begins_with_start: bool
+    actuators: int
+    meta: Mapping[str, Any]
+
+    @classmethod
+    def of(cls, plan: Plan, fingerprint: int | None = None) -> PlanSource:
+        """A whole plan (its steps numbered from 0)."""
+        whole = dataclasses.replace(plan, first=0) if plan.first else plan
+        if not len(plan):
+            return cls(lambda: iter(()), 0, 0, (math.nan,) * 3, (math.nan,) * 3, False, 0, {})
+        return cls(
+            lambda: iter((whole,)),
+            len(plan),
+            plan_fingerprint(plan) if fingerprint is None else fingerprint,
+            (float(plan.x[0]), float(plan.y[0]), float(plan.alpha_deg[0])),
+            plan.final_pose(),
+            bool(plan.kind[0] == KIND_START),
+            plan.actuators,
+            dict(plan.meta or {}),
         )
-    )
+
+    @classmethod
+    def scan(cls, blocks: Callable[[], Iterable[Plan]]) -> PlanSource:
+        """Plan once through ``blocks()`` (a block at a time) to learn the plan's length,
+        fingerprint, start and end; streaming plans it again."""
+        fingerprint: PlanFingerprint | None = None
+        first: Plan | None = None
+        last: Plan | None = None
+        for block in blocks():
+            if fingerprint is None:
+                fingerprint = PlanFingerprint(block.actuators)
+                first = block
+            fingerprint.update(block)
+            last = block
+        if fingerprint is None or first is None or last is None:
+            raise ValueError("the plan has no events")
+        return cls(
+            lambda: iter(blocks()),
+            fingerprint.events,
+            fingerprint.digest(),
+            (float(first.x[0]), float(first.y[0]), float(first.alpha_deg[0])),
+            last.final_pose(),
+            bool(first.kind[0] == KIND_START),
+            first.actuators,
+            dict(first.meta or {}),
+        )
+
+    def pose(self, seq: int) -> tuple[float, float, float]:
+        """The planned pose after event ``seq`` (planning up to it)."""
+        for block in self.blocks():
+            i = seq - block.first
+            if 0 <= i < len(block):
+                return float(block.x[i]), float(block.y[i]), float(block.alpha_deg[i])
+        raise ValueError(f"event {seq} is not in the plan's {self.events} events")
 
 
 def board_state(transport: Transport, timeout: float) -> Heartbeat:
@@ -257,7 +318,9 @@ def board_state(transport: Transport, timeout: float) -> Heartbeat:
     )
 
 
-def resume_point(plan: Plan, heartbeat: Heartbeat, fingerprint: int | None = None) -> Sync:
+def resume_point(
+    plan: Plan | PlanSource, heartbeat: Heartbeat, fingerprint: int | None = None
+) -> Sync:
     """Where to resume ``plan`` on the board that sent ``heartbeat``.
 
     The board keeps its run (a planner that crashed leaves it as it was; a Stop
@@ -270,35 +333,32 @@ def resume_point(plan: Plan, heartbeat: Heartbeat, fingerprint: int | None = Non
     """
     if heartbeat.run == 0 or heartbeat.seq < 0:
         raise BenchError("the board has no run to resume (it is fresh): run the plan anew")
-    fp = plan_fingerprint(plan) if fingerprint is None else fingerprint
+    source = plan if isinstance(plan, PlanSource) else PlanSource.of(plan, fingerprint)
+    fp = source.fingerprint if fingerprint is None else fingerprint
     if heartbeat.plan and heartbeat.plan != fp:
         raise OtherPlanError(_other_plan(heartbeat.run, heartbeat.plan, fp))
-    if heartbeat.seq >= len(plan):
+    if heartbeat.seq >= source.events:
         raise OtherPlanError(
             f"the board is at step {heartbeat.seq} of run {heartbeat.run:#x}, beyond this "
-            f"plan's {len(plan)} events: not the same plan?"
+            f"plan's {source.events} events: not the same plan?"
         )
-    k = heartbeat.seq
-    return Sync(
-        heartbeat.run,
-        k,
-        float(plan.x[k]),
-        float(plan.y[k]),
-        float(plan.alpha_deg[k]),
-        plan=fp,
-        resume=True,
-    )
+    return Sync(heartbeat.run, heartbeat.seq, *source.pose(heartbeat.seq), plan=fp, resume=True)
+
+
+@dataclass(frozen=True, slots=True)
+class _Hooks:
+    """Who hears what a run does (see :func:`stream_plan`)."""
+
+    observer: Callable[[Message], None] | None = None
+    on_note: Callable[[str], None] | None = None
+    on_resend: Callable[[int, int], None] | None = None
 
 
 def stream_plan(
-    plan: Plan,
+    plan: Plan | PlanSource,
     transport: Transport,
+    flow: FlowControl = DEFAULT_FLOW,
     *,
-    window: int = DEFAULT_WINDOW,
-    batch: int = DEFAULT_BATCH,
-    ack_timeout: float = DEFAULT_ACK_TIMEOUT_S,
-    resend_limit: int = DEFAULT_RESEND_LIMIT,
-    board_timeout: float = DEFAULT_BOARD_TIMEOUT_S,
     run_id: int | None = None,
     resume: Sync | None = None,
     observer: Callable[[Message], None] | None = None,
@@ -309,11 +369,10 @@ def stream_plan(
 ) -> RunResult:
     """Stream ``plan`` to the board on ``transport`` (role planner) and wait for every ack.
 
-    ``window``: most steps unacknowledged at once; ``batch``: steps per message;
-    ``ack_timeout`` (s): resend when no ack advances for this long;
-    ``resend_limit``: resends in a row without progress before giving up;
-    ``board_timeout`` (s): longest wait for a board (to appear, to come back,
-    to say anything); ``run_id``: the run's id (random by default);
+    ``plan``: a whole :class:`~planner.Plan`, or a :class:`PlanSource` whose
+    blocks are pulled as the window needs them (so a plan of any length takes
+    the memory of a window and a block); ``flow``: the window, batch, timeouts
+    and resend limit; ``run_id``: the run's id (random by default);
     ``resume``: continue a run from this last acknowledged state instead of
     starting it (its ``run`` is the run id); ``observer``: called with every
     message from the board (acks, telemetry, rejects, heartbeats), e.g. to log
@@ -328,118 +387,100 @@ def stream_plan(
     ``SystemExit``), it stops the board (a ``Stop`` of its run) before it
     re-raises.
     """
-    if window < 1 or batch < 1:
-        raise ValueError(f"window and batch must be >= 1 (got {window}, {batch})")
-    if ack_timeout <= 0 or board_timeout <= 0 or resend_limit < 0:
-        raise ValueError("ack_timeout and board_timeout must be > 0, resend_limit >= 0")
-    if len(plan) == 0:
+    t0 = time.monotonic()  # elapsed counts the plan's conversion too
+    if isinstance(plan, Plan):
+        last = plan.first + len(plan) - 1
+        source = PlanSource.of(plan, fingerprint)
+    else:
+        source = plan if fingerprint is None else dataclasses.replace(plan, fingerprint=fingerprint)
+        last = source.events - 1
+    if source.events == 0:
         raise ValueError("the plan has no events")
-    if resume is None and plan.kind[0] != KIND_START:
+    if resume is None and not source.begins_with_start:
         raise ValueError(
             "a plan begins with its start event (which places the robot); "
             "to continue one from a later step, pass resume=Sync(...)"
         )
-    last = plan.first + len(plan) - 1
     if transport.max_seq is not None and last > transport.max_seq:
-        raise TooLongError(
-            f"the plan's events run to #{last:,}, but a run on {transport.name} numbers its "
-            f"steps up to #{transport.max_seq:,} (its board messages carry 24-bit sequence "
-            "numbers): plan a shorter path (fewer, longer steps) or run it over zenoh"
-        )
+        raise TooLongError(too_long(last, transport))
     return _Streamer(
-        plan,
+        source,
         transport,
-        window=min(window, len(plan)),
-        batch=min(batch, window),
-        ack_timeout=ack_timeout,
-        resend_limit=resend_limit,
-        board_timeout=board_timeout,
+        flow.for_events(source.events),
         run_id=resume.run if resume is not None else (run_id or new_run_id()),
         resume=resume,
-        observer=observer,
-        on_note=on_note,
-        on_resend=on_resend,
-        fingerprint=plan_fingerprint(plan) if fingerprint is None else fingerprint,
+        hooks=_Hooks(observer, on_note, on_resend),
+        t0=t0,
     ).run(linger)
 
 
+def too_long(last: int, transport: Transport) -> str:
+    """Why a run whose last event is ``last`` cannot go on ``transport`` (its ``max_seq``)."""
+    return (
+        f"the plan's events run to #{last:,}, but a run on {transport.name} numbers its "
+        f"steps up to #{transport.max_seq:,} (its board messages carry 24-bit sequence "
+        "numbers): plan a shorter path (fewer, longer steps) or run it over zenoh"
+    )
+
+
 class _Streamer:
-    """The state of one :func:`stream_plan` call."""
+    """The state of one :func:`stream_plan` call: the window, its clock and the board's word."""
 
     def __init__(
         self,
-        plan: Plan,
+        source: PlanSource,
         transport: Transport,
+        flow: FlowControl,
         *,
-        window: int,
-        batch: int,
-        ack_timeout: float,
-        resend_limit: int,
-        board_timeout: float,
         run_id: int,
         resume: Sync | None,
-        observer: Callable[[Message], None] | None,
-        on_note: Callable[[str], None] | None,
-        on_resend: Callable[[int, int], None] | None,
-        fingerprint: int,
+        hooks: _Hooks,
+        t0: float,
     ) -> None:
-        self.t0 = time.monotonic()
-        self.fingerprint = fingerprint  # elapsed counts the conversion of the plan too
-        self.plan, self.transport = plan, transport
-        self.window, self.batch = window, batch
-        self.ack_timeout, self.resend_limit, self.board_timeout = (
-            ack_timeout,
-            resend_limit,
-            board_timeout,
-        )
+        self.t0 = t0
+        self.source, self.transport, self.flow, self.hooks = source, transport, flow, hooks
         self.run_id = run_id
-        self.observer, self.on_note, self.on_resend = observer, on_note, on_resend
-        n = len(plan)
-        self.n = n
-        self.steps = plan_steps(plan)
-        self.px, self.py, self.pa = plan.x.tolist(), plan.y.tolist(), plan.alpha_deg.tolist()
-        self.sent_at = np.full(n, math.nan)
-        self.latency = np.full(n, math.nan)
-        first = -1 if resume is None else resume.seq
-        if not -1 <= first < n:
-            raise ValueError(f"resume seq {first} is outside the plan (0..{n - 1})")
-        self.first = first  # acknowledged before this call
-        self.acked = first  # highest acknowledged seq
-        self.next = first + 1  # next seq to send
-        self.high = first + 1  # every seq below was sent at least once
+        self.first = -1 if resume is None else resume.seq  # acknowledged before this call
+        self.window = Window(source.blocks(), source.events, acked=self.first)
+        self.latency = LatencySample()
+        now = time.monotonic()
+        self.clock = AckClock(flow, now)
         self.last_pose: tuple[float, float, float] | None = (
             None if resume is None else (resume.x, resume.y, resume.alpha_deg)
         )
         # Sent before the next steps: a new run begins with a Sync that names its plan.
         self.pending_sync: Sync | None = resume if resume is not None else self.first_sync()
         self.resuming = resume is not None
-        self.result = RunResult(run_id, n - 1 - first)
-        self.result.planned_pose = plan.final_pose()
+        self.result = RunResult(run_id, source.events - 1 - self.first)
+        self.result.planned_pose = source.final_pose
         if resume is not None:
             self.result.measured_pose = (resume.x, resume.y, resume.alpha_deg)
             self.result.last_acked_seq = resume.seq
         self.last_rewind = -math.inf
         self.last_resync = -math.inf  # the last rewind that re-synchronised the board
-        self.failures = 0  # resends in a row without progress
         self.srtt = 0.0  # smoothed step → ack latency (s)
-        self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
-        self.sent_last = self.progress_at  # when a Steps/Sync last went out
+        self.heard_at = self.alive_checked = self.sent_last = now
         self.other_run = 0  # the last other run the board was heard in
-        self.bound_heard_at = self.progress_at  # when the bound board last said anything
+        self.bound_heard_at = now  # when the bound board last said anything
         self.accepted = False  # the board acknowledged something of this run
         self.released = False
 
     # -- helpers -------------------------------------------------------------------
     def first_sync(self) -> Sync:
         """What begins the run on a board: before step 0, at the plan's start, its plan."""
-        return Sync(self.run_id, -1, self.px[0], self.py[0], self.pa[0], plan=self.fingerprint)
+        return Sync(self.run_id, -1, *self.source.start, plan=self.source.fingerprint)
 
     def keepalive(self) -> Sync:
         """A Sync of the last ack (before any, the run's first): changes nothing on the
         board, renews the lease."""
         if self.last_pose is None:
             return self.first_sync()
-        return Sync(self.run_id, self.acked, *self.last_pose, plan=self.fingerprint)
+        return Sync(self.run_id, self.window.acked, *self.last_pose, plan=self.source.fingerprint)
+
+    def send(self, msg: Steps | Sync | RunInfo) -> None:
+        self.transport.send(msg)
+        self.result.messages += 1
+        self.sent_last = time.monotonic()
 
     def stop_board(self) -> None:
         """Interrupted: stop the board (our run only) and say where it stopped.
@@ -465,12 +506,11 @@ class _Streamer:
             self.note(f"sent Stop to bench {self.transport.bench} (no answer within 0.5 s)")
 
     def note(self, text: str) -> None:
-        if self.on_note is not None:
-            self.on_note(text)
+        if self.hooks.on_note is not None:
+            self.hooks.on_note(text)
 
-    def fail(self, message: str) -> BenchError:
-        self.finish()
-        self.release()
+    def error(self, message: str) -> BenchError:
+        """A failure of this run (:meth:`run` settles the result and frees the board)."""
         return BenchError(message, self.result)
 
     def release(self) -> None:
@@ -484,7 +524,7 @@ class _Streamer:
         with contextlib.suppress(TransportError):
             self.transport.send(Steps(self.run_id, []))
 
-    def busy(self, msg: Reject) -> BenchError:
+    def busy(self) -> BenchError:
         """The error of a run refused because another run holds the board."""
         other = self.other_run
         if not other:  # CAN carries no detail: learn the holder from the board's heartbeat
@@ -494,23 +534,25 @@ class _Streamer:
                 if isinstance(heard, Heartbeat | Ack | Telemetry) and heard.run != self.run_id:
                     other = heard.run
         holder = f"run {other:#010x}" if other else "another run"
-        return self.fail(
+        return self.error(
             f"bench {self.transport.bench} is busy: {holder} is in progress; wait for it or stop it"
         )
 
     def finish(self) -> None:
-        r = self.result
-        r.latencies_s = self.latency[self.first + 1 :]
-        r.acknowledged = self.acked - self.first
-        r.last_acked_seq = self.acked
+        r, acked = self.result, self.window.acked
+        r.latencies_s = self.latency.values
+        r.acknowledged = acked - self.first
+        r.last_acked_seq = acked
         if not r.elapsed_s:  # a failed run too: its rate is over the time it ran
             r.elapsed_s = time.monotonic() - self.t0
-        if self.acked < self.n - 1:  # stopped short: planned is where the plan was at the last ack
+        if not self.window.done:  # stopped short: planned is where the plan was at the last ack
+            step = self.window.step(acked) if acked >= 0 else None
             r.planned_pose = (
-                (float(self.px[self.acked]), float(self.py[self.acked]), float(self.pa[self.acked]))
-                if self.acked >= 0
-                else (math.nan, math.nan, math.nan)
+                (step.x, step.y, step.alpha_deg) if step is not None else (math.nan,) * 3
             )
+
+    def progress(self) -> str:
+        return f"{self.window.acked + 1}/{self.source.events} events acknowledged"
 
     def wait_for_board(self, why: str, *, quiet_s: float = 0.0) -> None:
         """Block until the transport sees a board (if it can tell), at most board_timeout.
@@ -521,21 +563,20 @@ class _Streamer:
         if self.transport.peer_alive() is not False:
             return
         self.result.pauses += 1
+        timeout = self.flow.board_timeout
         start = time.monotonic()
-        deadline = start + self.board_timeout
         said = False
         while self.transport.peer_alive() is False:
             now = time.monotonic()
             if not said and now - start >= quiet_s:
                 said = True
                 self.note(
-                    f"{why}: waiting up to {self.board_timeout:g} s for a board on "
-                    f"{self.transport.bench!r}"
+                    f"{why}: waiting up to {timeout:g} s for a board on {self.transport.bench!r}"
                 )
-            if now >= deadline:
-                raise self.fail(
-                    f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s "
-                    f"({self.acked + 1}/{self.n} events acknowledged); is `piezoviz board` running?"
+            if now >= start + timeout:
+                raise self.error(
+                    f"no board on bench {self.transport.bench!r} within {timeout:g} s "
+                    f"({self.progress()}); is `piezoviz board` running?"
                 )
             msg = self.transport.recv(0.01)
             if msg is not None:
@@ -545,45 +586,53 @@ class _Streamer:
 
     def rewind(self, now: float, *, sync: bool) -> None:
         """Go back to the first unacknowledged step (and re-sync the board first if asked)."""
-        if sync and self.acked >= 0 and self.last_pose is not None:
+        if sync and self.window.acked >= 0 and self.last_pose is not None:
             self.pending_sync = self.keepalive()
         elif sync:
             self.pending_sync = self.first_sync()  # nothing acknowledged: begin anew
-        if self.next - self.acked - 1 or self.pending_sync is not None:
+        if self.window.rewind() or self.pending_sync is not None:
             self.result.resends += 1
-        self.next = self.acked + 1
         self.last_rewind = now
         if sync:
             self.last_resync = now
 
     # -- receiving -------------------------------------------------------------------
+    def bound(self, msg: Message, now: float) -> bool:
+        """Whether ``msg`` is from the board this run is bound to (binding to the first that
+        answers, and to another once the bound one is silent for :data:`BOARD_SILENT_S`)."""
+        r = self.result
+        if isinstance(msg, Steps | Sync | Stop | RunInfo) or not msg.board:
+            return True
+        if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
+            r.board_id = msg.board  # bound to the board that answered first
+        elif r.board_id and msg.board != r.board_id:
+            if now - self.bound_heard_at < BOARD_SILENT_S:
+                r.foreign += 1
+                if r.foreign == 1:
+                    self.note(
+                        f"another board ({msg.board:#010x}) is on bench "
+                        f"{self.transport.bench}: ignoring it, this run is bound to board "
+                        f"{r.board_id:#010x}"
+                    )
+                return False
+            self.note(
+                f"board {r.board_id:#010x} silent for {BOARD_SILENT_S:g} s: this run is "
+                f"now bound to board {msg.board:#010x}"
+            )
+            r.board_id = 0 if not isinstance(msg, Ack | Reject) else msg.board
+        if msg.board == r.board_id:
+            self.bound_heard_at = now
+        return True
+
     def dispatch(self, msg: Message, now: float) -> None:
         """Take one message from the board."""
         r = self.result
         if isinstance(msg, RunInfo):  # a planner's announcement (for monitors): not the board
             return
-        if not isinstance(msg, Steps | Sync | Stop) and msg.board:
-            if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
-                r.board_id = msg.board  # bound to the board that answered first
-            elif r.board_id and msg.board != r.board_id:
-                if now - self.bound_heard_at < BOARD_SILENT_S:
-                    r.foreign += 1
-                    if r.foreign == 1:
-                        self.note(
-                            f"another board ({msg.board:#010x}) is on bench "
-                            f"{self.transport.bench}: ignoring it, this run is bound to board "
-                            f"{r.board_id:#010x}"
-                        )
-                    return
-                self.note(
-                    f"board {r.board_id:#010x} silent for {BOARD_SILENT_S:g} s: this run is "
-                    f"now bound to board {msg.board:#010x}"
-                )
-                r.board_id = 0 if not isinstance(msg, Ack | Reject) else msg.board
-            if msg.board == r.board_id:
-                self.bound_heard_at = now
-        if self.observer is not None:
-            self.observer(msg)
+        if not self.bound(msg, now):
+            return
+        if self.hooks.observer is not None:
+            self.hooks.observer(msg)
         if isinstance(msg, Ack | Telemetry | Heartbeat) and msg.run not in (0, self.run_id):
             self.other_run = msg.run
         if isinstance(msg, Ack):
@@ -594,10 +643,10 @@ class _Streamer:
                 self.on_reject(msg, now)
         elif isinstance(msg, Telemetry):
             r.telemetry += 1
-            if msg.run == self.run_id and msg.seq > self.acked:
+            if msg.run == self.run_id and msg.seq > self.window.acked:
                 # The board reports a step beyond the last ack in progress: it is working
                 # (a slow disk under its state file, a long step: its announced end).
-                self.progress_at = max(self.progress_at, now + max(msg.eta_s, 0.0))
+                self.clock.progress(now + max(msg.eta_s, 0.0))
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
             # (before the board acknowledged this planner, a resumed run is still stopped)
@@ -608,76 +657,77 @@ class _Streamer:
     def stopped(self, seq: int) -> BenchError:
         """The error of a run whose board was stopped (by `piezoviz stop`, or its lease)."""
         self.result.stopped = True
-        return self.fail(
+        return self.error(
             f"the board of bench {self.transport.bench} was stopped at step {seq} of run "
             f"{self.run_id:#010x}; `piezoviz run --resume` continues it"
         )
 
     def on_ack(self, msg: Ack, now: float) -> None:
-        r = self.result
+        r, window = self.result, self.window
         r.acks += 1
         self.accepted = True
-        seq = min(msg.seq, self.n - 1)
-        if seq > self.acked:
-            lo = self.acked + 1
-            self.latency[lo : seq + 1] = now - self.sent_at[lo : seq + 1]
-            self.srtt += 0.125 * (float(self.latency[seq]) - self.srtt)
-            self.acked = seq
-            self.next = max(self.next, seq + 1)
-            self.failures = 0
+        latencies = window.ack(msg.seq, now)
+        if latencies is not None:
+            self.latency.add(latencies)
+            if math.isfinite(latencies[-1]):
+                self.srtt += 0.125 * (float(latencies[-1]) - self.srtt)
             # (a long step's announced end may be later: telemetry and acks travel apart)
-            self.progress_at = max(self.progress_at, now)
+            self.clock.acked(now)
+        seq = min(msg.seq, window.events - 1)
         if seq < 0:
             return
-        if seq == self.acked:  # the newest state (a stale ack says nothing new)
+        if seq == window.acked:  # the newest state (a stale ack says nothing new)
             self.last_pose = (msg.x, msg.y, msg.alpha_deg)
             r.measured_pose = self.last_pose
+        planned = window.step(seq)
+        if planned is None:  # an old ack of a step the window no longer holds
+            return
         r.max_position_error = max(
-            r.max_position_error, math.hypot(msg.x - self.px[seq], msg.y - self.py[seq])
+            r.max_position_error, math.hypot(msg.x - planned.x, msg.y - planned.y)
         )
         r.max_heading_error_deg = max(
-            r.max_heading_error_deg, angle_diff_deg(msg.alpha_deg, self.pa[seq])
+            r.max_heading_error_deg, angle_diff_deg(msg.alpha_deg, planned.alpha_deg)
         )
 
     def on_reject(self, msg: Reject, now: float) -> None:
         self.result.rejects[msg.code] += 1
+        acked = self.window.acked
         if msg.code == RejectCode.GAP:
             # Stale: sent before the last rewind, or within a round trip of it.
             stale = (
-                not 0 <= msg.seq < self.n
-                or not self.sent_at[msg.seq] >= self.last_rewind
+                not 0 <= msg.seq < self.window.events
+                or not self.window.sent_at(msg.seq) >= self.last_rewind
                 or now - self.last_rewind < 2.0 * self.srtt
             )
-            if not stale and msg.seq > self.acked:
-                self.note(f"board missed steps before {msg.seq}: resending from {self.acked + 1}")
+            if not stale and msg.seq > acked:
+                self.note(f"board missed steps before {msg.seq}: resending from {acked + 1}")
                 self.rewind(now, sync=False)
         elif msg.code == RejectCode.UNKNOWN_RUN:
-            if now - self.last_resync > self.ack_timeout / 4:  # once per burst of refusals
-                self.note(f"board does not know run {self.run_id:#x}: re-syncing at {self.acked}")
+            if now - self.last_resync > self.flow.ack_timeout / 4:  # once per burst of refusals
+                self.note(f"board does not know run {self.run_id:#x}: re-syncing at {acked}")
                 self.rewind(now, sync=True)
         elif msg.code == RejectCode.BUSY:
-            raise self.busy(msg)
+            raise self.busy()
         elif msg.code == RejectCode.STOPPED:
-            raise self.stopped(self.acked)
+            raise self.stopped(acked)
         elif msg.code == RejectCode.OTHER_PLAN:
-            self.finish()
-            self.release()
             raise OtherPlanError(
                 f"the board refused to resume run {self.run_id:#010x} with plan "
-                f"{self.fingerprint:016x}: its run is of another plan ({msg.detail or 'refused'})",
+                f"{self.source.fingerprint:016x}: its run is of another plan "
+                f"({msg.detail or 'refused'})",
                 self.result,
             )
         elif msg.code == RejectCode.STALE_RUN:
-            raise self.fail(
+            raise self.error(
                 f"the board on bench {self.transport.bench} has left run {self.run_id:#010x} "
                 "for another run (this planner was silent for longer than the board's lease?)"
             )
         else:
-            raise self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
+            raise self.error(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
 
     # -- the loop -------------------------------------------------------------------------
     def run(self, linger: float = 0.0) -> RunResult:
-        r, t0 = self.result, self.t0
+        r = self.result
         try:
             self.loop()
         except (KeyboardInterrupt, SystemExit):
@@ -685,98 +735,102 @@ class _Streamer:
             self.finish()
             raise
         except BaseException:
+            self.finish()
             self.release()  # a run that stops for any reason frees the bench
             raise
-        r.elapsed_s = time.monotonic() - t0
+        r.elapsed_s = time.monotonic() - self.t0
         self.finish()
         self.release()
         self.linger(linger)
         return r
 
+    def fill(self, now: float) -> None:
+        """Send what the window allows: until the board has taken the run, one batch only (a
+        busy board refuses one batch, not a window of them); a resume's Sync is acknowledged
+        before any step goes."""
+        window, r, batch = self.window, self.result, self.flow.batch
+        if self.resuming and not self.accepted:
+            return
+        limit = window.acked + 1 + (self.flow.window if self.accepted else batch)
+        while True:
+            steps, again = window.take(limit, batch, now)
+            if not steps:
+                return
+            self.send(Steps(self.run_id, steps))
+            r.sent += len(steps)
+            if again:  # a go-back: these were sent before
+                r.resent += again
+                if self.hooks.on_resend is not None:
+                    self.hooks.on_resend(steps[0].seq, steps[again - 1].seq + 1)
+
+    def receive(self, now: float) -> None:
+        """Wait for what the board says (checking on the board every LIVENESS_CHECK_S);
+        drain what is queued."""
+        recv, window = self.transport.recv, self.window
+        msg = recv(max(0.0, min(LIVENESS_CHECK_S, self.clock.wait_s(now))))
+        while msg is not None:
+            self.dispatch(msg, time.monotonic())
+            if window.done or self.pending_sync is not None:
+                return
+            msg = recv(0.0)
+
     def loop(self) -> None:
         """Stream until every step is acknowledged (or raise :class:`BenchError`)."""
-        transport, r = self.transport, self.result
-        send, recv, steps = transport.send, transport.recv, self.steps
-        self.progress_at = self.heard_at = self.alive_checked = time.monotonic()
+        transport, r, window, clock = self.transport, self.result, self.window, self.clock
+        clock.restart(time.monotonic())
+        self.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
         # What this run is, for whoever records it (a monitor plans it again from this).
-        send(run_info(self.plan, self.run_id, self.fingerprint))
-        r.messages += 1
-        last = self.n - 1
-        while self.acked < last:
+        self.send(
+            announcement(self.source.meta, self.source.events, self.run_id, self.source.fingerprint)
+        )
+        while not window.done:
             now = time.monotonic()
             if self.pending_sync is not None:
-                send(self.pending_sync)
+                self.send(self.pending_sync)
                 r.syncs += 1
-                r.messages += 1
                 self.pending_sync = None
-                self.sent_last = now
-            # Fill the window; until the board has taken the run, one batch only (a busy
-            # board refuses one batch, not a window of them).
-            limit = min(self.acked + 1 + (self.window if self.accepted else self.batch), self.n)
-            if self.resuming and not self.accepted:
-                limit = self.next  # a resume's Sync is acknowledged before any step goes
-            while self.next < limit:
-                hi = min(self.next + self.batch, limit)
-                send(Steps(self.run_id, steps[self.next : hi]))
-                self.sent_at[self.next : hi] = now
-                r.sent += hi - self.next
-                if self.next < self.high:  # a go-back: these were sent before
-                    again = min(hi, self.high)
-                    r.resent += again - self.next
-                    if self.on_resend is not None:
-                        self.on_resend(steps[self.next].seq, steps[again - 1].seq + 1)
-                self.high = max(self.high, hi)
-                r.messages += 1
-                self.next = hi
-                self.sent_last = now
-            # Wait for what the board says (checking on the board every LIVENESS_CHECK_S);
-            # drain what is queued.
-            timeout = max(0.0, min(LIVENESS_CHECK_S, self.progress_at + self.ack_timeout - now))
-            msg = recv(timeout)
-            while msg is not None:
-                self.dispatch(msg, time.monotonic())
-                if self.acked >= last or self.pending_sync is not None:
-                    break
-                msg = recv(0.0)
-            if self.acked >= last:
+            self.fill(now)
+            self.receive(now)
+            if window.done:
                 break
             now = time.monotonic()
             if now - self.sent_last >= KEEPALIVE_S:
                 # Renew the lease: a Sync of the last ack changes nothing on the board.
-                send(self.keepalive())
+                self.send(self.keepalive())
                 r.keepalives += 1
-                r.messages += 1
-                self.sent_last = now
             if now - self.alive_checked >= LIVENESS_CHECK_S:
                 self.alive_checked = now
                 if transport.peer_alive() is False:  # a board crash: pause, then re-sync
-                    self.result.board_id = 0  # bound to whichever board answers next
+                    r.board_id = 0  # bound to whichever board answers next
                     self.wait_for_board("board lost")
-                    self.progress_at = now = time.monotonic()
+                    now = time.monotonic()
+                    clock.restart(now)
                     self.rewind(now, sync=True)
                     continue
-            if now - self.progress_at < self.ack_timeout:
+            if not clock.due(now):
                 continue
             # No progress for ack_timeout.
-            if now - self.heard_at >= self.board_timeout:
-                raise self.fail(
+            if now - self.heard_at >= self.flow.board_timeout:
+                raise self.error(
                     f"the board on bench {transport.bench!r} said nothing for "
-                    f"{self.board_timeout:g} s ({self.acked + 1}/{self.n} events acknowledged)"
+                    f"{self.flow.board_timeout:g} s ({self.progress()})"
                 )
-            if self.failures >= self.resend_limit:
-                raise self.fail(
-                    f"step {self.acked + 1} not acknowledged after {self.failures} resends "
-                    f"({self.ack_timeout:g} s apart) on bench {transport.bench!r}"
+            if clock.exhausted:
+                raise self.error(
+                    f"step {window.acked + 1} not acknowledged after {clock.failures} resends "
+                    f"({self.flow.ack_timeout:g} s apart) on bench {transport.bench!r}"
                 )
-            self.failures += 1
-            self.note(f"no ack for {self.ack_timeout:g} s: resending from step {self.acked + 1}")
-            self.progress_at = now
+            clock.timed_out(now)
+            self.note(
+                f"no ack for {self.flow.ack_timeout:g} s: resending from step {window.acked + 1}"
+            )
             self.rewind(now, sync=False)
 
     def linger(self, seconds: float) -> None:
         """Dispatch what the board still says, until its idle telemetry of the last step."""
         end = time.monotonic() + seconds
+        last = self.source.events - 1
         while (remaining := end - time.monotonic()) > 0:
             msg = self.transport.recv(remaining)
             if msg is None:
@@ -785,7 +839,7 @@ class _Streamer:
             if (
                 isinstance(msg, Telemetry)
                 and msg.run == self.run_id
-                and msg.seq == self.n - 1
+                and msg.seq == last
                 and msg.status == Status.IDLE
             ):
                 return

@@ -15,6 +15,7 @@ from __future__ import annotations
 import json
 import math
 import re
+from collections.abc import Mapping
 from typing import Any, Final
 
 import numpy as np
@@ -30,9 +31,16 @@ MAX_EVENTS: Final = 20_000_000
 def run_info(p: Plan, run_id: int, fingerprint: int | None = None) -> RunInfo:
     """The announcement of run ``run_id`` of plan ``p`` (``fingerprint``: the plan's, when
     already computed)."""
-    properties = {**dict(p.meta or {}), "events": len(p)}
+    fp = plan_fingerprint(p) if fingerprint is None else fingerprint
+    return announcement(p.meta or {}, len(p), run_id, fp)
+
+
+def announcement(meta: Mapping[str, Any], events: int, run_id: int, fingerprint: int) -> RunInfo:
+    """The announcement of run ``run_id`` of a plan of ``events`` events with this ``meta``
+    and ``fingerprint`` (a streamed plan's, known before its blocks are held)."""
+    properties = {**dict(meta), "events": events}
     text = json.dumps(properties, allow_nan=False, default=_plain, separators=(",", ":"))
-    return RunInfo(run_id, plan_fingerprint(p) if fingerprint is None else fingerprint, text)
+    return RunInfo(run_id, fingerprint, text)
 
 
 def _plain(value: Any) -> Any:

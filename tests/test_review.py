@@ -355,7 +355,7 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
     """The planner's summary of a run whose board went silent after step 6, 2.5 off in x."""
     import threading
 
-    from piezoviz.bench import BenchError, stream_plan
+    from piezoviz.bench import BenchError, FlowControl, stream_plan
     from transports.loopback import LoopbackTransport
     from transports.messages import Ack, Heartbeat, Steps
     from transports.protocol import Role, Status
@@ -379,7 +379,9 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
         thread.start()
         try:
             with pytest.raises(BenchError) as caught:
-                stream_plan(plan, planner, ack_timeout=0.1, resend_limit=2, board_timeout=5.0)
+                stream_plan(
+                    plan, planner, FlowControl(ack_timeout=0.1, resend_limit=2, board_timeout=5.0)
+                )
         finally:
             stop.set()
             thread.join(5.0)

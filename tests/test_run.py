@@ -17,6 +17,7 @@ from test_board import fig5_plan, pose_close, table1_plan
 
 from piezoviz.bench import (
     BenchError,
+    FlowControl,
     OtherPlanError,
     RunResult,
     board_state,
@@ -118,7 +119,9 @@ def test_the_papers_paths_run_end_to_end(kind: str, make: Callable[[], Plan]) ->
         transport_pair(kind) as (planner, board_end),
         VirtualBoard(board_end, record=True) as board,
     ):
-        result = stream_plan(plan, planner, window=8, batch=3, board_timeout=10, observer=observe)
+        result = stream_plan(
+            plan, planner, FlowControl(window=8, batch=3, board_timeout=10), observer=observe
+        )
     assert_exactly_once(plan, board, result)
     assert result.sent == len(plan)
     assert result.resent == 0
@@ -136,7 +139,7 @@ def test_any_window_and_batch_deliver_every_step_once(window: int, batch: int) -
         transport_pair("loopback") as (planner, board_end),
         VirtualBoard(board_end, record=True) as board,
     ):
-        result = stream_plan(plan, planner, window=window, batch=batch)
+        result = stream_plan(plan, planner, FlowControl(window=window, batch=batch))
     assert_exactly_once(plan, board, result)
     assert result.messages >= math.ceil(len(plan) / batch)
 
@@ -190,7 +193,9 @@ def test_lost_batches_and_acks_are_resent_and_nothing_runs_twice(
             planner, lambda i, m: isinstance(m, Steps) and next(batches_seen) in drop_steps
         )
         with VirtualBoard(lossy_board, BoardConfig(heartbeat_interval_s=10), record=True) as board:
-            result = stream_plan(plan, lossy_planner, window=6, batch=3, ack_timeout=0.05)
+            result = stream_plan(
+                plan, lossy_planner, FlowControl(window=6, batch=3, ack_timeout=0.05)
+            )
     assert_exactly_once(plan, board, result)
     assert (result.resent > 0) == resends
     assert lossy_planner.withheld == len(drop_steps)
@@ -200,7 +205,7 @@ def test_no_board_is_an_error_after_the_board_timeout() -> None:
     with LoopbackTransport("lonely", "planner", channel="lonely") as planner:
         t0 = time.monotonic()
         with pytest.raises(BenchError, match=r"no board on bench 'lonely' within 0\.2 s") as info:
-            stream_plan(table1_plan(), planner, board_timeout=0.2)
+            stream_plan(table1_plan(), planner, FlowControl(board_timeout=0.2))
         assert time.monotonic() - t0 < 5
     assert info.value.result is not None
     assert info.value.result.acknowledged == 0
@@ -213,7 +218,9 @@ def test_a_board_that_never_answers_is_an_error_after_a_timeout(kind: str) -> No
         transport_pair(kind) as (planner, _silent_board),
         pytest.raises(BenchError, match=r"said nothing|not acknowledged|no board") as info,
     ):
-        stream_plan(table1_plan(), planner, ack_timeout=0.05, resend_limit=3, board_timeout=0.5)
+        stream_plan(
+            table1_plan(), planner, FlowControl(ack_timeout=0.05, resend_limit=3, board_timeout=0.5)
+        )
     result = info.value.result
     assert result is not None
     assert result.acknowledged == 0
@@ -227,7 +234,7 @@ def test_a_step_the_board_cannot_do_fails_the_run_with_the_boards_reason() -> No
         VirtualBoard(board_end, BoardConfig(actuators=2)),
         pytest.raises(BenchError, match=r"bad-actuator: step 11: actuator 3 not in 1\.\.2") as info,
     ):
-        stream_plan(plan, planner, window=1, batch=1)
+        stream_plan(plan, planner, FlowControl(window=1, batch=1))
     assert info.value.result is not None
     assert info.value.result.acknowledged == 11  # step 11 turns towards actuator 3
 
@@ -253,10 +260,7 @@ def test_a_replaced_board_is_re_synchronised_and_the_run_finishes() -> None:
             result = stream_plan(
                 plan,
                 planner,
-                window=2,
-                batch=2,
-                ack_timeout=0.05,
-                resend_limit=100,
+                FlowControl(window=2, batch=2, ack_timeout=0.05, resend_limit=100),
                 observer=observe,
             )
         finally:
@@ -302,18 +306,21 @@ def test_a_run_resumed_from_its_last_ack_repeats_no_step(board_survives: bool) -
         window = 4 if board_survives else 1
         with pytest.raises(PlannerCrashError):
             stream_plan(
-                plan, planner, window=window, batch=2 if board_survives else 1, observer=crash
+                plan,
+                planner,
+                FlowControl(window=window, batch=2 if board_survives else 1),
+                observer=crash,
             )
         ack = last[-1]
         resume = Sync(ack.run, ack.seq, ack.x, ack.y, ack.alpha_deg)
         if board_survives:
-            result = stream_plan(plan, planner, window=4, batch=3, resume=resume)
+            result = stream_plan(plan, planner, FlowControl(window=4, batch=3), resume=resume)
             executed = board.counts[ack.run].executed
             final = board.pose
         else:
             board.stop()
             fresh = VirtualBoard(board_end, record=True).start()
-            result = stream_plan(plan, planner, window=4, batch=3, resume=resume)
+            result = stream_plan(plan, planner, FlowControl(window=4, batch=3), resume=resume)
             fresh.stop()
             executed = board.counts[ack.run].executed + fresh.counts[ack.run].executed
             final = fresh.pose
@@ -327,7 +334,7 @@ def test_bad_arguments_are_refused() -> None:
     with LoopbackTransport("args", "planner", channel="args") as planner:
         for kwargs in ({"window": 0}, {"batch": 0}, {"ack_timeout": 0.0}, {"resend_limit": -1}):
             with pytest.raises(ValueError, match="must be"):
-                stream_plan(table1_plan(), planner, **kwargs)
+                FlowControl(**kwargs)
         with pytest.raises(ValueError, match="begins with its start event"):
             stream_plan(table1_plan().slice(1), planner)
         with pytest.raises(ValueError, match="outside the plan"):
@@ -377,7 +384,7 @@ def test_with_linger_an_observer_sees_the_boards_final_idle_telemetry(kind: str)
     plan = table1_plan()
     seen: list[Message] = []
     with transport_pair(kind) as (planner, board_end), VirtualBoard(board_end):
-        stream_plan(plan, planner, observer=seen.append, linger=2.0, board_timeout=10)
+        stream_plan(plan, planner, FlowControl(board_timeout=10), observer=seen.append, linger=2.0)
     final = seen[-1]
     assert isinstance(final, Telemetry)
     assert (final.seq, final.status, final.sector) == (len(plan) - 1, "idle", 0)
@@ -476,11 +483,9 @@ def test_ten_percent_lost_duplicated_and_reordered_both_ways_still_runs_exactly_
             result = stream_plan(
                 plan,
                 lossy_planner,
-                window=6,
-                batch=2,
-                ack_timeout=0.03,
-                resend_limit=1_000_000,
-                board_timeout=20,
+                FlowControl(
+                    window=6, batch=2, ack_timeout=0.03, resend_limit=1_000_000, board_timeout=20
+                ),
             )
     counts = exactly_once_counts(plan, board, result)
     faults = lossy_planner.faults + lossy_board.faults
@@ -505,7 +510,7 @@ def streaming(plan: Plan, transport: Transport, **options: int) -> Iterator[list
     """``stream_plan`` in a thread while the body runs; the list gets its result."""
     results: list[RunResult] = []
     thread = threading.Thread(
-        target=lambda: results.append(stream_plan(plan, transport, **options)),  # type: ignore[arg-type]
+        target=lambda: results.append(stream_plan(plan, transport, FlowControl(**options))),
         name="planner",
     )
     thread.start()
@@ -530,7 +535,7 @@ def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() ->
                 time.sleep(0.005)
             with pytest.raises(BenchError, match=r"bench \S+ is busy: run 0x\w{8} is in progress; "
                                r"wait for it or stop it") as refused:  # fmt: skip
-                stream_plan(plan, second_end, window=8, batch=2)
+                stream_plan(plan, second_end, FlowControl(window=8, batch=2))
         [result] = results
         assert f"run {result.run_id:#010x} is in progress" in str(refused.value)
         second = refused.value.result
@@ -541,7 +546,7 @@ def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() ->
         assert_exactly_once(plan, board, result)
         assert board.counts[result.run_id].rejected == 0
         # The first planner released the board when done: the next run is accepted at once.
-        again = stream_plan(plan, second_end, window=8, batch=2)
+        again = stream_plan(plan, second_end, FlowControl(window=8, batch=2))
         assert again.complete
         assert board.counts[again.run_id].executed == len(plan)
 

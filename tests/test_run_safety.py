@@ -20,6 +20,7 @@ from test_run import TRANSPORTS
 
 from piezoviz.bench import (
     BenchError,
+    FlowControl,
     OtherPlanError,
     RunResult,
     board_state,
@@ -340,7 +341,7 @@ def test_a_monitor_that_never_reads_holds_a_bounded_queue_and_nobody_waits_for_i
         with VirtualBoard(board_end, record=True) as board:
             t0 = time.monotonic()
             result: RunResult = stream_plan(
-                plan(ExplicitCurve("sin(x)", x0=0, x_end=60), ds=0.1), planner, batch=8
+                plan(ExplicitCurve("sin(x)", x0=0, x_end=60), ds=0.1), planner, FlowControl(batch=8)
             )
             took = time.monotonic() - t0
         deadline = time.monotonic() + 5
