@@ -19,21 +19,15 @@ is checked: another plan is refused, exit 2, nothing moved).
 from __future__ import annotations
 
 import argparse
-import signal
-import socket
 import sys
-import threading
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
-from types import FrameType
 
 from piezoviz.bench import (
-    DEFAULT_ACK_TIMEOUT_S,
-    DEFAULT_BATCH,
-    DEFAULT_BOARD_TIMEOUT_S,
-    DEFAULT_RESEND_LIMIT,
-    DEFAULT_WINDOW,
+    DEFAULT_FLOW,
     BenchError,
+    FlowControl,
+    PlanSource,
     RunResult,
     board_state,
     resume_point,
@@ -42,18 +36,16 @@ from piezoviz.bench import (
 from piezoviz.board import VirtualBoard
 from piezoviz.commands.board import add_board_arguments, board_config_from_args, number
 from piezoviz.errors import UsageError
-from piezoviz.options.curve import add_curve_arguments, plan_from_args
+from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args, plan_from_args
 from piezoviz.options.sinks import add_sink_arguments, sink_from_args
-from piezoviz.options.transport import add_transport_arguments, transport_from_args
-from planner.events import Plan
+from piezoviz.options.transport import add_transport_arguments, transport_from_args, wire_from_args
+from piezoviz.ports import free_port
+from piezoviz.signals import on_signals
+from piezoviz.wiring import internal_pair as wire_pair
 from transports.base import Transport
-from transports.fingerprint import plan_fingerprint
 from transports.messages import Message, Sync
 
-#: Called with the parsed arguments and the plan; returns an observer of the
-#: board's messages (or None).  The place where logging (rerun) attaches.
-ObserverFactory = Callable[[argparse.Namespace, Plan], Callable[[Message], None] | None]
-OBSERVER_FACTORIES: list[ObserverFactory] = []
+__all__ = ["add_arguments", "flow_from_args", "free_port", "internal_pair", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -90,88 +82,55 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     flow.add_argument(
         "--window",
         type=number(int, 1),
-        default=DEFAULT_WINDOW,
+        default=DEFAULT_FLOW.window,
         metavar="N",
-        help=f"most steps unacknowledged (default {DEFAULT_WINDOW})",
+        help=f"most steps unacknowledged (default {DEFAULT_FLOW.window})",
     )
     flow.add_argument(
         "--batch",
         type=number(int, 1),
-        default=DEFAULT_BATCH,
+        default=DEFAULT_FLOW.batch,
         metavar="N",
-        help=f"steps per message (default {DEFAULT_BATCH})",
+        help=f"steps per message (default {DEFAULT_FLOW.batch})",
     )
     flow.add_argument(
         "--ack-timeout",
         type=number(float, 0.0, open_low=True),
-        default=DEFAULT_ACK_TIMEOUT_S,
+        default=DEFAULT_FLOW.ack_timeout,
         metavar="S",
-        help=f"resend after S s without an ack (default {DEFAULT_ACK_TIMEOUT_S:g})",
+        help=f"resend after S s without an ack (default {DEFAULT_FLOW.ack_timeout:g})",
     )
     flow.add_argument(
         "--resend-limit",
         type=number(int, 0),
-        default=DEFAULT_RESEND_LIMIT,
+        default=DEFAULT_FLOW.resend_limit,
         metavar="N",
-        help=f"give up after N resends in a row (default {DEFAULT_RESEND_LIMIT})",
+        help=f"give up after N resends in a row (default {DEFAULT_FLOW.resend_limit})",
     )
     flow.add_argument(
         "--board-timeout",
         type=number(float, 0.0, open_low=True),
-        default=DEFAULT_BOARD_TIMEOUT_S,
+        default=DEFAULT_FLOW.board_timeout,
         metavar="S",
-        help=f"give up when no board is heard for S s (default {DEFAULT_BOARD_TIMEOUT_S:g})",
+        help=f"give up when no board is heard for S s (default {DEFAULT_FLOW.board_timeout:g})",
     )
     add_board_arguments(parser, title="internal board", actuators=False)
     add_sink_arguments(parser)  # after the transport: zenoh keeps --connect
 
 
-def free_port() -> int:
-    """A free TCP port on 127.0.0.1 (for a zenoh listener)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
+def flow_from_args(args: argparse.Namespace) -> FlowControl:
+    """The flow control the options ask for."""
+    return FlowControl(
+        args.window, args.batch, args.ack_timeout, args.resend_limit, args.board_timeout
+    )
 
 
 @contextmanager
 def internal_pair(args: argparse.Namespace) -> Iterator[tuple[Transport, Transport]]:
-    """A (planner, board) pair of transports of ``args``' kind, both in this process.
-
-    zenoh peers: the board listens on a free tcp/127.0.0.1 port and the planner
-    connects to it (zenoh clients both use the router given).  CAN: both on the
-    same bus (the board does not write the ``--can-log``).
-    """
-    board_args = argparse.Namespace(**vars(args))
-    planner_args = argparse.Namespace(**vars(args))
-    if args.transport == "zenoh" and args.zenoh_mode == "peer":
-        endpoint = f"tcp/127.0.0.1:{free_port()}"
-        board_args.zenoh_listen = [endpoint]
-        board_args.zenoh_connect = []
-        planner_args.zenoh_connect = [*(args.zenoh_connect or ()), endpoint]
-    if args.transport == "can":
-        board_args.can_log = None
-    with ExitStack() as stack:
-        board = stack.enter_context(transport_from_args(board_args, "board"))
-        planner = stack.enter_context(transport_from_args(planner_args, "planner"))
-        yield planner, board
-
-
-def _observer(
-    args: argparse.Namespace, plan: Plan, *extra: Callable[[Message], None] | None
-) -> Callable[[Message], None] | None:
-    factories = (factory(args, plan) for factory in OBSERVER_FACTORIES)
-    observers = [o for o in (*extra, *factories) if o is not None]
-    if not observers:
-        return None
-    if len(observers) == 1:
-        return observers[0]
-
-    def fan_out(msg: Message) -> None:
-        for observer in observers:
-            observer(msg)
-
-    return fan_out
+    """A (planner, board) pair of the transport the options describe, both in this process
+    (:func:`piezoviz.wiring.internal_pair`)."""
+    with wire_pair(wire_from_args(args), args.bench) as pair:
+        yield pair
 
 
 def _note(text: str) -> None:
@@ -179,35 +138,29 @@ def _note(text: str) -> None:
 
 
 def run_plan(
-    plan: Plan,
+    plan: PlanSource,
     transport: Transport,
     args: argparse.Namespace,
     resume: Sync | None = None,
     recording: Callable[[Message], None] | None = None,
     on_resend: Callable[[int, int], None] | None = None,
 ) -> RunResult:
-    """Stream ``plan`` on ``transport`` with ``args``' flow control and observers
-    (``recording``, and those of :data:`OBSERVER_FACTORIES`); ``on_resend`` hears
-    which steps are sent again."""
-    observer = _observer(args, plan, recording)
-    options = {
-        "resume": resume,
-        "fingerprint": resume.plan if resume is not None else None,
-        "window": args.window,
-        "batch": args.batch,
-        "ack_timeout": args.ack_timeout,
-        "resend_limit": args.resend_limit,
-        "board_timeout": args.board_timeout,
-        "observer": observer,
-        "on_note": _note,
-        "linger": 0.0 if observer is None else 0.2,  # let an observer see the final telemetry
-        "on_resend": on_resend,
-    }
-    return stream_plan(plan, transport, **options)
+    """Stream ``plan`` on ``transport`` with the options' flow control; ``recording``
+    observes the board's messages, ``on_resend`` hears which steps are sent again."""
+    return stream_plan(
+        plan,
+        transport,
+        flow_from_args(args),
+        resume=resume,
+        observer=recording,
+        on_note=_note,
+        linger=0.0 if recording is None else 0.2,  # let an observer see the final telemetry
+        on_resend=on_resend,
+    )
 
 
 def _run(
-    plan: Plan,
+    plan: PlanSource,
     args: argparse.Namespace,
     recording: Callable[[Message], None] | None,
     on_resend: Callable[[int, int], None] | None = None,
@@ -223,24 +176,14 @@ def _run(
         resume = None
         if args.resume:
             heartbeat = board_state(planner, args.board_timeout)
-            resume = resume_point(plan, heartbeat, plan_fingerprint(plan))
+            resume = resume_point(plan, heartbeat)
             _note(f"resuming run {resume.run:#010x} after step {resume.seq}")
         return run_plan(plan, planner, args, resume, recording, on_resend)
 
 
-def _terminated(signum: int, frame: FrameType | None) -> None:
-    """SIGTERM as Ctrl-C: the planner stops the board, then the command exits 130."""
-    raise KeyboardInterrupt
-
-
 def run(args: argparse.Namespace) -> int:
-    if threading.current_thread() is not threading.main_thread():
-        return _run_command(args)  # signals reach the main thread only
-    previous = signal.signal(signal.SIGTERM, _terminated)
-    try:
+    with on_signals():  # SIGTERM as Ctrl-C: the planner stops the board, then exits 130
         return _run_command(args)
-    finally:
-        signal.signal(signal.SIGTERM, previous)
 
 
 def _run_command(args: argparse.Namespace) -> int:
@@ -250,24 +193,27 @@ def _run_command(args: argparse.Namespace) -> int:
         return run_closed(args)
     if args.resume and args.board == "internal":
         raise UsageError("piezoviz run: --resume continues on an external board (--board external)")
-    plan = plan_from_args(args)
     try:
         with ExitStack() as stack:
-            recording = None
             if sink_from_args(args):  # rerun is imported only when a sink is asked for
                 from piezoviz.viz.runlog import record_result, run_recording
 
-                recording = stack.enter_context(run_recording(args, plan))
+                # A recording draws the whole plan: it holds it.
+                whole = plan_from_args(args)
+                recording = stack.enter_context(run_recording(args, whole))
                 # The planner's resends go into the recording, also of a failed run.
                 try:
                     on_resend = recording.record_resent if recording is not None else None
-                    result = _run(plan, args, recording, on_resend)
+                    result = _run(PlanSource.of(whole), args, recording, on_resend)
                 except BenchError as exc:
                     record_result(recording, exc.result)
                     raise
                 record_result(recording, result)
             else:
-                result = _run(plan, args, recording)
+                # Planned once to learn its length, fingerprint and end, then again
+                # block by block as the window takes it: never held whole.
+                source = PlanSource.scan(lambda: plan_blocks_from_args(args))
+                result = _run(source, args, None)
     except BenchError as exc:
         if exc.result is not None and exc.result.acknowledged:
             print(exc.result.summary(), flush=True)  # what the run achieved before it failed

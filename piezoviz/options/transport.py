@@ -25,6 +25,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from piezoviz.errors import UsageError
+from piezoviz.wiring import CanWire, LoopbackWire, Wire, ZenohWire, backend_options
 from transports.base import BACKENDS, RoleLike, Transport
 from transports.protocol import bench_name_problem
 
@@ -243,29 +244,30 @@ def zenoh_config_file(args: argparse.Namespace) -> Path | None:
     return path
 
 
+def wire_from_args(args: argparse.Namespace) -> Wire:
+    """The wire the transport options describe (typed: see :mod:`piezoviz.wiring`)."""
+    if args.transport == "zenoh":
+        return ZenohWire(
+            tuple(args.zenoh_listen or ()),
+            tuple(args.zenoh_connect or ()),
+            args.zenoh_mode,
+            zenoh_config_file(args),
+        )
+    if args.transport == "can":
+        return CanWire(
+            args.can_interface,
+            args.can_channel,
+            args.can_bitrate,
+            args.can_log,
+            args.can_node,
+            getattr(args, "can_send_timeout", None),
+        )
+    return LoopbackWire()
+
+
 def transport_options(args: argparse.Namespace) -> dict[str, Any]:
     """The backend keyword arguments that ``args`` selects."""
-    name: str = args.transport
-    if name == "zenoh":
-        return {
-            "config_file": zenoh_config_file(args),
-            "listen": tuple(args.zenoh_listen or ()),
-            "connect": tuple(args.zenoh_connect or ()),
-            "mode": args.zenoh_mode,
-        }
-    if name == "can":
-        options: dict[str, Any] = {
-            "interface": args.can_interface,
-            "channel": args.can_channel,
-            "bitrate": args.can_bitrate,
-            "log": args.can_log,
-        }
-        if args.can_node is not None:
-            options["node"] = args.can_node
-        if getattr(args, "can_send_timeout", None) is not None:
-            options["send_timeout"] = args.can_send_timeout
-        return options
-    return {}
+    return backend_options(wire_from_args(args))[1]
 
 
 def transport_from_args(
