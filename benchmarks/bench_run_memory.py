@@ -1,0 +1,88 @@
+"""The planner's memory over a run: `piezoviz run` of a 10 M-event plan beside a 100 k one.
+
+`piezoviz run` pulls its steps from the planner block by block as the window
+takes them (:class:`piezoviz.bench.PlanSource`, :class:`piezoviz.flow.Window`),
+so its peak RSS should not grow with the plan.  Both runs are measured here, in
+the same invocation, as whole processes (`piezoviz run`, its board internal:
+the board's memory is counted too) on y = sin(x), Δs = 0.01, over x in
+[0, 411] (~100 k events) and [0, 41 100] (~10 M events).  Each process's peak
+RSS comes from the kernel (``wait4``'s ``ru_maxrss``).
+
+Goal (issue 10): the long run's peak RSS within 1.2x of the short one's.
+
+    python benchmarks/bench_run_memory.py [--transport zenoh|loopback|can] [--scale 100]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import subprocess
+import sys
+import time
+
+PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
+SHORT_X_END = 411.0  # ~100 k events of sin(x) at Δs = 0.01
+GOAL = 1.2
+
+
+def run(transport: str, x_end: float, extra: list[str]) -> tuple[int, float, float, str]:
+    """Peak RSS (bytes), wall time (s) and events/s of one `piezoviz run`; its summary."""
+    argv = [
+        *PIEZOVIZ,
+        "run",
+        "--transport",
+        transport,
+        "--curve",
+        "sin(x)",
+        "--x0",
+        "0",
+        "--x-end",
+        f"{x_end:g}",
+        "--ds",
+        "0.01",
+        "--max-steps",
+        "100000000",
+        *extra,
+    ]
+    t0 = time.monotonic()
+    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    assert child.stdout is not None
+    out = child.stdout.read()
+    _, status, usage = os.wait4(child.pid, 0)
+    took = time.monotonic() - t0
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"`{' '.join(argv)}` failed:\n{out}")
+    child.returncode = os.waitstatus_to_exitcode(status)
+    found = re.search(r"([\d,]+) events/s", out)
+    rate = float(found.group(1).replace(",", "")) if found else float("nan")
+    return usage.ru_maxrss * 1024, took, rate, out
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--transport", default="zenoh", choices=("zenoh", "loopback", "can"))
+    parser.add_argument(
+        "--scale", type=float, default=100.0, help="the long run is this many times longer"
+    )
+    args = parser.parse_args()
+    runs = {}
+    for name, x_end in (("short", SHORT_X_END), ("long", SHORT_X_END * args.scale)):
+        rss, took, rate, out = run(args.transport, x_end, [])
+        events = re.search(r"(\d+)/(\d+) events acknowledged", out)
+        count = int(events.group(2)) if events else 0
+        runs[name] = rss
+        print(
+            f"{name:<5} x ∈ [0, {x_end:g}]: {count:>11,} events acknowledged, "
+            f"peak RSS {rss / 2**20:7.1f} MiB, {took:6.1f} s in all, {rate:,.0f} events/s "
+            f"on the wire ({args.transport}, board internal)",
+            flush=True,
+        )
+    ratio = runs["long"] / runs["short"]
+    verdict = "met" if ratio <= GOAL else "NOT met"
+    print(f"peak RSS long/short: {ratio:.3f} (goal ≤ {GOAL}: {verdict})")
+
+
+if __name__ == "__main__":
+    main()
