@@ -53,8 +53,10 @@ from piezoviz.bench import (
     LIVENESS_CHECK_S,
     BenchError,
     RunResult,
+    TooLongError,
     angle_diff_deg,
     new_run_id,
+    too_long,
 )
 from planner.closedloop import ClosedLoop, OffPathError
 from planner.closedloop import Step as PlannedStep
@@ -190,6 +192,9 @@ def run_closed_loop(
         raise ValueError(f"look_ahead must be >= 0, not {look_ahead}")
     if ack_timeout <= 0 or board_timeout <= 0 or resend_limit < 0:
         raise ValueError("ack_timeout and board_timeout must be > 0, resend_limit >= 0")
+    last = len(loop.planned) - 1  # the closed loop's path takes about the open loop's events
+    if transport.max_seq is not None and last > transport.max_seq:
+        raise TooLongError(too_long(last, transport))
     return _Loop(
         loop,
         transport,
@@ -399,6 +404,14 @@ class _Loop:
                 return
             first = len(self.wire)
             wire = _wire(first, step)
+            top = self.transport.max_seq
+            if top is not None and wire[-1].seq > top:  # longer than planned (slip): stop here
+                self.finish()
+                raise TooLongError(
+                    f"closed loop stopped after step {self.acked}: "
+                    f"{too_long(wire[-1].seq, self.transport)}",
+                    self.result,
+                )
             self.wire.extend(wire)
             self.sent_at.extend([math.nan] * len(wire))
             self.latency.extend([math.nan] * len(wire))

@@ -384,3 +384,34 @@ def test_a_plan_longer_than_the_can_wire_numbers_is_refused_before_anything_is_s
     for kind in ("loopback", "zenoh"):
         with bench(kind, "planner") as (_board, planner):
             assert planner.max_seq is None  # msgpack numbers any step
+
+
+def test_a_closed_loop_on_can_checks_the_wire_numbers_too() -> None:
+    """The closed loop on CAN: a path whose events go past the wire's numbers is refused
+    before anything is sent, and one that grows past them (slip: more steps than planned)
+    stops there, board stopped, with the steps before it acknowledged."""
+    from piezoviz.bench import TooLongError
+    from piezoviz.closedloop import run_closed_loop
+    from planner.closedloop import ClosedLoop
+
+    loop = ClosedLoop(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=0.1)
+    events = len(loop.planned)
+    with bench("can", "planner") as (board_end, planner):
+        planner.max_seq = events - 2  # (the real bound is 8,388,607: a path that long is slow)
+        sent = planner.sent
+        with pytest.raises(TooLongError, match=rf"#{events - 1}.*up to #{events - 2}"):
+            run_closed_loop(loop, planner)
+        assert planner.sent == sent
+        planner.max_seq = events - 1  # the plan fits, but 30 % slip takes more steps
+        with VirtualBoard(board_end, BoardConfig(slip=0.3, seed=1), record=True) as board:
+            with pytest.raises(TooLongError, match=r"closed loop stopped after step") as info:
+                run_closed_loop(loop, planner)
+            result = info.value.result
+            assert result is not None
+            assert result.acknowledged > 0
+            deadline = time.monotonic() + 5
+            while board.status != Status.STOPPED:
+                assert time.monotonic() < deadline, "the board was not stopped"
+                time.sleep(0.01)
+            executed = [s for _, a, b in board.executed_log for s in range(a, b + 1)]
+            assert max(executed) <= events - 1
