@@ -236,3 +236,36 @@ def test_a_killed_planners_board_stops_within_the_lease_and_a_step(
     assert int(said.group(1)) == k
     assert 0.5 <= silent <= bound + 0.1
     assert stopped_after <= bound + KEEPALIVE_S + 2.0
+
+
+def test_sigterm_of_conformance_stops_the_board_and_exits_130() -> None:
+    """SIGTERM is Ctrl-C for `piezoviz conformance` too (the one stop-on-signal helper)."""
+    import sys
+
+    from piezoviz.board import BoardConfig, VirtualBoard
+    from piezoviz.ports import free_port
+    from transports.protocol import NO_RUN
+    from transports.zenoh import ZenohTransport
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=10.0, linear_speed_mm_s=1.0)
+    with (
+        ZenohTransport("conf-term", "board", listen=[endpoint]) as board_end,
+        VirtualBoard(board_end, paced) as board,
+    ):
+        argv = [sys.executable, "-m", "piezoviz", "conformance", "--bench", "conf-term",
+                "--connect", endpoint, "--check", "in-order-acks"]  # fmt: skip
+        kit = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        try:
+            assert kit.stdout is not None
+            assert kit.stdout.readline().startswith("conformance on bench conf-term")
+            wait_until(lambda: board.run != NO_RUN, 20, "the conformance run to begin")
+            kit.send_signal(signal.SIGTERM)
+            _, err = kit.communicate(timeout=30)
+        finally:
+            kit.kill()
+        wait_until(lambda: board.stopped_count > 0, 5, "the Stop to reach the board")
+    assert kit.returncode == 130, err
+    assert "Traceback" not in err
+    assert board.stopped_count == 1
+    assert board.last_seq < 6  # it halted in the middle of the batch

@@ -27,6 +27,7 @@ from piezoviz.options.transport import (
     transport_from_args,
     transport_options,
 )
+from piezoviz.signals import on_signals
 from transports.base import Transport
 
 
@@ -160,7 +161,8 @@ def run(args: argparse.Namespace) -> int:
     )
     checks = len(set(args.only)) if args.only else len(CHECKS)
     print(describe_motion(settings, args.bench, checks), flush=True)
-    with _planner(args) as (transport, garbage):
+    # SIGTERM as Ctrl-C: the check in progress stops the board, the command exits 130.
+    with on_signals(), _planner(args) as (transport, garbage):
         if args.transport == "zenoh":  # a silent CAN board may still be there
             _wait_for_a_board(transport, args.bench, settings.reply_s)
         outcomes = run_checks(
