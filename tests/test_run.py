@@ -8,6 +8,7 @@ import math
 import random
 import threading
 import time
+import weakref
 from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -19,6 +20,7 @@ from piezoviz.bench import (
     BenchError,
     FlowControl,
     OtherPlanError,
+    PlanSource,
     RunResult,
     board_state,
     plan_steps,
@@ -27,7 +29,7 @@ from piezoviz.bench import (
 )
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.commands.run import free_port
-from planner import ExplicitCurve, Plan, plan
+from planner import ExplicitCurve, Plan, plan, plan_blocks
 from transports.base import Transport, open_transport
 from transports.fingerprint import plan_fingerprint
 from transports.loopback import LoopbackTransport
@@ -627,3 +629,74 @@ def test_a_waiting_planner_keeps_its_lease_however_long_the_board_takes() -> Non
     assert result.keepalives >= 1
     assert 0x0BAD not in board.counts
     assert board.busy_refusals == 1
+
+
+# -- a plan streamed block by block ---------------------------------------------------------------
+class Pulls:
+    """``plan_blocks`` of a sine path, recording when each block is pulled and how many blocks
+    are alive then (a planner that holds blocks keeps them alive)."""
+
+    def __init__(self, board: list[VirtualBoard], block: int = 50) -> None:
+        self.board, self.block = board, block
+        self.pulled: list[tuple[int, int]] = []  # (block's first seq, board's last seq then)
+        self.columns: list[weakref.ref[object]] = []  # (a Plan has no weak references: its x)
+        self.most_alive = 0
+
+    def __call__(self) -> Iterator[Plan]:
+        self.pulled.clear()
+        for b in plan_blocks(SINE, alpha_deg=0.0, ds=0.1, block=self.block):
+            self.columns.append(weakref.ref(b.x))
+            alive = sum(ref() is not None for ref in self.columns)
+            self.most_alive = max(self.most_alive, alive)
+            self.pulled.append((b.first, self.board[0].last_seq if self.board else -1))
+            yield b
+            del b
+
+
+SINE = ExplicitCurve("sin(x)", x0=0, x_end=60)
+
+
+def test_a_streamed_plan_runs_as_the_whole_plan_pulled_as_the_window_needs_it() -> None:
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    boards: list[VirtualBoard] = []
+    pulls = Pulls(boards)
+    source = PlanSource.scan(pulls)
+    assert (source.events, source.fingerprint) == (len(whole), plan_fingerprint(whole))
+    assert source.final_pose == whole.final_pose()
+    assert source.start == (float(whole.x[0]), float(whole.y[0]), float(whole.alpha_deg[0]))
+    window = 64
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+    ):
+        boards.append(board)
+        result = stream_plan(source, planner, FlowControl(window=window, batch=8))
+    assert_exactly_once(whole, board, result)
+    assert len(pulls.pulled) == math.ceil(len(whole) / pulls.block)
+    # A block is pulled once the window reaches it: never more than a window ahead of the
+    # board (the planner's last ack is at most the board's last step).
+    assert all(first <= at + 1 + window for first, at in pulls.pulled), pulls.pulled
+    assert pulls.most_alive <= 3  # the block being converted, and the scan's first and last
+
+
+def test_a_streamed_plan_resumes_where_the_whole_plan_would() -> None:
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    source = PlanSource.scan(Pulls([]))
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, BoardConfig(heartbeat_interval_s=0.02), record=True) as board,
+    ):
+        stop_at = 333
+        first = stream_plan(whole.slice(0, stop_at + 1), planner, fingerprint=source.fingerprint)
+        heartbeat = board_state(planner, timeout=5)
+        while heartbeat.seq != stop_at:
+            heartbeat = board_state(planner, timeout=5)
+        resume = resume_point(source, heartbeat)
+        assert resume == resume_point(whole, heartbeat)
+        result = stream_plan(source, planner, FlowControl(window=16, batch=4), resume=resume)
+    assert heartbeat.run == first.run_id
+    assert result.complete
+    assert result.acknowledged == len(whole) - stop_at - 1
+    executed = [s for _, a, b in board.executed_log for s in range(a, b + 1)]
+    assert executed == list(range(len(whole)))
+    assert pose_close(result.measured_pose, whole.final_pose(), 1e-6)
