@@ -58,6 +58,7 @@ from piezoviz.bench import (
     new_run_id,
     too_long,
 )
+from piezoviz.flow import AckClock, FlowControl
 from planner.closedloop import ClosedLoop, OffPathError
 from planner.closedloop import Step as PlannedStep
 from planner.errors import PlanError
@@ -190,8 +191,9 @@ def run_closed_loop(
     """
     if look_ahead < 0:
         raise ValueError(f"look_ahead must be >= 0, not {look_ahead}")
-    if ack_timeout <= 0 or board_timeout <= 0 or resend_limit < 0:
-        raise ValueError("ack_timeout and board_timeout must be > 0, resend_limit >= 0")
+    flow = FlowControl(
+        ack_timeout=ack_timeout, resend_limit=resend_limit, board_timeout=board_timeout
+    )  # (checks them)
     last = len(loop.planned) - 1  # the closed loop's path takes about the open loop's events
     if transport.max_seq is not None and last > transport.max_seq:
         raise TooLongError(too_long(last, transport))
@@ -199,9 +201,7 @@ def run_closed_loop(
         loop,
         transport,
         look_ahead=look_ahead,
-        ack_timeout=ack_timeout,
-        resend_limit=resend_limit,
-        board_timeout=board_timeout,
+        flow=flow,
         run_id=run_id or new_run_id(),
         observer=observer,
         on_note=on_note,
@@ -217,9 +217,7 @@ class _Loop:
         transport: Transport,
         *,
         look_ahead: int,
-        ack_timeout: float,
-        resend_limit: int,
-        board_timeout: float,
+        flow: FlowControl,
         run_id: int,
         observer: Callable[[Message], None] | None,
         on_note: Callable[[str], None] | None,
@@ -227,11 +225,7 @@ class _Loop:
         self.t0 = time.monotonic()
         self.loop, self.transport = loop, transport
         self.look_ahead = look_ahead
-        self.ack_timeout, self.resend_limit, self.board_timeout = (
-            ack_timeout,
-            resend_limit,
-            board_timeout,
-        )
+        self.ack_timeout, self.board_timeout = flow.ack_timeout, flow.board_timeout
         self.run_id = run_id
         self.observer, self.on_note = observer, on_note
         self.beta = 360.0 / loop.actuators
@@ -246,8 +240,8 @@ class _Loop:
         self.acked = -1
         self.pose = (x0, y0, a0)  # the latest measured pose (after seq `acked`)
         self.done = False
-        self.failures = 0
-        self.progress_at = self.heard_at = self.sent_last = self.alive_checked = self.t0
+        self.clock = AckClock(flow, self.t0)  # the open loop's timeout and resend count
+        self.heard_at = self.sent_last = self.alive_checked = self.t0
         self.result = ClosedLoopResult(run_id, 0, look_ahead=look_ahead)
         self.result.planned = loop.planned
         self.result.planned_max_error = loop.planned.max_error
@@ -297,9 +291,8 @@ class _Loop:
             f"sent Stop to bench {self.transport.bench} (no answer within {STOP_ANSWER_S:g} s)"
         )
 
-    def fail(self, message: str) -> BenchError:
-        self.halt()
-        self.finish()
+    def error(self, message: str) -> BenchError:
+        """A failure of this run (:meth:`run` stops and releases the board, settles the result)."""
         return BenchError(message, self.result)
 
     def finish(self) -> None:
@@ -369,6 +362,7 @@ class _Loop:
                 self.wait()
         except BaseException:
             self.halt()
+            self.finish()
             raise
         self.halt()
         self.finish()
@@ -378,7 +372,7 @@ class _Loop:
         deadline = time.monotonic() + self.board_timeout
         while self.transport.peer_alive() is False:
             if time.monotonic() >= deadline:
-                raise self.fail(
+                raise self.error(
                     f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s; "
                     "is `piezoviz board` running?"
                 )
@@ -393,12 +387,12 @@ class _Loop:
             try:
                 step = self.loop.next_step(x, y, a)
             except OffPathError as exc:
-                raise self.fail(
+                raise self.error(
                     f"closed loop stopped after step {self.acked}: {exc} (the robot is lost; "
                     "nothing more was sent)"
                 ) from None
             except PlanError as exc:
-                raise self.fail(f"closed loop stopped after step {self.acked}: {exc}") from None
+                raise self.error(f"closed loop stopped after step {self.acked}: {exc}") from None
             if step is None:
                 self.done = True
                 return
@@ -406,7 +400,6 @@ class _Loop:
             wire = _wire(first, step)
             top = self.transport.max_seq
             if top is not None and wire[-1].seq > top:  # longer than planned (slip): stop here
-                self.finish()
                 raise TooLongError(
                     f"closed loop stopped after step {self.acked}: "
                     f"{too_long(wire[-1].seq, self.transport)}",
@@ -438,7 +431,7 @@ class _Loop:
     def wait(self) -> None:
         """Wait for the board's next word; resend, keep the lease, or give up as due."""
         now = time.monotonic()
-        timeout = max(0.0, min(LIVENESS_CHECK_S, self.progress_at + self.ack_timeout - now))
+        timeout = min(LIVENESS_CHECK_S, self.clock.wait_s(now))
         msg = self.transport.recv(timeout)
         while msg is not None:
             self.dispatch(msg, time.monotonic())
@@ -452,24 +445,23 @@ class _Loop:
         if now - self.alive_checked >= LIVENESS_CHECK_S:
             self.alive_checked = now
             if self.transport.peer_alive() is False:
-                raise self.fail(
+                raise self.error(
                     f"closed loop stopped after step {self.acked}: the board on bench "
                     f"{self.transport.bench!r} is lost (nothing more was sent)"
                 )
-        if now - self.progress_at < self.ack_timeout:
+        if not self.clock.due(now):
             return
         if now - self.heard_at >= self.board_timeout:
-            raise self.fail(
+            raise self.error(
                 f"closed loop stopped after step {self.acked}: the board on bench "
                 f"{self.transport.bench!r} said nothing for {self.board_timeout:g} s"
             )
-        if self.failures >= self.resend_limit:
-            raise self.fail(
+        if self.clock.exhausted:
+            raise self.error(
                 f"closed loop stopped: step {self.acked + 1} not acknowledged after "
-                f"{self.failures} resends ({self.ack_timeout:g} s apart)"
+                f"{self.clock.failures} resends ({self.ack_timeout:g} s apart)"
             )
-        self.failures += 1
-        self.progress_at = now
+        self.clock.timed_out(now)
         self.resend()
 
     def resend(self) -> None:
@@ -505,11 +497,11 @@ class _Loop:
         elif isinstance(msg, Telemetry):
             r.telemetry += 1
             if msg.run == self.run_id and msg.eta_s > 0.0:  # a long step: no ack before its end
-                self.progress_at = max(self.progress_at, now + msg.eta_s)
+                self.clock.progress(now + msg.eta_s)
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
             if msg.run == self.run_id and msg.status == Status.STOPPED and not self.released:
-                raise self.fail(
+                raise self.error(
                     f"closed loop stopped after step {self.acked}: the board of bench "
                     f"{self.transport.bench} was stopped"
                 )
@@ -523,8 +515,7 @@ class _Loop:
             self.latency[k] = now - self.sent_at[k]
         self.acked = seq
         self.pose = (msg.x, msg.y, msg.alpha_deg)
-        self.failures = 0
-        self.progress_at = max(self.progress_at, now)  # not before a long step's announced end
+        self.clock.acked(now)  # (not before a long step's announced end)
         while self.inflight and self.inflight[0].seq <= seq:
             done = self.inflight.popleft()
             while len(self.measured) < done.index:
@@ -539,16 +530,16 @@ class _Loop:
         if msg.code == RejectCode.UNKNOWN_RUN and self.acked < 0:
             return  # the start was lost: the resend after ack_timeout carries it again
         if msg.code == RejectCode.UNKNOWN_RUN:
-            raise self.fail(
+            raise self.error(
                 f"closed loop stopped after step {self.acked}: the board no longer knows run "
                 f"{self.run_id:#010x} (it restarted?); the robot's pose is unknown"
             )
         if msg.code == RejectCode.BUSY:
-            raise self.fail(
+            raise self.error(
                 f"bench {self.transport.bench} is busy: another run is in progress; "
                 "wait for it or stop it"
             )
-        raise self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
+        raise self.error(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
 
 
 def _event(step: Step, error: float) -> StepEvent:
