@@ -26,9 +26,10 @@ long recording's memory flat.
 from __future__ import annotations
 
 import argparse
-import signal
 import sys
-from types import FrameType
+from contextlib import ExitStack
+
+from piezoviz.signals import on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -59,16 +60,14 @@ def run(args: argparse.Namespace) -> int:
         raise UsageError("piezoviz monitor: say where to record: --save FILE.rrd (or another sink)")
     stopping = [False]
 
-    def stop(signum: int, frame: FrameType | None) -> None:
+    def stop(signum: int) -> None:
         stopping[0] = True
 
     def warn(text: str) -> None:
         print(f"piezoviz monitor: warning: {text}", file=sys.stderr, flush=True)
 
-    def interrupt(signum: int, frame: FrameType | None) -> None:
-        raise KeyboardInterrupt
-
-    previous = signal.signal(signal.SIGTERM, stop)
+    signals = ExitStack()
+    signals.enter_context(on_signals(stop))  # SIGTERM: end the recording as Ctrl-C does
     try:
         name = f"piezoviz monitor {args.bench}"
         sink = open_sink(spec, recording_name=name, blueprint=default_blueprint([]))
@@ -106,10 +105,10 @@ def run(args: argparse.Namespace) -> int:
             # SIGTERM means stop, serving included.
             linger = not stopping[0]
         finally:
-            signal.signal(signal.SIGTERM, interrupt)  # a SIGTERM while serving ends it
+            signals.enter_context(on_signals())  # a SIGTERM while serving ends it
             sink.close(linger=linger)
         if spec.save is not None:
             print(f"recorded to {spec.save}: `piezoviz review {spec.save}`", file=sys.stdout)
     finally:
-        signal.signal(signal.SIGTERM, previous)
+        signals.close()
     return 0
