@@ -753,7 +753,10 @@ class _Streamer:
             return
         limit = window.acked + 1 + (self.flow.window if self.accepted else batch)
         while True:
-            steps, again = window.take(limit, batch, now)
+            try:
+                steps, again = window.take(limit, batch, now)
+            except ValueError as exc:  # a planner that planned another plan the second time
+                raise self.error(f"the plan's blocks are not the plan announced: {exc}") from None
             if not steps:
                 return
             self.send(Steps(self.run_id, steps))

@@ -700,3 +700,25 @@ def test_a_streamed_plan_resumes_where_the_whole_plan_would() -> None:
     executed = [s for _, a, b in board.executed_log for s in range(a, b + 1)]
     assert executed == list(range(len(whole)))
     assert pose_close(result.measured_pose, whole.final_pose(), 1e-6)
+
+
+def test_blocks_that_are_not_the_announced_plan_fail_the_run_in_one_line() -> None:
+    """A PlanSource whose blocks come out shorter the second time (a planner that is not
+    deterministic) fails the run with a BenchError, the board released, never a hang."""
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    calls = iter(range(10))
+
+    def blocks() -> Iterator[Plan]:
+        return iter([whole] if next(calls) == 0 else [whole.slice(0, 100)])
+
+    source = PlanSource.scan(blocks)
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+        pytest.raises(BenchError, match="not the plan announced: the plan's blocks end at") as info,
+    ):
+        stream_plan(source, planner, FlowControl(window=32, batch=8))
+    assert info.value.result is not None
+    assert info.value.result.acknowledged <= 100
+    executed = [s for _, a, b in board.executed_log for s in range(a, b + 1)]
+    assert executed == list(range(len(executed)))
