@@ -423,6 +423,62 @@ def too_long(last: int, transport: Transport) -> str:
     )
 
 
+class _Binding:
+    """The board a run is bound to, and what the board side said.
+
+    The first board that answers the run (an ack or a reject of it) binds it;
+    another board's messages are counted (``RunResult.foreign``) and ignored,
+    until the bound one has been silent for :data:`BOARD_SILENT_S` (a crashed
+    board restarted without its state file has a new id): then the run binds
+    to the one that talks.
+    """
+
+    def __init__(
+        self, result: RunResult, run_id: int, bench: str, note: Callable[[str], None], now: float
+    ) -> None:
+        self.result, self.run_id, self.bench, self.note = result, run_id, bench, note
+        self.heard_at = now  # when the board side last said anything
+        self.bound_heard_at = now  # when the bound board last said anything
+        self.other_run = 0  # the last other run the board was heard in
+        self.accepted = False  # the board acknowledged something of this run
+
+    def unbind(self) -> None:
+        self.result.board_id = 0
+
+    def admit(self, msg: Message, now: float) -> bool:
+        """Whether ``msg`` is from the bound board (or binds it); notes who holds the board."""
+        if isinstance(msg, Steps | Sync | Stop | RunInfo):  # a planner's: not the board's
+            return True
+        if msg.board and not self.bound(msg, now):
+            return False
+        if isinstance(msg, Ack | Telemetry | Heartbeat) and msg.run not in (0, self.run_id):
+            self.other_run = msg.run
+        self.heard_at = now
+        return True
+
+    def bound(self, msg: Ack | Reject | Telemetry | Heartbeat, now: float) -> bool:
+        r = self.result
+        if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
+            r.board_id = msg.board  # bound to the board that answered first
+        elif r.board_id and msg.board != r.board_id:
+            if now - self.bound_heard_at < BOARD_SILENT_S:
+                r.foreign += 1
+                if r.foreign == 1:
+                    self.note(
+                        f"another board ({msg.board:#010x}) is on bench {self.bench}: ignoring "
+                        f"it, this run is bound to board {r.board_id:#010x}"
+                    )
+                return False
+            self.note(
+                f"board {r.board_id:#010x} silent for {BOARD_SILENT_S:g} s: this run is "
+                f"now bound to board {msg.board:#010x}"
+            )
+            r.board_id = 0 if not isinstance(msg, Ack | Reject) else msg.board
+        if msg.board == r.board_id:
+            self.bound_heard_at = now
+        return True
+
+
 class _Streamer:
     """The state of one :func:`stream_plan` call: the window, its clock and the board's word."""
 
@@ -456,13 +512,9 @@ class _Streamer:
         if resume is not None:
             self.result.measured_pose = (resume.x, resume.y, resume.alpha_deg)
             self.result.last_acked_seq = resume.seq
-        self.last_rewind = -math.inf
         self.last_resync = -math.inf  # the last rewind that re-synchronised the board
-        self.srtt = 0.0  # smoothed step → ack latency (s)
-        self.heard_at = self.alive_checked = self.sent_last = now
-        self.other_run = 0  # the last other run the board was heard in
-        self.bound_heard_at = now  # when the bound board last said anything
-        self.accepted = False  # the board acknowledged something of this run
+        self.alive_checked = self.sent_last = now
+        self.board = _Binding(self.result, run_id, transport.bench, self.note, now)
         self.released = False
 
     # -- helpers -------------------------------------------------------------------
@@ -526,7 +578,7 @@ class _Streamer:
 
     def busy(self) -> BenchError:
         """The error of a run refused because another run holds the board."""
-        other = self.other_run
+        other = self.board.other_run
         if not other:  # CAN carries no detail: learn the holder from the board's heartbeat
             deadline = time.monotonic() + 0.5
             while not other and (remaining := deadline - time.monotonic()) > 0:
@@ -590,51 +642,21 @@ class _Streamer:
             self.pending_sync = self.keepalive()
         elif sync:
             self.pending_sync = self.first_sync()  # nothing acknowledged: begin anew
-        if self.window.rewind() or self.pending_sync is not None:
+        if self.window.rewind(now) or self.pending_sync is not None:
             self.result.resends += 1
-        self.last_rewind = now
         if sync:
             self.last_resync = now
 
     # -- receiving -------------------------------------------------------------------
-    def bound(self, msg: Message, now: float) -> bool:
-        """Whether ``msg`` is from the board this run is bound to (binding to the first that
-        answers, and to another once the bound one is silent for :data:`BOARD_SILENT_S`)."""
-        r = self.result
-        if isinstance(msg, Steps | Sync | Stop | RunInfo) or not msg.board:
-            return True
-        if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
-            r.board_id = msg.board  # bound to the board that answered first
-        elif r.board_id and msg.board != r.board_id:
-            if now - self.bound_heard_at < BOARD_SILENT_S:
-                r.foreign += 1
-                if r.foreign == 1:
-                    self.note(
-                        f"another board ({msg.board:#010x}) is on bench "
-                        f"{self.transport.bench}: ignoring it, this run is bound to board "
-                        f"{r.board_id:#010x}"
-                    )
-                return False
-            self.note(
-                f"board {r.board_id:#010x} silent for {BOARD_SILENT_S:g} s: this run is "
-                f"now bound to board {msg.board:#010x}"
-            )
-            r.board_id = 0 if not isinstance(msg, Ack | Reject) else msg.board
-        if msg.board == r.board_id:
-            self.bound_heard_at = now
-        return True
-
     def dispatch(self, msg: Message, now: float) -> None:
         """Take one message from the board."""
         r = self.result
         if isinstance(msg, RunInfo):  # a planner's announcement (for monitors): not the board
             return
-        if not self.bound(msg, now):
+        if not self.board.admit(msg, now):
             return
         if self.hooks.observer is not None:
             self.hooks.observer(msg)
-        if isinstance(msg, Ack | Telemetry | Heartbeat) and msg.run not in (0, self.run_id):
-            self.other_run = msg.run
         if isinstance(msg, Ack):
             if msg.run == self.run_id:
                 self.on_ack(msg, now)
@@ -650,9 +672,8 @@ class _Streamer:
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
             # (before the board acknowledged this planner, a resumed run is still stopped)
-            if msg.run == self.run_id and msg.status == Status.STOPPED and self.accepted:
+            if msg.run == self.run_id and msg.status == Status.STOPPED and self.board.accepted:
                 raise self.stopped(msg.seq)
-        self.heard_at = now
 
     def stopped(self, seq: int) -> BenchError:
         """The error of a run whose board was stopped (by `piezoviz stop`, or its lease)."""
@@ -665,12 +686,10 @@ class _Streamer:
     def on_ack(self, msg: Ack, now: float) -> None:
         r, window = self.result, self.window
         r.acks += 1
-        self.accepted = True
+        self.board.accepted = True
         latencies = window.ack(msg.seq, now)
         if latencies is not None:
             self.latency.add(latencies)
-            if math.isfinite(latencies[-1]):
-                self.srtt += 0.125 * (float(latencies[-1]) - self.srtt)
             # (a long step's announced end may be later: telemetry and acks travel apart)
             self.clock.acked(now)
         seq = min(msg.seq, window.events - 1)
@@ -693,13 +712,7 @@ class _Streamer:
         self.result.rejects[msg.code] += 1
         acked = self.window.acked
         if msg.code == RejectCode.GAP:
-            # Stale: sent before the last rewind, or within a round trip of it.
-            stale = (
-                not 0 <= msg.seq < self.window.events
-                or not self.window.sent_at(msg.seq) >= self.last_rewind
-                or now - self.last_rewind < 2.0 * self.srtt
-            )
-            if not stale and msg.seq > acked:
+            if not self.window.stale_gap(msg.seq, now):
                 self.note(f"board missed steps before {msg.seq}: resending from {acked + 1}")
                 self.rewind(now, sync=False)
         elif msg.code == RejectCode.UNKNOWN_RUN:
@@ -749,9 +762,9 @@ class _Streamer:
         busy board refuses one batch, not a window of them); a resume's Sync is acknowledged
         before any step goes."""
         window, r, batch = self.window, self.result, self.flow.batch
-        if self.resuming and not self.accepted:
+        if self.resuming and not self.board.accepted:
             return
-        limit = window.acked + 1 + (self.flow.window if self.accepted else batch)
+        limit = window.acked + 1 + (self.flow.window if self.board.accepted else batch)
         while True:
             try:
                 steps, again = window.take(limit, batch, now)
@@ -781,7 +794,7 @@ class _Streamer:
         """Stream until every step is acknowledged (or raise :class:`BenchError`)."""
         transport, r, window, clock = self.transport, self.result, self.window, self.clock
         clock.restart(time.monotonic())
-        self.heard_at = self.alive_checked = time.monotonic()
+        self.board.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
         # What this run is, for whoever records it (a monitor plans it again from this).
         self.send(
@@ -805,7 +818,7 @@ class _Streamer:
             if now - self.alive_checked >= LIVENESS_CHECK_S:
                 self.alive_checked = now
                 if transport.peer_alive() is False:  # a board crash: pause, then re-sync
-                    r.board_id = 0  # bound to whichever board answers next
+                    self.board.unbind()  # bound to whichever board answers next
                     self.wait_for_board("board lost")
                     now = time.monotonic()
                     clock.restart(now)
@@ -814,7 +827,7 @@ class _Streamer:
             if not clock.due(now):
                 continue
             # No progress for ack_timeout.
-            if now - self.heard_at >= self.flow.board_timeout:
+            if now - self.board.heard_at >= self.flow.board_timeout:
                 raise self.error(
                     f"the board on bench {transport.bench!r} said nothing for "
                     f"{self.flow.board_timeout:g} s ({self.progress()})"

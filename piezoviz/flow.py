@@ -105,6 +105,8 @@ class Window:
         self._steps: list[Step] = []
         self._sent_at: FloatArray = np.zeros(0)
         self._pulled = 0  # seq after the last step pulled from the blocks
+        self.rewound_at = -math.inf  # when the window last went back
+        self.srtt = 0.0  # smoothed step → ack latency (s)
         self._hold(max(acked, 0) + 1)
 
     # -- what is held -------------------------------------------------------------------
@@ -188,6 +190,8 @@ class Window:
         latencies = np.full(seq - self.acked, math.nan)
         held = self._sent_at[max(lo, 0) : max(hi, 0)]
         latencies[: len(held)] = now - held  # (the steps beyond are not pulled yet)
+        if math.isfinite(latencies[-1]):
+            self.srtt += 0.125 * (float(latencies[-1]) - self.srtt)
         self.acked = seq
         self.next = max(self.next, seq + 1)
         self.high = max(self.high, self.next)
@@ -195,11 +199,22 @@ class Window:
             self._trim()  # what is acknowledged is not needed again
         return latencies
 
-    def rewind(self) -> int:
+    def rewind(self, now: float) -> int:
         """Go back to the first unacknowledged step; how many sent steps are given up."""
         dropped = self.unacked
         self.next = self.acked + 1
+        self.rewound_at = now
         return dropped
+
+    def stale_gap(self, seq: int, now: float) -> bool:
+        """Whether a board's refusal of step ``seq`` as a gap is stale: about a step sent
+        before the last rewind, or heard within a round trip of it (the resend answers it)."""
+        return (
+            not 0 <= seq < self.events
+            or seq <= self.acked
+            or not self.sent_at(seq) >= self.rewound_at
+            or now - self.rewound_at < 2.0 * self.srtt
+        )
 
     @property
     def done(self) -> bool:

@@ -100,7 +100,7 @@ def test_a_window_sends_the_plans_steps_in_order_and_goes_back_to_the_first_unac
             assert w.step(seq) == reference[seq]
             assert w.ack(seq, 4.0) is None  # a stale ack advances nothing
         elif action == "rewind":
-            given_up = w.rewind()
+            given_up = w.rewind(2.0)
             assert given_up >= 0
             assert w.next == w.acked + 1
         assert w.held <= window + batch + size + 1
@@ -184,3 +184,18 @@ def test_the_latency_sample_keeps_every_latency_up_to_its_size_then_a_fair_sampl
     assert len(big.values) == 1000
     assert np.percentile(big.values, 50) == pytest.approx(np.percentile(values, 50), rel=0.15)
     assert np.percentile(big.values, 99) == pytest.approx(np.percentile(values, 99), rel=0.3)
+
+
+def test_a_gap_is_stale_when_its_step_was_sent_before_the_last_rewind() -> None:
+    w = Window(blocks(10), len(whole()))
+    w.take(8, 8, 1.0)  # steps 0..7 sent at t = 1
+    assert w.ack(2, 1.1) is not None  # srtt from this ack: 0.0125 s
+    assert not w.stale_gap(5, 2.0)  # sent, unacknowledged, no rewind yet: a real gap
+    assert w.stale_gap(2, 2.0)  # already acknowledged
+    assert w.stale_gap(9, 2.0)  # never sent
+    assert w.stale_gap(10_000, 2.0)  # not in the plan
+    w.rewind(3.0)
+    assert w.stale_gap(5, 3.5)  # sent at t = 1, before the rewind: the resend answers it
+    w.take(8, 8, 3.0)  # resent at the rewind
+    assert w.stale_gap(5, 3.01)  # within a round trip of the rewind
+    assert not w.stale_gap(5, 3.5)
