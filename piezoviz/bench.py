@@ -273,7 +273,8 @@ class PlanSource:
     @classmethod
     def scan(cls, blocks: Callable[[], Iterable[Plan]]) -> PlanSource:
         """Plan once through ``blocks()`` (a block at a time) to learn the plan's length,
-        fingerprint, start and end; streaming plans it again."""
+        fingerprint, start and end; streaming plans it again, unless the plan is one block
+        (then that block is kept: it is no more than the window's own block)."""
         fingerprint: PlanFingerprint | None = None
         first: Plan | None = None
         last: Plan | None = None
@@ -285,8 +286,9 @@ class PlanSource:
             last = block
         if fingerprint is None or first is None or last is None:
             raise ValueError("the plan has no events")
+        single = first if first is last else None
         return cls(
-            lambda: iter(blocks()),
+            (lambda: iter((single,))) if single is not None else (lambda: iter(blocks())),
             fingerprint.events,
             fingerprint.digest(),
             (float(first.x[0]), float(first.y[0]), float(first.alpha_deg[0])),

@@ -709,16 +709,39 @@ def test_blocks_that_are_not_the_announced_plan_fail_the_run_in_one_line() -> No
     calls = iter(range(10))
 
     def blocks() -> Iterator[Plan]:
-        return iter([whole] if next(calls) == 0 else [whole.slice(0, 100)])
+        halves = [whole.slice(0, 200), whole.slice(200)]
+        return iter(halves if next(calls) == 0 else halves[:1])
 
     source = PlanSource.scan(blocks)
     with (
         transport_pair("loopback") as (planner, board_end),
         VirtualBoard(board_end, record=True) as board,
-        pytest.raises(BenchError, match="not the plan announced: the plan's blocks end at") as info,
+        pytest.raises(
+            BenchError, match="not the plan announced: the plan's blocks end at event 200"
+        ) as info,
     ):
         stream_plan(source, planner, FlowControl(window=32, batch=8))
     assert info.value.result is not None
-    assert info.value.result.acknowledged <= 100
+    assert info.value.result.acknowledged <= 200
     executed = [s for _, a, b in board.executed_log for s in range(a, b + 1)]
     assert executed == list(range(len(executed)))
+
+
+def test_a_plan_of_one_block_is_planned_once() -> None:
+    """A plan that fits in one block is kept from the first pass (no more memory than the
+    window's own block) instead of being planned again."""
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    calls: list[int] = []
+
+    def blocks() -> Iterator[Plan]:
+        calls.append(1)
+        return plan_blocks(SINE, alpha_deg=0.0, ds=0.1)
+
+    source = PlanSource.scan(blocks)
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+    ):
+        result = stream_plan(source, planner)
+    assert_exactly_once(whole, board, result)
+    assert len(calls) == 1
