@@ -52,7 +52,7 @@ import time
 from collections import Counter
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
-from typing import Any, Final
+from typing import Any, Final, NoReturn
 
 import numpy as np
 import numpy.typing as npt
@@ -563,9 +563,10 @@ class _Streamer:
         if self.hooks.on_note is not None:
             self.hooks.on_note(text)
 
-    def error(self, message: str) -> BenchError:
-        """A failure of this run (:meth:`run` settles the result and frees the board)."""
-        return BenchError(message, self.result)
+    def fail(self, message: str) -> NoReturn:
+        """Raise the run's failure (:meth:`run` then settles the result and frees the board;
+        nothing is sent here)."""
+        raise BenchError(message, self.result)
 
     def release(self) -> None:
         """Tell the board this run is over (an empty batch): it frees the bench at once.
@@ -578,8 +579,8 @@ class _Streamer:
         with contextlib.suppress(TransportError):
             self.transport.send(Steps(self.run_id, []))
 
-    def busy(self) -> BenchError:
-        """The error of a run refused because another run holds the board."""
+    def fail_busy(self) -> NoReturn:
+        """Fail a run refused because another run holds the board (naming the holder)."""
         other = self.board.other_run
         if not other:  # CAN carries no detail: learn the holder from the board's heartbeat
             deadline = time.monotonic() + 0.5
@@ -588,7 +589,7 @@ class _Streamer:
                 if isinstance(heard, Heartbeat | Ack | Telemetry) and heard.run != self.run_id:
                     other = heard.run
         holder = f"run {other:#010x}" if other else "another run"
-        return self.error(
+        self.fail(
             f"bench {self.transport.bench} is busy: {holder} is in progress; wait for it or stop it"
         )
 
@@ -628,7 +629,7 @@ class _Streamer:
                     f"{why}: waiting up to {timeout:g} s for a board on {self.transport.bench!r}"
                 )
             if now >= start + timeout:
-                raise self.error(
+                self.fail(
                     f"no board on bench {self.transport.bench!r} within {timeout:g} s "
                     f"({self.progress()}); is `piezoviz board` running?"
                 )
@@ -675,12 +676,12 @@ class _Streamer:
             r.heartbeats += 1
             # (before the board acknowledged this planner, a resumed run is still stopped)
             if msg.run == self.run_id and msg.status == Status.STOPPED and self.board.accepted:
-                raise self.stopped(msg.seq)
+                self.fail_stopped(msg.seq)
 
-    def stopped(self, seq: int) -> BenchError:
-        """The error of a run whose board was stopped (by `piezoviz stop`, or its lease)."""
+    def fail_stopped(self, seq: int) -> NoReturn:
+        """Fail a run whose board was stopped (by `piezoviz stop`, or its lease)."""
         self.result.stopped = True
-        return self.error(
+        self.fail(
             f"the board of bench {self.transport.bench} was stopped at step {seq} of run "
             f"{self.run_id:#010x}; `piezoviz run --resume` continues it"
         )
@@ -722,9 +723,9 @@ class _Streamer:
                 self.note(f"board does not know run {self.run_id:#x}: re-syncing at {acked}")
                 self.rewind(now, sync=True)
         elif msg.code == RejectCode.BUSY:
-            raise self.busy()
+            self.fail_busy()
         elif msg.code == RejectCode.STOPPED:
-            raise self.stopped(acked)
+            self.fail_stopped(acked)
         elif msg.code == RejectCode.OTHER_PLAN:
             raise OtherPlanError(
                 f"the board refused to resume run {self.run_id:#010x} with plan "
@@ -733,12 +734,12 @@ class _Streamer:
                 self.result,
             )
         elif msg.code == RejectCode.STALE_RUN:
-            raise self.error(
+            self.fail(
                 f"the board on bench {self.transport.bench} has left run {self.run_id:#010x} "
                 "for another run (this planner was silent for longer than the board's lease?)"
             )
         else:
-            raise self.error(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
+            self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
 
     # -- the loop -------------------------------------------------------------------------
     def run(self, linger: float = 0.0) -> RunResult:
@@ -771,7 +772,9 @@ class _Streamer:
             try:
                 steps, again = window.take(limit, batch, now)
             except ValueError as exc:  # a planner that planned another plan the second time
-                raise self.error(f"the plan's blocks are not the plan announced: {exc}") from None
+                raise BenchError(
+                    f"the plan's blocks are not the plan announced: {exc}", self.result
+                ) from None
             if not steps:
                 return
             self.send(Steps(self.run_id, steps))
@@ -830,12 +833,12 @@ class _Streamer:
                 continue
             # No progress for ack_timeout.
             if now - self.board.heard_at >= self.flow.board_timeout:
-                raise self.error(
+                self.fail(
                     f"the board on bench {transport.bench!r} said nothing for "
                     f"{self.flow.board_timeout:g} s ({self.progress()})"
                 )
             if clock.exhausted:
-                raise self.error(
+                self.fail(
                     f"step {window.acked + 1} not acknowledged after {clock.failures} resends "
                     f"({self.flow.ack_timeout:g} s apart) on bench {transport.bench!r}"
                 )

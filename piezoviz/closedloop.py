@@ -40,7 +40,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Final
+from typing import Final, NoReturn
 
 import numpy as np
 import numpy.typing as npt
@@ -291,9 +291,10 @@ class _Loop:
             f"sent Stop to bench {self.transport.bench} (no answer within {STOP_ANSWER_S:g} s)"
         )
 
-    def error(self, message: str) -> BenchError:
-        """A failure of this run (:meth:`run` stops and releases the board, settles the result)."""
-        return BenchError(message, self.result)
+    def fail(self, message: str) -> NoReturn:
+        """Raise the run's failure (:meth:`run` then stops and releases the board and settles
+        the result; nothing is sent here)."""
+        raise BenchError(message, self.result)
 
     def finish(self) -> None:
         r = self.result
@@ -372,7 +373,7 @@ class _Loop:
         deadline = time.monotonic() + self.board_timeout
         while self.transport.peer_alive() is False:
             if time.monotonic() >= deadline:
-                raise self.error(
+                self.fail(
                     f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s; "
                     "is `piezoviz board` running?"
                 )
@@ -387,12 +388,15 @@ class _Loop:
             try:
                 step = self.loop.next_step(x, y, a)
             except OffPathError as exc:
-                raise self.error(
+                raise BenchError(
                     f"closed loop stopped after step {self.acked}: {exc} (the robot is lost; "
-                    "nothing more was sent)"
+                    "nothing more was sent)",
+                    self.result,
                 ) from None
             except PlanError as exc:
-                raise self.error(f"closed loop stopped after step {self.acked}: {exc}") from None
+                raise BenchError(
+                    f"closed loop stopped after step {self.acked}: {exc}", self.result
+                ) from None
             if step is None:
                 self.done = True
                 return
@@ -445,19 +449,19 @@ class _Loop:
         if now - self.alive_checked >= LIVENESS_CHECK_S:
             self.alive_checked = now
             if self.transport.peer_alive() is False:
-                raise self.error(
+                self.fail(
                     f"closed loop stopped after step {self.acked}: the board on bench "
                     f"{self.transport.bench!r} is lost (nothing more was sent)"
                 )
         if not self.clock.due(now):
             return
         if now - self.heard_at >= self.board_timeout:
-            raise self.error(
+            self.fail(
                 f"closed loop stopped after step {self.acked}: the board on bench "
                 f"{self.transport.bench!r} said nothing for {self.board_timeout:g} s"
             )
         if self.clock.exhausted:
-            raise self.error(
+            self.fail(
                 f"closed loop stopped: step {self.acked + 1} not acknowledged after "
                 f"{self.clock.failures} resends ({self.ack_timeout:g} s apart)"
             )
@@ -501,7 +505,7 @@ class _Loop:
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
             if msg.run == self.run_id and msg.status == Status.STOPPED and not self.released:
-                raise self.error(
+                self.fail(
                     f"closed loop stopped after step {self.acked}: the board of bench "
                     f"{self.transport.bench} was stopped"
                 )
@@ -530,16 +534,16 @@ class _Loop:
         if msg.code == RejectCode.UNKNOWN_RUN and self.acked < 0:
             return  # the start was lost: the resend after ack_timeout carries it again
         if msg.code == RejectCode.UNKNOWN_RUN:
-            raise self.error(
+            self.fail(
                 f"closed loop stopped after step {self.acked}: the board no longer knows run "
                 f"{self.run_id:#010x} (it restarted?); the robot's pose is unknown"
             )
         if msg.code == RejectCode.BUSY:
-            raise self.error(
+            self.fail(
                 f"bench {self.transport.bench} is busy: another run is in progress; "
                 "wait for it or stop it"
             )
-        raise self.error(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
+        self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
 
 
 def _event(step: Step, error: float) -> StepEvent:
