@@ -269,3 +269,21 @@ def test_sigterm_of_conformance_stops_the_board_and_exits_130() -> None:
     assert "Traceback" not in err
     assert board.stopped_count == 1
     assert board.last_seq < 6  # it halted in the middle of the batch
+
+
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGTERM], ids=["SIGINT", "SIGTERM"])
+def test_a_router_stops_cleanly_on_sigint_and_sigterm(sig: signal.Signals) -> None:
+    from piezoviz.ports import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    proc = interruptible([*PIEZOVIZ, "router", "--listen", endpoint])
+    try:
+        assert proc.stdout is not None
+        assert proc.stdout.readline().startswith(f"router listening on {endpoint}")
+        proc.send_signal(sig)
+        _, err = proc.communicate(timeout=20)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    assert "router stopped" in err
+    assert "Traceback" not in err

@@ -18,9 +18,9 @@ import signal
 import sys
 import time
 from pathlib import Path
-from types import FrameType
 
 from piezoviz.options.transport import DEFAULT_ROUTER_LISTEN, add_zenoh_arguments, zenoh_config_file
+from piezoviz.signals import on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -60,11 +60,10 @@ def run(args: argparse.Namespace) -> int:
     # the lock the interrupted Event.wait() holds.
     stopping = [False]
 
-    def _stop(signum: int, frame: FrameType | None) -> None:
+    def _stop(signum: int) -> None:
         stopping[0] = True
 
-    previous = {sig: signal.signal(sig, _stop) for sig in (signal.SIGINT, signal.SIGTERM)}
-    try:
+    with on_signals(_stop, (signal.SIGINT, signal.SIGTERM)):
         session = open_session(config)
         try:
             where = ", ".join(listen)
@@ -73,8 +72,5 @@ def run(args: argparse.Namespace) -> int:
                 time.sleep(0.1)
         finally:
             session.close()  # type: ignore[no-untyped-call]
-    finally:
-        for sig, handler in previous.items():
-            signal.signal(sig, handler)
     print("router stopped", file=sys.stderr)
     return 0
