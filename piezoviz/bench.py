@@ -1,13 +1,17 @@
 """The planner's side of the bench: stream a plan to a board with flow control.
 
 :func:`stream_plan` sends a plan's events as :class:`~transports.messages.Steps`
-batches of ``batch`` steps, keeps at most ``window`` steps unacknowledged, and
-waits for the board's cumulative :class:`~transports.messages.Ack` of the last
-one.  It is go-back-N over an idempotent board (see :mod:`piezoviz.board`):
+batches, keeps a bounded window of them unacknowledged (the settings:
+:class:`~piezoviz.flow.FlowControl`) and waits for the board's cumulative
+:class:`~transports.messages.Ack` of the last one.  The plan is a whole
+:class:`~planner.Plan` or a :class:`PlanSource`, whose blocks the window
+(:class:`~piezoviz.flow.Window`) pulls as it needs them, so that a plan of any
+length takes a window and a block of memory.  It is go-back-N over an
+idempotent board (see :mod:`piezoviz.board`):
 
-* **Lost steps or acks.**  When no ack advances for ``ack_timeout`` s, every
+* **Lost steps or acks.**  When no ack advances for the ack timeout, every
   unacknowledged step is sent again (the board re-acknowledges what it already
-  executed and executes the rest: nothing runs twice).  After ``resend_limit``
+  executed and executes the rest: nothing runs twice).  After the resend limit's
   resends in a row without progress the run fails with :class:`BenchError`.
 * **Gaps.**  A board that refuses a step as a ``gap`` (an earlier batch was
   lost) gets the unacknowledged steps again at once, unless the refused step
@@ -20,7 +24,7 @@ one.  It is go-back-N over an idempotent board (see :mod:`piezoviz.board`):
 * **No board.**  Where the transport can tell (zenoh liveliness, CAN
   heartbeats; asked every 0.1 s), the planner waits for a board before it
   starts and pauses while the board is gone (resends do not count then), then
-  re-synchronises as above.  ``board_timeout`` bounds every wait: no message
+  re-synchronises as above.  The board timeout bounds every wait: no message
   from a board for that long is an error, never a hang.
 * **Resume** (``resume``, e.g. after a planner crash): the first message is
   the given ``Sync``; a board still in that run and further along simply
