@@ -43,7 +43,8 @@ Any other refusal (an unknown kind, a bad actuator, …) is a :class:`BenchError
 the plan is wrong for this board, and guessing would move the robot wrongly.
 
 Latency: every step's time from its (last) send to the first ack that covers
-it, one sample per step (:attr:`RunResult.latencies_s`).
+it (:attr:`RunResult.latencies_s`: one sample per step up to
+:data:`~piezoviz.flow.LATENCY_SAMPLES`, a uniform sample of them all beyond).
 """
 
 from __future__ import annotations
