@@ -28,7 +28,7 @@ from piezoviz.bench import (
     stream_plan,
 )
 from piezoviz.board import BoardConfig, VirtualBoard
-from piezoviz.commands.run import free_port
+from piezoviz.ports import free_port
 from planner import ExplicitCurve, Plan, plan, plan_blocks
 from transports.base import Transport, open_transport
 from transports.fingerprint import plan_fingerprint

@@ -29,8 +29,8 @@ from piezoviz.bench import (
     stream_plan,
 )
 from piezoviz.board import BoardConfig, VirtualBoard
-from piezoviz.commands.run import free_port
 from piezoviz.commands.stop import stop_board
+from piezoviz.ports import free_port
 from planner import ExplicitCurve, plan
 from transports.base import BoardConflictError, Inbox, Transport, open_transport
 from transports.can import CanTransport
