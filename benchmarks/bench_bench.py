@@ -38,7 +38,7 @@ from typing import Any
 
 import numpy as np
 
-from piezoviz.bench import RunResult, stream_plan
+from piezoviz.bench import FlowControl, RunResult, stream_plan
 from piezoviz.board import VirtualBoard
 from piezoviz.ports import free_port
 from planner import ExplicitCurve, Plan, plan
@@ -333,7 +333,9 @@ def bench_plan(steps: int) -> Plan:
 
 
 def stream(planner: Transport, p: Plan, window: int, batch: int) -> RunResult:
-    result = stream_plan(p, planner, window=window, batch=batch, board_timeout=20, ack_timeout=2)
+    result = stream_plan(
+        p, planner, FlowControl(window=window, batch=batch, board_timeout=20, ack_timeout=2)
+    )
     if not result.complete:
         raise RuntimeError("run incomplete")
     return result

@@ -20,7 +20,7 @@ from plan_helpers import QUARTIC as QUARTIC_CURVE
 from plan_helpers import fig5_plan
 from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn
 
-from piezoviz.bench import BenchError, stream_plan
+from piezoviz.bench import BenchError, FlowControl, stream_plan
 from piezoviz.board import StateFile, VirtualBoard, read_state
 from piezoviz.board.state import SavedState
 from piezoviz.closedloop import run_closed_loop
@@ -65,7 +65,9 @@ def test_a_state_file_that_cannot_be_saved_stops_the_board_and_the_planner(
         VirtualBoard(board_end, state_file=path) as board,
     ):
         with pytest.raises(BenchError, match="reports a fault after step") as failed:
-            stream_plan(plan, planner, batch=4, board_timeout=30.0, observer=heard.append)
+            stream_plan(
+                plan, planner, FlowControl(batch=4, board_timeout=30.0), observer=heard.append
+            )
         assert board.status == Status.FAULT
         assert board.fault == f"cannot save the board state file {path}: No space left on device"
     result = failed.value.result

@@ -8,6 +8,7 @@ import math
 import random
 import threading
 import time
+import weakref
 from collections import Counter
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
@@ -18,7 +19,9 @@ from transport_helpers import TRANSPORTS, Dropping
 
 from piezoviz.bench import (
     BenchError,
+    FlowControl,
     OtherPlanError,
+    PlanSource,
     RunResult,
     board_state,
     plan_steps,
@@ -27,7 +30,7 @@ from piezoviz.bench import (
 )
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.ports import free_port
-from planner import ExplicitCurve, Plan, plan
+from planner import ExplicitCurve, Plan, plan, plan_blocks
 from transports.base import Transport, open_transport
 from transports.fingerprint import plan_fingerprint
 from transports.loopback import LoopbackTransport
@@ -109,7 +112,9 @@ def test_the_papers_paths_run_end_to_end(kind: str, make: Callable[[], Plan]) ->
         transport_pair(kind) as (planner, board_end),
         VirtualBoard(board_end, record=True) as board,
     ):
-        result = stream_plan(plan, planner, window=8, batch=3, board_timeout=10, observer=observe)
+        result = stream_plan(
+            plan, planner, FlowControl(window=8, batch=3, board_timeout=10), observer=observe
+        )
     assert_exactly_once(plan, board, result)
     assert result.sent == len(plan)
     assert result.resent == 0
@@ -127,7 +132,7 @@ def test_any_window_and_batch_deliver_every_step_once(window: int, batch: int) -
         transport_pair("loopback") as (planner, board_end),
         VirtualBoard(board_end, record=True) as board,
     ):
-        result = stream_plan(plan, planner, window=window, batch=batch)
+        result = stream_plan(plan, planner, FlowControl(window=window, batch=batch))
     assert_exactly_once(plan, board, result)
     assert result.messages >= math.ceil(len(plan) / batch)
 
@@ -160,7 +165,9 @@ def test_lost_batches_and_acks_are_resent_and_nothing_runs_twice(
             planner, lambda i, m: isinstance(m, Steps) and next(batches_seen) in drop_steps
         )
         with VirtualBoard(lossy_board, BoardConfig(heartbeat_interval_s=10), record=True) as board:
-            result = stream_plan(plan, lossy_planner, window=6, batch=3, ack_timeout=0.05)
+            result = stream_plan(
+                plan, lossy_planner, FlowControl(window=6, batch=3, ack_timeout=0.05)
+            )
     assert_exactly_once(plan, board, result)
     assert (result.resent > 0) == resends
     assert lossy_planner.withheld == len(drop_steps)
@@ -170,7 +177,7 @@ def test_no_board_is_an_error_after_the_board_timeout() -> None:
     with LoopbackTransport("lonely", "planner", channel="lonely") as planner:
         t0 = time.monotonic()
         with pytest.raises(BenchError, match=r"no board on bench 'lonely' within 0\.2 s") as info:
-            stream_plan(table1_plan(), planner, board_timeout=0.2)
+            stream_plan(table1_plan(), planner, FlowControl(board_timeout=0.2))
         assert time.monotonic() - t0 < 5
     assert info.value.result is not None
     assert info.value.result.acknowledged == 0
@@ -183,7 +190,9 @@ def test_a_board_that_never_answers_is_an_error_after_a_timeout(kind: str) -> No
         transport_pair(kind) as (planner, _silent_board),
         pytest.raises(BenchError, match=r"said nothing|not acknowledged|no board") as info,
     ):
-        stream_plan(table1_plan(), planner, ack_timeout=0.05, resend_limit=3, board_timeout=0.5)
+        stream_plan(
+            table1_plan(), planner, FlowControl(ack_timeout=0.05, resend_limit=3, board_timeout=0.5)
+        )
     result = info.value.result
     assert result is not None
     assert result.acknowledged == 0
@@ -197,7 +206,7 @@ def test_a_step_the_board_cannot_do_fails_the_run_with_the_boards_reason() -> No
         VirtualBoard(board_end, BoardConfig(actuators=2)),
         pytest.raises(BenchError, match=r"bad-actuator: step 11: actuator 3 not in 1\.\.2") as info,
     ):
-        stream_plan(plan, planner, window=1, batch=1)
+        stream_plan(plan, planner, FlowControl(window=1, batch=1))
     assert info.value.result is not None
     assert info.value.result.acknowledged == 11  # step 11 turns towards actuator 3
 
@@ -223,10 +232,7 @@ def test_a_replaced_board_is_re_synchronised_and_the_run_finishes() -> None:
             result = stream_plan(
                 plan,
                 planner,
-                window=2,
-                batch=2,
-                ack_timeout=0.05,
-                resend_limit=100,
+                FlowControl(window=2, batch=2, ack_timeout=0.05, resend_limit=100),
                 observer=observe,
             )
         finally:
@@ -272,18 +278,21 @@ def test_a_run_resumed_from_its_last_ack_repeats_no_step(board_survives: bool) -
         window = 4 if board_survives else 1
         with pytest.raises(PlannerCrashError):
             stream_plan(
-                plan, planner, window=window, batch=2 if board_survives else 1, observer=crash
+                plan,
+                planner,
+                FlowControl(window=window, batch=2 if board_survives else 1),
+                observer=crash,
             )
         ack = last[-1]
         resume = Sync(ack.run, ack.seq, ack.x, ack.y, ack.alpha_deg)
         if board_survives:
-            result = stream_plan(plan, planner, window=4, batch=3, resume=resume)
+            result = stream_plan(plan, planner, FlowControl(window=4, batch=3), resume=resume)
             executed = board.counts[ack.run].executed
             final = board.pose
         else:
             board.stop()
             fresh = VirtualBoard(board_end, record=True).start()
-            result = stream_plan(plan, planner, window=4, batch=3, resume=resume)
+            result = stream_plan(plan, planner, FlowControl(window=4, batch=3), resume=resume)
             fresh.stop()
             executed = board.counts[ack.run].executed + fresh.counts[ack.run].executed
             final = fresh.pose
@@ -297,7 +306,7 @@ def test_bad_arguments_are_refused() -> None:
     with LoopbackTransport("args", "planner", channel="args") as planner:
         for kwargs in ({"window": 0}, {"batch": 0}, {"ack_timeout": 0.0}, {"resend_limit": -1}):
             with pytest.raises(ValueError, match="must be"):
-                stream_plan(table1_plan(), planner, **kwargs)
+                FlowControl(**kwargs)
         with pytest.raises(ValueError, match="begins with its start event"):
             stream_plan(table1_plan().slice(1), planner)
         with pytest.raises(ValueError, match="outside the plan"):
@@ -347,7 +356,7 @@ def test_with_linger_an_observer_sees_the_boards_final_idle_telemetry(kind: str)
     plan = table1_plan()
     seen: list[Message] = []
     with transport_pair(kind) as (planner, board_end), VirtualBoard(board_end):
-        stream_plan(plan, planner, observer=seen.append, linger=2.0, board_timeout=10)
+        stream_plan(plan, planner, FlowControl(board_timeout=10), observer=seen.append, linger=2.0)
     final = seen[-1]
     assert isinstance(final, Telemetry)
     assert (final.seq, final.status, final.sector) == (len(plan) - 1, "idle", 0)
@@ -446,11 +455,9 @@ def test_ten_percent_lost_duplicated_and_reordered_both_ways_still_runs_exactly_
             result = stream_plan(
                 plan,
                 lossy_planner,
-                window=6,
-                batch=2,
-                ack_timeout=0.03,
-                resend_limit=1_000_000,
-                board_timeout=20,
+                FlowControl(
+                    window=6, batch=2, ack_timeout=0.03, resend_limit=1_000_000, board_timeout=20
+                ),
             )
     counts = exactly_once_counts(plan, board, result)
     faults = lossy_planner.faults + lossy_board.faults
@@ -475,7 +482,7 @@ def streaming(plan: Plan, transport: Transport, **options: int) -> Iterator[list
     """``stream_plan`` in a thread while the body runs; the list gets its result."""
     results: list[RunResult] = []
     thread = threading.Thread(
-        target=lambda: results.append(stream_plan(plan, transport, **options)),  # type: ignore[arg-type]
+        target=lambda: results.append(stream_plan(plan, transport, FlowControl(**options))),
         name="planner",
     )
     thread.start()
@@ -500,7 +507,7 @@ def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() ->
                 time.sleep(0.005)
             with pytest.raises(BenchError, match=r"bench \S+ is busy: run 0x\w{8} is in progress; "
                                r"wait for it or stop it") as refused:  # fmt: skip
-                stream_plan(plan, second_end, window=8, batch=2)
+                stream_plan(plan, second_end, FlowControl(window=8, batch=2))
         [result] = results
         assert f"run {result.run_id:#010x} is in progress" in str(refused.value)
         second = refused.value.result
@@ -511,7 +518,7 @@ def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() ->
         assert_exactly_once(plan, board, result)
         assert board.counts[result.run_id].rejected == 0
         # The first planner released the board when done: the next run is accepted at once.
-        again = stream_plan(plan, second_end, window=8, batch=2)
+        again = stream_plan(plan, second_end, FlowControl(window=8, batch=2))
         assert again.complete
         assert board.counts[again.run_id].executed == len(plan)
 
@@ -592,3 +599,119 @@ def test_a_waiting_planner_keeps_its_lease_however_long_the_board_takes() -> Non
     assert result.keepalives >= 1
     assert 0x0BAD not in board.counts
     assert board.busy_refusals == 1
+
+
+# -- a plan streamed block by block ---------------------------------------------------------------
+class Pulls:
+    """``plan_blocks`` of a sine path, recording when each block is pulled and how many blocks
+    are alive then (a planner that holds blocks keeps them alive)."""
+
+    def __init__(self, board: list[VirtualBoard], block: int = 50) -> None:
+        self.board, self.block = board, block
+        self.pulled: list[tuple[int, int]] = []  # (block's first seq, board's last seq then)
+        self.columns: list[weakref.ref[object]] = []  # (a Plan has no weak references: its x)
+        self.most_alive = 0
+
+    def __call__(self) -> Iterator[Plan]:
+        self.pulled.clear()
+        for b in plan_blocks(SINE, alpha_deg=0.0, ds=0.1, block=self.block):
+            self.columns.append(weakref.ref(b.x))
+            alive = sum(ref() is not None for ref in self.columns)
+            self.most_alive = max(self.most_alive, alive)
+            self.pulled.append((b.first, self.board[0].last_seq if self.board else -1))
+            yield b
+            del b
+
+
+SINE = ExplicitCurve("sin(x)", x0=0, x_end=60)
+
+
+def test_a_streamed_plan_runs_as_the_whole_plan_pulled_as_the_window_needs_it() -> None:
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    boards: list[VirtualBoard] = []
+    pulls = Pulls(boards)
+    source = PlanSource.scan(pulls)
+    assert (source.events, source.fingerprint) == (len(whole), plan_fingerprint(whole))
+    assert source.final_pose == whole.final_pose()
+    assert source.start == (float(whole.x[0]), float(whole.y[0]), float(whole.alpha_deg[0]))
+    window = 64
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+    ):
+        boards.append(board)
+        result = stream_plan(source, planner, FlowControl(window=window, batch=8))
+    assert_exactly_once(whole, board, result)
+    assert len(pulls.pulled) == math.ceil(len(whole) / pulls.block)
+    # A block is pulled once the window reaches it: never more than a window ahead of the
+    # board (the planner's last ack is at most the board's last step).
+    assert all(first <= at + 1 + window for first, at in pulls.pulled), pulls.pulled
+    assert pulls.most_alive <= 3  # the block being converted, and the scan's first and last
+
+
+def test_a_streamed_plan_resumes_where_the_whole_plan_would() -> None:
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    source = PlanSource.scan(Pulls([]))
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, BoardConfig(heartbeat_interval_s=0.02), record=True) as board,
+    ):
+        stop_at = 333
+        first = stream_plan(whole.slice(0, stop_at + 1), planner, fingerprint=source.fingerprint)
+        heartbeat = board_state(planner, timeout=5)
+        while heartbeat.seq != stop_at:
+            heartbeat = board_state(planner, timeout=5)
+        resume = resume_point(source, heartbeat)
+        assert resume == resume_point(whole, heartbeat)
+        result = stream_plan(source, planner, FlowControl(window=16, batch=4), resume=resume)
+    assert heartbeat.run == first.run_id
+    assert result.complete
+    assert result.acknowledged == len(whole) - stop_at - 1
+    executed = [s for _, a, b in board.executed_log for s in range(a, b + 1)]
+    assert executed == list(range(len(whole)))
+    assert pose_close(result.measured_pose, whole.final_pose(), 1e-6)
+
+
+def test_blocks_that_are_not_the_announced_plan_fail_the_run_in_one_line() -> None:
+    """A PlanSource whose blocks come out shorter the second time (a planner that is not
+    deterministic) fails the run with a BenchError, the board released, never a hang."""
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    calls = iter(range(10))
+
+    def blocks() -> Iterator[Plan]:
+        halves = [whole.slice(0, 200), whole.slice(200)]
+        return iter(halves if next(calls) == 0 else halves[:1])
+
+    source = PlanSource.scan(blocks)
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+        pytest.raises(
+            BenchError, match="not the plan announced: the plan's blocks end at event 200"
+        ) as info,
+    ):
+        stream_plan(source, planner, FlowControl(window=32, batch=8))
+    assert info.value.result is not None
+    assert info.value.result.acknowledged <= 200
+    executed = [s for _, a, b in board.executed_log for s in range(a, b + 1)]
+    assert executed == list(range(len(executed)))
+
+
+def test_a_plan_of_one_block_is_planned_once() -> None:
+    """A plan that fits in one block is kept from the first pass (no more memory than the
+    window's own block) instead of being planned again."""
+    whole = plan(SINE, alpha_deg=0.0, ds=0.1)
+    calls: list[int] = []
+
+    def blocks() -> Iterator[Plan]:
+        calls.append(1)
+        return plan_blocks(SINE, alpha_deg=0.0, ds=0.1)
+
+    source = PlanSource.scan(blocks)
+    with (
+        transport_pair("loopback") as (planner, board_end),
+        VirtualBoard(board_end, record=True) as board,
+    ):
+        result = stream_plan(source, planner)
+    assert_exactly_once(whole, board, result)
+    assert len(calls) == 1
