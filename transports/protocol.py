@@ -85,6 +85,9 @@ class Status(StrEnum):
     MOVING = "moving"
     FAULT = "fault"
     STOPPED = "stopped"  # halted by a Stop or a lapsed lease; waits for a resume
+    #: Claiming its bench before it serves (CAN: CANopen's boot-up heartbeat); never
+    #: executes, never acknowledges: a planner does not take it for its bench's board.
+    STARTING = "starting"
 
 
 class Role(StrEnum):
