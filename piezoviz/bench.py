@@ -245,11 +245,12 @@ def plan_steps(plan: Plan) -> list[Step]:
 
 
 def board_state(transport: Transport, timeout: float) -> Heartbeat:
-    """The board's next heartbeat (its run and last executed step), waiting ``timeout`` s."""
+    """The board's next heartbeat (its run and last executed step), waiting ``timeout`` s
+    (a board still claiming its bench, ``starting``, is not the bench's board yet)."""
     deadline = time.monotonic() + timeout
     while (remaining := deadline - time.monotonic()) > 0:
         msg = transport.recv(remaining)
-        if isinstance(msg, Heartbeat) and msg.role == Role.BOARD:
+        if isinstance(msg, Heartbeat) and msg.role == Role.BOARD and msg.status != Status.STARTING:
             return msg
     raise BenchError(
         f"no board heartbeat on bench {transport.bench!r} within {timeout:g} s; "

@@ -79,8 +79,8 @@ from transports.canframes import (
     max_seq,
     node_of,
 )
-from transports.messages import Message, Stop
-from transports.protocol import Role
+from transports.messages import Heartbeat, Message, Stop
+from transports.protocol import NO_RUN, Role, Status
 
 DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
@@ -95,6 +95,8 @@ SEND_TRY_TIMEOUT_S: Final = 0.05
 #: the first pause after a refused frame, doubled after each refusal up to the maximum (s)
 SEND_BACKOFF_S: Final = 0.001
 SEND_BACKOFF_MAX_S: Final = 0.25
+#: How often a board claiming its node announces itself (s): a serving board's heartbeat.
+CLAIM_HEARTBEAT_S: Final = 0.2
 
 log = logging.getLogger(__name__)
 
@@ -456,21 +458,34 @@ class CanTransport(Transport):
         self.rejected += self._decoder.rejected - before
 
     def claim_bench(self, board_id: int, wait_s: float) -> None:
-        """Listen ``wait_s`` s on this node before serving: any board frame (a heartbeat at
-        least every 0.2 s) is another board of this node, which may be of this bench or of
-        another bench whose name maps to the same node."""
+        """Make this board the one of its node, or refuse naming the one that is.
+
+        For ``wait_s`` s the board announces itself with ``starting`` heartbeats
+        (CANopen's boot-up message), one every :data:`CLAIM_HEARTBEAT_S`, and
+        listens on its node.  Any other frame of a board there (a heartbeat at least
+        every 0.2 s) is a board that serves, of this bench or of another bench whose
+        name maps to the same node: refused.  A ``starting`` heartbeat of another id
+        is a board started at the same time: the lowest id serves, the others
+        refuse.  A planner's frames heard meanwhile are kept for the board.
+        """
         if self.node is None:
             return
         decoder = FrameDecoder(self.node, BOARD_FRAMES)
-        deadline = time.monotonic() + wait_s
-        seen = False
-        other = 0
+        announce = Heartbeat(Role.BOARD, Status.STARTING, NO_RUN, -1, board_id)
+        serving: set[int] = set()  # board ids (0: a board whose message was cut short)
+        starting: set[int] = set()
+        now = time.monotonic()
+        deadline, due = now + wait_s, now
         with self._recv_lock:
-            while (left := deadline - time.monotonic()) > 0 and not other:
+            while now < deadline and not serving and not any(s < board_id for s in starting):
+                if now >= due:
+                    self.send(announce)
+                    due = now + CLAIM_HEARTBEAT_S
                 try:
-                    frame = self.bus.recv(left)
+                    frame = self.bus.recv(max(0.0, min(deadline, due) - now))
                 except can.CanError as exc:
                     raise TransportError(f"the CAN bus failed: {exc}") from None
+                now = time.monotonic()
                 if frame is None or frame.is_error_frame or frame.is_extended_id:
                     continue
                 if frame.arbitration_id & ~NODE_MASK not in self._board_ids:
@@ -478,18 +493,34 @@ class CanTransport(Transport):
                     continue
                 if frame.arbitration_id & NODE_MASK != self.node:
                     continue
-                seen = True
                 for _, msg in decoder.feed(frame.arbitration_id, frame.data):
                     board = getattr(msg, "board", 0)
-                    if board and board != board_id:
-                        other = board
-        if seen:
+                    if board == board_id:
+                        continue  # our own (a bus that echoes)
+                    if isinstance(msg, Heartbeat) and msg.status == Status.STARTING:
+                        starting.add(board)
+                    else:
+                        serving.add(board)
+        if decoder.pending and not serving and not starting:
+            serving.add(0)  # a board's frames, cut short: a board all the same
+        if serving or starting:
+            self._refuse_claim(board_id, serving, starting)
+
+    def _refuse_claim(self, board_id: int, serving: set[int], starting: set[int]) -> None:
+        """Raise :class:`BoardConflictError` naming the board that keeps the node, if one
+        does (see :meth:`claim_bench`)."""
+        if serving:
+            other = max(serving)
             who = f"board {other:#010x}" if other else "another board"
-            raise BoardConflictError(
-                f"CAN node {self.node} (bench {self.bench}) is already served by {who}: "
-                "another board of this bench, or of a bench whose name maps to the same node; "
-                "stop it, or give each bench its own --can-node"
-            )
+        elif (lower := sorted(s for s in starting if s < board_id)) != []:
+            who = f"board {lower[0]:#010x}, started at the same time with a lower id"
+        else:
+            return
+        raise BoardConflictError(
+            f"CAN node {self.node} (bench {self.bench}) is already served by {who}: "
+            "another board of this bench, or of a bench whose name maps to the same node; "
+            "stop it, or give each bench its own --can-node"
+        )
 
     def peer_alive(self) -> bool | None:
         """Whether a board frame arrived within ``heartbeat_timeout`` s (None for a board).

@@ -9,7 +9,8 @@ Key expressions, one namespace per bench::
     piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps)
     piezo/<bench>/board       liveliness token, held while a board is up
     piezo/<bench>/board/<id>  liveliness token of the board with that id (8 hex digits),
-                              declared when it claims the bench (:meth:`claim_bench`)
+                              declared once it has claimed the bench (:meth:`claim_bench`)
+    piezo/<bench>/board/starting/<id>  liveliness token of a board while it claims the bench
 
 Payloads are the msgpack form of :mod:`transports.messages` (see
 :mod:`transports.codec`), with the zenoh encoding
@@ -75,6 +76,7 @@ import time
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
+from string import hexdigits
 from typing import Any, Final, Literal
 
 import zenoh
@@ -104,6 +106,8 @@ ACK: Final = "ack"
 TELEMETRY: Final = "telemetry"
 RUN: Final = "run"
 BOARD_TOKEN: Final = "board"
+#: ``board/starting/<id>``: the token of a board that claims its bench (see ``claim_bench``).
+STARTING: Final = "starting"
 
 #: The listener of a peer when neither the config file nor ``listen`` names one.
 LOOPBACK_LISTEN: Final = "tcp/127.0.0.1:0"
@@ -375,47 +379,80 @@ class ZenohTransport(Transport):
         return parts[1], msg
 
     def claim_bench(self, board_id: int, wait_s: float) -> None:
-        """Declare this board's token and watch ``wait_s`` s for a token of another id
-        (tokens take a moment to travel, so one look is not enough); if one is up, take
-        ours back and refuse.  Two boards started at once both refuse."""
-        key = self.key(f"{BOARD_TOKEN}/*")
+        """Make this board the one of its bench, or refuse naming the one that is.
+
+        A board first declares a *starting* token (``board/starting/<id>``) and
+        watches the bench's tokens for ``wait_s`` s (tokens take a moment to
+        travel, so one look is not enough).  It refuses if a board already serves
+        (a ``board/<id>`` token of another id), or if another board is starting
+        with a lower id; else it serves: it declares ``board/<id>`` and takes its
+        starting token back.  So of boards started at the same instant exactly one,
+        the lowest id, serves, and a board started late never displaces one that
+        serves.
+        """
         ours = f"{board_id:08x}"
-        others: set[str] = set()
+        serving: set[str] = set()
+        starting: set[str] = set()
         lock = threading.Lock()
+        prefix = self.key(BOARD_TOKEN) + "/"
 
         def seen(sample: zenoh.Sample) -> None:
-            if sample.kind == zenoh.SampleKind.PUT:
-                with lock:
-                    others.add(str(sample.key_expr).rsplit("/", 1)[-1])
+            # board/<id>: serves; board/starting/<id>: claims; board (any board): neither
+            parts = str(sample.key_expr).removeprefix(prefix).split("/")
+            if parts[:-1] == []:
+                into = serving
+            elif parts[:-1] == [STARTING]:
+                into = starting
+            else:
+                return
+            who = parts[-1]
+            if who == ours or len(who) != 8 or not all(c in hexdigits for c in who):
+                return
+            with lock:
+                if sample.kind == zenoh.SampleKind.PUT:
+                    into.add(who)
+                else:
+                    into.discard(who)
 
+        def winner() -> str | None:
+            """Who keeps the bench if not this board (None: this board)."""
+            with lock:
+                if serving:
+                    return min(serving)
+                lower = sorted(s for s in starting if int(s, 16) < board_id)
+            return lower[0] if lower else None
+
+        key = self.key(f"{BOARD_TOKEN}/**")
         liveliness = self._session.liveliness()
-        token = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{ours}"))
+        claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{STARTING}/{ours}"))
         watch = liveliness.declare_subscriber(key, seen, history=True)
         try:
             deadline = time.monotonic() + wait_s
-            while time.monotonic() < deadline:
-                with lock:
-                    if others - {ours}:
-                        break
+            while time.monotonic() < deadline and winner() is None:
                 time.sleep(0.02)
             for reply in liveliness.get(key, timeout=min(wait_s, 1.0)):
                 if reply.ok is not None:
                     seen(reply.ok)
+            other = winner()
+            if other is None:
+                self._claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{ours}"))
         except zenoh.ZError as exc:
-            token.undeclare()  # type: ignore[no-untyped-call]
             raise TransportError(f"zenoh cannot look for other boards on {key}: {exc}") from None
         finally:
             watch.undeclare()  # type: ignore[no-untyped-call]
+            claim.undeclare()  # type: ignore[no-untyped-call]
+        if other is None:
+            return
         with lock:
-            other = sorted(others - {ours})
-        if other:
-            token.undeclare()  # type: ignore[no-untyped-call]
-            raise BoardConflictError(
-                f"bench {self.bench} is already served by board 0x{other[0]} "
-                f"(its zenoh liveliness token {self.key(BOARD_TOKEN)}/{other[0]}): "
-                "stop that one first, or use another --bench"
-            )
-        self._claim = token
+            serves = other in serving
+        token = self.key(
+            f"{BOARD_TOKEN}/{other}" if serves else f"{BOARD_TOKEN}/{STARTING}/{other}"
+        )
+        how = "" if serves else ", started at the same time with a lower id"
+        raise BoardConflictError(
+            f"bench {self.bench} is already served by board 0x{other}{how} "
+            f"(its zenoh liveliness token {token}): stop that one first, or use another --bench"
+        )
 
     def peer_alive(self) -> bool | None:
         """Whether a board's liveliness token is up on this bench (None for a board)."""

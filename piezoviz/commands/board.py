@@ -268,11 +268,6 @@ def run(args: argparse.Namespace) -> int:
         except BoardConflictError as exc:
             board.close_state()
             raise UsageError(f"piezoviz board: {exc}") from None
-        try:
-            board.claim_bench()
-        except BoardConflictError as exc:
-            board.close_state()
-            raise UsageError(f"piezoviz board: {exc}") from None
         # Stop signals reach a thread of ours through the wakeup fd (see
         # _stop_on_signal); the Python-level handler does nothing, so it can
         # neither deadlock (Event.set() inside an interrupted Event.wait()) nor
