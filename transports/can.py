@@ -19,13 +19,29 @@ heartbeats, so that a planner polling every 0.1 s notices a dead board within
 the 1 s the bench promises.
 
 Receive queue: decoded messages wait in a queue of ``queue_size``
-(:data:`~transports.base.RECEIVE_QUEUE`) messages; a STOP frame goes to its
-front, and with :attr:`CanTransport.stops_first` (a paced board sets it) each
-receive first takes what the bus already holds as far as the queue has room,
-so a STOP behind queued steps overtakes them.  A monitor's queue drops what does not
-fit (``counts()["dropped"]``), so no sender waits for it.  What python-can holds
-below that is the interface's (SocketCAN: the kernel's socket buffer, which
-drops when full; ``virtual``: python-can's own unbounded queue).
+(:data:`~transports.base.RECEIVE_QUEUE`); a batch weighs its steps there, any
+other message 1.  A STOP frame goes to its front, and with
+:attr:`CanTransport.stops_first` (a paced board sets it) each receive first takes
+what the bus already holds as far as the queue has room, so a STOP behind queued
+steps overtakes them.
+
+What python-can keeps below that queue is the interface's: SocketCAN, the
+kernel's socket buffer (bounded; it drops when full); ``virtual``, one
+``queue.Queue`` per bus, unbounded (python-can's ``rx_queue_size`` bounds it by
+making the *senders* wait and then fail, which would let a monitor stall the
+bench, so it is not used); ``remote``, the websocket (the server's own virtual
+bus queues for a client that does not read).  So:
+
+* A **monitor** has a reader thread that takes every frame off the bus as it
+  comes and decodes it into the queue, which drops what does not fit
+  (``counts()["dropped"]``): what python-can holds stays as small as the reader
+  is fast, however slowly the monitor reads, and no sender waits for it (in one
+  process the reader keeps up with a sender flat out: python-can's queue was
+  empty 1 ms after the last of 90,000 frames sent in 4.6 s).
+* A **board or planner** reads the bus when it receives (no thread): what waits
+  in python-can is what its peer has in flight, bounded by the peer's flow
+  control (a planner's window of steps, a board's acks and telemetry for them,
+  heartbeats every 0.2 s).
 
 Bus faults:
 
@@ -79,7 +95,7 @@ from transports.canframes import (
     max_seq,
     node_of,
 )
-from transports.messages import Heartbeat, Message, Stop
+from transports.messages import Heartbeat, Message, Steps, Stop
 from transports.protocol import NO_RUN, Role, Status
 
 DEFAULT_INTERFACE: Final = "virtual"
@@ -97,6 +113,10 @@ SEND_BACKOFF_S: Final = 0.001
 SEND_BACKOFF_MAX_S: Final = 0.25
 #: How often a board claiming its node announces itself (s): a serving board's heartbeat.
 CLAIM_HEARTBEAT_S: Final = 0.2
+#: How long a monitor's reader waits on the bus at a time (s): how soon it sees a close.
+READER_POLL_S: Final = 0.05
+#: The most frames a monitor's reader takes off the bus before it hands them over.
+READER_BURST: Final = 256
 
 log = logging.getLogger(__name__)
 
@@ -244,6 +264,11 @@ class CanTransport(Transport):
             f.base_id for f in self._encoder.frames.values() if f.name in BOARD_FRAMES
         )
         self._ready: collections.deque[tuple[int, Message]] = collections.deque()
+        self._held = 0  # what _ready holds, by weight (see _weight)
+        #: Guards _ready for a monitor, whose reader thread fills it; signals an arrival.
+        self._arrived = threading.Condition(threading.Lock())
+        self._reader: threading.Thread | None = None
+        self._reader_error: TransportError | None = None
         if queue_size < 1:
             raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
         self.queue_size = queue_size
@@ -284,6 +309,11 @@ class CanTransport(Transport):
             except (OSError, ValueError) as exc:
                 self.close()
                 raise TransportError(f"cannot record CAN traffic to {log}: {exc}") from None
+        if self.role == Role.MONITOR:
+            self._reader = threading.Thread(
+                target=self._read_bus, name=f"can-reader-{bench}", daemon=True
+            )
+            self._reader.start()
 
     @property
     def frames_rejected(self) -> int:
@@ -392,14 +422,21 @@ class CanTransport(Transport):
     def _queue_message(self, item: tuple[int, Message]) -> None:
         """A decoded message into the ready queue: a Stop first, the rest in order; a
         monitor's queue drops what does not fit (counted)."""
-        ready = self._ready
+        ready, weight = self._ready, _weight(item[1])
         if isinstance(item[1], Stop):
             ready.appendleft(item)
-        elif len(ready) < self.queue_size or self.role != Role.MONITOR:
+        elif self.role != Role.MONITOR or not ready or self._held + weight <= self.queue_size:
             ready.append(item)
         else:
             self._dropped += 1
-        self._high_water = max(self._high_water, len(ready))
+            return
+        self._held += weight
+        self._high_water = max(self._high_water, self._held)
+
+    def _take(self) -> tuple[str, Message]:
+        node, msg = self._ready.popleft()
+        self._held -= _weight(msg)
+        return self._bench_of(node), msg
 
     @property
     def dropped(self) -> int:
@@ -413,21 +450,61 @@ class CanTransport(Transport):
         return self.bench if self.bench != "*" else f"bench{node}"
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        if self._reader is not None:
+            return self._recv_read(timeout)
         with self._recv_lock:
             return self._recv_locked(timeout)
+
+    def _recv_read(self, timeout: float | None) -> tuple[str, Message] | None:
+        """A monitor's receive: what its reader thread has queued."""
+        with self._arrived:
+            if not self._ready and (timeout is None or timeout > 0):
+                self._arrived.wait_for(
+                    lambda: self._ready or self._reader_error or self._closed, timeout
+                )
+            if self._ready:
+                return self._take()
+            if self._reader_error is not None:
+                raise self._reader_error
+            return None
+
+    def _read_bus(self) -> None:
+        """A monitor's reader (a thread): take every frame off the bus as it comes, so
+        that what python-can holds below us does not grow behind a slow monitor, and
+        decode it into the ready queue, which drops what it has no room for (counted)."""
+        recv = self.bus.recv
+        while not self._closed:
+            try:
+                frames = [recv(READER_POLL_S)]
+                while frames[-1] is not None and len(frames) < READER_BURST:
+                    frames.append(recv(0.0))
+            except (can.CanError, OSError, ValueError) as exc:
+                with self._arrived:
+                    if not self._closed:
+                        self._reader_error = TransportError(f"the CAN bus failed: {exc}")
+                    self._arrived.notify_all()
+                return
+            with self._arrived:
+                for frame in frames:
+                    if frame is not None:
+                        self._feed(frame)
+                if self._decoder.pending and time.monotonic() - self._last_frame >= PARTIAL_TIMEOUT:
+                    self._give_up_partials()
+                if self._ready:
+                    self._arrived.notify_all()
 
     def _recv_locked(self, timeout: float | None) -> tuple[str, Message] | None:
         ready, recv, feed = self._ready, self.bus.recv, self._feed
         deadline = None if timeout is None else time.monotonic() + timeout
         monitor = self.role == Role.MONITOR
-        room = monitor or (self.stops_first and len(ready) < self.queue_size)
+        room = monitor or (self.stops_first and self._held < self.queue_size)
         try:
             # A monitor takes all the bus holds, dropping what its queue has no room for
             # (python-can's own queue does not grow behind it); with stops_first, what the
             # bus holds as far as the queue has room, so that a Stop overtakes the queue.
             while room and (frame := recv(0.0)) is not None:
                 feed(frame)
-                room = monitor or len(ready) < self.queue_size
+                room = monitor or self._held < self.queue_size
             while not ready:
                 frame = recv(0.0)
                 if frame is not None:
@@ -448,8 +525,7 @@ class CanTransport(Transport):
                     feed(frame)
         except can.CanError as exc:
             raise TransportError(f"the CAN bus failed: {exc}") from None
-        node, msg = ready.popleft()
-        return self._bench_of(node), msg
+        return self._take()
 
     def _give_up_partials(self) -> None:
         before = self._decoder.rejected
@@ -530,7 +606,9 @@ class CanTransport(Transport):
         """
         if self.role == "board" or self._closed:
             return None
-        if self._recv_lock.acquire(blocking=False):  # else another thread is receiving
+        if self._reader is None and self._recv_lock.acquire(
+            blocking=False
+        ):  # else another thread is receiving
             try:
                 while (frame := self.bus.recv(0.0)) is not None:
                     self._feed(frame)
@@ -539,8 +617,18 @@ class CanTransport(Transport):
         return time.monotonic() - self._last_board <= self.heartbeat_timeout
 
     def _close(self) -> None:
+        reader, self._reader = self._reader, None
+        if reader is not None:
+            with self._arrived:
+                self._arrived.notify_all()
+            reader.join(5 * READER_POLL_S + 1.0)
         if self._logger is not None:
             self._logger.stop()
             self._logger = None
         if self._owns_bus and hasattr(self, "bus"):
             self.bus.shutdown()
+
+
+def _weight(msg: Message) -> int:
+    """What a message weighs in a receive queue: a batch its steps, any other message 1."""
+    return max(1, len(msg.steps)) if isinstance(msg, Steps) else 1
