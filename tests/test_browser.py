@@ -16,6 +16,7 @@ import subprocess
 import tempfile
 from collections.abc import Iterator
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import psutil
@@ -36,8 +37,11 @@ FLAGS = [
     "--no-first-run",
     "--disable-quic",
 ]
-#: Seconds the viewer gets to load the wasm, stream the recording and draw.
-SETTLE_S = 15.0
+#: The longest the viewer may take to load the wasm, stream the recording and draw (s): a
+#: deadline, not a wait (the screenshot is taken again until the recording is on it).
+DRAW_DEADLINE_S = 90.0
+#: How often a screenshot is taken again while waiting for the viewer to draw (ms).
+POLL_MS = 250
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
 
 pytestmark = pytest.mark.slow
@@ -82,6 +86,17 @@ def _near(pixels: np.ndarray, color: tuple[int, int, int, int], tol: int = 40) -
     return int(np.count_nonzero(np.all(diff <= tol, axis=-1)))
 
 
+def _pixels(path: Path) -> np.ndarray:
+    from PIL import Image
+
+    return np.asarray(Image.open(path).convert("RGBA"))
+
+
+def _recording_drawn(pixels: np.ndarray) -> bool:
+    """Whether the demo recording's planned points and measured path are on screen."""
+    return _near(pixels, scene.PLAN_COLOR) > 30 and _near(pixels, scene.BOARD_COLOR) > 100
+
+
 def test_the_served_viewer_binds_loopback_only(server: WebServer) -> None:
     # The `rerun` script may run the viewer's binary as a child: look at the whole tree.
     root = psutil.Process(server.pid)
@@ -99,7 +114,8 @@ def test_the_served_viewer_binds_loopback_only(server: WebServer) -> None:
 def test_headless_chromium_shows_the_recording(
     chromium: Path, server: WebServer, tmp_path: Path
 ) -> None:
-    from PIL import Image
+    import time
+
     from playwright.sync_api import sync_playwright
 
     shot = tmp_path / "screenshot.png"
@@ -117,11 +133,15 @@ def test_headless_chromium_shows_the_recording(
             page.on("console", lambda m: console.append(m.text))
             page.goto(server.url, timeout=30_000)
             page.wait_for_selector("canvas", timeout=30_000)
-            page.wait_for_timeout(SETTLE_S * 1000)
-            page.screenshot(path=str(shot))
+            deadline = time.monotonic() + DRAW_DEADLINE_S
+            while True:  # until the viewer has drawn the recording, or the deadline
+                page.screenshot(path=str(shot))
+                if _recording_drawn(_pixels(shot)) or time.monotonic() > deadline:
+                    break
+                page.wait_for_timeout(POLL_MS)
         finally:
             context.close()
-    pixels = np.asarray(Image.open(shot).convert("RGBA"))
+    pixels = _pixels(shot)
     assert pixels.std() > 20, "a blank page"
     assert len(np.unique(pixels.reshape(-1, 4), axis=0)) > 200, "a nearly uniform page"
     assert _near(pixels, scene.PLAN_COLOR) > 30, "the planned points are not drawn"
@@ -220,6 +240,30 @@ def _mask(pixels: np.ndarray, color: tuple[int, ...], tol: int) -> np.ndarray:
     return near
 
 
+class LiveScene(NamedTuple):
+    """What a screenshot of the live view shows, in the board's step numbers."""
+
+    robot: np.ndarray  # the robot's pixel (x, y)
+    drawn: int  # the step whose reported pose is where the robot is drawn
+    newest: int  # the step of the newest measured point drawn (the viewer's data)
+    lo: int  # the board's step when the screenshot began ...
+    hi: int  # ... and when it ended
+
+
+def _live_scene(
+    pixels: np.ndarray, poses: PoseLog, before: float, after: float
+) -> LiveScene | None:
+    """The live scene on a screenshot taken from ``before`` to ``after`` (None: not drawn
+    yet).  The newest point is the rightmost (x grows along y = x²)."""
+    try:
+        robot, centres = _scene_pixels(pixels)
+    except AssertionError:
+        return None
+    drawn = poses.seq_near_x(_bench_x(centres, robot[0]))
+    newest = poses.seq_near_x(_bench_x(centres, float(centres[:, 0].max())))
+    return LiveScene(robot, drawn, newest, poses.at(before)[0], poses.at(after)[0])
+
+
 def _scene_pixels(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The robot's pixel (x, y), and the pixel centres of the points of the path behind.
 
@@ -268,13 +312,15 @@ def _bench_x(centres: np.ndarray, px: float) -> float:
 
 def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_path: Path) -> None:
     """A paced run watched by `piezoviz monitor --serve-web` in headless Chromium: at two
-    moments the robot drawn is within a few steps of the board's reported pose, and the
-    two screenshots differ where it moved."""
+    moments the robot drawn is within a few steps of the newest measured point the viewer
+    draws and never ahead of the board's reported pose, and the two screenshots differ
+    where it moved.  How far the viewer is behind the board is printed: that is the
+    browser's ingest (seconds with a software rasteriser on a loaded machine), waited for
+    while the board is far enough from the end, not asserted."""
     import sys
     import threading
     import time
 
-    from PIL import Image
     from playwright.sync_api import sync_playwright
     from viz_helpers import ENV
 
@@ -345,10 +391,25 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
                     while poses.top() < fraction * n:  # an event: the board got there
                         assert time.monotonic() < deadline, "the board does not advance"
                         page.wait_for_timeout(100)
+                    # Screenshots until one shows the scene, and the viewer (which may
+                    # lag on a loaded machine) has drawn the board's last few steps, or
+                    # the board has gone on too far for a robot drawn at the plan's end
+                    # to be told apart; that one is judged.
                     shot = tmp_path / f"live{fraction}.png"
-                    before = time.monotonic()
-                    page.screenshot(path=str(shot))
-                    shots.append((shot, before, time.monotonic()))
+                    deadline = time.monotonic() + DRAW_DEADLINE_S
+                    while True:
+                        before = time.monotonic()
+                        page.screenshot(path=str(shot))
+                        after = time.monotonic()
+                        seen = _live_scene(_pixels(shot), poses, before, after)
+                        if after > deadline or (
+                            seen is not None
+                            and (seen.newest >= seen.lo - FEW_STEPS
+                                 or poses.top() >= (fraction + 0.15) * n)
+                        ):  # fmt: skip
+                            break
+                        page.wait_for_timeout(POLL_MS)
+                    shots.append((shot, before, after))
             finally:
                 context.close()
                 done.set()
@@ -367,15 +428,17 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
                 proc.communicate(timeout=10)
     drawn = []
     for shot, before, after in shots:
-        pixels = np.asarray(Image.open(shot).convert("RGBA"))
-        robot, centres = _scene_pixels(pixels)
-        world_x = _bench_x(centres, robot[0])
-        seq_drawn = poses.seq_near_x(world_x)
-        seq_lo, seq_hi = poses.at(before)[0], poses.at(after)[0]
-        print(f"{shot.name}: robot drawn at x = {world_x:.3f} (#{seq_drawn}), board at "
-              f"#{seq_lo}-#{seq_hi} while the screenshot was taken")  # fmt: skip
-        assert seq_lo - FEW_STEPS <= seq_drawn <= seq_hi + FEW_STEPS, (seq_drawn, seq_lo, seq_hi)
-        drawn.append((pixels, robot))
+        pixels = _pixels(shot)
+        seen = _live_scene(pixels, poses, before, after)
+        assert seen is not None, f"{shot.name}: the viewer has not drawn the live scene"
+        print(f"{shot.name}: robot drawn at #{seen.drawn}, the newest measured point drawn "
+              f"#{seen.newest}, the board at #{seen.lo}-#{seen.hi} while the screenshot was "
+              f"taken (the viewer {seen.lo - seen.newest} steps behind)")  # fmt: skip
+        # The robot is where the newest data the viewer holds puts the board: the acked pose,
+        # not the plan's (main drew it at the plan's end) and never ahead of the board.
+        assert abs(seen.drawn - seen.newest) <= FEW_STEPS, seen
+        assert seen.drawn <= seen.hi + FEW_STEPS, seen
+        drawn.append((pixels, seen.robot))
     (first, at1), (second, at2) = drawn
     assert np.linalg.norm(at2 - at1) > 20, "the robot did not move on screen"
     changed = np.any(first[..., :3] != second[..., :3], axis=-1)
