@@ -24,7 +24,8 @@ import re
 import struct
 import subprocess
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import ExitStack
 from pathlib import Path
 from typing import NamedTuple
 
@@ -134,16 +135,30 @@ def largest_difference(out: str) -> float:
     return max(float(diff.group(1)), float(diff.group(2)))
 
 
-@pytest.fixture(params=["zenoh", "can"])
-def router(request: pytest.FixtureRequest, spawn: Callable[[list[str]], Proc]) -> list[str]:  # noqa: F811
-    """The wire's options: clients of a zenoh router, or a python-can-remote bus."""
-    if request.param == "can":
-        url = can_remote_bus(spawn, "crash")
-        return ["--transport", "can", "--bench", "crash", "--can-interface", "remote",
-                "--can-channel", url]  # fmt: skip
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
-    return ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect", endpoint]
+@pytest.fixture(scope="module", params=["zenoh", "can"])
+def router(request: pytest.FixtureRequest) -> Iterator[list[str]]:
+    """The wire's options: clients of a zenoh router, or a python-can-remote bus.
+
+    One router (or bus server) per module and wire, shared by its tests: each test's
+    boards and planners are gone when it ends (``spawn``), and the router keeps nothing
+    of them (a board's liveliness token goes with its session).
+    """
+    with ExitStack() as stack:
+
+        def start(argv: list[str]) -> Proc:
+            proc = Proc(argv)
+            stack.callback(proc.stop)
+            return proc
+
+        if request.param == "can":
+            url = can_remote_bus(start, "crash")
+            yield ["--transport", "can", "--bench", "crash", "--can-interface", "remote",
+                   "--can-channel", url]  # fmt: skip
+            return
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        start([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
+        yield ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect",
+               endpoint]  # fmt: skip
 
 
 def start_board(
@@ -297,10 +312,13 @@ def test_after_a_planner_is_killed_its_lease_expires_and_a_new_run_is_accepted(
     first = spawn(planner_argv(router, "--window", "100"))
     wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
     first.popen.kill()  # kill -9: the planner says nothing more
+    killed = time.monotonic()
     first.popen.wait(10)
     refused_as_busy(run_to_end(planner_argv(router)))  # within the lease: still the dead one's
     k = wait_until_still(state)
-    time.sleep(lease + 0.5)  # the refusal came within the lease: it has expired now
+    # The dead planner's last word came before the kill: its lease is over by kill + lease
+    # (0.5 s for what was in transit); the refusal above came within it.
+    time.sleep(max(0.0, killed + lease + 0.5 - time.monotonic()))
     accepted = run_to_end(planner_argv(router))
     assert accepted.returncode == 0, accepted.stderr
     summary = planned(accepted.stdout)
