@@ -37,7 +37,9 @@ class VirtualBoard(BoardCore):
 
     def claim_bench(self, wait_s: float = CLAIM_WAIT_S) -> None:
         """Before serving: make sure no other board serves this bench (or this CAN node);
-        :class:`~transports.base.BoardConflictError`, naming the other, if one does."""
+        :class:`~transports.base.BoardConflictError`, naming the other, if one does.  Of
+        boards claiming at the same time the lowest id serves, the others refuse (see the
+        transports' ``claim_bench``)."""
         self.transport.claim_bench(self.board_id, wait_s)
 
     def start(self) -> VirtualBoard:
