@@ -130,7 +130,7 @@ def test_the_can_transport_counts_error_frames_and_garbage_and_keeps_working() -
     tally, encoder = Tally(), FrameEncoder(CAN_NODE)
     ack = Ack(5, 77, 1.5, -2.25, 90.0)
     with (
-        CanTransport("*", "monitor", channel="fuzz") as transport,
+        CanTransport("*", "monitor", channel="fuzz", monitor_reader=False) as transport,
         can.Bus(interface="virtual", channel="fuzz") as raw,
     ):
 

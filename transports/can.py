@@ -219,7 +219,10 @@ class CanTransport(Transport):
     ``send_timeout`` (s): how long a frame the bus refuses is retried before
     :meth:`send` fails (see the module doc); ``queue_size``: the decoded messages
     the receive queue holds (a monitor's drops the excess, counted in
-    ``counts()["dropped"]``; a board's or planner's leaves it on the bus).
+    ``counts()["dropped"]``; a board's or planner's leaves it on the bus);
+    ``monitor_reader``: a monitor takes the frames off the bus in a thread as they
+    come (False: when it receives, as a board or planner does; e.g. to test the
+    decoding synchronously).
     """
 
     name = "can"
@@ -239,6 +242,7 @@ class CanTransport(Transport):
         bus_options: dict[str, Any] | None = None,
         send_timeout: float = DEFAULT_SEND_TIMEOUT_S,
         queue_size: int = RECEIVE_QUEUE,
+        monitor_reader: bool = True,
     ) -> None:
         super().__init__(bench, role)
         if not send_timeout >= 0:
@@ -309,7 +313,7 @@ class CanTransport(Transport):
             except (OSError, ValueError) as exc:
                 self.close()
                 raise TransportError(f"cannot record CAN traffic to {log}: {exc}") from None
-        if self.role == Role.MONITOR:
+        if self.role == Role.MONITOR and monitor_reader:
             self._reader = threading.Thread(
                 target=self._read_bus, name=f"can-reader-{bench}", daemon=True
             )
