@@ -122,7 +122,12 @@ def zenoh_keys() -> Rows:
         [
             f"{p}/<bench>/{zenoh.BOARD_TOKEN}/<id>",
             "board",
-            "liveliness token: its id (hex)",
+            "liveliness token: its id (hex), once it serves",
+        ],
+        [
+            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/{zenoh.STARTING}/<id>",
+            "board",
+            "liveliness token: a board claiming the bench",
         ],
     ]
 
