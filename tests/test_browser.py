@@ -75,8 +75,9 @@ def demo_rrd(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
-@pytest.fixture
+@pytest.fixture(scope="module")
 def server(demo_rrd: Path) -> Iterator[WebServer]:
+    """The recording served: one viewer server for the tests that only look at it."""
     with WebServer(demo_rrd) as srv:
         yield srv
 
