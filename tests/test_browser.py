@@ -41,7 +41,7 @@ FLAGS = [
 #: deadline, not a wait (the screenshot is taken again until the recording is on it).
 DRAW_DEADLINE_S = 90.0
 #: How often a screenshot is taken again while waiting for the viewer to draw (ms).
-POLL_MS = 250
+POLL_MS = 1000
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
 
 pytestmark = pytest.mark.slow
