@@ -557,7 +557,9 @@ class CanTransport(Transport):
         now = time.monotonic()
         deadline, due = now + wait_s, now
         with self._recv_lock:
-            while now < deadline and not serving and not any(s < board_id for s in starting):
+            # (a lower starting id refuses too, but the whole window is heard: a board that
+            # serves by then is the one to name)
+            while now < deadline and not serving:
                 if now >= due:
                     self.send(announce)
                     due = now + CLAIM_HEARTBEAT_S
