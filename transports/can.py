@@ -35,9 +35,9 @@ bus queues for a client that does not read).  So:
 * A **monitor** has a reader thread that takes every frame off the bus as it
   comes and decodes it into the queue, which drops what does not fit
   (``counts()["dropped"]``): what python-can holds stays as small as the reader
-  is fast, however slowly the monitor reads, and no sender waits for it (a
-  sender flat out in the same process does not outrun it: see
-  ``tests/test_can_monitor_queue.py``).
+  is fast, however slowly the monitor reads, and no sender waits for it
+  (``tests/test_can_monitor_queue.py``: python-can's queue empties behind a
+  monitor that never reads).
 * A **board or planner** reads the bus when it receives (no thread): what waits
   in python-can is what its peer has in flight, bounded by the peer's flow
   control (a planner's window of steps, a board's acks and telemetry for them,
