@@ -238,16 +238,30 @@ def planned(out: str) -> Planned:
     return Planned(run, *map(int, counts))
 
 
-@pytest.fixture(params=["zenoh", "can"])
-def router(request: pytest.FixtureRequest, spawn: Callable[[list[str]], Proc]) -> list[str]:
-    """The wire's options: clients of a zenoh router, or a python-can-remote bus."""
-    if request.param == "can":
-        url = can_remote_bus(spawn, "crash")
-        return ["--transport", "can", "--bench", "crash", "--can-interface", "remote",
-                "--can-channel", url]  # fmt: skip
-    endpoint = f"tcp/127.0.0.1:{free_port()}"
-    spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
-    return ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect", endpoint]
+@pytest.fixture(scope="module", params=["zenoh", "can"])
+def router(request: pytest.FixtureRequest) -> Iterator[list[str]]:
+    """The wire's options: clients of a zenoh router, or a python-can-remote bus.
+
+    One router (or bus server) per module and wire, shared by its tests: each test's
+    boards and planners are gone when it ends (``spawn``), and the router keeps nothing
+    of them (a board's liveliness token goes with its session).
+    """
+    with ExitStack() as stack:
+
+        def start(argv: list[str]) -> Proc:
+            proc = Proc(argv)
+            stack.callback(proc.stop)
+            return proc
+
+        if request.param == "can":
+            url = can_remote_bus(start, "crash")
+            yield ["--transport", "can", "--bench", "crash", "--can-interface", "remote",
+                   "--can-channel", url]  # fmt: skip
+            return
+        endpoint = f"tcp/127.0.0.1:{free_port()}"
+        start([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
+        yield ["--transport", "zenoh", "--bench", "crash", "--mode", "client", "--connect",
+               endpoint]  # fmt: skip
 
 
 def start_board(

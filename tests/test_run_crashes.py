@@ -214,10 +214,13 @@ def test_after_a_planner_is_killed_its_lease_expires_and_a_new_run_is_accepted(
     first = spawn(planner_argv(router, "--window", "100"))
     wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
     first.popen.kill()  # kill -9: the planner says nothing more
+    killed = time.monotonic()
     first.popen.wait(10)
     refused_as_busy(run_to_end(planner_argv(router)))  # within the lease: still the dead one's
     k = wait_until_still(state)
-    time.sleep(lease + 0.5)  # the refusal came within the lease: it has expired now
+    # The dead planner's last word came before the kill: its lease is over by kill + lease
+    # (0.5 s for what was in transit); the refusal above came within it.
+    time.sleep(max(0.0, killed + lease + 0.5 - time.monotonic()))
     accepted = run_to_end(planner_argv(router))
     assert accepted.returncode == 0, accepted.stderr
     summary = planned(accepted.stdout)
