@@ -21,7 +21,6 @@ afresh).
 from __future__ import annotations
 
 import argparse
-import math
 import os
 import signal
 import sys
@@ -32,46 +31,16 @@ from typing import Final
 
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, StateFileError, VirtualBoard, read_state
 from piezoviz.errors import UsageError
+from piezoviz.options.numbers import fraction, int_in, non_negative_float, positive_float
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from transports.base import BoardConflictError
 
-
-def number(
-    cast: Callable[[str], float],
-    low: float,
-    high: float = math.inf,
-    *,
-    open_low: bool = False,
-    open_high: bool = True,
-) -> Callable[[str], float]:
-    """An argparse type: a finite number ``cast`` from the text, in [low, high) (or as told)."""
-    left, right = "(" if open_low else "[", ")" if open_high else "]"
-
-    def parse(text: str) -> float:
-        try:
-            value = cast(text)
-        except ValueError:
-            value = math.nan
-        above = value > low if open_low else value >= low
-        below = value < high if open_high else value <= high
-        if not (above and below and math.isfinite(value)):
-            raise argparse.ArgumentTypeError(
-                f"expected a number in {left}{low:g}, {high:g}{right}, not {text!r}"
-            )
-        return value
-
-    return parse
-
-
-_positive = number(float, 0.0, open_low=True)
-_fraction = number(float, 0.0, 1.0)
-_non_negative = number(float, 0.0)
-_actuators = number(int, 1, 64, open_high=False)
+_actuators = int_in(1, 64)
 
 
 def _lease(text: str) -> float:
     """--lease: 0 (off) or at least 0.5 s (a planner renews its lease every 0.25 s)."""
-    value = _non_negative(text)
+    value = non_negative_float(text)
     if 0.0 < value < 0.5:
         raise argparse.ArgumentTypeError(
             f"a lease is 0 (off) or at least 0.5 s (planners renew it every 0.25 s), not {text!r}"
@@ -93,7 +62,7 @@ def add_board_arguments(
     speed.add_argument(
         "--speed",
         nargs=2,
-        type=_positive,
+        type=positive_float,
         metavar=("DEG_PER_S", "MM_PER_S"),
         help="execute in real time at this angular and linear speed",
     )
@@ -104,25 +73,27 @@ def add_board_arguments(
     )
     group.add_argument(
         "--slip",
-        type=_fraction,
+        type=fraction,
         default=0.0,
         metavar="F",
         help="share of every θ and Δs the robot loses (default 0)",
     )
     group.add_argument(
         "--noise",
-        type=_fraction,
+        type=fraction,
         default=0.0,
         metavar="F",
         help="relative Gaussian error per step, below 1 (default 0)",
     )
-    group.add_argument("--seed", type=int, default=None, metavar="N", help="seed of slip/noise")
     group.add_argument(
-        "--amplitude", type=_positive, default=100.0, metavar="V", help="drive amplitude (V)"
+        "--seed", type=int_in(what="an integer seed"), metavar="N", help="seed of slip/noise"
+    )
+    group.add_argument(
+        "--amplitude", type=positive_float, default=100.0, metavar="V", help="drive amplitude (V)"
     )
     group.add_argument(
         "--frequency",
-        type=_positive,
+        type=positive_float,
         default=40_000.0,
         metavar="HZ",
         help="drive frequency (Hz, default 40000)",

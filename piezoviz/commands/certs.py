@@ -20,15 +20,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-
-def _days(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = 0.0
-    if not 0 < value <= 36500:
-        raise argparse.ArgumentTypeError(f"expected a number of days in (0, 36500], not {text!r}")
-    return value
+from piezoviz.options.numbers import float_in
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -57,7 +49,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--days",
-        type=_days,
+        type=float_in(0.0, 36500.0, open_low=True, what="a number of days"),
         default=DEFAULT_DAYS,
         metavar="N",
         help=f"validity of new certificates (default {DEFAULT_DAYS})",

@@ -20,8 +20,8 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from piezoviz.commands.board import number
 from piezoviz.errors import UsageError
+from piezoviz.options.numbers import number
 from piezoviz.options.transport import (
     add_transport_arguments,
     transport_from_args,

@@ -16,15 +16,15 @@ import sys
 from pathlib import Path
 
 from piezoviz.errors import UsageError
-from piezoviz.options.transport import _bench, _node
+from piezoviz.options.transport import bench_name, can_node
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     which = parser.add_mutually_exclusive_group(required=True)
     which.add_argument(
-        "--bench", type=_bench, metavar="NAME", help="the bench whose CAN node to use"
+        "--bench", type=bench_name, metavar="NAME", help="the bench whose CAN node to use"
     )
-    which.add_argument("--can-node", type=_node, metavar="N", help="the CAN node (0..63)")
+    which.add_argument("--can-node", type=can_node, metavar="N", help="the CAN node (0..63)")
     parser.add_argument(
         "-o",
         "--output",

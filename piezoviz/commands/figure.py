@@ -22,16 +22,7 @@ import sys
 from pathlib import Path
 
 from piezoviz.options.curve import add_curve_arguments
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"a positive number, not {text!r}")
-    return value
+from piezoviz.options.numbers import positive_float
 
 
 def _size(text: str) -> tuple[float, float]:
@@ -64,7 +55,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bench", metavar="PREFIX", help="with --from: only this bench (entity prefix)"
     )
-    parser.add_argument("--ring", type=_positive, metavar="R", help="ring radius (curve units)")
+    parser.add_argument(
+        "--ring", type=positive_float, metavar="R", help="ring radius (curve units)"
+    )
     parser.add_argument("--title", help="the figure's title (default: the curve and its inputs)")
     parser.add_argument(
         "--size",
@@ -74,7 +67,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="size in inches (default 8x5; 12x5 for a recorded run)",
     )
     parser.add_argument(
-        "--dpi", type=_positive, default=None, metavar="N", help="PNG resolution (default 100)"
+        "--dpi",
+        type=positive_float,
+        default=None,
+        metavar="N",
+        help="PNG resolution (default 100)",
     )
     add_curve_arguments(parser)
 

@@ -32,6 +32,7 @@ from types import FrameType
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from piezoviz.options.numbers import int_in, positive_seconds
     from piezoviz.options.sinks import add_sink_arguments
     from piezoviz.options.transport import add_transport_arguments
 
@@ -39,10 +40,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # After the transport, as in `piezoviz run`: zenoh keeps --connect, rerun's is --rerun-connect.
     add_sink_arguments(parser)
     parser.add_argument(
-        "--duration", type=float, metavar="S", help="stop after S seconds (default: never)"
+        "--duration",
+        type=positive_seconds,
+        metavar="S",
+        help="stop after S seconds (default: never)",
     )
     parser.add_argument(
-        "--actuators", type=int, default=3, metavar="C", help="robots' c until telemetry says"
+        "--actuators",
+        type=int_in(1, 64),
+        default=3,
+        metavar="C",
+        help="robots' c until telemetry says",
     )
 
 

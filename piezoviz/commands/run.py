@@ -40,9 +40,10 @@ from piezoviz.bench import (
     stream_plan,
 )
 from piezoviz.board import VirtualBoard
-from piezoviz.commands.board import add_board_arguments, board_config_from_args, number
+from piezoviz.commands.board import add_board_arguments, board_config_from_args
 from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_from_args
+from piezoviz.options.numbers import number
 from piezoviz.options.sinks import add_sink_arguments, sink_from_args
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from planner.events import Plan

@@ -14,7 +14,7 @@ import argparse
 import time
 
 from piezoviz.bench import BenchError
-from piezoviz.commands.board import number
+from piezoviz.options.numbers import number
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Stop

@@ -19,12 +19,12 @@ until a file is checked or a transport is built.
 from __future__ import annotations
 
 import argparse
-import math
 import re
 from pathlib import Path
 from typing import Any, Final
 
 from piezoviz.errors import UsageError
+from piezoviz.options.numbers import int_in, number, seconds
 from transports.base import BACKENDS, RoleLike, Transport
 from transports.protocol import bench_name_problem
 
@@ -98,7 +98,7 @@ def _endpoint(text: str) -> str:
     return text
 
 
-def _bench(text: str) -> str:
+def bench_name(text: str) -> str:
     """argparse type: a bench name (letters, digits, '-', '_'; '*' alone for every bench)."""
     problem = bench_name_problem(text)
     if problem is not None:
@@ -106,40 +106,14 @@ def _bench(text: str) -> str:
     return text
 
 
-def _bitrate(text: str) -> int:
-    """argparse type: a CAN bit rate (bit/s, a positive integer)."""
-    try:
-        value = int(text)
-    except ValueError:
-        value = 0
-    if value <= 0:
-        raise argparse.ArgumentTypeError(
-            f"expected a bit rate in bit/s (a positive integer, e.g. 500000), not {text!r}"
-        )
-    return value
+_bitrate = number(int, 1, what="a bit rate in bit/s (e.g. 500000)")
 
 
-def _seconds(text: str) -> float:
-    """argparse type: a finite, non-negative number of seconds."""
-    try:
-        value = float(text)
-    except ValueError:
-        value = math.nan
-    if not (math.isfinite(value) and value >= 0):
-        raise argparse.ArgumentTypeError(f"expected a number of seconds >= 0, not {text!r}")
-    return value
-
-
-def _node(text: str) -> int:
+def can_node(text: str) -> int:
+    """argparse type: a CAN node id, 0..63 (hex 0x.. too)."""
     from transports.canframes import MAX_NODE
 
-    try:
-        node = int(text, 0)
-    except ValueError:
-        node = -1
-    if not 0 <= node <= MAX_NODE:
-        raise argparse.ArgumentTypeError(f"CAN node must be 0..{MAX_NODE}, not {text!r}")
-    return node
+    return int_in(0, MAX_NODE, base=0, what="a CAN node")(text)
 
 
 def _endpoint_flags(parser: argparse.ArgumentParser, name: str) -> list[str]:
@@ -202,7 +176,7 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--can-node",
         metavar="N",
-        type=_node,
+        type=can_node,
         help="node id of the bench in the frame ids (default: derived from --bench)",
     )
     group.add_argument(
@@ -214,7 +188,7 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--can-send-timeout",
         metavar="S",
-        type=_seconds,
+        type=seconds,
         help="retry a frame the bus refuses for S s, then fail (default: 3)",
     )
 
@@ -230,7 +204,7 @@ def add_transport_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bench",
         default=DEFAULT_BENCH,
-        type=_bench,
+        type=bench_name,
         metavar="NAME",
         help=f"bench name: the zenoh key namespace and the CAN node (default: {DEFAULT_BENCH})",
     )

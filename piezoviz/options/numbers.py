@@ -1,0 +1,105 @@
+"""Range-checked numbers for argparse: one place where every numeric option is parsed.
+
+Each factory returns an argparse ``type``: it turns the text into a finite
+``int`` or ``float`` inside a range, or raises ``argparse.ArgumentTypeError``
+with one line that says what was expected (``expected an integer in [1, 64],
+not '0'``).  NaN and infinities are never accepted, nor empty text.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from typing import Final, TypeVar
+
+N = TypeVar("N", int, float)
+
+#: TCP/UDP ports; 0 lets the system choose.
+MAX_PORT: Final = 65535
+
+
+def _bounds(low: float, high: float, open_low: bool, open_high: bool) -> str:
+    """The range as words: ``in [1, 64]``, ``> 0``, ``<= 10``, or '' (any)."""
+    has_low, has_high = math.isfinite(low), math.isfinite(high)
+    if has_low and has_high:
+        left, right = "(" if open_low else "[", ")" if open_high else "]"
+        return f" in {left}{low:g}, {high:g}{right}"
+    if has_low:
+        return f" {'>' if open_low else '>='} {low:g}"
+    if has_high:
+        return f" {'<' if open_high else '<='} {high:g}"
+    return ""
+
+
+def number(
+    cast: Callable[[str], N],
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    open_low: bool = False,
+    open_high: bool = False,
+    what: str | None = None,
+) -> Callable[[str], N]:
+    """An argparse type: a finite number ``cast`` from the text, in [low, high] (or as told).
+
+    ``what`` names the value in the message (default "a number" or "an integer");
+    ``low``/``high`` of ±inf mean no bound on that side.
+    """
+    noun = what or ("an integer" if cast is int else "a number")
+    if low == 0 and open_low and not math.isfinite(high) and what is None:
+        expected = f"expected {'a positive integer' if cast is int else 'a positive number'}"
+    else:
+        expected = f"expected {noun}{_bounds(low, high, open_low, open_high)}"
+
+    def parse(text: str) -> N:
+        try:
+            value = cast(text.strip())
+        except ValueError:
+            value = None
+        if value is not None and (isinstance(value, int) or math.isfinite(value)):
+            above = value > low if open_low else value >= low
+            below = value < high if open_high else value <= high
+            if above and below:
+                return value
+        raise argparse.ArgumentTypeError(f"{expected}, not {text!r}")
+
+    parse.__name__ = noun.split()[-1]  # argparse names the type in some messages
+    return parse
+
+
+def int_in(
+    low: float = -math.inf, high: float = math.inf, *, what: str | None = None, base: int = 10
+) -> Callable[[str], int]:
+    """An integer in [low, high] (``base`` 0 also takes 0x.. and 0o..)."""
+    return number(lambda text: int(text, base), low, high, what=what or "an integer")
+
+
+def float_in(
+    low: float = -math.inf,
+    high: float = math.inf,
+    *,
+    open_low: bool = False,
+    open_high: bool = False,
+    what: str | None = None,
+) -> Callable[[str], float]:
+    """A finite float in the range (closed unless told open)."""
+    return number(float, low, high, open_low=open_low, open_high=open_high, what=what)
+
+
+#: > 0 (a speed, a step, a frequency)
+positive_float: Final = number(float, 0.0, open_low=True)
+#: >= 0
+non_negative_float: Final = number(float, 0.0)
+#: >= 1
+positive_int: Final = number(int, 1, what="an integer")
+#: >= 0
+non_negative_int: Final = number(int, 0, what="an integer")
+#: a share in [0, 1) (slip, relative noise)
+fraction: Final = number(float, 0.0, 1.0, open_high=True)
+#: a number of seconds >= 0
+seconds: Final = number(float, 0.0, what="a number of seconds")
+#: a number of seconds > 0
+positive_seconds: Final = number(float, 0.0, open_low=True, what="a number of seconds")
+#: a TCP port, 0 (any free port) to 65535
+port: Final = number(int, 0, MAX_PORT, what="a port (0: any free port)")
