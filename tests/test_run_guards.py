@@ -169,7 +169,9 @@ def test_two_bench_names_on_one_can_node_second_board_says_set_can_node(
     assert "CAN node 1 (bench rig1) is already served by board 0x" in line
     assert "--can-node" in line
     apart = spawn([*PIEZOVIZ, "board", *wire, "--bench", "rig1", "--can-node", "2"])
-    assert apart.wait_for_line("ready") == "board rig1 ready on can\n"
+    assert (
+        apart.wait_for_line("ready") == f"board rig1 ready on can: remote channel {url}, node 2\n"
+    )
 
 
 @pytest.mark.parametrize(

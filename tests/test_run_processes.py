@@ -189,7 +189,8 @@ def test_router_board_and_planner_as_three_processes(
     router.wait_for_line("router listening")
     client = ["--transport", "zenoh", "--bench", "three", "--mode", "client", "--connect", endpoint]
     board = spawn([*PIEZOVIZ, "board", *client])
-    assert board.wait_for_line("ready") == "board three ready on zenoh\n"
+    ready = f"board three ready on zenoh: client, connecting to {endpoint}\n"
+    assert board.wait_for_line("ready") == ready
     run = run_external([*curve, *client])
     code, out, _ = board.stop()
     assert code == 0

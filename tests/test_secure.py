@@ -138,7 +138,9 @@ def test_planner_board_and_monitor_of_a_bench_run_through_the_secure_router(
     monitor = spawn([*PIEZOVIZ, "monitor", *every, "--save", str(rrd)])
     monitor.wait_for_line("monitoring bench '[*]'")
     board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
-    assert board.wait_for_line("ready") == "board A ready on zenoh\n"
+    config = network.config(board_name("A"))
+    ready = f"board A ready on zenoh: client, config {config}, connecting to {endpoint}\n"
+    assert board.wait_for_line("ready") == ready
     run = run_planner(as_client(network, planner_name("A"), endpoint))
     code, board_out, board_err = board.stop()
     assert code == 0, board_err

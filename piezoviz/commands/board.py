@@ -2,8 +2,9 @@
 
 The board executes the step commands a planner (``piezoviz run --board
 external``) sends on the bench, acknowledges them, publishes telemetry and
-heartbeats, and refuses what it cannot do.  It prints one line when it is ready
-(``board bench1 ready on zenoh``) and a summary when it stops.
+heartbeats, and refuses what it cannot do.  It prints one line when it is ready,
+naming where it listens and connects (``board bench1 ready on zenoh: peer,
+listening on ...``), and a summary when it stops.
 
 One board per bench: before it serves, a board listens for another board of
 its bench (zenoh: a liveliness token of another id; CAN: any board frame on its
@@ -32,7 +33,12 @@ from typing import Final
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, StateFileError, VirtualBoard, read_state
 from piezoviz.errors import UsageError
 from piezoviz.options.numbers import fraction, int_in, non_negative_float, positive_float
-from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from piezoviz.options.transport import (
+    add_transport_arguments,
+    describe_wire,
+    refuse_in_process,
+    transport_from_args,
+)
 from transports.base import BoardConflictError
 
 _actuators = int_in(1, 64)
@@ -219,6 +225,7 @@ def _stop_on_signal(
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_in_process(args, "piezoviz board", "a board alone in a process has no planner")
     config = board_config_from_args(args)
     if args.state_reset and args.state is None:
         raise UsageError("piezoviz board: --state-reset needs --state FILE")
@@ -259,7 +266,8 @@ def run(args: argparse.Namespace) -> int:
         )
         watcher.start()
         try:
-            print(f"board {transport.bench} ready on {transport.name}", flush=True)
+            where = describe_wire(args, transport)
+            print(f"board {transport.bench} ready on {transport.name}: {where}", flush=True)
             board.serve_forever()
         finally:
             board.close_state()

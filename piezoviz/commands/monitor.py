@@ -57,11 +57,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from piezoviz.errors import UsageError
     from piezoviz.options.sinks import open_sink, sink_from_args
-    from piezoviz.options.transport import transport_from_args
+    from piezoviz.options.transport import describe_wire, refuse_in_process, transport_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.monitor import Monitor
     from piezoviz.viz.recorder import live_interval
 
+    refuse_in_process(args, "piezoviz monitor", "no board or planner is in the monitor's")
     spec = sink_from_args(args)
     if not spec:
         raise UsageError("piezoviz monitor: say where to record: --save FILE.rrd (or another sink)")
@@ -93,8 +94,10 @@ def run(args: argparse.Namespace) -> int:
                     interval=live_interval(spec.viewer),
                     on_warning=warn,
                 )
+                where = describe_wire(args, transport)
                 print(
-                    f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop",
+                    f"monitoring bench {args.bench!r} on {args.transport} ({where}); "
+                    "Ctrl-C to stop",
                     flush=True,
                 )
                 try:

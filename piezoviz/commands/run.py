@@ -45,7 +45,11 @@ from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_from_args
 from piezoviz.options.numbers import number
 from piezoviz.options.sinks import add_sink_arguments, sink_from_args
-from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from piezoviz.options.transport import (
+    add_transport_arguments,
+    refuse_in_process,
+    transport_from_args,
+)
 from planner.events import Plan
 from transports.base import Transport
 from transports.fingerprint import plan_fingerprint
@@ -245,6 +249,8 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _run_command(args: argparse.Namespace) -> int:
+    if args.board == "external":
+        refuse_in_process(args, "piezoviz run --board external", "the board is elsewhere")
     if args.closed_loop:
         from piezoviz.commands.closed_loop import run_closed
 

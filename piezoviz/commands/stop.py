@@ -15,7 +15,11 @@ import time
 
 from piezoviz.bench import BenchError
 from piezoviz.options.numbers import number
-from piezoviz.options.transport import add_transport_arguments, transport_from_args
+from piezoviz.options.transport import (
+    add_transport_arguments,
+    refuse_in_process,
+    transport_from_args,
+)
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Stop
 from transports.protocol import NO_RUN, Role, Status
@@ -71,6 +75,7 @@ def stop_board(transport: Transport, timeout: float) -> tuple[Heartbeat, Ack | N
 
 
 def run(args: argparse.Namespace) -> int:
+    refuse_in_process(args, "piezoviz stop", "a board is never in the same process as stop")
     with transport_from_args(args, "planner") as transport:
         heartbeat, ack = stop_board(transport, args.timeout)
     where = "no run" if heartbeat.run == NO_RUN else f"run {heartbeat.run:#010x}"

@@ -19,7 +19,9 @@ until a file is checked or a transport is built.
 from __future__ import annotations
 
 import argparse
+import os
 import re
+import socket
 from pathlib import Path
 from typing import Any, Final
 
@@ -31,6 +33,10 @@ from transports.protocol import bench_name_problem
 DEFAULT_TRANSPORT: Final = "zenoh"
 DEFAULT_BENCH: Final = "bench1"
 DEFAULT_ROUTER_LISTEN: Final = "tcp/127.0.0.1:7447"
+#: Where zenoh peers on one machine meet when no endpoint is given (see :func:`rendezvous`).
+DEFAULT_RENDEZVOUS: Final = DEFAULT_ROUTER_LISTEN
+#: The environment variable that moves the rendezvous (an endpoint, e.g. tcp/127.0.0.1:7500).
+RENDEZVOUS_ENV: Final = "PIEZOVIZ_RENDEZVOUS"
 #: Capture formats of python-can's ``can.Logger``, by file extension.
 CAN_LOG_SUFFIXES: Final = (".log", ".asc", ".blf", ".csv", ".trc", ".txt")
 
@@ -116,12 +122,6 @@ def can_node(text: str) -> int:
     return int_in(0, MAX_NODE, base=0, what="a CAN node")(text)
 
 
-def _endpoint_flags(parser: argparse.ArgumentParser, name: str) -> list[str]:
-    """``--zenoh-NAME`` and, unless another option group owns it, ``--NAME``."""
-    taken = name in [s.lstrip("-") for s in parser._option_string_actions]
-    return [f"--zenoh-{name}"] if taken else [f"--{name}", f"--zenoh-{name}"]
-
-
 def add_zenoh_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
     """The zenoh group (for ``piezoviz router`` without ``--mode``)."""
     group = parser.add_argument_group("zenoh")
@@ -131,23 +131,27 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, router: bool = False
         type=_zenoh_config,
         help="zenoh JSON5 config; multicast scouting stays off unless it enables it",
     )
-    listen_default = DEFAULT_ROUTER_LISTEN if router else "tcp/127.0.0.1:0 for a peer"
-    group.add_argument(
-        *_endpoint_flags(parser, "listen"),
-        dest="zenoh_listen",
-        metavar="ENDPOINT",
-        action="append",
-        type=_endpoint,
-        help=f"listen on ENDPOINT, repeatable (default: {listen_default})",
-    )
-    group.add_argument(
-        *_endpoint_flags(parser, "connect"),
-        dest="zenoh_connect",
-        metavar="ENDPOINT",
-        action="append",
-        type=_endpoint,
-        help="connect to ENDPOINT, repeatable (a client's default: tcp/127.0.0.1:7447)",
-    )
+    listen_default = DEFAULT_ROUTER_LISTEN if router else f"the rendezvous {rendezvous()}"
+    for name, verb in (("listen", "listen on"), ("connect", "connect to")):
+        default = (
+            listen_default if name == "listen" else f"a client's router, {DEFAULT_ROUTER_LISTEN}"
+        )
+        group.add_argument(
+            f"--{name}",
+            dest=f"zenoh_{name}",
+            metavar="ENDPOINT",
+            action="append",
+            type=_endpoint,
+            help=f"{verb} ENDPOINT, repeatable (default: {default})",
+        )
+        # the spelling of earlier versions, kept for scripts that use it
+        group.add_argument(
+            f"--zenoh-{name}",
+            dest=f"zenoh_{name}",
+            action="append",
+            type=_endpoint,
+            help=argparse.SUPPRESS,
+        )
     if not router:
         group.add_argument(
             "--mode",
@@ -217,14 +221,65 @@ def zenoh_config_file(args: argparse.Namespace) -> Path | None:
     return path
 
 
+def rendezvous() -> str:
+    """The endpoint where zenoh peers meet when none is given: ``$PIEZOVIZ_RENDEZVOUS``,
+    else tcp/127.0.0.1:7447 (zenoh's router port, so a ``piezoviz router`` there is the
+    rendezvous too).
+
+    A peer with no endpoint option, no config file, listens there when the port is free
+    (the first process on the machine takes it), connects there always, and listens on a
+    free loopback port of its own; zenoh's gossip (over those links, multicast scouting
+    stays off) then connects every peer to every other, so any of them may exit, the
+    first included: the next to start takes the port again.
+    """
+    text = os.environ.get(RENDEZVOUS_ENV, "").strip()
+    if not text:
+        return DEFAULT_RENDEZVOUS
+    try:
+        return _endpoint(text)
+    except argparse.ArgumentTypeError as exc:
+        raise UsageError(f"piezoviz: ${RENDEZVOUS_ENV}: {exc}") from None
+
+
+def _free_loopback_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        port: int = sock.getsockname()[1]
+        return port
+
+
+def _zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
+    """``args``' listen and connect endpoints, the defaults resolved (once: kept in ``args``).
+
+    No endpoint and no config file: a peer meets the others at the :func:`rendezvous`;
+    a client connects to it.  A peer told only where to connect listens on a free
+    loopback port, chosen here so that the ready line can name it.
+    """
+    listen = list(args.zenoh_listen or ())
+    connect = list(args.zenoh_connect or ())
+    if zenoh_config_file(args) is None and not getattr(args, "zenoh_resolved", False):
+        peer = getattr(args, "zenoh_mode", "peer") == "peer"
+        if not listen and not connect:
+            meet = rendezvous()
+            connect = [meet]
+            if peer:  # the port may be taken (by the first peer): not an error
+                listen = [f"{meet}#exit_on_failure=false"]
+            args.zenoh_rendezvous = meet
+        if peer and not args.zenoh_listen:
+            listen.append(f"tcp/127.0.0.1:{_free_loopback_port()}")
+        args.zenoh_listen, args.zenoh_connect, args.zenoh_resolved = listen, connect, True
+    return listen, connect
+
+
 def transport_options(args: argparse.Namespace) -> dict[str, Any]:
     """The backend keyword arguments that ``args`` selects."""
     name: str = args.transport
     if name == "zenoh":
+        listen, connect = _zenoh_endpoints(args)
         return {
             "config_file": zenoh_config_file(args),
-            "listen": tuple(args.zenoh_listen or ()),
-            "connect": tuple(args.zenoh_connect or ()),
+            "listen": tuple(listen),
+            "connect": tuple(connect),
             "mode": args.zenoh_mode,
         }
     if name == "can":
@@ -242,6 +297,88 @@ def transport_options(args: argparse.Namespace) -> dict[str, Any]:
     return {}
 
 
+def describe_wire(args: argparse.Namespace, transport: Transport) -> str:
+    """Where ``transport`` (opened from ``args``) listens and connects, for a ready line:
+    ``peer, listening on tcp/127.0.0.1:7447 (the rendezvous, unless taken) and
+    tcp/127.0.0.1:40123, connecting to tcp/127.0.0.1:7447 (the rendezvous)``."""
+    if args.transport == "zenoh":
+        import json
+
+        from transports.zenoh import build_config
+
+        options = transport_options(args)
+        config = build_config(
+            options["config_file"],
+            listen=options["listen"],
+            connect=options["connect"],
+            mode=options["mode"],
+        )
+        meet = getattr(args, "zenoh_rendezvous", None)
+
+        def shown(endpoints: str, note: str) -> str:
+            names = [e.split("#")[0] for e in json.loads(endpoints) or ()]
+            names = [f"{e} ({note})" if e == meet else e for e in names]
+            return " and ".join(names) or "nothing"
+
+        parts = [json.loads(config.get_json("mode"))]
+        if options["config_file"] is not None:
+            parts.append(f"config {options['config_file']}")
+        if parts[0] != "client":
+            listen = shown(config.get_json("listen/endpoints"), "the rendezvous, unless taken")
+            parts.append(f"listening on {listen}")
+        parts.append(
+            f"connecting to {shown(config.get_json('connect/endpoints'), 'the rendezvous')}"
+        )
+        return ", ".join(parts)
+    if args.transport == "can":
+        from transports.can import bus_config
+
+        bus = bus_config(args.can_interface, args.can_channel, args.can_bitrate)
+        node = getattr(transport, "node", None)
+        return f"{bus['interface']} channel {bus['channel']}, node {node}"
+    return "in this process only"
+
+
+def refuse_in_process(args: argparse.Namespace, command: str, why: str) -> None:
+    """Refuse ``--transport loopback`` where nothing else can be in this process (``why``)."""
+    if args.transport == "loopback":
+        raise UsageError(
+            f"{command}: --transport loopback reaches only this process ({why}): "
+            "use --transport zenoh or can"
+        )
+
+
+#: option -> the Namespace attribute it sets, by the transport it belongs to
+_BACKEND_OPTIONS: Final = {
+    "zenoh": {"--listen": "zenoh_listen", "--connect": "zenoh_connect"},
+    "can": {
+        "--can-interface": "can_interface",
+        "--can-channel": "can_channel",
+        "--can-bitrate": "can_bitrate",
+        "--can-node": "can_node",
+        "--can-log": "can_log",
+        "--can-send-timeout": "can_send_timeout",
+    },
+}
+
+
+def check_transport_options(args: argparse.Namespace) -> None:
+    """Refuse options that the chosen transport would ignore (``--connect`` on CAN, ...),
+    and a listening client."""
+    chosen: str = args.transport
+    for backend, options in _BACKEND_OPTIONS.items():
+        given = [f for f, dest in options.items() if getattr(args, dest, None) not in (None, [])]
+        if backend != chosen and given:
+            raise UsageError(
+                f"piezoviz: {given[0]} is a {backend} option and this is --transport {chosen}"
+            )
+    if chosen == "zenoh" and getattr(args, "zenoh_mode", "peer") == "client" and args.zenoh_listen:
+        raise UsageError(
+            "piezoviz: a zenoh client (--mode client) only connects: drop --listen, "
+            "or be a peer (--mode peer)"
+        )
+
+
 def transport_from_args(
     args: argparse.Namespace, role: RoleLike, bench: str | None = None
 ) -> Transport:
@@ -251,6 +388,7 @@ def transport_from_args(
     """
     from transports.base import EndpointError, backend_class
 
+    check_transport_options(args)
     cls = backend_class(args.transport)
     try:
         return cls(bench or args.bench, role, **transport_options(args))
