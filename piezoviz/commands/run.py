@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import signal
-import socket
 import sys
 import threading
 from collections.abc import Callable, Iterator
@@ -44,21 +43,17 @@ from piezoviz.commands.board import add_board_arguments, board_config_from_args
 from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_from_args
 from piezoviz.options.numbers import number
-from piezoviz.options.sinks import add_sink_arguments, sink_from_args
+from piezoviz.options.sinks import add_sink_arguments, recording_from_args, sink_from_args
 from piezoviz.options.transport import (
     add_transport_arguments,
     refuse_in_process,
     transport_from_args,
 )
+from piezoviz.ports import free_port
 from planner.events import Plan
 from transports.base import Transport
 from transports.fingerprint import plan_fingerprint
 from transports.messages import Message, Sync
-
-#: Called with the parsed arguments and the plan; returns an observer of the
-#: board's messages (or None).  The place where logging (rerun) attaches.
-ObserverFactory = Callable[[argparse.Namespace, Plan], Callable[[Message], None] | None]
-OBSERVER_FACTORIES: list[ObserverFactory] = []
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -131,14 +126,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_sink_arguments(parser)  # after the transport: zenoh keeps --connect
 
 
-def free_port() -> int:
-    """A free TCP port on 127.0.0.1 (for a zenoh listener)."""
-    with socket.socket() as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
 @contextmanager
 def internal_pair(args: argparse.Namespace) -> Iterator[tuple[Transport, Transport]]:
     """A (planner, board) pair of transports of ``args``' kind, both in this process.
@@ -162,23 +149,6 @@ def internal_pair(args: argparse.Namespace) -> Iterator[tuple[Transport, Transpo
         yield planner, board
 
 
-def _observer(
-    args: argparse.Namespace, plan: Plan, *extra: Callable[[Message], None] | None
-) -> Callable[[Message], None] | None:
-    factories = (factory(args, plan) for factory in OBSERVER_FACTORIES)
-    observers = [o for o in (*extra, *factories) if o is not None]
-    if not observers:
-        return None
-    if len(observers) == 1:
-        return observers[0]
-
-    def fan_out(msg: Message) -> None:
-        for observer in observers:
-            observer(msg)
-
-    return fan_out
-
-
 def _note(text: str) -> None:
     print(f"piezoviz run: {text}", file=sys.stderr, flush=True)
 
@@ -191,10 +161,9 @@ def run_plan(
     recording: Callable[[Message], None] | None = None,
     on_resend: Callable[[int, int], None] | None = None,
 ) -> RunResult:
-    """Stream ``plan`` on ``transport`` with ``args``' flow control and observers
-    (``recording``, and those of :data:`OBSERVER_FACTORIES`); ``on_resend`` hears
-    which steps are sent again."""
-    observer = _observer(args, plan, recording)
+    """Stream ``plan`` on ``transport`` with ``args``' flow control; ``recording`` hears
+    every message, ``on_resend`` which steps are sent again."""
+    observer = recording
     options = {
         "resume": resume,
         "fingerprint": resume.plan if resume is not None else None,
@@ -264,7 +233,7 @@ def _run_command(args: argparse.Namespace) -> int:
             if sink_from_args(args):  # rerun is imported only when a sink is asked for
                 from piezoviz.viz.runlog import record_result, run_recording
 
-                recording = stack.enter_context(run_recording(args, plan))
+                recording = stack.enter_context(run_recording(recording_from_args(args), plan))
                 # The planner's resends go into the recording, also of a failed run.
                 try:
                     on_resend = recording.record_resent if recording is not None else None

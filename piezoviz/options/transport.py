@@ -21,12 +21,12 @@ from __future__ import annotations
 import argparse
 import os
 import re
-import socket
 from pathlib import Path
 from typing import Any, Final
 
 from piezoviz.errors import UsageError
 from piezoviz.options.numbers import int_in, number, seconds
+from piezoviz.ports import free_port
 from transports.base import BACKENDS, RoleLike, Transport
 from transports.protocol import bench_name_problem
 
@@ -131,11 +131,13 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, router: bool = False
         type=_zenoh_config,
         help="zenoh JSON5 config; multicast scouting stays off unless it enables it",
     )
-    listen_default = DEFAULT_ROUTER_LISTEN if router else f"the rendezvous {rendezvous()}"
+    meet = f"the rendezvous {DEFAULT_RENDEZVOUS} (${RENDEZVOUS_ENV})"
+    defaults = {
+        "listen": DEFAULT_ROUTER_LISTEN if router else f"{meet} unless taken, and a free port",
+        "connect": "nothing" if router else meet,
+    }
     for name, verb in (("listen", "listen on"), ("connect", "connect to")):
-        default = (
-            listen_default if name == "listen" else f"a client's router, {DEFAULT_ROUTER_LISTEN}"
-        )
+        default = defaults[name]
         group.add_argument(
             f"--{name}",
             dest=f"zenoh_{name}",
@@ -241,13 +243,6 @@ def rendezvous() -> str:
         raise UsageError(f"piezoviz: ${RENDEZVOUS_ENV}: {exc}") from None
 
 
-def _free_loopback_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
-        sock.bind(("127.0.0.1", 0))
-        port: int = sock.getsockname()[1]
-        return port
-
-
 def _zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
     """``args``' listen and connect endpoints, the defaults resolved (once: kept in ``args``).
 
@@ -266,7 +261,7 @@ def _zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
                 listen = [f"{meet}#exit_on_failure=false"]
             args.zenoh_rendezvous = meet
         if peer and not args.zenoh_listen:
-            listen.append(f"tcp/127.0.0.1:{_free_loopback_port()}")
+            listen.append(f"tcp/127.0.0.1:{free_port()}")
         args.zenoh_listen, args.zenoh_connect, args.zenoh_resolved = listen, connect, True
     return listen, connect
 
