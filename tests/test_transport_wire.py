@@ -459,13 +459,26 @@ def test_options_build_each_transport(channel: str) -> None:
         assert planner.bench == "bench1"
 
 
-def test_the_sinks_may_own_connect() -> None:
-    parser = argparse.ArgumentParser()
-    parser.add_argument("--connect", dest="rerun_connect")
-    add_transport_arguments(parser)
-    args = parser.parse_args(["--connect", "rerun+http://x", "--zenoh-connect", "tcp/127.0.0.1:1"])
-    assert args.rerun_connect == "rerun+http://x"
-    assert args.zenoh_connect == ["tcp/127.0.0.1:1"]
+def test_zenoh_owns_listen_and_connect_whatever_else_the_command_has() -> None:
+    from piezoviz.options.sinks import add_sink_arguments
+
+    for sinks_first in (False, True):
+        parser = argparse.ArgumentParser()
+        if sinks_first:
+            add_sink_arguments(parser)
+        add_transport_arguments(parser)
+        if not sinks_first:
+            add_sink_arguments(parser)
+        args = parser.parse_args(
+            ["--connect", "tcp/127.0.0.1:1", "--listen", "tcp/127.0.0.1:2", "--rerun-connect"]
+        )
+        assert args.zenoh_connect == ["tcp/127.0.0.1:1"]
+        assert args.zenoh_listen == ["tcp/127.0.0.1:2"]
+        assert args.rerun_connect is not None
+        # the spellings of earlier versions still work, hidden from --help
+        old = parser.parse_args(["--zenoh-connect", "tcp/127.0.0.1:3"])
+        assert old.zenoh_connect == ["tcp/127.0.0.1:3"]
+        assert "--zenoh-connect" not in parser.format_help()
 
 
 @pytest.mark.parametrize(

@@ -36,23 +36,27 @@ def test_no_sink_is_an_empty_spec_unless_a_default_file_is_given() -> None:
     assert not _parse()
     assert _parse(default_save="piezo-demo.rrd").save == Path("piezo-demo.rrd")
     # Any sink asked for replaces the default file.
-    spec = _parse("--connect", default_save="piezo-demo.rrd")
+    spec = _parse("--rerun-connect", default_save="piezo-demo.rrd")
     assert spec.save is None
     assert spec.connect == sinks.DEFAULT_CONNECT
 
 
 def test_connect_takes_a_port_or_a_proxy_url() -> None:
-    assert _parse("--connect", "9999").connect == "rerun+http://127.0.0.1:9999/proxy"
+    assert _parse("--rerun-connect", "9999").connect == "rerun+http://127.0.0.1:9999/proxy"
     url = "rerun+http://127.0.0.1:1234/proxy"
-    assert _parse("--connect", url).connect == url
+    assert _parse("--rerun-connect", url).connect == url
     with pytest.raises(UsageError, match="bad viewer URL"):
-        _parse("--connect", "http://example.com/")
+        _parse("--rerun-connect", "http://example.com/")
 
 
-def test_rerun_connect_is_the_spelling_when_zenoh_took_connect() -> None:
+def test_rerun_connect_is_the_spelling_whatever_the_order_of_the_groups() -> None:
     url = "rerun+http://127.0.0.1:1234/proxy"
     assert _parse("--rerun-connect", url, zenoh_first=True).connect == url
     assert _parse("--rerun-connect", url).connect == url
+    # --connect is zenoh's, in either order: never the viewer's
+    endpoint = "tcp/127.0.0.1:1"
+    for zenoh_first in (False, True):
+        assert not _parse("--connect", endpoint, zenoh_first=zenoh_first)
 
 
 def test_save_must_be_an_rrd_in_an_existing_directory(tmp_path: Path) -> None:

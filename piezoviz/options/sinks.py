@@ -2,8 +2,7 @@
 
 ``--save FILE.rrd`` (a recording file), ``--spawn`` (start a native viewer),
 ``--rerun-connect [URL]`` (a running viewer, ``rerun+http://127.0.0.1:9876/proxy``
-by default; also ``--connect`` where no zenoh group owns it — the bench
-commands add the transport first, so there zenoh's ``--connect`` wins),
+by default; ``--connect`` is always zenoh's),
 ``--serve-web`` (rerun's web viewer, served by the ``rerun`` CLI bound to
 127.0.0.1, never to every interface).  Several may be combined: the
 recording goes to all of them.  :func:`sink_from_args` turns them into a
@@ -14,9 +13,12 @@ recording goes to all of them.  :func:`sink_from_args` turns them into a
 from __future__ import annotations
 
 import argparse
+import socket
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from piezoviz.errors import UsageError
+from piezoviz.options.numbers import port
 from piezoviz.ports import LOOPBACK
 from piezoviz.viz.sinks import DEFAULT_CONNECT, SinkSpec, check_display
 
@@ -45,16 +47,6 @@ def _grpc_url(text: str) -> str:
     return text
 
 
-def _port(text: str) -> int:
-    try:
-        port = int(text)
-    except ValueError:
-        port = -1
-    if not 0 <= port <= 65535:
-        raise argparse.ArgumentTypeError(f"a port is 0..65535 (0: any free port), not {text!r}")
-    return port
-
-
 def add_sink_arguments(parser: argparse.ArgumentParser, *, default_save: str | None = None) -> None:
     """Add the rerun sink options; ``default_save`` is the file used when none is given."""
     group = parser.add_argument_group("rerun sinks (where the recording goes)")
@@ -63,11 +55,8 @@ def add_sink_arguments(parser: argparse.ArgumentParser, *, default_save: str | N
         "--save", type=_rrd_path, metavar="FILE.rrd", help=f"write a recording file{hint}"
     )
     group.add_argument("--spawn", action="store_true", help="start a native rerun viewer")
-    # --connect is the zenoh option's too: whichever group comes first gets the short
-    # spelling, and --rerun-connect always works.
-    taken = "--connect" in parser._option_string_actions
     group.add_argument(
-        *(["--rerun-connect"] if taken else ["--connect", "--rerun-connect"]),
+        "--rerun-connect",
         nargs="?",
         const=DEFAULT_CONNECT,
         type=_grpc_url,
@@ -81,11 +70,11 @@ def add_sink_arguments(parser: argparse.ArgumentParser, *, default_save: str | N
         help="serve rerun's web viewer on 127.0.0.1 and print its address",
     )
     group.add_argument(
-        "--web-port", type=_port, default=0, metavar="PORT", help="web viewer port (0: free)"
+        "--web-port", type=port, default=0, metavar="PORT", help="web viewer port (0: free)"
     )
     group.add_argument(
         "--grpc-port",
-        type=_port,
+        type=port,
         default=0,
         metavar="PORT",
         help="gRPC port of the web viewer's server (0: free)",
@@ -108,7 +97,24 @@ def sink_from_args(args: argparse.Namespace, *, default_save: str | None = None)
         spec = SinkSpec(save=Path(fallback), web_port=args.web_port, grpc_port=args.grpc_port)
     if spec.spawn:
         check_display()
+    if spec.serve_web:
+        for flag, number in (("--web-port", spec.web_port), ("--grpc-port", spec.grpc_port)):
+            _check_free(flag, number)
     return spec
+
+
+def _check_free(flag: str, number: int) -> None:
+    """Refuse a port given for the web viewer that something on 127.0.0.1 already holds."""
+    if number == 0:
+        return
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((LOOPBACK, number))
+        except OSError as exc:
+            raise UsageError(
+                f"piezoviz: {flag} {number}: {LOOPBACK}:{number} is taken "
+                f"({exc.strerror or exc}): give another port, or 0 for a free one"
+            ) from None
 
 
 def recording_from_args(args: argparse.Namespace) -> RecordingSettings:
