@@ -19,7 +19,11 @@ from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", type=Path, metavar="FILE.rrd", help="the recording to export")
+    from piezoviz.options.sinks import recording_file
+
+    parser.add_argument(
+        "recording", type=recording_file, metavar="FILE.rrd", help="the recording to export"
+    )
     parser.add_argument(
         "--format",
         choices=("csv", "parquet", "mcap"),

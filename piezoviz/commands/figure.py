@@ -112,9 +112,11 @@ def run(args: argparse.Namespace) -> int:
         )
         return 0
     from piezoviz.viz.export import read_events
+    from piezoviz.viz.review import check_recording
 
     size = args.size or RUN_SIZE_IN
-    check_raster(args.output, size, dpi)
+    check_raster(args.output, size, dpi)  # before the file is read: refused at once
+    check_recording(args.recording)
     recording = read_events(args.recording)
     runs = [r for r in recording.runs if args.bench is None or r.bench == args.bench]
     if not runs:

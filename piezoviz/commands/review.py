@@ -13,13 +13,19 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", type=Path, metavar="FILE.rrd", help="the recording to review")
+    from piezoviz.options.sinks import recording_file
+
     parser.add_argument(
-        "--compare", type=Path, metavar="OTHER.rrd", help="a second recording to compare with"
+        "recording", type=recording_file, metavar="FILE.rrd", help="the recording to review"
+    )
+    parser.add_argument(
+        "--compare",
+        type=recording_file,
+        metavar="OTHER.rrd",
+        help="a second recording to compare with",
     )
     parser.add_argument(
         "--format", choices=("table", "json"), default="table", help="output format"

@@ -122,6 +122,16 @@ def can_node(text: str) -> int:
     return int_in(0, MAX_NODE, base=0, what="a CAN node")(text)
 
 
+def can_interface(text: str) -> str:
+    """argparse type: a python-can interface name it knows (virtual, socketcan, remote, ...)."""
+    from can.interfaces import VALID_INTERFACES
+
+    if text not in VALID_INTERFACES:
+        known = ", ".join(sorted(VALID_INTERFACES))
+        raise argparse.ArgumentTypeError(f"python-can has no interface {text!r}; it has {known}")
+    return text
+
+
 def add_zenoh_arguments(parser: argparse.ArgumentParser, *, router: bool = False) -> None:
     """The zenoh group (for ``piezoviz router`` without ``--mode``)."""
     group = parser.add_argument_group("zenoh")
@@ -170,6 +180,7 @@ def add_can_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument(
         "--can-interface",
         metavar="NAME",
+        type=can_interface,
         help="python-can interface (virtual, socketcan, remote, ...); default: python-can's "
         "config (CAN_INTERFACE, ~/.canrc) or else virtual",
     )
