@@ -13,9 +13,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from piezoviz.errors import UsageError
+from piezoviz.options.files import file_name
 from piezoviz.options.transport import bench_name, can_node
 
 
@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        type=Path,
+        type=file_name,
         metavar="FILE",
         help="write the DBC to FILE (default: standard output)",
     )

@@ -15,11 +15,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from piezoviz.options.sinks import recording_file
+    from piezoviz.options.files import file_name, recording_file
 
     parser.add_argument(
         "recording", type=recording_file, metavar="FILE.rrd", help="the recording to export"
@@ -30,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output format (default: from -o's suffix, else parquet)",
     )
     parser.add_argument(
-        "-o", "--output", type=Path, metavar="OUT", help="output file (default: FILE.<format>)"
+        "-o", "--output", type=file_name, metavar="OUT", help="output file (default: FILE.<format>)"
     )
 
 

@@ -19,9 +19,9 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from piezoviz.options.curve import add_curve_arguments
+from piezoviz.options.files import file_name
 from piezoviz.options.numbers import positive_float
 
 
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        type=Path,
+        type=file_name,
         action="append",
         required=True,
         metavar="OUT",
@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--from",
         dest="recording",
-        type=Path,
+        type=file_name,
         metavar="FILE.rrd",
         help="draw the runs of this recording (planned beside measured) instead of a plan",
     )

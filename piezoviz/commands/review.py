@@ -16,7 +16,7 @@ import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from piezoviz.options.sinks import recording_file
+    from piezoviz.options.files import recording_file
 
     parser.add_argument(
         "recording", type=recording_file, metavar="FILE.rrd", help="the recording to review"

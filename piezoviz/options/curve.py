@@ -14,6 +14,7 @@ import re
 from collections.abc import Generator
 
 from piezoviz.errors import UsageError
+from piezoviz.options.numbers import positive_float
 from planner import (
     Curve,
     ExplicitCurve,
@@ -104,7 +105,9 @@ def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("ccw", "cw"),
         help="travel sense on --implicit (default: chosen by --direction)",
     )
-    path.add_argument("--laps", type=float, default=1.0, help="laps of a closed --implicit curve")
+    path.add_argument(
+        "--laps", type=positive_float, default=1.0, help="laps of a closed --implicit curve"
+    )
     robot = parser.add_argument_group("robot")
     robot.add_argument(
         "--alpha",

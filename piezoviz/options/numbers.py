@@ -9,9 +9,11 @@ not '0'``).  NaN and infinities are never accepted, nor empty text.
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 from collections.abc import Callable
-from typing import Final, TypeVar
+from dataclasses import dataclass
+from typing import Final, Generic, TypeVar
 
 N = TypeVar("N", int, float)
 
@@ -32,6 +34,49 @@ def _bounds(low: float, high: float, open_low: bool, open_high: bool) -> str:
     return ""
 
 
+@dataclass(frozen=True)
+class Number(Generic[N]):
+    """An argparse type: a finite number ``cast`` from the text, in [low, high] (or as told).
+
+    ``what`` names the value in the message (default "a number" or "an integer");
+    ``low``/``high`` of ±inf mean no bound on that side.  Its fields say the range,
+    so that tests and help can read it.
+    """
+
+    cast: Callable[[str], N]
+    low: float = -math.inf
+    high: float = math.inf
+    open_low: bool = False
+    open_high: bool = False
+    what: str | None = None
+
+    def accepts(self, value: float) -> bool:
+        """Whether ``value`` is inside the range (and finite)."""
+        if not (isinstance(value, int) or math.isfinite(value)):
+            return False
+        above = value > self.low if self.open_low else value >= self.low
+        below = value < self.high if self.open_high else value <= self.high
+        return above and below
+
+    @property
+    def expected(self) -> str:
+        """``expected an integer in [1, 64]``."""
+        integer = self.cast is int or self.what == "an integer"
+        if self.low == 0 and self.open_low and not math.isfinite(self.high) and not self.what:
+            return f"expected {'a positive integer' if integer else 'a positive number'}"
+        noun = self.what or ("an integer" if integer else "a number")
+        return f"expected {noun}{_bounds(self.low, self.high, self.open_low, self.open_high)}"
+
+    def __call__(self, text: str) -> N:
+        try:
+            value = self.cast(text.strip())
+        except ValueError:
+            value = None
+        if value is None or not self.accepts(value):
+            raise argparse.ArgumentTypeError(f"{self.expected}, not {text!r}")
+        return value
+
+
 def number(
     cast: Callable[[str], N],
     low: float = -math.inf,
@@ -40,39 +85,17 @@ def number(
     open_low: bool = False,
     open_high: bool = False,
     what: str | None = None,
-) -> Callable[[str], N]:
-    """An argparse type: a finite number ``cast`` from the text, in [low, high] (or as told).
-
-    ``what`` names the value in the message (default "a number" or "an integer");
-    ``low``/``high`` of ±inf mean no bound on that side.
-    """
-    noun = what or ("an integer" if cast is int else "a number")
-    if low == 0 and open_low and not math.isfinite(high) and what is None:
-        expected = f"expected {'a positive integer' if cast is int else 'a positive number'}"
-    else:
-        expected = f"expected {noun}{_bounds(low, high, open_low, open_high)}"
-
-    def parse(text: str) -> N:
-        try:
-            value = cast(text.strip())
-        except ValueError:
-            value = None
-        if value is not None and (isinstance(value, int) or math.isfinite(value)):
-            above = value > low if open_low else value >= low
-            below = value < high if open_high else value <= high
-            if above and below:
-                return value
-        raise argparse.ArgumentTypeError(f"{expected}, not {text!r}")
-
-    parse.__name__ = noun.split()[-1]  # argparse names the type in some messages
-    return parse
+) -> Number[N]:
+    """A :class:`Number` type (see there)."""
+    return Number(cast, low, high, open_low, open_high, what)
 
 
 def int_in(
     low: float = -math.inf, high: float = math.inf, *, what: str | None = None, base: int = 10
-) -> Callable[[str], int]:
+) -> Number[int]:
     """An integer in [low, high] (``base`` 0 also takes 0x.. and 0o..)."""
-    return number(lambda text: int(text, base), low, high, what=what or "an integer")
+    cast: Callable[[str], int] = int if base == 10 else functools.partial(int, base=base)
+    return number(cast, low, high, what=what or "an integer")
 
 
 def float_in(
@@ -82,7 +105,7 @@ def float_in(
     open_low: bool = False,
     open_high: bool = False,
     what: str | None = None,
-) -> Callable[[str], float]:
+) -> Number[float]:
     """A finite float in the range (closed unless told open)."""
     return number(float, low, high, open_low=open_low, open_high=open_high, what=what)
 

@@ -35,18 +35,6 @@ def _rrd_path(text: str) -> Path:
     return path
 
 
-def recording_file(text: str) -> Path:
-    """argparse type: a recording to read (a file; ``.rrd`` or not, its content decides)."""
-    path = Path(text)
-    if not text:
-        raise argparse.ArgumentTypeError("expected a recording file (.rrd), not ''")
-    if path.is_dir():
-        raise argparse.ArgumentTypeError(f"{text} is a directory, not a recording (.rrd)")
-    if not path.is_file():
-        raise argparse.ArgumentTypeError(f"no such recording: {text}")
-    return path
-
-
 def _grpc_url(text: str) -> str:
     if text.isdigit():
         return f"rerun+http://{LOOPBACK}:{text}/proxy"

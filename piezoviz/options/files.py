@@ -1,0 +1,25 @@
+"""File arguments, checked while parsing: a name that is there (or may be written)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+
+def file_name(text: str) -> Path:
+    """argparse type: a file or directory name, not empty (``''`` would mean ``.``)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a file name, not {text!r}")
+    return Path(text)
+
+
+def recording_file(text: str) -> Path:
+    """argparse type: a recording to read (a file; its content says whether it is one)."""
+    if not text.strip():
+        raise argparse.ArgumentTypeError(f"expected a recording file (.rrd), not {text!r}")
+    found = Path(text)
+    if found.is_dir():
+        raise argparse.ArgumentTypeError(f"{text} is a directory, not a recording (.rrd)")
+    if not found.is_file():
+        raise argparse.ArgumentTypeError(f"no such recording: {text}")
+    return found
