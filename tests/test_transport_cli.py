@@ -9,6 +9,8 @@ command as a real ``python -m piezoviz`` process.
 
 from __future__ import annotations
 
+import argparse
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -27,11 +29,11 @@ CASES: dict[str, tuple[list[str], str, tuple[str, ...]]] = {
         "not a valid zenoh JSON5",
         COMMANDS,
     ),
-    "listen-no-protocol": (["--zenoh-listen", "127.0.0.1:7447"], "bad zenoh endpoint", COMMANDS),
-    "listen-port-too-big": (["--zenoh-listen", "tcp/127.0.0.1:99999"], "port 0..65535", COMMANDS),
-    "connect-no-port": (["--zenoh-connect", "tcp/localhost"], "needs HOST:PORT", COMMANDS),
-    "connect-unknown-protocol": (["--zenoh-connect", "http/127.0.0.1:80"], "protocol of", COMMANDS),
-    "connect-empty-address": (["--zenoh-connect", "tcp/"], "bad zenoh endpoint", COMMANDS),
+    "listen-no-protocol": (["--listen", "127.0.0.1:7447"], "bad zenoh endpoint", COMMANDS),
+    "listen-port-too-big": (["--listen", "tcp/127.0.0.1:99999"], "port 0..65535", COMMANDS),
+    "connect-no-port": (["--connect", "tcp/localhost"], "needs HOST:PORT", COMMANDS),
+    "connect-unknown-protocol": (["--connect", "http/127.0.0.1:80"], "protocol of", COMMANDS),
+    "connect-empty-address": (["--connect", "tcp/"], "bad zenoh endpoint", COMMANDS),
     "can-log-suffix": (
         ["--can-log", "{tmp}/run.xyz"],
         "capture format",
@@ -93,3 +95,63 @@ def test_a_bad_endpoint_fails_a_real_process_with_one_line(command: str, tmp_pat
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert "needs HOST:PORT" in done.stderr
+
+
+# -- the default rendezvous ----------------------------------------------------------
+def _endpoints(*argv: str) -> argparse.Namespace:
+    from piezoviz.options.transport import add_transport_arguments, transport_options
+
+    parser = argparse.ArgumentParser()
+    add_transport_arguments(parser)
+    args = parser.parse_args(list(argv))
+    transport_options(args)
+    return args
+
+
+def test_with_no_endpoint_a_peer_meets_the_others_at_the_rendezvous(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.delenv("PIEZOVIZ_RENDEZVOUS", raising=False)
+    args = _endpoints()
+    assert args.zenoh_connect == ["tcp/127.0.0.1:7447"]
+    meet, own = args.zenoh_listen
+    assert meet == "tcp/127.0.0.1:7447#exit_on_failure=false"  # the first peer takes it
+    assert re.fullmatch(r"tcp/127\.0\.0\.1:\d+", own)
+    assert own != "tcp/127.0.0.1:0"  # a port the ready line can name
+    assert _endpoints("--mode", "client").zenoh_connect == ["tcp/127.0.0.1:7447"]
+    assert _endpoints("--mode", "client").zenoh_listen == []
+    monkeypatch.setenv("PIEZOVIZ_RENDEZVOUS", "tcp/127.0.0.1:7500")
+    assert _endpoints().zenoh_connect == ["tcp/127.0.0.1:7500"]
+
+
+def test_an_endpoint_given_replaces_the_rendezvous(tmp_path: Path) -> None:
+    args = _endpoints("--connect", "tcp/127.0.0.1:9000")
+    assert args.zenoh_connect == ["tcp/127.0.0.1:9000"]
+    (own,) = args.zenoh_listen
+    assert own.startswith("tcp/127.0.0.1:")
+    assert own != "tcp/127.0.0.1:9000"
+    args = _endpoints("--listen", "tcp/127.0.0.1:9001")
+    assert (args.zenoh_listen, args.zenoh_connect) == (["tcp/127.0.0.1:9001"], [])
+    config = tmp_path / "z.json5"
+    config.write_text("{ mode: 'peer' }")
+    from piezoviz.options.transport import transport_options
+
+    options = transport_options(_endpoints("--zenoh-config", str(config)))
+    assert (options["listen"], options["connect"]) == ((), ())  # the file says
+
+
+def test_the_endpoints_are_resolved_once() -> None:
+    args = _endpoints()
+    first = list(args.zenoh_listen)
+    from piezoviz.options.transport import transport_options
+
+    assert list(transport_options(args)["listen"]) == first
+
+
+def test_a_bad_rendezvous_variable_is_one_line(
+    monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]
+) -> None:
+    monkeypatch.setenv("PIEZOVIZ_RENDEZVOUS", "localhost:7447")
+    assert main(["stop", "--timeout", "0.1"]) == 2
+    (line,) = capsys.readouterr().err.strip().splitlines()
+    assert line.startswith("piezoviz: $PIEZOVIZ_RENDEZVOUS: bad zenoh endpoint 'localhost:7447'")

@@ -1,0 +1,121 @@
+"""Processes on one machine find each other with no endpoint option (the default rendezvous).
+
+Each test moves the rendezvous to a free port ($PIEZOVIZ_RENDEZVOUS) so that it
+meets no other test's processes; what it checks is what the default
+tcp/127.0.0.1:7447 does.  Boards of two benches share it; the process that holds
+its port may die (kill -9) and the others still reach each other, and a new
+process takes the port again.
+"""
+
+from __future__ import annotations
+
+import re
+import subprocess
+from collections.abc import Callable
+from pathlib import Path
+
+import pytest
+from process_helpers import PIEZOVIZ, Proc, check_exactly_once, run_external, spawn
+
+from piezoviz.ports import free_port
+
+__all__ = ["spawn"]  # a fixture
+
+TABLE1_EVENTS = 19
+
+
+@pytest.fixture
+def meet(monkeypatch: pytest.MonkeyPatch) -> str:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    monkeypatch.setenv("PIEZOVIZ_RENDEZVOUS", endpoint)
+    return endpoint
+
+
+def _ready(board: Proc, bench: str, meet: str) -> str:
+    line = board.wait_for_line("ready")
+    own = r"tcp/127\.0\.0\.1:\d+"
+    pattern = (
+        rf"board {bench} ready on zenoh: peer, listening on {re.escape(meet)} "
+        rf"\(the rendezvous, unless taken\) and ({own}), connecting to {re.escape(meet)} "
+        r"\(the rendezvous\)\n"
+    )
+    found = re.fullmatch(pattern, line)
+    assert found is not None, line
+    assert found.group(1) != meet
+    return found.group(1)
+
+
+def _stop(bench: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [*PIEZOVIZ, "stop", "--bench", bench, "--timeout", "10"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+
+
+def test_a_board_and_a_planner_meet_with_no_endpoint_options(
+    meet: str, spawn: Callable[[list[str]], Proc]
+) -> None:
+    board = spawn([*PIEZOVIZ, "board"])
+    _ready(board, "bench1", meet)
+    run = run_external([])
+    stopped = _stop("bench1")
+    assert stopped.returncode == 0, stopped.stderr
+    assert stopped.stdout.startswith("bench bench1 stopped: board 0x")
+    code, out, _ = board.stop()
+    assert code == 0
+    check_exactly_once(run, out, TABLE1_EVENTS)
+
+
+def test_two_benches_share_the_rendezvous_and_outlive_the_process_that_held_it(
+    meet: str, spawn: Callable[[list[str]], Proc]
+) -> None:
+    first = spawn([*PIEZOVIZ, "board", "--bench", "one"])  # takes the rendezvous's port
+    _ready(first, "one", meet)
+    second = spawn([*PIEZOVIZ, "board", "--bench", "two"])
+    _ready(second, "two", meet)
+    for bench in ("one", "two"):
+        done = run_external(["--bench", bench])
+        assert done.returncode == 0, done.stderr
+        assert f"{TABLE1_EVENTS}/{TABLE1_EVENTS} events acknowledged" in done.stdout
+    # Another board for a bench already served is refused, naming the one that serves it.
+    again = subprocess.run(
+        [*PIEZOVIZ, "board", "--bench", "two"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        check=False,
+    )
+    assert again.returncode == 2
+    assert "bench two is already served by board 0x" in again.stderr
+    first.popen.kill()  # kill -9 the holder of the port
+    first.finish()
+    done = run_external(["--bench", "two"])  # takes the port now, or reaches `two` through it
+    assert done.returncode == 0, done.stderr
+    back = spawn([*PIEZOVIZ, "board", "--bench", "one"])
+    _ready(back, "one", meet)
+    for bench in ("one", "two"):
+        done = run_external(["--bench", bench])
+        assert done.returncode == 0, done.stderr
+    for board in (second, back):
+        code, _, _ = board.stop()
+        assert code == 0
+
+
+def test_a_monitor_of_every_bench_hears_both_with_no_endpoint_options(
+    meet: str, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    rrd = f"{tmp_path}/all.rrd"
+    monitor = spawn([*PIEZOVIZ, "monitor", "--bench", "*", "--save", rrd])
+    line = monitor.wait_for_line("monitoring bench", timeout=60)
+    assert f"connecting to {meet} (the rendezvous)" in line
+    boards = [spawn([*PIEZOVIZ, "board", "--bench", bench]) for bench in ("m1", "m2")]
+    for board, bench in zip(boards, ("m1", "m2"), strict=True):
+        _ready(board, bench, meet)
+        done = run_external(["--bench", bench])
+        assert done.returncode == 0, done.stderr
+    code, out, err = monitor.stop(timeout=60)
+    assert code == 0, err
+    assert "from 2 bench(es): m1, m2" in out
