@@ -11,6 +11,10 @@ import pytest
 
 os.environ.setdefault("CI", "1")  # rerun: no analytics
 os.environ.setdefault("RERUN_STRICT", "0")
+if "PIEZOVIZ_RENDEZVOUS" not in os.environ:  # processes with no endpoint meet this run's only
+    from piezoviz.ports import free_port
+
+    os.environ["PIEZOVIZ_RENDEZVOUS"] = f"tcp/127.0.0.1:{free_port()}"
 
 
 @pytest.fixture(autouse=True)

@@ -26,7 +26,7 @@ from viz_helpers import (
 )
 
 from piezoviz.bench import stream_plan
-from piezoviz.options.sinks import add_sink_arguments, recording_from_args
+from piezoviz.options.sinks import recording_from_args
 from piezoviz.ports import free_port, wait_for_port
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
@@ -216,8 +216,6 @@ def _run_parser() -> argparse.ArgumentParser:
 
     parser = argparse.ArgumentParser()
     run_command.add_arguments(parser)
-    if "--save" not in parser._option_string_actions:
-        add_sink_arguments(parser)
     return parser
 
 
@@ -248,22 +246,12 @@ def test_a_run_wrapped_in_run_recording_is_recorded(tmp_path: Path) -> None:
 
 
 def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
-    if "--save" not in _run_parser_without_sinks()._option_string_actions:
-        pytest.skip("piezoviz run has no --save yet: it needs add_sink_arguments + run_recording")
     path = tmp_path / "run.rrd"
     done = piezoviz("run", "--curve", "x**2", "--x0", "-2", "--x-end", "2", "--save", str(path))
     assert done.returncode == 0, done.stderr
     out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
     assert (out["events"], out["acked"]) == (len(table1_plan()), len(table1_plan()))
     assert out["blueprint"] is True
-
-
-def _run_parser_without_sinks() -> argparse.ArgumentParser:
-    from piezoviz.commands import run as run_command
-
-    parser = argparse.ArgumentParser()
-    run_command.add_arguments(parser)
-    return parser
 
 
 def test_a_monitor_started_mid_run_records_the_rest(tmp_path: Path) -> None:

@@ -225,7 +225,6 @@ def _stop_on_signal(
 
 
 def run(args: argparse.Namespace) -> int:
-    refuse_in_process(args, "piezoviz board", "a board alone in a process has no planner")
     config = board_config_from_args(args)
     if args.state_reset and args.state is None:
         raise UsageError("piezoviz board: --state-reset needs --state FILE")
@@ -234,6 +233,7 @@ def run(args: argparse.Namespace) -> int:
             read_state(args.state, reset=args.state_reset)
         except StateFileError as exc:
             raise UsageError(f"piezoviz board: {exc}") from None
+    refuse_in_process(args, "piezoviz board", "a board alone in a process has no planner")
     with transport_from_args(args, "board") as transport:
         try:
             board = VirtualBoard(
