@@ -188,6 +188,10 @@ IMPOSSIBLE = [
     (["stop", "--transport", "loopback"], "loopback reaches only this process"),
     (["monitor", "--transport", "loopback", "--save", "m.rrd"], "loopback reaches only"),
     (["run", "--transport", "loopback", "--board", "external"], "loopback reaches only"),
+    (
+        ["run", "--closed-loop", "--transport", "loopback", "--board", "external"],
+        "loopback reaches",
+    ),
     (["conformance", "--transport", "loopback"], "loopback transport has no board"),
     (["board", "--transport", "can", "--connect", "tcp/127.0.0.1:1"], "--connect is a zenoh"),
     (["run", "--transport", "can", "--listen", "tcp/127.0.0.1:1"], "--listen is a zenoh"),

@@ -217,15 +217,21 @@ def run(args: argparse.Namespace) -> int:
         signal.signal(signal.SIGTERM, previous)
 
 
-def _run_command(args: argparse.Namespace) -> int:
+def _refuse_external_loopback(args: argparse.Namespace) -> None:
     if args.board == "external":
         refuse_in_process(args, "piezoviz run --board external", "the board is elsewhere")
-    if args.closed_loop:
-        from piezoviz.commands.closed_loop import run_closed
 
+
+def _run_command(args: argparse.Namespace) -> int:
+    if args.closed_loop:
+        from piezoviz.commands.closed_loop import closed_loop_from_args, run_closed
+
+        closed_loop_from_args(args)  # its own refusals (--resume, --max-error) first
+        _refuse_external_loopback(args)
         return run_closed(args)
     if args.resume and args.board == "internal":
         raise UsageError("piezoviz run: --resume continues on an external board (--board external)")
+    _refuse_external_loopback(args)
     plan = plan_from_args(args)
     try:
         with ExitStack() as stack:
