@@ -89,6 +89,10 @@ def test_the_library_imports_nothing_of_the_command_line() -> None:
     assert violations("piezoviz", is_cli) == []
 
 
+def test_the_examples_use_the_library_not_the_command_line() -> None:
+    assert violations("examples", is_cli) == []
+
+
 def test_transports_import_nothing_of_piezoviz() -> None:
     assert violations("transports", lambda t: top(t) == "piezoviz") == []
 
@@ -194,3 +198,13 @@ def test_a_machine_path_is_found(line: str) -> None:
 )
 def test_what_is_not_a_machine_path_is_left_alone(line: str) -> None:
     assert machine_paths(line) == []
+
+
+def test_no_test_module_imports_another_test_module() -> None:
+    """Shared test code lives in ``tests/*_helpers.py``, never in a ``test_*.py`` file."""
+    found = []
+    for path in sorted((ROOT / "tests").glob("*.py")):
+        for line, target in imports(path.read_text(encoding="utf-8"), path.stem):
+            if top(target).startswith("test_"):
+                found.append(f"tests/{path.name}:{line} imports {target}")
+    assert found == []

@@ -31,7 +31,7 @@ from types import FrameType
 from typing import Final
 
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, StateFileError, VirtualBoard, read_state
-from piezoviz.errors import UsageError
+from piezoviz.errors import PiezovizError, UsageError
 from piezoviz.options.numbers import fraction, int_in, non_negative_float, positive_float
 from piezoviz.options.transport import (
     add_transport_arguments,
@@ -269,6 +269,10 @@ def run(args: argparse.Namespace) -> int:
             where = describe_wire(args, transport)
             print(f"board {transport.bench} ready on {transport.name}: {where}", flush=True)
             board.serve_forever()
+            if board.fault is not None:
+                raise PiezovizError(
+                    f"{board.fault}; the board stopped in fault after step {board.last_seq}"
+                )
         finally:
             board.close_state()
             summary()
