@@ -119,3 +119,17 @@ def test_a_monitor_of_every_bench_hears_both_with_no_endpoint_options(
     code, out, err = monitor.stop(timeout=60)
     assert code == 0, err
     assert "from 2 bench(es): m1, m2" in out
+
+
+def test_a_router_with_no_options_is_the_rendezvous(
+    meet: str, spawn: Callable[[list[str]], Proc]
+) -> None:
+    router = spawn([*PIEZOVIZ, "router"])
+    assert router.wait_for_line("router listening").startswith(f"router listening on {meet} ")
+    board = spawn([*PIEZOVIZ, "board", "--bench", "via"])
+    _ready(board, "via", meet)  # its own listen there fails (the router has it): not an error
+    for mode in ("peer", "client"):
+        done = run_external(["--bench", "via", "--mode", mode])
+        assert done.returncode == 0, done.stderr
+    code, _, _ = board.stop()
+    assert code == 0

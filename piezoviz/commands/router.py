@@ -1,8 +1,10 @@
 """Run a zenoh router (zenoh-python in router mode) for benches of several processes or machines.
 
-It listens on ``tcp/127.0.0.1:7447`` unless told otherwise, with multicast
-scouting off, prints one line (``router listening on ENDPOINT ...``) when it is
-ready and runs until SIGINT or SIGTERM.  A ``--zenoh-config`` that names its
+It listens on the default rendezvous (``tcp/127.0.0.1:7447``, or
+``$PIEZOVIZ_RENDEZVOUS``) unless told otherwise, so that boards and planners
+started with no endpoint find it, with multicast scouting off; it prints one
+line (``router listening on ENDPOINT ...``) when it is ready and runs until
+SIGINT or SIGTERM.  A ``--zenoh-config`` that names its
 listeners (``examples/secure/router.json5``: mutual TLS and access control)
 is listened on as it says; ``--log-denials`` prints what its access control
 refuses.  Any ``zenohd`` can take its place:
@@ -20,7 +22,7 @@ import time
 from pathlib import Path
 from types import FrameType
 
-from piezoviz.options.transport import DEFAULT_ROUTER_LISTEN, add_zenoh_arguments, zenoh_config_file
+from piezoviz.options.transport import add_zenoh_arguments, rendezvous, zenoh_config_file
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -53,7 +55,7 @@ def run(args: argparse.Namespace) -> int:
     from transports.zenoh import build_config, open_session
 
     path = zenoh_config_file(args)
-    listen = args.zenoh_listen or ([] if _file_listens(path) else [DEFAULT_ROUTER_LISTEN])
+    listen = args.zenoh_listen or ([] if _file_listens(path) else [rendezvous()])
     config = build_config(path, listen=listen, connect=args.zenoh_connect or (), mode="router")
     listen = json.loads(config.get_json("listen/endpoints"))
     # A plain flag, not an Event: Event.set() in a signal handler can deadlock on

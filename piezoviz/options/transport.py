@@ -123,11 +123,11 @@ def can_node(text: str) -> int:
 
 
 def can_interface(text: str) -> str:
-    """argparse type: a python-can interface name it knows (virtual, socketcan, remote, ...)."""
-    from can.interfaces import VALID_INTERFACES
+    """argparse type: an interface python-can has (virtual, socketcan, remote, a plugin...)."""
+    from can.interfaces import BACKENDS  # its registry, entry-point plugins included
 
-    if text not in VALID_INTERFACES:
-        known = ", ".join(sorted(VALID_INTERFACES))
+    if text not in BACKENDS:
+        known = ", ".join(sorted(BACKENDS))
         raise argparse.ArgumentTypeError(f"python-can has no interface {text!r}; it has {known}")
     return text
 
@@ -143,7 +143,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, router: bool = False
     )
     meet = f"the rendezvous {DEFAULT_RENDEZVOUS} (${RENDEZVOUS_ENV})"
     defaults = {
-        "listen": DEFAULT_ROUTER_LISTEN if router else f"{meet} unless taken, and a free port",
+        "listen": meet if router else f"{meet} unless taken, and a free port",
         "connect": "nothing" if router else meet,
     }
     for name, verb in (("listen", "listen on"), ("connect", "connect to")):
@@ -356,7 +356,11 @@ def refuse_in_process(args: argparse.Namespace, command: str, why: str) -> None:
 
 #: option -> the Namespace attribute it sets, by the transport it belongs to
 _BACKEND_OPTIONS: Final = {
-    "zenoh": {"--listen": "zenoh_listen", "--connect": "zenoh_connect"},
+    "zenoh": {
+        "--listen": "zenoh_listen",
+        "--connect": "zenoh_connect",
+        "--zenoh-config": "zenoh_config",
+    },
     "can": {
         "--can-interface": "can_interface",
         "--can-channel": "can_channel",
