@@ -24,6 +24,7 @@ from piezoviz.errors import UsageError
 from piezoviz.options.numbers import number
 from piezoviz.options.transport import (
     add_transport_arguments,
+    describe_wire,
     transport_from_args,
     transport_options,
 )
@@ -161,6 +162,7 @@ def run(args: argparse.Namespace) -> int:
     checks = len(set(args.only)) if args.only else len(CHECKS)
     print(describe_motion(settings, args.bench, checks), flush=True)
     with _planner(args) as (transport, garbage):
+        print(f"over {args.transport}: {describe_wire(args, transport)}", flush=True)
         if args.transport == "zenoh":  # a silent CAN board may still be there
             _wait_for_a_board(transport, args.bench, settings.reply_s)
         outcomes = run_checks(
