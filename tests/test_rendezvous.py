@@ -133,3 +133,22 @@ def test_a_router_with_no_options_is_the_rendezvous(
         assert done.returncode == 0, done.stderr
     code, _, _ = board.stop()
     assert code == 0
+
+
+def test_conformance_finds_the_board_with_no_endpoint_options(
+    meet: str, spawn: Callable[[list[str]], Proc]
+) -> None:
+    board = spawn([*PIEZOVIZ, "board", "--bench", "kit"])
+    _ready(board, "kit", meet)
+    done = subprocess.run(
+        [*PIEZOVIZ, "conformance", "--bench", "kit"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=False,
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    lines = done.stdout.splitlines()
+    assert lines[1].startswith("over zenoh: peer, listening on ")
+    assert lines[1].endswith(f"connecting to {meet} (the rendezvous)")
+    assert re.fullmatch(r"\d+/\d+ checks passed", lines[-1])
