@@ -152,3 +152,21 @@ def test_conformance_finds_the_board_with_no_endpoint_options(
     assert lines[1].startswith("over zenoh: peer, listening on ")
     assert lines[1].endswith(f"connecting to {meet} (the rendezvous)")
     assert re.fullmatch(r"\d+/\d+ checks passed", lines[-1])
+
+
+def test_an_internal_run_never_reaches_a_board_at_the_rendezvous(
+    meet: str, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """`run` (its board in-process) on bench1 while a `piezoviz board` serves bench1 on the
+    rendezvous: only the internal board moves; the other one hears nothing of it."""
+    board = spawn([*PIEZOVIZ, "board"])
+    _ready(board, "bench1", meet)
+    done = subprocess.run(
+        [*PIEZOVIZ, "run"], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"{TABLE1_EVENTS}/{TABLE1_EVENTS} events acknowledged" in done.stdout
+    code, out, _ = board.stop()
+    assert code == 0
+    assert "executed" not in out  # no run reached it
+    assert "bench time 0.000 s, 0 acks" in out
