@@ -471,7 +471,7 @@ def raw_remote_frames(n: int) -> Callable[[], float]:
     return measure
 
 
-def main() -> None:
+def main() -> None:  # noqa: PLR0915  a benchmark: its measurements in the order it prints them
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=200_000, help="steps of the throughput runs")
     parser.add_argument("--quick", action="store_true", help="smaller runs (a smoke test)")

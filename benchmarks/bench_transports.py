@@ -378,7 +378,7 @@ def best(runs: list[tuple[float, float, float]], rate_at: int) -> tuple[float, f
     )
 
 
-def main() -> None:
+def main() -> None:  # noqa: PLR0915  a benchmark: its measurements in the order it prints them
     reps = 3
     print(f"zenoh: raw and through the transport interleaved, best of {reps}; 64-byte payloads")
     print(f"(transport: steps in batches of {BATCH}, a cumulative ack per batch)")

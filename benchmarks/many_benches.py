@@ -61,7 +61,7 @@ def bench_ds(ds: float, k: int) -> float:
     return ds * (1 + k / 10)
 
 
-def main() -> int:
+def main() -> int:  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it measures them
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--benches", type=int, default=8)
     parser.add_argument(

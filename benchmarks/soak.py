@@ -158,7 +158,7 @@ def wires(transport: str, tmp: Path, started: list[Proc]) -> tuple[list[str], li
     return can, can, can
 
 
-def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, object]:
+def soak(transport: str, ds: float, monitor: bool, timeout: float) -> dict[str, object]:  # noqa: PLR0912  a benchmark: its steps in the order it measures them
     n = len(plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=ds))
     tmp = Path(tempfile.mkdtemp(prefix="piezoviz-soak-"))
     state = tmp / "board.state"

@@ -557,7 +557,7 @@ class _Streamer:
             self.last_resync = now
 
     # -- receiving -------------------------------------------------------------------
-    def dispatch(self, msg: Message, now: float) -> None:
+    def dispatch(self, msg: Message, now: float) -> None:  # noqa: PLR0912  one branch per message kind of the bench protocol
         """Take one message from the board."""
         r = self.result
         if isinstance(msg, RunInfo):  # a planner's announcement (for monitors): not the board
@@ -698,7 +698,7 @@ class _Streamer:
         self.linger(linger)
         return r
 
-    def loop(self) -> None:
+    def loop(self) -> None:  # noqa: PLR0912, PLR0915  send, wait, resend and stop of go-back-N in one loop
         """Stream until every step is acknowledged (or raise :class:`BenchError`)."""
         transport, r = self.transport, self.result
         send, recv, steps = transport.send, transport.recv, self.steps

@@ -467,7 +467,7 @@ class _Loop:
             self.note(f"no ack for {self.ack_timeout:g} s: resending from step {first}")
             self.send_from(first)
 
-    def dispatch(self, msg: Message, now: float) -> None:
+    def dispatch(self, msg: Message, now: float) -> None:  # noqa: PLR0912  one branch per message kind of the bench protocol
         r = self.result
         if isinstance(msg, Ack | Telemetry | Reject | Heartbeat) and msg.board:
             if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:

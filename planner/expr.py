@@ -121,7 +121,7 @@ class Expression:
         self._parts: list[tuple[ast.AST, Any, list[ast.expr]]] | None = None
         self._check_constants()
 
-    def _check(self, node: ast.AST, depth: int) -> None:
+    def _check(self, node: ast.AST, depth: int) -> None:  # noqa: PLR0912  an AST whitelist: one branch per node kind, each refusal its own message
         if depth > MAX_DEPTH:
             raise PlanError(f"the curve expression {self.text!r} is nested too deeply")
         allowed = ", ".join(self.variables) or "no variables"

@@ -564,7 +564,7 @@ class FrameDecoder:
         self.rejected += 1
         return None
 
-    def _consume(self, stream: _Stream, name: str, v: dict[str, Any], out: list[Message]) -> None:
+    def _consume(self, stream: _Stream, name: str, v: dict[str, Any], out: list[Message]) -> None:  # noqa: PLR0912, PLR0915  one branch per DBC frame kind, in the protocol's order
         if name == "STOP":
             out.append(Stop(int(v["run"])))
             return

@@ -434,7 +434,7 @@ _SERIES_SCHEMA: Final = {
 }
 
 
-def _mcap_run(run: RunEvents, context: Any) -> dict[str, int]:
+def _mcap_run(run: RunEvents, context: Any) -> dict[str, int]:  # noqa: PLR0915  one statement per Foxglove channel and message of a run
     import foxglove
     from foxglove.channels import LogChannel, SceneUpdateChannel
 
