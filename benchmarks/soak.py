@@ -161,7 +161,7 @@ def wires(transport: str, tmp: Path, started: list[Proc]) -> tuple[list[str], li
     return can, can, can
 
 
-def soak(
+def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it measures them
     transport: str, ds: float, monitor: bool, timeout: float, window: int | None = None
 ) -> dict[str, object]:
     n = len(plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=ds))

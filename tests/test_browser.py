@@ -312,7 +312,9 @@ def _bench_x(centres: np.ndarray, px: float) -> float:
     return float((px - px0) / scale)
 
 
-def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_path: Path) -> None:
+def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two looks, each polled until drawn
+    chromium: Path, tmp_path: Path
+) -> None:
     """A paced run watched by `piezoviz monitor --serve-web` in headless Chromium: at two
     moments the robot drawn is within a few steps of the newest measured point the viewer
     draws and never ahead of the board's reported pose, and the two screenshots differ

@@ -227,7 +227,7 @@ class CanTransport(Transport):
 
     name = "can"
 
-    def __init__(
+    def __init__(  # noqa: PLR0915  the bus, its node, its capture and its reader, opened in order
         self,
         bench: str,
         role: RoleLike,
@@ -537,7 +537,7 @@ class CanTransport(Transport):
             self._queue_message(item)
         self.rejected += self._decoder.rejected - before
 
-    def claim_bench(self, board_id: int, wait_s: float) -> None:
+    def claim_bench(self, board_id: int, wait_s: float) -> None:  # noqa: PLR0912  one branch per frame a claiming board may hear
         """Make this board the one of its node, or refuse naming the one that is.
 
         For ``wait_s`` s the board announces itself with ``starting`` heartbeats

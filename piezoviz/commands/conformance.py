@@ -20,10 +20,11 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from typing import Any
 
-from piezoviz.commands.board import number
 from piezoviz.errors import UsageError
+from piezoviz.options.numbers import number
 from piezoviz.options.transport import (
     add_transport_arguments,
+    describe_wire,
     transport_from_args,
     transport_options,
 )
@@ -163,6 +164,7 @@ def run(args: argparse.Namespace) -> int:
     print(describe_motion(settings, args.bench, checks), flush=True)
     # SIGTERM as Ctrl-C: the check in progress stops the board, the command exits 130.
     with on_signals(), _planner(args) as (transport, garbage):
+        print(f"over {args.transport}: {describe_wire(args, transport)}", flush=True)
         if args.transport == "zenoh":  # a silent CAN board may still be there
             _wait_for_a_board(transport, args.bench, settings.reply_s)
         outcomes = run_checks(

@@ -15,18 +15,21 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("recording", type=Path, metavar="FILE.rrd", help="the recording to export")
+    from piezoviz.options.files import file_name, recording_file
+
+    parser.add_argument(
+        "recording", type=recording_file, metavar="FILE.rrd", help="the recording to export"
+    )
     parser.add_argument(
         "--format",
         choices=("csv", "parquet", "mcap"),
         help="output format (default: from -o's suffix, else parquet)",
     )
     parser.add_argument(
-        "-o", "--output", type=Path, metavar="OUT", help="output file (default: FILE.<format>)"
+        "-o", "--output", type=file_name, metavar="OUT", help="output file (default: FILE.<format>)"
     )
 
 

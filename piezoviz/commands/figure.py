@@ -19,19 +19,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from piezoviz.options.curve import add_curve_arguments
-
-
-def _positive(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        value = -1.0
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"a positive number, not {text!r}")
-    return value
+from piezoviz.options.files import file_name
+from piezoviz.options.numbers import positive_float
 
 
 def _size(text: str) -> tuple[float, float]:
@@ -48,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        type=Path,
+        type=file_name,
         action="append",
         required=True,
         metavar="OUT",
@@ -57,14 +48,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--from",
         dest="recording",
-        type=Path,
+        type=file_name,
         metavar="FILE.rrd",
         help="draw the runs of this recording (planned beside measured) instead of a plan",
     )
     parser.add_argument(
         "--bench", metavar="PREFIX", help="with --from: only this bench (entity prefix)"
     )
-    parser.add_argument("--ring", type=_positive, metavar="R", help="ring radius (curve units)")
+    parser.add_argument(
+        "--ring", type=positive_float, metavar="R", help="ring radius (curve units)"
+    )
     parser.add_argument("--title", help="the figure's title (default: the curve and its inputs)")
     parser.add_argument(
         "--size",
@@ -74,7 +67,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="size in inches (default 8x5; 12x5 for a recorded run)",
     )
     parser.add_argument(
-        "--dpi", type=_positive, default=None, metavar="N", help="PNG resolution (default 100)"
+        "--dpi",
+        type=positive_float,
+        default=None,
+        metavar="N",
+        help="PNG resolution (default 100)",
     )
     add_curve_arguments(parser)
 
@@ -115,9 +112,11 @@ def run(args: argparse.Namespace) -> int:
         )
         return 0
     from piezoviz.viz.export import read_events
+    from piezoviz.viz.review import check_recording
 
     size = args.size or RUN_SIZE_IN
-    check_raster(args.output, size, dpi)
+    check_raster(args.output, size, dpi)  # before the file is read: refused at once
+    check_recording(args.recording)
     recording = read_events(args.recording)
     runs = [r for r in recording.runs if args.bench is None or r.bench == args.bench]
     if not runs:

@@ -33,6 +33,7 @@ from piezoviz.signals import on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    from piezoviz.options.numbers import int_in, positive_seconds
     from piezoviz.options.sinks import add_sink_arguments
     from piezoviz.options.transport import add_transport_arguments
 
@@ -40,22 +41,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     # After the transport, as in `piezoviz run`: zenoh keeps --connect, rerun's is --rerun-connect.
     add_sink_arguments(parser)
     parser.add_argument(
-        "--duration", type=float, metavar="S", help="stop after S seconds (default: never)"
+        "--duration",
+        type=positive_seconds,
+        metavar="S",
+        help="stop after S seconds (default: never)",
     )
     parser.add_argument(
-        "--actuators", type=int, default=3, metavar="C", help="robots' c until telemetry says"
+        "--actuators",
+        type=int_in(1, 64),
+        default=3,
+        metavar="C",
+        help="robots' c until telemetry says",
     )
 
 
 def run(args: argparse.Namespace) -> int:
     from piezoviz.errors import UsageError
     from piezoviz.options.sinks import sink_from_args
-    from piezoviz.options.transport import transport_from_args
+    from piezoviz.options.transport import describe_wire, refuse_in_process, transport_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.monitor import Monitor
     from piezoviz.viz.recorder import live_interval
     from piezoviz.viz.sinks import open_sink
 
+    refuse_in_process(args, "piezoviz monitor", "no board or planner is in the monitor's")
     spec = sink_from_args(args)
     if not spec:
         raise UsageError("piezoviz monitor: say where to record: --save FILE.rrd (or another sink)")
@@ -85,8 +94,10 @@ def run(args: argparse.Namespace) -> int:
                     interval=live_interval(spec.viewer),
                     on_warning=warn,
                 )
+                where = describe_wire(args, transport)
                 print(
-                    f"monitoring bench {args.bench!r} on {args.transport}; Ctrl-C to stop",
+                    f"monitoring bench {args.bench!r} on {args.transport} ({where}); "
+                    "Ctrl-C to stop",
                     flush=True,
                 )
                 try:

@@ -34,11 +34,17 @@ from piezoviz.bench import (
     stream_plan,
 )
 from piezoviz.board import VirtualBoard
-from piezoviz.commands.board import add_board_arguments, board_config_from_args, number
+from piezoviz.commands.board import add_board_arguments, board_config_from_args
 from piezoviz.errors import UsageError
 from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args, plan_from_args
+from piezoviz.options.numbers import number
 from piezoviz.options.sinks import add_sink_arguments, recording_from_args, sink_from_args
-from piezoviz.options.transport import add_transport_arguments, transport_from_args, wire_from_args
+from piezoviz.options.transport import (
+    add_transport_arguments,
+    refuse_in_process,
+    transport_from_args,
+    wire_from_args,
+)
 from piezoviz.ports import free_port
 from piezoviz.signals import on_signals
 from piezoviz.wiring import internal_pair as wire_pair
@@ -186,13 +192,21 @@ def run(args: argparse.Namespace) -> int:
         return _run_command(args)
 
 
+def _refuse_external_loopback(args: argparse.Namespace) -> None:
+    if args.board == "external":
+        refuse_in_process(args, "piezoviz run --board external", "the board is elsewhere")
+
+
 def _run_command(args: argparse.Namespace) -> int:
     if args.closed_loop:
-        from piezoviz.commands.closed_loop import run_closed
+        from piezoviz.commands.closed_loop import closed_loop_from_args, run_closed
 
+        closed_loop_from_args(args)  # its own refusals (--resume, --max-error) first
+        _refuse_external_loopback(args)
         return run_closed(args)
     if args.resume and args.board == "internal":
         raise UsageError("piezoviz run: --resume continues on an external board (--board external)")
+    _refuse_external_loopback(args)
     try:
         with ExitStack() as stack:
             if sink_from_args(args):  # rerun is imported only when a sink is asked for

@@ -15,6 +15,7 @@ from collections.abc import Generator, Sequence
 from typing import TypedDict
 
 from piezoviz.errors import UsageError
+from piezoviz.options.numbers import positive_float
 from planner import (
     Curve,
     ExplicitCurve,
@@ -125,7 +126,9 @@ def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
         choices=("ccw", "cw"),
         help="travel sense on --implicit (default: chosen by --direction)",
     )
-    path.add_argument("--laps", type=float, default=1.0, help="laps of a closed --implicit curve")
+    path.add_argument(
+        "--laps", type=positive_float, default=1.0, help="laps of a closed --implicit curve"
+    )
     robot = parser.add_argument_group("robot")
     robot.add_argument(
         "--alpha",
