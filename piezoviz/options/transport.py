@@ -237,7 +237,9 @@ def zenoh_config_file(args: argparse.Namespace) -> Path | None:
 
 
 def wire_from_args(args: argparse.Namespace) -> Wire:
-    """The wire the transport options describe (typed: see :mod:`piezoviz.wiring`)."""
+    """The wire the transport options describe (typed: see :mod:`piezoviz.wiring`);
+    options of another transport are refused (:func:`check_transport_options`)."""
+    check_transport_options(args)
     if args.transport == "zenoh":
         return ZenohWire(
             tuple(args.zenoh_listen or ()),
