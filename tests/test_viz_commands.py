@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import signal
 import subprocess
@@ -26,6 +27,7 @@ from viz_helpers import (
 )
 
 from piezoviz.bench import stream_plan
+from piezoviz.errors import UsageError
 from piezoviz.options.sinks import add_sink_arguments, free_port, wait_for_port
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
@@ -194,11 +196,27 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
 
 
+def _wait_until_recorded(path: Path, prefix: str, steps: int, timeout: float = 30.0) -> None:
+    """Until the recording at ``path`` (still being written) holds ``steps`` steps of
+    ``prefix`` and their acks: what a monitor's live batches have flushed to the file."""
+    deadline = time.monotonic() + timeout
+    seen: dict[str, int] = {}
+    while time.monotonic() < deadline:
+        with contextlib.suppress(UsageError):  # no header written yet
+            for bench in read_recording(path).benches:
+                if bench.prefix == prefix:
+                    seen = {k: bench.total()[k] for k in ("events", "acked")}
+            if seen == {"events": steps, "acked": steps}:
+                return
+        time.sleep(0.05)
+    raise AssertionError(f"{path.name} held {seen or 'nothing'} of {prefix} after {timeout} s")
+
+
 def test_a_killed_monitor_leaves_a_reviewable_recording(tmp_path: Path) -> None:
     path = tmp_path / "killed.rrd"
     with monitored_router(path) as (client, monitor):
         _demo(client, "benchK", "fig4", tmp_path)
-        time.sleep(1.5)  # the monitor flushes every 0.5 s
+        _wait_until_recorded(path, "benches/benchK", len(fig4_plan()))
         monitor.send_signal(signal.SIGKILL)
         monitor.wait(timeout=10)
     done = piezoviz("review", str(path), "--format", "json")
