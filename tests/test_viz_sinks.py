@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import subprocess
 from pathlib import Path
 
 import pytest
+from viz_helpers import ENV, PIEZOVIZ
 
 from piezoviz.errors import UsageError
 from piezoviz.options import sinks
@@ -75,3 +77,26 @@ def test_the_spec_says_where_the_recording_goes(tmp_path: Path) -> None:
     assert "x.rrd" in spec.describe()
     assert "web viewer" in spec.describe()
     assert SinkSpec().describe() == "nowhere"
+
+
+@pytest.mark.parametrize(("given", "taken"), [(None, "0"), ("250", "250")])
+def test_a_monitor_has_reruns_allocator_return_freed_memory_at_once(
+    tmp_path: Path, given: str | None, taken: str
+) -> None:
+    """mimalloc (rerun's allocator) prints the options it took with MIMALLOC_VERBOSE=1:
+    the monitor sets the purge delay to 0 unless the environment already sets one."""
+    env = {k: v for k, v in ENV.items() if k != sinks.PURGE_DELAY_ENV}
+    env["MIMALLOC_VERBOSE"] = "1"
+    if given is not None:
+        env[sinks.PURGE_DELAY_ENV] = given
+    listen = ["--zenoh-listen", f"tcp/127.0.0.1:{sinks.free_port()}"]
+    done = subprocess.run(
+        [*PIEZOVIZ, "monitor", "--save", str(tmp_path / "m.rrd"), "--duration", "0.2", *listen],
+        check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"option 'purge_delay': {taken} " in done.stderr

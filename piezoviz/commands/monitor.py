@@ -47,6 +47,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from piezoviz.options.sinks import return_freed_memory_at_once
+
+    return_freed_memory_at_once()  # before rerun is imported
     from piezoviz.errors import UsageError
     from piezoviz.options.sinks import open_sink, sink_from_args
     from piezoviz.options.transport import transport_from_args

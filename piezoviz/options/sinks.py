@@ -338,6 +338,26 @@ def viewer_there(url: str, instead: str | None) -> bool:
     return False
 
 
+#: mimalloc's delay (ms) before the pages freed are returned to the OS; rerun's native code
+#: allocates with mimalloc, which reads this when rerun is imported.
+PURGE_DELAY_ENV: Final = "MIMALLOC_PURGE_DELAY"
+
+
+def return_freed_memory_at_once() -> None:
+    """Have rerun's allocator return freed pages to the OS at once rather than after its
+    default delay (1 s in rerun 0.41's mimalloc 3.1), unless the environment already sets
+    one: call before rerun is imported.
+
+    A long-running recorder frees every batch's arrow buffers and encodings as fast as it
+    makes them; with the delay, a working set of freed pages stays resident.  Measured on
+    the 1 M-step soak (``benchmarks/soak.py --window 512``, ~110-125 k steps/s): the
+    monitor at 213-223 MB at 98 % of the run rather than 243-256 MB.  The cost is in
+    logging speed: ``benchmarks/bench_viz.py --only recorded`` (one process) logged
+    200-468 k steps/s against 377-613 k with the delay, in alternating runs.
+    """
+    os.environ.setdefault(PURGE_DELAY_ENV, "0")
+
+
 def warn(text: str) -> None:
     """One warning line on stderr."""
     print(f"piezoviz: warning: {text}", file=sys.stderr, flush=True)
