@@ -9,10 +9,12 @@ import sys
 from pathlib import Path
 
 import pytest
+from viz_helpers import ENV, PIEZOVIZ
 
 from piezoviz.errors import UsageError
 from piezoviz.options.sinks import add_sink_arguments, sink_from_args
 from piezoviz.options.transport import add_transport_arguments
+from piezoviz.ports import free_port
 from piezoviz.viz import scene, sinks
 from piezoviz.viz.sinks import SinkSpec
 
@@ -115,3 +117,26 @@ def test_the_sink_modules_do_not_import_rerun_until_a_sink_opens() -> None:
     )
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "False"
+
+
+@pytest.mark.parametrize(("given", "taken"), [(None, "0"), ("250", "250")])
+def test_a_monitor_has_reruns_allocator_return_freed_memory_at_once(
+    tmp_path: Path, given: str | None, taken: str
+) -> None:
+    """mimalloc (rerun's allocator) prints the options it took with MIMALLOC_VERBOSE=1:
+    the monitor sets the purge delay to 0 unless the environment already sets one."""
+    env = {k: v for k, v in ENV.items() if k != sinks.PURGE_DELAY_ENV}
+    env["MIMALLOC_VERBOSE"] = "1"
+    if given is not None:
+        env[sinks.PURGE_DELAY_ENV] = given
+    listen = ["--listen", f"tcp/127.0.0.1:{free_port()}"]
+    done = subprocess.run(
+        [*PIEZOVIZ, "monitor", "--save", str(tmp_path / "m.rrd"), "--duration", "0.2", *listen],
+        check=False,
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    assert f"option 'purge_delay': {taken} " in done.stderr

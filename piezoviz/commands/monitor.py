@@ -56,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from piezoviz.viz.sinks import return_freed_memory_at_once
+
+    return_freed_memory_at_once()  # before rerun is imported
     from piezoviz.errors import UsageError
     from piezoviz.options.sinks import sink_from_args
     from piezoviz.options.transport import describe_wire, refuse_in_process, transport_from_args

@@ -333,3 +333,22 @@ def open_sink(
     return OpenSink(
         spec, application_id=application_id, recording_name=recording_name, blueprint=blueprint
     )
+
+
+#: mimalloc's (rerun's native allocator's) delay before freed pages go back to the OS.
+PURGE_DELAY_ENV: Final = "MIMALLOC_PURGE_DELAY"
+
+
+def return_freed_memory_at_once() -> None:
+    """Have rerun's allocator return freed pages to the OS at once rather than after its
+    default delay (1 s in rerun 0.41's mimalloc 3.1), unless the environment already sets
+    one: call before rerun is imported.
+
+    A long-running recorder frees every batch's arrow buffers and encodings as fast as it
+    makes them; with the delay, a working set of freed pages stays resident.  Measured on
+    the 1 M-step soak (``benchmarks/soak.py --window 512``, ~110-125 k steps/s): the
+    monitor at 213-223 MB at 98 % of the run rather than 243-256 MB.  The cost is in
+    logging speed: ``benchmarks/bench_viz.py --only recorded`` (one process) logged
+    200-468 k steps/s against 377-613 k with the delay, in alternating runs.
+    """
+    os.environ.setdefault(PURGE_DELAY_ENV, "0")
