@@ -34,8 +34,7 @@ ALWAYS_BAD = ("abc", "", "nan", "inf", "-inf")
 #: Numeric options whose range the planner checks (before anything opens; exit 2):
 #: their values reach it as plain numbers.
 PLANNER_CHECKED = frozenset(
-    ("--ds", "--laps", "--alpha", "--actuators", "--direction", "--max-error", "--angle-tol",
-     "--max-steps", "--x0", "--x-end", "--t0", "--t1")
+    ("--laps", "--x0", "--x-end", "--t0", "--t1")
 )  # fmt: skip
 #: What each command needs besides the option under test (after it, so that the
 #: option is read first).
@@ -142,7 +141,9 @@ def test_every_numeric_option_is_range_checked_or_checked_by_the_planner() -> No
         f"{command} {action.option_strings[0]}"
         for command, parser in _subparsers().items()
         for action in parser._actions
-        if action.type in (int, float) and action.option_strings[0] not in PLANNER_CHECKED
+        if action.type in (int, float)
+        and action.choices is None  # choices are checked at parse time
+        and action.option_strings[0] not in PLANNER_CHECKED
     }
     assert not unchecked
 

@@ -140,11 +140,11 @@ def cli(*args: str) -> subprocess.CompletedProcess[str]:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["plan", "--ds", "0"], "Δs must be > 0"),
-        (["plan", "--ds", "abc"], "invalid float value: 'abc'"),
-        (["plan", "--actuators", "0"], "at least one actuator"),
-        (["plan", "--direction", "0"], "direction D must be 1"),
-        (["plan", "--alpha", "nan"], "α must be finite"),
+        (["plan", "--ds", "0"], "argument --ds: expected Δs > 0, not '0'"),
+        (["plan", "--ds", "abc"], "argument --ds: expected Δs > 0, not 'abc'"),
+        (["plan", "--actuators", "0"], "expected a whole number of actuators >= 1"),
+        (["plan", "--direction", "0"], r"invalid choice: 0 \(choose from 1, -1\)"),
+        (["plan", "--alpha", "nan"], "expected a finite α in degrees, not 'nan'"),
         (["plan", "--x0", "2", "--x-end", "-2"], "behind the start"),
         (["plan", "--curve", "__import__('os').system('true')"], "cannot be called"),
         (["plan", "--curve", "sign(x)"], "not continuous near x = "),
@@ -152,6 +152,7 @@ def cli(*args: str) -> subprocess.CompletedProcess[str]:
         (["plan", "--implicit", "x**2+y**2-1"], "needs --start"),
         (["plan", "--parametric", "cos(t)"], "two expressions"),
         (["plan", "--max-steps", "2"], "bound of 2"),
+        (["plan", "--max-steps", "0"], "argument --max-steps: expected an integer >= 1"),
         (["plan", "--no-such-option"], "unrecognized arguments"),
         (["plan", "--format", "xml"], "invalid choice"),
         (["no-such-command"], "invalid choice"),
@@ -301,7 +302,7 @@ def test_an_implicit_start_or_end_off_the_curve_is_refused_with_its_distance(
             ["plan", "--implicit", "x**2+y**2-1", "--start", "100,0"],
             r"the start \(100, 0\) is 99 from the curve",
         ),
-        (["plan", "--ds", "-1"], r"Δs must be > 0, got -1"),
+        (["plan", "--ds", "-1"], r"argument --ds: expected Δs > 0, not '-1'"),
         (["plan", "-x"], r"unrecognized arguments: -x"),
     ],
 )

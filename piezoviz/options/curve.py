@@ -12,10 +12,16 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Generator, Sequence
-from typing import TypedDict
+from typing import Final, TypedDict
 
 from piezoviz.errors import UsageError
-from piezoviz.options.numbers import positive_float
+from piezoviz.options.numbers import (
+    float_in,
+    non_negative_float,
+    number,
+    positive_float,
+    positive_int,
+)
 from planner import (
     Curve,
     ExplicitCurve,
@@ -26,6 +32,11 @@ from planner import (
     PlanError,
     plan_blocks,
 )
+
+#: Δs: a finite step > 0 (the planner checks it against the path too)
+STEP: Final = number(float, 0.0, open_low=True, what="Δs")
+#: c: one actuator or more
+ACTUATORS: Final = number(int, 1, what="a whole number of actuators")
 
 
 def constant(text: str) -> float:
@@ -132,14 +143,20 @@ def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
     robot = parser.add_argument_group("robot")
     robot.add_argument(
         "--alpha",
-        type=float,
+        type=float_in(what="a finite α in degrees"),
         default=120.0,
         help="α: actuator 1's axis to the x axis at the start, degrees (default 120)",
     )
-    robot.add_argument("--ds", type=float, default=1.0, help="Δs: the step (default 1)")
-    robot.add_argument("--actuators", type=int, default=3, help="c: actuators/sectors (default 3)")
+    robot.add_argument("--ds", type=STEP, default=1.0, help="Δs: the step (default 1)")
     robot.add_argument(
-        "--direction", type=int, default=1, help="D: 1, x increases; -1, x decreases (default 1)"
+        "--actuators", type=ACTUATORS, default=3, help="c: actuators/sectors (default 3)"
+    )
+    robot.add_argument(
+        "--direction",
+        type=int,
+        choices=(1, -1),
+        default=1,
+        help="D: 1, x increases; -1, x decreases (default 1)",
     )
     robot.add_argument(
         "--land-on-end",
@@ -148,19 +165,19 @@ def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
     )
     robot.add_argument(
         "--max-error",
-        type=float,
+        type=positive_float,
         default=None,
         help="shorten steps whose chord would leave the curve by more than this",
     )
     robot.add_argument(
         "--angle-tol",
-        type=float,
+        type=non_negative_float,
         default=1e-9,
         help="turns at or below this many degrees are not made (default 1e-9)",
     )
     robot.add_argument(
         "--max-steps",
-        type=int,
+        type=positive_int,
         default=20_000_000,
         help="refuse paths needing more steps than this (default 2e7)",
     )
