@@ -36,7 +36,7 @@ from piezoviz.bench import (
 from piezoviz.board import VirtualBoard
 from piezoviz.commands.board import add_board_arguments, board_config_from_args
 from piezoviz.errors import UsageError
-from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args, plan_from_args
+from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args
 from piezoviz.options.numbers import number
 from piezoviz.options.sinks import add_sink_arguments, recording_from_args, sink_from_args
 from piezoviz.options.transport import (
@@ -209,24 +209,22 @@ def _run_command(args: argparse.Namespace) -> int:
     _refuse_external_loopback(args)
     try:
         with ExitStack() as stack:
+            # Planned once to learn its length, fingerprint and end, then again block by
+            # block as the window takes it (and as a recording logs it): never held whole.
+            source = PlanSource.scan(lambda: plan_blocks_from_args(args))
             if sink_from_args(args):  # rerun is imported only when a sink is asked for
                 from piezoviz.viz.runlog import record_result, run_recording
 
-                # A recording draws the whole plan: it holds it.
-                whole = plan_from_args(args)
-                recording = stack.enter_context(run_recording(recording_from_args(args), whole))
+                recording = stack.enter_context(run_recording(recording_from_args(args), source))
                 # The planner's resends go into the recording, also of a failed run.
                 try:
                     on_resend = recording.record_resent if recording is not None else None
-                    result = _run(PlanSource.of(whole), args, recording, on_resend)
+                    result = _run(source, args, recording, on_resend)
                 except BenchError as exc:
                     record_result(recording, exc.result)
                     raise
                 record_result(recording, result)
             else:
-                # Planned once to learn its length, fingerprint and end, then again
-                # block by block as the window takes it: never held whole.
-                source = PlanSource.scan(lambda: plan_blocks_from_args(args))
                 result = _run(source, args, None)
     except BenchError as exc:
         if exc.result is not None and exc.result.acknowledged:

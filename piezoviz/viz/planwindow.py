@@ -154,6 +154,14 @@ class PlanWindow:
         while self._held and self._held[0].first + len(self._held[0]) <= self._released:
             self._held.popleft()
 
+    def drain(self) -> None:
+        """Pull the rest of the plan, a block at a time, letting each go once pulled (what
+        is kept: :attr:`on_block`'s doing, the thinned path, the fingerprint's check)."""
+        while not self.finished and self._end < self._events:
+            self.release(self._end)
+            self._pull_to(self._end + 1)  # the next block
+        self.release(self._end)
+
     @property
     def released(self) -> int:
         """Rows below this were let go."""

@@ -199,6 +199,7 @@ class Recorder:
         self.counts = Counters()
         self._catch_up = -1  # executed before this recorder took over: to log (take_over)
         self._blocks_pulled = 0  # of a PlanWindow
+        self._series_logged = False  # the plan's series and path are logged (log_plan_series)
         self._last_time = 0.0
         self._last_pose: tuple[float, float, float] | None = None
         self._clock = 0.0  # bench time at the end of the last event logged (s)
@@ -279,7 +280,8 @@ class Recorder:
             turn_rate=turn_rate,
             on_warning=on_warning,
         )
-        recorder.log_planned_path(points)
+        if len(points[0]):  # else it is drawn as the plan is pulled
+            recorder.log_planned_path(points)
         described = meta.get("curve")
         if isinstance(described, Mapping):
             text = str(described.get("curve", described))
@@ -500,12 +502,29 @@ class Recorder:
         )
 
     # -- live ------------------------------------------------------------------
+    def log_plan_series(self, window: PlanWindow) -> None:
+        """Pull the whole plan of ``window`` once, a block at a time (each let go once
+        logged): its series under ``plan/`` and its planned path (thinned to
+        :data:`~piezoviz.viz.planwindow.PATH_POINTS`), as :meth:`start_live` logs a whole
+        plan's, without holding it.  Then :meth:`start_live` with a fresh window of the same
+        plan logs its steps as they are executed (and not its series again)."""
+        window.on_block = self._log_block_series
+        window.drain()
+        self.log_planned_path(window.path())
+        self._series_logged = True
+
+    def _log_block_series(self, block: Plan) -> None:
+        for start in range(0, len(block), BLOCK_ROWS):
+            part = block.slice(start, start + BLOCK_ROWS)
+            self._log_plan_series(part.seq, part)
+
     def start_live(self, plan: Plan | PlanWindow | None = None) -> None:
         """Start the live batches; ``plan``, when known, gives θ and ε per acked step.
 
         The plan's whole series go to ``plan/`` on the ``plan_step`` timeline at
-        once (a :class:`PlanWindow`'s block by block, as it pulls them); ``step``
-        and ``bench_time`` get each step as the board executes it.
+        once (a :class:`PlanWindow`'s block by block, as it pulls them, unless
+        :meth:`log_plan_series` logged them); ``step`` and ``bench_time`` get each
+        step as the board executes it.
         """
         self._plan = plan
         if isinstance(plan, PlanWindow):
@@ -526,12 +545,11 @@ class Recorder:
         announced."""
         window = self._plan
         assert isinstance(window, PlanWindow)
-        for start in range(0, len(block), BLOCK_ROWS):
-            part = block.slice(start, start + BLOCK_ROWS)
-            self._log_plan_series(part.seq, part)
-        self._blocks_pulled += 1
-        if window.finished or self._blocks_pulled == 1:
-            self.log_planned_path(window.path())
+        if not self._series_logged:
+            self._log_block_series(block)
+            self._blocks_pulled += 1
+            if window.finished or self._blocks_pulled == 1:
+                self.log_planned_path(window.path())
         if window.verified is False:
             why = window.problem or "its fingerprint is another"
             self._warn(
@@ -1125,8 +1143,9 @@ class Recorder:
         self._ticker.stop()
         with self._ticker.exclusive():
             self._flush_live()
-            if isinstance(self._plan, PlanWindow) and not self._plan.finished:
-                self.log_planned_path(self._plan.path())  # as far as it was pulled
+            window = self._plan
+            if isinstance(window, PlanWindow) and not window.finished and not self._series_logged:
+                self.log_planned_path(window.path())  # as far as it was pulled
             self._warn_behind(final=True)
             self._report_let_go([], final=True)
             self._check_gaps(final=True)

@@ -6,6 +6,12 @@ The run command builds a :class:`RecordingSettings` (from its options, with
     with run_recording(settings, plan) as observer:
         result = stream_plan(plan, transport, observer=observer, ...)
 
+``plan`` is a whole :class:`~planner.Plan`, or a
+:class:`~piezoviz.bench.PlanSource` that is never held whole: its series and
+planned path (thinned) are logged before the run from one pass over its blocks,
+and the steps the board executes are taken from another, a few blocks at a time
+(a :class:`~piezoviz.viz.planwindow.PlanWindow`, as a monitor does).
+
 ``observer`` is None when no sink was asked for (nothing is imported or
 logged then); otherwise a live :class:`~piezoviz.viz.recorder.Recorder` that
 logs every ack and telemetry of the run, and is closed (its last batch sent,
@@ -22,12 +28,17 @@ from contextlib import contextmanager
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
-from piezoviz.viz.scene import NOMINAL_SPEED, NOMINAL_TURN_RATE
+import numpy as np
+
+from piezoviz.viz.planwindow import PlanWindow
+from piezoviz.viz.scene import NOMINAL_SPEED, NOMINAL_TURN_RATE, FloatArray
 from piezoviz.viz.sinks import SinkSpec, open_sink
 from planner.events import Plan
 
 if TYPE_CHECKING:
-    from piezoviz.bench import RunResult
+    import rerun as rr
+
+    from piezoviz.bench import PlanSource, RunResult
     from piezoviz.viz.recorder import Recorder
     from planner.curves import Curve
 
@@ -48,9 +59,10 @@ class RecordingSettings:
 
 @contextmanager
 def run_recording(
-    settings: RecordingSettings, plan: Plan, *, name: str = "piezoviz run"
+    settings: RecordingSettings, plan: Plan | PlanSource, *, name: str = "piezoviz run"
 ) -> Iterator[Recorder | None]:
-    """A live recording of one run to the sinks of ``settings`` (None: no sink asked for)."""
+    """A live recording of one run of ``plan`` to the sinks of ``settings`` (None: no sink
+    asked for)."""
     spec = settings.sinks
     if not spec:
         yield None
@@ -64,19 +76,69 @@ def run_recording(
             return
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
-        recorder = Recorder.for_plan(
-            sink.stream,
-            plan,
-            curve=settings.curve,
-            transport=settings.transport,
-            speed=settings.speed,
-            turn_rate=settings.turn_rate,
-            interval=live_interval(spec.viewer),
-        )
+        interval = live_interval(spec.viewer)
+        if isinstance(plan, Plan):
+            recorder = Recorder.for_plan(
+                sink.stream,
+                plan,
+                curve=settings.curve,
+                transport=settings.transport,
+                speed=settings.speed,
+                turn_rate=settings.turn_rate,
+                interval=interval,
+            )
+        else:
+            recorder = _source_recorder(sink.stream, settings, plan, interval)
         with recorder:
-            recorder.start_live(plan)
-            recorder.note(f"{name}: {len(plan)} events")
+            if isinstance(plan, Plan):
+                recorder.start_live(plan)
+            else:  # one pass for its series and path, another for the steps as executed
+                recorder.log_plan_series(_window(plan))
+                recorder.start_live(_window(plan))
+            events = len(plan) if isinstance(plan, Plan) else plan.events
+            recorder.note(f"{name}: {events} events")
             yield recorder
+
+
+def _source_recorder(
+    stream: rr.RecordingStream, settings: RecordingSettings, source: PlanSource, interval: float
+) -> Recorder:
+    """:meth:`Recorder.for_plan` for a plan not held whole (its planned path comes later:
+    :meth:`Recorder.log_plan_series`)."""
+    from piezoviz.viz.recorder import Recorder
+
+    # Without a curve the plan's centres stand for it: one pass more, thinned.
+    points = _centres(source) if settings.curve is None else (np.empty(0), np.empty(0))
+    return Recorder.for_run(
+        stream,
+        meta=source.meta,
+        events=source.events,
+        actuators=source.actuators,
+        points=points,
+        first_alpha_deg=source.start[2],
+        curve=settings.curve,
+        transport=settings.transport,
+        speed=settings.speed,
+        turn_rate=settings.turn_rate,
+        interval=interval,
+    )
+
+
+def _window(source: PlanSource) -> PlanWindow:
+    """The plan of ``source`` read forward from its first block, its fingerprint checked."""
+    return PlanWindow(
+        source.blocks(),
+        events=source.events,
+        actuators=source.actuators,
+        fingerprint=source.fingerprint,
+    )
+
+
+def _centres(source: PlanSource) -> tuple[FloatArray, FloatArray]:
+    """The robot's centres of the plan of ``source``, thinned (one pass, a block held)."""
+    window = _window(source)
+    window.drain()
+    return window.path()
 
 
 def record_result(recorder: Recorder | None, result: RunResult | None) -> None:
