@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import json
 import signal
 import subprocess
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -215,6 +217,64 @@ def test_a_run_wrapped_in_run_recording_is_recorded(tmp_path: Path) -> None:
     assert (out["events"], out["turns"], out["acked"]) == (len(plan), plan.rotations, len(plan))
     assert out["properties"]["transport"] == "zenoh"
     assert out["max_error"] == pytest.approx(plan.max_error, abs=0)
+
+
+def _planned(path: Path) -> dict[str, Any]:
+    """What a recording says of the plan, whatever the board did: the plan/ series by
+    plan_step, the step record's planned columns by step, the static planned path."""
+    out: dict[str, Any] = {}
+    for chunk in RrdReader(path).stream():
+        batch = chunk.to_record_batch()
+        entity = chunk.entity_path
+        if chunk.is_static and entity.endswith("world/plan/path"):
+            out[entity] = batch.column("LineStrips2D:strips").to_pylist()
+        elif entity.startswith("/plan/") and not chunk.is_static:
+            steps = batch.column("plan_step").to_pylist()
+            values = batch.column("Scalars:scalars").to_pylist()
+            out.setdefault(entity, {}).update(zip(steps, values, strict=True))
+        elif entity.endswith("data/steps") and not chunk.is_static:
+            names = ("kind", "actuator", "direction", "theta_deg", "ds", "x", "y", "alpha_deg")
+            rows = zip(*(batch.column(n).to_pylist() for n in ("step", *names)), strict=True)
+            out.setdefault(entity, {}).update((row[0], row[1:]) for row in rows)
+    return out
+
+
+def test_a_run_recorded_from_its_blocks_records_what_the_whole_plan_did(tmp_path: Path) -> None:
+    """`piezoviz run --save` hands the recording a PlanSource (the plan in blocks, never
+    whole): its plan/ series, step record and planned path are the whole plan's, and
+    review reads the same θ, ε and counts."""
+    from piezoviz.bench import PlanSource
+    from piezoviz.board import VirtualBoard
+    from piezoviz.commands.board import board_config_from_args
+    from piezoviz.commands.run import internal_pair
+    from piezoviz.options.curve import plan_blocks_from_args, plan_from_args
+
+    argv = ["--curve", "sin(x)", "--x0", "0", "--x-end", "6", "--ds", "0.05"]
+    recorded = {}
+    for how in ("whole", "blocks"):
+        path = tmp_path / f"{how}.rrd"
+        args = _run_parser().parse_args([*argv, "--save", str(path)])
+        whole = plan_from_args(args)
+        blocks = functools.partial(plan_blocks_from_args, args, 17)
+        plan = whole if how == "whole" else PlanSource.scan(blocks)
+        with (
+            run_recording(recording_from_args(args), plan) as observer,
+            internal_pair(args) as (planner, board_wire),
+            VirtualBoard(board_wire, board_config_from_args(args, actuators=whole.actuators)),
+        ):
+            assert observer is not None
+            assert stream_plan(plan, planner, observer=observer).complete
+        recorded[how] = (_planned(path), read_recording(path).as_dict(), len(whole))
+    (a, ra, n), (b, rb, _) = recorded["whole"], recorded["blocks"]
+    assert n > 5 * 17  # several blocks
+    assert set(a) == set(b) == {
+        "/world/plan/path", "/plan/theta_deg", "/plan/alpha_deg", "/plan/error", "/data/steps",
+    }  # fmt: skip
+    assert len(a["/plan/alpha_deg"]) == len(a["/data/steps"]) == n
+    assert a == b
+    for key in ("events", "turns", "moves", "total_rotation_deg", "max_error", "rms_error",
+                "acked", "max_position_difference", "properties"):  # fmt: skip
+        assert ra[key] == rb[key], key
 
 
 def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:

@@ -129,6 +129,34 @@ def test_a_plan_window_gives_the_plan_row_for_row_holding_a_few_blocks() -> None
     assert (x[0], y[0], x[-1], y[-1]) == (px[0], py[0], px[-1], py[-1])
 
 
+def test_a_drained_plan_window_holds_one_block_at_a_time() -> None:
+    """What a run's recording does with its plan before the run (Recorder.log_plan_series):
+    every block seen once, in order, none kept beyond the next, the path and check whole."""
+    from piezoviz.viz.planwindow import PlanWindow
+    from planner import ExplicitCurve, plan, plan_blocks
+    from transports.fingerprint import plan_fingerprint
+
+    curve = ExplicitCurve("x**2", x0=-2, x_end=2)
+    whole = plan(curve, alpha_deg=120, ds=0.002)
+    seen: list[tuple[int, int, int]] = []
+    window = PlanWindow(
+        plan_blocks(curve, alpha_deg=120, ds=0.002, block=300),
+        events=len(whole),
+        actuators=3,
+        fingerprint=plan_fingerprint(whole),
+    )
+    window.on_block = lambda block: seen.append((block.first, len(block), window.held()))
+    window.drain()
+    assert [first for first, _, _ in seen] == list(range(0, len(whole), 300))
+    assert all(held == n for _, n, held in seen)  # only the block just pulled
+    assert window.held() == 0
+    assert (window.finished, window.verified, window.pulled) == (True, True, len(whole))
+    x, y = window.path()
+    px, py = whole.points()
+    assert (x == px).all()  # below PATH_POINTS: every centre
+    assert (y == py).all()
+
+
 def test_a_plan_window_of_another_plan_is_not_verified() -> None:
     from piezoviz.viz.planwindow import PlanWindow
     from planner import ExplicitCurve, plan_blocks
