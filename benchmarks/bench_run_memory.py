@@ -10,7 +10,14 @@ RSS comes from the kernel (``wait4``'s ``ru_maxrss``).
 
 Goal (issue 10): the long run's peak RSS within 1.2x of the short one's.
 
+The ``save`` case runs the same two plans with ``--save FILE.rrd`` (a temporary
+file, removed after each run): the recording takes the plan block by block too
+(:func:`piezoviz.viz.runlog.run_recording` with a ``PlanSource``), so what grows
+with the plan is rerun's own (its file sink's index, ~a chunk per entity and
+8,192 rows), printed beside the file's size.
+
     python benchmarks/bench_run_memory.py [--transport zenoh|loopback|can] [--scale 100]
+        [--case plain|save|both]
 """
 
 from __future__ import annotations
@@ -20,7 +27,9 @@ import os
 import re
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
 SHORT_X_END = 411.0  # ~100 k events of sin(x) at Δs = 0.01
@@ -66,22 +75,34 @@ def main() -> None:
     parser.add_argument(
         "--scale", type=float, default=100.0, help="the long run is this many times longer"
     )
+    parser.add_argument(
+        "--case",
+        default="both",
+        choices=("plain", "save", "both"),
+        help="plain runs, runs with --save FILE.rrd, or both (default)",
+    )
     args = parser.parse_args()
-    runs = {}
-    for name, x_end in (("short", SHORT_X_END), ("long", SHORT_X_END * args.scale)):
-        rss, took, rate, out = run(args.transport, x_end, [])
-        events = re.search(r"(\d+)/(\d+) events acknowledged", out)
-        count = int(events.group(2)) if events else 0
-        runs[name] = rss
-        print(
-            f"{name:<5} x ∈ [0, {x_end:g}]: {count:>11,} events acknowledged, "
-            f"peak RSS {rss / 2**20:7.1f} MiB, {took:6.1f} s in all, {rate:,.0f} events/s "
-            f"on the wire ({args.transport}, board internal)",
-            flush=True,
-        )
-    ratio = runs["long"] / runs["short"]
-    verdict = "met" if ratio <= GOAL else "NOT met"
-    print(f"peak RSS long/short: {ratio:.3f} (goal ≤ {GOAL}: {verdict})")
+    cases = ("plain", "save") if args.case == "both" else (args.case,)
+    for case in cases:
+        runs = {}
+        for name, x_end in (("short", SHORT_X_END), ("long", SHORT_X_END * args.scale)):
+            with tempfile.TemporaryDirectory(prefix="bench-run-memory-") as tmp:
+                rrd = Path(tmp) / "run.rrd"
+                extra = ["--save", str(rrd)] if case == "save" else []
+                rss, took, rate, out = run(args.transport, x_end, extra)
+                size = f", {rrd.stat().st_size / 2**20:,.0f} MiB recorded" if extra else ""
+            events = re.search(r"(\d+)/(\d+) events acknowledged", out)
+            count = int(events.group(2)) if events else 0
+            runs[name] = rss
+            print(
+                f"{case:<5} {name:<5} x ∈ [0, {x_end:g}]: {count:>11,} events acknowledged, "
+                f"peak RSS {rss / 2**20:7.1f} MiB, {took:6.1f} s in all, {rate:,.0f} events/s "
+                f"on the wire ({args.transport}, board internal){size}",
+                flush=True,
+            )
+        ratio = runs["long"] / runs["short"]
+        verdict = "met" if ratio <= GOAL else "NOT met"
+        print(f"{case}: peak RSS long/short: {ratio:.3f} (goal ≤ {GOAL}: {verdict})", flush=True)
 
 
 if __name__ == "__main__":
