@@ -277,6 +277,38 @@ def test_a_run_recorded_from_its_blocks_records_what_the_whole_plan_did(tmp_path
         assert ra[key] == rb[key], key
 
 
+def test_a_recording_without_a_curve_draws_the_plans_centres_from_its_blocks(
+    tmp_path: Path,
+) -> None:
+    """RecordingSettings without a curve: the plan's centres stand for it, also when the
+    plan comes in blocks (one pass more over them)."""
+    from piezoviz.bench import PlanSource
+    from piezoviz.viz.runlog import RecordingSettings
+    from piezoviz.viz.sinks import SinkSpec
+    from planner import ExplicitCurve, plan, plan_blocks
+
+    curve = ExplicitCurve("sin(x)", x0=0, x_end=6)
+    whole = plan(curve, ds=0.05)
+    statics = []
+    for how in ("whole", "blocks"):
+        path = tmp_path / f"{how}.rrd"
+        source = PlanSource.scan(lambda: plan_blocks(curve, ds=0.05, block=17))
+        with run_recording(
+            RecordingSettings(SinkSpec(save=path)), whole if how == "whole" else source
+        ):
+            pass  # nothing run: what is drawn before the first step
+        statics.append(
+            {
+                c.entity_path: c.to_record_batch().column("LineStrips2D:strips").to_pylist()
+                for c in RrdReader(path).stream()
+                if c.is_static and c.entity_path in ("/world/curve", "/world/plan/path")
+            }
+        )
+    assert set(statics[0]) == {"/world/curve", "/world/plan/path"}
+    assert statics[0] == statics[1]
+    assert len(statics[0]["/world/curve"][0][0]) == len(whole.points()[0])
+
+
 def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     path = tmp_path / "run.rrd"
     done = piezoviz("run", "--curve", "x**2", "--x0", "-2", "--x-end", "2", "--save", str(path))
