@@ -133,6 +133,29 @@ print("finished", flush=True)
 """
 
 
+def test_a_recording_cut_before_its_run_began_still_says_what_the_run_was(
+    tmp_path: Path,
+) -> None:
+    """A `run --save` killed while it logs its plan, before any step: the review shows the
+    run's properties and says it never began, rather than "no runs"."""
+    path = tmp_path / "early.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    recorder = Recorder(stream, actuators=3)
+    recorder.log_properties(
+        curve="y = sin(x)", actuators=3, alpha_deg=120.0, ds=0.01, direction=1, transport="zenoh"
+    )
+    stream.flush()
+    data = path.read_bytes()  # the file as a kill would leave it: no footer, no steps
+    cut = tmp_path / "cut.rrd"
+    cut.write_bytes(data)
+    done = piezoviz("review", str(cut))
+    assert done.returncode == 0, done.stderr
+    assert "y = sin(x)" in done.stdout
+    assert "the recording ends before the run began" in done.stdout
+    assert "no runs" not in done.stdout
+
+
 def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     path = tmp_path / "killed.rrd"
     proc = subprocess.Popen(

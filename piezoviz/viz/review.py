@@ -600,7 +600,7 @@ def read_recording(path: str | Path) -> RecordingSummary:
         for chunk in source.chunks():
             collector.take(chunk)
         prefixes = collector.order or sorted(
-            {p for p, _ in collector.scalars} | set(collector.rows)
+            {p for p, _ in collector.scalars} | set(collector.rows) | set(collector.properties)
         )
         benches = [_summarise(prefix, collector) for prefix in prefixes]
         return RecordingSummary(
@@ -664,7 +664,18 @@ def format_table(summary: RecordingSummary) -> str:
     the recording's total."""
     lines = [f"recording {summary.path}" + ("  (TRUNCATED)" if summary.truncated else "")]
     if not summary.runs:
-        lines.append("no runs")
+        described = [b for b in summary.benches if b.properties]
+        for bench in described:  # a run announced, cut short before its first step
+            lines.append("")
+            lines.append(f"[{bench.prefix or 'run'}]")
+            lines.extend(
+                f"  {key:<{_WIDTH}}  {_fmt(value)}" for key, value in bench.properties.items()
+            )
+            lines.append(
+                "  no step of it was sent or executed: the recording ends before the run began"
+            )
+        if not described:
+            lines.append("no runs")
         return "\n".join(lines)
     for bench in summary.benches:
         lines.append("")
