@@ -46,9 +46,7 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.bench import (
-    DEFAULT_ACK_TIMEOUT_S,
-    DEFAULT_BOARD_TIMEOUT_S,
-    DEFAULT_RESEND_LIMIT,
+    DEFAULT_FLOW,
     KEEPALIVE_S,
     LIVENESS_CHECK_S,
     BenchError,
@@ -177,29 +175,27 @@ def _wire(seq: int, s: PlannedStep) -> list[Step]:
 def run_closed_loop(
     loop: ClosedLoop,
     transport: Transport,
+    flow: FlowControl = DEFAULT_FLOW,
     *,
     look_ahead: int = DEFAULT_LOOK_AHEAD,
-    ack_timeout: float = DEFAULT_ACK_TIMEOUT_S,
-    resend_limit: int = DEFAULT_RESEND_LIMIT,
-    board_timeout: float = DEFAULT_BOARD_TIMEOUT_S,
     run_id: int | None = None,
     observer: Callable[[Message], None] | None = None,
     on_note: Callable[[str], None] | None = None,
 ) -> ClosedLoopResult:
     """Follow ``loop``'s path on the board of ``transport`` (role planner), closed loop.
 
-    ``look_ahead``: steps in flight beyond the one measured (see the module
-    doc); ``observer`` is called with every message the board sends and every
-    ``Steps`` batch sent to it (a recorder logs the re-planned steps so); the
-    rest as :func:`~piezoviz.bench.stream_plan`.  Raises
+    ``flow``: the ack timeout, resend limit and board timeout of the open loop's
+    :class:`~piezoviz.flow.FlowControl` (its window and batch are the open loop's
+    only: here ``look_ahead`` says what is in flight); ``look_ahead``: steps in
+    flight beyond the one measured (see the module doc); ``observer`` is called
+    with every message the board sends and every ``Steps`` batch sent to it (a
+    recorder logs the re-planned steps so); the rest as
+    :func:`~piezoviz.bench.stream_plan`.  Raises
     :class:`~piezoviz.bench.BenchError` with the partial result when the run
     cannot go on (after stopping and releasing the board).
     """
     if look_ahead < 0:
         raise ValueError(f"look_ahead must be >= 0, not {look_ahead}")
-    flow = FlowControl(
-        ack_timeout=ack_timeout, resend_limit=resend_limit, board_timeout=board_timeout
-    )  # (checks them)
     last = len(loop.planned) - 1  # the closed loop's path takes about the open loop's events
     if transport.max_seq is not None and last > transport.max_seq:
         raise TooLongError(too_long(last, transport))

@@ -22,7 +22,7 @@ from hypothesis import strategies as st
 from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
 
-from piezoviz.bench import BenchError, stream_plan
+from piezoviz.bench import BenchError, FlowControl, stream_plan
 from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard, motion
 from piezoviz.cli import main
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
@@ -472,7 +472,7 @@ def test_a_lost_board_stops_the_run() -> None:
                     threading.Thread(target=lose_board).start()
 
         with pytest.raises(BenchError, match=r"is lost|said nothing"):
-            run_closed_loop(loop, planner, observer=kill_after_ten, board_timeout=1.0)
+            run_closed_loop(loop, planner, FlowControl(board_timeout=1.0), observer=kill_after_ten)
         board.stop()
 
 
@@ -650,7 +650,7 @@ def test_no_board_is_one_line_after_the_board_timeout() -> None:
         LoopbackTransport(name, "planner", channel=name) as planner,  # nobody else on it
         pytest.raises(BenchError, match="no board on bench") as caught,
     ):
-        run_closed_loop(loop, planner, board_timeout=0.3)
+        run_closed_loop(loop, planner, FlowControl(board_timeout=0.3))
     result = caught.value.result
     assert isinstance(result, ClosedLoopResult)
     assert result.acknowledged == 0

@@ -92,7 +92,7 @@ def test_the_closed_loop_stops_at_once_on_a_board_in_fault(
         VirtualBoard(board_end, state_file=tmp_path / "board.state") as board,
     ):
         with pytest.raises(BenchError, match="reports a fault"):
-            run_closed_loop(loop, planner, board_timeout=30.0)
+            run_closed_loop(loop, planner, FlowControl(board_timeout=30.0))
         assert board.status == Status.FAULT
     assert max(saved) <= FULL_AFTER
 

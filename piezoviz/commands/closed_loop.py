@@ -17,6 +17,7 @@ from piezoviz.bench import BenchError
 from piezoviz.board import VirtualBoard
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.commands.board import board_config_from_args
+from piezoviz.commands.run import flow_from_args
 from piezoviz.errors import UsageError
 from piezoviz.options.curve import curve_from_args, robot_from_args
 from piezoviz.options.sinks import recording_from_args, sink_from_args
@@ -51,10 +52,8 @@ def _follow(
     return run_closed_loop(
         loop,
         planner,
+        flow_from_args(args),
         look_ahead=args.look_ahead,
-        ack_timeout=args.ack_timeout,
-        resend_limit=args.resend_limit,
-        board_timeout=args.board_timeout,
         observer=observer,
         on_note=_note,
     )
