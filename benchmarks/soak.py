@@ -14,9 +14,10 @@ Printed per transport: steps, throughput, step→ack latency p50/p99, resends (f
 planner's summary), what the board executed (duplicates, rejects), what the monitor
 heard, and each process's resident memory (psutil): idle before the run, when the run is
 10 % through (past the warm-up of buffers and caches) and 98 % through, with the growth
-between (the goal: < 10 %), beside its peak and, for a process whose warm-up outlasts the
-first 10 % (a monitor behind the run), the growth from 30 %; and what the monitor said
-it missed (its warnings: gaps, steps let go, steps recorded without their scene).
+between (the goal: < 10 %), beside its peak, its CPU time, its RSS at every tenth of the
+run and, for a process whose warm-up outlasts the first 10 % (a monitor behind the run),
+the growth from 30 %; and what the monitor said it missed (its warnings: gaps, steps let
+go, steps recorded without their scene).
 ``--ds 1e-4`` makes a short run (~185k events); ``--window N`` (the planner's) slows the
 run (e.g. 512: ~100 k steps/s here).
 """
@@ -58,6 +59,7 @@ class Proc:
     err: list[str] = field(default_factory=list)
     rss: dict[str, int] = field(default_factory=dict)
     peak: int = 0
+    cpu_s: float = 0.0  # user + system time so far (at the last sample)
 
     def __post_init__(self) -> None:
         self.popen = subprocess.Popen(
@@ -86,6 +88,8 @@ class Proc:
     def sample(self, label: str | None = None) -> int:
         try:
             rss = int(self.ps.memory_info().rss)
+            times = self.ps.cpu_times()
+            self.cpu_s = times.user + times.system
         except psutil.Error:
             return 0
         self.peak = max(self.peak, rss)
@@ -204,6 +208,7 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
         started.append(run)
         watched.append(run)
         marks = {"start": 0.10 * n, "third": 0.30 * n, "end": 0.98 * n}
+        marks.update({f"{k}0%": k / 10 * n for k in range(1, 10)})
         while run.popen.poll() is None and time.monotonic() - t0 < timeout:
             seq = state_seq(state)
             for label, at in marks.items():
@@ -218,6 +223,8 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
             run.popen.kill()
         run.stop()
         lag = mon.wait_idle() if mon is not None else 0.0  # the monitor catches up
+        for proc in watched:
+            proc.sample()  # its CPU time, the run done
         board_out = board.stop()
         monitor_out = mon.stop() if mon is not None else ""
     summary = "".join(run.out)
@@ -251,6 +258,8 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
     for proc in watched:
         ready, start, third, end = (proc.rss.get(k, 0) for k in ("ready", "start", "third", "end"))
         figures[f"rss_{proc.name}"] = (ready, start, end, proc.peak, third)
+        figures[f"cpu_{proc.name}"] = proc.cpu_s
+        figures.update({f"trace/rss_{proc.name}/{k}": v for k, v in proc.rss.items() if "%" in k})
     figures["errors"] = "".join(run.err).strip().splitlines()[-3:]
     shutil.rmtree(tmp, ignore_errors=True)
     return figures
@@ -275,6 +284,7 @@ def show(f: dict[str, object]) -> None:
         said = f.get("monitor_warnings") or []
         assert isinstance(said, list)
         print(f"  monitor warned {len(said)} time(s)", *said[:4], sep="\n    ")
+    trace = {k[6:]: v for k, v in f.items() if k.startswith("trace/") and isinstance(v, int)}
     for key, value in f.items():
         if key.startswith("rss_"):
             assert isinstance(value, tuple)
@@ -283,7 +293,11 @@ def show(f: dict[str, object]) -> None:
             verdict = "flat" if growth < 10 else "GROWS"
             before = f"{ready * mb:6.1f} MB idle, " if ready else ""
             print(f"  {key[4:]:8s} RSS {before}{start * mb:6.1f} MB at 10 % → {end * mb:6.1f} MB "
-                  f"at 98 % ({growth:+.1f} %, {verdict}), peak {peak * mb:.1f} MB")  # fmt: skip
+                  f"at 98 % ({growth:+.1f} %, {verdict}), peak {peak * mb:.1f} MB; "
+                  f"CPU {f.get('cpu_' + key[4:], 0.0):.1f} s")  # fmt: skip
+            curve = [rss for k in range(1, 10) if (rss := trace.get(f"{key}/{k}0%"))]
+            if curve:
+                print(f"  {'':8s}     every 10 %:", " ".join(f"{r * mb:.0f}" for r in curve))
             if third:  # beside the goal: past a warm-up that outlasts the first 10 %
                 print(f"  {'':8s}     {third * mb:6.1f} MB at 30 % → 98 %: "
                       f"{(end / third - 1) * 100:+.1f} %")  # fmt: skip
