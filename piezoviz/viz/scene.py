@@ -113,12 +113,14 @@ class RobotShape:
     def axis_vectors(self) -> FloatArray:
         """(c, 2): actuator j's axis in the robot frame, length 1.3 R."""
         ang = np.radians(self.beta_deg * np.arange(self.actuators))
-        return 1.3 * self.radius * np.column_stack([np.cos(ang), np.sin(ang)])
+        axes: FloatArray = 1.3 * self.radius * np.column_stack([np.cos(ang), np.sin(ang)])
+        return axes
 
     def cylinder_centres(self) -> FloatArray:
         """(3, 2): the three contact cylinders, between the axes, at 0.7 R."""
         ang = np.radians(60.0 + 120.0 * np.arange(3))
-        return 0.7 * self.radius * np.column_stack([np.cos(ang), np.sin(ang)])
+        centres: FloatArray = 0.7 * self.radius * np.column_stack([np.cos(ang), np.sin(ang)])
+        return centres
 
     @staticmethod
     def for_path(xs: FloatArray, ys: FloatArray, ds: float, actuators: int = 3) -> RobotShape:
