@@ -119,6 +119,30 @@ def test_the_sink_modules_do_not_import_rerun_until_a_sink_opens() -> None:
     assert done.stdout.strip() == "False"
 
 
+@pytest.mark.parametrize(("given", "taken"), [(None, "system"), ("mimalloc", "mimalloc")])
+def test_a_long_running_recorder_has_pyarrow_use_the_system_allocator(
+    given: str | None, taken: str
+) -> None:
+    """pyarrow's buffers go to the system allocator unless the environment chooses."""
+    env = {k: v for k, v in ENV.items() if k != sinks.ARROW_POOL_ENV}
+    if given is not None:
+        env[sinks.ARROW_POOL_ENV] = given
+    code = (
+        "from piezoviz.viz.sinks import return_freed_memory_at_once as free;"
+        "free(); import pyarrow; print(pyarrow.default_memory_pool().backend_name)"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=60,
+        check=False,
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == taken
+
+
 @pytest.mark.parametrize(("given", "taken"), [(None, "0"), ("250", "250")])
 def test_a_monitor_has_reruns_allocator_return_freed_memory_at_once(
     tmp_path: Path, given: str | None, taken: str

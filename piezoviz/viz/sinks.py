@@ -337,18 +337,26 @@ def open_sink(
 
 #: mimalloc's (rerun's native allocator's) delay before freed pages go back to the OS.
 PURGE_DELAY_ENV: Final = "MIMALLOC_PURGE_DELAY"
+#: pyarrow's choice of allocator for its buffers (read when its default pool is first used).
+ARROW_POOL_ENV: Final = "ARROW_DEFAULT_MEMORY_POOL"
 
 
 def return_freed_memory_at_once() -> None:
-    """Have rerun's allocator return freed pages to the OS at once rather than after its
-    default delay (1 s in rerun 0.41's mimalloc 3.1), unless the environment already sets
-    one: call before rerun is imported.
+    """Have a long-running recorder's allocators give freed memory back rather than keep it,
+    unless the environment already chooses: call before rerun (and pyarrow) is imported.
 
-    A long-running recorder frees every batch's arrow buffers and encodings as fast as it
-    makes them; with the delay, a working set of freed pages stays resident.  Measured on
-    the 1 M-step soak (``benchmarks/soak.py --window 512``, ~110-125 k steps/s): the
-    monitor at 213-223 MB at 98 % of the run rather than 243-256 MB.  The cost is in
-    logging speed: ``benchmarks/bench_viz.py --only recorded`` (one process) logged
-    200-468 k steps/s against 377-613 k with the delay, in alternating runs.
+    A recorder frees every batch's arrow buffers and encodings as fast as it makes them,
+    from other threads than those that made them.  rerun's mimalloc returns freed pages
+    after a delay (1 s in rerun 0.41's mimalloc 3.1): set to 0.  pyarrow's own mimalloc
+    pool keeps a working set of freed pages per thread: pyarrow takes the system
+    allocator instead (``ARROW_DEFAULT_MEMORY_POOL=system``).  Measured on the 1 M-step
+    soak (``benchmarks/soak.py --window 512``, ~110-130 k steps/s): without the delay,
+    the monitor at 213-223 MB at 98 % of the run rather than 243-256 MB; with pyarrow on
+    the system allocator as well, at 207-210 MB (peak 209-213 MB, 3 runs) rather than
+    219-237 MB (peak 226-239 MB, 10 runs), and its growth from 10 % of the run to 98 %
+    steadier.  The cost is in logging speed:
+    ``benchmarks/bench_viz.py --only recorded`` (one process) logged 200-468 k steps/s
+    without the delay against 377-613 k with it, in alternating runs.
     """
     os.environ.setdefault(PURGE_DELAY_ENV, "0")
+    os.environ.setdefault(ARROW_POOL_ENV, "system")
