@@ -51,3 +51,20 @@ def test_a_ticker_batches_until_stopped_and_never_two_at_once() -> None:
     ticker.flush_now()
     assert calls[0] == after + 1
     assert max(overlap) == 1
+
+
+def test_a_woken_ticker_batches_before_it_is_due_and_stops_without_one_more() -> None:
+    calls: list[float] = []
+    called = threading.Event()
+
+    def flush() -> None:
+        calls.append(1.0)
+        called.set()
+
+    ticker = Ticker(flush, 3600.0, name="test-ticker")  # never due in the test
+    ticker.start()
+    ticker.wake()
+    assert called.wait(10)
+    assert len(calls) == 1
+    ticker.stop()  # wakes the thread to end it: no batch of its own
+    assert len(calls) == 1

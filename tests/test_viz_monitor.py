@@ -4,6 +4,7 @@ with); batches are long when only a file records."""
 
 from __future__ import annotations
 
+import time
 from collections import Counter
 from pathlib import Path
 
@@ -13,7 +14,13 @@ from rerun.chunk import RrdReader
 
 from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import Monitor
-from piezoviz.viz.recorder import FILE_INTERVAL, LIVE_INTERVAL, live_interval
+from piezoviz.viz.recorder import (
+    BATCH_ROWS,
+    FILE_INTERVAL,
+    LIVE_INTERVAL,
+    MONITOR_FILE_INTERVAL,
+    live_interval,
+)
 from piezoviz.viz.review import format_table
 from piezoviz.viz.sinks import SinkSpec
 from planner.events import Plan
@@ -24,9 +31,10 @@ from transports.protocol import Status
 RUN = 0x5EED
 
 
-def _feed(monitor: Monitor, bench: str, batches: int, size: int = 64) -> None:
-    """``batches`` Steps of ``size`` steps, each acknowledged; telemetry every 10th."""
-    for b in range(batches):
+def _feed(monitor: Monitor, bench: str, batches: int, size: int = 64, first: int = 0) -> None:
+    """``batches`` Steps of ``size`` steps (from batch ``first``), each acknowledged;
+    telemetry every 10th."""
+    for b in range(first, first + batches):
         steps = [
             Step(s, 1 + s % 2, 1 + s % 3, 1, 3.0, 0.01, 0.01 * s, 0.0, 120.0)
             for s in range(b * size, (b + 1) * size)
@@ -69,6 +77,28 @@ def test_a_file_only_recording_batches_long_a_viewer_short() -> None:
     assert SinkSpec(spawn=True).viewer
     assert live_interval(viewer=False) == FILE_INTERVAL > 10 * LIVE_INTERVAL
     assert live_interval(viewer=True) == LIVE_INTERVAL <= 0.02
+    # A monitor's file-only batches are long too (and cut by size: BATCH_ROWS).
+    assert live_interval(viewer=False, monitor=True) == MONITOR_FILE_INTERVAL
+    assert MONITOR_FILE_INTERVAL > 10 * LIVE_INTERVAL
+    assert live_interval(viewer=True, monitor=True) == LIVE_INTERVAL
+
+
+def test_a_monitor_batches_before_it_is_due_once_enough_steps_wait(tmp_path: Path) -> None:
+    """A fast run is logged in batches of ~BATCH_ROWS steps, whatever the batch period."""
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "early.rrd"))
+    with LoopbackTransport("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0)  # never due in the test
+        _feed(monitor, "b1", batches=BATCH_ROWS // 64 - 1)
+        recorder = monitor.benches["b1"].recorder
+        assert recorder.steps_logged == 0  # not enough yet
+        _feed(monitor, "b1", batches=1, first=BATCH_ROWS // 64 - 1)
+        deadline = time.monotonic() + 30
+        while recorder.steps_logged == 0 and time.monotonic() < deadline:
+            time.sleep(0.01)  # the batching thread's count
+        assert recorder.steps_logged > 0
+        monitor.close()
+    stream.disconnect()
 
 
 def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None:

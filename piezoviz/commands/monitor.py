@@ -94,7 +94,7 @@ def run(args: argparse.Namespace) -> int:
                     transport,
                     actuators=args.actuators,
                     on_blueprint=sink.send_blueprint,
-                    interval=live_interval(spec.viewer),
+                    interval=live_interval(spec.viewer, monitor=True),
                     on_warning=warn,
                 )
                 where = describe_wire(args, transport)

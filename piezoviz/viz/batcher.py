@@ -98,7 +98,8 @@ class LiveBuffer:
 
 class Ticker:
     """A thread calling ``flush`` every ``interval`` s at a fixed rate (the time a batch
-    takes counts against the next wait), one batch at a time (:meth:`exclusive`)."""
+    takes counts against the next wait), or sooner when woken (:meth:`wake`: enough
+    waits), one batch at a time (:meth:`exclusive`)."""
 
     def __init__(self, flush: Callable[[], None], interval: float, name: str) -> None:
         self._flush = flush
@@ -106,6 +107,7 @@ class Ticker:
         self._name = name
         self._lock = threading.Lock()  # one batch at a time
         self._stop = threading.Event()
+        self._woken = threading.Event()
         self._thread: threading.Thread | None = None
 
     def start(self) -> None:
@@ -113,9 +115,17 @@ class Ticker:
             self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
             self._thread.start()
 
+    def wake(self) -> None:
+        """Start the next batch now rather than when it is due (cheap; any thread)."""
+        self._woken.set()
+
     def _run(self) -> None:
         due = time.monotonic() + self.interval
-        while not self._stop.wait(max(0.0, due - time.monotonic())):
+        while True:
+            self._woken.wait(max(0.0, due - time.monotonic()))
+            self._woken.clear()
+            if self._stop.is_set():
+                return
             self.flush_now()
             due = max(due + self.interval, time.monotonic())
 
@@ -133,6 +143,7 @@ class Ticker:
     def stop(self, timeout: float = 5.0) -> None:
         """Stop the thread (a batch in progress completes)."""
         self._stop.set()
+        self._woken.set()
         if self._thread is not None:
             self._thread.join(timeout=timeout)
             self._thread = None

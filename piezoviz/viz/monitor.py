@@ -32,7 +32,7 @@ import rerun as rr
 from piezoviz.runinfo import replan_blocks
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.planwindow import PlanWindow
-from piezoviz.viz.recorder import LIVE_INTERVAL, Recorder
+from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
 
@@ -79,7 +79,8 @@ class Monitor:
     ``on_blueprint`` is called with a new layout whenever a bench appears
     (the sink sends it); ``actuators`` is the robots' c until telemetry says;
     ``interval`` (s) is each bench recorder's batch period
-    (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records);
+    (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records), and a
+    batch starts sooner once :data:`~piezoviz.viz.recorder.BATCH_ROWS` steps wait;
     ``on_warning`` is called with each warning of data lost (gaps, drops).
     """
 
@@ -119,6 +120,7 @@ class Monitor:
             actuators=actuators,
             interval=self.interval,
             on_warning=self.on_warning,
+            batch_rows=BATCH_ROWS,
         )
         recorder.start_live(None)
         return recorder
@@ -198,6 +200,7 @@ class Monitor:
             transport=self.transport.name,
             interval=self.interval,
             on_warning=self.on_warning,
+            batch_rows=BATCH_ROWS,
         )
         state.recorder.take_over(previous)
         window = PlanWindow(

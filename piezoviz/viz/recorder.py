@@ -43,8 +43,9 @@ within a few tens of milliseconds whatever the rate.  Nothing is kept per step
 once it is executed and sent (a monitor keeps the wire's steps until the board
 executes them, at most :data:`MAX_AHEAD`); but rerun's file sink keeps an index entry per chunk
 until it writes the footer, so a recording that only goes to a file batches
-every :data:`FILE_INTERVAL` instead (:func:`live_interval`), which keeps the
-memory of a long run flat.  A recorder that falls behind drops rather than holds:
+every :data:`FILE_INTERVAL` instead (:func:`live_interval`; a monitor every
+:data:`MONITOR_FILE_INTERVAL`, or as soon as :data:`BATCH_ROWS` steps wait), which
+keeps the memory of a long run flat.  A recorder that falls behind drops rather than holds:
 see :data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.
 
 The recorder logs; its helpers each do one job: :mod:`piezoviz.viz.static` (the
@@ -100,6 +101,19 @@ LIVE_INTERVAL: Final = 0.01
 #: batch is one chunk per entity (~15): at 10 ms a recording grows ~0.5 MB/s whatever the
 #: step rate; at 0.25 s, 25x less.  (A kill loses at most this much more.)
 FILE_INTERVAL: Final = 0.25
+#: A monitor's batch period when only a file records.  It hears another process's run at
+#: the board's rate, so its batches are also cut by size (:data:`BATCH_ROWS`): a fast run
+#: is logged in batches of ~16 k steps (what a batch holds stays small, and a run's first
+#: batch is not late), a slow one every 0.5 s (few chunks: rerun keeps a little for each).
+#: Measured on the 1 M-step soak (``benchmarks/soak.py``): zenoh ``--window 512`` (110-125 k
+#: steps/s) +5.4 % to +8.8 % from 10 % of the run to 98 % and no step let go in 5 runs,
+#: against 0.25 s batches +6.8 % to +17 % and 1-6 k steps let go early in 2 runs of 10, and
+#: 0.1 s ones +6.1 % to +9.5 %; CAN (8.4 k steps/s, 118 s): +8.8 %, against +30.6 % with
+#: 0.1 s batches and +10.2 % to +14.8 % with 0.25 s ones.
+MONITOR_FILE_INTERVAL: Final = 0.5
+#: Steps heard (on the wire, or acknowledged) that start a monitor's batch before it is
+#: due (a recorder's ``batch_rows``; a run's recorder batches by its period only).
+BATCH_ROWS: Final = 16_384
 #: Acks of one live batch drawn at most (the measured path, tracking error).
 MAX_REPORTS: Final = 256
 #: Points of the polyline that stands for the curve (tracking error within its sag).
@@ -130,10 +144,13 @@ GAP_WARN_EVERY: Final = 1.0
 _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
 
 
-def live_interval(viewer: bool) -> float:
+def live_interval(viewer: bool, *, monitor: bool = False) -> float:
     """Seconds between live batches: short for a ``viewer`` (latency), long for a file only
-    (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat)."""
-    return LIVE_INTERVAL if viewer else FILE_INTERVAL
+    (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat),
+    less long for a ``monitor`` (:data:`MONITOR_FILE_INTERVAL`)."""
+    if viewer:
+        return LIVE_INTERVAL
+    return MONITOR_FILE_INTERVAL if monitor else FILE_INTERVAL
 
 
 class Recorder:
@@ -160,10 +177,13 @@ class Recorder:
         speed: float = scene.NOMINAL_SPEED,
         turn_rate: float = scene.NOMINAL_TURN_RATE,
         on_warning: Callable[[str], None] | None = None,
+        batch_rows: int | None = None,
     ) -> None:
         self.stream = stream
         #: Called with each warning about lost data (gaps) besides the event log.
         self.on_warning = on_warning
+        #: Steps waiting that start a batch before it is due (None: none do).
+        self.batch_rows = batch_rows
         self.prefix = prefix.strip("/")
         self.actuators = actuators
         self.interval = interval
@@ -264,6 +284,7 @@ class Recorder:
         turn_rate: float = scene.NOMINAL_TURN_RATE,
         interval: float = LIVE_INTERVAL,
         on_warning: Callable[[str], None] | None = None,
+        batch_rows: int | None = None,
     ) -> Recorder:
         """:meth:`for_plan` from what a plan says of itself (its ``meta``, its length, c,
         the robot's centres ``points``), for a plan not held whole (a :class:`PlanWindow`)."""
@@ -279,6 +300,7 @@ class Recorder:
             speed=speed,
             turn_rate=turn_rate,
             on_warning=on_warning,
+            batch_rows=batch_rows,
         )
         if len(points[0]):  # else it is drawn as the plan is pulled
             recorder.log_planned_path(points)
@@ -559,6 +581,7 @@ class Recorder:
 
     def observe(self, msg: Message) -> None:
         """Take one bench message (the bench's observer callback); cheap, thread-safe."""
+        rows = self.batch_rows
         with self._lock:
             if self.run_id is None and isinstance(msg, (Steps, Ack, Telemetry)) and msg.run:
                 self.run_id = msg.run
@@ -566,10 +589,14 @@ class Recorder:
                 self._live.add_telemetry(msg)
             elif isinstance(msg, Ack):
                 self._live.add_ack(msg)
+                if rows is not None and msg.seq - self._acked >= rows:
+                    self._ticker.wake()
             elif isinstance(msg, Steps):
                 # Compact at once: a backlog (steps arriving faster than rerun takes them)
                 # holds 72 bytes a step, not a few hundred of Python objects; bounded.
                 self._live.add_steps(step_rows(msg.steps))
+                if rows is not None and self._live.steps_bytes >= rows * STEP_FIELDS * 8:
+                    self._ticker.wake()
             elif isinstance(msg, Reject):
                 self._live.add_text(
                     (
@@ -861,8 +888,8 @@ class Recorder:
             hi = min(top + 1, len(self._plan))
             # Fallen behind by more than MAX_LAG steps: the oldest go to the step record only.
             scened = max(lo, hi - MAX_LAG)
-            for start in range(lo, hi, BLOCK_ROWS):
-                stop = min(start + BLOCK_ROWS, hi)
+            for start in range(lo, hi, LIVE_BLOCK_ROWS):
+                stop = min(start + LIVE_BLOCK_ROWS, hi)
                 cut = min(max(scened, start), stop)
                 rows = self._plan.slice(start, stop)
                 if cut > start:
