@@ -390,15 +390,17 @@ def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two
                     assert time.monotonic() < deadline, "the viewer did not start"
                     page.wait_for_timeout(100)
                 run = start("run", "--board", "external", *LIVE_RUN, *client)
+                judged = -FEW_STEPS - 1  # the newest step drawn in the last shot judged
                 for fraction in (0.3, 0.7):
                     deadline = time.monotonic() + 60
                     while poses.top() < fraction * n:  # an event: the board got there
                         assert time.monotonic() < deadline, "the board does not advance"
                         page.wait_for_timeout(100)
-                    # Screenshots until one shows the scene, and the viewer (which may
-                    # lag on a loaded machine) has drawn the board's last few steps, or
-                    # the board has gone on too far for a robot drawn at the plan's end
-                    # to be told apart; that one is judged.
+                    # Screenshots until one shows the scene, the viewer (which may lag
+                    # on a loaded machine: by 20 steps, seconds, here) has drawn newer
+                    # steps than the last shot judged, and it has drawn the board's last
+                    # few steps or the board has gone on too far for a robot drawn at the
+                    # plan's end to be told apart; that one is judged.
                     shot = tmp_path / f"live{fraction}.png"
                     deadline = time.monotonic() + DRAW_DEADLINE_S
                     while True:
@@ -408,12 +410,14 @@ def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two
                         seen = _live_scene(_pixels(shot), poses, before, after)
                         if after > deadline or (
                             seen is not None
+                            and seen.newest > judged + FEW_STEPS
                             and (seen.newest >= seen.lo - FEW_STEPS
                                  or poses.top() >= (fraction + 0.15) * n)
                         ):  # fmt: skip
                             break
                         page.wait_for_timeout(POLL_MS)
                     shots.append((shot, before, after))
+                    judged = seen.newest if seen is not None else judged
             finally:
                 context.close()
                 done.set()
