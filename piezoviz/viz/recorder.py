@@ -105,9 +105,9 @@ FILE_INTERVAL: Final = 0.25
 #: the board's rate, so its batches are also cut by size (:data:`BATCH_ROWS`): a fast run
 #: is logged in batches of ~16 k steps (what a batch holds stays small, and a run's first
 #: batch is not late), a slow one every 0.5 s (few chunks: rerun keeps a little for each).
-#: Measured on the 1 M-step soak (``benchmarks/soak.py``): zenoh ``--window 512`` (110-125 k
-#: steps/s) +5.4 % to +8.8 % from 10 % of the run to 98 % and no step let go in 5 runs,
-#: against 0.25 s batches +6.8 % to +17 % and 1-6 k steps let go early in 2 runs of 10, and
+#: Measured on the 1 M-step soak (``benchmarks/soak.py``): zenoh ``--window 512`` (109-125 k
+#: steps/s) +5.4 % to +8.8 % from 10 % of the run to 98 % and no step let go in 7 runs,
+#: against 0.25 s batches +6.8 % to +17 % and 5-22 k steps let go in 3 runs of 15, and
 #: 0.1 s ones +6.1 % to +9.5 %; CAN (8.4 k steps/s, 118 s): +8.8 %, against +30.6 % with
 #: 0.1 s batches and +10.2 % to +14.8 % with 0.25 s ones.
 MONITOR_FILE_INTERVAL: Final = 0.5
@@ -147,7 +147,8 @@ _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
 def live_interval(viewer: bool, *, monitor: bool = False) -> float:
     """Seconds between live batches: short for a ``viewer`` (latency), long for a file only
     (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat),
-    less long for a ``monitor`` (:data:`MONITOR_FILE_INTERVAL`)."""
+    longer still for a ``monitor``, whose batches are also cut by size
+    (:data:`MONITOR_FILE_INTERVAL`)."""
     if viewer:
         return LIVE_INTERVAL
     return MONITOR_FILE_INTERVAL if monitor else FILE_INTERVAL
@@ -888,8 +889,10 @@ class Recorder:
             hi = min(top + 1, len(self._plan))
             # Fallen behind by more than MAX_LAG steps: the oldest go to the step record only.
             scened = max(lo, hi - MAX_LAG)
-            for start in range(lo, hi, LIVE_BLOCK_ROWS):
-                stop = min(start + LIVE_BLOCK_ROWS, hi)
+            # A recorder cut by size logs its batch in one block; a run's, in plan blocks.
+            block = self.batch_rows or BLOCK_ROWS
+            for start in range(lo, hi, block):
+                stop = min(start + block, hi)
                 cut = min(max(scened, start), stop)
                 rows = self._plan.slice(start, stop)
                 if cut > start:
