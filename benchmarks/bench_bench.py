@@ -12,7 +12,7 @@ Measured in the same run, on this machine:
   step's command → ack latency (window 1, batch 1) — with the board in a thread
   of this process and in a ``piezoviz board`` process.
 
-Goals (issue 3): bench steps/s >= 0.5 x the raw one-way rate; single-step latency
+Goals: bench steps/s >= 0.5 x the raw one-way rate; single-step latency
 p50 <= 1.5 x the raw ping-pong p50; on CAN, steps/s >= 0.5 x the raw virtual
 frames/s.  Also the CAN bus budget: frames per step, and the steps/s a 500 kbit/s
 and a 1 Mbit/s bus could carry at most (worst-case bit stuffing).

@@ -11,7 +11,7 @@ and the Gaussian one), in the same run:
 * closed loop: :func:`piezoviz.closedloop.run_closed_loop` with look-ahead 0
   (and ``--look-ahead`` values besides), tracking error likewise.
 
-Goal (issue 12): closed-loop largest tracking error ≤ 2·(slip + noise)·Δs + the
+Goal: closed-loop largest tracking error ≤ 2·(slip + noise)·Δs + the
 planned largest ε, and at least 50× below open loop on the same seed — a law of
 the bounded model (no move errs by more than noise); the Gaussian model has no
 largest error, so its p99 is printed beside the largest.  Then the

@@ -8,7 +8,7 @@ the board's memory is counted too) on y = sin(x), Δs = 0.01, over x in
 [0, 411] (~100 k events) and [0, 41 100] (~10 M events).  Each process's peak
 RSS comes from the kernel (``wait4``'s ``ru_maxrss``).
 
-Goal (issue 10): the long run's peak RSS within 1.2x of the short one's.
+Goal: the long run's peak RSS within 1.2x of the short one's.
 
 The ``save`` case runs the same two plans with ``--save FILE.rrd`` (a temporary
 file, removed after each run): the recording takes the plan block by block too
