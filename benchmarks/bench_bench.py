@@ -7,7 +7,7 @@ Measured in the same run, on this machine:
   across processes (a child process subscribes or answers);
 * raw CAN: python-can ``virtual`` frames/s in one process, and through a
   python-can-remote server (another process);
-* the bench: :func:`piezoviz.bench.stream_plan` to a :class:`~piezoviz.board.VirtualBoard`
+* the bench: :func:`piezoviz.streaming.stream_plan` to a :class:`~piezoviz.board.VirtualBoard`
   (as fast as possible) — steps/s with big batches and cumulative acks, and one
   step's command → ack latency (window 1, batch 1) — with the board in a thread
   of this process and in a ``piezoviz board`` process.
@@ -38,9 +38,11 @@ from typing import Any
 
 import numpy as np
 
-from piezoviz.bench import FlowControl, RunResult, stream_plan
 from piezoviz.board import VirtualBoard
+from piezoviz.flow import FlowControl
 from piezoviz.ports import free_port
+from piezoviz.runresult import RunResult
+from piezoviz.streaming import stream_plan
 from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
 
@@ -308,7 +310,7 @@ def can_frame_bits_worst(data_bytes: int = 8) -> int:
 
 def can_frames_per_step(batch: int) -> float:
     """Frames on the bus per step: a Steps batch, its Ack (telemetry rate-limited, left out)."""
-    from piezoviz.bench import plan_steps
+    from piezoviz.flow import plan_steps
     from transports.canframes import FrameEncoder
     from transports.messages import Ack, Steps
 
@@ -423,7 +425,7 @@ def best(measure: Callable[[], float], *, lowest: bool = False) -> float:
 def board_batch_us(batch: int = 64, batches: int = 2000) -> float:
     """Wall time (µs) of one ``batch``-step Steps message through VirtualBoard.handle
     (execution, the ack and the telemetry check; the transport's send is a no-op)."""
-    from piezoviz.bench import plan_steps
+    from piezoviz.flow import plan_steps
     from transports.loopback import LoopbackTransport
     from transports.messages import Message, Steps
 

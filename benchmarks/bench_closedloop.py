@@ -5,7 +5,7 @@ y = x², α = 120°, Δs = 0.001, x ∈ [−2, 2]) and board (slip 0.02 with noi
 and 0.05, seed 3 unless ``--seed``; the bounded noise model, the board's default,
 and the Gaussian one), in the same run:
 
-* open loop: :func:`piezoviz.bench.stream_plan` of the plan to a board that
+* open loop: :func:`piezoviz.streaming.stream_plan` of the plan to a board that
   acknowledges every step (``ack_every=1``, so that every measured centre is
   seen); its tracking error is the distance of those centres from the path;
 * closed loop: :func:`piezoviz.closedloop.run_closed_loop` with look-ahead 0
@@ -33,10 +33,10 @@ from contextlib import ExitStack, contextmanager
 
 import numpy as np
 
-from piezoviz.bench import stream_plan
 from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.ports import free_port
+from piezoviz.streaming import stream_plan
 from planner import ExplicitCurve
 from planner.closedloop import ClosedLoop
 from transports.base import Transport, open_transport

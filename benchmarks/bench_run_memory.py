@@ -1,7 +1,7 @@
 """The planner's memory over a run: `piezoviz run` of a 10 M-event plan beside a 100 k one.
 
 `piezoviz run` pulls its steps from the planner block by block as the window
-takes them (:class:`piezoviz.bench.PlanSource`, :class:`piezoviz.flow.Window`),
+takes them (:class:`piezoviz.plansource.PlanSource`, :class:`piezoviz.flow.Window`),
 so its peak RSS should not grow with the plan.  Both runs are measured here, in
 the same invocation, as whole processes (`piezoviz run`, its board internal:
 the board's memory is counted too) on y = sin(x), Δs = 0.01, over x in

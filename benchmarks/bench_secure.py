@@ -6,7 +6,7 @@ access control (``piezoviz certs``' configs), each with a ``piezoviz board``
 process and this process's planner as clients, and the secure router once more
 with ``--log-denials`` (zenoh's access-control trace on):
 
-* steps/s of :func:`piezoviz.bench.stream_plan` with big batches (window, batch);
+* steps/s of :func:`piezoviz.streaming.stream_plan` with big batches (window, batch);
 * one step's command → ack latency, p50 and p99 (window 1, batch 1);
 * the time to open a planner's session (TCP vs TLS handshake and certificate checks).
 
@@ -28,9 +28,9 @@ from typing import Any
 
 from bench_bench import bench_plan, board_process, stream
 
-from piezoviz.bench import RunResult
 from piezoviz.certs import board_name, planner_name, write_bench_network
 from piezoviz.ports import free_port
+from piezoviz.runresult import RunResult
 from transports.base import Transport, open_transport
 
 BENCH = "bs"

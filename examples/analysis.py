@@ -21,8 +21,8 @@ import numpy as np
 import pyarrow.parquet as pq
 import rerun as rr
 
-from piezoviz.bench import stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.streaming import stream_plan
 from piezoviz.viz import Recorder, default_blueprint
 from piezoviz.viz.export import export
 from planner import ExplicitCurve, plan

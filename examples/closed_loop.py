@@ -5,7 +5,7 @@ Both runs go to the same seeded virtual board (``--slip 0.02 --noise 0.01
 direction; ``--noise-model gaussian`` for a Gaussian σ instead) over the
 in-process wire, each recorded to an .rrd file with a
 :class:`piezoviz.viz.Recorder`: the open loop streams the plan
-(:func:`piezoviz.bench.stream_plan`); the closed loop plans every step from
+(:func:`piezoviz.streaming.stream_plan`); the closed loop plans every step from
 the pose the board acknowledged (:func:`piezoviz.closedloop.run_closed_loop`),
 and its recording adds the re-planned path, the exact tracking error, each
 step's correction and its chord's ε.  Then the two recordings are read back and
@@ -23,9 +23,10 @@ from pathlib import Path
 
 import rerun as rr
 
-from piezoviz.bench import RunResult, stream_plan
 from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard
 from piezoviz.closedloop import run_closed_loop
+from piezoviz.runresult import RunResult
+from piezoviz.streaming import stream_plan
 from piezoviz.viz import Recorder, default_blueprint, read_recording
 from piezoviz.viz.closedloop_log import ClosedLoopRecording
 from piezoviz.viz.review import format_compare

@@ -16,8 +16,8 @@ from pathlib import Path
 
 import rerun as rr
 
-from piezoviz.bench import stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.streaming import stream_plan
 from piezoviz.viz import Recorder, default_blueprint, read_recording
 from planner import ExplicitCurve, plan
 from transports.base import open_transport

@@ -18,9 +18,9 @@ from pathlib import Path
 
 import rerun as rr
 
-from piezoviz.bench import stream_plan
 from piezoviz.board import VirtualBoard
 from piezoviz.ports import free_port
+from piezoviz.streaming import stream_plan
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.review import format_table, read_recording
 from planner import ExplicitCurve, plan

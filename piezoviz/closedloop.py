@@ -23,7 +23,7 @@ sent again after ``ack_timeout`` (at most ``resend_limit`` times in a row).
 The run is bound to the first board that answers it: what another board on the
 bench says is counted (``foreign``) and ignored, never taken for the robot's pose.
 
-**What stops a run** (a :class:`~piezoviz.bench.BenchError` with one line, a
+**What stops a run** (a :class:`~piezoviz.runresult.BenchError` with one line, a
 :class:`~transports.messages.Stop` of the run sent to the board, nothing further): a measured centre
 farther than Δs from the path (nothing to aim at: no wild move), a board that
 is lost (its liveliness or heartbeats gone, or it no longer knows the run), a
@@ -45,18 +45,9 @@ from typing import Final, NoReturn
 import numpy as np
 import numpy.typing as npt
 
-from piezoviz.bench import (
-    DEFAULT_FLOW,
-    KEEPALIVE_S,
-    LIVENESS_CHECK_S,
-    BenchError,
-    RunResult,
-    TooLongError,
-    angle_diff_deg,
-    new_run_id,
-    too_long,
-)
 from piezoviz.flow import AckClock, FlowControl
+from piezoviz.runresult import BenchError, RunResult, TooLongError, angle_diff_deg
+from piezoviz.streaming import DEFAULT_FLOW, KEEPALIVE_S, LIVENESS_CHECK_S, new_run_id, too_long
 from planner.closedloop import ClosedLoop, OffPathError
 from planner.closedloop import Step as PlannedStep
 from planner.errors import PlanError
@@ -190,8 +181,8 @@ def run_closed_loop(
     flight beyond the one measured (see the module doc); ``observer`` is called
     with every message the board sends and every ``Steps`` batch sent to it (a
     recorder logs the re-planned steps so); the rest as
-    :func:`~piezoviz.bench.stream_plan`.  Raises
-    :class:`~piezoviz.bench.BenchError` with the partial result when the run
+    :func:`~piezoviz.streaming.stream_plan`.  Raises
+    :class:`~piezoviz.runresult.BenchError` with the partial result when the run
     cannot go on (after stopping and releasing the board).
     """
     if look_ahead < 0:

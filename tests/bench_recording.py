@@ -9,8 +9,9 @@ from pathlib import Path
 
 import rerun as rr
 
-from piezoviz.bench import RunResult, stream_plan
 from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.runresult import RunResult
+from piezoviz.streaming import stream_plan
 from piezoviz.viz import Recorder, default_blueprint
 from planner import Curve, Plan
 from transports.loopback import LoopbackTransport

@@ -13,7 +13,6 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from plan_helpers import fig5_plan, pose_close, table1_plan
 
-from piezoviz.bench import plan_steps
 from piezoviz.board import (
     BoardConfig,
     Drive,
@@ -22,6 +21,7 @@ from piezoviz.board import (
     sector_drive,
     sector_voltages,
 )
+from piezoviz.flow import plan_steps
 from transports.base import Transport, TransportError
 from transports.messages import (
     ALL_SECTORS,

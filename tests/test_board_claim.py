@@ -19,9 +19,10 @@ from pathlib import Path
 import pytest
 from process_helpers import PIEZOVIZ, Proc, can_remote_bus, spawn
 
-from piezoviz.bench import BenchError, board_state
 from piezoviz.board import VirtualBoard, read_state
 from piezoviz.ports import free_port
+from piezoviz.resume import board_state
+from piezoviz.runresult import BenchError
 from transports.base import BoardConflictError, Transport, open_transport
 from transports.protocol import Status
 

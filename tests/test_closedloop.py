@@ -22,11 +22,13 @@ from hypothesis import strategies as st
 from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
 
-from piezoviz.bench import BenchError, FlowControl, stream_plan
 from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard, motion
 from piezoviz.cli import main
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
+from piezoviz.flow import FlowControl
 from piezoviz.ports import free_port
+from piezoviz.runresult import BenchError
+from piezoviz.streaming import stream_plan
 from piezoviz.viz import read_recording
 from piezoviz.viz.export import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError

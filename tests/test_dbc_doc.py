@@ -23,7 +23,7 @@ import msgspec
 import pytest
 from transport_helpers import sample_steps
 
-from piezoviz import bench, board, conformance
+from piezoviz import binding, board, conformance, streaming
 from piezoviz.board import serve
 from piezoviz.board.state import MAGIC, RECORD
 from piezoviz.conformance import CHECKS
@@ -139,15 +139,15 @@ def constants() -> Rows:
         ("heartbeat period", cfg.heartbeat_interval_s, "s"),
         ("board lost after (CAN, no board frame)", can.HEARTBEAT_TIMEOUT_S, "s"),
         ("lease", board.DEFAULT_LEASE_S, "s"),
-        ("planner keep-alive after", bench.KEEPALIVE_S, "s"),
-        ("ack timeout", bench.DEFAULT_ACK_TIMEOUT_S, "s"),
-        ("resends in a row before giving up", bench.DEFAULT_RESEND_LIMIT, ""),
-        ("board timeout", bench.DEFAULT_BOARD_TIMEOUT_S, "s"),
-        ("planner rebinds after its board is silent", bench.BOARD_SILENT_S, "s"),
+        ("planner keep-alive after", streaming.KEEPALIVE_S, "s"),
+        ("ack timeout", streaming.DEFAULT_ACK_TIMEOUT_S, "s"),
+        ("resends in a row before giving up", streaming.DEFAULT_RESEND_LIMIT, ""),
+        ("board timeout", streaming.DEFAULT_BOARD_TIMEOUT_S, "s"),
+        ("planner rebinds after its board is silent", binding.BOARD_SILENT_S, "s"),
         ("a board listens for another before it serves", serve.CLAIM_WAIT_S, "s"),
         ("queued batches under one ack, at most (state file)", serve.BACKLOG_S, "s"),
-        ("window", bench.DEFAULT_WINDOW, "steps"),
-        ("batch", bench.DEFAULT_BATCH, "steps"),
+        ("window", streaming.DEFAULT_WINDOW, "steps"),
+        ("batch", streaming.DEFAULT_BATCH, "steps"),
         ("paced ack interval", cfg.ack_interval_s, "s"),
         ("telemetry interval", cfg.telemetry_interval_s, "s"),
         ("longest move", board.MAX_DS_MM, "mm"),

@@ -224,7 +224,7 @@ def test_two_runs_on_one_bench_are_two_channel_sets(tmp_path: Path) -> None:
 def test_a_monitors_recording_says_which_events_were_sent_again(tmp_path: Path) -> None:
     import rerun as rr
 
-    from piezoviz.bench import plan_steps
+    from piezoviz.flow import plan_steps
     from piezoviz.viz.monitor import Monitor
     from transports.loopback import LoopbackTransport
     from transports.messages import Ack, Steps

@@ -20,11 +20,13 @@ from plan_helpers import QUARTIC as QUARTIC_CURVE
 from plan_helpers import fig5_plan
 from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn
 
-from piezoviz.bench import BenchError, FlowControl, stream_plan
 from piezoviz.board import StateFile, VirtualBoard, read_state
 from piezoviz.board.state import SavedState
 from piezoviz.closedloop import run_closed_loop
+from piezoviz.flow import FlowControl
 from piezoviz.ports import free_port
+from piezoviz.runresult import BenchError
+from piezoviz.streaming import stream_plan
 from planner.closedloop import ClosedLoop
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Message

@@ -379,7 +379,9 @@ def test_a_failed_runs_own_summary_has_no_nan_and_the_planned_pose_it_reached() 
     """The planner's summary of a run whose board went silent after step 6, 2.5 off in x."""
     import threading
 
-    from piezoviz.bench import BenchError, FlowControl, stream_plan
+    from piezoviz.flow import FlowControl
+    from piezoviz.runresult import BenchError
+    from piezoviz.streaming import stream_plan
     from transports.loopback import LoopbackTransport
     from transports.messages import Ack, Heartbeat, Steps
     from transports.protocol import Role, Status

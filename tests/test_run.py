@@ -17,19 +17,13 @@ import pytest
 from plan_helpers import fig5_plan, pose_close, table1_plan
 from transport_helpers import TRANSPORTS, Dropping
 
-from piezoviz.bench import (
-    BenchError,
-    FlowControl,
-    OtherPlanError,
-    PlanSource,
-    RunResult,
-    board_state,
-    plan_steps,
-    resume_point,
-    stream_plan,
-)
 from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.flow import FlowControl, plan_steps
+from piezoviz.plansource import PlanSource
 from piezoviz.ports import free_port
+from piezoviz.resume import board_state, resume_point
+from piezoviz.runresult import BenchError, OtherPlanError, RunResult
+from piezoviz.streaming import stream_plan
 from planner import ExplicitCurve, Plan, plan, plan_blocks
 from transports.base import Transport, open_transport
 from transports.fingerprint import plan_fingerprint

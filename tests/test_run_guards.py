@@ -31,8 +31,8 @@ from process_helpers import (
     wait_until_still,
 )
 
-from piezoviz.bench import KEEPALIVE_S
 from piezoviz.board import read_state
+from piezoviz.streaming import KEEPALIVE_S
 
 pytestmark = pytest.mark.slow
 __all__ = ["router", "spawn"]  # fixtures

@@ -18,19 +18,13 @@ from hypothesis import strategies as st
 from plan_helpers import fig5_plan, table1_plan
 from transport_helpers import TRANSPORTS
 
-from piezoviz.bench import (
-    BenchError,
-    FlowControl,
-    OtherPlanError,
-    RunResult,
-    board_state,
-    plan_steps,
-    resume_point,
-    stream_plan,
-)
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.commands.stop import stop_board
+from piezoviz.flow import FlowControl, plan_steps
 from piezoviz.ports import free_port
+from piezoviz.resume import board_state, resume_point
+from piezoviz.runresult import BenchError, OtherPlanError, RunResult
+from piezoviz.streaming import stream_plan
 from planner import ExplicitCurve, plan
 from transports.base import BoardConflictError, Inbox, Transport, open_transport
 from transports.can import CanTransport
@@ -363,7 +357,7 @@ def test_a_monitor_that_never_reads_holds_a_bounded_queue_and_nobody_waits_for_i
 def test_a_plan_longer_than_the_can_wire_numbers_is_refused_before_anything_is_sent() -> None:
     """HEARTBEAT and REJECT carry seq in 24 bits: a run on CAN whose events go past
     that is refused before its first message (it would fail mid-run, robot moving)."""
-    from piezoviz.bench import TooLongError
+    from piezoviz.runresult import TooLongError
     from transports.base import TransportError
     from transports.canframes import FrameEncoder, max_seq
     from transports.messages import Heartbeat
@@ -390,8 +384,8 @@ def test_a_closed_loop_on_can_checks_the_wire_numbers_too() -> None:
     """The closed loop on CAN: a path whose events go past the wire's numbers is refused
     before anything is sent, and one that grows past them (slip: more steps than planned)
     stops there, board stopped, with the steps before it acknowledged."""
-    from piezoviz.bench import TooLongError
     from piezoviz.closedloop import run_closed_loop
+    from piezoviz.runresult import TooLongError
     from planner.closedloop import ClosedLoop
 
     loop = ClosedLoop(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=0.1)

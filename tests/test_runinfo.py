@@ -134,8 +134,8 @@ def test_a_monitor_on_can_records_the_announced_run(tmp_path: Path) -> None:
 
     import rerun as rr
 
-    from piezoviz.bench import stream_plan
     from piezoviz.board import BoardConfig, VirtualBoard
+    from piezoviz.streaming import stream_plan
     from piezoviz.viz import read_recording
     from piezoviz.viz.monitor import Monitor
     from transports.can import CanTransport
@@ -185,7 +185,7 @@ def test_an_announcement_heard_after_the_first_steps_still_plans_the_run(tmp_pat
     its announcement.  The run is recorded whole, with ε, and its resends still add up."""
     import rerun as rr
 
-    from piezoviz.bench import plan_steps
+    from piezoviz.flow import plan_steps
     from piezoviz.viz import read_recording
     from piezoviz.viz.monitor import Monitor
     from transports.messages import Ack

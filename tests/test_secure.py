@@ -30,7 +30,6 @@ from plan_helpers import fig4_plan, table1_plan
 from process_helpers import PIEZOVIZ, Proc, check_exactly_once, spawn
 from viz_helpers import ENV
 
-from piezoviz.bench import plan_steps
 from piezoviz.certs import (
     CertError,
     Issued,
@@ -45,6 +44,7 @@ from piezoviz.certs import (
     write_bench_network,
 )
 from piezoviz.denials import Denial, ParseState, parse
+from piezoviz.flow import plan_steps
 from piezoviz.ports import free_port
 from transports import tls
 from transports.base import TransportError

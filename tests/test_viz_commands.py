@@ -18,10 +18,10 @@ from plan_helpers import fig4_plan, fig5_plan, table1_plan
 from rerun.chunk import RrdReader
 from viz_helpers import ENV, PIEZOVIZ, column, monitored_router, piezoviz, read_columns
 
-from piezoviz.bench import stream_plan
 from piezoviz.errors import UsageError
 from piezoviz.options.sinks import recording_from_args
 from piezoviz.ports import free_port, wait_for_port
+from piezoviz.streaming import stream_plan
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
@@ -243,11 +243,11 @@ def test_a_run_recorded_from_its_blocks_records_what_the_whole_plan_did(tmp_path
     """`piezoviz run --save` hands the recording a PlanSource (the plan in blocks, never
     whole): its plan/ series, step record and planned path are the whole plan's, and
     review reads the same θ, ε and counts."""
-    from piezoviz.bench import PlanSource
     from piezoviz.board import VirtualBoard
     from piezoviz.commands.board import board_config_from_args
     from piezoviz.commands.run import internal_pair
     from piezoviz.options.curve import plan_blocks_from_args, plan_from_args
+    from piezoviz.plansource import PlanSource
 
     argv = ["--curve", "sin(x)", "--x0", "0", "--x-end", "6", "--ds", "0.05"]
     recorded = {}
@@ -282,7 +282,7 @@ def test_a_recording_without_a_curve_draws_the_plans_centres_from_its_blocks(
 ) -> None:
     """RecordingSettings without a curve: the plan's centres stand for it, also when the
     plan comes in blocks (one pass more over them)."""
-    from piezoviz.bench import PlanSource
+    from piezoviz.plansource import PlanSource
     from piezoviz.viz.runlog import RecordingSettings
     from piezoviz.viz.sinks import SinkSpec
     from planner import ExplicitCurve, plan, plan_blocks

@@ -20,7 +20,7 @@ from hypothesis import strategies as st
 from plan_helpers import PARABOLA, fig4_plan, table1_plan
 from rerun.chunk import RrdReader
 
-from piezoviz.bench import plan_steps
+from piezoviz.flow import plan_steps
 from piezoviz.viz import Recorder, read_recording, scene
 from piezoviz.viz.monitor import Monitor, dropped_count
 from piezoviz.viz.recorder import GAP_GRACE

@@ -246,7 +246,7 @@ def test_a_plan_windows_columns_are_its_slices_columns() -> None:
 def _announced_run(path: Path, info: RunInfo, sent: Plan) -> list[str]:
     """A monitor hears ``info``, then the steps of ``sent`` and the ack of its last, and
     records to ``path``; returns its warnings."""
-    from piezoviz.bench import plan_steps
+    from piezoviz.flow import plan_steps
 
     stream = rr.RecordingStream("piezoviz-test")
     stream.save(str(path))

@@ -182,9 +182,9 @@ def test_wire_steps_without_a_plan_are_logged_and_resends_counted(tmp_path: Path
 def test_a_recorded_plans_bench_time_is_the_boards_own_time_model() -> None:
     """One time model: the recorder's bench time of a plan is what a default board takes
     for each step (its physics), summed."""
-    from piezoviz.bench import plan_steps
     from piezoviz.board import BoardConfig
     from piezoviz.board.physics import step_duration_s
+    from piezoviz.flow import plan_steps
     from piezoviz.viz import Recorder
     from planner import ExplicitCurve, plan
 

@@ -13,7 +13,6 @@ import sys
 from collections.abc import Callable
 from contextlib import ExitStack
 
-from piezoviz.bench import BenchError
 from piezoviz.board import VirtualBoard
 from piezoviz.closedloop import ClosedLoopResult, run_closed_loop
 from piezoviz.commands.board import board_config_from_args
@@ -22,6 +21,7 @@ from piezoviz.errors import UsageError
 from piezoviz.options.curve import curve_from_args, robot_from_args
 from piezoviz.options.sinks import recording_from_args, sink_from_args
 from piezoviz.options.transport import transport_from_args
+from piezoviz.runresult import BenchError
 from planner.closedloop import ClosedLoop
 from transports.base import Transport
 from transports.messages import Message

@@ -70,10 +70,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from piezoviz.bench import stream_plan
     from piezoviz.board import BoardConfig, VirtualBoard
     from piezoviz.commands.run import internal_pair
     from piezoviz.options.sinks import sink_from_args
+    from piezoviz.streaming import stream_plan
     from piezoviz.viz import Recorder, default_blueprint
     from piezoviz.viz.sinks import open_sink
     from planner import ExplicitCurve, plan

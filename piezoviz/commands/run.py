@@ -23,19 +23,10 @@ import sys
 from collections.abc import Callable, Iterator
 from contextlib import ExitStack, contextmanager
 
-from piezoviz.bench import (
-    DEFAULT_FLOW,
-    BenchError,
-    FlowControl,
-    PlanSource,
-    RunResult,
-    board_state,
-    resume_point,
-    stream_plan,
-)
 from piezoviz.board import VirtualBoard
 from piezoviz.commands.board import add_board_arguments, board_config_from_args
 from piezoviz.errors import UsageError
+from piezoviz.flow import FlowControl
 from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args
 from piezoviz.options.numbers import number
 from piezoviz.options.sinks import add_sink_arguments, recording_from_args, sink_from_args
@@ -45,8 +36,12 @@ from piezoviz.options.transport import (
     transport_from_args,
     wire_from_args,
 )
+from piezoviz.plansource import PlanSource
 from piezoviz.ports import free_port
+from piezoviz.resume import board_state, resume_point
+from piezoviz.runresult import BenchError, RunResult
 from piezoviz.signals import on_signals
+from piezoviz.streaming import DEFAULT_FLOW, stream_plan
 from piezoviz.wiring import internal_pair as wire_pair
 from transports.base import Transport
 from transports.messages import Message, Sync

@@ -13,13 +13,13 @@ from __future__ import annotations
 import argparse
 import time
 
-from piezoviz.bench import BenchError
 from piezoviz.options.numbers import number
 from piezoviz.options.transport import (
     add_transport_arguments,
     refuse_in_process,
     transport_from_args,
 )
+from piezoviz.runresult import BenchError
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Stop
 from transports.protocol import NO_RUN, Role, Status
@@ -42,7 +42,7 @@ def stop_board(transport: Transport, timeout: float) -> tuple[Heartbeat, Ack | N
     """Send a Stop (of whatever run) and wait for the board's ``stopped`` heartbeat.
 
     Returns it with the ack of its last executed step (None if the ack did not come);
-    :class:`~piezoviz.bench.BenchError` when no board answers within ``timeout`` s.
+    :class:`~piezoviz.runresult.BenchError` when no board answers within ``timeout`` s.
     Sent again every 0.5 s while unanswered (a Stop is idempotent).
     """
     deadline = time.monotonic() + timeout

@@ -7,7 +7,7 @@ The run command builds a :class:`RecordingSettings` (from its options, with
         result = stream_plan(plan, transport, observer=observer, ...)
 
 ``plan`` is a whole :class:`~planner.Plan`, or a
-:class:`~piezoviz.bench.PlanSource` that is never held whole: its series and
+:class:`~piezoviz.plansource.PlanSource` that is never held whole: its series and
 planned path (thinned) are logged before the run from one pass over its blocks,
 and the steps the board executes are taken from another, a few blocks at a time
 (a :class:`~piezoviz.viz.planwindow.PlanWindow`, as a monitor does).
@@ -38,7 +38,8 @@ from planner.events import Plan
 if TYPE_CHECKING:
     import rerun as rr
 
-    from piezoviz.bench import PlanSource, RunResult
+    from piezoviz.plansource import PlanSource
+    from piezoviz.runresult import RunResult
     from piezoviz.viz.recorder import Recorder
     from planner.curves import Curve
 

@@ -4,15 +4,16 @@
 batches, keeps a bounded window of them unacknowledged (the settings:
 :class:`~piezoviz.flow.FlowControl`) and waits for the board's cumulative
 :class:`~transports.messages.Ack` of the last one.  The plan is a whole
-:class:`~planner.Plan` or a :class:`PlanSource`, whose blocks the window
-(:class:`~piezoviz.flow.Window`) pulls as it needs them, so that a plan of any
-length takes a window and a block of memory.  It is go-back-N over an
+:class:`~planner.Plan` or a :class:`~piezoviz.plansource.PlanSource`, whose
+blocks the window (:class:`~piezoviz.flow.Window`) pulls as it needs them, so
+that a plan of any length takes a window and a block of memory.  It is go-back-N over an
 idempotent board (see :mod:`piezoviz.board`):
 
 * **Lost steps or acks.**  When no ack advances for the ack timeout, every
   unacknowledged step is sent again (the board re-acknowledges what it already
   executed and executes the rest: nothing runs twice).  After the resend limit's
-  resends in a row without progress the run fails with :class:`BenchError`.
+  resends in a row without progress the run fails with
+  :class:`~piezoviz.runresult.BenchError`.
 * **Gaps.**  A board that refuses a step as a ``gap`` (an earlier batch was
   lost) gets the unacknowledged steps again at once, unless the refused step
   was sent before the last resend (a stale refusal).
@@ -43,7 +44,7 @@ Any other refusal (an unknown kind, a bad actuator, …) is a :class:`BenchError
 the plan is wrong for this board, and guessing would move the robot wrongly.
 
 Latency: every step's time from its (last) send to the first ack that covers
-it (:attr:`RunResult.latencies_s`: one sample per step up to
+it (:attr:`~piezoviz.runresult.RunResult.latencies_s`: one sample per step up to
 :data:`~piezoviz.flow.LATENCY_SAMPLES`, a uniform sample of them all beyond).
 """
 
@@ -54,20 +55,17 @@ import dataclasses
 import math
 import secrets
 import time
-from collections import Counter
-from collections.abc import Callable, Iterable, Iterator, Mapping
-from dataclasses import dataclass, field
-from typing import Any, Final, NoReturn
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Final, NoReturn
 
-import numpy as np
-import numpy.typing as npt
-
-from piezoviz.errors import EXIT_USAGE, PiezovizError
-from piezoviz.flow import AckClock, FlowControl, LatencySample, Window, plan_steps
+from piezoviz.binding import BoardBinding
+from piezoviz.flow import AckClock, FlowControl, LatencySample, Window
+from piezoviz.plansource import PlanSource
 from piezoviz.runinfo import announcement
-from planner.events import KIND_START, Plan
+from piezoviz.runresult import BenchError, OtherPlanError, RunResult, TooLongError, angle_diff_deg
+from planner.events import Plan
 from transports.base import Transport, TransportError
-from transports.fingerprint import PlanFingerprint, plan_fingerprint
 from transports.messages import (
     Ack,
     Heartbeat,
@@ -79,7 +77,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
-from transports.protocol import RejectCode, Role, Status
+from transports.protocol import RejectCode, Status
 
 __all__ = [
     "DEFAULT_ACK_TIMEOUT_S",
@@ -88,17 +86,11 @@ __all__ = [
     "DEFAULT_FLOW",
     "DEFAULT_RESEND_LIMIT",
     "DEFAULT_WINDOW",
-    "BenchError",
-    "FlowControl",
-    "PlanSource",
-    "RunResult",
-    "TooLongError",
-    "angle_diff_deg",
-    "board_state",
+    "KEEPALIVE_S",
+    "LIVENESS_CHECK_S",
     "new_run_id",
-    "plan_steps",
-    "resume_point",
     "stream_plan",
+    "too_long",
 ]
 
 #: The flow settings of a run unless told otherwise (their one declaration: :class:`FlowControl`).
@@ -110,247 +102,14 @@ DEFAULT_RESEND_LIMIT: Final = DEFAULT_FLOW.resend_limit
 DEFAULT_BOARD_TIMEOUT_S: Final = DEFAULT_FLOW.board_timeout
 #: How often a planner waiting for acks asks the transport whether the board is up (s).
 LIVENESS_CHECK_S: Final = 0.1
-#: The board a run is bound to, silent this long while another board talks, is taken as
-#: replaced (a crashed board restarted without its state file has a new id) (s).
-BOARD_SILENT_S: Final = 0.5
 #: A planner that sent nothing for this long renews its lease on the board (s); keep
 #: the board's lease (``piezoviz board --lease``, 2 s by default) several times longer.
 KEEPALIVE_S: Final = 0.25
-
-FloatArray = npt.NDArray[np.float64]
-
-
-class BenchError(PiezovizError):
-    """A run that could not finish: no board, no acks, or a step the board refuses.
-
-    ``result`` is what was achieved up to the failure.
-    """
-
-    def __init__(self, message: str, result: RunResult | None = None) -> None:
-        super().__init__(message)
-        self.result = result
-
-
-class OtherPlanError(BenchError):
-    """A resume refused: the board's run is of another plan (an input error: exit 2)."""
-
-    exit_code = EXIT_USAGE
-
-
-class TooLongError(BenchError):
-    """A plan with more events than the wire can number (an input error: exit 2)."""
-
-    exit_code = EXIT_USAGE
-
-
-def _other_plan(run: int, board_plan: int, plan: int) -> str:
-    return (
-        f"the board's run {run:#010x} is of plan {board_plan:016x}, this plan is "
-        f"{plan:016x}: not the same plan, nothing resumed (start it anew, without --resume)"
-    )
-
-
-@dataclass(slots=True)
-class RunResult:
-    """What streaming one plan achieved.
-
-    Poses are (x mm, y mm, α °).  ``max_position_error`` (mm) and
-    ``max_heading_error_deg`` are the largest differences between the planned
-    pose after step ``seq`` and the pose the board reported in its ack of
-    ``seq``, over all acks.
-    """
-
-    run_id: int
-    steps: int  # steps in the plan (or left to send, when resuming)
-    sent: int = 0  # step transmissions, resends included
-    acknowledged: int = 0  # distinct events acknowledged
-    resent: int = 0  # step retransmissions (sent = distinct steps sent + resent)
-    resends: int = 0  # go-back events (timeouts, gaps, re-syncs)
-    syncs: int = 0
-    keepalives: int = 0  # Syncs of the last ack that only renew the lease
-    messages: int = 0  # Steps/Sync messages sent
-    acks: int = 0
-    telemetry: int = 0
-    heartbeats: int = 0
-    rejects: Counter[str] = field(default_factory=Counter)
-    pauses: int = 0  # waits for a board to appear (at the start) or to come back
-    board_id: int = 0  # the board this run is bound to (the first that answered)
-    foreign: int = 0  # messages of another board on the bench, ignored
-    stopped: bool = False  # the run ended by a Stop (ours on an interrupt, or another's)
-    planned_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
-    measured_pose: tuple[float, float, float] = (math.nan, math.nan, math.nan)
-    max_position_error: float = 0.0
-    max_heading_error_deg: float = 0.0
-    elapsed_s: float = 0.0  # from the call to the last ack (plan conversion, board wait included)
-    latencies_s: FloatArray = field(default_factory=lambda: np.zeros(0))
-    last_acked_seq: int = -1
-
-    @property
-    def complete(self) -> bool:
-        return self.acknowledged == self.steps
-
-    @property
-    def steps_per_s(self) -> float:
-        return self.acknowledged / self.elapsed_s if self.elapsed_s > 0 else math.nan
-
-    def latency_percentile_s(self, q: float) -> float:
-        """The ``q``-th percentile (0..100) of the step → ack latency (s)."""
-        done = self.latencies_s[~np.isnan(self.latencies_s)]
-        return float(np.percentile(done, q)) if len(done) else math.nan
-
-    @property
-    def last_ack(self) -> Sync:
-        """The last acknowledged state, as the ``Sync`` that resumes from it."""
-        x, y, a = self.measured_pose
-        return Sync(self.run_id, self.last_acked_seq, x, y, a)
-
-    def summary(self) -> str:
-        """A few human lines (for the command line)."""
-        px, py, pa = self.planned_pose
-        mx, my, ma = self.measured_pose
-        rejects = ", ".join(f"{code} {n}" for code, n in sorted(self.rejects.items())) or "none"
-        at = "" if self.complete else f" after step {self.last_acked_seq} (the last acknowledged)"
-        return "\n".join(
-            [
-                f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} events acknowledged, "
-                f"{self.sent} sent ({self.resent} resent in {self.resends} resends), "
-                f"rejects: {rejects}",
-                f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°{at}",
-                f"measured pose x={mx:.6f} y={my:.6f} α={ma:.6f}°",
-                f"largest difference: {self.max_position_error:.3g} mm, "
-                f"{self.max_heading_error_deg:.3g}°",
-                f"{self.elapsed_s:.3f} s, {self.steps_per_s:,.0f} events/s, step→ack latency "
-                f"p50 {self.latency_percentile_s(50) * 1e6:,.0f} µs "
-                f"p99 {self.latency_percentile_s(99) * 1e6:,.0f} µs",
-            ]
-        )
 
 
 def new_run_id() -> int:
     """A random, non-zero 32-bit run id (0 means "no run")."""
     return secrets.randbelow(0xFFFF_FFFF) + 1
-
-
-def angle_diff_deg(a: float, b: float) -> float:
-    """|a − b| on the circle (°, in [0, 180])."""
-    d = (a - b) % 360.0
-    return min(d, 360.0 - d)
-
-
-@dataclass(frozen=True, slots=True)
-class PlanSource:
-    """A plan to stream without holding it whole.
-
-    ``blocks()`` yields the plan's blocks anew from its first event at every
-    call (e.g. :func:`planner.plan_blocks` again: the planner is deterministic);
-    the other fields are what a run must know before its first step goes out
-    (the first ``Sync`` names the plan by its fingerprint and places the robot
-    at its start).  :meth:`of` wraps a whole plan; :meth:`scan` plans once to
-    learn them, holding one block at a time.
-    """
-
-    blocks: Callable[[], Iterator[Plan]]
-    events: int
-    fingerprint: int
-    start: tuple[float, float, float]  # the pose of event 0 (x, y, α)
-    final_pose: tuple[float, float, float]
-    begins_with_start: bool
-    actuators: int
-    meta: Mapping[str, Any]
-
-    @classmethod
-    def of(cls, plan: Plan, fingerprint: int | None = None) -> PlanSource:
-        """A whole plan (its steps numbered from 0)."""
-        whole = dataclasses.replace(plan, first=0) if plan.first else plan
-        if not len(plan):
-            return cls(lambda: iter(()), 0, 0, (math.nan,) * 3, (math.nan,) * 3, False, 0, {})
-        return cls(
-            lambda: iter((whole,)),
-            len(plan),
-            plan_fingerprint(plan) if fingerprint is None else fingerprint,
-            (float(plan.x[0]), float(plan.y[0]), float(plan.alpha_deg[0])),
-            plan.final_pose(),
-            bool(plan.kind[0] == KIND_START),
-            plan.actuators,
-            dict(plan.meta or {}),
-        )
-
-    @classmethod
-    def scan(cls, blocks: Callable[[], Iterable[Plan]]) -> PlanSource:
-        """Plan once through ``blocks()`` (a block at a time) to learn the plan's length,
-        fingerprint, start and end; streaming plans it again, unless the plan is one block
-        (then that block is kept: it is no more than the window's own block)."""
-        fingerprint: PlanFingerprint | None = None
-        first: Plan | None = None
-        last: Plan | None = None
-        for block in blocks():
-            if fingerprint is None:
-                fingerprint = PlanFingerprint(block.actuators)
-                first = block
-            fingerprint.update(block)
-            last = block
-        if fingerprint is None or first is None or last is None:
-            raise ValueError("the plan has no events")
-        single = first if first is last else None
-        return cls(
-            (lambda: iter((single,))) if single is not None else (lambda: iter(blocks())),
-            fingerprint.events,
-            fingerprint.digest(),
-            (float(first.x[0]), float(first.y[0]), float(first.alpha_deg[0])),
-            last.final_pose(),
-            bool(first.kind[0] == KIND_START),
-            first.actuators,
-            dict(first.meta or {}),
-        )
-
-    def pose(self, seq: int) -> tuple[float, float, float]:
-        """The planned pose after event ``seq`` (planning up to it)."""
-        for block in self.blocks():
-            i = seq - block.first
-            if 0 <= i < len(block):
-                return float(block.x[i]), float(block.y[i]), float(block.alpha_deg[i])
-        raise ValueError(f"event {seq} is not in the plan's {self.events} events")
-
-
-def board_state(transport: Transport, timeout: float) -> Heartbeat:
-    """The board's next heartbeat (its run and last executed step), waiting ``timeout`` s
-    (a board still claiming its bench, ``starting``, is not the bench's board yet)."""
-    deadline = time.monotonic() + timeout
-    while (remaining := deadline - time.monotonic()) > 0:
-        msg = transport.recv(remaining)
-        if isinstance(msg, Heartbeat) and msg.role == Role.BOARD and msg.status != Status.STARTING:
-            return msg
-    raise BenchError(
-        f"no board heartbeat on bench {transport.bench!r} within {timeout:g} s; "
-        "is `piezoviz board` running?"
-    )
-
-
-def resume_point(
-    plan: Plan | PlanSource, heartbeat: Heartbeat, fingerprint: int | None = None
-) -> Sync:
-    """Where to resume ``plan`` on the board that sent ``heartbeat``.
-
-    The board keeps its run (a planner that crashed leaves it as it was; a Stop
-    leaves it stopped), so the resume point is its own last step; the pose sent is
-    the plan's there, and a board at that step keeps its own (a ``Sync`` never
-    moves a board back).  The Sync is an explicit resume carrying the plan's
-    fingerprint (``fingerprint``, computed when not given): a board whose run is
-    of another plan is refused here (:class:`OtherPlanError`) before anything is
-    sent, and refuses it itself too.
-    """
-    if heartbeat.run == 0 or heartbeat.seq < 0:
-        raise BenchError("the board has no run to resume (it is fresh): run the plan anew")
-    source = plan if isinstance(plan, PlanSource) else PlanSource.of(plan, fingerprint)
-    fp = source.fingerprint if fingerprint is None else fingerprint
-    if heartbeat.plan and heartbeat.plan != fp:
-        raise OtherPlanError(_other_plan(heartbeat.run, heartbeat.plan, fp))
-    if heartbeat.seq >= source.events:
-        raise OtherPlanError(
-            f"the board is at step {heartbeat.seq} of run {heartbeat.run:#x}, beyond this "
-            f"plan's {source.events} events: not the same plan?"
-        )
-    return Sync(heartbeat.run, heartbeat.seq, *source.pose(heartbeat.seq), plan=fp, resume=True)
 
 
 @dataclass(frozen=True, slots=True)
@@ -431,62 +190,6 @@ def too_long(last: int, transport: Transport) -> str:
     )
 
 
-class _Binding:
-    """The board a run is bound to, and what the board side said.
-
-    The first board that answers the run (an ack or a reject of it) binds it;
-    another board's messages are counted (``RunResult.foreign``) and ignored,
-    until the bound one has been silent for :data:`BOARD_SILENT_S` (a crashed
-    board restarted without its state file has a new id): then the run binds
-    to the one that talks.
-    """
-
-    def __init__(
-        self, result: RunResult, run_id: int, bench: str, note: Callable[[str], None], now: float
-    ) -> None:
-        self.result, self.run_id, self.bench, self.note = result, run_id, bench, note
-        self.heard_at = now  # when the board side last said anything
-        self.bound_heard_at = now  # when the bound board last said anything
-        self.other_run = 0  # the last other run the board was heard in
-        self.accepted = False  # the board acknowledged something of this run
-
-    def unbind(self) -> None:
-        self.result.board_id = 0
-
-    def admit(self, msg: Message, now: float) -> bool:
-        """Whether ``msg`` is from the bound board (or binds it); notes who holds the board."""
-        if isinstance(msg, Steps | Sync | Stop | RunInfo):  # a planner's: not the board's
-            return True
-        if msg.board and not self.bound(msg, now):
-            return False
-        if isinstance(msg, Ack | Telemetry | Heartbeat) and msg.run not in (0, self.run_id):
-            self.other_run = msg.run
-        self.heard_at = now
-        return True
-
-    def bound(self, msg: Ack | Reject | Telemetry | Heartbeat, now: float) -> bool:
-        r = self.result
-        if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
-            r.board_id = msg.board  # bound to the board that answered first
-        elif r.board_id and msg.board != r.board_id:
-            if now - self.bound_heard_at < BOARD_SILENT_S:
-                r.foreign += 1
-                if r.foreign == 1:
-                    self.note(
-                        f"another board ({msg.board:#010x}) is on bench {self.bench}: ignoring "
-                        f"it, this run is bound to board {r.board_id:#010x}"
-                    )
-                return False
-            self.note(
-                f"board {r.board_id:#010x} silent for {BOARD_SILENT_S:g} s: this run is "
-                f"now bound to board {msg.board:#010x}"
-            )
-            r.board_id = 0 if not isinstance(msg, Ack | Reject) else msg.board
-        if msg.board == r.board_id:
-            self.bound_heard_at = now
-        return True
-
-
 class _Streamer:
     """The state of one :func:`stream_plan` call: the window, its clock and the board's word."""
 
@@ -522,7 +225,7 @@ class _Streamer:
             self.result.last_acked_seq = resume.seq
         self.last_resync = -math.inf  # the last rewind that re-synchronised the board
         self.alive_checked = self.sent_last = now
-        self.board = _Binding(self.result, run_id, transport.bench, self.note, now)
+        self.board = BoardBinding(self.result, run_id, transport.bench, self.note, now)
         self.released = False
 
     # -- helpers -------------------------------------------------------------------
