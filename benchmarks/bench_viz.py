@@ -53,7 +53,8 @@ from piezoviz.board.physics import step_durations_s
 from piezoviz.viz import Recorder, scene
 from piezoviz.viz.columns import any_columns, levels, step_texts
 from piezoviz.viz.monitor import Monitor
-from piezoviz.viz.recorder import BLOCK_ROWS, FILE_INTERVAL, LIVE_INTERVAL
+from piezoviz.viz.planlog import BLOCK_ROWS
+from piezoviz.viz.recorder import FILE_INTERVAL, LIVE_INTERVAL
 from planner import ExplicitCurve, Plan, plan
 from planner.events import KIND_MOVE, KIND_ROTATE
 from transports.loopback import LoopbackTransport

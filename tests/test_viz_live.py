@@ -23,7 +23,7 @@ from rerun.chunk import RrdReader
 from piezoviz.flow import plan_steps
 from piezoviz.viz import Recorder, read_recording, scene
 from piezoviz.viz.monitor import Monitor, dropped_count
-from piezoviz.viz.recorder import GAP_GRACE
+from piezoviz.viz.wiretracker import GAP_GRACE
 from planner import plan as make_plan
 from planner.events import KIND_ROTATE, Plan
 from transports.loopback import LoopbackTransport
@@ -250,7 +250,7 @@ def test_thin_keeps_the_ends_and_at_most_the_limit(n: int, limit: int) -> None:
 def test_steps_ahead_stay_bounded_resent_or_never_acknowledged(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    from piezoviz.viz import recorder as recorder_module
+    from piezoviz.viz import wiretracker
 
     steps = _fine()
     path = tmp_path / "ahead.rrd"
@@ -261,12 +261,12 @@ def test_steps_ahead_stay_bounded_resent_or_never_acknowledged(
     for _ in range(20):  # a planner going back over its window, the board silent
         monitor.handle("b1", Steps(RUN, steps[:256]))
         rec.flush_live()
-    assert rec._ahead_rows == 256  # one row per step, however often it is sent
-    monkeypatch.setattr(recorder_module, "MAX_AHEAD", 300)
+    assert rec.wire.ahead_rows == 256  # one row per step, however often it is sent
+    monkeypatch.setattr(wiretracker, "MAX_AHEAD", 300)
     # No ack for so long: the oldest are recorded at once (not drawn), down to half, said once.
     monitor.handle("b1", Steps(RUN, steps[256:512]))
     rec.flush_live()
-    assert (rec._ahead_rows, rec.spilled) == (150, 362)
+    assert (rec.wire.ahead_rows, rec.spilled) == (150, 362)
     assert len(warnings) == 1
     assert "acks more than 300 steps after the planner's steps" in warnings[0]
     last = steps[511]  # the acks come at last: the steps recorded early are no gap

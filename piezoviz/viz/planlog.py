@@ -1,0 +1,326 @@
+"""Log a plan to rerun columnar: every step's record, scene, metrics and text in blocks.
+
+A :class:`PlanLog` writes under an entity prefix of a rerun recording stream
+(the entities are listed in :mod:`piezoviz.viz.recorder`): the static scene
+(the curve, the robot's body), the recording's properties, and steps given as
+a plan's columns, each block one ``send_columns`` call per entity, on the
+timelines ``step`` and ``bench_time``; a plan's series go under ``plan/`` on
+``plan_step``.  A recorded plan (:meth:`PlanLog.log_plan`) draws the robot at
+each event as planned.  :class:`~piezoviz.viz.recorder.Recorder` builds on it
+to log a live run.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any, Final
+
+import numpy as np
+import numpy.typing as npt
+import rerun as rr
+
+from piezoviz import __version__
+from piezoviz.board.physics import step_durations_s
+from piezoviz.viz import scene
+from piezoviz.viz import static as static_scene
+from piezoviz.viz.columns import any_columns, levels, seq_time, step_texts
+from piezoviz.viz.counters import Counters
+from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
+from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, Plan
+
+#: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).  Measured
+#: on a 1 M-event plan to a file: 8,192-row blocks hold ~25 MB above idle and log ~300 k
+#: rows/s; 65,536-row blocks ~100 MB, and are slower.
+BLOCK_ROWS: Final = 8_192
+#: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
+FLUSH_ROWS: Final = BLOCK_ROWS
+
+#: Plan metadata that :meth:`PlanLog.log_properties` names itself.
+_RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
+
+
+class PlanLog:
+    """Logs a plan's steps, columnar, under ``prefix`` of a rerun stream.
+
+    ``prefix`` puts every entity under ``<prefix>/`` (``""``: at the root),
+    so that several runs or benches share one recording.  ``curve_xy`` is a
+    dense polyline of the target curve (``Curve.sample()``): it is drawn, and
+    it gives the tracking error.  ``speed`` and ``turn_rate`` time a plan
+    logged without the board's times (its nominal speeds).
+    """
+
+    def __init__(
+        self,
+        stream: rr.RecordingStream,
+        *,
+        prefix: str = "",
+        actuators: int = 3,
+        curve_xy: tuple[FloatArray, FloatArray] | None = None,
+        ds: float = 1.0,
+        speed: float = scene.NOMINAL_SPEED,
+        turn_rate: float = scene.NOMINAL_TURN_RATE,
+    ) -> None:
+        self.stream = stream
+        self.prefix = prefix.strip("/")
+        self.actuators = actuators
+        self.speed = speed
+        self.turn_rate = turn_rate
+        self._distance: PolylineDistance | None = None
+        self._shape = RobotShape(actuators=actuators, radius=0.4 * ds)
+        if curve_xy is not None:
+            xs, ys = (np.asarray(a, dtype=np.float64) for a in curve_xy)
+            self._distance = PolylineDistance(xs, ys)
+            self._shape = RobotShape.for_path(xs, ys, ds, actuators)
+        #: The run being logged (the first run id heard; 0 in the record when unknown).
+        self.run_id: int | None = None
+        #: What this recorder has counted (written only through its methods, under its lock).
+        self.counts = Counters()
+        self._last_time = 0.0
+        self._clock = 0.0  # bench time at the end of the last event logged (s)
+        self._unflushed = 0  # rows logged since the last wait for the sink
+        self._log_static(curve_xy)
+
+    def log_planned_path(self, points: Plan | tuple[FloatArray, FloatArray]) -> None:
+        """The plan's straight moves, the chords of the curve, as one static line strip
+        (``points``: a plan, or its robot's centres)."""
+        x, y = points.points() if isinstance(points, Plan) else points
+        static_scene.log_planned_path(self.stream, self.path, self._shape, x, y)
+
+    # -- paths ---------------------------------------------------------------
+    def path(self, relative: str) -> str:
+        """The entity path of ``relative`` under this recorder's prefix."""
+        return f"{self.prefix}/{relative}" if self.prefix else relative
+
+    # -- static content --------------------------------------------------------
+    def _log_static(self, curve_xy: tuple[FloatArray, FloatArray] | None) -> None:
+        static_scene.log_scene(self.stream, self.path, self._shape, self.actuators, curve_xy)
+
+    def log_properties(
+        self,
+        *,
+        curve: str,
+        actuators: int,
+        alpha_deg: float,
+        ds: float,
+        direction: int,
+        transport: str,
+        extra: Mapping[str, Any] | None = None,
+    ) -> None:
+        """Recording properties: what this run is (curve, c, α°, Δs, D, transport, version).
+
+        Stored as the property ``run`` (``run.<prefix>`` with a prefix).
+        """
+        values: dict[str, Any] = {
+            "curve": curve,
+            "c": actuators,
+            "alpha_deg": float(alpha_deg),
+            "ds": float(ds),
+            "D": int(direction),
+            "transport": transport,
+            "piezoviz_version": __version__,
+        }
+        if self.prefix:
+            values["prefix"] = self.prefix
+        for key, value in (extra or {}).items():
+            values[key] = value if isinstance(value, (int, float, str, bool)) else str(value)
+        name = "run" if not self.prefix else "run." + self.prefix.replace("/", ".")
+        self.stream.send_property(name, rr.AnyValues(**values))
+        # Out now, before the steps: a recording cut short still says what it is.
+        self.stream.flush(timeout_sec=10.0)
+
+    def log_plan_properties(
+        self, meta: Mapping[str, Any], *, events: int, first_alpha_deg: float, transport: str
+    ) -> None:
+        """:meth:`log_properties` of a plan of ``events`` events from what it says of itself
+        (its ``meta``; α° from its first event, ``first_alpha_deg``, where ``meta`` is silent)."""
+        described = meta.get("curve")
+        if isinstance(described, Mapping):
+            text = str(described.get("curve", described))
+            extra = {f"curve_{k}": v for k, v in described.items() if k != "curve"}
+        else:
+            text = str(described) if described is not None else "unknown"
+            extra = {}
+        extra.update({k: v for k, v in meta.items() if k not in _RUN_KEYS and v is not None})
+        extra["events"] = events  # what a complete run acknowledges (review: "incomplete")
+        self.log_properties(
+            curve=text,
+            actuators=self.actuators,
+            alpha_deg=float(meta.get("alpha_deg", first_alpha_deg)),
+            ds=float(meta.get("ds", 0.0)),
+            direction=int(meta.get("direction", 1)),
+            transport=transport,
+            extra=extra,
+        )
+
+    # -- recorded plans --------------------------------------------------------
+    def log_plan(self, plan: Plan, *, times: FloatArray | None = None, first_seq: int = 0) -> None:
+        """Log a whole plan columnar: every step's scene, metrics and text.
+
+        ``times`` (s, one per event) is the bench time at the end of each
+        event; by default the board's nominal speeds (:meth:`_times`).
+        ``first_seq`` numbers the events from there (a long plan logged in parts).
+        """
+        for start in range(0, len(plan), BLOCK_ROWS):
+            stop = min(start + BLOCK_ROWS, len(plan))
+            rows = plan.slice(start, stop)
+            t = self._times(rows) if times is None else np.asarray(times[start:stop], float)
+            seq = np.arange(first_seq + start, first_seq + stop, dtype=np.int64)
+            self._log_steps(seq, rows, t)
+
+    def _times(self, rows: Plan) -> FloatArray:
+        """Bench times at the end of ``rows``, continuing from the last event logged."""
+        dt = step_durations_s(rows.kind, rows.theta_deg, rows.ds, self.turn_rate, self.speed)
+        t = self._clock + np.cumsum(dt)
+        if len(t):
+            self._clock = float(t[-1])
+            self._last_time = max(self._last_time, self._clock)
+        return t
+
+    def _log_record(
+        self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray
+    ) -> list[rr.TimeColumn]:
+        """The step record (``data/steps``) of ``rows``; returns the rows' timelines."""
+        index = seq_time(seq, times)  # the timelines of every row, shared by the entities
+        self.stream.send_columns(
+            self.path(scene.STEPS_RECORD),
+            index,
+            any_columns(
+                run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
+                kind=rows.kind.astype(np.int64),
+                actuator=rows.actuator,
+                direction=rows.direction.astype(np.int64),
+                theta_deg=rows.theta_deg,
+                ds=rows.ds,
+                x=rows.x,
+                y=rows.y,
+                alpha_deg=rows.alpha_deg,
+                error=rows.error,
+            ),
+        )
+        return index
+
+    def _log_steps(
+        self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray, *, pose: bool = True
+    ) -> None:
+        """Log the events ``rows`` (a plan's columns) as steps ``seq`` at bench ``times``.
+
+        The step record, θ, α, ε, planned points, text, and the robot at each
+        event: its sector(s) lit and, with ``pose``, its planned pose (a live
+        view draws the pose the board reports instead).
+        """
+        send, p = self.stream.send_columns, self.path
+        kind, direction, actuator = rows.kind, rows.direction, rows.actuator
+        theta, x, y = rows.theta_deg, rows.x, rows.y
+        alpha, error = rows.alpha_deg, rows.error
+        index = self._log_record(seq, rows, times)
+        rot = kind == KIND_ROTATE
+        if rot.any():
+            colors = np.where(
+                (direction[rot] == DIR_CW)[:, None],
+                np.array(scene.CW_COLOR, dtype=np.uint8),
+                np.array(scene.CCW_COLOR, dtype=np.uint8),
+            )
+            send(
+                p(scene.THETA),
+                seq_time(seq[rot], times[rot]),
+                [
+                    *rr.Scalars.columns(scalars=scene.signed_theta(theta[rot], direction[rot])),
+                    *rr.SeriesPoints.columns(colors=colors),
+                ],
+            )
+        mv = kind == KIND_MOVE
+        if mv.any():
+            send(
+                p(scene.ERROR), seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
+            )
+        pts = kind != KIND_ROTATE
+        if pts.any():
+            send(
+                p(scene.PLAN_POINTS),
+                seq_time(seq[pts], times[pts]),
+                rr.Points2D.columns(positions=np.column_stack([x[pts], y[pts]])),
+            )
+        send(
+            p(scene.EVENTS),
+            index,
+            rr.TextLog.columns(
+                text=step_texts(seq, rows),
+                level=levels(kind),
+            ),
+        )
+        send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
+        sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
+        planned = (x, y, alpha) if pose else None
+        self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
+        self._logged(len(seq))
+
+    def _logged(self, rows: int) -> None:
+        """``rows`` steps went to rerun (their scene, or their record only): counted, and a
+        wait for the sink every :data:`FLUSH_ROWS`."""
+        self.counts.add(steps_logged=rows)
+        self._unflushed += rows
+        if self._unflushed >= FLUSH_ROWS:
+            # rerun's sink queues what it has not written yet: without a wait now and then,
+            # steps logged faster than the file is written (a plan, or a live burst) pile up
+            # in memory.  A live backlog waits meanwhile in the compact buffers instead.
+            self.stream.flush(timeout_sec=60.0)
+            self._unflushed = 0
+
+    def _log_robot(
+        self,
+        index: list[rr.TimeColumn],
+        *,
+        kind: npt.NDArray[np.int8],
+        sector: npt.NDArray[np.int64],
+        direction: npt.NDArray[np.int8],
+        pose: tuple[FloatArray, FloatArray, FloatArray] | None,
+    ) -> None:
+        send, p, n, c = self.stream.send_columns, self.path, len(kind), self.actuators
+        if pose is not None:
+            self._log_pose(index, *pose)
+        send(
+            p(scene.AXES),
+            index,
+            rr.Arrows2D.columns(colors=scene.axis_colors(kind, sector, c)).partition(np.full(n, c)),
+        )
+        origins, vectors, colors = scene.active_arrows(kind, sector, direction, self._shape)
+        send(
+            p(scene.ACTIVE),
+            index,
+            rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors),
+        )
+
+    def _log_pose(
+        self, index: list[rr.TimeColumn], x: FloatArray, y: FloatArray, alpha: FloatArray
+    ) -> None:
+        """The robot placed at ``(x, y)``, turned by ``alpha`` (°), one row per index row."""
+        self.stream.send_columns(
+            self.path(scene.ROBOT),
+            index,
+            rr.Transform3D.columns(
+                translation=np.column_stack([x, y, np.zeros(len(x))]).astype(np.float32),
+                quaternion=scene.z_quaternions(alpha),
+            ),
+        )
+
+    def _log_plan_series(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
+        """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead)."""
+        send, p = self.stream.send_columns, self.path
+        index = [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq)]
+        send(p(scene.PLAN_ALPHA), index, rr.Scalars.columns(scalars=rows.alpha_deg))
+        rot = rows.kind == KIND_ROTATE
+        if rot.any():
+            send(
+                p(scene.PLAN_THETA),
+                [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq[rot])],
+                rr.Scalars.columns(
+                    scalars=scene.signed_theta(rows.theta_deg[rot], rows.direction[rot])
+                ),
+            )
+        mv = (rows.kind == KIND_MOVE) & np.isfinite(rows.error)
+        if mv.any():
+            send(
+                p(scene.PLAN_ERROR),
+                [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq[mv])],
+                rr.Scalars.columns(scalars=rows.error[mv]),
+            )
