@@ -1,4 +1,4 @@
-"""Where a run resumes: the board's last state, and the ``Sync`` that continues the plan there."""
+"""Where a run resumes: the ``Sync`` that continues a plan at the board's last step."""
 
 from __future__ import annotations
 

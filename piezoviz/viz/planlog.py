@@ -1,4 +1,4 @@
-"""Log a plan to rerun columnar: every step's record, scene, metrics and text in blocks.
+"""Log a plan's steps to rerun, columnar, a block of rows at a time.
 
 A :class:`PlanLog` writes under an entity prefix of a rerun recording stream
 (the entities are listed in :mod:`piezoviz.viz.recorder`): the static scene
