@@ -354,13 +354,13 @@ def test_a_board_restarted_on_its_state_holds_the_saved_run_for_a_lease(tmp_path
     clock = Clock()
     first = VirtualBoard(Recorder(), state_file=state, clock=clock)
     first.handle(Steps(RUN, [start(), move(1, 1)]))
+    first.close_state()  # it crashed: the kernel releases the file's lock
     clock.now += 60.0  # long after the crash
     second = VirtualBoard(Recorder(), state_file=state, clock=clock)
     assert second.holder == RUN  # its planner gets a lease to come back ...
     _refused(second, Steps(RUN + 1, [start()]), "busy")  # ... before anyone else
     clock.now += 2.0
     assert second.holder == 0
-    first.close_state()
     second.close_state()
 
 
@@ -424,7 +424,9 @@ def test_telemetry_reports_the_drive_and_the_idle_state_follows() -> None:
     assert (idle.sector, idle.voltages, idle.status) == (0, [0.0, 0.0, 0.0], "idle")
     beats = [m for m in transport.out if isinstance(m, Heartbeat)]
     assert beats
-    assert beats[-1] == Heartbeat(Role.BOARD, Status.IDLE, RUN, 1, board.board_id)
+    assert beats[-1] == Heartbeat(
+        Role.BOARD, Status.IDLE, RUN, 1, board.board_id, instance=board.instance
+    )
 
 
 def test_bench_time_is_theta_over_omega_plus_ds_over_v() -> None:
@@ -475,7 +477,8 @@ def test_a_board_restarted_on_its_state_file_continues_where_it_was(tmp_path: Pa
     first = VirtualBoard(Recorder(), state_file=state)
     first.handle(Steps(RUN, steps[:10]))
     pose = first.pose
-    # "killed": never closed; a new board opens the same file
+    # "killed": nothing more written, and the kernel releases the file's lock
+    first.close_state()
     second = VirtualBoard(Recorder(), state_file=state)
     assert (second.run, second.last_seq, second.pose) == (RUN, 9, pose)
     second.handle(Sync(RUN, 5, 0.0, 0.0, 0.0))  # the planner's last ack was older
@@ -483,7 +486,6 @@ def test_a_board_restarted_on_its_state_file_continues_where_it_was(tmp_path: Pa
     second.handle(Steps(RUN, steps[6:]))
     assert second.counts[RUN].executed == len(steps) - 10
     assert pose_close(second.pose, fig5_plan().final_pose(), 1e-6)
-    first.close_state()
     second.close_state()
 
 

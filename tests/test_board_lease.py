@@ -239,6 +239,7 @@ def test_a_board_restarted_on_its_state_keeps_its_id(tmp_path: Path) -> None:
     path = tmp_path / "board.state"
     first = VirtualBoard(Queued(), state_file=path)
     first.handle(Steps(A, [start(), move(1)]))
+    first.close_state()  # it crashed: the kernel releases the file's lock
     second = VirtualBoard(Queued(), state_file=path)
     assert second.board_id == first.board_id
     assert (second.run, second.last_seq) == (A, 1)
@@ -246,5 +247,4 @@ def test_a_board_restarted_on_its_state_keeps_its_id(tmp_path: Path) -> None:
     assert math.isfinite(second.pose.x)
     assert isinstance(first.transport, Queued)
     assert [m for m in first.transport.out if isinstance(m, Ack)][-1].seq == 1
-    first.close_state()
     second.close_state()

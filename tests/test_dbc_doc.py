@@ -120,12 +120,12 @@ def zenoh_keys() -> Rows:
         [f"{p}/<bench>/{zenoh.RUN}", "planner", "RunInfo"],
         [f"{p}/<bench>/{zenoh.BOARD_TOKEN}", "board", "liveliness token: a board is up"],
         [
-            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/<id>",
+            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/<id>/<instance>",
             "board",
-            "liveliness token: its id (hex), once it serves",
+            "liveliness token: its id and instance (hex), once it serves",
         ],
         [
-            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/{zenoh.STARTING}/<id>",
+            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/{zenoh.STARTING}/<id>/<instance>",
             "board",
             "liveliness token: a board claiming the bench",
         ],

@@ -184,12 +184,17 @@ class Transport(ABC):
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None
 
-    def claim_bench(self, board_id: int, wait_s: float) -> None:  # noqa: B027 - optional
+    def claim_bench(  # noqa: B027 - optional
+        self, board_id: int, wait_s: float, instance: int = 0
+    ) -> None:
         """Make this board (role board, id ``board_id``) the only one of its bench.
 
         Looks ``wait_s`` s at most for another board of the bench and raises
         :class:`BoardConflictError`, naming it, if there is one; else announces
-        this one (where the backend has a way).  The default: nothing to look at.
+        this one (where the backend has a way).  ``instance`` (random per board
+        process, not 0) tells this board from another of the same id: one whose
+        state file was copied or is shared is another board all the same.  The
+        default: nothing to look at.
         """
 
     def counts(self) -> dict[str, int]:

@@ -113,6 +113,11 @@ SEND_BACKOFF_S: Final = 0.001
 SEND_BACKOFF_MAX_S: Final = 0.25
 #: How often a board claiming its node announces itself (s): a serving board's heartbeat.
 CLAIM_HEARTBEAT_S: Final = 0.2
+#: What a claim's refusal adds when the other board has this board's own id.
+_TWIN: Final = (
+    "this board's own id in another process (the same --state file, shared or copied; "
+    "on one machine the file's lock names its pid)"
+)
 #: How long a monitor's reader waits on the bus at a time (s): how soon it sees a close.
 READER_POLL_S: Final = 0.05
 #: The most frames a monitor's reader takes off the bus before it hands them over.
@@ -537,23 +542,28 @@ class CanTransport(Transport):
             self._queue_message(item)
         self.rejected += self._decoder.rejected - before
 
-    def claim_bench(self, board_id: int, wait_s: float) -> None:  # noqa: PLR0912  one branch per frame a claiming board may hear
+    def claim_bench(  # noqa: PLR0912  one branch per frame a claiming board may hear
+        self, board_id: int, wait_s: float, instance: int = 0
+    ) -> None:
         """Make this board the one of its node, or refuse naming the one that is.
 
         For ``wait_s`` s the board announces itself with ``starting`` heartbeats
-        (CANopen's boot-up message), one every :data:`CLAIM_HEARTBEAT_S`, and
-        listens on its node.  Any other frame of a board there (a heartbeat at least
-        every 0.2 s) is a board that serves, of this bench or of another bench whose
-        name maps to the same node: refused.  A ``starting`` heartbeat of another id
-        is a board started at the same time: the lowest id serves, the others
-        refuse.  A planner's frames heard meanwhile are kept for the board.
+        (CANopen's boot-up message) carrying its ``instance``, one every
+        :data:`CLAIM_HEARTBEAT_S`, and listens on its node.  Any other frame of a
+        board there (a heartbeat at least every 0.2 s) is a board that serves, of
+        this bench or of another bench whose name maps to the same node: refused;
+        so is a board of this board's own id (its state file copied or shared),
+        since this one does not serve yet.  A ``starting`` heartbeat of another id,
+        or of this id and another instance, is a board started at the same time:
+        the lowest (id, instance) serves, the others refuse.  A planner's frames
+        heard meanwhile are kept for the board.
         """
         if self.node is None:
             return
         decoder = FrameDecoder(self.node, BOARD_FRAMES)
-        announce = Heartbeat(Role.BOARD, Status.STARTING, NO_RUN, -1, board_id)
+        announce = Heartbeat(Role.BOARD, Status.STARTING, NO_RUN, -1, board_id, 0, instance)
         serving: set[int] = set()  # board ids (0: a board whose message was cut short)
-        starting: set[int] = set()
+        starting: set[tuple[int, int]] = set()  # (board id, instance)
         now = time.monotonic()
         deadline, due = now + wait_s, now
         with self._recv_lock:
@@ -577,27 +587,36 @@ class CanTransport(Transport):
                     continue
                 for _, msg in decoder.feed(frame.arbitration_id, frame.data):
                     board = getattr(msg, "board", 0)
-                    if board == board_id:
-                        continue  # our own (a bus that echoes)
                     if isinstance(msg, Heartbeat) and msg.status == Status.STARTING:
-                        starting.add(board)
+                        if (board, msg.instance) != (board_id, instance):  # else our echo
+                            starting.add((board, msg.instance))
                     else:
-                        serving.add(board)
+                        serving.add(board)  # this board does not serve yet: never its own
         if decoder.pending and not serving and not starting:
             serving.add(0)  # a board's frames, cut short: a board all the same
         if serving or starting:
-            self._refuse_claim(board_id, serving, starting)
+            self._refuse_claim(board_id, instance, serving, starting)
 
-    def _refuse_claim(self, board_id: int, serving: set[int], starting: set[int]) -> None:
+    def _refuse_claim(
+        self, board_id: int, instance: int, serving: set[int], starting: set[tuple[int, int]]
+    ) -> None:
         """Raise :class:`BoardConflictError` naming the board that keeps the node, if one
         does (see :meth:`claim_bench`)."""
         if serving:
-            other = max(serving)
+            other = board_id if board_id in serving else max(serving)
             who = f"board {other:#010x}" if other else "another board"
-        elif (lower := sorted(s for s in starting if s < board_id)) != []:
-            who = f"board {lower[0]:#010x}, started at the same time with a lower id"
+        elif (lower := sorted(s for s in starting if s < (board_id, instance))) != []:
+            other = lower[0][0]
+            who = f"board {other:#010x}, started at the same time"
+            if other != board_id:
+                who += " with a lower id"
         else:
             return
+        if other == board_id:
+            raise BoardConflictError(
+                f"CAN node {self.node} (bench {self.bench}) is already served by {who}: "
+                f"{_TWIN}; stop that board first"
+            )
         raise BoardConflictError(
             f"CAN node {self.node} (bench {self.bench}) is already served by {who}: "
             "another board of this bench, or of a bench whose name maps to the same node; "

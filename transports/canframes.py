@@ -56,6 +56,7 @@ HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq
                   role, status     enumerated              planner/board/monitor, as above
 BOARD_PLAN 0x740  plan_lo, plan_hi as PLAN_ID               the fingerprint of the board's run
 BOARD_ID   0x7C0  board            1                       0 .. 2³²-1 (ends every board message)
+                  instance         1 (heartbeats; else 0)  0 .. 2³²-1
 ========== ====== ================ ======================= =====================================
 
 Why these resolutions: the bench is a table (units mm), so 1 nm over ±2.1 m
@@ -354,13 +355,13 @@ class FrameEncoder:
             }
             return [
                 f["HEARTBEAT"].encode(n, data),
-                self._board_id(msg.board),
+                self._board_id(msg.board, msg.instance),
                 f["BOARD_PLAN"].encode(n, _plan_words(msg.plan)),
             ]
         raise TransportError(f"not a bench message: {type(msg).__name__}")
 
-    def _board_id(self, board: int) -> Frame:
-        return self.frames["BOARD_ID"].encode(self.node, {"board": board})
+    def _board_id(self, board: int, instance: int = 0) -> Frame:
+        return self.frames["BOARD_ID"].encode(self.node, {"board": board, "instance": instance})
 
     def _pose(
         self,
@@ -614,6 +615,7 @@ class FrameDecoder:
             p.values["plan"] = int(v["plan_lo"]) | int(v["plan_hi"]) << 32
         elif name == "BOARD_ID":
             p.values["board"] = int(v["board"])
+            p.values["instance"] = int(v["instance"])
         elif name == "VOLTS":
             if int(v["index"]) != len(p.volts):
                 raise ValueError("VOLTS out of order")
@@ -673,6 +675,7 @@ class FrameDecoder:
                 int(v["seq"]),
                 board,
                 v["plan"],
+                int(v["instance"]),
             )
         n = int(v["n_volts"])
         return Telemetry(

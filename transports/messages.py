@@ -164,6 +164,9 @@ class Heartbeat(msgspec.Struct, frozen=True, tag=MessageKind.HEARTBEAT.value, ar
     board: int = 0
     #: The fingerprint of the plan of ``run`` (0: not known).
     plan: int = 0
+    #: The board's process (random at each start, 0: not said): two boards of one id (a
+    #: state file copied or shared) are told apart by it.
+    instance: int = 0
 
 
 class RunInfo(msgspec.Struct, frozen=True, tag=MessageKind.RUN.value, array_like=True):

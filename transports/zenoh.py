@@ -8,9 +8,11 @@ Key expressions, one namespace per bench::
     piezo/<bench>/telemetry   board → everyone: Telemetry
     piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps)
     piezo/<bench>/board       liveliness token, held while a board is up
-    piezo/<bench>/board/<id>  liveliness token of the board with that id (8 hex digits),
-                              declared once it has claimed the bench (:meth:`claim_bench`)
-    piezo/<bench>/board/starting/<id>  liveliness token of a board while it claims the bench
+    piezo/<bench>/board/<id>/<instance>  liveliness token of the board with that id and
+                              process instance (8 hex digits each), declared once it has
+                              claimed the bench (:meth:`claim_bench`)
+    piezo/<bench>/board/starting/<id>/<instance>  liveliness token of a board while it
+                              claims the bench
 
 Payloads are the msgpack form of :mod:`transports.messages` (:mod:`transports.codec`,
 encoding ``application/msgpack;piezoviz.messages/1``); one that does not decode, or
@@ -113,6 +115,21 @@ _LISTENS: Final[dict[str, tuple[str, ...]]] = {
     "planner": (ACK, TELEMETRY),
     "monitor": (STOP, STEP, ACK, TELEMETRY, RUN),
 }
+
+
+def _token_chunks(board_id: int, instance: int) -> str:
+    """``<id>/<instance>``, 8 hex digits each: the key of a board's claim and token."""
+    return f"{board_id:08x}/{instance:08x}"
+
+
+def _token_board(chunks: list[str]) -> tuple[int, int] | None:
+    """The (id, instance) a board's token names below ``board/`` (or ``board/starting/``),
+    None for a key that is no board's; a token of an id alone is instance 0."""
+    if not 1 <= len(chunks) <= 2 or not all(
+        len(c) == 8 and all(h in hexdigits for h in c) for c in chunks
+    ):
+        return None
+    return int(chunks[0], 16), int(chunks[1], 16) if len(chunks) == 2 else 0
 
 
 def _payload_bytes(item: tuple[str, bytes]) -> int:
@@ -372,35 +389,31 @@ class ZenohTransport(Transport):
             return None
         return parts[1], msg
 
-    def claim_bench(self, board_id: int, wait_s: float) -> None:
+    def claim_bench(self, board_id: int, wait_s: float, instance: int = 0) -> None:
         """Make this board the one of its bench, or refuse naming the one that is.
 
-        A board first declares a *starting* token (``board/starting/<id>``) and
-        watches the bench's tokens for ``wait_s`` s (tokens take a moment to
+        A board first declares a *starting* token (``board/starting/<id>/<instance>``)
+        and watches the bench's tokens for ``wait_s`` s (tokens take a moment to
         travel, so one look is not enough).  It refuses if a board already serves
-        (a ``board/<id>`` token of another id), or if another board is starting
-        with a lower id; else it serves: it declares ``board/<id>`` and takes its
-        starting token back.  So of boards started at the same instant exactly one,
-        the lowest id, serves, and a board started late never displaces one that
+        (a ``board/<id>/<instance>`` token of another board: another id, or this
+        id in another process), or if another board is starting with a lower
+        (id, instance); else it serves: it declares ``board/<id>/<instance>`` and
+        takes its starting token back.  So of boards started at the same instant
+        exactly one serves, and a board started late never displaces one that
         serves.
         """
-        ours = f"{board_id:08x}"
-        serving: set[str] = set()
-        starting: set[str] = set()
+        ours = (board_id, instance)
+        serving: set[tuple[int, int]] = set()
+        starting: set[tuple[int, int]] = set()
         lock = threading.Lock()
         prefix = self.key(BOARD_TOKEN) + "/"
 
         def seen(sample: zenoh.Sample) -> None:
-            # board/<id>: serves; board/starting/<id>: claims; board (any board): neither
+            # board/<id>/<instance>: serves; board/starting/<id>/<instance>: claims
             parts = str(sample.key_expr).removeprefix(prefix).split("/")
-            if parts[:-1] == []:
-                into = serving
-            elif parts[:-1] == [STARTING]:
-                into = starting
-            else:
-                return
-            who = parts[-1]
-            if who == ours or len(who) != 8 or not all(c in hexdigits for c in who):
+            into = starting if parts[0] == STARTING else serving
+            who = _token_board(parts[1:] if parts[0] == STARTING else parts)
+            if who is None or who == ours:
                 return
             with lock:
                 if sample.kind == zenoh.SampleKind.PUT:
@@ -408,17 +421,18 @@ class ZenohTransport(Transport):
                 else:
                     into.discard(who)
 
-        def winner() -> str | None:
+        def winner() -> tuple[int, int] | None:
             """Who keeps the bench if not this board (None: this board)."""
             with lock:
                 if serving:
                     return min(serving)
-                lower = sorted(s for s in starting if int(s, 16) < board_id)
+                lower = sorted(s for s in starting if s < ours)
             return lower[0] if lower else None
 
         key = self.key(f"{BOARD_TOKEN}/**")
         liveliness = self._session.liveliness()
-        claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{STARTING}/{ours}"))
+        token = _token_chunks(board_id, instance)
+        claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{STARTING}/{token}"))
         watch = liveliness.declare_subscriber(key, seen, history=True)
         try:
             deadline = time.monotonic() + wait_s
@@ -429,7 +443,7 @@ class ZenohTransport(Transport):
                     seen(reply.ok)
             other = winner()
             if other is None:
-                self._claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{ours}"))
+                self._claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{token}"))
         except zenoh.ZError as exc:
             raise TransportError(f"zenoh cannot look for other boards on {key}: {exc}") from None
         finally:
@@ -439,13 +453,28 @@ class ZenohTransport(Transport):
             return
         with lock:
             serves = other in serving
-        token = self.key(
-            f"{BOARD_TOKEN}/{other}" if serves else f"{BOARD_TOKEN}/{STARTING}/{other}"
+        raise self._conflict(board_id, other, serves=serves)
+
+    def _conflict(
+        self, board_id: int, other: tuple[int, int], *, serves: bool
+    ) -> BoardConflictError:
+        """The refusal of a claim: ``other`` (id, instance) serves or claims the bench."""
+        theirs = _token_chunks(*other)
+        where = self.key(
+            f"{BOARD_TOKEN}/{theirs}" if serves else f"{BOARD_TOKEN}/{STARTING}/{theirs}"
         )
+        if other[0] == board_id:
+            how = "" if serves else " started at the same time"
+            return BoardConflictError(
+                f"bench {self.bench} is already served by board {board_id:#010x}{how}: this "
+                "board's own id in another process (the same --state file, shared or copied; "
+                f"on one machine the file's lock names its pid), its zenoh liveliness token "
+                f"{where}: stop that board first"
+            )
         how = "" if serves else ", started at the same time with a lower id"
-        raise BoardConflictError(
-            f"bench {self.bench} is already served by board 0x{other}{how} "
-            f"(its zenoh liveliness token {token}): stop that one first, or use another --bench"
+        return BoardConflictError(
+            f"bench {self.bench} is already served by board {other[0]:#010x}{how} "
+            f"(its zenoh liveliness token {where}): stop that one first, or use another --bench"
         )
 
     def peer_alive(self) -> bool | None:

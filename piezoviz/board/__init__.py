@@ -32,7 +32,15 @@ from piezoviz.board.physics import (
     wrap_deg,
 )
 from piezoviz.board.serve import VirtualBoard
-from piezoviz.board.state import RECORD, SavedState, StateFile, StateFileError, read_state
+from piezoviz.board.state import (
+    RECORD,
+    SavedState,
+    StateFile,
+    StateFileError,
+    StateFileLockedError,
+    StateLock,
+    read_state,
+)
 from transports.protocol import NO_RUN, RejectCode
 
 #: Why a board refuses something (``Reject.code``).
@@ -57,6 +65,8 @@ __all__ = [
     "SavedState",
     "StateFile",
     "StateFileError",
+    "StateFileLockedError",
+    "StateLock",
     "Verdict",
     "VirtualBoard",
     "motion",

@@ -55,7 +55,7 @@ from typing import Final
 from piezoviz.board.config import BoardConfig
 from piezoviz.board.lease import Lease, Verdict
 from piezoviz.board.physics import Drive, Pose, motion, sector_drive, step_problem, wrap_deg
-from piezoviz.board.state import SavedState, StateFile, read_state
+from piezoviz.board.state import SavedState, StateFile, StateLock, read_state
 from transports.base import Transport
 from transports.messages import (
     ALL_SECTORS,
@@ -134,7 +134,8 @@ class BoardCore:
     ``record`` keeps the executed steps as ``(run, first_seq, last_seq)``
     segments in :attr:`executed_log`; ``clock`` (s, monotonic) times the lease;
     ``state_file`` keeps the state across a crash (``state_reset``: start afresh
-    on a file that fails its check).
+    on a file that fails its check), locked for this board alone (``state_lock``: the
+    file's :class:`~piezoviz.board.state.StateLock`, taken already by the caller).
     """
 
     def __init__(
@@ -145,6 +146,7 @@ class BoardCore:
         record: bool = False,
         state_file: str | Path | None = None,
         state_reset: bool = False,
+        state_lock: StateLock | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
         self.transport = transport
@@ -167,13 +169,16 @@ class BoardCore:
         self._counts: dict[int, RunCounts] = {}
         #: Random at a board's first start, kept in its state file (0 is never an id).
         self.board_id = secrets.randbelow(0xFFFF_FFFF) + 1
+        #: Random for each board object: tells apart two boards of one id (a state file
+        #: copied or shared) on the wire (0 is never an instance).
+        self.instance = secrets.randbelow(0xFFFF_FFFF) + 1
         self.plan = 0  # the current run's plan fingerprint (0: not known)
         self.state_file = None if state_file is None else Path(state_file)
         #: Why the board cannot go on (None: it can); see :class:`BoardFaultError`.
         self.fault: str | None = None
         self._state: StateFile | None = None
         if self.state_file is not None:
-            self._open_state(self.state_file, reset=state_reset)
+            self._open_state(self.state_file, reset=state_reset, lock=state_lock)
         self._stop = threading.Event()
         self._record = record
         self.executed_log: list[tuple[int, int, int]] = []
@@ -298,6 +303,7 @@ class BoardCore:
                 self._robot.last,
                 self.board_id,
                 self.plan,
+                self.instance,
             )
         )
         self.heartbeats_sent += 1
@@ -651,10 +657,15 @@ class BoardCore:
         self.telemetry_sent += 1
 
     # -- the state file -------------------------------------------------------------------
-    def _open_state(self, path: Path, *, reset: bool) -> None:
-        """Continue from ``path`` if it holds a state; keep it up to date from now on."""
-        saved = read_state(path, reset=reset)
-        self._state = StateFile(path)
+    def _open_state(self, path: Path, *, reset: bool, lock: StateLock | None) -> None:
+        """Continue from ``path`` if it holds a state; keep it up to date from now on.
+        The file is locked before it is read: no other board reads or writes it meanwhile."""
+        self._state = StateFile(path, lock)
+        try:
+            saved = read_state(path, reset=reset)
+        except BaseException:
+            self.close_state()
+            raise
         if saved is None:
             self._save_state()  # a fresh board's id is kept from its first start
             return

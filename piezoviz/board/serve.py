@@ -39,8 +39,9 @@ class VirtualBoard(BoardCore):
         """Before serving: make sure no other board serves this bench (or this CAN node);
         :class:`~transports.base.BoardConflictError`, naming the other, if one does.  Of
         boards claiming at the same time the lowest id serves, the others refuse (see the
-        transports' ``claim_bench``)."""
-        self.transport.claim_bench(self.board_id, wait_s)
+        transports' ``claim_bench``).  Another board of this board's own id (its state
+        file copied or shared) is another board too: told apart by :attr:`instance`."""
+        self.transport.claim_bench(self.board_id, wait_s, self.instance)
 
     def start(self) -> VirtualBoard:
         """Serve in a daemon thread; returns self."""

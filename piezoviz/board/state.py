@@ -12,11 +12,21 @@ else that is not one valid record (a foreign file, one cut short or too long,
 a flipped bit, an older format) is refused with :class:`StateFileError`, one
 line; ``reset=True`` (``piezoviz board --state-reset``) starts afresh instead,
 keeping nothing but the file's name.
+
+One board at a time: a board holds an exclusive lock (``flock``) on ``FILE.lock``
+for its whole life (:class:`StateLock`), and a second board on the same file is
+refused at once, naming the first by the pid and host it wrote there.  The lock
+is on a companion file because every save renames a new inode over ``FILE``: a
+lock on ``FILE`` itself would be left on the old inode by the first save.  The
+kernel releases the lock when its holder dies (``kill -9`` too), so a stale
+lock file never blocks a restart.
 """
 
 from __future__ import annotations
 
+import fcntl
 import os
+import socket
 import stat
 import struct
 import zlib
@@ -24,7 +34,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
 
-__all__ = ["RECORD", "SavedState", "StateFile", "StateFileError", "read_state"]
+__all__ = [
+    "RECORD",
+    "SavedState",
+    "StateFile",
+    "StateFileError",
+    "StateFileLockedError",
+    "StateLock",
+    "read_state",
+]
 
 RECORD: Final = struct.Struct("<4sIQqddddQQI")
 MAGIC: Final = b"PZB2"
@@ -33,6 +51,72 @@ _STOPPED: Final = 1
 
 class StateFileError(ValueError):
     """A state file that cannot be used as it is (the reason in one line)."""
+
+
+class StateFileLockedError(StateFileError):
+    """Another board (alive) holds the state file."""
+
+
+def lock_path(path: Path) -> Path:
+    """The companion file whose lock says which board holds ``path``."""
+    return path.with_name(path.name + ".lock")
+
+
+class StateLock:
+    """An exclusive lock on a state file, held from construction until :meth:`close`
+    (or the holder's death): see the module doc.  The holder writes ``pid host`` into
+    the lock file, for the refusal of the next board."""
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        where = lock_path(self.path)
+        try:
+            fd = os.open(where, os.O_RDWR | os.O_CREAT, 0o644)
+        except OSError as exc:
+            raise StateFileError(
+                f"cannot open the board state file {self.path} (its lock {where.name}): "
+                f"{exc.strerror}"
+            ) from None
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _holder(fd)
+            os.close(fd)
+            raise StateFileLockedError(
+                f"the board state file {self.path} is in use by another board ({holder}): "
+                "stop that board first, or give this one its own --state FILE"
+            ) from None
+        except OSError as exc:
+            os.close(fd)
+            raise StateFileError(
+                f"cannot lock the board state file {self.path} (its lock {where.name}): "
+                f"{exc.strerror}"
+            ) from None
+        self._fd = fd
+        with_pid = f"{os.getpid()} {socket.gethostname()}\n".encode()
+        try:  # who holds it, for the next board's refusal (the lock does not depend on it)
+            os.ftruncate(fd, 0)
+            os.pwrite(fd, with_pid, 0)
+        except OSError:
+            pass
+
+    def close(self) -> None:
+        """Release the lock (the lock file stays: removing it could let two boards lock
+        two different files of one name)."""
+        if self._fd >= 0:
+            os.close(self._fd)
+            self._fd = -1
+
+
+def _holder(fd: int) -> str:
+    """Who holds the lock of ``fd``, from what it wrote there."""
+    try:
+        words = os.pread(fd, 256, 0).decode(errors="replace").split()
+    except OSError:
+        words = []
+    if len(words) == 2 and words[0].isdigit():
+        return f"pid {words[0]} on host {words[1]}"
+    return "its pid not written yet"
 
 
 @dataclass(frozen=True, slots=True)
@@ -100,12 +184,18 @@ def read_state(path: str | Path, *, reset: bool = False) -> SavedState | None:
 
 
 class StateFile:
-    """Saves a board's state to ``path`` atomically (see the module doc)."""
+    """Saves a board's state to ``path`` atomically (see the module doc), holding its
+    :class:`StateLock` (``lock``, taken here when not given) until :meth:`close`."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, lock: StateLock | None = None) -> None:
         self.path = Path(path)
+        self._lock = StateLock(self.path) if lock is None else lock
         self._tmp = self.path.with_name(self.path.name + ".tmp")
-        self._dir = os.open(self.path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        try:
+            self._dir = os.open(self.path.parent, os.O_RDONLY | os.O_DIRECTORY)
+        except OSError:
+            self._lock.close()
+            raise
         self.saves = 0
 
     def save(self, state: SavedState) -> None:
@@ -123,3 +213,4 @@ class StateFile:
         if self._dir >= 0:
             os.close(self._dir)
             self._dir = -1
+        self._lock.close()

@@ -35,6 +35,7 @@ from piezoviz.board import (
     BoardConfig,
     NoiseModel,
     StateFileError,
+    StateLock,
     VirtualBoard,
     read_state,
 )
@@ -241,20 +242,36 @@ def _stop_on_signal(
     os._exit(0)
 
 
+def _lock_state(path: str, *, reset: bool) -> StateLock:
+    """The lock of the state file ``path``, once it is known to be usable."""
+    try:
+        lock = StateLock(path)
+    except StateFileError as exc:
+        raise UsageError(f"piezoviz board: {exc}") from None
+    try:
+        read_state(path, reset=reset)
+    except StateFileError as exc:
+        lock.close()
+        raise UsageError(f"piezoviz board: {exc}") from None
+    return lock
+
+
 def run(args: argparse.Namespace) -> int:
     config = board_config_from_args(args)
     if args.state_reset and args.state is None:
         raise UsageError("piezoviz board: --state-reset needs --state FILE")
-    if args.state is not None:  # a bad state file is refused before the wire is opened
-        try:
-            read_state(args.state, reset=args.state_reset)
-        except StateFileError as exc:
-            raise UsageError(f"piezoviz board: {exc}") from None
     refuse_in_process(args, "piezoviz board", "a board alone in a process has no planner")
+    # A state file held by another board, or a bad one, is refused before the wire is
+    # opened; the lock is held from here to the board's end.
+    lock = None if args.state is None else _lock_state(args.state, reset=args.state_reset)
     with transport_from_args(args, "board") as transport:
         try:
             board = VirtualBoard(
-                transport, config, state_file=args.state, state_reset=args.state_reset
+                transport,
+                config,
+                state_file=args.state,
+                state_reset=args.state_reset,
+                state_lock=lock,
             )
         except StateFileError as exc:
             raise UsageError(f"piezoviz board: {exc}") from None
