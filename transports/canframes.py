@@ -33,6 +33,7 @@ STEP       0x100  seq              1, low 16 bits          0 .. 65535 (the first
 PLAN_POSE  0x140  x, y             1e-6 mm                 ±2147.483647 mm (±2.1 m)
 PLAN_HEAD. 0x180  alpha            1e-9 °                  -540 .. 540 °
                   resume           1                       0/1 (an explicit resume of a sync)
+                  take_over        1                       0/1 (a resume that takes the run over)
 PLAN_ID    0x1C0  plan_lo, plan_hi 1 (a 64-bit fingerprint 0 .. 2³²-1 each
                                    low word first)
 ACK        0x200  run, seq         1                       as SYNC
@@ -325,7 +326,9 @@ class FrameEncoder:
         if isinstance(msg, Sync):
             return [
                 f["SYNC"].encode(n, {"run": msg.run, "seq": msg.seq}),
-                *self._pose("PLAN", msg.x, msg.y, msg.alpha_deg, resume=msg.resume),
+                *self._pose(
+                    "PLAN", msg.x, msg.y, msg.alpha_deg, resume=msg.resume, take_over=msg.take_over
+                ),
                 f["PLAN_ID"].encode(n, _plan_words(msg.plan)),
             ]
         if isinstance(msg, Stop):
@@ -374,12 +377,13 @@ class FrameEncoder:
         sector: int = 0,
         n_volts: int = 0,
         resume: bool = False,
+        take_over: bool = False,
     ) -> list[Frame]:
         heading: dict[str, float] = {"alpha": alpha}
         if status is not None:
             heading.update(sector=sector, status=status, n_volts=n_volts)
         else:
-            heading["resume"] = int(resume)
+            heading.update(resume=int(resume), take_over=int(take_over))
         return [
             self.frames[f"{who}_POSE"].encode(self.node, {"x": x, "y": y}),
             self.frames[f"{who}_HEADING"].encode(self.node, heading),
@@ -599,6 +603,7 @@ class FrameDecoder:
         elif name == "PLAN_HEADING":
             p.values["alpha"] = v["alpha"]
             p.values["resume"] = bool(v["resume"])
+            p.values["take_over"] = bool(v["take_over"])
             if p.kind == "BATCH":
                 s = p.steps[-1]
                 p.steps[-1] = Step(
@@ -657,7 +662,10 @@ class FrameDecoder:
         if p.kind == "BATCH":
             return Steps(run, p.steps)
         if p.kind == "SYNC":
-            return Sync(run, int(v["seq"]), v["x"], v["y"], v["alpha"], v["plan"], v["resume"])
+            return Sync(
+                run, int(v["seq"]), v["x"], v["y"], v["alpha"], v["plan"], v["resume"],
+                v["take_over"],
+            )  # fmt: skip
         if p.kind == "RUN_INFO":  # bad UTF-8 is a ValueError: the frames are rejected
             text = bytes(p.text[: int(v["length"])]).decode("utf-8")
             return RunInfo(run, int(v["plan"]), text)

@@ -92,6 +92,9 @@ class Sync(msgspec.Struct, frozen=True, tag=MessageKind.SYNC.value, array_like=T
     plan: int = 0
     #: An explicit resume: continues a stopped run (a plain Sync of it is refused).
     resume: bool = False
+    #: A resume that takes the run from the planner driving it now (without it, a resume of a
+    #: run whose planner the board has heard within its lease is refused ``held``).
+    take_over: bool = False
 
 
 class Stop(msgspec.Struct, frozen=True, tag=MessageKind.STOP.value, array_like=True):

@@ -75,6 +75,7 @@ class RejectCode(StrEnum):
     BUSY = "busy"  # another run holds the board
     STOPPED = "stopped"  # the board was stopped: only a resume continues
     OTHER_PLAN = "other-plan"  # a resume with another plan than the board's run
+    HELD = "held"  # a resume of a run whose planner drives it now (take it over to go on)
 
 
 class Status(StrEnum):

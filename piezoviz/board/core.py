@@ -27,6 +27,11 @@ the loop and thread around it.  Per run (a 32-bit id, 0 meaning "no run"):
   ``stopped``; steps and plain syncs of the run are then refused ``stopped``,
   and only a ``Sync`` with ``resume`` continues it.  A paced board whose holder's
   planner has been silent for the lease in the middle of its queue stops alike.
+* One run, one planner: a resume of a run whose planner the board has heard
+  within the lease is refused ``held`` (the planner has gone silent, or stopped
+  the run, by the time a resume may go on), unless it says ``take_over``: then
+  the board stops the run first (the planner driving it hears ``stopped``) and
+  resumes it for the new planner.
 * A run's plan fingerprint comes with its syncs and is kept (in the state file
   too, with the board's id); a sync of the run with another plan is refused
   ``other-plan`` and stops the run.
@@ -336,6 +341,20 @@ class BoardCore:
                 self.stop_reason = f"a sync of run {msg.run:#010x} with another plan"
                 self._on_stop(Stop(msg.run))
             return
+        if msg.resume and verdict is Verdict.CONTINUE and self._lease.driven(now):
+            silent = now - self._lease.heard_at
+            if not msg.take_over:
+                self._reject(
+                    msg.run,
+                    msg.seq,
+                    RejectCode.HELD,
+                    f"run {msg.run:#010x} is driven by its planner right now (heard "
+                    f"{silent:.2f} s ago, lease {self.config.lease_s:g} s): stop that planner, "
+                    "or take the run over",
+                )
+                return
+            self.stop_reason = f"run {msg.run:#010x} taken over by another planner"
+            self._on_stop(Stop(msg.run))  # the planner driving it hears `stopped` and ends
         if not self._admitted(verdict, msg.run, msg.seq, now):
             return
         if verdict is Verdict.BEGIN:
@@ -574,7 +593,11 @@ class BoardCore:
                 if verdict in (Verdict.BUSY, Verdict.STALE):
                     self.handle(msg)  # a refusal: changes nothing
                     continue
-            elif isinstance(msg, Steps | Sync) and msg.run == lease.run:
+            elif (
+                isinstance(msg, Steps | Sync)
+                and msg.run == lease.run
+                and not (isinstance(msg, Sync) and msg.resume)  # another planner's, perhaps
+            ):
                 lease.heard(self._clock())
             self._pending.append(msg)
 

@@ -16,6 +16,9 @@ times, and the board's thread is the only one that changes it.
 * :meth:`Lease.lapsed` says the holder's planner has been silent for the
   lease: a board executing a queue then stops at the next step boundary (a dead
   planner moves the robot at most one step and ``lease_s`` after its last word).
+* :meth:`Lease.driven` says a planner of the current run has spoken within the
+  lease: a resume of the run from elsewhere would make two planners drive it.
+  A board restarted on its state has heard no planner yet.
 
 ``lease_s = 0`` turns the lease off: any new run takes over at once, and
 nothing lapses.
@@ -52,6 +55,7 @@ class Lease:
     released: bool = False  # its planner said it is done
     stopped: bool = False  # halted by a Stop or a lapsed lease
     executing: bool = False  # inside a batch of the current run
+    planner_heard: bool = False  # a planner of the current run spoke since it began here
     left: set[int] = field(default_factory=set)
 
     # -- questions (pure) -------------------------------------------------------
@@ -69,6 +73,16 @@ class Lease:
             and not self.released
             and not self.stopped
             and now - self.heard_at >= self.lease_s
+        )
+
+    def driven(self, now: float) -> bool:
+        """Whether a planner drives the current run at ``now``: it spoke within the lease."""
+        return (
+            self.planner_heard
+            and self.run != NO_RUN
+            and not self.released
+            and not self.stopped
+            and now - self.heard_at < self.lease_s
         )
 
     def admit(self, run: int, now: float, *, resume: bool = False) -> Verdict:
@@ -89,22 +103,26 @@ class Lease:
         self.run = run
         self.released = self.stopped = self.executing = False
         self.heard_at = now
+        self.planner_heard = True
 
     def restore(self, run: int, now: float, *, stopped: bool) -> None:
         """A board restarted on its state: the saved run holds it for a lease from ``now``
         (its planner gets time to come back), unless it was stopped."""
         self.run, self.stopped, self.released = run, stopped, False
         self.heard_at = now
+        self.planner_heard = False
 
     def heard(self, now: float) -> None:
         """The current run's planner spoke at ``now``."""
         if not self.released:
             self.heard_at = now
+            self.planner_heard = True
 
     def resume(self, now: float) -> None:
         """An explicit resume of the current run: it holds the board again."""
         self.stopped = self.released = False
         self.heard_at = now
+        self.planner_heard = True
 
     def release(self) -> None:
         """The current run's planner is done: the board is free at once."""
