@@ -9,8 +9,9 @@ from pathlib import Path
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from test_board import Clock, Recorder, _refused, move, rec, start
+from test_board_lease import apply
 
-from piezoviz.board import BoardConfig, Lease, VirtualBoard
+from piezoviz.board import BoardConfig, Lease, Verdict, VirtualBoard
 from transports.messages import Ack, Heartbeat, Reject, Steps, Stop, Sync
 from transports.protocol import RejectCode, Status
 
@@ -99,22 +100,12 @@ def test_driven_means_a_planner_spoke_within_the_lease_and_holds_the_run(
     lease = Lease(2.0)
     last_word: float | None = None  # when a planner last spoke (None: none since the state)
     for event, t in events:
-        if event == "begin":
-            lease.begin(RUN, t)
+        began = event == "begin" and lease.admit(RUN, t) is Verdict.BEGIN
+        heard = event == "heard" and not lease.released
+        apply(lease, event, RUN, t)
+        if began or heard or event == "resume":
             last_word = t
-        elif event == "heard":
-            if not lease.released:
-                last_word = t
-            lease.heard(t)
-        elif event == "release":
-            lease.release()
-        elif event == "stop":
-            lease.stop()
-        elif event == "resume":
-            lease.resume(t)
-            last_word = t
-        else:
-            lease.restore(RUN, t, stopped=False)
+        elif event == "restore":
             last_word = None
     holds = lease.run == RUN and not lease.released and not lease.stopped
     spoke = last_word is not None and now - last_word < 2.0

@@ -83,6 +83,24 @@ _events = st.lists(
 )
 
 
+def apply(lease: Lease, event: str, run: int, t: float) -> None:
+    """One event of a drawn history at clock reading ``t``."""
+    if event == "begin" and lease.admit(run, t) is Verdict.BEGIN:
+        lease.begin(run, t)
+    elif event == "heard":
+        lease.heard(t)
+    elif event == "release":
+        lease.release()
+    elif event == "stop":
+        lease.stop()
+    elif event == "resume":
+        lease.resume(t)
+    elif event == "restore":
+        lease.restore(run, t, stopped=False)
+    elif event in ("exec", "idle"):
+        lease.executing_batch(event == "exec")
+
+
 @settings(max_examples=300, deadline=None)
 @given(_events, st.floats(0.0, 20.0))
 def test_every_decision_is_a_function_of_the_state_and_one_clock_reading(
@@ -92,18 +110,7 @@ def test_every_decision_is_a_function_of_the_state_and_one_clock_reading(
     makes every other run BUSY or STALE; a left run is STALE whatever the clock."""
     lease = Lease(2.0)
     for event, run, t in events:
-        if event == "begin" and lease.admit(run, t) is Verdict.BEGIN:
-            lease.begin(run, t)
-        elif event == "heard":
-            lease.heard(t)
-        elif event == "release":
-            lease.release()
-        elif event == "stop":
-            lease.stop()
-        elif event == "resume":
-            lease.resume(t)
-        else:
-            lease.executing_batch(event == "exec")
+        apply(lease, event, run, t)
     for run in (A, B, A + B):
         verdict = lease.admit(run, now)
         assert verdict is lease.admit(run, now)  # pure
