@@ -129,8 +129,9 @@ class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, ar
     ``time_s``: bench time (simulated when the board runs as fast as possible).
     ``sector``: 0 none, j the one sector of a move, :data:`ALL_SECTORS` on a turn.
     ``voltages``: the amplitude (V) driven on each sector, one per actuator.
-    ``eta_s``: when a long step begins (paced), the seconds until it ends (the
-    board's time model): a planner waits that long before it misses an ack.
+    ``eta_s``: inside a long step (paced), the seconds until it ends (the board's
+    time model): a planner waits that long before it misses an ack, ``piezoviz
+    stop`` as long for the board to stop.
     """
 
     run: int

@@ -205,6 +205,8 @@ class BoardCore:
         self._ack_owed = False
         #: A Stop seen inside a batch: the batch ends at the next step boundary.
         self._halt: Stop | None = None
+        #: When the paced step in progress ends (s, monotonic; 0: none is long).
+        self._long_step_end = 0.0
         #: Steps and syncs of a run dropped from the queue by a Stop or a lapsed lease.
         self.dropped_on_stop = 0
         #: Why the board is stopping (a Stop, or the lease lapsing mid-queue).
@@ -532,10 +534,15 @@ class BoardCore:
             self._publish(b)
             if paced and self._state is not None:
                 self._keep_state()  # a paced step is recorded as it begins
+            due = wall0 + (b.t - bench0)
             if paced and b.t - began >= self.config.telemetry_interval_s:
-                self._send_telemetry(idle=False, eta_s=b.t - began)  # a long step: its end
-            if self._between_steps(b, wall0 + (b.t - bench0)):
-                return  # halted: the rest of the batch is dropped, and its refusal with it
+                self._long_step_end = due  # a long step: every telemetry until then says its end
+                self._send_telemetry(idle=False)
+            try:
+                if self._between_steps(b, due):
+                    return  # halted: the rest of the batch is dropped, and its refusal with it
+            finally:
+                self._long_step_end = 0.0
         b.reject = reject
 
     def _between_steps(self, b: _Batch, due: float) -> bool:
@@ -586,6 +593,8 @@ class BoardCore:
         while len(self._pending) < PENDING_MAX and (msg := self.transport.recv(0.0)) is not None:
             if isinstance(msg, Stop):
                 if msg.run in (NO_RUN, lease.run):
+                    if self._halt is None and self._long_step_end:
+                        self._send_telemetry(idle=False)  # at once: when it will have stopped
                     self._halt = msg
                     continue
             elif isinstance(msg, Steps | Sync) and msg.run not in (lease.run, NO_RUN):
@@ -648,8 +657,12 @@ class BoardCore:
             self._send_telemetry(idle=False)
         self._tel_due = True  # the idle state follows once the board is quiet
 
-    def _send_telemetry(self, *, idle: bool, eta_s: float = 0.0) -> None:
+    def _send_telemetry(self, *, idle: bool) -> None:
+        """What the board drives (``idle``: its idle state); inside a long paced step, with
+        the seconds until the step ends (``eta_s``), so that whoever waits for it (a planner
+        for its ack, ``piezoviz stop`` for the stop) knows how long."""
         robot, c = self._robot, self.config
+        eta_s = 0.0 if idle or not self._long_step_end else self._long_step_end - time.monotonic()
         kind, actuator, _ = robot.done
         if idle:
             sector, voltages = 0, [0.0] * c.actuators
@@ -673,7 +686,7 @@ class BoardCore:
                 sector,
                 voltages,
                 status,
-                eta_s,
+                max(eta_s, 0.0),
                 self.board_id,
             )
         )
