@@ -1,5 +1,8 @@
 """One board per bench when several start at the same instant: exactly one serves, the lowest
 id among those claiming together, and every other refuses with one line naming another board.
+Two processes never serve one board identity: a second board on the same ``--state`` file is
+refused by the file's lock (naming the first's pid), one of the same id elsewhere (its state
+file copied) by the claim, which tells two processes of one id apart by their instance.
 
 In one process (boards released by a barrier, over zenoh and CAN), and as processes started
 at once (clients of a zenoh router; python-can-remote).  A board that serves is never
@@ -9,7 +12,9 @@ displaced by one started later: test_run_safety.py and test_run_guards.py.
 from __future__ import annotations
 
 import itertools
+import os
 import re
+import signal
 import threading
 import time
 from collections.abc import Callable, Iterator
@@ -19,7 +24,7 @@ from pathlib import Path
 import pytest
 from process_helpers import PIEZOVIZ, Proc, can_remote_bus, spawn
 
-from piezoviz.board import VirtualBoard, read_state
+from piezoviz.board import StateFileLockedError, StateLock, VirtualBoard, read_state
 from piezoviz.ports import free_port
 from piezoviz.resume import board_state
 from piezoviz.runresult import BenchError
@@ -112,10 +117,14 @@ def test_a_claiming_boards_heartbeat_is_starting_and_never_taken_for_the_benchs_
                 assert board_state(planner, 5).status == Status.IDLE
 
 
-def _wire(kind: str, spawn: Callable[[list[str]], Proc]) -> list[str]:
+def _wire(kind: str, spawn: Callable[[list[str]], Proc], *, routed: bool = True) -> list[str]:
+    """Options of a wire between processes: python-can-remote, a zenoh router's clients, or
+    zenoh peers (``routed=False``: they meet at this test run's rendezvous)."""
     if kind == "can":
         url = can_remote_bus(spawn, "claim")
         return ["--transport", "can", "--can-interface", "remote", "--can-channel", url]
+    if not routed:
+        return ["--transport", "zenoh"]
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
     return ["--transport", "zenoh", "--mode", "client", "--connect", endpoint]
@@ -166,3 +175,105 @@ def wait_for_state(path: Path, timeout: float = 30.0) -> int:
             return state.board_id
         time.sleep(0.02)
     raise AssertionError(f"no board state in {path} within {timeout} s")
+
+
+# -- twins: two processes of one board identity ---------------------------------------------
+def test_a_state_file_is_held_by_one_board_until_it_closes(tmp_path: Path) -> None:
+    state = tmp_path / "s.state"
+    with open_transport("loopback", "lock", "board") as wire:
+        first = VirtualBoard(wire, state_file=state)
+        with pytest.raises(
+            StateFileLockedError, match=rf"in use by another board \(pid {os.getpid()} on host "
+        ):
+            VirtualBoard(wire, state_file=state)
+        with pytest.raises(StateFileLockedError):
+            StateLock(state)  # also before the state is read (the command's early check)
+        first.close_state()
+        second = VirtualBoard(wire, state_file=state)  # free again
+        assert second.board_id == first.board_id  # the file's id, kept
+        assert second.instance != first.instance
+        second.close_state()
+
+
+@pytest.mark.parametrize("kind", ["zenoh", "can"])
+def test_a_board_of_the_same_id_is_refused_while_one_serves(kind: str) -> None:
+    with boards(kind, 2) as (serving, twin):
+        twin.board_id = serving.board_id  # a copied state file
+        serving.claim_bench(0.6)
+        with serving, pytest.raises(BoardConflictError, match="own id in another process") as got:
+            twin.claim_bench(0.6)
+        assert f"{serving.board_id:#010x}" in str(got.value)
+
+
+@pytest.mark.parametrize("kind", ["zenoh", "can"])
+def test_boards_of_one_id_claiming_at_once_leave_exactly_one_serving(kind: str) -> None:
+    for _ in range(3):
+        with boards(kind, 3) as group:
+            for board in group[1:]:
+                board.board_id = group[0].board_id
+            got = claim_together(group)
+            assert sum(exc is None for exc in got) == 1, got
+            lowest = min(b.instance for b in group)
+            (winner,) = (b for b, exc in zip(group, got, strict=True) if exc is None)
+            assert winner.instance == lowest
+            for exc in got:
+                if exc is not None:
+                    assert "own id in another process" in str(exc), exc
+
+
+def _refusal(proc: Proc) -> str:
+    code, out, err = proc.finish(30)
+    assert code == 2, (out, err)
+    assert "ready" not in out, out
+    (line,) = err.strip().splitlines()
+    return line
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    ("kind", "routed"),
+    [("zenoh", False), ("zenoh", True), ("can", True)],
+    ids=["peers", "router", "can"],
+)
+def test_a_second_board_on_one_state_file_is_refused_naming_the_first(
+    kind: str, routed: bool, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    wire = _wire(kind, spawn, routed=routed)
+    state = tmp_path / "s.state"
+    bench = f"twins-{kind}-{'router' if routed else 'peers'}"
+    board = [*PIEZOVIZ, "board", *wire, "--bench", bench, "--state", str(state)]
+    first = spawn(board)
+    first.wait_for_line("ready", timeout=30)
+    line = _refusal(spawn(board))
+    assert f"in use by another board (pid {first.popen.pid} on host " in line, line
+    # a copy of the file: the same id in another process, refused on the wire
+    copy = tmp_path / "copy.state"
+    copy.write_bytes(state.read_bytes())
+    line = _refusal(spawn([*board[:-1], str(copy)]))
+    assert "own id in another process" in line, line
+    assert first.popen.poll() is None  # the first serves on
+    # kill -9 frees the file at once: a restart serves
+    first.popen.send_signal(signal.SIGKILL)
+    first.finish(10)
+    spawn(board).wait_for_line("ready", timeout=30)
+
+
+def test_the_lock_is_released_by_the_kernel_when_its_holder_dies(tmp_path: Path) -> None:
+    state = tmp_path / "s.state"
+    r, w = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child holds the lock and is killed with it held
+        os.close(r)
+        StateLock(state)
+        os.write(w, b"1")
+        signal.pause()
+        os._exit(0)
+    os.close(w)
+    assert os.read(r, 1) == b"1"
+    os.close(r)
+    with pytest.raises(StateFileLockedError, match=f"pid {pid} "):
+        StateLock(state)
+    os.kill(pid, signal.SIGKILL)
+    os.waitpid(pid, 0)
+    StateLock(state).close()
+    assert re.fullmatch(rf"{os.getpid()} \S+\n", (tmp_path / "s.state.lock").read_text())

@@ -255,3 +255,30 @@ def test_a_board_restarted_on_its_state_keeps_its_id(tmp_path: Path) -> None:
     assert isinstance(first.transport, Queued)
     assert [m for m in first.transport.out if isinstance(m, Ack)][-1].seq == 1
     second.close_state()
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    st.lists(
+        st.tuples(st.sampled_from(["begin", "heard", "release", "stop", "resume", "restore"]),
+                  st.floats(0.0, 10.0)),
+        max_size=20,
+    ),
+    st.floats(0.0, 20.0),
+)  # fmt: skip
+def test_driven_means_a_planner_spoke_within_the_lease_and_holds_the_run(
+    events: list[tuple[str, float]], now: float
+) -> None:
+    lease = Lease(2.0)
+    last_word: float | None = None  # when a planner last spoke (None: none since the state)
+    for event, t in events:
+        began = event == "begin" and lease.admit(A, t) is Verdict.BEGIN
+        heard = event == "heard" and not lease.released
+        apply(lease, event, A, t)
+        if began or heard or event == "resume":
+            last_word = t
+        elif event == "restore":
+            last_word = None
+    holds = lease.run == A and not lease.released and not lease.stopped
+    spoke = last_word is not None and now - last_word < 2.0
+    assert lease.driven(now) == (holds and spoke)

@@ -20,16 +20,16 @@ from plan_helpers import QUARTIC as QUARTIC_CURVE
 from plan_helpers import fig5_plan
 from process_helpers import PIEZOVIZ, QUARTIC, Proc, spawn
 
-from piezoviz.board import StateFile, VirtualBoard, read_state
+from piezoviz.board import BoardConfig, BoardFaultError, StateFile, VirtualBoard, read_state
 from piezoviz.board.state import SavedState
 from piezoviz.closedloop import run_closed_loop
-from piezoviz.flow import FlowControl
+from piezoviz.flow import FlowControl, plan_steps
 from piezoviz.ports import free_port
 from piezoviz.runresult import BenchError
 from piezoviz.streaming import stream_plan
 from planner.closedloop import ClosedLoop
 from transports.loopback import LoopbackTransport
-from transports.messages import Ack, Message
+from transports.messages import Ack, Heartbeat, Message, Steps
 from transports.protocol import Status
 
 __all__ = ["spawn"]  # a fixture
@@ -170,3 +170,44 @@ def test_piezoviz_board_in_fault_exits_1_saying_why_and_the_run_says_fault(
     assert state is not None
     assert state.last <= FULL_AFTER
     assert "Traceback" not in err
+
+
+@pytest.mark.parametrize(
+    "config",
+    [
+        BoardConfig(as_fast_as_possible=False, angular_speed_dps=3600.0, linear_speed_mm_s=200.0),
+        BoardConfig(ack_every=3),
+        BoardConfig(),
+    ],
+    ids=["paced", "ack-every", "fast"],
+)
+def test_a_board_in_fault_tells_one_count_and_one_pose(
+    tmp_path: Path, saved: list[int], config: BoardConfig
+) -> None:
+    """What the board counts as executed, the step it says it stopped after, the pose it
+    reports and the state file agree: the step whose record failed is not executed."""
+    path = tmp_path / "board.state"
+    plan = fig5_plan()
+    run = 0x77
+    wire = LoopbackTransport("f4", "board", channel="fault-count")
+    board = VirtualBoard(wire, config, state_file=path)
+    sent = LoopbackTransport("f4", "planner", channel="fault-count")
+    heard = LoopbackTransport("f4", "monitor", channel="fault-count")
+    with wire, sent, heard:
+        with pytest.raises(BoardFaultError):  # past FULL_AFTER, inside one batch
+            board.handle(Steps(run, plan_steps(plan)[:32]))
+        said = []
+        while (msg := heard.recv(0.0)) is not None:
+            said.append(msg)
+    board.close_state()
+    (beat,) = [m for m in said if isinstance(m, Heartbeat) and m.status == Status.FAULT]
+    state = read_state(path)
+    assert state is not None
+    last = board.last_seq
+    assert board.counts[run].executed == last + 1  # steps 0..last, each once
+    assert beat.seq == last
+    if config.as_fast_as_possible:  # recorded at its acks: the file is at the last good one
+        assert state.last == max(saved) <= last
+    else:  # recorded as each step begins: the step whose record failed was not executed
+        assert state.last == last == FULL_AFTER
+        assert (state.x, state.y, state.alpha) == tuple(board.pose)

@@ -55,7 +55,7 @@ from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Final
+from typing import Final, NoReturn
 
 from piezoviz.board.config import BoardConfig
 from piezoviz.board.lease import Lease, Verdict
@@ -481,6 +481,10 @@ class BoardCore:
                 self._execute_step_by_step(b, steps)
             else:
                 self._execute_at_once(b, steps)
+        except BoardFaultError:
+            b.reject = None
+            self._settle(b)  # what was executed before the fault counts, once
+            raise
         finally:
             self._lease.executing_batch(False)
         self._settle(b)
@@ -526,14 +530,20 @@ class BoardCore:
         paced = not self.config.as_fast_as_possible
         for step in todo:
             began = b.t
+            before = (b.x, b.y, b.a, b.t, b.last, b.done)
             b.x, b.y, b.a, b.t = self._integrate((step,), b.x, b.y, b.a, b.t)
             b.last = step.seq
-            b.executed += 1
-            b.since_ack += 1
             b.done = (step.kind, step.actuator, step.direction)
             self._publish(b)
             if paced and self._state is not None:
-                self._keep_state()  # a paced step is recorded as it begins
+                try:
+                    self._save_state()  # a paced step is recorded as it begins
+                except OSError as exc:  # ... else it does not begin
+                    b.x, b.y, b.a, b.t, b.last, b.done = before
+                    self._publish(b)
+                    self._fault(exc)
+            b.executed += 1
+            b.since_ack += 1
             due = wall0 + (b.t - bench0)
             if paced and b.t - began >= self.config.telemetry_interval_s:
                 self._long_step_end = due  # a long step: every telemetry until then says its end
@@ -727,14 +737,18 @@ class BoardCore:
         )  # fmt: skip
 
     def _keep_state(self) -> None:
-        """Save the state while serving; a save that fails is a fault (:class:`BoardFaultError`)."""
+        """Save the state while serving; a save that fails is a fault (:meth:`_fault`)."""
         try:
             self._save_state()
         except OSError as exc:
-            why = exc.strerror or str(exc)
-            self.fault = f"cannot save the board state file {self.state_file}: {why}"
-            self.heartbeat()  # status fault: the planner stops at once
-            raise BoardFaultError(self.fault) from exc
+            self._fault(exc)
+
+    def _fault(self, exc: OSError) -> NoReturn:
+        """The state file could not be saved: say ``fault`` and raise :class:`BoardFaultError`."""
+        why = exc.strerror or str(exc)
+        self.fault = f"cannot save the board state file {self.state_file}: {why}"
+        self.heartbeat()  # status fault: the planner stops at once
+        raise BoardFaultError(self.fault) from exc
 
     def close_state(self) -> None:
         """Close the state file (the board keeps working without it)."""
