@@ -230,7 +230,9 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
     summary = "".join(run.out)
     figures: dict[str, object] = {"transport": transport, "events": n, "wall_s": wall}
     if found := re.search(
-        r"(\d+)/(\d+) events acknowledged, (\d+) sent \((\d+) resent in (\d+) resends", summary
+        r"(\d+)/(\d+) events acknowledged, (\d+) step sends "
+        r"\((\d+) steps sent again in (\d+) go-backs?",
+        summary,
     ):
         figures.update(zip(("acked", "steps", "sent", "resent", "resends"),
                            map(int, found.groups()), strict=True))  # fmt: skip
@@ -270,7 +272,7 @@ def show(f: dict[str, object]) -> None:
     print(f"\n== {f['transport']}: {f['events']:,} events, {f['wall_s']:.1f} s wall ==")
     if "acked" in f:
         print(f"  planner: {f['acked']:,}/{f['steps']:,} acknowledged, {f['sent']:,} sent, "
-              f"{f['resent']:,} resent in {f['resends']} resends")  # fmt: skip
+              f"{f['resent']:,} steps sent again in {f['resends']} go-backs")  # fmt: skip
     if "steps_per_s" in f:
         print(f"  throughput {f['steps_per_s']:,} steps/s over {f['elapsed_s']:.1f} s; "
               f"step→ack latency p50 {f['p50_us']:,} µs, p99 {f['p99_us']:,} µs")  # fmt: skip

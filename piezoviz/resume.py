@@ -36,7 +36,11 @@ def board_state(transport: Transport, timeout: float) -> Heartbeat:
 
 
 def resume_point(
-    plan: Plan | PlanSource, heartbeat: Heartbeat, fingerprint: int | None = None
+    plan: Plan | PlanSource,
+    heartbeat: Heartbeat,
+    fingerprint: int | None = None,
+    *,
+    take_over: bool = False,
 ) -> Sync:
     """Where to resume ``plan`` on the board that sent ``heartbeat``.
 
@@ -46,7 +50,9 @@ def resume_point(
     moves a board back).  The Sync is an explicit resume carrying the plan's
     fingerprint (``fingerprint``, computed when not given): a board whose run is
     of another plan is refused here (:class:`OtherPlanError`) before anything is
-    sent, and refuses it itself too.
+    sent, and refuses it itself too.  A board refuses a resume of a run whose planner
+    drives it (``held``) unless ``take_over``: then it stops the run for that planner
+    first.
     """
     if heartbeat.run == 0 or heartbeat.seq < 0:
         raise BenchError("the board has no run to resume (it is fresh): run the plan anew")
@@ -59,4 +65,5 @@ def resume_point(
             f"the board is at step {heartbeat.seq} of run {heartbeat.run:#x}, beyond this "
             f"plan's {source.events} events: not the same plan?"
         )
-    return Sync(heartbeat.run, heartbeat.seq, *source.pose(heartbeat.seq), plan=fp, resume=True)
+    pose = source.pose(heartbeat.seq)
+    return Sync(heartbeat.run, heartbeat.seq, *pose, plan=fp, resume=True, take_over=take_over)

@@ -64,10 +64,10 @@ class RunResult:
 
     run_id: int
     steps: int  # steps in the plan (or left to send, when resuming)
-    sent: int = 0  # step transmissions, resends included
+    sent: int = 0  # step sends: every transmission of a step, the first and any again
     acknowledged: int = 0  # distinct events acknowledged
-    resent: int = 0  # step retransmissions (sent = distinct steps sent + resent)
-    resends: int = 0  # go-back events (timeouts, gaps, re-syncs)
+    resent: int = 0  # steps sent again by go-backs (sent = distinct steps sent + resent)
+    resends: int = 0  # go-backs (timeouts, gaps, re-syncs), each sending steps again
     syncs: int = 0
     keepalives: int = 0  # Syncs of the last ack that only renew the lease
     messages: int = 0  # Steps/Sync messages sent
@@ -115,7 +115,8 @@ class RunResult:
         return "\n".join(
             [
                 f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} events acknowledged, "
-                f"{self.sent} sent ({self.resent} resent in {self.resends} resends), "
+                f"{self.sent} step sends ({self.resent} steps sent again in "
+                f"{self.resends} go-back{'' if self.resends == 1 else 's'}), "
                 f"rejects: {rejects}",
                 f"planned pose  x={px:.6f} y={py:.6f} α={pa:.6f}°{at}",
                 f"measured pose x={mx:.6f} y={my:.6f} α={ma:.6f}°",

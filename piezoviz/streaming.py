@@ -105,6 +105,12 @@ LIVENESS_CHECK_S: Final = 0.1
 #: A planner that sent nothing for this long renews its lease on the board (s); keep
 #: the board's lease (``piezoviz board --lease``, 2 s by default) several times longer.
 KEEPALIVE_S: Final = 0.25
+#: How long a resume refused ``held`` (the run's planner drives it) is tried again (s): a
+#: planner that died has gone silent for the board's lease (2 s by default) by then.
+HELD_WAIT_S: Final = 3.0
+#: A gap this long between two turns of the planner's loop is the planner's own stall (a
+#: SIGSTOP, a swapped-out process), not the board's silence (s).
+STALL_S: Final = 1.0
 
 
 def new_run_id() -> int:
@@ -227,6 +233,16 @@ class _Streamer:
         self.alive_checked = self.sent_last = now
         self.board = BoardBinding(self.result, run_id, transport.bench, self.note, now)
         self.released = False
+        self.resume = resume
+        #: An explicit resume (``Sync.resume``) waits for its handshake: the board says
+        #: ``stopped`` for the run, and the next ack is our resume's, not one of the planner
+        #: before us.  ``resume_heard``: the board has said it.
+        self.handshake = resume is not None and resume.resume
+        self.resume_heard = False
+        self.held_since: float | None = None  # the first `held` refusal of our resume
+        self.resume_again_at = math.inf  # when a held resume is tried again
+        self.loop_at = now  # the last turn of the loop
+        self.stalled_s = 0.0  # the longest stall of this planner itself (s)
 
     # -- helpers -------------------------------------------------------------------
     def first_sync(self) -> Sync:
@@ -362,6 +378,7 @@ class _Streamer:
     # -- receiving -------------------------------------------------------------------
     def dispatch(self, msg: Message, now: float) -> None:
         """Take one message from the board."""
+        self.check_stall(now)
         r = self.result
         if isinstance(msg, RunInfo):  # a planner's announcement (for monitors): not the board
             return
@@ -383,26 +400,82 @@ class _Streamer:
                 self.clock.progress(now + max(msg.eta_s, 0.0))
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
+            self.on_heartbeat(msg)
+
+    def on_heartbeat(self, msg: Heartbeat) -> None:
+        """The board's state: our run stopped (by a Stop, its lease, a take-over: we end; or
+        the handshake of our resume), or in fault."""
+        if msg.run == self.run_id and msg.status == Status.STOPPED:
             # (before the board acknowledged this planner, a resumed run is still stopped)
-            if msg.run == self.run_id and msg.status == Status.STOPPED and self.board.accepted:
+            if self.board.accepted:
                 self.fail_stopped(msg.seq)
-            if msg.run == self.run_id and msg.status == Status.FAULT:
-                self.fail(
-                    f"the board of bench {self.transport.bench} reports a fault after step "
-                    f"{msg.seq}: it executes nothing more (its own output says why)"
-                )
+            self.resume_heard = self.handshake  # the handshake of our resume
+        if msg.run == self.run_id and msg.status == Status.FAULT:
+            self.stop_run()  # nothing of this run moves on any board, whoever else hears
+            self.fail(
+                f"the board of bench {self.transport.bench} reports a fault after step "
+                f"{msg.seq}: it executes nothing more (its own output says why)"
+            )
 
     def fail_stopped(self, seq: int) -> NoReturn:
-        """Fail a run whose board was stopped (by `piezoviz stop`, or its lease)."""
+        """Fail a run whose board was stopped (by `piezoviz stop`, a take-over, or its lease:
+        named when this planner stalled for longer than a lease would take)."""
         self.result.stopped = True
+        self.released = True  # a stopped run holds nothing: no release (it may be another's now)
+        why = ""
+        if self.stalled_s >= STALL_S:
+            why = (
+                f" (this planner stalled for {self.stalled_s:.1f} s: the board's lease of the "
+                "run lapsed and the board stopped it)"
+            )
         self.fail(
             f"the board of bench {self.transport.bench} was stopped at step {seq} of run "
-            f"{self.run_id:#010x}; `piezoviz run --resume` continues it"
+            f"{self.run_id:#010x}{why}; `piezoviz run --resume` continues it"
         )
+
+    def check_stall(self, now: float) -> None:
+        """A long gap since the loop's last turn is this planner's own stall (stopped, swapped
+        out): what the board said meanwhile is still on its way, so its silence counts from
+        now, and the stall is remembered to say why the board stopped the run."""
+        gap, self.loop_at = now - self.loop_at, now
+        if gap < STALL_S:
+            return
+        self.stalled_s = max(self.stalled_s, gap)
+        self.note(f"this planner stalled for {gap:.1f} s: hearing what the board said meanwhile")
+        self.board.heard_at = max(self.board.heard_at, now)
+        self.clock.restart(now)
+
+    def stop_run(self) -> None:
+        """Send a Stop of this run (best effort): any board still in it halts."""
+        with contextlib.suppress(TransportError):
+            self.transport.send(Stop(self.run_id))
+
+    def on_held(self, now: float) -> None:
+        """Our resume was refused ``held``: the run's planner drives it.  Tried again every
+        :data:`KEEPALIVE_S` for :data:`HELD_WAIT_S` (a dead planner falls silent for the
+        board's lease by then), then refused naming the holder."""
+        if self.held_since is None:
+            self.held_since = now
+            self.note(
+                f"run {self.run_id:#010x} is driven by another planner right now: waiting up to "
+                f"{HELD_WAIT_S:g} s for it to stop or fall silent"
+            )
+        if now - self.held_since >= HELD_WAIT_S:
+            self.released = True  # not ours to release
+            self.fail(
+                f"run {self.run_id:#010x} on bench {self.transport.bench} is driven by another "
+                f"planner: the board heard it within its lease for {HELD_WAIT_S:g} s; stop that "
+                "planner (Ctrl-C it, or `piezoviz stop`) and resume then, or take the run over "
+                "with --take-over"
+            )
+        self.resume_again_at = now + KEEPALIVE_S
+        self.clock.progress(self.resume_again_at)  # no ack is late meanwhile
 
     def on_ack(self, msg: Ack, now: float) -> None:
         r, window = self.result, self.window
         r.acks += 1
+        if self.handshake and not self.resume_heard and not self.board.accepted:
+            return  # an ack of the planner before us: our resume is not taken yet
         self.board.accepted = True
         latencies = window.ack(msg.seq, now)
         if latencies is not None:
@@ -426,6 +499,8 @@ class _Streamer:
         )
 
     def on_reject(self, msg: Reject, now: float) -> None:
+        if msg.code == RejectCode.HELD and not (self.handshake and not self.board.accepted):
+            return  # another planner's resume of this run, refused: not ours to answer
         self.result.rejects[msg.code] += 1
         acked = self.window.acked
         if msg.code == RejectCode.GAP:
@@ -447,6 +522,8 @@ class _Streamer:
                 f"({msg.detail or 'refused'})",
                 self.result,
             )
+        elif msg.code == RejectCode.HELD:
+            self.on_held(now)
         elif msg.code == RejectCode.STALE_RUN:
             self.fail(
                 f"the board on bench {self.transport.bench} has left run {self.run_id:#010x} "
@@ -521,6 +598,10 @@ class _Streamer:
         )
         while not window.done:
             now = time.monotonic()
+            self.check_stall(now)
+            if now >= self.resume_again_at and self.resume is not None:
+                self.resume_again_at = math.inf
+                self.pending_sync = self.resume
             if self.pending_sync is not None:
                 self.send(self.pending_sync)
                 r.syncs += 1
@@ -530,7 +611,10 @@ class _Streamer:
             if window.done:
                 break
             now = time.monotonic()
-            if now - self.sent_last >= KEEPALIVE_S:
+            self.check_stall(now)
+            if now - self.sent_last >= KEEPALIVE_S and not (
+                self.resuming and not self.board.accepted  # a resume not taken holds no lease
+            ):
                 # Renew the lease: a Sync of the last ack changes nothing on the board.
                 self.send(self.keepalive())
                 r.keepalives += 1

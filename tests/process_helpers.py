@@ -162,7 +162,7 @@ def run_external(args: list[str], timeout: float = 60.0) -> subprocess.Completed
 
 def check_exactly_once(run: subprocess.CompletedProcess[str], board_out: str, n: int) -> None:
     assert run.returncode == 0, run.stderr
-    assert f"{n}/{n} events acknowledged, {n} sent (0 resent" in run.stdout
+    assert f"{n}/{n} events acknowledged, {n} step sends (0 steps sent again" in run.stdout
     diff = re.search(r"largest difference: (\S+) mm, (\S+)°", run.stdout)
     assert diff is not None, run.stdout
     assert float(diff.group(1)) <= 1e-6
@@ -229,7 +229,8 @@ class Planned(NamedTuple):
 
 def planned(out: str) -> Planned:
     match = re.search(
-        r"^run (0x[0-9a-f]{8}): (\d+)/(\d+) events acknowledged, (\d+) sent \((\d+) resent",
+        r"^run (0x[0-9a-f]{8}): (\d+)/(\d+) events acknowledged, "
+        r"(\d+) step sends \((\d+) steps sent again",
         out,
         re.M,
     )

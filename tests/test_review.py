@@ -455,7 +455,7 @@ def test_run_save_records_the_planners_resends(
     code = main(["run", "--batch", "3", "--ack-timeout", "0.2", "--save", str(path)])
     out = capsys.readouterr().out
     assert code == 0, out
-    found = re.search(r"\((\d+) resent in (\d+) resends\)", out)
+    found = re.search(r"\((\d+) steps sent again in (\d+) go-backs?\)", out)
     assert found, out
     resent = int(found.group(1))
     assert resent > 0

@@ -190,7 +190,9 @@ def test_a_fault_free_paced_run_with_long_steps_resends_nothing(
     assert done.returncode == 0, done.stderr
     summary = planned(done.stdout)
     assert summary.acknowledged == summary.steps
-    assert re.search(r", (\d+) sent \(0 resent in 0 resends\)", done.stdout), done.stdout
+    assert re.search(r", (\d+) step sends \(0 steps sent again in 0 go-backs\)", done.stdout), (
+        done.stdout
+    )
     code, board_out, _ = board.stop()
     assert code == 0
     [(executed, duplicates, rejected)] = executed_counts(board_out)

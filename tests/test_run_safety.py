@@ -25,13 +25,13 @@ from piezoviz.ports import free_port
 from piezoviz.resume import board_state, resume_point
 from piezoviz.runresult import BenchError, OtherPlanError, RunResult
 from piezoviz.streaming import stream_plan
-from planner import ExplicitCurve, plan
+from planner import ExplicitCurve, Plan, plan
 from transports.base import BoardConflictError, Inbox, Transport, open_transport
 from transports.can import CanTransport
 from transports.canframes import node_of
 from transports.fingerprint import PlanFingerprint, plan_fingerprint
 from transports.loopback import LoopbackTransport
-from transports.messages import Message, Steps, Stop, Sync, Telemetry
+from transports.messages import Ack, Heartbeat, Message, Steps, Stop, Sync, Telemetry
 from transports.protocol import RejectCode, Status
 
 _names = itertools.count()
@@ -316,6 +316,114 @@ def test_a_stop_during_a_long_step_waits_for_its_announced_end(kind: str) -> Non
     assert len(waits) == 1, waits
     assert 0.0 < waits[0].eta_s <= 2.0 + 0.1
     assert took > 0.5  # beyond the timeout: the step's end was waited for
+
+
+# -- one run, one planner --------------------------------------------------------------------
+#: A paced board whose lease is short: a silent planner loses its run within 0.5 s.
+SHORT_LEASE = dataclasses.replace(PACED, lease_s=0.5)
+
+
+def long_plan() -> Plan:
+    """A plan of many batches: ~3 s on a PACED board."""
+    return plan(ExplicitCurve("sin(x)", x0=0, x_end=20), alpha_deg=0, ds=0.1)
+
+
+def _midway(board: VirtualBoard, seq: int = 100) -> None:
+    deadline = time.monotonic() + 20
+    while board.last_seq < seq:
+        assert time.monotonic() < deadline, "the run never began"
+        time.sleep(0.005)
+
+
+def _board_now(planner: Transport) -> Heartbeat:
+    """The board's state now, as a planner started now hears it (older news dropped)."""
+    while planner.recv(0.0) is not None:
+        pass
+    return board_state(planner, 5)
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_a_resume_while_the_runs_planner_drives_it_is_refused_and_moves_nothing(
+    kind: str,
+) -> None:
+    path = long_plan()
+    slower = dataclasses.replace(PACED, angular_speed_dps=100.0, linear_speed_mm_s=7.0)  # ~9 s
+    notes: list[str] = []
+    with (
+        bench(kind, "planner", "planner") as (board_end, planner, other),
+        VirtualBoard(board_end, slower, record=True) as board,
+    ):
+        thread, out = in_thread(stream_plan, path, planner)
+        _midway(board)
+        with pytest.raises(BenchError, match="is driven by another planner") as refused:
+            stream_plan(path, other, resume=resume_point(path, _board_now(other)),
+                        on_note=notes.append)  # fmt: skip
+        thread.join(30)
+    (first,) = out
+    assert isinstance(first, RunResult), first
+    assert first.complete  # the planner driving the run was not disturbed
+    assert "--take-over" in str(refused.value)
+    assert any("waiting up to" in n for n in notes), notes
+    run = first.run_id
+    assert executed_steps(board, run) == list(range(len(path)))  # each once, by one planner
+    assert board.counts[run].duplicates == 0
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_a_take_over_ends_the_planner_driving_the_run_and_finishes_it(kind: str) -> None:
+    path = long_plan()
+    with (
+        bench(kind, "planner", "planner") as (board_end, planner, other),
+        VirtualBoard(board_end, PACED, record=True) as board,
+    ):
+        thread, out = in_thread(stream_plan, path, planner)
+        _midway(board)
+        heartbeat = _board_now(other)
+        taken = stream_plan(path, other, resume=resume_point(path, heartbeat, take_over=True))
+        thread.join(30)
+    assert taken.complete
+    (first,) = out
+    assert isinstance(first, BenchError), first
+    assert "was stopped at step" in str(first)
+    assert executed_steps(board, taken.run_id) == list(range(len(path)))
+
+
+@pytest.mark.parametrize("kind", TRANSPORTS)
+def test_a_resume_after_the_planner_died_waits_for_its_lease_and_goes_on(kind: str) -> None:
+    path = fig5_plan()
+    steps = plan_steps(path)
+    run = 0x5EED
+    with (
+        bench(kind, "planner", "planner") as (board_end, dead, other),
+        VirtualBoard(board_end, SHORT_LEASE, record=True) as board,
+    ):
+        dead.send(Steps(run, steps[:8]))  # a planner begins its run, then dies: not a word more
+        _midway(board, 7)
+        resumed = stream_plan(path, other, resume=resume_point(path, _board_now(other)))
+    assert resumed.complete
+    assert executed_steps(board, run) == list(range(len(path)))
+    assert board.counts[run].duplicates == 0
+
+
+def test_a_planner_that_stalled_past_the_lease_says_the_board_stopped_its_run() -> None:
+    path = fig5_plan()
+    stalled = threading.Event()
+
+    def stall(msg: Message) -> None:  # the planner's loop is held up once, for 2 s
+        if not stalled.is_set() and isinstance(msg, Ack) and msg.seq >= 3:
+            stalled.set()
+            time.sleep(2.0)
+
+    with (
+        bench("loopback", "planner") as (board_end, planner),
+        VirtualBoard(board_end, SHORT_LEASE) as board,
+    ):
+        with pytest.raises(BenchError) as failed:
+            stream_plan(path, planner, observer=stall)
+        assert board.status == Status.STOPPED
+    said = str(failed.value)
+    assert "this planner stalled for 2." in said, said
+    assert "the board's lease of the run lapsed and the board stopped it" in said
 
 
 # -- long steps ------------------------------------------------------------------------------

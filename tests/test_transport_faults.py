@@ -43,7 +43,9 @@ from transports.messages import Ack
 
 def run_counts(out: str) -> tuple[int, int, int, int]:
     """(acknowledged, steps, sent, resent) from a ``piezoviz run`` summary."""
-    found = re.search(r"(\d+)/(\d+) events acknowledged, (\d+) sent \((\d+) resent", out)
+    found = re.search(
+        r"(\d+)/(\d+) events acknowledged, (\d+) step sends \((\d+) steps sent again", out
+    )
     assert found is not None, out
     acknowledged, steps, sent, resent = (int(g) for g in found.groups())
     return acknowledged, steps, sent, resent

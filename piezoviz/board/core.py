@@ -29,9 +29,10 @@ the loop and thread around it.  Per run (a 32-bit id, 0 meaning "no run"):
   planner has been silent for the lease in the middle of its queue stops alike.
 * One run, one planner: a resume of a run whose planner the board has heard
   within the lease is refused ``held`` (the planner has gone silent, or stopped
-  the run, by the time a resume may go on), unless it says ``take_over``: then
-  the board stops the run first (the planner driving it hears ``stopped``) and
-  resumes it for the new planner.
+  the run, by the time a resume may go on), unless it says ``take_over`` (which
+  also cuts into a paced batch).  A resume taken stops the run first (whoever
+  drove it hears ``stopped``, and its queue is dropped), says ``stopped``, then
+  resumes it and acknowledges: the resuming planner's handshake.
 * A run's plan fingerprint comes with its syncs and is kept (in the state file
   too, with the board's id); a sync of the run with another plan is refused
   ``other-plan`` and stops the run.
@@ -205,6 +206,7 @@ class BoardCore:
         self._ack_owed = False
         #: A Stop seen inside a batch: the batch ends at the next step boundary.
         self._halt: Stop | None = None
+        self._halt_take_over = False  # ... for a take-over (and no Stop besides)
         #: When the paced step in progress ends (s, monotonic; 0: none is long).
         self._long_step_end = 0.0
         #: Steps and syncs of a run dropped from the queue by a Stop or a lapsed lease.
@@ -343,24 +345,14 @@ class BoardCore:
                 self.stop_reason = f"a sync of run {msg.run:#010x} with another plan"
                 self._on_stop(Stop(msg.run))
             return
-        if msg.resume and verdict is Verdict.CONTINUE and self._lease.driven(now):
-            silent = now - self._lease.heard_at
-            if not msg.take_over:
-                self._reject(
-                    msg.run,
-                    msg.seq,
-                    RejectCode.HELD,
-                    f"run {msg.run:#010x} is driven by its planner right now (heard "
-                    f"{silent:.2f} s ago, lease {self.config.lease_s:g} s): stop that planner, "
-                    "or take the run over",
-                )
-                return
-            self.stop_reason = f"run {msg.run:#010x} taken over by another planner"
-            self._on_stop(Stop(msg.run))  # the planner driving it hears `stopped` and ends
+        if msg.resume and verdict is Verdict.CONTINUE and not self._resume_taken(msg, now):
+            return
         if not self._admitted(verdict, msg.run, msg.seq, now):
             return
         if verdict is Verdict.BEGIN:
             self._begin(msg.run, now, last=msg.seq)
+            if msg.resume:
+                self.heartbeat(Status.STOPPED)  # the handshake of a resume (see _resume_taken)
         if msg.resume:
             self._lease.resume(now)
         if msg.plan and not self.plan:
@@ -399,7 +391,7 @@ class BoardCore:
             self._begin(run, now, last=first.seq - 1)
         self._execute(run, steps)
         if self._halt is not None:
-            self._on_stop(self._halt)  # answers with the last executed step
+            self._on_stop(self._halt, quiet=self._halt_take_over)  # and says where
             return
         if self._defer_ack:
             self._ack_owed = True  # one (saved) ack for the batches queued behind this one
@@ -407,11 +399,37 @@ class BoardCore:
         self._ack()
         self._after_batch()
 
-    def _on_stop(self, msg: Stop) -> None:
+    def _resume_taken(self, msg: Sync, now: float) -> bool:
+        """A resume of the current run: refused ``held`` while its planner drives it (unless
+        ``take_over``).  A resume taken stops the run first (the queue of whichever planner
+        had it is dropped, and that planner, if alive, hears ``stopped`` and ends), and says
+        ``stopped`` even when it was: the resuming planner takes the first ack after that
+        heartbeat for its resume's, never an ack of the planner before it."""
+        lease = self._lease
+        if lease.driven(now) and not msg.take_over:
+            silent = now - lease.heard_at
+            self._reject(
+                msg.run,
+                msg.seq,
+                RejectCode.HELD,
+                f"run {msg.run:#010x} is driven by its planner right now (heard {silent:.2f} s "
+                f"ago, lease {self.config.lease_s:g} s): stop that planner, or take the run over",
+            )
+            return False
+        if lease.stopped:
+            self.heartbeat(Status.STOPPED)
+        else:
+            how = "taken over by another planner" if msg.take_over else "resumed by a planner"
+            self.stop_reason = f"run {msg.run:#010x} {how}"
+            self._on_stop(Stop(msg.run), quiet=True)
+        return True
+
+    def _on_stop(self, msg: Stop, *, quiet: bool = False) -> None:
         """Halt: nothing more of the run's queue is executed; only an explicit resume
         continues it.  The answer: an ack of the last executed step, and the status
-        ``stopped`` (a heartbeat and the idle telemetry)."""
-        self._halt = None
+        ``stopped`` (a heartbeat and the idle telemetry); ``quiet`` (a resume's stop) without
+        the ack: the resume's own ack follows (see :meth:`_resume_taken`)."""
+        self._halt, self._halt_take_over = None, False
         lease = self._lease
         if msg.run not in (NO_RUN, lease.run):
             self.ignored += 1  # a Stop of a run this board is not in
@@ -422,12 +440,14 @@ class BoardCore:
         lease.stop()
         kept: deque[Message] = deque()
         for queued in self._pending:
-            if isinstance(queued, Steps | Sync) and queued.run == lease.run:
+            take_over = isinstance(queued, Sync) and queued.take_over
+            if isinstance(queued, Steps | Sync) and queued.run == lease.run and not take_over:
                 self.dropped_on_stop += 1
             else:
                 kept.append(queued)
         self._pending = kept
-        self._ack()  # saves the state (stopped) first
+        if not quiet:
+            self._ack()  # saves the state (stopped) first
         self.heartbeat(Status.STOPPED)
         self._send_telemetry(idle=True)
         self.stopped_count += 1
@@ -603,10 +623,24 @@ class BoardCore:
         while len(self._pending) < PENDING_MAX and (msg := self.transport.recv(0.0)) is not None:
             if isinstance(msg, Stop):
                 if msg.run in (NO_RUN, lease.run):
-                    if self._halt is None and self._long_step_end:
-                        self._send_telemetry(idle=False)  # at once: when it will have stopped
-                    self._halt = msg
+                    self._halt_take_over = False  # a Stop besides: answered as a Stop
+                    self._halt_at_boundary(msg)
                     continue
+            elif (
+                isinstance(msg, Sync)
+                and msg.resume
+                and not msg.take_over
+                and msg.run == lease.run
+                and lease.driven(self._clock())
+            ):
+                self.handle(msg)  # refused `held` at once, not after the queue of its holder
+                continue
+            elif isinstance(msg, Sync) and msg.take_over and msg.run == lease.run:
+                # A take-over cuts in: the queue of the planner it takes the run from is dropped
+                # at the next boundary, then the take-over resumes the run (kept by the stop).
+                self.stop_reason = f"run {msg.run:#010x} taken over by another planner"
+                self._halt_take_over = self._halt is None
+                self._halt_at_boundary(Stop(msg.run))
             elif isinstance(msg, Steps | Sync) and msg.run not in (lease.run, NO_RUN):
                 verdict = lease.admit(msg.run, self._clock())
                 if verdict in (Verdict.BUSY, Verdict.STALE):
@@ -619,6 +653,13 @@ class BoardCore:
             ):
                 lease.heard(self._clock())
             self._pending.append(msg)
+
+    def _halt_at_boundary(self, stop: Stop) -> None:
+        """Inside a paced batch: stop at the next step boundary, saying at once how long the
+        step in progress has left (when it is long)."""
+        if self._halt is None and self._long_step_end:
+            self._send_telemetry(idle=False)
+        self._halt = stop
 
     def _publish(self, b: _Batch) -> None:
         """Make the batch's progress the board's state (what readers and acks see)."""

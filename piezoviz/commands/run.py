@@ -13,7 +13,11 @@ every step was acknowledged; a board that never answers is an error after
 Ctrl-C or SIGTERM stops the board (a Stop of this run: it halts at its next
 step boundary and drops the rest) before the command exits with 130; only
 ``--resume`` continues that run, and only with the same plan (its fingerprint
-is checked: another plan is refused, exit 2, nothing moved).
+is checked: another plan is refused, exit 2, nothing moved).  One run, one
+planner: a resume of a run whose planner is alive and driving it is refused
+naming the run (exit 1) after waiting a few seconds for it to fall silent (a
+planner that crashed does), unless ``--take-over`` takes the run from it (the
+board stops the run for that planner first).
 """
 
 from __future__ import annotations
@@ -63,6 +67,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="continue the run the (external) board is in, from its last step, "
         "instead of starting anew (after a planner crash)",
+    )
+    parser.add_argument(
+        "--take-over",
+        action="store_true",
+        help="with --resume: take the run from the planner that drives it now (the board "
+        "stops the run for that planner first); without it such a resume is refused",
     )
     loop = parser.add_argument_group("closed loop")
     loop.add_argument(
@@ -177,8 +187,9 @@ def _run(
         resume = None
         if args.resume:
             heartbeat = board_state(planner, args.board_timeout)
-            resume = resume_point(plan, heartbeat)
-            _note(f"resuming run {resume.run:#010x} after step {resume.seq}")
+            resume = resume_point(plan, heartbeat, take_over=args.take_over)
+            how = ", taking it over" if args.take_over else ""
+            _note(f"resuming run {resume.run:#010x} after step {resume.seq}{how}")
         return run_plan(plan, planner, args, resume, recording, on_resend)
 
 
@@ -193,6 +204,8 @@ def _refuse_external_loopback(args: argparse.Namespace) -> None:
 
 
 def _run_command(args: argparse.Namespace) -> int:
+    if args.take_over and not args.resume:
+        raise UsageError("piezoviz run: --take-over takes a run over when it resumes it (--resume)")
     if args.closed_loop:
         from piezoviz.commands.closed_loop import closed_loop_from_args, run_closed
 

@@ -148,4 +148,4 @@ def record_result(recorder: Recorder | None, result: RunResult | None) -> None:
     if recorder is not None and result is not None and result.resent:
         if result.resent > recorder.resent:
             recorder.count_resends(result.resent - recorder.resent)
-        recorder.note(f"{result.resent} step(s) resent in {result.resends} go-back(s)", "WARN")
+        recorder.note(f"{result.resent} step(s) sent again in {result.resends} go-back(s)", "WARN")
