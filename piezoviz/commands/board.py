@@ -260,10 +260,15 @@ def run(args: argparse.Namespace) -> int:
     config = board_config_from_args(args)
     if args.state_reset and args.state is None:
         raise UsageError("piezoviz board: --state-reset needs --state FILE")
-    refuse_in_process(args, "piezoviz board", "a board alone in a process has no planner")
     # A state file held by another board, or a bad one, is refused before the wire is
     # opened; the lock is held from here to the board's end.
     lock = None if args.state is None else _lock_state(args.state, reset=args.state_reset)
+    try:
+        refuse_in_process(args, "piezoviz board", "a board alone in a process has no planner")
+    except UsageError:
+        if lock is not None:
+            lock.close()
+        raise
     with transport_from_args(args, "board") as transport:
         try:
             board = VirtualBoard(
