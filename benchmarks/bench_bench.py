@@ -45,6 +45,7 @@ from piezoviz.runresult import RunResult
 from piezoviz.streaming import stream_plan
 from planner import ExplicitCurve, Plan, plan
 from transports.base import Transport, open_transport
+from transports.protocol import Direction, StepKind
 
 PAYLOAD = b"\x5a" * 64
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
@@ -147,7 +148,7 @@ def transport_echo_p50(n: int) -> float:
     from transports.messages import Ack, Step, Steps
 
     ep = endpoint()
-    step = Step(0, 2, 1, 0, 0.0, 0.1, 0.0, 0.0, 0.0)
+    step = Step(0, StepKind.MOVE, 1, Direction.NONE, 0.0, 0.1, 0.0, 0.0, 0.0)
     with child("echo", ep), open_transport("zenoh", "echo", "planner", connect=[ep]) as transport:
         deadline = time.monotonic() + 10
         while not transport.peer_alive() and time.monotonic() < deadline:

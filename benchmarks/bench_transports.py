@@ -41,6 +41,7 @@ from transports.base import Transport  # noqa: E402
 from transports.can import CanTransport, remote_server  # noqa: E402
 from transports.canframes import load_database  # noqa: E402
 from transports.messages import Ack, Step, Steps  # noqa: E402
+from transports.protocol import Direction, StepKind  # noqa: E402
 from transports.zenoh import ZenohTransport  # noqa: E402
 
 PAYLOAD = bytes(64)
@@ -265,7 +266,11 @@ def board_child(kind: str, arg: str) -> None:
 
 def steps(first: int, count: int) -> Steps:
     return Steps(
-        1, [Step(s, 2, 1, 0, 0.0, 1.0, NAN, NAN, NAN) for s in range(first, first + count)]
+        1,
+        [
+            Step(s, StepKind.MOVE, 1, Direction.NONE, 0.0, 1.0, NAN, NAN, NAN)
+            for s in range(first, first + count)
+        ],
     )
 
 

@@ -56,10 +56,9 @@ from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.planlog import BLOCK_ROWS
 from piezoviz.viz.recorder import FILE_INTERVAL, LIVE_INTERVAL
 from planner import ExplicitCurve, Plan, plan
-from planner.events import KIND_MOVE, KIND_ROTATE
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Message, Step, Steps, Telemetry
-from transports.protocol import Status
+from transports.protocol import Direction, Status, StepKind
 
 os.environ.setdefault("CI", "1")
 CURVE = ExplicitCurve("x**2", x0=-2, x_end=2)
@@ -109,7 +108,7 @@ def bench_recorded(p: Plan, path: Path, part: int = 100_000) -> tuple[float, lis
 def _prepare(p: Plan, first: int) -> dict[str, Any]:
     """The numpy (and Arrow text) columns of the full scene for events of ``p``."""
     n, c = len(p), p.actuators
-    rot, mv, pts = p.kind == KIND_ROTATE, p.kind == KIND_MOVE, p.kind != KIND_ROTATE
+    rot, mv, pts = p.kind == StepKind.ROTATE, p.kind == StepKind.MOVE, p.kind != StepKind.ROTATE
     sector = np.where(rot, -1, np.where(mv, p.actuator, 0))
     shape = scene.RobotShape(actuators=c, radius=0.4)
     origins, vectors, colors = scene.active_arrows(p.kind, sector, p.direction, shape)
@@ -369,7 +368,6 @@ def bench_viewer(p: Plan, d: Path, rate: float, seconds: float) -> tuple[np.ndar
     Returns (latencies, acks fed, acks that arrived).
     """
     from piezoviz.viz.sinks import WebServer
-    from transports.messages import STATUS_MOVING
 
     n = min(len(p), int(rate * seconds))
     fed = np.full(n, np.nan)
@@ -395,7 +393,7 @@ def bench_viewer(p: Plan, d: Path, rate: float, seconds: float) -> tuple[np.ndar
                 next_tel = fed[i] + 0.02
                 recorder.observe(
                     Telemetry(1, i, fed[i] - start, xs[i], ys[i], alphas[i], 1, [100.0, 0, 0],
-                              STATUS_MOVING)
+                              Status.MOVING)
                 )  # fmt: skip
         recorder.close()
         deadline = time.perf_counter() + 10.0
@@ -430,7 +428,9 @@ def bench_monitor(
             if wait > 0:
                 time.sleep(wait)
             steps = [
-                Step(s, 1 + s % 2, 1 + s % 3, 1, 3.0, 1e-5, 1e-5 * s, 0.0, 120.0)
+                Step(
+                    s, StepKind(1 + s % 2), 1 + s % 3, Direction.CW, 3.0, 1e-5, 1e-5 * s, 0.0, 120.0
+                )
                 for s in range(first, min(first + size, n))
             ]
             last = steps[-1].seq

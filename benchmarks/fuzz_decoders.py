@@ -42,7 +42,7 @@ from fuzz_helpers import (
 
 from transports.canframes import FrameDecoder, FrameEncoder
 from transports.codec import CodecError, MessageCodec
-from transports.zenoh import _SUFFIX
+from transports.messages import STREAMS
 
 DECODERS = ("codec payloads", "zenoh receiver payloads", "CAN frames")
 SUFFIXES = ("step", "ack", "telemetry", "board")
@@ -90,7 +90,7 @@ class Harness:
             msg = self.codec.decode(payload)
         except CodecError:
             return False
-        return _SUFFIX.get(type(msg)) == suffix
+        return STREAMS.get(type(msg)) == suffix
 
     def report(self, baseline: dict[str, float]) -> None:
         elapsed = time.monotonic() - self.t0
@@ -131,7 +131,7 @@ def seed_corpus(directory: Path, n: int, seed: int) -> None:
     for k in range(n):
         msg = random_message(rng)
         payload = codec.encode(msg)
-        suffix = SUFFIXES.index(_SUFFIX[type(msg)])
+        suffix = SUFFIXES.index(STREAMS[type(msg)])
         (directory / f"codec-{k}").write_bytes(b"\x00" + payload)
         (directory / f"zenoh-{k}").write_bytes(b"\x01" + bytes([suffix]) + payload)
         (directory / f"can-{k}").write_bytes(b"\x02" + encode_frames(encoder.encode(msg)))

@@ -32,16 +32,21 @@ from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
 
-from transports.protocol import BENCH_NAME
+from transports.protocol import (
+    ANY_BENCH,
+    BENCH_NAME,
+    Role,
+    bench_key,
+    board_tokens,
+    sent_by,
+    stream_key,
+)
+from transports.tls import identity
 
-#: Key expressions of one bench (see :mod:`transports.zenoh`); ``stop`` and
-#: ``run`` carry a planner's Stop and its run metadata.
-PLANNER_PUTS: Final = ("step", "stop", "run")
-BOARD_PUTS: Final = ("ack", "telemetry")
-BOARD_TOKEN: Final = "board"
 CA_NAME: Final = "piezoviz bench CA"
 ROUTER_NAME: Final = "router"
-MONITOR_NAME: Final = "monitor"
+#: A monitor of every bench.
+MONITOR_NAME: Final = identity(Role.MONITOR)
 DEFAULT_ROUTER_ENDPOINT: Final = "tls/127.0.0.1:7447"
 DEFAULT_DAYS: Final = 365
 _HOST: Final = re.compile(
@@ -56,17 +61,17 @@ class CertError(ValueError):
 
 def planner_name(bench: str) -> str:
     """The common name of bench ``bench``'s planner certificate."""
-    return f"planner.{bench}"
+    return identity(Role.PLANNER, bench)
 
 
 def board_name(bench: str) -> str:
     """The common name of bench ``bench``'s board certificate."""
-    return f"board.{bench}"
+    return identity(Role.BOARD, bench)
 
 
 def monitor_name(bench: str) -> str:
     """The common name of a monitor of bench ``bench`` only (``monitor``: every bench)."""
-    return f"monitor.{bench}"
+    return identity(Role.MONITOR, bench)
 
 
 def bench_names(bench: str) -> tuple[str, str, str]:
@@ -227,12 +232,13 @@ def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict
     }
 
 
-def _monitor(rule_id: str, key: str) -> list[dict[str, Any]]:
-    """A monitor's rules: hear everything under ``key`` (``piezo/A`` or ``piezo/*``)."""
-    token = [f"{key}/{BOARD_TOKEN}/**"]
+def _monitor(rule_id: str, bench: str) -> list[dict[str, Any]]:
+    """A monitor's rules: hear everything of ``bench`` (``'*'``: of every bench)."""
+    token = [board_tokens(bench)]
+    every = [f"{bench_key(bench)}/**"]
     return [
-        _rule(f"{rule_id}-hears", "ingress", ["declare_subscriber"], [f"{key}/**"]),
-        _rule(f"{rule_id}-heard", "egress", ["put"], [f"{key}/**"]),
+        _rule(f"{rule_id}-hears", "ingress", ["declare_subscriber"], every),
+        _rule(f"{rule_id}-heard", "egress", ["put"], every),
         _rule(
             f"{rule_id}-watches",
             "ingress",
@@ -260,14 +266,17 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
     subscribers on its own keys, a ``'*'`` monitor's (``piezo/*/ack``) too, so
     that it sends what they listen to.
     """
-    every_c = [f"piezo/*/{suffix}" for suffix in PLANNER_PUTS]  # a '*' monitor's subscribers
-    every_r = [f"piezo/*/{suffix}" for suffix in BOARD_PUTS]
+
+    def puts(role: Role, bench: str) -> list[str]:
+        return [stream_key(bench, stream) for stream in sent_by(role)]
+
+    every_c = puts(Role.PLANNER, ANY_BENCH)  # a '*' monitor's subscribers
+    every_r = puts(Role.BOARD, ANY_BENCH)
     roles: list[tuple[str, list[dict[str, Any]]]] = []
     for bench in benches:
-        key = f"piezo/{bench}"
-        commands = [f"{key}/{suffix}" for suffix in PLANNER_PUTS]
-        reports = [f"{key}/{suffix}" for suffix in BOARD_PUTS]
-        token = [f"{key}/{BOARD_TOKEN}/**"]  # the token, and any below it (a board's id)
+        commands = puts(Role.PLANNER, bench)
+        reports = puts(Role.BOARD, bench)
+        token = [board_tokens(bench)]  # the token, and any below it (a board's id)
         planner = [
             _rule(f"{bench}-planner-puts", "ingress", ["put"], commands),
             # the board's (and a '*' monitor's) subscriber of the commands: where they go
@@ -300,9 +309,9 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
         roles += [
             (planner_name(bench), planner),
             (board_name(bench), board),
-            (monitor_name(bench), _monitor(f"{bench}-monitor", key)),
+            (monitor_name(bench), _monitor(f"{bench}-monitor", bench)),
         ]
-    roles.append((MONITOR_NAME, _monitor(MONITOR_NAME, "piezo/*")))
+    roles.append((MONITOR_NAME, _monitor(MONITOR_NAME, ANY_BENCH)))
     return {
         "enabled": True,
         "default_permission": "deny",

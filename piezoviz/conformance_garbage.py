@@ -71,9 +71,9 @@ def zenoh_garbage(session: Any, bench: str, *, count: int = 200, seed: int = 1) 
 
     from transports.codec import MessageCodec
     from transports.messages import Sync
-    from transports.zenoh import PREFIX, STEP, STOP
+    from transports.protocol import Stream, stream_key
 
-    key, stop_key = f"{PREFIX}/{bench}/{STEP}", f"{PREFIX}/{bench}/{STOP}"
+    key, stop_key = stream_key(bench, Stream.STEP), stream_key(bench, Stream.STOP)
     codec = MessageCodec()
 
     def put() -> str:

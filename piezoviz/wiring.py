@@ -17,6 +17,7 @@ from typing import Any, Literal
 from piezoviz.errors import UsageError
 from piezoviz.ports import free_port
 from transports.base import EndpointError, RoleLike, Transport, open_transport
+from transports.protocol import Role
 
 __all__ = [
     "CanWire",
@@ -110,6 +111,6 @@ def internal_pair(wire: Wire, bench: str) -> Iterator[tuple[Transport, Transport
     elif isinstance(wire, CanWire):
         board_wire = replace(wire, log=None)
     with ExitStack() as stack:
-        board = stack.enter_context(open_wire(board_wire, bench, "board"))
-        planner = stack.enter_context(open_wire(planner_wire, bench, "planner"))
+        board = stack.enter_context(open_wire(board_wire, bench, Role.BOARD))
+        planner = stack.enter_context(open_wire(planner_wire, bench, Role.PLANNER))
         yield planner, board

@@ -13,13 +13,14 @@ from __future__ import annotations
 
 from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError
-from planner.events import FIELDS, Plan, StepEvent
+from planner.events import FIELDS, Direction, Plan, StepEvent, StepKind
 from planner.expr import Expression
 from planner.plan import PlanOptions, assemble, plan, plan_blocks
 
 __all__ = [
     "FIELDS",
     "Curve",
+    "Direction",
     "ExplicitCurve",
     "Expression",
     "ImplicitCurve",
@@ -28,6 +29,7 @@ __all__ = [
     "PlanError",
     "PlanOptions",
     "StepEvent",
+    "StepKind",
     "assemble",
     "plan",
     "plan_blocks",

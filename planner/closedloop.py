@@ -28,7 +28,7 @@ import numpy.typing as npt
 
 from planner.curves import Curve, ImplicitCurve
 from planner.errors import PlanError
-from planner.events import DIR_NONE, Plan
+from planner.events import Direction, Plan
 from planner.implicit import polish, project, trace
 from planner.plan import ANGLE_TOL_DEG, MAX_STEPS, _deviation_param, _path_of, plan
 from planner.rotation import schedule
@@ -69,7 +69,7 @@ class Step:
     y: float
     phi_deg: float
     theta_deg: float
-    direction: int
+    direction: Direction
     actuator: int
     alpha_deg: float
     turned: bool
@@ -188,7 +188,7 @@ class ClosedLoop:
             y=y_n,
             phi_deg=phi,
             theta_deg=float(sched.theta_deg[0]) if turned else 0.0,
-            direction=int(sched.direction[0]) if turned else DIR_NONE,
+            direction=Direction(sched.direction[0]) if turned else Direction.NONE,
             actuator=int(sched.actuator[0]),
             alpha_deg=float(sched.alpha_deg[0]),
             turned=turned,

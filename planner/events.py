@@ -15,24 +15,69 @@ from __future__ import annotations
 import itertools
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
-from typing import Any, Final, Literal, NamedTuple, overload
+from enum import IntEnum
+from typing import Any, Final, Literal, NamedTuple, TypeVar, cast, overload
 
 import numpy as np
 import numpy.typing as npt
 
-Kind = Literal["start", "rotate", "move"]
-Direction = Literal["cw", "ccw"]
 
-# Integer codes used in the columns (and on the wire).
-KIND_START: Final = 0
-KIND_ROTATE: Final = 1
-KIND_MOVE: Final = 2
-KINDS: Final[tuple[Kind, Kind, Kind]] = ("start", "rotate", "move")
+class StepKind(IntEnum):
+    """What a step does: its code in a plan's ``kind`` column and on the wire."""
 
-DIR_NONE: Final = 0
-DIR_CW: Final = 1  # m = 1 in the paper's rotation matrix (eq. 9)
-DIR_CCW: Final = 2  # m = 2 (eq. 10)
-DIRECTIONS: Final[tuple[Direction | None, Direction, Direction]] = (None, "cw", "ccw")
+    START = 0  # place the robot at the step's planned pose
+    ROTATE = 1  # all sectors, a travelling wave: turn on the spot by θ
+    MOVE = 2  # one sector: slide Δs along its actuator's axis
+
+    @classmethod
+    def _missing_(cls, value: object) -> StepKind | None:
+        return _unnamed(cls, value)
+
+
+class Direction(IntEnum):
+    """Which way a rotate turns: its code in a plan's ``direction`` column and on the wire."""
+
+    NONE = 0
+    CW = 1  # m = 1 in the paper's rotation matrix (eq. 9)
+    CCW = 2  # m = 2 (eq. 10)
+
+    @classmethod
+    def _missing_(cls, value: object) -> Direction | None:
+        return _unnamed(cls, value)
+
+
+CodeT = TypeVar("CodeT", StepKind, Direction)
+
+
+def _unnamed(cls: type[CodeT], value: object) -> CodeT | None:
+    """A code that names no member, kept as a member without a name (``StepKind(7)``): a
+    step of another planner decodes whatever its codes, so that a board refuses it by
+    reason (an unknown kind, a bad direction) instead of the wire dropping it unread."""
+    if not isinstance(value, int) or isinstance(value, bool):
+        return None
+    code = int.__new__(cls, value)
+    code._name_ = None  # type: ignore[assignment]
+    code._value_ = value
+    return code
+
+
+#: A step event's kind and direction by name (``StepEvent.kind``, the jsonl/csv text).
+KindName = Literal["start", "rotate", "move"]
+DirectionName = Literal["cw", "ccw"]
+#: The name of each code: the member's, in lower case (no name for ``Direction.NONE``).
+KINDS: Final = cast(tuple[KindName, ...], tuple(k.name.lower() for k in StepKind))
+DIRECTIONS: Final = cast(
+    tuple[DirectionName | None, ...],
+    tuple(None if d is Direction.NONE else d.name.lower() for d in Direction),
+)
+
+# The codes under their column names (the same members).
+KIND_START: Final = StepKind.START
+KIND_ROTATE: Final = StepKind.ROTATE
+KIND_MOVE: Final = StepKind.MOVE
+DIR_NONE: Final = Direction.NONE
+DIR_CW: Final = Direction.CW
+DIR_CCW: Final = Direction.CCW
 
 #: Field names of a step event, in order (also the jsonl/csv column names).
 FIELDS: Final = (
@@ -60,9 +105,9 @@ class StepEvent(NamedTuple):
     """
 
     seq: int
-    kind: Kind
+    kind: KindName
     actuator: int
-    direction: Direction | None
+    direction: DirectionName | None
     theta_deg: float
     ds: float
     x: float
@@ -85,7 +130,7 @@ class Plan:
     """A plan as columns; events are a view on it.
 
     Every array has one row per event.  ``kind`` and ``direction`` hold the
-    integer codes :data:`KIND_START`.. and :data:`DIR_NONE`..; use
+    codes of :class:`StepKind` and :class:`Direction`; use
     :meth:`event` or iteration for the named values.  The arrays are made
     read-only so that a plan, once built, cannot change under its users.
     """
@@ -122,11 +167,11 @@ class Plan:
 
     @property
     def moves(self) -> int:
-        return int(np.count_nonzero(self.kind == KIND_MOVE))
+        return int(np.count_nonzero(self.kind == StepKind.MOVE))
 
     @property
     def rotations(self) -> int:
-        return int(np.count_nonzero(self.kind == KIND_ROTATE))
+        return int(np.count_nonzero(self.kind == StepKind.ROTATE))
 
     @property
     def total_rotation_deg(self) -> float:
@@ -186,7 +231,7 @@ class Plan:
 
     def points(self) -> tuple[FloatArray, FloatArray]:
         """The robot's centres: the start and the end of every move."""
-        keep = self.kind != KIND_ROTATE
+        keep = self.kind != StepKind.ROTATE
         return self.x[keep], self.y[keep]
 
     def final_pose(self) -> tuple[float, float, float]:

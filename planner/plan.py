@@ -29,7 +29,7 @@ import numpy.typing as npt
 
 from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
-from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
+from planner.events import Direction, Plan, StepKind
 from planner.implicit import project, shortened_blocks, step_blocks
 from planner.regular import LARGEST, check_regular
 from planner.rotation import Carry, reduce_deg, schedule
@@ -474,9 +474,9 @@ def _assemble(
     rot_row = move_row[turned] - 1
     total = head + n + int(turned.sum())
 
-    kind = np.full(total, KIND_MOVE, dtype=np.int8)
+    kind = np.full(total, StepKind.MOVE, dtype=np.int8)
     actuator = np.zeros(total, dtype=np.int64)
-    direction = np.full(total, DIR_NONE, dtype=np.int8)
+    direction = np.full(total, Direction.NONE, dtype=np.int8)
     theta = np.zeros(total)
     ds_col = np.zeros(total)
     x = np.empty(total)
@@ -485,10 +485,10 @@ def _assemble(
     error = np.zeros(total)
 
     if with_start:
-        kind[0] = KIND_START
+        kind[0] = StepKind.START
         x[0], y[0], alpha[0] = px[0], py[0], carry.alpha_deg
 
-    kind[rot_row] = KIND_ROTATE
+    kind[rot_row] = StepKind.ROTATE
     actuator[rot_row] = sched.actuator[turned]
     direction[rot_row] = sched.direction[turned]
     theta[rot_row] = sched.theta_deg[turned]

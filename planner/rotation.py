@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from planner.events import DIR_CCW, DIR_CW
+from planner.events import Direction
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -38,8 +38,8 @@ class Schedule:
     """Per move: the turn before it and the actuator that drives it.
 
     ``theta_deg`` is θ_min (0 where no turn is made: at or below the tolerance),
-    ``direction`` DIR_CW or DIR_CCW, ``actuator`` 1..c, ``alpha_deg`` actuator
-    1's axis after the turn, in [0, 360).
+    ``direction`` :class:`~planner.events.Direction` CW or CCW, ``actuator`` 1..c,
+    ``alpha_deg`` actuator 1's axis after the turn, in [0, 360).
     """
 
     theta_deg: FloatArray
@@ -76,7 +76,7 @@ def schedule_reference(
         row, col = divmod(flat, 2)
         theta_min = float(matrix[row, col])
         actuator[i] = row + 1
-        direction[i] = DIR_CW if col == 0 else DIR_CCW
+        direction[i] = Direction.CW if col == 0 else Direction.CCW
         if theta_min > tol_deg:
             alpha = alpha - theta_min if col == 0 else alpha + theta_min  # (12)
             theta[i] = theta_min
@@ -211,7 +211,7 @@ def schedule(
     )
     return Schedule(
         np.where(turned, theta, 0.0),
-        np.where(cw, DIR_CW, DIR_CCW).astype(np.int8),
+        np.where(cw, Direction.CW, Direction.CCW).astype(np.int8),
         j0 + 1,
         alpha,
         turned,

@@ -34,19 +34,8 @@ from transports.canframes import (
     FrameEncoder,
 )
 from transports.codec import CodecError, MessageCodec
-from transports.messages import (
-    KIND_MOVE,
-    KIND_ROTATE,
-    KIND_START,
-    Ack,
-    Heartbeat,
-    Message,
-    Reject,
-    Step,
-    Steps,
-    Sync,
-    Telemetry,
-)
+from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Sync, Telemetry
+from transports.protocol import Direction, StepKind
 
 #: The CAN node the generated frames are sent as.
 CAN_NODE: Final = 5
@@ -91,14 +80,24 @@ _DEG = _grid(-540.0, 540.0, 1e-9)
 @st.composite
 def _steps(draw: st.DrawFn) -> Steps:
     first = draw(st.integers(0, 2**32 - 70))
-    kinds = draw(st.lists(st.sampled_from((KIND_START, KIND_ROTATE, KIND_MOVE)), max_size=6))
+    kinds = draw(
+        st.lists(st.sampled_from((StepKind.START, StepKind.ROTATE, StepKind.MOVE)), max_size=6)
+    )
     steps = []
     for seq, kind in enumerate(kinds, start=first):
-        theta = draw(_grid(0.0, 360.0, 1e-9)) if kind == KIND_ROTATE else 0.0
-        ds = draw(_grid(-549.0, 549.0, 1e-9)) if kind == KIND_MOVE else 0.0
+        theta = draw(_grid(0.0, 360.0, 1e-9)) if kind == StepKind.ROTATE else 0.0
+        ds = draw(_grid(-549.0, 549.0, 1e-9)) if kind == StepKind.MOVE else 0.0
         pose = (draw(_MM), draw(_MM), draw(_DEG))
         steps.append(
-            Step(seq, kind, draw(st.integers(0, 15)), draw(st.integers(0, 2)), theta, ds, *pose)
+            Step(
+                seq,
+                kind,
+                draw(st.integers(0, 15)),
+                Direction(draw(st.integers(0, 2))),
+                theta,
+                ds,
+                *pose,
+            )
         )
     return Steps(draw(_RUN), steps)
 
@@ -147,10 +146,10 @@ def random_message(rng: random.Random) -> Message:
     if pick == 0:
         first, steps = rng.randrange(2**32 - 70), []
         for k in range(rng.randrange(7)):
-            kind = rng.randrange(3)
-            theta = _on_grid(rng, 0.0, 360.0, 1e-9) if kind == KIND_ROTATE else 0.0
-            ds = _on_grid(rng, -549.0, 549.0, 1e-9) if kind == KIND_MOVE else 0.0
-            direction = rng.randrange(3)
+            kind = StepKind(rng.randrange(3))
+            theta = _on_grid(rng, 0.0, 360.0, 1e-9) if kind == StepKind.ROTATE else 0.0
+            ds = _on_grid(rng, -549.0, 549.0, 1e-9) if kind == StepKind.MOVE else 0.0
+            direction = Direction(rng.randrange(3))
             steps.append(Step(first + k, kind, rng.randrange(16), direction, theta, ds, *pose()))
         return Steps(run, steps)
     if pick == 1:

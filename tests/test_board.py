@@ -24,13 +24,6 @@ from piezoviz.board import (
 from piezoviz.flow import plan_steps
 from transports.base import Transport, TransportError
 from transports.messages import (
-    ALL_SECTORS,
-    DIR_CCW,
-    DIR_CW,
-    DIR_NONE,
-    KIND_MOVE,
-    KIND_ROTATE,
-    KIND_START,
     Ack,
     Heartbeat,
     Message,
@@ -41,7 +34,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
-from transports.protocol import RejectCode, Role, Status
+from transports.protocol import ALL_SECTORS, Direction, RejectCode, Role, Status, StepKind
 
 RUN = 0x1234
 M = TypeVar("M", Ack, Reject, Telemetry, Heartbeat)
@@ -79,22 +72,26 @@ def rec(board: VirtualBoard) -> Recorder:
 
 
 def start(seq: int = 0, x: float = 0.0, y: float = 0.0, alpha: float = 0.0) -> Step:
-    return Step(seq, KIND_START, 0, DIR_NONE, 0.0, 0.0, x, y, alpha)
+    return Step(seq, StepKind.START, 0, Direction.NONE, 0.0, 0.0, x, y, alpha)
 
 
-def rotate(seq: int, theta: float, direction: int = DIR_CCW, actuator: int = 1) -> Step:
-    return Step(seq, KIND_ROTATE, actuator, direction, theta, 0.0, 0.0, 0.0, 0.0)
+def rotate(seq: int, theta: float, direction: Direction = Direction.CCW, actuator: int = 1) -> Step:
+    return Step(seq, StepKind.ROTATE, actuator, direction, theta, 0.0, 0.0, 0.0, 0.0)
 
 
 def move(seq: int, actuator: int, ds: float = 1.0) -> Step:
-    return Step(seq, KIND_MOVE, actuator, DIR_NONE, 0.0, ds, 0.0, 0.0, 0.0)
+    return Step(seq, StepKind.MOVE, actuator, Direction.NONE, 0.0, ds, 0.0, 0.0, 0.0)
 
 
 # -- the drive -------------------------------------------------------------------------------
 @pytest.mark.parametrize("c", [3, 4, 6])
 def test_a_rotate_drives_every_sector_with_phases_360_over_c_apart(c: int) -> None:
-    ccw = sector_drive(KIND_ROTATE, 1, DIR_CCW, actuators=c, amplitude_v=50, frequency_hz=1e3)
-    cw = sector_drive(KIND_ROTATE, 1, DIR_CW, actuators=c, amplitude_v=50, frequency_hz=1e3)
+    ccw = sector_drive(
+        StepKind.ROTATE, 1, Direction.CCW, actuators=c, amplitude_v=50, frequency_hz=1e3
+    )
+    cw = sector_drive(
+        StepKind.ROTATE, 1, Direction.CW, actuators=c, amplitude_v=50, frequency_hz=1e3
+    )
     beta = 360.0 / c
     assert ccw.amplitudes == (50.0,) * c
     assert ccw.phases_deg == pytest.approx([(k * beta) % 360 for k in range(c)])
@@ -103,10 +100,12 @@ def test_a_rotate_drives_every_sector_with_phases_360_over_c_apart(c: int) -> No
 
 
 def test_a_move_drives_its_actuators_sector_alone() -> None:
-    drive = sector_drive(KIND_MOVE, 2, DIR_NONE, actuators=3, amplitude_v=80, frequency_hz=1e3)
+    drive = sector_drive(
+        StepKind.MOVE, 2, Direction.NONE, actuators=3, amplitude_v=80, frequency_hz=1e3
+    )
     assert drive.amplitudes == (0.0, 80.0, 0.0)
     assert sector_drive(
-        KIND_START, 0, 0, actuators=3, amplitude_v=80, frequency_hz=1
+        StepKind.START, 0, 0, actuators=3, amplitude_v=80, frequency_hz=1
     ).amplitudes == (
         0.0,
         0.0,
@@ -115,7 +114,9 @@ def test_a_move_drives_its_actuators_sector_alone() -> None:
 
 
 def test_sector_voltages_are_harmonic_and_sum_to_zero_on_a_three_phase_turn() -> None:
-    drive = sector_drive(KIND_ROTATE, 1, DIR_CCW, actuators=3, amplitude_v=10, frequency_hz=50)
+    drive = sector_drive(
+        StepKind.ROTATE, 1, Direction.CCW, actuators=3, amplitude_v=10, frequency_hz=50
+    )
     for t in (0.0, 0.0013, 0.007):
         v = sector_voltages(drive, t)
         assert sum(v) == pytest.approx(0.0, abs=1e-9)
@@ -127,9 +128,9 @@ def test_sector_voltages_are_harmonic_and_sum_to_zero_on_a_three_phase_turn() ->
 def test_start_places_rotate_turns_and_move_slides_along_the_actuator_axis(
     board: VirtualBoard,
 ) -> None:
-    board.handle(Steps(RUN, [start(0, 1.0, 2.0, 10.0), rotate(1, 20.0, DIR_CCW)]))
+    board.handle(Steps(RUN, [start(0, 1.0, 2.0, 10.0), rotate(1, 20.0, Direction.CCW)]))
     assert board.pose == pytest.approx((1.0, 2.0, 30.0))
-    board.handle(Steps(RUN, [rotate(2, 50.0, DIR_CW)]))
+    board.handle(Steps(RUN, [rotate(2, 50.0, Direction.CW)]))
     assert board.pose.alpha_deg == pytest.approx(340.0)  # cw subtracts, kept in [0, 360)
     board.handle(Steps(RUN, [move(3, 2, 2.0)]))  # actuator 2's axis: 340 + 120 = 100°
     x, y, _ = board.pose
@@ -202,8 +203,8 @@ def test_a_sequence_gap_is_refused_and_changes_nothing(board: VirtualBoard) -> N
         (move(1, 4), "bad-actuator"),
         (move(1, 0), "bad-actuator"),
         (rotate(1, 10.0, actuator=9), "bad-actuator"),
-        (Step(1, 7, 1, DIR_NONE, 0.0, 1.0, 0.0, 0.0, 0.0), "unknown-kind"),
-        (rotate(1, 10.0, direction=DIR_NONE), "bad-direction"),
+        (Step(1, StepKind(7), 1, Direction.NONE, 0.0, 1.0, 0.0, 0.0, 0.0), "unknown-kind"),
+        (rotate(1, 10.0, direction=Direction.NONE), "bad-direction"),
         (rotate(1, math.nan), "bad-value"),
         (move(1, 1, -1.0), "bad-value"),
         (move(1, 1, math.inf), "bad-value"),
@@ -411,7 +412,7 @@ def test_telemetry_reports_the_drive_and_the_idle_state_follows() -> None:
     transport = Recorder()
     config = BoardConfig(telemetry_interval_s=0.01, heartbeat_interval_s=0.05, amplitude_v=42.0)
     with VirtualBoard(transport, config) as board:
-        board.handle(Steps(RUN, [start(), rotate(1, 30.0, DIR_CW, actuator=2)]))
+        board.handle(Steps(RUN, [start(), rotate(1, 30.0, Direction.CW, actuator=2)]))
         deadline = time.monotonic() + 5
         while not any(isinstance(m, Telemetry) and m.status == "idle" for m in transport.out):
             assert time.monotonic() < deadline, "no idle telemetry"

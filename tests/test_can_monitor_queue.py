@@ -10,7 +10,7 @@ import time
 
 from transports.can import CanTransport
 from transports.messages import Heartbeat, Step, Steps
-from transports.protocol import Role, Status, StepKind
+from transports.protocol import Direction, Role, Status, StepKind
 
 _channels = itertools.count()
 BATCH = 8
@@ -20,7 +20,7 @@ def batch(first: int) -> Steps:
     return Steps(
         7,
         [
-            Step(seq, StepKind.MOVE, 1, 1, 0.0, 0.1, 0.0, 0.0, 0.0)
+            Step(seq, StepKind.MOVE, 1, Direction.CW, 0.0, 0.1, 0.0, 0.0, 0.0)
             for seq in range(first, first + BATCH)
         ],
     )

@@ -36,7 +36,7 @@ from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Message, Step, Steps, Stop, Sync
-from transports.protocol import NO_RUN, Status
+from transports.protocol import NO_RUN, Direction, Status, StepKind
 
 FIG5 = "(x + 4)*(x + 1)*(x - 1)*(x - 3)/14 + 0.5"
 _names = itertools.count()
@@ -192,9 +192,21 @@ def follow(
         wire = []
         if step.turned:
             wire.append(
-                Step(next(seq), 1, step.actuator, step.direction, step.theta_deg, 0.0, 0, 0, 0)
+                Step(
+                    next(seq),
+                    StepKind.ROTATE,
+                    step.actuator,
+                    step.direction,
+                    step.theta_deg,
+                    0.0,
+                    0,
+                    0,
+                    0,
+                )
             )
-        wire.append(Step(next(seq), 2, step.actuator, 0, 0.0, step.ds, 0, 0, 0))
+        wire.append(
+            Step(next(seq), StepKind.MOVE, step.actuator, Direction.NONE, 0.0, step.ds, 0, 0, 0)
+        )
         moves.append(step.ds)
         x, y, a, t = integrate(wire, x, y, a, t)
         centres.append((x, y))

@@ -41,8 +41,8 @@ from piezoviz.conformance import (
 from piezoviz.conformance_garbage import can_garbage
 from piezoviz.ports import free_port
 from transports.can import CanTransport, remote_server
-from transports.messages import KIND_START, Ack, Message, Step, Steps, Stop
-from transports.protocol import NO_RUN, Status
+from transports.messages import Ack, Message, Step, Steps, Stop
+from transports.protocol import NO_RUN, Status, StepKind
 from transports.zenoh import ZenohTransport
 
 NAMES = [name for name, _ in CHECKS]
@@ -67,7 +67,7 @@ class ExecutesResentStepsTwice(VirtualBoard):
     """Takes a batch that begins at or before its last step as new steps."""
 
     def _execute(self, run: int, steps: list[Step]) -> None:
-        if steps[0].seq <= self.last_seq and steps[0].kind != KIND_START:
+        if steps[0].seq <= self.last_seq and steps[0].kind != StepKind.START:
             self._robot.last = steps[0].seq - 1
         super()._execute(run, steps)
 
@@ -139,7 +139,7 @@ def test_the_kits_expected_poses_are_the_boards_kinematics(
     steps = probe_steps(kit, 0, MAX_RUN_STEPS)
     x, y, a = origin
     for step, want in zip(steps, probe_poses(kit, MAX_RUN_STEPS), strict=True):
-        if step.kind == KIND_START:
+        if step.kind == StepKind.START:
             x, y, a = step.x, step.y, step.alpha_deg % 360.0
         else:
             x, y, a, _ = integrate([step], x, y, a, 0.0)

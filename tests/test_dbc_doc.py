@@ -27,7 +27,7 @@ from piezoviz import binding, board, conformance, streaming
 from piezoviz.board import serve
 from piezoviz.board.state import MAGIC, RECORD
 from piezoviz.conformance import CHECKS
-from transports import can, canframes, zenoh
+from transports import can, canframes, protocol
 from transports import messages as wire
 from transports.canframes import load_database
 from transports.loopback import LoopbackTransport
@@ -110,23 +110,27 @@ def message_fields() -> Rows:
 
 
 def zenoh_keys() -> Rows:
-    """The zenoh key of each kind of message."""
-    p = zenoh.PREFIX
-    return [
-        [f"{p}/<bench>/{zenoh.STOP}", "planner", "Stop"],
-        [f"{p}/<bench>/{zenoh.STEP}", "planner", "Steps, Sync"],
-        [f"{p}/<bench>/{zenoh.ACK}", "board", "Ack, Reject, Heartbeat"],
-        [f"{p}/<bench>/{zenoh.TELEMETRY}", "board", "Telemetry"],
-        [f"{p}/<bench>/{zenoh.RUN}", "planner", "RunInfo"],
-        [f"{p}/<bench>/{zenoh.BOARD_TOKEN}", "board", "liveliness token: a board is up"],
+    """The zenoh key of each stream, who puts it and the messages on it; the board's tokens."""
+    rows = [
         [
-            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/<id>/<instance>",
-            "board",
+            protocol.stream_key("<bench>", stream),
+            protocol.SENDER[stream],
+            ", ".join(cls.__name__ for cls, on in wire.STREAMS.items() if on == stream),
+        ]
+        for stream in protocol.HEARS[Role.MONITOR]
+    ]
+    token = protocol.board_token("<bench>")
+    return [
+        *rows,
+        [token, Role.BOARD, "liveliness token: a board is up"],
+        [
+            f"{token}/<id>/<instance>",
+            Role.BOARD,
             "liveliness token: its id and instance (hex), once it serves",
         ],
         [
-            f"{p}/<bench>/{zenoh.BOARD_TOKEN}/{zenoh.STARTING}/<id>/<instance>",
-            "board",
+            f"{token}/{protocol.STARTING}/<id>/<instance>",
+            Role.BOARD,
             "liveliness token: a board claiming the bench",
         ],
     ]

@@ -12,7 +12,7 @@ from hypothesis import strategies as st
 
 from planner import ImplicitCurve, PlanError, implicit, plan
 from planner.curves import Orientation
-from planner.events import KIND_MOVE
+from planner.events import StepKind
 from planner.implicit import steps_reference
 
 ORIENTATIONS: tuple[Orientation | None, ...] = ("ccw", "cw", None)
@@ -82,7 +82,7 @@ def test_many_solver_windows_still_equal_the_scalar_tracer(
 def test_eps_on_a_circle_is_the_sagitta_of_every_chord() -> None:
     for ds in (0.3, 0.01, 1e-4):
         p = plan(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0)), ds=ds)
-        eps = p.error[p.kind == KIND_MOVE]
+        eps = p.error[p.kind == StepKind.MOVE]
         sagitta = 1 - math.sqrt(1 - ds * ds / 4)
         np.testing.assert_allclose(eps, sagitta, rtol=1e-6, atol=1e-15)
 
@@ -95,7 +95,7 @@ def test_max_error_bounds_every_chord_on_implicit_curves(
     curve, ds = case
     ds *= 3  # larger steps, so that max_error shortens some
     p = plan(curve, ds=ds, max_error=max_error)
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     assert np.all(p.error[moves] <= max_error * (1 + 1e-9))
     assert np.all(p.ds[moves] <= ds * (1 + 1e-12))
     px, py = p.points()
@@ -106,7 +106,7 @@ def test_max_error_bounds_every_chord_on_implicit_curves(
 def test_max_error_shortens_steps_where_the_curve_bends() -> None:
     # An ellipse bends most at the ends of its long axis: the steps are shortest there.
     p = plan(ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0)), ds=0.5, max_error=0.01)
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     assert p.error[moves].max() <= 0.01
     x_end = np.abs(p.x[moves])
     assert p.ds[moves][x_end > 1.9].max() < 0.25 < p.ds[moves][x_end < 0.5].min()
@@ -146,7 +146,7 @@ def test_more_laps_than_the_step_bound_allows_are_refused_from_one_lap(laps: flo
 
 def test_laps_within_the_bound_still_go_round_that_many_times() -> None:
     p = plan(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0), laps=3), ds=0.01, max_steps=10_000)
-    moves = int(np.count_nonzero(p.kind == KIND_MOVE))
+    moves = int(np.count_nonzero(p.kind == StepKind.MOVE))
     assert moves * 0.01 == pytest.approx(3 * 2 * math.pi, abs=0.02)
 
 

@@ -10,7 +10,7 @@ from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
-from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE
+from planner.events import Direction, StepKind
 from planner.rotation import schedule, schedule_reference, theta_matrix
 from planner.stepping import Path, march
 
@@ -47,7 +47,7 @@ def check_laws(p: Plan, f: ExplicitCurve, ds: float, c: int, alpha0: float) -> N
     # Every centre lies on the curve.
     np.testing.assert_allclose(py, f.y(px), atol=1e-9 * max(1.0, float(np.abs(py).max())))
     # Every move has length Δs.
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     np.testing.assert_allclose(p.ds[moves], ds, rtol=1e-9)
     np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), ds, rtol=1e-9)
     # Walk the events: θ is the smallest entry of the paper's matrix, the turn
@@ -56,17 +56,19 @@ def check_laws(p: Plan, f: ExplicitCurve, ds: float, c: int, alpha0: float) -> N
     alpha = alpha0
     k = 0
     for i in range(1, len(p)):
-        if p.kind[i] == KIND_ROTATE:
+        if p.kind[i] == StepKind.ROTATE:
             m = theta_matrix(alpha, float(phi[k]), c)
             assert p.theta_deg[i] == pytest.approx(m.min(), abs=1e-9)
             row, col = divmod(int(np.argmin(m)), 2)
             assert p.actuator[i] == row + 1
-            assert (p.direction[i] == DIR_CW) == (col == 0)
-            alpha = alpha - p.theta_deg[i] if p.direction[i] == DIR_CW else alpha + p.theta_deg[i]
+            assert (p.direction[i] == Direction.CW) == (col == 0)
+            alpha = (
+                alpha - p.theta_deg[i] if p.direction[i] == Direction.CW else alpha + p.theta_deg[i]
+            )
             assert (p.alpha_deg[i] - alpha) % 360 == pytest.approx(0, abs=1e-7) or (
                 p.alpha_deg[i] - alpha
             ) % 360 == pytest.approx(360, abs=1e-7)
-        elif p.kind[i] == KIND_MOVE:
+        elif p.kind[i] == StepKind.MOVE:
             j = int(p.actuator[i])
             axis = alpha + beta * (j - 1)
             off = (axis - phi[k] + 180) % 360 - 180
@@ -163,7 +165,7 @@ def test_max_error_bounds_every_chord(
     except PlanError as exc:
         assume("no intersection ahead" not in str(exc))
         raise
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     assert np.all(p.error[moves] <= max_error * (1 + 1e-9))
     assert np.all(p.ds[moves] <= ds * (1 + 1e-12))
     px, py = p.points()
@@ -174,7 +176,7 @@ def test_max_error_bounds_every_chord(
 def test_error_is_the_largest_distance_from_chord_to_curve() -> None:
     p = plan(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1)
     px, py = p.points()
-    eps = p.error[p.kind == KIND_MOVE]
+    eps = p.error[p.kind == StepKind.MOVE]
     for k in range(len(px) - 1):
         xs = np.linspace(px[k], px[k + 1], 20001)
         ys = xs**2

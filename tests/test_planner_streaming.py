@@ -11,7 +11,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, plan, plan_blocks
-from planner.events import FIELDS, KIND_MOVE
+from planner.events import FIELDS, StepKind
 from planner.rotation import Carry, schedule
 from planner.stepping import CHUNK
 
@@ -160,6 +160,6 @@ def test_tiny_steps_far_from_the_origin_keep_the_laws(
     np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), ds, rtol=1e-9, atol=128 * ulp)
     # The whole range is covered: the last point is within one step of the end.
     assert abs(px[-1] - x1) <= ds
-    moves = int(np.count_nonzero(p.kind == KIND_MOVE))
+    moves = int(np.count_nonzero(p.kind == StepKind.MOVE))
     length = float(np.sum(np.hypot(np.diff(px), np.diff(py))))
     assert moves == pytest.approx(length / ds, rel=1e-6)

@@ -20,6 +20,7 @@ from viz_helpers import ENV, piezoviz
 from piezoviz.viz import Recorder, read_recording
 from planner import ExplicitCurve
 from planner import plan as planner_plan
+from transports.protocol import Direction, StepKind
 
 REQUIRED = (
     "events",
@@ -239,7 +240,7 @@ def _wire_run(monitor: Any, bench: str, run: int, n: int, resend_from: int | Non
 
     for first in range(0, n, 10):
         steps = [
-            Step(s, 1 + s % 2, 1 + s % 3, 1, 3.0, 0.1, 0.1 * s, 0.0, 120.0)
+            Step(s, StepKind(1 + s % 2), 1 + s % 3, Direction.CW, 3.0, 0.1, 0.1 * s, 0.0, 120.0)
             for s in range(first, min(first + 10, n))
         ]
         for _ in range(2 if first == resend_from else 1):

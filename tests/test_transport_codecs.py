@@ -58,9 +58,9 @@ def step_lists(draw: st.DrawFn) -> list[Step]:
         steps.append(
             Step(
                 first + i,
-                kind,
+                StepKind(kind),
                 draw(st.integers(0, 15)),
-                draw(st.integers(0, 2)),
+                Direction(draw(st.integers(0, 2))),
                 draw(st.floats(0.0, 360.0)),
                 draw(st.floats(-549.0, 549.0)),
                 draw(coords),
@@ -174,11 +174,11 @@ def test_can_round_trip_within_resolution(msg: Message) -> None:
             Sync(1, -2, 0.0, 0.0, 0.0),
             Ack(2**32, 0, 0.0, 0.0, 0.0),
             Ack(1, 0, 0.0, 0.0, 541.0),
-            Steps(1, [Step(1, 1, 1, 1, 361.0, 0.0, 0.0, 0.0, 0.0)]),
-            Steps(1, [Step(1, 2, 1, 0, 0.0, -5001.0, 0.0, 0.0, 0.0)]),
-            Steps(1, [Step(1, 2, 16, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
-            Steps(1, [Step(1, 3, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
-            Steps(1, [Step(-1, 2, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(1, StepKind.ROTATE, 1, Direction.CW, 361.0, 0.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(1, StepKind.MOVE, 1, Direction.NONE, 0.0, -5001.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(1, StepKind.MOVE, 16, Direction.NONE, 0.0, 1.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(1, StepKind(3), 1, Direction.NONE, 0.0, 1.0, 0.0, 0.0, 0.0)]),
+            Steps(1, [Step(-1, StepKind.MOVE, 1, Direction.NONE, 0.0, 1.0, 0.0, 0.0, 0.0)]),
             Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [400.0], Status.IDLE),
             Telemetry(1, 1, 0.0, 0.0, 0.0, 0.0, 0, [0.0], "dancing"),  # type: ignore[arg-type]
             Heartbeat("tester", "idle", 1, 1),  # type: ignore[arg-type]
@@ -240,7 +240,13 @@ def test_stop_has_the_highest_can_priority_of_every_frame() -> None:
 
 
 def test_step_seq_wraps_at_16_bits_and_unwraps() -> None:
-    steps = Steps(3, [Step(s, 2, 1, 0, 0.0, 1.0, 0.0, 0.0, 0.0) for s in range(65530, 65545)])
+    steps = Steps(
+        3,
+        [
+            Step(s, StepKind.MOVE, 1, Direction.NONE, 0.0, 1.0, 0.0, 0.0, 0.0)
+            for s in range(65530, 65545)
+        ],
+    )
     (got,) = _can_trip(steps)
     assert isinstance(got, Steps)
     assert [s.seq for s in got.steps] == list(range(65530, 65545))
@@ -311,7 +317,9 @@ def test_unknown_ids_are_counted(arbitration_id: int) -> None:
 def test_out_of_range_raw_values_are_counted() -> None:
     decoder = FrameDecoder(5)
     step_id = 0x100 | 5
-    batch = ENCODER.encode(Steps(1, [Step(1, 1, 1, 1, 10.0, 0.0, 0.0, 0.0, 0.0)]))
+    batch = ENCODER.encode(
+        Steps(1, [Step(1, StepKind.ROTATE, 1, Direction.CW, 10.0, 0.0, 0.0, 0.0, 0.0)])
+    )
     decoder.feed(*batch[0])
     # θ raw all ones: 1099.5 ° > 360 °
     data = bytearray(batch[1][1])

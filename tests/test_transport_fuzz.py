@@ -34,8 +34,9 @@ from transport_helpers import close_enough, on_can
 from transports.can import CanTransport
 from transports.canframes import FrameDecoder, FrameEncoder
 from transports.codec import CodecError, MessageCodec
-from transports.messages import Ack, Message
-from transports.zenoh import _SUFFIX, PREFIX, ZenohTransport
+from transports.messages import STREAMS, Ack, Message
+from transports.protocol import KEY_ROOT
+from transports.zenoh import ZenohTransport
 
 EXAMPLES = int(os.environ.get("PIEZOVIZ_FUZZ_EXAMPLES", "1000"))
 FUZZ = settings(
@@ -83,7 +84,7 @@ def test_the_zenoh_receiver_counts_every_payload_it_refuses() -> None:
             received, rejected = transport.received, transport.rejected
             expected_ok = 0
             for suffix, payload in inputs:
-                transport._inbox.put((f"{PREFIX}/fz/{suffix}", payload))
+                transport._inbox.put((f"{KEY_ROOT}/fz/{suffix}", payload))
                 expected_ok += _belongs(codec, suffix, payload)
             got = [transport.recv(timeout=0) for _ in inputs]
             assert sum(m is not None for m in got) == expected_ok
@@ -100,7 +101,7 @@ def _belongs(codec: MessageCodec, suffix: str, payload: bytes) -> bool:
         msg = codec.decode(payload)
     except CodecError:
         return False
-    return _SUFFIX.get(type(msg)) == suffix
+    return STREAMS.get(type(msg)) == suffix
 
 
 # -- CAN frames ----------------------------------------------------------------------------

@@ -25,9 +25,10 @@ from piezoviz.viz import Recorder, read_recording, scene
 from piezoviz.viz.monitor import Monitor, dropped_count
 from piezoviz.viz.wiretracker import GAP_GRACE
 from planner import plan as make_plan
-from planner.events import KIND_ROTATE, Plan
+from planner.events import Plan, StepKind
 from transports.loopback import LoopbackTransport
-from transports.messages import STATUS_MOVING, Ack, Step, Steps, Telemetry
+from transports.messages import Ack, Step, Steps, Telemetry
+from transports.protocol import Status
 
 RUN = 0x1234
 
@@ -77,7 +78,7 @@ def test_a_live_plan_is_drawn_up_to_the_executed_step_at_the_measured_pose(
             rec.observe(Ack(RUN, e.seq, e.x, e.y + offset, e.alpha_deg))
             rec.observe(
                 Telemetry(RUN, e.seq, 0.01 * e.seq, e.x, e.y + offset, e.alpha_deg, 1,
-                          [100.0, 0.0, 0.0], STATUS_MOVING)
+                          [100.0, 0.0, 0.0], Status.MOVING)
             )  # fmt: skip
     stream.disconnect()
     chunks = _chunks(path)
@@ -87,7 +88,7 @@ def test_a_live_plan_is_drawn_up_to_the_executed_step_at_the_measured_pose(
         steps = _col(batches, scene.STEP_TIMELINE)
         if steps:
             assert max(steps) <= done, entity  # notes sit at the next step to execute
-    rot = plan.kind[:done] == KIND_ROTATE
+    rot = plan.kind[:done] == StepKind.ROTATE
     assert len(_col(chunks["/metrics/theta_deg"], "Scalars:scalars")) == int(rot.sum())
     assert len(_col(chunks["/metrics/alpha_deg"], "Scalars:scalars")) == done
     # ...the robot stands where the board said, not where the plan puts it...

@@ -26,7 +26,7 @@ from piezoviz.viz.sinks import SinkSpec
 from planner.events import Plan
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, RunInfo, Step, Steps, Telemetry
-from transports.protocol import Status
+from transports.protocol import Direction, Status, StepKind
 
 RUN = 0x5EED
 
@@ -36,7 +36,7 @@ def _feed(monitor: Monitor, bench: str, batches: int, size: int = 64, first: int
     telemetry every 10th."""
     for b in range(first, first + batches):
         steps = [
-            Step(s, 1 + s % 2, 1 + s % 3, 1, 3.0, 0.01, 0.01 * s, 0.0, 120.0)
+            Step(s, StepKind(1 + s % 2), 1 + s % 3, Direction.CW, 3.0, 0.01, 0.01 * s, 0.0, 120.0)
             for s in range(b * size, (b + 1) * size)
         ]
         monitor.handle(bench, Steps(RUN, steps), now=float(b))
@@ -108,8 +108,14 @@ def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None
         monitor = Monitor(stream, transport, interval=3600.0)
         _feed(monitor, "b1", batches=3)
         _feed(monitor, "b2", batches=2)
-        monitor.handle("b1", Steps(RUN + 1, [Step(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 120.0)]))
-        monitor.handle("b1", Steps(RUN + 1, [Step(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 120.0)]))
+        monitor.handle(
+            "b1",
+            Steps(RUN + 1, [Step(0, StepKind.START, 0, Direction.NONE, 0.0, 0.0, 0.0, 0.0, 120.0)]),
+        )
+        monitor.handle(
+            "b1",
+            Steps(RUN + 1, [Step(0, StepKind.START, 0, Direction.NONE, 0.0, 0.0, 0.0, 0.0, 120.0)]),
+        )
         monitor.close()
     stream.disconnect()
     assert monitor.summary() == [

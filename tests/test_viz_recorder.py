@@ -13,9 +13,9 @@ from viz_helpers import column, read_columns, static_entities
 
 from piezoviz.viz import Recorder, default_blueprint, read_recording
 from piezoviz.viz.scene import signed_theta
-from planner.events import KIND_MOVE, KIND_ROTATE, Plan
+from planner.events import Plan
 from transports.messages import Ack, Reject, Step, Steps, Telemetry
-from transports.protocol import RejectCode, Status
+from transports.protocol import Direction, RejectCode, Status, StepKind
 
 
 def _record(path: Path, plan: Plan, *, prefix: str = "") -> None:
@@ -47,7 +47,7 @@ def test_recorded_theta_and_epsilon_equal_the_planners(tmp_path: Path) -> None:
     path = tmp_path / "t1.rrd"
     _record(path, plan)
     cols = read_columns(path)
-    rot, mv = plan.kind == KIND_ROTATE, plan.kind == KIND_MOVE
+    rot, mv = plan.kind == StepKind.ROTATE, plan.kind == StepKind.MOVE
     theta = column(cols, "/metrics/theta_deg", "Scalars:scalars")
     assert theta == pytest.approx(signed_theta(plan.theta_deg, plan.direction)[rot], abs=0)
     assert column(cols, "/metrics/error", "Scalars:scalars") == pytest.approx(plan.error[mv], abs=0)
@@ -152,9 +152,9 @@ def test_wire_steps_without_a_plan_are_logged_and_resends_counted(tmp_path: Path
     steps = [
         Step(
             e.seq,
-            int(plan.kind[e.seq]),
+            StepKind(plan.kind[e.seq]),
             e.actuator,
-            int(plan.direction[e.seq]),
+            Direction(plan.direction[e.seq]),
             e.theta_deg,
             e.ds,
             e.x,

@@ -11,11 +11,11 @@ from hypothesis import strategies as st
 
 from piezoviz.viz import scene
 from piezoviz.viz.scene import PolylineDistance, RobotShape
-from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START
+from planner.events import Direction, StepKind
 
 
 def test_the_driven_sector_is_lit_and_the_others_dimmed() -> None:
-    kind = np.array([KIND_START, KIND_ROTATE, KIND_MOVE], dtype=np.int8)
+    kind = np.array([StepKind.START, StepKind.ROTATE, StepKind.MOVE], dtype=np.int8)
     sector = np.array([0, -1, 2])
     colors = scene.axis_colors(kind, sector, 3).reshape(3, 3, 4)
     assert colors[0, :, 3].tolist() == [scene.DIM_ALPHA] * 3  # nothing driven
@@ -26,9 +26,11 @@ def test_the_driven_sector_is_lit_and_the_others_dimmed() -> None:
 
 def test_a_turn_arrow_points_the_way_of_the_turn_and_a_move_along_its_axis() -> None:
     shape = RobotShape(actuators=3, radius=1.0)
-    kind = np.array([KIND_ROTATE, KIND_ROTATE, KIND_MOVE, KIND_MOVE], dtype=np.int8)
+    kind = np.array([StepKind.ROTATE, StepKind.ROTATE, StepKind.MOVE, StepKind.MOVE], dtype=np.int8)
     sector = np.array([-1, -1, 1, 3])
-    direction = np.array([DIR_CCW, DIR_CW, DIR_NONE, DIR_NONE], dtype=np.int8)
+    direction = np.array(
+        [Direction.CCW, Direction.CW, Direction.NONE, Direction.NONE], dtype=np.int8
+    )
     origins, vectors, colors = scene.active_arrows(kind, sector, direction, shape)
     assert vectors[0, 1] > 0 > vectors[1, 1]  # ccw: +y at actuator 1's tip; cw: −y
     assert tuple(colors[0]) == scene.CCW_COLOR
@@ -41,7 +43,7 @@ def test_a_turn_arrow_points_the_way_of_the_turn_and_a_move_along_its_axis() -> 
 
 def test_theta_carries_its_direction_as_sign() -> None:
     theta = np.array([10.0, 20.0, 0.0])
-    direction = np.array([DIR_CCW, DIR_CW, DIR_NONE], dtype=np.int8)
+    direction = np.array([Direction.CCW, Direction.CW, Direction.NONE], dtype=np.int8)
     assert scene.signed_theta(theta, direction).tolist() == [10.0, -20.0, 0.0]
 
 

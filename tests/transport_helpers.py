@@ -16,15 +16,8 @@ import msgspec
 import pytest
 
 from transports.base import Transport
-from transports.messages import (
-    KIND_MOVE,
-    KIND_ROTATE,
-    KIND_START,
-    Message,
-    Reject,
-    Step,
-    Steps,
-)
+from transports.messages import Message, Reject, Step, Steps
+from transports.protocol import Direction, StepKind
 
 NAN = math.nan
 
@@ -86,15 +79,15 @@ def on_can(msg: Message) -> Message:
     if isinstance(msg, Steps):
         steps = []
         for s in msg.steps:
-            start = s.kind == KIND_START
+            start = s.kind == StepKind.START
             steps.append(
                 Step(
                     s.seq,
                     s.kind,
                     s.actuator,
                     s.direction,
-                    s.theta_deg if s.kind == KIND_ROTATE else 0.0,
-                    s.ds if s.kind == KIND_MOVE else 0.0,
+                    s.theta_deg if s.kind == StepKind.ROTATE else 0.0,
+                    s.ds if s.kind == StepKind.MOVE else 0.0,
                     s.x if start else NAN,
                     s.y if start else NAN,
                     s.alpha_deg if start else NAN,
@@ -111,15 +104,23 @@ def sample_steps(run: int, first: int, count: int) -> Steps:
     steps = []
     for seq in range(first, first + count):
         if seq == 0:
-            steps.append(Step(0, KIND_START, 0, 0, 0.0, 0.0, -2.0, 4.0, 120.0))
+            steps.append(Step(0, StepKind.START, 0, Direction.NONE, 0.0, 0.0, -2.0, 4.0, 120.0))
         else:
             pose = (seq * 0.25, -seq * 0.125, seq * 7.0 % 360.0)
             if seq % 2:
                 steps.append(
-                    Step(seq, KIND_ROTATE, 1 + seq % 3, 1 + seq // 2 % 2, 44.96263, 0.0, *pose)
+                    Step(
+                        seq,
+                        StepKind.ROTATE,
+                        1 + seq % 3,
+                        Direction(1 + seq // 2 % 2),
+                        44.96263,
+                        0.0,
+                        *pose,
+                    )
                 )
             else:
-                steps.append(Step(seq, KIND_MOVE, 1 + seq % 3, 0, 0.0, 1.0, *pose))
+                steps.append(Step(seq, StepKind.MOVE, 1 + seq % 3, Direction.NONE, 0.0, 1.0, *pose))
     return Steps(run, steps)
 
 

@@ -89,14 +89,14 @@ from transports.canframes import (
     BOARD_FRAMES,
     MAX_NODE,
     NODE_MASK,
-    PLANNER_FRAMES,
     FrameDecoder,
     FrameEncoder,
+    frames_heard,
     max_seq,
     node_of,
 )
-from transports.messages import Heartbeat, Message, Steps, Stop
-from transports.protocol import NO_RUN, Role, Status
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Stop, Telemetry
+from transports.protocol import ANY_BENCH, NO_RUN, Role, Status
 
 DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
@@ -260,15 +260,14 @@ class CanTransport(Transport):
         #: ... and those of them it took on a later try.
         self.send_retries = 0
         if node is None:
-            node = None if bench == "*" else node_of(bench)
+            node = None if bench == ANY_BENCH else node_of(bench)
         elif not 0 <= node <= MAX_NODE:
             raise TransportError(f"CAN node must be 0..{MAX_NODE}, not {node}")
         self.node = node
         self.max_seq = max_seq()
         self.heartbeat_timeout = heartbeat_timeout
-        accept = {"board": PLANNER_FRAMES, "planner": BOARD_FRAMES}.get(role)
         self._encoder = FrameEncoder(node or 0)
-        self._decoder = FrameDecoder(node, accept)
+        self._decoder = FrameDecoder(node, frames_heard(self.role))
         self._board_ids = frozenset(
             f.base_id for f in self._encoder.frames.values() if f.name in BOARD_FRAMES
         )
@@ -456,7 +455,7 @@ class CanTransport(Transport):
         return self._high_water
 
     def _bench_of(self, node: int) -> str:
-        return self.bench if self.bench != "*" else f"bench{node}"
+        return self.bench if self.bench != ANY_BENCH else f"bench{node}"
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         if self._reader is not None:
@@ -586,7 +585,9 @@ class CanTransport(Transport):
                 if frame.arbitration_id & NODE_MASK != self.node:
                     continue
                 for _, msg in decoder.feed(frame.arbitration_id, frame.data):
-                    board = getattr(msg, "board", 0)
+                    board = (
+                        msg.board if isinstance(msg, Ack | Telemetry | Reject | Heartbeat) else 0
+                    )
                     if isinstance(msg, Heartbeat) and msg.status == Status.STARTING:
                         if (board, msg.instance) != (board_id, instance):  # else our echo
                             starting.add((board, msg.instance))
@@ -629,7 +630,7 @@ class CanTransport(Transport):
         Reads what the bus already holds (without waiting), so that it can be
         polled before anything is received.
         """
-        if self.role == "board" or self._closed:
+        if self.role == Role.BOARD or self._closed:
             return None
         if self._reader is None and self._recv_lock.acquire(
             blocking=False

@@ -101,9 +101,6 @@ import cantools
 
 from transports.base import TransportError
 from transports.messages import (
-    KIND_MOVE,
-    KIND_ROTATE,
-    KIND_START,
     Ack,
     Heartbeat,
     Message,
@@ -115,7 +112,16 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
-from transports.protocol import RejectCode, Role, Status, can_values
+from transports.protocol import (
+    HEARS,
+    RejectCode,
+    Role,
+    Status,
+    StepKind,
+    Stream,
+    can_values,
+    sent_by,
+)
 
 MAX_NODE: Final = 63
 NODE_BITS: Final = 6
@@ -145,26 +151,32 @@ _RAW: Final[dict[str, int]] = {
     **{f"role:{name}": raw for raw, name in ROLE_TABLE.items()},
 }
 
-#: frames sent by the planner / by the board
-PLANNER_FRAMES: Final = frozenset(
-    {"STOP", "SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID"}
-)
-#: frames the planner sends for everyone but the board (a board does not decode them)
-RUN_FRAMES: Final = frozenset({"RUN_INFO", "RUN_PLAN", "RUN_TEXT"})
-BOARD_FRAMES: Final = frozenset(
-    {
-        "REJECT",
-        "ACK",
-        "BOARD_POSE",
-        "BOARD_HEADING",
-        "TELEMETRY",
-        "TEL_TIME",
-        "VOLTS",
-        "HEARTBEAT",
-        "BOARD_ID",
-        "BOARD_PLAN",
-    }
-)
+#: The frames of each stream of :mod:`transports.protocol` (a message's frames travel on
+#: its stream; a board's pose, heading and id frames on both of its streams).
+STREAM_FRAMES: Final[dict[Stream, frozenset[str]]] = {
+    Stream.STEP: frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID"}),
+    Stream.STOP: frozenset({"STOP"}),
+    Stream.ACK: frozenset(
+        {"ACK", "REJECT", "HEARTBEAT", "BOARD_POSE", "BOARD_HEADING", "BOARD_ID", "BOARD_PLAN"}
+    ),
+    Stream.TELEMETRY: frozenset(
+        {"TELEMETRY", "TEL_TIME", "BOARD_POSE", "BOARD_HEADING", "VOLTS", "BOARD_ID"}
+    ),
+    Stream.RUN: frozenset({"RUN_INFO", "RUN_PLAN", "RUN_TEXT"}),
+}
+
+
+def frames_heard(role: Role) -> frozenset[str]:
+    """The frames an endpoint of ``role`` decodes: those of the streams it hears."""
+    return frozenset().union(*(STREAM_FRAMES[s] for s in HEARS[role]))
+
+
+#: What a board hears: its planner's commands (not the run's announcement).
+PLANNER_FRAMES: Final = frames_heard(Role.BOARD)
+#: The run's announcement (for monitors: a board does not decode it).
+RUN_FRAMES: Final = STREAM_FRAMES[Stream.RUN]
+#: Every frame a board sends.
+BOARD_FRAMES: Final = frozenset().union(*(STREAM_FRAMES[s] for s in sent_by(Role.BOARD)))
 #: The longest ``Telemetry.eta_s`` a TEL_TIME frame carries (s); longer is sent as this.
 MAX_ETA_S: Final = 655.35
 
@@ -182,6 +194,11 @@ _STARTS: Final = {
 }
 _WORD: Final = (1 << 32) - 1
 NAN: Final = math.nan
+# A frame is coded per step: the kinds are looked up once (reaching an enum's member
+# through its class is slow in Python 3.11).
+_START: Final = StepKind.START
+_ROTATE: Final = StepKind.ROTATE
+_MOVE: Final = StepKind.MOVE
 
 
 @functools.cache
@@ -407,20 +424,20 @@ class FrameEncoder:
                     "direction": step.direction,
                     "actuator": step.actuator,
                 }
-                if step.kind == KIND_ROTATE:
+                if step.kind == _ROTATE:
                     if not 0.0 <= step.theta_deg <= MAX_THETA:
                         raise TransportError(
                             f"CAN STEP θ = {step.theta_deg!r} ° is outside 0 .. {MAX_THETA} °"
                         )
                     data["value"] = step.theta_deg
-                elif step.kind == KIND_MOVE:
+                elif step.kind == _MOVE:
                     data["value"] = step.ds
-                elif step.kind == KIND_START:
+                elif step.kind == _START:
                     data["value"] = 0
                 else:
                     raise TransportError(f"CAN STEP.kind = {step.kind} is not start/rotate/move")
                 frames.append(step_frame.encode(n, data))
-                if step.kind == KIND_START:
+                if step.kind == _START:
                     frames += self._pose("PLAN", step.x, step.y, step.alpha_deg)
         return frames
 
@@ -641,16 +658,16 @@ class FrameDecoder:
         stream.last_seq = seq
         kind = v["kind"]
         value = v["value"]
-        if kind == KIND_ROTATE:
+        if kind == _ROTATE:
             if not 0.0 <= value <= MAX_THETA:
                 raise ValueError("θ out of range")
             step = Step(seq, kind, v["actuator"], v["direction"], value, 0.0, NAN, NAN, NAN)
         else:
-            ds = value if kind == KIND_MOVE else 0.0
+            ds = value if kind == _MOVE else 0.0
             step = Step(seq, kind, v["actuator"], v["direction"], 0.0, ds, NAN, NAN, NAN)
         p.steps.append(step)
         p.left -= 1
-        if kind == KIND_START:
+        if kind == _START:
             p.expect.extend(("PLAN_POSE", "PLAN_HEADING"))
         if p.left > 0:
             p.expect.append("STEP")

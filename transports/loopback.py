@@ -10,8 +10,8 @@ import threading
 from typing import ClassVar
 
 from transports.base import Inbox, RoleLike, Transport, TransportError
-from transports.messages import Message, RunInfo, Steps, Stop, Sync
-from transports.protocol import Role
+from transports.messages import STREAMS, Message, Stop
+from transports.protocol import ANY_BENCH, HEARS, Role
 
 
 class LoopbackTransport(Transport):
@@ -30,14 +30,7 @@ class LoopbackTransport(Transport):
             self._endpoints.setdefault(channel, []).append(self)
 
     def _wants(self, bench: str, msg: Message) -> bool:
-        if self.bench not in ("*", bench):
-            return False
-        to_board = isinstance(msg, Steps | Sync | Stop)
-        if self.role == "board":
-            return to_board
-        if self.role == "planner":  # what boards say (a run's announcement is for monitors)
-            return not to_board and not isinstance(msg, RunInfo)
-        return True
+        return self.bench in (ANY_BENCH, bench) and STREAMS[type(msg)] in HEARS[self.role]
 
     def send(self, msg: Message) -> None:
         if self._closed:
@@ -55,7 +48,9 @@ class LoopbackTransport(Transport):
     def peer_alive(self) -> bool | None:
         with self._lock:
             peers = self._endpoints.get(self.channel, ())
-            return any(p.role == "board" and p.bench == self.bench for p in peers if p is not self)
+            return any(
+                p.role == Role.BOARD and p.bench == self.bench for p in peers if p is not self
+            )
 
     def _close(self) -> None:
         with self._lock:

@@ -13,12 +13,21 @@ board → everyone: :class:`Ack`, :class:`Telemetry`, :class:`Reject`,
 
 from __future__ import annotations
 
-from typing import Final
+from typing import Final, get_args
 
 import msgspec
 
 from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START
-from transports.protocol import MessageKind, RejectCode, Role, Status
+from transports.protocol import (
+    STREAM_OF,
+    Direction,
+    MessageKind,
+    RejectCode,
+    Role,
+    Status,
+    StepKind,
+    Stream,
+)
 
 __all__ = [
     "DIR_CCW",
@@ -27,6 +36,7 @@ __all__ = [
     "KIND_MOVE",
     "KIND_ROTATE",
     "KIND_START",
+    "STREAMS",
     "Ack",
     "Heartbeat",
     "Message",
@@ -39,29 +49,21 @@ __all__ = [
     "Telemetry",
 ]
 
-# Board status values (Telemetry.status, Heartbeat.status): see transports.protocol.Status.
-STATUS_IDLE: Final = Status.IDLE
-STATUS_ROTATING: Final = Status.ROTATING
-STATUS_MOVING: Final = Status.MOVING
-STATUS_FAULT: Final = Status.FAULT
-
-# Telemetry.sector: 0 = no sector driven, j = sector j alone, ALL_SECTORS = all (a turn).
-ALL_SECTORS: Final = -1
-
 
 class Step(msgspec.Struct, frozen=True, array_like=True):
     """One step command: a plan event without its ε.
 
-    ``kind`` and ``direction`` are the codes of :mod:`planner.events`.
+    ``kind`` and ``direction`` are the plan's codes (a code of neither enum decodes as a
+    member without a name, for the board to refuse).
     ``x``, ``y``, ``alpha_deg`` are the planned pose after the step (mm, °);
     the board executes ``theta_deg``/``ds`` and integrates its own pose, and
     uses the planned pose only on a ``start`` step, which places the robot.
     """
 
     seq: int
-    kind: int
+    kind: StepKind
     actuator: int
-    direction: int
+    direction: Direction
     theta_deg: float
     ds: float
     x: float
@@ -127,7 +129,8 @@ class Telemetry(msgspec.Struct, frozen=True, tag=MessageKind.TELEMETRY.value, ar
     """What the board drives and where it believes it is (board → everyone).
 
     ``time_s``: bench time (simulated when the board runs as fast as possible).
-    ``sector``: 0 none, j the one sector of a move, :data:`ALL_SECTORS` on a turn.
+    ``sector``: 0 none, j the one sector of a move,
+    :data:`~transports.protocol.ALL_SECTORS` on a turn.
     ``voltages``: the amplitude (V) driven on each sector, one per actuator.
     ``eta_s``: inside a long step (paced), the seconds until it ends (the board's
     time model): a planner waits that long before it misses an ack, ``piezoviz
@@ -189,3 +192,9 @@ class RunInfo(msgspec.Struct, frozen=True, tag=MessageKind.RUN.value, array_like
 
 
 Message = Steps | Sync | Stop | Ack | Telemetry | Reject | Heartbeat | RunInfo
+
+
+#: The stream each message travels on (:data:`~transports.protocol.STREAM_OF`, by class).
+STREAMS: Final[dict[type[Message], Stream]] = {
+    cls: STREAM_OF[MessageKind(cls.__struct_config__.tag)] for cls in get_args(Message)
+}

@@ -35,6 +35,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from transports.base import TransportError
+from transports.protocol import Role
 
 SECTION: Final = "transport/link/tls"
 CA_KEY: Final = "root_ca_certificate"
@@ -47,7 +48,14 @@ KEY_FOR: Final = {
 FILE_KEYS: Final = (CA_KEY, *CERTIFICATE_KEYS, *KEY_FOR.values())
 #: How long the diagnosis of a failed connection waits for a router's answer (s).
 PROBE_TIMEOUT: Final = 2.0
-_NAMED: Final = re.compile(r"(planner|board|monitor)(?:\.([A-Za-z0-9_-]+))?")
+#: A common name of :func:`identity`'s: a role, and the bench it is for if one.
+_NAMED: Final = re.compile(rf"({'|'.join(Role)})(?:\.([A-Za-z0-9_-]+))?")
+
+
+def identity(role: Role, bench: str | None = None) -> str:
+    """The certificate common name of ``role`` on ``bench`` (``planner.A``), or of a role on
+    every bench (``monitor``): what the router's access control calls it."""
+    return role.value if bench is None else f"{role}.{bench}"
 
 
 def _get(config: Any, key: str) -> Any:
@@ -193,11 +201,11 @@ def check_identity(config: Any, role: str, bench: str) -> None:
     """
     name = connect_identity(config)
     found = _NAMED.fullmatch(name or "")
-    if found is None or role not in ("planner", "board", "monitor"):
+    if found is None or role not in tuple(Role):
         return
     cert = tls_files(config)["connect_certificate"]
-    its_role, its_bench = found.group(1), found.group(2)
-    if its_bench is None and its_role != "monitor":
+    its_role, its_bench = Role(found.group(1)), found.group(2)
+    if its_bench is None and its_role != Role.MONITOR:
         return  # not one of ours
     if its_role != role:
         raise TransportError(

@@ -1,12 +1,8 @@
 """The bench over zenoh (eclipse-zenoh 1.x): :class:`ZenohTransport`.
 
-Key expressions, one namespace per bench::
+Key expressions, one namespace per bench (the layout is :mod:`transports.protocol`'s)::
 
-    piezo/<bench>/step        planner → board: Steps, Sync
-    piezo/<bench>/stop        planner → board: Stop (taken before anything queued)
-    piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
-    piezo/<bench>/telemetry   board → everyone: Telemetry
-    piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps)
+    piezo/<bench>/<stream>    a stream: step, stop, ack, telemetry, run (protocol.Stream)
     piezo/<bench>/board       liveliness token, held while a board is up
     piezo/<bench>/board/<id>/<instance>  liveliness token of the board with that id and
                               process instance (8 hex digits each), declared once it has
@@ -14,6 +10,7 @@ Key expressions, one namespace per bench::
     piezo/<bench>/board/starting/<id>/<instance>  liveliness token of a board while it
                               claims the bench
 
+Each role subscribes to the streams it hears (:data:`~transports.protocol.HEARS`).
 Payloads are the msgpack form of :mod:`transports.messages` (:mod:`transports.codec`,
 encoding ``application/msgpack;piezoviz.messages/1``); one that does not decode, or
 a message on the wrong key, is counted in ``rejected`` and dropped.  Order is kept
@@ -34,7 +31,6 @@ import time
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
-from string import hexdigits
 from typing import Any, Final, Literal
 
 import zenoh
@@ -48,31 +44,21 @@ from transports.base import (
     TransportError,
 )
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import (
-    Ack,
-    Heartbeat,
-    Message,
-    Reject,
-    RunInfo,
-    Steps,
-    Stop,
-    Sync,
-    Telemetry,
+from transports.messages import STREAMS, Message
+from transports.protocol import (
+    ANY_BENCH,
+    HEARS,
+    Role,
+    Stream,
+    board_token,
+    board_tokens,
+    parse_board_token,
+    parse_stream_key,
+    stream_key,
 )
-from transports.protocol import Role
 
 Mode = Literal["peer", "client"]
 MODES: Final = ("peer", "client")
-
-PREFIX: Final = "piezo"
-STEP: Final = "step"
-STOP: Final = "stop"
-ACK: Final = "ack"
-TELEMETRY: Final = "telemetry"
-RUN: Final = "run"
-BOARD_TOKEN: Final = "board"
-#: ``board/starting/<id>``: the token of a board that claims its bench (see ``claim_bench``).
-STARTING: Final = "starting"
 
 #: The listener of a peer when neither the config file nor ``listen`` names one.
 LOOPBACK_LISTEN: Final = "tcp/127.0.0.1:0"
@@ -97,39 +83,6 @@ LINGER: Final = 0.5
 #: connection is not retried: a client whose router is not up fails at once.  A router
 #: killed is noticed at once; a frozen one after zenoh's lease (10 s).
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
-
-#: message type -> the key suffix it travels on
-_SUFFIX: Final[dict[type, str]] = {
-    Steps: STEP,
-    Sync: STEP,
-    Stop: STOP,
-    Ack: ACK,
-    Reject: ACK,
-    Heartbeat: ACK,
-    Telemetry: TELEMETRY,
-    RunInfo: RUN,
-}
-#: what each role listens to
-_LISTENS: Final[dict[str, tuple[str, ...]]] = {
-    "board": (STOP, STEP),
-    "planner": (ACK, TELEMETRY),
-    "monitor": (STOP, STEP, ACK, TELEMETRY, RUN),
-}
-
-
-def _token_chunks(board_id: int, instance: int) -> str:
-    """``<id>/<instance>``, 8 hex digits each: the key of a board's claim and token."""
-    return f"{board_id:08x}/{instance:08x}"
-
-
-def _token_board(chunks: list[str]) -> tuple[int, int] | None:
-    """The (id, instance) a board's token names below ``board/`` (or ``board/starting/``),
-    None for a key that is no board's; a token of an id alone is instance 0."""
-    if not 1 <= len(chunks) <= 2 or not all(
-        len(c) == 8 and all(h in hexdigits for h in c) for c in chunks
-    ):
-        return None
-    return int(chunks[0], 16), int(chunks[1], 16) if len(chunks) == 2 else 0
 
 
 def _payload_bytes(item: tuple[str, bytes]) -> int:
@@ -282,7 +235,7 @@ class ZenohTransport(Transport):
             max_bytes=LOSSY_BYTES if lossy else None,
             size=_payload_bytes if lossy else None,
         )
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._publishers: dict[Stream, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None
         self._claim: zenoh.LivelinessToken | None = None
@@ -303,30 +256,27 @@ class ZenohTransport(Transport):
             self.close()
             raise
 
-    def key(self, suffix: str, bench: str | None = None) -> str:
-        """``piezo/<bench>/<suffix>``."""
-        return f"{PREFIX}/{bench or self.bench}/{suffix}"
-
     def _declare(self) -> None:
-        for suffix in _LISTENS[self.role]:
+        for stream in HEARS[self.role]:
+            key = stream_key(self.bench, stream)
             subscriber = self._session.declare_subscriber(
-                self.key(suffix), zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
+                key, zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
             )
             self._subscribers.append(subscriber)
             drain = threading.Thread(
                 target=self._drain,
-                args=(subscriber.handler, suffix == STOP),
-                name=f"zenoh-drain-{self.key(suffix)}",
+                args=(subscriber.handler, stream == Stream.STOP),
+                name=f"zenoh-drain-{key}",
                 daemon=True,
             )
             drain.start()
             self._drains.append(drain)
-        if self.role == "board":
-            self._token = self._session.liveliness().declare_token(self.key(BOARD_TOKEN))
+        if self.role == Role.BOARD:
+            self._token = self._session.liveliness().declare_token(board_token(self.bench))
         else:
             self._subscribers.append(
                 self._session.liveliness().declare_subscriber(
-                    self.key(f"{BOARD_TOKEN}/**"), self._on_liveliness, history=True
+                    board_tokens(self.bench), self._on_liveliness, history=True
                 )
             )
 
@@ -353,23 +303,24 @@ class ZenohTransport(Transport):
     def send(self, msg: Message) -> None:
         if self._closed:
             raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
-        if self.bench == "*":
+        if self.bench == ANY_BENCH:
             raise TransportError("a monitor of every bench ('*') cannot send")
-        suffix = _SUFFIX.get(type(msg))
-        if suffix is None:
+        stream = STREAMS.get(type(msg))
+        if stream is None:
             raise TransportError(f"not a bench message: {type(msg).__name__}")
-        publisher = self._publishers.get(suffix)
+        publisher = self._publishers.get(stream)
         if publisher is None:
             publisher = self._session.declare_publisher(
-                self.key(suffix),
+                stream_key(self.bench, stream),
                 encoding=self._encoding,
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
-            self._publishers[suffix] = publisher
+            self._publishers[stream] = publisher
         try:
             publisher.put(self._codec.encode(msg))
         except zenoh.ZError as exc:
-            raise TransportError(f"zenoh refused to send on {self.key(suffix)}: {exc}") from None
+            key = stream_key(self.bench, stream)
+            raise TransportError(f"zenoh refused to send on {key}: {exc}") from None
         self._last_put = time.monotonic()
         self.sent += 1
 
@@ -378,16 +329,16 @@ class ZenohTransport(Transport):
         if got is None:
             return None
         key, payload = got
-        parts = key.split("/")
         try:
             msg = self._codec.decode(payload)
         except CodecError:
             self.rejected += 1
             return None
-        if len(parts) != 3 or _SUFFIX.get(type(msg)) != parts[2]:
+        where = parse_stream_key(key)
+        if where is None or STREAMS.get(type(msg)) != where[1]:
             self.rejected += 1  # a message on a key it does not belong to
             return None
-        return parts[1], msg
+        return where[0], msg
 
     def claim_bench(self, board_id: int, wait_s: float, instance: int = 0) -> None:
         """Make this board the one of its bench, or refuse naming the one that is.
@@ -406,15 +357,14 @@ class ZenohTransport(Transport):
         serving: set[tuple[int, int]] = set()
         starting: set[tuple[int, int]] = set()
         lock = threading.Lock()
-        prefix = self.key(BOARD_TOKEN) + "/"
 
         def seen(sample: zenoh.Sample) -> None:
             # board/<id>/<instance>: serves; board/starting/<id>/<instance>: claims
-            parts = str(sample.key_expr).removeprefix(prefix).split("/")
-            into = starting if parts[0] == STARTING else serving
-            who = _token_board(parts[1:] if parts[0] == STARTING else parts)
-            if who is None or who == ours:
+            token = parse_board_token(str(sample.key_expr))
+            if token is None or token[0] == ours:
                 return
+            who, claims = token
+            into = starting if claims else serving
             with lock:
                 if sample.kind == zenoh.SampleKind.PUT:
                     into.add(who)
@@ -429,10 +379,9 @@ class ZenohTransport(Transport):
                 lower = sorted(s for s in starting if s < ours)
             return lower[0] if lower else None
 
-        key = self.key(f"{BOARD_TOKEN}/**")
+        key = board_tokens(self.bench)
         liveliness = self._session.liveliness()
-        token = _token_chunks(board_id, instance)
-        claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{STARTING}/{token}"))
+        claim = liveliness.declare_token(board_token(self.bench, ours, starting=True))
         watch = liveliness.declare_subscriber(key, seen, history=True)
         try:
             deadline = time.monotonic() + wait_s
@@ -443,7 +392,7 @@ class ZenohTransport(Transport):
                     seen(reply.ok)
             other = winner()
             if other is None:
-                self._claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{token}"))
+                self._claim = liveliness.declare_token(board_token(self.bench, ours))
         except zenoh.ZError as exc:
             raise TransportError(f"zenoh cannot look for other boards on {key}: {exc}") from None
         finally:
@@ -459,10 +408,7 @@ class ZenohTransport(Transport):
         self, board_id: int, other: tuple[int, int], *, serves: bool
     ) -> BoardConflictError:
         """The refusal of a claim: ``other`` (id, instance) serves or claims the bench."""
-        theirs = _token_chunks(*other)
-        where = self.key(
-            f"{BOARD_TOKEN}/{theirs}" if serves else f"{BOARD_TOKEN}/{STARTING}/{theirs}"
-        )
+        where = board_token(self.bench, other, starting=not serves)
         if other[0] == board_id:
             how = "" if serves else " started at the same time"
             return BoardConflictError(
@@ -479,7 +425,7 @@ class ZenohTransport(Transport):
 
     def peer_alive(self) -> bool | None:
         """Whether a board's liveliness token is up on this bench (None for a board)."""
-        if self.role == "board":
+        if self.role == Role.BOARD:
             return None
         with self._lock:
             return bool(self._boards)

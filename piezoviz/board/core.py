@@ -64,7 +64,6 @@ from piezoviz.board.physics import Drive, Pose, motion, sector_drive, step_probl
 from piezoviz.board.state import SavedState, StateFile, StateLock, read_state
 from transports.base import Transport
 from transports.messages import (
-    ALL_SECTORS,
     Ack,
     Heartbeat,
     Message,
@@ -75,7 +74,7 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
-from transports.protocol import NO_RUN, RejectCode, Role, Status, StepKind
+from transports.protocol import ALL_SECTORS, NO_RUN, RejectCode, Role, Status, StepKind
 
 __all__ = ["BoardCore", "BoardFaultError", "RunCounts"]
 

@@ -48,6 +48,7 @@ from piezoviz.options.transport import (
     transport_from_args,
 )
 from transports.base import BoardConflictError
+from transports.protocol import Role
 
 _actuators = int_in(1, 64)
 
@@ -269,7 +270,7 @@ def run(args: argparse.Namespace) -> int:
         if lock is not None:
             lock.close()
         raise
-    with transport_from_args(args, "board") as transport:
+    with transport_from_args(args, Role.BOARD) as transport:
         try:
             board = VirtualBoard(
                 transport,

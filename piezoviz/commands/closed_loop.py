@@ -25,6 +25,7 @@ from piezoviz.runresult import BenchError
 from planner.closedloop import ClosedLoop
 from transports.base import Transport
 from transports.messages import Message
+from transports.protocol import Role
 
 
 def closed_loop_from_args(args: argparse.Namespace) -> ClosedLoop:
@@ -80,7 +81,7 @@ def run_closed(args: argparse.Namespace) -> int:
                 ):
                     result = _follow(loop, planner, args, observer)
             else:
-                with transport_from_args(args, "planner") as planner:
+                with transport_from_args(args, Role.PLANNER) as planner:
                     result = _follow(loop, planner, args, observer)
         except BenchError as exc:
             if recorder is not None and isinstance(exc.result, ClosedLoopResult):

@@ -30,6 +30,7 @@ from piezoviz.options.transport import (
 )
 from piezoviz.signals import on_signals
 from transports.base import Transport
+from transports.protocol import Role
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -100,7 +101,7 @@ def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
     from piezoviz.conformance_garbage import can_garbage, zenoh_garbage
 
     if args.transport == "can":
-        with transport_from_args(args, "planner") as transport:
+        with transport_from_args(args, Role.PLANNER) as transport:
             yield transport, can_garbage(transport)
         return
     # zenoh: our own session, shared with the transport, carries the garbage
@@ -116,7 +117,7 @@ def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
         )
     )
     try:
-        with ZenohTransport(args.bench, "planner", session=session) as transport:
+        with ZenohTransport(args.bench, Role.PLANNER, session=session) as transport:
             yield transport, zenoh_garbage(session, args.bench)
     finally:
         # closing drops what is still queued: the last release (or a Stop, after Ctrl-C)

@@ -30,6 +30,7 @@ import sys
 from contextlib import ExitStack
 
 from piezoviz.signals import on_signals
+from transports.protocol import Role
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -86,7 +87,7 @@ def run(args: argparse.Namespace) -> int:
         sink = open_sink(spec, recording_name=name, blueprint=default_blueprint([]))
         linger = False
         try:
-            with transport_from_args(args, "monitor") as transport:
+            with transport_from_args(args, Role.MONITOR) as transport:
                 if sink.server is not None:
                     print(f"web viewer: {sink.server.url}", flush=True)
                 monitor = Monitor(

@@ -30,7 +30,7 @@ import numpy as np
 
 from piezoviz.options.curve import add_curve_arguments, curve_from_args, plan_blocks_from_args
 from planner import FIELDS, Curve, ImplicitCurve, Plan
-from planner.events import DIRECTIONS, KIND_ROTATE, KINDS
+from planner.events import DIRECTIONS, KINDS, StepKind
 
 Blocks = Plan | Iterable[Plan]
 
@@ -312,7 +312,7 @@ def write_table(
         if not w:
             w = _widths(block, extent, None if isinstance(p, Plan) else max_events)
             out.write("  ".join(f"%{n}s" for n in w) % HEADER + "\n")
-        rot = block.kind == KIND_ROTATE
+        rot = block.kind == StepKind.ROTATE
         rot_a = pa.array(rot)
         theta = block.theta_deg
         cells = [

@@ -49,6 +49,7 @@ from piezoviz.streaming import DEFAULT_FLOW, stream_plan
 from piezoviz.wiring import internal_pair as wire_pair
 from transports.base import Transport
 from transports.messages import Message, Sync
+from transports.protocol import Role
 
 __all__ = ["add_arguments", "flow_from_args", "free_port", "internal_pair", "run"]
 
@@ -183,7 +184,7 @@ def _run(
             VirtualBoard(board_transport, config),
         ):
             return run_plan(plan, planner, args, recording=recording, on_resend=on_resend)
-    with transport_from_args(args, "planner") as planner:
+    with transport_from_args(args, Role.PLANNER) as planner:
         resume = None
         if args.resume:
             heartbeat = board_state(planner, args.board_timeout)

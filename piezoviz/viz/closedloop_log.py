@@ -34,7 +34,7 @@ from piezoviz.viz.recorder import Recorder, live_interval
 from piezoviz.viz.runlog import RecordingSettings
 from piezoviz.viz.sinks import open_sink
 from planner.closedloop import ClosedLoop
-from planner.events import KIND_MOVE
+from planner.events import StepKind
 from transports.messages import Message
 
 REPLANNED: Final = "world/closed_loop/replanned"
@@ -62,7 +62,7 @@ class ClosedLoopRecording:
         n = len(result.targets)
         if executed is None or n == 0:
             return
-        seq = np.nonzero(executed.kind == KIND_MOVE)[0].astype(np.int64)
+        seq = np.nonzero(executed.kind == StepKind.MOVE)[0].astype(np.int64)
         n = min(n, len(seq))
         seq = seq[:n]
         stream, path = rec.stream, rec.path

@@ -18,7 +18,7 @@ from msgspec.structs import astuple
 
 from piezoviz.viz import scene
 from piezoviz.viz.scene import FloatArray
-from planner.events import KIND_MOVE, KIND_ROTATE, KIND_START, Plan
+from planner.events import Plan, StepKind
 from transports.messages import Step
 
 
@@ -78,12 +78,12 @@ def step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> pa.Array:
     kind = rows.kind
     parts: list[pa.Array] = []
     order: list[npt.NDArray[np.intp]] = []
-    for code in (KIND_ROTATE, KIND_MOVE, KIND_START):
+    for code in (StepKind.ROTATE, StepKind.MOVE, StepKind.START):
         (where,) = np.nonzero(kind == code)
         if not len(where):
             continue
         s, a = text_column(seq[where]), text_column(rows.actuator[where])
-        if code == KIND_ROTATE:
+        if code == StepKind.ROTATE:
             direction = pc.take(
                 pa.array(["", "cw", "ccw"]), pa.array(rows.direction[where].astype(np.int64))
             )
@@ -91,7 +91,7 @@ def step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> pa.Array:
             line = join("#", s, " rotate ", direction, " ", theta, "° → actuator ", a, "")
         else:
             x, y = text_column(rows.x[where], 6), text_column(rows.y[where], 6)
-            if code == KIND_MOVE:
+            if code == StepKind.MOVE:
                 ds, eps = text_column(rows.ds[where], 6), text_column(rows.error[where], 6)
                 line = join("#", s, " move A", a, " Δs=", ds, " → (", x, ", ", y, ") ε=", eps, "")
             else:
@@ -107,4 +107,4 @@ def step_texts(seq: npt.NDArray[np.int64], rows: Plan) -> pa.Array:
 
 
 def levels(kind: npt.NDArray[np.int8]) -> pa.Array:
-    return pc.if_else(pc.equal(pa.array(kind.astype(np.int64)), KIND_START), "INFO", "DEBUG")
+    return pc.if_else(pc.equal(pa.array(kind.astype(np.int64)), StepKind.START), "INFO", "DEBUG")

@@ -35,6 +35,7 @@ from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
+from transports.protocol import Role
 
 #: A board silent for this long is reported offline (s); boards beat every 0.2 s.
 OFFLINE_AFTER: Final = 2.0
@@ -155,7 +156,7 @@ class Monitor:
         self.messages += 1
         state = self._bench(bench, msg)
         from_board = isinstance(msg, (Ack, Telemetry, Reject)) or (
-            isinstance(msg, Heartbeat) and msg.role == "board"
+            isinstance(msg, Heartbeat) and msg.role == Role.BOARD
         )
         if from_board:
             state.heard_at = now

@@ -16,7 +16,7 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.board.physics import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S
-from planner.events import DIR_CCW, DIR_CW, KIND_ROTATE
+from planner.events import Direction, StepKind
 
 FloatArray = npt.NDArray[np.float64]
 ColorArray = npt.NDArray[np.uint8]
@@ -140,7 +140,9 @@ def axis_colors(kind: npt.NDArray[np.int8], sector: npt.NDArray[np.int64], c: in
     base = np.array([actuator_color(j + 1) for j in range(c)], dtype=np.uint8)
     colors = np.broadcast_to(base, (n, c, 4)).copy()
     j = np.arange(1, c + 1)
-    lit = (sector[:, None] == j[None, :]) | (sector[:, None] < 0) | (kind[:, None] == KIND_ROTATE)
+    lit = (
+        (sector[:, None] == j[None, :]) | (sector[:, None] < 0) | (kind[:, None] == StepKind.ROTATE)
+    )
     colors[..., 3] = np.where(lit, 255, DIM_ALPHA)
     return colors.reshape(n * c, 4)
 
@@ -162,25 +164,25 @@ def active_arrows(
     origins = np.zeros((n, 2))
     vectors = np.zeros((n, 2))
     colors = np.zeros((n, 4), dtype=np.uint8)
-    turning = (kind == KIND_ROTATE) | (sector < 0)
+    turning = (kind == StepKind.ROTATE) | (sector < 0)
     moving = ~turning & (sector > 0)
     ang = np.radians(shape.beta_deg * (np.maximum(sector, 1) - 1))
     vectors[moving, 0] = 1.8 * r * np.cos(ang[moving])
     vectors[moving, 1] = 1.8 * r * np.sin(ang[moving])
     palette = np.array([actuator_color(j + 1) for j in range(shape.actuators)], dtype=np.uint8)
     colors[moving] = palette[(sector[moving] - 1) % shape.actuators]
-    sign = np.where(direction == DIR_CW, -1.0, 1.0)
+    sign = np.where(direction == Direction.CW, -1.0, 1.0)
     origins[turning, 0] = r
     vectors[turning, 1] = 1.2 * r * sign[turning]
     colors[turning] = np.where(
-        (direction[turning] == DIR_CW)[:, None], np.array(CW_COLOR), np.array(CCW_COLOR)
+        (direction[turning] == Direction.CW)[:, None], np.array(CW_COLOR), np.array(CCW_COLOR)
     )
     return origins, vectors, colors
 
 
 def signed_theta(theta_deg: FloatArray, direction: npt.NDArray[np.int8]) -> FloatArray:
     """θ with its direction as sign: + counterclockwise, − clockwise (°)."""
-    return np.where(direction == DIR_CW, -theta_deg, theta_deg)
+    return np.where(direction == Direction.CW, -theta_deg, theta_deg)
 
 
 def z_quaternions(alpha_deg: FloatArray) -> npt.NDArray[np.float32]:
@@ -268,11 +270,6 @@ class PolylineDistance:
             seg = np.concatenate([self._members[j] for j in groups])
             out[rows] = self._to_segments(p[rows], np.broadcast_to(seg, (len(rows), len(seg))))
         return out
-
-
-def ccw_name(direction: int) -> str:
-    """'ccw', 'cw' or '' for a direction code."""
-    return {DIR_CW: "cw", DIR_CCW: "ccw"}.get(direction, "")
 
 
 def thin(n: int, limit: int) -> npt.NDArray[np.intp]:
