@@ -49,7 +49,7 @@ import numpy as np
 import psutil
 import rerun as rr
 
-from piezoviz.board.physics import step_durations_s
+from piezoviz.pace import step_durations_s
 from piezoviz.viz import Recorder, scene
 from piezoviz.viz.columns import any_columns, levels, step_texts
 from piezoviz.viz.monitor import Monitor

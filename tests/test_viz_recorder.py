@@ -183,8 +183,8 @@ def test_a_recorded_plans_bench_time_is_the_boards_own_time_model() -> None:
     """One time model: the recorder's bench time of a plan is what a default board takes
     for each step (its physics), summed."""
     from piezoviz.board import BoardConfig
-    from piezoviz.board.physics import step_duration_s
     from piezoviz.flow import plan_steps
+    from piezoviz.pace import step_duration_s
     from piezoviz.viz import Recorder
     from planner import ExplicitCurve, plan
 

@@ -27,7 +27,6 @@ from piezoviz.board.physics import (
     motion,
     sector_drive,
     sector_voltages,
-    step_duration_s,
     step_problem,
     wrap_deg,
 )
@@ -41,6 +40,7 @@ from piezoviz.board.state import (
     StateLock,
     read_state,
 )
+from piezoviz.pace import step_duration_s
 from transports.protocol import NO_RUN, RejectCode
 
 #: Why a board refuses something (``Reject.code``).

@@ -6,7 +6,8 @@ import math
 from dataclasses import dataclass
 from typing import Final
 
-from piezoviz.board.physics import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S, NoiseModel
+from piezoviz.board.physics import NoiseModel
+from piezoviz.pace import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S
 
 __all__ = ["DEFAULT_LEASE_S", "BoardConfig"]
 

@@ -1,4 +1,4 @@
-"""The simulated robot: what a step drives, how the pose follows, how long a step takes.
+"""The simulated robot: what a step drives and how the pose follows.
 
 The robot (Bansevicius, Drukteiniene and Kulvietis, 2009): a ring of
 ``c`` sectors, actuator ``j``'s axis at γ_j = α + β·(j − 1), β = 360°/c.
@@ -20,7 +20,7 @@ the move's direction (rad) each off by a Gaussian error of σ = ``noise``, which
 has no largest value.
 
 :func:`step_problem` is the one validator of a step; the board executes only
-steps it passes.  Time model: a rotate takes θ/ω, a move Δs/v (°/s, mm/s).
+steps it passes.  How long a step takes is the bench's time model (:mod:`piezoviz.pace`).
 """
 
 from __future__ import annotations
@@ -29,14 +29,10 @@ import math
 import random
 from collections.abc import Callable, Iterable
 from enum import StrEnum
-from typing import TYPE_CHECKING, Final, NamedTuple
+from typing import Final, NamedTuple
 
 from transports.messages import Step
 from transports.protocol import Direction, RejectCode, StepKind
-
-if TYPE_CHECKING:
-    import numpy as np
-    import numpy.typing as npt
 
 __all__ = [
     "MAX_DS_MM",
@@ -47,7 +43,6 @@ __all__ = [
     "motion",
     "sector_drive",
     "sector_voltages",
-    "step_duration_s",
     "step_problem",
     "wrap_deg",
 ]
@@ -132,37 +127,6 @@ def step_problem(step: Step, actuators: int) -> tuple[RejectCode, str] | None:
             f"step {seq}: a rotate needs cw or ccw, got {step.direction}",
         )
     return RejectCode.BAD_VALUE, f"step {seq}: θ {step.theta_deg} not in 0..360°"
-
-
-def step_duration_s(step: Step, angular_speed_dps: float, linear_speed_mm_s: float) -> float:
-    """How long ``step`` takes on the bench (s): θ/ω for a rotate, Δs/v for a move, 0 else."""
-    if step.kind == _ROTATE:
-        return step.theta_deg / angular_speed_dps
-    if step.kind == _MOVE:
-        return step.ds / linear_speed_mm_s
-    return 0.0
-
-
-#: The virtual board's speeds unless it is told others (:class:`BoardConfig`'s defaults),
-#: and the bench time of a plan recorded without a board.
-ANGULAR_SPEED_DPS: Final = 90.0
-LINEAR_SPEED_MM_S: Final = 10.0
-
-
-def step_durations_s(
-    kind: npt.NDArray[np.int8],
-    theta_deg: npt.NDArray[np.float64],
-    ds: npt.NDArray[np.float64],
-    angular_speed_dps: float = ANGULAR_SPEED_DPS,
-    linear_speed_mm_s: float = LINEAR_SPEED_MM_S,
-) -> npt.NDArray[np.float64]:
-    """:func:`step_duration_s` of many steps at once (a plan's columns): the one time model
-    of the bench, the board's."""
-    import numpy as np
-
-    return np.where(kind == _MOVE, ds / linear_speed_mm_s, 0.0) + np.where(
-        kind == _ROTATE, theta_deg / angular_speed_dps, 0.0
-    )
 
 
 def sector_drive(

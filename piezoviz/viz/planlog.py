@@ -20,7 +20,7 @@ import numpy.typing as npt
 import rerun as rr
 
 from piezoviz import __version__
-from piezoviz.board.physics import step_durations_s
+from piezoviz.pace import step_durations_s
 from piezoviz.viz import scene
 from piezoviz.viz import static as static_scene
 from piezoviz.viz.columns import any_columns, levels, seq_time, step_texts

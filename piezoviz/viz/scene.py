@@ -15,7 +15,7 @@ from typing import Final
 import numpy as np
 import numpy.typing as npt
 
-from piezoviz.board.physics import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S
+from piezoviz.pace import ANGULAR_SPEED_DPS, LINEAR_SPEED_MM_S
 from planner.events import Direction, StepKind
 
 FloatArray = npt.NDArray[np.float64]
@@ -82,8 +82,7 @@ DRAW_ROBOT: Final = 40.0
 #: One colour per actuator (cycled past three).
 ACTUATOR_COLORS: Final = ((230, 60, 60), (60, 160, 255), (250, 190, 40), (170, 90, 230))
 
-#: Nominal speeds (the virtual board's defaults, from its physics): a move at 10 units/s,
-#: a turn at 90 °/s.
+#: The pace that dates a plan's steps where the run's is not known (:mod:`piezoviz.pace`).
 NOMINAL_SPEED: Final = LINEAR_SPEED_MM_S
 NOMINAL_TURN_RATE: Final = ANGULAR_SPEED_DPS
 
