@@ -152,7 +152,7 @@ def child(kind: str, curve: str, ds: float, x_end: float) -> dict[str, float]:
 
 
 def sizes(quick: bool) -> list[tuple[str, float, float]]:
-    """(curve, Δs, x_end) for about 10⁴ .. 10⁷ events, and the extremes asked for."""
+    """(curve, Δs, x_end) for about 10⁴ .. 10⁷ events, and the issue's extremes."""
     rows = []
     for events in (1e4, 1e5, 1e6) if quick else (1e4, 1e5, 1e6, 1e7):
         rows.append(("parabola", 2 * PARABOLA_LENGTH / events, 2.0))
@@ -224,7 +224,7 @@ def old_csv(p: object, out: io.StringIO) -> None:
 
 
 def writers_table() -> None:
-    from piezoviz.commands.plan import write_csv, write_jsonl, write_table
+    from piezoviz.plantext import write_csv, write_jsonl, write_table
     from planner import ExplicitCurve, plan_blocks
 
     curve = ExplicitCurve("x**2", -2, 2)

@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from piezoviz.commands.plan import summary, write_csv, write_jsonl, write_table
+from piezoviz.plantext import summary, write_csv, write_jsonl, write_table
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, plan, plan_blocks
 from planner.events import FIELDS
 
@@ -145,7 +145,7 @@ def test_a_turn_row_names_every_actuator_in_a_bounded_cell(actuators: int) -> No
     ],
 )
 def test_table_columns_hold_the_later_blocks_of_a_growing_curve(curve: ExplicitCurve) -> None:
-    from piezoviz.commands.plan import extent
+    from piezoviz.plantext import extent
 
     whole = plan(curve, ds=0.5)
     out = io.StringIO()
