@@ -436,18 +436,18 @@ def test_run_save_records_the_planners_resends(
 
     import piezoviz.commands.run as run_command
     from piezoviz.cli import main
+    from piezoviz.wiring import internal_pair as real_pair
     from transports.base import Transport
     from transports.messages import Message, Steps
 
-    real_pair = run_command.internal_pair
     batches = iter(range(1_000_000))
 
     def third_batch(_: int, msg: Message) -> bool:
         return isinstance(msg, Steps) and bool(msg.steps) and next(batches) == 2
 
     @contextmanager
-    def lossy_pair(args: Any) -> Iterator[tuple[Transport, Transport]]:
-        with real_pair(args) as (planner, board):
+    def lossy_pair(*args: Any) -> Iterator[tuple[Transport, Transport]]:
+        with real_pair(*args) as (planner, board):
             yield Dropping(planner, third_batch), board
 
     monkeypatch.setattr(run_command, "internal_pair", lossy_pair)

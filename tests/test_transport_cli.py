@@ -14,6 +14,7 @@ import re
 import subprocess
 import sys
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -99,13 +100,24 @@ def test_a_bad_endpoint_fails_a_real_process_with_one_line(command: str, tmp_pat
 
 # -- the default rendezvous ----------------------------------------------------------
 def _endpoints(*argv: str) -> argparse.Namespace:
-    from piezoviz.options.transport import add_transport_arguments, transport_options
+    """The zenoh endpoints the options resolve to (``zenoh_listen``, ``zenoh_connect``), and
+    the wire settings (``wire``)."""
+    from piezoviz.options.transport import add_transport_arguments, wire_from_args
+    from piezoviz.wiring import ZenohWire
 
     parser = argparse.ArgumentParser()
     add_transport_arguments(parser)
-    args = parser.parse_args(list(argv))
-    transport_options(args)
-    return args
+    wire = wire_from_args(parser.parse_args(list(argv)))
+    assert isinstance(wire.resolved, ZenohWire)
+    listen, connect = list(wire.resolved.listen), list(wire.resolved.connect)
+    return argparse.Namespace(zenoh_listen=listen, zenoh_connect=connect, wire=wire)
+
+
+def transport_options(endpoints: argparse.Namespace) -> dict[str, Any]:
+    """The keyword arguments the zenoh backend is opened with."""
+    from piezoviz.wiring import backend_options
+
+    return backend_options(endpoints.wire.resolved)[1]
 
 
 def test_with_no_endpoint_a_peer_meets_the_others_at_the_rendezvous(
@@ -134,8 +146,6 @@ def test_an_endpoint_given_replaces_the_rendezvous(tmp_path: Path) -> None:
     assert (args.zenoh_listen, args.zenoh_connect) == (["tcp/127.0.0.1:9001"], [])
     config = tmp_path / "z.json5"
     config.write_text("{ mode: 'peer' }")
-    from piezoviz.options.transport import transport_options
-
     options = transport_options(_endpoints("--zenoh-config", str(config)))
     assert (options["listen"], options["connect"]) == ((), ())  # the file says
 
@@ -143,8 +153,6 @@ def test_an_endpoint_given_replaces_the_rendezvous(tmp_path: Path) -> None:
 def test_the_endpoints_are_resolved_once() -> None:
     args = _endpoints()
     first = list(args.zenoh_listen)
-    from piezoviz.options.transport import transport_options
-
     assert list(transport_options(args)["listen"]) == first
 
 

@@ -19,13 +19,12 @@ from rerun.chunk import RrdReader
 from viz_helpers import ENV, PIEZOVIZ, column, monitored_router, piezoviz, read_columns
 
 from piezoviz.errors import UsageError
-from piezoviz.options.sinks import recording_from_args
 from piezoviz.ports import free_port, wait_for_port
 from piezoviz.streaming import stream_plan
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
-from planner.events import KIND_MOVE, KIND_ROTATE
+from planner.events import StepKind
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +70,7 @@ def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -
 def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd: Path) -> None:
     cols = read_columns(demo_rrd)
     for name, plan in (("table1", table1_plan()), ("fig5", fig5_plan())):
-        rot, mv = plan.kind == KIND_ROTATE, plan.kind == KIND_MOVE
+        rot, mv = plan.kind == StepKind.ROTATE, plan.kind == StepKind.MOVE
         theta = column(cols, f"/demo/{name}/metrics/theta_deg", "Scalars:scalars")
         assert np.array_equal(theta, signed_theta(plan.theta_deg, plan.direction)[rot])
         eps = column(cols, f"/demo/{name}/metrics/error", "Scalars:scalars")
@@ -196,19 +195,21 @@ def _run_parser() -> argparse.ArgumentParser:
 def test_a_run_wrapped_in_run_recording_is_recorded(tmp_path: Path) -> None:
     """What `piezoviz run --save FILE.rrd` does once the command wraps its run (viz.runlog)."""
     from piezoviz.board import VirtualBoard
-    from piezoviz.commands.board import board_config_from_args
-    from piezoviz.commands.run import internal_pair
-    from piezoviz.options.curve import plan_from_args
+    from piezoviz.commands.run import settings_from_args
+    from piezoviz.wiring import internal_pair
 
     path = tmp_path / "run.rrd"
-    args = _run_parser().parse_args(
-        ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--ds", "0.1", "--save", str(path)]
+    settings = settings_from_args(
+        _run_parser().parse_args(
+            ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--ds", "0.1", "--save", str(path)]
+        )
     )
-    plan = plan_from_args(args)
+    plan = settings.path.plan()
+    assert settings.board is not None
     with (
-        run_recording(recording_from_args(args), plan) as observer,
-        internal_pair(args) as (planner, board_wire),
-        VirtualBoard(board_wire, board_config_from_args(args, actuators=plan.actuators)),
+        run_recording(settings.recording, plan) as observer,
+        internal_pair(settings.wire.wire, settings.wire.bench) as (planner, board_wire),
+        VirtualBoard(board_wire, settings.board),
     ):
         assert observer is not None
         result = stream_plan(plan, planner, observer=observer)
@@ -244,23 +245,23 @@ def test_a_run_recorded_from_its_blocks_records_what_the_whole_plan_did(tmp_path
     whole): its plan/ series, step record and planned path are the whole plan's, and
     review reads the same θ, ε and counts."""
     from piezoviz.board import VirtualBoard
-    from piezoviz.commands.board import board_config_from_args
-    from piezoviz.commands.run import internal_pair
-    from piezoviz.options.curve import plan_blocks_from_args, plan_from_args
+    from piezoviz.commands.run import settings_from_args
     from piezoviz.plansource import PlanSource
+    from piezoviz.wiring import internal_pair
 
     argv = ["--curve", "sin(x)", "--x0", "0", "--x-end", "6", "--ds", "0.05"]
     recorded = {}
     for how in ("whole", "blocks"):
         path = tmp_path / f"{how}.rrd"
-        args = _run_parser().parse_args([*argv, "--save", str(path)])
-        whole = plan_from_args(args)
-        blocks = functools.partial(plan_blocks_from_args, args, 17)
+        settings = settings_from_args(_run_parser().parse_args([*argv, "--save", str(path)]))
+        whole = settings.path.plan()
+        blocks = functools.partial(settings.path.blocks, 17)
         plan = whole if how == "whole" else PlanSource.scan(blocks)
+        assert settings.board is not None
         with (
-            run_recording(recording_from_args(args), plan) as observer,
-            internal_pair(args) as (planner, board_wire),
-            VirtualBoard(board_wire, board_config_from_args(args, actuators=whole.actuators)),
+            run_recording(settings.recording, plan) as observer,
+            internal_pair(settings.wire.wire, settings.wire.bench) as (planner, board_wire),
+            VirtualBoard(board_wire, settings.board),
         ):
             assert observer is not None
             assert stream_plan(plan, planner, observer=observer).complete

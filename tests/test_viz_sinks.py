@@ -89,7 +89,10 @@ def test_the_spec_says_where_the_recording_goes(tmp_path: Path) -> None:
 
 def test_a_runs_recording_settings_come_typed_from_its_options(tmp_path: Path) -> None:
     from piezoviz.commands import run as run_command
-    from piezoviz.options.sinks import recording_from_args
+    from piezoviz.viz.runlog import RecordingSettings
+
+    def recording_from_args(args: argparse.Namespace) -> RecordingSettings:
+        return run_command.settings_from_args(args).recording
 
     parser = _Parser()
     run_command.add_arguments(parser)

@@ -30,27 +30,13 @@ from collections.abc import Callable
 from types import FrameType
 from typing import Final
 
-from piezoviz.board import (
-    DEFAULT_LEASE_S,
-    BoardConfig,
-    NoiseModel,
-    StateFileError,
-    StateLock,
-    VirtualBoard,
-    read_state,
-)
+from piezoviz.board import DEFAULT_LEASE_S, StateFileError, StateLock, VirtualBoard, read_state
 from piezoviz.errors import PiezovizError, UsageError
-from piezoviz.options.numbers import fraction, int_in, non_negative_float, positive_float
-from piezoviz.options.transport import (
-    add_transport_arguments,
-    describe_wire,
-    refuse_in_process,
-    transport_from_args,
-)
+from piezoviz.options.board import add_board_arguments, board_config_from_args
+from piezoviz.options.numbers import non_negative_float
+from piezoviz.options.transport import add_transport_arguments, wire_from_args
 from transports.base import BoardConflictError
 from transports.protocol import Role
-
-_actuators = int_in(1, 64)
 
 
 def _lease(text: str) -> float:
@@ -61,93 +47,6 @@ def _lease(text: str) -> float:
             f"a lease is 0 (off) or at least 0.5 s (planners renew it every 0.25 s), not {text!r}"
         )
     return value
-
-
-def add_board_arguments(
-    parser: argparse.ArgumentParser, *, title: str = "board", actuators: bool = True
-) -> None:
-    """The simulated board's options (shared with ``piezoviz run --board internal``,
-    which takes the number of actuators from the plan: ``actuators=False``)."""
-    group = parser.add_argument_group(title)
-    if actuators:
-        group.add_argument(
-            "--actuators", type=_actuators, default=3, metavar="C", help="sectors (default 3)"
-        )
-    speed = group.add_mutually_exclusive_group()
-    speed.add_argument(
-        "--speed",
-        nargs=2,
-        type=positive_float,
-        metavar=("DEG_PER_S", "MM_PER_S"),
-        help="execute in real time at this angular and linear speed",
-    )
-    speed.add_argument(
-        "--as-fast-as-possible",
-        action="store_true",
-        help="execute at once, bench time simulated at 90 °/s and 10 mm/s (the default)",
-    )
-    group.add_argument(
-        "--slip",
-        type=fraction,
-        default=0.0,
-        metavar="F",
-        help="share of every θ and Δs the robot loses (default 0)",
-    )
-    group.add_argument(
-        "--noise",
-        type=fraction,
-        default=0.0,
-        metavar="N",
-        help="error per step, below 1 (default 0): each move's direction off by at most N rad "
-        "and its length by at most N relative, uniform (turns only slip); with "
-        "--noise-model gaussian, the σ of a Gaussian error on θ, Δs and direction",
-    )
-    group.add_argument(
-        "--noise-model",
-        choices=tuple(NoiseModel),
-        default=NoiseModel.BOUNDED.value,
-        help="how --noise is drawn: bounded (the default: no move errs by more than N) or "
-        "gaussian (σ = N, no largest error)",
-    )
-    group.add_argument(
-        "--seed", type=int_in(what="an integer seed"), metavar="N", help="seed of slip/noise"
-    )
-    group.add_argument(
-        "--amplitude", type=positive_float, default=100.0, metavar="V", help="drive amplitude (V)"
-    )
-    group.add_argument(
-        "--frequency",
-        type=positive_float,
-        default=40_000.0,
-        metavar="HZ",
-        help="drive frequency (Hz, default 40000)",
-    )
-
-
-def board_config_from_args(
-    args: argparse.Namespace, *, actuators: int | None = None
-) -> BoardConfig:
-    """The :class:`~piezoviz.board.BoardConfig` that ``args`` describe."""
-    speed = args.speed
-    try:
-        return BoardConfig(
-            actuators=actuators if actuators is not None else args.actuators,
-            amplitude_v=args.amplitude,
-            frequency_hz=args.frequency,
-            as_fast_as_possible=speed is None,
-            **(
-                {}
-                if speed is None
-                else {"angular_speed_dps": speed[0], "linear_speed_mm_s": speed[1]}
-            ),
-            slip=args.slip,
-            noise=args.noise,
-            noise_model=NoiseModel(args.noise_model),
-            seed=args.seed,
-            lease_s=getattr(args, "lease", DEFAULT_LEASE_S),
-        )
-    except ValueError as exc:
-        raise UsageError(f"piezoviz: {exc}") from None
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -259,18 +158,19 @@ def _lock_state(path: str, *, reset: bool) -> StateLock:
 
 def run(args: argparse.Namespace) -> int:
     config = board_config_from_args(args)
+    wire = wire_from_args(args)
     if args.state_reset and args.state is None:
         raise UsageError("piezoviz board: --state-reset needs --state FILE")
     # A state file held by another board, or a bad one, is refused before the wire is
     # opened; the lock is held from here to the board's end.
     lock = None if args.state is None else _lock_state(args.state, reset=args.state_reset)
     try:
-        refuse_in_process(args, "piezoviz board", "a board alone in a process has no planner")
+        wire.refuse_in_process("piezoviz board", "a board alone in a process has no planner")
     except UsageError:
         if lock is not None:
             lock.close()
         raise
-    with transport_from_args(args, Role.BOARD) as transport:
+    with wire.open(Role.BOARD) as transport:
         try:
             board = VirtualBoard(
                 transport,
@@ -301,7 +201,7 @@ def run(args: argparse.Namespace) -> int:
         )
         watcher.start()
         try:
-            where = describe_wire(args, transport)
+            where = wire.describe(transport)
             print(f"board {transport.bench} ready on {transport.name}: {where}", flush=True)
             board.serve_forever()
             if board.fault is not None:

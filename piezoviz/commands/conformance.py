@@ -18,19 +18,31 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from typing import Any
+from typing import Any, Final
 
 from piezoviz.errors import UsageError
-from piezoviz.options.numbers import number
-from piezoviz.options.transport import (
-    add_transport_arguments,
-    describe_wire,
-    transport_from_args,
-    transport_options,
-)
+from piezoviz.options.numbers import Number, number
+from piezoviz.options.transport import WireSettings, add_transport_arguments, wire_from_args
 from piezoviz.signals import on_signals
+from piezoviz.wiring import ZenohWire
 from transports.base import Transport
-from transports.protocol import Role
+from transports.protocol import ANY_BENCH, Role
+
+#: (option, its type, the :class:`~piezoviz.conformance.Settings` field it sets, its
+#: metavar, what it is, its unit)
+_SETTINGS: Final[tuple[tuple[str, Number[int] | Number[float], str, str, str, str], ...]] = (
+    ("--actuators", number(int, 1, 15), "actuators", "C", "the board's actuators (sectors), c", ""),
+    ("--turn", number(float, 0.0, 90.0, open_low=True), "turn_deg", "DEG", "each turn", "°"),
+    ("--move", number(float, 0.0, 10.0, open_low=True), "move_mm", "MM", "each move", " mm"),
+    (
+        "--reply-timeout",
+        number(float, 0.0, 60.0, open_low=True),
+        "reply_s",
+        "S",
+        "longest wait for an answer of the board",
+        " s",
+    ),
+)
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -39,34 +51,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
     defaults = Settings()
     kit = parser.add_argument_group("conformance")
-    kit.add_argument(
-        "--actuators",
-        type=number(int, 1, 15, open_high=False),
-        default=defaults.actuators,
-        metavar="C",
-        help=f"the board's actuators (sectors), c (default {defaults.actuators})",
-    )
-    kit.add_argument(
-        "--turn",
-        type=number(float, 0.0, 90.0, open_low=True, open_high=False),
-        default=defaults.turn_deg,
-        metavar="DEG",
-        help=f"each turn (default {defaults.turn_deg:g}°)",
-    )
-    kit.add_argument(
-        "--move",
-        type=number(float, 0.0, 10.0, open_low=True, open_high=False),
-        default=defaults.move_mm,
-        metavar="MM",
-        help=f"each move (default {defaults.move_mm:g} mm)",
-    )
-    kit.add_argument(
-        "--reply-timeout",
-        type=number(float, 0.0, 60.0, open_low=True, open_high=False),
-        default=defaults.reply_s,
-        metavar="S",
-        help=f"longest wait for an answer of the board (default {defaults.reply_s:g} s)",
-    )
+    for option, kind, field, metavar, what, unit in _SETTINGS:
+        default = getattr(defaults, field)
+        kit.add_argument(
+            option,
+            type=kind,
+            default=default,
+            dest=field,
+            metavar=metavar,
+            help=f"{what} (default {default:g}{unit})",
+        )
     kit.add_argument(
         "--tolerance",
         nargs=2,
@@ -96,29 +90,29 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 @contextmanager
-def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
-    """The planner endpoint of ``args``, and what puts garbage on its wire."""
+def _planner(wire: WireSettings) -> Iterator[tuple[Transport, Any]]:
+    """The planner endpoint of ``wire``, and what puts garbage on it."""
     from piezoviz.conformance_garbage import can_garbage, zenoh_garbage
 
-    if args.transport == "can":
-        with transport_from_args(args, Role.PLANNER) as transport:
+    zenoh_wire = wire.resolved
+    if not isinstance(zenoh_wire, ZenohWire):
+        with wire.open(Role.PLANNER) as transport:
             yield transport, can_garbage(transport)
         return
     # zenoh: our own session, shared with the transport, carries the garbage
     from transports.zenoh import LINGER, ZenohTransport, build_config, open_session
 
-    options = transport_options(args)
     session = open_session(
         build_config(
-            options["config_file"],
-            listen=options["listen"],
-            connect=options["connect"],
-            mode=options["mode"],
+            zenoh_wire.config_file,
+            listen=zenoh_wire.listen,
+            connect=zenoh_wire.connect,
+            mode=zenoh_wire.mode,
         )
     )
     try:
-        with ZenohTransport(args.bench, Role.PLANNER, session=session) as transport:
-            yield transport, zenoh_garbage(session, args.bench)
+        with ZenohTransport(wire.bench, Role.PLANNER, session=session) as transport:
+            yield transport, zenoh_garbage(session, wire.bench)
     finally:
         # closing drops what is still queued: the last release (or a Stop, after Ctrl-C)
         time.sleep(LINGER)
@@ -150,24 +144,22 @@ def run(args: argparse.Namespace) -> int:
             "piezoviz conformance: the loopback transport has no board to check: "
             "use --transport zenoh or can"
         )
-    if args.bench == "*":
+    wire = wire_from_args(args)
+    if wire.bench == ANY_BENCH:
         raise UsageError("piezoviz conformance: --bench names one bench, not '*'")
     settings = Settings(
-        actuators=args.actuators,
-        turn_deg=args.turn,
-        move_mm=args.move,
-        reply_s=args.reply_timeout,
+        **{field: getattr(args, field) for _, _, field, *_ in _SETTINGS},
         tolerance_mm=args.tolerance[0],
         tolerance_deg=args.tolerance[1],
         heartbeat_lost_s=args.max_silence,
     )
     checks = len(set(args.only)) if args.only else len(CHECKS)
-    print(describe_motion(settings, args.bench, checks), flush=True)
+    print(describe_motion(settings, wire.bench, checks), flush=True)
     # SIGTERM as Ctrl-C: the check in progress stops the board, the command exits 130.
-    with on_signals(), _planner(args) as (transport, garbage):
-        print(f"over {args.transport}: {describe_wire(args, transport)}", flush=True)
-        if args.transport == "zenoh":  # a silent CAN board may still be there
-            _wait_for_a_board(transport, args.bench, settings.reply_s)
+    with on_signals(), _planner(wire) as (transport, garbage):
+        print(f"over {wire.transport}: {wire.describe(transport)}", flush=True)
+        if isinstance(wire.wire, ZenohWire):  # a silent CAN board may still be there
+            _wait_for_a_board(transport, wire.bench, settings.reply_s)
         outcomes = run_checks(
             transport,
             settings,
@@ -179,6 +171,6 @@ def run(args: argparse.Namespace) -> int:
     summary = f"{len(outcomes) - len(failed)}/{len(outcomes)} checks passed"
     print(summary + (f"; failed: {', '.join(failed)}" if failed else ""), flush=True)
     if failed:
-        print(f"piezoviz conformance: the board on bench {args.bench} failed "
+        print(f"piezoviz conformance: the board on bench {wire.bench} failed "
               f"{', '.join(failed)}", file=sys.stderr)  # fmt: skip
     return 1 if failed else 0

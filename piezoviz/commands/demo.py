@@ -71,14 +71,16 @@ def run(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from piezoviz.board import BoardConfig, VirtualBoard
-    from piezoviz.commands.run import internal_pair
     from piezoviz.options.sinks import sink_from_args
+    from piezoviz.options.transport import wire_from_args
     from piezoviz.streaming import stream_plan
     from piezoviz.viz import Recorder, default_blueprint
     from piezoviz.viz.sinks import open_sink
+    from piezoviz.wiring import internal_pair
     from planner import ExplicitCurve, plan
     from transports.messages import Ack, Message
 
+    wire = wire_from_args(args)
     spec = sink_from_args(args, default_save=DEFAULT_FILE)
     chosen = [s for s in SCENARIOS if not args.scenario or s.name in args.scenario]
     curves = [ExplicitCurve(s.expression, x0=s.x0, x_end=s.x_end) for s in chosen]
@@ -110,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
                 steps,
                 curve=curve,
                 prefix=prefix,
-                transport=args.transport,
+                transport=wire.transport,
                 speed=config.linear_speed_mm_s,
                 turn_rate=config.angular_speed_dps,
             )
@@ -127,7 +129,10 @@ def run(args: argparse.Namespace) -> int:
             with recorder:
                 recorder.note(f"scenario {scenario.title}: {len(steps)} events")
                 recorder.start_live(steps)
-                with internal_pair(args) as (planner, board_wire), VirtualBoard(board_wire, config):
+                with (
+                    internal_pair(wire.wire, wire.bench) as (planner, board_wire),
+                    VirtualBoard(board_wire, config),
+                ):
                     recorder.note("board online")
                     result = stream_plan(steps, planner, observer=observe, on_note=recorder.note)
                     if result.resent:

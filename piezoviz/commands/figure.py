@@ -93,18 +93,19 @@ def run(args: argparse.Namespace) -> int:
         check_output(out)
     dpi = int(args.dpi or DEFAULT_DPI)
     if args.recording is None:
-        from piezoviz.options.curve import curve_from_args, plan_from_args
+        from piezoviz.options.curve import path_from_args
 
+        path = path_from_args(args)
         size = args.size or DEFAULT_SIZE_IN
         check_raster(args.output, size, dpi)
-        plan = plan_from_args(args)
+        plan = path.plan()
+        robot = path.robot
         title = args.title or (
-            f"{_describe(plan)}: α = {args.alpha:g}°, Δs = {args.ds:g}, c = {args.actuators}"
+            f"{_describe(plan)}: α = {robot['alpha_deg']:g}°, Δs = {robot['ds']:g}, "
+            f"c = {robot['actuators']}"
         )
         save(
-            plan_figure(
-                plan, curve_from_args(args), ring=args.ring, title=title, size_in=size, dpi=dpi
-            ),
+            plan_figure(plan, path.curve, ring=args.ring, title=title, size_in=size, dpi=dpi),
             args.output,
         )
         print(

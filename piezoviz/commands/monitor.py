@@ -18,9 +18,9 @@ In a viewer the robot is drawn where the board says it is (acks and telemetry), 
 the step it has executed; what is sent but not executed yet is the path ahead, and
 the plan's series as far as heard are under ``plan/`` on the ``plan_step`` timeline.
 
-Recording only to a file it batches every 0.25 s (a viewer: every 10 ms): rerun's
-file sink keeps an index entry per chunk it writes, so fewer, larger chunks keep a
-long recording's memory flat.
+Recording only to a file it logs fewer, larger batches than for a viewer (one each
+flush, sooner when many steps wait): rerun's file sink keeps an index entry per chunk
+it writes, so fewer, larger chunks keep a long recording's memory flat.
 """
 
 from __future__ import annotations
@@ -28,8 +28,12 @@ from __future__ import annotations
 import argparse
 import sys
 from contextlib import ExitStack
+from typing import TYPE_CHECKING
 
 from piezoviz.signals import on_signals
+
+if TYPE_CHECKING:
+    from piezoviz.viz.monitor import Monitor
 from transports.protocol import Role
 
 
@@ -56,19 +60,30 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
 
 
+def _print_summary(monitor: Monitor) -> None:
+    print(
+        f"heard {monitor.messages} messages from {len(monitor.benches)} bench(es): "
+        f"{', '.join(sorted(monitor.benches)) or 'none'}",
+        flush=True,
+    )
+    for line in monitor.summary():
+        print(f"  {line}", flush=True)
+
+
 def run(args: argparse.Namespace) -> int:
     from piezoviz.viz.sinks import return_freed_memory_at_once
 
     return_freed_memory_at_once()  # before rerun is imported
     from piezoviz.errors import UsageError
     from piezoviz.options.sinks import sink_from_args
-    from piezoviz.options.transport import describe_wire, refuse_in_process, transport_from_args
+    from piezoviz.options.transport import wire_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.monitor import Monitor
     from piezoviz.viz.recorder import live_interval
     from piezoviz.viz.sinks import open_sink
 
-    refuse_in_process(args, "piezoviz monitor", "no board or planner is in the monitor's")
+    wire = wire_from_args(args)
+    wire.refuse_in_process("piezoviz monitor", "no board or planner is in the monitor's")
     spec = sink_from_args(args)
     if not spec:
         raise UsageError("piezoviz monitor: say where to record: --save FILE.rrd (or another sink)")
@@ -83,11 +98,11 @@ def run(args: argparse.Namespace) -> int:
     signals = ExitStack()
     signals.enter_context(on_signals(stop))  # SIGTERM: end the recording as Ctrl-C does
     try:
-        name = f"piezoviz monitor {args.bench}"
+        name = f"piezoviz monitor {wire.bench}"
         sink = open_sink(spec, recording_name=name, blueprint=default_blueprint([]))
         linger = False
         try:
-            with transport_from_args(args, Role.MONITOR) as transport:
+            with wire.open(Role.MONITOR) as transport:
                 if sink.server is not None:
                     print(f"web viewer: {sink.server.url}", flush=True)
                 monitor = Monitor(
@@ -98,9 +113,9 @@ def run(args: argparse.Namespace) -> int:
                     interval=live_interval(spec.viewer, monitor=True),
                     on_warning=warn,
                 )
-                where = describe_wire(args, transport)
+                where = wire.describe(transport)
                 print(
-                    f"monitoring bench {args.bench!r} on {args.transport} ({where}); "
+                    f"monitoring bench {wire.bench!r} on {wire.transport} ({where}); "
                     "Ctrl-C to stop",
                     flush=True,
                 )
@@ -110,13 +125,7 @@ def run(args: argparse.Namespace) -> int:
                     pass
                 finally:
                     monitor.close()
-                print(
-                    f"heard {monitor.messages} messages from {len(monitor.benches)} bench(es): "
-                    f"{', '.join(sorted(monitor.benches)) or 'none'}",
-                    flush=True,
-                )
-                for line in monitor.summary():
-                    print(f"  {line}", flush=True)
+                _print_summary(monitor)
             # Ctrl-C (or --duration): a web viewer keeps serving until the next Ctrl-C;
             # SIGTERM means stop, serving included.
             linger = not stopping[0]

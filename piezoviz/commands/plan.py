@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from piezoviz.options.curve import add_curve_arguments, curve_from_args, plan_blocks_from_args
+from piezoviz.options.curve import add_curve_arguments, path_from_args
 from piezoviz.plantext import extent, write_csv, write_jsonl, write_table
 
 
@@ -29,13 +29,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    curve = curve_from_args(args)
-    blocks = plan_blocks_from_args(args, curve=curve)
+    path = path_from_args(args)
+    blocks = path.blocks()
     out = sys.stdout
     if args.format == "jsonl":
         write_jsonl(blocks, out)
     elif args.format == "csv":
         write_csv(blocks, out)
     else:
-        write_table(blocks, out, extent=extent(curve), max_events=2 * args.max_steps + 2)
+        max_events = 2 * path.robot["max_steps"] + 2
+        write_table(blocks, out, extent=extent(path.curve), max_events=max_events)
     return 0

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 from collections.abc import Generator, Sequence
+from dataclasses import dataclass
 from typing import Final, TypedDict
 
 from piezoviz.errors import UsageError
@@ -221,10 +222,32 @@ class RobotOptions(TypedDict):
     max_steps: int
 
 
-def robot_from_args(args: argparse.Namespace) -> RobotOptions:
-    """The robot options of ``args`` as the planners' keyword arguments (not --max-error,
-    which only the open-loop plan takes)."""
-    return RobotOptions(
+@dataclass(frozen=True, slots=True)
+class PathSettings:
+    """The path and the robot the options describe: what a plan (or a closed loop) follows.
+
+    ``robot`` holds the keywords every planner takes; ``max_error`` only the open-loop
+    plan's (None: steps of Δs).
+    """
+
+    curve: Curve
+    robot: RobotOptions
+    max_error: float | None = None
+
+    def blocks(self, block: int | None = None) -> Generator[Plan, None, None]:
+        """The open-loop plan, streamed in blocks of ``block`` events (see
+        :func:`planner.plan_blocks`: the inputs are checked before this returns)."""
+        options = {} if block is None else {"block": block}
+        return plan_blocks(self.curve, **self.robot, max_error=self.max_error, **options)
+
+    def plan(self) -> Plan:
+        """The open-loop plan, whole (raises :class:`~planner.PlanError`)."""
+        return Plan.concat(list(self.blocks()))
+
+
+def path_from_args(args: argparse.Namespace) -> PathSettings:
+    """The path, robot and ``--max-error`` the options describe."""
+    robot = RobotOptions(
         alpha_deg=args.alpha,
         ds=args.ds,
         actuators=args.actuators,
@@ -233,26 +256,4 @@ def robot_from_args(args: argparse.Namespace) -> RobotOptions:
         angle_tol_deg=args.angle_tol,
         max_steps=args.max_steps,
     )
-
-
-def plan_from_args(args: argparse.Namespace) -> Plan:
-    """Plan what the options describe, whole (raises :class:`~planner.PlanError`)."""
-    return Plan.concat(list(plan_blocks_from_args(args)))
-
-
-def plan_blocks_from_args(
-    args: argparse.Namespace, block: int | None = None, *, curve: Curve | None = None
-) -> Generator[Plan, None, None]:
-    """The plan the options describe, streamed in blocks of ``block`` events.
-
-    ``curve``: the options' curve if already made (:func:`curve_from_args`).
-    The inputs are checked before this returns (:class:`~planner.PlanError`);
-    see :func:`planner.plan_blocks`.
-    """
-    options = {} if block is None else {"block": block}
-    return plan_blocks(
-        curve_from_args(args) if curve is None else curve,
-        **robot_from_args(args),
-        max_error=args.max_error,
-        **options,
-    )
+    return PathSettings(curve_from_args(args), robot, args.max_error)

@@ -15,15 +15,11 @@ from __future__ import annotations
 import argparse
 import socket
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from piezoviz.errors import UsageError
 from piezoviz.options.numbers import port
 from piezoviz.ports import LOOPBACK
 from piezoviz.viz.sinks import DEFAULT_CONNECT, SinkSpec, check_display
-
-if TYPE_CHECKING:
-    from piezoviz.viz.runlog import RecordingSettings
 
 
 def _rrd_path(text: str) -> Path:
@@ -115,19 +111,3 @@ def _check_free(flag: str, number: int) -> None:
                 f"piezoviz: {flag} {number}: {LOOPBACK}:{number} is taken "
                 f"({exc.strerror or exc}): give another port, or 0 for a free one"
             ) from None
-
-
-def recording_from_args(args: argparse.Namespace) -> RecordingSettings:
-    """What a run's recording needs, from the run's options: the sinks, the curve, the
-    transport's kind and the board's pace (``--speed DEG_PER_S MM_PER_S``, if given)."""
-    from piezoviz.options.curve import curve_from_args
-    from piezoviz.viz.runlog import RecordingSettings
-
-    pace = getattr(args, "speed", None)
-    paced = {"turn_rate": float(pace[0]), "speed": float(pace[1])} if pace else {}
-    return RecordingSettings(
-        sinks=sink_from_args(args),
-        curve=curve_from_args(args),
-        transport=str(getattr(args, "transport", "unknown")),
-        **paced,
-    )

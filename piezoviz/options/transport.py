@@ -22,13 +22,14 @@ import argparse
 import dataclasses
 import os
 import re
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Final
+from typing import Final
 
 from piezoviz.errors import UsageError
 from piezoviz.options.numbers import int_in, number, seconds
 from piezoviz.ports import free_port
-from piezoviz.wiring import CanWire, LoopbackWire, Wire, ZenohWire, backend_options
+from piezoviz.wiring import CanWire, LoopbackWire, Wire, ZenohWire, backend_options, open_wire
 from transports.base import BACKENDS, RoleLike, Transport
 from transports.protocol import bench_name_problem
 
@@ -158,7 +159,7 @@ def add_zenoh_arguments(parser: argparse.ArgumentParser, *, router: bool = False
             type=_endpoint,
             help=f"{verb} ENDPOINT, repeatable (default: {default})",
         )
-        # the spelling of earlier versions, kept for scripts that use it
+        # a second spelling, for a command whose other group owns --listen/--connect
         group.add_argument(
             f"--zenoh-{name}",
             dest=f"zenoh_{name}",
@@ -236,27 +237,73 @@ def zenoh_config_file(args: argparse.Namespace) -> Path | None:
     return path
 
 
-def wire_from_args(args: argparse.Namespace) -> Wire:
-    """The wire the transport options describe (typed: see :mod:`piezoviz.wiring`);
-    options of another transport are refused (:func:`check_transport_options`)."""
-    check_transport_options(args)
-    if args.transport == "zenoh":
-        return ZenohWire(
-            tuple(args.zenoh_listen or ()),
-            tuple(args.zenoh_connect or ()),
-            args.zenoh_mode,
-            zenoh_config_file(args),
-        )
-    if args.transport == "can":
-        return CanWire(
-            args.can_interface,
-            args.can_channel,
-            args.can_bitrate,
-            args.can_log,
-            args.can_node,
-            getattr(args, "can_send_timeout", None),
-        )
-    return LoopbackWire()
+@dataclass(frozen=True, slots=True)
+class WireSettings:
+    """The bench and the wire the transport options describe, converted once.
+
+    ``wire`` is the wire as the options give it (what a pair of endpoints in this
+    process is built from: :func:`piezoviz.wiring.internal_pair`); ``resolved`` the
+    same with the defaults an endpoint alone takes (a zenoh peer told no endpoint
+    meets the others at the :func:`rendezvous`, ``rendezvous``, and listens on a
+    loopback port of its own, chosen here so that its ready line can name it).
+    """
+
+    bench: str
+    wire: Wire
+    resolved: Wire
+    rendezvous: str | None = None
+
+    @property
+    def transport(self) -> str:
+        """The transport's registry name (``zenoh``, ``can``, ``loopback``)."""
+        return backend_options(self.wire)[0]
+
+    def open(self, role: RoleLike, bench: str | None = None) -> Transport:
+        """One endpoint of the resolved wire, as ``role`` on ``bench`` (default: ``--bench``)."""
+        return open_wire(self.resolved, bench or self.bench, role)
+
+    def refuse_in_process(self, command: str, why: str) -> None:
+        """Refuse ``--transport loopback`` where nothing else can be in this process
+        (``why``)."""
+        if isinstance(self.wire, LoopbackWire):
+            _refuse_loopback(command, why)
+
+    def describe(self, transport: Transport) -> str:
+        """Where ``transport`` (opened by :meth:`open`) listens and connects, for a ready
+        line: ``peer, listening on tcp/127.0.0.1:7447 (the rendezvous, unless taken) and
+        tcp/127.0.0.1:40123, connecting to tcp/127.0.0.1:7447 (the rendezvous)``."""
+        wire = self.resolved
+        if isinstance(wire, ZenohWire):
+            import json
+
+            from transports.zenoh import build_config
+
+            config = build_config(
+                wire.config_file, listen=wire.listen, connect=wire.connect, mode=wire.mode
+            )
+
+            def shown(endpoints: str, note: str) -> str:
+                names = [e.split("#")[0] for e in json.loads(endpoints) or ()]
+                names = [f"{e} ({note})" if e == self.rendezvous else e for e in names]
+                return " and ".join(names) or "nothing"
+
+            parts = [json.loads(config.get_json("mode"))]
+            if wire.config_file is not None:
+                parts.append(f"config {wire.config_file}")
+            if parts[0] != "client":
+                listen = shown(config.get_json("listen/endpoints"), "the rendezvous, unless taken")
+                parts.append(f"listening on {listen}")
+            parts.append(
+                f"connecting to {shown(config.get_json('connect/endpoints'), 'the rendezvous')}"
+            )
+            return ", ".join(parts)
+        if isinstance(wire, CanWire):
+            from transports.can import bus_config
+
+            bus = bus_config(wire.interface, wire.channel, wire.bitrate)
+            node = getattr(transport, "node", None)
+            return f"{bus['interface']} channel {bus['channel']}, node {node}"
+        return "in this process only"
 
 
 def rendezvous() -> str:
@@ -279,87 +326,55 @@ def rendezvous() -> str:
         raise UsageError(f"piezoviz: ${RENDEZVOUS_ENV}: {exc}") from None
 
 
-def _zenoh_endpoints(args: argparse.Namespace) -> tuple[list[str], list[str]]:
-    """``args``' listen and connect endpoints, the defaults resolved (once: kept in ``args``).
-
-    No endpoint and no config file: a peer meets the others at the :func:`rendezvous`;
-    a client connects to it.  A peer told only where to connect listens on a free
-    loopback port, chosen here so that the ready line can name it.
-    """
-    listen = list(args.zenoh_listen or ())
-    connect = list(args.zenoh_connect or ())
-    if zenoh_config_file(args) is None and not getattr(args, "zenoh_resolved", False):
-        peer = getattr(args, "zenoh_mode", "peer") == "peer"
-        if not listen and not connect:
-            meet = rendezvous()
-            connect = [meet]
-            if peer:  # the port may be taken (by the first peer): not an error
-                listen = [f"{meet}#exit_on_failure=false"]
-            args.zenoh_rendezvous = meet
-        if peer and not args.zenoh_listen:
-            listen.append(f"tcp/127.0.0.1:{free_port()}")
-        args.zenoh_listen, args.zenoh_connect, args.zenoh_resolved = listen, connect, True
-    return listen, connect
-
-
-def transport_options(args: argparse.Namespace) -> dict[str, Any]:
-    """The backend keyword arguments that ``args`` selects."""
-    wire = wire_from_args(args)
-    if isinstance(wire, ZenohWire):  # the defaults resolved: the rendezvous, a listener
-        listen, connect = _zenoh_endpoints(args)
-        wire = dataclasses.replace(wire, listen=tuple(listen), connect=tuple(connect))
-    return backend_options(wire)[1]
-
-
-def describe_wire(args: argparse.Namespace, transport: Transport) -> str:
-    """Where ``transport`` (opened from ``args``) listens and connects, for a ready line:
-    ``peer, listening on tcp/127.0.0.1:7447 (the rendezvous, unless taken) and
-    tcp/127.0.0.1:40123, connecting to tcp/127.0.0.1:7447 (the rendezvous)``."""
-    if args.transport == "zenoh":
-        import json
-
-        from transports.zenoh import build_config
-
-        options = transport_options(args)
-        config = build_config(
-            options["config_file"],
-            listen=options["listen"],
-            connect=options["connect"],
-            mode=options["mode"],
-        )
-        meet = getattr(args, "zenoh_rendezvous", None)
-
-        def shown(endpoints: str, note: str) -> str:
-            names = [e.split("#")[0] for e in json.loads(endpoints) or ()]
-            names = [f"{e} ({note})" if e == meet else e for e in names]
-            return " and ".join(names) or "nothing"
-
-        parts = [json.loads(config.get_json("mode"))]
-        if options["config_file"] is not None:
-            parts.append(f"config {options['config_file']}")
-        if parts[0] != "client":
-            listen = shown(config.get_json("listen/endpoints"), "the rendezvous, unless taken")
-            parts.append(f"listening on {listen}")
-        parts.append(
-            f"connecting to {shown(config.get_json('connect/endpoints'), 'the rendezvous')}"
-        )
-        return ", ".join(parts)
+def wire_from_args(args: argparse.Namespace) -> WireSettings:
+    """The bench and wire the transport options describe (typed: see
+    :mod:`piezoviz.wiring`), their defaults resolved; options of another transport are
+    refused (:func:`check_transport_options`)."""
+    check_transport_options(args)
     if args.transport == "can":
-        from transports.can import bus_config
-
-        bus = bus_config(args.can_interface, args.can_channel, args.can_bitrate)
-        node = getattr(transport, "node", None)
-        return f"{bus['interface']} channel {bus['channel']}, node {node}"
-    return "in this process only"
+        wire: Wire = CanWire(
+            args.can_interface,
+            args.can_channel,
+            args.can_bitrate,
+            args.can_log,
+            args.can_node,
+            getattr(args, "can_send_timeout", None),
+        )
+        return WireSettings(args.bench, wire, wire)
+    if args.transport != "zenoh":
+        return WireSettings(args.bench, LoopbackWire(), LoopbackWire())
+    given = ZenohWire(
+        tuple(args.zenoh_listen or ()),
+        tuple(args.zenoh_connect or ()),
+        args.zenoh_mode,
+        zenoh_config_file(args),
+    )
+    if given.config_file is not None:  # the file says
+        return WireSettings(args.bench, given, given)
+    listen, connect, meet = list(given.listen), list(given.connect), None
+    peer = given.mode == "peer"
+    if not listen and not connect:
+        meet = rendezvous()
+        connect = [meet]
+        if peer:  # the port may be taken (by the first peer): not an error
+            listen = [f"{meet}#exit_on_failure=false"]
+    if peer and not given.listen:
+        listen.append(f"tcp/127.0.0.1:{free_port()}")
+    resolved = dataclasses.replace(given, listen=tuple(listen), connect=tuple(connect))
+    return WireSettings(args.bench, given, resolved, meet)
 
 
 def refuse_in_process(args: argparse.Namespace, command: str, why: str) -> None:
-    """Refuse ``--transport loopback`` where nothing else can be in this process (``why``)."""
+    """:meth:`WireSettings.refuse_in_process` before the options are converted."""
     if args.transport == "loopback":
-        raise UsageError(
-            f"{command}: --transport loopback reaches only this process ({why}): "
-            "use --transport zenoh or can"
-        )
+        _refuse_loopback(command, why)
+
+
+def _refuse_loopback(command: str, why: str) -> None:
+    raise UsageError(
+        f"{command}: --transport loopback reaches only this process ({why}): "
+        "use --transport zenoh or can"
+    )
 
 
 #: option -> the Namespace attribute it sets, by the transport it belongs to
@@ -400,15 +415,9 @@ def check_transport_options(args: argparse.Namespace) -> None:
 def transport_from_args(
     args: argparse.Namespace, role: RoleLike, bench: str | None = None
 ) -> Transport:
-    """Open the transport that ``args`` describe, as ``role`` on ``bench`` (default ``--bench``).
+    """Open the transport that ``args`` describe, as ``role`` on ``bench`` (default
+    ``--bench``), for a command that needs nothing else of its wire.
 
     A bad bench name is a usage error; a wire that cannot open is a TransportError.
     """
-    from transports.base import EndpointError, backend_class
-
-    check_transport_options(args)
-    cls = backend_class(args.transport)
-    try:
-        return cls(bench or args.bench, role, **transport_options(args))
-    except EndpointError as exc:
-        raise UsageError(f"piezoviz: {exc}") from None
+    return wire_from_args(args).open(role, bench)

@@ -1,7 +1,7 @@
 """Logging for a run: one context around it that records it to the sinks asked for.
 
-The run command builds a :class:`RecordingSettings` (from its options, with
-:func:`piezoviz.options.sinks.recording_from_args`) and wraps its run::
+The run command builds a :class:`RecordingSettings` (from the settings it converted
+its options into) and wraps its run::
 
     with run_recording(settings, plan) as observer:
         result = stream_plan(plan, transport, observer=observer, ...)
