@@ -298,7 +298,8 @@ def raw_can_frames(n: int, *, interface: str, channel: str) -> float:
 @contextmanager
 def can_remote_server() -> Iterator[str]:
     """A python-can-remote server of a virtual bus on a free loopback port; its URL."""
-    from transports.can import remote_server
+    sys.path.insert(0, os.path.join(os.path.dirname(HERE), "..", "tests"))
+    from can_remote_helpers import remote_server
 
     with remote_server(free_port(), channel="bench") as url:
         yield url

@@ -35,10 +35,13 @@ import zenoh
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "tests"))  # the python-can-remote server of the tests
+
+from can_remote_helpers import remote_server  # noqa: E402
 
 from piezoviz.ports import free_port  # noqa: E402
 from transports.base import Transport  # noqa: E402
-from transports.can import CanTransport, remote_server  # noqa: E402
+from transports.can import CanTransport  # noqa: E402
 from transports.canframes import load_database  # noqa: E402
 from transports.messages import Ack, Step, Steps  # noqa: E402
 from transports.protocol import Direction, StepKind  # noqa: E402

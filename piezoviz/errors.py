@@ -9,7 +9,6 @@ from planner.errors import PlanError
 from transports.base import TransportError
 
 #: exit codes
-EXIT_OK = 0
 EXIT_FAILURE = 1  # the run itself failed (a board that never answered, steps unacknowledged)
 EXIT_USAGE = 2  # usage and input errors
 

@@ -291,51 +291,6 @@ def check_on_curve(curve: ImplicitCurve, ds: float) -> None:
             )
 
 
-def steps_reference(
-    curve: ImplicitCurve, ds: float, *, direction: int, max_steps: int
-) -> tuple[FloatArray, FloatArray, Trace]:
-    """Step points on an implicit curve, one by one in Python: the oracle of :func:`step_blocks`.
-
-    Start included, with the dense trace (nodes Δs/8 apart) they came from.
-
-    The start and the end must lie on the curve to within one step Δs
-    (:func:`check_on_curve`).
-    """
-    check_on_curve(curve, ds)
-    tr = trace(curve, spacing=ds / 8, direction=direction, max_length=(max_steps + 2) * ds * 4)
-    nx, ny = tr.x, tr.y
-    out_x, out_y = [float(nx[0])], [float(ny[0])]
-    k = 0  # trace node at or behind the robot
-    n = len(nx)
-    while len(out_x) <= max_steps + 1:
-        xi, yi = out_x[-1], out_y[-1]
-        d2 = (nx[k + 1 :] - xi) ** 2 + (ny[k + 1 :] - yi) ** 2
-        hit = np.nonzero(d2 >= ds * ds)[0]
-        if len(hit) == 0:
-            break  # the next intersection would pass the end
-        j = k + 1 + int(hit[0])
-        # Linear guess between nodes j−1 and j, then Newton onto both equations.
-        da = math.sqrt(float((nx[j - 1] - xi) ** 2 + (ny[j - 1] - yi) ** 2))
-        db = math.sqrt(float(d2[hit[0]]))
-        u = 0.0 if db == da else (ds - da) / (db - da)
-        gx = float(nx[j - 1] + u * (nx[j] - nx[j - 1]))
-        gy = float(ny[j - 1] + u * (ny[j] - ny[j - 1]))
-        x, y = polish(curve, xi, yi, gx, gy, ds)
-        if (
-            math.dist((x, y), (gx, gy)) > ds / 4
-            or abs(math.dist((x, y), (xi, yi)) - ds) > 1e-9 * ds
-        ):
-            x, y = gx, gy  # Newton left the neighbourhood: keep the traced point
-        out_x.append(x)
-        out_y.append(y)
-        k = j - 1
-    else:
-        raise too_many_steps(max_steps)
-    if n < 2:
-        raise PlanError(f"the curve {curve.label} is too short to trace")
-    return np.array(out_x), np.array(out_y), tr
-
-
 # -- vectorised stepping -------------------------------------------------------------------
 
 NODE_STEPS = 512  # trace nodes at most this many steps apart (and 15° of turn)
@@ -550,7 +505,7 @@ def step_blocks(
     through them gives each window's guesses; Newton on the whole chain of
     :data:`CHUNK` steps then puts them on F = 0 at Δs from each other
     (:func:`_solve_chain`).  A step that fails its checks, and the last steps
-    before the end, are taken one by one as :func:`steps_reference` does.
+    before the end, are taken one by one (:func:`_one_step`).
     The open-curve check (:func:`check_closes`) runs first.
     """
     tr = _open_trace(curve, ds, direction, max_steps)
@@ -726,7 +681,7 @@ def _check(
 def _one_step(
     curve: ImplicitCurve, tr: _Trace, xi: float, yi: float, s_c: float, ds: float
 ) -> tuple[float, float, float] | None:
-    """The next step point one at a time (as :func:`steps_reference`), or None at the end."""
+    """The next step point one at a time, or None at the end."""
     tr.extend(s_c + 4 * ds)
     s_end = float(tr.s[-1])
     stop = min(s_end, s_c + 3 * ds)

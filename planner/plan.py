@@ -167,29 +167,6 @@ def _seg_distance(
     return out
 
 
-def _deviation_polyline(nx: FloatArray, ny: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
-    """ε of each move on an implicit curve, from its dense trace (nodes in travel order)."""
-    n = len(x) - 1
-    if n <= 0:
-        return np.zeros(0)
-    # Which move owns each trace node: nodes run in travel order, as do the step points.
-    node_s = np.concatenate(([0.0], np.cumsum(norm(np.diff(nx), np.diff(ny)))))
-    near = np.empty(len(x), dtype=np.int64)
-    j = 0
-    for i in range(len(x)):  # step points are sparse beside the trace: cheap
-        d2 = (nx[j:] - x[i]) ** 2 + (ny[j:] - y[i]) ** 2
-        window = min(len(d2), 64)
-        j += int(np.argmin(d2[:window])) if window else 0
-        near[i] = j
-    owner = np.searchsorted(node_s[near], node_s, side="right") - 1
-    keep = (owner >= 0) & (owner < n)
-    o = owner[keep]
-    d = _seg_distance(nx[keep], ny[keep], x[o], y[o], x[o + 1], y[o + 1])
-    eps = np.zeros(n)
-    np.maximum.at(eps, o, d)
-    return eps
-
-
 def _shortened_steps(
     path: Path, ds: float, max_error: float, max_steps: int
 ) -> Iterator[tuple[FloatArray, FloatArray, FloatArray]]:

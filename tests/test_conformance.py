@@ -20,6 +20,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
+from can_remote_helpers import remote_server
 from cli_helpers import assert_usage_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -40,7 +41,7 @@ from piezoviz.conformance import (
 )
 from piezoviz.conformance_garbage import can_garbage
 from piezoviz.ports import free_port
-from transports.can import CanTransport, remote_server
+from transports.can import CanTransport
 from transports.messages import Ack, Message, Step, Steps, Stop
 from transports.protocol import NO_RUN, Status, StepKind
 from transports.zenoh import ZenohTransport

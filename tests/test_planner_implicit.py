@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from implicit_helpers import steps_reference
 
 from planner import ImplicitCurve, PlanError, implicit, plan
 from planner.curves import Orientation
 from planner.events import StepKind
-from planner.implicit import steps_reference
 
 ORIENTATIONS: tuple[Orientation | None, ...] = ("ccw", "cw", None)
 SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])

@@ -18,6 +18,7 @@ from pathlib import Path
 import can
 import pytest
 import zenoh
+from can_remote_helpers import remote_server
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from transport_helpers import close_enough, on_can, sample_steps
@@ -26,7 +27,7 @@ from piezoviz.cli import main
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from piezoviz.ports import free_port
 from transports import TransportError
-from transports.can import CanTransport, af_can_available, remote_server
+from transports.can import CanTransport, af_can_available
 from transports.canframes import FRAME_ID_MASK, FrameDecoder
 from transports.codec import MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry

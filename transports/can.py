@@ -65,14 +65,11 @@ Bus faults:
 from __future__ import annotations
 
 import collections
-import contextlib
 import logging
 import socket
-import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Final
 
@@ -139,42 +136,6 @@ def remote_server_command(port: int, *, channel: str = DEFAULT_CHANNEL) -> list[
     """The python-can-remote server carrying a virtual bus on 127.0.0.1:``port``."""
     return [sys.executable, "-m", "can_remote", "-H", "127.0.0.1", "-p", str(port),
             "-i", "virtual", "-c", channel]  # fmt: skip
-
-
-@contextlib.contextmanager
-def remote_server(
-    port: int, *, channel: str = DEFAULT_CHANNEL, timeout: float = 15.0
-) -> Iterator[str]:
-    """Run :func:`remote_server_command` until the block ends; yields its ``ws://`` URL.
-
-    Returns once a client can connect (TransportError after ``timeout`` s).
-    """
-    server = subprocess.Popen(
-        remote_server_command(port, channel=channel),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    url = f"ws://127.0.0.1:{port}/"
-    try:
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                can.Bus(interface="remote", channel=url).shutdown()
-                break
-            except (OSError, can.CanError) as exc:
-                if server.poll() is not None or time.monotonic() > deadline:
-                    raise TransportError(
-                        f"python-can-remote did not start on {url}: {exc}"
-                    ) from None
-                time.sleep(0.1)
-        yield url
-    finally:
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait(timeout=10)
 
 
 def _configured_interface() -> str | None:
@@ -280,9 +241,9 @@ class CanTransport(Transport):
         if queue_size < 1:
             raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
         self.queue_size = queue_size
-        #: Read ahead of the queue so that a STOP frame overtakes it (a paced board asks for
-        #: it; it costs a board as fast as possible ~40 % of its rate, for a backlog it
-        #: executes in milliseconds anyway).
+        #: Read ahead of the queue so that a STOP frame overtakes it: a paced board asks for
+        #: it; a board as fast as possible does not, as reading ahead costs it throughput
+        #: for a backlog it executes at once anyway.
         self.stops_first = False
         self._dropped = 0
         self._high_water = 0
@@ -322,10 +283,6 @@ class CanTransport(Transport):
                 target=self._read_bus, name=f"can-reader-{bench}", daemon=True
             )
             self._reader.start()
-
-    @property
-    def frames_rejected(self) -> int:
-        return self._decoder.rejected
 
     def counts(self) -> dict[str, int]:
         """The base counts, and the bus's faults: error frames, refused and retried frames."""
