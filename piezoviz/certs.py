@@ -232,13 +232,11 @@ def _rule(rule_id: str, flow: str, messages: list[str], keys: list[str]) -> dict
     }
 
 
-def _monitor(rule_id: str, bench: str) -> list[dict[str, Any]]:
-    """A monitor's rules: hear everything of ``bench`` (``'*'``: of every bench)."""
+def _watches(rule_id: str, bench: str) -> list[dict[str, Any]]:
+    """The rules that let a role watch the board tokens of ``bench`` (and any below them:
+    a board's id): subscribe to and query them, and be told of them."""
     token = [board_tokens(bench)]
-    every = [f"{bench_key(bench)}/**"]
     return [
-        _rule(f"{rule_id}-hears", "ingress", ["declare_subscriber"], every),
-        _rule(f"{rule_id}-heard", "egress", ["put"], every),
         _rule(
             f"{rule_id}-watches",
             "ingress",
@@ -246,6 +244,16 @@ def _monitor(rule_id: str, bench: str) -> list[dict[str, Any]]:
             token,
         ),
         _rule(f"{rule_id}-sees", "egress", ["liveliness_token", "reply"], token),
+    ]
+
+
+def _monitor(rule_id: str, bench: str) -> list[dict[str, Any]]:
+    """A monitor's rules: hear everything of ``bench`` (``'*'``: of every bench)."""
+    every = [f"{bench_key(bench)}/**"]
+    return [
+        _rule(f"{rule_id}-hears", "ingress", ["declare_subscriber"], every),
+        _rule(f"{rule_id}-heard", "egress", ["put"], every),
+        *_watches(rule_id, bench),
     ]
 
 
@@ -283,13 +291,7 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             _rule(f"{bench}-planner-routes", "egress", ["declare_subscriber"], commands + every_c),
             _rule(f"{bench}-planner-hears", "ingress", ["declare_subscriber"], reports),
             _rule(f"{bench}-planner-heard", "egress", ["put"], reports),
-            _rule(
-                f"{bench}-planner-watches",
-                "ingress",
-                ["declare_liveliness_subscriber", "liveliness_query"],
-                token,
-            ),
-            _rule(f"{bench}-planner-sees", "egress", ["liveliness_token", "reply"], token),
+            *_watches(f"{bench}-planner", bench),
         ]
         board = [
             _rule(f"{bench}-board-puts", "ingress", ["put"], reports),
@@ -298,13 +300,7 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             _rule(f"{bench}-board-heard", "egress", ["put"], commands),
             _rule(f"{bench}-board-alive", "ingress", ["liveliness_token"], token),
             # one board per bench: a board starting looks for another one's token
-            _rule(
-                f"{bench}-board-watches",
-                "ingress",
-                ["declare_liveliness_subscriber", "liveliness_query"],
-                token,
-            ),
-            _rule(f"{bench}-board-sees", "egress", ["liveliness_token", "reply"], token),
+            *_watches(f"{bench}-board", bench),
         ]
         roles += [
             (planner_name(bench), planner),

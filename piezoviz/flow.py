@@ -63,7 +63,8 @@ class FlowControl:
 
 def plan_steps(plan: Plan, lo: int = 0, hi: int | None = None) -> list[Step]:
     """The wire steps of rows ``lo`` .. ``hi`` − 1 of ``plan`` (a whole plan or a block: a
-    step's seq is ``plan.first`` + its row), built from the columns at once (~0.3 µs a step)."""
+    step's seq is ``plan.first`` + its row), built from the columns at once (no Python
+    object per field)."""
     part = slice(lo, len(plan) if hi is None else hi)
     first = plan.first + lo
     return list(

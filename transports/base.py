@@ -17,7 +17,6 @@ import time
 from abc import ABC, abstractmethod
 from collections import deque
 from collections.abc import Callable, Iterator
-from types import TracebackType
 from typing import Any, Final, Generic, Self, TypeVar
 
 from transports.messages import Message
@@ -43,8 +42,8 @@ T = TypeVar("T")
 
 #: What a receive queue holds by default (messages or payloads).
 RECEIVE_QUEUE: Final = 65536
-#: Bytes of payload a lossy (monitor's) receive queue holds by default: ~0.5 s of the
-#: wire at 300 k steps/s.  A monitor's memory is bounded by bytes, not by messages (a
+#: Bytes of payload a lossy (monitor's) receive queue holds by default: a burst of the
+#: fastest wire, no more.  A monitor's memory is bounded by bytes, not by messages (a
 #: message may carry one ack or 64 steps).
 LOSSY_BYTES: Final = 8 * 2**20
 
@@ -260,12 +259,7 @@ class Transport(ABC):
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def __iter__(self) -> Iterator[Message]:

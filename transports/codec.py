@@ -1,9 +1,9 @@
 """The msgpack form of the bench's messages (zenoh payloads, files, anything byte-based).
 
 One :class:`MessageCodec` per endpoint: msgspec's encoder and decoder are built
-once and reused, so encoding a :class:`~transports.messages.Steps` batch of 64
-steps costs a few µs.  Messages are tagged arrays (``["steps", run, [[seq, kind,
-...], ...]]``), so a step costs ~40 bytes on the wire.  A payload that is not a
+once and reused, so that a message costs only its encoding.  Messages are tagged
+arrays (``["steps", run, [[seq, kind, ...], ...]]``), so a step costs ~40 bytes on
+the wire.  A payload that is not a
 valid message is a :class:`CodecError`, which the transports count as
 ``rejected`` instead of raising.
 """

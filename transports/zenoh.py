@@ -71,17 +71,17 @@ DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
 #: so nothing on the bench waits for a monitor.  A Stop goes to the inbox's urgent lane.
 RECEIVE_CAPACITY: Final = 65536
 #: How long (s) after its last put a transport keeps its session open on close.  Closing
-#: right after the last put can lose its tail for a slow subscriber behind a router (the
-#: '*' monitor of 8 benches on one router missed step batches), and zenoh says nothing;
-#: neither the router's queues nor its ``wait_before_close`` help, 0.5 s more did.
+#: right after the last put can lose its tail for a slow subscriber behind a router (a
+#: '*' monitor of many benches), and zenoh says nothing; neither the router's queues nor
+#: its ``wait_before_close`` prevent it.
 LINGER: Final = 0.5
 #: ``connect/retry``: how a session re-connects to a router that went away (ms), unless
 #: the config file sets it.  A client keeps its session while its router is away and
-#: declares its subscribers and tokens again when it is back; zenoh's default back-off
-#: (1 s up to 4 s) took ~2 s to notice a router back, this one ~0.1 s.  What was put
-#: meanwhile is lost (the planner re-syncs the board: :mod:`piezoviz.bench`).  The first
-#: connection is not retried: a client whose router is not up fails at once.  A router
-#: killed is noticed at once; a frozen one after zenoh's lease (10 s).
+#: declares its subscribers and tokens again when it is back; a back-off shorter than
+#: zenoh's own (1 s up to 4 s) notices a router back sooner.  What was put meanwhile is
+#: lost (the planner re-syncs the board: :mod:`piezoviz.bench`).  The first connection is
+#: not retried: a client whose router is not up fails at once.  A router killed is
+#: noticed at once; a frozen one after zenoh's lease.
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 
 

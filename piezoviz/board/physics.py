@@ -189,7 +189,7 @@ def motion(
 
     A move slides Δs along γ_j = α + β·(j − 1) in Δs/v; a rotate turns by θ (ccw: +,
     cw: −) in θ/ω; a start places the robot at its planned pose in no time.  One loop
-    over many steps: this is the board's hot path (~0.2 µs a step).
+    over many steps: this is the board's hot path.
     """
     beta = 360.0 / actuators
     inv_w, inv_v = 1.0 / angular_speed_dps, 1.0 / linear_speed_mm_s

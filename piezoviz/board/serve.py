@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import threading
 import time
-from types import TracebackType
 from typing import Final
 
 from piezoviz.board.core import BoardCore, BoardFaultError
@@ -69,12 +68,7 @@ class VirtualBoard(BoardCore):
     def __enter__(self) -> VirtualBoard:
         return self.start()
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
         self.close_state()
 

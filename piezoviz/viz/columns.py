@@ -58,7 +58,8 @@ def wire_plan(rows: FloatArray, actuators: int) -> Plan:
 
 
 def any_columns(**arrays: npt.ArrayLike) -> rr.ComponentColumnList:
-    """``rr.AnyValues.columns`` of numpy arrays, handed over as Arrow (10x faster than lists)."""
+    """``rr.AnyValues.columns`` of numpy arrays, handed over as Arrow (rerun converts a list
+    element by element)."""
     return rr.AnyValues.columns(**{k: pa.array(np.asarray(v)) for k, v in arrays.items()})
 
 

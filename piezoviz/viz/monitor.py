@@ -175,7 +175,7 @@ class Monitor:
         few blocks held, never the whole plan, and the wire is not kept waiting meanwhile);
         its fingerprint is checked once the last block is pulled: an announcement that
         plans again to another plan is then a warning in the recording (its ε and planned
-        path are not the run's), no longer refused before the run.
+        path are not the run's), not a refusal before the run: the run is recorded whole.
         """
         planned = replan_blocks(info)
         if planned is None:

@@ -20,7 +20,6 @@ import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 from typing import TYPE_CHECKING, Any, Final
 
 from piezoviz.errors import PiezovizError, UsageError
@@ -180,12 +179,7 @@ class WebServer:
     def __enter__(self) -> WebServer:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.stop()
 
 
@@ -313,12 +307,7 @@ class OpenSink:
     def __enter__(self) -> OpenSink:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, exc_type: type[BaseException] | None, *exc: object) -> None:
         self.close(linger=exc_type is None)
 
 
@@ -347,16 +336,11 @@ def return_freed_memory_at_once() -> None:
 
     A recorder frees every batch's arrow buffers and encodings as fast as it makes them,
     from other threads than those that made them.  rerun's mimalloc returns freed pages
-    after a delay (1 s in rerun 0.41's mimalloc 3.1): set to 0.  pyarrow's own mimalloc
-    pool keeps a working set of freed pages per thread: pyarrow takes the system
-    allocator instead (``ARROW_DEFAULT_MEMORY_POOL=system``).  Measured on the 1 M-step
-    soak (``benchmarks/soak.py --window 512``, ~110-130 k steps/s): without the delay,
-    the monitor at 213-223 MB at 98 % of the run rather than 243-256 MB; with pyarrow on
-    the system allocator as well, at 207-210 MB (peak 209-213 MB, 3 runs) rather than
-    219-237 MB (peak 226-239 MB, 10 runs), and its growth from 10 % of the run to 98 %
-    steadier.  The cost is in logging speed:
-    ``benchmarks/bench_viz.py --only recorded`` (one process) logged 200-468 k steps/s
-    without the delay against 377-613 k with it, in alternating runs.
+    after a delay (:data:`PURGE_DELAY_ENV`): set to 0.  pyarrow's own mimalloc pool keeps
+    a working set of freed pages per thread: pyarrow takes the system allocator instead
+    (:data:`ARROW_POOL_ENV`).  A long recording's memory then stays flat (the monitor of
+    ``benchmarks/soak.py``); the cost is in logging speed (``benchmarks/bench_viz.py
+    --only recorded``).
     """
     os.environ.setdefault(PURGE_DELAY_ENV, "0")
     os.environ.setdefault(ARROW_POOL_ENV, "system")
