@@ -8,7 +8,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from planner.events import KIND_START, Plan
+from planner.events import Plan, StepKind
 from transports.fingerprint import PlanFingerprint, plan_fingerprint
 
 __all__ = ["PlanSource"]
@@ -47,7 +47,7 @@ class PlanSource:
             plan_fingerprint(plan) if fingerprint is None else fingerprint,
             (float(plan.x[0]), float(plan.y[0]), float(plan.alpha_deg[0])),
             plan.final_pose(),
-            bool(plan.kind[0] == KIND_START),
+            bool(plan.kind[0] == StepKind.START),
             plan.actuators,
             dict(plan.meta or {}),
         )
@@ -75,7 +75,7 @@ class PlanSource:
             fingerprint.digest(),
             (float(first.x[0]), float(first.y[0]), float(first.alpha_deg[0])),
             last.final_pose(),
-            bool(first.kind[0] == KIND_START),
+            bool(first.kind[0] == StepKind.START),
             first.actuators,
             dict(first.meta or {}),
         )

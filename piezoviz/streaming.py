@@ -591,7 +591,7 @@ class _Streamer:
         transport, r, window, clock = self.transport, self.result, self.window, self.clock
         clock.restart(time.monotonic())
         self.board.heard_at = self.alive_checked = time.monotonic()
-        self.wait_for_board("starting", quiet_s=0.5)
+        self.wait_for_board("at the start", quiet_s=0.5)
         # What this run is, for whoever records it (a monitor plans it again from this).
         self.send(
             announcement(self.source.meta, self.source.events, self.run_id, self.source.fingerprint)

@@ -79,7 +79,7 @@ LINGER: Final = 0.5
 #: the config file sets it.  A client keeps its session while its router is away and
 #: declares its subscribers and tokens again when it is back; a back-off shorter than
 #: zenoh's own (1 s up to 4 s) notices a router back sooner.  What was put meanwhile is
-#: lost (the planner re-syncs the board: :mod:`piezoviz.bench`).  The first connection is
+#: lost (the planner re-syncs the board: :mod:`piezoviz.streaming`).  The first connection is
 #: not retried: a client whose router is not up fails at once.  A router killed is
 #: noticed at once; a frozen one after zenoh's lease.
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}

@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
 
-    with transport_from_args(args, "planner") as transport:
+    with transport_from_args(args, Role.PLANNER) as transport:
         heartbeat, ack = stop_board(transport, args.timeout, waiting)
     where = "no run" if heartbeat.run == NO_RUN else f"run {heartbeat.run:#010x}"
     pose = "" if ack is None else f", pose x={ack.x:.6f} y={ack.y:.6f} α={ack.alpha_deg:.6f}°"

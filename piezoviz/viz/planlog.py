@@ -26,11 +26,11 @@ from piezoviz.viz import static as static_scene
 from piezoviz.viz.columns import any_columns, levels, seq_time, step_texts
 from piezoviz.viz.counters import Counters
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
-from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE, Plan
+from planner.events import Direction, Plan, StepKind
 
-#: Rows per ``send_columns`` call when logging a plan (bounds the temporaries).  Measured
-#: on a 1 M-event plan to a file: 8,192-row blocks hold ~25 MB above idle and log ~300 k
-#: rows/s; 65,536-row blocks ~100 MB, and are slower.
+#: Rows per ``send_columns`` call when logging a plan: a block's temporaries are what a
+#: plan's logging holds above idle, and larger blocks log no faster
+#: (``benchmarks/bench_viz.py``, ``benchmarks/bench_run_memory.py --case save``).
 BLOCK_ROWS: Final = 8_192
 #: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
 FLUSH_ROWS: Final = BLOCK_ROWS
@@ -213,10 +213,10 @@ class PlanLog:
         theta, x, y = rows.theta_deg, rows.x, rows.y
         alpha, error = rows.alpha_deg, rows.error
         index = self._log_record(seq, rows, times)
-        rot = kind == KIND_ROTATE
+        rot = kind == StepKind.ROTATE
         if rot.any():
             colors = np.where(
-                (direction[rot] == DIR_CW)[:, None],
+                (direction[rot] == Direction.CW)[:, None],
                 np.array(scene.CW_COLOR, dtype=np.uint8),
                 np.array(scene.CCW_COLOR, dtype=np.uint8),
             )
@@ -228,12 +228,12 @@ class PlanLog:
                     *rr.SeriesPoints.columns(colors=colors),
                 ],
             )
-        mv = kind == KIND_MOVE
+        mv = kind == StepKind.MOVE
         if mv.any():
             send(
                 p(scene.ERROR), seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
             )
-        pts = kind != KIND_ROTATE
+        pts = kind != StepKind.ROTATE
         if pts.any():
             send(
                 p(scene.PLAN_POINTS),
@@ -249,7 +249,7 @@ class PlanLog:
             ),
         )
         send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
-        sector = np.where(kind == KIND_ROTATE, -1, np.where(kind == KIND_MOVE, actuator, 0))
+        sector = np.where(kind == StepKind.ROTATE, -1, np.where(kind == StepKind.MOVE, actuator, 0))
         planned = (x, y, alpha) if pose else None
         self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
         self._logged(len(seq))
@@ -308,7 +308,7 @@ class PlanLog:
         send, p = self.stream.send_columns, self.path
         index = [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq)]
         send(p(scene.PLAN_ALPHA), index, rr.Scalars.columns(scalars=rows.alpha_deg))
-        rot = rows.kind == KIND_ROTATE
+        rot = rows.kind == StepKind.ROTATE
         if rot.any():
             send(
                 p(scene.PLAN_THETA),
@@ -317,7 +317,7 @@ class PlanLog:
                     scalars=scene.signed_theta(rows.theta_deg[rot], rows.direction[rot])
                 ),
             )
-        mv = (rows.kind == KIND_MOVE) & np.isfinite(rows.error)
+        mv = (rows.kind == StepKind.MOVE) & np.isfinite(rows.error)
         if mv.any():
             send(
                 p(scene.PLAN_ERROR),

@@ -79,25 +79,23 @@ from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray
 from piezoviz.viz.wiretracker import LIVE_BLOCK_ROWS, WireTracker
 from planner.curves import Curve
-from planner.events import KIND_ROTATE, Plan
+from planner.events import Plan, StepKind
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
+from transports.protocol import Status
 
-#: Seconds between two live batches when a viewer watches (an ack reaches it within ~tens of ms).
+#: Seconds between two live batches when a viewer watches (an ack reaches it a batch later).
 LIVE_INTERVAL: Final = 0.01
 #: Seconds between two live batches when only a file records.  rerun's file sink keeps
-#: an index entry (~0.5-3 kB) for every chunk it writes until the footer, and every
-#: batch is one chunk per entity (~15): at 10 ms a recording grows ~0.5 MB/s whatever the
-#: step rate; at 0.25 s, 25x less.  (A kill loses at most this much more.)
+#: an index entry for every chunk it writes until the footer, and every batch is one
+#: chunk per entity: the batch period, not the step rate, sets how fast a recording's
+#: memory grows.  (A kill loses at most one period more.)
 FILE_INTERVAL: Final = 0.25
 #: A monitor's batch period when only a file records.  It hears another process's run at
 #: the board's rate, so its batches are also cut by size (:data:`BATCH_ROWS`): a fast run
-#: is logged in batches of ~16 k steps (what a batch holds stays small, and a run's first
-#: batch is not late), a slow one every 0.5 s (few chunks: rerun keeps a little for each).
-#: Measured on the 1 M-step soak (``benchmarks/soak.py``): zenoh ``--window 512`` (109-125 k
-#: steps/s) +5.4 % to +8.8 % from 10 % of the run to 98 % and no step let go in 7 runs,
-#: against 0.25 s batches +6.8 % to +17 % and 5-22 k steps let go in 3 runs of 15, and
-#: 0.1 s ones +6.1 % to +9.5 %; CAN (8.4 k steps/s, 118 s): +8.8 %, against +30.6 % with
-#: 0.1 s batches and +10.2 % to +14.8 % with 0.25 s ones.
+#: is logged in batches of :data:`BATCH_ROWS` steps (what a batch holds stays small, and a
+#: run's first batch is not late), a slow one every period (few chunks: rerun keeps a
+#: little for each).  A shorter period grows the monitor's memory faster, and lets steps
+#: go on a fast run (``benchmarks/soak.py`` measures both).
 MONITOR_FILE_INTERVAL: Final = 0.5
 #: Steps heard (on the wire, or acknowledged) that start a monitor's batch before it is
 #: due (a recorder's ``batch_rows``; a run's recorder batches by its period only).
@@ -345,7 +343,7 @@ class Recorder(PlanLog):
                         f"board rejected #{msg.seq}: {msg.code} {msg.detail}",
                     )
                 )
-            elif isinstance(msg, Heartbeat) and msg.status == "fault":
+            elif isinstance(msg, Heartbeat) and msg.status == Status.FAULT:
                 self._live.add_text(
                     (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
                 )
@@ -527,7 +525,7 @@ class Recorder(PlanLog):
             else:
                 rows = self._plan.slice(start, stop)
                 kind, x, y = rows.kind, rows.x, rows.y
-            keep = kind != KIND_ROTATE
+            keep = kind != StepKind.ROTATE
             x, y = x[keep], y[keep]
         else:
             x, y = self.wire.ahead_path()

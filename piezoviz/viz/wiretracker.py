@@ -31,7 +31,7 @@ from piezoviz.viz import scene
 from piezoviz.viz.columns import STEP_FIELDS, wire_plan
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray
-from planner.events import KIND_ROTATE, Plan
+from planner.events import Plan, StepKind
 
 if TYPE_CHECKING:
     from piezoviz.viz.recorder import Recorder
@@ -316,7 +316,7 @@ class WireTracker:
         _, first = np.unique(ahead[:, 0].astype(np.int64), return_index=True)
         ahead = ahead[first]
         self.ahead, self.ahead_rows = [ahead], len(ahead)
-        ahead = ahead[ahead[:, 1] != KIND_ROTATE]
+        ahead = ahead[ahead[:, 1] != StepKind.ROTATE]
         return ahead[:, 6], ahead[:, 7]
 
     def finish(self) -> None:
