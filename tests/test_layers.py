@@ -5,7 +5,8 @@ Imports flow one way: ``piezoviz`` → ``transports`` → ``planner``; inside
 ``options/``) sits above a library that never imports it; ``planner`` is pure
 (the standard library and numpy).  Every import counts: at the top, inside a
 function (lazy) or under ``TYPE_CHECKING``.  And no committed file names a path
-of a developer's machine.
+of a developer's machine.  The protocol's words (roles, board statuses) are its
+enums', spelt out only in ``transports/protocol.py``.
 """
 
 from __future__ import annotations
@@ -16,8 +17,11 @@ import subprocess
 import sys
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Final
 
 import pytest
+
+from transports.protocol import Role, Status
 
 ROOT = Path(__file__).resolve().parent.parent
 CLI_MODULES = re.compile(r"^piezoviz\.(cli|__main__|commands|options)(\.|$)")
@@ -126,6 +130,77 @@ def test_the_import_reader_sees_lazy_relative_and_string_imports() -> None:
     assert not is_cli("piezoviz.closedloop")
     assert not is_library("piezoviz.options.sinks")
     assert is_library("piezoviz.viz.sinks")
+
+
+# -- the protocol's words ---------------------------------------------------------------------
+
+#: What a role or a board status is spelt as on the wire: the library names them by their
+#: enums (``Role.BOARD``), never by these strings.
+PROTOCOL_WORDS: Final = frozenset(member.value for member in (*Role, *Status))
+PROTOCOL_MODULE: Final = ROOT / "transports" / "protocol.py"
+
+
+def _words(node: ast.expr) -> Iterator[str]:
+    """The protocol words ``node`` spells out: a string, or one inside a tuple, list or set."""
+    items = node.elts if isinstance(node, ast.Tuple | ast.List | ast.Set) else [node]
+    for item in items:
+        word = item.value if isinstance(item, ast.Constant) else None
+        if isinstance(word, str) and word in PROTOCOL_WORDS:
+            yield word
+
+
+def protocol_literals(source: str) -> Iterator[tuple[int, str]]:
+    """(line, word) of each role or status spelt as a string where the code compares it
+    (``role == "board"``, ``status in ("idle", ...)``) or hands it to a call
+    (``open_wire(wire, bench, "board")``)."""
+    for node in ast.walk(ast.parse(source)):
+        if isinstance(node, ast.Compare):
+            for operand in (node.left, *node.comparators):
+                yield from ((node.lineno, word) for word in _words(operand))
+        elif isinstance(node, ast.Call):
+            for arg in (*node.args, *(keyword.value for keyword in node.keywords)):
+                if isinstance(arg, ast.Constant):
+                    yield from ((node.lineno, word) for word in _words(arg))
+
+
+def test_the_library_names_roles_and_statuses_by_the_protocols_enums() -> None:
+    found = []
+    for package in ("planner", "transports", "piezoviz"):
+        for path, _ in sources(package):
+            if path == PROTOCOL_MODULE:
+                continue
+            for line, word in protocol_literals(path.read_text(encoding="utf-8")):
+                found.append(f"{path.relative_to(ROOT)}:{line} spells {word!r}")
+    assert found == []
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        "if self.role == 'board': pass",
+        "ok = msg.status in ('idle', 'moving')",
+        "ok = 'monitor' != role",
+        "t = open_wire(wire, bench, 'planner')",
+        "t = ZenohTransport(bench, role='board')",
+        "board.wait_for('starting')",
+    ],
+)
+def test_a_spelt_out_role_or_status_is_found(source: str) -> None:
+    assert [word for _, word in protocol_literals(source)] != []
+
+
+@pytest.mark.parametrize(
+    "source",
+    [
+        "if self.role == Role.BOARD: pass",
+        "frame = encode({'board': board_id})",  # a signal's name, not a role
+        "board = values['board']",
+        "COMMANDS = {'board': ('piezoviz.commands.board', 'run a board')}",
+        "print('the board stopped')",
+    ],
+)
+def test_what_is_not_a_protocol_word_is_left_alone(source: str) -> None:
+    assert list(protocol_literals(source)) == []
 
 
 # -- paths of a developer's machine --------------------------------------------------------
