@@ -63,17 +63,7 @@ from piezoviz.board.lease import Lease, Verdict
 from piezoviz.board.physics import Drive, Pose, motion, sector_drive, step_problem, wrap_deg
 from piezoviz.board.state import SavedState, StateFile, StateLock, read_state
 from transports.base import Transport
-from transports.messages import (
-    Ack,
-    Heartbeat,
-    Message,
-    Reject,
-    Step,
-    Steps,
-    Stop,
-    Sync,
-    Telemetry,
-)
+from transports.messages import Ack, Heartbeat, Message, Reject, Step, Steps, Stop, Sync, Telemetry
 from transports.protocol import ALL_SECTORS, NO_RUN, RejectCode, Role, Status, StepKind
 
 __all__ = ["BoardCore", "BoardFaultError", "RunCounts"]
