@@ -29,10 +29,10 @@ import numpy.typing as npt
 from planner.curves import Curve, ImplicitCurve
 from planner.errors import PlanError
 from planner.events import Direction, Plan
-from planner.implicit import polish, project, trace
 from planner.plan import ANGLE_TOL_DEG, MAX_STEPS, _deviation_param, _path_of, plan
 from planner.rotation import schedule
 from planner.stepping import Path, _substep, march
+from planner.trace import polish, project, trace
 
 __all__ = ["ClosedLoop", "OffPathError", "Step", "path_distance"]
 

@@ -255,7 +255,7 @@ class ImplicitCurve(Curve):
         return _explain(self._F, x, y)
 
     def sample(self, n: int = 2000) -> tuple[FloatArray, FloatArray]:
-        from planner.implicit import trace
+        from planner.trace import trace
 
         path = trace(self, spacing=None, n_hint=n)
         return path.x, path.y

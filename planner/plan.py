@@ -30,10 +30,11 @@ import numpy.typing as npt
 from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
 from planner.events import Direction, Plan, StepKind
-from planner.implicit import project, shortened_blocks, step_blocks
+from planner.implicit import shortened_blocks, step_blocks
 from planner.regular import LARGEST, check_regular
 from planner.rotation import Carry, reduce_deg, schedule
 from planner.stepping import Path, chain_blocks, coordinate_rounding, march, norm
+from planner.trace import project
 
 FloatArray = npt.NDArray[np.float64]
 

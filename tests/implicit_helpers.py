@@ -8,7 +8,7 @@ import numpy as np
 
 from planner.curves import ImplicitCurve
 from planner.errors import PlanError, too_many_steps
-from planner.implicit import FloatArray, Trace, check_on_curve, polish, trace
+from planner.trace import FloatArray, Trace, check_on_curve, polish, trace
 
 
 def steps_reference(
@@ -20,7 +20,7 @@ def steps_reference(
     Start included, with the dense trace (nodes Δs/8 apart) they came from.
 
     The start and the end must lie on the curve to within one step Δs
-    (:func:`~planner.implicit.check_on_curve`).
+    (:func:`~planner.trace.check_on_curve`).
     """
     check_on_curve(curve, ds)
     tr = trace(curve, spacing=ds / 8, direction=direction, max_length=(max_steps + 2) * ds * 4)
