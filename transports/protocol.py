@@ -6,10 +6,10 @@ endpoint roles are enums here; :mod:`transports.messages` types its fields by
 them, :mod:`transports.canframes` codes them as the value tables of
 ``piezo.dbc`` (:func:`can_values`, checked against the DBC by a test), and the
 board and planner compare against them, never against loose strings (a test
-refuses a role or status spelt out anywhere else).
+refuses a role or status spelt out anywhere else in the library).
 
 Who hears what is written here once too: every message travels on one of the
-bench's :class:`Stream` s (:data:`STREAM_OF`), put by one role (:data:`SENDER`)
+bench's streams (:class:`Stream`, :data:`STREAM_OF`), put by one role (:data:`SENDER`)
 and heard by the roles of :data:`HEARS`.  On zenoh a stream is a key of the
 bench's namespace (:func:`stream_key`: ``piezo/<bench>/<stream>``), beside the
 board's liveliness tokens (:func:`board_token`); on CAN it is a set of frames
