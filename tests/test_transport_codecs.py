@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 from enum import Enum, IntEnum
 
+import msgspec
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -115,6 +116,21 @@ def _can_trip(msg: Message, node: int = 5) -> list[Message]:
 @given(messages)
 def test_msgpack_round_trip_is_exact(msg: Message) -> None:
     assert CODEC.decode(CODEC.encode(msg)) == msg
+
+
+def test_a_step_with_codes_of_no_kind_or_direction_decodes_for_the_board_to_refuse() -> None:
+    """Another planner's unknown code reaches the board (which refuses it by reason) rather
+    than the codec dropping the batch unread; the known codes decode as the enums."""
+    odd = Steps(1, [Step(1, StepKind(7), 1, Direction(5), 0.0, 1.0, 0.0, 0.0, 0.0)])
+    got = CODEC.decode(CODEC.encode(odd))
+    assert isinstance(got, Steps)
+    assert (got.steps[0].kind, got.steps[0].direction) == (7, 5)
+    assert StepKind(7) not in StepKind  # no member is made up
+    raw = msgspec.msgpack.encode(["steps", 1, [[1, 1, 1, 2, 5.0, 0.0, 0.0, 0.0, 0.0]]])
+    plain = CODEC.decode(raw)
+    assert isinstance(plain, Steps)
+    assert (plain.steps[0].kind, plain.steps[0].direction) == (StepKind.ROTATE, Direction.CCW)
+    assert type(plain.steps[0].kind) is StepKind
 
 
 @given(st.binary(max_size=200))
