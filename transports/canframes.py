@@ -194,11 +194,11 @@ _STARTS: Final = {
 }
 _WORD: Final = (1 << 32) - 1
 NAN: Final = math.nan
-# A frame is coded per step: the kinds are looked up once (reaching an enum's member
-# through its class is slow in Python 3.11).
-_START: Final = StepKind.START
-_ROTATE: Final = StepKind.ROTATE
-_MOVE: Final = StepKind.MOVE
+# A frame is coded per step: the kinds as plain ints, looked up once (an enum member is
+# slow to reach through its class, and slower to compare than an int).
+_START: Final = StepKind.START.value
+_ROTATE: Final = StepKind.ROTATE.value
+_MOVE: Final = StepKind.MOVE.value
 
 
 @functools.cache
