@@ -8,65 +8,16 @@ little-endian (Intel); a value outside its range is refused with a
 :class:`~transports.base.TransportError` before encoding, never wrapped or
 clipped.
 
-========== ====== ================ ======================= =====================================
-frame      id     signal           resolution              range
-========== ====== ================ ======================= =====================================
-STOP       0x000  run              1 (0: any run)          0 .. 2³²-1 (the highest priority)
-REJECT     0x040  run              1                       0 .. 2³²-1
-                  seq              1                       -1 .. 2²³-1
-                  code             enumerated              gap, unknown-kind, bad-actuator, ...
-                                                           (transports.protocol.RejectCode;
-                                                           a code not in the table is refused)
-SYNC       0x080  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2³¹-1
-BATCH      0x0C0  run              1                       0 .. 2³²-1
-                  count            1 (STEP frames follow)  0 .. 65535
-                  seq_hi           high 16 bits of the     0 .. 65535
-                                   first STEP's seq
-STEP       0x100  seq              1, low 16 bits          0 .. 65535 (the first of a batch
-                                                           completed by seq_hi, the others
-                                                           unwrapped relative to the previous)
-                  kind             start/rotate/move       0 .. 2
-                  direction        none/cw/ccw             0 .. 2
-                  actuator         1                       0 .. 15
-                  value            1e-9 (° or mm)          rotate: θ 0 .. 360 °;
-                                                           move: Δs ±549.755813887 mm
-PLAN_POSE  0x140  x, y             1e-6 mm                 ±2147.483647 mm (±2.1 m)
-PLAN_HEAD. 0x180  alpha            1e-9 °                  -540 .. 540 °
-                  resume           1                       0/1 (an explicit resume of a sync)
-                  take_over        1                       0/1 (a resume that takes the run over)
-PLAN_ID    0x1C0  plan_lo, plan_hi 1 (a 64-bit fingerprint 0 .. 2³²-1 each
-                                   low word first)
-ACK        0x200  run, seq         1                       as SYNC
-BOARD_POSE 0x240  x, y             1e-6 mm                 ±2147.483647 mm
-BOARD_HEAD 0x280  alpha            1e-9 °                  -540 .. 540 °
-                  sector           1                       -1 (all) .. 15
-                  status           idle/rotating/moving/   0 .. 4
-                                   fault/stopped
-                  n_volts          1                       0 .. 15
-TELEMETRY  0x2C0  run, seq         1                       as SYNC
-TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
-                  eta              0.01 s                  0 .. 655.35 s (longer: 655.35)
-VOLTS      0x340  index            1 (first of three)      0 .. 15
-                  v0, v1, v2       0.01 V                  ±327.67 V
-RUN_INFO   0x680  run              1                       0 .. 2³²-1
-                  length           1 (bytes of text)       0 .. 65535
-RUN_PLAN   0x6C0  plan_lo, plan_hi as PLAN_ID               the fingerprint of the run's plan
-RUN_TEXT   0x700  index            1 (6 bytes per frame)   0 .. 65535
-                  b0 .. b5         the text's bytes        0 .. 255
-HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2²³-1
-                  role, status     enumerated              planner/board/monitor, as above
-BOARD_PLAN 0x740  plan_lo, plan_hi as PLAN_ID               the fingerprint of the board's run
-BOARD_ID   0x7C0  board            1                       0 .. 2³²-1 (ends every board message)
-                  instance         1 (heartbeats; else 0)  0 .. 2³²-1
-========== ====== ================ ======================= =====================================
+Every frame and signal, with its resolution and range, is in ``docs/protocol.md``
+(its tables are rendered from ``piezo.dbc`` and checked against it by a test).
 
 Why these resolutions: the bench is a table (units mm), so 1 nm over ±2.1 m
 keeps the planned and the measured poses equal to the double-precision ones to
 well under the 1e-6 the bench is checked at; θ at 1e-9 ° and Δs at 1e-9 mm
 make the board's integrated pose, after thousands of steps, agree with the plan
 to ~1e-7.  θ and Δs share one signal (``value``, its meaning set by ``kind``)
-rather than a multiplexed pair: cantools codes a plain frame in about half the
-time, and the STEP frame is the one the bus carries per step.  Curves in
+rather than a multiplexed pair: cantools codes a plain frame faster than a
+multiplexed one, and the STEP frame is the one the bus carries per step.  Curves in
 larger units must be scaled (an out-of-range x is refused).
 
 Messages and their frames (a message's frames are sent back to back):
