@@ -1,20 +1,67 @@
-"""Shared test set-up: rerun analytics off, and nothing left running after a test."""
+"""Shared test set-up: rerun analytics off, a rendezvous of this process's own, and nothing
+left running after a test."""
 
 from __future__ import annotations
 
 import os
+import random
+import socket
 import threading
 import time
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
+from piezoviz.ports import LOOPBACK
+
 os.environ.setdefault("CI", "1")  # rerun: no analytics
 os.environ.setdefault("RERUN_STRICT", "0")
-if "PIEZOVIZ_RENDEZVOUS" not in os.environ:  # processes with no endpoint meet this run's only
-    from piezoviz.ports import free_port
 
-    os.environ["PIEZOVIZ_RENDEZVOUS"] = f"tcp/127.0.0.1:{free_port()}"
+#: Where this run's rendezvous ports are drawn from: below the kernel's ephemeral range, so
+#: that no port a test gets from ``free_port()`` (a router's, a server's) can be one of them.
+RENDEZVOUS_PORTS = range(20000, 32768)
+#: Ports between one worker's first candidate and the next worker's.
+WORKER_SPACING = 64
+
+
+def _ephemeral_start() -> int:
+    try:
+        return int(Path("/proc/sys/net/ipv4/ip_local_port_range").read_text().split()[0])
+    except (OSError, ValueError, IndexError):
+        return 32768
+
+
+def _free(port: int) -> bool:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        try:
+            sock.bind((LOOPBACK, port))
+        except OSError:
+            return False
+        return True
+
+
+def own_rendezvous() -> str:
+    """A rendezvous for the processes this pytest process starts with no endpoint.
+
+    Each process of a run has its own, whatever ``$PIEZOVIZ_RENDEZVOUS`` said outside the
+    tests: pytest-xdist's workers inherit the controller's environment, and neither they nor
+    a developer's boards started by hand may meet another's peers.  The controller draws one
+    random base for the run (other runs on the machine draw theirs), each worker takes the
+    first free port from its own slot above it.
+    """
+    ports = range(RENDEZVOUS_PORTS.start, min(RENDEZVOUS_PORTS.stop, _ephemeral_start()))
+    base = int(os.environ.setdefault("PIEZOVIZ_TEST_PORT_BASE", str(random.randrange(len(ports)))))
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # "gw0", "gw1", ... under xdist
+    slot = int(worker[2:]) + 1 if worker.startswith("gw") else 0
+    for k in range(len(ports)):
+        port = ports[(base + slot * WORKER_SPACING + k) % len(ports)]
+        if _free(port):
+            return f"tcp/{LOOPBACK}:{port}"
+    raise RuntimeError(f"no free port in {ports} for a rendezvous")
+
+
+os.environ["PIEZOVIZ_RENDEZVOUS"] = own_rendezvous()
 
 
 @pytest.fixture(autouse=True)
