@@ -6,6 +6,7 @@ from __future__ import annotations
 import os
 import random
 import socket
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -17,6 +18,12 @@ from piezoviz.ports import LOOPBACK
 
 os.environ.setdefault("CI", "1")  # rerun: no analytics
 os.environ.setdefault("RERUN_STRICT", "0")
+# The suite starts hundreds of Python processes: each would compile piezoviz's modules
+# from source again (~0.4 s of CPU) and each xdist worker rewrite every test module's
+# asserts, where bytecode is not written (PYTHONDONTWRITEBYTECODE=1).  Caches go to the
+# checkout's __pycache__ directories, which git ignores.
+os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
+sys.dont_write_bytecode = False
 
 #: Where this run's rendezvous ports are drawn from: below the kernel's ephemeral range, so
 #: that no port a test gets from ``free_port()`` (a router's, a server's) can be one of them.
