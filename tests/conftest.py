@@ -1,5 +1,5 @@
-"""Shared test set-up: rerun analytics off, a rendezvous of this process's own, and nothing
-left running after a test."""
+"""Shared test set-up: rerun analytics off, a rendezvous of this process's own, hypothesis
+profiles, and nothing left running after a test."""
 
 from __future__ import annotations
 
@@ -13,6 +13,7 @@ from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from piezoviz.ports import LOOPBACK
 
@@ -69,6 +70,12 @@ def own_rendezvous() -> str:
 
 
 os.environ["PIEZOVIZ_RENDEZVOUS"] = own_rendezvous()
+
+# Hypothesis: "full" (the default, and CI's) runs the counts the tests ask for; "quick" (the
+# developer's loop, --hypothesis-profile=quick) a tenth of them, at least 2 (see examples()).
+settings.register_profile("full", deadline=None)
+settings.register_profile("quick", deadline=None, max_examples=10)
+settings.load_profile("full")
 
 
 @pytest.fixture(autouse=True)

@@ -11,6 +11,7 @@ from typing import TypeVar
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from plan_helpers import fig5_plan, pose_close, table1_plan
 
 from piezoviz.board import (
@@ -256,7 +257,7 @@ def test_a_sync_places_a_fresh_board_and_never_moves_a_board_back(board: Virtual
     assert board.counts[RUN].syncs == 3
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(data=st.data())
 def test_any_resend_schedule_executes_every_step_exactly_once(data: st.DataObject) -> None:
     """Law: whatever prefix-overlapping batches arrive, the result is one in-order execution."""
@@ -526,7 +527,7 @@ _messages = st.builds(Steps, _ints, st.lists(_steps, max_size=5)) | st.builds(
 )
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(st.lists(_messages, max_size=8))
 def test_any_decodable_message_is_executed_or_refused_and_the_pose_stays_finite(
     messages: list[Steps | Sync],

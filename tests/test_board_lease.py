@@ -12,6 +12,7 @@ from pathlib import Path
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from piezoviz.board import (
     RECORD_SIZE,
@@ -101,7 +102,7 @@ def apply(lease: Lease, event: str, run: int, t: float) -> None:
         lease.executing_batch(event == "exec")
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(_events, st.floats(0.0, 20.0))
 def test_every_decision_is_a_function_of_the_state_and_one_clock_reading(
     events: list[tuple[str, int, float]], now: float
@@ -257,7 +258,7 @@ def test_a_board_restarted_on_its_state_keeps_its_id(tmp_path: Path) -> None:
     second.close_state()
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(
     st.lists(
         st.tuples(st.sampled_from(["begin", "heard", "release", "stop", "resume", "restore"]),

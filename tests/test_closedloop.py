@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
 
@@ -222,7 +223,7 @@ class Corners(random.Random):
         return 0.0 if super().random() < 0.5 else 1.0 - 2.0**-53
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(
     amp=st.floats(0.0, 1.0),
     freq=st.floats(0.2, 1.5),
@@ -301,7 +302,7 @@ def test_the_bound_holds_for_the_largest_turn_and_the_worst_draws(
         assert error.max() > 0.9 * noise * ds  # the worst case was reached
 
 
-@settings(max_examples=6, deadline=None)
+@settings(max_examples=examples(6), deadline=None)
 @given(seed=st.integers(0, 2**16), noise=st.sampled_from([0.01, 0.05]))
 def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
     seed: int, noise: float
@@ -317,7 +318,7 @@ def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
     assert loop.distance(opened[:, 0], opened[:, 1]).max() >= 50 * closed_error
 
 
-@settings(max_examples=10, deadline=None)
+@settings(max_examples=examples(10), deadline=None)
 @given(
     radius=st.floats(0.5, 2.0),
     ds=st.sampled_from([0.02, 0.05]),
@@ -335,7 +336,7 @@ def test_property_implicit_slip_never_accumulates(
     assert error.max() <= 2 * (slip + noise) * ds + loop.planned.max_error + 1e-12
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15), deadline=None)
 @given(
     radius=st.floats(0.5, 3.0),
     alpha=st.floats(0.0, 360.0),

@@ -23,6 +23,7 @@ import pytest
 from cli_helpers import assert_usage_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from process_helpers import PIEZOVIZ, Proc
 
 from piezoviz.board import BoardConfig, VirtualBoard
@@ -121,7 +122,7 @@ def parse_report(stdout: str) -> dict[str, tuple[bool, str]]:
 
 
 # -- the kit's own motion ---------------------------------------------------------------------
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     actuators=st.integers(1, 15),
     turn=st.floats(0.01, 90.0),

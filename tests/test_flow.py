@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from piezoviz.flow import AckClock, FlowControl, LatencySample, Window, plan_steps
 from planner import ExplicitCurve, Plan, plan, plan_blocks
@@ -65,7 +66,7 @@ def test_plan_steps_number_a_blocks_steps_from_its_first() -> None:
     assert plan_steps(p, 3, 6) == steps[3:6]
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(
     size=st.integers(1, 40),
     batch=st.integers(1, 9),

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from planner import ImplicitCurve, PlanError, implicit, plan
 from planner.curves import Orientation
@@ -16,7 +17,9 @@ from planner.events import KIND_MOVE
 from planner.implicit import steps_reference
 
 ORIENTATIONS: tuple[Orientation | None, ...] = ("ccw", "cw", None)
-SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(15), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @st.composite

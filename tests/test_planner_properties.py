@@ -8,13 +8,16 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
 from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE
 from planner.rotation import schedule, schedule_reference, theta_matrix
 from planner.stepping import Path, march
 
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @st.composite
@@ -100,7 +103,7 @@ def test_laws_on_random_smooth_curves(
     check_laws(p, f, ds, c, alpha)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(smooth_curves(), st.floats(0.04, 0.3))
 def test_fast_chain_equals_the_careful_march(
     curve: tuple[str, float, float, int], ds: float
@@ -120,7 +123,7 @@ def test_fast_chain_equals_the_careful_march(
     np.testing.assert_allclose(px, careful, atol=1e-9)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(
     st.lists(st.floats(0, 360, exclude_max=True), min_size=1, max_size=40),
     st.floats(0, 360, exclude_max=True),
@@ -266,7 +269,7 @@ def test_events_view_and_columns_agree() -> None:
         p.x[0] = 1.0
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.sampled_from([1e-9, 1e-6, 1e-3, 1.0, 1e3, 1e6]),
     st.floats(-1.5, 1.5),

@@ -9,13 +9,16 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, plan, plan_blocks
 from planner.events import FIELDS, KIND_MOVE
 from planner.rotation import Carry, schedule
 from planner.stepping import CHUNK
 
-SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 COLUMNS = FIELDS[1:]
 
 
@@ -89,7 +92,7 @@ def test_streamed_equals_whole_on_random_curves(
     assert_identical(joined(list(plan_blocks(curve, block=size, **options)), size), whole)  # type: ignore[arg-type]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     st.lists(st.floats(0, 360, exclude_max=True), min_size=1, max_size=60),
     st.floats(0, 360, exclude_max=True),

@@ -14,6 +14,7 @@ import rerun as rr
 from bench_recording import record_plan
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from plan_helpers import PARABOLA, fig4_plan, table1_plan
 from viz_helpers import ENV, piezoviz
 
@@ -202,7 +203,9 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
 
 
 @settings(
-    max_examples=15, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(15),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(
     alpha=st.floats(0, 359.9),

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from plan_helpers import fig5_plan, table1_plan
 from transport_helpers import TRANSPORTS
 
@@ -235,7 +236,7 @@ def test_a_planner_binds_to_the_first_board_that_answers_and_ignores_another() -
 
 
 # -- resume only the same plan ---------------------------------------------------------------
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50), deadline=None)
 @given(st.lists(st.integers(1, 40), max_size=6))
 def test_a_plans_fingerprint_is_the_same_over_any_blocks(cuts: list[int]) -> None:
     whole = fig5_plan()

@@ -26,6 +26,7 @@ import pytest
 import zenoh
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from plan_helpers import fig4_plan, table1_plan
 from process_helpers import PIEZOVIZ, Proc, check_exactly_once, spawn
 from viz_helpers import ENV
@@ -592,7 +593,7 @@ def _copy_pair(src: Path, src_name: str, dst: Path, dst_name: str) -> None:
         shutil.copyfile(src / f"{src_name}{sfx}", dst / f"{dst_name}{sfx}")
 
 
-@settings(max_examples=50, deadline=None)
+@settings(max_examples=examples(50), deadline=None)
 @given(st.lists(st.from_regex(r"[A-Za-z0-9_-]{1,12}", fullmatch=True), min_size=1, max_size=6))
 def test_every_rule_is_for_one_bench_or_for_listening(benches: list[str]) -> None:
     """What a subject may put is on its own bench only, and a monitor puts nothing; ids are

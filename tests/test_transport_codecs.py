@@ -14,6 +14,7 @@ from enum import Enum, IntEnum
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from transport_helpers import close_enough, on_can
 
 from transports import TransportError
@@ -147,7 +148,7 @@ RESOLUTION = {
 }
 
 
-@settings(max_examples=300)
+@settings(max_examples=examples(300))
 @given(messages)
 def test_can_round_trip_within_resolution(msg: Message) -> None:
     got = _can_trip(msg)

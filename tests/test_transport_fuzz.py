@@ -5,7 +5,8 @@ encodings with a mutated byte or field, wrong keys, wrong ids and lengths and
 out-of-range signals, tens of thousands of them.  No exception may escape a decoder,
 every reject is counted, and a valid message after the garbage still decodes.  The
 number of cases tried is reported in the test output (pytest's warnings summary:
-``FuzzCount``); ``PIEZOVIZ_FUZZ_EXAMPLES`` scales the budget (examples per test).
+``FuzzCount``); ``PIEZOVIZ_FUZZ_EXAMPLES`` sets the budget (examples per test: 1,000, or
+a tenth of that under the quick hypothesis profile).
 ``benchmarks/fuzz_decoders.py`` runs the same generators for longer.
 """
 
@@ -29,6 +30,7 @@ from fuzz_helpers import (
 )
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from transport_helpers import close_enough, on_can
 
 from transports.can import CanTransport
@@ -37,7 +39,7 @@ from transports.codec import CodecError, MessageCodec
 from transports.messages import Ack, Message
 from transports.zenoh import _SUFFIX, PREFIX, ZenohTransport
 
-EXAMPLES = int(os.environ.get("PIEZOVIZ_FUZZ_EXAMPLES", "1000"))
+EXAMPLES = int(os.environ.get("PIEZOVIZ_FUZZ_EXAMPLES", examples(1000)))
 FUZZ = settings(
     max_examples=EXAMPLES,
     deadline=None,
@@ -169,7 +171,7 @@ def test_the_generated_messages_travel_both_wires_unchanged() -> None:
     codec, encoder = MessageCodec(), FrameEncoder(CAN_NODE)
 
     @given(msg=st.one_of(messages(), st.randoms(use_true_random=False).map(random_message)))
-    @settings(max_examples=300, deadline=None, database=None)
+    @settings(max_examples=examples(300), deadline=None, database=None)
     def check(msg: Message) -> None:
         assert codec.decode(codec.encode(msg)) == msg
         decoder = FrameDecoder(CAN_NODE)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from piezoviz.viz import scene
 from piezoviz.viz.scene import PolylineDistance, RobotShape
@@ -56,7 +57,7 @@ def test_the_heading_quaternion_turns_x_by_alpha(alpha: float) -> None:
 points = st.lists(st.tuples(st.floats(-10, 10), st.floats(-10, 10)), min_size=2, max_size=12)
 
 
-@settings(max_examples=60, deadline=None)
+@settings(max_examples=examples(60), deadline=None)
 @given(points, st.tuples(st.floats(-20, 20), st.floats(-20, 20)))
 def test_polyline_distance_is_the_smallest_distance_to_any_segment(
     vertices: list[tuple[float, float]], query: tuple[float, float]
