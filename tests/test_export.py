@@ -12,9 +12,9 @@ import pyarrow.csv as pcsv
 import pyarrow.parquet as pq
 import pytest
 from bench_recording import Bench, record_runs
+from cli_helpers import run_main
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
-from viz_helpers import piezoviz
 
 from planner import FIELDS, Plan
 
@@ -42,7 +42,7 @@ def _assert_rows_are_the_plan(rows: dict[str, list[Any]], plan: Plan) -> None:
 
 def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) -> None:
     out = tmp_path / "two.parquet"
-    done = piezoviz("export", str(two_runs), "--format", "parquet", "-o", str(out))
+    done = run_main("export", str(two_runs), "--format", "parquet", "-o", str(out))
     assert done.returncode == 0, done.stderr
     total = len(table1_plan()) + len(fig5_plan())
     assert f"exported {total} events of 2 runs" in done.stdout
@@ -66,7 +66,7 @@ def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) 
 
 def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     out = tmp_path / "two.csv"
-    done = piezoviz("export", str(two_runs), "-o", str(out))  # the format from the suffix
+    done = run_main("export", str(two_runs), "-o", str(out))  # the format from the suffix
     assert done.returncode == 0, done.stderr
     rows = pcsv.read_csv(out).to_pydict()
     assert len(rows["seq"]) == len(table1_plan()) + len(fig5_plan())
@@ -80,7 +80,7 @@ def test_a_slipping_board_is_measured_off_the_plan(tmp_path: Path) -> None:
     path = tmp_path / "slip.rrd"
     record_runs(path, [Bench("slip", table1_plan(), PARABOLA, slip=0.05)])
     out = tmp_path / "slip.parquet"
-    assert piezoviz("export", str(path), "-o", str(out)).returncode == 0
+    assert run_main("export", str(path), "-o", str(out)).returncode == 0
     rows = pq.read_table(out).to_pydict()
     off = [
         math.hypot(mx - x, my - y)
@@ -122,7 +122,7 @@ def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     two_runs: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "two.mcap"
-    done = piezoviz("export", str(two_runs), "--format", "mcap", "-o", str(out))
+    done = run_main("export", str(two_runs), "--format", "mcap", "-o", str(out))
     assert done.returncode == 0, done.stderr
     channels, messages, metadata = _read_mcap(out)
     names = {name.rsplit("/", 1)[0] for name in channels}
@@ -164,7 +164,7 @@ def test_a_truncated_recording_exports_what_it_holds(
     data = two_runs.read_bytes()
     cut.write_bytes(data[: int(len(data) * fraction)])
     out = tmp_path / "cut.parquet"
-    done = piezoviz("export", str(cut), "-o", str(out))
+    done = run_main("export", str(cut), "-o", str(out))
     assert done.returncode == 0, done.stderr
     assert "warning" in done.stderr
     assert done.stderr.count("\n") == 1
@@ -195,7 +195,7 @@ def test_a_truncated_recording_exports_what_it_holds(
 def test_bad_input_is_one_line_and_exit_2(
     two_runs: Path, tmp_path: Path, args: list[str], message: str
 ) -> None:
-    done = piezoviz("export", *(a.replace("{rrd}", str(two_runs)) for a in args))
+    done = run_main("export", *(a.replace("{rrd}", str(two_runs)) for a in args))
     assert done.returncode == 2, done
     assert message in done.stderr
     assert done.stderr.count("\n") == 1
@@ -209,12 +209,12 @@ def test_two_runs_on_one_bench_are_two_channel_sets(tmp_path: Path) -> None:
         [Bench("benches/lab", table1_plan(), PARABOLA), Bench("benches/lab", fig5_plan(), QUARTIC)],
     )
     parquet = tmp_path / "again.parquet"
-    assert piezoviz("export", str(path), "-o", str(parquet)).returncode == 0
+    assert run_main("export", str(path), "-o", str(parquet)).returncode == 0
     rows = pq.read_table(parquet).to_pydict()
     runs = [f"0x{r.run_id:08x}" for r in results]
     assert [rows["run"].count(r) for r in runs] == [len(table1_plan()), len(fig5_plan())]
     out = tmp_path / "again.mcap"
-    assert piezoviz("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
+    assert run_main("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
     channels, messages, _ = _read_mcap(out)
     for run, plan in zip(runs, (table1_plan(), fig5_plan()), strict=True):
         assert len(messages[f"/benches/lab/{run}/alpha_deg"]) == len(plan)
@@ -244,7 +244,7 @@ def test_a_monitors_recording_says_which_events_were_sent_again(tmp_path: Path) 
         monitor.close()
     stream.disconnect()
     out = tmp_path / "monitor.parquet"
-    assert piezoviz("export", str(path), "-o", str(out)).returncode == 0
+    assert run_main("export", str(path), "-o", str(out)).returncode == 0
     rows = pq.read_table(out).to_pydict()
     assert rows["seq"] == list(range(len(plan)))
     want = [2 if s in (10, 11) else 1 if s in (8, 9) else 0 for s in rows["seq"]]

@@ -9,10 +9,10 @@ from typing import Any
 import numpy as np
 import pytest
 from bench_recording import Bench, record_runs
+from cli_helpers import run_main
 from matplotlib.colors import to_rgb
 from PIL import Image
 from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
-from viz_helpers import piezoviz
 
 from piezoviz import figure
 from planner import plan as planner_plan
@@ -62,7 +62,7 @@ def test_a_plan_figure_draws_curve_chords_and_robot_where_they_are(tmp_path: Pat
 
 def test_the_commands_for_figs_3_to_5_write_svg_and_png(tmp_path: Path) -> None:
     svg, png = tmp_path / "fig5.svg", tmp_path / "fig5.png"
-    done = piezoviz(
+    done = run_main(
         "figure",
         "--curve", "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", "--x0", "-4", "--x-end", "3",
         "--alpha", "30", "-o", str(svg), "-o", str(png),
@@ -117,7 +117,7 @@ def test_a_recorded_run_is_drawn_planned_beside_measured(tmp_path: Path) -> None
 )
 def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], message: str) -> None:
     (tmp_path / "figdir.png").mkdir()
-    done = piezoviz(
+    done = run_main(
         "figure", *(str(tmp_path / a) if a.startswith(("fig", "nowhere")) else a for a in args)
     )
     assert done.returncode == 2, done

@@ -5,11 +5,11 @@ from __future__ import annotations
 import math
 import re
 import subprocess
-import sys
 from fractions import Fraction
 
 import numpy as np
 import pytest
+from cli_helpers import run_main
 
 from planner import ExplicitCurve, Expression, ImplicitCurve, ParametricCurve, PlanError, plan
 
@@ -128,13 +128,8 @@ def test_expressions_evaluate_whole_arrays() -> None:
 
 
 def cli(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run(
-        [sys.executable, "-m", "piezoviz", *args],
-        check=False,
-        capture_output=True,
-        text=True,
-        timeout=60,
-    )
+    """``piezoviz ARGS``, in this process (test_bad_input runs each command as a process)."""
+    return run_main(*args)
 
 
 @pytest.mark.parametrize(

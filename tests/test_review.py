@@ -12,6 +12,7 @@ from typing import Any
 import pytest
 import rerun as rr
 from bench_recording import record_plan
+from cli_helpers import run_main
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis_helpers import examples
@@ -46,7 +47,7 @@ def fig4_rrd(tmp_path: Path) -> Path:
 
 
 def test_review_json_has_the_reviewers_keys(table1_rrd: Path) -> None:
-    done = piezoviz("review", str(table1_rrd), "--format", "json")
+    done = run_main("review", str(table1_rrd), "--format", "json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert set(REQUIRED) <= set(out)
@@ -60,20 +61,20 @@ def test_review_json_has_the_reviewers_keys(table1_rrd: Path) -> None:
 
 
 def test_review_table_names_the_run(table1_rrd: Path) -> None:
-    done = piezoviz("review", str(table1_rrd))
+    done = run_main("review", str(table1_rrd))
     assert done.returncode == 0, done.stderr
     for text in ("events", "turns", "largest ε", "final pose", "y = x**2", "19"):
         assert text in done.stdout
 
 
 def test_compare_puts_two_recordings_side_by_side(table1_rrd: Path, fig4_rrd: Path) -> None:
-    done = piezoviz("review", str(table1_rrd), "--compare", str(fig4_rrd), "--format", "json")
+    done = run_main("review", str(table1_rrd), "--compare", str(fig4_rrd), "--format", "json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert (
         out["difference"]["events"] == out["second"]["events"] - out["first"]["events"] == 185 - 19
     )
-    table = piezoviz("review", str(table1_rrd), "--compare", str(fig4_rrd))
+    table = run_main("review", str(table1_rrd), "--compare", str(fig4_rrd))
     assert table.returncode == 0
     assert "difference" in table.stdout
     assert "166" in table.stdout
@@ -84,7 +85,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, content: bytes | None)
     path = tmp_path / "x.rrd"
     if content is not None:
         path.write_bytes(content)
-    done = piezoviz("review", str(path))
+    done = run_main("review", str(path))
     assert done.returncode == 2
     assert len(done.stderr.strip().splitlines()) == 1
     assert "Traceback" not in done.stderr
@@ -93,7 +94,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, content: bytes | None)
 def test_a_file_that_is_not_rrd_by_name_is_refused(tmp_path: Path) -> None:
     path = tmp_path / "plan.csv"
     path.write_text("a,b\n")
-    done = piezoviz("review", str(path))
+    done = run_main("review", str(path))
     assert done.returncode == 2
     assert "not a rerun recording" in done.stderr
 
@@ -102,7 +103,7 @@ def test_a_truncated_recording_is_reviewed_as_far_as_it_goes(fig4_rrd: Path) -> 
     data = fig4_rrd.read_bytes()
     cut = fig4_rrd.with_name("cut.rrd")
     cut.write_bytes(data[: len(data) * 2 // 3])
-    done = piezoviz("review", str(cut), "--format", "json")
+    done = run_main("review", str(cut), "--format", "json")
     assert done.returncode == 0, done.stderr
     assert "warning" in done.stderr
     assert "truncated" in done.stderr
@@ -150,7 +151,7 @@ def test_a_recording_cut_before_its_run_began_still_says_what_the_run_was(
     data = path.read_bytes()  # the file as a kill would leave it: no footer, no steps
     cut = tmp_path / "cut.rrd"
     cut.write_bytes(data)
-    done = piezoviz("review", str(cut))
+    done = run_main("review", str(cut))
     assert done.returncode == 0, done.stderr
     assert "y = sin(x)" in done.stdout
     assert "the recording ends before the run began" in done.stdout
@@ -178,7 +179,7 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
         if proc.stdout is not None:
             proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
-    done = piezoviz("review", str(path), "--format", "json")
+    done = run_main("review", str(path), "--format", "json")
     assert done.returncode == 0, done.stderr
     assert "warning" in done.stderr
     out = json.loads(done.stdout)
@@ -187,7 +188,7 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     assert 300 <= out["events"] < 1859
     # export holds the same events, each as planned, with one warning
     parquet = tmp_path / "killed.parquet"
-    done = piezoviz("export", str(path), "-o", str(parquet))
+    done = run_main("export", str(path), "-o", str(parquet))
     assert done.returncode == 0, done.stderr
     assert done.stderr.startswith("piezoviz: warning:")
     assert len(done.stderr.splitlines()) == 1
@@ -197,7 +198,7 @@ def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     assert len(rows["seq"]) == out["events"]
     plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.01)
     assert rows["x"] == pytest.approx(plan.x[rows["seq"]].tolist())
-    mcap = piezoviz("export", str(path), "--format", "mcap", "-o", str(tmp_path / "k.mcap"))
+    mcap = run_main("export", str(path), "--format", "mcap", "-o", str(tmp_path / "k.mcap"))
     assert mcap.returncode == 0, mcap.stderr
     assert f"exported {out['events']} events" in mcap.stdout
 
@@ -267,7 +268,7 @@ def test_json_totals_add_up_over_runs_and_benches(tmp_path: Path) -> None:
         _wire_run(monitor, "b2", 0xC, 30, resend_from=None)
         monitor.close()
     stream.disconnect()
-    done = piezoviz("review", str(path), "--format", "json")
+    done = run_main("review", str(path), "--format", "json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     runs = out["runs"]
@@ -302,14 +303,14 @@ def _live_run(path: Path, acks: list[tuple[int, float]], *, prefix: str = "") ->
 def test_a_failed_run_is_summarised_truthfully(tmp_path: Path) -> None:
     path = tmp_path / "failed.rrd"
     _live_run(path, [(0, 0.0), (3, 0.5), (6, 2.5)])  # the board slipped, then went silent
-    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    out = json.loads(run_main("review", str(path), "--format", "json").stdout)
     (run,) = out["runs"][""]["by_run"].values()
     assert (run["events"], run["acked"], run["planned_events"]) == (7, 7, 19)
     assert run["complete"] is False
     assert run["max_position_difference"] == pytest.approx(2.5)
     assert run["final_pose"]["x"] == pytest.approx(table1_plan().x[6] + 2.5)
     assert run["planned_final_pose"]["x"] == pytest.approx(table1_plan().x[6])
-    table = piezoviz("review", str(path)).stdout
+    table = run_main("review", str(path)).stdout
     assert "INCOMPLETE" in table
     assert "7 of 19 events acknowledged" in table
     assert "nan" not in table
@@ -321,10 +322,10 @@ def test_an_empty_recording_says_no_runs(tmp_path: Path) -> None:
     stream.save(str(path))
     stream.log("note", rr.TextLog("nothing ran"), static=True)
     stream.disconnect()
-    done = piezoviz("review", str(path))
+    done = run_main("review", str(path))
     assert done.returncode == 0, done.stderr
     assert done.stdout.splitlines()[-1] == "no runs"
-    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    out = json.loads(run_main("review", str(path), "--format", "json").stdout)
     assert (out["events"], out["runs"], out["final_pose"], out["final_poses"]) == (0, {}, None, {})
 
 
@@ -337,12 +338,12 @@ def test_totals_keep_a_final_pose_per_bench_and_a_table_per_run(tmp_path: Path) 
         path,
         [Bench("demo/table1", table1_plan(), PARABOLA), Bench("demo/fig5", fig5_plan(), QUARTIC)],
     )
-    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    out = json.loads(run_main("review", str(path), "--format", "json").stdout)
     assert out["final_pose"] is None  # two benches: no one pose stands for both
     poses = out["final_poses"]
     assert poses["demo/table1"]["x"] == pytest.approx(table1_plan().final_pose()[0])
     assert poses["demo/fig5"]["x"] == pytest.approx(fig5_plan().final_pose()[0])
-    table = piezoviz("review", str(path)).stdout
+    table = run_main("review", str(path)).stdout
     assert "[all benches: 2 benches, 2 runs]" in table
     assert "final pose of demo/table1" in table
     assert "final pose of demo/fig5" in table
@@ -360,7 +361,7 @@ def test_compare_goes_run_by_run_by_name_then_by_plan(tmp_path: Path) -> None:
     )
     one = tmp_path / "one.rrd"
     record_runs(one, [Bench("", table1_plan(), PARABOLA, slip=0.05)])
-    done = piezoviz("review", str(one), "--compare", str(demo), "--format", "json")
+    done = run_main("review", str(one), "--compare", str(demo), "--format", "json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     pairs = out["pairs"]
@@ -373,7 +374,7 @@ def test_compare_goes_run_by_run_by_name_then_by_plan(tmp_path: Path) -> None:
     assert pair["difference"]["events"] == 0  # the same plan: Table 1 against Table 1
     assert pair["difference"]["max_position_difference"] < 0  # the slipping board was off
     assert [p["second"].split("/0x")[0] for p in pairs if not p["matched_by"]] == ["demo/fig5"]
-    table = piezoviz("review", str(one), "--compare", str(demo)).stdout
+    table = run_main("review", str(one), "--compare", str(demo)).stdout
     assert "(matched by plan)" in table
     assert "(no counterpart)" in table
 
@@ -502,8 +503,8 @@ def test_a_monitors_recording_reviews_as_the_runs_own(tmp_path: Path) -> None:
         monitor.terminate()
         monitor.communicate(timeout=30)
         assert monitor.returncode == 0
-    ra, pa = _shared(json.loads(piezoviz("review", str(own), "--format", "json").stdout))
-    rb, pb = _shared(json.loads(piezoviz("review", str(monitored), "--format", "json").stdout))
+    ra, pa = _shared(json.loads(run_main("review", str(own), "--format", "json").stdout))
+    rb, pb = _shared(json.loads(run_main("review", str(monitored), "--format", "json").stdout))
     assert pa == pb
     assert pa["events"] == len(planner_plan(
         ExplicitCurve("1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5", x0=-4, x_end=3),

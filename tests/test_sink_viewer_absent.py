@@ -7,6 +7,7 @@ import socket
 import time
 from pathlib import Path
 
+from cli_helpers import run_main
 from viz_helpers import piezoviz
 
 from piezoviz.ports import free_port
@@ -34,7 +35,7 @@ def test_run_with_no_viewer_warns_once_and_saves_the_whole_run(tmp_path: Path) -
     assert lines[0].startswith("piezoviz: warning: no rerun viewer at rerun+http://127.0.0.1:")
     assert "\x1b[" not in done.stderr
     assert "19/19 events acknowledged" in done.stdout  # the summary
-    review = json.loads(piezoviz("review", str(save), "--format", "json").stdout)
+    review = json.loads(run_main("review", str(save), "--format", "json").stdout)
     assert review["truncated"] is False
     assert (review["events"], review["acked"]) == (19, 19)
 
