@@ -12,6 +12,7 @@ honour, and the refusals whose message must name the real cause.
 from __future__ import annotations
 
 import argparse
+import functools
 import re
 import signal
 import socket
@@ -54,7 +55,9 @@ def _listed_commands() -> list[str]:
     return re.findall(r"^ {4}([a-z][a-z-]*)\b", section, re.MULTILINE)
 
 
+@functools.cache
 def _subparsers() -> dict[str, argparse.ArgumentParser]:
+    """The commands' parsers, built once: the cases only read them (main builds its own)."""
     parser = build_parser()
     (sub,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return dict(sub.choices)
