@@ -8,6 +8,7 @@ import json
 import math
 import subprocess
 import sys
+from typing import Any
 
 import pytest
 
@@ -51,10 +52,12 @@ def reference_table(p: Plan) -> str:
     return "\n".join(lines) + "\n" + summary(p) + "\n"
 
 
+#: The longest path of PLANS (about 7,300 events).
+LONG = ExplicitCurve("sin(x)", 0, 30)
 PLANS = [
     (ExplicitCurve("x**2", -2, 2), {"alpha_deg": 120, "ds": 1}),
     (ExplicitCurve("-x", -3, 3), {"alpha_deg": -90, "ds": 2**0.5}),  # whole-number x and y
-    (ExplicitCurve("sin(x)", 0, 30), {"ds": 0.01, "actuators": 5}),
+    (LONG, {"ds": 0.01, "actuators": 5}),
     (ParametricCurve("cos(t)", "sin(t)", 0, 2 * math.pi), {"ds": 0.5, "land_on_end": True}),
     (ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0)), {"ds": 0.05, "alpha_deg": 1e17}),
 ]
@@ -71,8 +74,18 @@ def parsed_csv(text: str) -> list[list[object]]:
     return [header] + [[float(c) if i in floats else c for i, c in enumerate(r)] for r in rows[1:]]
 
 
-@pytest.mark.parametrize(("curve", "options"), PLANS)
-@pytest.mark.parametrize("block", [1, 333, 1 << 20])
+def _block_cases() -> list[Any]:
+    """Every plan in blocks of 1, 333 and all; in blocks of 1 (a writer's call per event,
+    milliseconds each) the long path goes to x = 3 only: the same kinds of events."""
+    cases = []
+    for block in (1, 333, 1 << 20):
+        for i, (curve, options) in enumerate(PLANS):
+            short = ExplicitCurve("sin(x)", 0, 3) if block == 1 and curve is LONG else curve
+            cases.append(pytest.param(short, options, block, id=f"plan{i}-block{block}"))
+    return cases
+
+
+@pytest.mark.parametrize(("curve", "options", "block"), _block_cases())
 def test_block_writers_write_what_the_per_event_writers_write(curve, options, block) -> None:  # type: ignore[no-untyped-def]
     # The same values, read back bit for bit, of the same JSON types (pyarrow's shortest
     # text may differ from Python's repr: 1.2e-05 is "0.000012", 1e-07 is "1e-7").
