@@ -30,6 +30,10 @@ from piezoviz.ports import free_port, wait_for_port
 from planner import ExplicitCurve, plan
 
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
+#: How long a process may take to start and get going (its ready line, its first steps):
+#: a deadline, not a wait.  Seconds of CPU at most, but minutes of wall clock are seen
+#: when the suite's workers share two cores with other work.
+STARTUP_S = 90.0
 QUARTIC = [
     "--curve",
     "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5",
@@ -79,7 +83,9 @@ class Proc:
         with self._changed:
             return list(self._out["stdout"])
 
-    def wait_for_line(self, pattern: str, timeout: float = 20.0, stream: str = "stdout") -> str:
+    def wait_for_line(
+        self, pattern: str, timeout: float = STARTUP_S, stream: str = "stdout"
+    ) -> str:
         """The next line of ``stream`` (after those matched before) that matches ``pattern``."""
         deadline = time.monotonic() + timeout
         with self._changed:
@@ -137,6 +143,41 @@ def spawn() -> Iterator[Callable[[list[str]], Proc]]:
             return proc
 
         yield start
+
+
+#: ``python -c HELD MODULES ARGV``: ``piezoviz ARGV`` once the process gets SIGUSR1, the
+#: command's MODULES (comma-separated) imported and "held" printed before.  For a test that
+#: needs a command to act at a moment (within a lease, mid-run): starting Python and
+#: importing zenoh or rerun takes seconds of wall clock on a loaded machine.
+HELD = """
+import importlib, signal, sys
+signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGUSR1})
+for name in sys.argv[1].split(","):
+    importlib.import_module(name)
+from piezoviz.cli import main
+print("held", flush=True)
+signal.sigwait({signal.SIGUSR1})
+sys.exit(main(sys.argv[2:]))
+"""
+#: What a planner or a board imports once it runs, on either wire.
+WIRES = ("piezoviz.commands.run", "piezoviz.commands.board", "transports.zenoh", "transports.can",
+         "can_remote")  # fmt: skip
+
+
+def held(
+    spawn: Callable[[list[str]], Proc], argv: list[str], modules: tuple[str, ...] = WIRES
+) -> Proc:
+    """``argv`` (a ``piezoviz`` command) started with ``modules`` imported, ready to run
+    at :func:`release`."""
+    assert argv[: len(PIEZOVIZ)] == PIEZOVIZ, argv
+    proc = spawn([sys.executable, "-c", HELD, ",".join(modules), *argv[len(PIEZOVIZ) :]])
+    proc.wait_for_line("^held$")
+    return proc
+
+
+def release(proc: Proc) -> None:
+    """Let a :func:`held` command run."""
+    proc.popen.send_signal(signal.SIGUSR1)
 
 
 def can_remote_bus(spawn: Callable[[list[str]], Proc], channel: str) -> str:

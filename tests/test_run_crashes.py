@@ -30,12 +30,15 @@ import pytest
 from process_helpers import (
     PACE,
     SLOW,
+    STARTUP_S,
     Planned,
     Proc,
     curve_steps,
     executed_counts,
+    held,
     planned,
     planner_argv,
+    release,
     router,
     spawn,
     start_board,
@@ -92,7 +95,9 @@ def test_a_board_killed_mid_run_and_restarted_on_its_state_executes_each_step_on
     state = tmp_path / "board.state"
     first = start_board(spawn, router, state, *PACE)
     run = spawn(planner_argv(router))
-    wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
+    wait_until(
+        lambda: state_last_seq(state) >= n // 4, STARTUP_S, "the board to get a quarter through"
+    )
     first.popen.kill()  # kill -9
     killed_at = time.monotonic()
     first.popen.wait(10)
@@ -126,7 +131,9 @@ def test_a_planner_killed_mid_run_is_resumed_without_repeating_a_step(
     state = tmp_path / "board.state"  # only to watch the board's progress
     board = start_board(spawn, router, state, *PACE)
     planner = spawn(planner_argv(router, "--window", "100"))
-    wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
+    wait_until(
+        lambda: state_last_seq(state) >= n // 4, STARTUP_S, "the board to get a quarter through"
+    )
     planner.popen.kill()
     planner.popen.wait(10)
     k = wait_until_still(state)  # the board stops at the step it has
@@ -182,7 +189,7 @@ def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
     state = tmp_path / "board.state"  # only to watch the board's progress
     board = start_board(spawn, router, state, *SLOW)
     first = spawn(planner_argv(router))
-    wait_until(lambda: state_last_seq(state) >= 10, 30, "the first run to start")
+    wait_until(lambda: state_last_seq(state) >= 10, STARTUP_S, "the first run to start")
     second = run_to_end(planner_argv(router))
     holder = refused_as_busy(second)  # (had the first run ended already, it would have run)
     code, out, err = first.finish(timeout=60)
@@ -208,15 +215,22 @@ def test_after_a_planner_is_killed_its_lease_expires_and_a_new_run_is_accepted(
     tmp_path: Path,
 ) -> None:
     n = curve_steps()
-    lease = 4.0  # longer than a planner takes to start on a loaded machine
+    lease = 4.0  # longer than a started planner takes to ask, on a loaded machine
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *PACE, "--lease", str(lease))
+    second = held(spawn, planner_argv(router))  # started before, to ask within the lease
     first = spawn(planner_argv(router, "--window", "100"))
-    wait_until(lambda: state_last_seq(state) >= n // 4, 30, "the board to get a quarter through")
+    wait_until(
+        lambda: state_last_seq(state) >= n // 4, STARTUP_S, "the board to get a quarter through"
+    )
     first.popen.kill()  # kill -9: the planner says nothing more
     killed = time.monotonic()
     first.popen.wait(10)
-    refused_as_busy(run_to_end(planner_argv(router)))  # within the lease: still the dead one's
+    release(second)
+    second.wait_for_line("is busy", timeout=60, stream="stderr")
+    refused = time.monotonic()
+    refused_as_busy(subprocess.CompletedProcess(second.argv, *second.finish(timeout=60)))
+    assert refused < killed + lease, "the refusal came after the lease: not a test of it"
     k = wait_until_still(state)
     # The dead planner's last word came before the kill: its lease is over by kill + lease
     # (0.5 s for what was in transit); the refusal above came within it.

@@ -18,6 +18,7 @@ from process_helpers import (
     PIEZOVIZ,
     QUARTIC,
     SLOW,
+    STARTUP_S,
     Proc,
     curve_steps,
     executed_counts,
@@ -65,7 +66,9 @@ def test_an_interrupted_run_stops_the_board_and_only_the_same_plan_resumes(
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW)
     planner = interruptible(planner_argv(router))
-    wait_until(lambda: state_last_seq(state) >= n // 5, 30, "the board to get a fifth through")
+    wait_until(
+        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
+    )
     planner.send_signal(sig)
     _, err = planner.communicate(timeout=20)
     assert planner.returncode == 130, err
@@ -104,7 +107,9 @@ def test_piezoviz_stop_halts_a_running_board_and_the_planner_says_so(
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW)
     planner = spawn(planner_argv(router))
-    wait_until(lambda: state_last_seq(state) >= n // 5, 30, "the board to get a fifth through")
+    wait_until(
+        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
+    )
     stop = run([*PIEZOVIZ, "stop", *router], timeout=30)
     assert stop.returncode == 0, stop.stderr
     said = re.fullmatch(
@@ -212,7 +217,9 @@ def test_a_killed_planners_board_stops_within_the_lease_and_a_step(
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW, "--lease", "0.5")
     planner = spawn(planner_argv(router))
-    wait_until(lambda: state_last_seq(state) >= n // 5, 30, "the board to get a fifth through")
+    wait_until(
+        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
+    )
     planner.popen.kill()
     killed = time.time()
     planner.popen.wait(10)

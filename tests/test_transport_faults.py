@@ -25,6 +25,7 @@ from process_helpers import (
     PACE,
     PIEZOVIZ,
     QUARTIC,
+    STARTUP_S,
     Proc,
     curve_steps,
     executed_counts,
@@ -84,7 +85,9 @@ def test_a_router_killed_mid_run_and_restarted_on_its_port_loses_no_step(
             "8",
         ]
     )
-    wait_until(lambda: state_last_seq(state) >= n // 5, 30, "the board to get a fifth through")
+    wait_until(
+        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
+    )
     first.popen.kill()  # kill -9 of the router: both clients lose it at once
     first.popen.wait(10)
     at_kill = state_last_seq(state)

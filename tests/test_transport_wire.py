@@ -21,6 +21,7 @@ import zenoh
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis_helpers import examples
+from process_helpers import Proc
 from transport_helpers import close_enough, on_can, sample_steps
 
 from piezoviz.cli import main
@@ -238,16 +239,14 @@ print("open")
 @pytest.mark.slow
 def test_a_process_that_leaves_zenoh_open_still_exits() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    done = subprocess.run(
-        [sys.executable, "-c", OPEN_AND_EXIT, endpoint],
-        capture_output=True,
-        text=True,
-        timeout=5,
-        env=ENV,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "open"
+    proc = Proc([sys.executable, "-c", OPEN_AND_EXIT, endpoint])
+    try:
+        proc.wait_for_line("^open$")  # the sessions are open; the interpreter exits next
+        code, out, err = proc.finish(timeout=30)  # a hang at exit is killed: code -9
+    finally:
+        proc.stop()
+    assert code == 0, err
+    assert out.strip() == "open"
 
 
 def test_multicast_scouting_stays_off_even_with_a_config_file(tmp_path: Path) -> None:

@@ -9,18 +9,28 @@ import json
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from plan_helpers import fig4_plan, fig5_plan, table1_plan
+from process_helpers import (
+    STARTUP_S,
+    Proc,
+    held,
+    release,
+    spawn,
+    state_last_seq,
+    wait_until,
+)
 from rerun.chunk import RrdReader
 from viz_helpers import ENV, PIEZOVIZ, column, monitored_router, piezoviz, read_columns
 
 from piezoviz.errors import UsageError
 from piezoviz.options.sinks import recording_from_args
-from piezoviz.ports import free_port, wait_for_port
+from piezoviz.ports import free_port
 from piezoviz.streaming import stream_plan
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
@@ -35,6 +45,11 @@ def demo_rrd(tmp_path_factory: pytest.TempPathFactory) -> Path:
     assert done.returncode == 0, done.stderr
     assert f"rerun {path}" in done.stdout
     return path
+
+
+__all__ = ["spawn"]  # the fixture: processes killed when a test ends
+#: What a monitor imports once it runs.
+MONITOR = ("piezoviz.commands.monitor", "piezoviz.viz.monitor", "rerun", "transports.zenoh")
 
 
 def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -> None:
@@ -151,6 +166,16 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     assert [r["events"] for r in by_run.values()] == [len(table1_plan())] * 2
     events = runs["benches/benchA"]["rows"]["log/events"]
     assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
+
+
+def _recorded(path: Path, prefix: str, key: str) -> int | None:
+    """One total of ``prefix``'s runs in the recording at ``path``, still being written."""
+    with contextlib.suppress(UsageError):  # no header written yet
+        for bench in read_recording(path).benches:
+            if bench.prefix == prefix:
+                value: int = bench.total()[key]
+                return value
+    return None
 
 
 def _wait_until_recorded(path: Path, prefix: str, steps: int, timeout: float = 30.0) -> None:
@@ -318,47 +343,31 @@ def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     assert out["blueprint"] is True
 
 
-def test_a_monitor_started_mid_run_records_the_rest(tmp_path: Path) -> None:
+def test_a_monitor_started_mid_run_records_the_rest(
+    spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     client = ["--bench", "late", "--mode", "client", "--connect", endpoint]
-    path = tmp_path / "late.rrd"
-    procs: list[subprocess.Popen[str]] = []
-
-    def start(*argv: str) -> subprocess.Popen[str]:
-        proc = subprocess.Popen(
-            [*PIEZOVIZ, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV
-        )
-        procs.append(proc)
-        return proc
-
-    try:
-        start("router", "--listen", endpoint)
-        wait_for_port(port, 20.0)
-        board = start("board", *client, "--speed", "90", "10")  # paced: the run lasts ~3 s
-        assert board.stdout is not None
-        assert "ready" in board.stdout.readline()
-        run = start(
-            "run", "--board", "external", "--curve", "x**2", "--x0", "-2", "--x-end", "2",
-            "--ds", "0.1", *client,
-        )  # fmt: skip
-        time.sleep(1.0)  # the planner has sent its steps; the board is executing them
-        monitor = start("monitor", "--save", str(path), *client)
-        assert monitor.stdout is not None
-        assert "monitoring" in monitor.stdout.readline()
-        _out, err = run.communicate(timeout=60)
-        assert run.returncode == 0, err
-        time.sleep(0.5)
-        monitor.terminate()
-        monitor.communicate(timeout=30)
-        assert monitor.returncode == 0
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-            proc.communicate(timeout=10)
-    bench = read_recording(path).as_dict()["runs"]["benches/late"]
+    path, state = tmp_path / "late.rrd", tmp_path / "board.state"
     n = len(fig4_plan())
+    spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
+    # paced: the run lasts ~3 s; the state file shows the board's progress
+    board = [*PIEZOVIZ, "board", *client, "--speed", "90", "10", "--state", str(state)]
+    spawn(board).wait_for_line("ready")
+    monitor = held(spawn, [*PIEZOVIZ, "monitor", "--save", str(path), *client], MONITOR)
+    run = spawn([*PIEZOVIZ, "run", "--board", "external", "--curve", "x**2", "--x0", "-2",
+                 "--x-end", "2", "--ds", "0.1", *client])  # fmt: skip
+    wait_until(lambda: state_last_seq(state) >= 10, STARTUP_S, "the board to execute steps")
+    release(monitor)
+    monitor.wait_for_line("monitoring")
+    assert state_last_seq(state) < n - 1, "the run ended before the monitor began"
+    code, _out, err = run.finish(timeout=60)
+    assert code == 0, err
+    wait_until(lambda: _recorded(path, "benches/late", "acked") == n, 30, "the last ack recorded")
+    code, _out, err = monitor.stop(timeout=30)
+    assert code == 0, err
+    bench = read_recording(path).as_dict()["runs"]["benches/late"]
     assert bench["acked"] == n  # acks are cumulative: the last one covers every step
     assert bench["rows"]["data/board"] > 0  # the board's reports from the moment it joined
     assert bench["events"] < n  # the steps sent before it joined were not heard
