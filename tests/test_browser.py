@@ -41,6 +41,9 @@ FLAGS = [
 #: The longest the viewer may take to load the wasm, stream the recording and draw (s): a
 #: deadline, not a wait (the screenshot is taken again until the recording is on it).
 DRAW_DEADLINE_S = 90.0
+#: The longest the page may take to load and show its canvas (ms): the wasm alone takes
+#: over 30 s when the suite's workers share the two cores with other work.
+LOAD_DEADLINE_MS = 90_000
 #: How often a screenshot is taken again while waiting for the viewer to draw (ms).
 POLL_MS = 1000
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
@@ -50,20 +53,9 @@ pytestmark = pytest.mark.slow
 
 @pytest.fixture(scope="session")
 def chromium() -> Path:
-    """Debian's Chromium, installed with apt-get when missing and we may (root)."""
-    if CHROMIUM.exists():
-        return CHROMIUM
-    if os.geteuid() != 0 or shutil.which("apt-get") is None:
-        pytest.skip("needs /usr/bin/chromium (apt-get install chromium, as root)")
-    env = dict(os.environ, DEBIAN_FRONTEND="noninteractive")
-    for cmd in (["apt-get", "update", "-q"], ["apt-get", "install", "-y", "-q", "chromium"]):
-        done = subprocess.run(
-            cmd, capture_output=True, text=True, timeout=900, env=env, check=False
-        )
-        if done.returncode != 0:
-            pytest.skip(f"could not install chromium: {' '.join(cmd)} failed: {done.stderr[-300:]}")
+    """Debian's Chromium (installed by ``.ci/system-packages``, never by a test)."""
     if not CHROMIUM.exists():
-        pytest.skip("apt-get installed chromium but /usr/bin/chromium is missing")
+        pytest.skip(f"needs {CHROMIUM}: apt-get install chromium (.ci/system-packages)")
     return CHROMIUM
 
 
@@ -133,8 +125,8 @@ def test_headless_chromium_shows_the_recording(
         try:
             page = context.new_page()
             page.on("console", lambda m: console.append(m.text))
-            page.goto(server.url, timeout=30_000)
-            page.wait_for_selector("canvas", timeout=30_000)
+            page.goto(server.url, timeout=LOAD_DEADLINE_MS)
+            page.wait_for_selector("canvas", timeout=LOAD_DEADLINE_MS)
             deadline = time.monotonic() + DRAW_DEADLINE_S
             while True:  # until the viewer has drawn the recording, or the deadline
                 page.screenshot(path=str(shot))
@@ -383,9 +375,9 @@ def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two
             try:
                 page = context.new_page()
                 page.on("console", lambda m: console.append(m.text))
-                page.goto(url, timeout=30_000)
-                page.wait_for_selector("canvas", timeout=30_000)
-                deadline = time.monotonic() + 30
+                page.goto(url, timeout=LOAD_DEADLINE_MS)
+                page.wait_for_selector("canvas", timeout=LOAD_DEADLINE_MS)
+                deadline = time.monotonic() + LOAD_DEADLINE_MS / 1000
                 while not any("Starting app" in m for m in console):
                     assert time.monotonic() < deadline, "the viewer did not start"
                     page.wait_for_timeout(100)
