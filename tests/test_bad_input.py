@@ -132,6 +132,7 @@ def _refused(argv: list[str], capsys: pytest.CaptureFixture[str]) -> str:
     return lines[0]
 
 
+@pytest.mark.slow
 def test_the_walk_covers_every_listed_command() -> None:
     listed = _listed_commands()
     assert sorted(listed) == sorted(COMMANDS)
@@ -168,6 +169,7 @@ def test_a_bad_value_is_one_line_and_exit_2(
         assert f"argument {'/'.join(action.option_strings)}: " in line
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", sorted(COMMANDS))
 def test_a_real_process_with_a_bad_value_prints_one_line(command: str, tmp_path: Path) -> None:
     command_, option, value = next(c for c in CASES if c[0] == command and c[2] in ("nan", ""))

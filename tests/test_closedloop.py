@@ -92,6 +92,7 @@ def assert_equal_to_plan(
 
 
 # -- the ideal board: the open-loop plan again ---------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["loopback", "zenoh", "can"])
 def test_ideal_board_closed_loop_is_the_open_loop_plan(kind: str) -> None:
     loop = ClosedLoop(
@@ -107,6 +108,7 @@ def test_ideal_board_closed_loop_is_the_open_loop_plan(kind: str) -> None:
     assert result.max_tracking_error < tol
 
 
+@pytest.mark.slow
 def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     loop = fig5()
     result = closed(loop, BoardConfig())
@@ -126,6 +128,7 @@ def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     assert result.measured[-1, :2] == pytest.approx((2.0, 4.0), abs=1e-9)
 
 
+@pytest.mark.slow
 def test_ideal_board_implicit_curves() -> None:
     circle = ClosedLoop(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0)), alpha_deg=90, ds=0.05)
     assert_equal_to_plan(closed(circle, BoardConfig()), circle)
@@ -135,6 +138,7 @@ def test_ideal_board_implicit_curves() -> None:
 
 
 # -- slip and noise: bounded, far below open loop ------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01), (0.02, 0.05)])
 def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise: float) -> None:
     """Over the wire, on the board (bounded noise, its default), issue 12's goal."""
@@ -160,6 +164,7 @@ def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise:
     assert open_error >= 50 * result.max_tracking_error
 
 
+@pytest.mark.slow
 def test_every_step_starts_where_the_board_said_and_moves_ds() -> None:
     loop = fig5()
     result = closed(loop, BoardConfig(slip=0.02, noise=0.01, seed=5))
@@ -302,6 +307,7 @@ def test_the_bound_holds_for_the_largest_turn_and_the_worst_draws(
         assert error.max() > 0.9 * noise * ds  # the worst case was reached
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(6), deadline=None)
 @given(seed=st.integers(0, 2**16), noise=st.sampled_from([0.01, 0.05]))
 def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
@@ -318,6 +324,7 @@ def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
     assert loop.distance(opened[:, 0], opened[:, 1]).max() >= 50 * closed_error
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(10), deadline=None)
 @given(
     radius=st.floats(0.5, 2.0),
@@ -495,6 +502,7 @@ def test_what_the_closed_loop_refuses() -> None:
         run_closed_loop(loop, planner, look_ahead=-1)
 
 
+@pytest.mark.slow
 def test_look_ahead_keeps_steps_in_flight_and_stays_close() -> None:
     loop = fig5()
     result = None
@@ -546,6 +554,7 @@ def test_run_closed_loop_refuses_with_one_line(
 
 
 # -- the example: both modes recorded, then compared --------------------------------------
+@pytest.mark.slow
 def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
     script = Path(__file__).resolve().parent.parent / "examples" / "closed_loop.py"
     done = subprocess.run(
@@ -609,6 +618,7 @@ def test_an_interrupt_stops_the_board() -> None:
         assert board.last_seq <= 2 * 5 + 2
 
 
+@pytest.mark.slow
 def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path: Path) -> None:
     out = tmp_path / "closed.rrd"
     done = piezoviz(

@@ -73,6 +73,7 @@ def signals(text: str) -> tuple[str, dict[str, Any]]:
     return found["name"], values
 
 
+@pytest.mark.slow
 def test_a_capture_of_lab7_decodes_without_a_mask(tmp_path: Path) -> None:
     capture, dbc = tmp_path / "lab7.log", tmp_path / "lab7.dbc"
     argv = ["run", "--transport", "can", "--bench", "lab7", "--can-log", str(capture), *LAB7]

@@ -12,6 +12,7 @@ from viz_helpers import ENV
 from piezoviz.viz import read_recording
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
+pytestmark = pytest.mark.slow  # each example is a process and a run
 
 
 def run_example(

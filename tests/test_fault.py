@@ -99,6 +99,7 @@ def test_the_closed_loop_stops_at_once_on_a_board_in_fault(
     assert max(saved) <= FULL_AFTER
 
 
+@pytest.mark.slow
 def test_piezoviz_board_in_fault_exits_1_saying_why_and_the_run_says_fault(
     tmp_path: Path, spawn: Callable[[list[str]], Proc]
 ) -> None:

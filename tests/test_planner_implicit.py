@@ -73,6 +73,7 @@ def test_vectorised_tracer_equals_the_scalar_one_on_open_arcs(
     assert_same_points(ImplicitCurve(F, start=(x0, y(x0)), end=(x1, y(x1))), ds)
 
 
+@pytest.mark.slow
 def test_many_solver_windows_still_equal_the_scalar_tracer(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -153,6 +154,7 @@ def test_laps_within_the_bound_still_go_round_that_many_times() -> None:
     assert moves * 0.01 == pytest.approx(3 * 2 * math.pi, abs=0.02)
 
 
+@pytest.mark.slow
 def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -178,5 +180,6 @@ def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
     np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), 0.1, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_many_laps_equal_the_scalar_tracer() -> None:
     assert_same_points(ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0), laps=12), 0.1)

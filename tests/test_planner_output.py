@@ -81,7 +81,10 @@ def _block_cases() -> list[Any]:
     for block in (1, 333, 1 << 20):
         for i, (curve, options) in enumerate(PLANS):
             short = ExplicitCurve("sin(x)", 0, 3) if block == 1 and curve is LONG else curve
-            cases.append(pytest.param(short, options, block, id=f"plan{i}-block{block}"))
+            marks = [pytest.mark.slow] if curve is LONG else []
+            cases.append(
+                pytest.param(short, options, block, id=f"plan{i}-block{block}", marks=marks)
+            )
     return cases
 
 
@@ -123,6 +126,7 @@ def test_table_rows_of_later_blocks_are_in_the_first_blocks_columns() -> None:
     assert lines[-1] == summary(p)
 
 
+@pytest.mark.slow
 def test_plan_writes_its_first_lines_long_before_the_plan_is_made() -> None:
     # 4 M steps (about 8 M events): the first rows come while the planner still works.
     cmd = [sys.executable, "-m", "piezoviz", "plan", "--ds", "1e-6", "--format", "csv"]
@@ -172,6 +176,7 @@ def test_table_columns_hold_the_later_blocks_of_a_growing_curve(curve: ExplicitC
     assert [r.split() for r in lines] == [r.split() for r in alone.getvalue().splitlines()]
 
 
+@pytest.mark.slow
 def test_the_plan_command_sizes_its_table_on_the_curve() -> None:
     cmd = [sys.executable, "-m", "piezoviz", "plan", "--curve", "x**2/100", "--x0", "0"]
     out = subprocess.run([*cmd, "--x-end", "300", "--ds", "0.002"], capture_output=True,

@@ -153,6 +153,7 @@ def test_ties_follow_the_matrix_order() -> None:
     assert (fast.actuator[0], fast.direction[0]) == (slow.actuator[0], slow.direction[0])
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(smooth_curves(), robot(), st.floats(1e-4, 1e-2))
 def test_max_error_bounds_every_chord(

@@ -20,6 +20,7 @@ from process_helpers import PIEZOVIZ, Proc, check_exactly_once, run_external, sp
 from piezoviz.ports import free_port
 
 __all__ = ["spawn"]  # a fixture
+pytestmark = pytest.mark.slow  # processes meeting at the rendezvous
 
 TABLE1_EVENTS = 19
 

@@ -158,6 +158,7 @@ def test_a_recording_cut_before_its_run_began_still_says_what_the_run_was(
     assert "no runs" not in done.stdout
 
 
+@pytest.mark.slow
 def test_a_recording_killed_mid_run_is_still_reviewed(tmp_path: Path) -> None:
     path = tmp_path / "killed.rrd"
     proc = subprocess.Popen(

@@ -428,6 +428,7 @@ def test_a_planner_that_stalled_past_the_lease_says_the_board_stopped_its_run() 
 
 
 # -- long steps ------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_long_paced_steps_are_waited_for_not_resent(kind: str) -> None:
     """Turns of up to 1 s on a board paced at 45 °/s: the board announces each long step's

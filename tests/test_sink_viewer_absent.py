@@ -7,6 +7,7 @@ import socket
 import time
 from pathlib import Path
 
+import pytest
 from cli_helpers import run_main
 from viz_helpers import piezoviz
 
@@ -23,6 +24,7 @@ def test_the_probe_tells_a_listening_port_from_a_closed_one() -> None:
     assert viewer_absent(f"rerun+http://127.0.0.1:{free_port()}/proxy") is not None
 
 
+@pytest.mark.slow
 def test_run_with_no_viewer_warns_once_and_saves_the_whole_run(tmp_path: Path) -> None:
     save = tmp_path / "run.rrd"
     start = time.monotonic()
@@ -40,6 +42,7 @@ def test_run_with_no_viewer_warns_once_and_saves_the_whole_run(tmp_path: Path) -
     assert (review["events"], review["acked"]) == (19, 19)
 
 
+@pytest.mark.slow
 def test_run_with_only_an_absent_viewer_runs_unrecorded() -> None:
     done = piezoviz("run", "--rerun-connect", str(free_port()))
     assert done.returncode == 0, done.stderr

@@ -366,6 +366,7 @@ def test_can_capture_reads_back_into_the_messages_sent(
         assert close_enough(got, want), (got, want)
 
 
+@pytest.mark.slow
 def test_cantools_decodes_a_candump_capture(tmp_path: Path, channel: str) -> None:
     capture = tmp_path / "run.log"
     with (

@@ -52,6 +52,7 @@ __all__ = ["spawn"]  # the fixture: processes killed when a test ends
 MONITOR = ("piezoviz.commands.monitor", "piezoviz.viz.monitor", "rerun", "transports.zenoh")
 
 
+@pytest.mark.slow
 def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -> None:
     done = piezoviz("review", str(demo_rrd), "--format", "json")
     assert done.returncode == 0, done.stderr
@@ -83,6 +84,7 @@ def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -
     assert out["events"] == sum(len(p) for p in plans.values())
 
 
+@pytest.mark.slow
 def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd: Path) -> None:
     cols = read_columns(demo_rrd)
     for name, plan in (("table1", table1_plan()), ("fig5", fig5_plan())):
@@ -94,6 +96,7 @@ def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd
     assert RrdReader(demo_rrd).blueprints()
 
 
+@pytest.mark.slow
 def test_demo_writes_piezo_demo_rrd_by_default(tmp_path: Path) -> None:
     done = subprocess.run(
         [*PIEZOVIZ, "demo", "--scenario", "table1", "--no-progress"],
@@ -109,6 +112,7 @@ def test_demo_writes_piezo_demo_rrd_by_default(tmp_path: Path) -> None:
     assert "rerun piezo-demo.rrd" in done.stdout
 
 
+@pytest.mark.slow
 def test_spawn_without_a_display_says_what_to_do_instead(tmp_path: Path) -> None:
     env = {k: v for k, v in ENV.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     done = subprocess.run(
@@ -135,6 +139,7 @@ def _demo(client: list[str], bench: str, scenario: str, tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
 
 
+@pytest.mark.slow
 def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     path = tmp_path / "monitor.rrd"
     with monitored_router(path) as (client, monitor):
@@ -194,6 +199,7 @@ def _wait_until_recorded(path: Path, prefix: str, steps: int, timeout: float = 3
     raise AssertionError(f"{path.name} held {seen or 'nothing'} of {prefix} after {timeout} s")
 
 
+@pytest.mark.slow
 def test_a_killed_monitor_leaves_a_reviewable_recording(tmp_path: Path) -> None:
     path = tmp_path / "killed.rrd"
     with monitored_router(path) as (client, monitor):
@@ -334,6 +340,7 @@ def test_a_recording_without_a_curve_draws_the_plans_centres_from_its_blocks(
     assert len(statics[0]["/world/curve"][0][0]) == len(whole.points()[0])
 
 
+@pytest.mark.slow
 def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     path = tmp_path / "run.rrd"
     done = piezoviz("run", "--curve", "x**2", "--x0", "-2", "--x-end", "2", "--save", str(path))
@@ -343,6 +350,7 @@ def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     assert out["blueprint"] is True
 
 
+@pytest.mark.slow
 def test_a_monitor_started_mid_run_records_the_rest(
     spawn: Callable[[list[str]], Proc], tmp_path: Path
 ) -> None:
@@ -373,6 +381,7 @@ def test_a_monitor_started_mid_run_records_the_rest(
     assert bench["events"] < n  # the steps sent before it joined were not heard
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_serving_monitor_and_its_web_viewer() -> None:
     import psutil
     from viz_helpers import communicate_or_kill, running

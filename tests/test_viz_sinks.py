@@ -107,6 +107,7 @@ def test_a_runs_recording_settings_come_typed_from_its_options(tmp_path: Path) -
         unpaced.speed = 1.0  # type: ignore[misc]
 
 
+@pytest.mark.slow
 def test_the_sink_modules_do_not_import_rerun_until_a_sink_opens() -> None:
     code = (
         "import sys, piezoviz.viz.sinks, piezoviz.options.sinks, piezoviz.viz.runlog;"
@@ -119,6 +120,7 @@ def test_the_sink_modules_do_not_import_rerun_until_a_sink_opens() -> None:
     assert done.stdout.strip() == "False"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("given", "taken"), [(None, "system"), ("mimalloc", "mimalloc")])
 def test_a_long_running_recorder_has_pyarrow_use_the_system_allocator(
     given: str | None, taken: str
@@ -143,6 +145,7 @@ def test_a_long_running_recorder_has_pyarrow_use_the_system_allocator(
     assert done.stdout.strip() == taken
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("given", "taken"), [(None, "0"), ("250", "250")])
 def test_a_monitor_has_reruns_allocator_return_freed_memory_at_once(
     tmp_path: Path, given: str | None, taken: str
