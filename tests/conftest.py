@@ -78,6 +78,12 @@ settings.register_profile("quick", deadline=None, max_examples=10)
 settings.load_profile("full")
 
 
+def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
+    """The slow tests first (in their order), then the rest: with ``-n`` the workers start
+    on the long ones and finish on the short, not one worker on a long test at the end."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+
+
 @pytest.fixture(autouse=True)
 def _no_thread_left_behind() -> Iterator[None]:
     """Every thread a test starts must be finished (or at least stopping) when it ends."""
