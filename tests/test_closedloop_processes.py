@@ -17,7 +17,7 @@ from contextlib import ExitStack
 from pathlib import Path
 
 import pytest
-from process_helpers import Proc, can_remote_bus
+from process_helpers import STARTUP_S, Proc, can_remote_bus
 
 from piezoviz.board import read_state
 from piezoviz.ports import free_port
@@ -85,7 +85,7 @@ def test_a_board_killed_mid_run_stops_the_closed_loop_with_one_line(
          "--connect", endpoint, "--curve", "x**2", "--ds", "0.01"]
     )  # fmt: skip
     # The run is under way once the board has saved (before acknowledging) step 100.
-    deadline = time.monotonic() + 30
+    deadline = time.monotonic() + STARTUP_S
     while (saved := read_state(state)) is None or saved.last < 100:
         assert run.popen.poll() is None, run.finish()
         assert time.monotonic() < deadline, "the closed loop did not get going"

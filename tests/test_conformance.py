@@ -24,7 +24,7 @@ from cli_helpers import assert_usage_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis_helpers import examples
-from process_helpers import PIEZOVIZ, Proc
+from process_helpers import PIEZOVIZ, STARTUP_S, Proc
 
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.board.physics import motion
@@ -270,7 +270,7 @@ def test_ctrl_c_stops_the_board_and_exits_130() -> None:
         try:
             assert kit.stdout is not None
             assert kit.stdout.readline().startswith("conformance on bench conf-int")
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + STARTUP_S
             while board.run == NO_RUN:  # its first run began: the robot is moving (~1 s)
                 assert time.monotonic() < deadline, "the conformance run never began"
                 time.sleep(0.01)

@@ -585,7 +585,10 @@ def test_a_waiting_planner_keeps_its_lease_however_long_the_board_takes() -> Non
         VirtualBoard(board_end, slow, record=True) as board,
         streaming(plan, planner, batch=half) as results,
     ):
-        time.sleep(0.3)
+        deadline = time.monotonic() + 20
+        while board.last_seq < 1:  # the run has begun: the intruder comes while it is busy
+            assert time.monotonic() < deadline, "the run never began"
+            time.sleep(0.005)
         other.send(Steps(0x0BAD, plan_steps(plan)[:1]))  # an intruder, queued meanwhile
     [result] = results
     assert board.bench_time_s > 2 * slow.lease_s  # two batches, each longer than the lease

@@ -92,14 +92,13 @@ def test_a_router_killed_mid_run_and_restarted_on_its_port_loses_no_step(
     first.popen.wait(10)
     at_kill = state_last_seq(state)
     assert at_kill < n - 1, "the run ended before the router went: pace the board slower"
-    time.sleep(0.3)
-    spawn(router).wait_for_line("router listening")  # the same port again
+    run.wait_for_line("board lost", stream="stderr")  # the planner saw the router go ...
+    spawn(router).wait_for_line("router listening")  # ... before it is back on the same port
     code, out, err = run.finish(timeout=60)
     assert code == 0, err
     acknowledged, steps, sent, resent = run_counts(out)
     assert (acknowledged, steps) == (n, n)
     assert sent == n + resent  # every transmission is a first send or a counted resend
-    assert "board lost" in err  # the planner saw the router go (the board's token went with it)
     diff = re.search(r"largest difference: (\S+) mm", out)
     assert diff is not None
     assert float(diff.group(1)) <= 1e-6
