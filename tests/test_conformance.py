@@ -24,7 +24,8 @@ from can_remote_helpers import remote_server
 from cli_helpers import assert_usage_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from process_helpers import PIEZOVIZ, Proc
+from hypothesis_helpers import examples
+from process_helpers import PIEZOVIZ, STARTUP_S, Proc
 
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.board.physics import motion
@@ -122,7 +123,7 @@ def parse_report(stdout: str) -> dict[str, tuple[bool, str]]:
 
 
 # -- the kit's own motion ---------------------------------------------------------------------
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     actuators=st.integers(1, 15),
     turn=st.floats(0.01, 90.0),
@@ -270,7 +271,7 @@ def test_ctrl_c_stops_the_board_and_exits_130() -> None:
         try:
             assert kit.stdout is not None
             assert kit.stdout.readline().startswith("conformance on bench conf-int")
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + STARTUP_S
             while board.run == NO_RUN:  # its first run began: the robot is moving (~1 s)
                 assert time.monotonic() < deadline, "the conformance run never began"
                 time.sleep(0.01)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from implicit_helpers import steps_reference
 
 from planner import ImplicitCurve, PlanError, implicit, plan
@@ -16,7 +17,9 @@ from planner.curves import Orientation
 from planner.events import StepKind
 
 ORIENTATIONS: tuple[Orientation | None, ...] = ("ccw", "cw", None)
-SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(15), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @st.composite
@@ -70,6 +73,7 @@ def test_vectorised_tracer_equals_the_scalar_one_on_open_arcs(
     assert_same_points(ImplicitCurve(F, start=(x0, y(x0)), end=(x1, y(x1))), ds)
 
 
+@pytest.mark.slow
 def test_many_solver_windows_still_equal_the_scalar_tracer(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -150,6 +154,7 @@ def test_laps_within_the_bound_still_go_round_that_many_times() -> None:
     assert moves * 0.01 == pytest.approx(3 * 2 * math.pi, abs=0.02)
 
 
+@pytest.mark.slow
 def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -175,5 +180,6 @@ def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
     np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), 0.1, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_many_laps_equal_the_scalar_tracer() -> None:
     assert_same_points(ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0), laps=12), 0.1)

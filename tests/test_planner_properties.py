@@ -8,13 +8,16 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
 from planner.events import Direction, StepKind
 from planner.rotation import schedule, schedule_reference, theta_matrix
 from planner.stepping import Path, march
 
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @st.composite
@@ -102,7 +105,7 @@ def test_laws_on_random_smooth_curves(
     check_laws(p, f, ds, c, alpha)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(smooth_curves(), st.floats(0.04, 0.3))
 def test_fast_chain_equals_the_careful_march(
     curve: tuple[str, float, float, int], ds: float
@@ -122,7 +125,7 @@ def test_fast_chain_equals_the_careful_march(
     np.testing.assert_allclose(px, careful, atol=1e-9)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(
     st.lists(st.floats(0, 360, exclude_max=True), min_size=1, max_size=40),
     st.floats(0, 360, exclude_max=True),
@@ -152,6 +155,7 @@ def test_ties_follow_the_matrix_order() -> None:
     assert (fast.actuator[0], fast.direction[0]) == (slow.actuator[0], slow.direction[0])
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(smooth_curves(), robot(), st.floats(1e-4, 1e-2))
 def test_max_error_bounds_every_chord(
@@ -268,7 +272,7 @@ def test_events_view_and_columns_agree() -> None:
         p.x[0] = 1.0
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.sampled_from([1e-9, 1e-6, 1e-3, 1.0, 1e3, 1e6]),
     st.floats(-1.5, 1.5),
