@@ -581,6 +581,7 @@ def test_a_resume_while_the_runs_planner_drives_it_is_refused_held() -> None:
     reject = _refused(board, Sync(RUN, 2, 0.0, 0.0, 0.0, resume=True), RejectCode.HELD)
     assert "driven by its planner right now" in reject.detail
     assert "1.00 s ago" in reject.detail
+    assert board.held_refusals == 1
     board.handle(Steps(RUN, [move(3, 3)]))  # the planner that drives it goes on
     assert board.last_seq == 3
     clock.now += 2.0  # ... then falls silent for the lease: a resume goes on

@@ -148,10 +148,16 @@ def test_a_planner_killed_mid_run_is_resumed_without_repeating_a_step(
     code, board_out, board_err = board.stop()
     assert code == 0, board_err
     [(executed, _duplicates, rejected)] = executed_counts(board_out)  # one run
-    assert rejected == 0
+    # A resume within the dead planner's lease (its last word was at most a lease ago; a
+    # loaded machine starts the new planner fast or slow) is refused `held` and asked
+    # again until the lease is over: those refusals are the run's only ones.
+    held = refusals(board_out)[1]
+    assert rejected == held, board_out
+    assert not held or "is driven by another planner right now" in resumed.stderr
     check_counts(
         "planner killed, resumed", n, [summary], [(0, executed - 1)],
-        f"(killed after step {k}; the resumed planner sent the {n - 1 - k} steps left)",
+        f"(killed after step {k}; the resumed planner sent the {n - 1 - k} steps left, "
+        f"its resume refused {held} time(s) while the dead planner's lease lasted)",
     )  # fmt: skip
 
 
@@ -174,10 +180,11 @@ def refused_as_busy(run: subprocess.CompletedProcess[str]) -> str:
     return match.group(1)
 
 
-def busy_refusals(board_out: str) -> int:
-    busy = re.search(r"rejects \((\d+) busy\)", board_out)
-    assert busy is not None, board_out
-    return int(busy.group(1))
+def refusals(board_out: str) -> tuple[int, int]:
+    """From a board's summary: how many messages it refused as busy, and resumes as held."""
+    found = re.search(r"rejects \((\d+) busy, (\d+) held\)", board_out)
+    assert found is not None, board_out
+    return int(found.group(1)), int(found.group(2))
 
 
 def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
@@ -201,11 +208,11 @@ def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
     # one run: not one step of the refused run was executed
     [(executed, _duplicates, rejected)] = executed_counts(board_out)
     assert rejected == 0
-    refusals = busy_refusals(board_out)
-    assert refusals >= 1
+    busy, _ = refusals(board_out)
+    assert busy >= 1
     check_counts(
         "two planners", n, [summary], [(0, executed - 1)],
-        f"(the second planner refused {refusals} time(s), none of its steps executed)",
+        f"(the second planner refused {busy} time(s), none of its steps executed)",
     )  # fmt: skip
 
 
@@ -244,7 +251,7 @@ def test_after_a_planner_is_killed_its_lease_expires_and_a_new_run_is_accepted(
     (killed, _, killed_rejected), (new, _, new_rejected) = executed_counts(board_out)
     assert killed == k + 1 < n  # the dead planner's run stopped where its steps ended
     assert (killed_rejected, new_rejected) == (0, 0)
-    assert busy_refusals(board_out) >= 1
+    assert refusals(board_out)[0] >= 1
     check_counts(
         "lease expired", n, [summary], [(0, new - 1)],
         f"(the killed run stopped after step {k}; one run refused while its lease lasted)",

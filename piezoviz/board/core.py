@@ -185,6 +185,9 @@ class BoardCore:
         self.rejects_sent = 0
         #: Messages refused as ``busy``: another run tried to take the board while one held it.
         self.busy_refusals = 0
+        #: Resumes refused as ``held``: they came while the run's planner drove it (within the
+        #: lease); a resuming planner asks again until that planner has fallen silent.
+        self.held_refusals = 0
         self.on_reject: Callable[[Reject], None] | None = None
         self._tel_due = False  # an idle telemetry is owed
         #: Messages taken off the wire while a paced batch ran, handled after it.
@@ -397,6 +400,7 @@ class BoardCore:
         lease = self._lease
         if lease.driven(now) and not msg.take_over:
             silent = now - lease.heard_at
+            self.held_refusals += 1
             self._reject(
                 msg.run,
                 msg.seq,
