@@ -78,10 +78,32 @@ settings.register_profile("quick", deadline=None, max_examples=10)
 settings.load_profile("full")
 
 
+def pytest_configure(config: pytest.Config) -> None:
+    """Under ``-n``, tests are dealt to the workers one at a time (or one ``xdist_group`` at
+    a time), in the order of :func:`pytest_collection_modifyitems`.
+
+    xdist's default ``--dist load`` first hands each worker a quarter of its share of the
+    collection as one consecutive block: with the slow tests first, the first worker got
+    every one of them and the run ended on it.  ``loadgroup`` deals work units as workers
+    free up; a module whose tests share an expensive module-scoped fixture marks itself
+    ``xdist_group`` so that its tests stay together and the fixture is made once.
+    """
+    if getattr(config.option, "dist", None) == "load":
+        config.option.dist = "loadgroup"
+    if hasattr(config, "workerinput"):  # a worker: it sends the controller the groups
+        config.option.loadgroup = True
+
+
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
-    """The slow tests first (in their order), then the rest: with ``-n`` the workers start
-    on the long ones and finish on the short, not one worker on a long test at the end."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)
+    """The slow tests first, the groups of slow tests (the longest work units) before the
+    others, then the rest, each in their order: with ``-n`` the workers start on the long
+    ones and finish on the short, not one worker on a long test at the end."""
+    items.sort(
+        key=lambda item: (
+            item.get_closest_marker("slow") is None,
+            item.get_closest_marker("xdist_group") is None,
+        )
+    )
 
 
 @pytest.fixture(autouse=True)

@@ -18,6 +18,9 @@ from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
 
 from planner import FIELDS, Plan
 
+#: One worker runs the module: its tests share one recording of two runs.
+pytestmark = pytest.mark.xdist_group("export")
+
 
 @pytest.fixture(scope="module")
 def two_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:

@@ -47,7 +47,8 @@ from process_helpers import (
     wait_until_still,
 )
 
-pytestmark = pytest.mark.slow
+#: One worker runs the module: its tests share a router (or bus server) of each wire.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("run_crashes")]
 __all__ = ["router", "spawn"]  # fixtures
 
 

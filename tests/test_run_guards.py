@@ -35,7 +35,8 @@ from process_helpers import (
 from piezoviz.board import read_state
 from piezoviz.streaming import KEEPALIVE_S
 
-pytestmark = pytest.mark.slow
+#: One worker runs the module: its tests share a router (or bus server) of each wire.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("run_guards")]
 __all__ = ["router", "spawn"]  # fixtures
 
 

@@ -36,6 +36,9 @@ from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
 from planner.events import StepKind
 
+#: One worker runs the module: its tests share one recording of the demo.
+pytestmark = pytest.mark.xdist_group("viz_commands")
+
 
 @pytest.fixture(scope="module")
 def demo_rrd(tmp_path_factory: pytest.TempPathFactory) -> Path:
