@@ -29,7 +29,7 @@ from piezoviz.runresult import RunResult
 from piezoviz.streaming import stream_plan
 from piezoviz.viz import Recorder, default_blueprint, read_recording
 from piezoviz.viz.closedloop_log import ClosedLoopRecording
-from piezoviz.viz.review import format_compare
+from piezoviz.viz.compare import format_compare
 from planner import ExplicitCurve
 from planner.closedloop import ClosedLoop
 from transports.loopback import LoopbackTransport

@@ -22,7 +22,8 @@ from piezoviz.board import VirtualBoard
 from piezoviz.ports import free_port
 from piezoviz.streaming import stream_plan
 from piezoviz.viz.monitor import Monitor
-from piezoviz.viz.review import format_table, read_recording
+from piezoviz.viz.summary import read_recording
+from piezoviz.viz.summary_text import format_table
 from planner import ExplicitCurve, plan
 from transports.base import open_transport
 

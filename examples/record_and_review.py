@@ -17,7 +17,7 @@ from pathlib import Path
 import rerun as rr
 
 from piezoviz.viz import Recorder, default_blueprint, read_recording
-from piezoviz.viz.review import format_table
+from piezoviz.viz.summary_text import format_table
 from planner import ExplicitCurve, plan
 
 

@@ -46,6 +46,11 @@ DEFAULT_DPI: Final = 100
 MAX_PIXELS: Final = 16_384  # a PNG's longest side (16384² RGBA is 1 GiB to render)
 #: Robots drawn at most per panel (every k-th step point beyond that; a long path stays legible).
 MAX_ROBOTS: Final = 400
+#: Events of a recorded run read for its figure at most (about; every k-th beyond that, and
+#: every k-th the board reported on): far more points than a figure's pixels.
+MAX_POINTS: Final = 20_000
+#: A turn's kind: the planner's name, and the exported tables'.
+_TURNS: Final = ("rotate", "turn")
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +75,7 @@ class Steps:
         actuators: int,
     ) -> Steps:
         """The start and move rows of a plan's events (turns change only α and the actuator)."""
-        at = [i for i, k in enumerate(kind) if k != "rotate"]
+        at = [i for i, k in enumerate(kind) if k not in _TURNS]
         xs = np.array([x[i] for i in at], dtype=np.float64)
         ys = np.array([y[i] for i in at], dtype=np.float64)
         # The heading and actuator of the move *from* each point: those of the next move.
@@ -199,7 +204,7 @@ def run_figure(
     size_in: tuple[float, float] = RUN_SIZE_IN,
     dpi: int = DEFAULT_DPI,
 ) -> Figure:
-    """A recorded run (:class:`~piezoviz.viz.export.RunEvents`): planned beside measured
+    """A recorded run (:class:`~piezoviz.viz.tables.RunEvents`): planned beside measured
     (planned alone when no board reported a pose)."""
     t = run.table.to_pydict()
     props = run.properties

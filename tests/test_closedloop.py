@@ -30,7 +30,7 @@ from piezoviz.ports import free_port
 from piezoviz.runresult import BenchError
 from piezoviz.streaming import stream_plan
 from piezoviz.viz import read_recording
-from piezoviz.viz.export import read_events
+from piezoviz.viz.tables import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport

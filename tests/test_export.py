@@ -29,11 +29,17 @@ def two_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+#: A table's kinds: turns and moves (the planner calls a turn "rotate").
+TABLE_KIND = {"start": "start", "rotate": "turn", "move": "move"}
+
+
 def _assert_rows_are_the_plan(rows: dict[str, list[Any]], plan: Plan) -> None:
     assert len(rows["seq"]) == len(plan)
     for event, i in zip(plan, range(len(plan)), strict=True):
         for name in FIELDS:
             got, want = rows[name][i], getattr(event, name)
+            if name == "kind":
+                want = TABLE_KIND[want]
             if isinstance(want, float):
                 assert got == pytest.approx(want, abs=1e-12), (name, i)
             else:
@@ -59,9 +65,10 @@ def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) 
         assert max(rows["tracking_error"]) < 1e-6  # on the curve at every step point
         assert all(t is not None and t >= 0 for t in rows["ack_time_s"])
         assert len(set(rows["run"])) == 1
-    meta = json.loads(table.schema.metadata[b"piezoviz.runs"])
-    assert {name.split("/0x")[0] for name in meta} == {"demo/table1", "demo/fig5"}
+    meta = json.loads(table.schema.metadata[b"piezoviz.benches"])
+    assert set(meta) == {"demo/table1", "demo/fig5"}
     assert all(props["curve"] for props in meta.values())
+    assert pq.read_metadata(out).metadata[b"piezoviz.truncated"] == b"false"
 
 
 def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
@@ -72,7 +79,8 @@ def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     assert len(rows["seq"]) == len(table1_plan()) + len(fig5_plan())
     first = {k: v[:19] for k, v in rows.items()}
     plan = table1_plan()
-    assert first["kind"] == [e.kind for e in plan]
+    assert first["kind"] == [TABLE_KIND[e.kind] for e in plan]
+    assert "rotate" not in rows["kind"]
     assert first["x"] == pytest.approx([e.x for e in plan.__iter__()], abs=1e-12)
 
 
@@ -118,6 +126,10 @@ def _read_mcap(path: Path) -> tuple[dict[str, tuple[str, str]], dict[str, list[A
     return channels, messages, metadata
 
 
+def _times(messages: list[tuple[Any, Any]]) -> list[int]:
+    return [m.log_time for m, _ in messages]
+
+
 def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     two_runs: Path, tmp_path: Path
 ) -> None:
@@ -130,30 +142,83 @@ def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     assert all(n.startswith(("/demo/table1/0x", "/demo/fig5/0x")) for n in names)
     for base in names:
         assert channels[f"{base}/scene"] == ("foxglove.SceneUpdate", "protobuf")
-        assert channels[f"{base}/log"] == ("foxglove.Log", "protobuf")
+        assert channels[f"{base}/pose"] == ("foxglove.FrameTransform", "json")
+        assert channels[f"{base}/log"] == ("foxglove.Log", "json")
         for series in ("theta_deg", "alpha_deg", "error", "tracking_error"):
             assert channels[f"{base}/{series}"] == ("piezoviz.Series", "json")
     table1 = next(n for n in names if n.startswith("/demo/table1"))
     plan = table1_plan()
+    # Every series value is kept: α of every event, θ of every turn, ε of every move, the
+    # tracking error of every event the board reported (here: an ack per event).
     assert len(messages[f"{table1}/alpha_deg"]) == len(plan)
     assert len(messages[f"{table1}/theta_deg"]) == plan.rotations
     assert len(messages[f"{table1}/error"]) == plan.moves
+    assert len(messages[f"{table1}/tracking_error"]) == len(plan)
     thetas = [d["value"] for _, d in messages[f"{table1}/theta_deg"]]
     assert [d["seq"] for _, d in messages[f"{table1}/theta_deg"]] == [
         e.seq for e in plan if e.kind == "rotate"
     ]
     signed = [e.theta_deg * (-1 if e.direction == "cw" else 1) for e in plan if e.kind == "rotate"]
     assert thetas == pytest.approx(signed)
-    # The scene: the curve and the chords first, then the robot at every measured pose.
+    # The scene: the curve, the chords and the robot's body first, then the measured path.
     scene = [d for _, d in messages[f"{table1}/scene"]]
-    assert {e.id for e in scene[0].entities} == {"curve", "plan"}
-    robots = [e for update in scene[1:] for e in update.entities if e.id == "robot"]
-    assert len(robots) == len(plan)
-    last = robots[-1].arrows[0].pose.position
-    assert (last.x, last.y) == pytest.approx(plan.final_pose()[:2], abs=1e-9)
-    logs = [d.message for _, d in messages[f"{table1}/log"]]
+    assert {e.id for e in scene[0].entities} == {"curve", "plan", "robot"}
+    assert all(e.id.startswith("measured/") for u in scene[1:] for e in u.entities)
+    # The robot's pose, at a display's rate: the last one is where the run ended.
+    poses = [d for _, d in messages[f"{table1}/pose"]]
+    assert poses
+    assert {p["child_frame_id"] for p in poses} == {f"{table1[1:]}/robot"}
+    last = poses[-1]["translation"]
+    assert (last["x"], last["y"]) == pytest.approx(plan.final_pose()[:2], abs=1e-9)
+    logs = [d["message"] for _, d in messages[f"{table1}/log"]]
     assert any("rotate" in text for text in logs)
     assert {m.name.split("/0x")[0] for m in metadata} == {"demo/table1", "demo/fig5"}
+
+
+def test_mcap_times_are_the_wall_clock_and_each_event_has_its_own(
+    two_runs: Path, tmp_path: Path
+) -> None:
+    """Log and publish times: the run's start (wall clock) plus bench time; each event's
+    α on a time of its own, every channel in order (they were bench seconds from 0, and
+    the events of a batch shared one)."""
+    import time
+
+    out = tmp_path / "two.mcap"
+    assert piezoviz("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
+    recorded = two_runs.stat().st_mtime_ns
+    _, messages, _ = _read_mcap(out)
+    for topic, found in messages.items():
+        times = _times(found)
+        assert times == sorted(times), topic
+        assert all(m.publish_time == m.log_time for m, _ in found), topic
+        # Within the hour before the recording was written, not in 1970.
+        assert recorded - 3600e9 < times[0] <= recorded + 3600e9, topic
+        assert times[-1] < time.time_ns() + 3600e9, topic
+    for topic in (t for t in messages if t.endswith("/alpha_deg")):
+        times = _times(messages[topic])
+        assert len(set(times)) == len(times), topic
+
+
+def test_mcap_is_read_by_foxglove_s_own_reader(two_runs: Path, tmp_path: Path) -> None:
+    """@mcap/core (with @mcap/support's zstd) reads every record front to back, CRCs
+    checked, and every message through the summary's indexes, in log-time order."""
+    from mcap_js import read_with_mcap_js
+
+    out = tmp_path / "two.mcap"
+    assert piezoviz("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
+    found = read_with_mcap_js(out)
+    _, messages, _ = _read_mcap(out)
+    total = sum(len(m) for m in messages.values())
+    assert found["streamed"]["messages"] == found["indexed"] == total
+    assert found["streamed"]["channelOutOfOrder"] == 0
+    assert found["indexedOutOfOrder"] == 0
+    assert found["badJson"] == 0
+    assert found["statistics"]["messageCount"] == total
+    counts = {topic: c["count"] for topic, c in found["channels"].items()}
+    assert counts == {topic: len(m) for topic, m in messages.items()}
+    table1 = next(t for t in counts if t.startswith("/demo/table1") and t.endswith("alpha_deg"))
+    assert found["channels"][table1]["first"] == {"seq": 0, "value": table1_plan().alpha_deg[0]}
+    assert sorted(found["metadata"]) == sorted(m.name for m in _read_mcap(out)[2])
 
 
 @pytest.mark.parametrize("fraction", [0.2, 0.45, 0.7])
@@ -172,7 +237,7 @@ def test_a_truncated_recording_exports_what_it_holds(
     plans = {"demo/table1": table1_plan(), "demo/fig5": fig5_plan()}
     for row in rows:  # whatever it holds is what was planned
         event = plans[row["bench"]][row["seq"]]
-        assert (row["kind"], row["x"], row["y"]) == (event.kind, event.x, event.y)
+        assert (row["kind"], row["x"], row["y"]) == (TABLE_KIND[event.kind], event.x, event.y)
     if fraction < 0.3:
         assert len(rows) < sum(len(p) for p in plans.values())
 

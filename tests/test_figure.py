@@ -77,7 +77,7 @@ def test_a_recorded_run_is_drawn_planned_beside_measured(tmp_path: Path) -> None
     rrd = tmp_path / "slip.rrd"
     plan = planner_plan(QUARTIC, alpha_deg=30, ds=1, actuators=3, direction=1)
     record_runs(rrd, [Bench("b", plan, QUARTIC, slip=0.05)])
-    from piezoviz.viz.export import read_events
+    from piezoviz.viz.tables import read_events
 
     (run,) = read_events(rrd).runs
     fig = figure.run_figure(run, ring=0.3, size_in=(12, 5), dpi=100)
@@ -128,7 +128,7 @@ def test_bad_input_is_one_line_and_exit_2(tmp_path: Path, args: list[str], messa
 def test_a_recording_without_a_board_is_drawn_as_planned(tmp_path: Path) -> None:
     from bench_recording import record_plan
 
-    from piezoviz.viz.export import read_events
+    from piezoviz.viz.tables import read_events
 
     plan = table1_plan()
     (run,) = read_events(record_plan(tmp_path / "plan.rrd", plan, PARABOLA)).runs

@@ -464,7 +464,7 @@ def test_run_save_records_the_planners_resends(
     (run,) = summary.runs
     assert (run.resent, run.acked, run.events) == (resent, 19, 19)
     # ... and which events: each step sent again, once per time (the export's column).
-    from piezoviz.viz.export import events_table, read_events
+    from piezoviz.viz.tables import events_table, read_events
 
     table = events_table(read_events(path))
     per_event = table.column("resent").to_pylist()

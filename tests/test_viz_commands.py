@@ -22,9 +22,9 @@ from piezoviz.errors import UsageError
 from piezoviz.options.sinks import recording_from_args
 from piezoviz.ports import free_port, wait_for_port
 from piezoviz.streaming import stream_plan
-from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
+from piezoviz.viz.summary import read_recording
 from planner.events import KIND_MOVE, KIND_ROTATE
 
 

@@ -21,8 +21,8 @@ from piezoviz.viz.recorder import (
     MONITOR_FILE_INTERVAL,
     live_interval,
 )
-from piezoviz.viz.review import format_table
 from piezoviz.viz.sinks import SinkSpec
+from piezoviz.viz.summary_text import format_table
 from planner.events import Plan
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, RunInfo, Step, Steps, Telemetry

@@ -4,8 +4,11 @@ Each row holds the plan's columns (seq, kind, actuator, direction, θ, Δs, x, y
 α, ε), the planned bench time, the pose the board measured after the event,
 the bench time of the ack that covered it, the tracking error and how often the event was sent
 again.  MCAP holds one channel set per bench and run with Foxglove's schemas
-(a scene, θ/α/ε/tracking error series, the log).  A recording cut short (a
-killed process) is exported as far as it goes, with a warning on stderr.
+(a scene and the robot's pose, θ/α/ε/tracking error series, the log) on the
+wall clock.  The recording is read and written a batch at a time (any length
+in the same memory); the output appears under its name only once whole.  A
+recording cut short (a killed process) is exported as far as it goes, with a
+warning on stderr.  A progress bar goes to stderr at a terminal.
 
 Example:
   piezoviz export piezo-demo.rrd --format parquet -o demo.parquet
@@ -19,6 +22,7 @@ import sys
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from piezoviz.options.files import file_name, recording_file
+    from piezoviz.options.progress import add_progress_argument
 
     parser.add_argument(
         "recording", type=recording_file, metavar="FILE.rrd", help="the recording to export"
@@ -31,10 +35,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o", "--output", type=file_name, metavar="OUT", help="output file (default: FILE.<format>)"
     )
+    add_progress_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
     from piezoviz.errors import UsageError
+    from piezoviz.options.progress import progress_bar
     from piezoviz.viz.export import FORMATS, export
 
     fmt = args.format
@@ -45,12 +51,12 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(
                 f"piezoviz export: cannot tell the format of {args.output}: give --format"
             )
-    out, recording = export(args.recording, fmt, args.output)
-    if recording.warning:
-        print(f"piezoviz: warning: {recording.path}: {recording.warning}", file=sys.stderr)
-    runs = len(recording.runs)
+    with progress_bar(args, f"exporting {args.recording.name}") as progress:
+        out, written = export(args.recording, fmt, args.output, progress)
+    if written.warning:
+        print(f"piezoviz: warning: {args.recording}: {written.warning}", file=sys.stderr)
+    runs = len(written.runs)
     print(
-        f"exported {recording.events} events of {runs} run{'s' if runs != 1 else ''} "
-        f"to {out} ({fmt})"
+        f"exported {written.rows} events of {runs} run{'s' if runs != 1 else ''} to {out} ({fmt})"
     )
     return 0

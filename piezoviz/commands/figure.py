@@ -81,6 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.figure import (
         DEFAULT_DPI,
         DEFAULT_SIZE_IN,
+        MAX_POINTS,
         RUN_SIZE_IN,
         check_output,
         check_raster,
@@ -111,13 +112,13 @@ def run(args: argparse.Namespace) -> int:
             f"drew {plan.moves} moves of {len(plan)} events to {', '.join(map(str, args.output))}"
         )
         return 0
-    from piezoviz.viz.export import read_events
-    from piezoviz.viz.review import check_recording
+    from piezoviz.viz.rrdfile import check_recording
+    from piezoviz.viz.tables import read_events
 
     size = args.size or RUN_SIZE_IN
     check_raster(args.output, size, dpi)  # before the file is read: refused at once
     check_recording(args.recording)
-    recording = read_events(args.recording)
+    recording = read_events(args.recording, most=MAX_POINTS)
     runs = [r for r in recording.runs if args.bench is None or r.bench == args.bench]
     if not runs:
         benches = ", ".join(sorted({r.bench or "''" for r in recording.runs})) or "none"

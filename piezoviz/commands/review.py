@@ -1,11 +1,12 @@
 """Review a recording: per bench a table of its runs (events, turns, moves, ε, tracking error,
 acks, resends, planned against measured, final pose) and their total, then the recording's.
 
-Reads the ``.rrd`` with rerun's own reader.  ``--compare OTHER.rrd`` puts a
-second recording beside it run by run (the same bench, else the same plan),
-with the differences (other − first).  A
-recording cut short (a killed process) is reviewed as far as it goes, with a
-warning on stderr.
+Reads the ``.rrd`` with rerun's own reader, chunk by chunk (a recording of any
+length in the same memory).  ``review A --compare B`` (or ``review --compare A
+B``) puts B beside A run by run (the same bench, else the same plan): A is the
+*first*, B the *second*, and each difference is second − first.  A recording
+cut short (a killed process) is reviewed as far as it goes, with a warning on
+stderr.  A progress bar goes to stderr at a terminal.
 """
 
 from __future__ import annotations
@@ -17,29 +18,52 @@ import sys
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from piezoviz.options.files import recording_file
+    from piezoviz.options.progress import add_progress_argument
 
     parser.add_argument(
-        "recording", type=recording_file, metavar="FILE.rrd", help="the recording to review"
+        "recording",
+        type=recording_file,
+        nargs="?",
+        metavar="FILE.rrd",
+        help="the recording to review (the first of a comparison)",
     )
     parser.add_argument(
         "--compare",
         type=recording_file,
+        nargs="+",
         metavar="OTHER.rrd",
-        help="a second recording to compare with",
+        help="compare with OTHER.rrd (the second); `--compare A B` compares A (first) with B",
     )
     parser.add_argument(
         "--format", choices=("table", "json"), default="table", help="output format"
     )
+    add_progress_argument(parser)
 
 
 def run(args: argparse.Namespace) -> int:
-    from piezoviz.viz.review import compare_dict, format_compare, format_table, read_recording
+    from piezoviz.errors import UsageError
+    from piezoviz.options.progress import progress_bar
+    from piezoviz.viz.compare import compare_dict, format_compare
+    from piezoviz.viz.summary import read_recording
+    from piezoviz.viz.summary_text import format_table
 
-    first = read_recording(args.recording)
-    second = read_recording(args.compare) if args.compare is not None else None
-    for summary in (first, second):
-        if summary is not None and summary.warning:
+    files = ([args.recording] if args.recording is not None else []) + (args.compare or [])
+    if not files:
+        raise UsageError("piezoviz review: give a recording (FILE.rrd)")
+    if args.compare is not None and len(files) != 2:
+        raise UsageError(
+            f"piezoviz review: --compare compares two recordings, not {len(files)}: "
+            "`review A --compare B` or `review --compare A B`"
+        )
+    summaries = []
+    for path in files:
+        with progress_bar(args, f"reading {path.name}") as progress:
+            summaries.append(read_recording(path, progress))
+    for summary in summaries:
+        if summary.warning:
             print(f"piezoviz: warning: {summary.path}: {summary.warning}", file=sys.stderr)
+    first = summaries[0]
+    second = summaries[1] if len(summaries) > 1 else None
     if args.format == "json":
         out = first.as_dict() if second is None else compare_dict(first, second)
         print(json.dumps(out, indent=2, allow_nan=False, default=str))

@@ -13,15 +13,15 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.recorder import Recorder
-    from piezoviz.viz.review import BenchSummary, RecordingSummary, RunSummary, read_recording
+    from piezoviz.viz.summary import BenchSummary, RecordingSummary, RunSummary, read_recording
 
 _HOMES = {
-    "BenchSummary": "piezoviz.viz.review",
+    "BenchSummary": "piezoviz.viz.summary",
     "Recorder": "piezoviz.viz.recorder",
-    "RecordingSummary": "piezoviz.viz.review",
-    "RunSummary": "piezoviz.viz.review",
+    "RecordingSummary": "piezoviz.viz.summary",
+    "RunSummary": "piezoviz.viz.summary",
     "default_blueprint": "piezoviz.viz.blueprint",
-    "read_recording": "piezoviz.viz.review",
+    "read_recording": "piezoviz.viz.summary",
 }
 
 __all__ = [

@@ -1,0 +1,50 @@
+"""A progress bar on stderr for a long read of a recording: at a terminal only.
+
+``--no-progress`` turns it off; piped or redirected, there is none (nothing
+but the command's own lines reaches a file or another program).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+Progress = Callable[[int, "int | None"], None]
+
+
+def add_progress_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--no-progress",
+        action="store_true",
+        help="no progress bar (there is one on stderr at a terminal only)",
+    )
+
+
+@contextmanager
+def progress_bar(args: argparse.Namespace, description: str) -> Iterator[Progress]:
+    """A callback told of each batch's events and of the total expected, drawing a tqdm
+    bar when stderr is a terminal."""
+    shown = not getattr(args, "no_progress", False) and sys.stderr.isatty()
+    if not shown:
+        yield lambda _done, _total: None
+        return
+    from tqdm import tqdm
+
+    with tqdm(
+        unit="event",
+        unit_scale=True,
+        desc=description,
+        file=sys.stderr,
+        dynamic_ncols=True,
+        leave=False,
+    ) as bar:
+
+        def advance(done: int, total: int | None) -> None:
+            if total is not None and bar.total != total:
+                bar.total = total
+                bar.refresh()
+            bar.update(done)
+
+        yield advance
