@@ -47,6 +47,14 @@ def test_example_runs_and_records(tmp_path: Path, script: str, steps: int, expec
     assert summary.total()["events"] == steps
 
 
+def test_the_record_and_review_example_says_its_plan_ran_on_no_board(tmp_path: Path) -> None:
+    """It ended with "INCOMPLETE 0x00000000 — 0 of 19 events acknowledged"."""
+    done = run_example("record_and_review.py", "--out", str(tmp_path / "t.rrd"), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "INCOMPLETE" not in done.stdout
+    assert "a plan of 19 events recorded without a board" in done.stdout
+
+
 def test_the_slipping_board_drifts_off_the_curve(tmp_path: Path) -> None:
     totals = {}
     for slip in ("0", "0.05"):
@@ -66,7 +74,9 @@ def test_the_analysis_example_reads_the_parquet_export(tmp_path: Path) -> None:
     largest = {
         m.group(1): float(m.group(2))
         for m in re.finditer(
-            r"^(\w+)/0x\w+: \d+ events, largest tracking error (\S+),", done.stdout, re.M
+            r"^(\w+)/0x\w+: 111 events, 111 measured, largest tracking error (\S+),",
+            done.stdout,
+            re.M,
         )
     }
     assert largest.keys() == {"ideal", "slipping"}

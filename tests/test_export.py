@@ -17,6 +17,7 @@ from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
 from viz_helpers import piezoviz
 
 from planner import FIELDS, Plan
+from planner import plan as planner_plan
 
 
 @pytest.fixture(scope="module")
@@ -314,3 +315,40 @@ def test_a_monitors_recording_says_which_events_were_sent_again(tmp_path: Path) 
     assert rows["seq"] == list(range(len(plan)))
     want = [2 if s in (10, 11) else 1 if s in (8, 9) else 0 for s in rows["seq"]]
     assert rows["resent"] == want
+
+
+def _run_save(path: Path, *args: str) -> None:
+    """``piezoviz run ... --save path`` on a loopback wire, its board internal."""
+    done = piezoviz("run", "--transport", "loopback", *args, "--save", str(path))
+    assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize(
+    "pace",
+    [
+        pytest.param([], id="unpaced"),  # as fast as possible: one bench time for a batch
+        pytest.param(["--speed", "360", "40"], id="paced"),
+    ],
+)
+def test_a_run_s_mcap_gives_each_event_a_wall_clock_time_of_its_own(
+    tmp_path: Path, pace: list[str]
+) -> None:
+    """An unpaced run's MCAP had every message at log time 0 (bench time 0, 1970); a paced
+    one 371 α messages on 10 distinct times, and a log line out of order."""
+    import time
+
+    rrd, out = tmp_path / "r.rrd", tmp_path / "r.mcap"
+    began = time.time_ns()
+    _run_save(rrd, "--ds", "0.05", *pace)
+    assert piezoviz("export", str(rrd), "--format", "mcap", "-o", str(out)).returncode == 0
+    _, messages, _ = _read_mcap(out)
+    (alpha,) = (m for t, m in messages.items() if t.endswith("/alpha_deg"))
+    plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.05, actuators=3, direction=1)
+    assert len(alpha) == len(plan) == 371
+    times = _times(alpha)
+    assert len(set(times)) == len(times)
+    assert times == sorted(times)
+    assert began - 60e9 < times[0] < time.time_ns()  # the run's own day and time
+    (log,) = (m for t, m in messages.items() if t.endswith("/log"))
+    assert _times(log) == sorted(_times(log))
+    assert len(log) >= len(plan)  # a line per event, and the run's notes

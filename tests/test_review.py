@@ -513,3 +513,98 @@ def test_a_monitors_recording_reviews_as_the_runs_own(tmp_path: Path) -> None:
         assert ra[key] == rb[key], key
     for key in ("max_tracking_error", "rms_tracking_error"):
         assert ra[key] == pytest.approx(rb[key], abs=1e-9), key
+
+
+def test_review_parquet_and_analysis_report_one_tracking_error(tmp_path: Path) -> None:
+    """Review's RMS tracking error was 0.0607258 and the Parquet's 0.05967 for one run (review
+    counted a telemetry and an ack of one step twice), the Parquet's column was filled in 30
+    of 1,859 rows and `examples/analysis.py` then said "30 events" (and named the run with an
+    empty bench): one figure, over the events the board reported on, and every event's row."""
+    import math
+    import re
+
+    import pyarrow.parquet as pq
+
+    rrd, parquet = tmp_path / "r.rrd", tmp_path / "r.parquet"
+    done = piezoviz(
+        "run", "--transport", "loopback", "--ds", "0.01", "--noise", "0.01", "--seed", "3",
+        "--save", str(rrd),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    review = json.loads(piezoviz("review", str(rrd), "--format", "json").stdout)
+    assert piezoviz("export", str(rrd), "-o", str(parquet)).returncode == 0
+    rows = pq.read_table(parquet).to_pydict()
+    n = len(planner_plan(PARABOLA, alpha_deg=120, ds=0.01))
+    assert len(rows["seq"]) == review["events"] == n == 1859
+    measured = [e for e in rows["tracking_error"] if e is not None]
+    reported = [x for x in rows["measured_x"] if x is not None]
+    assert review["measured_events"] == len(measured) == len(reported) > 0
+    rms = math.sqrt(sum(e * e for e in measured) / len(measured))
+    assert review["rms_tracking_error"] == pytest.approx(rms, rel=1e-12)
+    assert review["max_tracking_error"] == max(measured)
+    from test_examples import run_example
+
+    analysis = run_example("analysis.py", str(parquet), "--plot", str(tmp_path / "t.png"))
+    assert analysis.returncode == 0, analysis.stderr
+    found = re.search(
+        r"^run/0x\w+: (\d+) events, (\d+) measured, largest tracking error (\S+), RMS (\S+)$",
+        analysis.stdout,
+        re.M,
+    )
+    assert found, analysis.stdout
+    assert (int(found.group(1)), int(found.group(2))) == (n, len(measured))
+    assert float(found.group(4)) == pytest.approx(rms, rel=1e-3)
+
+
+def test_a_plan_recorded_without_a_board_is_not_called_incomplete(table1_rrd: Path) -> None:
+    """`examples/record_and_review.py`'s plan, recorded with no board, ended its review with
+    "INCOMPLETE 0x00000000 — 0 of 19 events acknowledged"."""
+    table = piezoviz("review", str(table1_rrd)).stdout
+    assert "INCOMPLETE" not in table
+    assert "PLAN ONLY" in table
+    assert "a plan of 19 events recorded without a board" in table
+    out = json.loads(piezoviz("review", str(table1_rrd), "--format", "json").stdout)
+    (run,) = out["runs"][""]["by_run"].values()
+    assert (run["planned_only"], run["complete"], run["events"]) == (True, None, 19)
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_a_damaged_recording_is_the_users_file_in_one_line(seed: int) -> None:
+    """20 flipped bytes: review named a temporary file of its own (``piezoviz-review-….rrd``)
+    and printed a Rust error trace of several hundred characters."""
+    import random
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = record_plan(Path(tmp) / "fig4.rrd", fig4_plan(), PARABOLA)
+        data = bytearray(path.read_bytes())
+        rng = random.Random(seed)
+        for i in rng.sample(range(12, len(data)), 20):
+            data[i] ^= 0xFF
+        damaged = Path(tmp) / "damaged.rrd"
+        damaged.write_bytes(bytes(data))
+        done = piezoviz("review", str(damaged))
+    assert done.returncode in (0, 2), done.stderr
+    assert "Traceback" not in done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) <= 1, done.stderr
+    if lines:  # a warning (read as far as it goes) or a refusal: of the user's file
+        assert str(damaged) in lines[0]
+        assert "piezoviz-" not in lines[0].replace(str(damaged), "")
+        assert len(lines[0]) < 400, lines[0]
+
+
+def test_compare_a_b_puts_a_first(table1_rrd: Path, fig4_rrd: Path) -> None:
+    """`review --compare A B` printed B as "first"."""
+    for args in (
+        ["--compare", str(table1_rrd), str(fig4_rrd)],
+        [str(table1_rrd), "--compare", str(fig4_rrd)],
+    ):
+        done = piezoviz("review", *args)
+        assert done.returncode == 0, done.stderr
+        first, second = done.stdout.splitlines()[:2]
+        assert (first, second) == (f"first  {table1_rrd}", f"second {fig4_rrd}")
+    done = piezoviz("review", "--compare", str(table1_rrd))
+    assert done.returncode == 2
+    assert "compares two recordings" in done.stderr
