@@ -102,7 +102,9 @@ def _text(values: Any) -> pa.Array:
 
 def _json_string(texts: pa.Array) -> pa.Array:
     """Strings as the inside of JSON string literals (escaped; other control characters
-    become spaces)."""
+    become spaces).  Most lines need nothing: they are looked at once."""
+    if not pc.any(pc.match_substring_regex(texts, r'[\\"\x00-\x1f]')).as_py():
+        return texts
     out = texts
     for raw, escaped in (("\\", "\\\\"), ('"', '\\"'), ("\n", "\\n"), ("\r", "\\r"), ("\t", "\\t")):
         out = pc.replace_substring(out, raw, escaped)

@@ -37,7 +37,8 @@ _MESSAGE_HEAD: Final = np.dtype(
 _INDEX_ENTRY: Final = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
 #: Uncompressed bytes of records a chunk holds before it is written.
 CHUNK_BYTES: Final = 4 * 2**20
-ZSTD_LEVEL: Final = 3
+#: zstd's fastest level: a chunk of small JSON messages compresses ~8x at it.
+ZSTD_LEVEL: Final = 1
 
 
 def _string(text: str) -> bytes:
@@ -66,7 +67,7 @@ class McapWriter:
         self._schemas: dict[int, bytes] = {}
         self._channels: dict[int, bytes] = {}
         self._counts: dict[int, int] = {}
-        self._chunk: list[bytes] = []
+        self._chunk: list[bytes | memoryview] = []
         self._chunk_bytes = 0
         self._chunk_index: dict[int, list[npt.NDArray[Any]]] = {}
         self._chunk_times: tuple[int, int] | None = None
@@ -141,7 +142,7 @@ class McapWriter:
         offsets = np.frombuffer(
             records.buffers()[1], dtype=np.int32, count=n + 1, offset=records.offset * 4
         )
-        body = records.buffers()[2].to_pybytes()[offsets[0] : offsets[-1]]
+        body = memoryview(records.buffers()[2])[offsets[0] : offsets[-1]]
         starts = (offsets[:-1] - offsets[0]).astype(np.uint64) + np.uint64(self._chunk_bytes)
         times = np.asarray(log_time, dtype=np.uint64)
         for cid in np.unique(channel).tolist():

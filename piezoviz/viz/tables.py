@@ -33,6 +33,10 @@ DIRECTION_NAMES: Final = {Direction.CW: "cw", Direction.CCW: "ccw"}
 _KINDS: Final = pa.array([KIND_NAMES[k] for k in sorted(KIND_NAMES)], pa.string())
 _DIRECTIONS: Final = pa.array([DIRECTION_NAMES[d] for d in sorted(DIRECTION_NAMES)], pa.string())
 _LABEL: Final = pa.dictionary(pa.int32(), pa.string())
+#: The columns that name things: dictionary-encoded.
+_LABELS: Final = ("bench", "run", "kind", "direction")
+#: Rows of a Parquet row group (or a CSV write), about: batches are gathered up to it.
+ROW_GROUP_ROWS: Final = 65_536
 
 #: The columns of an exported row, after ``bench`` and ``run``: the plan's, then the bench's.
 BENCH_COLUMNS: Final = (
@@ -124,33 +128,53 @@ class Written:
     warning: str | None
 
 
+def _writer(out: Path, fmt: str, schema: pa.Schema) -> Any:
+    """Parquet with dictionaries for the labels only (a float column's would be as large as
+    it) and statistics for the columns one filters on; or CSV."""
+    if fmt == "csv":
+        import pyarrow.csv as pcsv
+
+        return pcsv.CSVWriter(out, schema)
+    import pyarrow.parquet as pq
+
+    return pq.ParquetWriter(
+        out,
+        schema,
+        use_dictionary=list(_LABELS),
+        write_statistics=[*_LABELS, "seq"],
+        compression="snappy",
+    )
+
+
 def write_events(
     source: str | Path, out: Path, fmt: str, progress: Progress | None = None
 ) -> Written:
-    """Every event of the recording ``source`` to ``out`` (``parquet`` or ``csv``), a row
-    group per batch read."""
-    import pyarrow.csv as pcsv
-    import pyarrow.parquet as pq
-
+    """Every event of the recording ``source`` to ``out`` (``parquet`` or ``csv``), in row
+    groups of about :data:`ROW_GROUP_ROWS` as the batches are read."""
     with open_recording(source) as file:
         reader = EventReader(file)
         meta = {"piezoviz.source": str(file.path), **benches_metadata(reader.context.benches)}
-        schema = EVENT_SCHEMA.with_metadata(meta)
-        writer: Any = (
-            pq.ParquetWriter(out, schema) if fmt == "parquet" else pcsv.CSVWriter(out, schema)
-        )
+        writer = _writer(out, fmt, EVENT_SCHEMA.with_metadata(meta))
         rows, runs = 0, list[tuple[str, int]]()
         total = reader.total_rows()
+        group: list[pa.RecordBatch] = []
+        grouped = 0
         try:
             for batch in reader.batches():
                 if not isinstance(batch, EventBatch):
                     continue
-                writer.write_batch(event_rows(batch))
+                group.append(event_rows(batch))
+                grouped += len(batch)
+                if grouped >= ROW_GROUP_ROWS:
+                    writer.write_table(pa.Table.from_batches(group))
+                    group, grouped = [], 0
                 rows += len(batch)
                 if (batch.bench, batch.run) not in runs:
                     runs.append((batch.bench, batch.run))
                 if progress is not None:
                     progress(len(batch), total)
+            if group:
+                writer.write_table(pa.Table.from_batches(group))
             if fmt == "parquet":  # known once read: in the file's metadata, not the schema's
                 writer.add_key_value_metadata(
                     {
