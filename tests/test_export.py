@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -11,12 +12,12 @@ import numpy as np
 import pyarrow.csv as pcsv
 import pyarrow.parquet as pq
 import pytest
-from bench_recording import Bench, record_runs
+from bench_recording import Bench, record_plan, record_runs
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
 from viz_helpers import piezoviz
 
-from planner import FIELDS, Plan
+from planner import FIELDS, ExplicitCurve, Plan
 from planner import plan as planner_plan
 
 
@@ -231,9 +232,13 @@ def test_a_truncated_recording_exports_what_it_holds(
     cut.write_bytes(data[: int(len(data) * fraction)])
     out = tmp_path / "cut.parquet"
     done = piezoviz("export", str(cut), "-o", str(out))
+    assert done.stderr.count("\n") == 1
+    if done.returncode == 2:  # cut before the first step: nothing written, and why
+        assert "holds no step event of a run (the recording is truncated" in done.stderr
+        assert not out.exists()
+        return
     assert done.returncode == 0, done.stderr
     assert "warning" in done.stderr
-    assert done.stderr.count("\n") == 1
     rows = pq.read_table(out).to_pylist()
     plans = {"demo/table1": table1_plan(), "demo/fig5": fig5_plan()}
     for row in rows:  # whatever it holds is what was planned
@@ -352,3 +357,137 @@ def test_a_run_s_mcap_gives_each_event_a_wall_clock_time_of_its_own(
     (log,) = (m for t, m in messages.items() if t.endswith("/log"))
     assert _times(log) == sorted(_times(log))
     assert len(log) >= len(plan)  # a line per event, and the run's notes
+
+
+def _stderr_at_a_terminal(*args: str) -> tuple[int, str]:
+    """``piezoviz ARGS`` with its stderr on a pseudo-terminal of 24 x 100 characters:
+    (exit code, what it shows)."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import subprocess
+    import termios
+
+    from viz_helpers import ENV, PIEZOVIZ
+
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    try:
+        proc = subprocess.Popen(
+            [*PIEZOVIZ, *args], stdout=subprocess.DEVNULL, stderr=follower, env=ENV
+        )
+        os.close(follower)
+        shown = b""
+        while True:
+            try:
+                data = os.read(leader, 65536)
+            except OSError:  # the terminal's other end closed: the process is done
+                break
+            if not data:
+                break
+            shown += data
+        code = proc.wait(timeout=120)
+    finally:
+        os.close(leader)
+    return code, shown.decode(errors="replace")
+
+
+@pytest.mark.parametrize("command", ["export", "review"])
+def test_a_progress_bar_at_a_terminal_and_none_when_piped(
+    two_runs: Path, tmp_path: Path, command: str
+) -> None:
+    args = [command, str(two_runs)]
+    if command == "export":
+        args += ["-o", str(tmp_path / "two.parquet")]
+    code, shown = _stderr_at_a_terminal(*args)
+    assert code == 0, shown
+    assert "event" in shown  # tqdm's bar: "... 204/204 [00:00, ... event/s]"
+    assert f"{len(table1_plan()) + len(fig5_plan())}" in shown
+    code, shown = _stderr_at_a_terminal(*args, "--no-progress")
+    assert (code, shown) == (0, "")
+    piped = piezoviz(*args)
+    assert (piped.returncode, piped.stderr) == (0, "")
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+def test_an_export_interrupted_leaves_no_file_under_the_output_s_name(
+    tmp_path: Path, signum: str
+) -> None:
+    """Ctrl-C (or SIGTERM) mid-export: exit 130, no output that looks whole, no temporary."""
+    import signal
+    import subprocess
+
+    from viz_helpers import ENV, PIEZOVIZ
+
+    rrd = tmp_path / "long.rrd"
+    plan = planner_plan(ExplicitCurve("sin(x)", x0=0, x_end=60), alpha_deg=120, ds=0.01)
+    record_plan(rrd, plan, ExplicitCurve("sin(x)", x0=0, x_end=60))
+    out = tmp_path / "long.mcap"
+    proc = subprocess.Popen(
+        [*PIEZOVIZ, "export", str(rrd), "--format", "mcap", "-o", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        # A background job of a non-interactive shell ignores SIGINT: give it its default.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".long.mcap.*")):  # the export has begun writing
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        proc.send_signal(getattr(signal, signum))
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    assert err.strip() == "piezoviz: interrupted"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.rrd"]
+
+
+def test_two_exports_to_one_file_at_once_leave_one_whole_file(
+    two_runs: Path, tmp_path: Path
+) -> None:
+    import subprocess
+
+    from viz_helpers import ENV, PIEZOVIZ
+
+    out = tmp_path / "two.parquet"
+    procs = [
+        subprocess.Popen(
+            [*PIEZOVIZ, "export", str(two_runs), "-o", str(out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+        )
+        for _ in range(2)
+    ]
+    for proc in procs:
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+    rows = pq.read_table(out).to_pydict()
+    assert len(rows["seq"]) == len(table1_plan()) + len(fig5_plan())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["two.parquet"]
+
+
+def test_a_recording_of_another_program_exports_nothing_and_says_so(tmp_path: Path) -> None:
+    import rerun as rr
+
+    other = tmp_path / "other.rrd"
+    stream = rr.RecordingStream("someone-else")
+    stream.save(str(other))
+    stream.log("points", rr.Points3D(np.zeros((3, 3))))
+    stream.disconnect()
+    for fmt in ("parquet", "csv", "mcap"):
+        done = piezoviz("export", str(other), "--format", fmt, "-o", str(tmp_path / f"o.{fmt}"))
+        assert done.returncode == 2, done
+        assert "holds no step event" in done.stderr
+        assert done.stderr.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["other.rrd"]
+    review = piezoviz("review", str(other))
+    assert (review.returncode, review.stdout.splitlines()[-1]) == (0, "no runs")

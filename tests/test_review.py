@@ -15,7 +15,7 @@ from bench_recording import record_plan
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from plan_helpers import PARABOLA, fig4_plan, table1_plan
-from viz_helpers import ENV, piezoviz
+from viz_helpers import ENV, PIEZOVIZ, piezoviz
 
 from piezoviz.viz import Recorder, read_recording
 from planner import ExplicitCurve
@@ -572,7 +572,8 @@ def test_a_plan_recorded_without_a_board_is_not_called_incomplete(table1_rrd: Pa
 @given(seed=st.integers(0, 2**32 - 1))
 def test_a_damaged_recording_is_the_users_file_in_one_line(seed: int) -> None:
     """20 flipped bytes: review named a temporary file of its own (``piezoviz-review-….rrd``)
-    and printed a Rust error trace of several hundred characters."""
+    and printed a Rust error trace of several hundred characters.  Review and export read it
+    as far as it goes (one warning) or refuse it (one line), naming the user's file."""
     import random
     import tempfile
 
@@ -584,15 +585,26 @@ def test_a_damaged_recording_is_the_users_file_in_one_line(seed: int) -> None:
             data[i] ^= 0xFF
         damaged = Path(tmp) / "damaged.rrd"
         damaged.write_bytes(bytes(data))
-        done = piezoviz("review", str(damaged))
-    assert done.returncode in (0, 2), done.stderr
-    assert "Traceback" not in done.stderr
-    lines = done.stderr.strip().splitlines()
-    assert len(lines) <= 1, done.stderr
-    if lines:  # a warning (read as far as it goes) or a refusal: of the user's file
-        assert str(damaged) in lines[0]
-        assert "piezoviz-" not in lines[0].replace(str(damaged), "")
-        assert len(lines[0]) < 400, lines[0]
+        scratch = Path(tmp) / "scratch"  # the processes' temporary directory: ours to look in
+        scratch.mkdir()
+        for args in (["review"], ["export", "-o", str(Path(tmp) / "out.parquet")]):
+            done = subprocess.run(
+                [*PIEZOVIZ, args[0], str(damaged), *args[1:]],
+                capture_output=True,
+                text=True,
+                timeout=120,
+                env=dict(ENV, TMPDIR=str(scratch)),
+                check=False,
+            )
+            assert done.returncode in (0, 2), done.stderr
+            assert "Traceback" not in done.stderr
+            lines = done.stderr.strip().splitlines()
+            assert len(lines) <= 1, done.stderr
+            if lines:  # a warning (read as far as it goes) or a refusal: of the user's file
+                assert str(damaged) in lines[0]
+                assert "piezoviz-" not in lines[0].replace(str(damaged), "")
+                assert len(lines[0]) < 400, lines[0]
+        assert list(scratch.iterdir()) == []  # a copy of the whole frames, if made, is gone
 
 
 def test_compare_a_b_puts_a_first(table1_rrd: Path, fig4_rrd: Path) -> None:
@@ -608,3 +620,25 @@ def test_compare_a_b_puts_a_first(table1_rrd: Path, fig4_rrd: Path) -> None:
     done = piezoviz("review", "--compare", str(table1_rrd))
     assert done.returncode == 2
     assert "compares two recordings" in done.stderr
+
+
+@settings(
+    max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(fraction=st.floats(0.02, 0.999))
+def test_a_recording_cut_anywhere_reviews_to_its_last_whole_chunk_with_one_warning(
+    fig4_rrd: Path, fraction: float
+) -> None:
+    import tempfile
+
+    data = fig4_rrd.read_bytes()
+    with tempfile.TemporaryDirectory() as tmp:
+        cut = Path(tmp) / "cut.rrd"
+        cut.write_bytes(data[: max(13, int(len(data) * fraction))])
+        done = piezoviz("review", str(cut), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    (line,) = done.stderr.splitlines()
+    assert line.startswith(f"piezoviz: warning: {cut}: the recording ")
+    out = json.loads(done.stdout)
+    assert out["truncated"] is True
+    assert 0 <= out["events"] <= len(fig4_plan())

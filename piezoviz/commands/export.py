@@ -6,8 +6,8 @@ the bench time of the ack that covered it, the tracking error and how often the 
 again.  MCAP holds one channel set per bench and run with Foxglove's schemas
 (a scene and the robot's pose, θ/α/ε/tracking error series, the log) on the
 wall clock.  The recording is read and written a batch at a time (any length
-in the same memory); the output appears under its name only once whole.  A
-recording cut short (a killed process) is exported as far as it goes, with a
+in the same memory); the output appears under its name only once whole (Ctrl-C and
+SIGTERM leave none).  A recording cut short (a killed process) is exported as far as it goes, with a
 warning on stderr.  A progress bar goes to stderr at a terminal.
 
 Example:
@@ -41,6 +41,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from piezoviz.errors import UsageError
     from piezoviz.options.progress import progress_bar
+    from piezoviz.signals import on_signals
     from piezoviz.viz.export import FORMATS, export
 
     fmt = args.format
@@ -51,7 +52,8 @@ def run(args: argparse.Namespace) -> int:
             raise UsageError(
                 f"piezoviz export: cannot tell the format of {args.output}: give --format"
             )
-    with progress_bar(args, f"exporting {args.recording.name}") as progress:
+    # SIGTERM as Ctrl-C: the half-written output goes, no file is left under its name.
+    with on_signals(), progress_bar(args, f"exporting {args.recording.name}") as progress:
         out, written = export(args.recording, fmt, args.output, progress)
     if written.warning:
         print(f"piezoviz: warning: {args.recording}: {written.warning}", file=sys.stderr)

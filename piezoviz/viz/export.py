@@ -11,6 +11,7 @@ name.
 from __future__ import annotations
 
 import os
+import signal
 import tempfile
 from collections.abc import Callable
 from pathlib import Path
@@ -22,34 +23,40 @@ from piezoviz.viz.rrdfile import check_recording
 from piezoviz.viz.tables import Written
 
 FORMATS: Final = ("csv", "parquet", "mcap")
+_STOPS: Final = {signal.SIGINT, signal.SIGTERM}
 
 
 def _atomic(out: Path, write: Callable[[Path], Written]) -> Written:
     """Write through a temporary file beside ``out``: a failure leaves no half file.
 
     An output that cannot be written (a read-only directory, a full disk) is one
-    :class:`UsageError` naming it, not a traceback.
+    :class:`UsageError` naming it, not a traceback.  Ctrl-C and SIGTERM wait while the
+    temporary file is made, so that once it is there, they remove it.
     """
+    held = signal.pthread_sigmask(signal.SIG_BLOCK, _STOPS)
+    tmp: Path | None = None
     try:
         fd, name = tempfile.mkstemp(
             dir=out.parent if str(out.parent) else ".", prefix=f".{out.name}."
         )
-    except OSError as exc:
-        raise UsageError(f"piezoviz export: cannot write {out}: {exc.strerror}") from None
-    os.close(fd)
-    tmp = Path(name)
-    try:
+        os.close(fd)
+        tmp = Path(name)
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)  # a signal held raises here
         written = write(tmp)
         umask = os.umask(0)
         os.umask(umask)
         tmp.chmod(0o666 & ~umask)  # as an ordinary new file (mkstemp made it owner-only)
         os.replace(tmp, out)
     except OSError as exc:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise UsageError(f"piezoviz export: cannot write {out}: {exc.strerror}") from None
     except BaseException:
-        tmp.unlink(missing_ok=True)
+        if tmp is not None:
+            tmp.unlink(missing_ok=True)
         raise
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, held)
     return written
 
 
@@ -79,12 +86,21 @@ def export(
         raise UsageError(f"piezoviz export: the output {target} is a directory: name a file")
     if not (target.parent if str(target.parent) else Path(".")).is_dir():
         raise UsageError(f"piezoviz export: no such directory for the output: {target.parent}")
-    if fmt == "mcap":
-        from piezoviz.viz.mcap_export import write_mcap
 
-        written = _atomic(target, lambda tmp: write_mcap(path, tmp, progress))
-    else:
-        from piezoviz.viz.tables import write_events
+    def write(tmp: Path) -> Written:
+        if fmt == "mcap":
+            from piezoviz.viz.mcap_export import write_mcap
 
-        written = _atomic(target, lambda tmp: write_events(path, tmp, fmt, progress))
-    return target, written
+            written = write_mcap(path, tmp, progress)
+        else:
+            from piezoviz.viz.tables import write_events
+
+            written = write_events(path, tmp, fmt, progress)
+        if written.rows == 0:  # another program's recording, or one cut before any step
+            why = f" ({written.warning})" if written.warning else ""
+            raise UsageError(
+                f"piezoviz export: {path} holds no step event of a run{why}: nothing to export"
+            )
+        return written
+
+    return target, _atomic(target, write)
