@@ -20,7 +20,7 @@ With ``--footerless``, ``run --save`` is measured again with rerun's file sink t
 to write its footer (``write_footer=False``, what rerun offers for a flat sink), and
 review and the Parquet export of that recording beside the one with a footer.  Each
 MCAP file is read by Foxglove's TypeScript reader (``@mcap/core`` and ``@mcap/support``
-in node, ``tests/mcap_js.py``: installed from npm once) when it can be had.
+in node, ``tests/mcap_helpers.py``: installed from npm once) when it can be had.
 
 Goals: peak RSS of review and of each export at 10 M within 1.3x of 1 M, at 1 M within
 1.3x of 100 k; `run --save` at 10 M within 1.2x of 100 k; Parquet and CSV at >= 1 M
@@ -206,7 +206,7 @@ def mcap_check(path: Path) -> str:
     sys.path.insert(0, str(ROOT / "tests"))
     import json
 
-    from mcap_js import mcap_js
+    from mcap_helpers import mcap_js
 
     script = mcap_js()
     if isinstance(script, str):

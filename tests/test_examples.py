@@ -2,31 +2,12 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from viz_helpers import ENV
+from viz_helpers import run_example
 
 from piezoviz.viz import read_recording
-
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-
-
-def run_example(
-    script: str, *args: str, cwd: Path | None = None
-) -> subprocess.CompletedProcess[str]:
-    """Run ``examples/<script> ARGS`` headless and capture its output."""
-    return subprocess.run(
-        [sys.executable, str(EXAMPLES / script), *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-        cwd=cwd,
-        check=False,
-    )
 
 
 @pytest.mark.parametrize(

@@ -542,7 +542,7 @@ def test_review_parquet_and_analysis_report_one_tracking_error(tmp_path: Path) -
     rms = math.sqrt(sum(e * e for e in measured) / len(measured))
     assert review["rms_tracking_error"] == pytest.approx(rms, rel=1e-12)
     assert review["max_tracking_error"] == max(measured)
-    from test_examples import run_example
+    from viz_helpers import run_example
 
     analysis = run_example("analysis.py", str(parquet), "--plot", str(tmp_path / "t.png"))
     assert analysis.returncode == 0, analysis.stderr

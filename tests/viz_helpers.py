@@ -18,12 +18,28 @@ from piezoviz.ports import free_port, wait_for_port
 
 PIEZOVIZ: Final = [sys.executable, "-m", "piezoviz"]
 ENV: Final = dict(os.environ, CI="1", PYTHONUNBUFFERED="1")
+EXAMPLES: Final = Path(__file__).resolve().parent.parent / "examples"
 
 
 def piezoviz(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
     """Run ``python -m piezoviz ARGS`` and capture its output."""
     return subprocess.run(
         [*PIEZOVIZ, *args], capture_output=True, text=True, timeout=timeout, env=ENV, check=False
+    )
+
+
+def run_example(
+    script: str, *args: str, cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Run ``examples/<script> ARGS`` headless and capture its output."""
+    return subprocess.run(
+        [sys.executable, str(EXAMPLES / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+        cwd=cwd,
+        check=False,
     )
 
 
