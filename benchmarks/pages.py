@@ -55,6 +55,12 @@ REGISTRY: tuple[Page, ...] = (
         ("--case", "both"),
     ),
     Page("viz", "Logging to rerun: recorded, live and the monitor", "bench_viz.py"),
+    Page(
+        "recordings",
+        "Recordings at scale: review and export of 100 k to 10 M events",
+        "bench_recordings.py",
+        ("--footerless",),
+    ),
     Page("soak", "Soak: a million steps with a monitor", "soak.py"),
     Page("many-benches", "Many benches on one router", "many_benches.py"),
     Page("closed-loop", "Closed loop beside open loop", "bench_closedloop.py"),

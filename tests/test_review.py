@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -642,3 +643,60 @@ def test_a_recording_cut_anywhere_reviews_to_its_last_whole_chunk_with_one_warni
     out = json.loads(done.stdout)
     assert out["truncated"] is True
     assert 0 <= out["events"] <= len(fig4_plan())
+
+
+def test_an_event_logged_again_is_one_row_the_last_within_the_window(tmp_path: Path) -> None:
+    """A monitor logs the wire's steps (no ε), then the same steps from the run's plan once it
+    knows it: one row each, the last logged, when they are near; logged again further back
+    than the reader's window, the first is kept, and the warning says how many."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from piezoviz.viz import scene
+    from piezoviz.viz.columns import any_columns, seq_time
+    from piezoviz.viz.eventstream import WINDOW_ROWS
+
+    n = WINDOW_ROWS + 8_000
+    path = tmp_path / "again.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+
+    def log(seq: np.ndarray[Any, Any], error: float) -> None:
+        k = len(seq)
+        stream.send_columns(
+            scene.STEPS_RECORD,
+            seq_time(seq, seq * 0.01),
+            any_columns(
+                run=np.full(k, 9, dtype=np.int64),
+                kind=np.full(k, 2, dtype=np.int64),
+                actuator=np.ones(k, dtype=np.int64),
+                direction=np.zeros(k, dtype=np.int64),
+                theta_deg=np.zeros(k),
+                ds=np.full(k, 0.01),
+                x=seq * 0.01,
+                y=np.zeros(k),
+                alpha_deg=np.zeros(k),
+                error=np.full(k, error),
+            ),
+        )
+
+    for start in range(0, n, 4_000):
+        log(np.arange(start, min(start + 4_000, n)), np.nan)
+    log(np.arange(n - 10, n), 0.25)  # near: replaces the rows logged just before
+    log(np.arange(0, 10), 0.5)  # far: the first logging was handed on long ago
+    stream.disconnect()
+    done = piezoviz("review", str(path), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    assert "10 event row(s) logged again more than" in done.stderr
+    out = json.loads(done.stdout)
+    assert out["events"] == n
+    assert out["max_error"] == 0.25
+    parquet = tmp_path / "again.parquet"
+    exported = piezoviz("export", str(path), "-o", str(parquet))
+    assert exported.returncode == 0, exported.stderr
+    assert "logged again" in exported.stderr
+    rows = pq.read_table(parquet).to_pydict()
+    assert sorted(rows["seq"]) == list(range(n))
+    error = dict(zip(rows["seq"], rows["error"], strict=True))
+    assert [error[s] for s in range(n - 10, n)] == [0.25] * 10
+    assert all(math.isnan(error[s]) for s in range(10))

@@ -224,7 +224,7 @@ def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
     run = summary.runs[0]
     assert (run.events, run.acked) == (10 * 64, 30 * 64)
     assert run.missed == 20 * 64  # review says so
-    assert "1,280 executed events never heard" in format_table(summary)
+    assert "1,280 executed events not recorded" in format_table(summary)
 
 
 def test_a_plan_windows_columns_are_its_slices_columns() -> None:

@@ -1,7 +1,9 @@
 """Draw a figure in the seed paper's style: the curve, its chords and the robot at each step.
 
 From the path options (as ``plan`` takes them), or ``--from FILE.rrd``: each run
-of a recording, its planned steps beside the poses the board measured.  The
+of a recording, its planned steps beside the poses the board measured (the
+recording is streamed: a run of more than ~20,000 events is drawn at every k-th
+step point, and every k-th the board reported on, its last always).  The
 robot is drawn at every step point: its centre, its ring (``--ring`` radius,
 0.3 Δs by default) and the axis of the actuator that drives the next move.
 Axes are in the curve's units.  ``-o`` names the output (.svg, .png or .pdf;

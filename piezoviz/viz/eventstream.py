@@ -89,7 +89,7 @@ class TextBatch:
     texts: Any  # pyarrow string array
 
 
-class _SeqSet:
+class SeqSet:
     """The seqs a run has taken, as sorted half-open intervals (a run is few of them)."""
 
     def __init__(self) -> None:
@@ -108,26 +108,29 @@ class _SeqSet:
         if not len(seq):
             return
         lo, hi = int(seq.min()), int(seq.max()) + 1
-        if len(self.lo) and hi - lo == len(seq) and self.hi[-1] <= lo:  # a new stretch
-            if self.hi[-1] == lo:
+        if hi - lo == len(seq) and (not len(self.lo) or self.hi[-1] <= lo):  # a stretch on
+            if len(self.lo) and self.hi[-1] == lo:
                 self.hi[-1] = hi
             else:
                 self.lo, self.hi = np.append(self.lo, lo), np.append(self.hi, hi)
             return
-        values = np.unique(np.concatenate([seq, *(np.arange(a, b) for a, b in self._few())]))
+        values = np.unique(seq)  # the new seqs as stretches, merged with those taken
         breaks = np.nonzero(np.diff(values) != 1)[0]
-        self.lo = np.concatenate([[values[0]], values[breaks + 1]]).astype(np.int64)
-        self.hi = np.concatenate([values[breaks] + 1, [values[-1] + 1]]).astype(np.int64)
-
-    def _few(self) -> list[tuple[int, int]]:
-        return list(zip(self.lo.tolist(), self.hi.tolist(), strict=True))
+        starts = np.concatenate([self.lo, [values[0]], values[breaks + 1]]).astype(np.int64)
+        ends = np.concatenate([self.hi, values[breaks] + 1, [values[-1] + 1]]).astype(np.int64)
+        order = np.argsort(starts, kind="stable")
+        starts, ends = starts[order], ends[order]
+        reach = np.maximum.accumulate(ends)
+        first = np.concatenate([[True], starts[1:] > reach[:-1]])
+        self.lo = starts[first]
+        self.hi = np.maximum.reduceat(ends, np.nonzero(first)[0])
 
 
 class _Window:
     """A run's rows not yet handed on, and the seqs it has taken."""
 
     def __init__(self) -> None:
-        self.seen = _SeqSet()
+        self.seen = SeqSet()
         self.parts: list[dict[str, Any]] = []
         self.rows = 0
         self.logged_ns: int | None = None
@@ -258,6 +261,18 @@ class EventReader:
         self.relogged = 0
         #: Benches in the order their first steps appear (after :meth:`batches`).
         self.order: list[str] = []
+
+    @property
+    def warning(self) -> str | None:
+        """Why the recording was read only in part, and events logged again too late to
+        replace their first logging (after :meth:`batches`); None: neither."""
+        notes = [self.file.warning] if self.file.warning else []
+        if self.relogged:
+            notes.append(
+                f"{self.relogged:,} event row(s) logged again more than {WINDOW_ROWS:,} rows "
+                "after the first: the first kept"
+            )
+        return "; ".join(notes) or None
 
     def total_rows(self) -> int | None:
         """Rows of the step records (an event logged twice counts twice), if known."""

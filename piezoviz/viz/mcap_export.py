@@ -439,7 +439,7 @@ def write_mcap(source: str | Path, out: Path, progress: Progress | None = None) 
     with open_recording(source) as file, out.open("wb") as stream:
         reader = EventReader(file)
         writer = McapWriter(stream, library=f"piezoviz {__version__}")
-        mcap = _Writer(writer, reader, file.start_time_ns() or 0)
+        mcap = _Writer(writer, reader, reader.context.start_ns or 0)
         total = reader.total_rows()
         for item in reader.batches(texts=True):
             if isinstance(item, EventBatch):
@@ -450,4 +450,4 @@ def write_mcap(source: str | Path, out: Path, progress: Progress | None = None) 
                 mcap.texts(item)
         mcap.finish()
         writer.finish()
-        return Written(mcap.rows, list(mcap.runs), file.truncated, file.warning)
+        return Written(mcap.rows, list(mcap.runs), file.truncated, reader.warning)

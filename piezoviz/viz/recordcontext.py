@@ -13,6 +13,7 @@ with that report.
 
 from __future__ import annotations
 
+import math
 from collections import defaultdict
 from dataclasses import dataclass, field
 from typing import Any, Final
@@ -116,9 +117,12 @@ class _Gathered:
         self.resends: dict[str, list[tuple[IntArray, IntArray]]] = defaultdict(list)
         self.epsilon: dict[str, list[tuple[IntArray, FloatArray, IntArray]]] = defaultdict(list)
         self.counters: dict[tuple[str, int], dict[str, int]] = defaultdict(dict)
+        #: (prefix, run) -> (step, value) of the steps not recorded at the largest step.
+        self.missed_at: dict[tuple[str, int], tuple[int, int]] = {}
 
 
-_COUNTERS: Final = {scene.ACKS: "acked", scene.RESENDS: "resent", scene.MISSED: "missed"}
+#: Cumulative counters: a run's is its largest value.
+_COUNTERS: Final = {scene.ACKS: "acked", scene.RESENDS: "resent"}
 
 
 class RecordingContext:
@@ -126,11 +130,13 @@ class RecordingContext:
 
     def __init__(self, file: RecordingFile) -> None:
         self.benches: dict[str, BenchContext] = {}
+        #: When the recording began (ns since the epoch), as rerun recorded it.
+        self.start_ns: int | None = None
         gathered = _Gathered()
         counted: dict[str, dict[str, int]] = defaultdict(lambda: defaultdict(int))
 
         def wanted(entity: str) -> bool:
-            if entity.startswith(PROPERTIES + "/"):
+            if entity == PROPERTIES or entity.startswith(PROPERTIES + "/"):
                 return True
             split = split_prefix(entity)
             return split is not None and split[1] in CONTEXT_ENTITIES
@@ -160,6 +166,12 @@ class RecordingContext:
 
     def _take(self, chunk: Any, g: _Gathered, counted: dict[str, dict[str, int]]) -> None:
         entity: str = chunk.entity_path
+        if entity == PROPERTIES:
+            values = _static_values(chunk.to_record_batch())
+            started = values.get("RecordingInfo:start_time")
+            if isinstance(started, int) and self.start_ns is None:
+                self.start_ns = started
+            return
         if entity.startswith(PROPERTIES + "/"):
             if chunk.is_static:
                 values = _static_values(chunk.to_record_batch())
@@ -197,7 +209,8 @@ class RecordingContext:
         for (prefix, rid), counts in g.counters.items():
             ctx = self.bench(prefix).run(rid)
             ctx.acked, ctx.resent = counts.get("acked", 0), counts.get("resent", 0)
-            ctx.missed = counts.get("missed", 0)
+        for (prefix, rid), (_, missed) in g.missed_at.items():
+            self.bench(prefix).run(rid).missed = missed
         for prefix, parts in g.board.items():
             board = {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
             board["tracking"] = _pair_tracking(board, g.tracking.get(prefix, []))
@@ -226,6 +239,8 @@ def _gather(g: _Gathered, prefix: str, rel: str, batch: Any, seq: IntArray, t: F
         g.resends[prefix].append((run, flat(batch, "seq").astype(np.int64)))
     elif rel == scene.ERROR and "run" in names and SCALARS in names:
         g.epsilon[prefix].append((seq, flat(batch, SCALARS), run))
+    elif rel == scene.MISSED and SCALARS in names:
+        _gather_missed(g, prefix, seq, flat(batch, SCALARS), run)
     elif rel in _COUNTERS and SCALARS in names:
         values = flat(batch, SCALARS)
         key = _COUNTERS[rel]
@@ -234,6 +249,17 @@ def _gather(g: _Gathered, prefix: str, rel: str, batch: Any, seq: IntArray, t: F
             if len(mine):
                 slot = g.counters[(prefix, int(rid))]
                 slot[key] = max(slot.get(key, 0), int(mine.max()))
+
+
+def _gather_missed(
+    g: _Gathered, prefix: str, seq: IntArray, values: FloatArray, run: IntArray
+) -> None:
+    """Steps executed and not recorded: a run's is the value at its largest step (the last
+    logged there), since a monitor lowers it once a late announcement's plan records them."""
+    for s, rid, value in zip(seq.tolist(), run.tolist(), values.tolist(), strict=True):
+        key = (prefix, int(rid))
+        if math.isfinite(value) and s >= g.missed_at.get(key, (-(2**63), 0))[0]:
+            g.missed_at[key] = (int(s), int(value))
 
 
 def _index_resends(bench: BenchContext, parts: list[tuple[IntArray, IntArray]]) -> None:

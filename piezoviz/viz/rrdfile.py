@@ -194,16 +194,6 @@ class RecordingFile:
             return None
         return list(dict.fromkeys(entity for entity, _, _ in self._manifest()))
 
-    def start_time_ns(self) -> int | None:
-        """When the recording began (ns since the epoch), as rerun recorded it."""
-        for chunk in self.chunks(lambda entity: entity == "/__properties"):
-            batch = chunk.to_record_batch()
-            if "RecordingInfo:start_time" in batch.schema.names:
-                values = batch.column("RecordingInfo:start_time").flatten().to_pylist()
-                if values and values[0] is not None:
-                    return int(values[0])
-        return None
-
     def row_counts(self) -> dict[str, int] | None:
         """Temporal rows per entity path, from the manifest (None without one)."""
         if self._store is None:

@@ -327,15 +327,11 @@ def read_recording(path: str | Path, progress: Progress | None = None) -> Record
     with open_recording(path) as file:
         reader = EventReader(file)
         benches = summarise(reader, progress)
-        warning = file.warning
-        if reader.relogged:
-            note = f"{reader.relogged:,} event row(s) logged again long after: the first kept"
-            warning = f"{warning}; {note}" if warning else note
         return RecordingSummary(
             path=file.path,
             benches=benches,
             truncated=file.truncated,
-            warning=warning,
+            warning=reader.warning,
             application_id=file.entry.application_id,
             recording_id=file.entry.recording_id,
             has_blueprint=file.has_blueprint,

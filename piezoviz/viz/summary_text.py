@@ -80,8 +80,13 @@ def _notes(run: RunSummary, width: int) -> list[list[str]]:
             ]
         )
     if run.missed:
+        done = "complete, " if run.complete else ""
         rows.append(
-            [f"GAP {run.run}", f"{run.missed:,} executed events never heard (see the log)", *pad]
+            [
+                f"GAP {run.run}",
+                f"{done}{run.missed:,} executed events not recorded (see the log)",
+                *pad,
+            ]
         )
     return rows
 

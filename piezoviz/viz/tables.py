@@ -179,12 +179,12 @@ def write_events(
                 writer.add_key_value_metadata(
                     {
                         "piezoviz.truncated": json.dumps(file.truncated),
-                        "piezoviz.warning": file.warning or "",
+                        "piezoviz.warning": reader.warning or "",
                     }
                 )
         finally:
             writer.close()
-        return Written(rows, runs, file.truncated, file.warning)
+        return Written(rows, runs, file.truncated, reader.warning)
 
 
 @dataclass
@@ -301,7 +301,7 @@ def read_events(path: str | Path, *, most: int | None = None) -> ExportedRecordi
                     context.planned_path,
                 )
             )
-        return ExportedRecording(file.path, runs, file.truncated, file.warning)
+        return ExportedRecording(file.path, runs, file.truncated, reader.warning)
 
 
 def _grouped(
