@@ -6,8 +6,6 @@ import dataclasses
 import itertools
 import math
 import random
-import subprocess
-import sys
 import threading
 import time
 import warnings
@@ -19,8 +17,8 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
+from viz_helpers import piezoviz, read_columns, static_entities
 
 from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard, motion
 from piezoviz.cli import main
@@ -546,16 +544,9 @@ def test_run_closed_loop_refuses_with_one_line(
 
 # -- the example: both modes recorded, then compared --------------------------------------
 def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
-    script = Path(__file__).resolve().parent.parent / "examples" / "closed_loop.py"
-    done = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path / "fig5.rrd")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-        cwd=tmp_path,
-        check=False,
-    )
+    from viz_helpers import run_example
+
+    done = run_example("closed_loop.py", "--out", str(tmp_path / "fig5.rrd"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "largest tracking error" in done.stdout
     opened = read_recording(tmp_path / "fig5-open.rrd").total()
