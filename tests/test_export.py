@@ -202,7 +202,7 @@ def test_mcap_times_are_the_wall_clock_and_each_event_has_its_own(
 
 
 def test_mcap_is_read_by_foxglove_s_own_reader(two_runs: Path, tmp_path: Path) -> None:
-    """@mcap/core (with @mcap/support's zstd) reads every record front to back, CRCs
+    """@mcap/core (with @mcap/support's LZ4) reads every record front to back, CRCs
     checked, and every message through the summary's indexes, in log-time order."""
     from mcap_helpers import read_with_mcap_js
 

@@ -8,8 +8,8 @@ and metadata indexes, summary offsets), a footer, magic.  A message record is a
 its payload: :meth:`McapWriter.add_messages` takes thousands of them as arrays
 and has Arrow join the headers to the payloads in one call, so writing costs
 tens of nanoseconds a message rather than a Python call each.  Chunks are
-compressed with zstd; their CRCs and the summary's are written, so a reader
-checks them.
+compressed with LZ4 (frames, as the spec names ``lz4``), the fastest of the codecs
+Foxglove reads; their CRCs and the summary's are written, so a reader checks them.
 """
 
 from __future__ import annotations
@@ -37,8 +37,7 @@ _MESSAGE_HEAD: Final = np.dtype(
 _INDEX_ENTRY: Final = np.dtype([("log_time", "<u8"), ("offset", "<u8")])
 #: Uncompressed bytes of records a chunk holds before it is written.
 CHUNK_BYTES: Final = 4 * 2**20
-#: zstd's fastest level: a chunk of small JSON messages compresses ~8x at it.
-ZSTD_LEVEL: Final = 1
+COMPRESSION: Final = "lz4"
 
 
 def _string(text: str) -> bytes:
@@ -59,11 +58,11 @@ class McapWriter:
     """Writes one MCAP file to ``stream`` (opened for binary writing, at its start)."""
 
     def __init__(self, stream: BinaryIO, *, profile: str = "", library: str = "piezoviz") -> None:
-        import zstandard
+        import lz4.frame
 
         self._out = stream
         self._offset = 0
-        self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self._compress = lz4.frame.compress
         self._schemas: dict[int, bytes] = {}
         self._channels: dict[int, bytes] = {}
         self._counts: dict[int, int] = {}
@@ -165,10 +164,10 @@ class McapWriter:
         if not self._chunk or self._chunk_times is None:
             return
         records = b"".join(self._chunk)
-        compressed = self._zstd.compress(records)
+        compressed = self._compress(records)
         start, end = self._chunk_times
         body = struct.pack("<QQQI", start, end, len(records), zlib.crc32(records))
-        body += _string("zstd") + struct.pack("<Q", len(compressed)) + compressed
+        body += _string(COMPRESSION) + struct.pack("<Q", len(compressed)) + compressed
         chunk = _record(CHUNK, body)
         chunk_offset = self._offset
         self._write(chunk)
@@ -183,7 +182,7 @@ class McapWriter:
         offsets = b"".join(index_offsets)
         index = struct.pack("<QQQQ", start, end, chunk_offset, len(chunk))
         index += struct.pack("<I", len(offsets)) + offsets
-        index += struct.pack("<Q", self._offset - index_start) + _string("zstd")
+        index += struct.pack("<Q", self._offset - index_start) + _string(COMPRESSION)
         index += struct.pack("<QQ", len(compressed), len(records))
         self._chunk_indexes.append(_record(CHUNK_INDEX, index))
         self._times = (
