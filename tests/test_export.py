@@ -491,3 +491,32 @@ def test_a_recording_of_another_program_exports_nothing_and_says_so(tmp_path: Pa
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other.rrd"]
     review = piezoviz("review", str(other))
     assert (review.returncode, review.stdout.splitlines()[-1]) == (0, "no runs")
+
+
+def test_a_late_note_of_an_early_event_keeps_the_log_in_order(tmp_path: Path) -> None:
+    """A note logged at the end about the first event: at the run's latest time, not its
+    event's (the log channel would go back in time)."""
+    import rerun as rr
+
+    from piezoviz.viz import Recorder
+    from transports.messages import Ack
+
+    plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.01)
+    path, out = tmp_path / "late.rrd", tmp_path / "late.mcap"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with Recorder.for_plan(stream, plan, curve=PARABOLA) as rec:
+        rec.start_live(plan)
+        for e in plan:
+            rec.observe(Ack(3, e.seq, e.x, e.y, e.alpha_deg))
+        rec.flush_live()
+        rec.note("about the first step, said at the end", "WARN", seq=0)
+    stream.disconnect()
+    assert piezoviz("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
+    _, messages, _ = _read_mcap(out)
+    (log,) = (m for t, m in messages.items() if t.endswith("/log"))
+    assert _times(log) == sorted(_times(log))
+    texts = [d["message"] for _, d in log]
+    assert texts[-1] == "about the first step, said at the end"
+    (alpha,) = (m for t, m in messages.items() if t.endswith("/alpha_deg"))
+    assert log[-1][0].log_time >= alpha[-1][0].log_time

@@ -161,13 +161,13 @@ class _Run:
         self.elapsed = 0.0  # cumulative nominal duration so far (s)
         self.last_ns = start_ns
         self.drawn_bin = -1  # the last display slot drawn
-        self.path_bin = -1
         self.path: list[FloatArray] = []  # measured points not yet sent
         self.path_ns = start_ns
         self.pieces = 0
         self.seen_seq = np.zeros(0, np.int64)  # recent events' seqs and times (log lines)
         self.seen_ns = np.zeros(0, np.int64)
         self.last_seq = -1
+        self.last_log_ns = start_ns  # the log's latest time: a late line is not before it
         self.texts: list[tuple[IntArray, Any, Any]] = []  # lines of events not yet timed
 
     def clock(self, c: dict[str, Any]) -> IntArray:
@@ -333,12 +333,12 @@ class _Writer:
             i = np.minimum(np.searchsorted(keys, seq), len(keys) - 1)
             hit = keys[i] == seq
             when[hit] = run.seen_ns[order][i[hit]]
-        when = np.maximum(when, 0)
         pick = pa.array(np.nonzero(ready)[0])
         known = pc.index_in(levels.take(pick), value_set=pa.array(list(_LEVELS)))
         level = pc.cast(pc.fill_null(known, list(_LEVELS).index("INFO")), pa.int64())
         codes = np.array(list(_LEVELS.values()))[np.asarray(level.to_numpy(zero_copy_only=False))]
-        ns = when[ready]
+        ns = np.maximum.accumulate(np.maximum(when[ready], run.last_log_ns))
+        run.last_log_ns = int(ns[-1])
         sec, nsec = _stamp(ns)
         payload = _join(
             '{"timestamp":{"sec":', sec, ',"nsec":', nsec, '},"level":', _text(codes),
