@@ -9,6 +9,8 @@ from viz_helpers import run_example
 
 from piezoviz.viz import read_recording
 
+pytestmark = pytest.mark.slow  # each example is a process and a run
+
 
 @pytest.mark.parametrize(
     ("script", "steps", "expect"),

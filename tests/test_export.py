@@ -13,6 +13,7 @@ import pyarrow.csv as pcsv
 import pyarrow.parquet as pq
 import pytest
 from bench_recording import Bench, record_plan, record_runs
+from cli_helpers import run_main
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
 from viz_helpers import piezoviz
@@ -50,7 +51,7 @@ def _assert_rows_are_the_plan(rows: dict[str, list[Any]], plan: Plan) -> None:
 
 def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) -> None:
     out = tmp_path / "two.parquet"
-    done = piezoviz("export", str(two_runs), "--format", "parquet", "-o", str(out))
+    done = run_main("export", str(two_runs), "--format", "parquet", "-o", str(out))
     assert done.returncode == 0, done.stderr
     total = len(table1_plan()) + len(fig5_plan())
     assert f"exported {total} events of 2 runs" in done.stdout
@@ -75,7 +76,7 @@ def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) 
 
 def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     out = tmp_path / "two.csv"
-    done = piezoviz("export", str(two_runs), "-o", str(out))  # the format from the suffix
+    done = run_main("export", str(two_runs), "-o", str(out))  # the format from the suffix
     assert done.returncode == 0, done.stderr
     rows = pcsv.read_csv(out).to_pydict()
     assert len(rows["seq"]) == len(table1_plan()) + len(fig5_plan())
@@ -90,7 +91,7 @@ def test_a_slipping_board_is_measured_off_the_plan(tmp_path: Path) -> None:
     path = tmp_path / "slip.rrd"
     record_runs(path, [Bench("slip", table1_plan(), PARABOLA, slip=0.05)])
     out = tmp_path / "slip.parquet"
-    assert piezoviz("export", str(path), "-o", str(out)).returncode == 0
+    assert run_main("export", str(path), "-o", str(out)).returncode == 0
     rows = pq.read_table(out).to_pydict()
     off = [
         math.hypot(mx - x, my - y)
@@ -136,7 +137,7 @@ def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     two_runs: Path, tmp_path: Path
 ) -> None:
     out = tmp_path / "two.mcap"
-    done = piezoviz("export", str(two_runs), "--format", "mcap", "-o", str(out))
+    done = run_main("export", str(two_runs), "--format", "mcap", "-o", str(out))
     assert done.returncode == 0, done.stderr
     channels, messages, metadata = _read_mcap(out)
     names = {name.rsplit("/", 1)[0] for name in channels}
@@ -186,7 +187,7 @@ def test_mcap_times_are_the_wall_clock_and_each_event_has_its_own(
     import time
 
     out = tmp_path / "two.mcap"
-    assert piezoviz("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
+    assert run_main("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
     recorded = two_runs.stat().st_mtime_ns
     _, messages, _ = _read_mcap(out)
     for topic, found in messages.items():
@@ -207,7 +208,7 @@ def test_mcap_is_read_by_foxglove_s_own_reader(two_runs: Path, tmp_path: Path) -
     from mcap_helpers import read_with_mcap_js
 
     out = tmp_path / "two.mcap"
-    assert piezoviz("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
+    assert run_main("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
     found = read_with_mcap_js(out)
     _, messages, _ = _read_mcap(out)
     total = sum(len(m) for m in messages.values())
@@ -231,7 +232,7 @@ def test_a_truncated_recording_exports_what_it_holds(
     data = two_runs.read_bytes()
     cut.write_bytes(data[: int(len(data) * fraction)])
     out = tmp_path / "cut.parquet"
-    done = piezoviz("export", str(cut), "-o", str(out))
+    done = run_main("export", str(cut), "-o", str(out))
     assert done.stderr.count("\n") == 1
     if done.returncode == 2:  # cut before the first step: nothing written, and why
         assert "holds no step event of a run (the recording is truncated" in done.stderr
@@ -266,7 +267,7 @@ def test_a_truncated_recording_exports_what_it_holds(
 def test_bad_input_is_one_line_and_exit_2(
     two_runs: Path, tmp_path: Path, args: list[str], message: str
 ) -> None:
-    done = piezoviz("export", *(a.replace("{rrd}", str(two_runs)) for a in args))
+    done = run_main("export", *(a.replace("{rrd}", str(two_runs)) for a in args))
     assert done.returncode == 2, done
     assert message in done.stderr
     assert done.stderr.count("\n") == 1
@@ -280,12 +281,12 @@ def test_two_runs_on_one_bench_are_two_channel_sets(tmp_path: Path) -> None:
         [Bench("benches/lab", table1_plan(), PARABOLA), Bench("benches/lab", fig5_plan(), QUARTIC)],
     )
     parquet = tmp_path / "again.parquet"
-    assert piezoviz("export", str(path), "-o", str(parquet)).returncode == 0
+    assert run_main("export", str(path), "-o", str(parquet)).returncode == 0
     rows = pq.read_table(parquet).to_pydict()
     runs = [f"0x{r.run_id:08x}" for r in results]
     assert [rows["run"].count(r) for r in runs] == [len(table1_plan()), len(fig5_plan())]
     out = tmp_path / "again.mcap"
-    assert piezoviz("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
+    assert run_main("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
     channels, messages, _ = _read_mcap(out)
     for run, plan in zip(runs, (table1_plan(), fig5_plan()), strict=True):
         assert len(messages[f"/benches/lab/{run}/alpha_deg"]) == len(plan)
@@ -315,7 +316,7 @@ def test_a_monitors_recording_says_which_events_were_sent_again(tmp_path: Path) 
         monitor.close()
     stream.disconnect()
     out = tmp_path / "monitor.parquet"
-    assert piezoviz("export", str(path), "-o", str(out)).returncode == 0
+    assert run_main("export", str(path), "-o", str(out)).returncode == 0
     rows = pq.read_table(out).to_pydict()
     assert rows["seq"] == list(range(len(plan)))
     want = [2 if s in (10, 11) else 1 if s in (8, 9) else 0 for s in rows["seq"]]
@@ -345,7 +346,7 @@ def test_a_run_s_mcap_gives_each_event_a_wall_clock_time_of_its_own(
     rrd, out = tmp_path / "r.rrd", tmp_path / "r.mcap"
     began = time.time_ns()
     _run_save(rrd, "--ds", "0.05", *pace)
-    assert piezoviz("export", str(rrd), "--format", "mcap", "-o", str(out)).returncode == 0
+    assert run_main("export", str(rrd), "--format", "mcap", "-o", str(out)).returncode == 0
     _, messages, _ = _read_mcap(out)
     (alpha,) = (m for t, m in messages.items() if t.endswith("/alpha_deg"))
     plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.05, actuators=3, direction=1)
@@ -484,12 +485,12 @@ def test_a_recording_of_another_program_exports_nothing_and_says_so(tmp_path: Pa
     stream.log("points", rr.Points3D(np.zeros((3, 3))))
     stream.disconnect()
     for fmt in ("parquet", "csv", "mcap"):
-        done = piezoviz("export", str(other), "--format", fmt, "-o", str(tmp_path / f"o.{fmt}"))
+        done = run_main("export", str(other), "--format", fmt, "-o", str(tmp_path / f"o.{fmt}"))
         assert done.returncode == 2, done
         assert "holds no step event" in done.stderr
         assert done.stderr.count("\n") == 1
     assert sorted(p.name for p in tmp_path.iterdir()) == ["other.rrd"]
-    review = piezoviz("review", str(other))
+    review = run_main("review", str(other))
     assert (review.returncode, review.stdout.splitlines()[-1]) == (0, "no runs")
 
 
@@ -512,7 +513,7 @@ def test_a_late_note_of_an_early_event_keeps_the_log_in_order(tmp_path: Path) ->
         rec.flush_live()
         rec.note("about the first step, said at the end", "WARN", seq=0)
     stream.disconnect()
-    assert piezoviz("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
+    assert run_main("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
     _, messages, _ = _read_mcap(out)
     (log,) = (m for t, m in messages.items() if t.endswith("/log"))
     assert _times(log) == sorted(_times(log))

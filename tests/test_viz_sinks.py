@@ -89,7 +89,10 @@ def test_the_spec_says_where_the_recording_goes(tmp_path: Path) -> None:
 
 def test_a_runs_recording_settings_come_typed_from_its_options(tmp_path: Path) -> None:
     from piezoviz.commands import run as run_command
-    from piezoviz.options.sinks import recording_from_args
+    from piezoviz.viz.runlog import RecordingSettings
+
+    def recording_from_args(args: argparse.Namespace) -> RecordingSettings:
+        return run_command.settings_from_args(args).recording
 
     parser = _Parser()
     run_command.add_arguments(parser)
@@ -107,6 +110,7 @@ def test_a_runs_recording_settings_come_typed_from_its_options(tmp_path: Path) -
         unpaced.speed = 1.0  # type: ignore[misc]
 
 
+@pytest.mark.slow
 def test_the_sink_modules_do_not_import_rerun_until_a_sink_opens() -> None:
     code = (
         "import sys, piezoviz.viz.sinks, piezoviz.options.sinks, piezoviz.viz.runlog;"
@@ -119,6 +123,7 @@ def test_the_sink_modules_do_not_import_rerun_until_a_sink_opens() -> None:
     assert done.stdout.strip() == "False"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("given", "taken"), [(None, "system"), ("mimalloc", "mimalloc")])
 def test_a_long_running_recorder_has_pyarrow_use_the_system_allocator(
     given: str | None, taken: str
@@ -143,6 +148,7 @@ def test_a_long_running_recorder_has_pyarrow_use_the_system_allocator(
     assert done.stdout.strip() == taken
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("given", "taken"), [(None, "0"), ("250", "250")])
 def test_a_monitor_has_reruns_allocator_return_freed_memory_at_once(
     tmp_path: Path, given: str | None, taken: str

@@ -8,65 +8,16 @@ little-endian (Intel); a value outside its range is refused with a
 :class:`~transports.base.TransportError` before encoding, never wrapped or
 clipped.
 
-========== ====== ================ ======================= =====================================
-frame      id     signal           resolution              range
-========== ====== ================ ======================= =====================================
-STOP       0x000  run              1 (0: any run)          0 .. 2³²-1 (the highest priority)
-REJECT     0x040  run              1                       0 .. 2³²-1
-                  seq              1                       -1 .. 2²³-1
-                  code             enumerated              gap, unknown-kind, bad-actuator, ...
-                                                           (transports.protocol.RejectCode;
-                                                           a code not in the table is refused)
-SYNC       0x080  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2³¹-1
-BATCH      0x0C0  run              1                       0 .. 2³²-1
-                  count            1 (STEP frames follow)  0 .. 65535
-                  seq_hi           high 16 bits of the     0 .. 65535
-                                   first STEP's seq
-STEP       0x100  seq              1, low 16 bits          0 .. 65535 (the first of a batch
-                                                           completed by seq_hi, the others
-                                                           unwrapped relative to the previous)
-                  kind             start/rotate/move       0 .. 2
-                  direction        none/cw/ccw             0 .. 2
-                  actuator         1                       0 .. 15
-                  value            1e-9 (° or mm)          rotate: θ 0 .. 360 °;
-                                                           move: Δs ±549.755813887 mm
-PLAN_POSE  0x140  x, y             1e-6 mm                 ±2147.483647 mm (±2.1 m)
-PLAN_HEAD. 0x180  alpha            1e-9 °                  -540 .. 540 °
-                  resume           1                       0/1 (an explicit resume of a sync)
-                  take_over        1                       0/1 (a resume that takes the run over)
-PLAN_ID    0x1C0  plan_lo, plan_hi 1 (a 64-bit fingerprint 0 .. 2³²-1 each
-                                   low word first)
-ACK        0x200  run, seq         1                       as SYNC
-BOARD_POSE 0x240  x, y             1e-6 mm                 ±2147.483647 mm
-BOARD_HEAD 0x280  alpha            1e-9 °                  -540 .. 540 °
-                  sector           1                       -1 (all) .. 15
-                  status           idle/rotating/moving/   0 .. 4
-                                   fault/stopped
-                  n_volts          1                       0 .. 15
-TELEMETRY  0x2C0  run, seq         1                       as SYNC
-TEL_TIME   0x300  time             1e-6 s                  0 .. 2.8e8 s
-                  eta              0.01 s                  0 .. 655.35 s (longer: 655.35)
-VOLTS      0x340  index            1 (first of three)      0 .. 15
-                  v0, v1, v2       0.01 V                  ±327.67 V
-RUN_INFO   0x680  run              1                       0 .. 2³²-1
-                  length           1 (bytes of text)       0 .. 65535
-RUN_PLAN   0x6C0  plan_lo, plan_hi as PLAN_ID               the fingerprint of the run's plan
-RUN_TEXT   0x700  index            1 (6 bytes per frame)   0 .. 65535
-                  b0 .. b5         the text's bytes        0 .. 255
-HEARTBEAT  0x780  run, seq         1                       run 0 .. 2³²-1, seq -1 .. 2²³-1
-                  role, status     enumerated              planner/board/monitor, as above
-BOARD_PLAN 0x740  plan_lo, plan_hi as PLAN_ID               the fingerprint of the board's run
-BOARD_ID   0x7C0  board            1                       0 .. 2³²-1 (ends every board message)
-                  instance         1 (heartbeats; else 0)  0 .. 2³²-1
-========== ====== ================ ======================= =====================================
+Every frame and signal, with its resolution and range, is in ``docs/protocol.md``
+(its tables are rendered from ``piezo.dbc`` and checked against it by a test).
 
 Why these resolutions: the bench is a table (units mm), so 1 nm over ±2.1 m
 keeps the planned and the measured poses equal to the double-precision ones to
 well under the 1e-6 the bench is checked at; θ at 1e-9 ° and Δs at 1e-9 mm
 make the board's integrated pose, after thousands of steps, agree with the plan
 to ~1e-7.  θ and Δs share one signal (``value``, its meaning set by ``kind``)
-rather than a multiplexed pair: cantools codes a plain frame in about half the
-time, and the STEP frame is the one the bus carries per step.  Curves in
+rather than a multiplexed pair: cantools codes a plain frame faster than a
+multiplexed one, and the STEP frame is the one the bus carries per step.  Curves in
 larger units must be scaled (an out-of-range x is refused).
 
 Messages and their frames (a message's frames are sent back to back):
@@ -101,9 +52,6 @@ import cantools
 
 from transports.base import TransportError
 from transports.messages import (
-    KIND_MOVE,
-    KIND_ROTATE,
-    KIND_START,
     Ack,
     Heartbeat,
     Message,
@@ -115,7 +63,16 @@ from transports.messages import (
     Sync,
     Telemetry,
 )
-from transports.protocol import RejectCode, Role, Status, can_values
+from transports.protocol import (
+    HEARS,
+    RejectCode,
+    Role,
+    Status,
+    StepKind,
+    Stream,
+    can_values,
+    sent_by,
+)
 
 MAX_NODE: Final = 63
 NODE_BITS: Final = 6
@@ -145,26 +102,32 @@ _RAW: Final[dict[str, int]] = {
     **{f"role:{name}": raw for raw, name in ROLE_TABLE.items()},
 }
 
-#: frames sent by the planner / by the board
-PLANNER_FRAMES: Final = frozenset(
-    {"STOP", "SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID"}
-)
-#: frames the planner sends for everyone but the board (a board does not decode them)
-RUN_FRAMES: Final = frozenset({"RUN_INFO", "RUN_PLAN", "RUN_TEXT"})
-BOARD_FRAMES: Final = frozenset(
-    {
-        "REJECT",
-        "ACK",
-        "BOARD_POSE",
-        "BOARD_HEADING",
-        "TELEMETRY",
-        "TEL_TIME",
-        "VOLTS",
-        "HEARTBEAT",
-        "BOARD_ID",
-        "BOARD_PLAN",
-    }
-)
+#: The frames of each stream of :mod:`transports.protocol` (a message's frames travel on
+#: its stream; a board's pose, heading and id frames on both of its streams).
+STREAM_FRAMES: Final[dict[Stream, frozenset[str]]] = {
+    Stream.STEP: frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID"}),
+    Stream.STOP: frozenset({"STOP"}),
+    Stream.ACK: frozenset(
+        {"ACK", "REJECT", "HEARTBEAT", "BOARD_POSE", "BOARD_HEADING", "BOARD_ID", "BOARD_PLAN"}
+    ),
+    Stream.TELEMETRY: frozenset(
+        {"TELEMETRY", "TEL_TIME", "BOARD_POSE", "BOARD_HEADING", "VOLTS", "BOARD_ID"}
+    ),
+    Stream.RUN: frozenset({"RUN_INFO", "RUN_PLAN", "RUN_TEXT"}),
+}
+
+
+def frames_heard(role: Role) -> frozenset[str]:
+    """The frames an endpoint of ``role`` decodes: those of the streams it hears."""
+    return frozenset().union(*(STREAM_FRAMES[s] for s in HEARS[role]))
+
+
+#: What a board hears: its planner's commands (not the run's announcement).
+PLANNER_FRAMES: Final = frames_heard(Role.BOARD)
+#: The run's announcement (for monitors: a board does not decode it).
+RUN_FRAMES: Final = STREAM_FRAMES[Stream.RUN]
+#: Every frame a board sends.
+BOARD_FRAMES: Final = frozenset().union(*(STREAM_FRAMES[s] for s in sent_by(Role.BOARD)))
 #: The longest ``Telemetry.eta_s`` a TEL_TIME frame carries (s); longer is sent as this.
 MAX_ETA_S: Final = 655.35
 
@@ -182,6 +145,11 @@ _STARTS: Final = {
 }
 _WORD: Final = (1 << 32) - 1
 NAN: Final = math.nan
+# A frame is coded per step: the kinds as plain ints, looked up once (an enum member is
+# slow to reach through its class, and slower to compare than an int).
+_START: Final = StepKind.START.value
+_ROTATE: Final = StepKind.ROTATE.value
+_MOVE: Final = StepKind.MOVE.value
 
 
 @functools.cache
@@ -407,20 +375,20 @@ class FrameEncoder:
                     "direction": step.direction,
                     "actuator": step.actuator,
                 }
-                if step.kind == KIND_ROTATE:
+                if step.kind == _ROTATE:
                     if not 0.0 <= step.theta_deg <= MAX_THETA:
                         raise TransportError(
                             f"CAN STEP θ = {step.theta_deg!r} ° is outside 0 .. {MAX_THETA} °"
                         )
                     data["value"] = step.theta_deg
-                elif step.kind == KIND_MOVE:
+                elif step.kind == _MOVE:
                     data["value"] = step.ds
-                elif step.kind == KIND_START:
+                elif step.kind == _START:
                     data["value"] = 0
                 else:
                     raise TransportError(f"CAN STEP.kind = {step.kind} is not start/rotate/move")
                 frames.append(step_frame.encode(n, data))
-                if step.kind == KIND_START:
+                if step.kind == _START:
                     frames += self._pose("PLAN", step.x, step.y, step.alpha_deg)
         return frames
 
@@ -641,16 +609,16 @@ class FrameDecoder:
         stream.last_seq = seq
         kind = v["kind"]
         value = v["value"]
-        if kind == KIND_ROTATE:
+        if kind == _ROTATE:
             if not 0.0 <= value <= MAX_THETA:
                 raise ValueError("θ out of range")
             step = Step(seq, kind, v["actuator"], v["direction"], value, 0.0, NAN, NAN, NAN)
         else:
-            ds = value if kind == KIND_MOVE else 0.0
+            ds = value if kind == _MOVE else 0.0
             step = Step(seq, kind, v["actuator"], v["direction"], 0.0, ds, NAN, NAN, NAN)
         p.steps.append(step)
         p.left -= 1
-        if kind == KIND_START:
+        if kind == _START:
             p.expect.extend(("PLAN_POSE", "PLAN_HEADING"))
         if p.left > 0:
             p.expect.append("STEP")

@@ -53,7 +53,10 @@ def run(args: argparse.Namespace) -> int:
                 f"piezoviz export: cannot tell the format of {args.output}: give --format"
             )
     # SIGTERM as Ctrl-C: the half-written output goes, no file is left under its name.
-    with on_signals(), progress_bar(args, f"exporting {args.recording.name}") as progress:
+    with (
+        on_signals(),
+        progress_bar(f"exporting {args.recording.name}", wanted=not args.no_progress) as progress,
+    ):
         out, written = export(args.recording, fmt, args.output, progress)
     if written.warning:
         print(f"piezoviz: warning: {args.recording}: {written.warning}", file=sys.stderr)

@@ -57,7 +57,7 @@ def run(args: argparse.Namespace) -> int:
         )
     summaries = []
     for path in files:
-        with progress_bar(args, f"reading {path.name}") as progress:
+        with progress_bar(f"reading {path.name}", wanted=not args.no_progress) as progress:
             summaries.append(read_recording(path, progress))
     for summary in summaries:
         if summary.warning:

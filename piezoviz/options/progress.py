@@ -23,10 +23,10 @@ def add_progress_argument(parser: argparse.ArgumentParser) -> None:
 
 
 @contextmanager
-def progress_bar(args: argparse.Namespace, description: str) -> Iterator[Progress]:
+def progress_bar(description: str, *, wanted: bool = True) -> Iterator[Progress]:
     """A callback told of each batch's events and of the total expected, drawing a tqdm
-    bar when stderr is a terminal."""
-    shown = not getattr(args, "no_progress", False) and sys.stderr.isatty()
+    bar when it is ``wanted`` (not ``--no-progress``) and stderr is a terminal."""
+    shown = wanted and sys.stderr.isatty()
     if not shown:
         yield lambda _done, _total: None
         return

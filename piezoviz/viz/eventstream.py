@@ -359,15 +359,6 @@ class EventReader:
         yield TextBatch(prefix, rid, seq, np.nan_to_num(t), levels, texts)
 
 
-def nominal_durations(kind: IntArray, theta_deg: FloatArray, ds: FloatArray) -> FloatArray:
-    """Each event's duration (s) at the board's nominal speeds: the bench's time model."""
-    from piezoviz.board.physics import step_durations_s
-
-    return step_durations_s(
-        kind.astype(np.int8), theta_deg, ds, scene.NOMINAL_TURN_RATE, scene.NOMINAL_SPEED
-    )
-
-
 #: A callback told of each batch of event rows read, and of the rows expected (None: not
 #: known): a progress bar.
 Progress = Callable[[int, int | None], None]

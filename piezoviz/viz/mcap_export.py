@@ -33,9 +33,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from piezoviz import __version__
+from piezoviz.pace import step_durations_s
 from piezoviz.viz import scene
 from piezoviz.viz.chunks import FloatArray, IntArray, run_name
-from piezoviz.viz.eventstream import EventBatch, EventReader, Progress, TextBatch, nominal_durations
+from piezoviz.viz.eventstream import EventBatch, EventReader, Progress, TextBatch
 from piezoviz.viz.mcapwriter import McapWriter
 from piezoviz.viz.recordcontext import BenchContext
 from piezoviz.viz.rrdfile import open_recording
@@ -177,7 +178,8 @@ class _Run:
         if self.origin is None:
             finite = t[np.isfinite(t)]
             self.origin = float(finite[0]) if len(finite) else 0.0
-        step = np.maximum(nominal_durations(c["kind"], c["theta_deg"], c["ds"]), TICK_S)
+        nominal = step_durations_s(c["kind"].astype(np.int8), c["theta_deg"], c["ds"])
+        step = np.maximum(nominal, TICK_S)
         cumulative = self.elapsed + np.cumsum(step)
         recorded = np.where(np.isfinite(t), t - self.origin, -math.inf)
         if self.carry == -math.inf and len(recorded):  # the first event is at the start
