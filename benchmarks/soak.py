@@ -255,7 +255,7 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
     if mon is not None:
         said = [line.strip() for line in mon.err if "warning" in line]
         figures["monitor_warnings"] = said
-        if found := re.search(r"([\d,]+) executed but not heard", monitor_out):
+        if found := re.search(r"([\d,]+) executed but not recorded", monitor_out):
             figures["monitor_missed"] = int(found.group(1).replace(",", ""))
     for proc in watched:
         ready, start, third, end = (proc.rss.get(k, 0) for k in ("ready", "start", "third", "end"))
@@ -282,7 +282,7 @@ def show(f: dict[str, object]) -> None:
     if "monitor_messages" in f:
         print(f"  monitor: heard {f['monitor_messages']:,} messages, busy for "
               f"{f['monitor_lag_s']:.1f} s after the run ended; "
-              f"{f.get('monitor_missed', 0):,} steps executed but not heard")  # fmt: skip
+              f"{f.get('monitor_missed', 0):,} steps executed but not recorded")  # fmt: skip
         said = f.get("monitor_warnings") or []
         assert isinstance(said, list)
         print(f"  monitor warned {len(said)} time(s)", *said[:4], sep="\n    ")

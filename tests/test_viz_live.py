@@ -150,7 +150,7 @@ def test_a_monitor_draws_wire_steps_when_executed_and_warns_of_a_gap(tmp_path: P
     assert any("gap: 64 step(s)" in t for t in _texts(path, "/benches/b1"))
     missed = _col(_chunks(path)["/benches/b1/metrics/missed"], "Scalars:scalars")
     assert missed == [64.0]
-    assert monitor.summary()[0].endswith("0 resent, 64 executed but not heard")
+    assert monitor.summary()[0].endswith("0 resent, 64 executed but not recorded")
     summary = read_recording(path).runs[0]
     assert summary.events == 128
     assert summary.acked == 192
@@ -176,9 +176,11 @@ def test_steps_heard_after_their_ack_are_no_gap(tmp_path: Path) -> None:
     assert GAP_GRACE > 0.1  # the wait that lets a late step in
 
 
-def test_a_monitor_that_joins_mid_run_reports_no_gap_for_what_came_before(
+def test_a_monitor_that_joins_mid_run_counts_what_came_before_as_not_recorded(
     tmp_path: Path,
 ) -> None:
+    """Steps the board executed before the monitor heard the run are not in the recording:
+    counted as such, never a silent hole (an announced run is recorded from its plan)."""
     steps = _fine()
     path = tmp_path / "join.rrd"
     warnings: list[str] = []
@@ -189,8 +191,9 @@ def test_a_monitor_that_joins_mid_run_reports_no_gap_for_what_came_before(
     monitor.close()
     transport.close()
     stream.disconnect()
-    assert warnings == []
-    assert read_recording(path).runs[0].events == 64
+    assert any("gap: 100 step(s)" in w and "#0-#99" in w for w in warnings), warnings
+    run = read_recording(path).runs[0]
+    assert (run.events, run.missed, run.acked) == (64, 100, 164)
 
 
 class _Dropping(LoopbackTransport):

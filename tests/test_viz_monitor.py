@@ -113,8 +113,10 @@ def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None
         monitor.close()
     stream.disconnect()
     assert monitor.summary() == [
-        "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent, 0 executed but not heard",
-        "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent, 0 executed but not heard",
+        "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent, "
+        "0 executed but not recorded",
+        "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent, "
+        "0 executed but not recorded",
     ]
 
 
@@ -224,7 +226,7 @@ def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
     run = summary.runs[0]
     assert (run.events, run.acked) == (10 * 64, 30 * 64)
     assert run.missed == 20 * 64  # review says so
-    assert "1,280 executed events never heard" in format_table(summary)
+    assert "1,280 executed events not recorded" in format_table(summary)
 
 
 def test_a_plan_windows_columns_are_its_slices_columns() -> None:

@@ -15,7 +15,7 @@ import importlib
 import threading
 import time
 from abc import ABC, abstractmethod
-from collections import deque
+from collections import Counter, deque
 from collections.abc import Callable, Iterator
 from types import TracebackType
 from typing import Any, Final, Generic, Self, TypeVar
@@ -56,7 +56,11 @@ class Inbox(Generic[T]):
     :attr:`dropped` (a monitor: the wire's senders never wait for it); else it
     waits for room (a board or planner: flow control, nothing lost).
     ``max_bytes`` (with ``size``, an item's bytes) also bounds a lossy inbox by
-    the bytes it holds.  :attr:`high_water` is the most items it ever held.
+    the bytes it holds.  An item put with ``keep`` (small and essential: an ack, an
+    announcement) is never dropped for the bytes held, and only past twice the
+    capacity.  ``tag`` names what a dropped item was (e.g. its bench and channel):
+    :attr:`dropped_by` counts the drops by it.  :attr:`high_water` is the most items
+    it ever held.
     """
 
     def __init__(
@@ -66,6 +70,7 @@ class Inbox(Generic[T]):
         lossy: bool = False,
         max_bytes: int | None = None,
         size: Callable[[T], int] | None = None,
+        tag: Callable[[T], tuple[str, str]] | None = None,
     ) -> None:
         if capacity < 1:
             raise ValueError(f"an inbox holds at least one item, not {capacity}")
@@ -78,35 +83,49 @@ class Inbox(Generic[T]):
         self._urgent: deque[T] = deque()
         self._ready = threading.Condition(threading.Lock())
         self.dropped = 0
+        #: Items dropped, by their ``tag``.
+        self.dropped_by: Counter[tuple[str, str]] = Counter()
+        self._tag = tag
         self.high_water = 0
         self._closed = False
 
     def __len__(self) -> int:
         return len(self._items) + len(self._urgent)
 
-    def put(self, item: T, *, urgent: bool = False) -> bool:
+    def put(self, item: T, *, urgent: bool = False, keep: bool = False) -> bool:
         """Queue ``item``; False if it was dropped (lossy and full, or closed)."""
         with self._ready:
             if urgent:
                 self._urgent.append(item)  # few and small: never refused
             else:
-                while len(self._items) >= self.capacity and not self._closed:
+                capacity = 2 * self.capacity if keep and self.lossy else self.capacity
+                while len(self._items) >= capacity and not self._closed:
                     if self.lossy:
-                        self.dropped += 1
-                        return False
+                        return self._drop(item)
                     self._ready.wait(0.1)
                 if self._closed:
                     return False
                 if self._size is not None and self.max_bytes is not None:
                     n = self._size(item)
-                    if self.bytes + n > self.max_bytes and self._items:
-                        self.dropped += 1
-                        return False
+                    if self.bytes + n > self.max_bytes and self._items and not keep:
+                        return self._drop(item)
                     self.bytes += n
                 self._items.append(item)
             self.high_water = max(self.high_water, len(self._items) + len(self._urgent))
             self._ready.notify_all()
             return True
+
+    def _drop(self, item: T) -> bool:
+        """Count ``item`` as dropped (the lock is held); returns False, as :meth:`put` does."""
+        self.dropped += 1
+        if self._tag is not None:
+            self.dropped_by[self._tag(item)] += 1
+        return False
+
+    def drops(self) -> dict[tuple[str, str], int]:
+        """A copy of :attr:`dropped_by`."""
+        with self._ready:
+            return dict(self.dropped_by)
 
     def get(self, timeout: float | None) -> T | None:
         """The next item (urgent ones first), or None after ``timeout`` s."""
@@ -221,6 +240,11 @@ class Transport(ABC):
     def dropped(self) -> int:
         """Messages dropped because the receive queue was full (monitors only)."""
         return 0 if self._inbox is None else self._inbox.dropped
+
+    def dropped_by(self) -> dict[tuple[str, str], int]:
+        """The messages of :attr:`dropped`, by ``(bench, channel)`` (the channels of
+        :data:`~transports.messages.CHANNELS`): whose they were, and what."""
+        return {} if self._inbox is None else self._inbox.drops()
 
     @property
     def queue_high_water(self) -> int:

@@ -33,8 +33,9 @@ bench, so it is not used); ``remote``, the websocket (the server's own virtual
 bus queues for a client that does not read).  So:
 
 * A **monitor** has a reader thread that takes every frame off the bus as it
-  comes and decodes it into the queue, which drops what does not fit
-  (``counts()["dropped"]``): what python-can holds stays as small as the reader
+  comes and decodes it into the queue, which drops steps and telemetry that do not fit
+  (``counts()["dropped"]``, by bench in ``dropped_by()``; acks, heartbeats and
+  announcements it keeps up to twice its size): what python-can holds stays as small as the reader
   is fast, however slowly the monitor reads, and no sender waits for it
   (``tests/test_can_monitor_queue.py``: python-can's queue empties behind a
   monitor that never reads).
@@ -95,7 +96,7 @@ from transports.canframes import (
     max_seq,
     node_of,
 )
-from transports.messages import Heartbeat, Message, Steps, Stop
+from transports.messages import KEPT_CHANNELS, Heartbeat, Message, Steps, Stop, channel_of
 from transports.protocol import NO_RUN, Role, Status
 
 DEFAULT_INTERFACE: Final = "virtual"
@@ -286,6 +287,7 @@ class CanTransport(Transport):
         #: executes in milliseconds anyway).
         self.stops_first = False
         self._dropped = 0
+        self._dropped_by: collections.Counter[tuple[str, str]] = collections.Counter()
         self._high_water = 0
         self._last_board = -1e9  # monotonic time of the last board frame
         self._last_frame = time.monotonic()  # of the last frame received
@@ -432,12 +434,17 @@ class CanTransport(Transport):
         """A decoded message into the ready queue: a Stop first, the rest in order; a
         monitor's queue drops what does not fit (counted)."""
         ready, weight = self._ready, _weight(item[1])
+        channel = channel_of(item[1])
+        # A monitor keeps what its counts rest on (acks, heartbeats, announcements) past
+        # its bound, up to twice it.
+        room = self.queue_size * (2 if channel in KEPT_CHANNELS else 1)
         if isinstance(item[1], Stop):
             ready.appendleft(item)
-        elif self.role != Role.MONITOR or not ready or self._held + weight <= self.queue_size:
+        elif self.role != Role.MONITOR or not ready or self._held + weight <= room:
             ready.append(item)
         else:
             self._dropped += 1
+            self._dropped_by[self._bench_of(item[0]), channel] += 1
             return
         self._held += weight
         self._high_water = max(self._high_water, self._held)
@@ -450,6 +457,10 @@ class CanTransport(Transport):
     @property
     def dropped(self) -> int:
         return self._dropped
+
+    def dropped_by(self) -> dict[tuple[str, str], int]:
+        with self._arrived:
+            return dict(self._dropped_by)
 
     @property
     def queue_high_water(self) -> int:

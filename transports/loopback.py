@@ -10,7 +10,7 @@ import threading
 from typing import ClassVar
 
 from transports.base import Inbox, RoleLike, Transport, TransportError
-from transports.messages import Message, RunInfo, Steps, Stop, Sync
+from transports.messages import KEPT_CHANNELS, Message, RunInfo, Steps, Stop, Sync, channel_of
 from transports.protocol import Role
 
 
@@ -25,7 +25,9 @@ class LoopbackTransport(Transport):
         super().__init__(bench, role)
         self.channel = channel
         # a monitor drops what does not fit; the others wait for room (see Inbox)
-        self._inbox: Inbox[tuple[str, Message]] = Inbox(lossy=self.role == Role.MONITOR)
+        self._inbox: Inbox[tuple[str, Message]] = Inbox(
+            lossy=self.role == Role.MONITOR, tag=lambda item: (item[0], channel_of(item[1]))
+        )
         with self._lock:
             self._endpoints.setdefault(channel, []).append(self)
 
@@ -46,7 +48,11 @@ class LoopbackTransport(Transport):
             peers = [p for p in self._endpoints.get(self.channel, ()) if p is not self]
         for peer in peers:
             if peer._wants(self.bench, msg):
-                peer._inbox.put((self.bench, msg), urgent=isinstance(msg, Stop))
+                peer._inbox.put(
+                    (self.bench, msg),
+                    urgent=isinstance(msg, Stop),
+                    keep=channel_of(msg) in KEPT_CHANNELS,
+                )
         self.sent += 1
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:

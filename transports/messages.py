@@ -21,9 +21,11 @@ from planner.events import DIR_CCW, DIR_CW, DIR_NONE, KIND_MOVE, KIND_ROTATE, KI
 from transports.protocol import MessageKind, RejectCode, Role, Status
 
 __all__ = [
+    "CHANNELS",
     "DIR_CCW",
     "DIR_CW",
     "DIR_NONE",
+    "KEPT_CHANNELS",
     "KIND_MOVE",
     "KIND_ROTATE",
     "KIND_START",
@@ -37,6 +39,7 @@ __all__ = [
     "Stop",
     "Sync",
     "Telemetry",
+    "channel_of",
 ]
 
 # Board status values (Telemetry.status, Heartbeat.status): see transports.protocol.Status.
@@ -189,3 +192,26 @@ class RunInfo(msgspec.Struct, frozen=True, tag=MessageKind.RUN.value, array_like
 
 
 Message = Steps | Sync | Stop | Ack | Telemetry | Reject | Heartbeat | RunInfo
+
+
+#: The channel each message travels on (zenoh: the last chunk of its key); a monitor's
+#: transport counts what it let go by bench and channel.
+CHANNELS: Final[dict[type, str]] = {
+    Steps: "step",
+    Sync: "step",
+    Stop: "stop",
+    Ack: "ack",
+    Reject: "ack",
+    Heartbeat: "ack",
+    Telemetry: "telemetry",
+    RunInfo: "run",
+}
+#: Channels a monitor's receive queue never lets go for want of room: the board's word on
+#: what it executed (acks, heartbeats, rejects), stops and runs' announcements, few and
+#: small beside the steps and telemetry, and what the recording's counts rest on.
+KEPT_CHANNELS: Final = frozenset({"stop", "ack", "run"})
+
+
+def channel_of(msg: Message) -> str:
+    """The channel ``msg`` travels on (:data:`CHANNELS`)."""
+    return CHANNELS[type(msg)]

@@ -20,8 +20,10 @@ a message on the wrong key, is counted in ``rejected`` and dropped.  Order is ke
 per key.  Defaults keep everything on this machine: peer mode, multicast scouting
 off, a listener on ``tcp/127.0.0.1:0``, connections only to the endpoints given.
 Commands are put with ``CongestionControl.BLOCK``: a slow board slows the planner
-and nothing is lost; a monitor drops what it cannot take, and counts it, and holds
-at most :data:`~transports.base.LOSSY_BYTES` of payloads.
+and nothing is lost; a monitor drops what it cannot take, and counts it by bench and
+key (:meth:`~transports.base.Transport.dropped_by`), and holds at most
+:data:`~transports.base.LOSSY_BYTES` of steps and telemetry: the acks, heartbeats,
+rejects and announcements (:data:`~transports.messages.KEPT_CHANNELS`) it always takes.
 """
 
 from __future__ import annotations
@@ -48,17 +50,7 @@ from transports.base import (
     TransportError,
 )
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import (
-    Ack,
-    Heartbeat,
-    Message,
-    Reject,
-    RunInfo,
-    Steps,
-    Stop,
-    Sync,
-    Telemetry,
-)
+from transports.messages import CHANNELS, KEPT_CHANNELS, Message
 from transports.protocol import Role
 
 Mode = Literal["peer", "client"]
@@ -98,17 +90,8 @@ LINGER: Final = 0.5
 #: killed is noticed at once; a frozen one after zenoh's lease (10 s).
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 
-#: message type -> the key suffix it travels on
-_SUFFIX: Final[dict[type, str]] = {
-    Steps: STEP,
-    Sync: STEP,
-    Stop: STOP,
-    Ack: ACK,
-    Reject: ACK,
-    Heartbeat: ACK,
-    Telemetry: TELEMETRY,
-    RunInfo: RUN,
-}
+#: message type -> the key suffix it travels on: its channel
+_SUFFIX: Final[dict[type, str]] = CHANNELS
 #: what each role listens to
 _LISTENS: Final[dict[str, tuple[str, ...]]] = {
     "board": (STOP, STEP),
@@ -130,6 +113,12 @@ def _token_board(chunks: list[str]) -> tuple[int, int] | None:
     ):
         return None
     return int(chunks[0], 16), int(chunks[1], 16) if len(chunks) == 2 else 0
+
+
+def _bench_channel(item: tuple[str, bytes]) -> tuple[str, str]:
+    """The bench and channel of a received sample (``piezo/<bench>/<channel>``)."""
+    parts = item[0].split("/")
+    return (parts[1], parts[2]) if len(parts) == 3 else (item[0], "")
 
 
 def _payload_bytes(item: tuple[str, bytes]) -> int:
@@ -281,6 +270,7 @@ class ZenohTransport(Transport):
             lossy=lossy,
             max_bytes=LOSSY_BYTES if lossy else None,
             size=_payload_bytes if lossy else None,
+            tag=_bench_channel,
         )
         self._publishers: dict[str, zenoh.Publisher] = {}
         self._subscribers: list[zenoh.Subscriber[Any]] = []
@@ -315,7 +305,7 @@ class ZenohTransport(Transport):
             self._subscribers.append(subscriber)
             drain = threading.Thread(
                 target=self._drain,
-                args=(subscriber.handler, suffix == STOP),
+                args=(subscriber.handler, suffix == STOP, suffix in KEPT_CHANNELS),
                 name=f"zenoh-drain-{self.key(suffix)}",
                 daemon=True,
             )
@@ -331,15 +321,16 @@ class ZenohTransport(Transport):
             )
 
     # -- zenoh's threads and ours --------------------------------------------------
-    def _drain(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool) -> None:
-        """Move samples from zenoh's channel to our inbox until it is closed (undeclared)."""
+    def _drain(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool, keep: bool) -> None:
+        """Move samples from zenoh's channel to our inbox until it is closed (undeclared);
+        ``keep``: a channel a monitor's inbox never lets go (:data:`KEPT_CHANNELS`)."""
         put = self._inbox.put
         while True:
             try:
                 sample = handler.recv()
             except zenoh.ZError:  # channel empty and closed
                 return
-            put((str(sample.key_expr), sample.payload.to_bytes()), urgent=urgent)
+            put((str(sample.key_expr), sample.payload.to_bytes()), urgent=urgent, keep=keep)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)

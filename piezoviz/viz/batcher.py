@@ -37,6 +37,8 @@ class Batch:
     resent_ranges: list[tuple[int, int]] = field(default_factory=list)
     #: The resend count changed.
     resends_dirty: bool = False
+    #: The last step the board says it executed in a heartbeat (-1: none said).
+    executed: int = -1
 
 
 class LiveBuffer:
@@ -72,6 +74,10 @@ class LiveBuffer:
             old = steps.pop(0)
             self._bytes -= old.nbytes
             self._batch.let_go.append((int(old[0, 0]), int(old[-1, 0]), len(old)))
+
+    def add_executed(self, seq: int) -> None:
+        """The board says (a heartbeat) it executed every step up to ``seq``."""
+        self._batch.executed = max(self._batch.executed, seq)
 
     def add_text(self, text: Text) -> None:
         self._texts.append(text)

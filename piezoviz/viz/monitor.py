@@ -11,19 +11,26 @@ under the same path.  A run that announces itself (``RunInfo``, see
 :mod:`piezoviz.runinfo`) is planned again here and recorded as the run's own
 recording has it: its properties, the planned ε, the curve.
 
-A monitor that cannot keep up says so, never silently: steps of a run that the
-board executed but the monitor never heard (a jump in the wire's sequence
-numbers) are a gap, and messages its transport's bounded receive queue let go
-(any count of :meth:`Transport.counts` named ``*drop*`` or ``*overflow*``) are
-reported; each is a warning in the recording's event log (``metrics/missed``
-counts a run's unheard steps) and goes to ``on_warning`` (the command prints it).
+A monitor that cannot keep up says so, never silently, and counts what it lost run by
+run.  Its transport may let steps and telemetry go when its receive queue is full, but
+never the board's acks, heartbeats and rejects, nor the runs' announcements
+(:data:`~transports.messages.KEPT_CHANNELS`): the board's word on what it executed
+always arrives.  A board message of a run not heard before starts that run's recording
+(its steps may all have been let go), and a board's heartbeats, which carry its last
+executed step, count as its acks.  So every step the board executed is either in the
+recording (from the plan planned again, when the run was announced, whether or not its
+step messages arrived; else from the wire) or counted as executed but not recorded in
+``metrics/missed``, with a warning.  What the transport let go is reported by bench, in
+that bench's event log (naming the run it was in) and to ``on_warning``; a run whose
+announcement was never heard is recorded with a property ``announced = False``.  When the
+monitor stops it first takes what its transport has queued.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Final
 
 import numpy as np
@@ -35,6 +42,7 @@ from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
+from transports.protocol import NO_RUN, Role, Status
 
 #: A board silent for this long is reported offline (s); boards beat every 0.2 s.
 OFFLINE_AFTER: Final = 2.0
@@ -42,6 +50,11 @@ OFFLINE_AFTER: Final = 2.0
 FLUSH_EVERY: Final = 0.5
 #: Words that name a transport's count of messages let go (bounded receive queues).
 DROP_WORDS: Final = ("drop", "overflow")
+#: Seconds a stopping monitor spends at most on what its transport still holds.
+DRAIN_S: Final = 10.0
+#: A board's heartbeat in one of these states says the board is working on its run (one in
+#: another, e.g. idle after the run, does not start the recording of a run not heard).
+ACTIVE: Final = frozenset({Status.ROTATING, Status.MOVING, Status.FAULT})
 
 
 def dropped_count(counts: dict[str, int]) -> int:
@@ -60,9 +73,16 @@ class _Bench:
     acked: int = 0
     resent: int = 0
     missed: int = 0
+    #: Every run id heard on this bench (a late message of an old run starts nothing).
+    seen: set[int] = field(default_factory=set)
+    #: The run whose announcement was heard (its recorder has the plan, or says why not).
+    announced: int | None = None
+    #: Messages of this bench the transport let go, in all and during the current run.
+    dropped: int = 0
+    run_dropped: int = 0
 
     def totals(self) -> tuple[int, int, int, int, int]:
-        """(runs, steps recorded, acknowledged, resent, executed but not heard), every run."""
+        """(runs, steps recorded, acknowledged, resent, executed but not recorded), every run."""
         r = self.recorder
         return (
             self.runs,
@@ -71,6 +91,26 @@ class _Bench:
             self.resent + r.resent,
             self.missed + r.missed,
         )
+
+
+def _from_board(msg: Message) -> bool:
+    return isinstance(msg, (Ack, Telemetry, Reject)) or (
+        isinstance(msg, Heartbeat) and msg.role == Role.BOARD
+    )
+
+
+def _starts_run(msg: Message, state: _Bench) -> bool:
+    """Whether ``msg`` begins the recording of a run on its bench: a planner's message of
+    another run than the one recorded, or a board's of a run never heard there (its
+    steps, its announcement may have been let go; a heartbeat only while it works)."""
+    run = msg.run
+    if run in (NO_RUN, state.run):
+        return False
+    if isinstance(msg, (Steps, Sync, RunInfo)):
+        return True
+    if run in state.seen or not _from_board(msg):
+        return False
+    return not isinstance(msg, Heartbeat) or msg.status in ACTIVE
 
 
 class Monitor:
@@ -107,6 +147,9 @@ class Monitor:
         #: Messages the transport let go (its drop counters) since the monitor started.
         self.dropped = 0
         self._dropped_base = dropped_count(transport.counts())
+        self._dropped_before: dict[str, int] = {}
+        for (bench, _channel), count in transport.dropped_by().items():
+            self._dropped_before[bench] = self._dropped_before.get(bench, 0) + count
         self._flushed_at = time.monotonic()
 
     @staticmethod
@@ -129,40 +172,76 @@ class Monitor:
         state = self.benches.get(bench)
         c = len(msg.voltages) if isinstance(msg, Telemetry) and msg.voltages else self.actuators
         if state is None:
-            state = _Bench(self._recorder(bench, c))
-            self.benches[bench] = state
-            state.recorder.note(f"monitoring bench {bench!r}")
-            if self.on_blueprint is not None:
-                prefixes = [self.prefix(b) for b in self.benches]
-                self.on_blueprint(default_blueprint(prefixes, names=list(self.benches)))
-        run = getattr(msg, "run", None)
-        if isinstance(msg, (Steps, Sync, RunInfo)) and run is not None and run != state.run:
+            state = self._new_bench(bench, c)
+        if _starts_run(msg, state):
+            run = msg.run
             if state.run is not None:  # a new run: fresh counters under the same path
-                state.recorder.close()
+                self._end_run(bench, state)
                 state.steps += state.recorder.steps_logged
                 state.acked += state.recorder.acked
                 state.resent += state.recorder.resent
                 state.missed += state.recorder.missed
                 state.recorder = self._recorder(bench, c)
             state.run = run
+            state.seen.add(run)
             state.runs += 1
+            state.run_dropped = 0
             state.recorder.note(f"run 0x{run:08x} on bench {bench!r}")
         return state
+
+    def _new_bench(self, bench: str, actuators: int) -> _Bench:
+        state = _Bench(self._recorder(bench, actuators))
+        self.benches[bench] = state
+        state.recorder.note(f"monitoring bench {bench!r}")
+        if self.on_blueprint is not None:
+            prefixes = [self.prefix(b) for b in self.benches]
+            self.on_blueprint(default_blueprint(prefixes, names=list(self.benches)))
+        return state
+
+    def _end_run(self, bench: str, state: _Bench) -> None:
+        """The recording of the bench's current run ends (another run, or the monitor
+        stops): close its recorder, and say what it could not record of the run."""
+        run = state.run
+        if run is not None and state.announced != run:
+            state.recorder.note(
+                f"run 0x{run:08x}: its announcement was never heard by this monitor: recorded "
+                "from the wire's steps (no ε, no planned path)",
+                "WARN",
+            )
+            state.recorder.log_properties(
+                curve="unknown: the run's announcement was not heard",
+                actuators=state.recorder.actuators,
+                alpha_deg=float("nan"),
+                ds=float("nan"),
+                direction=0,
+                transport=self.transport.name,
+                extra={"announced": False, "run": f"0x{run:08x}"},
+            )
+        if run is not None and state.run_dropped:
+            state.recorder.note(
+                f"run 0x{run:08x}: the transport let go {state.run_dropped:,} message(s) of "
+                f"bench {bench!r} during it",
+                "WARN",
+            )
+        state.recorder.close()
 
     def handle(self, bench: str, msg: Message, now: float | None = None) -> None:
         """Log one message heard from ``bench``."""
         now = time.monotonic() if now is None else now
         self.messages += 1
         state = self._bench(bench, msg)
-        from_board = isinstance(msg, (Ack, Telemetry, Reject)) or (
-            isinstance(msg, Heartbeat) and msg.role == "board"
-        )
-        if from_board:
+        if _from_board(msg):
             state.heard_at = now
             if not state.online:
                 state.online = True
                 state.recorder.note(f"board on {bench!r} online")
+            faulty = isinstance(msg, Heartbeat) and msg.status == Status.FAULT
+            if msg.run != state.run and not faulty:
+                return  # another run's (an old one's, late), or no run: not this recording's
         if isinstance(msg, RunInfo):
+            if state.announced == msg.run:
+                return  # announced again (for monitors that missed it): planned already
+            state.announced = msg.run
             self._announced(bench, state, msg)
         state.recorder.observe(msg)
 
@@ -227,22 +306,54 @@ class Monitor:
     def check_drops(self) -> int:
         """Report messages the transport let go since the last check; returns how many.
 
-        They cannot be told apart by bench: the warning goes to every bench's log.
+        Each bench's go to its event log, naming the run it was in, and to ``on_warning``;
+        a transport that cannot tell whose they were warns every bench.
         """
         total = dropped_count(self.transport.counts()) - self._dropped_base
         new = total - self.dropped
         if new <= 0:
             return 0
         self.dropped = total
-        text = (
-            f"the monitor fell behind: its transport let go {new:,} message(s) "
-            f"({total:,} in all); what they carried is missing from this recording"
-        )
-        for state in self.benches.values():
-            state.recorder.note(text, "WARN")
+        by_bench: dict[str, dict[str, int]] = {}
+        for (bench, channel), count in self.transport.dropped_by().items():
+            by_bench.setdefault(bench, {})[channel or "other"] = count
+        told = 0
+        for bench in sorted(by_bench):
+            state = self.benches.get(bench)
+            if state is None:  # every message of it let go so far
+                state = self._new_bench(bench, self.actuators)
+            in_all = sum(by_bench[bench].values()) - self._dropped_before.get(bench, 0)
+            fresh = in_all - state.dropped
+            if fresh <= 0:
+                continue
+            told += fresh
+            state.dropped += fresh
+            state.run_dropped += fresh
+            what = ", ".join(f"{n:,} {ch}" for ch, n in sorted(by_bench[bench].items()))
+            during = f" during run 0x{state.run:08x}" if state.run is not None else ""
+            self._warn(
+                state,
+                f"the monitor fell behind: its transport let go {fresh:,} message(s) of "
+                f"bench {bench!r}{during} ({in_all:,} in all, by channel: {what}); what "
+                "the board executed meanwhile is recorded from its acks and the plan, or "
+                "counted as not recorded",
+            )
+        if told < new:  # drops the transport cannot attribute
+            text = (
+                f"the monitor fell behind: its transport let go {new - told:,} message(s) of "
+                f"unknown benches ({total:,} in all); what they carried is missing from this "
+                "recording"
+            )
+            for state in self.benches.values():
+                state.recorder.note(text, "WARN")
+            if self.on_warning is not None:
+                self.on_warning(text)
+        return new
+
+    def _warn(self, state: _Bench, text: str) -> None:
+        state.recorder.note(text, "WARN")
         if self.on_warning is not None:
             self.on_warning(text)
-        return new
 
     def run(
         self, *, duration: float | None = None, should_stop: Callable[[], bool] | None = None
@@ -255,11 +366,25 @@ class Monitor:
                 self.handle(*got)
             self.tick()
 
+    def drain(self, limit_s: float = DRAIN_S) -> int:
+        """Take what the transport has queued (at most ``limit_s`` s); returns how many."""
+        end, taken = time.monotonic() + limit_s, 0
+        while time.monotonic() < end:
+            got = self.transport.recv_from(timeout=0.0)
+            if got is None:
+                break
+            self.handle(*got)
+            taken += 1
+        return taken
+
     def close(self) -> None:
-        """Close every bench's recorder (sends what is buffered)."""
+        """Take what the transport still holds, then close every bench's recorder (sends
+        what is buffered, and what each run lacks)."""
+        if not self.transport.closed:
+            self.drain()
         self.check_drops()
-        for state in self.benches.values():
-            state.recorder.close()
+        for bench, state in self.benches.items():
+            self._end_run(bench, state)
 
     def summary(self) -> list[str]:
         """One line per bench (sorted): runs, steps and acks recorded, resends.
@@ -268,10 +393,12 @@ class Monitor:
         """
         lines = []
         for bench in sorted(self.benches):
-            runs, steps, acked, resent, missed = self.benches[bench].totals()
+            state = self.benches[bench]
+            runs, steps, acked, resent, missed = state.totals()
+            let_go = f", {state.dropped:,} of its messages let go" if state.dropped else ""
             lines.append(
                 f"bench {bench}: {runs} run(s), {steps:,} steps and {acked:,} acks recorded, "
-                f"{resent:,} resent, {missed:,} executed but not heard"
+                f"{resent:,} resent, {missed:,} executed but not recorded{let_go}"
             )
         if self.dropped:
             lines.append(f"the transport let go {self.dropped:,} message(s): see the warnings")

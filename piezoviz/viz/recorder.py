@@ -81,6 +81,7 @@ from piezoviz.viz.wiretracker import LIVE_BLOCK_ROWS, WireTracker
 from planner.curves import Curve
 from planner.events import KIND_ROTATE, Plan
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
+from transports.protocol import Role, Status
 
 #: Seconds between two live batches when a viewer watches (an ack reaches it within ~tens of ms).
 LIVE_INTERVAL: Final = 0.01
@@ -115,6 +116,14 @@ MAX_BACKLOG_BYTES: Final = 4 * 2**20
 #: Executed steps a recorder with the plan draws at most in one batch: a recorder further
 #: behind puts the oldest in the step record only, without their scene (a warning).
 MAX_LAG: Final = 65_536
+
+
+def _of_run(msg: Message) -> bool:
+    """Whether ``msg`` names the run it is of: a step, an ack, telemetry, or the heartbeat
+    of a board at work (an idle board's names its last run, perhaps not this one)."""
+    if isinstance(msg, Heartbeat):
+        return msg.role == Role.BOARD and msg.status in (Status.MOVING, Status.ROTATING)
+    return isinstance(msg, (Steps, Ack, Telemetry))
 
 
 def live_interval(viewer: bool, *, monitor: bool = False) -> float:
@@ -322,7 +331,7 @@ class Recorder(PlanLog):
         """Take one bench message (the bench's observer callback); cheap, thread-safe."""
         rows = self.batch_rows
         with self._lock:
-            if self.run_id is None and isinstance(msg, (Steps, Ack, Telemetry)) and msg.run:
+            if self.run_id is None and msg.run and _of_run(msg):
                 self.run_id = msg.run
             if isinstance(msg, Telemetry):
                 self._live.add_telemetry(msg)
@@ -345,10 +354,14 @@ class Recorder(PlanLog):
                         f"board rejected #{msg.seq}: {msg.code} {msg.detail}",
                     )
                 )
-            elif isinstance(msg, Heartbeat) and msg.status == "fault":
-                self._live.add_text(
-                    (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
-                )
+            elif isinstance(msg, Heartbeat):
+                if msg.status == Status.FAULT:
+                    self._live.add_text(
+                        (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
+                    )
+                # The board's last executed step: what its acks say, when they were let go.
+                if msg.role == Role.BOARD and msg.run == self.run_id and msg.seq >= 0:
+                    self._live.add_executed(msg.seq)
 
     __call__ = observe
 
@@ -426,6 +439,10 @@ class Recorder(PlanLog):
             self._log_voltages(telemetry)
         if acks:
             self._log_acks(acks)
+        if batch.executed > self._acked:  # a heartbeat: executed beyond the acks heard
+            self._log_count(scene.ACKS, [batch.executed], [batch.executed + 1.0])
+            lo = self.counts.advance_acked(batch.executed)
+            self._log_executed(lo, batch.executed)
         if acks or telemetry:
             self._log_reports(acks, telemetry)
         if self.wire.pending:

@@ -695,8 +695,12 @@ def format_table(summary: RecordingSummary) -> str:
                     + [""] * (len(head) - 2)
                 )
             if r.missed:
+                done = "complete, " if r.complete else ""
                 rows.append(
-                    [f"GAP {r.run}", f"{r.missed:,} executed events never heard (see the log)"]
+                    [
+                        f"GAP {r.run}",
+                        f"{done}{r.missed:,} executed events not recorded (see the log)",
+                    ]
                     + [""] * (len(head) - 2)
                 )
         lines.extend(_grid(head, rows))

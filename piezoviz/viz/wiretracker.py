@@ -60,7 +60,6 @@ class WireTracker:
         self.rec = recorder
         self.ahead: list[FloatArray] = []  # fresh wire steps not executed yet (no plan)
         self.ahead_rows = 0
-        self._first_heard: int | None = None  # the first step heard on the wire
         #: Executed ranges still open to late steps: [deadline, lo, hi, seqs heard so far].
         self.pending: list[tuple[float, int, int, list[npt.NDArray[np.int64]]]] = []
         self._holes: list[tuple[int, int]] = []  # the first gaps not warned of yet
@@ -89,10 +88,6 @@ class WireTracker:
         if batches:
             first, last = min(a for a, _, _ in batches), max(b for _, b, _ in batches)
             new = (new[0] + count, min(new[1], first), max(new[2], last))
-            # Heard, then let go: executed, they are a gap, not steps before the monitor joined.
-            self._first_heard = min(
-                first, self._first_heard if self._first_heard is not None else first
-            )
         now = time.monotonic()
         if new[0] and (final or now - self._let_go_warned_at >= GAP_WARN_EVERY):
             self._let_go_warned_at = now
@@ -135,14 +130,11 @@ class WireTracker:
             f"the run's plan, planned again by this monitor, differs from the wire's steps at "
             f"#{first}: recording the wire's steps from here"
         )
-        self._first_heard = first
         return True
 
     def hold(self, rows: FloatArray, seq: npt.NDArray[np.int64]) -> bool:
         """Wire steps of a recorder without the plan: logged if heard after their ack, else
         kept ahead until an ack covers them; whether any wait ahead."""
-        if self._first_heard is None:
-            self._first_heard = int(seq.min())
         late = seq <= self.rec._acked
         if late.any():
             self._log_late(rows[late])
@@ -281,10 +273,10 @@ class WireTracker:
         holes: list[tuple[int, int]] = []
         while self.pending and (final or self.pending[0][0] <= now):
             _deadline, lo, hi, heard = self.pending.pop(0)
-            if self._first_heard is None or hi < self._first_heard:
-                continue  # nothing of the run heard yet: a monitor that joined late
+            # Every executed step not heard counts, those before the first heard too: the
+            # recording lacks them whether they were let go or ran before this monitor.
             seqs = np.unique(np.concatenate(heard)) if heard else np.empty(0, dtype=np.int64)
-            holes += scene.missing_runs(seqs, max(lo, self._first_heard), hi)
+            holes += scene.missing_runs(seqs, lo, hi)
         if holes:
             count = sum(b - a + 1 for a, b in holes)
             rec.counts.add(missed=count)

@@ -1,0 +1,268 @@
+"""A monitor loses nothing silently: every step a board executed is in the recording or
+counted, run by run, as executed but not recorded, whatever its transport let go.
+
+The wire is played to a :class:`Monitor` message by message, as a transport that drops
+on purpose would hand it over: some step batches missing, the last acks missing, the
+announcement missing.  The board's heartbeats carry its last executed step.  Then the
+transports themselves: a monitor's receive queue lets steps and telemetry go, never the
+board's acks and heartbeats nor the runs' announcements, and says whose bench it let go.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Iterator
+from pathlib import Path
+
+import rerun as rr
+
+from piezoviz.flow import plan_steps
+from piezoviz.runinfo import run_info
+from piezoviz.viz import read_recording
+from piezoviz.viz.monitor import Monitor
+from piezoviz.viz.review import format_table
+from planner import ExplicitCurve, Plan, plan
+from transports.base import Transport
+from transports.loopback import LoopbackTransport
+from transports.messages import Ack, Heartbeat, Message, Steps, Sync
+from transports.protocol import Role, Status
+
+RUN = 0x0C0FFEE
+BATCH = 64
+
+
+def _plan() -> Plan:
+    return plan(ExplicitCurve("sin(x)", x0=0, x_end=4), alpha_deg=0, ds=0.01)
+
+
+def _wire(p: Plan, run: int = RUN) -> Iterator[Message]:
+    """What a planner and a board say of a run of ``p``, in order: the first Sync, then
+    each batch of steps, its ack, and a heartbeat of the board every fourth batch."""
+    yield Sync(run, -1, float(p.x[0]), float(p.y[0]), float(p.alpha_deg[0]))
+    steps = plan_steps(p)
+    for b, lo in enumerate(range(0, len(steps), BATCH)):
+        batch = steps[lo : lo + BATCH]
+        yield Steps(run, batch)
+        last = batch[-1]
+        yield Ack(run, last.seq, last.x, last.y, last.alpha_deg, board=7)
+        if b % 4 == 3:
+            yield Heartbeat(Role.BOARD, Status.MOVING, run, last.seq, board=7)
+    yield Heartbeat(Role.BOARD, Status.IDLE, run, len(p) - 1, board=7)
+
+
+def _record(
+    path: Path, messages: Iterator[Message], keep: Callable[[int, Message], bool]
+) -> tuple[Monitor, list[str]]:
+    """A monitor of bench ``b1`` hears the messages ``keep(i, msg)`` lets through."""
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    warnings: list[str] = []
+    with LoopbackTransport("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        for i, msg in enumerate(messages):
+            if keep(i, msg):
+                monitor.handle("b1", msg, now=0.0)
+        monitor.close()
+    stream.disconnect()
+    return monitor, warnings
+
+
+def _lossy(i: int, msg: Message) -> bool:
+    """A third of the step batches let go, and every ack of the last quarter of the run
+    (the heartbeats, fewer, come through)."""
+    if isinstance(msg, Steps):
+        return i % 3 != 0
+    if isinstance(msg, Ack):
+        return i < 0.75 * _MESSAGES
+    return True
+
+
+_MESSAGES = sum(1 for _ in _wire(_plan()))
+
+
+def test_an_announced_run_is_recorded_whole_though_steps_and_its_last_acks_were_let_go(
+    tmp_path: Path,
+) -> None:
+    """The plan planned again gives the steps not heard, the heartbeats the executed steps
+    whose acks were not heard: the recording holds the whole run, review calls it complete."""
+    p = _plan()
+    path = tmp_path / "announced.rrd"
+    wire = [run_info(p, RUN), *_wire(p)]
+    monitor, _warnings = _record(path, iter(wire), lambda i, m: i == 0 or _lossy(i - 1, m))
+    (run,) = read_recording(path).runs
+    assert (run.events, run.acked, run.missed) == (len(p), len(p), 0)
+    assert run.complete is True
+    table = format_table(read_recording(path))
+    assert "INCOMPLETE" not in table
+    assert "GAP" not in table
+    assert monitor.summary()[0].endswith("0 executed but not recorded")
+
+
+def test_an_unannounced_run_counts_every_executed_step_it_did_not_record(tmp_path: Path) -> None:
+    """No announcement: the wire's steps are all there is.  Every executed step is in the
+    recording or counted as not recorded, on the monitor's lines, in ``metrics/missed``
+    and in review; the run is marked as not announced."""
+    p = _plan()
+    path = tmp_path / "unannounced.rrd"
+    monitor, warnings = _record(path, _wire(p), _lossy)
+    summary = read_recording(path)
+    (run,) = summary.runs
+    assert run.acked == len(p)  # the last heartbeat: every step executed
+    assert run.missed > 0
+    assert run.events + run.missed == len(p)
+    assert f"{run.missed:,} executed but not recorded" in monitor.summary()[0]
+    assert any("executed but not heard" in w for w in warnings), warnings
+    (bench,) = summary.benches
+    assert bench.properties.get("announced") is False
+    table = format_table(summary)
+    assert f"GAP {run.run}" in table
+    assert "INCOMPLETE" not in table
+
+
+def test_a_run_heard_only_in_its_heartbeats_is_recorded_as_executed_and_not_heard(
+    tmp_path: Path,
+) -> None:
+    """Every step and ack of a run let go, its heartbeats heard: the run is in the
+    recording, every step it executed counted as not recorded."""
+    p = _plan()
+    path = tmp_path / "heartbeats.rrd"
+    monitor, _warnings = _record(path, _wire(p), lambda i, m: isinstance(m, Heartbeat))
+    (run,) = read_recording(path).runs
+    assert (run.run, run.events, run.acked, run.missed) == (f"0x{RUN:08x}", 0, len(p), len(p))
+    assert monitor.summary()[0].startswith("bench b1: 1 run(s), 0 steps")
+
+
+def test_an_idle_boards_heartbeats_of_an_old_run_start_no_recording(tmp_path: Path) -> None:
+    """A monitor started after a run ended hears the board idle in it: nothing to record."""
+    beats = iter([Heartbeat(Role.BOARD, Status.IDLE, RUN, 999, board=7)] * 3)
+    monitor, _warnings = _record(tmp_path / "idle.rrd", beats, lambda i, m: True)
+    assert monitor.summary() == [
+        "bench b1: 0 run(s), 0 steps and 0 acks recorded, 0 resent, 0 executed but not recorded"
+    ]
+
+
+def test_late_board_messages_of_an_old_run_do_not_go_into_the_next_runs_recording(
+    tmp_path: Path,
+) -> None:
+    """Acks travel on another key than steps: an ack of run A heard after run B began is
+    not B's (it would advance B's executed steps)."""
+    a, b = _plan().slice(0, 200), _plan().slice(0, 100)
+    path = tmp_path / "two.rrd"
+    wire = [*_wire(a, RUN), *_wire(b, RUN + 1)]
+    late = Ack(RUN, 199, 0.0, 0.0, 0.0, board=7)
+    # B's first steps, then A's last ack, late, then the rest of B.
+    first_b = next(i for i, m in enumerate(wire) if isinstance(m, Steps) and m.run == RUN + 1)
+    wire.insert(first_b + 1, late)
+    _record(path, iter(wire), lambda i, m: True)
+    runs = {r.run: r for r in read_recording(path).runs}
+    assert runs[f"0x{RUN + 1:08x}"].acked == len(b)
+    assert runs[f"0x{RUN + 1:08x}"].events == len(b)
+
+
+class _Dropping(LoopbackTransport):
+    """A monitor's loopback transport that says it let go messages of bench ``b1``."""
+
+    let_go: dict[tuple[str, str], int] = {}  # noqa: RUF012  set per test
+
+    def dropped_by(self) -> dict[tuple[str, str], int]:
+        return dict(self.let_go)
+
+    @property
+    def dropped(self) -> int:
+        return sum(self.let_go.values())
+
+
+def test_messages_let_go_are_reported_in_the_benchs_own_log_naming_its_run(
+    tmp_path: Path,
+) -> None:
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "drops.rrd"))
+    warnings: list[str] = []
+    with _Dropping("*", "monitor") as transport:
+        _Dropping.let_go = {}
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        for msg in _wire(_plan().slice(0, 130)):
+            monitor.handle("b1", msg, now=0.0)
+            monitor.handle("b2", msg, now=0.0)
+        _Dropping.let_go = {("b1", "step"): 5, ("b1", "telemetry"): 2}
+        assert monitor.check_drops() == 7
+        monitor.close()
+    stream.disconnect()
+    (said,) = warnings
+    assert "7 message(s) of bench 'b1' during run 0x00c0ffee" in said
+    assert "5 step" in said
+    assert "2 telemetry" in said
+    lines = monitor.summary()
+    assert lines[0].endswith("7 of its messages let go")
+    assert "let go" not in lines[1]
+
+
+# -- the transports: what a monitor's receive queue lets go, and what it keeps ---------
+def test_a_lossy_inbox_keeps_what_it_is_told_to_keep_past_its_bounds() -> None:
+    from transports.base import Inbox
+
+    inbox: Inbox[tuple[str, str]] = Inbox(
+        4, lossy=True, max_bytes=100, size=lambda item: len(item[1]), tag=lambda item: item
+    )
+    assert inbox.put(("b1", "s" * 90))
+    assert not inbox.put(("b1", "s" * 20))  # past the bytes: let go
+    assert all(inbox.put(("b1", "a" * 20), keep=True) for _ in range(7))  # up to 2 x 4
+    assert not inbox.put(("b1", "a"), keep=True)
+    assert inbox.dropped == 2
+    assert inbox.drops() == {("b1", "s" * 20): 1, ("b1", "a"): 1}
+
+
+def _wait(condition: Callable[[], bool], timeout: float = 10.0) -> None:
+    deadline = time.monotonic() + timeout
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.01)
+
+
+def _flood(planner: Transport, board: Transport, monitor: Transport, drops: int) -> list[Message]:
+    """80 step batches and 40 acks to a monitor that does not read meanwhile, until it let
+    ``drops`` go; then what it heard."""
+    steps = plan_steps(_plan().slice(0, 16))
+    for i in range(80):
+        planner.send(Steps(RUN, steps))
+        if i % 2:
+            board.send(Ack(RUN, i // 2, 0.0, 0.0, 0.0, board=7))
+    _wait(lambda: monitor.dropped >= drops)
+    heard: list[Message] = []
+    while (msg := monitor.recv(1.0)) is not None:
+        heard.append(msg)
+    return heard
+
+
+def test_a_zenoh_monitor_lets_steps_go_keeps_acks_and_says_whose() -> None:
+    from piezoviz.ports import free_port
+    from transports.zenoh import ZenohTransport
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ZenohTransport("b3", "board", listen=[endpoint]) as board,
+        ZenohTransport("b3", "planner", connect=[endpoint]) as planner,
+        ZenohTransport("*", "monitor", connect=[endpoint], queue_size=50) as monitor,
+    ):
+        _wait(lambda: planner.peer_alive() is True and monitor.peer_alive() is True)
+        board.send(Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7))
+        _wait(lambda: monitor.recv(0.05) is not None)  # its routes are up
+        heard = _flood(planner, board, monitor, drops=30)  # 50 steps held at most
+        assert [m.seq for m in heard if isinstance(m, Ack)] == list(range(40))
+        assert monitor.dropped_by() == {("b3", "step"): monitor.dropped}
+        assert monitor.dropped == 80 - sum(isinstance(m, Steps) for m in heard)
+
+
+def test_a_can_monitor_lets_steps_go_keeps_acks_and_says_whose() -> None:
+    from transports.can import CanTransport
+
+    channel = f"pz-losses-{time.monotonic_ns()}"
+    with (
+        CanTransport("lab3", "monitor", channel=channel, queue_size=40) as monitor,
+        CanTransport("lab3", "planner", channel=channel) as planner,
+        CanTransport("lab3", "board", channel=channel) as board,
+    ):
+        heard = _flood(planner, board, monitor, drops=70)  # 40 steps held: 2 batches
+        assert [m.seq for m in heard if isinstance(m, Ack)] == list(range(40))
+        assert monitor.dropped_by() == {("lab3", "step"): monitor.dropped}
+        assert monitor.dropped == 80 - sum(isinstance(m, Steps) for m in heard)
