@@ -111,6 +111,9 @@ HELD_WAIT_S: Final = 3.0
 #: A gap this long between two turns of the planner's loop is the planner's own stall (a
 #: SIGSTOP, a swapped-out process), not the board's silence (s).
 STALL_S: Final = 1.0
+#: A run's announcement (what it is, for monitors) is said again this often (s): a monitor
+#: started after the run began, or whose transport let the first go, still plans it.
+ANNOUNCE_EVERY_S: Final = 2.0
 
 
 def new_run_id() -> int:
@@ -273,6 +276,8 @@ class _Streamer:
             deadline = time.monotonic() + 0.5
             while (remaining := deadline - time.monotonic()) > 0:
                 msg = self.transport.recv(remaining)
+                if msg is not None and self.hooks.observer is not None and msg.run == self.run_id:
+                    self.hooks.observer(msg)  # the last acks, and where it stopped: recorded
                 if (
                     isinstance(msg, Heartbeat)
                     and msg.run == self.run_id
@@ -593,15 +598,20 @@ class _Streamer:
         self.board.heard_at = self.alive_checked = time.monotonic()
         self.wait_for_board("starting", quiet_s=0.5)
         # What this run is, for whoever records it (a monitor plans it again from this).
-        self.send(
-            announcement(self.source.meta, self.source.events, self.run_id, self.source.fingerprint)
+        info = announcement(
+            self.source.meta, self.source.events, self.run_id, self.source.fingerprint
         )
+        self.send(info)
+        announced = time.monotonic()
         while not window.done:
             now = time.monotonic()
             self.check_stall(now)
             if now >= self.resume_again_at and self.resume is not None:
                 self.resume_again_at = math.inf
                 self.pending_sync = self.resume
+            if now - announced >= ANNOUNCE_EVERY_S:
+                self.send(info)
+                announced = now
             if self.pending_sync is not None:
                 self.send(self.pending_sync)
                 r.syncs += 1

@@ -14,6 +14,7 @@ import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
 
+import pytest
 import rerun as rr
 
 from piezoviz.flow import plan_steps
@@ -266,3 +267,33 @@ def test_a_can_monitor_lets_steps_go_keeps_acks_and_says_whose() -> None:
         assert [m.seq for m in heard if isinstance(m, Ack)] == list(range(40))
         assert monitor.dropped_by() == {("lab3", "step"): monitor.dropped}
         assert monitor.dropped == 80 - sum(isinstance(m, Steps) for m in heard)
+
+
+def test_a_planner_says_its_announcement_again_for_a_monitor_that_missed_it(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A monitor started late, or whose transport let the announcement go, hears it again:
+    it plans the run again and records it from the plan."""
+    import piezoviz.bench
+    from piezoviz.bench import FlowControl, stream_plan
+    from piezoviz.board import VirtualBoard
+    from transports.messages import RunInfo
+
+    monkeypatch.setattr(piezoviz.bench, "ANNOUNCE_EVERY_S", 0.02)
+    p = _plan()
+    with (
+        LoopbackTransport("ann1", "board", channel="ann1") as board_end,
+        LoopbackTransport("ann1", "planner", channel="ann1") as planner,
+        LoopbackTransport("ann1", "monitor", channel="ann1") as monitor,
+        VirtualBoard(board_end),
+    ):
+        result = stream_plan(p, planner, FlowControl(window=4, batch=2))
+        heard: list[Message] = []
+        while (msg := monitor.recv(0.0)) is not None:
+            heard.append(msg)
+    infos = [m for m in heard if isinstance(m, RunInfo)]
+    assert result.elapsed_s > 0.1
+    assert len(infos) >= 3
+    assert {(i.run, i.fingerprint, i.properties) for i in infos} == {
+        (infos[0].run, infos[0].fingerprint, infos[0].properties)
+    }
