@@ -7,12 +7,14 @@ it before or after the planner and the board; it keeps listening while they
 come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  With ``--serve-web``
 it then keeps serving the viewer until a second Ctrl-C; SIGTERM stops both.  The recording is
 flushed every half second, so a killed monitor leaves a reviewable file.  When it
-stops it prints one line per bench: runs heard, steps and acks recorded, resends,
-and steps executed that it never heard.
+stops it first takes what its transport still holds, then prints one line per bench:
+runs heard, steps and acks recorded, resends, steps executed that it did not record,
+and the bench's messages its transport let go.
 
 A monitor that falls behind says so on stderr ("piezoviz monitor: warning: ...") and
-in the recording's event log: a gap in a run's sequence numbers (steps the board
-executed that never reached the monitor), or messages its transport let go.
+in the recording's event log: messages its transport let go, by bench (steps and
+telemetry only: acks, heartbeats and announcements are kept), and a gap in a run's
+sequence numbers (steps the board executed that it could not record).
 
 In a viewer the robot is drawn where the board says it is (acks and telemetry), at
 the step it has executed; what is sent but not executed yet is the path ahead, and
