@@ -1,6 +1,6 @@
 """Several benches on one zenoh router: N boards, N planners and one monitor recording all.
 
-``python benchmarks/many_benches.py [--benches 8] [--ds 0.002]``
+``python benchmarks/many_benches.py [--benches 8] [--ds 0.002] [--path sin]``
 
 One ``piezoviz router``; per bench ``bK`` (K = 1..N) a ``piezoviz board`` and a
 ``piezoviz run --board external``, all clients of the router, started together; one
@@ -14,9 +14,13 @@ duplicates, rejects or undecodable messages (a step of another bench would be an
 ``unknown-run`` reject or a second run); the monitor heard all N benches, and its
 recording (read back with ``piezoviz review --format json``) holds every bench's steps
 and acks (a bench's batches lost on the way to the monitor print FAILED lines and exit
-1; ``LINGER`` in ``transports/zenoh.py`` is what keeps them).  Figures:
-wall time until the last planner finished, per-bench steps/s and p99 latency, and
-the aggregate steps/s.
+1; ``LINGER`` in ``transports/zenoh.py`` is what keeps them).  ``--path sin`` runs
+y = sin(x) over [0, 411] at Δs = 0.01 on every bench (99,937 events each, at Δs =
+``--ds``·(1 + K/10) otherwise): a monitor that cannot keep up with 8 of them lets
+steps go, and must then count, per bench, every executed step it did not record
+(recorded + not recorded = executed, printed and checked).  Figures: wall time until
+the last planner finished, per-bench steps/s and p99 latency, the aggregate steps/s,
+and the monitor's: messages let go, steps recorded and counted as not recorded.
 """
 
 from __future__ import annotations
@@ -37,7 +41,19 @@ from soak import PIEZOVIZ, Proc, processes
 from piezoviz.ports import free_port
 from planner import ExplicitCurve, plan
 
-CURVE = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"]
+#: --path: (the command line's path options, the curve planned here, fixed Δs or None)
+PATHS: dict[str, tuple[list[str], ExplicitCurve, float | None]] = {
+    "parabola": (
+        ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120"],
+        ExplicitCurve("x**2", x0=-2, x_end=2),
+        None,
+    ),
+    "sin": (
+        ["--curve", "sin(x)", "--x0", "0", "--x-end", "411", "--alpha", "120"],
+        ExplicitCurve("sin(x)", x0=0, x_end=411),
+        0.01,
+    ),
+}
 
 
 def review(path: Path) -> dict[str, dict[str, Any]]:
@@ -69,13 +85,12 @@ def main() -> int:  # noqa: PLR0912, PLR0915  a benchmark: its steps in the orde
     )
     parser.add_argument("--timeout", type=float, default=150.0, help="for the planners (s)")
     parser.add_argument("--keep", action="store_true", help="keep the recording")
+    parser.add_argument("--path", choices=sorted(PATHS), default="parabola")
     args = parser.parse_args()
+    path_args, curve, fixed_ds = PATHS[args.path]
     names = [f"b{k}" for k in range(1, args.benches + 1)]
-    steps = {
-        name: len(plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120,
-                       ds=bench_ds(args.ds, k)))
-        for k, name in enumerate(names, start=1)
-    }  # fmt: skip
+    ds = {name: fixed_ds or bench_ds(args.ds, k) for k, name in enumerate(names, start=1)}
+    steps = {name: len(plan(curve, alpha_deg=120, ds=ds[name])) for name in names}
     tmp = Path(tempfile.mkdtemp(prefix="piezoviz-benches-"))
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     client = ["--transport", "zenoh", "--mode", "client"]
@@ -110,7 +125,7 @@ def main() -> int:  # noqa: PLR0912, PLR0915  a benchmark: its steps in the orde
             proc.wait_for("ready|monitoring", timeout=60)
         t0 = time.monotonic()
         planners = {}
-        for k, name in enumerate(names, start=1):
+        for name in names:
             planners[name] = Proc(
                 f"planner {name}",
                 [
@@ -123,9 +138,9 @@ def main() -> int:  # noqa: PLR0912, PLR0915  a benchmark: its steps in the orde
                     endpoint,
                     "--bench",
                     name,
-                    *CURVE,
+                    *path_args,
                     "--ds",
-                    repr(bench_ds(args.ds, k)),
+                    repr(ds[name]),
                     "--board-timeout",
                     "30",
                 ],
@@ -171,15 +186,23 @@ def main() -> int:  # noqa: PLR0912, PLR0915  a benchmark: its steps in the orde
     else:
         print(f"  monitor heard {int(heard.group(1)):,} messages from {heard.group(2)} benches, "
               f"busy for {lag:.1f} s after the last planner")  # fmt: skip
+    let_go = re.search(r"let go ([\d,]+) message", monitor_out)
+    print(f"  the monitor's transport let go {let_go.group(1) if let_go else 0} message(s)")
     recorded = review(tmp / "benches.rrd")
     for name in names:
         got = recorded.get(f"benches/{name}", {})
-        line = f"recorded {got.get('events')} steps, {got.get('acked')} acked of {steps[name]:,}"
-        if got.get("events") != steps[name] or got.get("acked") != steps[name]:
+        events, acked, missed = (got.get(k) or 0 for k in ("events", "acked", "missed"))
+        line = (f"recorded {events:,} steps and counted {missed:,} as not recorded, "
+                f"{acked:,} acked, of {steps[name]:,}")  # fmt: skip
+        said = re.search(rf"bench {name}: .* ([\d,]+) executed but not recorded", monitor_out)
+        lines_say = int(said.group(1).replace(",", "")) if said else None
+        print(f"  {name}: {line}; the monitor's line says {lines_say} not recorded")
+        if events + missed != steps[name] or acked != steps[name] or lines_say != missed:
             failures.append(f"monitor's recording of {name}: {line}")
     size = (tmp / "benches.rrd").stat().st_size / 2**20
     whole = not any("recording" in f for f in failures)
-    print(f"  the recording ({size:.0f} MB) has every bench's steps and acks: {whole}")
+    print(f"  the recording ({size:.0f} MB) has or counts every bench's steps, has its acks: "
+          f"{whole}")  # fmt: skip
     if args.keep:
         print(f"  kept {tmp}")
     else:
