@@ -36,6 +36,7 @@ from typing import Final
 import numpy as np
 import rerun as rr
 
+from piezoviz import __version__
 from piezoviz.runinfo import replan_blocks
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.planwindow import PlanWindow
@@ -208,14 +209,19 @@ class Monitor:
                 "from the wire's steps (no ε, no planned path)",
                 "WARN",
             )
-            state.recorder.log_properties(
-                curve="unknown: the run's announcement was not heard",
-                actuators=state.recorder.actuators,
-                alpha_deg=float("nan"),
-                ds=float("nan"),
-                direction=0,
-                transport=self.transport.name,
-                extra={"announced": False, "run": f"0x{run:08x}"},
+            # What the recording knows of the run: not its plan's inputs (α, Δs, D).
+            prefix = self.prefix(bench)
+            self.stream.send_property(
+                "run." + prefix.replace("/", "."),
+                rr.AnyValues(
+                    curve="unknown: the run's announcement was not heard",
+                    c=state.recorder.actuators,
+                    announced=False,
+                    run=f"0x{run:08x}",
+                    transport=self.transport.name,
+                    piezoviz_version=__version__,
+                    prefix=prefix,
+                ),
             )
         if run is not None and state.run_dropped:
             state.recorder.note(
