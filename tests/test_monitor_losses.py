@@ -274,12 +274,13 @@ def test_a_planner_says_its_announcement_again_for_a_monitor_that_missed_it(
 ) -> None:
     """A monitor started late, or whose transport let the announcement go, hears it again:
     it plans the run again and records it from the plan."""
-    import piezoviz.bench
-    from piezoviz.bench import FlowControl, stream_plan
+    import piezoviz.streaming
     from piezoviz.board import VirtualBoard
+    from piezoviz.flow import FlowControl
+    from piezoviz.streaming import stream_plan
     from transports.messages import RunInfo
 
-    monkeypatch.setattr(piezoviz.bench, "ANNOUNCE_EVERY_S", 0.02)
+    monkeypatch.setattr(piezoviz.streaming, "ANNOUNCE_EVERY_S", 0.02)
     p = _plan()
     with (
         LoopbackTransport("ann1", "board", channel="ann1") as board_end,

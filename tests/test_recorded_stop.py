@@ -8,8 +8,9 @@ from pathlib import Path
 import pytest
 import rerun as rr
 
-from piezoviz.bench import FlowControl, stream_plan
 from piezoviz.board import VirtualBoard
+from piezoviz.flow import FlowControl
+from piezoviz.streaming import stream_plan
 from piezoviz.viz import read_recording
 from piezoviz.viz.recorder import Recorder
 from planner import ExplicitCurve, plan

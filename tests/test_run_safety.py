@@ -487,7 +487,8 @@ def test_a_monitor_that_never_reads_holds_a_bounded_queue_and_nobody_waits_for_i
             time.sleep(0.01)
         counts = monitor.counts()
     assert result.complete
-    assert counts["queue_high_water"] <= 100 + 1
+    # Steps and telemetry fill it to its size; the board's acks and heartbeats, kept, to twice.
+    assert counts["queue_high_water"] <= 2 * 100 + 1
     assert counts["dropped"] > 0
     print(
         f"\n{kind}: run of {result.steps} steps in {took:.2f} s beside a stalled monitor: {counts}"
