@@ -240,6 +240,9 @@ def _monitor(rule_id: str, key: str) -> list[dict[str, Any]]:
             token,
         ),
         _rule(f"{rule_id}-sees", "egress", ["liveliness_token", "reply"], token),
+        # a run heard without its announcement: the monitor asks its planner for it
+        _rule(f"{rule_id}-asks", "ingress", ["query"], [f"{key}/run"]),
+        _rule(f"{rule_id}-told", "egress", ["declare_queryable", "reply"], [f"{key}/run"]),
     ]
 
 
@@ -252,7 +255,8 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
       travel on ``ack``) and holds its liveliness token, on its bench only, and
       sees the tokens of its bench (to refuse to start beside another board);
     - ``monitor.<bench>`` hears everything on its bench, ``monitor`` on every
-      bench; neither puts anything.
+      bench; neither puts anything, and either may ask a planner of its benches
+      for its run's announcement (a query on ``run``, which the planner answers).
 
     "Hears" is the router's egress (and the subscriber declaration that asks for
     it), "puts" its ingress: a put the rules do not allow is dropped by the
@@ -268,6 +272,7 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
         commands = [f"{key}/{suffix}" for suffix in PLANNER_PUTS]
         reports = [f"{key}/{suffix}" for suffix in BOARD_PUTS]
         token = [f"{key}/{BOARD_TOKEN}/**"]  # the token, and any below it (a board's id)
+        run = [f"{key}/run"]
         planner = [
             _rule(f"{bench}-planner-puts", "ingress", ["put"], commands),
             # the board's (and a '*' monitor's) subscriber of the commands: where they go
@@ -281,6 +286,9 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
                 token,
             ),
             _rule(f"{bench}-planner-sees", "egress", ["liveliness_token", "reply"], token),
+            # its announcement, said again to a monitor that asks for it
+            _rule(f"{bench}-planner-answers", "ingress", ["declare_queryable", "reply"], run),
+            _rule(f"{bench}-planner-asked", "egress", ["query"], run),
         ]
         board = [
             _rule(f"{bench}-board-puts", "ingress", ["put"], reports),

@@ -111,8 +111,9 @@ HELD_WAIT_S: Final = 3.0
 #: A gap this long between two turns of the planner's loop is the planner's own stall (a
 #: SIGSTOP, a swapped-out process), not the board's silence (s).
 STALL_S: Final = 1.0
-#: A run's announcement (what it is, for monitors) is said again this often (s): a monitor
-#: started after the run began, or whose transport let the first go, still plans it.
+#: A run's announcement (what it is, for monitors) is said again this often (s), and once
+#: more at its end: a monitor started after the run began, or whose transport let the
+#: first go, still plans it.
 ANNOUNCE_EVERY_S: Final = 2.0
 
 
@@ -655,6 +656,9 @@ class _Streamer:
                 f"no ack for {self.flow.ack_timeout:g} s: resending from step {window.acked + 1}"
             )
             self.rewind(now, sync=False)
+        # Once more at the end: a monitor that joined (or that zenoh linked to this planner)
+        # after the run began hears what it recorded; it may also ask (ask_announcement).
+        self.send(info)
 
     def linger(self, seconds: float) -> None:
         """Dispatch what the board still says, until its idle telemetry of the last step."""

@@ -10,6 +10,7 @@ board's acks and heartbeats nor the runs' announcements, and says whose bench it
 
 from __future__ import annotations
 
+import threading
 import time
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -23,7 +24,7 @@ from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.review import format_table
 from planner import ExplicitCurve, Plan, plan
-from transports.base import Transport
+from transports.base import RoleLike, Transport
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, Steps, Sync
 from transports.protocol import Role, Status
@@ -298,3 +299,175 @@ def test_a_planner_says_its_announcement_again_for_a_monitor_that_missed_it(
     assert {(i.run, i.fingerprint, i.properties) for i in infos} == {
         (infos[0].run, infos[0].fingerprint, infos[0].properties)
     }
+
+
+# -- a run heard without its announcement: the monitor asks its planner -------------------------
+def _open(
+    kind: str, bench: str, role: RoleLike, endpoint: str, *, listen: bool = False
+) -> Transport:
+    if kind == "loopback":
+        return LoopbackTransport(bench, role, channel=f"ask-{endpoint}")
+    from transports.zenoh import ZenohTransport
+
+    if listen:
+        return ZenohTransport(bench, role, listen=[endpoint])
+    return ZenohTransport(bench, role, connect=[endpoint])
+
+
+def _endpoint() -> str:
+    from piezoviz.ports import free_port
+
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.mark.parametrize("kind", ["loopback", "zenoh"])
+def test_a_planner_answers_a_monitors_question_for_its_runs_announcement(kind: str) -> None:
+    """Put before the monitor was there to hear it, the announcement is said again to a
+    monitor that asks for that run; nobody answers for another run."""
+    p = _plan()
+    endpoint = _endpoint()
+    with (
+        _open(kind, "q1", "board", endpoint, listen=True) as board,
+        _open(kind, "q1", "planner", endpoint) as planner,
+    ):
+        _wait(lambda: planner.peer_alive() is True)
+        planner.send(run_info(p, RUN))
+        with _open(kind, "*", "monitor", endpoint) as monitor:
+            board.send(Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7))
+            _wait(lambda: monitor.recv(0.05) is not None)  # it hears the bench now
+            heard: list[tuple[str, Message]] = []
+
+            def ask() -> bool:  # zenoh links the planner and the monitor in a moment
+                assert monitor.ask_announcement("q1", RUN + 1)
+                assert monitor.ask_announcement("q1", RUN)
+                got = monitor.recv_from(0.2)
+                if got is not None:
+                    heard.append(got)
+                return bool(heard)
+
+            _wait(ask)
+            while (more := monitor.recv_from(0.2)) is not None:
+                heard.append(more)
+    assert {(bench, msg) for bench, msg in heard} == {("q1", run_info(p, RUN))}
+
+
+def test_a_can_monitor_cannot_ask_and_says_so() -> None:
+    """On CAN the planner's repeated announcement is the way (every node hears the bus)."""
+    from transports.can import CanTransport
+
+    with CanTransport("lab4", "monitor", channel=f"pz-ask-{time.monotonic_ns()}") as monitor:
+        assert monitor.ask_announcement("lab4", RUN) is False
+
+
+def _gate(transport: Transport) -> tuple[threading.Event, threading.Event]:
+    """Hold ``transport``'s second step batch until the gate opens: (held, gate)."""
+    held, gate = threading.Event(), threading.Event()
+    send, batches = transport.send, [0]
+
+    def gated(msg: Message) -> None:
+        if isinstance(msg, Steps):
+            batches[0] += 1
+            if batches[0] == 2:
+                held.set()
+                assert gate.wait(30), "the gate never opened"
+        send(msg)
+
+    setattr(transport, "send", gated)  # noqa: B010  an instance's method, for this test
+    return held, gate
+
+
+@pytest.mark.parametrize("kind", ["loopback", "zenoh"])
+def test_a_monitor_that_missed_a_runs_start_asks_its_planner_and_records_the_run_whole(
+    kind: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The run's announcement, its first steps and acks went before the monitor heard the
+    bench (a short run put before zenoh linked its planner to a ready monitor, or a monitor
+    started late): the monitor asks the planner, plans the run and records it whole."""
+    import piezoviz.streaming
+    from piezoviz.board import VirtualBoard
+    from piezoviz.flow import FlowControl
+    from piezoviz.streaming import stream_plan
+
+    monkeypatch.setattr(piezoviz.streaming, "ANNOUNCE_EVERY_S", float("inf"))  # said once
+    p = _plan()
+    path = tmp_path / "asked.rrd"
+    endpoint = _endpoint()
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    warnings: list[str] = []
+    with (
+        _open(kind, "g1", "board", endpoint, listen=True) as board_end,
+        _open(kind, "g1", "planner", endpoint) as planner,
+        VirtualBoard(board_end),
+    ):
+        held, gate = _gate(planner)
+        results: list[int] = []
+        streaming = threading.Thread(
+            target=lambda: results.append(
+                stream_plan(p, planner, FlowControl(window=256, batch=64)).run_id
+            )
+        )
+        streaming.start()
+        try:
+            assert held.wait(30), "the planner sent no second batch"
+            with _open(kind, "g1", "monitor", endpoint) as transport:
+                _wait(lambda: transport.peer_alive() is True)
+                monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+                stop = threading.Event()
+                listening = threading.Thread(
+                    target=monitor.run, kwargs={"should_stop": stop.is_set}
+                )
+                listening.start()
+                gate.set()
+                streaming.join(60)
+                (run_id,) = results
+                try:
+                    _wait(lambda: "g1" in monitor.benches)
+                    _wait(lambda: monitor.benches["g1"].announced == run_id)
+                finally:
+                    stop.set()
+                    listening.join(30)
+                    monitor.close()
+        finally:
+            gate.set()
+            streaming.join(60)
+    stream.disconnect()
+    summary = read_recording(path)
+    (run,) = summary.runs
+    assert (run.run, run.events, run.acked, run.missed) == (f"0x{run_id:08x}", len(p), len(p), 0)
+    (bench,) = summary.benches
+    assert bench.properties.get("announced") is not False
+    assert monitor.summary()[0].endswith("0 executed but not recorded"), monitor.summary()
+
+
+def test_a_run_whose_planner_does_not_answer_is_said_counted_and_marked(tmp_path: Path) -> None:
+    """The board's messages of a run, its planner gone: asked for a while, then a warning;
+    the run is recorded from what was heard, counted as not announced, and marked so."""
+    from piezoviz.viz.monitor import ASK_FOR_S
+
+    p = _plan()
+    path = tmp_path / "gone.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    warnings: list[str] = []
+    with LoopbackTransport("b1", "monitor", channel="nobody-answers") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        for msg in _wire(p):
+            if not isinstance(msg, (Steps, Sync)):  # the planner's messages all missed
+                monitor.handle("b1", msg, now=0.0)
+        monitor.tick(now=0.0)
+        monitor.tick(now=ASK_FOR_S - 0.1)
+        assert not any("did not come" in w for w in warnings), warnings
+        monitor.tick(now=ASK_FOR_S + 0.1)
+        monitor.close()
+    stream.disconnect()
+    assert [w for w in warnings if "did not come" in w] == [
+        f"run 0x{RUN:08x} on bench 'b1': its announcement did not come within {ASK_FOR_S:g} s "
+        "(its planner gone, or out of this monitor's reach): recording the wire's steps; the "
+        "executed steps not heard are counted"
+    ]
+    assert ", 1 run(s) recorded without their announcement" in monitor.summary()[0]
+    summary = read_recording(path)
+    (run,) = summary.runs
+    assert (run.events, run.missed) == (0, len(p))
+    assert summary.benches[0].properties.get("announced") is False

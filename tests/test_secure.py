@@ -17,6 +17,7 @@ import re
 import shutil
 import subprocess
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +52,7 @@ from transports import tls
 from transports.base import TransportError
 from transports.codec import MessageCodec
 from transports.messages import Ack, Steps
+from transports.protocol import Role
 from transports.zenoh import build_config, encoding
 
 pytestmark = pytest.mark.slow
@@ -234,6 +236,40 @@ def test_a_monitor_records_but_its_steps_reach_no_board(
     assert code == 0
     assert executed(board_out) == {"0x0000600d": 3}, board_out
     assert {a.run for a in heard} == {0x600D}
+
+
+def test_a_monitor_asks_its_benchs_planner_for_a_runs_announcement_and_no_other(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """A monitor that heard a run without its announcement asks the run's planner for it
+    through the router: bench A's monitor is answered; bench B's may not ask bench A."""
+    from piezoviz.runinfo import run_info
+    from transports.messages import RunInfo
+    from transports.zenoh import ZenohTransport
+
+    router, endpoint = start_router(spawn, network.config("router"))
+    info = run_info(table1_plan(), 0x0A11)
+
+    def client(name: str, bench: str, role: Role) -> ZenohTransport:
+        config = network.config(name)
+        return ZenohTransport(bench, role, config_file=config, connect=[endpoint])
+
+    with client(planner_name("A"), "A", Role.PLANNER) as planner:
+        planner.send(info)  # before any monitor: nobody hears it
+        with (
+            client(monitor_name("A"), "A", Role.MONITOR) as ours,
+            client(monitor_name("B"), "B", Role.MONITOR) as theirs,
+        ):
+            deadline = time.monotonic() + 20
+            got = None
+            while got is None:  # the planner's queryable reaches the router in a moment
+                assert time.monotonic() < deadline, "bench A's monitor got no answer"
+                assert ours.ask_announcement("A", info.run)
+                got = ours.recv_from(0.2)
+            assert got == ("A", info)
+            assert theirs.ask_announcement("A", info.run)
+            router.wait_for_line(r"refused: Query \(ingress\) on piezo/A/run from monitor\.B")
+            assert not isinstance(theirs.recv(0.5), RunInfo)
 
 
 def test_bench_b_planner_and_bench_a_board_cannot_command_bench_a(

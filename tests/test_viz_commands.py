@@ -351,9 +351,11 @@ def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_a_monitor_started_mid_run_records_the_rest(
+def test_a_monitor_started_mid_run_records_the_whole_run(
     spawn: Callable[[list[str]], Proc], tmp_path: Path
 ) -> None:
+    """The steps sent before it joined were not heard: it has the run's announcement (asked
+    of its planner, or said again) and records every step from the plan."""
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     client = ["--bench", "late", "--mode", "client", "--connect", endpoint]
@@ -378,7 +380,10 @@ def test_a_monitor_started_mid_run_records_the_rest(
     bench = read_recording(path).as_dict()["runs"]["benches/late"]
     assert bench["acked"] == n  # acks are cumulative: the last one covers every step
     assert bench["rows"]["data/board"] > 0  # the board's reports from the moment it joined
-    assert bench["events"] < n  # the steps sent before it joined were not heard
+    assert bench["events"] == n  # from the plan: those sent before it joined too
+    assert bench["properties"].get("announced") is not False
+    (run_summary,) = read_recording(path).runs
+    assert run_summary.missed == 0
 
 
 @pytest.mark.slow

@@ -150,7 +150,7 @@ def test_a_monitor_draws_wire_steps_when_executed_and_warns_of_a_gap(tmp_path: P
     assert any("gap: 64 step(s)" in t for t in _texts(path, "/benches/b1"))
     missed = _col(_chunks(path)["/benches/b1/metrics/missed"], "Scalars:scalars")
     assert missed == [64.0]
-    assert monitor.summary()[0].endswith("0 resent, 64 executed but not recorded")
+    assert "0 resent, 64 executed but not recorded" in monitor.summary()[0]
     summary = read_recording(path).runs[0]
     assert summary.events == 128
     assert summary.acked == 192

@@ -112,11 +112,11 @@ def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None
         monitor.handle("b1", Steps(RUN + 1, [Step(0, 0, 0, 0, 0.0, 0.0, 0.0, 0.0, 120.0)]))
         monitor.close()
     stream.disconnect()
-    assert monitor.summary() == [
+    assert monitor.summary() == [  # none of them announced: steps without their plan
         "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent, "
-        "0 executed but not recorded",
+        "0 executed but not recorded, 2 run(s) recorded without their announcement",
         "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent, "
-        "0 executed but not recorded",
+        "0 executed but not recorded, 1 run(s) recorded without their announcement",
     ]
 
 

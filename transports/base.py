@@ -216,6 +216,14 @@ class Transport(ABC):
         default: nothing to look at.
         """
 
+    def ask_announcement(self, bench: str, run: int) -> bool:
+        """Ask the planner of run ``run`` on ``bench`` (a monitor's question) to say its
+        announcement again, for a monitor that heard the run without it.  The answer, if
+        that planner is there to give it, comes as a :class:`~transports.messages.RunInfo`
+        from :meth:`recv_from`, as a planner's own announcement does.  False: this wire has
+        no way to ask (a planner repeats its announcement while its run lasts instead)."""
+        return False
+
     def counts(self) -> dict[str, int]:
         """What went through the wire, by name (backends add their faults, e.g. CAN's
         ``error_frames``): for summaries and tests.  ``dropped``: messages that arrived

@@ -28,6 +28,7 @@ class LoopbackTransport(Transport):
         self._inbox: Inbox[tuple[str, Message]] = Inbox(
             lossy=self.role == Role.MONITOR, tag=lambda item: (item[0], channel_of(item[1]))
         )
+        self._announced: RunInfo | None = None  # a planner's last announcement: asked for
         with self._lock:
             self._endpoints.setdefault(channel, []).append(self)
 
@@ -53,7 +54,18 @@ class LoopbackTransport(Transport):
                     urgent=isinstance(msg, Stop),
                     keep=channel_of(msg) in KEPT_CHANNELS,
                 )
+        if isinstance(msg, RunInfo):
+            self._announced = msg
         self.sent += 1
+
+    def ask_announcement(self, bench: str, run: int) -> bool:
+        with self._lock:
+            peers = [p for p in self._endpoints.get(self.channel, ()) if p is not self]
+        for peer in peers:
+            info = peer._announced
+            if peer.role == Role.PLANNER and peer.bench == bench and info and info.run == run:
+                self._inbox.put((bench, info), keep=True)
+        return True
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         return self._inbox.get(timeout)

@@ -6,7 +6,9 @@ Key expressions, one namespace per bench::
     piezo/<bench>/stop        planner → board: Stop (taken before anything queued)
     piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
     piezo/<bench>/telemetry   board → everyone: Telemetry
-    piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps)
+    piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps);
+                              the planner's queryable too: ``piezo/<bench>/run?run=<8 hex>``
+                              answers with that run's RunInfo (a monitor that missed it asks)
     piezo/<bench>/board       liveliness token, held while a board is up
     piezo/<bench>/board/<id>/<instance>  liveliness token of the board with that id and
                               process instance (8 hex digits each), declared once it has
@@ -50,7 +52,7 @@ from transports.base import (
     TransportError,
 )
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import CHANNELS, KEPT_CHANNELS, Message
+from transports.messages import CHANNELS, KEPT_CHANNELS, Message, RunInfo
 from transports.protocol import Role
 
 Mode = Literal["peer", "client"]
@@ -89,6 +91,9 @@ LINGER: Final = 0.5
 #: connection is not retried: a client whose router is not up fails at once.  A router
 #: killed is noticed at once; a frozen one after zenoh's lease (10 s).
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+
+#: How long a monitor's question for a run's announcement waits for answers (s).
+ASK_TIMEOUT: Final = 2.0
 
 #: message type -> the key suffix it travels on: its channel
 _SUFFIX: Final[dict[type, str]] = CHANNELS
@@ -273,6 +278,9 @@ class ZenohTransport(Transport):
             tag=_bench_channel,
         )
         self._publishers: dict[str, zenoh.Publisher] = {}
+        #: A planner's last announcement (run, payload) and the queryable that says it again.
+        self._announced: tuple[int, bytes] | None = None
+        self._queryable: zenoh.Queryable[None] | None = None
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None
         self._claim: zenoh.LivelinessToken | None = None
@@ -357,12 +365,46 @@ class ZenohTransport(Transport):
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
             self._publishers[suffix] = publisher
+        payload = self._codec.encode(msg)
         try:
-            publisher.put(self._codec.encode(msg))
+            if isinstance(msg, RunInfo):
+                self._announce(msg.run, payload)
+            publisher.put(payload)
         except zenoh.ZError as exc:
             raise TransportError(f"zenoh refused to send on {self.key(suffix)}: {exc}") from None
         self._last_put = time.monotonic()
         self.sent += 1
+
+    def _announce(self, run: int, payload: bytes) -> None:
+        """Keep the run's announcement, and answer the questions for it from now on."""
+        self._announced = (run, payload)
+        if self._queryable is None:
+            self._queryable = self._session.declare_queryable(self.key(RUN), self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        """A monitor asks for the announcement of run ``?run=<8 hex>``: this planner's, if
+        it is that run's (zenoh's thread)."""
+        announced = self._announced
+        if announced is not None and query.parameters.get("run") == f"{announced[0]:08x}":
+            with contextlib.suppress(zenoh.ZError):  # the asker went meanwhile
+                query.reply(self.key(RUN), announced[1], encoding=self._encoding)
+
+    def ask_announcement(self, bench: str, run: int) -> bool:
+        if self._closed or bench == "*":
+            return False
+        try:
+            self._session.get(
+                f"{self.key(RUN, bench)}?run={run:08x}", self._on_reply, timeout=ASK_TIMEOUT
+            )
+        except zenoh.ZError:
+            return False
+        return True
+
+    def _on_reply(self, reply: zenoh.Reply) -> None:
+        """A planner's answer: into the inbox, as its announcement would come (zenoh's thread)."""
+        sample = reply.ok
+        if sample is not None:
+            self._inbox.put((str(sample.key_expr), sample.payload.to_bytes()), keep=True)
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         got = self._inbox.get(timeout)
@@ -479,7 +521,8 @@ class ZenohTransport(Transport):
         _OPEN.discard(self)
         if self._last_put is not None and self._owns_session:
             time.sleep(max(0.0, self._last_put + self._linger - time.monotonic()))
-        for entity in [*self._subscribers, *self._publishers.values(), self._token, self._claim]:
+        entities = [*self._subscribers, *self._publishers.values(), self._token, self._claim]
+        for entity in [*entities, self._queryable]:
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):  # the session went first
                     entity.undeclare()  # type: ignore[no-untyped-call]
@@ -489,6 +532,6 @@ class ZenohTransport(Transport):
         for drain in self._drains:  # their channels are closed: they end at once
             drain.join(1.0)
         self._drains.clear()
-        self._token = None
+        self._token = self._queryable = None
         if self._owns_session:
             self._session.close()  # type: ignore[no-untyped-call]

@@ -21,8 +21,16 @@ executed step, count as its acks.  So every step the board executed is either in
 recording (from the plan planned again, when the run was announced, whether or not its
 step messages arrived; else from the wire) or counted as executed but not recorded in
 ``metrics/missed``, with a warning.  What the transport let go is reported by bench, in
-that bench's event log (naming the run it was in) and to ``on_warning``; a run whose
-announcement was never heard is recorded with a property ``announced = False``.  When the
+that bench's event log (naming the run it was in) and to ``on_warning``.
+
+A run heard without its announcement (its first messages let go, or put before zenoh had
+linked its planner to this monitor, or the monitor started late) is asked for: the
+monitor asks the run's planner to say it again (:meth:`~transports.base.Transport.
+ask_announcement`; on a wire that cannot ask, the planner's periodic announcement comes
+instead), and plans the run from the answer, whenever it comes: the steps counted as not
+recorded meanwhile are recorded from the plan and no longer counted.  A run whose planner
+does not answer within :data:`ASK_FOR_S` (gone, or out of reach) is said so, recorded
+with a property ``announced = False`` and counted in the bench's summary.  When the
 monitor stops it first takes what its transport has queued.
 """
 
@@ -38,6 +46,7 @@ import rerun as rr
 
 from piezoviz import __version__
 from piezoviz.runinfo import replan_blocks
+from piezoviz.streaming import ANNOUNCE_EVERY_S
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
@@ -56,6 +65,10 @@ DRAIN_S: Final = 10.0
 #: A board's heartbeat in one of these states says the board is working on its run (one in
 #: another, e.g. idle after the run, does not start the recording of a run not heard).
 ACTIVE: Final = frozenset({Status.ROTATING, Status.MOVING, Status.FAULT})
+#: A run heard without its announcement: its planner is asked for it this often (s)...
+ASK_EVERY_S: Final = 0.25
+#: ... for this long (s), past the planner's own repeat of it; then it is said not to come.
+ASK_FOR_S: Final = ANNOUNCE_EVERY_S + 1.0
 
 
 def dropped_count(counts: dict[str, int]) -> int:
@@ -81,6 +94,13 @@ class _Bench:
     #: Messages of this bench the transport let go, in all and during the current run.
     dropped: int = 0
     run_dropped: int = 0
+    #: Runs recorded without their announcement (its planner never answered).
+    unannounced: int = 0
+    #: The current run's announcement asked for since (monotonic s; None: not asked),
+    #: last asked at, and whether asking is over (given up).
+    asking_since: float | None = None
+    asked_at: float = -float("inf")
+    asked_out: bool = False
 
     def totals(self) -> tuple[int, int, int, int, int]:
         """(runs, steps recorded, acknowledged, resent, executed but not recorded), every run."""
@@ -107,6 +127,8 @@ def _starts_run(msg: Message, state: _Bench) -> bool:
     run = msg.run
     if run in (NO_RUN, state.run):
         return False
+    if isinstance(msg, RunInfo) and run in state.seen:
+        return False  # an old run's, said again or asked for late: its recording is over
     if isinstance(msg, (Steps, Sync, RunInfo)):
         return True
     if run in state.seen or not _from_board(msg):
@@ -187,6 +209,7 @@ class Monitor:
             state.seen.add(run)
             state.runs += 1
             state.run_dropped = 0
+            state.asking_since, state.asked_out = None, False
             state.recorder.note(f"run 0x{run:08x} on bench {bench!r}")
         return state
 
@@ -204,6 +227,7 @@ class Monitor:
         stops): close its recorder, and say what it could not record of the run."""
         run = state.run
         if run is not None and state.announced != run:
+            state.unannounced += 1
             state.recorder.note(
                 f"run 0x{run:08x}: its announcement was never heard by this monitor: recorded "
                 "from the wire's steps (no ε, no planned path)",
@@ -245,8 +269,8 @@ class Monitor:
             if msg.run != state.run and not faulty:
                 return  # another run's (an old one's, late), or no run: not this recording's
         if isinstance(msg, RunInfo):
-            if state.announced == msg.run:
-                return  # announced again (for monitors that missed it): planned already
+            if state.announced == msg.run or msg.run != state.run:
+                return  # announced again (for monitors that missed it), or an old run's
             state.announced = msg.run
             self._announced(bench, state, msg)
         state.recorder.observe(msg)
@@ -298,16 +322,38 @@ class Monitor:
         state.recorder.note(f"run 0x{info.run:08x}: {planned.events} events planned")
 
     def tick(self, now: float | None = None) -> None:
-        """Housekeeping: boards gone silent are offline; flush now and then."""
+        """Housekeeping: boards gone silent are offline; a run without its announcement is
+        asked for; flush now and then."""
         now = time.monotonic() if now is None else now
         for bench, state in self.benches.items():
             if state.online and now - state.heard_at > self.offline_after:
                 state.online = False
                 state.recorder.note(f"board on {bench!r} offline", "WARN")
+            if state.run is not None and state.announced != state.run and not state.asked_out:
+                self._ask(bench, state, now)
         if now - self._flushed_at >= FLUSH_EVERY:
             self._flushed_at = now
             self.check_drops()
             self.stream.flush(timeout_sec=0.0)  # start writing; the recorders batch themselves
+
+    def _ask(self, bench: str, state: _Bench, now: float) -> None:
+        """Ask the current run's planner for its announcement, every :data:`ASK_EVERY_S`
+        for :data:`ASK_FOR_S` at most; then say it did not come."""
+        run = state.run
+        assert run is not None
+        if state.asking_since is None:
+            state.asking_since = now
+        if now - state.asking_since > ASK_FOR_S:
+            state.asked_out = True
+            self._warn(
+                state,
+                f"run 0x{run:08x} on bench {bench!r}: its announcement did not come within "
+                f"{ASK_FOR_S:g} s (its planner gone, or out of this monitor's reach): "
+                "recording the wire's steps; the executed steps not heard are counted",
+            )
+        elif now - state.asked_at >= ASK_EVERY_S:
+            state.asked_at = now
+            self.transport.ask_announcement(bench, run)
 
     def check_drops(self) -> int:
         """Report messages the transport let go since the last check; returns how many.
@@ -402,9 +448,14 @@ class Monitor:
             state = self.benches[bench]
             runs, steps, acked, resent, missed = state.totals()
             let_go = f", {state.dropped:,} of its messages let go" if state.dropped else ""
+            unheard = (
+                f", {state.unannounced} run(s) recorded without their announcement"
+                if state.unannounced
+                else ""
+            )
             lines.append(
                 f"bench {bench}: {runs} run(s), {steps:,} steps and {acked:,} acks recorded, "
-                f"{resent:,} resent, {missed:,} executed but not recorded{let_go}"
+                f"{resent:,} resent, {missed:,} executed but not recorded{unheard}{let_go}"
             )
         if self.dropped:
             lines.append(f"the transport let go {self.dropped:,} message(s): see the warnings")
