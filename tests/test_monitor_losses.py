@@ -471,3 +471,39 @@ def test_a_run_whose_planner_does_not_answer_is_said_counted_and_marked(tmp_path
     (run,) = summary.runs
     assert (run.events, run.missed) == (0, len(p))
     assert summary.benches[0].properties.get("announced") is False
+
+
+def test_an_announcement_after_the_gap_grace_leaves_no_count_of_steps_not_recorded(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Steps let go, their gaps counted once the grace is over; then the announcement
+    comes, and the plan records them: the count in review and on the monitor's line is
+    what the recording lacks, none."""
+    from piezoviz.viz import wiretracker
+
+    monkeypatch.setattr(wiretracker, "GAP_GRACE", 0.0)  # the grace is over at once
+    p = _plan()
+    path = tmp_path / "late.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    warnings: list[str] = []
+    wire = [m for m in _wire(p) if not isinstance(m, Steps)]  # every step let go
+    half = len(wire) // 2
+    with LoopbackTransport("b1", "monitor", channel="late-announcement") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        for msg in wire[:half]:
+            monitor.handle("b1", msg, now=0.0)
+        recorder = monitor.benches["b1"].recorder
+        recorder.flush_live()
+        recorder.flush_live()  # the second batch decides the first's gaps
+        assert recorder.missed > 0
+        monitor.handle("b1", run_info(p, RUN), now=0.0)
+        for msg in wire[half:]:
+            monitor.handle("b1", msg, now=0.0)
+        monitor.close()
+    stream.disconnect()
+    (run,) = read_recording(path).runs
+    assert (run.events, run.acked, run.missed) == (len(p), len(p), 0)
+    assert "GAP" not in format_table(read_recording(path))
+    assert monitor.summary()[0].endswith("0 executed but not recorded")
+    assert any("its announcement came late" in w for w in warnings), warnings

@@ -312,6 +312,15 @@ class Monitor:
             batch_rows=BATCH_ROWS,
         )
         state.recorder.take_over(previous)
+        if previous.missed:
+            text = (
+                f"run 0x{info.run:08x} on bench {bench!r}: its announcement came late: the "
+                f"{previous.missed:,} executed step(s) counted as not recorded are recorded "
+                "from its plan"
+            )
+            state.recorder.note(text)
+            if self.on_warning is not None:
+                self.on_warning(text)
         window = PlanWindow(
             planned.blocks,
             events=planned.events,

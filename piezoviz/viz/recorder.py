@@ -394,13 +394,16 @@ class Recorder(PlanLog):
         """Continue the run ``previous`` (closed) was recording: the run id, the steps it saw
         on the wire, the resends it counted, the board's time and pose.  The events it saw
         executed are logged again, from this recorder's plan, in the next batch (the last
-        logged row wins)."""
+        logged row wins); so the executed steps it counted as not recorded are recorded,
+        and ``metrics/missed`` says this recorder's count at its last executed step."""
         with self._lock:
             self.run_id = previous.run_id
             self.counts.continue_from(previous.counts)
             self._last_time, self._board_time = previous._last_time, previous._board_time
             self._last_pose = previous._last_pose
             self._catch_up = previous._acked
+        if previous.missed:  # counted before the plan came: the plan records them now
+            self._log_count(scene.MISSED, [previous._acked], [float(self.missed)])
 
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""

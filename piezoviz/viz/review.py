@@ -494,12 +494,21 @@ def _run_summary(
 
 
 def _counters(c: _Collector, prefix: str) -> dict[int, dict[str, int]]:
-    """acked, resent and missed per run: cumulative counters, so each run's largest value."""
+    """acked, resent and missed per run: cumulative counters, so each run's largest value;
+    but missed, which a monitor lowers once a late announcement's plan records what it had
+    counted, is the value at the run's largest step (the last logged there)."""
     out: dict[int, dict[str, int]] = defaultdict(dict)
-    for rel, attr in ((scene.ACKS, "acked"), (scene.RESENDS, "resent"), (scene.MISSED, "missed")):
+    for rel, attr in ((scene.ACKS, "acked"), (scene.RESENDS, "resent")):
         for _, values, runs in c.scalars.get((prefix, rel), []):
             for rid, value in zip(runs.astype(np.int64).tolist(), values.tolist(), strict=True):
                 out[rid][attr] = max(out[rid].get(attr, 0), int(value))
+    at: dict[int, float] = {}
+    for seq, values, runs in c.scalars.get((prefix, scene.MISSED), []):
+        for s, rid, value in zip(
+            seq.tolist(), runs.astype(np.int64).tolist(), values.tolist(), strict=True
+        ):
+            if s >= at.get(rid, -np.inf):
+                at[rid], out[rid]["missed"] = s, int(value)
     return out
 
 
