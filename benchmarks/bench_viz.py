@@ -25,13 +25,17 @@ Figures, each beside a baseline measured in the same run:
   what a web viewer receives (``rerun URL --save``, read as it grows every 2 ms).
   It stops short of the browser's own decoding and drawing (see the README: in
   headless Chromium's software rendering those take seconds).
+* **layout**: 8 and 32 benches heard at once by a ``'*'`` :class:`Monitor`: the time its
+  receive thread spends on their first messages (a recorder each, and the viewer layout
+  of every bench, which the monitor makes on a thread of its own), beside the same
+  monitor without a layout to send.
 
 Goals: recorded ≥ 200,000 full-scene steps/s; live ≥ 20,000 steps/s with
 ≤ 100 ms ack → viewer; viewer p99 ≤ 100 ms at 1,000 steps/s, ≤ 200 ms at 20,000;
 memory flat.
 
     python benchmarks/bench_viz.py [--steps 1000000] [--live-steps 100000]
-        [--monitor-steps 1000000] [--only recorded live monitor viewer]
+        [--monitor-steps 1000000] [--only recorded live monitor viewer layout]
 """
 
 from __future__ import annotations
@@ -459,6 +463,27 @@ def bench_monitor(
     return at_10, end, max(peak, end), chunks
 
 
+def bench_layout(benches: int, path: Path, *, layout: bool) -> tuple[float, float]:
+    """(s in all, worst s) the receive thread of a '*' monitor spends on the first messages
+    of ``benches`` benches, sending each new layout to the stream or none."""
+    from transports.messages import Heartbeat
+    from transports.protocol import Role, Status
+
+    stream = stream_to(path)
+    with LoopbackTransport("*", "monitor") as transport:
+        on_blueprint = stream.send_blueprint if layout else None
+        monitor = Monitor(stream, transport, interval=3600.0, on_blueprint=on_blueprint)
+        worst, t0 = 0.0, time.perf_counter()
+        for b in range(benches):
+            t = time.perf_counter()
+            monitor.handle(f"b{b}", Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=b))
+            worst = max(worst, time.perf_counter() - t)
+        took = time.perf_counter() - t0
+        monitor.close()
+    stream.disconnect()
+    return took, worst
+
+
 def main(
     steps: int,
     live_steps: int,
@@ -480,6 +505,16 @@ def main(
                     f"monitor   {label:<9} {interval * 1e3:4.0f} ms batches, {monitor_steps:,} "
                     f"steps at {monitor_rate:,.0f}/s: RSS {a:.0f} MB at 10 % → {b:.0f} MB at the "
                     f"end ({(b / a - 1) * 100:+.1f} %), peak {top:.0f} MB; {chunks:,} chunks"
+                )
+        if "layout" in only:
+            for benches in (8, 32):
+                took, worst = bench_layout(benches, d / "layout.rrd", layout=True)
+                base, base_worst = bench_layout(benches, d / "none.rrd", layout=False)
+                print(
+                    f"layout    {benches} benches heard at once: the receive thread "
+                    f"{took * 1e3:,.0f} ms (worst message {worst * 1e3:.0f} ms); without a "
+                    f"layout {base * 1e3:,.0f} ms ({base_worst * 1e3:.0f} ms): "
+                    f"{took / base:.2f}x"
                 )
         if "recorded" in only:
             print(f"plan: {len(p):,} events ({p.rotations:,} turns, {p.moves:,} moves)")
@@ -542,8 +577,8 @@ if __name__ == "__main__":
     parser.add_argument("--monitor-steps", type=int, default=1_000_000)
     parser.add_argument("--monitor-rate", type=float, default=100_000.0, help="steps/s fed")
     parser.add_argument(
-        "--only", nargs="+", choices=("recorded", "live", "monitor", "viewer"),
-        default=["recorded", "live", "monitor", "viewer"],
+        "--only", nargs="+", choices=("recorded", "live", "monitor", "viewer", "layout"),
+        default=["recorded", "live", "monitor", "viewer", "layout"],
     )  # fmt: skip
     parser.add_argument("--viewer-seconds", type=float, default=5.0, help="per rate")
     args = parser.parse_args()

@@ -293,3 +293,46 @@ def test_wire_steps_that_are_not_the_announced_plan_are_recorded_from_the_wire(
     (run,) = read_recording(path).runs
     assert run.planned_final_pose is not None
     assert run.planned_final_pose["x"] == pytest.approx(sent.x[-1])
+
+
+def test_a_monitor_lays_out_its_benches_off_its_receive_thread_one_layout_for_many(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A layout costs tens of ms and more as benches add up: it is made and sent from a
+    thread of its own, and benches heard together make one layout, which has them all."""
+    import threading
+
+    import piezoviz.viz.monitor as monitor_module
+    from transports.messages import Heartbeat
+    from transports.protocol import Role
+
+    made: list[tuple[str, list[str]]] = []
+    sent: list[str] = []
+
+    def layout(prefixes: list[str], *, names: list[str]) -> rr.blueprint.Blueprint:
+        made.append((threading.current_thread().name, list(names)))
+        return rr.blueprint.Blueprint()
+
+    monkeypatch.setattr(monitor_module, "default_blueprint", layout)
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "layout.rrd"))
+    benches = [f"b{i}" for i in range(8)]
+    with LoopbackTransport("*", "monitor") as transport:
+        monitor = Monitor(
+            stream,
+            transport,
+            interval=3600.0,
+            on_blueprint=lambda _bp: sent.append(threading.current_thread().name),
+        )
+        for bench in benches:
+            monitor.handle(bench, Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=1))
+        deadline = time.monotonic() + 20
+        while not (made and made[-1][1] == benches):  # the layout of them all, while live
+            assert time.monotonic() < deadline, made
+            time.sleep(0.01)
+        monitor.close()
+    stream.disconnect()
+    here = threading.current_thread().name
+    assert all(thread != here for thread, _ in made), made
+    assert len(made) < len(benches)
+    assert len(sent) == len(made)

@@ -47,6 +47,7 @@ import rerun as rr
 from piezoviz import __version__
 from piezoviz.runinfo import replan_blocks
 from piezoviz.streaming import ANNOUNCE_EVERY_S
+from piezoviz.viz.batcher import Ticker
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
@@ -65,6 +66,9 @@ DRAIN_S: Final = 10.0
 #: A board's heartbeat in one of these states says the board is working on its run (one in
 #: another, e.g. idle after the run, does not start the recording of a run not heard).
 ACTIVE: Final = frozenset({Status.ROTATING, Status.MOVING, Status.FAULT})
+#: The layout thread looks for new benches this often (s): benches that appear together
+#: (a '*' monitor started among running benches) make one layout, not one each.
+LAYOUT_EVERY_S: Final = 0.5
 #: A run heard without its announcement: its planner is asked for it this often (s)...
 ASK_EVERY_S: Final = 0.25
 #: ... for this long (s), past the planner's own repeat of it; then it is said not to come.
@@ -139,8 +143,10 @@ def _starts_run(msg: Message, state: _Bench) -> bool:
 class Monitor:
     """Logs every bench heard on ``transport`` to ``stream``.
 
-    ``on_blueprint`` is called with a new layout whenever a bench appears
-    (the sink sends it); ``actuators`` is the robots' c until telemetry says;
+    ``on_blueprint`` is called with a new layout whenever a bench appears (the sink sends
+    it), from a thread of its own within :data:`LAYOUT_EVERY_S`: a layout takes tens of ms
+    to build and send, more as benches add up, and the wire is not kept waiting meanwhile;
+    ``actuators`` is the robots' c until telemetry says;
     ``interval`` (s) is each bench recorder's batch period
     (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records), and a
     batch starts sooner once :data:`~piezoviz.viz.recorder.BATCH_ROWS` steps wait;
@@ -174,6 +180,13 @@ class Monitor:
         for (bench, _channel), count in transport.dropped_by().items():
             self._dropped_before[bench] = self._dropped_before.get(bench, 0) + count
         self._flushed_at = time.monotonic()
+        #: The benches heard (a new list each time: the layout thread reads it), the
+        #: benches the layout was last made for, and the thread that makes it.
+        self._names: list[str] = []
+        self._laid_out: list[str] = []
+        self._layout = Ticker(self._send_layout, LAYOUT_EVERY_S, name="piezoviz-monitor-layout")
+        if on_blueprint is not None:
+            self._layout.start()
 
     @staticmethod
     def prefix(bench: str) -> str:
@@ -217,10 +230,17 @@ class Monitor:
         state = _Bench(self._recorder(bench, actuators))
         self.benches[bench] = state
         state.recorder.note(f"monitoring bench {bench!r}")
-        if self.on_blueprint is not None:
-            prefixes = [self.prefix(b) for b in self.benches]
-            self.on_blueprint(default_blueprint(prefixes, names=list(self.benches)))
+        self._names = [*self._names, bench]
         return state
+
+    def _send_layout(self) -> None:
+        """A layout of every bench heard, if one appeared since the last (layout thread)."""
+        names = self._names
+        if self.on_blueprint is None or names == self._laid_out:
+            return
+        self._laid_out = names
+        prefixes = [self.prefix(b) for b in names]
+        self.on_blueprint(default_blueprint(prefixes, names=names))
 
     def _end_run(self, bench: str, state: _Bench) -> None:
         """The recording of the bench's current run ends (another run, or the monitor
@@ -444,6 +464,8 @@ class Monitor:
         if not self.transport.closed:
             self.drain()
         self.check_drops()
+        self._layout.stop()
+        self._layout.flush_now()  # the last benches' layout, if not sent yet
         for bench, state in self.benches.items():
             self._end_run(bench, state)
 
