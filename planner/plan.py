@@ -29,11 +29,12 @@ import numpy.typing as npt
 
 from planner.curves import Curve, ExplicitCurve, ImplicitCurve, ParametricCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
-from planner.events import DIR_NONE, KIND_MOVE, KIND_ROTATE, KIND_START, Plan
-from planner.implicit import project, shortened_blocks, step_blocks
+from planner.events import Direction, Plan, StepKind
+from planner.implicit import shortened_blocks, step_blocks
 from planner.regular import LARGEST, check_regular
 from planner.rotation import Carry, reduce_deg, schedule
 from planner.stepping import Path, chain_blocks, coordinate_rounding, march, norm
+from planner.trace import project
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -165,29 +166,6 @@ def _seg_distance(
         u = np.clip(((px - ax) * vx + (py - ay) * vy) / np.where(ll > 0, ll, 1.0), 0.0, 1.0)
     out: FloatArray = norm(ax + u * vx - px, ay + u * vy - py)
     return out
-
-
-def _deviation_polyline(nx: FloatArray, ny: FloatArray, x: FloatArray, y: FloatArray) -> FloatArray:
-    """ε of each move on an implicit curve, from its dense trace (nodes in travel order)."""
-    n = len(x) - 1
-    if n <= 0:
-        return np.zeros(0)
-    # Which move owns each trace node: nodes run in travel order, as do the step points.
-    node_s = np.concatenate(([0.0], np.cumsum(norm(np.diff(nx), np.diff(ny)))))
-    near = np.empty(len(x), dtype=np.int64)
-    j = 0
-    for i in range(len(x)):  # step points are sparse beside the trace: cheap
-        d2 = (nx[j:] - x[i]) ** 2 + (ny[j:] - y[i]) ** 2
-        window = min(len(d2), 64)
-        j += int(np.argmin(d2[:window])) if window else 0
-        near[i] = j
-    owner = np.searchsorted(node_s[near], node_s, side="right") - 1
-    keep = (owner >= 0) & (owner < n)
-    o = owner[keep]
-    d = _seg_distance(nx[keep], ny[keep], x[o], y[o], x[o + 1], y[o + 1])
-    eps = np.zeros(n)
-    np.maximum.at(eps, o, d)
-    return eps
 
 
 def _shortened_steps(
@@ -474,9 +452,9 @@ def _assemble(
     rot_row = move_row[turned] - 1
     total = head + n + int(turned.sum())
 
-    kind = np.full(total, KIND_MOVE, dtype=np.int8)
+    kind = np.full(total, StepKind.MOVE, dtype=np.int8)
     actuator = np.zeros(total, dtype=np.int64)
-    direction = np.full(total, DIR_NONE, dtype=np.int8)
+    direction = np.full(total, Direction.NONE, dtype=np.int8)
     theta = np.zeros(total)
     ds_col = np.zeros(total)
     x = np.empty(total)
@@ -485,10 +463,10 @@ def _assemble(
     error = np.zeros(total)
 
     if with_start:
-        kind[0] = KIND_START
+        kind[0] = StepKind.START
         x[0], y[0], alpha[0] = px[0], py[0], carry.alpha_deg
 
-    kind[rot_row] = KIND_ROTATE
+    kind[rot_row] = StepKind.ROTATE
     actuator[rot_row] = sched.actuator[turned]
     direction[rot_row] = sched.direction[turned]
     theta[rot_row] = sched.theta_deg[turned]

@@ -22,6 +22,7 @@ from viz_helpers import ENV, piezoviz
 from piezoviz.viz import Recorder, read_recording
 from planner import ExplicitCurve
 from planner import plan as planner_plan
+from transports.protocol import Direction, StepKind
 
 REQUIRED = (
     "events",
@@ -244,7 +245,7 @@ def _wire_run(monitor: Any, bench: str, run: int, n: int, resend_from: int | Non
 
     for first in range(0, n, 10):
         steps = [
-            Step(s, 1 + s % 2, 1 + s % 3, 1, 3.0, 0.1, 0.1 * s, 0.0, 120.0)
+            Step(s, StepKind(1 + s % 2), 1 + s % 3, Direction.CW, 3.0, 0.1, 0.1 * s, 0.0, 120.0)
             for s in range(first, min(first + 10, n))
         ]
         for _ in range(2 if first == resend_from else 1):
@@ -440,18 +441,18 @@ def test_run_save_records_the_planners_resends(
 
     import piezoviz.commands.run as run_command
     from piezoviz.cli import main
+    from piezoviz.wiring import internal_pair as real_pair
     from transports.base import Transport
     from transports.messages import Message, Steps
 
-    real_pair = run_command.internal_pair
     batches = iter(range(1_000_000))
 
     def third_batch(_: int, msg: Message) -> bool:
         return isinstance(msg, Steps) and bool(msg.steps) and next(batches) == 2
 
     @contextmanager
-    def lossy_pair(args: Any) -> Iterator[tuple[Transport, Transport]]:
-        with real_pair(args) as (planner, board):
+    def lossy_pair(*args: Any) -> Iterator[tuple[Transport, Transport]]:
+        with real_pair(*args) as (planner, board):
             yield Dropping(planner, third_batch), board
 
     monkeypatch.setattr(run_command, "internal_pair", lossy_pair)

@@ -17,7 +17,6 @@ import time
 from abc import ABC, abstractmethod
 from collections import Counter, deque
 from collections.abc import Callable, Iterator
-from types import TracebackType
 from typing import Any, Final, Generic, Self, TypeVar
 
 from transports.messages import Message
@@ -43,8 +42,8 @@ T = TypeVar("T")
 
 #: What a receive queue holds by default (messages or payloads).
 RECEIVE_QUEUE: Final = 65536
-#: Bytes of payload a lossy (monitor's) receive queue holds by default: ~0.5 s of the
-#: wire at 300 k steps/s.  A monitor's memory is bounded by bytes, not by messages (a
+#: Bytes of payload a lossy (monitor's) receive queue holds by default: a burst of the
+#: fastest wire, no more.  A monitor's memory is bounded by bytes, not by messages (a
 #: message may carry one ack or 64 steps).
 LOSSY_BYTES: Final = 8 * 2**20
 
@@ -58,7 +57,7 @@ class Inbox(Generic[T]):
     ``max_bytes`` (with ``size``, an item's bytes) also bounds a lossy inbox by
     the bytes it holds.  An item put with ``keep`` (small and essential: an ack, an
     announcement) is never dropped for the bytes held, and only past twice the
-    capacity.  ``tag`` names what a dropped item was (e.g. its bench and channel):
+    capacity.  ``tag`` names what a dropped item was (e.g. its bench and stream):
     :attr:`dropped_by` counts the drops by it.  :attr:`high_water` is the most items
     it ever held.
     """
@@ -250,8 +249,8 @@ class Transport(ABC):
         return 0 if self._inbox is None else self._inbox.dropped
 
     def dropped_by(self) -> dict[tuple[str, str], int]:
-        """The messages of :attr:`dropped`, by ``(bench, channel)`` (the channels of
-        :data:`~transports.messages.CHANNELS`): whose they were, and what."""
+        """The messages of :attr:`dropped`, by ``(bench, stream)`` (a
+        :class:`~transports.protocol.Stream`'s value): whose they were, and what."""
         return {} if self._inbox is None else self._inbox.drops()
 
     @property
@@ -292,12 +291,7 @@ class Transport(ABC):
     def __enter__(self) -> Self:
         return self
 
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
+    def __exit__(self, *exc: object) -> None:
         self.close()
 
     def __iter__(self) -> Iterator[Message]:

@@ -10,8 +10,8 @@ import threading
 from typing import ClassVar
 
 from transports.base import Inbox, RoleLike, Transport, TransportError
-from transports.messages import KEPT_CHANNELS, Message, RunInfo, Steps, Stop, Sync, channel_of
-from transports.protocol import Role
+from transports.messages import KEPT_STREAMS, STREAMS, Message, RunInfo, Stop
+from transports.protocol import ANY_BENCH, HEARS, Role
 
 
 class LoopbackTransport(Transport):
@@ -26,21 +26,14 @@ class LoopbackTransport(Transport):
         self.channel = channel
         # a monitor drops what does not fit; the others wait for room (see Inbox)
         self._inbox: Inbox[tuple[str, Message]] = Inbox(
-            lossy=self.role == Role.MONITOR, tag=lambda item: (item[0], channel_of(item[1]))
+            lossy=self.role == Role.MONITOR, tag=lambda item: (item[0], STREAMS[type(item[1])])
         )
         self._announced: RunInfo | None = None  # a planner's last announcement: asked for
         with self._lock:
             self._endpoints.setdefault(channel, []).append(self)
 
     def _wants(self, bench: str, msg: Message) -> bool:
-        if self.bench not in ("*", bench):
-            return False
-        to_board = isinstance(msg, Steps | Sync | Stop)
-        if self.role == "board":
-            return to_board
-        if self.role == "planner":  # what boards say (a run's announcement is for monitors)
-            return not to_board and not isinstance(msg, RunInfo)
-        return True
+        return self.bench in (ANY_BENCH, bench) and STREAMS[type(msg)] in HEARS[self.role]
 
     def send(self, msg: Message) -> None:
         if self._closed:
@@ -52,7 +45,7 @@ class LoopbackTransport(Transport):
                 peer._inbox.put(
                     (self.bench, msg),
                     urgent=isinstance(msg, Stop),
-                    keep=channel_of(msg) in KEPT_CHANNELS,
+                    keep=STREAMS[type(msg)] in KEPT_STREAMS,
                 )
         if isinstance(msg, RunInfo):
             self._announced = msg
@@ -73,7 +66,9 @@ class LoopbackTransport(Transport):
     def peer_alive(self) -> bool | None:
         with self._lock:
             peers = self._endpoints.get(self.channel, ())
-            return any(p.role == "board" and p.bench == self.bench for p in peers if p is not self)
+            return any(
+                p.role == Role.BOARD and p.bench == self.bench for p in peers if p is not self
+            )
 
     def _close(self) -> None:
         with self._lock:

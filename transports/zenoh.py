@@ -1,14 +1,10 @@
 """The bench over zenoh (eclipse-zenoh 1.x): :class:`ZenohTransport`.
 
-Key expressions, one namespace per bench::
+Key expressions, one namespace per bench (the layout is :mod:`transports.protocol`'s)::
 
-    piezo/<bench>/step        planner → board: Steps, Sync
-    piezo/<bench>/stop        planner → board: Stop (taken before anything queued)
-    piezo/<bench>/ack         board → everyone: Ack, Reject, Heartbeat
-    piezo/<bench>/telemetry   board → everyone: Telemetry
-    piezo/<bench>/run         planner → everyone: RunInfo (what the run is, before its steps);
-                              the planner's queryable too: ``piezo/<bench>/run?run=<8 hex>``
-                              answers with that run's RunInfo (a monitor that missed it asks)
+    piezo/<bench>/<stream>    a stream: step, stop, ack, telemetry, run (protocol.Stream)
+    piezo/<bench>/run?run=<8 hex>  a planner's queryable: that run's RunInfo (asked by a
+                              monitor that missed the announcement)
     piezo/<bench>/board       liveliness token, held while a board is up
     piezo/<bench>/board/<id>/<instance>  liveliness token of the board with that id and
                               process instance (8 hex digits each), declared once it has
@@ -16,6 +12,7 @@ Key expressions, one namespace per bench::
     piezo/<bench>/board/starting/<id>/<instance>  liveliness token of a board while it
                               claims the bench
 
+Each role subscribes to the streams it hears (:data:`~transports.protocol.HEARS`).
 Payloads are the msgpack form of :mod:`transports.messages` (:mod:`transports.codec`,
 encoding ``application/msgpack;piezoviz.messages/1``); one that does not decode, or
 a message on the wrong key, is counted in ``rejected`` and dropped.  Order is kept
@@ -25,7 +22,7 @@ Commands are put with ``CongestionControl.BLOCK``: a slow board slows the planne
 and nothing is lost; a monitor drops what it cannot take, and counts it by bench and
 key (:meth:`~transports.base.Transport.dropped_by`), and holds at most
 :data:`~transports.base.LOSSY_BYTES` of steps and telemetry: the acks, heartbeats,
-rejects and announcements (:data:`~transports.messages.KEPT_CHANNELS`) it always takes.
+rejects and announcements (:data:`~transports.messages.KEPT_STREAMS`) it always takes.
 """
 
 from __future__ import annotations
@@ -38,7 +35,6 @@ import time
 import weakref
 from collections.abc import Sequence
 from pathlib import Path
-from string import hexdigits
 from typing import Any, Final, Literal
 
 import zenoh
@@ -52,21 +48,21 @@ from transports.base import (
     TransportError,
 )
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import CHANNELS, KEPT_CHANNELS, Message, RunInfo
-from transports.protocol import Role
+from transports.messages import KEPT_STREAMS, STREAMS, Message, RunInfo
+from transports.protocol import (
+    ANY_BENCH,
+    HEARS,
+    Role,
+    Stream,
+    board_token,
+    board_tokens,
+    parse_board_token,
+    parse_stream_key,
+    stream_key,
+)
 
 Mode = Literal["peer", "client"]
 MODES: Final = ("peer", "client")
-
-PREFIX: Final = "piezo"
-STEP: Final = "step"
-STOP: Final = "stop"
-ACK: Final = "ack"
-TELEMETRY: Final = "telemetry"
-RUN: Final = "run"
-BOARD_TOKEN: Final = "board"
-#: ``board/starting/<id>``: the token of a board that claims its bench (see ``claim_bench``).
-STARTING: Final = "starting"
 
 #: The listener of a peer when neither the config file nor ``listen`` names one.
 LOOPBACK_LISTEN: Final = "tcp/127.0.0.1:0"
@@ -79,51 +75,26 @@ DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
 #: so nothing on the bench waits for a monitor.  A Stop goes to the inbox's urgent lane.
 RECEIVE_CAPACITY: Final = 65536
 #: How long (s) after its last put a transport keeps its session open on close.  Closing
-#: right after the last put can lose its tail for a slow subscriber behind a router (the
-#: '*' monitor of 8 benches on one router missed step batches), and zenoh says nothing;
-#: neither the router's queues nor its ``wait_before_close`` help, 0.5 s more did.
+#: right after the last put can lose its tail for a slow subscriber behind a router (a
+#: '*' monitor of many benches), and zenoh says nothing; neither the router's queues nor
+#: its ``wait_before_close`` prevent it.
 LINGER: Final = 0.5
 #: ``connect/retry``: how a session re-connects to a router that went away (ms), unless
 #: the config file sets it.  A client keeps its session while its router is away and
-#: declares its subscribers and tokens again when it is back; zenoh's default back-off
-#: (1 s up to 4 s) took ~2 s to notice a router back, this one ~0.1 s.  What was put
-#: meanwhile is lost (the planner re-syncs the board: :mod:`piezoviz.bench`).  The first
-#: connection is not retried: a client whose router is not up fails at once.  A router
-#: killed is noticed at once; a frozen one after zenoh's lease (10 s).
+#: declares its subscribers and tokens again when it is back; a back-off shorter than
+#: zenoh's own (1 s up to 4 s) notices a router back sooner.  What was put meanwhile is
+#: lost (the planner re-syncs the board: :mod:`piezoviz.streaming`).  The first connection is
+#: not retried: a client whose router is not up fails at once.  A router killed is
+#: noticed at once; a frozen one after zenoh's lease.
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
 
 #: How long a monitor's question for a run's announcement waits for answers (s).
 ASK_TIMEOUT: Final = 2.0
 
-#: message type -> the key suffix it travels on: its channel
-_SUFFIX: Final[dict[type, str]] = CHANNELS
-#: what each role listens to
-_LISTENS: Final[dict[str, tuple[str, ...]]] = {
-    "board": (STOP, STEP),
-    "planner": (ACK, TELEMETRY),
-    "monitor": (STOP, STEP, ACK, TELEMETRY, RUN),
-}
 
-
-def _token_chunks(board_id: int, instance: int) -> str:
-    """``<id>/<instance>``, 8 hex digits each: the key of a board's claim and token."""
-    return f"{board_id:08x}/{instance:08x}"
-
-
-def _token_board(chunks: list[str]) -> tuple[int, int] | None:
-    """The (id, instance) a board's token names below ``board/`` (or ``board/starting/``),
-    None for a key that is no board's; a token of an id alone is instance 0."""
-    if not 1 <= len(chunks) <= 2 or not all(
-        len(c) == 8 and all(h in hexdigits for h in c) for c in chunks
-    ):
-        return None
-    return int(chunks[0], 16), int(chunks[1], 16) if len(chunks) == 2 else 0
-
-
-def _bench_channel(item: tuple[str, bytes]) -> tuple[str, str]:
-    """The bench and channel of a received sample (``piezo/<bench>/<channel>``)."""
-    parts = item[0].split("/")
-    return (parts[1], parts[2]) if len(parts) == 3 else (item[0], "")
+def _bench_stream(item: tuple[str, bytes]) -> tuple[str, str]:
+    """The bench and stream of a received sample (its key: ``piezo/<bench>/<stream>``)."""
+    return parse_stream_key(item[0]) or (item[0], "")
 
 
 def _payload_bytes(item: tuple[str, bytes]) -> int:
@@ -275,9 +246,9 @@ class ZenohTransport(Transport):
             lossy=lossy,
             max_bytes=LOSSY_BYTES if lossy else None,
             size=_payload_bytes if lossy else None,
-            tag=_bench_channel,
+            tag=_bench_stream,
         )
-        self._publishers: dict[str, zenoh.Publisher] = {}
+        self._publishers: dict[Stream, zenoh.Publisher] = {}
         #: A planner's last announcement (run, payload) and the queryable that says it again.
         self._announced: tuple[int, bytes] | None = None
         self._queryable: zenoh.Queryable[None] | None = None
@@ -301,37 +272,35 @@ class ZenohTransport(Transport):
             self.close()
             raise
 
-    def key(self, suffix: str, bench: str | None = None) -> str:
-        """``piezo/<bench>/<suffix>``."""
-        return f"{PREFIX}/{bench or self.bench}/{suffix}"
-
     def _declare(self) -> None:
-        for suffix in _LISTENS[self.role]:
+        for stream in HEARS[self.role]:
+            key = stream_key(self.bench, stream)
             subscriber = self._session.declare_subscriber(
-                self.key(suffix), zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
+                key, zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
             )
             self._subscribers.append(subscriber)
             drain = threading.Thread(
                 target=self._drain,
-                args=(subscriber.handler, suffix == STOP, suffix in KEPT_CHANNELS),
-                name=f"zenoh-drain-{self.key(suffix)}",
+                args=(subscriber.handler, stream == Stream.STOP, stream in KEPT_STREAMS),
+                name=f"zenoh-drain-{key}",
                 daemon=True,
             )
             drain.start()
             self._drains.append(drain)
-        if self.role == "board":
-            self._token = self._session.liveliness().declare_token(self.key(BOARD_TOKEN))
+        if self.role == Role.BOARD:
+            self._token = self._session.liveliness().declare_token(board_token(self.bench))
         else:
             self._subscribers.append(
                 self._session.liveliness().declare_subscriber(
-                    self.key(f"{BOARD_TOKEN}/**"), self._on_liveliness, history=True
+                    board_tokens(self.bench), self._on_liveliness, history=True
                 )
             )
 
     # -- zenoh's threads and ours --------------------------------------------------
     def _drain(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool, keep: bool) -> None:
         """Move samples from zenoh's channel to our inbox until it is closed (undeclared);
-        ``keep``: a channel a monitor's inbox never lets go (:data:`KEPT_CHANNELS`)."""
+        ``keep``: a stream a monitor's inbox never lets go
+        (:data:`~transports.messages.KEPT_STREAMS`)."""
         put = self._inbox.put
         while True:
             try:
@@ -352,26 +321,27 @@ class ZenohTransport(Transport):
     def send(self, msg: Message) -> None:
         if self._closed:
             raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
-        if self.bench == "*":
+        if self.bench == ANY_BENCH:
             raise TransportError("a monitor of every bench ('*') cannot send")
-        suffix = _SUFFIX.get(type(msg))
-        if suffix is None:
+        stream = STREAMS.get(type(msg))
+        if stream is None:
             raise TransportError(f"not a bench message: {type(msg).__name__}")
-        publisher = self._publishers.get(suffix)
+        publisher = self._publishers.get(stream)
         if publisher is None:
             publisher = self._session.declare_publisher(
-                self.key(suffix),
+                stream_key(self.bench, stream),
                 encoding=self._encoding,
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
-            self._publishers[suffix] = publisher
+            self._publishers[stream] = publisher
         payload = self._codec.encode(msg)
         try:
             if isinstance(msg, RunInfo):
                 self._announce(msg.run, payload)
             publisher.put(payload)
         except zenoh.ZError as exc:
-            raise TransportError(f"zenoh refused to send on {self.key(suffix)}: {exc}") from None
+            key = stream_key(self.bench, stream)
+            raise TransportError(f"zenoh refused to send on {key}: {exc}") from None
         self._last_put = time.monotonic()
         self.sent += 1
 
@@ -379,7 +349,8 @@ class ZenohTransport(Transport):
         """Keep the run's announcement, and answer the questions for it from now on."""
         self._announced = (run, payload)
         if self._queryable is None:
-            self._queryable = self._session.declare_queryable(self.key(RUN), self._on_query)
+            key = stream_key(self.bench, Stream.RUN)
+            self._queryable = self._session.declare_queryable(key, self._on_query)
 
     def _on_query(self, query: zenoh.Query) -> None:
         """A monitor asks for the announcement of run ``?run=<8 hex>``: this planner's, if
@@ -387,14 +358,17 @@ class ZenohTransport(Transport):
         announced = self._announced
         if announced is not None and query.parameters.get("run") == f"{announced[0]:08x}":
             with contextlib.suppress(zenoh.ZError):  # the asker went meanwhile
-                query.reply(self.key(RUN), announced[1], encoding=self._encoding)
+                key = stream_key(self.bench, Stream.RUN)
+                query.reply(key, announced[1], encoding=self._encoding)
 
     def ask_announcement(self, bench: str, run: int) -> bool:
-        if self._closed or bench == "*":
+        if self._closed or bench == ANY_BENCH:
             return False
         try:
             self._session.get(
-                f"{self.key(RUN, bench)}?run={run:08x}", self._on_reply, timeout=ASK_TIMEOUT
+                f"{stream_key(bench, Stream.RUN)}?run={run:08x}",
+                self._on_reply,
+                timeout=ASK_TIMEOUT,
             )
         except zenoh.ZError:
             return False
@@ -411,16 +385,16 @@ class ZenohTransport(Transport):
         if got is None:
             return None
         key, payload = got
-        parts = key.split("/")
         try:
             msg = self._codec.decode(payload)
         except CodecError:
             self.rejected += 1
             return None
-        if len(parts) != 3 or _SUFFIX.get(type(msg)) != parts[2]:
+        where = parse_stream_key(key)
+        if where is None or STREAMS.get(type(msg)) != where[1]:
             self.rejected += 1  # a message on a key it does not belong to
             return None
-        return parts[1], msg
+        return where[0], msg
 
     def claim_bench(self, board_id: int, wait_s: float, instance: int = 0) -> None:
         """Make this board the one of its bench, or refuse naming the one that is.
@@ -439,15 +413,14 @@ class ZenohTransport(Transport):
         serving: set[tuple[int, int]] = set()
         starting: set[tuple[int, int]] = set()
         lock = threading.Lock()
-        prefix = self.key(BOARD_TOKEN) + "/"
 
         def seen(sample: zenoh.Sample) -> None:
             # board/<id>/<instance>: serves; board/starting/<id>/<instance>: claims
-            parts = str(sample.key_expr).removeprefix(prefix).split("/")
-            into = starting if parts[0] == STARTING else serving
-            who = _token_board(parts[1:] if parts[0] == STARTING else parts)
-            if who is None or who == ours:
+            token = parse_board_token(str(sample.key_expr))
+            if token is None or token[0] == ours:
                 return
+            who, claims = token
+            into = starting if claims else serving
             with lock:
                 if sample.kind == zenoh.SampleKind.PUT:
                     into.add(who)
@@ -462,10 +435,9 @@ class ZenohTransport(Transport):
                 lower = sorted(s for s in starting if s < ours)
             return lower[0] if lower else None
 
-        key = self.key(f"{BOARD_TOKEN}/**")
+        key = board_tokens(self.bench)
         liveliness = self._session.liveliness()
-        token = _token_chunks(board_id, instance)
-        claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{STARTING}/{token}"))
+        claim = liveliness.declare_token(board_token(self.bench, ours, starting=True))
         watch = liveliness.declare_subscriber(key, seen, history=True)
         try:
             deadline = time.monotonic() + wait_s
@@ -476,7 +448,7 @@ class ZenohTransport(Transport):
                     seen(reply.ok)
             other = winner()
             if other is None:
-                self._claim = liveliness.declare_token(self.key(f"{BOARD_TOKEN}/{token}"))
+                self._claim = liveliness.declare_token(board_token(self.bench, ours))
         except zenoh.ZError as exc:
             raise TransportError(f"zenoh cannot look for other boards on {key}: {exc}") from None
         finally:
@@ -492,10 +464,7 @@ class ZenohTransport(Transport):
         self, board_id: int, other: tuple[int, int], *, serves: bool
     ) -> BoardConflictError:
         """The refusal of a claim: ``other`` (id, instance) serves or claims the bench."""
-        theirs = _token_chunks(*other)
-        where = self.key(
-            f"{BOARD_TOKEN}/{theirs}" if serves else f"{BOARD_TOKEN}/{STARTING}/{theirs}"
-        )
+        where = board_token(self.bench, other, starting=not serves)
         if other[0] == board_id:
             how = "" if serves else " started at the same time"
             return BoardConflictError(
@@ -512,7 +481,7 @@ class ZenohTransport(Transport):
 
     def peer_alive(self) -> bool | None:
         """Whether a board's liveliness token is up on this bench (None for a board)."""
-        if self.role == "board":
+        if self.role == Role.BOARD:
             return None
         with self._lock:
             return bool(self._boards)

@@ -177,7 +177,7 @@ class Monitor:
         self.dropped = 0
         self._dropped_base = dropped_count(transport.counts())
         self._dropped_before: dict[str, int] = {}
-        for (bench, _channel), count in transport.dropped_by().items():
+        for (bench, _stream), count in transport.dropped_by().items():
             self._dropped_before[bench] = self._dropped_before.get(bench, 0) + count
         self._flushed_at = time.monotonic()
         #: The benches heard (a new list each time: the layout thread reads it), the
@@ -303,7 +303,7 @@ class Monitor:
         few blocks held, never the whole plan, and the wire is not kept waiting meanwhile);
         its fingerprint is checked once the last block is pulled: an announcement that
         plans again to another plan is then a warning in the recording (its ε and planned
-        path are not the run's), no longer refused before the run.
+        path are not the run's), not a refusal before the run: the run is recorded whole.
         """
         planned = replan_blocks(info)
         if planned is None:
@@ -396,8 +396,8 @@ class Monitor:
             return 0
         self.dropped = total
         by_bench: dict[str, dict[str, int]] = {}
-        for (bench, channel), count in self.transport.dropped_by().items():
-            by_bench.setdefault(bench, {})[channel or "other"] = count
+        for (bench, stream), count in self.transport.dropped_by().items():
+            by_bench.setdefault(bench, {})[stream or "other"] = count
         told = 0
         for bench in sorted(by_bench):
             state = self.benches.get(bench)
@@ -415,7 +415,7 @@ class Monitor:
             self._warn(
                 state,
                 f"the monitor fell behind: its transport let go {fresh:,} message(s) of "
-                f"bench {bench!r}{during} ({in_all:,} in all, by channel: {what}); what "
+                f"bench {bench!r}{during} ({in_all:,} in all, by stream: {what}); what "
                 "the board executed meanwhile is recorded from its acks and the plan, or "
                 "counted as not recorded",
             )
