@@ -3,6 +3,8 @@
 Key expressions, one namespace per bench (the layout is :mod:`transports.protocol`'s)::
 
     piezo/<bench>/<stream>    a stream: step, stop, ack, telemetry, run (protocol.Stream)
+    piezo/<bench>/run?run=<8 hex>  a planner's queryable: that run's RunInfo (asked by a
+                              monitor that missed the announcement)
     piezo/<bench>/board       liveliness token, held while a board is up
     piezo/<bench>/board/<id>/<instance>  liveliness token of the board with that id and
                               process instance (8 hex digits each), declared once it has
@@ -17,8 +19,10 @@ a message on the wrong key, is counted in ``rejected`` and dropped.  Order is ke
 per key.  Defaults keep everything on this machine: peer mode, multicast scouting
 off, a listener on ``tcp/127.0.0.1:0``, connections only to the endpoints given.
 Commands are put with ``CongestionControl.BLOCK``: a slow board slows the planner
-and nothing is lost; a monitor drops what it cannot take, and counts it, and holds
-at most :data:`~transports.base.LOSSY_BYTES` of payloads.
+and nothing is lost; a monitor drops what it cannot take, and counts it by bench and
+key (:meth:`~transports.base.Transport.dropped_by`), and holds at most
+:data:`~transports.base.LOSSY_BYTES` of steps and telemetry: the acks, heartbeats,
+rejects and announcements (:data:`~transports.messages.KEPT_STREAMS`) it always takes.
 """
 
 from __future__ import annotations
@@ -44,7 +48,7 @@ from transports.base import (
     TransportError,
 )
 from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
-from transports.messages import STREAMS, Message
+from transports.messages import KEPT_STREAMS, STREAMS, Message, RunInfo
 from transports.protocol import (
     ANY_BENCH,
     HEARS,
@@ -83,6 +87,14 @@ LINGER: Final = 0.5
 #: not retried: a client whose router is not up fails at once.  A router killed is
 #: noticed at once; a frozen one after zenoh's lease.
 RECONNECT_RETRY: Final = {"period_init_ms": 100, "period_max_ms": 500, "period_increase_factor": 2}
+
+#: How long a monitor's question for a run's announcement waits for answers (s).
+ASK_TIMEOUT: Final = 2.0
+
+
+def _bench_stream(item: tuple[str, bytes]) -> tuple[str, str]:
+    """The bench and stream of a received sample (its key: ``piezo/<bench>/<stream>``)."""
+    return parse_stream_key(item[0]) or (item[0], "")
 
 
 def _payload_bytes(item: tuple[str, bytes]) -> int:
@@ -234,8 +246,12 @@ class ZenohTransport(Transport):
             lossy=lossy,
             max_bytes=LOSSY_BYTES if lossy else None,
             size=_payload_bytes if lossy else None,
+            tag=_bench_stream,
         )
         self._publishers: dict[Stream, zenoh.Publisher] = {}
+        #: A planner's last announcement (run, payload) and the queryable that says it again.
+        self._announced: tuple[int, bytes] | None = None
+        self._queryable: zenoh.Queryable[None] | None = None
         self._subscribers: list[zenoh.Subscriber[Any]] = []
         self._token: zenoh.LivelinessToken | None = None
         self._claim: zenoh.LivelinessToken | None = None
@@ -265,7 +281,7 @@ class ZenohTransport(Transport):
             self._subscribers.append(subscriber)
             drain = threading.Thread(
                 target=self._drain,
-                args=(subscriber.handler, stream == Stream.STOP),
+                args=(subscriber.handler, stream == Stream.STOP, stream in KEPT_STREAMS),
                 name=f"zenoh-drain-{key}",
                 daemon=True,
             )
@@ -281,15 +297,17 @@ class ZenohTransport(Transport):
             )
 
     # -- zenoh's threads and ours --------------------------------------------------
-    def _drain(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool) -> None:
-        """Move samples from zenoh's channel to our inbox until it is closed (undeclared)."""
+    def _drain(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool, keep: bool) -> None:
+        """Move samples from zenoh's channel to our inbox until it is closed (undeclared);
+        ``keep``: a stream a monitor's inbox never lets go
+        (:data:`~transports.messages.KEPT_STREAMS`)."""
         put = self._inbox.put
         while True:
             try:
                 sample = handler.recv()
             except zenoh.ZError:  # channel empty and closed
                 return
-            put((str(sample.key_expr), sample.payload.to_bytes()), urgent=urgent)
+            put((str(sample.key_expr), sample.payload.to_bytes()), urgent=urgent, keep=keep)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -316,13 +334,51 @@ class ZenohTransport(Transport):
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
             self._publishers[stream] = publisher
+        payload = self._codec.encode(msg)
         try:
-            publisher.put(self._codec.encode(msg))
+            if isinstance(msg, RunInfo):
+                self._announce(msg.run, payload)
+            publisher.put(payload)
         except zenoh.ZError as exc:
             key = stream_key(self.bench, stream)
             raise TransportError(f"zenoh refused to send on {key}: {exc}") from None
         self._last_put = time.monotonic()
         self.sent += 1
+
+    def _announce(self, run: int, payload: bytes) -> None:
+        """Keep the run's announcement, and answer the questions for it from now on."""
+        self._announced = (run, payload)
+        if self._queryable is None:
+            key = stream_key(self.bench, Stream.RUN)
+            self._queryable = self._session.declare_queryable(key, self._on_query)
+
+    def _on_query(self, query: zenoh.Query) -> None:
+        """A monitor asks for the announcement of run ``?run=<8 hex>``: this planner's, if
+        it is that run's (zenoh's thread)."""
+        announced = self._announced
+        if announced is not None and query.parameters.get("run") == f"{announced[0]:08x}":
+            with contextlib.suppress(zenoh.ZError):  # the asker went meanwhile
+                key = stream_key(self.bench, Stream.RUN)
+                query.reply(key, announced[1], encoding=self._encoding)
+
+    def ask_announcement(self, bench: str, run: int) -> bool:
+        if self._closed or bench == ANY_BENCH:
+            return False
+        try:
+            self._session.get(
+                f"{stream_key(bench, Stream.RUN)}?run={run:08x}",
+                self._on_reply,
+                timeout=ASK_TIMEOUT,
+            )
+        except zenoh.ZError:
+            return False
+        return True
+
+    def _on_reply(self, reply: zenoh.Reply) -> None:
+        """A planner's answer: into the inbox, as its announcement would come (zenoh's thread)."""
+        sample = reply.ok
+        if sample is not None:
+            self._inbox.put((str(sample.key_expr), sample.payload.to_bytes()), keep=True)
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         got = self._inbox.get(timeout)
@@ -434,7 +490,8 @@ class ZenohTransport(Transport):
         _OPEN.discard(self)
         if self._last_put is not None and self._owns_session:
             time.sleep(max(0.0, self._last_put + self._linger - time.monotonic()))
-        for entity in [*self._subscribers, *self._publishers.values(), self._token, self._claim]:
+        entities = [*self._subscribers, *self._publishers.values(), self._token, self._claim]
+        for entity in [*entities, self._queryable]:
             if entity is not None:
                 with contextlib.suppress(zenoh.ZError):  # the session went first
                     entity.undeclare()  # type: ignore[no-untyped-call]
@@ -444,6 +501,6 @@ class ZenohTransport(Transport):
         for drain in self._drains:  # their channels are closed: they end at once
             drain.join(1.0)
         self._drains.clear()
-        self._token = None
+        self._token = self._queryable = None
         if self._owns_session:
             self._session.close()  # type: ignore[no-untyped-call]
