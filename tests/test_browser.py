@@ -14,30 +14,23 @@ import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 import psutil
 import pytest
+from browser_helpers import CHROMIUM
+from browser_helpers import FLAGS as BROWSER_FLAGS
 from viz_helpers import piezoviz
 
-from piezoviz.ports import LOOPBACK
+from piezoviz.ports import LOOPBACK, wait_for_port
 from piezoviz.viz import scene
 from piezoviz.viz.sinks import WebServer
 
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
+FLAGS = list(BROWSER_FLAGS)
 #: The longest the viewer may take to load the wasm, stream the recording and draw (s): a
 #: deadline, not a wait (the screenshot is taken again until the recording is on it).
 DRAW_DEADLINE_S = 90.0
@@ -312,31 +305,14 @@ def _bench_x(centres: np.ndarray, px: float) -> float:
     return float((px - px0) / scale)
 
 
-def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two looks, each polled until drawn
-    chromium: Path, tmp_path: Path
-) -> None:
-    """A paced run watched by `piezoviz monitor --serve-web` in headless Chromium: at two
-    moments the robot drawn is within a few steps of the newest measured point the viewer
-    draws and never ahead of the board's reported pose, and the two screenshots differ
-    where it moved.  How far the viewer is behind the board is printed: that is the
-    browser's ingest (seconds with a software rasteriser on a loaded machine), waited for
-    while the board is far enough from the end, not asserted."""
+@contextmanager
+def _processes() -> Iterator[Callable[..., subprocess.Popen[str]]]:
+    """``start(*argv)`` runs ``piezoviz *argv`` (its output piped); every process started is
+    ended when the block ends."""
     import sys
-    import threading
-    import time
 
-    from playwright.sync_api import sync_playwright
     from viz_helpers import ENV
 
-    from piezoviz.ports import free_port, wait_for_port
-    from planner import ExplicitCurve, plan
-    from transports.zenoh import ZenohTransport
-
-    planned = plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=0.5)
-    n = len(planned)
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    client = ["--bench", "live", "--mode", "client", "--connect", endpoint]
     procs: list[subprocess.Popen[str]] = []
 
     def start(*argv: str) -> subprocess.Popen[str]:
@@ -347,20 +323,64 @@ def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two
         procs.append(proc)
         return proc
 
+    try:
+        yield start
+    finally:
+        for proc in procs:
+            if proc.poll() is None:
+                proc.terminate()
+        for proc in procs:
+            try:
+                proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.communicate(timeout=10)
+
+
+def _watched_board(
+    start: Callable[..., subprocess.Popen[str]], port: int, client: list[str], pace: list[str]
+) -> str:
+    """A router on ``port``, a board at ``pace`` and `piezoviz monitor --serve-web`, all on the
+    bench of ``client``; returns the web viewer's address."""
+    start("router", "--listen", f"tcp/127.0.0.1:{port}")
+    wait_for_port(port, 20.0)
+    board = start("board", *client, *pace)
+    assert board.stdout is not None
+    assert "ready" in board.stdout.readline()
+    monitor = start("monitor", *client, "--serve-web")
+    assert monitor.stdout is not None
+    url = monitor.stdout.readline().split()[-1]
+    assert url.startswith("http://127.0.0.1:"), url
+    assert "monitoring" in monitor.stdout.readline()
+    return url
+
+
+def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_path: Path) -> None:
+    """A paced run watched by `piezoviz monitor --serve-web` in headless Chromium: at two
+    moments the robot drawn is within a few steps of the newest measured point the viewer
+    draws and never ahead of the board's reported pose, and the two screenshots differ
+    where it moved.  How far the viewer is behind the board is printed: that is the
+    browser's ingest (seconds with a software rasteriser on a loaded machine), waited for
+    while the board is far enough from the end, not asserted."""
+    import threading
+    import time
+
+    from playwright.sync_api import sync_playwright
+
+    from piezoviz.ports import free_port
+    from planner import ExplicitCurve, plan
+    from transports.zenoh import ZenohTransport
+
+    planned = plan(ExplicitCurve("x**2", x0=-2, x_end=2), alpha_deg=120, ds=0.5)
+    n = len(planned)
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = ["--bench", "live", "--mode", "client", "--connect", endpoint]
     poses = PoseLog()
     done = threading.Event()
     shots: list[tuple[Path, float, float]] = []
-    try:
-        start("router", "--listen", endpoint)
-        wait_for_port(port, 20.0)
-        board = start("board", *client, *LIVE_PACE)
-        assert board.stdout is not None
-        assert "ready" in board.stdout.readline()
-        monitor = start("monitor", *client, "--serve-web")
-        assert monitor.stdout is not None
-        url = monitor.stdout.readline().split()[-1]
-        assert url.startswith("http://127.0.0.1:"), url
-        assert "monitoring" in monitor.stdout.readline()
+    with _processes() as start:
+        url = _watched_board(start, port, client, LIVE_PACE)
         with (
             ZenohTransport("live", "monitor", mode="client", connect=[endpoint]) as ear,
             tempfile.TemporaryDirectory() as profile,
@@ -424,16 +444,6 @@ def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two
                 listener.join(timeout=5)
         _out, err = run.communicate(timeout=120)
         assert run.returncode == 0, err
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.terminate()
-        for proc in procs:
-            try:
-                proc.communicate(timeout=20)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.communicate(timeout=10)
     drawn = []
     for shot, before, after in shots:
         pixels = _pixels(shot)
@@ -455,3 +465,79 @@ def test_the_live_view_draws_the_robot_where_the_board_is(  # noqa: PLR0912  two
         assert changed[y - 15 : y + 15, x - 15 : x + 15].mean() > 0.05
     if os.environ.get("PIEZOVIZ_UPDATE_SCREENSHOT"):
         shutil.copyfile(shots[0][0], DOCS.with_name("screenshot-live.png"))
+
+
+# -- a live run at the board's own pace: the view keeps up ------------------------------------
+#: y = sin(x) by Δs = 0.05 on a board at its nominal pace (90 °/s, 10 units/s): ~20 s,
+#: ~2,100 events (~100 a second: a move every ~20 ms).
+PACED_RUN = ["--curve", "sin(x)", "--x0", "0", "--x-end", "45", "--ds", "0.05"]
+NOMINAL_PACE = ["--speed", "90", "10"]
+#: The most the view may be behind the board (s): how old the step it shows may be.
+MAX_LAG_S = 2.0
+
+
+def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path) -> None:
+    """`piezoviz monitor --serve-web` watched in headless Chromium (1600 × 900) while a board
+    executes a run at its nominal pace: about every second, the step under the viewer's time
+    cursor is read from the viewer in the page, and its age — the time since the board
+    reported the step after it — is at most 2 s at every look, from the first look that
+    shows the run to the board's last step."""
+    import threading
+    import time
+
+    from browser_helpers import viewer_page
+
+    from piezoviz.ports import free_port
+    from transports.messages import Ack, Telemetry
+    from transports.zenoh import ZenohTransport
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    client = ["--bench", "paced", "--mode", "client", "--connect", endpoint]
+    heard: list[tuple[float, int]] = []  # (time, step) each time the board's step grew
+    done = threading.Event()
+    looks: list[tuple[float, int, float]] = []  # (time, step shown, its age)
+    with _processes() as start:
+        url = _watched_board(start, port, client, NOMINAL_PACE)
+        with (
+            ZenohTransport("paced", "monitor", mode="client", connect=[endpoint]) as ear,
+            viewer_page(url) as page,
+        ):
+
+            def listen() -> None:
+                while not done.is_set():
+                    got = ear.recv(timeout=0.05)
+                    if isinstance(got, (Ack, Telemetry)) and (not heard or got.seq > heard[-1][1]):
+                        heard.append((time.monotonic(), got.seq))
+
+            listener = threading.Thread(target=listen, daemon=True)
+            listener.start()
+            try:
+                page.wait_started(DRAW_DEADLINE_S)
+                run = start("run", "--board", "external", *PACED_RUN, *client)
+                deadline = time.monotonic() + DRAW_DEADLINE_S
+                while run.poll() is None:
+                    assert time.monotonic() < deadline, "the run did not end"
+                    with page.deadline(DRAW_DEADLINE_S):
+                        asked = time.monotonic()
+                        cursor = page.cursor()
+                    if cursor is not None and cursor.time is not None and heard:
+                        later = [t for t, seq in list(heard) if seq > cursor.time]
+                        age = asked - later[0] if later and later[0] < asked else 0.0
+                        looks.append((asked, cursor.time, age))
+                    page.page.wait_for_timeout(1000)
+            finally:
+                done.set()
+                listener.join(timeout=5)
+        _out, err = run.communicate(timeout=60)
+        assert run.returncode == 0, err
+    t0 = heard[0][0]
+    print("the view's lag at each look (s into the run: step shown, its age):")
+    print(", ".join(f"{t - t0:.0f} s: #{step} {age:.1f} s" for t, step, age in looks))
+    judged = [look for look in looks if look[0] <= heard[-1][0]]
+    assert len(judged) >= 5, f"too few looks during the run: {looks}"
+    worst = max(judged, key=lambda look: look[2])
+    assert worst[2] <= MAX_LAG_S, (
+        f"the view fell {worst[2]:.1f} s behind the board at {worst[0] - t0:.0f} s into the "
+        f"run (showing #{worst[1]})"
+    )
