@@ -55,6 +55,11 @@ REGISTRY: tuple[Page, ...] = (
         ("--case", "both"),
     ),
     Page("viz", "Logging to rerun: recorded, live and the monitor", "bench_viz.py"),
+    Page(
+        "live-view",
+        "The live view on the screen: the viewer behind the board",
+        "bench_live_view.py",
+    ),
     Page("soak", "Soak: a million steps with a monitor", "soak.py"),
     Page("many-benches", "Many benches on one router", "many_benches.py"),
     Page("closed-loop", "Closed loop beside open loop", "bench_closedloop.py"),

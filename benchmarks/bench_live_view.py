@@ -1,0 +1,629 @@
+"""The live view on the screen: how far behind the board rerun's web viewer is, in a browser.
+
+``python benchmarks/bench_live_view.py [--case NAME ...] [--baseline REV] [--repeat N]``
+
+Each case is a paced board and a run on a bench of its own behind a zenoh router on
+127.0.0.1, watched by rerun's web viewer in headless Chromium (Debian's, software
+rendering, 1600 × 900), as a user would: the viewer page is loaded first, then the run
+starts.  Every ``--every`` seconds of the run, and after it until the view has caught up,
+the benchmark reads what the viewer shows against the step the board had executed at that
+moment (heard on the bench's wire):
+
+* ``shown``: the step under the viewer's time cursor (the step its time panel shows), read
+  from the viewer in the page (``tests/browser_helpers.py``); ``lag`` is how old that step
+  is — the time since the board executed it (0 when the view is at the board's step);
+* ``answer``: how long the page took to answer that read, and ``shot`` a screenshot (the
+  page's responsiveness: a busy viewer answers neither until its frame is done);
+* ``frame``: the time between the page's animation frames since the last moment, median
+  and largest (ms): one frame of the viewer, its ingestion included (both run on the
+  page's one thread); ``idle frame`` is the same once the run is over and the view has
+  caught up (drawing only: the frame time of the views at the run's end);
+* ``ocr``: the time panel's step and the latency badge as tesseract reads them on the
+  screenshot (after the case, so that it takes no CPU from the viewer).
+
+Cases (``--case``; all by default): ``monitor-40``, ``monitor-1k`` and ``monitor-10k`` —
+``piezoviz monitor --serve-web`` of one bench at ~40, ~1,250 and ~10,000 events/s (the
+first is the Fig. 5 quartic by Δs = 0.015 on a board at 20 °/s and 0.5 units/s; the others
+y = sin(x) by Δs = 0.01); ``run-1k`` — ``piezoviz run --serve-web`` at ~1,250 events/s;
+``demo`` — ``piezoviz demo --serve-web`` (its boards at the nominal pace, in its own
+process: the board's step is the demo's own count of acknowledged steps);
+``monitor-8x1k`` — ``piezoviz monitor --bench '*'`` of 8 benches at ~1,250 events/s each
+(the shown step is the cursor of the one timeline all benches share, against the board
+furthest on).
+
+Goals (software rendering, 2 cores): at 40 and 1,000 events/s the view ≤ 2 s behind the
+board and not growing with the run; at 10,000 the page answers within 2 s and is ≤ 5 s
+behind.  ``--baseline REV`` runs every case a second time on the code of git revision
+``REV`` (checked out in a temporary worktree), the two alternating, and prints both.  The
+machine's load (``/proc/loadavg``) is printed beside every figure: a software rasteriser
+on a loaded machine draws fewer frames, and the figures move with it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import os
+import signal
+import statistics
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import psutil
+
+ROOT = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(ROOT / "tests"))
+
+from browser_helpers import VIEWPORT, ViewerPage, ocr_time_panel, viewer_page  # noqa: E402
+from playwright.sync_api import Error as PlaywrightError  # noqa: E402
+from playwright.sync_api import TimeoutError as PlaywrightTimeout  # noqa: E402
+
+from piezoviz.ports import free_port, wait_for_port  # noqa: E402
+
+#: The longest a look at the page may take (s): past it the page is called unresponsive.
+LOOK_DEADLINE_S = 240.0
+QUARTIC = "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One set-up: what watches (``sink``), the path, and the board's pace."""
+
+    name: str
+    sink: str  # "monitor", "run" or "demo"
+    path: tuple[str, ...] = ()
+    pace: tuple[str, ...] = ()
+    benches: int = 1
+
+
+#: y = sin(x) by Δs = 0.01 over [0, 250] on a board at 400 °/s and 10 units/s: 60,791 events
+#: in ~48 s (~1,250 a second); over [0, 2000] at 3,200 °/s and 80 units/s: ~10,000 a second.
+SINE = ("--curve", "sin(x)", "--x0", "0", "--x-end", "250", "--ds", "0.01")
+SINE_LONG = ("--curve", "sin(x)", "--x0", "0", "--x-end", "2000", "--ds", "0.01")
+PACE_1K = ("--speed", "400", "10")
+PACE_10K = ("--speed", "3200", "80")
+#: The Fig. 5 quartic by Δs = 0.015 on a board at 20 °/s and 0.5 units/s: 1,865 events in
+#: ~48 s (~40 a second).
+QUARTIC_RUN = ("--curve", QUARTIC, "--x0", "-4", "--x-end", "3", "--alpha", "30", "--ds", "0.015")
+PACE_40 = ("--speed", "20", "0.5")
+
+CASES = (
+    Case("monitor-40", "monitor", QUARTIC_RUN, PACE_40),
+    Case("monitor-1k", "monitor", SINE, PACE_1K),
+    Case("monitor-10k", "monitor", SINE_LONG, PACE_10K),
+    Case("run-1k", "run", SINE, PACE_1K),
+    Case("demo", "demo"),
+    Case("spawn-1k", "spawn", SINE, PACE_1K),
+    Case("monitor-8x1k", "monitor", SINE, PACE_1K, benches=8),
+)
+
+
+def load() -> str:
+    """The machine's load averages (1, 5 min)."""
+    return " ".join(Path("/proc/loadavg").read_text().split()[:2])
+
+
+# -- processes -------------------------------------------------------------------------------
+@dataclass
+class Proc:
+    """A child process in a process group of its own; its output lines collected."""
+
+    name: str
+    argv: list[str]
+    env: dict[str, str]
+    cwd: Path
+    popen: subprocess.Popen[str] = field(init=False)
+    out: list[str] = field(default_factory=list)
+    err: list[str] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        self.popen = subprocess.Popen(
+            self.argv,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            env=self.env,
+            cwd=self.cwd,
+            start_new_session=True,
+        )
+        for stream, sink in ((self.popen.stdout, self.out), (self.popen.stderr, self.err)):
+            threading.Thread(target=self._pump, args=(stream, sink), daemon=True).start()
+        self.tree: set[int] = {self.popen.pid}
+
+    @staticmethod
+    def _pump(stream: Any, sink: list[str]) -> None:
+        for line in stream:
+            sink.append(line)
+
+    def remember_children(self) -> None:
+        """Note the process's descendants (a rerun server runs in a session of its own)."""
+        with contextlib.suppress(psutil.Error):
+            self.tree |= {c.pid for c in psutil.Process(self.popen.pid).children(recursive=True)}
+
+    def wait_for(self, text: str, timeout_s: float) -> str:
+        """The first output line holding ``text`` (RuntimeError after ``timeout_s``)."""
+        deadline = time.monotonic() + timeout_s
+        while True:
+            for line in list(self.out):
+                if text in line:
+                    return line
+            if self.popen.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError(
+                    f"{self.name} did not say {text!r}: {''.join(self.out)[-400:]}"
+                    f"{''.join(self.err)[-800:]}"
+                )
+            time.sleep(0.05)
+
+    def stop(self) -> None:
+        """SIGTERM, then SIGKILL to the process's group and to every descendant noted."""
+        self.remember_children()
+        if self.popen.poll() is None:
+            with contextlib.suppress(ProcessLookupError):
+                os.killpg(self.popen.pid, signal.SIGTERM)
+            try:
+                self.popen.wait(20)
+            except subprocess.TimeoutExpired:
+                with contextlib.suppress(ProcessLookupError):
+                    os.killpg(self.popen.pid, signal.SIGKILL)
+                self.popen.wait(10)
+        for pid in self.tree:
+            with contextlib.suppress(psutil.Error):
+                child = psutil.Process(pid)
+                child.kill()
+                child.wait(5)
+
+
+@contextlib.contextmanager
+def processes(code: Path, extra: dict[str, str] | None = None) -> Iterator[Callable[..., Proc]]:
+    """``start(name, *args)`` runs ``piezoviz *args`` on the code in ``code`` (``extra``: more
+    environment); every process started is stopped at the end of the block."""
+    env = dict(os.environ, CI="1", PYTHONPATH=str(code), PYTHONUNBUFFERED="1", **(extra or {}))
+    started: list[Proc] = []
+
+    def start(name: str, *args: str) -> Proc:
+        proc = Proc(name, [sys.executable, "-m", "piezoviz", *args], env, code)
+        started.append(proc)
+        return proc
+
+    try:
+        yield start
+    finally:
+        for proc in reversed(started):
+            proc.stop()
+
+
+# -- the board's step over time -------------------------------------------------------------
+class BoardSteps:
+    """The steps the boards report (acks and telemetry) as they are heard: per bench, the
+    first time each new highest step was heard."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.heard: dict[str, tuple[list[float], list[int]]] = {}
+
+    def take(self, bench: str, seq: int, at: float) -> None:
+        with self._lock:
+            times, seqs = self.heard.setdefault(bench, ([], []))
+            if not seqs or seq > seqs[-1]:
+                times.append(at)
+                seqs.append(seq)
+
+    def at(self, t: float) -> int:
+        """The furthest step any board had reported at ``t`` (-1: none)."""
+        import bisect
+
+        best = -1
+        with self._lock:
+            for times, seqs in self.heard.values():
+                i = bisect.bisect_right(times, t)
+                if i:
+                    best = max(best, seqs[i - 1])
+        return best
+
+    def reached(self, step: int) -> float | None:
+        """When the first board reported ``step`` or beyond (None: none has yet)."""
+        import bisect
+
+        first: float | None = None
+        with self._lock:
+            for times, seqs in self.heard.values():
+                i = bisect.bisect_left(seqs, step)
+                if i < len(seqs):
+                    first = times[i] if first is None else min(first, times[i])
+        return first
+
+    def started(self) -> float | None:
+        with self._lock:
+            starts = [times[0] for times, _ in self.heard.values() if times]
+        return min(starts) if starts else None
+
+
+@contextlib.contextmanager
+def listening(endpoint: str, steps: BoardSteps) -> Iterator[None]:
+    """Hear every bench on the router at ``endpoint`` (a monitor's view of the wire)."""
+    from transports.messages import Ack, Telemetry
+    from transports.zenoh import ZenohTransport
+
+    done = threading.Event()
+    with ZenohTransport("*", "monitor", mode="client", connect=[endpoint]) as ear:
+
+        def listen() -> None:
+            while not done.is_set():
+                got = ear.recv_from(timeout=0.05)
+                if got is not None and isinstance(got[1], (Ack, Telemetry)):
+                    steps.take(got[0], got[1].seq, time.monotonic())
+
+        thread = threading.Thread(target=listen, daemon=True)
+        thread.start()
+        try:
+            yield
+        finally:
+            done.set()
+            thread.join(5)
+
+
+# -- the native viewer ----------------------------------------------------------------------
+class NativeViewer:
+    """``run --spawn``'s viewer window under Xvfb, read through rerun's viewer-control API
+    (its time cursor, and screenshots of its window as it paints them)."""
+
+    def __init__(self, client: Any) -> None:
+        self.client = client
+
+    @staticmethod
+    def find(run: Proc, timeout_s: float) -> NativeViewer:
+        """The viewer ``run`` spawned: its gRPC port, among its process tree's listeners."""
+        from rerun.experimental import ViewerClient
+
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            run.remember_children()
+            for pid in run.tree - {run.popen.pid}:
+                with contextlib.suppress(psutil.Error):
+                    for conn in psutil.Process(pid).net_connections(kind="tcp"):
+                        if conn.status == psutil.CONN_LISTEN:
+                            client = ViewerClient.connect(
+                                f"rerun+http://127.0.0.1:{conn.laddr.port}/proxy"
+                            )
+                            with contextlib.suppress(Exception):
+                                client.get_state()
+                                print(f"  (the spawned viewer listens on {conn.laddr.ip})")
+                                return NativeViewer(client)
+            time.sleep(0.5)
+        raise RuntimeError(f"no spawned viewer answered in {timeout_s:.0f} s: {run.err[-5:]}")
+
+    @contextlib.contextmanager
+    def deadline(self, seconds: float) -> Iterator[None]:
+        yield  # every call of the client gives up by itself after 15 s
+
+    def frame_gaps(self) -> list[float]:
+        return []
+
+    def cursor(self) -> Any:
+        from browser_helpers import Cursor
+
+        state = self.client.get_state()
+        for rec in state.recordings:
+            if rec.store_id == state.active_recording:
+                return Cursor(rec.store_id, rec.current_timeline or "", rec.current_time)
+        return None
+
+    def screenshot(self, path: Path, timeout_s: float = 60.0) -> tuple[float, float]:
+        before = time.monotonic()
+        path.write_bytes(self.client.take_screenshot())
+        return before, time.monotonic()
+
+    def drawing_frames(self, seconds: float) -> list[float]:
+        """The time between screenshots taken one after another (ms): the viewer paints a
+        frame for each."""
+        gaps = []
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            t = time.monotonic()
+            self.client.take_screenshot(max_size=64)
+            gaps.append((time.monotonic() - t) * 1000)
+        return gaps
+
+
+@contextlib.contextmanager
+def xvfb(size: tuple[int, int]) -> Iterator[dict[str, str]]:
+    """An X server of its own (Debian's Xvfb) and the environment a native viewer needs on
+    it: mesa's software Vulkan (lavapipe; its GL driver lacks a texture format rerun needs)."""
+    display = next(n for n in range(90, 200) if not Path(f"/tmp/.X11-unix/X{n}").exists())
+    server = subprocess.Popen(
+        ["Xvfb", f":{display}", "-screen", "0", f"{size[0]}x{size[1]}x24", "-nolisten", "tcp"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+    )  # fmt: skip
+    runtime = tempfile.TemporaryDirectory(prefix="piezoviz-xdg-")
+    try:
+        deadline = time.monotonic() + 30
+        while not Path(f"/tmp/.X11-unix/X{display}").exists():
+            if server.poll() is not None or time.monotonic() > deadline:
+                raise RuntimeError("Xvfb did not start")
+            time.sleep(0.1)
+        os.chmod(runtime.name, 0o700)
+        yield {"DISPLAY": f":{display}", "WGPU_BACKEND": "vulkan", "XDG_RUNTIME_DIR": runtime.name}
+    finally:
+        server.terminate()
+        server.wait(10)
+        runtime.cleanup()
+
+
+# -- one moment ----------------------------------------------------------------------------
+@dataclass
+class Moment:
+    t: float  # s since the run's first step
+    board: int
+    shown: int | None
+    lag_s: float | None
+    answer_s: float
+    shot_s: float | None
+    frames: list[float]
+    load: str
+    shot: Path | None = None
+    ocr: str = ""
+
+
+def look(
+    page: ViewerPage | NativeViewer, steps: BoardSteps, t0: float, shot: Path | None
+) -> Moment:
+    """What the viewer shows now, against the board's step now."""
+    with page.deadline(LOOK_DEADLINE_S):
+        frames = page.frame_gaps()
+        asked = time.monotonic()
+        cursor = page.cursor()
+        answered = time.monotonic()
+    board = steps.at(asked)
+    shown = cursor.time if cursor is not None else None
+    lag: float | None = None
+    if shown is not None:
+        reached = steps.reached(shown + 1)  # the board's next step: when this one grew old
+        lag = 0.0 if reached is None or reached > asked else asked - reached
+    shot_s = None
+    if shot is not None:
+        try:
+            before, after = page.screenshot(shot, timeout_s=30)
+            shot_s = after - before
+        except PlaywrightTimeout:  # a page too busy for a screenshot: say so, go on
+            shot = None
+    return Moment(asked - t0, board, shown, lag, answered - asked, shot_s, frames, load(), shot)
+
+
+def percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(q * len(ordered)))] if ordered else float("nan")
+
+
+# -- one case ------------------------------------------------------------------------------
+@dataclass
+class Outcome:
+    case: str
+    code: str
+    moments: list[Moment]
+    events: int
+    run_s: float
+    caught_up_s: float | None  # after the run's end, until the view showed its last step
+    idle_frames: list[float]
+    note: str = ""
+
+
+def start_sink(case: Case, start: Callable[..., Proc], endpoint: str, benches: list[str]) -> Proc:
+    """What serves the viewer: the demo, a monitor of the bench(es), or the run itself (which
+    waits for its board meanwhile)."""
+    client = ["--mode", "client", "--connect", endpoint]
+    if case.sink == "demo":
+        return start("demo", "demo", "--serve-web", "--no-progress")
+    if case.sink == "monitor":
+        bench = "*" if case.benches > 1 else benches[0]
+        return start("monitor", "monitor", "--bench", bench, *client, "--serve-web")
+    sink = "--spawn" if case.sink == "spawn" else "--serve-web"
+    return start("run", "run", "--bench", benches[0], "--board", "external", *client,
+                 *case.path, "--board-timeout", "900", sink)  # fmt: skip
+
+
+def start_runs(
+    case: Case, start: Callable[..., Proc], endpoint: str, benches: list[str], sink: Proc
+) -> list[Proc]:
+    """The boards and the runs (the sink itself, for the demo and ``run --serve-web``)."""
+    client = ["--mode", "client", "--connect", endpoint]
+    runs = [sink] if case.sink in ("demo", "run", "spawn") else []
+    for bench in benches if case.sink != "demo" else ():
+        board = start(f"board {bench}", "board", "--bench", bench, *client, *case.pace)
+        board.wait_for("ready", 60)
+        if case.sink == "monitor":
+            runs.append(start(f"run {bench}", "run", "--bench", bench, "--board", "external",
+                              *client, *case.path))  # fmt: skip
+    return runs
+
+
+@dataclass
+class Follow:
+    """What following a run on the page gave."""
+
+    moments: list[Moment] = field(default_factory=list)
+    caught_up_s: float | None = None
+    idle_frames: list[float] = field(default_factory=list)
+    unresponsive: str = ""
+
+
+def follow(
+    page: ViewerPage | NativeViewer, steps: BoardSteps, runs: list[Proc], every: float, shots: Path
+) -> Follow:
+    """Look at the page every ``every`` s from the run's first step until the view shows its
+    last (or 180 s after the run's end); then the frame time of drawing only."""
+    deadline = time.monotonic() + 900
+    while steps.started() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    t0 = steps.started() or time.monotonic()
+    out = Follow()
+    next_at = time.monotonic()
+    finished_at: float | None = None
+    while time.monotonic() < deadline:
+        time.sleep(max(0.0, next_at - time.monotonic()))
+        next_at += every
+        if finished_at is None and all(
+            p.popen.poll() is not None or "serving the web viewer" in "".join(p.out) for p in runs
+        ):
+            finished_at = time.monotonic()
+        try:
+            moment = look(page, steps, t0, shots / f"{len(out.moments):03d}.png")
+        except (PlaywrightError, RuntimeError):  # killed: it did not answer in time
+            now = time.monotonic()
+            out.unresponsive = (
+                f"the page did not answer for {LOOK_DEADLINE_S:.0f} s at t = {now - t0:.0f} s "
+                f"(board at #{steps.at(now)})"
+            )
+            break
+        out.moments.append(moment)
+        shown = -1 if moment.shown is None else moment.shown
+        if finished_at is not None and shown >= steps.at(time.monotonic()):
+            out.caught_up_s = time.monotonic() - finished_at
+            with page.deadline(LOOK_DEADLINE_S):
+                out.idle_frames = page.drawing_frames(5.0)
+            break
+        if finished_at is not None and time.monotonic() - finished_at > 180:
+            break
+    return out
+
+
+def run_case(case: Case, code: Path, label: str, every: float, work: Path) -> Outcome:
+    """One case on the code in ``code``: the page loaded first, then the run (for a
+    ``run --serve-web``: the run waiting for its board, the page, then the board)."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    benches = [f"live-{case.name}-{k}" for k in range(case.benches)]
+    steps = BoardSteps()
+    shots = work / f"{case.name}-{label.replace('/', '_')}"
+    shots.mkdir(parents=True, exist_ok=True)
+    with contextlib.ExitStack() as stack:
+        display = stack.enter_context(xvfb(VIEWPORT)) if case.sink == "spawn" else None
+        start = stack.enter_context(processes(code, display))
+        if case.sink != "demo":
+            start("router", "router", "--listen", endpoint)
+            wait_for_port(port, 30)
+            stack.enter_context(listening(endpoint, steps))
+        sink = start_sink(case, start, endpoint, benches)
+        page: ViewerPage | NativeViewer
+        if case.sink == "spawn":
+            page = NativeViewer.find(sink, 120)
+        else:
+            url = sink.wait_for("web viewer:", 120).split()[-1]
+            sink.remember_children()
+            page = stack.enter_context(viewer_page(url, timeout_s=300))
+            page.wait_started(300)
+        runs = start_runs(case, start, endpoint, benches, sink)
+        if case.sink == "demo":  # its boards are in its process: its own summary says what
+            sink.wait_for("serving the web viewer", 300)
+            last = max(int(line.split("events,")[0].split()[-1]) for line in sink.out
+                       if "acknowledged" in line) - 1  # fmt: skip
+            steps.take("demo", last, time.monotonic())
+        seen = follow(page, steps, runs, every, shots)
+        t0 = steps.started() or 0.0
+        events = steps.at(time.monotonic()) + 1
+        run_s = (steps.reached(events - 1) or time.monotonic()) - t0
+        failed = [p.name for p in runs if p.popen.poll() not in (None, 0)]
+        notes = [f"FAILED: {', '.join(failed)}"] if failed else []
+    for moment in seen.moments:  # after the case: tesseract takes no CPU from the viewer meanwhile
+        if moment.shot is not None:
+            panel = ocr_time_panel(moment.shot)
+            step = f"#{panel.step}" if panel.step is not None else "-"
+            badge = f"{panel.latency_s:.1f} s" if panel.latency_s is not None else "-"
+            moment.ocr = f"{step} {badge}"
+    return Outcome(
+        case.name,
+        label,
+        seen.moments,
+        events,
+        run_s,
+        seen.caught_up_s,
+        seen.idle_frames,
+        "; ".join([*notes, seen.unresponsive] if seen.unresponsive else notes),
+    )
+
+
+def report(out: Outcome) -> None:
+    rate = out.events / max(out.run_s, 1e-9)
+    note = f" {out.note}" if out.note else ""
+    print(f"\n{out.case} [{out.code}]: {out.events:,} steps in {out.run_s:.1f} s ({rate:,.0f}/s)"
+          f"{note}")  # fmt: skip
+    print(f"  {'t (s)':>6} {'board':>8} {'shown':>8} {'lag (s)':>8} {'answer':>7} {'shot':>6} "
+          f"{'frame p50/max (ms)':>19}  {'ocr: step, badge':<22} load")  # fmt: skip
+    for m in out.moments:
+        shown = f"#{m.shown}" if m.shown is not None else "-"
+        lag = f"{m.lag_s:.1f}" if m.lag_s is not None else "-"
+        shot = f"{m.shot_s:.1f}" if m.shot_s is not None else "none"
+        frames = (f"{statistics.median(m.frames):.0f}/{max(m.frames):.0f}"
+                  if m.frames else "no frame")  # fmt: skip
+        print(f"  {m.t:6.1f} {m.board:8d} {shown:>8} {lag:>8} {m.answer_s:6.2f}s {shot:>6} "
+              f"{frames:>19}  {m.ocr:<22} {m.load}")  # fmt: skip
+    lags = [m.lag_s for m in out.moments if m.lag_s is not None and m.t <= out.run_s]
+    half = len(lags) // 2
+    if lags:
+        print(
+            f"  lag during the run: max {max(lags):.1f} s; first half max "
+            f"{max(lags[:half] or lags):.1f} s, second half max {max(lags[half:]):.1f} s"
+        )
+    caught = f"{out.caught_up_s:.1f} s" if out.caught_up_s is not None else "not within 180 s"
+    idle = (f"p50 {statistics.median(out.idle_frames):.0f} ms, p95 "
+            f"{percentile(out.idle_frames, 0.95):.0f} ms" if out.idle_frames else "-")  # fmt: skip
+    print(
+        f"  caught up {caught} after the run's end; frame time drawing only (the pointer "
+        f"moving over the views, nothing arriving) at the end: {idle}"
+    )
+
+
+@contextlib.contextmanager
+def checkout(rev: str) -> Iterator[Path]:
+    """The code of git revision ``rev`` in a temporary worktree (removed at the end)."""
+    with tempfile.TemporaryDirectory(prefix="piezoviz-baseline-") as tmp:
+        tree = Path(tmp) / "tree"
+        subprocess.run(["git", "-C", str(ROOT), "worktree", "add", "--detach", str(tree), rev],
+                       check=True, capture_output=True)  # fmt: skip
+        try:
+            yield tree
+        finally:
+            subprocess.run(["git", "-C", str(ROOT), "worktree", "remove", "--force", str(tree)],
+                           check=False, capture_output=True)  # fmt: skip
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--case", action="append", choices=[c.name for c in CASES])
+    parser.add_argument("--baseline", metavar="REV", help="also run every case on REV's code")
+    parser.add_argument("--repeat", type=int, default=1, help="run each case N times")
+    parser.add_argument("--every", type=float, default=5.0, help="seconds between two looks")
+    parser.add_argument("--keep", type=Path, help="keep the screenshots in this folder")
+    parser.add_argument(
+        "--code", type=Path, default=ROOT, help="run the cases on the code in this folder"
+    )
+    args = parser.parse_args()
+    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # finally blocks stop everything
+    chosen = [c for c in CASES if not args.case or c.name in args.case]
+    print(f"load at start: {load()}; chromium {VIEW}, software rendering")
+    with contextlib.ExitStack() as stack:
+        work = args.keep or Path(stack.enter_context(tempfile.TemporaryDirectory()))
+        codes = [("this" if args.code == ROOT else str(args.code), args.code)]
+        if args.baseline:
+            codes.append((args.baseline, stack.enter_context(checkout(args.baseline))))
+        for case in chosen:
+            for _ in range(args.repeat):
+                for label, code in codes:
+                    try:
+                        report(run_case(case, code, label, args.every, work))
+                    except (RuntimeError, AssertionError) as exc:
+                        print(f"\n{case.name} [{label}]: FAILED: {exc}")
+    return 0
+
+
+VIEW = "1600x900"
+
+if __name__ == "__main__":
+    sys.exit(main())
