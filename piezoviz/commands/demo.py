@@ -74,7 +74,8 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.commands.run import internal_pair
     from piezoviz.options.sinks import sink_from_args
     from piezoviz.streaming import stream_plan
-    from piezoviz.viz import Recorder, default_blueprint
+    from piezoviz.viz import Recorder
+    from piezoviz.viz.blueprint import live_blueprints
     from piezoviz.viz.sinks import open_sink
     from planner import ExplicitCurve, plan
     from transports.messages import Ack, Message
@@ -87,10 +88,12 @@ def run(args: argparse.Namespace) -> int:
         for s, c in zip(chosen, curves, strict=True)
     ]
     prefixes = [f"demo/{s.name}" for s in chosen]
-    blueprint = default_blueprint(prefixes, names=[s.title for s in chosen])
+    layout, final = live_blueprints(prefixes, [s.title for s in chosen], viewer=spec.viewer)
     results = []
     with (
-        open_sink(spec, recording_name="piezoviz demo", blueprint=blueprint) as sink,
+        open_sink(
+            spec, recording_name="piezoviz demo", blueprint=layout, final_blueprint=final
+        ) as sink,
         tqdm(
             total=sum(len(p) for p in plans),
             unit="step",

@@ -96,6 +96,7 @@ def run(args: argparse.Namespace) -> int:
                     on_blueprint=sink.send_blueprint,
                     interval=live_interval(spec.viewer, monitor=True),
                     on_warning=warn,
+                    live=spec.viewer,
                 )
                 where = describe_wire(args, transport)
                 print(

@@ -6,37 +6,81 @@ prefix when several runs or benches share a recording.  The time panel starts
 on the ``step`` timeline, following: a live view shows the step the board has
 executed now (a recording opens at its end).  The plan's own series (``plan/``)
 are a tab beside the event log, drawn on the ``plan_step`` timeline.
+
+A live layout (``live=True``: a viewer watches a run as it goes) draws a window that
+moves with the time cursor rather than everything up to it: the time series, the planned
+points and the measured path show the last :data:`LIVE_WINDOW_STEPS` steps on ``step``
+(:data:`LIVE_WINDOW_S` seconds on ``bench_time``), and the event log its notes and
+warnings, not a line per step.  What a frame draws is then bounded however long the run,
+as in rerun's scrolling-plot example; the recording keeps everything, and the whole
+layout (``live=False``) is sent again when the run ends, so that the finished recording
+shows all of it.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Final
 
 import rerun.blueprint as rrb
 
 from piezoviz.viz import scene
+
+#: Steps a live layout's time series and trails show behind the cursor: a frame draws at
+#: most this many points per series, however long the run.
+LIVE_WINDOW_STEPS: Final = 2_000
+#: The same window on the ``bench_time`` timeline (s).
+LIVE_WINDOW_S: Final = 60.0
+#: What a live layout's event log shows: notes and warnings (a step's line is DEBUG).
+LIVE_LOG_LEVELS: Final = ("INFO", "WARN", "ERROR")
 
 
 def _join(prefix: str, relative: str) -> str:
     return f"/{prefix}/{relative}" if prefix else f"/{relative}"
 
 
-def _series(prefix: str, name: str, *relatives: str, root: str = "metrics") -> rrb.TimeSeriesView:
-    """A time series view of some ``metrics/...`` (or ``root/...``) entities of one bench."""
+def _ranges(*, live: bool) -> list[rrb.VisibleTimeRange]:
+    """Up to the cursor: from the start, or (``live``) over the last window of steps."""
+    if not live:
+        return [
+            rrb.VisibleTimeRange(
+                scene.STEP_TIMELINE,
+                start=rrb.TimeRangeBoundary.infinite(),
+                end=rrb.TimeRangeBoundary.cursor_relative(),
+            )
+        ]
+    return [
+        rrb.VisibleTimeRange(
+            scene.STEP_TIMELINE,
+            start=rrb.TimeRangeBoundary.cursor_relative(seq=-LIVE_WINDOW_STEPS),
+            end=rrb.TimeRangeBoundary.cursor_relative(),
+        ),
+        rrb.VisibleTimeRange(
+            scene.TIME_TIMELINE,
+            start=rrb.TimeRangeBoundary.cursor_relative(seconds=-LIVE_WINDOW_S),
+            end=rrb.TimeRangeBoundary.cursor_relative(),
+        ),
+    ]
+
+
+def _series(
+    prefix: str, name: str, *relatives: str, root: str = "metrics", live: bool = False
+) -> rrb.TimeSeriesView:
+    """A time series view of some ``metrics/...`` (or ``root/...``) entities of one bench;
+    ``live``: over the last window of steps only."""
     return rrb.TimeSeriesView(
         origin=_join(prefix, root),
         contents=[f"+ {_join(prefix, rel)}" for rel in relatives],
         name=name,
+        time_ranges=_ranges(live=True) if live else None,
     )
 
 
-def bench_layout(prefix: str = "", *, name: str | None = None) -> rrb.Horizontal:
-    """The layout of one bench (entities under ``prefix``)."""
-    history = rrb.VisibleTimeRanges(
-        timeline=scene.STEP_TIMELINE,
-        start=rrb.TimeRangeBoundary.infinite(),
-        end=rrb.TimeRangeBoundary.cursor_relative(),
-    )
+def bench_layout(
+    prefix: str = "", *, name: str | None = None, live: bool = False
+) -> rrb.Horizontal:
+    """The layout of one bench (entities under ``prefix``); ``live``: the moving window."""
+    history = rrb.VisibleTimeRanges(_ranges(live=live))
     world = rrb.Spatial2DView(
         # The space's origin is the bench, not its world: a view ignores its
         # origin's own transform, and world's (a y mirror) must apply.
@@ -49,9 +93,13 @@ def bench_layout(prefix: str = "", *, name: str | None = None) -> rrb.Horizontal
             _join(prefix, scene.BOARD_PATH): history,
         },
     )
-    angles = _series(prefix, "θ (turns, + ccw) and α (°)", scene.THETA, scene.ALPHA)
+    angles = _series(prefix, "θ (turns, + ccw) and α (°)", scene.THETA, scene.ALPHA, live=live)
     errors = _series(
-        prefix, "ε planned and tracking error (curve units)", scene.ERROR, scene.TRACKING
+        prefix,
+        "ε planned and tracking error (curve units)",
+        scene.ERROR,
+        scene.TRACKING,
+        live=live,
     )
     board = _series(
         prefix,
@@ -60,8 +108,15 @@ def bench_layout(prefix: str = "", *, name: str | None = None) -> rrb.Horizontal
         scene.ACKS,
         scene.RESENDS,
         scene.MISSED,
+        live=live,
     )
-    events = rrb.TextLogView(origin=_join(prefix, "log"), name="events")
+    events = rrb.TextLogView(
+        origin=_join(prefix, "log"),
+        name="events: notes and warnings" if live else "events",
+        rows=rrb.archetypes.TextLogRows(filter_by_log_level=list(LIVE_LOG_LEVELS))
+        if live
+        else None,
+    )
     planned = _series(
         prefix,
         f"plan ahead: θ, α, ε (timeline {scene.PLAN_TIMELINE})",
@@ -78,10 +133,13 @@ def bench_layout(prefix: str = "", *, name: str | None = None) -> rrb.Horizontal
     )
 
 
-def default_blueprint(prefixes: Sequence[str] = ("",), names: Sequence[str] = ()) -> rrb.Blueprint:
-    """The layout for benches under ``prefixes`` (one tab each when several)."""
+def default_blueprint(
+    prefixes: Sequence[str] = ("",), names: Sequence[str] = (), *, live: bool = False
+) -> rrb.Blueprint:
+    """The layout for benches under ``prefixes`` (one tab each when several); ``live``: the
+    layout of a run being watched as it goes (a moving window, see the module doc)."""
     layouts = [
-        bench_layout(prefix, name=names[i] if i < len(names) else None)
+        bench_layout(prefix, name=names[i] if i < len(names) else None, live=live)
         for i, prefix in enumerate(prefixes)
     ]
     # Follow the executed step: a live view shows now, a recording opens at its end.
@@ -90,3 +148,14 @@ def default_blueprint(prefixes: Sequence[str] = ("",), names: Sequence[str] = ()
         return rrb.Blueprint(time_panel, auto_layout=True, auto_views=True)
     root = layouts[0] if len(layouts) == 1 else rrb.Tabs(*layouts)
     return rrb.Blueprint(root, time_panel, collapse_panels=False)
+
+
+def live_blueprints(
+    prefixes: Sequence[str] = ("",), names: Sequence[str] = (), *, viewer: bool
+) -> tuple[rrb.Blueprint, rrb.Blueprint | None]:
+    """The layout a recording opens with, and the one it ends with (None: the same): when a
+    ``viewer`` watches, the live layout, then the whole one."""
+    whole = default_blueprint(prefixes, names)
+    if not viewer:
+        return whole, None
+    return default_blueprint(prefixes, names, live=True), whole

@@ -99,10 +99,11 @@ def closed_loop_recording(
     settings: RecordingSettings, loop: ClosedLoop, *, name: str = "piezoviz run --closed-loop"
 ) -> Iterator[ClosedLoopRecording]:
     """A live recording of one closed-loop run to the sinks of ``settings`` (asked for)."""
-    from piezoviz.viz.blueprint import default_blueprint
+    from piezoviz.viz.blueprint import live_blueprints
 
     spec = settings.sinks
-    with open_sink(spec, recording_name=name, blueprint=default_blueprint()) as sink:
+    layout, final = live_blueprints(viewer=spec.viewer)
+    with open_sink(spec, recording_name=name, blueprint=layout, final_blueprint=final) as sink:
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
         recorder = Recorder.for_plan(

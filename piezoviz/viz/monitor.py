@@ -81,7 +81,8 @@ class Monitor:
     ``interval`` (s) is each bench recorder's batch period
     (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records), and a
     batch starts sooner once :data:`~piezoviz.viz.recorder.BATCH_ROWS` steps wait;
-    ``on_warning`` is called with each warning of data lost (gaps, drops).
+    ``on_warning`` is called with each warning of data lost (gaps, drops); ``live``: a
+    viewer watches, and the layouts sent are live ones (:meth:`layout` gives the whole).
     """
 
     def __init__(
@@ -94,8 +95,11 @@ class Monitor:
         on_blueprint: Callable[[rr.blueprint.Blueprint], None] | None = None,
         interval: float = LIVE_INTERVAL,
         on_warning: Callable[[str], None] | None = None,
+        live: bool = False,
     ) -> None:
         self.stream = stream
+        #: A viewer watches: ``on_blueprint`` gets the live layout (see :func:`default_blueprint`).
+        self.live = live
         self.on_warning = on_warning
         self.transport = transport
         self.actuators = actuators
@@ -125,6 +129,11 @@ class Monitor:
         recorder.start_live(None)
         return recorder
 
+    def layout(self, *, live: bool = False) -> rr.blueprint.Blueprint:
+        """The layout of every bench heard so far (``live``: the live one)."""
+        prefixes = [self.prefix(b) for b in self.benches]
+        return default_blueprint(prefixes, names=list(self.benches), live=live)
+
     def _bench(self, bench: str, msg: Message) -> _Bench:
         state = self.benches.get(bench)
         c = len(msg.voltages) if isinstance(msg, Telemetry) and msg.voltages else self.actuators
@@ -133,8 +142,7 @@ class Monitor:
             self.benches[bench] = state
             state.recorder.note(f"monitoring bench {bench!r}")
             if self.on_blueprint is not None:
-                prefixes = [self.prefix(b) for b in self.benches]
-                self.on_blueprint(default_blueprint(prefixes, names=list(self.benches)))
+                self.on_blueprint(self.layout(live=self.live))
         run = getattr(msg, "run", None)
         if isinstance(msg, (Steps, Sync, RunInfo)) and run is not None and run != state.run:
             if state.run is not None:  # a new run: fresh counters under the same path
@@ -256,10 +264,13 @@ class Monitor:
             self.tick()
 
     def close(self) -> None:
-        """Close every bench's recorder (sends what is buffered)."""
+        """Close every bench's recorder (sends what is buffered); a live monitor's layout
+        becomes the whole one, so that the finished recording shows everything."""
         self.check_drops()
         for state in self.benches.values():
             state.recorder.close()
+        if self.live and self.benches and self.on_blueprint is not None:
+            self.on_blueprint(self.layout())
 
     def summary(self) -> list[str]:
         """One line per bench (sorted): runs, steps and acks recorded, resends.

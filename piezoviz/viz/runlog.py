@@ -68,10 +68,11 @@ def run_recording(
     if not spec:
         yield None
         return
-    from piezoviz.viz.blueprint import default_blueprint
+    from piezoviz.viz.blueprint import live_blueprints
     from piezoviz.viz.recorder import Recorder, live_interval
 
-    with open_sink(spec, recording_name=name, blueprint=default_blueprint()) as sink:
+    layout, final = live_blueprints(viewer=spec.viewer)
+    with open_sink(spec, recording_name=name, blueprint=layout, final_blueprint=final) as sink:
         if not sink.recording:  # the viewer asked for is not there (warned): run unlogged
             yield None
             return

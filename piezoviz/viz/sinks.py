@@ -235,9 +235,10 @@ class OpenSink:
     """A recording stream attached to the sinks of a :class:`SinkSpec`.
 
     :attr:`stream` is the ``rerun.RecordingStream`` to log to; :meth:`close`
-    flushes it, writes the file's footer and (with ``--serve-web``) keeps
-    serving until Ctrl-C when ``linger`` is true.  A viewer given by
-    ``--rerun-connect`` that is not there is left out with one warning line;
+    sends ``final_blueprint`` (a live layout's whole one, so that the finished
+    recording shows everything), flushes the stream, writes the file's footer
+    and (with ``--serve-web``) keeps serving until Ctrl-C when ``linger`` is true.  A
+    viewer given by ``--rerun-connect`` that is not there is left out with one warning line;
     :attr:`recording` is false when no sink is left (the stream then goes
     nowhere, and a caller may skip logging).
     """
@@ -250,10 +251,13 @@ class OpenSink:
         recording_name: str | None = None,
         blueprint: rrb.Blueprint | None = None,
         recording_id: str | None = None,
+        final_blueprint: rrb.Blueprint | None = None,
     ) -> None:
         import rerun as rr
 
         self.spec = spec
+        #: The layout sent when the recording ends (None: the one it opened with stays).
+        self.final_blueprint = final_blueprint
         self.server: WebServer | None = None
         self.stream: rr.RecordingStream = rr.RecordingStream(
             application_id,
@@ -289,12 +293,18 @@ class OpenSink:
         if recording_name:
             self.stream.send_recording_name(recording_name)
 
-    def send_blueprint(self, blueprint: rrb.Blueprint) -> None:
-        """Replace the layout (a monitor that found a new bench)."""
+    def send_blueprint(self, blueprint: rrb.Blueprint, final: rrb.Blueprint | None = None) -> None:
+        """Replace the layout (a monitor that found a new bench), and the one the recording
+        ends with (``final``, when given)."""
         self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
+        if final is not None:
+            self.final_blueprint = final
 
     def close(self, *, linger: bool = False) -> None:
         """Flush and close; with a web server and ``linger``, serve until Ctrl-C first."""
+        if self.final_blueprint is not None:
+            self.stream.send_blueprint(self.final_blueprint, make_active=True, make_default=True)
+            self.final_blueprint = None
         try:
             self.stream.flush(timeout_sec=30.0)
         except RuntimeError as exc:  # a viewer that went away: the other sinks have it all
@@ -328,10 +338,16 @@ def open_sink(
     application_id: str = "piezoviz",
     recording_name: str | None = None,
     blueprint: rrb.Blueprint | None = None,
+    final_blueprint: rrb.Blueprint | None = None,
 ) -> OpenSink:
-    """Open a recording stream on the sinks of ``spec``."""
+    """Open a recording stream on the sinks of ``spec``; ``final_blueprint`` is the layout it
+    ends with (see :class:`OpenSink`)."""
     return OpenSink(
-        spec, application_id=application_id, recording_name=recording_name, blueprint=blueprint
+        spec,
+        application_id=application_id,
+        recording_name=recording_name,
+        blueprint=blueprint,
+        final_blueprint=final_blueprint,
     )
 
 

@@ -1,0 +1,87 @@
+"""The layouts: a live one draws a window that moves with the cursor, the whole one everything,
+and a recording watched live ends with the whole one."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any
+
+import pytest
+import rerun as rr
+import rerun.blueprint as rrb
+
+from piezoviz.viz import scene
+from piezoviz.viz.blueprint import (
+    LIVE_LOG_LEVELS,
+    LIVE_WINDOW_STEPS,
+    bench_layout,
+    live_blueprints,
+)
+from piezoviz.viz.sinks import OpenSink, SinkSpec
+
+
+def _views(container: Any) -> list[Any]:
+    """Every view of a layout, depth first."""
+    if not isinstance(container, rrb.Container):
+        return [container]
+    return [view for part in container.contents for view in _views(part)]
+
+
+def _ranges(archetype: Any) -> dict[str, dict[str, Any]]:
+    """A VisibleTimeRanges' ranges by timeline."""
+    rows = archetype.ranges.as_arrow_array().to_pylist()
+    return {row["timeline"]: row["range"] for row in rows}
+
+
+def test_a_live_layout_draws_the_last_window_of_steps_in_every_series_and_trail() -> None:
+    views = _views(bench_layout("b", live=True))
+    # (The plan's own series are on a timeline of their own, not the one the cursor follows.)
+    series = [v for v in views if isinstance(v, rrb.TimeSeriesView) and v.origin == "/b/metrics"]
+    assert len(series) == 3
+    for view in series:
+        window = _ranges(view.properties["VisibleTimeRanges"])[scene.STEP_TIMELINE]
+        assert window == {"start": -LIVE_WINDOW_STEPS, "end": 0}, view.name
+    (plane,) = [v for v in views if isinstance(v, rrb.Spatial2DView)]
+    trails = plane.visualizer_overrides
+    assert set(trails) == {f"/b/{scene.PLAN_POINTS}", f"/b/{scene.BOARD_PATH}"}
+    for trail in trails.values():
+        assert _ranges(trail)[scene.STEP_TIMELINE] == {"start": -LIVE_WINDOW_STEPS, "end": 0}
+    (log,) = [v for v in views if isinstance(v, rrb.TextLogView)]
+    rows: Any = log.properties["TextLogRows"]
+    levels = rows.filter_by_log_level.as_arrow_array().to_pylist()
+    assert levels == list(LIVE_LOG_LEVELS)
+    assert "DEBUG" not in levels  # a step's line
+
+
+def test_the_whole_layout_draws_everything_up_to_the_cursor() -> None:
+    views = _views(bench_layout("b"))
+    for view in views:
+        assert "VisibleTimeRanges" not in view.properties or view.name.startswith("plan ahead")
+        assert "TextLogRows" not in view.properties
+    (plane,) = [v for v in views if isinstance(v, rrb.Spatial2DView)]
+    for trail in plane.visualizer_overrides.values():
+        start = _ranges(trail)[scene.STEP_TIMELINE]["start"]
+        assert start is None or start < -(2**62), start  # from the first step
+
+
+@pytest.mark.parametrize("viewer", [True, False])
+def test_a_recording_watched_live_ends_with_the_whole_layout(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, viewer: bool
+) -> None:
+    sent: list[rrb.Blueprint] = []
+    original = rr.RecordingStream.send_blueprint
+
+    def spy(self: rr.RecordingStream, blueprint: Any, **kwargs: Any) -> None:
+        sent.append(blueprint)
+        original(self, blueprint, **kwargs)
+
+    monkeypatch.setattr(rr.RecordingStream, "send_blueprint", spy)
+    layout, final = live_blueprints(["b"], viewer=viewer)
+    with OpenSink(SinkSpec(save=tmp_path / "b.rrd"), blueprint=layout, final_blueprint=final):
+        pass
+    assert sent[0] is layout
+    whole = sent[-1]
+    assert (whole is final) if viewer else (final is None and whole is layout)
+    series = [v for v in _views(whole.root_container) if isinstance(v, rrb.TimeSeriesView)]
+    assert series
+    assert all("VisibleTimeRanges" not in v.properties for v in series)
