@@ -18,9 +18,9 @@ In a viewer the robot is drawn where the board says it is (acks and telemetry), 
 the step it has executed; what is sent but not executed yet is the path ahead, and
 the plan's series as far as heard are under ``plan/`` on the ``plan_step`` timeline.
 
-Recording only to a file it batches every 0.25 s (a viewer: every 10 ms): rerun's
-file sink keeps an index entry per chunk it writes, so fewer, larger chunks keep a
-long recording's memory flat.
+Recording only to a file it batches every 0.5 s (a viewer: every 0.25 s, a chunk
+budget the viewer keeps up with): rerun's file sink keeps an index entry per chunk it
+writes, so fewer, larger chunks keep a long recording's memory flat.
 """
 
 from __future__ import annotations

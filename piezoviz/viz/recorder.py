@@ -38,10 +38,10 @@ full series are under ``plan/`` on a timeline of their own, ``plan_step``.
 A plan is already columnar, so :meth:`Recorder.log_plan` sends it with ``send_columns`` in
 blocks (a recorder is a :class:`~piezoviz.viz.planlog.PlanLog`).  Live messages
 (:meth:`Recorder.observe`, the bench's observer) are buffered and sent as columns by a
-background thread every ``interval`` seconds (10 ms by default), so an ack reaches the viewer
-within a few tens of milliseconds whatever the rate.  Nothing is kept per step once it is
-executed and sent (a monitor keeps the wire's steps until the board executes them, at most
-:data:`~piezoviz.viz.wiretracker.MAX_AHEAD`); but rerun's file sink keeps an index entry per
+background thread every ``interval`` seconds (:data:`LIVE_INTERVAL` when a viewer watches: a
+chunk budget, so that the viewer keeps up whatever the step rate).  Nothing is kept per step
+once it is executed and sent (a monitor keeps the wire's steps until the board executes them,
+at most :data:`~piezoviz.viz.wiretracker.MAX_AHEAD`); but rerun's file sink keeps an index entry per
 chunk until it writes the footer, so a recording that only goes to a file batches every
 :data:`FILE_INTERVAL` instead (:func:`live_interval`; a monitor every
 :data:`MONITOR_FILE_INTERVAL`, or as soon as :data:`BATCH_ROWS` steps wait), which keeps the
@@ -82,8 +82,11 @@ from planner.curves import Curve
 from planner.events import KIND_ROTATE, Plan
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
 
-#: Seconds between two live batches when a viewer watches (an ack reaches it within ~tens of ms).
-LIVE_INTERVAL: Final = 0.01
+#: Seconds between two live batches when a viewer watches.  A viewer pays per chunk, in
+#: ingestion and in what its frames redraw, and every batch is one chunk per entity
+#: (~15-20): a chunk budget, not a latency budget.  At 0.25 s a viewer takes ~70 chunks a
+#: second whatever the step rate, and a step reaches it within a quarter of a second.
+LIVE_INTERVAL: Final = 0.25
 #: Seconds between two live batches when only a file records.  rerun's file sink keeps
 #: an index entry (~0.5-3 kB) for every chunk it writes until the footer, and every
 #: batch is one chunk per entity (~15): at 10 ms a recording grows ~0.5 MB/s whatever the
@@ -118,8 +121,9 @@ MAX_LAG: Final = 65_536
 
 
 def live_interval(viewer: bool, *, monitor: bool = False) -> float:
-    """Seconds between live batches: short for a ``viewer`` (latency), long for a file only
-    (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat),
+    """Seconds between live batches: for a ``viewer``, a chunk budget it keeps up with
+    (:data:`LIVE_INTERVAL`); as long for a file only (rerun's file sink keeps an index entry
+    per chunk: fewer, larger chunks keep memory flat),
     longer still for a ``monitor``, whose batches are also cut by size
     (:data:`MONITOR_FILE_INTERVAL`)."""
     if viewer:
