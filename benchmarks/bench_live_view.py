@@ -275,8 +275,16 @@ class NativeViewer:
     """``run --spawn``'s viewer window under Xvfb, read through rerun's viewer-control API
     (its time cursor, and screenshots of its window as it paints them)."""
 
-    def __init__(self, client: Any) -> None:
+    def __init__(self, client: Any, pid: int) -> None:
         self.client = client
+        self.pid = pid
+
+    def cpu_s(self) -> float:
+        """CPU time the viewer process has used so far (s)."""
+        with contextlib.suppress(psutil.Error):
+            times = psutil.Process(self.pid).cpu_times()
+            return float(times.user + times.system)
+        return 0.0
 
     @staticmethod
     def find(run: Proc, timeout_s: float) -> NativeViewer:
@@ -296,7 +304,7 @@ class NativeViewer:
                             with contextlib.suppress(Exception):
                                 client.get_state()
                                 print(f"  (the spawned viewer listens on {conn.laddr.ip})")
-                                return NativeViewer(client)
+                                return NativeViewer(client, pid)
             time.sleep(0.5)
         raise RuntimeError(f"no spawned viewer answered in {timeout_s:.0f} s: {run.err[-5:]}")
 
@@ -367,15 +375,17 @@ class Moment:
     answer_s: float
     shot_s: float | None
     frames: list[float]
+    cpu_s: float  # the viewer's CPU time since the last look
     load: str
     shot: Path | None = None
     ocr: str = ""
 
 
 def look(
-    page: ViewerPage | NativeViewer, steps: BoardSteps, t0: float, shot: Path | None
+    page: ViewerPage | NativeViewer, steps: BoardSteps, t0: float, shot: Path | None, cpu0: float
 ) -> Moment:
-    """What the viewer shows now, against the board's step now."""
+    """What the viewer shows now, against the board's step now (``cpu0``: the viewer's CPU
+    time at the last look)."""
     with page.deadline(LOOK_DEADLINE_S):
         frames = page.frame_gaps()
         asked = time.monotonic()
@@ -394,7 +404,10 @@ def look(
             shot_s = after - before
         except PlaywrightTimeout:  # a page too busy for a screenshot: say so, go on
             shot = None
-    return Moment(asked - t0, board, shown, lag, answered - asked, shot_s, frames, load(), shot)
+    cpu = page.cpu_s() - cpu0
+    return Moment(
+        asked - t0, board, shown, lag, answered - asked, shot_s, frames, cpu, load(), shot
+    )
 
 
 def percentile(values: list[float], q: float) -> float:
@@ -464,6 +477,7 @@ def follow(
         time.sleep(0.05)
     t0 = steps.started() or time.monotonic()
     out = Follow()
+    cpu = page.cpu_s()
     next_at = time.monotonic()
     finished_at: float | None = None
     while time.monotonic() < deadline:
@@ -474,7 +488,8 @@ def follow(
         ):
             finished_at = time.monotonic()
         try:
-            moment = look(page, steps, t0, shots / f"{len(out.moments):03d}.png")
+            moment = look(page, steps, t0, shots / f"{len(out.moments):03d}.png", cpu)
+            cpu += moment.cpu_s
         except (PlaywrightError, RuntimeError):  # killed: it did not answer in time
             now = time.monotonic()
             out.unresponsive = (
@@ -555,7 +570,7 @@ def report(out: Outcome) -> None:
     print(f"\n{out.case} [{out.code}]: {out.events:,} steps in {out.run_s:.1f} s ({rate:,.0f}/s)"
           f"{note}")  # fmt: skip
     print(f"  {'t (s)':>6} {'board':>8} {'shown':>8} {'lag (s)':>8} {'answer':>7} {'shot':>6} "
-          f"{'frame p50/max (ms)':>19}  {'ocr: step, badge':<22} load")  # fmt: skip
+          f"{'frame p50/max (ms)':>19} {'cpu':>5}  {'ocr: step, badge':<22} load")  # fmt: skip
     for m in out.moments:
         shown = f"#{m.shown}" if m.shown is not None else "-"
         lag = f"{m.lag_s:.1f}" if m.lag_s is not None else "-"
@@ -563,7 +578,7 @@ def report(out: Outcome) -> None:
         frames = (f"{statistics.median(m.frames):.0f}/{max(m.frames):.0f}"
                   if m.frames else "no frame")  # fmt: skip
         print(f"  {m.t:6.1f} {m.board:8d} {shown:>8} {lag:>8} {m.answer_s:6.2f}s {shot:>6} "
-              f"{frames:>19}  {m.ocr:<22} {m.load}")  # fmt: skip
+              f"{frames:>19} {m.cpu_s:5.1f}  {m.ocr:<22} {m.load}")  # fmt: skip
     lags = [m.lag_s for m in out.moments if m.lag_s is not None and m.t <= out.run_s]
     half = len(lags) // 2
     if lags:

@@ -175,6 +175,18 @@ class ViewerPage:
                     pids.append(proc.info["pid"])
         return pids
 
+    def cpu_s(self) -> float:
+        """CPU time the browser's processes have used so far (s): what drawing and ingesting
+        cost, whatever else the machine runs (a busy machine slows the page, not this)."""
+        import psutil
+
+        total = 0.0
+        for pid in self.browser_pids():
+            with contextlib.suppress(psutil.Error):
+                times = psutil.Process(pid).cpu_times()
+                total += times.user + times.system + times.children_user + times.children_system
+        return total
+
     @contextlib.contextmanager
     def deadline(self, seconds: float) -> Iterator[None]:
         """Within ``seconds``, or the browser is killed (a call into a page that never
