@@ -345,21 +345,27 @@ class NativeViewer:
 def xvfb(size: tuple[int, int]) -> Iterator[dict[str, str]]:
     """An X server of its own (Debian's Xvfb) and the environment a native viewer needs on
     it: mesa's software Vulkan (lavapipe; its GL driver lacks a texture format rerun needs)."""
-    display = next(n for n in range(90, 200) if not Path(f"/tmp/.X11-unix/X{n}").exists())
+    import select
+
+    ready, announce = os.pipe()  # Xvfb writes its display number there once it serves
     server = subprocess.Popen(
-        ["Xvfb", f":{display}", "-screen", "0", f"{size[0]}x{size[1]}x24", "-nolisten", "tcp"],
+        ["Xvfb", "-displayfd", str(announce), "-screen", "0", f"{size[0]}x{size[1]}x24",
+         "-nolisten", "tcp"],
         stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        pass_fds=(announce,),
     )  # fmt: skip
+    os.close(announce)
     runtime = tempfile.TemporaryDirectory(prefix="piezoviz-xdg-")
     try:
-        deadline = time.monotonic() + 30
-        while not Path(f"/tmp/.X11-unix/X{display}").exists():
-            if server.poll() is not None or time.monotonic() > deadline:
-                raise RuntimeError("Xvfb did not start")
-            time.sleep(0.1)
+        if not select.select([ready], [], [], 30)[0]:
+            raise RuntimeError("Xvfb did not start in 30 s")
+        display = os.read(ready, 32).decode().strip()
+        if not display:
+            raise RuntimeError("Xvfb did not start")
         os.chmod(runtime.name, 0o700)
         yield {"DISPLAY": f":{display}", "WGPU_BACKEND": "vulkan", "XDG_RUNTIME_DIR": runtime.name}
     finally:
+        os.close(ready)
         server.terminate()
         server.wait(10)
         runtime.cleanup()
