@@ -186,6 +186,8 @@ def processes(code: Path, extra: dict[str, str] | None = None) -> Iterator[Calla
     """``start(name, *args)`` runs ``piezoviz *args`` on the code in ``code`` (``extra``: more
     environment); every process started is stopped at the end of the block."""
     env = dict(os.environ, CI="1", PYTHONPATH=str(code), PYTHONUNBUFFERED="1", **(extra or {}))
+    # As in an activated environment: `run --spawn` looks for the `rerun` viewer on PATH.
+    env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
     started: list[Proc] = []
 
     def start(name: str, *args: str) -> Proc:
@@ -278,6 +280,17 @@ class NativeViewer:
     def __init__(self, client: Any, pid: int) -> None:
         self.client = client
         self.pid = pid
+        self._until = float("inf")
+
+    def _call(self, method: str, *args: Any, **kwargs: Any) -> Any:
+        """A call of the client, asked again while it times out (each try gives up after
+        15 s) until the deadline; RuntimeError past it."""
+        while True:
+            try:
+                return getattr(self.client, method)(*args, **kwargs)
+            except TimeoutError:
+                if time.monotonic() > self._until:
+                    raise RuntimeError(f"the viewer did not answer {method}") from None
 
     def cpu_s(self) -> float:
         """CPU time the viewer process has used so far (s)."""
@@ -310,7 +323,12 @@ class NativeViewer:
 
     @contextlib.contextmanager
     def deadline(self, seconds: float) -> Iterator[None]:
-        yield  # every call of the client gives up by itself after 15 s
+        """The calls in the block give up ``seconds`` from now."""
+        self._until = time.monotonic() + seconds
+        try:
+            yield
+        finally:
+            self._until = float("inf")
 
     def frame_gaps(self) -> list[float]:
         return []
@@ -318,7 +336,7 @@ class NativeViewer:
     def cursor(self) -> Any:
         from browser_helpers import Cursor
 
-        state = self.client.get_state()
+        state = self._call("get_state")
         for rec in state.recordings:
             if rec.store_id == state.active_recording:
                 return Cursor(rec.store_id, rec.current_timeline or "", rec.current_time)
@@ -326,7 +344,8 @@ class NativeViewer:
 
     def screenshot(self, path: Path, timeout_s: float = 60.0) -> tuple[float, float]:
         before = time.monotonic()
-        path.write_bytes(self.client.take_screenshot())
+        with self.deadline(timeout_s):
+            path.write_bytes(self._call("take_screenshot"))
         return before, time.monotonic()
 
     def drawing_frames(self, seconds: float) -> list[float]:
@@ -336,7 +355,7 @@ class NativeViewer:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             t = time.monotonic()
-            self.client.take_screenshot(max_size=64)
+            self._call("take_screenshot", max_size=64)
             gaps.append((time.monotonic() - t) * 1000)
         return gaps
 
@@ -408,7 +427,7 @@ def look(
         try:
             before, after = page.screenshot(shot, timeout_s=30)
             shot_s = after - before
-        except PlaywrightTimeout:  # a page too busy for a screenshot: say so, go on
+        except (PlaywrightTimeout, RuntimeError):  # too busy for a screenshot: say so, go on
             shot = None
     cpu = page.cpu_s() - cpu0
     return Moment(

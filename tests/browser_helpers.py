@@ -301,7 +301,8 @@ def viewer_page(
 
 # -- what a screenshot says ----------------------------------------------------------------
 #: The step on the time panel ("#1234"), and the latency badge ("23.6 s latency", "850 ms").
-_STEP_TEXT: Final = re.compile(r"#\s?([\d,]+)")
+#: (The viewer groups digits with a thin space: "#4 607".)
+_STEP_TEXT: Final = re.compile(r"#\s?(\d[\d,\u2009\u202f ]*\d|\d)")
 _LATENCY_TEXT: Final = re.compile(r"([\d.]+)\s*(ms|s)\s+latency", re.IGNORECASE)
 
 
@@ -340,7 +341,7 @@ def ocr_time_panel(png: Path) -> PanelText:
             )
         texts.append(done.stdout)
     panel, top = texts
-    steps = [int(m.replace(",", "")) for m in _STEP_TEXT.findall(panel)]
+    steps = [int(re.sub(r"\D", "", m)) for m in _STEP_TEXT.findall(panel)]
     latency = _LATENCY_TEXT.search(top.replace("\n", " "))
     latency_s = None
     if latency is not None:
