@@ -486,6 +486,7 @@ def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path)
     import time
 
     from browser_helpers import viewer_page
+    from playwright.sync_api import Error as PlaywrightError
 
     from piezoviz.ports import free_port
     from transports.messages import Ack, Telemetry
@@ -501,7 +502,7 @@ def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path)
         url = _watched_board(start, port, client, NOMINAL_PACE)
         with (
             ZenohTransport("paced", "monitor", mode="client", connect=[endpoint]) as ear,
-            viewer_page(url) as page,
+            viewer_page(url, timeout_s=DRAW_DEADLINE_S) as page,
         ):
 
             def listen() -> None:
@@ -518,9 +519,15 @@ def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path)
                 deadline = time.monotonic() + DRAW_DEADLINE_S
                 while run.poll() is None:
                     assert time.monotonic() < deadline, "the run did not end"
-                    with page.deadline(DRAW_DEADLINE_S):
-                        asked = time.monotonic()
-                        cursor = page.cursor()
+                    try:
+                        with page.deadline(DRAW_DEADLINE_S):
+                            asked = time.monotonic()
+                            cursor = page.cursor()
+                    except PlaywrightError:  # killed by the deadline
+                        pytest.fail(
+                            f"the viewer's page did not answer for {DRAW_DEADLINE_S:.0f} s while "
+                            f"the board ran (looks so far: {looks}): the view is far behind"
+                        )
                     if cursor is not None and cursor.time is not None and heard:
                         later = [t for t, seq in list(heard) if seq > cursor.time]
                         age = asked - later[0] if later and later[0] < asked else 0.0
