@@ -64,6 +64,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 from browser_helpers import VIEWPORT, ViewerPage, ocr_time_panel, viewer_page  # noqa: E402
 from playwright.sync_api import Error as PlaywrightError  # noqa: E402
 from playwright.sync_api import TimeoutError as PlaywrightTimeout  # noqa: E402
+from priority_helpers import HIGH, Priority, priority  # noqa: E402
 
 from piezoviz.ports import free_port, wait_for_port  # noqa: E402
 
@@ -453,6 +454,18 @@ class Outcome:
     note: str = ""
 
 
+def demo_last_step() -> int:
+    """The last step of the demo's longest scenario (all share the ``step`` timeline)."""
+    from piezoviz.commands.demo import SCENARIOS
+    from planner import ExplicitCurve, plan
+
+    return max(
+        len(plan(ExplicitCurve(s.expression, x0=s.x0, x_end=s.x_end), alpha_deg=s.alpha_deg,
+                 ds=s.ds, actuators=3, direction=1))
+        for s in SCENARIOS
+    ) - 1  # fmt: skip
+
+
 def start_sink(case: Case, start: Callable[..., Proc], endpoint: str, benches: list[str]) -> Proc:
     """What serves the viewer: the demo, a monitor of the bench(es), or the run itself (which
     waits for its board meanwhile)."""
@@ -560,11 +573,9 @@ def run_case(case: Case, code: Path, label: str, every: float, work: Path) -> Ou
             page = stack.enter_context(viewer_page(url, timeout_s=300))
             page.wait_started(300)
         runs = start_runs(case, start, endpoint, benches, sink)
-        if case.sink == "demo":  # its boards are in its process: its own summary says what
-            sink.wait_for("serving the web viewer", 300)
-            last = max(int(line.split("events,")[0].split()[-1]) for line in sink.out
-                       if "acknowledged" in line) - 1  # fmt: skip
-            steps.take("demo", last, time.monotonic())
+        if case.sink == "demo":  # its boards are in its process: it has executed every step
+            sink.wait_for("serving the web viewer", 300)  # of its plans once it serves
+            steps.take("demo", demo_last_step(), time.monotonic())
         seen = follow(page, steps, runs, every, shots)
         t0 = steps.started() or 0.0
         events = steps.at(time.monotonic()) + 1
@@ -589,11 +600,12 @@ def run_case(case: Case, code: Path, label: str, every: float, work: Path) -> Ou
     )
 
 
-def report(out: Outcome) -> None:
+def report(out: Outcome, held: Priority | None) -> None:
     rate = out.events / max(out.run_s, 1e-9)
     note = f" {out.note}" if out.note else ""
     print(f"\n{out.case} [{out.code}]: {out.events:,} steps in {out.run_s:.1f} s ({rate:,.0f}/s)"
           f"{note}")  # fmt: skip
+    print(f"  priority: {held.describe() if held else 'nice 0'}")
     print(f"  {'t (s)':>6} {'board':>8} {'shown':>8} {'lag (s)':>8} {'answer':>7} {'shot':>6} "
           f"{'frame p50/max (ms)':>19} {'cpu':>5}  {'ocr: step, badge':<22} load")  # fmt: skip
     for m in out.moments:
@@ -642,6 +654,13 @@ def main() -> int:
     parser.add_argument("--every", type=float, default=5.0, help="seconds between two looks")
     parser.add_argument("--keep", type=Path, help="keep the screenshots in this folder")
     parser.add_argument(
+        "--nice",
+        type=int,
+        default=HIGH,
+        help=f"the priority of the benchmark and every process it starts (default {HIGH}; "
+        "0: as the machine's other work)",
+    )
+    parser.add_argument(
         "--code", type=Path, default=ROOT, help="run the cases on the code in this folder"
     )
     args = parser.parse_args()
@@ -649,6 +668,8 @@ def main() -> int:
     chosen = [c for c in CASES if not args.case or c.name in args.case]
     print(f"load at start: {load()}; chromium {VIEW}, software rendering")
     with contextlib.ExitStack() as stack:
+        held = stack.enter_context(priority(args.nice, include_self=True)) if args.nice else None
+        print(f"priority: {held.describe() if held else 'as the machine (nice 0)'}")
         work = args.keep or Path(stack.enter_context(tempfile.TemporaryDirectory()))
         codes = [("this" if args.code == ROOT else str(args.code), args.code)]
         if args.baseline:
@@ -657,7 +678,7 @@ def main() -> int:
             for _ in range(args.repeat):
                 for label, code in codes:
                     try:
-                        report(run_case(case, code, label, args.every, work))
+                        report(run_case(case, code, label, args.every, work), held)
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")
     return 0
