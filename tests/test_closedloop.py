@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
 
@@ -36,7 +37,7 @@ from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Message, Step, Steps, Stop, Sync
-from transports.protocol import NO_RUN, Status
+from transports.protocol import NO_RUN, Direction, Status, StepKind
 
 FIG5 = "(x + 4)*(x + 1)*(x - 1)*(x - 3)/14 + 0.5"
 _names = itertools.count()
@@ -91,6 +92,7 @@ def assert_equal_to_plan(
 
 
 # -- the ideal board: the open-loop plan again ---------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["loopback", "zenoh", "can"])
 def test_ideal_board_closed_loop_is_the_open_loop_plan(kind: str) -> None:
     loop = ClosedLoop(
@@ -106,6 +108,7 @@ def test_ideal_board_closed_loop_is_the_open_loop_plan(kind: str) -> None:
     assert result.max_tracking_error < tol
 
 
+@pytest.mark.slow
 def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     loop = fig5()
     result = closed(loop, BoardConfig())
@@ -125,6 +128,7 @@ def test_ideal_board_fig5_and_backwards_and_landing() -> None:
     assert result.measured[-1, :2] == pytest.approx((2.0, 4.0), abs=1e-9)
 
 
+@pytest.mark.slow
 def test_ideal_board_implicit_curves() -> None:
     circle = ClosedLoop(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0)), alpha_deg=90, ds=0.05)
     assert_equal_to_plan(closed(circle, BoardConfig()), circle)
@@ -134,6 +138,7 @@ def test_ideal_board_implicit_curves() -> None:
 
 
 # -- slip and noise: bounded, far below open loop ------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01), (0.02, 0.05)])
 def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise: float) -> None:
     """Over the wire, on the board (bounded noise, its default), issue 12's goal."""
@@ -159,6 +164,7 @@ def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise:
     assert open_error >= 50 * result.max_tracking_error
 
 
+@pytest.mark.slow
 def test_every_step_starts_where_the_board_said_and_moves_ds() -> None:
     loop = fig5()
     result = closed(loop, BoardConfig(slip=0.02, noise=0.01, seed=5))
@@ -192,9 +198,21 @@ def follow(
         wire = []
         if step.turned:
             wire.append(
-                Step(next(seq), 1, step.actuator, step.direction, step.theta_deg, 0.0, 0, 0, 0)
+                Step(
+                    next(seq),
+                    StepKind.ROTATE,
+                    step.actuator,
+                    step.direction,
+                    step.theta_deg,
+                    0.0,
+                    0,
+                    0,
+                    0,
+                )
             )
-        wire.append(Step(next(seq), 2, step.actuator, 0, 0.0, step.ds, 0, 0, 0))
+        wire.append(
+            Step(next(seq), StepKind.MOVE, step.actuator, Direction.NONE, 0.0, step.ds, 0, 0, 0)
+        )
         moves.append(step.ds)
         x, y, a, t = integrate(wire, x, y, a, t)
         centres.append((x, y))
@@ -222,7 +240,7 @@ class Corners(random.Random):
         return 0.0 if super().random() < 0.5 else 1.0 - 2.0**-53
 
 
-@settings(max_examples=30, deadline=None)
+@settings(max_examples=examples(30), deadline=None)
 @given(
     amp=st.floats(0.0, 1.0),
     freq=st.floats(0.2, 1.5),
@@ -301,7 +319,8 @@ def test_the_bound_holds_for_the_largest_turn_and_the_worst_draws(
         assert error.max() > 0.9 * noise * ds  # the worst case was reached
 
 
-@settings(max_examples=6, deadline=None)
+@pytest.mark.slow
+@settings(max_examples=examples(6), deadline=None)
 @given(seed=st.integers(0, 2**16), noise=st.sampled_from([0.01, 0.05]))
 def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
     seed: int, noise: float
@@ -317,7 +336,8 @@ def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
     assert loop.distance(opened[:, 0], opened[:, 1]).max() >= 50 * closed_error
 
 
-@settings(max_examples=10, deadline=None)
+@pytest.mark.slow
+@settings(max_examples=examples(10), deadline=None)
 @given(
     radius=st.floats(0.5, 2.0),
     ds=st.sampled_from([0.02, 0.05]),
@@ -335,7 +355,7 @@ def test_property_implicit_slip_never_accumulates(
     assert error.max() <= 2 * (slip + noise) * ds + loop.planned.max_error + 1e-12
 
 
-@settings(max_examples=15, deadline=None)
+@settings(max_examples=examples(15), deadline=None)
 @given(
     radius=st.floats(0.5, 3.0),
     alpha=st.floats(0.0, 360.0),
@@ -494,6 +514,7 @@ def test_what_the_closed_loop_refuses() -> None:
         run_closed_loop(loop, planner, look_ahead=-1)
 
 
+@pytest.mark.slow
 def test_look_ahead_keeps_steps_in_flight_and_stays_close() -> None:
     loop = fig5()
     result = None
@@ -545,6 +566,7 @@ def test_run_closed_loop_refuses_with_one_line(
 
 
 # -- the example: both modes recorded, then compared --------------------------------------
+@pytest.mark.slow
 def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
     script = Path(__file__).resolve().parent.parent / "examples" / "closed_loop.py"
     done = subprocess.run(
@@ -608,6 +630,7 @@ def test_an_interrupt_stops_the_board() -> None:
         assert board.last_seq <= 2 * 5 + 2
 
 
+@pytest.mark.slow
 def test_the_recording_shows_planned_replanned_measured_and_corrections(tmp_path: Path) -> None:
     out = tmp_path / "closed.rrd"
     done = piezoviz(

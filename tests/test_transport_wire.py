@@ -18,15 +18,18 @@ from pathlib import Path
 import can
 import pytest
 import zenoh
+from can_remote_helpers import remote_server
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
+from process_helpers import Proc
 from transport_helpers import close_enough, on_can, sample_steps
 
 from piezoviz.cli import main
 from piezoviz.options.transport import add_transport_arguments, transport_from_args
 from piezoviz.ports import free_port
 from transports import TransportError
-from transports.can import CanTransport, af_can_available, remote_server
+from transports.can import CanTransport, af_can_available
 from transports.canframes import FRAME_ID_MASK, FrameDecoder
 from transports.codec import MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
@@ -237,16 +240,14 @@ print("open")
 @pytest.mark.slow
 def test_a_process_that_leaves_zenoh_open_still_exits() -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    done = subprocess.run(
-        [sys.executable, "-c", OPEN_AND_EXIT, endpoint],
-        capture_output=True,
-        text=True,
-        timeout=5,
-        env=ENV,
-        check=False,
-    )
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip() == "open"
+    proc = Proc([sys.executable, "-c", OPEN_AND_EXIT, endpoint])
+    try:
+        proc.wait_for_line("^open$")  # the sessions are open; the interpreter exits next
+        code, out, err = proc.finish(timeout=30)  # a hang at exit is killed: code -9
+    finally:
+        proc.stop()
+    assert code == 0, err
+    assert out.strip() == "open"
 
 
 def test_multicast_scouting_stays_off_even_with_a_config_file(tmp_path: Path) -> None:
@@ -271,7 +272,9 @@ def channel() -> str:
 
 
 @settings(
-    max_examples=30, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+    max_examples=examples(30),
+    deadline=None,
+    suppress_health_check=[HealthCheck.function_scoped_fixture],
 )
 @given(
     st.lists(
@@ -364,6 +367,7 @@ def test_can_capture_reads_back_into_the_messages_sent(
         assert close_enough(got, want), (got, want)
 
 
+@pytest.mark.slow
 def test_cantools_decodes_a_candump_capture(tmp_path: Path, channel: str) -> None:
     capture = tmp_path / "run.log"
     with (
