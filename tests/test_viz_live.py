@@ -21,7 +21,7 @@ from plan_helpers import PARABOLA, fig4_plan, table1_plan
 from rerun.chunk import RrdReader
 
 from piezoviz.flow import plan_steps
-from piezoviz.viz import Recorder, read_recording, scene
+from piezoviz.viz import Recorder, read_recording, scene, wiretracker
 from piezoviz.viz.monitor import Monitor, dropped_count
 from piezoviz.viz.wiretracker import GAP_GRACE
 from planner import plan as make_plan
@@ -285,7 +285,11 @@ def test_steps_ahead_stay_bounded_resent_or_never_acknowledged(
     assert rec.resent == 20 * 256
 
 
-def test_many_gaps_make_one_warning_not_a_flood(tmp_path: Path) -> None:
+def test_many_gaps_make_one_warning_not_a_flood(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # Every gap is decided at the close, however slowly the machine runs this loop.
+    monkeypatch.setattr(wiretracker, "GAP_GRACE", 3600.0)
     steps = _fine()
     path = tmp_path / "gaps.rrd"
     warnings: list[str] = []

@@ -315,7 +315,9 @@ def test_a_monitor_lays_out_its_benches_off_its_receive_thread_one_layout_for_ma
     made: list[tuple[str, list[str]]] = []
     sent: list[str] = []
 
-    def layout(prefixes: list[str], *, names: list[str]) -> rr.blueprint.Blueprint:
+    def layout(
+        prefixes: list[str], *, names: list[str], live: bool = False
+    ) -> rr.blueprint.Blueprint:
         made.append((threading.current_thread().name, list(names)))
         return rr.blueprint.Blueprint()
 
