@@ -114,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
                     on_blueprint=sink.send_blueprint,
                     interval=live_interval(spec.viewer, monitor=True),
                     on_warning=warn,
+                    live=spec.viewer,
                 )
                 where = wire.describe(transport)
                 print(
