@@ -133,6 +133,7 @@ def _total(runs: list[RunSummary]) -> dict[str, Any]:
         "rms_tracking_error": _rms_of(runs, "rms_tracking_error", "measured_events"),
         "acked": sum(r.acked for r in runs),
         "resent": sum(r.resent for r in runs),
+        "missed": sum(r.missed for r in runs),
         "max_position_difference": _max(r.max_position_difference for r in runs),
         "max_heading_difference_deg": _max(r.max_heading_difference_deg for r in runs),
         "measured_events": sum(r.measured_events for r in runs),
