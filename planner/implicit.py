@@ -116,14 +116,30 @@ def trace_nodes(
     F = 0; ``h`` is halved while the projection lands too far or the tangent
     turns by more than 15°, and grows by ``grow`` up to ``h_max`` (``spacing``
     unless given) after each node.  The last node is the end point (or the
-    start, after the last lap).  Raises :class:`PlanError` past ``max_length``
-    of curve (in ``unit``) without reaching it.
+    start, after the last whole lap; or, for a fraction of a lap, the point that
+    fraction of a lap's arc length past the start, :func:`lap_point`).  Raises
+    :class:`PlanError` past ``max_length`` of curve (in ``unit``) without reaching it.
     """
     orient = orientation_sign(curve, direction)
     x, y = project(curve, *curve.start, what="start")
     end = None
     if curve.end is not None:
         end = project(curve, *curve.end, what="end")
+    whole, fraction = divmod(curve.laps, 1.0)
+    stop: Node | None = None  # where a fraction of a lap ends, passed after `whole` laps
+    if end is None and fraction:
+        px, py = lap_point(
+            curve, fraction, spacing=spacing, direction=direction, max_length=max_length
+        )
+        if math.dist((x, y), (px, py)) <= 64 * coordinate_rounding(x, y):
+            if not whole:
+                raise PlanError(
+                    f"{curve.laps:g} laps of {curve.label} end on its start: "
+                    f"there is nothing to travel; ask for more laps"
+                )
+            stop = None  # the fraction is below the coordinates' rounding: whole laps
+        else:
+            stop = (px, py, *_tangent(curve, px, py, orient))
     top = spacing if h_max is None else h_max
     h = spacing
     x0, y0 = x, y
@@ -132,7 +148,7 @@ def trace_nodes(
     travelled = 0.0
     first_step = 0.0
     nodes = 1
-    laps_left = curve.laps
+    laps_done = 0
     tx, ty = t0x, t0y
     while True:
         if nodes > MAX_NODES or travelled > max_length:
@@ -172,17 +188,29 @@ def trace_nodes(
             return
         travelled += step
         first_step = first_step or step
-        # Back at the start of a closed curve (after leaving it)?
-        if (
-            end is None
-            and travelled > 4 * first_step
-            and _passes(x, y, qx, qy, x0, y0)
-            and ntx * t0x + nty * t0y > 0
-        ):
-            laps_left -= 1
-            if laps_left <= 1e-12:
-                yield x0, y0, t0x, t0y
-                return
+        if end is None:
+            # Back at the start of a closed curve (after leaving it)?
+            at_start = (
+                _pass_at(x, y, qx, qy, x0, y0)
+                if travelled > 4 * first_step and ntx * t0x + nty * t0y > 0
+                else None
+            )
+            if stop is not None:
+                # Past the fraction's end on the last lap (the start counts if passed first)?
+                at_stop = _pass_at(x, y, qx, qy, stop[0], stop[1])
+                before = at_start is not None and at_stop is not None and at_start <= at_stop
+                if (
+                    at_stop is not None
+                    and ntx * stop[2] + nty * stop[3] > 0
+                    and laps_done + before == whole
+                ):
+                    yield stop
+                    return
+            if at_start is not None:
+                laps_done += 1
+                if stop is None and laps_done >= whole:
+                    yield x0, y0, t0x, t0y
+                    return
         x, y, tx, ty = qx, qy, ntx, nty
         yield x, y, tx, ty
         nodes += 1
@@ -246,14 +274,19 @@ def _passes(x1: float, y1: float, x2: float, y2: float, px: float, py: float) ->
     Trace nodes lie on the curve and the chords between them within h²κ/8 of it,
     so a point of the curve is "passed" when a chord comes that close to it.
     """
+    return _pass_at(x1, y1, x2, y2, px, py) is not None
+
+
+def _pass_at(x1: float, y1: float, x2: float, y2: float, px: float, py: float) -> float | None:
+    """Where along the segment (0 < u ≤ 1) it passes by (px, py) (see :func:`_passes`), or None."""
     vx, vy = x2 - x1, y2 - y1
     ll = vx * vx + vy * vy
     if ll == 0:
-        return False
+        return None
     u = ((px - x1) * vx + (py - y1) * vy) / ll
     if not 0 < u <= 1:
-        return False
-    return math.hypot(x1 + u * vx - px, y1 + u * vy - py) <= 0.1 * math.sqrt(ll)
+        return None
+    return u if math.hypot(x1 + u * vx - px, y1 + u * vy - py) <= 0.1 * math.sqrt(ll) else None
 
 
 def polish(
@@ -793,12 +826,11 @@ def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray
 def check_closes(curve: ImplicitCurve, ds: float, direction: int, budget: float) -> float:
     """Refuse, within a second, a curve that does not reach its end (or close) in ``budget``.
 
-    A coarse trace whose step doubles while the curve is straight enough (15°
-    per node, no S-bend between nodes) runs along an open curve's far reaches in
-    a few dozen nodes.  Returns the length it traced (about the path's).  A closed
-    curve of many laps is traced once round: its laps × that lap must fit in the budget.
+    Returns the length a coarse trace found (:func:`coarse_length`, about the
+    path's).  A closed curve of other than one lap is traced once round: its laps ×
+    that lap must fit in the budget.
     """
-    if curve.end is None and curve.laps > 1:
+    if curve.end is None and curve.laps != 1:
         lap = check_closes(replace(curve, laps=1.0), ds, direction, budget)
         if curve.laps * lap > budget:
             raise PlanError(
@@ -807,13 +839,53 @@ def check_closes(curve: ImplicitCurve, ds: float, direction: int, budget: float)
                 f"{budget:.6g}; use fewer laps, a larger Δs or raise max_steps"
             )
         return curve.laps * lap
+    return coarse_length(
+        curve, spacing=16 * ds, direction=direction, max_length=budget,
+        unit=" (curve units; the bound is (max_steps + 2) × Δs × 1.1)",
+    )  # fmt: skip
+
+
+def coarse_length(
+    curve: ImplicitCurve, *, spacing: float, direction: int, max_length: float, unit: str = ""
+) -> float:
+    """The length of the curve's path by a coarse trace, in a few dozen nodes.
+
+    Its step starts at ``spacing`` and doubles while the curve is straight enough
+    (15° per node, no S-bend between nodes), so it runs along an open curve's far
+    reaches quickly; its node chords are short of the arc by up to 0.3 %.
+    """
     length = 0.0
     last: Node | None = None
     for node in trace_nodes(
-        curve, spacing=16 * ds, direction=direction, max_length=budget, grow=2.0,
-        h_max=math.inf, unit=" (curve units; the bound is (max_steps + 2) × Δs × 1.1)",
+        curve, spacing=spacing, direction=direction, max_length=max_length, grow=2.0,
+        h_max=math.inf, unit=unit,
     ):  # fmt: skip
         if last is not None:
             length += math.hypot(node[0] - last[0], node[1] - last[1])
         last = node
     return length
+
+
+#: Trace nodes a lap for :func:`lap_point` (the point's arc length is then within
+#: about 1e-7 of a lap on a smooth curve).
+LAP_NODES = 256
+
+
+def lap_point(
+    curve: ImplicitCurve, fraction: float, *, spacing: float, direction: int, max_length: float
+) -> tuple[float, float]:
+    """The point of a closed curve ``fraction`` (0 < fraction < 1) of a lap past its start.
+
+    The fraction is of the lap's arc length, in the direction of travel: a coarse
+    lap gives its length, a lap of :data:`LAP_NODES` nodes its arc length
+    (cubic Hermite between nodes, :class:`_Trace`), and Newton puts the point
+    found at that fraction of it onto F = 0.
+    """
+    lap = replace(curve, laps=1.0)
+    length = coarse_length(lap, spacing=spacing, direction=direction, max_length=max_length)
+    fine = _Trace(
+        trace_nodes(lap, spacing=length / LAP_NODES, direction=direction, max_length=max_length)
+    )
+    fine.extend(math.inf)
+    x, y, _, _ = fine.at(np.array([fraction * float(fine.s[-1])]))
+    return project(curve, float(x[0]), float(y[0]), what="end of the last lap")

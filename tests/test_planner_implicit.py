@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import math
 import re
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from scipy.integrate import quad
 
-from planner import ImplicitCurve, PlanError, implicit, plan
+from planner import ImplicitCurve, Plan, PlanError, implicit, plan
 from planner.curves import Orientation
 from planner.events import KIND_MOVE
 from planner.implicit import steps_reference
@@ -19,23 +21,54 @@ ORIENTATIONS: tuple[Orientation | None, ...] = ("ccw", "cw", None)
 SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 
 
+@dataclass(frozen=True)
+class Ellipse:
+    """Semi-axes a, b, turned by ``rot`` about the centre (cx, cy)."""
+
+    a: float
+    b: float
+    rot: float
+    cx: float
+    cy: float
+
+    def F(self) -> str:
+        c, s, cx, cy = math.cos(self.rot), math.sin(self.rot), self.cx, self.cy
+        u = f"((x - ({cx!r}))*({c!r}) + (y - ({cy!r}))*({s!r}))"
+        v = f"(-(x - ({cx!r}))*({s!r}) + (y - ({cy!r}))*({c!r}))"
+        return f"{u}**2/({self.a * self.a!r}) + {v}**2/({self.b * self.b!r}) - 1"
+
+    def at(self, t: float) -> tuple[float, float]:
+        c, s = math.cos(self.rot), math.sin(self.rot)
+        u, v = self.a * math.cos(t), self.b * math.sin(t)
+        return self.cx + u * c - v * s, self.cy + u * s + v * c
+
+    def angle(self, x: float, y: float) -> float:
+        """The parameter t of a point on the ellipse."""
+        c, s = math.cos(self.rot), math.sin(self.rot)
+        dx, dy = x - self.cx, y - self.cy
+        return math.atan2((-dx * s + dy * c) / self.b, (dx * c + dy * s) / self.a)
+
+    def arc(self, t0: float, t1: float) -> float:
+        """Arc length from t0 to t1 (t1 > t0), by quadrature."""
+        speed = lambda t: math.hypot(self.a * math.sin(t), self.b * math.cos(t))  # noqa: E731
+        return float(quad(speed, t0, t1, epsabs=1e-13, epsrel=1e-13, limit=200)[0])
+
+
+@st.composite
+def rotated_ellipses(draw: st.DrawFn) -> Ellipse:
+    a, b = draw(st.floats(0.5, 3)), draw(st.floats(0.5, 3))
+    rot, cx, cy = draw(st.floats(0, math.pi)), draw(st.floats(-5, 5)), draw(st.floats(-5, 5))
+    return Ellipse(a, b, rot, cx, cy)
+
+
 @st.composite
 def ellipses(draw: st.DrawFn) -> tuple[ImplicitCurve, float]:
     """A rotated, shifted ellipse with a start on it, an orientation and a step."""
-    a, b = draw(st.floats(0.5, 3)), draw(st.floats(0.5, 3))
-    rot, cx, cy = draw(st.floats(0, math.pi)), draw(st.floats(-5, 5)), draw(st.floats(-5, 5))
-    c, s = math.cos(rot), math.sin(rot)
-    u = f"((x - ({cx!r}))*({c!r}) + (y - ({cy!r}))*({s!r}))"
-    v = f"(-(x - ({cx!r}))*({s!r}) + (y - ({cy!r}))*({c!r}))"
-    F = f"{u}**2/({a * a!r}) + {v}**2/({b * b!r}) - 1"
-    t = draw(st.floats(0, 2 * math.pi))
-    start = (
-        cx + a * math.cos(t) * c - b * math.sin(t) * s,
-        cy + a * math.cos(t) * s + b * math.sin(t) * c,
-    )
+    e = draw(rotated_ellipses())
+    start = e.at(draw(st.floats(0, 2 * math.pi)))
     orientation = draw(st.sampled_from(ORIENTATIONS))
-    ds = draw(st.floats(0.03, 0.3)) * min(a, b)
-    return ImplicitCurve(F, start=start, orientation=orientation), ds
+    ds = draw(st.floats(0.03, 0.3)) * min(e.a, e.b)
+    return ImplicitCurve(e.F(), start=start, orientation=orientation), ds
 
 
 def assert_same_points(curve: ImplicitCurve, ds: float, direction: int = 1) -> None:
@@ -177,3 +210,85 @@ def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
 
 def test_many_laps_equal_the_scalar_tracer() -> None:
     assert_same_points(ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0), laps=12), 0.1)
+
+
+def travelled_arc(e: Ellipse, start: tuple[float, float], p: Plan) -> float:
+    """Arc length along the ellipse from ``start`` to the plan's last point, in its travel sense
+    and counting whole laps (the plan's moves, each shorter than a quarter lap, are followed)."""
+    px, py = p.points()
+    t = np.unwrap([e.angle(float(x), float(y)) for x, y in zip(px, py, strict=True)])
+    t0, t1 = e.angle(*start), float(t[-1] - t[0]) + e.angle(*start)
+    lo, hi = min(t0, t1), max(t0, t1)
+    laps, rest = divmod(hi - lo, 2 * math.pi)
+    return laps * e.arc(0, 2 * math.pi) + e.arc(lo, lo + rest)
+
+
+@SETTINGS
+@given(
+    rotated_ellipses(),
+    st.floats(0, 2 * math.pi),
+    st.sampled_from(ORIENTATIONS),
+    st.integers(0, 2),
+    st.floats(0.01, 0.99),
+    st.booleans(),
+)
+def test_a_fraction_of_a_lap_ends_that_fraction_of_the_closed_curve_past_the_start(
+    e: Ellipse, t: float, orientation: Orientation | None, whole: int, fraction: float,
+    land: bool,
+) -> None:  # fmt: skip
+    laps = whole + fraction
+    start = e.at(t)
+    ds = 0.05 * min(e.a, e.b)
+    p = plan(
+        ImplicitCurve(e.F(), start=start, orientation=orientation, laps=laps),
+        ds=ds, land_on_end=land,
+    )  # fmt: skip
+    lap = e.arc(0, 2 * math.pi)
+    arc = travelled_arc(e, start, p)
+    if land:  # on the arc's end, to within a millionth of a lap
+        assert arc == pytest.approx(laps * lap, abs=1e-6 * lap)
+    else:  # short of it by less than one step's arc
+        assert laps * lap - 1.01 * ds * (1 + ds / min(e.a, e.b)) < arc <= laps * lap + 1e-6 * lap
+
+
+@settings(SETTINGS, max_examples=6)
+@given(
+    rotated_ellipses(),
+    st.lists(st.floats(0.05, 3), min_size=2, max_size=3, unique=True),
+)
+def test_the_number_of_moves_grows_with_the_laps(e: Ellipse, laps: list[float]) -> None:
+    ds = 0.1 * min(e.a, e.b)
+    moves = [plan(ImplicitCurve(e.F(), start=e.at(0), laps=n), ds=ds).moves for n in sorted(laps)]
+    assert moves == sorted(moves)
+    # About the laps' arc in steps (each step's arc is Δs, a little more where it bends).
+    lap = e.arc(0, 2 * math.pi)
+    for n, m in zip(sorted(laps), moves, strict=True):
+        assert n * lap / (ds * 1.01) - 1 <= m <= n * lap / ds
+
+
+@pytest.mark.parametrize("laps", [0.1, 0.5, 1.5])
+def test_a_fraction_of_a_lap_is_not_rounded_up_to_whole_laps(laps: float) -> None:
+    circle = ImplicitCurve("x**2 + y**2 - 100", start=(10, 0), laps=laps, orientation="ccw")
+    p = plan(circle, ds=0.5, land_on_end=True)
+    end = 2 * math.pi * laps
+    assert (float(p.x[-1]), float(p.y[-1])) == pytest.approx(
+        (10 * math.cos(end), 10 * math.sin(end)), abs=1e-6
+    )
+    assert p.moves == math.ceil(laps * 2 * math.pi * 10 / (20 * math.asin(0.025)))
+
+
+def test_a_fraction_shorter_than_a_step_is_refused_unless_landing_on_its_end() -> None:
+    circle = ImplicitCurve("x**2 + y**2 - 100", start=(10, 0), laps=1e-10, orientation="ccw")
+    with pytest.raises(PlanError, match=r"^no intersection ahead of the start"):
+        plan(circle, ds=0.5)
+    p = plan(circle, ds=0.5, land_on_end=True)
+    assert p.moves == 1
+    assert float(p.y[-1]) == pytest.approx(2 * math.pi * 10 * 1e-10, rel=1e-6)
+
+
+def test_a_fraction_below_the_coordinates_rounding_travels_nothing() -> None:
+    circle = ImplicitCurve("x**2 + y**2 - 100", start=(10, 0), laps=1e-300)
+    with pytest.raises(PlanError, match=r"^1e-300 laps of .* end on its start"):
+        plan(circle, ds=0.5, land_on_end=True)
+    again = ImplicitCurve("x**2 + y**2 - 100", start=(10, 0), laps=2 + 4e-16)
+    assert plan(again, ds=0.5).moves == plan(replace(again, laps=2.0), ds=0.5).moves

@@ -138,7 +138,11 @@ def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
         help="travel sense on --implicit (default: chosen by --direction)",
     )
     path.add_argument(
-        "--laps", type=positive_float, default=1.0, help="laps of a closed --implicit curve"
+        "--laps",
+        type=positive_float,
+        default=1.0,
+        help="laps of a closed --implicit curve (default 1); a fraction ends that fraction of "
+        "a lap's arc length past the start",
     )
     robot = parser.add_argument_group("robot")
     robot.add_argument(
