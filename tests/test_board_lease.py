@@ -231,15 +231,38 @@ def test_a_reader_never_sees_a_torn_record_while_a_board_saves(tmp_path: Path) -
 
 
 @pytest.mark.parametrize("size", [0, 1, 10, RECORD_SIZE - 1, RECORD_SIZE + 1])
-def test_a_state_file_of_the_wrong_size_is_refused_or_new(tmp_path: Path, size: int) -> None:
+def test_a_state_file_of_the_wrong_size_is_refused(tmp_path: Path, size: int) -> None:
     path = tmp_path / "board.state"
     path.write_bytes(b"PZB2" + bytes(max(0, size - 4)) if size >= 4 else bytes(size))
-    if size == 0:
-        assert read_state(path) is None
-    else:
-        with pytest.raises(StateFileError, match="not a piezoviz board state file"):
-            read_state(path)
-        assert read_state(path, reset=True) is None
+    with pytest.raises(StateFileError, match="not a piezoviz board state file"):
+        read_state(path)
+    assert read_state(path, reset=True) is None
+
+
+def test_a_missing_state_file_is_a_new_board_and_reading_it_creates_nothing(
+    tmp_path: Path,
+) -> None:
+    path = tmp_path / "board.state"
+    assert read_state(path) is None
+    assert not path.exists()  # so that the board reading it next sees it missing too
+    board = VirtualBoard(Queued(), state_file=path)
+    board.close_state()
+    assert read_state(path) is not None
+
+
+@pytest.mark.parametrize(
+    ("where", "why"),
+    [
+        ("missing-dir/board.state", "cannot create the board state file .*: no such directory"),
+        ("a-file/board.state", "cannot open the board state file .*: Not a directory"),
+    ],
+)
+def test_a_state_file_that_cannot_be_created_is_refused(
+    tmp_path: Path, where: str, why: str
+) -> None:
+    (tmp_path / "a-file").write_text("")
+    with pytest.raises(StateFileError, match=f"^{why}"):
+        read_state(tmp_path / where)
 
 
 def test_a_board_restarted_on_its_state_keeps_its_id(tmp_path: Path) -> None:

@@ -91,6 +91,12 @@ def _long(tmp: Path) -> Path:
     return path
 
 
+def _empty(tmp: Path) -> Path:
+    path = tmp / "empty.state"
+    path.write_bytes(b"")  # a fresh board's file is missing, never empty
+    return path
+
+
 def _fifo(tmp: Path) -> Path:
     path = tmp / "pipe"
     os.mkfifo(path)
@@ -111,12 +117,24 @@ def _missing_directory(tmp: Path) -> Path:
         (_foreign, "is not a piezoviz board state file"),
         (_short, "is not a piezoviz board state file"),
         (_long, "is not a piezoviz board state file"),
+        (_empty, r"is not a piezoviz board state file \(it is empty\); --state-reset starts"),
         (_fifo, "is not a regular file"),
         (_directory, "cannot open the board state file .*: Is a directory"),
         (_missing_directory, "cannot open the board state file .*: No such file or directory"),
         (lambda _: Path("/dev/null"), "is not a regular file"),
+        (lambda _: Path("/proc/board.state"), "cannot open the board state file /proc/board"),
     ],
-    ids=["foreign", "cut-short", "too-long", "fifo", "directory", "missing-dir", "dev-null"],
+    ids=[
+        "foreign",
+        "cut-short",
+        "too-long",
+        "empty",
+        "fifo",
+        "directory",
+        "missing-dir",
+        "dev-null",
+        "proc",
+    ],
 )
 def test_a_state_file_that_is_not_ours_or_unreadable_is_one_line_and_exit_2(
     make: object, reason: str, tmp_path: Path, capsys: pytest.CaptureFixture[str]

@@ -7,11 +7,11 @@ One fixed-size record (:data:`RECORD`, little-endian)::
 
 A save writes the record to ``FILE.tmp``, fsyncs it, renames it over ``FILE``
 and fsyncs the directory: a reader sees the old record or the new one, never a
-torn one, also after a power cut.  An empty file is a fresh board.  Anything
-else that is not one valid record (a foreign file, one cut short or too long,
-a flipped bit, an older format) is refused with :class:`StateFileError`, one
-line; ``reset=True`` (``piezoviz board --state-reset``) starts afresh instead,
-keeping nothing but the file's name.
+torn one, also after a power cut.  A missing file is a fresh board (written by
+its first save).  Anything else that is not one valid record (an empty file, a
+foreign one, one cut short or too long, a flipped bit, an older format) is
+refused with :class:`StateFileError`, one line; ``reset=True`` (``piezoviz
+board --state-reset``) starts afresh instead, keeping nothing but the file's name.
 
 One board at a time: a board holds an exclusive lock (``flock``) on ``FILE.lock``
 for its whole life (:class:`StateLock`), and a second board on the same file is
@@ -33,6 +33,8 @@ import zlib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Final
+
+from piezoviz.writable import unwritable
 
 __all__ = [
     "RECORD",
@@ -141,10 +143,16 @@ class SavedState:
         return MAGIC + struct.pack("<I", zlib.crc32(body)) + body
 
 
-def _check_file(path: Path) -> bytes:
-    """The bytes of ``path`` (created empty when missing); StateFileError when unusable."""
+def _check_file(path: Path) -> bytes | None:
+    """The bytes of ``path``, None when it is missing and may be created; StateFileError
+    when unusable."""
     try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = os.open(path, os.O_RDWR)
+    except FileNotFoundError:
+        why = unwritable(path)
+        if why:
+            raise StateFileError(f"cannot create the board state file {path}: {why}") from None
+        return None
     except OSError as exc:
         raise StateFileError(f"cannot open the board state file {path}: {exc.strerror}") from None
     try:
@@ -158,20 +166,20 @@ def _check_file(path: Path) -> bytes:
 
 
 def read_state(path: str | Path, *, reset: bool = False) -> SavedState | None:
-    """The state saved in ``path``, None for a new (empty or missing) file.
+    """The state saved in ``path``, None for a missing file (a new board).
 
     Raises :class:`StateFileError` for a file that cannot be opened, is not a
     regular file, or (unless ``reset``) does not hold one valid record.
     """
     path = Path(path)
     record = _check_file(path)
-    if not record or reset:
+    if record is None or reset:
         return None
     if len(record) != RECORD.size or record[:4] != MAGIC:
         old = record[:4] == b"PZB1"
         raise StateFileError(
             f"{path} is not a piezoviz board state file"
-            + (" of this version (PZB1)" if old else "")
+            + (" of this version (PZB1)" if old else " (it is empty)" if not record else "")
             + "; --state-reset starts afresh"
         )
     _, crc, run, last, x, y, alpha, time_s, board_id, plan, flags = RECORD.unpack(record)
