@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import UsageError
+from piezoviz.writable import unwritable
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -259,10 +260,9 @@ def check_output(out: Path) -> None:
         raise UsageError(
             f"piezoviz figure: cannot write {out}: the name must end in {', '.join(FORMATS)}"
         )
-    if not (out.parent if str(out.parent) else Path(".")).is_dir():
-        raise UsageError(f"piezoviz figure: no such directory for {out}")
-    if out.is_dir():
-        raise UsageError(f"piezoviz figure: cannot write {out}: it is a directory")
+    why = unwritable(out)
+    if why:
+        raise UsageError(f"piezoviz figure: cannot write {out}: {why}")
 
 
 def check_raster(outputs: Sequence[Path], size_in: tuple[float, float], dpi: int) -> None:

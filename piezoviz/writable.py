@@ -21,21 +21,19 @@ __all__ = ["unwritable"]
 def unwritable(path: Path, *, directory: bool = False) -> str | None:
     """Why ``path`` cannot be written (created or replaced), or None if it can.
 
-    ``directory``: ``path`` is a directory to write files into (created if
-    missing, with its parents), not a file.  The reason is a phrase that
-    names the path, e.g. ``adir.rrd is a directory``.
+    ``directory``: ``path`` is a directory to write files into (made if missing,
+    with its parents), not a file.  The reason reads after "cannot write PATH: ",
+    e.g. ``it is a directory``.
     """
     if directory:
         if path.exists():
-            if not path.is_dir():
-                return f"{path} is not a directory"
-            return _cannot_create_in(path)
+            return _cannot_create_in(path) if path.is_dir() else "it is not a directory"
         existing = next((p for p in path.parents if p.exists()), Path("."))
         if not existing.is_dir():
             return f"{existing} is not a directory"
         return _cannot_create_in(existing)
     if path.is_dir():
-        return f"{path} is a directory"
+        return "it is a directory"
     parent = path.parent
     if not parent.exists():
         return f"no such directory: {parent}"
@@ -45,7 +43,7 @@ def unwritable(path: Path, *, directory: bool = False) -> str | None:
         try:
             os.close(os.open(path, os.O_WRONLY))
         except OSError as exc:
-            return f"cannot write {path}: {exc.strerror or exc}"
+            return exc.strerror or str(exc)
         return None
     return _cannot_create_in(parent)
 
@@ -55,7 +53,8 @@ def _cannot_create_in(directory: Path) -> str | None:
     try:
         fd, probe = tempfile.mkstemp(dir=directory, prefix=".piezoviz-", suffix=".probe")
     except OSError as exc:
-        return f"cannot create a file in {directory}: {exc.strerror or exc}"
+        where = Path.cwd() if str(directory) == "." else directory
+        return f"no file can be created in {where} ({exc.strerror or exc})"
     os.close(fd)
     os.unlink(probe)
     return None

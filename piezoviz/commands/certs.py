@@ -20,7 +20,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from piezoviz.options.files import file_name
+from piezoviz.options.files import output_dir
 from piezoviz.options.numbers import float_in
 
 
@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from piezoviz.certs import DEFAULT_DAYS, DEFAULT_ROUTER_ENDPOINT
 
     parser.add_argument(
-        "--out", required=True, metavar="DIR", type=file_name, help="where to write"
+        "--out", required=True, metavar="DIR", type=output_dir, help="where to write"
     )
     parser.add_argument(
         "--bench",

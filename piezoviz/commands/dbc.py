@@ -15,7 +15,7 @@ import argparse
 import sys
 
 from piezoviz.errors import UsageError
-from piezoviz.options.files import file_name
+from piezoviz.options.files import output_file
 from piezoviz.options.transport import bench_name, can_node
 
 
@@ -28,7 +28,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        type=file_name,
+        type=output_file,
         metavar="FILE",
         help="write the DBC to FILE (default: standard output)",
     )

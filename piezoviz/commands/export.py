@@ -18,7 +18,7 @@ import sys
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from piezoviz.options.files import file_name, recording_file
+    from piezoviz.options.files import output_file, recording_file
 
     parser.add_argument(
         "recording", type=recording_file, metavar="FILE.rrd", help="the recording to export"
@@ -29,7 +29,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output format (default: from -o's suffix, else parquet)",
     )
     parser.add_argument(
-        "-o", "--output", type=file_name, metavar="OUT", help="output file (default: FILE.<format>)"
+        "-o",
+        "--output",
+        type=output_file,
+        metavar="OUT",
+        help="output file (default: FILE.<format>)",
     )
 
 

@@ -21,7 +21,7 @@ import argparse
 import sys
 
 from piezoviz.options.curve import add_curve_arguments
-from piezoviz.options.files import file_name
+from piezoviz.options.files import file_name, output_file
 from piezoviz.options.numbers import positive_float
 
 
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        type=file_name,
+        type=output_file,
         action="append",
         required=True,
         metavar="OUT",
@@ -130,6 +130,8 @@ def run(args: argparse.Namespace) -> int:
     elif len(args.output) == 1:  # a file per run, named after it
         first = args.output[0]
         outs = [[first.with_name(f"{first.stem}-{_slug(r.name)}{first.suffix}")] for r in runs]
+        for (out,) in outs:
+            check_output(out)
     elif len(args.output) == len(runs):
         outs = [[out] for out in args.output]
     else:

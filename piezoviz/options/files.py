@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from piezoviz.writable import unwritable
+
 
 def file_name(text: str) -> Path:
     """argparse type: a file or directory name, not empty (``''`` would mean ``.``)."""
@@ -23,3 +25,26 @@ def recording_file(text: str) -> Path:
     if not found.is_file():
         raise argparse.ArgumentTypeError(f"no such recording: {text}")
     return found
+
+
+def output_file(text: str) -> Path:
+    """argparse type: a file to write, refused now if it cannot be (:func:`unwritable`)."""
+    return checked_output(file_name(text))
+
+
+def output_dir(text: str) -> Path:
+    """argparse type: a directory to write files into (made if missing), refused now if
+    no file can be written there."""
+    path = file_name(text)
+    why = unwritable(path, directory=True)
+    if why:
+        raise argparse.ArgumentTypeError(f"cannot write in {path}: {why}")
+    return path
+
+
+def checked_output(path: Path) -> Path:
+    """``path``, or ``argparse.ArgumentTypeError`` saying why it cannot be written."""
+    why = unwritable(path)
+    if why:
+        raise argparse.ArgumentTypeError(f"cannot write {path}: {why}")
+    return path

@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from piezoviz.errors import UsageError
+from piezoviz.options.files import checked_output, file_name
 from piezoviz.options.numbers import port
 from piezoviz.ports import LOOPBACK
 from piezoviz.viz.sinks import DEFAULT_CONNECT, SinkSpec, check_display
@@ -27,12 +28,10 @@ if TYPE_CHECKING:
 
 
 def _rrd_path(text: str) -> Path:
-    path = Path(text)
+    path = file_name(text)
     if path.suffix != ".rrd":
         raise argparse.ArgumentTypeError(f"a recording file must end in .rrd: {text}")
-    if not (path.parent if str(path.parent) else Path(".")).is_dir():
-        raise argparse.ArgumentTypeError(f"no such directory for the recording: {path.parent}")
-    return path
+    return checked_output(path)
 
 
 def _grpc_url(text: str) -> str:
@@ -94,6 +93,10 @@ def sink_from_args(args: argparse.Namespace, *, default_save: str | None = None)
         grpc_port=args.grpc_port,
     )
     if not spec and fallback:
+        try:
+            checked_output(Path(fallback))
+        except argparse.ArgumentTypeError as exc:
+            raise UsageError(f"piezoviz: {exc}") from None
         spec = SinkSpec(save=Path(fallback), web_port=args.web_port, grpc_port=args.grpc_port)
     if spec.spawn:
         check_display()

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any, Final
 
 from piezoviz.errors import UsageError
+from piezoviz.options.files import checked_output
 from piezoviz.options.numbers import int_in, number, seconds
 from piezoviz.ports import free_port
 from piezoviz.wiring import CanWire, LoopbackWire, Wire, ZenohWire, backend_options
@@ -72,9 +73,7 @@ def _can_log(text: str) -> Path:
         raise argparse.ArgumentTypeError(
             f"cannot tell the capture format of {text}: use {', '.join(CAN_LOG_SUFFIXES)}"
         )
-    if not path.parent.is_dir():
-        raise argparse.ArgumentTypeError(f"no such directory for the capture: {path.parent}")
-    return path
+    return checked_output(path)
 
 
 #: zenoh's link protocols; those of the first set take a ``host:port`` address.

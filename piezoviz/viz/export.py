@@ -51,6 +51,7 @@ from piezoviz.viz.review import (
     timelines,
     tracking_by_run,
 )
+from piezoviz.writable import unwritable
 from planner.events import DIRECTIONS, FIELDS, KINDS
 
 FORMATS: Final = ("csv", "parquet", "mcap")
@@ -638,10 +639,9 @@ def export(
     target = Path(out) if out is not None else default_output(path, fmt)
     if target.exists() and target.resolve() == path.resolve():
         raise UsageError(f"piezoviz export: the output {target} is the recording itself")
-    if target.is_dir():
-        raise UsageError(f"piezoviz export: the output {target} is a directory: name a file")
-    if not (target.parent if str(target.parent) else Path(".")).is_dir():
-        raise UsageError(f"piezoviz export: no such directory for the output: {target.parent}")
+    why = unwritable(target)
+    if why:
+        raise UsageError(f"piezoviz export: cannot write {target}: {why}")
     recording = read_events(path)
     if fmt == "mcap":
         write_mcap(recording, target)
