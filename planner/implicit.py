@@ -42,7 +42,8 @@ def _grad(curve: ImplicitCurve, x: float, y: float) -> tuple[float, float, float
     xs = np.array([x, x + h, x - h, x, x])
     ys = np.array([y, y, y, y + h, y - h])
     f = curve.value(xs, ys)
-    return float(f[0]), float((f[1] - f[2]) / (2 * h)), float((f[3] - f[4]) / (2 * h))
+    with np.errstate(all="ignore"):  # F not finite here: the callers say where and why
+        return float(f[0]), float((f[1] - f[2]) / (2 * h)), float((f[3] - f[4]) / (2 * h))
 
 
 def project(

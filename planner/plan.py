@@ -57,6 +57,8 @@ def _check_inputs(
         raise PlanError(f"the number of actuators c must be a whole number, got {actuators!r}")
     if actuators < 1:
         raise PlanError(f"the robot needs at least one actuator (c ≥ 1), got c = {actuators}")
+    if actuators > np.iinfo(np.int64).max:  # the events' actuator column is int64
+        raise PlanError(f"the number of actuators c must fit in 64 bits, got c = {actuators}")
     for name, value in (("α", alpha_deg), ("Δs", ds), ("the angular tolerance", angle_tol_deg)):
         if isinstance(value, bool) or not isinstance(value, int | float | np.floating):
             raise PlanError(f"{name} must be a number, got {value!r}")

@@ -40,7 +40,13 @@ from piezoviz.board import (
     read_state,
 )
 from piezoviz.errors import PiezovizError, UsageError
-from piezoviz.options.numbers import fraction, int_in, non_negative_float, positive_float
+from piezoviz.options.numbers import (
+    MAX_ACTUATORS,
+    fraction,
+    int_in,
+    positive_float,
+    seconds,
+)
 from piezoviz.options.transport import (
     add_transport_arguments,
     describe_wire,
@@ -49,12 +55,12 @@ from piezoviz.options.transport import (
 )
 from transports.base import BoardConflictError
 
-_actuators = int_in(1, 64)
+_actuators = int_in(1, MAX_ACTUATORS)
 
 
 def _lease(text: str) -> float:
     """--lease: 0 (off) or at least 0.5 s (a planner renews its lease every 0.25 s)."""
-    value = non_negative_float(text)
+    value = seconds(text)
     if 0.0 < value < 0.5:
         raise argparse.ArgumentTypeError(
             f"a lease is 0 (off) or at least 0.5 s (planners renew it every 0.25 s), not {text!r}"

@@ -69,7 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     kit.add_argument(
         "--tolerance",
         nargs=2,
-        type=number(float, 0.0, open_low=True),
+        type=number(float, 0.0, 360.0, open_low=True),  # a turn's tolerance beyond 360° is none
         default=(defaults.tolerance_mm, defaults.tolerance_deg),
         metavar=("MM", "DEG"),
         help="how far an acknowledged pose may be from the steps' (default "

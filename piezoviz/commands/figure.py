@@ -20,9 +20,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from piezoviz.figure import MAX_PIXELS
 from piezoviz.options.curve import add_curve_arguments
 from piezoviz.options.files import file_name, output_file
-from piezoviz.options.numbers import positive_float
+from piezoviz.options.numbers import float_in, positive_float
 
 
 def _size(text: str) -> tuple[float, float]:
@@ -68,7 +69,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--dpi",
-        type=positive_float,
+        type=float_in(1.0, MAX_PIXELS),
         default=None,
         metavar="N",
         help="PNG resolution (default 100)",

@@ -33,7 +33,7 @@ from piezoviz.signals import on_signals
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from piezoviz.options.numbers import int_in, positive_seconds
+    from piezoviz.options.numbers import MAX_ACTUATORS, int_in, positive_seconds
     from piezoviz.options.sinks import add_sink_arguments
     from piezoviz.options.transport import add_transport_arguments
 
@@ -48,7 +48,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--actuators",
-        type=int_in(1, 64),
+        type=int_in(1, MAX_ACTUATORS),
         default=3,
         metavar="C",
         help="robots' c until telemetry says",

@@ -32,7 +32,7 @@ from piezoviz.commands.board import add_board_arguments, board_config_from_args
 from piezoviz.errors import UsageError
 from piezoviz.flow import FlowControl
 from piezoviz.options.curve import add_curve_arguments, plan_blocks_from_args
-from piezoviz.options.numbers import number
+from piezoviz.options.numbers import number, positive_seconds
 from piezoviz.options.sinks import add_sink_arguments, recording_from_args, sink_from_args
 from piezoviz.options.transport import (
     add_transport_arguments,
@@ -106,7 +106,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     flow.add_argument(
         "--ack-timeout",
-        type=number(float, 0.0, open_low=True),
+        type=positive_seconds,
         default=DEFAULT_FLOW.ack_timeout,
         metavar="S",
         help=f"resend after S s without an ack (default {DEFAULT_FLOW.ack_timeout:g})",
@@ -120,7 +120,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     flow.add_argument(
         "--board-timeout",
-        type=number(float, 0.0, open_low=True),
+        type=positive_seconds,
         default=DEFAULT_FLOW.board_timeout,
         metavar="S",
         help=f"give up when no board is heard for S s (default {DEFAULT_FLOW.board_timeout:g})",

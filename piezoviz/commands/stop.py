@@ -19,7 +19,7 @@ import time
 from collections.abc import Callable
 from typing import Final
 
-from piezoviz.options.numbers import number
+from piezoviz.options.numbers import positive_seconds
 from piezoviz.options.transport import (
     add_transport_arguments,
     refuse_in_process,
@@ -39,7 +39,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
     parser.add_argument(
         "--timeout",
-        type=number(float, 0.0, open_low=True),
+        type=positive_seconds,
         default=DEFAULT_TIMEOUT_S,
         metavar="S",
         help=f"give up when no board answers within S s (default {DEFAULT_TIMEOUT_S:g})",

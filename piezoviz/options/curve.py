@@ -16,6 +16,7 @@ from typing import Final, TypedDict
 
 from piezoviz.errors import UsageError
 from piezoviz.options.numbers import (
+    MAX_ACTUATORS,
     float_in,
     non_negative_float,
     number,
@@ -36,7 +37,7 @@ from planner import (
 #: Δs: a finite step > 0 (the planner checks it against the path too)
 STEP: Final = number(float, 0.0, open_low=True, what="Δs")
 #: c: one actuator or more
-ACTUATORS: Final = number(int, 1, what="a whole number of actuators")
+ACTUATORS: Final = number(int, 1, MAX_ACTUATORS, what="a whole number of actuators")
 
 
 def constant(text: str) -> float:

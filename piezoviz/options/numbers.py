@@ -19,6 +19,11 @@ N = TypeVar("N", int, float)
 
 #: TCP/UDP ports; 0 lets the system choose.
 MAX_PORT: Final = 65535
+#: The most actuators (sectors) a robot of a command may have: the virtual board's.
+MAX_ACTUATORS: Final = 64
+#: The longest duration or timeout, in seconds (about 116 days): "longer" is "never"
+#: (leave the option out), and a wait of 1e300 s overflows the platform's clock.
+MAX_SECONDS: Final = 1e7
 
 
 def _bounds(low: float, high: float, open_low: bool, open_high: bool) -> str:
@@ -120,9 +125,9 @@ positive_int: Final = number(int, 1, what="an integer")
 non_negative_int: Final = number(int, 0, what="an integer")
 #: a share in [0, 1) (slip, relative noise)
 fraction: Final = number(float, 0.0, 1.0, open_high=True)
-#: a number of seconds >= 0
-seconds: Final = number(float, 0.0, what="a number of seconds")
-#: a number of seconds > 0
-positive_seconds: Final = number(float, 0.0, open_low=True, what="a number of seconds")
+#: a number of seconds in [0, MAX_SECONDS]
+seconds: Final = number(float, 0.0, MAX_SECONDS, what="a number of seconds")
+#: a number of seconds in (0, MAX_SECONDS]
+positive_seconds: Final = number(float, 0.0, MAX_SECONDS, open_low=True, what="a number of seconds")
 #: a TCP port, 0 (any free port) to 65535
 port: Final = number(int, 0, MAX_PORT, what="a port (0: any free port)")

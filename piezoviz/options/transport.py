@@ -113,7 +113,9 @@ def bench_name(text: str) -> str:
     return text
 
 
-_bitrate = number(int, 1, what="a bit rate in bit/s (e.g. 500000)")
+#: CAN XL's fastest data phase; classic CAN stops at 1 Mbit/s, CAN FD's data phase near 8.
+MAX_BITRATE: Final = 20_000_000
+_bitrate = number(int, 1, MAX_BITRATE, what="a bit rate in bit/s (e.g. 500000)")
 
 
 def can_node(text: str) -> int:
