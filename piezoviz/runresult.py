@@ -112,6 +112,12 @@ class RunResult:
         mx, my, ma = self.measured_pose
         rejects = ", ".join(f"{code} {n}" for code, n in sorted(self.rejects.items())) or "none"
         at = "" if self.complete else f" after step {self.last_acked_seq} (the last acknowledged)"
+        latency = (
+            f"p50 {self.latency_percentile_s(50) * 1e6:,.0f} µs "
+            f"p99 {self.latency_percentile_s(99) * 1e6:,.0f} µs"
+            if np.any(~np.isnan(self.latencies_s))
+            else "none (no step was acknowledged)"
+        )
         return "\n".join(
             [
                 f"run {self.run_id:#010x}: {self.acknowledged}/{self.steps} events acknowledged, "
@@ -123,8 +129,7 @@ class RunResult:
                 f"largest difference: {self.max_position_error:.3g} mm, "
                 f"{self.max_heading_error_deg:.3g}°",
                 f"{self.elapsed_s:.3f} s, {self.steps_per_s:,.0f} events/s, step→ack latency "
-                f"p50 {self.latency_percentile_s(50) * 1e6:,.0f} µs "
-                f"p99 {self.latency_percentile_s(99) * 1e6:,.0f} µs",
+                f"{latency}",
             ]
         )
 

@@ -1,7 +1,8 @@
 """The bench's guards across processes, over zenoh (a router) and CAN (python-can-remote):
 Ctrl-C and SIGTERM of `piezoviz run` stop the board; `piezoviz stop`; a resume with another
-plan refused; a second board refused; long paced steps never resent; a killed planner's
-board stops within its bound.  In one process: test_run_safety.py."""
+plan refused, of a completed run a note and nothing sent; a second board refused; long paced
+steps never resent; a killed planner's board stops within its bound.  In one process:
+test_run_safety.py."""
 
 from __future__ import annotations
 
@@ -93,6 +94,26 @@ def test_an_interrupted_run_stops_the_board_and_only_the_same_plan_resumes(
     [(executed, duplicates, rejected)] = executed_counts(board_out)
     print(f"\n{sig.name}: stopped at step {k}, resumed: {executed} executed, {duplicates} dup.")
     assert (executed, rejected) == (n, 0)  # each step once, over both planners
+
+
+def test_a_resume_of_a_completed_run_says_so_and_sends_nothing(
+    spawn: Callable[[list[str]], Proc], router: list[str], tmp_path: Path
+) -> None:
+    n = curve_steps()
+    board = start_board(spawn, router, tmp_path / "board.state")
+    first = run(planner_argv(router))
+    assert first.returncode == 0, first.stderr
+    again = run(planner_argv(router, "--resume"))
+    assert again.returncode == 0, again.stderr
+    assert f"is complete: the board has executed all {n} of its events" in again.stderr
+    assert "resuming" not in again.stderr
+    assert "nan" not in again.stdout, again.stdout
+    assert "step→ack latency none (no step was acknowledged)" in again.stdout
+    assert planned(again.stdout).sent == 0
+    code, board_out, board_err = board.stop()
+    assert code == 0, board_err
+    [(executed, duplicates, rejected)] = executed_counts(board_out)
+    assert (executed, duplicates, rejected) == (n, 0, 0)
 
 
 def test_piezoviz_stop_halts_a_running_board_and_the_planner_says_so(

@@ -188,8 +188,14 @@ def _run(
         if args.resume:
             heartbeat = board_state(planner, args.board_timeout)
             resume = resume_point(plan, heartbeat, take_over=args.take_over)
-            how = ", taking it over" if args.take_over else ""
-            _note(f"resuming run {resume.run:#010x} after step {resume.seq}{how}")
+            if resume.seq == plan.events - 1:
+                _note(
+                    f"run {resume.run:#010x} is complete: the board has executed all "
+                    f"{plan.events} of its events; nothing to resume"
+                )
+            else:
+                how = ", taking it over" if args.take_over else ""
+                _note(f"resuming run {resume.run:#010x} after step {resume.seq}{how}")
         return run_plan(plan, planner, args, resume, recording, on_resend)
 
 
