@@ -194,6 +194,21 @@ IMPOSSIBLE = [
         "loopback reaches",
     ),
     (["conformance", "--transport", "loopback"], "loopback transport has no board"),
+    (["board", "--transport", "can"], "virtual CAN bus reaches only this process"),
+    (["stop", "--transport", "can"], "virtual CAN bus reaches only this process"),
+    (["monitor", "--transport", "can", "--save", "m.rrd"], "virtual CAN bus reaches only"),
+    (["run", "--transport", "can", "--board", "external"], "virtual CAN bus reaches only"),
+    (
+        ["run", "--closed-loop", "--transport", "can", "--board", "external"],
+        "virtual CAN bus reaches only",
+    ),
+    (["conformance", "--transport", "can"], "virtual CAN bus reaches only this process"),
+    (
+        ["board", "--transport", "can", "--can-interface", "virtual", "--can-channel", "x"],
+        "use --can-interface remote --can-channel ws://127.0.0.1:PORT/",
+    ),
+    (["run", "--transport", "can", "--bench", "lab64"], "'lab64' ends in 64, and a CAN node"),
+    (["dbc", "--bench", "lab100"], "'lab100' ends in 100, and a CAN node is 0..63"),
     (["board", "--transport", "can", "--connect", "tcp/127.0.0.1:1"], "--connect is a zenoh"),
     (["run", "--transport", "can", "--listen", "tcp/127.0.0.1:1"], "--listen is a zenoh"),
     (["stop", "--transport", "zenoh", "--can-node", "3"], "--can-node is a can option"),
@@ -216,6 +231,16 @@ def test_an_impossible_combination_is_refused_at_once(
 ) -> None:
     monkeypatch.chdir(tmp_path)
     assert says in _refused(argv, capsys)
+
+
+def test_python_cans_own_config_naming_the_virtual_bus_is_refused_across_processes_too(
+    capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("CAN_INTERFACE", "virtual")
+    monkeypatch.setenv("CAN_CHANNEL", "lab")
+    line = _refused(["board", "--transport", "can"], capsys)
+    assert "virtual CAN bus reaches only this process" in line
+    assert "python-can-remote" in line
 
 
 def test_the_message_names_the_real_cause(

@@ -161,7 +161,8 @@ def test_an_unreadable_state_file_is_one_line_and_exit_2(
     assert "cannot open the board state file" in one_line(capsys)
 
 
-@pytest.mark.parametrize("transport", ["zenoh", "can"])  # loopback: refused (test_bad_input)
+# loopback and the virtual CAN bus: refused (test_bad_input)
+@pytest.mark.parametrize("transport", ["zenoh"])
 def test_resume_with_no_board_is_one_line_and_exit_1(
     transport: str, capsys: pytest.CaptureFixture[str]
 ) -> None:

@@ -145,13 +145,11 @@ def test_piezoviz_stop_halts_a_running_board_and_the_planner_says_so(
     assert executed == k + 1 < n
 
 
-def test_a_stop_with_no_board_is_one_line_and_exit_1(tmp_path: Path) -> None:
-    stop = run(
-        [*PIEZOVIZ, "stop", "--transport", "can", "--can-channel", "pz-none", "--timeout", "0.3"]
-    )
+def test_a_stop_with_no_board_is_one_line_and_exit_1(router: list[str]) -> None:
+    stop = run([*PIEZOVIZ, "stop", *router, "--timeout", "0.3"])
     assert stop.returncode == 1
     assert stop.stderr.strip().splitlines() == [
-        "piezoviz: no board on bench 'bench1' answered a Stop within 0.3 s; "
+        "piezoviz: no board on bench 'crash' answered a Stop within 0.3 s; "
         "is `piezoviz board` running?"
     ]
 

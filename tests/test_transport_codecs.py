@@ -255,8 +255,19 @@ def test_unwrap_finds_the_nearest_seq(last: int, delta: int) -> None:
 def test_node_of_bench() -> None:
     assert node_of("bench1") == 1
     assert node_of("bench63") == 63
+    assert node_of("lab0") == 0
+    assert node_of("lab007") == node_of("lab7") == 7  # the number, not its spelling
     assert 0 <= node_of("lab-west") <= MAX_NODE
+    assert node_of("lab-west") == node_of("lab-west")  # a CRC: the same on every machine
     assert node_of("bench3") != node_of("bench4")
+
+
+@pytest.mark.parametrize(
+    ("bench", "number"), [("lab64", 64), ("lab99", 99), ("lab100", 100), ("bench-2024", 2024)]
+)
+def test_a_bench_ending_in_a_number_beyond_the_nodes_is_refused(bench: str, number: int) -> None:
+    with pytest.raises(TransportError, match=rf"^bench '{bench}' ends in {number}, and a CAN"):
+        node_of(bench)
 
 
 def test_frames_of_other_nodes_are_ignored_not_counted() -> None:

@@ -207,11 +207,23 @@ def max_seq() -> int:
 
 
 def node_of(bench: str) -> int:
-    """The CAN node of a bench: its trailing number (``bench7`` → 7) if ≤ 63, else a CRC."""
+    """The CAN node of a bench: the number its name ends in (``lab7`` and ``lab007`` → 7),
+    or for a name that ends in none a CRC of it (``rig`` → 57).
+
+    A name ending in a number beyond the nodes (``lab64``, ``lab100``) is refused
+    (:class:`TransportError`): it would read as a node it cannot be; give the node
+    explicitly instead.
+    """
     digits = len(bench) - len(bench.rstrip("0123456789"))
-    if digits and int(bench[-digits:]) <= MAX_NODE:
-        return int(bench[-digits:])
-    return zlib.crc32(bench.encode()) % (MAX_NODE + 1)
+    if not digits:
+        return zlib.crc32(bench.encode()) % (MAX_NODE + 1)
+    number = int(bench[-digits:])
+    if number > MAX_NODE:
+        raise TransportError(
+            f"bench {bench!r} ends in {number}, and a CAN node is 0..{MAX_NODE}: end its "
+            f"name in its node (0..{MAX_NODE}), or give the node (--can-node N)"
+        )
+    return number
 
 
 class _Frame:

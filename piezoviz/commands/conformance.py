@@ -25,6 +25,7 @@ from piezoviz.options.numbers import number
 from piezoviz.options.transport import (
     add_transport_arguments,
     describe_wire,
+    refuse_in_process,
     transport_from_args,
     transport_options,
 )
@@ -149,6 +150,7 @@ def run(args: argparse.Namespace) -> int:
             "piezoviz conformance: the loopback transport has no board to check: "
             "use --transport zenoh or can"
         )
+    refuse_in_process(args, "piezoviz conformance", "the board under test is in another")
     if args.bench == "*":
         raise UsageError("piezoviz conformance: --bench names one bench, not '*'")
     settings = Settings(

@@ -36,11 +36,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from piezoviz.dbc import node_dbc
+    from transports.base import TransportError
     from transports.canframes import node_of
 
     if args.bench == "*":
         raise UsageError("piezoviz dbc: --bench names one bench, not '*'")
-    node = args.can_node if args.can_node is not None else node_of(args.bench)
+    try:
+        node = args.can_node if args.can_node is not None else node_of(args.bench)
+    except TransportError as exc:
+        raise UsageError(f"piezoviz dbc: {exc}") from None
     text = node_dbc(node, args.bench)
     if args.output is None:
         sys.stdout.write(text)

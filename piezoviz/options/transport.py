@@ -30,7 +30,7 @@ from piezoviz.options.files import checked_output
 from piezoviz.options.numbers import int_in, number, seconds
 from piezoviz.ports import free_port
 from piezoviz.wiring import CanWire, LoopbackWire, Wire, ZenohWire, backend_options
-from transports.base import BACKENDS, RoleLike, Transport
+from transports.base import BACKENDS, RoleLike, Transport, TransportError
 from transports.protocol import bench_name_problem
 
 DEFAULT_TRANSPORT: Final = "zenoh"
@@ -249,6 +249,13 @@ def wire_from_args(args: argparse.Namespace) -> Wire:
             zenoh_config_file(args),
         )
     if args.transport == "can":
+        if args.can_node is None and args.bench != "*":
+            from transports.canframes import node_of
+
+            try:
+                node_of(args.bench)
+            except TransportError as exc:
+                raise UsageError(f"piezoviz: {exc}") from None
         return CanWire(
             args.can_interface,
             args.can_channel,
@@ -355,12 +362,37 @@ def describe_wire(args: argparse.Namespace, transport: Transport) -> str:
 
 
 def refuse_in_process(args: argparse.Namespace, command: str, why: str) -> None:
-    """Refuse ``--transport loopback`` where nothing else can be in this process (``why``)."""
+    """Refuse a wire that reaches only this process where nothing else can be in it
+    (``why``): ``--transport loopback``, and python-can's ``virtual`` bus (the CAN default
+    when python-can's config names no interface)."""
     if args.transport == "loopback":
         raise UsageError(
             f"{command}: --transport loopback reaches only this process ({why}): "
             "use --transport zenoh or can"
         )
+    if args.transport != "can":
+        return
+    check_transport_options(args)  # first: an option of the other transport says more
+    if _can_interface(args) == "virtual":
+        raise UsageError(
+            f"{command}: python-can's virtual CAN bus reaches only this process ({why}): "
+            "across processes use --can-interface remote --can-channel ws://127.0.0.1:PORT/ "
+            "(a python-can-remote server of the bus) or socketcan, or --transport zenoh"
+        )
+
+
+def _can_interface(args: argparse.Namespace) -> str | None:
+    """The python-can interface the CAN options select (python-can's config filling in),
+    or None when that config is unusable (the wire says why when it opens)."""
+    from transports.can import bus_config
+
+    try:
+        interface: str = bus_config(args.can_interface, args.can_channel, args.can_bitrate)[
+            "interface"
+        ]
+    except TransportError:
+        return None
+    return interface
 
 
 #: option -> the Namespace attribute it sets, by the transport it belongs to
