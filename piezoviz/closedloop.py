@@ -48,6 +48,7 @@ import numpy.typing as npt
 from piezoviz.flow import AckClock, FlowControl
 from piezoviz.runresult import BenchError, RunResult, TooLongError, angle_diff_deg
 from piezoviz.streaming import DEFAULT_FLOW, KEEPALIVE_S, LIVENESS_CHECK_S, new_run_id, too_long
+from piezoviz.unheard import no_board_hint
 from planner.closedloop import ClosedLoop, OffPathError
 from planner.closedloop import Step as PlannedStep
 from planner.errors import PlanError
@@ -368,7 +369,7 @@ class _Loop:
             if time.monotonic() >= deadline:
                 self.fail(
                     f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s; "
-                    "is `piezoviz board` running?"
+                    f"{no_board_hint(self.transport)}"
                 )
             msg = self.transport.recv(0.01)
             if msg is not None and self.observer is not None:

@@ -6,6 +6,7 @@ import time
 
 from piezoviz.plansource import PlanSource
 from piezoviz.runresult import BenchError, OtherPlanError
+from piezoviz.unheard import no_board_hint
 from planner.events import Plan
 from transports.base import Transport
 from transports.messages import Heartbeat, Sync
@@ -31,7 +32,7 @@ def board_state(transport: Transport, timeout: float) -> Heartbeat:
             return msg
     raise BenchError(
         f"no board heartbeat on bench {transport.bench!r} within {timeout:g} s; "
-        "is `piezoviz board` running?"
+        f"{no_board_hint(transport)}"
     )
 
 

@@ -64,6 +64,7 @@ from piezoviz.flow import AckClock, FlowControl, LatencySample, Window
 from piezoviz.plansource import PlanSource
 from piezoviz.runinfo import announcement
 from piezoviz.runresult import BenchError, OtherPlanError, RunResult, TooLongError, angle_diff_deg
+from piezoviz.unheard import no_board_hint
 from planner.events import Plan
 from transports.base import Transport, TransportError
 from transports.messages import (
@@ -356,7 +357,7 @@ class _Streamer:
             if now >= start + timeout:
                 self.fail(
                     f"no board on bench {self.transport.bench!r} within {timeout:g} s "
-                    f"({self.progress()}); is `piezoviz board` running?"
+                    f"({self.progress()}); {no_board_hint(self.transport)}"
                 )
             msg = self.transport.recv(0.01)
             if msg is not None:

@@ -11,6 +11,7 @@ handshake the router refused.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import re
@@ -344,10 +345,23 @@ def test_a_client_without_a_certificate_cannot_connect(
     ca_only.write_text(json.dumps({"mode": "client", "transport": {"link": {"tls": tls_section}}}))
     line = one_line(run_planner([*plain, "--zenoh-config", str(ca_only)]), 1)
     assert f"the router at {endpoint} requires a client certificate (mutual TLS)" in line
-    # plain TCP to the TLS port: no zenoh session either
+    # plain TCP to the TLS port: no zenoh session either, and the line says it is TLS
     tcp = endpoint.replace("tls/", "tcp/")
     line = one_line(run_planner(["--bench", "A", "--mode", "client", "--connect", tcp]), 1)
-    assert "no zenoh router at" in line
+    assert line == (
+        f"piezoviz: transport error: cannot connect: {tcp} answers in TLS: it is a TLS "
+        f"endpoint; connect to {endpoint} with a TLS config (--zenoh-config: `piezoviz certs` "
+        "writes them)"
+    )
+    # a peer opens its session whatever its endpoints: no board is heard, and the line says why
+    peer = ["--bench", "A", "--connect", tcp, "--board-timeout", "1"]
+    done = run_planner(peer)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"piezoviz: no board on bench 'A' within 1 s (0/{N} events acknowledged); {tcp} "
+        f"answers in TLS: it is a TLS endpoint; connect to {endpoint} with a TLS config "
+        "(--zenoh-config: `piezoviz certs` writes them)"
+    )
     # raw zenoh, no piezoviz in between: refused as well
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
@@ -357,6 +371,51 @@ def test_a_client_without_a_certificate_cannot_connect(
         zenoh.open(config)
     _, board_out, _ = board.stop()
     assert executed(board_out) == {}, board_out
+
+
+def test_a_tls_server_is_told_from_a_plain_tcp_one_by_its_answer_to_a_hello(
+    network: Network,
+) -> None:
+    import socket
+    import ssl
+
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    context.load_cert_chain(network.directory / "router.pem", network.directory / "router.key")
+    plain = socket.create_server(("127.0.0.1", 0))
+    secure = socket.create_server(("127.0.0.1", 0))
+    served = threading.Event()
+
+    def serve_one(server: socket.socket, wrap: bool) -> None:
+        server.settimeout(10)  # a probe that never comes ends the thread too
+        try:
+            conn, _ = server.accept()
+        except TimeoutError:
+            return
+        with conn:
+            if wrap:  # answers the hello (our probe does not finish the handshake)
+                with contextlib.suppress(OSError), context.wrap_socket(conn, server_side=True):
+                    pass
+            else:  # reads and says nothing, as a zenoh TCP link waiting for its batch
+                conn.recv(1024)
+                served.wait(5)
+
+    threads = [
+        threading.Thread(target=serve_one, args=(plain, False), daemon=True),
+        threading.Thread(target=serve_one, args=(secure, True), daemon=True),
+    ]
+    for t in threads:
+        t.start()
+    try:
+        assert tls.speaks_tls("127.0.0.1", secure.getsockname()[1])
+        assert not tls.speaks_tls("127.0.0.1", plain.getsockname()[1])
+    finally:
+        served.set()
+        for t in threads:
+            t.join(10)
+        plain.close()
+        secure.close()
+    closed = free_port()
+    assert not tls.speaks_tls("127.0.0.1", closed)  # nothing listens: not TLS either
 
 
 def copy_network(network: Network, tmp_path: Path) -> Network:

@@ -184,6 +184,11 @@ class Transport(ABC):
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None
 
+    def why_unheard(self) -> str | None:
+        """Why this transport may hear no one, if the backend can see a reason in its own
+        settings (asked once nothing was heard: it may take a probe of the network)."""
+        return None
+
     def claim_bench(  # noqa: B027 - optional
         self, board_id: int, wait_s: float, instance: int = 0
     ) -> None:

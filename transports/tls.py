@@ -13,6 +13,9 @@ and says little when it fails: "Unable to connect to any of [tls/...]".  Here:
   handshake with Python's ``ssl`` and the same files tells why (nothing
   listens, the router's certificate is for another host or another CA or
   expired, the router refused ours);
+- :func:`tls_behind_tcp`: a ``tcp/`` endpoint that answers in TLS is a TLS
+  endpoint written with the wrong protocol (zenoh only says it could not
+  connect, or a peer hears no one);
 - :func:`check_identity`: a certificate named as ``piezoviz certs`` names them
   (``planner.A``, ``board.A``, ``monitor.A``, ``monitor``) is used for its own role and bench,
   so a wrong config fails at once instead of timing out on a router that drops
@@ -26,6 +29,7 @@ zenoh-python prints nothing of its own (Rust) log unless
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import re
@@ -47,6 +51,9 @@ KEY_FOR: Final = {
 FILE_KEYS: Final = (CA_KEY, *CERTIFICATE_KEYS, *KEY_FOR.values())
 #: How long the diagnosis of a failed connection waits for a router's answer (s).
 PROBE_TIMEOUT: Final = 2.0
+#: How long :func:`speaks_tls` waits for an answer to its hello (s): a TLS server answers
+#: at once, a zenoh TCP link waits for the rest of a batch that never comes.
+HELLO_TIMEOUT: Final = 0.5
 _NAMED: Final = re.compile(r"(planner|board|monitor)(?:\.([A-Za-z0-9_-]+))?")
 
 
@@ -214,17 +221,65 @@ def check_identity(config: Any, role: str, bench: str) -> None:
 # -- why a connection failed ----------------------------------------------------------------
 
 
-def _tls_endpoints(config: Any) -> list[str]:
+def _connect_endpoints(config: Any, protocol: str) -> list[str]:
     endpoints = json.loads(config.get_json("connect/endpoints")) or []
     if isinstance(endpoints, dict):  # per-mode values
         endpoints = [e for v in endpoints.values() if v for e in v]
-    return [e for e in endpoints if isinstance(e, str) and e.startswith("tls/")]
+    return [e for e in endpoints if isinstance(e, str) and e.startswith(f"{protocol}/")]
+
+
+def _tls_endpoints(config: Any) -> list[str]:
+    return _connect_endpoints(config, "tls")
 
 
 def _host_port(endpoint: str) -> tuple[str, int]:
-    address = endpoint.removeprefix("tls/").split("?")[0].split("#")[0]
+    address = endpoint.partition("/")[2].split("?")[0].split("#")[0]
     host, _, port = address.rpartition(":")
     return host.strip("[]"), int(port)
+
+
+def speaks_tls(host: str, port: int, timeout: float = HELLO_TIMEOUT) -> bool:
+    """Whether what listens at ``host:port`` answers a TLS ClientHello in TLS.
+
+    Its first bytes are then a TLS record (a handshake or an alert: ``0x16`` or
+    ``0x15``, version ``0x03 ..``), whatever it thinks of our hello; zenoh's
+    plain TCP links answer no such thing (they close the link).
+    """
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_CLIENT)
+    context.check_hostname = False
+    context.verify_mode = ssl.CERT_NONE
+    outgoing = ssl.MemoryBIO()
+    hello = context.wrap_bio(ssl.MemoryBIO(), outgoing, server_hostname=host or None)
+    with contextlib.suppress(ssl.SSLWantReadError):  # it waits for the server: hello written
+        hello.do_handshake()
+    head = b""
+    try:
+        with socket.create_connection((host, port), timeout=timeout) as raw:
+            raw.settimeout(timeout)
+            raw.sendall(outgoing.read())
+            while len(head) < 3 and (more := raw.recv(3 - len(head))):
+                head += more
+    except OSError:
+        return False
+    return len(head) == 3 and head[0] in (0x15, 0x16) and head[1] == 0x03
+
+
+def tls_behind_tcp(config: Any) -> str | None:
+    """The first ``tcp/`` endpoint the config connects to that answers in TLS, as a
+    phrase that says what to do (None if there is none)."""
+    for endpoint in _connect_endpoints(config, "tcp"):
+        try:
+            host, port = _host_port(endpoint)
+        except ValueError:
+            continue
+        if speaks_tls(host, port):
+            address = endpoint.partition("/")[2]
+            return (
+                f"{endpoint.split('#')[0]} answers in TLS: it is a TLS endpoint; connect to "
+                f"tls/{address.split('#')[0]} with a TLS config (--zenoh-config: "
+                "`piezoviz certs` writes them)"
+            )
+    return None
 
 
 def explain_connect_failure(config: Any) -> str | None:

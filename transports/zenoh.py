@@ -206,9 +206,9 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
         return zenoh.open(config)
     except zenoh.ZError as exc:
         text = str(exc).split(" at /")[0].strip()
-        from transports.tls import explain_connect_failure
+        from transports.tls import explain_connect_failure, tls_behind_tcp
 
-        why = explain_connect_failure(config)
+        why = explain_connect_failure(config) or tls_behind_tcp(config)
         if why is not None:
             raise TransportError(f"cannot connect: {why}") from None
         if json.loads(config.get_json("mode")) == "client":
@@ -242,7 +242,8 @@ class ZenohTransport(Transport):
     ``config_file``: a zenoh JSON5 config; ``listen``/``connect``: endpoints
     such as ``tcp/127.0.0.1:7447``; ``mode``: ``peer`` or ``client`` (a client
     needs a router: ``piezoviz router``).  ``session``: share an open session
-    instead (then ``close`` leaves it open).  ``linger``: seconds after the
+    instead (then ``close`` leaves it open), opened with ``session_config`` if given
+    (:meth:`why_unheard` reads it).  ``linger``: seconds after the
     last put that ``close`` waits before closing (:data:`LINGER`).
     ``queue_size``: the messages the receive queue holds (:data:`RECEIVE_CAPACITY`).
     A put before the peers have found each other is lost: a board declares its
@@ -262,6 +263,7 @@ class ZenohTransport(Transport):
         connect: Sequence[str] = (),
         mode: Mode = "peer",
         session: zenoh.Session | None = None,
+        session_config: zenoh.Config | None = None,
         linger: float = LINGER,
         queue_size: int = RECEIVE_CAPACITY,
     ) -> None:
@@ -289,12 +291,14 @@ class ZenohTransport(Transport):
         self._boards: set[str] = set()
         self._lock = threading.Lock()
         self._owns_session = session is None
+        self._config = session_config  # what the session was opened with, to diagnose it
         if session is None:
             from transports.tls import check_identity
 
             config = build_config(config_file, listen=listen, connect=connect, mode=mode)
             check_identity(config, role, bench)
             session = open_session(config)
+            self._config = config
         self._session = session
         _OPEN.add(self)
         try:
@@ -483,6 +487,15 @@ class ZenohTransport(Transport):
             return None
         with self._lock:
             return bool(self._boards)
+
+    def why_unheard(self) -> str | None:
+        """An endpoint this session connects to that is not what it is written as (a TLS
+        endpoint written ``tcp/``): zenoh retries it silently, and a peer hears no one."""
+        if self._config is None:
+            return None
+        from transports.tls import tls_behind_tcp
+
+        return tls_behind_tcp(self._config)
 
     def _close(self) -> None:
         _OPEN.discard(self)

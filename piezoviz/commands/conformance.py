@@ -108,16 +108,17 @@ def _planner(args: argparse.Namespace) -> Iterator[tuple[Transport, Any]]:
     from transports.zenoh import LINGER, ZenohTransport, build_config, open_session
 
     options = transport_options(args)
-    session = open_session(
-        build_config(
-            options["config_file"],
-            listen=options["listen"],
-            connect=options["connect"],
-            mode=options["mode"],
-        )
+    config = build_config(
+        options["config_file"],
+        listen=options["listen"],
+        connect=options["connect"],
+        mode=options["mode"],
     )
+    session = open_session(config)
     try:
-        with ZenohTransport(args.bench, "planner", session=session) as transport:
+        with ZenohTransport(
+            args.bench, "planner", session=session, session_config=config
+        ) as transport:
             yield transport, zenoh_garbage(session, args.bench)
     finally:
         # closing drops what is still queued: the last release (or a Stop, after Ctrl-C)
@@ -134,10 +135,12 @@ def _wait_for_a_board(transport: Transport, bench: str, wait_s: float) -> None:
     deadline = time.monotonic() + wait_s
     while transport.peer_alive() is False:
         if time.monotonic() >= deadline:
-            raise PiezovizError(
-                f"conformance: no board answers on bench {bench} within {wait_s:g} s: "
+            why = transport.why_unheard() or (
                 f"is `piezoviz board --bench {bench}` running, and reachable "
                 "(--connect, --listen, --zenoh-config)?"
+            )
+            raise PiezovizError(
+                f"conformance: no board answers on bench {bench} within {wait_s:g} s: {why}"
             )
         time.sleep(0.05)
 

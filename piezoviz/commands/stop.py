@@ -26,6 +26,7 @@ from piezoviz.options.transport import (
     transport_from_args,
 )
 from piezoviz.runresult import BenchError
+from piezoviz.unheard import no_board_hint
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Stop, Telemetry
 from transports.protocol import NO_RUN, Role, Status
@@ -93,7 +94,7 @@ def stop_board(
         )
     raise BenchError(
         f"no board on bench {transport.bench!r} answered a Stop within {timeout:g} s; "
-        "is `piezoviz board` running?"
+        f"{no_board_hint(transport)}"
     )
 
 
