@@ -23,6 +23,7 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import UsageError
+from piezoviz.notation import label_notation
 from piezoviz.writable import unwritable
 
 if TYPE_CHECKING:
@@ -88,6 +89,24 @@ def _curve_xy(curve: Any, samples: int = 2000) -> tuple[FloatArray, FloatArray]:
     return np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
 
 
+def axis_color(actuator: int) -> str:
+    """The colour of actuator ``actuator``'s axis (1-based; the colours repeat after four)."""
+    return AXIS_COLORS[(actuator - 1) % len(AXIS_COLORS)]
+
+
+def legend_entries(actuators: int, *, curve: bool, moves: str) -> list[tuple[str, str, str]]:
+    """(label, colour, marker or line) of each thing a panel draws, the actuators' axes by
+    colour: ``actuator 1``, or ``actuators 1, 5`` where colours repeat."""
+    entries = [("curve", CURVE_COLOR, "-")] if curve else []
+    entries += [(moves, "", "-"), ("robot: centre and ring", ROBOT_COLOR, "o")]
+    for k in range(min(actuators, len(AXIS_COLORS))):
+        sharing = list(range(k + 1, actuators + 1, len(AXIS_COLORS)))
+        names = ", ".join(map(str, sharing))
+        label = f"actuators {names} axes" if len(sharing) > 1 else f"actuator {names} axis"
+        entries.append((label, AXIS_COLORS[k], "-"))
+    return entries
+
+
 def draw_steps(
     ax: Axes,
     steps: Steps,
@@ -98,8 +117,11 @@ def draw_steps(
     chord_color: str = CHORD_COLOR,
     title: str | None = None,
     units: str = "units",
+    moves: str = "moves (chords)",
 ) -> None:
-    """One panel: curve, chords, and the robot (centre, ring, active axis) at each point."""
+    """One panel: curve, chords, and the robot (centre, ring, active axis) at each point,
+    with a legend beside it (``moves`` names the chords in it)."""
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Circle
 
     if curve_xy is not None:
@@ -127,7 +149,7 @@ def draw_steps(
             ax.plot(
                 [x, x + radius * math.cos(heading)],
                 [y, y + radius * math.sin(heading)],
-                color=AXIS_COLORS[(j - 1) % len(AXIS_COLORS)],
+                color=axis_color(j),
                 linewidth=1.0 if dense else 2.0,
                 zorder=4,
             )
@@ -147,6 +169,13 @@ def draw_steps(
     ax.grid(True, linewidth=0.3, alpha=0.5)
     if title:
         ax.set_title(title, fontsize=10)
+    handles = [
+        Line2D([], [], color=color or chord_color, linestyle="none" if mark == "o" else "-",
+               marker="o" if mark == "o" else None, linewidth=2.0, label=label)
+        for label, color, mark in legend_entries(c, curve=curve_xy is not None, moves=moves)
+    ]  # fmt: skip
+    # Beside the panel, never over the path.
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
 
 
 def _new_figure(panels: int, size_in: tuple[float, float], dpi: int) -> tuple[Figure, list[Axes]]:
@@ -210,7 +239,7 @@ def run_figure(
     have = [i for i, v in enumerate(t["measured_x"]) if v is not None]
     curve_xy = (run.curve[:, 0], run.curve[:, 1]) if run.curve is not None else None
     radius = ring_radius(ds, ring)
-    name = props.get("curve", run.name)
+    name = label_notation(str(props.get("curve", run.name)))
     if not have:  # a plan recorded without a board: what was planned is all there is
         fig, (only,) = _new_figure(1, (size_in[0] / 2 + 1, size_in[1]), dpi)
         draw_steps(only, planned, curve_xy=curve_xy, radius=radius, title="planned (no board)")
@@ -233,6 +262,7 @@ def run_figure(
         curve_xy=curve_xy,
         radius=radius,
         chord_color=MEASURED_COLOR,
+        moves="measured moves",
         title=f"measured by the board ({len(measured.x)} of {len(planned.x)} step points reported)",
     )
     # One scale for both panels: the union of their limits.

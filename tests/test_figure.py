@@ -98,6 +98,86 @@ def test_a_recorded_run_is_drawn_planned_beside_measured(tmp_path: Path) -> None
     assert _near(img, left, *planned_mid, figure.CHORD_COLOR)
     assert _near(img, right, *measured_mid, figure.MEASURED_COLOR)
     assert not _near(img, left, *measured_mid, figure.MEASURED_COLOR)
+    assert fig.get_suptitle() == f"y = 1/14·(x + 4)(x + 1)(x − 1)(x − 3) + 0.5  ({run.name})"
+    legend = right.get_legend()
+    assert legend is not None
+    assert [t.get_text() for t in legend.get_texts()][:2] == ["curve", "measured moves"]
+
+
+def _renderer(fig: Any) -> Any:
+    """A renderer of ``fig`` laid out as its PNG was (same size and dpi)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()  # type: ignore[no-untyped-call]
+    return canvas.get_renderer()  # type: ignore[no-untyped-call]
+
+
+def _legend_colors(img: np.ndarray[Any, Any], fig: Any, ax: Any) -> set[str]:
+    """Which of the figure's colours the PNG shows inside the panel's legend."""
+    box = ax.get_legend().get_window_extent(_renderer(fig))
+    rows = slice(round(img.shape[0] - box.y1), round(img.shape[0] - box.y0))
+    inside = img[rows, round(box.x0) : round(box.x1)]
+    colors = [figure.CURVE_COLOR, figure.CHORD_COLOR, figure.ROBOT_COLOR, *figure.AXIS_COLORS]
+    return {
+        c
+        for c in colors
+        if (np.abs(inside - np.array([round(255 * v) for v in to_rgb(c)])).sum(axis=2) < 40).any()
+    }
+
+
+@pytest.mark.parametrize(
+    ("actuators", "axes"),
+    [
+        (3, ["actuator 1 axis", "actuator 2 axis", "actuator 3 axis"]),
+        (6, ["actuators 1, 5 axes", "actuators 2, 6 axes", "actuator 3 axis", "actuator 4 axis"]),
+    ],
+)
+def test_a_legend_beside_the_panel_names_every_colour_it_shows(
+    tmp_path: Path, actuators: int, axes: list[str]
+) -> None:
+    plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.5, actuators=actuators, direction=1)
+    fig = figure.plan_figure(plan, PARABOLA, size_in=(8, 5), dpi=100)
+    out = tmp_path / "legend.png"
+    figure.save(fig, [out])
+    (ax,) = fig.axes
+    legend = ax.get_legend()
+    assert legend is not None
+    assert [t.get_text() for t in legend.get_texts()] == [
+        "curve", "moves (chords)", "robot: centre and ring", *axes,
+    ]  # fmt: skip
+    renderer = _renderer(fig)
+    assert not legend.get_window_extent(renderer).overlaps(ax.get_window_extent(renderer))
+    shown = _legend_colors(_pixels(out), fig, ax)
+    used = figure.AXIS_COLORS[: min(actuators, len(figure.AXIS_COLORS))]
+    assert {figure.CURVE_COLOR, figure.CHORD_COLOR, figure.ROBOT_COLOR, *used} <= shown
+    assert not set(figure.AXIS_COLORS[len(used) :]) & shown  # no colour the panel does not use
+
+
+@pytest.mark.parametrize(
+    ("argv", "title"),
+    [
+        (["--curve", "x**2"], "y = x²: α = 120°, Δs = 1, c = 3"),
+        (
+            ["--implicit", "x**2 + y**2 - 4", "--start", "2,0", "--ds", "0.5"],
+            "x² + y² − 4 = 0: α = 120°, Δs = 0.5, c = 3",
+        ),
+        (
+            ["--parametric", "2*cos(t); sin(t)**2", "--t1", "3", "--ds", "0.2"],
+            "x(t) = 2cos(t), y(t) = sin(t)²: α = 120°, Δs = 0.2, c = 3",
+        ),
+    ],
+)
+def test_the_title_writes_the_curve_as_mathematics_not_as_python(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, argv: list[str], title: str
+) -> None:
+    from piezoviz.cli import main
+
+    drawn: list[Any] = []
+    monkeypatch.setattr(figure, "save", lambda fig, outputs: drawn.append(fig))
+    assert main(["figure", *argv, "-o", str(tmp_path / "f.svg")]) == 0
+    (fig,) = drawn
+    assert fig.axes[0].get_title() == title
 
 
 @pytest.mark.parametrize(

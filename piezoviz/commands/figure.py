@@ -89,6 +89,7 @@ def run(args: argparse.Namespace) -> int:
         run_figure,
         save,
     )
+    from piezoviz.notation import label_notation
 
     for out in args.output:
         check_output(out)
@@ -100,7 +101,8 @@ def run(args: argparse.Namespace) -> int:
         check_raster(args.output, size, dpi)
         plan = plan_from_args(args)
         title = args.title or (
-            f"{_describe(plan)}: α = {args.alpha:g}°, Δs = {args.ds:g}, c = {args.actuators}"
+            f"{label_notation(_describe(plan))}: α = {args.alpha:g}°, Δs = {args.ds:g}, "
+            f"c = {args.actuators}"
         )
         save(
             plan_figure(
