@@ -11,6 +11,7 @@ F(p) = 0, |p − p_i|² = Δs² (eq. 1).
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator
 from dataclasses import dataclass, replace
@@ -880,8 +881,19 @@ def lap_point(
     The fraction is of the lap's arc length, in the direction of travel: a coarse
     lap gives its length, a lap of :data:`LAP_NODES` nodes its arc length
     (cubic Hermite between nodes, :class:`_Trace`), and Newton puts the point
-    found at that fraction of it onto F = 0.
+    found at that fraction of it onto F = 0.  The answer is kept for the same
+    arguments (a run plans its path twice, once to learn it and once to send it).
     """
+    args = (curve, fraction, spacing, direction, max_length)
+    try:
+        return _lap_point_kept(*args)
+    except TypeError:  # a curve whose F cannot be hashed: computed each time
+        return _lap_point(*args)
+
+
+def _lap_point(
+    curve: ImplicitCurve, fraction: float, spacing: float, direction: int, max_length: float
+) -> tuple[float, float]:
     lap = replace(curve, laps=1.0)
     length = coarse_length(lap, spacing=spacing, direction=direction, max_length=max_length)
     fine = _Trace(
@@ -890,3 +902,6 @@ def lap_point(
     fine.extend(math.inf)
     x, y, _, _ = fine.at(np.array([fraction * float(fine.s[-1])]))
     return project(curve, float(x[0]), float(y[0]), what="end of the last lap")
+
+
+_lap_point_kept = functools.lru_cache(maxsize=16)(_lap_point)
