@@ -10,15 +10,18 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
+from implicit_helpers import steps_reference
 from scipy.integrate import quad
 
 from planner import ImplicitCurve, Plan, PlanError, implicit, plan
 from planner.curves import Orientation
-from planner.events import KIND_MOVE
-from planner.implicit import steps_reference
+from planner.events import StepKind
 
 ORIENTATIONS: tuple[Orientation | None, ...] = ("ccw", "cw", None)
-SETTINGS = settings(max_examples=15, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(15), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,7 @@ def test_vectorised_tracer_equals_the_scalar_one_on_open_arcs(
     assert_same_points(ImplicitCurve(F, start=(x0, y(x0)), end=(x1, y(x1))), ds)
 
 
+@pytest.mark.slow
 def test_many_solver_windows_still_equal_the_scalar_tracer(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -115,7 +119,7 @@ def test_many_solver_windows_still_equal_the_scalar_tracer(
 def test_eps_on_a_circle_is_the_sagitta_of_every_chord() -> None:
     for ds in (0.3, 0.01, 1e-4):
         p = plan(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0)), ds=ds)
-        eps = p.error[p.kind == KIND_MOVE]
+        eps = p.error[p.kind == StepKind.MOVE]
         sagitta = 1 - math.sqrt(1 - ds * ds / 4)
         np.testing.assert_allclose(eps, sagitta, rtol=1e-6, atol=1e-15)
 
@@ -128,7 +132,7 @@ def test_max_error_bounds_every_chord_on_implicit_curves(
     curve, ds = case
     ds *= 3  # larger steps, so that max_error shortens some
     p = plan(curve, ds=ds, max_error=max_error)
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     assert np.all(p.error[moves] <= max_error * (1 + 1e-9))
     assert np.all(p.ds[moves] <= ds * (1 + 1e-12))
     px, py = p.points()
@@ -139,7 +143,7 @@ def test_max_error_bounds_every_chord_on_implicit_curves(
 def test_max_error_shortens_steps_where_the_curve_bends() -> None:
     # An ellipse bends most at the ends of its long axis: the steps are shortest there.
     p = plan(ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0)), ds=0.5, max_error=0.01)
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     assert p.error[moves].max() <= 0.01
     x_end = np.abs(p.x[moves])
     assert p.ds[moves][x_end > 1.9].max() < 0.25 < p.ds[moves][x_end < 0.5].min()
@@ -179,10 +183,11 @@ def test_more_laps_than_the_step_bound_allows_are_refused_from_one_lap(laps: flo
 
 def test_laps_within_the_bound_still_go_round_that_many_times() -> None:
     p = plan(ImplicitCurve("x**2 + y**2 - 1", start=(1, 0), laps=3), ds=0.01, max_steps=10_000)
-    moves = int(np.count_nonzero(p.kind == KIND_MOVE))
+    moves = int(np.count_nonzero(p.kind == StepKind.MOVE))
     assert moves * 0.01 == pytest.approx(3 * 2 * math.pi, abs=0.02)
 
 
+@pytest.mark.slow
 def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
     monkeypatch: pytest.MonkeyPatch,
 ) -> None:
@@ -208,6 +213,7 @@ def test_a_coarse_many_lap_window_is_solved_whole_not_step_by_step(
     np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), 0.1, rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_many_laps_equal_the_scalar_tracer() -> None:
     assert_same_points(ImplicitCurve("x**2/4 + y**2 - 1", start=(2, 0), laps=12), 0.1)
 
@@ -251,7 +257,7 @@ def test_a_fraction_of_a_lap_ends_that_fraction_of_the_closed_curve_past_the_sta
         assert laps * lap - 1.01 * ds * (1 + ds / min(e.a, e.b)) < arc <= laps * lap + 1e-6 * lap
 
 
-@settings(SETTINGS, max_examples=6)
+@settings(SETTINGS, max_examples=examples(6))
 @given(
     rotated_ellipses(),
     st.lists(st.floats(0.05, 3), min_size=2, max_size=3, unique=True),

@@ -9,13 +9,16 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, plan, plan_blocks
-from planner.events import FIELDS, KIND_MOVE
+from planner.events import FIELDS, StepKind
 from planner.rotation import Carry, schedule
 from planner.stepping import CHUNK
 
-SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(30), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 COLUMNS = FIELDS[1:]
 
 
@@ -89,7 +92,7 @@ def test_streamed_equals_whole_on_random_curves(
     assert_identical(joined(list(plan_blocks(curve, block=size, **options)), size), whole)  # type: ignore[arg-type]
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     st.lists(st.floats(0, 360, exclude_max=True), min_size=1, max_size=60),
     st.floats(0, 360, exclude_max=True),
@@ -160,6 +163,6 @@ def test_tiny_steps_far_from_the_origin_keep_the_laws(
     np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), ds, rtol=1e-9, atol=128 * ulp)
     # The whole range is covered: the last point is within one step of the end.
     assert abs(px[-1] - x1) <= ds
-    moves = int(np.count_nonzero(p.kind == KIND_MOVE))
+    moves = int(np.count_nonzero(p.kind == StepKind.MOVE))
     length = float(np.sum(np.hypot(np.diff(px), np.diff(py))))
     assert moves == pytest.approx(length / ds, rel=1e-6)

@@ -9,23 +9,32 @@ import json
 import signal
 import subprocess
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 from plan_helpers import fig4_plan, fig5_plan, table1_plan
+from process_helpers import (
+    STARTUP_S,
+    Proc,
+    held,
+    release,
+    spawn,
+    state_last_seq,
+    wait_until,
+)
 from rerun.chunk import RrdReader
 from viz_helpers import ENV, PIEZOVIZ, column, monitored_router, piezoviz, read_columns
 
 from piezoviz.errors import UsageError
-from piezoviz.options.sinks import recording_from_args
-from piezoviz.ports import free_port, wait_for_port
+from piezoviz.ports import free_port
 from piezoviz.streaming import stream_plan
 from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
-from planner.events import KIND_MOVE, KIND_ROTATE
+from planner.events import StepKind
 
 
 @pytest.fixture(scope="module")
@@ -37,6 +46,12 @@ def demo_rrd(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+__all__ = ["spawn"]  # the fixture: processes killed when a test ends
+#: What a monitor imports once it runs.
+MONITOR = ("piezoviz.commands.monitor", "piezoviz.viz.monitor", "rerun", "transports.zenoh")
+
+
+@pytest.mark.slow
 def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -> None:
     done = piezoviz("review", str(demo_rrd), "--format", "json")
     assert done.returncode == 0, done.stderr
@@ -68,10 +83,11 @@ def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -
     assert out["events"] == sum(len(p) for p in plans.values())
 
 
+@pytest.mark.slow
 def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd: Path) -> None:
     cols = read_columns(demo_rrd)
     for name, plan in (("table1", table1_plan()), ("fig5", fig5_plan())):
-        rot, mv = plan.kind == KIND_ROTATE, plan.kind == KIND_MOVE
+        rot, mv = plan.kind == StepKind.ROTATE, plan.kind == StepKind.MOVE
         theta = column(cols, f"/demo/{name}/metrics/theta_deg", "Scalars:scalars")
         assert np.array_equal(theta, signed_theta(plan.theta_deg, plan.direction)[rot])
         eps = column(cols, f"/demo/{name}/metrics/error", "Scalars:scalars")
@@ -79,6 +95,7 @@ def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd
     assert RrdReader(demo_rrd).blueprints()
 
 
+@pytest.mark.slow
 def test_demo_writes_piezo_demo_rrd_by_default(tmp_path: Path) -> None:
     done = subprocess.run(
         [*PIEZOVIZ, "demo", "--scenario", "table1", "--no-progress"],
@@ -94,6 +111,7 @@ def test_demo_writes_piezo_demo_rrd_by_default(tmp_path: Path) -> None:
     assert "rerun piezo-demo.rrd" in done.stdout
 
 
+@pytest.mark.slow
 def test_spawn_without_a_display_says_what_to_do_instead(tmp_path: Path) -> None:
     env = {k: v for k, v in ENV.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
     done = subprocess.run(
@@ -120,6 +138,7 @@ def _demo(client: list[str], bench: str, scenario: str, tmp_path: Path) -> None:
     assert done.returncode == 0, done.stderr
 
 
+@pytest.mark.slow
 def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     path = tmp_path / "monitor.rrd"
     with monitored_router(path) as (client, monitor):
@@ -153,6 +172,16 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
     assert events > 2 * len(table1_plan())  # the steps, the runs, the board online
 
 
+def _recorded(path: Path, prefix: str, key: str) -> int | None:
+    """One total of ``prefix``'s runs in the recording at ``path``, still being written."""
+    with contextlib.suppress(UsageError):  # no header written yet
+        for bench in read_recording(path).benches:
+            if bench.prefix == prefix:
+                value: int = bench.total()[key]
+                return value
+    return None
+
+
 def _wait_until_recorded(path: Path, prefix: str, steps: int, timeout: float = 30.0) -> None:
     """Until the recording at ``path`` (still being written) holds ``steps`` steps of
     ``prefix`` and their acks: what a monitor's live batches have flushed to the file."""
@@ -169,6 +198,7 @@ def _wait_until_recorded(path: Path, prefix: str, steps: int, timeout: float = 3
     raise AssertionError(f"{path.name} held {seen or 'nothing'} of {prefix} after {timeout} s")
 
 
+@pytest.mark.slow
 def test_a_killed_monitor_leaves_a_reviewable_recording(tmp_path: Path) -> None:
     path = tmp_path / "killed.rrd"
     with monitored_router(path) as (client, monitor):
@@ -196,19 +226,21 @@ def _run_parser() -> argparse.ArgumentParser:
 def test_a_run_wrapped_in_run_recording_is_recorded(tmp_path: Path) -> None:
     """What `piezoviz run --save FILE.rrd` does once the command wraps its run (viz.runlog)."""
     from piezoviz.board import VirtualBoard
-    from piezoviz.commands.board import board_config_from_args
-    from piezoviz.commands.run import internal_pair
-    from piezoviz.options.curve import plan_from_args
+    from piezoviz.commands.run import settings_from_args
+    from piezoviz.wiring import internal_pair
 
     path = tmp_path / "run.rrd"
-    args = _run_parser().parse_args(
-        ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--ds", "0.1", "--save", str(path)]
+    settings = settings_from_args(
+        _run_parser().parse_args(
+            ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--ds", "0.1", "--save", str(path)]
+        )
     )
-    plan = plan_from_args(args)
+    plan = settings.path.plan()
+    assert settings.board is not None
     with (
-        run_recording(recording_from_args(args), plan) as observer,
-        internal_pair(args) as (planner, board_wire),
-        VirtualBoard(board_wire, board_config_from_args(args, actuators=plan.actuators)),
+        run_recording(settings.recording, plan) as observer,
+        internal_pair(settings.wire.wire, settings.wire.bench) as (planner, board_wire),
+        VirtualBoard(board_wire, settings.board),
     ):
         assert observer is not None
         result = stream_plan(plan, planner, observer=observer)
@@ -244,23 +276,23 @@ def test_a_run_recorded_from_its_blocks_records_what_the_whole_plan_did(tmp_path
     whole): its plan/ series, step record and planned path are the whole plan's, and
     review reads the same θ, ε and counts."""
     from piezoviz.board import VirtualBoard
-    from piezoviz.commands.board import board_config_from_args
-    from piezoviz.commands.run import internal_pair
-    from piezoviz.options.curve import plan_blocks_from_args, plan_from_args
+    from piezoviz.commands.run import settings_from_args
     from piezoviz.plansource import PlanSource
+    from piezoviz.wiring import internal_pair
 
     argv = ["--curve", "sin(x)", "--x0", "0", "--x-end", "6", "--ds", "0.05"]
     recorded = {}
     for how in ("whole", "blocks"):
         path = tmp_path / f"{how}.rrd"
-        args = _run_parser().parse_args([*argv, "--save", str(path)])
-        whole = plan_from_args(args)
-        blocks = functools.partial(plan_blocks_from_args, args, 17)
+        settings = settings_from_args(_run_parser().parse_args([*argv, "--save", str(path)]))
+        whole = settings.path.plan()
+        blocks = functools.partial(settings.path.blocks, 17)
         plan = whole if how == "whole" else PlanSource.scan(blocks)
+        assert settings.board is not None
         with (
-            run_recording(recording_from_args(args), plan) as observer,
-            internal_pair(args) as (planner, board_wire),
-            VirtualBoard(board_wire, board_config_from_args(args, actuators=whole.actuators)),
+            run_recording(settings.recording, plan) as observer,
+            internal_pair(settings.wire.wire, settings.wire.bench) as (planner, board_wire),
+            VirtualBoard(board_wire, settings.board),
         ):
             assert observer is not None
             assert stream_plan(plan, planner, observer=observer).complete
@@ -309,6 +341,7 @@ def test_a_recording_without_a_curve_draws_the_plans_centres_from_its_blocks(
     assert len(statics[0]["/world/curve"][0][0]) == len(whole.points()[0])
 
 
+@pytest.mark.slow
 def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     path = tmp_path / "run.rrd"
     done = piezoviz("run", "--curve", "x**2", "--x0", "-2", "--x-end", "2", "--save", str(path))
@@ -318,52 +351,38 @@ def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     assert out["blueprint"] is True
 
 
-def test_a_monitor_started_mid_run_records_the_rest(tmp_path: Path) -> None:
+@pytest.mark.slow
+def test_a_monitor_started_mid_run_records_the_rest(
+    spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     client = ["--bench", "late", "--mode", "client", "--connect", endpoint]
-    path = tmp_path / "late.rrd"
-    procs: list[subprocess.Popen[str]] = []
-
-    def start(*argv: str) -> subprocess.Popen[str]:
-        proc = subprocess.Popen(
-            [*PIEZOVIZ, *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=ENV
-        )
-        procs.append(proc)
-        return proc
-
-    try:
-        start("router", "--listen", endpoint)
-        wait_for_port(port, 20.0)
-        board = start("board", *client, "--speed", "90", "10")  # paced: the run lasts ~3 s
-        assert board.stdout is not None
-        assert "ready" in board.stdout.readline()
-        run = start(
-            "run", "--board", "external", "--curve", "x**2", "--x0", "-2", "--x-end", "2",
-            "--ds", "0.1", *client,
-        )  # fmt: skip
-        time.sleep(1.0)  # the planner has sent its steps; the board is executing them
-        monitor = start("monitor", "--save", str(path), *client)
-        assert monitor.stdout is not None
-        assert "monitoring" in monitor.stdout.readline()
-        _out, err = run.communicate(timeout=60)
-        assert run.returncode == 0, err
-        time.sleep(0.5)
-        monitor.terminate()
-        monitor.communicate(timeout=30)
-        assert monitor.returncode == 0
-    finally:
-        for proc in procs:
-            if proc.poll() is None:
-                proc.kill()
-            proc.communicate(timeout=10)
-    bench = read_recording(path).as_dict()["runs"]["benches/late"]
+    path, state = tmp_path / "late.rrd", tmp_path / "board.state"
     n = len(fig4_plan())
+    spawn([*PIEZOVIZ, "router", "--listen", endpoint]).wait_for_line("router listening")
+    # paced: the run lasts ~3 s; the state file shows the board's progress
+    board = [*PIEZOVIZ, "board", *client, "--speed", "90", "10", "--state", str(state)]
+    spawn(board).wait_for_line("ready")
+    monitor = held(spawn, [*PIEZOVIZ, "monitor", "--save", str(path), *client], MONITOR)
+    run = spawn([*PIEZOVIZ, "run", "--board", "external", "--curve", "x**2", "--x0", "-2",
+                 "--x-end", "2", "--ds", "0.1", *client])  # fmt: skip
+    wait_until(lambda: state_last_seq(state) >= 10, STARTUP_S, "the board to execute steps")
+    release(monitor)
+    monitor.wait_for_line("monitoring")
+    assert state_last_seq(state) < n - 1, "the run ended before the monitor began"
+    code, _out, err = run.finish(timeout=60)
+    assert code == 0, err
+    wait_until(lambda: _recorded(path, "benches/late", "acked") == n, 30, "the last ack recorded")
+    code, _out, err = monitor.stop(timeout=30)
+    assert code == 0, err
+    bench = read_recording(path).as_dict()["runs"]["benches/late"]
     assert bench["acked"] == n  # acks are cumulative: the last one covers every step
     assert bench["rows"]["data/board"] > 0  # the board's reports from the moment it joined
     assert bench["events"] < n  # the steps sent before it joined were not heard
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_serving_monitor_and_its_web_viewer() -> None:
     import psutil
     from viz_helpers import communicate_or_kill, running
