@@ -36,6 +36,7 @@ from transports.protocol import (
     ANY_BENCH,
     BENCH_NAME,
     Role,
+    Stream,
     bench_key,
     board_tokens,
     sent_by,
@@ -250,10 +251,14 @@ def _watches(rule_id: str, bench: str) -> list[dict[str, Any]]:
 def _monitor(rule_id: str, bench: str) -> list[dict[str, Any]]:
     """A monitor's rules: hear everything of ``bench`` (``'*'``: of every bench)."""
     every = [f"{bench_key(bench)}/**"]
+    run = [stream_key(bench, Stream.RUN)]
     return [
         _rule(f"{rule_id}-hears", "ingress", ["declare_subscriber"], every),
         _rule(f"{rule_id}-heard", "egress", ["put"], every),
         *_watches(rule_id, bench),
+        # a run heard without its announcement: the monitor asks its planner for it
+        _rule(f"{rule_id}-asks", "ingress", ["query"], run),
+        _rule(f"{rule_id}-told", "egress", ["declare_queryable", "reply"], run),
     ]
 
 
@@ -266,7 +271,8 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
       travel on ``ack``) and holds its liveliness token, on its bench only, and
       sees the tokens of its bench (to refuse to start beside another board);
     - ``monitor.<bench>`` hears everything on its bench, ``monitor`` on every
-      bench; neither puts anything.
+      bench; neither puts anything, and either may ask a planner of its benches
+      for its run's announcement (a query on ``run``, which the planner answers).
 
     "Hears" is the router's egress (and the subscriber declaration that asks for
     it), "puts" its ingress: a put the rules do not allow is dropped by the
@@ -285,6 +291,7 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
         commands = puts(Role.PLANNER, bench)
         reports = puts(Role.BOARD, bench)
         token = [board_tokens(bench)]  # the token, and any below it (a board's id)
+        run = [stream_key(bench, Stream.RUN)]
         planner = [
             _rule(f"{bench}-planner-puts", "ingress", ["put"], commands),
             # the board's (and a '*' monitor's) subscriber of the commands: where they go
@@ -292,6 +299,9 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             _rule(f"{bench}-planner-hears", "ingress", ["declare_subscriber"], reports),
             _rule(f"{bench}-planner-heard", "egress", ["put"], reports),
             *_watches(f"{bench}-planner", bench),
+            # its announcement, said again to a monitor that asks for it
+            _rule(f"{bench}-planner-answers", "ingress", ["declare_queryable", "reply"], run),
+            _rule(f"{bench}-planner-asked", "egress", ["query"], run),
         ]
         board = [
             _rule(f"{bench}-board-puts", "ingress", ["put"], reports),

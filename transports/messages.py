@@ -33,6 +33,7 @@ __all__ = [
     "DIR_CCW",
     "DIR_CW",
     "DIR_NONE",
+    "KEPT_STREAMS",
     "KIND_MOVE",
     "KIND_ROTATE",
     "KIND_START",
@@ -198,3 +199,7 @@ Message = Steps | Sync | Stop | Ack | Telemetry | Reject | Heartbeat | RunInfo
 STREAMS: Final[dict[type[Message], Stream]] = {
     cls: STREAM_OF[MessageKind(cls.__struct_config__.tag)] for cls in get_args(Message)
 }
+#: Streams a monitor's receive queue never lets go for want of room: the board's word on
+#: what it executed (acks, heartbeats, rejects), stops and runs' announcements, few and
+#: small beside the steps and telemetry, and what the recording's counts rest on.
+KEPT_STREAMS: Final = frozenset({Stream.STOP, Stream.ACK, Stream.RUN})
