@@ -20,6 +20,7 @@ import numpy.typing as npt
 
 from planner.curves import ImplicitCurve
 from planner.errors import PlanError
+from planner.stepping import coordinate_rounding
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -41,7 +42,8 @@ def _grad(curve: ImplicitCurve, x: float, y: float) -> tuple[float, float, float
     xs = np.array([x, x + h, x - h, x, x])
     ys = np.array([y, y, y, y + h, y - h])
     f = curve.value(xs, ys)
-    return float(f[0]), float((f[1] - f[2]) / (2 * h)), float((f[3] - f[4]) / (2 * h))
+    with np.errstate(all="ignore"):  # F not finite here: the callers say where and why
+        return float(f[0]), float((f[1] - f[2]) / (2 * h)), float((f[3] - f[4]) / (2 * h))
 
 
 def project(
@@ -115,14 +117,34 @@ def trace_nodes(
     F = 0; ``h`` is halved while the projection lands too far or the tangent
     turns by more than 15°, and grows by ``grow`` up to ``h_max`` (``spacing``
     unless given) after each node.  The last node is the end point (or the
-    start, after the last lap).  Raises :class:`PlanError` past ``max_length``
-    of curve (in ``unit``) without reaching it.
+    start, after the last whole lap; or, for a fraction of a lap, the point that
+    fraction of a lap's arc length past the start, :func:`planner.implicit.lap_point`).
+    Raises :class:`PlanError` past ``max_length`` of curve (in ``unit``) without
+    reaching it.
     """
     orient = orientation_sign(curve, direction)
     x, y = project(curve, *curve.start, what="start")
     end = None
     if curve.end is not None:
         end = project(curve, *curve.end, what="end")
+    whole, fraction = divmod(curve.laps, 1.0)
+    stop: Node | None = None  # where a fraction of a lap ends, passed after `whole` laps
+    if end is None and fraction:
+        # measured along a lap traced by this function, between its nodes by Hermite arcs
+        from planner.implicit import lap_point
+
+        px, py = lap_point(
+            curve, fraction, spacing=spacing, direction=direction, max_length=max_length
+        )
+        if math.dist((x, y), (px, py)) <= 64 * coordinate_rounding(x, y):
+            if not whole:
+                raise PlanError(
+                    f"{curve.laps:g} laps of {curve.label} end on its start: "
+                    f"there is nothing to travel; ask for more laps"
+                )
+            stop = None  # the fraction is below the coordinates' rounding: whole laps
+        else:
+            stop = (px, py, *_tangent(curve, px, py, orient))
     top = spacing if h_max is None else h_max
     h = spacing
     x0, y0 = x, y
@@ -131,7 +153,7 @@ def trace_nodes(
     travelled = 0.0
     first_step = 0.0
     nodes = 1
-    laps_left = curve.laps
+    laps_done = 0
     tx, ty = t0x, t0y
     while True:
         if nodes > MAX_NODES or travelled > max_length:
@@ -171,17 +193,29 @@ def trace_nodes(
             return
         travelled += step
         first_step = first_step or step
-        # Back at the start of a closed curve (after leaving it)?
-        if (
-            end is None
-            and travelled > 4 * first_step
-            and _passes(x, y, qx, qy, x0, y0)
-            and ntx * t0x + nty * t0y > 0
-        ):
-            laps_left -= 1
-            if laps_left <= 1e-12:
-                yield x0, y0, t0x, t0y
-                return
+        if end is None:
+            # Back at the start of a closed curve (after leaving it)?
+            at_start = (
+                _pass_at(x, y, qx, qy, x0, y0)
+                if travelled > 4 * first_step and ntx * t0x + nty * t0y > 0
+                else None
+            )
+            if stop is not None:
+                # Past the fraction's end on the last lap (the start counts if passed first)?
+                at_stop = _pass_at(x, y, qx, qy, stop[0], stop[1])
+                before = at_start is not None and at_stop is not None and at_start <= at_stop
+                if (
+                    at_stop is not None
+                    and ntx * stop[2] + nty * stop[3] > 0
+                    and laps_done + before == whole
+                ):
+                    yield stop
+                    return
+            if at_start is not None:
+                laps_done += 1
+                if stop is None and laps_done >= whole:
+                    yield x0, y0, t0x, t0y
+                    return
         x, y, tx, ty = qx, qy, ntx, nty
         yield x, y, tx, ty
         nodes += 1
@@ -245,14 +279,19 @@ def _passes(x1: float, y1: float, x2: float, y2: float, px: float, py: float) ->
     Trace nodes lie on the curve and the chords between them within h²κ/8 of it,
     so a point of the curve is "passed" when a chord comes that close to it.
     """
+    return _pass_at(x1, y1, x2, y2, px, py) is not None
+
+
+def _pass_at(x1: float, y1: float, x2: float, y2: float, px: float, py: float) -> float | None:
+    """Where along the segment (0 < u ≤ 1) it passes by (px, py) (see :func:`_passes`), or None."""
     vx, vy = x2 - x1, y2 - y1
     ll = vx * vx + vy * vy
     if ll == 0:
-        return False
+        return None
     u = ((px - x1) * vx + (py - y1) * vy) / ll
     if not 0 < u <= 1:
-        return False
-    return math.hypot(x1 + u * vx - px, y1 + u * vy - py) <= 0.1 * math.sqrt(ll)
+        return None
+    return u if math.hypot(x1 + u * vx - px, y1 + u * vy - py) <= 0.1 * math.sqrt(ll) else None
 
 
 def polish(

@@ -22,9 +22,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from piezoviz.figure import MAX_PIXELS
 from piezoviz.options.curve import add_curve_arguments
-from piezoviz.options.files import file_name
-from piezoviz.options.numbers import positive_float
+from piezoviz.options.files import file_name, output_file
+from piezoviz.options.numbers import float_in, positive_float
 
 
 def _size(text: str) -> tuple[float, float]:
@@ -41,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        type=file_name,
+        type=output_file,
         action="append",
         required=True,
         metavar="OUT",
@@ -70,7 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--dpi",
-        type=positive_float,
+        type=float_in(1.0, MAX_PIXELS),
         default=None,
         metavar="N",
         help="PNG resolution (default 100)",
@@ -91,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         run_figure,
         save,
     )
+    from piezoviz.notation import label_notation
 
     for out in args.output:
         check_output(out)
@@ -104,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
         plan = path.plan()
         robot = path.robot
         title = args.title or (
-            f"{_describe(plan)}: α = {robot['alpha_deg']:g}°, Δs = {robot['ds']:g}, "
-            f"c = {robot['actuators']}"
+            f"{label_notation(_describe(plan))}: α = {robot['alpha_deg']:g}°, "
+            f"Δs = {robot['ds']:g}, c = {robot['actuators']}"
         )
         save(
             plan_figure(plan, path.curve, ring=args.ring, title=title, size_in=size, dpi=dpi),
@@ -134,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
     elif len(args.output) == 1:  # a file per run, named after it
         first = args.output[0]
         outs = [[first.with_name(f"{first.stem}-{_slug(r.name)}{first.suffix}")] for r in runs]
+        for (out,) in outs:
+            check_output(out)
     elif len(args.output) == len(runs):
         outs = [[out] for out in args.output]
     else:

@@ -19,13 +19,14 @@ import time
 from collections.abc import Callable
 from typing import Final
 
-from piezoviz.options.numbers import number
+from piezoviz.options.numbers import positive_seconds
 from piezoviz.options.transport import (
     add_transport_arguments,
     refuse_in_process,
     transport_from_args,
 )
 from piezoviz.runresult import BenchError
+from piezoviz.unheard import no_board_hint
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Stop, Telemetry
 from transports.protocol import NO_RUN, Role, Status
@@ -39,7 +40,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
     parser.add_argument(
         "--timeout",
-        type=number(float, 0.0, open_low=True),
+        type=positive_seconds,
         default=DEFAULT_TIMEOUT_S,
         metavar="S",
         help=f"give up when no board answers within S s (default {DEFAULT_TIMEOUT_S:g})",
@@ -93,7 +94,7 @@ def stop_board(
         )
     raise BenchError(
         f"no board on bench {transport.bench!r} answered a Stop within {timeout:g} s; "
-        "is `piezoviz board` running?"
+        f"{no_board_hint(transport)}"
     )
 
 

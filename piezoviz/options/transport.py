@@ -27,11 +27,12 @@ from pathlib import Path
 from typing import Final
 
 from piezoviz.errors import UsageError
+from piezoviz.options.files import checked_output
 from piezoviz.options.numbers import int_in, number, seconds
 from piezoviz.ports import free_port
 from piezoviz.wiring import CanWire, LoopbackWire, Wire, ZenohWire, backend_options, open_wire
-from transports.base import BACKENDS, RoleLike, Transport
-from transports.protocol import bench_name_problem
+from transports.base import BACKENDS, RoleLike, Transport, TransportError
+from transports.protocol import ANY_BENCH, bench_name_problem
 
 DEFAULT_TRANSPORT: Final = "zenoh"
 DEFAULT_BENCH: Final = "bench1"
@@ -73,9 +74,7 @@ def _can_log(text: str) -> Path:
         raise argparse.ArgumentTypeError(
             f"cannot tell the capture format of {text}: use {', '.join(CAN_LOG_SUFFIXES)}"
         )
-    if not path.parent.is_dir():
-        raise argparse.ArgumentTypeError(f"no such directory for the capture: {path.parent}")
-    return path
+    return checked_output(path)
 
 
 #: zenoh's link protocols; those of the first set take a ``host:port`` address.
@@ -115,7 +114,9 @@ def bench_name(text: str) -> str:
     return text
 
 
-_bitrate = number(int, 1, what="a bit rate in bit/s (e.g. 500000)")
+#: CAN XL's fastest data phase; classic CAN stops at 1 Mbit/s, CAN FD's data phase near 8.
+MAX_BITRATE: Final = 20_000_000
+_bitrate = number(int, 1, MAX_BITRATE, what="a bit rate in bit/s (e.g. 500000)")
 
 
 def can_node(text: str) -> int:
@@ -263,10 +264,10 @@ class WireSettings:
         return open_wire(self.resolved, bench or self.bench, role)
 
     def refuse_in_process(self, command: str, why: str) -> None:
-        """Refuse ``--transport loopback`` where nothing else can be in this process
-        (``why``)."""
-        if isinstance(self.wire, LoopbackWire):
-            _refuse_loopback(command, why)
+        """Refuse a wire that reaches only this process where nothing else can be in it
+        (``why``): ``--transport loopback``, and python-can's ``virtual`` bus (the CAN
+        default when python-can's config names no interface)."""
+        _refuse_in_process(self.wire, command, why)
 
     def describe(self, transport: Transport) -> str:
         """Where ``transport`` (opened by :meth:`open`) listens and connects, for a ready
@@ -332,6 +333,13 @@ def wire_from_args(args: argparse.Namespace) -> WireSettings:
     refused (:func:`check_transport_options`)."""
     check_transport_options(args)
     if args.transport == "can":
+        if args.can_node is None and args.bench != ANY_BENCH:
+            from transports.canframes import node_of
+
+            try:
+                node_of(args.bench)
+            except TransportError as exc:
+                raise UsageError(f"piezoviz: {exc}") from None
         wire: Wire = CanWire(
             args.can_interface,
             args.can_channel,
@@ -365,16 +373,36 @@ def wire_from_args(args: argparse.Namespace) -> WireSettings:
 
 
 def refuse_in_process(args: argparse.Namespace, command: str, why: str) -> None:
-    """:meth:`WireSettings.refuse_in_process` before the options are converted."""
-    if args.transport == "loopback":
-        _refuse_loopback(command, why)
+    """:meth:`WireSettings.refuse_in_process` before the options are converted (for
+    loopback and CAN, whose conversion opens and reserves nothing)."""
+    if args.transport in ("loopback", "can"):
+        _refuse_in_process(wire_from_args(args).wire, command, why)
 
 
-def _refuse_loopback(command: str, why: str) -> None:
-    raise UsageError(
-        f"{command}: --transport loopback reaches only this process ({why}): "
-        "use --transport zenoh or can"
-    )
+def _refuse_in_process(wire: Wire, command: str, why: str) -> None:
+    if isinstance(wire, LoopbackWire):
+        raise UsageError(
+            f"{command}: --transport loopback reaches only this process ({why}): "
+            "use --transport zenoh or can"
+        )
+    if isinstance(wire, CanWire) and _can_interface(wire) == "virtual":
+        raise UsageError(
+            f"{command}: python-can's virtual CAN bus reaches only this process ({why}): "
+            "across processes use --can-interface remote --can-channel ws://127.0.0.1:PORT/ "
+            "(a python-can-remote server of the bus) or socketcan, or --transport zenoh"
+        )
+
+
+def _can_interface(wire: CanWire) -> str | None:
+    """The python-can interface of ``wire`` (python-can's config filling in), or None
+    when that config is unusable (the wire says why when it opens)."""
+    from transports.can import bus_config
+
+    try:
+        interface: str = bus_config(wire.interface, wire.channel, wire.bitrate)["interface"]
+    except TransportError:
+        return None
+    return interface
 
 
 #: option -> the Namespace attribute it sets, by the transport it belongs to

@@ -21,6 +21,7 @@ from piezoviz.errors import UsageError
 from piezoviz.viz.eventstream import Progress
 from piezoviz.viz.rrdfile import check_recording
 from piezoviz.viz.tables import Written
+from piezoviz.writable import unwritable
 
 FORMATS: Final = ("csv", "parquet", "mcap")
 _STOPS: Final = {signal.SIGINT, signal.SIGTERM}
@@ -82,10 +83,9 @@ def export(
     target = Path(out) if out is not None else default_output(path, fmt)
     if target.exists() and target.resolve() == path.resolve():
         raise UsageError(f"piezoviz export: the output {target} is the recording itself")
-    if target.is_dir():
-        raise UsageError(f"piezoviz export: the output {target} is a directory: name a file")
-    if not (target.parent if str(target.parent) else Path(".")).is_dir():
-        raise UsageError(f"piezoviz export: no such directory for the output: {target.parent}")
+    why = unwritable(target)
+    if why:
+        raise UsageError(f"piezoviz export: cannot write {target}: {why}")
 
     def write(tmp: Path) -> Written:
         if fmt == "mcap":
