@@ -19,11 +19,11 @@ from plan_helpers import fig5_plan, table1_plan
 from transport_helpers import TRANSPORTS
 
 from piezoviz.board import BoardConfig, VirtualBoard
-from piezoviz.commands.stop import stop_board
 from piezoviz.flow import FlowControl, plan_steps
 from piezoviz.ports import free_port
 from piezoviz.resume import board_state, resume_point
 from piezoviz.runresult import BenchError, OtherPlanError, RunResult
+from piezoviz.stopping import stop_board
 from piezoviz.streaming import stream_plan
 from planner import ExplicitCurve, Plan, plan
 from transports.base import BoardConflictError, Inbox, Transport, open_transport
