@@ -184,6 +184,18 @@ class Transport(ABC):
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None
 
+    def boards_up(self) -> frozenset[str] | None:
+        """The benches whose board is up as this endpoint sees them: its own bench, or
+        every bench for a ``'*'`` monitor (None: this transport cannot tell; then a board
+        is up while it is heard)."""
+        return None
+
+    def sibling(self, bench: str, role: RoleLike) -> Transport:
+        """Another endpoint on this one's wire (a zenoh session, a loopback channel): as
+        ``role`` on ``bench``, closed by whoever asked for it.  A ``'*'`` monitor that
+        must say something to one bench (a Stop) says it through a sibling."""
+        raise TransportError(f"the {self.name} transport cannot open another endpoint on its wire")
+
     def claim_bench(  # noqa: B027 - optional
         self, board_id: int, wait_s: float, instance: int = 0
     ) -> None:

@@ -57,6 +57,16 @@ class LoopbackTransport(Transport):
             peers = self._endpoints.get(self.channel, ())
             return any(p.role == "board" and p.bench == self.bench for p in peers if p is not self)
 
+    def boards_up(self) -> frozenset[str] | None:
+        with self._lock:
+            peers = self._endpoints.get(self.channel, ())
+            return frozenset(
+                p.bench for p in peers if p.role == "board" and self.bench in ("*", p.bench)
+            )
+
+    def sibling(self, bench: str, role: RoleLike) -> LoopbackTransport:
+        return LoopbackTransport(bench, role, channel=self.channel)
+
     def _close(self) -> None:
         with self._lock:
             peers = self._endpoints.get(self.channel, [])

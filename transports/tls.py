@@ -295,3 +295,15 @@ def _router_certificate(
             f"not sign ({why}): set transport/link/tls/root_ca_certificate to its CA"
         )
     return f"the router at {endpoint} presented a certificate that the CA {ca} did not sign ({why})"
+
+
+def mutual_tls_only(config: Any) -> bool:
+    """Whether a config reaches the bench only over mutual TLS with a certificate of its own
+    (the links ``tls`` alone, ``enable_mtls`` and a ``connect_certificate``), as the configs
+    of ``piezoviz certs`` do: the secure bench network."""
+    protocols = json.loads(config.get_json("transport/link/protocols"))
+    return (
+        protocols == ["tls"]
+        and _get(config, "enable_mtls") is True
+        and "connect_certificate" in tls_files(config)
+    )

@@ -245,6 +245,8 @@ class ZenohTransport(Transport):
     instead (then ``close`` leaves it open).  ``linger``: seconds after the
     last put that ``close`` waits before closing (:data:`LINGER`).
     ``queue_size``: the messages the receive queue holds (:data:`RECEIVE_CAPACITY`).
+    ``hears``: the keys (suffixes) to subscribe to, of those the role hears (default:
+    all of them); a monitor that needs only the boards' reports is spared the steps.
     A put before the peers have found each other is lost: a board declares its
     subscriber before its liveliness token, so a planner that waits for
     :meth:`peer_alive` before its first step has a route.
@@ -264,8 +266,15 @@ class ZenohTransport(Transport):
         session: zenoh.Session | None = None,
         linger: float = LINGER,
         queue_size: int = RECEIVE_CAPACITY,
+        hears: Sequence[str] | None = None,
     ) -> None:
         super().__init__(bench, role)
+        heard = _LISTENS[self.role]
+        if hears is not None and not set(hears) <= set(heard):
+            raise TransportError(
+                f"a {self.role} hears {', '.join(heard)}, not {', '.join(set(hears) - set(heard))}"
+            )
+        self._hears = heard if hears is None else tuple(k for k in heard if k in hears)
         if linger < 0:
             raise TransportError(f"linger must be >= 0 s (got {linger})")
         self._linger = linger
@@ -308,7 +317,7 @@ class ZenohTransport(Transport):
         return f"{PREFIX}/{bench or self.bench}/{suffix}"
 
     def _declare(self) -> None:
-        for suffix in _LISTENS[self.role]:
+        for suffix in self._hears:
             subscriber = self._session.declare_subscriber(
                 self.key(suffix), zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
             )
@@ -483,6 +492,19 @@ class ZenohTransport(Transport):
             return None
         with self._lock:
             return bool(self._boards)
+
+    def boards_up(self) -> frozenset[str] | None:
+        """The benches whose board's liveliness token (``piezo/<bench>/board``) is up."""
+        whole = f"/{BOARD_TOKEN}"
+        with self._lock:
+            keys = [k for k in self._boards if k.endswith(whole)]
+        return frozenset(k.split("/")[1] for k in keys if k.count("/") == 2)
+
+    def sibling(self, bench: str, role: RoleLike) -> ZenohTransport:
+        """An endpoint on this one's session (closing it leaves the session open)."""
+        if self._closed:
+            raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
+        return ZenohTransport(bench, role, session=self._session)
 
     def _close(self) -> None:
         _OPEN.discard(self)

@@ -311,6 +311,19 @@ def transport_options(args: argparse.Namespace) -> dict[str, Any]:
     return backend_options(wire)[1]
 
 
+def zenoh_config(args: argparse.Namespace) -> Any:
+    """The zenoh config (a ``zenoh.Config``) that ``args`` describe, defaults resolved."""
+    from transports.zenoh import build_config
+
+    options = transport_options(args)
+    return build_config(
+        options["config_file"],
+        listen=options["listen"],
+        connect=options["connect"],
+        mode=options["mode"],
+    )
+
+
 def describe_wire(args: argparse.Namespace, transport: Transport) -> str:
     """Where ``transport`` (opened from ``args``) listens and connects, for a ready line:
     ``peer, listening on tcp/127.0.0.1:7447 (the rendezvous, unless taken) and
@@ -318,15 +331,8 @@ def describe_wire(args: argparse.Namespace, transport: Transport) -> str:
     if args.transport == "zenoh":
         import json
 
-        from transports.zenoh import build_config
-
         options = transport_options(args)
-        config = build_config(
-            options["config_file"],
-            listen=options["listen"],
-            connect=options["connect"],
-            mode=options["mode"],
-        )
+        config = zenoh_config(args)
         meet = getattr(args, "zenoh_rendezvous", None)
 
         def shown(endpoints: str, note: str) -> str:
@@ -398,9 +404,10 @@ def check_transport_options(args: argparse.Namespace) -> None:
 
 
 def transport_from_args(
-    args: argparse.Namespace, role: RoleLike, bench: str | None = None
+    args: argparse.Namespace, role: RoleLike, bench: str | None = None, **backend: Any
 ) -> Transport:
-    """Open the transport that ``args`` describe, as ``role`` on ``bench`` (default ``--bench``).
+    """Open the transport that ``args`` describe, as ``role`` on ``bench`` (default ``--bench``),
+    with the backend's keyword arguments ``args`` select and ``backend``.
 
     A bad bench name is a usage error; a wire that cannot open is a TransportError.
     """
@@ -409,6 +416,6 @@ def transport_from_args(
     check_transport_options(args)
     cls = backend_class(args.transport)
     try:
-        return cls(bench or args.bench, role, **transport_options(args))
+        return cls(bench or args.bench, role, **transport_options(args), **backend)
     except EndpointError as exc:
         raise UsageError(f"piezoviz: {exc}") from None
