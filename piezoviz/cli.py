@@ -31,6 +31,10 @@ COMMANDS: Final[dict[str, tuple[str, str]]] = {
     ),
     "review": ("piezoviz.commands.review", "summarise a recording (.rrd); compare two"),
     "monitor": ("piezoviz.commands.monitor", "record every run on one bench or all benches"),
+    "lab": (
+        "piezoviz.commands.lab",
+        "serve a web page of every bench, with a Stop button for each",
+    ),
     "certs": ("piezoviz.commands.certs", "make a CA, certificates and configs for a secure bench"),
     "dbc": ("piezoviz.commands.dbc", "write the CAN DBC with one bench's node in the frame ids"),
     "conformance": (

@@ -1,0 +1,192 @@
+"""Serve a web page of every bench on the network, with a Stop button for each.
+
+Listens as a monitor of every bench (``--bench '*'``, the default) or of one,
+and serves on 127.0.0.1 a page that lists each bench heard: its board, its
+status (idle, running, stopped, fault, gone), the run's fingerprint and curve,
+its progress, events/s, the last measured pose and the tracking error, pushed
+to the page as they change.  Each bench's Stop (and Stop all) sends the Stop of
+``piezoviz stop`` to that bench alone and shows the board's answer; each bench
+links to its live rerun view (a ``piezoviz monitor --serve-web`` started on the
+first click).  Prints the page's address, then runs until Ctrl-C or SIGTERM.
+
+The page binds loopback unless ``--bind`` says otherwise, and refuses any other
+address unless the network is the secure one (``--zenoh-config lab.json5`` of
+``piezoviz certs``: the ``lab`` certificate hears every bench and may put only
+a Stop) and the page asks for a password (``--password-file``) or a client
+certificate (``--client-ca``), over TLS (``--web-cert``, ``--web-key``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from piezoviz.options.files import file_name
+from piezoviz.options.numbers import MAX_PORT, int_in, number, positive_seconds
+from piezoviz.options.transport import add_zenoh_arguments, bench_name
+from piezoviz.ports import LOOPBACK
+from piezoviz.stopping import DEFAULT_TIMEOUT_S
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--bench",
+        default="*",
+        type=bench_name,
+        metavar="NAME",
+        help="the bench to show and stop ('*', the default: every bench heard)",
+    )
+    add_zenoh_arguments(parser)
+    parser.set_defaults(transport="zenoh")
+    page = parser.add_argument_group("page")
+    page.add_argument(
+        "--bind",
+        default=LOOPBACK,
+        metavar="HOST",
+        help=f"the address the page listens on (default {LOOPBACK}; another only on the "
+        "secure network, with a password or a client certificate, over TLS)",
+    )
+    page.add_argument(
+        "--port",
+        type=int_in(0, MAX_PORT, what="a TCP port"),
+        default=0,
+        metavar="N",
+        help="the page's port (default 0: a free one, printed)",
+    )
+    page.add_argument(
+        "--password-file", type=file_name, metavar="FILE", help="ask for the password in FILE"
+    )
+    page.add_argument("--web-cert", type=file_name, metavar="FILE", help="serve https with it")
+    page.add_argument("--web-key", type=file_name, metavar="FILE", help="the key of --web-cert")
+    page.add_argument(
+        "--client-ca",
+        type=file_name,
+        metavar="FILE",
+        help="ask every visitor for a certificate signed by this CA (needs --web-cert)",
+    )
+    page.add_argument(
+        "--stop-timeout",
+        type=number(float, 0.0, open_low=True),
+        default=DEFAULT_TIMEOUT_S,
+        metavar="S",
+        help=f"how long a Stop waits for its board's answer (default {DEFAULT_TIMEOUT_S:g} s)",
+    )
+    page.add_argument(
+        "--no-views", action="store_true", help="no links to live rerun views on the page"
+    )
+    page.add_argument(
+        "--duration", type=positive_seconds, metavar="S", help="stop after S s (default: never)"
+    )
+
+
+@dataclass(frozen=True)
+class LabSettings:
+    """The command's options, converted once."""
+
+    bench: str
+    bind: str
+    port: int
+    password_file: Path | None
+    web_cert: Path | None
+    web_key: Path | None
+    client_ca: Path | None
+    stop_timeout: float
+    views: bool
+    duration: float | None
+
+    @classmethod
+    def from_args(cls, args: argparse.Namespace) -> LabSettings:
+        return cls(
+            args.bench,
+            args.bind,
+            args.port,
+            args.password_file,
+            args.web_cert,
+            args.web_key,
+            args.client_ca,
+            args.stop_timeout,
+            not args.no_views,
+            args.duration,
+        )
+
+
+def _view_argv(args: argparse.Namespace, transport: object) -> list[str]:
+    """``piezoviz monitor --serve-web`` of one bench on the lab's own wire (bench last)."""
+    wire: list[str] = []
+    config = getattr(args, "zenoh_config", None)
+    if config is not None:
+        wire += ["--zenoh-config", str(config)]
+    wire += ["--mode", args.zenoh_mode]
+    # A peer reaches the lab's own listeners; a client, the lab's router.
+    ends = [] if args.zenoh_mode == "client" else list(args.zenoh_listen or ())
+    ends = [e for e in ends if "#" not in e] + list(args.zenoh_connect or ())
+    for endpoint in dict.fromkeys(ends):
+        wire += ["--connect", endpoint]
+    return [sys.executable, "-m", "piezoviz", "monitor", *wire, "--serve-web", "--bench"]
+
+
+def run(args: argparse.Namespace) -> int:
+    settings = LabSettings.from_args(args)
+    from piezoviz.errors import PiezovizError
+    from piezoviz.lab.access import PageAccess, read_password
+    from piezoviz.lab.listen import Lab
+    from piezoviz.lab.views import LiveViews
+    from piezoviz.lab.web import LabPage
+    from piezoviz.options.transport import describe_wire, transport_from_args, zenoh_config
+    from piezoviz.signals import on_signals
+    from transports.tls import mutual_tls_only
+    from transports.zenoh import ACK, RUN, TELEMETRY
+
+    config = zenoh_config(args)
+    secure = mutual_tls_only(config) and json.loads(config.get_json("mode")) == "client"
+    access = PageAccess(
+        host=settings.bind,
+        port=settings.port,
+        password=None if settings.password_file is None else read_password(settings.password_file),
+        certificate=settings.web_cert,
+        key=settings.web_key,
+        client_ca=settings.client_ca,
+    )
+    access.check(secure_network=secure)
+    access.ssl_context()  # its files: refused before the wire opens
+    stopping = threading.Event()
+    with (
+        on_signals(lambda signum: stopping.set()),
+        # the boards' reports and the runs' announcements; never the steps (the bulk)
+        transport_from_args(
+            args, "monitor", settings.bench, hears=(ACK, TELEMETRY, RUN)
+        ) as transport,
+    ):
+        argv = _view_argv(args, transport)
+        views = LiveViews(lambda bench: [*argv, bench]) if settings.views else None
+        try:
+            with (
+                Lab(transport, stop_timeout=settings.stop_timeout) as lab,
+                LabPage(lab, access, views=views) as page,
+            ):
+                print(f"lab page: {page.url}", flush=True)
+                where = describe_wire(args, transport)
+                print(
+                    f"hearing bench {settings.bench!r} on zenoh ({where}); Ctrl-C to stop",
+                    flush=True,
+                )
+                end = None if settings.duration is None else time.monotonic() + settings.duration
+                try:
+                    while not stopping.wait(0.2):
+                        if lab.failure is not None:
+                            raise PiezovizError(lab.failure)
+                        if end is not None and time.monotonic() >= end:
+                            break
+                except KeyboardInterrupt:
+                    pass
+                benches = lab.table.benches()
+        finally:
+            if views is not None:
+                views.close()
+    print(f"heard {len(benches)} bench(es): {', '.join(benches) or 'none'}", flush=True)
+    return 0

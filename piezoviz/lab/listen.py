@@ -1,0 +1,160 @@
+"""Hear every bench into the lab's table, and stop a bench from it.
+
+:class:`Lab` listens on one transport endpoint — a ``monitor`` of one bench or
+of every bench (``'*'``) — in a thread of its own, feeding a
+:class:`~piezoviz.lab.table.BenchTable` with what it hears and with the
+benches whose board is up.  :meth:`Lab.stop` stops one bench with the Stop of
+``piezoviz stop`` (:func:`~piezoviz.stopping.stop_board`), sent by a planner
+endpoint of that bench alone on the same wire: it cannot reach another bench.
+A second Stop of a bench while one is on its way waits for that one's answer;
+after it, a Stop is sent anew (a stopped board stays where it stopped).
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from types import TracebackType
+from typing import Final, Self
+
+from piezoviz.errors import PiezovizError
+from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
+from piezoviz.stopping import DEFAULT_TIMEOUT_S, describe_stop, stop_board
+from transports.base import Transport, TransportError
+from transports.protocol import ANY_BENCH, Role
+
+__all__ = ["Lab"]
+
+#: How often the benches whose board is up are looked at (s).
+LIVELINESS_POLL_S: Final = 0.1
+
+
+class Lab:
+    """The benches heard on ``transport`` (role ``monitor``), and their Stops.
+
+    ``bench``: only that bench is shown and stopped (``'*'``: every bench).
+    ``stop_timeout`` (s): how long a Stop waits for its board's answer.
+    ``clock`` (s, monotonic) stamps what is heard.  Use as a context manager, or
+    :meth:`start` and :meth:`close`.
+    """
+
+    def __init__(
+        self,
+        transport: Transport,
+        *,
+        stop_timeout: float = DEFAULT_TIMEOUT_S,
+        table: BenchTable | None = None,
+        clock: Callable[[], float] = time.monotonic,
+    ) -> None:
+        if transport.role != Role.MONITOR:
+            raise ValueError(f"the lab listens as a monitor, not as a {transport.role}")
+        self.transport = transport
+        self.table = table or BenchTable()
+        self.stop_timeout = stop_timeout
+        self.clock = clock
+        self._running = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._stops: dict[str, Future[StopAnswer]] = {}
+        self._stops_lock = threading.Lock()
+        self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="lab-stop")
+        #: Why the listening thread ended early (None: it did not).
+        self.failure: str | None = None
+
+    # -- hearing -------------------------------------------------------------------------
+    def start(self) -> Self:
+        if self._thread is not None:
+            raise RuntimeError("the lab already listens")
+        self._running.set()
+        self._thread = threading.Thread(target=self._listen, name="lab-listen", daemon=True)
+        self._thread.start()
+        return self
+
+    def _listen(self) -> None:
+        looked = -LIVELINESS_POLL_S
+        try:
+            while self._running.is_set():
+                got = self.transport.recv_from(timeout=LIVELINESS_POLL_S / 2)
+                now = self.clock()
+                if got is not None:
+                    self.table.hear(*got, now)
+                if now - looked >= LIVELINESS_POLL_S:
+                    looked = now
+                    up = self.transport.boards_up()
+                    if up is not None:
+                        self.table.boards_up(up, now)
+        except TransportError as exc:
+            if self._running.is_set():
+                self.failure = f"the lab stopped hearing the benches: {exc}"
+
+    def rows(self) -> list[BenchRow]:
+        """Every bench heard, now (sorted by name)."""
+        return self.table.rows(self.clock())
+
+    # -- stopping ------------------------------------------------------------------------
+    def _own(self, bench: str) -> None:
+        if bench not in self.table.benches():
+            raise PiezovizError(f"no bench {bench!r} has been heard here")
+        if self.transport.bench not in (ANY_BENCH, bench):
+            raise PiezovizError(f"this lab shows bench {self.transport.bench!r} only")
+
+    def stop(self, bench: str) -> StopAnswer:
+        """Stop ``bench``'s board and wait for its answer (or the failure, said in it)."""
+        self._own(bench)
+        return self._stop_future(bench).result()
+
+    def stop_all(self) -> dict[str, StopAnswer]:
+        """Stop every bench whose board is not gone, at once; their answers by bench."""
+        now = self.clock()
+        benches = [r.bench for r in self.table.rows(now) if r.status != LabStatus.GONE]
+        futures = {bench: self._stop_future(bench) for bench in benches}
+        return {bench: future.result() for bench, future in futures.items()}
+
+    def _stop_future(self, bench: str) -> Future[StopAnswer]:
+        """The Stop of ``bench`` on its way, or a new one."""
+        with self._stops_lock:
+            future = self._stops.get(bench)
+            if future is None:
+                self.table.stop_sent(bench)
+                future = self._stops[bench] = self._pool.submit(self._send_stop, bench)
+            return future
+
+    def _send_stop(self, bench: str) -> StopAnswer:
+        try:
+            with self.transport.sibling(bench, Role.PLANNER) as planner:
+                heartbeat, ack = stop_board(planner, self.stop_timeout)
+            answer = StopAnswer(
+                ok=True,
+                text=f"stopped: {describe_stop(heartbeat, ack)}",
+                board=heartbeat.board,
+                run=heartbeat.run,
+                seq=heartbeat.seq,
+                pose=None if ack is None else (ack.x, ack.y, ack.alpha_deg),
+            )
+        except (PiezovizError, TransportError) as exc:
+            answer = StopAnswer(ok=False, text=str(exc))
+        with self._stops_lock:
+            self.table.stop_answered(bench, answer)
+            del self._stops[bench]
+        return answer
+
+    # -- closing -------------------------------------------------------------------------
+    def close(self) -> None:
+        """Stop listening (Stops on their way are answered first); the transport stays open."""
+        self._pool.shutdown(wait=True)
+        self._running.clear()
+        thread, self._thread = self._thread, None
+        if thread is not None:
+            thread.join(5.0)
+
+    def __enter__(self) -> Self:
+        return self.start()
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,508 @@
+"""The lab's table and its Stops, without a browser: what a bench is doing, and stopping it.
+
+The table is driven by messages and a clock of the test's own; the Stops go to
+virtual boards over the in-process wire (loopback) and over zenoh; the page's
+server is read with aiohttp's client; the command's refusals are one line.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import base64
+import json
+import subprocess
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import ExitStack
+from pathlib import Path
+from typing import Any
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from plan_helpers import fig4_plan
+from process_helpers import PIEZOVIZ, wait_until
+
+from piezoviz.board import BoardConfig, VirtualBoard
+from piezoviz.board.state import SavedState, StateFile
+from piezoviz.errors import UsageError
+from piezoviz.flow import FlowControl
+from piezoviz.lab.access import PageAccess, is_loopback, read_password
+from piezoviz.lab.listen import Lab
+from piezoviz.lab.table import GONE_AFTER, BenchTable, LabStatus
+from piezoviz.lab.web import POST_HEADER, LabPage
+from piezoviz.runinfo import run_info
+from piezoviz.stopping import BoardInFaultError, stop_board
+from piezoviz.streaming import stream_plan
+from transports.loopback import LoopbackTransport
+from transports.messages import Ack, Heartbeat, Message, RunInfo, Telemetry
+from transports.protocol import NO_RUN, Role, Status
+
+RUN = 0x1234
+BOARD = 0xB0A4D
+
+
+def beat(status: Status, run: int = RUN, seq: int = -1, board: int = BOARD) -> Heartbeat:
+    return Heartbeat(Role.BOARD, status, run, seq, board)
+
+
+def ack(seq: int, run: int = RUN, x: float = 0.0, y: float = 0.0) -> Ack:
+    return Ack(run, seq, x, y, 0.0, BOARD)
+
+
+def _info(events: int, run: int) -> RunInfo:
+    plan = fig4_plan()
+    info = run_info(plan, run)
+    props = json.loads(info.properties)
+    props["events"] = events
+    return RunInfo(run, info.fingerprint, json.dumps(props))
+
+
+# -- the table ---------------------------------------------------------------------------
+
+
+def test_a_bench_goes_idle_running_stopped_and_gone() -> None:
+    table = BenchTable()
+    table.hear("A", beat(Status.IDLE, NO_RUN), 0.0)
+    (row,) = table.rows(0.1)
+    assert (row.status, row.board, row.done) == (LabStatus.IDLE, BOARD, 0)
+    table.hear("A", _info(100, RUN), 0.2)
+    for k in range(9):  # a fast board says idle between its batches: it runs all the same
+        table.hear("A", ack(10 * k + 9, x=1.0, y=1.0), 0.3 + 0.1 * k)
+        table.hear("A", beat(Status.IDLE, RUN, 10 * k + 9), 0.3 + 0.1 * k)
+    row = table.rows(1.15)[0]
+    assert row.status == LabStatus.RUNNING
+    assert (row.done, row.events, row.curve) == (90, 100, "y = x**2")
+    assert row.rate == pytest.approx(100.0, rel=0.15)  # 10 events every 0.1 s
+    assert row.pose == (1.0, 1.0, 0.0)
+    assert row.tracking_error == pytest.approx(0.0, abs=1e-3)  # (1, 1) is on y = x²
+    table.hear("A", ack(99, x=1.0, y=1.0), 1.2)
+    assert table.rows(1.25)[0].status == LabStatus.IDLE  # its run is done
+    assert table.rows(1.25)[0].note == "its run is done"
+    assert table.rows(1.25)[0].done == 100
+    table.hear("A", beat(Status.STOPPED, RUN, 99), 2.0)
+    assert table.rows(2.0)[0].status == LabStatus.STOPPED
+    assert table.rows(2.0 + GONE_AFTER + 0.01)[0].status == LabStatus.GONE  # silent
+    assert table.rows(2.0 + GONE_AFTER + 0.01)[0].rate == 0.0
+
+
+def test_a_board_whose_token_goes_is_gone_at_once_and_fault_is_kept_after_it() -> None:
+    table = BenchTable()
+    table.hear("A", beat(Status.IDLE), 0.0)
+    table.hear("B", beat(Status.IDLE), 0.0)
+    table.boards_up(frozenset({"A", "B"}), 0.0)
+    table.hear("B", beat(Status.FAULT), 0.1)
+    table.boards_up(frozenset(), 0.2)
+    rows = {r.bench: r for r in table.rows(0.2)}
+    assert rows["A"].status == LabStatus.GONE
+    assert rows["A"].note == "its liveliness token went"
+    assert rows["B"].status == LabStatus.FAULT  # what it said last, not only that it went
+    assert rows["B"].note == "the board said fault, then went"
+    table.hear("B", beat(Status.IDLE, board=0xD1FF), 5.0)  # another board serves bench B
+    table.boards_up(frozenset({"B"}), 5.0)
+    assert table.row("B", 5.0) is not None
+    assert table.rows(5.0)[1].status == LabStatus.IDLE
+
+
+def test_a_new_run_starts_its_counts_afresh_and_an_unannounced_run_says_so() -> None:
+    table = BenchTable()
+    table.hear("A", ack(50), 0.0)
+    table.hear("A", ack(60), 0.5)
+    row = table.rows(0.5)[0]
+    assert (row.done, row.events, row.curve, row.tracking_error) == (61, None, "", None)
+    table.hear("A", ack(3, run=RUN + 1), 0.6)
+    row = table.rows(0.6)[0]
+    assert (row.run, row.done, row.rate) == (RUN + 1, 4, 0.0)
+    assert row.to_json()["run"] == f"{RUN + 1:#010x}"
+
+
+messages = st.lists(
+    st.tuples(
+        st.sampled_from(["hb", "ack", "tel"]),
+        st.sampled_from([RUN, RUN + 1]),
+        st.integers(-1, 500),
+        st.sampled_from(list(Status)),
+        st.floats(0.0, 0.5),
+    ),
+    max_size=40,
+)
+
+
+@settings(max_examples=200, deadline=None)
+@given(messages, st.floats(0.0, 5.0))
+def test_the_row_says_what_the_wire_said_last(heard: list[tuple], later: float) -> None:  # type: ignore[type-arg]
+    """Progress is the last step executed of the run heard last; a board silent beyond
+    GONE_AFTER is gone (or in fault); the rate is never negative."""
+    table = BenchTable()
+    now = 0.0
+    top: dict[int, int] = {}
+    last_run = None
+    status = None
+    for kind, run, seq, said, gap in heard:
+        now += gap
+        msg: Message
+        if kind == "hb":
+            msg = beat(said, run, seq)
+        elif kind == "ack":
+            msg = ack(seq, run)
+        else:
+            msg = Telemetry(run, seq, 0.0, 0.0, 0.0, 0.0, 0, [], said, 0.0, BOARD)
+        if run != last_run:
+            top[run] = -1
+        last_run = run
+        top[run] = max(top[run], seq)
+        if kind != "ack":
+            status = said
+        table.hear("A", msg, now)
+    rows = table.rows(now + later)
+    if not heard:
+        assert rows == []
+        return
+    (row,) = rows
+    assert last_run is not None
+    assert row.run == last_run
+    assert row.done == top[last_run] + 1
+    assert row.rate >= 0.0
+    if later > GONE_AFTER:
+        assert row.status in (LabStatus.GONE, LabStatus.FAULT)
+    if status == Status.FAULT:
+        assert row.status == LabStatus.FAULT
+
+
+# -- Stops over a wire -------------------------------------------------------------------
+
+PACED = BoardConfig(angular_speed_dps=900.0, linear_speed_mm_s=2.0, as_fast_as_possible=False)
+
+
+@pytest.fixture
+def two_benches() -> Iterator[tuple[Lab, dict[str, VirtualBoard]]]:
+    """Benches A and B, each a paced virtual board running the Fig. 4 path; a lab of both."""
+    channel = f"lab-{time.monotonic_ns()}"
+    ends = {b: LoopbackTransport(b, "board", channel=channel) for b in "AB"}
+    boards = {b: VirtualBoard(t, PACED).start() for b, t in ends.items()}
+    planners = {b: LoopbackTransport(b, "planner", channel=channel) for b in "AB"}
+    ear = LoopbackTransport("*", "monitor", channel=channel)
+    runs = [
+        threading.Thread(target=_run, args=(planners[b],), name=f"run-{b}", daemon=True)
+        for b in "AB"
+    ]
+    lab = Lab(ear, stop_timeout=5.0).start()
+    try:
+        for t in runs:
+            t.start()
+        yield lab, boards
+    finally:
+        for board in boards.values():
+            board.stop()
+        for t in runs:
+            t.join(10)
+        lab.close()
+        for end in [*ends.values(), *planners.values(), ear]:
+            end.close()
+
+
+def _run(planner: LoopbackTransport) -> None:
+    plan = fig4_plan()
+    try:
+        planner.send(run_info(plan, RUN))
+        stream_plan(plan, planner, FlowControl(batch=8, board_timeout=5.0), run_id=RUN)
+    except Exception:
+        return
+
+
+def test_a_stop_halts_its_bench_within_a_step_and_no_other(
+    two_benches: tuple[Lab, dict[str, VirtualBoard]],
+) -> None:
+    lab, boards = two_benches
+    wait_until(lambda: all(b.last_seq >= 5 for b in boards.values()), 20, "both boards run")
+    wait_until(
+        lambda: {r.status for r in lab.rows()} == {LabStatus.RUNNING}, 5, "the lab sees both run"
+    )
+    before = boards["A"].last_seq
+    answer = lab.stop("A")
+    assert answer.ok, answer.text
+    assert before <= answer.seq <= before + 1  # the step in progress completes, no more
+    assert boards["A"].last_seq == answer.seq
+    assert answer.text.startswith(f"stopped: board {boards['A'].board_id:#010x}, run ")
+    b_then = boards["B"].last_seq
+    wait_until(lambda: boards["B"].last_seq >= b_then + 3, 10, "bench B goes on")
+    rows = {r.bench: r for r in lab.rows()}
+    assert rows["B"].status == LabStatus.RUNNING
+    wait_until(lambda: lab.rows()[0].status == LabStatus.STOPPED, 5, "the lab sees A stopped")
+    again = lab.stop("A")  # a second click: the board stays where it stopped
+    assert again.ok
+    assert again.seq == answer.seq == boards["A"].last_seq
+    assert lab.rows()[0].stop == again
+
+
+def test_stops_clicked_together_send_one_and_share_its_answer(
+    two_benches: tuple[Lab, dict[str, VirtualBoard]],
+) -> None:
+    lab, boards = two_benches
+    wait_until(lambda: boards["A"].last_seq >= 3, 20, "bench A runs")
+    wait_until(lambda: "A" in lab.table.benches(), 5, "the lab hears A")
+    answers = []
+    clicks = [threading.Thread(target=lambda: answers.append(lab.stop("A"))) for _ in range(4)]
+    for click in clicks:
+        click.start()
+    for click in clicks:
+        click.join(10)
+    assert len(answers) == 4
+    assert all(a.ok for a in answers)
+    assert len({a.seq for a in answers}) == 1
+    assert boards["A"].stopped_count <= 2  # one Stop (resent once at most while unanswered)
+    assert boards["B"].stopped_count == 0
+
+
+def test_a_stop_of_a_bench_never_heard_is_refused() -> None:
+    with LoopbackTransport("*", "monitor", channel="lab-none") as ear, Lab(ear) as lab:
+        with pytest.raises(Exception, match="no bench 'Z' has been heard"):
+            lab.stop("Z")
+        assert lab.stop_all() == {}
+
+
+def test_a_board_that_cannot_save_its_state_answers_a_stop_with_fault(tmp_path: Path) -> None:
+    """The Stop is saved before it is answered; a save that fails is a fault, said at once
+    (not a Stop unanswered until the timeout)."""
+    state = tmp_path / "board.state"
+    StateFile(state).save(SavedState(NO_RUN, -1, 0.0, 0.0, 0.0, 0.0, BOARD))
+    (tmp_path / "board.state.tmp").mkdir()  # where the next save goes: it cannot
+    with (
+        LoopbackTransport("F", "board", channel="lab-fault") as end,
+        LoopbackTransport("F", "planner", channel="lab-fault") as stopper,
+        VirtualBoard(end, state_file=state) as board,
+    ):
+        started = time.monotonic()
+        with pytest.raises(BoardInFaultError, match="in fault after step -1"):
+            stop_board(stopper, timeout=10.0)
+        assert time.monotonic() - started < 5.0
+        assert board.status == Status.FAULT
+        assert "Is a directory" in (board.fault or "")
+
+
+# -- the page's server -------------------------------------------------------------------
+
+
+@pytest.fixture
+def page() -> Iterator[tuple[LabPage, LoopbackTransport]]:
+    """A page of a lab hearing bench A's (fake) board on loopback, with a password."""
+    channel = f"page-{time.monotonic_ns()}"
+    ear = LoopbackTransport("*", "monitor", channel=channel)
+    board = LoopbackTransport("A", "board", channel=channel)
+    lab = Lab(ear).start()
+    served = LabPage(lab, PageAccess(password="s3cret"), push_period=0.05).start()
+    try:
+        board.send(beat(Status.IDLE, NO_RUN))
+        wait_until(lambda: lab.rows() != [], 5, "the lab hears A")
+        yield served, board
+    finally:
+        served.close()
+        lab.close()
+        board.close()
+        ear.close()
+
+
+def _auth(password: str) -> dict[str, str]:
+    return {"Authorization": "Basic " + base64.b64encode(f"x:{password}".encode()).decode()}
+
+
+def test_the_page_asks_for_its_password_and_a_post_needs_the_page_header(
+    page: tuple[LabPage, LoopbackTransport],
+) -> None:
+    import aiohttp
+
+    served, _board = page
+
+    async def look() -> list[int]:
+        url = served.url
+        async with aiohttp.ClientSession() as client:
+            codes = []
+            for method, path, headers in [
+                ("GET", "", {}),
+                ("GET", "", _auth("wrong")),
+                ("GET", "", _auth("s3cret")),
+                ("GET", "api/benches", _auth("s3cret")),
+                ("POST", "api/stop/A", _auth("s3cret")),  # no page header: another site's
+                ("GET", "api/benches", {**_auth("s3cret"), "Host": "rebound.example"}),
+            ]:
+                async with client.request(method, url + path, headers=headers) as got:
+                    codes.append(got.status)
+                    if path == "" and got.status == 200:
+                        assert "frame-ancestors 'none'" in got.headers["Content-Security-Policy"]
+                        assert "<title>piezoviz lab</title>" in await got.text()
+            return codes
+
+    assert asyncio.run(look()) == [401, 401, 200, 200, 403, 421]
+
+
+def test_the_event_stream_sends_every_row_then_what_changed(
+    page: tuple[LabPage, LoopbackTransport],
+) -> None:
+    import aiohttp
+
+    served, board = page
+
+    async def listen() -> list[dict[str, Any]]:
+        got: list[dict[str, Any]] = []
+        async with (
+            aiohttp.ClientSession(headers=_auth("s3cret")) as client,
+            client.get(served.url + "events") as stream,
+        ):
+            async for line in stream.content:
+                if line.startswith(b"data: "):
+                    got.append(json.loads(line[6:]))
+                    if len(got) == 1:
+                        board.send(beat(Status.STOPPED, RUN, 7))
+                    else:
+                        return got
+        return got
+
+    first, second = asyncio.run(asyncio.wait_for(listen(), 10))
+    assert first["full"] is True
+    assert [r["status"] for r in first["rows"]] == ["idle"]
+    assert second["full"] is False
+    (row,) = second["rows"]
+    assert (row["bench"], row["status"], row["done"]) == ("A", "stopped", 8)
+
+
+def test_a_post_with_the_page_header_stops_and_answers(
+    page: tuple[LabPage, LoopbackTransport],
+) -> None:
+    import aiohttp
+
+    served, board = page
+
+    def answer_stops() -> None:
+        msg = board.recv(5.0)
+        if msg is not None:
+            board.send(Ack(RUN, 4, 1.0, 2.0, 30.0, BOARD))
+            board.send(beat(Status.STOPPED, RUN, 4))
+
+    answering = threading.Thread(target=answer_stops)
+    answering.start()
+
+    async def click() -> dict[str, object]:
+        headers = {**_auth("s3cret"), POST_HEADER[0]: POST_HEADER[1]}
+        async with (
+            aiohttp.ClientSession() as client,
+            client.post(served.url + "api/stop/A", headers=headers) as got,
+        ):
+            answer: dict[str, object] = await got.json()
+            return answer
+
+    answer = asyncio.run(click())
+    answering.join(10)
+    assert answer["ok"] is True
+    assert answer["text"] == (
+        f"stopped: board {BOARD:#010x}, run {RUN:#010x} at step 4, "
+        "pose x=1.000000 y=2.000000 α=30.000000°"
+    )
+
+
+# -- who may open the page ------------------------------------------------------------------
+
+
+def test_the_page_refuses_a_network_address_unless_the_network_is_secure(tmp_path: Path) -> None:
+    cert, key = tmp_path / "page.pem", tmp_path / "page.key"
+    for host in ("127.0.0.1", "127.0.0.9", "::1", "localhost"):
+        assert is_loopback(host)
+        PageAccess(host=host).check(secure_network=False)
+    for host in ("0.0.0.0", "10.0.0.5", "lab.example", "::"):
+        assert not is_loopback(host)
+    cases = [
+        (PageAccess(host="0.0.0.0"), False, "only on the secure bench network"),
+        (PageAccess(host="0.0.0.0", password="x"), False, "only on the secure bench network"),
+        (PageAccess(host="10.0.0.5"), True, "must ask for a password"),
+        (PageAccess(host="10.0.0.5", password="x"), True, "password travels in clear"),
+        (PageAccess(certificate=cert), False, "go together"),
+        (PageAccess(client_ca=cert), False, "over TLS"),
+    ]
+    for access, secure, said in cases:
+        with pytest.raises(UsageError, match=said):
+            access.check(secure_network=secure)
+    PageAccess(host="10.0.0.5", password="x", certificate=cert, key=key).check(secure_network=True)
+    PageAccess(host="10.0.0.5", client_ca=cert, certificate=cert, key=key).check(
+        secure_network=True
+    )
+    (tmp_path / "empty").write_text("\n")
+    with pytest.raises(UsageError, match="no password on its first line"):
+        read_password(tmp_path / "empty")
+    (tmp_path / "pw").write_text("  hunter2  \nignored\n")
+    assert read_password(tmp_path / "pw") == "hunter2"
+
+
+@pytest.mark.parametrize(
+    ("argv", "said"),
+    [
+        (["--bind", "0.0.0.0"], "--bind 0.0.0.0 is not loopback"),
+        (["--bind", "10.1.2.3", "--password-file", "pw"], "only on the secure bench network"),
+        (["--port", "70000"], "expected a TCP port"),
+        (["--bench", "a/b"], "bad bench name"),
+        (["--web-cert", "x.pem"], "--web-cert and --web-key go together"),
+        (["--password-file", "missing"], "cannot read the password file missing"),
+    ],
+)
+def test_the_command_refuses_in_one_line_before_the_wire(
+    argv: list[str], said: str, tmp_path: Path
+) -> None:
+    (tmp_path / "pw").write_text("secret\n")
+    done = subprocess.run(
+        [*PIEZOVIZ, "lab", *argv],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=tmp_path,
+        check=False,
+    )
+    assert done.returncode == 2, done.stderr
+    lines = done.stderr.strip().splitlines()
+    assert len(lines) == 1, done.stderr
+    assert said in lines[0]
+
+
+def test_the_lab_command_does_not_import_rerun() -> None:
+    done = subprocess.run(
+        [*PIEZOVIZ, "lab", "--help"], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0
+    probe = (
+        "import sys; import piezoviz.commands.lab, piezoviz.lab.web, piezoviz.lab.listen; "
+        "print('rerun' in sys.modules)"
+    )
+    out = subprocess.run(
+        [PIEZOVIZ[0], "-c", probe], capture_output=True, text=True, timeout=60, check=True
+    ).stdout
+    assert out.strip() == "False"
+
+
+def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibling() -> None:
+    """A '*' monitor hearing only the boards' reports: no command reaches it; its liveliness says
+    which benches' boards are up; its sibling planner's Stop reaches that bench alone."""
+    from piezoviz.ports import free_port
+    from transports.messages import Stop
+    from transports.zenoh import ACK, RUN, TELEMETRY, ZenohTransport
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ExitStack() as stack,
+        ZenohTransport("*", "monitor", listen=[endpoint], hears=(ACK, TELEMETRY, RUN)) as ear,
+    ):
+        boards = {b: ZenohTransport(b, "board", connect=[endpoint]) for b in ("za", "zb")}
+        for board in boards.values():
+            stack.callback(board.close)
+        wait_until(lambda: ear.boards_up() == {"za", "zb"}, 10, "both boards' tokens")
+        with ear.sibling("za", "planner") as planner:
+            wait_until(lambda: planner.peer_alive() is True, 10, "the sibling sees za's board")
+            planner.send(Stop(NO_RUN))
+            assert boards["za"].recv(5.0) == Stop(NO_RUN)
+        assert boards["zb"].recv(0.5) is None  # nothing for the other bench
+        boards["za"].send(ack(3))
+        got = ear.recv_from(5.0)
+        while got is not None and not isinstance(got[1], Ack):
+            got = ear.recv_from(5.0)
+        assert got is not None
+        assert got[0] == "za"
+        assert ear.recv_from(0.3) is None  # nor did the Stop: the lab hears no commands
+        boards.pop("za").close()
+        wait_until(lambda: ear.boards_up() == {"zb"}, 10, "za's token gone")
