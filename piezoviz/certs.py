@@ -3,7 +3,8 @@
 One certificate authority (CA) signs one certificate per role and bench: the
 router's (a TLS server certificate for the hosts it is reached at), and for
 each bench ``planner.<bench>``, ``board.<bench>`` and ``monitor.<bench>``,
-plus ``monitor`` (every bench).  The certificate's common name is who the router's access control
+plus ``monitor`` (every bench) and ``lab`` (hears every bench, puts only Stop: the
+lab page, ``piezoviz lab``).  The certificate's common name is who the router's access control
 sees: :func:`access_control` turns the bench list into zenoh's rules, default
 deny.  :func:`write_bench_network` writes it all into one directory: the keys
 (mode 0600), the certificates and a zenoh JSON5 config per role and bench whose
@@ -42,6 +43,8 @@ BOARD_TOKEN: Final = "board"
 CA_NAME: Final = "piezoviz bench CA"
 ROUTER_NAME: Final = "router"
 MONITOR_NAME: Final = "monitor"
+#: The lab page's certificate: hears every bench like ``monitor``, and may put a Stop.
+LAB_NAME: Final = "lab"
 DEFAULT_ROUTER_ENDPOINT: Final = "tls/127.0.0.1:7447"
 DEFAULT_DAYS: Final = 365
 _HOST: Final = re.compile(
@@ -252,7 +255,9 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
       travel on ``ack``) and holds its liveliness token, on its bench only, and
       sees the tokens of its bench (to refuse to start beside another board);
     - ``monitor.<bench>`` hears everything on its bench, ``monitor`` on every
-      bench; neither puts anything.
+      bench; neither puts anything;
+    - ``lab`` hears every bench as ``monitor`` does and puts Stops, on any bench, and
+      nothing else (no step, no sync, no run announcement: it cannot move a robot).
 
     "Hears" is the router's egress (and the subscriber declaration that asks for
     it), "puts" its ingress: a put the rules do not allow is dropped by the
@@ -303,6 +308,13 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             (monitor_name(bench), _monitor(f"{bench}-monitor", key)),
         ]
     roles.append((MONITOR_NAME, _monitor(MONITOR_NAME, "piezo/*")))
+    stops = ["piezo/*/stop"]
+    lab = [
+        *_monitor(LAB_NAME, "piezo/*"),
+        _rule(f"{LAB_NAME}-stops", "ingress", ["put"], stops),
+        _rule(f"{LAB_NAME}-routes", "egress", ["declare_subscriber"], stops),  # the boards'
+    ]
+    roles.append((LAB_NAME, lab))
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -486,7 +498,7 @@ def write_bench_network(
         make_ca(directory)
         ca_cert, _ = load_ca(ca)
         written.append(ca.certificate)
-    names = [ROUTER_NAME, MONITOR_NAME]
+    names = [ROUTER_NAME, MONITOR_NAME, LAB_NAME]
     names += [n for b in benches for n in bench_names(b)]
     for name in names:
         cert = directory / f"{name}.pem"
@@ -498,7 +510,7 @@ def write_bench_network(
         written.append(cert)
     every = benches_in(directory)
     configs = {ROUTER_NAME: router_config(every, endpoint=endpoint)}
-    configs |= {n: client_config(n, endpoint=endpoint) for n in [MONITOR_NAME]}
+    configs |= {n: client_config(n, endpoint=endpoint) for n in [MONITOR_NAME, LAB_NAME]}
     configs |= {n: client_config(n, endpoint=endpoint) for b in every for n in bench_names(b)}
     for name, config in configs.items():
         path = directory / f"{name}.json5"

@@ -542,6 +542,7 @@ def test_certs_adds_a_bench_and_keeps_what_is_there(tmp_path: Path) -> None:
         *("planner.A", "board.A", "monitor.A"),
         *("planner.C", "board.C", "monitor.C"),
         "monitor",
+        "lab",
     }
     assert oct((tmp_path / "ca.key").stat().st_mode & 0o777) == "0o600"
 
@@ -611,6 +612,8 @@ def test_every_rule_is_for_one_bench_or_for_listening(benches: list[str]) -> Non
             assert rule["permission"] == "allow"
             ingress_puts = rule["flows"] == ["ingress"] and "put" in rule["messages"]
             role, _, bench = subject.partition(".")
+            if role == "lab" and ingress_puts:  # a Stop, on any bench, and nothing else
+                assert rule["key_exprs"] == ["piezo/*/stop"], rule
             if role == "monitor":
                 assert not ingress_puts
                 assert "liveliness_token" not in rule["messages"] or rule["flows"] == ["egress"]
