@@ -35,6 +35,7 @@ from piezoviz.lab.web import POST_HEADER, LabPage
 from piezoviz.runinfo import run_info
 from piezoviz.stopping import BoardInFaultError, stop_board
 from piezoviz.streaming import stream_plan
+from planner import ParametricCurve, Plan, plan
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, RunInfo, Telemetry
 from transports.protocol import NO_RUN, Role, Status
@@ -52,8 +53,7 @@ def ack(seq: int, run: int = RUN, x: float = 0.0, y: float = 0.0) -> Ack:
 
 
 def _info(events: int, run: int) -> RunInfo:
-    plan = fig4_plan()
-    info = run_info(plan, run)
+    info = run_info(fig4_plan(), run)
     props = json.loads(info.properties)
     props["events"] = events
     return RunInfo(run, info.fingerprint, json.dumps(props))
@@ -172,7 +172,12 @@ def test_the_row_says_what_the_wire_said_last(heard: list[tuple], later: float) 
 
 # -- Stops over a wire -------------------------------------------------------------------
 
-PACED = BoardConfig(angular_speed_dps=900.0, linear_speed_mm_s=2.0, as_fast_as_possible=False)
+#: Paced boards on a circle by Δs 0.2: every turn 11.5° and every move 0.2, each ~0.1 s.
+PACED = BoardConfig(angular_speed_dps=120.0, linear_speed_mm_s=2.0, as_fast_as_possible=False)
+
+
+def circle() -> Plan:
+    return plan(ParametricCurve("cos(t)", "sin(t)", 0.0, 6.0), alpha_deg=90, ds=0.2)
 
 
 @pytest.fixture
@@ -203,10 +208,10 @@ def two_benches() -> Iterator[tuple[Lab, dict[str, VirtualBoard]]]:
 
 
 def _run(planner: LoopbackTransport) -> None:
-    plan = fig4_plan()
+    planned = circle()
     try:
-        planner.send(run_info(plan, RUN))
-        stream_plan(plan, planner, FlowControl(batch=8, board_timeout=5.0), run_id=RUN)
+        planner.send(run_info(planned, RUN))
+        stream_plan(planned, planner, FlowControl(batch=8, board_timeout=5.0), run_id=RUN)
     except Exception:
         return
 
@@ -491,7 +496,7 @@ def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibl
         boards = {b: ZenohTransport(b, "board", connect=[endpoint]) for b in ("za", "zb")}
         for board in boards.values():
             stack.callback(board.close)
-        wait_until(lambda: ear.boards_up() == {"za", "zb"}, 10, "both boards' tokens")
+        wait_until(lambda: ear.boards_up() == frozenset({"za", "zb"}), 10, "both boards' tokens")
         with ear.sibling("za", "planner") as planner:
             wait_until(lambda: planner.peer_alive() is True, 10, "the sibling sees za's board")
             planner.send(Stop(NO_RUN))
@@ -505,4 +510,4 @@ def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibl
         assert got[0] == "za"
         assert ear.recv_from(0.3) is None  # nor did the Stop: the lab hears no commands
         boards.pop("za").close()
-        wait_until(lambda: ear.boards_up() == {"zb"}, 10, "za's token gone")
+        wait_until(lambda: ear.boards_up() == frozenset({"zb"}), 10, "za's token gone")

@@ -190,10 +190,11 @@ class Transport(ABC):
         is up while it is heard)."""
         return None
 
-    def sibling(self, bench: str, role: RoleLike) -> Transport:
+    def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> Transport:
         """Another endpoint on this one's wire (a zenoh session, a loopback channel): as
-        ``role`` on ``bench``, closed by whoever asked for it.  A ``'*'`` monitor that
-        must say something to one bench (a Stop) says it through a sibling."""
+        ``role`` on ``bench``, closed by whoever asked for it; ``listens=False``: one that
+        only sends (it receives nothing).  A ``'*'`` monitor that must say something to
+        one bench (a Stop) says it through a sibling."""
         raise TransportError(f"the {self.name} transport cannot open another endpoint on its wire")
 
     def claim_bench(  # noqa: B027 - optional

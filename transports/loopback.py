@@ -21,16 +21,19 @@ class LoopbackTransport(Transport):
     _lock: ClassVar[threading.Lock] = threading.Lock()
     _endpoints: ClassVar[dict[str, list[LoopbackTransport]]] = {}
 
-    def __init__(self, bench: str, role: RoleLike, *, channel: str = "default") -> None:
+    def __init__(
+        self, bench: str, role: RoleLike, *, channel: str = "default", listens: bool = True
+    ) -> None:
         super().__init__(bench, role)
         self.channel = channel
+        self.listens = listens  # False: an endpoint that only sends
         # a monitor drops what does not fit; the others wait for room (see Inbox)
         self._inbox: Inbox[tuple[str, Message]] = Inbox(lossy=self.role == Role.MONITOR)
         with self._lock:
             self._endpoints.setdefault(channel, []).append(self)
 
     def _wants(self, bench: str, msg: Message) -> bool:
-        if self.bench not in ("*", bench):
+        if not self.listens or self.bench not in ("*", bench):
             return False
         to_board = isinstance(msg, Steps | Sync | Stop)
         if self.role == "board":
@@ -64,8 +67,8 @@ class LoopbackTransport(Transport):
                 p.bench for p in peers if p.role == "board" and self.bench in ("*", p.bench)
             )
 
-    def sibling(self, bench: str, role: RoleLike) -> LoopbackTransport:
-        return LoopbackTransport(bench, role, channel=self.channel)
+    def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> LoopbackTransport:
+        return LoopbackTransport(bench, role, channel=self.channel, listens=listens)
 
     def _close(self) -> None:
         with self._lock:

@@ -500,11 +500,11 @@ class ZenohTransport(Transport):
             keys = [k for k in self._boards if k.endswith(whole)]
         return frozenset(k.split("/")[1] for k in keys if k.count("/") == 2)
 
-    def sibling(self, bench: str, role: RoleLike) -> ZenohTransport:
+    def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> ZenohTransport:
         """An endpoint on this one's session (closing it leaves the session open)."""
         if self._closed:
             raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
-        return ZenohTransport(bench, role, session=self._session)
+        return ZenohTransport(bench, role, session=self._session, hears=None if listens else ())
 
     def _close(self) -> None:
         _OPEN.discard(self)

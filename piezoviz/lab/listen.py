@@ -4,10 +4,13 @@
 of every bench (``'*'``) — in a thread of its own, feeding a
 :class:`~piezoviz.lab.table.BenchTable` with what it hears and with the
 benches whose board is up.  :meth:`Lab.stop` stops one bench with the Stop of
-``piezoviz stop`` (:func:`~piezoviz.stopping.stop_board`), sent by a planner
-endpoint of that bench alone on the same wire: it cannot reach another bench.
-A second Stop of a bench while one is on its way waits for that one's answer;
-after it, a Stop is sent anew (a stopped board stays where it stopped).
+``piezoviz stop`` (:func:`~piezoviz.stopping.stop_board`) on a wire of that
+bench alone: it sends through an endpoint of that bench that only sends (kept
+while the lab runs, so that a Stop goes at once), and hears the board's answer
+in what the lab hears of the bench (no second subscription).  It cannot reach
+another bench.  A second Stop of a bench while one is on its way waits for that
+one's answer; after it, a Stop is sent anew (a stopped board stays where it
+stopped).
 """
 
 from __future__ import annotations
@@ -22,13 +25,46 @@ from typing import Final, Self
 from piezoviz.errors import PiezovizError
 from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
 from piezoviz.stopping import DEFAULT_TIMEOUT_S, describe_stop, stop_board
-from transports.base import Transport, TransportError
+from transports.base import Inbox, Transport, TransportError
+from transports.messages import Message
 from transports.protocol import ANY_BENCH, Role
 
 __all__ = ["Lab"]
 
 #: How often the benches whose board is up are looked at (s).
 LIVELINESS_POLL_S: Final = 0.1
+#: Messages of its bench a Stop on its way holds (the lab drops the oldest news beyond).
+TAP_QUEUE: Final = 4096
+
+
+class _BenchWire(Transport):
+    """One bench's wire as :func:`~piezoviz.stopping.stop_board` needs it: sends through
+    ``sender`` (that bench's), receives what the lab hears of the bench from now on, and
+    says the board is up as the lab's table does."""
+
+    name = "lab"
+
+    def __init__(self, bench: str, sender: Transport, alive: Callable[[], bool]) -> None:
+        super().__init__(bench, Role.PLANNER)
+        self._sender = sender
+        self._alive = alive
+        self._inbox: Inbox[tuple[str, Message]] = Inbox(TAP_QUEUE, lossy=True)
+
+    def hear(self, bench: str, msg: Message) -> None:
+        self._inbox.put((bench, msg))
+
+    def send(self, msg: Message) -> None:
+        self._sender.send(msg)
+        self.sent += 1
+
+    def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
+        return self._inbox.get(timeout)
+
+    def peer_alive(self) -> bool | None:
+        return self._alive()
+
+    def _close(self) -> None:
+        self._inbox.close()
 
 
 class Lab:
@@ -59,6 +95,8 @@ class Lab:
         self._stops: dict[str, Future[StopAnswer]] = {}
         self._stops_lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="lab-stop")
+        self._senders: dict[str, Transport] = {}  # by bench: endpoints that only send
+        self._taps: dict[str, list[_BenchWire]] = {}  # by bench: the Stops on their way
         #: Why the listening thread ended early (None: it did not).
         self.failure: str | None = None
 
@@ -79,6 +117,8 @@ class Lab:
                 now = self.clock()
                 if got is not None:
                     self.table.hear(*got, now)
+                    for tap in self._taps.get(got[0], ()):
+                        tap.hear(*got)
                 if now - looked >= LIVELINESS_POLL_S:
                     looked = now
                     up = self.transport.boards_up()
@@ -120,10 +160,29 @@ class Lab:
                 future = self._stops[bench] = self._pool.submit(self._send_stop, bench)
             return future
 
+    def _sender(self, bench: str) -> Transport:
+        with self._stops_lock:
+            sender = self._senders.get(bench)
+            if sender is None:
+                sender = self.transport.sibling(bench, Role.PLANNER, listens=False)
+                self._senders[bench] = sender
+            return sender
+
+    def _board_up(self, bench: str) -> bool:
+        row = self.table.row(bench, self.clock())
+        return row is not None and row.status != LabStatus.GONE
+
     def _send_stop(self, bench: str) -> StopAnswer:
         try:
-            with self.transport.sibling(bench, Role.PLANNER) as planner:
-                heartbeat, ack = stop_board(planner, self.stop_timeout)
+            tap = _BenchWire(bench, self._sender(bench), lambda: self._board_up(bench))
+            with self._stops_lock:
+                self._taps[bench] = [*self._taps.get(bench, ()), tap]
+            try:
+                heartbeat, ack = stop_board(tap, self.stop_timeout)
+            finally:
+                with self._stops_lock:
+                    self._taps[bench] = [t for t in self._taps[bench] if t is not tap]
+                tap.close()
             answer = StopAnswer(
                 ok=True,
                 text=f"stopped: {describe_stop(heartbeat, ack)}",
@@ -147,6 +206,10 @@ class Lab:
         thread, self._thread = self._thread, None
         if thread is not None:
             thread.join(5.0)
+        with self._stops_lock:
+            senders, self._senders = list(self._senders.values()), {}
+        for sender in senders:
+            sender.close()
 
     def __enter__(self) -> Self:
         return self.start()

@@ -63,6 +63,11 @@ _SECURITY_HEADERS: Final = {
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
 
 
+def _event(message: dict[str, Any]) -> str:
+    """One server-sent event carrying ``message`` as JSON."""
+    return f"data: {json.dumps(message)}\n\n"
+
+
 async def _send(response: web.StreamResponse, text: str) -> bool:
     """Write to an event stream; False when its reader has gone (the page was closed)."""
     try:
@@ -160,18 +165,21 @@ class LabPage:
         )
         response.headers.update(_SECURITY_HEADERS)
         await response.prepare(request)
-        sent: dict[str, dict[str, Any]] = {}
-        seen = -1
         views = self.views is not None
+        # every row as it is now (the last look may be older than this visitor)
+        rows = [r.to_json() for r in await asyncio.to_thread(self.lab.rows)]
+        sent = {row["bench"]: row for row in rows}
+        seen = self._version
+        if not await _send(response, _event({"rows": rows, "full": True, "views": views})):
+            return response
         while not self._stopping.is_set():
             if seen != self._version:
                 seen = self._version
                 changed = [row for bench, row in self._rows.items() if sent.get(bench) != row]
-                full = not sent
-                if changed or full:
+                if changed:
                     sent.update((row["bench"], row) for row in changed)
-                    data = json.dumps({"rows": changed, "full": full, "views": views})
-                    if not await _send(response, f"data: {data}\n\n"):
+                    event = _event({"rows": changed, "full": False, "views": views})
+                    if not await _send(response, event):
                         return response
             quiet = False
             async with self._changed:
