@@ -13,7 +13,7 @@ import json
 import subprocess
 import threading
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import ExitStack
 from pathlib import Path
 from typing import Any
@@ -22,7 +22,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from plan_helpers import fig4_plan
-from process_helpers import PIEZOVIZ, wait_until
+from process_helpers import PIEZOVIZ, Proc, spawn, wait_until
 
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.board.state import SavedState, StateFile
@@ -39,6 +39,8 @@ from planner import ParametricCurve, Plan, plan
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, RunInfo, Telemetry
 from transports.protocol import NO_RUN, Role, Status
+
+__all__ = ["spawn"]  # the fixture: processes killed when a test ends
 
 RUN = 0x1234
 BOARD = 0xB0A4D
@@ -511,3 +513,46 @@ def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibl
         assert ear.recv_from(0.3) is None  # nor did the Stop: the lab hears no commands
         boards.pop("za").close()
         wait_until(lambda: ear.boards_up() == frozenset({"zb"}), 10, "za's token gone")
+
+
+def test_a_bench_links_to_its_live_view_a_monitor_the_lab_starts_and_ends(
+    spawn: Callable[[list[str]], Proc],
+) -> None:
+    import urllib.request
+
+    import psutil
+
+    from piezoviz.ports import free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    board = spawn([*PIEZOVIZ, "board", "--bench", "lab-v", "--listen", endpoint])
+    board.wait_for_line("ready")
+    lab = spawn([*PIEZOVIZ, "lab", "--connect", endpoint])
+    url = lab.wait_for_line("^lab page: ").split()[-1]
+
+    def post(path: str) -> dict[str, Any]:
+        ask = urllib.request.Request(url + path, method="POST", headers=dict([POST_HEADER]))
+        with urllib.request.urlopen(ask, timeout=90) as got:
+            answer: dict[str, Any] = json.loads(got.read())
+            return answer
+
+    def benches() -> list[str]:
+        with urllib.request.urlopen(url + "api/benches", timeout=10) as got:
+            return [r["bench"] for r in json.loads(got.read())["rows"]]
+
+    wait_until(lambda: benches() == ["lab-v"], 20, "the lab hears bench lab-v")
+    first = post("api/view/lab-v")
+    assert first["url"].startswith("http://127.0.0.1:"), first
+    with urllib.request.urlopen(first["url"], timeout=30) as viewer:
+        assert viewer.status == 200
+    assert post("api/view/lab-v") == first  # one monitor per bench, kept
+    monitors = [
+        p
+        for p in psutil.Process(lab.popen.pid).children()
+        if "monitor" in p.cmdline() and "lab-v" in p.cmdline()
+    ]
+    assert len(monitors) == 1
+    assert "--serve-web" in monitors[0].cmdline()
+    code, _, err = lab.stop()
+    assert code == 0, err
+    assert not [p for p in monitors if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
