@@ -47,6 +47,7 @@ nav:
       - Recordings and review: recordings.md
       - Figures: figures.md
       - Closed loop: closed-loop.md
+      - The lab page: lab.md
       - A secure bench network: secure.md
       - CAN: can.md
   - For board builders:

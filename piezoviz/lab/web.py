@@ -4,7 +4,7 @@ An aiohttp application (aiohttp: one well-kept package that is the asyncio
 server, its server-sent events and websockets, TLS with client certificates, and
 the client the tests and the benchmark read the page with).  Routes:
 
-- ``GET /``: the page (:file:`page.html`: no script or style from anywhere else);
+- ``GET /``: the page (``page.html``: no script or style from anywhere else);
 - ``GET /events``: server-sent events, one JSON object per change,
   ``{"rows": [...], "full": bool}``: every row on connecting, then the rows that
   changed, at most every :data:`PUSH_PERIOD_S` s;
