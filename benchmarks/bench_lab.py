@@ -1,0 +1,280 @@
+"""The lab page under load: 64 benches at 1,000 events/s each, on one router.
+
+``python benchmarks/bench_lab.py [--benches 64] [--processes 4] [--rate 1000] [--seconds 20]``
+
+One ``piezoviz router``; the benches' boards in a few processes (``--processes``), each
+holding its share of the benches as virtual boards on one zenoh session, and for each
+bench a feeder that sends its board the steps of a long plan at ``--rate`` events/s, a
+batch every 20 ms (a paced board acknowledges and reports every 20 ms: the same acks,
+telemetry and heartbeats); every run announces itself.  One ``piezoviz lab`` hears them
+all, and headless Chromium shows its page.
+
+Figures, over ``--seconds`` s once every bench runs:
+
+- how old what the page shows is: every 100 ms the page's rows are read (each bench's
+  events executed, as the page shows them) and set against when its board said it had
+  executed that many (heard by the baseline listener below, on the same machine's
+  clock): the median, p99 and largest age, in s;
+- a Stop clicked on the page: how long until the page shows the bench stopped;
+- the CPU the ``piezoviz lab`` process used (% of one core), beside the baseline measured
+  in the same run: a bare listener of the same keys of every bench (zenoh and decoding,
+  nothing else), in a process of its own.
+
+The machine is shared: figures move with its load (printed with them).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import shutil
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from soak import PIEZOVIZ, Proc, processes
+
+from piezoviz.ports import free_port
+
+#: Seconds between two batches a feeder sends (a paced board's ack interval).
+BATCH_S = 0.02
+#: How often the page's rows are read (s).
+LOOK_S = 0.1
+
+
+def generate(benches: list[str], endpoint: str, rate: float, seconds: float, go: Path) -> int:
+    """A process of boards: ``benches`` served by virtual boards on one session, each fed
+    at ``rate`` events/s from the wall time written to ``go`` until ``go`` says ``end``
+    (or its plan of ``seconds`` s ends)."""
+    from piezoviz.board import VirtualBoard
+    from piezoviz.flow import plan_steps
+    from piezoviz.runinfo import run_info
+    from planner import ExplicitCurve, plan
+    from transports.messages import Steps
+    from transports.zenoh import ZenohTransport, build_config, open_session
+
+    per_batch = max(1, round(rate * BATCH_S))
+    events = per_batch * math.ceil(seconds / BATCH_S + 1)
+    planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=events * 0.05), alpha_deg=0, ds=0.1)
+    steps = plan_steps(planned)
+    session = open_session(build_config(mode="client", connect=[endpoint]))
+    ends, boards, feeders = [], [], []
+    try:
+        for k, bench in enumerate(benches):
+            end = ZenohTransport(bench, "board", session=session)
+            ends.append(end)
+            boards.append(VirtualBoard(end).start())
+            feeder = ZenohTransport(bench, "planner", session=session, hears=())
+            feeders.append(feeder)
+            feeder.send(run_info(planned, 0x1000 + k))
+        print(f"boards ready: {', '.join(benches)}", flush=True)
+        while not go.exists() or not go.read_text().strip():
+            time.sleep(0.05)
+        start = float(go.read_text())
+        late = 0.0
+        sent = [0] * len(benches)
+        while (now := time.time()) < start + seconds and "end" not in go.read_text():
+            due = int((now - start) / BATCH_S) + 1 if now >= start else 0
+            for k, feeder in enumerate(feeders):
+                while sent[k] < due and (sent[k] + 1) * per_batch <= len(steps):
+                    batch = steps[sent[k] * per_batch : (sent[k] + 1) * per_batch]
+                    feeder.send(Steps(0x1000 + k, batch))
+                    late = max(late, time.time() - (start + sent[k] * BATCH_S))
+                    sent[k] += 1
+            time.sleep(max(0.0, start + due * BATCH_S - time.time()))
+        print(f"fed {sum(sent) * per_batch:,} events, at most {late:.3f} s late", flush=True)
+    finally:
+        for board in boards:
+            board.stop()
+        for end in [*ends, *feeders]:
+            end.close()
+        session.close()  # type: ignore[no-untyped-call]
+    return 0
+
+
+def listen(endpoint: str, out: Path) -> int:
+    """The baseline: hear the same keys of every bench as the lab does, and note when each
+    ack was heard (written to ``out`` at SIGTERM: the wire's side of the page's age)."""
+    import signal
+
+    import numpy as np
+
+    from transports.messages import Ack
+    from transports.zenoh import ACK, RUN, TELEMETRY, ZenohTransport
+
+    heard: dict[str, list[tuple[float, int]]] = {}
+    stopping: list[int] = []
+    signal.signal(signal.SIGTERM, lambda signum, frame: stopping.append(signum))
+    with ZenohTransport(
+        "*", "monitor", mode="client", connect=[endpoint], hears=(ACK, TELEMETRY, RUN)
+    ) as ear:
+        print("listening", flush=True)
+        while not stopping:
+            got = ear.recv_from(0.05)
+            if got is not None and isinstance(got[1], Ack):
+                heard.setdefault(got[0], []).append((time.time(), got[1].seq))
+    arrays: dict[str, Any] = {bench: np.array(rows) for bench, rows in heard.items()}
+    np.savez(out, **arrays)
+    return 0
+
+
+def heard_at(acks: dict[str, Any], bench: str, done: int) -> float:
+    """When the listener first heard ``bench``'s board say it had executed ``done`` events."""
+    rows = acks[bench]
+    k = int(np.searchsorted(np.maximum.accumulate(rows[:, 1]), done - 1))
+    return float(rows[min(k, len(rows) - 1), 0])
+
+
+def percentile(values: list[float], p: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, int(p * len(ordered)))] if ordered else math.nan
+
+
+def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it measures them
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--benches", type=int, default=64)
+    parser.add_argument("--processes", type=int, default=4, help="processes of boards")
+    parser.add_argument("--rate", type=float, default=1000.0, help="events/s per bench")
+    parser.add_argument("--seconds", type=float, default=20.0, help="measured for this long")
+    parser.add_argument("--generate", help=argparse.SUPPRESS)  # a process of boards
+    parser.add_argument("--listen", type=Path, help=argparse.SUPPRESS)
+    parser.add_argument("--endpoint", help=argparse.SUPPRESS)
+    parser.add_argument("--go", type=Path, help=argparse.SUPPRESS)
+    args = parser.parse_args()
+    if args.generate:
+        return generate(args.generate.split(","), args.endpoint, args.rate, args.seconds, args.go)
+    if args.listen:
+        return listen(args.endpoint, args.listen)
+
+    from playwright.sync_api import TimeoutError as PlaywrightTimeout
+    from playwright.sync_api import sync_playwright
+
+    names = [f"b{k:02d}" for k in range(1, args.benches + 1)]
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    me = [sys.executable, str(Path(__file__).resolve())]
+    feed_s = args.seconds + 300.0  # at most: the feeders are told when the figures are in
+    scratch = Path(tempfile.mkdtemp(prefix="piezoviz-bench-lab-"))
+    go = scratch / "go"
+    load = os.getloadavg()
+    print(f"{args.benches} benches at {args.rate:,.0f} events/s each in {args.processes} "
+          f"processes of boards; machine load {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} "
+          f"on {os.cpu_count()} cores")  # fmt: skip
+    with processes() as started:
+
+        def spawn(name: str, argv: list[str]) -> Proc:
+            proc = Proc(name, argv)
+            started.append(proc)
+            return proc
+
+        spawn("router", [*PIEZOVIZ, "router", "--listen", endpoint]).wait_for("router listening")
+        client = ["--mode", "client", "--connect", endpoint]
+        lab = spawn("lab", [*PIEZOVIZ, "lab", *client, "--no-views"])
+        acks_file = scratch / "acks.npz"
+        baseline = spawn("listener", [*me, "--listen", str(acks_file), "--endpoint", endpoint])
+        share = -(-len(names) // args.processes)
+        generators = [
+            spawn(
+                f"boards{g}",
+                [
+                    *me,
+                    "--generate",
+                    ",".join(names[g * share : (g + 1) * share]),
+                    "--endpoint",
+                    endpoint,
+                    "--rate",
+                    str(args.rate),
+                    "--seconds",
+                    str(feed_s),
+                    "--go",
+                    str(go),
+                ],
+            )
+            for g in range(args.processes)
+            if names[g * share : (g + 1) * share]
+        ]
+        lab.wait_for("hearing bench", 60)
+        baseline.wait_for("listening", 60)
+        for proc in generators:
+            proc.wait_for("boards ready", 600)
+        url = next(line for line in lab.out if line.startswith("lab page: ")).split()[-1]
+        looks: list[tuple[float, str, int]] = []
+        with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
+            context = pw.chromium.launch_persistent_context(
+                profile, executable_path="/usr/bin/chromium", headless=True,
+                args=["--headless", "--no-sandbox", "--disable-gpu",
+                      "--disable-background-networking", "--disable-component-update",
+                      "--disable-sync", "--no-first-run", "--disable-quic"],
+                viewport={"width": 1600, "height": 900},
+            )  # fmt: skip
+            start = math.inf
+            try:
+                page = context.new_page()
+                page.goto(url, timeout=60_000)
+                start = time.time() + 1.0
+                go.with_suffix(".new").write_text(f"{start!r}\n")
+                go.with_suffix(".new").replace(go)  # every feeder begins at once
+                page.wait_for_function(
+                    "n => document.querySelectorAll('tbody tr[data-status=running]').length >= n",
+                    arg=len(names),
+                    timeout=120_000,
+                )
+                settle = time.time()
+                print(f"every bench running on the page {settle - start:.2f} s after the "
+                      "first batch was due")  # fmt: skip
+                lab.sample()
+                baseline.sample()
+                cpu0, base0, t0 = lab.cpu_s, baseline.cpu_s, time.monotonic()
+                while time.time() < settle + args.seconds:
+                    now_ms, shown = page.evaluate(
+                        "() => [Date.now(), [...document.querySelectorAll('tbody tr')]"
+                        ".map(r => [r.dataset.bench, r.dataset.status, Number(r.dataset.done)])]"
+                    )
+                    looks += [(now_ms / 1000, b, done) for b, st, done in shown if st == "running"]
+                    page.wait_for_timeout(LOOK_S * 1000)
+                lab.sample()
+                baseline.sample()
+                wall = time.monotonic() - t0
+                lab_cpu = (lab.cpu_s - cpu0) / wall
+                base_cpu = (baseline.cpu_s - base0) / wall
+                target = names[len(names) // 2]
+                clicked = time.monotonic()
+                page.click(f'tr[data-bench="{target}"] button.stop')
+                try:
+                    page.wait_for_selector(f'tr[data-bench="{target}"][data-status="stopped"]',
+                                           timeout=30_000)  # fmt: skip
+                    stop_shown = f"after {time.monotonic() - clicked:.3f} s"
+                except PlaywrightTimeout:
+                    stop_shown = "NOT within 30 s"
+            finally:
+                context.close()
+                go.with_suffix(".new").write_text(f"{start!r}\nend\n")
+                go.with_suffix(".new").replace(go)
+        for proc in generators:
+            proc.popen.wait(120)
+        fed = [line.strip() for proc in generators for line in proc.out if line.startswith("fed")]
+        lab.stop()
+        baseline.stop()
+        with np.load(acks_file) as saved:
+            acks = {bench: saved[bench] for bench in saved.files}
+    # How old each look was: since the board said (the listener heard) what the page showed.
+    ages = [t - heard_at(acks, bench, done) for t, bench, done in looks if bench in acks]
+    shutil.rmtree(scratch)
+    print(f"the feeders: {'; '.join(fed)}")
+    within = sum(age <= 1.0 for age in ages) / len(ages)
+    print(f"age of what the page shows ({len(ages):,} looks at a running bench): median "
+          f"{statistics.median(ages):.3f} s, p99 {percentile(ages, 0.99):.3f} s, largest "
+          f"{max(ages):.3f} s; {100 * within:.1f} % of the looks within 1 s (goal)")  # fmt: skip
+    print(f"a Stop clicked on the page: the bench shown stopped {stop_shown}")
+    print(f"CPU of the lab process: {100 * lab_cpu:.1f} % of one core (goal: under 100 %); "
+          f"the bare listener of the same keys: {100 * base_cpu:.1f} %; ratio "
+          f"{lab_cpu / base_cpu:.2f}x")  # fmt: skip
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
