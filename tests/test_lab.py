@@ -25,7 +25,7 @@ from plan_helpers import fig4_plan
 from process_helpers import PIEZOVIZ, Proc, spawn, wait_until
 
 from piezoviz.board import BoardConfig, VirtualBoard
-from piezoviz.board.state import SavedState, StateFile
+from piezoviz.board.state import SavedState
 from piezoviz.errors import UsageError
 from piezoviz.flow import FlowControl
 from piezoviz.lab.access import PageAccess, is_loopback, read_password
@@ -273,7 +273,7 @@ def test_a_board_that_cannot_save_its_state_answers_a_stop_with_fault(tmp_path: 
     """The Stop is saved before it is answered; a save that fails is a fault, said at once
     (not a Stop unanswered until the timeout)."""
     state = tmp_path / "board.state"
-    StateFile(state).save(SavedState(NO_RUN, -1, 0.0, 0.0, 0.0, 0.0, BOARD))
+    state.write_bytes(SavedState(NO_RUN, -1, 0.0, 0.0, 0.0, 0.0, BOARD).pack())
     (tmp_path / "board.state.tmp").mkdir()  # where the next save goes: it cannot
     with (
         LoopbackTransport("F", "board", channel="lab-fault") as end,
@@ -556,3 +556,20 @@ def test_a_bench_links_to_its_live_view_a_monitor_the_lab_starts_and_ends(
     code, _, err = lab.stop()
     assert code == 0, err
     assert not [p for p in monitors if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+
+
+def test_a_stop_on_its_way_says_what_it_waits_for_then_its_answer() -> None:
+    from piezoviz.lab.table import StopAnswer
+
+    table = BenchTable()
+    table.hear("A", beat(Status.MOVING), 0.0)
+    table.stop_sent("A")
+    assert table.rows(0.0)[0].stopping == "stopping…"
+    table.stop_waits("A", "stopping after the step in progress, 3.0 s")
+    assert table.rows(0.0)[0].to_json()["stopping"] == "stopping after the step in progress, 3.0 s"
+    table.stop_answered("A", StopAnswer(ok=True, text="stopped: here", seq=4))
+    row = table.rows(0.0)[0]
+    assert (row.stopping, row.to_json()["stop"]) == (
+        "",
+        {"ok": True, "text": "stopped: here", "seq": 4},
+    )

@@ -27,7 +27,7 @@ from pathlib import Path
 import pytest
 from process_helpers import PIEZOVIZ, Proc, spawn
 
-from piezoviz.board.state import SavedState, StateFile
+from piezoviz.board.state import SavedState
 from piezoviz.lab.table import GONE_AFTER
 from piezoviz.ports import free_port
 from transports.messages import Ack, Heartbeat, Message, Telemetry
@@ -147,7 +147,7 @@ def test_the_lab_page_shows_every_bench_and_stops_one(
     client = ["--mode", "client", "--connect", endpoint]
     # Bench lab-c's state file can be read but not saved: its next save (of a Stop) fails.
     state = tmp_path / "c.state"
-    StateFile(state).save(SavedState(NO_RUN, -1, 0.0, 0.0, 0.0, 0.0, 0xC0FFEE))
+    state.write_bytes(SavedState(NO_RUN, -1, 0.0, 0.0, 0.0, 0.0, 0xC0FFEE).pack())
     (tmp_path / "c.state.tmp").mkdir()
     boards = {
         bench: spawn([*PIEZOVIZ, "board", "--bench", bench, *client, *PACE, *extra])

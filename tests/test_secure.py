@@ -17,6 +17,7 @@ import re
 import shutil
 import subprocess
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -233,6 +234,44 @@ def test_a_monitor_records_but_its_steps_reach_no_board(
     assert code == 0
     assert executed(board_out) == {"0x0000600d": 3}, board_out
     assert {a.run for a in heard} == {0x600D}
+
+
+def test_the_lab_certificate_stops_a_bench_but_moves_no_robot(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """`piezoviz lab` with the lab certificate hears bench A and stops its board; the same
+    certificate's steps and run announcements are dropped by the router."""
+    import urllib.request
+
+    router, endpoint = start_router(spawn, network.config("router"))
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
+    board.wait_for_line("ready")
+    lab = spawn([*PIEZOVIZ, "lab", "--zenoh-config", str(network.config("lab")), "--connect",
+                 endpoint, "--no-views"])  # fmt: skip
+    url = lab.wait_for_line("^lab page: ").split()[-1]
+
+    def benches() -> list[str]:
+        with urllib.request.urlopen(url + "api/benches", timeout=10) as got:
+            return [r["bench"] for r in json.loads(got.read())["rows"]]
+
+    deadline = time.monotonic() + 20
+    while benches() != ["A"]:
+        assert time.monotonic() < deadline, "the lab does not hear bench A"
+        time.sleep(0.05)
+    stop = urllib.request.Request(
+        url + "api/stop/A", method="POST", headers={"X-Piezoviz-Lab": "stop"}
+    )
+    with urllib.request.urlopen(stop, timeout=30) as got:
+        answer = json.loads(got.read())
+    assert answer["ok"] is True, answer
+    assert answer["text"].startswith("stopped: board 0x"), answer
+    with session(network, "lab", endpoint) as poser:
+        put_steps(poser, "A", run=0x1AB)
+        router.wait_for_line(r"refused: Put \(ingress\) on piezo/A/step from lab")
+    code, board_out, _ = board.stop()
+    assert code == 0
+    assert executed(board_out) == {}, board_out
+    assert "stopped at step -1: a Stop" in board_out
 
 
 def test_bench_b_planner_and_bench_a_board_cannot_command_bench_a(

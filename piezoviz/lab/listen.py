@@ -178,7 +178,13 @@ class Lab:
             with self._stops_lock:
                 self._taps[bench] = [*self._taps.get(bench, ()), tap]
             try:
-                heartbeat, ack = stop_board(tap, self.stop_timeout)
+                heartbeat, ack = stop_board(
+                    tap,
+                    self.stop_timeout,
+                    lambda tel: self.table.stop_waits(
+                        bench, f"stopping after the step in progress, {tel.eta_s:.1f} s"
+                    ),
+                )
             finally:
                 with self._stops_lock:
                     self._taps[bench] = [t for t in self._taps[bench] if t is not tap]

@@ -85,7 +85,7 @@ class BenchRow:
     tracking_error: float | None  # the pose's distance from the curve (None: no curve)
     silent_s: float | None  # since the board was last heard (None: never)
     note: str  # why the status is what it is, when that is not plain ("": nothing to say)
-    stopping: bool  # a Stop from the lab is on its way
+    stopping: str  # a Stop from the lab on its way: what it waits for ("": none)
     stop: StopAnswer | None  # the last Stop's answer
 
     def to_json(self) -> dict[str, Any]:
@@ -154,6 +154,7 @@ class _Bench:
     runs: dict[int, _Run] = field(default_factory=dict)
     progress: deque[tuple[float, int]] = field(default_factory=deque)  # (time, last)
     stopping: int = 0  # Stops of the lab on their way
+    waiting: str = ""  # what the one on its way waits for
     stop: StopAnswer | None = None
 
 
@@ -248,7 +249,14 @@ class BenchTable:
     def stop_sent(self, bench: str) -> None:
         """A Stop of the lab is on its way to ``bench``."""
         with self._lock:
-            self._bench(bench).stopping += 1
+            state = self._bench(bench)
+            state.stopping += 1
+            state.waiting = "stopping…"
+
+    def stop_waits(self, bench: str, why: str) -> None:
+        """The Stop on its way to ``bench`` waits for ``why`` (a long step's end)."""
+        with self._lock:
+            self._bench(bench).waiting = why
 
     def stop_answered(self, bench: str, answer: StopAnswer) -> None:
         """What a Stop of the lab to ``bench`` came to."""
@@ -293,7 +301,7 @@ class BenchTable:
             tracking_error=error,
             silent_s=silent,
             note=note,
-            stopping=b.stopping > 0,
+            stopping=b.waiting if b.stopping > 0 else "",
             stop=b.stop,
         )
 
