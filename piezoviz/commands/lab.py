@@ -115,7 +115,7 @@ class LabSettings:
         )
 
 
-def _view_argv(args: argparse.Namespace, transport: object) -> list[str]:
+def _view_argv(args: argparse.Namespace) -> list[str]:
     """``piezoviz monitor --serve-web`` of one bench on the lab's own wire (bench last)."""
     wire: list[str] = []
     config = getattr(args, "zenoh_config", None)
@@ -162,7 +162,7 @@ def run(args: argparse.Namespace) -> int:
             args, "monitor", settings.bench, hears=(ACK, TELEMETRY, RUN)
         ) as transport,
     ):
-        argv = _view_argv(args, transport)
+        argv = _view_argv(args)
         views = LiveViews(lambda bench: [*argv, bench]) if settings.views else None
         try:
             with (

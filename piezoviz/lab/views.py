@@ -80,7 +80,7 @@ class LiveViews:
                     if process.returncode is not None and time.monotonic() <= deadline
                     else f"did not say where its viewer is within {self.start_s:g} s"
                 )
-                raise PiezovizError(f"the live view of bench {bench} ({argv[2:4]}) {why}")
+                raise PiezovizError(f"the live view of bench {bench} (a monitor) {why}")
         return _View(process, found[0], reader)
 
     def running(self) -> dict[str, str]:
