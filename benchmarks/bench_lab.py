@@ -203,6 +203,7 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
             proc.wait_for("boards ready", 600)
         url = next(line for line in lab.out if line.startswith("lab page: ")).split()[-1]
         looks: list[tuple[float, str, int]] = []
+        running: list[int] = []  # benches shown running, at each look
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
             context = pw.chromium.launch_persistent_context(
                 profile, executable_path="/usr/bin/chromium", headless=True,
@@ -218,14 +219,15 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
                 start = time.time() + 1.0
                 go.with_suffix(".new").write_text(f"{start!r}\n")
                 go.with_suffix(".new").replace(go)  # every feeder begins at once
-                page.wait_for_function(
-                    "n => document.querySelectorAll('tbody tr[data-status=running]').length >= n",
+                page.wait_for_function(  # every bench on the page, each with steps executed
+                    "n => [...document.querySelectorAll('tbody tr')]"
+                    ".filter(r => Number(r.dataset.done) > 0).length >= n",
                     arg=len(names),
-                    timeout=120_000,
+                    timeout=300_000,
                 )
                 settle = time.time()
-                print(f"every bench running on the page {settle - start:.2f} s after the "
-                      "first batch was due")  # fmt: skip
+                print(f"every bench shown executing {settle - start:.2f} s after the first batch "
+                      "was due")  # fmt: skip
                 lab.sample()
                 baseline.sample()
                 cpu0, base0, t0 = lab.cpu_s, baseline.cpu_s, time.monotonic()
@@ -234,7 +236,8 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
                         "() => [Date.now(), [...document.querySelectorAll('tbody tr')]"
                         ".map(r => [r.dataset.bench, r.dataset.status, Number(r.dataset.done)])]"
                     )
-                    looks += [(now_ms / 1000, b, done) for b, st, done in shown if st == "running"]
+                    looks += [(now_ms / 1000, b, done) for b, st, done in shown if done > 0]
+                    running.append(sum(st == "running" for _, st, _ in shown))
                     page.wait_for_timeout(LOOK_S * 1000)
                 lab.sample()
                 baseline.sample()
@@ -266,7 +269,9 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
     shutil.rmtree(scratch)
     print(f"the feeders: {'; '.join(fed)}")
     within = sum(age <= 1.0 for age in ages) / len(ages)
-    print(f"age of what the page shows ({len(ages):,} looks at a running bench): median "
+    print(f"benches shown running at a look: median {statistics.median(running):.0f} of "
+          f"{len(names)}, fewest {min(running)}")  # fmt: skip
+    print(f"age of what the page shows ({len(ages):,} looks at a bench): median "
           f"{statistics.median(ages):.3f} s, p99 {percentile(ages, 0.99):.3f} s, largest "
           f"{max(ages):.3f} s; {100 * within:.1f} % of the looks within 1 s (goal)")  # fmt: skip
     print(f"a Stop clicked on the page: the bench shown stopped {stop_shown}")
