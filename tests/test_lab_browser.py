@@ -115,7 +115,7 @@ def wire() -> Iterator[tuple[str, Wire]]:
     heard = Wire()
     done = threading.Event()
     try:
-        router.wait_for_line("router listening")
+        router.wait_for_line("router listening", timeout=90)
         with ZenohTransport("*", "monitor", mode="client", connect=[endpoint]) as ear:
 
             def listen() -> None:
@@ -154,10 +154,10 @@ def test_the_lab_page_shows_every_bench_and_stops_one(
         for bench, extra in (("lab-a", []), ("lab-b", []), ("lab-c", ["--state", str(state)]))
     }
     lab = spawn([*PIEZOVIZ, "lab", *client, "--no-views"])
-    for board in boards.values():
-        board.wait_for_line("ready")
-    url = lab.wait_for_line(r"^lab page: http://127\.0\.0\.1:\d+/").split()[-1]
-    lab.wait_for_line("hearing bench")
+    for board in boards.values():  # deadlines for a loaded machine's start-up, not waits
+        board.wait_for_line("ready", timeout=90)
+    url = lab.wait_for_line(r"^lab page: http://127\.0\.0\.1:\d+/", timeout=90).split()[-1]
+    lab.wait_for_line("hearing bench", timeout=30)
 
     with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
         context = pw.chromium.launch_persistent_context(
