@@ -56,6 +56,7 @@ def generate(benches: list[str], endpoint: str, rate: float, seconds: float, go:
     from piezoviz.runinfo import run_info
     from planner import ExplicitCurve, plan
     from transports.messages import Steps
+    from transports.protocol import Role
     from transports.zenoh import ZenohTransport, build_config, open_session
 
     per_batch = max(1, round(rate * BATCH_S))
@@ -66,10 +67,10 @@ def generate(benches: list[str], endpoint: str, rate: float, seconds: float, go:
     ends, boards, feeders = [], [], []
     try:
         for k, bench in enumerate(benches):
-            end = ZenohTransport(bench, "board", session=session)
+            end = ZenohTransport(bench, Role.BOARD, session=session)
             ends.append(end)
             boards.append(VirtualBoard(end).start())
-            feeder = ZenohTransport(bench, "planner", session=session, hears=())
+            feeder = ZenohTransport(bench, Role.PLANNER, session=session, hears=())
             feeders.append(feeder)
             feeder.send(run_info(planned, 0x1000 + k))
         print(f"boards ready: {', '.join(benches)}", flush=True)
@@ -105,13 +106,18 @@ def listen(endpoint: str, out: Path) -> int:
     import numpy as np
 
     from transports.messages import Ack
-    from transports.zenoh import ACK, RUN, TELEMETRY, ZenohTransport
+    from transports.protocol import Role, Stream
+    from transports.zenoh import ZenohTransport
 
     heard: dict[str, list[tuple[float, int]]] = {}
     stopping: list[int] = []
     signal.signal(signal.SIGTERM, lambda signum, frame: stopping.append(signum))
     with ZenohTransport(
-        "*", "monitor", mode="client", connect=[endpoint], hears=(ACK, TELEMETRY, RUN)
+        "*",
+        Role.MONITOR,
+        mode="client",
+        connect=[endpoint],
+        hears=(Stream.ACK, Stream.TELEMETRY, Stream.RUN),
     ) as ear:
         print("listening", flush=True)
         while not stopping:

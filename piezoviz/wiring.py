@@ -17,6 +17,7 @@ from typing import Any, Literal
 from piezoviz.errors import UsageError
 from piezoviz.ports import free_port
 from transports.base import EndpointError, RoleLike, Transport, open_transport
+from transports.protocol import Role
 
 __all__ = [
     "CanWire",
@@ -83,12 +84,13 @@ def backend_options(wire: Wire) -> tuple[str, dict[str, Any]]:
     return "loopback", {}
 
 
-def open_wire(wire: Wire, bench: str, role: RoleLike) -> Transport:
-    """Open ``wire`` as ``role`` on ``bench`` (an endpoint it cannot use: a
+def open_wire(wire: Wire, bench: str, role: RoleLike, **backend: Any) -> Transport:
+    """Open ``wire`` as ``role`` on ``bench``, with the backend's keyword arguments
+    ``backend`` besides the wire's (an endpoint it cannot use: a
     :class:`~piezoviz.errors.UsageError`; a wire that cannot open: a TransportError)."""
     name, options = backend_options(wire)
     try:
-        return open_transport(name, bench, role, **options)
+        return open_transport(name, bench, role, **options, **backend)
     except EndpointError as exc:
         raise UsageError(f"piezoviz: {exc}") from None
 
@@ -110,6 +112,6 @@ def internal_pair(wire: Wire, bench: str) -> Iterator[tuple[Transport, Transport
     elif isinstance(wire, CanWire):
         board_wire = replace(wire, log=None)
     with ExitStack() as stack:
-        board = stack.enter_context(open_wire(board_wire, bench, "board"))
-        planner = stack.enter_context(open_wire(planner_wire, bench, "planner"))
+        board = stack.enter_context(open_wire(board_wire, bench, Role.BOARD))
+        planner = stack.enter_context(open_wire(planner_wire, bench, Role.PLANNER))
         yield planner, board

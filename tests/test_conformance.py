@@ -20,10 +20,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 
 import pytest
+from can_remote_helpers import remote_server
 from cli_helpers import assert_usage_error
 from hypothesis import given, settings
 from hypothesis import strategies as st
-from process_helpers import PIEZOVIZ, Proc
+from hypothesis_helpers import examples
+from process_helpers import PIEZOVIZ, STARTUP_S, Proc
 
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.board.physics import motion
@@ -40,9 +42,9 @@ from piezoviz.conformance import (
 )
 from piezoviz.conformance_garbage import can_garbage
 from piezoviz.ports import free_port
-from transports.can import CanTransport, remote_server
-from transports.messages import KIND_START, Ack, Message, Step, Steps, Stop
-from transports.protocol import NO_RUN, Status
+from transports.can import CanTransport
+from transports.messages import Ack, Message, Step, Steps, Stop
+from transports.protocol import NO_RUN, Status, StepKind
 from transports.zenoh import ZenohTransport
 
 NAMES = [name for name, _ in CHECKS]
@@ -67,7 +69,7 @@ class ExecutesResentStepsTwice(VirtualBoard):
     """Takes a batch that begins at or before its last step as new steps."""
 
     def _execute(self, run: int, steps: list[Step]) -> None:
-        if steps[0].seq <= self.last_seq and steps[0].kind != KIND_START:
+        if steps[0].seq <= self.last_seq and steps[0].kind != StepKind.START:
             self._robot.last = steps[0].seq - 1
         super()._execute(run, steps)
 
@@ -121,7 +123,7 @@ def parse_report(stdout: str) -> dict[str, tuple[bool, str]]:
 
 
 # -- the kit's own motion ---------------------------------------------------------------------
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(
     actuators=st.integers(1, 15),
     turn=st.floats(0.01, 90.0),
@@ -139,7 +141,7 @@ def test_the_kits_expected_poses_are_the_boards_kinematics(
     steps = probe_steps(kit, 0, MAX_RUN_STEPS)
     x, y, a = origin
     for step, want in zip(steps, probe_poses(kit, MAX_RUN_STEPS), strict=True):
-        if step.kind == KIND_START:
+        if step.kind == StepKind.START:
             x, y, a = step.x, step.y, step.alpha_deg % 360.0
         else:
             x, y, a, _ = integrate([step], x, y, a, 0.0)
@@ -269,7 +271,7 @@ def test_ctrl_c_stops_the_board_and_exits_130() -> None:
         try:
             assert kit.stdout is not None
             assert kit.stdout.readline().startswith("conformance on bench conf-int")
-            deadline = time.monotonic() + 20
+            deadline = time.monotonic() + STARTUP_S
             while board.run == NO_RUN:  # its first run began: the robot is moving (~1 s)
                 assert time.monotonic() < deadline, "the conformance run never began"
                 time.sleep(0.01)

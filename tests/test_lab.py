@@ -19,8 +19,10 @@ from pathlib import Path
 from typing import Any
 
 import pytest
+from cli_helpers import run_main
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from plan_helpers import fig4_plan
 from process_helpers import PIEZOVIZ, Proc, spawn, wait_until
 
@@ -38,7 +40,7 @@ from piezoviz.streaming import stream_plan
 from planner import ParametricCurve, Plan, plan
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Heartbeat, Message, RunInfo, Telemetry
-from transports.protocol import NO_RUN, Role, Status
+from transports.protocol import NO_RUN, Role, Status, Stream
 
 __all__ = ["spawn"]  # the fixture: processes killed when a test ends
 
@@ -131,7 +133,7 @@ messages = st.lists(
 )
 
 
-@settings(max_examples=200, deadline=None)
+@settings(max_examples=examples(200), deadline=None)
 @given(messages, st.floats(0.0, 5.0))
 def test_the_row_says_what_the_wire_said_last(heard: list[tuple], later: float) -> None:  # type: ignore[type-arg]
     """Progress is the last step executed of the run heard last; a board silent beyond
@@ -186,10 +188,10 @@ def circle() -> Plan:
 def two_benches() -> Iterator[tuple[Lab, dict[str, VirtualBoard]]]:
     """Benches A and B, each a paced virtual board running the Fig. 4 path; a lab of both."""
     channel = f"lab-{time.monotonic_ns()}"
-    ends = {b: LoopbackTransport(b, "board", channel=channel) for b in "AB"}
+    ends = {b: LoopbackTransport(b, Role.BOARD, channel=channel) for b in "AB"}
     boards = {b: VirtualBoard(t, PACED).start() for b, t in ends.items()}
-    planners = {b: LoopbackTransport(b, "planner", channel=channel) for b in "AB"}
-    ear = LoopbackTransport("*", "monitor", channel=channel)
+    planners = {b: LoopbackTransport(b, Role.PLANNER, channel=channel) for b in "AB"}
+    ear = LoopbackTransport("*", Role.MONITOR, channel=channel)
     runs = [
         threading.Thread(target=_run, args=(planners[b],), name=f"run-{b}", daemon=True)
         for b in "AB"
@@ -263,7 +265,7 @@ def test_stops_clicked_together_send_one_and_share_its_answer(
 
 
 def test_a_stop_of_a_bench_never_heard_is_refused() -> None:
-    with LoopbackTransport("*", "monitor", channel="lab-none") as ear, Lab(ear) as lab:
+    with LoopbackTransport("*", Role.MONITOR, channel="lab-none") as ear, Lab(ear) as lab:
         with pytest.raises(Exception, match="no bench 'Z' has been heard"):
             lab.stop("Z")
         assert lab.stop_all() == {}
@@ -276,8 +278,8 @@ def test_a_board_that_cannot_save_its_state_answers_a_stop_with_fault(tmp_path: 
     state.write_bytes(SavedState(NO_RUN, -1, 0.0, 0.0, 0.0, 0.0, BOARD).pack())
     (tmp_path / "board.state.tmp").mkdir()  # where the next save goes: it cannot
     with (
-        LoopbackTransport("F", "board", channel="lab-fault") as end,
-        LoopbackTransport("F", "planner", channel="lab-fault") as stopper,
+        LoopbackTransport("F", Role.BOARD, channel="lab-fault") as end,
+        LoopbackTransport("F", Role.PLANNER, channel="lab-fault") as stopper,
         VirtualBoard(end, state_file=state) as board,
     ):
         started = time.monotonic()
@@ -295,8 +297,8 @@ def test_a_board_that_cannot_save_its_state_answers_a_stop_with_fault(tmp_path: 
 def page() -> Iterator[tuple[LabPage, LoopbackTransport]]:
     """A page of a lab hearing bench A's (fake) board on loopback, with a password."""
     channel = f"page-{time.monotonic_ns()}"
-    ear = LoopbackTransport("*", "monitor", channel=channel)
-    board = LoopbackTransport("A", "board", channel=channel)
+    ear = LoopbackTransport("*", Role.MONITOR, channel=channel)
+    board = LoopbackTransport("A", Role.BOARD, channel=channel)
     lab = Lab(ear).start()
     served = LabPage(lab, PageAccess(password="s3cret"), push_period=0.05).start()
     try:
@@ -451,23 +453,18 @@ def test_the_page_refuses_a_network_address_unless_the_network_is_secure(tmp_pat
     ],
 )
 def test_the_command_refuses_in_one_line_before_the_wire(
-    argv: list[str], said: str, tmp_path: Path
+    argv: list[str], said: str, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     (tmp_path / "pw").write_text("secret\n")
-    done = subprocess.run(
-        [*PIEZOVIZ, "lab", *argv],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=tmp_path,
-        check=False,
-    )
+    monkeypatch.chdir(tmp_path)
+    done = run_main("lab", *argv)
     assert done.returncode == 2, done.stderr
     lines = done.stderr.strip().splitlines()
     assert len(lines) == 1, done.stderr
     assert said in lines[0]
 
 
+@pytest.mark.slow
 def test_the_lab_command_does_not_import_rerun() -> None:
     done = subprocess.run(
         [*PIEZOVIZ, "lab", "--help"], capture_output=True, text=True, timeout=60, check=False
@@ -488,18 +485,20 @@ def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibl
     which benches' boards are up; its sibling planner's Stop reaches that bench alone."""
     from piezoviz.ports import free_port
     from transports.messages import Stop
-    from transports.zenoh import ACK, RUN, TELEMETRY, ZenohTransport
+    from transports.zenoh import ZenohTransport
 
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
         ExitStack() as stack,
-        ZenohTransport("*", "monitor", listen=[endpoint], hears=(ACK, TELEMETRY, RUN)) as ear,
+        ZenohTransport(
+            "*", Role.MONITOR, listen=[endpoint], hears=(Stream.ACK, Stream.TELEMETRY, Stream.RUN)
+        ) as ear,
     ):
-        boards = {b: ZenohTransport(b, "board", connect=[endpoint]) for b in ("za", "zb")}
+        boards = {b: ZenohTransport(b, Role.BOARD, connect=[endpoint]) for b in ("za", "zb")}
         for board in boards.values():
             stack.callback(board.close)
         wait_until(lambda: ear.boards_up() == frozenset({"za", "zb"}), 10, "both boards' tokens")
-        with ear.sibling("za", "planner") as planner:
+        with ear.sibling("za", Role.PLANNER) as planner:
             wait_until(lambda: planner.peer_alive() is True, 10, "the sibling sees za's board")
             planner.send(Stop(NO_RUN))
             assert boards["za"].recv(5.0) == Stop(NO_RUN)
@@ -515,6 +514,7 @@ def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibl
         wait_until(lambda: ear.boards_up() == frozenset({"zb"}), 10, "za's token gone")
 
 
+@pytest.mark.slow
 def test_a_bench_links_to_its_live_view_a_monitor_the_lab_starts_and_ends(
     spawn: Callable[[list[str]], Proc],
 ) -> None:

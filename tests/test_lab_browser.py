@@ -25,28 +25,18 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
+from browser_helpers import FLAGS, chromium
 from process_helpers import PIEZOVIZ, Proc, spawn
 
 from piezoviz.board.state import SavedState
 from piezoviz.lab.table import GONE_AFTER
 from piezoviz.ports import free_port
 from transports.messages import Ack, Heartbeat, Message, Telemetry
-from transports.protocol import NO_RUN, Status
+from transports.protocol import NO_RUN, Role, Status
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("lab-browser")]
-__all__ = ["spawn"]  # the fixture: processes killed when a test ends
+__all__ = ["chromium", "spawn"]  # fixtures: Debian's Chromium; processes killed at the end
 
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--no-first-run",
-    "--disable-quic",
-]
 #: A change is on the page within this of its happening on the wire (s).
 ON_THE_PAGE_S = 1.0
 #: A circle by Δs 0.2 (62 events) on boards turning 40 °/s and moving 0.7 mm/s: every turn
@@ -99,13 +89,6 @@ def of_a_run(m: Message) -> bool:
 
 
 @pytest.fixture
-def chromium() -> Path:
-    if not CHROMIUM.exists():
-        pytest.skip("needs Debian's chromium at /usr/bin/chromium (apt-get install chromium)")
-    return CHROMIUM
-
-
-@pytest.fixture
 def wire() -> Iterator[tuple[str, Wire]]:
     """A router on a free port, and the test's listener of every bench on it."""
     from transports.zenoh import ZenohTransport
@@ -116,7 +99,7 @@ def wire() -> Iterator[tuple[str, Wire]]:
     done = threading.Event()
     try:
         router.wait_for_line("router listening", timeout=90)
-        with ZenohTransport("*", "monitor", mode="client", connect=[endpoint]) as ear:
+        with ZenohTransport("*", Role.MONITOR, mode="client", connect=[endpoint]) as ear:
 
             def listen() -> None:
                 while not done.is_set():

@@ -8,13 +8,16 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
+from hypothesis_helpers import examples
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
-from planner.events import DIR_CW, KIND_MOVE, KIND_ROTATE
+from planner.events import Direction, StepKind
 from planner.rotation import schedule, schedule_reference, theta_matrix
 from planner.stepping import Path, march
 
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+SETTINGS = settings(
+    max_examples=examples(60), deadline=None, suppress_health_check=[HealthCheck.too_slow]
+)
 
 
 @st.composite
@@ -47,7 +50,7 @@ def check_laws(p: Plan, f: ExplicitCurve, ds: float, c: int, alpha0: float) -> N
     # Every centre lies on the curve.
     np.testing.assert_allclose(py, f.y(px), atol=1e-9 * max(1.0, float(np.abs(py).max())))
     # Every move has length Δs.
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     np.testing.assert_allclose(p.ds[moves], ds, rtol=1e-9)
     np.testing.assert_allclose(np.hypot(np.diff(px), np.diff(py)), ds, rtol=1e-9)
     # Walk the events: θ is the smallest entry of the paper's matrix, the turn
@@ -56,17 +59,19 @@ def check_laws(p: Plan, f: ExplicitCurve, ds: float, c: int, alpha0: float) -> N
     alpha = alpha0
     k = 0
     for i in range(1, len(p)):
-        if p.kind[i] == KIND_ROTATE:
+        if p.kind[i] == StepKind.ROTATE:
             m = theta_matrix(alpha, float(phi[k]), c)
             assert p.theta_deg[i] == pytest.approx(m.min(), abs=1e-9)
             row, col = divmod(int(np.argmin(m)), 2)
             assert p.actuator[i] == row + 1
-            assert (p.direction[i] == DIR_CW) == (col == 0)
-            alpha = alpha - p.theta_deg[i] if p.direction[i] == DIR_CW else alpha + p.theta_deg[i]
+            assert (p.direction[i] == Direction.CW) == (col == 0)
+            alpha = (
+                alpha - p.theta_deg[i] if p.direction[i] == Direction.CW else alpha + p.theta_deg[i]
+            )
             assert (p.alpha_deg[i] - alpha) % 360 == pytest.approx(0, abs=1e-7) or (
                 p.alpha_deg[i] - alpha
             ) % 360 == pytest.approx(360, abs=1e-7)
-        elif p.kind[i] == KIND_MOVE:
+        elif p.kind[i] == StepKind.MOVE:
             j = int(p.actuator[i])
             axis = alpha + beta * (j - 1)
             off = (axis - phi[k] + 180) % 360 - 180
@@ -100,7 +105,7 @@ def test_laws_on_random_smooth_curves(
     check_laws(p, f, ds, c, alpha)
 
 
-@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(smooth_curves(), st.floats(0.04, 0.3))
 def test_fast_chain_equals_the_careful_march(
     curve: tuple[str, float, float, int], ds: float
@@ -120,7 +125,7 @@ def test_fast_chain_equals_the_careful_march(
     np.testing.assert_allclose(px, careful, atol=1e-9)
 
 
-@settings(max_examples=300, deadline=None)
+@settings(max_examples=examples(300), deadline=None)
 @given(
     st.lists(st.floats(0, 360, exclude_max=True), min_size=1, max_size=40),
     st.floats(0, 360, exclude_max=True),
@@ -150,6 +155,7 @@ def test_ties_follow_the_matrix_order() -> None:
     assert (fast.actuator[0], fast.direction[0]) == (slow.actuator[0], slow.direction[0])
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(smooth_curves(), robot(), st.floats(1e-4, 1e-2))
 def test_max_error_bounds_every_chord(
@@ -163,7 +169,7 @@ def test_max_error_bounds_every_chord(
     except PlanError as exc:
         assume("no intersection ahead" not in str(exc))
         raise
-    moves = p.kind == KIND_MOVE
+    moves = p.kind == StepKind.MOVE
     assert np.all(p.error[moves] <= max_error * (1 + 1e-9))
     assert np.all(p.ds[moves] <= ds * (1 + 1e-12))
     px, py = p.points()
@@ -174,7 +180,7 @@ def test_max_error_bounds_every_chord(
 def test_error_is_the_largest_distance_from_chord_to_curve() -> None:
     p = plan(ExplicitCurve("x**2", -2, 2), alpha_deg=120, ds=1)
     px, py = p.points()
-    eps = p.error[p.kind == KIND_MOVE]
+    eps = p.error[p.kind == StepKind.MOVE]
     for k in range(len(px) - 1):
         xs = np.linspace(px[k], px[k + 1], 20001)
         ys = xs**2
@@ -266,7 +272,7 @@ def test_events_view_and_columns_agree() -> None:
         p.x[0] = 1.0
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.sampled_from([1e-9, 1e-6, 1e-3, 1.0, 1e3, 1e6]),
     st.floats(-1.5, 1.5),

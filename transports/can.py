@@ -65,14 +65,11 @@ Bus faults:
 from __future__ import annotations
 
 import collections
-import contextlib
 import logging
 import socket
-import subprocess
 import sys
 import threading
 import time
-from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, Final
 
@@ -89,14 +86,14 @@ from transports.canframes import (
     BOARD_FRAMES,
     MAX_NODE,
     NODE_MASK,
-    PLANNER_FRAMES,
     FrameDecoder,
     FrameEncoder,
+    frames_heard,
     max_seq,
     node_of,
 )
-from transports.messages import Heartbeat, Message, Steps, Stop
-from transports.protocol import NO_RUN, Role, Status
+from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Stop, Telemetry
+from transports.protocol import ANY_BENCH, NO_RUN, Role, Status
 
 DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
@@ -139,42 +136,6 @@ def remote_server_command(port: int, *, channel: str = DEFAULT_CHANNEL) -> list[
     """The python-can-remote server carrying a virtual bus on 127.0.0.1:``port``."""
     return [sys.executable, "-m", "can_remote", "-H", "127.0.0.1", "-p", str(port),
             "-i", "virtual", "-c", channel]  # fmt: skip
-
-
-@contextlib.contextmanager
-def remote_server(
-    port: int, *, channel: str = DEFAULT_CHANNEL, timeout: float = 15.0
-) -> Iterator[str]:
-    """Run :func:`remote_server_command` until the block ends; yields its ``ws://`` URL.
-
-    Returns once a client can connect (TransportError after ``timeout`` s).
-    """
-    server = subprocess.Popen(
-        remote_server_command(port, channel=channel),
-        stdout=subprocess.DEVNULL,
-        stderr=subprocess.DEVNULL,
-    )
-    url = f"ws://127.0.0.1:{port}/"
-    try:
-        deadline = time.monotonic() + timeout
-        while True:
-            try:
-                can.Bus(interface="remote", channel=url).shutdown()
-                break
-            except (OSError, can.CanError) as exc:
-                if server.poll() is not None or time.monotonic() > deadline:
-                    raise TransportError(
-                        f"python-can-remote did not start on {url}: {exc}"
-                    ) from None
-                time.sleep(0.1)
-        yield url
-    finally:
-        server.terminate()
-        try:
-            server.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            server.kill()
-            server.wait(timeout=10)
 
 
 def _configured_interface() -> str | None:
@@ -260,15 +221,14 @@ class CanTransport(Transport):
         #: ... and those of them it took on a later try.
         self.send_retries = 0
         if node is None:
-            node = None if bench == "*" else node_of(bench)
+            node = None if bench == ANY_BENCH else node_of(bench)
         elif not 0 <= node <= MAX_NODE:
             raise TransportError(f"CAN node must be 0..{MAX_NODE}, not {node}")
         self.node = node
         self.max_seq = max_seq()
         self.heartbeat_timeout = heartbeat_timeout
-        accept = {"board": PLANNER_FRAMES, "planner": BOARD_FRAMES}.get(role)
         self._encoder = FrameEncoder(node or 0)
-        self._decoder = FrameDecoder(node, accept)
+        self._decoder = FrameDecoder(node, frames_heard(self.role))
         self._board_ids = frozenset(
             f.base_id for f in self._encoder.frames.values() if f.name in BOARD_FRAMES
         )
@@ -281,9 +241,9 @@ class CanTransport(Transport):
         if queue_size < 1:
             raise TransportError(f"queue_size must be >= 1 message (got {queue_size})")
         self.queue_size = queue_size
-        #: Read ahead of the queue so that a STOP frame overtakes it (a paced board asks for
-        #: it; it costs a board as fast as possible ~40 % of its rate, for a backlog it
-        #: executes in milliseconds anyway).
+        #: Read ahead of the queue so that a STOP frame overtakes it: a paced board asks for
+        #: it; a board as fast as possible does not, as reading ahead costs it throughput
+        #: for a backlog it executes at once anyway.
         self.stops_first = False
         self._dropped = 0
         self._high_water = 0
@@ -323,10 +283,6 @@ class CanTransport(Transport):
                 target=self._read_bus, name=f"can-reader-{bench}", daemon=True
             )
             self._reader.start()
-
-    @property
-    def frames_rejected(self) -> int:
-        return self._decoder.rejected
 
     def counts(self) -> dict[str, int]:
         """The base counts, and the bus's faults: error frames, refused and retried frames."""
@@ -456,7 +412,7 @@ class CanTransport(Transport):
         return self._high_water
 
     def _bench_of(self, node: int) -> str:
-        return self.bench if self.bench != "*" else f"bench{node}"
+        return self.bench if self.bench != ANY_BENCH else f"bench{node}"
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         if self._reader is not None:
@@ -586,7 +542,9 @@ class CanTransport(Transport):
                 if frame.arbitration_id & NODE_MASK != self.node:
                     continue
                 for _, msg in decoder.feed(frame.arbitration_id, frame.data):
-                    board = getattr(msg, "board", 0)
+                    board = (
+                        msg.board if isinstance(msg, Ack | Telemetry | Reject | Heartbeat) else 0
+                    )
                     if isinstance(msg, Heartbeat) and msg.status == Status.STARTING:
                         if (board, msg.instance) != (board_id, instance):  # else our echo
                             starting.add((board, msg.instance))
@@ -629,7 +587,7 @@ class CanTransport(Transport):
         Reads what the bus already holds (without waiting), so that it can be
         polled before anything is received.
         """
-        if self.role == "board" or self._closed:
+        if self.role == Role.BOARD or self._closed:
             return None
         if self._reader is None and self._recv_lock.acquire(
             blocking=False

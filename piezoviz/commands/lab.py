@@ -28,15 +28,22 @@ from pathlib import Path
 
 from piezoviz.options.files import file_name
 from piezoviz.options.numbers import MAX_PORT, int_in, number, positive_seconds
-from piezoviz.options.transport import add_zenoh_arguments, bench_name
+from piezoviz.options.transport import (
+    WireSettings,
+    add_zenoh_arguments,
+    bench_name,
+    wire_from_args,
+)
 from piezoviz.ports import LOOPBACK
 from piezoviz.stopping import DEFAULT_TIMEOUT_S
+from piezoviz.wiring import ZenohWire
+from transports.protocol import ANY_BENCH, Role, Stream
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--bench",
-        default="*",
+        default=ANY_BENCH,
         type=bench_name,
         metavar="NAME",
         help="the bench to show and stop ('*', the default: every bench heard)",
@@ -88,7 +95,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 class LabSettings:
     """The command's options, converted once."""
 
-    bench: str
+    wire: WireSettings
     bind: str
     port: int
     password_file: Path | None
@@ -99,10 +106,15 @@ class LabSettings:
     views: bool
     duration: float | None
 
+    @property
+    def bench(self) -> str:
+        """The bench shown (``'*'``: every bench heard)."""
+        return self.wire.bench
+
     @classmethod
     def from_args(cls, args: argparse.Namespace) -> LabSettings:
         return cls(
-            args.bench,
+            wire_from_args(args),
             args.bind,
             args.port,
             args.password_file,
@@ -115,19 +127,18 @@ class LabSettings:
         )
 
 
-def _view_argv(args: argparse.Namespace) -> list[str]:
+def _view_argv(wire: ZenohWire) -> list[str]:
     """``piezoviz monitor --serve-web`` of one bench on the lab's own wire (bench last)."""
-    wire: list[str] = []
-    config = getattr(args, "zenoh_config", None)
-    if config is not None:
-        wire += ["--zenoh-config", str(config)]
-    wire += ["--mode", args.zenoh_mode]
+    argv: list[str] = []
+    if wire.config_file is not None:
+        argv += ["--zenoh-config", str(wire.config_file)]
+    argv += ["--mode", wire.mode]
     # A peer reaches the lab's own listeners; a client, the lab's router.
-    ends = [] if args.zenoh_mode == "client" else list(args.zenoh_listen or ())
-    ends = [e for e in ends if "#" not in e] + list(args.zenoh_connect or ())
+    ends = [] if wire.mode == "client" else list(wire.listen)
+    ends = [e for e in ends if "#" not in e] + list(wire.connect)
     for endpoint in dict.fromkeys(ends):
-        wire += ["--connect", endpoint]
-    return [sys.executable, "-m", "piezoviz", "monitor", *wire, "--serve-web", "--bench"]
+        argv += ["--connect", endpoint]
+    return [sys.executable, "-m", "piezoviz", "monitor", *argv, "--serve-web", "--bench"]
 
 
 def run(args: argparse.Namespace) -> int:
@@ -137,12 +148,12 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.lab.listen import Lab
     from piezoviz.lab.views import LiveViews
     from piezoviz.lab.web import LabPage
-    from piezoviz.options.transport import describe_wire, transport_from_args, zenoh_config
     from piezoviz.signals import on_signals
     from transports.tls import mutual_tls_only
-    from transports.zenoh import ACK, RUN, TELEMETRY
 
-    config = zenoh_config(args)
+    wire = settings.wire.resolved
+    assert isinstance(wire, ZenohWire)  # the lab's only transport
+    config = settings.wire.zenoh_config()
     secure = mutual_tls_only(config) and json.loads(config.get_json("mode")) == "client"
     access = PageAccess(
         host=settings.bind,
@@ -158,11 +169,11 @@ def run(args: argparse.Namespace) -> int:
     with (
         on_signals(lambda signum: stopping.set()),
         # the boards' reports and the runs' announcements; never the steps (the bulk)
-        transport_from_args(
-            args, "monitor", settings.bench, hears=(ACK, TELEMETRY, RUN)
+        settings.wire.open(
+            Role.MONITOR, hears=(Stream.ACK, Stream.TELEMETRY, Stream.RUN)
         ) as transport,
     ):
-        argv = _view_argv(args)
+        argv = _view_argv(wire)
         views = LiveViews(lambda bench: [*argv, bench]) if settings.views else None
         try:
             with (
@@ -170,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
                 LabPage(lab, access, views=views) as page,
             ):
                 print(f"lab page: {page.url}", flush=True)
-                where = describe_wire(args, transport)
+                where = settings.wire.describe(transport)
                 print(
                     f"hearing bench {settings.bench!r} on zenoh ({where}); Ctrl-C to stop",
                     flush=True,

@@ -25,6 +25,7 @@ from piezoviz.options.transport import (
 )
 from piezoviz.stopping import DEFAULT_TIMEOUT_S, describe_stop, stop_board
 from transports.messages import Telemetry
+from transports.protocol import Role
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -49,7 +50,7 @@ def run(args: argparse.Namespace) -> int:
             flush=True,
         )
 
-    with transport_from_args(args, "planner") as transport:
+    with transport_from_args(args, Role.PLANNER) as transport:
         heartbeat, ack = stop_board(transport, args.timeout, waiting)
     print(f"bench {args.bench} stopped: {describe_stop(heartbeat, ack)}", flush=True)
     return 0

@@ -49,10 +49,10 @@ KEPT_RUNS: Final = 4
 class LabStatus(StrEnum):
     """What the page says a bench is doing."""
 
-    IDLE = "idle"  # up, no run in progress
+    IDLE = Status.IDLE.value  # up, no run in progress
     RUNNING = "running"  # executing a run (or between its batches)
-    STOPPED = "stopped"  # halted by a Stop or a lapsed lease; waits for a resume
-    FAULT = "fault"  # the board said fault (kept after it went: what it said last)
+    STOPPED = Status.STOPPED.value  # halted by a Stop or a lapsed lease; waits for a resume
+    FAULT = Status.FAULT.value  # the board said fault (kept after it went: what it said last)
     GONE = "gone"  # no board: its liveliness token went, or it has been silent
 
 
