@@ -10,7 +10,7 @@ import threading
 from typing import ClassVar
 
 from transports.base import Inbox, RoleLike, Transport, TransportError
-from transports.messages import STREAMS, Message, Stop
+from transports.messages import KEPT_STREAMS, STREAMS, Message, RunInfo, Stop
 from transports.protocol import ANY_BENCH, HEARS, Role
 
 
@@ -28,7 +28,10 @@ class LoopbackTransport(Transport):
         self.channel = channel
         self.listens = listens  # False: an endpoint that only sends
         # a monitor drops what does not fit; the others wait for room (see Inbox)
-        self._inbox: Inbox[tuple[str, Message]] = Inbox(lossy=self.role == Role.MONITOR)
+        self._inbox: Inbox[tuple[str, Message]] = Inbox(
+            lossy=self.role == Role.MONITOR, tag=lambda item: (item[0], STREAMS[type(item[1])])
+        )
+        self._announced: RunInfo | None = None  # a planner's last announcement: asked for
         with self._lock:
             self._endpoints.setdefault(channel, []).append(self)
 
@@ -46,8 +49,23 @@ class LoopbackTransport(Transport):
             peers = [p for p in self._endpoints.get(self.channel, ()) if p is not self]
         for peer in peers:
             if peer._wants(self.bench, msg):
-                peer._inbox.put((self.bench, msg), urgent=isinstance(msg, Stop))
+                peer._inbox.put(
+                    (self.bench, msg),
+                    urgent=isinstance(msg, Stop),
+                    keep=STREAMS[type(msg)] in KEPT_STREAMS,
+                )
+        if isinstance(msg, RunInfo):
+            self._announced = msg
         self.sent += 1
+
+    def ask_announcement(self, bench: str, run: int) -> bool:
+        with self._lock:
+            peers = [p for p in self._endpoints.get(self.channel, ()) if p is not self]
+        for peer in peers:
+            info = peer._announced
+            if peer.role == Role.PLANNER and peer.bench == bench and info and info.run == run:
+                self._inbox.put((bench, info), keep=True)
+        return True
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         return self._inbox.get(timeout)

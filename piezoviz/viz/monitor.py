@@ -11,31 +11,49 @@ under the same path.  A run that announces itself (``RunInfo``, see
 :mod:`piezoviz.runinfo`) is planned again here and recorded as the run's own
 recording has it: its properties, the planned ε, the curve.
 
-A monitor that cannot keep up says so, never silently: steps of a run that the
-board executed but the monitor never heard (a jump in the wire's sequence
-numbers) are a gap, and messages its transport's bounded receive queue let go
-(any count of :meth:`Transport.counts` named ``*drop*`` or ``*overflow*``) are
-reported; each is a warning in the recording's event log (``metrics/missed``
-counts a run's unheard steps) and goes to ``on_warning`` (the command prints it).
+A monitor that cannot keep up says so, never silently, and counts what it lost run by
+run.  Its transport may let steps and telemetry go when its receive queue is full, but
+never the board's acks, heartbeats and rejects, nor the runs' announcements
+(:data:`~transports.messages.KEPT_CHANNELS`): the board's word on what it executed
+always arrives.  A board message of a run not heard before starts that run's recording
+(its steps may all have been let go), and a board's heartbeats, which carry its last
+executed step, count as its acks.  So every step the board executed is either in the
+recording (from the plan planned again, when the run was announced, whether or not its
+step messages arrived; else from the wire) or counted as executed but not recorded in
+``metrics/missed``, with a warning.  What the transport let go is reported by bench, in
+that bench's event log (naming the run it was in) and to ``on_warning``.
+
+A run heard without its announcement (its first messages let go, or put before zenoh had
+linked its planner to this monitor, or the monitor started late) is asked for: the
+monitor asks the run's planner to say it again (:meth:`~transports.base.Transport.
+ask_announcement`; on a wire that cannot ask, the planner's periodic announcement comes
+instead), and plans the run from the answer, whenever it comes: the steps counted as not
+recorded meanwhile are recorded from the plan and no longer counted.  A run whose planner
+does not answer within :data:`ASK_FOR_S` (gone, or out of reach) is said so, recorded
+with a property ``announced = False`` and counted in the bench's summary.  When the
+monitor stops it first takes what its transport has queued.
 """
 
 from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Final
 
 import numpy as np
 import rerun as rr
 
+from piezoviz import __version__
 from piezoviz.runinfo import replan_blocks
+from piezoviz.streaming import ANNOUNCE_EVERY_S
+from piezoviz.viz.batcher import Ticker
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
-from transports.protocol import Role
+from transports.protocol import NO_RUN, Role, Status
 
 #: A board silent for this long is reported offline (s); boards beat every 0.2 s.
 OFFLINE_AFTER: Final = 2.0
@@ -43,6 +61,18 @@ OFFLINE_AFTER: Final = 2.0
 FLUSH_EVERY: Final = 0.5
 #: Words that name a transport's count of messages let go (bounded receive queues).
 DROP_WORDS: Final = ("drop", "overflow")
+#: Seconds a stopping monitor spends at most on what its transport still holds.
+DRAIN_S: Final = 10.0
+#: A board's heartbeat in one of these states says the board is working on its run (one in
+#: another, e.g. idle after the run, does not start the recording of a run not heard).
+ACTIVE: Final = frozenset({Status.ROTATING, Status.MOVING, Status.FAULT})
+#: The layout thread looks for new benches this often (s): benches that appear together
+#: (a '*' monitor started among running benches) make one layout, not one each.
+LAYOUT_EVERY_S: Final = 0.5
+#: A run heard without its announcement: its planner is asked for it this often (s)...
+ASK_EVERY_S: Final = 0.25
+#: ... for this long (s), past the planner's own repeat of it; then it is said not to come.
+ASK_FOR_S: Final = ANNOUNCE_EVERY_S + 1.0
 
 
 def dropped_count(counts: dict[str, int]) -> int:
@@ -61,9 +91,23 @@ class _Bench:
     acked: int = 0
     resent: int = 0
     missed: int = 0
+    #: Every run id heard on this bench (a late message of an old run starts nothing).
+    seen: set[int] = field(default_factory=set)
+    #: The run whose announcement was heard (its recorder has the plan, or says why not).
+    announced: int | None = None
+    #: Messages of this bench the transport let go, in all and during the current run.
+    dropped: int = 0
+    run_dropped: int = 0
+    #: Runs recorded without their announcement (its planner never answered).
+    unannounced: int = 0
+    #: The current run's announcement asked for since (monotonic s; None: not asked),
+    #: last asked at, and whether asking is over (given up).
+    asking_since: float | None = None
+    asked_at: float = -float("inf")
+    asked_out: bool = False
 
     def totals(self) -> tuple[int, int, int, int, int]:
-        """(runs, steps recorded, acknowledged, resent, executed but not heard), every run."""
+        """(runs, steps recorded, acknowledged, resent, executed but not recorded), every run."""
         r = self.recorder
         return (
             self.runs,
@@ -74,11 +118,35 @@ class _Bench:
         )
 
 
+def _from_board(msg: Message) -> bool:
+    return isinstance(msg, (Ack, Telemetry, Reject)) or (
+        isinstance(msg, Heartbeat) and msg.role == Role.BOARD
+    )
+
+
+def _starts_run(msg: Message, state: _Bench) -> bool:
+    """Whether ``msg`` begins the recording of a run on its bench: a planner's message of
+    another run than the one recorded, or a board's of a run never heard there (its
+    steps, its announcement may have been let go; a heartbeat only while it works)."""
+    run = msg.run
+    if run in (NO_RUN, state.run):
+        return False
+    if isinstance(msg, RunInfo) and run in state.seen:
+        return False  # an old run's, said again or asked for late: its recording is over
+    if isinstance(msg, (Steps, Sync, RunInfo)):
+        return True
+    if run in state.seen or not _from_board(msg):
+        return False
+    return not isinstance(msg, Heartbeat) or msg.status in ACTIVE
+
+
 class Monitor:
     """Logs every bench heard on ``transport`` to ``stream``.
 
-    ``on_blueprint`` is called with a new layout whenever a bench appears
-    (the sink sends it); ``actuators`` is the robots' c until telemetry says;
+    ``on_blueprint`` is called with a new layout whenever a bench appears (the sink sends
+    it), from a thread of its own within :data:`LAYOUT_EVERY_S`: a layout takes tens of ms
+    to build and send, more as benches add up, and the wire is not kept waiting meanwhile;
+    ``actuators`` is the robots' c until telemetry says;
     ``interval`` (s) is each bench recorder's batch period
     (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records), and a
     batch starts sooner once :data:`~piezoviz.viz.recorder.BATCH_ROWS` steps wait;
@@ -108,7 +176,17 @@ class Monitor:
         #: Messages the transport let go (its drop counters) since the monitor started.
         self.dropped = 0
         self._dropped_base = dropped_count(transport.counts())
+        self._dropped_before: dict[str, int] = {}
+        for (bench, _stream), count in transport.dropped_by().items():
+            self._dropped_before[bench] = self._dropped_before.get(bench, 0) + count
         self._flushed_at = time.monotonic()
+        #: The benches heard (a new list each time: the layout thread reads it), the
+        #: benches the layout was last made for, and the thread that makes it.
+        self._names: list[str] = []
+        self._laid_out: list[str] = []
+        self._layout = Ticker(self._send_layout, LAYOUT_EVERY_S, name="piezoviz-monitor-layout")
+        if on_blueprint is not None:
+            self._layout.start()
 
     @staticmethod
     def prefix(bench: str) -> str:
@@ -130,40 +208,90 @@ class Monitor:
         state = self.benches.get(bench)
         c = len(msg.voltages) if isinstance(msg, Telemetry) and msg.voltages else self.actuators
         if state is None:
-            state = _Bench(self._recorder(bench, c))
-            self.benches[bench] = state
-            state.recorder.note(f"monitoring bench {bench!r}")
-            if self.on_blueprint is not None:
-                prefixes = [self.prefix(b) for b in self.benches]
-                self.on_blueprint(default_blueprint(prefixes, names=list(self.benches)))
-        run = getattr(msg, "run", None)
-        if isinstance(msg, (Steps, Sync, RunInfo)) and run is not None and run != state.run:
+            state = self._new_bench(bench, c)
+        if _starts_run(msg, state):
+            run = msg.run
             if state.run is not None:  # a new run: fresh counters under the same path
-                state.recorder.close()
+                self._end_run(bench, state)
                 state.steps += state.recorder.steps_logged
                 state.acked += state.recorder.acked
                 state.resent += state.recorder.resent
                 state.missed += state.recorder.missed
                 state.recorder = self._recorder(bench, c)
             state.run = run
+            state.seen.add(run)
             state.runs += 1
+            state.run_dropped = 0
+            state.asking_since, state.asked_out = None, False
             state.recorder.note(f"run 0x{run:08x} on bench {bench!r}")
         return state
+
+    def _new_bench(self, bench: str, actuators: int) -> _Bench:
+        state = _Bench(self._recorder(bench, actuators))
+        self.benches[bench] = state
+        state.recorder.note(f"monitoring bench {bench!r}")
+        self._names = [*self._names, bench]
+        return state
+
+    def _send_layout(self) -> None:
+        """A layout of every bench heard, if one appeared since the last (layout thread)."""
+        names = self._names
+        if self.on_blueprint is None or names == self._laid_out:
+            return
+        self._laid_out = names
+        prefixes = [self.prefix(b) for b in names]
+        self.on_blueprint(default_blueprint(prefixes, names=names))
+
+    def _end_run(self, bench: str, state: _Bench) -> None:
+        """The recording of the bench's current run ends (another run, or the monitor
+        stops): close its recorder, and say what it could not record of the run."""
+        run = state.run
+        if run is not None and state.announced != run:
+            state.unannounced += 1
+            state.recorder.note(
+                f"run 0x{run:08x}: its announcement was never heard by this monitor: recorded "
+                "from the wire's steps (no ε, no planned path)",
+                "WARN",
+            )
+            # What the recording knows of the run: not its plan's inputs (α, Δs, D).
+            prefix = self.prefix(bench)
+            self.stream.send_property(
+                "run." + prefix.replace("/", "."),
+                rr.AnyValues(
+                    curve="unknown: the run's announcement was not heard",
+                    c=state.recorder.actuators,
+                    announced=False,
+                    run=f"0x{run:08x}",
+                    transport=self.transport.name,
+                    piezoviz_version=__version__,
+                    prefix=prefix,
+                ),
+            )
+        if run is not None and state.run_dropped:
+            state.recorder.note(
+                f"run 0x{run:08x}: the transport let go {state.run_dropped:,} message(s) of "
+                f"bench {bench!r} during it",
+                "WARN",
+            )
+        state.recorder.close()
 
     def handle(self, bench: str, msg: Message, now: float | None = None) -> None:
         """Log one message heard from ``bench``."""
         now = time.monotonic() if now is None else now
         self.messages += 1
         state = self._bench(bench, msg)
-        from_board = isinstance(msg, (Ack, Telemetry, Reject)) or (
-            isinstance(msg, Heartbeat) and msg.role == Role.BOARD
-        )
-        if from_board:
+        if _from_board(msg):
             state.heard_at = now
             if not state.online:
                 state.online = True
                 state.recorder.note(f"board on {bench!r} online")
+            faulty = isinstance(msg, Heartbeat) and msg.status == Status.FAULT
+            if msg.run != state.run and not faulty:
+                return  # another run's (an old one's, late), or no run: not this recording's
         if isinstance(msg, RunInfo):
+            if state.announced == msg.run or msg.run != state.run:
+                return  # announced again (for monitors that missed it), or an old run's
+            state.announced = msg.run
             self._announced(bench, state, msg)
         state.recorder.observe(msg)
 
@@ -204,6 +332,15 @@ class Monitor:
             batch_rows=BATCH_ROWS,
         )
         state.recorder.take_over(previous)
+        if previous.missed:
+            text = (
+                f"run 0x{info.run:08x} on bench {bench!r}: its announcement came late: the "
+                f"{previous.missed:,} executed step(s) counted as not recorded are recorded "
+                "from its plan"
+            )
+            state.recorder.note(text)
+            if self.on_warning is not None:
+                self.on_warning(text)
         window = PlanWindow(
             planned.blocks,
             events=planned.events,
@@ -214,36 +351,90 @@ class Monitor:
         state.recorder.note(f"run 0x{info.run:08x}: {planned.events} events planned")
 
     def tick(self, now: float | None = None) -> None:
-        """Housekeeping: boards gone silent are offline; flush now and then."""
+        """Housekeeping: boards gone silent are offline; a run without its announcement is
+        asked for; flush now and then."""
         now = time.monotonic() if now is None else now
         for bench, state in self.benches.items():
             if state.online and now - state.heard_at > self.offline_after:
                 state.online = False
                 state.recorder.note(f"board on {bench!r} offline", "WARN")
+            if state.run is not None and state.announced != state.run and not state.asked_out:
+                self._ask(bench, state, now)
         if now - self._flushed_at >= FLUSH_EVERY:
             self._flushed_at = now
             self.check_drops()
             self.stream.flush(timeout_sec=0.0)  # start writing; the recorders batch themselves
 
+    def _ask(self, bench: str, state: _Bench, now: float) -> None:
+        """Ask the current run's planner for its announcement, every :data:`ASK_EVERY_S`
+        for :data:`ASK_FOR_S` at most; then say it did not come."""
+        run = state.run
+        assert run is not None
+        if state.asking_since is None:
+            state.asking_since = now
+        if now - state.asking_since > ASK_FOR_S:
+            state.asked_out = True
+            self._warn(
+                state,
+                f"run 0x{run:08x} on bench {bench!r}: its announcement did not come within "
+                f"{ASK_FOR_S:g} s (its planner gone, or out of this monitor's reach): "
+                "recording the wire's steps; the executed steps not heard are counted",
+            )
+        elif now - state.asked_at >= ASK_EVERY_S:
+            state.asked_at = now
+            self.transport.ask_announcement(bench, run)
+
     def check_drops(self) -> int:
         """Report messages the transport let go since the last check; returns how many.
 
-        They cannot be told apart by bench: the warning goes to every bench's log.
+        Each bench's go to its event log, naming the run it was in, and to ``on_warning``;
+        a transport that cannot tell whose they were warns every bench.
         """
         total = dropped_count(self.transport.counts()) - self._dropped_base
         new = total - self.dropped
         if new <= 0:
             return 0
         self.dropped = total
-        text = (
-            f"the monitor fell behind: its transport let go {new:,} message(s) "
-            f"({total:,} in all); what they carried is missing from this recording"
-        )
-        for state in self.benches.values():
-            state.recorder.note(text, "WARN")
+        by_bench: dict[str, dict[str, int]] = {}
+        for (bench, stream), count in self.transport.dropped_by().items():
+            by_bench.setdefault(bench, {})[stream or "other"] = count
+        told = 0
+        for bench in sorted(by_bench):
+            state = self.benches.get(bench)
+            if state is None:  # every message of it let go so far
+                state = self._new_bench(bench, self.actuators)
+            in_all = sum(by_bench[bench].values()) - self._dropped_before.get(bench, 0)
+            fresh = in_all - state.dropped
+            if fresh <= 0:
+                continue
+            told += fresh
+            state.dropped += fresh
+            state.run_dropped += fresh
+            what = ", ".join(f"{n:,} {ch}" for ch, n in sorted(by_bench[bench].items()))
+            during = f" during run 0x{state.run:08x}" if state.run is not None else ""
+            self._warn(
+                state,
+                f"the monitor fell behind: its transport let go {fresh:,} message(s) of "
+                f"bench {bench!r}{during} ({in_all:,} in all, by stream: {what}); what "
+                "the board executed meanwhile is recorded from its acks and the plan, or "
+                "counted as not recorded",
+            )
+        if told < new:  # drops the transport cannot attribute
+            text = (
+                f"the monitor fell behind: its transport let go {new - told:,} message(s) of "
+                f"unknown benches ({total:,} in all); what they carried is missing from this "
+                "recording"
+            )
+            for state in self.benches.values():
+                state.recorder.note(text, "WARN")
+            if self.on_warning is not None:
+                self.on_warning(text)
+        return new
+
+    def _warn(self, state: _Bench, text: str) -> None:
+        state.recorder.note(text, "WARN")
         if self.on_warning is not None:
             self.on_warning(text)
-        return new
 
     def run(
         self, *, duration: float | None = None, should_stop: Callable[[], bool] | None = None
@@ -256,11 +447,27 @@ class Monitor:
                 self.handle(*got)
             self.tick()
 
+    def drain(self, limit_s: float = DRAIN_S) -> int:
+        """Take what the transport has queued (at most ``limit_s`` s); returns how many."""
+        end, taken = time.monotonic() + limit_s, 0
+        while time.monotonic() < end:
+            got = self.transport.recv_from(timeout=0.0)
+            if got is None:
+                break
+            self.handle(*got)
+            taken += 1
+        return taken
+
     def close(self) -> None:
-        """Close every bench's recorder (sends what is buffered)."""
+        """Take what the transport still holds, then close every bench's recorder (sends
+        what is buffered, and what each run lacks)."""
+        if not self.transport.closed:
+            self.drain()
         self.check_drops()
-        for state in self.benches.values():
-            state.recorder.close()
+        self._layout.stop()
+        self._layout.flush_now()  # the last benches' layout, if not sent yet
+        for bench, state in self.benches.items():
+            self._end_run(bench, state)
 
     def summary(self) -> list[str]:
         """One line per bench (sorted): runs, steps and acks recorded, resends.
@@ -269,10 +476,17 @@ class Monitor:
         """
         lines = []
         for bench in sorted(self.benches):
-            runs, steps, acked, resent, missed = self.benches[bench].totals()
+            state = self.benches[bench]
+            runs, steps, acked, resent, missed = state.totals()
+            let_go = f", {state.dropped:,} of its messages let go" if state.dropped else ""
+            unheard = (
+                f", {state.unannounced} run(s) recorded without their announcement"
+                if state.unannounced
+                else ""
+            )
             lines.append(
                 f"bench {bench}: {runs} run(s), {steps:,} steps and {acked:,} acks recorded, "
-                f"{resent:,} resent, {missed:,} executed but not heard"
+                f"{resent:,} resent, {missed:,} executed but not recorded{unheard}{let_go}"
             )
         if self.dropped:
             lines.append(f"the transport let go {self.dropped:,} message(s): see the warnings")
