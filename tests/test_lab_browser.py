@@ -25,7 +25,7 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import pytest
-from browser_helpers import FLAGS, chromium
+from browser_helpers import CHROMIUM, FLAGS
 from process_helpers import PIEZOVIZ, Proc, spawn
 
 from piezoviz.board.state import SavedState
@@ -35,7 +35,7 @@ from transports.messages import Ack, Heartbeat, Message, Telemetry
 from transports.protocol import NO_RUN, Role, Status
 
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("lab-browser")]
-__all__ = ["chromium", "spawn"]  # fixtures: Debian's Chromium; processes killed at the end
+__all__ = ["spawn"]  # the fixture: processes killed when a test ends
 
 #: A change is on the page within this of its happening on the wire (s).
 ON_THE_PAGE_S = 1.0
@@ -86,6 +86,14 @@ def said(status: Status) -> Callable[[Message], bool]:
 
 def of_a_run(m: Message) -> bool:
     return isinstance(m, Ack | Telemetry) and m.run != NO_RUN and m.seq >= 0
+
+
+@pytest.fixture(scope="session")
+def chromium() -> Path:
+    """Debian's Chromium (installed by ``.ci/system-packages``, never by a test)."""
+    if not CHROMIUM.exists():
+        pytest.skip(f"needs {CHROMIUM}: apt-get install chromium (.ci/system-packages)")
+    return CHROMIUM
 
 
 @pytest.fixture
@@ -144,7 +152,7 @@ def test_the_lab_page_shows_every_bench_and_stops_one(
 
     with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
         context = pw.chromium.launch_persistent_context(
-            profile, executable_path=str(chromium), headless=True, args=FLAGS,
+            profile, executable_path=str(chromium), headless=True, args=list(FLAGS),
             viewport={"width": 1600, "height": 700},
         )  # fmt: skip
         try:

@@ -22,7 +22,7 @@ from piezoviz.flow import plan_steps
 from piezoviz.runinfo import run_info
 from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import Monitor
-from piezoviz.viz.review import format_table
+from piezoviz.viz.summary_text import format_table
 from planner import ExplicitCurve, Plan, plan
 from transports.base import RoleLike, Transport
 from transports.loopback import LoopbackTransport

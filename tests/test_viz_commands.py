@@ -31,9 +31,9 @@ from viz_helpers import ENV, PIEZOVIZ, column, monitored_router, piezoviz, read_
 from piezoviz.errors import UsageError
 from piezoviz.ports import free_port
 from piezoviz.streaming import stream_plan
-from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
+from piezoviz.viz.summary import read_recording
 from planner.events import StepKind
 
 

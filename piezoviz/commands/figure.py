@@ -1,7 +1,9 @@
 """Draw a figure in the seed paper's style: the curve, its chords and the robot at each step.
 
 From the path options (as ``plan`` takes them), or ``--from FILE.rrd``: each run
-of a recording, its planned steps beside the poses the board measured.  The
+of a recording, its planned steps beside the poses the board measured (the
+recording is streamed: a run of more than ~20,000 events is drawn at every k-th
+step point, and every k-th the board reported on, its last always).  The
 robot is drawn at every step point: its centre, its ring (``--ring`` radius,
 0.3 Δs by default) and the axis of the actuator that drives the next move.
 Axes are in the curve's units.  ``-o`` names the output (.svg, .png or .pdf;
@@ -81,6 +83,7 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.figure import (
         DEFAULT_DPI,
         DEFAULT_SIZE_IN,
+        MAX_POINTS,
         RUN_SIZE_IN,
         check_output,
         check_raster,
@@ -112,13 +115,13 @@ def run(args: argparse.Namespace) -> int:
             f"drew {plan.moves} moves of {len(plan)} events to {', '.join(map(str, args.output))}"
         )
         return 0
-    from piezoviz.viz.export import read_events
-    from piezoviz.viz.review import check_recording
+    from piezoviz.viz.rrdfile import check_recording
+    from piezoviz.viz.tables import read_events
 
     size = args.size or RUN_SIZE_IN
     check_raster(args.output, size, dpi)  # before the file is read: refused at once
     check_recording(args.recording)
-    recording = read_events(args.recording)
+    recording = read_events(args.recording, most=MAX_POINTS)
     runs = [r for r in recording.runs if args.bench is None or r.bench == args.bench]
     if not runs:
         benches = ", ".join(sorted({r.bench or "''" for r in recording.runs})) or "none"

@@ -150,7 +150,8 @@ class Monitor:
     ``interval`` (s) is each bench recorder's batch period
     (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records), and a
     batch starts sooner once :data:`~piezoviz.viz.recorder.BATCH_ROWS` steps wait;
-    ``on_warning`` is called with each warning of data lost (gaps, drops).
+    ``on_warning`` is called with each warning of data lost (gaps, drops); ``live``: a
+    viewer watches, and the layouts sent are live ones (:meth:`layout` gives the whole).
     """
 
     def __init__(
@@ -163,8 +164,11 @@ class Monitor:
         on_blueprint: Callable[[rr.blueprint.Blueprint], None] | None = None,
         interval: float = LIVE_INTERVAL,
         on_warning: Callable[[str], None] | None = None,
+        live: bool = False,
     ) -> None:
         self.stream = stream
+        #: A viewer watches: ``on_blueprint`` gets the live layout (see :func:`default_blueprint`).
+        self.live = live
         self.on_warning = on_warning
         self.transport = transport
         self.actuators = actuators
@@ -204,6 +208,11 @@ class Monitor:
         recorder.start_live(None)
         return recorder
 
+    def layout(self, *, live: bool = False) -> rr.blueprint.Blueprint:
+        """The layout of every bench heard so far (``live``: the live one)."""
+        prefixes = [self.prefix(b) for b in self.benches]
+        return default_blueprint(prefixes, names=list(self.benches), live=live)
+
     def _bench(self, bench: str, msg: Message) -> _Bench:
         state = self.benches.get(bench)
         c = len(msg.voltages) if isinstance(msg, Telemetry) and msg.voltages else self.actuators
@@ -240,7 +249,7 @@ class Monitor:
             return
         self._laid_out = names
         prefixes = [self.prefix(b) for b in names]
-        self.on_blueprint(default_blueprint(prefixes, names=names))
+        self.on_blueprint(default_blueprint(prefixes, names=names, live=self.live))
 
     def _end_run(self, bench: str, state: _Bench) -> None:
         """The recording of the bench's current run ends (another run, or the monitor
@@ -468,6 +477,8 @@ class Monitor:
         self._layout.flush_now()  # the last benches' layout, if not sent yet
         for bench, state in self.benches.items():
             self._end_run(bench, state)
+        if self.live and self.benches and self.on_blueprint is not None:
+            self.on_blueprint(self.layout())  # the finished recording shows everything
 
     def summary(self) -> list[str]:
         """One line per bench (sorted): runs, steps and acks recorded, resends.
