@@ -27,7 +27,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from piezoviz.options.files import file_name
-from piezoviz.options.numbers import MAX_PORT, int_in, number, positive_seconds
+from piezoviz.options.numbers import MAX_PORT, int_in, positive_seconds
 from piezoviz.options.transport import (
     WireSettings,
     add_zenoh_arguments,
@@ -78,7 +78,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     page.add_argument(
         "--stop-timeout",
-        type=number(float, 0.0, open_low=True),
+        type=positive_seconds,
         default=DEFAULT_TIMEOUT_S,
         metavar="S",
         help=f"how long a Stop waits for its board's answer (default {DEFAULT_TIMEOUT_S:g} s)",
