@@ -23,6 +23,8 @@ import numpy as np
 import numpy.typing as npt
 
 from piezoviz.errors import UsageError
+from piezoviz.notation import label_notation
+from piezoviz.writable import unwritable
 
 if TYPE_CHECKING:
     from matplotlib.axes import Axes
@@ -46,6 +48,11 @@ DEFAULT_DPI: Final = 100
 MAX_PIXELS: Final = 16_384  # a PNG's longest side (16384² RGBA is 1 GiB to render)
 #: Robots drawn at most per panel (every k-th step point beyond that; a long path stays legible).
 MAX_ROBOTS: Final = 400
+#: Events of a recorded run read for its figure at most (about; every k-th beyond that, and
+#: every k-th the board reported on): far more points than a figure's pixels.
+MAX_POINTS: Final = 20_000
+#: A turn's kind: the planner's name, and the exported tables'.
+_TURNS: Final = ("rotate", "turn")
 
 
 @dataclass(frozen=True, slots=True)
@@ -70,7 +77,7 @@ class Steps:
         actuators: int,
     ) -> Steps:
         """The start and move rows of a plan's events (turns change only α and the actuator)."""
-        at = [i for i, k in enumerate(kind) if k != "rotate"]
+        at = [i for i, k in enumerate(kind) if k not in _TURNS]
         xs = np.array([x[i] for i in at], dtype=np.float64)
         ys = np.array([y[i] for i in at], dtype=np.float64)
         # The heading and actuator of the move *from* each point: those of the next move.
@@ -87,6 +94,24 @@ def _curve_xy(curve: Any, samples: int = 2000) -> tuple[FloatArray, FloatArray]:
     return np.asarray(xs, dtype=np.float64), np.asarray(ys, dtype=np.float64)
 
 
+def axis_color(actuator: int) -> str:
+    """The colour of actuator ``actuator``'s axis (1-based; the colours repeat after four)."""
+    return AXIS_COLORS[(actuator - 1) % len(AXIS_COLORS)]
+
+
+def legend_entries(actuators: int, *, curve: bool, moves: str) -> list[tuple[str, str, str]]:
+    """(label, colour, marker or line) of each thing a panel draws, the actuators' axes by
+    colour: ``actuator 1``, or ``actuators 1, 5`` where colours repeat."""
+    entries = [("curve", CURVE_COLOR, "-")] if curve else []
+    entries += [(moves, "", "-"), ("robot: centre and ring", ROBOT_COLOR, "o")]
+    for k in range(min(actuators, len(AXIS_COLORS))):
+        sharing = list(range(k + 1, actuators + 1, len(AXIS_COLORS)))
+        names = ", ".join(map(str, sharing))
+        label = f"actuators {names} axes" if len(sharing) > 1 else f"actuator {names} axis"
+        entries.append((label, AXIS_COLORS[k], "-"))
+    return entries
+
+
 def draw_steps(
     ax: Axes,
     steps: Steps,
@@ -97,8 +122,11 @@ def draw_steps(
     chord_color: str = CHORD_COLOR,
     title: str | None = None,
     units: str = "units",
+    moves: str = "moves (chords)",
 ) -> None:
-    """One panel: curve, chords, and the robot (centre, ring, active axis) at each point."""
+    """One panel: curve, chords, and the robot (centre, ring, active axis) at each point,
+    with a legend beside it (``moves`` names the chords in it)."""
+    from matplotlib.lines import Line2D
     from matplotlib.patches import Circle
 
     if curve_xy is not None:
@@ -126,7 +154,7 @@ def draw_steps(
             ax.plot(
                 [x, x + radius * math.cos(heading)],
                 [y, y + radius * math.sin(heading)],
-                color=AXIS_COLORS[(j - 1) % len(AXIS_COLORS)],
+                color=axis_color(j),
                 linewidth=1.0 if dense else 2.0,
                 zorder=4,
             )
@@ -146,6 +174,13 @@ def draw_steps(
     ax.grid(True, linewidth=0.3, alpha=0.5)
     if title:
         ax.set_title(title, fontsize=10)
+    handles = [
+        Line2D([], [], color=color or chord_color, linestyle="none" if mark == "o" else "-",
+               marker="o" if mark == "o" else None, linewidth=2.0, label=label)
+        for label, color, mark in legend_entries(c, curve=curve_xy is not None, moves=moves)
+    ]  # fmt: skip
+    # Beside the panel, never over the path.
+    ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.02, 1.0), fontsize=8)
 
 
 def _new_figure(panels: int, size_in: tuple[float, float], dpi: int) -> tuple[Figure, list[Axes]]:
@@ -199,7 +234,7 @@ def run_figure(
     size_in: tuple[float, float] = RUN_SIZE_IN,
     dpi: int = DEFAULT_DPI,
 ) -> Figure:
-    """A recorded run (:class:`~piezoviz.viz.export.RunEvents`): planned beside measured
+    """A recorded run (:class:`~piezoviz.viz.tables.RunEvents`): planned beside measured
     (planned alone when no board reported a pose)."""
     t = run.table.to_pydict()
     props = run.properties
@@ -209,7 +244,7 @@ def run_figure(
     have = [i for i, v in enumerate(t["measured_x"]) if v is not None]
     curve_xy = (run.curve[:, 0], run.curve[:, 1]) if run.curve is not None else None
     radius = ring_radius(ds, ring)
-    name = props.get("curve", run.name)
+    name = label_notation(str(props.get("curve", run.name)))
     if not have:  # a plan recorded without a board: what was planned is all there is
         fig, (only,) = _new_figure(1, (size_in[0] / 2 + 1, size_in[1]), dpi)
         draw_steps(only, planned, curve_xy=curve_xy, radius=radius, title="planned (no board)")
@@ -232,6 +267,7 @@ def run_figure(
         curve_xy=curve_xy,
         radius=radius,
         chord_color=MEASURED_COLOR,
+        moves="measured moves",
         title=f"measured by the board ({len(measured.x)} of {len(planned.x)} step points reported)",
     )
     # One scale for both panels: the union of their limits.
@@ -259,10 +295,9 @@ def check_output(out: Path) -> None:
         raise UsageError(
             f"piezoviz figure: cannot write {out}: the name must end in {', '.join(FORMATS)}"
         )
-    if not (out.parent if str(out.parent) else Path(".")).is_dir():
-        raise UsageError(f"piezoviz figure: no such directory for {out}")
-    if out.is_dir():
-        raise UsageError(f"piezoviz figure: cannot write {out}: it is a directory")
+    why = unwritable(out)
+    if why:
+        raise UsageError(f"piezoviz figure: cannot write {out}: {why}")
 
 
 def check_raster(outputs: Sequence[Path], size_in: tuple[float, float], dpi: int) -> None:

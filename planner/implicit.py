@@ -9,6 +9,7 @@ pair F(p) = 0, |p − p_i|² = Δs² (eq. 1): here for thousands of steps at onc
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Iterator
 from dataclasses import replace
@@ -18,7 +19,7 @@ import numpy as np
 from planner.curves import ImplicitCurve
 from planner.errors import PlanError, shorter_step, too_many_steps
 from planner.stepping import coordinate_rounding, norm
-from planner.trace import FloatArray, Node, check_on_curve, polish, trace_nodes
+from planner.trace import FloatArray, Node, check_on_curve, polish, project, trace_nodes
 
 NODE_STEPS = 512  # trace nodes at most this many steps apart (and 15° of turn)
 CHUNK = 4096  # steps solved at once
@@ -475,12 +476,11 @@ def _deviation(curve: ImplicitCurve, x: FloatArray, y: FloatArray) -> FloatArray
 def check_closes(curve: ImplicitCurve, ds: float, direction: int, budget: float) -> float:
     """Refuse, within a second, a curve that does not reach its end (or close) in ``budget``.
 
-    A coarse trace whose step doubles while the curve is straight enough (15°
-    per node, no S-bend between nodes) runs along an open curve's far reaches in
-    a few dozen nodes.  Returns the length it traced (about the path's).  A closed
-    curve of many laps is traced once round: its laps × that lap must fit in the budget.
+    Returns the length a coarse trace found (:func:`coarse_length`, about the
+    path's).  A closed curve of other than one lap is traced once round: its laps ×
+    that lap must fit in the budget.
     """
-    if curve.end is None and curve.laps > 1:
+    if curve.end is None and curve.laps != 1:
         lap = check_closes(replace(curve, laps=1.0), ds, direction, budget)
         if curve.laps * lap > budget:
             raise PlanError(
@@ -489,13 +489,67 @@ def check_closes(curve: ImplicitCurve, ds: float, direction: int, budget: float)
                 f"{budget:.6g}; use fewer laps, a larger Δs or raise max_steps"
             )
         return curve.laps * lap
+    return coarse_length(
+        curve, spacing=16 * ds, direction=direction, max_length=budget,
+        unit=" (curve units; the bound is (max_steps + 2) × Δs × 1.1)",
+    )  # fmt: skip
+
+
+def coarse_length(
+    curve: ImplicitCurve, *, spacing: float, direction: int, max_length: float, unit: str = ""
+) -> float:
+    """The length of the curve's path by a coarse trace, in a few dozen nodes.
+
+    Its step starts at ``spacing`` and doubles while the curve is straight enough
+    (15° per node, no S-bend between nodes), so it runs along an open curve's far
+    reaches quickly; its node chords are short of the arc by up to 0.3 %.
+    """
     length = 0.0
     last: Node | None = None
     for node in trace_nodes(
-        curve, spacing=16 * ds, direction=direction, max_length=budget, grow=2.0,
-        h_max=math.inf, unit=" (curve units; the bound is (max_steps + 2) × Δs × 1.1)",
+        curve, spacing=spacing, direction=direction, max_length=max_length, grow=2.0,
+        h_max=math.inf, unit=unit,
     ):  # fmt: skip
         if last is not None:
             length += math.hypot(node[0] - last[0], node[1] - last[1])
         last = node
     return length
+
+
+#: Trace nodes a lap for :func:`lap_point` (the point's arc length is then within
+#: about 1e-7 of a lap on a smooth curve).
+LAP_NODES = 256
+
+
+def lap_point(
+    curve: ImplicitCurve, fraction: float, *, spacing: float, direction: int, max_length: float
+) -> tuple[float, float]:
+    """The point of a closed curve ``fraction`` (0 < fraction < 1) of a lap past its start.
+
+    The fraction is of the lap's arc length, in the direction of travel: a coarse
+    lap gives its length, a lap of :data:`LAP_NODES` nodes its arc length
+    (cubic Hermite between nodes, :class:`_Trace`), and Newton puts the point
+    found at that fraction of it onto F = 0.  The answer is kept for the same
+    arguments (a run plans its path twice, once to learn it and once to send it).
+    """
+    args = (curve, fraction, spacing, direction, max_length)
+    try:
+        return _lap_point_kept(*args)
+    except TypeError:  # a curve whose F cannot be hashed: computed each time
+        return _lap_point(*args)
+
+
+def _lap_point(
+    curve: ImplicitCurve, fraction: float, spacing: float, direction: int, max_length: float
+) -> tuple[float, float]:
+    lap = replace(curve, laps=1.0)
+    length = coarse_length(lap, spacing=spacing, direction=direction, max_length=max_length)
+    fine = _Trace(
+        trace_nodes(lap, spacing=length / LAP_NODES, direction=direction, max_length=max_length)
+    )
+    fine.extend(math.inf)
+    x, y, _, _ = fine.at(np.array([fraction * float(fine.s[-1])]))
+    return project(curve, float(x[0]), float(y[0]), what="end of the last lap")
+
+
+_lap_point_kept = functools.lru_cache(maxsize=16)(_lap_point)

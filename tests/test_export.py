@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import math
+import time
 from pathlib import Path
 from typing import Any
 
@@ -11,12 +12,14 @@ import numpy as np
 import pyarrow.csv as pcsv
 import pyarrow.parquet as pq
 import pytest
-from bench_recording import Bench, record_runs
+from bench_recording import Bench, record_plan, record_runs
 from cli_helpers import run_main
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
+from viz_helpers import piezoviz
 
-from planner import FIELDS, Plan
+from planner import FIELDS, ExplicitCurve, Plan
+from planner import plan as planner_plan
 
 #: One worker runs the module: its tests share one recording of two runs.
 pytestmark = pytest.mark.xdist_group("export")
@@ -32,11 +35,17 @@ def two_runs(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return path
 
 
+#: A table's kinds: turns and moves (the planner calls a turn "rotate").
+TABLE_KIND = {"start": "start", "rotate": "turn", "move": "move"}
+
+
 def _assert_rows_are_the_plan(rows: dict[str, list[Any]], plan: Plan) -> None:
     assert len(rows["seq"]) == len(plan)
     for event, i in zip(plan, range(len(plan)), strict=True):
         for name in FIELDS:
             got, want = rows[name][i], getattr(event, name)
+            if name == "kind":
+                want = TABLE_KIND[want]
             if isinstance(want, float):
                 assert got == pytest.approx(want, abs=1e-12), (name, i)
             else:
@@ -62,9 +71,10 @@ def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) 
         assert max(rows["tracking_error"]) < 1e-6  # on the curve at every step point
         assert all(t is not None and t >= 0 for t in rows["ack_time_s"])
         assert len(set(rows["run"])) == 1
-    meta = json.loads(table.schema.metadata[b"piezoviz.runs"])
-    assert {name.split("/0x")[0] for name in meta} == {"demo/table1", "demo/fig5"}
+    meta = json.loads(table.schema.metadata[b"piezoviz.benches"])
+    assert set(meta) == {"demo/table1", "demo/fig5"}
     assert all(props["curve"] for props in meta.values())
+    assert pq.read_metadata(out).metadata[b"piezoviz.truncated"] == b"false"
 
 
 def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
@@ -75,7 +85,8 @@ def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     assert len(rows["seq"]) == len(table1_plan()) + len(fig5_plan())
     first = {k: v[:19] for k, v in rows.items()}
     plan = table1_plan()
-    assert first["kind"] == [e.kind for e in plan]
+    assert first["kind"] == [TABLE_KIND[e.kind] for e in plan]
+    assert "rotate" not in rows["kind"]
     assert first["x"] == pytest.approx([e.x for e in plan.__iter__()], abs=1e-12)
 
 
@@ -121,6 +132,10 @@ def _read_mcap(path: Path) -> tuple[dict[str, tuple[str, str]], dict[str, list[A
     return channels, messages, metadata
 
 
+def _times(messages: list[tuple[Any, Any]]) -> list[int]:
+    return [m.log_time for m, _ in messages]
+
+
 def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     two_runs: Path, tmp_path: Path
 ) -> None:
@@ -133,30 +148,83 @@ def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     assert all(n.startswith(("/demo/table1/0x", "/demo/fig5/0x")) for n in names)
     for base in names:
         assert channels[f"{base}/scene"] == ("foxglove.SceneUpdate", "protobuf")
-        assert channels[f"{base}/log"] == ("foxglove.Log", "protobuf")
+        assert channels[f"{base}/pose"] == ("foxglove.FrameTransform", "json")
+        assert channels[f"{base}/log"] == ("foxglove.Log", "json")
         for series in ("theta_deg", "alpha_deg", "error", "tracking_error"):
             assert channels[f"{base}/{series}"] == ("piezoviz.Series", "json")
     table1 = next(n for n in names if n.startswith("/demo/table1"))
     plan = table1_plan()
+    # Every series value is kept: α of every event, θ of every turn, ε of every move, the
+    # tracking error of every event the board reported (here: an ack per event).
     assert len(messages[f"{table1}/alpha_deg"]) == len(plan)
     assert len(messages[f"{table1}/theta_deg"]) == plan.rotations
     assert len(messages[f"{table1}/error"]) == plan.moves
+    assert len(messages[f"{table1}/tracking_error"]) == len(plan)
     thetas = [d["value"] for _, d in messages[f"{table1}/theta_deg"]]
     assert [d["seq"] for _, d in messages[f"{table1}/theta_deg"]] == [
         e.seq for e in plan if e.kind == "rotate"
     ]
     signed = [e.theta_deg * (-1 if e.direction == "cw" else 1) for e in plan if e.kind == "rotate"]
     assert thetas == pytest.approx(signed)
-    # The scene: the curve and the chords first, then the robot at every measured pose.
+    # The scene: the curve, the chords and the robot's body first, then the measured path.
     scene = [d for _, d in messages[f"{table1}/scene"]]
-    assert {e.id for e in scene[0].entities} == {"curve", "plan"}
-    robots = [e for update in scene[1:] for e in update.entities if e.id == "robot"]
-    assert len(robots) == len(plan)
-    last = robots[-1].arrows[0].pose.position
-    assert (last.x, last.y) == pytest.approx(plan.final_pose()[:2], abs=1e-9)
-    logs = [d.message for _, d in messages[f"{table1}/log"]]
+    assert {e.id for e in scene[0].entities} == {"curve", "plan", "robot"}
+    assert all(e.id.startswith("measured/") for u in scene[1:] for e in u.entities)
+    # The robot's pose, at a display's rate: the last one is where the run ended.
+    poses = [d for _, d in messages[f"{table1}/pose"]]
+    assert poses
+    assert {p["child_frame_id"] for p in poses} == {f"{table1[1:]}/robot"}
+    last = poses[-1]["translation"]
+    assert (last["x"], last["y"]) == pytest.approx(plan.final_pose()[:2], abs=1e-9)
+    logs = [d["message"] for _, d in messages[f"{table1}/log"]]
     assert any("rotate" in text for text in logs)
     assert {m.name.split("/0x")[0] for m in metadata} == {"demo/table1", "demo/fig5"}
+
+
+def test_mcap_times_are_the_wall_clock_and_each_event_has_its_own(
+    two_runs: Path, tmp_path: Path
+) -> None:
+    """Log and publish times: the run's start (wall clock) plus bench time; each event's
+    α on a time of its own, every channel in order (they were bench seconds from 0, and
+    the events of a batch shared one)."""
+    import time
+
+    out = tmp_path / "two.mcap"
+    assert run_main("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
+    recorded = two_runs.stat().st_mtime_ns
+    _, messages, _ = _read_mcap(out)
+    for topic, found in messages.items():
+        times = _times(found)
+        assert times == sorted(times), topic
+        assert all(m.publish_time == m.log_time for m, _ in found), topic
+        # Within the hour before the recording was written, not in 1970.
+        assert recorded - 3600e9 < times[0] <= recorded + 3600e9, topic
+        assert times[-1] < time.time_ns() + 3600e9, topic
+    for topic in (t for t in messages if t.endswith("/alpha_deg")):
+        times = _times(messages[topic])
+        assert len(set(times)) == len(times), topic
+
+
+def test_mcap_is_read_by_foxglove_s_own_reader(two_runs: Path, tmp_path: Path) -> None:
+    """@mcap/core (with @mcap/support's LZ4) reads every record front to back, CRCs
+    checked, and every message through the summary's indexes, in log-time order."""
+    from mcap_helpers import read_with_mcap_js
+
+    out = tmp_path / "two.mcap"
+    assert run_main("export", str(two_runs), "--format", "mcap", "-o", str(out)).returncode == 0
+    found = read_with_mcap_js(out)
+    _, messages, _ = _read_mcap(out)
+    total = sum(len(m) for m in messages.values())
+    assert found["streamed"]["messages"] == found["indexed"] == total
+    assert found["streamed"]["channelOutOfOrder"] == 0
+    assert found["indexedOutOfOrder"] == 0
+    assert found["badJson"] == 0
+    assert found["statistics"]["messageCount"] == total
+    counts = {topic: c["count"] for topic, c in found["channels"].items()}
+    assert counts == {topic: len(m) for topic, m in messages.items()}
+    table1 = next(t for t in counts if t.startswith("/demo/table1") and t.endswith("alpha_deg"))
+    assert found["channels"][table1]["first"] == {"seq": 0, "value": table1_plan().alpha_deg[0]}
+    assert sorted(found["metadata"]) == sorted(m.name for m in _read_mcap(out)[2])
 
 
 @pytest.mark.parametrize("fraction", [0.2, 0.45, 0.7])
@@ -168,14 +236,18 @@ def test_a_truncated_recording_exports_what_it_holds(
     cut.write_bytes(data[: int(len(data) * fraction)])
     out = tmp_path / "cut.parquet"
     done = run_main("export", str(cut), "-o", str(out))
+    assert done.stderr.count("\n") == 1
+    if done.returncode == 2:  # cut before the first step: nothing written, and why
+        assert "holds no step event of a run (the recording is truncated" in done.stderr
+        assert not out.exists()
+        return
     assert done.returncode == 0, done.stderr
     assert "warning" in done.stderr
-    assert done.stderr.count("\n") == 1
     rows = pq.read_table(out).to_pylist()
     plans = {"demo/table1": table1_plan(), "demo/fig5": fig5_plan()}
     for row in rows:  # whatever it holds is what was planned
         event = plans[row["bench"]][row["seq"]]
-        assert (row["kind"], row["x"], row["y"]) == (event.kind, event.x, event.y)
+        assert (row["kind"], row["x"], row["y"]) == (TABLE_KIND[event.kind], event.x, event.y)
     if fraction < 0.3:
         assert len(rows) < sum(len(p) for p in plans.values())
 
@@ -252,3 +324,203 @@ def test_a_monitors_recording_says_which_events_were_sent_again(tmp_path: Path) 
     assert rows["seq"] == list(range(len(plan)))
     want = [2 if s in (10, 11) else 1 if s in (8, 9) else 0 for s in rows["seq"]]
     assert rows["resent"] == want
+
+
+def _run_save(path: Path, *args: str) -> None:
+    """``piezoviz run ... --save path`` on a loopback wire, its board internal."""
+    done = piezoviz("run", "--transport", "loopback", *args, "--save", str(path))
+    assert done.returncode == 0, done.stderr
+
+
+@pytest.mark.parametrize(
+    "pace",
+    [
+        pytest.param([], id="unpaced"),  # as fast as possible: one bench time for a batch
+        pytest.param(["--speed", "360", "40"], id="paced"),
+    ],
+)
+def test_a_run_s_mcap_gives_each_event_a_wall_clock_time_of_its_own(
+    tmp_path: Path, pace: list[str]
+) -> None:
+    """An unpaced run's MCAP had every message at log time 0 (bench time 0, 1970); a paced
+    one 371 α messages on 10 distinct times, and a log line out of order."""
+    import time
+
+    rrd, out = tmp_path / "r.rrd", tmp_path / "r.mcap"
+    began = time.time_ns()
+    _run_save(rrd, "--ds", "0.05", *pace)
+    assert run_main("export", str(rrd), "--format", "mcap", "-o", str(out)).returncode == 0
+    _, messages, _ = _read_mcap(out)
+    (alpha,) = (m for t, m in messages.items() if t.endswith("/alpha_deg"))
+    plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.05, actuators=3, direction=1)
+    assert len(alpha) == len(plan) == 371
+    times = _times(alpha)
+    assert len(set(times)) == len(times)
+    assert times == sorted(times)
+    assert began - 60e9 < times[0] < time.time_ns()  # the run's own day and time
+    (log,) = (m for t, m in messages.items() if t.endswith("/log"))
+    assert _times(log) == sorted(_times(log))
+    assert len(log) >= len(plan)  # a line per event, and the run's notes
+
+
+def _stderr_at_a_terminal(*args: str) -> tuple[int, str]:
+    """``piezoviz ARGS`` with its stderr on a pseudo-terminal of 24 x 100 characters:
+    (exit code, what it shows)."""
+    import fcntl
+    import os
+    import pty
+    import struct
+    import subprocess
+    import termios
+
+    from viz_helpers import ENV, PIEZOVIZ
+
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 100, 0, 0))
+    try:
+        proc = subprocess.Popen(
+            [*PIEZOVIZ, *args], stdout=subprocess.DEVNULL, stderr=follower, env=ENV
+        )
+        os.close(follower)
+        shown = b""
+        while True:
+            try:
+                data = os.read(leader, 65536)
+            except OSError:  # the terminal's other end closed: the process is done
+                break
+            if not data:
+                break
+            shown += data
+        code = proc.wait(timeout=120)
+    finally:
+        os.close(leader)
+    return code, shown.decode(errors="replace")
+
+
+@pytest.mark.parametrize("command", ["export", "review"])
+def test_a_progress_bar_at_a_terminal_and_none_when_piped(
+    two_runs: Path, tmp_path: Path, command: str
+) -> None:
+    args = [command, str(two_runs)]
+    if command == "export":
+        args += ["-o", str(tmp_path / "two.parquet")]
+    code, shown = _stderr_at_a_terminal(*args)
+    assert code == 0, shown
+    assert "event" in shown  # tqdm's bar: "... 204/204 [00:00, ... event/s]"
+    assert f"{len(table1_plan()) + len(fig5_plan())}" in shown
+    code, shown = _stderr_at_a_terminal(*args, "--no-progress")
+    assert (code, shown) == (0, "")
+    piped = piezoviz(*args)
+    assert (piped.returncode, piped.stderr) == (0, "")
+
+
+@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+def test_an_export_interrupted_leaves_no_file_under_the_output_s_name(
+    tmp_path: Path, signum: str
+) -> None:
+    """Ctrl-C (or SIGTERM) mid-export: exit 130, no output that looks whole, no temporary."""
+    import signal
+    import subprocess
+
+    from viz_helpers import ENV, PIEZOVIZ
+
+    rrd = tmp_path / "long.rrd"
+    plan = planner_plan(ExplicitCurve("sin(x)", x0=0, x_end=60), alpha_deg=120, ds=0.01)
+    record_plan(rrd, plan, ExplicitCurve("sin(x)", x0=0, x_end=60))
+    out = tmp_path / "long.mcap"
+    proc = subprocess.Popen(
+        [*PIEZOVIZ, "export", str(rrd), "--format", "mcap", "-o", str(out)],
+        stderr=subprocess.PIPE,
+        text=True,
+        env=ENV,
+        # A background job of a non-interactive shell ignores SIGINT: give it its default.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
+    )
+    try:
+        deadline = time.monotonic() + 60
+        while not list(tmp_path.glob(".long.mcap.*")):  # the export has begun writing
+            assert proc.poll() is None, proc.communicate()
+            assert time.monotonic() < deadline
+            time.sleep(0.01)
+        proc.send_signal(getattr(signal, signum))
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+    assert proc.returncode == 130, err
+    assert err.strip() == "piezoviz: interrupted"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.rrd"]
+
+
+def test_two_exports_to_one_file_at_once_leave_one_whole_file(
+    two_runs: Path, tmp_path: Path
+) -> None:
+    import subprocess
+
+    from viz_helpers import ENV, PIEZOVIZ
+
+    out = tmp_path / "two.parquet"
+    procs = [
+        subprocess.Popen(
+            [*PIEZOVIZ, "export", str(two_runs), "-o", str(out)],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+            env=ENV,
+        )
+        for _ in range(2)
+    ]
+    for proc in procs:
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+    rows = pq.read_table(out).to_pydict()
+    assert len(rows["seq"]) == len(table1_plan()) + len(fig5_plan())
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["two.parquet"]
+
+
+def test_a_recording_of_another_program_exports_nothing_and_says_so(tmp_path: Path) -> None:
+    import rerun as rr
+
+    other = tmp_path / "other.rrd"
+    stream = rr.RecordingStream("someone-else")
+    stream.save(str(other))
+    stream.log("points", rr.Points3D(np.zeros((3, 3))))
+    stream.disconnect()
+    for fmt in ("parquet", "csv", "mcap"):
+        done = run_main("export", str(other), "--format", fmt, "-o", str(tmp_path / f"o.{fmt}"))
+        assert done.returncode == 2, done
+        assert "holds no step event" in done.stderr
+        assert done.stderr.count("\n") == 1
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["other.rrd"]
+    review = run_main("review", str(other))
+    assert (review.returncode, review.stdout.splitlines()[-1]) == (0, "no runs")
+
+
+def test_a_late_note_of_an_early_event_keeps_the_log_in_order(tmp_path: Path) -> None:
+    """A note logged at the end about the first event: at the run's latest time, not its
+    event's (the log channel would go back in time)."""
+    import rerun as rr
+
+    from piezoviz.viz import Recorder
+    from transports.messages import Ack
+
+    plan = planner_plan(PARABOLA, alpha_deg=120, ds=0.01)
+    path, out = tmp_path / "late.rrd", tmp_path / "late.mcap"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with Recorder.for_plan(stream, plan, curve=PARABOLA) as rec:
+        rec.start_live(plan)
+        for e in plan:
+            rec.observe(Ack(3, e.seq, e.x, e.y, e.alpha_deg))
+        rec.flush_live()
+        rec.note("about the first step, said at the end", "WARN", seq=0)
+    stream.disconnect()
+    assert run_main("export", str(path), "--format", "mcap", "-o", str(out)).returncode == 0
+    _, messages, _ = _read_mcap(out)
+    (log,) = (m for t, m in messages.items() if t.endswith("/log"))
+    assert _times(log) == sorted(_times(log))
+    texts = [d["message"] for _, d in log]
+    assert texts[-1] == "about the first step, said at the end"
+    (alpha,) = (m for t, m in messages.items() if t.endswith("/alpha_deg"))
+    assert log[-1][0].log_time >= alpha[-1][0].log_time

@@ -21,8 +21,8 @@ from piezoviz.viz.recorder import (
     MONITOR_FILE_INTERVAL,
     live_interval,
 )
-from piezoviz.viz.review import format_table
 from piezoviz.viz.sinks import SinkSpec
+from piezoviz.viz.summary_text import format_table
 from planner.events import Plan
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, RunInfo, Step, Steps, Telemetry
@@ -70,16 +70,16 @@ def test_one_batch_of_many_messages_is_one_chunk_per_entity(tmp_path: Path) -> N
     assert (run.events, run.acked, run.resent) == (200 * 64, 200 * 64, 0)
 
 
-def test_a_file_only_recording_batches_long_a_viewer_short() -> None:
+def test_a_file_only_recording_batches_no_more_often_than_a_viewer() -> None:
     assert not SinkSpec(save=Path("a.rrd")).viewer
     assert SinkSpec(save=Path("a.rrd"), connect="rerun+http://127.0.0.1:1/proxy").viewer
     assert SinkSpec(serve_web=True).viewer
     assert SinkSpec(spawn=True).viewer
-    assert live_interval(viewer=False) == FILE_INTERVAL > 10 * LIVE_INTERVAL
-    assert live_interval(viewer=True) == LIVE_INTERVAL <= 0.02
-    # A monitor's file-only batches are long too (and cut by size: BATCH_ROWS).
-    assert live_interval(viewer=False, monitor=True) == MONITOR_FILE_INTERVAL
-    assert MONITOR_FILE_INTERVAL > 10 * LIVE_INTERVAL
+    # A viewer's batches are a chunk budget (a few a second); a file's as long or longer.
+    assert live_interval(viewer=True) == LIVE_INTERVAL
+    assert live_interval(viewer=False) == FILE_INTERVAL >= LIVE_INTERVAL
+    # A monitor's file-only batches are longer still (and cut by size: BATCH_ROWS).
+    assert live_interval(viewer=False, monitor=True) == MONITOR_FILE_INTERVAL > FILE_INTERVAL
     assert live_interval(viewer=True, monitor=True) == LIVE_INTERVAL
 
 
@@ -118,9 +118,11 @@ def test_the_stop_lines_count_each_benchs_steps_and_acks(tmp_path: Path) -> None
         )
         monitor.close()
     stream.disconnect()
-    assert monitor.summary() == [
-        "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent, 0 executed but not heard",
-        "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent, 0 executed but not heard",
+    assert monitor.summary() == [  # none of them announced: steps without their plan
+        "bench b1: 2 run(s), 193 steps and 192 acks recorded, 1 resent, "
+        "0 executed but not recorded, 2 run(s) recorded without their announcement",
+        "bench b2: 1 run(s), 128 steps and 128 acks recorded, 0 resent, "
+        "0 executed but not recorded, 1 run(s) recorded without their announcement",
     ]
 
 
@@ -230,7 +232,7 @@ def test_a_recorder_behind_lets_its_backlog_go_as_a_recorded_gap(
     run = summary.runs[0]
     assert (run.events, run.acked) == (10 * 64, 30 * 64)
     assert run.missed == 20 * 64  # review says so
-    assert "1,280 executed events never heard" in format_table(summary)
+    assert "1,280 executed events not recorded" in format_table(summary)
 
 
 def test_a_plan_windows_columns_are_its_slices_columns() -> None:
@@ -297,3 +299,48 @@ def test_wire_steps_that_are_not_the_announced_plan_are_recorded_from_the_wire(
     (run,) = read_recording(path).runs
     assert run.planned_final_pose is not None
     assert run.planned_final_pose["x"] == pytest.approx(sent.x[-1])
+
+
+def test_a_monitor_lays_out_its_benches_off_its_receive_thread_one_layout_for_many(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A layout costs tens of ms and more as benches add up: it is made and sent from a
+    thread of its own, and benches heard together make one layout, which has them all."""
+    import threading
+
+    import piezoviz.viz.monitor as monitor_module
+    from transports.messages import Heartbeat
+    from transports.protocol import Role
+
+    made: list[tuple[str, list[str]]] = []
+    sent: list[str] = []
+
+    def layout(
+        prefixes: list[str], *, names: list[str], live: bool = False
+    ) -> rr.blueprint.Blueprint:
+        made.append((threading.current_thread().name, list(names)))
+        return rr.blueprint.Blueprint()
+
+    monkeypatch.setattr(monitor_module, "default_blueprint", layout)
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "layout.rrd"))
+    benches = [f"b{i}" for i in range(8)]
+    with LoopbackTransport("*", "monitor") as transport:
+        monitor = Monitor(
+            stream,
+            transport,
+            interval=3600.0,
+            on_blueprint=lambda _bp: sent.append(threading.current_thread().name),
+        )
+        for bench in benches:
+            monitor.handle(bench, Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=1))
+        deadline = time.monotonic() + 20
+        while not (made and made[-1][1] == benches):  # the layout of them all, while live
+            assert time.monotonic() < deadline, made
+            time.sleep(0.01)
+        monitor.close()
+    stream.disconnect()
+    here = threading.current_thread().name
+    assert all(thread != here for thread, _ in made), made
+    assert len(made) < len(benches)
+    assert len(sent) == len(made)

@@ -33,7 +33,7 @@ from typing import Final
 from piezoviz.board import DEFAULT_LEASE_S, StateFileError, StateLock, VirtualBoard, read_state
 from piezoviz.errors import PiezovizError, UsageError
 from piezoviz.options.board import add_board_arguments, board_config_from_args
-from piezoviz.options.numbers import non_negative_float
+from piezoviz.options.numbers import seconds
 from piezoviz.options.transport import add_transport_arguments, wire_from_args
 from transports.base import BoardConflictError
 from transports.protocol import Role
@@ -41,7 +41,7 @@ from transports.protocol import Role
 
 def _lease(text: str) -> float:
     """--lease: 0 (off) or at least 0.5 s (a planner renews its lease every 0.25 s)."""
-    value = non_negative_float(text)
+    value = seconds(text)
     if 0.0 < value < 0.5:
         raise argparse.ArgumentTypeError(
             f"a lease is 0 (off) or at least 0.5 s (planners renew it every 0.25 s), not {text!r}"

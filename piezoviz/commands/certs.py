@@ -1,10 +1,11 @@
 """Make the certificates and zenoh configs of a secure bench network (mutual TLS, access control).
 
 Writes into DIR a CA, a certificate per role and bench (``router``,
-``monitor`` for every bench, and per bench ``planner.<bench>``,
-``board.<bench>``, ``monitor.<bench>``) and a zenoh config for each, with the
-router's access control: a bench's planner commands only its bench, its board
-reports only on its bench, a monitor only listens; the rest is refused.  Run
+``monitor`` for every bench, ``lab`` for the lab page, and per bench
+``planner.<bench>``, ``board.<bench>``, ``monitor.<bench>``) and a zenoh config
+for each, with the router's access control: a bench's planner commands only its
+bench, its board reports only on its bench, a monitor only listens, the lab
+hears every bench and puts only Stops; the rest is refused.  Run
 it again with another ``--bench`` to add a bench: the CA and the certificates
 already there are kept.  Keep ``ca.key`` off the benches.
 
@@ -20,7 +21,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from piezoviz.options.files import file_name
+from piezoviz.options.files import output_dir
 from piezoviz.options.numbers import float_in
 
 
@@ -28,7 +29,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     from piezoviz.certs import DEFAULT_DAYS, DEFAULT_ROUTER_ENDPOINT
 
     parser.add_argument(
-        "--out", required=True, metavar="DIR", type=file_name, help="where to write"
+        "--out", required=True, metavar="DIR", type=output_dir, help="where to write"
     )
     parser.add_argument(
         "--bench",

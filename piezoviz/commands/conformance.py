@@ -64,7 +64,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     kit.add_argument(
         "--tolerance",
         nargs=2,
-        type=number(float, 0.0, open_low=True),
+        type=number(float, 0.0, 360.0, open_low=True),  # a turn's tolerance beyond 360° is none
         default=(defaults.tolerance_mm, defaults.tolerance_deg),
         metavar=("MM", "DEG"),
         help="how far an acknowledged pose may be from the steps' (default "
@@ -102,16 +102,17 @@ def _planner(wire: WireSettings) -> Iterator[tuple[Transport, Any]]:
     # zenoh: our own session, shared with the transport, carries the garbage
     from transports.zenoh import LINGER, ZenohTransport, build_config, open_session
 
-    session = open_session(
-        build_config(
-            zenoh_wire.config_file,
-            listen=zenoh_wire.listen,
-            connect=zenoh_wire.connect,
-            mode=zenoh_wire.mode,
-        )
+    config = build_config(
+        zenoh_wire.config_file,
+        listen=zenoh_wire.listen,
+        connect=zenoh_wire.connect,
+        mode=zenoh_wire.mode,
     )
+    session = open_session(config)
     try:
-        with ZenohTransport(wire.bench, Role.PLANNER, session=session) as transport:
+        with ZenohTransport(
+            wire.bench, Role.PLANNER, session=session, session_config=config
+        ) as transport:
             yield transport, zenoh_garbage(session, wire.bench)
     finally:
         # closing drops what is still queued: the last release (or a Stop, after Ctrl-C)
@@ -128,10 +129,12 @@ def _wait_for_a_board(transport: Transport, bench: str, wait_s: float) -> None:
     deadline = time.monotonic() + wait_s
     while transport.peer_alive() is False:
         if time.monotonic() >= deadline:
-            raise PiezovizError(
-                f"conformance: no board answers on bench {bench} within {wait_s:g} s: "
+            why = transport.why_unheard() or (
                 f"is `piezoviz board --bench {bench}` running, and reachable "
                 "(--connect, --listen, --zenoh-config)?"
+            )
+            raise PiezovizError(
+                f"conformance: no board answers on bench {bench} within {wait_s:g} s: {why}"
             )
         time.sleep(0.05)
 
@@ -145,6 +148,7 @@ def run(args: argparse.Namespace) -> int:
             "use --transport zenoh or can"
         )
     wire = wire_from_args(args)
+    wire.refuse_in_process("piezoviz conformance", "the board under test is in another")
     if wire.bench == ANY_BENCH:
         raise UsageError("piezoviz conformance: --bench names one bench, not '*'")
     settings = Settings(

@@ -1,7 +1,9 @@
 """Draw a figure in the seed paper's style: the curve, its chords and the robot at each step.
 
 From the path options (as ``plan`` takes them), or ``--from FILE.rrd``: each run
-of a recording, its planned steps beside the poses the board measured.  The
+of a recording, its planned steps beside the poses the board measured (the
+recording is streamed: a run of more than ~20,000 events is drawn at every k-th
+step point, and every k-th the board reported on, its last always).  The
 robot is drawn at every step point: its centre, its ring (``--ring`` radius,
 0.3 Δs by default) and the axis of the actuator that drives the next move.
 Axes are in the curve's units.  ``-o`` names the output (.svg, .png or .pdf;
@@ -20,9 +22,10 @@ from __future__ import annotations
 import argparse
 import sys
 
+from piezoviz.figure import MAX_PIXELS
 from piezoviz.options.curve import add_curve_arguments
-from piezoviz.options.files import file_name
-from piezoviz.options.numbers import positive_float
+from piezoviz.options.files import file_name, output_file
+from piezoviz.options.numbers import float_in, positive_float
 
 
 def _size(text: str) -> tuple[float, float]:
@@ -39,7 +42,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "-o",
         "--output",
-        type=file_name,
+        type=output_file,
         action="append",
         required=True,
         metavar="OUT",
@@ -68,7 +71,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--dpi",
-        type=positive_float,
+        type=float_in(1.0, MAX_PIXELS),
         default=None,
         metavar="N",
         help="PNG resolution (default 100)",
@@ -81,6 +84,7 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.figure import (
         DEFAULT_DPI,
         DEFAULT_SIZE_IN,
+        MAX_POINTS,
         RUN_SIZE_IN,
         check_output,
         check_raster,
@@ -88,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
         run_figure,
         save,
     )
+    from piezoviz.notation import label_notation
 
     for out in args.output:
         check_output(out)
@@ -101,8 +106,8 @@ def run(args: argparse.Namespace) -> int:
         plan = path.plan()
         robot = path.robot
         title = args.title or (
-            f"{_describe(plan)}: α = {robot['alpha_deg']:g}°, Δs = {robot['ds']:g}, "
-            f"c = {robot['actuators']}"
+            f"{label_notation(_describe(plan))}: α = {robot['alpha_deg']:g}°, "
+            f"Δs = {robot['ds']:g}, c = {robot['actuators']}"
         )
         save(
             plan_figure(plan, path.curve, ring=args.ring, title=title, size_in=size, dpi=dpi),
@@ -112,13 +117,13 @@ def run(args: argparse.Namespace) -> int:
             f"drew {plan.moves} moves of {len(plan)} events to {', '.join(map(str, args.output))}"
         )
         return 0
-    from piezoviz.viz.export import read_events
-    from piezoviz.viz.review import check_recording
+    from piezoviz.viz.rrdfile import check_recording
+    from piezoviz.viz.tables import read_events
 
     size = args.size or RUN_SIZE_IN
     check_raster(args.output, size, dpi)  # before the file is read: refused at once
     check_recording(args.recording)
-    recording = read_events(args.recording)
+    recording = read_events(args.recording, most=MAX_POINTS)
     runs = [r for r in recording.runs if args.bench is None or r.bench == args.bench]
     if not runs:
         benches = ", ".join(sorted({r.bench or "''" for r in recording.runs})) or "none"
@@ -131,6 +136,8 @@ def run(args: argparse.Namespace) -> int:
     elif len(args.output) == 1:  # a file per run, named after it
         first = args.output[0]
         outs = [[first.with_name(f"{first.stem}-{_slug(r.name)}{first.suffix}")] for r in runs]
+        for (out,) in outs:
+            check_output(out)
     elif len(args.output) == len(runs):
         outs = [[out] for out in args.output]
     else:

@@ -7,12 +7,14 @@ it before or after the planner and the board; it keeps listening while they
 come and go, until Ctrl-C (or SIGTERM, or ``--duration``).  With ``--serve-web``
 it then keeps serving the viewer until a second Ctrl-C; SIGTERM stops both.  The recording is
 flushed every half second, so a killed monitor leaves a reviewable file.  When it
-stops it prints one line per bench: runs heard, steps and acks recorded, resends,
-and steps executed that it never heard.
+stops it first takes what its transport still holds, then prints one line per bench:
+runs heard, steps and acks recorded, resends, steps executed that it did not record,
+and the bench's messages its transport let go.
 
 A monitor that falls behind says so on stderr ("piezoviz monitor: warning: ...") and
-in the recording's event log: a gap in a run's sequence numbers (steps the board
-executed that never reached the monitor), or messages its transport let go.
+in the recording's event log: messages its transport let go, by bench (steps and
+telemetry only: acks, heartbeats and announcements are kept), and a gap in a run's
+sequence numbers (steps the board executed that it could not record).
 
 In a viewer the robot is drawn where the board says it is (acks and telemetry), at
 the step it has executed; what is sent but not executed yet is the path ahead, and
@@ -38,7 +40,7 @@ from transports.protocol import Role
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from piezoviz.options.numbers import int_in, positive_seconds
+    from piezoviz.options.numbers import MAX_ACTUATORS, int_in, positive_seconds
     from piezoviz.options.sinks import add_sink_arguments
     from piezoviz.options.transport import add_transport_arguments
 
@@ -53,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--actuators",
-        type=int_in(1, 64),
+        type=int_in(1, MAX_ACTUATORS),
         default=3,
         metavar="C",
         help="robots' c until telemetry says",
@@ -112,6 +114,7 @@ def run(args: argparse.Namespace) -> int:
                     on_blueprint=sink.send_blueprint,
                     interval=live_interval(spec.viewer, monitor=True),
                     on_warning=warn,
+                    live=spec.viewer,
                 )
                 where = wire.describe(transport)
                 print(

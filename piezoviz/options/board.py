@@ -8,9 +8,9 @@ import argparse
 
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, NoiseModel
 from piezoviz.errors import UsageError
-from piezoviz.options.numbers import fraction, int_in, positive_float
+from piezoviz.options.numbers import MAX_ACTUATORS, fraction, int_in, positive_float
 
-_actuators = int_in(1, 64)
+_actuators = int_in(1, MAX_ACTUATORS)
 
 
 def add_board_arguments(

@@ -38,10 +38,10 @@ full series are under ``plan/`` on a timeline of their own, ``plan_step``.
 A plan is already columnar, so :meth:`Recorder.log_plan` sends it with ``send_columns`` in
 blocks (a recorder is a :class:`~piezoviz.viz.planlog.PlanLog`).  Live messages
 (:meth:`Recorder.observe`, the bench's observer) are buffered and sent as columns by a
-background thread every ``interval`` seconds (10 ms by default), so an ack reaches the viewer
-within a few tens of milliseconds whatever the rate.  Nothing is kept per step once it is
-executed and sent (a monitor keeps the wire's steps until the board executes them, at most
-:data:`~piezoviz.viz.wiretracker.MAX_AHEAD`); but rerun's file sink keeps an index entry per
+background thread every ``interval`` seconds (:data:`LIVE_INTERVAL` when a viewer watches: a
+chunk budget, so that the viewer keeps up whatever the step rate).  Nothing is kept per step
+once it is executed and sent (a monitor keeps the wire's steps until the board executes them,
+at most :data:`~piezoviz.viz.wiretracker.MAX_AHEAD`); but rerun's file sink keeps an index entry per
 chunk until it writes the footer, so a recording that only goes to a file batches every
 :data:`FILE_INTERVAL` instead (:func:`live_interval`; a monitor every
 :data:`MONITOR_FILE_INTERVAL`, or as soon as :data:`BATCH_ROWS` steps wait), which keeps the
@@ -81,10 +81,13 @@ from piezoviz.viz.wiretracker import LIVE_BLOCK_ROWS, WireTracker
 from planner.curves import Curve
 from planner.events import Plan, StepKind
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
-from transports.protocol import Status
+from transports.protocol import Role, Status
 
-#: Seconds between two live batches when a viewer watches (an ack reaches it a batch later).
-LIVE_INTERVAL: Final = 0.01
+#: Seconds between two live batches when a viewer watches.  A viewer pays per chunk, in
+#: ingestion and in what its frames redraw, and every batch is one chunk per entity: a
+#: chunk budget, not a latency budget, so that the chunks a second stay few whatever the
+#: step rate, and a step reaches the viewer within one period.
+LIVE_INTERVAL: Final = 0.25
 #: Seconds between two live batches when only a file records.  rerun's file sink keeps
 #: an index entry for every chunk it writes until the footer, and every batch is one
 #: chunk per entity: the batch period, not the step rate, sets how fast a recording's
@@ -115,9 +118,18 @@ MAX_BACKLOG_BYTES: Final = 4 * 2**20
 MAX_LAG: Final = 65_536
 
 
+def _of_run(msg: Message) -> bool:
+    """Whether ``msg`` names the run it is of: a step, an ack, telemetry, or the heartbeat
+    of a board at work (an idle board's names its last run, perhaps not this one)."""
+    if isinstance(msg, Heartbeat):
+        return msg.role == Role.BOARD and msg.status in (Status.MOVING, Status.ROTATING)
+    return isinstance(msg, (Steps, Ack, Telemetry))
+
+
 def live_interval(viewer: bool, *, monitor: bool = False) -> float:
-    """Seconds between live batches: short for a ``viewer`` (latency), long for a file only
-    (rerun's file sink keeps an index entry per chunk: fewer, larger chunks keep memory flat),
+    """Seconds between live batches: for a ``viewer``, a chunk budget it keeps up with
+    (:data:`LIVE_INTERVAL`); as long for a file only (rerun's file sink keeps an index entry
+    per chunk: fewer, larger chunks keep memory flat),
     longer still for a ``monitor``, whose batches are also cut by size
     (:data:`MONITOR_FILE_INTERVAL`)."""
     if viewer:
@@ -320,7 +332,7 @@ class Recorder(PlanLog):
         """Take one bench message (the bench's observer callback); cheap, thread-safe."""
         rows = self.batch_rows
         with self._lock:
-            if self.run_id is None and isinstance(msg, (Steps, Ack, Telemetry)) and msg.run:
+            if self.run_id is None and msg.run and _of_run(msg):
                 self.run_id = msg.run
             if isinstance(msg, Telemetry):
                 self._live.add_telemetry(msg)
@@ -343,10 +355,14 @@ class Recorder(PlanLog):
                         f"board rejected #{msg.seq}: {msg.code} {msg.detail}",
                     )
                 )
-            elif isinstance(msg, Heartbeat) and msg.status == Status.FAULT:
-                self._live.add_text(
-                    (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
-                )
+            elif isinstance(msg, Heartbeat):
+                if msg.status == Status.FAULT:
+                    self._live.add_text(
+                        (self._now_step(), self._last_time, "ERROR", f"{msg.role} reports a fault")
+                    )
+                # The board's last executed step: what its acks say, when they were let go.
+                if msg.role == Role.BOARD and msg.run == self.run_id and msg.seq >= 0:
+                    self._live.add_executed(msg.seq)
 
     __call__ = observe
 
@@ -379,13 +395,16 @@ class Recorder(PlanLog):
         """Continue the run ``previous`` (closed) was recording: the run id, the steps it saw
         on the wire, the resends it counted, the board's time and pose.  The events it saw
         executed are logged again, from this recorder's plan, in the next batch (the last
-        logged row wins)."""
+        logged row wins); so the executed steps it counted as not recorded are recorded,
+        and ``metrics/missed`` says this recorder's count at its last executed step."""
         with self._lock:
             self.run_id = previous.run_id
             self.counts.continue_from(previous.counts)
             self._last_time, self._board_time = previous._last_time, previous._board_time
             self._last_pose = previous._last_pose
             self._catch_up = previous._acked
+        if previous.missed:  # counted before the plan came: the plan records them now
+            self._log_count(scene.MISSED, [previous._acked], [float(self.missed)])
 
     def count_resends(self, steps: int) -> None:
         """``steps`` more steps were sent again (the planner's resend counter)."""
@@ -424,6 +443,10 @@ class Recorder(PlanLog):
             self._log_voltages(telemetry)
         if acks:
             self._log_acks(acks)
+        if batch.executed > self._acked:  # a heartbeat: executed beyond the acks heard
+            self._log_count(scene.ACKS, [batch.executed], [batch.executed + 1.0])
+            lo = self.counts.advance_acked(batch.executed)
+            self._log_executed(lo, batch.executed)
         if acks or telemetry:
             self._log_reports(acks, telemetry)
         if self.wire.pending:
