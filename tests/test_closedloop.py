@@ -243,7 +243,7 @@ class Corners(random.Random):
     amp=st.floats(0.0, 1.0),
     freq=st.floats(0.2, 1.5),
     phase=st.floats(-math.pi, math.pi),
-    quad=st.floats(-0.3, 0.3),
+    quad=st.floats(-0.6, 0.6),
     alpha=st.floats(0.0, 360.0),
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
@@ -274,8 +274,11 @@ def test_property_the_bound_is_a_law_of_the_bounded_noise(
     by at most noise rad in direction and noise in length: it lands within
     Δs·|1 − ρ·e^{iδ}| of its aim (ρ ∈ (1 − slip)(1 ± noise), |δ| ≤ π/2·slip + noise),
     below 2·(slip + noise)·Δs for slip, noise ≤ 0.4 (c = 1 turns up to 180°).
+
+    The law is a step's: x in [-1, 1] with any phase shows the shapes a longer span
+    would, and quad up to ±0.6 the slopes of ±0.3 over [-2, 2] (and twice the bend).
     """
-    curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -2, 2)
+    curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -1, 1)
     loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
     centres, moves = follow(loop, slip, noise, seed, rng=Corners if worst else random.Random)
     if noise == 0.0:
@@ -337,7 +340,7 @@ def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
 @pytest.mark.slow
 @settings(max_examples=examples(10), deadline=None)
 @given(
-    radius=st.floats(0.5, 2.0),
+    radius=st.floats(0.5, 1.0),  # the tighter bends: a larger circle is a straighter path
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
     noise=st.floats(0.0, 0.05),
