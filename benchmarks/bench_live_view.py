@@ -62,6 +62,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from browser_helpers import VIEWPORT, ViewerPage, ocr_time_panel, viewer_page  # noqa: E402
+from display_helpers import xvfb  # noqa: E402
 from playwright.sync_api import Error as PlaywrightError  # noqa: E402
 from playwright.sync_api import TimeoutError as PlaywrightTimeout  # noqa: E402
 from priority_helpers import HIGH, Priority, priority  # noqa: E402
@@ -359,36 +360,6 @@ class NativeViewer:
             self._call("take_screenshot", max_size=64)
             gaps.append((time.monotonic() - t) * 1000)
         return gaps
-
-
-@contextlib.contextmanager
-def xvfb(size: tuple[int, int]) -> Iterator[dict[str, str]]:
-    """An X server of its own (Debian's Xvfb) and the environment a native viewer needs on
-    it: mesa's software Vulkan (lavapipe; its GL driver lacks a texture format rerun needs)."""
-    import select
-
-    ready, announce = os.pipe()  # Xvfb writes its display number there once it serves
-    server = subprocess.Popen(
-        ["Xvfb", "-displayfd", str(announce), "-screen", "0", f"{size[0]}x{size[1]}x24",
-         "-nolisten", "tcp"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-        pass_fds=(announce,),
-    )  # fmt: skip
-    os.close(announce)
-    runtime = tempfile.TemporaryDirectory(prefix="piezoviz-xdg-")
-    try:
-        if not select.select([ready], [], [], 30)[0]:
-            raise RuntimeError("Xvfb did not start in 30 s")
-        display = os.read(ready, 32).decode().strip()
-        if not display:
-            raise RuntimeError("Xvfb did not start")
-        os.chmod(runtime.name, 0o700)
-        yield {"DISPLAY": f":{display}", "WGPU_BACKEND": "vulkan", "XDG_RUNTIME_DIR": runtime.name}
-    finally:
-        os.close(ready)
-        server.terminate()
-        server.wait(10)
-        runtime.cleanup()
 
 
 # -- one moment ----------------------------------------------------------------------------

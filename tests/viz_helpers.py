@@ -20,10 +20,17 @@ PIEZOVIZ: Final = [sys.executable, "-m", "piezoviz"]
 ENV: Final = dict(os.environ, CI="1", PYTHONUNBUFFERED="1")
 
 
-def piezoviz(*args: str, timeout: float = 120.0) -> subprocess.CompletedProcess[str]:
-    """Run ``python -m piezoviz ARGS`` and capture its output."""
+def piezoviz(
+    *args: str, timeout: float = 120.0, env: dict[str, str] | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Run ``python -m piezoviz ARGS`` (in ``env``, else :data:`ENV`) and capture its output."""
     return subprocess.run(
-        [*PIEZOVIZ, *args], capture_output=True, text=True, timeout=timeout, env=ENV, check=False
+        [*PIEZOVIZ, *args],
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        env=ENV if env is None else env,
+        check=False,
     )
 
 

@@ -36,6 +36,10 @@ SERVE_START_TIMEOUT: Final = 20.0
 VIEWER_PROBE_TIMEOUT: Final = 1.0
 #: rerun's gRPC port when a URL gives none.
 RERUN_GRPC_PORT: Final = 9876
+#: The native viewer's memory limits: its own store, and what its server buffers for late
+#: viewers (rerun's spawn's defaults).
+VIEWER_MEMORY_LIMIT: Final = "75%"
+VIEWER_SERVER_MEMORY_LIMIT: Final = "1GiB"
 
 
 @dataclass(frozen=True, slots=True)
@@ -183,6 +187,41 @@ class WebServer:
         self.stop()
 
 
+def spawn_viewer(port: int) -> subprocess.Popen[bytes]:
+    """rerun's native viewer, taking recordings on 127.0.0.1:``port``, ready when this returns.
+
+    rerun's own spawn listens on every interface and has no option to say otherwise; its
+    CLI has (``--bind``).  The viewer runs in a session of its own, so that its window stays
+    open after the run, as a spawned viewer's does, and holds none of the command's output
+    (a pipe of it would stay open as long as the window).
+    """
+    proc = subprocess.Popen(
+        [
+            rerun_cli(),
+            "--bind",
+            LOOPBACK,
+            "--port",
+            str(port),
+            "--memory-limit",
+            VIEWER_MEMORY_LIMIT,
+            "--server-memory-limit",
+            VIEWER_SERVER_MEMORY_LIMIT,
+        ],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+        env=dict(os.environ, CI=os.environ.get("CI", "1"), RERUN_APP_ONLY="true"),
+        start_new_session=True,
+    )
+    try:
+        wait_for_port(port, SERVE_START_TIMEOUT, proc, what="the rerun viewer")
+    except BaseException:
+        proc.kill()
+        proc.wait()
+        raise
+    return proc
+
+
 def viewer_absent(url: str, timeout: float = VIEWER_PROBE_TIMEOUT) -> str | None:
     """Why nothing can take a recording at the viewer ``url`` (None: something listens).
 
@@ -253,6 +292,8 @@ class OpenSink:
         #: The layout sent when the recording ends (None: the one it opened with stays).
         self.final_blueprint = final_blueprint
         self.server: WebServer | None = None
+        #: The native viewer spawned (``--spawn``); it stays open after the recording ends.
+        self.viewer: subprocess.Popen[bytes] | None = None
         self.stream: rr.RecordingStream = rr.RecordingStream(
             application_id,
             recording_id=recording_id,
@@ -269,7 +310,7 @@ class OpenSink:
         if spec.spawn:
             check_display()
             port = free_port()
-            self.stream.spawn(port=port, connect=False, default_blueprint=blueprint)
+            self.viewer = spawn_viewer(port)
             sinks.append(rr.GrpcSink(f"rerun+http://{LOOPBACK}:{port}/proxy"))
         if spec.serve_web:
             self.server = WebServer(web_port=spec.web_port, grpc_port=spec.grpc_port)
