@@ -26,7 +26,7 @@ import psutil
 #: The nice a measurement's processes get (-20 is the highest, 0 the default).
 HIGH: int = -15
 #: Seconds between two looks for new processes and threads.
-_EVERY_S = 0.1
+_EVERY_S = 0.25
 
 
 @dataclass

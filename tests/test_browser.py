@@ -6,6 +6,12 @@ The test waits for the viewer to load and draw, takes a screenshot, and checks
 that the recording's own colours are on screen: the planned points (amber)
 and the measured path (cyan) — not a blank page, a loading screen or an error.
 Set ``PIEZOVIZ_UPDATE_SCREENSHOT=1`` to also write it to ``docs/screenshot.png``.
+
+These tests measure the viewer, not the machine: every process a test of this module
+starts (rerun's server, Chromium, the boards and monitors it watches) runs at a high
+priority (``priority_helpers``), ahead of what else shares the cores, and a screenshot is
+asked for only once the viewer has started (until then the page's one thread compiles the
+viewer and answers nothing), with the time left of its deadline.
 """
 
 from __future__ import annotations
@@ -13,7 +19,6 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import tempfile
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -22,26 +27,35 @@ from typing import NamedTuple
 import numpy as np
 import psutil
 import pytest
-from browser_helpers import CHROMIUM
-from browser_helpers import FLAGS as BROWSER_FLAGS
+from browser_helpers import CHROMIUM, VIEWPORT, ViewerPage, viewer_page
+from priority_helpers import Priority, priority
 from viz_helpers import piezoviz
 
 from piezoviz.ports import LOOPBACK, wait_for_port
 from piezoviz.viz import scene
 from piezoviz.viz.sinks import WebServer
 
-FLAGS = list(BROWSER_FLAGS)
-#: The longest the viewer may take to load the wasm, stream the recording and draw (s): a
-#: deadline, not a wait (the screenshot is taken again until the recording is on it).
+#: The longest the viewer may take to stream the recording and draw (s): a deadline, not a
+#: wait (the screenshot is taken again until the recording is on it).
 DRAW_DEADLINE_S = 90.0
-#: The longest the page may take to load and show its canvas (ms): the wasm alone takes
-#: over 30 s when the suite's workers share the two cores with other work.
-LOAD_DEADLINE_MS = 90_000
+#: The longest the page may take to load and start the viewer (s): compiling its wasm takes
+#: tens of seconds of CPU, more when the machine's other work shares the cores.
+LOAD_DEADLINE_S = 180.0
+#: The page of the tests that look at a picture, not at the issue's screen: a software
+#: rasteriser's frame costs in proportion to its pixels (the paced test keeps 1600 × 900).
+SMALL_VIEWPORT = (1024, 576)
 #: How often a screenshot is taken again while waiting for the viewer to draw (ms).
 POLL_MS = 1000
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
 
 pytestmark = pytest.mark.slow
+
+
+@pytest.fixture(scope="module", autouse=True)
+def viewer_priority() -> Iterator[Priority]:
+    """Every process the module's tests start, at a high priority (see the module doc)."""
+    with priority() as held:
+        yield held
 
 
 @pytest.fixture(scope="session")
@@ -98,36 +112,40 @@ def test_the_served_viewer_binds_loopback_only(server: WebServer) -> None:
     assert set(ports.values()) == {LOOPBACK}
 
 
+@contextmanager
+def _started(url: str, viewport: tuple[int, int]) -> Iterator[ViewerPage]:
+    """The viewer at ``url`` in headless Chromium, once it has started (within the load
+    deadline)."""
+    import time
+
+    deadline = time.monotonic() + LOAD_DEADLINE_S
+    with viewer_page(url, viewport=viewport, timeout_s=LOAD_DEADLINE_S) as page:
+        page.wait_started(max(deadline - time.monotonic(), 1.0))
+        yield page
+
+
+def _shot(page: ViewerPage, path: Path, deadline: float) -> tuple[float, float]:
+    """A screenshot with the time left until ``deadline`` (monotonic s): (asked, came)."""
+    import time
+
+    return page.screenshot(path, timeout_s=max(deadline - time.monotonic(), 1.0))
+
+
 def test_headless_chromium_shows_the_recording(
     chromium: Path, server: WebServer, tmp_path: Path
 ) -> None:
     import time
 
-    from playwright.sync_api import sync_playwright
-
     shot = tmp_path / "screenshot.png"
-    console: list[str] = []
-    with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            profile,
-            executable_path=str(chromium),
-            headless=True,
-            args=FLAGS,
-            viewport={"width": 1600, "height": 900},
-        )
-        try:
-            page = context.new_page()
-            page.on("console", lambda m: console.append(m.text))
-            page.goto(server.url, timeout=LOAD_DEADLINE_MS)
-            page.wait_for_selector("canvas", timeout=LOAD_DEADLINE_MS)
-            deadline = time.monotonic() + DRAW_DEADLINE_S
-            while True:  # until the viewer has drawn the recording, or the deadline
-                page.screenshot(path=str(shot))
-                if _recording_drawn(_pixels(shot)) or time.monotonic() > deadline:
-                    break
-                page.wait_for_timeout(POLL_MS)
-        finally:
-            context.close()
+    update = bool(os.environ.get("PIEZOVIZ_UPDATE_SCREENSHOT"))
+    with _started(server.url, VIEWPORT if update else SMALL_VIEWPORT) as page:
+        deadline = time.monotonic() + DRAW_DEADLINE_S
+        while True:  # until the viewer has drawn the recording, or the deadline
+            _shot(page, shot, deadline)
+            if _recording_drawn(_pixels(shot)) or time.monotonic() > deadline:
+                break
+            page.page.wait_for_timeout(POLL_MS)
+        console = list(page.console)
     pixels = _pixels(shot)
     assert pixels.std() > 20, "a blank page"
     assert len(np.unique(pixels.reshape(-1, 4), axis=0)) > 200, "a nearly uniform page"
@@ -135,7 +153,7 @@ def test_headless_chromium_shows_the_recording(
     assert _near(pixels, scene.BOARD_COLOR) > 100, "the measured path is not drawn"
     assert not [m for m in console if "panicked" in m], console
     assert any("Starting app" in m for m in console), "the viewer did not start"
-    if os.environ.get("PIEZOVIZ_UPDATE_SCREENSHOT"):
+    if update:
         DOCS.parent.mkdir(exist_ok=True)
         shutil.copyfile(shot, DOCS)
 
@@ -299,8 +317,10 @@ def _bench_x(centres: np.ndarray, px: float) -> float:
 
 @contextmanager
 def _processes() -> Iterator[Callable[..., subprocess.Popen[str]]]:
-    """``start(*argv)`` runs ``piezoviz *argv`` (its output piped); every process started is
-    ended when the block ends."""
+    """``start(*argv)`` runs ``piezoviz *argv`` (its output piped) in a session of its own, so
+    that the module's priority reaches its scheduling group too (the test's own session is
+    left as it is: pytest's other workers share it); every process started is ended when the
+    block ends."""
     import sys
 
     from viz_helpers import ENV
@@ -310,7 +330,7 @@ def _processes() -> Iterator[Callable[..., subprocess.Popen[str]]]:
     def start(*argv: str) -> subprocess.Popen[str]:
         proc = subprocess.Popen(
             [sys.executable, "-m", "piezoviz", *argv], stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE, text=True, env=ENV,
+            stderr=subprocess.PIPE, text=True, env=ENV, start_new_session=True,
         )  # fmt: skip
         procs.append(proc)
         return proc
@@ -357,8 +377,6 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
     import threading
     import time
 
-    from playwright.sync_api import sync_playwright
-
     from piezoviz.ports import free_port
     from planner import ExplicitCurve, plan
     from transports.zenoh import ZenohTransport
@@ -375,8 +393,7 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
         url = _watched_board(start, port, client, LIVE_PACE)
         with (
             ZenohTransport("live", "monitor", mode="client", connect=[endpoint]) as ear,
-            tempfile.TemporaryDirectory() as profile,
-            sync_playwright() as pw,
+            _started(url, SMALL_VIEWPORT) as page,
         ):
 
             def listen() -> None:
@@ -387,27 +404,14 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
 
             listener = threading.Thread(target=listen, daemon=True)
             listener.start()
-            context = pw.chromium.launch_persistent_context(
-                profile, executable_path=str(chromium), headless=True, args=FLAGS,
-                viewport={"width": 1280, "height": 720},
-            )  # fmt: skip
-            console: list[str] = []
             try:
-                page = context.new_page()
-                page.on("console", lambda m: console.append(m.text))
-                page.goto(url, timeout=LOAD_DEADLINE_MS)
-                page.wait_for_selector("canvas", timeout=LOAD_DEADLINE_MS)
-                deadline = time.monotonic() + LOAD_DEADLINE_MS / 1000
-                while not any("Starting app" in m for m in console):
-                    assert time.monotonic() < deadline, "the viewer did not start"
-                    page.wait_for_timeout(100)
                 run = start("run", "--board", "external", *LIVE_RUN, *client)
                 judged = -FEW_STEPS - 1  # the newest step drawn in the last shot judged
                 for fraction in (0.3, 0.7):
                     deadline = time.monotonic() + 60
                     while poses.top() < fraction * n:  # an event: the board got there
                         assert time.monotonic() < deadline, "the board does not advance"
-                        page.wait_for_timeout(100)
+                        page.page.wait_for_timeout(100)
                     # Screenshots until one shows the scene, the viewer (which may lag
                     # on a loaded machine: by 20 steps, seconds, here) has drawn newer
                     # steps than the last shot judged, and it has drawn the board's last
@@ -416,9 +420,7 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
                     shot = tmp_path / f"live{fraction}.png"
                     deadline = time.monotonic() + DRAW_DEADLINE_S
                     while True:
-                        before = time.monotonic()
-                        page.screenshot(path=str(shot))
-                        after = time.monotonic()
+                        before, after = _shot(page, shot, deadline)
                         seen = _live_scene(_pixels(shot), poses, before, after)
                         if after > deadline or (
                             seen is not None
@@ -427,11 +429,10 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
                                  or poses.top() >= (fraction + 0.15) * n)
                         ):  # fmt: skip
                             break
-                        page.wait_for_timeout(POLL_MS)
+                        page.page.wait_for_timeout(POLL_MS)
                     shots.append((shot, before, after))
                     judged = seen.newest if seen is not None else judged
             finally:
-                context.close()
                 done.set()
                 listener.join(timeout=5)
         _out, err = run.communicate(timeout=120)
@@ -477,7 +478,6 @@ def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path)
     import threading
     import time
 
-    from browser_helpers import viewer_page
     from playwright.sync_api import Error as PlaywrightError
 
     from piezoviz.ports import free_port
@@ -494,7 +494,7 @@ def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path)
         url = _watched_board(start, port, client, NOMINAL_PACE)
         with (
             ZenohTransport("paced", "monitor", mode="client", connect=[endpoint]) as ear,
-            viewer_page(url, timeout_s=DRAW_DEADLINE_S) as page,
+            _started(url, VIEWPORT) as page,
         ):
 
             def listen() -> None:
@@ -506,7 +506,6 @@ def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path)
             listener = threading.Thread(target=listen, daemon=True)
             listener.start()
             try:
-                page.wait_started(DRAW_DEADLINE_S)
                 run = start("run", "--board", "external", *PACED_RUN, *client)
                 deadline = time.monotonic() + DRAW_DEADLINE_S
                 while run.poll() is None:
