@@ -36,7 +36,10 @@ board and not growing with the run; at 10,000 the page answers within 2 s and is
 behind.  ``--baseline REV`` runs every case a second time on the code of git revision
 ``REV`` (checked out in a temporary worktree), the two alternating, and prints both.  The
 machine's load (``/proc/loadavg``) is printed beside every figure: a software rasteriser
-on a loaded machine draws fewer frames, and the figures move with it.
+on a loaded machine draws fewer frames, and the figures move with it.  The benchmark and
+every process it starts run at nice -15, their sessions too (``--nice 0``: as the machine's
+other work): it measures the viewer, not what else the machine runs.  Each case is printed
+look by look as it goes and takes at most ``--budget`` seconds (300 by default).
 """
 
 from __future__ import annotations
@@ -70,7 +73,11 @@ from priority_helpers import HIGH, Priority, priority  # noqa: E402
 from piezoviz.ports import free_port, wait_for_port  # noqa: E402
 
 #: The longest a look at the page may take (s): past it the page is called unresponsive.
-LOOK_DEADLINE_S = 240.0
+LOOK_DEADLINE_S = 30.0
+#: The longest one case may take by default (s): loading the viewer, the run, catching up.
+CASE_BUDGET_S = 300.0
+#: The longest the view may take to catch up after the run's end (s).
+CATCH_UP_S = 60.0
 QUARTIC = "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5"
 
 
@@ -477,11 +484,16 @@ class Follow:
 
 
 def follow(
-    page: ViewerPage | NativeViewer, steps: BoardSteps, runs: list[Proc], every: float, shots: Path
+    page: ViewerPage | NativeViewer,
+    steps: BoardSteps,
+    runs: list[Proc],
+    every: float,
+    shots: Path,
+    deadline: float,
 ) -> Follow:
     """Look at the page every ``every`` s from the run's first step until the view shows its
-    last (or 180 s after the run's end); then the frame time of drawing only."""
-    deadline = time.monotonic() + 900
+    last (or :data:`CATCH_UP_S` after the run's end, or the case's ``deadline``), printing
+    each look as it is taken; then the frame time of drawing only."""
     while steps.started() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     t0 = steps.started() or time.monotonic()
@@ -507,20 +519,30 @@ def follow(
             )
             break
         out.moments.append(moment)
+        print(row(moment), flush=True)
         shown = -1 if moment.shown is None else moment.shown
         if finished_at is not None and shown >= steps.at(time.monotonic()):
             out.caught_up_s = time.monotonic() - finished_at
             with page.deadline(LOOK_DEADLINE_S):
                 out.idle_frames = page.drawing_frames(5.0)
             break
-        if finished_at is not None and time.monotonic() - finished_at > 180:
+        if finished_at is not None and time.monotonic() - finished_at > CATCH_UP_S:
             break
     return out
 
 
-def run_case(case: Case, code: Path, label: str, every: float, work: Path) -> Outcome:
+def run_case(
+    case: Case, code: Path, label: str, every: float, work: Path, budget_s: float
+) -> Outcome:
     """One case on the code in ``code``: the page loaded first, then the run (for a
-    ``run --serve-web``: the run waiting for its board, the page, then the board)."""
+    ``run --serve-web``: the run waiting for its board, the page, then the board); within
+    ``budget_s`` (what is not done by then is reported as such)."""
+    deadline = time.monotonic() + budget_s
+
+    def left() -> float:
+        return max(deadline - time.monotonic(), 1.0)
+
+    print(f"\n{case.name} [{label}]: starting (load {load()})", flush=True)
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     benches = [f"live-{case.name}-{k}" for k in range(case.benches)]
@@ -537,17 +559,19 @@ def run_case(case: Case, code: Path, label: str, every: float, work: Path) -> Ou
         sink = start_sink(case, start, endpoint, benches)
         page: ViewerPage | NativeViewer
         if case.sink == "spawn":
-            page = NativeViewer.find(sink, 120)
+            page = NativeViewer.find(sink, min(120, left()))
         else:
-            url = sink.wait_for("web viewer:", 120).split()[-1]
+            url = sink.wait_for("web viewer:", min(120, left())).split()[-1]
             sink.remember_children()
-            page = stack.enter_context(viewer_page(url, timeout_s=300))
-            page.wait_started(300)
+            page = stack.enter_context(viewer_page(url, timeout_s=left()))
+            page.wait_started(left())
+        print(f"  viewer ready after {budget_s - left():.0f} s (load {load()})", flush=True)
+        print(HEADER, flush=True)
         runs = start_runs(case, start, endpoint, benches, sink)
         if case.sink == "demo":  # its boards are in its process: it has executed every step
-            sink.wait_for("serving the web viewer", 300)  # of its plans once it serves
+            sink.wait_for("serving the web viewer", left())  # of its plans once it serves
             steps.take("demo", demo_last_step(), time.monotonic())
-        seen = follow(page, steps, runs, every, shots)
+        seen = follow(page, steps, runs, every, shots, deadline)
         t0 = steps.started() or 0.0
         events = steps.at(time.monotonic()) + 1
         run_s = (steps.reached(events - 1) or time.monotonic()) - t0
@@ -571,22 +595,31 @@ def run_case(case: Case, code: Path, label: str, every: float, work: Path) -> Ou
     )
 
 
+HEADER = (f"  {'t (s)':>6} {'board':>8} {'shown':>8} {'lag (s)':>8} {'answer':>7} {'shot':>6} "
+          f"{'frame p50/max (ms)':>19} {'cpu':>5}  {'ocr: step, badge':<22} load")  # fmt: skip
+
+
+def row(m: Moment) -> str:
+    """One look, as a line of the case's table."""
+    shown = f"#{m.shown}" if m.shown is not None else "-"
+    lag = f"{m.lag_s:.1f}" if m.lag_s is not None else "-"
+    shot = f"{m.shot_s:.1f}" if m.shot_s is not None else "none"
+    frames = (f"{statistics.median(m.frames):.0f}/{max(m.frames):.0f}"
+              if m.frames else "no frame")  # fmt: skip
+    return (f"  {m.t:6.1f} {m.board:8d} {shown:>8} {lag:>8} {m.answer_s:6.2f}s {shot:>6} "
+            f"{frames:>19} {m.cpu_s:5.1f}  {m.ocr or '(later)':<22} {m.load}")  # fmt: skip
+
+
 def report(out: Outcome, held: Priority | None) -> None:
+    """The case's table again, with what tesseract read on each screenshot, and its summary."""
     rate = out.events / max(out.run_s, 1e-9)
     note = f" {out.note}" if out.note else ""
-    print(f"\n{out.case} [{out.code}]: {out.events:,} steps in {out.run_s:.1f} s ({rate:,.0f}/s)"
+    print(f"{out.case} [{out.code}]: {out.events:,} steps in {out.run_s:.1f} s ({rate:,.0f}/s)"
           f"{note}")  # fmt: skip
     print(f"  priority: {held.describe() if held else 'nice 0'}")
-    print(f"  {'t (s)':>6} {'board':>8} {'shown':>8} {'lag (s)':>8} {'answer':>7} {'shot':>6} "
-          f"{'frame p50/max (ms)':>19} {'cpu':>5}  {'ocr: step, badge':<22} load")  # fmt: skip
+    print(HEADER)
     for m in out.moments:
-        shown = f"#{m.shown}" if m.shown is not None else "-"
-        lag = f"{m.lag_s:.1f}" if m.lag_s is not None else "-"
-        shot = f"{m.shot_s:.1f}" if m.shot_s is not None else "none"
-        frames = (f"{statistics.median(m.frames):.0f}/{max(m.frames):.0f}"
-                  if m.frames else "no frame")  # fmt: skip
-        print(f"  {m.t:6.1f} {m.board:8d} {shown:>8} {lag:>8} {m.answer_s:6.2f}s {shot:>6} "
-              f"{frames:>19} {m.cpu_s:5.1f}  {m.ocr:<22} {m.load}")  # fmt: skip
+        print(row(m))
     lags = [m.lag_s for m in out.moments if m.lag_s is not None and m.t <= out.run_s]
     half = len(lags) // 2
     if lags:
@@ -594,7 +627,8 @@ def report(out: Outcome, held: Priority | None) -> None:
             f"  lag during the run: max {max(lags):.1f} s; first half max "
             f"{max(lags[:half] or lags):.1f} s, second half max {max(lags[half:]):.1f} s"
         )
-    caught = f"{out.caught_up_s:.1f} s" if out.caught_up_s is not None else "not within 180 s"
+    caught = (f"{out.caught_up_s:.1f} s" if out.caught_up_s is not None
+              else f"not within {CATCH_UP_S:.0f} s")  # fmt: skip
     idle = (f"p50 {statistics.median(out.idle_frames):.0f} ms, p95 "
             f"{percentile(out.idle_frames, 0.95):.0f} ms" if out.idle_frames else "-")  # fmt: skip
     print(
@@ -625,6 +659,12 @@ def main() -> int:
     parser.add_argument("--every", type=float, default=5.0, help="seconds between two looks")
     parser.add_argument("--keep", type=Path, help="keep the screenshots in this folder")
     parser.add_argument(
+        "--budget",
+        type=float,
+        default=CASE_BUDGET_S,
+        help=f"the longest one case may take, s (default {CASE_BUDGET_S:.0f})",
+    )
+    parser.add_argument(
         "--nice",
         type=int,
         default=HIGH,
@@ -649,7 +689,7 @@ def main() -> int:
             for _ in range(args.repeat):
                 for label, code in codes:
                     try:
-                        report(run_case(case, code, label, args.every, work), held)
+                        report(run_case(case, code, label, args.every, work, args.budget), held)
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")
     return 0
