@@ -56,6 +56,12 @@ REGISTRY: tuple[Page, ...] = (
     ),
     Page("viz", "Logging to rerun: recorded, live and the monitor", "bench_viz.py"),
     Page(
+        "recordings",
+        "Recordings at scale: review and export of 100 k to 10 M events",
+        "bench_recordings.py",
+        ("--footerless",),
+    ),
+    Page(
         "live-view",
         "The live view on the screen: the viewer behind the board",
         "bench_live_view.py",
@@ -66,6 +72,7 @@ REGISTRY: tuple[Page, ...] = (
     Page("secure", "The cost of a secure bench network", "bench_secure.py"),
     Page("rendezvous", "The default rendezvous", "bench_rendezvous.py"),
     Page("fuzz", "Fuzzing the decoders", "fuzz_decoders.py", ("--seconds", "60")),
+    Page("lab", "The lab page: 64 benches at 1,000 events/s", "bench_lab.py"),
 )
 
 

@@ -3,7 +3,8 @@
 One certificate authority (CA) signs one certificate per role and bench: the
 router's (a TLS server certificate for the hosts it is reached at), and for
 each bench ``planner.<bench>``, ``board.<bench>`` and ``monitor.<bench>``,
-plus ``monitor`` (every bench).  The certificate's common name is who the router's access control
+plus ``monitor`` (every bench) and ``lab`` (hears every bench, puts only Stop: the
+lab page, ``piezoviz lab``).  The certificate's common name is who the router's access control
 sees: :func:`access_control` turns the bench list into zenoh's rules, default
 deny.  :func:`write_bench_network` writes it all into one directory: the keys
 (mode 0600), the certificates and a zenoh JSON5 config per role and bench whose
@@ -36,6 +37,7 @@ from transports.protocol import (
     ANY_BENCH,
     BENCH_NAME,
     Role,
+    Stream,
     bench_key,
     board_tokens,
     sent_by,
@@ -47,6 +49,8 @@ CA_NAME: Final = "piezoviz bench CA"
 ROUTER_NAME: Final = "router"
 #: A monitor of every bench.
 MONITOR_NAME: Final = identity(Role.MONITOR)
+#: The lab page's certificate: hears every bench like ``monitor``, and may put a Stop.
+LAB_NAME: Final = "lab"
 DEFAULT_ROUTER_ENDPOINT: Final = "tls/127.0.0.1:7447"
 DEFAULT_DAYS: Final = 365
 _HOST: Final = re.compile(
@@ -250,10 +254,14 @@ def _watches(rule_id: str, bench: str) -> list[dict[str, Any]]:
 def _monitor(rule_id: str, bench: str) -> list[dict[str, Any]]:
     """A monitor's rules: hear everything of ``bench`` (``'*'``: of every bench)."""
     every = [f"{bench_key(bench)}/**"]
+    run = [stream_key(bench, Stream.RUN)]
     return [
         _rule(f"{rule_id}-hears", "ingress", ["declare_subscriber"], every),
         _rule(f"{rule_id}-heard", "egress", ["put"], every),
         *_watches(rule_id, bench),
+        # a run heard without its announcement: the monitor asks its planner for it
+        _rule(f"{rule_id}-asks", "ingress", ["query"], run),
+        _rule(f"{rule_id}-told", "egress", ["declare_queryable", "reply"], run),
     ]
 
 
@@ -266,7 +274,10 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
       travel on ``ack``) and holds its liveliness token, on its bench only, and
       sees the tokens of its bench (to refuse to start beside another board);
     - ``monitor.<bench>`` hears everything on its bench, ``monitor`` on every
-      bench; neither puts anything.
+      bench; neither puts anything, and either may ask a planner of its benches
+      for its run's announcement (a query on ``run``, which the planner answers);
+    - ``lab`` hears every bench as ``monitor`` does and puts Stops, on any bench, and
+      nothing else (no step, no sync, no run announcement: it cannot move a robot).
 
     "Hears" is the router's egress (and the subscriber declaration that asks for
     it), "puts" its ingress: a put the rules do not allow is dropped by the
@@ -285,6 +296,7 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
         commands = puts(Role.PLANNER, bench)
         reports = puts(Role.BOARD, bench)
         token = [board_tokens(bench)]  # the token, and any below it (a board's id)
+        run = [stream_key(bench, Stream.RUN)]
         planner = [
             _rule(f"{bench}-planner-puts", "ingress", ["put"], commands),
             # the board's (and a '*' monitor's) subscriber of the commands: where they go
@@ -292,6 +304,9 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             _rule(f"{bench}-planner-hears", "ingress", ["declare_subscriber"], reports),
             _rule(f"{bench}-planner-heard", "egress", ["put"], reports),
             *_watches(f"{bench}-planner", bench),
+            # its announcement, said again to a monitor that asks for it
+            _rule(f"{bench}-planner-answers", "ingress", ["declare_queryable", "reply"], run),
+            _rule(f"{bench}-planner-asked", "egress", ["query"], run),
         ]
         board = [
             _rule(f"{bench}-board-puts", "ingress", ["put"], reports),
@@ -308,6 +323,13 @@ def access_control(benches: Sequence[str]) -> dict[str, Any]:
             (monitor_name(bench), _monitor(f"{bench}-monitor", bench)),
         ]
     roles.append((MONITOR_NAME, _monitor(MONITOR_NAME, ANY_BENCH)))
+    stops = [stream_key(ANY_BENCH, Stream.STOP)]
+    lab = [
+        *_monitor(LAB_NAME, ANY_BENCH),
+        _rule(f"{LAB_NAME}-stops", "ingress", ["put"], stops),
+        _rule(f"{LAB_NAME}-routes", "egress", ["declare_subscriber"], stops),  # the boards'
+    ]
+    roles.append((LAB_NAME, lab))
     return {
         "enabled": True,
         "default_permission": "deny",
@@ -491,7 +513,7 @@ def write_bench_network(
         make_ca(directory)
         ca_cert, _ = load_ca(ca)
         written.append(ca.certificate)
-    names = [ROUTER_NAME, MONITOR_NAME]
+    names = [ROUTER_NAME, MONITOR_NAME, LAB_NAME]
     names += [n for b in benches for n in bench_names(b)]
     for name in names:
         cert = directory / f"{name}.pem"
@@ -503,7 +525,7 @@ def write_bench_network(
         written.append(cert)
     every = benches_in(directory)
     configs = {ROUTER_NAME: router_config(every, endpoint=endpoint)}
-    configs |= {n: client_config(n, endpoint=endpoint) for n in [MONITOR_NAME]}
+    configs |= {n: client_config(n, endpoint=endpoint) for n in [MONITOR_NAME, LAB_NAME]}
     configs |= {n: client_config(n, endpoint=endpoint) for b in every for n in bench_names(b)}
     for name, config in configs.items():
         path = directory / f"{name}.json5"

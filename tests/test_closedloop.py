@@ -6,8 +6,6 @@ import dataclasses
 import itertools
 import math
 import random
-import subprocess
-import sys
 import threading
 import time
 import warnings
@@ -20,8 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis_helpers import examples
-from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
+from viz_helpers import piezoviz, read_columns, static_entities
 
 from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard, motion
 from piezoviz.cli import main
@@ -31,7 +29,7 @@ from piezoviz.ports import free_port
 from piezoviz.runresult import BenchError
 from piezoviz.streaming import stream_plan
 from piezoviz.viz import read_recording
-from piezoviz.viz.export import read_events
+from piezoviz.viz.tables import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
@@ -568,16 +566,9 @@ def test_run_closed_loop_refuses_with_one_line(
 # -- the example: both modes recorded, then compared --------------------------------------
 @pytest.mark.slow
 def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
-    script = Path(__file__).resolve().parent.parent / "examples" / "closed_loop.py"
-    done = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path / "fig5.rrd")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-        cwd=tmp_path,
-        check=False,
-    )
+    from viz_helpers import run_example
+
+    done = run_example("closed_loop.py", "--out", str(tmp_path / "fig5.rrd"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "largest tracking error" in done.stdout
     opened = read_recording(tmp_path / "fig5-open.rrd").total()

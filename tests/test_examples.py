@@ -2,32 +2,14 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
-from viz_helpers import ENV
+from viz_helpers import run_example
 
 from piezoviz.viz import read_recording
 
-EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
 pytestmark = pytest.mark.slow  # each example is a process and a run
-
-
-def run_example(
-    script: str, *args: str, cwd: Path | None = None
-) -> subprocess.CompletedProcess[str]:
-    """Run ``examples/<script> ARGS`` headless and capture its output."""
-    return subprocess.run(
-        [sys.executable, str(EXAMPLES / script), *args],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-        cwd=cwd,
-        check=False,
-    )
 
 
 @pytest.mark.parametrize(
@@ -46,6 +28,14 @@ def test_example_runs_and_records(tmp_path: Path, script: str, steps: int, expec
     summary = read_recording(out)
     assert not summary.truncated
     assert summary.total()["events"] == steps
+
+
+def test_the_record_and_review_example_says_its_plan_ran_on_no_board(tmp_path: Path) -> None:
+    """It ended with "INCOMPLETE 0x00000000 — 0 of 19 events acknowledged"."""
+    done = run_example("record_and_review.py", "--out", str(tmp_path / "t.rrd"), cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    assert "INCOMPLETE" not in done.stdout
+    assert "a plan of 19 events recorded without a board" in done.stdout
 
 
 def test_the_slipping_board_drifts_off_the_curve(tmp_path: Path) -> None:
@@ -67,7 +57,9 @@ def test_the_analysis_example_reads_the_parquet_export(tmp_path: Path) -> None:
     largest = {
         m.group(1): float(m.group(2))
         for m in re.finditer(
-            r"^(\w+)/0x\w+: \d+ events, largest tracking error (\S+),", done.stdout, re.M
+            r"^(\w+)/0x\w+: 111 events, 111 measured, largest tracking error (\S+),",
+            done.stdout,
+            re.M,
         )
     }
     assert largest.keys() == {"ideal", "slipping"}

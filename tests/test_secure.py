@@ -11,12 +11,14 @@ handshake the router refused.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import json
 import re
 import shutil
 import subprocess
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -51,6 +53,7 @@ from transports import tls
 from transports.base import TransportError
 from transports.codec import MessageCodec
 from transports.messages import Ack, Steps
+from transports.protocol import Role
 from transports.zenoh import build_config, encoding
 
 pytestmark = pytest.mark.slow
@@ -236,6 +239,78 @@ def test_a_monitor_records_but_its_steps_reach_no_board(
     assert {a.run for a in heard} == {0x600D}
 
 
+def test_the_lab_certificate_stops_a_bench_but_moves_no_robot(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """`piezoviz lab` with the lab certificate hears bench A and stops its board; the same
+    certificate's steps and run announcements are dropped by the router."""
+    import urllib.request
+
+    router, endpoint = start_router(spawn, network.config("router"))
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
+    board.wait_for_line("ready")
+    lab = spawn([*PIEZOVIZ, "lab", "--zenoh-config", str(network.config("lab")), "--connect",
+                 endpoint, "--no-views"])  # fmt: skip
+    url = lab.wait_for_line("^lab page: ").split()[-1]
+
+    def benches() -> list[str]:
+        with urllib.request.urlopen(url + "api/benches", timeout=10) as got:
+            return [r["bench"] for r in json.loads(got.read())["rows"]]
+
+    deadline = time.monotonic() + 20
+    while benches() != ["A"]:
+        assert time.monotonic() < deadline, "the lab does not hear bench A"
+        time.sleep(0.05)
+    stop = urllib.request.Request(
+        url + "api/stop/A", method="POST", headers={"X-Piezoviz-Lab": "stop"}
+    )
+    with urllib.request.urlopen(stop, timeout=30) as got:
+        answer = json.loads(got.read())
+    assert answer["ok"] is True, answer
+    assert answer["text"].startswith("stopped: board 0x"), answer
+    with session(network, "lab", endpoint) as poser:
+        put_steps(poser, "A", run=0x1AB)
+        router.wait_for_line(r"refused: Put \(ingress\) on piezo/A/step from lab")
+    code, board_out, _ = board.stop()
+    assert code == 0
+    assert executed(board_out) == {}, board_out
+    assert "stopped at step -1: a Stop" in board_out
+
+
+def test_a_monitor_asks_its_benchs_planner_for_a_runs_announcement_and_no_other(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """A monitor that heard a run without its announcement asks the run's planner for it
+    through the router: bench A's monitor is answered; bench B's may not ask bench A."""
+    from piezoviz.runinfo import run_info
+    from transports.messages import RunInfo
+    from transports.zenoh import ZenohTransport
+
+    router, endpoint = start_router(spawn, network.config("router"))
+    info = run_info(table1_plan(), 0x0A11)
+
+    def client(name: str, bench: str, role: Role) -> ZenohTransport:
+        config = network.config(name)
+        return ZenohTransport(bench, role, config_file=config, connect=[endpoint])
+
+    with client(planner_name("A"), "A", Role.PLANNER) as planner:
+        planner.send(info)  # before any monitor: nobody hears it
+        with (
+            client(monitor_name("A"), "A", Role.MONITOR) as ours,
+            client(monitor_name("B"), "B", Role.MONITOR) as theirs,
+        ):
+            deadline = time.monotonic() + 20
+            got = None
+            while got is None:  # the planner's queryable reaches the router in a moment
+                assert time.monotonic() < deadline, "bench A's monitor got no answer"
+                assert ours.ask_announcement("A", info.run)
+                got = ours.recv_from(0.2)
+            assert got == ("A", info)
+            assert theirs.ask_announcement("A", info.run)
+            router.wait_for_line(r"refused: Query \(ingress\) on piezo/A/run from monitor\.B")
+            assert not isinstance(theirs.recv(0.5), RunInfo)
+
+
 def test_bench_b_planner_and_bench_a_board_cannot_command_bench_a(
     network: Network, spawn: Callable[[list[str]], Proc]
 ) -> None:
@@ -345,10 +420,23 @@ def test_a_client_without_a_certificate_cannot_connect(
     ca_only.write_text(json.dumps({"mode": "client", "transport": {"link": {"tls": tls_section}}}))
     line = one_line(run_planner([*plain, "--zenoh-config", str(ca_only)]), 1)
     assert f"the router at {endpoint} requires a client certificate (mutual TLS)" in line
-    # plain TCP to the TLS port: no zenoh session either
+    # plain TCP to the TLS port: no zenoh session either, and the line says it is TLS
     tcp = endpoint.replace("tls/", "tcp/")
     line = one_line(run_planner(["--bench", "A", "--mode", "client", "--connect", tcp]), 1)
-    assert "no zenoh router at" in line
+    assert line == (
+        f"piezoviz: transport error: cannot connect: {tcp} answers in TLS: it is a TLS "
+        f"endpoint; connect to {endpoint} with a TLS config (--zenoh-config: `piezoviz certs` "
+        "writes them)"
+    )
+    # a peer opens its session whatever its endpoints: no board is heard, and the line says why
+    peer = ["--bench", "A", "--connect", tcp, "--board-timeout", "1"]
+    done = run_planner(peer)
+    assert done.returncode == 1, done.stderr
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"piezoviz: no board on bench 'A' within 1 s (0/{N} events acknowledged); {tcp} "
+        f"answers in TLS: it is a TLS endpoint; connect to {endpoint} with a TLS config "
+        "(--zenoh-config: `piezoviz certs` writes them)"
+    )
     # raw zenoh, no piezoviz in between: refused as well
     config = zenoh.Config()
     config.insert_json5("mode", '"client"')
@@ -358,6 +446,51 @@ def test_a_client_without_a_certificate_cannot_connect(
         zenoh.open(config)
     _, board_out, _ = board.stop()
     assert executed(board_out) == {}, board_out
+
+
+def test_a_tls_server_is_told_from_a_plain_tcp_one_by_its_answer_to_a_hello(
+    network: Network,
+) -> None:
+    import socket
+    import ssl
+
+    context = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+    context.load_cert_chain(network.directory / "router.pem", network.directory / "router.key")
+    plain = socket.create_server(("127.0.0.1", 0))
+    secure = socket.create_server(("127.0.0.1", 0))
+    served = threading.Event()
+
+    def serve_one(server: socket.socket, wrap: bool) -> None:
+        server.settimeout(10)  # a probe that never comes ends the thread too
+        try:
+            conn, _ = server.accept()
+        except TimeoutError:
+            return
+        with conn:
+            if wrap:  # answers the hello (our probe does not finish the handshake)
+                with contextlib.suppress(OSError), context.wrap_socket(conn, server_side=True):
+                    pass
+            else:  # reads and says nothing, as a zenoh TCP link waiting for its batch
+                conn.recv(1024)
+                served.wait(5)
+
+    threads = [
+        threading.Thread(target=serve_one, args=(plain, False), daemon=True),
+        threading.Thread(target=serve_one, args=(secure, True), daemon=True),
+    ]
+    for t in threads:
+        t.start()
+    try:
+        assert tls.speaks_tls("127.0.0.1", secure.getsockname()[1])
+        assert not tls.speaks_tls("127.0.0.1", plain.getsockname()[1])
+    finally:
+        served.set()
+        for t in threads:
+            t.join(10)
+        plain.close()
+        secure.close()
+    closed = free_port()
+    assert not tls.speaks_tls("127.0.0.1", closed)  # nothing listens: not TLS either
 
 
 def copy_network(network: Network, tmp_path: Path) -> Network:
@@ -543,6 +676,7 @@ def test_certs_adds_a_bench_and_keeps_what_is_there(tmp_path: Path) -> None:
         *("planner.A", "board.A", "monitor.A"),
         *("planner.C", "board.C", "monitor.C"),
         "monitor",
+        "lab",
     }
     assert oct((tmp_path / "ca.key").stat().st_mode & 0o777) == "0o600"
 
@@ -612,6 +746,8 @@ def test_every_rule_is_for_one_bench_or_for_listening(benches: list[str]) -> Non
             assert rule["permission"] == "allow"
             ingress_puts = rule["flows"] == ["ingress"] and "put" in rule["messages"]
             role, _, bench = subject.partition(".")
+            if role == "lab" and ingress_puts:  # a Stop, on any bench, and nothing else
+                assert rule["key_exprs"] == ["piezo/*/stop"], rule
             if role == "monitor":
                 assert not ingress_puts
                 assert "liveliness_token" not in rule["messages"] or rule["flows"] == ["egress"]

@@ -18,6 +18,7 @@ from piezoviz.ports import free_port, wait_for_port
 
 PIEZOVIZ: Final = [sys.executable, "-m", "piezoviz"]
 ENV: Final = dict(os.environ, CI="1", PYTHONUNBUFFERED="1")
+EXAMPLES: Final = Path(__file__).resolve().parent.parent / "examples"
 
 
 def piezoviz(
@@ -30,6 +31,21 @@ def piezoviz(
         text=True,
         timeout=timeout,
         env=ENV if env is None else env,
+        check=False,
+    )
+
+
+def run_example(
+    script: str, *args: str, cwd: Path | None = None
+) -> subprocess.CompletedProcess[str]:
+    """Run ``examples/<script> ARGS`` headless and capture its output."""
+    return subprocess.run(
+        [sys.executable, str(EXAMPLES / script), *args],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env=ENV,
+        cwd=cwd,
         check=False,
     )
 

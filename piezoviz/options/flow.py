@@ -7,7 +7,7 @@ import argparse
 from typing import Final
 
 from piezoviz.flow import FlowControl
-from piezoviz.options.numbers import Number, number
+from piezoviz.options.numbers import Number, number, positive_seconds
 
 #: The options' defaults: the library's.
 _DEFAULTS: Final = FlowControl()
@@ -15,14 +15,9 @@ _DEFAULTS: Final = FlowControl()
 _OPTIONS: Final[tuple[tuple[str, Number[int] | Number[float], str, str], ...]] = (
     ("--window", number(int, 1), "N", "most steps unacknowledged"),
     ("--batch", number(int, 1), "N", "steps per message"),
-    ("--ack-timeout", number(float, 0.0, open_low=True), "S", "resend after S s without an ack"),
+    ("--ack-timeout", positive_seconds, "S", "resend after S s without an ack"),
     ("--resend-limit", number(int, 0), "N", "give up after N resends in a row"),
-    (
-        "--board-timeout",
-        number(float, 0.0, open_low=True),
-        "S",
-        "give up when no board is heard for S s",
-    ),
+    ("--board-timeout", positive_seconds, "S", "give up when no board is heard for S s"),
 )
 
 
