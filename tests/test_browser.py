@@ -469,6 +469,12 @@ NOMINAL_PACE = ["--speed", "90", "10"]
 MAX_LAG_S = 2.0
 
 
+@pytest.mark.xfail(
+    strict=True,
+    reason="the goal is not met yet: rerun's web viewer, software-rendered at 1600x900 on two "
+    "cores, falls tens of seconds behind a board at ~40 events/s and more (docs/live-view.md); "
+    "strict, so that the day it keeps up this marker must go",
+)
 def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path) -> None:
     """`piezoviz monitor --serve-web` watched in headless Chromium (1600 × 900) while a board
     executes a run at its nominal pace: about every second, the step under the viewer's time
