@@ -45,9 +45,10 @@ from typing import Final, NoReturn
 import numpy as np
 import numpy.typing as npt
 
+from piezoviz.driver import LIVENESS_CHECK_S
 from piezoviz.flow import AckClock, FlowControl
 from piezoviz.runresult import BenchError, RunResult, TooLongError, angle_diff_deg
-from piezoviz.streaming import DEFAULT_FLOW, KEEPALIVE_S, LIVENESS_CHECK_S, new_run_id, too_long
+from piezoviz.streaming import DEFAULT_FLOW, KEEPALIVE_S, new_run_id, too_long
 from planner.closedloop import ClosedLoop, OffPathError
 from planner.closedloop import Step as PlannedStep
 from planner.errors import PlanError

@@ -59,7 +59,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final, NoReturn
 
-from piezoviz.binding import BoardBinding
+from piezoviz.driver import LIVENESS_CHECK_S, BoardLink
 from piezoviz.flow import AckClock, FlowControl, LatencySample, Window
 from piezoviz.plansource import PlanSource
 from piezoviz.runinfo import announcement
@@ -73,7 +73,6 @@ from transports.messages import (
     Reject,
     RunInfo,
     Steps,
-    Stop,
     Sync,
     Telemetry,
 )
@@ -87,7 +86,6 @@ __all__ = [
     "DEFAULT_RESEND_LIMIT",
     "DEFAULT_WINDOW",
     "KEEPALIVE_S",
-    "LIVENESS_CHECK_S",
     "new_run_id",
     "stream_plan",
     "too_long",
@@ -100,8 +98,6 @@ DEFAULT_BATCH: Final = DEFAULT_FLOW.batch  # steps per message
 DEFAULT_ACK_TIMEOUT_S: Final = DEFAULT_FLOW.ack_timeout
 DEFAULT_RESEND_LIMIT: Final = DEFAULT_FLOW.resend_limit
 DEFAULT_BOARD_TIMEOUT_S: Final = DEFAULT_FLOW.board_timeout
-#: How often a planner waiting for acks asks the transport whether the board is up (s).
-LIVENESS_CHECK_S: Final = 0.1
 #: A planner that sent nothing for this long renews its lease on the board (s); keep
 #: the board's lease (``piezoviz board --lease``, 2 s by default) several times longer.
 KEEPALIVE_S: Final = 0.25
@@ -230,15 +226,12 @@ class _Streamer:
             self.result.measured_pose = (resume.x, resume.y, resume.alpha_deg)
             self.result.last_acked_seq = resume.seq
         self.last_resync = -math.inf  # the last rewind that re-synchronised the board
-        self.alive_checked = self.sent_last = now
-        self.board = BoardBinding(self.result, run_id, transport.bench, self.note, now)
+        self.sent_last = now
+        self.board = BoardLink(transport, run_id, board_timeout=flow.board_timeout, note=self.note)
         self.released = False
         self.resume = resume
-        #: An explicit resume (``Sync.resume``) waits for its handshake: the board says
-        #: ``stopped`` for the run, and the next ack is our resume's, not one of the planner
-        #: before us.  ``resume_heard``: the board has said it.
-        self.handshake = resume is not None and resume.resume
-        self.resume_heard = False
+        if resume is not None and resume.resume:
+            self.board.expect_handshake()  # no ack is ours before the board says stopped
         self.held_since: float | None = None  # the first `held` refusal of our resume
         self.resume_again_at = math.inf  # when a held resume is tried again
         self.loop_at = now  # the last turn of the loop
@@ -262,27 +255,10 @@ class _Streamer:
         self.sent_last = time.monotonic()
 
     def stop_board(self) -> None:
-        """Interrupted: stop the board (our run only) and say where it stopped.
-
-        Best effort, within half a second: the board halts at its next step boundary
-        whether or not its answer arrives here.
-        """
-        with contextlib.suppress(TransportError):
-            self.transport.send(Stop(self.run_id))
-            self.result.stopped = True
-            deadline = time.monotonic() + 0.5
-            while (remaining := deadline - time.monotonic()) > 0:
-                msg = self.transport.recv(remaining)
-                if (
-                    isinstance(msg, Heartbeat)
-                    and msg.run == self.run_id
-                    and msg.status == Status.STOPPED
-                ):
-                    self.note(
-                        f"stopped the board of bench {self.transport.bench} at step {msg.seq}"
-                    )
-                    return
-            self.note(f"sent Stop to bench {self.transport.bench} (no answer within 0.5 s)")
+        """Interrupted: stop the board (our run only) and say where it stopped (best effort,
+        within :data:`~piezoviz.driver.STOP_ANSWER_S`)."""
+        self.result.stopped = True
+        self.board.stop_run()
 
     def note(self, text: str) -> None:
         if self.hooks.on_note is not None:
@@ -306,23 +282,14 @@ class _Streamer:
 
     def fail_busy(self) -> NoReturn:
         """Fail a run refused because another run holds the board (naming the holder)."""
-        other = self.board.other_run
-        if not other:  # CAN carries no detail: learn the holder from the board's heartbeat
-            deadline = time.monotonic() + 0.5
-            while not other and (remaining := deadline - time.monotonic()) > 0:
-                heard = self.transport.recv(remaining)
-                if isinstance(heard, Heartbeat | Ack | Telemetry) and heard.run != self.run_id:
-                    other = heard.run
-        holder = f"run {other:#010x}" if other else "another run"
-        self.fail(
-            f"bench {self.transport.bench} is busy: {holder} is in progress; wait for it or stop it"
-        )
+        self.fail(self.board.busy())
 
     def finish(self) -> None:
         r, acked = self.result, self.window.acked
         r.latencies_s = self.latency.values
         r.acknowledged = acked - self.first
         r.last_acked_seq = acked
+        r.board_id, r.foreign, r.pauses = self.board.board_id, self.board.foreign, self.board.pauses
         if not r.elapsed_s:  # a failed run too: its rate is over the time it ran
             r.elapsed_s = time.monotonic() - self.t0
         if not self.window.done:  # stopped short: planned is where the plan was at the last ack
@@ -335,34 +302,13 @@ class _Streamer:
         return f"{self.window.acked + 1}/{self.source.events} events acknowledged"
 
     def wait_for_board(self, why: str, *, quiet_s: float = 0.0) -> None:
-        """Block until the transport sees a board (if it can tell), at most board_timeout.
+        """Block until the transport sees a board (if it can tell), at most board_timeout,
+        taking what the board side says meanwhile."""
+        if not self.board.wait_for_board(why, quiet_s=quiet_s, on_message=self.on_message):
+            self.fail(self.board.no_board(self.flow.board_timeout, self.progress()))
 
-        Says so (``on_note``) once the wait has lasted ``quiet_s`` s: discovery
-        at the start takes a few ms and is not news; a lost board is.
-        """
-        if self.transport.peer_alive() is not False:
-            return
-        self.result.pauses += 1
-        timeout = self.flow.board_timeout
-        start = time.monotonic()
-        said = False
-        while self.transport.peer_alive() is False:
-            now = time.monotonic()
-            if not said and now - start >= quiet_s:
-                said = True
-                self.note(
-                    f"{why}: waiting up to {timeout:g} s for a board on {self.transport.bench!r}"
-                )
-            if now >= start + timeout:
-                self.fail(
-                    f"no board on bench {self.transport.bench!r} within {timeout:g} s "
-                    f"({self.progress()}); is `piezoviz board` running?"
-                )
-            msg = self.transport.recv(0.01)
-            if msg is not None:
-                self.dispatch(msg, time.monotonic())
-        if said:
-            self.note(f"board on {self.transport.bench!r} is up")
+    def on_message(self, msg: Message) -> None:
+        self.dispatch(msg, time.monotonic())
 
     def rewind(self, now: float, *, sync: bool) -> None:
         """Go back to the first unacknowledged step (and re-sync the board first if asked)."""
@@ -405,13 +351,12 @@ class _Streamer:
     def on_heartbeat(self, msg: Heartbeat) -> None:
         """The board's state: our run stopped (by a Stop, its lease, a take-over: we end; or
         the handshake of our resume), or in fault."""
-        if msg.run == self.run_id and msg.status == Status.STOPPED:
-            # (before the board acknowledged this planner, a resumed run is still stopped)
-            if self.board.accepted:
-                self.fail_stopped(msg.seq)
-            self.resume_heard = self.handshake  # the handshake of our resume
-        if msg.run == self.run_id and msg.status == Status.FAULT:
-            self.stop_run()  # nothing of this run moves on any board, whoever else hears
+        status = self.board.run_status(msg)
+        # (before the board acknowledged this planner, a resumed run is still stopped)
+        if status == Status.STOPPED and self.board.accepted:
+            self.fail_stopped(msg.seq)
+        if status == Status.FAULT:
+            self.board.send_stop()  # nothing of this run moves on any board, whoever else hears
             self.fail(
                 f"the board of bench {self.transport.bench} reports a fault after step "
                 f"{msg.seq}: it executes nothing more (its own output says why)"
@@ -442,13 +387,8 @@ class _Streamer:
             return
         self.stalled_s = max(self.stalled_s, gap)
         self.note(f"this planner stalled for {gap:.1f} s: hearing what the board said meanwhile")
-        self.board.heard_at = max(self.board.heard_at, now)
+        self.board.heard(now)
         self.clock.restart(now)
-
-    def stop_run(self) -> None:
-        """Send a Stop of this run (best effort): any board still in it halts."""
-        with contextlib.suppress(TransportError):
-            self.transport.send(Stop(self.run_id))
 
     def on_held(self, now: float) -> None:
         """Our resume was refused ``held``: the run's planner drives it.  Tried again every
@@ -474,9 +414,8 @@ class _Streamer:
     def on_ack(self, msg: Ack, now: float) -> None:
         r, window = self.result, self.window
         r.acks += 1
-        if self.handshake and not self.resume_heard and not self.board.accepted:
+        if not self.board.takes_ack(msg):
             return  # an ack of the planner before us: our resume is not taken yet
-        self.board.accepted = True
         latencies = window.ack(msg.seq, now)
         if latencies is not None:
             self.latency.add(latencies)
@@ -499,7 +438,7 @@ class _Streamer:
         )
 
     def on_reject(self, msg: Reject, now: float) -> None:
-        if msg.code == RejectCode.HELD and not (self.handshake and not self.board.accepted):
+        if not self.board.refused_here(msg):
             return  # another planner's resume of this run, refused: not ours to answer
         self.result.rejects[msg.code] += 1
         acked = self.window.acked
@@ -590,7 +529,7 @@ class _Streamer:
         """Stream until every step is acknowledged (or raise :class:`BenchError`)."""
         transport, r, window, clock = self.transport, self.result, self.window, self.clock
         clock.restart(time.monotonic())
-        self.board.heard_at = self.alive_checked = time.monotonic()
+        self.board.heard(time.monotonic())
         self.wait_for_board("at the start", quiet_s=0.5)
         # What this run is, for whoever records it (a monitor plans it again from this).
         self.send(
@@ -618,19 +557,17 @@ class _Streamer:
                 # Renew the lease: a Sync of the last ack changes nothing on the board.
                 self.send(self.keepalive())
                 r.keepalives += 1
-            if now - self.alive_checked >= LIVENESS_CHECK_S:
-                self.alive_checked = now
-                if transport.peer_alive() is False:  # a board crash: pause, then re-sync
-                    self.board.unbind()  # bound to whichever board answers next
-                    self.wait_for_board("board lost")
-                    now = time.monotonic()
-                    clock.restart(now)
-                    self.rewind(now, sync=True)
-                    continue
+            if self.board.lost(now):  # a board crash: pause, then re-sync
+                self.board.unbind()  # bound to whichever board answers next
+                self.wait_for_board("board lost")
+                now = time.monotonic()
+                clock.restart(now)
+                self.rewind(now, sync=True)
+                continue
             if not clock.due(now):
                 continue
             # No progress for ack_timeout.
-            if now - self.board.heard_at >= self.flow.board_timeout:
+            if self.board.silent(now):
                 self.fail(
                     f"the board on bench {transport.bench!r} said nothing for "
                     f"{self.flow.board_timeout:g} s ({self.progress()})"

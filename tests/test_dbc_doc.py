@@ -23,7 +23,7 @@ import msgspec
 import pytest
 from transport_helpers import sample_steps
 
-from piezoviz import binding, board, conformance, streaming
+from piezoviz import board, conformance, driver, streaming
 from piezoviz.board import serve
 from piezoviz.board.state import MAGIC, RECORD
 from piezoviz.conformance import CHECKS
@@ -147,7 +147,7 @@ def constants() -> Rows:
         ("ack timeout", streaming.DEFAULT_ACK_TIMEOUT_S, "s"),
         ("resends in a row before giving up", streaming.DEFAULT_RESEND_LIMIT, ""),
         ("board timeout", streaming.DEFAULT_BOARD_TIMEOUT_S, "s"),
-        ("planner rebinds after its board is silent", binding.BOARD_SILENT_S, "s"),
+        ("planner rebinds after its board is silent", driver.BOARD_SILENT_S, "s"),
         ("a board listens for another before it serves", serve.CLAIM_WAIT_S, "s"),
         ("queued batches under one ack, at most (state file)", serve.BACKLOG_S, "s"),
         ("window", streaming.DEFAULT_WINDOW, "steps"),

@@ -20,7 +20,7 @@ from plan_helpers import fig5_plan, table1_plan
 from transport_helpers import TRANSPORTS
 
 from piezoviz.board import BoardConfig, VirtualBoard
-from piezoviz.commands.stop import stop_board
+from piezoviz.driver import stop_board
 from piezoviz.flow import FlowControl, plan_steps
 from piezoviz.ports import free_port
 from piezoviz.resume import board_state, resume_point
