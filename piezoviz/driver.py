@@ -40,6 +40,7 @@ from dataclasses import dataclass
 from typing import Final
 
 from piezoviz.runresult import BenchError
+from piezoviz.unheard import no_board_hint
 from transports.base import Transport, TransportError
 from transports.messages import (
     Ack,
@@ -242,7 +243,9 @@ class BoardLink:
     def no_board(self, timeout: float, progress: str = "") -> str:
         """Why a session waited in vain for a board for ``timeout`` s."""
         within = f"within {timeout:g} s" + (f" ({progress})" if progress else "")
-        return f"no board on bench {self.transport.bench!r} {within}; is `piezoviz board` running?"
+        return (
+            f"no board on bench {self.transport.bench!r} {within}; {no_board_hint(self.transport)}"
+        )
 
     # -- what the board says of the run ----------------------------------------------------
     def run_status(self, msg: Heartbeat) -> Status | None:
@@ -354,7 +357,7 @@ class BoardLink:
             )
         raise BenchError(
             f"no board on bench {self.transport.bench!r} answered a Stop within {timeout:g} s; "
-            "is `piezoviz board` running?"
+            f"{no_board_hint(self.transport)}"
         )
 
     def _answers(self, msg: Ack | Telemetry | Heartbeat) -> bool:

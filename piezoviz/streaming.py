@@ -107,6 +107,10 @@ HELD_WAIT_S: Final = 3.0
 #: A gap this long between two turns of the planner's loop is the planner's own stall (a
 #: SIGSTOP, a swapped-out process), not the board's silence (s).
 STALL_S: Final = 1.0
+#: A run's announcement (what it is, for monitors) is said again this often (s), and once
+#: more at its end: a monitor started after the run began, or whose transport let the
+#: first go, still plans it.
+ANNOUNCE_EVERY_S: Final = 2.0
 
 
 def new_run_id() -> int:
@@ -256,9 +260,14 @@ class _Streamer:
 
     def stop_board(self) -> None:
         """Interrupted: stop the board (our run only) and say where it stopped (best effort,
-        within :data:`~piezoviz.driver.STOP_ANSWER_S`)."""
+        within :data:`~piezoviz.driver.STOP_ANSWER_S`); what the board says of the run
+        meanwhile (the last acks, and where it stopped) goes to the observer, to be recorded."""
         self.result.stopped = True
-        self.board.stop_run()
+        self.board.stop_run(self.observe_own)
+
+    def observe_own(self, msg: Message) -> None:
+        if self.hooks.observer is not None and msg.run == self.run_id:
+            self.hooks.observer(msg)
 
     def note(self, text: str) -> None:
         if self.hooks.on_note is not None:
@@ -532,15 +541,20 @@ class _Streamer:
         self.board.heard(time.monotonic())
         self.wait_for_board("at the start", quiet_s=0.5)
         # What this run is, for whoever records it (a monitor plans it again from this).
-        self.send(
-            announcement(self.source.meta, self.source.events, self.run_id, self.source.fingerprint)
+        info = announcement(
+            self.source.meta, self.source.events, self.run_id, self.source.fingerprint
         )
+        self.send(info)
+        announced = time.monotonic()
         while not window.done:
             now = time.monotonic()
             self.check_stall(now)
             if now >= self.resume_again_at and self.resume is not None:
                 self.resume_again_at = math.inf
                 self.pending_sync = self.resume
+            if now - announced >= ANNOUNCE_EVERY_S:
+                self.send(info)
+                announced = now
             if self.pending_sync is not None:
                 self.send(self.pending_sync)
                 r.syncs += 1
@@ -582,6 +596,9 @@ class _Streamer:
                 f"no ack for {self.flow.ack_timeout:g} s: resending from step {window.acked + 1}"
             )
             self.rewind(now, sync=False)
+        # Once more at the end: a monitor that joined (or that zenoh linked to this planner)
+        # after the run began hears what it recorded; it may also ask (ask_announcement).
+        self.send(info)
 
     def linger(self, seconds: float) -> None:
         """Dispatch what the board still says, until its idle telemetry of the last step."""

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import signal
 import subprocess
 import sys
@@ -17,7 +18,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from hypothesis_helpers import examples
 from plan_helpers import PARABOLA, fig4_plan, table1_plan
-from viz_helpers import ENV, piezoviz
+from viz_helpers import ENV, PIEZOVIZ, piezoviz
 
 from piezoviz.viz import Recorder, read_recording
 from planner import ExplicitCurve
@@ -470,7 +471,7 @@ def test_run_save_records_the_planners_resends(
     (run,) = summary.runs
     assert (run.resent, run.acked, run.events) == (resent, 19, 19)
     # ... and which events: each step sent again, once per time (the export's column).
-    from piezoviz.viz.export import events_table, read_events
+    from piezoviz.viz.tables import events_table, read_events
 
     table = events_table(read_events(path))
     per_event = table.column("resent").to_pylist()
@@ -519,3 +520,189 @@ def test_a_monitors_recording_reviews_as_the_runs_own(tmp_path: Path) -> None:
         assert ra[key] == rb[key], key
     for key in ("max_tracking_error", "rms_tracking_error"):
         assert ra[key] == pytest.approx(rb[key], abs=1e-9), key
+
+
+def test_review_parquet_and_analysis_report_one_tracking_error(tmp_path: Path) -> None:
+    """Review's RMS tracking error was 0.0607258 and the Parquet's 0.05967 for one run (review
+    counted a telemetry and an ack of one step twice), the Parquet's column was filled in 30
+    of 1,859 rows and `examples/analysis.py` then said "30 events" (and named the run with an
+    empty bench): one figure, over the events the board reported on, and every event's row."""
+    import math
+    import re
+
+    import pyarrow.parquet as pq
+
+    rrd, parquet = tmp_path / "r.rrd", tmp_path / "r.parquet"
+    done = piezoviz(
+        "run", "--transport", "loopback", "--ds", "0.01", "--noise", "0.01", "--seed", "3",
+        "--save", str(rrd),
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    review = json.loads(piezoviz("review", str(rrd), "--format", "json").stdout)
+    assert piezoviz("export", str(rrd), "-o", str(parquet)).returncode == 0
+    rows = pq.read_table(parquet).to_pydict()
+    n = len(planner_plan(PARABOLA, alpha_deg=120, ds=0.01))
+    assert len(rows["seq"]) == review["events"] == n == 1859
+    measured = [e for e in rows["tracking_error"] if e is not None]
+    reported = [x for x in rows["measured_x"] if x is not None]
+    assert review["measured_events"] == len(measured) == len(reported) > 0
+    rms = math.sqrt(sum(e * e for e in measured) / len(measured))
+    assert review["rms_tracking_error"] == pytest.approx(rms, rel=1e-12)
+    assert review["max_tracking_error"] == max(measured)
+    from viz_helpers import run_example
+
+    analysis = run_example("analysis.py", str(parquet), "--plot", str(tmp_path / "t.png"))
+    assert analysis.returncode == 0, analysis.stderr
+    found = re.search(
+        r"^run/0x\w+: (\d+) events, (\d+) measured, largest tracking error (\S+), RMS (\S+)$",
+        analysis.stdout,
+        re.M,
+    )
+    assert found, analysis.stdout
+    assert (int(found.group(1)), int(found.group(2))) == (n, len(measured))
+    assert float(found.group(4)) == pytest.approx(rms, rel=1e-3)
+
+
+def test_a_plan_recorded_without_a_board_is_not_called_incomplete(table1_rrd: Path) -> None:
+    """`examples/record_and_review.py`'s plan, recorded with no board, ended its review with
+    "INCOMPLETE 0x00000000 — 0 of 19 events acknowledged"."""
+    table = piezoviz("review", str(table1_rrd)).stdout
+    assert "INCOMPLETE" not in table
+    assert "PLAN ONLY" in table
+    assert "a plan of 19 events recorded without a board" in table
+    out = json.loads(piezoviz("review", str(table1_rrd), "--format", "json").stdout)
+    (run,) = out["runs"][""]["by_run"].values()
+    assert (run["planned_only"], run["complete"], run["events"]) == (True, None, 19)
+
+
+@settings(max_examples=8, deadline=None)
+@given(seed=st.integers(0, 2**32 - 1))
+def test_a_damaged_recording_is_the_users_file_in_one_line(seed: int) -> None:
+    """20 flipped bytes: review named a temporary file of its own (``piezoviz-review-….rrd``)
+    and printed a Rust error trace of several hundred characters.  Review and export read it
+    as far as it goes (one warning) or refuse it (one line), naming the user's file."""
+    import random
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as tmp:
+        path = record_plan(Path(tmp) / "fig4.rrd", fig4_plan(), PARABOLA)
+        data = bytearray(path.read_bytes())
+        rng = random.Random(seed)
+        for i in rng.sample(range(12, len(data)), 20):
+            data[i] ^= 0xFF
+        damaged = Path(tmp) / "damaged.rrd"
+        damaged.write_bytes(bytes(data))
+        scratch = Path(tmp) / "scratch"  # the processes' temporary directory: ours to look in
+        scratch.mkdir()
+        for args in (["review"], ["export", "-o", str(Path(tmp) / "out.parquet")]):
+            done = subprocess.run(
+                [*PIEZOVIZ, args[0], str(damaged), *args[1:]],
+                capture_output=True,
+                text=True,
+                timeout=120,
+                env=dict(ENV, TMPDIR=str(scratch)),
+                check=False,
+            )
+            assert done.returncode in (0, 2), done.stderr
+            assert "Traceback" not in done.stderr
+            lines = done.stderr.strip().splitlines()
+            assert len(lines) <= 1, done.stderr
+            if lines:  # a warning (read as far as it goes) or a refusal: of the user's file
+                assert str(damaged) in lines[0]
+                assert "piezoviz-" not in lines[0].replace(str(damaged), "")
+                assert len(lines[0]) < 400, lines[0]
+        assert list(scratch.iterdir()) == []  # a copy of the whole frames, if made, is gone
+
+
+def test_compare_a_b_puts_a_first(table1_rrd: Path, fig4_rrd: Path) -> None:
+    """`review --compare A B` printed B as "first"."""
+    for args in (
+        ["--compare", str(table1_rrd), str(fig4_rrd)],
+        [str(table1_rrd), "--compare", str(fig4_rrd)],
+    ):
+        done = piezoviz("review", *args)
+        assert done.returncode == 0, done.stderr
+        first, second = done.stdout.splitlines()[:2]
+        assert (first, second) == (f"first  {table1_rrd}", f"second {fig4_rrd}")
+    done = piezoviz("review", "--compare", str(table1_rrd))
+    assert done.returncode == 2
+    assert "compares two recordings" in done.stderr
+
+
+@settings(
+    max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
+@given(fraction=st.floats(0.02, 0.999))
+def test_a_recording_cut_anywhere_reviews_to_its_last_whole_chunk_with_one_warning(
+    fig4_rrd: Path, fraction: float
+) -> None:
+    import tempfile
+
+    data = fig4_rrd.read_bytes()
+    with tempfile.TemporaryDirectory() as tmp:
+        cut = Path(tmp) / "cut.rrd"
+        cut.write_bytes(data[: max(13, int(len(data) * fraction))])
+        done = piezoviz("review", str(cut), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    (line,) = done.stderr.splitlines()
+    assert line.startswith(f"piezoviz: warning: {cut}: the recording ")
+    out = json.loads(done.stdout)
+    assert out["truncated"] is True
+    assert 0 <= out["events"] <= len(fig4_plan())
+
+
+def test_an_event_logged_again_is_one_row_the_last_within_the_window(tmp_path: Path) -> None:
+    """A monitor logs the wire's steps (no ε), then the same steps from the run's plan once it
+    knows it: one row each, the last logged, when they are near; logged again further back
+    than the reader's window, the first is kept, and the warning says how many."""
+    import numpy as np
+    import pyarrow.parquet as pq
+
+    from piezoviz.viz import scene
+    from piezoviz.viz.columns import any_columns, seq_time
+    from piezoviz.viz.eventstream import WINDOW_ROWS
+
+    n = WINDOW_ROWS + 8_000
+    path = tmp_path / "again.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+
+    def log(seq: np.ndarray[Any, Any], error: float) -> None:
+        k = len(seq)
+        stream.send_columns(
+            scene.STEPS_RECORD,
+            seq_time(seq, seq * 0.01),
+            any_columns(
+                run=np.full(k, 9, dtype=np.int64),
+                kind=np.full(k, 2, dtype=np.int64),
+                actuator=np.ones(k, dtype=np.int64),
+                direction=np.zeros(k, dtype=np.int64),
+                theta_deg=np.zeros(k),
+                ds=np.full(k, 0.01),
+                x=seq * 0.01,
+                y=np.zeros(k),
+                alpha_deg=np.zeros(k),
+                error=np.full(k, error),
+            ),
+        )
+
+    for start in range(0, n, 4_000):
+        log(np.arange(start, min(start + 4_000, n)), np.nan)
+    log(np.arange(n - 10, n), 0.25)  # near: replaces the rows logged just before
+    log(np.arange(0, 10), 0.5)  # far: the first logging was handed on long ago
+    stream.disconnect()
+    done = piezoviz("review", str(path), "--format", "json")
+    assert done.returncode == 0, done.stderr
+    assert "10 event row(s) logged again more than" in done.stderr
+    out = json.loads(done.stdout)
+    assert out["events"] == n
+    assert out["max_error"] == 0.25
+    parquet = tmp_path / "again.parquet"
+    exported = piezoviz("export", str(path), "-o", str(parquet))
+    assert exported.returncode == 0, exported.stderr
+    assert "logged again" in exported.stderr
+    rows = pq.read_table(parquet).to_pydict()
+    assert sorted(rows["seq"]) == list(range(n))
+    error = dict(zip(rows["seq"], rows["error"], strict=True))
+    assert [error[s] for s in range(n - 10, n)] == [0.25] * 10
+    assert all(math.isnan(error[s]) for s in range(10))

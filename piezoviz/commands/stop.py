@@ -18,7 +18,7 @@ import argparse
 import sys
 
 from piezoviz.driver import STOP_TIMEOUT_S, describe_stop, stop_board
-from piezoviz.options.numbers import number
+from piezoviz.options.numbers import positive_seconds
 from piezoviz.options.transport import (
     add_transport_arguments,
     refuse_in_process,
@@ -32,7 +32,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     add_transport_arguments(parser)
     parser.add_argument(
         "--timeout",
-        type=number(float, 0.0, open_low=True),
+        type=positive_seconds,
         default=STOP_TIMEOUT_S,
         metavar="S",
         help=f"give up when no board answers within S s (default {STOP_TIMEOUT_S:g})",
