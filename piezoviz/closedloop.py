@@ -20,8 +20,10 @@ Over any :class:`~transports.base.Transport`, with the exactly-once machinery
 of the open loop in small: steps carry the run's sequence numbers, the board
 acknowledges cumulatively and ignores duplicates, so a lost batch or ack is
 sent again after ``ack_timeout`` (at most ``resend_limit`` times in a row).
-The run is bound to the first board that answers it: what another board on the
-bench says is counted (``foreign``) and ignored, never taken for the robot's pose.
+The run is bound to the first board that answers it (:class:`~piezoviz.driver.BoardLink`,
+as the open loop's): what another board on the bench says is counted (``foreign``)
+and ignored, never taken for the robot's pose, until the bound board has been silent
+for :data:`~piezoviz.driver.BOARD_SILENT_S` (a board restarted without its state file).
 
 **What stops a run** (a :class:`~piezoviz.runresult.BenchError` with one line, a
 :class:`~transports.messages.Stop` of the run sent to the board, nothing further): a measured centre
@@ -45,11 +47,10 @@ from typing import Final, NoReturn
 import numpy as np
 import numpy.typing as npt
 
-from piezoviz.driver import LIVENESS_CHECK_S
+from piezoviz.driver import LIVENESS_CHECK_S, BoardLink
 from piezoviz.flow import AckClock, FlowControl
 from piezoviz.runresult import BenchError, RunResult, TooLongError, angle_diff_deg
 from piezoviz.streaming import DEFAULT_FLOW, KEEPALIVE_S, new_run_id, too_long
-from piezoviz.unheard import no_board_hint
 from planner.closedloop import ClosedLoop, OffPathError
 from planner.closedloop import Step as PlannedStep
 from planner.errors import PlanError
@@ -72,7 +73,6 @@ from transports.messages import (
     Reject,
     Step,
     Steps,
-    Stop,
     Sync,
     Telemetry,
 )
@@ -81,8 +81,6 @@ from transports.protocol import RejectCode, Status
 __all__ = ["DEFAULT_LOOK_AHEAD", "ClosedLoopResult", "run_closed_loop"]
 
 DEFAULT_LOOK_AHEAD: Final = 0
-#: How long a stopped run waits for the board to confirm the Stop (s).
-STOP_ANSWER_S: Final = 0.5
 
 FloatArray = npt.NDArray[np.float64]
 
@@ -236,7 +234,8 @@ class _Loop:
         self.pose = (x0, y0, a0)  # the latest measured pose (after seq `acked`)
         self.done = False
         self.clock = AckClock(flow, self.t0)  # the open loop's timeout and resend count
-        self.heard_at = self.sent_last = self.alive_checked = self.t0
+        self.sent_last = self.t0
+        self.board = BoardLink(transport, run_id, board_timeout=flow.board_timeout, note=self.note)
         self.result = ClosedLoopResult(run_id, 0, look_ahead=look_ahead)
         self.result.planned = loop.planned
         self.result.planned_max_error = loop.planned.max_error
@@ -262,29 +261,12 @@ class _Loop:
         if self.released:
             return
         self.released = True
-        with contextlib.suppress(TransportError):
-            if self.done and self.acked == len(self.wire) - 1:
+        if self.done and self.acked == len(self.wire) - 1:
+            with contextlib.suppress(TransportError):
                 self.transport.send(Steps(self.run_id, []))  # end of run: frees the bench
-            else:
-                self.transport.send(Stop(self.run_id))
-                self.result.stopped = True
-                self.confirm_stop()
-
-    def confirm_stop(self) -> None:
-        """Say where the board stopped (its ``stopped`` heartbeat), waiting 0.5 s at most."""
-        deadline = time.monotonic() + STOP_ANSWER_S
-        while (remaining := deadline - time.monotonic()) > 0:
-            msg = self.transport.recv(remaining)
-            if (
-                isinstance(msg, Heartbeat)
-                and msg.run == self.run_id
-                and msg.status == Status.STOPPED
-            ):
-                self.note(f"stopped the board of bench {self.transport.bench} at step {msg.seq}")
-                return
-        self.note(
-            f"sent Stop to bench {self.transport.bench} (no answer within {STOP_ANSWER_S:g} s)"
-        )
+        else:
+            self.result.stopped = True
+            self.board.stop_run()  # and says where the board stopped
 
     def fail(self, message: str) -> NoReturn:
         """Raise the run's failure (:meth:`run` then stops and releases the board and settles
@@ -298,6 +280,7 @@ class _Loop:
         r.acknowledged = self.acked + 1
         r.last_acked_seq = self.acked
         r.measured_pose = self.pose
+        r.board_id, r.foreign, r.pauses = self.board.board_id, self.board.foreign, self.board.pauses
         r.latencies_s = np.array(self.latency[1:])
         steps = self.planned_steps
         n = len(steps)
@@ -365,16 +348,12 @@ class _Loop:
         return self.result
 
     def wait_for_board(self) -> None:
-        deadline = time.monotonic() + self.board_timeout
-        while self.transport.peer_alive() is False:
-            if time.monotonic() >= deadline:
-                self.fail(
-                    f"no board on bench {self.transport.bench!r} within {self.board_timeout:g} s; "
-                    f"{no_board_hint(self.transport)}"
-                )
-            msg = self.transport.recv(0.01)
-            if msg is not None and self.observer is not None:
-                self.observer(msg)
+        """Wait for a board before anything is sent (at most the board timeout)."""
+        if not self.board.wait_for_board("at the start", quiet_s=0.5, on_message=self.on_message):
+            self.fail(self.board.no_board(self.board_timeout))
+
+    def on_message(self, msg: Message) -> None:
+        self.dispatch(msg, time.monotonic())
 
     def plan_ahead(self) -> None:
         """Plan and send steps until ``look_ahead`` + 1 are in flight (none before the start)."""
@@ -441,16 +420,14 @@ class _Loop:
         if now - self.sent_last >= KEEPALIVE_S and self.acked >= 0:
             self.send(Sync(self.run_id, self.acked, *self.pose))  # renews the lease
             self.result.keepalives += 1
-        if now - self.alive_checked >= LIVENESS_CHECK_S:
-            self.alive_checked = now
-            if self.transport.peer_alive() is False:
-                self.fail(
-                    f"closed loop stopped after step {self.acked}: the board on bench "
-                    f"{self.transport.bench!r} is lost (nothing more was sent)"
-                )
+        if self.board.lost(now):
+            self.fail(
+                f"closed loop stopped after step {self.acked}: the board on bench "
+                f"{self.transport.bench!r} is lost (nothing more was sent)"
+            )
         if not self.clock.due(now):
             return
-        if now - self.heard_at >= self.board_timeout:
+        if self.board.silent(now):
             self.fail(
                 f"closed loop stopped after step {self.acked}: the board on bench "
                 f"{self.transport.bench!r} said nothing for {self.board_timeout:g} s"
@@ -471,24 +448,14 @@ class _Loop:
             self.note(f"no ack for {self.ack_timeout:g} s: resending from step {first}")
             self.send_from(first)
 
-    def dispatch(self, msg: Message, now: float) -> None:  # noqa: PLR0912  one branch per message kind of the bench protocol
+    def dispatch(self, msg: Message, now: float) -> None:
         r = self.result
-        if isinstance(msg, Ack | Telemetry | Reject | Heartbeat) and msg.board:
-            if not r.board_id and isinstance(msg, Ack | Reject) and msg.run == self.run_id:
-                r.board_id = msg.board  # bound to the board that answered first
-            elif r.board_id and msg.board != r.board_id:
-                r.foreign += 1  # another board on the bench: its poses are not this robot's
-                if r.foreign == 1:
-                    self.note(
-                        f"another board ({msg.board:#010x}) is on bench {self.transport.bench}: "
-                        f"ignoring it, this run is bound to board {r.board_id:#010x}"
-                    )
-                return
+        if not self.board.admit(msg, now):
+            return  # another board on the bench: its poses are not this robot's
         if self.observer is not None:
             self.observer(msg)
-        self.heard_at = now
         if isinstance(msg, Ack):
-            if msg.run == self.run_id:
+            if msg.run == self.run_id and self.board.takes_ack(msg):
                 self.on_ack(msg, now)
         elif isinstance(msg, Reject):
             if msg.run == self.run_id:
@@ -499,13 +466,14 @@ class _Loop:
                 self.clock.progress(now + msg.eta_s)
         elif isinstance(msg, Heartbeat):
             r.heartbeats += 1
-            if msg.run == self.run_id and msg.status == Status.STOPPED and not self.released:
+            status = self.board.run_status(msg)
+            if status == Status.STOPPED and not self.released:
                 self.fail(
                     f"closed loop stopped after step {self.acked}: the board of bench "
                     f"{self.transport.bench} was stopped"
                 )
-            if msg.run == self.run_id and msg.status == Status.FAULT:
-                raise self.fail(
+            if status == Status.FAULT:
+                self.fail(
                     f"closed loop stopped after step {self.acked}: the board of bench "
                     f"{self.transport.bench} reports a fault (its own output says why)"
                 )
@@ -539,10 +507,7 @@ class _Loop:
                 f"{self.run_id:#010x} (it restarted?); the robot's pose is unknown"
             )
         if msg.code == RejectCode.BUSY:
-            self.fail(
-                f"bench {self.transport.bench} is busy: another run is in progress; "
-                "wait for it or stop it"
-            )
+            self.fail(self.board.busy())
         self.fail(f"board refused step {msg.seq}: {msg.code}: {msg.detail}")
 
 
