@@ -594,6 +594,39 @@ def test_the_run_follows_its_own_board_only() -> None:
     assert result.complete
 
 
+def test_a_replaced_board_is_heard_once_the_old_one_is_silent() -> None:
+    """A fresh board (a new id) in the middle of a run: once the bound board has been silent
+    for BOARD_SILENT_S the run binds to the new one, which no longer knows the run: the loop
+    stops saying so (the pose is unknown), not after its resends to a board it ignored."""
+    loop = fig5()
+    with bench() as (planner, first_end):
+        first = VirtualBoard(first_end).start()
+        boards = [first]
+
+        def observe(msg: Message) -> None:
+            if isinstance(msg, Ack) and msg.seq >= 10 and len(boards) == 1:
+                first.stop()
+                first_end.close()  # the board is gone ...
+                second_end = LoopbackTransport(planner.bench, "board", channel=planner.bench)
+                boards.append(VirtualBoard(second_end).start())  # ... a fresh one
+
+        try:
+            with pytest.raises(BenchError, match="no longer knows run") as failed:
+                run_closed_loop(
+                    loop,
+                    planner,
+                    FlowControl(ack_timeout=0.05, resend_limit=100),
+                    observer=observe,
+                )
+        finally:
+            for board in boards:
+                board.stop()
+                board.transport.close()
+    result = failed.value.result
+    assert result is not None
+    assert result.board_id == boards[1].board_id != boards[0].board_id
+
+
 def test_an_interrupt_stops_the_board() -> None:
     loop = fig5()
     name = f"cl{next(_names)}"
