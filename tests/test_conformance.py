@@ -19,6 +19,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 
+import msgspec
 import pytest
 from can_remote_helpers import remote_server
 from cli_helpers import assert_usage_error
@@ -43,7 +44,7 @@ from piezoviz.conformance import (
 from piezoviz.conformance_garbage import can_garbage
 from piezoviz.ports import free_port
 from transports.can import CanTransport
-from transports.messages import Ack, Message, Step, Steps, Stop
+from transports.messages import Ack, Message, Step, Steps, Stop, Sync
 from transports.protocol import NO_RUN, Status, StepKind
 from transports.zenoh import ZenohTransport
 
@@ -95,6 +96,36 @@ class NeverHeartbeats(VirtualBoard):
 
     def heartbeat(self, status: Status | None = None) -> None:
         pass
+
+
+class TakesEveryResume(VirtualBoard):
+    """Takes a resume of a run even while its planner drives it (as if it took it over)."""
+
+    def _on_sync(self, msg: Sync) -> None:
+        super()._on_sync(msgspec.structs.replace(msg, take_over=True) if msg.resume else msg)
+
+
+class AcksAResumeBeforeSayingStopped(VirtualBoard):
+    """Takes a resume, but sends its stopped heartbeat after the resume's ack."""
+
+    in_resume = False
+    deferred = 0
+
+    def _on_sync(self, msg: Sync) -> None:
+        self.in_resume = msg.resume
+        try:
+            super()._on_sync(msg)
+        finally:
+            self.in_resume = False
+        while self.deferred:
+            self.deferred -= 1
+            super().heartbeat(Status.STOPPED)
+
+    def heartbeat(self, status: Status | None = None) -> None:
+        if self.in_resume and status == Status.STOPPED:
+            self.deferred += 1
+            return
+        super().heartbeat(status)
 
 
 @contextmanager
@@ -222,6 +253,11 @@ def test_the_virtual_board_passes_over_can_across_processes() -> None:
 
 
 # -- broken boards fail at their check ------------------------------------------------------
+#: The checks a broken board fails besides its own because they look at its fault too: the
+#: handshake of a resume is a heartbeat (it travels in order with the acks; telemetry does not).
+ALSO_FAILS: dict[type[VirtualBoard], set[str]] = {NeverHeartbeats: {"resume-handshake"}}
+
+
 @pytest.mark.parametrize(
     ("board", "check", "says"),
     [
@@ -230,6 +266,8 @@ def test_the_virtual_board_passes_over_can_across_processes() -> None:
         (NeverHeartbeats, "heartbeat", "0 board heartbeat(s)"),
         (IgnoresStop, "stop-within-one-step", "no word of status stopped"),
         (ForgetsItsId, "one-board-id", "board ids on one bench"),
+        (TakesEveryResume, "held", "two planners would drive one run"),
+        (AcksAResumeBeforeSayingStopped, "resume-handshake", "before a heartbeat said stopped"),
     ],
     ids=lambda v: v.__name__ if isinstance(v, type) else None,
 )
@@ -246,7 +284,7 @@ def test_a_broken_board_fails_at_its_check(
     assert "heartbeat" in fails or board is not NeverHeartbeats
     assert {"unknown-run-refused"} & set(fails) == set()
     if board is not AcksBeforeExecuting:  # its acks lie about the pose in every check
-        assert set(fails) == {check}
+        assert set(fails) == {check} | ALSO_FAILS.get(board, set())
 
 
 #: ``piezoviz ARGS`` with Ctrl-C as in a terminal (a background job of a non-interactive

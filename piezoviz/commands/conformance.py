@@ -124,19 +124,17 @@ def _wait_for_a_board(transport: Transport, bench: str, wait_s: float) -> None:
     """Refuse, in one line, a bench where zenoh's liveliness says no board is up
     (a board's token is there whether or not it heartbeats): ten failed checks
     would take 20 s to say it."""
+    from piezoviz.driver import BoardLink
     from piezoviz.errors import PiezovizError
 
-    deadline = time.monotonic() + wait_s
-    while transport.peer_alive() is False:
-        if time.monotonic() >= deadline:
-            why = transport.why_unheard() or (
-                f"is `piezoviz board --bench {bench}` running, and reachable "
-                "(--connect, --listen, --zenoh-config)?"
-            )
-            raise PiezovizError(
-                f"conformance: no board answers on bench {bench} within {wait_s:g} s: {why}"
-            )
-        time.sleep(0.05)
+    if not BoardLink(transport, bind=False).wait_for_board("conformance", timeout=wait_s):
+        why = transport.why_unheard() or (
+            f"is `piezoviz board --bench {bench}` running, and reachable "
+            "(--connect, --listen, --zenoh-config)?"
+        )
+        raise PiezovizError(
+            f"conformance: no board answers on bench {bench} within {wait_s:g} s: {why}"
+        )
 
 
 def run(args: argparse.Namespace) -> int:
