@@ -239,6 +239,44 @@ def test_a_monitor_records_but_its_steps_reach_no_board(
     assert {a.run for a in heard} == {0x600D}
 
 
+def test_the_lab_certificate_stops_a_bench_but_moves_no_robot(
+    network: Network, spawn: Callable[[list[str]], Proc]
+) -> None:
+    """`piezoviz lab` with the lab certificate hears bench A and stops its board; the same
+    certificate's steps and run announcements are dropped by the router."""
+    import urllib.request
+
+    router, endpoint = start_router(spawn, network.config("router"))
+    board = spawn([*PIEZOVIZ, "board", *as_client(network, board_name("A"), endpoint)])
+    board.wait_for_line("ready")
+    lab = spawn([*PIEZOVIZ, "lab", "--zenoh-config", str(network.config("lab")), "--connect",
+                 endpoint, "--no-views"])  # fmt: skip
+    url = lab.wait_for_line("^lab page: ").split()[-1]
+
+    def benches() -> list[str]:
+        with urllib.request.urlopen(url + "api/benches", timeout=10) as got:
+            return [r["bench"] for r in json.loads(got.read())["rows"]]
+
+    deadline = time.monotonic() + 20
+    while benches() != ["A"]:
+        assert time.monotonic() < deadline, "the lab does not hear bench A"
+        time.sleep(0.05)
+    stop = urllib.request.Request(
+        url + "api/stop/A", method="POST", headers={"X-Piezoviz-Lab": "stop"}
+    )
+    with urllib.request.urlopen(stop, timeout=30) as got:
+        answer = json.loads(got.read())
+    assert answer["ok"] is True, answer
+    assert answer["text"].startswith("stopped: board 0x"), answer
+    with session(network, "lab", endpoint) as poser:
+        put_steps(poser, "A", run=0x1AB)
+        router.wait_for_line(r"refused: Put \(ingress\) on piezo/A/step from lab")
+    code, board_out, _ = board.stop()
+    assert code == 0
+    assert executed(board_out) == {}, board_out
+    assert "stopped at step -1: a Stop" in board_out
+
+
 def test_a_monitor_asks_its_benchs_planner_for_a_runs_announcement_and_no_other(
     network: Network, spawn: Callable[[list[str]], Proc]
 ) -> None:
@@ -638,6 +676,7 @@ def test_certs_adds_a_bench_and_keeps_what_is_there(tmp_path: Path) -> None:
         *("planner.A", "board.A", "monitor.A"),
         *("planner.C", "board.C", "monitor.C"),
         "monitor",
+        "lab",
     }
     assert oct((tmp_path / "ca.key").stat().st_mode & 0o777) == "0o600"
 
@@ -707,6 +746,8 @@ def test_every_rule_is_for_one_bench_or_for_listening(benches: list[str]) -> Non
             assert rule["permission"] == "allow"
             ingress_puts = rule["flows"] == ["ingress"] and "put" in rule["messages"]
             role, _, bench = subject.partition(".")
+            if role == "lab" and ingress_puts:  # a Stop, on any bench, and nothing else
+                assert rule["key_exprs"] == ["piezo/*/stop"], rule
             if role == "monitor":
                 assert not ingress_puts
                 assert "liveliness_token" not in rule["messages"] or rule["flows"] == ["egress"]

@@ -21,9 +21,12 @@ class LoopbackTransport(Transport):
     _lock: ClassVar[threading.Lock] = threading.Lock()
     _endpoints: ClassVar[dict[str, list[LoopbackTransport]]] = {}
 
-    def __init__(self, bench: str, role: RoleLike, *, channel: str = "default") -> None:
+    def __init__(
+        self, bench: str, role: RoleLike, *, channel: str = "default", listens: bool = True
+    ) -> None:
         super().__init__(bench, role)
         self.channel = channel
+        self.listens = listens  # False: an endpoint that only sends
         # a monitor drops what does not fit; the others wait for room (see Inbox)
         self._inbox: Inbox[tuple[str, Message]] = Inbox(
             lossy=self.role == Role.MONITOR, tag=lambda item: (item[0], STREAMS[type(item[1])])
@@ -33,7 +36,11 @@ class LoopbackTransport(Transport):
             self._endpoints.setdefault(channel, []).append(self)
 
     def _wants(self, bench: str, msg: Message) -> bool:
-        return self.bench in (ANY_BENCH, bench) and STREAMS[type(msg)] in HEARS[self.role]
+        return (
+            self.listens
+            and self.bench in (ANY_BENCH, bench)
+            and STREAMS[type(msg)] in HEARS[self.role]
+        )
 
     def send(self, msg: Message) -> None:
         if self._closed:
@@ -69,6 +76,18 @@ class LoopbackTransport(Transport):
             return any(
                 p.role == Role.BOARD and p.bench == self.bench for p in peers if p is not self
             )
+
+    def boards_up(self) -> frozenset[str] | None:
+        with self._lock:
+            peers = self._endpoints.get(self.channel, ())
+            return frozenset(
+                p.bench
+                for p in peers
+                if p.role == Role.BOARD and self.bench in (ANY_BENCH, p.bench)
+            )
+
+    def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> LoopbackTransport:
+        return LoopbackTransport(bench, role, channel=self.channel, listens=listens)
 
     def _close(self) -> None:
         with self._lock:

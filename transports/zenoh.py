@@ -211,6 +211,9 @@ class ZenohTransport(Transport):
     (:meth:`why_unheard` reads it).  ``linger``: seconds after the
     last put that ``close`` waits before closing (:data:`LINGER`).
     ``queue_size``: the messages the receive queue holds (:data:`RECEIVE_CAPACITY`).
+    ``hears``: the streams to subscribe to, of those the role hears (default: all of
+    them, :data:`~transports.protocol.HEARS`); a monitor that needs only the boards'
+    reports is spared the steps.
     A put before the peers have found each other is lost: a board declares its
     subscriber before its liveliness token, so a planner that waits for
     :meth:`peer_alive` before its first step has a route.
@@ -231,8 +234,14 @@ class ZenohTransport(Transport):
         session_config: zenoh.Config | None = None,
         linger: float = LINGER,
         queue_size: int = RECEIVE_CAPACITY,
+        hears: Sequence[Stream] | None = None,
     ) -> None:
         super().__init__(bench, role)
+        heard = HEARS[self.role]
+        if hears is not None and not set(hears) <= set(heard):
+            unheard = ", ".join(sorted(set(hears) - set(heard)))
+            raise TransportError(f"a {self.role} hears {', '.join(heard)}, not {unheard}")
+        self._hears = heard if hears is None else tuple(s for s in heard if s in hears)
         if linger < 0:
             raise TransportError(f"linger must be >= 0 s (got {linger})")
         self._linger = linger
@@ -277,7 +286,7 @@ class ZenohTransport(Transport):
             raise
 
     def _declare(self) -> None:
-        for stream in HEARS[self.role]:
+        for stream in self._hears:
             key = stream_key(self.bench, stream)
             subscriber = self._session.declare_subscriber(
                 key, zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
@@ -498,6 +507,18 @@ class ZenohTransport(Transport):
         from transports.tls import tls_behind_tcp
 
         return tls_behind_tcp(self._config)
+
+    def boards_up(self) -> frozenset[str] | None:
+        """The benches whose board's liveliness token (``piezo/<bench>/board``) is up."""
+        with self._lock:
+            keys = list(self._boards)
+        return frozenset(b for b in (k.split("/")[1] for k in keys) if board_token(b) in keys)
+
+    def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> ZenohTransport:
+        """An endpoint on this one's session (closing it leaves the session open)."""
+        if self._closed:
+            raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
+        return ZenohTransport(bench, role, session=self._session, hears=None if listens else ())
 
     def _close(self) -> None:
         _OPEN.discard(self)

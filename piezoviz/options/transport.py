@@ -24,7 +24,7 @@ import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Final
+from typing import Any, Final
 
 from piezoviz.errors import UsageError
 from piezoviz.options.files import checked_output
@@ -259,9 +259,21 @@ class WireSettings:
         """The transport's registry name (``zenoh``, ``can``, ``loopback``)."""
         return backend_options(self.wire)[0]
 
-    def open(self, role: RoleLike, bench: str | None = None) -> Transport:
-        """One endpoint of the resolved wire, as ``role`` on ``bench`` (default: ``--bench``)."""
-        return open_wire(self.resolved, bench or self.bench, role)
+    def open(self, role: RoleLike, bench: str | None = None, **backend: Any) -> Transport:
+        """One endpoint of the resolved wire, as ``role`` on ``bench`` (default: ``--bench``),
+        with the backend's keyword arguments ``backend`` besides the wire's."""
+        return open_wire(self.resolved, bench or self.bench, role, **backend)
+
+    def zenoh_config(self) -> Any:
+        """The zenoh config (a ``zenoh.Config``) of the resolved wire; None off zenoh."""
+        wire = self.resolved
+        if not isinstance(wire, ZenohWire):
+            return None
+        from transports.zenoh import build_config
+
+        return build_config(
+            wire.config_file, listen=wire.listen, connect=wire.connect, mode=wire.mode
+        )
 
     def refuse_in_process(self, command: str, why: str) -> None:
         """Refuse a wire that reaches only this process where nothing else can be in it
@@ -277,11 +289,7 @@ class WireSettings:
         if isinstance(wire, ZenohWire):
             import json
 
-            from transports.zenoh import build_config
-
-            config = build_config(
-                wire.config_file, listen=wire.listen, connect=wire.connect, mode=wire.mode
-            )
+            config = self.zenoh_config()
 
             def shown(endpoints: str, note: str) -> str:
                 names = [e.split("#")[0] for e in json.loads(endpoints) or ()]
