@@ -47,7 +47,7 @@ from typing import Final, NoReturn
 import numpy as np
 import numpy.typing as npt
 
-from piezoviz.driver import LIVENESS_CHECK_S, BoardLink
+from piezoviz.driver import LIVENESS_CHECK_S, START_QUIET_S, BoardLink
 from piezoviz.flow import AckClock, FlowControl
 from piezoviz.runresult import BenchError, RunResult, TooLongError, angle_diff_deg
 from piezoviz.streaming import DEFAULT_FLOW, KEEPALIVE_S, new_run_id, too_long
@@ -349,7 +349,9 @@ class _Loop:
 
     def wait_for_board(self) -> None:
         """Wait for a board before anything is sent (at most the board timeout)."""
-        if not self.board.wait_for_board("at the start", quiet_s=0.5, on_message=self.on_message):
+        if not self.board.wait_for_board(
+            "at the start", quiet_s=START_QUIET_S, on_message=self.on_message
+        ):
             self.fail(self.board.no_board(self.board_timeout))
 
     def on_message(self, msg: Message) -> None:

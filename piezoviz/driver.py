@@ -58,6 +58,7 @@ from transports.protocol import NO_RUN, RejectCode, Role, Status
 __all__ = [
     "BOARD_SILENT_S",
     "LIVENESS_CHECK_S",
+    "START_QUIET_S",
     "STEP_END_GRACE_S",
     "STOP_ANSWER_S",
     "STOP_RESEND_S",
@@ -74,6 +75,11 @@ __all__ = [
 BOARD_SILENT_S: Final = 0.5
 #: How often a planner waiting for a board asks the transport whether one is up (s).
 LIVENESS_CHECK_S: Final = 0.1
+#: A wait for a board at the start of a session is said once it has lasted this long (s):
+#: discovery takes a few ms and is not news.
+START_QUIET_S: Final = 0.5
+#: How long a wait for a board blocks in one receive (s): its liveliness is asked between.
+POLL_S: Final = 0.01
 #: A Stop not answered yet is sent again this often (s): a Stop is idempotent.
 STOP_RESEND_S: Final = 0.5
 #: How long a planner that ends its run with a Stop (failed, interrupted) waits for the
@@ -102,10 +108,6 @@ class Stopped:
 
     heartbeat: Heartbeat
     ack: Ack | None
-
-    def describe(self) -> str:
-        """Where the board stopped, in one line: ``board 0x…, run 0x… at step N, pose …``."""
-        return describe_stop(self.heartbeat, self.ack)
 
 
 def describe_stop(heartbeat: Heartbeat, ack: Ack | None) -> str:
@@ -233,7 +235,7 @@ class BoardLink:
                 )
             if now >= start + timeout:
                 return False
-            msg = self.transport.recv(0.01)
+            msg = self.transport.recv(POLL_S)
             if msg is not None and on_message is not None:
                 on_message(msg)
         if said:
@@ -349,7 +351,7 @@ class BoardLink:
                         "output for why)"
                     )
                 if msg.status == Status.STOPPED:
-                    return self._late_ack(msg, ack)
+                    return self._late_ack(msg, ack, on_message)
         if said and wait_out_step:
             raise BenchError(
                 f"the board of bench {self.transport.bench!r} announced the end of its step in "
@@ -364,13 +366,20 @@ class BoardLink:
         """Whether ``msg`` speaks of the run our Stop stops (any, for a Stop of no run)."""
         return self.run in (NO_RUN, msg.run)
 
-    def _late_ack(self, heartbeat: Heartbeat, ack: Ack | None) -> Stopped:
+    def _late_ack(
+        self,
+        heartbeat: Heartbeat,
+        ack: Ack | None,
+        on_message: Callable[[Message], None] | None,
+    ) -> Stopped:
         """The ack goes before the heartbeat, but may travel apart: wait a moment for it."""
         if ack is not None and ack.run != heartbeat.run:
             ack = None
         end = time.monotonic() + LATE_ACK_S
         while ack is None and (left := end - time.monotonic()) > 0:
             late = self.transport.recv(left)
+            if late is not None and on_message is not None:
+                on_message(late)
             if isinstance(late, Ack) and late.run == heartbeat.run:
                 ack = late
         return Stopped(heartbeat, ack)

@@ -59,7 +59,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Final, NoReturn
 
-from piezoviz.driver import LIVENESS_CHECK_S, BoardLink
+from piezoviz.driver import LIVENESS_CHECK_S, START_QUIET_S, BoardLink
 from piezoviz.flow import AckClock, FlowControl, LatencySample, Window
 from piezoviz.plansource import PlanSource
 from piezoviz.runinfo import announcement
@@ -539,7 +539,7 @@ class _Streamer:
         transport, r, window, clock = self.transport, self.result, self.window, self.clock
         clock.restart(time.monotonic())
         self.board.heard(time.monotonic())
-        self.wait_for_board("at the start", quiet_s=0.5)
+        self.wait_for_board("at the start", quiet_s=START_QUIET_S)
         # What this run is, for whoever records it (a monitor plans it again from this).
         info = announcement(
             self.source.meta, self.source.events, self.run_id, self.source.fingerprint
