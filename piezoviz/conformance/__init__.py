@@ -73,11 +73,9 @@ from piezoviz.conformance.probe import (
     HEARTBEAT_LOST_S,
     HEARTBEAT_PERIOD_S,
     MAX_RUN_STEPS,
-    STOP_BATCH_LAST,
     Garbage,
     Outcome,
     Probe,
-    Run,
     Settings,
     angle_diff,
     probe_poses,
@@ -92,16 +90,14 @@ from piezoviz.conformance.resuming import (
 from piezoviz.driver import BoardLink
 from transports.base import Transport
 
+#: What running the kit takes; what writing a check takes is in its modules.
 __all__ = [
     "CHECKS",
     "HEARTBEAT_LOST_S",
     "HEARTBEAT_PERIOD_S",
     "MAX_RUN_STEPS",
-    "STOP_BATCH_LAST",
     "Garbage",
     "Outcome",
-    "Probe",
-    "Run",
     "Settings",
     "describe_motion",
     "probe_poses",

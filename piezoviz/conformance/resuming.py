@@ -115,6 +115,14 @@ def _two_plans() -> tuple[int, int]:
     return secrets.randbits(64) | 1, secrets.randbits(64) & ~1 | 2
 
 
+def _other_plan_refused(run: Run, seq: int, other: int) -> str | None:
+    """Resume ``run`` at ``seq`` with the plan ``other``: why it was not refused as
+    ``other-plan`` (None when it was)."""
+    pose = probe_poses(run.probe.settings, seq)[seq]
+    run.probe.send(Sync(run.run, seq, *pose, plan=other, resume=True))
+    return run.refused(RejectCode.OTHER_PLAN)
+
+
 def check_resume_other_plan_refused(probe: Probe) -> Outcome:
     """A resume of a run with another plan's fingerprint is refused as ``other-plan`` and
     stops the run (nothing sent behind it moves the robot); a resume with the same plan
@@ -126,8 +134,7 @@ def check_resume_other_plan_refused(probe: Probe) -> Outcome:
         if run.begin(plan, 4) is None:
             return Outcome(name, False, no_ack(run, "a run with a plan: its", 4))
         pose = probe_poses(s, 4)[4]
-        probe.send(Sync(run.run, 4, *pose, plan=other, resume=True))
-        if (why := run.refused(RejectCode.OTHER_PLAN)) is not None:
+        if (why := _other_plan_refused(run, 4, other)) is not None:
             return Outcome(
                 name, False, f"a resume with plan {other:016x} of a run of plan {plan:016x}: {why}"
             )
@@ -254,7 +261,6 @@ def check_resume_handshake(probe: Probe) -> Outcome:
     take-over of the running run, and for a resume of a run the board stopped (here by
     refusing a resume of another plan: no Stop needed)."""
     name = "resume-handshake"
-    s = probe.settings
     plan, other = _two_plans()
     with probe.new_run() as run:
         if run.begin(plan, 4) is None:
@@ -265,8 +271,7 @@ def check_resume_handshake(probe: Probe) -> Outcome:
             return Outcome(name, False, why)
         if (why := run.goes_on(5, 6)) is not None:
             return Outcome(name, False, f"after the take-over: {why}")
-        probe.send(Sync(run.run, 6, *probe_poses(s, 6)[6], plan=other, resume=True))
-        if (why := run.refused(RejectCode.OTHER_PLAN)) is not None:
+        if (why := _other_plan_refused(run, 6, other)) is not None:
             return Outcome(name, False, f"a resume of another plan, to stop the run: {why}")
         if probe.wait(_stopped_heartbeat(run.run)) is None:  # what stopping it says goes first
             return Outcome(
