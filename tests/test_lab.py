@@ -28,6 +28,7 @@ from process_helpers import PIEZOVIZ, Proc, spawn, wait_until
 
 from piezoviz.board import BoardConfig, VirtualBoard
 from piezoviz.board.state import SavedState
+from piezoviz.driver import BoardInFaultError, stop_board
 from piezoviz.errors import UsageError
 from piezoviz.flow import FlowControl
 from piezoviz.lab.access import PageAccess, is_loopback, read_password
@@ -35,7 +36,6 @@ from piezoviz.lab.listen import Lab
 from piezoviz.lab.table import GONE_AFTER, BenchTable, LabStatus
 from piezoviz.lab.web import POST_HEADER, LabPage
 from piezoviz.runinfo import run_info
-from piezoviz.stopping import BoardInFaultError, stop_board
 from piezoviz.streaming import stream_plan
 from planner import ParametricCurve, Plan, plan
 from transports.loopback import LoopbackTransport

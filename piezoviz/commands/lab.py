@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from piezoviz.driver import STOP_TIMEOUT_S
 from piezoviz.options.files import file_name
 from piezoviz.options.numbers import MAX_PORT, int_in, positive_seconds
 from piezoviz.options.transport import (
@@ -35,7 +36,6 @@ from piezoviz.options.transport import (
     wire_from_args,
 )
 from piezoviz.ports import LOOPBACK
-from piezoviz.stopping import DEFAULT_TIMEOUT_S
 from piezoviz.wiring import ZenohWire
 from transports.protocol import ANY_BENCH, Role, Stream
 
@@ -79,9 +79,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     page.add_argument(
         "--stop-timeout",
         type=positive_seconds,
-        default=DEFAULT_TIMEOUT_S,
+        default=STOP_TIMEOUT_S,
         metavar="S",
-        help=f"how long a Stop waits for its board's answer (default {DEFAULT_TIMEOUT_S:g} s)",
+        help=f"how long a Stop waits for its board's answer (default {STOP_TIMEOUT_S:g} s)",
     )
     page.add_argument(
         "--no-views", action="store_true", help="no links to live rerun views on the page"

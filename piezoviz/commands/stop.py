@@ -17,13 +17,13 @@ from __future__ import annotations
 import argparse
 import sys
 
+from piezoviz.driver import STOP_TIMEOUT_S, describe_stop, stop_board
 from piezoviz.options.numbers import positive_seconds
 from piezoviz.options.transport import (
     add_transport_arguments,
     refuse_in_process,
     transport_from_args,
 )
-from piezoviz.stopping import DEFAULT_TIMEOUT_S, describe_stop, stop_board
 from transports.messages import Telemetry
 from transports.protocol import Role
 
@@ -33,9 +33,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--timeout",
         type=positive_seconds,
-        default=DEFAULT_TIMEOUT_S,
+        default=STOP_TIMEOUT_S,
         metavar="S",
-        help=f"give up when no board answers within S s (default {DEFAULT_TIMEOUT_S:g})",
+        help=f"give up when no board answers within S s (default {STOP_TIMEOUT_S:g})",
     )
 
 

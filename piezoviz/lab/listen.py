@@ -4,7 +4,7 @@
 of every bench (``'*'``) — in a thread of its own, feeding a
 :class:`~piezoviz.lab.table.BenchTable` with what it hears and with the
 benches whose board is up.  :meth:`Lab.stop` stops one bench with the Stop of
-``piezoviz stop`` (:func:`~piezoviz.stopping.stop_board`) on a wire of that
+``piezoviz stop`` (:func:`~piezoviz.driver.stop_board`) on a wire of that
 bench alone: it sends through an endpoint of that bench that only sends (kept
 while the lab runs, so that a Stop goes at once), and hears the board's answer
 in what the lab hears of the bench (no second subscription).  It cannot reach
@@ -22,9 +22,9 @@ from concurrent.futures import Future, ThreadPoolExecutor
 from types import TracebackType
 from typing import Final, Self
 
+from piezoviz.driver import STOP_TIMEOUT_S, describe_stop, stop_board
 from piezoviz.errors import PiezovizError
 from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
-from piezoviz.stopping import DEFAULT_TIMEOUT_S, describe_stop, stop_board
 from transports.base import Inbox, Transport, TransportError
 from transports.messages import Message
 from transports.protocol import ANY_BENCH, Role
@@ -38,7 +38,7 @@ TAP_QUEUE: Final = 4096
 
 
 class _BenchWire(Transport):
-    """One bench's wire as :func:`~piezoviz.stopping.stop_board` needs it: sends through
+    """One bench's wire as :func:`~piezoviz.driver.stop_board` needs it: sends through
     ``sender`` (that bench's), receives what the lab hears of the bench from now on, and
     says the board is up as the lab's table does."""
 
@@ -80,7 +80,7 @@ class Lab:
         self,
         transport: Transport,
         *,
-        stop_timeout: float = DEFAULT_TIMEOUT_S,
+        stop_timeout: float = STOP_TIMEOUT_S,
         table: BenchTable | None = None,
         clock: Callable[[], float] = time.monotonic,
     ) -> None:
