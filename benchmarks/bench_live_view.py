@@ -72,6 +72,8 @@ from priority_helpers import HIGH, Priority, priority  # noqa: E402
 
 from piezoviz.ports import free_port, wait_for_port  # noqa: E402
 
+#: A screenshot at every this many looks (the others read the viewer's cursor only).
+SHOT_EVERY = 4
 #: The longest a look at the page may take (s): past it the page is called unresponsive.
 LOOK_DEADLINE_S = 30.0
 #: The longest one case may take by default (s): loading the viewer, the run, catching up.
@@ -490,10 +492,13 @@ def follow(
     every: float,
     shots: Path,
     deadline: float,
+    shot_every: int = 1,
 ) -> Follow:
     """Look at the page every ``every`` s from the run's first step until the view shows its
     last (or :data:`CATCH_UP_S` after the run's end, or the case's ``deadline``), printing
-    each look as it is taken; then the frame time of drawing only."""
+    each look as it is taken; then the frame time of drawing only.  A screenshot is taken
+    at every ``shot_every``-th look only (0: none): each is a frame the viewer must draw,
+    several seconds long at this size in software, which the view then has to catch up."""
     while steps.started() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     t0 = steps.started() or time.monotonic()
@@ -509,7 +514,9 @@ def follow(
         ):
             finished_at = time.monotonic()
         try:
-            moment = look(page, steps, t0, shots / f"{len(out.moments):03d}.png", cpu)
+            k = len(out.moments)
+            shot = shots / f"{k:03d}.png" if shot_every and k % shot_every == 0 else None
+            moment = look(page, steps, t0, shot, cpu)
             cpu += moment.cpu_s
         except (PlaywrightError, RuntimeError):  # killed: it did not answer in time
             now = time.monotonic()
@@ -532,7 +539,13 @@ def follow(
 
 
 def run_case(
-    case: Case, code: Path, label: str, every: float, work: Path, budget_s: float
+    case: Case,
+    code: Path,
+    label: str,
+    every: float,
+    work: Path,
+    budget_s: float,
+    shot_every: int = 1,
 ) -> Outcome:
     """One case on the code in ``code``: the page loaded first, then the run (for a
     ``run --serve-web``: the run waiting for its board, the page, then the board); within
@@ -571,7 +584,7 @@ def run_case(
         if case.sink == "demo":  # its boards are in its process: it has executed every step
             sink.wait_for("serving the web viewer", left())  # of its plans once it serves
             steps.take("demo", demo_last_step(), time.monotonic())
-        seen = follow(page, steps, runs, every, shots, deadline)
+        seen = follow(page, steps, runs, every, shots, deadline, shot_every)
         t0 = steps.started() or 0.0
         events = steps.at(time.monotonic()) + 1
         run_s = (steps.reached(events - 1) or time.monotonic()) - t0
@@ -657,6 +670,13 @@ def main() -> int:
     parser.add_argument("--baseline", metavar="REV", help="also run every case on REV's code")
     parser.add_argument("--repeat", type=int, default=1, help="run each case N times")
     parser.add_argument("--every", type=float, default=5.0, help="seconds between two looks")
+    parser.add_argument(
+        "--shot-every",
+        type=int,
+        default=SHOT_EVERY,
+        metavar="N",
+        help=f"a screenshot (for OCR) at every N-th look only (default {SHOT_EVERY}; 0: none)",
+    )
     parser.add_argument("--keep", type=Path, help="keep the screenshots in this folder")
     parser.add_argument(
         "--budget",
@@ -689,7 +709,12 @@ def main() -> int:
             for _ in range(args.repeat):
                 for label, code in codes:
                     try:
-                        report(run_case(case, code, label, args.every, work, args.budget), held)
+                        report(
+                            run_case(
+                                case, code, label, args.every, work, args.budget, args.shot_every
+                            ),
+                            held,
+                        )
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")
     return 0
