@@ -70,14 +70,15 @@ def test_one_batch_of_many_messages_is_one_chunk_per_entity(tmp_path: Path) -> N
     assert (run.events, run.acked, run.resent) == (200 * 64, 200 * 64, 0)
 
 
-def test_a_file_only_recording_batches_no_more_often_than_a_viewer() -> None:
+def test_a_viewer_and_a_file_each_batch_at_their_own_period() -> None:
     assert not SinkSpec(save=Path("a.rrd")).viewer
     assert SinkSpec(save=Path("a.rrd"), connect="rerun+http://127.0.0.1:1/proxy").viewer
     assert SinkSpec(serve_web=True).viewer
     assert SinkSpec(spawn=True).viewer
-    # A viewer's batches are a chunk budget (a few a second); a file's as long or longer.
+    # A viewer's batches are a chunk budget (one a second: what its ingestion keeps up
+    # with); a file's period bounds its sink's index and what a kill loses.
     assert live_interval(viewer=True) == LIVE_INTERVAL
-    assert live_interval(viewer=False) == FILE_INTERVAL >= LIVE_INTERVAL
+    assert live_interval(viewer=False) == FILE_INTERVAL
     # A monitor's file-only batches are longer still (and cut by size: BATCH_ROWS).
     assert live_interval(viewer=False, monitor=True) == MONITOR_FILE_INTERVAL > FILE_INTERVAL
     assert live_interval(viewer=True, monitor=True) == LIVE_INTERVAL

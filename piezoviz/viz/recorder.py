@@ -86,8 +86,10 @@ from transports.protocol import Role, Status
 #: Seconds between two live batches when a viewer watches.  A viewer pays per chunk, in
 #: ingestion and in what its frames redraw, and every batch is one chunk per entity: a
 #: chunk budget, not a latency budget, so that the chunks a second stay few whatever the
-#: step rate, and a step reaches the viewer within one period.
-LIVE_INTERVAL: Final = 0.25
+#: step rate.  rerun's viewer ingests messages for a few milliseconds a frame only, and a
+#: frame in software rendering takes about a second: chunks sent faster than it takes them
+#: pile up, and the view falls further behind the longer a run goes.
+LIVE_INTERVAL: Final = 1.0
 #: Seconds between two live batches when only a file records.  rerun's file sink keeps
 #: an index entry for every chunk it writes until the footer, and every batch is one
 #: chunk per entity: the batch period, not the step rate, sets how fast a recording's
@@ -128,9 +130,9 @@ def _of_run(msg: Message) -> bool:
 
 def live_interval(viewer: bool, *, monitor: bool = False) -> float:
     """Seconds between live batches: for a ``viewer``, a chunk budget it keeps up with
-    (:data:`LIVE_INTERVAL`); as long for a file only (rerun's file sink keeps an index entry
-    per chunk: fewer, larger chunks keep memory flat),
-    longer still for a ``monitor``, whose batches are also cut by size
+    (:data:`LIVE_INTERVAL`); for a file only, :data:`FILE_INTERVAL` (rerun's file sink keeps
+    an index entry per chunk: few, large chunks keep memory flat, and a kill loses at most one
+    period), longer for a ``monitor``, whose batches are also cut by size
     (:data:`MONITOR_FILE_INTERVAL`)."""
     if viewer:
         return LIVE_INTERVAL
