@@ -124,7 +124,10 @@ def test_a_live_run_logs_acks_the_measured_path_and_the_tracking_error(tmp_path:
     assert len(column(cols, "/metrics/acks", "step")) == n
     assert column(cols, "/metrics/acks", "Scalars:scalars")[-1] == n
     assert len(column(cols, "/metrics/tracking_error", "step")) == 2 * n  # acks + telemetry
-    assert len(column(cols, "/metrics/voltage/1", "step")) == n
+    assert len(column(cols, "/metrics/voltage", "step")) == n
+    # One entity, a series per sector: each row holds every sector's amplitude, in order.
+    volts = np.concatenate(cols["/metrics/voltage"]["Scalars:scalars"]).reshape(n, 3)
+    assert (volts == [100.0, 0.0, 0.0]).all()
     assert len(column(cols, "/data/steps", "step")) == n
     summary = read_recording(path).total()
     assert summary["acked"] == n

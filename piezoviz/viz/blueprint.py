@@ -104,7 +104,7 @@ def bench_layout(
     board = _series(
         prefix,
         "sector voltages (V), acks and resends (steps)",
-        f"{scene.VOLTAGE}/**",
+        scene.VOLTAGE,
         scene.ACKS,
         scene.RESENDS,
         scene.MISSED,

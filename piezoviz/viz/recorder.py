@@ -16,7 +16,7 @@ under an entity prefix of a rerun recording stream::
     metrics/alpha_deg        α, actuator 1's heading (°)
     metrics/error            planned deflection ε of each move (curve units)
     metrics/tracking_error   distance of the board's pose from the curve (curve units)
-    metrics/voltage/{j}      amplitude driven on sector j (V)
+    metrics/voltage          amplitude driven on each sector (V), one series per sector
     metrics/acks, metrics/resends   steps acknowledged, steps resent (counts)
     log/events               text: steps, warnings, board online/offline
     data/steps, data/board   the same numbers as plain columns, for review
@@ -572,13 +572,12 @@ class Recorder(PlanLog):
         for i, r in enumerate(rows):
             k = min(len(r.voltages), c)
             volts[i, :k] = r.voltages[:k]
-        index = seq_time([r.seq for r in rows], [r.time_s for r in rows])
-        for j in range(c):
-            self.stream.send_columns(
-                self.path(f"{scene.VOLTAGE}/{j + 1}"),
-                index,
-                rr.Scalars.columns(scalars=volts[:, j]),
-            )
+        # One entity of c series: one chunk a batch rather than one per sector.
+        self.stream.send_columns(
+            self.path(scene.VOLTAGE),
+            seq_time([r.seq for r in rows], [r.time_s for r in rows]),
+            rr.Scalars.columns(scalars=volts),
+        )
 
     def _log_reports(self, acks: list[Ack], telemetry: list[Telemetry]) -> None:
         """The board's own poses (acks and telemetry): measured path, pose, tracking error.

@@ -39,7 +39,7 @@ THETA: Final = "metrics/theta_deg"
 ALPHA: Final = "metrics/alpha_deg"
 ERROR: Final = "metrics/error"
 TRACKING: Final = "metrics/tracking_error"
-VOLTAGE: Final = "metrics/voltage"  # + "/{j}", j = 1 .. c
+VOLTAGE: Final = "metrics/voltage"  # one series per sector
 ACKS: Final = "metrics/acks"
 RESENDS: Final = "metrics/resends"
 #: Steps executed that a monitor never heard on the wire (cumulative per run).

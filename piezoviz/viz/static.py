@@ -132,9 +132,12 @@ def log_scene(
         log(p(rel), rr.SeriesLines(names=name, colors=color), static=True)
     for rel, name in ((scene.THETA, "θ (°, + ccw / − cw)"), (scene.PLAN_THETA, "planned θ (°)")):
         log(p(rel), rr.SeriesPoints(names=name, markers="circle", marker_sizes=3.0), static=True)
-    for j in range(1, actuators + 1):
-        log(
-            p(f"{scene.VOLTAGE}/{j}"),
-            rr.SeriesLines(names=f"sector {j} (V)", colors=scene.actuator_color(j)),
-            static=True,
-        )
+    sectors = range(1, actuators + 1)
+    log(
+        p(scene.VOLTAGE),
+        rr.SeriesLines(
+            names=[f"sector {j} (V)" for j in sectors],
+            colors=[scene.actuator_color(j) for j in sectors],
+        ),
+        static=True,
+    )
