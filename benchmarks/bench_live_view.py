@@ -515,7 +515,9 @@ def follow(
             finished_at = time.monotonic()
         try:
             k = len(out.moments)
-            shot = shots / f"{k:03d}.png" if shot_every and k % shot_every == 0 else None
+            # Not at the first look: the viewer is still taking in the layout and the run's start.
+            due = shot_every and k % shot_every == shot_every - 1
+            shot = shots / f"{k:03d}.png" if due else None
             moment = look(page, steps, t0, shot, cpu)
             cpu += moment.cpu_s
         except (PlaywrightError, RuntimeError):  # killed: it did not answer in time
