@@ -472,8 +472,9 @@ MAX_LAG_S = 2.0
 @pytest.mark.xfail(
     strict=True,
     reason="the goal is not met yet: rerun's web viewer, software-rendered at 1600x900 on two "
-    "cores, falls tens of seconds behind a board at ~40 events/s and more (docs/live-view.md); "
-    "strict, so that the day it keeps up this marker must go",
+    "cores, is several seconds behind a board in the first seconds of a run, while it takes in "
+    "the layout and the run's start (docs/live-view.md); strict, so that the day it keeps up "
+    "this marker must go",
 )
 def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path) -> None:
     """`piezoviz monitor --serve-web` watched in headless Chromium (1600 × 900) while a board
