@@ -48,7 +48,10 @@ SMALL_VIEWPORT = (1024, 576)
 POLL_MS = 1000
 DOCS = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
 
-pytestmark = pytest.mark.slow
+#: One worker runs every browser test (the rerun viewer, the lab page, the native viewer),
+#: one at a time: each runs a software-rendered viewer at high priority, and two at once
+#: would starve each other and the rest of the suite.
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("browser")]
 
 
 @pytest.fixture(scope="module", autouse=True)

@@ -34,7 +34,7 @@ from piezoviz.ports import free_port
 from transports.messages import Ack, Heartbeat, Message, Telemetry
 from transports.protocol import NO_RUN, Role, Status
 
-pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("lab-browser")]
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("browser")]  # as test_browser.py
 __all__ = ["spawn"]  # the fixture: processes killed when a test ends
 
 #: A change is on the page within this of its happening on the wire (s).

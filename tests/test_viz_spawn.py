@@ -21,6 +21,7 @@ from piezoviz.ports import LOOPBACK
 
 pytestmark = [
     pytest.mark.slow,
+    pytest.mark.xdist_group("browser"),  # one viewer at a time, as test_browser.py
     pytest.mark.skipif(not has_xvfb(), reason="needs Xvfb: apt-get install xvfb"),
 ]
 #: How long the spawned viewer may take to appear among the machine's processes (s).
