@@ -436,7 +436,7 @@ class Outcome:
 
 def demo_last_step() -> int:
     """The last step of the demo's longest scenario (all share the ``step`` timeline)."""
-    from piezoviz.commands.demo import SCENARIOS
+    from piezoviz.scenarios import SCENARIOS
     from planner import ExplicitCurve, plan
 
     return max(

@@ -97,6 +97,10 @@ def test_the_examples_use_the_library_not_the_command_line() -> None:
     assert violations("examples", is_cli) == []
 
 
+def test_the_benchmarks_use_the_library_not_the_command_line() -> None:
+    assert violations("benchmarks", is_cli) == []
+
+
 def test_transports_import_nothing_of_piezoviz() -> None:
     assert violations("transports", lambda t: top(t) == "piezoviz") == []
 
