@@ -21,7 +21,7 @@ import rerun as rr
 from piezoviz.flow import plan_steps
 from piezoviz.runinfo import run_info
 from piezoviz.viz import read_recording
-from piezoviz.viz.monitor import Monitor
+from piezoviz.viz.monitor import UNHEARD_AFTER, Monitor
 from piezoviz.viz.review import format_table
 from planner import ExplicitCurve, Plan, plan
 from transports.base import RoleLike, Transport
@@ -134,10 +134,107 @@ def test_a_run_heard_only_in_its_heartbeats_is_recorded_as_executed_and_not_hear
     assert monitor.summary()[0].startswith("bench b1: 1 run(s), 0 steps")
 
 
-def test_an_idle_boards_heartbeats_of_an_old_run_start_no_recording(tmp_path: Path) -> None:
-    """A monitor started after a run ended hears the board idle in it: nothing to record."""
+def test_an_idle_boards_heartbeats_of_an_old_run_start_no_recording_and_say_the_run(
+    tmp_path: Path,
+) -> None:
+    """A monitor started after a run ended hears the board idle in it: nothing to record,
+    and the summary says which run the board reports and what it executed of it."""
     beats = iter([Heartbeat(Role.BOARD, Status.IDLE, RUN, 999, board=7)] * 3)
     monitor, _warnings = _record(tmp_path / "idle.rrd", beats, lambda i, m: True)
+    assert read_recording(tmp_path / "idle.rrd").runs == []
+    assert monitor.summary() == [
+        "bench b1: 0 run(s), 0 steps and 0 acks recorded, 0 resent, 0 executed but not "
+        "recorded; run 0x00c0ffee (its board reports 1,000 steps executed) not recorded: it "
+        "ran before this monitor heard the board"
+    ]
+
+
+def test_a_run_an_idle_board_reports_after_it_was_heard_in_another_is_counted(
+    tmp_path: Path,
+) -> None:
+    """Every message of a run lost but the board's idle heartbeat after it: the board was
+    heard before the run, so the run happened while the monitor listened: it is recorded,
+    its steps counted as executed but not recorded."""
+    beats = iter(
+        [
+            Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7),
+            Heartbeat(Role.BOARD, Status.IDLE, RUN, 1858, board=7),
+        ]
+    )
+    monitor, _warnings = _record(tmp_path / "lost.rrd", beats, lambda i, m: True)
+    (run,) = read_recording(tmp_path / "lost.rrd").runs
+    assert (run.run, run.events, run.acked, run.missed) == (f"0x{RUN:08x}", 0, 1859, 1859)
+    assert monitor.summary() == [
+        "bench b1: 1 run(s), 0 steps and 1,859 acks recorded, 0 resent, 1,859 executed but "
+        "not recorded, 1 run(s) recorded without their announcement"
+    ]
+
+
+class _TokenUp(LoopbackTransport):
+    """A monitor's loopback transport that says board 7 (instance 1) of ``b1`` is up, as
+    zenoh's liveliness token says it whether or not the board's messages come."""
+
+    def boards_up(self) -> dict[str, set[tuple[int, int]]] | None:
+        return {"b1": {(7, 1)}}
+
+
+def test_a_board_up_by_its_token_but_never_heard_is_said_at_once_and_in_the_summary(
+    tmp_path: Path,
+) -> None:
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "unheard.rrd"))
+    warnings: list[str] = []
+    with _TokenUp("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        monitor.tick(now=100.0)  # the token seen
+        monitor.tick(now=100.0 + UNHEARD_AFTER / 2)
+        assert warnings == []  # not yet: within ten of its heartbeats
+        monitor.tick(now=100.0 + UNHEARD_AFTER + 0.25)
+        (said,) = warnings
+        assert said.startswith("bench 'b1': board 0x00000007 is up (its zenoh liveliness token")
+        assert "piezo/b1/board/00000007/00000001" in said
+        assert (
+            f"none of its heartbeats reached this monitor for {UNHEARD_AFTER + 0.25:.1f} s" in said
+        )
+        assert "are not being recorded" in said
+        monitor.tick(now=110.0)
+        assert len(warnings) == 1  # said once
+        monitor.close()
+    stream.disconnect()
+    (line,) = monitor.summary()
+    assert line.startswith("bench b1: 0 run(s), 0 steps")
+    assert line.endswith(
+        "; board 0x00000007 up but never heard: what it executed is not in this recording"
+    )
+
+
+def test_a_board_whose_heartbeats_stop_while_its_token_is_up_is_said_then_heard_again(
+    tmp_path: Path,
+) -> None:
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "stopped.rrd"))
+    warnings: list[str] = []
+    beat = Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7, instance=1)
+    with _TokenUp("b1", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, on_warning=warnings.append)
+        monitor.tick(now=100.0)
+        for k in range(5):  # heard, a beat each 0.2 s
+            monitor.handle("b1", beat, now=100.0 + 0.2 * k)
+            monitor.tick(now=100.0 + 0.2 * k)
+        assert warnings == []
+        monitor.tick(now=100.8 + UNHEARD_AFTER + 0.1)
+        (said,) = warnings
+        assert "board 0x00000007 is up" in said
+        assert (
+            f"its heartbeats stopped reaching this monitor for {UNHEARD_AFTER + 0.1:.1f} s" in said
+        )
+        monitor.handle("b1", beat, now=103.0)
+        assert warnings[1] == (
+            "bench 'b1': board 0x00000007 heard again: its heartbeats reach this monitor; "
+            "what it executed meanwhile is counted from them"
+        )
+        monitor.close()
+    stream.disconnect()
     assert monitor.summary() == [
         "bench b1: 0 run(s), 0 steps and 0 acks recorded, 0 resent, 0 executed but not recorded"
     ]
@@ -349,6 +446,26 @@ def test_a_planner_answers_a_monitors_question_for_its_runs_announcement(kind: s
             while (more := monitor.recv_from(0.2)) is not None:
                 heard.append(more)
     assert {(bench, msg) for bench, msg in heard} == {("q1", run_info(p, RUN))}
+
+
+@pytest.mark.parametrize("bench", ["u1", "*"])
+def test_a_zenoh_monitor_knows_the_boards_up_by_their_tokens_not_their_messages(
+    bench: str,
+) -> None:
+    """The boards that serve, by bench, from their liveliness tokens: what a monitor checks
+    its heartbeats against (a board still claiming its bench is not one yet)."""
+    endpoint = _endpoint()
+    with (
+        _open("zenoh", "u1", "board", endpoint, listen=True) as board,
+        _open("zenoh", bench, "monitor", endpoint) as monitor,
+    ):
+        assert board.boards_up() is None
+        _wait(lambda: monitor.peer_alive() is True)  # the board's own token
+        assert monitor.boards_up() == {}
+        board.claim_bench(7, 0.2, instance=3)
+        _wait(lambda: monitor.boards_up() == {"u1": {(7, 3)}})
+    with _open("loopback", "u1", "monitor", endpoint) as loopback:
+        assert loopback.boards_up() is None
 
 
 def test_a_can_monitor_cannot_ask_and_says_so() -> None:

@@ -171,3 +171,23 @@ def test_an_internal_run_never_reaches_a_board_at_the_rendezvous(
     assert code == 0
     assert "executed" not in out  # no run reached it
     assert "bench time 0.000 s, 0 acks" in out
+
+
+def test_a_monitor_says_on_its_terminal_a_board_up_whose_heartbeats_it_does_not_hear(
+    meet: str, spawn: Callable[[list[str]], Proc], tmp_path: Path
+) -> None:
+    """A board that holds its liveliness token and says nothing (what a monitor that zenoh
+    has not linked to the board meets): the monitor warns at once, naming the bench and the
+    board, and its summary says the board was never heard."""
+    from transports.zenoh import ZenohTransport
+
+    with ZenohTransport("mute", "board", listen=[meet], connect=[meet]) as board:
+        board.claim_bench(0x5EED, 0.2, instance=9)  # its token, never a heartbeat
+        monitor = spawn([*PIEZOVIZ, "monitor", "--bench", "mute", "--save", f"{tmp_path}/m.rrd"])
+        said = monitor.wait_for_line("is up", timeout=60, stream="stderr")
+        assert said.startswith("piezoviz monitor: warning: bench 'mute': board 0x00005eed is up ")
+        assert "piezo/mute/board/00005eed/00000009" in said
+        assert "none of its heartbeats reached this monitor" in said
+        code, out, err = monitor.stop(timeout=60)
+    assert code == 0, err
+    assert "board 0x00005eed up but never heard" in out

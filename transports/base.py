@@ -202,6 +202,13 @@ class Transport(ABC):
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None
 
+    def boards_up(self) -> dict[str, set[tuple[int, int]]] | None:
+        """The boards that say they serve, apart from their messages (zenoh: their
+        liveliness tokens), by bench: the (id, instance) of each.  A monitor that never
+        hears the heartbeats of one of them knows that it is not hearing that board.
+        None: this wire has no such word (its boards are known by their messages only)."""
+        return None
+
     def claim_bench(  # noqa: B027 - optional
         self, board_id: int, wait_s: float, instance: int = 0
     ) -> None:

@@ -46,6 +46,7 @@ __all__ = [
     "Stream",
     "bench_key",
     "bench_name_problem",
+    "bench_of_key",
     "board_token",
     "board_tokens",
     "can_values",
@@ -171,6 +172,12 @@ def bench_key(bench: str) -> str:
 def stream_key(bench: str, stream: Stream) -> str:
     """``piezo/<bench>/<stream>``: the key a stream travels on."""
     return f"{bench_key(bench)}/{stream}"
+
+
+def bench_of_key(key: str) -> str | None:
+    """The bench whose namespace ``key`` is in (``piezo/<bench>/...``); None for another key."""
+    parts = key.split("/")
+    return parts[1] if len(parts) > 2 and parts[0] == KEY_ROOT else None
 
 
 def parse_stream_key(key: str) -> tuple[str, Stream] | None:

@@ -54,6 +54,7 @@ from transports.protocol import (
     HEARS,
     Role,
     Stream,
+    bench_of_key,
     board_token,
     board_tokens,
     parse_board_token,
@@ -485,6 +486,19 @@ class ZenohTransport(Transport):
             return None
         with self._lock:
             return bool(self._boards)
+
+    def boards_up(self) -> dict[str, set[tuple[int, int]]] | None:
+        """The boards whose serving token (``board/<id>/<instance>``) is up, by bench."""
+        if self.role == Role.BOARD:
+            return None
+        with self._lock:
+            keys = list(self._boards)
+        up: dict[str, set[tuple[int, int]]] = {}
+        for key in keys:
+            token, bench = parse_board_token(key), bench_of_key(key)
+            if token is not None and bench is not None and not token[1]:  # not claiming
+                up.setdefault(bench, set()).add(token[0])
+        return up
 
     def _close(self) -> None:
         _OPEN.discard(self)

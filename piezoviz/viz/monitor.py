@@ -53,10 +53,15 @@ from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
-from transports.protocol import NO_RUN, Role, Status
+from transports.protocol import NO_RUN, Role, Status, board_token
 
 #: A board silent for this long is reported offline (s); boards beat every 0.2 s.
 OFFLINE_AFTER: Final = 2.0
+#: A board whose token is up but none of whose heartbeats came for this long (s, ten of
+#: its beats: a loaded machine delays a few) is not being heard: said at once.
+UNHEARD_AFTER: Final = OFFLINE_AFTER
+#: How often the boards' tokens are looked at (s).
+TOKENS_EVERY_S: Final = 0.2
 #: How often the recording is flushed to its sinks (s), so that a kill loses little.
 FLUSH_EVERY: Final = 0.5
 #: Words that name a transport's count of messages let go (bounded receive queues).
@@ -78,6 +83,14 @@ ASK_FOR_S: Final = ANNOUNCE_EVERY_S + 1.0
 def dropped_count(counts: dict[str, int]) -> int:
     """Messages a transport let go: the sum of its counts named ``*drop*`` or ``*overflow*``."""
     return sum(v for k, v in counts.items() if any(w in k.lower() for w in DROP_WORDS))
+
+
+@dataclass
+class _Token:
+    """A board up by its liveliness token: seen since, and whether it is said unheard."""
+
+    since: float
+    unheard: bool = False
 
 
 @dataclass
@@ -105,6 +118,18 @@ class _Bench:
     asking_since: float | None = None
     asked_at: float = -float("inf")
     asked_out: bool = False
+    #: When each board's (id, instance) last heartbeat was heard (instance 0: not said),
+    #: and the run it was in.
+    beats: dict[tuple[int, int], float] = field(default_factory=dict)
+    beat_runs: dict[tuple[int, int], int] = field(default_factory=dict)
+    #: Runs the board's heartbeats reported that no recording was started for (they ran
+    #: before this monitor heard the board): run -> the last step it said it executed.
+    reported: dict[int, int] = field(default_factory=dict)
+
+    def last_beat(self, board: tuple[int, int]) -> float | None:
+        """When a heartbeat of ``board`` (id, instance) was last heard (None: never)."""
+        times = [self.beats[b] for b in (board, (board[0], 0)) if b in self.beats]
+        return max(times, default=None)
 
     def totals(self) -> tuple[int, int, int, int, int]:
         """(runs, steps recorded, acknowledged, resent, executed but not recorded), every run."""
@@ -118,6 +143,25 @@ class _Bench:
         )
 
 
+def _not_recorded(state: _Bench, tokens: dict[tuple[int, int], _Token]) -> str:
+    """What a bench's summary adds for what its board did that this monitor did not hear:
+    boards up by their token (``tokens``) but not heard at the end, runs only their
+    heartbeats told of."""
+    parts = [
+        f"; board 0x{board[0]:08x} up but "
+        + ("never heard" if state.last_beat(board) is None else "not heard at the end")
+        + ": what it executed is not in this recording"
+        for board, token in sorted(tokens.items())
+        if token.unheard
+    ]
+    parts += [
+        f"; run 0x{run:08x} (its board reports {seq + 1:,} steps executed) not recorded: it "
+        "ran before this monitor heard the board"
+        for run, seq in sorted(state.reported.items())
+    ]
+    return "".join(parts)
+
+
 def _from_board(msg: Message) -> bool:
     return isinstance(msg, (Ack, Telemetry, Reject)) or (
         isinstance(msg, Heartbeat) and msg.role == Role.BOARD
@@ -127,7 +171,8 @@ def _from_board(msg: Message) -> bool:
 def _starts_run(msg: Message, state: _Bench) -> bool:
     """Whether ``msg`` begins the recording of a run on its bench: a planner's message of
     another run than the one recorded, or a board's of a run never heard there (its
-    steps, its announcement may have been let go; a heartbeat only while it works)."""
+    steps, its announcement may have been let go; a heartbeat while it works, or of a run
+    it began after this monitor heard it)."""
     run = msg.run
     if run in (NO_RUN, state.run):
         return False
@@ -137,7 +182,10 @@ def _starts_run(msg: Message, state: _Bench) -> bool:
         return True
     if run in state.seen or not _from_board(msg):
         return False
-    return not isinstance(msg, Heartbeat) or msg.status in ACTIVE
+    if not isinstance(msg, Heartbeat) or msg.status in ACTIVE:
+        return True
+    # An idle board's run: one it began after it was heard in another (or in none).
+    return state.beat_runs.get((msg.board, msg.instance), run) != run
 
 
 class Monitor:
@@ -161,6 +209,7 @@ class Monitor:
         *,
         actuators: int = 3,
         offline_after: float = OFFLINE_AFTER,
+        unheard_after: float = UNHEARD_AFTER,
         on_blueprint: Callable[[rr.blueprint.Blueprint], None] | None = None,
         interval: float = LIVE_INTERVAL,
         on_warning: Callable[[str], None] | None = None,
@@ -173,6 +222,11 @@ class Monitor:
         self.transport = transport
         self.actuators = actuators
         self.offline_after = offline_after
+        self.unheard_after = unheard_after
+        #: The boards up by their token, by bench (the transport's word), and when the
+        #: tokens were last looked at.
+        self._tokens: dict[str, dict[tuple[int, int], _Token]] = {}
+        self._tokens_at = -float("inf")
         self.on_blueprint = on_blueprint
         self.interval = interval
         self.benches: dict[str, _Bench] = {}
@@ -229,10 +283,13 @@ class Monitor:
                 state.recorder = self._recorder(bench, c)
             state.run = run
             state.seen.add(run)
+            state.reported.pop(run, None)
             state.runs += 1
             state.run_dropped = 0
             state.asking_since, state.asked_out = None, False
             state.recorder.note(f"run 0x{run:08x} on bench {bench!r}")
+            if state.recorder.run_id is None:  # the run is this one, whatever started it
+                state.recorder.run_id = run
         return state
 
     def _new_bench(self, bench: str, actuators: int) -> _Bench:
@@ -294,6 +351,8 @@ class Monitor:
             if not state.online:
                 state.online = True
                 state.recorder.note(f"board on {bench!r} online")
+            if isinstance(msg, Heartbeat):
+                self._beat(bench, state, msg, now)
             faulty = isinstance(msg, Heartbeat) and msg.status == Status.FAULT
             if msg.run != state.run and not faulty:
                 return  # another run's (an old one's, late), or no run: not this recording's
@@ -359,10 +418,60 @@ class Monitor:
         state.recorder.start_live(window)
         state.recorder.note(f"run 0x{info.run:08x}: {planned.events} events planned")
 
+    def _beat(self, bench: str, state: _Bench, beat: Heartbeat, now: float) -> None:
+        """A board's heartbeat: it is heard (said, if it was said unheard), and a run it
+        reports that is not recorded here is kept for the summary."""
+        state.beats[(beat.board, beat.instance)] = now
+        state.beat_runs[(beat.board, beat.instance)] = beat.run
+        for board, token in self._tokens.get(bench, {}).items():
+            if token.unheard and beat.board == board[0] and beat.instance in (0, board[1]):
+                token.unheard = False
+                self._warn(
+                    state,
+                    f"bench {bench!r}: board 0x{board[0]:08x} heard again: its heartbeats "
+                    "reach this monitor; what it executed meanwhile is counted from them",
+                )
+        if beat.run not in (NO_RUN, state.run) and beat.run not in state.seen:
+            state.reported[beat.run] = max(state.reported.get(beat.run, -1), beat.seq)
+
+    def _watch_boards(self, now: float) -> None:
+        """Say at once a board whose token is up but whose heartbeats do not come (none
+        within :data:`UNHEARD_AFTER` of its token, or none for as long since the last)."""
+        up = self.transport.boards_up()
+        if up is None:
+            return
+        for bench, boards in up.items():
+            tokens = self._tokens.setdefault(bench, {})
+            for board in boards:
+                token = tokens.setdefault(board, _Token(now))
+                state = self.benches.get(bench)
+                last = None if state is None else state.last_beat(board)
+                silent = now - max(token.since, last or token.since)
+                if token.unheard or silent <= self.unheard_after:
+                    continue
+                token.unheard = True
+                if state is None:  # not one message of the bench heard
+                    state = self._new_bench(bench, self.actuators)
+                what = (
+                    "none of its heartbeats reached this monitor"
+                    if last is None
+                    else "its heartbeats stopped reaching this monitor"
+                )
+                self._warn(
+                    state,
+                    f"bench {bench!r}: board 0x{board[0]:08x} is up (its zenoh liveliness "
+                    f"token {board_token(bench, board)}) but {what} for {silent:.1f} s: "
+                    "its acks, telemetry and the runs it executes are not being recorded "
+                    "(the board frozen, or zenoh has not linked it to this monitor)",
+                )
+
     def tick(self, now: float | None = None) -> None:
         """Housekeeping: boards gone silent are offline; a run without its announcement is
         asked for; flush now and then."""
         now = time.monotonic() if now is None else now
+        if now - self._tokens_at >= TOKENS_EVERY_S:
+            self._tokens_at = now
+            self._watch_boards(now)
         for bench, state in self.benches.items():
             if state.online and now - state.heard_at > self.offline_after:
                 state.online = False
@@ -498,6 +607,7 @@ class Monitor:
             lines.append(
                 f"bench {bench}: {runs} run(s), {steps:,} steps and {acked:,} acks recorded, "
                 f"{resent:,} resent, {missed:,} executed but not recorded{unheard}{let_go}"
+                f"{_not_recorded(state, self._tokens.get(bench, {}))}"
             )
         if self.dropped:
             lines.append(f"the transport let go {self.dropped:,} message(s): see the warnings")
