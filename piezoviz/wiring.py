@@ -84,12 +84,13 @@ def backend_options(wire: Wire) -> tuple[str, dict[str, Any]]:
     return "loopback", {}
 
 
-def open_wire(wire: Wire, bench: str, role: RoleLike) -> Transport:
-    """Open ``wire`` as ``role`` on ``bench`` (an endpoint it cannot use: a
+def open_wire(wire: Wire, bench: str, role: RoleLike, **backend: Any) -> Transport:
+    """Open ``wire`` as ``role`` on ``bench``, with the backend's keyword arguments
+    ``backend`` besides the wire's (an endpoint it cannot use: a
     :class:`~piezoviz.errors.UsageError`; a wire that cannot open: a TransportError)."""
     name, options = backend_options(wire)
     try:
-        return open_transport(name, bench, role, **options)
+        return open_transport(name, bench, role, **options, **backend)
     except EndpointError as exc:
         raise UsageError(f"piezoviz: {exc}") from None
 

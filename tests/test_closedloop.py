@@ -6,8 +6,6 @@ import dataclasses
 import itertools
 import math
 import random
-import subprocess
-import sys
 import threading
 import time
 import warnings
@@ -20,8 +18,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis_helpers import examples
-from viz_helpers import ENV, piezoviz, read_columns, static_entities
 from viz_helpers import column as column_of
+from viz_helpers import piezoviz, read_columns, static_entities
 
 from piezoviz.board import BoardConfig, NoiseModel, VirtualBoard, motion
 from piezoviz.cli import main
@@ -31,7 +29,7 @@ from piezoviz.ports import free_port
 from piezoviz.runresult import BenchError
 from piezoviz.streaming import stream_plan
 from piezoviz.viz import read_recording
-from piezoviz.viz.export import read_events
+from piezoviz.viz.tables import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
 from planner.closedloop import ClosedLoop, OffPathError
 from transports.base import Transport, open_transport
@@ -245,7 +243,7 @@ class Corners(random.Random):
     amp=st.floats(0.0, 1.0),
     freq=st.floats(0.2, 1.5),
     phase=st.floats(-math.pi, math.pi),
-    quad=st.floats(-0.3, 0.3),
+    quad=st.floats(-0.6, 0.6),
     alpha=st.floats(0.0, 360.0),
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
@@ -276,8 +274,11 @@ def test_property_the_bound_is_a_law_of_the_bounded_noise(
     by at most noise rad in direction and noise in length: it lands within
     Δs·|1 − ρ·e^{iδ}| of its aim (ρ ∈ (1 − slip)(1 ± noise), |δ| ≤ π/2·slip + noise),
     below 2·(slip + noise)·Δs for slip, noise ≤ 0.4 (c = 1 turns up to 180°).
+
+    The law is a step's: x in [-1, 1] with any phase shows the shapes a longer span
+    would, and quad up to ±0.6 the slopes of ±0.3 over [-2, 2] (and twice the bend).
     """
-    curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -2, 2)
+    curve = ExplicitCurve(f"{amp}*sin({freq}*x + {phase}) + {quad}*x**2", -1, 1)
     loop = ClosedLoop(curve, alpha_deg=alpha, ds=ds, actuators=actuators)
     centres, moves = follow(loop, slip, noise, seed, rng=Corners if worst else random.Random)
     if noise == 0.0:
@@ -339,7 +340,7 @@ def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
 @pytest.mark.slow
 @settings(max_examples=examples(10), deadline=None)
 @given(
-    radius=st.floats(0.5, 2.0),
+    radius=st.floats(0.5, 1.0),  # the tighter bends: a larger circle is a straighter path
     ds=st.sampled_from([0.02, 0.05]),
     slip=st.floats(0.0, 0.08),
     noise=st.floats(0.0, 0.05),
@@ -568,16 +569,9 @@ def test_run_closed_loop_refuses_with_one_line(
 # -- the example: both modes recorded, then compared --------------------------------------
 @pytest.mark.slow
 def test_example_records_both_modes_and_compares(tmp_path: Path) -> None:
-    script = Path(__file__).resolve().parent.parent / "examples" / "closed_loop.py"
-    done = subprocess.run(
-        [sys.executable, str(script), "--out", str(tmp_path / "fig5.rrd")],
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env=ENV,
-        cwd=tmp_path,
-        check=False,
-    )
+    from viz_helpers import run_example
+
+    done = run_example("closed_loop.py", "--out", str(tmp_path / "fig5.rrd"), cwd=tmp_path)
     assert done.returncode == 0, done.stderr
     assert "largest tracking error" in done.stdout
     opened = read_recording(tmp_path / "fig5-open.rrd").total()
@@ -601,6 +595,39 @@ def test_the_run_follows_its_own_board_only() -> None:
     assert result.board_id != 0
     assert result.max_tracking_error <= 2 * 0.5 * 0.05  # whichever board it bound to
     assert result.complete
+
+
+def test_a_replaced_board_is_heard_once_the_old_one_is_silent() -> None:
+    """A fresh board (a new id) in the middle of a run: once the bound board has been silent
+    for BOARD_SILENT_S the run binds to the new one, which no longer knows the run: the loop
+    stops saying so (the pose is unknown), not after its resends to a board it ignored."""
+    loop = fig5()
+    with bench() as (planner, first_end):
+        first = VirtualBoard(first_end).start()
+        boards = [first]
+
+        def observe(msg: Message) -> None:
+            if isinstance(msg, Ack) and msg.seq >= 10 and len(boards) == 1:
+                first.stop()
+                first_end.close()  # the board is gone ...
+                second_end = LoopbackTransport(planner.bench, "board", channel=planner.bench)
+                boards.append(VirtualBoard(second_end).start())  # ... a fresh one
+
+        try:
+            with pytest.raises(BenchError, match="no longer knows run") as failed:
+                run_closed_loop(
+                    loop,
+                    planner,
+                    FlowControl(ack_timeout=0.05, resend_limit=100),
+                    observer=observe,
+                )
+        finally:
+            for board in boards:
+                board.stop()
+                board.transport.close()
+    result = failed.value.result
+    assert result is not None
+    assert result.board_id == boards[1].board_id != boards[0].board_id
 
 
 def test_an_interrupt_stops_the_board() -> None:

@@ -22,7 +22,7 @@ from piezoviz.flow import plan_steps
 from piezoviz.runinfo import run_info
 from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import UNHEARD_AFTER, Monitor
-from piezoviz.viz.review import format_table
+from piezoviz.viz.summary_text import format_table
 from planner import ExplicitCurve, Plan, plan
 from transports.base import RoleLike, Transport
 from transports.loopback import LoopbackTransport
@@ -174,7 +174,7 @@ class _TokenUp(LoopbackTransport):
     """A monitor's loopback transport that says board 7 (instance 1) of ``b1`` is up, as
     zenoh's liveliness token says it whether or not the board's messages come."""
 
-    def boards_up(self) -> dict[str, set[tuple[int, int]]] | None:
+    def serving_boards(self) -> dict[str, set[tuple[int, int]]] | None:
         return {"b1": {(7, 1)}}
 
 
@@ -459,13 +459,13 @@ def test_a_zenoh_monitor_knows_the_boards_up_by_their_tokens_not_their_messages(
         _open("zenoh", "u1", "board", endpoint, listen=True) as board,
         _open("zenoh", bench, "monitor", endpoint) as monitor,
     ):
-        assert board.boards_up() is None
+        assert board.serving_boards() is None
         _wait(lambda: monitor.peer_alive() is True)  # the board's own token
-        assert monitor.boards_up() == {}
+        assert monitor.serving_boards() == {}
         board.claim_bench(7, 0.2, instance=3)
-        _wait(lambda: monitor.boards_up() == {"u1": {(7, 3)}})
+        _wait(lambda: monitor.serving_boards() == {"u1": {(7, 3)}})
     with _open("loopback", "u1", "monitor", endpoint) as loopback:
-        assert loopback.boards_up() is None
+        assert loopback.serving_boards() is None
 
 
 def test_a_can_monitor_cannot_ask_and_says_so() -> None:

@@ -31,10 +31,13 @@ from viz_helpers import ENV, PIEZOVIZ, column, monitored_router, piezoviz, read_
 from piezoviz.errors import UsageError
 from piezoviz.ports import free_port
 from piezoviz.streaming import stream_plan
-from piezoviz.viz.review import read_recording
 from piezoviz.viz.runlog import run_recording
 from piezoviz.viz.scene import signed_theta
+from piezoviz.viz.summary import read_recording
 from planner.events import StepKind
+
+#: One worker runs the module: its tests share one recording of the demo.
+pytestmark = pytest.mark.xdist_group("viz_commands")
 
 
 @pytest.fixture(scope="module")

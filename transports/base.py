@@ -202,7 +202,25 @@ class Transport(ABC):
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None
 
-    def boards_up(self) -> dict[str, set[tuple[int, int]]] | None:
+    def why_unheard(self) -> str | None:
+        """Why this transport may hear no one, if the backend can see a reason in its own
+        settings (asked once nothing was heard: it may take a probe of the network)."""
+        return None
+
+    def boards_up(self) -> frozenset[str] | None:
+        """The benches whose board is up as this endpoint sees them: its own bench, or
+        every bench for a ``'*'`` monitor (None: this transport cannot tell; then a board
+        is up while it is heard)."""
+        return None
+
+    def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> Transport:
+        """Another endpoint on this one's wire (a zenoh session, a loopback channel): as
+        ``role`` on ``bench``, closed by whoever asked for it; ``listens=False``: one that
+        only sends (it receives nothing).  A ``'*'`` monitor that must say something to
+        one bench (a Stop) says it through a sibling."""
+        raise TransportError(f"the {self.name} transport cannot open another endpoint on its wire")
+
+    def serving_boards(self) -> dict[str, set[tuple[int, int]]] | None:
         """The boards that say they serve, apart from their messages (zenoh: their
         liveliness tokens), by bench: the (id, instance) of each.  A monitor that never
         hears the heartbeats of one of them knows that it is not hearing that board.

@@ -172,9 +172,9 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
         return zenoh.open(config)
     except zenoh.ZError as exc:
         text = str(exc).split(" at /")[0].strip()
-        from transports.tls import explain_connect_failure
+        from transports.tls import explain_connect_failure, tls_behind_tcp
 
-        why = explain_connect_failure(config)
+        why = explain_connect_failure(config) or tls_behind_tcp(config)
         if why is not None:
             raise TransportError(f"cannot connect: {why}") from None
         if json.loads(config.get_json("mode")) == "client":
@@ -208,9 +208,13 @@ class ZenohTransport(Transport):
     ``config_file``: a zenoh JSON5 config; ``listen``/``connect``: endpoints
     such as ``tcp/127.0.0.1:7447``; ``mode``: ``peer`` or ``client`` (a client
     needs a router: ``piezoviz router``).  ``session``: share an open session
-    instead (then ``close`` leaves it open).  ``linger``: seconds after the
+    instead (then ``close`` leaves it open), opened with ``session_config`` if given
+    (:meth:`why_unheard` reads it).  ``linger``: seconds after the
     last put that ``close`` waits before closing (:data:`LINGER`).
     ``queue_size``: the messages the receive queue holds (:data:`RECEIVE_CAPACITY`).
+    ``hears``: the streams to subscribe to, of those the role hears (default: all of
+    them, :data:`~transports.protocol.HEARS`); a monitor that needs only the boards'
+    reports is spared the steps.
     A put before the peers have found each other is lost: a board declares its
     subscriber before its liveliness token, so a planner that waits for
     :meth:`peer_alive` before its first step has a route.
@@ -228,10 +232,17 @@ class ZenohTransport(Transport):
         connect: Sequence[str] = (),
         mode: Mode = "peer",
         session: zenoh.Session | None = None,
+        session_config: zenoh.Config | None = None,
         linger: float = LINGER,
         queue_size: int = RECEIVE_CAPACITY,
+        hears: Sequence[Stream] | None = None,
     ) -> None:
         super().__init__(bench, role)
+        heard = HEARS[self.role]
+        if hears is not None and not set(hears) <= set(heard):
+            unheard = ", ".join(sorted(set(hears) - set(heard)))
+            raise TransportError(f"a {self.role} hears {', '.join(heard)}, not {unheard}")
+        self._hears = heard if hears is None else tuple(s for s in heard if s in hears)
         if linger < 0:
             raise TransportError(f"linger must be >= 0 s (got {linger})")
         self._linger = linger
@@ -259,12 +270,14 @@ class ZenohTransport(Transport):
         self._boards: set[str] = set()
         self._lock = threading.Lock()
         self._owns_session = session is None
+        self._config = session_config  # what the session was opened with, to diagnose it
         if session is None:
             from transports.tls import check_identity
 
             config = build_config(config_file, listen=listen, connect=connect, mode=mode)
             check_identity(config, role, bench)
             session = open_session(config)
+            self._config = config
         self._session = session
         _OPEN.add(self)
         try:
@@ -274,7 +287,7 @@ class ZenohTransport(Transport):
             raise
 
     def _declare(self) -> None:
-        for stream in HEARS[self.role]:
+        for stream in self._hears:
             key = stream_key(self.bench, stream)
             subscriber = self._session.declare_subscriber(
                 key, zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
@@ -487,7 +500,28 @@ class ZenohTransport(Transport):
         with self._lock:
             return bool(self._boards)
 
-    def boards_up(self) -> dict[str, set[tuple[int, int]]] | None:
+    def why_unheard(self) -> str | None:
+        """An endpoint this session connects to that is not what it is written as (a TLS
+        endpoint written ``tcp/``): zenoh retries it silently, and a peer hears no one."""
+        if self._config is None:
+            return None
+        from transports.tls import tls_behind_tcp
+
+        return tls_behind_tcp(self._config)
+
+    def boards_up(self) -> frozenset[str] | None:
+        """The benches whose board's liveliness token (``piezo/<bench>/board``) is up."""
+        with self._lock:
+            keys = list(self._boards)
+        return frozenset(b for b in (k.split("/")[1] for k in keys) if board_token(b) in keys)
+
+    def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> ZenohTransport:
+        """An endpoint on this one's session (closing it leaves the session open)."""
+        if self._closed:
+            raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
+        return ZenohTransport(bench, role, session=self._session, hears=None if listens else ())
+
+    def serving_boards(self) -> dict[str, set[tuple[int, int]]] | None:
         """The boards whose serving token (``board/<id>/<instance>``) is up, by bench."""
         if self.role == Role.BOARD:
             return None

@@ -17,6 +17,7 @@ from typing import Final, TypedDict
 
 from piezoviz.errors import UsageError
 from piezoviz.options.numbers import (
+    MAX_ACTUATORS,
     float_in,
     non_negative_float,
     number,
@@ -37,7 +38,7 @@ from planner import (
 #: Δs: a finite step > 0 (the planner checks it against the path too)
 STEP: Final = number(float, 0.0, open_low=True, what="Δs")
 #: c: one actuator or more
-ACTUATORS: Final = number(int, 1, what="a whole number of actuators")
+ACTUATORS: Final = number(int, 1, MAX_ACTUATORS, what="a whole number of actuators")
 
 
 def constant(text: str) -> float:
@@ -139,7 +140,11 @@ def add_curve_arguments(parser: argparse.ArgumentParser) -> None:
         help="travel sense on --implicit (default: chosen by --direction)",
     )
     path.add_argument(
-        "--laps", type=positive_float, default=1.0, help="laps of a closed --implicit curve"
+        "--laps",
+        type=positive_float,
+        default=1.0,
+        help="laps of a closed --implicit curve (default 1); a fraction ends that fraction of "
+        "a lap's arc length past the start",
     )
     robot = parser.add_argument_group("robot")
     robot.add_argument(

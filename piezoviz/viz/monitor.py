@@ -437,7 +437,7 @@ class Monitor:
     def _watch_boards(self, now: float) -> None:
         """Say at once a board whose token is up but whose heartbeats do not come (none
         within :data:`UNHEARD_AFTER` of its token, or none for as long since the last)."""
-        up = self.transport.boards_up()
+        up = self.transport.serving_boards()
         if up is None:
             return
         for bench, boards in up.items():
