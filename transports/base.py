@@ -220,6 +220,13 @@ class Transport(ABC):
         one bench (a Stop) says it through a sibling."""
         raise TransportError(f"the {self.name} transport cannot open another endpoint on its wire")
 
+    def serving_boards(self) -> dict[str, set[tuple[int, int]]] | None:
+        """The boards that say they serve, apart from their messages (zenoh: their
+        liveliness tokens), by bench: the (id, instance) of each.  A monitor that never
+        hears the heartbeats of one of them knows that it is not hearing that board.
+        None: this wire has no such word (its boards are known by their messages only)."""
+        return None
+
     def claim_bench(  # noqa: B027 - optional
         self, board_id: int, wait_s: float, instance: int = 0
     ) -> None:
