@@ -378,7 +378,9 @@ def test_a_planner_says_its_announcement_again_for_a_monitor_that_missed_it(
     from piezoviz.streaming import stream_plan
     from transports.messages import RunInfo
 
-    monkeypatch.setattr(piezoviz.streaming, "ANNOUNCE_EVERY_S", 0.02)
+    # At every turn of the planner's loop, whatever the machine's speed: the run has
+    # hundreds of turns, so the monitor hears the announcement many times.
+    monkeypatch.setattr(piezoviz.streaming, "ANNOUNCE_EVERY_S", 0.0)
     p = _plan()
     with (
         LoopbackTransport("ann1", "board", channel="ann1") as board_end,
@@ -391,7 +393,7 @@ def test_a_planner_says_its_announcement_again_for_a_monitor_that_missed_it(
         while (msg := monitor.recv(0.0)) is not None:
             heard.append(msg)
     infos = [m for m in heard if isinstance(m, RunInfo)]
-    assert result.elapsed_s > 0.1
+    assert result.acknowledged == len(p)
     assert len(infos) >= 3
     assert {(i.run, i.fingerprint, i.properties) for i in infos} == {
         (infos[0].run, infos[0].fingerprint, infos[0].properties)
