@@ -137,7 +137,7 @@ def cli(*args: str) -> subprocess.CompletedProcess[str]:
     [
         (["plan", "--ds", "0"], "argument --ds: expected Δs > 0, not '0'"),
         (["plan", "--ds", "abc"], "argument --ds: expected Δs > 0, not 'abc'"),
-        (["plan", "--actuators", "0"], "expected a whole number of actuators in [1, 64]"),
+        (["plan", "--actuators", "0"], r"expected a whole number of actuators in \[1, 64\]"),
         (["plan", "--direction", "0"], r"invalid choice: 0 \(choose from 1, -1\)"),
         (["plan", "--alpha", "nan"], "expected a finite α in degrees, not 'nan'"),
         (["plan", "--x0", "2", "--x-end", "-2"], "behind the start"),
