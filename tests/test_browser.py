@@ -54,10 +54,16 @@ DOCS = Path(__file__).resolve().parent.parent / "docs" / "screenshot.png"
 pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("browser")]
 
 
+#: The browser tests' processes' nice: ahead of the rest of the suite, without taking it all.
+SUITE_NICE = -5
+
+
 @pytest.fixture(scope="module", autouse=True)
 def viewer_priority() -> Iterator[Priority]:
-    """Every process the module's tests start, at a high priority (see the module doc)."""
-    with priority() as held:
+    """Every process the module's tests start, at a higher priority (see the module doc):
+    :data:`SUITE_NICE`, not the benchmark's, since the suite's other workers run processes
+    that keep leases and ack timeouts, and a viewer at -15 starved them."""
+    with priority(SUITE_NICE) as held:
         yield held
 
 
