@@ -262,10 +262,12 @@ class Monitor:
         recorder.start_live(None)
         return recorder
 
-    def layout(self, *, live: bool = False) -> rr.blueprint.Blueprint:
-        """The layout of every bench heard so far (``live``: the live one)."""
-        prefixes = [self.prefix(b) for b in self.benches]
-        return default_blueprint(prefixes, names=list(self.benches), live=live)
+    def layout(
+        self, *, live: bool = False, names: list[str] | None = None
+    ) -> rr.blueprint.Blueprint:
+        """The layout of every bench heard so far, or of ``names`` (``live``: the live one)."""
+        names = self._names if names is None else names
+        return default_blueprint([self.prefix(b) for b in names], names=names, live=live)
 
     def _bench(self, bench: str, msg: Message) -> _Bench:
         state = self.benches.get(bench)
@@ -305,8 +307,7 @@ class Monitor:
         if self.on_blueprint is None or names == self._laid_out:
             return
         self._laid_out = names
-        prefixes = [self.prefix(b) for b in names]
-        self.on_blueprint(default_blueprint(prefixes, names=names, live=self.live))
+        self.on_blueprint(self.layout(live=self.live, names=names))
 
     def _end_run(self, bench: str, state: _Bench) -> None:
         """The recording of the bench's current run ends (another run, or the monitor
