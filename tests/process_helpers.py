@@ -258,6 +258,14 @@ def executed_counts(board_out: str) -> list[tuple[int, int, int]]:
     return [(int(a), int(b), int(c)) for a, b, c in found]
 
 
+def refusals(board_out: str) -> tuple[int, int, int]:
+    """From a board's summary: how many messages it refused as busy, resumes as held, and
+    messages of a stopped run."""
+    found = re.search(r"rejects \((\d+) busy, (\d+) held, (\d+) after a stop\)", board_out)
+    assert found is not None, board_out
+    return int(found.group(1)), int(found.group(2)), int(found.group(3))
+
+
 class Planned(NamedTuple):
     """A planner's summary: its run id and counts."""
 

@@ -591,6 +591,17 @@ def test_a_resume_while_the_runs_planner_drives_it_is_refused_held() -> None:
     assert board.last_seq == 4
 
 
+def test_a_batch_of_a_stopped_run_is_refused_stopped_and_counted() -> None:
+    """A planner's batch that was on the way when its Stop arrived moves nothing: it is
+    refused ``stopped`` and counted apart from the other refusals."""
+    board = _driven(Clock())
+    board.handle(Stop(RUN))
+    reject = _refused(board, Steps(RUN, [move(3, 3), move(4, 1)]), RejectCode.STOPPED)
+    assert "resume it to go on" in reject.detail
+    assert board.last_seq == 2
+    assert (board.stopped_refusals, board.busy_refusals, board.held_refusals) == (1, 0, 0)
+
+
 def test_a_take_over_stops_the_run_for_the_planner_driving_it_then_resumes_it() -> None:
     clock = Clock()
     board = _driven(clock)

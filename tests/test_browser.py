@@ -208,6 +208,8 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
 #: enough that a headless viewer drawing a few frames a second keeps within a few steps.
 LIVE_RUN = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120", "--ds", "0.5"]
 LIVE_PACE = ["--speed", "45", "0.25"]
+#: The robot as the monitor draws it on that run's curve (y = x² over [-2, 2], Δs 0.5).
+LIVE_ROBOT = scene.RobotShape.for_path(np.array([-2.0, 2.0]), np.array([0.0, 4.0]), 0.5)
 #: How far (events: a turn and a move are two) the robot drawn may be from the board.
 FEW_STEPS = 6
 
@@ -305,11 +307,20 @@ def _scene_pixels(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     near[
         max(int(y0) - margin, 0) : int(y1) + margin, max(int(x0) - margin, 0) : int(x1) + margin
     ] = True
-    body = near & view
-    body &= _mask(pixels, scene.RING_COLOR, 12) | _mask(pixels, scene.CYLINDER_COLOR, 12)
-    by, bx = np.nonzero(body)
-    assert len(bx) > 20, "the robot is not drawn"
-    return np.array([np.median(bx), np.median(by)]), centres
+    # Light grey is also the colour of the viewer's text and of the anti-aliased edges of
+    # the curve: the robot is found by its shape, its ring's two circles at their radii
+    # in pixels (the plane's scale from the points drawn, as in `_bench_x`).
+    ring = near & view & _mask(pixels, scene.RING_COLOR, 12)
+    radius = LIVE_ROBOT.radius * -1 / np.polyfit(centres[:, 0], centres[:, 1], 2)[0]
+    assert 4 <= radius <= 200, f"the plane is drawn at an unexpected scale ({radius:.1f} px)"
+    reach = int(np.ceil(radius)) + 2
+    dy, dx = np.mgrid[-reach : reach + 1, -reach : reach + 1]
+    distance = np.hypot(dx, dy)
+    kernel = (np.abs(distance - radius) <= 1.5) | (np.abs(distance - 0.55 * radius) <= 1.5)
+    score = ndimage.correlate(ring.astype(float), kernel.astype(float), mode="constant")
+    y, x = np.unravel_index(int(np.argmax(score)), score.shape)
+    assert score[y, x] >= 0.3 * kernel.sum(), "the robot is not drawn"
+    return np.array([float(x), float(y)]), centres
 
 
 def _bench_x(centres: np.ndarray, px: float) -> float:

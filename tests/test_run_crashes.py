@@ -38,6 +38,7 @@ from process_helpers import (
     held,
     planned,
     planner_argv,
+    refusals,
     release,
     router,
     spawn,
@@ -181,13 +182,6 @@ def refused_as_busy(run: subprocess.CompletedProcess[str]) -> str:
     return match.group(1)
 
 
-def refusals(board_out: str) -> tuple[int, int]:
-    """From a board's summary: how many messages it refused as busy, and resumes as held."""
-    found = re.search(r"rejects \((\d+) busy, (\d+) held\)", board_out)
-    assert found is not None, board_out
-    return int(found.group(1)), int(found.group(2))
-
-
 def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
     spawn: Callable[[list[str]], Proc],
     router: list[str],
@@ -209,7 +203,7 @@ def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
     # one run: not one step of the refused run was executed
     [(executed, _duplicates, rejected)] = executed_counts(board_out)
     assert rejected == 0
-    busy, _ = refusals(board_out)
+    busy, _, _ = refusals(board_out)
     assert busy >= 1
     check_counts(
         "two planners", n, [summary], [(0, executed - 1)],

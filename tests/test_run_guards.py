@@ -25,6 +25,7 @@ from process_helpers import (
     executed_counts,
     planned,
     planner_argv,
+    refusals,
     router,
     spawn,
     start_board,
@@ -97,7 +98,10 @@ def test_an_interrupted_run_stops_the_board_and_only_the_same_plan_resumes(
     assert code == 0, board_err
     [(executed, duplicates, rejected)] = executed_counts(board_out)
     print(f"\n{sig.name}: stopped at step {k}, resumed: {executed} executed, {duplicates} dup.")
-    assert (executed, rejected) == (n, 0)  # each step once, over both planners
+    # Each step once, over both planners.  The run's only refusals are of the interrupted
+    # planner's batches still on the way when its Stop arrived: refused `stopped`, never run.
+    assert executed == n, board_out
+    assert rejected == refusals(board_out)[2], board_out
 
 
 def test_a_resume_of_a_completed_run_says_so_and_sends_nothing(

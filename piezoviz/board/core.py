@@ -188,6 +188,9 @@ class BoardCore:
         #: Resumes refused as ``held``: they came while the run's planner drove it (within the
         #: lease); a resuming planner asks again until that planner has fallen silent.
         self.held_refusals = 0
+        #: Messages of a stopped run refused ``stopped``: a planner's batches still on the way
+        #: when its Stop arrived, or a planner that goes on without resuming.
+        self.stopped_refusals = 0
         self.on_reject: Callable[[Reject], None] | None = None
         self._tel_due = False  # an idle telemetry is owed
         #: Messages taken off the wire while a paced batch ran, handled after it.
@@ -476,6 +479,7 @@ class BoardCore:
                 f"bench {self.transport.bench} is busy: run {lease.run:#010x} is in progress",
             )
         else:
+            self.stopped_refusals += 1
             self._reject(
                 run, seq, RejectCode.STOPPED, f"run {run:#010x} was stopped: resume it to go on"
             )

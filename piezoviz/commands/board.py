@@ -86,7 +86,8 @@ def counts_summary(board: VirtualBoard) -> str:
     lines.append(
         f"pose x={x:.6f} y={y:.6f} α={a:.6f}°, bench time {board.bench_time_s:.3f} s, "
         f"{board.acks_sent} acks, {board.rejects_sent} rejects "
-        f"({board.busy_refusals} busy, {board.held_refusals} held), "
+        f"({board.busy_refusals} busy, {board.held_refusals} held, "
+        f"{board.stopped_refusals} after a stop), "
         f"{board.transport.rejected} undecodable messages"
     )
     lines += [f"stopped {why}" for why in board.stops]
