@@ -178,7 +178,9 @@ def write_from_memory(fmt: str, n: int, out: Path) -> None:
                 channels[0].log(json.dumps({"seq": i, "value": value}).encode(), log_time=i)
                 channels[1 + i % 2].log(json.dumps({"seq": i, "value": value}).encode(), log_time=i)
         return
-    from piezoviz.viz.tables import EVENT_SCHEMA, _writer
+    import pyarrow.csv as pcsv
+
+    from piezoviz.viz.tables import EVENT_SCHEMA, parquet_writer
 
     columns: list[pa.Array] = []
     for field in EVENT_SCHEMA:
@@ -195,7 +197,9 @@ def write_from_memory(fmt: str, n: int, out: Path) -> None:
         else:
             columns.append(pa.array(rng.random(n)))
     table = pa.Table.from_arrays(columns, schema=EVENT_SCHEMA)
-    writer = _writer(out, fmt, EVENT_SCHEMA)
+    writer = (
+        pcsv.CSVWriter(out, EVENT_SCHEMA) if fmt == "csv" else parquet_writer(out, EVENT_SCHEMA)
+    )
     for batch in table.to_batches(max_chunksize=65_536):
         writer.write_table(pa.Table.from_batches([batch]))
     writer.close()

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pyarrow as pa
 import pyarrow.csv as pcsv
 import pyarrow.parquet as pq
 import pytest
@@ -18,6 +19,7 @@ from mcap.decoder import DecoderFactory as McapDecoderFactory
 from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
 from viz_helpers import piezoviz
 
+from piezoviz.viz import tables
 from planner import FIELDS, ExplicitCurve, Plan
 from planner import plan as planner_plan
 
@@ -88,6 +90,22 @@ def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     assert first["kind"] == [TABLE_KIND[e.kind] for e in plan]
     assert "rotate" not in rows["kind"]
     assert first["x"] == pytest.approx([e.x for e in plan.__iter__()], abs=1e-12)
+
+
+def test_csv_is_pyarrow_s_csv_of_the_parquet_rows_in_order(
+    two_runs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # A piece (and a row group) per batch read: formatted side by side, written in order.
+    monkeypatch.setattr(tables, "CSV_ROWS", 1)
+    monkeypatch.setattr(tables, "ROW_GROUP_ROWS", 1)
+    csv_out, parquet_out = tmp_path / "two.csv", tmp_path / "two.parquet"
+    rows = tables.write_events(two_runs, csv_out, "csv").rows
+    assert rows == len(table1_plan()) + len(fig5_plan())
+    tables.write_events(two_runs, parquet_out, "parquet")
+    assert pq.ParquetFile(parquet_out).metadata.num_row_groups >= 2
+    expected = pa.BufferOutputStream()
+    pcsv.write_csv(pq.read_table(parquet_out), expected)
+    assert csv_out.read_bytes() == expected.getvalue().to_pybytes()
 
 
 def test_a_slipping_board_is_measured_off_the_plan(tmp_path: Path) -> None:
@@ -414,11 +432,15 @@ def test_a_progress_bar_at_a_terminal_and_none_when_piped(
     assert (piped.returncode, piped.stderr) == (0, "")
 
 
-@pytest.mark.parametrize("signum", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize(
+    ("fmt", "signum"),
+    [("mcap", "SIGINT"), ("mcap", "SIGTERM"), ("csv", "SIGINT"), ("parquet", "SIGTERM")],
+)
 def test_an_export_interrupted_leaves_no_file_under_the_output_s_name(
-    tmp_path: Path, signum: str
+    tmp_path: Path, fmt: str, signum: str
 ) -> None:
-    """Ctrl-C (or SIGTERM) mid-export: exit 130, no output that looks whole, no temporary."""
+    """Ctrl-C (or SIGTERM) mid-export: exit 130, no output that looks whole, no temporary
+    (CSV and Parquet are written by threads of their own while the main one reads)."""
     import signal
     import subprocess
 
@@ -427,9 +449,9 @@ def test_an_export_interrupted_leaves_no_file_under_the_output_s_name(
     rrd = tmp_path / "long.rrd"
     plan = planner_plan(ExplicitCurve("sin(x)", x0=0, x_end=60), alpha_deg=120, ds=0.01)
     record_plan(rrd, plan, ExplicitCurve("sin(x)", x0=0, x_end=60))
-    out = tmp_path / "long.mcap"
+    out = tmp_path / f"long.{fmt}"
     proc = subprocess.Popen(
-        [*PIEZOVIZ, "export", str(rrd), "--format", "mcap", "-o", str(out)],
+        [*PIEZOVIZ, "export", str(rrd), "--format", fmt, "-o", str(out)],
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
@@ -438,7 +460,7 @@ def test_an_export_interrupted_leaves_no_file_under_the_output_s_name(
     )
     try:
         deadline = time.monotonic() + 60
-        while not list(tmp_path.glob(".long.mcap.*")):  # the export has begun writing
+        while not list(tmp_path.glob(f".long.{fmt}.*")):  # the export has begun writing
             assert proc.poll() is None, proc.communicate()
             assert time.monotonic() < deadline
             time.sleep(0.01)

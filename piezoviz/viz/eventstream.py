@@ -181,6 +181,20 @@ class _Window:
         return {k: np.concatenate([p[k] for p in out]) for k in out[0]}
 
 
+def _find(sorted_seq: IntArray, seq: IntArray) -> IntArray:
+    """``np.searchsorted(sorted_seq, seq)`` (side left), searching only the part of
+    ``sorted_seq`` that the batch's seqs span: a batch is a short stretch of a run."""
+    lo = int(np.searchsorted(sorted_seq, seq.min()))
+    hi = int(np.searchsorted(sorted_seq, seq.max(), side="right"))
+    return lo + np.searchsorted(sorted_seq[lo:hi], seq)
+
+
+def _matched(sorted_seq: IntArray, seq: IntArray) -> tuple[IntArray, npt.NDArray[np.bool_]]:
+    """Where each of ``seq`` is in ``sorted_seq`` (non-empty), and whether it is there."""
+    i = np.minimum(_find(sorted_seq, seq), len(sorted_seq) - 1)
+    return i, sorted_seq[i] == seq
+
+
 def _join(ctx: RunContext | None, cols: dict[str, Any]) -> dict[str, Any]:
     """A run's step rows with the board's reports about each event."""
     seq = cols["seq"]
@@ -189,21 +203,19 @@ def _join(ctx: RunContext | None, cols: dict[str, Any]) -> dict[str, Any]:
     tracking = np.full(n, np.nan)
     ack_time = np.full(n, np.nan)
     resent = np.full(n, -1, dtype=np.int64)
-    if ctx is not None:
+    if ctx is not None and n:
         if len(ctx.report_seq):
-            i = np.minimum(np.searchsorted(ctx.report_seq, seq), len(ctx.report_seq) - 1)
-            hit = ctx.report_seq[i] == seq
+            i, hit = _matched(ctx.report_seq, seq)
             measured[hit] = ctx.report_pose[i[hit]]
             tracking[hit] = ctx.report_tracking[i[hit]]
         if len(ctx.ack_seq):  # cumulative acks: the first at or after each event
-            i = np.searchsorted(ctx.ack_seq, seq, side="left")
+            i = _find(ctx.ack_seq, seq)
             found = i < len(ctx.ack_seq)
             ack_time[found] = ctx.ack_time[i[found]]
         if ctx.resend_seq is not None and ctx.resend_count is not None:
             resent[:] = 0
             if len(ctx.resend_seq):
-                i = np.minimum(np.searchsorted(ctx.resend_seq, seq), len(ctx.resend_seq) - 1)
-                hit = ctx.resend_seq[i] == seq
+                i, hit = _matched(ctx.resend_seq, seq)
                 resent[hit] = ctx.resend_count[i[hit]]
         elif ctx.resent == 0:
             resent[:] = 0
@@ -212,8 +224,7 @@ def _join(ctx: RunContext | None, cols: dict[str, Any]) -> dict[str, Any]:
             if missing.any():
                 error = cols["error"].copy()
                 want = seq[missing]
-                i = np.minimum(np.searchsorted(ctx.epsilon_seq, want), len(ctx.epsilon_seq) - 1)
-                hit = ctx.epsilon_seq[i] == want
+                i, hit = _matched(ctx.epsilon_seq, want)
                 fill = np.full(len(want), np.nan)
                 fill[hit] = ctx.epsilon[i[hit]]
                 error[missing] = fill
@@ -322,9 +333,10 @@ class EventReader:
             flat(batch, "run").astype(np.int64) if "run" in names else np.zeros(len(seq), np.int64)
         )
         when = logged_ns(batch)
-        ids = np.unique(run)
+        one = not len(run) or run.min() == run.max()  # a chunk is of one run but at a switch
+        ids = run[:1] if one else np.unique(run)
         for rid in ids.tolist():
-            mine = cols if len(ids) == 1 else {k: v[run == rid] for k, v in cols.items()}
+            mine = cols if one else {k: v[run == rid] for k, v in cols.items()}
             window = state.windows.setdefault((prefix, int(rid)), _Window())
             if window.logged_ns is None:
                 window.logged_ns = when

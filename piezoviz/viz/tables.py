@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Final
 
@@ -23,6 +23,7 @@ import pyarrow as pa
 
 from piezoviz.viz.chunks import FloatArray, run_name
 from piezoviz.viz.eventstream import EventBatch, EventReader, Progress
+from piezoviz.viz.inorder import ordered_map
 from piezoviz.viz.recordcontext import BenchContext
 from piezoviz.viz.rrdfile import open_recording
 from transports.protocol import Direction, StepKind
@@ -74,7 +75,18 @@ def _label(text: str, n: int) -> pa.Array:
 
 
 def _nullable(values: FloatArray) -> pa.Array:
-    return pa.array(values, pa.float64(), mask=~np.isfinite(values))
+    """Float64 values, null where not finite: the validity bitmap packed by numpy (a mask
+    handed to ``pa.array`` is converted a value at a time)."""
+    valid = np.isfinite(values)
+    if valid.all():
+        return pa.array(values)
+    if not valid.any():
+        return pa.nulls(len(values), pa.float64())
+    bitmap = np.packbits(valid, bitorder="little")
+    data = np.ascontiguousarray(values, dtype=np.float64)
+    return pa.Array.from_buffers(
+        pa.float64(), len(values), [pa.py_buffer(bitmap), pa.py_buffer(data)]
+    )
 
 
 def event_rows(batch: EventBatch) -> pa.RecordBatch:
@@ -128,13 +140,9 @@ class Written:
     warning: str | None
 
 
-def _writer(out: Path, fmt: str, schema: pa.Schema) -> Any:
+def parquet_writer(out: Path, schema: pa.Schema) -> Any:
     """Parquet with dictionaries for the labels only (a float column's would be as large as
-    it) and statistics for the columns one filters on; or CSV."""
-    if fmt == "csv":
-        import pyarrow.csv as pcsv
-
-        return pcsv.CSVWriter(out, schema)
+    it) and statistics for the columns one filters on."""
     import pyarrow.parquet as pq
 
     return pq.ParquetWriter(
@@ -146,45 +154,92 @@ def _writer(out: Path, fmt: str, schema: pa.Schema) -> Any:
     )
 
 
+def csv_text(rows: pa.Table, *, header: bool = False) -> pa.Buffer:
+    """Rows as CSV text (pyarrow's writer, its defaults: strings quoted, nulls empty)."""
+    import pyarrow.csv as pcsv
+
+    sink = pa.BufferOutputStream()
+    pcsv.write_csv(rows, sink, pcsv.WriteOptions(include_header=header))
+    return sink.getvalue()
+
+
+@dataclass
+class _Tally:
+    """The rows handed on so far, and the runs they are of (in the order they came)."""
+
+    rows: int = 0
+    runs: list[tuple[str, int]] = field(default_factory=list)
+
+
+def _row_groups(
+    reader: EventReader, tally: _Tally, progress: Progress | None, size: int
+) -> Iterator[pa.Table]:
+    """The recording's events as tables of about ``size`` rows, as read, counted in
+    ``tally``."""
+    total = reader.total_rows()
+    group: list[pa.RecordBatch] = []
+    grouped = 0
+    for batch in reader.batches():
+        if not isinstance(batch, EventBatch):
+            continue
+        group.append(event_rows(batch))
+        grouped += len(batch)
+        tally.rows += len(batch)
+        if (batch.bench, batch.run) not in tally.runs:
+            tally.runs.append((batch.bench, batch.run))
+        if progress is not None:
+            progress(len(batch), total)
+        if grouped >= size:
+            yield pa.Table.from_batches(group)
+            group, grouped = [], 0
+    if group:
+        yield pa.Table.from_batches(group)
+
+
+#: Threads formatting CSV text while the recording is read (one writes Parquet), and
+#: the rows each formats at a time: few, so that the text in flight is small.
+CSV_WORKERS: Final = 2
+CSV_ROWS: Final = 16_384
+
+
 def write_events(
     source: str | Path, out: Path, fmt: str, progress: Progress | None = None
 ) -> Written:
     """Every event of the recording ``source`` to ``out`` (``parquet`` or ``csv``), in row
-    groups of about :data:`ROW_GROUP_ROWS` as the batches are read."""
+    groups of about :data:`ROW_GROUP_ROWS` as the batches are read.
+
+    The recording is read on this thread while others write what was read before:
+    a Parquet writer, or :data:`CSV_WORKERS` threads turning row groups into text
+    (written in order; the bytes are those of one pyarrow CSV writer)."""
     with open_recording(source) as file:
         reader = EventReader(file)
         meta = {"piezoviz.source": str(file.path), **benches_metadata(reader.context.benches)}
-        writer = _writer(out, fmt, EVENT_SCHEMA.with_metadata(meta))
-        rows, runs = 0, list[tuple[str, int]]()
-        total = reader.total_rows()
-        group: list[pa.RecordBatch] = []
-        grouped = 0
-        try:
-            for batch in reader.batches():
-                if not isinstance(batch, EventBatch):
-                    continue
-                group.append(event_rows(batch))
-                grouped += len(batch)
-                if grouped >= ROW_GROUP_ROWS:
-                    writer.write_table(pa.Table.from_batches(group))
-                    group, grouped = [], 0
-                rows += len(batch)
-                if (batch.bench, batch.run) not in runs:
-                    runs.append((batch.bench, batch.run))
-                if progress is not None:
-                    progress(len(batch), total)
-            if group:
-                writer.write_table(pa.Table.from_batches(group))
-            if fmt == "parquet":  # known once read: in the file's metadata, not the schema's
+        schema = EVENT_SCHEMA.with_metadata(meta)
+        tally = _Tally()
+        if fmt == "csv":
+            groups = _row_groups(reader, tally, progress, CSV_ROWS)
+            with out.open("wb") as text:
+                text.write(csv_text(schema.empty_table(), header=True))
+                for done in ordered_map(
+                    csv_text, groups, workers=CSV_WORKERS, ahead=CSV_WORKERS + 1
+                ):
+                    text.write(done)
+        else:
+            groups = _row_groups(reader, tally, progress, ROW_GROUP_ROWS)
+            writer = parquet_writer(out, schema)
+            try:
+                for _ in ordered_map(writer.write_table, groups, workers=1, ahead=2):
+                    pass
+                # Known once read: in the file's metadata, not the schema's.
                 writer.add_key_value_metadata(
                     {
                         "piezoviz.truncated": json.dumps(file.truncated),
                         "piezoviz.warning": reader.warning or "",
                     }
                 )
-        finally:
-            writer.close()
-        return Written(rows, runs, file.truncated, reader.warning)
+            finally:
+                writer.close()
+        return Written(tally.rows, tally.runs, file.truncated, reader.warning)
 
 
 @dataclass
