@@ -330,11 +330,13 @@ class _Writer:
             return
         when = np.full(len(seq), run.last_ns, dtype=np.int64)
         if len(run.seen_seq):
-            order = np.argsort(run.seen_seq, kind="stable")
-            keys = run.seen_seq[order]
+            keys, times = run.seen_seq, run.seen_ns
+            if not bool(np.all(keys[1:] >= keys[:-1])):  # a run's seqs come in order, mostly
+                order = np.argsort(keys, kind="stable")
+                keys, times = keys[order], times[order]
             i = np.minimum(np.searchsorted(keys, seq), len(keys) - 1)
             hit = keys[i] == seq
-            when[hit] = run.seen_ns[order][i[hit]]
+            when[hit] = times[i[hit]]
         pick = pa.array(np.nonzero(ready)[0])
         known = pc.index_in(levels.take(pick), value_set=pa.array(list(_LEVELS)))
         level = pc.cast(pc.fill_null(known, list(_LEVELS).index("INFO")), pa.int64())
@@ -396,10 +398,14 @@ def _color(fm: Any, rgba: tuple[int, int, int, int], alpha: float | None = None)
 
 def _line(fm: Any, points: FloatArray, color: tuple[int, int, int, int], thickness: float) -> Any:
     finite = points[np.all(np.isfinite(points), axis=1)]
+    point = fm.Point3
     return fm.LinePrimitive(
         type=fm.LinePrimitiveLineType.LineStrip,
         thickness=thickness,
-        points=[fm.Point3(x=float(x), y=float(y), z=0.0) for x, y in finite],
+        points=[
+            point(x=x, y=y, z=0.0)
+            for x, y in zip(finite[:, 0].tolist(), finite[:, 1].tolist(), strict=True)
+        ],
         color=_color(fm, color),
     )
 

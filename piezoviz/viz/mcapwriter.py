@@ -9,7 +9,8 @@ its payload: :meth:`McapWriter.add_messages` takes thousands of them as arrays
 and has Arrow join the headers to the payloads in one call, so writing costs
 tens of nanoseconds a message rather than a Python call each.  Chunks are
 compressed with LZ4 (frames, as the spec names ``lz4``), the fastest of the codecs
-Foxglove reads; their CRCs and the summary's are written, so a reader checks them.
+Foxglove reads, on a thread of their own while the next chunk is built; their CRCs
+and the summary's are written, so a reader checks them.
 """
 
 from __future__ import annotations
@@ -17,6 +18,7 @@ from __future__ import annotations
 import struct
 import zlib
 from collections.abc import Mapping
+from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Any, BinaryIO, Final
 
 import numpy as np
@@ -71,6 +73,10 @@ class McapWriter:
         self._chunk_index: dict[int, list[npt.NDArray[Any]]] = {}
         self._chunk_times: tuple[int, int] | None = None
         self._chunk_indexes: list[bytes] = []
+        # Compressing a chunk is most of what writing costs: one thread packs a chunk
+        # (LZ4 and CRC let go of the interpreter) while the caller builds the next.
+        self._packer = ThreadPoolExecutor(1, thread_name_prefix="piezoviz-mcap")
+        self._packing: tuple[Future[tuple[int, int, bytes]], Any, tuple[int, int]] | None = None
         self._metadata_indexes: list[bytes] = []
         self._times: tuple[int, int] | None = None
         self._metadata = 0
@@ -107,6 +113,7 @@ class McapWriter:
     def add_metadata(self, name: str, values: Mapping[str, str]) -> None:
         """A metadata record (name, string to string), indexed in the summary."""
         self._flush_chunk()
+        self._write_packed()
         record = _record(METADATA, _string(name) + _map(values))
         index = struct.pack("<QQ", self._offset, len(record)) + _string(name)
         self._metadata_indexes.append(_record(METADATA_INDEX, index))
@@ -160,20 +167,34 @@ class McapWriter:
         if self._chunk_bytes >= CHUNK_BYTES:
             self._flush_chunk()
 
+    def _pack(self, records: bytes) -> tuple[int, int, bytes]:
+        """A chunk's records: their length, CRC and LZ4 frame (on the packing thread)."""
+        return len(records), zlib.crc32(records), self._compress(records)
+
     def _flush_chunk(self) -> None:
+        """The chunk so far to the packing thread; the one before it, packed, to the file."""
         if not self._chunk or self._chunk_times is None:
             return
-        records = b"".join(self._chunk)
-        compressed = self._compress(records)
-        start, end = self._chunk_times
-        body = struct.pack("<QQQI", start, end, len(records), zlib.crc32(records))
+        job = self._packer.submit(self._pack, b"".join(self._chunk))
+        self._write_packed()
+        self._packing = (job, self._chunk_index, self._chunk_times)
+        self._chunk, self._chunk_bytes, self._chunk_index, self._chunk_times = [], 0, {}, None
+
+    def _write_packed(self) -> None:
+        """The chunk being packed, once it is, and its message indexes, to the file."""
+        if self._packing is None:
+            return
+        job, chunk_index, (start, end) = self._packing
+        self._packing = None
+        size, crc, compressed = job.result()
+        body = struct.pack("<QQQI", start, end, size, crc)
         body += _string(COMPRESSION) + struct.pack("<Q", len(compressed)) + compressed
         chunk = _record(CHUNK, body)
         chunk_offset = self._offset
         self._write(chunk)
         index_offsets = []
         index_start = self._offset
-        for cid, parts in sorted(self._chunk_index.items()):
+        for cid, parts in sorted(chunk_index.items()):
             entries = np.concatenate(parts) if len(parts) > 1 else parts[0]
             index_offsets.append(struct.pack("<HQ", cid, self._offset))
             self._write(
@@ -183,13 +204,12 @@ class McapWriter:
         index = struct.pack("<QQQQ", start, end, chunk_offset, len(chunk))
         index += struct.pack("<I", len(offsets)) + offsets
         index += struct.pack("<Q", self._offset - index_start) + _string(COMPRESSION)
-        index += struct.pack("<QQ", len(compressed), len(records))
+        index += struct.pack("<QQ", len(compressed), size)
         self._chunk_indexes.append(_record(CHUNK_INDEX, index))
         self._times = (
             (start, end) if self._times is None
             else (min(start, self._times[0]), max(end, self._times[1]))
         )  # fmt: skip
-        self._chunk, self._chunk_bytes, self._chunk_index, self._chunk_times = [], 0, {}, None
 
     # -- the end -----------------------------------------------------------------------
     def finish(self) -> None:
@@ -198,6 +218,8 @@ class McapWriter:
             return
         self._finished = True
         self._flush_chunk()
+        self._write_packed()
+        self._packer.shutdown()
         self._write(_record(DATA_END, struct.pack("<I", 0)))
         summary_start = self._offset
         groups: list[tuple[int, list[bytes]]] = [

@@ -197,9 +197,11 @@ class RecordingContext:
             or "LineStrips2D:strips" not in batch.schema.names
         ):
             return
-        strips = batch.column("LineStrips2D:strips").to_pylist()[-1]
-        if strips:
-            points = np.asarray(strips[0], dtype=np.float64)
+        strips = batch.column("LineStrips2D:strips")[-1].values  # the last row's strips
+        if strips is not None and len(strips):
+            # The first strip's (x, y) points, straight from Arrow (a plan's has one a move).
+            flat = strips[0].values.values.to_numpy(zero_copy_only=False)
+            points = np.asarray(flat, dtype=np.float64).reshape(-1, 2)
             if rel == scene.CURVE:
                 self.bench(prefix).curve = points
             else:

@@ -13,6 +13,7 @@ them on (pyarrow), so a recording of any length takes the same memory;
 from __future__ import annotations
 
 import json
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -196,9 +197,10 @@ def _row_groups(
         yield pa.Table.from_batches(group)
 
 
-#: Threads formatting CSV text while the recording is read (one writes Parquet), and
-#: the rows each formats at a time: few, so that the text in flight is small.
-CSV_WORKERS: Final = 2
+#: Threads formatting CSV text while the recording is read (one writes Parquet): what
+#: formatting takes, a row, is a few times what reading does; and the rows each formats
+#: at a time: few, so that the text in flight is small.
+CSV_WORKERS: Final = max(1, min(4, os.cpu_count() or 1))
 CSV_ROWS: Final = 16_384
 
 
@@ -209,8 +211,8 @@ def write_events(
     groups of about :data:`ROW_GROUP_ROWS` as the batches are read.
 
     The recording is read on this thread while others write what was read before:
-    a Parquet writer, or :data:`CSV_WORKERS` threads turning row groups into text
-    (written in order; the bytes are those of one pyarrow CSV writer)."""
+    a Parquet writer, or :data:`CSV_WORKERS` threads turning pieces of :data:`CSV_ROWS`
+    rows into text (written in order; the bytes are those of one pyarrow CSV writer)."""
     with open_recording(source) as file:
         reader = EventReader(file)
         meta = {"piezoviz.source": str(file.path), **benches_metadata(reader.context.benches)}
