@@ -239,6 +239,23 @@ def wait_until(condition: Callable[[], bool], timeout: float, what: str) -> None
         time.sleep(0.01)
 
 
+def wait_for_fifth(state: Path, n: int, planner: Proc | subprocess.Popen[str]) -> None:
+    """Until the board of ``state`` has executed a fifth of the run's ``n`` events; a
+    planner that ends before (a stall past a short lease on a loaded machine, say) fails
+    the test at once with its own words."""
+    popen = planner.popen if isinstance(planner, Proc) else planner
+    deadline = time.monotonic() + STARTUP_S
+    while state_last_seq(state) < n // 5:
+        if popen.poll() is not None:
+            err = planner.stderr() if isinstance(planner, Proc) else popen.communicate()[1]
+            raise AssertionError(
+                f"the planner exited {popen.returncode} before the board got a fifth "
+                f"through (step {state_last_seq(state)} of {n}): {err}"
+            )
+        assert time.monotonic() < deadline, "timed out waiting for the board to get a fifth through"
+        time.sleep(0.01)
+
+
 def wait_until_still(path: Path, quiet: float = 0.5, timeout: float = 30) -> int:
     """The board's last step once it has not moved for ``quiet`` s."""
     deadline = time.monotonic() + timeout

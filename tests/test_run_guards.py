@@ -19,7 +19,6 @@ from process_helpers import (
     PIEZOVIZ,
     QUARTIC,
     SLOW,
-    STARTUP_S,
     Proc,
     curve_steps,
     executed_counts,
@@ -30,6 +29,7 @@ from process_helpers import (
     spawn,
     start_board,
     state_last_seq,
+    wait_for_fifth,
     wait_until,
     wait_until_still,
 )
@@ -69,9 +69,7 @@ def test_an_interrupted_run_stops_the_board_and_only_the_same_plan_resumes(
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW)
     planner = interruptible(planner_argv(router))
-    wait_until(
-        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
-    )
+    wait_for_fifth(state, n, planner)
     planner.send_signal(sig)
     _, err = planner.communicate(timeout=20)
     assert planner.returncode == 130, err
@@ -133,9 +131,7 @@ def test_piezoviz_stop_halts_a_running_board_and_the_planner_says_so(
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW)
     planner = spawn(planner_argv(router))
-    wait_until(
-        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
-    )
+    wait_for_fifth(state, n, planner)
     stop = run([*PIEZOVIZ, "stop", *router], timeout=30)
     assert stop.returncode == 0, stop.stderr
     said = re.fullmatch(
@@ -241,9 +237,7 @@ def test_a_killed_planners_board_stops_within_the_lease_and_a_step(
     state = tmp_path / "board.state"
     board = start_board(spawn, router, state, *SLOW, "--lease", "0.5")
     planner = spawn(planner_argv(router))
-    wait_until(
-        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
-    )
+    wait_for_fifth(state, n, planner)
     planner.popen.kill()
     killed = time.time()
     planner.popen.wait(10)

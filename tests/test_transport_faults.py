@@ -25,13 +25,12 @@ from process_helpers import (
     PACE,
     PIEZOVIZ,
     QUARTIC,
-    STARTUP_S,
     Proc,
     curve_steps,
     executed_counts,
     spawn,  # noqa: F401 - a fixture
     state_last_seq,
-    wait_until,
+    wait_for_fifth,
 )
 from transport_helpers import FAULTY_PRELUDE, FaultyBus, on_can, sample_steps
 
@@ -85,9 +84,7 @@ def test_a_router_killed_mid_run_and_restarted_on_its_port_loses_no_step(
             "8",
         ]
     )
-    wait_until(
-        lambda: state_last_seq(state) >= n // 5, STARTUP_S, "the board to get a fifth through"
-    )
+    wait_for_fifth(state, n, run)
     first.popen.kill()  # kill -9 of the router: both clients lose it at once
     first.popen.wait(10)
     at_kill = state_last_seq(state)
