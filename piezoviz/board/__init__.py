@@ -10,6 +10,9 @@ The package's modules are its jobs:
 * :mod:`~piezoviz.board.config` — how a board behaves (:class:`BoardConfig`);
 * :mod:`~piezoviz.board.state` — the state file that survives a crash;
 * :mod:`~piezoviz.board.lease` — which run holds the board (a pure state machine);
+* :mod:`~piezoviz.board.reports` — what a board is, and what it says of it (acks, heartbeats,
+  telemetry, refusals);
+* :mod:`~piezoviz.board.batch` — executing a batch, at once or paced step by step;
 * :mod:`~piezoviz.board.core` — what the board does with each message;
 * :mod:`~piezoviz.board.serve` — its loop and thread.
 """
@@ -17,7 +20,7 @@ The package's modules are its jobs:
 from __future__ import annotations
 
 from piezoviz.board.config import DEFAULT_LEASE_S, BoardConfig
-from piezoviz.board.core import BoardCore, BoardFaultError, RunCounts
+from piezoviz.board.core import BoardCore
 from piezoviz.board.lease import Lease, Verdict
 from piezoviz.board.physics import (
     MAX_DS_MM,
@@ -30,6 +33,7 @@ from piezoviz.board.physics import (
     step_problem,
     wrap_deg,
 )
+from piezoviz.board.reports import BoardFaultError, RunCounts
 from piezoviz.board.serve import VirtualBoard
 from piezoviz.board.state import (
     RECORD,

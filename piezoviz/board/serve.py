@@ -13,7 +13,8 @@ import threading
 import time
 from typing import Final
 
-from piezoviz.board.core import BoardCore, BoardFaultError
+from piezoviz.board.core import BoardCore
+from piezoviz.board.reports import BoardFaultError
 from transports.base import TransportError
 from transports.messages import Steps
 
