@@ -11,6 +11,7 @@ back sends the same seqs again).
 from __future__ import annotations
 
 import threading
+from typing import Protocol, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -89,3 +90,26 @@ class Counters:
             seen, resent = previous.seen, previous.resent
         with self._lock:
             self.seen, self.resent = seen, resent
+
+
+class _Counted(Protocol):
+    counts: Counters
+
+
+class CountOf:
+    """A read-only attribute of an object with :class:`Counters` (``counts``): the count
+    of the same name (a recorder's ``missed`` is its ``counts.missed``; the count's
+    doc says what it counts)."""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> CountOf: ...
+    @overload
+    def __get__(self, obj: _Counted, owner: type | None = None) -> int: ...
+    def __get__(self, obj: _Counted | None, owner: type | None = None) -> int | CountOf:
+        if obj is None:
+            return self
+        count: int = getattr(obj.counts, self.name)
+        return count

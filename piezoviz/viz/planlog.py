@@ -13,7 +13,7 @@ to log a live run.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from typing import Any, Final
+from typing import Any, Final, TypedDict
 
 import numpy as np
 import numpy.typing as npt
@@ -37,6 +37,17 @@ FLUSH_ROWS: Final = BLOCK_ROWS
 
 #: Plan metadata that :meth:`PlanLog.log_properties` names itself.
 _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
+
+
+class SceneOptions(TypedDict, total=False):
+    """:class:`PlanLog`'s keyword arguments (what it draws with), for a class built on it."""
+
+    prefix: str
+    actuators: int
+    curve_xy: tuple[FloatArray, FloatArray] | None
+    ds: float
+    speed: float
+    turn_rate: float
 
 
 class PlanLog:

@@ -49,7 +49,8 @@ memory of a long run flat.  A recorder that falls behind drops rather than holds
 :data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.
 
 The recorder logs; its helpers each do one job: :mod:`piezoviz.viz.planlog` (a plan's steps,
-columnar), :mod:`piezoviz.viz.wiretracker` (a monitor's wire steps against those executed),
+columnar), :mod:`piezoviz.viz.wiretracker` (a monitor's rebuilding of a run from the wire:
+the steps heard, resends, gaps, the plan planned again),
 :mod:`piezoviz.viz.static` (the static scene), :mod:`piezoviz.viz.columns` (conversions to
 columns), :mod:`piezoviz.viz.batcher` (what waits for the next batch, and the batching
 thread), :mod:`piezoviz.viz.counters` (its counts under one lock, and the resend rule) and
@@ -59,7 +60,7 @@ thread), :mod:`piezoviz.viz.counters` (its counts under one lock, and the resend
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Any, Final
+from typing import Any, Final, Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -72,12 +73,12 @@ from piezoviz.viz.columns import (
     any_columns,
     seq_time,
     step_rows,
-    wire_plan,
 )
-from piezoviz.viz.planlog import BLOCK_ROWS, PlanLog
+from piezoviz.viz.counters import CountOf
+from piezoviz.viz.planlog import BLOCK_ROWS, PlanLog, SceneOptions
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray
-from piezoviz.viz.wiretracker import LIVE_BLOCK_ROWS, WireTracker
+from piezoviz.viz.wiretracker import WireTracker
 from planner.curves import Curve
 from planner.events import Plan, StepKind
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Telemetry
@@ -155,25 +156,12 @@ class Recorder(PlanLog):
         self,
         stream: rr.RecordingStream,
         *,
-        prefix: str = "",
-        actuators: int = 3,
-        curve_xy: tuple[FloatArray, FloatArray] | None = None,
-        ds: float = 1.0,
         interval: float = LIVE_INTERVAL,
-        speed: float = scene.NOMINAL_SPEED,
-        turn_rate: float = scene.NOMINAL_TURN_RATE,
         on_warning: Callable[[str], None] | None = None,
         batch_rows: int | None = None,
+        **scene_options: Unpack[SceneOptions],
     ) -> None:
-        super().__init__(
-            stream,
-            prefix=prefix,
-            actuators=actuators,
-            curve_xy=curve_xy,
-            ds=ds,
-            speed=speed,
-            turn_rate=turn_rate,
-        )
+        super().__init__(stream, **scene_options)
         #: Called with each warning about lost data (gaps) besides the event log.
         self.on_warning = on_warning
         #: Steps waiting that start a batch before it is due (None: none do).
@@ -315,7 +303,7 @@ class Recorder(PlanLog):
         """A block of a :class:`PlanWindow` pulled: its series, the planned path (after the
         first block, and whole after the last: a static strip is sent whole each time, and
         each costs the recording its size), and, at the end, whether it is the plan
-        announced."""
+        announced (:meth:`~piezoviz.viz.wiretracker.WireTracker.check_plan`)."""
         window = self._plan
         assert isinstance(window, PlanWindow)
         if not self._series_logged:
@@ -323,12 +311,7 @@ class Recorder(PlanLog):
             self._blocks_pulled += 1
             if window.finished or self._blocks_pulled == 1:
                 self.log_planned_path(window.path())
-        if window.verified is False:
-            why = window.problem or "its fingerprint is another"
-            self._warn(
-                f"the run's plan, planned again by this monitor, is not the plan announced "
-                f"({why}): ε and the planned path of this recording are not the run's"
-            )
+        self.wire.check_plan(window)
 
     def observe(self, msg: Message) -> None:
         """Take one bench message (the bench's observer callback); cheap, thread-safe."""
@@ -438,7 +421,7 @@ class Recorder(PlanLog):
         if let_go:
             self.wire.report_let_go(let_go)
         if steps:
-            self._take_wire_steps(steps)
+            self.wire.take(steps)
         if telemetry:
             self._last_time = max(self._last_time, *(r.time_s for r in telemetry))
             self._board_time = True
@@ -477,33 +460,6 @@ class Recorder(PlanLog):
             seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
             any_columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
         )
-
-    def _take_wire_steps(self, batches: list[FloatArray]) -> None:
-        """Steps seen on the wire: resends counted; without the plan, kept until executed.
-
-        Fresh steps (beyond every seq seen before them) go to the ``plan/``
-        series at once and wait in the buffer ahead until an ack covers them.
-        """
-        rows = np.concatenate(batches) if len(batches) > 1 else batches[0]
-        if not len(rows):
-            return
-        seq = rows[:, 0].astype(np.int64)
-        # A step is new if its seq is beyond every seq seen before it; the rest are resends.
-        fresh = self.counts.see(seq)
-        if not fresh.all():
-            self._log_count(scene.RESENDS, [self._now_step()], [float(self.counts.resent)])
-            self._log_resent_steps(seq[~fresh])
-        if isinstance(self._plan, PlanWindow) and self.wire.differs_from_plan(rows, self._plan):
-            self._plan = None  # wire steps from now on
-        if self._plan is not None:
-            return
-        if self.wire.hold(rows, seq):
-            self._ahead_dirty = True
-        if fresh.any():
-            keep = rows[fresh]
-            for lo in range(0, len(keep), LIVE_BLOCK_ROWS):
-                part = keep[lo : lo + LIVE_BLOCK_ROWS]
-                self._log_plan_series(part[:, 0].astype(np.int64), wire_plan(part, self.actuators))
 
     def _executed_times(self, rows: Plan) -> FloatArray:
         """Bench times of steps just executed: the board's latest reported time (s), or,
@@ -647,40 +603,18 @@ class Recorder(PlanLog):
     def _acked(self) -> int:
         return self.counts.acked_top
 
-    @property
-    def steps_logged(self) -> int:
-        """Steps logged so far (each once: resends are not counted again)."""
-        return self.counts.steps_logged
-
-    @property
-    def missed(self) -> int:
-        """Steps the board executed that were never heard on the wire (a monitor's gaps)."""
-        return self.counts.missed
-
-    @property
-    def spilled(self) -> int:
-        """Steps recorded without their scene (heard too far ahead of their acks)."""
-        return self.counts.spilled
-
-    @property
-    def let_go(self) -> int:
-        """Wire steps let go unread (the recorder behind by more than MAX_BACKLOG_BYTES)."""
-        return self.counts.let_go
-
-    @property
-    def behind(self) -> int:
-        """Executed steps recorded without their scene (the recorder behind by MAX_LAG)."""
-        return self.counts.behind
+    #: The counts of :class:`~piezoviz.viz.counters.Counters`, by name.
+    steps_logged = CountOf()
+    missed = CountOf()
+    spilled = CountOf()
+    let_go = CountOf()
+    behind = CountOf()
+    resent = CountOf()
 
     @property
     def acked(self) -> int:
         """Steps acknowledged so far (the highest cumulative ack + 1)."""
         return max(self._acked + 1, 0)
-
-    @property
-    def resent(self) -> int:
-        """Steps sent again so far (seen twice on the wire, or counted by the planner)."""
-        return self.counts.resent
 
     # -- life cycle --------------------------------------------------------------
     def close(self) -> None:

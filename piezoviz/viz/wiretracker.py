@@ -1,14 +1,17 @@
-"""Track the steps a recorder hears on the wire against the steps the board executes.
+"""A monitor's rebuilding of a run from the wire: the steps heard against those executed.
 
 A monitor hears the planner's steps and the board's acks on different keys: a
 step may come after its ack, twice, or never.  A :class:`WireTracker` holds
 its :class:`~piezoviz.viz.recorder.Recorder`'s account of them, and has the
 recorder log what it decides:
 
+* **the steps heard**: resends counted (:meth:`WireTracker.take`); without the plan,
+  the wire's steps are what the recorder records;
 * **gaps**: executed steps never heard, counted (``metrics/missed``) once
   :data:`GAP_GRACE` is over, since a step may still arrive after its ack;
 * **the plan planned again**: a monitor's wire steps matched against it; at
-  the first that differs, the recorder records the wire's steps instead;
+  the first that differs, the recorder records the wire's steps instead (and a plan
+  that is not the one announced is a warning, :meth:`WireTracker.check_plan`);
 * **the look-ahead**: steps heard and not executed yet wait, at most
   :data:`MAX_AHEAD`; beyond, the oldest go to the step record undrawn (spilled);
 * **steps let go** by a recorder behind on the wire (its backlog bounded by
@@ -98,6 +101,35 @@ class WireTracker:
             new = (0, 2**63, -1)
         self._let_go_new = new
 
+    def take(self, batches: list[FloatArray]) -> None:
+        """Steps seen on the wire (a batch's): resends counted and recorded; without the
+        plan (or once the plan planned again differs from them), kept until executed.
+
+        Fresh steps (beyond every seq seen before them) go to the ``plan/``
+        series at once and wait ahead until an ack covers them.
+        """
+        rec = self.rec
+        rows = np.concatenate(batches) if len(batches) > 1 else batches[0]
+        if not len(rows):
+            return
+        seq = rows[:, 0].astype(np.int64)
+        # A step is new if its seq is beyond every seq seen before it; the rest are resends.
+        fresh = rec.counts.see(seq)
+        if not fresh.all():
+            rec._log_count(scene.RESENDS, [rec._now_step()], [float(rec.counts.resent)])
+            rec._log_resent_steps(seq[~fresh])
+        if isinstance(rec._plan, PlanWindow) and self.differs_from_plan(rows, rec._plan):
+            rec._plan = None  # wire steps from now on
+        if rec._plan is not None:
+            return
+        if self.hold(rows, seq):
+            rec._ahead_dirty = True
+        if fresh.any():
+            keep = rows[fresh]
+            for lo in range(0, len(keep), LIVE_BLOCK_ROWS):
+                part = keep[lo : lo + LIVE_BLOCK_ROWS]
+                rec._log_plan_series(part[:, 0].astype(np.int64), wire_plan(part, rec.actuators))
+
     def differs_from_plan(self, rows: FloatArray, window: PlanWindow) -> bool:
         """Wire steps against the plan planned again: at the first that differs (kind,
         actuator, or the planned pose, where the wire carries it, beyond its resolution),
@@ -131,6 +163,16 @@ class WireTracker:
             f"#{first}: recording the wire's steps from here"
         )
         return True
+
+    def check_plan(self, window: PlanWindow) -> None:
+        """Once ``window`` (the plan planned again) is pulled whole: a warning if it is not
+        the plan the run announced."""
+        if window.verified is False:
+            why = window.problem or "its fingerprint is another"
+            self.rec._warn(
+                f"the run's plan, planned again by this monitor, is not the plan announced "
+                f"({why}): ε and the planned path of this recording are not the run's"
+            )
 
     def hold(self, rows: FloatArray, seq: npt.NDArray[np.int64]) -> bool:
         """Wire steps of a recorder without the plan: logged if heard after their ack, else
