@@ -7,7 +7,7 @@ be helped): the recorder's hot path at hundreds of thousands of steps a second.
 
 from __future__ import annotations
 
-from typing import Final
+from typing import Any, Final
 
 import numpy as np
 import numpy.typing as npt
@@ -18,7 +18,7 @@ from msgspec.structs import astuple
 
 from piezoviz.viz import scene
 from piezoviz.viz.scene import FloatArray
-from planner.events import Plan, StepKind
+from planner.events import FIELDS, Plan, StepKind
 from transports.messages import Step
 
 
@@ -55,6 +55,15 @@ def wire_plan(rows: FloatArray, actuators: int) -> Plan:
         np.full(len(rows), np.nan),
         actuators=actuators,
     )
+
+
+def record_columns(rows: Plan) -> dict[str, npt.NDArray[Any]]:
+    """The step record's columns of ``rows``: the plan's (:data:`~planner.events.FIELDS`
+    but ``seq``), in its order, its codes (kind, direction) as 64-bit integers."""
+    columns = {name: np.asarray(getattr(rows, name)) for name in FIELDS[1:]}
+    for code in ("kind", "direction"):
+        columns[code] = columns[code].astype(np.int64)
+    return columns
 
 
 def any_columns(**arrays: npt.ArrayLike) -> rr.ComponentColumnList:

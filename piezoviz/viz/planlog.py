@@ -23,7 +23,7 @@ from piezoviz import __version__
 from piezoviz.pace import step_durations_s
 from piezoviz.viz import scene
 from piezoviz.viz import static as static_scene
-from piezoviz.viz.columns import any_columns, levels, seq_time, step_texts
+from piezoviz.viz.columns import any_columns, levels, record_columns, seq_time, step_texts
 from piezoviz.viz.counters import Counters
 from piezoviz.viz.scene import FloatArray, PolylineDistance, RobotShape
 from planner.events import Direction, Plan, StepKind
@@ -196,16 +196,7 @@ class PlanLog:
             self.path(scene.STEPS_RECORD),
             index,
             any_columns(
-                run=np.full(len(seq), self.run_id or 0, dtype=np.int64),
-                kind=rows.kind.astype(np.int64),
-                actuator=rows.actuator,
-                direction=rows.direction.astype(np.int64),
-                theta_deg=rows.theta_deg,
-                ds=rows.ds,
-                x=rows.x,
-                y=rows.y,
-                alpha_deg=rows.alpha_deg,
-                error=rows.error,
+                run=np.full(len(seq), self.run_id or 0, dtype=np.int64), **record_columns(rows)
             ),
         )
         return index

@@ -60,7 +60,7 @@ thread), :mod:`piezoviz.viz.counters` (its counts under one lock, and the resend
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
-from typing import Any, Final, Unpack
+from typing import Any, Final, TypedDict, Unpack
 
 import numpy as np
 import numpy.typing as npt
@@ -140,6 +140,18 @@ def live_interval(viewer: bool, *, monitor: bool = False) -> float:
     return MONITOR_FILE_INTERVAL if monitor else FILE_INTERVAL
 
 
+class RecorderOptions(TypedDict, total=False):
+    """How a recorder of a plan logs (:meth:`Recorder.for_plan`, :meth:`Recorder.for_run`):
+    its entity prefix, the nominal speeds of a plan without the board's times, its batch
+    period and its warnings' callback (see :class:`Recorder`)."""
+
+    prefix: str
+    speed: float
+    turn_rate: float
+    interval: float
+    on_warning: Callable[[str], None] | None
+
+
 class Recorder(PlanLog):
     """Logs the live messages of one bench to a rerun stream, on top of its plan.
 
@@ -192,12 +204,8 @@ class Recorder(PlanLog):
         plan: Plan,
         *,
         curve: Curve | None = None,
-        prefix: str = "",
         transport: str = "none",
-        speed: float = scene.NOMINAL_SPEED,
-        turn_rate: float = scene.NOMINAL_TURN_RATE,
-        interval: float = LIVE_INTERVAL,
-        on_warning: Callable[[str], None] | None = None,
+        **options: Unpack[RecorderOptions],
     ) -> Recorder:
         """A recorder for ``plan``: the curve drawn (dense polyline), the properties sent.
 
@@ -212,12 +220,8 @@ class Recorder(PlanLog):
             points=plan.points(),
             first_alpha_deg=float(plan.alpha_deg[0]) if len(plan) else 0.0,
             curve=curve,
-            prefix=prefix,
             transport=transport,
-            speed=speed,
-            turn_rate=turn_rate,
-            interval=interval,
-            on_warning=on_warning,
+            **options,
         )
 
     @classmethod
@@ -231,13 +235,9 @@ class Recorder(PlanLog):
         points: tuple[FloatArray, FloatArray],
         first_alpha_deg: float = 0.0,
         curve: Curve | None = None,
-        prefix: str = "",
         transport: str = "none",
-        speed: float = scene.NOMINAL_SPEED,
-        turn_rate: float = scene.NOMINAL_TURN_RATE,
-        interval: float = LIVE_INTERVAL,
-        on_warning: Callable[[str], None] | None = None,
         batch_rows: int | None = None,
+        **options: Unpack[RecorderOptions],
     ) -> Recorder:
         """:meth:`for_plan` from what a plan says of itself (its ``meta``, its length, c,
         the robot's centres ``points``), for a plan not held whole (a :class:`PlanWindow`)."""
@@ -245,15 +245,11 @@ class Recorder(PlanLog):
         curve_xy = curve.sample(CURVE_SAMPLES) if curve is not None else points
         recorder = cls(
             stream,
-            prefix=prefix,
             actuators=actuators,
             curve_xy=curve_xy,
             ds=float(meta.get("ds", 1.0)),
-            interval=interval,
-            speed=speed,
-            turn_rate=turn_rate,
-            on_warning=on_warning,
             batch_rows=batch_rows,
+            **options,
         )
         if len(points[0]):  # else it is drawn as the plan is pulled
             recorder.log_planned_path(points)
