@@ -19,12 +19,12 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
-from types import TracebackType
 from typing import Final, Self
 
 from piezoviz.driver import STOP_TIMEOUT_S, describe_stop, stop_board
 from piezoviz.errors import PiezovizError
 from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
+from piezoviz.service import Service
 from transports.base import Inbox, Transport, TransportError
 from transports.messages import Message
 from transports.protocol import ANY_BENCH, Role
@@ -67,7 +67,7 @@ class _BenchWire(Transport):
         self._inbox.close()
 
 
-class Lab:
+class Lab(Service):
     """The benches heard on ``transport`` (role ``monitor``), and their Stops.
 
     ``bench``: only that bench is shown and stopped (``'*'``: every bench).
@@ -216,14 +216,3 @@ class Lab:
             senders, self._senders = list(self._senders.values()), {}
         for sender in senders:
             sender.close()
-
-    def __enter__(self) -> Self:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

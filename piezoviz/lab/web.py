@@ -30,7 +30,6 @@ import json
 import threading
 from collections.abc import Awaitable, Callable
 from importlib import resources
-from types import TracebackType
 from typing import Any, Final, Self
 
 from aiohttp import web
@@ -39,6 +38,7 @@ from piezoviz.errors import PiezovizError
 from piezoviz.lab.access import REALM, PageAccess, is_loopback
 from piezoviz.lab.listen import Lab
 from piezoviz.lab.views import LiveViews
+from piezoviz.service import Service
 
 __all__ = ["POST_HEADER", "PUSH_PERIOD_S", "LabPage"]
 
@@ -81,7 +81,7 @@ def _page() -> bytes:
     return resources.files("piezoviz.lab").joinpath("page.html").read_bytes()
 
 
-class LabPage:
+class LabPage(Service):
     """The page of ``lab``'s benches, served as ``access`` says (see the module doc).
 
     ``views``: the live rerun views the page links to (None: no links).
@@ -299,14 +299,3 @@ class LabPage:
         if self._loop is not None and self._stopping is not None and not self._loop.is_closed():
             self._loop.call_soon_threadsafe(self._stopping.set)
         thread.join(10.0)
-
-    def __enter__(self) -> Self:
-        return self.start()
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
