@@ -129,10 +129,7 @@ def check_idempotent_resend(probe: Probe) -> Outcome:
                 False,
                 f"steps 3..4 sent again: {why or f'ack of {again.seq}'}",
             )
-        overlap = run.step(2, 6)
-        if overlap is None:
-            return Outcome(name, False, f"steps 2..6 (2..4 done): {no_ack(run, 'new', 6)}")
-        if (why := run.pose_error(overlap)) is not None:
+        if (why := run.goes_on(2, 6, "new")) is not None:
             return Outcome(name, False, f"steps 2..6 (2..4 done): {why}")
     return Outcome(
         name,
@@ -154,10 +151,7 @@ def check_gap_refused(probe: Probe) -> Outcome:
             beyond = [a.seq for a in run.acks if a.seq > 2]
             acked = f", acks of {beyond}" if beyond else ""
             return Outcome(name, False, f"steps 4..5 after 2: {why}{acked}")
-        done = run.step(3, 5)
-        if done is None:
-            return Outcome(name, False, f"steps 3..5 after the gap: {no_ack(run, 'the', 5)}")
-        if (why := run.pose_error(done)) is not None:
+        if (why := run.goes_on(3, 5)) is not None:
             return Outcome(name, False, f"steps 3..5 after the gap: {why}")
     return Outcome(
         name,
@@ -226,10 +220,7 @@ def check_garbage_survived(probe: Probe) -> Outcome:
         return Outcome(name, False, "this transport cannot put garbage on the wire")
     what = probe.garbage()
     with probe.new_run() as run:
-        done = run.step(0, 6)
-        if done is None:
-            return Outcome(name, False, f"after {what}: {no_ack(run, 'a new run', 6)}")
-        if (why := run.pose_error(done)) is not None:
+        if (why := run.goes_on(0, 6, "a new run")) is not None:
             return Outcome(name, False, f"after {what}: {why}")
     return Outcome(name, True, f"after {what}: a run of 7 steps acknowledged at the right pose")
 

@@ -232,12 +232,17 @@ class Run:
         self.probe.send(Sync(self.run, -1, *self.probe.settings.origin, plan=plan))
         return None if self.ack_of(-1) is None else self.step(0, last)
 
-    def goes_on(self, first: int, last: int) -> str | None:
-        """Send steps ``first..last``: why ``last`` was not acknowledged at the pose after it
-        (None when it was)."""
+    def goes_on(
+        self, first: int, last: int, what: str = "the", *, after: int | None = None
+    ) -> str | None:
+        """Send steps ``first..last`` (once step ``after`` is acknowledged, when given: a
+        resume's ack): why ``last`` was not acknowledged at the pose after it (None when it
+        was); ``what`` step ``last`` is, in the answer."""
+        if after is not None and self.ack_of(after) is None:
+            return no_ack(self, what, last)
         done = self.step(first, last)
         if done is None:
-            return no_ack(self, "the", last)
+            return no_ack(self, what, last)
         return self.pose_error(done)
 
     def reject(self, seconds: float | None = None) -> Reject | None:

@@ -93,13 +93,7 @@ def check_stop_within_one_step(probe: Probe) -> Outcome:
         if (why := run.refused(RejectCode.STOPPED)) is not None:
             return Outcome(name, False, f"step {halted + 1} after the Stop: {why}")
         probe.send(Sync(run.run, halted, *probe_poses(s, halted)[halted], resume=True))
-        if run.ack_of(halted) is None or (done := run.step(halted + 1, MAX_RUN_STEPS)) is None:
-            return Outcome(
-                name,
-                False,
-                f"after a resume at step {halted}: {no_ack(run, 'the', MAX_RUN_STEPS)}",
-            )
-        if (why := run.pose_error(done)) is not None:
+        if (why := run.goes_on(halted + 1, MAX_RUN_STEPS, after=halted)) is not None:
             return Outcome(name, False, f"after a resume at step {halted}: {why}")
     return Outcome(
         name,
@@ -144,9 +138,7 @@ def check_resume_other_plan_refused(probe: Probe) -> Outcome:
             moved = f"; steps up to {max(executed)} executed" if executed else ""
             return Outcome(name, False, f"steps after the refused resume: {why}{moved}")
         probe.send(Sync(run.run, 4, *pose, plan=plan, resume=True))
-        if run.ack_of(4) is None or (done := run.step(5, 6)) is None:
-            return Outcome(name, False, f"a resume with the same plan: {no_ack(run, 'its', 6)}")
-        if (why := run.pose_error(done)) is not None:
+        if (why := run.goes_on(5, 6, "its", after=4)) is not None:
             return Outcome(name, False, f"a resume with the same plan: {why}")
     return Outcome(
         name,
