@@ -66,16 +66,7 @@ from piezoviz.runinfo import announcement
 from piezoviz.runresult import BenchError, OtherPlanError, RunResult, TooLongError, angle_diff_deg
 from planner.events import Plan
 from transports.base import Transport, TransportError
-from transports.messages import (
-    Ack,
-    Heartbeat,
-    Message,
-    Reject,
-    RunInfo,
-    Steps,
-    Sync,
-    Telemetry,
-)
+from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
 from transports.protocol import RejectCode, Status
 
 __all__ = [

@@ -203,12 +203,9 @@ class BoardReports(ABC):
     @property
     def drive(self) -> Drive:
         """The drive of the last executed step."""
-        kind, actuator, direction = self._robot.done
         c = self.config
         return sector_drive(
-            kind,
-            actuator,
-            direction,
+            *self._robot.done,
             actuators=c.actuators,
             amplitude_v=c.amplitude_v,
             frequency_hz=c.frequency_hz,
