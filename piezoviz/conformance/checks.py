@@ -116,8 +116,8 @@ def check_idempotent_resend(probe: Probe) -> Outcome:
     """Steps sent again are re-acknowledged, not executed; an overlap runs only its new steps."""
     name = "idempotent-resend"
     with probe.new_run() as run:
-        if run.step(0, 4) is None:
-            return Outcome(name, False, no_ack(run, "the first batch's", 4))
+        if (why := run.first_batch(4)) is not None:
+            return Outcome(name, False, why)
         run.acks.clear()
         run.send(3, 4)  # a turn and a move, both executed already
         again = run.ack_of(4)
@@ -143,8 +143,8 @@ def check_gap_refused(probe: Probe) -> Outcome:
     """A step beyond the next expected one is refused as ``gap`` and changes nothing."""
     name = "gap-refused"
     with probe.new_run() as run:
-        if run.step(0, 2) is None:
-            return Outcome(name, False, no_ack(run, "the first batch's", 2))
+        if (why := run.first_batch(2)) is not None:
+            return Outcome(name, False, why)
         run.acks.clear()
         run.send(4, 5)  # step 3 missing
         if (why := run.refused(RejectCode.GAP, 4)) is not None:

@@ -226,6 +226,11 @@ class Run:
         self.send(first, last)
         return self.ack_of(last)
 
+    def first_batch(self, last: int) -> str | None:
+        """Send steps 0..``last``, the run's first batch: why ``last`` was not acknowledged
+        (None when it was)."""
+        return None if self.step(0, last) is not None else no_ack(self, "the first batch's", last)
+
     def begin(self, plan: int, last: int) -> Ack | None:
         """Begin the run with a Sync that names its ``plan`` (a fingerprint), then send
         steps 0..``last``; the ack of ``last``."""

@@ -60,8 +60,8 @@ def check_stop_within_one_step(probe: Probe) -> Outcome:
     name = "stop-within-one-step"
     s = probe.settings
     with probe.new_run() as run:
-        if run.step(0, 2) is None:
-            return Outcome(name, False, no_ack(run, "the first batch's", 2))
+        if (why := run.first_batch(2)) is not None:
+            return Outcome(name, False, why)
         run.send(3, STOP_BATCH_LAST)
         progress = probe.wait(lambda m: _reported(m, run.run) >= 3)
         k = max(2, _reported(progress, run.run))
@@ -220,8 +220,8 @@ def check_held(probe: Probe) -> Outcome:
     ``held`` and changes nothing: the run goes on for its planner."""
     name = "held"
     with probe.new_run() as run:
-        if run.step(0, 2) is None:
-            return Outcome(name, False, no_ack(run, "the first batch's", 2))
+        if (why := run.first_batch(2)) is not None:
+            return Outcome(name, False, why)
         answer = _resume(run, 2)
         what = "a resume while the run's planner drives it"
         if answer.refusal is None or answer.refusal.code != RejectCode.HELD:
