@@ -40,7 +40,7 @@ from transports.protocol import Role
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    from piezoviz.options.numbers import MAX_ACTUATORS, int_in, positive_seconds
+    from piezoviz.options.numbers import ACTUATOR_COUNT, positive_seconds
     from piezoviz.options.sinks import add_sink_arguments
     from piezoviz.options.transport import add_transport_arguments
 
@@ -55,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--actuators",
-        type=int_in(1, MAX_ACTUATORS),
+        type=ACTUATOR_COUNT,
         default=3,
         metavar="C",
         help="robots' c until telemetry says",

@@ -8,9 +8,7 @@ import argparse
 
 from piezoviz.board import DEFAULT_LEASE_S, BoardConfig, NoiseModel
 from piezoviz.errors import UsageError
-from piezoviz.options.numbers import MAX_ACTUATORS, fraction, int_in, positive_float
-
-_actuators = int_in(1, MAX_ACTUATORS)
+from piezoviz.options.numbers import ACTUATOR_COUNT, fraction, int_in, positive_float
 
 
 def add_board_arguments(
@@ -21,7 +19,7 @@ def add_board_arguments(
     group = parser.add_argument_group(title)
     if actuators:
         group.add_argument(
-            "--actuators", type=_actuators, default=3, metavar="C", help="sectors (default 3)"
+            "--actuators", type=ACTUATOR_COUNT, default=3, metavar="C", help="sectors (default 3)"
         )
     speed = group.add_mutually_exclusive_group()
     speed.add_argument(

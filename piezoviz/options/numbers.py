@@ -103,6 +103,10 @@ def int_in(
     return number(cast, low, high, what=what or "an integer")
 
 
+#: A robot's actuator count c, in [1, :data:`MAX_ACTUATORS`] (a board's, a monitor's).
+ACTUATOR_COUNT: Final = int_in(1, MAX_ACTUATORS)
+
+
 def float_in(
     low: float = -math.inf,
     high: float = math.inf,
