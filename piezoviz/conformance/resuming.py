@@ -60,8 +60,8 @@ def check_stop_within_one_step(probe: Probe) -> Outcome:
     name = "stop-within-one-step"
     s = probe.settings
     with probe.new_run() as run:
-        if run.step(0, 2) is None:
-            return Outcome(name, False, no_ack(run, "the first batch's", 2))
+        if (why := run.first_batch(2)) is not None:
+            return Outcome(name, False, why)
         run.send(3, STOP_BATCH_LAST)
         progress = probe.wait(lambda m: _reported(m, run.run) >= 3)
         k = max(2, _reported(progress, run.run))
@@ -93,13 +93,7 @@ def check_stop_within_one_step(probe: Probe) -> Outcome:
         if (why := run.refused(RejectCode.STOPPED)) is not None:
             return Outcome(name, False, f"step {halted + 1} after the Stop: {why}")
         probe.send(Sync(run.run, halted, *probe_poses(s, halted)[halted], resume=True))
-        if run.ack_of(halted) is None or (done := run.step(halted + 1, MAX_RUN_STEPS)) is None:
-            return Outcome(
-                name,
-                False,
-                f"after a resume at step {halted}: {no_ack(run, 'the', MAX_RUN_STEPS)}",
-            )
-        if (why := run.pose_error(done)) is not None:
+        if (why := run.goes_on(halted + 1, MAX_RUN_STEPS, after=halted)) is not None:
             return Outcome(name, False, f"after a resume at step {halted}: {why}")
     return Outcome(
         name,
@@ -144,9 +138,7 @@ def check_resume_other_plan_refused(probe: Probe) -> Outcome:
             moved = f"; steps up to {max(executed)} executed" if executed else ""
             return Outcome(name, False, f"steps after the refused resume: {why}{moved}")
         probe.send(Sync(run.run, 4, *pose, plan=plan, resume=True))
-        if run.ack_of(4) is None or (done := run.step(5, 6)) is None:
-            return Outcome(name, False, f"a resume with the same plan: {no_ack(run, 'its', 6)}")
-        if (why := run.pose_error(done)) is not None:
+        if (why := run.goes_on(5, 6, "its", after=4)) is not None:
             return Outcome(name, False, f"a resume with the same plan: {why}")
     return Outcome(
         name,
@@ -228,8 +220,8 @@ def check_held(probe: Probe) -> Outcome:
     ``held`` and changes nothing: the run goes on for its planner."""
     name = "held"
     with probe.new_run() as run:
-        if run.step(0, 2) is None:
-            return Outcome(name, False, no_ack(run, "the first batch's", 2))
+        if (why := run.first_batch(2)) is not None:
+            return Outcome(name, False, why)
         answer = _resume(run, 2)
         what = "a resume while the run's planner drives it"
         if answer.refusal is None or answer.refusal.code != RejectCode.HELD:
