@@ -156,11 +156,15 @@ def parquet_writer(out: Path, schema: pa.Schema) -> Any:
 
 
 def csv_text(rows: pa.Table, *, header: bool = False) -> pa.Buffer:
-    """Rows as CSV text (pyarrow's writer, its defaults: strings quoted, nulls empty)."""
+    """Rows as CSV text (pyarrow's writer, its defaults: strings quoted, nulls empty).
+
+    Its working memory comes from the system's allocator: pyarrow's default pool keeps
+    what each formatting thread frees, tens of MiB more at two threads."""
     import pyarrow.csv as pcsv
 
     sink = pa.BufferOutputStream()
-    pcsv.write_csv(rows, sink, pcsv.WriteOptions(include_header=header))
+    options = pcsv.WriteOptions(include_header=header)
+    pcsv.write_csv(rows, sink, options, memory_pool=pa.system_memory_pool())
     return sink.getvalue()
 
 
@@ -201,7 +205,7 @@ def _row_groups(
 #: formatting takes, a row, is a few times what reading does; and the rows each formats
 #: at a time: few, so that the text in flight is small.
 CSV_WORKERS: Final = max(1, min(4, os.cpu_count() or 1))
-CSV_ROWS: Final = 16_384
+CSV_ROWS: Final = 8_192
 
 
 def write_events(
