@@ -1,19 +1,31 @@
 """A viewer's live batches are a chunk budget: a few batches a second whatever the step rate,
-each one chunk per entity, with every step in them."""
+each one chunk per entity, with every step in them; a viewer alone gets the robot at a
+display's rate, a file every step."""
 
 from __future__ import annotations
 
+import math
 import time
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
+import pytest
 import rerun as rr
 from rerun.chunk import RrdReader
 
-from piezoviz.viz import read_recording
-from piezoviz.viz.recorder import LIVE_INTERVAL, Recorder, live_interval
+from piezoviz.viz import read_recording, scene
+from piezoviz.viz.recorder import (
+    LIVE_INTERVAL,
+    SCENE_RATE,
+    Recorder,
+    live_interval,
+    live_scene_rate,
+)
 from planner import ExplicitCurve, plan
-from transports.messages import Ack
+from planner.events import Plan
+from transports.messages import Ack, Telemetry
+from transports.protocol import Status
 
 RUN = 0x5EED
 #: How long the test feeds acks (s).
@@ -52,3 +64,92 @@ def test_a_viewer_gets_a_few_batches_a_second_and_every_step(tmp_path: Path) -> 
     run = read_recording(path).runs[0]
     # Every step executed is recorded, each once (a live run records a step as it is acked).
     assert (run.events, run.acked) == (fed + 1, fed + 1)
+
+
+def _fed_in_batches(path: Path, *, viewer: bool, file: bool) -> tuple[Plan, list[int]]:
+    """A fast run's acks and telemetry (an ack every step, a telemetry every 8), given to a
+    live recorder in three batches of 400 steps; returns the plan and each batch's last step."""
+    planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=12), alpha_deg=120, ds=0.01)
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    lasts = []
+    rate = live_scene_rate(viewer, file=file)
+    with Recorder.for_plan(stream, planned, interval=LIVE_INTERVAL, scene_rate=rate) as recorder:
+        recorder.start_live(planned)
+        for lo in range(0, 1200, 400):
+            for seq in range(lo, lo + 400):
+                x, y, a = (
+                    float(planned.x[seq]),
+                    float(planned.y[seq]),
+                    float(planned.alpha_deg[seq]),
+                )
+                recorder.observe(Ack(RUN, seq, x, y, a))
+                if seq % 8 == 0:
+                    recorder.observe(
+                        Telemetry(RUN, seq, 0.01 * seq, x, y, a, 1, [1.0, 0, 0], Status.MOVING)
+                    )
+            recorder.flush_live()
+            lasts.append(lo + 399)
+    stream.disconnect()
+    return planned, lasts
+
+
+def _rows(path: Path, entity: str) -> list[Any]:
+    """The record batches of ``entity``'s temporal chunks, in the file's order."""
+    return [
+        ch.to_record_batch()
+        for ch in RrdReader(path).stream()
+        if ch.entity_path == entity and not ch.is_static
+    ]
+
+
+def test_a_viewer_alone_gets_the_robot_at_a_displays_rate_and_every_step_of_the_series(
+    tmp_path: Path,
+) -> None:
+    """A viewer that no file records gets the robot's pose and arrows at most at a display's
+    rate — the last pose of each batch, where the board said it is — and every step of the
+    series and records, as before."""
+    path = tmp_path / "live.rrd"
+    planned, lasts = _fed_in_batches(path, viewer=True, file=False)
+    most = math.ceil(SCENE_RATE * LIVE_INTERVAL)
+    for entity in ("/world/robot", "/world/robot/axes"):
+        batches = [b for b in _rows(path, entity) if b.num_rows]
+        assert len(batches) >= len(lasts), entity
+        assert all(b.num_rows <= most for b in batches), (entity, [b.num_rows for b in batches])
+    robot = _rows(path, "/world/robot")
+    for batch, last in zip(robot, lasts, strict=False):
+        steps = batch.column(scene.STEP_TIMELINE).to_pylist()
+        assert steps[-1] == last  # the robot where the board said it is now
+        xyz = batch.column("Transform3D:translation").to_pylist()[-1][0]
+        assert xyz[:2] == pytest.approx([planned.x[last], planned.y[last]], abs=1e-5)
+    alpha = sum(b.num_rows for b in _rows(path, "/metrics/alpha_deg"))
+    assert alpha == lasts[-1] + 1  # every step of the series
+    assert not _rows(path, "/world/board/pose")  # the path's own points, drawn once
+    run = read_recording(path).runs[0]
+    assert (run.events, run.acked) == (lasts[-1] + 1, lasts[-1] + 1)
+
+
+def test_a_file_gets_the_robot_at_every_step_a_viewer_or_not(tmp_path: Path) -> None:
+    """A file records every step of the scene too: with a viewer beside it, or alone."""
+    assert live_scene_rate(viewer=True, file=True) is None
+    assert live_scene_rate(viewer=False, file=True) is None
+    path = tmp_path / "both.rrd"
+    _, lasts = _fed_in_batches(path, viewer=True, file=True)
+    axes = _rows(path, "/world/robot/axes")
+    assert sum(b.num_rows for b in axes) == lasts[-1] + 1
+
+
+def test_a_batch_of_more_acks_than_are_drawn_still_draws_the_last(tmp_path: Path) -> None:
+    """A batch of 400 acks draws at most 256 of them, evenly spaced back from the last: the
+    robot and the measured path end where the board last said it is."""
+    path = tmp_path / "file.rrd"
+    planned, lasts = _fed_in_batches(path, viewer=False, file=True)
+    for entity, column in (
+        ("/world/robot", "Transform3D:translation"),
+        ("/world/board/path", "Points2D:positions"),
+    ):
+        for batch, last in zip(_rows(path, entity), lasts, strict=False):
+            assert batch.num_rows <= 256 + 400 // 8, entity
+            assert batch.column(scene.STEP_TIMELINE).to_pylist()[-1] == last, entity
+            xy = batch.column(column).to_pylist()[-1][0]
+            assert xy[:2] == pytest.approx([planned.x[last], planned.y[last]], abs=1e-5)

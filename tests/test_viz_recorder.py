@@ -37,7 +37,7 @@ def test_a_recorded_plan_has_one_row_per_event_per_entity(tmp_path: Path) -> Non
     assert len(column(cols, "/metrics/theta_deg", "step")) == rotations
     assert len(column(cols, "/metrics/error", "step")) == moves
     assert len(column(cols, "/world/plan/points", "step")) == moves + 1  # + the start
-    for entity in ("/world/robot", "/world/robot/axes", "/world/robot/active", "/log/events"):
+    for entity in ("/world/robot", "/world/robot/axes", "/log/events"):
         assert len(column(cols, entity, "step")) == n
     assert {"/world/curve", "/world/robot/ring", "/world/robot/cylinders"} <= static_entities(path)
 

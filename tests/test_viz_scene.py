@@ -42,6 +42,30 @@ def test_a_turn_arrow_points_the_way_of_the_turn_and_a_move_along_its_axis() -> 
     assert np.allclose(origins[2:], 0)
 
 
+def test_the_robots_arrows_are_its_axes_then_the_driven_one_in_one_row_a_step() -> None:
+    """One entity draws the robot's arrows: per step the c axes (from the centre, lit or
+    dimmed), then the driven axis or the turn's direction, as the two entities drew them."""
+    shape = RobotShape(actuators=4, radius=1.0)
+    kind = np.array([StepKind.START, StepKind.ROTATE, StepKind.MOVE], dtype=np.int8)
+    sector = np.array([0, -1, 3])
+    direction = np.array([Direction.NONE, Direction.CW, Direction.NONE], dtype=np.int8)
+    origins, vectors, colors = shape.arrows(kind, sector, direction)
+    assert origins.shape == vectors.shape == (3 * 5, 2)
+    assert colors.shape == (3 * 5, 4)
+    active_origins, active_vectors, active_colors = scene.active_arrows(
+        kind, sector, direction, shape
+    )
+    axes = scene.axis_colors(kind, sector, 4).reshape(3, 4, 4)
+    for i in range(3):
+        row = slice(5 * i, 5 * i + 4)
+        assert np.array_equal(vectors[row], shape.axis_vectors())
+        assert np.array_equal(origins[row], np.zeros((4, 2)))
+        assert np.array_equal(colors[row], axes[i])
+        assert np.array_equal(origins[5 * i + 4], active_origins[i])
+        assert np.array_equal(vectors[5 * i + 4], active_vectors[i])
+        assert np.array_equal(colors[5 * i + 4], active_colors[i])
+
+
 def test_theta_carries_its_direction_as_sign() -> None:
     theta = np.array([10.0, 20.0, 0.0])
     direction = np.array([Direction.CCW, Direction.CW, Direction.NONE], dtype=np.int8)

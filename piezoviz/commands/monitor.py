@@ -81,7 +81,7 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.options.transport import wire_from_args
     from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.monitor import Monitor
-    from piezoviz.viz.recorder import live_interval
+    from piezoviz.viz.recorder import live_interval, live_scene_rate
     from piezoviz.viz.sinks import open_sink
 
     wire = wire_from_args(args)
@@ -115,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
                     interval=live_interval(spec.viewer, monitor=True),
                     on_warning=warn,
                     live=spec.viewer,
+                    scene_rate=live_scene_rate(spec.viewer, file=spec.save is not None),
                 )
                 where = wire.describe(transport)
                 print(

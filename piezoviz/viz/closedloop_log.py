@@ -30,7 +30,7 @@ import rerun as rr
 
 from piezoviz.closedloop import ClosedLoopResult
 from piezoviz.viz import scene
-from piezoviz.viz.recorder import Recorder, live_interval
+from piezoviz.viz.recorder import Recorder, live_interval, live_scene_rate
 from piezoviz.viz.runlog import RecordingSettings
 from piezoviz.viz.sinks import open_sink
 from planner.closedloop import ClosedLoop
@@ -114,6 +114,7 @@ def closed_loop_recording(
             speed=settings.speed,
             turn_rate=settings.turn_rate,
             interval=live_interval(spec.viewer),
+            scene_rate=live_scene_rate(spec.viewer, file=spec.save is not None),
         )
         with recorder:
             recorder.start_live(None)  # the steps are logged as they are re-planned and sent

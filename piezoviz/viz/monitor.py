@@ -199,7 +199,8 @@ class Monitor:
     (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records), and a
     batch starts sooner once :data:`~piezoviz.viz.recorder.BATCH_ROWS` steps wait;
     ``on_warning`` is called with each warning of data lost (gaps, drops); ``live``: a
-    viewer watches, and the layouts sent are live ones (:meth:`layout` gives the whole).
+    viewer watches, and the layouts sent are live ones (:meth:`layout` gives the whole);
+    ``scene_rate``: each recorder's (:func:`~piezoviz.viz.recorder.live_scene_rate`).
     """
 
     def __init__(
@@ -214,6 +215,7 @@ class Monitor:
         interval: float = LIVE_INTERVAL,
         on_warning: Callable[[str], None] | None = None,
         live: bool = False,
+        scene_rate: float | None = None,
     ) -> None:
         self.stream = stream
         #: A viewer watches: ``on_blueprint`` gets the live layout (see :func:`default_blueprint`).
@@ -229,6 +231,7 @@ class Monitor:
         self._tokens_at = -float("inf")
         self.on_blueprint = on_blueprint
         self.interval = interval
+        self.scene_rate = scene_rate
         self.benches: dict[str, _Bench] = {}
         self.messages = 0
         #: Messages the transport let go (its drop counters) since the monitor started.
@@ -258,6 +261,7 @@ class Monitor:
             interval=self.interval,
             on_warning=self.on_warning,
             batch_rows=BATCH_ROWS,
+            scene_rate=self.scene_rate,
         )
         recorder.start_live(None)
         return recorder
@@ -399,6 +403,7 @@ class Monitor:
             interval=self.interval,
             on_warning=self.on_warning,
             batch_rows=BATCH_ROWS,
+            scene_rate=self.scene_rate,
         )
         state.recorder.take_over(previous)
         if previous.missed:

@@ -250,9 +250,19 @@ class PlanLog:
         )
         send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
         sector = np.where(kind == StepKind.ROTATE, -1, np.where(kind == StepKind.MOVE, actuator, 0))
+        drawn = self._scene_rows(seq)
+        if drawn is not None:  # the robot at these rows only (a live view's display rate)
+            index = seq_time(seq[drawn], times[drawn])
+            kind, sector, direction = kind[drawn], sector[drawn], direction[drawn]
+            x, y, alpha = x[drawn], y[drawn], alpha[drawn]
         planned = (x, y, alpha) if pose else None
         self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
         self._logged(len(seq))
+
+    def _scene_rows(self, seq: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_] | None:
+        """Which of the steps ``seq`` get the robot drawn (None: every one, as a plan logged
+        whole and a file keep)."""
+        return None
 
     def _logged(self, rows: int) -> None:
         """``rows`` steps went to rerun (their scene, or their record only): counted, and a
@@ -275,19 +285,15 @@ class PlanLog:
         direction: npt.NDArray[np.int8],
         pose: tuple[FloatArray, FloatArray, FloatArray] | None,
     ) -> None:
-        send, p, n, c = self.stream.send_columns, self.path, len(kind), self.actuators
         if pose is not None:
             self._log_pose(index, *pose)
-        send(
-            p(scene.AXES),
+        origins, vectors, colors = self._shape.arrows(kind, sector, direction)
+        self.stream.send_columns(
+            self.path(scene.AXES),
             index,
-            rr.Arrows2D.columns(colors=scene.axis_colors(kind, sector, c)).partition(np.full(n, c)),
-        )
-        origins, vectors, colors = scene.active_arrows(kind, sector, direction, self._shape)
-        send(
-            p(scene.ACTIVE),
-            index,
-            rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors),
+            rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors).partition(
+                np.full(len(kind), self.actuators + 1)
+            ),
         )
 
     def _log_pose(

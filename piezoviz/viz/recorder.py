@@ -7,11 +7,10 @@ under an entity prefix of a rerun recording stream::
     world/plan/path          the plan's straight moves, chords of the curve (static)
     world/plan/points        the planned centres, one per start/move
     world/board/path         the poses the board reports (acks, telemetry), one point each
-    world/board/pose         the board's latest reported pose
     world/robot              the robot (2D transform: (x, y), rotation α): planned, or measured
     world/robot/{ring,cylinders}   its body, static in its own frame
-    world/robot/axes         each actuator's axis; the driven one lit, the others dimmed
-    world/robot/active       the driven axis on a move; on a turn, the turn direction
+    world/robot/axes         each actuator's axis, the driven one lit, the others dimmed; then
+                             the driven axis on a move, on a turn the turn direction
     metrics/theta_deg        θ of each turn (°, + ccw / − cw)
     metrics/alpha_deg        α, actuator 1's heading (°)
     metrics/error            planned deflection ε of each move (curve units)
@@ -46,7 +45,9 @@ chunk until it writes the footer, so a recording that only goes to a file batche
 :data:`FILE_INTERVAL` instead (:func:`live_interval`; a monitor every
 :data:`MONITOR_FILE_INTERVAL`, or as soon as :data:`BATCH_ROWS` steps wait), which keeps the
 memory of a long run flat.  A recorder that falls behind drops rather than holds: see
-:data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.
+:data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.  A viewer that no file records gets the robot
+(its pose and arrows) at a display's rate, :data:`SCENE_RATE` (:func:`live_scene_rate`): the
+series, the records and the event log keep every step, and a file gets every step of all.
 
 The recorder logs; its helpers each do one job: :mod:`piezoviz.viz.planlog` (a plan's steps,
 columnar), :mod:`piezoviz.viz.wiretracker` (a monitor's wire steps against those executed),
@@ -105,6 +106,10 @@ MONITOR_FILE_INTERVAL: Final = 0.5
 #: Steps heard (on the wire, or acknowledged) that start a monitor's batch before it is
 #: due (a recorder's ``batch_rows``; a run's recorder batches by its period only).
 BATCH_ROWS: Final = 16_384
+#: Poses of the robot a second a live view draws at most when no file records (a display's
+#: rate: a viewer draws the pose at its cursor, and the rows between two frames are never
+#: seen live).  Every step stays in the series and the records.
+SCENE_RATE: Final = 30.0
 #: Acks of one live batch drawn at most (the measured path, tracking error).
 MAX_REPORTS: Final = 256
 #: Points of the polyline that stands for the curve (tracking error within its sag).
@@ -139,6 +144,12 @@ def live_interval(viewer: bool, *, monitor: bool = False) -> float:
     return MONITOR_FILE_INTERVAL if monitor else FILE_INTERVAL
 
 
+def live_scene_rate(viewer: bool, *, file: bool) -> float | None:
+    """Poses of the robot a second a live batch draws at most: :data:`SCENE_RATE` for a
+    ``viewer`` that no ``file`` records, else None (every step: a file keeps everything)."""
+    return SCENE_RATE if viewer and not file else None
+
+
 class Recorder(PlanLog):
     """Logs the live messages of one bench to a rerun stream, on top of its plan.
 
@@ -149,6 +160,8 @@ class Recorder(PlanLog):
     :meth:`close`, which sends what is still buffered and stops the thread.
     ``on_warning`` is called with every warning of data lost on the way (a
     gap in the wire's steps, steps let go), which also goes to the event log.
+    ``scene_rate``: the robot drawn at most that many times a second of batches (its last
+    pose of each batch always; :func:`live_scene_rate`), None: at every step and report.
     """
 
     def __init__(
@@ -164,6 +177,7 @@ class Recorder(PlanLog):
         turn_rate: float = scene.NOMINAL_TURN_RATE,
         on_warning: Callable[[str], None] | None = None,
         batch_rows: int | None = None,
+        scene_rate: float | None = None,
     ) -> None:
         super().__init__(
             stream,
@@ -179,6 +193,11 @@ class Recorder(PlanLog):
         #: Steps waiting that start a batch before it is due (None: none do).
         self.batch_rows = batch_rows
         self.interval = interval
+        #: Poses of the robot drawn at most in a batch (None: every one).
+        self.poses_per_batch = (
+            None if scene_rate is None else max(2, int(np.ceil(scene_rate * interval)))
+        )
+        self._scene_stride = 1  # of the steps being logged, every this many get the robot
         self._plan: Plan | PlanWindow | None = None
         #: What is heard and not yet sent; its lock also guards the run id and the notes.
         self._live = LiveBuffer(MAX_BACKLOG_BYTES)
@@ -210,6 +229,7 @@ class Recorder(PlanLog):
         turn_rate: float = scene.NOMINAL_TURN_RATE,
         interval: float = LIVE_INTERVAL,
         on_warning: Callable[[str], None] | None = None,
+        scene_rate: float | None = None,
     ) -> Recorder:
         """A recorder for ``plan``: the curve drawn (dense polyline), the properties sent.
 
@@ -230,6 +250,7 @@ class Recorder(PlanLog):
             turn_rate=turn_rate,
             interval=interval,
             on_warning=on_warning,
+            scene_rate=scene_rate,
         )
 
     @classmethod
@@ -250,6 +271,7 @@ class Recorder(PlanLog):
         interval: float = LIVE_INTERVAL,
         on_warning: Callable[[str], None] | None = None,
         batch_rows: int | None = None,
+        scene_rate: float | None = None,
     ) -> Recorder:
         """:meth:`for_plan` from what a plan says of itself (its ``meta``, its length, c,
         the robot's centres ``points``), for a plan not held whole (a :class:`PlanWindow`)."""
@@ -266,6 +288,7 @@ class Recorder(PlanLog):
             turn_rate=turn_rate,
             on_warning=on_warning,
             batch_rows=batch_rows,
+            scene_rate=scene_rate,
         )
         if len(points[0]):  # else it is drawn as the plan is pulled
             recorder.log_planned_path(points)
@@ -514,6 +537,8 @@ class Recorder(PlanLog):
 
     def _log_executed(self, lo: int, top: int) -> None:
         """Log the steps ``lo..top`` the board has just executed (acknowledged)."""
+        if self.poses_per_batch is not None:
+            self._scene_stride = max(1, -(-(top + 1 - lo) // self.poses_per_batch))
         if self._plan is not None:
             hi = min(top + 1, len(self._plan))
             # Fallen behind by more than MAX_LAG steps: the oldest go to the step record only.
@@ -539,6 +564,15 @@ class Recorder(PlanLog):
             return
         self.wire.executed(lo, top)
         self._ahead_dirty = True
+
+    def _scene_rows(self, seq: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_] | None:
+        """The robot at every :attr:`_scene_stride`-th step of those being logged, and at the
+        last of each block (None: at every step)."""
+        if self.poses_per_batch is None or self._scene_stride == 1:
+            return None
+        drawn: npt.NDArray[np.bool_] = seq % self._scene_stride == 0
+        drawn[-1:] = True
+        return drawn
 
     def _log_ahead(self) -> None:
         """The planned path from the robot's reported pose on, thinned to :data:`AHEAD_POINTS`."""
@@ -590,7 +624,7 @@ class Recorder(PlanLog):
         send, p = self.stream.send_columns, self.path
         if len(acks) > MAX_REPORTS:
             stride = -(-len(acks) // MAX_REPORTS)
-            acks = [*acks[-1 - stride * (MAX_REPORTS - 1) :: stride]]
+            acks = acks[::-1][::stride][::-1]  # evenly spaced back from the last
         reports = [(a.seq, self._last_time, a.x, a.y, a.alpha_deg, 0.0) for a in acks]
         reports += [(r.seq, r.time_s, r.x, r.y, r.alpha_deg, 1.0) for r in telemetry]
         cols = np.array(reports, dtype=np.float64)
@@ -612,12 +646,14 @@ class Recorder(PlanLog):
                 telemetry=cols[:, 5].astype(np.int64),
             ),
         )
-        xy = np.column_stack([x, y])
-        # The robot where the board says it is, when it says so.
-        self._log_pose(index, x, y, alpha)
-        send(p(scene.BOARD_POSE), index, rr.Points2D.columns(positions=xy))
+        # The robot where the board says it is, when it says so (a live view's at most
+        # poses_per_batch of the batch's reports, the last always: the robot is where the
+        # board last said).
+        limit = self.poses_per_batch
+        drawn = scene.thin(n, limit) if limit is not None else slice(None)
+        self._log_pose(seq_time(seq[drawn], t[drawn]), x[drawn], y[drawn], alpha[drawn])
         # The measured path: one point per report; the layout shows them up to the cursor.
-        send(p(scene.BOARD_PATH), index, rr.Points2D.columns(positions=xy))
+        send(p(scene.BOARD_PATH), index, rr.Points2D.columns(positions=np.column_stack([x, y])))
         if self._distance is not None:
             send(p(scene.TRACKING), index, rr.Scalars.columns(scalars=self._distance(x, y)))
         self._last_pose = (float(x[-1]), float(y[-1]), float(alpha[-1]))

@@ -69,7 +69,7 @@ def run_recording(
         yield None
         return
     from piezoviz.viz.blueprint import live_blueprints
-    from piezoviz.viz.recorder import Recorder, live_interval
+    from piezoviz.viz.recorder import Recorder, live_interval, live_scene_rate
 
     layout, final = live_blueprints(viewer=spec.viewer)
     with open_sink(spec, recording_name=name, blueprint=layout, final_blueprint=final) as sink:
@@ -79,6 +79,7 @@ def run_recording(
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
         interval = live_interval(spec.viewer)
+        scene_rate = live_scene_rate(spec.viewer, file=spec.save is not None)
         if isinstance(plan, Plan):
             recorder = Recorder.for_plan(
                 sink.stream,
@@ -88,9 +89,10 @@ def run_recording(
                 speed=settings.speed,
                 turn_rate=settings.turn_rate,
                 interval=interval,
+                scene_rate=scene_rate,
             )
         else:
-            recorder = _source_recorder(sink.stream, settings, plan, interval)
+            recorder = _source_recorder(sink.stream, settings, plan, interval, scene_rate)
         with recorder:
             if isinstance(plan, Plan):
                 recorder.start_live(plan)
@@ -103,7 +105,11 @@ def run_recording(
 
 
 def _source_recorder(
-    stream: rr.RecordingStream, settings: RecordingSettings, source: PlanSource, interval: float
+    stream: rr.RecordingStream,
+    settings: RecordingSettings,
+    source: PlanSource,
+    interval: float,
+    scene_rate: float | None,
 ) -> Recorder:
     """:meth:`Recorder.for_plan` for a plan not held whole (its planned path comes later:
     :meth:`Recorder.log_plan_series`)."""
@@ -123,6 +129,7 @@ def _source_recorder(
         speed=settings.speed,
         turn_rate=settings.turn_rate,
         interval=interval,
+        scene_rate=scene_rate,
     )
 
 

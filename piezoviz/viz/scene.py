@@ -20,6 +20,7 @@ from planner.events import Direction, StepKind
 
 FloatArray = npt.NDArray[np.float64]
 ColorArray = npt.NDArray[np.uint8]
+DirArray = npt.NDArray[np.int8]
 
 # -- entity paths (relative to a recorder's prefix) ---------------------------
 WORLD: Final = "world"  # the bench plane (x, y up), mirrored for rerun's y-down 2D view
@@ -29,12 +30,12 @@ PLAN_PATH: Final = "world/plan/path"
 #: Live: the planned path ahead of the executed step (a distinct style, not the robot).
 PLAN_AHEAD: Final = "world/plan/ahead"
 BOARD_PATH: Final = "world/board/path"
-BOARD_POSE: Final = "world/board/pose"
 ROBOT: Final = "world/robot"
 RING: Final = "world/robot/ring"
 CYLINDERS: Final = "world/robot/cylinders"
+#: Each actuator's axis (the driven one lit), then the driven axis or the turn's direction:
+#: the robot's arrows, one entity (c + 1 arrows a row).
 AXES: Final = "world/robot/axes"
-ACTIVE: Final = "world/robot/active"
 THETA: Final = "metrics/theta_deg"
 ALPHA: Final = "metrics/alpha_deg"
 ERROR: Final = "metrics/error"
@@ -120,6 +121,21 @@ class RobotShape:
         ang = np.radians(60.0 + 120.0 * np.arange(3))
         centres: FloatArray = 0.7 * self.radius * np.column_stack([np.cos(ang), np.sin(ang)])
         return centres
+
+    def arrows(
+        self, kind: npt.NDArray[np.int8], sector: npt.NDArray[np.int64], direction: DirArray
+    ) -> tuple[FloatArray, FloatArray, ColorArray]:
+        """Per step, the robot's c + 1 arrows in its own frame: (origins, vectors, colours),
+        each (n·(c + 1), ·): the actuators' axes (:func:`axis_colors`), then the driven axis
+        or the turn's direction (:func:`active_arrows`)."""
+        n, c = len(kind), self.actuators
+        origins = np.zeros((n, c + 1, 2))
+        vectors = np.empty((n, c + 1, 2))
+        colors = np.empty((n, c + 1, 4), dtype=np.uint8)
+        vectors[:, :c] = self.axis_vectors()
+        colors[:, :c] = axis_colors(kind, sector, c).reshape(n, c, 4)
+        origins[:, c], vectors[:, c], colors[:, c] = active_arrows(kind, sector, direction, self)
+        return origins.reshape(-1, 2), vectors.reshape(-1, 2), colors.reshape(-1, 4)
 
     @staticmethod
     def for_path(xs: FloatArray, ys: FloatArray, ds: float, actuators: int = 3) -> RobotShape:

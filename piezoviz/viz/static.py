@@ -85,20 +85,15 @@ def log_scene(
         ),
         static=True,
     )
+    # Styling only (the arrows come with time: a static component would shadow the same
+    # component's time series): the c axes thin and labelled, then the driven one thick.
     log(
         p(scene.AXES),
-        rr.Arrows2D(
-            vectors=shape.axis_vectors(),
-            labels=[f"A{j + 1}" for j in range(actuators)],
-            radii=0.03 * r,
+        rr.Arrows2D.from_fields(
+            labels=[*(f"A{j + 1}" for j in range(actuators)), ""],
+            radii=[0.03 * r] * actuators + [0.06 * r],
             draw_order=scene.DRAW_ROBOT + 2,
         ),
-        static=True,
-    )
-    # Styling only: a static component would shadow the same component's time series.
-    log(
-        p(scene.ACTIVE),
-        rr.Arrows2D.from_fields(radii=0.06 * r, draw_order=scene.DRAW_ROBOT + 3),
         static=True,
     )
     # Styling only, the values come with time.
@@ -108,9 +103,6 @@ def log_scene(
         ),
         scene.PLAN_AHEAD: rr.LineStrips2D.from_fields(
             colors=[scene.AHEAD_COLOR], radii=0.04 * r, draw_order=scene.DRAW_AHEAD
-        ),
-        scene.BOARD_POSE: rr.Points2D.from_fields(
-            radii=0.1 * r, colors=[scene.BOARD_COLOR], draw_order=scene.DRAW_BOARD + 1
         ),
         scene.BOARD_PATH: rr.Points2D.from_fields(
             colors=[scene.BOARD_COLOR], radii=0.1 * r, draw_order=scene.DRAW_BOARD
