@@ -62,6 +62,11 @@ REGISTRY: tuple[Page, ...] = (
         ("--footerless",),
     ),
     Page(
+        "live-chunks",
+        "What a live view is sent: chunks and rows a second",
+        "bench_live_chunks.py",
+    ),
+    Page(
         "live-view",
         "The live view on the screen: the viewer behind the board",
         "bench_live_view.py",
