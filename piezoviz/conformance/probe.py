@@ -226,18 +226,28 @@ class Run:
         self.send(first, last)
         return self.ack_of(last)
 
+    def first_batch(self, last: int) -> str | None:
+        """Send steps 0..``last``, the run's first batch: why ``last`` was not acknowledged
+        (None when it was)."""
+        return None if self.step(0, last) is not None else no_ack(self, "the first batch's", last)
+
     def begin(self, plan: int, last: int) -> Ack | None:
         """Begin the run with a Sync that names its ``plan`` (a fingerprint), then send
         steps 0..``last``; the ack of ``last``."""
         self.probe.send(Sync(self.run, -1, *self.probe.settings.origin, plan=plan))
         return None if self.ack_of(-1) is None else self.step(0, last)
 
-    def goes_on(self, first: int, last: int) -> str | None:
-        """Send steps ``first..last``: why ``last`` was not acknowledged at the pose after it
-        (None when it was)."""
+    def goes_on(
+        self, first: int, last: int, what: str = "the", *, after: int | None = None
+    ) -> str | None:
+        """Send steps ``first..last`` (once step ``after`` is acknowledged, when given: a
+        resume's ack): why ``last`` was not acknowledged at the pose after it (None when it
+        was); ``what`` step ``last`` is, in the answer."""
+        if after is not None and self.ack_of(after) is None:
+            return no_ack(self, what, last)
         done = self.step(first, last)
         if done is None:
-            return no_ack(self, "the", last)
+            return no_ack(self, what, last)
         return self.pose_error(done)
 
     def reject(self, seconds: float | None = None) -> Reject | None:
