@@ -11,7 +11,8 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from pathlib import Path
 from typing import Final
 
 from piezoviz import __version__
@@ -72,14 +73,33 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    return _handled(lambda: _dispatch(argv))
+
+
+def _dispatch(argv: Sequence[str] | None) -> int:
     parser = build_parser()
+    args = parser.parse_args(join_leading_minus(sys.argv[1:] if argv is None else argv))
+    if args.command is None:
+        parser.print_help()
+        return 2
+    reads = getattr(args._module, "recordings_read", None)
+    files: list[Path] = reads(args) if reads is not None else []
+    if files:  # rerun's reader may abort on a damaged file: read in a child process
+        from piezoviz.childguard import run_guarded
+
+        where = getattr(args._module, "writes_in", None)
+        writes_in: list[Path] = where(args) if where is not None else []
+        return run_guarded(
+            lambda: _handled(lambda: args._module.run(args)), args.command, files, writes_in
+        )
+    code: int = args._module.run(args)
+    return code
+
+
+def _handled(body: Callable[[], int]) -> int:
+    """``body()``'s exit code, its errors each one line on stderr."""
     try:
-        args = parser.parse_args(join_leading_minus(sys.argv[1:] if argv is None else argv))
-        if args.command is None:
-            parser.print_help()
-            return 2
-        code: int = args._module.run(args)
-        return code
+        return body()
     except KeyboardInterrupt:
         print("piezoviz: interrupted", file=sys.stderr)
         return 130

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -40,6 +41,16 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="output file (default: FILE.<format>)",
     )
     add_progress_argument(parser)
+
+
+def recordings_read(args: argparse.Namespace) -> list[Path]:
+    """What this command reads with rerun's reader (the command line reads them guarded)."""
+    return [args.recording]
+
+
+def writes_in(args: argparse.Namespace) -> list[Path]:
+    """Where this command writes its output (beside the recording when no ``-o``)."""
+    return [args.output.parent] if args.output is not None else []
 
 
 def run(args: argparse.Namespace) -> int:

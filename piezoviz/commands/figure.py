@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from piezoviz.figure import MAX_PIXELS
 from piezoviz.options.curve import add_curve_arguments
@@ -77,6 +78,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="PNG resolution (default 100)",
     )
     add_curve_arguments(parser)
+
+
+def recordings_read(args: argparse.Namespace) -> list[Path]:
+    """What this command reads with rerun's reader (the command line reads them guarded)."""
+    return [args.recording] if args.recording is not None else []
 
 
 def run(args: argparse.Namespace) -> int:

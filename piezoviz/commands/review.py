@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from pathlib import Path
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -38,6 +39,11 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--format", choices=("table", "json"), default="table", help="output format"
     )
     add_progress_argument(parser)
+
+
+def recordings_read(args: argparse.Namespace) -> list[Path]:
+    """What this command reads with rerun's reader (the command line reads them guarded)."""
+    return ([args.recording] if args.recording is not None else []) + (args.compare or [])
 
 
 def run(args: argparse.Namespace) -> int:

@@ -7,9 +7,12 @@ but the command's own lines reaches a file or another program).
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+
+from piezoviz.childguard import PROGRESS_TTY_ENV
 
 Progress = Callable[[int, "int | None"], None]
 
@@ -26,7 +29,8 @@ def add_progress_argument(parser: argparse.ArgumentParser) -> None:
 def progress_bar(description: str, *, wanted: bool = True) -> Iterator[Progress]:
     """A callback told of each batch's events and of the total expected, drawing a tqdm
     bar when it is ``wanted`` (not ``--no-progress``) and stderr is a terminal."""
-    shown = wanted and sys.stderr.isatty()
+    at_terminal = sys.stderr.isatty() or os.environ.get(PROGRESS_TTY_ENV) == "1"
+    shown = wanted and at_terminal
     if not shown:
         yield lambda _done, _total: None
         return

@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Final
 
+from piezoviz.childguard import PARTIAL_SUFFIX, partial_prefix
 from piezoviz.errors import UsageError
 from piezoviz.viz.eventstream import Progress
 from piezoviz.viz.rrdfile import check_recording
@@ -38,7 +39,9 @@ def _atomic(out: Path, write: Callable[[Path], Written]) -> Written:
     tmp: Path | None = None
     try:
         fd, name = tempfile.mkstemp(
-            dir=out.parent if str(out.parent) else ".", prefix=f".{out.name}."
+            dir=out.parent if str(out.parent) else ".",
+            prefix=partial_prefix(out),
+            suffix=PARTIAL_SUFFIX,
         )
         os.close(fd)
         tmp = Path(name)
