@@ -69,6 +69,11 @@ REGISTRY: tuple[Page, ...] = (
     Page("soak", "Soak: a million steps with a monitor", "soak.py"),
     Page("many-benches", "Many benches on one router", "many_benches.py"),
     Page("closed-loop", "Closed loop beside open loop", "bench_closedloop.py"),
+    Page(
+        "closed-loop-step",
+        "The closed loop's planning per step: floats beside arrays of one",
+        "bench_closedloop_step.py",
+    ),
     Page("secure", "The cost of a secure bench network", "bench_secure.py"),
     Page("rendezvous", "The default rendezvous", "bench_rendezvous.py"),
     Page("fuzz", "Fuzzing the decoders", "fuzz_decoders.py", ("--seconds", "60")),

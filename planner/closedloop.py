@@ -30,7 +30,7 @@ from planner.curves import Curve, ImplicitCurve
 from planner.errors import PlanError
 from planner.events import Direction, Plan
 from planner.plan import ANGLE_TOL_DEG, MAX_STEPS, _deviation_param, _path_of, plan
-from planner.rotation import schedule
+from planner.rotation import turn
 from planner.stepping import Path, _substep, march
 from planner.trace import polish, project, trace
 
@@ -140,8 +140,7 @@ class ClosedLoop:
         self._h = _substep(path, self.t, self.ds)
         span = SEARCH_STEPS * 16 * self._h
         lo, hi = sorted((self.t - span, self.t + span))
-        t, d = _nearest(path, np.array([x]), np.array([y]), np.array([lo]), np.array([hi]), 33)
-        return float(t[0]), float(d[0])
+        return _nearest_one(path, float(x), float(y), lo, hi, 33)
 
     def next_step(self, x: float, y: float, alpha_deg: float) -> Step | None:
         """The step from the measured pose (x, y, α), or None at the path's end.
@@ -176,8 +175,8 @@ class ClosedLoop:
             nxt = (path.t1, ex, ey)
         t_n, x_n, y_n = nxt
         phi = math.degrees(math.atan2(y_n - y, x_n - x)) % 360.0  # eqs. 6–7
-        sched = schedule(np.array([phi]), alpha_deg, self.actuators, self.angle_tol_deg)
-        turned = bool(sched.turned[0])
+        rot = turn(phi, alpha_deg, self.actuators, self.angle_tol_deg)
+        turned = rot.turned
         self.t = t_n
         self.steps += 1
         return Step(
@@ -187,10 +186,10 @@ class ClosedLoop:
             x=x_n,
             y=y_n,
             phi_deg=phi,
-            theta_deg=float(sched.theta_deg[0]) if turned else 0.0,
-            direction=Direction(sched.direction[0]) if turned else Direction.NONE,
-            actuator=int(sched.actuator[0]),
-            alpha_deg=float(sched.alpha_deg[0]),
+            theta_deg=rot.theta_deg,
+            direction=rot.direction if turned else Direction.NONE,
+            actuator=rot.actuator,
+            alpha_deg=rot.alpha_deg,
             turned=turned,
             ds=math.hypot(x_n - x, y_n - y),
             t_start=t_near,
@@ -313,6 +312,45 @@ def _nearest_in(
             break
     px, py = path.point(t)
     return t, np.hypot(px - x, py - y)
+
+
+def _nearest_one(
+    path: Path, x: float, y: float, lo: float, hi: float, n: int
+) -> tuple[float, float]:
+    """:func:`_nearest` of one point, equal to it bit for bit (the tests hold it so).
+
+    The closed loop asks for one point a step: the zooms in plain floats cost a
+    fraction of numpy's on arrays of one or three.  ``min(max(v, a), b)`` with
+    the value first is ``np.clip``'s (a NaN value stays NaN), ``d * d`` is
+    numpy's ``d ** 2``.
+    """
+    with np.errstate(over="ignore", invalid="ignore"):
+        a, b = path.clip(np.array([min(lo, hi), max(lo, hi)])).tolist()
+        ts = a + (b - a) * np.linspace(0.0, 1.0, n)
+        px, py = path.point(ts)
+        d2 = (px - x) ** 2 + (py - y) ** 2
+        t = float(ts[np.argmin(np.where(np.isfinite(d2), d2, np.inf))])
+        h = (b - a) / (n - 1)
+        floor = 1e-12 * max(abs(t), 1.0)
+        lo_t, hi_t = min(path.t0, path.t1), max(path.t0, path.t1)
+        half = 0.5 * (hi_t - lo_t)
+        for _ in range(ZOOMS):
+            h = min(max(h, floor), half)
+            centre = min(max(t, lo_t + h), hi_t - h)
+            qx, qy = path.point(np.array([centre - h, centre, centre + h]))
+            (x0, x1, x2), (y0, y1, y2) = qx.tolist(), qy.tolist()
+            q0 = (x0 - x) * (x0 - x) + (y0 - y) * (y0 - y)
+            q1 = (x1 - x) * (x1 - x) + (y1 - y) * (y1 - y)
+            q2 = (x2 - x) * (x2 - x) + (y2 - y) * (y2 - y)
+            curv = q0 - 2 * q1 + q2
+            shift = min(max(0.5 * (q0 - q2) / curv, -1.0), 1.0) if curv > 0 else 0.0
+            moved = min(max(centre + shift * h, lo_t), hi_t)
+            h = abs(moved - t) * 0.5 + h * 1e-3
+            t = moved
+            if h <= floor:
+                break
+        px, py = path.point(np.array([t]))
+        return t, float(np.hypot(px - x, py - y)[0])
 
 
 def path_distance(

@@ -34,6 +34,17 @@ TIE_EPS = 1e-9  # degrees: closer than this to a tie, the paper's matrix order d
 
 
 @dataclass(frozen=True, slots=True)
+class Turn:
+    """The turn before one move and the actuator that drives it (a :class:`Schedule` row)."""
+
+    theta_deg: float
+    direction: Direction
+    actuator: int
+    alpha_deg: float
+    turned: bool
+
+
+@dataclass(frozen=True, slots=True)
 class Schedule:
     """Per move: the turn before it and the actuator that drives it.
 
@@ -48,6 +59,16 @@ class Schedule:
     alpha_deg: FloatArray
     turned: npt.NDArray[np.bool_]
     carry: Carry | None = None  # the state after the last move (for the next block)
+
+    def row(self, i: int) -> Turn:
+        """Move ``i``'s turn and actuator, as plain values."""
+        return Turn(
+            float(self.theta_deg[i]),
+            Direction(self.direction[i]),
+            int(self.actuator[i]),
+            float(self.alpha_deg[i]),
+            bool(self.turned[i]),
+        )
 
 
 def theta_matrix(alpha_deg: float, phi_deg: float, c: int) -> FloatArray:
@@ -217,6 +238,35 @@ def schedule(
         turned,
         new_carry,
     )
+
+
+def turn(phi_deg: float, alpha0_deg: float, c: int, tol_deg: float = 0.0) -> Turn:
+    """:func:`schedule` of the one move ``phi_deg`` from α0, in plain floats.
+
+    Equal to ``schedule(np.array([phi_deg]), alpha0_deg, c, tol_deg)``'s row bit
+    for bit (the tests hold it so): the closed loop turns one move at a time, and
+    numpy on arrays of one costs most of its step.  Python's float ``%`` and
+    ``round`` are numpy's ``%`` and ``rint``; a tie or a heading that is not
+    finite is left to :func:`schedule`.
+    """
+    alpha = reduce_deg(alpha0_deg)
+    beta = 360.0 / c
+    r_cw = (alpha - phi_deg) % beta if math.isfinite(phi_deg) else math.nan
+    r_ccw = (phi_deg - alpha) % beta if math.isfinite(phi_deg) else math.nan
+    cw = r_cw <= r_ccw
+    theta = r_cw if cw else r_ccw
+    turned = theta > tol_deg
+    if not math.isfinite(theta) or (turned and abs(r_cw - r_ccw) < TIE_EPS):
+        return schedule(np.array([phi_deg]), alpha0_deg, c, tol_deg).row(0)
+    if turned:
+        a1 = alpha + (-theta if cw else theta)
+        m = round(((phi_deg - a1) % 360.0) / beta) % c
+        r = (phi_deg - beta * m) % 360.0
+        alpha = 0.0 if r >= 360.0 else r
+    else:
+        m = round(((phi_deg - alpha) % 360.0) / beta) % c
+    direction = Direction.CW if cw else Direction.CCW
+    return Turn(theta if turned else 0.0, direction, m + 1, alpha, turned)
 
 
 def _reference_with_carry(phi: FloatArray, state: Carry, c: int, tol_deg: float) -> Schedule:

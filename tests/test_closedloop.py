@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import itertools
 import math
 import random
@@ -31,7 +32,8 @@ from piezoviz.streaming import stream_plan
 from piezoviz.viz import read_recording
 from piezoviz.viz.tables import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
-from planner.closedloop import ClosedLoop, OffPathError
+from planner.closedloop import ClosedLoop, OffPathError, _nearest, _nearest_one
+from planner.stepping import Path as PlannerPath
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
 from transports.messages import Ack, Message, Step, Steps, Stop, Sync
@@ -405,6 +407,45 @@ def test_the_tracking_error_near_an_end_of_the_path_is_exact(
     got = loop.distance(xs, ys, near)[-1 if end > 0 else 0]
     assert got == pytest.approx(exact, rel=1e-6, abs=1e-12)
     assert loop.distance([px], [py])[0] == pytest.approx(exact, rel=1e-6, abs=1e-12)
+
+
+_PATHS = {
+    "Fig. 5": lambda: fig5().path,
+    "backwards x²": lambda: (
+        ClosedLoop(ExplicitCurve("x**2", 2, -2), alpha_deg=0, ds=0.05, direction=-1).path
+    ),
+    "circle (trace)": lambda: (
+        ClosedLoop(ImplicitCurve("x**2 + y**2 - 1", (1, 0)), alpha_deg=0, ds=0.1).path
+    ),
+}
+
+
+@functools.cache
+def _path(which: str) -> PlannerPath:
+    return _PATHS[which]()
+
+
+@settings(max_examples=examples(200), deadline=None)
+@given(
+    which=st.sampled_from(sorted(_PATHS)),
+    where=st.floats(-0.1, 1.1),
+    width=st.floats(0.0, 0.3),
+    offset=st.one_of(st.floats(-2.0, 2.0), st.sampled_from([0.0, 1e-9, 1e300, -1e300])),
+    n=st.sampled_from([17, 33]),
+)
+def test_property_the_one_point_search_is_the_vectorised_one_bit_for_bit(
+    which: str, where: float, width: float, offset: float, n: int
+) -> None:
+    """The closed loop's nearest point of one centre, in floats, is the array search's."""
+    path = _path(which)
+    span = path.t1 - path.t0
+    lo = path.t0 + where * span
+    hi = lo + width * span  # may lie outside the path, or before lo
+    x, y = path.at(min(max(lo, path.t0), path.t1) if span > 0 else max(min(lo, path.t0), path.t1))
+    x, y = x + offset, y - 0.5 * offset
+    t, d = _nearest(path, np.array([x]), np.array([y]), np.array([lo]), np.array([hi]), n)
+    one = _nearest_one(path, x, y, lo, hi, n)
+    assert (one[0].hex(), one[1].hex()) == (float(t[0]).hex(), float(d[0]).hex())
 
 
 # -- what cannot be planned stops the run -------------------------------------------

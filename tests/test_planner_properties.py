@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -12,7 +13,7 @@ from hypothesis_helpers import examples
 
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, Plan, PlanError, plan
 from planner.events import Direction, StepKind
-from planner.rotation import schedule, schedule_reference, theta_matrix
+from planner.rotation import schedule, schedule_reference, theta_matrix, turn
 from planner.stepping import Path, march
 
 SETTINGS = settings(
@@ -153,6 +154,31 @@ def test_ties_follow_the_matrix_order() -> None:
     slow = schedule_reference(np.array([60.0]), 0.0, 3)
     assert fast.theta_deg[0] == pytest.approx(60)
     assert (fast.actuator[0], fast.direction[0]) == (slow.actuator[0], slow.direction[0])
+
+
+@settings(max_examples=examples(300), deadline=None)
+@given(
+    st.one_of(
+        st.floats(-720, 720),
+        st.sampled_from([0.0, 60.0, 90.0, 120.0, 180.0, 359.999999999, 360.0]),
+    ),
+    st.one_of(st.floats(-1e4, 1e4), st.sampled_from([0.0, 30.0, 120.0, 360.0, -1e-300])),
+    st.integers(1, 12),
+    st.sampled_from([0.0, 1e-9, 0.5, 5.0]),
+)
+def test_one_turn_is_the_schedule_of_one_move_bit_for_bit(
+    phi: float, alpha0: float, c: int, tol: float
+) -> None:
+    """The closed loop's per-step turn, in floats, is the vectorised schedule's row, exactly."""
+    one = dataclasses.astuple(turn(phi, alpha0, c, tol))
+    row = dataclasses.astuple(schedule(np.array([phi]), alpha0, c, tol).row(0))
+    assert [v.hex() if isinstance(v, float) else v for v in one] == [
+        v.hex() if isinstance(v, float) else v for v in row
+    ]
+
+
+def test_one_turn_at_a_tie_follows_the_matrix_order() -> None:
+    assert turn(60.0, 0.0, 3) == schedule(np.array([60.0]), 0.0, 3).row(0)
 
 
 @pytest.mark.slow
