@@ -4,9 +4,10 @@ Each step of a closed-loop run (:meth:`planner.closedloop.ClosedLoop.next_step`)
 finds the path point nearest the measured centre, marches to the circle's
 intersection and turns by the smallest angle, for one point at a time.  The
 loop does the nearest-point search and the turn in plain floats
-(``_nearest_one``, :func:`planner.rotation.turn`); the baseline, measured in
-the same run, is the same loop with the vectorised search (``_nearest``) and
-:func:`planner.rotation.schedule` on arrays of one, as they were used before.
+(``_nearest_one``, :func:`planner.rotation.turn`) and evaluates p(t) once for
+each t a step asks again (``_remembering``); the baseline, measured in the same
+run, is the same loop with the vectorised search (``_nearest``) and
+:func:`planner.rotation.schedule` on arrays of one, each p(t) evaluated anew.
 
 For each path, a robot that lands each step within ``--noise`` · Δs of its
 target (uniform, seeded) is followed to the end, by both, alternately
@@ -68,6 +69,7 @@ def on_arrays() -> Iterator[None]:
     with (
         mock.patch.object(closedloop, "_nearest_one", nearest_on_arrays),
         mock.patch.object(closedloop, "turn", turn_on_arrays),
+        mock.patch.object(closedloop, "_remembering", lambda path: path),
     ):
         yield
 

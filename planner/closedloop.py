@@ -20,7 +20,7 @@ path.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Final
 
 import numpy as np
@@ -110,7 +110,7 @@ class ClosedLoop:
         )
         self.curve = curve
         self.implicit = curve if isinstance(curve, ImplicitCurve) else None
-        self.path: Path = (
+        self.path: Path = _remembering(
             _polyline(curve, ds, direction, max_steps)
             if isinstance(curve, ImplicitCurve)
             else _path_of(curve, direction)
@@ -245,6 +245,33 @@ class ClosedLoop:
         return d
 
 
+def _remembering(path: Path, keep: int = 16) -> Path:
+    """``path`` whose p(t) of one t remembers up to ``keep`` recent answers.
+
+    A step asks for p(t) of the same t several times (the search's answer is
+    where the march starts; the march's root is the next step's progress), each
+    a full evaluation of the curve.  The key is t's bits, so −0 is not 0; the
+    answers are copied, in and out, so that no caller shares them.
+    """
+    point = path.point
+    seen: dict[bytes, tuple[FloatArray, FloatArray]] = {}
+
+    def remembered(t: FloatArray) -> tuple[FloatArray, FloatArray]:
+        if np.shape(t) != (1,):
+            return point(t)
+        key = np.asarray(t, dtype=np.float64).tobytes()
+        got = seen.get(key)
+        if got is None:
+            x, y = point(t)
+            got = (np.array(x, dtype=np.float64), np.array(y, dtype=np.float64))
+            if len(seen) >= keep:
+                seen.clear()  # one step's worth is all that is asked again
+            seen[key] = got
+        return got[0].copy(), got[1].copy()
+
+    return replace(path, point=remembered)
+
+
 def _polyline(curve: ImplicitCurve, ds: float, direction: int, max_steps: int) -> Path:
     """F(x, y) = 0 as a path: its trace (nodes Δs/8 apart at most, as the planner
     traces it), linear between nodes, parametrised by the node index."""
@@ -362,12 +389,20 @@ def path_distance(
     t = np.linspace(path.t0, path.t1, samples)
     px, py = path.point(t)
     near = np.empty(len(xs), dtype=np.int64)
-    chunk = max(1, 4_000_000 // samples)
-    for i in range(0, len(xs), chunk):
-        d2 = (px[None, :] - xs[i : i + chunk, None]) ** 2 + (
-            py[None, :] - ys[i : i + chunk, None]
-        ) ** 2
-        near[i : i + chunk] = np.argmin(d2, axis=1)
+    chunk = max(1, 131_072 // samples)
+    # d² in two buffers reused chunk by chunk, small enough to stay in the cache: the
+    # values of the plain expression (numpy's d ** 2 is d * d) without its temporaries.
+    d2, dy = np.empty((2, min(chunk, len(xs)), samples))
+    with np.errstate(over="ignore", invalid="ignore"):
+        for i in range(0, len(xs), chunk):
+            m = min(chunk, len(xs) - i)
+            a, b = d2[:m], dy[:m]
+            np.subtract(px[None, :], xs[i : i + m, None], out=a)
+            np.multiply(a, a, out=a)
+            np.subtract(py[None, :], ys[i : i + m, None], out=b)
+            np.multiply(b, b, out=b)
+            np.add(a, b, out=a)
+            near[i : i + m] = np.argmin(a, axis=1)
     lo = t[np.maximum(near - 1, 0)]
     hi = t[np.minimum(near + 1, samples - 1)]
     return _nearest(path, xs, ys, lo, hi, 17)[1]

@@ -32,7 +32,7 @@ from piezoviz.streaming import stream_plan
 from piezoviz.viz import read_recording
 from piezoviz.viz.tables import read_events
 from planner import ExplicitCurve, ImplicitCurve, ParametricCurve, PlanError
-from planner.closedloop import ClosedLoop, OffPathError, _nearest, _nearest_one
+from planner.closedloop import ClosedLoop, OffPathError, _nearest, _nearest_one, _remembering
 from planner.stepping import Path as PlannerPath
 from transports.base import Transport, open_transport
 from transports.loopback import LoopbackTransport
@@ -446,6 +446,24 @@ def test_property_the_one_point_search_is_the_vectorised_one_bit_for_bit(
     t, d = _nearest(path, np.array([x]), np.array([y]), np.array([lo]), np.array([hi]), n)
     one = _nearest_one(path, x, y, lo, hi, n)
     assert (one[0].hex(), one[1].hex()) == (float(t[0]).hex(), float(d[0]).hex())
+
+
+def test_the_remembered_path_answers_as_the_curve_and_shares_nothing() -> None:
+    calls: list[int] = []
+
+    def point(t: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        calls.append(len(t))
+        return t, np.cos(t)
+
+    path = _remembering(PlannerPath(point, -1.0, 1.0))
+    x, y = path.point(np.array([-0.0]))
+    x[0], y[0] = 5.0, 5.0  # a caller's writes stay its own
+    again = path.point(np.array([-0.0]))
+    assert (again[0][0].hex(), again[1][0]) == ((-0.0).hex(), 1.0)
+    assert path.point(np.array([0.0]))[0][0].hex() == (0.0).hex()  # −0 is not 0
+    assert calls == [1, 1]
+    assert path.point(np.array([0.0, 0.5]))[1].tolist() == [1.0, math.cos(0.5)]
+    assert calls == [1, 1, 2]
 
 
 # -- what cannot be planned stops the run -------------------------------------------
