@@ -25,6 +25,12 @@ os.environ.setdefault("RERUN_STRICT", "0")
 # checkout's __pycache__ directories, which git ignores.
 os.environ.pop("PYTHONDONTWRITEBYTECODE", None)
 sys.dont_write_bytecode = False
+# tmp_path in memory: a board with --state saves it atomically at every step (write, fsync
+# of the file and of its directory), which on a disk takes longer than the step and in tmpfs
+# nothing.  The tests kill processes, never the machine, so what they check is the same
+# there.  pytest still makes its numbered directories (the last three kept) in pytest-of-<user>.
+if os.path.isdir("/dev/shm") and os.access("/dev/shm", os.W_OK | os.X_OK):
+    os.environ.setdefault("PYTEST_DEBUG_TEMPROOT", "/dev/shm")
 
 #: Where this run's rendezvous ports are drawn from: below the kernel's ephemeral range, so
 #: that no port a test gets from ``free_port()`` (a router's, a server's) can be one of them.

@@ -190,10 +190,12 @@ def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
     n = curve_steps()
     state = tmp_path / "board.state"  # only to watch the board's progress
     board = start_board(spawn, router, state, *SLOW)
+    second = held(spawn, planner_argv(router))  # started before: it asks while the first runs
     first = spawn(planner_argv(router))
     wait_until(lambda: state_last_seq(state) >= 10, STARTUP_S, "the first run to start")
-    second = run_to_end(planner_argv(router))
-    holder = refused_as_busy(second)  # (had the first run ended already, it would have run)
+    release(second)
+    # (had the first run ended already, it would have run)
+    holder = refused_as_busy(subprocess.CompletedProcess(second.argv, *second.finish(timeout=90)))
     code, out, err = first.finish(timeout=60)
     assert code == 0, err
     summary = planned(out)
