@@ -95,6 +95,21 @@ def test_bad_run_options_are_one_line_and_exit_2() -> None:
         assert len(run.stderr.strip().splitlines()) == 1, run.stderr
 
 
+def test_a_command_imports_its_own_module_and_no_other_command() -> None:
+    """``certs`` pulls in cryptography: a process running ``stop`` never pays for it."""
+    code = (
+        "import sys, piezoviz.cli;"
+        "code = piezoviz.cli.main(['stop', '--no-such-option']);"
+        "print(sorted(m for m in sys.modules if m.startswith('piezoviz.commands.')"
+        " or m.split('.')[0] == 'cryptography')[:3])"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "['piezoviz.commands.stop']"
+
+
 def test_run_and_board_do_not_import_rerun_or_the_wires_until_used() -> None:
     code = (
         "import sys, piezoviz.commands.run, piezoviz.commands.board, piezoviz.cli;"
