@@ -95,6 +95,15 @@ def test_bad_run_options_are_one_line_and_exit_2() -> None:
         assert len(run.stderr.strip().splitlines()) == 1, run.stderr
 
 
+def last_line_of(code: str) -> str:
+    """The last line ``code`` prints, run in a fresh interpreter (which must exit 0)."""
+    done = subprocess.run(
+        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout.strip().splitlines()[-1]
+
+
 def test_a_command_imports_its_own_module_and_no_other_command() -> None:
     """``certs`` pulls in cryptography: a process running ``stop`` never pays for it."""
     code = (
@@ -103,11 +112,7 @@ def test_a_command_imports_its_own_module_and_no_other_command() -> None:
         "print(sorted(m for m in sys.modules if m.startswith('piezoviz.commands.')"
         " or m.split('.')[0] == 'cryptography')[:3])"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
-    )
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip().splitlines()[-1] == "['piezoviz.commands.stop']"
+    assert last_line_of(code) == "['piezoviz.commands.stop']"
 
 
 def test_run_and_board_do_not_import_rerun_or_the_wires_until_used() -> None:
@@ -116,8 +121,4 @@ def test_run_and_board_do_not_import_rerun_or_the_wires_until_used() -> None:
         "piezoviz.cli.main(['run', '--transport', 'loopback']);"
         "print(sorted(m for m in ('rerun', 'zenoh', 'can') if m in sys.modules))"
     )
-    done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=60, check=False
-    )
-    assert done.returncode == 0, done.stderr
-    assert done.stdout.strip().splitlines()[-1] == "[]"
+    assert last_line_of(code) == "[]"
