@@ -15,6 +15,7 @@ A frame that does not decode in the middle of the file ends the reading there
 
 from __future__ import annotations
 
+import errno
 import os
 import re
 import struct
@@ -37,6 +38,8 @@ _SUMMARY_LINE: Final = re.compile(
 )
 #: The longest part of a reader's error shown to the user (its first line, shortened).
 _ERROR_CHARS: Final = 160
+#: The piece a cut-short file is copied in where the kernel cannot copy it itself (bytes).
+_COPY_PIECE: Final = 1 << 22
 
 
 def check_recording(path: Path) -> None:
@@ -83,7 +86,12 @@ def _copy_prefix(path: Path, keep: int) -> Path:
         with os.fdopen(fd, "wb") as out, path.open("rb") as src:
             left = keep
             while left > 0:
-                done = os.copy_file_range(src.fileno(), out.fileno(), left)
+                try:
+                    done = os.copy_file_range(src.fileno(), out.fileno(), left)
+                except OSError as exc:  # another file system (or kernel): copied by hand
+                    if exc.errno not in (errno.EXDEV, errno.ENOSYS, errno.EINVAL, errno.EOPNOTSUPP):
+                        raise
+                    done = out.write(src.read(min(left, _COPY_PIECE)))
                 if done == 0:
                     break
                 left -= done
