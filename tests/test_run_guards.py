@@ -129,7 +129,9 @@ def test_piezoviz_stop_halts_a_running_board_and_the_planner_says_so(
 ) -> None:
     n = curve_steps()
     state = tmp_path / "board.state"
-    board = start_board(spawn, router, state, *SLOW)
+    # A quarter of SLOW's pace: the four fifths left outlast `piezoviz stop`'s start on a
+    # loaded machine (at SLOW, a run once ended before its Stop came).
+    board = start_board(spawn, router, state, "--speed", "225", "4")
     planner = spawn(planner_argv(router))
     wait_for_fifth(state, n, planner)
     stop = run([*PIEZOVIZ, "stop", *router], timeout=30)

@@ -275,6 +275,18 @@ def test_unwrap_finds_the_nearest_seq(last: int, delta: int) -> None:
     assert unwrap_seq(seq % 65536, last) == seq
 
 
+@pytest.mark.parametrize("last", [0, 1, 32767, 32768, 65535, 10**6])
+def test_unwrap_goes_forward_on_a_tie_and_never_below_zero(last: int) -> None:
+    """Half the modulo away either way: forward (a board's next steps are ahead); near 0, the
+    nearest seq behind would be negative, so it is the one ahead."""
+    assert unwrap_seq((last + 32768) % 65536, last) == last + 32768
+    for low in range(0, 65536, 4099):
+        got = unwrap_seq(low, last)
+        assert got >= 0
+        assert got % 65536 == low
+        assert -32767 <= got - last <= 32768 or last < 32767
+
+
 def test_node_of_bench() -> None:
     assert node_of("bench1") == 1
     assert node_of("bench63") == 63

@@ -283,9 +283,11 @@ def _eta(eta_s: float) -> float:
 
 
 def unwrap_seq(low: int, last: int) -> int:
-    """The full sequence number whose low 16 bits are ``low``, nearest to ``last``."""
-    delta = (low - last + STEP_SEQ_MODULO // 2) % STEP_SEQ_MODULO - STEP_SEQ_MODULO // 2
-    return last + delta
+    """The full sequence number whose low 16 bits are ``low``, nearest to ``last``: a tie
+    (half the modulo away) goes forward, and a sequence number is never negative."""
+    half = STEP_SEQ_MODULO // 2
+    seq = last + (low - last + half - 1) % STEP_SEQ_MODULO - (half - 1)
+    return seq if seq >= 0 else seq + STEP_SEQ_MODULO
 
 
 class FrameEncoder:
