@@ -10,7 +10,7 @@ with ``--log-denials`` (zenoh's access-control trace on):
 * one step's command → ack latency, p50 and p99 (window 1, batch 1);
 * the time to open a planner's session (TCP vs TLS handshake and certificate checks).
 
-    python benchmarks/bench_secure.py [--steps 50000] [--quick]
+``python benchmarks/bench_secure.py [--steps 50000] [--quick]``
 """
 
 from __future__ import annotations
