@@ -103,12 +103,21 @@ def _rows(path: Path, entity: str) -> list[Any]:
     ]
 
 
+def _levels(path: Path) -> Counter[str]:
+    """The event log's lines by level."""
+    return Counter(
+        level[0]
+        for batch in _rows(path, "/log/events")
+        for level in batch.column("TextLog:level").to_pylist()
+    )
+
+
 def test_a_viewer_alone_gets_the_robot_at_a_displays_rate_and_every_step_of_the_series(
     tmp_path: Path,
 ) -> None:
     """A viewer that no file records gets the robot's pose and arrows at most at a display's
-    rate — the last pose of each batch, where the board said it is — and every step of the
-    series and records, as before."""
+    rate — the last pose of each batch, where the board said it is — every step of the
+    series, the event log's notes; not the records nor a line per step (no view draws them)."""
     path = tmp_path / "live.rrd"
     planned, lasts = _fed_in_batches(path, viewer=True, file=False)
     most = math.ceil(SCENE_RATE * LIVE_INTERVAL)
@@ -125,8 +134,9 @@ def test_a_viewer_alone_gets_the_robot_at_a_displays_rate_and_every_step_of_the_
     alpha = sum(b.num_rows for b in _rows(path, "/metrics/alpha_deg"))
     assert alpha == lasts[-1] + 1  # every step of the series
     assert not _rows(path, "/world/board/pose")  # the path's own points, drawn once
-    run = read_recording(path).runs[0]
-    assert (run.events, run.acked) == (lasts[-1] + 1, lasts[-1] + 1)
+    for record in ("/data/steps", "/data/board", "/data/resends"):
+        assert not _rows(path, record), record
+    assert _levels(path) == {"INFO": 1}  # the run's start; no DEBUG line per step
 
 
 def test_a_file_gets_the_robot_at_every_step_a_viewer_or_not(tmp_path: Path) -> None:
@@ -137,6 +147,9 @@ def test_a_file_gets_the_robot_at_every_step_a_viewer_or_not(tmp_path: Path) -> 
     _, lasts = _fed_in_batches(path, viewer=True, file=True)
     axes = _rows(path, "/world/robot/axes")
     assert sum(b.num_rows for b in axes) == lasts[-1] + 1
+    assert _levels(path)["DEBUG"] == lasts[-1]  # a line per step but the start's
+    run = read_recording(path).runs[0]
+    assert (run.events, run.acked) == (lasts[-1] + 1, lasts[-1] + 1)
 
 
 def test_a_batch_of_more_acks_than_are_drawn_still_draws_the_last(tmp_path: Path) -> None:

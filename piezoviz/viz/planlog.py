@@ -89,6 +89,9 @@ class PlanLog:
         self._last_time = 0.0
         self._clock = 0.0  # bench time at the end of the last event logged (s)
         self._unflushed = 0  # rows logged since the last wait for the sink
+        #: Whether the machine records (``data/...``) and a line per step are logged: what
+        #: a file keeps and review reads back, which no view draws (False: a viewer alone).
+        self.records = True
         self._log_static(curve_xy)
 
     def log_planned_path(self, points: Plan | tuple[FloatArray, FloatArray]) -> None:
@@ -190,8 +193,11 @@ class PlanLog:
     def _log_record(
         self, seq: npt.NDArray[np.int64], rows: Plan, times: FloatArray
     ) -> list[rr.TimeColumn]:
-        """The step record (``data/steps``) of ``rows``; returns the rows' timelines."""
+        """The step record (``data/steps``) of ``rows``, unless :attr:`records` is off;
+        returns the rows' timelines."""
         index = seq_time(seq, times)  # the timelines of every row, shared by the entities
+        if not self.records:
+            return index
         self.stream.send_columns(
             self.path(scene.STEPS_RECORD),
             index,
@@ -242,14 +248,24 @@ class PlanLog:
                 seq_time(seq[pts], times[pts]),
                 rr.Points2D.columns(positions=np.column_stack([x[pts], y[pts]])),
             )
-        send(
-            p(scene.EVENTS),
-            index,
-            rr.TextLog.columns(
-                text=step_texts(seq, rows),
-                level=levels(kind),
-            ),
-        )
+        if self.records:
+            send(
+                p(scene.EVENTS),
+                index,
+                rr.TextLog.columns(
+                    text=step_texts(seq, rows),
+                    level=levels(kind),
+                ),
+            )
+        elif len(starts := np.flatnonzero(kind == StepKind.START)):
+            # A viewer alone gets the lines its layout shows: a run's start (a note), not
+            # the DEBUG line of every step.
+            first = Plan.concat([rows.slice(i, i + 1) for i in starts.tolist()])
+            send(
+                p(scene.EVENTS),
+                seq_time(seq[starts], times[starts]),
+                rr.TextLog.columns(text=step_texts(seq[starts], first), level=levels(first.kind)),
+            )
         send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
         sector = np.where(kind == StepKind.ROTATE, -1, np.where(kind == StepKind.MOVE, actuator, 0))
         drawn = self._scene_rows(seq)

@@ -45,9 +45,11 @@ chunk until it writes the footer, so a recording that only goes to a file batche
 :data:`FILE_INTERVAL` instead (:func:`live_interval`; a monitor every
 :data:`MONITOR_FILE_INTERVAL`, or as soon as :data:`BATCH_ROWS` steps wait), which keeps the
 memory of a long run flat.  A recorder that falls behind drops rather than holds: see
-:data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.  A viewer that no file records gets the robot
-(its pose and arrows) at a display's rate, :data:`SCENE_RATE` (:func:`live_scene_rate`): the
-series, the records and the event log keep every step, and a file gets every step of all.
+:data:`MAX_BACKLOG_BYTES` and :data:`MAX_LAG`.  A viewer that no file records is sent only
+what its views draw: the robot (its pose and arrows) at a display's rate, :data:`SCENE_RATE`
+(:func:`live_scene_rate`), the series at every step, the event log's notes and warnings;
+not the records (``data/...``, which review reads from a file) nor a line per step.  A file
+gets every step of all.
 
 The recorder logs; its helpers each do one job: :mod:`piezoviz.viz.planlog` (a plan's steps,
 columnar), :mod:`piezoviz.viz.wiretracker` (a monitor's rebuilding of a run from the wire:
@@ -174,8 +176,10 @@ class Recorder(PlanLog):
     :meth:`close`, which sends what is still buffered and stops the thread.
     ``on_warning`` is called with every warning of data lost on the way (a
     gap in the wire's steps, steps let go), which also goes to the event log.
-    ``scene_rate``: the robot drawn at most that many times a second of batches (its last
-    pose of each batch always; :func:`live_scene_rate`), None: at every step and report.
+    ``scene_rate``: a viewer alone watches (:func:`live_scene_rate`): the robot drawn at most
+    that many times a second of batches (its last pose of each batch always), and neither the
+    records nor a line per step sent (:attr:`records`); None: everything, at every step and
+    report (a file records).
     """
 
     def __init__(
@@ -198,6 +202,8 @@ class Recorder(PlanLog):
         self.poses_per_batch = (
             None if scene_rate is None else max(2, int(np.ceil(scene_rate * interval)))
         )
+        # A viewer alone (a scene rate) is sent what its views draw only: no file records.
+        self.records = scene_rate is None
         self._scene_stride = 1  # of the steps being logged, every this many get the robot
         self._plan: Plan | PlanWindow | None = None
         #: What is heard and not yet sent; its lock also guards the run id and the notes.
@@ -471,6 +477,8 @@ class Recorder(PlanLog):
     def _log_resent_steps(self, again: npt.NDArray[np.int64]) -> None:
         """A record per step sent again, at the step being executed (a resend is of steps
         ahead: the timeline a viewer follows stays at now); its seq is the step's."""
+        if not self.records:
+            return
         self.stream.send_columns(
             self.path(scene.RESENDS_RECORD),
             seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
@@ -582,19 +590,20 @@ class Recorder(PlanLog):
         t, x, y, alpha = cols[:, 1], cols[:, 2], cols[:, 3], cols[:, 4]
         n = len(seq)
         index = seq_time(seq, t)
-        send(
-            p(scene.BOARD_RECORD),
-            index,
-            any_columns(
-                run=np.full(n, self.run_id or 0, dtype=np.int64),
-                seq=seq,
-                time_s=t,
-                x=x,
-                y=y,
-                alpha_deg=alpha,
-                telemetry=cols[:, 5].astype(np.int64),
-            ),
-        )
+        if self.records:
+            send(
+                p(scene.BOARD_RECORD),
+                index,
+                any_columns(
+                    run=np.full(n, self.run_id or 0, dtype=np.int64),
+                    seq=seq,
+                    time_s=t,
+                    x=x,
+                    y=y,
+                    alpha_deg=alpha,
+                    telemetry=cols[:, 5].astype(np.int64),
+                ),
+            )
         # The robot where the board says it is, when it says so (a live view's at most
         # poses_per_batch of the batch's reports, the last always: the robot is where the
         # board last said).
