@@ -5,8 +5,8 @@
 
 rerun's viewer pays per chunk (ingestion, index, queries) and per row (what its views draw):
 this counts both, for what a viewer watching a run is sent.  A :class:`Recorder` with the
-live settings (the batch period a viewer gets, and the live scene of a viewer that no file
-records) is fed what a paced board sends — an ack and a telemetry every 20 ms, the steps
+live settings of a viewer that no file records (its batch period, its live scene, and only
+what its views draw) is fed what a paced board sends — an ack and a telemetry every 20 ms, the steps
 executed at ``--rate`` events/s — for ``--seconds`` s of the wall clock, its batches on its own
 thread as in a live run, to a file sink; the file is then read back with rerun's own reader
 (:class:`rerun.chunk.RrdReader`), and its chunks counted per entity.  No browser: the figures
@@ -70,7 +70,8 @@ def measure(rate: float, seconds: float, path: Path) -> dict[str, Any]:
     params = inspect.signature(rec.Recorder.__init__).parameters
     if "scene_rate" in params:  # the live scene of a viewer that no file records
         live["scene_rate"] = rec.live_scene_rate(viewer=True, file=False)
-    interval = rec.live_interval(viewer=True)
+    alone = {"file": False} if "file" in inspect.signature(rec.live_interval).parameters else {}
+    interval = rec.live_interval(viewer=True, **alone)  # a viewer alone's batch period
     recorder = rec.Recorder.for_plan(stream, plan, interval=interval, **live)
     recorder.start_live(plan)  # its batches on its own thread, as a live run's
     run, n = 0x1234, len(plan)

@@ -16,6 +16,7 @@ from rerun.chunk import RrdReader
 
 from piezoviz.viz import read_recording, scene
 from piezoviz.viz.recorder import (
+    ALONE_ENTITIES,
     LIVE_INTERVAL,
     SCENE_RATE,
     Recorder,
@@ -121,11 +122,9 @@ def test_a_viewer_alone_gets_the_robot_at_a_displays_rate_and_every_step_of_the_
     path = tmp_path / "live.rrd"
     planned, lasts = _fed_in_batches(path, viewer=True, file=False)
     most = math.ceil(SCENE_RATE * LIVE_INTERVAL)
-    for entity in ("/world/robot", "/world/robot/axes"):
-        batches = [b for b in _rows(path, entity) if b.num_rows]
-        assert len(batches) >= len(lasts), entity
-        assert all(b.num_rows <= most for b in batches), (entity, [b.num_rows for b in batches])
-    robot = _rows(path, "/world/robot")
+    robot = [b for b in _rows(path, "/world/robot") if b.num_rows]
+    assert len(robot) >= len(lasts)
+    assert all(b.num_rows <= most for b in robot), [b.num_rows for b in robot]
     for batch, last in zip(robot, lasts, strict=False):
         steps = batch.column(scene.STEP_TIMELINE).to_pylist()
         assert steps[-1] == last  # the robot where the board said it is now
@@ -137,6 +136,62 @@ def test_a_viewer_alone_gets_the_robot_at_a_displays_rate_and_every_step_of_the_
     for record in ("/data/steps", "/data/board", "/data/resends"):
         assert not _rows(path, record), record
     assert _levels(path) == {"INFO": 1}  # the run's start; no DEBUG line per step
+
+
+def _by_step(batches: list[Any], *columns: str) -> dict[int, list[Any]]:
+    """Each row's ``columns`` by its step (the last logged of a step)."""
+    return {
+        step: values
+        for b in batches
+        for step, *values in zip(
+            b.column(scene.STEP_TIMELINE).to_pylist(),
+            *(b.column(c).to_pylist() for c in columns),
+            strict=True,
+        )
+    }
+
+
+def test_a_viewer_alone_gets_each_pose_with_its_arrows_and_the_path_with_its_error(
+    tmp_path: Path,
+) -> None:
+    """What a viewer alone gets of rows that coincide is one entity: the robot's pose with its
+    arrows (those a file has at that step), the measured path with the tracking error (the
+    file's at that report), the planned points with ε — one chunk a batch each, where a file
+    has two."""
+    alone, file = tmp_path / "alone.rrd", tmp_path / "file.rrd"
+    _fed_in_batches(alone, viewer=True, file=False)
+    _, lasts = _fed_in_batches(file, viewer=False, file=True)
+    for merged in ("/world/robot/axes", "/metrics/tracking_error", "/metrics/error"):
+        assert not _rows(alone, merged), merged
+    # A batch's chunks: one per entity of those the batch period is set from.
+    per_batch = Counter(
+        ch.entity_path
+        for ch in RrdReader(alone).stream()
+        if not ch.is_static and scene.STEP_TIMELINE in ch.to_record_batch().schema.names
+    )
+    del per_batch["/log/events"]  # the run's start: a note
+    assert len(per_batch) == ALONE_ENTITIES, per_batch
+    arrows = ("Arrows2D:vectors", "Arrows2D:colors")
+    robot = _by_step(_rows(alone, "/world/robot"), *arrows)
+    axes = _by_step(_rows(file, "/world/robot/axes"), *arrows)
+    assert lasts[-1] in robot
+    assert len(robot) > 2 * len(lasts)
+    for step, drawn in robot.items():
+        assert drawn == axes[step], step
+    path = _rows(alone, "/world/board/path")
+    assert len(path) == len(lasts)
+    error = _by_step(path, "Scalars:scalars")
+    assert error == _by_step(_rows(file, "/metrics/tracking_error"), "Scalars:scalars")
+    assert _by_step(path, "Points2D:positions") == _by_step(
+        _rows(file, "/world/board/path"), "Points2D:positions"
+    )
+    planned = _rows(alone, "/world/plan/points")
+    moves = [b for b in planned if "Scalars:scalars" in b.schema.names]
+    epsilon = _by_step(moves, "Scalars:scalars")
+    assert epsilon == _by_step(_rows(file, "/metrics/error"), "Scalars:scalars")
+    assert _by_step(planned, "Points2D:positions") == _by_step(
+        _rows(file, "/world/plan/points"), "Points2D:positions"
+    )
 
 
 def test_a_file_gets_the_robot_at_every_step_a_viewer_or_not(tmp_path: Path) -> None:

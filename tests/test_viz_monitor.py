@@ -15,10 +15,12 @@ from rerun.chunk import RrdReader
 from piezoviz.viz import read_recording
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.recorder import (
+    ALONE_ENTITIES,
     BATCH_ROWS,
     FILE_INTERVAL,
     LIVE_INTERVAL,
     MONITOR_FILE_INTERVAL,
+    VIEWER_CHUNKS_PER_S,
     live_interval,
 )
 from piezoviz.viz.sinks import SinkSpec
@@ -78,6 +80,11 @@ def test_a_viewer_and_a_file_each_batch_at_their_own_period() -> None:
     # A viewer's batches are a chunk budget (one a second: what its ingestion keeps up
     # with); a file's period bounds its sink's index and what a kill loses.
     assert live_interval(viewer=True) == LIVE_INTERVAL
+    # A viewer alone: a batch period from its chunk budget, never shorter.
+    alone = live_interval(viewer=True, file=False)
+    assert alone >= LIVE_INTERVAL
+    assert ALONE_ENTITIES / alone <= VIEWER_CHUNKS_PER_S
+    assert live_interval(viewer=True, monitor=True, file=False) == alone
     assert live_interval(viewer=False) == FILE_INTERVAL
     # A monitor's file-only batches are longer still (and cut by size: BATCH_ROWS).
     assert live_interval(viewer=False, monitor=True) == MONITOR_FILE_INTERVAL > FILE_INTERVAL

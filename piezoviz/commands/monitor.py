@@ -112,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
                     transport,
                     actuators=args.actuators,
                     on_blueprint=sink.send_blueprint,
-                    interval=live_interval(spec.viewer, monitor=True),
+                    interval=live_interval(spec.viewer, monitor=True, file=spec.save is not None),
                     on_warning=warn,
                     live=spec.viewer,
                     scene_rate=live_scene_rate(spec.viewer, file=spec.save is not None),

@@ -99,6 +99,9 @@ def bench_layout(
         "ε planned and tracking error (curve units)",
         scene.ERROR,
         scene.TRACKING,
+        # A viewer alone gets ε with the planned points, the tracking error with the path's.
+        scene.PLAN_POINTS,
+        scene.BOARD_PATH,
         live=live,
     )
     board = _series(

@@ -113,7 +113,7 @@ def closed_loop_recording(
             transport=settings.transport,
             speed=settings.speed,
             turn_rate=settings.turn_rate,
-            interval=live_interval(spec.viewer),
+            interval=live_interval(spec.viewer, file=spec.save is not None),
             scene_rate=live_scene_rate(spec.viewer, file=spec.save is not None),
         )
         with recorder:

@@ -237,11 +237,16 @@ class PlanLog:
                 ],
             )
         mv = kind == StepKind.MOVE
+        # A viewer alone: the moves' points carry their ε (their rows coincide: one chunk),
+        # a run's start point goes alone (once a run).
+        pts = kind != StepKind.ROTATE if self.records else kind == StepKind.START
         if mv.any():
-            send(
-                p(scene.ERROR), seq_time(seq[mv], times[mv]), rr.Scalars.columns(scalars=error[mv])
-            )
-        pts = kind != StepKind.ROTATE
+            epsilon = rr.Scalars.columns(scalars=error[mv])
+            if self.records:
+                send(p(scene.ERROR), seq_time(seq[mv], times[mv]), epsilon)
+            else:
+                points = rr.Points2D.columns(positions=np.column_stack([x[mv], y[mv]]))
+                send(p(scene.PLAN_POINTS), seq_time(seq[mv], times[mv]), [*points, *epsilon])
         if pts.any():
             send(
                 p(scene.PLAN_POINTS),
@@ -268,19 +273,23 @@ class PlanLog:
             )
         send(p(scene.ALPHA), index, rr.Scalars.columns(scalars=alpha))
         sector = np.where(kind == StepKind.ROTATE, -1, np.where(kind == StepKind.MOVE, actuator, 0))
-        drawn = self._scene_rows(seq)
-        if drawn is not None:  # the robot at these rows only (a live view's display rate)
-            index = seq_time(seq[drawn], times[drawn])
-            kind, sector, direction = kind[drawn], sector[drawn], direction[drawn]
-            x, y, alpha = x[drawn], y[drawn], alpha[drawn]
-        planned = (x, y, alpha) if pose else None
-        self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
+        if self.records:
+            planned = (x, y, alpha) if pose else None
+            self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
+        else:  # a viewer alone: the robot is drawn with the board's reports
+            self._steps_drawn(seq, kind, sector, direction)
         self._logged(len(seq))
 
-    def _scene_rows(self, seq: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_] | None:
-        """Which of the steps ``seq`` get the robot drawn (None: every one, as a plan logged
-        whole and a file keep)."""
-        return None
+    def _steps_drawn(
+        self,
+        seq: npt.NDArray[np.int64],
+        kind: npt.NDArray[np.int8],
+        sector: npt.NDArray[np.int64],
+        direction: npt.NDArray[np.int8],
+    ) -> None:
+        """Steps whose arrows a viewer alone draws later, at the board's reports of them
+        (:class:`~piezoviz.viz.recorder.Recorder`); a plan logged whole draws them at once."""
+        raise NotImplementedError
 
     def _logged(self, rows: int) -> None:
         """``rows`` steps went to rerun (their scene, or their record only): counted, and a

@@ -70,6 +70,7 @@ import numpy.typing as npt
 import rerun as rr
 
 from piezoviz.viz import scene
+from piezoviz.viz import static as static_scene
 from piezoviz.viz.batcher import LiveBuffer, Ticker
 from piezoviz.viz.columns import (
     STEP_FIELDS,
@@ -94,6 +95,18 @@ from transports.protocol import Role, Status
 #: frame in software rendering takes about a second: chunks sent faster than it takes them
 #: pile up, and the view falls further behind the longer a run goes.
 LIVE_INTERVAL: Final = 1.0
+#: Chunks a second a viewer that no file records is sent at most: its batch period is
+#: :data:`ALONE_ENTITIES` / this (:func:`live_interval`), not shorter than
+#: :data:`LIVE_INTERVAL`.  The viewer takes messages off its queue for 10 ms of a frame, a
+#: few chunks of a batch's size, and a frame in software rendering takes over a second: a
+#: budget of chunks a second it keeps up with at such frames, with room for the frames a
+#: busy machine slows down (more chunks than it takes, and the view falls further behind
+#: the longer a run goes; a longer period, and what it shows is older by that much).
+VIEWER_CHUNKS_PER_S: Final = 6.0
+#: Entities a live batch sends a viewer that no file records: θ, α, the planned points
+#: with ε, the robot with its arrows, the measured path with the tracking error, the
+#: voltages, the acks and the path ahead (the event log only with a note).
+ALONE_ENTITIES: Final = 8
 #: Seconds between two live batches when only a file records.  rerun's file sink keeps
 #: an index entry for every chunk it writes until the footer, and every batch is one
 #: chunk per entity: the batch period, not the step rate, sets how fast a recording's
@@ -136,14 +149,15 @@ def _of_run(msg: Message) -> bool:
     return isinstance(msg, (Steps, Ack, Telemetry))
 
 
-def live_interval(viewer: bool, *, monitor: bool = False) -> float:
+def live_interval(viewer: bool, *, monitor: bool = False, file: bool = True) -> float:
     """Seconds between live batches: for a ``viewer``, a chunk budget it keeps up with
-    (:data:`LIVE_INTERVAL`); for a file only, :data:`FILE_INTERVAL` (rerun's file sink keeps
-    an index entry per chunk: few, large chunks keep memory flat, and a kill loses at most one
-    period), longer for a ``monitor``, whose batches are also cut by size
-    (:data:`MONITOR_FILE_INTERVAL`)."""
+    (:data:`LIVE_INTERVAL`; without a ``file``, from :data:`VIEWER_CHUNKS_PER_S`); for a file
+    only, :data:`FILE_INTERVAL` (rerun's file sink keeps an index entry per chunk: few, large
+    chunks keep memory flat, and a kill loses at most one period), longer for a ``monitor``,
+    whose batches are also cut by size (:data:`MONITOR_FILE_INTERVAL`)."""
     if viewer:
-        return LIVE_INTERVAL
+        alone = ALONE_ENTITIES / VIEWER_CHUNKS_PER_S
+        return LIVE_INTERVAL if file else max(LIVE_INTERVAL, alone)
     return MONITOR_FILE_INTERVAL if monitor else FILE_INTERVAL
 
 
@@ -204,7 +218,11 @@ class Recorder(PlanLog):
         )
         # A viewer alone (a scene rate) is sent what its views draw only: no file records.
         self.records = scene_rate is None
-        self._scene_stride = 1  # of the steps being logged, every this many get the robot
+        #: A viewer alone: the steps of this batch whose arrows are drawn at the reports
+        #: (seq, kind, sector, direction), the last of the batch before kept.
+        self._step_arrows: list[tuple[npt.NDArray[Any], ...]] = []
+        if not self.records:
+            static_scene.log_merged_styles(self.stream, self.path, self._shape, self.actuators)
         self._plan: Plan | PlanWindow | None = None
         #: What is heard and not yet sent; its lock also guards the run id and the notes.
         self._live = LiveBuffer(MAX_BACKLOG_BYTES)
@@ -494,8 +512,6 @@ class Recorder(PlanLog):
 
     def _log_executed(self, lo: int, top: int) -> None:
         """Log the steps ``lo..top`` the board has just executed (acknowledged)."""
-        if self.poses_per_batch is not None:
-            self._scene_stride = max(1, -(-(top + 1 - lo) // self.poses_per_batch))
         if self._plan is not None:
             hi = min(top + 1, len(self._plan))
             # Fallen behind by more than MAX_LAG steps: the oldest go to the step record only.
@@ -522,14 +538,14 @@ class Recorder(PlanLog):
         self.wire.executed(lo, top)
         self._ahead_dirty = True
 
-    def _scene_rows(self, seq: npt.NDArray[np.int64]) -> npt.NDArray[np.bool_] | None:
-        """The robot at every :attr:`_scene_stride`-th step of those being logged, and at the
-        last of each block (None: at every step)."""
-        if self.poses_per_batch is None or self._scene_stride == 1:
-            return None
-        drawn: npt.NDArray[np.bool_] = seq % self._scene_stride == 0
-        drawn[-1:] = True
-        return drawn
+    def _steps_drawn(
+        self,
+        seq: npt.NDArray[np.int64],
+        kind: npt.NDArray[np.int8],
+        sector: npt.NDArray[np.int64],
+        direction: npt.NDArray[np.int8],
+    ) -> None:
+        self._step_arrows.append((seq, kind, sector, direction))
 
     def _log_ahead(self) -> None:
         """The planned path from the robot's reported pose on, thinned to :data:`AHEAD_POINTS`."""
@@ -608,13 +624,59 @@ class Recorder(PlanLog):
         # poses_per_batch of the batch's reports, the last always: the robot is where the
         # board last said).
         limit = self.poses_per_batch
-        drawn = scene.thin(n, limit) if limit is not None else slice(None)
-        self._log_pose(seq_time(seq[drawn], t[drawn]), x[drawn], y[drawn], alpha[drawn])
+        if limit is None:
+            self._log_pose(index, x, y, alpha)
+        else:
+            drawn = scene.thin(n, limit)
+            self._log_robot_at(seq[drawn], t[drawn], x[drawn], y[drawn], alpha[drawn])
         # The measured path: one point per report; the layout shows them up to the cursor.
-        send(p(scene.BOARD_PATH), index, rr.Points2D.columns(positions=np.column_stack([x, y])))
-        if self._distance is not None:
-            send(p(scene.TRACKING), index, rr.Scalars.columns(scalars=self._distance(x, y)))
+        path = rr.Points2D.columns(positions=np.column_stack([x, y]))
+        tracking = (
+            rr.Scalars.columns(scalars=self._distance(x, y)) if self._distance is not None else []
+        )
+        if self.records:
+            send(p(scene.BOARD_PATH), index, path)
+            if tracking:
+                send(p(scene.TRACKING), index, tracking)
+        else:  # the rows coincide: one chunk (the layout finds the series on the path too)
+            send(p(scene.BOARD_PATH), index, [*path, *tracking])
         self._last_pose = (float(x[-1]), float(y[-1]), float(alpha[-1]))
+
+    def _log_robot_at(
+        self,
+        seq: npt.NDArray[np.int64],
+        t: FloatArray,
+        x: FloatArray,
+        y: FloatArray,
+        alpha: FloatArray,
+    ) -> None:
+        """A viewer alone: the robot at reported poses, with the arrows of the step each report
+        is of (the latest step logged at or before it), as one chunk: its pose and its arrows
+        have the same rows."""
+        steps = (
+            self._step_arrows
+            or [  # no step logged yet: the robot at rest
+                (seq[:1], np.zeros(1, np.int8), np.zeros(1, np.int64), np.zeros(1, np.int8))
+            ]
+        )
+        at, kind, sector, direction = (np.concatenate(c) for c in zip(*steps, strict=True))
+        # Step rows are logged in order within a batch; a report before any is of the first.
+        i = np.maximum(np.searchsorted(at, seq, side="right") - 1, 0)
+        self._step_arrows = [tuple(c[-1:] for c in (at, kind, sector, direction))]
+        origins, vectors, colors = self._shape.arrows(kind[i], sector[i], direction[i])
+        self.stream.send_columns(
+            self.path(scene.ROBOT),
+            seq_time(seq, t),
+            [
+                *rr.Transform3D.columns(
+                    translation=np.column_stack([x, y, np.zeros(len(x))]).astype(np.float32),
+                    quaternion=scene.z_quaternions(alpha),
+                ),
+                *rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors).partition(
+                    np.full(len(seq), self.actuators + 1)
+                ),
+            ],
+        )
 
     def _log_count(self, rel: str, seq: npt.ArrayLike, values: npt.ArrayLike) -> None:
         """A counter series (acks, resends) with the run it counts (review adds runs up)."""

@@ -78,7 +78,7 @@ def run_recording(
             return
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
-        interval = live_interval(spec.viewer)
+        interval = live_interval(spec.viewer, file=spec.save is not None)
         scene_rate = live_scene_rate(spec.viewer, file=spec.save is not None)
         if isinstance(plan, Plan):
             recorder = Recorder.for_plan(

@@ -3,19 +3,25 @@
 The y-up mirror of the bench plane, the target curve, the robot's body (ring, cylinders,
 axes, the active arrow's style), the styles of the plan's points, the path ahead and the
 board's poses, and every time series' name and colour (:func:`log_scene`); the plan's
-chords as one strip (:func:`log_planned_path`).
+chords as one strip (:func:`log_planned_path`); the styles of the entities a viewer alone
+gets merged (:func:`log_merged_styles`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import rerun as rr
 
 from piezoviz.viz import scene
 from piezoviz.viz.scene import FloatArray, RobotShape
+
+#: The tracking error's name in the layout, on its own entity or on the measured path.
+TRACKING_SERIES: Final = "tracking error (units)"
+#: ε's name in the layout, on its own entity or on the planned points.
+EPSILON_SERIES: Final = "ε planned (units)"
 
 
 def log_planned_path(
@@ -85,17 +91,7 @@ def log_scene(
         ),
         static=True,
     )
-    # Styling only (the arrows come with time: a static component would shadow the same
-    # component's time series): the c axes thin and labelled, then the driven one thick.
-    log(
-        p(scene.AXES),
-        rr.Arrows2D.from_fields(
-            labels=[*(f"A{j + 1}" for j in range(actuators)), ""],
-            radii=[0.03 * r] * actuators + [0.06 * r],
-            draw_order=scene.DRAW_ROBOT + 2,
-        ),
-        static=True,
-    )
+    log(p(scene.AXES), _arrow_style(shape, actuators), static=True)
     # Styling only, the values come with time.
     styles: dict[str, Any] = {
         scene.PLAN_POINTS: rr.Points2D.from_fields(
@@ -112,8 +108,8 @@ def log_scene(
         log(p(rel), style, static=True)
     series = {
         scene.ALPHA: ("α (°)", (90, 160, 255, 255)),
-        scene.ERROR: ("ε planned (units)", (255, 200, 0, 255)),
-        scene.TRACKING: ("tracking error (units)", scene.BOARD_COLOR),
+        scene.ERROR: (EPSILON_SERIES, scene.PLAN_COLOR),
+        scene.TRACKING: (TRACKING_SERIES, scene.BOARD_COLOR),
         scene.ACKS: ("steps acknowledged", (160, 220, 160, 255)),
         scene.RESENDS: ("steps resent", (255, 120, 80, 255)),
         scene.MISSED: ("steps not heard (gap)", (255, 60, 60, 255)),
@@ -133,3 +129,29 @@ def log_scene(
         ),
         static=True,
     )
+
+
+def _arrow_style(shape: RobotShape, actuators: int) -> rr.Arrows2D:
+    """The robot's arrows' styling only (the arrows come with time: a static component would
+    shadow the same component's time series): the c axes thin and labelled, then the driven
+    one thick."""
+    r = shape.radius
+    return rr.Arrows2D.from_fields(
+        labels=[*(f"A{j + 1}" for j in range(actuators)), ""],
+        radii=[0.03 * r] * actuators + [0.06 * r],
+        draw_order=scene.DRAW_ROBOT + 2,
+    )
+
+
+def log_merged_styles(
+    stream: rr.RecordingStream, path: Callable[[str], str], shape: RobotShape, actuators: int
+) -> None:
+    """The styling of what a viewer alone gets merged: the robot's arrows on the robot itself
+    (with its pose), the tracking error on the measured path (with its points), ε on the
+    planned points (with the moves')."""
+    stream.log(path(scene.ROBOT), _arrow_style(shape, actuators), static=True)
+    for rel, name, color in (
+        (scene.BOARD_PATH, TRACKING_SERIES, scene.BOARD_COLOR),
+        (scene.PLAN_POINTS, EPSILON_SERIES, scene.PLAN_COLOR),
+    ):
+        stream.log(path(rel), rr.SeriesLines(names=name, colors=color), static=True)
