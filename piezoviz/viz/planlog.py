@@ -35,6 +35,11 @@ BLOCK_ROWS: Final = 8_192
 #: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
 FLUSH_ROWS: Final = BLOCK_ROWS
 
+#: Steps' rows that draw the robot's arrows: (seq, kind, sector driven, direction).
+StepArrows = tuple[
+    npt.NDArray[np.int64], npt.NDArray[np.int8], npt.NDArray[np.int64], npt.NDArray[np.int8]
+]
+
 #: Plan metadata that :meth:`PlanLog.log_properties` names itself.
 _RUN_KEYS: Final = ("curve", "alpha_deg", "ds", "actuators", "direction")
 
@@ -277,16 +282,10 @@ class PlanLog:
             planned = (x, y, alpha) if pose else None
             self._log_robot(index, kind=kind, sector=sector, direction=direction, pose=planned)
         else:  # a viewer alone: the robot is drawn with the board's reports
-            self._steps_drawn(seq, kind, sector, direction)
+            self._steps_drawn((seq, kind, sector, direction))
         self._logged(len(seq))
 
-    def _steps_drawn(
-        self,
-        seq: npt.NDArray[np.int64],
-        kind: npt.NDArray[np.int8],
-        sector: npt.NDArray[np.int64],
-        direction: npt.NDArray[np.int8],
-    ) -> None:
+    def _steps_drawn(self, steps: StepArrows) -> None:
         """Steps whose arrows a viewer alone draws later, at the board's reports of them
         (:class:`~piezoviz.viz.recorder.Recorder`); a plan logged whole draws them at once."""
         raise NotImplementedError

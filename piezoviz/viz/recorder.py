@@ -79,7 +79,7 @@ from piezoviz.viz.columns import (
     step_rows,
 )
 from piezoviz.viz.counters import CountOf
-from piezoviz.viz.planlog import BLOCK_ROWS, PlanLog, SceneOptions
+from piezoviz.viz.planlog import BLOCK_ROWS, PlanLog, SceneOptions, StepArrows
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import FloatArray
 from piezoviz.viz.wiretracker import WireTracker
@@ -220,7 +220,7 @@ class Recorder(PlanLog):
         self.records = scene_rate is None
         #: A viewer alone: the steps of this batch whose arrows are drawn at the reports
         #: (seq, kind, sector, direction), the last of the batch before kept.
-        self._step_arrows: list[tuple[npt.NDArray[Any], ...]] = []
+        self._step_arrows: list[StepArrows] = []
         if not self.records:
             static_scene.log_merged_styles(self.stream, self.path, self._shape, self.actuators)
         self._plan: Plan | PlanWindow | None = None
@@ -472,8 +472,7 @@ class Recorder(PlanLog):
             self._log_count(scene.ACKS, [batch.executed], [batch.executed + 1.0])
             lo = self.counts.advance_acked(batch.executed)
             self._log_executed(lo, batch.executed)
-        if acks or telemetry:
-            self._log_reports(acks, telemetry)
+        self._log_reports(acks, telemetry)
         if self.wire.pending:
             self.wire.check_gaps()
         if self._ahead_dirty:
@@ -538,14 +537,8 @@ class Recorder(PlanLog):
         self.wire.executed(lo, top)
         self._ahead_dirty = True
 
-    def _steps_drawn(
-        self,
-        seq: npt.NDArray[np.int64],
-        kind: npt.NDArray[np.int8],
-        sector: npt.NDArray[np.int64],
-        direction: npt.NDArray[np.int8],
-    ) -> None:
-        self._step_arrows.append((seq, kind, sector, direction))
+    def _steps_drawn(self, steps: StepArrows) -> None:
+        self._step_arrows.append(steps)
 
     def _log_ahead(self) -> None:
         """The planned path from the robot's reported pose on, thinned to :data:`AHEAD_POINTS`."""
@@ -592,8 +585,11 @@ class Recorder(PlanLog):
         At most :data:`MAX_REPORTS` acks of a batch are drawn (evenly spaced,
         the last always): a board acknowledging every step at 20,000 steps/s
         would otherwise cost more than the steps themselves; telemetry is
-        always drawn.
+        always drawn.  (No report: the robot is drawn at the next.)
         """
+        if not acks and not telemetry:
+            self._keep_last_arrows()
+            return
         send, p = self.stream.send_columns, self.path
         if len(acks) > MAX_REPORTS:
             stride = -(-len(acks) // MAX_REPORTS)
@@ -642,6 +638,13 @@ class Recorder(PlanLog):
             send(p(scene.BOARD_PATH), index, [*path, *tracking])
         self._last_pose = (float(x[-1]), float(y[-1]), float(alpha[-1]))
 
+    def _keep_last_arrows(self) -> None:
+        """Of the steps waiting to be drawn at a report, the latest only: what the next
+        report shows (the others were drawn, or are older than it)."""
+        if self._step_arrows:
+            at, kind, sector, direction = self._step_arrows[-1]
+            self._step_arrows = [(at[-1:], kind[-1:], sector[-1:], direction[-1:])]
+
     def _log_robot_at(
         self,
         seq: npt.NDArray[np.int64],
@@ -660,9 +663,12 @@ class Recorder(PlanLog):
             ]
         )
         at, kind, sector, direction = (np.concatenate(c) for c in zip(*steps, strict=True))
-        # Step rows are logged in order within a batch; a report before any is of the first.
-        i = np.maximum(np.searchsorted(at, seq, side="right") - 1, 0)
-        self._step_arrows = [tuple(c[-1:] for c in (at, kind, sector, direction))]
+        # In seq order, the last logged of a seq last (a step heard late is logged late).
+        order = np.argsort(at, kind="stable")
+        at, kind, sector, direction = at[order], kind[order], sector[order], direction[order]
+        i = np.maximum(np.searchsorted(at, seq, side="right") - 1, 0)  # a report before any
+        self._step_arrows = [(at, kind, sector, direction)]
+        self._keep_last_arrows()
         origins, vectors, colors = self._shape.arrows(kind[i], sector[i], direction[i])
         self.stream.send_columns(
             self.path(scene.ROBOT),
