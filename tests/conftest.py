@@ -3,6 +3,7 @@ profiles, and nothing left running after a test."""
 
 from __future__ import annotations
 
+import itertools
 import os
 import random
 import socket
@@ -15,6 +16,7 @@ from pathlib import Path
 import pytest
 from hypothesis import settings
 
+import piezoviz.ports
 from piezoviz.ports import LOOPBACK
 
 os.environ.setdefault("CI", "1")  # rerun: no analytics
@@ -76,6 +78,41 @@ def own_rendezvous() -> str:
 
 
 os.environ["PIEZOVIZ_RENDEZVOUS"] = own_rendezvous()
+
+#: Where a worker's :func:`worker_port` draws from, above the rendezvous slots.
+TEST_PORTS_OFFSET = 4096
+#: Ports of one worker's :func:`worker_port` before they wrap.
+TEST_PORTS_PER_WORKER = 512
+_test_ports = itertools.count()
+
+
+def worker_port() -> int:
+    """A free port for a test's router or server, below the kernel's ephemeral range.
+
+    ``piezoviz.ports.free_port`` asks the kernel for one of its ephemeral ports: between the
+    test taking it and the router binding it, an outgoing connection of any process on the
+    machine (the suite's other workers connect all the time) may get it as its source
+    port, and the router fails "Address already in use".  Ports outside that range are
+    never given to a connection; each worker draws from a slot of its own, as the
+    rendezvous do, and skips a port something listens on.
+    """
+    ports = range(RENDEZVOUS_PORTS.start, min(RENDEZVOUS_PORTS.stop, _ephemeral_start()))
+    base = int(os.environ["PIEZOVIZ_TEST_PORT_BASE"]) + TEST_PORTS_OFFSET
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    slot = int(worker[2:]) + 1 if worker.startswith("gw") else 0
+    for _ in range(TEST_PORTS_PER_WORKER):
+        k = next(_test_ports) % TEST_PORTS_PER_WORKER
+        port = ports[(base + slot * TEST_PORTS_PER_WORKER + k) % len(ports)]
+        if _free(port):
+            return port
+    raise RuntimeError(f"no free port in this worker's slot of {ports}")
+
+
+# Every test (and library code run in the test's process) that asks for a free port gets
+# one of worker_port()'s: patched before the test modules import it (the kernel's own, for
+# tests/test_ports.py, as its ``__wrapped__``).
+worker_port.__wrapped__ = piezoviz.ports.free_port  # type: ignore[attr-defined]
+piezoviz.ports.free_port = worker_port
 
 # Hypothesis: "full" (the default, and CI's) runs the counts the tests ask for; "quick" (the
 # developer's loop, --hypothesis-profile=quick) a tenth of them, at least 2 (see examples()).

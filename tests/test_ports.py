@@ -8,8 +8,12 @@ import sys
 
 import pytest
 
+from piezoviz import ports
 from piezoviz.errors import PiezovizError
-from piezoviz.ports import LOOPBACK, free_port, wait_for_port
+from piezoviz.ports import LOOPBACK, wait_for_port
+
+#: The library's own (tests/conftest.py gives the other tests ports of their worker's).
+free_port = getattr(ports.free_port, "__wrapped__", ports.free_port)
 
 
 def test_a_free_port_can_be_listened_on_at_once() -> None:
