@@ -147,6 +147,12 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
     parser.add_argument("--processes", type=int, default=4, help="processes of boards")
     parser.add_argument("--rate", type=float, default=1000.0, help="events/s per bench")
     parser.add_argument("--seconds", type=float, default=20.0, help="measured for this long")
+    parser.add_argument(
+        "--lab-nice",
+        type=int,
+        default=0,
+        help="the lab process's nice (default 0; below 0 puts it ahead of the boards' load)",
+    )
     parser.add_argument("--generate", help=argparse.SUPPRESS)  # a process of boards
     parser.add_argument("--listen", type=Path, help=argparse.SUPPRESS)
     parser.add_argument("--endpoint", help=argparse.SUPPRESS)
@@ -169,7 +175,7 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
     load = os.getloadavg()
     print(f"{args.benches} benches at {args.rate:,.0f} events/s each in {args.processes} "
           f"processes of boards; machine load {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} "
-          f"on {os.cpu_count()} cores")  # fmt: skip
+          f"on {os.cpu_count()} cores; the lab at nice {args.lab_nice}")  # fmt: skip
     with processes() as started:
 
         def spawn(name: str, argv: list[str]) -> Proc:
@@ -179,7 +185,8 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
 
         spawn("router", [*PIEZOVIZ, "router", "--listen", endpoint]).wait_for("router listening")
         client = ["--mode", "client", "--connect", endpoint]
-        lab = spawn("lab", [*PIEZOVIZ, "lab", *client, "--no-views"])
+        niced = ["nice", "-n", str(args.lab_nice)] if args.lab_nice else []
+        lab = spawn("lab", [*niced, *PIEZOVIZ, "lab", *client, "--no-views"])
         acks_file = scratch / "acks.npz"
         baseline = spawn("listener", [*me, "--listen", str(acks_file), "--endpoint", endpoint])
         share = -(-len(names) // args.processes)
@@ -234,9 +241,10 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
                 settle = time.time()
                 print(f"every bench shown executing {settle - start:.2f} s after the first batch "
                       "was due")  # fmt: skip
-                lab.sample()
-                baseline.sample()
+                for proc in (lab, baseline, *generators):
+                    proc.sample()
                 cpu0, base0, t0 = lab.cpu_s, baseline.cpu_s, time.monotonic()
+                boards0 = sum(proc.cpu_s for proc in generators)
                 while time.time() < settle + args.seconds:
                     now_ms, shown = page.evaluate(
                         "() => [Date.now(), [...document.querySelectorAll('tbody tr')]"
@@ -245,9 +253,10 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
                     looks += [(now_ms / 1000, b, done) for b, st, done in shown if done > 0]
                     running.append(sum(st == "running" for _, st, _ in shown))
                     page.wait_for_timeout(LOOK_S * 1000)
-                lab.sample()
-                baseline.sample()
+                for proc in (lab, baseline, *generators):
+                    proc.sample()
                 wall = time.monotonic() - t0
+                boards_cpu = (sum(proc.cpu_s for proc in generators) - boards0) / wall
                 lab_cpu = (lab.cpu_s - cpu0) / wall
                 base_cpu = (baseline.cpu_s - base0) / wall
                 target = names[len(names) // 2]
@@ -284,6 +293,8 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
     print(f"CPU of the lab process: {100 * lab_cpu:.1f} % of one core (goal: under 100 %); "
           f"the bare listener of the same keys: {100 * base_cpu:.1f} %; ratio "
           f"{lab_cpu / base_cpu:.2f}x")  # fmt: skip
+    print(f"CPU of the processes of boards and feeders: {100 * boards_cpu:.1f} % of one core "
+          f"in all (the machine has {os.cpu_count()} cores)")  # fmt: skip
     return 0
 
 
