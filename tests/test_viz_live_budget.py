@@ -25,8 +25,8 @@ from piezoviz.viz.recorder import (
 )
 from planner import ExplicitCurve, plan
 from planner.events import Plan
-from transports.messages import Ack, Telemetry
-from transports.protocol import Status
+from transports.messages import Ack, Step, Steps, Telemetry
+from transports.protocol import Direction, Status, StepKind
 
 RUN = 0x5EED
 #: How long the test feeds acks (s).
@@ -221,3 +221,50 @@ def test_a_batch_of_more_acks_than_are_drawn_still_draws_the_last(tmp_path: Path
             assert batch.column(scene.STEP_TIMELINE).to_pylist()[-1] == last, entity
             xy = batch.column(column).to_pylist()[-1][0]
             assert xy[:2] == pytest.approx([planned.x[last], planned.y[last]], abs=1e-5)
+
+
+def _late_steps(path: Path, *, viewer_alone: bool) -> None:
+    """A monitor's recorder (no plan) hears steps 10-19 and their ack; then steps 0-9 late
+    (after their ack), steps 20-29 and their ack, and a telemetry of step 19."""
+
+    def steps(seqs: range) -> Steps:
+        return Steps(
+            RUN,
+            [
+                Step(s, StepKind(1 + s % 2), 1 + s % 3, Direction.CW, 3.0, 0.01, 0.01 * s, 0, 120)
+                for s in seqs
+            ],
+        )
+
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    rate = live_scene_rate(viewer=True, file=not viewer_alone)
+    with Recorder(stream, interval=60.0, scene_rate=rate) as recorder:
+        recorder.start_live(None)
+        recorder.observe(steps(range(10, 20)))
+        recorder.observe(Ack(RUN, 19, 0.19, 0.0, 120.0))
+        recorder.flush_live()
+        recorder.observe(steps(range(10)))
+        recorder.observe(steps(range(20, 30)))
+        recorder.observe(Ack(RUN, 29, 0.29, 0.0, 120.0))
+        recorder.observe(Telemetry(RUN, 19, 0.5, 0.19, 0.0, 120.0, 2, [0.0] * 3, Status.MOVING))
+        recorder.flush_live()
+    stream.disconnect()
+
+
+def test_a_viewer_alone_draws_a_report_with_its_own_steps_arrows_when_the_step_came_late(
+    tmp_path: Path,
+) -> None:
+    """Steps heard after their ack are logged after later ones: a report is drawn with the
+    arrows of its own step (those a file has at it), not those of a step logged near it."""
+    alone, file = tmp_path / "alone.rrd", tmp_path / "file.rrd"
+    _late_steps(alone, viewer_alone=True)
+    _late_steps(file, viewer_alone=False)
+    arrows = ("Arrows2D:vectors", "Arrows2D:colors")
+    robot = _by_step(_rows(alone, "/world/robot"), *arrows)
+    axes = _by_step(_rows(file, "/world/robot/axes"), *arrows)
+    assert set(axes) == set(range(30))
+    assert axes[9] != axes[19]  # moves of A1 and A2: each its own axis lit
+    assert set(robot) == {19, 29}
+    for step, drawn in robot.items():
+        assert drawn == axes[step], step
