@@ -85,3 +85,31 @@ def test_a_recording_watched_live_ends_with_the_whole_layout(
     series = [v for v in _views(whole.root_container) if isinstance(v, rrb.TimeSeriesView)]
     assert series
     assert all("VisibleTimeRanges" not in v.properties for v in series)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("bench", "laid_out"), [("lay1", True), ("*", False)])
+def test_a_monitor_of_one_bench_opens_with_its_layout_before_it_hears_it(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, bench: str, laid_out: bool
+) -> None:
+    """`piezoviz monitor --bench NAME` sends that bench's layout when it starts (a viewer
+    that met the entities first would make views of its own for them, slowly, as the run
+    starts), and not again when the bench's first message comes; ``'*'`` starts with none."""
+    from piezoviz.cli import main
+
+    sent: list[rrb.Blueprint] = []
+    original = rr.RecordingStream.send_blueprint
+
+    def spy(self: rr.RecordingStream, blueprint: Any, **kwargs: Any) -> None:
+        sent.append(blueprint)
+        original(self, blueprint, **kwargs)
+
+    monkeypatch.setattr(rr.RecordingStream, "send_blueprint", spy)
+    out = tmp_path / "m.rrd"
+    assert main(["monitor", "--bench", bench, "--save", str(out), "--duration", "0.2"]) == 0
+    assert sent, "no layout sent"
+    # every layout sent (the sink's default and its active one; nothing heard, no other)
+    for blueprint in sent:
+        root = getattr(blueprint, "root_container", None)  # none: an empty layout
+        planes = [v for v in _views(root) if isinstance(v, rrb.Spatial2DView)] if root else []
+        assert [v.origin for v in planes] == ([f"benches/{bench}"] if laid_out else [])

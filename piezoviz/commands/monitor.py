@@ -35,8 +35,10 @@ from typing import TYPE_CHECKING
 from piezoviz.signals import on_signals
 
 if TYPE_CHECKING:
+    import rerun.blueprint as rrb
+
     from piezoviz.viz.monitor import Monitor
-from transports.protocol import Role
+from transports.protocol import ANY_BENCH, Role
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -72,6 +74,17 @@ def _print_summary(monitor: Monitor) -> None:
         print(f"  {line}", flush=True)
 
 
+def _opening(named: list[str], *, live: bool) -> rrb.Blueprint:
+    """The layout a monitor's sink opens with: that of the bench it is told to hear, laid
+    out while nothing arrives (a viewer that meets a bench's entities before their layout
+    makes views of its own for them, and its frames are slow while it does, as the run
+    starts); for every bench (``'*'``), none yet."""
+    from piezoviz.viz.blueprint import default_blueprint
+    from piezoviz.viz.monitor import Monitor
+
+    return default_blueprint([Monitor.prefix(b) for b in named], names=named, live=live)
+
+
 def run(args: argparse.Namespace) -> int:
     from piezoviz.viz.sinks import return_freed_memory_at_once
 
@@ -79,7 +92,6 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.errors import UsageError
     from piezoviz.options.sinks import sink_from_args
     from piezoviz.options.transport import wire_from_args
-    from piezoviz.viz.blueprint import default_blueprint
     from piezoviz.viz.monitor import Monitor
     from piezoviz.viz.recorder import live_interval, live_scene_rate
     from piezoviz.viz.sinks import open_sink
@@ -101,7 +113,8 @@ def run(args: argparse.Namespace) -> int:
     signals.enter_context(on_signals(stop))  # SIGTERM: end the recording as Ctrl-C does
     try:
         name = f"piezoviz monitor {wire.bench}"
-        sink = open_sink(spec, recording_name=name, blueprint=default_blueprint([]))
+        named = [] if wire.bench == ANY_BENCH else [wire.bench]
+        sink = open_sink(spec, recording_name=name, blueprint=_opening(named, live=spec.viewer))
         linger = False
         try:
             with wire.open(Role.MONITOR) as transport:
@@ -116,6 +129,7 @@ def run(args: argparse.Namespace) -> int:
                     on_warning=warn,
                     live=spec.viewer,
                     scene_rate=live_scene_rate(spec.viewer, file=spec.save is not None),
+                    laid_out=named,
                 )
                 where = wire.describe(transport)
                 print(

@@ -37,7 +37,7 @@ monitor stops it first takes what its transport has queued.
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Final
 
@@ -200,7 +200,9 @@ class Monitor:
     batch starts sooner once :data:`~piezoviz.viz.recorder.BATCH_ROWS` steps wait;
     ``on_warning`` is called with each warning of data lost (gaps, drops); ``live``: a
     viewer watches, and the layouts sent are live ones (:meth:`layout` gives the whole);
-    ``scene_rate``: each recorder's (:func:`~piezoviz.viz.recorder.live_scene_rate`).
+    ``scene_rate``: each recorder's (:func:`~piezoviz.viz.recorder.live_scene_rate`);
+    ``laid_out``: the benches whose layout the sink was opened with (a monitor of one named
+    bench lays it out before it hears it), not sent again until another bench appears.
     """
 
     def __init__(
@@ -216,6 +218,7 @@ class Monitor:
         on_warning: Callable[[str], None] | None = None,
         live: bool = False,
         scene_rate: float | None = None,
+        laid_out: Sequence[str] = (),
     ) -> None:
         self.stream = stream
         #: A viewer watches: ``on_blueprint`` gets the live layout (see :func:`default_blueprint`).
@@ -244,7 +247,7 @@ class Monitor:
         #: The benches heard (a new list each time: the layout thread reads it), the
         #: benches the layout was last made for, and the thread that makes it.
         self._names: list[str] = []
-        self._laid_out: list[str] = []
+        self._laid_out: list[str] = list(laid_out)
         self._layout = Ticker(self._send_layout, LAYOUT_EVERY_S, name="piezoviz-monitor-layout")
         if on_blueprint is not None:
             self._layout.start()
@@ -308,7 +311,7 @@ class Monitor:
     def _send_layout(self) -> None:
         """A layout of every bench heard, if one appeared since the last (layout thread)."""
         names = self._names
-        if self.on_blueprint is None or names == self._laid_out:
+        if self.on_blueprint is None or not names or names == self._laid_out:
             return
         self._laid_out = names
         self.on_blueprint(self.layout(live=self.live, names=names))
