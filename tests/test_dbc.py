@@ -13,6 +13,7 @@ import math
 import re
 import subprocess
 import sys
+import zlib
 from pathlib import Path
 from typing import Any
 
@@ -140,7 +141,17 @@ def test_an_asc_capture_of_lab7_decodes_by_whole_ids(tmp_path: Path) -> None:
         if name == "STEP"
     ]
     assert [s["seq"] for s in steps if isinstance(s, dict)] == list(range(19))
-    assert names[-1] == "BATCH"  # the release
+    assert names[-2:] == ["BATCH", "BATCH_END"]  # the release
+    # Each BATCH_END carries zlib's CRC-32 of its batch's payloads, BATCH's included.
+    ends = [i for i, name in enumerate(names) if name == "BATCH_END"]
+    begins = [i for i, name in enumerate(names) if name == "BATCH"]
+    assert len(begins) == len(ends) > 1
+    for begin, end in zip(begins, ends, strict=True):
+        payloads = b"".join(bytes(f.data) for f in frames[begin:end])
+        assert set(names[begin + 1 : end]) <= {"STEP", "PLAN_POSE", "PLAN_HEADING"}
+        check = db.get_message_by_name("BATCH_END").decode(bytes(frames[end].data))
+        assert isinstance(check, dict)
+        assert check["crc"] == zlib.crc32(payloads)
 
 
 @pytest.mark.parametrize("node", [0, 1, 7, 42, 63])

@@ -110,7 +110,7 @@ DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
 #: A board is lost after this long without any of its frames (three 0.2 s heartbeats).
 HEARTBEAT_TIMEOUT_S: Final = 0.6
-#: how long a partial batch waits for its missing frames before it is handed over (s)
+#: how long a message missing frames waits for them before it is dropped and counted (s)
 PARTIAL_TIMEOUT: Final = 0.2
 #: how long a frame the bus refuses is tried again before the send fails (s)
 DEFAULT_SEND_TIMEOUT_S: Final = 3.0
@@ -514,9 +514,9 @@ class CanTransport(Transport):
         return self._take()
 
     def _give_up_partials(self) -> None:
+        """Drop (and count) the messages still missing frames: a batch never goes in part."""
         before = self._decoder.rejected
-        for item in self._decoder.flush():
-            self._queue_message(item)
+        self._decoder.flush()
         self.rejected += self._decoder.rejected - before
 
     def claim_bench(  # noqa: PLR0912  one branch per frame a claiming board may hear

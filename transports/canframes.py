@@ -24,8 +24,18 @@ Messages and their frames (a message's frames are sent back to back):
 
 - ``Steps(run, steps)``: BATCH, then one STEP per step; a ``start`` step is
   followed by PLAN_POSE and PLAN_HEADING (the only planned pose the board
-  uses).  The planned pose of other steps is not on the wire: it decodes as
-  NaN; the θ of a move and the Δs of a rotate decode as 0.
+  uses); then BATCH_END, the run and a CRC-32 of the batch's payloads.  The
+  planned pose of other steps is not on the wire: it decodes as NaN; the θ of a
+  move and the Δs of a rotate decode as 0.
+
+A batch is decoded only whole: every planner of a bench sends as its one node,
+so two planners' frames can interleave, and nothing in a STEP says whose batch
+it is.  BATCH_END's CRC covers every frame of the batch (BATCH's run, count and
+seq_hi included), so a STEP of another batch taken in, a frame lost or a batch
+cut short never matches: the batch is dropped whole and counted, and the
+planner's go-back-N sends it again.  A CRC rather than a tag of the sender in
+each frame: STEP's 64 bits are all used, and a tag would not catch a frame that
+is lost or out of place.
 - ``Sync``: SYNC, PLAN_POSE, PLAN_HEADING, PLAN_ID.
 - ``Stop``: STOP (one frame, the lowest id: it wins arbitration over every step).
 - ``Ack``: ACK, BOARD_POSE, BOARD_HEADING (sector 0, status idle, no volts), BOARD_ID.
@@ -105,7 +115,9 @@ _RAW: Final[dict[str, int]] = {
 #: The frames of each stream of :mod:`transports.protocol` (a message's frames travel on
 #: its stream; a board's pose, heading and id frames on both of its streams).
 STREAM_FRAMES: Final[dict[Stream, frozenset[str]]] = {
-    Stream.STEP: frozenset({"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID"}),
+    Stream.STEP: frozenset(
+        {"SYNC", "BATCH", "STEP", "PLAN_POSE", "PLAN_HEADING", "PLAN_ID", "BATCH_END"}
+    ),
     Stream.STOP: frozenset({"STOP"}),
     Stream.ACK: frozenset(
         {"ACK", "REJECT", "HEARTBEAT", "BOARD_POSE", "BOARD_HEADING", "BOARD_ID", "BOARD_PLAN"}
@@ -373,10 +385,12 @@ class FrameEncoder:
 
     def _steps(self, msg: Steps) -> list[Frame]:
         batch, step_frame, n = self.frames["BATCH"], self.frames["STEP"], self.node
+        end = self.frames["BATCH_END"]
         frames: list[Frame] = []
         for first in range(0, max(len(msg.steps), 1), MAX_BATCH):
             chunk = msg.steps[first : first + MAX_BATCH]
             seq_hi = chunk[0].seq >> 16 if chunk else 0
+            begins = len(frames)
             frames.append(batch.encode(n, {"run": msg.run, "count": len(chunk), "seq_hi": seq_hi}))
             for step in chunk:
                 if not 0 <= step.seq <= MAX_STEP_SEQ:
@@ -404,6 +418,8 @@ class FrameEncoder:
                 frames.append(step_frame.encode(n, data))
                 if step.kind == _START:
                     frames += self._pose("PLAN", step.x, step.y, step.alpha_deg)
+            crc = zlib.crc32(b"".join(data for _, data in frames[begins:]))
+            frames.append(end.encode(n, {"run": msg.run, "crc": crc}))
         return frames
 
     def _run_info(self, msg: RunInfo) -> list[Frame]:
@@ -457,6 +473,7 @@ class _Partial:
     expect: deque[str]
     steps: list[Step] = field(default_factory=list)
     left: int = 0  # STEP frames still to come (a batch)
+    crc: int = 0  # of the payloads so far (a batch: what BATCH_END must carry)
     volts: list[float] = field(default_factory=list)
     text: bytearray = field(default_factory=bytearray)
 
@@ -474,7 +491,10 @@ class FrameDecoder:
 
     :meth:`feed` returns the messages a frame completes, as ``(node,
     message)``; a frame that is not one of ours, does not decode, is out of
-    range or arrives out of place is counted in :attr:`rejected`.  ``accept``
+    range or arrives out of place is counted in :attr:`rejected`, and so is a
+    batch that is dropped whole: its BATCH_END does not match (a frame of
+    another batch in it, or one lost), or it never ends (another message
+    begins, or :meth:`flush`).  ``accept``
     limits which frames are decoded (a board decodes only planner frames);
     frames of other nodes than ``node`` (None: any) are ignored, not counted.
     """
@@ -500,7 +520,8 @@ class FrameDecoder:
             return []
         if frame.name not in self.accept:
             return []
-        values = frame.decode(bytes(data))
+        payload = bytes(data)
+        values = frame.decode(payload)
         if values is None:
             self.rejected += 1
             return []
@@ -511,55 +532,46 @@ class FrameDecoder:
         if frame is self._step_frame and p is not None and p.expect and p.expect[0] == "STEP":
             # the common case, one frame per step: straight to the batch
             p.expect.popleft()
+            p.crc = zlib.crc32(payload, p.crc)
             try:
                 self._step(stream, p, values)
             except ValueError:
                 self.rejected += 1
                 stream.partial = None
-                return []
-            if p.expect:
-                return []
-            stream.partial = None
-            return [(node, Steps(p.values["run"], p.steps))]
+            return []
         out: list[Message] = []
         try:
-            self._consume(stream, frame.name, values, out)
+            self._consume(stream, frame.name, values, payload, out)
         except (ValueError, IndexError):
             self.rejected += 1
             stream.partial = None
         return [(node, m) for m in out]
 
-    def flush(self) -> list[tuple[int, Message]]:
-        """Give up waiting: partial batches become the Steps received so far."""
-        out: list[tuple[int, Message]] = []
-        for (node, _), stream in self._streams.items():
-            msg = self._abandon(stream)
-            if msg is not None:
-                out.append((node, msg))
-        return out
+    def flush(self) -> None:
+        """Give up waiting: every message still missing frames is dropped and counted
+        (a batch is never handed over in part)."""
+        for stream in self._streams.values():
+            self._abandon(stream)
 
     @property
     def pending(self) -> bool:
+        """Whether a message is missing frames (see :meth:`flush`)."""
         return any(s.partial is not None for s in self._streams.values())
 
-    def _abandon(self, stream: _Stream) -> Message | None:
-        partial, stream.partial = stream.partial, None
-        if partial is None:
-            return None
-        if partial.kind == "BATCH" and partial.steps:
-            return Steps(int(partial.values["run"]), partial.steps)
-        self.rejected += 1
-        return None
+    def _abandon(self, stream: _Stream) -> None:
+        if stream.partial is not None:
+            stream.partial = None
+            self.rejected += 1
 
-    def _consume(self, stream: _Stream, name: str, v: dict[str, Any], out: list[Message]) -> None:  # noqa: PLR0912, PLR0915  one branch per DBC frame kind, in the protocol's order
+    def _consume(  # noqa: PLR0912, PLR0915  one branch per DBC frame kind, in the protocol's order
+        self, stream: _Stream, name: str, v: dict[str, Any], payload: bytes, out: list[Message]
+    ) -> None:
         if name == "STOP":
             out.append(Stop(int(v["run"])))
             return
         starts = _STARTS
         if name in starts:
-            dropped = self._abandon(stream)
-            if dropped is not None:
-                out.append(dropped)
+            self._abandon(stream)
             new = _Partial(name, dict(v), deque(starts[name]))
             if name == "SYNC":
                 stream.last_seq = int(v["seq"])
@@ -567,10 +579,8 @@ class FrameDecoder:
                 new.expect.extend(["RUN_TEXT"] * -(-int(v["length"]) // TEXT_PER_FRAME))
             if name == "BATCH":
                 new.left = int(v["count"])
-                if new.left == 0:
-                    out.append(Steps(int(v["run"]), []))
-                    return
-                new.expect.append("STEP")
+                new.crc = zlib.crc32(payload)
+                new.expect.append("STEP" if new.left else "BATCH_END")
             stream.partial = new
             return
         p = stream.partial
@@ -578,6 +588,15 @@ class FrameDecoder:
             self.rejected += 1  # a continuation frame out of place
             return
         p.expect.popleft()
+        if name == "BATCH_END":
+            stream.partial = None
+            if int(v["run"]) != int(p.values["run"]) or int(v["crc"]) != p.crc:
+                self.rejected += 1  # not this batch's frames: none of its steps are taken
+            else:
+                out.append(Steps(int(p.values["run"]), p.steps))
+            return
+        if p.kind == "BATCH":
+            p.crc = zlib.crc32(payload, p.crc)
         if name == "STEP":
             self._step(stream, p, v)
         elif name in ("PLAN_POSE", "BOARD_POSE"):
@@ -634,15 +653,12 @@ class FrameDecoder:
         p.left -= 1
         if kind == _START:
             p.expect.extend(("PLAN_POSE", "PLAN_HEADING"))
-        if p.left > 0:
-            p.expect.append("STEP")
+        p.expect.append("STEP" if p.left > 0 else "BATCH_END")
 
     @staticmethod
     def _complete(p: _Partial) -> Message:
         v = p.values
         run = int(v["run"])
-        if p.kind == "BATCH":
-            return Steps(run, p.steps)
         if p.kind == "SYNC":
             return Sync(
                 run, int(v["seq"]), v["x"], v["y"], v["alpha"], v["plan"], v["resume"],
