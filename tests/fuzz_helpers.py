@@ -4,7 +4,8 @@ Hypothesis strategies: :func:`messages` (valid messages that both wires can carr
 :func:`zenoh_inputs` (``(key suffix, payload)``: random bytes, valid payloads, on the
 right or a wrong key, truncated, extended, with a flipped byte or a replaced field) and
 :func:`can_frame_lists` (frames: random ids, lengths and data, extended ids, valid frames
-of whole messages with a frame dropped, repeated, mutated or cut short).  Hypothesis
+of whole messages with a frame dropped, repeated, mutated or cut short; with the messages
+sent, :func:`can_streams_sent`).  Hypothesis
 draws a seeded ``Random``; the messages and their variants come from it
 (:func:`random_message`, :func:`zenoh_variants`, :func:`can_stream`), so that one
 example yields many cases at the cost of a few ``random()`` calls each.  The feeding
@@ -302,19 +303,34 @@ def damaged(frames: list[Frame], rng: random.Random) -> list[Frame]:
     return frames
 
 
-def can_stream(rng: random.Random, messages: int, garbage: int) -> list[Frame]:
+def can_stream_of(
+    rng: random.Random, messages: int, garbage: int
+) -> tuple[list[Frame], list[Message]]:
     """``messages`` random messages' frames (each whole or damaged) with ``garbage``
-    frames between them."""
-    parts = [damaged(_frames_of(random_message(rng)), rng) for _ in range(messages)]
+    frames between them, and the messages."""
+    sent = [random_message(rng) for _ in range(messages)]
+    parts = [damaged(_frames_of(msg), rng) for msg in sent]
     parts += [[garbage_frame(rng)] for _ in range(garbage)]
     rng.shuffle(parts)
-    return [frame for part in parts for frame in part]
+    return [frame for part in parts for frame in part], sent
+
+
+def can_stream(rng: random.Random, messages: int, garbage: int) -> list[Frame]:
+    """The frames of :func:`can_stream_of`."""
+    return can_stream_of(rng, messages, garbage)[0]
 
 
 def can_frame_lists(garbage: int = 16) -> st.SearchStrategy[list[Frame]]:
     """Streams of frames (see :func:`can_stream`): a few messages in ``garbage`` frames."""
     return st.builds(
         can_stream, st.randoms(use_true_random=False), st.integers(1, 3), st.just(garbage)
+    )
+
+
+def can_streams_sent(garbage: int = 16) -> st.SearchStrategy[tuple[list[Frame], list[Message]]]:
+    """:func:`can_frame_lists` with the messages whose frames (whole or damaged) they hold."""
+    return st.builds(
+        can_stream_of, st.randoms(use_true_random=False), st.integers(1, 3), st.just(garbage)
     )
 
 
@@ -325,13 +341,18 @@ def certainly_rejected(frame: Frame) -> bool:
     return extended or length is None or len(data) != length
 
 
-def fuzz_can_frames(decoder: FrameDecoder, frames: list[Frame], tally: Tally, what: str) -> None:
-    """Feed each frame (no exception may escape); a certain refusal counts exactly one."""
+def fuzz_can_frames(
+    decoder: FrameDecoder, frames: list[Frame], tally: Tally, what: str
+) -> list[Message]:
+    """Feed each frame (no exception may escape); a certain refusal counts exactly one.
+    Returns the messages decoded."""
     before = decoder.rejected
+    decoded: list[Message] = []
     for frame in frames:
         counted = decoder.rejected
-        decoder.feed(frame[0], frame[1], extended=frame[2])
+        decoded += [msg for _, msg in decoder.feed(frame[0], frame[1], extended=frame[2])]
         if certainly_rejected(frame):
             assert decoder.rejected == counted + 1, f"{frame} refused without being counted"
     decoder.flush()
     tally.add(what, len(frames), decoder.rejected - before)
+    return decoded

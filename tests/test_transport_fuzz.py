@@ -21,6 +21,7 @@ from fuzz_helpers import (
     Frame,
     Tally,
     can_frame_lists,
+    can_streams_sent,
     certainly_rejected,
     fuzz_can_frames,
     fuzz_payloads,
@@ -36,7 +37,7 @@ from transport_helpers import close_enough, on_can
 from transports.can import CanTransport
 from transports.canframes import FrameDecoder, FrameEncoder
 from transports.codec import CodecError, MessageCodec
-from transports.messages import STREAMS, Ack, Message
+from transports.messages import STREAMS, Ack, Message, Steps
 from transports.protocol import KEY_ROOT
 from transports.zenoh import ZenohTransport
 
@@ -112,11 +113,17 @@ def _belongs(codec: MessageCodec, suffix: str, payload: bytes) -> bool:
 def test_the_can_frame_decoder_survives_garbage_and_recovers() -> None:
     tally, encoder = Tally(), FrameEncoder(CAN_NODE)
 
-    @given(frames=can_frame_lists(), valid=messages())
+    @given(stream=can_streams_sent(), valid=messages())
     @FUZZ
-    def fuzz(frames: list[Frame], valid: Message) -> None:
+    def fuzz(stream: tuple[list[Frame], list[Message]], valid: Message) -> None:
+        frames, sent = stream
         decoder = FrameDecoder(None)
-        fuzz_can_frames(decoder, frames, tally, "CAN decoder frames")
+        decoded = fuzz_can_frames(decoder, frames, tally, "CAN decoder frames")
+        # A batch comes out whole and unchanged, or not at all (never damaged, never in part).
+        batches = [on_can(m) for m in sent if isinstance(m, Steps)]
+        for msg in decoded:
+            if isinstance(msg, Steps):
+                assert any(close_enough(msg, b, tol=1e-6) for b in batches), (msg, batches)
         # After the garbage, a valid message decodes whole (the decoder keeps working).
         out = []
         for arbitration_id, data in encoder.encode(valid):
