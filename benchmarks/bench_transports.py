@@ -1,6 +1,7 @@
 """How fast the bench's wires are, beside the raw transports measured in the same run.
 
-Run: ``python benchmarks/bench_transports.py`` (about 20 s on 2 cores).
+Run: ``python benchmarks/bench_transports.py`` (about 20 s on 2 cores; ``--only can`` or
+``--only zenoh`` for one wire's part).
 
 - zenoh-python raw: one-way put/subscribe rate and ping-pong round trip (p50,
   p99) with 64-byte payloads, in one process (two peer sessions) and across two
@@ -42,7 +43,7 @@ from can_remote_helpers import remote_server  # noqa: E402
 from piezoviz.ports import free_port  # noqa: E402
 from transports.base import Transport  # noqa: E402
 from transports.can import CanTransport  # noqa: E402
-from transports.canframes import load_database  # noqa: E402
+from transports.canframes import FrameEncoder, load_database  # noqa: E402
 from transports.messages import Ack, Step, Steps  # noqa: E402
 from transports.protocol import Direction, StepKind  # noqa: E402
 from transports.zenoh import ZenohTransport  # noqa: E402
@@ -386,7 +387,14 @@ def best(runs: list[tuple[float, float, float]], rate_at: int) -> tuple[float, f
     )
 
 
-def main() -> None:  # noqa: PLR0915  a benchmark: its measurements in the order it prints them
+def main(only: str | None = None) -> None:
+    if only in (None, "zenoh"):
+        zenoh_part()
+    if only in (None, "can"):
+        can_part()
+
+
+def zenoh_part() -> None:
     reps = 3
     print(f"zenoh: raw and through the transport interleaved, best of {reps}; 64-byte payloads")
     print(f"(transport: steps in batches of {BATCH}, a cumulative ack per batch)")
@@ -421,6 +429,19 @@ def main() -> None:  # noqa: PLR0915  a benchmark: its measurements in the order
     report("transport, two processes: step → ack p99", z2[1], "µs", raw2[2])
     report("transport, two processes: steps/s", z2[2], "steps/s", raw2[0])
 
+
+def frames_per_step() -> float:
+    """The frames a step costs on the bus, counted from the encoder: a batch of
+    :data:`BATCH` steps and its cumulative ack."""
+    steps = [Step(seq, StepKind.MOVE, 1, Direction.NONE, 0.0, 1.0, NAN, NAN, NAN)
+             for seq in range(1, BATCH + 1)]  # fmt: skip
+    encoder = FrameEncoder(1)
+    frames = len(encoder.encode(Steps(1, steps))) + len(encoder.encode(Ack(1, BATCH, 0, 0, 0)))
+    return frames / BATCH
+
+
+def can_part() -> None:
+    reps = 3
     print(f"python-can virtual and cantools (best of {reps}, raw and transport interleaved)")
     raws, one_thread = [], []
     for _ in range(reps):
@@ -453,10 +474,10 @@ def main() -> None:  # noqa: PLR0915  a benchmark: its measurements in the order
     report("step → ack p99", c2[1], "µs")
     report("steps/s", c2[2], "steps/s", raw_remote)
 
-    frames_per_step = (1 + BATCH + 3) / BATCH  # BATCH + STEPs, ACK + pose + heading
-    b500, b1000 = can_budget(frames_per_step)
+    per_step = frames_per_step()
+    b500, b1000 = can_budget(per_step)
     print("CAN bus budget (worst-case bit stuffing, 135 bits per 8-byte frame)")
-    report("frames per step (batch header and ack shared by 64)", frames_per_step, "frames")
+    report(f"frames per step (batch's frames and ack shared by {BATCH})", per_step, "frames")
     report("500 kbit/s bus: most steps/s", b500, "steps/s")
     report("1 Mbit/s bus: most steps/s", b1000, "steps/s")
     report("what the virtual board reached", c1[2], "steps/s", b1000, "a 1 Mbit/s bus")
@@ -465,9 +486,10 @@ def main() -> None:  # noqa: PLR0915  a benchmark: its measurements in the order
 if __name__ == "__main__":
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--child", nargs=2, metavar=("KIND", "ARG"), help=argparse.SUPPRESS)
+    parser.add_argument("--only", choices=["zenoh", "can"], help="measure one wire only")
     args = parser.parse_args()
     if args.child is None:
-        main()
+        main(args.only)
     elif args.child[0] == "zenoh-echo":
         zenoh_echo(args.child[1], announce=True)
     elif args.child[0] == "zenoh-board":

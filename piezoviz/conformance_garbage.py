@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from typing import Any
 
-from piezoviz.conformance import Garbage, Settings, probe_steps
+from piezoviz.conformance import GARBAGE_RUN, Garbage, Settings, probe_steps
 from transports.messages import Ack, Steps, Stop
 
 __all__ = ["can_garbage", "zenoh_garbage"]
@@ -19,22 +19,35 @@ def can_garbage(transport: Any, *, count: int = 200, seed: int = 1) -> Garbage:
     """Garbage frames on ``transport``'s bus (a :class:`~transports.can.CanTransport`):
     frames of its node with every length but the right one, unknown function ids,
     extended and remote frames, a STEP with no BATCH before it, a BATCH whose
-    steps never come, an error frame.  None of them can begin a run."""
+    steps never come, an error frame; a start batch of :data:`GARBAGE_RUN` with a
+    STEP of another batch (of the same seq) in it, first, and the batch cut short
+    before its end, last.  None of them can begin a run."""
     import random
 
     import can
 
-    from transports.canframes import NODE_MASK, load_database
+    from transports.canframes import NODE_MASK, FrameEncoder, load_database
 
     node: int = transport.node
     db = load_database()
     ids = {m.name: m.frame_id | node for m in db.messages}
     used = {m.frame_id for m in db.messages}
     unknown = [f << 6 | node for f in range(32) if f << 6 not in used]
+    encoder = FrameEncoder(node)
+    batch = encoder.encode(Steps(GARBAGE_RUN, probe_steps(Settings(), 0, 3)))
+    other = encoder.encode(Steps(GARBAGE_RUN, probe_steps(Settings(turn_deg=10.0), 0, 3)))
+    steps = [i for i, (frame_id, _) in enumerate(batch) if frame_id == ids["STEP"]]
+    foreign = [*batch[: steps[1]], other[steps[1]], *batch[steps[1] + 1 :]]
+    half = batch[: steps[-1]]
 
     def put() -> str:
         rng = random.Random(seed)
+
+        def frames_of(raw: list[tuple[int, bytes]]) -> list[can.Message]:
+            return [can.Message(arbitration_id=i, data=d, is_extended_id=False) for i, d in raw]
+
         frames = [
+            *frames_of(foreign),
             can.Message(arbitration_id=ids["STEP"], data=bytes(8), is_extended_id=False),
             can.Message(
                 arbitration_id=ids["BATCH"],
@@ -54,6 +67,7 @@ def can_garbage(transport: Any, *, count: int = 200, seed: int = 1) -> Garbage:
             length = rng.randrange(8) if frame_id in ours else rng.randrange(9)
             data = rng.randbytes(length)
             frames.append(can.Message(arbitration_id=frame_id, data=data, is_extended_id=False))
+        frames += frames_of(half)
         for frame in frames:
             transport.bus.send(frame)
         return f"{len(frames)} garbage frames on node {node}"
@@ -78,14 +92,14 @@ def zenoh_garbage(session: Any, bench: str, *, count: int = 200, seed: int = 1) 
 
     def put() -> str:
         rng = random.Random(seed)
-        steps = codec.encode(Steps(0xBAD, probe_steps(Settings(), 0, 3)))
+        steps = codec.encode(Steps(GARBAGE_RUN, probe_steps(Settings(), 0, 3)))
         payloads = [
             b"",
             b"\xc1",  # never valid msgpack
-            codec.encode(Ack(0xBAD, 3, 0.0, 0.0, 0.0)),  # a board message on the step key
+            codec.encode(Ack(GARBAGE_RUN, 3, 0.0, 0.0, 0.0)),  # a board message on the step key
             steps[: len(steps) // 2],
             b"\x92\xa5bogus\x01",  # ["bogus", 1]
-            codec.encode(Sync(0xBAD, 0, 0.0, 0.0, 0.0))[:-3],
+            codec.encode(Sync(GARBAGE_RUN, 0, 0.0, 0.0, 0.0))[:-3],
             rng.randbytes(1 << 20),
         ]
         payloads += [rng.randbytes(rng.randrange(64)) for _ in range(count)]

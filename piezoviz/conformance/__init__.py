@@ -33,7 +33,9 @@ per check.  What is checked is what ``docs/protocol.md`` promises a planner:
   waits for: :class:`~piezoviz.driver.BoardLink` reads it here too);
 * ``garbage-survived``: after a burst of frames or payloads that are not
   messages (wrong lengths, unknown ids, extended and remote frames, random
-  bytes, messages on the wrong key), the board still executes a run correctly;
+  bytes, messages on the wrong key, a start batch cut short or, on CAN, with a
+  STEP of another batch in it), the board has executed none of them and still
+  executes a run correctly;
 * ``one-board-id``: everything the board said carries one board id, never 0.
 
 A run that ends with an exception (Ctrl-C) sends a Stop before it releases the
@@ -70,6 +72,7 @@ from piezoviz.conformance.checks import (
     check_unknown_run_refused,
 )
 from piezoviz.conformance.probe import (
+    GARBAGE_RUN,
     HEARTBEAT_LOST_S,
     HEARTBEAT_PERIOD_S,
     MAX_RUN_STEPS,
@@ -93,6 +96,7 @@ from transports.base import Transport
 #: What running the kit takes; what writing a check takes is in its modules.
 __all__ = [
     "CHECKS",
+    "GARBAGE_RUN",
     "HEARTBEAT_LOST_S",
     "HEARTBEAT_PERIOD_S",
     "MAX_RUN_STEPS",

@@ -11,6 +11,7 @@ import time
 from collections import Counter
 
 from piezoviz.conformance.probe import (
+    GARBAGE_RUN,
     HEARTBEAT_PERIOD_S,
     Outcome,
     Probe,
@@ -214,11 +215,15 @@ def check_unknown_run_refused(probe: Probe) -> Outcome:
 
 
 def check_garbage_survived(probe: Probe) -> Outcome:
-    """After a burst of garbage on the wire the board still executes a run correctly."""
+    """After a burst of garbage on the wire the board has executed none of it (its
+    damaged start batches of :data:`GARBAGE_RUN`) and still executes a run correctly."""
     name = "garbage-survived"
     if probe.garbage is None:
         return Outcome(name, False, "this transport cannot put garbage on the wire")
     what = probe.garbage()
+    probe.listen(probe.settings.settle_s)
+    if executed := [m for _, m in probe.heard if isinstance(m, Ack) and m.run == GARBAGE_RUN]:
+        return Outcome(name, False, f"after {what}: executed a damaged batch: {fmt_acks(executed)}")
     with probe.new_run() as run:
         if (why := run.goes_on(0, 6, "a new run")) is not None:
             return Outcome(name, False, f"after {what}: {why}")

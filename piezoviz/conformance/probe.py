@@ -38,6 +38,7 @@ from transports.messages import (
 from transports.protocol import RejectCode
 
 __all__ = [
+    "GARBAGE_RUN",
     "HEARTBEAT_LOST_S",
     "HEARTBEAT_PERIOD_S",
     "MAX_RUN_STEPS",
@@ -63,6 +64,8 @@ MAX_RUN_STEPS: Final = 9
 #: The Stop check sends steps 3..this in one batch and stops it on the way.
 STOP_BATCH_LAST: Final = 8
 
+#: The run of the steps in the garbage (damaged or cut short: never to be executed).
+GARBAGE_RUN: Final = 0xBAD
 #: Puts garbage on the wire; returns what it put, in a few words.
 Garbage = Callable[[], str]
 Pose = tuple[float, float, float]
