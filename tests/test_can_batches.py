@@ -23,11 +23,12 @@ from hypothesis import strategies as st
 from hypothesis_helpers import examples
 from transport_helpers import close_enough, on_can, sample_steps
 
+import transports.can
 from piezoviz.board import VirtualBoard
 from piezoviz.flow import FlowControl
 from piezoviz.streaming import stream_plan
 from planner import ExplicitCurve, plan
-from transports.can import PARTIAL_TIMEOUT, CanTransport
+from transports.can import CanTransport
 from transports.canframes import Frame, FrameDecoder, FrameEncoder, load_database
 from transports.messages import Ack, Message, Reject, Steps
 from transports.protocol import RejectCode
@@ -250,14 +251,17 @@ def test_a_half_batch_left_by_an_interrupted_planner_moves_nothing() -> None:
         assert OURS.run not in board.counts
 
 
-def test_a_half_batch_is_given_up_after_the_partial_timeout_unexecuted() -> None:
+def test_a_half_batch_is_given_up_after_the_partial_timeout_unexecuted(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    monkeypatch.setattr(transports.can, "PARTIAL_TIMEOUT", 0.2)
     channel = new_channel()
     with (
         CanTransport(BENCH, "board", channel=channel) as board_end,
         can.Bus(interface="virtual", channel=channel) as raw,
     ):
         put(raw, cut_before_end(ENCODER.encode(OURS)))
-        assert board_end.recv(timeout=5 * PARTIAL_TIMEOUT) is None
+        assert board_end.recv(timeout=1.0) is None  # given up after 0.2 s, not handed over
         assert board_end.rejected == 1
         put(raw, ENCODER.encode(OURS))
         got = board_end.recv(timeout=5.0)

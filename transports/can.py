@@ -110,8 +110,12 @@ DEFAULT_INTERFACE: Final = "virtual"
 DEFAULT_CHANNEL: Final = "piezo"
 #: A board is lost after this long without any of its frames (three 0.2 s heartbeats).
 HEARTBEAT_TIMEOUT_S: Final = 0.6
-#: how long a message missing frames waits for them before it is dropped and counted (s)
-PARTIAL_TIMEOUT: Final = 0.2
+#: How long a message missing frames waits for them before it is dropped and counted (s).
+#: Nothing of a batch is executed before it is whole, so waiting costs nothing but its
+#: memory, and a sender that stalls mid-batch (a loaded machine: seconds) need not send it
+#: again; a board's lease (2 s) ends a silent planner's run anyway.  The sender's next
+#: message drops it at once.
+PARTIAL_TIMEOUT: Final = 2.0
 #: how long a frame the bus refuses is tried again before the send fails (s)
 DEFAULT_SEND_TIMEOUT_S: Final = 3.0
 #: how long one try may wait for room on the bus (``BusABC.send``'s timeout, s)
