@@ -27,6 +27,14 @@ Messages and their frames (a message's frames are sent back to back):
   uses); then BATCH_END, the run and a CRC-32 of the batch's payloads.  The
   planned pose of other steps is not on the wire: it decodes as NaN; the θ of a
   move and the Δs of a rotate decode as 0.
+- ``Sync``: SYNC, PLAN_POSE, PLAN_HEADING, PLAN_ID.
+- ``Stop``: STOP (one frame, the lowest id: it wins arbitration over every step).
+- ``Ack``: ACK, BOARD_POSE, BOARD_HEADING (sector 0, status idle, no volts), BOARD_ID.
+- ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS, BOARD_ID.
+- ``Reject``: REJECT (``detail`` is not carried: it decodes as ""), BOARD_ID.
+- ``Heartbeat``: HEARTBEAT, BOARD_ID, BOARD_PLAN.
+- ``RunInfo``: RUN_INFO, RUN_PLAN, then ⌈length/6⌉ RUN_TEXT (the UTF-8 properties; a
+  board does not decode them, a monitor does).
 
 A batch is decoded only whole: every planner of a bench sends as its one node,
 so two planners' frames can interleave, and nothing in a STEP says whose batch
@@ -36,14 +44,6 @@ cut short never matches: the batch is dropped whole and counted, and the
 planner's go-back-N sends it again.  A CRC rather than a tag of the sender in
 each frame: STEP's 64 bits are all used, and a tag would not catch a frame that
 is lost or out of place.
-- ``Sync``: SYNC, PLAN_POSE, PLAN_HEADING, PLAN_ID.
-- ``Stop``: STOP (one frame, the lowest id: it wins arbitration over every step).
-- ``Ack``: ACK, BOARD_POSE, BOARD_HEADING (sector 0, status idle, no volts), BOARD_ID.
-- ``Telemetry``: TELEMETRY, TEL_TIME, BOARD_POSE, BOARD_HEADING, ⌈n/3⌉ VOLTS, BOARD_ID.
-- ``Reject``: REJECT (``detail`` is not carried: it decodes as ""), BOARD_ID.
-- ``Heartbeat``: HEARTBEAT, BOARD_ID, BOARD_PLAN.
-- ``RunInfo``: RUN_INFO, RUN_PLAN, then ⌈length/6⌉ RUN_TEXT (the UTF-8 properties; a
-  board does not decode them, a monitor does).
 """
 
 from __future__ import annotations
