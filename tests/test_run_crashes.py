@@ -204,15 +204,7 @@ def test_two_planners_at_once_on_one_board_one_finishes_the_other_is_refused(
     _, board_out, _ = board.stop()
     # one run: not one step of the refused run was executed
     [(executed, _duplicates, rejected)] = executed_counts(board_out)
-    if router[1] == "zenoh":
-        assert rejected == 0
-    else:
-        # On CAN a message is a BATCH frame and its STEP frames, and both planners are the
-        # bench's one node: their frames can interleave on the bus, and a batch that got
-        # the other's frames is refused (a gap) and sent again.  What executed is checked
-        # below: each step of the one run once.  (The frames carry no check of their batch:
-        # see docs/can.md.)
-        print(f"\n{rejected} refusal(s) of batches whose frames interleaved", end="")
+    assert rejected == 0, board_out
     busy, _, _ = refusals(board_out)
     assert busy >= 1
     check_counts(

@@ -96,15 +96,11 @@ def test_an_interrupted_run_stops_the_board_and_only_the_same_plan_resumes(
     assert code == 0, board_err
     [(executed, duplicates, rejected)] = executed_counts(board_out)
     print(f"\n{sig.name}: stopped at step {k}, resumed: {executed} executed, {duplicates} dup.")
-    # Each step once, over both planners.  On zenoh the run's only refusals are of the
-    # interrupted planner's batches still on the way when its Stop arrived: refused `stopped`,
-    # never run.  On CAN the interrupted planner may leave half a batch on the bus, and the
-    # next planner's frames after it decode with a gap: refused too, and shown (docs/can.md).
+    # Each step once, over both planners.  The run's only refusals are of the interrupted
+    # planner's batches still on the way when its Stop arrived: refused `stopped`, never run.
+    # (On CAN a half batch it left on the bus is dropped whole by the board's decoder.)
     assert executed == n, board_out
-    if router[1] == "zenoh":
-        assert rejected == refusals(board_out)[2], board_out
-    else:
-        print(f"{rejected} refusal(s) on CAN", end="")
+    assert rejected == refusals(board_out)[2], board_out
 
 
 def test_a_resume_of_a_completed_run_says_so_and_sends_nothing(
