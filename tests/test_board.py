@@ -528,6 +528,7 @@ _messages = st.builds(Steps, _ints, st.lists(_steps, max_size=5)) | st.builds(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(300), deadline=None)
 @given(st.lists(_messages, max_size=8))
 def test_any_decodable_message_is_executed_or_refused_and_the_pose_stays_finite(

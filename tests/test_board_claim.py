@@ -79,6 +79,7 @@ def claim_together(group: list[VirtualBoard]) -> list[BaseException | None]:
     return got
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["zenoh", "can"])
 def test_boards_claiming_at_once_leave_exactly_the_lowest_id_serving(kind: str) -> None:
     for _ in range(ROUNDS):
@@ -205,6 +206,7 @@ def test_a_board_of_the_same_id_is_refused_while_one_serves(kind: str) -> None:
         assert f"{serving.board_id:#010x}" in str(got.value)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["zenoh", "can"])
 def test_boards_of_one_id_claiming_at_once_leave_exactly_one_serving(kind: str) -> None:
     for _ in range(3):

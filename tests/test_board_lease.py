@@ -102,6 +102,7 @@ def apply(lease: Lease, event: str, run: int, t: float) -> None:
         lease.executing_batch(event == "exec")
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(300), deadline=None)
 @given(_events, st.floats(0.0, 20.0))
 def test_every_decision_is_a_function_of_the_state_and_one_clock_reading(

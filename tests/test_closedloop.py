@@ -240,6 +240,7 @@ class Corners(random.Random):
         return 0.0 if super().random() < 0.5 else 1.0 - 2.0**-53
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(30), deadline=None)
 @given(
     amp=st.floats(0.0, 1.0),

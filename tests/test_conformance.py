@@ -186,6 +186,7 @@ def test_the_kits_expected_poses_are_the_boards_kinematics(
 
 
 # -- the virtual board passes -----------------------------------------------------------------
+@pytest.mark.slow
 def test_the_virtual_board_passes_over_can_in_one_process() -> None:
     with can_bench(VirtualBoard, "conf-ok") as planner:
         outcomes = run_checks(planner, LOADED, garbage=can_garbage(planner))
@@ -194,6 +195,7 @@ def test_the_virtual_board_passes_over_can_in_one_process() -> None:
     assert "garbage frames on node 7" in outcomes[NAMES.index("garbage-survived")].seen
 
 
+@pytest.mark.slow
 def test_a_paced_board_stops_within_one_step_and_passes_everything() -> None:
     paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=45.0, linear_speed_mm_s=5.0)
     with (
@@ -212,6 +214,7 @@ def test_a_paced_board_stops_within_one_step_and_passes_everything() -> None:
     assert board.stopped_count >= 1
 
 
+@pytest.mark.slow
 def test_the_virtual_board_passes_over_zenoh(capsys: pytest.CaptureFixture[str]) -> None:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
@@ -258,6 +261,7 @@ def test_the_virtual_board_passes_over_can_across_processes() -> None:
 ALSO_FAILS: dict[type[VirtualBoard], set[str]] = {NeverHeartbeats: {"resume-handshake"}}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("board", "check", "says"),
     [
@@ -377,6 +381,7 @@ def test_a_bench_held_by_another_run_fails_and_says_why() -> None:
     assert "refused as busy at step 0: another run holds the board" in outcomes[0].seen
 
 
+@pytest.mark.slow
 def test_no_board_fails_every_check_without_hanging() -> None:
     with CanTransport("lab9", "planner", channel="conf-none") as planner:
         settings = Settings(reply_s=0.2, settle_s=0.05, listen_s=0.3)

@@ -350,6 +350,7 @@ def _run_save(path: Path, *args: str) -> None:
     assert done.returncode == 0, done.stderr
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "pace",
     [
@@ -415,6 +416,7 @@ def _stderr_at_a_terminal(*args: str) -> tuple[int, str]:
     return code, shown.decode(errors="replace")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("command", ["export", "review"])
 def test_a_progress_bar_at_a_terminal_and_none_when_piped(
     two_runs: Path, tmp_path: Path, command: str
@@ -475,6 +477,7 @@ def test_an_export_interrupted_leaves_no_file_under_the_output_s_name(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.rrd"]
 
 
+@pytest.mark.slow
 def test_two_exports_to_one_file_at_once_leave_one_whole_file(
     two_runs: Path, tmp_path: Path
 ) -> None:

@@ -32,6 +32,7 @@ def _near(img: np.ndarray[Any, Any], ax: Any, x: float, y: float, color: str, r:
     return bool((np.abs(patch - want).sum(axis=2) < 40).any())
 
 
+@pytest.mark.slow
 def test_a_plan_figure_draws_curve_chords_and_robot_where_they_are(tmp_path: Path) -> None:
     plan = table1_plan()
     fig = figure.plan_figure(plan, PARABOLA, ring=0.3, size_in=(8, 5), dpi=100)
@@ -60,6 +61,7 @@ def test_a_plan_figure_draws_curve_chords_and_robot_where_they_are(tmp_path: Pat
     assert not _near(img, ax, -1.8, 3.6, figure.CURVE_COLOR, r=6)
 
 
+@pytest.mark.slow
 def test_the_commands_for_figs_3_to_5_write_svg_and_png(tmp_path: Path) -> None:
     svg, png = tmp_path / "fig5.svg", tmp_path / "fig5.png"
     done = run_main(
@@ -73,6 +75,7 @@ def test_the_commands_for_figs_3_to_5_write_svg_and_png(tmp_path: Path) -> None:
     assert _pixels(png).shape[:2] == (500, 800)
 
 
+@pytest.mark.slow
 def test_a_recorded_run_is_drawn_planned_beside_measured(tmp_path: Path) -> None:
     rrd = tmp_path / "slip.rrd"
     plan = planner_plan(QUARTIC, alpha_deg=30, ds=1, actuators=3, direction=1)
@@ -126,6 +129,7 @@ def _legend_colors(img: np.ndarray[Any, Any], fig: Any, ax: Any) -> set[str]:
     }
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("actuators", "axes"),
     [
@@ -154,6 +158,7 @@ def test_a_legend_beside_the_panel_names_every_colour_it_shows(
     assert not set(figure.AXIS_COLORS[len(used) :]) & shown  # no colour the panel does not use
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     ("argv", "title"),
     [

@@ -133,6 +133,7 @@ messages = st.lists(
 )
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(200), deadline=None)
 @given(messages, st.floats(0.0, 5.0))
 def test_the_row_says_what_the_wire_said_last(heard: list[tuple], later: float) -> None:  # type: ignore[type-arg]
@@ -220,6 +221,7 @@ def _run(planner: LoopbackTransport) -> None:
         return
 
 
+@pytest.mark.slow
 def test_a_stop_halts_its_bench_within_a_step_and_no_other(
     two_benches: tuple[Lab, dict[str, VirtualBoard]],
 ) -> None:
@@ -245,6 +247,7 @@ def test_a_stop_halts_its_bench_within_a_step_and_no_other(
     assert lab.rows()[0].stop == again
 
 
+@pytest.mark.slow
 def test_stops_clicked_together_send_one_and_share_its_answer(
     two_benches: tuple[Lab, dict[str, VirtualBoard]],
 ) -> None:

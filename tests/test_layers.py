@@ -167,6 +167,7 @@ def protocol_literals(source: str) -> Iterator[tuple[int, str]]:
                     yield from ((node.lineno, word) for word in _words(arg))
 
 
+@pytest.mark.slow
 def test_the_library_names_roles_and_statuses_by_the_protocols_enums() -> None:
     found = []
     for package in ("planner", "transports", "piezoviz"):
@@ -279,6 +280,7 @@ def test_what_is_not_a_machine_path_is_left_alone(line: str) -> None:
     assert machine_paths(line) == []
 
 
+@pytest.mark.slow
 def test_no_test_module_imports_another_test_module() -> None:
     """Shared test code lives in ``tests/*_helpers.py``, never in a ``test_*.py`` file."""
     found = []

@@ -83,6 +83,7 @@ def assert_same_points(curve: ImplicitCurve, ds: float, direction: int = 1) -> N
     np.testing.assert_allclose(py, ry, rtol=0, atol=1e-9)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(ellipses(), st.sampled_from([1, -1]))
 def test_vectorised_tracer_equals_the_scalar_one_on_closed_curves(
@@ -92,6 +93,7 @@ def test_vectorised_tracer_equals_the_scalar_one_on_closed_curves(
     assert_same_points(curve, ds, direction)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(st.floats(-1, 1), st.floats(0.2, 2), st.floats(-2, -0.5), st.floats(0.5, 2),
        st.floats(0.005, 0.2))  # fmt: skip
@@ -124,6 +126,7 @@ def test_eps_on_a_circle_is_the_sagitta_of_every_chord() -> None:
         np.testing.assert_allclose(eps, sagitta, rtol=1e-6, atol=1e-15)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(ellipses(), st.floats(1e-4, 1e-2))
 def test_max_error_bounds_every_chord_on_implicit_curves(
@@ -229,6 +232,7 @@ def travelled_arc(e: Ellipse, start: tuple[float, float], p: Plan) -> float:
     return laps * e.arc(0, 2 * math.pi) + e.arc(lo, lo + rest)
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(
     rotated_ellipses(),
@@ -257,6 +261,7 @@ def test_a_fraction_of_a_lap_ends_that_fraction_of_the_closed_curve_past_the_sta
         assert laps * lap - 1.01 * ds * (1 + ds / min(e.a, e.b)) < arc <= laps * lap + 1e-6 * lap
 
 
+@pytest.mark.slow
 @settings(SETTINGS, max_examples=examples(6))
 @given(
     rotated_ellipses(),

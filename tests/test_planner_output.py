@@ -88,6 +88,7 @@ def _block_cases() -> list[Any]:
     return cases
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("curve", "options", "block"), _block_cases())
 def test_block_writers_write_what_the_per_event_writers_write(curve, options, block) -> None:  # type: ignore[no-untyped-def]
     # The same values, read back bit for bit, of the same JSON types (pyarrow's shortest

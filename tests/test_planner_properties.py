@@ -106,6 +106,7 @@ def test_laws_on_random_smooth_curves(
     check_laws(p, f, ds, c, alpha)
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(25), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(smooth_curves(), st.floats(0.04, 0.3))
 def test_fast_chain_equals_the_careful_march(
@@ -126,6 +127,7 @@ def test_fast_chain_equals_the_careful_march(
     np.testing.assert_allclose(px, careful, atol=1e-9)
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(300), deadline=None)
 @given(
     st.lists(st.floats(0, 360, exclude_max=True), min_size=1, max_size=40),
@@ -298,6 +300,7 @@ def test_events_view_and_columns_agree() -> None:
         p.x[0] = 1.0
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(40), deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(
     st.sampled_from([1e-9, 1e-6, 1e-3, 1.0, 1e3, 1e6]),

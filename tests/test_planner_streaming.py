@@ -55,6 +55,7 @@ CURVES = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("curve", "options"), CURVES)
 @pytest.mark.parametrize("size", [1, 2, 7, 1000, 1 << 20])
 def test_streamed_blocks_join_to_the_whole_plan(curve, options, size) -> None:  # type: ignore[no-untyped-def]
@@ -76,6 +77,7 @@ def smooth_curves(draw: st.DrawFn) -> ExplicitCurve:
     return ExplicitCurve(f"{poly} + ({amp!r})*sin(({freq!r})*x)", x0, x0 + draw(st.floats(1, 4)))
 
 
+@pytest.mark.slow
 @SETTINGS
 @given(
     smooth_curves(),

@@ -522,6 +522,7 @@ def test_a_monitors_recording_reviews_as_the_runs_own(tmp_path: Path) -> None:
         assert ra[key] == pytest.approx(rb[key], abs=1e-9), key
 
 
+@pytest.mark.slow
 def test_review_parquet_and_analysis_report_one_tracking_error(tmp_path: Path) -> None:
     """Review's RMS tracking error was 0.0607258 and the Parquet's 0.05967 for one run (review
     counted a telemetry and an ack of one step twice), the Parquet's column was filled in 30
@@ -563,6 +564,7 @@ def test_review_parquet_and_analysis_report_one_tracking_error(tmp_path: Path) -
     assert float(found.group(4)) == pytest.approx(rms, rel=1e-3)
 
 
+@pytest.mark.slow
 def test_a_plan_recorded_without_a_board_is_not_called_incomplete(table1_rrd: Path) -> None:
     """`examples/record_and_review.py`'s plan, recorded with no board, ended its review with
     "INCOMPLETE 0x00000000 — 0 of 19 events acknowledged"."""
@@ -575,6 +577,7 @@ def test_a_plan_recorded_without_a_board_is_not_called_incomplete(table1_rrd: Pa
     assert (run["planned_only"], run["complete"], run["events"]) == (True, None, 19)
 
 
+@pytest.mark.slow
 @settings(max_examples=8, deadline=None)
 @given(seed=st.integers(0, 2**32 - 1))
 def test_a_damaged_recording_is_the_users_file_in_one_line(seed: int) -> None:
@@ -614,6 +617,7 @@ def test_a_damaged_recording_is_the_users_file_in_one_line(seed: int) -> None:
         assert list(scratch.iterdir()) == []  # a copy of the whole frames, if made, is gone
 
 
+@pytest.mark.slow
 def test_compare_a_b_puts_a_first(table1_rrd: Path, fig4_rrd: Path) -> None:
     """`review --compare A B` printed B as "first"."""
     for args in (
@@ -629,6 +633,7 @@ def test_compare_a_b_puts_a_first(table1_rrd: Path, fig4_rrd: Path) -> None:
     assert "compares two recordings" in done.stderr
 
 
+@pytest.mark.slow
 @settings(
     max_examples=10, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
 )
@@ -651,6 +656,7 @@ def test_a_recording_cut_anywhere_reviews_to_its_last_whole_chunk_with_one_warni
     assert 0 <= out["events"] <= len(fig4_plan())
 
 
+@pytest.mark.slow
 def test_an_event_logged_again_is_one_row_the_last_within_the_window(tmp_path: Path) -> None:
     """A monitor logs the wire's steps (no ε), then the same steps from the run's plan once it
     knows it: one row each, the last logged, when they are near; logged again further back

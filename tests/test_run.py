@@ -430,6 +430,7 @@ LOSSY = [
 ]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(("make", "kind", "seed"), LOSSY)
 def test_ten_percent_lost_duplicated_and_reordered_both_ways_still_runs_exactly_once(
     make: Callable[[], Plan], kind: str, seed: int
@@ -486,6 +487,7 @@ def streaming(plan: Plan, transport: Transport, **options: int) -> Iterator[list
         thread.join(30)
 
 
+@pytest.mark.slow
 def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() -> None:
     plan = fig5_plan()
     paced = BoardConfig(as_fast_as_possible=False, angular_speed_dps=900.0, linear_speed_mm_s=20.0)
@@ -517,6 +519,7 @@ def test_a_second_planner_on_a_busy_bench_is_refused_and_nothing_of_it_runs() ->
         assert board.counts[again.run_id].executed == len(plan)
 
 
+@pytest.mark.slow
 def test_a_paced_board_refuses_another_run_at_once_even_inside_the_first_batch() -> None:
     """Not after the holder's backlog: the refusal comes before the holder's batch is done."""
     steps = plan_steps(fig5_plan())

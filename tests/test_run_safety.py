@@ -82,6 +82,7 @@ PACED = BoardConfig(as_fast_as_possible=False, angular_speed_dps=300.0, linear_s
 
 
 # -- Stop --------------------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_stop_halts_at_a_step_boundary_drops_the_queue_and_only_a_resume_continues(
     kind: str,
@@ -156,6 +157,7 @@ def test_a_stop_of_another_run_changes_nothing() -> None:
 
 
 # -- a dead planner ----------------------------------------------------------------------------
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_a_dead_planners_board_stops_once_the_lease_lapses(kind: str) -> None:
     """A planner that sends a long batch and dies: the board executes for at most the lease
@@ -236,6 +238,7 @@ def test_a_planner_binds_to_the_first_board_that_answers_and_ignores_another() -
 
 
 # -- resume only the same plan ---------------------------------------------------------------
+@pytest.mark.slow
 @settings(max_examples=examples(50), deadline=None)
 @given(st.lists(st.integers(1, 40), max_size=6))
 def test_a_plans_fingerprint_is_the_same_over_any_blocks(cuts: list[int]) -> None:
@@ -288,6 +291,7 @@ def test_a_resume_with_another_plan_is_refused_and_nothing_moves(kind: str) -> N
     assert executed_steps(board, first.run_id) == list(range(len(path)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_a_stop_during_a_long_step_waits_for_its_announced_end(kind: str) -> None:
     path = plan(ExplicitCurve("0*x", x0=0, x_end=3), alpha_deg=0, ds=1.0)  # moves of 1 mm
@@ -343,6 +347,7 @@ def _board_now(planner: Transport) -> Heartbeat:
     return board_state(planner, 5)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_a_resume_while_the_runs_planner_drives_it_is_refused_and_moves_nothing(
     kind: str,
@@ -370,6 +375,7 @@ def test_a_resume_while_the_runs_planner_drives_it_is_refused_and_moves_nothing(
     assert board.counts[run].duplicates == 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_a_take_over_ends_the_planner_driving_the_run_and_finishes_it(kind: str) -> None:
     path = long_plan()
@@ -389,6 +395,7 @@ def test_a_take_over_ends_the_planner_driving_the_run_and_finishes_it(kind: str)
     assert executed_steps(board, taken.run_id) == list(range(len(path)))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", TRANSPORTS)
 def test_a_resume_after_the_planner_died_waits_for_its_lease_and_goes_on(kind: str) -> None:
     path = fig5_plan()
@@ -406,6 +413,7 @@ def test_a_resume_after_the_planner_died_waits_for_its_lease_and_goes_on(kind: s
     assert board.counts[run].duplicates == 0
 
 
+@pytest.mark.slow
 def test_a_planner_that_stalled_past_the_lease_says_the_board_stopped_its_run() -> None:
     path = fig5_plan()
     stalled = threading.Event()

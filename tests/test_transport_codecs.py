@@ -164,6 +164,7 @@ RESOLUTION = {
 }
 
 
+@pytest.mark.slow
 @settings(max_examples=examples(300))
 @given(messages)
 def test_can_round_trip_within_resolution(msg: Message) -> None:

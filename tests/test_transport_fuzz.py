@@ -16,6 +16,7 @@ import os
 import warnings
 
 import can
+import pytest
 from fuzz_helpers import (
     CAN_NODE,
     Frame,
@@ -64,6 +65,7 @@ def _report(tally: Tally, what: str) -> None:
 # -- zenoh payloads ----------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_the_msgpack_codec_decodes_or_refuses_every_payload() -> None:
     codec, tally = MessageCodec(), Tally()
 
@@ -76,6 +78,7 @@ def test_the_msgpack_codec_decodes_or_refuses_every_payload() -> None:
     _report(tally, "codec payloads")
 
 
+@pytest.mark.slow
 def test_the_zenoh_receiver_counts_every_payload_it_refuses() -> None:
     """Straight into the receiving queue (what zenoh's callback does), then ``recv``."""
     codec, tally = MessageCodec(), Tally()
@@ -110,6 +113,7 @@ def _belongs(codec: MessageCodec, suffix: str, payload: bytes) -> bool:
 # -- CAN frames ----------------------------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_the_can_frame_decoder_survives_garbage_and_recovers() -> None:
     tally, encoder = Tally(), FrameEncoder(CAN_NODE)
 
@@ -136,6 +140,7 @@ def test_the_can_frame_decoder_survives_garbage_and_recovers() -> None:
     _report(tally, "CAN decoder frames")
 
 
+@pytest.mark.slow
 def test_the_can_transport_counts_error_frames_and_garbage_and_keeps_working() -> None:
     tally, encoder = Tally(), FrameEncoder(CAN_NODE)
     ack = Ack(5, 77, 1.5, -2.25, 90.0)
@@ -174,6 +179,7 @@ def test_the_can_transport_counts_error_frames_and_garbage_and_keeps_working() -
     _report(tally, "CAN transport frames")
 
 
+@pytest.mark.slow
 def test_the_generated_messages_travel_both_wires_unchanged() -> None:
     """The variants start from valid messages: both codecs carry them (on CAN's grids)."""
     codec, encoder = MessageCodec(), FrameEncoder(CAN_NODE)
