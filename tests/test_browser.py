@@ -204,10 +204,11 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
 
 
 # -- a live run: the robot drawn where the board is --------------------------------------
-#: The paced run: y = x² by Δs = 0.5 on a board moving 0.25 units/s (a move in 2 s): slow
-#: enough that a headless viewer drawing a few frames a second keeps within a few steps.
+#: The paced run: y = x² by Δs = 0.5 (a robot large on the screen) on a board moving
+#: 0.5 units/s and turning 90 °/s: a move a second, ~20 s in all, several batches of the
+#: live view between the two screenshots.
 LIVE_RUN = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120", "--ds", "0.5"]
-LIVE_PACE = ["--speed", "45", "0.25"]
+LIVE_PACE = ["--speed", "90", "0.5"]
 #: The robot as the monitor draws it on that run's curve (y = x² over [-2, 2], Δs 0.5).
 LIVE_ROBOT = scene.RobotShape.for_path(np.array([-2.0, 2.0]), np.array([0.0, 4.0]), 0.5)
 #: How far (events: a turn and a move are two) the robot drawn may be from the board.
@@ -428,26 +429,26 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
                 run = start("run", "--board", "external", *LIVE_RUN, *client)
                 judged = -FEW_STEPS - 1  # the newest step drawn in the last shot judged
                 for fraction in (0.3, 0.7):
-                    deadline = time.monotonic() + 60
-                    while poses.top() < fraction * n:  # an event: the board got there
-                        assert time.monotonic() < deadline, "the board does not advance"
-                        page.page.wait_for_timeout(100)
-                    # Screenshots until one shows the scene, the viewer (which may lag
-                    # on a loaded machine: by 20 steps, seconds, here) has drawn newer
-                    # steps than the last shot judged, and it has drawn the board's last
-                    # few steps or the board has gone on too far for a robot drawn at the
-                    # plan's end to be told apart; that one is judged.
-                    shot = tmp_path / f"live{fraction}.png"
+                    # The view at that step, however far behind the board it is: what is
+                    # waited for is the viewer's own cursor (the step its time panel shows).
+                    wanted = fraction * n
                     deadline = time.monotonic() + DRAW_DEADLINE_S
+                    while (shown := page.cursor()) is None or (shown.time or -1) < wanted:
+                        assert time.monotonic() < deadline, (
+                            f"the view did not reach step {wanted:.0f} of {n} within "
+                            f"{DRAW_DEADLINE_S:.0f} s (it shows {shown}; the board is at "
+                            f"#{poses.top()})"
+                        )
+                        page.page.wait_for_timeout(200)
+                    # Screenshots until one shows the scene with newer steps drawn than the
+                    # last shot judged; that one is judged.
+                    shot = tmp_path / f"live{fraction}.png"
                     while True:
                         before, after = _shot(page, shot, deadline)
                         seen = _live_scene(_pixels(shot), poses, before, after)
                         if after > deadline or (
-                            seen is not None
-                            and seen.newest > judged + FEW_STEPS
-                            and (seen.newest >= seen.lo - FEW_STEPS
-                                 or poses.top() >= (fraction + 0.15) * n)
-                        ):  # fmt: skip
+                            seen is not None and seen.newest > judged + FEW_STEPS
+                        ):
                             break
                         page.page.wait_for_timeout(POLL_MS)
                     shots.append((shot, before, after))
@@ -489,13 +490,6 @@ NOMINAL_PACE = ["--speed", "90", "10"]
 MAX_LAG_S = 2.0
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the goal is not met yet: rerun's web viewer, software-rendered at 1600x900 on two "
-    "cores, is several seconds behind a board in the first seconds of a run, while it takes in "
-    "the layout and the run's start (docs/live-view.md); strict, so that the day it keeps up "
-    "this marker must go",
-)
 def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path) -> None:
     """`piezoviz monitor --serve-web` watched in headless Chromium (1600 × 900) while a board
     executes a run at its nominal pace: about every second, the step under the viewer's time

@@ -102,7 +102,7 @@ LIVE_INTERVAL: Final = 1.0
 #: budget of chunks a second it keeps up with at such frames, with room for the frames a
 #: busy machine slows down (more chunks than it takes, and the view falls further behind
 #: the longer a run goes; a longer period, and what it shows is older by that much).
-VIEWER_CHUNKS_PER_S: Final = 6.0
+VIEWER_CHUNKS_PER_S: Final = 8.0
 #: Entities a live batch sends a viewer that no file records: θ, α, the planned points
 #: with ε, the robot with its arrows, the measured path with the tracking error, the
 #: voltages, the acks and the path ahead (the event log only with a note).
