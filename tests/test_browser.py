@@ -486,28 +486,34 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
 #: ~2,100 events (~100 a second: a move every ~20 ms).
 PACED_RUN = ["--curve", "sin(x)", "--x0", "0", "--x-end", "45", "--ds", "0.05"]
 NOMINAL_PACE = ["--speed", "90", "10"]
-#: The most the view may be behind the board in the suite (s): how old the step it shows may
-#: be.  The goal is 2 s, and ``benchmarks/bench_live_view.py`` measures it on a quiet machine;
-#: here the software-rendered viewer shares two cores with the suite's other workers and is
-#: seconds behind.  What the suite asserts is that it keeps up: never this far behind, and
-#: no further behind at the run's end than at its start (a viewer sent more than it takes
-#: falls further behind the longer a run goes, tens of seconds within this run).
-MAX_LAG_S = 8.0
-#: How much further behind the view may be in the run's second half than in its first (s).
-MAX_GROWTH_S = 2.0
+#: The most the view may be behind the board (s): how old the step it shows may be.
+MAX_LAG_S = 2.0
+#: The machine's load (1-minute average, per core) above which the paced view is not judged:
+#: a software-rendered viewer sharing the cores with other work (the suite's other workers)
+#: is seconds behind or does not answer, which measures the machine, not the view.
+QUIET_LOAD_PER_CORE = 0.75
 
 
-def test_the_live_view_keeps_up_with_a_paced_board(chromium: Path) -> None:
+def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path) -> None:
     """`piezoviz monitor --serve-web` watched in headless Chromium (1600 × 900) while a board
     executes a run at its nominal pace: about every second, the step under the viewer's time
     cursor is read from the viewer in the page, and its age — the time since the board
-    reported the step after it — is at most :data:`MAX_LAG_S` at every look, from the first
-    look that shows the run to the board's last step, and no more than :data:`MAX_GROWTH_S`
-    larger in the run's second half than in its first."""
+    reported the step after it — is at most 2 s at every look, from the first look that
+    shows the run to the board's last step.  Judged on a quiet machine only (skipped, saying
+    so, under load such as the full suite's: ``benchmarks/bench_live_view.py`` measures the
+    same at several rates)."""
     import threading
     import time
 
     from playwright.sync_api import Error as PlaywrightError
+
+    cores = os.cpu_count() or 1
+    load = os.getloadavg()[0]
+    if load > QUIET_LOAD_PER_CORE * cores:
+        pytest.skip(
+            f"the machine is busy (load {load:.1f} on {cores} cores): a software-rendered "
+            "viewer's lag would measure the machine; benchmarks/bench_live_view.py measures it"
+        )
 
     from piezoviz.ports import free_port
     from transports.messages import Ack, Telemetry
@@ -567,11 +573,4 @@ def test_the_live_view_keeps_up_with_a_paced_board(chromium: Path) -> None:
     assert worst[2] <= MAX_LAG_S, (
         f"the view fell {worst[2]:.1f} s behind the board at {worst[0] - t0:.0f} s into the "
         f"run (showing #{worst[1]})"
-    )
-    middle = (heard[0][0] + heard[-1][0]) / 2
-    first = max((age for t, _, age in judged if t <= middle), default=0.0)
-    second = max((age for t, _, age in judged if t > middle), default=0.0)
-    assert second <= first + MAX_GROWTH_S, (
-        f"the view falls further behind as the run goes: at worst {first:.1f} s in the run's "
-        f"first half, {second:.1f} s in its second"
     )
