@@ -205,10 +205,11 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
 
 # -- a live run: the robot drawn where the board is --------------------------------------
 #: The paced run: y = x² by Δs = 0.5 (a robot large on the screen) on a board moving
-#: 0.5 units/s and turning 90 °/s: a move a second, ~20 s in all, several batches of the
-#: live view between the two screenshots.
+#: 0.25 units/s: a move in 2 s, ~45 s in all, so that a viewer tens of seconds behind under
+#: the suite's load still shows the robot mid-run (the paced test below follows a board at
+#: its nominal pace).
 LIVE_RUN = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120", "--ds", "0.5"]
-LIVE_PACE = ["--speed", "90", "0.5"]
+LIVE_PACE = ["--speed", "45", "0.25"]
 #: The robot as the monitor draws it on that run's curve (y = x² over [-2, 2], Δs 0.5).
 LIVE_ROBOT = scene.RobotShape.for_path(np.array([-2.0, 2.0]), np.array([0.0, 4.0]), 0.5)
 #: How far (events: a turn and a move are two) the robot drawn may be from the board.
