@@ -57,6 +57,17 @@ def _free(port: int) -> bool:
         return True
 
 
+def _ports() -> range:
+    """The ports a run's rendezvous and test servers are drawn from."""
+    return range(RENDEZVOUS_PORTS.start, min(RENDEZVOUS_PORTS.stop, _ephemeral_start()))
+
+
+def _worker_slot() -> int:
+    """This process's slot: 0 without xdist, 1 + n for worker "gwn"."""
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
+    return int(worker[2:]) + 1 if worker.startswith("gw") else 0
+
+
 def own_rendezvous() -> str:
     """A rendezvous for the processes this pytest process starts with no endpoint.
 
@@ -66,10 +77,9 @@ def own_rendezvous() -> str:
     random base for the run (other runs on the machine draw theirs), each worker takes the
     first free port from its own slot above it.
     """
-    ports = range(RENDEZVOUS_PORTS.start, min(RENDEZVOUS_PORTS.stop, _ephemeral_start()))
+    ports = _ports()
     base = int(os.environ.setdefault("PIEZOVIZ_TEST_PORT_BASE", str(random.randrange(len(ports)))))
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # "gw0", "gw1", ... under xdist
-    slot = int(worker[2:]) + 1 if worker.startswith("gw") else 0
+    slot = _worker_slot()
     for k in range(len(ports)):
         port = ports[(base + slot * WORKER_SPACING + k) % len(ports)]
         if _free(port):
@@ -96,10 +106,9 @@ def worker_port() -> int:
     never given to a connection; each worker draws from a slot of its own, as the
     rendezvous do, and skips a port something listens on.
     """
-    ports = range(RENDEZVOUS_PORTS.start, min(RENDEZVOUS_PORTS.stop, _ephemeral_start()))
+    ports = _ports()
     base = int(os.environ["PIEZOVIZ_TEST_PORT_BASE"]) + TEST_PORTS_OFFSET
-    worker = os.environ.get("PYTEST_XDIST_WORKER", "")
-    slot = int(worker[2:]) + 1 if worker.startswith("gw") else 0
+    slot = _worker_slot()
     for _ in range(TEST_PORTS_PER_WORKER):
         k = next(_test_ports) % TEST_PORTS_PER_WORKER
         port = ports[(base + slot * TEST_PORTS_PER_WORKER + k) % len(ports)]

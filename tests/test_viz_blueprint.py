@@ -33,6 +33,20 @@ def _ranges(archetype: Any) -> dict[str, dict[str, Any]]:
     return {row["timeline"]: row["range"] for row in rows}
 
 
+@pytest.fixture
+def sent(monkeypatch: pytest.MonkeyPatch) -> list[rrb.Blueprint]:
+    """Every blueprint a recording stream sends during the test, in order (still sent)."""
+    blueprints: list[rrb.Blueprint] = []
+    original = rr.RecordingStream.send_blueprint
+
+    def spy(self: rr.RecordingStream, blueprint: Any, **kwargs: Any) -> None:
+        blueprints.append(blueprint)
+        original(self, blueprint, **kwargs)
+
+    monkeypatch.setattr(rr.RecordingStream, "send_blueprint", spy)
+    return blueprints
+
+
 def test_a_live_layout_draws_the_last_window_of_steps_in_every_series_and_trail() -> None:
     views = _views(bench_layout("b", live=True))
     # (The plan's own series are on a timeline of their own, not the one the cursor follows.)
@@ -66,16 +80,8 @@ def test_the_whole_layout_draws_everything_up_to_the_cursor() -> None:
 
 @pytest.mark.parametrize("viewer", [True, False])
 def test_a_recording_watched_live_ends_with_the_whole_layout(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, viewer: bool
+    tmp_path: Path, sent: list[rrb.Blueprint], viewer: bool
 ) -> None:
-    sent: list[rrb.Blueprint] = []
-    original = rr.RecordingStream.send_blueprint
-
-    def spy(self: rr.RecordingStream, blueprint: Any, **kwargs: Any) -> None:
-        sent.append(blueprint)
-        original(self, blueprint, **kwargs)
-
-    monkeypatch.setattr(rr.RecordingStream, "send_blueprint", spy)
     layout, final = live_blueprints(["b"], viewer=viewer)
     with OpenSink(SinkSpec(save=tmp_path / "b.rrd"), blueprint=layout, final_blueprint=final):
         pass
@@ -90,21 +96,13 @@ def test_a_recording_watched_live_ends_with_the_whole_layout(
 @pytest.mark.slow
 @pytest.mark.parametrize(("bench", "laid_out"), [("lay1", True), ("*", False)])
 def test_a_monitor_of_one_bench_opens_with_its_layout_before_it_hears_it(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, bench: str, laid_out: bool
+    tmp_path: Path, sent: list[rrb.Blueprint], bench: str, laid_out: bool
 ) -> None:
     """`piezoviz monitor --bench NAME` sends that bench's layout when it starts (a viewer
     that met the entities first would make views of its own for them, slowly, as the run
     starts), and not again when the bench's first message comes; ``'*'`` starts with none."""
     from piezoviz.cli import main
 
-    sent: list[rrb.Blueprint] = []
-    original = rr.RecordingStream.send_blueprint
-
-    def spy(self: rr.RecordingStream, blueprint: Any, **kwargs: Any) -> None:
-        sent.append(blueprint)
-        original(self, blueprint, **kwargs)
-
-    monkeypatch.setattr(rr.RecordingStream, "send_blueprint", spy)
     out = tmp_path / "m.rrd"
     assert main(["monitor", "--bench", bench, "--save", str(out), "--duration", "0.2"]) == 0
     assert sent, "no layout sent"
