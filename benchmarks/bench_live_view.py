@@ -29,7 +29,11 @@ y = sin(x) by Δs = 0.01); ``run-1k`` — ``piezoviz run --serve-web`` at ~1,250
 process: the board's step is the demo's own count of acknowledged steps);
 ``monitor-8x1k`` — ``piezoviz monitor --bench '*'`` of 8 benches at ~1,250 events/s each
 (the shown step is the cursor of the one timeline all benches share, against the board
-furthest on).
+furthest on); ``spawn-40`` and ``spawn-1k`` — ``piezoviz run --spawn`` at ~40 and ~1,250
+events/s, rerun's native viewer on a screen of its own (Debian's Xvfb, Mesa's software
+Vulkan), read through rerun's viewer-control API: its time cursor, and the screenshots it
+paints of its window (``shot``; ``frame``: the time between two small ones, a frame each);
+skipped, saying why, where Xvfb or Mesa's software Vulkan is missing.
 
 Goals (software rendering, 2 cores): at 40 and 1,000 events/s the view ≤ 2 s behind the
 board and not growing with the run; at 10,000 the page answers within 2 s and is ≤ 5 s
@@ -65,7 +69,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from browser_helpers import VIEWPORT, ViewerPage, ocr_time_panel, viewer_page  # noqa: E402
-from display_helpers import xvfb  # noqa: E402
+from display_helpers import native_viewer_missing, xvfb  # noqa: E402
 from playwright.sync_api import Error as PlaywrightError  # noqa: E402
 from playwright.sync_api import TimeoutError as PlaywrightTimeout  # noqa: E402
 from priority_helpers import HIGH, Priority, priority  # noqa: E402
@@ -111,6 +115,7 @@ CASES = (
     Case("monitor-10k", "monitor", SINE_LONG, PACE_10K),
     Case("run-1k", "run", SINE, PACE_1K),
     Case("demo", "demo"),
+    Case("spawn-40", "spawn", QUARTIC_RUN, PACE_40),
     Case("spawn-1k", "spawn", SINE, PACE_1K),
     Case("monitor-8x1k", "monitor", SINE, PACE_1K, benches=8),
 )
@@ -699,6 +704,10 @@ def main() -> int:
     args = parser.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # finally blocks stop everything
     chosen = [c for c in CASES if not args.case or c.name in args.case]
+    if missing := native_viewer_missing():
+        for case in (c for c in chosen if c.sink == "spawn"):
+            print(f"{case.name}: skipped: {missing}")
+        chosen = [c for c in chosen if c.sink != "spawn"]
     print(f"load at start: {load()}; chromium {VIEW}, software rendering")
     with contextlib.ExitStack() as stack:
         held = stack.enter_context(priority(args.nice, include_self=True)) if args.nice else None

@@ -10,14 +10,26 @@ import shutil
 import subprocess
 import tempfile
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Final
 
 #: How long Xvfb may take to serve its display (s).
 XVFB_START_S: Final = 30.0
+#: Mesa's software Vulkan driver (lavapipe), as Debian's ``mesa-vulkan-drivers`` installs it.
+LAVAPIPE_ICD: Final = Path("/usr/share/vulkan/icd.d/lvp_icd.x86_64.json")
 
 
 def has_xvfb() -> bool:
     return shutil.which("Xvfb") is not None
+
+
+def native_viewer_missing() -> str | None:
+    """What this machine lacks to run rerun's native viewer on an Xvfb screen (None: nothing)."""
+    if not has_xvfb():
+        return "no Xvfb (apt-get install xvfb)"
+    if not LAVAPIPE_ICD.exists():
+        return "no software Vulkan (apt-get install mesa-vulkan-drivers)"
+    return None
 
 
 @contextlib.contextmanager
