@@ -69,7 +69,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT / "tests"))
 
 from browser_helpers import VIEWPORT, ViewerPage, ocr_time_panel, viewer_page  # noqa: E402
-from display_helpers import native_viewer_missing, xvfb  # noqa: E402
+from display_helpers import fill_screen, native_viewer_missing, xvfb  # noqa: E402
 from playwright.sync_api import Error as PlaywrightError  # noqa: E402
 from playwright.sync_api import TimeoutError as PlaywrightTimeout  # noqa: E402
 from priority_helpers import HIGH, Priority, priority  # noqa: E402
@@ -317,7 +317,8 @@ class NativeViewer:
 
     @staticmethod
     def find(run: Proc, timeout_s: float) -> NativeViewer:
-        """The viewer ``run`` spawned: its gRPC port, among its process tree's listeners."""
+        """The viewer ``run`` spawned: its gRPC port, among its process tree's listeners; its
+        window then fills the screen (:data:`VIEWPORT`, the browser's page)."""
         from rerun.experimental import ViewerClient
 
         deadline = time.monotonic() + timeout_s
@@ -580,6 +581,8 @@ def run_case(
         page: ViewerPage | NativeViewer
         if case.sink == "spawn":
             page = NativeViewer.find(sink, min(120, left()))
+            assert display is not None
+            fill_screen(display["DISPLAY"], VIEWPORT)
         else:
             url = sink.wait_for("web viewer:", min(120, left())).split()[-1]
             sink.remember_children()
