@@ -291,12 +291,15 @@ def listening(endpoint: str, steps: BoardSteps) -> Iterator[None]:
 # -- the native viewer ----------------------------------------------------------------------
 class NativeViewer:
     """``run --spawn``'s viewer window under Xvfb, read through rerun's viewer-control API
-    (its time cursor, and screenshots of its window as it paints them)."""
+    (its time cursor, and screenshots of its window as it paints them).  Beside each, the
+    X screen as a person would see it (``NNN-screen.png``), grabbed from the X server."""
 
     def __init__(self, client: Any, pid: int) -> None:
         self.client = client
         self.pid = pid
         self._until = float("inf")
+        #: The X display the viewer is on (None: no grab of the screen beside its shots).
+        self.display: str | None = None
 
     def _call(self, method: str, *args: Any, **kwargs: Any) -> Any:
         """A call of the client, asked again while it times out (each try gives up after
@@ -363,7 +366,13 @@ class NativeViewer:
         before = time.monotonic()
         with self.deadline(timeout_s):
             path.write_bytes(self._call("take_screenshot"))
-        return before, time.monotonic()
+        after = time.monotonic()
+        if self.display is not None:
+            from PIL import ImageGrab
+
+            screen = ImageGrab.grab(xdisplay=self.display)
+            screen.save(path.with_name(f"{path.stem}-screen.png"))
+        return before, after
 
     def drawing_frames(self, seconds: float) -> list[float]:
         """The time between screenshots taken one after another (ms): the viewer paints a
@@ -582,7 +591,8 @@ def run_case(
         if case.sink == "spawn":
             page = NativeViewer.find(sink, min(120, left()))
             assert display is not None
-            fill_screen(display["DISPLAY"], VIEWPORT)
+            page.display = display["DISPLAY"]
+            fill_screen(page.display, VIEWPORT)
         else:
             url = sink.wait_for("web viewer:", min(120, left())).split()[-1]
             sink.remember_children()
