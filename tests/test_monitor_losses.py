@@ -344,8 +344,12 @@ def test_a_zenoh_monitor_lets_steps_go_keeps_acks_and_says_whose() -> None:
         ZenohTransport("*", "monitor", connect=[endpoint], queue_size=50) as monitor,
     ):
         _wait(lambda: planner.peer_alive() is True and monitor.peer_alive() is True)
-        board.send(Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7))
-        _wait(lambda: monitor.recv(0.05) is not None)  # its routes are up
+        # Until the monitor hears one, its routes may not be up: a heartbeat sent once is
+        # lost then, so it is sent until heard, and the ones still on their way drained.
+        beat = Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7)
+        _wait(lambda: board.send(beat) is None and monitor.recv(0.05) is not None)
+        while monitor.recv(0.2) is not None:
+            pass
         heard = _flood(planner, board, monitor, drops=30)  # 50 steps held at most
         assert [m.seq for m in heard if isinstance(m, Ack)] == list(range(40))
         assert monitor.dropped_by() == {("b3", "step"): monitor.dropped}
@@ -432,21 +436,24 @@ def test_a_planner_answers_a_monitors_question_for_its_runs_announcement(kind: s
         _wait(lambda: planner.peer_alive() is True)
         planner.send(run_info(p, RUN))
         with _open(kind, "*", "monitor", endpoint) as monitor:
-            board.send(Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7))
-            _wait(lambda: monitor.recv(0.05) is not None)  # it hears the bench now
+            beat = Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7)
+            # sent until heard (a heartbeat before its routes are up is lost): it hears the
+            # bench now; a heartbeat still on its way is not what is looked for below
+            _wait(lambda: board.send(beat) is None and monitor.recv(0.05) is not None)
             heard: list[tuple[str, Message]] = []
 
             def ask() -> bool:  # zenoh links the planner and the monitor in a moment
                 assert monitor.ask_announcement("q1", RUN + 1)
                 assert monitor.ask_announcement("q1", RUN)
                 got = monitor.recv_from(0.2)
-                if got is not None:
+                if got is not None and not isinstance(got[1], Heartbeat):
                     heard.append(got)
                 return bool(heard)
 
             _wait(ask)
             while (more := monitor.recv_from(0.2)) is not None:
-                heard.append(more)
+                if not isinstance(more[1], Heartbeat):
+                    heard.append(more)
     assert {(bench, msg) for bench, msg in heard} == {("q1", run_info(p, RUN))}
 
 
