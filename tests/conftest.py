@@ -149,7 +149,16 @@ def pytest_configure(config: pytest.Config) -> None:
 def pytest_collection_modifyitems(items: list[pytest.Item]) -> None:
     """The slow tests first, the groups of slow tests (the longest work units) before the
     others, then the rest, each in their order: with ``-n`` the workers start on the long
-    ones and finish on the short, not one worker on a long test at the end."""
+    ones and finish on the short, not one worker on a long test at the end.
+
+    A group's tests of one wire (the ``router`` fixture's parameter) are a group of their
+    own: the fixture is made once per wire anyway, and the two halves run on two workers
+    instead of one after the other."""
+    for item in items:
+        callspec = getattr(item, "callspec", None)
+        wire = None if callspec is None else callspec.params.get("router")
+        if wire is not None and item.get_closest_marker("xdist_group") is not None:
+            item.add_marker(pytest.mark.xdist_group(f"wire-{wire}"))
     items.sort(
         key=lambda item: (
             item.get_closest_marker("slow") is None,

@@ -23,8 +23,9 @@ from piezoviz.viz import tables
 from planner import FIELDS, ExplicitCurve, Plan
 from planner import plan as planner_plan
 
-#: One worker runs the module: its tests share one recording of two runs.
-pytestmark = pytest.mark.xdist_group("export")
+#: The tests that share the module's recording of two runs run on one worker (the others
+#: spread over the workers).
+SHARES_TWO_RUNS = pytest.mark.xdist_group("export")
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +55,7 @@ def _assert_rows_are_the_plan(rows: dict[str, list[Any]], plan: Plan) -> None:
                 assert got == want, (name, i)
 
 
+@SHARES_TWO_RUNS
 def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) -> None:
     out = tmp_path / "two.parquet"
     done = run_main("export", str(two_runs), "--format", "parquet", "-o", str(out))
@@ -79,6 +81,7 @@ def test_parquet_rows_and_values_equal_the_plan(two_runs: Path, tmp_path: Path) 
     assert pq.read_metadata(out).metadata[b"piezoviz.truncated"] == b"false"
 
 
+@SHARES_TWO_RUNS
 def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     out = tmp_path / "two.csv"
     done = run_main("export", str(two_runs), "-o", str(out))  # the format from the suffix
@@ -92,6 +95,7 @@ def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     assert first["x"] == pytest.approx([e.x for e in plan.__iter__()], abs=1e-12)
 
 
+@SHARES_TWO_RUNS
 def test_csv_is_pyarrow_s_csv_of_the_parquet_rows_in_order(
     two_runs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -154,6 +158,7 @@ def _times(messages: list[tuple[Any, Any]]) -> list[int]:
     return [m.log_time for m, _ in messages]
 
 
+@SHARES_TWO_RUNS
 def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     two_runs: Path, tmp_path: Path
 ) -> None:
@@ -199,6 +204,7 @@ def test_mcap_has_foxglove_schemas_and_one_channel_set_per_run(
     assert {m.name.split("/0x")[0] for m in metadata} == {"demo/table1", "demo/fig5"}
 
 
+@SHARES_TWO_RUNS
 def test_mcap_times_are_the_wall_clock_and_each_event_has_its_own(
     two_runs: Path, tmp_path: Path
 ) -> None:
@@ -223,6 +229,7 @@ def test_mcap_times_are_the_wall_clock_and_each_event_has_its_own(
         assert len(set(times)) == len(times), topic
 
 
+@SHARES_TWO_RUNS
 def test_mcap_is_read_by_foxglove_s_own_reader(two_runs: Path, tmp_path: Path) -> None:
     """@mcap/core (with @mcap/support's LZ4) reads every record front to back, CRCs
     checked, and every message through the summary's indexes, in log-time order."""
@@ -245,6 +252,7 @@ def test_mcap_is_read_by_foxglove_s_own_reader(two_runs: Path, tmp_path: Path) -
     assert sorted(found["metadata"]) == sorted(m.name for m in _read_mcap(out)[2])
 
 
+@SHARES_TWO_RUNS
 @pytest.mark.parametrize("fraction", [0.2, 0.45, 0.7])
 def test_a_truncated_recording_exports_what_it_holds(
     two_runs: Path, tmp_path: Path, fraction: float
@@ -285,6 +293,7 @@ def test_a_truncated_recording_exports_what_it_holds(
         (["{rrd}", "-o", "/proc/out.mcap"], "cannot write /proc/out.mcap"),
     ],
 )
+@SHARES_TWO_RUNS
 def test_bad_input_is_one_line_and_exit_2(
     two_runs: Path, tmp_path: Path, args: list[str], message: str
 ) -> None:
@@ -295,6 +304,7 @@ def test_bad_input_is_one_line_and_exit_2(
     assert "Traceback" not in done.stderr
 
 
+@SHARES_TWO_RUNS
 def test_two_runs_on_one_bench_are_two_channel_sets(tmp_path: Path) -> None:
     path = tmp_path / "again.rrd"
     results = record_runs(
@@ -416,6 +426,7 @@ def _stderr_at_a_terminal(*args: str) -> tuple[int, str]:
     return code, shown.decode(errors="replace")
 
 
+@SHARES_TWO_RUNS
 @pytest.mark.slow
 @pytest.mark.parametrize("command", ["export", "review"])
 def test_a_progress_bar_at_a_terminal_and_none_when_piped(
@@ -477,6 +488,7 @@ def test_an_export_interrupted_leaves_no_file_under_the_output_s_name(
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.rrd"]
 
 
+@SHARES_TWO_RUNS
 @pytest.mark.slow
 def test_two_exports_to_one_file_at_once_leave_one_whole_file(
     two_runs: Path, tmp_path: Path

@@ -36,8 +36,9 @@ from piezoviz.viz.scene import signed_theta
 from piezoviz.viz.summary import read_recording
 from planner.events import StepKind
 
-#: One worker runs the module: its tests share one recording of the demo.
-pytestmark = pytest.mark.xdist_group("viz_commands")
+#: The tests that share the module's recording of the demo run on one worker (the others,
+#: each a few processes and their waits, spread over the workers).
+SHARES_THE_DEMO = pytest.mark.xdist_group("viz_commands")
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +55,7 @@ __all__ = ["spawn"]  # the fixture: processes killed when a test ends
 MONITOR = ("piezoviz.commands.monitor", "piezoviz.viz.monitor", "rerun", "transports.zenoh")
 
 
+@SHARES_THE_DEMO
 @pytest.mark.slow
 def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -> None:
     done = piezoviz("review", str(demo_rrd), "--format", "json")
@@ -86,6 +88,7 @@ def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -
     assert out["events"] == sum(len(p) for p in plans.values())
 
 
+@SHARES_THE_DEMO
 @pytest.mark.slow
 def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd: Path) -> None:
     cols = read_columns(demo_rrd)
