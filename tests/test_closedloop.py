@@ -1,4 +1,4 @@
-"""The closed loop: each step planned from the board's measured pose (issue 12)."""
+"""The closed loop: each step planned from the board's measured pose."""
 
 from __future__ import annotations
 
@@ -141,7 +141,7 @@ def test_ideal_board_implicit_curves() -> None:
 @pytest.mark.slow
 @pytest.mark.parametrize(("slip", "noise"), [(0.02, 0.0), (0.02, 0.01), (0.02, 0.05)])
 def test_slip_stays_within_the_bound_and_far_below_open_loop(slip: float, noise: float) -> None:
-    """Over the wire, on the board (bounded noise, its default), issue 12's goal."""
+    """Over the wire, on the board (bounded noise, its default), the closed loop's bound."""
     ds = 0.01
     config = BoardConfig(slip=slip, noise=noise, seed=3)
     loop = fig5(ds)
@@ -268,7 +268,7 @@ def test_property_the_bound_is_a_law_of_the_bounded_noise(
     worst: bool,
     actuators: int,
 ) -> None:
-    """Largest tracking error ≤ 2·(slip + noise)·Δs + the planned largest ε (issue 12),
+    """Largest tracking error ≤ 2·(slip + noise)·Δs + the planned largest ε (the bound),
     with the board's own draws or (``worst``) every error at an end of its bound.
 
     Why it holds for c ≥ 2: every step aims at a point of the path Δs from the
@@ -329,7 +329,7 @@ def test_the_bound_holds_for_the_largest_turn_and_the_worst_draws(
 def test_property_fig5_closed_loop_is_within_the_bound_and_50x_below_open_loop(
     seed: int, noise: float
 ) -> None:
-    """Issue 12's goal on its own path (Fig. 5, Δs = 0.01, slip 0.02) over seeds: the
+    """The closed loop's goal on Fig. 5's path (Δs = 0.01, slip 0.02) over seeds: the
     open loop's error adds up (slip shortens every move), the closed loop's does not."""
     slip, ds = 0.02, 0.01
     loop = fig5(ds)

@@ -62,7 +62,7 @@ def test_closed_loop_with_a_slipping_board_process_on_a_can_bus(
         capture_output=True, text=True, timeout=120, check=False,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
-    # Issue 12's bound (the board's bounded noise) + the planned ε + CAN's pose resolution.
+    # The closed loop's bound (the board's bounded noise) + the planned ε + CAN's pose resolution.
     planned = plan(ExplicitCurve(FIG5[1], -4, 3), alpha_deg=30, ds=ds).max_error
     assert tracking_error(run.stdout) <= 2 * (0.02 + 0.01) * ds + planned + 2e-6
     code, out, _ = board.stop()

@@ -128,8 +128,8 @@ def _largest_tracking_error(out: str) -> float:
 
 
 def test_run_closed_loop_takes_either_model(capsys: pytest.CaptureFixture[str]) -> None:
-    """`run --closed-loop` on its internal board: the bounded model stays within issue 12's
-    bound at noise 0.2; the Gaussian one (same seed) draws other, unbounded errors."""
+    """`run --closed-loop` on its internal board: the bounded model stays within the closed
+    loop's bound at noise 0.2; the Gaussian one (same seed) draws other, unbounded errors."""
     largest = {}
     for model in NoiseModel:
         code = main(
