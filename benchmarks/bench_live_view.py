@@ -320,8 +320,7 @@ class NativeViewer:
 
     @staticmethod
     def find(run: Proc, timeout_s: float) -> NativeViewer:
-        """The viewer ``run`` spawned: its gRPC port, among its process tree's listeners; its
-        window then fills the screen (:data:`VIEWPORT`, the browser's page)."""
+        """The viewer ``run`` spawned: its gRPC port, among its process tree's listeners."""
         from rerun.experimental import ViewerClient
 
         deadline = time.monotonic() + timeout_s
@@ -592,7 +591,7 @@ def run_case(
             page = NativeViewer.find(sink, min(120, left()))
             assert display is not None
             page.display = display["DISPLAY"]
-            fill_screen(page.display, VIEWPORT)
+            fill_screen(page.display, VIEWPORT)  # the browser's page size, for the same frames
         else:
             url = sink.wait_for("web viewer:", min(120, left())).split()[-1]
             sink.remember_children()
