@@ -135,7 +135,10 @@ def run(page: Page) -> str:
     )
     took = time.monotonic() - started
     if done.returncode != 0:
-        sys.exit(f"pages: {page.command} exited {done.returncode}:\n{done.stderr.strip()[-2000:]}")
+        said = "\n".join(
+            part.strip()[-2000:] for part in (done.stdout, done.stderr) if part.strip()
+        )
+        sys.exit(f"pages: {page.command} exited {done.returncode}:\n{said}")
     today = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d")
     return "\n".join(
         [
