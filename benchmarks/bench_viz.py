@@ -23,16 +23,16 @@ Figures, each beside a baseline measured in the same run:
   ``rerun --serve-web`` server (what ``piezoviz monitor --serve-web`` starts): the
   latency from each ack to its arrival at a client of that server that receives
   what a web viewer receives (``rerun URL --save``, read as it grows every 2 ms).
-  It stops short of the browser's own decoding and drawing (see the README: in
-  headless Chromium's software rendering those take seconds).
+  It stops short of the browser's own decoding and drawing: what the screen shows is
+  ``bench_live_view.py``'s to measure.
 * **layout**: 8 and 32 benches heard at once by a ``'*'`` :class:`Monitor`: the time its
   receive thread spends on their first messages (a recorder each, and the viewer layout
   of every bench, which the monitor makes on a thread of its own), beside the same
   monitor without a layout to send.
 
-Goals: recorded ≥ 200,000 full-scene steps/s; live ≥ 20,000 steps/s with
-≤ 100 ms ack → viewer; viewer p99 ≤ 100 ms at 1,000 steps/s, ≤ 200 ms at 20,000;
-memory flat.
+Goals: recorded ≥ 200,000 full-scene steps/s; live ≥ 20,000 steps/s, each ack handed to
+rerun within its batch period (``LIVE_INTERVAL``, the pace a viewer ingests) and 100 ms; every
+ack received by a viewer of the server, within that period and 200 ms; memory flat.
 
     python benchmarks/bench_viz.py [--steps 1000000] [--live-steps 100000]
         [--monitor-steps 1000000] [--only recorded live monitor viewer layout]
@@ -561,12 +561,16 @@ def main(
                 got, lat = bench_live(live, d / "live.rrd", target, interval)
                 print(
                     f"live      {label:<24} {got:>10,.0f} steps/s   ack→rerun latency ms: "
-                    f"p50 {np.percentile(lat, 50):.1f} p99 {np.percentile(lat, 99):.1f} "
-                    f"max {lat.max():.1f} ({len(lat)} batches)"
+                    + (
+                        f"p50 {np.percentile(lat, 50):.1f} p99 {np.percentile(lat, 99):.1f} "
+                        f"max {lat.max():.1f} ({len(lat)} batches)"
+                        if len(lat)
+                        else "none (the run ended within one period: one batch, at the close)"
+                    )
                 )
     print(
-        "goals: recorded >= 200,000 steps/s; live >= 20,000 steps/s at <= 100 ms; memory flat; "
-        "viewer p99 <= 100 ms at 1,000 steps/s, <= 200 ms at 20,000"
+        f"goals: recorded >= 200,000 steps/s; live >= 20,000 steps/s at <= {LIVE_INTERVAL:g} s "
+        f"+ 100 ms; viewer <= {LIVE_INTERVAL:g} s + 200 ms, every ack; memory flat"
     )
 
 

@@ -318,6 +318,12 @@ def _wait(condition: Callable[[], bool], timeout: float = 10.0) -> None:
         time.sleep(0.01)
 
 
+def _sent_and_heard(sender: Transport, msg: Message, ear: Transport) -> bool:
+    """``msg`` sent once more, and whether ``ear`` heard something meanwhile."""
+    sender.send(msg)
+    return ear.recv(0.05) is not None
+
+
 def _flood(planner: Transport, board: Transport, monitor: Transport, drops: int) -> list[Message]:
     """80 step batches and 40 acks to a monitor that does not read meanwhile, until it let
     ``drops`` go; then what it heard."""
@@ -347,7 +353,7 @@ def test_a_zenoh_monitor_lets_steps_go_keeps_acks_and_says_whose() -> None:
         # Until the monitor hears one, its routes may not be up: a heartbeat sent once is
         # lost then, so it is sent until heard, and the ones still on their way drained.
         beat = Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7)
-        _wait(lambda: board.send(beat) is None and monitor.recv(0.05) is not None)
+        _wait(lambda: _sent_and_heard(board, beat, monitor))
         while monitor.recv(0.2) is not None:
             pass
         heard = _flood(planner, board, monitor, drops=30)  # 50 steps held at most
@@ -439,7 +445,7 @@ def test_a_planner_answers_a_monitors_question_for_its_runs_announcement(kind: s
             beat = Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=7)
             # sent until heard (a heartbeat before its routes are up is lost): it hears the
             # bench now; a heartbeat still on its way is not what is looked for below
-            _wait(lambda: board.send(beat) is None and monitor.recv(0.05) is not None)
+            _wait(lambda: _sent_and_heard(board, beat, monitor))
             heard: list[tuple[str, Message]] = []
 
             def ask() -> bool:  # zenoh links the planner and the monitor in a moment
