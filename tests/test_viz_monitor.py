@@ -13,6 +13,7 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from piezoviz.viz import read_recording
+from piezoviz.viz.batcher import Pacer
 from piezoviz.viz.monitor import Monitor
 from piezoviz.viz.recorder import (
     ALONE_ENTITIES,
@@ -89,6 +90,35 @@ def test_a_viewer_and_a_file_each_batch_at_their_own_period() -> None:
     # A monitor's file-only batches are longer still (and cut by size: BATCH_ROWS).
     assert live_interval(viewer=False, monitor=True) == MONITOR_FILE_INTERVAL > FILE_INTERVAL
     assert live_interval(viewer=True, monitor=True) == LIVE_INTERVAL
+
+
+def test_benches_of_one_monitor_share_its_pacer_and_lose_nothing(tmp_path: Path) -> None:
+    """Each bench's recorder batches through the one pacer (none of its own thread), and
+    every step of every bench is recorded."""
+    path = tmp_path / "paced.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    with (
+        Pacer(10_000.0, floor_s=0.01, name="test-pacer") as pacer,
+        LoopbackTransport("b1", "monitor") as transport,
+    ):
+        monitor = Monitor(stream, transport, pacer=pacer)
+        for bench in ("b1", "b2", "b3"):
+            _feed(monitor, bench, batches=4)
+        recorders = [s.recorder for s in monitor.benches.values()]
+        assert len(pacer._members) == 3
+        deadline = time.monotonic() + 30  # the pacer sends them (nothing else batches)
+        while any(r.chunks_sent == 0 for r in recorders) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        assert all(r.chunks_sent > 0 for r in recorders)
+        assert all(r._ticker._thread is None for r in recorders)
+        monitor.close()
+        assert pacer._members == []  # a recorder closed leaves it
+    stream.disconnect()
+    recording = read_recording(path)
+    assert sorted((r.prefix, r.events, r.acked) for r in recording.runs) == [
+        (f"benches/{b}", 4 * 64, 4 * 64) for b in ("b1", "b2", "b3")
+    ]
 
 
 def test_a_monitor_batches_before_it_is_due_once_enough_steps_wait(tmp_path: Path) -> None:

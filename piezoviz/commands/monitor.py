@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import argparse
 import sys
-from contextlib import ExitStack
+from contextlib import AbstractContextManager, ExitStack, nullcontext
 from typing import TYPE_CHECKING
 
 from piezoviz.signals import on_signals
@@ -37,7 +37,9 @@ from piezoviz.signals import on_signals
 if TYPE_CHECKING:
     import rerun.blueprint as rrb
 
+    from piezoviz.viz.batcher import Pacer
     from piezoviz.viz.monitor import Monitor
+    from piezoviz.viz.sinks import SinkSpec
 from transports.protocol import ANY_BENCH, Role
 
 
@@ -85,6 +87,17 @@ def _opening(named: list[str], *, live: bool) -> rrb.Blueprint:
     return default_blueprint([Monitor.prefix(b) for b in named], names=named, live=live)
 
 
+def _shared_budget(spec: SinkSpec) -> AbstractContextManager[Pacer | None]:
+    """The pacer of a viewer alone (stopped at the end of the block): a viewer takes in so
+    many chunks a second however many benches send them, so the benches share them; None
+    beside a file or without a viewer."""
+    from piezoviz.viz.recorder import viewer_pacer
+
+    if spec.viewer and spec.save is None:
+        return viewer_pacer("piezoviz-monitor-viewer")
+    return nullcontext(None)
+
+
 def run(args: argparse.Namespace) -> int:
     from piezoviz.viz.sinks import return_freed_memory_at_once
 
@@ -117,7 +130,7 @@ def run(args: argparse.Namespace) -> int:
         sink = open_sink(spec, recording_name=name, blueprint=_opening(named, live=spec.viewer))
         linger = False
         try:
-            with wire.open(Role.MONITOR) as transport:
+            with wire.open(Role.MONITOR) as transport, _shared_budget(spec) as pacer:
                 if sink.server is not None:
                     print(f"web viewer: {sink.server.url}", flush=True)
                 monitor = Monitor(
@@ -129,6 +142,7 @@ def run(args: argparse.Namespace) -> int:
                     on_warning=warn,
                     live=spec.viewer,
                     scene_rate=live_scene_rate(spec.viewer, file=spec.save is not None),
+                    pacer=pacer,
                     laid_out=named,
                 )
                 where = wire.describe(transport)

@@ -1,5 +1,6 @@
 """The recorder's live batching: what is heard waits in a :class:`LiveBuffer`, and a
-:class:`Ticker` thread sends it every ``interval`` seconds as columns.
+:class:`Ticker` thread sends it every ``interval`` seconds as columns (or a :class:`Pacer`
+that several recorders showing in one viewer share: one budget of chunks a second).
 
 Messages are handed over by the thread that hears them (cheap: a list append, wire
 steps compacted at once to 72 bytes a step) and taken all at once by the batch
@@ -153,3 +154,63 @@ class Ticker:
         if self._thread is not None:
             self._thread.join(timeout=timeout)
             self._thread = None
+
+
+class Pacer:
+    """One thread sending the batches of several recorders in turn within one budget of
+    chunks a second (a viewer's: it takes in so many a second whatever sends them).
+
+    Each member is a callable that sends its batch and returns the chunks it sent; after
+    it the pacer waits as long as those chunks take of the budget, so ``n`` busy members
+    each send every ``n`` times as long, and an idle one (nothing to send) costs nothing.
+    A round of all members takes at least ``floor_s`` (a lone member's batch period).
+    """
+
+    def __init__(self, chunks_per_s: float, floor_s: float, name: str) -> None:
+        self.chunks_per_s = chunks_per_s
+        self.floor_s = floor_s
+        self._name = name
+        self._members: list[Callable[[], int]] = []
+        self._lock = threading.Lock()  # the members' list
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def add(self, member: Callable[[], int]) -> None:
+        """Send ``member``'s batches from now on (the thread starts with the first)."""
+        with self._lock:
+            self._members.append(member)
+            if self._thread is None and not self._stop.is_set():
+                self._thread = threading.Thread(target=self._run, name=self._name, daemon=True)
+                self._thread.start()
+
+    def remove(self, member: Callable[[], int]) -> None:
+        """Send no more of ``member``'s batches (a batch of it in progress completes)."""
+        with self._lock, contextlib.suppress(ValueError):
+            self._members.remove(member)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            began = time.monotonic()
+            with self._lock:
+                members = list(self._members)
+            for member in members:
+                with self._lock:
+                    if member not in self._members:
+                        continue
+                sent = member()
+                if sent and self._stop.wait(sent / self.chunks_per_s):
+                    return
+            self._stop.wait(max(0.0, began + self.floor_s - time.monotonic()))
+
+    def stop(self, timeout: float = 5.0) -> None:
+        """Stop the thread (a batch in progress completes)."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=timeout)
+            self._thread = None
+
+    def __enter__(self) -> Pacer:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()

@@ -47,7 +47,7 @@ import rerun as rr
 from piezoviz import __version__
 from piezoviz.runinfo import replan_blocks
 from piezoviz.streaming import ANNOUNCE_EVERY_S
-from piezoviz.viz.batcher import Ticker
+from piezoviz.viz.batcher import Pacer, Ticker
 from piezoviz.viz.blueprint import default_blueprint
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
@@ -201,6 +201,8 @@ class Monitor:
     ``on_warning`` is called with each warning of data lost (gaps, drops); ``live``: a
     viewer watches, and the layouts sent are live ones (:meth:`layout` gives the whole);
     ``scene_rate``: each recorder's (:func:`~piezoviz.viz.recorder.live_scene_rate`);
+    ``pacer``: the recorders' batches go out through it, in turn within one viewer's budget
+    (:func:`~piezoviz.viz.recorder.viewer_pacer`; its owner stops it after :meth:`close`);
     ``laid_out``: the benches whose layout the sink was opened with (a monitor of one named
     bench lays it out before it hears it), not sent again until another bench appears.
     """
@@ -218,6 +220,7 @@ class Monitor:
         on_warning: Callable[[str], None] | None = None,
         live: bool = False,
         scene_rate: float | None = None,
+        pacer: Pacer | None = None,
         laid_out: Sequence[str] = (),
     ) -> None:
         self.stream = stream
@@ -235,6 +238,7 @@ class Monitor:
         self.on_blueprint = on_blueprint
         self.interval = interval
         self.scene_rate = scene_rate
+        self.pacer = pacer
         self.benches: dict[str, _Bench] = {}
         self.messages = 0
         #: Messages the transport let go (its drop counters) since the monitor started.
@@ -265,6 +269,7 @@ class Monitor:
             on_warning=self.on_warning,
             batch_rows=BATCH_ROWS,
             scene_rate=self.scene_rate,
+            pacer=self.pacer,
         )
         recorder.start_live(None)
         return recorder
@@ -407,6 +412,7 @@ class Monitor:
             on_warning=self.on_warning,
             batch_rows=BATCH_ROWS,
             scene_rate=self.scene_rate,
+            pacer=self.pacer,
         )
         state.recorder.take_over(previous)
         if previous.missed:

@@ -12,7 +12,7 @@ to log a live run.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any, Final, TypedDict
 
 import numpy as np
@@ -94,6 +94,8 @@ class PlanLog:
         self._last_time = 0.0
         self._clock = 0.0  # bench time at the end of the last event logged (s)
         self._unflushed = 0  # rows logged since the last wait for the sink
+        #: Chunks sent through :meth:`send_columns` (a viewer pays per chunk).
+        self.chunks_sent = 0
         #: Whether the machine records (``data/...``) and a line per step are logged: what
         #: a file keeps and review reads back, which no view draws (False: a viewer alone).
         self.records = True
@@ -104,6 +106,16 @@ class PlanLog:
         (``points``: a plan, or its robot's centres)."""
         x, y = points.points() if isinstance(points, Plan) else points
         static_scene.log_planned_path(self.stream, self.path, self._shape, x, y)
+
+    def send_columns(
+        self,
+        entity: str,
+        indexes: Iterable[rr.TimeColumnLike],
+        columns: Iterable[rr.ComponentColumn],
+    ) -> None:
+        """``stream.send_columns``, counted: each call is one chunk, what a viewer pays for."""
+        self.chunks_sent += 1
+        self.stream.send_columns(entity, indexes, columns)
 
     # -- paths ---------------------------------------------------------------
     def path(self, relative: str) -> str:
@@ -203,7 +215,7 @@ class PlanLog:
         index = seq_time(seq, times)  # the timelines of every row, shared by the entities
         if not self.records:
             return index
-        self.stream.send_columns(
+        self.send_columns(
             self.path(scene.STEPS_RECORD),
             index,
             any_columns(
@@ -221,7 +233,7 @@ class PlanLog:
         event: its sector(s) lit and, with ``pose``, its planned pose (a live
         view draws the pose the board reports instead).
         """
-        send, p = self.stream.send_columns, self.path
+        send, p = self.send_columns, self.path
         kind, direction, actuator = rows.kind, rows.direction, rows.actuator
         theta, x, y = rows.theta_deg, rows.x, rows.y
         alpha, error = rows.alpha_deg, rows.error
@@ -314,7 +326,7 @@ class PlanLog:
         if pose is not None:
             self._log_pose(index, *pose)
         origins, vectors, colors = self._shape.arrows(kind, sector, direction)
-        self.stream.send_columns(
+        self.send_columns(
             self.path(scene.AXES),
             index,
             rr.Arrows2D.columns(origins=origins, vectors=vectors, colors=colors).partition(
@@ -326,7 +338,7 @@ class PlanLog:
         self, index: list[rr.TimeColumn], x: FloatArray, y: FloatArray, alpha: FloatArray
     ) -> None:
         """The robot placed at ``(x, y)``, turned by ``alpha`` (°), one row per index row."""
-        self.stream.send_columns(
+        self.send_columns(
             self.path(scene.ROBOT),
             index,
             rr.Transform3D.columns(
@@ -337,7 +349,7 @@ class PlanLog:
 
     def _log_plan_series(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
         """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead)."""
-        send, p = self.stream.send_columns, self.path
+        send, p = self.send_columns, self.path
         index = [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq)]
         send(p(scene.PLAN_ALPHA), index, rr.Scalars.columns(scalars=rows.alpha_deg))
         rot = rows.kind == StepKind.ROTATE

@@ -71,7 +71,7 @@ import rerun as rr
 
 from piezoviz.viz import scene
 from piezoviz.viz import static as static_scene
-from piezoviz.viz.batcher import LiveBuffer, Ticker
+from piezoviz.viz.batcher import LiveBuffer, Pacer, Ticker
 from piezoviz.viz.columns import (
     STEP_FIELDS,
     any_columns,
@@ -161,6 +161,14 @@ def live_interval(viewer: bool, *, monitor: bool = False, file: bool = True) -> 
     return MONITOR_FILE_INTERVAL if monitor else FILE_INTERVAL
 
 
+def viewer_pacer(name: str) -> Pacer:
+    """The pacer the recorders one viewer shows share (a monitor's benches, a demo's
+    scenarios): :data:`VIEWER_CHUNKS_PER_S` between them all, a lone one's batch every
+    :func:`live_interval` at most (the viewer takes in so many chunks a second however many
+    benches send them: sent more, it falls further behind the longer they run)."""
+    return Pacer(VIEWER_CHUNKS_PER_S, live_interval(True, file=False), name=name)
+
+
 def live_scene_rate(viewer: bool, *, file: bool) -> float | None:
     """Poses of the robot a second a live batch draws at most: :data:`SCENE_RATE` for a
     ``viewer`` that no ``file`` records, else None (every step: a file keeps everything)."""
@@ -170,7 +178,8 @@ def live_scene_rate(viewer: bool, *, file: bool) -> float | None:
 class RecorderOptions(TypedDict, total=False):
     """How a recorder of a plan logs (:meth:`Recorder.for_plan`, :meth:`Recorder.for_run`):
     its entity prefix, the nominal speeds of a plan without the board's times, its batch
-    period, its warnings' callback and the rate of its live scene (see :class:`Recorder`)."""
+    period, its warnings' callback, the rate of its live scene and the pacer its batches
+    share (see :class:`Recorder`)."""
 
     prefix: str
     speed: float
@@ -178,6 +187,7 @@ class RecorderOptions(TypedDict, total=False):
     interval: float
     on_warning: Callable[[str], None] | None
     scene_rate: float | None
+    pacer: Pacer | None
 
 
 class Recorder(PlanLog):
@@ -194,6 +204,9 @@ class Recorder(PlanLog):
     that many times a second of batches (its last pose of each batch always), and neither the
     records nor a line per step sent (:attr:`records`); None: everything, at every step and
     report (a file records).
+    ``pacer``: the batches go out through it, in turn with those of the other recorders a
+    viewer shows (one budget of chunks a second for them all, :func:`viewer_pacer`), not
+    every ``interval`` by a thread of this recorder's own.
     """
 
     def __init__(
@@ -204,9 +217,11 @@ class Recorder(PlanLog):
         on_warning: Callable[[str], None] | None = None,
         batch_rows: int | None = None,
         scene_rate: float | None = None,
+        pacer: Pacer | None = None,
         **scene_options: Unpack[SceneOptions],
     ) -> None:
         super().__init__(stream, **scene_options)
+        self._pacer = pacer
         #: Called with each warning about lost data (gaps) besides the event log.
         self.on_warning = on_warning
         #: Steps waiting that start a batch before it is due (None: none do).
@@ -337,7 +352,19 @@ class Recorder(PlanLog):
                 seq = np.arange(start, stop, dtype=np.int64)
                 self._log_plan_series(seq, plan.slice(start, stop))
             self._ahead_dirty = True
-        self._ticker.start()
+        if self._pacer is not None:
+            self._pacer.add(self._paced_batch)
+        else:
+            self._ticker.start()
+
+    def _paced_batch(self) -> int:
+        """A batch sent by the pacer: the chunks it took (none once closed)."""
+        with self._ticker.exclusive():
+            if self._closed:
+                return 0
+            before = self.chunks_sent
+            self._flush_live()
+            return self.chunks_sent - before
 
     def _on_block(self, block: Plan) -> None:
         """A block of a :class:`PlanWindow` pulled: its series, the planned path (after the
@@ -485,7 +512,7 @@ class Recorder(PlanLog):
         texts = self._live.take_texts()  # last: those of this batch's gaps, and any new notes
         if texts:
             seq_t, t_t, levels, lines = zip(*texts, strict=True)
-            self.stream.send_columns(
+            self.send_columns(
                 self.path(scene.EVENTS),
                 seq_time(seq_t, t_t),
                 rr.TextLog.columns(text=list(lines), level=list(levels)),
@@ -496,7 +523,7 @@ class Recorder(PlanLog):
         ahead: the timeline a viewer follows stays at now); its seq is the step's."""
         if not self.records:
             return
-        self.stream.send_columns(
+        self.send_columns(
             self.path(scene.RESENDS_RECORD),
             seq_time(np.full(len(again), self._now_step()), np.full(len(again), self._last_time)),
             any_columns(run=np.full(len(again), self.run_id or 0, dtype=np.int64), seq=again),
@@ -559,7 +586,7 @@ class Recorder(PlanLog):
             y = np.concatenate([[self._last_pose[1]], y])
         pick = scene.thin(len(x), AHEAD_POINTS)
         strips = [np.column_stack([x[pick], y[pick]])] if len(pick) > 1 else [np.empty((0, 2))]
-        self.stream.send_columns(
+        self.send_columns(
             self.path(scene.PLAN_AHEAD),
             seq_time([max(self._acked, 0)], [self._last_time]),
             rr.LineStrips2D.columns(strips=strips),
@@ -573,7 +600,7 @@ class Recorder(PlanLog):
             k = min(len(r.voltages), c)
             volts[i, :k] = r.voltages[:k]
         # One entity of c series: one chunk a batch rather than one per sector.
-        self.stream.send_columns(
+        self.send_columns(
             self.path(scene.VOLTAGE),
             seq_time([r.seq for r in rows], [r.time_s for r in rows]),
             rr.Scalars.columns(scalars=volts),
@@ -590,7 +617,7 @@ class Recorder(PlanLog):
         if not acks and not telemetry:
             self._keep_last_arrows()
             return
-        send, p = self.stream.send_columns, self.path
+        send, p = self.send_columns, self.path
         if len(acks) > MAX_REPORTS:
             stride = -(-len(acks) // MAX_REPORTS)
             acks = acks[::-1][::stride][::-1]  # evenly spaced back from the last
@@ -670,7 +697,7 @@ class Recorder(PlanLog):
         self._step_arrows = [(at, kind, sector, direction)]
         self._keep_last_arrows()
         origins, vectors, colors = self._shape.arrows(kind[i], sector[i], direction[i])
-        self.stream.send_columns(
+        self.send_columns(
             self.path(scene.ROBOT),
             seq_time(seq, t),
             [
@@ -687,7 +714,7 @@ class Recorder(PlanLog):
     def _log_count(self, rel: str, seq: npt.ArrayLike, values: npt.ArrayLike) -> None:
         """A counter series (acks, resends) with the run it counts (review adds runs up)."""
         n = len(np.atleast_1d(np.asarray(seq)))
-        self.stream.send_columns(
+        self.send_columns(
             self.path(rel),
             seq_time(seq, np.full(n, self._last_time)),
             [
@@ -728,6 +755,8 @@ class Recorder(PlanLog):
         if self._closed:
             return
         self._closed = True
+        if self._pacer is not None:
+            self._pacer.remove(self._paced_batch)
         self._ticker.stop()
         with self._ticker.exclusive():
             self._flush_live()
