@@ -29,7 +29,7 @@ y = sin(x) by Δs = 0.01); ``run-1k`` — ``piezoviz run --serve-web`` at ~1,250
 process: the board's step is the demo's own count of acknowledged steps);
 ``monitor-8x1k`` — ``piezoviz monitor --bench '*'`` of 8 benches at ~1,250 events/s each
 (the shown step is the cursor of the one timeline all benches share, against the board
-furthest on).
+furthest on), and ``monitor-2x1k``, ``monitor-4x1k`` the same of 2 and 4 benches.
 
 Goals (software rendering, 2 cores): at 40 and 1,000 events/s the view ≤ 2 s behind the
 board and not growing with the run; at 10,000 the page answers within 2 s and is ≤ 5 s
@@ -113,6 +113,8 @@ CASES = (
     Case("demo", "demo"),
     Case("spawn-1k", "spawn", SINE, PACE_1K),
     Case("monitor-8x1k", "monitor", SINE, PACE_1K, benches=8),
+    Case("monitor-2x1k", "monitor", SINE, PACE_1K, benches=2),
+    Case("monitor-4x1k", "monitor", SINE, PACE_1K, benches=4),
 )
 
 

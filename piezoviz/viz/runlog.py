@@ -15,7 +15,10 @@ and the steps the board executes are taken from another, a few blocks at a time
 ``observer`` is None when no sink was asked for (nothing is imported or
 logged then); otherwise a live :class:`~piezoviz.viz.recorder.Recorder` that
 logs every ack and telemetry of the run, and is closed (its last batch sent,
-the file's footer written) when the block ends, also on an error.  The
+the file's footer written) when the block ends, also on an error.  A viewer beside
+``--save`` gets a stream and a recorder of its own (a
+:class:`~piezoviz.viz.tee.RecorderTee` of the two): the file everything, as when it
+records alone, the viewer what its views draw, as when it watches alone.  The
 planner's own counts are only known to it: pass ``Recorder.record_resent`` as
 ``stream_plan``'s ``on_resend`` (each step sent again is then recorded as it
 goes) and hand the result over with :func:`record_result` before the block ends.
@@ -41,6 +44,7 @@ if TYPE_CHECKING:
     from piezoviz.plansource import PlanSource
     from piezoviz.runresult import RunResult
     from piezoviz.viz.recorder import Recorder
+    from piezoviz.viz.tee import RecorderTee
     from planner.curves import Curve
 
 
@@ -61,7 +65,7 @@ class RecordingSettings:
 @contextmanager
 def run_recording(
     settings: RecordingSettings, plan: Plan | PlanSource, *, name: str = "piezoviz run"
-) -> Iterator[Recorder | None]:
+) -> Iterator[Recorder | RecorderTee | None]:
     """A live recording of one run of ``plan`` to the sinks of ``settings`` (None: no sink
     asked for)."""
     spec = settings.sinks
@@ -69,68 +73,76 @@ def run_recording(
         yield None
         return
     from piezoviz.viz.blueprint import live_blueprints
-    from piezoviz.viz.recorder import Recorder, live_interval, live_scene_rate
+    from piezoviz.viz.tee import RecorderTee
 
     layout, final = live_blueprints(viewer=spec.viewer)
-    with open_sink(spec, recording_name=name, blueprint=layout, final_blueprint=final) as sink:
+    with open_sink(
+        spec, recording_name=name, blueprint=layout, final_blueprint=final, split_viewer=True
+    ) as sink:
         if not sink.recording:  # the viewer asked for is not there (warned): run unlogged
             yield None
             return
         if sink.server is not None:
             print(f"web viewer: {sink.server.url}", flush=True)
-        interval = live_interval(spec.viewer, file=spec.save is not None)
-        scene_rate = live_scene_rate(spec.viewer, file=spec.save is not None)
-        if isinstance(plan, Plan):
-            recorder = Recorder.for_plan(
-                sink.stream,
-                plan,
-                curve=settings.curve,
-                transport=settings.transport,
-                speed=settings.speed,
-                turn_rate=settings.turn_rate,
-                interval=interval,
-                scene_rate=scene_rate,
-            )
-        else:
-            recorder = _source_recorder(sink.stream, settings, plan, interval, scene_rate)
+        recorder: Recorder | RecorderTee
+        if sink.viewer_stream is None:
+            file = spec.save is not None
+            recorder = _live_recorder(sink.stream, settings, plan, viewer=spec.viewer, file=file)
+        else:  # each stream recorded as when it is alone
+            recorder = _live_recorder(sink.stream, settings, plan, viewer=False, file=True)
+            try:
+                watched = _live_recorder(sink.viewer_stream, settings, plan, viewer=True)
+            except BaseException:
+                recorder.close()
+                raise
+            recorder = RecorderTee(recorder, watched)
         with recorder:
-            if isinstance(plan, Plan):
-                recorder.start_live(plan)
-            else:  # one pass for its series and path, another for the steps as executed
-                recorder.log_plan_series(_window(plan))
-                recorder.start_live(_window(plan))
             events = len(plan) if isinstance(plan, Plan) else plan.events
             recorder.note(f"{name}: {events} events")
             yield recorder
 
 
-def _source_recorder(
+def _live_recorder(
     stream: rr.RecordingStream,
     settings: RecordingSettings,
-    source: PlanSource,
-    interval: float,
-    scene_rate: float | None,
+    plan: Plan | PlanSource,
+    *,
+    viewer: bool,
+    file: bool = False,
 ) -> Recorder:
-    """:meth:`Recorder.for_plan` for a plan not held whole (its planned path comes later:
-    :meth:`Recorder.log_plan_series`)."""
-    from piezoviz.viz.recorder import Recorder
+    """A recorder of the run of ``plan`` to ``stream``, its live batches started, logging
+    for a ``viewer``, a ``file``, or both (:func:`~piezoviz.viz.recorder.live_interval`).
+    A plan not held whole has its planned path drawn from a pass of its own
+    (:meth:`Recorder.log_plan_series`), and its steps taken from another as executed."""
+    from piezoviz.viz.recorder import Recorder, RecorderOptions, live_interval, live_scene_rate
 
+    options: RecorderOptions = {
+        "speed": settings.speed,
+        "turn_rate": settings.turn_rate,
+        "interval": live_interval(viewer, file=file),
+        "scene_rate": live_scene_rate(viewer, file=file),
+    }
+    curve, transport = settings.curve, settings.transport
+    if isinstance(plan, Plan):
+        recorder = Recorder.for_plan(stream, plan, curve=curve, transport=transport, **options)
+        recorder.start_live(plan)
+        return recorder
     # Without a curve the plan's centres stand for it: one pass more, thinned.
-    points = _centres(source) if settings.curve is None else (np.empty(0), np.empty(0))
-    return Recorder.for_run(
+    points = _centres(plan) if curve is None else (np.empty(0), np.empty(0))
+    recorder = Recorder.for_run(
         stream,
-        meta=source.meta,
-        events=source.events,
-        actuators=source.actuators,
+        meta=plan.meta,
+        events=plan.events,
+        actuators=plan.actuators,
         points=points,
-        first_alpha_deg=source.start[2],
-        curve=settings.curve,
-        transport=settings.transport,
-        speed=settings.speed,
-        turn_rate=settings.turn_rate,
-        interval=interval,
-        scene_rate=scene_rate,
+        first_alpha_deg=plan.start[2],
+        curve=curve,
+        transport=transport,
+        **options,
     )
+    recorder.log_plan_series(_window(plan))
+    recorder.start_live(_window(plan))
+    return recorder
 
 
 def _window(source: PlanSource) -> PlanWindow:
@@ -150,7 +162,7 @@ def _centres(source: PlanSource) -> tuple[FloatArray, FloatArray]:
     return window.path()
 
 
-def record_result(recorder: Recorder | None, result: RunResult | None) -> None:
+def record_result(recorder: Recorder | RecorderTee | None, result: RunResult | None) -> None:
     """Record what only the planner counted: its go-backs, and any step it sent again
     that was not recorded as it went (``Recorder.record_resent``)."""
     if recorder is not None and result is not None and result.resent:

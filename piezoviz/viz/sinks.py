@@ -274,6 +274,12 @@ class OpenSink:
     viewer given by ``--rerun-connect`` that is not there is left out with one warning line;
     :attr:`recording` is false when no sink is left (the stream then goes
     nowhere, and a caller may skip logging).
+
+    ``split_viewer``: a viewer beside a file gets a stream of its own, :attr:`viewer_stream`
+    (the same recording id), so that a caller can send the file everything and the viewer
+    only what its views draw (rerun's sinks of one stream all get the same); :attr:`stream`
+    then goes to the file only.  Without it (or without both), :attr:`viewer_stream` is
+    None and :attr:`stream` feeds every sink.
     """
 
     def __init__(
@@ -285,7 +291,10 @@ class OpenSink:
         blueprint: rrb.Blueprint | None = None,
         recording_id: str | None = None,
         final_blueprint: rrb.Blueprint | None = None,
+        split_viewer: bool = False,
     ) -> None:
+        import uuid
+
         import rerun as rr
 
         self.spec = spec
@@ -294,14 +303,23 @@ class OpenSink:
         self.server: WebServer | None = None
         #: The native viewer spawned (``--spawn``); it stays open after the recording ends.
         self.viewer: subprocess.Popen[bytes] | None = None
-        self.stream: rr.RecordingStream = rr.RecordingStream(
-            application_id,
-            recording_id=recording_id,
-            batcher_config=rr.ChunkBatcherConfig(flush_tick=0.02),
-        )
-        sinks: list[Any] = []
+        split = split_viewer and spec.save is not None and spec.viewer
+        recording_id = recording_id or (str(uuid.uuid4()) if split else None)
+
+        def open_stream() -> rr.RecordingStream:
+            return rr.RecordingStream(
+                application_id,
+                recording_id=recording_id,
+                batcher_config=rr.ChunkBatcherConfig(flush_tick=0.02),
+            )
+
+        self.stream: rr.RecordingStream = open_stream()
+        #: The viewers' own stream beside a file's (``split_viewer``), else None.
+        self.viewer_stream: rr.RecordingStream | None = None
+        files: list[Any] = []
         if spec.save is not None:
-            sinks.append(rr.FileSink(str(spec.save)))
+            files.append(rr.FileSink(str(spec.save)))
+        sinks: list[Any] = []
         self.recording = True
         if spec.connect:
             others = spec.save or spec.spawn or spec.serve_web
@@ -315,35 +333,49 @@ class OpenSink:
         if spec.serve_web:
             self.server = WebServer(web_port=spec.web_port, grpc_port=spec.grpc_port)
             sinks.append(rr.GrpcSink(self.server.grpc_url))
-        if not sinks and not spec.connect:
+        if not files and not sinks and not spec.connect:
             raise UsageError(
                 "piezoviz: no rerun sink: give --save, --spawn, --connect or --serve-web"
             )
+        if split and sinks:
+            self.viewer_stream = open_stream()
+            self.viewer_stream.set_sinks(*sinks, default_blueprint=blueprint)
+            sinks = []
+        sinks = files + sinks
         if not sinks:  # the viewer asked for is not there: the stream goes nowhere
             self.recording = False
             sinks.append(rr.FileSink(os.devnull))
         self.stream.set_sinks(*sinks, default_blueprint=blueprint)
-        if blueprint is not None:
-            self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
-        if recording_name:
-            self.stream.send_recording_name(recording_name)
+        for stream in self.streams:
+            if blueprint is not None:
+                stream.send_blueprint(blueprint, make_active=True, make_default=True)
+            if recording_name:
+                stream.send_recording_name(recording_name)
+
+    @property
+    def streams(self) -> list[rr.RecordingStream]:
+        """Every stream of the recording: :attr:`stream`, and :attr:`viewer_stream` if any."""
+        return [self.stream] if self.viewer_stream is None else [self.stream, self.viewer_stream]
 
     def send_blueprint(self, blueprint: rrb.Blueprint, final: rrb.Blueprint | None = None) -> None:
         """Replace the layout (a monitor that found a new bench), and the one the recording
         ends with (``final``, when given)."""
-        self.stream.send_blueprint(blueprint, make_active=True, make_default=True)
+        for stream in self.streams:
+            stream.send_blueprint(blueprint, make_active=True, make_default=True)
         if final is not None:
             self.final_blueprint = final
 
     def close(self, *, linger: bool = False) -> None:
         """Flush and close; with a web server and ``linger``, serve until Ctrl-C first."""
         if self.final_blueprint is not None:
-            self.stream.send_blueprint(self.final_blueprint, make_active=True, make_default=True)
+            for stream in self.streams:
+                stream.send_blueprint(self.final_blueprint, make_active=True, make_default=True)
             self.final_blueprint = None
-        try:
-            self.stream.flush(timeout_sec=30.0)
-        except RuntimeError as exc:  # a viewer that went away: the other sinks have it all
-            warn(f"the rerun viewer did not take the whole recording: {exc}")
+        for stream in self.streams:
+            try:
+                stream.flush(timeout_sec=30.0)
+            except RuntimeError as exc:  # a viewer that went away: the other sinks have it all
+                warn(f"the rerun viewer did not take the whole recording: {exc}")
         if self.server is not None and linger:
             try:  # Ctrl-C may come as soon as the line is out
                 print(f"serving the web viewer at {self.server.url} (Ctrl-C to stop)", flush=True)
@@ -351,7 +383,8 @@ class OpenSink:
                     time.sleep(0.2)
             except KeyboardInterrupt:
                 pass
-        self.stream.disconnect()
+        for stream in self.streams:
+            stream.disconnect()
         if self.server is not None:
             self.server.stop()
 
@@ -369,15 +402,18 @@ def open_sink(
     recording_name: str | None = None,
     blueprint: rrb.Blueprint | None = None,
     final_blueprint: rrb.Blueprint | None = None,
+    split_viewer: bool = False,
 ) -> OpenSink:
     """Open a recording stream on the sinks of ``spec``; ``final_blueprint`` is the layout it
-    ends with (see :class:`OpenSink`)."""
+    ends with, ``split_viewer`` gives a viewer beside a file a stream of its own (see
+    :class:`OpenSink`)."""
     return OpenSink(
         spec,
         application_id=application_id,
         recording_name=recording_name,
         blueprint=blueprint,
         final_blueprint=final_blueprint,
+        split_viewer=split_viewer,
     )
 
 
