@@ -98,6 +98,29 @@ def test_demo_theta_and_epsilon_read_back_with_rerun_equal_the_planners(demo_rrd
     assert RrdReader(demo_rrd).blueprints()
 
 
+def test_the_demo_batches_at_the_period_of_its_sinks(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A file alone batches at a file's period (few chunks in its index), not a viewer's."""
+    from piezoviz.cli import main
+    from piezoviz.viz.recorder import Recorder, live_interval
+
+    periods: list[float] = []
+    init = Recorder.__init__
+
+    def spy(self: Recorder, *args: Any, **kwargs: Any) -> None:
+        init(self, *args, **kwargs)
+        periods.append(self.interval)
+
+    monkeypatch.setattr(Recorder, "__init__", spy)
+    monkeypatch.setattr(
+        "tqdm.tqdm.monitor_interval", 0
+    )  # no thread of tqdm's in the test's process
+    out = tmp_path / "demo.rrd"
+    assert main(["demo", "--save", str(out), "--scenario", "table1", "--no-progress"]) == 0
+    assert periods == [live_interval(viewer=False)]
+
+
 @pytest.mark.slow
 def test_demo_writes_piezo_demo_rrd_by_default(tmp_path: Path) -> None:
     done = subprocess.run(

@@ -49,7 +49,7 @@ def run(args: argparse.Namespace) -> int:
     from piezoviz.streaming import stream_plan
     from piezoviz.viz import Recorder
     from piezoviz.viz.blueprint import live_blueprints
-    from piezoviz.viz.recorder import live_scene_rate
+    from piezoviz.viz.recorder import live_interval, live_scene_rate
     from piezoviz.viz.sinks import open_sink
     from piezoviz.wiring import internal_pair
     from planner import ExplicitCurve, plan
@@ -92,6 +92,7 @@ def run(args: argparse.Namespace) -> int:
                 transport=wire.transport,
                 speed=config.linear_speed_mm_s,
                 turn_rate=config.angular_speed_dps,
+                interval=live_interval(spec.viewer, file=spec.save is not None),
                 scene_rate=live_scene_rate(spec.viewer, file=spec.save is not None),
             )
             acked = [-1]
