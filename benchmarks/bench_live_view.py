@@ -627,6 +627,40 @@ def row(m: Moment) -> str:
             f"{frames:>19} {m.cpu_s:5.1f}  {m.ocr or '(later)':<22} {m.load}")  # fmt: skip
 
 
+def run_lags(out: Outcome) -> tuple[list[float], int]:
+    """The lags of the looks taken during the run, and where its second half starts."""
+    lags = [m.lag_s for m in out.moments if m.lag_s is not None and m.t <= out.run_s]
+    return lags, len(lags) // 2
+
+
+def summary_row(out: Outcome) -> str:
+    """One line of the closing summary: a case on one code."""
+    lags, half = run_lags(out)
+    rate = out.events / max(out.run_s, 1e-9)
+    frames = [f for m in out.moments if m.t <= out.run_s for f in m.frames]
+    loads = [float(m.load.split()[0]) for m in out.moments]
+
+    def s(value: float | None) -> str:
+        return "-" if value is None else f"{value:.1f}"
+
+    load_range = f"{min(loads):.1f}-{max(loads):.1f}" if loads else "-"
+    caught = s(out.caught_up_s) if out.caught_up_s is not None else f">{CATCH_UP_S:.0f}"
+    frame = f"{statistics.median(frames) / 1000:.1f}" if frames else "-"
+    worst = s(max(lags)) if lags else "-"
+    first = s(max(lags[:half] or lags)) if lags else "-"
+    second = s(max(lags[half:])) if lags else "-"
+    return (f"  {out.case:<14} {out.code:<8} {rate:>8,.0f} {len(lags):>5} {worst:>6} {first:>7} "
+            f"{second:>7} {caught:>7} {frame:>6}  {load_range}"
+            f"{'  ' + out.note if out.note else ''}")  # fmt: skip
+
+
+SUMMARY_HEADER = (
+    "  case           code     events/s looks    max 1st half 2nd half  caught  frame  load\n"
+    "  (lag of the view behind the board during the run, s; caught up after its end, s;\n"
+    "   frame: p50 of the page's frames during the run, s; load: 1-minute, least-most)"
+)
+
+
 def report(out: Outcome, held: Priority | None) -> None:
     """The case's table again, with what tesseract read on each screenshot, and its summary."""
     rate = out.events / max(out.run_s, 1e-9)
@@ -637,8 +671,7 @@ def report(out: Outcome, held: Priority | None) -> None:
     print(HEADER)
     for m in out.moments:
         print(row(m))
-    lags = [m.lag_s for m in out.moments if m.lag_s is not None and m.t <= out.run_s]
-    half = len(lags) // 2
+    lags, half = run_lags(out)
     if lags:
         print(
             f"  lag during the run: max {max(lags):.1f} s; first half max "
@@ -701,7 +734,9 @@ def main() -> int:
     args = parser.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # finally blocks stop everything
     chosen = [c for c in CASES if not args.case or c.name in args.case]
+    print(f"command: python benchmarks/{Path(__file__).name} {' '.join(sys.argv[1:])}".rstrip())
     print(f"load at start: {load()}; chromium {VIEW}, software rendering")
+    outcomes: list[Outcome] = []
     with contextlib.ExitStack() as stack:
         held = stack.enter_context(priority(args.nice, include_self=True)) if args.nice else None
         print(f"priority: {held.describe() if held else 'as the machine (nice 0)'}")
@@ -713,14 +748,18 @@ def main() -> int:
             for _ in range(args.repeat):
                 for label, code in codes:
                     try:
-                        report(
-                            run_case(
-                                case, code, label, args.every, work, args.budget, args.shot_every
-                            ),
-                            held,
+                        outcome = run_case(
+                            case, code, label, args.every, work, args.budget, args.shot_every
                         )
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")
+                        continue
+                    report(outcome, held)
+                    outcomes.append(outcome)
+    print("\nsummary")
+    print(SUMMARY_HEADER)
+    for outcome in outcomes:
+        print(summary_row(outcome))
     return 0
 
 

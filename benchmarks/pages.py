@@ -8,6 +8,11 @@ that measured it.
     python benchmarks/pages.py                 # every page (the soak and the planner: minutes)
     python benchmarks/pages.py transports viz  # some pages
     python benchmarks/pages.py --list          # the pages and their commands
+    python benchmarks/pages.py live-view --from OUT.txt  # a page from a run saved before
+
+``--from`` writes one page from what its script printed in a run made before (one that had to
+wait its turn for a quiet machine, as the live view's browser does): the page gives the command
+that run printed on its first line (``command: ...``), else the page's own.
 """
 
 from __future__ import annotations
@@ -137,6 +142,15 @@ def run(page: Page) -> str:
     if done.returncode != 0:
         sys.exit(f"pages: {page.command} exited {done.returncode}:\n{done.stderr.strip()[-2000:]}")
     today = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d")
+    ran = (
+        f"`{page.command}`, on {today}: {machine()}; load average {before} at the start, "
+        f"{load()} at the end; {took:.0f} s."
+    )
+    return text(page, ran, done.stdout)
+
+
+def text(page: Page, ran: str, output: str) -> str:
+    """The page's Markdown: the script's docstring, how the run went (``ran``), its output."""
     return "\n".join(
         [
             f"# {page.title}",
@@ -145,15 +159,24 @@ def run(page: Page) -> str:
             "",
             "## The last run",
             "",
-            f"`{page.command}`, on {today}: {machine()}; load average {before} at the start, "
-            f"{load()} at the end; {took:.0f} s. The figures below are what the script printed.",
+            f"{ran} The figures below are what the script printed.",
             "",
             "```text",
-            done.stdout.rstrip(),
+            output.rstrip(),
             "```",
             "",
         ]
     )
+
+
+def saved(page: Page, output: Path) -> str:
+    """The page from ``output``, what its script printed in a run made before."""
+    printed = output.read_text(encoding="utf-8")
+    first = printed.split("\n", 1)[0]
+    command = first.removeprefix("command: ") if first.startswith("command: ") else page.command
+    day = dt.datetime.fromtimestamp(output.stat().st_mtime, dt.UTC).strftime("%Y-%m-%d")
+    ran = f"`{command}`, on {day}: {machine()}; the load is printed beside each figure."
+    return text(page, ran, printed)
 
 
 def index() -> str:
@@ -179,6 +202,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("names", nargs="*", help="pages to write (default: all)")
     parser.add_argument("--list", action="store_true", help="list the pages and their commands")
+    parser.add_argument(
+        "--from",
+        dest="output",
+        type=Path,
+        metavar="OUTPUT",
+        help="write the one page named from this output of its script, saved from a run before",
+    )
     args = parser.parse_args()
     known = {page.name: page for page in REGISTRY}
     if args.list:
@@ -188,11 +218,17 @@ def main() -> None:
     unknown = [name for name in args.names if name not in known]
     if unknown:
         parser.error(f"no page {', '.join(unknown)}; pages: {', '.join(known)}")
+    if args.output is not None and len(args.names) != 1:
+        parser.error("--from writes one page: name it")
     PAGES.mkdir(parents=True, exist_ok=True)
-    for name in args.names or list(known):
-        page = known[name]
-        print(f"{page.command} ...", flush=True)
-        (PAGES / f"{page.name}.md").write_text(run(page), encoding="utf-8")
+    if args.output is not None:
+        page = known[args.names[0]]
+        (PAGES / f"{page.name}.md").write_text(saved(page, args.output), encoding="utf-8")
+    else:
+        for name in args.names or list(known):
+            page = known[name]
+            print(f"{page.command} ...", flush=True)
+            (PAGES / f"{page.name}.md").write_text(run(page), encoding="utf-8")
     (PAGES / "index.md").write_text(index(), encoding="utf-8")
 
 

@@ -160,8 +160,9 @@ class Pacer:
     """One thread sending the batches of several recorders in turn within one budget of
     chunks a second (a viewer's: it takes in so many a second whatever sends them).
 
-    Each member is a callable that sends its batch and returns the chunks it sent; after
-    it the pacer waits as long as those chunks take of the budget, so ``n`` busy members
+    Each member is a callable that sends its batch and returns the chunks it sent; the next
+    member's batch starts once those chunks have had their time of the budget (counted from the
+    start of the batch), so ``n`` busy members
     each send every ``n`` times as long, and an idle one (nothing to send) costs nothing.
     A round of all members takes at least ``floor_s`` (a lone member's batch period).
     """
@@ -197,8 +198,11 @@ class Pacer:
                 with self._lock:
                     if member not in self._members:
                         continue
+                sent_at = time.monotonic()
                 sent = member()
-                if sent and self._stop.wait(sent / self.chunks_per_s):
+                # The batch's own time counts against its share of the budget.
+                share = sent_at + sent / self.chunks_per_s - time.monotonic()
+                if sent and self._stop.wait(max(0.0, share)):
                     return
             self._stop.wait(max(0.0, began + self.floor_s - time.monotonic()))
 
