@@ -15,6 +15,7 @@ import rerun as rr
 from rerun.chunk import RrdReader
 
 from piezoviz.viz import read_recording, scene
+from piezoviz.viz.planlog import BLOCK_ROWS
 from piezoviz.viz.recorder import (
     ALONE_ENTITIES,
     LIVE_INTERVAL,
@@ -268,3 +269,28 @@ def test_a_viewer_alone_draws_a_report_with_its_own_steps_arrows_when_the_step_c
     assert set(robot) == {19, 29}
     for step, drawn in robot.items():
         assert drawn == axes[step], step
+
+
+def test_a_viewer_alone_gets_a_batch_of_many_steps_as_one_chunk_per_entity(
+    tmp_path: Path,
+) -> None:
+    """At ~10,000 events/s a batch holds more steps than a plan's block: a viewer alone still
+    gets one chunk per entity a batch (its budget is in chunks), with every step in it."""
+    planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=250), alpha_deg=120, ds=0.01)
+    top = 3 * BLOCK_ROWS
+    assert len(planned) > top
+    path = tmp_path / "fast.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    scene_rate = live_scene_rate(viewer=True, file=False)
+    with Recorder.for_plan(stream, planned, interval=3600.0, scene_rate=scene_rate) as recorder:
+        recorder.start_live(planned)
+        recorder.observe(Ack(RUN, top, float(planned.x[top]), float(planned.y[top]), 0.0))
+        recorder.flush_live()
+    stream.disconnect()
+    for entity in ("/metrics/alpha_deg", "/metrics/theta_deg", "/world/plan/points"):
+        batched = [  # the planned points also have the start's, logged before the run
+            b for b in _rows(path, entity) if max(b.column(scene.STEP_TIMELINE).to_pylist()) > 0
+        ]
+        assert len(batched) == 1, entity
+    assert sum(b.num_rows for b in _rows(path, "/metrics/alpha_deg")) == top + 1

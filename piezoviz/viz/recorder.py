@@ -542,8 +542,9 @@ class Recorder(PlanLog):
             hi = min(top + 1, len(self._plan))
             # Fallen behind by more than MAX_LAG steps: the oldest go to the step record only.
             scened = max(lo, hi - MAX_LAG)
-            # A recorder cut by size logs its batch in one block; a run's, in plan blocks.
-            block = self.batch_rows or BLOCK_ROWS
+            # A recorder cut by size logs its batch in one block, and so does a viewer's alone
+            # (its budget is in chunks); a run's file, in plan blocks (bounded temporaries).
+            block = self.batch_rows or (BLOCK_ROWS if self.records else MAX_LAG)
             for start in range(lo, hi, block):
                 stop = min(start + block, hi)
                 cut = min(max(scened, start), stop)
