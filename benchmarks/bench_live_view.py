@@ -255,6 +255,20 @@ class BoardSteps:
                     first = times[i] if first is None else min(first, times[i])
         return first
 
+    def per_board(self) -> str:
+        """What each board reached: its last step reported, at how many a second."""
+        with self._lock:
+            reached = [
+                (seqs[-1] + 1, (seqs[-1] + 1) / max(times[-1] - times[0], 1e-9))
+                for times, seqs in self.heard.values()
+                if len(seqs) > 1
+            ]
+        if len(reached) < 2:
+            return ""
+        steps, rates = zip(*reached, strict=True)
+        return (f"{len(reached)} boards: {min(steps):,}-{max(steps):,} steps at "
+                f"{min(rates):,.0f}-{max(rates):,.0f}/s")  # fmt: skip
+
     def started(self) -> float | None:
         with self._lock:
             starts = [times[0] for times, _ in self.heard.values() if times]
@@ -594,6 +608,8 @@ def run_case(
         run_s = (steps.reached(events - 1) or time.monotonic()) - t0
         failed = [p.name for p in runs if p.popen.poll() not in (None, 0)]
         notes = [f"FAILED: {', '.join(failed)}"] if failed else []
+        if steps.per_board():
+            notes.append(steps.per_board())
     for moment in seen.moments:  # after the case: tesseract takes no CPU from the viewer meanwhile
         if moment.shot is not None:
             panel = ocr_time_panel(moment.shot)
