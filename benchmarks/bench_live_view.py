@@ -652,8 +652,9 @@ def run_lags(out: Outcome) -> tuple[list[float], int]:
 def summary_row(out: Outcome) -> str:
     """One line of the closing summary: a case on one code."""
     lags, half = run_lags(out)
-    rate = out.events / max(out.run_s, 1e-9)
-    frames = [f for m in out.moments if m.t <= out.run_s for f in m.frames]
+    rate = f"{out.events / out.run_s:,.0f}" if out.run_s > 1 else "-"  # the demo's: unseen
+    # Each look's median frame (a look's frames since the last: many short ones before a run).
+    frames = [statistics.median(m.frames) for m in out.moments if m.t <= out.run_s and m.frames]
     loads = [float(m.load.split()[0]) for m in out.moments]
 
     def s(value: float | None) -> str:
@@ -665,7 +666,7 @@ def summary_row(out: Outcome) -> str:
     worst = s(max(lags)) if lags else "-"
     first = s(max(lags[:half] or lags)) if lags else "-"
     second = s(max(lags[half:])) if lags else "-"
-    return (f"  {out.case:<14} {out.code:<8} {rate:>8,.0f} {len(lags):>5} {worst:>6} {first:>7} "
+    return (f"  {out.case:<14} {out.code:<8} {rate:>8} {len(lags):>5} {worst:>6} {first:>7} "
             f"{second:>7} {caught:>7} {frame:>6}  {load_range}"
             f"{'  ' + out.note if out.note else ''}")  # fmt: skip
 
@@ -673,7 +674,7 @@ def summary_row(out: Outcome) -> str:
 SUMMARY_HEADER = (
     "  case           code     events/s looks    max 1st half 2nd half  caught  frame  load\n"
     "  (lag of the view behind the board during the run, s; caught up after its end, s;\n"
-    "   frame: p50 of the page's frames during the run, s; load: 1-minute, least-most)"
+    "   frame: median of the looks' median frames during the run, s; load: 1-minute, least-most)"
 )
 
 
