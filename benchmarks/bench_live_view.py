@@ -24,7 +24,8 @@ moment (heard on the bench's wire):
 Cases (``--case``; all by default): ``monitor-40``, ``monitor-1k`` and ``monitor-10k`` —
 ``piezoviz monitor --serve-web`` of one bench at ~40, ~1,250 and ~10,000 events/s (the
 first is the Fig. 5 quartic by Δs = 0.015 on a board at 20 °/s and 0.5 units/s; the others
-y = sin(x) by Δs = 0.01); ``run-1k`` — ``piezoviz run --serve-web`` at ~1,250 events/s;
+y = sin(x) by Δs = 0.01); ``run-1k`` and ``run-10k`` — ``piezoviz run --serve-web`` at ~1,250
+and ~10,000 events/s;
 ``demo`` — ``piezoviz demo --serve-web`` (its boards at the nominal pace, in its own
 process: the board's step is the demo's own count of acknowledged steps);
 ``monitor-8x1k`` — ``piezoviz monitor --bench '*'`` of 8 benches at ~1,250 events/s each
@@ -110,6 +111,7 @@ CASES = (
     Case("monitor-1k", "monitor", SINE, PACE_1K),
     Case("monitor-10k", "monitor", SINE_LONG, PACE_10K),
     Case("run-1k", "run", SINE, PACE_1K),
+    Case("run-10k", "run", SINE_LONG, PACE_10K),
     Case("demo", "demo"),
     Case("spawn-1k", "spawn", SINE, PACE_1K),
     Case("monitor-8x1k", "monitor", SINE, PACE_1K, benches=8),
