@@ -550,8 +550,11 @@ def follow(
         shown = -1 if moment.shown is None else moment.shown
         if finished_at is not None and shown >= steps.at(time.monotonic()):
             out.caught_up_s = time.monotonic() - finished_at
-            with page.deadline(LOOK_DEADLINE_S):
-                out.idle_frames = page.drawing_frames(5.0)
+            try:
+                with page.deadline(LOOK_DEADLINE_S):
+                    out.idle_frames = page.drawing_frames(5.0)
+            except (PlaywrightError, RuntimeError):  # the whole recording's frames: too slow
+                out.unresponsive = f"no frame drawn within {LOOK_DEADLINE_S:.0f} s after the end"
             break
         if finished_at is not None and time.monotonic() - finished_at > CATCH_UP_S:
             break
