@@ -10,9 +10,9 @@ that measured it.
     python benchmarks/pages.py --list          # the pages and their commands
     python benchmarks/pages.py live-view --from OUT.txt  # a page from a run saved before
 
-``--from`` writes one page from what its script printed in a run made before (one that had to
-wait its turn for a quiet machine, as the live view's browser does): the page gives the command
-that run printed on its first line (``command: ...``), else the page's own.
+``--from`` writes one page from what its script printed in runs made before (runs that had to
+wait their turn for a quiet machine, as the live view's browser does; given again, a run more):
+each run gives the command it printed on its first line (``command: ...``), else the page's own.
 """
 
 from __future__ import annotations
@@ -146,37 +146,30 @@ def run(page: Page) -> str:
         f"`{page.command}`, on {today}: {machine()}; load average {before} at the start, "
         f"{load()} at the end; {took:.0f} s."
     )
-    return text(page, ran, done.stdout)
+    return text(page, [(ran, done.stdout)])
 
 
-def text(page: Page, ran: str, output: str) -> str:
-    """The page's Markdown: the script's docstring, how the run went (``ran``), its output."""
-    return "\n".join(
-        [
-            f"# {page.title}",
-            "",
-            docstring(ROOT / "benchmarks" / page.script),
-            "",
-            "## The last run",
-            "",
-            f"{ran} The figures below are what the script printed.",
-            "",
-            "```text",
-            output.rstrip(),
-            "```",
-            "",
-        ]
-    )
+def text(page: Page, runs: list[tuple[str, str]], title: str = "The last run") -> str:
+    """The page's Markdown: the script's docstring, then for each run how it went and what
+    the script printed (``runs``: pairs of those)."""
+    lines = [f"# {page.title}", "", docstring(ROOT / "benchmarks" / page.script), ""]
+    for ran, output in runs:
+        lines += [f"## {title}", "", f"{ran} The figures below are what the script printed."]
+        lines += ["", "```text", output.rstrip(), "```", ""]
+    return "\n".join(lines)
 
 
-def saved(page: Page, output: Path) -> str:
-    """The page from ``output``, what its script printed in a run made before."""
-    printed = output.read_text(encoding="utf-8")
-    first = printed.split("\n", 1)[0]
-    command = first.removeprefix("command: ") if first.startswith("command: ") else page.command
-    day = dt.datetime.fromtimestamp(output.stat().st_mtime, dt.UTC).strftime("%Y-%m-%d")
-    ran = f"`{command}`, on {day}: {machine()}; the load is printed beside each figure."
-    return text(page, ran, printed)
+def saved(page: Page, outputs: list[Path]) -> str:
+    """The page from ``outputs``, what its script printed in runs made before."""
+    runs = []
+    for output in outputs:
+        printed = output.read_text(encoding="utf-8")
+        first = printed.split("\n", 1)[0]
+        command = first.removeprefix("command: ") if first.startswith("command: ") else page.command
+        day = dt.datetime.fromtimestamp(output.stat().st_mtime, dt.UTC).strftime("%Y-%m-%d")
+        ran = f"`{command}`, on {day}: {machine()}; the load is printed beside each figure."
+        runs.append((ran, printed))
+    return text(page, runs, title="A run" if len(runs) > 1 else "The last run")
 
 
 def index() -> str:
@@ -204,10 +197,12 @@ def main() -> None:
     parser.add_argument("--list", action="store_true", help="list the pages and their commands")
     parser.add_argument(
         "--from",
-        dest="output",
+        dest="outputs",
         type=Path,
+        action="append",
         metavar="OUTPUT",
-        help="write the one page named from this output of its script, saved from a run before",
+        help="write the one page named from this output of its script, saved from a run before "
+        "(again: another run)",
     )
     args = parser.parse_args()
     known = {page.name: page for page in REGISTRY}
@@ -218,12 +213,12 @@ def main() -> None:
     unknown = [name for name in args.names if name not in known]
     if unknown:
         parser.error(f"no page {', '.join(unknown)}; pages: {', '.join(known)}")
-    if args.output is not None and len(args.names) != 1:
+    if args.outputs and len(args.names) != 1:
         parser.error("--from writes one page: name it")
     PAGES.mkdir(parents=True, exist_ok=True)
-    if args.output is not None:
+    if args.outputs:
         page = known[args.names[0]]
-        (PAGES / f"{page.name}.md").write_text(saved(page, args.output), encoding="utf-8")
+        (PAGES / f"{page.name}.md").write_text(saved(page, args.outputs), encoding="utf-8")
     else:
         for name in args.names or list(known):
             page = known[name]
