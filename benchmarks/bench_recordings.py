@@ -9,8 +9,10 @@ wall time (``wait4``), and events/s are the recording's events over each.
 
 Baselines measured in the same run:
 
-* pyarrow writing the same columns (the export's schema, as many rows) from memory, to
-  Parquet and CSV with the export's settings: what writing alone costs;
+* the same columns (the export's schema, as many rows) written from memory: to Parquet
+  with the export's settings, to CSV by pyarrow's writer (``csv from memory``) and by
+  the export's (polars, ``csv-polars from memory``): what writing alone costs, and what
+  the export's CSV writer saves;
 * foxglove-sdk writing the same series (α of every event, θ of every turn, ε of every
   move) one ``Channel.log`` call a message, from memory: the per-message writer;
 * with ``--baseline-ref REV``, the same commands of the code at REV (``git archive``),
@@ -180,7 +182,7 @@ def write_from_memory(fmt: str, n: int, out: Path) -> None:
         return
     import pyarrow.csv as pcsv
 
-    from piezoviz.viz.tables import EVENT_SCHEMA, parquet_writer
+    from piezoviz.viz.tables import EVENT_SCHEMA, parquet_writer, write_csv
 
     columns: list[pa.Array] = []
     for field in EVENT_SCHEMA:
@@ -197,6 +199,12 @@ def write_from_memory(fmt: str, n: int, out: Path) -> None:
         else:
             columns.append(pa.array(rng.random(n)))
     table = pa.Table.from_arrays(columns, schema=EVENT_SCHEMA)
+    if fmt == "csv-polars":
+        with out.open("wb") as text:
+            write_csv(table.slice(0, 0), text, header=True)
+            for batch in table.to_batches(max_chunksize=65_536):
+                write_csv(pa.Table.from_batches([batch]), text)
+        return
     writer = (
         pcsv.CSVWriter(out, EVENT_SCHEMA) if fmt == "csv" else parquet_writer(out, EVENT_SCHEMA)
     )
@@ -270,7 +278,7 @@ def reading(size: str, rrd: Path, events: int, o: Options, rss: dict[str, dict[s
 
 def from_memory(size: str, events: int, o: Options) -> None:
     """The writers' baselines: the same columns (or series) written from memory."""
-    for fmt in ("parquet", "csv", "mcap"):
+    for fmt in ("parquet", "csv", "csv-polars", "mcap"):
         target = o.tmp / f"memory-{size}.{fmt}"
         argv = [sys.executable, __file__, "--write-from-memory", fmt, str(events), str(target)]
         m = best(argv, o.repeat)

@@ -15,6 +15,9 @@ import pyarrow.parquet as pq
 import pytest
 from bench_recording import Bench, record_plan, record_runs
 from cli_helpers import run_main
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis_helpers import examples
 from mcap.decoder import DecoderFactory as McapDecoderFactory
 from plan_helpers import PARABOLA, QUARTIC, fig5_plan, table1_plan
 from viz_helpers import piezoviz
@@ -92,20 +95,75 @@ def test_csv_holds_the_same_rows(two_runs: Path, tmp_path: Path) -> None:
     assert first["x"] == pytest.approx([e.x for e in plan.__iter__()], abs=1e-12)
 
 
-def test_csv_is_pyarrow_s_csv_of_the_parquet_rows_in_order(
+def _read_csv_back(source: Any, schema: pa.Schema = tables.EVENT_SCHEMA) -> pa.Table:
+    """CSV read by pyarrow's reader, each column typed as ``schema`` has it (its labels
+    as plain strings): an empty cell is null, a quoted empty one the empty string."""
+    types = {f.name: pa.string() if pa.types.is_dictionary(f.type) else f.type for f in schema}
+    options = pcsv.ConvertOptions(
+        column_types=types, strings_can_be_null=True, quoted_strings_can_be_null=False
+    )
+    return pcsv.read_csv(source, convert_options=options)
+
+
+def _assert_same_values(got: pa.Table, want: pa.Table) -> None:
+    """The same columns, nulls and values; every float the same float64, bit for bit."""
+    assert got.column_names == want.column_names
+    for name in want.column_names:
+        g, w = got.column(name).combine_chunks(), want.column(name).combine_chunks()
+        if pa.types.is_dictionary(w.type):
+            w = w.cast(pa.string())
+        assert g.is_null().equals(w.is_null()), name
+        if pa.types.is_floating(w.type):
+            gb, wb = (np.asarray(c.fill_null(0.0).to_numpy()).view(np.int64) for c in (g, w))
+            assert np.array_equal(gb, wb), name
+        else:
+            assert g.equals(w), name
+
+
+def test_csv_reads_back_to_the_parquet_rows_bit_for_bit(
     two_runs: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    # A piece (and a row group) per batch read: formatted side by side, written in order.
-    monkeypatch.setattr(tables, "CSV_ROWS", 1)
+    # A row group (and a CSV write) per batch read: written as read, in order.
     monkeypatch.setattr(tables, "ROW_GROUP_ROWS", 1)
     csv_out, parquet_out = tmp_path / "two.csv", tmp_path / "two.parquet"
     rows = tables.write_events(two_runs, csv_out, "csv").rows
     assert rows == len(table1_plan()) + len(fig5_plan())
     tables.write_events(two_runs, parquet_out, "parquet")
     assert pq.ParquetFile(parquet_out).metadata.num_row_groups >= 2
-    expected = pa.BufferOutputStream()
-    pcsv.write_csv(pq.read_table(parquet_out), expected)
-    assert csv_out.read_bytes() == expected.getvalue().to_pybytes()
+    want = pq.read_table(parquet_out)
+    assert want.column("direction").null_count > 0  # nulls are among what is compared
+    _assert_same_values(_read_csv_back(csv_out), want)
+    assert csv_out.read_text().splitlines()[0] == ",".join(
+        f'"{name}"' for name in tables.EVENT_SCHEMA.names
+    )
+
+
+_ANY_FLOAT = st.floats(allow_nan=False, width=64)
+
+
+@pytest.mark.slow
+@settings(max_examples=examples(100), deadline=None)
+@given(
+    values=st.lists(st.tuples(_ANY_FLOAT, st.one_of(st.none(), _ANY_FLOAT)), min_size=1),
+    label=st.text(max_size=8),
+)
+def test_every_float_is_written_in_a_form_that_reads_back_to_it(
+    values: list[tuple[float, float | None]], label: str
+) -> None:
+    """Any float64 (subnormal, huge, ±0, ±inf) and null, and any text, read back as written."""
+    import io
+
+    rows = pa.table(
+        {
+            "label": pa.array([label] * len(values)),
+            "x": pa.array([v for v, _ in values], pa.float64()),
+            "maybe": pa.array([m for _, m in values], pa.float64()),
+        }
+    )
+    text = io.BytesIO()
+    tables.write_csv(rows, text, header=True)
+    text.seek(0)
+    _assert_same_values(_read_csv_back(text, rows.schema), rows)
 
 
 def test_a_slipping_board_is_measured_off_the_plan(tmp_path: Path) -> None:

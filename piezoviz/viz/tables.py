@@ -13,11 +13,11 @@ them on (pyarrow), so a recording of any length takes the same memory;
 from __future__ import annotations
 
 import json
-import os
 from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import partial
 from pathlib import Path
-from typing import Any, Final
+from typing import Any, BinaryIO, Final
 
 import numpy as np
 import pyarrow as pa
@@ -155,17 +155,17 @@ def parquet_writer(out: Path, schema: pa.Schema) -> Any:
     )
 
 
-def csv_text(rows: pa.Table, *, header: bool = False) -> pa.Buffer:
-    """Rows as CSV text (pyarrow's writer, its defaults: strings quoted, nulls empty).
+def write_csv(rows: pa.Table, out: BinaryIO, *, header: bool = False) -> None:
+    """Rows as CSV text to ``out``: polars' writer, strings quoted, nulls empty, each float
+    in the shortest form that reads back to the same float64.
 
-    Its working memory comes from the system's allocator: pyarrow's default pool keeps
-    what each formatting thread frees, tens of MiB more at two threads."""
-    import pyarrow.csv as pcsv
+    polars, not pyarrow: its float formatting (ryu) takes a fraction of pyarrow's CPU
+    time, and floats are most of an event's row (``benchmarks/bench_recordings.py``
+    measures both writers); it formats on threads of its own, without the interpreter's
+    lock, while the recording is read."""
+    import polars as pl
 
-    sink = pa.BufferOutputStream()
-    options = pcsv.WriteOptions(include_header=header)
-    pcsv.write_csv(rows, sink, options, memory_pool=pa.system_memory_pool())
-    return sink.getvalue()
+    pl.DataFrame(rows).write_csv(out, include_header=header, quote_style="non_numeric")
 
 
 @dataclass
@@ -201,37 +201,26 @@ def _row_groups(
         yield pa.Table.from_batches(group)
 
 
-#: Threads formatting CSV text while the recording is read (one writes Parquet): what
-#: formatting takes, a row, is a few times what reading does; and the rows each formats
-#: at a time: few, so that the text in flight is small.
-CSV_WORKERS: Final = max(1, min(4, os.cpu_count() or 1))
-CSV_ROWS: Final = 8_192
-
-
 def write_events(
     source: str | Path, out: Path, fmt: str, progress: Progress | None = None
 ) -> Written:
     """Every event of the recording ``source`` to ``out`` (``parquet`` or ``csv``), in row
     groups of about :data:`ROW_GROUP_ROWS` as the batches are read.
 
-    The recording is read on this thread while others write what was read before:
-    a Parquet writer, or :data:`CSV_WORKERS` threads turning pieces of :data:`CSV_ROWS`
-    rows into text (written in order; the bytes are those of one pyarrow CSV writer)."""
+    The recording is read on this thread while another writes what was read before
+    (a Parquet writer, or :func:`write_csv`)."""
     with open_recording(source) as file:
         reader = EventReader(file)
         meta = {"piezoviz.source": str(file.path), **benches_metadata(reader.context.benches)}
         schema = EVENT_SCHEMA.with_metadata(meta)
         tally = _Tally()
+        groups = _row_groups(reader, tally, progress, ROW_GROUP_ROWS)
         if fmt == "csv":
-            groups = _row_groups(reader, tally, progress, CSV_ROWS)
             with out.open("wb") as text:
-                text.write(csv_text(schema.empty_table(), header=True))
-                for done in ordered_map(
-                    csv_text, groups, workers=CSV_WORKERS, ahead=CSV_WORKERS + 1
-                ):
-                    text.write(done)
+                write_csv(schema.empty_table(), text, header=True)
+                for _ in ordered_map(partial(write_csv, out=text), groups, workers=1, ahead=2):
+                    pass
         else:
-            groups = _row_groups(reader, tally, progress, ROW_GROUP_ROWS)
             writer = parquet_writer(out, schema)
             try:
                 for _ in ordered_map(writer.write_table, groups, workers=1, ahead=2):
