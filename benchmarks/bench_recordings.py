@@ -44,7 +44,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -185,16 +185,16 @@ def write_from_memory(fmt: str, n: int, out: Path) -> None:
     from piezoviz.viz.tables import EVENT_SCHEMA, parquet_writer, write_csv
 
     columns: list[pa.Array] = []
-    for field in EVENT_SCHEMA:
-        if pa.types.is_dictionary(field.type):
+    for kind in EVENT_SCHEMA:
+        if pa.types.is_dictionary(kind.type):
             labels = pa.array(["start", "turn", "move"])
             columns.append(
                 pa.DictionaryArray.from_arrays(
-                    pa.array(rng.integers(0, 3, n).astype(field.type.index_type.to_pandas_dtype())),
+                    pa.array(rng.integers(0, 3, n).astype(kind.type.index_type.to_pandas_dtype())),
                     labels,
                 )
             )
-        elif pa.types.is_integer(field.type):
+        elif pa.types.is_integer(kind.type):
             columns.append(pa.array(np.arange(n, dtype=np.int64)))
         else:
             columns.append(pa.array(rng.random(n)))
@@ -250,6 +250,8 @@ class Options:
     repeat: int
     base: Path | None
     footerless: bool
+    #: (events, wall time) of each reading command, by size.
+    walls: dict[str, dict[str, tuple[int, float]]] = field(default_factory=dict)
 
 
 def reading(size: str, rrd: Path, events: int, o: Options, rss: dict[str, dict[str, int]]) -> None:
@@ -260,6 +262,7 @@ def reading(size: str, rrd: Path, events: int, o: Options, rss: dict[str, dict[s
         argv = piezoviz(*(a.format(rrd=rrd, out=out) for a in template))
         m = best(argv, o.repeat, env=env)
         rss.setdefault(name, {})[size] = m.rss
+        o.walls.setdefault(name, {})[size] = (events, m.wall)
         print(f"  {name:<22} {m.line(events)}", flush=True)
         if name in RATE_GOALS and size == "1M":
             goal = RATE_GOALS[name]
@@ -315,6 +318,21 @@ def ratios(rss: dict[str, dict[str, int]]) -> None:
                 print(f"  {name}: {large}/{small} {verdict(ratio, MEMORY_GOAL)}")
 
 
+def rates(walls: dict[str, dict[str, tuple[int, float]]]) -> None:
+    """Each writer's rate once started: the events a larger recording has more, over the
+    wall time it takes more (what every export pays first, the interpreter, rerun's import
+    and the recording's context, apart)."""
+    print("\nevents/s beyond the smaller recording's (its start apart)", flush=True)
+    for name, goal in RATE_GOALS.items():
+        by_size = walls.get(name, {})
+        for small, large in (("100k", "1M"), ("1M", "10M")):
+            if small in by_size and large in by_size:
+                (n0, t0), (n1, t1) = by_size[small], by_size[large]
+                rate = (n1 - n0) / (t1 - t0) if t1 > t0 else float("inf")
+                met = "met" if rate >= goal else "NOT met"
+                print(f"  {name}: {large} beyond {small} {rate:,.0f} (goal >= {goal:,.0f}: {met})")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sizes", default="100k,1M,10M", help="of 100k, 1M, 10M")
@@ -359,7 +377,8 @@ def main() -> None:
             if not o.keep:
                 rrd.unlink(missing_ok=True)
         print(f"load average at the end {' '.join(f'{v:.1f}' for v in os.getloadavg())}")
-    ratios(rss)
+        ratios(rss)
+        rates(o.walls)
 
 
 if __name__ == "__main__":

@@ -59,7 +59,7 @@ REGISTRY: tuple[Page, ...] = (
         "recordings",
         "Recordings at scale: review and export of 100 k to 10 M events",
         "bench_recordings.py",
-        ("--footerless",),
+        ("--sizes", "100k,1M", "--footerless"),  # 10 M: far longer than a page should take
     ),
     Page(
         "live-chunks",
