@@ -52,7 +52,7 @@ REGISTRY: tuple[Page, ...] = (
         "run-memory",
         "A run's memory: 10 M events beside 100 k",
         "bench_run_memory.py",
-        ("--case", "both"),
+        ("--case", "both", "--transport", "loopback"),
     ),
     Page("viz", "Logging to rerun: recorded, live and the monitor", "bench_viz.py"),
     Page(
