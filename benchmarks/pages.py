@@ -57,14 +57,14 @@ REGISTRY: tuple[Page, ...] = (
         "run-memory",
         "A run's memory: 10 M events beside 100 k",
         "bench_run_memory.py",
-        ("--case", "both"),
+        ("--case", "both", "--transport", "loopback"),
     ),
     Page("viz", "Logging to rerun: recorded, live and the monitor", "bench_viz.py"),
     Page(
         "recordings",
         "Recordings at scale: review and export of 100 k to 10 M events",
         "bench_recordings.py",
-        ("--footerless",),
+        ("--sizes", "100k,1M", "--footerless"),  # 10 M: far longer than a page should take
     ),
     Page(
         "live-chunks",
