@@ -219,7 +219,8 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
                 proc.sample()
             time.sleep(0.05)
         wall = time.monotonic() - t0
-        if run.popen.poll() is None:
+        timed_out = run.popen.poll() is None
+        if timed_out:
             run.popen.kill()
         run.stop()
         lag = mon.wait_idle() if mon is not None else 0.0  # the monitor catches up
@@ -228,7 +229,9 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
         board_out = board.stop()
         monitor_out = mon.stop() if mon is not None else ""
     summary = "".join(run.out)
-    figures: dict[str, object] = {"transport": transport, "events": n, "wall_s": wall}
+    figures: dict[str, object] = {
+        "transport": transport, "events": n, "wall_s": wall, "timed_out": timed_out,
+    }  # fmt: skip
     if found := re.search(
         r"(\d+)/(\d+) events acknowledged, (\d+) step sends "
         r"\((\d+) steps sent again in (\d+) go-backs?",
@@ -270,6 +273,9 @@ def soak(  # noqa: PLR0912, PLR0915  a benchmark: its steps in the order it meas
 def show(f: dict[str, object]) -> None:
     mb = 1 / 2**20
     print(f"\n== {f['transport']}: {f['events']:,} events, {f['wall_s']:.1f} s wall ==")
+    if f["timed_out"]:
+        print(f"  FAILED: the run did not end within {f['wall_s']:.0f} s (--timeout): its planner "
+              "was killed; the figures below are of the run until then")  # fmt: skip
     if "acked" in f:
         print(f"  planner: {f['acked']:,}/{f['steps']:,} acknowledged, {f['sent']:,} sent, "
               f"{f['resent']:,} steps sent again in {f['resends']} go-backs")  # fmt: skip
@@ -291,16 +297,20 @@ def show(f: dict[str, object]) -> None:
         if key.startswith("rss_"):
             assert isinstance(value, tuple)
             ready, start, end, peak, third = (int(v) for v in value)
-            growth = (end / start - 1) * 100 if start else float("nan")
-            verdict = "flat" if growth < 10 else "GROWS"
             before = f"{ready * mb:6.1f} MB idle, " if ready else ""
-            print(f"  {key[4:]:8s} RSS {before}{start * mb:6.1f} MB at 10 % → {end * mb:6.1f} MB "
-                  f"at 98 % ({growth:+.1f} %, {verdict}), peak {peak * mb:.1f} MB; "
+            if start and end:
+                growth = (end / start - 1) * 100
+                verdict = "flat" if growth < 10 else "GROWS"
+                course = (f"{start * mb:6.1f} MB at 10 % → {end * mb:6.1f} MB at 98 % "
+                          f"({growth:+.1f} %, {verdict})")  # fmt: skip
+            else:
+                course = "not measured at 10 % and 98 % (the run did not reach them)"
+            print(f"  {key[4:]:8s} RSS {before}{course}, peak {peak * mb:.1f} MB; "
                   f"CPU {f.get('cpu_' + key[4:], 0.0):.1f} s")  # fmt: skip
             curve = [rss for k in range(1, 10) if (rss := trace.get(f"{key}/{k}0%"))]
             if curve:
                 print(f"  {'':8s}     every 10 %:", " ".join(f"{r * mb:.0f}" for r in curve))
-            if third:  # beside the goal: past a warm-up that outlasts the first 10 %
+            if third and end:  # beside the goal: past a warm-up that outlasts the first 10 %
                 print(f"  {'':8s}     {third * mb:6.1f} MB at 30 % → 98 %: "
                       f"{(end / third - 1) * 100:+.1f} %")  # fmt: skip
     if f.get("acked") != f.get("steps") and f.get("errors"):
@@ -316,9 +326,12 @@ def main() -> int:
     parser.add_argument("--timeout", type=float, default=170.0, help="per transport (s)")
     parser.add_argument("--window", type=int, help="the planner's --window (slows the run)")
     args = parser.parse_args()
+    failed = False
     for transport in args.transport:
-        show(soak(transport, args.ds, not args.no_monitor, args.timeout, args.window))
-    return 0
+        figures = soak(transport, args.ds, not args.no_monitor, args.timeout, args.window)
+        show(figures)
+        failed |= bool(figures["timed_out"]) or figures.get("acked") != figures["events"]
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
