@@ -1,13 +1,16 @@
 """The lab page under load: 64 benches at 1,000 events/s each, on one router.
 
-``python benchmarks/bench_lab.py [--benches 64] [--processes 4] [--rate 1000] [--seconds 20]``
+``python benchmarks/bench_lab.py [--benches 64] [--processes 4] [--rate 1000] [--seconds 10]
+[--lab-nice N]``
 
 One ``piezoviz router``; the benches' boards in a few processes (``--processes``), each
 holding its share of the benches as virtual boards on one zenoh session, and for each
 bench a feeder that sends its board the steps of a long plan at ``--rate`` events/s, a
 batch every 20 ms (a paced board acknowledges and reports every 20 ms: the same acks,
 telemetry and heartbeats); every run announces itself.  One ``piezoviz lab`` hears them
-all, and headless Chromium shows its page.
+all (``--verbose``: it logs each Stop's way), and headless Chromium shows its page.  The
+lab runs at its own default priority (raised where it may), or with ``--lab-nice N`` at
+that nice beside the boards, kept there (``--keep-priority``).
 
 Figures, over ``--seconds`` s once every bench runs:
 
@@ -15,7 +18,12 @@ Figures, over ``--seconds`` s once every bench runs:
   events executed, as the page shows them) and set against when its board said it had
   executed that many (heard by the baseline listener below, on the same machine's
   clock): the median, p99 and largest age, in s;
-- a Stop clicked on the page: how long until the page shows the bench stopped;
+- a Stop clicked on the page, where its button is on the screen (a click that cannot land
+  is tried again after the page's next redraw), and its way from the click, each step's
+  time from the page's own clock of the click: the page's request reaching the lab and the
+  Stop put on the wire (the lab's log), the board's ``stopped`` heard by the baseline
+  listener below and by the lab, the lab's answer, and the page showing the bench stopped
+  and the answer (goal: within 1 s of the click);
 - the CPU the ``piezoviz lab`` process used (% of one core), beside the baseline measured
   in the same run: a bare listener of the same keys of every bench (zenoh and decoding,
   nothing else), in a process of its own.
@@ -26,6 +34,7 @@ The machine is shared: figures move with its load (printed with them).
 from __future__ import annotations
 
 import argparse
+import json
 import math
 import os
 import shutil
@@ -34,17 +43,69 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from soak import PIEZOVIZ, Proc, processes
 
 from piezoviz.ports import free_port
 
+if TYPE_CHECKING:
+    from playwright.sync_api import Page
+
 #: Seconds between two batches a feeder sends (a paced board's ack interval).
 BATCH_S = 0.02
 #: How often the page's rows are read (s).
 LOOK_S = 0.1
+#: Tries of a click on a Stop, each after the page's next redraw.
+CLICK_TRIES = 5
+#: The lab's log of a Stop's way (``piezoviz lab --verbose``): what each line says.
+STOP_LOG = {
+    "the page's request reached the lab": "Stop clicked on the page",
+    "the Stop put on the wire": "Stop put on the wire",
+    "the lab heard the board's stopped": "heard the board say stopped",
+    "the lab had the answer": "Stop answered",
+}
+
+
+def click_stop(page: Page, bench: str) -> int:
+    """Click ``bench``'s own Stop as a person does (where it is on the screen); the try it
+    landed at.  A click Playwright cannot land (the button moved, or another element was
+    in its way) is tried again after the page's next redraw."""
+    from playwright.sync_api import Error as PlaywrightError
+
+    button = page.locator(f'tr[data-bench="{bench}"] button.stop')
+    for attempt in range(1, CLICK_TRIES + 1):
+        drawn = page.evaluate("() => Number(document.body.dataset.updated || 0)")
+        try:
+            button.click(timeout=10_000)
+            return attempt
+        except PlaywrightError as exc:
+            if attempt == CLICK_TRIES:
+                raise
+            print(f"the click on {bench}'s Stop did not land ({str(exc).splitlines()[0]}); "
+                  "again after the page's next redraw")  # fmt: skip
+            page.wait_for_function(
+                "t => Number(document.body.dataset.updated || 0) > t", arg=drawn, timeout=30_000
+            )
+    raise AssertionError("unreachable")
+
+
+def stop_log(lines: list[str], bench: str, since: float) -> dict[str, float]:
+    """When the lab's log said each step of ``bench``'s Stop (s since 1970), from ``since``."""
+    found: dict[str, float] = {}
+    for line in lines:
+        stamp, _, said = line.partition(" ")
+        if f"bench {bench}: " not in said:
+            continue
+        try:
+            at = float(stamp)
+        except ValueError:
+            continue
+        for what, words in STOP_LOG.items():
+            if words in said and at >= since and what not in found:
+                found[what] = at
+    return found
 
 
 def generate(benches: list[str], endpoint: str, rate: float, seconds: float, go: Path) -> int:
@@ -105,11 +166,12 @@ def listen(endpoint: str, out: Path) -> int:
 
     import numpy as np
 
-    from transports.messages import Ack
-    from transports.protocol import Role, Stream
+    from transports.messages import Ack, Heartbeat
+    from transports.protocol import Role, Status, Stream
     from transports.zenoh import ZenohTransport
 
     heard: dict[str, list[tuple[float, int]]] = {}
+    stopped: dict[str, float] = {}  # when each board first said it stopped
     stopping: list[int] = []
     signal.signal(signal.SIGTERM, lambda signum, frame: stopping.append(signum))
     with ZenohTransport(
@@ -124,8 +186,15 @@ def listen(endpoint: str, out: Path) -> int:
             got = ear.recv_from(0.05)
             if got is not None and isinstance(got[1], Ack):
                 heard.setdefault(got[0], []).append((time.time(), got[1].seq))
+            elif (
+                got is not None
+                and isinstance(got[1], Heartbeat)
+                and got[1].status == Status.STOPPED
+            ):
+                stopped.setdefault(got[0], time.time())
     arrays: dict[str, Any] = {bench: np.array(rows) for bench, rows in heard.items()}
     np.savez(out, **arrays)
+    out.with_suffix(".stopped.json").write_text(json.dumps(stopped))
     return 0
 
 
@@ -141,17 +210,34 @@ def percentile(values: list[float], p: float) -> float:
     return ordered[min(len(ordered) - 1, int(p * len(ordered)))] if ordered else math.nan
 
 
+def print_stop(
+    bench: str, tries: int, landing: float, clicked: float, way: dict[str, float]
+) -> None:
+    """The Stop clicked on the page: each step of its way, from the click (s)."""
+    print(f"a Stop clicked on the page (bench {bench}): the click landed at try {tries}, "
+          f"{landing:.3f} s after it was asked of the browser; from the click:")  # fmt: skip
+    for what, at in sorted(way.items(), key=lambda item: item[1]):
+        print(f"  +{at - clicked:.3f} s  {what}")
+    for what in ("the page showed the bench stopped", "the page showed the answer"):
+        if what not in way:
+            print(f"  {what}: NOT within 30 s")
+    if "the page showed the answer" in way:
+        took = way["the page showed the answer"] - clicked
+        print(f"the Stop's answer on the page {took:.3f} s after the click (goal: within 1 s)")
+
+
 def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it measures them
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--benches", type=int, default=64)
     parser.add_argument("--processes", type=int, default=4, help="processes of boards")
     parser.add_argument("--rate", type=float, default=1000.0, help="events/s per bench")
-    parser.add_argument("--seconds", type=float, default=20.0, help="measured for this long")
+    parser.add_argument("--seconds", type=float, default=10.0, help="measured for this long")
     parser.add_argument(
         "--lab-nice",
         type=int,
-        default=0,
-        help="the lab process's nice (default 0; below 0 puts it ahead of the boards' load)",
+        help="start the lab at this nice relative to the boards' and keep it there "
+        "(--keep-priority; below 0 puts it ahead of the boards' load); default: the lab's "
+        "own default, which raises its priority where it may",
     )
     parser.add_argument("--generate", help=argparse.SUPPRESS)  # a process of boards
     parser.add_argument("--listen", type=Path, help=argparse.SUPPRESS)
@@ -175,7 +261,9 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
     load = os.getloadavg()
     print(f"{args.benches} benches at {args.rate:,.0f} events/s each in {args.processes} "
           f"processes of boards; machine load {load[0]:.1f} {load[1]:.1f} {load[2]:.1f} "
-          f"on {os.cpu_count()} cores; the lab at nice {args.lab_nice}")  # fmt: skip
+          f"on {os.cpu_count()} cores; the lab "
+          + ("at its own default priority" if args.lab_nice is None
+             else f"at nice {args.lab_nice} beside the boards, kept"))  # fmt: skip
     with processes() as started:
 
         def spawn(name: str, argv: list[str]) -> Proc:
@@ -186,7 +274,8 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
         spawn("router", [*PIEZOVIZ, "router", "--listen", endpoint]).wait_for("router listening")
         client = ["--mode", "client", "--connect", endpoint]
         niced = ["nice", "-n", str(args.lab_nice)] if args.lab_nice else []
-        lab = spawn("lab", [*niced, *PIEZOVIZ, "lab", *client, "--no-views"])
+        kept = [] if args.lab_nice is None else ["--keep-priority"]
+        lab = spawn("lab", [*niced, *PIEZOVIZ, "lab", *client, "--no-views", "--verbose", *kept])
         acks_file = scratch / "acks.npz"
         baseline = spawn("listener", [*me, "--listen", str(acks_file), "--endpoint", endpoint])
         share = -(-len(names) // args.processes)
@@ -215,6 +304,9 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
         for proc in generators:
             proc.wait_for("boards ready", 600)
         url = next(line for line in lab.out if line.startswith("lab page: ")).split()[-1]
+        hearing = next(line for line in lab.out if line.startswith("hearing bench"))
+        print(f"the lab: {hearing.split('; ')[-2]}; its nice {lab.ps.nice()}, the boards' "
+              f"{generators[0].ps.nice()}")  # fmt: skip
         looks: list[tuple[float, str, int]] = []
         running: list[int] = []  # benches shown running, at each look
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
@@ -260,14 +352,20 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
                 lab_cpu = (lab.cpu_s - cpu0) / wall
                 base_cpu = (baseline.cpu_s - base0) / wall
                 target = names[len(names) // 2]
-                clicked = time.monotonic()
-                page.click(f'tr[data-bench="{target}"] button.stop')
+                asked = time.time()
+                tries = click_stop(page, target)
+                row = f'tr[data-bench="{target}"]'
                 try:
-                    page.wait_for_selector(f'tr[data-bench="{target}"][data-status="stopped"]',
+                    page.wait_for_selector(f'{row}[data-status="stopped"][data-stop="stopped"]',
                                            timeout=30_000)  # fmt: skip
-                    stop_shown = f"after {time.monotonic() - clicked:.3f} s"
+                    on_page: dict[str, float] = {
+                        what: int(page.get_attribute(row, attr) or 0) / 1000
+                        for what, attr in (("click", "data-clicked"),
+                                           ("the page showed the bench stopped", "data-since"),
+                                           ("the page showed the answer", "data-answered"))
+                    }  # fmt: skip
                 except PlaywrightTimeout:
-                    stop_shown = "NOT within 30 s"
+                    on_page = {"click": int(page.get_attribute(row, "data-clicked") or 0) / 1000}
             finally:
                 context.close()
                 go.with_suffix(".new").write_text(f"{start!r}\nend\n")
@@ -279,6 +377,12 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
         baseline.stop()
         with np.load(acks_file) as saved:
             acks = {bench: saved[bench] for bench in saved.files}
+        board_stopped = json.loads(acks_file.with_suffix(".stopped.json").read_text())
+    clicked = on_page.pop("click")
+    way = stop_log(lab.err, target, clicked - 1.0)
+    if target in board_stopped:
+        way["the bare listener heard the board's stopped"] = board_stopped[target]
+    way.update(on_page)
     # How old each look was: since the board said (the listener heard) what the page showed.
     ages = [t - heard_at(acks, bench, done) for t, bench, done in looks if bench in acks]
     shutil.rmtree(scratch)
@@ -289,7 +393,7 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
     print(f"age of what the page shows ({len(ages):,} looks at a bench): median "
           f"{statistics.median(ages):.3f} s, p99 {percentile(ages, 0.99):.3f} s, largest "
           f"{max(ages):.3f} s; {100 * within:.1f} % of the looks within 1 s (goal)")  # fmt: skip
-    print(f"a Stop clicked on the page: the bench shown stopped {stop_shown}")
+    print_stop(target, tries, clicked - asked, clicked, way)
     print(f"CPU of the lab process: {100 * lab_cpu:.1f} % of one core (goal: under 100 %); "
           f"the bare listener of the same keys: {100 * base_cpu:.1f} %; ratio "
           f"{lab_cpu / base_cpu:.2f}x")  # fmt: skip

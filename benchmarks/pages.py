@@ -82,7 +82,12 @@ REGISTRY: tuple[Page, ...] = (
     Page("secure", "The cost of a secure bench network", "bench_secure.py"),
     Page("rendezvous", "The default rendezvous", "bench_rendezvous.py"),
     Page("fuzz", "Fuzzing the decoders", "fuzz_decoders.py", ("--seconds", "60")),
-    Page("lab", "The lab page: 64 benches at 1,000 events/s", "bench_lab.py"),
+    Page(
+        "lab",
+        "The lab page: 64 benches at 1,000 events/s",
+        "bench_lab.py",
+        ("--seconds", "10"),
+    ),
 )
 
 

@@ -412,6 +412,64 @@ def test_a_post_with_the_page_header_stops_and_answers(
     )
 
 
+def test_a_stops_news_is_pushed_at_once_not_at_the_next_push_period() -> None:
+    """The page looks at the table once a minute here: a Stop's answer is pushed all the
+    same, as it comes."""
+    import aiohttp
+
+    channel = f"news-{time.monotonic_ns()}"
+    ear = LoopbackTransport("*", Role.MONITOR, channel=channel)
+    board = LoopbackTransport("A", Role.BOARD, channel=channel)
+    lab = Lab(ear).start()
+    served = LabPage(lab, PageAccess(), push_period=60.0).start()
+
+    def answer_stops() -> None:
+        if board.recv(10.0) is not None:
+            board.send(Ack(RUN, 4, 1.0, 2.0, 30.0, BOARD))
+            board.send(beat(Status.STOPPED, RUN, 4))
+
+    async def listen() -> list[dict[str, Any]]:
+        got: list[dict[str, Any]] = []
+        clicks: list[asyncio.Task[None]] = []
+        async with (
+            aiohttp.ClientSession() as client,
+            client.get(served.url + "events") as stream,
+        ):
+
+            async def click() -> None:
+                headers = {POST_HEADER[0]: POST_HEADER[1]}
+                async with client.post(served.url + "api/stop/A", headers=headers) as answer:
+                    await answer.read()
+
+            async for line in stream.content:
+                if not line.startswith(b"data: "):
+                    continue
+                rows = json.loads(line[6:])["rows"]
+                got += rows
+                if len(got) == 1:  # every row: A's, as it was heard
+                    clicks.append(asyncio.create_task(click()))
+                if any(r["stop"] for r in rows):
+                    await asyncio.gather(*clicks)
+                    return got
+        return got
+
+    answering = threading.Thread(target=answer_stops)
+    try:
+        board.send(beat(Status.MOVING, RUN, 3))
+        wait_until(lambda: lab.rows() != [], 5, "the lab hears A")
+        answering.start()
+        rows = asyncio.run(asyncio.wait_for(listen(), 10))
+    finally:
+        if answering.ident is not None:
+            answering.join(10)
+        served.close()
+        lab.close()
+        board.close()
+        ear.close()
+    assert rows[-1]["status"] == "stopped"
+    assert rows[-1]["stop"]["ok"] is True
+
+
 # -- who may open the page ------------------------------------------------------------------
 
 
@@ -532,6 +590,16 @@ def test_a_bench_links_to_its_live_view_a_monitor_the_lab_starts_and_ends(
     board.wait_for_line("ready")
     lab = spawn([*PIEZOVIZ, "lab", "--connect", endpoint])
     url = lab.wait_for_line("^lab page: ").split()[-1]
+    # The lab raises its own priority where it may, and says so; its live views keep the
+    # priority it was started at (this test's).
+    hearing = lab.wait_for_line("^hearing bench ")
+    started_at, at = psutil.Process().nice(), psutil.Process(lab.popen.pid).nice()
+    if "priority raised" in hearing:
+        assert f"priority raised to nice {at} (from {started_at})" in hearing
+        assert at < started_at
+    else:
+        assert f"priority kept at nice {started_at} (" in hearing
+        assert at == started_at
 
     def post(path: str) -> dict[str, Any]:
         ask = urllib.request.Request(url + path, method="POST", headers=dict([POST_HEADER]))
@@ -556,6 +624,7 @@ def test_a_bench_links_to_its_live_view_a_monitor_the_lab_starts_and_ends(
     ]
     assert len(monitors) == 1
     assert "--serve-web" in monitors[0].cmdline()
+    assert monitors[0].nice() == started_at
     code, _, err = lab.stop()
     assert code == 0, err
     assert not [p for p in monitors if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
@@ -576,3 +645,49 @@ def test_a_stop_on_its_way_says_what_it_waits_for_then_its_answer() -> None:
         "",
         {"ok": True, "text": "stopped: here", "seq": 4},
     )
+
+
+# -- the lab's own priority ---------------------------------------------------------------
+
+
+class _Scheduler:
+    """os.getpriority and os.setpriority of a thread at ``nice``, which may lower it or not."""
+
+    def __init__(self, nice: int, *, may_raise: bool) -> None:
+        self.nice = nice
+        self.may_raise = may_raise
+
+    def get(self, which: int, who: int) -> int:
+        return self.nice
+
+    def set(self, which: int, who: int, nice: int) -> None:
+        if nice < self.nice and not self.may_raise:
+            raise PermissionError(13, "Permission denied")
+        self.nice = nice
+
+
+@pytest.mark.parametrize(
+    ("nice", "may_raise", "then", "said"),
+    [
+        (0, True, -10, "priority raised to nice -10 (from 0)"),
+        (5, True, -5, "priority raised to nice -5 (from 5)"),
+        (-15, True, -20, "priority raised to nice -20 (from -15)"),
+        (-20, True, -20, "priority kept at nice -20 (it is the highest already)"),
+        (0, False, 0, "priority kept at nice 0 (raising it needs root or CAP_SYS_NICE)"),
+    ],
+)
+def test_the_priority_is_raised_where_it_may_be_and_kept_where_not(
+    monkeypatch: pytest.MonkeyPatch, nice: int, may_raise: bool, then: int, said: str
+) -> None:
+    import os
+
+    from piezoviz.priority import raise_priority
+
+    scheduler = _Scheduler(nice, may_raise=may_raise)
+    monkeypatch.setattr(os, "getpriority", scheduler.get)
+    monkeypatch.setattr(os, "setpriority", scheduler.set)
+    priority = raise_priority()
+    assert (priority.now, scheduler.nice, priority.describe()) == (then, then, said)
+    argv = ["piezoviz", "monitor"]
+    lowered = priority.lowered(argv)
+    assert lowered == (argv if then == nice else ["nice", "-n", str(nice - then), *argv])

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import threading
 import time
@@ -36,6 +37,7 @@ from piezoviz.options.transport import (
     wire_from_args,
 )
 from piezoviz.ports import LOOPBACK
+from piezoviz.priority import NICE_STEP, Priority, raise_priority
 from piezoviz.wiring import ZenohWire
 from transports.protocol import ANY_BENCH, Role, Stream
 
@@ -87,6 +89,17 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--no-views", action="store_true", help="no links to live rerun views on the page"
     )
     page.add_argument(
+        "--keep-priority",
+        action="store_true",
+        help="do not raise the lab's own CPU priority (by default it is raised by "
+        f"{NICE_STEP} where the lab may: root or CAP_SYS_NICE)",
+    )
+    page.add_argument(
+        "--verbose",
+        action="store_true",
+        help="log each Stop's way on stderr (asked, sent, answered), with the time",
+    )
+    page.add_argument(
         "--duration", type=positive_seconds, metavar="S", help="stop after S s (default: never)"
     )
 
@@ -104,6 +117,8 @@ class LabSettings:
     client_ca: Path | None
     stop_timeout: float
     views: bool
+    raise_priority: bool
+    verbose: bool
     duration: float | None
 
     @property
@@ -123,6 +138,8 @@ class LabSettings:
             args.client_ca,
             args.stop_timeout,
             not args.no_views,
+            not args.keep_priority,
+            args.verbose,
             args.duration,
         )
 
@@ -143,6 +160,14 @@ def _view_argv(wire: ZenohWire) -> list[str]:
 
 def run(args: argparse.Namespace) -> int:
     settings = LabSettings.from_args(args)
+    # First, so that every thread of the lab (zenoh's too) starts at the raised priority.
+    priority = raise_priority() if settings.raise_priority else Priority.kept()
+    if settings.verbose:
+        logging.basicConfig(
+            level=logging.DEBUG,
+            format="%(created).6f %(name)s: %(message)s",
+            stream=sys.stderr,
+        )
     from piezoviz.errors import PiezovizError
     from piezoviz.lab.access import PageAccess, read_password
     from piezoviz.lab.listen import Lab
@@ -174,7 +199,8 @@ def run(args: argparse.Namespace) -> int:
         ) as transport,
     ):
         argv = _view_argv(wire)
-        views = LiveViews(lambda bench: [*argv, bench]) if settings.views else None
+        # a live view runs at the priority the lab was given, not the one it took
+        views = LiveViews(lambda b: priority.lowered([*argv, b])) if settings.views else None
         try:
             with (
                 Lab(transport, stop_timeout=settings.stop_timeout) as lab,
@@ -183,7 +209,8 @@ def run(args: argparse.Namespace) -> int:
                 print(f"lab page: {page.url}", flush=True)
                 where = settings.wire.describe(transport)
                 print(
-                    f"hearing bench {settings.bench!r} on zenoh ({where}); Ctrl-C to stop",
+                    f"hearing bench {settings.bench!r} on zenoh ({where}); "
+                    f"{priority.describe()}; Ctrl-C to stop",
                     flush=True,
                 )
                 end = None if settings.duration is None else time.monotonic() + settings.duration

@@ -15,6 +15,7 @@ stopped).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -26,8 +27,8 @@ from piezoviz.errors import PiezovizError
 from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
 from piezoviz.service import Service
 from transports.base import Inbox, Transport, TransportError
-from transports.messages import Message
-from transports.protocol import ANY_BENCH, Role
+from transports.messages import Heartbeat, Message
+from transports.protocol import ANY_BENCH, Role, Status
 
 __all__ = ["Lab"]
 
@@ -35,6 +36,9 @@ __all__ = ["Lab"]
 LIVELINESS_POLL_S: Final = 0.1
 #: Messages of its bench a Stop on its way holds (the lab drops the oldest news beyond).
 TAP_QUEUE: Final = 4096
+
+#: Each Stop's way at DEBUG (asked, put on the wire, answered), to time its parts.
+log = logging.getLogger(__name__)
 
 
 class _BenchWire(Transport):
@@ -44,18 +48,29 @@ class _BenchWire(Transport):
 
     name = "lab"
 
-    def __init__(self, bench: str, sender: Transport, alive: Callable[[], bool]) -> None:
+    def __init__(
+        self,
+        bench: str,
+        sender: Transport,
+        alive: Callable[[], bool],
+        answered: Callable[[], None],
+    ) -> None:
         super().__init__(bench, Role.PLANNER)
         self._sender = sender
         self._alive = alive
+        self._answered = answered
         self._inbox: Inbox[tuple[str, Message]] = Inbox(TAP_QUEUE, lossy=True)
 
     def hear(self, bench: str, msg: Message) -> None:
+        if isinstance(msg, Heartbeat) and msg.status in (Status.STOPPED, Status.FAULT):
+            log.debug("bench %s: heard the board say %s", bench, msg.status.value)
+            self._answered()  # the table has it already: on the page at once
         self._inbox.put((bench, msg))
 
     def send(self, msg: Message) -> None:
         self._sender.send(msg)
         self.sent += 1
+        log.debug("bench %s: %s put on the wire", self.bench, type(msg).__name__)
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         return self._inbox.get(timeout)
@@ -97,6 +112,7 @@ class Lab(Service):
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="lab-stop")
         self._senders: dict[str, Transport] = {}  # by bench: endpoints that only send
         self._taps: dict[str, list[_BenchWire]] = {}  # by bench: the Stops on their way
+        self._news: list[Callable[[], None]] = []
         #: Why the listening thread ended early (None: it did not).
         self.failure: str | None = None
 
@@ -133,6 +149,15 @@ class Lab(Service):
         return self.table.rows(self.clock())
 
     # -- stopping ------------------------------------------------------------------------
+    def on_stop_news(self, call: Callable[[], None]) -> None:
+        """Call ``call`` (from any thread) when a Stop went, when its board's answer was
+        heard, and when it was answered: the table has changed."""
+        self._news.append(call)
+
+    def _stop_news(self) -> None:
+        for call in self._news:
+            call()
+
     def _own(self, bench: str) -> None:
         if bench not in self.table.benches():
             raise PiezovizError(f"no bench {bench!r} has been heard here")
@@ -155,10 +180,14 @@ class Lab(Service):
         """The Stop of ``bench`` on its way, or a new one."""
         with self._stops_lock:
             future = self._stops.get(bench)
+            log.debug(
+                "bench %s: Stop asked (%s)", bench, "joins the one on its way" if future else "new"
+            )
             if future is None:
                 self.table.stop_sent(bench)
                 future = self._stops[bench] = self._pool.submit(self._send_stop, bench)
-            return future
+        self._stop_news()
+        return future
 
     def _sender(self, bench: str) -> Transport:
         with self._stops_lock:
@@ -174,7 +203,9 @@ class Lab(Service):
 
     def _send_stop(self, bench: str) -> StopAnswer:
         try:
-            tap = _BenchWire(bench, self._sender(bench), lambda: self._board_up(bench))
+            tap = _BenchWire(
+                bench, self._sender(bench), lambda: self._board_up(bench), self._stop_news
+            )
             with self._stops_lock:
                 self._taps[bench] = [*self._taps.get(bench, ()), tap]
             try:
@@ -202,6 +233,8 @@ class Lab(Service):
         with self._stops_lock:
             self.table.stop_answered(bench, answer)
             del self._stops[bench]
+        log.debug("bench %s: Stop answered: %s", bench, answer.text)
+        self._stop_news()
         return answer
 
     # -- closing -------------------------------------------------------------------------

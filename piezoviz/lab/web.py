@@ -27,6 +27,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import json
+import logging
 import threading
 from collections.abc import Awaitable, Callable
 from importlib import resources
@@ -61,6 +62,8 @@ _SECURITY_HEADERS: Final = {
     "Cache-Control": "no-store",
 }
 Handler = Callable[[web.Request], Awaitable[web.StreamResponse]]
+#: Each Stop's arrival from the page at DEBUG (its way on: :mod:`piezoviz.lab.listen`).
+log = logging.getLogger(__name__)
 
 
 def _event(message: dict[str, Any]) -> str:
@@ -105,11 +108,13 @@ class LabPage(Service):
         self._ready = threading.Event()
         self._failure: BaseException | None = None
         self._stopping: asyncio.Event | None = None
+        self._news: asyncio.Event | None = None  # a Stop's news: look at the table now
         self._changed: asyncio.Condition | None = None
         self._rows: dict[str, dict[str, Any]] = {}
         self._version = 0
         self._runner: web.AppRunner | None = None
         self.port = 0
+        lab.on_stop_news(self._stop_news)
 
     @property
     def url(self) -> str:
@@ -194,6 +199,7 @@ class LabPage(Service):
 
     async def _stop(self, request: web.Request) -> web.Response:
         bench = request.match_info["bench"]
+        log.debug("bench %s: Stop clicked on the page (its request arrived)", bench)
         try:
             answer = await asyncio.to_thread(self.lab.stop, bench)
         except PiezovizError as exc:
@@ -218,11 +224,22 @@ class LabPage(Service):
             return web.json_response({"bench": bench, "error": str(exc)}, status=503)
         return web.json_response({"bench": bench, "url": url})
 
+    def _stop_news(self) -> None:
+        """A Stop went, or its board answered (any thread): pushed at once, not at the next
+        push period."""
+        loop, news = self._loop, self._news
+        if loop is not None and news is not None and not loop.is_closed():
+            with contextlib.suppress(RuntimeError):  # the loop closed meanwhile
+                loop.call_soon_threadsafe(news.set)
+
     async def _watch(self) -> None:
-        """Look at the table every push period; wake the event streams when it changed."""
+        """Look at the table every push period, and at once on a Stop's news; wake the
+        event streams when it changed."""
         assert self._changed is not None
         assert self._stopping is not None
+        assert self._news is not None
         while not self._stopping.is_set():
+            self._news.clear()
             rows = {r.bench: r.to_json() for r in self.lab.rows()}
             if rows != self._rows:
                 self._rows = rows
@@ -230,7 +247,7 @@ class LabPage(Service):
                 async with self._changed:
                     self._changed.notify_all()
             with contextlib.suppress(TimeoutError):
-                await asyncio.wait_for(self._stopping.wait(), self.push_period)
+                await asyncio.wait_for(self._news.wait(), self.push_period)
         async with self._changed:
             self._changed.notify_all()
 
@@ -270,6 +287,7 @@ class LabPage(Service):
 
     async def _open(self, ssl_context: Any) -> None:
         self._stopping = asyncio.Event()
+        self._news = asyncio.Event()
         self._changed = asyncio.Condition()
         self._runner = web.AppRunner(self.app(), access_log=None, shutdown_timeout=1.0)
         await self._runner.setup()
@@ -298,4 +316,5 @@ class LabPage(Service):
             return
         if self._loop is not None and self._stopping is not None and not self._loop.is_closed():
             self._loop.call_soon_threadsafe(self._stopping.set)
+            self._stop_news()
         thread.join(10.0)
