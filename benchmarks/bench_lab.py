@@ -62,6 +62,8 @@ CLICK_TRIES = 5
 #: The lab's log of a Stop's way (``piezoviz lab --verbose``): what each line says.
 STOP_LOG = {
     "the page's request reached the lab": "Stop clicked on the page",
+    "the lab began the Stop": "Stop asked",
+    "the lab's wire to the bench ready": "its Stop's wire is ready",
     "the Stop put on the wire": "Stop put on the wire",
     "the lab heard the board's stopped": "heard the board say stopped",
     "the lab had the answer": "Stop answered",

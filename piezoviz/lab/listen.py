@@ -203,9 +203,9 @@ class Lab(Service):
 
     def _send_stop(self, bench: str) -> StopAnswer:
         try:
-            tap = _BenchWire(
-                bench, self._sender(bench), lambda: self._board_up(bench), self._stop_news
-            )
+            sender = self._sender(bench)
+            log.debug("bench %s: its Stop's wire is ready", bench)
+            tap = _BenchWire(bench, sender, lambda: self._board_up(bench), self._stop_news)
             with self._stops_lock:
                 self._taps[bench] = [*self._taps.get(bench, ()), tap]
             try:
