@@ -267,6 +267,32 @@ def test_stops_clicked_together_send_one_and_share_its_answer(
     assert boards["B"].stopped_count == 0
 
 
+def test_a_bench_heard_has_its_stop_made_ready_and_nothing_is_sent(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from transports.messages import Stop
+
+    readied: list[tuple[str, str, type[Message]]] = []
+    monkeypatch.setattr(
+        LoopbackTransport,
+        "ready_to_send",
+        lambda self, kind: readied.append((self.bench, self.role, kind)),
+    )
+    channel = f"ready-{time.monotonic_ns()}"
+    with (
+        LoopbackTransport("*", Role.MONITOR, channel=channel) as ear,
+        LoopbackTransport("A", Role.BOARD, channel=channel) as board,
+        Lab(ear) as lab,
+    ):
+        board.send(beat(Status.MOVING, RUN, 3))
+        wait_until(lambda: readied != [], 5, "A's Stop made ready")
+        assert board.recv(0.3) is None  # nothing was sent to the board
+        for _ in range(3):
+            board.send(beat(Status.MOVING, RUN, 4))
+        wait_until(lambda: lab.rows()[0].done == 5, 5, "the lab hears A again")
+        assert readied == [("A", Role.PLANNER, Stop)]  # once
+
+
 def test_a_stop_of_a_bench_never_heard_is_refused() -> None:
     with LoopbackTransport("*", Role.MONITOR, channel="lab-none") as ear, Lab(ear) as lab:
         with pytest.raises(Exception, match="no bench 'Z' has been heard"):
@@ -561,6 +587,8 @@ def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibl
         wait_until(lambda: ear.boards_up() == frozenset({"za", "zb"}), 10, "both boards' tokens")
         with ear.sibling("za", Role.PLANNER) as planner:
             wait_until(lambda: planner.peer_alive() is True, 10, "the sibling sees za's board")
+            planner.ready_to_send(Stop)  # declares its way, sends nothing
+            assert boards["za"].recv(0.3) is None
             planner.send(Stop(NO_RUN))
             assert boards["za"].recv(5.0) == Stop(NO_RUN)
         assert boards["zb"].recv(0.5) is None  # nothing for the other bench

@@ -198,6 +198,11 @@ class Transport(ABC):
     def _close(self) -> None:  # noqa: B027 - optional hook
         """Release the backend's resources (called once)."""
 
+    def ready_to_send(self, kind: type[Message]) -> None:  # noqa: B027 - optional hook
+        """Make ready now what the first :meth:`send` of a ``kind`` would (a backend that
+        declares on first use), sending nothing: so that the first one (a Stop) goes at
+        once when it is sent."""
+
     def peer_alive(self) -> bool | None:
         """Whether a board is up on this bench (None: this transport cannot tell)."""
         return None

@@ -337,25 +337,14 @@ class ZenohTransport(Transport):
             raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
         if self.bench == ANY_BENCH:
             raise TransportError("a monitor of every bench ('*') cannot send")
-        stream = STREAMS.get(type(msg))
-        if stream is None:
-            raise TransportError(f"not a bench message: {type(msg).__name__}")
-        publisher = self._publishers.get(stream)
-        if publisher is None:
-            publisher = self._session.declare_publisher(
-                stream_key(self.bench, stream),
-                encoding=self._encoding,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
-            self._publishers[stream] = publisher
+        publisher = self._publisher(type(msg))
         payload = self._codec.encode(msg)
         try:
             if isinstance(msg, RunInfo):
                 self._announce(msg.run, payload)
             publisher.put(payload)
         except zenoh.ZError as exc:
-            key = stream_key(self.bench, stream)
-            raise TransportError(f"zenoh refused to send on {key}: {exc}") from None
+            raise TransportError(f"zenoh refused to send on {publisher.key_expr}: {exc}") from None
         self._last_put = time.monotonic()
         self.sent += 1
 
@@ -514,6 +503,27 @@ class ZenohTransport(Transport):
         with self._lock:
             keys = list(self._boards)
         return frozenset(b for b in (k.split("/")[1] for k in keys) if board_token(b) in keys)
+
+    def _publisher(self, kind: type[Message]) -> zenoh.Publisher:
+        """The publisher of the stream ``kind`` travels on (declared on first use)."""
+        stream = STREAMS.get(kind)
+        if stream is None:
+            raise TransportError(f"not a bench message: {kind.__name__}")
+        publisher = self._publishers.get(stream)
+        if publisher is None:
+            publisher = self._session.declare_publisher(
+                stream_key(self.bench, stream),
+                encoding=self._encoding,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            self._publishers[stream] = publisher
+        return publisher
+
+    def ready_to_send(self, kind: type[Message]) -> None:
+        if self._closed:
+            raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
+        if self.bench != ANY_BENCH:
+            self._publisher(kind)
 
     def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> ZenohTransport:
         """An endpoint on this one's session (closing it leaves the session open)."""

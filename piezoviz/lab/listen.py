@@ -5,8 +5,9 @@ of every bench (``'*'``) — in a thread of its own, feeding a
 :class:`~piezoviz.lab.table.BenchTable` with what it hears and with the
 benches whose board is up.  :meth:`Lab.stop` stops one bench with the Stop of
 ``piezoviz stop`` (:func:`~piezoviz.driver.stop_board`) on a wire of that
-bench alone: it sends through an endpoint of that bench that only sends (kept
-while the lab runs, so that a Stop goes at once), and hears the board's answer
+bench alone: it sends through an endpoint of that bench that only sends (made
+ready, without sending anything, once the bench is first heard, and kept while
+the lab runs, so that a Stop goes at once), and hears the board's answer
 in what the lab hears of the bench (no second subscription).  It cannot reach
 another bench.  A second Stop of a bench while one is on its way waits for that
 one's answer; after it, a Stop is sent anew (a stopped board stays where it
@@ -27,7 +28,7 @@ from piezoviz.errors import PiezovizError
 from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
 from piezoviz.service import Service
 from transports.base import Inbox, Transport, TransportError
-from transports.messages import Heartbeat, Message
+from transports.messages import Heartbeat, Message, Stop
 from transports.protocol import ANY_BENCH, Role, Status
 
 __all__ = ["Lab"]
@@ -111,6 +112,10 @@ class Lab(Service):
         self._stops_lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="lab-stop")
         self._senders: dict[str, Transport] = {}  # by bench: endpoints that only send
+        self._senders_lock = threading.Lock()
+        # makes each bench's sender ready as it is first heard (apart: no Stop waits for it)
+        self._readying = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lab-ready")
+        self._heard: set[str] = set()  # the benches whose sender was asked for (listen thread)
         self._taps: dict[str, list[_BenchWire]] = {}  # by bench: the Stops on their way
         self._news: list[Callable[[], None]] = []
         #: Why the listening thread ended early (None: it did not).
@@ -135,11 +140,14 @@ class Lab(Service):
                     self.table.hear(*got, now)
                     for tap in self._taps.get(got[0], ()):
                         tap.hear(*got)
+                    self._ready(got[0])
                 if now - looked >= LIVELINESS_POLL_S:
                     looked = now
                     up = self.transport.boards_up()
                     if up is not None:
                         self.table.boards_up(up, now)
+                        for bench in up:
+                            self._ready(bench)
         except TransportError as exc:
             if self._running.is_set():
                 self.failure = f"the lab stopped hearing the benches: {exc}"
@@ -189,11 +197,29 @@ class Lab(Service):
         self._stop_news()
         return future
 
+    def _ready(self, bench: str) -> None:
+        """Have ``bench``'s sender made ready, once (the listening thread's)."""
+        if bench not in self._heard and self.transport.bench in (ANY_BENCH, bench):
+            self._heard.add(bench)
+            self._readying.submit(self._ready_sender, bench)
+
+    def _ready_sender(self, bench: str) -> None:
+        try:
+            self._sender(bench)
+        except TransportError as exc:  # a Stop asks again (and says why, if it fails)
+            log.debug("bench %s: its Stop's wire is not ready: %s", bench, exc)
+
     def _sender(self, bench: str) -> Transport:
-        with self._stops_lock:
+        """``bench``'s endpoint that only sends, ready to send a Stop at once."""
+        with self._senders_lock:
             sender = self._senders.get(bench)
             if sender is None:
                 sender = self.transport.sibling(bench, Role.PLANNER, listens=False)
+                try:
+                    sender.ready_to_send(Stop)
+                except TransportError:
+                    sender.close()
+                    raise
                 self._senders[bench] = sender
             return sender
 
@@ -245,7 +271,8 @@ class Lab(Service):
         thread, self._thread = self._thread, None
         if thread is not None:
             thread.join(5.0)
-        with self._stops_lock:
+        self._readying.shutdown(wait=True, cancel_futures=True)
+        with self._senders_lock:
             senders, self._senders = list(self._senders.values()), {}
         for sender in senders:
             sender.close()
