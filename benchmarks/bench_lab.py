@@ -34,6 +34,7 @@ The machine is shared: figures move with its load (printed with them).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import math
 import os
@@ -357,17 +358,18 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
                 asked = time.time()
                 tries = click_stop(page, target)
                 row = f'tr[data-bench="{target}"]'
-                try:
-                    page.wait_for_selector(f'{row}[data-status="stopped"][data-stop="stopped"]',
-                                           timeout=30_000)  # fmt: skip
-                    on_page: dict[str, float] = {
-                        what: int(page.get_attribute(row, attr) or 0) / 1000
-                        for what, attr in (("click", "data-clicked"),
-                                           ("the page showed the bench stopped", "data-since"),
-                                           ("the page showed the answer", "data-answered"))
-                    }  # fmt: skip
-                except PlaywrightTimeout:
-                    on_page = {"click": int(page.get_attribute(row, "data-clicked") or 0) / 1000}
+                on_page: dict[str, float] = {}
+                for what, shows, attr in (
+                    ("the page showed the answer",
+                     f'{row}[data-stop="stopped"], {row}[data-stop="failed"]', "data-answered"),
+                    ("the page showed the bench stopped", f'{row}[data-status="stopped"]',
+                     "data-since"),
+                ):  # fmt: skip
+                    with contextlib.suppress(PlaywrightTimeout):
+                        page.wait_for_selector(shows, timeout=30_000)
+                        on_page[what] = int(page.get_attribute(row, attr) or 0) / 1000
+                on_page["click"] = int(page.get_attribute(row, "data-clicked") or 0) / 1000
+                answer = page.inner_text(f'{row} [data-col="answer"]')
             finally:
                 context.close()
                 go.with_suffix(".new").write_text(f"{start!r}\nend\n")
@@ -396,6 +398,7 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
           f"{statistics.median(ages):.3f} s, p99 {percentile(ages, 0.99):.3f} s, largest "
           f"{max(ages):.3f} s; {100 * within:.1f} % of the looks within 1 s (goal)")  # fmt: skip
     print_stop(target, tries, clicked - asked, clicked, way)
+    print(f"  its answer on the page: {answer}")
     print(f"CPU of the lab process: {100 * lab_cpu:.1f} % of one core (goal: under 100 %); "
           f"the bare listener of the same keys: {100 * base_cpu:.1f} %; ratio "
           f"{lab_cpu / base_cpu:.2f}x")  # fmt: skip
