@@ -24,12 +24,13 @@ moment (heard on the bench's wire):
 Cases (``--case``; all by default): ``monitor-40``, ``monitor-1k`` and ``monitor-10k`` —
 ``piezoviz monitor --serve-web`` of one bench at ~40, ~1,250 and ~10,000 events/s (the
 first is the Fig. 5 quartic by Δs = 0.015 on a board at 20 °/s and 0.5 units/s; the others
-y = sin(x) by Δs = 0.01); ``run-1k`` — ``piezoviz run --serve-web`` at ~1,250 events/s;
+y = sin(x) by Δs = 0.01); ``run-1k`` and ``run-10k`` — ``piezoviz run --serve-web`` at ~1,250
+and ~10,000 events/s;
 ``demo`` — ``piezoviz demo --serve-web`` (its boards at the nominal pace, in its own
 process: the board's step is the demo's own count of acknowledged steps);
 ``monitor-8x1k`` — ``piezoviz monitor --bench '*'`` of 8 benches at ~1,250 events/s each
 (the shown step is the cursor of the one timeline all benches share, against the board
-furthest on).
+furthest on), and ``monitor-2x1k``, ``monitor-4x1k`` the same of 2 and 4 benches.
 
 Goals (software rendering, 2 cores): at 40 and 1,000 events/s the view ≤ 2 s behind the
 board and not growing with the run; at 10,000 the page answers within 2 s and is ≤ 5 s
@@ -110,9 +111,12 @@ CASES = (
     Case("monitor-1k", "monitor", SINE, PACE_1K),
     Case("monitor-10k", "monitor", SINE_LONG, PACE_10K),
     Case("run-1k", "run", SINE, PACE_1K),
+    Case("run-10k", "run", SINE_LONG, PACE_10K),
     Case("demo", "demo"),
     Case("spawn-1k", "spawn", SINE, PACE_1K),
     Case("monitor-8x1k", "monitor", SINE, PACE_1K, benches=8),
+    Case("monitor-2x1k", "monitor", SINE, PACE_1K, benches=2),
+    Case("monitor-4x1k", "monitor", SINE, PACE_1K, benches=4),
 )
 
 
@@ -252,6 +256,20 @@ class BoardSteps:
                 if i < len(seqs):
                     first = times[i] if first is None else min(first, times[i])
         return first
+
+    def per_board(self) -> str:
+        """What each board reached: its last step reported, at how many a second."""
+        with self._lock:
+            reached = [
+                (seqs[-1] + 1, (seqs[-1] + 1) / max(times[-1] - times[0], 1e-9))
+                for times, seqs in self.heard.values()
+                if len(seqs) > 1
+            ]
+        if len(reached) < 2:
+            return ""
+        steps, rates = zip(*reached, strict=True)
+        return (f"{len(reached)} boards: {min(steps):,}-{max(steps):,} steps at "
+                f"{min(rates):,.0f}-{max(rates):,.0f}/s")  # fmt: skip
 
     def started(self) -> float | None:
         with self._lock:
@@ -532,8 +550,11 @@ def follow(
         shown = -1 if moment.shown is None else moment.shown
         if finished_at is not None and shown >= steps.at(time.monotonic()):
             out.caught_up_s = time.monotonic() - finished_at
-            with page.deadline(LOOK_DEADLINE_S):
-                out.idle_frames = page.drawing_frames(5.0)
+            try:
+                with page.deadline(LOOK_DEADLINE_S):
+                    out.idle_frames = page.drawing_frames(5.0)
+            except (PlaywrightError, RuntimeError):  # the whole recording's frames: too slow
+                out.unresponsive = f"no frame drawn within {LOOK_DEADLINE_S:.0f} s after the end"
             break
         if finished_at is not None and time.monotonic() - finished_at > CATCH_UP_S:
             break
@@ -592,6 +613,8 @@ def run_case(
         run_s = (steps.reached(events - 1) or time.monotonic()) - t0
         failed = [p.name for p in runs if p.popen.poll() not in (None, 0)]
         notes = [f"FAILED: {', '.join(failed)}"] if failed else []
+        if steps.per_board():
+            notes.append(steps.per_board())
     for moment in seen.moments:  # after the case: tesseract takes no CPU from the viewer meanwhile
         if moment.shot is not None:
             panel = ocr_time_panel(moment.shot)
@@ -625,6 +648,41 @@ def row(m: Moment) -> str:
             f"{frames:>19} {m.cpu_s:5.1f}  {m.ocr or '(later)':<22} {m.load}")  # fmt: skip
 
 
+def run_lags(out: Outcome) -> tuple[list[float], int]:
+    """The lags of the looks taken during the run, and where its second half starts."""
+    lags = [m.lag_s for m in out.moments if m.lag_s is not None and m.t <= out.run_s]
+    return lags, len(lags) // 2
+
+
+def summary_row(out: Outcome) -> str:
+    """One line of the closing summary: a case on one code."""
+    lags, half = run_lags(out)
+    rate = f"{out.events / out.run_s:,.0f}" if out.run_s > 1 else "-"  # the demo's: unseen
+    # Each look's median frame (a look's frames since the last: many short ones before a run).
+    frames = [statistics.median(m.frames) for m in out.moments if m.t <= out.run_s and m.frames]
+    loads = [float(m.load.split()[0]) for m in out.moments]
+
+    def s(value: float | None) -> str:
+        return "-" if value is None else f"{value:.1f}"
+
+    load_range = f"{min(loads):.1f}-{max(loads):.1f}" if loads else "-"
+    caught = s(out.caught_up_s) if out.caught_up_s is not None else f">{CATCH_UP_S:.0f}"
+    frame = f"{statistics.median(frames) / 1000:.1f}" if frames else "-"
+    worst = s(max(lags)) if lags else "-"
+    first = s(max(lags[:half] or lags)) if lags else "-"
+    second = s(max(lags[half:])) if lags else "-"
+    return (f"  {out.case:<14} {out.code:<8} {rate:>8} {len(lags):>5} {worst:>6} {first:>7} "
+            f"{second:>7} {caught:>7} {frame:>6}  {load_range}"
+            f"{'  ' + out.note if out.note else ''}")  # fmt: skip
+
+
+SUMMARY_HEADER = (
+    "  case           code     events/s looks    max 1st half 2nd half  caught  frame  load\n"
+    "  (lag of the view behind the board during the run, s; caught up after its end, s;\n"
+    "   frame: median of the looks' median frames during the run, s; load: 1-minute, least-most)"
+)
+
+
 def report(out: Outcome, held: Priority | None) -> None:
     """The case's table again, with what tesseract read on each screenshot, and its summary."""
     rate = out.events / max(out.run_s, 1e-9)
@@ -635,8 +693,7 @@ def report(out: Outcome, held: Priority | None) -> None:
     print(HEADER)
     for m in out.moments:
         print(row(m))
-    lags = [m.lag_s for m in out.moments if m.lag_s is not None and m.t <= out.run_s]
-    half = len(lags) // 2
+    lags, half = run_lags(out)
     if lags:
         print(
             f"  lag during the run: max {max(lags):.1f} s; first half max "
@@ -699,7 +756,9 @@ def main() -> int:
     args = parser.parse_args()
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))  # finally blocks stop everything
     chosen = [c for c in CASES if not args.case or c.name in args.case]
+    print(f"command: python benchmarks/{Path(__file__).name} {' '.join(sys.argv[1:])}".rstrip())
     print(f"load at start: {load()}; chromium {VIEW}, software rendering")
+    outcomes: list[Outcome] = []
     with contextlib.ExitStack() as stack:
         held = stack.enter_context(priority(args.nice, include_self=True)) if args.nice else None
         print(f"priority: {held.describe() if held else 'as the machine (nice 0)'}")
@@ -711,14 +770,18 @@ def main() -> int:
             for _ in range(args.repeat):
                 for label, code in codes:
                     try:
-                        report(
-                            run_case(
-                                case, code, label, args.every, work, args.budget, args.shot_every
-                            ),
-                            held,
+                        outcome = run_case(
+                            case, code, label, args.every, work, args.budget, args.shot_every
                         )
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")
+                        continue
+                    report(outcome, held)
+                    outcomes.append(outcome)
+    print("\nsummary")
+    print(SUMMARY_HEADER)
+    for outcome in outcomes:
+        print(summary_row(outcome))
     return 0
 
 
