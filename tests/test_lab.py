@@ -267,6 +267,32 @@ def test_stops_clicked_together_send_one_and_share_its_answer(
     assert boards["B"].stopped_count == 0
 
 
+def test_a_bench_heard_has_its_stop_made_ready_and_nothing_is_sent(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from transports.messages import Stop
+
+    readied: list[tuple[str, str, type[Message]]] = []
+    monkeypatch.setattr(
+        LoopbackTransport,
+        "ready_to_send",
+        lambda self, kind: readied.append((self.bench, self.role, kind)),
+    )
+    channel = f"ready-{time.monotonic_ns()}"
+    with (
+        LoopbackTransport("*", Role.MONITOR, channel=channel) as ear,
+        LoopbackTransport("A", Role.BOARD, channel=channel) as board,
+        Lab(ear) as lab,
+    ):
+        board.send(beat(Status.MOVING, RUN, 3))
+        wait_until(lambda: readied != [], 5, "A's Stop made ready")
+        assert board.recv(0.3) is None  # nothing was sent to the board
+        for _ in range(3):
+            board.send(beat(Status.MOVING, RUN, 4))
+        wait_until(lambda: lab.rows()[0].done == 5, 5, "the lab hears A again")
+        assert readied == [("A", Role.PLANNER, Stop)]  # once
+
+
 def test_a_stop_of_a_bench_never_heard_is_refused() -> None:
     with LoopbackTransport("*", Role.MONITOR, channel="lab-none") as ear, Lab(ear) as lab:
         with pytest.raises(Exception, match="no bench 'Z' has been heard"):
@@ -412,6 +438,64 @@ def test_a_post_with_the_page_header_stops_and_answers(
     )
 
 
+def test_a_stops_news_is_pushed_at_once_not_at_the_next_push_period() -> None:
+    """The page looks at the table once a minute here: a Stop's answer is pushed all the
+    same, as it comes."""
+    import aiohttp
+
+    channel = f"news-{time.monotonic_ns()}"
+    ear = LoopbackTransport("*", Role.MONITOR, channel=channel)
+    board = LoopbackTransport("A", Role.BOARD, channel=channel)
+    lab = Lab(ear).start()
+    served = LabPage(lab, PageAccess(), push_period=60.0).start()
+
+    def answer_stops() -> None:
+        if board.recv(10.0) is not None:
+            board.send(Ack(RUN, 4, 1.0, 2.0, 30.0, BOARD))
+            board.send(beat(Status.STOPPED, RUN, 4))
+
+    async def listen() -> list[dict[str, Any]]:
+        got: list[dict[str, Any]] = []
+        clicks: list[asyncio.Task[None]] = []
+        async with (
+            aiohttp.ClientSession() as client,
+            client.get(served.url + "events") as stream,
+        ):
+
+            async def click() -> None:
+                headers = {POST_HEADER[0]: POST_HEADER[1]}
+                async with client.post(served.url + "api/stop/A", headers=headers) as answer:
+                    await answer.read()
+
+            async for line in stream.content:
+                if not line.startswith(b"data: "):
+                    continue
+                rows = json.loads(line[6:])["rows"]
+                got += rows
+                if len(got) == 1:  # every row: A's, as it was heard
+                    clicks.append(asyncio.create_task(click()))
+                if any(r["stop"] for r in rows):
+                    await asyncio.gather(*clicks)
+                    return got
+        return got
+
+    answering = threading.Thread(target=answer_stops)
+    try:
+        board.send(beat(Status.MOVING, RUN, 3))
+        wait_until(lambda: lab.rows() != [], 5, "the lab hears A")
+        answering.start()
+        rows = asyncio.run(asyncio.wait_for(listen(), 10))
+    finally:
+        if answering.ident is not None:
+            answering.join(10)
+        served.close()
+        lab.close()
+        board.close()
+        ear.close()
+    assert rows[-1]["status"] == "stopped"
+    assert rows[-1]["stop"]["ok"] is True
+
+
 # -- who may open the page ------------------------------------------------------------------
 
 
@@ -503,6 +587,8 @@ def test_over_zenoh_the_lab_sees_boards_come_and_go_and_stops_one_through_a_sibl
         wait_until(lambda: ear.boards_up() == frozenset({"za", "zb"}), 10, "both boards' tokens")
         with ear.sibling("za", Role.PLANNER) as planner:
             wait_until(lambda: planner.peer_alive() is True, 10, "the sibling sees za's board")
+            planner.ready_to_send(Stop)  # declares its way, sends nothing
+            assert boards["za"].recv(0.3) is None
             planner.send(Stop(NO_RUN))
             assert boards["za"].recv(5.0) == Stop(NO_RUN)
         assert boards["zb"].recv(0.5) is None  # nothing for the other bench
@@ -532,6 +618,16 @@ def test_a_bench_links_to_its_live_view_a_monitor_the_lab_starts_and_ends(
     board.wait_for_line("ready")
     lab = spawn([*PIEZOVIZ, "lab", "--connect", endpoint])
     url = lab.wait_for_line("^lab page: ").split()[-1]
+    # The lab raises its own priority where it may, and says so; its live views keep the
+    # priority it was started at (this test's).
+    hearing = lab.wait_for_line("^hearing bench ")
+    started_at, at = psutil.Process().nice(), psutil.Process(lab.popen.pid).nice()
+    if "priority raised" in hearing:
+        assert f"priority raised to nice {at} (from {started_at})" in hearing
+        assert at < started_at
+    else:
+        assert f"priority kept at nice {started_at} (" in hearing
+        assert at == started_at
 
     def post(path: str) -> dict[str, Any]:
         ask = urllib.request.Request(url + path, method="POST", headers=dict([POST_HEADER]))
@@ -556,6 +652,7 @@ def test_a_bench_links_to_its_live_view_a_monitor_the_lab_starts_and_ends(
     ]
     assert len(monitors) == 1
     assert "--serve-web" in monitors[0].cmdline()
+    assert monitors[0].nice() == started_at
     code, _, err = lab.stop()
     assert code == 0, err
     assert not [p for p in monitors if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
@@ -576,3 +673,49 @@ def test_a_stop_on_its_way_says_what_it_waits_for_then_its_answer() -> None:
         "",
         {"ok": True, "text": "stopped: here", "seq": 4},
     )
+
+
+# -- the lab's own priority ---------------------------------------------------------------
+
+
+class _Scheduler:
+    """os.getpriority and os.setpriority of a thread at ``nice``, which may lower it or not."""
+
+    def __init__(self, nice: int, *, may_raise: bool) -> None:
+        self.nice = nice
+        self.may_raise = may_raise
+
+    def get(self, which: int, who: int) -> int:
+        return self.nice
+
+    def set(self, which: int, who: int, nice: int) -> None:
+        if nice < self.nice and not self.may_raise:
+            raise PermissionError(13, "Permission denied")
+        self.nice = nice
+
+
+@pytest.mark.parametrize(
+    ("nice", "may_raise", "then", "said"),
+    [
+        (0, True, -10, "priority raised to nice -10 (from 0)"),
+        (5, True, -5, "priority raised to nice -5 (from 5)"),
+        (-15, True, -20, "priority raised to nice -20 (from -15)"),
+        (-20, True, -20, "priority kept at nice -20 (it is the highest already)"),
+        (0, False, 0, "priority kept at nice 0 (raising it needs root or CAP_SYS_NICE)"),
+    ],
+)
+def test_the_priority_is_raised_where_it_may_be_and_kept_where_not(
+    monkeypatch: pytest.MonkeyPatch, nice: int, may_raise: bool, then: int, said: str
+) -> None:
+    import os
+
+    from piezoviz.priority import raise_priority
+
+    scheduler = _Scheduler(nice, may_raise=may_raise)
+    monkeypatch.setattr(os, "getpriority", scheduler.get)
+    monkeypatch.setattr(os, "setpriority", scheduler.set)
+    priority = raise_priority()
+    assert (priority.now, scheduler.nice, priority.describe()) == (then, then, said)
+    argv = ["piezoviz", "monitor"]
+    lowered = priority.lowered(argv)
+    assert lowered == (argv if then == nice else ["nice", "-n", str(nice - then), *argv])

@@ -5,8 +5,9 @@ of every bench (``'*'``) — in a thread of its own, feeding a
 :class:`~piezoviz.lab.table.BenchTable` with what it hears and with the
 benches whose board is up.  :meth:`Lab.stop` stops one bench with the Stop of
 ``piezoviz stop`` (:func:`~piezoviz.driver.stop_board`) on a wire of that
-bench alone: it sends through an endpoint of that bench that only sends (kept
-while the lab runs, so that a Stop goes at once), and hears the board's answer
+bench alone: it sends through an endpoint of that bench that only sends (made
+ready, without sending anything, once the bench is first heard, and kept while
+the lab runs, so that a Stop goes at once), and hears the board's answer
 in what the lab hears of the bench (no second subscription).  It cannot reach
 another bench.  A second Stop of a bench while one is on its way waits for that
 one's answer; after it, a Stop is sent anew (a stopped board stays where it
@@ -15,6 +16,7 @@ stopped).
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 from collections.abc import Callable
@@ -26,8 +28,8 @@ from piezoviz.errors import PiezovizError
 from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
 from piezoviz.service import Service
 from transports.base import Inbox, Transport, TransportError
-from transports.messages import Message
-from transports.protocol import ANY_BENCH, Role
+from transports.messages import Heartbeat, Message, Stop
+from transports.protocol import ANY_BENCH, Role, Status
 
 __all__ = ["Lab"]
 
@@ -35,6 +37,9 @@ __all__ = ["Lab"]
 LIVELINESS_POLL_S: Final = 0.1
 #: Messages of its bench a Stop on its way holds (the lab drops the oldest news beyond).
 TAP_QUEUE: Final = 4096
+
+#: Each Stop's way at DEBUG (asked, put on the wire, answered), to time its parts.
+log = logging.getLogger(__name__)
 
 
 class _BenchWire(Transport):
@@ -44,18 +49,29 @@ class _BenchWire(Transport):
 
     name = "lab"
 
-    def __init__(self, bench: str, sender: Transport, alive: Callable[[], bool]) -> None:
+    def __init__(
+        self,
+        bench: str,
+        sender: Transport,
+        alive: Callable[[], bool],
+        answered: Callable[[], None],
+    ) -> None:
         super().__init__(bench, Role.PLANNER)
         self._sender = sender
         self._alive = alive
+        self._answered = answered
         self._inbox: Inbox[tuple[str, Message]] = Inbox(TAP_QUEUE, lossy=True)
 
     def hear(self, bench: str, msg: Message) -> None:
+        if isinstance(msg, Heartbeat) and msg.status in (Status.STOPPED, Status.FAULT):
+            log.debug("bench %s: heard the board say %s", bench, msg.status.value)
+            self._answered()  # the table has it already: on the page at once
         self._inbox.put((bench, msg))
 
     def send(self, msg: Message) -> None:
         self._sender.send(msg)
         self.sent += 1
+        log.debug("bench %s: %s put on the wire", self.bench, type(msg).__name__)
 
     def _recv_internal(self, timeout: float | None) -> tuple[str, Message] | None:
         return self._inbox.get(timeout)
@@ -96,7 +112,12 @@ class Lab(Service):
         self._stops_lock = threading.Lock()
         self._pool = ThreadPoolExecutor(max_workers=8, thread_name_prefix="lab-stop")
         self._senders: dict[str, Transport] = {}  # by bench: endpoints that only send
+        self._senders_lock = threading.Lock()
+        # makes each bench's sender ready as it is first heard (apart: no Stop waits for it)
+        self._readying = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lab-ready")
+        self._heard: set[str] = set()  # the benches whose sender was asked for (listen thread)
         self._taps: dict[str, list[_BenchWire]] = {}  # by bench: the Stops on their way
+        self._news: list[Callable[[], None]] = []
         #: Why the listening thread ended early (None: it did not).
         self.failure: str | None = None
 
@@ -119,11 +140,14 @@ class Lab(Service):
                     self.table.hear(*got, now)
                     for tap in self._taps.get(got[0], ()):
                         tap.hear(*got)
+                    self._ready(got[0])
                 if now - looked >= LIVELINESS_POLL_S:
                     looked = now
                     up = self.transport.boards_up()
                     if up is not None:
                         self.table.boards_up(up, now)
+                        for bench in up:
+                            self._ready(bench)
         except TransportError as exc:
             if self._running.is_set():
                 self.failure = f"the lab stopped hearing the benches: {exc}"
@@ -133,6 +157,15 @@ class Lab(Service):
         return self.table.rows(self.clock())
 
     # -- stopping ------------------------------------------------------------------------
+    def on_stop_news(self, call: Callable[[], None]) -> None:
+        """Call ``call`` (from any thread) when a Stop went, when its board's answer was
+        heard, and when it was answered: the table has changed."""
+        self._news.append(call)
+
+    def _stop_news(self) -> None:
+        for call in self._news:
+            call()
+
     def _own(self, bench: str) -> None:
         if bench not in self.table.benches():
             raise PiezovizError(f"no bench {bench!r} has been heard here")
@@ -155,16 +188,38 @@ class Lab(Service):
         """The Stop of ``bench`` on its way, or a new one."""
         with self._stops_lock:
             future = self._stops.get(bench)
+            log.debug(
+                "bench %s: Stop asked (%s)", bench, "joins the one on its way" if future else "new"
+            )
             if future is None:
                 self.table.stop_sent(bench)
                 future = self._stops[bench] = self._pool.submit(self._send_stop, bench)
-            return future
+        self._stop_news()
+        return future
+
+    def _ready(self, bench: str) -> None:
+        """Have ``bench``'s sender made ready, once (the listening thread's)."""
+        if bench not in self._heard and self.transport.bench in (ANY_BENCH, bench):
+            self._heard.add(bench)
+            self._readying.submit(self._ready_sender, bench)
+
+    def _ready_sender(self, bench: str) -> None:
+        try:
+            self._sender(bench)
+        except TransportError as exc:  # a Stop asks again (and says why, if it fails)
+            log.debug("bench %s: its Stop's wire is not ready: %s", bench, exc)
 
     def _sender(self, bench: str) -> Transport:
-        with self._stops_lock:
+        """``bench``'s endpoint that only sends, ready to send a Stop at once."""
+        with self._senders_lock:
             sender = self._senders.get(bench)
             if sender is None:
                 sender = self.transport.sibling(bench, Role.PLANNER, listens=False)
+                try:
+                    sender.ready_to_send(Stop)
+                except TransportError:
+                    sender.close()
+                    raise
                 self._senders[bench] = sender
             return sender
 
@@ -174,7 +229,9 @@ class Lab(Service):
 
     def _send_stop(self, bench: str) -> StopAnswer:
         try:
-            tap = _BenchWire(bench, self._sender(bench), lambda: self._board_up(bench))
+            sender = self._sender(bench)
+            log.debug("bench %s: its Stop's wire is ready", bench)
+            tap = _BenchWire(bench, sender, lambda: self._board_up(bench), self._stop_news)
             with self._stops_lock:
                 self._taps[bench] = [*self._taps.get(bench, ()), tap]
             try:
@@ -202,6 +259,8 @@ class Lab(Service):
         with self._stops_lock:
             self.table.stop_answered(bench, answer)
             del self._stops[bench]
+        log.debug("bench %s: Stop answered: %s", bench, answer.text)
+        self._stop_news()
         return answer
 
     # -- closing -------------------------------------------------------------------------
@@ -212,7 +271,8 @@ class Lab(Service):
         thread, self._thread = self._thread, None
         if thread is not None:
             thread.join(5.0)
-        with self._stops_lock:
+        self._readying.shutdown(wait=True, cancel_futures=True)
+        with self._senders_lock:
             senders, self._senders = list(self._senders.values()), {}
         for sender in senders:
             sender.close()
