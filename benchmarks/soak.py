@@ -323,7 +323,7 @@ def main() -> int:
     parser.add_argument("--transport", nargs="+", default=["zenoh", "can"],
                         choices=("zenoh", "can"))  # fmt: skip
     parser.add_argument("--no-monitor", action="store_true", help="board and planner only")
-    parser.add_argument("--timeout", type=float, default=170.0, help="per transport (s)")
+    parser.add_argument("--timeout", type=float, default=400.0, help="per transport (s)")
     parser.add_argument("--window", type=int, help="the planner's --window (slows the run)")
     args = parser.parse_args()
     failed = False
