@@ -50,6 +50,7 @@ import numpy as np
 from soak import PIEZOVIZ, Proc, processes
 
 from piezoviz.ports import free_port
+from piezoviz.priority import NICE_STEP
 
 if TYPE_CHECKING:
     from playwright.sync_api import Page
@@ -280,7 +281,12 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
         kept = [] if args.lab_nice is None else ["--keep-priority"]
         lab = spawn("lab", [*niced, *PIEZOVIZ, "lab", *client, "--no-views", "--verbose", *kept])
         acks_file = scratch / "acks.npz"
-        baseline = spawn("listener", [*me, "--listen", str(acks_file), "--endpoint", endpoint])
+        # The baseline at the lab's own priority (its default raise, or the nice it is kept
+        # at): a listener behind a lab raised ahead of it would make the page's age negative.
+        ahead = ["nice", "-n", str(-NICE_STEP if args.lab_nice is None else args.lab_nice)]
+        baseline = spawn(
+            "listener", [*ahead, *me, "--listen", str(acks_file), "--endpoint", endpoint]
+        )
         share = -(-len(names) // args.processes)
         generators = [
             spawn(
@@ -308,8 +314,9 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
             proc.wait_for("boards ready", 600)
         url = next(line for line in lab.out if line.startswith("lab page: ")).split()[-1]
         hearing = next(line for line in lab.out if line.startswith("hearing bench"))
-        print(f"the lab: {hearing.split('; ')[-2]}; its nice {lab.ps.nice()}, the boards' "
-              f"{generators[0].ps.nice()}")  # fmt: skip
+        print(f"the lab: {hearing.split('; ')[-2]}; its nice {lab.ps.nice()}, the baseline "
+              f"listener's {baseline.ps.nice()}, "
+              f"the boards' {generators[0].ps.nice()}")  # fmt: skip
         looks: list[tuple[float, str, int]] = []
         running: list[int] = []  # benches shown running, at each look
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
