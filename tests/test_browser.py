@@ -76,18 +76,16 @@ def chromium() -> Path:
 
 
 @pytest.fixture(scope="module")
-def demo_rrd(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    path = tmp_path_factory.mktemp("browser") / "demo.rrd"
-    done = piezoviz("demo", "--scenario", "table1", "--scenario", "fig5", "--save", str(path),
-                    "--no-progress")  # fmt: skip
-    assert done.returncode == 0, done.stderr
-    return path
+def server() -> Iterator[WebServer]:
+    """One viewer server for the tests that only look at it, holding the demo recording.
 
-
-@pytest.fixture(scope="module")
-def server(demo_rrd: Path) -> Iterator[WebServer]:
-    """The recording served: one viewer server for the tests that only look at it."""
-    with WebServer(demo_rrd) as srv:
+    The demo streams to it, as ``--serve-web`` commands do, rather than the server reading
+    a file: ``rerun --serve-web FILE`` keeps a core busy for as long as it serves the file,
+    which the other tests (and the browser) would share."""
+    with WebServer() as srv:
+        done = piezoviz("demo", "--scenario", "table1", "--scenario", "fig5",
+                        "--rerun-connect", srv.grpc_url, "--no-progress")  # fmt: skip
+        assert done.returncode == 0, done.stderr
         yield srv
 
 
