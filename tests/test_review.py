@@ -539,8 +539,8 @@ def test_review_parquet_and_analysis_report_one_tracking_error(tmp_path: Path) -
         "--save", str(rrd),
     )  # fmt: skip
     assert done.returncode == 0, done.stderr
-    review = json.loads(piezoviz("review", str(rrd), "--format", "json").stdout)
-    assert piezoviz("export", str(rrd), "-o", str(parquet)).returncode == 0
+    review = json.loads(run_main("review", str(rrd), "--format", "json").stdout)
+    assert run_main("export", str(rrd), "-o", str(parquet)).returncode == 0
     rows = pq.read_table(parquet).to_pydict()
     n = len(planner_plan(PARABOLA, alpha_deg=120, ds=0.01))
     assert len(rows["seq"]) == review["events"] == n == 1859
@@ -564,15 +564,14 @@ def test_review_parquet_and_analysis_report_one_tracking_error(tmp_path: Path) -
     assert float(found.group(4)) == pytest.approx(rms, rel=1e-3)
 
 
-@pytest.mark.slow
 def test_a_plan_recorded_without_a_board_is_not_called_incomplete(table1_rrd: Path) -> None:
     """`examples/record_and_review.py`'s plan, recorded with no board, ended its review with
     "INCOMPLETE 0x00000000 — 0 of 19 events acknowledged"."""
-    table = piezoviz("review", str(table1_rrd)).stdout
+    table = run_main("review", str(table1_rrd)).stdout
     assert "INCOMPLETE" not in table
     assert "PLAN ONLY" in table
     assert "a plan of 19 events recorded without a board" in table
-    out = json.loads(piezoviz("review", str(table1_rrd), "--format", "json").stdout)
+    out = json.loads(run_main("review", str(table1_rrd), "--format", "json").stdout)
     (run,) = out["runs"][""]["by_run"].values()
     assert (run["planned_only"], run["complete"], run["events"]) == (True, None, 19)
 
@@ -617,18 +616,17 @@ def test_a_damaged_recording_is_the_users_file_in_one_line(seed: int) -> None:
         assert list(scratch.iterdir()) == []  # a copy of the whole frames, if made, is gone
 
 
-@pytest.mark.slow
 def test_compare_a_b_puts_a_first(table1_rrd: Path, fig4_rrd: Path) -> None:
     """`review --compare A B` printed B as "first"."""
     for args in (
         ["--compare", str(table1_rrd), str(fig4_rrd)],
         [str(table1_rrd), "--compare", str(fig4_rrd)],
     ):
-        done = piezoviz("review", *args)
+        done = run_main("review", *args)
         assert done.returncode == 0, done.stderr
         first, second = done.stdout.splitlines()[:2]
         assert (first, second) == (f"first  {table1_rrd}", f"second {fig4_rrd}")
-    done = piezoviz("review", "--compare", str(table1_rrd))
+    done = run_main("review", "--compare", str(table1_rrd))
     assert done.returncode == 2
     assert "compares two recordings" in done.stderr
 
@@ -647,7 +645,7 @@ def test_a_recording_cut_anywhere_reviews_to_its_last_whole_chunk_with_one_warni
     with tempfile.TemporaryDirectory() as tmp:
         cut = Path(tmp) / "cut.rrd"
         cut.write_bytes(data[: max(13, int(len(data) * fraction))])
-        done = piezoviz("review", str(cut), "--format", "json")
+        done = run_main("review", str(cut), "--format", "json")
     assert done.returncode == 0, done.stderr
     (line,) = done.stderr.splitlines()
     assert line.startswith(f"piezoviz: warning: {cut}: the recording ")
