@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from cli_helpers import run_main
 from plan_helpers import fig4_plan, fig5_plan, table1_plan
 from process_helpers import (
     STARTUP_S,
@@ -58,7 +59,7 @@ MONITOR = ("piezoviz.commands.monitor", "piezoviz.viz.monitor", "rerun", "transp
 @SHARES_THE_DEMO
 @pytest.mark.slow
 def test_demo_records_every_scenario_with_the_planners_numbers(demo_rrd: Path) -> None:
-    done = piezoviz("review", str(demo_rrd), "--format", "json")
+    done = run_main("review", str(demo_rrd), "--format", "json")
     assert done.returncode == 0, done.stderr
     out = json.loads(done.stdout)
     assert out["blueprint"] is True
@@ -180,7 +181,7 @@ def test_monitor_records_a_bench_that_comes_and_goes(tmp_path: Path) -> None:
         n, m = len(table1_plan()), len(fig5_plan())
         assert f"bench benchA: 2 run(s), {2 * n} steps and {2 * n} acks recorded" in out
         assert f"bench benchB: 1 run(s), {m} steps and {m} acks recorded" in out
-    done = piezoviz("review", str(path), "--format", "json")
+    done = run_main("review", str(path), "--format", "json")
     assert done.returncode == 0, done.stderr
     runs = json.loads(done.stdout)["runs"]
     assert set(runs) == {"benches/benchA", "benches/benchB"}
@@ -375,7 +376,7 @@ def test_piezoviz_run_save_records_the_run(tmp_path: Path) -> None:
     path = tmp_path / "run.rrd"
     done = piezoviz("run", "--curve", "x**2", "--x0", "-2", "--x-end", "2", "--save", str(path))
     assert done.returncode == 0, done.stderr
-    out = json.loads(piezoviz("review", str(path), "--format", "json").stdout)
+    out = json.loads(run_main("review", str(path), "--format", "json").stdout)
     assert (out["events"], out["acked"]) == (len(table1_plan()), len(table1_plan()))
     assert out["blueprint"] is True
 
