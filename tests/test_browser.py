@@ -203,11 +203,12 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
 
 # -- a live run: the robot drawn where the board is --------------------------------------
 #: The paced run: y = x² by Δs = 0.5 (a robot large on the screen) on a board moving
-#: 0.25 units/s: a move in 2 s, ~45 s in all, so that a viewer tens of seconds behind under
+#: 1 unit/s: a move in half a second.  The run is halted at each moment judged, until the
+#: view has caught up with the board, and resumed: a viewer tens of seconds behind under
 #: the suite's load still shows the robot mid-run (the paced test below follows a board at
-#: its nominal pace).
+#: its nominal pace without halts).
 LIVE_RUN = ["--curve", "x**2", "--x0", "-2", "--x-end", "2", "--alpha", "120", "--ds", "0.5"]
-LIVE_PACE = ["--speed", "45", "0.25"]
+LIVE_PACE = ["--speed", "90", "1"]
 #: The robot as the monitor draws it on that run's curve (y = x² over [-2, 2], Δs 0.5).
 LIVE_ROBOT = scene.RobotShape.for_path(np.array([-2.0, 2.0]), np.array([0.0, 4.0]), 0.5)
 #: How far (events: a turn and a move are two) the robot drawn may be from the board.
@@ -387,15 +388,60 @@ def _watched_board(
     return url
 
 
+def _halted_at(run: subprocess.Popen[str], poses: PoseLog, step: float) -> int:
+    """Once the board has reported ``step``, the planner ``run`` interrupted (SIGTERM): the
+    board halts at its next step boundary.  Returns the step it stopped at."""
+    import re
+    import signal
+    import time
+
+    deadline = time.monotonic() + DRAW_DEADLINE_S
+    while poses.top() < step:
+        assert run.poll() is None, f"the run ended before step {step:.0f}: {run.communicate()}"
+        assert time.monotonic() < deadline, f"the board did not reach step {step:.0f}"
+        time.sleep(0.05)
+    run.send_signal(signal.SIGTERM)
+    _out, err = run.communicate(timeout=60)
+    assert run.returncode == 130, err
+    said = re.search(r"stopped the board of bench live at step (\d+)", err)
+    assert said is not None, err
+    return int(said.group(1))
+
+
+def _caught_up(page: ViewerPage, poses: PoseLog, step: int, shot: Path) -> float:
+    """Screenshots of the view of a board halted after ``step`` until one shows the scene
+    with the newest measured point drawn within a few steps of it; returns how long the
+    viewer took (s) from the board's halt: the browser's ingest, not asserted."""
+    import time
+
+    started = time.monotonic()
+    deadline = started + DRAW_DEADLINE_S
+    # Until the viewer's own cursor (the step its time panel shows) is at the halt ...
+    while (shown := page.cursor()) is None or (shown.time or -1) < step:
+        assert time.monotonic() < deadline, (
+            f"the view did not reach step {step} within {DRAW_DEADLINE_S:.0f} s "
+            f"(it shows {shown}; the board is at #{poses.top()})"
+        )
+        page.page.wait_for_timeout(200)
+    # ... and its picture too: drawing lags the cursor by a frame or more.
+    while True:
+        before, after = _shot(page, shot, deadline)
+        seen = _live_scene(_pixels(shot), poses, before, after)
+        if seen is not None and seen.newest >= step - FEW_STEPS:
+            return after - started
+        assert after < deadline, f"{shot.name}: the view did not draw step {step} ({seen})"
+        page.page.wait_for_timeout(POLL_MS)
+
+
 def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_path: Path) -> None:
     """A paced run watched by `piezoviz monitor --serve-web` in headless Chromium: at two
     moments the robot drawn is within a few steps of the newest measured point the viewer
     draws and never ahead of the board's reported pose, and the two screenshots differ
-    where it moved.  How far the viewer is behind the board is printed: that is the
-    browser's ingest (seconds with a software rasteriser on a loaded machine), waited for
-    while the board is far enough from the end, not asserted."""
+    where it moved.  At each moment the run is interrupted (the board halts at a step
+    boundary) until the view shows that step, then resumed: how long the viewer took to
+    catch up is printed — that is the browser's ingest (seconds with a software rasteriser
+    on a loaded machine), waited for, not asserted."""
     import threading
-    import time
 
     from piezoviz.ports import free_port
     from planner import ExplicitCurve, plan
@@ -408,7 +454,7 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
     client = ["--bench", "live", "--mode", "client", "--connect", endpoint]
     poses = PoseLog()
     done = threading.Event()
-    shots: list[tuple[Path, float, float]] = []
+    shots: list[tuple[Path, int, float]] = []  # (screenshot, the step halted at, catch-up s)
     with _processes() as start:
         url = _watched_board(start, port, client, LIVE_PACE)
         with (
@@ -425,50 +471,32 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
             listener = threading.Thread(target=listen, daemon=True)
             listener.start()
             try:
-                run = start("run", "--board", "external", *LIVE_RUN, *client)
-                judged = -FEW_STEPS - 1  # the newest step drawn in the last shot judged
-                for fraction in (0.3, 0.7):
-                    # The view at that step, however far behind the board it is: what is
-                    # waited for is the viewer's own cursor (the step its time panel shows).
-                    wanted = fraction * n
-                    deadline = time.monotonic() + DRAW_DEADLINE_S
-                    while (shown := page.cursor()) is None or (shown.time or -1) < wanted:
-                        assert time.monotonic() < deadline, (
-                            f"the view did not reach step {wanted:.0f} of {n} within "
-                            f"{DRAW_DEADLINE_S:.0f} s (it shows {shown}; the board is at "
-                            f"#{poses.top()})"
-                        )
-                        page.page.wait_for_timeout(200)
-                    # Screenshots until one shows the scene with newer steps drawn than the
-                    # last shot judged; that one is judged.
+                resume: list[str] = []
+                for fraction in (0.5, 0.8):  # enough of the parabola drawn for its scale
+                    run = start("run", "--board", "external", *resume, *LIVE_RUN, *client)
+                    halted = _halted_at(run, poses, fraction * n)
                     shot = tmp_path / f"live{fraction}.png"
-                    while True:
-                        before, after = _shot(page, shot, deadline)
-                        seen = _live_scene(_pixels(shot), poses, before, after)
-                        if after > deadline or (
-                            seen is not None and seen.newest > judged + FEW_STEPS
-                        ):
-                            break
-                        page.page.wait_for_timeout(POLL_MS)
-                    shots.append((shot, before, after))
-                    judged = seen.newest if seen is not None else judged
+                    shots.append((shot, halted, _caught_up(page, poses, halted, shot)))
+                    resume = ["--resume"]
+                run = start("run", "--board", "external", *resume, *LIVE_RUN, *client)
+                _out, err = run.communicate(timeout=120)
+                assert run.returncode == 0, err
             finally:
                 done.set()
                 listener.join(timeout=5)
-        _out, err = run.communicate(timeout=120)
-        assert run.returncode == 0, err
     drawn = []
-    for shot, before, after in shots:
+    for shot, halted, took in shots:
         pixels = _pixels(shot)
-        seen = _live_scene(pixels, poses, before, after)
+        at = [r[0] for r in poses.rows if r[1] >= halted]
+        seen = _live_scene(pixels, poses, at[0], at[0])
         assert seen is not None, f"{shot.name}: the viewer has not drawn the live scene"
-        print(f"{shot.name}: robot drawn at #{seen.drawn}, the newest measured point drawn "
-              f"#{seen.newest}, the board at #{seen.lo}-#{seen.hi} while the screenshot was "
-              f"taken (the viewer {seen.lo - seen.newest} steps behind)")  # fmt: skip
+        print(f"{shot.name}: the board halted at #{halted}, the robot drawn at #{seen.drawn}, "
+              f"the newest measured point drawn #{seen.newest} (the view took {took:.1f} s "
+              "to catch up)")  # fmt: skip
         # The robot is where the newest data the viewer holds puts the board: the acked pose,
         # not the plan's (main drew it at the plan's end) and never ahead of the board.
         assert abs(seen.drawn - seen.newest) <= FEW_STEPS, seen
-        assert seen.drawn <= seen.hi + FEW_STEPS, seen
+        assert seen.drawn <= halted + FEW_STEPS, seen
         drawn.append((pixels, seen.robot))
     (first, at1), (second, at2) = drawn
     assert np.linalg.norm(at2 - at1) > 20, "the robot did not move on screen"
