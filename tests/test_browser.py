@@ -216,22 +216,34 @@ FEW_STEPS = 6
 
 
 class PoseLog:
-    """The board's reported poses (acks and telemetry) as they arrive: (time, seq, x, y)."""
+    """The board's reported poses (acks and telemetry) as they arrive: (time, seq, x, y), and
+    its heartbeats saying it stands stopped."""
 
     def __init__(self) -> None:
         import threading
 
         self.rows: list[tuple[float, int, float, float]] = []
+        self.stops: list[tuple[float, int]] = []  # (time, seq) of the board's stopped heartbeats
         self._lock = threading.Lock()
 
     def take(self, msg: object) -> None:
         import time
 
-        from transports.messages import Ack, Telemetry
+        from transports.messages import Ack, Heartbeat, Telemetry
+        from transports.protocol import Role, Status
 
         if isinstance(msg, (Ack, Telemetry)):
             with self._lock:
                 self.rows.append((time.monotonic(), msg.seq, msg.x, msg.y))
+        elif isinstance(msg, Heartbeat) and msg.role is Role.BOARD and msg.status is Status.STOPPED:
+            with self._lock:
+                self.stops.append((time.monotonic(), msg.seq))
+
+    def stopped_since(self, t: float) -> int | None:
+        """The step after which the board said it stands stopped, in a heartbeat heard after
+        ``t`` (None: none yet)."""
+        with self._lock:
+            return next((seq for at, seq in self.stops if at > t), None)
 
     def at(self, t: float) -> tuple[int, float, float]:
         """(seq, x, y) last reported at or before ``t``."""
@@ -390,8 +402,8 @@ def _watched_board(
 
 def _halted_at(run: subprocess.Popen[str], poses: PoseLog, step: float) -> int:
     """Once the board has reported ``step``, the planner ``run`` interrupted (SIGTERM): the
-    board halts at its next step boundary.  Returns the step it stopped at."""
-    import re
+    board halts at its next step boundary.  Returns the step it stopped at, as the board
+    says it (the planner waits only about a step for that answer before it exits)."""
     import signal
     import time
 
@@ -400,12 +412,14 @@ def _halted_at(run: subprocess.Popen[str], poses: PoseLog, step: float) -> int:
         assert run.poll() is None, f"the run ended before step {step:.0f}: {run.communicate()}"
         assert time.monotonic() < deadline, f"the board did not reach step {step:.0f}"
         time.sleep(0.05)
+    interrupted = time.monotonic()
     run.send_signal(signal.SIGTERM)
     _out, err = run.communicate(timeout=60)
     assert run.returncode == 130, err
-    said = re.search(r"stopped the board of bench live at step (\d+)", err)
-    assert said is not None, err
-    return int(said.group(1))
+    while (halted := poses.stopped_since(interrupted)) is None:
+        assert time.monotonic() < deadline, f"the board did not say it stopped: {err}"
+        time.sleep(0.05)
+    return halted
 
 
 def _caught_up(page: ViewerPage, poses: PoseLog, step: int, shot: Path) -> float:
