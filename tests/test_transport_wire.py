@@ -14,6 +14,7 @@ import time
 import uuid
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -124,6 +125,44 @@ def test_zenoh_garbage_is_counted_and_the_board_keeps_working() -> None:
             session.put(key, codec.encode(steps))
             assert board.recv(timeout=5) == steps
             assert board.rejected - rejected == len(garbage) + 1
+
+
+def test_two_threads_asking_for_one_streams_publisher_declare_it_once(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """A lab readies a bench's Stop on one thread while another sends it: one publisher."""
+    from transports.messages import Stop
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with ZenohTransport("bench4", "planner", listen=[endpoint]) as planner:
+        declare = planner._session.declare_publisher
+        declared: list[object] = []
+        other: list[threading.Thread] = []
+
+        def slow_declare(*args: Any, **kwargs: Any) -> Any:
+            if not other:  # the first declaration: the second thread asks while it runs
+                other.append(threading.Thread(target=planner.ready_to_send, args=(Stop,)))
+                other[0].start()
+                other[0].join(0.5)  # it waits for this declaration (or, unlocked, declares)
+            publisher = declare(*args, **kwargs)
+            declared.append(publisher)
+            return publisher
+
+        monkeypatch.setattr(planner, "_session", _Declaring(planner._session, slow_declare))
+        planner.ready_to_send(Stop)
+        other[0].join(10)
+        assert len(declared) == 1
+        assert planner._publisher(Stop) is declared[0]
+
+
+class _Declaring:
+    """A zenoh session whose ``declare_publisher`` is another function."""
+
+    def __init__(self, session: zenoh.Session, declare: Any) -> None:
+        self._session, self.declare_publisher = session, declare
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self._session, name)
 
 
 def test_zenoh_close_keeps_the_session_linger_seconds_after_the_last_put() -> None:

@@ -261,6 +261,10 @@ class ZenohTransport(Transport):
             tag=_bench_stream,
         )
         self._publishers: dict[Stream, zenoh.Publisher] = {}
+        #: Held while a publisher is declared: a lab's Stop and its readiness check may ask
+        #: for one stream's publisher from two threads at once, and declaring it twice would
+        #: leave the first one undeclared until the session closes.
+        self._declaring = threading.Lock()
         #: A planner's last announcement (run, payload) and the queryable that says it again.
         self._announced: tuple[int, bytes] | None = None
         self._queryable: zenoh.Queryable[None] | None = None
@@ -510,13 +514,17 @@ class ZenohTransport(Transport):
         if stream is None:
             raise TransportError(f"not a bench message: {kind.__name__}")
         publisher = self._publishers.get(stream)
-        if publisher is None:
-            publisher = self._session.declare_publisher(
-                stream_key(self.bench, stream),
-                encoding=self._encoding,
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
-            self._publishers[stream] = publisher
+        if publisher is not None:
+            return publisher
+        with self._declaring:
+            publisher = self._publishers.get(stream)
+            if publisher is None:
+                publisher = self._session.declare_publisher(
+                    stream_key(self.bench, stream),
+                    encoding=self._encoding,
+                    congestion_control=zenoh.CongestionControl.BLOCK,
+                )
+                self._publishers[stream] = publisher
         return publisher
 
     def ready_to_send(self, kind: type[Message]) -> None:
