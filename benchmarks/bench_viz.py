@@ -241,10 +241,10 @@ class TimedRecorder(Recorder):
                     self.pending_since = time.perf_counter()
         super().observe(msg)
 
-    def flush_live(self) -> None:
+    def _flush_live(self) -> None:  # what the batching thread calls each period
         with self._times_lock:
             since, self.pending_since = self.pending_since, None
-        super().flush_live()
+        super()._flush_live()
         if since is not None:
             self.latencies.append(time.perf_counter() - since)
 
