@@ -501,8 +501,8 @@ def test_the_live_view_draws_the_robot_where_the_board_is(chromium: Path, tmp_pa
     drawn = []
     for shot, halted, took in shots:
         pixels = _pixels(shot)
-        at = [r[0] for r in poses.rows if r[1] >= halted]
-        seen = _live_scene(pixels, poses, at[0], at[0])
+        reached = next(t for t, seq, _x, _y in poses.rows if seq >= halted)
+        seen = _live_scene(pixels, poses, reached, reached)
         assert seen is not None, f"{shot.name}: the viewer has not drawn the live scene"
         print(f"{shot.name}: the board halted at #{halted}, the robot drawn at #{seen.drawn}, "
               f"the newest measured point drawn #{seen.newest} (the view took {took:.1f} s "
