@@ -129,7 +129,7 @@ rec.start_live(p)
 for e in p:
     rec.observe(Ack(1, e.seq, e.x, e.y, e.alpha_deg))
     if e.seq == 300:
-        time.sleep(0.5)
+        rec.flush_live()  # every ack so far sent now, not by the batch thread when it gets a core
         stream.flush()
         print("logging", flush=True)
     time.sleep(0.002)
