@@ -36,7 +36,18 @@ from typing import Any
 
 ROOT = Path(__file__).resolve().parent.parent
 
-from bench_live_view import checkout  # noqa: E402
+from bench_live_view import (  # noqa: E402
+    CASES,
+    PACE_1K,
+    SINE,
+    BoardSteps,
+    Case,
+    Proc,
+    checkout,
+    listening,
+    processes,
+    start_runs,
+)
 
 #: The Fig. 5 quartic, as the browser benchmark's ~40 events/s case plans it.
 QUARTIC = "1/14*(x+4)*(x+1)*(x-1)*(x-3)+0.5"
@@ -166,6 +177,66 @@ def report(rate: float, results: list[tuple[str, dict[str, Any]]]) -> None:
         print(f"  {name:<28}{cells}")
 
 
+def monitor_feed(benches: int, code: Path, budget_s: float) -> dict[str, Any]:
+    """What ``piezoviz monitor --bench '*' --serve-web`` of ``benches`` benches at ~1,250
+    events/s each (the browser benchmark's ``monitor-Nx1k``) gives its viewer each second,
+    counted at its streams (``viewer_feed.py``; no browser)."""
+    from piezoviz.ports import free_port, wait_for_port
+
+    case = next((c for c in CASES if c.benches == benches), None) or Case(
+        f"monitor-{benches}x1k", "monitor", SINE, PACE_1K, benches=benches
+    )
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    names = [f"feed-{benches}-{k}" for k in range(benches)]
+    steps = BoardSteps()
+    with tempfile.TemporaryDirectory(prefix="piezoviz-feed-") as tmp, processes(code) as start:
+        out = Path(tmp) / "feed.json"
+        start("router", "router", "--listen", endpoint)
+        wait_for_port(port, 30)
+        feed = Path(__file__).with_name("viewer_feed.py")
+        client = ["--mode", "client", "--connect", endpoint]
+        env = dict(os.environ, CI="1", PYTHONPATH=str(code), PYTHONUNBUFFERED="1")
+        argv = [sys.executable, str(feed), str(out), "monitor", "--bench", "*", *client]
+        monitor = Proc("monitor", [*argv, "--serve-web"], env, code)
+        try:
+            monitor.wait_for("monitoring bench", 60)
+            with listening(endpoint, steps):
+                runs = start_runs(case, start, endpoint, names, monitor)
+                deadline = time.monotonic() + budget_s
+                while time.monotonic() < deadline and any(p.popen.poll() is None for p in runs):
+                    time.sleep(0.2)
+                time.sleep(3.0)  # the last batches
+        finally:
+            monitor.stop()
+        result: dict[str, Any] = json.loads(out.read_text()) if out.exists() else {}
+    result["boards"] = steps.per_board()
+    return result
+
+
+def report_feed(benches: int, label: str, feed: dict[str, Any]) -> None:
+    """What the viewer was sent, second by second: calls and kB by kind."""
+    kinds = ("columns", "log", "static", "blueprint", "property")
+    print(f"\nmonitor of '*', {benches} benches [{label}]: {feed.get('boards', '')}")
+    print(f"  {'s':>4}" + "".join(f"{k + ' n/kB':>20}" for k in kinds))
+    totals = {k: [0, 0] for k in kinds}
+    for second, cells in feed.get("seconds", {}).items():
+        line = f"  {second:>4}"
+        for k in kinds:
+            n, b = cells.get(k, [0, 0])
+            totals[k][0] += n
+            totals[k][1] += b
+            line += f"{f'{n}/{b / 1000:,.0f}' if n else '-':>20}"
+        print(line)
+    span = max(1, len(feed.get("seconds", {})))
+    print(f"  {'all':>4}" + "".join(f"{f'{n}/{b / 1000:,.0f}':>20}" for n, b in totals.values()))
+    print(f"  per second over {span} s: "
+          + ", ".join(f"{k} {n / span:.1f} ({b / span / 1000:,.0f} kB)"
+                      for k, (n, b) in totals.items()))  # fmt: skip
+    top = sorted(feed.get("entities", {}).items(), key=lambda kv: -kv[1][1])[:12]
+    print("  largest by bytes: " + "; ".join(f"{e} {n}x {b / 1000:,.0f} kB" for e, (n, b) in top))
+
+
 def main() -> int:
     if len(sys.argv) == 5 and sys.argv[1] == "--worker":
         rate, seconds, tmp = float(sys.argv[2]), float(sys.argv[3]), Path(sys.argv[4])
@@ -175,11 +246,30 @@ def main() -> int:
     parser.add_argument("--rate", type=float, action="append", help="events/s (40, 1000)")
     parser.add_argument("--seconds", type=float, default=30.0, help="of the run (default 30)")
     parser.add_argument("--baseline", metavar="REV", help="also count on REV's code")
+    parser.add_argument(
+        "--benches",
+        type=int,
+        action="append",
+        help="instead: what a monitor of '*' of N benches at ~1,250 events/s each sends its "
+        "viewer, second by second (real boards and runs behind a router)",
+    )
+    parser.add_argument("--budget", type=float, default=120.0, help="s per --benches count")
+    parser.add_argument("--keep", type=Path, help="--benches: keep each count's JSON here")
     args = parser.parse_args()
     codes = [("this", ROOT)]
     with contextlib.ExitStack() as stack:
         if args.baseline:
             codes.append((args.baseline, stack.enter_context(checkout(args.baseline))))
+        if args.benches:
+            for benches in args.benches:
+                for label, code in codes:
+                    feed = monitor_feed(benches, code, args.budget)
+                    if args.keep is not None:
+                        args.keep.mkdir(parents=True, exist_ok=True)
+                        name = f"feed-{benches}-{label.replace('/', '_')}.json"
+                        (args.keep / name).write_text(json.dumps(feed))
+                    report_feed(benches, label, feed)
+            return 0
         for rate in args.rate or [40.0, 1000.0]:
             report(rate, [(label, _run_on(code, rate, args.seconds)) for label, code in codes])
     return 0
