@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import atexit
 import json
+import runpy
 import sys
 import tempfile
 import threading
@@ -135,12 +136,12 @@ def install(out: Path) -> Feed:
     return feed
 
 
-def main() -> int:
+def main() -> None:
+    """Count, then run ``python -m piezoviz`` with the remaining arguments (it exits)."""
     install(Path(sys.argv[1]))
-    from piezoviz.cli import main as piezoviz
-
-    return piezoviz(sys.argv[2:])
+    sys.argv = ["piezoviz", *sys.argv[2:]]
+    runpy.run_module("piezoviz", run_name="__main__", alter_sys=True)
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    main()

@@ -111,3 +111,19 @@ def test_a_monitor_of_one_bench_opens_with_its_layout_before_it_hears_it(
         root = getattr(blueprint, "root_container", None)  # none: an empty layout
         planes = [v for v in _views(root) if isinstance(v, rrb.Spatial2DView)] if root else []
         assert [v.origin for v in planes] == ([f"benches/{bench}"] if laid_out else [])
+
+
+@pytest.mark.parametrize("benches", [1, 2, 5, 8])
+def test_a_live_layout_sends_the_chunks_it_is_counted_at(tmp_path: Path, benches: int) -> None:
+    """The monitor paces its layouts by their chunks: the count is the blueprint's own (a
+    layout grown by a view must say so, or its pace is wrong)."""
+    from rerun.chunk import RrdReader
+
+    from piezoviz.viz.blueprint import default_blueprint, live_layout_chunks
+
+    names = [f"b{k}" for k in range(benches)]
+    path = tmp_path / "layout.rbl"
+    default_blueprint([f"benches/{n}" for n in names], names, live=True).save("t", str(path))
+    reader = RrdReader(path)
+    chunks = sum(1 for entry in reader.blueprints() for _ in reader.stream(store=entry))
+    assert chunks == live_layout_chunks(benches)

@@ -4,6 +4,7 @@ with); batches are long when only a file records."""
 
 from __future__ import annotations
 
+import itertools
 import time
 from collections import Counter
 from pathlib import Path
@@ -382,3 +383,39 @@ def test_a_monitor_lays_out_its_benches_off_its_receive_thread_one_layout_for_ma
     assert all(thread != here for thread, _ in made), made
     assert len(made) < len(benches)
     assert len(sent) == len(made)
+
+
+def test_a_live_monitor_sends_its_next_layout_once_the_last_has_had_its_time(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Benches heard one after another: a live layout waits until the chunks of the one
+    before have had their time at the viewer's pace (each replaces the last whole), so that
+    they make a few layouts, the last of them all, not one a bench."""
+    import piezoviz.viz.monitor as monitor_module
+    from piezoviz.viz.blueprint import live_layout_chunks
+    from transports.messages import Heartbeat
+    from transports.protocol import Role
+
+    rate = live_layout_chunks(1) / 1.0  # a layout of one bench: 1 s
+    monkeypatch.setattr(monitor_module, "LAYOUT_CHUNKS_PER_S", rate)
+    made: list[tuple[float, list[str]]] = []
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "layout.rrd"))
+    benches = [f"b{i}" for i in range(6)]
+    with LoopbackTransport("*", "monitor") as transport:
+        monitor = Monitor(stream, transport, interval=3600.0, live=True)
+        monitor.on_blueprint = lambda _bp: made.append((time.monotonic(), list(monitor._laid_out)))
+        monitor._layout.start()
+        for bench in benches:  # one every 0.3 s: ten times a layout's pace
+            monitor.handle(bench, Heartbeat(Role.BOARD, Status.IDLE, 0, -1, board=1))
+            time.sleep(0.3)
+        deadline = time.monotonic() + 30
+        while not (made and made[-1][1] == benches):
+            assert time.monotonic() < deadline, made
+            time.sleep(0.01)
+        live = list(made)
+        monitor.close()  # (then the whole layout)
+    stream.disconnect()
+    for (at, names), (next_at, _) in itertools.pairwise(live):
+        assert next_at - at >= live_layout_chunks(len(names)) / rate - 0.05, live
+    assert len(live) <= 3, live

@@ -33,6 +33,18 @@ LIVE_WINDOW_STEPS: Final = 2_000
 LIVE_WINDOW_S: Final = 60.0
 #: What a live layout's event log shows: notes and warnings (a step's line is DEBUG).
 LIVE_LOG_LEVELS: Final = ("INFO", "WARN", "ERROR")
+#: Chunks a live layout sends a viewer per bench, and once (the viewport, the panels): a
+#: blueprint is a recording of its own, a chunk for each container, view and property of a
+#: view, and a new layout replaces the last whole (a viewer takes in every one sent).
+LIVE_LAYOUT_CHUNKS_PER_BENCH: Final = 21
+LIVE_LAYOUT_CHUNKS_ONCE: Final = 3
+
+
+def live_layout_chunks(benches: int) -> int:
+    """Chunks the live layout of ``benches`` benches sends (:func:`default_blueprint`; the
+    tabs of several benches one more)."""
+    tabs = 1 if benches > 1 else 0
+    return LIVE_LAYOUT_CHUNKS_ONCE + LIVE_LAYOUT_CHUNKS_PER_BENCH * benches + tabs
 
 
 def _join(prefix: str, relative: str) -> str:

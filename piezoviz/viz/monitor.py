@@ -48,9 +48,9 @@ from piezoviz import __version__
 from piezoviz.runinfo import replan_blocks
 from piezoviz.streaming import ANNOUNCE_EVERY_S
 from piezoviz.viz.batcher import Pacer, Ticker
-from piezoviz.viz.blueprint import default_blueprint
+from piezoviz.viz.blueprint import default_blueprint, live_layout_chunks
 from piezoviz.viz.planwindow import PlanWindow
-from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, Recorder
+from piezoviz.viz.recorder import BATCH_ROWS, LIVE_INTERVAL, VIEWER_CHUNKS_PER_S, Recorder
 from transports.base import Transport
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Steps, Sync, Telemetry
 from transports.protocol import NO_RUN, Role, Status, board_token
@@ -74,6 +74,12 @@ ACTIVE: Final = frozenset({Status.ROTATING, Status.MOVING, Status.FAULT})
 #: The layout thread looks for new benches this often (s): benches that appear together
 #: (a '*' monitor started among running benches) make one layout, not one each.
 LAYOUT_EVERY_S: Final = 0.5
+#: Layout chunks a second a live monitor sends its viewer at most: the next layout waits
+#: until the last one's chunks have had their time at this rate
+#: (:func:`~piezoviz.viz.blueprint.live_layout_chunks`), so that benches appearing one after
+#: another make a few layouts, not one each (every layout of all benches sent replaces the
+#: last, and the viewer takes each in whole, a few chunks a frame).
+LAYOUT_CHUNKS_PER_S: Final = VIEWER_CHUNKS_PER_S
 #: A run heard without its announcement: its planner is asked for it this often (s)...
 ASK_EVERY_S: Final = 0.25
 #: ... for this long (s), past the planner's own repeat of it; then it is said not to come.
@@ -193,7 +199,9 @@ class Monitor:
 
     ``on_blueprint`` is called with a new layout whenever a bench appears (the sink sends
     it), from a thread of its own within :data:`LAYOUT_EVERY_S`: a layout takes tens of ms
-    to build and send, more as benches add up, and the wire is not kept waiting meanwhile;
+    to build and send, more as benches add up, and the wire is not kept waiting meanwhile
+    (a live one at most :data:`LAYOUT_CHUNKS_PER_S` chunks a second: benches appearing
+    meanwhile wait for the next);
     ``actuators`` is the robots' c until telemetry says;
     ``interval`` (s) is each bench recorder's batch period
     (:func:`~piezoviz.viz.recorder.live_interval`: long when only a file records), and a
@@ -252,6 +260,8 @@ class Monitor:
         #: benches the layout was last made for, and the thread that makes it.
         self._names: list[str] = []
         self._laid_out: list[str] = list(laid_out)
+        #: When the next live layout may go (monotonic s; see :data:`LAYOUT_CHUNKS_PER_S`).
+        self._layout_free_at = -float("inf")
         self._layout = Ticker(self._send_layout, LAYOUT_EVERY_S, name="piezoviz-monitor-layout")
         if on_blueprint is not None:
             self._layout.start()
@@ -313,12 +323,18 @@ class Monitor:
         self._names = [*self._names, bench]
         return state
 
-    def _send_layout(self) -> None:
-        """A layout of every bench heard, if one appeared since the last (layout thread)."""
+    def _send_layout(self, *, wait: bool = True) -> None:
+        """A layout of every bench heard, if one appeared since the last (layout thread);
+        a live one once the last has had its time (``wait``, :data:`LAYOUT_CHUNKS_PER_S`)."""
         names = self._names
         if self.on_blueprint is None or not names or names == self._laid_out:
             return
+        now = time.monotonic()
+        if wait and now < self._layout_free_at:
+            return
         self._laid_out = names
+        if self.live:
+            self._layout_free_at = now + live_layout_chunks(len(names)) / LAYOUT_CHUNKS_PER_S
         self.on_blueprint(self.layout(live=self.live, names=names))
 
     def _end_run(self, bench: str, state: _Bench) -> None:
@@ -598,7 +614,8 @@ class Monitor:
             self.drain()
         self.check_drops()
         self._layout.stop()
-        self._layout.flush_now()  # the last benches' layout, if not sent yet
+        with self._layout.exclusive():
+            self._send_layout(wait=False)  # the last benches' layout, if not sent yet
         for bench, state in self.benches.items():
             self._end_run(bench, state)
         if self.live and self.benches and self.on_blueprint is not None:
