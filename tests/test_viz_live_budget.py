@@ -294,3 +294,39 @@ def test_a_viewer_alone_gets_a_batch_of_many_steps_as_one_chunk_per_entity(
         ]
         assert len(batched) == 1, entity
     assert sum(b.num_rows for b in _rows(path, "/metrics/alpha_deg")) == top + 1
+
+
+@pytest.mark.parametrize("viewer_alone", [True, False])
+def test_a_viewer_alone_gets_a_preview_of_the_plan_a_file_every_step(
+    tmp_path: Path, viewer_alone: bool
+) -> None:
+    """The plan's own series (``plan/``) go as a bench appears: a viewer alone gets at most
+    PLAN_PREVIEW_ROWS of each a block, its first and last planned step among them (its
+    executed steps are every one in ``metrics/``); a file gets every planned step."""
+    from piezoviz.viz.recorder import PLAN_PREVIEW_ROWS
+
+    planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=200), alpha_deg=120, ds=0.01)
+    assert len(planned) > 2 * BLOCK_ROWS
+    path = tmp_path / "plan.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    rate = live_scene_rate(True, file=not viewer_alone)
+    with Recorder.for_plan(stream, planned, interval=LIVE_INTERVAL, scene_rate=rate) as recorder:
+        recorder.start_live(planned)
+    stream.disconnect()
+    steps: dict[str, list[int]] = {}
+    for chunk in RrdReader(path).stream():
+        if chunk.entity_path.startswith("/plan/") and not chunk.is_static:
+            batch = chunk.to_record_batch()
+            steps.setdefault(chunk.entity_path, []).extend(
+                batch.column(scene.PLAN_TIMELINE).to_pylist()
+            )
+    alpha = sorted(steps[f"/{scene.PLAN_ALPHA}"])
+    blocks = math.ceil(len(planned) / BLOCK_ROWS)
+    if viewer_alone:
+        assert len(alpha) <= blocks * PLAN_PREVIEW_ROWS
+        assert (alpha[0], alpha[-1]) == (0, len(planned) - 1)
+        for rel in (scene.PLAN_THETA, scene.PLAN_ERROR):
+            assert 0 < len(steps[f"/{rel}"]) <= blocks * PLAN_PREVIEW_ROWS
+    else:
+        assert alpha == list(range(len(planned)))

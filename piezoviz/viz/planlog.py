@@ -347,24 +347,26 @@ class PlanLog:
             ),
         )
 
-    def _log_plan_series(self, seq: npt.NDArray[np.int64], rows: Plan) -> None:
-        """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead)."""
+    def _log_plan_series(
+        self, seq: npt.NDArray[np.int64], rows: Plan, limit: int | None = None
+    ) -> None:
+        """θ, α and ε of planned steps on the ``plan_step`` timeline only (the plan ahead);
+        ``limit``: at most that many rows of each series, evenly picked (a preview)."""
         send, p = self.send_columns, self.path
-        index = [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq)]
-        send(p(scene.PLAN_ALPHA), index, rr.Scalars.columns(scalars=rows.alpha_deg))
-        rot = rows.kind == StepKind.ROTATE
-        if rot.any():
-            send(
-                p(scene.PLAN_THETA),
-                [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq[rot])],
-                rr.Scalars.columns(
-                    scalars=scene.signed_theta(rows.theta_deg[rot], rows.direction[rot])
-                ),
-            )
-        mv = (rows.kind == StepKind.MOVE) & np.isfinite(rows.error)
-        if mv.any():
-            send(
-                p(scene.PLAN_ERROR),
-                [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq[mv])],
-                rr.Scalars.columns(scalars=rows.error[mv]),
-            )
+
+        def pick(mask: npt.NDArray[np.bool_]) -> npt.NDArray[np.intp]:
+            at = np.flatnonzero(mask)
+            return at if limit is None else at[scene.thin(len(at), limit)]
+
+        def series(rel: str, at: npt.NDArray[np.intp], values: FloatArray) -> None:
+            if len(at):
+                index = [rr.TimeColumn(scene.PLAN_TIMELINE, sequence=seq[at])]
+                send(p(rel), index, rr.Scalars.columns(scalars=values[at]))
+
+        series(scene.PLAN_ALPHA, pick(np.ones(len(rows), dtype=bool)), rows.alpha_deg)
+        rot = pick(rows.kind == StepKind.ROTATE)
+        signed = np.zeros(len(rows))
+        signed[rot] = scene.signed_theta(rows.theta_deg[rot], rows.direction[rot])
+        series(scene.PLAN_THETA, rot, signed)
+        series(scene.PLAN_ERROR, pick((rows.kind == StepKind.MOVE) & np.isfinite(rows.error)),
+               rows.error)  # fmt: skip

@@ -132,6 +132,13 @@ MAX_REPORTS: Final = 256
 CURVE_SAMPLES: Final = 10_000
 #: Points of the path ahead drawn at most (thinned evenly beyond that).
 AHEAD_POINTS: Final = 512
+#: Rows of each of the plan's own series (``plan/``: θ, α, ε ahead) a viewer alone is sent
+#: at most per block of :data:`~piezoviz.viz.planlog.BLOCK_ROWS` planned steps (evenly
+#: picked): a preview at a display's resolution.  A plan's whole series is thousands of
+#: rows per block, sent as a bench appears, in chunks a viewer takes in slowly (each a
+#: frame or more in software): with several benches they held back the live batches for
+#: tens of seconds.  Every executed step's θ, α and ε is in the series under ``metrics/``.
+PLAN_PREVIEW_ROWS: Final = 512
 #: Bytes of wire steps heard and not yet taken by the live thread (72 a step) a recorder
 #: holds at most: a recorder that falls further behind lets the oldest go, a recorded gap
 #: (a warning, and the executed steps never heard are counted as missed).
@@ -332,7 +339,12 @@ class Recorder(PlanLog):
     def _log_block_series(self, block: Plan) -> None:
         for start in range(0, len(block), BLOCK_ROWS):
             part = block.slice(start, start + BLOCK_ROWS)
-            self._log_plan_series(part.seq, part)
+            self._log_plan_series(part.seq, part, self._plan_rows)
+
+    @property
+    def _plan_rows(self) -> int | None:
+        """Rows of each plan series a block sends: a viewer alone's preview, or all."""
+        return None if self.records else PLAN_PREVIEW_ROWS
 
     def start_live(self, plan: Plan | PlanWindow | None = None) -> None:
         """Start the live batches; ``plan``, when known, gives θ and ε per acked step.
@@ -350,7 +362,7 @@ class Recorder(PlanLog):
             for start in range(0, len(plan), BLOCK_ROWS):
                 stop = min(start + BLOCK_ROWS, len(plan))
                 seq = np.arange(start, stop, dtype=np.int64)
-                self._log_plan_series(seq, plan.slice(start, stop))
+                self._log_plan_series(seq, plan.slice(start, stop), self._plan_rows)
             self._ahead_dirty = True
         if self._pacer is not None:
             self._pacer.add(self._paced_batch)
