@@ -300,9 +300,9 @@ def test_a_viewer_alone_gets_a_batch_of_many_steps_as_one_chunk_per_entity(
 def test_a_viewer_alone_gets_a_preview_of_the_plan_a_file_every_step(
     tmp_path: Path, viewer_alone: bool
 ) -> None:
-    """The plan's own series (``plan/``) go as a bench appears: a viewer alone gets at most
-    PLAN_PREVIEW_ROWS of each a block, its first and last planned step among them (its
-    executed steps are every one in ``metrics/``); a file gets every planned step."""
+    """The plan's own series (``plan/``) go as a run starts: a viewer alone gets a preview,
+    one chunk of at most PLAN_PREVIEW_ROWS rows each, the first and last planned step among
+    them (its executed steps are every one in ``metrics/``); a file gets every planned step."""
     from piezoviz.viz.recorder import PLAN_PREVIEW_ROWS
 
     planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=200), alpha_deg=120, ds=0.01)
@@ -315,18 +315,18 @@ def test_a_viewer_alone_gets_a_preview_of_the_plan_a_file_every_step(
         recorder.start_live(planned)
     stream.disconnect()
     steps: dict[str, list[int]] = {}
+    chunks: Counter[str] = Counter()
     for chunk in RrdReader(path).stream():
         if chunk.entity_path.startswith("/plan/") and not chunk.is_static:
-            batch = chunk.to_record_batch()
-            steps.setdefault(chunk.entity_path, []).extend(
-                batch.column(scene.PLAN_TIMELINE).to_pylist()
-            )
+            chunks[chunk.entity_path] += 1
+            column = chunk.to_record_batch().column(scene.PLAN_TIMELINE)
+            steps.setdefault(chunk.entity_path, []).extend(column.to_pylist())
     alpha = sorted(steps[f"/{scene.PLAN_ALPHA}"])
-    blocks = math.ceil(len(planned) / BLOCK_ROWS)
     if viewer_alone:
-        assert len(alpha) <= blocks * PLAN_PREVIEW_ROWS
+        assert len(alpha) <= PLAN_PREVIEW_ROWS
         assert (alpha[0], alpha[-1]) == (0, len(planned) - 1)
-        for rel in (scene.PLAN_THETA, scene.PLAN_ERROR):
-            assert 0 < len(steps[f"/{rel}"]) <= blocks * PLAN_PREVIEW_ROWS
+        for rel in (scene.PLAN_ALPHA, scene.PLAN_THETA, scene.PLAN_ERROR):
+            assert chunks[f"/{rel}"] == 1, chunks
+            assert 0 < len(steps[f"/{rel}"]) <= PLAN_PREVIEW_ROWS
     else:
         assert alpha == list(range(len(planned)))

@@ -133,8 +133,9 @@ CURVE_SAMPLES: Final = 10_000
 #: Points of the path ahead drawn at most (thinned evenly beyond that).
 AHEAD_POINTS: Final = 512
 #: Rows of each of the plan's own series (``plan/``: θ, α, ε ahead) a viewer alone is sent
-#: at most per block of :data:`~piezoviz.viz.planlog.BLOCK_ROWS` planned steps (evenly
-#: picked): a preview at a display's resolution.  A plan's whole series is thousands of
+#: at most in one chunk (evenly picked): a preview at a display's resolution, of a whole
+#: plan at once, or of each block of :data:`~piezoviz.viz.planlog.BLOCK_ROWS` planned steps
+#: of a plan pulled block by block (a monitor's).  A plan's whole series is thousands of
 #: rows per block, sent as a bench appears, in chunks a viewer takes in slowly (each a
 #: frame or more in software): with several benches they held back the live batches for
 #: tens of seconds.  Every executed step's θ, α and ε is in the series under ``metrics/``.
@@ -358,11 +359,14 @@ class Recorder(PlanLog):
         if isinstance(plan, PlanWindow):
             plan.on_block = self._on_block
             self._ahead_dirty = True
+        elif plan is not None and len(plan) and not self.records:  # one preview chunk each
+            self._log_plan_series(np.arange(len(plan), dtype=np.int64), plan, PLAN_PREVIEW_ROWS)
+            self._ahead_dirty = True
         elif plan is not None and len(plan):
             for start in range(0, len(plan), BLOCK_ROWS):
                 stop = min(start + BLOCK_ROWS, len(plan))
                 seq = np.arange(start, stop, dtype=np.int64)
-                self._log_plan_series(seq, plan.slice(start, stop), self._plan_rows)
+                self._log_plan_series(seq, plan.slice(start, stop))
             self._ahead_dirty = True
         if self._pacer is not None:
             self._pacer.add(self._paced_batch)
