@@ -44,7 +44,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
 from soak import PIEZOVIZ, Proc, processes
@@ -59,6 +59,8 @@ if TYPE_CHECKING:
 BATCH_S = 0.02
 #: How often the page's rows are read (s).
 LOOK_S = 0.1
+#: The times of its way each row of the page keeps (its ``data-*``).
+PAGE_WAY = ("heard", "pushed", "received", "drawn")
 #: Tries of a click on a Stop, each after the page's next redraw.
 CLICK_TRIES = 5
 #: The lab's log of a Stop's way (``piezoviz lab --verbose``): what each line says.
@@ -202,11 +204,70 @@ def listen(endpoint: str, out: Path) -> int:
     return 0
 
 
-def heard_at(acks: dict[str, Any], bench: str, done: int) -> float:
-    """When the listener first heard ``bench``'s board say it had executed ``done`` events."""
-    rows = acks[bench]
-    k = int(np.searchsorted(np.maximum.accumulate(rows[:, 1]), done - 1))
-    return float(rows[min(k, len(rows) - 1), 0])
+class Look(NamedTuple):
+    """One bench's row as the page showed it at one look (times in s since 1970)."""
+
+    at: float  # the look (the page's clock)
+    bench: str
+    done: int  # events executed, as shown
+    heard: float  # the lab heard the board say so
+    pushed: float  # the lab wrote it to the page's event stream
+    received: float  # the page received it
+    drawn: float  # the page drew it
+
+
+class Said:
+    """When the listener first heard each bench's board say it had executed N events."""
+
+    def __init__(self, acks: dict[str, Any]) -> None:
+        self._acks = {
+            b: (rows[:, 0], np.maximum.accumulate(rows[:, 1])) for b, rows in acks.items()
+        }
+
+    def __contains__(self, bench: str) -> bool:
+        return bench in self._acks
+
+    def __call__(self, bench: str, done: int) -> float:
+        """When ``bench``'s board first said it had executed ``done`` events (inf: never)."""
+        times, last = self._acks[bench]
+        k = int(np.searchsorted(last, done - 1))
+        return float(times[k]) if k < len(times) else math.inf
+
+
+def spread(values: list[float]) -> str:
+    return (f"median {statistics.median(values):.3f} s, p99 {percentile(values, 0.99):.3f} s, "
+            f"largest {max(values):.3f} s")  # fmt: skip
+
+
+def print_looks(looks: list[Look], said: Said) -> None:
+    """How late the page was at its looks, and each leg of a change's way to it."""
+    looks = [look for look in looks if look.bench in said]
+    # A change waits from the moment the board said more than the page shows (0: the page
+    # shows the board's last word).  The time since the board said what is shown is also a
+    # cadence (the board's own, between two of its words): it is printed beside it.
+    waited = [max(0.0, look.at - said(look.bench, look.done + 1)) for look in looks]
+    since = [look.at - said(look.bench, look.done) for look in looks]
+    within = sum(w <= 1.0 for w in waited) / len(waited)
+    print(
+        f"how long a change had waited to be shown, at a look ({len(looks):,} looks at a "
+        f"bench): {spread(waited)}; {100 * within:.1f} % of the looks within 1 s (goal: all)"
+    )
+    print(f"  since the board said what the page shows (its own cadence included): {spread(since)}"
+          f"; {100 * sum(a <= 1.0 for a in since) / len(since):.1f} % within 1 s")  # fmt: skip
+    looks = [look for look in looks if look.heard > 0 and look.drawn > 0]
+    if not looks:
+        print("  the page keeps no times of a row's way")
+        return
+    print("  the way of what the page shows, leg by leg:")
+    legs = {
+        "the board said it -> the lab heard it": [k.heard - said(k.bench, k.done) for k in looks],
+        "the lab heard it -> put in the push": [k.pushed - k.heard for k in looks],
+        "put in the push -> the page received it": [k.received - k.pushed for k in looks],
+        "the page received it -> drew it": [k.drawn - k.received for k in looks],
+        "drawn -> the look (shown this long)": [k.at - k.drawn for k in looks],
+    }
+    for leg, values in legs.items():
+        print(f"    {leg}: {spread(values)}")
 
 
 def percentile(values: list[float], p: float) -> float:
@@ -317,7 +378,7 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
         print(f"the lab: {hearing.split('; ')[-2]}; its nice {lab.ps.nice()}, the baseline "
               f"listener's {baseline.ps.nice()}, "
               f"the boards' {generators[0].ps.nice()}")  # fmt: skip
-        looks: list[tuple[float, str, int]] = []
+        looks: list[Look] = []
         running: list[int] = []  # benches shown running, at each look
         with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
             context = pw.chromium.launch_persistent_context(
@@ -350,10 +411,13 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
                 while time.time() < settle + args.seconds:
                     now_ms, shown = page.evaluate(
                         "() => [Date.now(), [...document.querySelectorAll('tbody tr')]"
-                        ".map(r => [r.dataset.bench, r.dataset.status, Number(r.dataset.done)])]"
+                        ".map(r => [r.dataset.bench, r.dataset.status, Number(r.dataset.done),"
+                        " ...WAY.map(k => Number(r.dataset[k] || 0) / 1000)])]".replace(
+                            "WAY", json.dumps(PAGE_WAY)
+                        )
                     )
-                    looks += [(now_ms / 1000, b, done) for b, st, done in shown if done > 0]
-                    running.append(sum(st == "running" for _, st, _ in shown))
+                    looks += [Look(now_ms / 1000, *row[:1], *row[2:]) for row in shown if row[2]]
+                    running.append(sum(row[1] == "running" for row in shown))
                     page.wait_for_timeout(LOOK_S * 1000)
                 for proc in (lab, baseline, *generators):
                     proc.sample()
@@ -394,16 +458,11 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
     if target in board_stopped:
         way["the bare listener heard the board's stopped"] = board_stopped[target]
     way.update(on_page)
-    # How old each look was: since the board said (the listener heard) what the page showed.
-    ages = [t - heard_at(acks, bench, done) for t, bench, done in looks if bench in acks]
     shutil.rmtree(scratch)
     print(f"the feeders: {'; '.join(fed)}")
-    within = sum(age <= 1.0 for age in ages) / len(ages)
     print(f"benches shown running at a look: median {statistics.median(running):.0f} of "
           f"{len(names)}, fewest {min(running)}")  # fmt: skip
-    print(f"age of what the page shows ({len(ages):,} looks at a bench): median "
-          f"{statistics.median(ages):.3f} s, p99 {percentile(ages, 0.99):.3f} s, largest "
-          f"{max(ages):.3f} s; {100 * within:.1f} % of the looks within 1 s (goal)")  # fmt: skip
+    print_looks(looks, Said(acks))
     print_stop(target, tries, clicked - asked, clicked, way)
     print(f"  its answer on the page: {answer}")
     print(f"CPU of the lab process: {100 * lab_cpu:.1f} % of one core (goal: under 100 %); "

@@ -221,6 +221,7 @@ class Lab(Service):
                     sender.close()
                     raise
                 self._senders[bench] = sender
+                log.debug("bench %s: its Stop's wire made ready", bench)
             return sender
 
     def _board_up(self, bench: str) -> bool:

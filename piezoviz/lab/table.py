@@ -87,6 +87,7 @@ class BenchRow:
     note: str  # why the status is what it is, when that is not plain ("": nothing to say)
     stopping: str  # a Stop from the lab on its way: what it waits for ("": none)
     stop: StopAnswer | None  # the last Stop's answer
+    advanced_at: float = -math.inf  # when its last step was heard (s, the table's clock)
 
     def to_json(self) -> dict[str, Any]:
         """Plain values for the page (ids in hex, as the command line prints them)."""
@@ -303,6 +304,7 @@ class BenchTable:
             note=note,
             stopping=b.waiting if b.stopping > 0 else "",
             stop=b.stop,
+            advanced_at=b.advanced_at,
         )
 
     def _status(

@@ -6,8 +6,10 @@ the client the tests and the benchmark read the page with).  Routes:
 
 - ``GET /``: the page (``page.html``: no script or style from anywhere else);
 - ``GET /events``: server-sent events, one JSON object per change,
-  ``{"rows": [...], "full": bool}``: every row on connecting, then the rows that
-  changed, at most every :data:`PUSH_PERIOD_S` s;
+  ``{"rows": [...], "full": bool, "pushed": ms}``: every row on connecting, then the
+  rows that changed, at most every :data:`PUSH_PERIOD_S` s (``pushed``: when the event
+  was written, and each row's ``heard``: when the lab heard its last step, both in ms
+  since 1970, to time a change's way to the page);
 - ``GET /api/benches``: every row, now (JSON);
 - ``POST /api/stop/<bench>``, ``POST /api/stop``: a bench's Stop, every bench's
   (Stop all); the answer (JSON) once the board gave it;
@@ -28,7 +30,9 @@ import asyncio
 import contextlib
 import json
 import logging
+import math
 import threading
+import time
 from collections.abc import Awaitable, Callable
 from importlib import resources
 from typing import Any, Final, Self
@@ -38,6 +42,7 @@ from aiohttp import web
 from piezoviz.errors import PiezovizError
 from piezoviz.lab.access import REALM, PageAccess, is_loopback
 from piezoviz.lab.listen import Lab
+from piezoviz.lab.table import BenchRow
 from piezoviz.lab.views import LiveViews
 from piezoviz.service import Service
 
@@ -67,8 +72,9 @@ log = logging.getLogger(__name__)
 
 
 def _event(message: dict[str, Any]) -> str:
-    """One server-sent event carrying ``message`` as JSON."""
-    return f"data: {json.dumps(message)}\n\n"
+    """One server-sent event carrying ``message`` as JSON, stamped with when it was
+    written (``pushed``, ms since 1970)."""
+    return f"data: {json.dumps({**message, 'pushed': round(time.time() * 1000)})}\n\n"
 
 
 async def _send(response: web.StreamResponse, text: str) -> bool:
@@ -103,6 +109,7 @@ class LabPage(Service):
         self.views = views
         self.push_period = push_period
         self._html = _page()
+        self._epoch = time.time() - lab.clock()  # the lab's clock to s since 1970
         self._loop: asyncio.AbstractEventLoop | None = None
         self._thread: threading.Thread | None = None
         self._ready = threading.Event()
@@ -123,6 +130,19 @@ class LabPage(Service):
         host = "127.0.0.1" if host in ("0.0.0.0", "") else host
         host = f"[{host}]" if ":" in host else host
         return f"{self.access.scheme}://{host}:{self.port}/"
+
+    def _json(self, rows: list[BenchRow]) -> dict[str, dict[str, Any]]:
+        """The rows for the page, by bench, each with when its last step was heard
+        (``heard``: ms since 1970, None: none)."""
+        return {
+            r.bench: {
+                **r.to_json(),
+                "heard": round(1000 * (self._epoch + r.advanced_at))
+                if math.isfinite(r.advanced_at)
+                else None,
+            }
+            for r in rows
+        }
 
     # -- the application ---------------------------------------------------------------
     def app(self) -> web.Application:
@@ -172,9 +192,9 @@ class LabPage(Service):
         await response.prepare(request)
         views = self.views is not None
         # every row as it is now (the last look may be older than this visitor)
-        rows = [r.to_json() for r in await asyncio.to_thread(self.lab.rows)]
-        sent = {row["bench"]: row for row in rows}
+        sent = self._json(await asyncio.to_thread(self.lab.rows))
         seen = self._version
+        rows = list(sent.values())
         if not await _send(response, _event({"rows": rows, "full": True, "views": views})):
             return response
         while not self._stopping.is_set():
@@ -240,7 +260,7 @@ class LabPage(Service):
         assert self._news is not None
         while not self._stopping.is_set():
             self._news.clear()
-            rows = {r.bench: r.to_json() for r in self.lab.rows()}
+            rows = self._json(self.lab.rows())
             if rows != self._rows:
                 self._rows = rows
                 self._version += 1
