@@ -29,7 +29,7 @@ from transports.canframes import (
     node_of,
     unwrap_seq,
 )
-from transports.codec import CodecError, MessageCodec
+from transports.codec import CodecError, MessageCodec, kind_of
 from transports.messages import (
     Ack,
     Heartbeat,
@@ -132,6 +132,19 @@ def test_a_step_with_codes_of_no_kind_or_direction_decodes_for_the_board_to_refu
     assert isinstance(plain, Steps)
     assert (plain.steps[0].kind, plain.steps[0].direction) == (StepKind.ROTATE, Direction.CCW)
     assert type(plain.steps[0].kind) is StepKind
+
+
+@given(messages)
+def test_a_payloads_kind_is_read_from_its_first_bytes(msg: Message) -> None:
+    assert kind_of(CODEC.encode(msg)) == msg.__struct_config__.tag
+
+
+@given(st.binary(max_size=40))
+def test_the_kind_of_garbage_is_none_or_the_tag_it_begins_with(payload: bytes) -> None:
+    kind = kind_of(payload)
+    if kind is not None:  # a tagged array's beginning, by chance
+        assert payload[0] & 0xF0 == 0x90 or payload[0] in (0xDC, 0xDD)
+        assert kind.encode("utf-8", "replace") in payload or "\ufffd" in kind
 
 
 @given(st.binary(max_size=200))

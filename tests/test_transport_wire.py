@@ -34,7 +34,7 @@ from transports.canframes import FRAME_ID_MASK, FrameDecoder
 from transports.codec import MessageCodec
 from transports.messages import Ack, Heartbeat, Message, Reject, Steps, Sync, Telemetry
 from transports.protocol import RejectCode, Role, Status
-from transports.zenoh import ZenohTransport
+from transports.zenoh import ZenohTransport, newest_of
 
 ROOT = Path(__file__).resolve().parents[1]
 ENV = {**os.environ, "PYTHONPATH": str(ROOT)}
@@ -124,6 +124,96 @@ def test_zenoh_garbage_is_counted_and_the_board_keeps_working() -> None:
             session.put(key, codec.encode(steps))
             assert board.recv(timeout=5) == steps
             assert board.rejected - rejected == len(garbage) + 1
+
+
+CODEC = MessageCodec()
+
+
+def _report(key: str, msg: Message) -> tuple[str, bytes]:
+    return (f"piezo/{key}/{'telemetry' if isinstance(msg, Telemetry) else 'ack'}",
+            CODEC.encode(msg))  # fmt: skip
+
+
+def _tel(seq: int) -> Telemetry:
+    return Telemetry(1, seq, 0.0, float(seq), 0.0, 0.0, 1, [0.0, 0.0, 0.0], Status.MOVING)
+
+
+reports = st.lists(
+    st.tuples(
+        st.sampled_from(["a", "b"]),
+        st.integers(0, 3),
+        st.integers(0, 1000),
+    ),
+    max_size=40,
+)
+
+
+@given(reports)
+def test_a_newest_only_monitor_keeps_each_keys_newest_ack_and_telemetry_and_the_rest(
+    drawn: list[tuple[str, int, int]],
+) -> None:
+    def report(k: int, n: int) -> Message:
+        if k == 0:
+            return Ack(1, n, 0.0, 0.0, 0.0)
+        if k == 1:
+            return _tel(n)
+        if k == 2:
+            return Heartbeat(Role.BOARD, Status.MOVING, 1, n)
+        return Reject(1, n, RejectCode.GAP, "x")
+
+    items = [_report(bench, report(k, n)) for bench, k, n in drawn]
+    said = [(key, type(CODEC.decode(payload))) for key, payload in items]
+    expected = [
+        item
+        for k, item in enumerate(items)
+        if said[k][1] not in (Ack, Telemetry) or said[k] not in said[k + 1 :]
+    ]
+    assert newest_of(items) == expected
+
+
+def test_a_newest_only_monitor_hears_every_benchs_last_ack_and_every_heartbeat() -> None:
+    """Of a burst of acks, the monitor may let the older go, never the newest; heartbeats
+    (a board's word that it stopped) all come."""
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ZenohTransport("*", Role.MONITOR, listen=[endpoint], newest_only=True) as ear,
+        ZenohTransport("na", Role.BOARD, connect=[endpoint]) as board,
+    ):
+        deadline = time.monotonic() + 10
+        while ear.recv(timeout=0.05) is None:  # the route
+            assert time.monotonic() < deadline
+            board.send(Heartbeat(Role.BOARD, Status.IDLE, 1, -1))
+        while ear.recv(timeout=0.2) is not None:
+            pass
+        for n in range(2000):
+            board.send(Ack(1, n, 0.0, 0.0, 0.0))
+            if n % 100 == 99:
+                board.send(Heartbeat(Role.BOARD, Status.MOVING, 1, n))
+        heard: list[Message] = []
+        while not any(isinstance(m, Ack) and m.seq == 1999 for m in heard):
+            got = ear.recv(timeout=10)
+            assert got is not None, "the newest ack never came"
+            heard.append(got)
+        while (late := ear.recv(timeout=0.5)) is not None:
+            heard.append(late)
+        acks = [m.seq for m in heard if isinstance(m, Ack)]
+        assert acks == sorted(acks)
+        beats = [m.seq for m in heard if isinstance(m, Heartbeat) and m.status == Status.MOVING]
+        assert beats == list(range(99, 2000, 100))
+
+
+def test_a_sibling_that_only_sends_watches_no_board() -> None:
+    endpoint = f"tcp/127.0.0.1:{free_port()}"
+    with (
+        ZenohTransport("*", Role.MONITOR, listen=[endpoint]) as ear,
+        ear.sibling("na", Role.PLANNER, listens=False) as sender,
+        ear.sibling("na", Role.PLANNER) as planner,
+    ):
+        assert (sender.peer_alive(), sender.boards_up(), sender.serving_boards()) == (
+            None, None, None)  # fmt: skip
+        assert planner.peer_alive() is False
+        with pytest.raises(TransportError, match="only a monitor"):
+            ZenohTransport("na", Role.PLANNER, listen=[endpoint], newest_only=True)
 
 
 def test_zenoh_close_keeps_the_session_linger_seconds_after_the_last_put() -> None:

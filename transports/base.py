@@ -221,7 +221,8 @@ class Transport(ABC):
     def sibling(self, bench: str, role: RoleLike, *, listens: bool = True) -> Transport:
         """Another endpoint on this one's wire (a zenoh session, a loopback channel): as
         ``role`` on ``bench``, closed by whoever asked for it; ``listens=False``: one that
-        only sends (it receives nothing).  A ``'*'`` monitor that must say something to
+        only sends (it receives nothing, nor watches its boards: :meth:`peer_alive` is
+        None where the wire would say).  A ``'*'`` monitor that must say something to
         one bench (a Stop) says it through a sibling."""
         raise TransportError(f"the {self.name} transport cannot open another endpoint on its wire")
 

@@ -22,6 +22,26 @@ MEDIA_TYPE: Final = "application/msgpack"
 SCHEMA: Final = "piezoviz.messages/1"
 
 
+def kind_of(payload: bytes) -> str | None:
+    """The tag of the message in ``payload`` (a :class:`~transports.protocol.MessageKind`'s
+    value), read from its first bytes without decoding the rest; None if it does not begin
+    as a message does (a tagged array)."""
+    head = payload[:1]
+    if not head:
+        return None
+    if 0x90 <= head[0] <= 0x9F:  # fixarray
+        at = 1
+    elif head[0] in (0xDC, 0xDD):  # array 16, array 32
+        at = 3 if head[0] == 0xDC else 5
+    else:
+        return None
+    if len(payload) <= at or not 0xA0 <= payload[at] <= 0xBF:  # fixstr: every tag is short
+        return None
+    size = payload[at] & 0x1F
+    tag = payload[at + 1 : at + 1 + size]
+    return tag.decode("utf-8", "replace") if len(tag) == size else None
+
+
 class CodecError(ValueError):
     """A payload that is not one of the bench's messages."""
 

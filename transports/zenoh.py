@@ -47,11 +47,12 @@ from transports.base import (
     Transport,
     TransportError,
 )
-from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec
+from transports.codec import MEDIA_TYPE, SCHEMA, CodecError, MessageCodec, kind_of
 from transports.messages import KEPT_STREAMS, STREAMS, Message, RunInfo
 from transports.protocol import (
     ANY_BENCH,
     HEARS,
+    MessageKind,
     Role,
     Stream,
     bench_of_key,
@@ -75,6 +76,11 @@ DEFAULT_ROUTER: Final = "tcp/127.0.0.1:7447"
 #: the sender); a monitor's drops what does not fit and counts it (``counts()["dropped"]``),
 #: so nothing on the bench waits for a monitor.  A Stop goes to the inbox's urgent lane.
 RECEIVE_CAPACITY: Final = 65536
+#: Samples a ``newest_only`` monitor takes from zenoh's channel at once, at most, before
+#: passing on each key's newest (a bound on how long it holds what it has).
+NEWEST_BURST: Final = 4096
+#: The messages of which a ``newest_only`` monitor keeps the newest (their tags).
+_SUPERSEDED: Final = frozenset({MessageKind.ACK.value, MessageKind.TELEMETRY.value})
 #: How long (s) after its last put a transport keeps its session open on close.  Closing
 #: right after the last put can lose its tail for a slow subscriber behind a router (a
 #: '*' monitor of many benches), and zenoh says nothing; neither the router's queues nor
@@ -193,6 +199,18 @@ def open_session(config: zenoh.Config) -> zenoh.Session:
 _OPEN: weakref.WeakSet[ZenohTransport] = weakref.WeakSet()
 
 
+def newest_of(items: Sequence[tuple[str, bytes]]) -> list[tuple[str, bytes]]:
+    """Of ``items`` (key, payload) heard in this order, what a ``newest_only`` monitor
+    keeps: each key's newest ack and newest telemetry (an ack is cumulative, telemetry says
+    where the board is now: the ones before say nothing more), and every other message.
+    Each kept item stays in the order of its arrival."""
+    kinds = [kind_of(payload) for _, payload in items]
+    newest = {(key, kind): k for k, ((key, _), kind) in enumerate(zip(items, kinds, strict=True))
+              if kind in _SUPERSEDED}  # fmt: skip
+    kept = set(newest.values())
+    return [item for k, item in enumerate(items) if k in kept or kinds[k] not in _SUPERSEDED]
+
+
 def _close_all() -> None:
     for transport in list(_OPEN):
         transport.close()
@@ -214,7 +232,14 @@ class ZenohTransport(Transport):
     ``queue_size``: the messages the receive queue holds (:data:`RECEIVE_CAPACITY`).
     ``hears``: the streams to subscribe to, of those the role hears (default: all of
     them, :data:`~transports.protocol.HEARS`); a monitor that needs only the boards'
-    reports is spared the steps.
+    reports is spared the steps.  ``watches``: a planner or monitor watches the bench's
+    boards' liveliness tokens (:meth:`peer_alive`, :meth:`boards_up`); False: an endpoint
+    that only sends, at no cost of its own on the session.
+    ``newest_only`` (a monitor that shows each board's state, as the lab page does):
+    of what arrived together on a stream, each bench's newest ack and newest telemetry
+    are kept and the ones they supersede let go (acks are cumulative; telemetry says where
+    the board is now); heartbeats, rejects and announcements are all kept.  Its work is
+    then bounded by the benches, not by their rate: one that falls behind catches up.
     A put before the peers have found each other is lost: a board declares its
     subscriber before its liveliness token, so a planner that waits for
     :meth:`peer_alive` before its first step has a route.
@@ -236,8 +261,14 @@ class ZenohTransport(Transport):
         linger: float = LINGER,
         queue_size: int = RECEIVE_CAPACITY,
         hears: Sequence[Stream] | None = None,
+        newest_only: bool = False,
+        watches: bool = True,
     ) -> None:
         super().__init__(bench, role)
+        if newest_only and self.role != Role.MONITOR:
+            raise TransportError(f"only a monitor keeps the newest only, not a {self.role}")
+        self._newest_only = newest_only
+        self._watches = watches and self.role != Role.BOARD
         heard = HEARS[self.role]
         if hears is not None and not set(hears) <= set(heard):
             unheard = ", ".join(sorted(set(hears) - set(heard)))
@@ -293,8 +324,9 @@ class ZenohTransport(Transport):
                 key, zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
             )
             self._subscribers.append(subscriber)
+            newest = self._newest_only and stream in (Stream.ACK, Stream.TELEMETRY)
             drain = threading.Thread(
-                target=self._drain,
+                target=self._drain_newest if newest else self._drain,
                 args=(subscriber.handler, stream == Stream.STOP, stream in KEPT_STREAMS),
                 name=f"zenoh-drain-{key}",
                 daemon=True,
@@ -303,7 +335,7 @@ class ZenohTransport(Transport):
             self._drains.append(drain)
         if self.role == Role.BOARD:
             self._token = self._session.liveliness().declare_token(board_token(self.bench))
-        else:
+        elif self._watches:
             self._subscribers.append(
                 self._session.liveliness().declare_subscriber(
                     board_tokens(self.bench), self._on_liveliness, history=True
@@ -322,6 +354,28 @@ class ZenohTransport(Transport):
             except zenoh.ZError:  # channel empty and closed
                 return
             put((str(sample.key_expr), sample.payload.to_bytes()), urgent=urgent, keep=keep)
+
+    def _drain_newest(self, handler: zenoh.Handler[zenoh.Sample], urgent: bool, keep: bool) -> None:
+        """:meth:`_drain`, passing on of what waits in zenoh's channel (up to
+        :data:`NEWEST_BURST` samples at once) only what :func:`newest_of` keeps
+        (``newest_only``)."""
+        put = self._inbox.put
+        while True:
+            try:
+                sample: zenoh.Sample | None = handler.recv()
+            except zenoh.ZError:  # channel empty and closed
+                return
+            burst: list[tuple[str, bytes]] = []
+            while sample is not None and len(burst) < NEWEST_BURST:
+                burst.append((str(sample.key_expr), sample.payload.to_bytes()))
+                try:
+                    sample = handler.try_recv()
+                except zenoh.ZError:
+                    sample = None
+            if sample is not None:
+                burst.append((str(sample.key_expr), sample.payload.to_bytes()))
+            for item in newest_of(burst):
+                put(item, urgent=urgent, keep=keep)
 
     def _on_liveliness(self, sample: zenoh.Sample) -> None:
         key = str(sample.key_expr)
@@ -483,8 +537,9 @@ class ZenohTransport(Transport):
         )
 
     def peer_alive(self) -> bool | None:
-        """Whether a board's liveliness token is up on this bench (None for a board)."""
-        if self.role == Role.BOARD:
+        """Whether a board's liveliness token is up on this bench (None for a board, and
+        for an endpoint that does not watch them, ``watches=False``)."""
+        if not self._watches:
             return None
         with self._lock:
             return bool(self._boards)
@@ -500,6 +555,8 @@ class ZenohTransport(Transport):
 
     def boards_up(self) -> frozenset[str] | None:
         """The benches whose board's liveliness token (``piezo/<bench>/board``) is up."""
+        if not self._watches:
+            return None
         with self._lock:
             keys = list(self._boards)
         return frozenset(b for b in (k.split("/")[1] for k in keys) if board_token(b) in keys)
@@ -529,11 +586,13 @@ class ZenohTransport(Transport):
         """An endpoint on this one's session (closing it leaves the session open)."""
         if self._closed:
             raise TransportError(f"zenoh transport for bench {self.bench!r} is closed")
-        return ZenohTransport(bench, role, session=self._session, hears=None if listens else ())
+        return ZenohTransport(
+            bench, role, session=self._session, hears=None if listens else (), watches=listens
+        )
 
     def serving_boards(self) -> dict[str, set[tuple[int, int]]] | None:
         """The boards whose serving token (``board/<id>/<instance>``) is up, by bench."""
-        if self.role == Role.BOARD:
+        if not self._watches:
             return None
         with self._lock:
             keys = list(self._boards)

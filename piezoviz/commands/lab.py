@@ -193,9 +193,10 @@ def run(args: argparse.Namespace) -> int:
     stopping = threading.Event()
     with (
         on_signals(lambda signum: stopping.set()),
-        # the boards' reports and the runs' announcements; never the steps (the bulk)
+        # the boards' reports and the runs' announcements; never the steps (the bulk); of
+        # acks and telemetry, the newest (a page shows each board's state, at any rate)
         settings.wire.open(
-            Role.MONITOR, hears=(Stream.ACK, Stream.TELEMETRY, Stream.RUN)
+            Role.MONITOR, hears=(Stream.ACK, Stream.TELEMETRY, Stream.RUN), newest_only=True
         ) as transport,
     ):
         argv = _view_argv(wire)
