@@ -671,8 +671,87 @@ def test_a_stop_on_its_way_says_what_it_waits_for_then_its_answer() -> None:
     row = table.rows(0.0)[0]
     assert (row.stopping, row.to_json()["stop"]) == (
         "",
-        {"ok": True, "text": "stopped: here", "seq": 4},
+        {"ok": True, "text": "stopped: here", "seq": 4, "waiting": False},
     )
+
+
+@pytest.mark.parametrize(
+    ("status", "ok", "said"),
+    [
+        (Status.STOPPED, True, "stopped: board 0x000b0a4d, run 0x00001234 at step 41, pose x=2."),
+        (Status.FAULT, False, "the board 0x000b0a4d is in fault after step 41"),
+    ],
+)
+def test_a_stop_unanswered_in_its_time_takes_the_boards_later_word_as_its_answer(
+    status: Status, ok: bool, said: str
+) -> None:
+    from piezoviz.lab.table import StopAnswer
+
+    table = BenchTable()
+    table.hear("A", beat(Status.MOVING, seq=40), 0.0)
+    table.hear("A", ack(41, x=2.0), 0.0)
+    table.stop_sent("A")
+    table.stop_answered("A", StopAnswer(ok=False, text="no answer yet", waiting=True))
+    assert table.rows(0.0)[0].to_json()["stop"]["waiting"] is True
+    table.hear("A", beat(Status.MOVING, seq=41), 0.1)  # not an answer: still none
+    assert table.rows(0.1)[0].stop == StopAnswer(ok=False, text="no answer yet", waiting=True)
+    table.hear("A", beat(status, seq=41), 0.2)
+    answer = table.rows(0.2)[0].stop
+    assert answer is not None
+    assert (answer.ok, answer.seq, answer.waiting) == (ok, 41, False)
+    assert answer.text.startswith(said)
+    assert "came after the Stop's time" in answer.text
+    table.hear("A", beat(Status.IDLE, seq=41), 0.3)  # the answer stays what it was
+    assert table.rows(0.3)[0].stop == answer
+
+
+@pytest.mark.slow
+def test_a_lab_that_hears_the_boards_stopped_after_its_timeout_says_so_when_it_does() -> None:
+    """A lab behind its benches hears a board's answer after the Stop's time: it says no
+    answer yet (not that no board answered), then the board's answer once heard."""
+    channel = f"late-{time.monotonic_ns()}"
+    with (
+        LoopbackTransport("*", Role.MONITOR, channel=channel) as ear,
+        LoopbackTransport("A", Role.BOARD, channel=channel) as board,
+        Lab(ear, stop_timeout=0.3) as lab,
+    ):
+        board.send(beat(Status.MOVING, seq=6))
+        wait_until(lambda: lab.table.benches() == ["A"], 5, "the lab hears A")
+        answer = lab.stop("A")
+        assert board.recv(1.0) is not None  # the Stop went; the board is slow to say so
+        assert (answer.ok, answer.waiting) == (False, True), answer.text
+        assert answer.text.startswith("no answer yet: the Stop went")
+        assert "answered" not in answer.text
+        board.send(ack(7, x=1.5))
+        board.send(beat(Status.STOPPED, seq=7))
+
+        def late() -> bool:
+            got = lab.rows()[0].stop
+            return got is not None and got.ok
+
+        wait_until(late, 5, "the late answer")
+        row = lab.rows()[0]
+        assert row.stop is not None
+        assert row.stop.seq == 7
+        assert "pose x=1.500000" in row.stop.text
+
+
+def test_a_stop_of_a_bench_whose_board_went_says_no_board_answered() -> None:
+    """No board up: the Stop never goes, and the answer says no board answered (not "no
+    answer yet")."""
+    channel = f"gone-{time.monotonic_ns()}"
+    with (
+        LoopbackTransport("*", Role.MONITOR, channel=channel) as ear,
+        LoopbackTransport("A", Role.BOARD, channel=channel) as board,
+        Lab(ear, stop_timeout=0.3, table=BenchTable(gone_after=0.05)) as lab,
+    ):
+        board.send(beat(Status.MOVING, seq=6))
+        wait_until(lambda: lab.rows() != [] and lab.rows()[0].status == LabStatus.GONE, 5,
+                   "A gone")  # fmt: skip
+        answer = lab.stop("A")
+        assert (answer.ok, answer.waiting) == (False, False)
+        assert "no board on bench 'A' answered a Stop" in answer.text
+        assert board.recv(0.1) is None
 
 
 # -- the lab's own priority ---------------------------------------------------------------

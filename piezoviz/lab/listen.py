@@ -23,9 +23,10 @@ from collections.abc import Callable
 from concurrent.futures import Future, ThreadPoolExecutor
 from typing import Final, Self
 
-from piezoviz.driver import STOP_TIMEOUT_S, describe_stop, stop_board
+from piezoviz.driver import STOP_TIMEOUT_S, BoardInFaultError, describe_stop, stop_board
 from piezoviz.errors import PiezovizError
 from piezoviz.lab.table import BenchRow, BenchTable, LabStatus, StopAnswer
+from piezoviz.runresult import BenchError
 from piezoviz.service import Service
 from transports.base import Inbox, Transport, TransportError
 from transports.messages import Heartbeat, Message, Stop
@@ -229,6 +230,7 @@ class Lab(Service):
         return row is not None and row.status != LabStatus.GONE
 
     def _send_stop(self, bench: str) -> StopAnswer:
+        tap: _BenchWire | None = None
         try:
             sender = self._sender(bench)
             log.debug("bench %s: its Stop's wire is ready", bench)
@@ -255,6 +257,13 @@ class Lab(Service):
                 seq=heartbeat.seq,
                 pose=None if ack is None else (ack.x, ack.y, ack.alpha_deg),
             )
+        except BoardInFaultError as exc:
+            answer = StopAnswer(ok=False, text=str(exc))
+        except BenchError as exc:
+            if tap is None or tap.sent == 0:  # no board was up: the Stop did not go
+                answer = StopAnswer(ok=False, text=str(exc))
+            else:
+                answer = self._unanswered()
         except (PiezovizError, TransportError) as exc:
             answer = StopAnswer(ok=False, text=str(exc))
         with self._stops_lock:
@@ -263,6 +272,17 @@ class Lab(Service):
         log.debug("bench %s: Stop answered: %s", bench, answer.text)
         self._stop_news()
         return answer
+
+    def _unanswered(self) -> StopAnswer:
+        """A Stop that went and had no answer in its time.  That is not "not stopped": a lab
+        behind its benches hears the board's answer later (the table takes the board's
+        next word on it as the answer)."""
+        return StopAnswer(
+            ok=False,
+            text=f"no answer yet: the Stop went, its board has not said stopped within "
+            f"{self.stop_timeout:g} s (shown here when it does)",
+            waiting=True,
+        )
 
     # -- closing -------------------------------------------------------------------------
     def close(self) -> None:

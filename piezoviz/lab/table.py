@@ -21,6 +21,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from piezoviz.driver import describe_stop
 from piezoviz.runinfo import curve_of, properties_of
 from piezoviz.viz.scene import PolylineDistance
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Telemetry
@@ -66,6 +67,9 @@ class StopAnswer:
     run: int = NO_RUN
     seq: int = -1
     pose: tuple[float, float, float] | None = None
+    #: No answer in the Stop's time (the Stop went): neither stopped nor not; the table
+    #: takes the board's next word on it (``stopped`` or ``fault``) as the answer.
+    waiting: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -109,7 +113,12 @@ class BenchRow:
             "stopping": self.stopping,
             "stop": None
             if self.stop is None
-            else {"ok": self.stop.ok, "text": self.stop.text, "seq": self.stop.seq},
+            else {
+                "ok": self.stop.ok,
+                "text": self.stop.text,
+                "seq": self.stop.seq,
+                "waiting": self.stop.waiting,
+            },
         }
 
 
@@ -188,6 +197,8 @@ class BenchTable:
                     self._from_board(b, msg.board, msg.run, now)
                     b.status, b.plan = msg.status, msg.plan or b.plan
                     self._executed(b, msg.seq, now)
+                    if b.stop is not None and b.stop.waiting and b.stopping == 0:
+                        b.stop = _late_answer(msg, b.pose) or b.stop
             elif isinstance(msg, Ack | Telemetry):
                 b = self._bench(bench)
                 self._from_board(b, msg.board, msg.run, now)
@@ -340,6 +351,31 @@ class BenchTable:
             return 0.0
         (t0, s0), (_, s1) = b.progress[0], b.progress[-1]
         return (s1 - s0) / max(now - t0, 1e-3)
+
+
+def _late_answer(beat: Heartbeat, pose: tuple[float, float, float] | None) -> StopAnswer | None:
+    """The answer a board's heartbeat gives a Stop that had none in its time: ``stopped``
+    (where, with the last pose heard) or ``fault``; None for any other word."""
+    if beat.status == Status.STOPPED:
+        where = describe_stop(beat, None if pose is None else Ack(beat.run, beat.seq, *pose))
+        return StopAnswer(
+            ok=True,
+            text=f"stopped: {where} (its answer came after the Stop's time)",
+            board=beat.board,
+            run=beat.run,
+            seq=beat.seq,
+            pose=pose,
+        )
+    if beat.status == Status.FAULT:
+        return StopAnswer(
+            ok=False,
+            text=f"the board {beat.board:#010x} is in fault after step {beat.seq}: it executes "
+            "nothing more (its answer came after the Stop's time)",
+            board=beat.board,
+            run=beat.run,
+            seq=beat.seq,
+        )
+    return None
 
 
 def _forget(progress: deque[tuple[float, int]], now: float) -> None:

@@ -224,7 +224,9 @@ class LabPage(Service):
             answer = await asyncio.to_thread(self.lab.stop, bench)
         except PiezovizError as exc:
             return web.json_response({"bench": bench, "ok": False, "text": str(exc)}, status=404)
-        return web.json_response({"bench": bench, "ok": answer.ok, "text": answer.text})
+        return web.json_response(
+            {"bench": bench, "ok": answer.ok, "text": answer.text, "waiting": answer.waiting}
+        )
 
     async def _stop_all(self, request: web.Request) -> web.Response:
         answers = await asyncio.to_thread(self.lab.stop_all)
