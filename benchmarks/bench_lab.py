@@ -14,10 +14,14 @@ that nice beside the boards, kept there (``--keep-priority``).
 
 Figures, over ``--seconds`` s once every bench runs:
 
-- how old what the page shows is: every 100 ms the page's rows are read (each bench's
-  events executed, as the page shows them) and set against when its board said it had
-  executed that many (heard by the baseline listener below, on the same machine's
-  clock): the median, p99 and largest age, in s;
+- how long a change waited to be shown: every 100 ms the page's rows are read (each
+  bench's events executed, as the page shows them) and set against when its board first
+  said it had executed more (heard by the baseline listener below, on the same machine's
+  clock; 0 while the page shows the board's last word): the median, p99 and largest, in
+  s, and in the first and last 2 s (a backlog that drains, or grows).  Beside it the time
+  since the board said what is shown (that one holds the board's own cadence), and each
+  leg of a change's way as the page's rows keep it: the board said it -> the lab heard it
+  -> put in the push -> received by the page -> drawn -> the look;
 - a Stop clicked on the page, where its button is on the screen (a click that cannot land
   is tried again after the page's next redraw), and its way from the click, each step's
   time from the page's own clock of the click: the page's request reaching the lab and the
@@ -252,6 +256,10 @@ def print_looks(looks: list[Look], said: Said) -> None:
         f"how long a change had waited to be shown, at a look ({len(looks):,} looks at a "
         f"bench): {spread(waited)}; {100 * within:.1f} % of the looks within 1 s (goal: all)"
     )
+    first, last = looks[0].at, looks[-1].at
+    for part, (a, b) in {"first": (first, first + 2), "last": (last - 2, last)}.items():
+        some = [w for w, look in zip(waited, looks, strict=True) if a <= look.at <= b]
+        print(f"  in the {part} 2 s of looks: {spread(some)}")
     print(f"  since the board said what the page shows (its own cadence included): {spread(since)}"
           f"; {100 * sum(a <= 1.0 for a in since) / len(since):.1f} % within 1 s")  # fmt: skip
     looks = [look for look in looks if look.heard > 0 and look.drawn > 0]
@@ -454,6 +462,10 @@ def main() -> int:  # noqa: PLR0915  a benchmark: its steps in the order it meas
             acks = {bench: saved[bench] for bench in saved.files}
         board_stopped = json.loads(acks_file.with_suffix(".stopped.json").read_text())
     clicked = on_page.pop("click")
+    readied = [float(line.split()[0]) for line in lab.err if "Stop's wire made ready" in line]
+    if readied:
+        print(f"the lab made {len(readied)} benches' Stop ready, the last "
+              f"{max(readied) - start:+.2f} s from the first batch due")  # fmt: skip
     way = stop_log(lab.err, target, clicked - 1.0)
     if target in board_stopped:
         way["the bare listener heard the board's stopped"] = board_stopped[target]
