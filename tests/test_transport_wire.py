@@ -173,8 +173,8 @@ def test_a_newest_only_monitor_keeps_each_keys_newest_ack_and_telemetry_and_the_
 
 
 def test_a_newest_only_monitor_hears_every_benchs_last_ack_and_every_heartbeat() -> None:
-    """Of a burst of acks, the monitor may let the older go, never the newest; heartbeats
-    (a board's word that it stopped) all come."""
+    """Of a burst of acks, the monitor may let the older go, never the newest, nor the
+    last heartbeat; what it passes on keeps its order."""
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     with (
         ZenohTransport("*", Role.MONITOR, listen=[endpoint], newest_only=True) as ear,
@@ -200,7 +200,8 @@ def test_a_newest_only_monitor_hears_every_benchs_last_ack_and_every_heartbeat()
         acks = [m.seq for m in heard if isinstance(m, Ack)]
         assert acks == sorted(acks)
         beats = [m.seq for m in heard if isinstance(m, Heartbeat) and m.status == Status.MOVING]
-        assert beats == list(range(99, 2000, 100))
+        assert beats == sorted(beats)
+        assert beats[-1] == 1999
 
 
 def test_a_sibling_that_only_sends_watches_no_board() -> None:

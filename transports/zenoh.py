@@ -79,6 +79,10 @@ RECEIVE_CAPACITY: Final = 65536
 #: Samples a ``newest_only`` monitor takes from zenoh's channel at once, at most, before
 #: passing on each key's newest (a bound on how long it holds what it has).
 NEWEST_BURST: Final = 4096
+#: Samples of a stream a ``newest_only`` monitor's zenoh channel holds before it lets the
+#: oldest go (a lab that is given too little CPU reads what is recent, not a backlog): a
+#: fraction of a second of 64 benches' acks, and many of each bench's newest.
+NEWEST_RING: Final = 1024
 #: The messages of which a ``newest_only`` monitor keeps the newest (their tags).
 _SUPERSEDED: Final = frozenset({MessageKind.ACK.value, MessageKind.TELEMETRY.value})
 #: How long (s) after its last put a transport keeps its session open on close.  Closing
@@ -238,8 +242,11 @@ class ZenohTransport(Transport):
     ``newest_only`` (a monitor that shows each board's state, as the lab page does):
     of what arrived together on a stream, each bench's newest ack and newest telemetry
     are kept and the ones they supersede let go (acks are cumulative; telemetry says where
-    the board is now); heartbeats, rejects and announcements are all kept.  Its work is
-    then bounded by the benches, not by their rate: one that falls behind catches up.
+    the board is now), with every heartbeat and reject among them; and a monitor more than
+    :data:`NEWEST_RING` samples of a stream behind lets the oldest go (a stopped board says
+    so again with each heartbeat).  Its work is then bounded, not by the benches' rate:
+    one given too little CPU reads what is recent instead of an ever longer backlog.
+    Announcements are all kept.
     A put before the peers have found each other is lost: a board declares its
     subscriber before its liveliness token, so a planner that waits for
     :meth:`peer_alive` before its first step has a route.
@@ -324,11 +331,16 @@ class ZenohTransport(Transport):
     def _declare(self) -> None:
         for stream in self._hears:
             key = stream_key(self.bench, stream)
-            subscriber = self._session.declare_subscriber(
-                key, zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
-            )
-            self._subscribers.append(subscriber)
             newest = self._newest_only and stream in (Stream.ACK, Stream.TELEMETRY)
+            channel: (
+                zenoh.handlers.RingChannel[zenoh.Sample] | zenoh.handlers.FifoChannel[zenoh.Sample]
+            ) = (
+                zenoh.handlers.RingChannel(NEWEST_RING)
+                if newest
+                else zenoh.handlers.FifoChannel(RECEIVE_CAPACITY)
+            )
+            subscriber = self._session.declare_subscriber(key, channel)
+            self._subscribers.append(subscriber)
             drain = threading.Thread(
                 target=self._drain_newest if newest else self._drain,
                 args=(subscriber.handler, stream == Stream.STOP, stream in KEPT_STREAMS),
