@@ -91,6 +91,21 @@ def test_a_bench_goes_idle_running_stopped_and_gone() -> None:
     assert table.rows(2.0 + GONE_AFTER + 0.01)[0].rate == 0.0
 
 
+def test_benches_that_run_one_curve_share_its_distance_made_once() -> None:
+    """The first rows of 64 benches starting one curve at once do not make its polyline 64
+    times (the page's first look after they start would wait for it)."""
+    from piezoviz.lab.table import _distance_to
+
+    _distance_to.cache_clear()
+    table = BenchTable()
+    for bench in ("A", "B", "C"):
+        table.hear(bench, _info(100, RUN), 0.0)
+        table.hear(bench, ack(9, x=1.0, y=1.0), 0.1)
+    rows = table.rows(0.2)
+    assert [r.tracking_error for r in rows] == [pytest.approx(0.0, abs=1e-3)] * 3
+    assert _distance_to.cache_info().misses == 1
+
+
 def test_a_board_whose_token_goes_is_gone_at_once_and_fault_is_kept_after_it() -> None:
     table = BenchTable()
     table.hear("A", beat(Status.IDLE), 0.0)

@@ -12,6 +12,8 @@ drive its clock.  Every method may be called from any thread.
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 import threading
 from collections import deque
@@ -122,6 +124,19 @@ class BenchRow:
         }
 
 
+@functools.lru_cache(maxsize=64)
+def _distance_to(described: str) -> PolylineDistance | None:
+    """The distance to the curve ``described`` (a plan's ``meta["curve"]`` as JSON), made
+    once for every bench that runs it (benches of a lab often run one curve)."""
+    curve = curve_of(json.loads(described))
+    if curve is None:
+        return None
+    try:
+        return PolylineDistance(*curve.sample(CURVE_SAMPLES))
+    except (ValueError, ArithmeticError):
+        return None
+
+
 @dataclass
 class _Run:
     """What a run announced of itself (:class:`~transports.messages.RunInfo`)."""
@@ -136,12 +151,7 @@ class _Run:
     def error(self, x: float, y: float) -> float | None:
         if not self.measured:
             self.measured = True
-            curve = curve_of(self.props.get("curve"))
-            if curve is not None:
-                try:
-                    self.distance = PolylineDistance(*curve.sample(CURVE_SAMPLES))
-                except (ValueError, ArithmeticError):
-                    self.distance = None
+            self.distance = _distance_to(json.dumps(self.props.get("curve"), sort_keys=True))
         if self.distance is None:
             return None
         return float(self.distance(np.array([x]), np.array([y]))[0])
