@@ -16,7 +16,8 @@ Baselines measured in the same run:
 * foxglove-sdk writing the same series (α of every event, θ of every turn, ε of every
   move) one ``Channel.log`` call a message, from memory: the per-message writer;
 * with ``--baseline-ref REV``, the same commands of the code at REV (``git archive``),
-  at 100 k and 1 M events only (it held the whole recording: 9-14 GB at 10 M).
+  each right after this code's (``--baseline-upto SIZE``: at sizes up to SIZE only, for
+  a REV that holds the whole recording).
 
 With ``--footerless``, ``run --save`` is measured again with rerun's file sink told not
 to write its footer (``write_footer=False``, what rerun offers for a flat sink), and
@@ -30,7 +31,7 @@ events/s, MCAP at >= 250 k events/s on the 1 M recording.  A shared machine is n
 the load is printed, and each figure is the best of ``--repeat`` runs.
 
     python benchmarks/bench_recordings.py [--sizes 100k,1M,10M] [--keep DIR]
-        [--repeat N] [--baseline-ref REV] [--footerless]
+        [--repeat N] [--baseline-ref REV [--baseline-upto SIZE]] [--footerless]
 """
 
 from __future__ import annotations
@@ -250,6 +251,8 @@ class Options:
     repeat: int
     base: Path | None
     footerless: bool
+    #: The largest size the baseline's commands run at.
+    base_upto: str = "10M"
     #: (events, wall time) of each reading command, by size.
     walls: dict[str, dict[str, tuple[int, float]]] = field(default_factory=dict)
 
@@ -272,7 +275,7 @@ def reading(size: str, rrd: Path, events: int, o: Options, rss: dict[str, dict[s
             )
         if name == "mcap":
             print(f"  {'':<22} {mcap_check(Path(f'{out}.mcap'))}", flush=True)
-        if o.base is not None and size != "10M":
+        if o.base is not None and list(SIZES).index(size) <= list(SIZES).index(o.base_upto):
             mb = best(argv, 1, env=dict(env, PYTHONPATH=str(o.base)), cwd=o.base)
             print(f"  {name + ' at the base':<22} {mb.line(events)}", flush=True)
     for suffix in ("parquet", "csv", "mcap", "png"):
@@ -339,6 +342,9 @@ def main() -> None:
     parser.add_argument("--keep", type=Path, help="make (or reuse) the recordings here")
     parser.add_argument("--repeat", type=int, default=1, help="runs of each reading command")
     parser.add_argument("--baseline-ref", help="also run the commands of this commit (≤ 1 M)")
+    parser.add_argument(
+        "--baseline-upto", choices=list(SIZES), default="10M", help="the baseline's largest size"
+    )
     parser.add_argument("--footerless", action="store_true", help="run --save without a footer")
     parser.add_argument("--write-from-memory", nargs=3, help=argparse.SUPPRESS)
     args = parser.parse_args()
@@ -354,7 +360,7 @@ def main() -> None:
         tempfile.TemporaryDirectory(prefix="bench-recordings-") as tmp,
         baseline_tree(args.baseline_ref) as base,
     ):
-        o = Options(Path(tmp), args.keep, args.repeat, base, args.footerless)
+        o = Options(Path(tmp), args.keep, args.repeat, base, args.footerless, args.baseline_upto)
         where = o.keep or o.tmp
         where.mkdir(parents=True, exist_ok=True)
         for size in sizes:

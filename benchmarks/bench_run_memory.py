@@ -23,6 +23,14 @@ chunks (``rerun.chunk.RrdReader``, streamed) and sends each again
 only.  Its peak RSS beside ours says how much of a long run's growth is the sink's own,
 for the same chunks, and the chunk count how many it keeps an index entry for.
 
+Of the long recording, the sink alone again, one thing changed each time: its footer not
+written (``write_footer=False``), then glibc's ``malloc_trim(0)`` called every
+:data:`REPLAY_FLUSH` chunks (freed heap handed back to the kernel), then one malloc arena
+(``mallopt(M_ARENA_MAX, 1)``, what ``MALLOC_ARENA_MAX=1`` sets).  Each prints its
+anonymous RSS (``RssAnon``) every :data:`TRACE_EVERY` chunks, before the sink is closed and
+after: a step where the index's buffers double shows where the memory goes, and the
+footer's peak is the kernel's peak beside the last figure before the close.
+
     python benchmarks/bench_run_memory.py [--transport zenoh|loopback|can] [--scale 100]
         [--case plain|save|both]
 """
@@ -43,30 +51,89 @@ SHORT_X_END = 411.0  # ~100 k events of sin(x) at Δs = 0.01
 GOAL = 1.2
 #: Chunks the sink-alone replay sends between two waits for its sink.
 REPLAY_FLUSH = 8
+#: Chunks between two figures of the sink's memory in a traced replay.
+TRACE_EVERY = 1000
+#: The sink alone with one thing changed: name, then the replay's option.
+SINK_VARIANTS = (
+    ("as a run writes it", "traced"),
+    ("no footer", "no-footer"),
+    ("malloc_trim(0) each flush", "trim"),
+    ("one malloc arena", "arena"),
+)
+_M_ARENA_MAX = -8
 
 
-def replay(source: Path, out: Path | None) -> None:
+def anon_mib() -> int:
+    """This process's anonymous resident memory (MiB), from the kernel."""
+    for line in Path("/proc/self/status").read_text().splitlines():
+        if line.startswith("RssAnon:"):
+            return int(line.split()[1]) // 1024
+    return -1
+
+
+def replay(source: Path, out: Path | None, variant: str = "") -> None:
     """Send the chunks of ``source`` again to a file sink writing ``out`` (None: read
-    them only); print how many."""
+    them only); print how many (with a ``variant``, the sink's memory as it goes too)."""
+    import ctypes
+
     import rerun as rr
     from rerun.chunk import RrdReader
 
+    libc = ctypes.CDLL("libc.so.6") if variant in ("trim", "arena") else None
+    if libc is not None and variant == "arena":
+        libc.mallopt(_M_ARENA_MAX, 1)
     reader = RrdReader(source)
     chunks = reader.stream(store=reader.recordings()[0])
     if out is None:
         print(f"chunks {sum(1 for _ in chunks)}")
         return
     stream = rr.RecordingStream("piezoviz-bench-sink")
-    stream.set_sinks(rr.FileSink(str(out)))
+    footer = {"write_footer": False} if variant == "no-footer" else {}
+    stream.set_sinks(rr.FileSink(str(out), **footer))
     sent = 0
+    trace = []
     for chunk in chunks:
         rr.send_chunks(chunk, recording=stream)
         sent += 1
         if sent % REPLAY_FLUSH == 0:
             stream.flush()
+            if libc is not None and variant == "trim":
+                libc.malloc_trim(0)
+        if variant and sent % TRACE_EVERY == 0:
+            trace.append(f"{sent:,}: {anon_mib()}")
     stream.flush()
+    if variant:
+        trace.append(f"before the close: {anon_mib()}")
     stream.disconnect()
+    if variant:
+        trace.append(f"after: {anon_mib()}")
+        print(f"anon MiB by chunks sent {', '.join(trace)}")
     print(f"chunks {sent}")
+
+
+def _replayed(argv: list[str]) -> tuple[str, int]:
+    """What a replay child printed, and its peak RSS (bytes)."""
+    child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
+    assert child.stdout is not None
+    out = child.stdout.read()
+    _, status, usage = os.wait4(child.pid, 0)
+    if os.waitstatus_to_exitcode(status) != 0:
+        raise SystemExit(f"`{' '.join(argv)}` failed:\n{out}")
+    return out, usage.ru_maxrss * 1024
+
+
+def sink_variants(rrd: Path) -> list[str]:
+    """The sink alone on ``rrd``'s chunks, one thing changed at a time: a line each of its
+    peak RSS and its memory as it goes."""
+    lines = []
+    again = rrd.with_suffix(".again.rrd")
+    for name, variant in SINK_VARIANTS:
+        argv = [sys.executable, __file__, "--replay", str(rrd), str(again), variant]
+        out, rss = _replayed(argv)
+        trace = next((line for line in out.splitlines() if line.startswith("anon")), "")
+        lines.append(f"      sink alone, {name:<26} peak RSS {rss / 2**20:7.1f} MiB; {trace}")
+    again.unlink(missing_ok=True)
+    return lines
 
 
 def sink_alone(rrd: Path) -> tuple[int, int, int]:
@@ -74,15 +141,9 @@ def sink_alone(rrd: Path) -> tuple[int, int, int]:
     rss = []
     chunks = 0
     for target in (str(rrd.with_suffix(".again.rrd")), "-"):
-        argv = [sys.executable, __file__, "--replay", str(rrd), target]
-        child = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True)
-        assert child.stdout is not None
-        out = child.stdout.read()
-        _, status, usage = os.wait4(child.pid, 0)
-        if os.waitstatus_to_exitcode(status) != 0:
-            raise SystemExit(f"`{' '.join(argv)}` failed:\n{out}")
+        out, peak = _replayed([sys.executable, __file__, "--replay", str(rrd), target])
         chunks = int(out.split()[-1])
-        rss.append(usage.ru_maxrss * 1024)
+        rss.append(peak)
     rrd.with_suffix(".again.rrd").unlink(missing_ok=True)
     return chunks, rss[0], rss[1]
 
@@ -132,11 +193,11 @@ def main() -> None:
         choices=("plain", "save", "both"),
         help="plain runs, runs with --save FILE.rrd, or both (default)",
     )
-    parser.add_argument("--replay", nargs=2, help=argparse.SUPPRESS)
+    parser.add_argument("--replay", nargs="+", help=argparse.SUPPRESS)
     args = parser.parse_args()
     if args.replay:
-        source, target = args.replay
-        replay(Path(source), None if target == "-" else Path(target))
+        source, target, *variant = args.replay
+        replay(Path(source), None if target == "-" else Path(target), *variant)
         return
     cases = ("plain", "save") if args.case == "both" else (args.case,)
     for case in cases:
@@ -149,6 +210,7 @@ def main() -> None:
                 rss, took, rate, out = run(args.transport, x_end, extra)
                 size = f", {rrd.stat().st_size / 2**20:,.0f} MiB recorded" if extra else ""
                 sink = sink_alone(rrd) if extra else None
+                variants = sink_variants(rrd) if extra and name == "long" else []
             events = re.search(r"(\d+)/(\d+) events acknowledged", out)
             count = int(events.group(2)) if events else 0
             runs[name] = rss
@@ -166,6 +228,8 @@ def main() -> None:
                     f"{read / 2**20:.1f} MiB)",
                     flush=True,
                 )
+            for line in variants:
+                print(line, flush=True)
         ratio = runs["long"] / runs["short"]
         verdict = "met" if ratio <= GOAL else "NOT met"
         print(f"{case}: peak RSS long/short: {ratio:.3f} (goal ≤ {GOAL}: {verdict})", flush=True)
