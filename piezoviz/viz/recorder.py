@@ -132,6 +132,14 @@ MAX_REPORTS: Final = 256
 CURVE_SAMPLES: Final = 10_000
 #: Points of the path ahead drawn at most (thinned evenly beyond that).
 AHEAD_POINTS: Final = 512
+#: Rows of each of the plan's own series (``plan/``: θ, α, ε ahead) a viewer alone is sent
+#: at most in one chunk (evenly picked): a preview at a display's resolution, of a whole
+#: plan at once, or of each block of :data:`~piezoviz.viz.planlog.BLOCK_ROWS` planned steps
+#: of a plan pulled block by block (a monitor's).  A plan's whole series is thousands of
+#: rows per block, sent as a bench appears, in chunks a viewer takes in slowly (each a
+#: frame or more in software): with several benches they held back the live batches for
+#: tens of seconds.  Every executed step's θ, α and ε is in the series under ``metrics/``.
+PLAN_PREVIEW_ROWS: Final = 512
 #: Bytes of wire steps heard and not yet taken by the live thread (72 a step) a recorder
 #: holds at most: a recorder that falls further behind lets the oldest go, a recorded gap
 #: (a warning, and the executed steps never heard are counted as missed).
@@ -332,7 +340,12 @@ class Recorder(PlanLog):
     def _log_block_series(self, block: Plan) -> None:
         for start in range(0, len(block), BLOCK_ROWS):
             part = block.slice(start, start + BLOCK_ROWS)
-            self._log_plan_series(part.seq, part)
+            self._log_plan_series(part.seq, part, self._plan_rows)
+
+    @property
+    def _plan_rows(self) -> int | None:
+        """Rows of each plan series a block sends: a viewer alone's preview, or all."""
+        return None if self.records else PLAN_PREVIEW_ROWS
 
     def start_live(self, plan: Plan | PlanWindow | None = None) -> None:
         """Start the live batches; ``plan``, when known, gives θ and ε per acked step.
@@ -345,6 +358,9 @@ class Recorder(PlanLog):
         self._plan = plan
         if isinstance(plan, PlanWindow):
             plan.on_block = self._on_block
+            self._ahead_dirty = True
+        elif plan is not None and len(plan) and not self.records:  # one preview chunk each
+            self._log_plan_series(np.arange(len(plan), dtype=np.int64), plan, PLAN_PREVIEW_ROWS)
             self._ahead_dirty = True
         elif plan is not None and len(plan):
             for start in range(0, len(plan), BLOCK_ROWS):
