@@ -12,6 +12,8 @@ drive its clock.  Every method may be called from any thread.
 
 from __future__ import annotations
 
+import functools
+import json
 import math
 import threading
 from collections import deque
@@ -21,6 +23,7 @@ from typing import Any, Final
 
 import numpy as np
 
+from piezoviz.driver import describe_stop
 from piezoviz.runinfo import curve_of, properties_of
 from piezoviz.viz.scene import PolylineDistance
 from transports.messages import Ack, Heartbeat, Message, Reject, RunInfo, Telemetry
@@ -66,6 +69,9 @@ class StopAnswer:
     run: int = NO_RUN
     seq: int = -1
     pose: tuple[float, float, float] | None = None
+    #: No answer in the Stop's time (the Stop went): neither stopped nor not; the table
+    #: takes the board's next word on it (``stopped`` or ``fault``) as the answer.
+    waiting: bool = False
 
 
 @dataclass(frozen=True, slots=True)
@@ -87,6 +93,7 @@ class BenchRow:
     note: str  # why the status is what it is, when that is not plain ("": nothing to say)
     stopping: str  # a Stop from the lab on its way: what it waits for ("": none)
     stop: StopAnswer | None  # the last Stop's answer
+    advanced_at: float = -math.inf  # when its last step was heard (s, the table's clock)
 
     def to_json(self) -> dict[str, Any]:
         """Plain values for the page (ids in hex, as the command line prints them)."""
@@ -108,8 +115,26 @@ class BenchRow:
             "stopping": self.stopping,
             "stop": None
             if self.stop is None
-            else {"ok": self.stop.ok, "text": self.stop.text, "seq": self.stop.seq},
+            else {
+                "ok": self.stop.ok,
+                "text": self.stop.text,
+                "seq": self.stop.seq,
+                "waiting": self.stop.waiting,
+            },
         }
+
+
+@functools.lru_cache(maxsize=64)
+def _distance_to(described: str) -> PolylineDistance | None:
+    """The distance to the curve ``described`` (a plan's ``meta["curve"]`` as JSON), made
+    once for every bench that runs it (benches of a lab often run one curve)."""
+    curve = curve_of(json.loads(described))
+    if curve is None:
+        return None
+    try:
+        return PolylineDistance(*curve.sample(CURVE_SAMPLES))
+    except (ValueError, ArithmeticError):
+        return None
 
 
 @dataclass
@@ -126,12 +151,7 @@ class _Run:
     def error(self, x: float, y: float) -> float | None:
         if not self.measured:
             self.measured = True
-            curve = curve_of(self.props.get("curve"))
-            if curve is not None:
-                try:
-                    self.distance = PolylineDistance(*curve.sample(CURVE_SAMPLES))
-                except (ValueError, ArithmeticError):
-                    self.distance = None
+            self.distance = _distance_to(json.dumps(self.props.get("curve"), sort_keys=True))
         if self.distance is None:
             return None
         return float(self.distance(np.array([x]), np.array([y]))[0])
@@ -187,6 +207,8 @@ class BenchTable:
                     self._from_board(b, msg.board, msg.run, now)
                     b.status, b.plan = msg.status, msg.plan or b.plan
                     self._executed(b, msg.seq, now)
+                    if b.stop is not None and b.stop.waiting and b.stopping == 0:
+                        b.stop = _late_answer(msg, b.pose) or b.stop
             elif isinstance(msg, Ack | Telemetry):
                 b = self._bench(bench)
                 self._from_board(b, msg.board, msg.run, now)
@@ -303,6 +325,7 @@ class BenchTable:
             note=note,
             stopping=b.waiting if b.stopping > 0 else "",
             stop=b.stop,
+            advanced_at=b.advanced_at,
         )
 
     def _status(
@@ -338,6 +361,31 @@ class BenchTable:
             return 0.0
         (t0, s0), (_, s1) = b.progress[0], b.progress[-1]
         return (s1 - s0) / max(now - t0, 1e-3)
+
+
+def _late_answer(beat: Heartbeat, pose: tuple[float, float, float] | None) -> StopAnswer | None:
+    """The answer a board's heartbeat gives a Stop that had none in its time: ``stopped``
+    (where, with the last pose heard) or ``fault``; None for any other word."""
+    if beat.status == Status.STOPPED:
+        where = describe_stop(beat, None if pose is None else Ack(beat.run, beat.seq, *pose))
+        return StopAnswer(
+            ok=True,
+            text=f"stopped: {where} (its answer came after the Stop's time)",
+            board=beat.board,
+            run=beat.run,
+            seq=beat.seq,
+            pose=pose,
+        )
+    if beat.status == Status.FAULT:
+        return StopAnswer(
+            ok=False,
+            text=f"the board {beat.board:#010x} is in fault after step {beat.seq}: it executes "
+            "nothing more (its answer came after the Stop's time)",
+            board=beat.board,
+            run=beat.run,
+            seq=beat.seq,
+        )
+    return None
 
 
 def _forget(progress: deque[tuple[float, int]], now: float) -> None:
