@@ -382,14 +382,14 @@ class ZenohTransport(Transport):
             except zenoh.ZError:  # channel empty and closed
                 return
             burst: list[tuple[str, bytes]] = []
-            while sample is not None and len(burst) < NEWEST_BURST:
+            while sample is not None:
                 burst.append((str(sample.key_expr), sample.payload.to_bytes()))
+                if len(burst) >= NEWEST_BURST:
+                    break
                 try:
                     sample = handler.try_recv()
                 except zenoh.ZError:
                     sample = None
-            if sample is not None:
-                burst.append((str(sample.key_expr), sample.payload.to_bytes()))
             for item in newest_of(burst):
                 put(item, urgent=urgent, keep=keep)
 

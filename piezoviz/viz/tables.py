@@ -13,7 +13,7 @@ them on (pyarrow), so a recording of any length takes the same memory;
 from __future__ import annotations
 
 import json
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
@@ -201,6 +201,12 @@ def _row_groups(
         yield pa.Table.from_batches(group)
 
 
+def _write_behind(write: Callable[[pa.Table], object], groups: Iterator[pa.Table]) -> None:
+    """``write`` each of ``groups`` on a thread of its own while the next is read."""
+    for _ in ordered_map(write, groups, workers=1, ahead=2):
+        pass
+
+
 def write_events(
     source: str | Path, out: Path, fmt: str, progress: Progress | None = None
 ) -> Written:
@@ -218,13 +224,11 @@ def write_events(
         if fmt == "csv":
             with out.open("wb") as text:
                 write_csv(schema.empty_table(), text, header=True)
-                for _ in ordered_map(partial(write_csv, out=text), groups, workers=1, ahead=2):
-                    pass
+                _write_behind(partial(write_csv, out=text), groups)
         else:
             writer = parquet_writer(out, schema)
             try:
-                for _ in ordered_map(writer.write_table, groups, workers=1, ahead=2):
-                    pass
+                _write_behind(writer.write_table, groups)
                 # Known once read: in the file's metadata, not the schema's.
                 writer.add_key_value_metadata(
                     {
