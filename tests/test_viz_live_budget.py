@@ -330,3 +330,43 @@ def test_a_viewer_alone_gets_a_preview_of_the_plan_a_file_every_step(
             assert 0 < len(steps[f"/{rel}"]) <= PLAN_PREVIEW_ROWS
     else:
         assert alpha == list(range(len(planned)))
+
+
+def test_a_runs_file_alone_gets_its_steps_in_few_large_chunks_every_step_kept(
+    tmp_path: Path,
+) -> None:
+    """rerun's file sink keeps an index entry per chunk: a run recorded to a file alone
+    (``run --save``) sends each entity of N executed steps in at most ceil(N / BLOCK_ROWS)
+    chunks, and each of the plan's own series in ceil(N / FILE_SERIES_ROWS), every step in
+    them."""
+    from piezoviz.plansource import PlanSource
+    from piezoviz.viz.recorder import FILE_SERIES_ROWS, MAX_LAG
+    from piezoviz.viz.runlog import RecordingSettings, run_recording
+    from piezoviz.viz.sinks import SinkSpec
+    from planner import plan_blocks
+
+    curve = ExplicitCurve("sin(x)", x0=0, x_end=260)
+    source = PlanSource.scan(lambda: plan_blocks(curve, alpha_deg=120, ds=0.01))
+    n = source.events
+    assert 2 * BLOCK_ROWS < n <= MAX_LAG  # blocks of it, and none left without a scene
+    path = tmp_path / "run.rrd"
+    with run_recording(RecordingSettings(SinkSpec(save=path), curve=curve), source) as rec:
+        assert rec is not None
+        x, y, alpha = source.final_pose
+        rec.observe(Ack(RUN, n - 1, x, y, alpha))  # all executed, heard in one batch
+    chunks: Counter[str] = Counter()
+    rows: Counter[str] = Counter()
+    for chunk in RrdReader(path).stream():
+        if not chunk.is_static:
+            chunks[chunk.entity_path] += 1
+            rows[chunk.entity_path] += chunk.num_rows
+    executed = (scene.STEPS_RECORD, scene.ALPHA, scene.THETA, scene.AXES, scene.EVENTS)
+    series = (scene.PLAN_ALPHA, scene.PLAN_THETA, scene.PLAN_ERROR)
+    for rels, size in ((executed, BLOCK_ROWS), (series, FILE_SERIES_ROWS)):
+        for rel in rels:
+            entity = f"/{rel}"
+            notes = 2 if rel == scene.EVENTS else 0  # the run's own lines, a chunk a batch
+            assert chunks[entity] <= math.ceil(n / size) + notes, (entity, chunks[entity])
+    for rel in (scene.STEPS_RECORD, scene.ALPHA, scene.AXES, scene.PLAN_ALPHA):
+        assert rows[f"/{rel}"] >= n, rel  # every step (α: and the start's, before the run)
+    assert read_recording(path).runs[0].events == n

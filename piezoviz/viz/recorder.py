@@ -112,6 +112,14 @@ ALONE_ENTITIES: Final = 8
 #: chunk per entity: the batch period, not the step rate, sets how fast a recording's
 #: memory grows.  (A kill loses at most one period more.)
 FILE_INTERVAL: Final = 0.25
+#: Rows of each chunk of the plan's own series (``plan/``) a run's file alone gets: a
+#: planner's block whole (``planner.plan.BLOCK``), not cut in blocks of
+#: :data:`~piezoviz.viz.planlog.BLOCK_ROWS`.  rerun's file sink keeps an index entry for every
+#: chunk, and its buffers grow with their count: a long run's memory grows with its chunks,
+#: not its rows.  A series is 16 bytes a row (its value and its step): such a chunk is 1 MiB,
+#: cut from the plan's block, which is held anyway.  (An executed step's block is many
+#: entities' arrays, the robot's arrows among them: larger, it costs every run's memory.)
+FILE_SERIES_ROWS: Final = 65_536
 #: A monitor's batch period when only a file records.  It hears another process's run at
 #: the board's rate, so its batches are also cut by size (:data:`BATCH_ROWS`): a fast run
 #: is logged in batches of :data:`BATCH_ROWS` steps (what a batch holds stays small, and a
@@ -186,8 +194,8 @@ def live_scene_rate(viewer: bool, *, file: bool) -> float | None:
 class RecorderOptions(TypedDict, total=False):
     """How a recorder of a plan logs (:meth:`Recorder.for_plan`, :meth:`Recorder.for_run`):
     its entity prefix, the nominal speeds of a plan without the board's times, its batch
-    period, its warnings' callback, the rate of its live scene and the pacer its batches
-    share (see :class:`Recorder`)."""
+    period, its warnings' callback, the rate of its live scene, the pacer its batches
+    share and the rows of a chunk of the plan's series (see :class:`Recorder`)."""
 
     prefix: str
     speed: float
@@ -196,6 +204,7 @@ class RecorderOptions(TypedDict, total=False):
     on_warning: Callable[[str], None] | None
     scene_rate: float | None
     pacer: Pacer | None
+    series_rows: int
 
 
 class Recorder(PlanLog):
@@ -215,6 +224,8 @@ class Recorder(PlanLog):
     ``pacer``: the batches go out through it, in turn with those of the other recorders a
     viewer shows (one budget of chunks a second for them all, :func:`viewer_pacer`), not
     every ``interval`` by a thread of this recorder's own.
+    ``series_rows``: rows of a chunk of the plan's own series that a recorder that records
+    (:attr:`records`) sends at most (:data:`FILE_SERIES_ROWS` for a run's file alone).
     """
 
     def __init__(
@@ -226,10 +237,13 @@ class Recorder(PlanLog):
         batch_rows: int | None = None,
         scene_rate: float | None = None,
         pacer: Pacer | None = None,
+        series_rows: int = BLOCK_ROWS,
         **scene_options: Unpack[SceneOptions],
     ) -> None:
         super().__init__(stream, **scene_options)
         self._pacer = pacer
+        #: Rows of a chunk of the plan's own series, when recording (see the class).
+        self.series_rows = series_rows
         #: Called with each warning about lost data (gaps) besides the event log.
         self.on_warning = on_warning
         #: Steps waiting that start a batch before it is due (None: none do).
@@ -338,8 +352,8 @@ class Recorder(PlanLog):
         self._series_logged = True
 
     def _log_block_series(self, block: Plan) -> None:
-        for start in range(0, len(block), BLOCK_ROWS):
-            part = block.slice(start, start + BLOCK_ROWS)
+        for start in range(0, len(block), self.series_rows):
+            part = block.slice(start, start + self.series_rows)
             self._log_plan_series(part.seq, part, self._plan_rows)
 
     @property
@@ -363,8 +377,8 @@ class Recorder(PlanLog):
             self._log_plan_series(np.arange(len(plan), dtype=np.int64), plan, PLAN_PREVIEW_ROWS)
             self._ahead_dirty = True
         elif plan is not None and len(plan):
-            for start in range(0, len(plan), BLOCK_ROWS):
-                stop = min(start + BLOCK_ROWS, len(plan))
+            for start in range(0, len(plan), self.series_rows):
+                stop = min(start + self.series_rows, len(plan))
                 seq = np.arange(start, stop, dtype=np.int64)
                 self._log_plan_series(seq, plan.slice(start, stop))
             self._ahead_dirty = True

@@ -114,7 +114,13 @@ def _live_recorder(
     for a ``viewer``, a ``file``, or both (:func:`~piezoviz.viz.recorder.live_interval`).
     A plan not held whole has its planned path drawn from a pass of its own
     (:meth:`Recorder.log_plan_series`), and its steps taken from another as executed."""
-    from piezoviz.viz.recorder import Recorder, RecorderOptions, live_interval, live_scene_rate
+    from piezoviz.viz.recorder import (
+        FILE_SERIES_ROWS,
+        Recorder,
+        RecorderOptions,
+        live_interval,
+        live_scene_rate,
+    )
 
     options: RecorderOptions = {
         "speed": settings.speed,
@@ -122,6 +128,8 @@ def _live_recorder(
         "interval": live_interval(viewer, file=file),
         "scene_rate": live_scene_rate(viewer, file=file),
     }
+    if file and not viewer:  # a file alone: fewer, larger chunks (rerun's sink pays per chunk)
+        options["series_rows"] = FILE_SERIES_ROWS
     curve, transport = settings.curve, settings.transport
     if isinstance(plan, Plan):
         recorder = Recorder.for_plan(stream, plan, curve=curve, transport=transport, **options)
