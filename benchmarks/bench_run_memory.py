@@ -13,8 +13,9 @@ Goal: the long run's peak RSS within 1.2x of the short one's.
 The ``save`` case runs the same two plans with ``--save FILE.rrd`` (a temporary
 file, removed after each run): the recording takes the plan block by block too
 (:func:`piezoviz.viz.runlog.run_recording` with a ``PlanSource``), so what grows
-with the plan is rerun's own (its file sink's index, ~a chunk per entity and
-8,192 rows), printed beside the file's size.
+with the plan is rerun's own (its file sink's index: a chunk per entity for each
+block of executed steps, and of each of the plan's series per planner's block),
+printed beside the file's size, and the recording's chunks by entity (the most first).
 
 Beside each recording, rerun's file sink alone: a process that reads that recording's
 chunks (``rerun.chunk.RrdReader``, streamed) and sends each again
@@ -44,6 +45,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections import Counter
 from pathlib import Path
 
 PIEZOVIZ = [sys.executable, "-m", "piezoviz"]
@@ -51,6 +53,8 @@ SHORT_X_END = 411.0  # ~100 k events of sin(x) at Δs = 0.01
 GOAL = 1.2
 #: Chunks the sink-alone replay sends between two waits for its sink.
 REPLAY_FLUSH = 8
+#: Entities whose chunks are counted by name, the most first.
+BY_ENTITY = 8
 #: Chunks between two figures of the sink's memory in a traced replay.
 TRACE_EVERY = 1000
 #: The sink alone with one thing changed: name, then the replay's option.
@@ -85,7 +89,9 @@ def replay(source: Path, out: Path | None, variant: str = "") -> None:
     reader = RrdReader(source)
     chunks = reader.stream(store=reader.recordings()[0])
     if out is None:
-        print(f"chunks {sum(1 for _ in chunks)}")
+        by_entity = Counter(str(chunk.entity_path) for chunk in chunks)
+        print(", ".join(f"{path} {n:,}" for path, n in by_entity.most_common(BY_ENTITY)))
+        print(f"chunks {sum(by_entity.values())}")
         return
     stream = rr.RecordingStream("piezoviz-bench-sink")
     footer = {"write_footer": False} if variant == "no-footer" else {}
@@ -136,16 +142,18 @@ def sink_variants(rrd: Path) -> list[str]:
     return lines
 
 
-def sink_alone(rrd: Path) -> tuple[int, int, int]:
-    """(chunks, peak RSS of the sink alone, peak RSS of reading alone) for ``rrd``'s chunks."""
+def sink_alone(rrd: Path) -> tuple[int, int, int, str]:
+    """(chunks, peak RSS of the sink alone, peak RSS of reading alone, the chunks of the
+    entities with the most) for ``rrd``'s chunks."""
     rss = []
-    chunks = 0
+    chunks, by_entity = 0, ""
     for target in (str(rrd.with_suffix(".again.rrd")), "-"):
         out, peak = _replayed([sys.executable, __file__, "--replay", str(rrd), target])
         chunks = int(out.split()[-1])
+        by_entity = out.splitlines()[0] if target == "-" else by_entity
         rss.append(peak)
     rrd.with_suffix(".again.rrd").unlink(missing_ok=True)
-    return chunks, rss[0], rss[1]
+    return chunks, rss[0], rss[1], by_entity
 
 
 def run(transport: str, x_end: float, extra: list[str]) -> tuple[int, float, float, str]:
@@ -221,11 +229,11 @@ def main() -> None:
                 flush=True,
             )
             if sink is not None:
-                chunks, alone[name], read = sink
+                chunks, alone[name], read, by_entity = sink
                 print(
                     f"      {name:<5} rerun's file sink alone, the same {chunks:,} chunks: "
                     f"peak RSS {alone[name] / 2**20:7.1f} MiB (reading them only "
-                    f"{read / 2**20:.1f} MiB)",
+                    f"{read / 2**20:.1f} MiB)\n      {name:<5} chunks by entity: {by_entity}",
                     flush=True,
                 )
             for line in variants:
