@@ -9,6 +9,7 @@ from typing import Any
 import pytest
 import rerun as rr
 import rerun.blueprint as rrb
+from rerun.chunk import RrdReader
 
 from piezoviz.viz import scene
 from piezoviz.viz.blueprint import (
@@ -127,3 +128,62 @@ def test_a_live_layout_sends_the_chunks_it_is_counted_at(tmp_path: Path, benches
     reader = RrdReader(path)
     chunks = sum(1 for entry in reader.blueprints() for _ in reader.stream(store=entry))
     assert chunks == live_layout_chunks(benches)
+
+
+def _whole(blueprint: rrb.Blueprint) -> bool:
+    """Whether a layout is the whole one (no series of the steps bounded to a window)."""
+    series = [v for v in _views(blueprint.root_container) if isinstance(v, rrb.TimeSeriesView)]
+    steps = [v for v in series if not v.name.startswith("plan ahead")]
+    assert steps
+    return all("VisibleTimeRanges" not in v.properties for v in steps)
+
+
+@pytest.mark.parametrize("steps_shown_whole", [10_000, 50])
+@pytest.mark.parametrize("beside_a_file", [False, True])
+def test_a_viewer_of_a_long_run_keeps_its_moving_window_and_a_file_gets_the_whole_layout(
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
+    steps_shown_whole: int,
+    beside_a_file: bool,
+) -> None:
+    """The whole layout draws every step in every frame: a viewer alone of a run longer than
+    WHOLE_VIEW_STEPS keeps its window (its event log says why), a file still ends whole."""
+    from piezoviz.viz import blueprint as blueprint_module
+    from piezoviz.viz import sinks as sinks_module
+    from piezoviz.viz.runlog import RecordingSettings, run_recording
+    from planner import ExplicitCurve, plan
+    from transports.messages import Ack
+
+    monkeypatch.setattr(blueprint_module, "WHOLE_VIEW_STEPS", steps_shown_whole)
+    watched = tmp_path / "viewer.rrd"  # what the viewer of --rerun-connect is sent
+    monkeypatch.setattr(sinks_module, "viewer_there", lambda url, instead: True)
+    monkeypatch.setattr(rr, "GrpcSink", lambda url: rr.FileSink(str(watched)))
+    last: dict[int, rrb.Blueprint] = {}
+    original = rr.RecordingStream.send_blueprint
+
+    def spy(self: rr.RecordingStream, blueprint: Any, **kwargs: Any) -> None:
+        last[id(self)] = blueprint
+        original(self, blueprint, **kwargs)
+
+    monkeypatch.setattr(rr.RecordingStream, "send_blueprint", spy)
+    planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=6), alpha_deg=120, ds=0.05)
+    assert len(planned) > 50
+    spec = SinkSpec(connect="rerun+http://127.0.0.1:1/proxy")
+    if beside_a_file:
+        spec = SinkSpec(connect=spec.connect, save=tmp_path / "run.rrd")
+    with run_recording(RecordingSettings(spec), planned) as recorder:
+        assert recorder is not None
+        end = len(planned) - 1
+        recorder.observe(Ack(1, end, float(planned.x[end]), float(planned.y[end]), 0.0))
+    long = len(planned) > steps_shown_whole
+    ends = sorted(_whole(blueprint) for blueprint in last.values())
+    # One stream feeds the viewer, and beside a file another feeds the file.
+    assert ends == ([False, True] if long else [True, True]) if beside_a_file else [not long]
+    notes = [
+        str(text)
+        for chunk in RrdReader(watched).stream()
+        if chunk.entity_path == f"/{scene.EVENTS}"
+        for text in chunk.to_record_batch().column("TextLog:text").to_pylist()
+    ]
+    assert notes, "no event log"
+    assert any("moving window" in note for note in notes) == long, notes

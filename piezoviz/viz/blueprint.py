@@ -31,6 +31,10 @@ from piezoviz.viz import scene
 LIVE_WINDOW_STEPS: Final = 2_000
 #: The same window on the ``bench_time`` timeline (s).
 LIVE_WINDOW_S: Final = 60.0
+#: The most steps a viewer alone is shown whole when a run ends (its final layout); a
+#: longer run's viewer keeps its moving window: a software-rendered frame of the whole
+#: layout grows with the steps it draws, to seconds for a few hundred thousand.
+WHOLE_VIEW_STEPS: Final = 100_000
 #: What a live layout's event log shows: notes and warnings (a step's line is DEBUG).
 LIVE_LOG_LEVELS: Final = ("INFO", "WARN", "ERROR")
 #: Chunks a live layout sends a viewer per bench, and once (the viewport, the panels): a

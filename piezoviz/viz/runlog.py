@@ -35,7 +35,7 @@ import numpy as np
 
 from piezoviz.viz.planwindow import PlanWindow
 from piezoviz.viz.scene import NOMINAL_SPEED, NOMINAL_TURN_RATE, FloatArray
-from piezoviz.viz.sinks import SinkSpec, open_sink
+from piezoviz.viz.sinks import OpenSink, SinkSpec, open_sink
 from planner.events import Plan
 
 if TYPE_CHECKING:
@@ -99,7 +99,31 @@ def run_recording(
         with recorder:
             events = len(plan) if isinstance(plan, Plan) else plan.events
             recorder.note(f"{name}: {events} events")
-            yield recorder
+            try:
+                yield recorder
+            finally:
+                _keep_window_of_a_long_run(sink, recorder)
+
+
+def _keep_window_of_a_long_run(sink: OpenSink, recorder: Recorder | RecorderTee) -> None:
+    """A viewer alone of a run of more than :data:`WHOLE_VIEW_STEPS` steps keeps its moving
+    window when the run ends: the whole layout would draw every step in every frame, and a
+    frame of a software-rendered viewer would then take seconds.  Its event log says so."""
+    from piezoviz.viz.blueprint import WHOLE_VIEW_STEPS
+    from piezoviz.viz.tee import RecorderTee
+
+    if not sink.spec.viewer:
+        return
+    watched = recorder.viewer if isinstance(recorder, RecorderTee) else recorder
+    watched.flush_live()  # the acks of the last batch counted too
+    if watched.acked <= WHOLE_VIEW_STEPS:
+        return
+    sink.keep_viewer_layout()
+    watched.note(
+        f"{watched.acked:,} steps: the views keep their moving window (a viewer draws at most "
+        f"{WHOLE_VIEW_STEPS:,} at once); move the time cursor, widen a view's time range, or "
+        "open a recording of the run (--save) to see all of it"
+    )
 
 
 def _live_recorder(
