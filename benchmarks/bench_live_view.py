@@ -1,6 +1,7 @@
 """The live view on the screen: how far behind the board rerun's web viewer is, in a browser.
 
-``python benchmarks/bench_live_view.py [--case NAME ...] [--baseline REV] [--repeat N]``
+``python benchmarks/bench_live_view.py [--case NAME ...] [--baseline REV] [--repeat N]
+[--rasteriser swiftshader|llvmpipe]``
 
 Each case is a paced board and a run on a bench of its own behind a zenoh router on
 127.0.0.1, watched by rerun's web viewer in headless Chromium (Debian's, software
@@ -12,8 +13,11 @@ moment (heard on the bench's wire):
 * ``shown``: the step under the viewer's time cursor (the step its time panel shows), read
   from the viewer in the page (``tests/browser_helpers.py``); ``lag`` is how old that step
   is — the time since the board executed it (0 when the view is at the board's step);
-* ``answer``: how long the page took to answer that read, and ``shot`` a screenshot (the
-  page's responsiveness: a busy viewer answers neither until its frame is done);
+* ``answer``: how long the page took to answer that read (the page's responsiveness: a
+  busy viewer answers once its frame is done); ``shot``, how long a screenshot took, as a
+  screen grab takes it (one DevTools ``Page.captureScreenshot``: the browser draws the page's
+  next frame), and ``pw`` Playwright's screenshot right after it (it first hides the caret by
+  a style and waits for the page's fonts: more of the page's frames);
 * ``frame``: the time between the page's animation frames since the last moment, median
   and largest (ms): one frame of the viewer, its ingestion included (both run on the
   page's one thread); ``idle frame`` is the same once the run is over and the view has
@@ -46,6 +50,10 @@ on a loaded machine draws fewer frames, and the figures move with it.  The bench
 every process it starts run at nice -15, their sessions too (``--nice 0``: as the machine's
 other work): it measures the viewer, not what else the machine runs.  Each case is printed
 look by look as it goes and takes at most ``--budget`` seconds (300 by default).
+
+``--rasteriser llvmpipe`` changes one thing, the browser's software rasteriser: Chromium
+headed on an Xvfb of its own, drawing WebGL through ANGLE on Mesa's llvmpipe, instead of
+headless Chromium's SwiftShader (the renderer the page reports is printed).
 """
 
 from __future__ import annotations
@@ -78,6 +86,9 @@ from priority_helpers import HIGH, Priority, priority  # noqa: E402
 
 from piezoviz.ports import free_port, wait_for_port  # noqa: E402
 
+#: The X screen of a headed browser (``--rasteriser llvmpipe``): room for its window's own bar
+#: around the 1600 × 900 page.
+SCREEN = (1920, 1200)
 #: A screenshot at every this many looks (the others read the viewer's cursor only).
 SHOT_EVERY = 4
 #: The longest a look at the page may take (s): past it the page is called unresponsive.
@@ -392,6 +403,10 @@ class NativeViewer:
             screen.save(path.with_name(f"{path.stem}-screen.png"))
         return before, after
 
+    def capture(self, path: Path, timeout_s: float = 60.0) -> tuple[float, float]:
+        """The viewer paints its screenshots itself: :meth:`screenshot`."""
+        return self.screenshot(path, timeout_s)
+
     def drawing_frames(self, seconds: float) -> list[float]:
         """The time between screenshots taken one after another (ms): the viewer paints a
         frame for each."""
@@ -412,7 +427,8 @@ class Moment:
     shown: int | None
     lag_s: float | None
     answer_s: float
-    shot_s: float | None
+    shot_s: float | None  # the screen grabbed (DevTools' capture): what the screen shows now
+    pw_s: float | None  # Playwright's screenshot after it (it waits on the page's thread)
     frames: list[float]
     cpu_s: float  # the viewer's CPU time since the last look
     load: str
@@ -436,16 +452,19 @@ def look(
     if shown is not None:
         reached = steps.reached(shown + 1)  # the board's next step: when this one grew old
         lag = 0.0 if reached is None or reached > asked else asked - reached
-    shot_s = None
+    shot_s = pw_s = None
     if shot is not None:
         try:
-            before, after = page.screenshot(shot, timeout_s=30)
+            before, after = page.capture(shot, timeout_s=30)
             shot_s = after - before
+            if isinstance(page, ViewerPage):
+                before, after = page.screenshot(shot.with_name(f"{shot.stem}-pw.png"), 30)
+                pw_s = after - before
         except (PlaywrightTimeout, RuntimeError):  # too busy for a screenshot: say so, go on
             shot = None
     cpu = page.cpu_s() - cpu0
     return Moment(
-        asked - t0, board, shown, lag, answered - asked, shot_s, frames, cpu, load(), shot
+        asked - t0, board, shown, lag, answered - asked, shot_s, pw_s, frames, cpu, load(), shot
     )
 
 
@@ -576,6 +595,31 @@ def follow(
     return out
 
 
+def open_viewer(
+    stack: contextlib.ExitStack,
+    case: Case,
+    sink: Proc,
+    display: dict[str, str] | None,
+    rasteriser: str,
+    left: Callable[[], float],
+) -> ViewerPage | NativeViewer:
+    """The viewer of ``sink``, ready: a native one on ``display``, or the web viewer in
+    Chromium (headless, or headed on an Xvfb of its own for ``rasteriser`` llvmpipe)."""
+    if case.sink == "spawn":
+        native = NativeViewer.find(sink, min(120, left()))
+        assert display is not None
+        native.display = display["DISPLAY"]
+        fill_screen(native.display, VIEWPORT)  # the browser's page size, for the same frames
+        return native
+    url = sink.wait_for("web viewer:", min(120, left())).split()[-1]
+    sink.remember_children()
+    on = stack.enter_context(xvfb(SCREEN))["DISPLAY"] if rasteriser == "llvmpipe" else None
+    page = stack.enter_context(viewer_page(url, timeout_s=left(), display=on))
+    page.wait_started(left())
+    print(f"  drawn by {page.renderer()}", flush=True)
+    return page
+
+
 def run_case(
     case: Case,
     code: Path,
@@ -584,6 +628,7 @@ def run_case(
     work: Path,
     budget_s: float,
     shot_every: int = 1,
+    rasteriser: str = "swiftshader",
 ) -> Outcome:
     """One case on the code in ``code``: the page loaded first, then the run (for a
     ``run --serve-web``: the run waiting for its board, the page, then the board); within
@@ -608,17 +653,7 @@ def run_case(
             wait_for_port(port, 30)
             stack.enter_context(listening(endpoint, steps))
         sink = start_sink(case, start, endpoint, benches)
-        page: ViewerPage | NativeViewer
-        if case.sink == "spawn":
-            page = NativeViewer.find(sink, min(120, left()))
-            assert display is not None
-            page.display = display["DISPLAY"]
-            fill_screen(page.display, VIEWPORT)  # the browser's page size, for the same frames
-        else:
-            url = sink.wait_for("web viewer:", min(120, left())).split()[-1]
-            sink.remember_children()
-            page = stack.enter_context(viewer_page(url, timeout_s=left()))
-            page.wait_started(left())
+        page = open_viewer(stack, case, sink, display, rasteriser, left)
         print(f"  viewer ready after {budget_s - left():.0f} s (load {load()})", flush=True)
         print(HEADER, flush=True)
         runs = start_runs(case, start, endpoint, benches, sink)
@@ -651,8 +686,9 @@ def run_case(
     )
 
 
-HEADER = (f"  {'t (s)':>6} {'board':>8} {'shown':>8} {'lag (s)':>8} {'answer':>7} {'shot':>6} "
-          f"{'frame p50/max (ms)':>19} {'cpu':>5}  {'ocr: step, badge':<22} load")  # fmt: skip
+HEADER = (f"  {'t (s)':>6} {'board':>8} {'shown':>8} {'lag (s)':>8} {'answer':>7} "
+          f"{'shot':>6} {'pw':>5} {'frame p50/max (ms)':>19} {'cpu':>5}  "
+          f"{'ocr: step, badge':<22} load")  # fmt: skip
 
 
 def row(m: Moment) -> str:
@@ -660,10 +696,11 @@ def row(m: Moment) -> str:
     shown = f"#{m.shown}" if m.shown is not None else "-"
     lag = f"{m.lag_s:.1f}" if m.lag_s is not None else "-"
     shot = f"{m.shot_s:.1f}" if m.shot_s is not None else "none"
+    pw = f"{m.pw_s:.1f}" if m.pw_s is not None else "-"
     frames = (f"{statistics.median(m.frames):.0f}/{max(m.frames):.0f}"
               if m.frames else "no frame")  # fmt: skip
     return (f"  {m.t:6.1f} {m.board:8d} {shown:>8} {lag:>8} {m.answer_s:6.2f}s {shot:>6} "
-            f"{frames:>19} {m.cpu_s:5.1f}  {m.ocr or '(later)':<22} {m.load}")  # fmt: skip
+            f"{pw:>5} {frames:>19} {m.cpu_s:5.1f}  {m.ocr or '(later)':<22} {m.load}")  # fmt: skip
 
 
 def run_lags(out: Outcome) -> tuple[list[float], int]:
@@ -769,6 +806,13 @@ def main() -> int:
         "0: as the machine's other work)",
     )
     parser.add_argument(
+        "--rasteriser",
+        choices=("swiftshader", "llvmpipe"),
+        default="swiftshader",
+        help="the browser's software rasteriser: headless Chromium's SwiftShader (default), "
+        "or Mesa's llvmpipe (a headed Chromium under Xvfb, WebGL through ANGLE on GL)",
+    )
+    parser.add_argument(
         "--code", type=Path, default=ROOT, help="run the cases on the code in this folder"
     )
     args = parser.parse_args()
@@ -779,7 +823,7 @@ def main() -> int:
         for case in (c for c in chosen if c.sink == "spawn"):
             print(f"{case.name}: skipped: {missing}")
         chosen = [c for c in chosen if c.sink != "spawn"]
-    print(f"load at start: {load()}; chromium {VIEW}, software rendering")
+    print(f"load at start: {load()}; chromium {VIEW}, software rendering ({args.rasteriser})")
     outcomes: list[Outcome] = []
     with contextlib.ExitStack() as stack:
         held = stack.enter_context(priority(args.nice, include_self=True)) if args.nice else None
@@ -793,7 +837,14 @@ def main() -> int:
                 for label, code in codes:
                     try:
                         outcome = run_case(
-                            case, code, label, args.every, work, args.budget, args.shot_every
+                            case,
+                            code,
+                            label,
+                            args.every,
+                            work,
+                            args.budget,
+                            args.shot_every,
+                            args.rasteriser,
                         )
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import contextlib
 import itertools
+import os
 import re
 import shutil
 import subprocess
@@ -44,6 +45,12 @@ FLAGS: Final = (
     "--no-first-run",
     "--disable-quic",
 )
+#: A headed Chromium on an X display (Xvfb) draws WebGL through ANGLE on the display's GL:
+#: Mesa's llvmpipe, another software rasteriser than the headless one's SwiftShader.
+LLVMPIPE_FLAGS: Final = (
+    *(flag for flag in FLAGS if flag not in ("--headless", "--disable-gpu")),
+    "--use-angle=gl",
+)
 #: The issue's browser: 1600 × 900 CSS pixels.
 VIEWPORT: Final = (1600, 900)
 
@@ -56,6 +63,12 @@ _KEEP_HANDLE: Final = """
   };
 })();
 """
+_RENDERER: Final = """() => {
+  const gl = document.createElement('canvas').getContext('webgl2');
+  if (!gl) return 'no WebGL2';
+  const info = gl.getExtension('WEBGL_debug_renderer_info');
+  return gl.getParameter(info ? info.UNMASKED_RENDERER_WEBGL : gl.RENDERER);
+}"""
 #: Before any script of the page: the time of every animation frame, kept until read.
 _FRAME_PROBE: Final = """
 window.__piezoviz_frames = [];
@@ -223,6 +236,10 @@ class ViewerPage:
             assert not self.panicked(), self.console[-5:]
             self.page.wait_for_timeout(100)
 
+    def renderer(self) -> str:
+        """The WebGL renderer the page draws with (the rasteriser, in software rendering)."""
+        return str(self.page.evaluate(_RENDERER))
+
     def panicked(self) -> bool:
         return any("panicked" in m or "Rerun has crashed" in m for m in self.console)
 
@@ -253,10 +270,32 @@ class ViewerPage:
         return self.frame_gaps()
 
     def screenshot(self, path: Path, timeout_s: float = 60.0) -> tuple[float, float]:
-        """A screenshot to ``path``; returns (monotonic time it was asked, and it came)."""
+        """A screenshot to ``path`` by Playwright; returns (monotonic time it was asked, and
+        it came).  Playwright first hides the caret with a style and waits for the page's
+        fonts, each a task of the page's thread: on a busy viewer, several of its frames."""
         before = time.monotonic()
         self.page.screenshot(path=str(path), timeout=timeout_s * 1000)
         return before, time.monotonic()
+
+    def capture(self, path: Path, timeout_s: float = 60.0) -> tuple[float, float]:
+        """The page as the browser shows it now, to ``path`` (PNG), as a screen grab takes
+        it: one DevTools ``Page.captureScreenshot``, nothing asked of the page's scripts
+        first; returns (monotonic time it was asked, and it came).  After ``timeout_s`` the
+        browser is killed (:meth:`deadline`)."""
+        import base64
+
+        with self.deadline(timeout_s):
+            session = self.page.context.new_cdp_session(self.page)
+            try:
+                before = time.monotonic()
+                data = session.send(
+                    "Page.captureScreenshot", {"format": "png", "optimizeForSpeed": True}
+                )["data"]
+                came = time.monotonic()
+            finally:
+                session.detach()
+        path.write_bytes(base64.b64decode(data))
+        return before, came
 
 
 @contextlib.contextmanager
@@ -266,9 +305,11 @@ def viewer_page(
     viewport: tuple[int, int] = VIEWPORT,
     chromium: Path = CHROMIUM,
     timeout_s: float = 60.0,
+    display: str | None = None,
 ) -> Iterator[ViewerPage]:
     """The viewer at ``url`` in a fresh headless Chromium (a profile of its own, removed at
-    the end, with the browser's every process)."""
+    the end, with the browser's every process); on an X ``display``, a headed one drawing
+    through Mesa's llvmpipe (:data:`LLVMPIPE_FLAGS`)."""
     from playwright.sync_api import Route, sync_playwright
 
     def keep_handle(route: Route) -> None:
@@ -282,8 +323,9 @@ def viewer_page(
         context = pw.chromium.launch_persistent_context(
             profile,
             executable_path=str(chromium),
-            headless=True,
-            args=list(FLAGS),
+            headless=display is None,
+            args=list(FLAGS if display is None else LLVMPIPE_FLAGS),
+            env=None if display is None else {**os.environ, "DISPLAY": display},
             viewport={"width": viewport[0], "height": viewport[1]},
         )
         try:
