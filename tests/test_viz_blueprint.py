@@ -133,7 +133,7 @@ def test_a_live_layout_sends_the_chunks_it_is_counted_at(tmp_path: Path, benches
 def _whole(blueprint: rrb.Blueprint) -> bool:
     """Whether a layout is the whole one (no series of the steps bounded to a window)."""
     series = [v for v in _views(blueprint.root_container) if isinstance(v, rrb.TimeSeriesView)]
-    steps = [v for v in series if not v.name.startswith("plan ahead")]
+    steps = [v for v in series if not str(v.name).startswith("plan ahead")]
     assert steps
     return all("VisibleTimeRanges" not in v.properties for v in steps)
 
