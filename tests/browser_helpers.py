@@ -50,6 +50,7 @@ FLAGS: Final = (
 LLVMPIPE_FLAGS: Final = (
     *(flag for flag in FLAGS if flag not in ("--headless", "--disable-gpu")),
     "--use-angle=gl",
+    "--ignore-gpu-blocklist",  # llvmpipe is on it: without this, no WebGL at all
 )
 #: The issue's browser: 1600 × 900 CSS pixels.
 VIEWPORT: Final = (1600, 900)
