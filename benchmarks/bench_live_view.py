@@ -616,7 +616,6 @@ def open_viewer(
     on = stack.enter_context(xvfb(SCREEN))["DISPLAY"] if rasteriser == "llvmpipe" else None
     page = stack.enter_context(viewer_page(url, timeout_s=left(), display=on))
     page.wait_started(left())
-    print(f"  drawn by {page.renderer()}", flush=True)
     return page
 
 
@@ -661,6 +660,8 @@ def run_case(
             sink.wait_for("serving the web viewer", left())  # of its plans once it serves
             steps.take("demo", demo_last_step(), time.monotonic())
         seen = follow(page, steps, runs, every, shots, deadline, shot_every)
+        if isinstance(page, ViewerPage) and not seen.unresponsive:  # asked last: a context
+            print(f"  drawn by {page.renderer()}", flush=True)  # of its own in the page
         t0 = steps.started() or 0.0
         events = steps.at(time.monotonic()) + 1
         run_s = (steps.reached(events - 1) or time.monotonic()) - t0
