@@ -300,9 +300,7 @@ class OpenSink:
         self.spec = spec
         #: The layout sent when the recording ends (None: the one it opened with stays).
         self.final_blueprint = final_blueprint
-        #: Whether a viewer alone keeps the layout it has when the recording ends
-        #: (:meth:`keep_viewer_layout`).
-        self.viewer_keeps_layout = False
+        self._viewer_keeps_layout = False  # see keep_viewer_layout
         self.server: WebServer | None = None
         #: The native viewer spawned (``--spawn``); it stays open after the recording ends.
         self.viewer: subprocess.Popen[bytes] | None = None
@@ -372,13 +370,15 @@ class OpenSink:
         """Leave a viewer on the layout it has when the recording ends: the final layout
         goes only to a stream that records to a file (a viewer fed by the file's own stream
         still gets it: one stream's sinks all get the same)."""
-        self.viewer_keeps_layout = True
+        self._viewer_keeps_layout = True
 
     def close(self, *, linger: bool = False) -> None:
         """Flush and close; with a web server and ``linger``, serve until Ctrl-C first."""
         if self.final_blueprint is not None:
-            files = [self.stream] if self.spec.save is not None else []
-            for stream in files if self.viewer_keeps_layout else self.streams:
+            streams = self.streams
+            if self._viewer_keeps_layout:  # the file's stream only
+                streams = [self.stream] if self.spec.save is not None else []
+            for stream in streams:
                 stream.send_blueprint(self.final_blueprint, make_active=True, make_default=True)
             self.final_blueprint = None
         for stream in self.streams:
