@@ -5,7 +5,8 @@
 
 Each case is a paced board and a run on a bench of its own behind a zenoh router on
 127.0.0.1, watched by rerun's web viewer in headless Chromium (Debian's, software
-rendering, 1600 × 900), as a user would: the viewer page is loaded first, then the run
+rendering, 1600 × 900), as a user would: the viewer page is loaded first (the viewer
+started, and settled: it has drawn what it was sent and its frames are idle), then the run
 starts.  Every ``--every`` seconds of the run, and after it until the view has caught up,
 the benchmark reads what the viewer shows against the step the board had executed at that
 moment (heard on the bench's wire):
@@ -16,14 +17,18 @@ moment (heard on the bench's wire):
 * ``answer``: how long the page took to answer that read (the page's responsiveness: a
   busy viewer answers once its frame is done); ``shot``, how long a screenshot took, as a
   screen grab takes it (one DevTools ``Page.captureScreenshot``: the browser draws the page's
-  next frame), and ``pw`` Playwright's screenshot right after it (it first hides the caret by
-  a style and waits for the page's fonts: more of the page's frames);
+  next frame), and with ``--playwright`` ``pw``, Playwright's screenshot right after it (it
+  first hides the caret by a style and waits for the page's fonts: more of the page's
+  frames, which the view then has to catch up);
 * ``frame``: the time between the page's animation frames since the last moment, median
   and largest (ms): one frame of the viewer, its ingestion included (both run on the
   page's one thread); ``idle frame`` is the same once the run is over and the view has
   caught up (drawing only: the frame time of the views at the run's end);
 * ``ocr``: the time panel's step and the latency badge as tesseract reads them on the
-  screenshot (after the case, so that it takes no CPU from the viewer).
+  screenshot (after the case, so that it takes no CPU from the viewer);
+* after each case, the browser's CPU during the run by part: the software rasteriser's
+  threads, the page's thread (the viewer's wasm: ingestion and UI), the GPU process's
+  main thread, and the rest.
 
 Cases (``--case``; all by default): ``monitor-40``, ``monitor-1k`` and ``monitor-10k`` —
 ``piezoviz monitor --serve-web`` of one bench at ~40, ~1,250 and ~10,000 events/s (the
@@ -437,10 +442,15 @@ class Moment:
 
 
 def look(
-    page: ViewerPage | NativeViewer, steps: BoardSteps, t0: float, shot: Path | None, cpu0: float
+    page: ViewerPage | NativeViewer,
+    steps: BoardSteps,
+    t0: float,
+    shot: Path | None,
+    cpu0: float,
+    playwright: bool = False,
 ) -> Moment:
     """What the viewer shows now, against the board's step now (``cpu0``: the viewer's CPU
-    time at the last look)."""
+    time at the last look; ``playwright``: a Playwright screenshot after the screen grab)."""
     with page.deadline(LOOK_DEADLINE_S):
         frames = page.frame_gaps()
         asked = time.monotonic()
@@ -457,7 +467,7 @@ def look(
         try:
             before, after = page.capture(shot, timeout_s=30)
             shot_s = after - before
-            if isinstance(page, ViewerPage):
+            if playwright and isinstance(page, ViewerPage):
                 before, after = page.screenshot(shot.with_name(f"{shot.stem}-pw.png"), 30)
                 pw_s = after - before
         except (PlaywrightTimeout, RuntimeError):  # too busy for a screenshot: say so, go on
@@ -484,6 +494,7 @@ class Outcome:
     caught_up_s: float | None  # after the run's end, until the view showed its last step
     idle_frames: list[float]
     note: str = ""
+    cpu_parts: dict[str, float] = field(default_factory=dict)  # the browser's, during the run
 
 
 def demo_last_step() -> int:
@@ -535,6 +546,8 @@ class Follow:
     caught_up_s: float | None = None
     idle_frames: list[float] = field(default_factory=list)
     unresponsive: str = ""
+    #: The browser's CPU during the run (s) by part (:meth:`ViewerPage.cpu_by_part`).
+    cpu_parts: dict[str, float] = field(default_factory=dict)
 
 
 def follow(
@@ -545,17 +558,20 @@ def follow(
     shots: Path,
     deadline: float,
     shot_every: int = 1,
+    playwright: bool = False,
 ) -> Follow:
     """Look at the page every ``every`` s from the run's first step until the view shows its
     last (or :data:`CATCH_UP_S` after the run's end, or the case's ``deadline``), printing
     each look as it is taken; then the frame time of drawing only.  A screenshot is taken
     at every ``shot_every``-th look only (0: none): each is a frame the viewer must draw,
-    several seconds long at this size in software, which the view then has to catch up."""
+    several seconds long at this size in software, which the view then has to catch up
+    (``playwright``: and Playwright's screenshot after it, more frames still)."""
     while steps.started() is None and time.monotonic() < deadline:
         time.sleep(0.05)
     t0 = steps.started() or time.monotonic()
     out = Follow()
     cpu = page.cpu_s()
+    parts = page.cpu_by_part() if isinstance(page, ViewerPage) else {}
     next_at = time.monotonic()
     finished_at: float | None = None
     while time.monotonic() < deadline:
@@ -565,12 +581,15 @@ def follow(
             p.popen.poll() is not None or "serving the web viewer" in "".join(p.out) for p in runs
         ):
             finished_at = time.monotonic()
+            if isinstance(page, ViewerPage):
+                after = page.cpu_by_part()
+                out.cpu_parts = {k: after[k] - parts.get(k, 0.0) for k in after}
         try:
             k = len(out.moments)
             # Not at the first look: the viewer is still taking in the layout and the run's start.
             due = shot_every and k % shot_every == shot_every - 1
             shot = shots / f"{k:03d}.png" if due else None
-            moment = look(page, steps, t0, shot, cpu)
+            moment = look(page, steps, t0, shot, cpu, playwright)
             cpu += moment.cpu_s
         except (PlaywrightError, RuntimeError):  # killed: it did not answer in time
             now = time.monotonic()
@@ -604,7 +623,9 @@ def open_viewer(
     left: Callable[[], float],
 ) -> ViewerPage | NativeViewer:
     """The viewer of ``sink``, ready: a native one on ``display``, or the web viewer in
-    Chromium (headless, or headed on an Xvfb of its own for ``rasteriser`` llvmpipe)."""
+    Chromium (headless, or headed on an Xvfb of its own for ``rasteriser`` llvmpipe),
+    started and settled: it has drawn what it was sent before the run (its first views
+    take frames of seconds in software) and is idle, as a page a user has opened is."""
     if case.sink == "spawn":
         native = NativeViewer.find(sink, min(120, left()))
         assert display is not None
@@ -616,6 +637,8 @@ def open_viewer(
     on = stack.enter_context(xvfb(SCREEN))["DISPLAY"] if rasteriser == "llvmpipe" else None
     page = stack.enter_context(viewer_page(url, timeout_s=left(), display=on))
     page.wait_started(left())
+    settled = page.wait_settled(left())
+    print(f"  the page settled {settled:.1f} s after the viewer started", flush=True)
     return page
 
 
@@ -628,6 +651,7 @@ def run_case(
     budget_s: float,
     shot_every: int = 1,
     rasteriser: str = "swiftshader",
+    playwright: bool = False,
 ) -> Outcome:
     """One case on the code in ``code``: the page loaded first, then the run (for a
     ``run --serve-web``: the run waiting for its board, the page, then the board); within
@@ -659,7 +683,7 @@ def run_case(
         if case.sink == "demo":  # its boards are in its process: it has executed every step
             sink.wait_for("serving the web viewer", left())  # of its plans once it serves
             steps.take("demo", demo_last_step(), time.monotonic())
-        seen = follow(page, steps, runs, every, shots, deadline, shot_every)
+        seen = follow(page, steps, runs, every, shots, deadline, shot_every, playwright)
         if isinstance(page, ViewerPage) and not seen.unresponsive:  # asked last: a context
             print(f"  drawn by {page.renderer()}", flush=True)  # of its own in the page
         t0 = steps.started() or 0.0
@@ -684,6 +708,7 @@ def run_case(
         seen.caught_up_s,
         seen.idle_frames,
         "; ".join([*notes, seen.unresponsive] if seen.unresponsive else notes),
+        seen.cpu_parts,
     )
 
 
@@ -763,6 +788,9 @@ def report(out: Outcome, held: Priority | None) -> None:
         f"  caught up {caught} after the run's end; frame time drawing only (the pointer "
         f"moving over the views, nothing arriving) at the end: {idle}"
     )
+    if total := sum(out.cpu_parts.values()):
+        parts = ", ".join(f"{k} {v:.1f} s ({v / total:.0%})" for k, v in out.cpu_parts.items())
+        print(f"  the browser's CPU during the run: {total:.1f} s: {parts}")
 
 
 @contextlib.contextmanager
@@ -791,6 +819,12 @@ def main() -> int:
         default=SHOT_EVERY,
         metavar="N",
         help=f"a screenshot (for OCR) at every N-th look only (default {SHOT_EVERY}; 0: none)",
+    )
+    parser.add_argument(
+        "--playwright",
+        action="store_true",
+        help="after each screen grab, a Playwright screenshot too (pw): it costs the page "
+        "more frames, which the view then has to catch up",
     )
     parser.add_argument("--keep", type=Path, help="keep the screenshots in this folder")
     parser.add_argument(
@@ -846,6 +880,7 @@ def main() -> int:
                             args.budget,
                             args.shot_every,
                             args.rasteriser,
+                            args.playwright,
                         )
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")

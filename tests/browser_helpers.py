@@ -54,6 +54,10 @@ LLVMPIPE_FLAGS: Final = (
 )
 #: The issue's browser: 1600 × 900 CSS pixels.
 VIEWPORT: Final = (1600, 900)
+#: A frame shorter than this (ms) is an idle page's (a display's 60 Hz is ~17 ms).
+IDLE_FRAME_MS: Final = 100.0
+#: How long the viewer's frames must stay idle for it to count as settled (s).
+SETTLED_S: Final = 1.0
 
 #: Appended to the viewer's script: keeps the page's WebHandle where :class:`ViewerPage` finds it.
 _KEEP_HANDLE: Final = """
@@ -170,6 +174,22 @@ def decode_cursor(state: bytes) -> Cursor | None:
 
 
 # -- the page ------------------------------------------------------------------------------
+#: What the browser's CPU goes to (:meth:`ViewerPage.cpu_by_part`).
+CPU_PARTS: Final = ("rasteriser", "page", "gpu", "rest")
+_RASTERISER_THREAD: Final = re.compile(r"Thread<\d+>|llvmpipe-\d+")
+
+
+def _cpu_part(thread: str, process: str, *, main: bool) -> str:
+    """The part of the browser a thread of ``process`` (its ``--type``) is, by its name."""
+    if _RASTERISER_THREAD.fullmatch(thread):
+        return "rasteriser"
+    if main and process == "renderer":
+        return "page"
+    if main and process == "gpu-process":
+        return "gpu"
+    return "rest"
+
+
 @dataclass
 class ViewerPage:
     """One page of the viewer (a Playwright ``Page``) and what its console said."""
@@ -200,6 +220,29 @@ class ViewerPage:
                 times = psutil.Process(pid).cpu_times()
                 total += times.user + times.system + times.children_user + times.children_system
         return total
+
+    def cpu_by_part(self) -> dict[str, float]:
+        """CPU time the browser's threads have used so far (s), by what they do:
+        ``rasteriser`` (the software rasteriser's workers: SwiftShader's ``Thread<N>``,
+        llvmpipe's ``llvmpipe-N``), ``page`` (the page's main thread: the viewer's wasm,
+        its ingestion and its UI), ``gpu`` (the GPU process's main thread: WebGL's
+        commands) and ``rest``."""
+        parts = dict.fromkeys(CPU_PARTS, 0.0)
+        tick = os.sysconf("SC_CLK_TCK")
+        for pid in self.browser_pids():
+            with contextlib.suppress(OSError):
+                # Chromium rewrites its arguments as one string: split them at spaces.
+                args = Path(f"/proc/{pid}/cmdline").read_text().replace("\0", " ").split()
+                kind = next((a[7:] for a in args if a.startswith("--type=")), "browser")
+                for task in Path(f"/proc/{pid}/task").iterdir():
+                    with contextlib.suppress(OSError):
+                        stat = (task / "stat").read_text()
+                        name = stat[stat.index("(") + 1 : stat.rindex(")")]
+                        fields = stat[stat.rindex(")") + 2 :].split()
+                        used = (int(fields[11]) + int(fields[12])) / tick
+                        main = int(task.name) == pid
+                        parts[_cpu_part(name, kind, main=main)] += used
+        return parts
 
     @contextlib.contextmanager
     def deadline(self, seconds: float) -> Iterator[None]:
@@ -236,6 +279,24 @@ class ViewerPage:
             assert time.monotonic() < deadline, f"the viewer did not start in {timeout_s:.0f} s"
             assert not self.panicked(), self.console[-5:]
             self.page.wait_for_timeout(100)
+
+    def wait_settled(self, timeout_s: float, quiet_s: float = SETTLED_S) -> float:
+        """Until the viewer has drawn what it was sent and is idle: ``quiet_s`` of animation
+        frames each shorter than :data:`IDLE_FRAME_MS` (a started viewer still builds its
+        first views, their shaders compiled in software, in frames of seconds).  Returns the
+        seconds it took; AssertionError after ``timeout_s``."""
+        start = time.monotonic()
+        self.frame_gaps()
+        quiet_since = start
+        while True:
+            self.page.wait_for_timeout(100)
+            now = time.monotonic()
+            if any(gap >= IDLE_FRAME_MS for gap in self.frame_gaps()):
+                quiet_since = now
+            elif now - quiet_since >= quiet_s:
+                return now - start
+            assert now - start < timeout_s, f"the viewer did not settle in {timeout_s:.0f} s"
+            assert not self.panicked(), self.console[-5:]
 
     def renderer(self) -> str:
         """The WebGL renderer the page draws with (the rasteriser, in software rendering)."""

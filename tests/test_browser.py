@@ -536,8 +536,9 @@ QUIET_LOAD_PER_CORE = 0.75
 
 
 def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path) -> None:
-    """`piezoviz monitor --serve-web` watched in headless Chromium (1600 × 900) while a board
-    executes a run at its nominal pace: about every second, the step under the viewer's time
+    """`piezoviz monitor --serve-web` watched in headless Chromium (1600 × 900), opened and
+    settled before the run starts, while a board executes a run at its nominal pace: about
+    every second, the step under the viewer's time
     cursor is read from the viewer in the page, and its age — the time since the board
     reported the step after it — is at most 2 s at every look, from the first look that
     shows the run to the board's last step.  Judged on a quiet machine only (skipped, saying
@@ -581,6 +582,7 @@ def test_the_live_view_keeps_within_two_seconds_of_a_paced_board(chromium: Path)
 
             listener = threading.Thread(target=listen, daemon=True)
             listener.start()
+            page.wait_settled(LOAD_DEADLINE_S)  # opened, as a user opens it before a run
             try:
                 run = start("run", "--board", "external", *PACED_RUN, *client)
                 deadline = time.monotonic() + DRAW_DEADLINE_S
