@@ -39,7 +39,9 @@ and ~10,000 events/s;
 process: the board's step is the demo's own count of acknowledged steps);
 ``monitor-8x1k`` — ``piezoviz monitor --bench '*'`` of 8 benches at ~1,250 events/s each
 (the shown step is the cursor of the one timeline all benches share, against the board
-furthest on), and ``monitor-2x1k``, ``monitor-4x1k`` the same of 2 and 4 benches;
+furthest on), and ``monitor-2x1k``, ``monitor-4x1k`` the same of 2 and 4 benches (each
+run starts as its board is ready; ``--boards-first``: every board up, and the page settled
+on the benches' layout, before the runs start, as on a bench whose boards are on);
 ``spawn-40`` and ``spawn-1k`` — ``piezoviz run --spawn`` at ~40 and ~1,250 events/s,
 rerun's native viewer on a screen of its own (Debian's Xvfb, Mesa's software Vulkan), read
 through rerun's viewer-control API: its time cursor, and the screenshots it paints of its
@@ -524,17 +526,33 @@ def start_sink(case: Case, start: Callable[..., Proc], endpoint: str, benches: l
 
 
 def start_runs(
-    case: Case, start: Callable[..., Proc], endpoint: str, benches: list[str], sink: Proc
+    case: Case,
+    start: Callable[..., Proc],
+    endpoint: str,
+    benches: list[str],
+    sink: Proc,
+    boards_up: Callable[[], None] | None = None,
 ) -> list[Proc]:
-    """The boards and the runs (the sink itself, for the demo and ``run --serve-web``)."""
+    """The boards and the runs (the sink itself, for the demo and ``run --serve-web``): each
+    bench's run as soon as its board is ready, or (``boards_up``, called once every board is
+    ready) every run after it."""
     client = ["--mode", "client", "--connect", endpoint]
     runs = [sink] if case.sink in ("demo", "run", "spawn") else []
-    for bench in benches if case.sink != "demo" else ():
-        board = start(f"board {bench}", "board", "--bench", bench, *client, *case.pace)
-        board.wait_for("ready", 60)
+
+    def run(bench: str) -> None:
         if case.sink == "monitor":
             runs.append(start(f"run {bench}", "run", "--bench", bench, "--board", "external",
                               *client, *case.path))  # fmt: skip
+
+    for bench in benches if case.sink != "demo" else ():
+        board = start(f"board {bench}", "board", "--bench", bench, *client, *case.pace)
+        board.wait_for("ready", 60)
+        if boards_up is None:
+            run(bench)
+    if boards_up is not None:
+        boards_up()
+        for bench in benches:
+            run(bench)
     return runs
 
 
@@ -652,10 +670,12 @@ def run_case(
     shot_every: int = 1,
     rasteriser: str = "swiftshader",
     playwright: bool = False,
+    boards_first: bool = False,
 ) -> Outcome:
     """One case on the code in ``code``: the page loaded first, then the run (for a
-    ``run --serve-web``: the run waiting for its board, the page, then the board); within
-    ``budget_s`` (what is not done by then is reported as such)."""
+    ``run --serve-web``: the run waiting for its board, the page, then the board; with
+    ``boards_first``, every board up and the page settled again before any run starts);
+    within ``budget_s`` (what is not done by then is reported as such)."""
     deadline = time.monotonic() + budget_s
 
     def left() -> float:
@@ -679,7 +699,13 @@ def run_case(
         page = open_viewer(stack, case, sink, display, rasteriser, left)
         print(f"  viewer ready after {budget_s - left():.0f} s (load {load()})", flush=True)
         print(HEADER, flush=True)
-        runs = start_runs(case, start, endpoint, benches, sink)
+
+        def boards_up() -> None:
+            if isinstance(page, ViewerPage):
+                settled = page.wait_settled(left())
+                print(f"  every board up; the page settled {settled:.1f} s after", flush=True)
+
+        runs = start_runs(case, start, endpoint, benches, sink, boards_up if boards_first else None)
         if case.sink == "demo":  # its boards are in its process: it has executed every step
             sink.wait_for("serving the web viewer", left())  # of its plans once it serves
             steps.take("demo", demo_last_step(), time.monotonic())
@@ -826,6 +852,12 @@ def main() -> int:
         help="after each screen grab, a Playwright screenshot too (pw): it costs the page "
         "more frames, which the view then has to catch up",
     )
+    parser.add_argument(
+        "--boards-first",
+        action="store_true",
+        help="start every board, and let the page settle (a monitor lays out each bench it "
+        "hears), before any run; by default each run starts as soon as its board is ready",
+    )
     parser.add_argument("--keep", type=Path, help="keep the screenshots in this folder")
     parser.add_argument(
         "--budget",
@@ -881,6 +913,7 @@ def main() -> int:
                             args.shot_every,
                             args.rasteriser,
                             args.playwright,
+                            args.boards_first,
                         )
                     except (RuntimeError, AssertionError) as exc:
                         print(f"\n{case.name} [{label}]: FAILED: {exc}")
