@@ -76,6 +76,11 @@ REGISTRY: tuple[Page, ...] = (
         "The live view on the screen: the viewer behind the board",
         "bench_live_view.py",
     ),
+    Page(
+        "viewer-frame",
+        "One frame of the viewer, part by part",
+        "bench_viewer_frame.py",
+    ),
     Page("soak", "Soak: a million steps with a monitor", "soak.py"),
     Page("many-benches", "Many benches on one router", "many_benches.py"),
     Page("closed-loop", "Closed loop beside open loop", "bench_closedloop.py"),
