@@ -296,6 +296,20 @@ def test_a_viewer_alone_gets_a_batch_of_many_steps_as_one_chunk_per_entity(
     assert sum(b.num_rows for b in _rows(path, "/metrics/alpha_deg")) == top + 1
 
 
+def _started_plan(tmp_path: Path, *, viewer_alone: bool) -> tuple[Plan, Path]:
+    """y = sin(x) by Δs = 0.01 over [0, 200] (48,623 events), its live recorder started (a
+    viewer alone's, or beside a file) and closed: the plan, and the file of what it sent."""
+    planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=200), alpha_deg=120, ds=0.01)
+    path = tmp_path / "plan.rrd"
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(path))
+    rate = live_scene_rate(True, file=not viewer_alone)
+    with Recorder.for_plan(stream, planned, interval=LIVE_INTERVAL, scene_rate=rate) as recorder:
+        recorder.start_live(planned)
+    stream.disconnect()
+    return planned, path
+
+
 @pytest.mark.parametrize("viewer_alone", [True, False])
 def test_a_viewer_alone_gets_a_preview_of_the_plan_a_file_every_step(
     tmp_path: Path, viewer_alone: bool
@@ -305,15 +319,8 @@ def test_a_viewer_alone_gets_a_preview_of_the_plan_a_file_every_step(
     them (its executed steps are every one in ``metrics/``); a file gets every planned step."""
     from piezoviz.viz.recorder import PLAN_PREVIEW_ROWS
 
-    planned = plan(ExplicitCurve("sin(x)", x0=0, x_end=200), alpha_deg=120, ds=0.01)
+    planned, path = _started_plan(tmp_path, viewer_alone=viewer_alone)
     assert len(planned) > 2 * BLOCK_ROWS
-    path = tmp_path / "plan.rrd"
-    stream = rr.RecordingStream("piezoviz-test")
-    stream.save(str(path))
-    rate = live_scene_rate(True, file=not viewer_alone)
-    with Recorder.for_plan(stream, planned, interval=LIVE_INTERVAL, scene_rate=rate) as recorder:
-        recorder.start_live(planned)
-    stream.disconnect()
     steps: dict[str, list[int]] = {}
     chunks: Counter[str] = Counter()
     for chunk in RrdReader(path).stream():
@@ -330,6 +337,41 @@ def test_a_viewer_alone_gets_a_preview_of_the_plan_a_file_every_step(
             assert 0 < len(steps[f"/{rel}"]) <= PLAN_PREVIEW_ROWS
     else:
         assert alpha == list(range(len(planned)))
+
+
+@pytest.mark.parametrize("viewer_alone", [True, False])
+def test_a_viewer_alone_gets_the_planned_path_at_a_screens_resolution_a_file_every_chord(
+    tmp_path: Path, viewer_alone: bool
+) -> None:
+    """The plan's path (one static strip): a viewer alone gets at most VIEWER_PATH_POINTS of
+    its points, evenly picked, the first and the last among them, each one of the plan's; a
+    file gets every planned point."""
+    import numpy as np
+
+    from piezoviz.viz.planlog import VIEWER_PATH_POINTS
+
+    planned, path = _started_plan(tmp_path, viewer_alone=viewer_alone)
+    x, y = planned.points()
+    assert len(x) > 2 * VIEWER_PATH_POINTS
+    strips = [
+        chunk.to_record_batch().column("LineStrips2D:strips").to_pylist()
+        for chunk in RrdReader(path).stream()
+        if chunk.entity_path == f"/{scene.PLAN_PATH}"
+    ]
+    assert [len(rows) for rows in strips] == [1], "one static row, sent once"
+    assert len(strips[0][0]) == 1, "one strip"
+    drawn = np.asarray(strips[0][0][0])
+    planned_xy = np.column_stack([x, y]).astype(np.float32)
+    if viewer_alone:
+        assert len(drawn) <= VIEWER_PATH_POINTS
+        assert (drawn[0] == planned_xy[0]).all()
+        assert (drawn[-1] == planned_xy[-1]).all()
+        picked = np.searchsorted(x.astype(np.float32), drawn[:, 0])  # x grows along sin(x)
+        assert (np.diff(picked) > 0).all()
+        np.testing.assert_array_equal(planned_xy[picked], drawn)
+        assert np.diff(picked).max() <= -(-len(x) // VIEWER_PATH_POINTS) + 1  # evenly
+    else:
+        np.testing.assert_array_equal(drawn, planned_xy)
 
 
 def test_a_runs_file_alone_gets_its_steps_in_few_large_chunks_every_step_kept(

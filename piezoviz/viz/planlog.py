@@ -34,6 +34,11 @@ from planner.events import Direction, Plan, StepKind
 BLOCK_ROWS: Final = 8_192
 #: Rows logged between two waits for rerun's sink to catch up (keeps memory flat).
 FLUSH_ROWS: Final = BLOCK_ROWS
+#: Points of the planned path a viewer alone draws at most (evenly picked, the first and the
+#: last kept), as many as stand for the target curve: a software-rendered frame draws every
+#: point of the static strip each time, and a long plan's whole path is hundreds of thousands
+#: of chords, far finer than the screen (the planned points around the robot stay exact).
+VIEWER_PATH_POINTS: Final = 10_000
 
 #: Steps' rows that draw the robot's arrows: (seq, kind, sector driven, direction).
 StepArrows = tuple[
@@ -103,8 +108,12 @@ class PlanLog:
 
     def log_planned_path(self, points: Plan | tuple[FloatArray, FloatArray]) -> None:
         """The plan's straight moves, the chords of the curve, as one static line strip
-        (``points``: a plan, or its robot's centres)."""
+        (``points``: a plan, or its robot's centres); a viewer alone's at most
+        :data:`VIEWER_PATH_POINTS` of them, a file's every one."""
         x, y = points.points() if isinstance(points, Plan) else points
+        if not self.records:
+            pick = scene.thin(len(x), VIEWER_PATH_POINTS)
+            x, y = x[pick], y[pick]
         static_scene.log_planned_path(self.stream, self.path, self._shape, x, y)
 
     def send_columns(
