@@ -7,6 +7,7 @@ from __future__ import annotations
 import itertools
 import time
 from collections import Counter
+from collections.abc import Callable
 from pathlib import Path
 
 import pytest
@@ -24,6 +25,7 @@ from piezoviz.viz.recorder import (
     MONITOR_FILE_INTERVAL,
     VIEWER_CHUNKS_PER_S,
     live_interval,
+    live_scene_rate,
 )
 from piezoviz.viz.sinks import SinkSpec
 from piezoviz.viz.summary_text import format_table
@@ -120,6 +122,49 @@ def test_benches_of_one_monitor_share_its_pacer_and_lose_nothing(tmp_path: Path)
     assert sorted((r.prefix, r.events, r.acked) for r in recording.runs) == [
         (f"benches/{b}", 4 * 64, 4 * 64) for b in ("b1", "b2", "b3")
     ]
+
+
+class _HeldPacer:
+    """A pacer that sends nothing itself: the test calls its members' batches."""
+
+    def __init__(self) -> None:
+        self.members: list[Callable[[], int]] = []
+
+    def add(self, member: Callable[[], int]) -> None:
+        self.members.append(member)
+
+    def remove(self, member: Callable[[], int]) -> None:
+        self.members.remove(member)
+
+
+def test_a_viewer_alones_first_batch_of_a_run_is_charged_as_a_steady_one(tmp_path: Path) -> None:
+    """The batch that logs a run's first steps also carries the run's start once (its note):
+    for a viewer alone the pacer is charged no more than the live entities' chunks for it,
+    so the next batch comes a period later; every later batch is charged what it sent."""
+    stream = rr.RecordingStream("piezoviz-test")
+    stream.save(str(tmp_path / "start.rrd"))
+    pacer = _HeldPacer()
+    with LoopbackTransport("b1", "monitor") as transport:
+        monitor = Monitor(
+            stream,
+            transport,
+            pacer=pacer,  # type: ignore[arg-type]  # what a recorder uses of a pacer
+            scene_rate=live_scene_rate(True, file=False),
+        )
+        _feed(monitor, "b1", batches=4)
+        (batch,) = pacer.members
+        recorder = monitor.benches["b1"].recorder
+        charges = []
+        for first in (4, 8):
+            before = recorder.chunks_sent
+            charges.append((batch(), recorder.chunks_sent - before))
+            _feed(monitor, "b1", batches=4, first=first)
+        (first_charge, first_sent), (later_charge, later_sent) = charges
+        assert first_sent > ALONE_ENTITIES, charges  # the run's note beside the live entities
+        assert first_charge == ALONE_ENTITIES
+        assert later_charge == later_sent > 0
+        monitor.close()
+    stream.disconnect()
 
 
 def test_a_monitor_batches_before_it_is_due_once_enough_steps_wait(tmp_path: Path) -> None:

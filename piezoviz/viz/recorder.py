@@ -277,6 +277,8 @@ class Recorder(PlanLog):
         self._series_logged = False  # the plan's series and path are logged (log_plan_series)
         self._last_pose: tuple[float, float, float] | None = None
         self._closed = False
+        #: Whether a paced batch has logged steps yet (:meth:`_paced_batch`).
+        self._steps_paced = False
 
     @classmethod
     def for_plan(
@@ -388,13 +390,22 @@ class Recorder(PlanLog):
             self._ticker.start()
 
     def _paced_batch(self) -> int:
-        """A batch sent by the pacer: the chunks it took (none once closed)."""
+        """A batch sent by the pacer: the chunks it is charged (none once closed).
+
+        A viewer alone's first batch with steps also carries, once, what starts a run (its
+        notes, the plan's first blocks): it is charged as a batch of the live entities
+        (:data:`ALONE_ENTITIES`), so that the next one comes a period later, not the extra
+        chunks' time later, while the run's first steps are all the view has."""
         with self._ticker.exclusive():
             if self._closed:
                 return 0
-            before = self.chunks_sent
+            before, logged = self.chunks_sent, self.steps_logged
             self._flush_live()
-            return self.chunks_sent - before
+            sent = self.chunks_sent - before
+            if self.records or self._steps_paced or self.steps_logged == logged:
+                return sent
+            self._steps_paced = True
+            return min(sent, ALONE_ENTITIES)
 
     def _on_block(self, block: Plan) -> None:
         """A block of a :class:`PlanWindow` pulled: its series, the planned path (after the
