@@ -42,6 +42,7 @@ sys.path.insert(0, str(ROOT / "tests"))
 
 import rerun as rr  # noqa: E402
 import rerun.blueprint as rrb  # noqa: E402
+from bench_live_view import percentile  # noqa: E402
 from browser_helpers import ViewerPage, viewer_page  # noqa: E402
 
 from piezoviz.viz import blueprint, scene  # noqa: E402
@@ -135,8 +136,7 @@ def measure(name: str, file: Path, seconds: float) -> tuple[float, float, dict[s
         finally:
             if make is not None:
                 stream.disconnect()
-    gaps.sort()
-    return statistics.median(gaps), gaps[int(0.95 * (len(gaps) - 1))], cpu
+    return statistics.median(gaps), percentile(gaps, 0.95), cpu
 
 
 def main() -> int:

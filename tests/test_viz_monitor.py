@@ -154,13 +154,12 @@ def test_a_viewer_alones_first_batch_of_a_run_is_charged_as_a_steady_one(tmp_pat
         _feed(monitor, "b1", batches=4)
         (batch,) = pacer.members
         recorder = monitor.benches["b1"].recorder
-        charges = []
-        for first in (4, 8):
-            before = recorder.chunks_sent
-            charges.append((batch(), recorder.chunks_sent - before))
-            _feed(monitor, "b1", batches=4, first=first)
-        (first_charge, first_sent), (later_charge, later_sent) = charges
-        assert first_sent > ALONE_ENTITIES, charges  # the run's note beside the live entities
+        before = recorder.chunks_sent
+        first_charge, first_sent = batch(), recorder.chunks_sent - before
+        _feed(monitor, "b1", batches=4, first=4)
+        before = recorder.chunks_sent
+        later_charge, later_sent = batch(), recorder.chunks_sent - before
+        assert first_sent > ALONE_ENTITIES, first_sent  # the run's note beside the live entities
         assert first_charge == ALONE_ENTITIES
         assert later_charge == later_sent > 0
         monitor.close()
