@@ -179,6 +179,8 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
         stderr=subprocess.PIPE,
         text=True,
         env=ENV,
+        # A background job of a non-interactive shell ignores SIGINT: give it its default.
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
     )  # fmt: skip
     try:
         assert proc.stdout is not None
