@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 from planner import ExplicitCurve, Plan, plan
@@ -21,9 +22,10 @@ def fig4_plan() -> Plan:
     return plan(PARABOLA, alpha_deg=120, ds=0.1, actuators=3, direction=1)
 
 
-def fig5_plan() -> Plan:
-    """The paper's Fig. 5 quartic."""
-    return plan(QUARTIC, alpha_deg=30, ds=1, actuators=3, direction=1)
+def fig5_plan(x_end: float = QUARTIC.x_end) -> Plan:
+    """The paper's Fig. 5 quartic (to ``x_end``: ``-1`` is its first two turns of ~50°)."""
+    curve = dataclasses.replace(QUARTIC, x_end=x_end)
+    return plan(curve, alpha_deg=30, ds=1, actuators=3, direction=1)
 
 
 def pose_close(a: tuple[float, float, float], b: tuple[float, float, float], tol: float) -> bool:

@@ -441,7 +441,7 @@ def test_a_planner_that_stalled_past_the_lease_says_the_board_stopped_its_run() 
 def test_long_paced_steps_are_waited_for_not_resent(kind: str) -> None:
     """Turns of up to 1 s on a board paced at 45 °/s: the board announces each long step's
     end; with the default 0.5 s ack timeout nothing is resent and nothing executed twice."""
-    path = fig5_plan()  # turns up to ~ 50°: > 1 s at 45 °/s
+    path = fig5_plan(x_end=-1)  # two turns of ~ 50°: > 1 s at 45 °/s
     slow = BoardConfig(as_fast_as_possible=False, angular_speed_dps=45.0, linear_speed_mm_s=5.0)
     assert float(np.max(path.theta_deg)) / 45.0 > 0.5
     notes: list[str] = []
