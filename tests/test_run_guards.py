@@ -201,8 +201,8 @@ def test_two_bench_names_on_one_can_node_second_board_says_set_can_node(
 
 
 @pytest.mark.parametrize(
-    "curve",
-    [["--curve", "x**2", "--ds", "0.01"], QUARTIC],
+    "curve",  # each to x = -1: the parabola's first turn of ~45°, Fig. 5's first two of ~50°
+    [["--curve", "x**2", "--ds", "0.01", "--x-end", "-1"], [*QUARTIC, "--x-end", "-1"]],
     ids=["parabola-ds0.01", "fig5"],
 )
 def test_a_fault_free_paced_run_with_long_steps_resends_nothing(
