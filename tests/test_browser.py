@@ -332,10 +332,16 @@ def _scene_pixels(pixels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     dy, dx = np.mgrid[-reach : reach + 1, -reach : reach + 1]
     distance = np.hypot(dx, dy)
     kernel = (np.abs(distance - radius) <= 1.5) | (np.abs(distance - 0.55 * radius) <= 1.5)
-    score = ndimage.correlate(ring.astype(float), kernel.astype(float), mode="constant")
+    # Scored only around the ring's pixels (all of them within reach): the same scores,
+    # and the same first best, as over the whole page, for a fraction of the work.
+    ys, xs = np.nonzero(ring)
+    assert len(ys) > 0, "the robot is not drawn"
+    top, left = max(int(ys.min()) - reach, 0), max(int(xs.min()) - reach, 0)
+    box = ring[top : int(ys.max()) + reach + 1, left : int(xs.max()) + reach + 1]
+    score = ndimage.correlate(box.astype(float), kernel.astype(float), mode="constant")
     y, x = np.unravel_index(int(np.argmax(score)), score.shape)
     assert score[y, x] >= 0.3 * kernel.sum(), "the robot is not drawn"
-    return np.array([float(x), float(y)]), centres
+    return np.array([float(left + x), float(top + y)]), centres
 
 
 def _bench_x(centres: np.ndarray, px: float) -> float:
