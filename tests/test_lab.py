@@ -208,8 +208,9 @@ def two_benches() -> Iterator[tuple[Lab, dict[str, VirtualBoard]]]:
     boards = {b: VirtualBoard(t, PACED).start() for b, t in ends.items()}
     planners = {b: LoopbackTransport(b, Role.PLANNER, channel=channel) for b in "AB"}
     ear = LoopbackTransport("*", Role.MONITOR, channel=channel)
+    ending = threading.Event()
     runs = [
-        threading.Thread(target=_run, args=(planners[b],), name=f"run-{b}", daemon=True)
+        threading.Thread(target=_run, args=(planners[b], ending), name=f"run-{b}", daemon=True)
         for b in "AB"
     ]
     lab = Lab(ear, stop_timeout=5.0).start()
@@ -218,21 +219,31 @@ def two_benches() -> Iterator[tuple[Lab, dict[str, VirtualBoard]]]:
             t.start()
         yield lab, boards
     finally:
-        for board in boards.values():
-            board.stop()
+        # The planners end first: a planner whose board stopped answering would wait out
+        # its board timeout before it gave up.
+        ending.set()
         for t in runs:
             t.join(10)
+        for board in boards.values():
+            board.stop()
         lab.close()
         for end in [*ends.values(), *planners.values(), ear]:
             end.close()
 
 
-def _run(planner: LoopbackTransport) -> None:
+def _run(planner: LoopbackTransport, ending: threading.Event) -> None:
+    def end_when_asked(_msg: Message) -> None:
+        if ending.is_set():
+            raise SystemExit  # as at a Ctrl-C: the planner stops its run, then returns
+
     planned = circle()
     try:
         planner.send(run_info(planned, RUN))
-        stream_plan(planned, planner, FlowControl(batch=8, board_timeout=5.0), run_id=RUN)
-    except Exception:
+        stream_plan(
+            planned, planner, FlowControl(batch=8, board_timeout=5.0), run_id=RUN,
+            observer=end_when_asked,
+        )  # fmt: skip
+    except (Exception, SystemExit):
         return
 
 
