@@ -4,6 +4,7 @@ every command met with the extremes (huge, beyond float64, not a number)."""
 from __future__ import annotations
 
 import argparse
+import functools
 import math
 from collections.abc import Callable
 from pathlib import Path
@@ -110,7 +111,9 @@ CONTEXT: dict[str, list[str]] = {
 }
 
 
+@functools.cache
 def _commands() -> dict[str, argparse.ArgumentParser]:
+    """Every command's parser, built once: the tests only read their actions."""
     parser = build_parser()
     (sub,) = (a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
     return dict(sub.choices)
