@@ -81,6 +81,12 @@ REGISTRY: tuple[Page, ...] = (
         "One frame of the viewer, part by part",
         "bench_viewer_frame.py",
     ),
+    Page(
+        "viewer-repaints",
+        "The frames the viewer draws for one live batch",
+        "bench_viewer_repaints.py",
+        ("--repeat", "2"),
+    ),
     Page("soak", "Soak: a million steps with a monitor", "soak.py"),
     Page("many-benches", "Many benches on one router", "many_benches.py"),
     Page("closed-loop", "Closed loop beside open loop", "bench_closedloop.py"),

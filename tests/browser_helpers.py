@@ -312,10 +312,14 @@ class ViewerPage:
         encoded = self.page.evaluate(_READ_STATE)
         return None if encoded is None else decode_cursor(base64.b64decode(encoded))
 
+    def frame_stamps(self) -> list[float]:
+        """The times (ms, the page's ``performance.now()``) of the animation frames since the
+        last call, the last one that call returned first."""
+        return [float(t) for t in self.page.evaluate(_READ_FRAMES)]
+
     def frame_gaps(self) -> list[float]:
         """The time between consecutive animation frames since the last call (ms)."""
-        stamps = self.page.evaluate(_READ_FRAMES)
-        return [b - a for a, b in itertools.pairwise(stamps)]
+        return [b - a for a, b in itertools.pairwise(self.frame_stamps())]
 
     def drawing_frames(self, seconds: float) -> list[float]:
         """The frame gaps (ms) while the pointer moves over the page for ``seconds``: the
