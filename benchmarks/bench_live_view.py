@@ -68,6 +68,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import os
+import resource
 import signal
 import statistics
 import subprocess
@@ -142,6 +143,12 @@ CASES = (
     Case("monitor-2x1k", "monitor", SINE, PACE_1K, benches=2),
     Case("monitor-4x1k", "monitor", SINE, PACE_1K, benches=4),
 )
+
+
+def busy_cpu_s() -> float:
+    """CPU seconds the machine's cores have been busy since boot (every process's)."""
+    times = psutil.cpu_times()
+    return float(times.user + times.nice + times.system)
 
 
 def load() -> str:
@@ -220,24 +227,72 @@ class Proc:
                 child.wait(5)
 
 
-@contextlib.contextmanager
-def processes(code: Path, extra: dict[str, str] | None = None) -> Iterator[Callable[..., Proc]]:
-    """``start(name, *args)`` runs ``piezoviz *args`` on the code in ``code`` (``extra``: more
-    environment); every process started is stopped at the end of the block."""
-    env = dict(os.environ, CI="1", PYTHONPATH=str(code), PYTHONUNBUFFERED="1", **(extra or {}))
-    # As in an activated environment: `run --spawn` looks for the `rerun` viewer on PATH.
-    env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
-    started: list[Proc] = []
+#: :meth:`Starter.cpu_by_process`'s key for the processes that have ended.
+REAPED = "(reaped)"
 
-    def start(name: str, *args: str) -> Proc:
-        proc = Proc(name, [sys.executable, "-m", "piezoviz", *args], env, code)
-        started.append(proc)
+
+class Starter:
+    """``start(name, *args)`` runs ``piezoviz *args`` on the code in ``code`` (``extra``: more
+    environment), and keeps every process it started (:attr:`started`)."""
+
+    def __init__(self, code: Path, extra: dict[str, str] | None = None) -> None:
+        env = dict(os.environ, CI="1", PYTHONPATH=str(code), PYTHONUNBUFFERED="1", **(extra or {}))
+        # As in an activated environment: `run --spawn` looks for the `rerun` viewer on PATH.
+        env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
+        self.env, self.code = env, code
+        self.started: list[Proc] = []
+
+    def __call__(self, name: str, *args: str) -> Proc:
+        proc = Proc(name, [sys.executable, "-m", "piezoviz", *args], self.env, self.code)
+        self.started.append(proc)
         return proc
 
+    def cpu_by_process(self) -> dict[str, float]:
+        """CPU time (s) of each running process started here, its descendants included, by
+        name; under :data:`REAPED`, that of the processes that have ended and been waited
+        for (``RUSAGE_CHILDREN``: only processes started here are)."""
+        out: dict[str, float] = {}
+        for proc in self.started:
+            if proc.popen.returncode is not None:
+                continue
+            proc.remember_children()
+            for pid in proc.tree:
+                with contextlib.suppress(psutil.Error):
+                    times = psutil.Process(pid).cpu_times()
+                    out[proc.name] = out.get(proc.name, 0.0) + times.user + times.system
+        reaped = resource.getrusage(resource.RUSAGE_CHILDREN)
+        out[REAPED] = reaped.ru_utime + reaped.ru_stime
+        return out
+
+    def cpu_since(self, before: dict[str, float]) -> dict[str, float]:
+        """CPU time (s) spent since :meth:`cpu_by_process` gave ``before``, by role: the first
+        word of a process's name (``router``, ``board``, ``run``, ``monitor``, ``demo``).  The
+        processes that ended meanwhile count under their role if they share one (the runs),
+        else under ``ended``."""
+        now = self.cpu_by_process()
+        roles: dict[str, float] = {}
+        for name, spent in now.items():
+            if name != REAPED:
+                role = name.split()[0]
+                roles[role] = roles.get(role, 0.0) + spent - before.get(name, 0.0)
+        ended = [name for name in before if name not in now]
+        if ended:
+            kinds = {name.split()[0] for name in ended}
+            role = kinds.pop() if len(kinds) == 1 else "ended"
+            spent = now[REAPED] - before[REAPED] - sum(before[name] for name in ended)
+            roles[role] = roles.get(role, 0.0) + spent
+        return roles
+
+
+@contextlib.contextmanager
+def processes(code: Path, extra: dict[str, str] | None = None) -> Iterator[Starter]:
+    """A :class:`Starter` on the code in ``code``; every process it started is stopped at the
+    end of the block."""
+    start = Starter(code, extra)
     try:
         yield start
     finally:
-        for proc in reversed(started):
+        for proc in reversed(start.started):
             proc.stop()
 
 
@@ -497,6 +552,11 @@ class Outcome:
     idle_frames: list[float]
     note: str = ""
     cpu_parts: dict[str, float] = field(default_factory=dict)  # the browser's, during the run
+    #: The benches' own processes' CPU (s) by role, the machine's busy CPU (s) and the seconds
+    #: both were measured over: the run, or until the page stopped answering.
+    own_cpu: dict[str, float] = field(default_factory=dict)
+    machine_cpu: float = 0.0
+    measured_s: float = 0.0
 
 
 def demo_last_step() -> int:
@@ -566,11 +626,15 @@ class Follow:
     unresponsive: str = ""
     #: The browser's CPU during the run (s) by part (:meth:`ViewerPage.cpu_by_part`).
     cpu_parts: dict[str, float] = field(default_factory=dict)
+    own_cpu: dict[str, float] = field(default_factory=dict)  # as :class:`Outcome`'s
+    machine_cpu: float = 0.0
+    measured_s: float = 0.0
 
 
 def follow(
     page: ViewerPage | NativeViewer,
     steps: BoardSteps,
+    start: Starter,
     runs: list[Proc],
     every: float,
     shots: Path,
@@ -590,6 +654,14 @@ def follow(
     out = Follow()
     cpu = page.cpu_s()
     parts = page.cpu_by_part() if isinstance(page, ViewerPage) else {}
+    own, machine, began = start.cpu_by_process(), busy_cpu_s(), time.monotonic()
+
+    def measured() -> None:  # the benches' own CPU and the machine's, over the same time
+        if not out.measured_s:
+            out.own_cpu = start.cpu_since(own)
+            out.machine_cpu = busy_cpu_s() - machine
+            out.measured_s = time.monotonic() - began
+
     next_at = time.monotonic()
     finished_at: float | None = None
     while time.monotonic() < deadline:
@@ -599,6 +671,7 @@ def follow(
             p.popen.poll() is not None or "serving the web viewer" in "".join(p.out) for p in runs
         ):
             finished_at = time.monotonic()
+            measured()
             if isinstance(page, ViewerPage):
                 after = page.cpu_by_part()
                 out.cpu_parts = {k: after[k] - parts.get(k, 0.0) for k in after}
@@ -610,6 +683,7 @@ def follow(
             moment = look(page, steps, t0, shot, cpu, playwright)
             cpu += moment.cpu_s
         except (PlaywrightError, RuntimeError):  # killed: it did not answer in time
+            measured()
             now = time.monotonic()
             out.unresponsive = (
                 f"the page did not answer for {LOOK_DEADLINE_S:.0f} s at t = {now - t0:.0f} s "
@@ -709,7 +783,7 @@ def run_case(
         if case.sink == "demo":  # its boards are in its process: it has executed every step
             sink.wait_for("serving the web viewer", left())  # of its plans once it serves
             steps.take("demo", demo_last_step(), time.monotonic())
-        seen = follow(page, steps, runs, every, shots, deadline, shot_every, playwright)
+        seen = follow(page, steps, start, runs, every, shots, deadline, shot_every, playwright)
         if isinstance(page, ViewerPage) and not seen.unresponsive:  # asked last: a context
             print(f"  drawn by {page.renderer()}", flush=True)  # of its own in the page
         t0 = steps.started() or 0.0
@@ -735,6 +809,9 @@ def run_case(
         seen.idle_frames,
         "; ".join([*notes, seen.unresponsive] if seen.unresponsive else notes),
         seen.cpu_parts,
+        seen.own_cpu,
+        seen.machine_cpu,
+        seen.measured_s,
     )
 
 
@@ -817,6 +894,15 @@ def report(out: Outcome, held: Priority | None) -> None:
     if total := sum(out.cpu_parts.values()):
         parts = ", ".join(f"{k} {v:.1f} s ({v / total:.0%})" for k, v in out.cpu_parts.items())
         print(f"  the browser's CPU during the run: {total:.1f} s: {parts}")
+    if out.measured_s:
+        cores = os.cpu_count() or 1
+        own = sum(out.own_cpu.values())
+        roles = ", ".join(f"{k} {v:.1f} s" for k, v in out.own_cpu.items())
+        print(
+            f"  the benches' own processes over {out.measured_s:.0f} s: {own:.1f} s of CPU "
+            f"({own / out.measured_s:.2f} of the {cores} cores; {roles}); the machine "
+            f"busy {out.machine_cpu / out.measured_s:.2f} of {cores} cores"
+        )
 
 
 @contextlib.contextmanager
