@@ -182,6 +182,7 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
         # A background job of a non-interactive shell ignores SIGINT: give it its default.
         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),  # noqa: PLW1509
     )  # fmt: skip
+    servers: list[psutil.Process] = []
     try:
         assert proc.stdout is not None
         line = proc.stdout.readline()
@@ -189,7 +190,7 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
         url = line.split()[-1]
         with urllib.request.urlopen(url, timeout=10) as page:
             assert page.status == 200
-        servers = list(psutil.Process(proc.pid).children(recursive=True))
+        servers = psutil.Process(proc.pid).children(recursive=True)
         assert servers, "no rerun server process"
         assert "serving the web viewer" in proc.stdout.readline()
         proc.send_signal(signal.SIGINT)
@@ -198,9 +199,20 @@ def test_demo_serve_web_serves_on_loopback_until_interrupted() -> None:
         if proc.poll() is None:
             proc.kill()
             proc.communicate(timeout=10)
+        left = [p for p in servers if _alive(p)]
+        for server in left:  # judged below; a failed test leaves no rerun server behind
+            server.kill()
+        psutil.wait_procs(left, timeout=10)
     assert proc.returncode == 0, err
     assert "19 acknowledged" in out
-    assert not [p for p in servers if p.is_running() and p.status() != psutil.STATUS_ZOMBIE]
+    assert not left, f"the rerun server outlived the demo: {left}"
+
+
+def _alive(process: psutil.Process) -> bool:
+    try:
+        return bool(process.is_running() and process.status() != psutil.STATUS_ZOMBIE)
+    except psutil.NoSuchProcess:
+        return False
 
 
 # -- a live run: the robot drawn where the board is --------------------------------------
