@@ -45,7 +45,7 @@ import rerun.blueprint as rrb  # noqa: E402
 from bench_live_view import percentile  # noqa: E402
 from browser_helpers import ViewerPage, viewer_page  # noqa: E402
 
-from piezoviz.viz import blueprint, scene  # noqa: E402
+from piezoviz.viz import blueprint  # noqa: E402
 from piezoviz.viz.sinks import WebServer  # noqa: E402
 
 RUN = ("--curve", "sin(x)", "--x0", "0", "--x-end", "60", "--ds", "0.01")
@@ -53,8 +53,9 @@ SECONDS = 8.0
 LOAD_TIMEOUT_S = 120.0
 
 
-def _time_panel() -> rrb.TimePanel:
-    return rrb.TimePanel(timeline=scene.STEP_TIMELINE, play_state="following")
+def _alone(part: rrb.Container | rrb.View) -> rrb.Blueprint:
+    """``part`` alone, with the product's time panel."""
+    return rrb.Blueprint(part, blueprint.time_panel(), collapse_panels=False)
 
 
 def _live(window: int | None = None, *, collapsed: bool = False) -> rrb.Blueprint:
@@ -65,21 +66,21 @@ def _live(window: int | None = None, *, collapsed: bool = False) -> rrb.Blueprin
         layout = blueprint.bench_layout("", live=True)
     finally:
         blueprint.LIVE_WINDOW_STEPS = kept  # type: ignore[misc]
-    return rrb.Blueprint(layout, _time_panel(), collapse_panels=collapsed)
+    return rrb.Blueprint(layout, blueprint.time_panel(), collapse_panels=collapsed)
 
 
 def _part(index: int) -> rrb.Blueprint:
     """One part of the live layout alone: 0 the plane, 1 the time series and event log."""
     layout = blueprint.bench_layout("", live=True)
-    return rrb.Blueprint(list(layout.contents)[index], _time_panel(), collapse_panels=False)
+    return _alone(list(layout.contents)[index])
 
 
 def _event_log() -> rrb.Blueprint:
-    return rrb.Blueprint(rrb.TextLogView(origin="/log"), _time_panel(), collapse_panels=False)
+    return _alone(rrb.TextLogView(origin="/log"))
 
 
 def _empty_view() -> rrb.Blueprint:
-    return rrb.Blueprint(rrb.TextLogView(origin="/nothing"), _time_panel(), collapse_panels=False)
+    return _alone(rrb.TextLogView(origin="/nothing"))
 
 
 #: Each variant's layout (None: no recording at all).

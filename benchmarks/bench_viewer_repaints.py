@@ -54,19 +54,15 @@ LIVE_ENTITIES = (scene.THETA, scene.ALPHA, scene.ERROR, scene.TRACKING, scene.VO
                  scene.ACKS, scene.RESENDS, scene.MISSED)  # fmt: skip
 
 
-def _time_panel() -> rrb.TimePanel:
-    return rrb.TimePanel(timeline=scene.STEP_TIMELINE, play_state="following")
-
-
 def _series(fixed: bool) -> rrb.Blueprint:
     axis = rrb.ScalarAxis(range=(-1.2, 1.2)) if fixed else None
     view = rrb.TimeSeriesView(origin="/", contents=f"+ /{scene.THETA}", axis_y=axis)
-    return rrb.Blueprint(view, _time_panel(), collapse_panels=False)
+    return rrb.Blueprint(view, blueprint.time_panel(), collapse_panels=False)
 
 
 def _text() -> rrb.Blueprint:
     view = rrb.TextDocumentView(origin="/", contents="+ /note")
-    return rrb.Blueprint(view, _time_panel(), collapse_panels=False)
+    return rrb.Blueprint(view, blueprint.time_panel(), collapse_panels=False)
 
 
 def _send_scalars(entities: tuple[str, ...]) -> Callable[[rr.RecordingStream, int], None]:

@@ -152,6 +152,12 @@ def bench_layout(
     )
 
 
+def time_panel() -> rrb.TimePanel:
+    """The time panel on the ``step`` timeline, following: a live view shows the step the
+    board has executed now (a recording opens at its end)."""
+    return rrb.TimePanel(timeline=scene.STEP_TIMELINE, play_state="following")
+
+
 def default_blueprint(
     prefixes: Sequence[str] = ("",), names: Sequence[str] = (), *, live: bool = False
 ) -> rrb.Blueprint:
@@ -161,12 +167,10 @@ def default_blueprint(
         bench_layout(prefix, name=names[i] if i < len(names) else None, live=live)
         for i, prefix in enumerate(prefixes)
     ]
-    # Follow the executed step: a live view shows now, a recording opens at its end.
-    time_panel = rrb.TimePanel(timeline=scene.STEP_TIMELINE, play_state="following")
     if not layouts:  # nothing known yet (a monitor that has heard no bench)
-        return rrb.Blueprint(time_panel, auto_layout=True, auto_views=True)
+        return rrb.Blueprint(time_panel(), auto_layout=True, auto_views=True)
     root = layouts[0] if len(layouts) == 1 else rrb.Tabs(*layouts)
-    return rrb.Blueprint(root, time_panel, collapse_panels=False)
+    return rrb.Blueprint(root, time_panel(), collapse_panels=False)
 
 
 def live_blueprints(
